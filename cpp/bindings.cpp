@@ -1,0 +1,143 @@
+// The only file that knows about Python. Each binding takes C-contiguous CPU arrays
+// without conversion (ops.py converts and validates), releases the GIL for the whole
+// kernel, and hands result vectors to numpy without a copy.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/pair.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
+
+#include <cstdint>
+#include <utility>
+#include <vector>
+
+#include "overseg/common.hpp"
+#include "overseg/voxel.hpp"
+// [headers] one include per kernel family, added with its section below.
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using overseg::index_t;
+
+namespace {
+
+template <class T>
+using In1 = nb::ndarray<const T, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+template <class T>
+using In2 = nb::ndarray<const T, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+template <class T>
+using In3 = nb::ndarray<const T, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+template <class T>
+using Out = nb::ndarray<nb::numpy, T>;
+
+// Moves a vector onto the heap and lends its buffer to numpy; the capsule frees it.
+template <class T>
+Out<T> to_numpy(std::vector<T>&& v, std::initializer_list<std::size_t> shape) {
+    auto* owner = new std::vector<T>(std::move(v));
+    nb::capsule del(owner, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
+    std::vector<std::size_t> s(shape);
+    return Out<T>(owner->data(), s.size(), s.data(), del);
+}
+
+// ---------------------------------------------------------------- voxel
+template <class T>
+nb::tuple voxelize_impl(In2<T> xyz, double size, nb::object origin_obj, int threads) {
+    double origin[3];
+    const double* origin_ptr = nullptr;
+    if (!origin_obj.is_none()) {
+        auto o = nb::cast<std::vector<double>>(origin_obj);
+        if (o.size() != 3) throw std::invalid_argument("origin must have 3 values");
+        std::copy(o.begin(), o.end(), origin);
+        origin_ptr = origin;
+    }
+    if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
+    const std::size_t n = xyz.shape(0);
+    overseg::VoxelGrid g;
+    {
+        nb::gil_scoped_release release;
+        g = overseg::voxelize<T>(xyz.data(), n, size, origin_ptr, threads);
+    }
+    const std::size_t m = g.counts.size();
+    std::vector<double> org(g.origin, g.origin + 3);
+    return nb::make_tuple(to_numpy(std::move(g.inverse), {n}), to_numpy(std::move(g.coords), {m, 3}),
+                          to_numpy(std::move(g.counts), {m}), to_numpy(std::move(g.means), {m, 3}),
+                          to_numpy(std::move(g.order), {n}), to_numpy(std::move(g.offsets), {m + 1}),
+                          to_numpy(std::move(org), {3}));
+}
+
+template <class T>
+Out<double> voxel_mean_impl(In2<T> values, In1<index_t> order, In1<index_t> offsets, int threads) {
+    const std::size_t n = values.shape(0), c = values.shape(1);
+    const std::size_t m = offsets.shape(0) == 0 ? 0 : offsets.shape(0) - 1;
+    if (order.shape(0) != n) throw std::invalid_argument("order and values differ in length");
+    std::vector<double> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::voxel_mean<T>(values.data(), n, c, order.data(), offsets.data(), m, threads);
+    }
+    return to_numpy(std::move(out), {m, c});
+}
+
+Out<index_t> voxel_majority_impl(In1<index_t> labels, In1<index_t> order, In1<index_t> offsets, int threads) {
+    const std::size_t n = labels.shape(0);
+    const std::size_t m = offsets.shape(0) == 0 ? 0 : offsets.shape(0) - 1;
+    if (order.shape(0) != n) throw std::invalid_argument("order and labels differ in length");
+    std::vector<index_t> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::voxel_majority(labels.data(), n, order.data(), offsets.data(), m, threads);
+    }
+    return to_numpy(std::move(out), {m});
+}
+
+void bind_voxel(nb::module_& m) {
+    m.def("voxelize_f32", &voxelize_impl<float>, "xyz"_a.noconvert(), "size"_a, "origin"_a.none(), "threads"_a);
+    m.def("voxelize_f64", &voxelize_impl<double>, "xyz"_a.noconvert(), "size"_a, "origin"_a.none(), "threads"_a);
+    m.def("voxel_mean_f32", &voxel_mean_impl<float>, "values"_a.noconvert(), "order"_a.noconvert(),
+          "offsets"_a.noconvert(), "threads"_a);
+    m.def("voxel_mean_f64", &voxel_mean_impl<double>, "values"_a.noconvert(), "order"_a.noconvert(),
+          "offsets"_a.noconvert(), "threads"_a);
+    m.def("voxel_majority", &voxel_majority_impl, "labels"_a.noconvert(), "order"_a.noconvert(),
+          "offsets"_a.noconvert(), "threads"_a);
+}
+
+// ---------------------------------------------------------------- neighbors
+void bind_neighbors(nb::module_&) {}
+
+// ---------------------------------------------------------------- bev
+void bind_bev(nb::module_&) {}
+
+// ---------------------------------------------------------------- regions
+void bind_regions(nb::module_&) {}
+
+// ---------------------------------------------------------------- cluster
+void bind_cluster(nb::module_&) {}
+
+// ---------------------------------------------------------------- serialize
+void bind_serialize(nb::module_&) {}
+
+// ---------------------------------------------------------------- features
+void bind_features(nb::module_&) {}
+
+// ---------------------------------------------------------------- metrics
+void bind_metrics(nb::module_&) {}
+
+// ---------------------------------------------------------------- baselines
+void bind_baselines(nb::module_&) {}
+
+}  // namespace
+
+NB_MODULE(_core, m) {
+    m.doc() = "overseg native kernels (private; use overseg.ops)";
+    m.def("hardware_threads", []() { return overseg::resolve_threads(0); });
+    bind_voxel(m);
+    bind_neighbors(m);
+    bind_bev(m);
+    bind_regions(m);
+    bind_cluster(m);
+    bind_serialize(m);
+    bind_features(m);
+    bind_metrics(m);
+    bind_baselines(m);
+}

@@ -1,0 +1,68 @@
+// Stable LSD radix sort of (uint64 key, uint32 payload) pairs, 11-bit digits, skipping
+// digits that are constant over the input. O(N * key_bits / 11) time, 2x the pairs in
+// memory. A stable sort has one answer, so the result is the same for any thread count.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "overseg/common.hpp"
+
+namespace overseg {
+
+inline int bit_width_u64(std::uint64_t v) {
+    int b = 0;
+    while (v) { ++b; v >>= 1; }
+    return b;
+}
+
+// Sorts keys ascending; payload is permuted alongside. key_bits: highest significant bit + 1.
+inline void radix_sort_pairs(std::vector<std::uint64_t>& keys, std::vector<std::uint32_t>& payload,
+                             int key_bits, int threads) {
+    constexpr int kDigit = 11;
+    constexpr std::size_t kBuckets = std::size_t(1) << kDigit;
+    const std::size_t n = keys.size();
+    if (n < 2 || key_bits <= 0) return;
+    const int t = std::max(1, std::min<int>(resolve_threads(threads), static_cast<int>((n + 65535) / 65536)));
+    std::vector<std::uint64_t> keys_tmp(n);
+    std::vector<std::uint32_t> pay_tmp(n);
+    std::vector<std::size_t> hist(static_cast<std::size_t>(t) * kBuckets);
+    for (int shift = 0; shift < key_bits; shift += kDigit) {
+        std::fill(hist.begin(), hist.end(), 0);
+        parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
+            std::size_t* h = hist.data() + c * kBuckets;
+            for (std::size_t i = b; i < e; ++i) ++h[(keys[i] >> shift) & (kBuckets - 1)];
+        });
+        // Skip a digit that is the same for every key.
+        bool constant = false;
+        for (std::size_t d = 0; d < kBuckets; ++d) {
+            std::size_t total = 0;
+            for (int c = 0; c < t; ++c) total += hist[static_cast<std::size_t>(c) * kBuckets + d];
+            if (total == n) { constant = true; break; }
+            if (total) break;
+        }
+        if (constant) continue;
+        // Exclusive prefix in (digit, chunk) order keeps the sort stable.
+        std::size_t run = 0;
+        for (std::size_t d = 0; d < kBuckets; ++d)
+            for (int c = 0; c < t; ++c) {
+                std::size_t& h = hist[static_cast<std::size_t>(c) * kBuckets + d];
+                std::size_t v = h;
+                h = run;
+                run += v;
+            }
+        parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
+            std::size_t* h = hist.data() + c * kBuckets;
+            for (std::size_t i = b; i < e; ++i) {
+                std::size_t pos = h[(keys[i] >> shift) & (kBuckets - 1)]++;
+                keys_tmp[pos] = keys[i];
+                pay_tmp[pos] = payload[i];
+            }
+        });
+        keys.swap(keys_tmp);
+        payload.swap(pay_tmp);
+    }
+}
+
+}  // namespace overseg

@@ -1,0 +1,43 @@
+// Voxelization: points -> integer voxel coordinates -> unique voxels.
+// Algorithm: integer coordinates floor((x - origin) / size) in float64, packed into a
+// 64-bit key (bit widths from the occupied range), stable radix sort of (key, point),
+// run-length boundaries give voxel ids. Voxels come out in lexicographic (x, y, z)
+// order, the order of np.unique(coords, axis=0). O(N) time per radix digit, ~24 bytes
+// per point of scratch. Means and majority labels are summed in sorted order, so they
+// do not depend on the thread count.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "overseg/common.hpp"
+
+namespace overseg {
+
+struct VoxelGrid {
+    std::vector<index_t> inverse;   // (N,) voxel id of each point
+    std::vector<std::int32_t> coords;  // (M,3) integer voxel coordinates relative to origin
+    std::vector<index_t> counts;    // (M,) points per voxel
+    std::vector<double> means;      // (M,3) mean xyz (same frame as the input)
+    std::vector<index_t> order;     // (N,) point ids sorted by voxel (CSR with offsets)
+    std::vector<index_t> offsets;   // (M+1,)
+    double origin[3] = {0.0, 0.0, 0.0};
+};
+
+// xyz: (n,3) row-major. origin: 3 values or nullptr (then the grid-aligned floor of the
+// minimum, so coordinates start at 0). Throws std::invalid_argument when the occupied
+// range does not fit 63 key bits or int32 coordinates.
+template <class T>
+VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origin, int threads);
+
+// Mean of per-point values (n, c) per voxel -> (m, c), using the CSR order of a grid.
+template <class T>
+std::vector<double> voxel_mean(const T* values, std::size_t n, std::size_t c, const index_t* order,
+                               const index_t* offsets, std::size_t m, int threads);
+
+// Most frequent label per voxel, ignoring negative labels (-1 when a voxel has none);
+// ties go to the smallest label.
+std::vector<index_t> voxel_majority(const index_t* labels, std::size_t n, const index_t* order,
+                                    const index_t* offsets, std::size_t m, int threads);
+
+}  // namespace overseg

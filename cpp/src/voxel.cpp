@@ -1,0 +1,206 @@
+#include "overseg/voxel.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "overseg/radix.hpp"
+
+namespace overseg {
+
+namespace {
+
+template <class T>
+void min_max(const T* xyz, std::size_t n, int threads, double lo[3], double hi[3]) {
+    const int t = resolve_threads(threads);
+    std::vector<double> part(static_cast<std::size_t>(t) * 6);
+    for (int c = 0; c < t; ++c)
+        for (int a = 0; a < 3; ++a) {
+            part[c * 6 + a] = std::numeric_limits<double>::infinity();
+            part[c * 6 + 3 + a] = -std::numeric_limits<double>::infinity();
+        }
+    parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
+        double* p = part.data() + c * 6;
+        for (std::size_t i = b; i < e; ++i)
+            for (int a = 0; a < 3; ++a) {
+                double v = static_cast<double>(xyz[i * 3 + a]);
+                p[a] = std::min(p[a], v);
+                p[3 + a] = std::max(p[3 + a], v);
+            }
+    });
+    for (int a = 0; a < 3; ++a) {
+        lo[a] = std::numeric_limits<double>::infinity();
+        hi[a] = -std::numeric_limits<double>::infinity();
+        for (int c = 0; c < t; ++c) {
+            lo[a] = std::min(lo[a], part[c * 6 + a]);
+            hi[a] = std::max(hi[a], part[c * 6 + 3 + a]);
+        }
+    }
+}
+
+}  // namespace
+
+template <class T>
+VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origin, int threads) {
+    require(size > 0 && std::isfinite(size), "voxel size must be positive and finite");
+    require(n < (std::size_t(1) << 32), "voxelize supports at most 2^32 - 1 points");
+    VoxelGrid g;
+    g.offsets.assign(1, 0);
+    if (n == 0) {
+        if (origin) std::copy(origin, origin + 3, g.origin);
+        return g;
+    }
+    double lo[3], hi[3];
+    min_max(xyz, n, threads, lo, hi);
+    // Integer cell of x is floor(x / size) - base; with a user origin, floor((x - o) / size).
+    double shift[3], base[3];
+    for (int a = 0; a < 3; ++a) {
+        if (origin) {
+            shift[a] = origin[a];
+            base[a] = 0.0;
+            g.origin[a] = origin[a];
+        } else {
+            shift[a] = 0.0;
+            base[a] = std::floor(lo[a] / size);
+            g.origin[a] = base[a] * size;
+        }
+    }
+    auto cell = [&](std::size_t i, int a) {
+        return std::floor((static_cast<double>(xyz[i * 3 + a]) - shift[a]) / size) - base[a];
+    };
+    // Occupied integer range per axis (monotone in x, so from the extremes).
+    double cmin[3], cmax[3];
+    int bits[3];
+    for (int a = 0; a < 3; ++a) {
+        cmin[a] = std::floor((lo[a] - shift[a]) / size) - base[a];
+        cmax[a] = std::floor((hi[a] - shift[a]) / size) - base[a];
+        require(cmin[a] >= std::numeric_limits<std::int32_t>::min() &&
+                    cmax[a] <= std::numeric_limits<std::int32_t>::max(),
+                "voxel coordinates overflow int32: choose a larger voxel size or an origin nearer the points");
+        bits[a] = bit_width_u64(static_cast<std::uint64_t>(cmax[a] - cmin[a]));
+    }
+    require(bits[0] + bits[1] + bits[2] <= 64,
+            "the cloud spans too many voxels to key in 64 bits: choose a larger voxel size");
+    const int total_bits = bits[0] + bits[1] + bits[2];
+
+    std::vector<std::uint64_t> keys(n);
+    std::vector<std::uint32_t> idx(n);
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            std::uint64_t kx = static_cast<std::uint64_t>(cell(i, 0) - cmin[0]);
+            std::uint64_t ky = static_cast<std::uint64_t>(cell(i, 1) - cmin[1]);
+            std::uint64_t kz = static_cast<std::uint64_t>(cell(i, 2) - cmin[2]);
+            keys[i] = (((kx << bits[1]) | ky) << bits[2]) | kz;
+            idx[i] = static_cast<std::uint32_t>(i);
+        }
+    });
+    radix_sort_pairs(keys, idx, total_bits, threads);
+
+    // Voxel boundaries in sorted order -> offsets.
+    const int t = resolve_threads(threads);
+    const std::size_t chunks = static_cast<std::size_t>(t);
+    std::vector<std::size_t> starts_per_chunk(chunks + 1, 0);
+    parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
+        std::size_t s = 0;
+        for (std::size_t i = b; i < e; ++i) s += (i == 0 || keys[i] != keys[i - 1]);
+        starts_per_chunk[c + 1] = s;
+    });
+    for (std::size_t c = 0; c < chunks; ++c) starts_per_chunk[c + 1] += starts_per_chunk[c];
+    const std::size_t m = starts_per_chunk[chunks];
+    g.offsets.assign(m + 1, 0);
+    g.offsets[m] = static_cast<index_t>(n);
+    g.order.resize(n);
+    g.inverse.resize(n);
+    parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
+        std::size_t v = starts_per_chunk[c];  // voxels started before this chunk
+        for (std::size_t i = b; i < e; ++i) {
+            if (i == 0 || keys[i] != keys[i - 1]) g.offsets[v++] = static_cast<index_t>(i);
+            g.order[i] = static_cast<index_t>(idx[i]);
+            g.inverse[idx[i]] = static_cast<index_t>(v - 1);
+        }
+    });
+    std::vector<std::uint32_t>().swap(idx);
+
+    g.coords.resize(m * 3);
+    g.counts.resize(m);
+    g.means.resize(m * 3);
+    const std::uint64_t mask_y = (bits[1] == 64) ? ~0ull : ((1ull << bits[1]) - 1);
+    const std::uint64_t mask_z = (bits[2] == 64) ? ~0ull : ((1ull << bits[2]) - 1);
+    parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t v = b; v < e; ++v) {
+            const std::size_t s = static_cast<std::size_t>(g.offsets[v]);
+            const std::size_t f = static_cast<std::size_t>(g.offsets[v + 1]);
+            const std::uint64_t k = keys[s];
+            const std::uint64_t kz = k & mask_z;
+            const std::uint64_t ky = (k >> bits[2]) & mask_y;
+            const std::uint64_t kx = bits[1] + bits[2] >= 64 ? 0 : (k >> (bits[1] + bits[2]));
+            g.coords[v * 3 + 0] = static_cast<std::int32_t>(static_cast<double>(kx) + cmin[0]);
+            g.coords[v * 3 + 1] = static_cast<std::int32_t>(static_cast<double>(ky) + cmin[1]);
+            g.coords[v * 3 + 2] = static_cast<std::int32_t>(static_cast<double>(kz) + cmin[2]);
+            g.counts[v] = static_cast<index_t>(f - s);
+            double acc[3] = {0.0, 0.0, 0.0};
+            for (std::size_t i = s; i < f; ++i) {
+                const std::size_t p = static_cast<std::size_t>(g.order[i]);
+                for (int a = 0; a < 3; ++a) acc[a] += static_cast<double>(xyz[p * 3 + a]);
+            }
+            for (int a = 0; a < 3; ++a) g.means[v * 3 + a] = acc[a] / static_cast<double>(f - s);
+        }
+    });
+    return g;
+}
+
+template <class T>
+std::vector<double> voxel_mean(const T* values, std::size_t n, std::size_t c, const index_t* order,
+                               const index_t* offsets, std::size_t m, int threads) {
+    std::vector<double> out(m * c, 0.0);
+    require(m == 0 || static_cast<std::size_t>(offsets[m]) == n, "offsets do not cover the values");
+    parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t v = b; v < e; ++v) {
+            const index_t s = offsets[v], f = offsets[v + 1];
+            double* o = out.data() + v * c;
+            for (index_t i = s; i < f; ++i) {
+                const T* row = values + static_cast<std::size_t>(order[i]) * c;
+                for (std::size_t j = 0; j < c; ++j) o[j] += static_cast<double>(row[j]);
+            }
+            if (f > s)
+                for (std::size_t j = 0; j < c; ++j) o[j] /= static_cast<double>(f - s);
+        }
+    });
+    return out;
+}
+
+std::vector<index_t> voxel_majority(const index_t* labels, std::size_t n, const index_t* order,
+                                    const index_t* offsets, std::size_t m, int threads) {
+    std::vector<index_t> out(m, -1);
+    require(m == 0 || static_cast<std::size_t>(offsets[m]) == n, "offsets do not cover the labels");
+    parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::vector<index_t> buf;
+        for (std::size_t v = b; v < e; ++v) {
+            buf.clear();
+            for (index_t i = offsets[v]; i < offsets[v + 1]; ++i) {
+                index_t l = labels[order[i]];
+                if (l >= 0) buf.push_back(l);
+            }
+            if (buf.empty()) continue;
+            std::sort(buf.begin(), buf.end());
+            index_t best = buf[0], best_n = 0;
+            for (std::size_t i = 0; i < buf.size();) {
+                std::size_t j = i;
+                while (j < buf.size() && buf[j] == buf[i]) ++j;
+                if (static_cast<index_t>(j - i) > best_n) { best_n = static_cast<index_t>(j - i); best = buf[i]; }
+                i = j;
+            }
+            out[v] = best;
+        }
+    });
+    return out;
+}
+
+template VoxelGrid voxelize<float>(const float*, std::size_t, double, const double*, int);
+template VoxelGrid voxelize<double>(const double*, std::size_t, double, const double*, int);
+template std::vector<double> voxel_mean<float>(const float*, std::size_t, std::size_t, const index_t*,
+                                               const index_t*, std::size_t, int);
+template std::vector<double> voxel_mean<double>(const double*, std::size_t, std::size_t, const index_t*,
+                                                const index_t*, std::size_t, int);
+
+}  // namespace overseg

@@ -1,0 +1,138 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from overseg import ops
+from overseg.errors import InputError
+from reference import voxel_majority_ref, voxelize_ref
+
+
+def check_against_ref(xyz, size, origin=None, threads=1):
+    g = ops.voxelize(xyz, size, origin, threads=threads)
+    inv, coords, counts, means, org = voxelize_ref(xyz, size, origin)
+    np.testing.assert_array_equal(g.inverse, inv)
+    np.testing.assert_array_equal(g.coords, coords)
+    np.testing.assert_array_equal(g.counts, counts)
+    np.testing.assert_allclose(g.means, means, rtol=1e-12, atol=1e-9 * max(1.0, np.abs(xyz).max(initial=0)))
+    np.testing.assert_allclose(g.origin, org)
+    # CSR order lists each voxel's points in ascending id order
+    assert g.offsets[0] == 0 and g.offsets[-1] == len(xyz)
+    np.testing.assert_array_equal(g.inverse[g.order], np.repeat(np.arange(g.n_voxels), g.counts))
+    return g
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_random_cloud_matches_unique(rng, dtype):
+    xyz = (rng.random((20000, 3)) * [50, 40, 10]).astype(dtype)
+    check_against_ref(xyz, 0.7)
+    check_against_ref(xyz, 0.7, origin=[-3.0, 1.0, 0.5])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_utm_coordinates(rng, dtype):
+    xyz = rng.random((5000, 3)) * [100, 100, 30] + [770000.0, 6277000.0, 50.0]
+    xyz = xyz.astype(dtype)
+    g = check_against_ref(xyz, 0.1)
+    assert g.coords.min() >= 0
+    assert g.coords[:, 0].max() <= 1001
+
+
+def test_degenerate_inputs():
+    empty = ops.voxelize(np.zeros((0, 3)), 1.0)
+    assert empty.n_voxels == 0 and empty.inverse.shape == (0,) and empty.offsets.tolist() == [0]
+    one = ops.voxelize(np.array([[1.5, 2.5, -3.5]]), 1.0)
+    assert one.n_voxels == 1 and one.counts.tolist() == [1]
+    same = np.tile([[5.0, 5.0, 5.0]], (100, 1))
+    g = check_against_ref(same, 0.3)
+    assert g.n_voxels == 1
+    line = np.stack([np.linspace(0, 10, 500), np.zeros(500), np.zeros(500)], 1)
+    check_against_ref(line, 0.25)
+
+
+def test_non_contiguous_fortran_and_torch(rng):
+    base = rng.random((3000, 6)) * 20
+    strided = base[:, ::2]
+    fortran = np.asfortranarray(base[:, :3])
+    np.testing.assert_array_equal(ops.voxelize(strided, 1.0).inverse, voxelize_ref(strided, 1.0)[0])
+    np.testing.assert_array_equal(ops.voxelize(fortran, 1.0).inverse, voxelize_ref(fortran, 1.0)[0])
+    torch = pytest.importorskip("torch")
+    t = torch.from_numpy(base[:, :3].copy())
+    np.testing.assert_array_equal(ops.voxelize(t, 1.0).inverse, voxelize_ref(base[:, :3], 1.0)[0])
+
+
+def test_thread_invariance(rng):
+    xyz = rng.random((200000, 3)) * [300, 300, 20]
+    a = ops.voxelize(xyz, 0.5, threads=1)
+    b = ops.voxelize(xyz, 0.5, threads=2)
+    c = ops.voxelize(xyz, 0.5, threads=7)
+    for f in ("inverse", "coords", "counts", "means", "order", "offsets"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+        np.testing.assert_array_equal(getattr(a, f), getattr(c, f))
+
+
+def test_voxel_mean_and_majority(rng):
+    xyz = rng.random((5000, 3)) * 10
+    g = ops.voxelize(xyz, 1.0)
+    attrs = rng.random((5000, 4)).astype(np.float32)
+    mean = ops.voxel_mean(attrs, g, threads=2)
+    ref = np.zeros((g.n_voxels, 4))
+    np.add.at(ref, g.inverse, attrs.astype(np.float64))
+    ref /= g.counts[:, None]
+    np.testing.assert_allclose(mean, ref, rtol=1e-12)
+    np.testing.assert_allclose(ops.voxel_mean(attrs[:, 0], g), ref[:, 0], rtol=1e-12)
+    labels = rng.integers(-1, 4, 5000)
+    np.testing.assert_array_equal(ops.voxel_majority(labels, g), voxel_majority_ref(labels, g.inverse, g.n_voxels))
+
+
+@given(
+    hnp.arrays(
+        np.float64,
+        hnp.array_shapes(min_dims=2, max_dims=2, min_side=1, max_side=60).map(lambda s: (s[0], 3)),
+        elements=st.floats(-1e3, 1e3, allow_nan=False, width=64),
+    ),
+    st.sampled_from([0.01, 0.3, 1.0, 7.5]),
+    st.sampled_from([0.0, 500000.0, 5000000.0]),
+)
+def test_property_matches_reference(xyz, size, offset):
+    xyz = xyz + offset
+    check_against_ref(xyz, size)
+    a = ops.voxelize(xyz, size, threads=1)
+    b = ops.voxelize(xyz, size, threads=2)
+    np.testing.assert_array_equal(a.inverse, b.inverse)
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.zeros((10, 2)), "shape"),
+        (np.zeros(10), "shape"),
+        (np.array([[0.0, np.nan, 1.0]]), "NaN"),
+        (np.array([[0.0, np.inf, 1.0]]), "NaN or inf"),
+        (np.array([["a", "b", "c"]]), "xyz"),
+    ],
+)
+def test_bad_input(bad, match):
+    with pytest.raises(InputError, match=match):
+        ops.voxelize(bad, 1.0)
+
+
+@pytest.mark.parametrize("size", [0, -1, float("nan"), float("inf"), "1"])
+def test_bad_size(size):
+    with pytest.raises(InputError, match="size"):
+        ops.voxelize(np.zeros((3, 3)), size)
+
+
+def test_bad_threads_and_origin():
+    with pytest.raises(InputError, match="threads"):
+        ops.voxelize(np.zeros((3, 3)), 1.0, threads=-1)
+    with pytest.raises(InputError, match="origin"):
+        ops.voxelize(np.zeros((3, 3)), 1.0, origin=[0, 0])
+    with pytest.raises(InputError, match="too many voxels|overflow"):
+        ops.voxelize(np.array([[0.0, 0, 0], [1e12, 1e12, 1e12]]), 1e-3)
+    with pytest.raises(InputError, match="one row per point"):
+        g = ops.voxelize(np.zeros((3, 3)), 1.0)
+        ops.voxel_mean(np.zeros(4), g)
