@@ -15,6 +15,7 @@
 #include "overseg/common.hpp"
 #include "overseg/voxel.hpp"
 // [headers] one include per kernel family, added with its section below.
+#include "overseg/serialize.hpp"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -115,7 +116,34 @@ void bind_regions(nb::module_&) {}
 void bind_cluster(nb::module_&) {}
 
 // ---------------------------------------------------------------- serialize
-void bind_serialize(nb::module_&) {}
+void bind_sparse(nb::module_& m);  // defined in the sparse section below
+
+Out<index_t> serialize_impl(In2<index_t> coords, nb::object batch_obj, int order, int depth, int threads) {
+    if (coords.shape(1) != 3) throw std::invalid_argument("grid_coords must have shape (N, 3)");
+    const std::size_t n = coords.shape(0);
+    const index_t* batch = nullptr;
+    In1<index_t> batch_arr;
+    if (!batch_obj.is_none()) {
+        batch_arr = nb::cast<In1<index_t>>(batch_obj, false);
+        if (batch_arr.shape(0) != n) throw std::invalid_argument("batch must have one value per row of grid_coords");
+        batch = batch_arr.data();
+    }
+    if (order < 0 || order > 3) throw std::invalid_argument("order must be 0..3");
+    std::vector<index_t> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::serialize(coords.data(), n, batch, static_cast<overseg::CurveOrder>(order), depth, threads);
+    }
+    return to_numpy(std::move(out), {n});
+}
+
+void bind_serialize(nb::module_& m) {
+    m.def("serialize", &serialize_impl, "coords"_a.noconvert(), "batch"_a.none(), "order"_a, "depth"_a, "threads"_a);
+    bind_sparse(m);
+}
+
+// ---------------------------------------------------------------- sparse
+void bind_sparse(nb::module_&) {}
 
 // ---------------------------------------------------------------- features
 void bind_features(nb::module_&) {}

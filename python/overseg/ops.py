@@ -199,6 +199,92 @@ def voxel_majority(labels: Any, grid: VoxelGrid, *, threads: int = 0) -> np.ndar
 
 # ---------------------------------------------------------------- serialize
 
+__all__ += ["SERIALIZE_ORDERS", "serialize"]
+
+SERIALIZE_ORDERS = ("z", "z-trans", "hilbert", "hilbert-trans")
+_MAX_DEPTH = 21
+
+
+def _as_grid_coords(x: Any, name: str = "grid_coords") -> np.ndarray:
+    """(N, 3) C-contiguous int64 grid coordinates (any integer dtype, numpy or torch)."""
+    arr = as_array(x, name)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"{name}: expected an integer array of shape (N, 3), got {describe(arr)}")
+    return as_index_array(arr, name, ndim=2)
+
+
+def _as_batch(batch: Any, n: int) -> Optional[np.ndarray]:
+    if batch is None:
+        return None
+    return as_index_array(batch, "batch", length=n, low=0)
+
+
+def serialize(
+    grid_coords: Any,
+    order: str = "z",
+    *,
+    batch: Any = None,
+    depth: Optional[int] = None,
+    threads: int = 0,
+) -> np.ndarray:
+    """Space-filling-curve codes of integer grid cells (PointTransformerV3 serialization).
+
+    Parameters
+    ----------
+    grid_coords : (N, 3) integer array or tensor
+        Non-negative cell coordinates (e.g. ``VoxelGrid.coords``), each ``< 2**depth``.
+    order : {"z", "z-trans", "hilbert", "hilbert-trans"}
+        ``"z"``: Morton code, bits of (x, y, z) interleaved with x most significant in each
+        3-bit group. ``"hilbert"``: 3-D Hilbert index (Skilling's transpose algorithm), so
+        consecutive codes are face-adjacent cells. The ``-trans`` variants encode the
+        permuted cell (y, x, z), as PTv3 does, giving a second, differently oriented curve.
+    batch : (N,) integer array, optional
+        Sample index >= 0 of each cell, stored in the bits above the ``3 * depth`` curve
+        bits, so sorting the codes groups cells by sample first.
+    depth : int, optional
+        Bits per axis, 1..21. Default: the smallest depth with ``max(grid_coords) <
+        2**depth`` (PTv3 computes it the same way from the batch's largest coordinate). The
+        code uses ``3 * depth`` bits plus the bits of the largest batch index, at most 63.
+    threads : int
+        Worker threads, 0 = all cores.
+
+    Returns
+    -------
+    (N,) int64
+        Codes in ``[0, 2**63)``: distinct for distinct cells of the same batch, so
+        ``np.argsort(codes)`` is the serialization order and its inverse the
+        deserialization.
+    """
+    if order not in SERIALIZE_ORDERS:
+        raise InputError(f"order: expected one of {SERIALIZE_ORDERS}, got {order!r}")
+    coords = _as_grid_coords(grid_coords)
+    n = len(coords)
+    bat = _as_batch(batch, n)
+    threads = check_threads(threads)
+    if n and coords.min() < 0:
+        raise InputError(f"grid_coords: expected values >= 0, found {int(coords.min())}")
+    cmax = int(coords.max()) if n else 0
+    if depth is None:
+        depth = max(1, cmax.bit_length())
+        if depth > _MAX_DEPTH:
+            raise InputError(
+                f"grid_coords: expected values < 2**{_MAX_DEPTH} (63-bit codes), found {cmax}"
+            )
+    else:
+        if isinstance(depth, bool) or not isinstance(depth, (int, np.integer)) or not 1 <= depth <= _MAX_DEPTH:
+            raise InputError(f"depth: expected an integer in 1..{_MAX_DEPTH}, got {depth!r}")
+        depth = int(depth)
+        if cmax >= (1 << depth):
+            raise InputError(f"grid_coords: expected values < 2**depth = {1 << depth}, found {cmax}")
+    if bat is not None and n:
+        bits = int(bat.max()).bit_length()
+        if 3 * depth + bits > 63:
+            raise InputError(
+                f"batch: largest index {int(bat.max())} needs {bits} bits, but depth {depth} leaves "
+                f"{63 - 3 * depth} of the 63 code bits"
+            )
+    return _call(_core.serialize, coords, bat, SERIALIZE_ORDERS.index(order), depth, threads)
+
 
 # ---------------------------------------------------------------- features
 
