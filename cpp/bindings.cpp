@@ -15,6 +15,8 @@
 #include "overseg/common.hpp"
 #include "overseg/voxel.hpp"
 // [headers] one include per kernel family, added with its section below.
+#include "overseg/regions.hpp"
+#include "overseg/cluster.hpp"
 #include "overseg/serialize.hpp"
 
 namespace nb = nanobind;
@@ -110,7 +112,37 @@ void bind_neighbors(nb::module_&) {}
 void bind_bev(nb::module_&) {}
 
 // ---------------------------------------------------------------- regions
-void bind_regions(nb::module_&) {}
+Out<index_t> split_components_impl(In2<index_t> edges, In1<index_t> region, In1<index_t> label, int threads) {
+    const std::size_t n = region.shape(0), e = edges.shape(0);
+    if (edges.shape(1) != 2) throw std::invalid_argument("edges must have shape (E, 2)");
+    if (label.shape(0) != n) throw std::invalid_argument("label and region differ in length");
+    std::vector<index_t> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::split_components(edges.data(), e, region.data(), label.data(), n, threads);
+    }
+    return to_numpy(std::move(out), {n});
+}
+
+Out<index_t> merge_small_impl(In2<index_t> edges, In1<index_t> region, In1<index_t> label, index_t min_size,
+                              int threads) {
+    const std::size_t n = region.shape(0), e = edges.shape(0);
+    if (edges.shape(1) != 2) throw std::invalid_argument("edges must have shape (E, 2)");
+    if (label.shape(0) != n) throw std::invalid_argument("label and region differ in length");
+    std::vector<index_t> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::merge_small(edges.data(), e, region.data(), label.data(), n, min_size, threads);
+    }
+    return to_numpy(std::move(out), {n});
+}
+
+void bind_regions(nb::module_& m) {
+    m.def("split_components", &split_components_impl, "edges"_a.noconvert(), "region"_a.noconvert(),
+          "label"_a.noconvert(), "threads"_a);
+    m.def("merge_small", &merge_small_impl, "edges"_a.noconvert(), "region"_a.noconvert(), "label"_a.noconvert(),
+          "min_size"_a, "threads"_a);
+}
 
 // ---------------------------------------------------------------- cluster
 void bind_cluster(nb::module_&) {}

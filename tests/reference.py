@@ -49,6 +49,63 @@ def voxel_majority_ref(labels: np.ndarray, inverse: np.ndarray, m: int) -> np.nd
 # ---------------------------------------------------------------- regions
 
 
+def renumber_by_first_ref(ids: np.ndarray) -> np.ndarray:
+    """Ids >= 0 renumbered 0..K-1 in order of first appearance; negatives -> -1."""
+    out = np.full(len(ids), -1, dtype=np.int64)
+    table: dict[int, int] = {}
+    for i, v in enumerate(np.asarray(ids).tolist()):
+        if v >= 0:
+            out[i] = table.setdefault(v, len(table))
+    return out
+
+
+def split_components_ref(edges: np.ndarray, region: np.ndarray, label: np.ndarray) -> np.ndarray:
+    """scipy connected_components on the edges joining nodes of equal (region, label)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(region)
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    keep = (region[e[:, 0]] == region[e[:, 1]]) & (label[e[:, 0]] == label[e[:, 1]]) & (region[e[:, 0]] >= 0)
+    e = e[keep]
+    g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    comp = np.where(region >= 0, comp, -1)
+    return renumber_by_first_ref(comp)
+
+
+def merge_small_ref(edges: np.ndarray, region: np.ndarray, label: np.ndarray, min_size: int) -> np.ndarray:
+    """The documented rule of ops.merge_small as a slow loop: repeatedly take the small
+    region of smallest (size, id) that has a same-label neighbour and merge it into the
+    neighbour with the most connecting edges (ties: larger, then smaller id)."""
+    rid = renumber_by_first_ref(region)
+    n_reg = int(rid.max()) + 1 if len(rid) and rid.max() >= 0 else 0
+    rlabel = {}
+    for r in range(n_reg):
+        vals, cnt = np.unique(label[rid == r], return_counts=True)
+        rlabel[r] = int(vals[np.argmax(cnt)])  # np.unique sorts: ties -> smallest
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    cur = rid.copy()
+    while True:
+        sizes = {r: int((cur == r).sum()) for r in np.unique(cur[cur >= 0]).tolist()}
+        conn: dict[tuple[int, int], int] = {}
+        for u, v in e.tolist():
+            a, b = int(cur[u]), int(cur[v])
+            if a < 0 or b < 0 or a == b or rlabel[a] != rlabel[b]:
+                continue
+            conn[(a, b)] = conn.get((a, b), 0) + 1
+            conn[(b, a)] = conn.get((b, a), 0) + 1
+        cands = [r for r, s in sizes.items() if s < min_size and any(k[0] == r for k in conn)]
+        if not cands:
+            break
+        s = min(cands, key=lambda r: (sizes[r], r))
+        nbrs = [(k[1], c) for k, c in conn.items() if k[0] == s]
+        t = min(nbrs, key=lambda tc: (-tc[1], -sizes[tc[0]], tc[0]))[0]
+        cur[cur == s] = t
+    return renumber_by_first_ref(cur)
+
+
+
 # ---------------------------------------------------------------- cluster
 
 
