@@ -1,8 +1,10 @@
 """overseg: LiDAR point cloud oversegmentation into superpoints.
 
 The public API is small: :func:`segment` turns points into per-point superpoint ids,
-:mod:`overseg.io` reads and writes point cloud files, :mod:`overseg.ops` exposes the
-validated native kernels.
+:func:`load` / :func:`save` read and write point cloud files (:mod:`overseg.io`),
+:mod:`overseg.ops` exposes the validated native kernels, :mod:`overseg.tiles` segments huge
+scans tile by tile. Imports stay light: torch is only imported when a learned model is used,
+laspy/plyfile only when a file is read or written.
 """
 
 from __future__ import annotations
@@ -10,5 +12,23 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 from .errors import InputError, OversegError
+from .segment import Segmentation, segment
 
-__all__ = ["InputError", "OversegError", "__version__"]
+__all__ = ["InputError", "OversegError", "Segmentation", "segment", "load", "save", "__version__"]
+
+
+def __getattr__(name: str):
+    # load/save come from overseg.io, imported on first use (it pulls in laspy and plyfile)
+    if name == "load":
+        from .io import read
+
+        return read
+    if name == "save":
+        from .io import write
+
+        return write
+    raise AttributeError(f"module 'overseg' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + ["load", "save"])

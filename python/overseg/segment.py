@@ -1,0 +1,472 @@
+"""Raw points to superpoints: :func:`segment`.
+
+Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
+
+1. ``voxelize`` the points (default 0.1 m voxels) and average coordinates and features per
+   voxel. Coordinates are recentred on a float64 origin first, so UTM/Lambert coordinates
+   in float32 or float64 keep millimetre precision.
+2. ``knn`` over voxel centroids: one exact k-NN query gives both the neighbourhoods for the
+   per-voxel descriptors and the voxel adjacency graph.
+3. Per-voxel descriptors. ``model=None`` (geometric mode): surface normal, linearity,
+   planarity, scattering, verticality (``geometric_features``), height above a local ground
+   estimate, elevation, plus the per-point ``features`` (intensity, colour), each scaled to a
+   comparable range. ``model="default"`` or a path: the learned encoder of
+   :mod:`overseg.model` embeds every voxel; when the encoder or its bundled weights are not
+   available, a warning names the fallback and the geometric descriptors are used.
+4. ``cluster_superpoints`` on the voxel graph with the voxel point counts as weights: every
+   superpoint is connected in the voxel graph and the count is within +-10 % of the target.
+5. Voxel ids are propagated back to every input point (``grid.inverse``): no point is lost.
+
+Default resolution: without ``n_superpoints`` the target count is the number of occupied
+``resolution``-metre cubes (``resolution=2.0``: about one superpoint per 2 m x 2 m of scanned
+surface, independent of point density; ~1000 superpoints for a 50 m x 50 m urban ALS tile).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from . import ops
+from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
+from .errors import InputError
+
+__all__ = ["segment", "Segmentation", "DEFAULT_VOXEL_SIZE", "DEFAULT_RESOLUTION", "geometric_descriptors"]
+
+DEFAULT_VOXEL_SIZE = 0.1
+DEFAULT_RESOLUTION = 2.0
+#: neighbours per voxel in the adjacency graph handed to the clustering
+DEFAULT_K = 10
+#: neighbours per voxel for the covariance (normals, eigen-features)
+FEATURE_K = 16
+#: cell (m) and window (cells) of the local ground estimate used for "height above ground"
+GROUND_CELL = 1.0
+GROUND_WINDOW = 25
+
+# Relative weights of the geometric descriptor groups (tuned on the ALS tiles of
+# ../shared/data at ~1050 superpoints; see benchmarks/RESULTS.md).
+WEIGHTS = {
+    "normal": 1.0,
+    "eigen": 1.0,
+    "height": 1.0,
+    "elevation": 0.2,
+    "features": 0.5,
+}
+HEIGHT_SCALE = 4.0  # metres of height above ground that count as one unit of descriptor
+
+
+@dataclass
+class Segmentation:
+    """Detailed result of :func:`segment` (``return_details=True``).
+
+    Attributes
+    ----------
+    labels : (N,) int64
+        Superpoint id of every input point, 0..S-1.
+    centroids : (S, 3) float64
+        Mean input coordinate of each superpoint's points (input frame).
+    sizes : (S,) int64
+        Points per superpoint.
+    n_superpoints : int
+        S.
+    voxel_labels : (M,) int64
+        Superpoint id of every voxel.
+    voxel_inverse : (N,) int64
+        Voxel id of every input point.
+    voxel_centroids : (M, 3) float64
+        Mean coordinate of each voxel (input frame).
+    voxel_counts : (M,) int64
+        Points per voxel.
+    edges : (E, 2) int64
+        Voxel adjacency graph the clustering ran on (voxel ids).
+    voxel_size : float
+    origin : (3,) float64
+        Float64 origin the coordinates were recentred on before float32 work.
+    mode : str
+        "geometric" or "model".
+    timings : dict[str, float]
+        Seconds per stage (voxelize, knn, descriptors, cluster, propagate, total).
+    """
+
+    labels: np.ndarray
+    centroids: np.ndarray
+    sizes: np.ndarray
+    n_superpoints: int
+    voxel_labels: np.ndarray
+    voxel_inverse: np.ndarray
+    voxel_centroids: np.ndarray
+    voxel_counts: np.ndarray
+    edges: np.ndarray
+    voxel_size: float
+    origin: np.ndarray
+    mode: str
+    timings: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(len(self.labels))
+
+
+class _Stages:
+    """Per-stage timings plus an optional tqdm bar (one step per stage)."""
+
+    def __init__(self, names: list[str], progress: bool):
+        self.timings: dict[str, float] = {}
+        self._t0 = time.perf_counter()
+        self._last = self._t0
+        self._bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=len(names), desc="segment", unit="stage", leave=False)
+            self._bar.set_postfix_str(names[0])
+        self._names = names
+        self._i = 0
+
+    def done(self, name: str) -> None:
+        now = time.perf_counter()
+        self.timings[name] = self.timings.get(name, 0.0) + now - self._last
+        self._last = now
+        if self._bar is not None:
+            self._i += 1
+            self._bar.update(1)
+            if self._i < len(self._names):
+                self._bar.set_postfix_str(self._names[self._i])
+
+    def close(self) -> dict:
+        self.timings["total"] = time.perf_counter() - self._t0
+        if self._bar is not None:
+            self._bar.close()
+        return self.timings
+
+
+def _robust_scale(x: np.ndarray) -> np.ndarray:
+    """Standardise columns by their median and a robust spread (IQR/1.35, falling back to std)."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    if len(x) == 0:
+        return x.astype(np.float32)
+    med = np.median(x, axis=0)
+    q75, q25 = np.percentile(x, [75, 25], axis=0)
+    spread = (q75 - q25) / 1.349
+    std = x.std(axis=0)
+    spread = np.where(spread > 1e-9, spread, np.where(std > 1e-9, std, 1.0))
+    return ((x - med) / spread).astype(np.float32)
+
+
+def _height_above_ground(local_xyz: np.ndarray, threads: int) -> np.ndarray:
+    """z minus a local ground estimate: the lowest point within GROUND_WINDOW/2 cells (min filter)."""
+    from scipy.ndimage import minimum_filter
+
+    if len(local_xyz) == 0:
+        return np.zeros(0, dtype=np.float32)
+    r = ops.rasterize_bev(local_xyz, GROUND_CELL, threads=threads)
+    ch = list(r.channels)
+    img = r.image
+    min_z = img[..., ch.index("min_z")].astype(np.float64)
+    count = img[..., ch.index("count")]
+    min_z = np.where(count > 0, min_z, np.inf)
+    ground = minimum_filter(min_z, size=GROUND_WINDOW, mode="nearest")
+    finite = np.isfinite(ground)
+    if not finite.all():
+        ground = np.where(finite, ground, float(local_xyz[:, 2].min()))
+    pix = r.pixel_index
+    g = ground.reshape(-1)[np.where(pix >= 0, pix, 0)]
+    return np.maximum(local_xyz[:, 2] - g, 0.0).astype(np.float32)
+
+
+def geometric_descriptors(
+    local_xyz: np.ndarray,
+    neighbors: np.ndarray,
+    features: Optional[np.ndarray] = None,
+    *,
+    threads: int = 0,
+) -> np.ndarray:
+    """Per-voxel geometric descriptors used by ``segment(model=None)``.
+
+    Columns: |normal| (3, sign-free), linearity, planarity, scattering, verticality,
+    height above local ground / HEIGHT_SCALE (log-compressed), robust-standardised elevation,
+    and robust-standardised ``features`` columns, each group multiplied by ``WEIGHTS``.
+
+    Parameters
+    ----------
+    local_xyz : (M, 3) float32 recentred voxel centroids
+    neighbors : (M, k) int64 k-NN indices (-1 padded, self excluded)
+    features : (M, C) per-voxel attributes or None
+    """
+    gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
+    normals = np.abs(np.asarray(gf.normals, dtype=np.float32))
+    eig = np.stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality], axis=1).astype(np.float32)
+    h = _height_above_ground(local_xyz, threads)
+    height = np.log1p(h / HEIGHT_SCALE)[:, None]
+    z = local_xyz[:, 2].astype(np.float64)
+    zr = float(np.percentile(z, 95) - np.percentile(z, 5)) if len(z) else 0.0
+    elev = ((z - np.median(z)) / max(zr, 1.0)).astype(np.float32)[:, None]
+    cols = [
+        WEIGHTS["normal"] * normals,
+        WEIGHTS["eigen"] * eig,
+        WEIGHTS["height"] * height,
+        WEIGHTS["elevation"] * elev,
+    ]
+    if features is not None and features.shape[1]:
+        cols.append(WEIGHTS["features"] * _robust_scale(features) / math.sqrt(features.shape[1]))
+    return np.ascontiguousarray(np.concatenate(cols, axis=1), dtype=np.float32)
+
+
+def _split_points(points: Any) -> tuple[np.ndarray, Optional[np.ndarray]]:
+    """(N,3) coordinates and (N,C) extra columns (or None) from an array, tensor or PointCloud."""
+    if hasattr(points, "xyz") and hasattr(points, "attributes"):
+        return _split_points(points.xyz)[0], None
+    arr = as_array(points, "points")
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise InputError(f"points: expected shape (N, 3) or (N, 3 + C), got {describe(arr)}")
+    arr = as_float_matrix(arr, "points")
+    if arr.shape[1] == 3:
+        return arr, None
+    return np.ascontiguousarray(arr[:, :3]), np.ascontiguousarray(arr[:, 3:])
+
+
+def _as_features(features: Any, n: int) -> Optional[np.ndarray]:
+    if features is None:
+        return None
+    arr = as_array(features, "features")
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    arr = as_float_matrix(arr, "features")
+    if len(arr) != n:
+        raise InputError(f"features: expected one row per point ({n}), got {describe(arr)}")
+    return arr
+
+
+def _check_model(model: Any) -> Any:
+    if model is None:
+        return None
+    if isinstance(model, os.PathLike):
+        model = os.fspath(model)
+    if isinstance(model, str):
+        if model.lower() in ("none", "geometric", ""):
+            return None
+        if model != "default" and not os.path.exists(model):
+            raise InputError(f"model: expected 'default', None or an existing checkpoint path, got {model!r} (file not found)")
+    return model
+
+
+def _embed(model: Any, voxel_xyz: np.ndarray, feats: Optional[np.ndarray], threads: int, progress: bool) -> Optional[np.ndarray]:
+    """Learned per-voxel embeddings, or None (with a warning) when the default model is unavailable."""
+    try:
+        from . import model as model_mod  # imports torch
+
+        net = model_mod.load_model(model)
+    except (ImportError, FileNotFoundError, AttributeError) as exc:
+        if not (isinstance(model, str) and model == "default"):
+            raise InputError(f"model: could not load {model!r}: {exc}") from None
+        warnings.warn(
+            f"overseg.segment: the default learned model is not available ({type(exc).__name__}: {exc}); "
+            "falling back to geometric descriptors (model=None)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+    emb = model_mod.embed(
+        net,
+        voxel_xyz,
+        None if feats is None else feats.astype(np.float32),
+        threads=threads,
+        progress=progress,
+    )
+    emb = np.ascontiguousarray(as_array(emb, "embeddings"), dtype=np.float32)
+    if emb.ndim != 2 or len(emb) != len(voxel_xyz):
+        raise InputError(f"model: embed returned {describe(emb)}, expected ({len(voxel_xyz)}, d)")
+    return emb
+
+
+def _knn_graph(neighbors: np.ndarray, k: int) -> np.ndarray:
+    """Undirected, unique (i < j) edges of the first ``k`` neighbour columns."""
+    m = len(neighbors)
+    nb = neighbors[:, :k]
+    src = np.repeat(np.arange(m, dtype=np.int64), nb.shape[1])
+    dst = nb.reshape(-1)
+    ok = dst >= 0
+    a = np.minimum(src[ok], dst[ok])
+    b = np.maximum(src[ok], dst[ok])
+    key = np.unique(a * m + b)
+    return np.stack([key // m, key % m], axis=1) if len(key) else np.zeros((0, 2), dtype=np.int64)
+
+
+def default_n_superpoints(voxel_xyz: np.ndarray, resolution: float = DEFAULT_RESOLUTION, *, threads: int = 0) -> int:
+    """Target count used when ``n_superpoints`` is not given: occupied ``resolution``-m cubes."""
+    if len(voxel_xyz) == 0:
+        return 0
+    return max(1, ops.voxelize(voxel_xyz, resolution, threads=threads).n_voxels)
+
+
+def segment(
+    points: Any,
+    n_superpoints: Optional[int] = None,
+    *,
+    voxel_size: float = DEFAULT_VOXEL_SIZE,
+    model: Any = "default",
+    features: Any = None,
+    threads: int = 0,
+    progress: bool = False,
+    return_details: bool = False,
+    k: int = DEFAULT_K,
+    resolution: float = DEFAULT_RESOLUTION,
+    regularization: Optional[float] = None,
+) -> np.ndarray | Segmentation:
+    """Partition a point cloud into spatially connected superpoints.
+
+    Parameters
+    ----------
+    points : (N, 3) or (N, 3 + C) array or tensor, float32/float64, or a PointCloud
+        Coordinates at any scale (UTM is fine); extra columns are used as features.
+    n_superpoints : int, optional
+        Target number of superpoints; the result is within +-10 %. By default the number of
+        occupied ``resolution``-metre cubes (about one superpoint per 2 m x 2 m of surface).
+    voxel_size : float
+        Edge of the voxels the graph is built on (metres). Points in one voxel share an id.
+    model : "default", None, path or module
+        "default": the bundled learned encoder (falls back to geometric descriptors with a
+        RuntimeWarning when unavailable); None/"none": geometric descriptors; a checkpoint
+        path or an ``nn.Module``: that encoder.
+    features : (N,) or (N, C) array, optional
+        Per-point attributes (intensity, rgb, ...); standardised per column.
+    threads : int
+        Worker threads for the kernels, 0 = all cores.
+    progress : bool
+        Show a tqdm bar over the stages.
+    return_details : bool
+        Return a :class:`Segmentation` instead of the id array.
+    k : int
+        Neighbours per voxel in the adjacency graph.
+    resolution : float
+        Metres per superpoint side for the default count (ignored when ``n_superpoints`` or
+        ``regularization`` is given).
+    regularization : float, optional
+        Fixed clustering regularisation instead of a target count (locality-preserving:
+        used by :mod:`overseg.tiles` so that tiles agree with an untiled run).
+
+    Returns
+    -------
+    (N,) int64 ids 0..S-1, or a :class:`Segmentation`.
+
+    Raises
+    ------
+    InputError
+        Wrong shape/dtype, NaN or inf coordinates, bad parameters.
+    """
+    xyz, extra = _split_points(points)
+    n = len(xyz)
+    feats = _as_features(features, n)
+    if extra is not None:
+        feats = extra if feats is None else np.concatenate([extra, feats], axis=1)
+    voxel_size = check_positive(voxel_size, "voxel_size")
+    threads = check_threads(threads)
+    resolution = check_positive(resolution, "resolution")
+    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
+        raise InputError(f"k: expected a positive integer, got {k!r}")
+    if n_superpoints is not None:
+        if isinstance(n_superpoints, bool) or not isinstance(n_superpoints, numbers.Integral) or n_superpoints < 1:
+            raise InputError(f"n_superpoints: expected a positive integer or None, got {n_superpoints!r}")
+        n_superpoints = int(n_superpoints)
+    if regularization is not None:
+        regularization = check_positive(regularization, "regularization")
+    model = _check_model(model)
+
+    stages = _Stages(["voxelize", "knn", "descriptors", "cluster", "propagate"], progress and n > 0)
+
+    # 1. voxelize (float64 origin; voxel means come back in the input frame as float64)
+    grid = ops.voxelize(xyz, voxel_size, threads=threads)
+    m = grid.n_voxels
+    origin = np.asarray(grid.origin, dtype=np.float64).copy()
+    vfeat = ops.voxel_mean(feats, grid, threads=threads) if feats is not None and n else None
+    if vfeat is not None and vfeat.ndim == 1:
+        vfeat = vfeat[:, None]
+    local = np.ascontiguousarray(grid.means - origin, dtype=np.float32)
+    stages.done("voxelize")
+
+    mode = "geometric" if model is None else "model"
+    if m <= 1:
+        vlab = np.zeros(m, dtype=np.int64)
+        edges = np.zeros((0, 2), dtype=np.int64)
+        for s in ("knn", "descriptors", "cluster"):
+            stages.done(s)
+    else:
+        # 2. one k-NN query: descriptor neighbourhoods and the adjacency graph
+        kq = min(max(k, FEATURE_K), m - 1)
+        neighbors, _ = ops.knn(local, kq, threads=threads)
+        edges = _knn_graph(neighbors, min(k, kq))
+        stages.done("knn")
+
+        # 3. descriptors
+        desc = None
+        if model is not None:
+            desc = _embed(model, grid.means, vfeat, threads, progress)
+            if desc is None:
+                mode = "geometric"
+        if desc is None:
+            desc = geometric_descriptors(local, neighbors, vfeat, threads=threads)
+        del neighbors
+        stages.done("descriptors")
+
+        # 4. cluster
+        target = None
+        if regularization is None:
+            target = n_superpoints if n_superpoints is not None else default_n_superpoints(local, resolution, threads=threads)
+            if target > m:
+                warnings.warn(
+                    f"overseg.segment: n_superpoints={target} exceeds the {m} voxels at voxel_size={voxel_size}; "
+                    f"returning {m} superpoints (use a smaller voxel_size for more)",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+                target = m
+        vlab = ops.cluster_superpoints(
+            edges,
+            desc,
+            weights=grid.counts.astype(np.float32),
+            n_superpoints=target,
+            regularization=regularization,
+            threads=threads,
+        )
+        vlab = np.asarray(vlab, dtype=np.int64)
+        stages.done("cluster")
+
+    # 5. back to points
+    labels = vlab[grid.inverse] if n else np.zeros(0, dtype=np.int64)
+    stages.done("propagate")
+    timings = stages.close()
+    if not return_details:
+        return labels
+    s = int(vlab.max()) + 1 if m else 0
+    vc = grid.counts.astype(np.float64)
+    sizes = np.bincount(vlab, weights=vc, minlength=s).astype(np.int64) if m else np.zeros(0, dtype=np.int64)
+    if m:
+        # centroid from the voxel sums (means * counts), relative to origin for precision
+        rel = grid.means - origin
+        cen = np.stack([np.bincount(vlab, weights=rel[:, c] * vc, minlength=s) for c in range(3)], axis=1)
+        centroids = cen / np.maximum(sizes, 1)[:, None] + origin
+    else:
+        centroids = np.zeros((0, 3), dtype=np.float64)
+    return Segmentation(
+        labels=labels,
+        centroids=centroids,
+        sizes=sizes,
+        n_superpoints=s,
+        voxel_labels=vlab,
+        voxel_inverse=grid.inverse,
+        voxel_centroids=grid.means,
+        voxel_counts=grid.counts,
+        edges=edges,
+        voxel_size=voxel_size,
+        origin=origin,
+        mode=mode,
+        timings=timings,
+    )

@@ -1,0 +1,314 @@
+"""Tile-wise segmentation of scans too large for one call: :func:`segment_tiles`.
+
+The plane is cut into square tiles of ``tile_size`` metres aligned on multiples of
+``tile_size`` (so tilings of neighbouring scans line up, and so do the voxel grids, because
+``tile_size`` and ``halo`` are snapped to multiples of ``voxel_size``). Every point belongs to
+exactly one tile's *core* (its ``floor(x / tile_size), floor(y / tile_size)`` cell). A tile is
+segmented on its core plus a ``halo`` band of the neighbouring tiles' points, which gives the
+clustering context at the border; only the ids of the core points are kept. Tile ids are made
+globally unique by offsetting each tile's compacted ids with the number of superpoints of the
+tiles before it (tiles in row-major order of their grid index), so the result is deterministic
+and independent of the executor and of the completion order.
+
+Superpoints never cross tile borders (they are cut at the core boundary). With a fixed
+``regularization`` the clustering is local, so superpoints well inside a tile core are the same
+as in an untiled run; with ``n_superpoints`` each tile gets a share of the target proportional
+to its points (the total is approximate: cut superpoints at the borders add a few).
+
+Executors: ``scheduler=None`` or "processes" -> a local ``concurrent.futures`` process pool;
+"serial" -> in this process; "dask" -> a ``distributed.LocalCluster``; any other string -> the
+address of a running Dask scheduler; a ``distributed.Client`` is used as is.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import numpy as np
+
+from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
+from .errors import InputError
+from .segment import DEFAULT_VOXEL_SIZE
+
+__all__ = ["Tile", "plan_tiles", "segment_tiles", "DEFAULT_TILE_SIZE", "DEFAULT_HALO"]
+
+DEFAULT_TILE_SIZE = 100.0
+DEFAULT_HALO = 5.0
+
+
+@dataclass(frozen=True)
+class Tile:
+    """One tile: grid index, core bounds [xmin, xmax) x [ymin, ymax) and halo width (metres)."""
+
+    ix: int
+    iy: int
+    xmin: float
+    ymin: float
+    xmax: float
+    ymax: float
+    halo: float
+    n_core: int = 0
+
+    def contains(self, xy: np.ndarray, with_halo: bool = False) -> np.ndarray:
+        h = self.halo if with_halo else 0.0
+        return (
+            (xy[:, 0] >= self.xmin - h) & (xy[:, 0] < self.xmax + h) & (xy[:, 1] >= self.ymin - h) & (xy[:, 1] < self.ymax + h)
+        )
+
+
+def _snap(value: float, step: float) -> float:
+    snapped = max(1, round(value / step)) * step
+    return float(snapped)
+
+
+def _tile_index(xy: np.ndarray, tile_size: float) -> np.ndarray:
+    return np.floor(xy / tile_size).astype(np.int64)
+
+
+def plan_tiles(
+    xyz: Any, tile_size: float = DEFAULT_TILE_SIZE, halo: float = DEFAULT_HALO, *, voxel_size: float = DEFAULT_VOXEL_SIZE
+) -> list[Tile]:
+    """Non-empty tiles covering ``xyz``, in row-major order of (iy, ix).
+
+    ``tile_size`` and ``halo`` are snapped to multiples of ``voxel_size``.
+    """
+    pts = as_float_matrix(as_array(xyz, "xyz"), "xyz")
+    if pts.shape[1] < 2:
+        raise InputError(f"xyz: expected shape (N, 3), got {describe(pts)}")
+    voxel_size = check_positive(voxel_size, "voxel_size")
+    tile_size = _snap(check_positive(tile_size, "tile_size"), voxel_size)
+    halo = 0.0 if halo == 0 else _snap(check_positive(halo, "halo"), voxel_size)
+    if len(pts) == 0:
+        return []
+    idx = _tile_index(pts[:, :2].astype(np.float64), tile_size)
+    cells, counts = np.unique(idx[:, ::-1], axis=0, return_counts=True)  # (iy, ix) order
+    return [
+        Tile(int(ix), int(iy), float(ix * tile_size), float(iy * tile_size), float((ix + 1) * tile_size), float((iy + 1) * tile_size), halo, int(c))
+        for (iy, ix), c in zip(cells, counts)
+    ]
+
+
+def _segment_tile(xyz: np.ndarray, feats: Optional[np.ndarray], n_core: int, target: Optional[int], kwargs: dict) -> np.ndarray:
+    """Segment one tile (core points first, then halo) and return compact ids of the core points."""
+    import warnings
+
+    from .segment import segment
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the fallback warning is issued once by the caller
+        labels = segment(xyz, target, features=feats, **kwargs)
+    core = labels[:n_core]
+    _, compact = np.unique(core, return_inverse=True)
+    return compact.reshape(-1).astype(np.int64)
+
+
+def _tile_members(order: np.ndarray, starts: dict, tile: Tile, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(core point ids, halo point ids) of ``tile`` from the points sorted by tile index."""
+    core = order[starts[(tile.iy, tile.ix)][0] : starts[(tile.iy, tile.ix)][1]]
+    if tile.halo <= 0:
+        return core, np.zeros(0, dtype=np.int64)
+    reach = 1 if tile.halo <= (tile.xmax - tile.xmin) else int(math.ceil(tile.halo / (tile.xmax - tile.xmin)))
+    halo_parts = []
+    for dy in range(-reach, reach + 1):
+        for dx in range(-reach, reach + 1):
+            if dx == 0 and dy == 0:
+                continue
+            span = starts.get((tile.iy + dy, tile.ix + dx))
+            if span is None:
+                continue
+            cand = order[span[0] : span[1]]
+            halo_parts.append(cand[tile.contains(xy[cand], with_halo=True)])
+    halo = np.sort(np.concatenate(halo_parts)) if halo_parts else np.zeros(0, dtype=np.int64)
+    return core, halo
+
+
+def _check_fallback(kwargs: dict) -> None:
+    """Resolve model='default' once here so a missing model warns once, not once per tile."""
+    model = kwargs.get("model", "default")
+    if isinstance(model, str) and model == "default":
+        import warnings
+
+        try:
+            from . import model as model_mod
+
+            model_mod.load_model("default")
+        except (ImportError, FileNotFoundError, AttributeError) as exc:
+            warnings.warn(
+                f"overseg.segment_tiles: the default learned model is not available ({type(exc).__name__}: {exc}); "
+                "falling back to geometric descriptors (model=None)",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            kwargs["model"] = None
+
+
+def segment_tiles(
+    points: Any,
+    n_superpoints: Optional[int] = None,
+    *,
+    tile_size: float = DEFAULT_TILE_SIZE,
+    halo: float = DEFAULT_HALO,
+    scheduler: Any = None,
+    workers: Optional[int] = None,
+    features: Any = None,
+    voxel_size: float = DEFAULT_VOXEL_SIZE,
+    threads: int = 1,
+    progress: bool = False,
+    **segment_kwargs: Any,
+) -> np.ndarray:
+    """Segment a large scan tile by tile and stitch one global numbering.
+
+    Parameters
+    ----------
+    points : (N, 3) or (N, 3 + C) array/tensor (extra columns are features)
+    n_superpoints : int, optional
+        Total target; each tile gets a share proportional to its point count (core + halo).
+    tile_size, halo : float
+        Tile edge and halo width in metres (snapped to multiples of ``voxel_size``).
+    scheduler : None | "processes" | "serial" | "dask" | address | distributed.Client
+    workers : int, optional
+        Pool size (processes / LocalCluster workers); default: CPU count.
+    features : (N,) or (N, C) array, optional
+    voxel_size : float
+    threads : int
+        Kernel threads inside each tile task (default 1: parallelism comes from the pool).
+    progress : bool
+        tqdm bar over tiles.
+    **segment_kwargs
+        Passed to :func:`overseg.segment` (model, k, resolution, regularization).
+
+    Returns
+    -------
+    (N,) int64 global ids 0..S-1; every point gets exactly one id.
+    """
+    arr = as_array(points, "points")
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise InputError(f"points: expected shape (N, 3) or (N, 3 + C), got {describe(arr)}")
+    arr = as_float_matrix(arr, "points")
+    xyz = arr[:, :3]
+    n = len(xyz)
+    feats = None
+    if arr.shape[1] > 3:
+        feats = arr[:, 3:]
+    if features is not None:
+        f = as_array(features, "features")
+        f = as_float_matrix(f[:, None] if f.ndim == 1 else f, "features")
+        if len(f) != n:
+            raise InputError(f"features: expected one row per point ({n}), got {describe(f)}")
+        feats = f if feats is None else np.concatenate([feats, f], axis=1)
+    threads = check_threads(threads)
+    if n_superpoints is not None and (isinstance(n_superpoints, bool) or int(n_superpoints) != n_superpoints or n_superpoints < 1):
+        raise InputError(f"n_superpoints: expected a positive integer or None, got {n_superpoints!r}")
+    tiles = plan_tiles(xyz, tile_size, halo, voxel_size=voxel_size)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    kwargs = dict(segment_kwargs, voxel_size=voxel_size, threads=threads)
+    _check_fallback(kwargs)
+
+    ts = tiles[0].xmax - tiles[0].xmin
+    idx = _tile_index(xyz[:, :2].astype(np.float64), ts)
+    key = idx[:, 1] * (1 << 32) + (idx[:, 0] - idx[:, 0].min())
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    bounds = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1], True])
+    starts = {}
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        p = order[a]
+        starts[(int(idx[p, 1]), int(idx[p, 0]))] = (int(a), int(b))
+
+    jobs = []
+    for t in tiles:
+        core, halo_ids = _tile_members(order, starts, t, xyz)
+        members = np.concatenate([core, halo_ids])
+        target = None
+        if n_superpoints is not None:
+            target = max(1, int(round(n_superpoints * len(members) / n)))
+        jobs.append((core, members, target))
+
+    def payload(job):
+        core, members, target = job
+        return (xyz[members], None if feats is None else feats[members], len(core), target, kwargs)
+
+    results = _run(jobs, payload, scheduler, workers, progress)
+
+    labels = np.full(n, -1, dtype=np.int64)
+    offset = 0
+    for (core, _, _), res in zip(jobs, results):
+        labels[core] = res + offset
+        offset += int(res.max()) + 1 if len(res) else 0
+    if (labels < 0).any():  # pragma: no cover - guarded by construction
+        raise RuntimeError("segment_tiles: some points were not assigned to a tile")
+    return labels
+
+
+def _run(jobs: list, payload, scheduler: Any, workers: Optional[int], progress: bool) -> list:
+    """Execute _segment_tile over the jobs on the chosen executor, results in job order."""
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(jobs), desc="tiles", unit="tile", disable=not progress, leave=False)
+    try:
+        if isinstance(scheduler, str) and scheduler == "serial":
+            out = []
+            for j in jobs:
+                out.append(_segment_tile(*payload(j)))
+                bar.update(1)
+            return out
+        if scheduler is None or (isinstance(scheduler, str) and scheduler == "processes"):
+            import multiprocessing as mp
+
+            nw = workers or min(len(jobs), os.cpu_count() or 1)
+            with ProcessPoolExecutor(max_workers=max(1, nw), mp_context=mp.get_context("spawn")) as ex:
+                futs = [ex.submit(_segment_tile, *payload(j)) for j in jobs]
+                out = []
+                for f in futs:
+                    out.append(f.result())
+                    bar.update(1)
+                return out
+        return _run_dask(jobs, payload, scheduler, workers, bar)
+    finally:
+        bar.close()
+
+
+def _run_dask(jobs: list, payload, scheduler: Any, workers: Optional[int], bar) -> list:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:  # pragma: no cover - dask is a dependency
+        raise InputError(f"scheduler: Dask distributed is not installed ({exc})") from None
+    own_client = own_cluster = None
+    if isinstance(scheduler, Client):
+        client = scheduler
+    elif isinstance(scheduler, str) and scheduler == "dask":
+        own_cluster = LocalCluster(
+            n_workers=workers or min(len(jobs), os.cpu_count() or 1),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+        )
+        client = own_client = Client(own_cluster)
+    elif isinstance(scheduler, str):
+        try:
+            client = own_client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"scheduler: could not connect to Dask scheduler at {scheduler!r} ({exc})") from None
+    else:
+        raise InputError(f"scheduler: expected None, 'processes', 'serial', 'dask', an address or a distributed.Client, got {scheduler!r}")
+    try:
+        futs = []
+        for j in jobs:
+            xyz_t, f_t, n_core, target, kw = payload(j)
+            data = client.scatter([xyz_t, f_t] if f_t is not None else [xyz_t])
+            futs.append(client.submit(_segment_tile, data[0], data[1] if f_t is not None else None, n_core, target, kw, pure=False))
+        out = []
+        for f in futs:
+            out.append(f.result())
+            bar.update(1)
+        return out
+    finally:
+        if own_client is not None:
+            own_client.close()
+        if own_cluster is not None:
+            own_cluster.close()
