@@ -1,0 +1,126 @@
+"""Cut a scene into square blocks in the horizontal plane (paper section 3.1).
+
+Blocks are squares of side ``block_size`` laid on a regular grid of step
+``block_size - overlap`` that starts at the scene's minimum x and y, so the same scene always
+gives the same blocks. With ``overlap > 0`` a point belongs to every block that covers it.
+A block covers ``[x0, x0 + size) x [y0, y0 + size)``. Blocks with fewer than ``min_points``
+points are dropped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import as_points, check_positive
+from ..errors import InputError
+
+__all__ = ["Block", "make_blocks", "block_hash"]
+
+
+@dataclass(frozen=True)
+class Block:
+    """One square block of a scene.
+
+    Attributes
+    ----------
+    index : (int, int)
+        Grid position (column along x, row along y) of the block, 0-based.
+    bounds : (xmin, ymin, xmax, ymax)
+        Square footprint in the scene frame (float64).
+    point_ids : (n,) int64
+        Ids of the scene points inside the footprint, ascending.
+    """
+
+    index: tuple[int, int]
+    bounds: tuple[float, float, float, float]
+    point_ids: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return int(len(self.point_ids))
+
+
+def block_hash(source: str, index: tuple[int, int]) -> str:
+    """Stable hex digest of (scene key, block index): used for the train/val split."""
+    return hashlib.sha1(f"{source}|{int(index[0])}|{int(index[1])}".encode()).hexdigest()
+
+
+def make_blocks(
+    xyz,
+    block_size: float = 50.0,
+    overlap: float = 0.0,
+    min_points: int = 1000,
+) -> list[Block]:
+    """Square blocks of a point cloud.
+
+    Parameters
+    ----------
+    xyz : (N, 3) float array
+        Scene coordinates (any frame; float64 keeps UTM precision).
+    block_size : float
+        Side of a block in scene units (metres), > 0.
+    overlap : float
+        Overlap between neighbouring blocks, 0 <= overlap < block_size.
+    min_points : int
+        Blocks with fewer points are dropped.
+
+    Returns
+    -------
+    list of Block
+        Sorted by (row, column); deterministic for a given input.
+    """
+    pts = as_points(xyz, "xyz")
+    size = check_positive(block_size, "block_size")
+    ov = float(overlap)
+    if not (0.0 <= ov < size):
+        raise InputError(f"overlap: expected 0 <= overlap < block_size ({size}), got {overlap!r}")
+    if isinstance(min_points, bool) or int(min_points) != min_points or min_points < 0:
+        raise InputError(f"min_points: expected an integer >= 0, got {min_points!r}")
+    n = len(pts)
+    if n == 0:
+        return []
+    stride = size - ov
+    x = pts[:, 0].astype(np.float64)
+    y = pts[:, 1].astype(np.float64)
+    x0, y0 = float(x.min()), float(y.min())
+    fx = (x - x0) / stride
+    fy = (y - y0) / stride
+    cx = np.floor(fx).astype(np.int64)
+    cy = np.floor(fy).astype(np.int64)
+    # Block i covers [i*stride, i*stride + size): a point in grid cell c is also in blocks
+    # c-1, c-2, ... as long as it lies before their far edge.
+    reach = int(np.ceil(size / stride))
+    ncol = int(cx.max()) + 1
+    keys_all = []
+    ids_all = []
+    ids = np.arange(n, dtype=np.int64)
+    for dx in range(reach):
+        bx = cx - dx
+        okx = (bx >= 0) & (x - x0 < bx * stride + size)
+        if not okx.any():
+            continue
+        for dy in range(reach):
+            by = cy - dy
+            ok = okx & (by >= 0) & (y - y0 < by * stride + size)
+            if not ok.any():
+                continue
+            keys_all.append(by[ok] * ncol + bx[ok])
+            ids_all.append(ids[ok])
+    keys = np.concatenate(keys_all)
+    pids = np.concatenate(ids_all)
+    order = np.lexsort((pids, keys))
+    keys = keys[order]
+    pids = pids[order]
+    uniq, start, counts = np.unique(keys, return_index=True, return_counts=True)
+    blocks: list[Block] = []
+    for key, s, c in zip(uniq.tolist(), start.tolist(), counts.tolist()):
+        if c < min_points:
+            continue
+        row, col = divmod(int(key), ncol)
+        bx0 = x0 + col * stride
+        by0 = y0 + row * stride
+        blocks.append(Block((col, row), (bx0, by0, bx0 + size, by0 + size), pids[s : s + c].copy()))
+    return blocks

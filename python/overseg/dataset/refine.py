@@ -1,0 +1,102 @@
+"""Lift 2D masks to points (paper Eq. 2) and refine the regions in 3D.
+
+1. :func:`lift`: each point takes the mask id of the pixel it projects to
+   (:func:`overseg.ops.lift_masks`); -1 where no mask covers it.
+2. :func:`refine_regions`: points without a mask form one extra region; every region is then
+   split into the connected pieces of (same region, same ground-truth label) over a 3D k-NN
+   graph limited to ``max_radius`` (:func:`overseg.ops.split_components`). This removes mixed
+   regions and separates pieces that share a pixel footprint but not space (a roof and the
+   ground under its overhang). Finally regions smaller than ``min_region`` points are merged
+   into an adjacent region with the same label (:func:`overseg.ops.merge_small`).
+
+Labels are used only here; unlabeled points (label -1) are treated as one more class, so
+every point ends in exactly one region, and every region is label-pure and connected in the
+graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import ops
+from .._validate import as_index_array, as_points
+
+__all__ = ["lift", "RefineResult", "refine_regions", "block_graph"]
+
+
+def lift(label_image, pixel_index, *, threads: int = 0) -> np.ndarray:
+    """Per-point mask id (int64), -1 where the point's pixel has no mask or it is outside."""
+    return np.asarray(ops.lift_masks(label_image, pixel_index, threads=threads), dtype=np.int64)
+
+
+def block_graph(xyz, *, k: int = 10, max_radius: float = 1.0, threads: int = 0) -> np.ndarray:
+    """Undirected k-NN edges (E, 2) of a block, limited to ``max_radius`` metres."""
+    pts = as_points(xyz, "xyz")
+    return np.asarray(ops.knn_edges(pts, int(k), max_radius=float(max_radius), threads=threads), dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Output of :func:`refine_regions`.
+
+    region : (n,) int64 refined region ids 0..K-1 (no -1).
+    lifted : (n,) int64 ids straight from the masks (-1 = no mask).
+    edges : (E, 2) int64 the 3D graph used.
+    n_split : regions after splitting, before merging.
+    """
+
+    region: np.ndarray
+    lifted: np.ndarray
+    edges: np.ndarray
+    n_split: int
+
+    @property
+    def n_regions(self) -> int:
+        return int(self.region.max()) + 1 if len(self.region) else 0
+
+
+def refine_regions(
+    xyz,
+    lifted,
+    labels,
+    *,
+    edges=None,
+    k: int = 10,
+    max_radius: float = 1.0,
+    min_region: int = 20,
+    threads: int = 0,
+) -> RefineResult:
+    """Split lifted regions by GT label and 3D connectivity, then merge small ones.
+
+    Parameters
+    ----------
+    xyz : (n, 3) block coordinates.
+    lifted : (n,) region id per point from :func:`lift` (-1 = no mask).
+    labels : (n,) ground-truth label per point (-1 = unlabeled, treated as its own class).
+    edges : optional precomputed (E, 2) graph; built with :func:`block_graph` otherwise.
+    k, max_radius : graph parameters.
+    min_region : regions with fewer points are merged into an adjacent same-label region.
+    """
+    pts = as_points(xyz, "xyz")
+    n = len(pts)
+    reg = as_index_array(lifted, "lifted", length=n, low=-1)
+    lab = as_index_array(labels, "labels", length=n, low=-1)
+    if n == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return RefineResult(empty, empty, np.zeros((0, 2), dtype=np.int64), 0)
+    if edges is None:
+        edges = block_graph(pts, k=k, max_radius=max_radius, threads=threads)
+    edges = np.asarray(edges, dtype=np.int64)
+    # points without a mask: one extra region, split below into its connected pieces
+    reg = np.where(reg < 0, (int(reg.max()) + 1) if n else 0, reg)
+    # unlabeled points: their own class so that they are split from labeled ones
+    lab = np.where(lab < 0, (int(lab.max()) + 1), lab)
+    split = np.asarray(ops.split_components(edges, reg, lab, threads=threads), dtype=np.int64)
+    n_split = int(split.max()) + 1 if n else 0
+    if min_region > 1:
+        merged = np.asarray(ops.merge_small(edges, split, lab, int(min_region), threads=threads), dtype=np.int64)
+    else:
+        merged = split
+    return RefineResult(merged, np.asarray(lifted, dtype=np.int64).copy(), edges, n_split)
