@@ -181,7 +181,14 @@ _STPLS3D = [
 def _synthetic() -> LabelMap:
     from . import synthetic  # imported lazily: synthetic is owned by another module
 
-    names = tuple(str(n) for n in synthetic.CLASS_NAMES)
+    cn = synthetic.CLASS_NAMES
+    if isinstance(cn, Mapping):
+        ids = sorted(int(k) for k in cn)
+        if ids != list(range(len(ids))):
+            raise InputError(f"synthetic.CLASS_NAMES: expected ids 0..K-1, got {ids}")
+        names = tuple(str(cn[i]) for i in ids)
+    else:
+        names = tuple(str(n) for n in cn)
     return LabelMap("synthetic", {i: i for i in range(len(names))}, names)
 
 
