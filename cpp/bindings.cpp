@@ -15,6 +15,7 @@
 #include "overseg/common.hpp"
 #include "overseg/voxel.hpp"
 // [headers] one include per kernel family, added with its section below.
+#include "overseg/sparse.hpp"
 #include "overseg/baselines.hpp"
 #include "overseg/regions.hpp"
 #include "overseg/cluster.hpp"
@@ -176,7 +177,49 @@ void bind_serialize(nb::module_& m) {
 }
 
 // ---------------------------------------------------------------- sparse
-void bind_sparse(nb::module_&) {}
+const index_t* optional_batch(nb::object batch_obj, In1<index_t>& holder, std::size_t n) {
+    if (batch_obj.is_none()) return nullptr;
+    holder = nb::cast<In1<index_t>>(batch_obj, false);
+    if (holder.shape(0) != n) throw std::invalid_argument("batch must have one value per row of grid_coords");
+    return holder.data();
+}
+
+Out<index_t> kernel_map_impl(In2<index_t> coords, nb::object batch_obj, int kernel_size, int dilation,
+                             int threads) {
+    if (coords.shape(1) != 3) throw std::invalid_argument("grid_coords must have shape (N, 3)");
+    const std::size_t n = coords.shape(0);
+    In1<index_t> holder;
+    const index_t* batch = optional_batch(batch_obj, holder, n);
+    std::vector<index_t> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::kernel_map(coords.data(), n, batch, kernel_size, dilation, threads);
+    }
+    const std::size_t kv = static_cast<std::size_t>(kernel_size) * kernel_size * kernel_size;
+    return to_numpy(std::move(out), {n, kv});
+}
+
+nb::tuple downsample_map_impl(In2<index_t> coords, nb::object batch_obj, index_t stride, int threads) {
+    if (coords.shape(1) != 3) throw std::invalid_argument("grid_coords must have shape (N, 3)");
+    const std::size_t n = coords.shape(0);
+    In1<index_t> holder;
+    const index_t* batch = optional_batch(batch_obj, holder, n);
+    overseg::DownsampleMap dm;
+    {
+        nb::gil_scoped_release release;
+        dm = overseg::downsample_map(coords.data(), n, batch, stride, threads);
+    }
+    const std::size_t p = dm.parent_batch.size();
+    return nb::make_tuple(to_numpy(std::move(dm.parent), {n}), to_numpy(std::move(dm.parent_coords), {p, 3}),
+                          to_numpy(std::move(dm.parent_batch), {p}));
+}
+
+void bind_sparse(nb::module_& m) {
+    m.def("kernel_map", &kernel_map_impl, "coords"_a.noconvert(), "batch"_a.none(), "kernel_size"_a,
+          "dilation"_a, "threads"_a);
+    m.def("downsample_map", &downsample_map_impl, "coords"_a.noconvert(), "batch"_a.none(), "stride"_a,
+          "threads"_a);
+}
 
 // ---------------------------------------------------------------- features
 void bind_features(nb::module_&) {}

@@ -164,6 +164,36 @@ def serialize_ref(coords, order: str, depth: int, batch=None) -> np.ndarray:
     return out
 
 
+# ---------------------------------------------------------------- sparse
+
+
+def kernel_map_ref(coords, batch=None, kernel_size=3, dilation=1) -> np.ndarray:
+    """Dict of (batch, x, y, z) -> first row; lexicographic (dx, dy, dz) offsets."""
+    c = np.asarray(coords, dtype=np.int64).reshape(-1, 3)
+    b = np.zeros(len(c), np.int64) if batch is None else np.asarray(batch, dtype=np.int64)
+    table: dict = {}
+    for i in range(len(c)):
+        table.setdefault((int(b[i]), *map(int, c[i])), i)
+    r = kernel_size // 2
+    offs = [(dx * dilation, dy * dilation, dz * dilation)
+            for dx in range(-r, r + 1) for dy in range(-r, r + 1) for dz in range(-r, r + 1)]
+    out = np.full((len(c), len(offs)), -1, dtype=np.int64)
+    for i in range(len(c)):
+        x, y, z = map(int, c[i])
+        for k, (dx, dy, dz) in enumerate(offs):
+            out[i, k] = table.get((int(b[i]), x + dx, y + dy, z + dz), -1)
+    return out
+
+
+def downsample_map_ref(coords, stride=2, batch=None):
+    """np.floor_divide + np.unique over (batch, x, y, z) rows."""
+    c = np.floor_divide(np.asarray(coords, dtype=np.int64).reshape(-1, 3), stride)
+    b = np.zeros(len(c), np.int64) if batch is None else np.asarray(batch, dtype=np.int64)
+    rows = np.concatenate([b[:, None], c], axis=1)
+    uniq, inverse = np.unique(rows, axis=0, return_inverse=True)
+    return inverse.reshape(-1), uniq[:, 1:], uniq[:, 0]
+
+
 # ---------------------------------------------------------------- features
 
 

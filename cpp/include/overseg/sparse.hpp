@@ -1,0 +1,38 @@
+// Neighbour maps for sparse convolution on occupied grid cells.
+// kernel_map: for each cell and each offset of a K^3 kernel (lexicographic dx, dy, dz in
+// -r..r, times the dilation) the index of the occupied cell there, -1 when absent
+// (submanifold: outputs only at existing cells). Cells (batch, x, y, z) are packed into a
+// 63-bit key and radix-sorted; since packing is linear while coordinates stay in range,
+// the query keys of one offset increase along the sorted cells, so one galloping pointer
+// per offset answers them all (a K^3-way merge join instead of K^3 random hash probes:
+// sequential memory access). O(N * K^3) time, 12 bytes per cell of scratch. A duplicated
+// cell maps to its smallest row index. Chunks are fixed by N, results independent of
+// the thread count.
+// downsample_map: parent cell floor(c / stride) per cell, unique parents sorted
+// lexicographically by (batch, x, y, z) via a stable radix sort, O(N) per radix digit.
+// Reference: B. Graham, M. Engelcke, L. van der Maaten, "3D Semantic Segmentation with
+// Submanifold Sparse Convolutional Networks", CVPR 2018.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "overseg/common.hpp"
+
+namespace overseg {
+
+// coords: (n,3) row-major; batch: (n,) >= 0 or nullptr. kernel_size odd >= 1, dilation >= 1.
+// Returns (n, kernel_size^3) row-major.
+std::vector<index_t> kernel_map(const index_t* coords, std::size_t n, const index_t* batch, int kernel_size,
+                                int dilation, int threads);
+
+struct DownsampleMap {
+    std::vector<index_t> parent;         // (n,) parent id of each cell
+    std::vector<index_t> parent_coords;  // (p,3) floor(coords / stride)
+    std::vector<index_t> parent_batch;   // (p,)
+};
+
+DownsampleMap downsample_map(const index_t* coords, std::size_t n, const index_t* batch, index_t stride,
+                             int threads);
+
+}  // namespace overseg
