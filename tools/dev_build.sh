@@ -18,9 +18,7 @@ if ! cmake --build "$bdir" -j 2 > "$bdir/build.log" 2>&1; then
 fi
 so=$(ls "$bdir"/_core*.so 2>/dev/null | head -n1)
 [ -n "$so" ] || { echo "build failed" >&2; exit 1; }
-[ "$so" -nt python/overseg/.core_stamp_$name ] 2>/dev/null || [ ! -e python/overseg/.core_stamp_$name ] || { echo "up to date: $so"; exit 0; }
 base=$(basename "$so")
 cp "$so" "python/overseg/.$base.tmp.$$"
 mv -f "python/overseg/.$base.tmp.$$" "python/overseg/$base"
-touch python/overseg/.core_stamp_$name
 echo "installed python/overseg/$base"
