@@ -1,0 +1,259 @@
+"""Checkpoints and memory-bounded inference.
+
+- :func:`save_checkpoint` / :func:`load_model`: a checkpoint is a ``torch.save`` dict with
+  ``format="overseg-model"``, the model ``config`` (backbone, preset, architecture, input
+  channels, feature recipe, voxel size) and its ``state_dict``; training checkpoints add
+  optimizer/scheduler state under other keys and load the same way. ``load_model("default")``
+  loads the weights bundled in ``overseg/weights/``.
+- :func:`embed`: embeddings of an arbitrarily large cloud. The cloud is recentred on a
+  float64 origin aligned to the coarsest grid of the encoder, cut into square xy tiles
+  (``tile`` metres, split further by a quadtree until a tile holds at most ``max_points``
+  points), each tile is run with a ``halo`` of context around it, and every point takes the
+  embedding computed in the tile whose *core* contains it. All tiles share one voxel grid,
+  so pooling parents and kernel maps agree across tiles; only patch attention and the
+  receptive field near a tile border see different context, which the halo absorbs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
+
+import numpy as np
+import torch
+
+from .._validate import as_float_matrix, as_points, check_threads
+from ..errors import InputError
+from .core import OversegModel
+
+__all__ = ["DEFAULT_WEIGHTS", "weights_path", "save_checkpoint", "load_checkpoint", "load_model", "embed"]
+
+#: File name of the bundled default model inside ``overseg/weights/``.
+DEFAULT_WEIGHTS = "overseg_ptv3_tiny.pt"
+_FORMAT = "overseg-model"
+
+
+def weights_path(name: str = DEFAULT_WEIGHTS) -> Path:
+    """Path of a bundled weights file (it may not exist)."""
+    return Path(__file__).resolve().parents[1] / "weights" / name
+
+
+def save_checkpoint(path: Union[str, os.PathLike], model: OversegModel, **extra: Any) -> Path:
+    """Write ``model`` (config + weights) and any ``extra`` entries to ``path`` atomically."""
+    if isinstance(model, torch.nn.parallel.DistributedDataParallel):
+        model = model.module  # type: ignore[assignment]
+    if not isinstance(model, OversegModel):
+        raise InputError(f"model: expected an OversegModel, got {type(model).__name__}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    payload = {"format": _FORMAT, "version": 1, "config": model.config, "state_dict": state}
+    payload.update(extra)
+    tmp = path.with_name(f".{path.name}.tmp.{os.getpid()}")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: Union[str, os.PathLike], map_location: str = "cpu") -> Dict[str, Any]:
+    """Read a checkpoint dict (raises FileNotFoundError / InputError)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"model checkpoint not found: {path}")
+    try:
+        ck = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"model: {path} is not a readable torch checkpoint ({exc})") from None
+    if not isinstance(ck, dict) or ck.get("format") != _FORMAT or "config" not in ck or "state_dict" not in ck:
+        raise InputError(f"model: {path} is not an overseg model checkpoint (missing format/config/state_dict)")
+    return ck
+
+
+def load_model(spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, device: str = "cpu") -> OversegModel:
+    """Model for :func:`embed` from ``"default"`` (bundled weights), a checkpoint path or a
+    model object. The model is returned in eval mode.
+
+    Raises FileNotFoundError when the bundled weights or the given file do not exist.
+    """
+    if isinstance(spec, torch.nn.parallel.DistributedDataParallel):
+        spec = spec.module
+    if isinstance(spec, OversegModel):
+        return spec.eval()
+    if isinstance(spec, torch.nn.Module):
+        raise InputError(
+            f"model: expected 'default', a checkpoint path or an overseg OversegModel, got {type(spec).__name__}"
+        )
+    if isinstance(spec, str) and spec == "default":
+        path = weights_path()
+        if not path.is_file():
+            raise FileNotFoundError(f"bundled model weights not found: {path}")
+    elif isinstance(spec, (str, os.PathLike)):
+        path = Path(spec)
+    else:
+        raise InputError(f"model: expected 'default', a checkpoint path or a model, got {type(spec).__name__}")
+    ck = load_checkpoint(path)
+    model = OversegModel(ck["config"])
+    model.load_state_dict(ck["state_dict"])
+    return model.to(device).eval()
+
+
+@contextlib.contextmanager
+def _torch_threads(threads: int) -> Iterator[None]:
+    if threads <= 0:
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def _levels(model: OversegModel) -> int:
+    arch = model.config["arch"]
+    return len(arch["enc_channels"])
+
+
+def _tiles(xy: np.ndarray, tile: float, max_points: int) -> List[Tuple[float, float, float]]:
+    """Square tiles (x0, y0, size) covering ``xy`` (>= 0), quadtree-split above max_points."""
+    if len(xy) == 0:
+        return []
+    nx = int(np.floor(xy[:, 0].max() / tile)) + 1
+    ny = int(np.floor(xy[:, 1].max() / tile)) + 1
+    key = np.floor(xy[:, 0] / tile).astype(np.int64) * ny + np.floor(xy[:, 1] / tile).astype(np.int64)
+    counts = np.bincount(key, minlength=nx * ny)
+    out: List[Tuple[float, float, float]] = []
+    stack = [(i * tile, j * tile, tile, int(counts[i * ny + j])) for i in range(nx) for j in range(ny)
+             if counts[i * ny + j] > 0]
+    while stack:
+        x0, y0, s, c = stack.pop()
+        if c <= max_points or s <= 1.0:
+            out.append((x0, y0, s))
+            continue
+        h = s / 2
+        m = (xy[:, 0] >= x0) & (xy[:, 0] < x0 + s) & (xy[:, 1] >= y0) & (xy[:, 1] < y0 + s)
+        sub = xy[m]
+        for dx in (0, 1):
+            for dy in (0, 1):
+                a, b = x0 + dx * h, y0 + dy * h
+                cnt = int(np.count_nonzero((sub[:, 0] >= a) & (sub[:, 0] < a + h) & (sub[:, 1] >= b) & (sub[:, 1] < b + h)))
+                if cnt:
+                    stack.append((a, b, h, cnt))
+    out.sort()
+    return out
+
+
+def embed(
+    model: Union[OversegModel, str, os.PathLike],
+    xyz: Any,
+    features: Any = None,
+    *,
+    threads: int = 0,
+    progress: bool = False,
+    tile: Optional[float] = None,
+    halo: Optional[float] = None,
+    max_points: int = 300_000,
+) -> np.ndarray:
+    """Per-point embeddings of a point cloud, computed tile by tile.
+
+    Parameters
+    ----------
+    model : OversegModel, or a spec for :func:`load_model`
+    xyz : (M, 3) float array
+        Points (e.g. voxel centres) in any frame; recentred internally in float64.
+    features : (M, C) float array or None
+        Extra point features, required when the model's recipe uses "feat" (C must
+        match its ``n_feat``); ignored otherwise.
+    threads : int
+        Torch intra-op threads and native-op threads (0 = leave torch's setting, all cores).
+    progress : bool
+        tqdm bar over tiles.
+    tile, halo : float, optional
+        Tile edge and context margin in metres (default: the training block size stored in
+        the checkpoint, else 50 m; halo 10% of the tile, at least 8 coarsest voxels).
+    max_points : int
+        Tiles are split until a tile's core holds at most this many points; bounds memory.
+
+    Returns
+    -------
+    (M, d) float32 numpy array
+    """
+    if not isinstance(model, OversegModel):
+        model = load_model(model)
+    pts = as_points(xyz, "xyz").astype(np.float64, copy=False)
+    threads = check_threads(threads)
+    feat = None
+    if "feat" in model.recipe:
+        if features is None:
+            raise InputError(f"features: this model needs {model.n_feat} extra point feature(s), got None")
+        feat = as_float_matrix(features, "features").astype(np.float32, copy=False)
+        if feat.shape != (len(pts), model.n_feat):
+            raise InputError(
+                f"features: expected shape ({len(pts)}, {model.n_feat}), got {feat.shape}"
+            )
+    d = model.out_dim
+    out = np.zeros((len(pts), d), dtype=np.float32)
+    if len(pts) == 0:
+        return out
+    coarse = model.voxel_size * (2 ** (_levels(model) - 1))
+    if tile is None:
+        tile = float(model.config.get("block_size", 50.0))
+    if halo is None:
+        halo = max(0.1 * tile, 8 * coarse)
+    if not tile > 0 or not halo >= 0:
+        raise InputError(f"tile/halo: expected tile > 0 and halo >= 0, got {tile!r}, {halo!r}")
+    # Recentre on an origin aligned to the coarsest grid so every tile shares all levels.
+    origin = np.floor((pts.min(axis=0) - halo) / coarse) * coarse
+    local = pts - origin
+    tiles = _tiles(local[:, :2], float(tile), int(max_points))
+    # Sort points into a coarse bucket grid once, to find tile members quickly.
+    bucket = float(tile)
+    bx = np.floor(local[:, 0] / bucket).astype(np.int64)
+    by = np.floor(local[:, 1] / bucket).astype(np.int64)
+    nby = int(by.max()) + 1
+    bkey = bx * nby + by
+    order = np.argsort(bkey, kind="stable")
+    skey = bkey[order]
+    device = next(model.parameters()).device
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tiles), desc="embed", unit="tile")
+    was_training = model.training
+    model.eval()
+    try:
+        with _torch_threads(threads), torch.inference_mode():
+            for x0, y0, s in tiles:
+                lo_x, hi_x, lo_y, hi_y = x0 - halo, x0 + s + halo, y0 - halo, y0 + s + halo
+                cand = []
+                for i in range(int(np.floor(max(lo_x, 0) / bucket)), int(np.floor(hi_x / bucket)) + 1):
+                    for j in range(int(np.floor(max(lo_y, 0) / bucket)), min(int(np.floor(hi_y / bucket)), nby - 1) + 1):
+                        k = i * nby + j
+                        a, b = np.searchsorted(skey, [k, k + 1])
+                        if b > a:
+                            cand.append(order[a:b])
+                if not cand:
+                    continue
+                idx = np.concatenate(cand)
+                p = local[idx]
+                inside = (p[:, 0] >= lo_x) & (p[:, 0] < hi_x) & (p[:, 1] >= lo_y) & (p[:, 1] < hi_y)
+                idx = idx[inside]
+                p = p[inside]
+                core = (p[:, 0] >= x0) & (p[:, 0] < x0 + s) & (p[:, 1] >= y0) & (p[:, 1] < y0 + s)
+                if not core.any():
+                    continue
+                f = [feat[idx]] if feat is not None else None
+                batch = model.prepare([p], f, origins=[np.zeros(3)], device=device, threads=threads)
+                z = model(batch)[batch.point_voxel[torch.from_numpy(np.flatnonzero(core)).to(device)]]
+                out[idx[core]] = z.float().cpu().numpy()
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+        model.train(was_training)
+    return out
