@@ -46,6 +46,76 @@ def voxel_majority_ref(labels: np.ndarray, inverse: np.ndarray, m: int) -> np.nd
 # ---------------------------------------------------------------- bev
 
 
+def rasterize_bev_ref(xyz, pixel_size, bounds=None, attrs=None):
+    """np.floor pixel coordinates + np.maximum.at / np.minimum.at / np.add.at.
+
+    Returns (image (H, W, 3 + C) float32, pixel_index (N,) int64, bounds).
+    """
+    x = np.asarray(xyz, dtype=np.float64)
+    if bounds is None:
+        bounds = (x[:, 0].min(), x[:, 1].min(), x[:, 0].max(), x[:, 1].max())
+    xmin, ymin, xmax, ymax = map(float, bounds)
+    w = max(1, int(np.ceil((xmax - xmin) / pixel_size - 1e-9)))
+    h = max(1, int(np.ceil((ymax - ymin) / pixel_size - 1e-9)))
+    a = np.zeros((len(x), 0)) if attrs is None else np.asarray(attrs, dtype=np.float64).reshape(len(x), -1)
+    c = a.shape[1]
+    inside = (x[:, 0] >= xmin) & (x[:, 0] <= xmax) & (x[:, 1] >= ymin) & (x[:, 1] <= ymax)
+    col = np.clip(np.floor((x[:, 0] - xmin) / pixel_size), 0, w - 1).astype(np.int64)
+    row = np.clip(np.floor((ymax - x[:, 1]) / pixel_size), 0, h - 1).astype(np.int64)
+    pix = np.where(inside, row * w + col, -1)
+    p = pix[inside]
+    z = x[inside, 2].astype(np.float32)
+    zmax = np.full(h * w, -np.inf, np.float32)
+    zmin = np.full(h * w, np.inf, np.float32)
+    np.maximum.at(zmax, p, z)
+    np.minimum.at(zmin, p, z)
+    count = np.bincount(p, minlength=h * w)
+    sums = np.zeros((h * w, c))
+    np.add.at(sums, p, a[inside])  # ascending point order, like the kernel
+    img = np.full((h * w, 3 + c), np.nan, np.float32)
+    occ = count > 0
+    img[:, 2] = count
+    img[occ, 0] = zmax[occ]
+    img[occ, 1] = zmin[occ]
+    img[occ, 3:] = (sums[occ] / count[occ, None]).astype(np.float32)
+    return img.reshape(h, w, 3 + c), pix, (xmin, ymin, xmax, ymax)
+
+
+def hillshade_ref(z, valid, pixel_size, azimuth=315.0, altitude=45.0):
+    """Loop version: central differences, one-sided next to gaps/edges, 0 without neighbours."""
+    z = np.asarray(z, dtype=np.float64)
+    h, w = z.shape
+    az, alt = np.radians(azimuth), np.radians(altitude)
+    lx, ly, lz = np.cos(alt) * np.sin(az), np.cos(alt) * np.cos(az), np.sin(alt)
+    out = np.zeros((h, w))
+    for r in range(h):
+        for q in range(w):
+            if not valid[r, q]:
+                continue
+            west = q > 0 and valid[r, q - 1]
+            east = q + 1 < w and valid[r, q + 1]
+            north = r > 0 and valid[r - 1, q]
+            south = r + 1 < h and valid[r + 1, q]
+            if west and east:
+                dx = (z[r, q + 1] - z[r, q - 1]) / (2 * pixel_size)
+            elif east:
+                dx = (z[r, q + 1] - z[r, q]) / pixel_size
+            elif west:
+                dx = (z[r, q] - z[r, q - 1]) / pixel_size
+            else:
+                dx = 0.0
+            if north and south:
+                dy = (z[r - 1, q] - z[r + 1, q]) / (2 * pixel_size)
+            elif north:
+                dy = (z[r - 1, q] - z[r, q]) / pixel_size
+            elif south:
+                dy = (z[r, q] - z[r + 1, q]) / pixel_size
+            else:
+                dy = 0.0
+            out[r, q] = np.clip((-dx * lx - dy * ly + lz) / np.sqrt(1 + dx * dx + dy * dy), 0, 1)
+    return out
+
+
 # ---------------------------------------------------------------- regions
 
 
