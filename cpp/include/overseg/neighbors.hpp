@@ -1,0 +1,48 @@
+// Exact k-nearest neighbours in 3-D.
+// Algorithm: a bucket kd-tree (leaves of at most kLeafSize points) built by median
+// splits (std::nth_element on the total order (coordinate, point id)) along the widest
+// axis of the cell; every node keeps the tight bounding box of its points and their
+// smallest id. A query is a best-first depth-first search that starts in the query's
+// own leaf, visits the nearer child first and skips a subtree when its box distance and
+// smallest id cannot beat the current k-th candidate under the order (d^2, id), so the
+// answer is the unique exact top-k with ties broken by the smaller id, for any tree
+// shape and any thread count. Self queries run leaf by leaf in tree order, so the data
+// a query touches is mostly in cache.
+// Cost: build O(N log N); a query O(log N + k) expected for clouds without huge
+// degeneracies (cf. Friedman, Bentley & Finkel 1977; Arya & Mount 1993). Memory: one
+// (x, y, z, id) copy of the points in tree order plus ~2N/kLeafSize nodes.
+// Distances are computed in double from the stored coordinates (float32 input is
+// stored exactly; float64 input is recentred on `origin` in double).
+// knn_edges symmetrises an (N, k) neighbour table into unique undirected edges
+// (i < j) in lexicographic order: O(N k) time via a reverse-adjacency bucket pass.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "overseg/common.hpp"
+
+namespace overseg {
+
+struct KnnResult {
+    std::vector<index_t> indices;  // (n_query, k), -1 padding
+    std::vector<float> distances;  // (n_query, k), +inf padding
+};
+
+// Neighbours of every point among the others (self excluded; duplicates of a point at
+// distance 0 are neighbours). Only neighbours with d^2 <= max_radius^2 are returned.
+// origin: 3 values subtracted (in double) before the points are stored, or nullptr.
+template <class T>
+KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, const double* origin,
+              int threads);
+
+// Neighbours of each query point among the reference points (nothing excluded).
+template <class T>
+KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t n_query, std::size_t k,
+                    double max_radius, const double* origin, int threads);
+
+// Unique undirected edges {i, j}, i < j, of a neighbour table (entries < 0 or equal to
+// the row are ignored; entries must be < n), sorted lexicographically. Returns (E*2).
+std::vector<index_t> knn_edges(const index_t* indices, std::size_t n, std::size_t k, int threads);
+
+}  // namespace overseg

@@ -1,0 +1,395 @@
+#include "overseg/neighbors.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <thread>
+
+namespace overseg {
+
+namespace {
+
+constexpr std::size_t kLeafSize = 10;
+constexpr std::uint32_t kNoId = 0xFFFFFFFFu;
+
+template <class T>
+struct Pt {
+    T x[3];
+    std::uint32_t id;
+};
+
+template <class T>
+struct Node {
+    T lo[3], hi[3];        // tight bounding box of the node's points
+    std::uint32_t begin, end;  // range in Tree::pts
+    std::uint32_t min_id;  // smallest point id in the subtree
+    std::int32_t right;    // right child (the left child is the next node); -1 for a leaf
+};
+
+template <class T>
+struct Tree {
+    std::vector<Pt<T>> pts;
+    std::vector<Node<T>> nodes;           // preorder
+    std::vector<std::uint32_t> leaves;    // leaf node ids in tree order
+};
+
+// Node count of a subtree over n points; the shape depends on n only, so children's
+// slots in the preorder array are known before they are built (parallel build).
+class ShapeTable {
+   public:
+    explicit ShapeTable(std::size_t n) { count(n); }
+    std::size_t at(std::size_t n) const { return n <= kLeafSize ? 1 : memo_.at(n); }
+
+   private:
+    std::size_t count(std::size_t n) {
+        if (n <= kLeafSize) return 1;
+        auto it = memo_.find(n);
+        if (it != memo_.end()) return it->second;
+        const std::size_t c = 1 + count(n / 2) + count(n - n / 2);
+        memo_.emplace(n, c);
+        return c;
+    }
+    std::map<std::size_t, std::size_t> memo_;
+};
+
+template <class T>
+void build_node(Tree<T>& t, const ShapeTable& shape, std::size_t node, std::size_t b, std::size_t e,
+                const double box_lo[3], const double box_hi[3], int spawn_levels) {
+    Pt<T>* pts = t.pts.data();
+    Node<T>& nd = t.nodes[node];
+    nd.begin = static_cast<std::uint32_t>(b);
+    nd.end = static_cast<std::uint32_t>(e);
+    const std::size_t n = e - b;
+    if (n <= kLeafSize) {
+        nd.right = -1;
+        std::uint32_t mid = kNoId;
+        for (int a = 0; a < 3; ++a) nd.lo[a] = nd.hi[a] = pts[b].x[a];
+        for (std::size_t i = b; i < e; ++i) {
+            for (int a = 0; a < 3; ++a) {
+                nd.lo[a] = std::min(nd.lo[a], pts[i].x[a]);
+                nd.hi[a] = std::max(nd.hi[a], pts[i].x[a]);
+            }
+            mid = std::min(mid, pts[i].id);
+        }
+        nd.min_id = mid;
+        return;
+    }
+    int axis = 0;
+    double width = box_hi[0] - box_lo[0];
+    for (int a = 1; a < 3; ++a)
+        if (box_hi[a] - box_lo[a] > width) {
+            width = box_hi[a] - box_lo[a];
+            axis = a;
+        }
+    const std::size_t half = n / 2;
+    const std::size_t mid = b + half;
+    std::nth_element(pts + b, pts + mid, pts + e, [axis](const Pt<T>& p, const Pt<T>& q) {
+        return p.x[axis] < q.x[axis] || (p.x[axis] == q.x[axis] && p.id < q.id);
+    });
+    const double split = static_cast<double>(pts[mid].x[axis]);
+    double left_hi[3] = {box_hi[0], box_hi[1], box_hi[2]};
+    double right_lo[3] = {box_lo[0], box_lo[1], box_lo[2]};
+    left_hi[axis] = split;
+    right_lo[axis] = split;
+    const std::size_t left = node + 1;
+    const std::size_t right = node + 1 + shape.at(half);
+    nd.right = static_cast<std::int32_t>(right);
+    if (spawn_levels > 0) {
+        std::thread worker(
+            [&]() { build_node(t, shape, right, mid, e, right_lo, box_hi, spawn_levels - 1); });
+        build_node(t, shape, left, b, mid, box_lo, left_hi, spawn_levels - 1);
+        worker.join();
+    } else {
+        build_node(t, shape, left, b, mid, box_lo, left_hi, 0);
+        build_node(t, shape, right, mid, e, right_lo, box_hi, 0);
+    }
+    const Node<T>& l = t.nodes[left];
+    const Node<T>& r = t.nodes[right];
+    Node<T>& me = t.nodes[node];
+    for (int a = 0; a < 3; ++a) {
+        me.lo[a] = std::min(l.lo[a], r.lo[a]);
+        me.hi[a] = std::max(l.hi[a], r.hi[a]);
+    }
+    me.min_id = std::min(l.min_id, r.min_id);
+}
+
+template <class T>
+inline T stored(const T* xyz, std::size_t i, int a, const double* origin) {
+    return origin ? static_cast<T>(static_cast<double>(xyz[i * 3 + a]) - origin[a]) : xyz[i * 3 + a];
+}
+
+template <class T>
+Tree<T> build_tree(const T* xyz, std::size_t n, const double* origin, int threads) {
+    Tree<T> t;
+    t.pts.resize(n);
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            for (int a = 0; a < 3; ++a) t.pts[i].x[a] = stored(xyz, i, a, origin);
+            t.pts[i].id = static_cast<std::uint32_t>(i);
+        }
+    });
+    double lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+        lo[a] = std::numeric_limits<double>::infinity();
+        hi[a] = -std::numeric_limits<double>::infinity();
+    }
+    for (const Pt<T>& p : t.pts)
+        for (int a = 0; a < 3; ++a) {
+            lo[a] = std::min(lo[a], static_cast<double>(p.x[a]));
+            hi[a] = std::max(hi[a], static_cast<double>(p.x[a]));
+        }
+    ShapeTable shape(n);
+    const std::size_t m = shape.at(n);
+    require(m < static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max()), "too many points for knn");
+    t.nodes.resize(m);
+    const int workers = resolve_threads(threads);
+    int levels = 0;
+    if (workers > 1)
+        while ((1 << levels) < 2 * workers && levels < 8) ++levels;
+    if (n < 100000) levels = 0;
+    build_node(t, shape, 0, 0, n, lo, hi, levels);
+    for (std::size_t i = 0; i < m; ++i)
+        if (t.nodes[i].right < 0) t.leaves.push_back(static_cast<std::uint32_t>(i));
+    return t;
+}
+
+struct Cand {
+    double d2;
+    std::uint32_t id;
+};
+
+// (d2, id) < (w.d2, w.id)
+inline bool better(double d2, std::uint32_t id, const Cand& w) {
+    return d2 < w.d2 || (d2 == w.d2 && id < w.id);
+}
+
+template <class T>
+inline double box_d2(const Node<T>& nd, const double q[3]) {
+    double s = 0.0;
+    for (int a = 0; a < 3; ++a) {
+        const double lo = static_cast<double>(nd.lo[a]);
+        const double hi = static_cast<double>(nd.hi[a]);
+        const double d = q[a] < lo ? lo - q[a] : (q[a] > hi ? q[a] - hi : 0.0);
+        s += d * d;
+    }
+    return s;
+}
+
+template <class T>
+inline void scan_leaf(const Pt<T>* pts, const Node<T>& nd, const double q[3], std::uint32_t self, Cand* buf,
+                      std::size_t k) {
+    for (std::uint32_t i = nd.begin; i < nd.end; ++i) {
+        const Pt<T>& p = pts[i];
+        const double dx = q[0] - static_cast<double>(p.x[0]);
+        const double dy = q[1] - static_cast<double>(p.x[1]);
+        const double dz = q[2] - static_cast<double>(p.x[2]);
+        const double d2 = dx * dx + dy * dy + dz * dz;
+        if (!better(d2, p.id, buf[k - 1]) || p.id == self) continue;
+        std::size_t pos = k - 1;
+        while (pos > 0 && better(d2, p.id, buf[pos - 1])) {
+            buf[pos] = buf[pos - 1];
+            --pos;
+        }
+        buf[pos] = Cand{d2, p.id};
+    }
+}
+
+// buf (k entries) ends sorted by (d2, id); unfilled entries keep id == kNoId.
+template <class T>
+void search(const Tree<T>& t, const double q[3], std::uint32_t self, std::int64_t own_leaf, double r2, Cand* buf,
+            std::size_t k) {
+    for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{r2, kNoId};
+    const Node<T>* nodes = t.nodes.data();
+    const Pt<T>* pts = t.pts.data();
+    if (own_leaf >= 0) scan_leaf(pts, nodes[own_leaf], q, self, buf, k);
+    struct Item {
+        double d2;
+        std::uint32_t node;
+    };
+    Item stack[192];
+    int sp = 0;
+    stack[sp++] = Item{box_d2(nodes[0], q), 0};
+    while (sp > 0) {
+        const Item it = stack[--sp];
+        const Node<T>& nd = nodes[it.node];
+        if (!better(it.d2, nd.min_id, buf[k - 1])) continue;
+        if (nd.right < 0) {
+            if (static_cast<std::int64_t>(it.node) != own_leaf) scan_leaf(pts, nd, q, self, buf, k);
+            continue;
+        }
+        const std::uint32_t l = it.node + 1;
+        const std::uint32_t r = static_cast<std::uint32_t>(nd.right);
+        const double dl = box_d2(nodes[l], q);
+        const double dr = box_d2(nodes[r], q);
+        const Cand& w = buf[k - 1];
+        // Push the farther child first so the nearer one is searched next.
+        if (dl <= dr) {
+            if (better(dr, nodes[r].min_id, w)) stack[sp++] = Item{dr, r};
+            if (better(dl, nodes[l].min_id, w)) stack[sp++] = Item{dl, l};
+        } else {
+            if (better(dl, nodes[l].min_id, w)) stack[sp++] = Item{dl, l};
+            if (better(dr, nodes[r].min_id, w)) stack[sp++] = Item{dr, r};
+        }
+    }
+}
+
+inline void write_row(const Cand* buf, std::size_t k, index_t* oi, float* od) {
+    for (std::size_t j = 0; j < k; ++j) {
+        if (buf[j].id == kNoId) {
+            oi[j] = -1;
+            od[j] = std::numeric_limits<float>::infinity();
+        } else {
+            oi[j] = static_cast<index_t>(buf[j].id);
+            od[j] = static_cast<float>(std::sqrt(buf[j].d2));
+        }
+    }
+}
+
+void check_args(std::size_t n, std::size_t k, double max_radius) {
+    require(k > 0, "k must be positive");
+    require(!(max_radius < 0) && !std::isnan(max_radius), "max_radius must be >= 0");
+    require(n < static_cast<std::size_t>(kNoId), "knn supports at most 2^32 - 2 points");
+}
+
+inline double radius_sq(double max_radius) {
+    return std::isinf(max_radius) ? std::numeric_limits<double>::infinity() : max_radius * max_radius;
+}
+
+}  // namespace
+
+template <class T>
+KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, const double* origin,
+              int threads) {
+    check_args(n, k, max_radius);
+    KnnResult r;
+    r.indices.assign(n * k, -1);
+    r.distances.assign(n * k, std::numeric_limits<float>::infinity());
+    if (n < 2) return r;
+    const Tree<T> t = build_tree(xyz, n, origin, threads);
+    const double r2 = radius_sq(max_radius);
+    const std::size_t nl = t.leaves.size();
+    const int workers = resolve_threads(threads);
+    parallel_chunks(nl, static_cast<std::size_t>(workers) * 16, workers,
+                    [&](std::size_t lb, std::size_t le, std::size_t) {
+                        std::vector<Cand> buf(k);
+                        for (std::size_t li = lb; li < le; ++li) {
+                            const std::uint32_t leaf = t.leaves[li];
+                            const Node<T>& nd = t.nodes[leaf];
+                            for (std::uint32_t s = nd.begin; s < nd.end; ++s) {
+                                const Pt<T>& p = t.pts[s];
+                                const double q[3] = {static_cast<double>(p.x[0]), static_cast<double>(p.x[1]),
+                                                     static_cast<double>(p.x[2])};
+                                search(t, q, p.id, leaf, r2, buf.data(), k);
+                                const std::size_t row = static_cast<std::size_t>(p.id) * k;
+                                write_row(buf.data(), k, r.indices.data() + row, r.distances.data() + row);
+                            }
+                        }
+                    });
+    return r;
+}
+
+template <class T>
+KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t n_query, std::size_t k,
+                    double max_radius, const double* origin, int threads) {
+    check_args(n_ref, k, max_radius);
+    KnnResult r;
+    r.indices.assign(n_query * k, -1);
+    r.distances.assign(n_query * k, std::numeric_limits<float>::infinity());
+    if (n_ref == 0 || n_query == 0) return r;
+    const Tree<T> t = build_tree(ref, n_ref, origin, threads);
+    const double r2 = radius_sq(max_radius);
+    const int workers = resolve_threads(threads);
+    parallel_chunks(n_query, static_cast<std::size_t>(workers) * 16, workers,
+                    [&](std::size_t b, std::size_t e, std::size_t) {
+                        std::vector<Cand> buf(k);
+                        for (std::size_t i = b; i < e; ++i) {
+                            double q[3];
+                            for (int a = 0; a < 3; ++a) q[a] = static_cast<double>(stored(query, i, a, origin));
+                            search(t, q, kNoId, -1, r2, buf.data(), k);
+                            write_row(buf.data(), k, r.indices.data() + i * k, r.distances.data() + i * k);
+                        }
+                    });
+    return r;
+}
+
+std::vector<index_t> knn_edges(const index_t* indices, std::size_t n, std::size_t k, int threads) {
+    std::vector<index_t> out;
+    if (n == 0 || k == 0) return out;
+    require(n < static_cast<std::size_t>(kNoId), "knn_edges supports at most 2^32 - 2 nodes");
+    const int workers = resolve_threads(threads);
+    // Reverse adjacency: for each j, the rows i > j that list j.
+    std::vector<std::atomic<std::uint32_t>> rcount(n);
+    for (auto& c : rcount) c.store(0, std::memory_order_relaxed);
+    parallel_for(n, workers, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i)
+            for (std::size_t j = 0; j < k; ++j) {
+                const index_t v = indices[i * k + j];
+                if (v >= static_cast<index_t>(n)) throw std::invalid_argument("neighbour index out of range");
+                if (v >= 0 && static_cast<std::size_t>(v) < i)
+                    rcount[static_cast<std::size_t>(v)].fetch_add(1, std::memory_order_relaxed);
+            }
+    });
+    std::vector<std::size_t> roff(n + 1, 0);
+    for (std::size_t j = 0; j < n; ++j) {
+        roff[j + 1] = roff[j] + rcount[j].load(std::memory_order_relaxed);
+        rcount[j].store(0, std::memory_order_relaxed);
+    }
+    std::vector<std::uint32_t> rev(roff[n]);
+    parallel_for(n, workers, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i)
+            for (std::size_t j = 0; j < k; ++j) {
+                const index_t v = indices[i * k + j];
+                if (v >= 0 && static_cast<std::size_t>(v) < i) {
+                    const std::size_t s = static_cast<std::size_t>(v);
+                    const std::uint32_t slot = rcount[s].fetch_add(1, std::memory_order_relaxed);
+                    rev[roff[s] + slot] = static_cast<std::uint32_t>(i);
+                }
+            }
+    });
+    std::vector<std::atomic<std::uint32_t>>().swap(rcount);
+    // Partners b > a of each node a, sorted and unique.
+    auto gather = [&](std::size_t a, std::vector<std::uint32_t>& buf) {
+        buf.clear();
+        for (std::size_t j = 0; j < k; ++j) {
+            const index_t v = indices[a * k + j];
+            if (v > static_cast<index_t>(a)) buf.push_back(static_cast<std::uint32_t>(v));
+        }
+        buf.insert(buf.end(), rev.begin() + static_cast<std::ptrdiff_t>(roff[a]),
+                   rev.begin() + static_cast<std::ptrdiff_t>(roff[a + 1]));
+        std::sort(buf.begin(), buf.end());
+        buf.erase(std::unique(buf.begin(), buf.end()), buf.end());
+    };
+    std::vector<std::size_t> count(n + 1, 0);
+    parallel_for(n, workers, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::vector<std::uint32_t> buf;
+        for (std::size_t a = b; a < e; ++a) {
+            gather(a, buf);
+            count[a + 1] = buf.size();
+        }
+    });
+    for (std::size_t a = 0; a < n; ++a) count[a + 1] += count[a];
+    out.resize(count[n] * 2);
+    parallel_for(n, workers, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::vector<std::uint32_t> buf;
+        for (std::size_t a = b; a < e; ++a) {
+            gather(a, buf);
+            index_t* o = out.data() + count[a] * 2;
+            for (std::size_t j = 0; j < buf.size(); ++j) {
+                o[2 * j] = static_cast<index_t>(a);
+                o[2 * j + 1] = static_cast<index_t>(buf[j]);
+            }
+        }
+    });
+    return out;
+}
+
+template KnnResult knn<float>(const float*, std::size_t, std::size_t, double, const double*, int);
+template KnnResult knn<double>(const double*, std::size_t, std::size_t, double, const double*, int);
+template KnnResult knn_query<float>(const float*, std::size_t, const float*, std::size_t, std::size_t, double,
+                                    const double*, int);
+template KnnResult knn_query<double>(const double*, std::size_t, const double*, std::size_t, std::size_t, double,
+                                     const double*, int);
+
+}  // namespace overseg

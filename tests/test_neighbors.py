@@ -1,0 +1,254 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from overseg import ops
+from overseg.errors import InputError
+from reference import knn_brute_ref, knn_ckdtree_ref, symmetric_edges_ref
+
+
+def frame(xyz):
+    """The coordinates the kernel works on (float64 input is recentred in float64)."""
+    x = np.asarray(xyz)
+    o = ops._knn_origin(np.ascontiguousarray(x))
+    return x.astype(np.float64) - (np.asarray(o) if o is not None else 0.0)
+
+
+def check(xyz, k, max_radius=np.inf, threads=1):
+    idx, dist = ops.knn(xyz, k, max_radius=max_radius, threads=threads)
+    ref_idx, ref_dist = knn_brute_ref(frame(xyz), k, max_radius)
+    assert idx.dtype == np.int64 and dist.dtype == np.float32
+    assert idx.shape == (len(xyz), k) and dist.shape == (len(xyz), k)
+    np.testing.assert_array_equal(idx, ref_idx)
+    np.testing.assert_array_equal(dist, ref_dist)
+    return idx, dist
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("k", [1, 7, 16])
+def test_random_cloud_matches_brute_force(rng, dtype, k):
+    xyz = (rng.random((1500, 3)) * [20, 15, 3]).astype(dtype)
+    check(xyz, k)
+
+
+def test_surface_cloud_matches_ckdtree(rng):
+    n = 40000
+    xy = rng.random((n, 2)) * 50
+    xyz = np.c_[xy, np.sin(xy[:, 0] / 5) + rng.normal(0, 0.01, n)]
+    idx, dist = ops.knn(xyz, 12, threads=2)
+    ref_idx, ref_dist = knn_ckdtree_ref(frame(xyz), 12)
+    np.testing.assert_array_equal(idx, ref_idx)
+    np.testing.assert_allclose(dist, ref_dist, rtol=1e-6)
+
+
+def test_ties_and_duplicates_broken_by_index(rng):
+    lattice = np.stack(np.meshgrid(np.arange(6), np.arange(5), np.arange(4), indexing="ij"), -1).reshape(-1, 3)
+    xyz = np.concatenate([lattice, lattice[::3], lattice[:7]]).astype(np.float64)
+    xyz = xyz[rng.permutation(len(xyz))]
+    idx, dist = check(xyz, 10)
+    # a duplicated point sees its twin first, at distance 0
+    dup = np.flatnonzero((dist[:, 0] == 0))
+    assert len(dup) > 0
+    assert np.all(np.abs(xyz[idx[dup, 0]] - xyz[dup]).sum(1) == 0)
+    check(xyz.astype(np.float32), 26, threads=3)
+
+
+def test_all_identical_points():
+    xyz = np.tile([[3.0, -2.0, 7.5]], (3000, 1))
+    idx, dist = ops.knn(xyz, 16, threads=2)
+    assert np.all(dist == 0)
+    expect = np.arange(17)
+    for i in (0, 5, 16, 17, 2999):
+        np.testing.assert_array_equal(idx[i], expect[expect != i][:16])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_collinear_and_coplanar(rng, dtype):
+    t = rng.random(800) * 30
+    line = np.stack([t, 2 * t + 1, -t], 1).astype(dtype)
+    check(line, 9)
+    plane = np.c_[rng.random((900, 2)) * 10, np.full(900, 4.0)].astype(dtype)
+    check(plane, 9)
+    axis_line = np.c_[np.zeros(500), np.zeros(500), np.round(rng.random(500) * 40)].astype(dtype)
+    check(axis_line, 12)
+
+
+def test_tiny_inputs_and_padding():
+    idx, dist = ops.knn(np.zeros((0, 3)), 4)
+    assert idx.shape == (0, 4) and dist.shape == (0, 4)
+    idx, dist = ops.knn(np.array([[1.0, 2.0, 3.0]]), 3)
+    assert idx.tolist() == [[-1, -1, -1]] and np.all(np.isinf(dist))
+    xyz = np.array([[0.0, 0, 0], [1, 0, 0], [0, 2, 0]])
+    idx, dist = check(xyz, 5)
+    assert idx[0].tolist() == [1, 2, -1, -1, -1]
+    np.testing.assert_array_equal(dist[0, :2], [1.0, 2.0])
+
+
+def test_max_radius(rng):
+    xyz = rng.random((2000, 3)) * [30, 30, 2]
+    idx, dist = check(xyz, 16, max_radius=0.7)
+    assert (idx == -1).any() and (idx >= 0).any()
+    assert np.all(dist[idx >= 0] <= 0.7)
+    assert np.all(np.isinf(dist[idx < 0]))
+    # radius exactly on a distance: included (d <= r)
+    pts = np.array([[0.0, 0, 0], [0.5, 0, 0], [2.0, 0, 0]])
+    idx, _ = ops.knn(pts, 2, max_radius=0.5)
+    assert idx[0].tolist() == [1, -1] and idx[1].tolist() == [0, -1]
+    # radius 0 keeps only exact duplicates
+    dup = np.array([[1.0, 1, 1], [1.0, 1, 1], [1.0, 1, 1.5]])
+    idx, _ = ops.knn(dup, 2, max_radius=0)
+    assert idx.tolist() == [[1, -1], [0, -1], [-1, -1]]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_utm_coordinates(rng, dtype):
+    xyz = rng.random((2000, 3)) * [60, 60, 20] + [770000.0, 6277000.0, 50.0]
+    xyz = xyz.astype(dtype)
+    idx, dist = check(xyz, 16, threads=2)
+    # distances are local (a few metres), not polluted by the 6e6 offset
+    assert dist.max() < 15
+    if dtype == np.float64:
+        # float64 results equal those of the same cloud moved near the origin
+        idx2, dist2 = ops.knn(xyz - [770000.0, 6277000.0, 0.0], 16)
+        np.testing.assert_array_equal(idx, idx2)
+        np.testing.assert_allclose(dist, dist2, rtol=1e-6)
+
+
+def test_huge_extent_few_points(rng):
+    xyz = np.concatenate([rng.random((50, 3)) * 1e-3, rng.random((50, 3)) * 1e7, [[1e9, -1e9, 5e8]]])
+    check(xyz, 6)
+
+
+def test_non_contiguous_fortran_and_torch(rng):
+    base = rng.random((1200, 6)) * 10
+    strided = base[:, ::2]
+    fortran = np.asfortranarray(base[:, :3])
+    expect = knn_brute_ref(frame(np.ascontiguousarray(strided)), 8)[0]
+    np.testing.assert_array_equal(ops.knn(strided, 8)[0], expect)
+    expect_f = knn_brute_ref(frame(np.ascontiguousarray(fortran)), 8)[0]
+    np.testing.assert_array_equal(ops.knn(fortran, 8)[0], expect_f)
+    torch = pytest.importorskip("torch")
+    t = torch.from_numpy(base[:, :3].copy()).float()
+    np.testing.assert_array_equal(ops.knn(t, 8)[0], knn_brute_ref(t.numpy(), 8)[0])
+
+
+def test_thread_invariance(rng):
+    n = 60000
+    xyz = np.c_[rng.random((n, 2)) * 100, rng.normal(0, 0.3, n)]
+    xyz[::7] = xyz[1::7][: len(xyz[::7])]  # many duplicates
+    a = ops.knn(xyz, 16, threads=1)
+    b = ops.knn(xyz, 16, threads=2)
+    c = ops.knn(xyz, 16, threads=5)
+    for x, y in ((a, b), (a, c)):
+        np.testing.assert_array_equal(x[0], y[0])
+        np.testing.assert_array_equal(x[1], y[1])
+    np.testing.assert_array_equal(ops.knn_edges(xyz, 16, threads=1), ops.knn_edges(xyz, 16, threads=2))
+
+
+@given(
+    hnp.arrays(
+        np.float64,
+        st.integers(1, 80).map(lambda n: (n, 3)),
+        elements=st.sampled_from([0.0, 1.0, 2.5, -3.0, 0.125, 7.0]) | st.floats(-50, 50, allow_nan=False),
+    ),
+    st.integers(1, 12),
+    st.sampled_from([np.inf, 0.0, 1.0, 3.5]),
+    st.sampled_from([0.0, 6277000.0]),
+)
+def test_property_matches_brute_force(xyz, k, radius, offset):
+    xyz = xyz + offset
+    idx, dist = check(xyz, k, max_radius=radius, threads=1)
+    idx2, dist2 = ops.knn(xyz, k, max_radius=radius, threads=3)
+    np.testing.assert_array_equal(idx, idx2)
+    np.testing.assert_array_equal(dist, dist2)
+    edges = ops.knn_edges(xyz, k, max_radius=radius)
+    np.testing.assert_array_equal(edges, symmetric_edges_ref(idx))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_knn_query(rng, dtype):
+    ref = (rng.random((1500, 3)) * 10).astype(dtype)
+    qry = np.concatenate([rng.random((400, 3)) * 12 - 1, ref[:50]]).astype(dtype)
+    idx, dist = ops.knn_query(ref, qry, 9, threads=2)
+    o = ops._knn_origin(ref)
+    shift = np.asarray(o) if o is not None else 0.0
+    ridx, rdist = knn_brute_ref(ref.astype(np.float64) - shift, 9, query=qry.astype(np.float64) - shift)
+    np.testing.assert_array_equal(idx, ridx)
+    np.testing.assert_array_equal(dist, rdist)
+    assert np.all(dist[-50:, 0] == 0)  # query points on reference points find them
+    idx, dist = ops.knn_query(ref, qry, 4, max_radius=0.3)
+    ridx, _ = knn_brute_ref(ref.astype(np.float64) - shift, 4, 0.3, query=qry.astype(np.float64) - shift)
+    np.testing.assert_array_equal(idx, ridx)
+    # mixed dtypes are promoted to float64; empty sides
+    assert ops.knn_query(ref.astype(np.float32), qry.astype(np.float64), 3)[0].shape == (len(qry), 3)
+    assert ops.knn_query(np.zeros((0, 3)), qry, 3)[0].tolist() == [[-1, -1, -1]] * len(qry)
+    assert ops.knn_query(ref, np.zeros((0, 3)), 3)[0].shape == (0, 3)
+
+
+def test_knn_edges(rng):
+    xyz = rng.random((3000, 3)) * 10
+    edges = ops.knn_edges(xyz, 8, threads=2)
+    idx, _ = ops.knn(xyz, 8)
+    np.testing.assert_array_equal(edges, symmetric_edges_ref(idx))
+    assert edges.dtype == np.int64 and edges.shape[1] == 2
+    assert np.all(edges[:, 0] < edges[:, 1])
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    np.testing.assert_array_equal(order, np.arange(len(edges)))
+    # every directed kNN pair is present once
+    assert len(edges) >= len(xyz) * 8 / 2
+    assert ops.knn_edges(np.zeros((0, 3)), 3).shape == (0, 2)
+    assert ops.knn_edges(np.zeros((1, 3)), 3).shape == (0, 2)
+
+
+def test_symmetric_edges_table():
+    table = np.array([[1, 2, -1], [0, -1, -1], [2, 0, 1], [-1, -1, -1]], dtype=np.int32)
+    np.testing.assert_array_equal(ops.symmetric_edges(table), [[0, 1], [0, 2], [1, 2]])
+    np.testing.assert_array_equal(ops.symmetric_edges(table.astype(np.int64)), symmetric_edges_ref(table))
+    with pytest.raises(InputError, match="indices"):
+        ops.symmetric_edges(np.array([[1, 4]]))
+    with pytest.raises(InputError, match="indices"):
+        ops.symmetric_edges(np.array([[-2, 0], [0, 1]]))
+    with pytest.raises(InputError, match="indices"):
+        ops.symmetric_edges(np.array([1, 2]))
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.zeros((10, 2)), "shape"),
+        (np.zeros(10), "shape"),
+        (np.array([[0.0, np.nan, 1.0]]), "NaN"),
+        (np.array([[0.0, np.inf, 1.0]]), "NaN or inf"),
+        (np.array([["a", "b", "c"]]), "xyz"),
+    ],
+)
+def test_bad_points(bad, match):
+    with pytest.raises(InputError, match=match):
+        ops.knn(bad, 3)
+    with pytest.raises(InputError, match=match):
+        ops.knn_edges(bad, 3)
+
+
+@pytest.mark.parametrize("k", [0, -2, 1.5, "3", True, None])
+def test_bad_k(k):
+    with pytest.raises(InputError, match="k"):
+        ops.knn(np.zeros((4, 3)), k)
+
+
+@pytest.mark.parametrize("radius", [-1.0, float("nan"), "1", None])
+def test_bad_radius(radius):
+    with pytest.raises(InputError, match="max_radius"):
+        ops.knn(np.zeros((4, 3)), 2, max_radius=radius)
+
+
+def test_bad_threads_and_query():
+    with pytest.raises(InputError, match="threads"):
+        ops.knn(np.zeros((4, 3)), 2, threads=-1)
+    with pytest.raises(InputError, match="query_xyz"):
+        ops.knn_query(np.zeros((4, 3)), np.zeros((4, 2)), 2)
+    with pytest.raises(InputError, match="ref_xyz"):
+        ops.knn_query(np.full((4, 3), np.nan), np.zeros((4, 3)), 2)
