@@ -15,6 +15,7 @@
 #include "overseg/common.hpp"
 #include "overseg/voxel.hpp"
 // [headers] one include per kernel family, added with its section below.
+#include "overseg/neighbors.hpp"
 #include "overseg/bev.hpp"
 #include "overseg/sparse.hpp"
 #include "overseg/baselines.hpp"
@@ -109,7 +110,64 @@ void bind_voxel(nb::module_& m) {
 }
 
 // ---------------------------------------------------------------- neighbors
-void bind_neighbors(nb::module_&) {}
+bool read_origin(nb::object origin_obj, double origin[3]) {
+    if (origin_obj.is_none()) return false;
+    auto o = nb::cast<std::vector<double>>(origin_obj);
+    if (o.size() != 3) throw std::invalid_argument("origin must have 3 values");
+    std::copy(o.begin(), o.end(), origin);
+    return true;
+}
+
+template <class T>
+nb::tuple knn_impl(In2<T> xyz, std::size_t k, double max_radius, nb::object origin_obj, int threads) {
+    if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
+    double origin[3];
+    const double* o = read_origin(origin_obj, origin) ? origin : nullptr;
+    const std::size_t n = xyz.shape(0);
+    overseg::KnnResult r;
+    {
+        nb::gil_scoped_release release;
+        r = overseg::knn<T>(xyz.data(), n, k, max_radius, o, threads);
+    }
+    return nb::make_tuple(to_numpy(std::move(r.indices), {n, k}), to_numpy(std::move(r.distances), {n, k}));
+}
+
+template <class T>
+nb::tuple knn_query_impl(In2<T> ref, In2<T> query, std::size_t k, double max_radius, nb::object origin_obj,
+                         int threads) {
+    if (ref.shape(1) != 3 || query.shape(1) != 3) throw std::invalid_argument("points must have shape (N, 3)");
+    double origin[3];
+    const double* o = read_origin(origin_obj, origin) ? origin : nullptr;
+    const std::size_t nq = query.shape(0);
+    overseg::KnnResult r;
+    {
+        nb::gil_scoped_release release;
+        r = overseg::knn_query<T>(ref.data(), ref.shape(0), query.data(), nq, k, max_radius, o, threads);
+    }
+    return nb::make_tuple(to_numpy(std::move(r.indices), {nq, k}), to_numpy(std::move(r.distances), {nq, k}));
+}
+
+Out<index_t> knn_edges_impl(In2<index_t> indices, int threads) {
+    const std::size_t n = indices.shape(0), k = indices.shape(1);
+    std::vector<index_t> e;
+    {
+        nb::gil_scoped_release release;
+        e = overseg::knn_edges(indices.data(), n, k, threads);
+    }
+    const std::size_t m = e.size() / 2;
+    return to_numpy(std::move(e), {m, 2});
+}
+
+void bind_neighbors(nb::module_& m) {
+    m.def("knn_f32", &knn_impl<float>, "xyz"_a.noconvert(), "k"_a, "max_radius"_a, "origin"_a.none(), "threads"_a);
+    m.def("knn_f64", &knn_impl<double>, "xyz"_a.noconvert(), "k"_a, "max_radius"_a, "origin"_a.none(),
+          "threads"_a);
+    m.def("knn_query_f32", &knn_query_impl<float>, "ref"_a.noconvert(), "query"_a.noconvert(), "k"_a,
+          "max_radius"_a, "origin"_a.none(), "threads"_a);
+    m.def("knn_query_f64", &knn_query_impl<double>, "ref"_a.noconvert(), "query"_a.noconvert(), "k"_a,
+          "max_radius"_a, "origin"_a.none(), "threads"_a);
+    m.def("knn_edges", &knn_edges_impl, "indices"_a.noconvert(), "threads"_a);
+}
 
 // ---------------------------------------------------------------- bev
 template <class T, class A>

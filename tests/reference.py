@@ -43,6 +43,60 @@ def voxel_majority_ref(labels: np.ndarray, inverse: np.ndarray, m: int) -> np.nd
 # ---------------------------------------------------------------- neighbors
 
 
+def knn_brute_ref(xyz, k, max_radius=np.inf, query=None, chunk=256):
+    """Brute-force kNN in float64: every squared distance dx^2 + dy^2 + dz^2, rows ordered
+    by (d^2, index) with a stable argsort. Self excluded unless ``query`` is given.
+    Returns (indices (Q,k) int64 with -1 padding, distances (Q,k) float32 with inf)."""
+    p = np.asarray(xyz, dtype=np.float64)
+    q = p if query is None else np.asarray(query, dtype=np.float64)
+    n, nq = len(p), len(q)
+    idx = np.full((nq, k), -1, dtype=np.int64)
+    dist = np.full((nq, k), np.inf, dtype=np.float32)
+    r2 = np.inf if np.isinf(max_radius) else max_radius * max_radius
+    for s in range(0, nq, chunk):
+        qs = q[s : s + chunk]
+        d2 = (
+            (qs[:, None, 0] - p[None, :, 0]) ** 2
+            + (qs[:, None, 1] - p[None, :, 1]) ** 2
+            + (qs[:, None, 2] - p[None, :, 2]) ** 2
+        )
+        valid = d2 <= r2
+        if query is None:
+            rows = np.arange(len(qs))
+            valid[rows, s + rows] = False
+        d2 = np.where(valid, d2, np.inf)
+        order = np.argsort(d2, axis=1, kind="stable")[:, :k]
+        take = np.take_along_axis(valid, order, axis=1)
+        dd = np.take_along_axis(d2, order, axis=1)
+        m = order.shape[1]
+        idx[s : s + chunk, :m] = np.where(take, order, -1)
+        dist[s : s + chunk, :m] = np.where(take, np.sqrt(dd), np.inf).astype(np.float32)
+    return idx, dist
+
+
+def knn_ckdtree_ref(xyz, k, workers=1):
+    """scipy cKDTree query for k+1 neighbours minus the first column (the point itself
+    for clouds without duplicates). Returns (indices int64, distances float64)."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(xyz, dtype=np.float64)
+    d, i = cKDTree(p).query(p, k + 1, workers=workers)
+    return i[:, 1:].astype(np.int64), d[:, 1:]
+
+
+def symmetric_edges_ref(indices):
+    """Set of undirected pairs (min, max) from a neighbour table, sorted."""
+    ind = np.asarray(indices)
+    rows = np.repeat(np.arange(len(ind)), ind.shape[1]) if ind.size else np.zeros(0, dtype=np.int64)
+    cols = ind.reshape(-1)
+    keep = (cols >= 0) & (cols != rows)
+    a = np.minimum(rows[keep], cols[keep])
+    b = np.maximum(rows[keep], cols[keep])
+    if len(a) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    return np.unique(np.stack([a, b], axis=1), axis=0).astype(np.int64)
+
+
 # ---------------------------------------------------------------- bev
 
 

@@ -187,6 +187,151 @@ def voxel_majority(labels: Any, grid: VoxelGrid, *, threads: int = 0) -> np.ndar
 
 # ---------------------------------------------------------------- neighbors
 
+__all__ += ["knn", "knn_query", "knn_edges", "symmetric_edges"]
+
+
+def _check_k(k: Any) -> int:
+    import numbers
+
+    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or int(k) <= 0:
+        raise InputError(f"k: expected a positive integer, got {k!r}")
+    return int(k)
+
+
+def _check_radius(max_radius: Any) -> float:
+    import numbers
+
+    if isinstance(max_radius, bool) or not isinstance(max_radius, numbers.Real):
+        raise InputError(f"max_radius: expected a number >= 0 (inf = no limit), got {max_radius!r}")
+    r = float(max_radius)
+    if not (r >= 0):
+        raise InputError(f"max_radius: expected a number >= 0 (inf = no limit), got {max_radius!r}")
+    return r
+
+
+def _knn_origin(pts: np.ndarray) -> Optional[list]:
+    """Frame the kNN kernels work in: float64 input is recentred (in float64) on the
+    whole-metre centre of its bounding box; float32 input is used as is (differences of
+    float32 values are exact in float64)."""
+    if pts.dtype != np.float64 or len(pts) == 0:
+        return None
+    centre = np.floor((pts.min(axis=0) + pts.max(axis=0)) / 2.0)
+    return [float(v) for v in centre]
+
+
+def knn(xyz: Any, k: int, *, max_radius: float = float("inf"), threads: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Exact k nearest neighbours of every point among the other points.
+
+    A bucket kd-tree with tight node boxes, searched best-first from each point's own
+    leaf. The result is the exact top-k under the order (distance, index): ties are
+    broken by the smaller index, so the output is deterministic and identical for any
+    thread count. A point never lists itself; duplicates of it (distance 0) are
+    neighbours.
+
+    Parameters
+    ----------
+    xyz : (N, 3) float32 or float64 array or tensor
+        Coordinates. Squared distances are computed in float64 from the input values
+        (float64 input is first recentred in float64 on its bounding-box centre, so UTM
+        coordinates lose nothing).
+    k : int
+        Neighbours per point, > 0. Rows are padded when fewer exist.
+    max_radius : float, optional
+        Only neighbours with ``distance <= max_radius`` are returned (>= 0; inf = no limit).
+    threads : int
+        Worker threads, 0 = all cores.
+
+    Returns
+    -------
+    indices : (N, k) int64
+        Neighbour ids sorted by increasing distance (then id); -1 padding.
+    distances : (N, k) float32
+        Euclidean distances (float64 computation rounded to float32); +inf padding.
+    """
+    pts = as_points(xyz, "xyz")
+    k = _check_k(k)
+    r = _check_radius(max_radius)
+    threads = check_threads(threads)
+    fn = _core.knn_f32 if pts.dtype == np.float32 else _core.knn_f64
+    return _call(fn, pts, k, r, _knn_origin(pts), threads)
+
+
+def knn_query(
+    ref_xyz: Any, query_xyz: Any, k: int, *, max_radius: float = float("inf"), threads: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact k nearest reference points of each query point (e.g. for label transfer).
+
+    Same search and tie rule as :func:`knn`, but nothing is excluded: a query point that
+    coincides with a reference point gets it at distance 0.
+
+    Parameters
+    ----------
+    ref_xyz : (M, 3) float32 or float64
+        Reference points (the tree is built on them).
+    query_xyz : (Q, 3) float32 or float64
+        Query points. When either array is float64 both are used in float64, recentred
+        on the reference cloud's bounding-box centre.
+    k, max_radius, threads
+        As in :func:`knn`.
+
+    Returns
+    -------
+    indices : (Q, k) int64 into ``ref_xyz`` (-1 padding)
+    distances : (Q, k) float32 (+inf padding)
+    """
+    ref = as_points(ref_xyz, "ref_xyz")
+    qry = as_points(query_xyz, "query_xyz")
+    k = _check_k(k)
+    r = _check_radius(max_radius)
+    threads = check_threads(threads)
+    if ref.dtype != qry.dtype:
+        ref = ref.astype(np.float64)
+        qry = qry.astype(np.float64)
+    fn = _core.knn_query_f32 if ref.dtype == np.float32 else _core.knn_query_f64
+    return _call(fn, ref, qry, k, r, _knn_origin(ref), threads)
+
+
+def symmetric_edges(indices: Any, *, threads: int = 0) -> np.ndarray:
+    """Unique undirected edges of a neighbour table.
+
+    Parameters
+    ----------
+    indices : (N, k) integer array
+        Row i lists neighbours of node i; -1 entries (padding) and entries equal to i
+        are ignored.
+    threads : int
+
+    Returns
+    -------
+    (E, 2) int64
+        Pairs ``(i, j)`` with ``i < j``, each once, sorted lexicographically.
+    """
+    arr = as_array(indices, "indices")
+    if arr.ndim != 2:
+        raise InputError(f"indices: expected shape (N, k), got {describe(arr)}")
+    idx = as_index_array(arr, "indices", ndim=2, low=-1, high=max(len(arr), 0))
+    threads = check_threads(threads)
+    return _call(_core.knn_edges, idx, threads)
+
+
+def knn_edges(xyz: Any, k: int, *, max_radius: float = float("inf"), threads: int = 0) -> np.ndarray:
+    """Symmetric k-NN graph: the union of ``i -> knn(i)`` edges made undirected.
+
+    Parameters
+    ----------
+    xyz, k, max_radius, threads
+        As in :func:`knn`.
+
+    Returns
+    -------
+    (E, 2) int64
+        Unique pairs ``(i, j)``, ``i < j``, sorted lexicographically (``{i, j}`` is an
+        edge when j is among the k nearest of i or i among the k nearest of j).
+    """
+    indices, _ = knn(xyz, k, max_radius=max_radius, threads=threads)
+    threads = check_threads(threads)
+    return _call(_core.knn_edges, indices, threads)
+
 
 # ---------------------------------------------------------------- bev
 
