@@ -1201,59 +1201,48 @@ def _indoor(n: int, rng: np.random.Generator, extent, ppr: float, rgb: bool, noi
                    np.full(n_rooms, 1.5)], 1)
     out = _Output(n, rgb)
     pos = 0
-    cum = np.concatenate([[0], np.cumsum(per_room)])
-    r0 = 0
-    while r0 < n_rooms:
-        r1 = int(np.searchsorted(cum, cum[r0] + _CHUNK, side="right")) - 1
-        r1 = min(max(r1, r0 + 1), n_rooms)
-        cnt = per_room[r0:r1]
-        m = int(cnt.sum())
-        room = np.repeat(np.arange(r0, r1), cnt)
+    lo = np.float32(np.sin(np.radians(-55.0)))
+    wall_i = np.array([0.35, 0.7, 0.6, 0.6, 0.6, 0.6], np.float32)
+    for room in range(n_rooms):  # rays of one room only meet that room and its furniture
+        m = int(per_room[room])
         az = rng.random(m, dtype=np.float32) * np.float32(2 * np.pi)
         # directions uniform on the sphere above 55 degrees below the horizon (tripod shadow)
-        lo = np.float32(np.sin(np.radians(-55.0)))
         se = lo + rng.random(m, dtype=np.float32) * (1 - lo)
         ce = np.sqrt(np.maximum(1 - se * se, 0))
-        d = np.stack([ce * np.cos(az), ce * np.sin(az), se], 0).astype(np.float32)
-        o = st[room].T.astype(np.float32)
+        d = np.stack([ce * np.cos(az), ce * np.sin(az), se], 0)
+        o = st[room].astype(np.float32)
+        rb = rooms[room].astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / d
-            rb = rooms[room].T.astype(np.float32)
-            # exit of the room box: walls / floor / ceiling
             tx = (np.where(d[0] > 0, rb[1], rb[0]) - o[0]) * inv[0]
             ty = (np.where(d[1] > 0, rb[3], rb[2]) - o[1]) * inv[1]
             tz = (np.where(d[2] > 0, rb[5], rb[4]) - o[2]) * inv[2]
             t = np.minimum(np.minimum(tx, ty), tz)
-            face = np.where(t == tz, np.where(d[2] < 0, 0, 1), np.where(t == tx, np.where(d[0] > 0, 3, 2),
-                                                                          np.where(d[1] > 0, 5, 4)))
+            # 0 floor, 1 ceiling, 2..5 walls x0, x1, y0, y1
+            face = np.where(t == tz, np.where(d[2] < 0, 0, 1),
+                            np.where(t == tx, np.where(d[0] > 0, 3, 2), np.where(d[1] > 0, 5, 4)))
             hit_item = np.full(m, -1, np.int64)
-            nb_ray = nbox[room]
-            for k in range(int(nbox[r0:r1].max()) if r1 > r0 else 0):
-                sel = np.flatnonzero(nb_ray > k)
-                if len(sel) == 0:
-                    break
-                b = boxes[room[sel], k].T.astype(np.float32)
-                os_, is_ = o[:, sel], inv[:, sel]
-                t0 = (b[0] - os_[0]) * is_[0]
-                t1 = (b[1] - os_[0]) * is_[0]
+            for k in range(int(nbox[room])):
+                b = boxes[room, k].astype(np.float32)
+                t0 = (b[0] - o[0]) * inv[0]
+                t1 = (b[1] - o[0]) * inv[0]
                 tn = np.minimum(t0, t1)
                 tf = np.maximum(t0, t1)
                 for ax in (1, 2):
-                    t0 = (b[2 * ax] - os_[ax]) * is_[ax]
-                    t1 = (b[2 * ax + 1] - os_[ax]) * is_[ax]
+                    t0 = (b[2 * ax] - o[ax]) * inv[ax]
+                    t1 = (b[2 * ax + 1] - o[ax]) * inv[ax]
                     np.maximum(tn, np.minimum(t0, t1), out=tn)
                     np.minimum(tf, np.maximum(t0, t1), out=tf)
-                hit = (tn <= tf) & (tn > 0) & (tn < t[sel])
-                hs = sel[hit]
-                t[hs] = tn[hit]
-                hit_item[hs] = item[room[hs], k]
+                hit = (tn <= tf) & (tn > 0) & (tn < t)
+                t = np.where(hit, tn, t)
+                hit_item = np.where(hit, item[room, k], hit_item)
         t = t + rng.standard_normal(m, dtype=np.float32) * np.float32(noise)
-        xyz = (o + d * t).T.astype(np.float64)
+        xyz = (o[:, None].astype(np.float64) + d * t).T
         furn = hit_item >= 0
         lab = np.where(furn, 9, np.where(face == 0, 6, np.where(face == 1, 8, 7)))
         inst = np.where(furn, n_rooms * 6 + room * 8 + hit_item, room * 6 + face).astype(np.int32)
         fi = np.maximum(hit_item, 0)
-        base_i = np.where(furn, item_int[room, fi], np.array([0.35, 0.7, 0.6, 0.6, 0.6, 0.6], np.float32)[face])
+        base_i = np.where(furn, item_int[room, fi], wall_i[face])
         inten = base_i * (1 + rng.standard_normal(m, dtype=np.float32) * np.float32(0.1)) / (1 + t / 30)
         col = None
         if rgb:
@@ -1263,7 +1252,6 @@ def _indoor(n: int, rng: np.random.Generator, extent, ppr: float, rgb: bool, noi
             col += rng.standard_normal((m, 1), dtype=np.float32) * np.float32(6)
         out.put_direct(pos, xyz, lab, inst, inten, col)
         pos += m
-        r0 = r1
     ext = (float(rooms[:, 0].min() - 0.1), float(rooms[:, 2].min() - 0.1), float(rooms[:, 1].max() + 0.1),
            float(rooms[:, 3].max() + 0.1))
     return out, dict(extent=ext, n_rooms=int(n_rooms), stations=st)
