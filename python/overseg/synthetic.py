@@ -199,7 +199,7 @@ def _extent_xy(extent: Any, name: str = "extent") -> Optional[Tuple[float, float
     else:
         try:
             vals = tuple(float(v) for v in extent)
-        except TypeError:
+        except (TypeError, ValueError):
             raise InputError(f"{name}: expected a size in metres or a (width, depth) pair, got {extent!r}") from None
         if len(vals) == 1:
             vals = (vals[0], vals[0])
@@ -760,8 +760,11 @@ class _Output:
         m = len(x)
         sl = slice(pos, pos + m)
         has = obj >= 0
-        o = np.maximum(obj, 0)
-        kd = np.where(has, kind[o], -1)
+        # a sentinel object row for terrain points keeps the gathers valid without objects
+        kind = np.concatenate([kind, [-1]])
+        P = np.concatenate([P, np.zeros((1, P.shape[1]))])
+        o = np.where(has, obj, len(kind) - 1)
+        kd = kind[o]
         self.labels[sl] = np.where(has, _KIND_CLASS[np.maximum(kd, 0)], 0)
         self.instance[sl] = obj
         sn = np.float32(noise * 0.4)
