@@ -41,7 +41,8 @@ def _gather_mm(xp: Tensor, kmap: Tensor, w2: Tensor, out: Tensor) -> Tensor:
 
 class _SubMConvFn(torch.autograd.Function):
     """Submanifold conv whose backward is again a gather-GEMM: offset k of voxel i is
-    voxel j exactly when offset 26-k of j is i, so dL/dx = conv(dL/dy, flipped map, W^T)."""
+    voxel j exactly when offset 26-k of j is i, so dL/dx_j = sum_c dL/dy_{n(j,c)} W_{26-c}^T,
+    a convolution of dL/dy with the flipped, transposed kernel on the same map."""
 
     @staticmethod
     def forward(ctx, x: Tensor, weight: Tensor, kmap: Tensor) -> Tensor:  # type: ignore[override]
@@ -65,7 +66,7 @@ class _SubMConvFn(torch.autograd.Function):
             gp = torch.cat([grad_out, grad_out.new_zeros(1, cout)], dim=0)
             wt = weight.flip(0).transpose(1, 2).reshape(-1, cin)  # (27*Cout, Cin), offsets reversed
             gx = grad_out.new_empty(v, cin)
-            _gather_mm(gp, kmap.flip(1), wt, gx)
+            _gather_mm(gp, kmap, wt, gx)
         if ctx.needs_input_grad[1]:
             xp = torch.cat([x, x.new_zeros(1, cin)], dim=0)
             gw = grad_out.new_zeros(k * cin, cout)
