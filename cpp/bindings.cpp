@@ -15,6 +15,7 @@
 #include "overseg/common.hpp"
 #include "overseg/voxel.hpp"
 // [headers] one include per kernel family, added with its section below.
+#include "overseg/metrics.hpp"
 #include "overseg/neighbors.hpp"
 #include "overseg/bev.hpp"
 #include "overseg/sparse.hpp"
@@ -353,7 +354,36 @@ void bind_sparse(nb::module_& m) {
 void bind_features(nb::module_&) {}
 
 // ---------------------------------------------------------------- metrics
-void bind_metrics(nb::module_&) {}
+nb::tuple boundary_counts_impl(In1<index_t> labels, In1<index_t> superpoints, In2<index_t> edges, int tolerance,
+                               int threads) {
+    const std::size_t n = labels.shape(0);
+    if (superpoints.shape(0) != n) throw std::invalid_argument("superpoints must have one value per point");
+    if (edges.shape(1) != 2) throw std::invalid_argument("edges must have shape (E, 2)");
+    const std::size_t e = edges.shape(0);
+    overseg::BoundaryCounts c;
+    {
+        nb::gil_scoped_release release;
+        c = overseg::boundary_counts(labels.data(), superpoints.data(), n, edges.data(), e, tolerance, threads);
+    }
+    return nb::make_tuple(c.gt_transitions, c.gt_recalled, c.pred_transitions, c.pred_correct);
+}
+
+nb::tuple oracle_counts_impl(In1<index_t> labels, In1<index_t> superpoints, int threads) {
+    const std::size_t n = labels.shape(0);
+    if (superpoints.shape(0) != n) throw std::invalid_argument("superpoints must have one value per point");
+    overseg::OracleCounts c;
+    {
+        nb::gil_scoped_release release;
+        c = overseg::oracle_counts(labels.data(), superpoints.data(), n, threads);
+    }
+    return nb::make_tuple(c.correct, c.total, c.n_superpoints);
+}
+
+void bind_metrics(nb::module_& m) {
+    m.def("boundary_counts", &boundary_counts_impl, "labels"_a.noconvert(), "superpoints"_a.noconvert(),
+          "edges"_a.noconvert(), "tolerance"_a, "threads"_a);
+    m.def("oracle_counts", &oracle_counts_impl, "labels"_a.noconvert(), "superpoints"_a.noconvert(), "threads"_a);
+}
 
 // ---------------------------------------------------------------- baselines
 Out<index_t> vccs_impl(In2<double> centroids, In2<std::int32_t> coords, nb::object normals_obj, nb::object colors_obj,

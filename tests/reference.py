@@ -322,3 +322,45 @@ def downsample_map_ref(coords, stride=2, batch=None):
 
 
 # ---------------------------------------------------------------- metrics
+
+
+def boundary_metrics_ref(labels, superpoints, edges, tolerance=1):
+    """Explicit Python sets. Returns (gt, gt_recalled, pred, pred_correct)."""
+    lab = [int(v) for v in labels]
+    sp = [int(v) for v in superpoints]
+    E = [(int(a), int(b)) for a, b in np.asarray(edges).reshape(-1, 2)]
+    valid = [k for k, (a, b) in enumerate(E) if lab[a] >= 0 and lab[b] >= 0]
+    gt = {k for k in valid if lab[E[k][0]] != lab[E[k][1]]}
+    pred = {k for k in valid if sp[E[k][0]] != sp[E[k][1]]}
+
+    def dilate(T):
+        if tolerance == 0:
+            return set(T)
+        nodes = {v for k in T for v in E[k]}
+        for _ in range(tolerance - 1):
+            grown = set(nodes)
+            for k in valid:
+                a, b = E[k]
+                if a in nodes or b in nodes:
+                    grown.update((a, b))
+            nodes = grown
+        return {k for k in valid if E[k][0] in nodes or E[k][1] in nodes}
+
+    return len(gt), len(gt & dilate(pred)), len(pred), len(pred & dilate(gt))
+
+
+def oracle_accuracy_ref(labels, superpoints):
+    """Majority label per superpoint with collections.Counter. Returns (correct, total, n_sp)."""
+    from collections import Counter, defaultdict
+
+    groups = defaultdict(list)
+    for l, s in zip(np.asarray(labels).tolist(), np.asarray(superpoints).tolist()):
+        groups[s].append(l)
+    correct = total = 0
+    for members in groups.values():
+        c = Counter(l for l in members if l >= 0)
+        if c:
+            best = max(c.items(), key=lambda kv: (kv[1], -kv[0]))[0]
+            correct += c[best]
+            total += sum(c.values())
+    return correct, total, len(groups)
