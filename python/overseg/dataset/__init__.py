@@ -12,7 +12,7 @@ connectivity -> small regions merged -> sharded npz samples + JSON manifest, rea
 
 from __future__ import annotations
 
-from .bev import BlockImage, choose_pixel_size, fill_holes, render_block
+from .bev import BlockImage, choose_pixel_size, render_block
 from .blocks import Block, block_hash, make_blocks
 from .build import build_dataset, load_scene_labels, process_scene
 from .features import DEFAULT_FEATURES, FEATURE_NAMES, height_above_ground, point_features
@@ -43,7 +43,6 @@ __all__ = [
     "build_dataset",
     "choose_pixel_size",
     "collate_blocks",
-    "fill_holes",
     "get_teacher",
     "height_above_ground",
     "lift",

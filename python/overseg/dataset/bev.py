@@ -1,26 +1,25 @@
 """Bird's-eye-view image of a block (paper Eq. 1: pi(x, y, z) = (x, y)).
 
 :func:`render_block` rasterises a block with :func:`overseg.ops.rasterize_bev` at a pixel size
-chosen from the point density (:func:`choose_pixel_size`), fills small holes (empty pixels
-within ``max_hole`` pixels of an occupied one take the values of the nearest occupied pixel)
-and turns it into the 8-bit 3-channel image a 2D segmenter sees, with
-:func:`overseg.ops.bev_to_uint8` (height shading, intensity, colour when present).
+chosen from the point density (:func:`choose_pixel_size`) and turns it into the 8-bit
+3-channel image a 2D segmenter sees with :func:`overseg.ops.bev_to_uint8`: hillshade of the
+top surface, stretched height and intensity (or the height range), or the points' colour
+(``mode="color"``/``"auto"``), after filling empty holes of at most ``max_hole_area`` pixels.
 Filling only changes the picture: each point keeps the pixel it falls in.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
-from scipy import ndimage
 
 from .. import ops
 from .._validate import as_points, check_positive
 from ..errors import InputError
 
-__all__ = ["BlockImage", "choose_pixel_size", "fill_holes", "render_block"]
+__all__ = ["BlockImage", "choose_pixel_size", "render_block"]
 
 
 @dataclass(frozen=True)
@@ -36,7 +35,7 @@ class BlockImage:
     occupied : (H, W) bool
         Pixels that hold at least one point.
     filled : (H, W) bool
-        Pixels with a value after hole filling (occupied or filled).
+        Pixels that show something after hole filling (occupied or filled hole).
     bounds : (xmin, ymin, xmax, ymax)
         Footprint in the block's local frame.
     pixel_size : float
@@ -82,28 +81,15 @@ def choose_pixel_size(
     return float(np.clip(size, lo, hi))
 
 
-def fill_holes(image: np.ndarray, occupied: np.ndarray, max_hole: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Copy the nearest occupied pixel into empty pixels at most ``max_hole`` pixels away.
-
-    Returns the filled image (same dtype) and the mask of pixels that now hold a value.
-    """
-    occ = np.asarray(occupied, dtype=bool)
-    if occ.all() or not occ.any() or max_hole <= 0:
-        return image.copy(), occ.copy()
-    dist, (ri, ci) = ndimage.distance_transform_edt(~occ, return_indices=True)
-    take = (~occ) & (dist <= max_hole)
-    out = image.copy()
-    out[take] = image[ri[take], ci[take]]
-    return out, occ | take
-
-
 def render_block(
     xyz_local,
     *,
     bounds: tuple[float, float, float, float],
     pixel_size: float,
     attrs=None,
-    max_hole: int = 3,
+    attr_names: Sequence[str] | None = None,
+    mode: str = "hillshade",
+    max_hole_area: int = 64,
     threads: int = 0,
 ) -> BlockImage:
     """Rasterise a block (local float32 coordinates) into the teacher's 8-bit image.
@@ -113,21 +99,28 @@ def render_block(
     xyz_local : (n, 3) block coordinates relative to the block origin.
     bounds : footprint (xmin, ymin, xmax, ymax) in the same frame.
     pixel_size : pixel edge in metres.
-    attrs : optional (n, C) per-point attributes averaged per pixel (intensity, colour).
-    max_hole : largest gap (pixels) that hole filling bridges.
+    attrs : optional (n, C) per-point attributes averaged per pixel; ``attr_names`` names
+        them (default by column count: intensity / red, green, blue / intensity + colour).
+    mode : ``"hillshade"``, ``"color"`` or ``"auto"`` (see :func:`overseg.ops.bev_to_uint8`).
+    max_hole_area : empty holes up to this many pixels are filled.
     """
     pts = as_points(xyz_local, "xyz_local")
-    raster = ops.rasterize_bev(pts, float(pixel_size), bounds=tuple(float(b) for b in bounds), attrs=attrs, threads=threads)
-    img = np.asarray(raster.image)
-    count_ch = list(raster.channels).index("count")
-    occupied = img[..., count_ch] > 0
-    filled_img, filled = fill_holes(img, occupied, max_hole=max_hole)
-    raster_filled = dataclasses.replace(raster, image=np.ascontiguousarray(filled_img, dtype=img.dtype))
-    image = np.asarray(ops.bev_to_uint8(raster_filled), dtype=np.uint8)
-    if image.shape != img.shape[:2] + (3,):
-        raise RuntimeError(f"bev_to_uint8 returned shape {image.shape}, expected {img.shape[:2] + (3,)}")
-    image = image.copy()
-    image[~filled] = 0
+    raster = ops.rasterize_bev(
+        pts,
+        float(pixel_size),
+        bounds=tuple(float(b) for b in bounds),
+        attrs=attrs,
+        attr_names=None if attr_names is None else tuple(attr_names),
+        threads=threads,
+    )
+    occupied = raster.channel("count") > 0
+    image = np.asarray(
+        ops.bev_to_uint8(raster, mode=mode, fill_holes=max_hole_area > 0, max_hole_area=int(max_hole_area), threads=threads),
+        dtype=np.uint8,
+    )
+    if image.shape != raster.shape + (3,):
+        raise RuntimeError(f"bev_to_uint8 returned shape {image.shape}, expected {raster.shape + (3,)}")
+    filled = occupied | image.any(axis=2)
     return BlockImage(
         image=image,
         pixel_index=np.asarray(raster.pixel_index, dtype=np.int64),

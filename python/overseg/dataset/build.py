@@ -160,18 +160,24 @@ def load_scene_labels(cloud: Any, labels: str | None, label_map: Any, source: st
     """Ground-truth labels of a scene (int64, -1 = ignored), or a clear InputError.
 
     ``labels`` names the attribute holding raw class codes (LAS ``classification``); when the
-    cloud has no such attribute its ``labels`` array is used (synthetic scenes).
+    cloud has no such attribute its ``labels`` array is used. With ``label_map="auto"`` a LAS
+    file's ``classification`` goes through ``asprs-default`` and a non-LAS cloud that carries
+    ``labels`` (synthetic scenes) keeps them as they are.
     """
     n = len(cloud.xyz)
     attrs = getattr(cloud, "attributes", {}) or {}
     meta = getattr(cloud, "meta", {}) or {}
     raw = None
     from_las = False
-    if labels is not None and labels in attrs:
+    is_las = str(meta.get("format", "")).lower() in ("las", "laz")
+    own = getattr(cloud, "labels", None)
+    if isinstance(label_map, str) and label_map == "auto" and not is_las and own is not None:
+        raw = np.asarray(own)  # generated scenes: their semantic labels as they are
+    elif labels is not None and labels in attrs:
         raw = np.asarray(attrs[labels])
-        from_las = labels == "classification" and str(meta.get("format", "")).lower() in ("las", "laz")
-    elif getattr(cloud, "labels", None) is not None:
-        raw = np.asarray(cloud.labels)
+        from_las = labels == "classification" and is_las
+    elif own is not None:
+        raw = np.asarray(own)
     if raw is None:
         have = sorted(attrs)
         raise InputError(
@@ -251,8 +257,9 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
     attrs = getattr(cloud, "attributes", {}) or {}
     feats = point_features(xyz, attrs, settings["features"], ground_cell=settings["ground_cell"])
     # BEV attributes: intensity and colour when the scene has them
-    bev_names = [n for n in ("intensity",) if "intensity" in attrs]
-    bev_cols = point_features(xyz, attrs, tuple(bev_names) + (("r", "g", "b") if _has_colour(attrs) else ()))
+    bev_names = (("intensity",) if "intensity" in attrs else ()) + (("r", "g", "b") if _has_colour(attrs) else ())
+    bev_cols = point_features(xyz, attrs, bev_names) if bev_names else None
+    bev_attr_names = tuple({"r": "red", "g": "green", "b": "blue"}.get(n, n) for n in bev_names)
     blocks = make_blocks(xyz, settings["block_size"], settings["overlap"], settings["min_points"])
     for b in blocks:
         ids = b.point_ids
@@ -264,8 +271,16 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
         ps = settings["pixel_size"] or choose_pixel_size(
             local[:, :2], pixel_range=tuple(settings["pixel_range"]), points_per_pixel=settings["points_per_pixel"]
         )
-        battr = bev_cols[ids] if bev_cols.shape[1] else None
-        img = render_block(local, bounds=bounds, pixel_size=ps, attrs=battr, max_hole=settings["max_hole"], threads=threads)
+        img = render_block(
+            local,
+            bounds=bounds,
+            pixel_size=ps,
+            attrs=None if bev_cols is None else bev_cols[ids],
+            attr_names=bev_attr_names or None,
+            mode=settings["bev_mode"],
+            max_hole_area=settings["max_hole_area"],
+            threads=threads,
+        )
         masks = np.asarray(teacher.generate(img.image), dtype=np.int32)
         if masks.shape != img.shape:
             raise RuntimeError(f"teacher returned a label image of shape {masks.shape}, expected {img.shape}")
@@ -476,7 +491,8 @@ def build_dataset(
     pixel_size: float | None = None,
     pixel_range: tuple[float, float] = (0.1, 0.25),
     points_per_pixel: float = 2.0,
-    max_hole: int = 3,
+    bev_mode: str = "hillshade",
+    max_hole_area: int = 64,
     min_points: int = 1000,
     min_region: int = 20,
     knn: int = 10,
@@ -506,13 +522,16 @@ def build_dataset(
     block_size, overlap : square block side and overlap (m).
     pixel_size : BEV pixel (m); None = from density within ``pixel_range`` aiming at
         ``points_per_pixel`` points per occupied pixel.
-    max_hole : BEV holes up to this many pixels are filled.
+    bev_mode : teacher image: ``"hillshade"`` (shaded top surface, height, intensity),
+        ``"color"`` (the points' RGB) or ``"auto"`` (colour when the scene has it).
+    max_hole_area : empty BEV holes up to this many pixels are filled.
     min_points : blocks with fewer points are dropped.
     min_region : refined regions with fewer points are merged into a same-label neighbour.
     knn, max_radius : 3D graph (k nearest neighbours within max_radius m) for refinement.
     labels : attribute holding the raw class codes (LAS ``classification``); scenes without it
         use ``cloud.labels``; scenes with neither are rejected.
-    label_map : ``"auto"`` (``asprs-default`` for LAS classification, identity otherwise), a
+    label_map : ``"auto"`` (``asprs-default`` for LAS classification; a non-LAS cloud's own
+        ``labels`` when it has them, e.g. synthetic scenes; identity otherwise), a
         name of :mod:`overseg.labelmaps`, a JSON string/file, a dict ``{raw: class}``, or None
         (labels as they are).
     features : per-point features stored with each sample (see :mod:`.features`).
@@ -542,6 +561,8 @@ def build_dataset(
         raise InputError(f"val_fraction: expected a number in [0, 1], got {val_fraction!r}")
     if pixel_size is not None and not pixel_size > 0:
         raise InputError(f"pixel_size: expected a positive number or None, got {pixel_size!r}")
+    if bev_mode not in ("hillshade", "color", "auto"):
+        raise InputError(f"bev_mode: expected 'hillshade', 'color' or 'auto', got {bev_mode!r}")
     if int(shard_size) < 1:
         raise InputError(f"shard_size: expected an integer >= 1, got {shard_size!r}")
     if isinstance(label_map, str) and label_map not in ("auto",):
@@ -569,7 +590,8 @@ def build_dataset(
         pixel_size=None if pixel_size is None else float(pixel_size),
         pixel_range=[float(pixel_range[0]), float(pixel_range[1])],
         points_per_pixel=float(points_per_pixel),
-        max_hole=int(max_hole),
+        bev_mode=str(bev_mode),
+        max_hole_area=int(max_hole_area),
         min_points=int(min_points),
         min_region=int(min_region),
         knn=int(knn),

@@ -351,6 +351,10 @@ class ClassicalMaskGenerator(MaskGenerator):
     n_segments : explicit target number of segments per image.
     regularization : explicit regularisation strength (instead of a target count).
     sigma : Gaussian smoothing (pixels) before segmentation, 0 = none.
+    compactness : weight of the pixel position appended to the colour features
+        (``compactness * (row, col) / sqrt(segment_area)``); 0 = colour only.
+    size_exponent, boundary_weight : forwarded to :func:`overseg.ops.cluster_grid` (favour
+        even segment sizes / short boundaries).
     ignore_empty : leave pure black pixels (no points) without a mask.
     """
 
@@ -363,6 +367,9 @@ class ClassicalMaskGenerator(MaskGenerator):
         n_segments: int | None = None,
         regularization: float | None = None,
         sigma: float = 0.8,
+        compactness: float = 0.0,
+        size_exponent: float = 0.0,
+        boundary_weight: float = 0.0,
         ignore_empty: bool = True,
         threads: int = 0,
     ) -> None:
@@ -376,6 +383,13 @@ class ClassicalMaskGenerator(MaskGenerator):
         self.n_segments = None if n_segments is None else int(n_segments)
         self.regularization = None if regularization is None else float(regularization)
         self.sigma = float(sigma)
+        if compactness < 0 or size_exponent < 0 or boundary_weight < 0:
+            raise InputError(
+                f"compactness, size_exponent, boundary_weight: expected >= 0, got {compactness!r}, {size_exponent!r}, {boundary_weight!r}"
+            )
+        self.compactness = float(compactness)
+        self.size_exponent = float(size_exponent)
+        self.boundary_weight = float(boundary_weight)
         self.ignore_empty = bool(ignore_empty)
         self.threads = int(threads)
 
@@ -390,14 +404,20 @@ class ClassicalMaskGenerator(MaskGenerator):
             w = ndimage.gaussian_filter(mask.astype(np.float32), self.sigma)
             sm = np.stack([ndimage.gaussian_filter(feat[..., c] * mask, self.sigma) for c in range(3)], axis=2)
             feat = np.where(mask[..., None], sm / np.maximum(w, 1e-6)[..., None], 0.0).astype(np.float32)
+        if self.compactness > 0:
+            scale = self.compactness / np.sqrt(self.segment_area)
+            rr, cc = np.mgrid[0 : img.shape[0], 0 : img.shape[1]].astype(np.float32)
+            feat = np.concatenate([feat, (rr * scale)[..., None], (cc * scale)[..., None]], axis=2)
         n_seg = self.n_segments
         if n_seg is None and self.regularization is None:
             n_seg = max(1, int(round(mask.sum() / self.segment_area)))
         labels = ops.cluster_grid(
-            np.ascontiguousarray(feat),
+            np.ascontiguousarray(feat, dtype=np.float32),
             n_segments=n_seg,
             regularization=self.regularization,
             mask=None if mask.all() else mask,
+            size_exponent=self.size_exponent,
+            boundary_weight=self.boundary_weight,
             threads=self.threads,
         )
         return np.asarray(labels, dtype=np.int32)
@@ -409,6 +429,9 @@ class ClassicalMaskGenerator(MaskGenerator):
             "n_segments": self.n_segments,
             "regularization": self.regularization,
             "sigma": self.sigma,
+            "compactness": self.compactness,
+            "size_exponent": self.size_exponent,
+            "boundary_weight": self.boundary_weight,
             "ignore_empty": self.ignore_empty,
         }
 

@@ -1,0 +1,121 @@
+"""Lifting masks to points (Eq. 2) and 3D refinement of the regions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from test_dataset_scenes import toy_scene
+
+from overseg.dataset import block_graph, lift, refine_regions, render_block
+
+
+def lift_ref(label_image, pixel_index):
+    """Plain loop: S_j = {p_i | pi(x_i) in M_j}."""
+    flat = np.asarray(label_image).reshape(-1)
+    out = np.empty(len(pixel_index), np.int64)
+    for i, p in enumerate(pixel_index):
+        out[i] = -1 if p < 0 else flat[p]
+    return out
+
+
+def assert_pure_and_connected(region, labels, edges):
+    n = len(region)
+    assert region.dtype == np.int64 and region.min() == 0  # no -1: every point in one region
+    k = region.max() + 1
+    assert np.array_equal(np.unique(region), np.arange(k))
+    # one GT label per region (unlabeled points form a class of their own)
+    pairs = np.unique(np.stack([region, labels], 1), axis=0)
+    assert len(pairs) == k, "a region mixes ground-truth labels"
+    # connected in the 3D graph: restricted to intra-region edges, one component per region
+    e = edges[region[edges[:, 0]] == region[edges[:, 1]]]
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    ncomp, comp = connected_components(g, directed=False)
+    assert ncomp == k, f"{ncomp} connected pieces for {k} regions"
+    assert len(np.unique(np.stack([comp, region], 1), axis=0)) == k
+
+
+def test_lift_matches_numpy_reference(rng):
+    h, w = 37, 23
+    img = rng.integers(-1, 9, (h, w)).astype(np.int32)
+    pix = rng.integers(-1, h * w, 5000)
+    assert np.array_equal(lift(img, pix), lift_ref(img, pix))
+    assert lift(img, pix).dtype == np.int64
+    assert len(lift(img, np.zeros(0, np.int64))) == 0
+
+
+def _block(cloud, x1=40.0, y1=40.0):
+    sel = (cloud.xyz[:, 0] < x1) & (cloud.xyz[:, 1] < y1)
+    local = (cloud.xyz[sel] - [0.0, 0.0, cloud.xyz[sel, 2].min()]).astype(np.float32)
+    return local, cloud.labels[sel]
+
+
+def test_refined_regions_pure_connected_and_complete():
+    cloud = toy_scene(0)
+    local, labels = _block(cloud)
+    img = render_block(local, bounds=(0.0, 0.0, 40.0, 40.0), pixel_size=0.25)
+    # a deliberately bad teacher: a few huge square masks that cut across objects, with a hole
+    h, w = img.shape
+    masks = (np.arange(h)[:, None] // 53) * 4 + (np.arange(w)[None, :] // 53)
+    masks = masks.astype(np.int32)
+    masks[60:80, 60:80] = -1
+    lifted = lift(masks, img.pixel_index)
+    assert (lifted == -1).any()
+    res = refine_regions(local, lifted, labels, k=10, max_radius=1.0, min_region=20)
+    assert_pure_and_connected(res.region, np.where(labels < 0, 99, labels), res.edges)
+    assert res.n_split >= res.n_regions
+    assert np.array_equal(res.lifted, lifted)
+    # regions below min_region only survive when no same-label neighbour exists
+    sizes = np.bincount(res.region)
+    small = np.flatnonzero(sizes < 20)
+    e = res.edges
+    for r in small:
+        touching = np.concatenate([res.region[e[res.region[e[:, 0]] == r, 1]], res.region[e[res.region[e[:, 1]] == r, 0]]])
+        lab_r = labels[res.region == r][0]
+        others = [t for t in np.unique(touching) if t != r and labels[res.region == t][0] == lab_r]
+        assert not others
+
+
+def test_overhang_roof_and_ground_are_split():
+    cloud = toy_scene(0)
+    local, labels = _block(cloud)
+    # one mask over the whole overhang strip x in [18, 20): roof above, ground below
+    lifted = np.where((local[:, 0] >= 18.0) & (local[:, 0] < 20.0) & (local[:, 1] >= 18.0) & (local[:, 1] < 34.0), 0, 1)
+    res = refine_regions(local, lifted, labels, min_region=1)
+    strip = lifted == 0
+    roof = strip & (labels == 1) & (local[:, 2] > 5.0)
+    ground = strip & (labels == 0)
+    assert roof.any() and ground.any()
+    assert not set(res.region[roof]) & set(res.region[ground])
+    # two trees under one mask, same label but apart in space: split by connectivity
+    trees = (labels == 2) & (local[:, 0] < 20)
+    one = np.where(trees, 0, -1)
+    res2 = refine_regions(local, one, labels, min_region=1)
+    left = trees & (local[:, 0] < 10.0)
+    right = trees & (local[:, 0] > 10.0)
+    assert not set(res2.region[left]) & set(res2.region[right])
+    assert_pure_and_connected(res2.region, np.where(labels < 0, 99, labels), res2.edges)
+
+
+def test_min_region_merges_same_label_only():
+    cloud = toy_scene(0)
+    local, labels = _block(cloud)
+    rng = np.random.default_rng(5)
+    lifted = rng.integers(0, 3000, len(local))  # salt-and-pepper masks: tiny fragments everywhere
+    few = refine_regions(local, lifted, labels, min_region=50)
+    many = refine_regions(local, lifted, labels, min_region=1)
+    assert few.n_regions < many.n_regions / 5
+    assert_pure_and_connected(few.region, np.where(labels < 0, 99, labels), few.edges)
+
+
+def test_graph_and_empty():
+    pts = np.array([[0, 0, 0], [0.5, 0, 0], [5, 0, 0]], np.float32)
+    e = block_graph(pts, k=2, max_radius=1.0)
+    assert e.tolist() == [[0, 1]]
+    res = refine_regions(pts, np.array([0, 0, 0]), np.array([1, 1, 1]), edges=e, min_region=1)
+    assert res.region.tolist() == [0, 0, 1]
+    empty = refine_regions(np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    assert empty.n_regions == 0 and len(empty.region) == 0
+    with pytest.raises(ValueError, match="labels"):
+        refine_regions(pts, np.array([0, 0, 0]), np.array([1, 1]))
