@@ -233,6 +233,99 @@ def merge_small_ref(edges: np.ndarray, region: np.ndarray, label: np.ndarray, mi
 # ---------------------------------------------------------------- cluster
 
 
+def cluster_superpoints_ref(
+    edges,
+    features,
+    weights=None,
+    n_superpoints=None,
+    regularization=None,
+    edge_weights=None,
+    size_exponent=0.0,
+    boundary_weight=0.0,
+):
+    """Brute-force greedy agglomeration with the documented key of ops.cluster_superpoints:
+    every step rescans all adjacent region pairs and merges the one of smallest
+    (key, min id, max id); the merged region keeps the smaller id. O(N E) - tiny graphs only.
+    Arithmetic follows the kernel's order so float64 results match exactly."""
+    feats = np.asarray(features, dtype=np.float64)
+    n = len(feats)
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    ew = np.ones(len(e)) if edge_weights is None else np.asarray(edge_weights, dtype=np.float64)
+    target = n_superpoints or 1
+    reg = np.inf if regularization is None else regularization
+    total = 0.0
+    for v in w.tolist():
+        total += v
+    w_ref = total / max(1.0, float(n_superpoints or n))
+    mean = {i: feats[i].tolist() for i in range(n)}
+    mass = {i: float(w[i]) for i in range(n)}
+    lab = np.arange(n)
+    regions = n
+    while regions > target:
+        shared: dict[tuple[int, int], float] = {}
+        for (u, v), x in zip(e.tolist(), ew.tolist()):
+            a, b = int(lab[u]), int(lab[v])
+            if a == b:
+                continue
+            key = (min(a, b), max(a, b))
+            shared[key] = shared.get(key, 0.0) + x
+        best = None
+        for (a, b), s in shared.items():
+            d2 = 0.0
+            for x, y in zip(mean[a], mean[b]):
+                d2 += (x - y) * (x - y)
+            wa, wb = mass[a], mass[b]
+            ws = wa + wb
+            k = wa * wb / ws * d2
+            if size_exponent != 0.0:
+                k *= (ws / w_ref) ** size_exponent
+            if boundary_weight != 0.0:
+                k -= boundary_weight * s
+            if best is None or (k, a, b) < best:
+                best = (k, a, b)
+        if best is None or best[0] > reg:
+            break
+        _, a, b = best
+        wa, wb = mass[a], mass[b]
+        ws = wa + wb
+        mean[a] = [(wa * x + wb * y) / ws for x, y in zip(mean[a], mean[b])]
+        mass[a] = ws
+        del mean[b], mass[b]
+        lab[lab == b] = a
+        regions -= 1
+    return renumber_by_first_ref(lab)
+
+
+def cluster_grid_edges_ref(h: int, w: int, mask=None):
+    """4-connected grid edges between masked pixels, in node ids of the masked pixels
+    (raster order), plus the pixel -> node map."""
+    m = np.ones((h, w), bool) if mask is None else np.asarray(mask, bool)
+    node = np.full(h * w, -1, np.int64)
+    node[m.reshape(-1)] = np.arange(int(m.sum()))
+    idx = node.reshape(h, w)
+    pairs = [np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1), np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1)]
+    e = np.concatenate(pairs)
+    e = e[(e >= 0).all(1)]
+    return e, node
+
+
+def is_connected_partition(edges, sp) -> bool:
+    """Every superpoint induces a connected subgraph (scipy connected_components)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(sp)
+    if n == 0:
+        return True
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    e = e[sp[e[:, 0]] == sp[e[:, 1]]]
+    g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    k, comp = connected_components(g, directed=False)
+    return k == len(np.unique(sp))
+
+
+
 # ---------------------------------------------------------------- serialize
 
 

@@ -717,6 +717,183 @@ def merge_small(edges: Any, region: Any, label: Any, min_size: int, *, threads: 
 
 # ---------------------------------------------------------------- cluster
 
+__all__ += ["cluster_superpoints", "cluster_grid"]
+
+_EMPTY_F64 = np.zeros(0, dtype=np.float64)
+
+
+def _cluster_stop(n_superpoints: Any, regularization: Any, count_name: str) -> tuple[int, float]:
+    if n_superpoints is None and regularization is None:
+        raise InputError(f"{count_name}/regularization: expected at least one of them, got neither")
+    target = 0
+    if n_superpoints is not None:
+        target = int(check_positive(n_superpoints, count_name, integer=True))
+    reg = np.inf
+    if regularization is not None:
+        if isinstance(regularization, bool) or not isinstance(regularization, (int, float, np.integer, np.floating)):
+            raise InputError(f"regularization: expected a finite number >= 0, got {regularization!r}")
+        reg = float(regularization)
+        if not (np.isfinite(reg) and reg >= 0):
+            raise InputError(f"regularization: expected a finite number >= 0, got {regularization!r}")
+    return target, reg
+
+
+def _cluster_knobs(size_exponent: Any, boundary_weight: Any) -> tuple[float, float]:
+    out = []
+    for name, v in (("size_exponent", size_exponent), ("boundary_weight", boundary_weight)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+            raise InputError(f"{name}: expected a finite number, got {v!r}")
+        out.append(float(v))
+    if out[1] < 0:
+        raise InputError(f"boundary_weight: expected a number >= 0, got {boundary_weight!r}")
+    return out[0], out[1]
+
+
+def cluster_superpoints(
+    edges: Any,
+    features: Any,
+    *,
+    weights: Any = None,
+    n_superpoints: Optional[int] = None,
+    regularization: Optional[float] = None,
+    edge_weights: Any = None,
+    size_exponent: float = 0.0,
+    boundary_weight: float = 0.0,
+    threads: int = 0,
+) -> np.ndarray:
+    """Partition a graph into connected superpoints of homogeneous features.
+
+    Greedy agglomeration of a piecewise-constant (Ward / Mumford-Shah-like) energy: every
+    node starts as its own region; the adjacent pair (a, b) with the smallest key
+
+        key = w_a w_b / (w_a + w_b) * ||mu_a - mu_b||^2 * ((w_a + w_b) / w_ref)^size_exponent
+              - boundary_weight * s_ab
+
+    is merged, over and over (w: summed node weights, mu: weighted mean feature, s_ab:
+    summed weight of the edges joining a and b, w_ref: total weight / n_superpoints). The
+    first factor is the rise of the within-region squared error (Ward's criterion). Ties go
+    to the pair with the smaller (min id, max id). Only graph neighbours merge, so every
+    superpoint is connected. O(E log E) time, sequential merging (identical output for any
+    ``threads``).
+
+    Recommended features for point clouds (the defaults of :mod:`overseg.segment`): per
+    node ``[xyz / s, linearity, planarity, scattering, verticality]`` with a spatial scale
+    ``s`` of about 8-16 m at ~1000 superpoints per 50 m tile, or learned embeddings with
+    ``xyz / s`` appended.
+
+    Parameters
+    ----------
+    edges : (E, 2) integer array
+        Graph edges (node ids in [0, N)); direction, duplicates and self-loops are allowed
+        (duplicates add up in ``s_ab``).
+    features : (N, C) float32/float64 array or tensor
+        Per-node feature vectors (finite). float32 keeps region means in float32.
+    weights : (N,) positive floats, optional
+        Node masses (e.g. points per voxel); default 1.
+    n_superpoints : int, optional
+        Stop when this many regions remain (exact unless the graph has more connected
+        components, which are never merged: then every component is returned).
+    regularization : float, optional
+        Stop when the cheapest key exceeds this value. With ``n_superpoints`` as well, the
+        first of the two stops.
+    edge_weights : (E,) non-negative floats, optional
+        Per-edge weights for the boundary term (default 1).
+    size_exponent : float
+        Exponent of the size factor (0 = plain Ward; > 0 favours even sizes).
+    boundary_weight : float
+        Reward per unit of removed boundary (>= 0; 0 = none).
+    threads : int
+
+    Returns
+    -------
+    (N,) int64
+        Superpoint id per node, 0..S-1 numbered by smallest member node.
+    """
+    feats = as_float_matrix(features, "features")
+    n = len(feats)
+    e = as_edges(edges, "edges", n_nodes=n)
+    target, reg = _cluster_stop(n_superpoints, regularization, "n_superpoints")
+    se, bw = _cluster_knobs(size_exponent, boundary_weight)
+    threads = check_threads(threads)
+    w = _EMPTY_F64
+    if weights is not None:
+        w = np.ascontiguousarray(as_array(weights, "weights"), dtype=np.float64)
+        if w.shape != (n,):
+            raise InputError(f"weights: expected shape ({n},) (one per node), got {describe(as_array(weights, 'weights'))}")
+        if n and not (np.isfinite(w).all() and (w > 0).all()):
+            raise InputError("weights: expected finite values > 0")
+    ew = _EMPTY_F64
+    if edge_weights is not None:
+        ew = np.ascontiguousarray(as_array(edge_weights, "edge_weights"), dtype=np.float64)
+        if ew.shape != (len(e),):
+            raise InputError(
+                f"edge_weights: expected shape ({len(e)},) (one per edge), got {describe(as_array(edge_weights, 'edge_weights'))}"
+            )
+        if len(ew) and not (np.isfinite(ew).all() and (ew >= 0).all()):
+            raise InputError("edge_weights: expected finite values >= 0")
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    fn = _core.cluster_superpoints_f32 if feats.dtype == np.float32 else _core.cluster_superpoints_f64
+    return _call(fn, e, feats, w, ew, target, reg, se, bw, threads)
+
+
+def cluster_grid(
+    image: Any,
+    *,
+    n_segments: Optional[int] = None,
+    regularization: Optional[float] = None,
+    mask: Any = None,
+    size_exponent: float = 0.0,
+    boundary_weight: float = 0.0,
+    threads: int = 0,
+) -> np.ndarray:
+    """2-D superpixels: :func:`cluster_superpoints` on the 4-connected pixel grid.
+
+    Parameters
+    ----------
+    image : (H, W, C) or (H, W) float array
+        Per-pixel features (e.g. colour scaled to [0, 1] plus ``row / s, col / s`` for
+        compactness); finite inside the mask.
+    n_segments, regularization : stopping rules as in :func:`cluster_superpoints`.
+    mask : (H, W) bool, optional
+        Pixels to segment (default all); only masked pixels are joined.
+    size_exponent, boundary_weight : as in :func:`cluster_superpoints` (each pixel
+        weighs 1, each grid edge 1).
+    threads : int
+
+    Returns
+    -------
+    (H, W) int64
+        Segment id per pixel, 0..S-1 numbered in raster order of first pixel; -1 outside
+        the mask.
+    """
+    img = as_array(image, "image")
+    if img.ndim == 2:
+        img = img[:, :, None]
+    if img.ndim != 3:
+        raise InputError(f"image: expected shape (H, W, C) or (H, W), got {describe(as_array(image, 'image'))}")
+    h, w, c = img.shape
+    flat = as_float_matrix(img.reshape(h * w, c), "image", finite=False)
+    m = None
+    if mask is not None:
+        m = as_array(mask, "mask")
+        if m.shape != (h, w):
+            raise InputError(f"mask: expected shape ({h}, {w}), got {describe(m)}")
+        m = np.ascontiguousarray(m.astype(bool))
+    inside = flat if m is None else flat[m.reshape(-1)]
+    if inside.size and not np.isfinite(inside).all():
+        raise InputError("image: expected finite values inside the mask, found NaN or inf")
+    target, reg = _cluster_stop(n_segments, regularization, "n_segments")
+    se, bw = _cluster_knobs(size_exponent, boundary_weight)
+    threads = check_threads(threads)
+    if h * w == 0:
+        return np.zeros((h, w), dtype=np.int64)
+    img3 = np.ascontiguousarray(flat.reshape(h, w, c))
+    mk = np.zeros((0, 0), np.uint8) if m is None else m.view(np.uint8)
+    fn = _core.cluster_grid_f32 if img3.dtype == np.float32 else _core.cluster_grid_f64
+    return _call(fn, img3, mk, target, reg, se, bw, threads)
+
+
 
 # ---------------------------------------------------------------- serialize
 

@@ -1,5 +1,30 @@
 // Superpoints by greedy graph agglomeration of a piecewise-constant (Ward /
 // Mumford-Shah-like) energy.
+//
+// Every node starts as its own region with mass w_i (weights, default 1) and feature
+// vector f_i. Merging adjacent regions a and b raises the within-region squared error
+// sum_i w_i ||f_i - mu_region||^2 by
+//     dH(a, b) = w_a w_b / (w_a + w_b) * ||mu_a - mu_b||^2          (Ward's criterion)
+// and the merge order key is
+//     key(a, b) = dH(a, b) * ((w_a + w_b) / w_ref)^size_exponent - boundary_weight * s_ab
+// where w_ref = W / n_target (the mean superpoint mass; W / n when no target is given),
+// and s_ab is the summed weight of the edges joining a and b (a boundary-length term:
+// removing a long shared boundary is rewarded, as in the Potts / Mumford-Shah energy).
+// The cheapest adjacent pair is merged until n_target regions remain or the cheapest key
+// exceeds `regularization`; only graph neighbours merge, so every region is connected.
+// Connected components are never merged, so their number is a floor on the count.
+//
+// Implementation: unique undirected edges by radix sort; a binary min-heap of candidate
+// merges ordered by (key, min id, max id) with lazy invalidation by modification stamps;
+// after a merge the merged region's adjacency is rebuilt (stale ids resolved by
+// union-find, duplicates summed through a scratch position array) and one fresh
+// candidate per neighbour is pushed; the heap is compacted when stale entries dominate.
+// The merged region keeps the smaller id. Cost O((E + M d) log E) for M merges with
+// neighbour-region degree d (d ~ the graph degree on spatial graphs), O(N C) memory for
+// region means. Sequential merging: the result is identical for any thread count
+// (threads only speed up the edge sort and the initial costs).
+// References: J. H. Ward (1963) hierarchical grouping; Mumford & Shah (1989);
+// Guinard & Landrieu (2017) / EZ-SP greedy l0 partitions.
 #pragma once
 
 #include <cstdint>
@@ -12,14 +37,24 @@ namespace overseg {
 
 struct ClusterOptions {
     index_t n_target = 0;  // stop at this many regions (0 = no count target)
-    double regularization = std::numeric_limits<double>::infinity();  // stop when the cheapest cost exceeds it
-    double size_weight = 0.0;  // strength of the size-regularity factor
-    double boundary_weight = 0.0;  // strength of the shared-boundary bonus
+    double regularization = std::numeric_limits<double>::infinity();  // stop when the cheapest key exceeds it
+    double size_exponent = 0.0;    // size-regularity exponent (0 = plain Ward)
+    double boundary_weight = 0.0;  // reward per unit of removed shared boundary
 };
 
+// edges: (e,2) node ids in [0,n) (direction, duplicates and self-loops are fine);
+// features: (n,c) row-major; weights: (n,) positive or nullptr (all 1);
+// edge_weights: (e,) non-negative or nullptr (all 1). Returns ids 0..S-1 numbered by
+// smallest member node.
 template <class T>
 std::vector<index_t> cluster_superpoints(const index_t* edges, std::size_t e, const T* features, std::size_t n,
                                          std::size_t c, const double* weights, const double* edge_weights,
                                          const ClusterOptions& opt, int threads);
+
+// The same on the 4-connected grid of an (h, w, c) image; mask (h*w) of 0/1 or nullptr
+// (all pixels). Returns (h*w) ids, -1 outside the mask.
+template <class T>
+std::vector<index_t> cluster_grid(const T* image, std::size_t h, std::size_t w, std::size_t c,
+                                  const std::uint8_t* mask, const ClusterOptions& opt, int threads);
 
 }  // namespace overseg

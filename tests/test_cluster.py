@@ -1,0 +1,247 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from overseg import ops
+from overseg.errors import InputError
+from reference import (
+    cluster_grid_edges_ref,
+    cluster_superpoints_ref,
+    is_connected_partition,
+    renumber_by_first_ref,
+)
+
+
+def grid_graph(h, w):
+    idx = np.arange(h * w).reshape(h, w)
+    return np.concatenate(
+        [np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1), np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1)]
+    )
+
+
+def knn_graph(xyz, k):
+    from scipy.spatial import cKDTree
+
+    _, nn = cKDTree(xyz).query(xyz, k + 1)
+    src = np.repeat(np.arange(len(xyz)), k)
+    return np.stack([src, nn[:, 1:].reshape(-1)], 1)
+
+
+def two_planes(rng, n=4000):
+    """Ground plane plus a tilted roof: features = scaled xyz + a class-like feature."""
+    xy = rng.random((n, 2)) * 20
+    roof = xy[:, 0] > 12
+    z = np.where(roof, 3 + 0.3 * xy[:, 1], 0.0) + rng.normal(0, 0.02, n)
+    xyz = np.column_stack([xy, z])
+    feats = np.column_stack([xyz / 8, roof.astype(float)])
+    return xyz, feats, roof.astype(np.int64)
+
+
+# ---------------------------------------------------------------- exactness against brute force
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize(
+    "knobs",
+    [dict(), dict(size_exponent=0.5), dict(size_exponent=-0.7, boundary_weight=0.05), dict(boundary_weight=0.3)],
+)
+def test_matches_bruteforce_greedy(seed, knobs):
+    rng = np.random.default_rng(seed)
+    n = 40
+    edges = np.concatenate([grid_graph(5, 8), rng.integers(0, n, (10, 2))])
+    feats = rng.normal(size=(n, 3))
+    weights = rng.integers(1, 5, n).astype(float)
+    for target in (1, 5, 17):
+        got = ops.cluster_superpoints(edges, feats, weights=weights, n_superpoints=target, **knobs)
+        ref = cluster_superpoints_ref(edges, feats, weights, n_superpoints=target, **knobs)
+        np.testing.assert_array_equal(got, ref, err_msg=f"target={target}")
+    # regularization stop
+    got = ops.cluster_superpoints(edges, feats, regularization=0.8, **knobs)
+    np.testing.assert_array_equal(got, cluster_superpoints_ref(edges, feats, regularization=0.8, **knobs))
+
+
+@settings(max_examples=30)
+@given(st.integers(1, 25), st.integers(0, 60), st.integers(1, 30), st.integers(0, 2**31), st.booleans())
+def test_property_bruteforce_and_invariants(n, e, target, seed, ties):
+    rng = np.random.default_rng(seed)
+    edges = rng.integers(0, n, (e, 2))
+    # integer features create many exact ties: the tie-break must still agree
+    feats = rng.integers(0, 3, (n, 2)).astype(float) if ties else rng.normal(size=(n, 2))
+    got = ops.cluster_superpoints(edges, feats, n_superpoints=target)
+    np.testing.assert_array_equal(got, cluster_superpoints_ref(edges, feats, n_superpoints=target))
+    assert is_connected_partition(edges, got)
+    n_comp = len(np.unique(ops.cluster_superpoints(edges, feats, n_superpoints=1)))
+    assert got.max() + 1 == max(min(target, n), n_comp)
+
+
+# ---------------------------------------------------------------- properties on larger graphs
+
+
+@pytest.mark.parametrize("target", [10, 137, 1000])
+def test_knn_graph_count_connectivity_threads(rng, target):
+    xyz, feats, _ = two_planes(rng)
+    edges = knn_graph(xyz, 8)
+    a = ops.cluster_superpoints(edges, feats, n_superpoints=target, threads=1)
+    assert a.dtype == np.int64 and a.shape == (len(xyz),)
+    assert a.max() + 1 == target  # exact stop on a connected graph
+    assert is_connected_partition(edges, a)
+    np.testing.assert_array_equal(a, renumber_by_first_ref(a))
+    for t in (2, 4):
+        np.testing.assert_array_equal(a, ops.cluster_superpoints(edges, feats, n_superpoints=target, threads=t))
+    np.testing.assert_array_equal(a, ops.cluster_superpoints(edges, feats, n_superpoints=target, threads=1))
+
+
+def test_respects_feature_boundary(rng):
+    xyz, feats, roof = two_planes(rng)
+    edges = knn_graph(xyz, 8)
+    sp = ops.cluster_superpoints(edges, feats, n_superpoints=40)
+    # every superpoint is pure: the feature jump is far more costly than spatial spread
+    for s in range(sp.max() + 1):
+        assert len(np.unique(roof[sp == s])) == 1
+
+
+def test_float32_float64_torch_and_weights(rng):
+    xyz, feats, _ = two_planes(rng, 1500)
+    edges = knn_graph(xyz, 6)
+    a = ops.cluster_superpoints(edges, feats, n_superpoints=50)
+    b = ops.cluster_superpoints(edges, feats.astype(np.float32), n_superpoints=50)
+    assert b.max() + 1 == 50 and is_connected_partition(edges, b)
+    # float32 means round differently but the partition stays close
+    overlap = np.zeros((a.max() + 1, b.max() + 1), np.int64)
+    np.add.at(overlap, (a, b), 1)
+    assert overlap.max(0).sum() > 0.8 * len(a)
+    torch = pytest.importorskip("torch")
+    t = ops.cluster_superpoints(torch.from_numpy(edges), torch.from_numpy(feats), n_superpoints=50)
+    np.testing.assert_array_equal(a, t)
+    # doubling every weight doubles every key: same partition
+    w = np.full(len(xyz), 2.0)
+    np.testing.assert_array_equal(a, ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=50))
+    # edge weights only matter through the boundary term
+    ew = rng.random(len(edges))
+    np.testing.assert_array_equal(a, ops.cluster_superpoints(edges, feats, edge_weights=ew, n_superpoints=50))
+    c = ops.cluster_superpoints(edges, feats, edge_weights=ew, boundary_weight=0.01, n_superpoints=50)
+    assert c.max() + 1 == 50 and is_connected_partition(edges, c)
+
+
+def test_regularization_monotone(rng):
+    xyz, feats, _ = two_planes(rng, 2000)
+    edges = knn_graph(xyz, 6)
+    counts = [ops.cluster_superpoints(edges, feats, regularization=r).max() + 1 for r in (1e-4, 1e-3, 1e-2, 1e-1)]
+    assert counts == sorted(counts, reverse=True) and counts[0] > counts[-1]
+    # both given: the first stop wins
+    both = ops.cluster_superpoints(edges, feats, regularization=1e-1, n_superpoints=counts[-1] + 20)
+    assert both.max() + 1 == counts[-1] + 20
+    both = ops.cluster_superpoints(edges, feats, regularization=1e-4, n_superpoints=5)
+    assert both.max() + 1 == counts[0]
+
+
+# ---------------------------------------------------------------- degenerate inputs
+
+
+def test_degenerate():
+    assert ops.cluster_superpoints(np.zeros((0, 2)), np.zeros((0, 3)), n_superpoints=5).shape == (0,)
+    assert ops.cluster_superpoints(np.zeros((0, 2)), np.zeros((1, 3)), n_superpoints=5).tolist() == [0]
+    # no edges: nothing can merge, every node is its own component
+    assert ops.cluster_superpoints([], np.zeros((4, 2)), n_superpoints=1).tolist() == [0, 1, 2, 3]
+    # disconnected graph: components are a floor on the count
+    edges = np.array([[0, 1], [1, 2], [3, 4]])
+    assert ops.cluster_superpoints(edges, np.zeros((6, 1)), n_superpoints=1).tolist() == [0, 0, 0, 1, 1, 2]
+    # identical features: ties broken by id, still exact and connected
+    e = grid_graph(10, 10)
+    sp = ops.cluster_superpoints(e, np.ones((100, 4)), n_superpoints=7)
+    assert sp.max() + 1 == 7 and is_connected_partition(e, sp)
+    np.testing.assert_array_equal(sp, cluster_superpoints_ref(e, np.ones((100, 4)), n_superpoints=7))
+    # self-loops and duplicated / reversed edges
+    e2 = np.concatenate([e, e[:, ::-1], np.stack([np.arange(100)] * 2, 1)])
+    sp2 = ops.cluster_superpoints(e2, np.ones((100, 4)), n_superpoints=7)
+    assert sp2.max() + 1 == 7 and is_connected_partition(e, sp2)
+    # target above the node count: nothing merges
+    assert ops.cluster_superpoints(e, np.zeros((100, 1)), n_superpoints=1000).tolist() == list(range(100))
+    # zero columns
+    assert ops.cluster_superpoints(e, np.zeros((100, 0)), n_superpoints=3).max() == 2
+
+
+# ---------------------------------------------------------------- grid
+
+
+def test_cluster_grid_matches_graph_version(rng):
+    h, w = 30, 40
+    img = rng.random((h, w, 3))
+    img[:, 20:, 0] += 3.0
+    mask = rng.random((h, w)) > 0.2
+    out = ops.cluster_grid(img, n_segments=25, mask=mask)
+    assert out.shape == (h, w) and out.dtype == np.int64
+    assert (out[~mask] == -1).all() and (out[mask] >= 0).all()
+    e, node = cluster_grid_edges_ref(h, w, mask)
+    flat = img.reshape(-1, 3)[mask.reshape(-1)]
+    ref = ops.cluster_superpoints(e, flat, n_superpoints=25)
+    np.testing.assert_array_equal(out[mask], ref)
+    # no segment crosses the strong vertical edge at column 20
+    for s in range(out.max() + 1):
+        cols = np.nonzero(out == s)[1]
+        assert cols.max() < 20 or cols.min() >= 20
+    full = ops.cluster_grid(img[:, :, 0], n_segments=10, threads=2)
+    assert full.max() + 1 == 10
+    np.testing.assert_array_equal(full, ops.cluster_grid(img[:, :, :1], n_segments=10, threads=1))
+    e_full, _ = cluster_grid_edges_ref(h, w)
+    assert is_connected_partition(e_full, full.reshape(-1))
+
+
+def test_cluster_grid_degenerate():
+    assert ops.cluster_grid(np.zeros((0, 5, 2)), n_segments=3).shape == (0, 5)
+    assert ops.cluster_grid(np.zeros((3, 3)), n_segments=3, mask=np.zeros((3, 3), bool)).tolist() == [[-1] * 3] * 3
+    img = np.full((2, 2), np.nan)
+    m = np.array([[True, False], [False, False]])
+    assert ops.cluster_grid(np.where(m, 0.0, img), n_segments=1, mask=m).tolist() == [[0, -1], [-1, -1]]
+
+
+# ---------------------------------------------------------------- bad input
+
+
+def test_bad_input():
+    e, f = np.array([[0, 1], [1, 2]]), np.zeros((3, 2))
+    with pytest.raises(InputError, match="features"):
+        ops.cluster_superpoints(e, np.array([[0.0, np.nan]] * 3), n_superpoints=2)
+    with pytest.raises(InputError, match="features"):
+        ops.cluster_superpoints(e, np.zeros(3), n_superpoints=2)
+    with pytest.raises(InputError, match="edges"):
+        ops.cluster_superpoints(np.array([[0, 3]]), f, n_superpoints=2)
+    with pytest.raises(InputError, match="edges"):
+        ops.cluster_superpoints(np.array([[0, -1]]), f, n_superpoints=2)
+    with pytest.raises(InputError, match="edges"):
+        ops.cluster_superpoints(np.array([0, 1, 2]), f, n_superpoints=2)
+    with pytest.raises(InputError, match="weights"):
+        ops.cluster_superpoints(e, f, weights=np.ones(2), n_superpoints=2)
+    with pytest.raises(InputError, match="weights"):
+        ops.cluster_superpoints(e, f, weights=np.array([1.0, 0.0, 1.0]), n_superpoints=2)
+    with pytest.raises(InputError, match="edge_weights"):
+        ops.cluster_superpoints(e, f, edge_weights=np.ones(3), n_superpoints=2)
+    with pytest.raises(InputError, match="edge_weights"):
+        ops.cluster_superpoints(e, f, edge_weights=np.array([1.0, -1.0]), n_superpoints=2)
+    for bad in (0, -3, 2.5, "4", True):
+        with pytest.raises(InputError, match="n_superpoints"):
+            ops.cluster_superpoints(e, f, n_superpoints=bad)
+    with pytest.raises(InputError, match="neither"):
+        ops.cluster_superpoints(e, f)
+    for bad in (-1.0, np.nan, np.inf, "x"):
+        with pytest.raises(InputError, match="regularization"):
+            ops.cluster_superpoints(e, f, regularization=bad)
+    with pytest.raises(InputError, match="size_exponent"):
+        ops.cluster_superpoints(e, f, n_superpoints=2, size_exponent=np.nan)
+    with pytest.raises(InputError, match="boundary_weight"):
+        ops.cluster_superpoints(e, f, n_superpoints=2, boundary_weight=-1)
+    with pytest.raises(InputError, match="threads"):
+        ops.cluster_superpoints(e, f, n_superpoints=2, threads=-1)
+    with pytest.raises(InputError, match="image"):
+        ops.cluster_grid(np.zeros((2, 2, 2, 2)), n_segments=2)
+    with pytest.raises(InputError, match="image"):
+        ops.cluster_grid(np.full((2, 2), np.nan), n_segments=2)
+    with pytest.raises(InputError, match="mask"):
+        ops.cluster_grid(np.zeros((2, 2)), n_segments=2, mask=np.ones((3, 2), bool))
+    with pytest.raises(InputError, match="n_segments"):
+        ops.cluster_grid(np.zeros((2, 2)), n_segments=0)
+    with pytest.raises(InputError, match="neither"):
+        ops.cluster_grid(np.zeros((2, 2)))
