@@ -64,6 +64,7 @@ class TrainConfig:
     workers: int = 0
     threads: int = 0
     time_budget: Optional[float] = None
+    stop_epoch: Optional[int] = None
     augment: bool = True
     progress: bool = True
 
@@ -285,7 +286,7 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
     if resume and last_path.is_file():
         ck = load_checkpoint(last_path)
         stored = ck.get("train_config", {})
-        keep = {k: getattr(cfg, k) for k in ("epochs", "time_budget", "progress", "workers", "threads", "device")}
+        keep = {k: getattr(cfg, k) for k in ("epochs", "time_budget", "stop_epoch", "progress", "workers", "threads", "device")}
         cfg = TrainConfig(**{**asdict(cfg), **stored, **keep})
     if cfg.epochs < 1 or cfg.batch_size < 1:
         raise ValueError("epochs and batch_size must be >= 1")
@@ -425,7 +426,7 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
                 print(f"[overseg train] {msg}", file=sys.stderr, flush=True)
         if distributed:
             dist.barrier()
-        if stopped:
+        if stopped or (cfg.stop_epoch is not None and epoch + 1 >= cfg.stop_epoch):
             break
     result = {"epochs_done": epoch + 1, "best_score": best, "history": history, "last": str(last_path),
               "best": str(best_path), "stopped_early": stopped, "world_size": world}
@@ -480,6 +481,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=d.workers)
     p.add_argument("--threads", type=int, default=d.threads)
     p.add_argument("--time-budget", type=float, default=None, help="seconds; stop after the epoch it runs out")
+    p.add_argument("--stop-epoch", type=int, default=None,
+                   help="stop after this epoch (split a run into sessions; continue with --resume)")
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
     p.add_argument("--nproc", type=int, default=1, help="launch N DDP processes with torchrun")
@@ -493,7 +496,7 @@ def _config_from_args(a: argparse.Namespace) -> TrainConfig:
         weight_decay=a.weight_decay, margin=a.margin, lam=a.lam, use_inter=not a.no_inter,
         max_points=a.max_points, steps_per_epoch=a.steps_per_epoch, val_every=a.val_every,
         val_blocks=a.val_blocks, val_fraction=a.val_fraction, amp=a.amp, seed=a.seed, device=a.device,
-        workers=a.workers, threads=a.threads, time_budget=a.time_budget, augment=not a.no_augment,
+        workers=a.workers, threads=a.threads, time_budget=a.time_budget, stop_epoch=a.stop_epoch, augment=not a.no_augment,
         progress=not a.quiet,
     )
 
