@@ -50,16 +50,23 @@ FEATURE_K = 16
 GROUND_CELL = 1.0
 GROUND_WINDOW = 25
 
-# Relative weights of the geometric descriptor groups (tuned on the ALS tiles of
-# ../shared/data at ~1050 superpoints; see benchmarks/RESULTS.md).
+# Geometric descriptor recipe (tuned on the ALS tiles of ../shared/data at ~1050
+# superpoints; see the module docstring). Each group is multiplied by its weight.
 WEIGHTS = {
-    "normal": 1.0,
-    "eigen": 1.0,
-    "height": 1.0,
-    "elevation": 0.2,
-    "features": 0.5,
+    "xyz": 1.0,  # coordinates / spatial scale (compactness)
+    "eigen": 1.0,  # linearity, planarity, scattering, verticality in [0, 1]
+    "normal": 0.0,  # |normal| components
+    "height": 0.0,  # log1p(height above local ground / HEIGHT_SCALE)
+    "features": 0.5,  # robust-standardised per-point attributes (intensity, colour)
 }
-HEIGHT_SCALE = 4.0  # metres of height above ground that count as one unit of descriptor
+HEIGHT_SCALE = 4.0
+#: spatial scale of the xyz features = SPATIAL_ALPHA x the expected superpoint side
+SPATIAL_ALPHA = 7.0
+#: cell (m) used to estimate the scanned surface area (occupied cells x cell^2)
+AREA_CELL = 0.5
+#: cluster_superpoints knobs (size_exponent 0 keeps the merge keys local, which tiling relies on)
+SIZE_EXPONENT = 0.0
+BOUNDARY_WEIGHT = 0.0
 
 
 @dataclass
@@ -187,37 +194,49 @@ def geometric_descriptors(
     neighbors: np.ndarray,
     features: Optional[np.ndarray] = None,
     *,
+    spatial_scale: float,
     threads: int = 0,
 ) -> np.ndarray:
     """Per-voxel geometric descriptors used by ``segment(model=None)``.
 
-    Columns: |normal| (3, sign-free), linearity, planarity, scattering, verticality,
-    height above local ground / HEIGHT_SCALE (log-compressed), robust-standardised elevation,
-    and robust-standardised ``features`` columns, each group multiplied by ``WEIGHTS``.
+    Columns (each group times its ``WEIGHTS`` entry; groups of weight 0 are left out):
+    ``xyz / spatial_scale`` (compactness), linearity, planarity, scattering, verticality
+    (``ops.geometric_features`` over the k-NN neighbourhood), |normal|, log-compressed height
+    above a local ground estimate, and robust-standardised ``features`` columns (the feature
+    group has unit total variance whatever the number of columns).
 
     Parameters
     ----------
     local_xyz : (M, 3) float32 recentred voxel centroids
     neighbors : (M, k) int64 k-NN indices (-1 padded, self excluded)
     features : (M, C) per-voxel attributes or None
+    spatial_scale : float
+        Metres per unit of the coordinate features.
     """
-    gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
-    normals = np.abs(np.asarray(gf.normals, dtype=np.float32))
-    eig = np.stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality], axis=1).astype(np.float32)
-    h = _height_above_ground(local_xyz, threads)
-    height = np.log1p(h / HEIGHT_SCALE)[:, None]
-    z = local_xyz[:, 2].astype(np.float64)
-    zr = float(np.percentile(z, 95) - np.percentile(z, 5)) if len(z) else 0.0
-    elev = ((z - np.median(z)) / max(zr, 1.0)).astype(np.float32)[:, None]
-    cols = [
-        WEIGHTS["normal"] * normals,
-        WEIGHTS["eigen"] * eig,
-        WEIGHTS["height"] * height,
-        WEIGHTS["elevation"] * elev,
-    ]
-    if features is not None and features.shape[1]:
+    cols = []
+    if WEIGHTS["xyz"]:
+        cols.append((WEIGHTS["xyz"] / spatial_scale) * local_xyz.astype(np.float32))
+    if WEIGHTS["eigen"] or WEIGHTS["normal"]:
+        gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
+        if WEIGHTS["eigen"]:
+            eig = np.stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality], axis=1)
+            cols.append(WEIGHTS["eigen"] * np.asarray(eig, dtype=np.float32))
+        if WEIGHTS["normal"]:
+            cols.append(WEIGHTS["normal"] * np.abs(np.asarray(gf.normals, dtype=np.float32)))
+        del gf
+    if WEIGHTS["height"]:
+        h = _height_above_ground(local_xyz, threads)
+        cols.append(WEIGHTS["height"] * np.log1p(h / HEIGHT_SCALE)[:, None])
+    if features is not None and features.shape[1] and WEIGHTS["features"]:
         cols.append(WEIGHTS["features"] * _robust_scale(features) / math.sqrt(features.shape[1]))
     return np.ascontiguousarray(np.concatenate(cols, axis=1), dtype=np.float32)
+
+
+def surface_area(local_xyz: np.ndarray, *, threads: int = 0) -> float:
+    """Scanned surface area estimate (m^2): occupied AREA_CELL cubes x AREA_CELL^2."""
+    if len(local_xyz) == 0:
+        return 0.0
+    return ops.voxelize(local_xyz, AREA_CELL, threads=threads).n_voxels * AREA_CELL**2
 
 
 def _split_points(points: Any) -> tuple[np.ndarray, Optional[np.ndarray]]:
@@ -285,19 +304,6 @@ def _embed(model: Any, voxel_xyz: np.ndarray, feats: Optional[np.ndarray], threa
     if emb.ndim != 2 or len(emb) != len(voxel_xyz):
         raise InputError(f"model: embed returned {describe(emb)}, expected ({len(voxel_xyz)}, d)")
     return emb
-
-
-def _knn_graph(neighbors: np.ndarray, k: int) -> np.ndarray:
-    """Undirected, unique (i < j) edges of the first ``k`` neighbour columns."""
-    m = len(neighbors)
-    nb = neighbors[:, :k]
-    src = np.repeat(np.arange(m, dtype=np.int64), nb.shape[1])
-    dst = nb.reshape(-1)
-    ok = dst >= 0
-    a = np.minimum(src[ok], dst[ok])
-    b = np.maximum(src[ok], dst[ok])
-    key = np.unique(a * m + b)
-    return np.stack([key // m, key % m], axis=1) if len(key) else np.zeros((0, 2), dtype=np.int64)
 
 
 def default_n_superpoints(voxel_xyz: np.ndarray, resolution: float = DEFAULT_RESOLUTION, *, threads: int = 0) -> int:
@@ -402,7 +408,7 @@ def segment(
         # 2. one k-NN query: descriptor neighbourhoods and the adjacency graph
         kq = min(max(k, FEATURE_K), m - 1)
         neighbors, _ = ops.knn(local, kq, threads=threads)
-        edges = _knn_graph(neighbors, min(k, kq))
+        edges = ops.symmetric_edges(np.ascontiguousarray(neighbors[:, : min(k, kq)]), threads=threads)
         stages.done("knn")
 
         # 3. descriptors
@@ -411,15 +417,17 @@ def segment(
             desc = _embed(model, grid.means, vfeat, threads, progress)
             if desc is None:
                 mode = "geometric"
+        target = None
+        if regularization is None:
+            target = n_superpoints if n_superpoints is not None else default_n_superpoints(local, resolution, threads=threads)
         if desc is None:
-            desc = geometric_descriptors(local, neighbors, vfeat, threads=threads)
+            side = resolution if target is None else math.sqrt(max(surface_area(local, threads=threads), 1e-6) / target)
+            desc = geometric_descriptors(local, neighbors, vfeat, spatial_scale=SPATIAL_ALPHA * side, threads=threads)
         del neighbors
         stages.done("descriptors")
 
         # 4. cluster
-        target = None
-        if regularization is None:
-            target = n_superpoints if n_superpoints is not None else default_n_superpoints(local, resolution, threads=threads)
+        if target is not None:
             if target > m:
                 warnings.warn(
                     f"overseg.segment: n_superpoints={target} exceeds the {m} voxels at voxel_size={voxel_size}; "
@@ -431,9 +439,11 @@ def segment(
         vlab = ops.cluster_superpoints(
             edges,
             desc,
-            weights=grid.counts.astype(np.float32),
+            weights=grid.counts.astype(np.float64),
             n_superpoints=target,
             regularization=regularization,
+            size_exponent=SIZE_EXPONENT,
+            boundary_weight=BOUNDARY_WEIGHT,
             threads=threads,
         )
         vlab = np.asarray(vlab, dtype=np.int64)

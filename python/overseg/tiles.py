@@ -286,7 +286,7 @@ def _run_dask(jobs: list, payload, scheduler: Any, workers: Optional[int], bar) 
             n_workers=workers or min(len(jobs), os.cpu_count() or 1),
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
+            dashboard_address=":0",
         )
         client = own_client = Client(own_cluster)
     elif isinstance(scheduler, str):

@@ -1,0 +1,168 @@
+"""End-to-end benchmark of overseg.segment (geometric mode) on a synthetic scan.
+
+    python benchmarks/bench_segment.py [--points 10000000] [--threads 2] [--no-append]
+
+The scene is generated once (overseg.synthetic, urban UAV-style, UTM-like offsets) and saved
+to a temporary .npy. Each measured pipeline runs in a fresh subprocess that loads it, so the
+peak RSS (``ru_maxrss``) belongs to that pipeline alone (it includes the 240 MB input array):
+
+* ``overseg``: ``segment(xyz, model=None, threads=T, return_details=True)``, time per stage.
+* ``reference``: the same first stages with numpy/scipy: voxel keys with ``np.floor`` +
+  ``np.unique(return_inverse)``, voxel means with ``np.bincount``, then
+  ``scipy.spatial.cKDTree(...).query(k+1, workers=T)`` on the voxel centroids. It stops there
+  (no descriptors, no clustering), so ``ref / overseg(voxelize+knn)`` is a like-for-like ratio
+  and the total shows what the rest of the pipeline costs on top. Both run in the same
+  invocation so the ratio holds on a noisy machine.
+
+A markdown section (machine, date, command, table) is appended to benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+
+CHILD_OVERSEG = r"""
+import json, resource, sys, time
+import numpy as np
+from overseg import segment
+xyz = np.load(sys.argv[1])
+threads = int(sys.argv[2]); voxel = float(sys.argv[3])
+target = None if sys.argv[4] == "none" else int(sys.argv[4])
+rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t = time.perf_counter()
+det = segment(xyz, target, model=None, voxel_size=voxel, threads=threads, return_details=True)
+wall = time.perf_counter() - t
+print(json.dumps({"wall": wall, "timings": det.timings, "n_superpoints": det.n_superpoints,
+                  "n_voxels": int(len(det.voxel_counts)), "n_edges": int(len(det.edges)),
+                  "rss_input_kb": rss0, "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
+CHILD_REFERENCE = r"""
+import json, resource, sys, time
+import numpy as np
+from scipy.spatial import cKDTree
+xyz = np.load(sys.argv[1])
+threads = int(sys.argv[2]); voxel = float(sys.argv[3]); k = int(sys.argv[4])
+rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t0 = time.perf_counter()
+origin = np.floor(xyz.min(axis=0) / voxel) * voxel
+cells = np.floor((xyz - origin) / voxel).astype(np.int64)
+dims = cells.max(axis=0) + 1
+key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+uniq, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+means = np.stack([np.bincount(inverse, weights=xyz[:, c] - origin[c]) for c in range(3)], 1) / counts[:, None]
+t1 = time.perf_counter()
+dist, idx = cKDTree(means).query(means, k + 1, workers=threads)
+t2 = time.perf_counter()
+print(json.dumps({"voxelize": t1 - t0, "knn": t2 - t1, "total": t2 - t0, "n_voxels": int(len(uniq)),
+                  "rss_input_kb": rss0, "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
+
+def _child(code: str, *args: str) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "python"), env.get("PYTHONPATH", "")])
+    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env)
+    if res.returncode != 0:
+        raise SystemExit(f"benchmark child failed:\n{res.stderr}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+        mem_s = f", {mem:.0f} GiB RAM"
+    except (ValueError, OSError):
+        mem_s = ""
+    return f"{cpu}, {os.cpu_count()} logical cores{mem_s}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=int, default=10_000_000)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--voxel-size", type=float, default=0.1)
+    ap.add_argument("--n-superpoints", default="none", help="target count or 'none' (default resolution)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
+    args = ap.parse_args(argv)
+
+    sys.path.insert(0, str(REPO / "python"))
+    import numpy as np
+
+    from overseg import synthetic
+    from overseg.segment import DEFAULT_K, FEATURE_K
+
+    t = time.perf_counter()
+    cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed, utm_offset=True)
+    t_gen = time.perf_counter() - t
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "scene.npy")
+        np.save(path, np.ascontiguousarray(cloud.xyz, dtype=np.float64))
+        n = len(cloud.xyz)
+        del cloud
+        ov = _child(CHILD_OVERSEG, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
+        ref = _child(CHILD_REFERENCE, path, str(args.threads), str(args.voxel_size), str(max(DEFAULT_K, FEATURE_K)))
+
+    tm = ov["timings"]
+    ov_vk = tm["voxelize"] + tm["knn"]
+    rows = [
+        ("voxelize (+ voxel means)", f"{tm['voxelize']:.2f}", f"{ref['voxelize']:.2f}"),
+        (f"kNN over voxels (k={max(DEFAULT_K, FEATURE_K)}) + graph", f"{tm['knn']:.2f}", f"{ref['knn']:.2f}"),
+        ("descriptors (geometric)", f"{tm['descriptors']:.2f}", "-"),
+        ("cluster_superpoints", f"{tm['cluster']:.2f}", "-"),
+        ("propagate to points", f"{tm['propagate']:.2f}", "-"),
+        ("**total**", f"**{tm['total']:.2f}**", f"{ref['total']:.2f} (voxelize+kNN only)"),
+        ("peak RSS (GiB, incl. 0.22 GiB input)", f"{ov['peak_rss_kb'] / 2**20:.2f}", f"{ref['peak_rss_kb'] / 2**20:.2f}"),
+    ]
+    cmd = "python benchmarks/bench_segment.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    lines = [
+        "",
+        f"## bench_segment: overseg.segment end to end, {n / 1e6:g}M points, threads={args.threads}",
+        "",
+        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"- machine: {_machine()}",
+        f"- command: `{cmd.strip()}`",
+        f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets), generated in {t_gen:.1f} s (not timed); "
+        f"voxel {args.voxel_size} m -> {ov['n_voxels']:,} voxels, {ov['n_edges']:,} graph edges, "
+        f"{ov['n_superpoints']:,} superpoints (geometric mode, target {args.n_superpoints})",
+        f"- reference: numpy `np.unique` voxel keys + `np.bincount` means + `scipy.spatial.cKDTree.query(workers={args.threads})`",
+        f"- ratio reference / overseg on the shared stages (voxelize + kNN): **{ref['total'] / ov_vk:.1f}x**; "
+        f"whole overseg pipeline vs reference first stages: {ref['total'] / tm['total']:.2f}x",
+        f"- targets (10M points, 2 cores): total <= 10 s -> {'met' if tm['total'] <= 10 else 'NOT met'}; "
+        f"peak RSS <= 2.5 GB (2.33 GiB) -> {'met' if ov['peak_rss_kb'] * 1024 <= 2.5e9 else 'NOT met'}",
+        "",
+        "| stage | overseg (s) | numpy/scipy reference (s) |",
+        "|---|---|---|",
+    ]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if not args.no_append:
+        with open(HERE / "RESULTS.md", "a", encoding="utf-8") as fh:
+            fh.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
