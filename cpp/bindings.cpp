@@ -212,6 +212,27 @@ Out<float> hillshade_impl(In2<float> z, In2<std::uint8_t> valid, double pixel_si
     return to_numpy(std::move(out), {h, w});
 }
 
+Out<std::uint8_t> bev_render_impl(In3<float> img, std::vector<int> channels, int mode, bool fill,
+                                  std::size_t max_area, double pixel_size, double azimuth, double altitude,
+                                  double range_scale, int threads) {
+    if (channels.size() != 7) throw std::invalid_argument("channels must list 7 indices");
+    const std::size_t h = img.shape(0), w = img.shape(1), nc = img.shape(2);
+    overseg::BevRenderOptions opt;
+    opt.mode = mode;
+    opt.fill = fill;
+    opt.max_area = max_area;
+    opt.pixel_size = pixel_size;
+    opt.azimuth = azimuth;
+    opt.altitude = altitude;
+    opt.range_scale = range_scale;
+    std::vector<std::uint8_t> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::bev_render(img.data(), h, w, nc, channels.data(), opt, threads);
+    }
+    return to_numpy(std::move(out), {h, w, 3});
+}
+
 template <class L>
 Out<index_t> lift_masks_impl(In2<L> labels, In1<index_t> pixel, int threads) {
     const std::size_t np = labels.shape(0) * labels.shape(1), n = pixel.shape(0);
@@ -236,6 +257,8 @@ void bind_bev(nb::module_& m) {
           "threads"_a);
     m.def("hillshade", &hillshade_impl, "z"_a.noconvert(), "valid"_a.noconvert(), "pixel_size"_a, "azimuth"_a,
           "altitude"_a, "threads"_a);
+    m.def("bev_render", &bev_render_impl, "image"_a.noconvert(), "channels"_a, "mode"_a, "fill"_a, "max_area"_a,
+          "pixel_size"_a, "azimuth"_a, "altitude"_a, "range_scale"_a, "threads"_a);
     m.def("lift_masks_i32", &lift_masks_impl<std::int32_t>, "labels"_a.noconvert(), "pixel"_a.noconvert(),
           "threads"_a);
     m.def("lift_masks_i64", &lift_masks_impl<std::int64_t>, "labels"_a.noconvert(), "pixel"_a.noconvert(),

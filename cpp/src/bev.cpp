@@ -187,6 +187,112 @@ std::vector<float> hillshade(const float* z, const std::uint8_t* valid, std::siz
     return out;
 }
 
+double percentile_inplace(std::vector<float>& v, double q) {
+    if (v.empty()) return 0.0;
+    const double pos = q / 100.0 * static_cast<double>(v.size() - 1);
+    const std::size_t lo = static_cast<std::size_t>(std::floor(pos));
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(lo), v.end());
+    const double a = v[lo];
+    if (lo + 1 >= v.size()) return a;
+    // the next order statistic is the minimum of the upper part
+    const double b = *std::min_element(v.begin() + static_cast<std::ptrdiff_t>(lo) + 1, v.end());
+    return a + (b - a) * (pos - static_cast<double>(lo));
+}
+
+namespace {
+
+inline std::uint8_t to_u8(double x) {
+    x = std::min(1.0, std::max(0.0, x));
+    return static_cast<std::uint8_t>(std::nearbyint(x * 255.0));
+}
+
+// Stretch parameters (lo, 1/(hi-lo)) from the 2nd and 98th percentile of channel a over
+// the valid pixels; scale 0 means flat (0.5 everywhere).
+void stretch_params(const std::vector<float>& s, std::size_t k, std::size_t a, const std::vector<std::uint8_t>& valid,
+                    double& lo, double& scale) {
+    std::size_t m = 0;
+    for (std::uint8_t v : valid) m += v;
+    // A fixed strided sample of at most ~65536 valid pixels is plenty for a contrast stretch.
+    const std::size_t step = std::max<std::size_t>(1, m / 65536);
+    std::vector<float> vals;
+    vals.reserve(m / step + 1);
+    std::size_t seen = 0;
+    for (std::size_t p = 0; p < valid.size(); ++p)
+        if (valid[p] && (seen++ % step) == 0) vals.push_back(s[p * k + a]);
+    lo = 0.0;
+    scale = 0.0;
+    if (vals.empty()) return;
+    lo = percentile_inplace(vals, 2.0);
+    const double hi = percentile_inplace(vals, 98.0);
+    scale = hi > lo ? 1.0 / (hi - lo) : 0.0;
+}
+
+}  // namespace
+
+std::vector<std::uint8_t> bev_render(const float* img, std::size_t h, std::size_t w, std::size_t nc,
+                                     const int* ch, const BevRenderOptions& opt, int threads) {
+    const std::size_t np = h * w;
+    std::vector<std::uint8_t> out(np * 3, 0);
+    if (np == 0) return out;
+    std::vector<int> cols = {ch[0], ch[1]};
+    if (opt.mode == 1) {
+        require(ch[4] >= 0 && ch[5] >= 0 && ch[6] >= 0, "colour mode needs red, green and blue channels");
+        cols.insert(cols.end(), {ch[4], ch[5], ch[6]});
+    } else if (ch[3] >= 0) {
+        cols.push_back(ch[3]);
+    }
+    for (int c : cols) require(c >= 0 && static_cast<std::size_t>(c) < nc, "channel index out of range");
+    require(ch[2] >= 0 && static_cast<std::size_t>(ch[2]) < nc, "channel index out of range");
+    const std::size_t k = cols.size();
+    std::vector<float> s(np * k, 0.0f);
+    std::vector<std::uint8_t> valid(np, 0);
+    parallel_for(np, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t p = b; p < e; ++p) {
+            const float* px = img + p * nc;
+            bool ok = px[ch[2]] > 0;
+            for (std::size_t a = 0; a < k && ok; ++a) ok = std::isfinite(px[cols[a]]);
+            if (!ok) continue;
+            valid[p] = 1;
+            for (std::size_t a = 0; a < k; ++a) s[p * k + a] = px[cols[a]];
+        }
+    });
+    if (opt.fill && opt.max_area > 0) fill_holes(s.data(), valid.data(), h, w, k, opt.max_area, threads);
+    if (opt.mode == 1) {
+        float mx = 0.0f;
+        for (std::size_t p = 0; p < np; ++p)
+            if (valid[p])
+                for (std::size_t a = 2; a < 5; ++a) mx = std::max(mx, s[p * k + a]);
+        const double scale = mx > 255.0f ? 1.0 / 65535.0 : 1.0 / 255.0;
+        parallel_for(np, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t p = b; p < e; ++p)
+                if (valid[p])
+                    for (std::size_t a = 0; a < 3; ++a) out[p * 3 + a] = to_u8(s[p * k + 2 + a] * scale);
+        });
+        return out;
+    }
+    std::vector<float> z(np);
+    for (std::size_t p = 0; p < np; ++p) z[p] = s[p * k];
+    const std::vector<float> shade = hillshade(z.data(), valid.data(), h, w, opt.pixel_size, opt.azimuth,
+                                               opt.altitude, threads);
+    double zlo, zscale, ilo = 0.0, iscale = 0.0;
+    stretch_params(s, k, 0, valid, zlo, zscale);
+    if (k == 3) stretch_params(s, k, 2, valid, ilo, iscale);
+    const double rscale = 1.0 / opt.range_scale;
+    parallel_for(np, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t p = b; p < e; ++p) {
+            if (!valid[p]) continue;
+            const float* v = s.data() + p * k;
+            out[p * 3] = to_u8(shade[p]);
+            out[p * 3 + 1] = to_u8(zscale > 0 ? (v[0] - zlo) * zscale : 0.5);
+            if (k == 3)
+                out[p * 3 + 2] = to_u8(iscale > 0 ? (v[2] - ilo) * iscale : 0.5);
+            else
+                out[p * 3 + 2] = to_u8((static_cast<double>(v[0]) - v[1]) * rscale);
+        }
+    });
+    return out;
+}
+
 template <class L>
 std::vector<index_t> lift_masks(const L* labels, std::size_t n_pixels, const index_t* pixel, std::size_t n,
                                 int threads) {

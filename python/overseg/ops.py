@@ -464,9 +464,8 @@ def rasterize_bev(
             return BevRaster(
                 np.zeros((0, 0, 3 + c), np.float32), np.zeros(0, np.int64), channels, (0.0, 0.0, 0.0, 0.0), ps
             )
-        lo = pts[:, :2].min(axis=0).astype(np.float64)
-        hi = pts[:, :2].max(axis=0).astype(np.float64)
-        b = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+        # per-column reductions (a strided (N, 2) reduction over axis 0 is ~20x slower)
+        b = (float(pts[:, 0].min()), float(pts[:, 1].min()), float(pts[:, 0].max()), float(pts[:, 1].max()))
     else:
         barr = as_array(bounds, "bounds").astype(np.float64, copy=False).reshape(-1)
         if barr.shape != (4,) or not np.isfinite(barr).all() or barr[2] < barr[0] or barr[3] < barr[1]:
@@ -485,23 +484,6 @@ def rasterize_bev(
     fn = getattr(_core, "rasterize_bev_" + suffix)
     image, pix = _call(fn, pts, att, b[0], b[1], b[2], b[3], ps, threads)
     return BevRaster(image, pix, channels, b, ps)
-
-
-def _stretch(values: np.ndarray, valid: np.ndarray, lo_pct: float = 2.0, hi_pct: float = 98.0) -> np.ndarray:
-    """Map values to [0, 1] between two percentiles of the valid pixels (0.5 when flat)."""
-    v = values[valid]
-    if v.size == 0:
-        return np.zeros(values.shape, np.float32)
-    if v.size > 65536:  # a fixed strided sample is plenty for a contrast stretch
-        v = v[:: v.size // 65536]
-    lo, hi = np.percentile(v, (lo_pct, hi_pct))
-    if not hi > lo:
-        return np.full(values.shape, 0.5, np.float32)
-    return np.clip((values - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
-
-
-def _to_u8(x: np.ndarray) -> np.ndarray:
-    return np.rint(np.clip(x, 0.0, 1.0) * 255.0).astype(np.uint8)
 
 
 def bev_to_uint8(
@@ -579,34 +561,13 @@ def bev_to_uint8(
         mode = "color" if colors is not None else "hillshade"
     if mode == "color" and colors is None:
         raise InputError(f"mode: 'color' needs red/green/blue (or r/g/b) channels, the raster has {ch}")
-    cols = ["max_z", "min_z"]
-    if mode == "color":
-        cols += list(colors)
-    elif "intensity" in ch:
-        cols.append("intensity")
-    stack = np.ascontiguousarray(np.stack([img[..., ch.index(c)] for c in cols], axis=-1), dtype=np.float32)
-    count = img[..., ch.index("count")]
-    valid = np.ascontiguousarray((count > 0) & np.isfinite(stack).all(axis=-1), dtype=np.uint8)
-    stack[valid == 0] = 0.0
-    if fill_holes and max_hole_area > 0:
-        stack, valid = _core.bev_fill_holes(stack, valid, int(max_hole_area), threads)
-    ok = valid.astype(bool)
-    out = np.zeros((h, w, 3), np.uint8)
-    if mode == "color":
-        rgb = stack[..., 2:5]
-        scale = 65535.0 if (rgb[ok].max(initial=0.0) > 255.0) else 255.0
-        out[...] = _to_u8(rgb / scale)
-    else:
-        zmax = np.ascontiguousarray(stack[..., 0])
-        shade = _core.hillshade(zmax, valid, float(raster.pixel_size), float(azimuth), float(altitude), threads)
-        out[..., 0] = _to_u8(shade)
-        out[..., 1] = _to_u8(_stretch(zmax, ok))
-        if len(cols) == 3:
-            out[..., 2] = _to_u8(_stretch(stack[..., 2], ok))
-        else:
-            out[..., 2] = _to_u8((stack[..., 0] - stack[..., 1]) / range_scale)
-    out[~ok] = 0
-    return out
+    idx = [ch.index("max_z"), ch.index("min_z"), ch.index("count"), ch.index("intensity") if "intensity" in ch else -1]
+    idx += [ch.index(c) for c in colors] if colors is not None else [-1, -1, -1]
+    image = np.ascontiguousarray(img, dtype=np.float32)
+    return _call(
+        _core.bev_render, image, idx, 1 if mode == "color" else 0, bool(fill_holes), int(max_hole_area),
+        float(raster.pixel_size), float(azimuth), float(altitude), float(range_scale), threads,
+    )
 
 
 def lift_masks(label_image: Any, pixel_index: Any, *, threads: int = 0) -> np.ndarray:

@@ -12,6 +12,7 @@
 // depend on scan order). O(H*W + sum over holes of area * rounds).
 // hillshade: Lambertian shading of a height surface (Horn-style central differences,
 // one-sided at gaps and edges), light from azimuth/altitude as in GIS hillshades.
+// bev_render: the whole 8-bit composition natively (percentiles by nth_element), O(H*W).
 // lift_masks: per-point gather of a label image through the pixel index.
 #pragma once
 
@@ -44,6 +45,22 @@ void fill_holes(float* img, std::uint8_t* valid, std::size_t h, std::size_t w, s
 // Shade in [0, 1] of surface z (h,w) where valid; 0 elsewhere.
 std::vector<float> hillshade(const float* z, const std::uint8_t* valid, std::size_t h, std::size_t w,
                              double pixel_size, double azimuth_deg, double altitude_deg, int threads);
+
+// 8-bit RGB picture of a raster (see ops.bev_to_uint8). channels: indices into the nc
+// image channels of {max_z, min_z, count, intensity or -1, red or -1, green, blue}.
+// mode 0 = hillshade (R hillshade, G elevation 2-98 % stretch, B intensity stretch or
+// height range / range_scale), mode 1 = colour (RGB / 255, or / 65535 for 16-bit).
+struct BevRenderOptions {
+    int mode = 0;
+    bool fill = true;
+    std::size_t max_area = 64;
+    double pixel_size = 1.0, azimuth = 315.0, altitude = 45.0, range_scale = 3.0;
+};
+std::vector<std::uint8_t> bev_render(const float* img, std::size_t h, std::size_t w, std::size_t nc,
+                                     const int* channels, const BevRenderOptions& opt, int threads);
+
+// Linear-interpolated percentile (numpy's default) of values; q in [0, 100]. Reorders values.
+double percentile_inplace(std::vector<float>& values, double q);
 
 // labels (n_pixels,), pixel (n,) in [-1, n_pixels): labels[pixel] (negative -> -1).
 template <class L>
