@@ -274,8 +274,56 @@ std::vector<index_t> renumber_by_first(const std::vector<index_t>& lab) {
     return out;
 }
 
-// Attach unowned voxels by BFS, then make every label 26-connected (see header).
-std::vector<index_t> vccs_cleanup(std::vector<index_t> owner, const Csr& g, std::size_t m) {
+// Nearest owned voxel to voxel v (Euclidean over centroids), searching cubic shells of the
+// voxel index outwards; falls back to a scan of all voxels when the shells get large.
+index_t nearest_owned(index_t v, const std::vector<index_t>& owner, const double* c, const std::int32_t* coords,
+                      std::size_t m, const VoxelIndex& idx) {
+    auto d2 = [&](index_t j) {
+        double s = 0.0;
+        for (int a = 0; a < 3; ++a) {
+            const double t = c[3 * j + a] - c[3 * v + a];
+            s += t * t;
+        }
+        return s;
+    };
+    const std::int64_t x = coords[3 * v], y = coords[3 * v + 1], z = coords[3 * v + 2];
+    index_t best = -1;
+    double best_d = std::numeric_limits<double>::infinity();
+    int found_at = -1;
+    for (int r = 1; r <= 64; ++r) {
+        const double shell = 24.0 * r * r + 2.0;
+        if (shell > static_cast<double>(m)) break;
+        if (found_at >= 0 && r > found_at + 1) return best;
+        for (int dx = -r; dx <= r; ++dx)
+            for (int dy = -r; dy <= r; ++dy)
+                for (int dz = -r; dz <= r; ++dz) {
+                    if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != r) continue;
+                    const index_t j = idx.find(x + dx, y + dy, z + dz);
+                    if (j < 0 || owner[j] < 0) continue;
+                    const double d = d2(j);
+                    if (d < best_d || (d == best_d && j < best)) {
+                        best_d = d;
+                        best = j;
+                    }
+                }
+        // the shell after the first hit is searched too (a nearer centroid may sit there)
+        if (best >= 0 && found_at < 0) found_at = r;
+    }
+    if (best >= 0) return best;
+    for (std::size_t j = 0; j < m; ++j) {
+        if (owner[j] < 0) continue;
+        const double d = d2(static_cast<index_t>(j));
+        if (d < best_d) {
+            best_d = d;
+            best = static_cast<index_t>(j);
+        }
+    }
+    return best;
+}
+
+// Attach unowned voxels, then make every label 26-connected (see header).
+std::vector<index_t> vccs_cleanup(std::vector<index_t> owner, const Csr& g, std::size_t m, const double* c,
+                                  const std::int32_t* coords, const VoxelIndex& idx, double min_count) {
     index_t next_label = 0;
     for (index_t o : owner) next_label = std::max(next_label, o + 1);
     {
@@ -296,12 +344,41 @@ std::vector<index_t> vccs_cleanup(std::vector<index_t> owner, const Csr& g, std:
             }
         };
         bfs();
+        // components no supervoxel reached: large ones become supervoxels, small ones join
+        // the supervoxel of the nearest owned voxel
+        std::vector<index_t> comp(m, -1), stack, members;
+        std::vector<std::vector<index_t>> small;
         for (std::size_t v = 0; v < m; ++v) {
-            if (owner[v] >= 0) continue;
-            owner[v] = next_label++;
-            q.push_back(static_cast<index_t>(v));
-            bfs();
+            if (owner[v] >= 0 || comp[v] >= 0) continue;
+            members.clear();
+            stack.assign(1, static_cast<index_t>(v));
+            comp[v] = 1;
+            while (!stack.empty()) {
+                const index_t x = stack.back();
+                stack.pop_back();
+                members.push_back(x);
+                for (index_t k = g.offsets[x]; k < g.offsets[x + 1]; ++k) {
+                    const index_t u = g.targets[k];
+                    if (comp[u] < 0 && owner[u] < 0) {
+                        comp[u] = 1;
+                        stack.push_back(u);
+                    }
+                }
+            }
+            std::sort(members.begin(), members.end());
+            if (static_cast<double>(members.size()) >= std::max(1.0, min_count) || next_label == 0) {
+                for (index_t x : members) owner[x] = next_label;
+                ++next_label;
+            } else {
+                small.push_back(members);
+            }
         }
+        std::vector<index_t> target(small.size(), -1);
+        for (std::size_t s = 0; s < small.size(); ++s) target[s] = owner[nearest_owned(small[s][0], owner, c, coords, m, idx)];
+        for (std::size_t s = 0; s < small.size(); ++s)
+            for (index_t x : small[s]) {
+                owner[x] = target[s];
+            }
     }
     // connected pieces of each label
     std::vector<index_t> piece(m, -1), piece_size, piece_owner;
@@ -357,7 +434,7 @@ std::vector<index_t> vccs_cleanup(std::vector<index_t> owner, const Csr& g, std:
                 best = kv.first;
                 best_count = kv.second;
             }
-        if (best < 0) continue;
+        if (best < 0) best = best_piece[static_cast<std::size_t>(piece_owner[p])];  // isolated: attached by distance
         const index_t a = uf_find(parent, static_cast<index_t>(p)), b = uf_find(parent, best);
         if (a != b) parent[std::max(a, b)] = std::min(a, b);
     }
@@ -437,6 +514,19 @@ std::vector<index_t> vccs(const double* centroids, const std::int32_t* coords, s
             const index_t v = candidates[s];
             const std::int64_t x = coords[3 * v], y = coords[3 * v + 1], z = coords[3 * v + 2];
             double count = 0;
+            const double block = std::pow(2.0 * reach + 1.0, 3.0);
+            if (block > static_cast<double>(m)) {
+                for (std::size_t j = 0; j < m && count < min_count; ++j) {
+                    double d2 = 0.0;
+                    for (int a = 0; a < 3; ++a) {
+                        const double t = centroids[3 * j + a] - centroids[3 * v + a];
+                        d2 += t * t;
+                    }
+                    if (d2 <= search_r * search_r) count += 1;
+                }
+                keep[s] = count >= min_count ? 1 : 0;
+                continue;
+            }
             for (int dx = -reach; dx <= reach && count < min_count; ++dx)
                 for (int dy = -reach; dy <= reach && count < min_count; ++dy)
                     for (int dz = -reach; dz <= reach; ++dz) {
@@ -457,7 +547,7 @@ std::vector<index_t> vccs(const double* centroids, const std::int32_t* coords, s
         if (keep[s]) seeds.push_back(candidates[s]);
     if (seeds.empty()) seeds.push_back(candidates.front());
 
-    const int rounds = std::max(1, static_cast<int>(std::ceil(1.8 * rs / rv)));
+    const int rounds = static_cast<int>(std::min(100000.0, std::max(1.0, std::ceil(1.8 * rs / rv))));
     VccsSolver solver(centroids, normals, colors, m, g, p);
     std::vector<Supervoxel> svs(seeds.size());
     solver.grow(svs, seeds, rounds);
@@ -485,7 +575,7 @@ std::vector<index_t> vccs(const double* centroids, const std::int32_t* coords, s
         svs.assign(next_seeds.size(), Supervoxel());
         solver.grow(svs, next_seeds, rounds);
     }
-    return vccs_cleanup(solver.owner, g, m);
+    return vccs_cleanup(solver.owner, g, m, centroids, coords, idx, min_count);
 }
 
 std::vector<index_t> l0_partition(const float* features, std::size_t n, std::size_t d, const index_t* edges,

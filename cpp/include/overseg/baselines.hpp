@@ -18,12 +18,15 @@
 //      recomputed after every round. `refine_iterations` times the whole growth restarts
 //      from the voxel nearest to each supervoxel's centroid (PCL's refinement).
 //   5. Clean-up (deterministic, documented): voxels no supervoxel reached are attached to
-//      the supervoxel reached first by a multi-source BFS over adjacency; voxel components
-//      with no supervoxel at all become one supervoxel each. Each supervoxel is then split
-//      into its 26-connected pieces; every piece except the largest is merged into the
-//      adjacent piece it shares most adjacencies with, so every output supervoxel is
-//      connected in the voxel adjacency graph. Labels are renumbered 0..S-1 in order of
-//      their smallest voxel id.
+//      the supervoxel reached first by a multi-source BFS over adjacency. Voxel components
+//      (of the adjacency graph) holding no supervoxel become a supervoxel of their own when
+//      they have at least as many voxels as the seed occupancy threshold, otherwise they join
+//      the supervoxel of the nearest owned voxel (Euclidean, shell search of the voxel hash).
+//      Each supervoxel is then split into its 26-connected pieces; every piece except the
+//      largest is merged into the adjacent piece it shares most adjacencies with. So every
+//      supervoxel is 26-connected, except that small isolated voxel components (no voxel
+//      adjacent to them at all) belong to the nearest supervoxel. Labels are renumbered
+//      0..S-1 in order of their smallest voxel id.
 //   Cost: O(M * 27) for adjacency, O(M * rounds * (1 + refine)) for growth; single-threaded
 //   growth (its order defines the result), parallel normals; deterministic.
 //
