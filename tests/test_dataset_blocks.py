@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 from test_dataset_scenes import toy_scene
 
-from overseg.dataset import choose_pixel_size, height_above_ground, make_blocks, point_features, render_block
+from overseg.dataset import (
+    auto_fill_radius,
+    choose_pixel_size,
+    fill_gaps,
+    height_above_ground,
+    make_blocks,
+    point_features,
+    render_block,
+)
 from overseg.errors import InputError
 
 
@@ -42,6 +50,17 @@ def test_blocks_overlap_and_min_points(rng):
     assert cover.min() >= 1 and cover.max() == 4
     big = make_blocks(xyz, 40.0, 10.0, min_points=2000)
     assert all(b.n_points >= 2000 for b in big) and len(big) < len(blocks)
+
+
+def test_blocks_drop_slivers(rng):
+    # 52 m x 52 m tile: 50 m blocks leave 2 m slivers with plenty of points
+    xyz = rng.uniform([0, 0, 0], [52, 52, 5], (100000, 3))
+    all_ = make_blocks(xyz, 50.0, min_points=1000)
+    assert len(all_) == 3  # the 2 x 2 m corner has ~150 points
+    kept = make_blocks(xyz, 50.0, min_points=1000, min_coverage=0.1)
+    assert [b.index for b in kept] == [(0, 0)]
+    with pytest.raises(InputError, match="min_coverage"):
+        make_blocks(xyz, 50.0, min_coverage=2.0)
 
 
 def test_blocks_bad_arguments():
@@ -81,8 +100,33 @@ def test_render_block_fills_small_holes_only(rng):
     assert not img.occupied[r_small, c_small] and img.filled[r_small, c_small]
     assert img.image[r_small, c_small].any()
     assert not img.filled[r_big, c_big] and not img.image[r_big, c_big].any()
-    none = render_block(pts, bounds=(0.0, 0.0, 20.0, 20.0), pixel_size=0.2, max_hole_area=0)
+    none = render_block(pts, bounds=(0.0, 0.0, 20.0, 20.0), pixel_size=0.2, max_hole_area=0, fill_radius=0)
     assert not none.filled[r_small, c_small]
+
+
+def test_fill_gaps_nearest_within_radius():
+    img = np.zeros((9, 9, 2), np.float32)
+    occ = np.zeros((9, 9), bool)
+    img[4, 4] = (7.0, 1.0)
+    occ[4, 4] = True
+    out, filled = fill_gaps(img, occ, 2)
+    d = np.hypot(*np.meshgrid(np.arange(9) - 4, np.arange(9) - 4))
+    assert np.array_equal(filled, d <= 2)
+    assert np.all(out[filled] == (7.0, 1.0)) and np.all(out[~filled] == 0.0)
+    assert auto_fill_radius(30.0, 0.25) == 1 and auto_fill_radius(4.0, 0.25) == 2 and auto_fill_radius(0.01, 0.25) == 4
+
+
+def test_sparse_scan_lines_give_a_solid_image(rng):
+    # ALS scan lines 0.7 m apart, 0.5 m along the line: ~3 points/m^2 (like lastools/fusa)
+    xs = np.arange(0.0, 30.0, 0.7)
+    ys = np.arange(0.0, 30.0, 0.5)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)]).astype(np.float32)
+    img = render_block(pts, bounds=(0.0, 0.0, 30.0, 30.0), pixel_size=0.25)
+    assert img.occupied.mean() < 0.2
+    assert img.filled[2:-2, 2:-2].all()  # gaps between lines are closed
+    raw = render_block(pts, bounds=(0.0, 0.0, 30.0, 30.0), pixel_size=0.25, fill_radius=0, max_hole_area=0)
+    assert raw.filled.mean() < 0.2
 
 
 def test_render_block_image_and_pixel_index():

@@ -92,6 +92,9 @@ def test_classical_teacher_valid_and_deterministic():
     left = set(np.unique(lab[60:90, 5:35]).tolist())
     assert not (top & left)
     assert isinstance(pickle.loads(pickle.dumps(t)), ClassicalMaskGenerator)
+    # resolution independent default: a number of segments per (occupied share of the) image
+    assert ClassicalMaskGenerator(segments_per_image=20).generate(img).max() + 1 == 20
+    assert ClassicalMaskGenerator(segments_per_image=20, compactness=1.0).generate(img).max() + 1 == 20
     with pytest.raises(InputError, match="image"):
         t.generate(img[..., 0])
     with pytest.raises(InputError, match="image"):

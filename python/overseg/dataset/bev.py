@@ -5,21 +5,27 @@ chosen from the point density (:func:`choose_pixel_size`) and turns it into the 
 3-channel image a 2D segmenter sees with :func:`overseg.ops.bev_to_uint8`: hillshade of the
 top surface, stretched height and intensity (or the height range), or the points' colour
 (``mode="color"``/``"auto"``), after filling empty holes of at most ``max_hole_area`` pixels.
-Filling only changes the picture: each point keeps the pixel it falls in.
+Sparse scans (a few points per m^2, or scan-line patterns) leave gaps between occupied
+pixels that are not enclosed holes; they are closed first by :func:`fill_gaps` (each empty
+pixel within ``fill_radius`` pixels of an occupied one takes its nearest occupied pixel's
+values; the radius follows the density by default). Filling only changes the picture: each
+point keeps the pixel it falls in.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from scipy import ndimage
 
 from .. import ops
 from .._validate import as_points, check_positive
 from ..errors import InputError
 
-__all__ = ["BlockImage", "choose_pixel_size", "render_block"]
+__all__ = ["BlockImage", "point_density", "choose_pixel_size", "auto_fill_radius", "fill_gaps", "render_block"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +59,41 @@ class BlockImage:
         return (int(self.image.shape[0]), int(self.image.shape[1]))
 
 
+def point_density(xy) -> float:
+    """Points per m^2 over the occupied 1 m cells of ``xy`` (so empty areas do not count)."""
+    arr = np.asarray(xy, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] < 2:
+        raise InputError(f"xy: expected shape (N, 2) or (N, 3), got shape {arr.shape}")
+    if len(arr) == 0:
+        return 0.0
+    cells = np.floor(arr[:, :2] - arr[:, :2].min(axis=0)).astype(np.int64)
+    key = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
+    return len(arr) / float(max(len(np.unique(key)), 1))
+
+
+def auto_fill_radius(density: float, pixel_size: float, *, points: float = 2.0, max_radius: int = 4) -> int:
+    """Smallest radius (pixels, 1..max_radius) whose disc holds about ``points`` points."""
+    if density <= 0:
+        return 1
+    r = np.sqrt(points / (np.pi * density * pixel_size**2))
+    return int(np.clip(np.ceil(r), 1, max_radius))
+
+
+def fill_gaps(image: np.ndarray, occupied: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Copy the nearest occupied pixel into empty pixels at most ``radius`` pixels away.
+
+    Returns the filled (H, W, C) image and the mask of pixels that now hold a value.
+    """
+    occ = np.asarray(occupied, dtype=bool)
+    if radius <= 0 or occ.all() or not occ.any():
+        return image, occ
+    dist, (ri, ci) = ndimage.distance_transform_edt(~occ, return_indices=True)
+    take = (~occ) & (dist <= radius)
+    out = np.array(image, copy=True)
+    out[take] = out[ri[take], ci[take]]
+    return out, occ | take
+
+
 def choose_pixel_size(
     xy,
     *,
@@ -73,10 +114,7 @@ def choose_pixel_size(
     check_positive(points_per_pixel, "points_per_pixel")
     if len(arr) == 0:
         return hi
-    cells = np.floor(arr[:, :2] - arr[:, :2].min(axis=0)).astype(np.int64)
-    key = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
-    area = float(len(np.unique(key)))  # m^2 of occupied 1 m cells
-    density = len(arr) / max(area, 1.0)
+    density = point_density(arr)
     size = float(np.sqrt(points_per_pixel / density))
     return float(np.clip(size, lo, hi))
 
@@ -89,6 +127,7 @@ def render_block(
     attrs=None,
     attr_names: Sequence[str] | None = None,
     mode: str = "hillshade",
+    fill_radius: float | str = "auto",
     max_hole_area: int = 64,
     threads: int = 0,
 ) -> BlockImage:
@@ -102,6 +141,8 @@ def render_block(
     attrs : optional (n, C) per-point attributes averaged per pixel; ``attr_names`` names
         them (default by column count: intensity / red, green, blue / intensity + colour).
     mode : ``"hillshade"``, ``"color"`` or ``"auto"`` (see :func:`overseg.ops.bev_to_uint8`).
+    fill_radius : gap filling radius in pixels (:func:`fill_gaps`); ``"auto"`` from the
+        density (:func:`auto_fill_radius`), 0 = none.
     max_hole_area : empty holes up to this many pixels are filled.
     """
     pts = as_points(xyz_local, "xyz_local")
@@ -114,6 +155,13 @@ def render_block(
         threads=threads,
     )
     occupied = raster.channel("count") > 0
+    if isinstance(fill_radius, str):
+        if fill_radius != "auto":
+            raise InputError(f"fill_radius: expected a number of pixels or 'auto', got {fill_radius!r}")
+        fill_radius = auto_fill_radius(point_density(pts), float(pixel_size)) if len(pts) else 0
+    if fill_radius > 0:
+        img, _ = fill_gaps(raster.image, occupied, float(fill_radius))
+        raster = dataclasses.replace(raster, image=np.ascontiguousarray(img, dtype=np.float32))
     image = np.asarray(
         ops.bev_to_uint8(raster, mode=mode, fill_holes=max_hole_area > 0, max_hole_area=int(max_hole_area), threads=threads),
         dtype=np.uint8,

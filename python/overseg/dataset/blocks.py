@@ -53,6 +53,7 @@ def make_blocks(
     block_size: float = 50.0,
     overlap: float = 0.0,
     min_points: int = 1000,
+    min_coverage: float = 0.0,
 ) -> list[Block]:
     """Square blocks of a point cloud.
 
@@ -66,6 +67,9 @@ def make_blocks(
         Overlap between neighbouring blocks, 0 <= overlap < block_size.
     min_points : int
         Blocks with fewer points are dropped.
+    min_coverage : float
+        Blocks whose points cover less than this share of the footprint (counted in 1 m
+        cells, capped at 1) are dropped too: thin slivers at a scene's edge.
 
     Returns
     -------
@@ -115,6 +119,10 @@ def make_blocks(
     keys = keys[order]
     pids = pids[order]
     uniq, start, counts = np.unique(keys, return_index=True, return_counts=True)
+    if not (0.0 <= float(min_coverage) <= 1.0):
+        raise InputError(f"min_coverage: expected a share in [0, 1], got {min_coverage!r}")
+    cell = min(1.0, size)
+    n_cells = float(np.ceil(size / cell - 1e-9)) ** 2
     blocks: list[Block] = []
     for key, s, c in zip(uniq.tolist(), start.tolist(), counts.tolist()):
         if c < min_points:
@@ -122,5 +130,12 @@ def make_blocks(
         row, col = divmod(int(key), ncol)
         bx0 = x0 + col * stride
         by0 = y0 + row * stride
-        blocks.append(Block((col, row), (bx0, by0, bx0 + size, by0 + size), pids[s : s + c].copy()))
+        ids_b = pids[s : s + c].copy()
+        if min_coverage > 0:
+            cx_b = np.floor((x[ids_b] - bx0) / cell).astype(np.int64)
+            cy_b = np.floor((y[ids_b] - by0) / cell).astype(np.int64)
+            covered = len(np.unique(cy_b * (int(cx_b.max()) + 1) + cx_b))
+            if covered < min_coverage * n_cells:
+                continue
+        blocks.append(Block((col, row), (bx0, by0, bx0 + size, by0 + size), ids_b))
     return blocks

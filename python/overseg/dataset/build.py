@@ -260,7 +260,9 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
     bev_names = (("intensity",) if "intensity" in attrs else ()) + (("r", "g", "b") if _has_colour(attrs) else ())
     bev_cols = point_features(xyz, attrs, bev_names) if bev_names else None
     bev_attr_names = tuple({"r": "red", "g": "green", "b": "blue"}.get(n, n) for n in bev_names)
-    blocks = make_blocks(xyz, settings["block_size"], settings["overlap"], settings["min_points"])
+    blocks = make_blocks(
+        xyz, settings["block_size"], settings["overlap"], settings["min_points"], settings.get("min_coverage", 0.0)
+    )
     for b in blocks:
         ids = b.point_ids
         pts = xyz[ids]
@@ -278,6 +280,7 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
             attrs=None if bev_cols is None else bev_cols[ids],
             attr_names=bev_attr_names or None,
             mode=settings["bev_mode"],
+            fill_radius=settings["fill_radius"],
             max_hole_area=settings["max_hole_area"],
             threads=threads,
         )
@@ -357,6 +360,8 @@ def process_scene(spec: SceneSpec, out_dir: str, settings: Mapping[str, Any], te
         pending.clear()
 
     try:
+        for stale in (out / "shards").glob(f"{spec.key}-[0-9][0-9][0-9][0-9].npz"):  # from an earlier, unfinished run
+            stale.unlink()
         teacher = _worker_teacher(teacher)
         cloud = _load(spec, settings)
         n_points = int(len(cloud.xyz))
@@ -492,8 +497,10 @@ def build_dataset(
     pixel_range: tuple[float, float] = (0.1, 0.25),
     points_per_pixel: float = 2.0,
     bev_mode: str = "hillshade",
+    fill_radius: float | str = "auto",
     max_hole_area: int = 64,
     min_points: int = 1000,
+    min_coverage: float = 0.1,
     min_region: int = 20,
     knn: int = 10,
     max_radius: float = 1.0,
@@ -524,8 +531,12 @@ def build_dataset(
         ``points_per_pixel`` points per occupied pixel.
     bev_mode : teacher image: ``"hillshade"`` (shaded top surface, height, intensity),
         ``"color"`` (the points' RGB) or ``"auto"`` (colour when the scene has it).
-    max_hole_area : empty BEV holes up to this many pixels are filled.
+    fill_radius : BEV gaps within this many pixels of a point are filled (``"auto"``: from
+        the density, 1-4 px), so sparse or scan-line patterned scans give solid images.
+    max_hole_area : enclosed empty BEV holes up to this many pixels are filled too.
     min_points : blocks with fewer points are dropped.
+    min_coverage : blocks whose points cover less than this share of the footprint (1 m
+        cells) are dropped: slivers at the edge of a scene or tile.
     min_region : refined regions with fewer points are merged into a same-label neighbour.
     knn, max_radius : 3D graph (k nearest neighbours within max_radius m) for refinement.
     labels : attribute holding the raw class codes (LAS ``classification``); scenes without it
@@ -591,8 +602,10 @@ def build_dataset(
         pixel_range=[float(pixel_range[0]), float(pixel_range[1])],
         points_per_pixel=float(points_per_pixel),
         bev_mode=str(bev_mode),
+        fill_radius=fill_radius if isinstance(fill_radius, str) else float(fill_radius),
         max_hole_area=int(max_hole_area),
         min_points=int(min_points),
+        min_coverage=float(min_coverage),
         min_region=int(min_region),
         knn=int(knn),
         max_radius=float(max_radius),

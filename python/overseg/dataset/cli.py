@@ -109,8 +109,8 @@ def _cmd_build(args) -> int:
         if args.sam_min_mask_region_area:
             opts["min_mask_region_area"] = args.sam_min_mask_region_area
     else:
-        if args.segment_area is not None:
-            opts["segment_area"] = args.segment_area
+        if args.segments_per_image is not None:
+            opts["segments_per_image"] = args.segments_per_image
     man = build_dataset(
         scenes,
         args.output,
@@ -120,6 +120,7 @@ def _cmd_build(args) -> int:
         overlap=args.overlap,
         pixel_size=args.pixel_size,
         min_points=args.min_points,
+        min_coverage=args.min_coverage,
         min_region=args.min_region,
         labels=args.labels,
         label_map=_label_map_arg(args.label_map),
@@ -242,11 +243,12 @@ def add_cli(subparsers) -> None:
     p.add_argument("--sam-stability-thresh", dest="sam_stability_score_thresh", type=float, default=None, metavar="T")
     p.add_argument("--sam-crop-layers", dest="sam_crop_n_layers", type=int, default=None, metavar="N")
     p.add_argument("--sam-min-region-area", dest="sam_min_mask_region_area", type=int, default=0, metavar="PX")
-    p.add_argument("--segment-area", type=_positive_float, default=None, metavar="PX", help="classical teacher: mean segment size in pixels (default 400)")
+    p.add_argument("--segments-per-image", type=_positive_int, default=None, metavar="N", help="classical teacher: segments in a fully covered block image (default 150)")
     p.add_argument("--block-size", type=_positive_float, default=50.0, metavar="M", help="block side in metres (default 50)")
     p.add_argument("--overlap", type=_nonneg_float, default=0.0, metavar="M", help="block overlap in metres (default 0)")
     p.add_argument("--pixel-size", type=_positive_float, default=None, metavar="M", help="BEV pixel size (default: from density, 0.1-0.25 m)")
     p.add_argument("--min-points", type=int, default=1000, metavar="N", help="drop blocks with fewer points (default 1000)")
+    p.add_argument("--min-coverage", type=float, default=0.1, metavar="F", help="drop blocks covering less than this share of their footprint (default 0.1)")
     p.add_argument("--min-region", type=_positive_int, default=20, metavar="N", help="merge refined regions smaller than N points (default 20)")
     p.add_argument("--labels", default="classification", metavar="FIELD", help="field with the ground-truth class codes (default classification)")
     p.add_argument("--label-map", default=None, metavar="NAME|JSON", help="label map: a name of overseg.labelmaps, JSON text or file, or 'none' (default: asprs-default for LAS classification)")

@@ -346,13 +346,15 @@ class ClassicalMaskGenerator(MaskGenerator):
 
     Parameters
     ----------
-    segment_area : target mean segment size in pixels; sets ``n_segments`` from the number of
-        non-empty pixels when ``n_segments`` and ``regularization`` are both None.
-    n_segments : explicit target number of segments per image.
+    segments_per_image : target number of segments of a fully occupied image, scaled by the
+        share of non-empty pixels (default 150: a 50 m block gets segments of ~17 m^2,
+        whatever its pixel size, like SAM's object-sized masks).
+    segment_area : instead, the target mean segment size in pixels.
+    n_segments : instead, an explicit number of segments per image.
     regularization : explicit regularisation strength (instead of a target count).
     sigma : Gaussian smoothing (pixels) before segmentation, 0 = none.
     compactness : weight of the pixel position appended to the colour features
-        (``compactness * (row, col) / sqrt(segment_area)``); 0 = colour only.
+        (``compactness * (row, col) / sqrt(mean segment area)``); 0 = colour only.
     size_exponent, boundary_weight : forwarded to :func:`overseg.ops.cluster_grid` (favour
         even segment sizes / short boundaries).
     ignore_empty : leave pure black pixels (no points) without a mask.
@@ -363,7 +365,8 @@ class ClassicalMaskGenerator(MaskGenerator):
     def __init__(
         self,
         *,
-        segment_area: float = 400.0,
+        segments_per_image: int = 150,
+        segment_area: float | None = None,
         n_segments: int | None = None,
         regularization: float | None = None,
         sigma: float = 0.8,
@@ -373,13 +376,16 @@ class ClassicalMaskGenerator(MaskGenerator):
         ignore_empty: bool = True,
         threads: int = 0,
     ) -> None:
-        if not segment_area > 0:
-            raise InputError(f"segment_area: expected a positive number of pixels, got {segment_area!r}")
+        if segment_area is not None and not segment_area > 0:
+            raise InputError(f"segment_area: expected a positive number of pixels or None, got {segment_area!r}")
+        if int(segments_per_image) != segments_per_image or segments_per_image < 1:
+            raise InputError(f"segments_per_image: expected a positive integer, got {segments_per_image!r}")
         if n_segments is not None and (int(n_segments) != n_segments or n_segments < 1):
             raise InputError(f"n_segments: expected a positive integer or None, got {n_segments!r}")
         if sigma < 0:
             raise InputError(f"sigma: expected >= 0, got {sigma!r}")
-        self.segment_area = float(segment_area)
+        self.segments_per_image = int(segments_per_image)
+        self.segment_area = None if segment_area is None else float(segment_area)
         self.n_segments = None if n_segments is None else int(n_segments)
         self.regularization = None if regularization is None else float(regularization)
         self.sigma = float(sigma)
@@ -404,13 +410,14 @@ class ClassicalMaskGenerator(MaskGenerator):
             w = ndimage.gaussian_filter(mask.astype(np.float32), self.sigma)
             sm = np.stack([ndimage.gaussian_filter(feat[..., c] * mask, self.sigma) for c in range(3)], axis=2)
             feat = np.where(mask[..., None], sm / np.maximum(w, 1e-6)[..., None], 0.0).astype(np.float32)
+        area = self.segment_area or (mask.size / self.segments_per_image)
         if self.compactness > 0:
-            scale = self.compactness / np.sqrt(self.segment_area)
+            scale = self.compactness / np.sqrt(area)
             rr, cc = np.mgrid[0 : img.shape[0], 0 : img.shape[1]].astype(np.float32)
             feat = np.concatenate([feat, (rr * scale)[..., None], (cc * scale)[..., None]], axis=2)
         n_seg = self.n_segments
         if n_seg is None and self.regularization is None:
-            n_seg = max(1, int(round(mask.sum() / self.segment_area)))
+            n_seg = max(1, int(round(mask.sum() / area)))
         labels = ops.cluster_grid(
             np.ascontiguousarray(feat, dtype=np.float32),
             n_segments=n_seg,
@@ -425,6 +432,7 @@ class ClassicalMaskGenerator(MaskGenerator):
     def config(self) -> dict:
         return {
             "name": self.name,
+            "segments_per_image": self.segments_per_image,
             "segment_area": self.segment_area,
             "n_segments": self.n_segments,
             "regularization": self.regularization,
