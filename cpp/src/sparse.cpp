@@ -117,48 +117,63 @@ std::vector<index_t> kernel_map(const index_t* coords, std::size_t n, const inde
     radix_sort_pairs(keys, idx, pk.total_bits, threads);
 
     const index_t r = (kernel_size - 1) / 2;
-    std::vector<index_t> off;
-    off.reserve(kv * 3);
-    for (index_t dx = -r; dx <= r; ++dx)
-        for (index_t dy = -r; dy <= r; ++dy)
-            for (index_t dz = -r; dz <= r; ++dz) {
-                off.push_back(dx * dilation);
-                off.push_back(dy * dilation);
-                off.push_back(dz * dilation);
-            }
-    // While all coordinates stay in range, packing is linear: key(c + o) = key(c) + delta(o),
-    // so walking the cells in key order, each offset's query keys increase and one forward
-    // pointer per offset finds them all (a kv-way merge join, O(n) steps per offset).
+    const index_t ks = kernel_size, dil = dilation;
+    const std::size_t ncol = static_cast<std::size_t>(ks * ks);
+    // While all coordinates stay in range, packing is linear in (x, y, z). Walking the cells
+    // in key order, the first query key of each (dx, dy) column of the kernel (its lowest
+    // in-range dz) never decreases, so one galloping pointer per column finds it (a
+    // K^2-way merge join); the column's K taps are then consecutive keys (spaced by the
+    // dilation) read by a short forward scan.
     parallel_chunks(n, fixed_chunks(n, 16384, 4096), threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        std::vector<std::size_t> ptr(kv, n);
-        std::vector<char> started(kv, 0);
+        std::vector<std::size_t> ptr(ncol, 0);
+        std::vector<char> started(ncol, 0);
         for (std::size_t i = b; i < e; ++i) {
             const std::uint32_t row_id = idx[i];
             const index_t* c = coords + static_cast<std::size_t>(row_id) * 3;
             const index_t bi = batch ? batch[row_id] : 0;
             index_t* row = out.data() + static_cast<std::size_t>(row_id) * kv;
-            for (std::size_t k = 0; k < kv; ++k) {
-                const index_t x = c[0] + off[k * 3], y = c[1] + off[k * 3 + 1], z = c[2] + off[k * 3 + 2];
-                if (!pk.inside(x, y, z)) continue;
-                const std::uint64_t q = pk.pack(bi, x, y, z);
-                std::size_t p = ptr[k];
-                if (!started[k]) {
-                    p = static_cast<std::size_t>(std::lower_bound(keys.begin(), keys.end(), q) - keys.begin());
-                    started[k] = 1;
-                } else if (p < n && keys[p] < q) {
-                    // gallop, then binary search the last step
-                    std::size_t step = 1, lo = p;
-                    while (p < n && keys[p] < q) {
-                        lo = p;
-                        p = (n - p > step) ? p + step : n;
-                        step <<= 1;
+            // dz taps j in [jlo, jhi] keep z + j * dil inside [lo_z, hi_z]
+            index_t jlo = -r, jhi = r;
+            while (jlo <= jhi && c[2] + jlo * dil < pk.lo[2]) ++jlo;
+            while (jhi >= jlo && c[2] + jhi * dil > pk.hi[2]) --jhi;
+            if (jlo > jhi) continue;
+            for (index_t dx = -r; dx <= r; ++dx) {
+                const index_t x = c[0] + dx * dil;
+                if (x < pk.lo[0] || x > pk.hi[0]) continue;
+                for (index_t dy = -r; dy <= r; ++dy) {
+                    const index_t y = c[1] + dy * dil;
+                    if (y < pk.lo[1] || y > pk.hi[1]) continue;
+                    const std::size_t col = static_cast<std::size_t>((dx + r) * ks + (dy + r));
+                    const std::uint64_t q0 = pk.pack(bi, x, y, c[2] + jlo * dil);
+                    const std::uint64_t q1 = q0 + static_cast<std::uint64_t>((jhi - jlo) * dil);
+                    // Search key: the column's lowest z clipped to the range, monotone in the
+                    // walk (z + jlo * dil is not when dilation > 1), and <= q0.
+                    const std::uint64_t qs = pk.pack(bi, x, y, std::max(c[2] - r * dil, pk.lo[2]));
+                    std::size_t p = ptr[col];
+                    if (!started[col]) {
+                        p = static_cast<std::size_t>(std::lower_bound(keys.begin(), keys.end(), qs) - keys.begin());
+                        started[col] = 1;
+                    } else if (p < n && keys[p] < qs) {
+                        std::size_t step = 1, lo = p;
+                        while (p < n && keys[p] < qs) {
+                            lo = p;
+                            p = (n - p > step) ? p + step : n;
+                            step <<= 1;
+                        }
+                        p = static_cast<std::size_t>(
+                            std::lower_bound(keys.begin() + static_cast<std::ptrdiff_t>(lo),
+                                             keys.begin() + static_cast<std::ptrdiff_t>(p), qs) -
+                            keys.begin());
                     }
-                    p = static_cast<std::size_t>(std::lower_bound(keys.begin() + static_cast<std::ptrdiff_t>(lo),
-                                                                  keys.begin() + static_cast<std::ptrdiff_t>(p), q) -
-                                                 keys.begin());
+                    ptr[col] = p;
+                    index_t* tap = row + col * static_cast<std::size_t>(ks) + static_cast<std::size_t>(jlo + r);
+                    for (std::size_t j = p; j < n && keys[j] <= q1; ++j) {
+                        if (keys[j] < q0 || (j > p && keys[j] == keys[j - 1])) continue;  // duplicate: first row
+                        const std::uint64_t d = keys[j] - q0;
+                        if (d % static_cast<std::uint64_t>(dil)) continue;
+                        tap[d / static_cast<std::uint64_t>(dil)] = static_cast<index_t>(idx[j]);
+                    }
                 }
-                ptr[k] = p;
-                if (p < n && keys[p] == q) row[k] = static_cast<index_t>(idx[p]);
             }
         }
     });

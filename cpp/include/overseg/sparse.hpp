@@ -3,9 +3,10 @@
 // -r..r, times the dilation) the index of the occupied cell there, -1 when absent
 // (submanifold: outputs only at existing cells). Cells (batch, x, y, z) are packed into a
 // 63-bit key and radix-sorted; since packing is linear while coordinates stay in range,
-// the query keys of one offset increase along the sorted cells, so one galloping pointer
-// per offset answers them all (a K^3-way merge join instead of K^3 random hash probes:
-// sequential memory access). O(N * K^3) time, 12 bytes per cell of scratch. A duplicated
+// the first query key of each (dx, dy) kernel column increases along the sorted cells, so
+// one galloping pointer per column finds it (a K^2-way merge join instead of K^3 random
+// hash probes: near-sequential memory access) and the column's K taps follow as
+// consecutive keys. O(N * K^3) time, 12 bytes per cell of scratch. A duplicated
 // cell maps to its smallest row index. Chunks are fixed by N, results independent of
 // the thread count.
 // downsample_map: parent cell floor(c / stride) per cell, unique parents sorted
