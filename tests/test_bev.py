@@ -151,6 +151,16 @@ def test_hillshade_flat_and_tilted():
     assert (np.diff(u[:, :, 1].astype(int), axis=1) >= 0).all()
 
 
+def test_elevation_stretch_matches_numpy_percentiles(rng):
+    z = rng.random((20, 30)) * 10
+    z[3, 4] = 500.0  # an outlier does not flatten the stretch
+    u = ops.bev_to_uint8(grid_raster(z))
+    zz = z.astype(np.float32).astype(np.float64)
+    lo, hi = np.percentile(zz, (2, 98))
+    want = np.rint(np.clip((zz - lo) / (hi - lo), 0, 1) * 255)
+    assert np.abs(u[..., 1].astype(float) - want).max() <= 1
+
+
 def test_hillshade_matches_reference_with_gaps(rng):
     z = rng.random((25, 25)) * 3
     z[rng.random((25, 25)) < 0.2] = np.nan

@@ -115,16 +115,17 @@ void fill_holes(float* img, std::uint8_t* valid, std::size_t h, std::size_t w, s
         if (members.size() <= max_area) targets.insert(targets.end(), members.begin(), members.end());
     }
     std::sort(targets.begin(), targets.end());
-    std::vector<std::size_t> frontier;
+    std::vector<std::size_t> frontier, rest;
     std::vector<float> vals;
+    std::vector<double> acc(c, 0.0);
     while (!targets.empty()) {
         frontier.clear();
         vals.clear();
-        std::vector<std::size_t> rest;
+        rest.clear();
         for (std::size_t p : targets) {
             const std::size_t r = p / w, q = p % w;
             std::size_t k = 0;
-            std::vector<double> acc(c, 0.0);
+            std::fill(acc.begin(), acc.end(), 0.0);
             for (int dr = -1; dr <= 1; ++dr)
                 for (int dq = -1; dq <= 1; ++dq) {
                     if (!dr && !dq) continue;
@@ -162,6 +163,7 @@ std::vector<float> hillshade(const float* z, const std::uint8_t* valid, std::siz
     const double az = azimuth_deg * pi / 180.0, alt = altitude_deg * pi / 180.0;
     // Light direction in (east, north, up).
     const double lx = std::cos(alt) * std::sin(az), ly = std::cos(alt) * std::cos(az), lz = std::sin(alt);
+    const double inv = 1.0 / pixel_size, inv2 = 0.5 / pixel_size;
     parallel_for(h, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t r = b; r < e; ++r)
             for (std::size_t q = 0; q < w; ++q) {
@@ -171,15 +173,15 @@ std::vector<float> hillshade(const float* z, const std::uint8_t* valid, std::siz
                 // d z / d east: columns grow eastwards.
                 const bool west = q > 0 && valid[p - 1], east = q + 1 < w && valid[p + 1];
                 double dzdx = 0.0;
-                if (west && east) dzdx = (double(z[p + 1]) - double(z[p - 1])) / (2 * pixel_size);
-                else if (east) dzdx = (double(z[p + 1]) - zc) / pixel_size;
-                else if (west) dzdx = (zc - double(z[p - 1])) / pixel_size;
+                if (west && east) dzdx = (double(z[p + 1]) - double(z[p - 1])) * inv2;
+                else if (east) dzdx = (double(z[p + 1]) - zc) * inv;
+                else if (west) dzdx = (zc - double(z[p - 1])) * inv;
                 // d z / d north: row 0 is the north edge, so north is row - 1.
                 const bool north = r > 0 && valid[p - w], south = r + 1 < h && valid[p + w];
                 double dzdy = 0.0;
-                if (north && south) dzdy = (double(z[p - w]) - double(z[p + w])) / (2 * pixel_size);
-                else if (north) dzdy = (double(z[p - w]) - zc) / pixel_size;
-                else if (south) dzdy = (zc - double(z[p + w])) / pixel_size;
+                if (north && south) dzdy = (double(z[p - w]) - double(z[p + w])) * inv2;
+                else if (north) dzdy = (double(z[p - w]) - zc) * inv;
+                else if (south) dzdy = (zc - double(z[p + w])) * inv;
                 const double s = (-dzdx * lx - dzdy * ly + lz) / std::sqrt(1.0 + dzdx * dzdx + dzdy * dzdy);
                 out[p] = static_cast<float>(std::min(1.0, std::max(0.0, s)));
             }
