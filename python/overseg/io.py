@@ -1,21 +1,69 @@
-"""Point cloud files: the :class:`PointCloud` container.
+"""Point cloud files: read, write and the :class:`PointCloud` container.
 
-A :class:`PointCloud` holds float64 coordinates, every other per-point field of its source
-under ``attributes`` (original dtypes kept), optional semantic ``labels`` (int64, -1 =
-unlabeled) and ``meta`` (format-specific header information needed to write the cloud back
-faithfully).
+Formats (chosen by extension, or sniffed from the first bytes when the extension is
+unknown; ``format=`` overrides):
+
+=============  ==========================================================================
+``.las/.laz``  laspy (+ lazrs for LAZ). Every dimension (standard, sub-byte fields, extra
+               bytes, RGB/NIR, waveform packets) is kept with its dtype; the header's scale,
+               offset, version, point format, VLRs/EVLRs (CRS) are kept in ``meta`` and
+               reused on write, so X/Y/Z integers round-trip exactly. Scaled extra bytes are
+               kept as their stored integers (``meta["las_scaled_extra"]`` has scale/offset).
+``.ply``       plyfile, ASCII or binary. Vertex x/y/z plus every vertex property; other
+               elements (faces, ...) and comments are written back unchanged.
+``.npy``       (N, 3+C) numeric array (columns after x, y, z are ``col3``, ``col4``...), or a
+               structured array with fields x, y, z.
+``.npz``       named arrays: ``xyz``/``points``/``coord``/``pos`` (N, 3) or ``x``, ``y``,
+               ``z``; every other array of length N is an attribute, other arrays are kept.
+``.xyz/.txt``  delimited text (space, tab, comma or semicolon; detected), an optional header
+``.csv/.pts``  line of names (x/y/z found by name, else the first three columns), comment
+               lines starting with ``#``, ``//`` or ``%``. Parsed in blocks with
+               ``np.fromstring`` (no Python loop per line).
+``.bin``       KITTI Velodyne float32 x, y, z, intensity (read; write without superpoints).
+=============  ==========================================================================
+
+:func:`write` adds the superpoint ids as a LAS extra dimension ``superpoint`` (uint32;
+files older than LAS 1.4 are upgraded to 1.4 with the same point format), a PLY vertex
+property ``superpoint`` (uint32), an NPZ array, a text/NPY column. A cloud's ``labels``
+that did not come from one of its attributes are written as a field ``label``.
+Bad, truncated, empty or unknown files raise :class:`overseg.errors.InputError` naming the
+file.
 """
 
 from __future__ import annotations
 
+import copy
+import math
+import os
+import re
+import struct
+import warnings
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional
+from pathlib import Path
+from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
 
 import numpy as np
 
 from .errors import InputError
 
-__all__ = ["PointCloud"]
+__all__ = ["PointCloud", "read", "write", "iter_chunks", "FORMATS", "detect_format"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+#: extension -> format name
+FORMATS: Dict[str, str] = {
+    ".las": "las",
+    ".laz": "laz",
+    ".ply": "ply",
+    ".npy": "npy",
+    ".npz": "npz",
+    ".xyz": "text",
+    ".txt": "text",
+    ".csv": "text",
+    ".pts": "text",
+    ".asc": "text",
+    ".bin": "kitti",
+}
 
 
 @dataclass
@@ -110,3 +158,1049 @@ class PointCloud:
         fields = ", ".join(f"{k}:{v.dtype}" for k, v in self.attributes.items())
         lab = "" if self.labels is None else ", labels"
         return f"PointCloud({len(self)} points, format={self.meta.get('format')!r}, attributes=[{fields}]{lab})"
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _path(path: Any, name: str = "path") -> Path:
+    if isinstance(path, (str, os.PathLike)):
+        return Path(path)
+    raise InputError(f"{name}: expected a file path (str or os.PathLike), got {type(path).__name__}")
+
+
+def detect_format(path: PathLike, head: Optional[bytes] = None) -> str:
+    """Format name of ``path`` from its extension, else from its first bytes."""
+    p = _path(path)
+    ext = p.suffix.lower()
+    if ext in FORMATS:
+        return FORMATS[ext]
+    if head is None:
+        try:
+            with open(p, "rb") as f:
+                head = f.read(512)
+        except OSError as exc:
+            raise InputError(f"{p}: cannot open ({exc.strerror or exc})") from None
+    if head.startswith(b"LASF"):
+        return "las"
+    if head.startswith(b"ply"):
+        return "ply"
+    if head.startswith(b"\x93NUMPY"):
+        return "npy"
+    if head.startswith(b"PK\x03\x04"):
+        return "npz"
+    sample = head[:512]
+    if sample and all(32 <= c < 127 or c in (9, 10, 13) for c in sample):
+        if re.search(rb"[-+]?\d", sample):
+            return "text"
+    raise InputError(
+        f"{p}: unknown point cloud format (extension {ext or 'none'!r}); expected one of "
+        f"{', '.join(sorted(FORMATS))}"
+    )
+
+
+def _check_superpoints(superpoints: Any, n: int) -> Optional[np.ndarray]:
+    if superpoints is None:
+        return None
+    mod = type(superpoints).__module__
+    sp = superpoints.detach().cpu().numpy() if mod.startswith("torch") else np.asarray(superpoints)
+    if sp.ndim != 1 or sp.shape[0] != n:
+        raise InputError(f"superpoints: expected one id per point, shape ({n},), got shape {sp.shape}")
+    if not (np.issubdtype(sp.dtype, np.integer) or sp.dtype == bool):
+        if np.issubdtype(sp.dtype, np.floating) and np.all(np.isfinite(sp)) and np.all(sp == np.round(sp)):
+            pass
+        else:
+            raise InputError(f"superpoints: expected integer ids, got dtype {sp.dtype}")
+    if n and (sp.min() < 0 or sp.max() > np.iinfo(np.uint32).max):
+        raise InputError(
+            f"superpoints: expected ids in [0, 2**32), got range [{int(sp.min())}, {int(sp.max())}]"
+        )
+    return sp.astype(np.uint32)
+
+
+def _check_field(fieldname: Any) -> str:
+    if not isinstance(fieldname, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,31}", fieldname):
+        raise InputError(f"field: expected an identifier of at most 32 characters, got {fieldname!r}")
+    if fieldname.lower() in ("x", "y", "z"):
+        raise InputError(f"field: {fieldname!r} is a coordinate name")
+    return fieldname
+
+
+def _with_labels(cloud: PointCloud) -> Dict[str, np.ndarray]:
+    """The attributes to write: the cloud's attributes, plus ``label`` when the labels are
+    not already one of them."""
+    attrs = dict(cloud.attributes)
+    if cloud.labels is not None:
+        src = cloud.meta.get("labels_field")
+        if not (src in attrs and np.array_equal(np.asarray(attrs[src]).astype(np.int64), cloud.labels)):
+            name = "label" if "label" not in attrs else "semantic_label"
+            lab = cloud.labels
+            if lab.size == 0 or (lab.min() >= np.iinfo(np.int32).min and lab.max() <= np.iinfo(np.int32).max):
+                lab = lab.astype(np.int32)
+            attrs[name] = lab
+    return attrs
+
+
+def _atomic_target(p: Path) -> Path:
+    return p.with_name(f".{p.name}.{os.getpid()}.partial")
+
+
+def _finish(tmp: Path, p: Path) -> None:
+    os.replace(tmp, p)
+
+
+def _cleanup(tmp: Path) -> None:
+    try:
+        tmp.unlink()
+    except OSError:
+        pass
+
+
+def _apply_labels(cloud: PointCloud, labels: Any, p: Path) -> PointCloud:
+    if labels is None:
+        return cloud
+    if not isinstance(labels, str):
+        raise InputError(f"labels: expected None or a field name, got {labels!r}")
+    key = labels
+    if key not in cloud.attributes:
+        low = {k.lower(): k for k in cloud.attributes}
+        if key.lower() in low:
+            key = low[key.lower()]
+        else:
+            raise InputError(
+                f"labels: {p} has no field {labels!r}; fields: {', '.join(cloud.attributes) or 'none'}"
+            )
+    arr = np.asarray(cloud.attributes[key])
+    if arr.ndim != 1:
+        raise InputError(f"labels: field {key!r} of {p} is not one value per point (shape {arr.shape})")
+    if not np.issubdtype(arr.dtype, np.integer):
+        if not (np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))):
+            raise InputError(f"labels: field {key!r} of {p} is not integer-valued (dtype {arr.dtype})")
+    cloud.labels = arr.astype(np.int64)
+    cloud.meta["labels_field"] = key
+    return cloud
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def read(path: PathLike, *, labels: Optional[str] = None, format: Optional[str] = None) -> PointCloud:
+    """Read a point cloud file into a :class:`PointCloud`.
+
+    Parameters
+    ----------
+    path:
+        File to read (LAS/LAZ, PLY, NPY, NPZ, XYZ/TXT/CSV/PTS, KITTI .bin).
+    labels:
+        Name of a per-point field to return as ``cloud.labels`` (int64), e.g.
+        ``"classification"`` for LAS (raw codes; map them with :mod:`overseg.labelmaps`),
+        ``"label"`` for files written by :func:`write` from a labeled cloud. None: no labels.
+    format:
+        Force a format ("las", "laz", "ply", "npy", "npz", "text", "kitti").
+    """
+    p = _path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such file")
+    if p.is_dir():
+        raise InputError(f"{p}: is a directory, expected a point cloud file")
+    try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise InputError(f"{p}: cannot access ({exc.strerror or exc})") from None
+    if size == 0:
+        raise InputError(f"{p}: file is empty")
+    fmt = _check_format(format) if format is not None else detect_format(p)
+    reader = _READERS[fmt]
+    try:
+        cloud = reader(p)
+    except InputError:
+        raise
+    except MemoryError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - every backend error becomes a clear InputError
+        raise InputError(f"{p}: cannot read as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
+    cloud.meta.setdefault("format", fmt)
+    cloud.meta["path"] = str(p)
+    return _apply_labels(cloud, labels, p)
+
+
+def write(
+    path: PathLike,
+    cloud: PointCloud,
+    superpoints: Any = None,
+    *,
+    field: str = "superpoint",
+    format: Optional[str] = None,
+    ascii: Optional[bool] = None,
+) -> Path:
+    """Write ``cloud`` (every point and attribute) and optional superpoint ids to ``path``.
+
+    Parameters
+    ----------
+    superpoints:
+        (N,) integer ids >= 0 (numpy or torch), stored as ``field`` (uint32).
+    field:
+        Name of the superpoint field (default ``"superpoint"``).
+    format:
+        Force a format instead of the extension's.
+    ascii:
+        PLY only: text (True) or binary little-endian (False); default keeps the source
+        PLY's encoding, binary otherwise.
+
+    Returns the written path. The file is written to a temporary name and renamed, so a
+    failed write never leaves a half-written file.
+    """
+    p = _path(path)
+    if not isinstance(cloud, PointCloud):
+        raise InputError(f"cloud: expected an overseg.io.PointCloud, got {type(cloud).__name__}")
+    fieldname = _check_field(field)
+    sp = _check_superpoints(superpoints, len(cloud))
+    fmt = _check_format(format) if format is not None else detect_format(p, head=b"")
+    if fmt == "las" and p.suffix.lower() == ".laz":
+        fmt = "laz"
+    if not p.parent.exists():
+        raise InputError(f"{p}: directory {p.parent} does not exist")
+    attrs = _with_labels(cloud)
+    if sp is not None:
+        for k in attrs:
+            if k == fieldname:
+                continue
+            if k.lower() == fieldname.lower():
+                raise InputError(f"field: {fieldname!r} clashes with the existing field {k!r}")
+        attrs[fieldname] = sp
+    tmp = _atomic_target(p)
+    try:
+        _WRITERS[fmt](tmp, p, cloud, attrs, fieldname if sp is not None else None, fmt, ascii)
+        _finish(tmp, p)
+    except InputError:
+        _cleanup(tmp)
+        raise
+    except OSError as exc:
+        _cleanup(tmp)
+        raise InputError(f"{p}: cannot write ({exc.strerror or exc})") from None
+    except MemoryError:
+        _cleanup(tmp)
+        raise
+    except Exception as exc:  # noqa: BLE001 - backend errors become a clear InputError
+        _cleanup(tmp)
+        raise InputError(f"{p}: cannot write as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
+    except BaseException:
+        _cleanup(tmp)
+        raise
+    return p
+
+
+def iter_chunks(
+    path: PathLike, chunk_size: int = 1_000_000, *, labels: Optional[str] = None
+) -> Iterator[PointCloud]:
+    """Iterate over a file in clouds of at most ``chunk_size`` points.
+
+    LAS/LAZ files are streamed (laspy chunk iterator: memory bounded by the chunk);
+    other formats are read once and sliced.
+    """
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size <= 0:
+        raise InputError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
+    p = _path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such file")
+    fmt = detect_format(p)
+    if fmt not in ("las", "laz"):
+        cloud = read(p, labels=labels)
+        for s in range(0, len(cloud), int(chunk_size)):
+            yield cloud.subset(slice(s, s + int(chunk_size)))
+        return
+    import laspy
+
+    _check_las_file(p)
+    try:
+        reader = laspy.open(str(p), laz_backend=_laz_backend())
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"{p}: cannot read as LAS ({type(exc).__name__}: {exc})") from None
+    with reader:
+        header = reader.header
+        meta = _las_meta(header, fmt)
+        try:
+            for pts in reader.chunk_iterator(int(chunk_size)):
+                las = laspy.LasData(header=header, points=pts)
+                cloud = _las_cloud(las, meta, header)
+                yield _apply_labels(cloud, labels, p)
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise InputError(f"{p}: cannot read as LAS ({type(exc).__name__}: {exc})") from None
+
+
+def _check_format(fmt: Any) -> str:
+    names = sorted(set(FORMATS.values()))
+    if fmt == "xyz" or fmt == "csv" or fmt == "txt":
+        return "text"
+    if not isinstance(fmt, str) or fmt.lower() not in names:
+        raise InputError(f"format: expected one of {names}, got {fmt!r}")
+    return fmt.lower()
+
+
+# --------------------------------------------------------------------------- LAS / LAZ
+
+_LAS_MIN_RECORD = {0: 20, 1: 28, 2: 26, 3: 34, 4: 57, 5: 63, 6: 30, 7: 36, 8: 38, 9: 59, 10: 67}
+
+
+def _laz_backend():
+    import laspy
+
+    avail = laspy.LazBackend.detect_available()
+    return avail[0] if avail else None
+
+
+def _check_las_file(p: Path) -> None:
+    """Validate the public header against the file size before laspy sees the file
+    (garbage headers can otherwise make it allocate or loop for a very long time)."""
+    size = p.stat().st_size
+    with open(p, "rb") as f:
+        head = f.read(375)
+    if len(head) < 227 or head[:4] != b"LASF":
+        raise InputError(f"{p}: not a LAS/LAZ file (no 'LASF' signature or header shorter than 227 bytes)")
+    major, minor = head[24], head[25]
+    header_size, offset_points, n_vlrs = struct.unpack_from("<HII", head, 94)
+    pf_raw, rec_len, legacy_count = struct.unpack_from("<BHI", head, 104)
+    if major != 1 or minor > 4:
+        raise InputError(f"{p}: unsupported LAS version {major}.{minor}")
+    if header_size < 227 or header_size > size:
+        raise InputError(f"{p}: corrupt LAS header (header size {header_size}, file size {size})")
+    if offset_points < header_size or offset_points > size:
+        raise InputError(f"{p}: corrupt or truncated LAS file (point data offset {offset_points} beyond {size} bytes)")
+    if n_vlrs * 54 > offset_points - header_size:
+        raise InputError(f"{p}: corrupt LAS header ({n_vlrs} VLRs do not fit before the point data)")
+    compressed = bool(pf_raw & 0x80) or bool(pf_raw & 0x40)
+    pf = pf_raw & 0x3F
+    if pf not in _LAS_MIN_RECORD or rec_len < _LAS_MIN_RECORD[pf]:
+        raise InputError(f"{p}: corrupt LAS header (point format {pf}, record length {rec_len})")
+    count = legacy_count
+    if minor >= 4 and len(head) >= 255:
+        start_evlr, n_evlr, count14 = struct.unpack_from("<QIQ", head, 235)
+        count = count14 or legacy_count
+        if n_evlr and (start_evlr > size or start_evlr + 60 * n_evlr > size):
+            raise InputError(f"{p}: corrupt or truncated LAS file (extended VLRs beyond the end of the file)")
+    if not compressed and offset_points + count * rec_len > size:
+        have = max(size - offset_points, 0) // rec_len
+        raise InputError(
+            f"{p}: truncated LAS file: the header announces {count} points but the file holds {have}"
+        )
+    if compressed and count > 0 and size - offset_points < 8:
+        raise InputError(f"{p}: truncated LAZ file: no compressed point data")
+
+
+def _las_meta(header, fmt: str) -> Dict[str, Any]:
+    pf = header.point_format
+    meta: Dict[str, Any] = {
+        "format": fmt,
+        "las_header": header,
+        "version": str(header.version),
+        "point_format": int(pf.id),
+        "scale": tuple(float(v) for v in header.scales),
+        "offset": tuple(float(v) for v in header.offsets),
+        "extra_dims": list(pf.extra_dimension_names),
+        "vlrs": [(v.user_id, int(v.record_id), getattr(v, "description", "")) for v in header.vlrs],
+        "evlrs": [(v.user_id, int(v.record_id)) for v in (header.evlrs or [])],
+        "system_identifier": getattr(header, "system_identifier", ""),
+        "generating_software": getattr(header, "generating_software", ""),
+    }
+    scaled = {}
+    for d in pf.extra_dimensions:
+        if d.scales is not None or d.offsets is not None:
+            scaled[d.name] = (
+                None if d.scales is None else np.asarray(d.scales).tolist(),
+                None if d.offsets is None else np.asarray(d.offsets).tolist(),
+            )
+    meta["las_scaled_extra"] = scaled
+    for v in header.vlrs:
+        name = type(v).__name__
+        if name == "WktCoordinateSystemVlr":
+            try:
+                meta["crs_wkt"] = v.string
+            except Exception:  # noqa: BLE001
+                pass
+        elif name == "GeoKeyDirectoryVlr":
+            try:
+                for k in v.geo_keys:
+                    if k.id in (3072, 2048) and k.value_offset:
+                        meta["epsg"] = int(k.value_offset)
+            except Exception:  # noqa: BLE001
+                pass
+    return meta
+
+
+def _las_cloud(las, meta: Dict[str, Any], header) -> PointCloud:
+    pf = las.point_format
+    raw = las.points.array
+    xyz = np.empty((len(raw), 3), np.float64)
+    sc, of = header.scales, header.offsets
+    for i, c in enumerate("XYZ"):
+        xyz[:, i] = raw[c] * float(sc[i]) + float(of[i])
+    attrs: Dict[str, np.ndarray] = {}
+    scaled = meta.get("las_scaled_extra", {})
+    for name in pf.dimension_names:
+        if name in ("X", "Y", "Z"):
+            continue
+        if name in raw.dtype.names:  # whole fields, scaled extra bytes as stored integers
+            attrs[name] = np.array(raw[name])
+        else:  # sub-byte fields (return_number, classification of formats 0-5, flags)
+            attrs[name] = np.array(las[name])
+    return PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta))
+
+
+def _read_las(p: Path) -> PointCloud:
+    import laspy
+
+    _check_las_file(p)
+    with laspy.open(str(p), laz_backend=_laz_backend()) as reader:
+        header = reader.header
+        fmt = "laz" if header.are_points_compressed else "las"
+        meta = _las_meta(header, fmt)
+        las = reader.read()
+    n_expected = int(header.point_count)
+    if len(las.points) != n_expected:
+        raise InputError(f"{p}: truncated file: {len(las.points)} of {n_expected} points could be read")
+    return _las_cloud(las, meta, las.header)
+
+
+def _new_las_header(cloud: PointCloud, attrs: Dict[str, np.ndarray]):
+    import laspy
+
+    names = set(attrs)
+    if "nir" in names and {"red", "green", "blue"} <= names:
+        pf = 8
+    elif {"red", "green", "blue"} <= names:
+        pf = 7
+    else:
+        pf = 6
+    header = laspy.LasHeader(version="1.4", point_format=pf)
+    xyz = cloud.xyz
+    scale = np.array([0.001, 0.001, 0.001])
+    if len(xyz):
+        lo, hi = xyz.min(0), xyz.max(0)
+        offset = np.floor(lo / 1000.0) * 1000.0
+        # coarser scale when the extent would not fit 32-bit integers at 1 mm
+        span = np.maximum(hi - offset, 0)
+        while np.any(span / scale > 2**31 - 2):
+            scale = np.where(span / scale > 2**31 - 2, scale * 10, scale)
+    else:
+        offset = np.zeros(3)
+    header.scales = scale
+    header.offsets = offset
+    header.generating_software = "overseg"
+    return header
+
+
+def _las_type(arr: np.ndarray) -> Tuple[str, np.ndarray]:
+    """LAS extra-bytes type string and the array converted to it."""
+    a = np.asarray(arr)
+    if a.dtype == bool:
+        a = a.astype(np.uint8)
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        raise InputError(f"attribute of dtype {a.dtype} cannot be stored in LAS extra bytes")
+    if np.issubdtype(a.dtype, np.floating) and a.dtype.itemsize < 4:
+        a = a.astype(np.float32)
+    base = a.dtype.newbyteorder("=").str.lstrip("<>=|")
+    if a.ndim == 1:
+        return base, a
+    if a.ndim == 2 and 1 < a.shape[1] <= 3:
+        return f"{a.shape[1]}{base}", a
+    raise InputError(f"attribute of shape {a.shape} cannot be stored in LAS extra bytes (at most 3 values per point)")
+
+
+def _write_las(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt: str, _ascii) -> None:
+    import laspy
+
+    meta = cloud.meta
+    src = meta.get("las_header")
+    from_las = src is not None and meta.get("format") in ("las", "laz")
+    header = copy.deepcopy(src) if from_las else _new_las_header(cloud, attrs)
+    n = len(cloud)
+    pf = header.point_format
+    std = set(pf.standard_dimension_names)
+    existing = set(pf.extra_dimension_names)
+    scaled = meta.get("las_scaled_extra", {}) if from_las else {}
+
+    # which attributes go into standard dimensions, which need new extra dimensions
+    new_extra: List[Tuple[str, str]] = []
+    values: Dict[str, np.ndarray] = {}
+    for name, arr in attrs.items():
+        if name in ("X", "Y", "Z") or name.lower() in ("x", "y", "z"):
+            continue
+        a = np.asarray(arr)
+        if name in std:
+            dt = np.dtype(pf.dtype()[name]) if name in pf.dtype().names else None
+            if a.ndim == 1 and (dt is None or _fits(a, dt)):
+                values[name] = a
+                continue
+            name = f"{name}_value"  # incompatible values (e.g. float intensity) kept as extra bytes
+        if len(name) > 32:
+            raise InputError(f"cloud.attributes: LAS field names have at most 32 characters, got {name!r}")
+        if name in existing:
+            values[name] = a
+            continue
+        t, a = _las_type(a)
+        new_extra.append((name, t))
+        values[name] = a
+
+    las = laspy.LasData(header)
+    las.points = laspy.ScaleAwarePointRecord.zeros(n, header=header)
+    _set_las_xyz(las, cloud.xyz)
+    for name, a in values.items():
+        if name in existing or name in std:
+            if name in scaled and not np.issubdtype(a.dtype, np.floating):
+                las.points.array[name] = a  # stored integers of a scaled extra dimension
+            else:
+                las[name] = a
+    if new_extra:
+        if las.header.version.minor < 4:
+            las = laspy.convert(las, file_version="1.4")
+        las.add_extra_dims([laspy.ExtraBytesParams(name=nm, type=t) for nm, t in new_extra])
+        for nm, _t in new_extra:
+            las[nm] = values[nm]
+    compress = fmt == "laz"
+    with open(tmp, "wb") as f:
+        las.write(f, do_compress=compress, laz_backend=_laz_backend() if compress else None)
+
+
+def _fits(a: np.ndarray, dt: np.dtype) -> bool:
+    if np.can_cast(a.dtype, dt, "safe"):
+        return True
+    if a.size == 0:
+        return True
+    if np.issubdtype(dt, np.integer):
+        if np.issubdtype(a.dtype, np.floating):
+            if not (np.all(np.isfinite(a)) and np.all(a == np.round(a))):
+                return False
+        elif not np.issubdtype(a.dtype, np.integer) and a.dtype != bool:
+            return False
+        info = np.iinfo(dt)
+        return bool(a.min() >= info.min and a.max() <= info.max)
+    return np.issubdtype(dt, np.floating) and (np.issubdtype(a.dtype, np.number) or a.dtype == bool)
+
+
+def _set_las_xyz(las, xyz: np.ndarray) -> None:
+    """Integer X/Y/Z from float coordinates with the header's scale and offset (new offsets
+    when the coordinates no longer fit 32-bit integers)."""
+    h = las.header
+    sc = np.asarray(h.scales, np.float64)
+    of = np.asarray(h.offsets, np.float64)
+    ints = [np.round((xyz[:, i] - of[i]) / sc[i]) for i in range(3)]
+    if len(xyz) and any(v.min() < -(2**31) or v.max() > 2**31 - 1 for v in ints):
+        of = np.floor(xyz.min(0))
+        h.offsets = of
+        ints = [np.round((xyz[:, i] - of[i]) / sc[i]) for i in range(3)]
+        if any(v.min() < -(2**31) or v.max() > 2**31 - 1 for v in ints):
+            raise InputError("cloud.xyz: coordinates span too far for the LAS scale factors")
+    las.X = ints[0].astype(np.int32)
+    las.Y = ints[1].astype(np.int32)
+    las.Z = ints[2].astype(np.int32)
+
+
+# --------------------------------------------------------------------------- PLY
+
+_PLY_TYPES = {np.dtype(t) for t in ("i1", "u1", "i2", "u2", "i4", "u4", "f4", "f8")}
+
+
+def _read_ply(p: Path) -> PointCloud:
+    import plyfile
+
+    with open(p, "rb") as f:
+        head = f.read(3)
+    if head != b"ply":
+        raise InputError(f"{p}: not a PLY file (no 'ply' magic)")
+    ply = plyfile.PlyData.read(str(p))
+    names = [e.name for e in ply.elements]
+    if "vertex" not in names:
+        raise InputError(f"{p}: PLY file has no 'vertex' element (elements: {', '.join(names) or 'none'})")
+    v = ply["vertex"]
+    data = v.data
+    props = [pr.name for pr in v.properties]
+    low = {n.lower(): n for n in props}
+    if not all(c in low for c in ("x", "y", "z")):
+        raise InputError(f"{p}: PLY vertex element has no x, y, z properties (has: {', '.join(props)})")
+    xn = [low["x"], low["y"], low["z"]]
+    xyz = np.empty((len(data), 3), np.float64)
+    for i, n in enumerate(xn):
+        xyz[:, i] = data[n]
+    attrs = {}
+    list_props = {}
+    for pr in v.properties:
+        if pr.name in xn:
+            continue
+        col = data[pr.name]
+        if isinstance(pr, plyfile.PlyListProperty):
+            list_props[pr.name] = (pr.len_dtype, pr.val_dtype)
+            attrs[pr.name] = np.asarray(col)
+        else:
+            attrs[pr.name] = np.array(col).astype(np.dtype(col.dtype).newbyteorder("="))
+    meta = {
+        "format": "ply",
+        "ply_text": bool(ply.text),
+        "ply_byte_order": ply.byte_order,
+        "ply_comments": list(ply.comments),
+        "ply_obj_info": list(ply.obj_info),
+        "ply_xyz_names": xn,
+        "ply_xyz_dtype": [np.dtype(data[n].dtype).newbyteorder("=").str for n in xn],
+        "ply_vertex_comments": list(getattr(v, "comments", [])),
+        "ply_list_properties": list_props,
+        "ply_other_elements": [e for e in ply.elements if e.name != "vertex"],
+    }
+    return PointCloud(xyz=xyz, attributes=attrs, meta=meta)
+
+
+def _ply_dtype(a: np.ndarray, name: str) -> Tuple[np.dtype, np.ndarray]:
+    if a.dtype == bool:
+        a = a.astype(np.uint8)
+    dt = np.dtype(a.dtype).newbyteorder("=")
+    if dt in _PLY_TYPES:
+        return dt, a
+    if np.issubdtype(dt, np.integer):
+        for cand in ("i4", "u4"):
+            if _fits(a, np.dtype(cand)):
+                return np.dtype(cand), a.astype(cand)
+        return np.dtype("f8"), a.astype("f8")
+    if np.issubdtype(dt, np.floating):
+        return np.dtype("f8"), a.astype("f8")
+    raise InputError(f"cloud.attributes[{name!r}]: dtype {a.dtype} cannot be stored in PLY")
+
+
+def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, ascii_) -> None:
+    import plyfile
+
+    meta = cloud.meta if cloud.meta.get("format") == "ply" else {}
+    n = len(cloud)
+    xn = meta.get("ply_xyz_names", ["x", "y", "z"])
+    xdt = meta.get("ply_xyz_dtype", ["f8", "f8", "f8"])
+    fields: List[Tuple] = []
+    cols: List[Tuple[str, np.ndarray]] = []
+    for i in range(3):
+        dt = np.dtype(xdt[i])
+        fields.append((xn[i], dt))
+        cols.append((xn[i], cloud.xyz[:, i].astype(dt)))
+    list_props = meta.get("ply_list_properties", {})
+    for name, arr in attrs.items():
+        a = np.asarray(arr)
+        if name in list_props or a.dtype == object:
+            fields.append((name, object))
+            cols.append((name, a))
+            continue
+        if a.ndim == 2:
+            for j in range(a.shape[1]):
+                dt, c = _ply_dtype(np.ascontiguousarray(a[:, j]), name)
+                fields.append((f"{name}_{j}", dt))
+                cols.append((f"{name}_{j}", c))
+            continue
+        dt, c = _ply_dtype(a, name)
+        fields.append((name, dt))
+        cols.append((name, c))
+    arr = np.empty(n, dtype=fields)
+    for name, c in cols:
+        arr[name] = c
+    len_types = {k: v[0] for k, v in list_props.items()}
+    val_types = {k: v[1] for k, v in list_props.items()}
+    for name, dt in fields:
+        if dt is object and name not in list_props:
+            raise InputError(f"cloud.attributes[{name!r}]: object arrays cannot be stored in PLY")
+    el = plyfile.PlyElement.describe(arr, "vertex", len_types=len_types, val_types=val_types,
+                                     comments=meta.get("ply_vertex_comments", []))
+    text = bool(meta.get("ply_text", False)) if ascii_ is None else bool(ascii_)
+    elements = [el] + list(meta.get("ply_other_elements", []))
+    ply = plyfile.PlyData(elements, text=text, byte_order="<" if not text else "=",
+                          comments=meta.get("ply_comments", []), obj_info=meta.get("ply_obj_info", []))
+    with open(tmp, "wb") as f:
+        ply.write(f)
+
+
+# --------------------------------------------------------------------------- NPY / NPZ
+
+_XYZ_KEYS = ("xyz", "points", "coord", "coords", "pos", "positions", "point", "coordinates")
+
+
+def _read_npy(p: Path) -> PointCloud:
+    arr = np.load(str(p), allow_pickle=False)
+    if arr.dtype.names:
+        return _from_named({n: arr[n] for n in arr.dtype.names}, p, "npy", {"npy_structured": True})
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise InputError(f"{p}: expected an (N, 3+) array of points, got shape {arr.shape}")
+    if not (np.issubdtype(arr.dtype, np.number)):
+        raise InputError(f"{p}: expected a numeric array, got dtype {arr.dtype}")
+    names = [f"col{i}" for i in range(3, arr.shape[1])]
+    attrs = {nm: np.ascontiguousarray(arr[:, i + 3]) for i, nm in enumerate(names)}
+    meta = {"format": "npy", "npy_dtype": arr.dtype.str, "npy_columns": ["x", "y", "z"] + names}
+    return PointCloud(xyz=arr[:, :3].astype(np.float64), attributes=attrs, meta=meta)
+
+
+def _from_named(arrays: Dict[str, np.ndarray], p: Path, fmt: str, meta: Dict[str, Any]) -> PointCloud:
+    low = {k.lower(): k for k in arrays}
+    xyz = None
+    keys: Any = None
+    for k in _XYZ_KEYS:
+        if k in low:
+            a = np.asarray(arrays[low[k]])
+            if a.ndim == 2 and a.shape[1] == 3:
+                xyz, keys = a, low[k]
+                break
+    if xyz is None and all(c in low for c in ("x", "y", "z")):
+        cols = [np.asarray(arrays[low[c]]) for c in ("x", "y", "z")]
+        if all(c.ndim == 1 and len(c) == len(cols[0]) for c in cols):
+            xyz = np.stack(cols, 1)
+            keys = [low["x"], low["y"], low["z"]]
+    if xyz is None:
+        raise InputError(
+            f"{p}: no coordinates found: expected an (N, 3) array named one of {', '.join(_XYZ_KEYS)}, "
+            f"or arrays x, y, z (found: {', '.join(arrays) or 'nothing'})"
+        )
+    if not np.issubdtype(xyz.dtype, np.number):
+        raise InputError(f"{p}: coordinates must be numeric, got dtype {xyz.dtype}")
+    n = len(xyz)
+    used = set([keys] if isinstance(keys, str) else keys)
+    attrs, extra = {}, {}
+    for k, v in arrays.items():
+        if k in used:
+            continue
+        a = np.asarray(v)
+        if a.ndim >= 1 and a.shape[0] == n:
+            attrs[k] = a
+        else:
+            extra[k] = a
+    meta = dict(meta)
+    meta.update({"format": fmt, "npz_xyz_keys": keys, "npz_xyz_dtype": xyz.dtype.str, "npz_extra": extra})
+    return PointCloud(xyz=xyz.astype(np.float64), attributes=attrs, meta=meta)
+
+
+def _read_npz(p: Path) -> PointCloud:
+    with np.load(str(p), allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    return _from_named(arrays, p, "npz", {})
+
+
+def _write_npz(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
+    meta = cloud.meta if cloud.meta.get("format") in ("npz",) else {}
+    keys = meta.get("npz_xyz_keys", "xyz")
+    out: Dict[str, np.ndarray] = {}
+    if isinstance(keys, (list, tuple)):
+        for i, k in enumerate(keys):
+            out[k] = cloud.xyz[:, i]
+    else:
+        out[keys] = cloud.xyz
+    for k, v in attrs.items():
+        if k in out:
+            raise InputError(f"cloud.attributes[{k!r}]: clashes with the coordinate array name")
+        out[k] = np.asarray(v)
+    for k, v in meta.get("npz_extra", {}).items():
+        out.setdefault(k, v)
+    with open(tmp, "wb") as f:
+        np.savez(f, **out)
+
+
+def _columns(cloud: PointCloud, attrs: Dict[str, np.ndarray]) -> Tuple[List[str], List[np.ndarray]]:
+    names, cols = ["x", "y", "z"], [cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]]
+    for k, v in attrs.items():
+        a = np.asarray(v)
+        if a.dtype == object or not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
+            raise InputError(f"cloud.attributes[{k!r}]: dtype {a.dtype} cannot be written as a column")
+        if a.ndim == 1:
+            names.append(k)
+            cols.append(a)
+        else:
+            a2 = a.reshape(len(a), -1)
+            for j in range(a2.shape[1]):
+                names.append(f"{k}_{j}")
+                cols.append(a2[:, j])
+    return names, cols
+
+
+def _write_npy(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
+    if cloud.meta.get("npy_structured"):
+        names, cols = _columns(cloud, attrs)
+        arr = np.empty(len(cloud), dtype=[(nm, c.dtype) for nm, c in zip(names, cols)])
+        for nm, c in zip(names, cols):
+            arr[nm] = c
+    else:
+        names, cols = _columns(cloud, attrs)
+        dt = np.dtype(cloud.meta.get("npy_dtype", "f8")) if cloud.meta.get("format") == "npy" else np.dtype("f8")
+        if not np.issubdtype(dt, np.floating) or any(not _exact_in(c, dt) for c in cols):
+            dt = np.dtype("f8")
+        arr = np.empty((len(cloud), len(cols)), dt)
+        for j, c in enumerate(cols):
+            arr[:, j] = c
+    with open(tmp, "wb") as f:
+        np.save(f, arr, allow_pickle=False)
+
+
+def _exact_in(c: np.ndarray, dt: np.dtype) -> bool:
+    if c.dtype == dt or c.size == 0:
+        return True
+    return bool(np.array_equal(c.astype(dt).astype(c.dtype), c))
+
+
+# --------------------------------------------------------------------------- KITTI .bin
+
+
+def _read_kitti(p: Path) -> PointCloud:
+    size = p.stat().st_size
+    if size % 16:
+        raise InputError(f"{p}: not a KITTI .bin file (size {size} is not a multiple of 16 bytes = 4 float32)")
+    a = np.fromfile(str(p), dtype="<f4").reshape(-1, 4)
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{p}: KITTI .bin holds non-finite values (not a float32 x, y, z, intensity file?)")
+    return PointCloud(xyz=a[:, :3].astype(np.float64), attributes={"intensity": a[:, 3].copy()},
+                      meta={"format": "kitti"})
+
+
+def _write_kitti(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
+    extra = [k for k in attrs if k != "intensity"]
+    if extra:
+        raise InputError(
+            f"KITTI .bin holds only x, y, z, intensity; cannot store {', '.join(extra)} "
+            "(write .laz, .ply, .npz or .csv instead)"
+        )
+    inten = np.asarray(attrs.get("intensity", np.zeros(len(cloud))), np.float32)
+    out = np.empty((len(cloud), 4), "<f4")
+    out[:, :3] = cloud.xyz
+    out[:, 3] = inten
+    out.tofile(str(tmp))
+
+
+# --------------------------------------------------------------------------- text
+
+_BLOCK = 1 << 24  # bytes parsed per np.fromstring call
+_COMMENT = (b"#", b"//", b"%")
+
+
+def _is_number(tok: bytes) -> bool:
+    try:
+        float(tok)
+        return True
+    except ValueError:
+        return False
+
+
+def _split(line: bytes, delim: Optional[bytes]) -> List[bytes]:
+    if delim is None:
+        return line.split()
+    return [t.strip() for t in line.split(delim)]
+
+
+def _detect_delim(line: bytes) -> Optional[bytes]:
+    for d in (b",", b";", b"\t"):
+        if d in line:
+            return d if d != b"\t" else None
+    return None
+
+
+def _read_text(p: Path) -> PointCloud:
+    data = p.read_bytes()
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    if b"\x00" in data[:4096]:
+        raise InputError(f"{p}: not a text point file (binary content)")
+    pos, lineno = 0, 0
+    comment_names: Optional[List[str]] = None
+    names: Optional[List[str]] = None
+    n_total = len(data)
+    first: Optional[bytes] = None
+    while pos < n_total:
+        nl = data.find(b"\n", pos)
+        end = n_total if nl < 0 else nl
+        line = data[pos:end].strip()
+        lineno += 1
+        nxt = end + 1
+        if not line:
+            pos = nxt
+            continue
+        if line.startswith(_COMMENT):
+            body = line.lstrip(b"#/%").strip()
+            comment_names = [t.decode("utf-8", "replace") for t in _split(body, _detect_delim(body)) if t]
+            pos = nxt
+            continue
+        toks = _split(line, _detect_delim(line))
+        if names is None and not all(_is_number(t) for t in toks if t):
+            names = [t.decode("utf-8", "replace").strip("\"'") for t in toks]
+            pos = nxt
+            continue
+        if len(toks) == 1 and _is_number(toks[0]) and names is None and first is None:
+            # .pts style: a point count line before the data
+            nl2 = data.find(b"\n", nxt)
+            nline = data[nxt: n_total if nl2 < 0 else nl2].strip()
+            if len(_split(nline, _detect_delim(nline))) >= 3:
+                pos = nxt
+                continue
+        first = line
+        break
+    if first is None:
+        raise InputError(f"{p}: no numeric data lines found")
+    delim = _detect_delim(first)
+    ncols = len(_split(first, delim))
+    if ncols < 3:
+        raise InputError(f"{p}: line {lineno}: expected at least 3 columns (x y z), got {ncols}")
+    if names is not None and len(names) != ncols:
+        raise InputError(f"{p}: the header names {len(names)} columns but the data has {ncols}")
+    if names is None and comment_names is not None and len(comment_names) == ncols and not all(
+        _is_number(t.encode()) for t in comment_names
+    ):
+        names = comment_names
+    table = None
+    if delim is not None:
+        table = bytes.maketrans(delim, b" ")
+    body = data[pos:]
+    del data
+    parts = []
+    start = 0
+    line_base = lineno - 1  # lines before the first data line
+    nb = len(body)
+    while start < nb:
+        end = min(start + _BLOCK, nb)
+        if end < nb:
+            cut = body.rfind(b"\n", start, end)
+            end = cut + 1 if cut >= start else (body.find(b"\n", end) + 1 or nb)
+        block = body[start:end]
+        if table is not None:
+            block = block.translate(table)
+        vals = None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", DeprecationWarning)
+                vals = np.fromstring(block, dtype=np.float64, sep=" ")
+        except (ValueError, DeprecationWarning):
+            vals = None
+        n_lines = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
+        if vals is None or vals.size != n_lines * ncols:
+            _text_diagnose(p, block, ncols, line_base, vals is None)
+        parts.append(vals)
+        line_base += block.count(b"\n")
+        start = end
+    vals = np.concatenate(parts) if parts else np.zeros(0)
+    if vals.size % ncols:
+        raise InputError(f"{p}: ragged rows: {vals.size} values are not a multiple of {ncols} columns")
+    M = vals.reshape(-1, ncols)
+    if names is None:
+        names = ["x", "y", "z"] + [f"col{i}" for i in range(3, ncols)]
+    names = _dedupe(names)
+    low = [nm.lower().lstrip("/") for nm in names]
+    if all(c in low for c in ("x", "y", "z")):
+        xi = [low.index("x"), low.index("y"), low.index("z")]
+    else:
+        xi = [0, 1, 2]
+    xyz = M[:, xi]
+    attrs = {nm: np.ascontiguousarray(M[:, j]) for j, nm in enumerate(names) if j not in xi}
+    meta = {
+        "format": "text",
+        "text_delimiter": delim.decode() if delim is not None else ("\t" if b"\t" in first else " "),
+        "text_header": names is not None,
+        "text_columns": names,
+        "text_xyz_names": [names[j] for j in xi],
+    }
+    return PointCloud(xyz=xyz, attributes=attrs, meta=meta)
+
+
+def _dedupe(names: List[str]) -> List[str]:
+    seen: Dict[str, int] = {}
+    out = []
+    for i, nm in enumerate(names):
+        nm = nm or f"col{i}"
+        if nm in seen:
+            seen[nm] += 1
+            nm = f"{nm}_{seen[nm]}"
+        else:
+            seen[nm] = 0
+        out.append(nm)
+    return out
+
+
+def _text_diagnose(p: Path, block: bytes, ncols: int, line_base: int, parse_failed: bool) -> None:
+    """Slow path: find the first bad line of a block that failed the fast parse."""
+    for i, line in enumerate(block.split(b"\n")):
+        s = line.strip()
+        if not s:
+            continue
+        toks = s.split()
+        if len(toks) != ncols:
+            raise InputError(
+                f"{p}: line {line_base + i + 1}: expected {ncols} values, got {len(toks)} ({s[:80].decode('utf-8', 'replace')!r})"
+            )
+        for t in toks:
+            if not _is_number(t):
+                raise InputError(
+                    f"{p}: line {line_base + i + 1}: cannot parse {t[:40].decode('utf-8', 'replace')!r} as a number"
+                )
+    if parse_failed:
+        raise InputError(f"{p}: cannot parse the numeric data")
+
+
+def _float_format(c: np.ndarray) -> str:
+    """Shortest fixed-point format that reproduces a sample of the column exactly."""
+    if c.size == 0:
+        return "%.17g"
+    sample = c[:: max(1, len(c) // 2000)][:2000]
+    if not np.all(np.isfinite(sample)):
+        return "%.17g"
+    for d in range(0, 11):
+        s = " ".join(f"%.{d}f" % v for v in sample.tolist())
+        if np.array_equal(np.fromstring(s, sep=" "), sample.astype(np.float64)):
+            return f"%.{d}f"
+    return "%.17g"
+
+
+def _write_text(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
+    names, cols = _columns(cloud, attrs)
+    src_text = cloud.meta.get("format") == "text"
+    if src_text:
+        delim = cloud.meta.get("text_delimiter", " ")
+        header = bool(cloud.meta.get("text_header", True))
+        xyzn = cloud.meta.get("text_xyz_names")
+        if xyzn:
+            names[:3] = xyzn
+    else:
+        delim = "," if target.suffix.lower() == ".csv" else " "
+        header = True
+    if delim == "\t":
+        delim = "\t"
+    fmts = []
+    for c in cols:
+        if np.issubdtype(c.dtype, np.integer) or c.dtype == bool:
+            if c.size and (np.abs(c.astype(np.float64)).max() > 2**53):
+                raise InputError("cloud.attributes: integer values beyond 2**53 cannot be written as text")
+            fmts.append("%d")
+        else:
+            fmts.append(_float_format(c))
+    safe = ["%.17g" if f != "%d" else f for f in fmts]
+    row = delim.join(fmts) + "\n"
+    row_safe = delim.join(safe) + "\n"
+    ncol = len(cols)
+    step = 200_000
+    with open(tmp, "w", newline="\n") as f:
+        if header:
+            f.write(delim.join(names) + "\n")
+        for s in range(0, len(cloud), step):
+            M = np.empty((min(step, len(cloud) - s), ncol), np.float64)
+            for j, c in enumerate(cols):
+                M[:, j] = c[s: s + step]
+            flat = M.ravel().tolist()
+            k = len(M)
+            text = (row * k) % tuple(flat)
+            back = np.fromstring(text.replace(delim, " ") if delim != " " else text, sep=" ")
+            if back.size != M.size or not np.array_equal(back, M.ravel()):
+                text = (row_safe * k) % tuple(flat)
+            f.write(text)
+
+
+_READERS = {
+    "las": _read_las,
+    "laz": _read_las,
+    "ply": _read_ply,
+    "npy": _read_npy,
+    "npz": _read_npz,
+    "text": _read_text,
+    "kitti": _read_kitti,
+}
+_WRITERS = {
+    "las": _write_las,
+    "laz": _write_las,
+    "ply": _write_ply,
+    "npy": _write_npy,
+    "npz": _write_npz,
+    "text": _write_text,
+    "kitti": _write_kitti,
+}
