@@ -1,0 +1,666 @@
+"""Fair comparison of oversegmentation methods: ``overseg evaluate`` and :func:`evaluate`.
+
+Protocol (DESIGN.md "Metrics", ../shared/data/README.md "Numbers to beat"):
+
+1. Each scene is sampled to one point per ``grid`` voxel (0.05 m default, as SPCNet's
+   evaluation): the sample is the **voxel mean** of its points' coordinates with the
+   **majority label** of its points (``ops.voxelize`` + ``ops.voxel_majority``; the ``prune``
+   step of the SSP/SPCNet code does the same). Intensity and colour are voxel means.
+2. Labels: a raw field (``classification`` by default) mapped by a label map
+   (:mod:`overseg.labelmaps`, ``asprs-default`` by default); -1 = ignored.
+3. Graph: ``ops.knn`` with k=20 over the samples, DIRECTED edges i->j for each neighbour j
+   of i.
+4. Every method runs on the sampled cloud. For fairness each method's own knob is bisected
+   per scene until its superpoint count is within ``tolerance`` (5 %) of the target (the
+   closest count seen is kept when that is impossible); the achieved count is reported.
+   ``overseg``/``overseg-geometric`` (``overseg.segment`` with ``model="default"`` /
+   ``model=None``) have the requested ``n_superpoints`` as their knob.
+5. Metrics (``ops.boundary_metrics``, ``ops.oracle_accuracy``, tolerance 1, ignored points
+   excluded): OOA, BR, BP per scene, and micro-averaged over scenes by summing the raw
+   counts (correct/total, recalled/GT transitions, correct/predicted transitions).
+
+Scenes: file paths (any format :func:`overseg.io.read` reads), :class:`overseg.io.PointCloud`
+objects, or ``synthetic:KIND[:N_POINTS[:SEED]]`` (``overseg.synthetic.generate_scene``; its
+``labels`` are used with the ``synthetic`` label map).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import baselines, labelmaps, ops
+from ._validate import as_index_array, check_positive, check_threads
+from .errors import InputError
+
+__all__ = [
+    "METHODS",
+    "EvalScene",
+    "prepare_scene",
+    "evaluate_scene",
+    "evaluate",
+    "summarize",
+    "to_markdown",
+    "plot_curves",
+    "add_cli",
+]
+
+#: method names accepted by :func:`evaluate` (knob in parentheses in the docs)
+METHODS = ("overseg", "overseg-geometric", "grid", "grid3d", "vccs", "spg")
+DEFAULT_METHODS = ("overseg", "overseg-geometric", "grid", "vccs", "spg")
+
+
+@dataclass
+class EvalScene:
+    """A sampled, labeled scene ready for evaluation."""
+
+    name: str
+    xyz: np.ndarray  # (M, 3) float64, recentred on `origin`
+    labels: np.ndarray  # (M,) int64, -1 ignored
+    edges: np.ndarray  # (E, 2) int64 directed kNN edges
+    origin: np.ndarray  # (3,) float64
+    n_raw_points: int
+    colors: Optional[np.ndarray] = None  # (M, 3) float64 (raw units)
+    intensity: Optional[np.ndarray] = None  # (M,) float64
+    class_names: Tuple[str, ...] = ()
+    grid: float = 0.05
+    k: int = 20
+
+    @property
+    def n_points(self) -> int:
+        return int(len(self.xyz))
+
+    def features(self) -> Optional[np.ndarray]:
+        cols = []
+        if self.intensity is not None:
+            cols.append(self.intensity.reshape(-1, 1))
+        if self.colors is not None:
+            cols.append(self.colors)
+        return np.concatenate(cols, axis=1) if cols else None
+
+
+# ---------------------------------------------------------------- loading
+
+
+def _load_cloud(spec: Any):
+    """A PointCloud from a path, a 'synthetic:...' spec or a PointCloud."""
+    if hasattr(spec, "xyz"):
+        return spec, getattr(spec, "meta", {}).get("name", "cloud")
+    s = os.fspath(spec)
+    if s.startswith("synthetic:"):
+        from . import synthetic
+
+        parts = s.split(":")
+        kind = parts[1] if len(parts) > 1 and parts[1] else "urban"
+        try:
+            n = int(float(parts[2])) if len(parts) > 2 and parts[2] else 200_000
+            seed = int(parts[3]) if len(parts) > 3 and parts[3] else 0
+        except ValueError:
+            raise InputError(f"scene: expected synthetic:KIND[:N_POINTS[:SEED]], got {s!r}") from None
+        return synthetic.generate_scene(kind, n_points=n, seed=seed), s
+    if not os.path.exists(s):
+        raise InputError(f"scene: {s}: no such file")
+    from . import io
+
+    return io.read(s), os.path.basename(s)
+
+
+def _raw_labels(cloud: Any, label_field: Optional[str], name: str) -> np.ndarray:
+    n = len(cloud.xyz)
+    attrs = getattr(cloud, "attributes", {}) or {}
+    if label_field in (None, "labels", "auto"):
+        lab = getattr(cloud, "labels", None)
+        if lab is not None:
+            return np.asarray(lab)
+        if label_field in ("labels",):
+            raise InputError(f"label_field: scene {name} has no labels")
+        if "classification" in attrs:
+            return np.asarray(attrs["classification"])
+        raise InputError(f"label_field: scene {name} has neither labels nor a classification field")
+    if label_field not in attrs:
+        if label_field == "classification" and getattr(cloud, "labels", None) is not None:
+            return np.asarray(cloud.labels)
+        raise InputError(
+            f"label_field: scene {name} has no field {label_field!r} (fields: {', '.join(sorted(attrs)) or 'none'})"
+        )
+    arr = np.asarray(attrs[label_field])
+    if len(arr) != n:
+        raise InputError(f"label_field: field {label_field!r} of {name} has {len(arr)} values for {n} points")
+    return arr
+
+
+def prepare_scene(
+    scene: Any,
+    *,
+    label_field: Optional[str] = "classification",
+    label_map: Any = "asprs-default",
+    grid: float = 0.05,
+    k: int = 20,
+    name: Optional[str] = None,
+    threads: int = 0,
+) -> EvalScene:
+    """Load, sample, label and build the k-NN graph of one scene (see the module docstring).
+
+    ``synthetic:...`` scenes and PointClouds that carry ``labels`` with ``label_field`` left
+    at "classification" use their ``labels`` with the ``synthetic`` map when the
+    label map is "asprs-default" and the cloud is synthetic.
+    """
+    threads = check_threads(threads)
+    grid = check_positive(grid, "grid")
+    k = int(check_positive(k, "k", integer=True))
+    cloud, default_name = _load_cloud(scene)
+    name = name or default_name
+    is_synth = (getattr(cloud, "meta", {}) or {}).get("format") == "synthetic" or str(default_name).startswith(
+        "synthetic:"
+    )
+    lmap_spec = label_map
+    field_name = label_field
+    if is_synth and getattr(cloud, "labels", None) is not None and label_map == "asprs-default" and label_field == "classification":
+        lmap_spec, field_name = "synthetic", "labels"
+    lmap = labelmaps.resolve(lmap_spec)
+    raw = _raw_labels(cloud, field_name, name)
+    lab_full = lmap.apply(raw)
+    xyz = np.asarray(cloud.xyz, dtype=np.float64)
+    if len(xyz) == 0:
+        raise InputError(f"scene: {name} has no points")
+    g = ops.voxelize(xyz, grid, threads=threads)
+    origin = np.floor(g.means.min(axis=0))
+    local = np.ascontiguousarray(g.means - origin)
+    lab = ops.voxel_majority(lab_full, g, threads=threads)
+    attrs = getattr(cloud, "attributes", {}) or {}
+    colors = None
+    if all(c in attrs for c in ("red", "green", "blue")):
+        rgb = np.stack([np.asarray(attrs[c], dtype=np.float64) for c in ("red", "green", "blue")], axis=1)
+        colors = ops.voxel_mean(rgb, g, threads=threads)
+    intensity = None
+    if "intensity" in attrs:
+        intensity = ops.voxel_mean(np.asarray(attrs["intensity"], dtype=np.float64), g, threads=threads)
+    edges = knn_edges_directed(local, k, threads=threads)
+    return EvalScene(name, local, lab, edges, origin, int(len(xyz)), colors, intensity, lmap.class_names, grid, k)
+
+
+def knn_edges_directed(xyz: np.ndarray, k: int, *, threads: int = 0) -> np.ndarray:
+    """Directed edges i->j for each of the k nearest neighbours j of i (self excluded)."""
+    m = len(xyz)
+    kk = min(k, m - 1)
+    if kk < 1:
+        return np.zeros((0, 2), dtype=np.int64)
+    nb, _ = ops.knn(np.ascontiguousarray(xyz, dtype=np.float32), kk, threads=threads)
+    src = np.repeat(np.arange(m, dtype=np.int64), nb.shape[1])
+    dst = nb.reshape(-1)
+    ok = dst >= 0
+    return np.ascontiguousarray(np.stack([src[ok], dst[ok]], axis=1))
+
+
+# ---------------------------------------------------------------- methods
+
+
+def _count(sp: np.ndarray) -> int:
+    return int(len(np.unique(sp))) if sp.size else 0
+
+
+def _run_overseg(sc: EvalScene, target: int, model: Any, tolerance: float, threads: int, max_iter: int,
+                 params: Dict[str, Any]) -> baselines.BaselineResult:
+    import importlib
+
+    _segment_mod = importlib.import_module("overseg.segment")
+
+    feats = sc.features()
+    t0 = time.perf_counter()
+    seg_kwargs = dict(params)
+    last: Dict[str, float] = {}
+
+    def fn(req: float) -> np.ndarray:
+        t = time.perf_counter()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            out = _segment_mod.segment(sc.xyz, n_superpoints=max(1, int(round(req))), model=model,
+                                       features=feats, threads=threads, **seg_kwargs)
+        for w in caught:
+            msg = str(w.message)
+            if msg not in _WARNED:
+                _WARNED.add(msg)
+                warnings.warn(msg, RuntimeWarning, stacklevel=2)
+        ids = np.asarray(getattr(out, "ids", out), dtype=np.int64).reshape(-1)
+        # renumber to 0..S-1 so that the count is max + 1
+        _, inv = np.unique(ids, return_inverse=True)
+        last[float(int(round(req)))] = time.perf_counter() - t
+        return inv.reshape(-1).astype(np.int64)
+
+    # the requested count is the knob: start at the target, then correct it multiplicatively
+    # (segment hits +-10 % by itself), falling back to bisection if that oscillates
+    best = None
+    req = float(target)
+    tried = set()
+    calls = 0
+    for _ in range(6):
+        key = int(round(req))
+        if key in tried or key < 1:
+            break
+        tried.add(key)
+        lab = fn(float(key))
+        calls += 1
+        c = _count(lab)
+        rel = abs(c - target) / target
+        if best is None or rel < best[0]:
+            best = (rel, float(key), lab, c)
+        if rel <= tolerance:
+            break
+        req = key * target / max(c, 1)
+    if best[0] > tolerance:
+        res = baselines.bisect_count(fn, target, 0.5 * target, 2.0 * target, decreasing=False,
+                                     tolerance=tolerance, max_iter=max_iter)
+        if abs(res.count - target) / target < best[0]:
+            best = (0.0, res.knob, res.labels, res.count)
+        calls += res.iterations
+    res = baselines.BisectionResult(best[2], best[1], best[3], calls)
+    name = "overseg" if model is not None else "overseg-geometric"
+    return baselines.BaselineResult(name, res.labels, "n_superpoints", float(int(round(res.knob))), res.count,
+                                    res.iterations, time.perf_counter() - t0, last.get(res.knob, math.nan),
+                                    {"model": model if isinstance(model, (str, type(None))) else type(model).__name__})
+
+
+_WARNED: set = set()
+
+
+def run_method(sc: EvalScene, method: str, target: int, *, tolerance: float = 0.05, threads: int = 0,
+               max_iter: int = 30, params: Optional[Dict[str, Any]] = None) -> baselines.BaselineResult:
+    """Run one method on a prepared scene with its knob bisected to ``target`` +- tolerance."""
+    params = dict(params or {})
+    if method == "overseg":
+        model = params.pop("model", "default")
+        return _run_overseg(sc, target, model, tolerance, threads, max_iter, params)
+    if method == "overseg-geometric":
+        params.pop("model", None)
+        return _run_overseg(sc, target, None, tolerance, threads, max_iter, params)
+    if method in baselines.METHODS:
+        colors = sc.colors if method in ("vccs", "spg") else None
+        return baselines.run(method, sc.xyz, target, colors=colors, tolerance=tolerance, max_iter=max_iter,
+                             threads=threads, **params)
+    raise InputError(f"methods: expected names from {', '.join(METHODS)}, got {method!r}")
+
+
+# ---------------------------------------------------------------- metrics
+
+
+def scene_metrics(sc: EvalScene, superpoints: np.ndarray, *, threads: int = 0) -> Dict[str, Any]:
+    """OOA/BR/BP and their raw counts for one scene."""
+    sp = as_index_array(superpoints, "superpoints", length=sc.n_points, low=0)
+    bm = ops.boundary_metrics(sc.labels, sp, sc.edges, tolerance=1, threads=threads)
+    oa = ops.oracle_accuracy(sc.labels, sp, threads=threads)
+    return {
+        "ooa": float(oa.ooa),
+        "br": float(bm.recall),
+        "bp": float(bm.precision),
+        "ooa_correct": int(oa.correct),
+        "ooa_total": int(oa.total),
+        "gt_transitions": int(bm.gt_transitions),
+        "gt_recalled": int(bm.gt_recalled),
+        "pred_transitions": int(bm.pred_transitions),
+        "pred_correct": int(bm.pred_correct),
+    }
+
+
+def _pct(a: int, b: int) -> float:
+    return 100.0 * a / b if b else float("nan")
+
+
+def evaluate_scene(
+    scene: Any,
+    method: str,
+    n_superpoints: int,
+    grid: float = 0.05,
+    *,
+    label_field: Optional[str] = "classification",
+    label_map: Any = "asprs-default",
+    k: int = 20,
+    tolerance: float = 0.05,
+    threads: int = 0,
+    params: Optional[Dict[str, Any]] = None,
+    return_superpoints: bool = False,
+) -> Dict[str, Any]:
+    """Evaluate one method on one scene (a path, PointCloud, spec or :class:`EvalScene`)."""
+    sc = scene if isinstance(scene, EvalScene) else prepare_scene(
+        scene, label_field=label_field, label_map=label_map, grid=grid, k=k, threads=threads)
+    target = int(check_positive(n_superpoints, "n_superpoints", integer=True))
+    res = run_method(sc, method, target, tolerance=tolerance, threads=threads, params=params)
+    row: Dict[str, Any] = {
+        "scene": sc.name,
+        "method": method,
+        "target": target,
+        "n_superpoints": int(res.count),
+        "knob": res.knob_name,
+        "knob_value": float(res.knob),
+        "bisection_runs": int(res.iterations),
+        "seconds": round(float(res.seconds_final), 3),
+        "seconds_total": round(float(res.seconds), 3),
+        "n_points": sc.n_points,
+        "n_raw_points": sc.n_raw_points,
+    }
+    extra = {k_: v for k_, v in res.params.items() if isinstance(v, (str, int, float, bool, type(None)))}
+    if extra:
+        row["params"] = extra
+    row.update(scene_metrics(sc, res.labels, threads=threads))
+    if return_superpoints:
+        row["superpoints"] = res.labels
+    return row
+
+
+def summarize(rows: Sequence[Dict[str, Any]]) -> List[Dict[str, Any]]:
+    """Micro-averaged metrics per (method, target): raw counts summed over scenes."""
+    groups: Dict[Tuple[str, int], List[Dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["method"], int(r["target"])), []).append(r)
+    out = []
+    for (method, target), rs in groups.items():
+        s = {key: sum(int(r[key]) for r in rs) for key in
+             ("ooa_correct", "ooa_total", "gt_transitions", "gt_recalled", "pred_transitions", "pred_correct")}
+        out.append({
+            "method": method,
+            "target": target,
+            "scenes": len(rs),
+            "ooa": _pct(s["ooa_correct"], s["ooa_total"]),
+            "br": _pct(s["gt_recalled"], s["gt_transitions"]),
+            "bp": _pct(s["pred_correct"], s["pred_transitions"]),
+            "mean_superpoints": float(np.mean([r["n_superpoints"] for r in rs])),
+            "seconds": float(sum(r["seconds"] for r in rs)),
+            "seconds_total": float(sum(r["seconds_total"] for r in rs)),
+            **s,
+        })
+    return out
+
+
+def evaluate(
+    scenes: Sequence[Any],
+    methods: Sequence[str] = DEFAULT_METHODS,
+    n_superpoints: Any = 1050,
+    *,
+    label_field: Optional[str] = "classification",
+    label_map: Any = "asprs-default",
+    grid: float = 0.05,
+    k: int = 20,
+    tolerance: float = 0.05,
+    threads: int = 0,
+    params: Optional[Dict[str, Dict[str, Any]]] = None,
+    progress: bool = False,
+    keep_superpoints: bool = False,
+) -> Dict[str, Any]:
+    """Evaluate several methods on several scenes at one or several target counts.
+
+    Parameters
+    ----------
+    scenes : paths, PointClouds, ``synthetic:KIND[:N[:SEED]]`` specs or EvalScenes
+    methods : names from :data:`METHODS`
+    n_superpoints : int or sequence of ints (targets; several give curves)
+    params : per-method keyword arguments, e.g. ``{"spg": {"backend": "cut-pursuit"}}``
+
+    Returns
+    -------
+    dict with ``protocol``, ``scenes`` (sampled point counts), ``results`` (one row per
+    scene x method x target, with raw counts) and ``summary`` (micro-averages).
+    """
+    threads = check_threads(threads)
+    targets = [n_superpoints] if isinstance(n_superpoints, (int, np.integer)) else list(n_superpoints)
+    if not targets:
+        raise InputError("n_superpoints: expected at least one target")
+    targets = [int(check_positive(t, "n_superpoints", integer=True)) for t in targets]
+    methods = list(methods)
+    for m in methods:
+        if m not in METHODS:
+            raise InputError(f"methods: expected names from {', '.join(METHODS)}, got {m!r}")
+    if not scenes:
+        raise InputError("scenes: expected at least one scene")
+    params = params or {}
+    rows: List[Dict[str, Any]] = []
+    scene_info = []
+    sps: Dict[Tuple[str, str, int], np.ndarray] = {}
+    prepared: List[EvalScene] = []
+    for spec in scenes:
+        t = time.perf_counter()
+        sc = spec if isinstance(spec, EvalScene) else prepare_scene(
+            spec, label_field=label_field, label_map=label_map, grid=grid, k=k, threads=threads)
+        scene_info.append({"scene": sc.name, "n_raw_points": sc.n_raw_points, "n_points": sc.n_points,
+                           "n_labeled": int((sc.labels >= 0).sum()), "edges": int(len(sc.edges)),
+                           "seconds_prepare": round(time.perf_counter() - t, 3)})
+        prepared.append(sc)
+        for target in targets:
+            for m in methods:
+                row = evaluate_scene(sc, m, target, threads=threads, tolerance=tolerance, params=params.get(m),
+                                     return_superpoints=keep_superpoints)
+                if keep_superpoints:
+                    sps[(sc.name, m, target)] = row.pop("superpoints")
+                rows.append(row)
+                if progress:
+                    print(f"{sc.name} {m} @{target}: {row['n_superpoints']} sp, OOA {row['ooa']:.2f} "
+                          f"BR {row['br']:.2f} BP {row['bp']:.2f} ({row['seconds_total']:.1f} s)",
+                          file=sys.stderr, flush=True)
+    out = {
+        "protocol": {"grid": grid, "k": k, "edges": "directed kNN i->j", "tolerance_edges": 1,
+                     "count_tolerance": tolerance, "label_field": label_field,
+                     "label_map": label_map if isinstance(label_map, str) else getattr(label_map, "name", "custom"),
+                     "sampling": "voxel mean, majority label", "averaging": "micro (raw counts summed)"},
+        "methods": methods,
+        "targets": targets,
+        "scenes": scene_info,
+        "results": rows,
+        "summary": summarize(rows),
+    }
+    if keep_superpoints:
+        out["_superpoints"] = sps
+        out["_scenes"] = prepared
+    return out
+
+
+# ---------------------------------------------------------------- reporting
+
+
+def to_markdown(result: Dict[str, Any], *, per_scene: bool = True) -> str:
+    """Markdown tables: micro-averaged summary (and per-scene rows)."""
+    lines = []
+    lines.append("| method | target | OOA | BR | BP | mean superpoints | scenes | seconds |")
+    lines.append("|---|---|---|---|---|---|---|---|")
+    for s in result["summary"]:
+        lines.append(f"| {s['method']} | {s['target']} | {s['ooa']:.2f} | {s['br']:.2f} | {s['bp']:.2f} | "
+                     f"{s['mean_superpoints']:.0f} | {s['scenes']} | {s['seconds']:.1f} |")
+    if per_scene:
+        lines.append("")
+        lines.append("| scene | method | target | superpoints | OOA | BR | BP | knob | seconds |")
+        lines.append("|---|---|---|---|---|---|---|---|---|")
+        for r in result["results"]:
+            lines.append(f"| {r['scene']} | {r['method']} | {r['target']} | {r['n_superpoints']} | {r['ooa']:.2f} | "
+                         f"{r['br']:.2f} | {r['bp']:.2f} | {r['knob']}={r['knob_value']:.4g} | {r['seconds']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+_PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+            (227, 119, 194), (127, 127, 127)]
+
+
+def plot_curves(result: Dict[str, Any], path: str, *, metrics: Sequence[str] = ("br", "ooa", "bp")) -> None:
+    """Draw metric-vs-count curves (one panel per metric, one line per method) as a PNG (Pillow)."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    summary = result["summary"]
+    methods = list(dict.fromkeys(s["method"] for s in summary))
+    pw, ph, ml, mr, mt, mb = 420, 320, 60, 20, 40, 50
+    width = len(metrics) * (pw + ml + mr) + 10
+    height = ph + mt + mb + 22 * ((len(methods) + 2) // 3) + 10
+    img = Image.new("RGB", (width, height), (255, 255, 255))
+    dr = ImageDraw.Draw(img)
+    font = ImageFont.load_default()
+    counts = [s["mean_superpoints"] for s in summary if s["mean_superpoints"] > 0]
+    if not counts:
+        raise InputError("plot_curves: no results to draw")
+    xlo, xhi = math.log10(min(counts)) - 0.05, math.log10(max(counts)) + 0.05
+    names = {"br": "BR (%)", "ooa": "OOA (%)", "bp": "BP (%)"}
+    for pi, met in enumerate(metrics):
+        x0 = 10 + pi * (pw + ml + mr) + ml
+        y0 = mt
+        vals = [s[met] for s in summary if not math.isnan(s[met])]
+        ylo = math.floor(min(vals) / 5.0) * 5.0 if vals else 0.0
+        yhi = min(100.0, math.ceil(max(vals) / 5.0) * 5.0) if vals else 100.0
+        if yhi <= ylo:
+            yhi = ylo + 5.0
+
+        def px(c: float) -> float:
+            return x0 + (math.log10(c) - xlo) / (xhi - xlo) * pw
+
+        def py(v: float) -> float:
+            return y0 + ph - (v - ylo) / (yhi - ylo) * ph
+
+        dr.rectangle([x0, y0, x0 + pw, y0 + ph], outline=(0, 0, 0))
+        dr.text((x0 + pw / 2 - 20, 10), names.get(met, met), fill=(0, 0, 0), font=font)
+        steps = 5
+        for i in range(steps + 1):
+            v = ylo + (yhi - ylo) * i / steps
+            y = py(v)
+            dr.line([x0 - 4, y, x0, y], fill=(0, 0, 0))
+            dr.line([x0 + 1, y, x0 + pw - 1, y], fill=(230, 230, 230))
+            dr.text((x0 - 40, y - 6), f"{v:.0f}", fill=(0, 0, 0), font=font)
+        for t in sorted(set(int(s["target"]) for s in summary)):
+            x = px(t)
+            if x0 <= x <= x0 + pw:
+                dr.line([x, y0 + ph, x, y0 + ph + 4], fill=(0, 0, 0))
+                dr.text((x - 12, y0 + ph + 8), str(t), fill=(0, 0, 0), font=font)
+        dr.text((x0 + pw / 2 - 40, y0 + ph + 24), "superpoints (log)", fill=(0, 0, 0), font=font)
+        for mi, m in enumerate(methods):
+            col = _PALETTE[mi % len(_PALETTE)]
+            pts = sorted((s["mean_superpoints"], s[met]) for s in summary if s["method"] == m and not math.isnan(s[met]))
+            xy = [(px(c), py(v)) for c, v in pts]
+            if len(xy) > 1:
+                dr.line(xy, fill=col, width=2)
+            for x, y in xy:
+                dr.ellipse([x - 3, y - 3, x + 3, y + 3], fill=col)
+    ly = mt + ph + mb
+    for mi, m in enumerate(methods):
+        col = _PALETTE[mi % len(_PALETTE)]
+        lx = 10 + ml + (mi % 3) * 220
+        yy = ly + 22 * (mi // 3)
+        dr.rectangle([lx, yy + 3, lx + 14, yy + 13], fill=col)
+        dr.text((lx + 20, yy + 2), m, fill=(0, 0, 0), font=font)
+    img.save(path, format="PNG")
+
+
+def render_figures(result: Dict[str, Any], out_dir: str, *, threads: int = 0) -> List[str]:
+    """Figure 3: BEV superpoint picture + error map per scene and method (needs keep_superpoints)."""
+    from . import render
+
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    scenes = {sc.name: sc for sc in result.get("_scenes", [])}
+    for (scene, method, target), sp in result.get("_superpoints", {}).items():
+        sc = scenes[scene]
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in scene)
+        path = os.path.join(out_dir, f"{safe}__{method}__{target}.png")
+        render.render_bev(sc.xyz, sp, sc.labels, path=path, threads=threads)
+        paths.append(path)
+    return paths
+
+
+def _json_default(o: Any):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def write_json(result: Dict[str, Any], path: str) -> None:
+    clean = {k: v for k, v in result.items() if not k.startswith("_")}
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(clean, fh, indent=1, default=_json_default, allow_nan=True)
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def _targets(text: str) -> List[int]:
+    try:
+        vals = [int(float(t)) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not vals or min(vals) < 1:
+        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
+    return vals
+
+
+def _methods(text: str) -> List[str]:
+    vals = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [v for v in vals if v not in METHODS]
+    if bad or not vals:
+        raise argparse.ArgumentTypeError(f"unknown method {bad[0] if bad else text!r} (choose from {', '.join(METHODS)})")
+    return vals
+
+
+def add_cli(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate",
+        help="compare oversegmentation methods (OOA/BR/BP at matched superpoint counts)",
+        description=(
+            "Evaluate superpoint methods on labeled scenes with the protocol of DESIGN.md: "
+            "0.05 m voxel sampling (mean point, majority label), k=20 directed neighbour graph, "
+            "tolerance 1, each method's knob bisected to the target count (+-5%%), micro-averaged "
+            "OOA/BR/BP. Scenes: files, or synthetic:KIND[:N_POINTS[:SEED]]."
+        ),
+    )
+    p.add_argument("scenes", nargs="+", metavar="SCENE")
+    p.add_argument("--methods", type=_methods, default=list(DEFAULT_METHODS),
+                   help=f"comma-separated, from {', '.join(METHODS)} (default: {','.join(DEFAULT_METHODS)})")
+    p.add_argument("--n-superpoints", type=_targets, default=[1050], metavar="N[,N...]",
+                   help="target count(s); several give curves (default 1050)")
+    p.add_argument("--label-field", default="classification",
+                   help="per-point field with raw class codes, or 'labels' (default classification)")
+    p.add_argument("--label-map", default="asprs-default",
+                   help=f"built-in ({', '.join(labelmaps.available())}) or a JSON mapping/file")
+    p.add_argument("--grid", type=float, default=0.05, help="evaluation voxel size in metres (default 0.05)")
+    p.add_argument("--k", type=int, default=20, help="neighbours of the evaluation graph (default 20)")
+    p.add_argument("--tolerance", type=float, default=0.05, help="accepted relative count deviation (default 0.05)")
+    p.add_argument("--model", default="default", help="model of the 'overseg' method (default: bundled weights)")
+    p.add_argument("--spg-backend", default="native", choices=["native", "cut-pursuit", "auto"],
+                   help="l0 solver of the spg baseline (default native)")
+    p.add_argument("--json", metavar="OUT", help="write all results as JSON")
+    p.add_argument("--markdown", metavar="OUT", help="write the tables as markdown")
+    p.add_argument("--curves", metavar="PNG", help="draw BR/OOA/BP against the count (several targets)")
+    p.add_argument("--figures", metavar="DIR", help="write Figure-3 style BEV pictures + error maps per scene/method")
+    p.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores)")
+    p.add_argument("--quiet", action="store_true", help="no per-run progress lines on stderr")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def _cmd_evaluate(args) -> int:
+    if args.grid <= 0:
+        raise InputError(f"--grid: expected a positive number, got {args.grid}")
+    if args.k < 1:
+        raise InputError(f"--k: expected a positive integer, got {args.k}")
+    for s in args.scenes:
+        if not s.startswith("synthetic:") and not os.path.exists(s):
+            raise InputError(f"{s}: no such file")
+    params = {"spg": {"backend": args.spg_backend}, "overseg": {"model": args.model}}
+    result = evaluate(
+        args.scenes, args.methods, args.n_superpoints, label_field=args.label_field, label_map=args.label_map,
+        grid=args.grid, k=args.k, tolerance=args.tolerance, threads=args.threads, params=params,
+        progress=not args.quiet, keep_superpoints=bool(args.figures),
+    )
+    md = to_markdown(result)
+    print(md, end="")
+    if args.json:
+        write_json(result, args.json)
+    if args.markdown:
+        with open(args.markdown, "w", encoding="utf-8") as fh:
+            fh.write(md)
+    if args.curves:
+        plot_curves(result, args.curves)
+    if args.figures:
+        render_figures(result, args.figures, threads=args.threads)
+    return 0

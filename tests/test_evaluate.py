@@ -1,0 +1,96 @@
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from overseg import evaluate as ev
+from overseg import ops
+
+pytest.importorskip("overseg.synthetic")
+
+SCENE = "synthetic:urban:20000:2"
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return [ev.prepare_scene(SCENE), ev.prepare_scene("synthetic:urban:15000:5")]
+
+
+def test_prepare_scene_protocol(scenes):
+    sc = scenes[0]
+    # one sample per 0.05 m voxel: samples are voxel means with the majority label
+    assert sc.n_points <= sc.n_raw_points
+    g = ops.voxelize(sc.xyz, 0.05)
+    assert g.n_voxels == sc.n_points
+    assert sc.labels.dtype == np.int64 and sc.labels.min() >= -1
+    assert sc.class_names[0] == "ground"
+    # directed k=20 edges i->j, each node has 20 out-edges, no self loops
+    assert sc.edges.shape == (20 * sc.n_points, 2)
+    assert np.all(np.bincount(sc.edges[:, 0], minlength=sc.n_points) == 20)
+    assert not np.any(sc.edges[:, 0] == sc.edges[:, 1])
+
+
+def test_micro_average_equals_summed_counts(scenes):
+    res = ev.evaluate(scenes, ["grid", "vccs"], 150)
+    assert len(res["results"]) == 4
+    for s in res["summary"]:
+        rows = [r for r in res["results"] if r["method"] == s["method"]]
+        corr = sum(r["ooa_correct"] for r in rows)
+        tot = sum(r["ooa_total"] for r in rows)
+        assert s["ooa"] == pytest.approx(100.0 * corr / tot)
+        assert s["br"] == pytest.approx(100.0 * sum(r["gt_recalled"] for r in rows) / sum(r["gt_transitions"] for r in rows))
+        assert s["bp"] == pytest.approx(100.0 * sum(r["pred_correct"] for r in rows) / sum(r["pred_transitions"] for r in rows))
+        for r in rows:  # per-scene percentages are consistent with the counts
+            assert r["ooa"] == pytest.approx(100.0 * r["ooa_correct"] / r["ooa_total"])
+    # the micro-average equals the metrics of the disjoint union of the scenes
+    res2 = ev.evaluate(scenes, ["grid"], 150, keep_superpoints=True)
+    sp = [res2["_superpoints"][(sc.name, "grid", 150)] for sc in scenes]
+    off = len(scenes[0].labels)
+    labels = np.concatenate([sc.labels for sc in scenes])
+    sup = np.concatenate([sp[0], sp[1] + sp[0].max() + 1])
+    edges = np.concatenate([scenes[0].edges, scenes[1].edges + off])
+    bm = ops.boundary_metrics(labels, sup, edges, tolerance=1)
+    oa = ops.oracle_accuracy(labels, sup)
+    s = res2["summary"][0]
+    assert s["br"] == pytest.approx(bm.recall) and s["bp"] == pytest.approx(bm.precision)
+    assert s["ooa"] == pytest.approx(oa.ooa)
+
+
+def test_bisection_hits_target(scenes):
+    for method in ("grid", "vccs"):
+        row = ev.evaluate_scene(scenes[0], method, 200)
+        assert abs(row["n_superpoints"] - 200) <= 10, row
+        assert row["bisection_runs"] >= 1 and row["seconds_total"] >= row["seconds"] >= 0
+
+
+def test_unknown_method_and_markdown(scenes):
+    with pytest.raises(ValueError, match="methods"):
+        ev.evaluate(scenes[:1], ["nope"], 100)
+    res = ev.evaluate(scenes[:1], ["grid"], [60, 120])
+    md = ev.to_markdown(res)
+    assert "| grid | 60 |" in md and "| grid | 120 |" in md
+
+
+def test_cli_json_markdown_curves(tmp_path):
+    out_json, out_md, png = tmp_path / "r.json", tmp_path / "r.md", tmp_path / "c.png"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([os.path.join(os.path.dirname(__file__), "..", "python"), env.get("PYTHONPATH", "")])
+    cmd = [sys.executable, "-m", "overseg", "evaluate", SCENE, "--methods", "grid,grid3d", "--n-superpoints", "80,160",
+           "--json", str(out_json), "--markdown", str(out_md), "--curves", str(png), "--quiet", "--threads", "1"]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
+    data = json.loads(out_json.read_text())
+    assert {r["method"] for r in data["results"]} == {"grid", "grid3d"}
+    assert len(data["summary"]) == 4 and data["protocol"]["k"] == 20
+    assert "| method | target |" in out_md.read_text()
+    from PIL import Image
+
+    im = Image.open(png)
+    assert im.size[0] > 600 and im.size[1] > 300
+    # bad input: one-line error, exit code 2
+    p = subprocess.run([sys.executable, "-m", "overseg", "evaluate", "/nonexistent.laz"], capture_output=True,
+                       text=True, env=env, timeout=60)
+    assert p.returncode == 2 and "no such file" in p.stderr
