@@ -704,8 +704,10 @@ def _run_dask(todo, out: Path, settings, teacher, *, workers: int, scheduler: st
     try:
         futures = {}
         for spec in todo:
+            # in-memory clouds go to the cluster as data, not inside the task graph
+            arg = client.scatter(spec, hash=False) if spec.cloud is not None else spec
             fut = client.submit(
-                process_scene, spec, os.fspath(out), settings, teacher, key=f"overseg-scene-{spec.key}-{time.time_ns()}", pure=False
+                process_scene, arg, os.fspath(out), settings, teacher, key=f"overseg-scene-{spec.key}-{time.time_ns()}", pure=False
             )
             futures[fut] = spec
         for fut in as_completed(list(futures)):

@@ -222,6 +222,8 @@ class SamMaskGenerator(MaskGenerator):
             raise InputError(
                 f"model_type: expected one of {list(SAM_MODEL_TYPES)} or a SAM 2 type (sam2_hiera_*, sam2.1_hiera_*), got {model_type!r}"
             )
+        if checkpoint is not None:
+            checkpoint = os.path.expanduser(os.fspath(checkpoint))
         if model is None:
             if checkpoint is None:
                 raise InputError(
