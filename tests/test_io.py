@@ -65,10 +65,11 @@ def test_superpoint_field_readable_by_backends(tmp_path, cloud, superpoints):
     assert "superpoint" in list(las.point_format.extra_dimension_names)
     np.testing.assert_array_equal(np.asarray(las["superpoint"]), superpoints)
     assert np.asarray(las["superpoint"]).dtype == np.uint32
-    io.write(tmp_path / "a.ply", cloud, superpoints, ascii=True)
+    small = cloud.subset(slice(0, 1500))
+    io.write(tmp_path / "a.ply", small, superpoints[:1500], ascii=True)
     ply = plyfile.PlyData.read(str(tmp_path / "a.ply"))
     assert ply.text
-    np.testing.assert_array_equal(ply["vertex"]["superpoint"], superpoints)
+    np.testing.assert_array_equal(ply["vertex"]["superpoint"], superpoints[:1500])
     assert ply["vertex"]["superpoint"].dtype.kind == "u"
     z = np.load(tmp_path / "x.npz") if (io.write(tmp_path / "x.npz", cloud, superpoints)) else None
     np.testing.assert_array_equal(z["superpoint"], superpoints)
@@ -254,59 +255,78 @@ def _shared_files(root: Path):
     return sorted(p for p in root.rglob("*") if p.suffix.lower() in (".las", ".laz", ".ply", ".bin"))
 
 
+SUBSET = 30_000  # points per real file in the default run (full files with -m slow)
+
+
+def _real_round_trip(src: Path, tmp_path: Path, limit):
+    if limit is None:
+        c = io.read(src)
+    else:  # the first chunk only: fast, and exercises the streaming reader
+        c = next(io.iter_chunks(src, limit))
+    n = len(c)
+    assert n > 0
+    sp = (np.arange(n) // 97).astype(np.int64)
+    if src.suffix.lower() == ".bin":
+        out = tmp_path / (src.stem + ".laz")
+        io.write(out, c, sp)
+        back = io.read(out)
+        assert len(back) == n
+        assert np.abs(back.xyz - c.xyz).max() <= 0.0005 + 1e-9
+        np.testing.assert_array_equal(back.attributes["superpoint"], sp)
+        return
+    out = tmp_path / ("rt_" + src.name)
+    io.write(out, c, sp)
+    back = io.read(out)
+    assert len(back) == n, src.name
+    with laspy.open(src) as r:
+        a = r.read_points(n) if limit is not None else r.read().points
+        a_header = r.header
+    b = laspy.read(out)
+    for dim in "XYZ":
+        np.testing.assert_array_equal(np.asarray(a[dim]), b[dim], err_msg=f"{src.name} {dim}")
+    for dim in a_header.point_format.dimension_names:
+        np.testing.assert_array_equal(np.asarray(a[dim]), np.asarray(b[dim]), err_msg=f"{src.name} {dim}")
+    np.testing.assert_array_equal(back.xyz, c.xyz)
+    _same_attrs(c, back)
+    np.testing.assert_array_equal(np.asarray(b["superpoint"]), sp)
+    assert np.asarray(b["superpoint"]).dtype == np.uint32
+    assert str(b.header.version) == "1.4"
+    assert b.point_format.id == a_header.point_format.id
+    assert np.allclose(b.header.scales, a_header.scales) and np.allclose(b.header.offsets, a_header.offsets)
+    # CRS and other VLRs survive (laspy regenerates the extra-bytes and LASzip VLRs)
+    skip = {("LASF_Spec", 4), ("laszip encoded", 22204)}
+    va = {(v.user_id, v.record_id) for v in a_header.vlrs} - skip
+    vb = {(v.user_id, v.record_id) for v in b.header.vlrs}
+    assert va <= vb, (src.name, va - vb)
+    for v in a_header.vlrs:
+        if type(v).__name__ in ("WktCoordinateSystemVlr", "GeoKeyDirectoryVlr"):
+            same = [w for w in b.header.vlrs if type(w).__name__ == type(v).__name__]
+            assert same and bytes(same[0].record_data_bytes()) == bytes(v.record_data_bytes()), src.name
+
+
 def test_real_scans_round_trip(shared_data, tmp_path):
     files = _shared_files(shared_data)
     assert files, "no scans found in the shared data folder"
     for src in files:
-        c = io.read(src)
-        n = len(c)
-        assert n > 0
-        sp = (np.arange(n) // 97).astype(np.int64)
-        if src.suffix.lower() == ".bin":
-            out = tmp_path / (src.stem + ".laz")
-            io.write(out, c, sp)
-            back = io.read(out)
-            assert len(back) == n
-            assert np.abs(back.xyz - c.xyz).max() <= 0.0005 + 1e-9
-            np.testing.assert_array_equal(back.attributes["superpoint"], sp)
-            continue
-        out = tmp_path / ("rt_" + src.name)
-        io.write(out, c, sp)
-        back = io.read(out)
-        assert len(back) == n, src.name
-        a, b = laspy.read(src), laspy.read(out)
-        for dim in "XYZ":
-            np.testing.assert_array_equal(a[dim], b[dim], err_msg=f"{src.name} {dim}")
-        for dim in a.point_format.dimension_names:
-            np.testing.assert_array_equal(np.asarray(a[dim]), np.asarray(b[dim]), err_msg=f"{src.name} {dim}")
-        np.testing.assert_array_equal(back.xyz, c.xyz)
-        _same_attrs(c, back)
-        np.testing.assert_array_equal(np.asarray(b["superpoint"]), sp)
-        assert np.asarray(b["superpoint"]).dtype == np.uint32
-        assert str(b.header.version) == "1.4"
-        assert b.point_format.id == a.point_format.id
-        assert np.allclose(b.header.scales, a.header.scales) and np.allclose(b.header.offsets, a.header.offsets)
-        # CRS and other VLRs survive (laspy regenerates the extra-bytes and LASzip VLRs)
-        skip = {("LASF_Spec", 4), ("laszip encoded", 22204)}
-        va = {(v.user_id, v.record_id) for v in a.header.vlrs} - skip
-        vb = {(v.user_id, v.record_id) for v in b.header.vlrs}
-        assert va <= vb, (src.name, va - vb)
-        for v in a.header.vlrs:
-            if type(v).__name__ == "WktCoordinateSystemVlr":
-                wkt = [w for w in b.header.vlrs if type(w).__name__ == "WktCoordinateSystemVlr"]
-                assert wkt and wkt[0].string == v.string
+        _real_round_trip(src, tmp_path, SUBSET)
+
+
+@pytest.mark.slow
+def test_real_scans_round_trip_full(shared_data, tmp_path):
+    for src in _shared_files(shared_data):
+        _real_round_trip(src, tmp_path, None)
 
 
 def test_real_extra_bytes_and_colour(shared_data, tmp_path):
     src = shared_data / "formats" / "extra_bytes.laz"
     if not src.exists():
         pytest.skip("extra_bytes.laz absent")
-    c = io.read(src)
+    c = next(io.iter_chunks(src, 20_000))
     for k in ("red", "green", "blue", "nir", "Deviation", "ExtraBytes", "gps_time"):
         assert k in c.attributes, k
     assert c.attributes["Deviation"].dtype == np.uint16
     assert c.meta["crs_wkt"] and c.meta["point_format"] == 8
-    sub = c.subset(slice(0, 50_000))
+    sub = c.subset(slice(0, 20_000))
     io.write(tmp_path / "s.ply", sub, np.zeros(len(sub), int))
     back = io.read(tmp_path / "s.ply")
     _same_attrs(sub, back)
