@@ -75,7 +75,7 @@ def test_corrupt_file_exit_2(tmp_path):
 def test_segment_then_render(tmp_path):
     laspy = pytest.importorskip("laspy")
     src = tmp_path / "scan.laz"
-    xyz = write_las(src)
+    xyz = write_las(src, n=10000)
     out = tmp_path / "seg.laz"
     pic = tmp_path / "seg.png"
     res = run("segment", src, "-o", out, "--n-superpoints", "60", "--model", "none", "--picture", pic, "-q")
@@ -98,7 +98,7 @@ def test_segment_then_render(tmp_path):
 def test_segment_tiled(tmp_path):
     laspy = pytest.importorskip("laspy")
     src = tmp_path / "scan.laz"
-    xyz = write_las(src, n=12000)
+    xyz = write_las(src, n=6000)
     out = tmp_path / "tiled.laz"
     res = run("segment", src, "-o", out, "--model", "none", "--tile-size", "15", "--halo", "2", "--scheduler", "serial", "-q")
     assert res.returncode == 0, res.stderr
@@ -109,12 +109,12 @@ def test_segment_tiled(tmp_path):
 
 def test_demo_offline(tmp_path):
     out = tmp_path / "demo"
-    res = run("demo", "-o", out, "--points", "30000")
+    res = run("demo", "-o", out, "--points", "15000")
     assert res.returncode == 0, res.stderr
     for name in ("demo.laz", "demo.png", "metrics.json"):
         assert (out / name).stat().st_size > 0
     m = json.loads((out / "metrics.json").read_text())
     for key in ("ooa", "br", "bp", "n_superpoints", "n_points"):
         assert key in m
-    assert m["n_points"] == 30000 and 0 <= m["bp"] <= 100 and m["ooa"] > 50
+    assert m["n_points"] == 15000 and 0 <= m["bp"] <= 100 and m["ooa"] > 50
     assert "OOA" in res.stdout

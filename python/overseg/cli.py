@@ -369,7 +369,19 @@ def _cmd_demo(args) -> int:
 # ------------------------------------------------------------------ main
 
 
-def build_parser() -> argparse.ArgumentParser:
+OWN_COMMANDS = ("segment", "render", "demo")
+
+
+def _first_command(argv: Sequence[str]) -> Optional[str]:
+    for a in argv:
+        if not a.startswith("-"):
+            return a
+    return None
+
+
+def build_parser(discover: bool = True) -> argparse.ArgumentParser:
+    """The ``overseg`` parser; ``discover=False`` skips importing the CLI_MODULES (faster
+    start-up when the command is one of this module's own)."""
     from . import __version__
 
     parser = _Parser(prog="overseg", description="LiDAR point cloud oversegmentation into superpoints.")
@@ -378,7 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_segment(sub)
     _add_render(sub)
     _add_demo(sub)
-    for name in CLI_MODULES:
+    for name in CLI_MODULES if discover else ():
         try:
             mod = importlib.import_module(name)
         except ImportError:
@@ -390,7 +402,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(discover=_first_command(argv) not in OWN_COMMANDS)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)

@@ -67,6 +67,8 @@ AREA_CELL = 0.5
 #: cluster_superpoints knobs (size_exponent 0 keeps the merge keys local, which tiling relies on)
 SIZE_EXPONENT = 0.0
 BOUNDARY_WEIGHT = 0.0
+#: rounds of neighbourhood averaging of the eigen-features / |normal| (denoises them)
+SMOOTHING = 0
 
 
 @dataclass
@@ -189,6 +191,23 @@ def _height_above_ground(local_xyz: np.ndarray, threads: int) -> np.ndarray:
     return np.maximum(local_xyz[:, 2] - g, 0.0).astype(np.float32)
 
 
+def _smooth(values: np.ndarray, neighbors: np.ndarray, rounds: int, chunk: int = 1 << 18) -> np.ndarray:
+    """``rounds`` passes of averaging each row with its k-NN rows (-1 padding ignored), chunked."""
+    if rounds <= 0 or len(values) == 0:
+        return values
+    valid = neighbors >= 0
+    cnt = (valid.sum(axis=1) + 1).astype(np.float32)[:, None]
+    safe = np.where(valid, neighbors, 0)
+    for _ in range(rounds):
+        out = np.empty_like(values)
+        for a in range(0, len(values), chunk):
+            b = min(a + chunk, len(values))
+            g = values[safe[a:b]] * valid[a:b, :, None]
+            out[a:b] = (g.sum(axis=1) + values[a:b]) / cnt[a:b]
+        values = out
+    return values
+
+
 def geometric_descriptors(
     local_xyz: np.ndarray,
     neighbors: np.ndarray,
@@ -220,9 +239,9 @@ def geometric_descriptors(
         gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
         if WEIGHTS["eigen"]:
             eig = np.stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality], axis=1)
-            cols.append(WEIGHTS["eigen"] * np.asarray(eig, dtype=np.float32))
+            cols.append(WEIGHTS["eigen"] * _smooth(np.asarray(eig, dtype=np.float32), neighbors, SMOOTHING))
         if WEIGHTS["normal"]:
-            cols.append(WEIGHTS["normal"] * np.abs(np.asarray(gf.normals, dtype=np.float32)))
+            cols.append(WEIGHTS["normal"] * _smooth(np.abs(np.asarray(gf.normals, dtype=np.float32)), neighbors, SMOOTHING))
         del gf
     if WEIGHTS["height"]:
         h = _height_above_ground(local_xyz, threads)
