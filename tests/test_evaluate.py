@@ -94,3 +94,26 @@ def test_cli_json_markdown_curves(tmp_path):
     p = subprocess.run([sys.executable, "-m", "overseg", "evaluate", "/nonexistent.laz"], capture_output=True,
                        text=True, env=env, timeout=60)
     assert p.returncode == 2 and "no such file" in p.stderr
+
+
+def test_feature_consistency_and_plot(tmp_path):
+    rng = np.random.default_rng(0)
+    n = 3000
+    lab = rng.integers(0, 3, n)
+    lab[:100] = -1
+    blocks = rng.integers(0, 4, n)
+    good = np.eye(3)[np.maximum(lab, 0)] * 5 + rng.normal(0, 0.1, (n, 3))  # separable embedding
+    fc = ev.feature_consistency(good, lab, blocks, queries_per_class=50, pool_size=500)
+    assert fc["classes"] == [0, 1, 2]
+    for setting in ("same_block", "cross_block"):
+        assert fc["mean"][setting][1] == pytest.approx(100.0)
+        assert fc["mean"][setting][10] == pytest.approx(100.0)
+    # random neighbours: chance level of ~1/3 per class
+    assert 20 < fc["mean"]["random"][10] < 47
+    noise = rng.normal(0, 1, (n, 8))
+    fc2 = ev.feature_consistency(noise, lab, blocks, queries_per_class=50, pool_size=500)
+    assert fc2["mean"]["same_block"][5] < 50
+    png = tmp_path / "f4.png"
+    ev.plot_consistency(fc, str(png), ["a", "b", "c"])
+    assert png.stat().st_size > 1000
+    assert np.array_equal(ev.block_ids(np.array([[0, 0, 0], [11, 0, 0], [0, 25, 1.0]]), 10.0), [0, 2, 1])
