@@ -353,3 +353,23 @@ def test_real_labels_classification(shared_data):
     c = io.read(files[0], labels="classification")
     assert c.labels.dtype == np.int64
     np.testing.assert_array_equal(c.labels, c.attributes["classification"])
+
+
+def test_text_without_header_stays_without_header(tmp_path):
+    p = tmp_path / "a.xyz"
+    p.write_text("1.5 2 3\n4 5 6.25\n")
+    io.write(tmp_path / "b.xyz", io.read(p), [0, 1])
+    # no header line added; each column with the fewest decimals that keep it exact
+    assert (tmp_path / "b.xyz").read_text() == "1.5 2 3.00 0\n4.0 5 6.25 1\n"
+    np.testing.assert_array_equal(io.read(tmp_path / "b.xyz").attributes["col3"], [0, 1])
+
+
+def test_text_exact_for_las_derived_values(shared_data, tmp_path):
+    src = shared_data / "lastools" / "house.laz"
+    if not src.exists():
+        pytest.skip("house.laz absent")
+    c = next(io.iter_chunks(src, 5000))
+    io.write(tmp_path / "h.csv", c)
+    back = io.read(tmp_path / "h.csv")
+    np.testing.assert_array_equal(back.xyz, c.xyz)  # bit-identical floats through text
+    _same_attrs(c, back, exact_dtype=False)

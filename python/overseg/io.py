@@ -1075,6 +1075,7 @@ def _read_text(p: Path) -> PointCloud:
     if vals.size % ncols:
         raise InputError(f"{p}: ragged rows: {vals.size} values are not a multiple of {ncols} columns")
     M = vals.reshape(-1, ncols)
+    had_header = names is not None
     if names is None:
         names = ["x", "y", "z"] + [f"col{i}" for i in range(3, ncols)]
     names = _dedupe(names)
@@ -1088,7 +1089,7 @@ def _read_text(p: Path) -> PointCloud:
     meta = {
         "format": "text",
         "text_delimiter": delim.decode() if delim is not None else ("\t" if b"\t" in first else " "),
-        "text_header": names is not None,
+        "text_header": had_header,
         "text_columns": names,
         "text_xyz_names": [names[j] for j in xi],
     }
@@ -1130,17 +1131,26 @@ def _text_diagnose(p: Path, block: bytes, ncols: int, line_base: int, parse_fail
 
 
 def _float_format(c: np.ndarray) -> str:
-    """Shortest fixed-point format that reproduces a sample of the column exactly."""
+    """Shortest fixed-point format ``%.<d>f`` that reproduces every value of the column
+    exactly, else ``%r`` (shortest round-trip repr).
+
+    With I = rint(v * 10**d): if I / 10**d (one correctly rounded division of exact
+    operands) equals v, then v * 10**d is within an ulp of the integer I, so "%.<d>f"
+    prints exactly I / 10**d, which parses back to v.
+    """
     if c.size == 0:
-        return "%.17g"
-    sample = c[:: max(1, len(c) // 2000)][:2000]
-    if not np.all(np.isfinite(sample)):
-        return "%.17g"
+        return "%r"
+    v = c.astype(np.float64)
+    if not np.all(np.isfinite(v)):
+        return "%r"
+    big = np.abs(v).max()
     for d in range(0, 11):
-        s = " ".join(f"%.{d}f" % v for v in sample.tolist())
-        if np.array_equal(np.fromstring(s, sep=" "), sample.astype(np.float64)):
+        p10 = 10.0 ** d
+        if big * p10 >= 2.0**53:
+            break
+        if np.array_equal(np.rint(v * p10) / p10, v):
             return f"%.{d}f"
-    return "%.17g"
+    return "%r"
 
 
 def _write_text(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
@@ -1165,9 +1175,7 @@ def _write_text(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.
             fmts.append("%d")
         else:
             fmts.append(_float_format(c))
-    safe = ["%.17g" if f != "%d" else f for f in fmts]
     row = delim.join(fmts) + "\n"
-    row_safe = delim.join(safe) + "\n"
     ncol = len(cols)
     step = 200_000
     with open(tmp, "w", newline="\n") as f:
@@ -1179,11 +1187,7 @@ def _write_text(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.
                 M[:, j] = c[s: s + step]
             flat = M.ravel().tolist()
             k = len(M)
-            text = (row * k) % tuple(flat)
-            back = np.fromstring(text.replace(delim, " ") if delim != " " else text, sep=" ")
-            if back.size != M.size or not np.array_equal(back, M.ravel()):
-                text = (row_safe * k) % tuple(flat)
-            f.write(text)
+            f.write((row * k) % tuple(flat))
 
 
 _READERS = {
