@@ -373,3 +373,28 @@ def test_text_exact_for_las_derived_values(shared_data, tmp_path):
     back = io.read(tmp_path / "h.csv")
     np.testing.assert_array_equal(back.xyz, c.xyz)  # bit-identical floats through text
     _same_attrs(c, back, exact_dtype=False)
+
+
+def test_las_writer_streams_chunks(tmp_path, cloud):
+    io.write(tmp_path / "src.laz", cloud)
+    sp_all = np.arange(len(cloud)) // 10
+    chunks = list(io.iter_chunks(tmp_path / "src.laz", 7000))
+    with io.LasWriter(tmp_path / "out.laz", chunks[0]) as w:
+        s = 0
+        for ch in chunks:
+            w.write(ch, sp_all[s: s + len(ch)])
+            s += len(ch)
+    assert w.count == len(cloud)
+    whole = io.read(tmp_path / "src.laz")
+    back = io.read(tmp_path / "out.laz")
+    np.testing.assert_array_equal(back.xyz, whole.xyz)
+    _same_attrs(whole, back)
+    np.testing.assert_array_equal(back.attributes["superpoint"], sp_all)
+    # a failing writer leaves no file behind
+    with pytest.raises(InputError, match="superpoints"):
+        with io.LasWriter(tmp_path / "bad.laz", chunks[0]) as w:
+            w.write(chunks[0], np.zeros(3, int))
+    assert not (tmp_path / "bad.laz").exists()
+    assert not list(tmp_path.glob(".*partial"))
+    with pytest.raises(InputError, match="las"):
+        io.LasWriter(tmp_path / "x.ply", chunks[0])

@@ -46,7 +46,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["PointCloud", "read", "write", "iter_chunks", "FORMATS", "detect_format"]
+__all__ = ["PointCloud", "read", "write", "iter_chunks", "LasWriter", "FORMATS", "detect_format"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -608,59 +608,166 @@ def _las_type(arr: np.ndarray) -> Tuple[str, np.ndarray]:
     raise InputError(f"attribute of shape {a.shape} cannot be stored in LAS extra bytes (at most 3 values per point)")
 
 
-def _write_las(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt: str, _ascii) -> None:
+def _las_plan(cloud: PointCloud, attrs: Dict[str, np.ndarray]):
+    """Header for writing ``attrs`` (the source header when the cloud came from LAS, else a
+    new LAS 1.4 one), with extra dimensions added for fields the point format lacks
+    (upgrading the file to LAS 1.4 first). Returns (header, {field: dimension name})."""
     import laspy
 
     meta = cloud.meta
     src = meta.get("las_header")
     from_las = src is not None and meta.get("format") in ("las", "laz")
     header = copy.deepcopy(src) if from_las else _new_las_header(cloud, attrs)
-    n = len(cloud)
     pf = header.point_format
     std = set(pf.standard_dimension_names)
     existing = set(pf.extra_dimension_names)
-    scaled = meta.get("las_scaled_extra", {}) if from_las else {}
-
-    # which attributes go into standard dimensions, which need new extra dimensions
+    target: Dict[str, str] = {}
     new_extra: List[Tuple[str, str]] = []
-    values: Dict[str, np.ndarray] = {}
     for name, arr in attrs.items():
         if name in ("X", "Y", "Z") or name.lower() in ("x", "y", "z"):
             continue
         a = np.asarray(arr)
+        dim = name
         if name in std:
             dt = np.dtype(pf.dtype()[name]) if name in pf.dtype().names else None
             if a.ndim == 1 and (dt is None or _fits(a, dt)):
-                values[name] = a
+                target[name] = name
                 continue
-            name = f"{name}_value"  # incompatible values (e.g. float intensity) kept as extra bytes
-        if len(name) > 32:
-            raise InputError(f"cloud.attributes: LAS field names have at most 32 characters, got {name!r}")
-        if name in existing:
-            values[name] = a
+            dim = f"{name}_value"  # incompatible values (e.g. float intensity) kept as extra bytes
+        if len(dim) > 32:
+            raise InputError(f"cloud.attributes: LAS field names have at most 32 characters, got {dim!r}")
+        target[name] = dim
+        if dim in existing:
             continue
-        t, a = _las_type(a)
-        new_extra.append((name, t))
-        values[name] = a
+        t, _ = _las_type(a)
+        new_extra.append((dim, t))
+        existing.add(dim)
+    if new_extra:
+        if header.version.minor < 4:
+            header = laspy.convert(laspy.LasData(header), file_version="1.4").header
+        header.add_extra_dims([laspy.ExtraBytesParams(name=nm, type=t) for nm, t in new_extra])
+    return header, target
+
+
+def _las_data(header, cloud: PointCloud, attrs: Dict[str, np.ndarray], target: Dict[str, str], scaled, *,
+              fixed_offset: bool = False):
+    import laspy
 
     las = laspy.LasData(header)
-    las.points = laspy.ScaleAwarePointRecord.zeros(n, header=header)
-    _set_las_xyz(las, cloud.xyz)
-    for name, a in values.items():
-        if name in existing or name in std:
-            if name in scaled and not np.issubdtype(a.dtype, np.floating):
-                las.points.array[name] = a  # stored integers of a scaled extra dimension
-            else:
-                las[name] = a
-    if new_extra:
-        if las.header.version.minor < 4:
-            las = laspy.convert(las, file_version="1.4")
-        las.add_extra_dims([laspy.ExtraBytesParams(name=nm, type=t) for nm, t in new_extra])
-        for nm, _t in new_extra:
-            las[nm] = values[nm]
+    las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
+    _set_las_xyz(las, cloud.xyz, fixed_offset=fixed_offset)
+    for name, dim in target.items():
+        a = np.asarray(attrs[name])
+        if a.dtype == bool:
+            a = a.astype(np.uint8)
+        if dim in scaled and not np.issubdtype(a.dtype, np.floating):
+            las.points.array[dim] = a  # stored integers of a scaled extra dimension
+        else:
+            las[dim] = a
+    return las
+
+
+def _write_las(tmp: Path, target_path: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt: str,
+               _ascii) -> None:
+    header, target = _las_plan(cloud, attrs)
+    scaled = cloud.meta.get("las_scaled_extra", {}) if cloud.meta.get("las_header") is not None else {}
+    las = _las_data(header, cloud, attrs, target, scaled)
     compress = fmt == "laz"
     with open(tmp, "wb") as f:
         las.write(f, do_compress=compress, laz_backend=_laz_backend() if compress else None)
+
+
+class LasWriter:
+    """Stream a cloud to a LAS/LAZ file chunk by chunk (for scans larger than memory).
+
+    The header is planned from ``template`` (a cloud or a first chunk, e.g. from
+    :func:`iter_chunks`): its LAS header, VLRs and fields, plus ``field`` (uint32) when
+    ``superpoints`` is True. Every chunk must have the template's attributes.
+    The file appears under its name only when the writer is closed without error::
+
+        with io.LasWriter("out.laz", first_chunk) as w:
+            for chunk, ids in ...:
+                w.write(chunk, ids)
+    """
+
+    def __init__(self, path: PathLike, template: PointCloud, *, superpoints: bool = True,
+                 field: str = "superpoint") -> None:
+        import laspy
+
+        p = _path(path)
+        fmt = detect_format(p, head=b"")
+        if fmt not in ("las", "laz"):
+            raise InputError(f"{p}: LasWriter writes .las or .laz files, got {p.suffix or 'no extension'!r}")
+        if not isinstance(template, PointCloud):
+            raise InputError(f"template: expected an overseg.io.PointCloud, got {type(template).__name__}")
+        if not p.parent.exists():
+            raise InputError(f"{p}: directory {p.parent} does not exist")
+        self.path = p
+        self.field = _check_field(field) if superpoints else None
+        attrs = _with_labels(template)
+        if self.field is not None:
+            attrs[self.field] = np.zeros(len(template), np.uint32)
+        self._names = list(attrs)
+        self._header, self._target = _las_plan(template, attrs)
+        self._scaled = template.meta.get("las_scaled_extra", {}) if template.meta.get("las_header") is not None else {}
+        self._tmp = _atomic_target(p)
+        compress = p.suffix.lower() == ".laz"
+        self._labels_field = template.meta.get("labels_field")
+        self.count = 0
+        try:
+            self._writer = laspy.open(str(self._tmp), mode="w", header=self._header, do_compress=compress,
+                                      laz_backend=_laz_backend() if compress else None)
+        except Exception as exc:  # noqa: BLE001
+            _cleanup(self._tmp)
+            raise InputError(f"{p}: cannot open for writing ({type(exc).__name__}: {exc})") from None
+
+    def write(self, cloud: PointCloud, superpoints: Any = None) -> None:
+        if not isinstance(cloud, PointCloud):
+            raise InputError(f"cloud: expected an overseg.io.PointCloud, got {type(cloud).__name__}")
+        attrs = _with_labels(cloud)
+        if self.field is not None:
+            sp = _check_superpoints(superpoints, len(cloud))
+            if sp is None:
+                raise InputError("superpoints: this writer stores superpoint ids; pass one id per point")
+            attrs[self.field] = sp
+        elif superpoints is not None:
+            raise InputError("superpoints: this writer was opened with superpoints=False")
+        missing = [k for k in self._names if k not in attrs]
+        if missing:
+            raise InputError(f"cloud: chunk lacks the fields {', '.join(missing)} of the first chunk")
+        attrs = {k: attrs[k] for k in self._names}
+        try:
+            las = _las_data(self._header, cloud, attrs, self._target, self._scaled, fixed_offset=True)
+            self._writer.write_points(las.points)
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise InputError(f"{self.path}: cannot write chunk ({type(exc).__name__}: {exc})") from None
+        self.count += len(cloud)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+            _finish(self._tmp, self.path)
+
+    def abort(self) -> None:
+        if self._writer is not None:
+            try:
+                self._writer.close()
+            except Exception:  # noqa: BLE001
+                pass
+            self._writer = None
+        _cleanup(self._tmp)
+
+    def __enter__(self) -> "LasWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
 
 def _fits(a: np.ndarray, dt: np.dtype) -> bool:
@@ -679,14 +786,16 @@ def _fits(a: np.ndarray, dt: np.dtype) -> bool:
     return np.issubdtype(dt, np.floating) and (np.issubdtype(a.dtype, np.number) or a.dtype == bool)
 
 
-def _set_las_xyz(las, xyz: np.ndarray) -> None:
+def _set_las_xyz(las, xyz: np.ndarray, *, fixed_offset: bool = False) -> None:
     """Integer X/Y/Z from float coordinates with the header's scale and offset (new offsets
-    when the coordinates no longer fit 32-bit integers)."""
+    when the coordinates no longer fit 32-bit integers, unless ``fixed_offset``)."""
     h = las.header
     sc = np.asarray(h.scales, np.float64)
     of = np.asarray(h.offsets, np.float64)
     ints = [np.round((xyz[:, i] - of[i]) / sc[i]) for i in range(3)]
     if len(xyz) and any(v.min() < -(2**31) or v.max() > 2**31 - 1 for v in ints):
+        if fixed_offset:
+            raise InputError("cloud.xyz: coordinates out of the range of the file's scale and offset")
         of = np.floor(xyz.min(0))
         h.offsets = of
         ints = [np.round((xyz[:, i] - of[i]) / sc[i]) for i in range(3)]
