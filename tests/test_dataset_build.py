@@ -213,6 +213,12 @@ def test_scene_without_labels_or_wrong_length_is_rejected(tmp_path):
         build_dataset([cloud], tmp_path / "e", teacher="nope", **FAST)
 
 
+def test_las_without_the_labels_field_is_rejected(tmp_path, shared_data):
+    path = shared_data / "ahn" / "ahn_2386_9702.laz"
+    with pytest.raises(InputError, match="no labels"):
+        build_dataset([str(path)], tmp_path / "x", labels="no_such_field", progress=False)
+
+
 def test_label_map_dict_and_las_file(tmp_path, shared_data):
     import laspy
 
@@ -230,9 +236,12 @@ def test_label_map_dict_and_las_file(tmp_path, shared_data):
     assert np.all(auto[raw == 1] == -1) and len(np.unique(auto[raw == 2])) == 1 and len(np.unique(auto[raw == 6])) == 1
     custom = load_scene_labels(cloud, "classification", {2: 0, 6: 1}, "ahn")
     assert np.array_equal(custom, np.select([raw == 2, raw == 6], [0, 1], -1))
-    man = build_dataset([("ahn", cloud)], tmp_path / "ahn", progress=False)
+    # straight from the file (overseg.io.read), LAS classification through asprs-default
+    man = build_dataset([str(path)], tmp_path / "ahn", progress=False)
     assert not man.failed and man["counts"]["samples"] >= 1
+    assert man.samples[0]["source"] == str(path)
     s = DistillationDataset(tmp_path / "ahn", as_numpy=True).read(0)
+    assert set(np.unique(s["label"]).tolist()) <= set(np.unique(auto).tolist())
     assert s["region"].min() == 0
     lab = np.where(s["label"] < 0, 99, s["label"])
     assert len(np.unique(np.stack([s["region"], lab], 1), axis=0)) == s["region"].max() + 1
