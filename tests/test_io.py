@@ -398,3 +398,14 @@ def test_las_writer_streams_chunks(tmp_path, cloud):
     assert not list(tmp_path.glob(".*partial"))
     with pytest.raises(InputError, match="las"):
         io.LasWriter(tmp_path / "x.ply", chunks[0])
+
+
+def test_text_misaligned_rows_detected(tmp_path):
+    p = tmp_path / "m.xyz"
+    p.write_text("1 2 3\n4 5 6 7\n8 9\n")  # 9 values = 3 rows x 3, but misaligned
+    with pytest.raises(InputError, match="line 2: expected 3 values, got 4"):
+        io.read(p)
+    q = tmp_path / "e.csv"
+    q.write_text("x,y,z\n1,,3\n")
+    with pytest.raises(InputError, match="line 2"):
+        io.read(q)

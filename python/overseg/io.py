@@ -1174,9 +1174,9 @@ def _read_text(p: Path) -> PointCloud:
                 vals = np.fromstring(block, dtype=np.float64, sep=" ")
         except (ValueError, DeprecationWarning):
             vals = None
-        n_lines = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
-        if vals is None or vals.size != n_lines * ncols:
-            _text_diagnose(p, block, ncols, line_base, vals is None)
+        if vals is None:
+            _text_diagnose(p, block, ncols, line_base, True)
+        _check_row_lengths(p, block, ncols, line_base)
         parts.append(vals)
         line_base += block.count(b"\n")
         start = end
@@ -1203,6 +1203,31 @@ def _read_text(p: Path) -> PointCloud:
         "text_xyz_names": [names[j] for j in xi],
     }
     return PointCloud(xyz=xyz, attributes=attrs, meta=meta)
+
+
+_SEP_BYTES = np.zeros(256, bool)
+for _c in b" \t\r\n\x0b\x0c":
+    _SEP_BYTES[_c] = True
+
+
+def _check_row_lengths(p: Path, block: bytes, ncols: int, line_base: int) -> None:
+    """Every non-blank line of a (delimiter-translated) block has ``ncols`` tokens
+    (vectorised token count per line)."""
+    b = np.frombuffer(block, np.uint8)
+    if b.size == 0:
+        return
+    sep = _SEP_BYTES[b]
+    start = ~sep
+    start[1:] &= sep[:-1]
+    ends = np.flatnonzero(b == 10)
+    if ends.size == 0 or ends[-1] != b.size - 1:
+        ends = np.append(ends, b.size - 1)
+    cs = np.cumsum(start, dtype=np.int64)[ends]
+    per_line = np.diff(cs, prepend=0)
+    bad = np.flatnonzero((per_line != 0) & (per_line != ncols))
+    if bad.size:
+        ln = int(bad[0])
+        raise InputError(f"{p}: line {line_base + ln + 1}: expected {ncols} values, got {int(per_line[ln])}")
 
 
 def _dedupe(names: List[str]) -> List[str]:
