@@ -186,3 +186,10 @@ def test_ten_million_points_fast():
     dt = time.perf_counter() - t
     assert len(c) == 10_000_000
     assert dt < 40.0
+
+
+def test_extent_box_places_the_scene():
+    c = synthetic.generate_scene("urban", 10_000, seed=2, extent=(100.0, 200.0, 150.0, 260.0))
+    lo, hi = c.xyz[:, :2].min(0), c.xyz[:, :2].max(0)
+    assert np.all(lo > [99.0, 199.0]) and np.all(hi < [151.0, 261.0])
+    assert c.meta["extent"][:2] == (100.0, 200.0)

@@ -1286,7 +1286,8 @@ def generate_scene(
     seed:
         Random seed; equal arguments give identical clouds.
     extent:
-        Scene size. ``"urban"``: side (m), (width, depth) or (xmin, ymin, xmax, ymax);
+        Scene size. ``"urban"``: side (m), (width, depth) or (xmin, ymin, xmax, ymax)
+        (which also places the scene at (xmin, ymin));
         ``"street"``: street length (m); ``"indoor"``: floor plan (width, depth). When
         None the scene grows with ``n_points`` at the kind's default density (urban 25
         pulses/m^2, street ~5000 points per metre of street, indoor ~150k points per room).
@@ -1339,6 +1340,8 @@ def generate_scene(
     else:
         out, info = _indoor(n, rng, ext, float(density or 150_000.0), rgb, float(noise))
     xyz = out.xyz
+    if extent is not None and not isinstance(extent, (int, float)) and len(tuple(extent)) == 4:
+        offset = offset + np.array([float(extent[0]), float(extent[1]), 0.0])  # (xmin, ymin, ...) origin
     if np.any(offset):
         xyz += offset
     codes = np.zeros(max(CLASS_NAMES) + 1, np.uint8)
