@@ -138,3 +138,21 @@ def test_bad_arguments():
         distillation_loss(torch.zeros(5, 2), torch.zeros(4, dtype=torch.long))
     with pytest.raises(ValueError, match="z"):
         distillation_loss(torch.zeros(5), torch.zeros(5, dtype=torch.long))
+
+
+def test_mean_intra_reduction_divides_by_region_count():
+    g = torch.Generator().manual_seed(5)
+    z = torch.randn(200, 6, generator=g)
+    region = torch.randint(0, 7, (200,), generator=g)
+    block = (torch.arange(200) >= 100).long()
+    _, ps = distillation_loss(z, region, block, intra_reduction="sum")
+    _, pm = distillation_loss(z, region, block, intra_reduction="mean")
+    js = [len(set(region[block == b].tolist())) for b in (0, 1)]
+    ref = []
+    for b in (0, 1):
+        _, p1 = distillation_loss(z[block == b], region[block == b])
+        ref.append(p1["intra"].item() / js[b])
+    assert pm["intra"].item() == pytest.approx(float(np.mean(ref)), rel=1e-5)
+    assert pm["inter"].item() == pytest.approx(ps["inter"].item(), rel=1e-6)
+    with pytest.raises(ValueError, match="intra_reduction"):
+        DistillationLoss(intra_reduction="max")

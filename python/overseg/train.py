@@ -53,6 +53,7 @@ class TrainConfig:
     margin: float = 0.5
     lam: float = 0.3
     use_inter: bool = True
+    intra_reduction: str = "sum"
     max_points: int = 20000
     steps_per_epoch: Optional[int] = None
     val_every: int = 5
@@ -331,7 +332,8 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
         history = list(ck.get("history", []))
         best = ck.get("best_score")
         torch.set_rng_state(ck["torch_rng"])
-    loss_fn = DistillationLoss(margin=cfg.margin, lam=cfg.lam, use_inter=cfg.use_inter)
+    loss_fn = DistillationLoss(margin=cfg.margin, lam=cfg.lam, use_inter=cfg.use_inter,
+                               intra_reduction=cfg.intra_reduction)
     autocast, scaler = _amp_context(cfg.amp, device)
 
     blocks = _Blocks(train_ds, Augment(max_points=cfg.max_points) if cfg.augment else None, cfg.seed, cfg.max_points)
@@ -470,6 +472,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--margin", type=float, default=d.margin)
     p.add_argument("--lam", type=float, default=d.lam)
     p.add_argument("--no-inter", action="store_true", help="drop L_inter (ablation)")
+    p.add_argument("--intra", default=d.intra_reduction, choices=["sum", "mean"],
+                   help="L_intra over a block's regions: sum (Eq. 5) or mean")
     p.add_argument("--max-points", type=int, default=d.max_points, help="crop blocks to this many points")
     p.add_argument("--steps-per-epoch", type=int, default=None)
     p.add_argument("--val-every", type=int, default=d.val_every)
@@ -493,7 +497,7 @@ def _config_from_args(a: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
         backbone=a.backbone, preset=a.preset, out_dim=a.out_dim, voxel_size=a.voxel_size,
         recipe=[r for r in a.recipe.split(",") if r], epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
-        weight_decay=a.weight_decay, margin=a.margin, lam=a.lam, use_inter=not a.no_inter,
+        weight_decay=a.weight_decay, margin=a.margin, lam=a.lam, use_inter=not a.no_inter, intra_reduction=a.intra,
         max_points=a.max_points, steps_per_epoch=a.steps_per_epoch, val_every=a.val_every,
         val_blocks=a.val_blocks, val_fraction=a.val_fraction, amp=a.amp, seed=a.seed, device=a.device,
         workers=a.workers, threads=a.threads, time_budget=a.time_budget, stop_epoch=a.stop_epoch, augment=not a.no_augment,

@@ -27,6 +27,7 @@ import torch
 from .._validate import as_float_matrix, as_points, check_threads
 from ..errors import InputError
 from .core import OversegModel
+from .structure import GROUND_WINDOW
 
 __all__ = ["DEFAULT_WEIGHTS", "weights_path", "save_checkpoint", "load_checkpoint", "load_model", "embed"]
 
@@ -173,7 +174,8 @@ def embed(
         tqdm bar over tiles.
     tile, halo : float, optional
         Tile edge and context margin in metres (default: the training block size stored in
-        the checkpoint, else 50 m; halo 10% of the tile, at least 8 coarsest voxels).
+        the checkpoint, else 50 m; halo 10% of the tile, at least 8 coarsest voxels and, with
+        the "height" input, half the ground-estimate window).
     max_points : int
         Tiles are split until a tile's core holds at most this many points; bounds memory.
 
@@ -203,6 +205,8 @@ def embed(
         tile = float(model.config.get("block_size", 50.0))
     if halo is None:
         halo = max(0.1 * tile, 8 * coarse)
+        if "height" in model.recipe:  # the local ground estimate looks GROUND_WINDOW / 2 around
+            halo = max(halo, GROUND_WINDOW / 2)
     if not tile > 0 or not halo >= 0:
         raise InputError(f"tile/halo: expected tile > 0 and halo >= 0, got {tile!r}, {halo!r}")
     # Recentre on an origin aligned to the coarsest grid so every tile shares all levels.

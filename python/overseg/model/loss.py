@@ -60,6 +60,7 @@ def distillation_loss(
     margin: float = 0.5,
     lam: float = 0.3,
     use_inter: bool = True,
+    intra_reduction: str = "sum",
 ) -> Tuple[Tensor, Dict[str, Tensor]]:
     """Eq. 4-7 per block, averaged over non-empty blocks.
 
@@ -71,6 +72,10 @@ def distillation_loss(
         Region id of each point within its block, -1 = ignored.
     block : (N,) int64 tensor, optional
         Block (sample) index of each point, 0..B-1; all zeros when omitted.
+    intra_reduction : "sum" | "mean"
+        "sum" is Eq. 5 (sum over the regions of a block); "mean" divides it by the block's
+        region count J, which keeps the two terms on one scale when blocks hold hundreds
+        of regions (an option, not the paper's setting).
 
     Returns
     -------
@@ -78,6 +83,8 @@ def distillation_loss(
     parts : dict with "intra", "inter" (batch means, detached) and "blocks" (number of
         non-empty blocks).
     """
+    if intra_reduction not in ("sum", "mean"):
+        raise ValueError(f"intra_reduction: expected 'sum' or 'mean', got {intra_reduction!r}")
     if z.ndim != 2:
         raise ValueError(f"z: expected shape (N, d), got {tuple(z.shape)}")
     n = z.shape[0]
@@ -118,6 +125,8 @@ def distillation_loss(
     n_blocks = int(blocks_present.numel())
     intra = torch.zeros(n_blocks, dtype=zl.dtype, device=z.device)
     intra.index_add_(0, region_bdense, per_region)
+    if intra_reduction == "mean":
+        intra = intra / torch.bincount(region_bdense, minlength=n_blocks).to(zl.dtype)
 
     # Eq. 6: hinge on centroid distances, blocks padded to the largest region count.
     if use_inter:
@@ -163,12 +172,14 @@ class DistillationLoss(nn.Module):
         Weight of the separation term (paper: 0.3).
     use_inter : bool
         False drops L_inter (the paper's ablation "w/o L_inter").
+    intra_reduction : "sum" (Eq. 5, default) or "mean" over the regions of a block.
 
     ``forward(z, region, block=None)`` returns the scalar loss; the last components are
     kept in ``self.last_parts`` (detached) for logging.
     """
 
-    def __init__(self, margin: float = 0.5, lam: float = 0.3, use_inter: bool = True):
+    def __init__(self, margin: float = 0.5, lam: float = 0.3, use_inter: bool = True,
+                 intra_reduction: str = "sum"):
         super().__init__()
         if not margin > 0:
             raise ValueError(f"margin: expected a positive number, got {margin!r}")
@@ -177,14 +188,18 @@ class DistillationLoss(nn.Module):
         self.margin = float(margin)
         self.lam = float(lam)
         self.use_inter = bool(use_inter)
+        if intra_reduction not in ("sum", "mean"):
+            raise ValueError(f"intra_reduction: expected 'sum' or 'mean', got {intra_reduction!r}")
+        self.intra_reduction = intra_reduction
         self.last_parts: Dict[str, Tensor] = {}
 
     def forward(self, z: Tensor, region: Tensor, block: Optional[Tensor] = None) -> Tensor:
         loss, parts = distillation_loss(
-            z, region, block, margin=self.margin, lam=self.lam, use_inter=self.use_inter
+            z, region, block, margin=self.margin, lam=self.lam, use_inter=self.use_inter,
+            intra_reduction=self.intra_reduction,
         )
         self.last_parts = parts
         return loss
 
     def extra_repr(self) -> str:
-        return f"margin={self.margin}, lam={self.lam}, use_inter={self.use_inter}"
+        return f"margin={self.margin}, lam={self.lam}, use_inter={self.use_inter}, intra={self.intra_reduction}"

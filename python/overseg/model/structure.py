@@ -33,9 +33,30 @@ __all__ = ["SparseLevel", "BlockBatch", "prepare_blocks", "FEATURE_RECIPES", "re
 
 #: Per-voxel input channels. "offset": mean point position inside the voxel relative to the
 #: voxel centre, in voxel units (3), plus a constant 1 channel (occupancy) -> 4 channels, all
-#: invariant to grid-aligned translation. "height": z above the block's 1st height
-#: percentile / coord_scale (1). "feat": the mean of the block's extra point features (C).
+#: invariant to grid-aligned translation. "height": height above a local ground estimate
+#: (lowest point of the GROUND_CELL-metre cells within a GROUND_WINDOW-metre window, cells
+#: aligned to the grid origin) / coord_scale (1); it only depends on points within
+#: GROUND_WINDOW / 2 horizontally, so tiles with at least that much halo agree.
+#: "feat": the mean of the block's extra point features (C).
 FEATURE_RECIPES = ("offset", "height", "feat")
+GROUND_CELL = 1.0
+GROUND_WINDOW = 15.0
+
+
+def _local_ground(means: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Local ground height under each voxel (see FEATURE_RECIPES)."""
+    from scipy import ndimage
+
+    if len(means) == 0:
+        return np.zeros(0)
+    cell = np.floor((means[:, :2] - origin[None, :2]) / GROUND_CELL).astype(np.int64)
+    cell -= cell.min(axis=0)
+    shape = tuple(int(v) + 1 for v in cell.max(axis=0))
+    low = np.full(shape, np.inf)
+    np.minimum.at(low, (cell[:, 0], cell[:, 1]), means[:, 2])
+    w = int(round(GROUND_WINDOW / GROUND_CELL)) | 1
+    ground = ndimage.minimum_filter(low, size=w, mode="constant", cval=np.inf)
+    return ground[cell[:, 0], cell[:, 1]]
 
 
 def recipe_channels(recipe: Sequence[str], n_feat: int) -> int:
@@ -286,8 +307,8 @@ def prepare_blocks(
                 parts.append(off.astype(np.float32))
                 parts.append(np.ones((m, 1), dtype=np.float32))
             elif part == "height":
-                zlow = float(np.percentile(xyz[:, 2], 1.0)) if len(xyz) else 0.0
-                parts.append(((grid.means[:, 2:3] - zlow) / coord_scale).astype(np.float32))
+                ground = _local_ground(grid.means, grid.origin)
+                parts.append(((grid.means[:, 2:3] - ground[:, None]) / coord_scale).astype(np.float32))
             elif part == "feat":
                 if f is None:
                     raise ValueError("feature recipe has 'feat' but a block has no features")

@@ -1,0 +1,196 @@
+"""Benchmark of learned-mode segmentation: ``overseg.segment(points, model=...)``.
+
+    python benchmarks/bench_model.py [--points 10000000] [--threads 2] [--model default] [--no-append]
+    python benchmarks/bench_model.py --card [--model PATH]     # model-card comparison
+
+Speed mode: an urban synthetic scan (overseg.synthetic, UTM-like offsets) is generated once
+and saved to a temporary .npy; a fresh subprocess loads it and runs
+``segment(xyz, model=MODEL, threads=T, return_details=True)``, so its peak RSS
+(``ru_maxrss``) belongs to the pipeline (it includes the input array). The time of the
+encoder alone (``overseg.model.embed`` on the voxel centroids) is reported from the stage
+timings ("descriptors"). With ``--points`` below 10M the 10M figure is extrapolated
+linearly and the section says so.
+
+Card mode: the model-card numbers. The held-out ALS files (never in the training set) are
+evaluated with the protocol of :mod:`overseg.evaluate` (0.05 m voxel sampling, k=20 directed
+graph, tolerance 1, ~1050 superpoints per file reached by bisecting each method's count,
+micro-averaged) for ``model=MODEL`` and ``model=None`` (geometric mode).
+
+Each run appends a markdown section (machine, date, command, table) to benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+SHARED = Path(os.environ.get("OVERSEG_SHARED_DATA", REPO.parent / "shared" / "data"))
+HELD_OUT = (
+    "ign_lidarhd/pdaltools__test_data_77055_627760_LA93_IGN69.laz",
+    "ahn/ahn_2397_9705.laz",
+    "lastools/house.laz",
+)
+
+CHILD = r"""
+import json, resource, sys, time
+import numpy as np
+import torch
+from overseg import segment
+xyz = np.load(sys.argv[1])
+threads = int(sys.argv[2]); model = None if sys.argv[3] == "none" else sys.argv[3]
+rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t = time.perf_counter()
+det = segment(xyz, model=model, threads=threads, return_details=True)
+wall = time.perf_counter() - t
+print(json.dumps({"wall": wall, "timings": det.timings, "mode": det.mode, "n_superpoints": det.n_superpoints,
+                  "n_voxels": int(len(det.voxel_counts)), "rss_input_kb": rss0,
+                  "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                  "torch_threads": torch.get_num_threads()}))
+"""
+
+
+def _child(code: str, *args: str) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "python"), env.get("PYTHONPATH", "")])
+    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env)
+    if res.returncode != 0:
+        raise SystemExit(f"benchmark child failed:\n{res.stderr}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        load = os.getloadavg()[0]
+        load_s = f", load average {load:.1f} at start (shared machine)"
+    except OSError:
+        load_s = ""
+    return f"{cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}{load_s}"
+
+
+def _append(text: str, no_append: bool) -> None:
+    print(text)
+    if not no_append:
+        with open(HERE / "RESULTS.md", "a", encoding="utf-8") as fh:
+            fh.write(text)
+
+
+def speed(args, argv) -> int:
+    sys.path.insert(0, str(REPO / "python"))
+    import numpy as np
+
+    from overseg import synthetic
+
+    cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed, utm_offset=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "scene.npy")
+        np.save(path, np.ascontiguousarray(cloud.xyz, dtype=np.float64))
+        n = len(cloud.xyz)
+        del cloud
+        res = _child(CHILD, path, str(args.threads), args.model)
+    tm = res["timings"]
+    scale = 10_000_000 / n
+    gib = res["peak_rss_kb"] / 2**20
+    extrap = n < 10_000_000
+    rows = [(k, f"{v:.2f}") for k, v in tm.items() if k != "total"]
+    rows.append(("**total**", f"**{res['wall']:.2f}**"))
+    rows.append(("peak RSS (GiB, incl. input array)", f"{gib:.2f}"))
+    cmd = "python benchmarks/bench_model.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    est = res["wall"] * scale
+    lines = [
+        "",
+        f"## bench_model: overseg.segment(model={args.model!r}), {n / 1e6:g}M points, threads={args.threads}",
+        "",
+        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"- machine: {_machine()}",
+        f"- command: `{cmd.strip()}`",
+        f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets); segment voxel 0.1 m -> "
+        f"{res['n_voxels']:,} voxels, {res['n_superpoints']:,} superpoints, mode {res['mode']}",
+        f"- the encoder runs in the 'descriptors' stage (overseg.model.embed, tiled)",
+    ]
+    if extrap:
+        lines.append(f"- 10M points NOT measured: linear extrapolation x{scale:.1f} gives ~{est:.0f} s "
+                     f"(target <= 30 s -> {'met' if est <= 30 else 'NOT met'}); RSS grows roughly linearly too")
+    else:
+        lines.append(f"- targets (10M points, 2 cores): <= 30 s -> {'met' if res['wall'] <= 30 else 'NOT met'}; "
+                     f"peak RSS <= 4 GB (3.73 GiB) -> {'met' if gib <= 3.73 else 'NOT met'}")
+    lines += ["", "| stage | seconds |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
+    _append("\n".join(lines) + "\n", args.no_append)
+    return 0
+
+
+def card(args, argv) -> int:
+    sys.path.insert(0, str(REPO / "python"))
+    from overseg.evaluate import evaluate
+
+    scenes = [str(SHARED / f) for f in HELD_OUT]
+    missing = [s for s in scenes if not os.path.exists(s)]
+    if missing:
+        raise SystemExit(f"held-out files not found: {missing}")
+    t = time.perf_counter()
+    res = evaluate(scenes, methods=["overseg", "overseg-geometric"], n_superpoints=args.n_superpoints,
+                   threads=args.threads, params={"overseg": {"model": args.model}})
+    wall = time.perf_counter() - t
+    cmd = "python benchmarks/bench_model.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    lines = [
+        "",
+        f"## bench_model --card: learned ({args.model}) vs geometric on the held-out ALS files",
+        "",
+        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"- machine: {_machine()}",
+        f"- command: `{cmd.strip()}` ({wall:.0f} s)",
+        f"- files: {', '.join(HELD_OUT)}; protocol of overseg.evaluate (0.05 m sampling, k=20 directed graph, "
+        f"tolerance 1, target {args.n_superpoints} superpoints per file, micro-averaged)",
+        "",
+        "| method | OOA | BR | BP | mean superpoints |",
+        "|---|---|---|---|---|",
+    ]
+    summary = {}
+    for row in res["summary"]:
+        summary[row["method"]] = row
+        lines.append(f"| {row['method']} | {row['ooa']:.2f} | {row['br']:.2f} | {row['bp']:.2f} | "
+                     f"{row.get('mean_superpoints', row.get('superpoints', float('nan'))):.0f} |")
+    lines += ["", "| file | method | OOA | BR | BP | superpoints |", "|---|---|---|---|---|---|"]
+    for row in res["results"]:
+        lines.append(f"| {os.path.basename(str(row['scene']))} | {row['method']} | {row['ooa']:.2f} | "
+                     f"{row['br']:.2f} | {row['bp']:.2f} | {row.get('n_superpoints', row.get('count', ''))} |")
+    _append("\n".join(lines) + "\n", args.no_append)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"summary": res["summary"], "results": [
+            {k: v for k, v in r.items() if k != "superpoints"} for r in res["results"]]}, indent=1, default=str))
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=int, default=10_000_000)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--model", default="default", help="'default', a checkpoint path, or 'none'")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--card", action="store_true", help="held-out comparison for the model card")
+    ap.add_argument("--n-superpoints", type=int, default=1050)
+    ap.add_argument("--json", default=None, help="card mode: also write the results here")
+    ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
+    args = ap.parse_args(argv)
+    return card(args, argv) if args.card else speed(args, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
