@@ -29,24 +29,22 @@ std::uint64_t hilbert3(std::uint64_t x, std::uint64_t y, std::uint64_t z, int de
     std::uint64_t X[3] = {x, y, z};
     const std::uint64_t M = std::uint64_t(1) << (depth - 1);
     // Inverse undo: walk the levels from the top, reflecting/exchanging lower bits.
+    // Branch-free: the bits are data-dependent, so branches would mispredict half the time.
     for (std::uint64_t Q = M; Q > 1; Q >>= 1) {
         const std::uint64_t P = Q - 1;
         for (int i = 0; i < 3; ++i) {
-            if (X[i] & Q) {
-                X[0] ^= P;  // invert
-            } else {
-                const std::uint64_t t = (X[0] ^ X[i]) & P;  // exchange
-                X[0] ^= t;
-                X[i] ^= t;
-            }
+            const std::uint64_t set = std::uint64_t(0) - ((X[i] & Q) != 0);  // all ones if bit set
+            X[0] ^= P & set;                                                  // invert
+            const std::uint64_t t = (X[0] ^ X[i]) & P & ~set;                 // exchange
+            X[0] ^= t;
+            X[i] ^= t;
         }
     }
     // Gray encode.
     X[1] ^= X[0];
     X[2] ^= X[1];
     std::uint64_t t = 0;
-    for (std::uint64_t Q = M; Q > 1; Q >>= 1)
-        if (X[2] & Q) t ^= Q - 1;
+    for (std::uint64_t Q = M; Q > 1; Q >>= 1) t ^= (Q - 1) & (std::uint64_t(0) - ((X[2] & Q) != 0));
     for (auto& v : X) v ^= t;
     // The transpose holds the index bits axis-interleaved, X[0] most significant.
     return morton3(X[0], X[1], X[2]);
