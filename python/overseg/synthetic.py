@@ -630,10 +630,9 @@ def _vertical_samples(rng, kind, P, terrain, n_target: int, density: float, wall
             continue
         cw = np.cumsum(w)
         got = 0
-        tries = 0
-        while got < cnt and tries < 30:  # rejection sampling; gives up on walls outside the extent
-            tries += 1
-            m = int((cnt - got) * 1.3) + 8
+        stall = 0
+        while got < cnt and stall < 30:  # rejection sampling; gives up on walls outside the extent
+            m = min(int((cnt - got) * 1.3) + 8, _CHUNK)
             pick = np.minimum(np.searchsorted(cw, rng.random(m) * cw[-1], side="right"), len(w) - 1)
             if name == "wall":
                 E = ref[pick]
@@ -667,6 +666,7 @@ def _vertical_samples(rng, kind, P, terrain, n_target: int, density: float, wall
             idx = np.flatnonzero(ok)[: cnt - got]
             xs.append(x[idx]); ys.append(y[idx]); zs.append(z[idx]); os_.append(obj[idx])
             got += len(idx)
+            stall = stall + 1 if len(idx) == 0 else 0
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(zs), np.concatenate(os_)
 
 
@@ -739,8 +739,9 @@ def _urban(n: int, rng: np.random.Generator, extent, density: float, rgb: bool, 
             out.put(pos, x, y, z, obj, rng, kind, P, lay, noise)
         pos += m
         t_start = t_end
-    if len(vx):
-        out.put(pos, vx, vy, vz, vo, rng, kind, P, lay, noise, vertical=True)
+    for s0 in range(0, len(vx), _CHUNK):
+        sl = slice(s0, s0 + _CHUNK)
+        out.put(pos + s0, vx[sl], vy[sl], vz[sl], vo[sl], rng, kind, P, lay, noise, vertical=True)
     return out, dict(extent=(0.0, 0.0, W, H), density=density, n_objects=int(len(kind)))
 
 
