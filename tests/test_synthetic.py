@@ -181,11 +181,12 @@ def test_bad_arguments(kwargs):
 def test_ten_million_points_fast():
     import time
 
-    t = time.perf_counter()
+    # CPU time of this process (single-threaded numpy), robust to a busy shared machine
+    t = time.process_time()
     c = synthetic.generate_scene("urban", 10_000_000, seed=0)
-    dt = time.perf_counter() - t
+    dt = time.process_time() - t
     assert len(c) == 10_000_000
-    assert dt < 40.0
+    assert dt < 30.0
 
 
 def test_extent_box_places_the_scene():
