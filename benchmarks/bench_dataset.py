@@ -112,10 +112,12 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         scenes = make_tiles(args.points, args.tiles, args.seed)
         t_gen = time.perf_counter() - t0
+        load0 = os.getloadavg()[0]
         with TreeRss() as rss:
             t1 = time.perf_counter()
             man = build_dataset(scenes, tmp / "ds", block_size=args.block_size, workers=args.workers, progress=False)
             wall = time.perf_counter() - t1
+        load1 = os.getloadavg()[0]
         c = man["counts"]
         blocks = c["samples"]
         size_mb = sum(f.stat().st_size for f in (tmp / "ds" / "shards").glob("*.npz")) / 2**20
@@ -136,6 +138,8 @@ def main(argv=None) -> int:
             "peak_total_mb": rss.peak_total / 2**20,
             "dataset_mb": size_mb,
             "gen_s": t_gen,
+            "loadavg_start": load0,
+            "loadavg_end": load1,
         }
     for k, v in res.items():
         print(f"{k:18s} {v:.3f}" if isinstance(v, float) else f"{k:18s} {v}")
@@ -158,7 +162,8 @@ def append(res: dict, argv) -> None:
         f"Python {platform.python_version()}. Command: `{cmd.strip()}`.",
         f"Synthetic urban scene of {res['points']:,} points cut into {res['tiles']} tiles (one Dask task per tile, "
         f"{res['workers']} worker processes), 50 m blocks, classical teacher (ops.cluster_grid), "
-        f"kNN k=10 r=1 m refinement.",
+        f"kNN k=10 r=1 m refinement. 1-min load average {res['loadavg_start']:.1f} at the start, "
+        f"{res['loadavg_end']:.1f} at the end (other jobs on the machine slow every number down).",
         "",
         "| blocks | points in blocks | regions | wall s | blocks/s | Mpoints/s | peak RSS driver MB | peak RSS worker MB | peak RSS total MB | dataset MB |",
         "|---|---|---|---|---|---|---|---|---|---|",
