@@ -54,7 +54,9 @@ BevRaster rasterize_bev(const T* xyz, std::size_t n, const A* attrs, std::size_t
     // with sequential reads and no sort.
     std::vector<std::uint32_t> count(np, 0);
     std::vector<double> sums(np * c, 0.0);
-    const std::size_t bands = std::min<std::size_t>(static_cast<std::size_t>(resolve_threads(threads)), r.h);
+    // Each band rescans all points, so never use more bands than cores (or rows).
+    const std::size_t bands = std::min<std::size_t>(
+        {static_cast<std::size_t>(resolve_threads(threads)), static_cast<std::size_t>(resolve_threads(0)), r.h});
     parallel_chunks(np, bands, threads, [&](std::size_t pb, std::size_t pe, std::size_t) {
         const index_t lo = static_cast<index_t>(pb), hi = static_cast<index_t>(pe);
         for (std::size_t i = 0; i < n; ++i) {
