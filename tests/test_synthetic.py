@@ -186,6 +186,7 @@ def test_ten_million_points_fast():
     c = synthetic.generate_scene("urban", 10_000_000, seed=0)
     dt = time.process_time() - t
     assert len(c) == 10_000_000
+    assert np.isfinite(c.xyz).all()
     assert dt < 30.0
 
 

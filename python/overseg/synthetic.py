@@ -1218,9 +1218,10 @@ def _indoor(n: int, rng: np.random.Generator, extent, ppr: float, rgb: bool, noi
         rb = rooms[room].astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / d
-            tx = (np.where(d[0] > 0, rb[1], rb[0]) - o[0]) * inv[0]
-            ty = (np.where(d[1] > 0, rb[3], rb[2]) - o[1]) * inv[1]
-            tz = (np.where(d[2] > 0, rb[5], rb[4]) - o[2]) * inv[2]
+            # distance to the wall each axis heads for (inf along an axis the ray does not move)
+            tx = np.where(d[0] != 0, (np.where(d[0] > 0, rb[1], rb[0]) - o[0]) * inv[0], _INF32)
+            ty = np.where(d[1] != 0, (np.where(d[1] > 0, rb[3], rb[2]) - o[1]) * inv[1], _INF32)
+            tz = np.where(d[2] != 0, (np.where(d[2] > 0, rb[5], rb[4]) - o[2]) * inv[2], _INF32)
             t = np.minimum(np.minimum(tx, ty), tz)
             # 0 floor, 1 ceiling, 2..5 walls x0, x1, y0, y1
             face = np.where(t == tz, np.where(d[2] < 0, 0, 1),
