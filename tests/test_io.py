@@ -409,3 +409,13 @@ def test_text_misaligned_rows_detected(tmp_path):
     q.write_text("x,y,z\n1,,3\n")
     with pytest.raises(InputError, match="line 2"):
         io.read(q)
+
+
+@pytest.mark.parametrize("ext", FORMATS)
+def test_empty_cloud_round_trip(tmp_path, ext):
+    c = synthetic.generate_scene("urban", 0)
+    io.write(tmp_path / f"e.{ext}", c, np.zeros(0, int))
+    d = io.read(tmp_path / f"e.{ext}")
+    assert len(d) == 0
+    if ext != "npy":
+        assert "superpoint" in d.attributes and "intensity" in d.attributes

@@ -1139,6 +1139,17 @@ def _read_text(p: Path) -> PointCloud:
         first = line
         break
     if first is None:
+        if names is not None and len(names) >= 3:  # a header and no rows: an empty cloud
+            names = _dedupe(names)
+            low = [nm.lower().lstrip("/") for nm in names]
+            xi = [low.index(c) for c in ("x", "y", "z")] if all(c in low for c in ("x", "y", "z")) else [0, 1, 2]
+            delim0 = b"," if b"," in data else (b";" if b";" in data else None)
+            return PointCloud(
+                xyz=np.zeros((0, 3)),
+                attributes={nm: np.zeros(0) for j, nm in enumerate(names) if j not in xi},
+                meta={"format": "text", "text_delimiter": delim0.decode() if delim0 else " ", "text_header": True,
+                      "text_columns": names, "text_xyz_names": [names[j] for j in xi]},
+            )
         raise InputError(f"{p}: no numeric data lines found")
     delim = _detect_delim(first)
     ncols = len(_split(first, delim))
