@@ -11,7 +11,7 @@ namespace overseg {
 
 namespace {
 
-constexpr std::size_t kLeafSize = 10;
+constexpr std::size_t kLeafSize = 16;
 constexpr std::uint32_t kNoId = 0xFFFFFFFFu;
 
 template <class T>
@@ -33,6 +33,7 @@ struct Tree {
     std::vector<Pt<T>> pts;
     std::vector<Node<T>> nodes;           // preorder
     std::vector<std::uint32_t> leaves;    // leaf node ids in tree order
+    std::vector<std::uint32_t> parent;    // parent node id (root: itself)
 };
 
 // Node count of a subtree over n points; the shape depends on n only, so children's
@@ -150,8 +151,15 @@ Tree<T> build_tree(const T* xyz, std::size_t n, const double* origin, int thread
         while ((1 << levels) < 2 * workers && levels < 8) ++levels;
     if (n < 100000) levels = 0;
     build_node(t, shape, 0, 0, n, lo, hi, levels);
-    for (std::size_t i = 0; i < m; ++i)
-        if (t.nodes[i].right < 0) t.leaves.push_back(static_cast<std::uint32_t>(i));
+    t.parent.assign(m, 0);
+    for (std::size_t i = 0; i < m; ++i) {
+        if (t.nodes[i].right < 0) {
+            t.leaves.push_back(static_cast<std::uint32_t>(i));
+        } else {
+            t.parent[i + 1] = static_cast<std::uint32_t>(i);
+            t.parent[static_cast<std::size_t>(t.nodes[i].right)] = static_cast<std::uint32_t>(i);
+        }
+    }
     return t;
 }
 
@@ -196,27 +204,24 @@ inline void scan_leaf(const Pt<T>* pts, const Node<T>& nd, const double q[3], st
     }
 }
 
-// buf (k entries) ends sorted by (d2, id); unfilled entries keep id == kNoId.
 template <class T>
-void search(const Tree<T>& t, const double q[3], std::uint32_t self, std::int64_t own_leaf, double r2, Cand* buf,
-            std::size_t k) {
-    for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{r2, kNoId};
+inline void descend(const Tree<T>& t, std::uint32_t start, double start_d2, const double q[3], std::uint32_t self,
+                    Cand* buf, std::size_t k) {
     const Node<T>* nodes = t.nodes.data();
     const Pt<T>* pts = t.pts.data();
-    if (own_leaf >= 0) scan_leaf(pts, nodes[own_leaf], q, self, buf, k);
     struct Item {
         double d2;
         std::uint32_t node;
     };
     Item stack[192];
     int sp = 0;
-    stack[sp++] = Item{box_d2(nodes[0], q), 0};
+    stack[sp++] = Item{start_d2, start};
     while (sp > 0) {
         const Item it = stack[--sp];
         const Node<T>& nd = nodes[it.node];
         if (!better(it.d2, nd.min_id, buf[k - 1])) continue;
         if (nd.right < 0) {
-            if (static_cast<std::int64_t>(it.node) != own_leaf) scan_leaf(pts, nd, q, self, buf, k);
+            scan_leaf(pts, nd, q, self, buf, k);
             continue;
         }
         const std::uint32_t l = it.node + 1;
@@ -224,7 +229,6 @@ void search(const Tree<T>& t, const double q[3], std::uint32_t self, std::int64_
         const double dl = box_d2(nodes[l], q);
         const double dr = box_d2(nodes[r], q);
         const Cand& w = buf[k - 1];
-        // Push the farther child first so the nearer one is searched next.
         if (dl <= dr) {
             if (better(dr, nodes[r].min_id, w)) stack[sp++] = Item{dr, r};
             if (better(dl, nodes[l].min_id, w)) stack[sp++] = Item{dl, l};
@@ -232,6 +236,32 @@ void search(const Tree<T>& t, const double q[3], std::uint32_t self, std::int64_
             if (better(dl, nodes[l].min_id, w)) stack[sp++] = Item{dl, l};
             if (better(dr, nodes[r].min_id, w)) stack[sp++] = Item{dr, r};
         }
+    }
+}
+
+// Query from the root (knn_query). buf (k entries) ends sorted by (d2, id); unfilled
+// entries keep id == kNoId.
+template <class T>
+void search(const Tree<T>& t, const double q[3], double r2, Cand* buf, std::size_t k) {
+    for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{r2, kNoId};
+    descend(t, 0, box_d2(t.nodes[0], q), q, kNoId, buf, k);
+}
+
+// Self query from its own leaf upwards: scan the leaf, then at each ancestor search the
+// sibling subtree (pruned by its box).
+template <class T>
+void search_up(const Tree<T>& t, const double q[3], std::uint32_t self, std::uint32_t leaf, double r2, Cand* buf,
+               std::size_t k) {
+    for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{r2, kNoId};
+    const Node<T>* nodes = t.nodes.data();
+    scan_leaf(t.pts.data(), nodes[leaf], q, self, buf, k);
+    std::uint32_t node = leaf;
+    while (node != 0) {
+        const std::uint32_t p = t.parent[node];
+        const std::uint32_t sib = (node == p + 1) ? static_cast<std::uint32_t>(nodes[p].right) : p + 1;
+        const double d = box_d2(nodes[sib], q);
+        if (better(d, nodes[sib].min_id, buf[k - 1])) descend(t, sib, d, q, self, buf, k);
+        node = p;
     }
 }
 
@@ -281,7 +311,7 @@ KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, con
                                 const Pt<T>& p = t.pts[s];
                                 const double q[3] = {static_cast<double>(p.x[0]), static_cast<double>(p.x[1]),
                                                      static_cast<double>(p.x[2])};
-                                search(t, q, p.id, leaf, r2, buf.data(), k);
+                                search_up(t, q, p.id, leaf, r2, buf.data(), k);
                                 const std::size_t row = static_cast<std::size_t>(p.id) * k;
                                 write_row(buf.data(), k, r.indices.data() + row, r.distances.data() + row);
                             }
@@ -307,7 +337,7 @@ KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t
                         for (std::size_t i = b; i < e; ++i) {
                             double q[3];
                             for (int a = 0; a < 3; ++a) q[a] = static_cast<double>(stored(query, i, a, origin));
-                            search(t, q, kNoId, -1, r2, buf.data(), k);
+                            search(t, q, r2, buf.data(), k);
                             write_row(buf.data(), k, r.indices.data() + i * k, r.distances.data() + i * k);
                         }
                     });

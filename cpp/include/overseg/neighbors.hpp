@@ -2,12 +2,13 @@
 // Algorithm: a bucket kd-tree (leaves of at most kLeafSize points) built by median
 // splits (std::nth_element on the total order (coordinate, point id)) along the widest
 // axis of the cell; every node keeps the tight bounding box of its points and their
-// smallest id. A query is a best-first depth-first search that starts in the query's
-// own leaf, visits the nearer child first and skips a subtree when its box distance and
-// smallest id cannot beat the current k-th candidate under the order (d^2, id), so the
-// answer is the unique exact top-k with ties broken by the smaller id, for any tree
-// shape and any thread count. Self queries run leaf by leaf in tree order, so the data
-// a query touches is mostly in cache.
+// smallest id. A self query scans its own leaf, then walks up the ancestors and searches
+// each sibling subtree depth-first, nearer child first, skipping a subtree when its box
+// distance and smallest id cannot beat the current k-th candidate under the order
+// (d^2, id); so the answer is the unique exact top-k with ties broken by the smaller id,
+// for any tree shape and any thread count. Self queries run leaf by leaf in tree order,
+// so the data a query touches is mostly in cache; external queries (knn_query) search
+// from the root.
 // Cost: build O(N log N); a query O(log N + k) expected for clouds without huge
 // degeneracies (cf. Friedman, Bentley & Finkel 1977; Arya & Mount 1993). Memory: one
 // (x, y, z, id) copy of the points in tree order plus ~2N/kLeafSize nodes.
