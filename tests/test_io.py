@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from overseg import io, synthetic
 from overseg.errors import InputError
 

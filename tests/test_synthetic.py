@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from overseg import synthetic
 from overseg.errors import InputError
 from overseg.io import PointCloud

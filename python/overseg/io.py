@@ -33,14 +33,14 @@ file.
 from __future__ import annotations
 
 import copy
-import math
 import os
 import re
 import struct
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
+from typing import Any, Union
 
 import numpy as np
 
@@ -51,7 +51,7 @@ __all__ = ["PointCloud", "read", "write", "iter_chunks", "LasWriter", "FORMATS",
 PathLike = Union[str, "os.PathLike[str]"]
 
 #: extension -> format name
-FORMATS: Dict[str, str] = {
+FORMATS: dict[str, str] = {
     ".las": "las",
     ".laz": "laz",
     ".ply": "ply",
@@ -86,9 +86,9 @@ class PointCloud:
     """
 
     xyz: np.ndarray
-    attributes: Dict[str, np.ndarray] = field(default_factory=dict)
-    labels: Optional[np.ndarray] = None
-    meta: Dict[str, Any] = field(default_factory=dict)
+    attributes: dict[str, np.ndarray] = field(default_factory=dict)
+    labels: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         xyz = np.asarray(self.xyz)
@@ -125,7 +125,7 @@ class PointCloud:
     def n_points(self) -> int:
         return len(self)
 
-    def subset(self, index: Any) -> "PointCloud":
+    def subset(self, index: Any) -> PointCloud:
         """A new cloud with the points selected by ``index`` (boolean mask, indices or slice)."""
         if isinstance(index, slice):
             sel = index
@@ -145,7 +145,7 @@ class PointCloud:
             meta=dict(self.meta),
         )
 
-    def copy(self) -> "PointCloud":
+    def copy(self) -> PointCloud:
         """A deep copy of the arrays (meta is copied shallowly)."""
         return PointCloud(
             xyz=self.xyz.copy(),
@@ -169,7 +169,7 @@ def _path(path: Any, name: str = "path") -> Path:
     raise InputError(f"{name}: expected a file path (str or os.PathLike), got {type(path).__name__}")
 
 
-def detect_format(path: PathLike, head: Optional[bytes] = None) -> str:
+def detect_format(path: PathLike, head: bytes | None = None) -> str:
     """Format name of ``path`` from its extension, else from its first bytes."""
     p = _path(path)
     ext = p.suffix.lower()
@@ -199,7 +199,7 @@ def detect_format(path: PathLike, head: Optional[bytes] = None) -> str:
     )
 
 
-def _check_superpoints(superpoints: Any, n: int) -> Optional[np.ndarray]:
+def _check_superpoints(superpoints: Any, n: int) -> np.ndarray | None:
     if superpoints is None:
         return None
     mod = type(superpoints).__module__
@@ -226,7 +226,7 @@ def _check_field(fieldname: Any) -> str:
     return fieldname
 
 
-def _with_labels(cloud: PointCloud) -> Dict[str, np.ndarray]:
+def _with_labels(cloud: PointCloud) -> dict[str, np.ndarray]:
     """The attributes to write: the cloud's attributes, plus ``label`` when the labels are
     not already one of them."""
     attrs = dict(cloud.attributes)
@@ -284,7 +284,7 @@ def _apply_labels(cloud: PointCloud, labels: Any, p: Path) -> PointCloud:
 # --------------------------------------------------------------------------- public API
 
 
-def read(path: PathLike, *, labels: Optional[str] = None, format: Optional[str] = None) -> PointCloud:
+def read(path: PathLike, *, labels: str | None = None, format: str | None = None) -> PointCloud:
     """Read a point cloud file into a :class:`PointCloud`.
 
     Parameters
@@ -330,8 +330,8 @@ def write(
     superpoints: Any = None,
     *,
     field: str = "superpoint",
-    format: Optional[str] = None,
-    ascii: Optional[bool] = None,
+    format: str | None = None,
+    ascii: bool | None = None,
 ) -> Path:
     """Write ``cloud`` (every point and attribute) and optional superpoint ids to ``path``.
 
@@ -391,7 +391,7 @@ def write(
 
 
 def iter_chunks(
-    path: PathLike, chunk_size: int = 1_000_000, *, labels: Optional[str] = None
+    path: PathLike, chunk_size: int = 1_000_000, *, labels: str | None = None
 ) -> Iterator[PointCloud]:
     """Iterate over a file in clouds of at most ``chunk_size`` points.
 
@@ -489,9 +489,9 @@ def _check_las_file(p: Path) -> None:
         raise InputError(f"{p}: truncated LAZ file: no compressed point data")
 
 
-def _las_meta(header, fmt: str) -> Dict[str, Any]:
+def _las_meta(header, fmt: str) -> dict[str, Any]:
     pf = header.point_format
-    meta: Dict[str, Any] = {
+    meta: dict[str, Any] = {
         "format": fmt,
         "las_header": header,
         "version": str(header.version),
@@ -529,15 +529,15 @@ def _las_meta(header, fmt: str) -> Dict[str, Any]:
     return meta
 
 
-def _las_cloud(las, meta: Dict[str, Any], header) -> PointCloud:
+def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
     pf = las.point_format
     raw = las.points.array
     xyz = np.empty((len(raw), 3), np.float64)
     sc, of = header.scales, header.offsets
     for i, c in enumerate("XYZ"):
         xyz[:, i] = raw[c] * float(sc[i]) + float(of[i])
-    attrs: Dict[str, np.ndarray] = {}
-    scaled = meta.get("las_scaled_extra", {})
+    attrs: dict[str, np.ndarray] = {}
+    meta.get("las_scaled_extra", {})
     for name in pf.dimension_names:
         if name in ("X", "Y", "Z"):
             continue
@@ -563,7 +563,7 @@ def _read_las(p: Path) -> PointCloud:
     return _las_cloud(las, meta, las.header)
 
 
-def _new_las_header(cloud: PointCloud, attrs: Dict[str, np.ndarray]):
+def _new_las_header(cloud: PointCloud, attrs: dict[str, np.ndarray]):
     import laspy
 
     names = set(attrs)
@@ -591,7 +591,7 @@ def _new_las_header(cloud: PointCloud, attrs: Dict[str, np.ndarray]):
     return header
 
 
-def _las_type(arr: np.ndarray) -> Tuple[str, np.ndarray]:
+def _las_type(arr: np.ndarray) -> tuple[str, np.ndarray]:
     """LAS extra-bytes type string and the array converted to it."""
     a = np.asarray(arr)
     if a.dtype == bool:
@@ -608,7 +608,7 @@ def _las_type(arr: np.ndarray) -> Tuple[str, np.ndarray]:
     raise InputError(f"attribute of shape {a.shape} cannot be stored in LAS extra bytes (at most 3 values per point)")
 
 
-def _las_plan(cloud: PointCloud, attrs: Dict[str, np.ndarray]):
+def _las_plan(cloud: PointCloud, attrs: dict[str, np.ndarray]):
     """Header for writing ``attrs`` (the source header when the cloud came from LAS, else a
     new LAS 1.4 one), with extra dimensions added for fields the point format lacks
     (upgrading the file to LAS 1.4 first). Returns (header, {field: dimension name})."""
@@ -621,8 +621,8 @@ def _las_plan(cloud: PointCloud, attrs: Dict[str, np.ndarray]):
     pf = header.point_format
     std = set(pf.standard_dimension_names)
     existing = set(pf.extra_dimension_names)
-    target: Dict[str, str] = {}
-    new_extra: List[Tuple[str, str]] = []
+    target: dict[str, str] = {}
+    new_extra: list[tuple[str, str]] = []
     for name, arr in attrs.items():
         if name in ("X", "Y", "Z") or name.lower() in ("x", "y", "z"):
             continue
@@ -649,7 +649,7 @@ def _las_plan(cloud: PointCloud, attrs: Dict[str, np.ndarray]):
     return header, target
 
 
-def _las_data(header, cloud: PointCloud, attrs: Dict[str, np.ndarray], target: Dict[str, str], scaled, *,
+def _las_data(header, cloud: PointCloud, attrs: dict[str, np.ndarray], target: dict[str, str], scaled, *,
               fixed_offset: bool = False):
     import laspy
 
@@ -667,7 +667,7 @@ def _las_data(header, cloud: PointCloud, attrs: Dict[str, np.ndarray], target: D
     return las
 
 
-def _write_las(tmp: Path, target_path: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt: str,
+def _write_las(tmp: Path, target_path: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt: str,
                _ascii) -> None:
     header, target = _las_plan(cloud, attrs)
     scaled = cloud.meta.get("las_scaled_extra", {}) if cloud.meta.get("las_header") is not None else {}
@@ -760,7 +760,7 @@ class LasWriter:
             self._writer = None
         _cleanup(self._tmp)
 
-    def __enter__(self) -> "LasWriter":
+    def __enter__(self) -> LasWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -858,7 +858,7 @@ def _read_ply(p: Path) -> PointCloud:
     return PointCloud(xyz=xyz, attributes=attrs, meta=meta)
 
 
-def _ply_dtype(a: np.ndarray, name: str) -> Tuple[np.dtype, np.ndarray]:
+def _ply_dtype(a: np.ndarray, name: str) -> tuple[np.dtype, np.ndarray]:
     if a.dtype == bool:
         a = a.astype(np.uint8)
     dt = np.dtype(a.dtype).newbyteorder("=")
@@ -874,15 +874,15 @@ def _ply_dtype(a: np.ndarray, name: str) -> Tuple[np.dtype, np.ndarray]:
     raise InputError(f"cloud.attributes[{name!r}]: dtype {a.dtype} cannot be stored in PLY")
 
 
-def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, ascii_) -> None:
+def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, ascii_) -> None:
     import plyfile
 
     meta = cloud.meta if cloud.meta.get("format") == "ply" else {}
     n = len(cloud)
     xn = meta.get("ply_xyz_names", ["x", "y", "z"])
     xdt = meta.get("ply_xyz_dtype", ["f8", "f8", "f8"])
-    fields: List[Tuple] = []
-    cols: List[Tuple[str, np.ndarray]] = []
+    fields: list[tuple] = []
+    cols: list[tuple[str, np.ndarray]] = []
     for i in range(3):
         dt = np.dtype(xdt[i])
         fields.append((xn[i], dt))
@@ -940,7 +940,7 @@ def _read_npy(p: Path) -> PointCloud:
     return PointCloud(xyz=arr[:, :3].astype(np.float64), attributes=attrs, meta=meta)
 
 
-def _from_named(arrays: Dict[str, np.ndarray], p: Path, fmt: str, meta: Dict[str, Any]) -> PointCloud:
+def _from_named(arrays: dict[str, np.ndarray], p: Path, fmt: str, meta: dict[str, Any]) -> PointCloud:
     low = {k.lower(): k for k in arrays}
     xyz = None
     keys: Any = None
@@ -984,10 +984,10 @@ def _read_npz(p: Path) -> PointCloud:
     return _from_named(arrays, p, "npz", {})
 
 
-def _write_npz(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
+def _write_npz(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
     meta = cloud.meta if cloud.meta.get("format") in ("npz",) else {}
     keys = meta.get("npz_xyz_keys", "xyz")
-    out: Dict[str, np.ndarray] = {}
+    out: dict[str, np.ndarray] = {}
     if isinstance(keys, (list, tuple)):
         for i, k in enumerate(keys):
             out[k] = cloud.xyz[:, i]
@@ -1003,7 +1003,7 @@ def _write_npz(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.n
         np.savez(f, **out)
 
 
-def _columns(cloud: PointCloud, attrs: Dict[str, np.ndarray]) -> Tuple[List[str], List[np.ndarray]]:
+def _columns(cloud: PointCloud, attrs: dict[str, np.ndarray]) -> tuple[list[str], list[np.ndarray]]:
     names, cols = ["x", "y", "z"], [cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]]
     for k, v in attrs.items():
         a = np.asarray(v)
@@ -1020,7 +1020,7 @@ def _columns(cloud: PointCloud, attrs: Dict[str, np.ndarray]) -> Tuple[List[str]
     return names, cols
 
 
-def _write_npy(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
+def _write_npy(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
     if cloud.meta.get("npy_structured"):
         names, cols = _columns(cloud, attrs)
         arr = np.empty(len(cloud), dtype=[(nm, c.dtype) for nm, c in zip(names, cols)])
@@ -1058,7 +1058,7 @@ def _read_kitti(p: Path) -> PointCloud:
                       meta={"format": "kitti"})
 
 
-def _write_kitti(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
+def _write_kitti(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
     extra = [k for k in attrs if k != "intensity"]
     if extra:
         raise InputError(
@@ -1086,13 +1086,13 @@ def _is_number(tok: bytes) -> bool:
         return False
 
 
-def _split(line: bytes, delim: Optional[bytes]) -> List[bytes]:
+def _split(line: bytes, delim: bytes | None) -> list[bytes]:
     if delim is None:
         return line.split()
     return [t.strip() for t in line.split(delim)]
 
 
-def _detect_delim(line: bytes) -> Optional[bytes]:
+def _detect_delim(line: bytes) -> bytes | None:
     for d in (b",", b";", b"\t"):
         if d in line:
             return d if d != b"\t" else None
@@ -1106,10 +1106,10 @@ def _read_text(p: Path) -> PointCloud:
     if b"\x00" in data[:4096]:
         raise InputError(f"{p}: not a text point file (binary content)")
     pos, lineno = 0, 0
-    comment_names: Optional[List[str]] = None
-    names: Optional[List[str]] = None
+    comment_names: list[str] | None = None
+    names: list[str] | None = None
     n_total = len(data)
-    first: Optional[bytes] = None
+    first: bytes | None = None
     while pos < n_total:
         nl = data.find(b"\n", pos)
         end = n_total if nl < 0 else nl
@@ -1241,8 +1241,8 @@ def _check_row_lengths(p: Path, block: bytes, ncols: int, line_base: int) -> Non
         raise InputError(f"{p}: line {line_base + ln + 1}: expected {ncols} values, got {int(per_line[ln])}")
 
 
-def _dedupe(names: List[str]) -> List[str]:
-    seen: Dict[str, int] = {}
+def _dedupe(names: list[str]) -> list[str]:
+    seen: dict[str, int] = {}
     out = []
     for i, nm in enumerate(names):
         nm = nm or f"col{i}"
@@ -1298,7 +1298,7 @@ def _float_format(c: np.ndarray) -> str:
     return "%r"
 
 
-def _write_text(tmp: Path, target: Path, cloud: PointCloud, attrs: Dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
+def _write_text(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
     names, cols = _columns(cloud, attrs)
     src_text = cloud.meta.get("format") == "text"
     if src_text:

@@ -35,7 +35,8 @@ The result is deterministic for given arguments and seed.
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Optional, Sequence, Tuple, Union
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,7 @@ __all__ = [
 ]
 
 #: Semantic classes of the synthetic scenes (label id -> name).
-CLASS_NAMES: Dict[int, str] = {
+CLASS_NAMES: dict[int, str] = {
     0: "ground",
     1: "building",
     2: "vegetation",  # trees: crowns and trunks
@@ -66,10 +67,10 @@ CLASS_NAMES: Dict[int, str] = {
 
 #: LAS classification code written for each class (ASPRS: 2 ground, 3 low vegetation,
 #: 5 high vegetation, 6 building; 64+ user definable).
-ASPRS_CODES: Dict[int, int] = {0: 2, 1: 6, 2: 5, 3: 3, 4: 64, 5: 65, 6: 66, 7: 67, 8: 68, 9: 69}
+ASPRS_CODES: dict[int, int] = {0: 2, 1: 6, 2: 5, 3: 3, 4: 64, 5: 65, 6: 66, 7: 67, 8: 68, 9: 69}
 
 #: A display colour per class (RGB 0-255).
-CLASS_COLORS: Dict[int, Tuple[int, int, int]] = {
+CLASS_COLORS: dict[int, tuple[int, int, int]] = {
     0: (150, 130, 100),
     1: (220, 80, 60),
     2: (40, 150, 50),
@@ -113,7 +114,7 @@ class _Objects:
         self._par.append(np.asarray(par, dtype=np.float64))
         self._box.append(np.asarray(box, dtype=np.float64))
 
-    def finish(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self._kind:
             return np.zeros(0, np.int64), np.zeros((0, _NP)), np.zeros((0, 4))
         return np.concatenate(self._kind), np.concatenate(self._par), np.concatenate(self._box)
@@ -191,7 +192,7 @@ def _check_kind(kind: Any) -> str:
     return kind
 
 
-def _extent_xy(extent: Any, name: str = "extent") -> Optional[Tuple[float, float]]:
+def _extent_xy(extent: Any, name: str = "extent") -> tuple[float, float] | None:
     if extent is None:
         return None
     if isinstance(extent, (int, float)) and not isinstance(extent, bool):
@@ -305,7 +306,7 @@ def _lot_origin(i: np.ndarray) -> np.ndarray:
     return (i // 2) * _PERIOD + _ROAD_HALF + (i % 2) * _LOT
 
 
-def _urban_layout(rng: np.random.Generator, W: float, H: float, terrain: _Terrain) -> Dict[str, Any]:
+def _urban_layout(rng: np.random.Generator, W: float, H: float, terrain: _Terrain) -> dict[str, Any]:
     nlx = int(math.ceil(W / _PERIOD)) * 2
     nly = int(math.ceil(H / _PERIOD)) * 2
     lx, ly = np.meshgrid(np.arange(nlx), np.arange(nly), indexing="ij")
@@ -664,7 +665,10 @@ def _vertical_samples(rng, kind, P, terrain, n_target: int, density: float, wall
                 obj = o
             ok &= (x >= 0) & (x <= W) & (y >= 0) & (y <= H)
             idx = np.flatnonzero(ok)[: cnt - got]
-            xs.append(x[idx]); ys.append(y[idx]); zs.append(z[idx]); os_.append(obj[idx])
+            xs.append(x[idx])
+            ys.append(y[idx])
+            zs.append(z[idx])
+            os_.append(obj[idx])
             got += len(idx)
             stall = stall + 1 if len(idx) == 0 else 0
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(zs), np.concatenate(os_)
@@ -813,7 +817,7 @@ _FACADE_RGB = np.array([[215, 205, 185], [180, 120, 90], [150, 150, 155], [230, 
 _INF32 = np.float32(np.inf)
 
 
-def _street_layout(rng: np.random.Generator, L: float, zt) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _street_layout(rng: np.random.Generator, L: float, zt) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Objects along a straight street on the x axis (road |y| < 5.5, sidewalks to |y| = 10)."""
     objs = _Objects()
     for side in (-1.0, 1.0):
@@ -975,7 +979,7 @@ def _cast_profiles(xs, ang_c, ang_s, kind, P, index, zt, rng, sensor_y, sensor_h
                 m = kd == kk
                 r_ = rows[m]
                 o = obj[m]
-                g = lambda i: Pt[i][o].astype(np.float32)[:, None]  # noqa: E731
+                g = lambda i, o=o: Pt[i][o].astype(np.float32)[:, None]  # noqa: E731
                 x = xs32[r_][:, None]
                 oyr, ozr, icr, isr, cr, sr = oy[r_], oz[r_], ic, is_, c, s
                 if kk == _BUILDING:
@@ -1269,10 +1273,10 @@ def generate_scene(
     kind: str = "urban",
     n_points: int = 200_000,
     seed: int = 0,
-    extent: Union[None, float, Sequence[float]] = None,
-    utm_offset: Union[bool, Sequence[float]] = False,
+    extent: None | float | Sequence[float] = None,
+    utm_offset: bool | Sequence[float] = False,
     *,
-    density: Optional[float] = None,
+    density: float | None = None,
     rgb: bool = False,
     noise: float = 0.02,
 ) -> PointCloud:
@@ -1349,7 +1353,7 @@ def generate_scene(
     codes = np.zeros(max(CLASS_NAMES) + 1, np.uint8)
     for k, v in ASPRS_CODES.items():
         codes[k] = v
-    attrs: Dict[str, np.ndarray] = {
+    attrs: dict[str, np.ndarray] = {
         "intensity": out.intensity,
         "classification": codes[out.labels],
         "instance": out.instance,
