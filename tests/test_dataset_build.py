@@ -59,9 +59,10 @@ def test_samples_are_complete_pure_and_connected(built, scenes):
         assert s["coord"][:, 2].min() == 0.0
         # every point in exactly one region, ids 0..K-1
         assert s["region"].min() == 0 and len(np.unique(s["region"])) == s["region"].max() + 1 == meta["n_regions"]
-        # pure
-        lab = np.where(s["label"] < 0, 999, s["label"])
-        assert len(np.unique(np.stack([s["region"], lab], 1), axis=0)) == meta["n_regions"]
+        # pure: one ground-truth label per region among its labelled points
+        have = s["label"] >= 0
+        pairs = np.unique(np.stack([s["region"][have], s["label"][have]], 1), axis=0)
+        assert len(pairs) == len(np.unique(pairs[:, 0]))
         # connected over the same 3D graph the builder used
         from overseg.dataset import block_graph
 
@@ -243,5 +244,6 @@ def test_label_map_dict_and_las_file(tmp_path, shared_data):
     s = DistillationDataset(tmp_path / "ahn", as_numpy=True).read(0)
     assert set(np.unique(s["label"]).tolist()) <= set(np.unique(auto).tolist())
     assert s["region"].min() == 0
-    lab = np.where(s["label"] < 0, 99, s["label"])
-    assert len(np.unique(np.stack([s["region"], lab], 1), axis=0)) == s["region"].max() + 1
+    have = s["label"] >= 0
+    pairs = np.unique(np.stack([s["region"][have], s["label"][have]], 1), axis=0)
+    assert len(pairs) == len(np.unique(pairs[:, 0]))

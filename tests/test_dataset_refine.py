@@ -8,7 +8,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from test_dataset_scenes import toy_scene
 
-from overseg.dataset import block_graph, lift, refine_regions, render_block
+from overseg.dataset import block_graph, lift, propagate_labels, refine_regions, render_block
 
 
 def lift_ref(label_image, pixel_index):
@@ -20,14 +20,16 @@ def lift_ref(label_image, pixel_index):
     return out
 
 
-def assert_pure_and_connected(region, labels, edges):
+def assert_pure_and_connected(region, labels, edges, strict=False):
+    """strict: unlabeled (-1) counts as a label of its own; else purity over labelled points."""
     n = len(region)
     assert region.dtype == np.int64 and region.min() == 0  # no -1: every point in one region
     k = region.max() + 1
     assert np.array_equal(np.unique(region), np.arange(k))
-    # one GT label per region (unlabeled points form a class of their own)
-    pairs = np.unique(np.stack([region, labels], 1), axis=0)
-    assert len(pairs) == k, "a region mixes ground-truth labels"
+    # one GT label per region
+    sel = np.ones(n, bool) if strict else labels >= 0
+    pairs = np.unique(np.stack([region[sel], labels[sel]], 1), axis=0)
+    assert len(np.unique(pairs[:, 0])) == len(pairs), "a region mixes ground-truth labels"
     # connected in the 3D graph: restricted to intra-region edges, one component per region
     e = edges[region[edges[:, 0]] == region[edges[:, 1]]]
     g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
@@ -63,7 +65,9 @@ def test_refined_regions_pure_connected_and_complete():
     lifted = lift(masks, img.pixel_index)
     assert (lifted == -1).any()
     res = refine_regions(local, lifted, labels, k=10, max_radius=1.0, min_region=20)
-    assert_pure_and_connected(res.region, np.where(labels < 0, 99, labels), res.edges)
+    assert_pure_and_connected(res.region, labels, res.edges)
+    strict = refine_regions(local, lifted, labels, k=10, max_radius=1.0, min_region=20, unlabeled="class")
+    assert_pure_and_connected(strict.region, labels, strict.edges, strict=True)
     assert res.n_split >= res.n_regions
     assert np.array_equal(res.lifted, lifted)
     # regions below min_region only survive when no same-label neighbour exists
@@ -95,7 +99,7 @@ def test_overhang_roof_and_ground_are_split():
     left = trees & (local[:, 0] < 10.0)
     right = trees & (local[:, 0] > 10.0)
     assert not set(res2.region[left]) & set(res2.region[right])
-    assert_pure_and_connected(res2.region, np.where(labels < 0, 99, labels), res2.edges)
+    assert_pure_and_connected(res2.region, labels, res2.edges)
 
 
 def test_min_region_merges_same_label_only():
@@ -106,7 +110,25 @@ def test_min_region_merges_same_label_only():
     few = refine_regions(local, lifted, labels, min_region=50)
     many = refine_regions(local, lifted, labels, min_region=1)
     assert few.n_regions < many.n_regions / 5
-    assert_pure_and_connected(few.region, np.where(labels < 0, 99, labels), few.edges)
+    assert_pure_and_connected(few.region, labels, few.edges)
+
+
+def test_unlabeled_points_follow_their_neighbours():
+    # a chain 0-1-2-3-4 in one region: labelled ends, unlabeled middle; node 5 unlabeled, alone
+    edges = np.array([[0, 1], [1, 2], [2, 3], [3, 4]])
+    region = np.array([0, 0, 0, 0, 0, 1])
+    labels = np.array([3, -1, -1, -1, 7, -1])
+    got = propagate_labels(edges, region, labels)
+    assert got.tolist() == [3, 3, 3, 7, 7, -1]  # node 2: tie between 3 and 7 -> smaller; node 5 unreached
+    # not across regions
+    assert propagate_labels(edges, np.array([0, 1, 1, 1, 1, 1]), np.array([3, -1, -1, -1, -1, -1])).tolist() == [3] + [-1] * 5
+    pts = np.column_stack([np.arange(6) * 0.5, np.zeros(6), np.zeros(6)]).astype(np.float32)
+    res = refine_regions(pts, region, labels, edges=edges, min_region=1)
+    assert res.region.tolist() == [0, 0, 0, 1, 1, 2]
+    cls = refine_regions(pts, region, labels, edges=edges, min_region=1, unlabeled="class")
+    assert cls.region.tolist() == [0, 1, 1, 1, 2, 3]
+    with pytest.raises(ValueError, match="unlabeled"):
+        refine_regions(pts, region, labels, edges=edges, unlabeled="drop")
 
 
 def test_graph_and_empty():

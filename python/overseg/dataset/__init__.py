@@ -16,7 +16,7 @@ from .bev import BlockImage, auto_fill_radius, choose_pixel_size, fill_gaps, poi
 from .blocks import Block, block_hash, make_blocks
 from .build import build_dataset, load_scene_labels, process_scene
 from .features import DEFAULT_FEATURES, FEATURE_NAMES, height_above_ground, point_features
-from .refine import RefineResult, block_graph, lift, refine_regions
+from .refine import RefineResult, block_graph, lift, propagate_labels, refine_regions
 from .store import DistillationDataset, Manifest, collate_blocks, load_manifest, split_of
 from .teachers import (
     ClassicalMaskGenerator,
@@ -55,6 +55,7 @@ __all__ = [
     "masks_to_label_image",
     "point_features",
     "process_scene",
+    "propagate_labels",
     "refine_regions",
     "remove_small_regions",
     "render_block",

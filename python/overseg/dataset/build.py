@@ -295,6 +295,7 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
             k=settings["knn"],
             max_radius=settings["max_radius"],
             min_region=settings["min_region"],
+            unlabeled=settings["unlabeled"],
             threads=threads,
         )
         arrays = {
@@ -504,6 +505,7 @@ def build_dataset(
     min_region: int = 20,
     knn: int = 10,
     max_radius: float = 1.0,
+    unlabeled: str = "propagate",
     labels: str | None = "classification",
     label_map: Any = "auto",
     features: Sequence[str] = DEFAULT_FEATURES,
@@ -539,6 +541,8 @@ def build_dataset(
         cells) are dropped: slivers at the edge of a scene or tile.
     min_region : refined regions with fewer points are merged into a same-label neighbour.
     knn, max_radius : 3D graph (k nearest neighbours within max_radius m) for refinement.
+    unlabeled : ``"propagate"``: unlabeled points follow their labelled neighbours and do not
+        cut regions; ``"class"``: they are a class of their own.
     labels : attribute holding the raw class codes (LAS ``classification``); scenes without it
         use ``cloud.labels``; scenes with neither are rejected.
     label_map : ``"auto"`` (``asprs-default`` for LAS classification; a non-LAS cloud's own
@@ -572,6 +576,8 @@ def build_dataset(
         raise InputError(f"val_fraction: expected a number in [0, 1], got {val_fraction!r}")
     if pixel_size is not None and not pixel_size > 0:
         raise InputError(f"pixel_size: expected a positive number or None, got {pixel_size!r}")
+    if unlabeled not in ("propagate", "class"):
+        raise InputError(f"unlabeled: expected 'propagate' or 'class', got {unlabeled!r}")
     if bev_mode not in ("hillshade", "color", "auto"):
         raise InputError(f"bev_mode: expected 'hillshade', 'color' or 'auto', got {bev_mode!r}")
     if int(shard_size) < 1:
@@ -609,6 +615,7 @@ def build_dataset(
         min_region=int(min_region),
         knn=int(knn),
         max_radius=float(max_radius),
+        unlabeled=str(unlabeled),
         labels=labels,
         label_map=_label_map_spec(label_map),
         features=list(features),

@@ -9,9 +9,13 @@
    ground under its overhang). Finally regions smaller than ``min_region`` points are merged
    into an adjacent region with the same label (:func:`overseg.ops.merge_small`).
 
-Labels are used only here; unlabeled points (label -1) are treated as one more class, so
-every point ends in exactly one region, and every region is label-pure and connected in the
-graph.
+Labels are used only here. Unlabeled points (label -1: unclassified, noise, classes a label
+map ignores) carry no ground truth, so by default (``unlabeled="propagate"``) they do not cut
+regions: inside its lifted region each one takes, hop by hop over the graph, the majority
+label of its already-labelled neighbours; those that no labelled point of their region reaches
+form a class of their own (as with ``unlabeled="class"``, where every unlabeled point does).
+Every point ends in exactly one region, every region is connected in the graph and holds one
+ground-truth label among its labelled points.
 """
 
 from __future__ import annotations
@@ -22,8 +26,9 @@ import numpy as np
 
 from .. import ops
 from .._validate import as_index_array, as_points
+from ..errors import InputError
 
-__all__ = ["lift", "RefineResult", "refine_regions", "block_graph"]
+__all__ = ["lift", "RefineResult", "refine_regions", "block_graph", "propagate_labels"]
 
 
 def lift(label_image, pixel_index, *, threads: int = 0) -> np.ndarray:
@@ -35,6 +40,29 @@ def block_graph(xyz, *, k: int = 10, max_radius: float = 1.0, threads: int = 0) 
     """Undirected k-NN edges (E, 2) of a block, limited to ``max_radius`` metres."""
     pts = as_points(xyz, "xyz")
     return np.asarray(ops.knn_edges(pts, int(k), max_radius=float(max_radius), threads=threads), dtype=np.int64)
+
+
+def propagate_labels(edges, region, labels, *, max_hops: int = 64) -> np.ndarray:
+    """Fill unlabeled (-1) nodes with the majority label of labelled graph neighbours of the
+    same region, one hop at a time (ties -> smaller label); unreached nodes stay -1."""
+    lab = np.asarray(labels, dtype=np.int64).copy()
+    reg = np.asarray(region, dtype=np.int64)
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    e = e[reg[e[:, 0]] == reg[e[:, 1]]]
+    a = np.concatenate([e[:, 0], e[:, 1]])
+    b = np.concatenate([e[:, 1], e[:, 0]])
+    for _ in range(int(max_hops)):
+        take = (lab[a] < 0) & (lab[b] >= 0)
+        if not take.any():
+            break
+        tgt, src = a[take], lab[b[take]]
+        # majority label per target node, ties to the smaller label
+        key, cnt = np.unique(np.stack([tgt, src], 1), axis=0, return_counts=True)
+        order = np.lexsort((key[:, 1], -cnt, key[:, 0]))
+        key = key[order]
+        first = np.r_[True, key[1:, 0] != key[:-1, 0]]
+        lab[key[first, 0]] = key[first, 1]
+    return lab
 
 
 @dataclass(frozen=True)
@@ -66,6 +94,7 @@ def refine_regions(
     k: int = 10,
     max_radius: float = 1.0,
     min_region: int = 20,
+    unlabeled: str = "propagate",
     threads: int = 0,
 ) -> RefineResult:
     """Split lifted regions by GT label and 3D connectivity, then merge small ones.
@@ -74,11 +103,15 @@ def refine_regions(
     ----------
     xyz : (n, 3) block coordinates.
     lifted : (n,) region id per point from :func:`lift` (-1 = no mask).
-    labels : (n,) ground-truth label per point (-1 = unlabeled, treated as its own class).
+    labels : (n,) ground-truth label per point (-1 = unlabeled).
     edges : optional precomputed (E, 2) graph; built with :func:`block_graph` otherwise.
     k, max_radius : graph parameters.
     min_region : regions with fewer points are merged into an adjacent same-label region.
+    unlabeled : ``"propagate"`` (unlabeled points follow their labelled neighbours within the
+        region) or ``"class"`` (unlabeled points are a class of their own).
     """
+    if unlabeled not in ("propagate", "class"):
+        raise InputError(f"unlabeled: expected 'propagate' or 'class', got {unlabeled!r}")
     pts = as_points(xyz, "xyz")
     n = len(pts)
     reg = as_index_array(lifted, "lifted", length=n, low=-1)
@@ -91,7 +124,9 @@ def refine_regions(
     edges = np.asarray(edges, dtype=np.int64)
     # points without a mask: one extra region, split below into its connected pieces
     reg = np.where(reg < 0, (int(reg.max()) + 1) if n else 0, reg)
-    # unlabeled points: their own class so that they are split from labeled ones
+    if unlabeled == "propagate" and (lab < 0).any():
+        lab = propagate_labels(edges, reg, lab)
+    # (remaining) unlabeled points: a class of their own, split from labelled ones
     lab = np.where(lab < 0, (int(lab.max()) + 1), lab)
     split = np.asarray(ops.split_components(edges, reg, lab, threads=threads), dtype=np.int64)
     n_split = int(split.max()) + 1 if n else 0
