@@ -142,3 +142,20 @@ def test_spg_connected_and_count_control(scene):
     lab_vox = np.zeros(graph.grid.n_voxels, dtype=np.int64)
     lab_vox[graph.grid.inverse] = vox
     assert n_pieces(graph.edges, lab_vox) == lab_vox.max() + 1
+
+
+def test_spg_cut_pursuit_backend_matches_native_scale(scene):
+    if not baselines.cut_pursuit_available():
+        pytest.skip("cut-pursuit-py not installed (optional extra 'spg')")
+    if not hasattr(ops, "geometric_features"):
+        pytest.skip("needs ops.geometric_features")
+    graph = baselines.spg_graph(scene)
+    lab_cp = baselines.spg(scene, reg_strength=0.1, backend="cut-pursuit", _graph=graph)
+    lab_nat = baselines.spg(scene, reg_strength=0.1, backend="native", _graph=graph)
+    k_cp, k_nat = lab_cp.max() + 1, lab_nat.max() + 1
+    assert 0.33 < k_cp / k_nat < 3.0  # same energy, two solvers: same order of magnitude
+    # the regularisation acts (through the edge weights, see the module docstring)
+    assert baselines.spg(scene, reg_strength=1.0, backend="cut-pursuit", _graph=graph).max() + 1 < k_cp
+    vox = np.zeros(graph.grid.n_voxels, dtype=np.int64)
+    vox[graph.grid.inverse] = lab_cp
+    assert n_pieces(graph.edges, vox) == k_cp
