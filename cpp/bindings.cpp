@@ -15,6 +15,7 @@
 #include "overseg/common.hpp"
 #include "overseg/voxel.hpp"
 // [headers] one include per kernel family, added with its section below.
+#include "overseg/features.hpp"
 #include "overseg/metrics.hpp"
 #include "overseg/neighbors.hpp"
 #include "overseg/bev.hpp"
@@ -433,7 +434,28 @@ void bind_sparse(nb::module_& m) {
 }
 
 // ---------------------------------------------------------------- features
-void bind_features(nb::module_&) {}
+template <class T>
+nb::tuple geometric_features_impl(In2<T> xyz, In2<index_t> neighbors, int threads) {
+    if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
+    const std::size_t n = xyz.shape(0);
+    if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per point");
+    const std::size_t k = neighbors.shape(1);
+    overseg::GeometricFeatures f;
+    {
+        nb::gil_scoped_release release;
+        f = overseg::geometric_features<T>(xyz.data(), n, neighbors.data(), k, threads);
+    }
+    return nb::make_tuple(to_numpy(std::move(f.linearity), {n}), to_numpy(std::move(f.planarity), {n}),
+                          to_numpy(std::move(f.scattering), {n}), to_numpy(std::move(f.verticality), {n}),
+                          to_numpy(std::move(f.normals), {n, 3}), to_numpy(std::move(f.eigenvalues), {n, 3}));
+}
+
+void bind_features(nb::module_& m) {
+    m.def("geometric_features_f32", &geometric_features_impl<float>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a);
+    m.def("geometric_features_f64", &geometric_features_impl<double>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a);
+}
 
 // ---------------------------------------------------------------- metrics
 nb::tuple boundary_counts_impl(In1<index_t> labels, In1<index_t> superpoints, In2<index_t> edges, int tolerance,

@@ -414,6 +414,48 @@ def downsample_map_ref(coords, stride=2, batch=None):
 # ---------------------------------------------------------------- features
 
 
+def geometric_features_ref(xyz, neighbors):
+    """np.linalg.eigh on each neighbourhood's population covariance (point + valid
+    neighbours, entries -1 or equal to the point skipped), SPG definitions.
+    Returns dict of float64 arrays: linearity, planarity, scattering, verticality,
+    normals (n_z >= 0), eigenvalues (descending)."""
+    x = np.asarray(xyz, dtype=np.float64)
+    nb = np.asarray(neighbors)
+    n = len(x)
+    out = {
+        "linearity": np.zeros(n),
+        "planarity": np.zeros(n),
+        "scattering": np.ones(n),
+        "verticality": np.zeros(n),
+        "normals": np.tile([0.0, 0.0, 1.0], (n, 1)),
+        "eigenvalues": np.zeros((n, 3)),
+    }
+    for i in range(n):
+        ids = [i] + [int(j) for j in nb[i] if j >= 0 and j != i]
+        d = x[ids] - x[i]
+        d = d - d.mean(axis=0)
+        cov = d.T @ d / len(ids)
+        if not np.abs(cov).max() > 0:
+            continue
+        w, v = np.linalg.eigh(cov)
+        lam = np.maximum(w[::-1], 0.0)
+        vec = v[:, ::-1]
+        out["eigenvalues"][i] = lam
+        if lam[0] <= 0:
+            continue
+        s = np.sqrt(lam)
+        out["linearity"][i] = (s[0] - s[1]) / s[0]
+        out["planarity"][i] = (s[1] - s[2]) / s[0]
+        out["scattering"][i] = s[2] / s[0]
+        u = (np.abs(vec) * lam[None, :]).sum(axis=1)
+        out["verticality"][i] = abs(u[2]) / np.linalg.norm(u)
+        nrm = vec[:, 2] / np.linalg.norm(vec[:, 2])
+        if nrm[2] < 0 or (nrm[2] == 0 and (nrm[1] < 0 or (nrm[1] == 0 and nrm[0] < 0))):
+            nrm = -nrm
+        out["normals"][i] = nrm
+    return out
+
+
 # ---------------------------------------------------------------- metrics
 
 

@@ -1042,6 +1042,83 @@ def downsample_map(
 
 # ---------------------------------------------------------------- features
 
+__all__ += ["GeometricFeatures", "geometric_features", "FEATURE_NAMES"]
+
+FEATURE_NAMES = ("linearity", "planarity", "scattering", "verticality")
+
+
+@dataclass(frozen=True)
+class GeometricFeatures:
+    """Result of :func:`geometric_features` (all float32).
+
+    Attributes
+    ----------
+    linearity, planarity, scattering : (N,)
+        ``(s1 - s2) / s1``, ``(s2 - s3) / s1``, ``s3 / s1`` with ``s_i = sqrt(l_i)`` the
+        square roots of the covariance eigenvalues ``l1 >= l2 >= l3`` (as in SPG); they
+        sum to 1.
+    verticality : (N,)
+        ``|u_z| / |u|`` with ``u = l1 |v1| + l2 |v2| + l3 |v3|`` (eigenvectors v_i,
+        component-wise absolute values), as in SPG: near 1 for poles, ~0.7 for walls,
+        near 0 for horizontal surfaces.
+    normals : (N, 3)
+        Unit eigenvector of the smallest eigenvalue, oriented so that ``n_z >= 0``.
+    eigenvalues : (N, 3)
+        ``l1, l2, l3`` of the population covariance (divided by the point count).
+    """
+
+    linearity: np.ndarray
+    planarity: np.ndarray
+    scattering: np.ndarray
+    verticality: np.ndarray
+    normals: np.ndarray
+    eigenvalues: np.ndarray
+
+    def as_array(self) -> np.ndarray:
+        """(N, 4) float32 columns ``[linearity, planarity, scattering, verticality]``."""
+        return np.stack([self.linearity, self.planarity, self.scattering, self.verticality], axis=1)
+
+    def __len__(self) -> int:
+        return int(len(self.linearity))
+
+
+def geometric_features(xyz: Any, neighbors: Any, *, threads: int = 0) -> GeometricFeatures:
+    """Covariance (eigenvalue) features of each point's neighbourhood.
+
+    The neighbourhood of point i is i itself plus every valid entry of ``neighbors[i]``
+    (-1 padding and entries equal to i are ignored; repeated entries count repeatedly).
+    Offsets from the point are taken in float64, the population covariance is
+    decomposed with Eigen's ``SelfAdjointEigenSolver<Matrix3d>``; negative round-off
+    eigenvalues are clamped to 0.
+
+    A neighbourhood without extent (no valid neighbour, or all its points identical)
+    gets ``linearity = planarity = 0``, ``scattering = 1``, ``verticality = 0``,
+    ``normal = (0, 0, 1)`` and zero eigenvalues, never NaN. Collinear neighbourhoods
+    give linearity 1 and a normal perpendicular to the line (which one is arbitrary).
+
+    Parameters
+    ----------
+    xyz : (N, 3) float32 or float64 array or tensor
+    neighbors : (N, k) integer array (int32 or int64), values in [-1, N)
+        E.g. the indices returned by :func:`knn`.
+    threads : int
+
+    Returns
+    -------
+    GeometricFeatures
+    """
+    pts = as_points(xyz, "xyz")
+    nb_arr = as_array(neighbors, "neighbors")
+    if nb_arr.ndim != 2:
+        raise InputError(f"neighbors: expected shape (N, k), got {describe(nb_arr)}")
+    if nb_arr.shape[0] != len(pts):
+        raise InputError(f"neighbors: expected one row per point ({len(pts)}), got {nb_arr.shape[0]} rows")
+    idx = as_index_array(nb_arr, "neighbors", ndim=2, low=-1, high=max(len(pts), 0))
+    threads = check_threads(threads)
+    fn = _core.geometric_features_f32 if pts.dtype == np.float32 else _core.geometric_features_f64
+    lin, plan, scat, vert, normals, eig = _call(fn, pts, idx, threads)
+    return GeometricFeatures(lin, plan, scat, vert, normals, eig)
+
 
 # ---------------------------------------------------------------- metrics
 

@@ -1,0 +1,35 @@
+// Local geometric features from the covariance of each point's neighbourhood.
+// Algorithm: for point i, the set {i} + its valid neighbours (entries < 0 or equal to i
+// ignored) is taken relative to p_i in double, the population covariance
+// C = 1/n sum (d - mean)(d - mean)^T is formed, and Eigen's SelfAdjointEigenSolver on the
+// 3x3 matrix gives l1 >= l2 >= l3 (negative round-off clamped to 0) with unit eigenvectors
+// v1, v2, v3. With s_i = sqrt(l_i), as in SPG (Landrieu & Simonovsky 2018; after
+// Demantke et al. 2011):
+//   linearity  = (s1 - s2) / s1,  planarity = (s2 - s3) / s1,  scattering = s3 / s1
+//   (so the three sum to 1),
+//   verticality = |u_z| / |u| with u = l1 |v1| + l2 |v2| + l3 |v3| (component-wise |.|),
+//   normal = v3 oriented so that n_z >= 0 (n_z == 0: n_y >= 0, then n_x >= 0).
+// A neighbourhood without extent (a lone point, or all points identical: l1 == 0) gives
+// linearity = planarity = 0, scattering = 1, verticality = 0, normal = (0, 0, 1),
+// eigenvalues 0. Cost O(N k); per-point results, so identical for any thread count.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "overseg/common.hpp"
+
+namespace overseg {
+
+struct GeometricFeatures {
+    std::vector<float> linearity, planarity, scattering, verticality;  // (n,)
+    std::vector<float> normals;      // (n,3)
+    std::vector<float> eigenvalues;  // (n,3), descending
+};
+
+// xyz (n,3) row-major; neighbors (n,k) row-major ids in [-1, n).
+template <class T>
+GeometricFeatures geometric_features(const T* xyz, std::size_t n, const index_t* neighbors, std::size_t k,
+                                     int threads);
+
+}  // namespace overseg

@@ -1,0 +1,184 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from overseg import ops
+from overseg.errors import InputError
+from reference import geometric_features_ref
+
+FIELDS = ("linearity", "planarity", "scattering", "verticality", "normals", "eigenvalues")
+
+
+def compare(f, ref, atol=2e-5):
+    for name in FIELDS:
+        got = getattr(f, name)
+        assert got.dtype == np.float32
+        want = ref[name]
+        if name == "eigenvalues":
+            np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-9 * max(1.0, want.max(initial=0)))
+        else:
+            np.testing.assert_allclose(got, want, atol=atol, err_msg=name)
+
+
+def scene(rng, n=3000):
+    """Ground plane, a wall and a pole, with noise: well-separated eigenvalues."""
+    a = n // 3
+    ground = np.c_[rng.random((a, 2)) * 10, rng.normal(0, 0.01, a)]
+    wall = np.c_[np.full(a, 12.0) + rng.normal(0, 0.01, a), rng.random(a) * 10, rng.random(a) * 5]
+    m = n - 2 * a
+    pole = np.c_[15 + rng.normal(0, 0.002, m), 5 + rng.normal(0, 0.002, m), rng.random(m) * 8]
+    return np.concatenate([ground, wall, pole])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_matches_eigh_reference(rng, dtype):
+    xyz = scene(rng).astype(dtype)
+    idx, _ = ops.knn(xyz, 12)
+    f = ops.geometric_features(xyz, idx, threads=2)
+    compare(f, geometric_features_ref(xyz, idx), atol=2e-4 if dtype == np.float32 else 2e-5)
+    s = f.linearity + f.planarity + f.scattering
+    np.testing.assert_allclose(s, 1.0, atol=1e-5)
+    arr = f.as_array()
+    assert arr.shape == (len(xyz), 4) and arr.dtype == np.float32
+    np.testing.assert_array_equal(arr[:, 3], f.verticality)
+    np.testing.assert_allclose(np.linalg.norm(f.normals, axis=1), 1.0, atol=1e-5)
+    assert np.all(f.normals[:, 2] >= 0)
+    assert len(f) == len(xyz)
+
+
+def test_semantics_on_simple_shapes(rng):
+    xyz = scene(rng, 3000)
+    idx, _ = ops.knn(xyz, 16)
+    f = ops.geometric_features(xyz, idx)
+    ground, wall, pole = slice(0, 1000), slice(1000, 2000), slice(2000, 3000)
+    assert np.median(f.planarity[ground]) > 0.6 and np.median(f.scattering[ground]) < 0.05
+    assert np.median(f.verticality[ground]) < 0.1
+    assert np.median(np.abs(f.normals[ground, 2])) > 0.99
+    assert np.median(f.planarity[wall]) > 0.6 and np.median(f.scattering[wall]) < 0.05
+    assert np.median(np.abs(f.normals[wall, 0])) > 0.99
+    assert 0.5 < np.median(f.verticality[wall]) < 0.9
+    assert np.median(f.linearity[pole]) > 0.8 and np.median(f.verticality[pole]) > 0.9
+
+
+def test_degenerate_neighbourhoods():
+    xyz = np.array(
+        [[0.0, 0, 0], [5, 5, 5], [5, 5, 5], [5, 5, 5], [1, 0, 0], [9, 9, 9]],
+        dtype=np.float64,
+    )
+    nb = np.array(
+        [
+            [4, -1, -1],  # two distinct points: a line
+            [2, 3, 1],  # identical points (and itself listed)
+            [1, 3, -1],
+            [-1, -1, -1],  # alone
+            [0, -1, -1],
+            [5, 5, 5],  # only itself
+        ]
+    )
+    f = ops.geometric_features(xyz, nb)
+    arr = f.as_array()
+    assert np.isfinite(arr).all() and np.isfinite(f.normals).all() and np.isfinite(f.eigenvalues).all()
+    for i in (1, 2, 3, 5):
+        assert arr[i].tolist() == [0.0, 0.0, 1.0, 0.0]
+        assert f.normals[i].tolist() == [0.0, 0.0, 1.0]
+        assert f.eigenvalues[i].tolist() == [0.0, 0.0, 0.0]
+    for i in (0, 4):
+        np.testing.assert_allclose(arr[i, :3], [1.0, 0.0, 0.0], atol=1e-6)
+        assert abs(f.normals[i, 0]) < 1e-6  # perpendicular to the x-axis line
+        np.testing.assert_allclose(np.linalg.norm(f.normals[i]), 1.0, atol=1e-6)
+        np.testing.assert_allclose(f.eigenvalues[i], [0.25, 0.0, 0.0], atol=1e-12)
+    assert f.verticality[0] == pytest.approx(0.0, abs=1e-6)
+    empty = ops.geometric_features(np.zeros((0, 3)), np.zeros((0, 5), dtype=np.int64))
+    assert empty.as_array().shape == (0, 4) and empty.normals.shape == (0, 3)
+
+
+def test_collinear_and_coplanar_clouds(rng):
+    t = np.sort(rng.random(300)) * 10
+    line = np.stack([t, 2 * t, 3 * t], 1)
+    idx, _ = ops.knn(line, 8)
+    f = ops.geometric_features(line, idx)
+    np.testing.assert_allclose(f.linearity, 1.0, atol=1e-5)
+    d = np.array([1.0, 2.0, 3.0]) / np.sqrt(14)
+    assert np.abs(f.normals @ d).max() < 1e-5
+    plane = np.c_[rng.random((400, 2)) * 5, np.full(400, 3.0)]
+    idx, _ = ops.knn(plane, 10)
+    f = ops.geometric_features(plane, idx)
+    np.testing.assert_allclose(f.scattering, 0.0, atol=1e-6)
+    np.testing.assert_allclose(f.normals, np.tile([0.0, 0.0, 1.0], (400, 1)), atol=1e-6)
+    np.testing.assert_allclose(f.verticality, 0.0, atol=1e-6)
+
+
+def test_index_dtypes_layouts_and_torch(rng):
+    xyz = scene(rng, 900)
+    idx, _ = ops.knn(xyz, 10)
+    a = ops.geometric_features(xyz, idx)
+    b = ops.geometric_features(xyz, idx.astype(np.int32))
+    c = ops.geometric_features(np.asfortranarray(xyz), np.asfortranarray(idx))
+    wide = np.zeros((len(xyz), 6))
+    wide[:, ::2] = xyz
+    d = ops.geometric_features(wide[:, ::2], idx[:, :])
+    for other in (b, c, d):
+        np.testing.assert_array_equal(a.as_array(), other.as_array())
+        np.testing.assert_array_equal(a.normals, other.normals)
+    torch = pytest.importorskip("torch")
+    e = ops.geometric_features(torch.from_numpy(xyz), torch.from_numpy(idx))
+    np.testing.assert_array_equal(a.as_array(), e.as_array())
+
+
+def test_utm_and_thread_invariance(rng):
+    xyz = scene(rng, 3000)
+    idx, _ = ops.knn(xyz, 12)
+    local = ops.geometric_features(xyz, idx, threads=1)
+    for t in (2, 5):
+        other = ops.geometric_features(xyz, idx, threads=t)
+        np.testing.assert_array_equal(local.as_array(), other.as_array())
+        np.testing.assert_array_equal(local.normals, other.normals)
+        np.testing.assert_array_equal(local.eigenvalues, other.eigenvalues)
+    utm = xyz + [770000.0, 6277000.0, 100.0]
+    far = ops.geometric_features(utm, idx)
+    np.testing.assert_allclose(far.as_array(), local.as_array(), atol=1e-4)
+    np.testing.assert_allclose(far.normals, local.normals, atol=1e-4)
+
+
+@given(
+    hnp.arrays(np.float64, st.integers(1, 40).map(lambda n: (n, 3)), elements=st.floats(-100, 100, width=64)),
+    st.integers(1, 10),
+    st.integers(0, 2**31 - 1),
+)
+def test_property_finite_and_bounded(xyz, k, seed):
+    r = np.random.default_rng(seed)
+    nb = r.integers(-1, len(xyz), size=(len(xyz), k))
+    f = ops.geometric_features(xyz, nb, threads=2)
+    arr = f.as_array()
+    assert np.isfinite(arr).all() and np.isfinite(f.normals).all()
+    assert (arr >= 0).all() and (arr <= 1 + 1e-6).all()
+    np.testing.assert_allclose(arr[:, :3].sum(1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(f.normals, axis=1), 1.0, atol=1e-5)
+    assert (f.normals[:, 2] >= 0).all()
+    assert (f.eigenvalues[:, 0] >= f.eigenvalues[:, 1]).all() and (f.eigenvalues[:, 1] >= f.eigenvalues[:, 2]).all()
+    np.testing.assert_array_equal(arr, ops.geometric_features(xyz, nb, threads=1).as_array())
+
+
+def test_bad_input():
+    xyz = np.zeros((4, 3))
+    nb = np.zeros((4, 2), dtype=np.int64)
+    with pytest.raises(InputError, match="neighbors"):
+        ops.geometric_features(xyz, np.array([[0, 4]] * 4))
+    with pytest.raises(InputError, match="neighbors"):
+        ops.geometric_features(xyz, np.array([[0, -2]] * 4))
+    with pytest.raises(InputError, match="neighbors"):
+        ops.geometric_features(xyz, nb[:3])
+    with pytest.raises(InputError, match="neighbors"):
+        ops.geometric_features(xyz, nb[:, 0])
+    with pytest.raises(InputError, match="neighbors"):
+        ops.geometric_features(xyz, nb + 0.5)
+    with pytest.raises(InputError, match="xyz"):
+        ops.geometric_features(np.full((4, 3), np.nan), nb)
+    with pytest.raises(InputError, match="xyz"):
+        ops.geometric_features(np.zeros((4, 2)), nb)
+    with pytest.raises(InputError, match="threads"):
+        ops.geometric_features(xyz, nb, threads=-3)
