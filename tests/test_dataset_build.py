@@ -16,7 +16,8 @@ from overseg.dataset import build as build_mod
 from overseg.errors import InputError
 from overseg.io import PointCloud
 
-FAST = dict(block_size=30.0, min_points=500, progress=False)
+# merge_radius=0: regions must then be connected in the plain k-NN graph, checked below
+FAST = dict(block_size=30.0, min_points=500, merge_radius=0.0, progress=False)
 
 
 @pytest.fixture(scope="module")

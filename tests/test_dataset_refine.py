@@ -131,6 +131,26 @@ def test_unlabeled_points_follow_their_neighbours():
         refine_regions(pts, region, labels, edges=edges, unlabeled="drop")
 
 
+def test_small_fragments_join_the_nearest_same_label_region():
+    rng = np.random.default_rng(2)
+    big = rng.uniform([0, 0, 0], [5, 5, 0.2], (400, 3))
+    frag = rng.uniform([6.5, 0, 0], [6.7, 0.2, 0.1], (5, 3))  # 1.5 m away, same label
+    other = rng.uniform([0, 0, 3.5], [0.2, 0.2, 3.6], (5, 3))  # 3.4 m above, same label
+    pts = np.concatenate([big, frag, other]).astype(np.float32)
+    labels = np.zeros(len(pts), np.int64)
+    lifted = np.zeros(len(pts), np.int64)
+    near = refine_regions(pts, lifted, labels, min_region=20, merge_radius=2.0)
+    assert near.n_regions == 2 and len(set(near.region[:405])) == 1
+    assert_pure_and_connected(near.region, labels, near.edges)
+    assert len(near.edges) > len(block_graph(pts))  # the joining link is part of the graph
+    off = refine_regions(pts, lifted, labels, min_region=20, merge_radius=0.0)
+    assert off.n_regions == 3
+    # never across labels
+    lab2 = labels.copy()
+    lab2[400:405] = 1
+    assert refine_regions(pts, lifted, lab2, min_region=20, merge_radius=2.0).n_regions == 3
+
+
 def test_graph_and_empty():
     pts = np.array([[0, 0, 0], [0.5, 0, 0], [5, 0, 0]], np.float32)
     e = block_graph(pts, k=2, max_radius=1.0)

@@ -295,6 +295,7 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
             k=settings["knn"],
             max_radius=settings["max_radius"],
             min_region=settings["min_region"],
+            merge_radius=settings["merge_radius"],
             unlabeled=settings["unlabeled"],
             threads=threads,
         )
@@ -503,6 +504,7 @@ def build_dataset(
     min_points: int = 1000,
     min_coverage: float = 0.1,
     min_region: int = 20,
+    merge_radius: float = 2.0,
     knn: int = 10,
     max_radius: float = 1.0,
     unlabeled: str = "propagate",
@@ -540,6 +542,8 @@ def build_dataset(
     min_coverage : blocks whose points cover less than this share of the footprint (1 m
         cells) are dropped: slivers at the edge of a scene or tile.
     min_region : refined regions with fewer points are merged into a same-label neighbour.
+    merge_radius : small regions without a same-label graph neighbour join the nearest large
+        same-label region within this distance (m); 0 = off.
     knn, max_radius : 3D graph (k nearest neighbours within max_radius m) for refinement.
     unlabeled : ``"propagate"``: unlabeled points follow their labelled neighbours and do not
         cut regions; ``"class"``: they are a class of their own.
@@ -613,6 +617,7 @@ def build_dataset(
         min_points=int(min_points),
         min_coverage=float(min_coverage),
         min_region=int(min_region),
+        merge_radius=float(merge_radius),
         knn=int(knn),
         max_radius=float(max_radius),
         unlabeled=str(unlabeled),

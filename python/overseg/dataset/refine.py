@@ -94,6 +94,7 @@ def refine_regions(
     k: int = 10,
     max_radius: float = 1.0,
     min_region: int = 20,
+    merge_radius: float = 2.0,
     unlabeled: str = "propagate",
     threads: int = 0,
 ) -> RefineResult:
@@ -107,6 +108,10 @@ def refine_regions(
     edges : optional precomputed (E, 2) graph; built with :func:`block_graph` otherwise.
     k, max_radius : graph parameters.
     min_region : regions with fewer points are merged into an adjacent same-label region.
+    merge_radius : a small region left without a same-label graph neighbour joins the region
+        of the nearest same-label point of a large region within this distance (m); the
+        joining pair is added to ``edges`` so regions stay connected in the returned graph.
+        0 = off.
     unlabeled : ``"propagate"`` (unlabeled points follow their labelled neighbours within the
         region) or ``"class"`` (unlabeled points are a class of their own).
     """
@@ -132,6 +137,52 @@ def refine_regions(
     n_split = int(split.max()) + 1 if n else 0
     if min_region > 1:
         merged = np.asarray(ops.merge_small(edges, split, lab, int(min_region), threads=threads), dtype=np.int64)
+        if merge_radius > 0:
+            merged, links = _attach_fragments(pts, merged, lab, int(min_region), float(merge_radius))
+            if len(links):
+                edges = np.concatenate([edges, links])
     else:
         merged = split
     return RefineResult(merged, np.asarray(lifted, dtype=np.int64).copy(), edges, n_split)
+
+
+def _renumber_by_first(region: np.ndarray) -> np.ndarray:
+    """Ids 0..K-1 in order of each region's smallest member."""
+    uniq, first, inv = np.unique(region, return_index=True, return_inverse=True)
+    rank = np.empty(len(uniq), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(uniq))
+    return rank[inv.reshape(-1)]
+
+
+def _attach_fragments(pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_size: int, radius: float):
+    """Join each region smaller than ``min_size`` to the region of the nearest same-label point
+    of a region of at least ``min_size`` within ``radius``. Returns (region, (L, 2) links)."""
+    from scipy.spatial import cKDTree
+
+    sizes = np.bincount(region)
+    small_pt = sizes[region] < min_size
+    if not small_pt.any():
+        return region, np.zeros((0, 2), dtype=np.int64)
+    target = np.arange(len(sizes), dtype=np.int64)
+    links = []
+    for value in np.unique(lab[small_pt]):
+        big = np.flatnonzero(~small_pt & (lab == value))
+        frag = np.flatnonzero(small_pt & (lab == value))
+        if len(big) == 0:
+            continue
+        d, j = cKDTree(pts[big].astype(np.float64)).query(pts[frag].astype(np.float64), distance_upper_bound=radius)
+        ok = np.isfinite(d)
+        if not ok.any():
+            continue
+        frag, d, near = frag[ok], d[ok], big[j[ok]]
+        # per small region, its point closest to a large region (ties: smaller point ids)
+        order = np.lexsort((near, frag, d, region[frag]))
+        r = region[frag[order]]
+        first = np.r_[True, r[1:] != r[:-1]]
+        sel = order[first]
+        target[region[frag[sel]]] = region[near[sel]]
+        links.append(np.stack([frag[sel], near[sel]], axis=1))
+    if not links:
+        return region, np.zeros((0, 2), dtype=np.int64)
+    out = _renumber_by_first(target[region])
+    return out, np.concatenate(links).astype(np.int64)
