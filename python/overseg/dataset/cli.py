@@ -122,6 +122,8 @@ def _cmd_build(args) -> int:
         min_points=args.min_points,
         min_coverage=args.min_coverage,
         min_region=args.min_region,
+        merge_radius=args.merge_radius,
+        unlabeled=args.unlabeled,
         labels=args.labels,
         label_map=_label_map_arg(args.label_map),
         val_fraction=args.val_fraction,
@@ -238,11 +240,11 @@ def add_cli(subparsers) -> None:
     p.add_argument("--sam-checkpoint", metavar="PATH", default=None, help="SAM / SAM 2 checkpoint file (for --teacher sam)")
     p.add_argument("--sam-model", default="vit_h", metavar="TYPE", help="vit_h (default), vit_l, vit_b, or a SAM 2 type such as sam2.1_hiera_l")
     p.add_argument("--sam-device", default=None, metavar="DEV", help="torch device for SAM (default cuda when available)")
-    p.add_argument("--sam-points-per-side", dest="sam_points_per_side", type=_positive_int, default=None, metavar="N")
-    p.add_argument("--sam-pred-iou-thresh", dest="sam_pred_iou_thresh", type=float, default=None, metavar="T")
-    p.add_argument("--sam-stability-thresh", dest="sam_stability_score_thresh", type=float, default=None, metavar="T")
-    p.add_argument("--sam-crop-layers", dest="sam_crop_n_layers", type=int, default=None, metavar="N")
-    p.add_argument("--sam-min-region-area", dest="sam_min_mask_region_area", type=int, default=0, metavar="PX")
+    p.add_argument("--sam-points-per-side", dest="sam_points_per_side", type=_positive_int, default=None, metavar="N", help="SAM prompt grid: N x N points (default 32)")
+    p.add_argument("--sam-pred-iou-thresh", dest="sam_pred_iou_thresh", type=float, default=None, metavar="T", help="SAM predicted-IoU threshold (default 0.88)")
+    p.add_argument("--sam-stability-thresh", dest="sam_stability_score_thresh", type=float, default=None, metavar="T", help="SAM stability-score threshold (default 0.95)")
+    p.add_argument("--sam-crop-layers", dest="sam_crop_n_layers", type=int, default=None, metavar="N", help="SAM crop layers (default 0)")
+    p.add_argument("--sam-min-region-area", dest="sam_min_mask_region_area", type=int, default=0, metavar="PX", help="remove mask islands/holes under PX pixels (default 0)")
     p.add_argument("--segments-per-image", type=_positive_int, default=None, metavar="N", help="classical teacher: segments in a fully covered block image (default 150)")
     p.add_argument("--block-size", type=_positive_float, default=50.0, metavar="M", help="block side in metres (default 50)")
     p.add_argument("--overlap", type=_nonneg_float, default=0.0, metavar="M", help="block overlap in metres (default 0)")
@@ -250,6 +252,8 @@ def add_cli(subparsers) -> None:
     p.add_argument("--min-points", type=int, default=1000, metavar="N", help="drop blocks with fewer points (default 1000)")
     p.add_argument("--min-coverage", type=float, default=0.1, metavar="F", help="drop blocks covering less than this share of their footprint (default 0.1)")
     p.add_argument("--min-region", type=_positive_int, default=20, metavar="N", help="merge refined regions smaller than N points (default 20)")
+    p.add_argument("--merge-radius", type=_nonneg_float, default=2.0, metavar="M", help="small regions with no same-label neighbour join the nearest same-label region within M metres (default 2, 0 = off)")
+    p.add_argument("--unlabeled", choices=("propagate", "class"), default="propagate", help="unlabeled points follow their labelled neighbours (default) or form a class of their own")
     p.add_argument("--labels", default="classification", metavar="FIELD", help="field with the ground-truth class codes (default classification)")
     p.add_argument("--label-map", default=None, metavar="NAME|JSON", help="label map: a name of overseg.labelmaps, JSON text or file, or 'none' (default: asprs-default for LAS classification)")
     p.add_argument("--val-fraction", type=float, default=0.1, metavar="F", help="share of blocks in the validation split (default 0.1)")
