@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_dataset_scenes import toy_scene
-
 from overseg.dataset import (
     auto_fill_radius,
     choose_pixel_size,
@@ -16,6 +14,7 @@ from overseg.dataset import (
     render_block,
 )
 from overseg.errors import InputError
+from test_dataset_scenes import toy_scene
 
 
 def test_blocks_partition_without_overlap(rng):

@@ -7,14 +7,20 @@ import json
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
-from test_dataset_scenes import toy_scene
-
 from overseg import synthetic
-from overseg.dataset import DistillationDataset, Manifest, build_dataset, collate_blocks, load_manifest, split_of
+from overseg.dataset import (
+    DistillationDataset,
+    Manifest,
+    build_dataset,
+    collate_blocks,
+    load_manifest,
+    split_of,
+)
 from overseg.dataset import build as build_mod
 from overseg.errors import InputError
 from overseg.io import PointCloud
+from scipy.sparse.csgraph import connected_components
+from test_dataset_scenes import toy_scene
 
 # merge_radius=0: regions must then be connected in the plain k-NN graph, checked below
 FAST = dict(block_size=30.0, min_points=500, merge_radius=0.0, progress=False)
@@ -223,7 +229,6 @@ def test_las_without_the_labels_field_is_rejected(tmp_path, shared_data):
 
 def test_label_map_dict_and_las_file(tmp_path, shared_data):
     import laspy
-
     from overseg.dataset import load_scene_labels
 
     path = shared_data / "ahn" / "ahn_2386_9702.laz"

@@ -8,7 +8,6 @@ puts roof and ground points in the same BEV pixels: refinement must split them.
 from __future__ import annotations
 
 import numpy as np
-
 from overseg.io import PointCloud
 
 

@@ -7,7 +7,6 @@ from functools import partial
 
 import numpy as np
 import pytest
-
 from overseg.dataset import (
     ClassicalMaskGenerator,
     MaskGenerator,
@@ -122,7 +121,13 @@ def _tiny_sam(seed=0, img_size=64):
     """A randomly initialised SAM built from segment_anything's own modules (tiny sizes)."""
     torch = pytest.importorskip("torch", reason="torch not importable")
     try:
-        from segment_anything.modeling import ImageEncoderViT, MaskDecoder, PromptEncoder, Sam, TwoWayTransformer
+        from segment_anything.modeling import (
+            ImageEncoderViT,
+            MaskDecoder,
+            PromptEncoder,
+            Sam,
+            TwoWayTransformer,
+        )
     except ImportError as exc:  # segment_anything needs torchvision
         pytest.skip(f"segment_anything/torchvision cannot be imported: {exc}")
     torch.manual_seed(seed)

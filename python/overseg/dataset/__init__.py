@@ -12,7 +12,14 @@ connectivity -> small regions merged -> sharded npz samples + JSON manifest, rea
 
 from __future__ import annotations
 
-from .bev import BlockImage, auto_fill_radius, choose_pixel_size, fill_gaps, point_density, render_block
+from .bev import (
+    BlockImage,
+    auto_fill_radius,
+    choose_pixel_size,
+    fill_gaps,
+    point_density,
+    render_block,
+)
 from .blocks import Block, block_hash, make_blocks
 from .build import build_dataset, load_scene_labels, process_scene
 from .features import DEFAULT_FEATURES, FEATURE_NAMES, height_above_ground, point_features

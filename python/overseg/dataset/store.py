@@ -26,8 +26,9 @@ import json
 import os
 import threading
 from collections import OrderedDict
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable
 
 import numpy as np
 
@@ -120,7 +121,7 @@ class Manifest(dict):
         return json.dumps(self, indent=1)
 
     @classmethod
-    def from_json(cls, text: str) -> "Manifest":
+    def from_json(cls, text: str) -> Manifest:
         obj = json.loads(text)
         if not isinstance(obj, dict) or obj.get("format") != FORMAT:
             raise InputError(f"manifest: expected a JSON object with format {FORMAT!r}, got {str(obj)[:80]!r}")

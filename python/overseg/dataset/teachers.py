@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import abc
 import os
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
