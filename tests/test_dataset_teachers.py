@@ -206,3 +206,47 @@ def test_sam_adapter_real_vit_b_architecture(tmp_path):
     torch.save(sam_model_registry["vit_b"](checkpoint=None).state_dict(), ckpt)
     t = SamMaskGenerator(checkpoint=ckpt, model_type="vit_b", device="cpu", points_per_side=2, pred_iou_thresh=0.0, stability_score_thresh=0.0)
     _check_label_image(t.generate(_test_image(64, 64)), (64, 64))
+
+
+def test_sam2_path_wiring(tmp_path, monkeypatch):
+    """The SAM 2 branch (used when the sam2 package is installed), against stand-in modules
+    with SAM 2's entry points: build_sam2(config, checkpoint, device=...) and
+    SAM2AutomaticMaskGenerator(model, **options).generate(image) -> list of mask records."""
+    import sys
+    import types
+
+    torch = pytest.importorskip("torch", reason="torch not importable")
+    calls = {}
+
+    def build_sam2(config, checkpoint, device="cuda"):
+        calls["build"] = (config, checkpoint, device)
+        return torch.nn.Linear(1, 1)
+
+    class Gen:
+        def __init__(self, model, **kw):
+            calls["options"] = kw
+
+        def generate(self, image):
+            seg = np.zeros(image.shape[:2], bool)
+            seg[:10] = True
+            return [{"segmentation": seg, "area": int(seg.sum()), "predicted_iou": 0.9, "stability_score": 0.95}]
+
+    pkg = types.ModuleType("sam2")
+    bs = types.ModuleType("sam2.build_sam")
+    bs.build_sam2 = build_sam2
+    amg = types.ModuleType("sam2.automatic_mask_generator")
+    amg.SAM2AutomaticMaskGenerator = Gen
+    for name, mod in (("sam2", pkg), ("sam2.build_sam", bs), ("sam2.automatic_mask_generator", amg)):
+        monkeypatch.setitem(sys.modules, name, mod)
+    ckpt = tmp_path / "sam2.1_hiera_large.pt"
+    ckpt.write_bytes(b"x")
+    t = SamMaskGenerator(ckpt, model_type="sam2.1_hiera_l", device="cpu", points_per_side=8)
+    lab = t.generate(_test_image(40, 30))
+    assert calls["build"] == ("configs/sam2.1/sam2.1_hiera_l.yaml", str(ckpt), "cpu")
+    assert calls["options"]["points_per_side"] == 8 and calls["options"]["output_mode"] == "binary_mask"
+    assert np.all(lab[:10] == 0) and np.all(lab[10:] == -1)
+    assert t.config()["backend"] == "sam2"
+    monkeypatch.delitem(sys.modules, "sam2.build_sam")
+    monkeypatch.setitem(sys.modules, "sam2.build_sam", None)  # import fails -> clear message
+    with pytest.raises(ImportError, match="sam2"):
+        SamMaskGenerator(ckpt, model_type="sam2_hiera_l")
