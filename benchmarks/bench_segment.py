@@ -44,7 +44,7 @@ rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t = time.perf_counter()
 det = segment(xyz, target, model=None, voxel_size=voxel, threads=threads, return_details=True)
 wall = time.perf_counter() - t
-print(json.dumps({"wall": wall, "timings": det.timings, "n_superpoints": det.n_superpoints,
+print(json.dumps({"wall": wall, "timings": det.timings, "cpu": det.cpu_timings, "n_superpoints": det.n_superpoints,
                   "n_voxels": int(len(det.voxel_counts)), "n_edges": int(len(det.edges)),
                   "rss_input_kb": rss0, "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
@@ -56,17 +56,18 @@ from scipy.spatial import cKDTree
 xyz = np.load(sys.argv[1])
 threads = int(sys.argv[2]); voxel = float(sys.argv[3]); k = int(sys.argv[4])
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-t0 = time.perf_counter()
+t0 = time.perf_counter(); c0 = time.process_time()
 origin = np.floor(xyz.min(axis=0) / voxel) * voxel
 cells = np.floor((xyz - origin) / voxel).astype(np.int64)
 dims = cells.max(axis=0) + 1
 key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
 uniq, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
 means = np.stack([np.bincount(inverse, weights=xyz[:, c] - origin[c]) for c in range(3)], 1) / counts[:, None]
-t1 = time.perf_counter()
+t1 = time.perf_counter(); c1 = time.process_time()
 dist, idx = cKDTree(means).query(means, k + 1, workers=threads)
-t2 = time.perf_counter()
-print(json.dumps({"voxelize": t1 - t0, "knn": t2 - t1, "total": t2 - t0, "n_voxels": int(len(uniq)),
+t2 = time.perf_counter(); c2 = time.process_time()
+print(json.dumps({"voxelize": t1 - t0, "knn": t2 - t1, "total": t2 - t0,
+                  "cpu": {"voxelize": c1 - c0, "knn": c2 - c1, "total": c2 - c0}, "n_voxels": int(len(uniq)),
                   "rss_input_kb": rss0, "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
 
@@ -124,35 +125,47 @@ def main(argv=None) -> int:
         ov = _child(CHILD_OVERSEG, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
         ref = _child(CHILD_REFERENCE, path, str(args.threads), str(args.voxel_size), str(max(DEFAULT_K, FEATURE_K)))
 
-    tm = ov["timings"]
+    tm, cm = ov["timings"], ov["cpu"]
+    rt, rc = ref, ref["cpu"]
     ov_vk = tm["voxelize"] + tm["knn"]
+    ov_vk_cpu = cm["voxelize"] + cm["knn"]
+    kq = max(DEFAULT_K, FEATURE_K)
+
+    def cell(w, c):
+        return f"{w:.2f} / {c:.2f}"
+
     rows = [
-        ("voxelize (+ voxel means)", f"{tm['voxelize']:.2f}", f"{ref['voxelize']:.2f}"),
-        (f"kNN over voxels (k={max(DEFAULT_K, FEATURE_K)}) + graph", f"{tm['knn']:.2f}", f"{ref['knn']:.2f}"),
-        ("descriptors (geometric)", f"{tm['descriptors']:.2f}", "-"),
-        ("cluster_superpoints", f"{tm['cluster']:.2f}", "-"),
-        ("propagate to points", f"{tm['propagate']:.2f}", "-"),
-        ("**total**", f"**{tm['total']:.2f}**", f"{ref['total']:.2f} (voxelize+kNN only)"),
-        ("peak RSS (GiB, incl. 0.22 GiB input)", f"{ov['peak_rss_kb'] / 2**20:.2f}", f"{ref['peak_rss_kb'] / 2**20:.2f}"),
+        ("voxelize (+ voxel means)", cell(tm["voxelize"], cm["voxelize"]), cell(rt["voxelize"], rc["voxelize"])),
+        (f"kNN over voxels (k={kq}) + graph", cell(tm["knn"], cm["knn"]), cell(rt["knn"], rc["knn"])),
+        ("descriptors (geometric)", cell(tm["descriptors"], cm["descriptors"]), "-"),
+        ("cluster_superpoints", cell(tm["cluster"], cm["cluster"]), "-"),
+        ("propagate to points", cell(tm["propagate"], cm["propagate"]), "-"),
+        ("**total**", "**" + cell(tm["total"], cm["total"]) + "**", cell(rt["total"], rc["total"]) + " (voxelize+kNN only)"),
+        ("peak RSS (GiB, incl. the input array)", f"{ov['peak_rss_kb'] / 2**20:.2f}", f"{ref['peak_rss_kb'] / 2**20:.2f}"),
     ]
     cmd = "python benchmarks/bench_segment.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    try:
+        load = "load average %.1f / %.1f / %.1f" % os.getloadavg()
+    except OSError:
+        load = "load average unknown"
     lines = [
         "",
         f"## bench_segment: overseg.segment end to end, {n / 1e6:g}M points, threads={args.threads}",
         "",
-        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; {load} at the end (shared machine)",
         f"- machine: {_machine()}",
         f"- command: `{cmd.strip()}`",
         f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets), generated in {t_gen:.1f} s (not timed); "
         f"voxel {args.voxel_size} m -> {ov['n_voxels']:,} voxels, {ov['n_edges']:,} graph edges, "
         f"{ov['n_superpoints']:,} superpoints (geometric mode, target {args.n_superpoints})",
-        f"- reference: numpy `np.unique` voxel keys + `np.bincount` means + `scipy.spatial.cKDTree.query(workers={args.threads})`",
-        f"- ratio reference / overseg on the shared stages (voxelize + kNN): **{ref['total'] / ov_vk:.1f}x**; "
-        f"whole overseg pipeline vs reference first stages: {ref['total'] / tm['total']:.2f}x",
-        f"- targets (10M points, 2 cores): total <= 10 s -> {'met' if tm['total'] <= 10 else 'NOT met'}; "
-        f"peak RSS <= 2.5 GB (2.33 GiB) -> {'met' if ov['peak_rss_kb'] * 1024 <= 2.5e9 else 'NOT met'}",
+        f"- reference: numpy `np.unique` voxel keys + `np.bincount` means + `scipy.spatial.cKDTree.query(k={kq + 1}, workers={args.threads})`",
+        f"- ratio reference / overseg on the shared stages (voxelize + kNN): **{rt['total'] / ov_vk:.1f}x** wall, "
+        f"{rc['total'] / max(ov_vk_cpu, 1e-9):.1f}x CPU time",
+        f"- targets (10M points, 2 cores): total <= 10 s -> {'met' if tm['total'] <= 10 else 'NOT met'} "
+        f"(wall {tm['total']:.1f} s, CPU {cm['total']:.1f} s over {args.threads} threads); "
+        f"peak RSS <= 2.5 GB -> {'met' if ov['peak_rss_kb'] * 1024 <= 2.5e9 else 'NOT met'}",
         "",
-        "| stage | overseg (s) | numpy/scipy reference (s) |",
+        "| stage | overseg wall / CPU (s) | numpy/scipy reference wall / CPU (s) |",
         "|---|---|---|",
     ]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]

@@ -12,7 +12,7 @@ from test_segment import toy_scene
 
 TILE = 30.0
 HALO = 4.0
-REGULARIZATION = 2.0  # fixed Ward threshold: local merges, so tiles agree with an untiled run
+REGULARIZATION = 0.5  # fixed Ward threshold: local merges, so tiles agree with an untiled run
 
 
 @pytest.fixture(scope="module")

@@ -56,19 +56,19 @@ WEIGHTS = {
     "xyz": 1.0,  # coordinates / spatial scale (compactness)
     "eigen": 1.0,  # linearity, planarity, scattering, verticality in [0, 1]
     "normal": 0.0,  # |normal| components
-    "height": 0.0,  # log1p(height above local ground / HEIGHT_SCALE)
+    "height": 2.0,  # log1p(height above local ground / HEIGHT_SCALE)
     "features": 0.5,  # robust-standardised per-point attributes (intensity, colour)
 }
 HEIGHT_SCALE = 4.0
 #: spatial scale of the xyz features = SPATIAL_ALPHA x the expected superpoint side
-SPATIAL_ALPHA = 7.0
+SPATIAL_ALPHA = 30.0
 #: cell (m) used to estimate the scanned surface area (occupied cells x cell^2)
 AREA_CELL = 0.5
 #: cluster_superpoints knobs (size_exponent 0 keeps the merge keys local, which tiling relies on)
 SIZE_EXPONENT = 0.0
 BOUNDARY_WEIGHT = 0.0
 #: rounds of neighbourhood averaging of the eigen-features / |normal| (denoises them)
-SMOOTHING = 0
+SMOOTHING = 1
 
 
 @dataclass
@@ -101,7 +101,9 @@ class Segmentation:
     mode : str
         "geometric" or "model".
     timings : dict[str, float]
-        Seconds per stage (voxelize, knn, descriptors, cluster, propagate, total).
+        Wall-clock seconds per stage (voxelize, knn, descriptors, cluster, propagate, total).
+    cpu_timings : dict[str, float]
+        Process CPU seconds (all threads) per stage, same keys: robust on a loaded machine.
     """
 
     labels: np.ndarray
@@ -117,6 +119,7 @@ class Segmentation:
     origin: np.ndarray
     mode: str
     timings: dict = field(default_factory=dict)
+    cpu_timings: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(len(self.labels))
@@ -127,8 +130,10 @@ class _Stages:
 
     def __init__(self, names: list[str], progress: bool):
         self.timings: dict[str, float] = {}
+        self.cpu_timings: dict[str, float] = {}
         self._t0 = time.perf_counter()
         self._last = self._t0
+        self._c0 = self._clast = time.process_time()
         self._bar = None
         if progress:
             from tqdm.auto import tqdm
@@ -142,6 +147,9 @@ class _Stages:
         now = time.perf_counter()
         self.timings[name] = self.timings.get(name, 0.0) + now - self._last
         self._last = now
+        cnow = time.process_time()
+        self.cpu_timings[name] = self.cpu_timings.get(name, 0.0) + cnow - self._clast
+        self._clast = cnow
         if self._bar is not None:
             self._i += 1
             self._bar.update(1)
@@ -150,6 +158,7 @@ class _Stages:
 
     def close(self) -> dict:
         self.timings["total"] = time.perf_counter() - self._t0
+        self.cpu_timings["total"] = time.process_time() - self._c0
         if self._bar is not None:
             self._bar.close()
         return self.timings
@@ -439,9 +448,13 @@ def segment(
         target = None
         if regularization is None:
             target = n_superpoints if n_superpoints is not None else default_n_superpoints(local, resolution, threads=threads)
+        side = resolution if target is None else math.sqrt(max(surface_area(local, threads=threads), 1e-6) / target)
+        scale = SPATIAL_ALPHA * side
         if desc is None:
-            side = resolution if target is None else math.sqrt(max(surface_area(local, threads=threads), 1e-6) / target)
-            desc = geometric_descriptors(local, neighbors, vfeat, spatial_scale=SPATIAL_ALPHA * side, threads=threads)
+            desc = geometric_descriptors(local, neighbors, vfeat, spatial_scale=scale, threads=threads)
+        elif WEIGHTS["xyz"]:
+            # learned embeddings + xyz / s for compactness (the cluster kernel's recommendation)
+            desc = np.ascontiguousarray(np.concatenate([desc, (WEIGHTS["xyz"] / scale) * local], axis=1), dtype=np.float32)
         del neighbors
         stages.done("descriptors")
 
@@ -498,4 +511,5 @@ def segment(
         origin=origin,
         mode=mode,
         timings=timings,
+        cpu_timings=stages.cpu_timings,
     )
