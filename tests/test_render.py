@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from overseg import InputError
-from overseg.render import BACKGROUND, BOUNDARY, ERROR, error_mask, render_bev, superpoint_colors
+from overseg.render import BACKGROUND, ERROR, error_mask, render_bev, superpoint_colors
 
 
 def grid_cloud(n=20000, seed=0):
@@ -34,8 +34,9 @@ def test_boundaries_drawn_between_superpoints():
     xyz, sp = grid_cloud()
     with_b = render_bev(xyz, sp, pixel_size=0.25)
     without = render_bev(xyz, sp, pixel_size=0.25, boundaries=False)
-    dark = (with_b == BOUNDARY).all(axis=2)
-    assert dark.any() and not (without == BOUNDARY).all(axis=2).any()
+    dark = (with_b.astype(int).sum(axis=2) < 0.6 * without.astype(int).sum(axis=2))
+    assert dark.any()
+    np.testing.assert_array_equal(with_b[~dark], without[~dark])
     # boundaries are lines at x = 5, 10, 15 m -> pixel columns 20, 40, 60 (1-2 px wide)
     cols = np.flatnonzero(dark.mean(axis=0) > 0.5)
     assert set(cols) <= {19, 20, 39, 40, 59, 60}

@@ -311,7 +311,7 @@ def _add_demo(sub) -> None:
     )
     p.add_argument("-o", "--output", metavar="DIR", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--points", type=_positive_int, default=300_000, metavar="N", help="points in the scene (default 300000)")
-    p.add_argument("--n-superpoints", type=_positive_int, default=None, metavar="N", help="target number of superpoints (default: automatic)")
+    p.add_argument("--n-superpoints", type=_positive_int, default=1000, metavar="N", help="target number of superpoints (default 1000, as in the paper's comparisons)")
     p.add_argument("--model", type=_model_arg, default="default", metavar="PATH|none|default", help="encoder (default: bundled)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="scene seed")
     p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")

@@ -22,7 +22,7 @@ from .errors import InputError
 __all__ = ["render_bev", "superpoint_colors", "error_mask", "save_png"]
 
 BACKGROUND = np.array([255, 255, 255], dtype=np.uint8)
-BOUNDARY = np.array([25, 25, 25], dtype=np.uint8)
+BOUNDARY_SHADE = 0.35  # boundary pixels keep their hue, darkened to this factor
 ERROR = np.array([220, 30, 30], dtype=np.uint8)
 CORRECT = np.array([175, 175, 175], dtype=np.uint8)
 UNLABELED = np.array([225, 225, 225], dtype=np.uint8)
@@ -186,7 +186,8 @@ def render_bev(
     panel[occupied] = (panel[occupied] * shade[:, None]).astype(np.uint8)
     panel = panel.reshape(h, w, 3)
     if boundaries:
-        panel[_boundary_pixels(top_sp.reshape(h, w))] = BOUNDARY
+        b = _boundary_pixels(top_sp.reshape(h, w))
+        panel[b] = (panel[b] * BOUNDARY_SHADE).astype(np.uint8)
     image = panel
     if lab is not None:
         wrong = error_mask(lab, sp)

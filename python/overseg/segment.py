@@ -200,19 +200,23 @@ def _height_above_ground(local_xyz: np.ndarray, threads: int) -> np.ndarray:
     return np.maximum(local_xyz[:, 2] - g, 0.0).astype(np.float32)
 
 
-def _smooth(values: np.ndarray, neighbors: np.ndarray, rounds: int, chunk: int = 1 << 18) -> np.ndarray:
-    """``rounds`` passes of averaging each row with its k-NN rows (-1 padding ignored), chunked."""
+def _smooth(values: np.ndarray, neighbors: np.ndarray, rounds: int, chunk: int = 1 << 17) -> np.ndarray:
+    """``rounds`` passes of averaging each row with its k-NN rows (-1 padding ignored).
+
+    Chunked over rows so the temporary gather stays small (chunk x k x C floats).
+    """
     if rounds <= 0 or len(values) == 0:
         return values
-    valid = neighbors >= 0
-    cnt = (valid.sum(axis=1) + 1).astype(np.float32)[:, None]
-    safe = np.where(valid, neighbors, 0)
+    values = np.ascontiguousarray(values, dtype=np.float32)
     for _ in range(rounds):
         out = np.empty_like(values)
         for a in range(0, len(values), chunk):
             b = min(a + chunk, len(values))
-            g = values[safe[a:b]] * valid[a:b, :, None]
-            out[a:b] = (g.sum(axis=1) + values[a:b]) / cnt[a:b]
+            nb = neighbors[a:b]
+            valid = nb >= 0
+            g = values[np.where(valid, nb, 0)]
+            g *= valid[:, :, None]
+            out[a:b] = (g.sum(axis=1) + values[a:b]) / (valid.sum(axis=1) + 1).astype(np.float32)[:, None]
         values = out
     return values
 
