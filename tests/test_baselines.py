@@ -17,6 +17,13 @@ def n_pieces(edges, labels):
 
 
 @pytest.fixture(scope="module")
+def small_scene():
+    synthetic = pytest.importorskip("overseg.synthetic")
+    c = synthetic.generate_scene("urban", n_points=20_000, seed=4, extent=(30.0, 30.0))
+    return c.xyz - c.xyz.min(axis=0)
+
+
+@pytest.fixture(scope="module")
 def scene():
     synthetic = pytest.importorskip("overseg.synthetic")
     c = synthetic.generate_scene("urban", n_points=60_000, seed=3, extent=(40.0, 40.0))
@@ -132,19 +139,21 @@ def test_run_count_control(scene, method):
     assert res.count == res.labels.max() + 1
 
 
-def test_spg_connected_and_count_control(scene):
+def test_spg_connected_and_count_control(small_scene):
+    scene = small_scene
     if not hasattr(ops, "knn") or not hasattr(ops, "geometric_features"):
         pytest.skip("needs ops.knn and ops.geometric_features")
     graph = baselines.spg_graph(scene)
-    res = baselines.run("spg", scene, 300)
-    assert abs(res.count - 300) <= 15
+    res = baselines.run("spg", scene, 200)
+    assert abs(res.count - 200) <= 10
     vox = baselines.spg(scene, reg_strength=res.knob, _graph=graph)
     lab_vox = np.zeros(graph.grid.n_voxels, dtype=np.int64)
     lab_vox[graph.grid.inverse] = vox
     assert n_pieces(graph.edges, lab_vox) == lab_vox.max() + 1
 
 
-def test_spg_cut_pursuit_backend_matches_native_scale(scene):
+def test_spg_cut_pursuit_backend_matches_native_scale(small_scene):
+    scene = small_scene
     if not baselines.cut_pursuit_available():
         pytest.skip("cut-pursuit-py not installed (optional extra 'spg')")
     if not hasattr(ops, "geometric_features"):
