@@ -202,3 +202,16 @@ def test_package_exports():
     assert issubclass(overseg.InputError, ValueError)
     assert isinstance(overseg.__version__, str)
     assert callable(overseg.load) and callable(overseg.save)
+
+
+@pytest.mark.slow
+def test_model_object_mode(scene):
+    pytest.importorskip("torch")
+    from overseg import model as model_mod
+
+    net = model_mod.build_model(backbone="ptv3", preset="tiny")
+    xyz, _ = scene
+    det = segment(xyz[:8000], 50, model=net, return_details=True)
+    assert det.mode == "model"
+    assert abs(det.n_superpoints - 50) <= 5
+    assert_connected(det)
