@@ -692,7 +692,7 @@ def plot_consistency(fc: Dict[str, Any], path: str, class_names: Sequence[str] =
     names = [class_names[c] if c < len(class_names) else str(c) for c in classes] + ["mean"]
     ks = fc["ks"]
     bw, gap, ml, mt, mb, ph = 14, 16, 50, 40, 70, 260
-    pw = len(names) * (3 * bw + gap) + gap
+    pw = max(330, len(names) * (3 * bw + gap) + gap)
     width, height = len(ks) * (pw + ml + 20) + 10, mt + ph + mb + 30
     img = Image.new("RGB", (width, height), (255, 255, 255))
     dr = ImageDraw.Draw(img)
@@ -714,10 +714,10 @@ def plot_consistency(fc: Dict[str, Any], path: str, class_names: Sequence[str] =
                     continue
                 top = y0 + ph - val / 100 * ph
                 dr.rectangle([gx + si * bw, top, gx + (si + 1) * bw - 2, y0 + ph], fill=colors[s_])
-            dr.text((gx, y0 + ph + 6), nm[:9], fill=(0, 0, 0), font=font)
+            dr.text((gx, y0 + ph + 6), nm[:10], fill=(0, 0, 0), font=font)
         ly = y0 + ph + 30
         for si, s_ in enumerate(settings):
-            lx = x0 + si * 120
+            lx = x0 + si * 105
             dr.rectangle([lx, ly, lx + 12, ly + 10], fill=colors[s_])
             dr.text((lx + 16, ly - 1), s_.replace("_", " "), fill=(0, 0, 0), font=font)
     img.save(path, format="PNG")
