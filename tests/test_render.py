@@ -41,6 +41,8 @@ def test_boundaries_drawn_between_superpoints():
     cols = np.flatnonzero(dark.mean(axis=0) > 0.5)
     assert set(cols) <= {19, 20, 39, 40, 59, 60}
     assert dark.mean() < 0.1
+    big = render_bev(xyz, sp, pixel_size=0.25, upscale=3)
+    np.testing.assert_array_equal(big[::3, ::3], with_b)
 
 
 def test_error_panel_marks_minority_points():

@@ -28,6 +28,7 @@ CORRECT = np.array([175, 175, 175], dtype=np.uint8)
 UNLABELED = np.array([225, 225, 225], dtype=np.uint8)
 GAP = 8  # pixels between panels
 MAX_SIDE = 1600  # default picture size: longest side in pixels
+MIN_SIDE = 800  # automatic pixel size: smaller pictures are enlarged (nearest neighbour)
 
 
 def superpoint_colors(ids: np.ndarray) -> np.ndarray:
@@ -123,6 +124,7 @@ def render_bev(
     pixel_size: Optional[float] = None,
     path: Optional[str | os.PathLike] = None,
     boundaries: bool = True,
+    upscale: Optional[int] = None,
     threads: int = 0,
 ) -> np.ndarray:
     """Top-down picture of superpoints (and of their label errors).
@@ -142,6 +144,9 @@ def render_bev(
         Write the picture there as PNG.
     boundaries : bool
         Draw superpoint boundaries dark.
+    upscale : int, optional
+        Enlarge every pixel to ``upscale x upscale``; default: 1 with an explicit
+        ``pixel_size``, else enough for the longest side to reach ~800 pixels.
 
     Returns
     -------
@@ -162,6 +167,7 @@ def render_bev(
     lo = xyz.min(axis=0).astype(np.float64)
     local = np.ascontiguousarray(xyz.astype(np.float64) - lo, dtype=np.float32)
     extent = float(max(local[:, 0].max(), local[:, 1].max(), 1e-3))
+    pixel_size_given = pixel_size
     if pixel_size is None:
         # about one point per pixel on average over the bounding box, at most MAX_SIDE wide
         area = max(float(local[:, 0].max()) * float(local[:, 1].max()), 1e-6)
@@ -197,6 +203,10 @@ def render_bev(
         err[occupied] = col
         gap = np.tile(BACKGROUND, (h, GAP, 1))
         image = np.concatenate([panel, gap, err.reshape(h, w, 3)], axis=1)
+    if upscale is None:
+        upscale = max(1, int(np.ceil(MIN_SIDE / max(h, w)))) if pixel_size_given is None else 1
+    if upscale > 1:  # nearest-neighbour enlargement keeps small scenes readable
+        image = np.repeat(np.repeat(image, upscale, axis=0), upscale, axis=1)
     image = np.ascontiguousarray(image, dtype=np.uint8)
     if path is not None:
         save_png(image, path)
