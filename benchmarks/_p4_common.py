@@ -7,7 +7,6 @@ import os
 import platform
 import subprocess
 import sys
-from typing import List
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -38,7 +37,7 @@ SYNTHETIC = [
 ]
 
 
-def als_paths() -> List[str]:
+def als_paths() -> list[str]:
     paths = [os.path.normpath(os.path.join(DATA, f)) for f in ALS_FILES]
     missing = [p for p in paths if not os.path.exists(p)]
     if missing:

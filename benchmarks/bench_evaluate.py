@@ -20,7 +20,6 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from _p4_common import SYNTHETIC, als_paths, append_results, command_line  # noqa: E402
-
 from overseg import evaluate as ev  # noqa: E402
 
 

@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-
 from overseg import baselines, ops
 from overseg.errors import InputError
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 
 def n_pieces(edges, labels):

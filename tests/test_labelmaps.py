@@ -2,7 +2,6 @@ import json
 
 import numpy as np
 import pytest
-
 from overseg import labelmaps
 from overseg.errors import InputError
 

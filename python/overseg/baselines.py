@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, Optional, Tuple
+from typing import Any, Callable
 
 import numpy as np
 
@@ -118,7 +118,7 @@ def bisect_count(
     if not (0 < lo < hi):
         raise InputError(f"bisect_count: expected 0 < lo < hi, got lo={lo}, hi={hi}")
     history: list = []
-    best: Optional[Tuple[float, float, np.ndarray, int]] = None
+    best: tuple[float, float, np.ndarray, int] | None = None
     calls = 0
 
     def evaluate(k: float) -> int:
@@ -236,7 +236,7 @@ def vccs(
     color_importance: float = 0.2,
     refine_iterations: int = 2,
     threads: int = 0,
-    _voxels: Optional[Tuple[Any, np.ndarray, Optional[np.ndarray]]] = None,
+    _voxels: tuple[Any, np.ndarray, np.ndarray | None] | None = None,
 ) -> np.ndarray:
     """VCCS supervoxels; per-point id 0..S-1 (see the module docstring).
 
@@ -267,7 +267,7 @@ def vccs(
     return lab[g.inverse]
 
 
-def _scale_colors(colors: Any, n: int) -> Optional[np.ndarray]:
+def _scale_colors(colors: Any, n: int) -> np.ndarray | None:
     if colors is None:
         return None
     c = as_float_matrix(colors, "colors", cols=3).astype(np.float64)
@@ -402,7 +402,7 @@ def spg(
     colors: Any = None,
     backend: str = "native",
     threads: int = 0,
-    _graph: Optional[SpgGraph] = None,
+    _graph: SpgGraph | None = None,
 ) -> np.ndarray:
     """SPG geometric partition; per-point id 0..S-1 (see the module docstring)."""
     threads = check_threads(threads)
@@ -434,7 +434,7 @@ class BaselineResult:
     iterations: int
     seconds: float  # total, bisection included
     seconds_final: float  # one run at the final knob (preprocessing included)
-    params: Dict[str, Any] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
 
 
 def _extent_area(p: np.ndarray) -> float:
@@ -507,7 +507,7 @@ def run(
             return spg(p, reg_strength=k, backend=backend, threads=threads, _graph=graph)
 
         lo, hi = 1e-3, 1.0
-    times: Dict[float, float] = {}
+    times: dict[float, float] = {}
 
     def timed(k: float) -> np.ndarray:
         t = time.perf_counter()
@@ -522,7 +522,7 @@ def run(
 
 
 #: method name -> name of its count knob
-METHODS: Dict[str, str] = {
+METHODS: dict[str, str] = {
     "grid": "cell_size",
     "grid3d": "cell_size",
     "vccs": "seed_resolution",

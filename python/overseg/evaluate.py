@@ -33,8 +33,9 @@ import os
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -72,9 +73,9 @@ class EvalScene:
     edges: np.ndarray  # (E, 2) int64 directed kNN edges
     origin: np.ndarray  # (3,) float64
     n_raw_points: int
-    colors: Optional[np.ndarray] = None  # (M, 3) float64 (raw units)
-    intensity: Optional[np.ndarray] = None  # (M,) float64
-    class_names: Tuple[str, ...] = ()
+    colors: np.ndarray | None = None  # (M, 3) float64 (raw units)
+    intensity: np.ndarray | None = None  # (M,) float64
+    class_names: tuple[str, ...] = ()
     grid: float = 0.05
     k: int = 20
 
@@ -82,7 +83,7 @@ class EvalScene:
     def n_points(self) -> int:
         return int(len(self.xyz))
 
-    def features(self) -> Optional[np.ndarray]:
+    def features(self) -> np.ndarray | None:
         cols = []
         if self.intensity is not None:
             cols.append(self.intensity.reshape(-1, 1))
@@ -117,7 +118,7 @@ def _load_cloud(spec: Any):
     return io.read(s), os.path.basename(s)
 
 
-def _raw_labels(cloud: Any, label_field: Optional[str], name: str) -> np.ndarray:
+def _raw_labels(cloud: Any, label_field: str | None, name: str) -> np.ndarray:
     n = len(cloud.xyz)
     attrs = getattr(cloud, "attributes", {}) or {}
     if label_field in (None, "labels", "auto"):
@@ -144,11 +145,11 @@ def _raw_labels(cloud: Any, label_field: Optional[str], name: str) -> np.ndarray
 def prepare_scene(
     scene: Any,
     *,
-    label_field: Optional[str] = "classification",
+    label_field: str | None = "classification",
     label_map: Any = "asprs-default",
     grid: float = 0.05,
     k: int = 20,
-    name: Optional[str] = None,
+    name: str | None = None,
     threads: int = 0,
 ) -> EvalScene:
     """Load, sample, label and build the k-NN graph of one scene (see the module docstring).
@@ -212,7 +213,7 @@ def _count(sp: np.ndarray) -> int:
 
 
 def _run_overseg(sc: EvalScene, target: int, model: Any, tolerance: float, threads: int, max_iter: int,
-                 params: Dict[str, Any]) -> baselines.BaselineResult:
+                 params: dict[str, Any]) -> baselines.BaselineResult:
     import importlib
 
     _segment_mod = importlib.import_module("overseg.segment")
@@ -220,7 +221,7 @@ def _run_overseg(sc: EvalScene, target: int, model: Any, tolerance: float, threa
     feats = sc.features()
     t0 = time.perf_counter()
     seg_kwargs = dict(params)
-    last: Dict[str, float] = {}
+    last: dict[str, float] = {}
 
     def fn(req: float) -> np.ndarray:
         t = time.perf_counter()
@@ -276,7 +277,7 @@ _WARNED: set = set()
 
 
 def run_method(sc: EvalScene, method: str, target: int, *, tolerance: float = 0.05, threads: int = 0,
-               max_iter: int = 30, params: Optional[Dict[str, Any]] = None) -> baselines.BaselineResult:
+               max_iter: int = 30, params: dict[str, Any] | None = None) -> baselines.BaselineResult:
     """Run one method on a prepared scene with its knob bisected to ``target`` +- tolerance."""
     params = dict(params or {})
     if method == "overseg":
@@ -295,7 +296,7 @@ def run_method(sc: EvalScene, method: str, target: int, *, tolerance: float = 0.
 # ---------------------------------------------------------------- metrics
 
 
-def scene_metrics(sc: EvalScene, superpoints: np.ndarray, *, threads: int = 0) -> Dict[str, Any]:
+def scene_metrics(sc: EvalScene, superpoints: np.ndarray, *, threads: int = 0) -> dict[str, Any]:
     """OOA/BR/BP and their raw counts for one scene."""
     sp = as_index_array(superpoints, "superpoints", length=sc.n_points, low=0)
     bm = ops.boundary_metrics(sc.labels, sp, sc.edges, tolerance=1, threads=threads)
@@ -323,20 +324,20 @@ def evaluate_scene(
     n_superpoints: int,
     grid: float = 0.05,
     *,
-    label_field: Optional[str] = "classification",
+    label_field: str | None = "classification",
     label_map: Any = "asprs-default",
     k: int = 20,
     tolerance: float = 0.05,
     threads: int = 0,
-    params: Optional[Dict[str, Any]] = None,
+    params: dict[str, Any] | None = None,
     return_superpoints: bool = False,
-) -> Dict[str, Any]:
+) -> dict[str, Any]:
     """Evaluate one method on one scene (a path, PointCloud, spec or :class:`EvalScene`)."""
     sc = scene if isinstance(scene, EvalScene) else prepare_scene(
         scene, label_field=label_field, label_map=label_map, grid=grid, k=k, threads=threads)
     target = int(check_positive(n_superpoints, "n_superpoints", integer=True))
     res = run_method(sc, method, target, tolerance=tolerance, threads=threads, params=params)
-    row: Dict[str, Any] = {
+    row: dict[str, Any] = {
         "scene": sc.name,
         "method": method,
         "target": target,
@@ -358,9 +359,9 @@ def evaluate_scene(
     return row
 
 
-def summarize(rows: Sequence[Dict[str, Any]]) -> List[Dict[str, Any]]:
+def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Micro-averaged metrics per (method, target): raw counts summed over scenes."""
-    groups: Dict[Tuple[str, int], List[Dict[str, Any]]] = {}
+    groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["method"], int(r["target"])), []).append(r)
     out = []
@@ -387,16 +388,16 @@ def evaluate(
     methods: Sequence[str] = DEFAULT_METHODS,
     n_superpoints: Any = 1050,
     *,
-    label_field: Optional[str] = "classification",
+    label_field: str | None = "classification",
     label_map: Any = "asprs-default",
     grid: float = 0.05,
     k: int = 20,
     tolerance: float = 0.05,
     threads: int = 0,
-    params: Optional[Dict[str, Dict[str, Any]]] = None,
+    params: dict[str, dict[str, Any]] | None = None,
     progress: bool = False,
     keep_superpoints: bool = False,
-) -> Dict[str, Any]:
+) -> dict[str, Any]:
     """Evaluate several methods on several scenes at one or several target counts.
 
     Parameters
@@ -423,10 +424,10 @@ def evaluate(
     if not scenes:
         raise InputError("scenes: expected at least one scene")
     params = params or {}
-    rows: List[Dict[str, Any]] = []
+    rows: list[dict[str, Any]] = []
     scene_info = []
-    sps: Dict[Tuple[str, str, int], np.ndarray] = {}
-    prepared: List[EvalScene] = []
+    sps: dict[tuple[str, str, int], np.ndarray] = {}
+    prepared: list[EvalScene] = []
     for spec in scenes:
         t = time.perf_counter()
         sc = spec if isinstance(spec, EvalScene) else prepare_scene(
@@ -466,7 +467,7 @@ def evaluate(
 # ---------------------------------------------------------------- reporting
 
 
-def to_markdown(result: Dict[str, Any], *, per_scene: bool = True) -> str:
+def to_markdown(result: dict[str, Any], *, per_scene: bool = True) -> str:
     """Markdown tables: micro-averaged summary (and per-scene rows)."""
     lines = []
     lines.append("| method | target | OOA | BR | BP | mean superpoints | scenes | seconds |")
@@ -488,7 +489,7 @@ _PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 
             (227, 119, 194), (127, 127, 127)]
 
 
-def plot_curves(result: Dict[str, Any], path: str, *, metrics: Sequence[str] = ("br", "ooa", "bp")) -> None:
+def plot_curves(result: dict[str, Any], path: str, *, metrics: Sequence[str] = ("br", "ooa", "bp")) -> None:
     """Draw metric-vs-count curves (one panel per metric, one line per method) as a PNG (Pillow)."""
     from PIL import Image, ImageDraw, ImageFont
 
@@ -514,10 +515,10 @@ def plot_curves(result: Dict[str, Any], path: str, *, metrics: Sequence[str] = (
         if yhi <= ylo:
             yhi = ylo + 5.0
 
-        def px(c: float) -> float:
+        def px(c: float, x0: float = x0) -> float:
             return x0 + (math.log10(c) - xlo) / (xhi - xlo) * pw
 
-        def py(v: float) -> float:
+        def py(v: float, y0: float = y0, ylo: float = ylo, yhi: float = yhi) -> float:
             return y0 + ph - (v - ylo) / (yhi - ylo) * ph
 
         dr.rectangle([x0, y0, x0 + pw, y0 + ph], outline=(0, 0, 0))
@@ -553,7 +554,7 @@ def plot_curves(result: Dict[str, Any], path: str, *, metrics: Sequence[str] = (
     img.save(path, format="PNG")
 
 
-def render_figures(result: Dict[str, Any], out_dir: str, *, threads: int = 0) -> List[str]:
+def render_figures(result: dict[str, Any], out_dir: str, *, threads: int = 0) -> list[str]:
     """Figure 3: BEV superpoint picture + error map per scene and method (needs keep_superpoints)."""
     from . import render
 
@@ -579,7 +580,7 @@ def _json_default(o: Any):
     raise TypeError(type(o).__name__)
 
 
-def write_json(result: Dict[str, Any], path: str) -> None:
+def write_json(result: dict[str, Any], path: str) -> None:
     clean = {k: v for k, v in result.items() if not k.startswith("_")}
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(clean, fh, indent=1, default=_json_default, allow_nan=True)
@@ -597,7 +598,7 @@ def feature_consistency(
     queries_per_class: int = 200,
     pool_size: int = 2000,
     seed: int = 0,
-) -> Dict[str, Any]:
+) -> dict[str, Any]:
     """Semantic consistency of embeddings (the paper's Figure 4).
 
     For each class, up to ``queries_per_class`` labeled query points are drawn; for each
@@ -630,13 +631,13 @@ def feature_consistency(
     labeled = np.flatnonzero(lab >= 0)
     classes = [int(c) for c in np.unique(lab[labeled])]
     settings = ("same_block", "cross_block", "random")
-    per_class: Dict[str, Dict[int, List[float]]] = {s_: {k_: [] for k_ in ks} for s_ in settings}
+    per_class: dict[str, dict[int, list[float]]] = {s_: {k_: [] for k_ in ks} for s_ in settings}
     nq = []
-    by_block: Dict[int, np.ndarray] = {}
+    by_block: dict[int, np.ndarray] = {}
     for b in np.unique(blk[labeled]):
         by_block[int(b)] = labeled[blk[labeled] == b]
 
-    def shares(q: int, pool: np.ndarray) -> Optional[np.ndarray]:
+    def shares(q: int, pool: np.ndarray) -> np.ndarray | None:
         pool = pool[pool != q]
         if len(pool) == 0:
             return None
@@ -682,7 +683,7 @@ def block_ids(xyz: Any, block_size: float) -> np.ndarray:
     return inv.reshape(-1).astype(np.int64)
 
 
-def plot_consistency(fc: Dict[str, Any], path: str, class_names: Sequence[str] = ()) -> None:
+def plot_consistency(fc: dict[str, Any], path: str, class_names: Sequence[str] = ()) -> None:
     """Bar charts (one panel per k) of :func:`feature_consistency` results, as PNG."""
     from PIL import Image, ImageDraw, ImageFont
 
@@ -726,7 +727,7 @@ def plot_consistency(fc: Dict[str, Any], path: str, class_names: Sequence[str] =
 # ---------------------------------------------------------------- CLI
 
 
-def _targets(text: str) -> List[int]:
+def _targets(text: str) -> list[int]:
     try:
         vals = [int(float(t)) for t in text.split(",") if t.strip()]
     except ValueError:
@@ -736,7 +737,7 @@ def _targets(text: str) -> List[int]:
     return vals
 
 
-def _methods(text: str) -> List[str]:
+def _methods(text: str) -> list[str]:
     vals = [t.strip() for t in text.split(",") if t.strip()]
     bad = [v for v in vals if v not in METHODS]
     if bad or not vals:

@@ -36,8 +36,9 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+from typing import Any
 
 import numpy as np
 
@@ -64,10 +65,10 @@ class LabelMap:
     """
 
     name: str
-    mapping: Dict[int, int]
-    class_names: Tuple[str, ...]
+    mapping: dict[int, int]
+    class_names: tuple[str, ...]
     identity: bool = False
-    _lut: Optional[np.ndarray] = field(default=None, repr=False, compare=False)
+    _lut: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n = len(self.class_names)
@@ -117,14 +118,14 @@ class LabelMap:
         return str(cls)
 
     def to_json(self) -> str:
-        classes: Dict[str, list] = {name: [] for name in self.class_names}
+        classes: dict[str, list] = {name: [] for name in self.class_names}
         for raw, cls in sorted(self.mapping.items()):
             classes[self.class_names[cls]].append(int(raw))
         return json.dumps({"name": self.name, "classes": classes})
 
 
-def _from_groups(name: str, groups: Sequence[Tuple[str, Sequence[int]]]) -> LabelMap:
-    mapping: Dict[int, int] = {}
+def _from_groups(name: str, groups: Sequence[tuple[str, Sequence[int]]]) -> LabelMap:
+    mapping: dict[int, int] = {}
     for cls, (_, codes) in enumerate(groups):
         for c in codes:
             if int(c) in mapping:
@@ -204,7 +205,7 @@ _BUILTIN = {
 }
 
 
-def available() -> Tuple[str, ...]:
+def available() -> tuple[str, ...]:
     """Names accepted by :func:`get`."""
     return tuple(_BUILTIN)
 
@@ -256,7 +257,7 @@ def parse(text_or_path: str) -> LabelMap:
     """A label map from a JSON string or a path to a JSON file (see the module docstring)."""
     s = str(text_or_path)
     if os.path.isfile(s):
-        with open(s, "r", encoding="utf-8") as fh:
+        with open(s, encoding="utf-8") as fh:
             text = fh.read()
         name = os.path.splitext(os.path.basename(s))[0]
     else:
