@@ -242,6 +242,7 @@ def cluster_superpoints_ref(
     edge_weights=None,
     size_exponent=0.0,
     boundary_weight=0.0,
+    boundary_exponent=0.0,
 ):
     """Brute-force greedy agglomeration with the documented key of ops.cluster_superpoints:
     every step rescans all adjacent region pairs and merges the one of smallest
@@ -280,6 +281,8 @@ def cluster_superpoints_ref(
             k = wa * wb / ws * d2
             if size_exponent != 0.0:
                 k *= (ws / w_ref) ** size_exponent
+            if boundary_exponent != 0.0:
+                k /= max(s, 1e-12) ** boundary_exponent
             if boundary_weight != 0.0:
                 k -= boundary_weight * s
             if best is None or (k, a, b) < best:

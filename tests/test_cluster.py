@@ -46,7 +46,14 @@ def two_planes(rng, n=4000):
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize(
     "knobs",
-    [dict(), dict(size_exponent=0.5), dict(size_exponent=-0.7, boundary_weight=0.05), dict(boundary_weight=0.3)],
+    [
+        dict(),
+        dict(size_exponent=0.5),
+        dict(size_exponent=-0.7, boundary_weight=0.05),
+        dict(boundary_weight=0.3),
+        dict(boundary_exponent=1.0),
+        dict(boundary_exponent=0.5, size_exponent=0.3),
+    ],
 )
 def test_matches_bruteforce_greedy(seed, knobs):
     rng = np.random.default_rng(seed)
@@ -233,6 +240,8 @@ def test_bad_input():
         ops.cluster_superpoints(e, f, n_superpoints=2, size_exponent=np.nan)
     with pytest.raises(InputError, match="boundary_weight"):
         ops.cluster_superpoints(e, f, n_superpoints=2, boundary_weight=-1)
+    with pytest.raises(InputError, match="boundary_exponent"):
+        ops.cluster_superpoints(e, f, n_superpoints=2, boundary_exponent=-0.5)
     with pytest.raises(InputError, match="threads"):
         ops.cluster_superpoints(e, f, n_superpoints=2, threads=-1)
     with pytest.raises(InputError, match="image"):

@@ -16,20 +16,93 @@ struct Nbr {
     float w;  // summed weight of the edges to that region
 };
 
+// The best merge of one region (its owner): pair (a, b), a < b, and its key.
 struct Cand {
     double key;
-    std::int32_t a, b;  // a < b
-    std::uint32_t stamp;  // version of the owner's best partner when pushed
+    std::int32_t a, b;
     std::int32_t owner;
 };
 
-// Min-heap order: smaller key first, then smaller (a, b).
-struct CandAfter {
-    bool operator()(const Cand& x, const Cand& y) const {
-        if (x.key != y.key) return x.key > y.key;
-        if (x.a != y.a) return x.a > y.a;
-        return x.b > y.b;
+// Total order: key, then (a, b), then owner (two owners may hold the same pair).
+inline bool cand_less(const Cand& x, const Cand& y) {
+    if (x.key != y.key) return x.key < y.key;
+    if (x.a != y.a) return x.a < y.a;
+    if (x.b != y.b) return x.b < y.b;
+    return x.owner < y.owner;
+}
+
+// Indexed 4-ary min-heap with at most one entry per owner: set / erase / pop in
+// O(log4 n), entries stored inline so that sifting reads contiguous memory.
+class CandHeap {
+public:
+    explicit CandHeap(std::size_t n) : where_(n, -1) {}
+    bool empty() const { return h_.empty(); }
+    const Cand& top() const { return h_.front(); }
+    void build(std::vector<Cand>&& items) {
+        h_ = std::move(items);
+        for (std::size_t i = 0; i < h_.size(); ++i) where_[h_[i].owner] = static_cast<std::int32_t>(i);
+        if (h_.size() > 1)
+            for (std::size_t i = (h_.size() - 2) / 4 + 1; i-- > 0;) down(i);
     }
+    void set(const Cand& c) {
+        const std::int32_t w = where_[c.owner];
+        if (w < 0) {
+            h_.push_back(c);
+            where_[c.owner] = static_cast<std::int32_t>(h_.size() - 1);
+            up(h_.size() - 1);
+            return;
+        }
+        const std::size_t i = static_cast<std::size_t>(w);
+        const bool smaller = cand_less(c, h_[i]);
+        h_[i] = c;
+        if (smaller) up(i); else down(i);
+    }
+    void erase(std::int32_t owner) {
+        const std::int32_t w = where_[owner];
+        if (w < 0) return;
+        const std::size_t i = static_cast<std::size_t>(w);
+        where_[owner] = -1;
+        const Cand last = h_.back();
+        h_.pop_back();
+        if (i == h_.size()) return;
+        h_[i] = last;
+        where_[last.owner] = static_cast<std::int32_t>(i);
+        if (i > 0 && cand_less(h_[i], h_[(i - 1) / 4])) up(i); else down(i);
+    }
+
+private:
+    void place(std::size_t i, const Cand& c) {
+        h_[i] = c;
+        where_[c.owner] = static_cast<std::int32_t>(i);
+    }
+    void up(std::size_t i) {
+        const Cand c = h_[i];
+        while (i > 0) {
+            const std::size_t p = (i - 1) / 4;
+            if (!cand_less(c, h_[p])) break;
+            place(i, h_[p]);
+            i = p;
+        }
+        place(i, c);
+    }
+    void down(std::size_t i) {
+        const Cand c = h_[i];
+        const std::size_t n = h_.size();
+        for (;;) {
+            const std::size_t first = 4 * i + 1;
+            if (first >= n) break;
+            std::size_t best = first;
+            const std::size_t last = std::min(first + 4, n);
+            for (std::size_t j = first + 1; j < last; ++j)
+                if (cand_less(h_[j], h_[best])) best = j;
+            if (!cand_less(h_[best], c)) break;
+            place(i, h_[best]);
+            i = best;
+        }
+        place(i, c);
+    }
+    std::vector<Cand> h_;
+    std::vector<std::int32_t> where_;
 };
 
 template <class T>
@@ -37,7 +110,7 @@ class Agglomerator {
 public:
     Agglomerator(std::size_t n, std::size_t c, const T* features, const double* weights, const ClusterOptions& opt)
         : n_(n), c_(c), opt_(opt), mean_(features, features + n * c), w_(n, 1.0), parent_(n),
-          adj_(n), pos_(n, -1), best_(n, Best{0.0, -1}), ver_(n, 0) {
+          adj_(n), pos_(n, -1), best_(n, Best{0.0, -1}), heap_(n) {
         if (weights) std::copy(weights, weights + n, w_.begin());
         double total = 0.0;
         for (std::size_t i = 0; i < n; ++i) total += w_[i];
@@ -98,6 +171,7 @@ public:
         const double wa = w_[a], wb = w_[b], ws = wa + wb;
         double k = wa * wb / ws * d2;
         if (opt_.size_exponent != 0.0) k *= std::pow(ws / w_ref_, opt_.size_exponent);
+        if (opt_.boundary_exponent != 0.0) k /= std::pow(std::max(shared, 1e-12), opt_.boundary_exponent);
         if (opt_.boundary_weight != 0.0) k -= opt_.boundary_weight * shared;
         return k;
     }
@@ -108,22 +182,20 @@ public:
         parallel_for(n_, threads, [&](std::size_t b, std::size_t e, std::size_t) {
             for (std::size_t i = b; i < e; ++i) best_of(static_cast<std::int32_t>(i), adj[i]);
         });
-        heap_.reserve(n_);
-        for (std::size_t i = 0; i < n_; ++i)
-            if (best_[i].nb >= 0) heap_.push_back(entry(static_cast<std::int32_t>(i)));
-        std::make_heap(heap_.begin(), heap_.end(), CandAfter());
+        {
+            std::vector<Cand> items;
+            items.reserve(n_);
+            for (std::size_t i = 0; i < n_; ++i)
+                if (best_[i].nb >= 0) items.push_back(entry(static_cast<std::int32_t>(i)));
+            heap_.build(std::move(items));
+        }
         std::size_t regions = n_;
         const std::size_t target = opt_.n_target > 0 ? static_cast<std::size_t>(opt_.n_target) : 1;
         while (regions > target && !heap_.empty()) {
-            std::pop_heap(heap_.begin(), heap_.end(), CandAfter());
-            const Cand cd = heap_.back();
-            heap_.pop_back();
-            const std::int32_t o = cd.owner;
-            if (parent_[o] != o || ver_[o] != cd.stamp) continue;  // superseded
+            const Cand cd = heap_.top();
             if (cd.key > opt_.regularization) break;
             merge(cd.a, cd.b);
             --regions;
-            if (heap_.size() > 4 * regions + 4096) compact();
         }
         std::vector<index_t> root(n_);
         for (std::size_t i = 0; i < n_; ++i) root[i] = find(static_cast<std::int32_t>(i));
@@ -147,7 +219,7 @@ private:
 
     Cand entry(std::int32_t r) const {
         const Best& bs = best_[r];
-        return {bs.key, std::min(r, bs.nb), std::max(r, bs.nb), ver_[r], r};
+        return {bs.key, std::min(r, bs.nb), std::max(r, bs.nb), r};
     }
 
     // Best partner of r over a resolved, duplicate-free neighbour list.
@@ -163,11 +235,8 @@ private:
     }
 
     void set_best(std::int32_t r) {
-        ++ver_[r];
-        if (best_[r].nb >= 0) {
-            heap_.push_back(entry(r));
-            std::push_heap(heap_.begin(), heap_.end(), CandAfter());
-        }
+        if (best_[r].nb >= 0) heap_.set(entry(r));
+        else heap_.erase(r);
     }
 
     std::int32_t find(std::int32_t x) {
@@ -208,6 +277,7 @@ private:
             ma[j] = static_cast<T>((wa * static_cast<double>(ma[j]) + wb * static_cast<double>(mb[j])) / ws);
         w_[a] = ws;
         parent_[b] = a;
+        heap_.erase(b);
         resolve(a, scratch_, &adj_[b]);
         adj_[a].swap(scratch_);
         std::vector<Nbr>().swap(adj_[b]);
@@ -233,15 +303,6 @@ private:
         set_best(a);
     }
 
-    void compact() {
-        std::vector<Cand> keep;
-        keep.reserve(heap_.size() / 2);
-        for (const Cand& cd : heap_)
-            if (parent_[cd.owner] == cd.owner && ver_[cd.owner] == cd.stamp) keep.push_back(cd);
-        heap_.swap(keep);
-        std::make_heap(heap_.begin(), heap_.end(), CandAfter());
-    }
-
     std::size_t n_, c_;
     ClusterOptions opt_;
     std::vector<T> mean_;
@@ -250,11 +311,10 @@ private:
     std::vector<std::vector<Nbr>> adj_;
     std::vector<std::int32_t> pos_;
     std::vector<Best> best_;
-    std::vector<std::uint32_t> ver_;
     std::vector<Nbr> scratch_;
     std::vector<std::int32_t> eu_, ev_;
     std::vector<float> ew_;
-    std::vector<Cand> heap_;
+    CandHeap heap_;
     double w_ref_ = 1.0;
 };
 

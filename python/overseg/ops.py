@@ -699,15 +699,21 @@ def _cluster_stop(n_superpoints: Any, regularization: Any, count_name: str) -> t
     return target, reg
 
 
-def _cluster_knobs(size_exponent: Any, boundary_weight: Any) -> tuple[float, float]:
+def _cluster_knobs(size_exponent: Any, boundary_weight: Any, boundary_exponent: Any) -> tuple[float, float, float]:
     out = []
-    for name, v in (("size_exponent", size_exponent), ("boundary_weight", boundary_weight)):
+    for name, v in (
+        ("size_exponent", size_exponent),
+        ("boundary_weight", boundary_weight),
+        ("boundary_exponent", boundary_exponent),
+    ):
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
             raise InputError(f"{name}: expected a finite number, got {v!r}")
         out.append(float(v))
     if out[1] < 0:
         raise InputError(f"boundary_weight: expected a number >= 0, got {boundary_weight!r}")
-    return out[0], out[1]
+    if out[2] < 0:
+        raise InputError(f"boundary_exponent: expected a number >= 0, got {boundary_exponent!r}")
+    return out[0], out[1], out[2]
 
 
 def cluster_superpoints(
@@ -720,6 +726,7 @@ def cluster_superpoints(
     edge_weights: Any = None,
     size_exponent: float = 0.0,
     boundary_weight: float = 0.0,
+    boundary_exponent: float = 0.0,
     threads: int = 0,
 ) -> np.ndarray:
     """Partition a graph into connected superpoints of homogeneous features.
@@ -727,20 +734,31 @@ def cluster_superpoints(
     Greedy agglomeration of a piecewise-constant (Ward / Mumford-Shah-like) energy: every
     node starts as its own region; the adjacent pair (a, b) with the smallest key
 
-        key = w_a w_b / (w_a + w_b) * ||mu_a - mu_b||^2 * ((w_a + w_b) / w_ref)^size_exponent
+        key = w_a w_b / (w_a + w_b) * ||mu_a - mu_b||^2
+              * ((w_a + w_b) / w_ref)^size_exponent / s_ab^boundary_exponent
               - boundary_weight * s_ab
 
     is merged, over and over (w: summed node weights, mu: weighted mean feature, s_ab:
-    summed weight of the edges joining a and b, w_ref: total weight / n_superpoints). The
-    first factor is the rise of the within-region squared error (Ward's criterion). Ties go
-    to the pair with the smaller (min id, max id). Only graph neighbours merge, so every
-    superpoint is connected. O(E log E) time, sequential merging (identical output for any
-    ``threads``).
+    summed weight of the edges joining a and b, w_ref: total weight / n_superpoints, or
+    / N without a target). The first factor is the rise of the within-region squared error
+    (Ward's criterion, the dH of EZ-SP). Ties go to the pair with the smaller (min id, max
+    id); the merged region keeps the smaller id. Only graph neighbours merge, so every
+    superpoint is connected. Exact global greedy order through a best-partner heap:
+    O(E log E + sum of merged-region degrees), sequential merging (identical output for
+    any ``threads``).
 
-    Recommended features for point clouds (the defaults of :mod:`overseg.segment`): per
-    node ``[xyz / s, linearity, planarity, scattering, verticality]`` with a spatial scale
-    ``s`` of about 8-16 m at ~1000 superpoints per 50 m tile, or learned embeddings with
-    ``xyz / s`` appended.
+    Knobs, as measured on 11 real ALS tiles at 1050 superpoints (OOA / BR / BP, see the
+    README): plain Ward (all knobs 0) gives the highest boundary recall;
+    ``boundary_exponent=1`` is the SPG-like "cost per unit of removed boundary" order
+    (higher BP, much lower BR, many tiny leftovers); ``size_exponent > 0`` evens sizes
+    (BR up, BP down); the additive ``boundary_weight`` lowered BR without raising BP.
+
+    Recommended point-cloud features (geometric mode): per node the linearity, planarity,
+    scattering and verticality of the k=20 neighbourhood averaged once over the
+    neighbours, plus the height above a local ground estimate clipped at 2 m, optionally
+    ``xyz / 32`` (m) for compactness, on a k=20 graph with all knobs 0 (98.2 / 95.3 / 14.2
+    OOA / BR / BP). Learned embeddings can be used directly (append ``xyz / s`` for
+    compactness).
 
     Parameters
     ----------
@@ -763,6 +781,9 @@ def cluster_superpoints(
         Exponent of the size factor (0 = plain Ward; > 0 favours even sizes).
     boundary_weight : float
         Reward per unit of removed boundary (>= 0; 0 = none).
+    boundary_exponent : float
+        Divide the key by ``s_ab`` to this power (>= 0; 0 = none, 1 = SPG-like ratio order
+        that favours compact regions with short boundaries).
     threads : int
 
     Returns
@@ -774,7 +795,7 @@ def cluster_superpoints(
     n = len(feats)
     e = as_edges(edges, "edges", n_nodes=n)
     target, reg = _cluster_stop(n_superpoints, regularization, "n_superpoints")
-    se, bw = _cluster_knobs(size_exponent, boundary_weight)
+    se, bw, be = _cluster_knobs(size_exponent, boundary_weight, boundary_exponent)
     threads = check_threads(threads)
     w = _EMPTY_F64
     if weights is not None:
@@ -795,7 +816,7 @@ def cluster_superpoints(
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     fn = _core.cluster_superpoints_f32 if feats.dtype == np.float32 else _core.cluster_superpoints_f64
-    return _call(fn, e, feats, w, ew, target, reg, se, bw, threads)
+    return _call(fn, e, feats, w, ew, target, reg, se, bw, be, threads)
 
 
 def cluster_grid(
@@ -806,6 +827,7 @@ def cluster_grid(
     mask: Any = None,
     size_exponent: float = 0.0,
     boundary_weight: float = 0.0,
+    boundary_exponent: float = 0.0,
     threads: int = 0,
 ) -> np.ndarray:
     """2-D superpixels: :func:`cluster_superpoints` on the 4-connected pixel grid.
@@ -818,8 +840,8 @@ def cluster_grid(
     n_segments, regularization : stopping rules as in :func:`cluster_superpoints`.
     mask : (H, W) bool, optional
         Pixels to segment (default all); only masked pixels are joined.
-    size_exponent, boundary_weight : as in :func:`cluster_superpoints` (each pixel
-        weighs 1, each grid edge 1).
+    size_exponent, boundary_weight, boundary_exponent : as in :func:`cluster_superpoints`
+        (each pixel weighs 1, each grid edge 1).
     threads : int
 
     Returns
@@ -845,14 +867,14 @@ def cluster_grid(
     if inside.size and not np.isfinite(inside).all():
         raise InputError("image: expected finite values inside the mask, found NaN or inf")
     target, reg = _cluster_stop(n_segments, regularization, "n_segments")
-    se, bw = _cluster_knobs(size_exponent, boundary_weight)
+    se, bw, be = _cluster_knobs(size_exponent, boundary_weight, boundary_exponent)
     threads = check_threads(threads)
     if h * w == 0:
         return np.zeros((h, w), dtype=np.int64)
     img3 = np.ascontiguousarray(flat.reshape(h, w, c))
     mk = np.zeros((0, 0), np.uint8) if m is None else m.view(np.uint8)
     fn = _core.cluster_grid_f32 if img3.dtype == np.float32 else _core.cluster_grid_f64
-    return _call(fn, img3, mk, target, reg, se, bw, threads)
+    return _call(fn, img3, mk, target, reg, se, bw, be, threads)
 
 
 

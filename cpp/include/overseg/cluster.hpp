@@ -6,7 +6,8 @@
 // sum_i w_i ||f_i - mu_region||^2 by
 //     dH(a, b) = w_a w_b / (w_a + w_b) * ||mu_a - mu_b||^2          (Ward's criterion)
 // and the merge order key is
-//     key(a, b) = dH(a, b) * ((w_a + w_b) / w_ref)^size_exponent - boundary_weight * s_ab
+//     key(a, b) = dH(a, b) * ((w_a + w_b) / w_ref)^size_exponent / s_ab^boundary_exponent
+//                 - boundary_weight * s_ab
 // where w_ref = W / n_target (the mean superpoint mass; W / n when no target is given),
 // and s_ab is the summed weight of the edges joining a and b (a boundary-length term:
 // removing a long shared boundary is rewarded, as in the Potts / Mumford-Shah energy).
@@ -14,15 +15,17 @@
 // exceeds `regularization`; only graph neighbours merge, so every region is connected.
 // Connected components are never merged, so their number is a floor on the count.
 //
-// Implementation: unique undirected edges by radix sort; a binary min-heap of candidate
-// merges ordered by (key, min id, max id) with lazy invalidation by modification stamps;
-// after a merge the merged region's adjacency is rebuilt (stale ids resolved by
-// union-find, duplicates summed through a scratch position array) and one fresh
-// candidate per neighbour is pushed; the heap is compacted when stale entries dominate.
-// The merged region keeps the smaller id. Cost O((E + M d) log E) for M merges with
-// neighbour-region degree d (d ~ the graph degree on spatial graphs), O(N C) memory for
-// region means. Sequential merging: the result is identical for any thread count
-// (threads only speed up the edge sort and the initial costs).
+// Implementation: unique undirected edges by radix sort; every region keeps its best
+// partner (smallest (key, min id, max id)) in an indexed 4-ary min-heap with one entry per
+// region. After merging a and b (the merged region keeps the smaller id) its adjacency is
+// rebuilt (stale ids resolved by union-find, duplicates summed through a scratch position
+// array), its best partner recomputed, and each neighbour either compares its best
+// against the new region or, when its best was a or b, rescans its own list. This is
+// exactly the global greedy order, in O(E log E + sum over merges of d (C + log N)) where
+// d is the merged region's number of neighbouring regions (bounded on spatial graphs
+// when features include coordinates; a single region absorbing a whole scene would make
+// it quadratic), O(N C + E) memory. Sequential merging: the result is identical for any
+// thread count (threads only speed up the edge sort and the initial best partners).
 // References: J. H. Ward (1963) hierarchical grouping; Mumford & Shah (1989);
 // Guinard & Landrieu (2017) / EZ-SP greedy l0 partitions.
 #pragma once
@@ -40,6 +43,7 @@ struct ClusterOptions {
     double regularization = std::numeric_limits<double>::infinity();  // stop when the cheapest key exceeds it
     double size_exponent = 0.0;    // size-regularity exponent (0 = plain Ward)
     double boundary_weight = 0.0;  // reward per unit of removed shared boundary
+    double boundary_exponent = 0.0;  // key divided by s_ab^boundary_exponent (1 = SPG-like ratio order)
 };
 
 // edges: (e,2) node ids in [0,n) (direction, duplicates and self-loops are fine);
