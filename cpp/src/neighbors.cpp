@@ -148,7 +148,7 @@ Tree<T> build_tree(const T* xyz, std::size_t n, const double* origin, int thread
     const int workers = resolve_threads(threads);
     int levels = 0;
     if (workers > 1)
-        while ((1 << levels) < 2 * workers && levels < 8) ++levels;
+        while ((1 << (levels + 1)) <= workers && levels < 8) ++levels;
     if (n < 100000) levels = 0;
     build_node(t, shape, 0, 0, n, lo, hi, levels);
     t.parent.assign(m, 0);
