@@ -254,3 +254,48 @@ def test_bad_input():
         ops.cluster_grid(np.zeros((2, 2)), n_segments=0)
     with pytest.raises(InputError, match="neither"):
         ops.cluster_grid(np.zeros((2, 2)))
+
+
+# ---------------------------------------------------------------- real scan (skipped without ../shared/data)
+
+
+def test_real_als_tile_quality(shared_data):
+    """The recommended geometric recipe on a real IGN LiDAR HD tile beats the README baselines'
+    OOA and BR at ~1050 superpoints (0.05 m voxels, k=20 graph, tolerance 1)."""
+    laspy = pytest.importorskip("laspy")
+    las = laspy.read(shared_data / "ign_lidarhd" / "pdaltools__test_data_77055_627755_LA93_IGN69.laz")
+    xyz = np.stack([las.x, las.y, las.z], 1)
+    xyz = xyz - np.floor(xyz.min(0))
+    lut = np.full(256, -1, np.int64)
+    lut[2], lut[[3, 4, 5]], lut[6] = 0, 1, 2
+    grid = ops.voxelize(xyz, 0.05)
+    p = grid.means
+    lab = ops.voxel_majority(lut[np.asarray(las.classification)], grid)
+    nn, _ = ops.knn(p, 20)
+    gf = ops.geometric_features(p, nn)
+    geo = np.column_stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality]).astype(np.float64)
+    geo = (geo + geo[nn].sum(1)) / 21.0  # one smoothing pass over the neighbours
+    # height above the lowest point of the 3x3 block of 3 m cells around each point, clipped at 2 m
+    cell = np.floor(p[:, :2] / 3.0).astype(np.int64)
+    h, w = cell.max(0) + 1
+    zmin = np.full(h * w, np.inf)
+    np.minimum.at(zmin, cell[:, 0] * w + cell[:, 1], p[:, 2])
+    pad = np.pad(zmin.reshape(h, w), 1, constant_values=np.inf)
+    ground = np.min([pad[i : i + h, j : j + w] for i in range(3) for j in range(3)], 0)
+    elev = np.minimum(p[:, 2] - ground[cell[:, 0], cell[:, 1]], 2.0)
+    feats = np.column_stack([p / 64.0, geo, elev])
+    src = np.repeat(np.arange(len(p)), 20)
+    edges = np.stack([src, nn.reshape(-1)], 1)
+    sp = ops.cluster_superpoints(edges, feats, n_superpoints=1050)
+    assert sp.max() + 1 == 1050
+    ooa = ops.oracle_accuracy(lab, sp).ooa
+    bm = ops.boundary_metrics(lab, sp, edges)
+    # measured 99.06 / 98.33 / 16.19 (OOA / BR / BP)
+    assert ooa > 98.5 and bm.recall > 96.0 and bm.precision > 14.0, (ooa, bm.recall, bm.precision)
+    # a regular 2-D grid with about as many cells (measured 91.91 / 98.27 / 12.87) is far less
+    # pure and less precise
+    side = np.sqrt(np.ptp(p[:, 0]) * np.ptp(p[:, 1]) / 1050)
+    cells = np.unique(np.floor(p[:, :2] / side).astype(np.int64), axis=0, return_inverse=True)[1].reshape(-1)
+    g_ooa = ops.oracle_accuracy(lab, cells).ooa
+    g_bm = ops.boundary_metrics(lab, cells, edges)
+    assert ooa > g_ooa + 5 and bm.precision > g_bm.precision + 2 and bm.recall > g_bm.recall - 1

@@ -753,11 +753,14 @@ def cluster_superpoints(
     (higher BP, much lower BR, many tiny leftovers); ``size_exponent > 0`` evens sizes
     (BR up, BP down); the additive ``boundary_weight`` lowered BR without raising BP.
 
-    Recommended point-cloud features (geometric mode): per node the linearity, planarity,
-    scattering and verticality of the k=20 neighbourhood averaged once over the
-    neighbours, plus the height above a local ground estimate clipped at 2 m, optionally
-    ``xyz / 32`` (m) for compactness, on a k=20 graph with all knobs 0 (98.2 / 95.3 / 14.2
-    OOA / BR / BP). Learned embeddings can be used directly (append ``xyz / s`` for
+    Recommended point-cloud recipe (geometric mode, all knobs 0): on a k=20 neighbour
+    graph, per node ``[xyz / 64 m, linearity, planarity, scattering, verticality (of the
+    k=20 neighbourhood, averaged once over the neighbours), min(height above a local
+    ground estimate, 2 m)]``: 98.23 / 94.68 / 15.65 OOA / BR / BP micro-averaged over the
+    11 labeled ALS tiles of ``../shared/data`` at 1050 superpoints (0.05 m voxels),
+    against 97.73 / 81.66 / 21.86 for SPG and 86.16 / 94.14 / 13.09 for a grid. Dropping
+    ``xyz`` gives 98.21 / 95.28 / 14.24; a larger spatial weight (``xyz / 16``) trades
+    BR for regularity. Learned embeddings can be used directly (append ``xyz / s`` for
     compactness).
 
     Parameters
