@@ -95,7 +95,6 @@ def _append(text: str, no_append: bool) -> None:
 def speed(args, argv) -> int:
     sys.path.insert(0, str(REPO / "python"))
     import numpy as np
-
     from overseg import synthetic
 
     cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed, utm_offset=True)
@@ -123,7 +122,7 @@ def speed(args, argv) -> int:
         f"- command: `{cmd.strip()}`",
         f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets); segment voxel 0.1 m -> "
         f"{res['n_voxels']:,} voxels, {res['n_superpoints']:,} superpoints, mode {res['mode']}",
-        f"- the encoder runs in the 'descriptors' stage (overseg.model.embed, tiled)",
+        "- the encoder runs in the 'descriptors' stage (overseg.model.embed, tiled)",
     ]
     if extrap:
         lines.append(f"- 10M points NOT measured: linear extrapolation x{scale:.1f} gives ~{est:.0f} s "

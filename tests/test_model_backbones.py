@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-
 from overseg.model import PRESETS, build_model
 from overseg.model.encoder import PatchAttention
 from overseg.model.point_conv import KPConv, kernel_points

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from overseg.errors import InputError
 from overseg.model import build_model, embed, inference, load_model, save_checkpoint
 

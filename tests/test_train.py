@@ -5,58 +5,79 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import overseg
 import pytest
 import torch
-
-import overseg
 from overseg.dataset.store import FORMAT, write_manifest, write_shard
 from overseg.model import load_model
-from overseg.train import Augment, TrainConfig, train
+from overseg.train import Augment, train
+
+
+def _wall(rng, x0, y0, w, d, h, side, density):
+    """Points on one vertical side (0..3) of a box."""
+    m = int((w if side < 2 else d) * h * density)
+    t = rng.uniform(0, 1, m)
+    zz = rng.uniform(0, h, m)
+    if side == 0:
+        return np.c_[x0 + t * w, np.full(m, y0), zz]
+    if side == 1:
+        return np.c_[x0 + t * w, np.full(m, y0 + d), zz]
+    if side == 2:
+        return np.c_[np.full(m, x0), y0 + t * d, zz]
+    return np.c_[np.full(m, x0 + w), y0 + t * d, zz]
+
 
 def make_block(rng, size=16.0, density=6.0):
-    pts, reg, lab = [], [], []
+    """A ground plane cut into 4 m regions and two boxes (roof and each wall a region).
+
+    Returns coords (n, 3) float32, region ids 0..K-1 and labels (0 ground, 1 building)."""
     n = int(size * size * density)
     g = rng.uniform(0, size, (n, 2))
     z = 0.05 * np.sin(g[:, 0] / 3) + rng.normal(0, 0.01, n)
     cell = (g[:, 0] // 4).astype(int) * 10 + (g[:, 1] // 4).astype(int)
     keep = np.ones(n, bool)
     boxes = []
-    for b in range(2):
-        x0, y0 = rng.uniform(1, size - 6, 2); w, d = rng.uniform(3, 5, 2); h = rng.uniform(2, 5)
+    for _ in range(2):
+        x0, y0 = rng.uniform(1, size - 6, 2)
+        w, d = rng.uniform(3, 5, 2)
+        h = rng.uniform(2, 5)
         boxes.append((x0, y0, w, d, h))
         keep &= ~((g[:, 0] > x0) & (g[:, 0] < x0 + w) & (g[:, 1] > y0) & (g[:, 1] < y0 + d))
-    pts.append(np.c_[g[keep], z[keep]]); reg.append(cell[keep]); lab.append(np.zeros(keep.sum(), int))
+    pts = [np.c_[g[keep], z[keep]]]
+    reg = [cell[keep]]
+    lab = [np.zeros(keep.sum(), int)]
     rid = 1000
-    for (x0, y0, w, d, h) in boxes:
+    for x0, y0, w, d, h in boxes:
         m = int(w * d * density)
-        r = np.c_[rng.uniform(x0, x0 + w, m), rng.uniform(y0, y0 + d, m), np.full(m, h) + rng.normal(0, 0.01, m)]
-        pts.append(r); reg.append(np.full(m, rid)); lab.append(np.ones(m, int)); rid += 1
-        for side in range(4):
-            m = int((w if side < 2 else d) * h * density)
-            t = rng.uniform(0, 1, m); zz = rng.uniform(0, h, m)
-            if side == 0: p = np.c_[x0 + t * w, np.full(m, y0), zz]
-            elif side == 1: p = np.c_[x0 + t * w, np.full(m, y0 + d), zz]
-            elif side == 2: p = np.c_[np.full(m, x0), y0 + t * d, zz]
-            else: p = np.c_[np.full(m, x0 + w), y0 + t * d, zz]
-            pts.append(p); reg.append(np.full(m, rid)); lab.append(np.ones(m, int)); rid += 1
-    xyz = np.concatenate(pts); r = np.concatenate(reg); l = np.concatenate(lab)
-    _, r = np.unique(r, return_inverse=True)
-    return xyz.astype(np.float32), r.astype(np.int64), l.astype(np.int64)
+        roof = np.c_[rng.uniform(x0, x0 + w, m), rng.uniform(y0, y0 + d, m), np.full(m, h) + rng.normal(0, 0.01, m)]
+        parts = [roof] + [_wall(rng, x0, y0, w, d, h, side, density) for side in range(4)]
+        for p in parts:
+            pts.append(p)
+            reg.append(np.full(len(p), rid))
+            lab.append(np.ones(len(p), int))
+            rid += 1
+    xyz = np.concatenate(pts)
+    _, region = np.unique(np.concatenate(reg), return_inverse=True)
+    return xyz.astype(np.float32), region.astype(np.int64), np.concatenate(lab).astype(np.int64)
+
 
 def make_dataset(directory, n_blocks=8, seed=0, size=16.0, density=6.0):
-    d = Path(directory); (d / "shards").mkdir(parents=True, exist_ok=True)
+    """A dataset directory in the format of overseg.dataset.store (one shard, manifest)."""
+    d = Path(directory)
+    (d / "shards").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     samples, meta = [], []
     for i in range(n_blocks):
-        xyz, r, l = make_block(rng, size, density)
-        samples.append(dict(coord=xyz, feat=rng.uniform(0, 1, (len(xyz), 1)).astype(np.float32), region=r, label=l,
-                            origin=np.array([1000.0 * i, 0, 0])))
+        xyz, region, label = make_block(rng, size, density)
+        samples.append(dict(coord=xyz, feat=rng.uniform(0, 1, (len(xyz), 1)).astype(np.float32), region=region,
+                            label=label, origin=np.array([1000.0 * i, 0, 0])))
         h = hashlib.sha256(f"{seed}-{i}".encode()).hexdigest()
         meta.append(dict(block_hash=h, shard="s-0000.npz", key=i, source=f"synthetic-{i}", scene="s", block=[i, 0]))
     write_shard(d / "shards" / "s-0000.npz", samples)
@@ -177,5 +198,6 @@ def test_ddp_two_cpu_processes(tiny_ds, tmp_path):
     # the DistributedSampler gives each rank its half of the training blocks; the logged
     # step count is summed over both ranks
     n_train = len(overseg.dataset.DistillationDataset(tiny_ds, split="train"))
-    assert hist[0]["steps"] == 2 * (-(-(-(-n_train // 2)) // 2))
+    per_rank = math.ceil(n_train / 2)
+    assert hist[0]["steps"] == 2 * math.ceil(per_rank / 2)
     assert load_model(out / "best.pt").config["backbone"] == "sparseconv"

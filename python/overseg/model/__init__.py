@@ -7,7 +7,14 @@
 """
 
 from .core import BACKBONES, PRESETS, OversegModel, build_model
-from .inference import DEFAULT_WEIGHTS, embed, load_checkpoint, load_model, save_checkpoint, weights_path
+from .inference import (
+    DEFAULT_WEIGHTS,
+    embed,
+    load_checkpoint,
+    load_model,
+    save_checkpoint,
+    weights_path,
+)
 from .loss import DistillationLoss, distillation_loss
 
 __all__ = [

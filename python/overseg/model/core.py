@@ -9,7 +9,8 @@ can embed a point cloud (see :mod:`overseg.model.inference`).
 from __future__ import annotations
 
 import copy
-from typing import Any, Dict, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any, Dict, Optional
 
 import numpy as np
 import torch

@@ -21,7 +21,8 @@ Following Wu et al., "Point Transformer V3: Simpler, Faster, Stronger" (CVPR 202
 
 from __future__ import annotations
 
-from typing import List, Sequence
+from collections.abc import Sequence
+from typing import List
 
 import torch
 import torch.nn.functional as F

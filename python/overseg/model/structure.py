@@ -20,8 +20,9 @@ voxel's embedding.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -154,7 +155,7 @@ class SparseLevel:
             self._cache[key] = (t_idx, t_idx < v, torch.from_numpy(where).to(self.device))
         return self._cache[key]  # type: ignore[return-value]
 
-    def down(self) -> Tuple[Tensor, "SparseLevel"]:
+    def down(self) -> Tuple[Tensor, SparseLevel]:
         """Stride-2 parent of each voxel (V,) int64 and the coarser level."""
         if "down" not in self._cache:
             v = len(self)
