@@ -167,6 +167,8 @@ def segment_tiles(
     points : (N, 3) or (N, 3 + C) array/tensor (extra columns are features)
     n_superpoints : int, optional
         Total target; each tile gets a share proportional to its point count (core + halo).
+        Default: the default resolution of :func:`overseg.segment` counted on the whole scan
+        (unless ``regularization`` is given).
     tile_size, halo : float
         Tile edge and halo width in metres (snapped to multiples of ``voxel_size``).
     scheduler : None | "processes" | "serial" | "dask" | address | distributed.Client
@@ -208,6 +210,11 @@ def segment_tiles(
         return np.zeros(0, dtype=np.int64)
     kwargs = dict(segment_kwargs, voxel_size=voxel_size, threads=threads)
     _check_fallback(kwargs)
+    if n_superpoints is None and kwargs.get("regularization") is None:
+        # the default resolution, counted once on the whole scan (halos would count twice)
+        from .segment import DEFAULT_RESOLUTION, default_n_superpoints
+
+        n_superpoints = default_n_superpoints(xyz, kwargs.get("resolution", DEFAULT_RESOLUTION), threads=threads)
 
     ts = tiles[0].xmax - tiles[0].xmin
     idx = _tile_index(xyz[:, :2].astype(np.float64), ts)
