@@ -201,3 +201,9 @@ def test_ddp_two_cpu_processes(tiny_ds, tmp_path):
     per_rank = math.ceil(n_train / 2)
     assert hist[0]["steps"] == 2 * math.ceil(per_rank / 2)
     assert load_model(out / "best.pt").config["backbone"] == "sparseconv"
+
+
+def test_cpu_bf16_autocast_trains(tiny_ds, tmp_path):
+    res = train(tiny_ds, tmp_path / "run", **{**FAST, "epochs": 2, "amp": "bf16"})
+    losses = [h["loss"] for h in res["history"]]
+    assert all(np.isfinite(losses)) and losses[-1] < losses[0]
