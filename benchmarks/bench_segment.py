@@ -110,7 +110,6 @@ def main(argv=None) -> int:
 
     sys.path.insert(0, str(REPO / "python"))
     import numpy as np
-
     from overseg import synthetic
     from overseg.segment import DEFAULT_K, FEATURE_K
 
@@ -145,7 +144,7 @@ def main(argv=None) -> int:
     ]
     cmd = "python benchmarks/bench_segment.py " + " ".join(argv if argv is not None else sys.argv[1:])
     try:
-        load = "load average %.1f / %.1f / %.1f" % os.getloadavg()
+        load = "load average {:.1f} / {:.1f} / {:.1f}".format(*os.getloadavg())
     except OSError:
         load = "load average unknown"
     lines = [

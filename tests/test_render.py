@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PIL import Image
-
 from overseg import InputError
 from overseg.render import BACKGROUND, ERROR, error_mask, render_bev, superpoint_colors
+from PIL import Image
 
 
 def grid_cloud(n=20000, seed=0):

@@ -5,12 +5,11 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import overseg
 import pytest
+from overseg import InputError, Segmentation, segment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-
-import overseg
-from overseg import InputError, Segmentation, segment
 
 
 def toy_scene(n: int = 30000, seed: int = 0, offset=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from overseg import InputError, segment
 from overseg.tiles import plan_tiles, segment_tiles
-
 from test_segment import toy_scene
 
 TILE = 30.0

@@ -17,8 +17,9 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any
 
 from .errors import InputError
 
@@ -110,7 +111,7 @@ def _read(path: str):
     return io.read(path)
 
 
-def _labels_from(cloud, field: Optional[str]):
+def _labels_from(cloud, field: str | None):
     """Semantic labels: cloud.labels, or an attribute (LAS classification mapped with asprs-default)."""
     import numpy as np
 
@@ -372,7 +373,7 @@ def _cmd_demo(args) -> int:
 OWN_COMMANDS = ("segment", "render", "demo")
 
 
-def _first_command(argv: Sequence[str]) -> Optional[str]:
+def _first_command(argv: Sequence[str]) -> str | None:
     for a in argv:
         if not a.startswith("-"):
             return a
@@ -401,7 +402,7 @@ def build_parser(discover: bool = True) -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(discover=_first_command(argv) not in OWN_COMMANDS)
     args = parser.parse_args(argv)

@@ -11,7 +11,7 @@ red, the others grey.
 from __future__ import annotations
 
 import os
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -121,10 +121,10 @@ def render_bev(
     superpoints: Any,
     labels: Any = None,
     *,
-    pixel_size: Optional[float] = None,
-    path: Optional[str | os.PathLike] = None,
+    pixel_size: float | None = None,
+    path: str | os.PathLike | None = None,
     boundaries: bool = True,
-    upscale: Optional[int] = None,
+    upscale: int | None = None,
     threads: int = 0,
 ) -> np.ndarray:
     """Top-down picture of superpoints (and of their label errors).

@@ -36,7 +36,7 @@ import os
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -230,7 +230,7 @@ def _smooth(values: np.ndarray, neighbors: np.ndarray, rounds: int, chunk: int =
 def geometric_descriptors(
     local_xyz: np.ndarray,
     neighbors: np.ndarray,
-    features: Optional[np.ndarray] = None,
+    features: np.ndarray | None = None,
     *,
     spatial_scale: float,
     threads: int = 0,
@@ -277,7 +277,7 @@ def surface_area(local_xyz: np.ndarray, *, threads: int = 0) -> float:
     return ops.voxelize(local_xyz, AREA_CELL, threads=threads).n_voxels * AREA_CELL**2
 
 
-def _split_points(points: Any) -> tuple[np.ndarray, Optional[np.ndarray]]:
+def _split_points(points: Any) -> tuple[np.ndarray, np.ndarray | None]:
     """(N,3) coordinates and (N,C) extra columns (or None) from an array, tensor or PointCloud."""
     if hasattr(points, "xyz") and hasattr(points, "attributes"):
         return _split_points(points.xyz)[0], None
@@ -290,7 +290,7 @@ def _split_points(points: Any) -> tuple[np.ndarray, Optional[np.ndarray]]:
     return np.ascontiguousarray(arr[:, :3]), np.ascontiguousarray(arr[:, 3:])
 
 
-def _as_features(features: Any, n: int) -> Optional[np.ndarray]:
+def _as_features(features: Any, n: int) -> np.ndarray | None:
     if features is None:
         return None
     arr = as_array(features, "features")
@@ -315,7 +315,7 @@ def _check_model(model: Any) -> Any:
     return model
 
 
-def _embed(model: Any, voxel_xyz: np.ndarray, feats: Optional[np.ndarray], threads: int, progress: bool) -> Optional[np.ndarray]:
+def _embed(model: Any, voxel_xyz: np.ndarray, feats: np.ndarray | None, threads: int, progress: bool) -> np.ndarray | None:
     """Learned per-voxel embeddings, or None (with a warning) when the default model is unavailable."""
     try:
         from . import model as model_mod  # imports torch
@@ -353,7 +353,7 @@ def default_n_superpoints(voxel_xyz: np.ndarray, resolution: float = DEFAULT_RES
 
 def segment(
     points: Any,
-    n_superpoints: Optional[int] = None,
+    n_superpoints: int | None = None,
     *,
     voxel_size: float = DEFAULT_VOXEL_SIZE,
     model: Any = "default",
@@ -363,7 +363,7 @@ def segment(
     return_details: bool = False,
     k: int = DEFAULT_K,
     resolution: float = DEFAULT_RESOLUTION,
-    regularization: Optional[float] = None,
+    regularization: float | None = None,
 ) -> np.ndarray | Segmentation:
     """Partition a point cloud into spatially connected superpoints.
 

@@ -26,7 +26,7 @@ import math
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -92,7 +92,7 @@ def plan_tiles(
     ]
 
 
-def _segment_tile(xyz: np.ndarray, feats: Optional[np.ndarray], n_core: int, target: Optional[int], kwargs: dict) -> np.ndarray:
+def _segment_tile(xyz: np.ndarray, feats: np.ndarray | None, n_core: int, target: int | None, kwargs: dict) -> np.ndarray:
     """Segment one tile (core points first, then halo) and return compact ids of the core points."""
     import warnings
 
@@ -148,12 +148,12 @@ def _check_fallback(kwargs: dict) -> None:
 
 def segment_tiles(
     points: Any,
-    n_superpoints: Optional[int] = None,
+    n_superpoints: int | None = None,
     *,
     tile_size: float = DEFAULT_TILE_SIZE,
     halo: float = DEFAULT_HALO,
     scheduler: Any = None,
-    workers: Optional[int] = None,
+    workers: int | None = None,
     features: Any = None,
     voxel_size: float = DEFAULT_VOXEL_SIZE,
     threads: int = 1,
@@ -252,7 +252,7 @@ def segment_tiles(
     return labels
 
 
-def _run(jobs: list, payload, scheduler: Any, workers: Optional[int], progress: bool) -> list:
+def _run(jobs: list, payload, scheduler: Any, workers: int | None, progress: bool) -> list:
     """Execute _segment_tile over the jobs on the chosen executor, results in job order."""
     from tqdm.auto import tqdm
 
@@ -280,7 +280,7 @@ def _run(jobs: list, payload, scheduler: Any, workers: Optional[int], progress: 
         bar.close()
 
 
-def _run_dask(jobs: list, payload, scheduler: Any, workers: Optional[int], bar) -> list:
+def _run_dask(jobs: list, payload, scheduler: Any, workers: int | None, bar) -> list:
     try:
         from distributed import Client, LocalCluster
     except ImportError as exc:  # pragma: no cover - dask is a dependency
