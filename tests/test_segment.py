@@ -214,3 +214,11 @@ def test_model_object_mode(scene):
     assert det.mode == "model"
     assert abs(det.n_superpoints - 50) <= 5
     assert_connected(det)
+
+
+def test_point_cloud_input(scene):
+    from overseg.io import PointCloud
+
+    xyz, lab = scene
+    cloud = PointCloud(xyz, attributes={"intensity": lab.astype(np.uint16)}, labels=lab)
+    np.testing.assert_array_equal(segment(cloud, 60, model=None), segment(xyz, 60, model=None))
