@@ -328,7 +328,7 @@ def knn_edges(xyz: Any, k: int, *, max_radius: float = float("inf"), threads: in
         Unique pairs ``(i, j)``, ``i < j``, sorted lexicographically (``{i, j}`` is an
         edge when j is among the k nearest of i or i among the k nearest of j).
     """
-    indices, _ = knn(xyz, k, max_radius=max_radius, threads=threads)
+    indices = knn(xyz, k, max_radius=max_radius, threads=threads)[0]  # distances freed at once
     threads = check_threads(threads)
     return _call(_core.knn_edges, indices, threads)
 
