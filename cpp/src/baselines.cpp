@@ -36,10 +36,18 @@ public:
             lo_[a] -= 2;
             require(hi - lo_[a] + 3 < (std::int64_t(1) << 21), "vccs: voxel coordinate range exceeds 2^21 voxels per axis");
         }
-        map_.reserve(m * 2 + 1);
+        std::size_t cap = 16;
+        while (cap < 2 * m + 16) cap <<= 1;
+        mask_ = cap - 1;
+        keys_.assign(cap, kEmpty);
+        vals_.assign(cap, -1);
         for (std::size_t i = 0; i < m; ++i) {
-            auto r = map_.emplace(key(coords[3 * i], coords[3 * i + 1], coords[3 * i + 2]), static_cast<index_t>(i));
-            require(r.second, "vccs: voxel coordinates must be unique");
+            const std::uint64_t k = key(coords[3 * i], coords[3 * i + 1], coords[3 * i + 2]);
+            std::size_t h = slot(k);
+            while (keys_[h] != kEmpty && keys_[h] != k) h = (h + 1) & mask_;
+            require(keys_[h] == kEmpty, "vccs: voxel coordinates must be unique");
+            keys_[h] = k;
+            vals_[h] = static_cast<index_t>(i);
         }
     }
     std::uint64_t key(std::int64_t x, std::int64_t y, std::int64_t z) const {
@@ -52,14 +60,29 @@ public:
     }
     index_t find(std::int64_t x, std::int64_t y, std::int64_t z) const {
         if (!inside(x, y, z)) return -1;
-        auto it = map_.find(key(x, y, z));
-        return it == map_.end() ? -1 : it->second;
+        const std::uint64_t k = key(x, y, z);
+        std::size_t h = slot(k);
+        while (true) {
+            const std::uint64_t kk = keys_[h];
+            if (kk == k) return vals_[h];
+            if (kk == kEmpty) return -1;
+            h = (h + 1) & mask_;
+        }
     }
 
 private:
+    static constexpr std::uint64_t kEmpty = ~std::uint64_t(0);
+    std::size_t slot(std::uint64_t k) const {
+        k ^= k >> 33;
+        k *= 0xff51afd7ed558ccdULL;
+        k ^= k >> 33;
+        return static_cast<std::size_t>(k) & mask_;
+    }
     const std::int32_t* coords_;
     std::int64_t lo_[3];
-    std::unordered_map<std::uint64_t, index_t> map_;
+    std::size_t mask_ = 0;
+    std::vector<std::uint64_t> keys_;
+    std::vector<index_t> vals_;
 };
 
 struct Csr {
@@ -274,52 +297,88 @@ std::vector<index_t> renumber_by_first(const std::vector<index_t>& lab) {
     return out;
 }
 
-// Nearest owned voxel to voxel v (Euclidean over centroids), searching cubic shells of the
-// voxel index outwards; falls back to a scan of all voxels when the shells get large.
-index_t nearest_owned(index_t v, const std::vector<index_t>& owner, const double* c, const std::int32_t* coords,
-                      std::size_t m, const VoxelIndex& idx) {
-    auto d2 = [&](index_t j) {
-        double s = 0.0;
+// Nearest owned voxel queries (Euclidean over centroids): owned voxels bucketed in coarse
+// cells of kCoarse voxels; rings of coarse cells are searched outwards until a hit, then one
+// more ring (a nearer centroid may sit there); a scan of all owned voxels when rings run out.
+class OwnedLocator {
+public:
+    static constexpr int kCoarse = 8;
+    OwnedLocator(const std::vector<index_t>& owner, const double* c, const std::int32_t* coords, std::size_t m)
+        : c_(c), coords_(coords) {
+        for (std::size_t v = 0; v < m; ++v) {
+            if (owner[v] < 0) continue;
+            owned_.push_back(static_cast<index_t>(v));
+            buckets_[key(cell(coords[3 * v]), cell(coords[3 * v + 1]), cell(coords[3 * v + 2]))].push_back(
+                static_cast<index_t>(v));
+        }
         for (int a = 0; a < 3; ++a) {
-            const double t = c[3 * j + a] - c[3 * v + a];
-            s += t * t;
+            lo_[a] = std::numeric_limits<std::int64_t>::max();
+            hi_[a] = std::numeric_limits<std::int64_t>::min();
         }
-        return s;
-    };
-    const std::int64_t x = coords[3 * v], y = coords[3 * v + 1], z = coords[3 * v + 2];
-    index_t best = -1;
-    double best_d = std::numeric_limits<double>::infinity();
-    int found_at = -1;
-    for (int r = 1; r <= 64; ++r) {
-        const double shell = 24.0 * r * r + 2.0;
-        if (shell > static_cast<double>(m)) break;
-        if (found_at >= 0 && r > found_at + 1) return best;
-        for (int dx = -r; dx <= r; ++dx)
-            for (int dy = -r; dy <= r; ++dy)
-                for (int dz = -r; dz <= r; ++dz) {
-                    if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != r) continue;
-                    const index_t j = idx.find(x + dx, y + dy, z + dz);
-                    if (j < 0 || owner[j] < 0) continue;
-                    const double d = d2(j);
-                    if (d < best_d || (d == best_d && j < best)) {
-                        best_d = d;
-                        best = j;
+        for (index_t v : owned_)
+            for (int a = 0; a < 3; ++a) {
+                lo_[a] = std::min(lo_[a], cell(coords[3 * v + a]));
+                hi_[a] = std::max(hi_[a], cell(coords[3 * v + a]));
+            }
+    }
+    index_t nearest(index_t v) const {
+        if (owned_.empty()) return -1;
+        const std::int64_t cx = cell(coords_[3 * v]), cy = cell(coords_[3 * v + 1]), cz = cell(coords_[3 * v + 2]);
+        std::int64_t span = 0;
+        for (int a = 0; a < 3; ++a) {
+            const std::int64_t q = a == 0 ? cx : (a == 1 ? cy : cz);
+            span = std::max({span, std::abs(q - lo_[a]), std::abs(q - hi_[a])});
+        }
+        index_t best = -1;
+        double best_d = std::numeric_limits<double>::infinity();
+        int found_at = -1;
+        for (std::int64_t r = 0; r <= span; ++r) {
+            if (found_at >= 0 && r > found_at + 1) break;
+            if ((2 * r + 1) * (2 * r + 1) * 6 > static_cast<std::int64_t>(owned_.size()) + 64) {
+                scan_all(v, best, best_d);
+                return best;
+            }
+            for (std::int64_t dx = -r; dx <= r; ++dx)
+                for (std::int64_t dy = -r; dy <= r; ++dy)
+                    for (std::int64_t dz = -r; dz <= r; ++dz) {
+                        if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != r) continue;
+                        auto it = buckets_.find(key(cx + dx, cy + dy, cz + dz));
+                        if (it == buckets_.end()) continue;
+                        for (index_t j : it->second) consider(v, j, best, best_d);
                     }
-                }
-        // the shell after the first hit is searched too (a nearer centroid may sit there)
-        if (best >= 0 && found_at < 0) found_at = r;
+            if (best >= 0 && found_at < 0) found_at = static_cast<int>(r);
+        }
+        if (best < 0) scan_all(v, best, best_d);
+        return best;
     }
-    if (best >= 0) return best;
-    for (std::size_t j = 0; j < m; ++j) {
-        if (owner[j] < 0) continue;
-        const double d = d2(static_cast<index_t>(j));
-        if (d < best_d) {
+
+private:
+    static std::int64_t cell(std::int64_t q) { return q >= 0 ? q / kCoarse : -((-q + kCoarse - 1) / kCoarse); }
+    static std::uint64_t key(std::int64_t x, std::int64_t y, std::int64_t z) {
+        const std::uint64_t off = std::uint64_t(1) << 20;
+        return ((std::uint64_t(x) + off) & 0x1FFFFF) << 42 | ((std::uint64_t(y) + off) & 0x1FFFFF) << 21 |
+               ((std::uint64_t(z) + off) & 0x1FFFFF);
+    }
+    void consider(index_t v, index_t j, index_t& best, double& best_d) const {
+        double d = 0.0;
+        for (int a = 0; a < 3; ++a) {
+            const double t = c_[3 * j + a] - c_[3 * v + a];
+            d += t * t;
+        }
+        if (d < best_d || (d == best_d && j < best)) {
             best_d = d;
-            best = static_cast<index_t>(j);
+            best = j;
         }
     }
-    return best;
-}
+    void scan_all(index_t v, index_t& best, double& best_d) const {
+        for (index_t j : owned_) consider(v, j, best, best_d);
+    }
+    const double* c_;
+    const std::int32_t* coords_;
+    std::vector<index_t> owned_;
+    std::unordered_map<std::uint64_t, std::vector<index_t>> buckets_;
+    std::int64_t lo_[3], hi_[3];
+};
 
 // Attach unowned voxels, then make every label 26-connected (see header).
 std::vector<index_t> vccs_cleanup(std::vector<index_t> owner, const Csr& g, std::size_t m, const double* c,
@@ -374,7 +433,10 @@ std::vector<index_t> vccs_cleanup(std::vector<index_t> owner, const Csr& g, std:
             }
         }
         std::vector<index_t> target(small.size(), -1);
-        for (std::size_t s = 0; s < small.size(); ++s) target[s] = owner[nearest_owned(small[s][0], owner, c, coords, m, idx)];
+        if (!small.empty()) {
+            OwnedLocator locator(owner, c, coords, m);
+            for (std::size_t s = 0; s < small.size(); ++s) target[s] = owner[locator.nearest(small[s][0])];
+        }
         for (std::size_t s = 0; s < small.size(); ++s)
             for (index_t x : small[s]) {
                 owner[x] = target[s];
