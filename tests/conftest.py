@@ -29,3 +29,15 @@ def shared_data() -> Path:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+def subprocess_env(**extra: str) -> dict:
+    """Environment for `python -m overseg` subprocesses: they import the same overseg as the
+    tests (the installed package in CI, python/ in a dev checkout with PYTHONPATH=python)."""
+    import overseg
+
+    env = dict(os.environ)
+    pkg_root = str(Path(overseg.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([pkg_root, env.get("PYTHONPATH", "")])
+    env.update(extra)
+    return env

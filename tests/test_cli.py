@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import subprocess_env
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def run(*args, cwd=None, timeout=300):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "python"), env.get("PYTHONPATH", "")])
+    env = subprocess_env()
     return subprocess.run(
         [sys.executable, "-m", "overseg", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout
     )

@@ -1,10 +1,10 @@
 import json
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from conftest import subprocess_env
 from overseg import evaluate as ev
 from overseg import ops
 
@@ -75,8 +75,7 @@ def test_unknown_method_and_markdown(scenes):
 
 def test_cli_json_markdown_curves(tmp_path):
     out_json, out_md, png = tmp_path / "r.json", tmp_path / "r.md", tmp_path / "c.png"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([os.path.join(os.path.dirname(__file__), "..", "python"), env.get("PYTHONPATH", "")])
+    env = subprocess_env()
     cmd = [sys.executable, "-m", "overseg", "evaluate", SCENE, "--methods", "grid,grid3d", "--n-superpoints", "80,160",
            "--json", str(out_json), "--markdown", str(out_md), "--curves", str(png), "--quiet", "--threads", "1"]
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
