@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import os
@@ -11,38 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .._argtypes import nonneg_float as _nonneg_float
+from .._argtypes import positive_float as _positive_float
+from .._argtypes import positive_int as _positive_int
 from ..errors import InputError
 
 __all__ = ["add_cli", "parse_scene_args", "render_sample", "colorize"]
 
 SCENE_SUFFIXES = (".las", ".laz", ".ply", ".npz", ".npy", ".txt", ".xyz", ".csv")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not (v >= 0) or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    v = _nonneg_float(text)
-    if v == 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
 
 
 def parse_scene_args(items) -> list:
