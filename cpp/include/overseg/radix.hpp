@@ -1,5 +1,6 @@
-// Stable LSD radix sort of (uint64 key, uint32 payload) pairs, 11-bit digits, skipping
-// digits that are constant over the input. O(N * key_bits / 11) time, 2x the pairs in
+// Stable LSD radix sort of (uint64 key, uint32 payload) pairs with digits of at most 12 bits
+// (as few passes as that allows, e.g. 3 for a 35-bit voxel key), skipping digits that are
+// constant over the input. O(N * ceil(key_bits / 12)) time, 2x the pairs in
 // memory. A stable sort has one answer, so the result is the same for any thread count.
 #pragma once
 
@@ -20,10 +21,11 @@ inline int bit_width_u64(std::uint64_t v) {
 // Sorts keys ascending; payload is permuted alongside. key_bits: highest significant bit + 1.
 inline void radix_sort_pairs(std::vector<std::uint64_t>& keys, std::vector<std::uint32_t>& payload,
                              int key_bits, int threads) {
-    constexpr int kDigit = 11;
-    constexpr std::size_t kBuckets = std::size_t(1) << kDigit;
     const std::size_t n = keys.size();
     if (n < 2 || key_bits <= 0) return;
+    const int passes = (key_bits + 11) / 12;
+    const int kDigit = (key_bits + passes - 1) / passes;
+    const std::size_t kBuckets = std::size_t(1) << kDigit;
     const int t = std::max(1, std::min<int>(resolve_threads(threads), static_cast<int>((n + 65535) / 65536)));
     std::vector<std::uint64_t> keys_tmp(n);
     std::vector<std::uint32_t> pay_tmp(n);
