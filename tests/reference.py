@@ -49,7 +49,7 @@ def knn_brute_ref(xyz, k, max_radius=np.inf, query=None, chunk=256):
     Returns (indices (Q,k) int64 with -1 padding, distances (Q,k) float32 with inf)."""
     p = np.asarray(xyz, dtype=np.float64)
     q = p if query is None else np.asarray(query, dtype=np.float64)
-    n, nq = len(p), len(q)
+    nq = len(q)
     idx = np.full((nq, k), -1, dtype=np.int64)
     dist = np.full((nq, k), np.inf, dtype=np.float32)
     r2 = np.inf if np.isinf(max_radius) else max_radius * max_radius
@@ -492,11 +492,11 @@ def oracle_accuracy_ref(labels, superpoints):
     from collections import Counter, defaultdict
 
     groups = defaultdict(list)
-    for l, s in zip(np.asarray(labels).tolist(), np.asarray(superpoints).tolist()):
-        groups[s].append(l)
+    for lab, sp in zip(np.asarray(labels).tolist(), np.asarray(superpoints).tolist()):
+        groups[sp].append(lab)
     correct = total = 0
     for members in groups.values():
-        c = Counter(l for l in members if l >= 0)
+        c = Counter(lab for lab in members if lab >= 0)
         if c:
             best = max(c.items(), key=lambda kv: (kv[1], -kv[0]))[0]
             correct += c[best]

@@ -7,7 +7,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-
 from overseg import ops
 from overseg.errors import InputError
 from reference import hillshade_ref, rasterize_bev_ref

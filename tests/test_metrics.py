@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
 from overseg import ops
 from overseg.errors import InputError
 from reference import boundary_metrics_ref, oracle_accuracy_ref

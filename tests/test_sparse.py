@@ -5,7 +5,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-
 from overseg import ops
 from overseg.errors import InputError
 from reference import downsample_map_ref, kernel_map_ref
