@@ -140,8 +140,6 @@ def test_run_count_control(scene, method):
 
 def test_spg_connected_and_count_control(small_scene):
     scene = small_scene
-    if not hasattr(ops, "knn") or not hasattr(ops, "geometric_features"):
-        pytest.skip("needs ops.knn and ops.geometric_features")
     graph = baselines.spg_graph(scene)
     res = baselines.run("spg", scene, 200)
     assert abs(res.count - 200) <= 10
@@ -155,8 +153,6 @@ def test_spg_cut_pursuit_backend_matches_native_scale(small_scene):
     scene = small_scene
     if not baselines.cut_pursuit_available():
         pytest.skip("cut-pursuit-py not installed (optional extra 'spg')")
-    if not hasattr(ops, "geometric_features"):
-        pytest.skip("needs ops.geometric_features")
     graph = baselines.spg_graph(scene)
     lab_cp = baselines.spg(scene, reg_strength=0.1, backend="cut-pursuit", _graph=graph)
     lab_nat = baselines.spg(scene, reg_strength=0.1, backend="native", _graph=graph)
