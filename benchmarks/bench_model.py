@@ -26,11 +26,12 @@ import datetime as _dt
 import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _bench_common import child as _child
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -57,15 +58,6 @@ print(json.dumps({"wall": wall, "timings": det.timings, "mode": det.mode, "n_sup
                   "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
                   "torch_threads": torch.get_num_threads()}))
 """
-
-
-def _child(code: str, *args: str) -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "python"), env.get("PYTHONPATH", "")])
-    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env)
-    if res.returncode != 0:
-        raise SystemExit(f"benchmark child failed:\n{res.stderr}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def _machine() -> str:

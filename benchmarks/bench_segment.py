@@ -21,14 +21,14 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _bench_common import child as _child
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -70,15 +70,6 @@ print(json.dumps({"voxelize": t1 - t0, "knn": t2 - t1, "total": t2 - t0,
                   "cpu": {"voxelize": c1 - c0, "knn": c2 - c1, "total": c2 - c0}, "n_voxels": int(len(uniq)),
                   "rss_input_kb": rss0, "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
-
-
-def _child(code: str, *args: str) -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "python"), env.get("PYTHONPATH", "")])
-    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env)
-    if res.returncode != 0:
-        raise SystemExit(f"benchmark child failed:\n{res.stderr}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def _machine() -> str:
