@@ -203,13 +203,7 @@ DownsampleMap downsample_map(const index_t* coords, std::size_t n, const index_t
     // Parent boundaries: counted per chunk, then numbered in chunk order.
     const int t = resolve_threads(threads);
     const std::size_t chunks = static_cast<std::size_t>(t);
-    std::vector<std::size_t> starts(chunks + 1, 0);
-    parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
-        std::size_t s = 0;
-        for (std::size_t i = b; i < e; ++i) s += (i == 0 || keys[i] != keys[i - 1]);
-        starts[c + 1] = s;
-    });
-    for (std::size_t c = 0; c < chunks; ++c) starts[c + 1] += starts[c];
+    const std::vector<std::size_t> starts = run_starts(keys, chunks, t);
     const std::size_t p = starts[chunks];
     dm.parent.resize(n);
     dm.parent_coords.resize(p * 3);

@@ -99,13 +99,7 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
     // Voxel boundaries in sorted order -> offsets.
     const int t = resolve_threads(threads);
     const std::size_t chunks = static_cast<std::size_t>(t);
-    std::vector<std::size_t> starts_per_chunk(chunks + 1, 0);
-    parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
-        std::size_t s = 0;
-        for (std::size_t i = b; i < e; ++i) s += (i == 0 || keys[i] != keys[i - 1]);
-        starts_per_chunk[c + 1] = s;
-    });
-    for (std::size_t c = 0; c < chunks; ++c) starts_per_chunk[c + 1] += starts_per_chunk[c];
+    const std::vector<std::size_t> starts_per_chunk = run_starts(keys, chunks, t);
     const std::size_t m = starts_per_chunk[chunks];
     g.offsets.assign(m + 1, 0);
     g.offsets[m] = static_cast<index_t>(n);

@@ -67,4 +67,19 @@ inline void radix_sort_pairs(std::vector<std::uint64_t>& keys, std::vector<std::
     }
 }
 
+// Runs of equal keys in a sorted array, counted over `chunks` equal chunks of [0, n) (the
+// chunking of parallel_chunks): returns starts with starts[c] = runs begun before chunk c and
+// starts[chunks] = number of runs, so chunk c can number the runs it begins from starts[c].
+inline std::vector<std::size_t> run_starts(const std::vector<std::uint64_t>& keys, std::size_t chunks,
+                                           int threads) {
+    std::vector<std::size_t> starts(chunks + 1, 0);
+    parallel_chunks(keys.size(), chunks, threads, [&](std::size_t b, std::size_t e, std::size_t c) {
+        std::size_t s = 0;
+        for (std::size_t i = b; i < e; ++i) s += (i == 0 || keys[i] != keys[i - 1]);
+        starts[c + 1] = s;
+    });
+    for (std::size_t c = 0; c < chunks; ++c) starts[c + 1] += starts[c];
+    return starts;
+}
+
 }  // namespace overseg
