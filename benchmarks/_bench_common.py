@@ -1,5 +1,5 @@
-"""Shared by bench_segment.py and bench_model.py: run a measurement in a fresh interpreter,
-so that peak RSS belongs to that measurement alone."""
+"""Shared by the benchmark scripts: run a measurement in a fresh interpreter (so that peak RSS
+belongs to that measurement alone) and name the CPU for RESULTS.md."""
 
 from __future__ import annotations
 
@@ -21,3 +21,14 @@ def child(code: str, *args: str) -> dict:
         raise SystemExit(f"benchmark child failed:\n{res.stderr}")
     return json.loads(res.stdout.strip().splitlines()[-1])
 
+
+
+def cpu_model(fallback: str) -> str:
+    """The CPU's model name from /proc/cpuinfo, or ``fallback`` where that is unreadable."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return fallback

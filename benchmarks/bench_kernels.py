@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from _bench_common import cpu_model
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -488,15 +489,7 @@ def _run_sub(argv: list[str], timeout: float) -> dict:
 
 
 def machine_description() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    cpu = cpu_model(platform.processor() or platform.machine())
     mem = ""
     try:
         with open("/proc/meminfo") as f:

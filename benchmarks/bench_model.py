@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 from _bench_common import child as _child
+from _bench_common import cpu_model
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -61,14 +62,7 @@ print(json.dumps({"wall": wall, "timings": det.timings, "mode": det.mode, "n_sup
 
 
 def _machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model(platform.processor() or "unknown CPU")
     try:
         load = os.getloadavg()[0]
         load_s = f", load average {load:.1f} at start (shared machine)"

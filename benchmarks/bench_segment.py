@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from _bench_common import child as _child
+from _bench_common import cpu_model
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -73,14 +74,7 @@ print(json.dumps({"voxelize": t1 - t0, "knn": t2 - t1, "total": t2 - t0,
 
 
 def _machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model(platform.processor() or "unknown CPU")
     try:
         mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
         mem_s = f", {mem:.0f} GiB RAM"
