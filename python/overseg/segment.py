@@ -107,7 +107,8 @@ class Segmentation:
     mode : str
         "geometric" or "model".
     timings : dict[str, float]
-        Wall-clock seconds per stage (voxelize, knn, descriptors, cluster, propagate, total).
+        Wall-clock seconds per stage (voxelize, embed (model mode), knn, descriptors, cluster,
+        propagate, total).
     cpu_timings : dict[str, float]
         Process CPU seconds (all threads) per stage, same keys: robust on a loaded machine.
     """
@@ -424,7 +425,8 @@ def segment(
         regularization = check_positive(regularization, "regularization")
     model = _check_model(model)
 
-    stages = _Stages(["voxelize", "knn", "descriptors", "cluster", "propagate"], progress and n > 0)
+    names = ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster", "propagate"]
+    stages = _Stages(names, progress and n > 0)
 
     # 1. voxelize (float64 origin; voxel means come back in the input frame as float64)
     grid = ops.voxelize(xyz, voxel_size, threads=threads)
@@ -440,21 +442,26 @@ def segment(
     if m <= 1:
         vlab = np.zeros(m, dtype=np.int64)
         edges = np.zeros((0, 2), dtype=np.int64)
-        for s in ("knn", "descriptors", "cluster"):
+        for s in names[1:-1]:
             stages.done(s)
     else:
-        # 2. one k-NN query: descriptor neighbourhoods and the adjacency graph
-        kq = min(max(k, FEATURE_K), m - 1)
-        neighbors, _ = ops.knn(local, kq, threads=threads)
-        edges = ops.symmetric_edges(np.ascontiguousarray(neighbors[:, : min(k, kq)]), threads=threads)
-        stages.done("knn")
-
-        # 3. descriptors
+        # learned embeddings first: a model that cannot load falls back to geometric mode,
+        # which needs the wider feature neighbourhood in the k-NN query below
         desc = None
         if model is not None:
             desc = _embed(model, grid.means, vfeat, threads, progress)
             if desc is None:
                 mode = "geometric"
+            stages.done("embed")
+
+        # 2. one k-NN query: descriptor neighbourhoods and the adjacency graph (distances
+        # are not kept: they would hold N x k floats through the clustering)
+        kq = min(k if desc is not None else max(k, FEATURE_K), m - 1)
+        neighbors = ops.knn(local, kq, threads=threads)[0]
+        edges = ops.symmetric_edges(np.ascontiguousarray(neighbors[:, : min(k, kq)]), threads=threads)
+        stages.done("knn")
+
+        # 3. descriptors
         target = None
         if regularization is None:
             target = n_superpoints if n_superpoints is not None else default_n_superpoints(local, resolution, threads=threads)
