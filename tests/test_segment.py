@@ -222,3 +222,17 @@ def test_point_cloud_input(scene):
     xyz, lab = scene
     cloud = PointCloud(xyz, attributes={"intensity": lab.astype(np.uint16)}, labels=lab)
     np.testing.assert_array_equal(segment(cloud, 60, model=None), segment(xyz, 60, model=None))
+
+
+@pytest.mark.parametrize("resolution", [0.5, 1.0, 1.5, 2.0, 3.0, 0.7])
+def test_area_and_default_count_match_the_two_pass_definitions(resolution):
+    import importlib
+
+    seg_mod = importlib.import_module("overseg.segment")
+    xyz, _ = toy_scene(20000, seed=3, offset=(500000.0, 5000000.0, 40.0))
+    grid = overseg.ops.voxelize(xyz, 0.1)
+    local = np.ascontiguousarray(grid.means - grid.origin, dtype=np.float32)
+    area, count = seg_mod._area_and_default_count(local, resolution, None, 2)
+    assert area == seg_mod.surface_area(local)
+    assert count == seg_mod.default_n_superpoints(local, resolution)
+    assert seg_mod._area_and_default_count(local, resolution, 77, 1) == (area, 77)

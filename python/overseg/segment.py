@@ -278,6 +278,27 @@ def surface_area(local_xyz: np.ndarray, *, threads: int = 0) -> float:
     return ops.voxelize(local_xyz, AREA_CELL, threads=threads).n_voxels * AREA_CELL**2
 
 
+def _area_and_default_count(
+    local_xyz: np.ndarray, resolution: float, n_superpoints: int | None, threads: int
+) -> tuple[float, int]:
+    """surface_area() and (n_superpoints or default_n_superpoints()) from one pass over the points.
+
+    When ``resolution`` is a whole multiple of AREA_CELL the AREA_CELL cubes nest in the
+    resolution cubes (both grids are aligned on multiples of their size), so the occupied
+    resolution cubes are those of the occupied AREA_CELL cube centres: a second pass over
+    the few cube centres instead of all the points.
+    """
+    cells = ops.voxelize(local_xyz, AREA_CELL, threads=threads)
+    area = cells.n_voxels * AREA_CELL**2
+    if n_superpoints is not None:
+        return area, n_superpoints
+    ratio = resolution / AREA_CELL
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        return area, default_n_superpoints(local_xyz, resolution, threads=threads)
+    centres = (cells.coords.astype(np.float64) + 0.5) * AREA_CELL + np.asarray(cells.origin, dtype=np.float64)
+    return area, max(1, ops.voxelize(centres, resolution, threads=threads).n_voxels)
+
+
 def _split_points(points: Any) -> tuple[np.ndarray, np.ndarray | None]:
     """(N,3) coordinates and (N,C) extra columns (or None) from an array, tensor or PointCloud."""
     if hasattr(points, "xyz") and hasattr(points, "attributes"):
@@ -463,9 +484,10 @@ def segment(
 
         # 3. descriptors
         target = None
+        side = resolution
         if regularization is None:
-            target = n_superpoints if n_superpoints is not None else default_n_superpoints(local, resolution, threads=threads)
-        side = resolution if target is None else math.sqrt(max(surface_area(local, threads=threads), 1e-6) / target)
+            area, target = _area_and_default_count(local, resolution, n_superpoints, threads)
+            side = math.sqrt(max(area, 1e-6) / target)
         scale = SPATIAL_ALPHA * side
         if desc is None:
             desc = geometric_descriptors(local, neighbors, vfeat, spatial_scale=scale, threads=threads)
