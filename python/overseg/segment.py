@@ -15,7 +15,7 @@ Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
    available, a warning names the fallback and the geometric descriptors are used.
 4. ``cluster_superpoints`` on the voxel graph with the voxel point counts as weights: every
    superpoint is connected in the voxel graph and the count is within +-10 % of the target.
-5. Voxel ids are propagated back to every input point (``grid.inverse``): no point is lost.
+5. Voxel ids are propagated back to every input point (the voxel inverse): no point is lost.
 
 Measured (geometric mode, 1050 superpoints per file, the 11 labeled ALS files of
 ../shared/data, 0.05 m evaluation sampling, k=20, tolerance 1, micro-averaged):
@@ -457,6 +457,9 @@ def segment(
     if vfeat is not None and vfeat.ndim == 1:
         vfeat = vfeat[:, None]
     local = np.ascontiguousarray(grid.means - origin, dtype=np.float32)
+    # keep only what the later stages use (order/offsets/coords are ~30 bytes per point)
+    inverse, counts, means = grid.inverse, grid.counts, grid.means
+    del grid
     stages.done("voxelize")
 
     mode = "geometric" if model is None else "model"
@@ -470,7 +473,7 @@ def segment(
         # which needs the wider feature neighbourhood in the k-NN query below
         desc = None
         if model is not None:
-            desc = _embed(model, grid.means, vfeat, threads, progress)
+            desc = _embed(model, means, vfeat, threads, progress)
             if desc is None:
                 mode = "geometric"
             stages.done("embed")
@@ -510,7 +513,7 @@ def segment(
         vlab = ops.cluster_superpoints(
             edges,
             desc,
-            weights=grid.counts.astype(np.float64),
+            weights=counts.astype(np.float64),
             n_superpoints=target,
             regularization=regularization,
             size_exponent=SIZE_EXPONENT,
@@ -521,17 +524,17 @@ def segment(
         stages.done("cluster")
 
     # 5. back to points
-    labels = vlab[grid.inverse] if n else np.zeros(0, dtype=np.int64)
+    labels = vlab[inverse] if n else np.zeros(0, dtype=np.int64)
     stages.done("propagate")
     timings = stages.close()
     if not return_details:
         return labels
     s = int(vlab.max()) + 1 if m else 0
-    vc = grid.counts.astype(np.float64)
+    vc = counts.astype(np.float64)
     sizes = np.bincount(vlab, weights=vc, minlength=s).astype(np.int64) if m else np.zeros(0, dtype=np.int64)
     if m:
         # centroid from the voxel sums (means * counts), relative to origin for precision
-        rel = grid.means - origin
+        rel = means - origin
         cen = np.stack([np.bincount(vlab, weights=rel[:, c] * vc, minlength=s) for c in range(3)], axis=1)
         centroids = cen / np.maximum(sizes, 1)[:, None] + origin
     else:
@@ -542,9 +545,9 @@ def segment(
         sizes=sizes,
         n_superpoints=s,
         voxel_labels=vlab,
-        voxel_inverse=grid.inverse,
-        voxel_centroids=grid.means,
-        voxel_counts=grid.counts,
+        voxel_inverse=inverse,
+        voxel_centroids=means,
+        voxel_counts=counts,
         edges=edges,
         voxel_size=voxel_size,
         origin=origin,
