@@ -301,8 +301,9 @@ void bind_regions(nb::module_& m) {
 
 // ---------------------------------------------------------------- cluster
 overseg::ClusterOptions cluster_options(index_t n_target, double regularization, double size_exponent,
-                                        double boundary_weight, double boundary_exponent = 0.0) {
+                                        double boundary_weight, double boundary_exponent = 0.0, double coarsen = 0.0) {
     overseg::ClusterOptions opt;
+    opt.coarsen = coarsen;
     opt.boundary_exponent = boundary_exponent;
     opt.n_target = n_target;
     opt.regularization = regularization;
@@ -316,7 +317,7 @@ template <class T>
 Out<index_t> cluster_superpoints_impl(In2<index_t> edges, In2<T> features, In1<double> weights,
                                       In1<double> edge_weights, index_t n_target, double regularization,
                                       double size_exponent, double boundary_weight, double boundary_exponent,
-                                      int threads) {
+                                      double coarsen, int threads) {
     const std::size_t n = features.shape(0), c = features.shape(1), e = edges.shape(0);
     if (edges.shape(1) != 2) throw std::invalid_argument("edges must have shape (E, 2)");
     if (weights.shape(0) != 0 && weights.shape(0) != n) throw std::invalid_argument("weights: one per node");
@@ -324,7 +325,8 @@ Out<index_t> cluster_superpoints_impl(In2<index_t> edges, In2<T> features, In1<d
         throw std::invalid_argument("edge_weights: one per edge");
     const double* w = weights.shape(0) ? weights.data() : nullptr;
     const double* ew = edge_weights.shape(0) ? edge_weights.data() : nullptr;
-    const auto opt = cluster_options(n_target, regularization, size_exponent, boundary_weight, boundary_exponent);
+    const auto opt =
+        cluster_options(n_target, regularization, size_exponent, boundary_weight, boundary_exponent, coarsen);
     std::vector<index_t> out;
     {
         nb::gil_scoped_release release;
@@ -353,10 +355,10 @@ Out<index_t> cluster_grid_impl(In3<T> image, nb::ndarray<const std::uint8_t, nb:
 void bind_cluster(nb::module_& m) {
     m.def("cluster_superpoints_f32", &cluster_superpoints_impl<float>, "edges"_a.noconvert(), "features"_a.noconvert(),
           "weights"_a.noconvert(), "edge_weights"_a.noconvert(), "n_target"_a, "regularization"_a, "size_exponent"_a,
-          "boundary_weight"_a, "boundary_exponent"_a, "threads"_a);
+          "boundary_weight"_a, "boundary_exponent"_a, "coarsen"_a, "threads"_a);
     m.def("cluster_superpoints_f64", &cluster_superpoints_impl<double>, "edges"_a.noconvert(),
           "features"_a.noconvert(), "weights"_a.noconvert(), "edge_weights"_a.noconvert(), "n_target"_a,
-          "regularization"_a, "size_exponent"_a, "boundary_weight"_a, "boundary_exponent"_a, "threads"_a);
+          "regularization"_a, "size_exponent"_a, "boundary_weight"_a, "boundary_exponent"_a, "coarsen"_a, "threads"_a);
     m.def("cluster_grid_f32", &cluster_grid_impl<float>, "image"_a.noconvert(), "mask"_a.noconvert(), "n_target"_a,
           "regularization"_a, "size_exponent"_a, "boundary_weight"_a, "boundary_exponent"_a, "threads"_a);
     m.def("cluster_grid_f64", &cluster_grid_impl<double>, "image"_a.noconvert(), "mask"_a.noconvert(), "n_target"_a,

@@ -298,3 +298,139 @@ def test_real_als_tile_quality(shared_data):
     g_ooa = ops.oracle_accuracy(lab, cells).ooa
     g_bm = ops.boundary_metrics(lab, cells, edges)
     assert ooa > g_ooa + 5 and bm.precision > g_bm.precision + 2 and bm.recall > g_bm.recall - 1
+
+
+# ---------------------------------------------------------------- coarsening pre-phase
+
+
+def ward_energy(lab, feats, w):
+    s = lab.max() + 1
+    mass = np.bincount(lab, w, s)
+    e = 0.0
+    for j in range(feats.shape[1]):
+        mu = np.bincount(lab, w * feats[:, j], s) / mass
+        e += float((w * (feats[:, j] - mu[lab]) ** 2).sum())
+    return e
+
+
+def spatial_graph(rng, n=6000, k=8):
+    """Random points in a slab, class-like step feature, integer weights (like voxel counts)."""
+    xyz = rng.random((n, 3)) * [30, 30, 3]
+    feats = np.column_stack([xyz / 8, (xyz[:, 0] > 15).astype(float), 0.2 * rng.random(n)])
+    w = rng.integers(1, 6, n).astype(float)
+    return ops.symmetric_edges(knn_graph(xyz, k)[:, 1].reshape(n, k)), feats, w
+
+
+@pytest.mark.parametrize("coarsen", [1, 1.5, 2, 4, 8])
+@pytest.mark.parametrize("target", [1, 30, 700])
+def test_coarsen_count_connectivity_threads(rng, coarsen, target):
+    edges, feats, w = spatial_graph(rng)
+    a = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target, coarsen=coarsen, threads=1)
+    assert a.max() + 1 == target
+    assert is_connected_partition(edges, a)
+    np.testing.assert_array_equal(a, renumber_by_first_ref(a))
+    for t in (2, 3):
+        b = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target, coarsen=coarsen, threads=t)
+        np.testing.assert_array_equal(a, b)
+    # float32 features and unsorted / duplicated / reversed edges give a valid result too
+    e2 = np.concatenate([edges[::-1], edges[:100, ::-1]])
+    c = ops.cluster_superpoints(e2, feats.astype(np.float32), weights=w, n_superpoints=target, coarsen=coarsen)
+    assert c.max() + 1 == target and is_connected_partition(edges, c)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_coarsen_quality_close_to_exact(seed):
+    rng = np.random.default_rng(seed)
+    edges, feats, w = spatial_graph(rng, n=8000)
+    for target in (40, 400):
+        exact = ward_energy(ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target), feats, w)
+        # measured (3 seeds): within 1.8 %, except 5.5 % once at target 40 (200 nodes per
+        # superpoint: the early satellite merges of the coarse phase cost most there)
+        for coarsen, tol in ((1, 1.07), (2, 1.07), (8, 1.07)):
+            lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target, coarsen=coarsen)
+            assert ward_energy(lab, feats, w) <= tol * exact, (target, coarsen)
+    # pure random features (no spatial coherence at all) are the hard case: measured <= 6.6 %
+    feats = rng.normal(size=(len(w), 4))
+    exact = ward_energy(ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=300), feats, w)
+    lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=300, coarsen=2)
+    assert ward_energy(lab, feats, w) <= 1.08 * exact
+
+
+def test_coarsen_segment_like_graph(rng):
+    """Voxel graph + geometric descriptors as overseg.segment builds them."""
+    from overseg.segment import geometric_descriptors
+    from overseg.synthetic import generate_scene
+
+    pc = generate_scene("urban", n_points=60_000, seed=1)
+    grid = ops.voxelize(np.asarray(pc.xyz, dtype=np.float64), 0.1)
+    local = np.ascontiguousarray(grid.means - grid.means.min(0), dtype=np.float32)
+    nn, _ = ops.knn(local, 16)
+    edges = ops.symmetric_edges(np.ascontiguousarray(nn[:, :8]))
+    desc = geometric_descriptors(local, nn, None, spatial_scale=30.0)
+    w = grid.counts.astype(np.float64)
+    target = max(2, len(w) // 60)
+    exact = ops.cluster_superpoints(edges, desc, weights=w, n_superpoints=target)
+    e0 = ward_energy(exact, desc.astype(np.float64), w)
+    for coarsen in (2, 4):
+        lab = ops.cluster_superpoints(edges, desc, weights=w, n_superpoints=target, coarsen=coarsen, threads=2)
+        n_comp = len(np.unique(ops.cluster_superpoints(edges, desc, n_superpoints=1)))
+        assert lab.max() + 1 == max(target, n_comp) and is_connected_partition(edges, lab)
+        # measured <= 0.8 % (+12 % before the global key limit of the coarse rounds)
+        assert ward_energy(lab, desc.astype(np.float64), w) <= 1.02 * e0
+
+
+@pytest.mark.parametrize("reg", [1e-3, 1e-2, 0.05])
+def test_coarsen_regularization_only_merges_below(rng, reg):
+    edges, feats, w = spatial_graph(rng, n=3000)
+    lab = ops.cluster_superpoints(edges, feats, weights=w, regularization=reg, coarsen=2)
+    assert is_connected_partition(edges, lab)
+    exact = ops.cluster_superpoints(edges, feats, weights=w, regularization=reg)
+    # same stop rule: every pair of adjacent superpoints left costs more than reg; the
+    # count stays close to the exact greedy's
+    s = lab.max() + 1
+    mass = np.bincount(lab, w, s)
+    mu = np.stack([np.bincount(lab, w * feats[:, j], s) for j in range(feats.shape[1])], 1) / mass[:, None]
+    a, b = lab[edges[:, 0]], lab[edges[:, 1]]
+    m = a != b
+    a, b = a[m], b[m]
+    key = mass[a] * mass[b] / (mass[a] + mass[b]) * ((mu[a] - mu[b]) ** 2).sum(1)
+    assert key.min() > reg
+    # no superpoint contains an internal merge above reg: its Ward energy rise is bounded by
+    # (size - 1) * reg
+    internal = np.bincount(lab, minlength=s) - 1
+    rise = np.zeros(s)
+    for j in range(feats.shape[1]):
+        rise += np.bincount(lab, w * (feats[:, j] - mu[lab, j]) ** 2, s)
+    assert (rise <= internal * reg + 1e-9).all()
+    assert abs(s - (exact.max() + 1)) <= 0.05 * (exact.max() + 1) + 2
+    np.testing.assert_array_equal(lab, ops.cluster_superpoints(edges, feats, weights=w, regularization=reg, coarsen=2, threads=3))
+
+
+def test_coarsen_degenerate():
+    kw = dict(coarsen=2)
+    assert ops.cluster_superpoints(np.zeros((0, 2)), np.zeros((1, 3)), n_superpoints=5, **kw).tolist() == [0]
+    assert ops.cluster_superpoints([], np.zeros((4, 2)), n_superpoints=1, **kw).tolist() == [0, 1, 2, 3]
+    assert ops.cluster_superpoints([], np.zeros((4, 2)), regularization=1.0, **kw).tolist() == [0, 1, 2, 3]
+    edges = np.array([[0, 1], [1, 2], [3, 4]])
+    assert ops.cluster_superpoints(edges, np.zeros((6, 1)), n_superpoints=1, **kw).tolist() == [0, 0, 0, 1, 1, 2]
+    # many components: the count floor is the number of components
+    e = np.stack([np.arange(0, 1000, 2), np.arange(1, 1000, 2)], 1)
+    lab = ops.cluster_superpoints(e, np.random.default_rng(0).random((1000, 2)), n_superpoints=10, **kw)
+    np.testing.assert_array_equal(lab, np.arange(1000) // 2)
+    # identical features (all ties), duplicates and self-loops, huge weights
+    g = grid_graph(20, 20)
+    e2 = np.concatenate([g, g[:, ::-1], np.stack([np.arange(400)] * 2, 1)])
+    for w in (None, np.full(400, 1e12), np.where(np.arange(400) % 7 == 0, 1e15, 1.0)):
+        lab = ops.cluster_superpoints(e2, np.ones((400, 3)), weights=w, n_superpoints=9, **kw)
+        assert lab.max() + 1 == 9 and is_connected_partition(g, lab)
+    # coarsen ratios at / above the node count skip the pre-phase: identical to exact
+    f = np.random.default_rng(1).random((400, 2))
+    np.testing.assert_array_equal(
+        ops.cluster_superpoints(g, f, n_superpoints=50, coarsen=8), ops.cluster_superpoints(g, f, n_superpoints=50)
+    )
+    np.testing.assert_array_equal(
+        ops.cluster_superpoints(g, f, n_superpoints=50, coarsen=0), ops.cluster_superpoints(g, f, n_superpoints=50)
+    )
+    for bad in (0.5, -1, np.nan, np.inf, "2", True):
+        with pytest.raises(InputError, match="coarsen"):
+            ops.cluster_superpoints(g, f, n_superpoints=5, coarsen=bad)

@@ -16,18 +16,20 @@ struct Nbr {
     float w;  // summed weight of the edges to that region
 };
 
-// The best merge of one region (its owner): pair (a, b), a < b, and its key.
+// The best merge of one region (its owner) with its best partner nb, and its key
+// (16 bytes: the pair (a, b) = (min, max) of owner and nb is derived).
 struct Cand {
     double key;
-    std::int32_t a, b;
-    std::int32_t owner;
+    std::int32_t owner, nb;
+    std::int32_t a() const { return std::min(owner, nb); }
+    std::int32_t b() const { return std::max(owner, nb); }
 };
 
 // Total order: key, then (a, b), then owner (two owners may hold the same pair).
 inline bool cand_less(const Cand& x, const Cand& y) {
     if (x.key != y.key) return x.key < y.key;
-    if (x.a != y.a) return x.a < y.a;
-    if (x.b != y.b) return x.b < y.b;
+    if (x.a() != y.a()) return x.a() < y.a();
+    if (x.b() != y.b()) return x.b() < y.b();
     return x.owner < y.owner;
 }
 
@@ -105,82 +107,378 @@ private:
     std::vector<std::int32_t> where_;
 };
 
+// Adjacency in compressed rows: region r's neighbours are adj[off[r] .. off[r + 1]).
+// Allocator that leaves trivially constructible elements uninitialised on resize (the
+// rows are written right after, in parallel: no serial zeroing pass).
+template <class V>
+struct NoInit : std::allocator<V> {
+    using value_type = V;
+    template <class U>
+    struct rebind {
+        using other = NoInit<U>;
+    };
+    NoInit() = default;
+    template <class U>
+    NoInit(const NoInit<U>&) {}
+    template <class U, class... A>
+    void construct(U* p, A&&... a) {
+        if constexpr (sizeof...(A) == 0) ::new (static_cast<void*>(p)) U;
+        else ::new (static_cast<void*>(p)) U(std::forward<A>(a)...);
+    }
+};
+
+struct Csr {
+    std::vector<std::size_t, NoInit<std::size_t>> off;
+    std::vector<Nbr, NoInit<Nbr>> adj;
+};
+
+// Unique undirected edges (u < v, duplicates summed) as symmetric rows. Rows list the
+// neighbours in increasing id order. Input already in that form (the output of
+// symmetric_edges: u < v, strictly increasing, no edge weights) skips the sort.
+inline Csr build_csr(const index_t* edges, std::size_t e, const double* edge_weights, std::size_t n, int threads) {
+    Csr g;
+    g.off.assign(n + 1, 0);
+    bool sorted = edge_weights == nullptr;
+    if (sorted) {
+        const std::size_t chunks = fixed_chunks(e);
+        std::vector<std::uint8_t> ok(std::max<std::size_t>(chunks, 1), 1);
+        parallel_chunks(e, chunks, threads, [&](std::size_t b, std::size_t en, std::size_t c) {
+            for (std::size_t k = b; k < en; ++k) {
+                const index_t u = edges[2 * k], v = edges[2 * k + 1];
+                if (u >= v) { ok[c] = 0; return; }
+                if (k > 0) {
+                    const index_t pu = edges[2 * k - 2], pv = edges[2 * k - 1];
+                    if (pu > u || (pu == u && pv >= v)) { ok[c] = 0; return; }
+                }
+            }
+        });
+        for (std::uint8_t o : ok) sorted = sorted && o;
+    }
+    if (sorted) {
+        for (std::size_t k = 0; k < e; ++k) {
+            ++g.off[static_cast<std::size_t>(edges[2 * k]) + 1];
+            ++g.off[static_cast<std::size_t>(edges[2 * k + 1]) + 1];
+        }
+        for (std::size_t i = 0; i < n; ++i) g.off[i + 1] += g.off[i];
+        g.adj.resize(g.off[n]);
+        std::vector<std::size_t> pos(g.off.begin(), g.off.end() - 1);
+        for (std::size_t k = 0; k < e; ++k) {
+            const auto u = static_cast<std::int32_t>(edges[2 * k]), v = static_cast<std::int32_t>(edges[2 * k + 1]);
+            g.adj[pos[u]++] = {v, 1.0f};
+            g.adj[pos[v]++] = {u, 1.0f};
+        }
+        return g;
+    }
+    std::vector<std::uint64_t> keys;
+    std::vector<std::uint32_t> idx;
+    keys.reserve(e);
+    idx.reserve(e);
+    for (std::size_t k = 0; k < e; ++k) {
+        std::uint64_t u = static_cast<std::uint64_t>(edges[2 * k]), v = static_cast<std::uint64_t>(edges[2 * k + 1]);
+        if (u == v) continue;
+        if (u > v) std::swap(u, v);
+        keys.push_back((u << 32) | v);
+        idx.push_back(static_cast<std::uint32_t>(k));
+    }
+    radix_sort_pairs(keys, idx, 32 + bit_width_u64(n), threads);
+    for (std::size_t i = 0; i < keys.size(); ++i)
+        if (i == 0 || keys[i] != keys[i - 1]) {
+            ++g.off[(keys[i] >> 32) + 1];
+            ++g.off[(keys[i] & 0xffffffffu) + 1];
+        }
+    for (std::size_t i = 0; i < n; ++i) g.off[i + 1] += g.off[i];
+    g.adj.resize(g.off[n]);
+    std::vector<std::size_t> pos(g.off.begin(), g.off.end() - 1);
+    for (std::size_t i = 0; i < keys.size();) {
+        std::size_t j = i;
+        double s = 0.0;
+        while (j < keys.size() && keys[j] == keys[i]) {
+            s += edge_weights ? edge_weights[idx[j]] : 1.0;
+            ++j;
+        }
+        const auto u = static_cast<std::int32_t>(keys[i] >> 32), v = static_cast<std::int32_t>(keys[i] & 0xffffffffu);
+        g.adj[pos[u]++] = {v, static_cast<float>(s)};
+        g.adj[pos[v]++] = {u, static_cast<float>(s)};
+        i = j;
+    }
+    return g;
+}
+
+// Merge key of regions with means ma, mb, masses wa, wb and shared boundary s (see cluster.hpp).
+template <class T>
+inline double pair_key(const T* ma, const T* mb, std::size_t c, double wa, double wb, double shared,
+                       const ClusterOptions& opt, double w_ref) {
+    double d2 = 0.0;
+    for (std::size_t j = 0; j < c; ++j) {
+        const double d = static_cast<double>(ma[j]) - static_cast<double>(mb[j]);
+        d2 += d * d;
+    }
+    const double ws = wa + wb;
+    double k = wa * wb / ws * d2;
+    if (opt.size_exponent != 0.0) k *= std::pow(ws / w_ref, opt.size_exponent);
+    if (opt.boundary_exponent != 0.0) k /= std::pow(std::max(shared, 1e-12), opt.boundary_exponent);
+    if (opt.boundary_weight != 0.0) k -= opt.boundary_weight * shared;
+    return k;
+}
+
+// (key, lo, hi) lexicographic order of candidate pairs.
+inline bool pair_before(double k1, std::int32_t a1, std::int32_t b1, double k2, std::int32_t a2, std::int32_t b2) {
+    if (k1 != k2) return k1 < k2;
+    if (a1 != a2) return a1 < a2;
+    return b1 < b2;
+}
+
+// One synchronous coarsening round over a snapshot: every region finds its best partner
+// (the greedy key and tie-break), mutual-best pairs with key <= regularization merge (at
+// most max_merges of them, the cheapest by (key, lo, hi)), and the graph is contracted.
+// Region ids stay ordered by smallest member node (new id = rank of the pair's smaller
+// id), so ties break as in the exact greedy. mean / w: current level (w nullptr = all 1).
+// Fills newid (old region -> new region) and the next level; returns the merge count.
+// Every step is per region or in a fixed order: the result does not depend on threads.
+template <class T>
+std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::size_t c, const ClusterOptions& opt,
+                          double w_ref, std::size_t max_merges, bool stars, int threads, std::vector<std::int32_t>& newid,
+                          Csr& out, std::vector<T>& out_mean, std::vector<double>& out_w) {
+    const std::size_t m = g.off.size() - 1;
+    auto wt = [&](std::size_t r) { return w ? w[r] : 1.0; };
+    std::vector<std::int32_t> best(m, -1);
+    std::vector<double> bkey(m, 0.0);
+    parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            const auto r = static_cast<std::int32_t>(i);
+            const T* mr = mean + i * c;
+            const double wr = wt(i);
+            double bk = 0.0;
+            std::int32_t bn = -1;
+            for (std::size_t q = g.off[i]; q < g.off[i + 1]; ++q) {
+                const std::int32_t x = g.adj[q].id;
+                const double k = pair_key(mr, mean + static_cast<std::size_t>(x) * c, c, wr, wt(x), g.adj[q].w, opt, w_ref);
+                if (bn < 0 || pair_before(k, std::min(r, x), std::max(r, x), bk, std::min(r, bn), std::max(r, bn))) {
+                    bk = k;
+                    bn = x;
+                }
+            }
+            best[i] = bn;
+            bkey[i] = bk;
+        }
+    });
+    // Global order: the greedy still has to make m - n_target merges from here, which it takes
+    // from the cheapest regions, so only pairs with a key below the (m - n_target) / m
+    // quantile of the regions' best keys (estimated on a fixed subsample) merge this round;
+    // regions in costly places stay small, as in the greedy order.
+    double limit = opt.regularization;
+    if (opt.n_target > 0) {
+        const std::size_t stride = std::max<std::size_t>(1, m / 262144);
+        std::vector<double> sample;
+        sample.reserve(m / stride + 1);
+        for (std::size_t i = 0; i < m; i += stride)
+            if (best[i] >= 0) sample.push_back(bkey[i]);
+        if (!sample.empty()) {
+            const double q = static_cast<double>(m - std::min<std::size_t>(m, static_cast<std::size_t>(opt.n_target))) /
+                             static_cast<double>(m);
+            const auto at = static_cast<std::size_t>(q * static_cast<double>(sample.size() - 1));
+            std::nth_element(sample.begin(), sample.begin() + static_cast<std::ptrdiff_t>(at), sample.end());
+            limit = std::min(limit, sample[at]);
+        }
+    }
+    // partner[r]: the region r merges with this round, or -1.
+    std::vector<std::int32_t>& partner = newid;
+    partner.assign(m, -1);
+    const std::size_t chunks = fixed_chunks(m);
+    std::vector<std::size_t> cnt(std::max<std::size_t>(chunks, 1), 0);
+    parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
+        std::size_t k = 0;
+        for (std::size_t i = b; i < e; ++i) {
+            const std::int32_t x = best[i];
+            if (x >= 0 && best[static_cast<std::size_t>(x)] == static_cast<std::int32_t>(i) && bkey[i] <= limit) {
+                partner[i] = x;
+                k += static_cast<std::size_t>(x) > i;
+            }
+        }
+        cnt[ch] = k;
+    });
+    std::size_t pairs = 0;
+    for (std::size_t k : cnt) pairs += k;
+    if (pairs > max_merges) {
+        // keep the cheapest max_merges pairs
+        std::vector<std::pair<double, std::int32_t>> cand;
+        cand.reserve(pairs);
+        for (std::size_t i = 0; i < m; ++i)
+            if (partner[i] > static_cast<std::int32_t>(i)) cand.push_back({bkey[i], static_cast<std::int32_t>(i)});
+        std::sort(cand.begin(), cand.end(), [&](const auto& x, const auto& y) {
+            return pair_before(x.first, x.second, partner[x.second], y.first, y.second, partner[y.second]);
+        });
+        for (std::size_t q = max_merges; q < cand.size(); ++q) {
+            const std::int32_t a = cand[q].second;
+            partner[static_cast<std::size_t>(partner[a])] = -1;
+            partner[a] = -1;
+        }
+        pairs = max_merges;
+    }
+    // Satellites (early rounds only, see cluster.hpp): an unmatched region whose best partner
+    // is matched joins that pair's group when its key is below the limit too.
+    std::vector<std::int32_t> grp(m);
+    std::size_t merges = pairs;
+    if (stars) {
+        std::vector<std::size_t> sc(std::max<std::size_t>(chunks, 1), 0);
+        parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
+            std::size_t k = 0;
+            for (std::size_t i = b; i < e; ++i) {
+                const std::int32_t p = partner[i], x = best[i];
+                if (p >= 0) grp[i] = std::min(static_cast<std::int32_t>(i), p);
+                else if (x >= 0 && partner[static_cast<std::size_t>(x)] >= 0 && bkey[i] <= limit) {
+                    grp[i] = std::min(x, partner[static_cast<std::size_t>(x)]);
+                    ++k;
+                } else grp[i] = static_cast<std::int32_t>(i);
+            }
+            sc[ch] = k;
+        });
+        for (std::size_t k : sc) merges += k;
+        if (merges > max_merges) stars = false;
+    }
+    if (!stars) {
+        merges = pairs;
+        parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t i = b; i < e; ++i)
+                grp[i] = partner[i] >= 0 ? std::min(static_cast<std::int32_t>(i), partner[i]) : static_cast<std::int32_t>(i);
+        });
+    }
+    if (merges == 0) return 0;
+    std::vector<double>().swap(bkey);
+    const std::size_t M = m - merges;
+    // New ids in order of smallest member; member lists in increasing id order.
+    std::vector<std::int32_t>& gid = best;  // group (root) -> new id
+    std::fill(gid.begin(), gid.end(), -1);
+    std::vector<std::size_t> moff(M + 1, 0);
+    {
+        std::int32_t next = 0;
+        for (std::size_t i = 0; i < m; ++i) {
+            std::int32_t& id = gid[static_cast<std::size_t>(grp[i])];
+            if (id < 0) id = next++;
+            ++moff[static_cast<std::size_t>(id) + 1];
+        }
+        for (std::size_t R = 0; R < M; ++R) moff[R + 1] += moff[R];
+    }
+    std::vector<std::int32_t>& nid = partner;  // old region -> new region
+    std::vector<std::int32_t> members(m);
+    {
+        std::vector<std::size_t> fill(moff.begin(), moff.end() - 1);
+        for (std::size_t i = 0; i < m; ++i) {
+            const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
+            nid[i] = R;
+            members[fill[static_cast<std::size_t>(R)]++] = static_cast<std::int32_t>(i);
+        }
+    }
+    std::vector<std::int32_t>().swap(grp);
+    out_mean.resize(M * c);
+    out_w.resize(M);
+    // Rows: written at upper-bound offsets (summed member degrees), sorted and summed in
+    // place, then packed forward in order (no second buffer).
+    std::vector<std::size_t> ub(M + 1, 0);
+    parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t R = b; R < e; ++R) {
+            std::size_t d = 0;
+            for (std::size_t q = moff[R]; q < moff[R + 1]; ++q) {
+                const auto u = static_cast<std::size_t>(members[q]);
+                d += g.off[u + 1] - g.off[u];
+            }
+            ub[R + 1] = d;
+        }
+    });
+    for (std::size_t R = 0; R < M; ++R) ub[R + 1] += ub[R];
+    out.adj.resize(ub[M]);
+    out.off.resize(M + 1);
+    out.off[0] = 0;
+    parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::vector<double> acc(c);
+        for (std::size_t R = b; R < e; ++R) {
+            const std::size_t m0 = moff[R], m1 = moff[R + 1];
+            if (m1 - m0 == 1) {
+                const auto ua = static_cast<std::size_t>(members[m0]);
+                std::copy(mean + ua * c, mean + (ua + 1) * c, out_mean.begin() + R * c);
+                out_w[R] = wt(ua);
+            } else {
+                std::fill(acc.begin(), acc.end(), 0.0);
+                double ws = 0.0;
+                for (std::size_t q = m0; q < m1; ++q) {
+                    const auto u = static_cast<std::size_t>(members[q]);
+                    const double wu = wt(u);
+                    ws += wu;
+                    for (std::size_t j = 0; j < c; ++j) acc[j] += wu * static_cast<double>(mean[u * c + j]);
+                }
+                for (std::size_t j = 0; j < c; ++j) out_mean[R * c + j] = static_cast<T>(acc[j] / ws);
+                out_w[R] = ws;
+            }
+            Nbr* row = out.adj.data() + ub[R];
+            std::size_t k = 0;
+            for (std::size_t mq = m0; mq < m1; ++mq) {
+                const auto ur = static_cast<std::size_t>(members[mq]);
+                for (std::size_t q = g.off[ur]; q < g.off[ur + 1]; ++q) {
+                    const std::int32_t y = nid[static_cast<std::size_t>(g.adj[q].id)];
+                    if (y != static_cast<std::int32_t>(R)) row[k++] = {y, g.adj[q].w};
+                }
+            }
+            auto less = [](const Nbr& p, const Nbr& q) { return p.id != q.id ? p.id < q.id : p.w < q.w; };
+            if (k <= 32) {
+                for (std::size_t i = 1; i < k; ++i) {
+                    const Nbr v = row[i];
+                    std::size_t p = i;
+                    while (p > 0 && less(v, row[p - 1])) {
+                        row[p] = row[p - 1];
+                        --p;
+                    }
+                    row[p] = v;
+                }
+            } else {
+                std::sort(row, row + k, less);
+            }
+            std::size_t deg = 0;
+            for (std::size_t q = 0; q < k;) {
+                std::size_t q2 = q;
+                double sum = 0.0;
+                const std::int32_t id = row[q].id;
+                while (q2 < k && row[q2].id == id) sum += row[q2++].w;
+                row[deg++] = {id, static_cast<float>(sum)};
+                q = q2;
+            }
+            out.off[R + 1] = deg;
+        }
+    });
+    for (std::size_t R = 0; R < M; ++R) {
+        const std::size_t d = out.off[R + 1];
+        out.off[R + 1] = out.off[R] + d;
+        if (out.off[R] != ub[R]) std::copy(out.adj.begin() + ub[R], out.adj.begin() + ub[R] + d, out.adj.begin() + out.off[R]);
+    }
+    out.adj.resize(out.off[M]);
+    return merges;
+}
+
+// Exact global greedy on a graph in compressed rows. Region lists live in their CSR row
+// (shrunk in place when resolved) until a merged list outgrows it, then in a pooled
+// overflow vector.
 template <class T>
 class Agglomerator {
 public:
-    Agglomerator(std::size_t n, std::size_t c, const T* features, const double* weights, const ClusterOptions& opt)
-        : n_(n), c_(c), opt_(opt), mean_(features, features + n * c), w_(n, 1.0), parent_(n),
-          adj_(n), pos_(n, -1), best_(n, Best{0.0, -1}), heap_(n) {
-        if (weights) std::copy(weights, weights + n, w_.begin());
-        double total = 0.0;
-        for (std::size_t i = 0; i < n; ++i) total += w_[i];
-        for (std::size_t i = 0; i < n; ++i) parent_[i] = static_cast<std::int32_t>(i);
-        const double parts = opt.n_target > 0 ? static_cast<double>(opt.n_target) : static_cast<double>(n);
-        w_ref_ = total / std::max(1.0, parts);
-        if (!(w_ref_ > 0)) w_ref_ = 1.0;
-    }
-
-    // Unique undirected edges (u < v) with summed weights; builds node adjacency.
-    void set_edges(const index_t* edges, std::size_t e, const double* edge_weights, int threads) {
-        std::vector<std::uint64_t> keys;
-        std::vector<std::uint32_t> idx;
-        keys.reserve(e);
-        idx.reserve(e);
-        for (std::size_t k = 0; k < e; ++k) {
-            std::uint64_t u = static_cast<std::uint64_t>(edges[2 * k]), v = static_cast<std::uint64_t>(edges[2 * k + 1]);
-            if (u == v) continue;
-            if (u > v) std::swap(u, v);
-            keys.push_back((u << 32) | v);
-            idx.push_back(static_cast<std::uint32_t>(k));
+    Agglomerator(std::size_t n, std::size_t c, Csr&& g, std::vector<T>&& mean, std::vector<double>&& w,
+                 const ClusterOptions& opt, double w_ref)
+        : n_(n), c_(c), opt_(opt), g_(std::move(g)), mean_(std::move(mean)), w_(std::move(w)), parent_(n),
+          len_(n), slot_(n, -1), pos_(n, -1), best_(n, Best{0.0, -1}), heap_(n), w_ref_(w_ref) {
+        for (std::size_t i = 0; i < n; ++i) {
+            parent_[i] = static_cast<std::int32_t>(i);
+            len_[i] = static_cast<std::int32_t>(g_.off[i + 1] - g_.off[i]);
         }
-        radix_sort_pairs(keys, idx, 32 + bit_width_u64(n_), threads);
-        std::vector<std::uint32_t> deg(n_, 0);
-        for (std::size_t i = 0; i < keys.size();) {
-            std::size_t j = i;
-            double s = 0.0;
-            while (j < keys.size() && keys[j] == keys[i]) {
-                s += edge_weights ? edge_weights[idx[j]] : 1.0;
-                ++j;
-            }
-            const auto u = static_cast<std::int32_t>(keys[i] >> 32), v = static_cast<std::int32_t>(keys[i] & 0xffffffffu);
-            eu_.push_back(u);
-            ev_.push_back(v);
-            ew_.push_back(static_cast<float>(s));
-            ++deg[u];
-            ++deg[v];
-            i = j;
-        }
-        for (std::size_t i = 0; i < n_; ++i) adj_[i].reserve(deg[i]);
-        for (std::size_t k = 0; k < eu_.size(); ++k) {
-            adj_[eu_[k]].push_back({ev_[k], ew_[k]});
-            adj_[ev_[k]].push_back({eu_[k], ew_[k]});
-        }
-        std::vector<std::int32_t>().swap(eu_);
-        std::vector<std::int32_t>().swap(ev_);
-        std::vector<float>().swap(ew_);
     }
 
     double key(std::int32_t a, std::int32_t b, double shared) const {
-        const T* ma = mean_.data() + static_cast<std::size_t>(a) * c_;
-        const T* mb = mean_.data() + static_cast<std::size_t>(b) * c_;
-        double d2 = 0.0;
-        for (std::size_t j = 0; j < c_; ++j) {
-            const double d = static_cast<double>(ma[j]) - static_cast<double>(mb[j]);
-            d2 += d * d;
-        }
-        const double wa = w_[a], wb = w_[b], ws = wa + wb;
-        double k = wa * wb / ws * d2;
-        if (opt_.size_exponent != 0.0) k *= std::pow(ws / w_ref_, opt_.size_exponent);
-        if (opt_.boundary_exponent != 0.0) k /= std::pow(std::max(shared, 1e-12), opt_.boundary_exponent);
-        if (opt_.boundary_weight != 0.0) k -= opt_.boundary_weight * shared;
-        return k;
+        return pair_key(mean_.data() + static_cast<std::size_t>(a) * c_, mean_.data() + static_cast<std::size_t>(b) * c_,
+                        c_, w_[a], w_[b], shared, opt_, w_ref_);
     }
 
-    std::vector<index_t> run(int threads) {
-        // Initial best partner of every node (costs in parallel, independent of threads).
-        std::vector<std::vector<Nbr>>& adj = adj_;
+    // Runs the greedy down to target regions; returns the root region of every region.
+    std::vector<std::int32_t> run(std::size_t target, int threads) {
+        // Initial best partner of every region (costs in parallel, independent of threads).
         parallel_for(n_, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-            for (std::size_t i = b; i < e; ++i) best_of(static_cast<std::int32_t>(i), adj[i]);
+            for (std::size_t i = b; i < e; ++i) best_of(static_cast<std::int32_t>(i));
         });
         {
             std::vector<Cand> items;
@@ -190,18 +488,15 @@ public:
             heap_.build(std::move(items));
         }
         std::size_t regions = n_;
-        const std::size_t target = opt_.n_target > 0 ? static_cast<std::size_t>(opt_.n_target) : 1;
         while (regions > target && !heap_.empty()) {
             const Cand cd = heap_.top();
             if (cd.key > opt_.regularization) break;
-            merge(cd.a, cd.b);
+            merge(cd.a(), cd.b());
             --regions;
         }
-        std::vector<index_t> root(n_);
+        std::vector<std::int32_t> root(n_);
         for (std::size_t i = 0; i < n_; ++i) root[i] = find(static_cast<std::int32_t>(i));
-        std::vector<index_t> out;
-        renumber_by_first(root.data(), n_, out);
-        return out;
+        return root;
     }
 
 private:
@@ -210,25 +505,22 @@ private:
         std::int32_t nb;  // -1: no neighbour
     };
 
-    // (key, lo, hi) lexicographic order of candidate pairs.
-    static bool before(double k1, std::int32_t a1, std::int32_t b1, double k2, std::int32_t a2, std::int32_t b2) {
-        if (k1 != k2) return k1 < k2;
-        if (a1 != a2) return a1 < a2;
-        return b1 < b2;
+    Nbr* list(std::int32_t r) {
+        const std::int32_t s = slot_[r];
+        return s < 0 ? g_.adj.data() + g_.off[r] : pool_[static_cast<std::size_t>(s)].data();
     }
 
-    Cand entry(std::int32_t r) const {
-        const Best& bs = best_[r];
-        return {bs.key, std::min(r, bs.nb), std::max(r, bs.nb), r};
-    }
+    Cand entry(std::int32_t r) const { return {best_[r].key, r, best_[r].nb}; }
 
-    // Best partner of r over a resolved, duplicate-free neighbour list.
-    void best_of(std::int32_t r, const std::vector<Nbr>& list) {
+    // Best partner of r over its resolved, duplicate-free neighbour list.
+    void best_of(std::int32_t r) {
         Best bs{0.0, -1};
-        for (const Nbr& nb : list) {
+        const Nbr* l = list(r);
+        for (std::int32_t q = 0; q < len_[r]; ++q) {
+            const Nbr& nb = l[q];
             const double k = key(r, nb.id, nb.w);
-            if (bs.nb < 0 || before(k, std::min(r, nb.id), std::max(r, nb.id), bs.key, std::min(r, bs.nb),
-                                    std::max(r, bs.nb)))
+            if (bs.nb < 0 || pair_before(k, std::min(r, nb.id), std::max(r, nb.id), bs.key, std::min(r, bs.nb),
+                                         std::max(r, bs.nb)))
                 bs = {k, nb.id};
         }
         best_[r] = bs;
@@ -247,25 +539,35 @@ private:
         return x;
     }
 
-    // Resolves stale ids of r's list, sums duplicates, drops r itself.
-    void resolve(std::int32_t r, std::vector<Nbr>& out, const std::vector<Nbr>* extra) {
-        out.clear();
-        const std::vector<Nbr>* lists[2] = {&adj_[r], extra};
-        for (const std::vector<Nbr>* list : lists) {
-            if (!list) continue;
-            for (const Nbr& nb : *list) {
-                const std::int32_t x = find(nb.id);
-                if (x == r) continue;
-                std::int32_t& p = pos_[x];
-                if (p < 0) {
-                    p = static_cast<std::int32_t>(out.size());
-                    out.push_back({x, nb.w});
-                } else {
-                    out[static_cast<std::size_t>(p)].w += nb.w;
-                }
+    // Resolves stale ids of src[0..len) (duplicates summed, r itself dropped), appending to
+    // out at out[base..]; returns the new length. In place when out == src and base == 0.
+    std::int32_t resolve_into(std::int32_t r, const Nbr* src, std::int32_t len, Nbr* out, std::int32_t base) {
+        std::int32_t k = base;
+        for (std::int32_t q = 0; q < len; ++q) {
+            const Nbr nb = src[q];
+            const std::int32_t x = find(nb.id);
+            if (x == r) continue;
+            std::int32_t& p = pos_[x];
+            if (p < 0) {
+                p = k;
+                out[k++] = {x, nb.w};
+            } else {
+                out[p].w += nb.w;
             }
         }
-        for (const Nbr& nb : out) pos_[nb.id] = -1;
+        return k;
+    }
+
+    void clear_pos(const Nbr* l, std::int32_t len) {
+        for (std::int32_t q = 0; q < len; ++q) pos_[l[q].id] = -1;
+    }
+
+    void release(std::int32_t r) {
+        const std::int32_t s = slot_[r];
+        if (s < 0) return;
+        std::vector<Nbr>().swap(pool_[static_cast<std::size_t>(s)]);
+        free_.push_back(s);
+        slot_[r] = -1;
     }
 
     void merge(std::int32_t a, std::int32_t b) {
@@ -278,24 +580,48 @@ private:
         w_[a] = ws;
         parent_[b] = a;
         heap_.erase(b);
-        resolve(a, scratch_, &adj_[b]);
-        adj_[a].swap(scratch_);
-        std::vector<Nbr>().swap(adj_[b]);
+        // a's list then b's, resolved, into scratch; back into a's storage when it fits.
+        scratch_.resize(static_cast<std::size_t>(len_[a]) + static_cast<std::size_t>(len_[b]));
+        std::int32_t k = resolve_into(a, list(a), len_[a], scratch_.data(), 0);
+        k = resolve_into(a, list(b), len_[b], scratch_.data(), k);
+        clear_pos(scratch_.data(), k);
+        scratch_.resize(static_cast<std::size_t>(k));
+        const std::size_t cap = slot_[a] < 0 ? g_.off[a + 1] - g_.off[a] : pool_[static_cast<std::size_t>(slot_[a])].capacity();
+        if (static_cast<std::size_t>(k) <= cap) {
+            if (slot_[a] >= 0) pool_[static_cast<std::size_t>(slot_[a])].assign(scratch_.begin(), scratch_.end());
+            else std::copy(scratch_.begin(), scratch_.end(), list(a));
+        } else {
+            if (slot_[a] < 0) {
+                if (free_.empty()) {
+                    slot_[a] = static_cast<std::int32_t>(pool_.size());
+                    pool_.emplace_back();
+                } else {
+                    slot_[a] = free_.back();
+                    free_.pop_back();
+                }
+            }
+            pool_[static_cast<std::size_t>(slot_[a])].swap(scratch_);
+        }
+        len_[a] = k;
+        release(b);
+        len_[b] = 0;
         // New best of a; neighbours either compare against a or, when their best was a or b, rescan.
         Best bs{0.0, -1};
-        for (const Nbr& nb : adj_[a]) {
+        for (std::int32_t q = 0; q < len_[a]; ++q) {
+            const Nbr nb = list(a)[q];
             const std::int32_t x = nb.id;
-            const double k = key(a, x, nb.w);
+            const double kk = key(a, x, nb.w);
             const std::int32_t lo = std::min(a, x), hi = std::max(a, x);
-            if (bs.nb < 0 || before(k, lo, hi, bs.key, std::min(a, bs.nb), std::max(a, bs.nb))) bs = {k, x};
+            if (bs.nb < 0 || pair_before(kk, lo, hi, bs.key, std::min(a, bs.nb), std::max(a, bs.nb))) bs = {kk, x};
             Best& bx = best_[x];
             if (bx.nb == a || bx.nb == b) {
-                resolve(x, scratch_, nullptr);
-                adj_[x].swap(scratch_);
-                best_of(x, adj_[x]);
+                Nbr* lx = list(x);
+                len_[x] = resolve_into(x, lx, len_[x], lx, 0);
+                clear_pos(lx, len_[x]);
+                best_of(x);
                 set_best(x);
-            } else if (bx.nb < 0 || before(k, lo, hi, bx.key, std::min(x, bx.nb), std::max(x, bx.nb))) {
-                bx = {k, a};
+            } else if (bx.nb < 0 || pair_before(kk, lo, hi, bx.key, std::min(x, bx.nb), std::max(x, bx.nb))) {
+                bx = {kk, a};
                 set_best(x);
             }
         }
@@ -305,15 +631,14 @@ private:
 
     std::size_t n_, c_;
     ClusterOptions opt_;
+    Csr g_;
     std::vector<T> mean_;
     std::vector<double> w_;
-    std::vector<std::int32_t> parent_;
-    std::vector<std::vector<Nbr>> adj_;
+    std::vector<std::int32_t> parent_, len_, slot_, free_;
+    std::vector<std::vector<Nbr>> pool_;
     std::vector<std::int32_t> pos_;
     std::vector<Best> best_;
     std::vector<Nbr> scratch_;
-    std::vector<std::int32_t> eu_, ev_;
-    std::vector<float> ew_;
     CandHeap heap_;
     double w_ref_ = 1.0;
 };
@@ -328,11 +653,80 @@ std::vector<index_t> cluster_superpoints(const index_t* edges, std::size_t e, co
     require(n < (std::size_t(1) << 31), "cluster_superpoints supports at most 2^31 - 1 nodes");
     require(e < (std::size_t(1) << 32), "cluster_superpoints supports at most 2^32 - 1 edges");
     require(opt.n_target > 0 || std::isfinite(opt.regularization), "give n_superpoints or a finite regularization");
+    require(opt.coarsen == 0.0 || opt.coarsen >= 1.0, "coarsen must be 0 or >= 1");
     for (std::size_t i = 0; i < 2 * e; ++i)
         require(edges[i] >= 0 && static_cast<std::size_t>(edges[i]) < n, "edge node id out of range [0, n)");
-    Agglomerator<T> agg(n, c, features, weights, opt);
-    agg.set_edges(edges, e, edge_weights, threads);
-    return agg.run(threads);
+    double total = 0.0;
+    for (std::size_t i = 0; i < n; ++i) total += weights ? weights[i] : 1.0;
+    const double parts = opt.n_target > 0 ? static_cast<double>(opt.n_target) : static_cast<double>(n);
+    double w_ref = total / std::max(1.0, parts);
+    if (!(w_ref > 0)) w_ref = 1.0;
+    const std::size_t target = opt.n_target > 0 ? static_cast<std::size_t>(opt.n_target) : 1;
+
+    Csr g = build_csr(edges, e, edge_weights, n, threads);
+    std::vector<T> mean;
+    std::vector<double> w;
+    std::vector<std::int32_t> map;  // node -> current region (empty: identity)
+    if (opt.coarsen > 0.0) {
+        // Coarsening rounds until at most coarsen x target regions remain (count target), or
+        // a round merges fewer than 1 % of the regions (then the exact greedy finishes).
+        const double stop = opt.n_target > 0 ? opt.coarsen * static_cast<double>(opt.n_target) : 0.0;
+        // Satellites while at least kStarRatio x n_target regions remain (count target only).
+        constexpr double kStarRatio = 16.0;
+        const double stars_above = opt.n_target > 0 ? kStarRatio * static_cast<double>(opt.n_target) : 0.0;
+        std::vector<std::int32_t> newid;
+        Csr g2;  // the next level, written into the buffers of the level before (ping-pong)
+        std::vector<T> mean2;
+        std::vector<double> w2;
+        for (int round = 0; round < 200; ++round) {
+            const std::size_t m = g.off.size() - 1;
+            if (static_cast<double>(m) <= stop || m <= target) break;
+            const T* mp = mean.empty() ? features : mean.data();
+            const double* wp = map.empty() ? weights : w.data();
+            const bool stars = stars_above > 0 && static_cast<double>(m) >= stars_above;
+            const std::size_t merged =
+                coarsen_round(g, mp, wp, c, opt, w_ref, m - target, stars, threads, newid, g2, mean2, w2);
+            if (merged == 0) break;
+            std::swap(g, g2);
+            mean.swap(mean2);
+            w.swap(w2);
+            if (map.empty()) {
+                map.swap(newid);
+            } else {
+                parallel_for(n, threads, [&](std::size_t b, std::size_t en, std::size_t) {
+                    for (std::size_t i = b; i < en; ++i) map[i] = newid[static_cast<std::size_t>(map[i])];
+                });
+            }
+            if (merged * 100 < m) break;
+        }
+        g2 = Csr();
+        g.adj.shrink_to_fit();
+        g.off.shrink_to_fit();
+        mean.shrink_to_fit();
+        w.shrink_to_fit();
+    }
+    if (map.empty()) {
+        mean.assign(features, features + n * c);
+        w.assign(n, 1.0);
+        if (weights) std::copy(weights, weights + n, w.begin());
+    }
+    const std::size_t m = g.off.size() - 1;
+    std::vector<std::int32_t> root;
+    {
+        Agglomerator<T> agg(m, c, std::move(g), std::move(mean), std::move(w), opt, w_ref);
+        root = agg.run(target, threads);
+    }
+    std::vector<index_t> lab(n);
+    if (map.empty()) {
+        for (std::size_t i = 0; i < n; ++i) lab[i] = root[i];
+    } else {
+        parallel_for(n, threads, [&](std::size_t b, std::size_t en, std::size_t) {
+            for (std::size_t i = b; i < en; ++i) lab[i] = root[static_cast<std::size_t>(map[i])];
+        });
+    }
+    std::vector<index_t> out;
+    renumber_by_first(lab.data(), n, out);
+    return out;
 }
 
 template <class T>

@@ -716,6 +716,17 @@ def _cluster_knobs(size_exponent: Any, boundary_weight: Any, boundary_exponent: 
     return out[0], out[1], out[2]
 
 
+def _cluster_coarsen(coarsen: Any) -> float:
+    if coarsen is None:
+        return 0.0
+    if isinstance(coarsen, bool) or not isinstance(coarsen, (int, float, np.integer, np.floating)):
+        raise InputError(f"coarsen: expected None, 0 or a number >= 1, got {coarsen!r}")
+    v = float(coarsen)
+    if not (v == 0.0 or (np.isfinite(v) and v >= 1.0)):
+        raise InputError(f"coarsen: expected None, 0 or a finite number >= 1, got {coarsen!r}")
+    return v
+
+
 def cluster_superpoints(
     edges: Any,
     features: Any,
@@ -727,6 +738,7 @@ def cluster_superpoints(
     size_exponent: float = 0.0,
     boundary_weight: float = 0.0,
     boundary_exponent: float = 0.0,
+    coarsen: float | None = None,
     threads: int = 0,
 ) -> np.ndarray:
     """Partition a graph into connected superpoints of homogeneous features.
@@ -787,6 +799,16 @@ def cluster_superpoints(
     boundary_exponent : float
         Divide the key by ``s_ab`` to this power (>= 0; 0 = none, 1 = SPG-like ratio order
         that favours compact regions with short boundaries).
+    coarsen : float, optional
+        None or 0 (default): the exact global greedy from the first merge. ``>= 1``: a fast
+        parallel pre-phase first: synchronous rounds in which every region finds its best
+        partner (same key and tie-break) and mutual-best pairs merge (only pairs with
+        key <= ``regularization``), contracting the graph, until at most
+        ``coarsen * n_superpoints`` regions remain or a round merges < 1 % of them; then the
+        exact greedy finishes. Same stopping guarantees (count, connectivity); identical
+        output for any ``threads``; the partition differs slightly from the exact greedy's
+        (Ward energy within ~1-2 % on point-cloud graphs). Much faster and leaner on large
+        graphs (9.2M nodes: see benchmarks/bench_cluster.py).
     threads : int
 
     Returns
@@ -799,6 +821,7 @@ def cluster_superpoints(
     e = as_edges(edges, "edges", n_nodes=n)
     target, reg = _cluster_stop(n_superpoints, regularization, "n_superpoints")
     se, bw, be = _cluster_knobs(size_exponent, boundary_weight, boundary_exponent)
+    co = _cluster_coarsen(coarsen)
     threads = check_threads(threads)
     w = _EMPTY_F64
     if weights is not None:
@@ -819,7 +842,7 @@ def cluster_superpoints(
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     fn = _core.cluster_superpoints_f32 if feats.dtype == np.float32 else _core.cluster_superpoints_f64
-    return _call(fn, e, feats, w, ew, target, reg, se, bw, be, threads)
+    return _call(fn, e, feats, w, ew, target, reg, se, bw, be, co, threads)
 
 
 def cluster_grid(
