@@ -130,12 +130,25 @@ struct NoInit : std::allocator<V> {
 struct Csr {
     std::vector<std::size_t, NoInit<std::size_t>> off;
     std::vector<Nbr, NoInit<Nbr>> adj;
+    // unit: rows hold ids only (every boundary weight 1), half the memory of adj
+    bool unit = false;
+    std::vector<std::int32_t, NoInit<std::int32_t>> ids;
+    // unit rows -> weighted rows (same order)
+    void to_weighted() {
+        if (!unit) return;
+        adj.resize(ids.size());
+        for (std::size_t q = 0; q < ids.size(); ++q) adj[q] = {ids[q], 1.0f};
+        decltype(ids)().swap(ids);
+        unit = false;
+    }
 };
 
 // Unique undirected edges (u < v, duplicates summed) as symmetric rows. Rows list the
 // neighbours in increasing id order. Input already in that form (the output of
-// symmetric_edges: u < v, strictly increasing, no edge weights) skips the sort.
-inline Csr build_csr(const index_t* edges, std::size_t e, const double* edge_weights, std::size_t n, int threads) {
+// symmetric_edges: u < v, strictly increasing, no edge weights) skips the sort, and with
+// allow_unit gives unit rows (ids only).
+inline Csr build_csr(const index_t* edges, std::size_t e, const double* edge_weights, std::size_t n, int threads,
+                     bool allow_unit) {
     Csr g;
     g.off.assign(n + 1, 0);
     bool sorted = edge_weights == nullptr;
@@ -160,8 +173,18 @@ inline Csr build_csr(const index_t* edges, std::size_t e, const double* edge_wei
             ++g.off[static_cast<std::size_t>(edges[2 * k + 1]) + 1];
         }
         for (std::size_t i = 0; i < n; ++i) g.off[i + 1] += g.off[i];
-        g.adj.resize(g.off[n]);
         std::vector<std::size_t> pos(g.off.begin(), g.off.end() - 1);
+        if (allow_unit) {
+            g.unit = true;
+            g.ids.resize(g.off[n]);
+            for (std::size_t k = 0; k < e; ++k) {
+                const auto u = static_cast<std::int32_t>(edges[2 * k]), v = static_cast<std::int32_t>(edges[2 * k + 1]);
+                g.ids[pos[u]++] = v;
+                g.ids[pos[v]++] = u;
+            }
+            return g;
+        }
+        g.adj.resize(g.off[n]);
         for (std::size_t k = 0; k < e; ++k) {
             const auto u = static_cast<std::int32_t>(edges[2 * k]), v = static_cast<std::int32_t>(edges[2 * k + 1]);
             g.adj[pos[u]++] = {v, 1.0f};
@@ -241,6 +264,9 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
                           Csr& out, std::vector<T>& out_mean, std::vector<double>& out_w) {
     const std::size_t m = g.off.size() - 1;
     auto wt = [&](std::size_t r) { return w ? w[r] : 1.0; };
+    const bool unit = g.unit;
+    auto nb_id = [&](std::size_t q) { return unit ? g.ids[q] : g.adj[q].id; };
+    auto nb_w = [&](std::size_t q) { return unit ? 1.0f : g.adj[q].w; };
     std::vector<std::int32_t> best(m, -1);
     std::vector<double> bkey(m, 0.0);
     parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
@@ -251,8 +277,8 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
             double bk = 0.0;
             std::int32_t bn = -1;
             for (std::size_t q = g.off[i]; q < g.off[i + 1]; ++q) {
-                const std::int32_t x = g.adj[q].id;
-                const double k = pair_key(mr, mean + static_cast<std::size_t>(x) * c, c, wr, wt(x), g.adj[q].w, opt, w_ref);
+                const std::int32_t x = nb_id(q);
+                const double k = pair_key(mr, mean + static_cast<std::size_t>(x) * c, c, wr, wt(x), nb_w(q), opt, w_ref);
                 if (bn < 0 || pair_before(k, std::min(r, x), std::max(r, x), bk, std::min(r, bn), std::max(r, bn))) {
                     bk = k;
                     bn = x;
@@ -375,6 +401,8 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     // Rows: written at upper-bound offsets (summed member degrees), sorted and summed in
     // place, then packed forward in order (no second buffer).
     std::vector<std::size_t> ub(M + 1, 0);
+    out.unit = false;
+    decltype(out.ids)().swap(out.ids);
     parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t R = b; R < e; ++R) {
             std::size_t d = 0;
@@ -414,8 +442,8 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
             for (std::size_t mq = m0; mq < m1; ++mq) {
                 const auto ur = static_cast<std::size_t>(members[mq]);
                 for (std::size_t q = g.off[ur]; q < g.off[ur + 1]; ++q) {
-                    const std::int32_t y = nid[static_cast<std::size_t>(g.adj[q].id)];
-                    if (y != static_cast<std::int32_t>(R)) row[k++] = {y, g.adj[q].w};
+                    const std::int32_t y = nid[static_cast<std::size_t>(nb_id(q))];
+                    if (y != static_cast<std::int32_t>(R)) row[k++] = {y, nb_w(q)};
                 }
             }
             auto less = [](const Nbr& p, const Nbr& q) { return p.id != q.id ? p.id < q.id : p.w < q.w; };
@@ -663,7 +691,7 @@ std::vector<index_t> cluster_superpoints(const index_t* edges, std::size_t e, co
     if (!(w_ref > 0)) w_ref = 1.0;
     const std::size_t target = opt.n_target > 0 ? static_cast<std::size_t>(opt.n_target) : 1;
 
-    Csr g = build_csr(edges, e, edge_weights, n, threads);
+    Csr g = build_csr(edges, e, edge_weights, n, threads, opt.coarsen > 0.0);
     std::vector<T> mean;
     std::vector<double> w;
     std::vector<std::int32_t> map;  // node -> current region (empty: identity)
@@ -700,6 +728,7 @@ std::vector<index_t> cluster_superpoints(const index_t* edges, std::size_t e, co
             if (merged * 100 < m) break;
         }
         g2 = Csr();
+        g.to_weighted();
         g.adj.shrink_to_fit();
         g.off.shrink_to_fit();
         mean.shrink_to_fit();
