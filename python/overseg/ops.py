@@ -805,10 +805,15 @@ def cluster_superpoints(
         partner (same key and tie-break) and mutual-best pairs merge (only pairs with
         key <= ``regularization``), contracting the graph, until at most
         ``coarsen * n_superpoints`` regions remain or a round merges < 1 % of them; then the
-        exact greedy finishes. Same stopping guarantees (count, connectivity); identical
-        output for any ``threads``; the partition differs slightly from the exact greedy's
-        (Ward energy within ~1-2 % on point-cloud graphs). Much faster and leaner on large
-        graphs (9.2M nodes: see benchmarks/bench_cluster.py).
+        exact greedy finishes. Only pairs below the ``(m - n_superpoints) / m`` quantile of
+        the regions' best keys merge in a round (the global order matters), and while
+        ``>= 16 * n_superpoints`` regions remain, unmatched regions also join the pair
+        their best partner belongs to. Same stopping guarantees (count, connectivity);
+        identical output for any ``threads``; the partition differs slightly from the exact
+        greedy's. Measured with ``coarsen=2`` (recommended): 9.2M-node graph of a 10M-point
+        ``segment()`` run: 17.7 s CPU / 1.4 GB instead of 85 s / 1.8 GB, Ward energy +0.8 %;
+        11 labeled ALS tiles: OOA / BR / BP 98.13 / 97.61 / 12.78 vs 98.09 / 97.65 / 12.57;
+        synthetic kNN graphs with random features: up to +6 % energy.
     threads : int
 
     Returns
