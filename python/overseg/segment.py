@@ -73,6 +73,10 @@ AREA_CELL = 0.5
 #: cluster_superpoints knobs (size_exponent 0 keeps the merge keys local, which tiling relies on)
 SIZE_EXPONENT = 0.0
 BOUNDARY_WEIGHT = 0.0
+#: parallel coarsening rounds down to COARSEN x target regions before the exact greedy
+#: (9.2M-voxel graph: 17.7 s instead of 100.8 s CPU, Ward energy +0.8 %; same OOA/BR/BP
+#: on the ALS tiles within 0.2 points); None = exact greedy from the first merge
+COARSEN = 2.0
 #: rounds of neighbourhood averaging of the eigen-features / |normal| (denoises them)
 SMOOTHING = 1
 
@@ -518,6 +522,7 @@ def segment(
             regularization=regularization,
             size_exponent=SIZE_EXPONENT,
             boundary_weight=BOUNDARY_WEIGHT,
+            coarsen=COARSEN,
             threads=threads,
         )
         vlab = np.asarray(vlab, dtype=np.int64)
