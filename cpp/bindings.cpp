@@ -120,55 +120,78 @@ bool read_origin(nb::object origin_obj, double origin[3]) {
     return true;
 }
 
+// (indices int64 or int32, distances float32 or None)
+nb::tuple knn_out(overseg::KnnResult&& r, std::size_t n, std::size_t k, const overseg::KnnOptions& opt) {
+    nb::object idx = opt.int32 ? nb::cast(to_numpy(std::move(r.indices32), {n, k}))
+                               : nb::cast(to_numpy(std::move(r.indices), {n, k}));
+    nb::object dist = opt.distances ? nb::cast(to_numpy(std::move(r.distances), {n, k})) : nb::none();
+    return nb::make_tuple(idx, dist);
+}
+
+overseg::KnnOptions knn_options(bool distances, bool int32, int algorithm, double cell_target) {
+    overseg::KnnOptions opt;
+    opt.distances = distances;
+    opt.int32 = int32;
+    opt.algorithm = algorithm;
+    opt.cell_target = cell_target;
+    return opt;
+}
+
 template <class T>
-nb::tuple knn_impl(In2<T> xyz, std::size_t k, double max_radius, nb::object origin_obj, int threads) {
+nb::tuple knn_impl(In2<T> xyz, std::size_t k, double max_radius, nb::object origin_obj, int threads, bool distances,
+                   bool int32, int algorithm, double cell_target) {
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
     double origin[3];
     const double* o = read_origin(origin_obj, origin) ? origin : nullptr;
     const std::size_t n = xyz.shape(0);
+    const overseg::KnnOptions opt = knn_options(distances, int32, algorithm, cell_target);
     overseg::KnnResult r;
     {
         nb::gil_scoped_release release;
-        r = overseg::knn<T>(xyz.data(), n, k, max_radius, o, threads);
+        r = overseg::knn<T>(xyz.data(), n, k, max_radius, o, threads, opt);
     }
-    return nb::make_tuple(to_numpy(std::move(r.indices), {n, k}), to_numpy(std::move(r.distances), {n, k}));
+    return knn_out(std::move(r), n, k, opt);
 }
 
 template <class T>
 nb::tuple knn_query_impl(In2<T> ref, In2<T> query, std::size_t k, double max_radius, nb::object origin_obj,
-                         int threads) {
+                         int threads, bool distances, bool int32) {
     if (ref.shape(1) != 3 || query.shape(1) != 3) throw std::invalid_argument("points must have shape (N, 3)");
     double origin[3];
     const double* o = read_origin(origin_obj, origin) ? origin : nullptr;
     const std::size_t nq = query.shape(0);
+    const overseg::KnnOptions opt = knn_options(distances, int32, 0, 0.0);
     overseg::KnnResult r;
     {
         nb::gil_scoped_release release;
-        r = overseg::knn_query<T>(ref.data(), ref.shape(0), query.data(), nq, k, max_radius, o, threads);
+        r = overseg::knn_query<T>(ref.data(), ref.shape(0), query.data(), nq, k, max_radius, o, threads, opt);
     }
-    return nb::make_tuple(to_numpy(std::move(r.indices), {nq, k}), to_numpy(std::move(r.distances), {nq, k}));
+    return knn_out(std::move(r), nq, k, opt);
 }
 
-Out<index_t> knn_edges_impl(In2<index_t> indices, int threads) {
+template <class I>
+Out<index_t> knn_edges_impl(In2<I> indices, int threads) {
     const std::size_t n = indices.shape(0), k = indices.shape(1);
     std::vector<index_t> e;
     {
         nb::gil_scoped_release release;
-        e = overseg::knn_edges(indices.data(), n, k, threads);
+        e = overseg::knn_edges<I>(indices.data(), n, k, threads);
     }
     const std::size_t m = e.size() / 2;
     return to_numpy(std::move(e), {m, 2});
 }
 
 void bind_neighbors(nb::module_& m) {
-    m.def("knn_f32", &knn_impl<float>, "xyz"_a.noconvert(), "k"_a, "max_radius"_a, "origin"_a.none(), "threads"_a);
+    m.def("knn_f32", &knn_impl<float>, "xyz"_a.noconvert(), "k"_a, "max_radius"_a, "origin"_a.none(), "threads"_a,
+          "distances"_a = true, "int32"_a = false, "algorithm"_a = 0, "cell_target"_a = 0.0);
     m.def("knn_f64", &knn_impl<double>, "xyz"_a.noconvert(), "k"_a, "max_radius"_a, "origin"_a.none(),
-          "threads"_a);
+          "threads"_a, "distances"_a = true, "int32"_a = false, "algorithm"_a = 0, "cell_target"_a = 0.0);
     m.def("knn_query_f32", &knn_query_impl<float>, "ref"_a.noconvert(), "query"_a.noconvert(), "k"_a,
-          "max_radius"_a, "origin"_a.none(), "threads"_a);
+          "max_radius"_a, "origin"_a.none(), "threads"_a, "distances"_a = true, "int32"_a = false);
     m.def("knn_query_f64", &knn_query_impl<double>, "ref"_a.noconvert(), "query"_a.noconvert(), "k"_a,
-          "max_radius"_a, "origin"_a.none(), "threads"_a);
-    m.def("knn_edges", &knn_edges_impl, "indices"_a.noconvert(), "threads"_a);
+          "max_radius"_a, "origin"_a.none(), "threads"_a, "distances"_a = true, "int32"_a = false);
+    m.def("knn_edges", &knn_edges_impl<index_t>, "indices"_a.noconvert(), "threads"_a);
+    m.def("knn_edges_i32", &knn_edges_impl<std::int32_t>, "indices"_a.noconvert(), "threads"_a);
 }
 
 // ---------------------------------------------------------------- bev
@@ -436,8 +459,8 @@ void bind_sparse(nb::module_& m) {
 }
 
 // ---------------------------------------------------------------- features
-template <class T>
-nb::tuple geometric_features_impl(In2<T> xyz, In2<index_t> neighbors, int threads) {
+template <class T, class I>
+nb::tuple geometric_features_impl(In2<T> xyz, In2<I> neighbors, int threads) {
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
     const std::size_t n = xyz.shape(0);
     if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per point");
@@ -445,18 +468,39 @@ nb::tuple geometric_features_impl(In2<T> xyz, In2<index_t> neighbors, int thread
     overseg::GeometricFeatures f;
     {
         nb::gil_scoped_release release;
-        f = overseg::geometric_features<T>(xyz.data(), n, neighbors.data(), k, threads);
+        f = overseg::geometric_features<T, I>(xyz.data(), n, neighbors.data(), k, threads);
     }
     return nb::make_tuple(to_numpy(std::move(f.linearity), {n}), to_numpy(std::move(f.planarity), {n}),
                           to_numpy(std::move(f.scattering), {n}), to_numpy(std::move(f.verticality), {n}),
                           to_numpy(std::move(f.normals), {n, 3}), to_numpy(std::move(f.eigenvalues), {n, 3}));
 }
 
+template <class I>
+Out<float> smooth_rows_impl(In2<float> values, In2<I> neighbors, int rounds, int threads) {
+    const std::size_t n = values.shape(0), c = values.shape(1);
+    if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per value row");
+    const std::size_t k = neighbors.shape(1);
+    std::vector<float> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::smooth_rows<I>(values.data(), n, c, neighbors.data(), k, rounds, threads);
+    }
+    return to_numpy(std::move(out), {n, c});
+}
+
 void bind_features(nb::module_& m) {
-    m.def("geometric_features_f32", &geometric_features_impl<float>, "xyz"_a.noconvert(),
+    m.def("geometric_features_f32", &geometric_features_impl<float, index_t>, "xyz"_a.noconvert(),
           "neighbors"_a.noconvert(), "threads"_a);
-    m.def("geometric_features_f64", &geometric_features_impl<double>, "xyz"_a.noconvert(),
+    m.def("geometric_features_f64", &geometric_features_impl<double, index_t>, "xyz"_a.noconvert(),
           "neighbors"_a.noconvert(), "threads"_a);
+    m.def("geometric_features_f32_i32", &geometric_features_impl<float, std::int32_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a);
+    m.def("geometric_features_f64_i32", &geometric_features_impl<double, std::int32_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a);
+    m.def("smooth_rows", &smooth_rows_impl<index_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(), "rounds"_a,
+          "threads"_a);
+    m.def("smooth_rows_i32", &smooth_rows_impl<std::int32_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(),
+          "rounds"_a, "threads"_a);
 }
 
 // ---------------------------------------------------------------- metrics

@@ -181,3 +181,63 @@ def test_bad_input():
         ops.geometric_features(np.zeros((4, 2)), nb)
     with pytest.raises(InputError, match="threads"):
         ops.geometric_features(xyz, nb, threads=-3)
+
+
+def smooth_ref(values, neighbors, rounds):
+    """numpy: (sum of the valid neighbour rows + the row) / (valid + 1), float32, per round."""
+    v = np.asarray(values, dtype=np.float32)
+    nb = np.asarray(neighbors)
+    valid = nb >= 0
+    for _ in range(rounds):
+        g = v[np.where(valid, nb, 0)] * valid[:, :, None]
+        v = (g.sum(axis=1) + v) / (valid.sum(axis=1) + 1).astype(np.float32)[:, None]
+    return v
+
+
+@pytest.mark.parametrize("rounds", [0, 1, 3])
+def test_smooth_rows_matches_numpy(rng, rounds):
+    xyz = scene(rng, 2400)
+    idx, _ = ops.knn(xyz, 16)
+    idx[::7, 5:] = -1  # padding
+    vals = rng.random((len(xyz), 4)).astype(np.float32)
+    want = smooth_ref(vals, idx, rounds)
+    for nb in (idx, idx.astype(np.int32)):
+        for threads in (1, 3):
+            got = ops.smooth_rows(vals, nb, rounds, threads=threads)
+            assert got.dtype == np.float32 and got.shape == vals.shape
+            np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(ops.smooth_rows(vals[:, 1], idx, rounds), want[:, 1])
+
+
+@given(
+    st.integers(1, 40).flatmap(
+        lambda n: st.tuples(
+            hnp.arrays(np.float32, st.integers(1, 5).map(lambda c: (n, c)), elements=st.floats(-100, 100, width=32)),
+            hnp.arrays(np.int64, st.integers(0, 9).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)),
+        )
+    ),
+    st.integers(0, 3),
+)
+def test_property_smooth_rows(case, rounds):
+    vals, nb = case
+    np.testing.assert_array_equal(ops.smooth_rows(vals, nb, rounds, threads=2), smooth_ref(vals, nb, rounds))
+
+
+def test_smooth_rows_bad_inputs():
+    with pytest.raises(InputError, match="neighbors"):
+        ops.smooth_rows(np.zeros((3, 2)), np.array([[0], [3], [1]]))
+    with pytest.raises(InputError, match="neighbors"):
+        ops.smooth_rows(np.zeros((3, 2)), np.zeros((2, 1), dtype=np.int64))
+    with pytest.raises(InputError, match="rounds"):
+        ops.smooth_rows(np.zeros((3, 2)), np.zeros((3, 1), dtype=np.int64), -1)
+    with pytest.raises(InputError, match="values"):
+        ops.smooth_rows(np.zeros((3, 2, 2)), np.zeros((3, 1), dtype=np.int64))
+
+
+def test_int32_neighbors_same_features(rng):
+    xyz = scene(rng).astype(np.float32)
+    idx, _ = ops.knn(xyz, 12)
+    a = ops.geometric_features(xyz, idx, threads=2)
+    b = ops.geometric_features(xyz, idx.astype(np.int32), threads=2)
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))

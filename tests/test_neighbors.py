@@ -251,3 +251,128 @@ def test_bad_threads_and_query():
         ops.knn_query(np.zeros((4, 3)), np.zeros((4, 2)), 2)
     with pytest.raises(InputError, match="ref_xyz"):
         ops.knn_query(np.full((4, 3), np.nan), np.zeros((4, 3)), 2)
+
+
+# ---------------------------------------------------------------- grid search, output options
+
+
+def all_algorithms(xyz, k, max_radius=np.inf, threads=1):
+    """knn with every algorithm; asserts they agree exactly and returns the result."""
+    res = [ops.knn(xyz, k, max_radius=max_radius, threads=threads, algorithm=a) for a in ("grid", "kdtree", "auto")]
+    for idx, dist in res[1:]:
+        np.testing.assert_array_equal(idx, res[0][0])
+        np.testing.assert_array_equal(dist, res[0][1])
+    return res[0]
+
+
+def test_grid_surface_scene_matches_ckdtree(rng):
+    # roofs / ground / wall / tree-like blob on a 0.1 m lattice, as the voxel centroids of segment()
+    g = np.stack(np.meshgrid(np.arange(0, 30, 0.1), np.arange(0, 20, 0.1), indexing="ij"), -1).reshape(-1, 2)
+    g = g + rng.normal(0, 0.01, g.shape)  # no exact ties (cKDTree does not order them by index)
+    ground = np.c_[g, 0.02 * np.sin(g[:, 0])]
+    wall = np.c_[np.full(3000, 12.0), rng.random(3000) * 20, rng.random(3000) * 6]
+    blob = rng.normal([5, 5, 4], 0.8, (2000, 3))
+    xyz = np.concatenate([ground, wall, blob]).astype(np.float32)
+    idx, dist = all_algorithms(xyz, 16, threads=2)
+    ref_idx, ref_dist = knn_ckdtree_ref(frame(xyz), 16)
+    np.testing.assert_array_equal(idx, ref_idx)
+    np.testing.assert_allclose(dist, ref_dist, rtol=1e-6)
+
+
+def test_grid_isolated_points_and_outliers(rng):
+    # a dense patch plus far, isolated points: rings grow, the farthest finish on the kd-tree
+    dense = rng.random((5000, 3)) * [10, 10, 0.5]
+    far = np.array([[60.0, 60, 0], [61, 60, 0], [-300, 5, 2], [5, 5, 400], [2e4, -2e4, 10]])
+    xyz = np.concatenate([dense, far])[rng.permutation(5005)]
+    idx, dist = all_algorithms(xyz, 8, threads=3)
+    ref_idx, ref_dist = knn_brute_ref(frame(xyz), 8)
+    np.testing.assert_array_equal(idx, ref_idx)
+    np.testing.assert_array_equal(dist, ref_dist)
+    idx, _ = all_algorithms(xyz, 8, max_radius=1.5)
+    np.testing.assert_array_equal(idx, knn_brute_ref(frame(xyz), 8, 1.5)[0])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_grid_degenerate_clouds(rng, dtype):
+    lattice = np.stack(np.meshgrid(np.arange(9), np.arange(8), np.arange(3), indexing="ij"), -1).reshape(-1, 3)
+    cases = [
+        np.concatenate([lattice, lattice[::2], lattice[:5]]),  # exact ties and duplicates
+        np.tile([[3.0, -2.0, 7.5]], (300, 1)),  # all identical
+        np.c_[np.zeros(400), np.zeros(400), np.round(rng.random(400) * 40)],  # on an axis, many duplicates
+        np.c_[rng.random(500) * 100, rng.random(500) * 1e-6, np.zeros(500)],  # nearly collinear
+        rng.random((700, 3)) * [60, 60, 20] + [770000.0, 6277000.0, 50.0],  # UTM
+    ]
+    for xyz in cases:
+        xyz = xyz[rng.permutation(len(xyz))].astype(dtype)
+        for k in (1, 10, 30):
+            idx, dist = all_algorithms(xyz, k, threads=2)
+            ref_idx, ref_dist = knn_brute_ref(frame(xyz), k)
+            np.testing.assert_array_equal(idx, ref_idx)
+            np.testing.assert_array_equal(dist, ref_dist)
+
+
+@given(
+    hnp.arrays(
+        np.float64,
+        st.integers(2, 300).map(lambda n: (n, 3)),
+        elements=st.sampled_from([0.0, 1.0, 0.5, -3.0, 0.1, 7.0]) | st.floats(-20, 20, allow_nan=False),
+    ),
+    st.integers(1, 20),
+    st.sampled_from([np.inf, 0.0, 0.6, 3.5]),
+    st.sampled_from([np.float32, np.float64]),
+)
+def test_property_grid_matches_brute_force(xyz, k, radius, dtype):
+    xyz = xyz.astype(dtype)
+    idx, dist = ops.knn(xyz, k, max_radius=radius, threads=2, algorithm="grid")
+    ref_idx, ref_dist = knn_brute_ref(frame(xyz), k, radius)
+    np.testing.assert_array_equal(idx, ref_idx)
+    np.testing.assert_array_equal(dist, ref_dist)
+
+
+def test_index_dtype_and_no_distances(rng):
+    xyz = rng.random((4000, 3)).astype(np.float32) * [20, 20, 1]
+    idx, dist = ops.knn(xyz, 12, threads=2)
+    only = ops.knn(xyz, 12, threads=2, return_distances=False)
+    assert isinstance(only, np.ndarray) and only.dtype == np.int64
+    np.testing.assert_array_equal(only, idx)
+    i32, d32 = ops.knn(xyz, 12, index_dtype=np.int32)
+    assert i32.dtype == np.int32 and i32.shape == (4000, 12)
+    np.testing.assert_array_equal(i32, idx)
+    np.testing.assert_array_equal(d32, dist)
+    tiny = ops.knn(np.array([[1.0, 2, 3]]), 3, return_distances=False, index_dtype="int32")
+    assert tiny.dtype == np.int32 and tiny.tolist() == [[-1, -1, -1]]
+    q = ops.knn_query(xyz, xyz[:10], 3)
+    np.testing.assert_array_equal(q[0][:, 0], np.arange(10))
+    with pytest.raises(InputError, match="index_dtype"):
+        ops.knn(xyz, 3, index_dtype=np.float32)
+    with pytest.raises(InputError, match="algorithm"):
+        ops.knn(xyz, 3, algorithm="ball")
+
+
+@given(
+    st.integers(1, 60).flatmap(
+        lambda n: st.tuples(
+            st.just(n),
+            hnp.arrays(np.int64, st.integers(0, 12).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)),
+        )
+    )
+)
+def test_property_symmetric_edges_any_table(case):
+    # arbitrary tables: repeated entries, self entries, padding, asymmetric rows
+    n, table = case
+    want = symmetric_edges_ref(table)
+    for t in (table, table.astype(np.int32)):
+        got = ops.symmetric_edges(t, threads=3)
+        assert got.dtype == np.int64
+        np.testing.assert_array_equal(got.reshape(-1, 2), want.reshape(-1, 2))
+
+
+def test_symmetric_edges_large_thread_invariant(rng):
+    n = 50000
+    table = rng.integers(-1, n, (n, 9))
+    table[::5, 0] = np.arange(0, n, 5)  # self entries
+    want = symmetric_edges_ref(table)
+    for threads in (1, 2, 7):
+        np.testing.assert_array_equal(ops.symmetric_edges(table.astype(np.int32), threads=threads), want)
+    with pytest.raises(InputError, match="indices"):
+        ops.symmetric_edges(np.array([[1, 4]], dtype=np.int32))

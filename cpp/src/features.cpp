@@ -6,8 +6,8 @@
 
 namespace overseg {
 
-template <class T>
-GeometricFeatures geometric_features(const T* xyz, std::size_t n, const index_t* neighbors, std::size_t k,
+template <class T, class I>
+GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neighbors, std::size_t k,
                                      int threads) {
     GeometricFeatures f;
     f.linearity.assign(n, 0.0f);
@@ -29,7 +29,7 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const index_t*
             d[0] = d[1] = d[2] = 0.0;
             double mean[3] = {0.0, 0.0, 0.0};
             for (std::size_t j = 0; j < k; ++j) {
-                const index_t v = neighbors[i * k + j];
+                const I v = neighbors[i * k + j];
                 if (v < 0 || static_cast<std::size_t>(v) == i) continue;
                 if (static_cast<std::size_t>(v) >= n) throw std::invalid_argument("neighbour index out of range");
                 const std::size_t q = static_cast<std::size_t>(v);
@@ -96,8 +96,48 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const index_t*
     return f;
 }
 
-template GeometricFeatures geometric_features<float>(const float*, std::size_t, const index_t*, std::size_t, int);
-template GeometricFeatures geometric_features<double>(const double*, std::size_t, const index_t*, std::size_t,
-                                                      int);
+template <class I>
+std::vector<float> smooth_rows(const float* values, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
+                               int rounds, int threads) {
+    std::vector<float> cur(values, values + n * c);
+    if (rounds <= 0 || n == 0 || c == 0) return cur;
+    for (std::size_t i = 0; i < n * k; ++i)
+        if (neighbors[i] >= static_cast<I>(n)) throw std::invalid_argument("neighbour index out of range");
+    std::vector<float> next(n * c);
+    for (int r = 0; r < rounds; ++r) {
+        parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            std::vector<float> acc(c);
+            for (std::size_t i = b; i < e; ++i) {
+                std::fill(acc.begin(), acc.end(), 0.0f);
+                std::size_t valid = 0;
+                for (std::size_t j = 0; j < k; ++j) {
+                    const I v = neighbors[i * k + j];
+                    if (v < 0) continue;
+                    const float* row = cur.data() + static_cast<std::size_t>(v) * c;
+                    for (std::size_t a = 0; a < c; ++a) acc[a] += row[a];
+                    ++valid;
+                }
+                const float den = static_cast<float>(valid + 1);
+                const float* self = cur.data() + i * c;
+                float* o = next.data() + i * c;
+                for (std::size_t a = 0; a < c; ++a) o[a] = (acc[a] + self[a]) / den;
+            }
+        });
+        cur.swap(next);
+    }
+    return cur;
+}
+
+#define OVERSEG_GF(T, I) \
+    template GeometricFeatures geometric_features<T, I>(const T*, std::size_t, const I*, std::size_t, int);
+OVERSEG_GF(float, index_t)
+OVERSEG_GF(double, index_t)
+OVERSEG_GF(float, std::int32_t)
+OVERSEG_GF(double, std::int32_t)
+#undef OVERSEG_GF
+template std::vector<float> smooth_rows<index_t>(const float*, std::size_t, std::size_t, const index_t*, std::size_t,
+                                                 int, int);
+template std::vector<float> smooth_rows<std::int32_t>(const float*, std::size_t, std::size_t, const std::int32_t*,
+                                                      std::size_t, int, int);
 
 }  // namespace overseg

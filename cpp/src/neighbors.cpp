@@ -1,5 +1,7 @@
 #include "overseg/neighbors.hpp"
 
+#include "overseg/radix.hpp"
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -265,16 +267,47 @@ void search_up(const Tree<T>& t, const double q[3], std::uint32_t self, std::uin
     }
 }
 
-inline void write_row(const Cand* buf, std::size_t k, index_t* oi, float* od) {
+template <class I>
+inline void write_row(const Cand* buf, std::size_t k, I* oi, float* od) {
     for (std::size_t j = 0; j < k; ++j) {
-        if (buf[j].id == kNoId) {
-            oi[j] = -1;
-            od[j] = std::numeric_limits<float>::infinity();
-        } else {
-            oi[j] = static_cast<index_t>(buf[j].id);
-            od[j] = static_cast<float>(std::sqrt(buf[j].d2));
-        }
+        const bool none = buf[j].id == kNoId;
+        oi[j] = none ? I(-1) : static_cast<I>(buf[j].id);
+        if (od) od[j] = none ? std::numeric_limits<float>::infinity() : static_cast<float>(std::sqrt(buf[j].d2));
     }
+}
+
+// Output rows of a KnnResult: int64 or int32 indices, distances optional.
+struct RowWriter {
+    index_t* i64 = nullptr;
+    std::int32_t* i32 = nullptr;
+    float* dist = nullptr;
+    std::size_t k = 0;
+    void operator()(std::size_t row, const Cand* buf) const {
+        float* od = dist ? dist + row * k : nullptr;
+        if (i32)
+            write_row(buf, k, i32 + row * k, od);
+        else
+            write_row(buf, k, i64 + row * k, od);
+    }
+};
+
+RowWriter make_result(KnnResult& r, std::size_t n, std::size_t k, const KnnOptions& opt) {
+    RowWriter w;
+    w.k = k;
+    if (opt.int32) {
+        require(n <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max()),
+                "int32 indices need fewer than 2^31 points");
+        r.indices32.assign(n * k, -1);
+        w.i32 = r.indices32.data();
+    } else {
+        r.indices.assign(n * k, -1);
+        w.i64 = r.indices.data();
+    }
+    if (opt.distances) {
+        r.distances.assign(n * k, std::numeric_limits<float>::infinity());
+        w.dist = r.distances.data();
+    }
+    return w;
 }
 
 void check_args(std::size_t n, std::size_t k, double max_radius) {
@@ -287,20 +320,388 @@ inline double radius_sq(double max_radius) {
     return std::isinf(max_radius) ? std::numeric_limits<double>::infinity() : max_radius * max_radius;
 }
 
+// ------------------------------------------------------------ grid self-kNN
+// Points bucketed into cubic cells of side s (sorted by cell key); cells of one (x, y)
+// column are contiguous and found through an open-addressing hash of the column.
+
+struct ColSlot {
+    std::uint64_t col;  // kEmptyCol: free
+    std::uint32_t cb, ce;  // cell range of the column
+};
+constexpr std::uint64_t kEmptyCol = ~std::uint64_t(0);
+
+inline std::uint64_t mix64(std::uint64_t x) {
+    x += 0x9E3779B97F4A7C15ull;
+    x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+    x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+    return x ^ (x >> 31);
+}
+
+template <class T>
+struct Grid {
+    double lo[3] = {0, 0, 0};
+    double s = 1.0, inv = 1.0, margin = 0.0;
+    std::int64_t dim[3] = {1, 1, 1};
+    std::vector<T> px, py, pz;           // coordinates in cell order
+    std::vector<std::uint32_t> ids;      // point id in cell order
+    std::vector<std::uint64_t> cell_key; // sorted unique keys (col * dim[2] + iz)
+    std::vector<std::uint32_t> cell_begin;  // (cells + 1) offsets into px/ids
+    std::vector<ColSlot> table;
+    std::uint64_t mask = 0;
+
+    std::int64_t cell_of(double x, int a) const {
+        const double f = std::floor((x - lo[a]) * inv);
+        if (!(f > 0)) return 0;
+        return std::min<std::int64_t>(static_cast<std::int64_t>(std::min(f, 9.0e18)), dim[a] - 1);
+    }
+    const ColSlot* find_col(std::uint64_t col) const {
+        for (std::uint64_t h = mix64(col) & mask;; h = (h + 1) & mask) {
+            const ColSlot& sl = table[h];
+            if (sl.col == col) return &sl;
+            if (sl.col == kEmptyCol) return nullptr;
+        }
+    }
+    // Point range [pb, pe) of the cells of column (cx, cy) with z cell in [z0, z1].
+    bool range(std::int64_t cx, std::int64_t cy, std::int64_t z0, std::int64_t z1, std::uint32_t& pb,
+               std::uint32_t& pe) const {
+        if (cx < 0 || cx >= dim[0] || cy < 0 || cy >= dim[1]) return false;
+        z0 = std::max<std::int64_t>(z0, 0);
+        z1 = std::min<std::int64_t>(z1, dim[2] - 1);
+        if (z0 > z1) return false;
+        const std::uint64_t col = static_cast<std::uint64_t>(cx * dim[1] + cy);
+        const ColSlot* sl = find_col(col);
+        if (!sl) return false;
+        const std::uint64_t* kb = cell_key.data() + sl->cb;
+        const std::uint64_t* ke = cell_key.data() + sl->ce;
+        const std::uint64_t base = col * static_cast<std::uint64_t>(dim[2]);
+        const std::uint64_t* c0 = kb;
+        if (z0 > 0) c0 = std::lower_bound(kb, ke, base + static_cast<std::uint64_t>(z0));
+        const std::uint64_t* c1 = ke;
+        if (z1 < dim[2] - 1) c1 = std::upper_bound(c0, ke, base + static_cast<std::uint64_t>(z1));
+        if (c0 >= c1) return false;
+        pb = cell_begin[static_cast<std::size_t>(c0 - cell_key.data())];
+        pe = cell_begin[static_cast<std::size_t>(c1 - cell_key.data())];
+        return true;
+    }
+    // Distance from q (in cell c) to the nearest point outside the block of cells within
+    // Chebyshev distance r of c (infinity where the block covers the grid on every side).
+    double coverage(const double q[3], const std::int64_t c[3], std::int64_t r) const {
+        double cov = std::numeric_limits<double>::infinity();
+        for (int a = 0; a < 3; ++a) {
+            if (c[a] - r > 0) cov = std::min(cov, q[a] - (lo[a] + static_cast<double>(c[a] - r) * s));
+            if (c[a] + r < dim[a] - 1) cov = std::min(cov, (lo[a] + static_cast<double>(c[a] + r + 1) * s) - q[a]);
+        }
+        return cov - margin;
+    }
+};
+
+// Point-weighted mean cell occupancy (sum over cells of count^2 / N) for cell side s,
+// estimated on the subsample sub (fraction p of the points).
+inline double occupancy(const std::vector<double>& sub, double p, const double lo[3], double s) {
+    const std::size_t m = sub.size() / 3;
+    if (m == 0) return 0.0;
+    const double inv = 1.0 / s;
+    std::vector<std::uint64_t> keys(m);
+    for (std::size_t i = 0; i < m; ++i) {
+        std::uint64_t key = 0;
+        for (int a = 0; a < 3; ++a) {
+            const double f = std::floor((sub[i * 3 + a] - lo[a]) * inv);
+            key = key * 2097152u + static_cast<std::uint64_t>(std::min(std::max(f, 0.0), 2097151.0));
+        }
+        keys[i] = key;
+    }
+    std::sort(keys.begin(), keys.end());
+    double sq = 0.0;
+    for (std::size_t i = 0, j; i < m; i = j) {
+        for (j = i + 1; j < m && keys[j] == keys[i];) ++j;
+        const double c = static_cast<double>(j - i);
+        sq += c * c;
+    }
+    const double ms = static_cast<double>(m);
+    return std::max(0.0, sq - (1.0 - p) * ms) / (p * ms);
+}
+
+// Cell side giving about `target` points in the cell of an average point.
+template <class T>
+double choose_cell(const T* xyz, std::size_t n, const double* origin, const double lo[3], const double hi[3],
+                   double target) {
+    double ext = 0.0, vol = 1.0;
+    for (int a = 0; a < 3; ++a) ext = std::max(ext, hi[a] - lo[a]);
+    if (!(ext > 0)) return 1.0;
+    for (int a = 0; a < 3; ++a) vol *= std::max(hi[a] - lo[a], ext * 1e-3);
+    const std::size_t kSub = 1u << 17;
+    const double p = n <= kSub ? 1.0 : static_cast<double>(kSub) / static_cast<double>(n);
+    const std::uint64_t thr = p >= 1.0 ? ~std::uint64_t(0) : static_cast<std::uint64_t>(p * 18446744073709551615.0);
+    std::vector<double> sub;
+    sub.reserve(static_cast<std::size_t>(p * static_cast<double>(n) * 1.1 + 16) * 3);
+    for (std::size_t i = 0; i < n; ++i)
+        if (p >= 1.0 || mix64(i) <= thr)
+            for (int a = 0; a < 3; ++a) sub.push_back(static_cast<double>(stored(xyz, i, a, origin)));
+    const double s_min = ext / 1048576.0, s_max = ext * 2.0;
+    double s = std::min(std::max(std::cbrt(vol * target / static_cast<double>(n)), s_min), s_max);
+    double o = occupancy(sub, p, lo, s);
+    double dimx = 2.0;  // occupancy ~ s^dimx (2 for surfaces)
+    for (int it = 0; it < 6; ++it) {
+        if (o > 0.7 * target && o < 1.4 * target) break;
+        const double ratio = o > 0 ? target / o : 8.0;
+        double s2 = s * std::min(8.0, std::max(0.125, std::pow(ratio, 1.0 / dimx)));
+        s2 = std::min(std::max(s2, s_min), s_max);
+        if (s2 == s) break;
+        const double o2 = occupancy(sub, p, lo, s2);
+        if (o2 > 0 && o > 0 && o2 != o) dimx = std::min(3.0, std::max(1.0, std::log(o2 / o) / std::log(s2 / s)));
+        s = s2;
+        o = o2;
+    }
+    return s;
+}
+
+template <class T>
+Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double target, int threads) {
+    Grid<T> g;
+    double lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+        lo[a] = std::numeric_limits<double>::infinity();
+        hi[a] = -std::numeric_limits<double>::infinity();
+    }
+    for (std::size_t i = 0; i < n; ++i)
+        for (int a = 0; a < 3; ++a) {
+            const double v = static_cast<double>(stored(xyz, i, a, origin));
+            lo[a] = std::min(lo[a], v);
+            hi[a] = std::max(hi[a], v);
+        }
+    g.s = choose_cell(xyz, n, origin, lo, hi, target);
+    g.inv = 1.0 / g.s;
+    double mag = 0.0;
+    for (int a = 0; a < 3; ++a) {
+        g.lo[a] = lo[a];
+        g.dim[a] = static_cast<std::int64_t>(std::floor((hi[a] - lo[a]) * g.inv)) + 1;
+        mag = std::max({mag, std::abs(lo[a]), std::abs(hi[a])});
+    }
+    // Cell bounds are computed with a few roundings: shrink the covered radius by far more.
+    g.margin = 1e-9 * (mag + g.s);
+    const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
+    const std::uint64_t max_key = (static_cast<std::uint64_t>(g.dim[0]) * d1) * d2;
+    std::vector<std::uint64_t> keys(n);
+    g.ids.resize(n);
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            std::uint64_t c[3];
+            for (int a = 0; a < 3; ++a)
+                c[a] = static_cast<std::uint64_t>(g.cell_of(static_cast<double>(stored(xyz, i, a, origin)), a));
+            keys[i] = (c[0] * d1 + c[1]) * d2 + c[2];
+            g.ids[i] = static_cast<std::uint32_t>(i);
+        }
+    });
+    radix_sort_pairs(keys, g.ids, bit_width_u64(max_key), threads);
+    g.px.resize(n);
+    g.py.resize(n);
+    g.pz.resize(n);
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            const std::size_t id = g.ids[i];
+            g.px[i] = stored(xyz, id, 0, origin);
+            g.py[i] = stored(xyz, id, 1, origin);
+            g.pz[i] = stored(xyz, id, 2, origin);
+        }
+    });
+    for (std::size_t i = 0; i < n; ++i)
+        if (i == 0 || keys[i] != keys[i - 1]) {
+            g.cell_key.push_back(keys[i]);
+            g.cell_begin.push_back(static_cast<std::uint32_t>(i));
+        }
+    g.cell_begin.push_back(static_cast<std::uint32_t>(n));
+    std::vector<std::uint64_t>().swap(keys);
+    const std::size_t cells = g.cell_key.size();
+    std::size_t cols = 0;
+    for (std::size_t c = 0; c < cells; ++c) cols += (c == 0 || g.cell_key[c] / d2 != g.cell_key[c - 1] / d2);
+    std::size_t size = 16;
+    while (size < 2 * cols) size <<= 1;
+    g.table.assign(size, ColSlot{kEmptyCol, 0, 0});
+    g.mask = size - 1;
+    for (std::size_t c = 0, e; c < cells; c = e) {
+        const std::uint64_t col = g.cell_key[c] / d2;
+        for (e = c + 1; e < cells && g.cell_key[e] / d2 == col;) ++e;
+        std::uint64_t h = mix64(col) & g.mask;
+        while (g.table[h].col != kEmptyCol) h = (h + 1) & g.mask;
+        g.table[h] = ColSlot{col, static_cast<std::uint32_t>(c), static_cast<std::uint32_t>(e)};
+    }
+    return g;
+}
+
+inline void insert_cand(Cand* buf, std::size_t k, double d2, std::uint32_t id) {
+    std::size_t pos = k - 1;
+    while (pos > 0 && better(d2, id, buf[pos - 1])) {
+        buf[pos] = buf[pos - 1];
+        --pos;
+    }
+    buf[pos] = Cand{d2, id};
+}
+
+template <class T>
+inline void scan_points(const Grid<T>& g, std::uint32_t b, std::uint32_t e, const double q[3], std::uint32_t self,
+                        Cand* buf, std::size_t k) {
+    for (std::uint32_t i = b; i < e; ++i) {
+        const double dx = q[0] - static_cast<double>(g.px[i]);
+        const double dy = q[1] - static_cast<double>(g.py[i]);
+        const double dz = q[2] - static_cast<double>(g.pz[i]);
+        const double d2 = dx * dx + dy * dy + dz * dz;
+        const std::uint32_t id = g.ids[i];
+        if (better(d2, id, buf[k - 1]) && id != self) insert_cand(buf, k, d2, id);
+    }
+}
+
+// Cells at Chebyshev distance exactly r from c.
+template <class T>
+inline void scan_shell(const Grid<T>& g, const std::int64_t c[3], std::int64_t r, const double q[3],
+                       std::uint32_t self, Cand* buf, std::size_t k) {
+    std::uint32_t pb, pe;
+    for (std::int64_t dx = -r; dx <= r; ++dx)
+        for (std::int64_t dy = -r; dy <= r; ++dy) {
+            if (dx == -r || dx == r || dy == -r || dy == r) {
+                if (g.range(c[0] + dx, c[1] + dy, c[2] - r, c[2] + r, pb, pe)) scan_points(g, pb, pe, q, self, buf, k);
+            } else {
+                if (g.range(c[0] + dx, c[1] + dy, c[2] - r, c[2] - r, pb, pe)) scan_points(g, pb, pe, q, self, buf, k);
+                if (g.range(c[0] + dx, c[1] + dy, c[2] + r, c[2] + r, pb, pe)) scan_points(g, pb, pe, q, self, buf, k);
+            }
+        }
+}
+
+constexpr std::int64_t kMaxRing = 16;
+
+// Self kNN on the grid: queries cell by cell, the candidates of the 3x3x3 block around a
+// cell gathered once for all its points; a query is final when its k-th candidate is
+// strictly nearer than anything outside the searched block (else the block grows, up to
+// kMaxRing rings; queries still open are returned for the kd-tree).
+template <class T>
+std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, const RowWriter& out, int threads) {
+    const std::size_t cells = g.cell_key.size();
+    const int workers = resolve_threads(threads);
+    const std::size_t chunks = std::min<std::size_t>(cells, static_cast<std::size_t>(workers) * 64);
+    std::vector<std::vector<std::uint32_t>> open(chunks);
+    const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
+    parallel_chunks(cells, chunks, workers, [&](std::size_t cb, std::size_t ce, std::size_t chunk) {
+        std::vector<Cand> buf(k);
+        std::vector<double> gx, gy, gz, dd;
+        std::vector<std::uint32_t> gid, pass_buf;
+        double guess = std::numeric_limits<double>::infinity(), guess_hi = guess;
+        constexpr double kGuessLo = 1.5;
+        for (std::size_t ci = cb; ci < ce; ++ci) {
+            const std::uint64_t key = g.cell_key[ci];
+            const std::int64_t c[3] = {static_cast<std::int64_t>(key / d2 / d1),
+                                       static_cast<std::int64_t>((key / d2) % d1),
+                                       static_cast<std::int64_t>(key % d2)};
+            gx.clear();
+            gy.clear();
+            gz.clear();
+            gid.clear();
+            std::uint32_t pb, pe;
+            for (std::int64_t dx = -1; dx <= 1; ++dx)
+                for (std::int64_t dy = -1; dy <= 1; ++dy)
+                    if (g.range(c[0] + dx, c[1] + dy, c[2] - 1, c[2] + 1, pb, pe))
+                        for (std::uint32_t i = pb; i < pe; ++i) {
+                            gx.push_back(static_cast<double>(g.px[i]));
+                            gy.push_back(static_cast<double>(g.py[i]));
+                            gz.push_back(static_cast<double>(g.pz[i]));
+                            gid.push_back(g.ids[i]);
+                        }
+            const std::size_t nc = gx.size();
+            dd.resize(nc);
+            pass_buf.resize(nc + 1);
+            std::uint32_t* pass = pass_buf.data();
+            const double* x = gx.data();
+            const double* y = gy.data();
+            const double* z = gz.data();
+            double* d = dd.data();
+            for (std::uint32_t s = g.cell_begin[ci]; s < g.cell_begin[ci + 1]; ++s) {
+                const double q[3] = {static_cast<double>(g.px[s]), static_cast<double>(g.py[s]),
+                                     static_cast<double>(g.pz[s])};
+                const std::uint32_t self = g.ids[s];
+                for (std::size_t j = 0; j < nc; ++j) {
+                    const double ex = q[0] - x[j];
+                    const double ey = q[1] - y[j];
+                    const double ez = q[2] - z[j];
+                    d[j] = ex * ex + ey * ey + ez * ez;
+                }
+                // Select under a guessed bound (1.5x the previous query's k-th d^2): when k
+                // candidates pass it they include the top k; otherwise select again unbounded.
+                double bound = std::min(r2, guess);
+                for (;;) {
+                    for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{bound, kNoId};
+                    std::size_t m = 0;  // branch-free compaction of the candidates within bound
+                    for (std::size_t j = 0; j < nc; ++j) {
+                        pass[m] = static_cast<std::uint32_t>(j);
+                        m += static_cast<std::size_t>((d[j] <= bound) & (gid[j] != self));
+                    }
+                    for (std::size_t t = 0; t < m; ++t) {
+                        const std::uint32_t j = pass[t];
+                        if (better(d[j], gid[j], buf[k - 1])) insert_cand(buf.data(), k, d[j], gid[j]);
+                    }
+                    if (buf[k - 1].id != kNoId || bound >= r2) break;
+                    bound = bound < guess_hi ? std::min(r2, guess_hi) : r2;
+                }
+                if (buf[k - 1].id != kNoId) {
+                    guess = kGuessLo * buf[k - 1].d2;
+                    guess_hi = 3.0 * buf[k - 1].d2;
+                }
+                bool done = false;
+                for (std::int64_t r = 1;; ++r) {
+                    const double cov = g.coverage(q, c, r);
+                    if (cov > 0 && buf[k - 1].d2 < cov * cov) {
+                        done = true;
+                        break;
+                    }
+                    if (r == kMaxRing) break;
+                    scan_shell(g, c, r + 1, q, self, buf.data(), k);
+                }
+                if (done)
+                    out(self, buf.data());
+                else
+                    open[chunk].push_back(self);
+            }
+        }
+    });
+    std::vector<std::uint32_t> all;
+    for (auto& v : open) all.insert(all.end(), v.begin(), v.end());
+    return all;
+}
+
 }  // namespace
 
 template <class T>
-KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, const double* origin,
-              int threads) {
+KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, const double* origin, int threads,
+              const KnnOptions& opt) {
     check_args(n, k, max_radius);
+    require(opt.algorithm >= 0 && opt.algorithm <= 2, "algorithm must be 0 (auto), 1 (kd-tree) or 2 (grid)");
     KnnResult r;
-    r.indices.assign(n * k, -1);
-    r.distances.assign(n * k, std::numeric_limits<float>::infinity());
+    const RowWriter out = make_result(r, n, k, opt);
     if (n < 2) return r;
-    const Tree<T> t = build_tree(xyz, n, origin, threads);
     const double r2 = radius_sq(max_radius);
-    const std::size_t nl = t.leaves.size();
     const int workers = resolve_threads(threads);
+    std::vector<std::uint32_t> open;
+    const bool use_grid = opt.algorithm == 2 || (opt.algorithm == 0 && n >= 64);
+    if (use_grid) {
+        const double target = opt.cell_target > 0 ? opt.cell_target : std::max(4.0, 0.5 * static_cast<double>(k));
+        const Grid<T> g = build_grid(xyz, n, origin, target, threads);
+        open = grid_knn(g, k, r2, out, threads);
+        if (open.empty()) return r;
+    }
+    const Tree<T> t = build_tree(xyz, n, origin, threads);
+    if (use_grid) {  // the queries the grid left open, from the root
+        parallel_chunks(open.size(), static_cast<std::size_t>(workers) * 16, workers,
+                        [&](std::size_t b, std::size_t e, std::size_t) {
+                            std::vector<Cand> buf(k);
+                            for (std::size_t i = b; i < e; ++i) {
+                                const std::uint32_t id = open[i];
+                                double q[3];
+                                for (int a = 0; a < 3; ++a) q[a] = static_cast<double>(stored(xyz, id, a, origin));
+                                for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{r2, kNoId};
+                                descend(t, 0, box_d2(t.nodes[0], q), q, id, buf.data(), k);
+                                out(id, buf.data());
+                            }
+                        });
+        return r;
+    }
+    const std::size_t nl = t.leaves.size();
     parallel_chunks(nl, static_cast<std::size_t>(workers) * 16, workers,
                     [&](std::size_t lb, std::size_t le, std::size_t) {
                         std::vector<Cand> buf(k);
@@ -312,8 +713,7 @@ KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, con
                                 const double q[3] = {static_cast<double>(p.x[0]), static_cast<double>(p.x[1]),
                                                      static_cast<double>(p.x[2])};
                                 search_up(t, q, p.id, leaf, r2, buf.data(), k);
-                                const std::size_t row = static_cast<std::size_t>(p.id) * k;
-                                write_row(buf.data(), k, r.indices.data() + row, r.distances.data() + row);
+                                out(p.id, buf.data());
                             }
                         }
                     });
@@ -322,11 +722,10 @@ KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, con
 
 template <class T>
 KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t n_query, std::size_t k,
-                    double max_radius, const double* origin, int threads) {
+                    double max_radius, const double* origin, int threads, const KnnOptions& opt) {
     check_args(n_ref, k, max_radius);
     KnnResult r;
-    r.indices.assign(n_query * k, -1);
-    r.distances.assign(n_query * k, std::numeric_limits<float>::infinity());
+    const RowWriter out = make_result(r, n_query, k, opt);
     if (n_ref == 0 || n_query == 0) return r;
     const Tree<T> t = build_tree(ref, n_ref, origin, threads);
     const double r2 = radius_sq(max_radius);
@@ -338,88 +737,106 @@ KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t
                             double q[3];
                             for (int a = 0; a < 3; ++a) q[a] = static_cast<double>(stored(query, i, a, origin));
                             search(t, q, r2, buf.data(), k);
-                            write_row(buf.data(), k, r.indices.data() + i * k, r.distances.data() + i * k);
+                            out(i, buf.data());
                         }
                     });
     return r;
 }
 
-std::vector<index_t> knn_edges(const index_t* indices, std::size_t n, std::size_t k, int threads) {
+template <class I>
+std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads) {
     std::vector<index_t> out;
     if (n == 0 || k == 0) return out;
     require(n < static_cast<std::size_t>(kNoId), "knn_edges supports at most 2^32 - 2 nodes");
     const int workers = resolve_threads(threads);
-    // Reverse adjacency: for each j, the rows i > j that list j.
-    std::vector<std::atomic<std::uint32_t>> rcount(n);
-    for (auto& c : rcount) c.store(0, std::memory_order_relaxed);
-    parallel_for(n, workers, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i)
-            for (std::size_t j = 0; j < k; ++j) {
-                const index_t v = indices[i * k + j];
-                if (v >= static_cast<index_t>(n)) throw std::invalid_argument("neighbour index out of range");
-                if (v >= 0 && static_cast<std::size_t>(v) < i)
-                    rcount[static_cast<std::size_t>(v)].fetch_add(1, std::memory_order_relaxed);
-            }
+    const std::size_t chunks = fixed_chunks(n, 16384, 1024);
+    // 1. bucket sizes: entry (i, v) goes to the bucket of min(i, v) as partner max(i, v)
+    std::vector<std::atomic<std::uint32_t>> fill(n);
+    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) fill[i].store(0, std::memory_order_relaxed);
     });
-    std::vector<std::size_t> roff(n + 1, 0);
-    for (std::size_t j = 0; j < n; ++j) {
-        roff[j + 1] = roff[j] + rcount[j].load(std::memory_order_relaxed);
-        rcount[j].store(0, std::memory_order_relaxed);
+    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            std::uint32_t own = 0;
+            for (std::size_t j = 0; j < k; ++j) {
+                const I v = indices[i * k + j];
+                if (v >= static_cast<I>(n)) throw std::invalid_argument("neighbour index out of range");
+                if (v < 0 || static_cast<std::size_t>(v) == i) continue;
+                if (static_cast<std::size_t>(v) > i)
+                    ++own;
+                else
+                    fill[static_cast<std::size_t>(v)].fetch_add(1, std::memory_order_relaxed);
+            }
+            if (own) fill[i].fetch_add(own, std::memory_order_relaxed);
+        }
+    });
+    std::vector<std::size_t> off(n + 1);
+    off[0] = 0;
+    for (std::size_t a = 0; a < n; ++a) {
+        off[a + 1] = off[a] + fill[a].load(std::memory_order_relaxed);
+        fill[a].store(0, std::memory_order_relaxed);
     }
-    std::vector<std::uint32_t> rev(roff[n]);
-    parallel_for(n, workers, [&](std::size_t b, std::size_t e, std::size_t) {
+    // 2. partners per bucket (arrival order varies; each bucket is sorted afterwards)
+    std::vector<std::uint32_t> part(off[n]);
+    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i)
             for (std::size_t j = 0; j < k; ++j) {
-                const index_t v = indices[i * k + j];
-                if (v >= 0 && static_cast<std::size_t>(v) < i) {
-                    const std::size_t s = static_cast<std::size_t>(v);
-                    const std::uint32_t slot = rcount[s].fetch_add(1, std::memory_order_relaxed);
-                    rev[roff[s] + slot] = static_cast<std::uint32_t>(i);
-                }
+                const I v = indices[i * k + j];
+                if (v < 0 || static_cast<std::size_t>(v) == i) continue;
+                const std::size_t lo = std::min(i, static_cast<std::size_t>(v));
+                const std::size_t hi = std::max(i, static_cast<std::size_t>(v));
+                part[off[lo] + fill[lo].fetch_add(1, std::memory_order_relaxed)] = static_cast<std::uint32_t>(hi);
             }
     });
-    std::vector<std::atomic<std::uint32_t>>().swap(rcount);
-    // Partners b > a of each node a, sorted and unique.
-    auto gather = [&](std::size_t a, std::vector<std::uint32_t>& buf) {
-        buf.clear();
-        for (std::size_t j = 0; j < k; ++j) {
-            const index_t v = indices[a * k + j];
-            if (v > static_cast<index_t>(a)) buf.push_back(static_cast<std::uint32_t>(v));
-        }
-        buf.insert(buf.end(), rev.begin() + static_cast<std::ptrdiff_t>(roff[a]),
-                   rev.begin() + static_cast<std::ptrdiff_t>(roff[a + 1]));
-        std::sort(buf.begin(), buf.end());
-        buf.erase(std::unique(buf.begin(), buf.end()), buf.end());
-    };
-    std::vector<std::size_t> count(n + 1, 0);
-    parallel_for(n, workers, [&](std::size_t b, std::size_t e, std::size_t) {
-        std::vector<std::uint32_t> buf;
+    std::vector<std::atomic<std::uint32_t>>().swap(fill);
+    // 3. sort + unique each bucket in place; unique counts per chunk for the output offsets
+    std::vector<std::uint32_t> ucount(n);
+    std::vector<std::size_t> chunk_total(chunks + 1, 0);
+    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t c) {
+        std::size_t tot = 0;
         for (std::size_t a = b; a < e; ++a) {
-            gather(a, buf);
-            count[a + 1] = buf.size();
+            std::uint32_t* p = part.data() + off[a];
+            const std::size_t m = off[a + 1] - off[a];
+            for (std::size_t x = 1; x < m; ++x) {  // insertion sort: buckets hold ~2k entries
+                const std::uint32_t v = p[x];
+                std::size_t y = x;
+                for (; y > 0 && p[y - 1] > v; --y) p[y] = p[y - 1];
+                p[y] = v;
+            }
+            std::size_t u = 0;
+            for (std::size_t x = 0; x < m; ++x)
+                if (u == 0 || p[x] != p[u - 1]) p[u++] = p[x];
+            ucount[a] = static_cast<std::uint32_t>(u);
+            tot += u;
         }
+        chunk_total[c + 1] = tot;
     });
-    for (std::size_t a = 0; a < n; ++a) count[a + 1] += count[a];
-    out.resize(count[n] * 2);
-    parallel_for(n, workers, [&](std::size_t b, std::size_t e, std::size_t) {
-        std::vector<std::uint32_t> buf;
+    for (std::size_t c = 0; c < chunks; ++c) chunk_total[c + 1] += chunk_total[c];
+    // 4. write (a, b) pairs in order
+    out.resize(chunk_total[chunks] * 2);
+    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t c) {
+        index_t* o = out.data() + chunk_total[c] * 2;
         for (std::size_t a = b; a < e; ++a) {
-            gather(a, buf);
-            index_t* o = out.data() + count[a] * 2;
-            for (std::size_t j = 0; j < buf.size(); ++j) {
-                o[2 * j] = static_cast<index_t>(a);
-                o[2 * j + 1] = static_cast<index_t>(buf[j]);
+            const std::uint32_t* p = part.data() + off[a];
+            for (std::size_t x = 0; x < ucount[a]; ++x) {
+                *o++ = static_cast<index_t>(a);
+                *o++ = static_cast<index_t>(p[x]);
             }
         }
     });
     return out;
 }
 
-template KnnResult knn<float>(const float*, std::size_t, std::size_t, double, const double*, int);
-template KnnResult knn<double>(const double*, std::size_t, std::size_t, double, const double*, int);
+template std::vector<index_t> knn_edges<index_t>(const index_t*, std::size_t, std::size_t, int);
+template std::vector<index_t> knn_edges<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int);
+
+template KnnResult knn<float>(const float*, std::size_t, std::size_t, double, const double*, int,
+                              const KnnOptions&);
+template KnnResult knn<double>(const double*, std::size_t, std::size_t, double, const double*, int,
+                               const KnnOptions&);
 template KnnResult knn_query<float>(const float*, std::size_t, const float*, std::size_t, std::size_t, double,
-                                    const double*, int);
+                                    const double*, int, const KnnOptions&);
 template KnnResult knn_query<double>(const double*, std::size_t, const double*, std::size_t, std::size_t, double,
-                                     const double*, int);
+                                     const double*, int, const KnnOptions&);
 
 }  // namespace overseg

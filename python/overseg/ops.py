@@ -219,14 +219,44 @@ def _knn_origin(pts: np.ndarray) -> Optional[list]:
     return [float(v) for v in centre]
 
 
-def knn(xyz: Any, k: int, *, max_radius: float = float("inf"), threads: int = 0) -> tuple[np.ndarray, np.ndarray]:
+_KNN_ALGORITHMS = {"auto": 0, "kdtree": 1, "grid": 2}
+
+
+def _check_index_dtype(index_dtype: Any) -> bool:
+    """True for int32 output, False for int64."""
+    try:
+        dt = np.dtype(index_dtype)
+    except TypeError:
+        dt = None
+    if dt not in (np.dtype(np.int64), np.dtype(np.int32)):
+        raise InputError(f"index_dtype: expected numpy.int64 or numpy.int32, got {index_dtype!r}")
+    return dt == np.dtype(np.int32)
+
+
+def knn(
+    xyz: Any,
+    k: int,
+    *,
+    max_radius: float = float("inf"),
+    threads: int = 0,
+    return_distances: bool = True,
+    index_dtype: Any = np.int64,
+    algorithm: str = "auto",
+) -> tuple[np.ndarray, np.ndarray] | np.ndarray:
     """Exact k nearest neighbours of every point among the other points.
 
-    A bucket kd-tree with tight node boxes, searched best-first from each point's own
-    leaf. The result is the exact top-k under the order (distance, index): ties are
+    The result is the exact top-k under the order (squared distance, index): ties are
     broken by the smaller index, so the output is deterministic and identical for any
-    thread count. A point never lists itself; duplicates of it (distance 0) are
-    neighbours.
+    thread count and any ``algorithm``. A point never lists itself; duplicates of it
+    (distance 0) are neighbours.
+
+    Search (``algorithm="auto"``, 64 points or more): the points are bucketed into cubic
+    cells sized so that a point's cell holds about max(4, k/2) points (estimated on a
+    subsample); the queries of one cell share the candidates of its 3x3x3 block, and a
+    query is final once its k-th candidate is strictly nearer than anything outside the
+    searched block, else the block grows ring by ring (the rare queries still open after
+    16 rings finish on the kd-tree). ``"kdtree"``: a bucket kd-tree with tight node boxes
+    searched from each point's own leaf. Both give the same answer.
 
     Parameters
     ----------
@@ -240,20 +270,33 @@ def knn(xyz: Any, k: int, *, max_radius: float = float("inf"), threads: int = 0)
         Only neighbours with ``distance <= max_radius`` are returned (>= 0; inf = no limit).
     threads : int
         Worker threads, 0 = all cores.
+    return_distances : bool
+        False: return the index table only (saves N x k float32 and their square roots).
+    index_dtype : numpy.int64 or numpy.int32
+        int32 halves the table (N < 2^31); :func:`symmetric_edges`,
+        :func:`geometric_features` and :func:`smooth_rows` take it without a copy.
+    algorithm : "auto", "grid" or "kdtree"
+        Search structure (same result; for benchmarks and tests).
 
     Returns
     -------
-    indices : (N, k) int64
+    indices : (N, k) int64 (or int32)
         Neighbour ids sorted by increasing distance (then id); -1 padding.
-    distances : (N, k) float32
+    distances : (N, k) float32, only with ``return_distances=True``
         Euclidean distances (float64 computation rounded to float32); +inf padding.
     """
     pts = as_points(xyz, "xyz")
     k = _check_k(k)
     r = _check_radius(max_radius)
     threads = check_threads(threads)
+    int32 = _check_index_dtype(index_dtype)
+    if algorithm not in _KNN_ALGORITHMS:
+        raise InputError(f"algorithm: expected one of {sorted(_KNN_ALGORITHMS)}, got {algorithm!r}")
     fn = _core.knn_f32 if pts.dtype == np.float32 else _core.knn_f64
-    return _call(fn, pts, k, r, _knn_origin(pts), threads)
+    idx, dist = _call(
+        fn, pts, k, r, _knn_origin(pts), threads, bool(return_distances), int32, _KNN_ALGORITHMS[algorithm], 0.0
+    )
+    return (idx, dist) if return_distances else idx
 
 
 def knn_query(
@@ -291,12 +334,26 @@ def knn_query(
     return _call(fn, ref, qry, k, r, _knn_origin(ref), threads)
 
 
+def _index_table(x: Any, name: str, n_rows: int | None, high: int) -> np.ndarray:
+    """(N, k) C-contiguous int32 (kept when given as int32) or int64 table in [-1, high)."""
+    arr = as_array(x, name)
+    if arr.ndim != 2:
+        raise InputError(f"{name}: expected shape (N, k), got {describe(arr)}")
+    if n_rows is not None and arr.shape[0] != n_rows:
+        raise InputError(f"{name}: expected one row per point ({n_rows}), got {arr.shape[0]} rows")
+    dtype = np.int32 if arr.dtype == np.int32 else np.int64
+    return as_index_array(arr, name, ndim=2, low=-1, high=max(high, 0), dtype=dtype)
+
+
 def symmetric_edges(indices: Any, *, threads: int = 0) -> np.ndarray:
     """Unique undirected edges of a neighbour table.
 
+    Bucketed by the smaller endpoint (counting sort), each bucket sorted and deduplicated:
+    O(N k) time, 4 bytes per table entry of scratch besides the result.
+
     Parameters
     ----------
-    indices : (N, k) integer array
+    indices : (N, k) integer array (int32 is used without a copy)
         Row i lists neighbours of node i; -1 entries (padding) and entries equal to i
         are ignored.
     threads : int
@@ -307,11 +364,10 @@ def symmetric_edges(indices: Any, *, threads: int = 0) -> np.ndarray:
         Pairs ``(i, j)`` with ``i < j``, each once, sorted lexicographically.
     """
     arr = as_array(indices, "indices")
-    if arr.ndim != 2:
-        raise InputError(f"indices: expected shape (N, k), got {describe(arr)}")
-    idx = as_index_array(arr, "indices", ndim=2, low=-1, high=max(len(arr), 0))
+    idx = _index_table(arr, "indices", None, len(arr) if arr.ndim == 2 else 0)
     threads = check_threads(threads)
-    return _call(_core.knn_edges, idx, threads)
+    fn = _core.knn_edges_i32 if idx.dtype == np.int32 else _core.knn_edges
+    return _call(fn, idx, threads)
 
 
 def knn_edges(xyz: Any, k: int, *, max_radius: float = float("inf"), threads: int = 0) -> np.ndarray:
@@ -328,9 +384,12 @@ def knn_edges(xyz: Any, k: int, *, max_radius: float = float("inf"), threads: in
         Unique pairs ``(i, j)``, ``i < j``, sorted lexicographically (``{i, j}`` is an
         edge when j is among the k nearest of i or i among the k nearest of j).
     """
-    indices = knn(xyz, k, max_radius=max_radius, threads=threads)[0]  # distances freed at once
+    pts = as_points(xyz, "xyz")
+    int32 = len(pts) < 2**31 - 1
+    indices = knn(pts, k, max_radius=max_radius, threads=threads, return_distances=False,
+                  index_dtype=np.int32 if int32 else np.int64)
     threads = check_threads(threads)
-    return _call(_core.knn_edges, indices, threads)
+    return _call(_core.knn_edges_i32 if int32 else _core.knn_edges, indices, threads)
 
 
 # ---------------------------------------------------------------- bev
@@ -1067,7 +1126,7 @@ def downsample_map(
 
 # ---------------------------------------------------------------- features
 
-__all__ += ["GeometricFeatures", "geometric_features", "FEATURE_NAMES"]
+__all__ += ["GeometricFeatures", "geometric_features", "smooth_rows", "FEATURE_NAMES"]
 
 FEATURE_NAMES = ("linearity", "planarity", "scattering", "verticality")
 
@@ -1133,16 +1192,51 @@ def geometric_features(xyz: Any, neighbors: Any, *, threads: int = 0) -> Geometr
     GeometricFeatures
     """
     pts = as_points(xyz, "xyz")
-    nb_arr = as_array(neighbors, "neighbors")
-    if nb_arr.ndim != 2:
-        raise InputError(f"neighbors: expected shape (N, k), got {describe(nb_arr)}")
-    if nb_arr.shape[0] != len(pts):
-        raise InputError(f"neighbors: expected one row per point ({len(pts)}), got {nb_arr.shape[0]} rows")
-    idx = as_index_array(nb_arr, "neighbors", ndim=2, low=-1, high=max(len(pts), 0))
+    idx = _index_table(neighbors, "neighbors", len(pts), len(pts))
     threads = check_threads(threads)
-    fn = _core.geometric_features_f32 if pts.dtype == np.float32 else _core.geometric_features_f64
+    if idx.dtype == np.int32:
+        fn = _core.geometric_features_f32_i32 if pts.dtype == np.float32 else _core.geometric_features_f64_i32
+    else:
+        fn = _core.geometric_features_f32 if pts.dtype == np.float32 else _core.geometric_features_f64
     lin, plan, scat, vert, normals, eig = _call(fn, pts, idx, threads)
     return GeometricFeatures(lin, plan, scat, vert, normals, eig)
+
+
+def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 0) -> np.ndarray:
+    """``rounds`` passes of averaging each row with its neighbours' rows.
+
+    One pass: ``out[i] = (values[i] + sum(values[j] for valid j in neighbors[i])) / (valid + 1)``
+    (-1 entries ignored), summed in float32 in column order, then the row itself, then one
+    division, i.e. bit-identical to the numpy expression
+    ``((values[nb] * valid[..., None]).sum(1) + values) / (valid.sum(1) + 1)``.
+    Each pass reads the previous pass's rows (Jacobi style).
+
+    Parameters
+    ----------
+    values : (N,) or (N, C) float array (computed in float32)
+    neighbors : (N, k) integer array, values in [-1, N) (int32 is used without a copy)
+    rounds : int >= 0 (0 returns a float32 copy)
+    threads : int
+
+    Returns
+    -------
+    (N, C) float32 (or (N,) for 1-D input)
+    """
+    import numbers
+
+    arr = as_array(values, "values")
+    if arr.ndim not in (1, 2):
+        raise InputError(f"values: expected shape (N,) or (N, C), got {describe(arr)}")
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise InputError(f"values: expected a numeric array, got {describe(arr)}")
+    v = np.ascontiguousarray(arr.reshape(len(arr), -1) if arr.ndim == 2 else arr[:, None], dtype=np.float32)
+    if isinstance(rounds, bool) or not isinstance(rounds, numbers.Integral) or rounds < 0:
+        raise InputError(f"rounds: expected an integer >= 0, got {rounds!r}")
+    idx = _index_table(neighbors, "neighbors", len(v), len(v))
+    threads = check_threads(threads)
+    fn = _core.smooth_rows_i32 if idx.dtype == np.int32 else _core.smooth_rows
+    out = _call(fn, v, idx, int(rounds), threads)
+    return out[:, 0] if arr.ndim == 1 else out
 
 
 # ---------------------------------------------------------------- metrics

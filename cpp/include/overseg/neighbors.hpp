@@ -26,8 +26,16 @@
 namespace overseg {
 
 struct KnnResult {
-    std::vector<index_t> indices;  // (n_query, k), -1 padding
-    std::vector<float> distances;  // (n_query, k), +inf padding
+    std::vector<index_t> indices;        // (n_query, k), -1 padding (empty when int32)
+    std::vector<std::int32_t> indices32;  // (n_query, k) when KnnOptions::int32
+    std::vector<float> distances;        // (n_query, k), +inf padding (empty without distances)
+};
+
+struct KnnOptions {
+    bool distances = true;   // fill KnnResult::distances
+    bool int32 = false;      // indices in KnnResult::indices32 (n < 2^31)
+    int algorithm = 0;       // self knn: 0 auto, 1 kd-tree, 2 grid (open queries finish on the kd-tree)
+    double cell_target = 0;  // grid: points per cell of an average point (0: max(4, k/2))
 };
 
 // Neighbours of every point among the others (self excluded; duplicates of a point at
@@ -35,15 +43,16 @@ struct KnnResult {
 // origin: 3 values subtracted (in double) before the points are stored, or nullptr.
 template <class T>
 KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, const double* origin,
-              int threads);
+              int threads, const KnnOptions& opt = {});
 
 // Neighbours of each query point among the reference points (nothing excluded).
 template <class T>
 KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t n_query, std::size_t k,
-                    double max_radius, const double* origin, int threads);
+                    double max_radius, const double* origin, int threads, const KnnOptions& opt = {});
 
 // Unique undirected edges {i, j}, i < j, of a neighbour table (entries < 0 or equal to
 // the row are ignored; entries must be < n), sorted lexicographically. Returns (E*2).
-std::vector<index_t> knn_edges(const index_t* indices, std::size_t n, std::size_t k, int threads);
+template <class I>  // index_t or std::int32_t
+std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads);
 
 }  // namespace overseg
