@@ -376,3 +376,24 @@ def test_symmetric_edges_large_thread_invariant(rng):
         np.testing.assert_array_equal(ops.symmetric_edges(table.astype(np.int32), threads=threads), want)
     with pytest.raises(InputError, match="indices"):
         ops.symmetric_edges(np.array([[1, 4]], dtype=np.int32))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_knn_graph_equals_knn_then_symmetric_edges(rng, dtype):
+    xyz = np.c_[rng.random((6000, 2)) * 30, rng.normal(0, 0.2, 6000)].astype(dtype)
+    xyz[::11] = xyz[1::11][: len(xyz[::11])]  # duplicates
+    idx = ops.knn(xyz, 16, return_distances=False)
+    for kg, dt in ((8, np.int32), (16, np.int64), (1, np.int32), (0, np.int32)):
+        nb, edges = ops.knn_graph(xyz, 16, kg, threads=2, index_dtype=dt)
+        assert nb.dtype == dt
+        np.testing.assert_array_equal(nb, idx)
+        want = symmetric_edges_ref(idx[:, :kg]) if kg else np.zeros((0, 2), dtype=np.int64)
+        np.testing.assert_array_equal(edges.reshape(-1, 2), want.reshape(-1, 2))
+    nb, edges = ops.knn_graph(xyz, 6, 4, max_radius=0.3)
+    r_idx = ops.knn(xyz, 6, max_radius=0.3, return_distances=False)
+    np.testing.assert_array_equal(nb, r_idx)
+    np.testing.assert_array_equal(edges, symmetric_edges_ref(r_idx[:, :4]))
+    with pytest.raises(InputError, match="k_graph"):
+        ops.knn_graph(xyz, 4, 5)
+    nb, edges = ops.knn_graph(np.zeros((1, 3)), 3, 2)
+    assert nb.tolist() == [[-1, -1, -1]] and edges.shape == (0, 2)

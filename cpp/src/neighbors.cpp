@@ -346,7 +346,8 @@ struct Grid {
     std::vector<std::uint32_t> ids;      // point id in cell order
     std::vector<std::uint64_t> cell_key; // sorted unique keys (col * dim[2] + iz)
     std::vector<std::uint32_t> cell_begin;  // (cells + 1) offsets into px/ids
-    std::vector<ColSlot> table;
+    std::vector<std::uint32_t> col_first;  // dense (dim0 * dim1 + 1) column -> first cell, or empty
+    std::vector<ColSlot> table;            // else: hash of the occupied columns
     std::uint64_t mask = 0;
 
     std::int64_t cell_of(double x, int a) const {
@@ -369,15 +370,31 @@ struct Grid {
         z1 = std::min<std::int64_t>(z1, dim[2] - 1);
         if (z0 > z1) return false;
         const std::uint64_t col = static_cast<std::uint64_t>(cx * dim[1] + cy);
-        const ColSlot* sl = find_col(col);
-        if (!sl) return false;
-        const std::uint64_t* kb = cell_key.data() + sl->cb;
-        const std::uint64_t* ke = cell_key.data() + sl->ce;
+        std::uint32_t cb, ce;
+        if (!col_first.empty()) {
+            cb = col_first[col];
+            ce = col_first[col + 1];
+            if (cb == ce) return false;
+        } else {
+            const ColSlot* sl = find_col(col);
+            if (!sl) return false;
+            cb = sl->cb;
+            ce = sl->ce;
+        }
+        const std::uint64_t* kb = cell_key.data() + cb;
+        const std::uint64_t* ke = cell_key.data() + ce;
         const std::uint64_t base = col * static_cast<std::uint64_t>(dim[2]);
+        const std::uint64_t k0 = base + static_cast<std::uint64_t>(z0), k1 = base + static_cast<std::uint64_t>(z1);
         const std::uint64_t* c0 = kb;
-        if (z0 > 0) c0 = std::lower_bound(kb, ke, base + static_cast<std::uint64_t>(z0));
-        const std::uint64_t* c1 = ke;
-        if (z1 < dim[2] - 1) c1 = std::upper_bound(c0, ke, base + static_cast<std::uint64_t>(z1));
+        const std::uint64_t* c1;
+        if (ke - kb <= 8) {  // short column: linear
+            while (c0 < ke && *c0 < k0) ++c0;
+            c1 = c0;
+            while (c1 < ke && *c1 <= k1) ++c1;
+        } else {
+            c0 = std::lower_bound(kb, ke, k0);
+            c1 = std::upper_bound(c0, ke, k1);
+        }
         if (c0 >= c1) return false;
         pb = cell_begin[static_cast<std::size_t>(c0 - cell_key.data())];
         pe = cell_begin[static_cast<std::size_t>(c1 - cell_key.data())];
@@ -512,6 +529,16 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
     g.cell_begin.push_back(static_cast<std::uint32_t>(n));
     std::vector<std::uint64_t>().swap(keys);
     const std::size_t cells = g.cell_key.size();
+    const std::uint64_t ncols = static_cast<std::uint64_t>(g.dim[0]) * d1;
+    if (ncols <= 4 * static_cast<std::uint64_t>(n) + 4096) {  // dense column table
+        g.col_first.assign(ncols + 1, 0);
+        std::size_t c = 0;
+        for (std::uint64_t col = 0; col <= ncols; ++col) {
+            while (c < cells && g.cell_key[c] / d2 < col) ++c;
+            g.col_first[col] = static_cast<std::uint32_t>(c);
+        }
+        return g;
+    }
     std::size_t cols = 0;
     for (std::size_t c = 0; c < cells; ++c) cols += (c == 0 || g.cell_key[c] / d2 != g.cell_key[c - 1] / d2);
     std::size_t size = 16;
@@ -744,9 +771,11 @@ KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t
 }
 
 template <class I>
-std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads) {
+std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
     std::vector<index_t> out;
     if (n == 0 || k == 0) return out;
+    if (stride == 0) stride = k;
+    require(stride >= k, "knn_edges: row stride smaller than k");
     require(n < static_cast<std::size_t>(kNoId), "knn_edges supports at most 2^32 - 2 nodes");
     const int workers = resolve_threads(threads);
     const std::size_t chunks = fixed_chunks(n, 16384, 1024);
@@ -759,7 +788,7 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
         for (std::size_t i = b; i < e; ++i) {
             std::uint32_t own = 0;
             for (std::size_t j = 0; j < k; ++j) {
-                const I v = indices[i * k + j];
+                const I v = indices[i * stride + j];
                 if (v >= static_cast<I>(n)) throw std::invalid_argument("neighbour index out of range");
                 if (v < 0 || static_cast<std::size_t>(v) == i) continue;
                 if (static_cast<std::size_t>(v) > i)
@@ -781,7 +810,7 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i)
             for (std::size_t j = 0; j < k; ++j) {
-                const I v = indices[i * k + j];
+                const I v = indices[i * stride + j];
                 if (v < 0 || static_cast<std::size_t>(v) == i) continue;
                 const std::size_t lo = std::min(i, static_cast<std::size_t>(v));
                 const std::size_t hi = std::max(i, static_cast<std::size_t>(v));
@@ -827,8 +856,28 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     return out;
 }
 
-template std::vector<index_t> knn_edges<index_t>(const index_t*, std::size_t, std::size_t, int);
-template std::vector<index_t> knn_edges<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int);
+template std::vector<index_t> knn_edges<index_t>(const index_t*, std::size_t, std::size_t, int, std::size_t);
+template std::vector<index_t> knn_edges<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int,
+                                                      std::size_t);
+
+template <class T>
+KnnGraph knn_graph(const T* xyz, std::size_t n, std::size_t k, std::size_t k_graph, double max_radius,
+                   const double* origin, int threads, const KnnOptions& opt) {
+    require(k_graph <= k, "k_graph must be <= k");
+    KnnGraph g;
+    g.knn = knn(xyz, n, k, max_radius, origin, threads, opt);
+    if (k_graph == 0) return g;
+    if (opt.int32)
+        g.edges = knn_edges(g.knn.indices32.data(), n, k_graph, threads, k);
+    else
+        g.edges = knn_edges(g.knn.indices.data(), n, k_graph, threads, k);
+    return g;
+}
+
+template KnnGraph knn_graph<float>(const float*, std::size_t, std::size_t, std::size_t, double, const double*, int,
+                                   const KnnOptions&);
+template KnnGraph knn_graph<double>(const double*, std::size_t, std::size_t, std::size_t, double, const double*,
+                                    int, const KnnOptions&);
 
 template KnnResult knn<float>(const float*, std::size_t, std::size_t, double, const double*, int,
                               const KnnOptions&);

@@ -187,7 +187,7 @@ def voxel_majority(labels: Any, grid: VoxelGrid, *, threads: int = 0) -> np.ndar
 
 # ---------------------------------------------------------------- neighbors
 
-__all__ += ["knn", "knn_query", "knn_edges", "symmetric_edges"]
+__all__ += ["knn", "knn_query", "knn_edges", "knn_graph", "symmetric_edges"]
 
 
 def _check_k(k: Any) -> int:
@@ -390,6 +390,49 @@ def knn_edges(xyz: Any, k: int, *, max_radius: float = float("inf"), threads: in
                   index_dtype=np.int32 if int32 else np.int64)
     threads = check_threads(threads)
     return _call(_core.knn_edges_i32 if int32 else _core.knn_edges, indices, threads)
+
+
+def knn_graph(
+    xyz: Any,
+    k: int,
+    k_graph: int,
+    *,
+    max_radius: float = float("inf"),
+    threads: int = 0,
+    index_dtype: Any = np.int32,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One :func:`knn` pass giving both the neighbour table and a symmetric graph.
+
+    Equivalent to ``nb = knn(xyz, k, return_distances=False, index_dtype=index_dtype)``
+    followed by ``symmetric_edges(nb[:, :k_graph])``, without the sliced copy, the
+    distances or a second validation pass.
+
+    Parameters
+    ----------
+    xyz, k, max_radius, threads
+        As in :func:`knn`.
+    k_graph : int
+        Columns of the table (nearest first) that make the graph, 0 <= k_graph <= k.
+    index_dtype : numpy.int32 (default) or numpy.int64
+        Dtype of the returned table (int32 needs N < 2^31).
+
+    Returns
+    -------
+    neighbors : (N, k) int32 (or int64), -1 padding
+    edges : (E, 2) int64
+        Unique pairs ``(i, j)``, ``i < j``, sorted lexicographically.
+    """
+    import numbers
+
+    pts = as_points(xyz, "xyz")
+    k = _check_k(k)
+    if isinstance(k_graph, bool) or not isinstance(k_graph, numbers.Integral) or not 0 <= int(k_graph) <= k:
+        raise InputError(f"k_graph: expected an integer in [0, k={k}], got {k_graph!r}")
+    r = _check_radius(max_radius)
+    threads = check_threads(threads)
+    int32 = _check_index_dtype(index_dtype)
+    fn = _core.knn_graph_f32 if pts.dtype == np.float32 else _core.knn_graph_f64
+    return _call(fn, pts, k, int(k_graph), r, _knn_origin(pts), threads, int32)
 
 
 # ---------------------------------------------------------------- bev

@@ -52,7 +52,19 @@ KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t
 
 // Unique undirected edges {i, j}, i < j, of a neighbour table (entries < 0 or equal to
 // the row are ignored; entries must be < n), sorted lexicographically. Returns (E*2).
-template <class I>  // index_t or std::int32_t
-std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads);
+// I: index_t or std::int32_t; row i is indices[i * stride, i * stride + k) (stride 0: k).
+template <class I>
+std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride = 0);
+
+struct KnnGraph {
+    KnnResult knn;               // (n, k) table as requested by the options
+    std::vector<index_t> edges;  // knn_edges of its first k_graph columns, (E*2)
+};
+
+// One knn pass, then the symmetric edges of the first k_graph (<= k) columns of its table,
+// read in place (no sliced copy).
+template <class T>
+KnnGraph knn_graph(const T* xyz, std::size_t n, std::size_t k, std::size_t k_graph, double max_radius,
+                   const double* origin, int threads, const KnnOptions& opt = {});
 
 }  // namespace overseg
