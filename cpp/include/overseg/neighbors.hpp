@@ -1,21 +1,34 @@
 // Exact k-nearest neighbours in 3-D.
-// Algorithm: a bucket kd-tree (leaves of at most kLeafSize points) built by median
-// splits (std::nth_element on the total order (coordinate, point id)) along the widest
-// axis of the cell; every node keeps the tight bounding box of its points and their
-// smallest id. A self query scans its own leaf, then walks up the ancestors and searches
-// each sibling subtree depth-first, nearer child first, skipping a subtree when its box
-// distance and smallest id cannot beat the current k-th candidate under the order
-// (d^2, id); so the answer is the unique exact top-k with ties broken by the smaller id,
-// for any tree shape and any thread count. Self queries run leaf by leaf in tree order,
-// so the data a query touches is mostly in cache; external queries (knn_query) search
-// from the root.
-// Cost: build O(N log N); a query O(log N + k) expected for clouds without huge
-// degeneracies (cf. Friedman, Bentley & Finkel 1977; Arya & Mount 1993). Memory: one
-// (x, y, z, id) copy of the points in tree order plus ~2N/kLeafSize nodes.
+// Self queries (knn), default algorithm: a uniform grid. The cell side s is chosen so that
+// the cell of an average point holds about max(4, k/2) points (point-weighted occupancy
+// sum(count^2)/N, estimated on a deterministic ~2^17-point subsample, a few secant steps
+// on log s); the points are radix-sorted by cell key ((ix * ny + iy) * nz + iz), so the
+// cells of one (x, y) column are contiguous, and columns are found through a dense table
+// (or a hash when the (x, y) grid is much larger than N). Queries run cell by cell: the
+// candidates of the 3x3x3 block are gathered once per cell, every query computes all its
+// squared distances and keeps the top k under (d^2, id) (first under a bound guessed from
+// the previous query, redone unbounded when fewer than k pass). A query is final once its
+// k-th d^2 is strictly below the squared distance from the query to the outside of the
+// searched block (shrunk by a margin far above the rounding of the cell bounds); else the
+// block grows ring by ring, and queries still open after 16 rings (isolated outliers)
+// finish on the kd-tree below. Cost O(N) expected for surface-like clouds (plus the sort).
+// kd-tree (algorithm 1, knn_query, and the fallback): a bucket kd-tree (leaves of at
+// most kLeafSize points) built by median splits (std::nth_element on the total order
+// (coordinate, point id)) along the widest axis of the cell; every node keeps the tight
+// bounding box of its points and their smallest id. A self query scans its own leaf, then
+// walks up the ancestors and searches each sibling subtree depth-first, nearer child first,
+// skipping a subtree when its box distance and smallest id cannot beat the current k-th
+// candidate under the order (d^2, id). External queries (knn_query) search from the root.
+// Build O(N log N); a query O(log N + k) expected (Friedman, Bentley & Finkel 1977).
+// Both give the unique exact top-k with ties broken by the smaller id, so the result is
+// the same for any algorithm, tree/grid shape and thread count.
 // Distances are computed in double from the stored coordinates (float32 input is
-// stored exactly; float64 input is recentred on `origin` in double).
+// stored exactly; float64 input is recentred on `origin` in double), always as
+// dx*dx + dy*dy + dz*dz in that order.
 // knn_edges symmetrises an (N, k) neighbour table into unique undirected edges
-// (i < j) in lexicographic order: O(N k) time via a reverse-adjacency bucket pass.
+// (i < j) in lexicographic order: entries bucketed by their smaller endpoint (counting
+// pass + atomic fill), each bucket insertion-sorted and deduplicated in place; O(N k)
+// time, 4 bytes per entry of scratch, results independent of the thread count.
 #pragma once
 
 #include <cstdint>
