@@ -220,7 +220,11 @@ def test_smooth_rows_matches_numpy(rng, rounds):
 )
 def test_property_smooth_rows(case, rounds):
     vals, nb = case
-    np.testing.assert_array_equal(ops.smooth_rows(vals, nb, rounds, threads=2), smooth_ref(vals, nb, rounds))
+    got, want = ops.smooth_rows(vals, nb, rounds, threads=2), smooth_ref(vals, nb, rounds)
+    if vals.shape[1] > 1:  # numpy then sums the k rows in order, as the kernel does
+        np.testing.assert_array_equal(got, want)
+    else:  # one column: numpy sums pairwise, so only rounding-level agreement
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-4)
 
 
 def test_smooth_rows_bad_inputs():

@@ -779,45 +779,67 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     require(n < static_cast<std::size_t>(kNoId), "knn_edges supports at most 2^32 - 2 nodes");
     const int workers = resolve_threads(threads);
     const std::size_t chunks = fixed_chunks(n, 16384, 1024);
-    // 1. bucket sizes: entry (i, v) goes to the bucket of min(i, v) as partner max(i, v)
-    std::vector<std::atomic<std::uint32_t>> fill(n);
-    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) fill[i].store(0, std::memory_order_relaxed);
-    });
-    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) {
-            std::uint32_t own = 0;
-            for (std::size_t j = 0; j < k; ++j) {
-                const I v = indices[i * stride + j];
-                if (v >= static_cast<I>(n)) throw std::invalid_argument("neighbour index out of range");
-                if (v < 0 || static_cast<std::size_t>(v) == i) continue;
-                if (static_cast<std::size_t>(v) > i)
-                    ++own;
-                else
-                    fill[static_cast<std::size_t>(v)].fetch_add(1, std::memory_order_relaxed);
-            }
-            if (own) fill[i].fetch_add(own, std::memory_order_relaxed);
-        }
-    });
-    std::vector<std::size_t> off(n + 1);
-    off[0] = 0;
-    for (std::size_t a = 0; a < n; ++a) {
-        off[a + 1] = off[a] + fill[a].load(std::memory_order_relaxed);
-        fill[a].store(0, std::memory_order_relaxed);
-    }
-    // 2. partners per bucket (arrival order varies; each bucket is sorted afterwards)
-    std::vector<std::uint32_t> part(off[n]);
-    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t) {
+    // Row a lists b (a < b): the pair is then also entered from row a, so row b skips it
+    // (kNN graphs are mostly mutual: this halves the scattered writes).
+    auto lists = [&](std::size_t a, std::size_t b) {
+        const I* row = indices + a * stride;
+        for (std::size_t j = 0; j < k; ++j)
+            if (row[j] == static_cast<I>(b)) return true;
+        return false;
+    };
+    // Entry (i, v) goes to the bucket of min(i, v) as partner max(i, v). Each thread owns a
+    // contiguous id range and writes only the buckets in it (no atomics: neighbour ids are
+    // mostly close to the row id); entries for other ranges are kept aside and added after.
+    const std::size_t t = static_cast<std::size_t>(std::max(1, std::min<int>(workers, static_cast<int>(n))));
+    auto lo_of = [&](std::size_t w) { return n * w / t; };
+    std::vector<std::uint32_t> fill(n, 0);
+    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> remote(t);
+    auto scan = [&](std::size_t w, bool write, std::uint32_t* part, const std::size_t* off) {
+        const std::size_t b = lo_of(w), e = lo_of(w + 1);
         for (std::size_t i = b; i < e; ++i)
             for (std::size_t j = 0; j < k; ++j) {
                 const I v = indices[i * stride + j];
+                if (!write && v >= static_cast<I>(n)) throw std::invalid_argument("neighbour index out of range");
                 if (v < 0 || static_cast<std::size_t>(v) == i) continue;
-                const std::size_t lo = std::min(i, static_cast<std::size_t>(v));
-                const std::size_t hi = std::max(i, static_cast<std::size_t>(v));
-                part[off[lo] + fill[lo].fetch_add(1, std::memory_order_relaxed)] = static_cast<std::uint32_t>(hi);
+                const std::size_t u = static_cast<std::size_t>(v);
+                std::size_t bucket, partner;
+                if (u > i) {
+                    bucket = i;
+                    partner = u;
+                } else {
+                    if (lists(u, i)) continue;
+                    bucket = u;
+                    partner = i;
+                }
+                if (bucket < b || bucket >= e) {
+                    if (!write) remote[w].emplace_back(static_cast<std::uint32_t>(bucket), static_cast<std::uint32_t>(partner));
+                    continue;
+                }
+                if (write)
+                    part[off[bucket] + fill[bucket]++] = static_cast<std::uint32_t>(partner);
+                else
+                    ++fill[bucket];
             }
+    };
+    parallel_chunks(t, t, static_cast<int>(t), [&](std::size_t wb, std::size_t we, std::size_t) {
+        for (std::size_t w = wb; w < we; ++w) scan(w, false, nullptr, nullptr);
     });
-    std::vector<std::atomic<std::uint32_t>>().swap(fill);
+    for (const auto& rv : remote)
+        for (const auto& pr : rv) ++fill[pr.first];
+    std::vector<std::size_t> off(n + 1);
+    off[0] = 0;
+    for (std::size_t a = 0; a < n; ++a) {
+        off[a + 1] = off[a] + fill[a];
+        fill[a] = 0;
+    }
+    std::vector<std::uint32_t> part(off[n]);
+    parallel_chunks(t, t, static_cast<int>(t), [&](std::size_t wb, std::size_t we, std::size_t) {
+        for (std::size_t w = wb; w < we; ++w) scan(w, true, part.data(), off.data());
+    });
+    for (const auto& rv : remote)
+        for (const auto& pr : rv) part[off[pr.first] + fill[pr.first]++] = pr.second;
+    std::vector<std::uint32_t>().swap(fill);
+    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>>().swap(remote);
     // 3. sort + unique each bucket in place; unique counts per chunk for the output offsets
     std::vector<std::uint32_t> ucount(n);
     std::vector<std::size_t> chunk_total(chunks + 1, 0);

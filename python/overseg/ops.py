@@ -1250,8 +1250,9 @@ def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 
 
     One pass: ``out[i] = (values[i] + sum(values[j] for valid j in neighbors[i])) / (valid + 1)``
     (-1 entries ignored), summed in float32 in column order, then the row itself, then one
-    division, i.e. bit-identical to the numpy expression
-    ``((values[nb] * valid[..., None]).sum(1) + values) / (valid.sum(1) + 1)``.
+    division: for C >= 2 columns bit-identical to the numpy expression
+    ``((values[nb] * valid[..., None]).sum(1) + values) / (valid.sum(1) + 1)`` (for C == 1
+    numpy sums pairwise, so the two agree to float32 rounding).
     Each pass reads the previous pass's rows (Jacobi style).
 
     Parameters

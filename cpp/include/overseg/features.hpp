@@ -34,8 +34,9 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neigh
 
 // `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid j in neighbors[i]) / (valid + 1)
 // on (n, c) float32 rows (entries < 0 ignored; entries must be < n). Sums in float32 in
-// column order, then the row itself, then one division: bit-identical to the numpy
-// reference `(values[nb] * valid).sum(1) + values) / (valid.sum(1) + 1)`. O(rounds n k c).
+// column order, then the row itself, then one division: for c >= 2 bit-identical to the
+// numpy reference `((values[nb] * valid).sum(1) + values) / (valid.sum(1) + 1)` (numpy sums
+// a single column pairwise). O(rounds n k c).
 template <class I>
 std::vector<float> smooth_rows(const float* values, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
                                int rounds, int threads);
