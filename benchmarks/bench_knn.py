@@ -39,6 +39,22 @@ def neighbors():
         return ops.knn(local, k, threads=threads)[0]
 """
 
+# numpy reference for smooth_rows: the chunked gather segment() used before the native kernel
+NUMPY_SMOOTH = (
+    "def _smooth(values, neighbors, rounds, chunk=1 << 17):\n"
+    "    values = np.ascontiguousarray(values, dtype=np.float32)\n"
+    "    for _ in range(rounds):\n"
+    "        out = np.empty_like(values)\n"
+    "        for a in range(0, len(values), chunk):\n"
+    "            nb = neighbors[a:a + chunk]\n"
+    "            valid = nb >= 0\n"
+    "            g = values[np.where(valid, nb, 0)] * valid[:, :, None]\n"
+    "            den = (valid.sum(axis=1) + 1).astype(np.float32)[:, None]\n"
+    "            out[a:a + chunk] = (g.sum(axis=1) + values[a:a + chunk]) / den\n"
+    "        values = out\n"
+    "    return values\n"
+)
+
 STAGES = {
     "knn": "r, w, c = timed(lambda: ops.knn(local, k, threads=threads))\ndone(wall=w, cpu=c)",
     "knn_noDist": "r, w, c = timed(neighbors)\ndone(wall=w, cpu=c, dtype=str(r.dtype))",
@@ -66,7 +82,8 @@ STAGES = {
     "smooth": (
         "nb = neighbors()\n"
         "v = np.random.default_rng(0).random((len(local), 4), dtype=np.float32)\n"
-        "from overseg.segment import _smooth\n"
+        + NUMPY_SMOOTH
+        +
         "s, w, c = timed(lambda: _smooth(v, nb, 1))\n"
         "done(wall=w, cpu=c)"
     ),
@@ -78,7 +95,7 @@ STAGES = {
     ),
     # the whole kNN + graph + eigen-feature smoothing part of segment(), before / after
     "stage_old": (
-        "from overseg.segment import _smooth\n"
+        NUMPY_SMOOTH +
         "def run():\n"
         "    nb, _ = ops.knn(local, k, threads=threads)\n"
         "    e = ops.symmetric_edges(np.ascontiguousarray(nb[:, :kg]), threads=threads)\n"

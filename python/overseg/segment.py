@@ -211,27 +211,6 @@ def _height_above_ground(local_xyz: np.ndarray, threads: int) -> np.ndarray:
     return np.maximum(local_xyz[:, 2] - g, 0.0).astype(np.float32)
 
 
-def _smooth(values: np.ndarray, neighbors: np.ndarray, rounds: int, chunk: int = 1 << 17) -> np.ndarray:
-    """``rounds`` passes of averaging each row with its k-NN rows (-1 padding ignored).
-
-    Chunked over rows so the temporary gather stays small (chunk x k x C floats).
-    """
-    if rounds <= 0 or len(values) == 0:
-        return values
-    values = np.ascontiguousarray(values, dtype=np.float32)
-    for _ in range(rounds):
-        out = np.empty_like(values)
-        for a in range(0, len(values), chunk):
-            b = min(a + chunk, len(values))
-            nb = neighbors[a:b]
-            valid = nb >= 0
-            g = values[np.where(valid, nb, 0)]
-            g *= valid[:, :, None]
-            out[a:b] = (g.sum(axis=1) + values[a:b]) / (valid.sum(axis=1) + 1).astype(np.float32)[:, None]
-        values = out
-    return values
-
-
 def geometric_descriptors(
     local_xyz: np.ndarray,
     neighbors: np.ndarray,
@@ -251,7 +230,7 @@ def geometric_descriptors(
     Parameters
     ----------
     local_xyz : (M, 3) float32 recentred voxel centroids
-    neighbors : (M, k) int64 k-NN indices (-1 padded, self excluded)
+    neighbors : (M, k) int32 or int64 k-NN indices (-1 padded, self excluded)
     features : (M, C) per-voxel attributes or None
     spatial_scale : float
         Metres per unit of the coordinate features.
@@ -262,10 +241,11 @@ def geometric_descriptors(
     if WEIGHTS["eigen"] or WEIGHTS["normal"]:
         gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
         if WEIGHTS["eigen"]:
-            eig = np.stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality], axis=1)
-            cols.append(WEIGHTS["eigen"] * _smooth(np.asarray(eig, dtype=np.float32), neighbors, SMOOTHING))
+            eig = np.stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality], axis=1).astype(np.float32)
+            cols.append(WEIGHTS["eigen"] * ops.smooth_rows(eig, neighbors, SMOOTHING, threads=threads))
         if WEIGHTS["normal"]:
-            cols.append(WEIGHTS["normal"] * _smooth(np.abs(np.asarray(gf.normals, dtype=np.float32)), neighbors, SMOOTHING))
+            normals = np.abs(np.asarray(gf.normals, dtype=np.float32))
+            cols.append(WEIGHTS["normal"] * ops.smooth_rows(normals, neighbors, SMOOTHING, threads=threads))
         del gf
     if WEIGHTS["height"]:
         h = _height_above_ground(local_xyz, threads)
@@ -485,8 +465,7 @@ def segment(
         # 2. one k-NN query: descriptor neighbourhoods and the adjacency graph (distances
         # are not kept: they would hold N x k floats through the clustering)
         kq = min(k if desc is not None else max(k, FEATURE_K), m - 1)
-        neighbors = ops.knn(local, kq, threads=threads)[0]
-        edges = ops.symmetric_edges(np.ascontiguousarray(neighbors[:, : min(k, kq)]), threads=threads)
+        neighbors, edges = ops.knn_graph(local, kq, min(k, kq), threads=threads)
         stages.done("knn")
 
         # 3. descriptors
