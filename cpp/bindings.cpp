@@ -428,7 +428,22 @@ nb::tuple downsample_map_impl(In2<index_t> coords, nb::object batch_obj, index_t
                           to_numpy(std::move(dm.parent_batch), {p}));
 }
 
+Out<float> submconv_impl(In2<float> x, In2<index_t> kmap, In3<float> weight, int threads) {
+    const std::size_t n_in = x.shape(0), cin = x.shape(1), n_out = kmap.shape(0), kv = kmap.shape(1);
+    if (weight.shape(0) != kv || weight.shape(1) != cin)
+        throw std::invalid_argument("weight must have shape (kernel_map columns, feature channels, out channels)");
+    const std::size_t cout = weight.shape(2);
+    std::vector<float> out(n_out * cout);
+    {
+        nb::gil_scoped_release release;
+        overseg::submconv(x.data(), n_in, cin, kmap.data(), n_out, kv, weight.data(), cout, out.data(), threads);
+    }
+    return to_numpy(std::move(out), {n_out, cout});
+}
+
 void bind_sparse(nb::module_& m) {
+    m.def("submconv_f32", &submconv_impl, "x"_a.noconvert(), "kmap"_a.noconvert(), "weight"_a.noconvert(),
+          "threads"_a);
     m.def("kernel_map", &kernel_map_impl, "coords"_a.noconvert(), "batch"_a.none(), "kernel_size"_a,
           "dilation"_a, "threads"_a);
     m.def("downsample_map", &downsample_map_impl, "coords"_a.noconvert(), "batch"_a.none(), "stride"_a,

@@ -48,6 +48,40 @@ def test_submconv_gradcheck(rng):
     assert torch.autograd.gradcheck(lambda a, b: submconv(a, b, km), (x, w))
 
 
+def test_submconv_native_inference_equals_gather_gemm(rng):
+    """Inference (no autograd, float32) takes the native pair kernel; training the
+    gather-GEMM autograd function. Both give the same convolution."""
+    from overseg.model.sparse_conv import _SubMConvFn
+
+    level = random_level(rng, n_cells=150, side=7)
+    km = level.kernel_map()
+    for cin, cout in ((5, 16), (16, 16), (32, 64), (3, 7)):
+        x = torch.randn(len(level), cin)
+        w = torch.randn(27, cin, cout)
+        ref = _SubMConvFn.apply(x.double(), w.double(), km)
+        with torch.inference_mode():
+            got = submconv(x, w, km)
+        with torch.no_grad():
+            got2 = submconv(x, w, km)
+        scale = float(ref.abs().max())  # float32 sums of up to 27 * cin terms
+        torch.testing.assert_close(got.double(), ref, rtol=0, atol=2e-6 * scale)
+        torch.testing.assert_close(got2, got, rtol=0, atol=0)
+
+
+def test_submconv_training_gradients_flow(rng):
+    level = random_level(rng, n_cells=80, side=6)
+    conv = SubMConv3d(4, 6)
+    x = torch.randn(len(level), 4, requires_grad=True)
+    y = conv(x, level)
+    assert y.requires_grad
+    y.square().sum().backward()
+    assert x.grad is not None and x.grad.abs().sum() > 0
+    assert conv.weight.grad is not None and conv.weight.grad.abs().sum() > 0
+    with torch.no_grad():
+        y_eval = conv(x, level)  # native path
+    torch.testing.assert_close(y_eval, y.detach(), rtol=1e-5, atol=1e-5)
+
+
 def test_down_up_conv_shapes_and_parents(rng):
     level = random_level(rng, side=8, n_cells=100)
     x = torch.randn(len(level), 4, requires_grad=True)

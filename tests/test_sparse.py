@@ -152,3 +152,59 @@ def test_downsample_bad_input():
         ops.downsample_map(np.zeros((2, 3), int), 2, batch=[0])
     with pytest.raises(InputError, match="grid_coords"):
         ops.downsample_map(np.zeros((2, 4), int), 2)
+
+
+def submconv_loop_ref(x, km, w):
+    """out[i] = sum over present k of x[km[i, k]] @ w[k], as a plain float64 loop."""
+    out = np.zeros((len(km), w.shape[2]))
+    for i in range(len(km)):
+        for k in range(km.shape[1]):
+            j = km[i, k]
+            if 0 <= j < len(x):
+                out[i] += x[j].astype(np.float64) @ w[k].astype(np.float64)
+    return out
+
+
+@pytest.mark.parametrize("cin, cout", [(3, 5), (5, 16), (16, 16), (8, 32), (4, 64), (2, 1)])
+def test_submconv_matches_loop(rng, cin, cout):
+    c = unique_cells(rng, 150, 6)
+    km = ops.kernel_map(c)
+    x = rng.standard_normal((len(c), cin)).astype(np.float32)
+    w = rng.standard_normal((27, cin, cout)).astype(np.float32)
+    ref = submconv_loop_ref(x, km, w)
+    got = ops.submconv(x, km, w)
+    assert got.shape == (len(c), cout) and got.dtype == np.float32
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
+    # "absent" may be -1 or any index >= N (the padding-row convention of the model)
+    np.testing.assert_array_equal(ops.submconv(x, np.where(km < 0, len(c), km), w), got)
+    np.testing.assert_array_equal(ops.submconv(x, np.where(km < 0, 10**9, km), w), got)
+
+
+def test_submconv_threads_rectangular_and_torch(rng):
+    c = unique_cells(rng, 30000, 40)
+    km = ops.kernel_map(c)
+    x = rng.standard_normal((len(c), 16)).astype(np.float32)
+    w = rng.standard_normal((27, 16, 32)).astype(np.float32)
+    a = ops.submconv(x, km, w, threads=1)
+    np.testing.assert_array_equal(a, ops.submconv(x, km, w, threads=2))
+    np.testing.assert_array_equal(a, ops.submconv(x, km, w, threads=7))
+    # a map with fewer output rows than inputs and fewer columns than 27
+    sub = km[::3, 9:18]
+    np.testing.assert_allclose(ops.submconv(x, sub, w[9:18]), submconv_loop_ref(x, sub, w[9:18]), rtol=1e-4, atol=1e-4)
+    torch = pytest.importorskip("torch")
+    t = ops.submconv(torch.from_numpy(x), torch.from_numpy(km), torch.from_numpy(w))
+    np.testing.assert_array_equal(t, a)
+    assert ops.submconv(np.zeros((0, 4), np.float32), np.zeros((0, 27), np.int64), np.zeros((27, 4, 3), np.float32)).shape == (0, 3)
+
+
+def test_submconv_bad_input():
+    x = np.zeros((4, 3), np.float32)
+    km = np.zeros((4, 27), np.int64)
+    with pytest.raises(InputError, match="weight shape"):
+        ops.submconv(x, km, np.zeros((27, 2, 5), np.float32))
+    with pytest.raises(InputError, match="weight shape"):
+        ops.submconv(x, km[:, :8], np.zeros((27, 3, 5), np.float32))
+    with pytest.raises(InputError, match="expected features"):
+        ops.submconv(x[0], km, np.zeros((27, 3, 5), np.float32))
+    with pytest.raises(InputError, match="threads"):
+        ops.submconv(x, km, np.zeros((27, 3, 5), np.float32), threads=-1)

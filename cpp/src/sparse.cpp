@@ -1,6 +1,7 @@
 #include "overseg/sparse.hpp"
 
 #include <algorithm>
+#include <cstring>
 #include <limits>
 #include <string>
 
@@ -178,6 +179,95 @@ std::vector<index_t> kernel_map(const index_t* coords, std::size_t n, const inde
         }
     });
     return out;
+}
+
+namespace {
+
+// One output row, CO (a multiple of 4) output channels held in registers: for each present
+// neighbour j at offset k and each input channel c, acc += x[j, c] * W[k, c, :]. GCC/Clang
+// vector types give 4-wide SIMD even on the baseline x86-64 target, where the plain loop
+// below does not vectorize well for CO = 16; other compilers use the plain loop.
+#if defined(__GNUC__)
+template <std::size_t CO>
+inline void submconv_row(const float* __restrict x, std::size_t n_in, std::size_t cin, const index_t* km,
+                         std::size_t kv, const float* __restrict weight, float* __restrict out) {
+    typedef float v4 __attribute__((vector_size(16)));
+    constexpr std::size_t NV = CO / 4;
+    v4 acc[NV];
+    for (std::size_t q = 0; q < NV; ++q) acc[q] = v4{0.0f, 0.0f, 0.0f, 0.0f};
+    for (std::size_t k = 0; k < kv; ++k) {
+        const index_t j = km[k];
+        if (j < 0 || static_cast<std::size_t>(j) >= n_in) continue;
+        const float* xr = x + static_cast<std::size_t>(j) * cin;
+        const float* wk = weight + k * cin * CO;
+        for (std::size_t c = 0; c < cin; ++c) {
+            const float a = xr[c];
+            const v4 av = {a, a, a, a};
+            const float* w = wk + c * CO;
+            for (std::size_t q = 0; q < NV; ++q) {
+                v4 wv;
+                std::memcpy(&wv, w + 4 * q, sizeof(v4));
+                acc[q] += av * wv;
+            }
+        }
+    }
+    for (std::size_t q = 0; q < NV; ++q) std::memcpy(out + 4 * q, &acc[q], sizeof(v4));
+}
+#else
+template <std::size_t CO>
+inline void submconv_row(const float* __restrict x, std::size_t n_in, std::size_t cin, const index_t* km,
+                         std::size_t kv, const float* __restrict weight, float* __restrict out) {
+    float acc[CO] = {};
+    for (std::size_t k = 0; k < kv; ++k) {
+        const index_t j = km[k];
+        if (j < 0 || static_cast<std::size_t>(j) >= n_in) continue;
+        const float* xr = x + static_cast<std::size_t>(j) * cin;
+        const float* wk = weight + k * cin * CO;
+        for (std::size_t c = 0; c < cin; ++c) {
+            const float a = xr[c];
+            const float* w = wk + c * CO;
+            for (std::size_t o = 0; o < CO; ++o) acc[o] += a * w[o];
+        }
+    }
+    for (std::size_t o = 0; o < CO; ++o) out[o] = acc[o];
+}
+#endif
+
+inline void submconv_row_any(const float* __restrict x, std::size_t n_in, std::size_t cin, const index_t* km,
+                             std::size_t kv, const float* __restrict weight, std::size_t cout,
+                             float* __restrict out) {
+    std::fill(out, out + cout, 0.0f);
+    for (std::size_t k = 0; k < kv; ++k) {
+        const index_t j = km[k];
+        if (j < 0 || static_cast<std::size_t>(j) >= n_in) continue;
+        const float* xr = x + static_cast<std::size_t>(j) * cin;
+        const float* wk = weight + k * cin * cout;
+        for (std::size_t c = 0; c < cin; ++c) {
+            const float a = xr[c];
+            const float* w = wk + c * cout;
+            for (std::size_t o = 0; o < cout; ++o) out[o] += a * w[o];
+        }
+    }
+}
+
+}  // namespace
+
+void submconv(const float* x, std::size_t n_in, std::size_t cin, const index_t* kmap, std::size_t n_out,
+              std::size_t kv, const float* weight, std::size_t cout, float* out, int threads) {
+    if (n_out == 0 || cout == 0) return;
+    parallel_chunks(n_out, fixed_chunks(n_out, 4096, 1024), threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            const index_t* km = kmap + i * kv;
+            float* o = out + i * cout;
+            switch (cout) {
+                case 8: submconv_row<8>(x, n_in, cin, km, kv, weight, o); break;
+                case 16: submconv_row<16>(x, n_in, cin, km, kv, weight, o); break;
+                case 32: submconv_row<32>(x, n_in, cin, km, kv, weight, o); break;
+                case 64: submconv_row<64>(x, n_in, cin, km, kv, weight, o); break;
+                default: submconv_row_any(x, n_in, cin, km, kv, weight, cout, o);
+            }
+        }
+    });
 }
 
 DownsampleMap downsample_map(const index_t* coords, std::size_t n, const index_t* batch, index_t stride,

@@ -1065,6 +1065,46 @@ def downsample_map(
     return tuple(_call(_core.downsample_map, coords, bat, int(s), threads))
 
 
+__all__ += ["submconv"]
+
+
+def submconv(features: Any, kernel_map: Any, weight: Any, *, threads: int = 0) -> np.ndarray:
+    """Submanifold sparse convolution on a neighbour map, gathering only present neighbours.
+
+    ``out[i] = sum_k features[kernel_map[i, k]] @ weight[k]`` over the columns ``k`` whose
+    entry is in ``[0, N)``; any other entry (the -1 of :func:`kernel_map`, or N as a
+    padding row) is an absent neighbour and contributes nothing.
+
+    Parameters
+    ----------
+    features : (N, C_in) float32 array or CPU tensor
+    kernel_map : (M, K) integer array or CPU tensor (e.g. :func:`kernel_map`, M = N)
+    weight : (K, C_in, C_out) float32 array or CPU tensor
+    threads : int
+        Worker threads, 0 = all cores. The result is identical for any thread count.
+
+    Returns
+    -------
+    (M, C_out) float32
+        Sums in float32, per row over the offsets in column order, then the input
+        channels (no gathered copy; cost O(present pairs * C_in * C_out)).
+    """
+    x = np.ascontiguousarray(as_array(features, "features"), dtype=np.float32)
+    km = np.ascontiguousarray(as_array(kernel_map, "kernel_map"), dtype=np.int64)
+    w = np.ascontiguousarray(as_array(weight, "weight"), dtype=np.float32)
+    if x.ndim != 2 or km.ndim != 2 or w.ndim != 3:
+        raise InputError(
+            f"submconv: expected features (N, C_in), kernel_map (M, K), weight (K, C_in, C_out); "
+            f"got shapes {x.shape}, {km.shape}, {w.shape}"
+        )
+    if w.shape[0] != km.shape[1] or w.shape[1] != x.shape[1]:
+        raise InputError(
+            f"submconv: weight shape {w.shape} does not match kernel_map columns {km.shape[1]} "
+            f"and feature channels {x.shape[1]}"
+        )
+    return _call(_core.submconv_f32, x, km, w, check_threads(threads))
+
+
 # ---------------------------------------------------------------- features
 
 __all__ += ["GeometricFeatures", "geometric_features", "FEATURE_NAMES"]

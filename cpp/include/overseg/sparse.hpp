@@ -11,6 +11,7 @@
 // the thread count.
 // downsample_map: parent cell floor(c / stride) per cell, unique parents sorted
 // lexicographically by (batch, x, y, z) via a stable radix sort, O(N) per radix digit.
+// submconv: the convolution itself on that map, gathering only present neighbours.
 // Reference: B. Graham, M. Engelcke, L. van der Maaten, "3D Semantic Segmentation with
 // Submanifold Sparse Convolutional Networks", CVPR 2018.
 #pragma once
@@ -26,6 +27,15 @@ namespace overseg {
 // Returns (n, kernel_size^3) row-major.
 std::vector<index_t> kernel_map(const index_t* coords, std::size_t n, const index_t* batch, int kernel_size,
                                 int dilation, int threads);
+
+// submconv: submanifold sparse convolution y_i = sum_k W_k^T x_{kmap[i,k]} over the
+// *present* neighbours only (an entry outside [0, n_in) is absent and skipped, so both the
+// -1 of kernel_map and a "V = padding row" convention work). x (n_in, cin), kmap (n_out,
+// kv), weight (kv, cin, cout), all row-major; out (n_out, cout) is overwritten. Cost
+// O(pairs * cin * cout) with no gathered copy; rows are independent, so the result does
+// not depend on the thread count (per row: offsets in order, then input channels).
+void submconv(const float* x, std::size_t n_in, std::size_t cin, const index_t* kmap, std::size_t n_out,
+              std::size_t kv, const float* weight, std::size_t cout, float* out, int threads);
 
 struct DownsampleMap {
     std::vector<index_t> parent;         // (n,) parent id of each cell

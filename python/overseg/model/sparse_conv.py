@@ -5,7 +5,10 @@
   at offset k (missing -> zero row). Implemented as a gather of the 27 neighbours and one
   GEMM with the (27*Cin, Cout) weight, in row chunks; a custom autograd function recomputes
   the gather in backward so only the input is kept, not the 27x larger gathered tensor.
-  Cost O(V * 27 * Cin * Cout), memory O(chunk * 27 * Cin).
+  Cost O(V * 27 * Cin * Cout), memory O(chunk * 27 * Cin). That path serves training;
+  inference (no autograd, float32 CPU) calls the native ``ops.submconv``, which reads only
+  the present neighbours (on LiDAR surfaces about a fifth of the 27 at the finest level)
+  and builds no gathered copy: cost O(pairs * Cin * Cout).
 - :class:`DownConv`: stride-2 convolution with a 2x2x2 kernel: each voxel contributes
   ``W_o x`` to its parent (``ops.downsample_map``), o = its position 0..7 inside the parent.
 - :class:`UpConv`: the transposed operation (parent -> children).
@@ -22,6 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .. import ops
 from .structure import BlockBatch, SparseLevel
 
 __all__ = ["SubMConv3d", "DownConv", "UpConv", "SparseResBlock", "SparseConvUNet", "submconv"]
@@ -78,10 +82,25 @@ class _SubMConvFn(torch.autograd.Function):
         return gx, gw, None
 
 
+def _native_ok(x: Tensor, weight: Tensor, kmap: Tensor) -> bool:
+    """The native kernel serves float32 CPU tensors when no gradient is needed."""
+    if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
+        return False
+    return (x.device.type == "cpu" and weight.device.type == "cpu" and kmap.device.type == "cpu"
+            and weight.dtype == torch.float32)
+
+
 def submconv(x: Tensor, weight: Tensor, kmap: Tensor) -> Tensor:
-    """Functional submanifold convolution (no bias); see :class:`SubMConv3d`."""
+    """Functional submanifold convolution (no bias); see :class:`SubMConv3d`.
+
+    Without autograd (inference) on float32 CPU tensors it runs the native
+    :func:`overseg.ops.submconv`, which skips absent neighbours (entries >= V) instead of
+    gathering the zero padding row; otherwise the gather-GEMM autograd function above."""
     if x.dtype != weight.dtype:
         x = x.to(weight.dtype)
+    if _native_ok(x, weight, kmap):
+        out = ops.submconv(x.detach(), kmap, weight.detach(), threads=torch.get_num_threads())
+        return torch.from_numpy(out)
     return _SubMConvFn.apply(x, weight, kmap)
 
 
