@@ -43,6 +43,22 @@ def test_chunking_invariance_in_tile_cores(model, rng):
     assert np.median((whole * split).sum(1)) > 0.98
 
 
+def test_tiles_even_cover_every_point_once(model, rng):
+    xy = rng.uniform(3.0, 33.0, (5000, 2))
+    xy[:50] = 3.0 + np.round((xy[:50] - 3.0) / 15.0) * 15.0  # points on the tile edges, corners 3 and 33
+    tiles = inference._tiles(xy, 16.0, 10**9)
+    # 30 m of extent -> 2 x 2 equal tiles of ~15 m starting at the minimum, not 16 m + a sliver
+    assert len(tiles) == 4
+    assert all(abs(s - 15.0) < 0.1 for _, _, s in tiles)
+    assert min(t[0] for t in tiles) == xy[:, 0].min() and min(t[1] for t in tiles) == xy[:, 1].min()
+    for tile, halo in ((7.5, 3.0), (10.0, 2.0)):
+        z = embed(model, _cloud(rng, n=3000), tile=tile, halo=halo, threads=1)
+        np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-4)  # no row left empty
+    grid = np.stack(np.meshgrid(np.arange(0, 30.01, 2.5), np.arange(0, 30.01, 2.5)), -1).reshape(-1, 2)
+    z = embed(model, np.c_[grid, np.zeros(len(grid))] + 1000.0, tile=7.5, halo=3.0, threads=1)
+    np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-4)
+
+
 def test_embed_is_deterministic_and_threads_independent(model, rng):
     xyz = _cloud(rng, n=2000, extent=15.0)
     a = embed(model, xyz, threads=1)

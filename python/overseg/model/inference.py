@@ -10,8 +10,12 @@
   (``tile`` metres, split further by a quadtree until a tile holds at most ``max_points``
   points), each tile is run with a ``halo`` of context around it, and every point takes the
   embedding computed in the tile whose *core* contains it. All tiles share one voxel grid,
-  so pooling parents and kernel maps agree across tiles; only patch attention and the
-  receptive field near a tile border see different context, which the halo absorbs.
+  so pooling parents and kernel maps agree across tiles; the halo absorbs the receptive
+  field near a tile border. Patch attention cuts the tile's voxels, sorted along a curve,
+  into runs of ``patch_size``, so any change of a tile's voxel set moves patch borders
+  throughout the tile: tiled embeddings differ from an untiled pass by a few percent
+  wherever patches move (bundled model, 1M-point urban scene: mean cosine 0.991 to the
+  untiled pass for 50 m and for 150 m tiles alike).
 """
 
 from __future__ import annotations
@@ -34,6 +38,11 @@ __all__ = ["DEFAULT_WEIGHTS", "weights_path", "save_checkpoint", "load_checkpoin
 
 #: File name of the bundled default model inside ``overseg/weights/``.
 DEFAULT_WEIGHTS = "overseg_ptv3_tiny.pt"
+_EPS = 1e-6
+#: Default tile edge of :func:`embed`, metres. The encoder sees no further than its
+#: receptive field and 128-voxel attention patches whatever the tile, so the tile only
+#: trades memory for halo overhead ((tile + 2 halo)^2 / tile^2: 2.3x at 50 m, 1.4x at 150 m).
+DEFAULT_TILE = 150.0
 _FORMAT = "overseg-model"
 
 
@@ -120,16 +129,24 @@ def _levels(model: OversegModel) -> int:
 
 
 def _tiles(xy: np.ndarray, tile: float, max_points: int) -> List[Tuple[float, float, float]]:
-    """Square tiles (x0, y0, size) covering ``xy`` (>= 0), quadtree-split above max_points."""
+    """Square tiles (x0, y0, size) covering ``xy``, on a grid starting at the minimum x and y
+    of the points (no tile core wasted on empty margin), of the largest size <= ``tile``
+    that divides the extent evenly, quadtree-split above max_points."""
     if len(xy) == 0:
         return []
-    nx = int(np.floor(xy[:, 0].max() / tile)) + 1
-    ny = int(np.floor(xy[:, 1].max() / tile)) + 1
-    key = np.floor(xy[:, 0] / tile).astype(np.int64) * ny + np.floor(xy[:, 1] / tile).astype(np.int64)
+    lo = xy.min(axis=0)
+    # even tiles no larger than `tile` (no thin last row), a hair wider so the maximum fits
+    ext = xy.max(axis=0) - lo
+    even = float(np.max(ext / np.maximum(np.ceil(ext / tile), 1.0)))
+    tile = min(tile, even * (1 + 1e-9) + 1e-6)
+    nx = int(np.floor((xy[:, 0].max() - lo[0]) / tile)) + 1
+    ny = int(np.floor((xy[:, 1].max() - lo[1]) / tile)) + 1
+    key = (np.floor((xy[:, 0] - lo[0]) / tile).astype(np.int64) * ny
+           + np.floor((xy[:, 1] - lo[1]) / tile).astype(np.int64))
     counts = np.bincount(key, minlength=nx * ny)
     out: List[Tuple[float, float, float]] = []
-    stack = [(i * tile, j * tile, tile, int(counts[i * ny + j])) for i in range(nx) for j in range(ny)
-             if counts[i * ny + j] > 0]
+    stack = [(lo[0] + i * tile, lo[1] + j * tile, tile, int(counts[i * ny + j])) for i in range(nx)
+             for j in range(ny) if counts[i * ny + j] > 0]
     while stack:
         x0, y0, s, c = stack.pop()
         if c <= max_points or s <= 1.0:
@@ -157,7 +174,7 @@ def embed(
     progress: bool = False,
     tile: Optional[float] = None,
     halo: Optional[float] = None,
-    max_points: int = 300_000,
+    max_points: int = 600_000,
 ) -> np.ndarray:
     """Per-point embeddings of a point cloud, computed tile by tile.
 
@@ -174,9 +191,9 @@ def embed(
     progress : bool
         tqdm bar over tiles.
     tile, halo : float, optional
-        Tile edge and context margin in metres (default: the training block size stored in
-        the checkpoint, else 50 m; halo 10% of the tile, at least 8 coarsest voxels and, with
-        the "height" input, half the ground-estimate window).
+        Largest tile edge and context margin in metres (default :data:`DEFAULT_TILE` = 150
+        m, shrunk so that equal tiles span the cloud; halo 10% of the tile, at least 8
+        coarsest voxels and, with the "height" input, half the ground-estimate window).
     max_points : int
         Tiles are split until a tile's core holds at most this many points; bounds memory.
 
@@ -203,7 +220,7 @@ def embed(
         return out
     coarse = model.voxel_size * (2 ** (_levels(model) - 1))
     if tile is None:
-        tile = float(model.config.get("block_size", 50.0))
+        tile = DEFAULT_TILE
     if halo is None:
         halo = max(0.1 * tile, 8 * coarse)
         if "height" in model.recipe:  # the local ground estimate looks GROUND_WINDOW / 2 around
@@ -223,6 +240,7 @@ def embed(
     order = np.argsort(bkey, kind="stable")
     skey = bkey[order]
     device = next(model.parameters()).device
+    done = np.zeros(len(pts), dtype=bool)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -248,13 +266,17 @@ def embed(
                 inside = (p[:, 0] >= lo_x) & (p[:, 0] < hi_x) & (p[:, 1] >= lo_y) & (p[:, 1] < hi_y)
                 idx = idx[inside]
                 p = p[inside]
-                core = (p[:, 0] >= x0) & (p[:, 0] < x0 + s) & (p[:, 1] >= y0) & (p[:, 1] < y0 + s)
+                # cores widened by 1 um and first tile wins: a point on a rounded tile edge
+                # still gets exactly one tile
+                core = ((p[:, 0] >= x0 - _EPS) & (p[:, 0] < x0 + s + _EPS) & (p[:, 1] >= y0 - _EPS)
+                        & (p[:, 1] < y0 + s + _EPS) & ~done[idx])
                 if not core.any():
                     continue
                 f = [feat[idx]] if feat is not None else None
                 batch = model.prepare([p], f, origins=[np.zeros(3)], device=device, threads=threads)
                 z = model(batch)[batch.point_voxel[torch.from_numpy(np.flatnonzero(core)).to(device)]]
                 out[idx[core]] = z.float().cpu().numpy()
+                done[idx[core]] = True
                 if bar is not None:
                     bar.update(1)
     finally:
