@@ -106,6 +106,26 @@ def test_patch_attention_equals_full_attention_in_one_patch(rng):
     torch.testing.assert_close(got, ref, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.parametrize("n_cells, patch", [(150, 16), (150, 50), (40, 64), (96, 32)])
+def test_patch_attention_sorted_path_equals_padded_path(rng, n_cells, patch):
+    """One block (inference): unmasked full patches + the short last patch equal the
+    padded, masked patches; gradients flow through the sorted path too."""
+    level = random_level(rng, n_cells=n_cells, side=8, n_blocks=1)
+    assert level.sorted_patches("z", patch) is not None
+    assert random_level(rng, n_cells=30, side=8, n_blocks=3).sorted_patches("z", 16) is None
+    attn = PatchAttention(8, 2, patch_size=patch)
+    x = torch.randn(len(level), 8, requires_grad=True)
+    for order in ("z", "hilbert-trans"):
+        got = attn(x, level, order)
+        plain = SparseLevel(level.coords_np, level.batch_np, 1, torch.device("cpu"))
+        plain.sorted_patches = lambda *a: None  # force the padded, masked path
+        ref = attn(x, plain, order)
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-6)
+        g1, = torch.autograd.grad(got.square().sum(), x)
+        g2, = torch.autograd.grad(ref.square().sum(), x)
+        torch.testing.assert_close(g1, g2, rtol=1e-4, atol=1e-5)
+
+
 def test_patches_never_span_blocks_and_cover_every_voxel(rng):
     level = random_level(rng, n_cells=70, n_blocks=3)
     for order in ("z", "z-trans", "hilbert", "hilbert-trans"):

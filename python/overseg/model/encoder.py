@@ -52,6 +52,9 @@ class PatchAttention(nn.Module):
         v, c = x.shape
         if v == 0:
             return self.proj(x)
+        fast = level.sorted_patches(order, self.patch_size)
+        if fast is not None:
+            return self._forward_sorted(x, *fast)
         idx, mask, where = level.patches(order, self.patch_size)
         n_p, p = idx.shape
         h = self.heads
@@ -63,6 +66,25 @@ class PatchAttention(nn.Module):
         out = F.scaled_dot_product_attention(q, k, vv, attn_mask=attn_mask)
         out = out.transpose(1, 2).reshape(n_p * p, c)[where]
         return self.proj(out)
+
+    def _forward_sorted(self, x: Tensor, perm: Tensor, inv: Tensor, p: int) -> Tensor:
+        """Same attention when all padding of the patches is at the end (one block, as in
+        inference): full patches in one unmasked call, the shorter last patch in a second
+        one on its real voxels only; no padding rows, no mask (masked keys weigh exactly 0
+        in the padded form, so only float rounding differs)."""
+        v, c = x.shape
+        h = self.heads
+        qkv = self.qkv(x[perm])  # (V, 3C) along the curve
+        n_full = v // p
+        outs = []
+        for s, n_p, pp in ((0, n_full, p), (n_full * p, 1 if v % p else 0, v % p)):
+            if n_p == 0:
+                continue
+            t = qkv[s:s + n_p * pp].view(n_p, pp, 3, h, c // h).permute(2, 0, 3, 1, 4)
+            o = F.scaled_dot_product_attention(t[0], t[1], t[2])  # (n_p, H, pp, Ch)
+            outs.append(o.transpose(1, 2).reshape(n_p * pp, c))
+        out = outs[0] if len(outs) == 1 else torch.cat(outs, dim=0)
+        return self.proj(out)[inv]
 
 
 class PTv3Block(nn.Module):

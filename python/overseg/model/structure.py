@@ -155,6 +155,21 @@ class SparseLevel:
             self._cache[key] = (t_idx, t_idx < v, torch.from_numpy(where).to(self.device))
         return self._cache[key]  # type: ignore[return-value]
 
+    def sorted_patches(self, order: str, size: int) -> Optional[Tuple[Tensor, Tensor, int]]:
+        """When the only padding of :meth:`patches` is at the very end (one block, or every
+        block but the last a multiple of the patch size), ``(perm, inverse, P)``: the
+        voxels along the curve, their inverse permutation and the patch size; else None.
+        Patch ``j`` is then ``perm[j*P:(j+1)*P]`` (the last one shorter), no padding rows."""
+        key = ("spatch", order, int(size))
+        if key not in self._cache:
+            idx, _, where = self.patches(order, size)
+            v = len(self)
+            head = idx.reshape(-1)[:v]
+            # all real voxels first: head is the curve order and ``where`` its inverse
+            ok = v > 0 and bool((head < v).all())
+            self._cache[key] = (head, where, int(idx.shape[1])) if ok else None
+        return self._cache[key]  # type: ignore[return-value]
+
     def down(self) -> Tuple[Tensor, SparseLevel]:
         """Stride-2 parent of each voxel (V,) int64 and the coarser level."""
         if "down" not in self._cache:
