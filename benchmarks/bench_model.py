@@ -8,7 +8,8 @@ and saved to a temporary .npy; a fresh subprocess loads it and runs
 ``segment(xyz, model=MODEL, threads=T, return_details=True)``, so its peak RSS
 (``ru_maxrss``) belongs to the pipeline (it includes the input array). The time of the
 encoder alone (``overseg.model.embed`` on the voxel centroids) is reported from the stage
-timings ("descriptors"). With ``--points`` below 10M the 10M figure is extrapolated
+timings ("descriptors") and, separately, by wrapping ``overseg.model.embed`` in the child
+(wall and CPU time, peak RSS before and after it). With ``--points`` below 10M the 10M figure is extrapolated
 linearly and the section says so.
 
 Card mode: the model-card numbers. The held-out ALS files (never in the training set) are
@@ -47,16 +48,27 @@ CHILD = r"""
 import json, resource, sys, time
 import numpy as np
 import torch
+import overseg.model as model_mod
 from overseg import segment
 xyz = np.load(sys.argv[1])
 threads = int(sys.argv[2]); model = None if sys.argv[3] == "none" else sys.argv[3]
-rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-t = time.perf_counter()
+rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+rss0 = rss()
+emb = {}
+_embed = model_mod.embed
+def timed_embed(*a, **kw):  # the encoder alone, inside segment's "descriptors" stage
+    emb["rss_before_kb"] = rss()
+    t, c = time.perf_counter(), time.process_time()
+    out = _embed(*a, **kw)
+    emb.update(wall=time.perf_counter() - t, cpu=time.process_time() - c, rss_after_kb=rss(), n=len(a[1]))
+    return out
+model_mod.embed = timed_embed
+t, c = time.perf_counter(), time.process_time()
 det = segment(xyz, model=model, threads=threads, return_details=True)
-wall = time.perf_counter() - t
-print(json.dumps({"wall": wall, "timings": det.timings, "mode": det.mode, "n_superpoints": det.n_superpoints,
-                  "n_voxels": int(len(det.voxel_counts)), "rss_input_kb": rss0,
-                  "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+wall, cpu = time.perf_counter() - t, time.process_time() - c
+print(json.dumps({"wall": wall, "cpu": cpu, "timings": det.timings, "cpu_timings": det.cpu_timings,
+                  "embed": emb, "mode": det.mode, "n_superpoints": det.n_superpoints,
+                  "n_voxels": int(len(det.voxel_counts)), "rss_input_kb": rss0, "peak_rss_kb": rss(),
                   "torch_threads": torch.get_num_threads()}))
 """
 
@@ -91,12 +103,25 @@ def speed(args, argv) -> int:
         del cloud
         res = _child(CHILD, path, str(args.threads), args.model)
     tm = res["timings"]
+    ctm = res.get("cpu_timings", {})
+    emb = res.get("embed") or {}
     scale = 10_000_000 / n
     gib = res["peak_rss_kb"] / 2**20
     extrap = n < 10_000_000
-    rows = [(k, f"{v:.2f}") for k, v in tm.items() if k != "total"]
-    rows.append(("**total**", f"**{res['wall']:.2f}**"))
+    rows = []
+    for k, v in tm.items():
+        if k == "total":
+            continue
+        rows.append((k, f"{v:.2f} / {ctm.get(k, float('nan')):.2f}"))
+        if k == "descriptors" and emb:
+            rows.append(("- of which embed (overseg.model.embed)", f"{emb['wall']:.2f} / {emb['cpu']:.2f}"))
+            rows.append(("- of which the rest (xyz columns, counts)",
+                         f"{v - emb['wall']:.2f} / {ctm.get(k, float('nan')) - emb['cpu']:.2f}"))
+    rows.append(("**total**", f"**{res['wall']:.2f} / {res.get('cpu', float('nan')):.2f}**"))
     rows.append(("peak RSS (GiB, incl. input array)", f"{gib:.2f}"))
+    if emb:
+        rows.append(("peak RSS before / after embed (GiB)",
+                     f"{emb['rss_before_kb'] / 2**20:.2f} / {emb['rss_after_kb'] / 2**20:.2f}"))
     cmd = "python benchmarks/bench_model.py " + " ".join(argv if argv is not None else sys.argv[1:])
     est = res["wall"] * scale
     lines = [
@@ -116,7 +141,10 @@ def speed(args, argv) -> int:
     else:
         lines.append(f"- targets (10M points, 2 cores): <= 30 s -> {'met' if res['wall'] <= 30 else 'NOT met'}; "
                      f"peak RSS <= 4 GB (3.73 GiB) -> {'met' if gib <= 3.73 else 'NOT met'}")
-    lines += ["", "| stage | seconds |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
+    if emb:
+        lines.append(f"- embed: {emb['n']:,} voxel centroids, {emb['wall']:.1f} s wall / {emb['cpu']:.1f} s CPU "
+                     f"(~{emb['wall'] * scale:.0f} s at 10M points if linear)")
+    lines += ["", "| stage | wall / CPU seconds |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
     _append("\n".join(lines) + "\n", args.no_append)
     return 0
 
