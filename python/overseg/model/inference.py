@@ -239,6 +239,7 @@ def embed(
     bkey = bx * nby + by
     order = np.argsort(bkey, kind="stable")
     skey = bkey[order]
+    del bx, by, bkey
     device = next(model.parameters()).device
     done = np.zeros(len(pts), dtype=bool)
     bar = None
@@ -277,6 +278,8 @@ def embed(
                 z = model(batch)[batch.point_voxel[torch.from_numpy(np.flatnonzero(core)).to(device)]]
                 out[idx[core]] = z.float().cpu().numpy()
                 done[idx[core]] = True
+                # drop this tile's activations and cached maps before the next tile is built
+                del batch, z, p, idx, core, cand
                 if bar is not None:
                     bar.update(1)
     finally:
