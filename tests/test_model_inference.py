@@ -59,6 +59,19 @@ def test_tiles_even_cover_every_point_once(model, rng):
     np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-4)
 
 
+def test_embed_into_out_view(model, rng):
+    xyz = _cloud(rng, n=2000, extent=15.0)
+    ref = embed(model, xyz, threads=1)
+    wide = np.full((len(xyz), model.out_dim + 3), 7.0, dtype=np.float32)
+    got = embed(model, xyz, threads=1, out=wide[:, : model.out_dim])
+    assert np.shares_memory(got, wide)
+    np.testing.assert_array_equal(wide[:, : model.out_dim], ref)
+    assert (wide[:, model.out_dim:] == 7.0).all()
+    for bad in (np.zeros((len(xyz), model.out_dim)), np.zeros((3, model.out_dim), np.float32), [[0.0]]):
+        with pytest.raises(InputError, match="out"):
+            embed(model, xyz, threads=1, out=bad)
+
+
 def test_embed_is_deterministic_and_threads_independent(model, rng):
     xyz = _cloud(rng, n=2000, extent=15.0)
     a = embed(model, xyz, threads=1)

@@ -29,7 +29,7 @@ from typing import Any, Dict, List, Optional, Tuple, Union
 import numpy as np
 import torch
 
-from .._validate import as_float_matrix, as_points, check_threads
+from .._validate import as_float_matrix, as_points, check_threads, describe
 from ..errors import InputError
 from .core import OversegModel
 from .structure import GROUND_WINDOW
@@ -175,6 +175,7 @@ def embed(
     tile: Optional[float] = None,
     halo: Optional[float] = None,
     max_points: int = 600_000,
+    out: Optional[np.ndarray] = None,
 ) -> np.ndarray:
     """Per-point embeddings of a point cloud, computed tile by tile.
 
@@ -196,6 +197,9 @@ def embed(
         coarsest voxels and, with the "height" input, half the ground-estimate window).
     max_points : int
         Tiles are split until a tile's core holds at most this many points; bounds memory.
+    out : (M, d) float32 array, optional
+        Written in place and returned instead of a new array; may be a view such as the
+        first d columns of a wider descriptor matrix (saves a copy of M x d floats).
 
     Returns
     -------
@@ -215,7 +219,11 @@ def embed(
                 f"features: expected shape ({len(pts)}, {model.n_feat}), got {feat.shape}"
             )
     d = model.out_dim
-    out = np.zeros((len(pts), d), dtype=np.float32)
+    if out is None:
+        out = np.zeros((len(pts), d), dtype=np.float32)
+    elif (not isinstance(out, np.ndarray) or out.dtype != np.float32 or out.shape != (len(pts), d)
+          or not out.flags.writeable):
+        raise InputError(f"out: expected a writable float32 array of shape ({len(pts)}, {d}), got {describe(out)}")
     if len(pts) == 0:
         return out
     coarse = model.voxel_size * (2 ** (_levels(model) - 1))
