@@ -48,6 +48,40 @@ def test_submconv_gradcheck(rng):
     assert torch.autograd.gradcheck(lambda a, b: submconv(a, b, km), (x, w))
 
 
+def test_submconv_native_inference_equals_gather_gemm(rng):
+    """Inference (no autograd, float32) takes the native pair kernel; training the
+    gather-GEMM autograd function. Both give the same convolution."""
+    from overseg.model.sparse_conv import _SubMConvFn
+
+    level = random_level(rng, n_cells=150, side=7)
+    km = level.kernel_map()
+    for cin, cout in ((5, 16), (16, 16), (32, 64), (3, 7)):
+        x = torch.randn(len(level), cin)
+        w = torch.randn(27, cin, cout)
+        ref = _SubMConvFn.apply(x.double(), w.double(), km)
+        with torch.inference_mode():
+            got = submconv(x, w, km)
+        with torch.no_grad():
+            got2 = submconv(x, w, km)
+        scale = float(ref.abs().max())  # float32 sums of up to 27 * cin terms
+        torch.testing.assert_close(got.double(), ref, rtol=0, atol=2e-6 * scale)
+        torch.testing.assert_close(got2, got, rtol=0, atol=0)
+
+
+def test_submconv_training_gradients_flow(rng):
+    level = random_level(rng, n_cells=80, side=6)
+    conv = SubMConv3d(4, 6)
+    x = torch.randn(len(level), 4, requires_grad=True)
+    y = conv(x, level)
+    assert y.requires_grad
+    y.square().sum().backward()
+    assert x.grad is not None and x.grad.abs().sum() > 0
+    assert conv.weight.grad is not None and conv.weight.grad.abs().sum() > 0
+    with torch.no_grad():
+        y_eval = conv(x, level)  # native path
+    torch.testing.assert_close(y_eval, y.detach(), rtol=1e-5, atol=1e-5)
+
+
 def test_down_up_conv_shapes_and_parents(rng):
     level = random_level(rng, side=8, n_cells=100)
     x = torch.randn(len(level), 4, requires_grad=True)
@@ -70,6 +104,26 @@ def test_patch_attention_equals_full_attention_in_one_patch(rng):
     w = torch.softmax(qkv[0] @ qkv[1].transpose(1, 2) / 2.0, dim=-1)
     ref = attn.proj((w @ qkv[2]).transpose(0, 1).reshape(len(x), 8))
     torch.testing.assert_close(got, ref, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("n_cells, patch", [(150, 16), (150, 50), (40, 64), (96, 32)])
+def test_patch_attention_sorted_path_equals_padded_path(rng, n_cells, patch):
+    """One block (inference): unmasked full patches + the short last patch equal the
+    padded, masked patches; gradients flow through the sorted path too."""
+    level = random_level(rng, n_cells=n_cells, side=8, n_blocks=1)
+    assert level.sorted_patches("z", patch) is not None
+    assert random_level(rng, n_cells=30, side=8, n_blocks=3).sorted_patches("z", 16) is None
+    attn = PatchAttention(8, 2, patch_size=patch)
+    x = torch.randn(len(level), 8, requires_grad=True)
+    for order in ("z", "hilbert-trans"):
+        got = attn(x, level, order)
+        plain = SparseLevel(level.coords_np, level.batch_np, 1, torch.device("cpu"))
+        plain.sorted_patches = lambda *a: None  # force the padded, masked path
+        ref = attn(x, plain, order)
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-6)
+        g1, = torch.autograd.grad(got.square().sum(), x)
+        g2, = torch.autograd.grad(ref.square().sum(), x)
+        torch.testing.assert_close(g1, g2, rtol=1e-4, atol=1e-5)
 
 
 def test_patches_never_span_blocks_and_cover_every_voxel(rng):
