@@ -8,7 +8,7 @@ and saved to a temporary .npy; a fresh subprocess loads it and runs
 ``segment(xyz, model=MODEL, threads=T, return_details=True)``, so its peak RSS
 (``ru_maxrss``) belongs to the pipeline (it includes the input array). The time of the
 encoder alone (``overseg.model.embed`` on the voxel centroids) is reported from the stage
-timings ("descriptors") and, separately, by wrapping ``overseg.model.embed`` in the child
+timings ("embed") and, separately, by wrapping ``overseg.model.embed`` in the child
 (wall and CPU time, peak RSS before and after it). With ``--points`` below 10M the 10M figure is extrapolated
 linearly and the section says so.
 
@@ -56,7 +56,7 @@ rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 rss0 = rss()
 emb = {}
 _embed = model_mod.embed
-def timed_embed(*a, **kw):  # the encoder alone, inside segment's "descriptors" stage
+def timed_embed(*a, **kw):  # the encoder alone, inside segment's "embed" stage
     emb["rss_before_kb"] = rss()
     t, c = time.perf_counter(), time.process_time()
     out = _embed(*a, **kw)
@@ -113,9 +113,9 @@ def speed(args, argv) -> int:
         if k == "total":
             continue
         rows.append((k, f"{v:.2f} / {ctm.get(k, float('nan')):.2f}"))
-        if k == "descriptors" and emb:
-            rows.append(("- of which embed (overseg.model.embed)", f"{emb['wall']:.2f} / {emb['cpu']:.2f}"))
-            rows.append(("- of which the rest (xyz columns, counts)",
+        if k == "embed" and emb:
+            rows.append(("- of which overseg.model.embed", f"{emb['wall']:.2f} / {emb['cpu']:.2f}"))
+            rows.append(("- of which the rest (loading the model)",
                          f"{v - emb['wall']:.2f} / {ctm.get(k, float('nan')) - emb['cpu']:.2f}"))
     rows.append(("**total**", f"**{res['wall']:.2f} / {res.get('cpu', float('nan')):.2f}**"))
     rows.append(("peak RSS (GiB, incl. input array)", f"{gib:.2f}"))
@@ -133,7 +133,7 @@ def speed(args, argv) -> int:
         f"- command: `{cmd.strip()}`",
         f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets); segment voxel 0.1 m -> "
         f"{res['n_voxels']:,} voxels, {res['n_superpoints']:,} superpoints, mode {res['mode']}",
-        "- the encoder runs in the 'descriptors' stage (overseg.model.embed, tiled)",
+        "- the encoder runs in the 'embed' stage (overseg.model.embed, tiled)",
     ]
     if extrap:
         lines.append(f"- 10M points NOT measured: linear extrapolation x{scale:.1f} gives ~{est:.0f} s "

@@ -321,8 +321,15 @@ def _check_model(model: Any) -> Any:
     return model
 
 
-def _embed(model: Any, voxel_xyz: np.ndarray, feats: np.ndarray | None, threads: int, progress: bool) -> np.ndarray | None:
-    """Learned per-voxel embeddings, or None (with a warning) when the default model is unavailable."""
+def _embed(
+    model: Any, voxel_xyz: np.ndarray, feats: np.ndarray | None, threads: int, progress: bool, extra_cols: int = 0
+) -> np.ndarray | None:
+    """Learned per-voxel embeddings, or None (with a warning) when the default model is unavailable.
+
+    The result has ``extra_cols`` more (uninitialised) columns for the caller to fill: the
+    encoder writes straight into the left block, so no (M, d) copy is made for the
+    concatenation (1.2 GB at 10M voxels).
+    """
     try:
         from . import model as model_mod  # imports torch
 
@@ -337,16 +344,18 @@ def _embed(model: Any, voxel_xyz: np.ndarray, feats: np.ndarray | None, threads:
             stacklevel=3,
         )
         return None
-    emb = model_mod.embed(
-        net,
-        voxel_xyz,
-        None if feats is None else feats.astype(np.float32),
-        threads=threads,
-        progress=progress,
-    )
+    f32 = None if feats is None else feats.astype(np.float32)
+    d = getattr(net, "out_dim", None)
+    if isinstance(d, numbers.Integral) and d > 0:
+        buf = np.empty((len(voxel_xyz), int(d) + extra_cols), dtype=np.float32)
+        model_mod.embed(net, voxel_xyz, f32, threads=threads, progress=progress, out=buf[:, : int(d)])
+        return buf
+    emb = model_mod.embed(net, voxel_xyz, f32, threads=threads, progress=progress)
     emb = np.ascontiguousarray(as_array(emb, "embeddings"), dtype=np.float32)
     if emb.ndim != 2 or len(emb) != len(voxel_xyz):
         raise InputError(f"model: embed returned {describe(emb)}, expected ({len(voxel_xyz)}, d)")
+    if extra_cols:
+        emb = np.concatenate([emb, np.empty((len(emb), extra_cols), dtype=np.float32)], axis=1)
     return emb
 
 
@@ -457,7 +466,7 @@ def segment(
         # which needs the wider feature neighbourhood in the k-NN query below
         desc = None
         if model is not None:
-            desc = _embed(model, means, vfeat, threads, progress)
+            desc = _embed(model, means, vfeat, threads, progress, extra_cols=3 if WEIGHTS["xyz"] else 0)
             if desc is None:
                 mode = "geometric"
             stages.done("embed")
@@ -479,7 +488,7 @@ def segment(
             desc = geometric_descriptors(local, neighbors, vfeat, spatial_scale=scale, threads=threads)
         elif WEIGHTS["xyz"]:
             # learned embeddings + xyz / s for compactness (the cluster kernel's recommendation)
-            desc = np.ascontiguousarray(np.concatenate([desc, (WEIGHTS["xyz"] / scale) * local], axis=1), dtype=np.float32)
+            np.multiply(local, np.float32(WEIGHTS["xyz"] / scale), out=desc[:, -3:])
         del neighbors
         stages.done("descriptors")
 
