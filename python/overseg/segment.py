@@ -470,6 +470,8 @@ def segment(
             if desc is None:
                 mode = "geometric"
             stages.done("embed")
+        if not return_details:
+            means = None  # float64 voxel means: only the details need them from here on
 
         # 2. one k-NN query: descriptor neighbourhoods and the adjacency graph (distances
         # are not kept: they would hold N x k floats through the clustering)
