@@ -66,6 +66,8 @@ WEIGHTS = {
     "features": 0.5,  # robust-standardised per-point attributes (intensity, colour)
 }
 HEIGHT_SCALE = 4.0
+#: weight of the xyz / spatial_scale columns appended to learned embeddings (model mode)
+MODEL_XYZ_WEIGHT = 1.0
 #: spatial scale of the xyz features = SPATIAL_ALPHA x the expected superpoint side
 SPATIAL_ALPHA = 30.0
 #: cell (m) used to estimate the scanned surface area (occupied cells x cell^2)
@@ -466,7 +468,7 @@ def segment(
         # which needs the wider feature neighbourhood in the k-NN query below
         desc = None
         if model is not None:
-            desc = _embed(model, means, vfeat, threads, progress, extra_cols=3 if WEIGHTS["xyz"] else 0)
+            desc = _embed(model, means, vfeat, threads, progress, extra_cols=3 if MODEL_XYZ_WEIGHT else 0)
             if desc is None:
                 mode = "geometric"
             stages.done("embed")
@@ -488,9 +490,9 @@ def segment(
         scale = SPATIAL_ALPHA * side
         if desc is None:
             desc = geometric_descriptors(local, neighbors, vfeat, spatial_scale=scale, threads=threads)
-        elif WEIGHTS["xyz"]:
+        elif MODEL_XYZ_WEIGHT:
             # learned embeddings + xyz / s for compactness (the cluster kernel's recommendation)
-            np.multiply(local, np.float32(WEIGHTS["xyz"] / scale), out=desc[:, -3:])
+            np.multiply(local, np.float32(MODEL_XYZ_WEIGHT / scale), out=desc[:, -3:])
         del neighbors
         stages.done("descriptors")
 
