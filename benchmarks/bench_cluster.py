@@ -58,7 +58,14 @@ def child(args: argparse.Namespace) -> None:
     from overseg import ops
 
     g = np.load(args.graph)
-    edges, feats, weights = g["edges"], g["features"], g["weights"]
+    feats, weights = g["features"], g["weights"]
+    if args.int32:  # cached once as .npy, so that the int64 array never counts in the peak RSS
+        p32 = Path(str(args.graph) + ".e32.npy")
+        if not p32.exists():
+            np.save(p32, g["edges"].astype(np.int32))
+        edges = np.load(p32)
+    else:
+        edges = g["edges"]
     target = int(args.target or g["n_superpoints"])
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0, c0 = time.perf_counter(), time.process_time()
@@ -89,6 +96,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--target", type=int, default=0, help="superpoint count (default: what segment() asked for)")
     ap.add_argument("--core", default=None, help="directory with overseg/_core*.so to use instead (baseline)")
+    ap.add_argument("--base-coarsen", type=float, default=None, help="coarsen of the --core baseline run (default exact)")
+    ap.add_argument("--int32", action="store_true", help="pass the edges as int32 (E, 2) (baseline: int64)")
+    ap.add_argument("--exact-energy", type=float, default=None, help="Ward energy of the exact greedy (skips no run)")
     ap.add_argument("--child-coarsen", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--labels", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -103,7 +113,8 @@ def main() -> None:
     g = np.load(graph)
     print(f"graph: {len(g['features'])} nodes, {len(g['edges'])} edges, {g['features'].shape[1]} features, "
           f"target {int(args.target or g['n_superpoints'])}, threads {args.threads}", flush=True)
-    runs = [("base exact", None, args.core)] if args.core else []
+    bc = args.base_coarsen
+    runs = [(f"base c={bc:g}" if bc else "base exact", bc, args.core)] if args.core else []
     runs += [(f"coarsen={c:g}" if c else "exact", c, None) for c in args.coarsen]
     energies = {}
     for name, c, core in runs:
@@ -112,8 +123,10 @@ def main() -> None:
         env["PYTHONPATH"] = os.pathsep.join(p for p in (core, str(ROOT / "python"), env.get("PYTHONPATH")) if p)
         cmd = [sys.executable, __file__, "--graph", str(graph), "--threads", str(args.threads), "--labels", labels,
                "--target", str(args.target)]
-        if c is not None and core is None:
+        if c is not None:
             cmd += ["--child-coarsen", str(c)]
+        if args.int32 and core is None:
+            cmd += ["--int32"]
         out = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if out.returncode:
             print(name, "failed:", out.stderr[-2000:], flush=True)
@@ -122,10 +135,11 @@ def main() -> None:
         lab = np.load(labels)
         os.unlink(labels)
         energies[name] = ward_energy(lab, g["features"], g["weights"])
-        ref = energies.get("base exact", energies.get("exact"))
+        ref = args.exact_energy or energies.get("base exact", energies.get("exact"))
         rel = f"{energies[name] / ref:.4f}" if ref else "-"
         print(f"{name:>12}: wall {r['wall']:7.2f} s  cpu {r['cpu']:7.2f} s  peak RSS {r['rss_mb']:6.0f} MB "
-              f"(+{r['rss_rise_mb']:5.0f} MB over inputs)  count {r['count']}  Ward energy / exact's {rel}", flush=True)
+              f"(+{r['rss_rise_mb']:5.0f} MB over inputs)  count {r['count']}  Ward energy {energies[name]:.6g}"
+              f" / exact's {rel}", flush=True)
 
 
 if __name__ == "__main__":

@@ -313,8 +313,9 @@ overseg::ClusterOptions cluster_options(index_t n_target, double regularization,
 }
 
 // weights / edge_weights: empty arrays mean "all ones".
-template <class T>
-Out<index_t> cluster_superpoints_impl(In2<index_t> edges, In2<T> features, In1<double> weights,
+// edges: (E, 2) int64 or int32 (read in place, no widened copy).
+template <class T, class I>
+Out<index_t> cluster_superpoints_impl(In2<I> edges, In2<T> features, In1<double> weights,
                                       In1<double> edge_weights, index_t n_target, double regularization,
                                       double size_exponent, double boundary_weight, double boundary_exponent,
                                       double coarsen, int threads) {
@@ -330,7 +331,7 @@ Out<index_t> cluster_superpoints_impl(In2<index_t> edges, In2<T> features, In1<d
     std::vector<index_t> out;
     {
         nb::gil_scoped_release release;
-        out = overseg::cluster_superpoints<T>(edges.data(), e, features.data(), n, c, w, ew, opt, threads);
+        out = overseg::cluster_superpoints<T, I>(edges.data(), e, features.data(), n, c, w, ew, opt, threads);
     }
     return to_numpy(std::move(out), {n});
 }
@@ -353,10 +354,17 @@ Out<index_t> cluster_grid_impl(In3<T> image, nb::ndarray<const std::uint8_t, nb:
 }
 
 void bind_cluster(nb::module_& m) {
-    m.def("cluster_superpoints_f32", &cluster_superpoints_impl<float>, "edges"_a.noconvert(), "features"_a.noconvert(),
+    // int64 and int32 edge overloads (noconvert: an int32 array takes the second one as is)
+    m.def("cluster_superpoints_f32", &cluster_superpoints_impl<float, index_t>, "edges"_a.noconvert(), "features"_a.noconvert(),
           "weights"_a.noconvert(), "edge_weights"_a.noconvert(), "n_target"_a, "regularization"_a, "size_exponent"_a,
           "boundary_weight"_a, "boundary_exponent"_a, "coarsen"_a, "threads"_a);
-    m.def("cluster_superpoints_f64", &cluster_superpoints_impl<double>, "edges"_a.noconvert(),
+    m.def("cluster_superpoints_f32", &cluster_superpoints_impl<float, std::int32_t>, "edges"_a.noconvert(), "features"_a.noconvert(),
+          "weights"_a.noconvert(), "edge_weights"_a.noconvert(), "n_target"_a, "regularization"_a, "size_exponent"_a,
+          "boundary_weight"_a, "boundary_exponent"_a, "coarsen"_a, "threads"_a);
+    m.def("cluster_superpoints_f64", &cluster_superpoints_impl<double, index_t>, "edges"_a.noconvert(),
+          "features"_a.noconvert(), "weights"_a.noconvert(), "edge_weights"_a.noconvert(), "n_target"_a,
+          "regularization"_a, "size_exponent"_a, "boundary_weight"_a, "boundary_exponent"_a, "coarsen"_a, "threads"_a);
+    m.def("cluster_superpoints_f64", &cluster_superpoints_impl<double, std::int32_t>, "edges"_a.noconvert(),
           "features"_a.noconvert(), "weights"_a.noconvert(), "edge_weights"_a.noconvert(), "n_target"_a,
           "regularization"_a, "size_exponent"_a, "boundary_weight"_a, "boundary_exponent"_a, "coarsen"_a, "threads"_a);
     m.def("cluster_grid_f32", &cluster_grid_impl<float>, "image"_a.noconvert(), "mask"_a.noconvert(), "n_target"_a,

@@ -338,6 +338,36 @@ def test_coarsen_count_connectivity_threads(rng, coarsen, target):
     assert c.max() + 1 == target and is_connected_partition(edges, c)
 
 
+@pytest.mark.parametrize("coarsen", [0, 2])
+def test_int32_edges_match_int64(rng, coarsen):
+    """int32 (E, 2) edges are read in place (no int64 copy) and give the same result, for
+    sorted unique edges (the fast path), unsorted / duplicated / reversed ones, with edge
+    weights, and in range checks."""
+    edges, feats, w = spatial_graph(rng)
+    e2 = np.concatenate([edges[::-1], edges[:100, ::-1]])
+    ew = rng.random(len(e2)) + 0.5
+    for e, kw in ((edges, {}), (e2, {}), (e2, {"edge_weights": ew})):
+        for t in (1, 2, 3):
+            a = ops.cluster_superpoints(e, feats, weights=w, n_superpoints=50, coarsen=coarsen, threads=t, **kw)
+            b = ops.cluster_superpoints(
+                e.astype(np.int32), feats, weights=w, n_superpoints=50, coarsen=coarsen, threads=t, **kw
+            )
+            np.testing.assert_array_equal(a, b)
+    bad = edges.astype(np.int32)
+    bad[5, 1] = len(w)
+    with pytest.raises(InputError, match="edges"):
+        ops.cluster_superpoints(bad, feats, n_superpoints=5, coarsen=coarsen)
+    bad[5, 1] = -1
+    with pytest.raises(InputError, match="edges"):
+        ops.cluster_superpoints(bad, feats, n_superpoints=5, coarsen=coarsen)
+    # non-contiguous int32 still works (converted)
+    e3 = np.asfortranarray(edges.astype(np.int32))
+    np.testing.assert_array_equal(
+        ops.cluster_superpoints(e3, feats, weights=w, n_superpoints=50, coarsen=coarsen),
+        ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=50, coarsen=coarsen),
+    )
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_coarsen_quality_close_to_exact(seed):
     rng = np.random.default_rng(seed)

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <utility>
 
 #include "overseg/radix.hpp"
@@ -146,52 +147,121 @@ struct Csr {
 // Unique undirected edges (u < v, duplicates summed) as symmetric rows. Rows list the
 // neighbours in increasing id order. Input already in that form (the output of
 // symmetric_edges: u < v, strictly increasing, no edge weights) skips the sort, and with
-// allow_unit gives unit rows (ids only).
-inline Csr build_csr(const index_t* edges, std::size_t e, const double* edge_weights, std::size_t n, int threads,
+// allow_unit gives unit rows (ids only). Also checks the ids are in [0, n).
+template <class I>
+inline Csr build_csr(const I* edges, std::size_t e, const double* edge_weights, std::size_t n, int threads,
                      bool allow_unit) {
     Csr g;
-    g.off.assign(n + 1, 0);
     bool sorted = edge_weights == nullptr;
-    if (sorted) {
+    {
+        // one parallel pass: ids in range, and whether the input is sorted unique u < v
         const std::size_t chunks = fixed_chunks(e);
-        std::vector<std::uint8_t> ok(std::max<std::size_t>(chunks, 1), 1);
+        std::vector<std::uint8_t> ok(std::max<std::size_t>(chunks, 1), 1), in_range(ok.size(), 1);
         parallel_chunks(e, chunks, threads, [&](std::size_t b, std::size_t en, std::size_t c) {
+            bool srt = sorted, rng = true;
             for (std::size_t k = b; k < en; ++k) {
-                const index_t u = edges[2 * k], v = edges[2 * k + 1];
-                if (u >= v) { ok[c] = 0; return; }
-                if (k > 0) {
-                    const index_t pu = edges[2 * k - 2], pv = edges[2 * k - 1];
-                    if (pu > u || (pu == u && pv >= v)) { ok[c] = 0; return; }
+                const I u = edges[2 * k], v = edges[2 * k + 1];
+                rng &= u >= 0 && v >= 0 && static_cast<std::size_t>(u) < n && static_cast<std::size_t>(v) < n;
+                if (srt) {
+                    if (u >= v) srt = false;
+                    else if (k > 0) {
+                        const I pu = edges[2 * k - 2], pv = edges[2 * k - 1];
+                        if (pu > u || (pu == u && pv >= v)) srt = false;
+                    }
                 }
             }
+            ok[c] = srt;
+            in_range[c] = rng;
         });
-        for (std::uint8_t o : ok) sorted = sorted && o;
+        for (std::size_t c = 0; c < ok.size(); ++c) {
+            require(in_range[c] != 0, "edges: node id out of range [0, n)");
+            sorted = sorted && ok[c];
+        }
     }
     if (sorted) {
-        for (std::size_t k = 0; k < e; ++k) {
-            ++g.off[static_cast<std::size_t>(edges[2 * k]) + 1];
-            ++g.off[static_cast<std::size_t>(edges[2 * k + 1]) + 1];
+        // Counting sort into rows, in parallel over P edge ranges that own whole runs of one
+        // first endpoint u: row x = its lower neighbours (edges (u, x), in edge order, i.e.
+        // increasing u) then its upper ones (the run of edges (x, v)). Positions are fixed by
+        // that order, so the rows do not depend on P.
+        const int P = e < (std::size_t(1) << 18) ? 1 : std::min(resolve_threads(threads), 8);
+        std::vector<std::size_t> eb(static_cast<std::size_t>(P) + 1, e);
+        eb[0] = 0;
+        for (int t = 1; t < P; ++t) {
+            std::size_t k = std::max(eb[static_cast<std::size_t>(t) - 1], e * static_cast<std::size_t>(t) / static_cast<std::size_t>(P));
+            while (k > 0 && k < e && edges[2 * k] == edges[2 * k - 2]) ++k;
+            eb[static_cast<std::size_t>(t)] = k;
         }
-        for (std::size_t i = 0; i < n; ++i) g.off[i + 1] += g.off[i];
-        std::vector<std::size_t> pos(g.off.begin(), g.off.end() - 1);
+        // low[t][x]: edges (u, x) in range t; up[x]: run length of edges (x, v)
+        std::vector<std::vector<std::uint32_t, NoInit<std::uint32_t>>> low(static_cast<std::size_t>(P));
+        std::vector<std::uint32_t, NoInit<std::uint32_t>> up(n);
+        parallel_chunks(static_cast<std::size_t>(P), static_cast<std::size_t>(P), P, [&](std::size_t t, std::size_t, std::size_t) {
+            auto& l = low[t];
+            l.resize(n);
+            std::fill(l.begin(), l.end(), 0u);
+            // up[] of the nodes in [n t / P, n (t+1) / P) zeroed here; written below only after
+            // the barrier of this parallel_chunks call
+            std::fill(up.begin() + static_cast<std::ptrdiff_t>(n * t / static_cast<std::size_t>(P)),
+                      up.begin() + static_cast<std::ptrdiff_t>(n * (t + 1) / static_cast<std::size_t>(P)), 0u);
+        });
+        parallel_chunks(static_cast<std::size_t>(P), static_cast<std::size_t>(P), P, [&](std::size_t t, std::size_t, std::size_t) {
+            auto& l = low[t];
+            for (std::size_t k = eb[t]; k < eb[t + 1]; ++k) {
+                ++l[static_cast<std::size_t>(edges[2 * k + 1])];
+                ++up[static_cast<std::size_t>(edges[2 * k])];
+            }
+        });
+        // degrees -> offsets (two-pass parallel prefix); low[t][x] -> start of range t's
+        // entries in row x (relative), up[x] -> start of the upper part (relative)
+        g.off.resize(n + 1);
+        const int Q = resolve_threads(threads);
+        const std::size_t nc = static_cast<std::size_t>(Q);
+        std::vector<std::size_t> part(nc + 1, 0);
+        parallel_chunks(n, nc, Q, [&](std::size_t b, std::size_t en, std::size_t c) {
+            std::size_t s = 0;
+            for (std::size_t x = b; x < en; ++x) {
+                std::uint32_t acc = 0;
+                for (int t = 0; t < P; ++t) {
+                    const std::uint32_t d = low[static_cast<std::size_t>(t)][x];
+                    low[static_cast<std::size_t>(t)][x] = acc;
+                    acc += d;
+                }
+                const std::uint32_t deg = acc + up[x];
+                up[x] = acc;
+                g.off[x + 1] = deg;
+                s += deg;
+            }
+            part[c + 1] = s;
+        });
+        for (std::size_t c = 0; c < nc; ++c) part[c + 1] += part[c];
+        g.off[0] = 0;
+        parallel_chunks(n, nc, Q, [&](std::size_t b, std::size_t en, std::size_t c) {
+            std::size_t s = part[c];
+            for (std::size_t x = b; x < en; ++x) {
+                s += g.off[x + 1];
+                g.off[x + 1] = s;
+            }
+        });
+        auto fill = [&](auto* dst, auto make) {
+            parallel_chunks(static_cast<std::size_t>(P), static_cast<std::size_t>(P), P, [&](std::size_t t, std::size_t, std::size_t) {
+                auto& l = low[t];
+                for (std::size_t k = eb[t]; k < eb[t + 1]; ++k) {
+                    const auto u = static_cast<std::size_t>(edges[2 * k]), v = static_cast<std::size_t>(edges[2 * k + 1]);
+                    dst[g.off[v] + l[v]++] = make(static_cast<std::int32_t>(u));
+                    dst[g.off[u] + up[u]++] = make(static_cast<std::int32_t>(v));
+                }
+            });
+        };
         if (allow_unit) {
             g.unit = true;
             g.ids.resize(g.off[n]);
-            for (std::size_t k = 0; k < e; ++k) {
-                const auto u = static_cast<std::int32_t>(edges[2 * k]), v = static_cast<std::int32_t>(edges[2 * k + 1]);
-                g.ids[pos[u]++] = v;
-                g.ids[pos[v]++] = u;
-            }
-            return g;
-        }
-        g.adj.resize(g.off[n]);
-        for (std::size_t k = 0; k < e; ++k) {
-            const auto u = static_cast<std::int32_t>(edges[2 * k]), v = static_cast<std::int32_t>(edges[2 * k + 1]);
-            g.adj[pos[u]++] = {v, 1.0f};
-            g.adj[pos[v]++] = {u, 1.0f};
+            fill(g.ids.data(), [](std::int32_t x) { return x; });
+        } else {
+            g.adj.resize(g.off[n]);
+            fill(g.adj.data(), [](std::int32_t x) { return Nbr{x, 1.0f}; });
         }
         return g;
     }
+    g.off.assign(n + 1, 0);
     std::vector<std::uint64_t> keys;
     std::vector<std::uint32_t> idx;
     keys.reserve(e);
@@ -228,14 +298,41 @@ inline Csr build_csr(const index_t* edges, std::size_t e, const double* edge_wei
 }
 
 // Merge key of regions with means ma, mb, masses wa, wb and shared boundary s (see cluster.hpp).
+// Squared distance, summed in index order (the same rounding for every c); common widths
+// get a fixed-length loop the compiler unrolls.
+template <std::size_t C, class T>
+inline double sqdist_fixed(const T* ma, const T* mb) {
+    double d2 = 0.0;
+    for (std::size_t j = 0; j < C; ++j) {
+        const double d = static_cast<double>(ma[j]) - static_cast<double>(mb[j]);
+        d2 += d * d;
+    }
+    return d2;
+}
+
 template <class T>
-inline double pair_key(const T* ma, const T* mb, std::size_t c, double wa, double wb, double shared,
-                       const ClusterOptions& opt, double w_ref) {
+inline double sqdist(const T* ma, const T* mb, std::size_t c) {
+    switch (c) {
+        case 3: return sqdist_fixed<3>(ma, mb);
+        case 4: return sqdist_fixed<4>(ma, mb);
+        case 6: return sqdist_fixed<6>(ma, mb);
+        case 7: return sqdist_fixed<7>(ma, mb);
+        case 8: return sqdist_fixed<8>(ma, mb);
+        case 9: return sqdist_fixed<9>(ma, mb);
+        default: break;
+    }
     double d2 = 0.0;
     for (std::size_t j = 0; j < c; ++j) {
         const double d = static_cast<double>(ma[j]) - static_cast<double>(mb[j]);
         d2 += d * d;
     }
+    return d2;
+}
+
+template <class T>
+inline double pair_key(const T* ma, const T* mb, std::size_t c, double wa, double wb, double shared,
+                       const ClusterOptions& opt, double w_ref) {
+    const double d2 = sqdist(ma, mb, c);
     const double ws = wa + wb;
     double k = wa * wb / ws * d2;
     if (opt.size_exponent != 0.0) k *= std::pow(ws / w_ref, opt.size_exponent);
@@ -446,20 +543,37 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
                     if (y != static_cast<std::int32_t>(R)) row[k++] = {y, nb_w(q)};
                 }
             }
-            auto less = [](const Nbr& p, const Nbr& q) { return p.id != q.id ? p.id < q.id : p.w < q.w; };
+            // sort by (id, w): as one 64-bit key (id >= 0 and w >= 0, so the float's bits
+            // order like its value)
+            auto pack = [](const Nbr& p) {
+                std::uint32_t wb;
+                std::memcpy(&wb, &p.w, 4);
+                return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(p.id)) << 32) | wb;
+            };
+            auto unpack = [](std::uint64_t x) {
+                Nbr p;
+                p.id = static_cast<std::int32_t>(x >> 32);
+                const auto wb = static_cast<std::uint32_t>(x);
+                std::memcpy(&p.w, &wb, 4);
+                return p;
+            };
+            static_assert(sizeof(Nbr) == 8, "Nbr packs into 64 bits");
+            auto* rk = reinterpret_cast<std::uint64_t*>(row);
+            for (std::size_t i = 0; i < k; ++i) rk[i] = pack(row[i]);
             if (k <= 32) {
                 for (std::size_t i = 1; i < k; ++i) {
-                    const Nbr v = row[i];
+                    const std::uint64_t v = rk[i];
                     std::size_t p = i;
-                    while (p > 0 && less(v, row[p - 1])) {
-                        row[p] = row[p - 1];
+                    while (p > 0 && v < rk[p - 1]) {
+                        rk[p] = rk[p - 1];
                         --p;
                     }
-                    row[p] = v;
+                    rk[p] = v;
                 }
             } else {
-                std::sort(row, row + k, less);
+                std::sort(rk, rk + k);
             }
+            for (std::size_t i = 0; i < k; ++i) row[i] = unpack(rk[i]);
             std::size_t deg = 0;
             for (std::size_t q = 0; q < k;) {
                 std::size_t q2 = q;
@@ -673,8 +787,8 @@ private:
 
 }  // namespace
 
-template <class T>
-std::vector<index_t> cluster_superpoints(const index_t* edges, std::size_t e, const T* features, std::size_t n,
+template <class T, class I>
+std::vector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T* features, std::size_t n,
                                          std::size_t c, const double* weights, const double* edge_weights,
                                          const ClusterOptions& opt, int threads) {
     if (n == 0) return {};
@@ -682,8 +796,6 @@ std::vector<index_t> cluster_superpoints(const index_t* edges, std::size_t e, co
     require(e < (std::size_t(1) << 32), "cluster_superpoints supports at most 2^32 - 1 edges");
     require(opt.n_target > 0 || std::isfinite(opt.regularization), "give n_superpoints or a finite regularization");
     require(opt.coarsen == 0.0 || opt.coarsen >= 1.0, "coarsen must be 0 or >= 1");
-    for (std::size_t i = 0; i < 2 * e; ++i)
-        require(edges[i] >= 0 && static_cast<std::size_t>(edges[i]) < n, "edge node id out of range [0, n)");
     double total = 0.0;
     for (std::size_t i = 0; i < n; ++i) total += weights ? weights[i] : 1.0;
     const double parts = opt.n_target > 0 ? static_cast<double>(opt.n_target) : static_cast<double>(n);
@@ -770,7 +882,8 @@ std::vector<index_t> cluster_grid(const T* image, std::size_t h, std::size_t w, 
         if (!mask || mask[p]) node[p] = static_cast<index_t>(n++);
     if (n == 0) return out;
     std::vector<T> feats(n * c);
-    std::vector<index_t> edges;
+    require(n < (std::size_t(1) << 31), "cluster_grid supports at most 2^31 - 1 pixels");
+    std::vector<std::int32_t> edges;  // int32: half the memory (ids < 2^31)
     edges.reserve(4 * n);
     for (std::size_t y = 0; y < h; ++y)
         for (std::size_t x = 0; x < w; ++x) {
@@ -778,22 +891,29 @@ std::vector<index_t> cluster_grid(const T* image, std::size_t h, std::size_t w, 
             const index_t u = node[p];
             if (u < 0) continue;
             std::copy(image + p * c, image + (p + 1) * c, feats.begin() + static_cast<std::size_t>(u) * c);
-            if (x + 1 < w && node[p + 1] >= 0) { edges.push_back(u); edges.push_back(node[p + 1]); }
-            if (y + 1 < h && node[p + w] >= 0) { edges.push_back(u); edges.push_back(node[p + w]); }
+            const auto u32 = static_cast<std::int32_t>(u);
+            if (x + 1 < w && node[p + 1] >= 0) { edges.push_back(u32); edges.push_back(static_cast<std::int32_t>(node[p + 1])); }
+            if (y + 1 < h && node[p + w] >= 0) { edges.push_back(u32); edges.push_back(static_cast<std::int32_t>(node[p + w])); }
         }
-    std::vector<index_t> lab = cluster_superpoints<T>(edges.data(), edges.size() / 2, feats.data(), n, c, nullptr,
+    std::vector<index_t> lab = cluster_superpoints<T, std::int32_t>(edges.data(), edges.size() / 2, feats.data(), n, c, nullptr,
                                                       nullptr, opt, threads);
     for (std::size_t p = 0; p < hw; ++p)
         if (node[p] >= 0) out[p] = lab[static_cast<std::size_t>(node[p])];
     return out;
 }
 
-template std::vector<index_t> cluster_superpoints<float>(const index_t*, std::size_t, const float*, std::size_t,
+template std::vector<index_t> cluster_superpoints<float, index_t>(const index_t*, std::size_t, const float*, std::size_t,
                                                          std::size_t, const double*, const double*,
                                                          const ClusterOptions&, int);
-template std::vector<index_t> cluster_superpoints<double>(const index_t*, std::size_t, const double*, std::size_t,
-                                                          std::size_t, const double*, const double*,
-                                                          const ClusterOptions&, int);
+template std::vector<index_t> cluster_superpoints<float, std::int32_t>(const std::int32_t*, std::size_t, const float*, std::size_t,
+                                                         std::size_t, const double*, const double*,
+                                                         const ClusterOptions&, int);
+template std::vector<index_t> cluster_superpoints<double, index_t>(const index_t*, std::size_t, const double*, std::size_t,
+                                                         std::size_t, const double*, const double*,
+                                                         const ClusterOptions&, int);
+template std::vector<index_t> cluster_superpoints<double, std::int32_t>(const std::int32_t*, std::size_t, const double*, std::size_t,
+                                                         std::size_t, const double*, const double*,
+                                                         const ClusterOptions&, int);
 template std::vector<index_t> cluster_grid<float>(const float*, std::size_t, std::size_t, std::size_t,
                                                   const std::uint8_t*, const ClusterOptions&, int);
 template std::vector<index_t> cluster_grid<double>(const double*, std::size_t, std::size_t, std::size_t,

@@ -1,7 +1,7 @@
 """overseg native kernels (private; use overseg.ops)"""
 
 from collections.abc import Sequence
-from typing import Annotated
+from typing import Annotated, overload
 
 import numpy
 from numpy.typing import NDArray
@@ -51,9 +51,15 @@ def split_components(edges: Annotated[NDArray[numpy.int64], dict(shape=(None, No
 
 def merge_small(edges: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], region: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], label: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], min_size: int, threads: int) -> NDArray[numpy.int64]: ...
 
+@overload
 def cluster_superpoints_f32(edges: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], features: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], weights: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], edge_weights: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], n_target: int, regularization: float, size_exponent: float, boundary_weight: float, boundary_exponent: float, coarsen: float, threads: int) -> NDArray[numpy.int64]: ...
+@overload
+def cluster_superpoints_f32(edges: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], features: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], weights: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], edge_weights: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], n_target: int, regularization: float, size_exponent: float, boundary_weight: float, boundary_exponent: float, coarsen: float, threads: int) -> NDArray[numpy.int64]: ...
 
+@overload
 def cluster_superpoints_f64(edges: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], features: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], weights: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], edge_weights: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], n_target: int, regularization: float, size_exponent: float, boundary_weight: float, boundary_exponent: float, coarsen: float, threads: int) -> NDArray[numpy.int64]: ...
+@overload
+def cluster_superpoints_f64(edges: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], features: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], weights: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], edge_weights: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], n_target: int, regularization: float, size_exponent: float, boundary_weight: float, boundary_exponent: float, coarsen: float, threads: int) -> NDArray[numpy.int64]: ...
 
 def cluster_grid_f32(image: Annotated[NDArray[numpy.float32], dict(shape=(None, None, None), order='C', device='cpu', writable=False)], mask: Annotated[NDArray[numpy.uint8], dict(shape=(None, None), order='C', device='cpu', writable=False)], n_target: int, regularization: float, size_exponent: float, boundary_weight: float, boundary_exponent: float, threads: int) -> NDArray[numpy.int64]: ...
 

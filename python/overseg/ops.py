@@ -727,6 +727,21 @@ def _cluster_coarsen(coarsen: Any) -> float:
     return v
 
 
+def _cluster_edges(edges: Any, n: int) -> np.ndarray:
+    """(E, 2) int32 edges as given (C-contiguous, ids checked in the kernel) when every id
+    fits, else the int64 array of ``as_edges``."""
+    if (
+        isinstance(edges, np.ndarray)
+        and edges.dtype == np.int32
+        and edges.ndim == 2
+        and edges.shape[1] == 2
+        and edges.flags.c_contiguous
+        and n < 2**31
+    ):
+        return edges
+    return as_edges(edges, "edges", n_nodes=n)
+
+
 def cluster_superpoints(
     edges: Any,
     features: Any,
@@ -779,7 +794,8 @@ def cluster_superpoints(
     ----------
     edges : (E, 2) integer array
         Graph edges (node ids in [0, N)); direction, duplicates and self-loops are allowed
-        (duplicates add up in ``s_ab``).
+        (duplicates add up in ``s_ab``). A C-contiguous int32 array is used in place (no
+        int64 copy: half the memory, same result); other integer types become int64.
     features : (N, C) float32/float64 array or tensor
         Per-node feature vectors (finite). float32 keeps region means in float32.
     weights : (N,) positive floats, optional
@@ -823,7 +839,7 @@ def cluster_superpoints(
     """
     feats = as_float_matrix(features, "features")
     n = len(feats)
-    e = as_edges(edges, "edges", n_nodes=n)
+    e = _cluster_edges(edges, n)
     target, reg = _cluster_stop(n_superpoints, regularization, "n_superpoints")
     se, bw, be = _cluster_knobs(size_exponent, boundary_weight, boundary_exponent)
     co = _cluster_coarsen(coarsen)

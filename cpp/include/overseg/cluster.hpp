@@ -67,12 +67,13 @@ struct ClusterOptions {
     double coarsen = 0.0;
 };
 
-// edges: (e,2) node ids in [0,n) (direction, duplicates and self-loops are fine);
+// edges: (e,2) node ids in [0,n) (direction, duplicates and self-loops are fine), int32 or
+// int64 (I = std::int32_t reads int32 edges without a widened copy; same result);
 // features: (n,c) row-major; weights: (n,) positive or nullptr (all 1);
 // edge_weights: (e,) non-negative or nullptr (all 1). Returns ids 0..S-1 numbered by
 // smallest member node.
-template <class T>
-std::vector<index_t> cluster_superpoints(const index_t* edges, std::size_t e, const T* features, std::size_t n,
+template <class T, class I = index_t>
+std::vector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T* features, std::size_t n,
                                          std::size_t c, const double* weights, const double* edge_weights,
                                          const ClusterOptions& opt, int threads);
 
