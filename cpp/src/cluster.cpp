@@ -514,8 +514,14 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     out.adj.resize(ub[M]);
     out.off.resize(M + 1);
     out.off[0] = 0;
-    parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+    // Each chunk packs its rows forward from its first upper bound (cursor), so the pages
+    // between the chunks' packed blocks are never touched (lower peak RSS, fewer page
+    // faults); the blocks are moved into place after.
+    const std::size_t rchunks = fixed_chunks(M);
+    std::vector<std::size_t> rend(std::max<std::size_t>(rchunks, 1), 0);
+    parallel_chunks(M, rchunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
         std::vector<double> acc(c);
+        std::size_t cur = ub[b];
         for (std::size_t R = b; R < e; ++R) {
             const std::size_t m0 = moff[R], m1 = moff[R + 1];
             if (m1 - m0 == 1) {
@@ -534,7 +540,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
                 for (std::size_t j = 0; j < c; ++j) out_mean[R * c + j] = static_cast<T>(acc[j] / ws);
                 out_w[R] = ws;
             }
-            Nbr* row = out.adj.data() + ub[R];
+            Nbr* row = out.adj.data() + cur;
             std::size_t k = 0;
             for (std::size_t mq = m0; mq < m1; ++mq) {
                 const auto ur = static_cast<std::size_t>(members[mq]);
@@ -584,12 +590,16 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
                 q = q2;
             }
             out.off[R + 1] = deg;
+            cur += deg;
         }
+        rend[ch] = cur;
     });
-    for (std::size_t R = 0; R < M; ++R) {
-        const std::size_t d = out.off[R + 1];
-        out.off[R + 1] = out.off[R] + d;
-        if (out.off[R] != ub[R]) std::copy(out.adj.begin() + ub[R], out.adj.begin() + ub[R] + d, out.adj.begin() + out.off[R]);
+    for (std::size_t R = 0; R < M; ++R) out.off[R + 1] += out.off[R];
+    for (std::size_t ch = 0; ch < rchunks; ++ch) {
+        const std::size_t b = M * ch / rchunks;  // parallel_chunks' bounds
+        const std::size_t src = ub[b], dst = out.off[b];
+        if (src != dst && rend[ch] > src)
+            std::memmove(out.adj.data() + dst, out.adj.data() + src, (rend[ch] - src) * sizeof(Nbr));
     }
     out.adj.resize(out.off[M]);
     return merges;
