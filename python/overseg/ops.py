@@ -827,7 +827,7 @@ def cluster_superpoints(
         their best partner belongs to. Same stopping guarantees (count, connectivity);
         identical output for any ``threads``; the partition differs slightly from the exact
         greedy's. Measured with ``coarsen=2`` (recommended): 9.2M-node graph of a 10M-point
-        ``segment()`` run: 17.7 s CPU / 1.4 GB instead of 85 s / 1.8 GB, Ward energy +0.8 %;
+        ``segment()`` run: ~10 s CPU / +1.1 GB (int32 edges) instead of 60-85 s / 1.8 GB, Ward energy +0.8 %;
         11 labeled ALS tiles: OOA / BR / BP 98.13 / 97.61 / 12.78 vs 98.09 / 97.65 / 12.57;
         synthetic kNN graphs with random features: up to +6 % energy.
     threads : int
