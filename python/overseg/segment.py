@@ -479,6 +479,8 @@ def segment(
         # are not kept: they would hold N x k floats through the clustering)
         kq = min(k if desc is not None else max(k, FEATURE_K), m - 1)
         neighbors, edges = ops.knn_graph(local, kq, min(k, kq), threads=threads)
+        if m < 2**31:
+            edges = edges.astype(np.int32)  # read in place by cluster_superpoints: half the memory
         stages.done("knn")
 
         # 3. descriptors
@@ -545,7 +547,7 @@ def segment(
         voxel_inverse=inverse,
         voxel_centroids=means,
         voxel_counts=counts,
-        edges=edges,
+        edges=edges.astype(np.int64, copy=False),
         voxel_size=voxel_size,
         origin=origin,
         mode=mode,
