@@ -18,10 +18,10 @@ Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
 5. Voxel ids are propagated back to every input point (the voxel inverse): no point is lost.
 
 Measured (geometric mode, 1050 superpoints per file, the 11 labeled ALS files of
-../shared/data, 0.05 m evaluation sampling, k=20, tolerance 1, micro-averaged):
-OOA 98.38, BR 94.94, BP 15.57 (regular grid 86.16/94.14/13.09, VCCS 94.22/85.57/13.11,
-SPG 97.73/81.66/21.86). ``BOUNDARY_WEIGHT`` trades BR for BP: 0.003 -> BR 92.0 / BP 17.3,
-0.01 -> BR 84.5 / BP 19.9.
+../shared/data, 0.05 m evaluation sampling, k=20, tolerance 1, micro-averaged, 2026-12-13
+with coarsen=2 clustering): OOA 98.13, BR 97.61, BP 12.78 (regular grid 86.16/94.14/13.09,
+VCCS 94.22/85.57/13.11, SPG 97.73/81.66/21.86). ``BOUNDARY_WEIGHT`` trades BR for BP (an
+earlier tuning run: 0.003 -> BR 92.0 / BP 17.3, 0.01 -> BR 84.5 / BP 19.9).
 
 Default resolution: without ``n_superpoints`` the target count is the number of occupied
 ``resolution``-metre cubes (``resolution=2.0``: about one superpoint per 2 m x 2 m of scanned
