@@ -2,6 +2,7 @@
 
     python benchmarks/bench_knn.py --points 10000000 --stages knn,edges,features,smooth,ckdtree
     python benchmarks/bench_knn.py --data local.npy --pkg /path/to/other/python   # other build
+    python benchmarks/bench_knn.py --points 10000000 --stages stage_new,stage_fused   # fused features
 
 Input: ``generate_scene('urban', points)`` voxelized at 0.1 m, float32 voxel means recentred
 on the grid origin (as in segment.py), cached in --data. Every stage prints wall and process
@@ -113,6 +114,19 @@ STAGES = {
         "    return e, ops.smooth_rows(eig, nb, 1, threads=threads)\n"
         "r, w, c = timed(run)\n"
         "done(wall=w, cpu=c, edges=len(r[0]))"
+    ),
+    # stage_new with the fused knn_graph(..., features=True) (same results)
+    "stage_fused": (
+        "def run():\n"
+        "    nb, e, g = ops.knn_graph(local, k, kg, threads=threads, features=True)\n"
+        "    eig = np.stack([g.linearity, g.planarity, g.scattering, g.verticality], axis=1)\n"
+        "    return e, ops.smooth_rows(eig, nb, 1, threads=threads)\n"
+        "r, w, c = timed(run)\n"
+        "done(wall=w, cpu=c, edges=len(r[0]))"
+    ),
+    "graph_features": (
+        "r, w, c = timed(lambda: ops.knn_graph(local, k, kg, threads=threads, features=True))\n"
+        "done(wall=w, cpu=c, edges=len(r[1]))"
     ),
     "ckdtree": (
         "from scipy.spatial import cKDTree\n"

@@ -171,12 +171,13 @@ nb::tuple knn_query_impl(In2<T> ref, In2<T> query, std::size_t k, double max_rad
 
 template <class T>
 nb::tuple knn_graph_impl(In2<T> xyz, std::size_t k, std::size_t k_graph, double max_radius, nb::object origin_obj,
-                         int threads, bool int32) {
+                         int threads, bool int32, bool features) {
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
     double origin[3];
     const double* o = read_origin(origin_obj, origin) ? origin : nullptr;
     const std::size_t n = xyz.shape(0);
-    const overseg::KnnOptions opt = knn_options(false, int32, 0, 0.0);
+    overseg::KnnOptions opt = knn_options(false, int32, 0, 0.0);
+    opt.features = features;
     overseg::KnnGraph g;
     {
         nb::gil_scoped_release release;
@@ -184,7 +185,12 @@ nb::tuple knn_graph_impl(In2<T> xyz, std::size_t k, std::size_t k_graph, double 
     }
     const std::size_t m = g.edges.size() / 2;
     nb::object idx = knn_out(std::move(g.knn), n, k, opt)[0];
-    return nb::make_tuple(idx, to_numpy(std::move(g.edges), {m, 2}));
+    auto edges = to_numpy(std::move(g.edges), {m, 2});
+    if (!features) return nb::make_tuple(idx, edges);
+    overseg::GeometricFeatures& f = g.features;
+    return nb::make_tuple(idx, edges, to_numpy(std::move(f.linearity), {n}), to_numpy(std::move(f.planarity), {n}),
+                          to_numpy(std::move(f.scattering), {n}), to_numpy(std::move(f.verticality), {n}),
+                          to_numpy(std::move(f.normals), {n, 3}), to_numpy(std::move(f.eigenvalues), {n, 3}));
 }
 
 template <class I>
@@ -209,9 +215,9 @@ void bind_neighbors(nb::module_& m) {
     m.def("knn_query_f64", &knn_query_impl<double>, "ref"_a.noconvert(), "query"_a.noconvert(), "k"_a,
           "max_radius"_a, "origin"_a.none(), "threads"_a, "distances"_a = true, "int32"_a = false);
     m.def("knn_graph_f32", &knn_graph_impl<float>, "xyz"_a.noconvert(), "k"_a, "k_graph"_a, "max_radius"_a,
-          "origin"_a.none(), "threads"_a, "int32"_a);
+          "origin"_a.none(), "threads"_a, "int32"_a, "features"_a = false);
     m.def("knn_graph_f64", &knn_graph_impl<double>, "xyz"_a.noconvert(), "k"_a, "k_graph"_a, "max_radius"_a,
-          "origin"_a.none(), "threads"_a, "int32"_a);
+          "origin"_a.none(), "threads"_a, "int32"_a, "features"_a = false);
     m.def("knn_edges", &knn_edges_impl<index_t>, "indices"_a.noconvert(), "threads"_a);
     m.def("knn_edges_i32", &knn_edges_impl<std::int32_t>, "indices"_a.noconvert(), "threads"_a);
 }

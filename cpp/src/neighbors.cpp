@@ -1,5 +1,6 @@
 #include "overseg/neighbors.hpp"
 
+#include "overseg/features.hpp"
 #include "overseg/radix.hpp"
 
 #include <algorithm>
@@ -168,6 +169,7 @@ Tree<T> build_tree(const T* xyz, std::size_t n, const double* origin, int thread
 struct Cand {
     double d2;
     std::uint32_t id;
+    std::uint32_t pos = 0;  // grid: the point's position in cell order (fused features)
 };
 
 // (d2, id) < (w.d2, w.id)
@@ -555,13 +557,13 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
     return g;
 }
 
-inline void insert_cand(Cand* buf, std::size_t k, double d2, std::uint32_t id) {
+inline void insert_cand(Cand* buf, std::size_t k, double d2, std::uint32_t id, std::uint32_t at) {
     std::size_t pos = k - 1;
     while (pos > 0 && better(d2, id, buf[pos - 1])) {
         buf[pos] = buf[pos - 1];
         --pos;
     }
-    buf[pos] = Cand{d2, id};
+    buf[pos] = Cand{d2, id, at};
 }
 
 template <class T>
@@ -573,7 +575,7 @@ inline void scan_points(const Grid<T>& g, std::uint32_t b, std::uint32_t e, cons
         const double dz = q[2] - static_cast<double>(g.pz[i]);
         const double d2 = dx * dx + dy * dy + dz * dz;
         const std::uint32_t id = g.ids[i];
-        if (better(d2, id, buf[k - 1]) && id != self) insert_cand(buf, k, d2, id);
+        if (better(d2, id, buf[k - 1]) && id != self) insert_cand(buf, k, d2, id, i);
     }
 }
 
@@ -595,12 +597,52 @@ inline void scan_shell(const Grid<T>& g, const std::int64_t c[3], std::int64_t r
 
 constexpr std::int64_t kMaxRing = 16;
 
+// Fused geometric features: row i from its final neighbour list (buf, k entries sorted by
+// (d2, id), kNoId at the end), offsets in double from p_i in table order as in
+// geometric_features. Grid rows read the coordinates in cell order (the candidates just
+// scanned, in cache) when the stored coordinates are the input's (no origin); else xyz.
+template <class T>
+struct FeatureSink {
+    GeometricFeatures* f = nullptr;
+    const T* xyz = nullptr;  // set: gather from the input by id
+    std::size_t k = 0;
+    void row(std::uint32_t self, const Cand* buf, double* d) const {
+        const double px = static_cast<double>(xyz[std::size_t(self) * 3 + 0]);
+        const double py = static_cast<double>(xyz[std::size_t(self) * 3 + 1]);
+        const double pz = static_cast<double>(xyz[std::size_t(self) * 3 + 2]);
+        std::size_t m = 1;
+        d[0] = d[1] = d[2] = 0.0;
+        for (std::size_t j = 0; j < k && buf[j].id != kNoId; ++j, ++m) {
+            const std::size_t q = buf[j].id;
+            d[m * 3 + 0] = static_cast<double>(xyz[q * 3 + 0]) - px;
+            d[m * 3 + 1] = static_cast<double>(xyz[q * 3 + 1]) - py;
+            d[m * 3 + 2] = static_cast<double>(xyz[q * 3 + 2]) - pz;
+        }
+        features_from_offsets(d, m, *f, self);
+    }
+    void row_grid(const Grid<T>& g, std::uint32_t s, std::uint32_t self, const Cand* buf, double* d) const {
+        const double px = static_cast<double>(g.px[s]);
+        const double py = static_cast<double>(g.py[s]);
+        const double pz = static_cast<double>(g.pz[s]);
+        std::size_t m = 1;
+        d[0] = d[1] = d[2] = 0.0;
+        for (std::size_t j = 0; j < k && buf[j].id != kNoId; ++j, ++m) {
+            const std::uint32_t q = buf[j].pos;
+            d[m * 3 + 0] = static_cast<double>(g.px[q]) - px;
+            d[m * 3 + 1] = static_cast<double>(g.py[q]) - py;
+            d[m * 3 + 2] = static_cast<double>(g.pz[q]) - pz;
+        }
+        features_from_offsets(d, m, *f, self);
+    }
+};
+
 // Self kNN on the grid: queries cell by cell, the candidates of the 3x3x3 block around a
 // cell gathered once for all its points; a query is final when its k-th candidate is
 // strictly nearer than anything outside the searched block (else the block grows, up to
 // kMaxRing rings; queries still open are returned for the kd-tree).
 template <class T>
-std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, const RowWriter& out, int threads) {
+std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, const RowWriter& out, int threads,
+                                    const FeatureSink<T>* feat) {
     const std::size_t cells = g.cell_key.size();
     const int workers = resolve_threads(threads);
     const std::size_t chunks = std::min<std::size_t>(cells, static_cast<std::size_t>(workers) * 64);
@@ -609,7 +651,8 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
     parallel_chunks(cells, chunks, workers, [&](std::size_t cb, std::size_t ce, std::size_t chunk) {
         std::vector<Cand> buf(k);
         std::vector<double> gx, gy, gz, dd;
-        std::vector<std::uint32_t> gid, pass_buf;
+        std::vector<std::uint32_t> gid, gpos, pass_buf;
+        std::vector<double> off(feat ? 3 * (k + 1) : 0);
         double guess = std::numeric_limits<double>::infinity(), guess_hi = guess;
         constexpr double kGuessLo = 1.5;
         for (std::size_t ci = cb; ci < ce; ++ci) {
@@ -621,6 +664,7 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
             gy.clear();
             gz.clear();
             gid.clear();
+            gpos.clear();
             std::uint32_t pb, pe;
             for (std::int64_t dx = -1; dx <= 1; ++dx)
                 for (std::int64_t dy = -1; dy <= 1; ++dy)
@@ -630,6 +674,7 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                             gy.push_back(static_cast<double>(g.py[i]));
                             gz.push_back(static_cast<double>(g.pz[i]));
                             gid.push_back(g.ids[i]);
+                            gpos.push_back(i);
                         }
             const std::size_t nc = gx.size();
             dd.resize(nc);
@@ -661,7 +706,7 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                     }
                     for (std::size_t t = 0; t < m; ++t) {
                         const std::uint32_t j = pass[t];
-                        if (better(d[j], gid[j], buf[k - 1])) insert_cand(buf.data(), k, d[j], gid[j]);
+                        if (better(d[j], gid[j], buf[k - 1])) insert_cand(buf.data(), k, d[j], gid[j], gpos[j]);
                     }
                     if (buf[k - 1].id != kNoId || bound >= r2) break;
                     bound = bound < guess_hi ? std::min(r2, guess_hi) : r2;
@@ -680,9 +725,15 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                     if (r == kMaxRing) break;
                     scan_shell(g, c, r + 1, q, self, buf.data(), k);
                 }
-                if (done)
+                if (done) {
                     out(self, buf.data());
-                else
+                    if (feat) {
+                        if (feat->xyz)
+                            feat->row(self, buf.data(), off.data());
+                        else
+                            feat->row_grid(g, s, self, buf.data(), off.data());
+                    }
+                } else
                     open[chunk].push_back(self);
             }
         }
@@ -694,14 +745,29 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
 
 }  // namespace
 
+namespace {
+
+// knn, plus the geometric features of every row when features is set.
 template <class T>
-KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, const double* origin, int threads,
-              const KnnOptions& opt) {
+KnnResult knn_run(const T* xyz, std::size_t n, std::size_t k, double max_radius, const double* origin, int threads,
+                  const KnnOptions& opt, GeometricFeatures* features) {
     check_args(n, k, max_radius);
     require(opt.algorithm >= 0 && opt.algorithm <= 2, "algorithm must be 0 (auto), 1 (kd-tree) or 2 (grid)");
     KnnResult r;
     const RowWriter out = make_result(r, n, k, opt);
-    if (n < 2) return r;
+    FeatureSink<T> sink;
+    const FeatureSink<T>* feat = nullptr;
+    if (features) {
+        init_features(*features, n);
+        sink.f = features;
+        sink.k = k;
+        sink.xyz = origin ? xyz : nullptr;
+        feat = &sink;
+    }
+    if (n < 2) {  // a lone point: no neighbours, the no-extent defaults
+        if (features && n == 1) features->normals[2] = 1.0f;
+        return r;
+    }
     const double r2 = radius_sq(max_radius);
     const int workers = resolve_threads(threads);
     std::vector<std::uint32_t> open;
@@ -709,7 +775,7 @@ KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, con
     if (use_grid) {
         const double target = opt.cell_target > 0 ? opt.cell_target : std::max(4.0, 0.5 * static_cast<double>(k));
         const Grid<T> g = build_grid(xyz, n, origin, target, threads);
-        open = grid_knn(g, k, r2, out, threads);
+        open = grid_knn(g, k, r2, out, threads, feat);
         if (open.empty()) return r;
     }
     const Tree<T> t = build_tree(xyz, n, origin, threads);
@@ -717,6 +783,9 @@ KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, con
         parallel_chunks(open.size(), static_cast<std::size_t>(workers) * 16, workers,
                         [&](std::size_t b, std::size_t e, std::size_t) {
                             std::vector<Cand> buf(k);
+                            std::vector<double> off(3 * (k + 1));
+                            FeatureSink<T> fs = sink;
+                            fs.xyz = xyz;
                             for (std::size_t i = b; i < e; ++i) {
                                 const std::uint32_t id = open[i];
                                 double q[3];
@@ -724,6 +793,7 @@ KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, con
                                 for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{r2, kNoId};
                                 descend(t, 0, box_d2(t.nodes[0], q), q, id, buf.data(), k);
                                 out(id, buf.data());
+                                if (feat) fs.row(id, buf.data(), off.data());
                             }
                         });
         return r;
@@ -732,6 +802,9 @@ KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, con
     parallel_chunks(nl, static_cast<std::size_t>(workers) * 16, workers,
                     [&](std::size_t lb, std::size_t le, std::size_t) {
                         std::vector<Cand> buf(k);
+                        std::vector<double> off(3 * (k + 1));
+                        FeatureSink<T> fs = sink;
+                        fs.xyz = xyz;
                         for (std::size_t li = lb; li < le; ++li) {
                             const std::uint32_t leaf = t.leaves[li];
                             const Node<T>& nd = t.nodes[leaf];
@@ -741,10 +814,19 @@ KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, con
                                                      static_cast<double>(p.x[2])};
                                 search_up(t, q, p.id, leaf, r2, buf.data(), k);
                                 out(p.id, buf.data());
+                                if (feat) fs.row(p.id, buf.data(), off.data());
                             }
                         }
                     });
     return r;
+}
+
+}  // namespace
+
+template <class T>
+KnnResult knn(const T* xyz, std::size_t n, std::size_t k, double max_radius, const double* origin, int threads,
+              const KnnOptions& opt) {
+    return knn_run(xyz, n, k, max_radius, origin, threads, opt, nullptr);
 }
 
 template <class T>
@@ -887,7 +969,7 @@ KnnGraph knn_graph(const T* xyz, std::size_t n, std::size_t k, std::size_t k_gra
                    const double* origin, int threads, const KnnOptions& opt) {
     require(k_graph <= k, "k_graph must be <= k");
     KnnGraph g;
-    g.knn = knn(xyz, n, k, max_radius, origin, threads, opt);
+    g.knn = knn_run(xyz, n, k, max_radius, origin, threads, opt, opt.features ? &g.features : nullptr);
     if (k_graph == 0) return g;
     if (opt.int32)
         g.edges = knn_edges(g.knn.indices32.data(), n, k_graph, threads, k);

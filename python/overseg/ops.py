@@ -400,12 +400,16 @@ def knn_graph(
     max_radius: float = float("inf"),
     threads: int = 0,
     index_dtype: Any = np.int32,
-) -> tuple[np.ndarray, np.ndarray]:
+    features: bool = False,
+) -> tuple:
     """One :func:`knn` pass giving both the neighbour table and a symmetric graph.
 
     Equivalent to ``nb = knn(xyz, k, return_distances=False, index_dtype=index_dtype)``
     followed by ``symmetric_edges(nb[:, :k_graph])``, without the sliced copy, the
-    distances or a second validation pass.
+    distances or a second validation pass. With ``features=True`` also
+    ``geometric_features(xyz, nb)``, bit-identical, computed in the same pass: each row's
+    covariance is formed as soon as its neighbours are final, from the coordinates of the
+    candidates just scanned (still in cache) instead of N x k random reads afterwards.
 
     Parameters
     ----------
@@ -415,12 +419,16 @@ def knn_graph(
         Columns of the table (nearest first) that make the graph, 0 <= k_graph <= k.
     index_dtype : numpy.int32 (default) or numpy.int64
         Dtype of the returned table (int32 needs N < 2^31).
+    features : bool
+        Also return the :class:`GeometricFeatures` of the table.
 
     Returns
     -------
     neighbors : (N, k) int32 (or int64), -1 padding
     edges : (E, 2) int64
         Unique pairs ``(i, j)``, ``i < j``, sorted lexicographically.
+    geometric : GeometricFeatures, only with ``features=True``
+        Equal to ``geometric_features(xyz, neighbors)``.
     """
     import numbers
 
@@ -431,8 +439,13 @@ def knn_graph(
     r = _check_radius(max_radius)
     threads = check_threads(threads)
     int32 = _check_index_dtype(index_dtype)
+    if not isinstance(features, (bool, np.bool_)):
+        raise InputError(f"features: expected a bool, got {features!r}")
     fn = _core.knn_graph_f32 if pts.dtype == np.float32 else _core.knn_graph_f64
-    return _call(fn, pts, k, int(k_graph), r, _knn_origin(pts), threads, int32)
+    out = _call(fn, pts, k, int(k_graph), r, _knn_origin(pts), threads, int32, bool(features))
+    if not features:
+        return out
+    return out[0], out[1], GeometricFeatures(*out[2:])
 
 
 # ---------------------------------------------------------------- bev

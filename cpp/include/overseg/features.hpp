@@ -27,6 +27,14 @@ struct GeometricFeatures {
     std::vector<float> eigenvalues;  // (n,3), descending
 };
 
+// Sizes every array to n rows with the no-extent defaults.
+void init_features(GeometricFeatures& f, std::size_t n);
+
+// Row i of f from the m offsets d (m*3, row-major) of the neighbourhood relative to p_i,
+// p_i itself first (d[0..2] == 0), the others in table order: the kernel of
+// geometric_features (same summation order, so bit-identical given the same offsets).
+void features_from_offsets(const double* d, std::size_t m, GeometricFeatures& f, std::size_t i);
+
 // xyz (n,3) row-major; neighbors (n,k) row-major ids in [-1, n) (I: index_t or int32).
 template <class T, class I>
 GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neighbors, std::size_t k,

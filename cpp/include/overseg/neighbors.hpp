@@ -35,6 +35,7 @@
 #include <vector>
 
 #include "overseg/common.hpp"
+#include "overseg/features.hpp"
 
 namespace overseg {
 
@@ -49,6 +50,7 @@ struct KnnOptions {
     bool int32 = false;      // indices in KnnResult::indices32 (n < 2^31)
     int algorithm = 0;       // self knn: 0 auto, 1 kd-tree, 2 grid (open queries finish on the kd-tree)
     double cell_target = 0;  // grid: points per cell of an average point (0: max(4, k/2))
+    bool features = false;   // knn_graph: also KnnGraph::features (geometric_features of the table)
 };
 
 // Neighbours of every point among the others (self excluded; duplicates of a point at
@@ -72,10 +74,15 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
 struct KnnGraph {
     KnnResult knn;               // (n, k) table as requested by the options
     std::vector<index_t> edges;  // knn_edges of its first k_graph columns, (E*2)
+    GeometricFeatures features;  // with KnnOptions::features: geometric_features(xyz, table), bit-identical
 };
 
 // One knn pass, then the symmetric edges of the first k_graph (<= k) columns of its table,
-// read in place (no sliced copy).
+// read in place (no sliced copy). With opt.features, the geometric features of each row are
+// computed as soon as the row is final (grid queries: from the coordinates in cell order of
+// the candidates just scanned, in cache; rows finished on the kd-tree, or float64 input
+// recentred on an origin: from xyz), with the offsets and summation order of
+// geometric_features, so the result equals geometric_features(xyz, table) bit for bit.
 template <class T>
 KnnGraph knn_graph(const T* xyz, std::size_t n, std::size_t k, std::size_t k_graph, double max_radius,
                    const double* origin, int threads, const KnnOptions& opt = {});
