@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from overseg import ops
@@ -397,3 +397,67 @@ def test_knn_graph_equals_knn_then_symmetric_edges(rng, dtype):
         ops.knn_graph(xyz, 4, 5)
     nb, edges = ops.knn_graph(np.zeros((1, 3)), 3, 2)
     assert nb.tolist() == [[-1, -1, -1]] and edges.shape == (0, 2)
+
+
+GF_FIELDS = ("linearity", "planarity", "scattering", "verticality", "normals", "eigenvalues")
+
+
+def assert_same_features(got, want):
+    for name in GF_FIELDS:
+        a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
+        assert a.dtype == b.dtype == np.float32 and a.shape == b.shape, name
+        assert a.tobytes() == b.tobytes(), name  # bit-identical, signed zeros included
+
+
+def fused_cases(rng):
+    t = rng.random(1500)
+    pts = rng.random((500, 3)).astype(np.float32)
+    return [
+        ("random", rng.random((4000, 3)).astype(np.float32)),
+        ("random64", rng.random((3000, 3)) * 20),
+        ("surface", np.c_[rng.random((5000, 2)) * 30, rng.normal(0, 0.2, 5000)].astype(np.float32)),
+        ("duplicates", np.repeat(pts, 5, axis=0)),
+        ("collinear", np.c_[t, 2 * t, -3 * t].astype(np.float32)),
+        ("coplanar", np.c_[rng.random((2000, 2)), np.zeros(2000)]),
+        ("identical", np.zeros((40, 3), dtype=np.float32)),
+        ("utm64", rng.random((3000, 3)) * [200, 200, 30] + [512345.0, 5412345.0, 250.0]),
+        ("utm32", (rng.random((3000, 3)) * [200, 200, 30] + [512345.0, 5412345.0, 250.0]).astype(np.float32)),
+        ("outliers", np.r_[rng.random((3000, 3)), rng.random((20, 3)) * 1e4].astype(np.float32)),
+        ("tiny", rng.random((5, 3)).astype(np.float32)),
+        ("one", np.ones((1, 3))),
+        ("empty", np.zeros((0, 3), dtype=np.float32)),
+    ]
+
+
+def test_knn_graph_features_equal_geometric_features(rng):
+    for name, xyz in fused_cases(rng):
+        n = len(xyz)
+        for k, kg in ((16, 8), (4, 4), (1, 0)):
+            k = max(1, min(k, n - 1))
+            kg = min(kg, k)
+            for threads in (1, 3):
+                for dt in (np.int32, np.int64):
+                    nb, edges, gf = ops.knn_graph(xyz, k, kg, threads=threads, index_dtype=dt, features=True)
+                    nb2, edges2 = ops.knn_graph(xyz, k, kg, threads=threads, index_dtype=dt)
+                    np.testing.assert_array_equal(nb, nb2, err_msg=name)
+                    np.testing.assert_array_equal(edges, edges2, err_msg=name)
+                    assert_same_features(gf, ops.geometric_features(xyz, nb, threads=threads))
+        if n > 10:
+            nb, _, gf = ops.knn_graph(xyz, 8, 2, max_radius=0.05, features=True)
+            assert_same_features(gf, ops.geometric_features(xyz, nb))
+    with pytest.raises(InputError, match="features"):
+        ops.knn_graph(np.zeros((4, 3)), 2, 1, features="yes")
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    xyz=hnp.arrays(np.float32, st.tuples(st.integers(1, 120), st.just(3)),
+                   elements=st.sampled_from([0.0, 0.5, 1.0, 1.5, 3.0, -2.0, 1e-3])),
+    k=st.integers(1, 12),
+    threads=st.integers(1, 3),
+)
+def test_property_knn_graph_features(xyz, k, threads):
+    k = min(k, max(1, len(xyz) - 1))
+    nb, _, gf = ops.knn_graph(xyz, k, min(k, 3), threads=threads, features=True)
+    np.testing.assert_array_equal(nb, ops.knn_graph(xyz, k, min(k, 3), threads=threads)[0])
+    assert_same_features(gf, ops.geometric_features(xyz, nb, threads=threads))

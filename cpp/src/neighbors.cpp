@@ -695,21 +695,26 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                     d[j] = ex * ex + ey * ey + ez * ez;
                 }
                 // Select under a guessed bound (1.5x the previous query's k-th d^2): when k
-                // candidates pass it they include the top k; otherwise select again unbounded.
+                // candidates pass it they include the top k; otherwise (counted before any
+                // insertion) select again under 3x, then unbounded. (A branch-free rank
+                // selection of the passing candidates, m^2 compares, was slower.)
                 double bound = std::min(r2, guess);
                 for (;;) {
-                    for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{bound, kNoId};
                     std::size_t m = 0;  // branch-free compaction of the candidates within bound
                     for (std::size_t j = 0; j < nc; ++j) {
                         pass[m] = static_cast<std::uint32_t>(j);
                         m += static_cast<std::size_t>((d[j] <= bound) & (gid[j] != self));
                     }
+                    if (m < k && bound < r2) {
+                        bound = bound < guess_hi ? std::min(r2, guess_hi) : r2;
+                        continue;
+                    }
+                    for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{bound, kNoId};
                     for (std::size_t t = 0; t < m; ++t) {
                         const std::uint32_t j = pass[t];
                         if (better(d[j], gid[j], buf[k - 1])) insert_cand(buf.data(), k, d[j], gid[j], gpos[j]);
                     }
-                    if (buf[k - 1].id != kNoId || bound >= r2) break;
-                    bound = bound < guess_hi ? std::min(r2, guess_hi) : r2;
+                    break;
                 }
                 if (buf[k - 1].id != kNoId) {
                     guess = kGuessLo * buf[k - 1].d2;
