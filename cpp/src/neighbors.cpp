@@ -868,12 +868,6 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     const std::size_t chunks = fixed_chunks(n, 16384, 1024);
     // Row a lists b (a < b): the pair is then also entered from row a, so row b skips it
     // (kNN graphs are mostly mutual: this halves the scattered writes).
-    auto lists = [&](std::size_t a, std::size_t b) {
-        const I* row = indices + a * stride;
-        for (std::size_t j = 0; j < k; ++j)
-            if (row[j] == static_cast<I>(b)) return true;
-        return false;
-    };
     // Entry (i, v) goes to the bucket of min(i, v) as partner max(i, v). Each thread owns a
     // contiguous id range and writes only the buckets in it (no atomics: neighbour ids are
     // mostly close to the row id); entries for other ranges are kept aside and added after.
@@ -881,32 +875,46 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     auto lo_of = [&](std::size_t w) { return n * w / t; };
     std::vector<std::uint32_t> fill(n, 0);
     std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> remote(t);
+    // The loop state lives in locals: stores to fill / part (uint32) may alias an int32
+    // table, so through the lambda's references every entry would reload it all. Entries
+    // of row i into its own bucket are counted in a register and stored once per row.
     auto scan = [&](std::size_t w, bool write, std::uint32_t* part, const std::size_t* off) {
         const std::size_t b = lo_of(w), e = lo_of(w + 1);
-        for (std::size_t i = b; i < e; ++i)
-            for (std::size_t j = 0; j < k; ++j) {
-                const I v = indices[i * stride + j];
-                if (!write && v >= static_cast<I>(n)) throw std::invalid_argument("neighbour index out of range");
+        const I* const tab = indices;
+        const std::size_t kk = k, st = stride, nn = n;
+        std::uint32_t* const fl = fill.data();
+        std::vector<std::pair<std::uint32_t, std::uint32_t>>& rem = remote[w];
+        for (std::size_t i = b; i < e; ++i) {
+            const I* row = tab + i * st;
+            std::uint32_t own = fl[i];  // 0: only later rows (and the remote entries) add to bucket i
+            std::uint32_t* own_out = write ? part + off[i] : nullptr;
+            for (std::size_t j = 0; j < kk; ++j) {
+                const I v = row[j];
+                if (!write && v >= static_cast<I>(nn)) throw std::invalid_argument("neighbour index out of range");
                 if (v < 0 || static_cast<std::size_t>(v) == i) continue;
                 const std::size_t u = static_cast<std::size_t>(v);
-                std::size_t bucket, partner;
-                if (u > i) {
-                    bucket = i;
-                    partner = u;
-                } else {
-                    if (lists(u, i)) continue;
-                    bucket = u;
-                    partner = i;
+                if (u > i) {  // bucket i (in range), partner u
+                    if (write)
+                        own_out[own] = static_cast<std::uint32_t>(u);
+                    ++own;
+                    continue;
                 }
-                if (bucket < b || bucket >= e) {
-                    if (!write) remote[w].emplace_back(static_cast<std::uint32_t>(bucket), static_cast<std::uint32_t>(partner));
+                const I* urow = tab + u * st;
+                bool listed = false;
+                for (std::size_t x = 0; x < kk; ++x) listed |= urow[x] == static_cast<I>(i);
+                if (listed) continue;
+                // bucket u, partner i
+                if (u < b) {
+                    if (!write) rem.emplace_back(static_cast<std::uint32_t>(u), static_cast<std::uint32_t>(i));
                     continue;
                 }
                 if (write)
-                    part[off[bucket] + fill[bucket]++] = static_cast<std::uint32_t>(partner);
+                    part[off[u] + fl[u]++] = static_cast<std::uint32_t>(i);
                 else
-                    ++fill[bucket];
+                    ++fl[u];
             }
+            fl[i] = own;
+        }
     };
     parallel_chunks(t, t, static_cast<int>(t), [&](std::size_t wb, std::size_t we, std::size_t) {
         for (std::size_t w = wb; w < we; ++w) scan(w, false, nullptr, nullptr);
