@@ -878,17 +878,25 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     // The loop state lives in locals: stores to fill / part (uint32) may alias an int32
     // table, so through the lambda's references every entry would reload it all. Entries
     // of row i into its own bucket are counted in a register and stored once per row.
+    // The counting pass records, per row, which entries it kept (k <= 32), so that the
+    // writing pass reads no other row.
+    const bool use_mask = k <= 32;
+    std::vector<std::uint32_t> kept(use_mask ? n : 0);
     auto scan = [&](std::size_t w, bool write, std::uint32_t* part, const std::size_t* off) {
         const std::size_t b = lo_of(w), e = lo_of(w + 1);
         const I* const tab = indices;
         const std::size_t kk = k, st = stride, nn = n;
         std::uint32_t* const fl = fill.data();
+        std::uint32_t* const km = use_mask ? kept.data() : nullptr;
         std::vector<std::pair<std::uint32_t, std::uint32_t>>& rem = remote[w];
         for (std::size_t i = b; i < e; ++i) {
             const I* row = tab + i * st;
             std::uint32_t own = fl[i];  // 0: only later rows (and the remote entries) add to bucket i
             std::uint32_t* own_out = write ? part + off[i] : nullptr;
+            const std::uint32_t mask_in = (write && km) ? km[i] : ~std::uint32_t(0);
+            std::uint32_t mask_out = 0;
             for (std::size_t j = 0; j < kk; ++j) {
+                if (!((mask_in >> (j & 31)) & 1u)) continue;
                 const I v = row[j];
                 if (!write && v >= static_cast<I>(nn)) throw std::invalid_argument("neighbour index out of range");
                 if (v < 0 || static_cast<std::size_t>(v) == i) continue;
@@ -897,12 +905,16 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
                     if (write)
                         own_out[own] = static_cast<std::uint32_t>(u);
                     ++own;
+                    mask_out |= 1u << (j & 31);
                     continue;
                 }
-                const I* urow = tab + u * st;
-                bool listed = false;
-                for (std::size_t x = 0; x < kk; ++x) listed |= urow[x] == static_cast<I>(i);
-                if (listed) continue;
+                if (!(write && km)) {
+                    const I* urow = tab + u * st;
+                    bool listed = false;
+                    for (std::size_t x = 0; x < kk; ++x) listed |= urow[x] == static_cast<I>(i);
+                    if (listed) continue;
+                }
+                mask_out |= 1u << (j & 31);
                 // bucket u, partner i
                 if (u < b) {
                     if (!write) rem.emplace_back(static_cast<std::uint32_t>(u), static_cast<std::uint32_t>(i));
@@ -914,6 +926,7 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
                     ++fl[u];
             }
             fl[i] = own;
+            if (!write && km) km[i] = mask_out;
         }
     };
     parallel_chunks(t, t, static_cast<int>(t), [&](std::size_t wb, std::size_t we, std::size_t) {
@@ -934,6 +947,7 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     for (const auto& rv : remote)
         for (const auto& pr : rv) part[off[pr.first] + fill[pr.first]++] = pr.second;
     std::vector<std::uint32_t>().swap(fill);
+    std::vector<std::uint32_t>().swap(kept);
     std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>>().swap(remote);
     // 3. sort + unique each bucket in place; unique counts per chunk for the output offsets
     std::vector<std::uint32_t> ucount(n);

@@ -27,8 +27,10 @@
 // dx*dx + dy*dy + dz*dz in that order.
 // knn_edges symmetrises an (N, k) neighbour table into unique undirected edges
 // (i < j) in lexicographic order: entries bucketed by their smaller endpoint (counting
-// pass + atomic fill), each bucket insertion-sorted and deduplicated in place; O(N k)
-// time, 4 bytes per entry of scratch, results independent of the thread count.
+// pass, which also records per row the entries it kept for k <= 32, then a filling pass;
+// each thread owns a contiguous id range), each bucket insertion-sorted and deduplicated
+// in place; O(N k) time, 4 bytes per entry (+ 4 per row) of scratch, results independent
+// of the thread count.
 #pragma once
 
 #include <cstdint>
