@@ -50,6 +50,22 @@ print(json.dumps({"wall": wall, "timings": det.timings, "cpu": det.cpu_timings, 
                   "rss_input_kb": rss0, "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
 
+# what `labels = segment(points)` costs: no details kept, so the pipeline frees what it can
+CHILD_LABELS = r"""
+import json, resource, sys, time
+import numpy as np
+from overseg import segment
+xyz = np.load(sys.argv[1])
+threads = int(sys.argv[2]); voxel = float(sys.argv[3])
+target = None if sys.argv[4] == "none" else int(sys.argv[4])
+rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t = time.perf_counter(); c = time.process_time()
+labels = segment(xyz, target, model=None, voxel_size=voxel, threads=threads)
+wall = time.perf_counter() - t; cpu = time.process_time() - c
+print(json.dumps({"wall": wall, "cpu": cpu, "n_superpoints": int(labels.max()) + 1, "rss_input_kb": rss0,
+                  "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
 CHILD_REFERENCE = r"""
 import json, resource, sys, time
 import numpy as np
@@ -107,6 +123,7 @@ def main(argv=None) -> int:
         n = len(cloud.xyz)
         del cloud
         ov = _child(CHILD_OVERSEG, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
+        lab = _child(CHILD_LABELS, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
         ref = _child(CHILD_REFERENCE, path, str(args.threads), str(args.voxel_size), str(max(DEFAULT_K, FEATURE_K)))
 
     tm, cm = ov["timings"], ov["cpu"]
@@ -125,7 +142,10 @@ def main(argv=None) -> int:
         ("cluster_superpoints", cell(tm["cluster"], cm["cluster"]), "-"),
         ("propagate to points", cell(tm["propagate"], cm["propagate"]), "-"),
         ("**total**", "**" + cell(tm["total"], cm["total"]) + "**", cell(rt["total"], rc["total"]) + " (voxelize+kNN only)"),
-        ("peak RSS (GiB, incl. the input array)", f"{ov['peak_rss_kb'] / 2**20:.2f}", f"{ref['peak_rss_kb'] / 2**20:.2f}"),
+        ("peak RSS (GiB, incl. the input array), return_details=True", f"{ov['peak_rss_kb'] / 2**20:.2f}",
+         f"{ref['peak_rss_kb'] / 2**20:.2f}"),
+        ("`labels = segment(xyz)` (no details): wall / CPU (s)", cell(lab["wall"], lab["cpu"]), "-"),
+        ("`labels = segment(xyz)`: peak RSS (GiB, incl. the input array)", f"{lab['peak_rss_kb'] / 2**20:.2f}", "-"),
     ]
     cmd = "python benchmarks/bench_segment.py " + " ".join(argv if argv is not None else sys.argv[1:])
     try:
@@ -145,9 +165,10 @@ def main(argv=None) -> int:
         f"- reference: numpy `np.unique` voxel keys + `np.bincount` means + `scipy.spatial.cKDTree.query(k={kq + 1}, workers={args.threads})`",
         f"- ratio reference / overseg on the shared stages (voxelize + kNN): **{rt['total'] / ov_vk:.1f}x** wall, "
         f"{rc['total'] / max(ov_vk_cpu, 1e-9):.1f}x CPU time",
-        f"- targets (10M points, 2 cores): total <= 10 s -> {'met' if tm['total'] <= 10 else 'NOT met'} "
-        f"(wall {tm['total']:.1f} s, CPU {cm['total']:.1f} s over {args.threads} threads); "
-        f"peak RSS <= 2.5 GB -> {'met' if ov['peak_rss_kb'] * 1024 <= 2.5e9 else 'NOT met'}",
+        f"- targets (10M points, 2 cores) for `labels = segment(xyz)`: total <= 10 s -> "
+        f"{'met' if lab['wall'] <= 10 else 'NOT met'} (wall {lab['wall']:.1f} s, CPU {lab['cpu']:.1f} s over "
+        f"{args.threads} threads); peak RSS <= 2.5 GB -> {'met' if lab['peak_rss_kb'] * 1024 <= 2.5e9 else 'NOT met'} "
+        f"({lab['peak_rss_kb'] * 1024 / 1e9:.2f} GB); stage split below from the return_details=True run",
         "",
         "| stage | overseg wall / CPU (s) | numpy/scipy reference wall / CPU (s) |",
         "|---|---|---|",

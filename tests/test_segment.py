@@ -236,3 +236,13 @@ def test_area_and_default_count_match_the_two_pass_definitions(resolution):
     assert area == seg_mod.surface_area(local)
     assert count == seg_mod.default_n_superpoints(local, resolution)
     assert seg_mod._area_and_default_count(local, resolution, 77, 1) == (area, 77)
+
+
+def test_labels_only_path_equals_details_labels():
+    # the labels-only path frees arrays early and uses an int32 voxel inverse
+    xyz, _ = toy_scene(15000, seed=5, offset=(500000.0, 5000000.0, 10.0))
+    det = segment(xyz, 120, model=None, threads=2, return_details=True)
+    labels = segment(xyz, 120, model=None, threads=2)
+    assert labels.dtype == np.int64 and len(labels) == len(xyz)
+    np.testing.assert_array_equal(labels, det.labels)
+    assert det.voxel_inverse.dtype == np.int64 and det.edges.dtype == np.int64

@@ -455,6 +455,8 @@ def segment(
     # keep only what the later stages use (order/offsets/coords are ~30 bytes per point)
     inverse, counts, means = grid.inverse, grid.counts, grid.means
     del grid
+    if not return_details and m < 2**31:
+        inverse = inverse.astype(np.int32)  # only indexes the voxel labels at the end
     stages.done("voxelize")
 
     mode = "geometric" if model is None else "model"
@@ -496,6 +498,9 @@ def segment(
             # learned embeddings + xyz / s for compactness (the cluster kernel's recommendation)
             np.multiply(local, np.float32(MODEL_XYZ_WEIGHT / scale), out=desc[:, -3:])
         del neighbors
+        weights = counts.astype(np.float64)
+        if not return_details:
+            local = counts = None  # not needed by the clustering: ~20 bytes per voxel less at peak
         stages.done("descriptors")
 
         # 4. cluster
@@ -511,7 +516,7 @@ def segment(
         vlab = ops.cluster_superpoints(
             edges,
             desc,
-            weights=counts.astype(np.float64),
+            weights=weights,
             n_superpoints=target,
             regularization=regularization,
             size_exponent=SIZE_EXPONENT,
