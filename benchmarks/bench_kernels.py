@@ -419,11 +419,21 @@ def _case_merge(inp, threads):
     return (lambda: ops.merge_small(e, pieces, lab, 20, threads=threads), None)
 
 
-@register("cluster_superpoints", needs=("cloud", "voxels", "voxel_graph"), note="voxel graph, geometric features, 1 superpoint / 50 voxels (no reference)")
+@register("cluster_superpoints", needs=("cloud", "voxels", "voxel_graph"), note="exact greedy (coarsen=None), voxel graph, geometric features, 1 superpoint / 50 voxels (no reference)")
 def _case_cluster(inp, threads):
     e, f = inp["vox_edges"], inp["vox_feats"]
     target = max(1, len(f) // 50)
     return (lambda: ops.cluster_superpoints(e, f, n_superpoints=target, threads=threads), None)
+
+
+@register("cluster_coarsen", needs=("cloud", "voxels", "voxel_graph"), note="cluster_superpoints(coarsen=2) as segment() runs it vs the exact greedy (reference column)")
+def _case_cluster_coarsen(inp, threads):
+    e, f = inp["vox_edges"], inp["vox_feats"]
+    target = max(1, len(f) // 50)
+    return (
+        lambda: ops.cluster_superpoints(e, f, n_superpoints=target, coarsen=2.0, threads=threads),
+        lambda: ops.cluster_superpoints(e, f, n_superpoints=target, threads=threads),
+    )
 
 
 @register("oracle_accuracy", needs=("cloud", "voxels", "voxel_graph"), note="voxel labels vs 4 m cells, numpy bincount")
