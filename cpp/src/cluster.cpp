@@ -300,10 +300,10 @@ inline Csr build_csr(const I* edges, std::size_t e, const double* edge_weights, 
 // Merge key of regions with means ma, mb, masses wa, wb and shared boundary s (see cluster.hpp).
 // Squared distance, summed in index order (the same rounding for every c); common widths
 // get a fixed-length loop the compiler unrolls.
-template <std::size_t C, class T>
-inline double sqdist_fixed(const T* ma, const T* mb) {
+template <class T>
+inline double sqdist_n(const T* ma, const T* mb, std::size_t c) {
     double d2 = 0.0;
-    for (std::size_t j = 0; j < C; ++j) {
+    for (std::size_t j = 0; j < c; ++j) {
         const double d = static_cast<double>(ma[j]) - static_cast<double>(mb[j]);
         d2 += d * d;
     }
@@ -312,21 +312,15 @@ inline double sqdist_fixed(const T* ma, const T* mb) {
 
 template <class T>
 inline double sqdist(const T* ma, const T* mb, std::size_t c) {
-    switch (c) {
-        case 3: return sqdist_fixed<3>(ma, mb);
-        case 4: return sqdist_fixed<4>(ma, mb);
-        case 6: return sqdist_fixed<6>(ma, mb);
-        case 7: return sqdist_fixed<7>(ma, mb);
-        case 8: return sqdist_fixed<8>(ma, mb);
-        case 9: return sqdist_fixed<9>(ma, mb);
-        default: break;
+    switch (c) {  // a constant width per case: the inlined loop is unrolled
+        case 3: return sqdist_n(ma, mb, 3);
+        case 4: return sqdist_n(ma, mb, 4);
+        case 6: return sqdist_n(ma, mb, 6);
+        case 7: return sqdist_n(ma, mb, 7);
+        case 8: return sqdist_n(ma, mb, 8);
+        case 9: return sqdist_n(ma, mb, 9);
+        default: return sqdist_n(ma, mb, c);
     }
-    double d2 = 0.0;
-    for (std::size_t j = 0; j < c; ++j) {
-        const double d = static_cast<double>(ma[j]) - static_cast<double>(mb[j]);
-        d2 += d * d;
-    }
-    return d2;
 }
 
 template <class T>
