@@ -183,10 +183,28 @@ std::vector<index_t> kernel_map(const index_t* coords, std::size_t n, const inde
 
 namespace {
 
-// One output row, CO (a multiple of 4) output channels held in registers: for each present
-// neighbour j at offset k and each input channel c, acc += x[j, c] * W[k, c, :]. GCC/Clang
-// vector types give 4-wide SIMD even on the baseline x86-64 target, where the plain loop
-// below does not vectorize well for CO = 16; other compilers use the plain loop.
+// One output row of any width: for each present neighbour j at offset k and each input
+// channel c, out += x[j, c] * W[k, c, :].
+inline void submconv_row_any(const float* __restrict x, std::size_t n_in, std::size_t cin, const index_t* km,
+                             std::size_t kv, const float* __restrict weight, std::size_t cout,
+                             float* __restrict out) {
+    std::fill(out, out + cout, 0.0f);
+    for (std::size_t k = 0; k < kv; ++k) {
+        const index_t j = km[k];
+        if (j < 0 || static_cast<std::size_t>(j) >= n_in) continue;
+        const float* xr = x + static_cast<std::size_t>(j) * cin;
+        const float* wk = weight + k * cin * cout;
+        for (std::size_t c = 0; c < cin; ++c) {
+            const float a = xr[c];
+            const float* w = wk + c * cout;
+            for (std::size_t o = 0; o < cout; ++o) out[o] += a * w[o];
+        }
+    }
+}
+
+// The same for CO (a multiple of 4) output channels held in registers. GCC/Clang vector
+// types give 4-wide SIMD even on the baseline x86-64 target, where the plain loop above does
+// not vectorize well for CO = 16; other compilers use the plain loop.
 #if defined(__GNUC__)
 template <std::size_t CO>
 inline void submconv_row(const float* __restrict x, std::size_t n_in, std::size_t cin, const index_t* km,
@@ -217,38 +235,9 @@ inline void submconv_row(const float* __restrict x, std::size_t n_in, std::size_
 template <std::size_t CO>
 inline void submconv_row(const float* __restrict x, std::size_t n_in, std::size_t cin, const index_t* km,
                          std::size_t kv, const float* __restrict weight, float* __restrict out) {
-    float acc[CO] = {};
-    for (std::size_t k = 0; k < kv; ++k) {
-        const index_t j = km[k];
-        if (j < 0 || static_cast<std::size_t>(j) >= n_in) continue;
-        const float* xr = x + static_cast<std::size_t>(j) * cin;
-        const float* wk = weight + k * cin * CO;
-        for (std::size_t c = 0; c < cin; ++c) {
-            const float a = xr[c];
-            const float* w = wk + c * CO;
-            for (std::size_t o = 0; o < CO; ++o) acc[o] += a * w[o];
-        }
-    }
-    for (std::size_t o = 0; o < CO; ++o) out[o] = acc[o];
+    submconv_row_any(x, n_in, cin, km, kv, weight, CO, out);
 }
 #endif
-
-inline void submconv_row_any(const float* __restrict x, std::size_t n_in, std::size_t cin, const index_t* km,
-                             std::size_t kv, const float* __restrict weight, std::size_t cout,
-                             float* __restrict out) {
-    std::fill(out, out + cout, 0.0f);
-    for (std::size_t k = 0; k < kv; ++k) {
-        const index_t j = km[k];
-        if (j < 0 || static_cast<std::size_t>(j) >= n_in) continue;
-        const float* xr = x + static_cast<std::size_t>(j) * cin;
-        const float* wk = weight + k * cin * cout;
-        for (std::size_t c = 0; c < cin; ++c) {
-            const float a = xr[c];
-            const float* w = wk + c * cout;
-            for (std::size_t o = 0; o < cout; ++o) out[o] += a * w[o];
-        }
-    }
-}
 
 }  // namespace
 
