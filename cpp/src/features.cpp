@@ -41,8 +41,16 @@ void features_from_offsets(const double* d, std::size_t m, GeometricFeatures& f,
         nrm[2] = 1.0f;
         return;
     }
+    // Closed-form solve (~4x faster than the QR iterations); its eigenvalues carry an absolute
+    // error of ~1e-8 l1 (a near-double root of the cubic), so nearly degenerate
+    // neighbourhoods (lines, flat planes: l3 or l2 - l3 below 1e-4 l1) are solved again iteratively.
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
-    es.compute(c, Eigen::ComputeEigenvectors);
+    es.computeDirect(c, Eigen::ComputeEigenvectors);
+    {
+        const auto& w = es.eigenvalues();
+        const double tol = 1e-4 * std::abs(w(2));
+        if (!(w(0) > tol) || !(w(1) - w(0) > tol) || !(w(2) - w(1) > tol)) es.compute(c, Eigen::ComputeEigenvectors);
+    }
     // Eigen returns ascending eigenvalues.
     const double l1 = std::max(es.eigenvalues()(2), 0.0);
     const double l2 = std::max(es.eigenvalues()(1), 0.0);
