@@ -246,3 +246,60 @@ def test_labels_only_path_equals_details_labels():
     assert labels.dtype == np.int64 and len(labels) == len(xyz)
     np.testing.assert_array_equal(labels, det.labels)
     assert det.voxel_inverse.dtype == np.int64 and det.edges.dtype == np.int64
+
+
+def _exact_occupancy(xyz: np.ndarray, size: float) -> float:
+    """sum over voxels of count^2 / N, from np.unique on the floor keys (reference)."""
+    cells = np.floor((xyz - xyz.min(axis=0)) / size).astype(np.int64)
+    _, c = np.unique(cells, axis=0, return_counts=True)
+    return float((c.astype(np.float64) ** 2).sum() / len(xyz))
+
+
+@pytest.mark.parametrize("size", [0.1, 0.2, 0.3])
+def test_sampled_occupancy_estimates_the_exact_one(size):
+    from overseg import synthetic
+    from overseg.segment import AUTO_SAMPLE, _sample_occupancy
+
+    xyz = synthetic.generate_scene("urban", n_points=600_000, seed=3).xyz
+    rng = np.random.default_rng(1)
+    idx = np.unique(rng.integers(0, len(xyz), AUTO_SAMPLE))
+    sample = xyz[idx] - xyz.min(axis=0)
+    est = _sample_occupancy(sample, len(idx) / len(xyz), size)
+    exact = _exact_occupancy(xyz, size)
+    assert exact > 1.02  # the estimator is tested where points do share voxels
+    assert abs(est - exact) <= 0.05 * exact
+
+
+def test_choose_voxel_size_follows_the_density():
+    from overseg import synthetic
+    from overseg.segment import AUTO_VOXEL_SIZES, DEFAULT_VOXEL_SIZE, choose_voxel_size
+
+    sparse = synthetic.generate_scene("urban", n_points=300_000, seed=1).xyz  # ALS-like, ~15 pts/m2
+    dense = synthetic.generate_scene("street", n_points=300_000, seed=1).xyz  # mobile mapping
+    assert choose_voxel_size(sparse) == AUTO_VOXEL_SIZES[-1] == 0.3
+    assert choose_voxel_size(dense) == AUTO_VOXEL_SIZES[0] == 0.1
+    # a denser copy of the sparse scene (every point twice, jittered by 1 cm) gets a finer voxel:
+    # the largest size whose exact occupancy is within the bound (up to the sampling error)
+    rng = np.random.default_rng(0)
+    denser = np.repeat(sparse, 2, axis=0) + rng.normal(0, 0.01, (2 * len(sparse), 3))
+    v = choose_voxel_size(denser)
+    assert AUTO_VOXEL_SIZES[0] < v < AUTO_VOXEL_SIZES[-1]
+    assert _exact_occupancy(denser, v) <= 3.0 * 1.05
+    nxt = AUTO_VOXEL_SIZES[AUTO_VOXEL_SIZES.index(v) + 1]
+    assert _exact_occupancy(denser, nxt) > 3.0 * 0.95
+    assert v == choose_voxel_size(denser)  # deterministic
+    # learned models keep the voxel they were trained for; degenerate inputs give a size
+    assert choose_voxel_size(sparse, model="default") == DEFAULT_VOXEL_SIZE
+    assert choose_voxel_size(np.zeros((0, 3))) in AUTO_VOXEL_SIZES
+    assert choose_voxel_size(np.zeros((1, 3))) in AUTO_VOXEL_SIZES
+    assert choose_voxel_size(np.full((50, 3), 5e5)) == AUTO_VOXEL_SIZES[0]  # duplicates
+
+
+def test_default_voxel_size_is_the_chosen_one(scene):
+    from overseg.segment import choose_voxel_size
+
+    xyz, _ = scene
+    det = segment(xyz, 100, model=None, return_details=True)
+    assert det.voxel_size == choose_voxel_size(xyz)
+    ref = segment(xyz, 100, model=None, voxel_size=det.voxel_size)
+    np.testing.assert_array_equal(det.labels, ref)

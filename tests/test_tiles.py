@@ -108,3 +108,13 @@ def test_features_and_edge_cases(big_scene):
         segment_tiles(big_scene, tile_size=-1, scheduler="serial")
     with pytest.raises(InputError, match="scheduler"):
         segment_tiles(big_scene, scheduler=42, model=None)
+
+
+def test_tiles_share_one_automatic_voxel_size(big_scene):
+    from overseg.segment import choose_voxel_size
+
+    v = choose_voxel_size(big_scene)
+    auto = segment_tiles(big_scene, 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None)
+    fixed = segment_tiles(big_scene, 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None, voxel_size=v)
+    np.testing.assert_array_equal(auto, fixed)
+    assert plan_tiles(big_scene, TILE, HALO) == plan_tiles(big_scene, TILE, HALO, voxel_size=v)

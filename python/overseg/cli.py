@@ -178,7 +178,7 @@ def _add_segment(sub) -> None:
     p.add_argument("input", metavar="IN", help="input point cloud (.las .laz .ply .npy .npz .txt .xyz .csv)")
     p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension)")
     p.add_argument("--n-superpoints", type=_positive_int, default=None, metavar="N", help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of surface")
-    p.add_argument("--voxel-size", type=_positive_float, default=0.1, metavar="S", help="voxel size in metres (default 0.1)")
+    p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m in geometric mode, 0.1 m with a learned model)")
     p.add_argument("--model", type=_model_arg, default="default", metavar="PATH|none|default", help="learned encoder checkpoint, 'default' (bundled) or 'none' (geometric features)")
     p.add_argument("--features", default="auto", metavar="LIST", help="comma-separated per-point fields used as features, 'auto' (intensity, colour when present) or 'none'")
     p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
@@ -193,13 +193,14 @@ def _add_segment(sub) -> None:
 
 def _cmd_segment(args) -> int:
     from . import io
-    from .segment import segment
+    from .segment import choose_voxel_size, segment
 
     t0 = time.perf_counter()
     cloud = _read(args.input)
     feats, _ = _features_from(cloud, args.features)
     n = len(cloud.xyz)
     with _Warnings():
+        voxel = args.voxel_size if args.voxel_size is not None else choose_voxel_size(cloud.xyz, model=args.model)
         if args.tile_size is not None:
             from .tiles import segment_tiles
 
@@ -211,7 +212,7 @@ def _cmd_segment(args) -> int:
                 scheduler=args.scheduler,
                 workers=args.workers,
                 features=feats,
-                voxel_size=args.voxel_size,
+                voxel_size=voxel,
                 model=args.model,
                 threads=1 if args.threads == 0 else args.threads,
                 progress=not args.quiet,
@@ -222,7 +223,7 @@ def _cmd_segment(args) -> int:
             ids = segment(
                 cloud.xyz,
                 args.n_superpoints,
-                voxel_size=args.voxel_size,
+                voxel_size=voxel,
                 model=args.model,
                 features=feats,
                 threads=args.threads,
@@ -235,7 +236,7 @@ def _cmd_segment(args) -> int:
         labels = _labels_from(cloud, "auto")
         render_bev(cloud.xyz, ids, labels, path=args.picture, threads=args.threads)
     s = int(ids.max()) + 1 if len(ids) else 0
-    print(f"{n} points -> {s} superpoints in {time.perf_counter() - t0:.2f} s -> {args.output}")
+    print(f"{n} points -> {s} superpoints ({voxel:g} m voxels) in {time.perf_counter() - t0:.2f} s -> {args.output}")
     return 0
 
 
@@ -326,6 +327,7 @@ def _cmd_demo(args) -> int:
     metrics.update(
         {
             "mode": det.mode,
+            "voxel_size": det.voxel_size,
             "segment_seconds": round(t_seg, 3),
             "generate_seconds": round(t_gen, 3),
             "timings": {k: round(v, 3) for k, v in det.timings.items()},

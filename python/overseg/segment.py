@@ -2,9 +2,11 @@
 
 Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
 
-1. ``voxelize`` the points (default 0.1 m voxels) and average coordinates and features per
-   voxel. Coordinates are recentred on a float64 origin first, so UTM/Lambert coordinates
-   in float32 or float64 keep millimetre precision.
+1. ``voxelize`` the points and average coordinates and features per voxel. The voxel edge
+   defaults to :func:`choose_voxel_size`: 0.1 to 0.3 m from the point density in geometric
+   mode (0.3 m for airborne scans, whose ~0.2 m point spacing makes finer voxels copies of
+   the points), 0.1 m with a learned model. Coordinates are recentred on a float64 origin
+   first, so UTM/Lambert coordinates in float32 or float64 keep millimetre precision.
 2. ``knn`` over voxel centroids: one exact k-NN query gives both the neighbourhoods for the
    per-voxel descriptors and the voxel adjacency graph.
 3. Per-voxel descriptors. ``model=None`` (geometric mode): surface normal, linearity,
@@ -19,7 +21,8 @@ Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
 
 Measured (geometric mode, 1050 superpoints per file, the 11 labeled ALS files of
 ../shared/data, 0.05 m evaluation sampling, k=20, tolerance 1, micro-averaged, 2026-12-13
-with coarsen=2 clustering): OOA 98.13, BR 97.61, BP 12.78 (regular grid 86.16/94.14/13.09,
+with coarsen=2 clustering): automatic voxel size (0.3 m on these files) OOA 98.05, BR 97.68,
+BP 13.67; 0.1 m voxels 98.13 / 97.61 / 12.78 (regular grid 86.16/94.14/13.09,
 VCCS 94.22/85.57/13.11, SPG 97.73/81.66/21.86). ``BOUNDARY_WEIGHT`` trades BR for BP (an
 earlier tuning run: 0.003 -> BR 92.0 / BP 17.3, 0.01 -> BR 84.5 / BP 19.9).
 
@@ -44,9 +47,28 @@ from . import ops
 from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
 from .errors import InputError
 
-__all__ = ["segment", "Segmentation", "DEFAULT_VOXEL_SIZE", "DEFAULT_RESOLUTION", "geometric_descriptors"]
+__all__ = [
+    "segment",
+    "Segmentation",
+    "choose_voxel_size",
+    "DEFAULT_VOXEL_SIZE",
+    "DEFAULT_RESOLUTION",
+    "geometric_descriptors",
+]
 
+#: voxel edge of model mode (half the bundled encoder's 0.2 m grid) and the finest auto size
 DEFAULT_VOXEL_SIZE = 0.1
+#: voxel_size=None (geometric mode): the largest of these edges (m) whose point-weighted
+#: occupancy (points sharing an average point's voxel, itself included) is at most
+#: AUTO_OCCUPANCY. A voxel far below the point spacing only copies the points (ALS at
+#: 25 pts/m2 has ~1.05 points per 0.1 m voxel), so the graph shrinks where the data is
+#: sparse and keeps 0.1 m detail where it is dense. On the 11 ALS files at 1050 superpoints:
+#: 0.1 m -> OOA 98.13 / BR 97.61 / BP 12.78, 0.3 m -> 98.05 / 97.68 / 13.67, 0.4 m ->
+#: 98.06 / 97.36 / 14.01 (occupancy ~3 there); at 4000 superpoints 0.3 m beats 0.1 m on all three.
+AUTO_VOXEL_SIZES = (0.1, 0.12, 0.15, 0.2, 0.25, 0.3)
+AUTO_OCCUPANCY = 3.0
+#: points sampled to estimate the occupancy (unbiased estimator, fixed seed)
+AUTO_SAMPLE = 1 << 17
 DEFAULT_RESOLUTION = 2.0
 #: neighbours per voxel in the adjacency graph handed to the clustering
 DEFAULT_K = 8
@@ -368,11 +390,58 @@ def default_n_superpoints(voxel_xyz: np.ndarray, resolution: float = DEFAULT_RES
     return max(1, ops.voxelize(voxel_xyz, resolution, threads=threads).n_voxels)
 
 
+def _sample_occupancy(sample: np.ndarray, p: float, size: float) -> float:
+    """Point-weighted voxel occupancy sum(c^2)/N of the full cloud, from a Bernoulli(p) sample.
+
+    E[sum c_s^2] = p^2 sum c^2 + p (1 - p) N, so (sum c_s^2 - (1 - p) m) / (p m) is unbiased
+    (m = p N sampled points).
+    """
+    cells = np.floor(sample / size).astype(np.int64)
+    cells -= cells.min(axis=0)
+    dims = cells.max(axis=0) + 1
+    key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    _, c = np.unique(key, return_counts=True)
+    m = len(sample)
+    return max(1.0, (float((c.astype(np.float64) ** 2).sum()) - (1.0 - p) * m) / (p * m))
+
+
+def choose_voxel_size(points: Any, *, model: Any = None) -> float:
+    """Voxel edge (m) that ``segment(points, voxel_size=None)`` uses.
+
+    Geometric mode (``model=None``): the largest of :data:`AUTO_VOXEL_SIZES` (0.1 ... 0.3 m)
+    whose point-weighted occupancy is at most :data:`AUTO_OCCUPANCY` (3 points share the
+    voxel of an average point), estimated on a fixed-seed sample of :data:`AUTO_SAMPLE`
+    points. Airborne scans (10-40 pts/m2) get 0.3 m, dense mobile or indoor scans 0.1 m.
+    With a learned model: :data:`DEFAULT_VOXEL_SIZE` (0.1 m, the input density the bundled
+    encoder was trained on).
+    """
+    if _check_model(model) is not None:
+        return DEFAULT_VOXEL_SIZE
+    xyz, _ = _split_points(points)
+    n = len(xyz)
+    if n == 0:
+        return AUTO_VOXEL_SIZES[-1]
+    if n > AUTO_SAMPLE:
+        # sorted, duplicate-free indices: a Bernoulli-like sample read in memory order
+        idx = np.unique(np.random.default_rng(0).integers(0, n, AUTO_SAMPLE))
+        sample = xyz[idx].astype(np.float64)
+    else:
+        sample = xyz.astype(np.float64)
+    sample -= sample.min(axis=0)
+    p = len(sample) / n
+    chosen = AUTO_VOXEL_SIZES[0]
+    for size in AUTO_VOXEL_SIZES[1:]:
+        if _sample_occupancy(sample, p, size) > AUTO_OCCUPANCY:
+            break
+        chosen = size
+    return chosen
+
+
 def segment(
     points: Any,
     n_superpoints: int | None = None,
     *,
-    voxel_size: float = DEFAULT_VOXEL_SIZE,
+    voxel_size: float | None = None,
     model: Any = "default",
     features: Any = None,
     threads: int = 0,
@@ -391,8 +460,10 @@ def segment(
     n_superpoints : int, optional
         Target number of superpoints; the result is within +-10 %. By default the number of
         occupied ``resolution``-metre cubes (about one superpoint per 2 m x 2 m of surface).
-    voxel_size : float
+    voxel_size : float, optional
         Edge of the voxels the graph is built on (metres). Points in one voxel share an id.
+        None (default): :func:`choose_voxel_size` - 0.1 to 0.3 m from the point density in
+        geometric mode (0.3 m for airborne scans), 0.1 m with a learned model.
     model : "default", None, path or module
         "default": the bundled learned encoder (falls back to geometric descriptors with a
         RuntimeWarning when unavailable); None/"none": geometric descriptors; a checkpoint
@@ -428,7 +499,8 @@ def segment(
     feats = _as_features(features, n)
     if extra is not None:
         feats = extra if feats is None else np.concatenate([extra, feats], axis=1)
-    voxel_size = check_positive(voxel_size, "voxel_size")
+    if voxel_size is not None:
+        voxel_size = check_positive(voxel_size, "voxel_size")
     threads = check_threads(threads)
     resolution = check_positive(resolution, "resolution")
     if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
@@ -440,6 +512,8 @@ def segment(
     if regularization is not None:
         regularization = check_positive(regularization, "regularization")
     model = _check_model(model)
+    if voxel_size is None:
+        voxel_size = choose_voxel_size(xyz, model=model)
 
     names = ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster", "propagate"]
     stages = _Stages(names, progress and n > 0)

@@ -32,7 +32,7 @@ import numpy as np
 
 from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
 from .errors import InputError
-from .segment import DEFAULT_VOXEL_SIZE
+from .segment import choose_voxel_size
 
 __all__ = ["Tile", "plan_tiles", "segment_tiles", "DEFAULT_TILE_SIZE", "DEFAULT_HALO"]
 
@@ -70,15 +70,20 @@ def _tile_index(xy: np.ndarray, tile_size: float) -> np.ndarray:
 
 
 def plan_tiles(
-    xyz: Any, tile_size: float = DEFAULT_TILE_SIZE, halo: float = DEFAULT_HALO, *, voxel_size: float = DEFAULT_VOXEL_SIZE
+    xyz: Any, tile_size: float = DEFAULT_TILE_SIZE, halo: float = DEFAULT_HALO, *, voxel_size: float | None = None
 ) -> list[Tile]:
     """Non-empty tiles covering ``xyz``, in row-major order of (iy, ix).
 
-    ``tile_size`` and ``halo`` are snapped to multiples of ``voxel_size``.
+    ``tile_size`` and ``halo`` are snapped to multiples of ``voxel_size`` (None:
+    :func:`overseg.segment.choose_voxel_size` of the geometric mode on ``xyz``).
     """
     pts = as_float_matrix(as_array(xyz, "xyz"), "xyz")
     if pts.shape[1] < 2:
         raise InputError(f"xyz: expected shape (N, 3), got {describe(pts)}")
+    if voxel_size is None:
+        if pts.shape[1] < 3:
+            raise InputError(f"xyz: voxel_size=None needs (N, 3) coordinates, got {describe(pts)}")
+        voxel_size = choose_voxel_size(pts)
     voxel_size = check_positive(voxel_size, "voxel_size")
     tile_size = _snap(check_positive(tile_size, "tile_size"), voxel_size)
     halo = 0.0 if halo == 0 else _snap(check_positive(halo, "halo"), voxel_size)
@@ -155,7 +160,7 @@ def segment_tiles(
     scheduler: Any = None,
     workers: int | None = None,
     features: Any = None,
-    voxel_size: float = DEFAULT_VOXEL_SIZE,
+    voxel_size: float | None = None,
     threads: int = 1,
     progress: bool = False,
     **segment_kwargs: Any,
@@ -175,7 +180,9 @@ def segment_tiles(
     workers : int, optional
         Pool size (processes / LocalCluster workers); default: CPU count.
     features : (N,) or (N, C) array, optional
-    voxel_size : float
+    voxel_size : float, optional
+        One voxel edge for every tile (so their grids line up); None:
+        :func:`overseg.segment.choose_voxel_size` on the whole scan.
     threads : int
         Kernel threads inside each tile task (default 1: parallelism comes from the pool).
     progress : bool
@@ -205,6 +212,8 @@ def segment_tiles(
     threads = check_threads(threads)
     if n_superpoints is not None and (isinstance(n_superpoints, bool) or int(n_superpoints) != n_superpoints or n_superpoints < 1):
         raise InputError(f"n_superpoints: expected a positive integer or None, got {n_superpoints!r}")
+    if voxel_size is None:
+        voxel_size = choose_voxel_size(xyz, model=segment_kwargs.get("model", "default"))
     tiles = plan_tiles(xyz, tile_size, halo, voxel_size=voxel_size)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
