@@ -39,14 +39,14 @@ import json, resource, sys, time
 import numpy as np
 from overseg import segment
 xyz = np.load(sys.argv[1])
-threads = int(sys.argv[2]); voxel = float(sys.argv[3])
+threads = int(sys.argv[2]); voxel = None if sys.argv[3] == "auto" else float(sys.argv[3])
 target = None if sys.argv[4] == "none" else int(sys.argv[4])
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t = time.perf_counter()
 det = segment(xyz, target, model=None, voxel_size=voxel, threads=threads, return_details=True)
 wall = time.perf_counter() - t
 print(json.dumps({"wall": wall, "timings": det.timings, "cpu": det.cpu_timings, "n_superpoints": det.n_superpoints,
-                  "n_voxels": int(len(det.voxel_counts)), "n_edges": int(len(det.edges)),
+                  "n_voxels": int(len(det.voxel_counts)), "n_edges": int(len(det.edges)), "voxel_size": det.voxel_size,
                   "rss_input_kb": rss0, "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
 
@@ -56,7 +56,7 @@ import json, resource, sys, time
 import numpy as np
 from overseg import segment
 xyz = np.load(sys.argv[1])
-threads = int(sys.argv[2]); voxel = float(sys.argv[3])
+threads = int(sys.argv[2]); voxel = None if sys.argv[3] == "auto" else float(sys.argv[3])
 target = None if sys.argv[4] == "none" else int(sys.argv[4])
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t = time.perf_counter(); c = time.process_time()
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=10_000_000)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--voxel-size", type=float, default=0.1)
+    ap.add_argument("--voxel-size", default="auto", help="voxel edge in metres or 'auto' (segment's default, voxel_size=None)")
     ap.add_argument("--n-superpoints", default="none", help="target count or 'none' (default resolution)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
@@ -124,7 +124,8 @@ def main(argv=None) -> int:
         del cloud
         ov = _child(CHILD_OVERSEG, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
         lab = _child(CHILD_LABELS, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
-        ref = _child(CHILD_REFERENCE, path, str(args.threads), str(args.voxel_size), str(max(DEFAULT_K, FEATURE_K)))
+        # the reference grids the points with the voxel segment() used
+        ref = _child(CHILD_REFERENCE, path, str(args.threads), repr(ov["voxel_size"]), str(max(DEFAULT_K, FEATURE_K)))
 
     tm, cm = ov["timings"], ov["cpu"]
     rt, rc = ref, ref["cpu"]
@@ -160,7 +161,7 @@ def main(argv=None) -> int:
         f"- machine: {_machine()}",
         f"- command: `{cmd.strip()}`",
         f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets), generated in {t_gen:.1f} s (not timed); "
-        f"voxel {args.voxel_size} m -> {ov['n_voxels']:,} voxels, {ov['n_edges']:,} graph edges, "
+        f"voxel {ov['voxel_size']:g} m ({args.voxel_size}) -> {ov['n_voxels']:,} voxels, {ov['n_edges']:,} graph edges, "
         f"{ov['n_superpoints']:,} superpoints (geometric mode, target {args.n_superpoints})",
         f"- reference: numpy `np.unique` voxel keys + `np.bincount` means + `scipy.spatial.cKDTree.query(k={kq + 1}, workers={args.threads})`",
         f"- ratio reference / overseg on the shared stages (voxelize + kNN): **{rt['total'] / ov_vk:.1f}x** wall, "

@@ -512,11 +512,11 @@ def segment(
     if regularization is not None:
         regularization = check_positive(regularization, "regularization")
     model = _check_model(model)
-    if voxel_size is None:
-        voxel_size = choose_voxel_size(xyz, model=model)
 
     names = ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster", "propagate"]
     stages = _Stages(names, progress and n > 0)
+    if voxel_size is None:  # timed with the voxelize stage
+        voxel_size = choose_voxel_size(xyz, model=model)
 
     # 1. voxelize (float64 origin; voxel means come back in the input frame as float64)
     grid = ops.voxelize(xyz, voxel_size, threads=threads)
