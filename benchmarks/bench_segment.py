@@ -166,10 +166,12 @@ def main(argv=None) -> int:
         f"- reference: numpy `np.unique` voxel keys + `np.bincount` means + `scipy.spatial.cKDTree.query(k={kq + 1}, workers={args.threads})`",
         f"- ratio reference / overseg on the shared stages (voxelize + kNN): **{rt['total'] / ov_vk:.1f}x** wall, "
         f"{rc['total'] / max(ov_vk_cpu, 1e-9):.1f}x CPU time",
-        f"- targets (10M points, 2 cores) for `labels = segment(xyz)`: total <= 10 s -> "
-        f"{'met' if lab['wall'] <= 10 else 'NOT met'} (wall {lab['wall']:.1f} s, CPU {lab['cpu']:.1f} s over "
-        f"{args.threads} threads); peak RSS <= 2.5 GB -> {'met' if lab['peak_rss_kb'] * 1024 <= 2.5e9 else 'NOT met'} "
-        f"({lab['peak_rss_kb'] * 1024 / 1e9:.2f} GB); stage split below from the return_details=True run",
+        (f"- targets (10M points, 2 cores) for `labels = segment(xyz)`: total <= 10 s -> "
+         f"{'met' if lab['wall'] <= 10 else 'NOT met'}; peak RSS <= 2.5 GB -> "
+         f"{'met' if lab['peak_rss_kb'] * 1024 <= 2.5e9 else 'NOT met'}; "
+         if n >= 10_000_000 else f"- `labels = segment(xyz)` ({n:,} points; the targets are for 10M): ")
+        + f"wall {lab['wall']:.1f} s, CPU {lab['cpu']:.1f} s over {args.threads} threads, peak RSS "
+        f"{lab['peak_rss_kb'] * 1024 / 1e9:.2f} GB; stage split below from the return_details=True run",
         "",
         "| stage | overseg wall / CPU (s) | numpy/scipy reference wall / CPU (s) |",
         "|---|---|---|",
