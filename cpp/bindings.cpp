@@ -76,6 +76,17 @@ nb::tuple voxelize_impl(In2<T> xyz, double size, nb::object origin_obj, int thre
 }
 
 template <class T>
+nb::tuple occupied_cells_impl(In2<T> xyz, double size, std::int64_t factor, int threads) {
+    if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
+    overseg::OccupiedCells c;
+    {
+        nb::gil_scoped_release release;
+        c = overseg::occupied_cells<T>(xyz.data(), xyz.shape(0), size, factor, threads);
+    }
+    return nb::make_tuple(c.cells, c.parents);
+}
+
+template <class T>
 Out<double> voxel_mean_impl(In2<T> values, In1<index_t> order, In1<index_t> offsets, int threads) {
     const std::size_t n = values.shape(0), c = values.shape(1);
     const std::size_t m = offsets.shape(0) == 0 ? 0 : offsets.shape(0) - 1;
@@ -103,6 +114,8 @@ Out<index_t> voxel_majority_impl(In1<index_t> labels, In1<index_t> order, In1<in
 void bind_voxel(nb::module_& m) {
     m.def("voxelize_f32", &voxelize_impl<float>, "xyz"_a.noconvert(), "size"_a, "origin"_a.none(), "threads"_a);
     m.def("voxelize_f64", &voxelize_impl<double>, "xyz"_a.noconvert(), "size"_a, "origin"_a.none(), "threads"_a);
+    m.def("occupied_cells_f32", &occupied_cells_impl<float>, "xyz"_a.noconvert(), "size"_a, "factor"_a, "threads"_a);
+    m.def("occupied_cells_f64", &occupied_cells_impl<double>, "xyz"_a.noconvert(), "size"_a, "factor"_a, "threads"_a);
     m.def("voxel_mean_f32", &voxel_mean_impl<float>, "values"_a.noconvert(), "order"_a.noconvert(),
           "offsets"_a.noconvert(), "threads"_a);
     m.def("voxel_mean_f64", &voxel_mean_impl<double>, "values"_a.noconvert(), "order"_a.noconvert(),

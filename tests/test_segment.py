@@ -233,8 +233,8 @@ def test_area_and_default_count_match_the_two_pass_definitions(resolution):
     grid = overseg.ops.voxelize(xyz, 0.1)
     local = np.ascontiguousarray(grid.means - grid.origin, dtype=np.float32)
     area, count = seg_mod._area_and_default_count(local, resolution, None, 2)
-    assert area == seg_mod.surface_area(local)
-    assert count == seg_mod.default_n_superpoints(local, resolution)
+    assert area == seg_mod.surface_area(local) == overseg.ops.voxelize(local, seg_mod.AREA_CELL).n_voxels * 0.25
+    assert count == seg_mod.default_n_superpoints(local, resolution) == overseg.ops.voxelize(local, resolution).n_voxels
     assert seg_mod._area_and_default_count(local, resolution, 77, 1) == (area, 77)
 
 

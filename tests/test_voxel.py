@@ -135,3 +135,45 @@ def test_bad_threads_and_origin():
     with pytest.raises(InputError, match="one row per point"):
         g = ops.voxelize(np.zeros((3, 3)), 1.0)
         ops.voxel_mean(np.zeros(4), g)
+
+
+def occupied_ref(xyz, size, factor):
+    """np.unique over floor(x / size) and floor(cell / factor)."""
+    c = np.floor(np.asarray(xyz, np.float64) / size).astype(np.int64)
+    return len(np.unique(c, axis=0)), len(np.unique(np.floor_divide(c, factor), axis=0))
+
+
+@given(
+    hnp.arrays(
+        np.float64,
+        hnp.array_shapes(min_dims=2, max_dims=2, min_side=1, max_side=80).map(lambda s: (s[0], 3)),
+        elements=st.floats(-1e3, 1e3, allow_nan=False, width=64),
+    ),
+    st.sampled_from([0.01, 0.3, 0.5, 7.5]),
+    st.sampled_from([1, 2, 4, 7]),
+    st.sampled_from([0.0, 500000.0, 5000000.0]),
+    st.booleans(),
+)
+def test_property_occupied_cells_matches_unique(xyz, size, factor, offset, dup):
+    xyz = xyz + offset
+    if dup:  # duplicates and collinear points
+        xyz = np.r_[xyz, xyz[:5], np.c_[xyz[:, 0], xyz[:, 0], xyz[:, 0]]]
+    got = ops.occupied_cells(xyz, size, factor, threads=1)
+    assert got == occupied_ref(xyz, size, factor)
+    assert ops.occupied_cells(xyz, size, factor, threads=2) == got
+    assert got[0] == ops.voxelize(xyz, size).n_voxels
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_occupied_cells_large_cloud_and_edges(rng, dtype):
+    xyz = (rng.random((200000, 3)) * [80, 60, 20] - [40, 10, 5]).astype(dtype)
+    assert ops.occupied_cells(xyz, 0.5, 4, threads=2) == occupied_ref(xyz, 0.5, 4)
+    assert ops.occupied_cells(xyz, 0.5, threads=2)[0] == ops.voxelize(xyz, 0.5).n_voxels
+    assert ops.occupied_cells(np.zeros((0, 3)), 1.0) == (0, 0)
+    assert ops.occupied_cells(np.ones((1, 3)), 1.0, 3) == (1, 1)
+    with pytest.raises(InputError, match="factor"):
+        ops.occupied_cells(xyz, 0.5, 0)
+    with pytest.raises(InputError, match="size"):
+        ops.occupied_cells(xyz, -1.0)
+    with pytest.raises(InputError, match="NaN"):
+        ops.occupied_cells(np.array([[0.0, np.nan, 0.0]]), 1.0)

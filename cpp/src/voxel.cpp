@@ -144,6 +144,51 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
 }
 
 template <class T>
+OccupiedCells occupied_cells(const T* xyz, std::size_t n, double size, std::int64_t factor, int threads) {
+    require(size > 0 && std::isfinite(size), "cell size must be positive and finite");
+    require(factor >= 1 && factor <= (std::int64_t(1) << 20), "parent factor must be in [1, 2^20]");
+    require(n < (std::size_t(1) << 32), "occupied_cells supports at most 2^32 - 1 points");
+    OccupiedCells out;
+    if (n == 0) return out;
+    double lo[3], hi[3];
+    min_max(xyz, n, threads, lo, hi);
+    const auto fdiv = [factor](std::int64_t c) { return c >= 0 ? c / factor : -((-c + factor - 1) / factor); };
+    std::int64_t pmin[3];
+    int bits[3];
+    const int cbits = bit_width_u64(static_cast<std::uint64_t>(factor - 1));
+    for (int a = 0; a < 3; ++a) {
+        const double c0 = std::floor(lo[a] / size), c1 = std::floor(hi[a] / size);
+        require(c0 >= -4.0e18 && c1 <= 4.0e18, "cell indices overflow int64: choose a larger cell size");
+        pmin[a] = fdiv(static_cast<std::int64_t>(c0));
+        bits[a] = bit_width_u64(static_cast<std::uint64_t>(fdiv(static_cast<std::int64_t>(c1)) - pmin[a]));
+    }
+    const int pbits = bits[0] + bits[1] + bits[2];
+    require(pbits + 3 * cbits <= 64, "the cloud spans too many cells to key in 64 bits: choose a larger cell size");
+    // parent-major keys: equal parents are adjacent after the sort, so one scan counts both
+    std::vector<std::uint64_t> keys(n);
+    std::vector<std::uint32_t> dummy(n);
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            std::uint64_t pk = 0, ck = 0;
+            for (int a = 0; a < 3; ++a) {
+                const std::int64_t c = static_cast<std::int64_t>(std::floor(static_cast<double>(xyz[i * 3 + a]) / size));
+                const std::int64_t p = fdiv(c);
+                pk = (pk << bits[a]) | static_cast<std::uint64_t>(p - pmin[a]);
+                ck = (ck << cbits) | static_cast<std::uint64_t>(c - p * factor);
+            }
+            keys[i] = (pk << (3 * cbits)) | ck;
+            dummy[i] = 0;
+        }
+    });
+    radix_sort_pairs(keys, dummy, pbits + 3 * cbits, threads);
+    for (std::size_t i = 0; i < n; ++i) {
+        if (i == 0 || keys[i] != keys[i - 1]) ++out.cells;
+        if (i == 0 || (keys[i] >> (3 * cbits)) != (keys[i - 1] >> (3 * cbits))) ++out.parents;
+    }
+    return out;
+}
+
+template <class T>
 std::vector<double> voxel_mean(const T* values, std::size_t n, std::size_t c, const index_t* order,
                                const index_t* offsets, std::size_t m, int threads) {
     std::vector<double> out(m * c, 0.0);
@@ -192,6 +237,8 @@ std::vector<index_t> voxel_majority(const index_t* labels, std::size_t n, const 
 
 template VoxelGrid voxelize<float>(const float*, std::size_t, double, const double*, int);
 template VoxelGrid voxelize<double>(const double*, std::size_t, double, const double*, int);
+template OccupiedCells occupied_cells<float>(const float*, std::size_t, double, std::int64_t, int);
+template OccupiedCells occupied_cells<double>(const double*, std::size_t, double, std::int64_t, int);
 template std::vector<double> voxel_mean<float>(const float*, std::size_t, std::size_t, const index_t*,
                                                const index_t*, std::size_t, int);
 template std::vector<double> voxel_mean<double>(const double*, std::size_t, std::size_t, const index_t*,

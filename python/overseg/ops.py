@@ -31,6 +31,7 @@ from .errors import InputError
 __all__ = [
     "VoxelGrid",
     "voxelize",
+    "occupied_cells",
     "voxel_mean",
     "voxel_majority",
     "hardware_threads",
@@ -139,6 +140,31 @@ def _check_grid(grid: Any) -> VoxelGrid:
     if not isinstance(grid, VoxelGrid):
         raise InputError(f"grid: expected a VoxelGrid from ops.voxelize, got {type(grid).__name__}")
     return grid
+
+
+def occupied_cells(xyz: Any, size: float, factor: int = 1, *, threads: int = 0) -> tuple[int, int]:
+    """Count the occupied cubes of edge ``size`` and of edge ``factor * size``.
+
+    Cubes are aligned on multiples of their edge (cell ``floor(x / size)``, as
+    :func:`voxelize` with its default origin, and parent ``floor(cell / factor)``), so the
+    first count equals ``voxelize(xyz, size).n_voxels`` and, for an integer ``factor``, the
+    second ``voxelize(xyz, factor * size).n_voxels`` up to floating-point rounding at cube
+    faces. Keys only (one radix sort): about a third of the time of :func:`voxelize`.
+
+    Returns
+    -------
+    (cells, parent_cells) : tuple of int
+    """
+    import numbers
+
+    pts = as_points(xyz, "xyz")
+    size = check_positive(size, "size")
+    if isinstance(factor, bool) or not isinstance(factor, numbers.Integral) or not 1 <= int(factor) <= 2**20:
+        raise InputError(f"factor: expected an integer in [1, 2^20], got {factor!r}")
+    threads = check_threads(threads)
+    fn = _core.occupied_cells_f32 if pts.dtype == np.float32 else _core.occupied_cells_f64
+    cells, parents = _call(fn, pts, float(size), int(factor), threads)
+    return int(cells), int(parents)
 
 
 def voxel_mean(values: Any, grid: VoxelGrid, *, threads: int = 0) -> np.ndarray:

@@ -283,7 +283,7 @@ def surface_area(local_xyz: np.ndarray, *, threads: int = 0) -> float:
     """Scanned surface area estimate (m^2): occupied AREA_CELL cubes x AREA_CELL^2."""
     if len(local_xyz) == 0:
         return 0.0
-    return ops.voxelize(local_xyz, AREA_CELL, threads=threads).n_voxels * AREA_CELL**2
+    return ops.occupied_cells(local_xyz, AREA_CELL, threads=threads)[0] * AREA_CELL**2
 
 
 def _area_and_default_count(
@@ -292,19 +292,18 @@ def _area_and_default_count(
     """surface_area() and (n_superpoints or default_n_superpoints()) from one pass over the points.
 
     When ``resolution`` is a whole multiple of AREA_CELL the AREA_CELL cubes nest in the
-    resolution cubes (both grids are aligned on multiples of their size), so the occupied
-    resolution cubes are those of the occupied AREA_CELL cube centres: a second pass over
-    the few cube centres instead of all the points.
+    resolution cubes (both grids are aligned on multiples of their size), so one
+    ``occupied_cells`` sort counts both.
     """
-    cells = ops.voxelize(local_xyz, AREA_CELL, threads=threads)
-    area = cells.n_voxels * AREA_CELL**2
+    ratio = resolution / AREA_CELL
+    nested = abs(ratio - round(ratio)) <= 1e-9 and round(ratio) >= 1
+    cells, parents = ops.occupied_cells(local_xyz, AREA_CELL, int(round(ratio)) if nested else 1, threads=threads)
+    area = cells * AREA_CELL**2
     if n_superpoints is not None:
         return area, n_superpoints
-    ratio = resolution / AREA_CELL
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+    if not nested:
         return area, default_n_superpoints(local_xyz, resolution, threads=threads)
-    centres = (cells.coords.astype(np.float64) + 0.5) * AREA_CELL + np.asarray(cells.origin, dtype=np.float64)
-    return area, max(1, ops.voxelize(centres, resolution, threads=threads).n_voxels)
+    return area, max(1, parents)
 
 
 def _split_points(points: Any) -> tuple[np.ndarray, np.ndarray | None]:
@@ -387,7 +386,7 @@ def default_n_superpoints(voxel_xyz: np.ndarray, resolution: float = DEFAULT_RES
     """Target count used when ``n_superpoints`` is not given: occupied ``resolution``-m cubes."""
     if len(voxel_xyz) == 0:
         return 0
-    return max(1, ops.voxelize(voxel_xyz, resolution, threads=threads).n_voxels)
+    return max(1, ops.occupied_cells(voxel_xyz, resolution, threads=threads)[0])
 
 
 def _sample_occupancy(sample: np.ndarray, p: float, size: float) -> float:

@@ -30,6 +30,16 @@ struct VoxelGrid {
 template <class T>
 VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origin, int threads);
 
+// Number of occupied cubes of edge `size` (aligned on multiples of size: cell floor(x / size),
+// as voxelize with its default origin) and of the cubes of edge factor * size that contain
+// them (floor(cell / factor)). Keys only: one radix sort, no inverse, means or order.
+struct OccupiedCells {
+    std::size_t cells = 0;
+    std::size_t parents = 0;
+};
+template <class T>
+OccupiedCells occupied_cells(const T* xyz, std::size_t n, double size, std::int64_t factor, int threads);
+
 // Mean of per-point values (n, c) per voxel -> (m, c), using the CSR order of a grid.
 template <class T>
 std::vector<double> voxel_mean(const T* values, std::size_t n, std::size_t c, const index_t* order,
