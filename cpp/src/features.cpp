@@ -113,33 +113,50 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neigh
     return f;
 }
 
+namespace {
+
+// One averaging round: out_i = (in_i + sum of in_j over valid neighbours j) / (valid + 1).
+// C > 0: the column count as a constant (unrolled); C == 0: c at run time.
+template <std::size_t C, class I>
+void smooth_round(const float* in, float* out, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
+                  int threads) {
+    if (C) c = C;
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::vector<float> acc_buf(C ? 0 : c);
+        float acc_fixed[C ? C : 1];
+        float* acc = C ? acc_fixed : acc_buf.data();
+        for (std::size_t i = b; i < e; ++i) {
+            for (std::size_t a = 0; a < c; ++a) acc[a] = 0.0f;
+            std::size_t valid = 0;
+            const I* row_nb = neighbors + i * k;
+            for (std::size_t j = 0; j < k; ++j) {
+                const I v = row_nb[j];
+                if (v < 0) continue;
+                if (static_cast<std::size_t>(v) >= n) throw std::invalid_argument("neighbour index out of range");
+                const float* row = in + static_cast<std::size_t>(v) * c;
+                for (std::size_t a = 0; a < c; ++a) acc[a] += row[a];
+                ++valid;
+            }
+            const float den = static_cast<float>(valid + 1);
+            const float* self = in + i * c;
+            float* o = out + i * c;
+            for (std::size_t a = 0; a < c; ++a) o[a] = (acc[a] + self[a]) / den;
+        }
+    });
+}
+
+}  // namespace
+
 template <class I>
 std::vector<float> smooth_rows(const float* values, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
                                int rounds, int threads) {
-    std::vector<float> cur(values, values + n * c);
-    if (rounds <= 0 || n == 0 || c == 0) return cur;
-    for (std::size_t i = 0; i < n * k; ++i)
-        if (neighbors[i] >= static_cast<I>(n)) throw std::invalid_argument("neighbour index out of range");
-    std::vector<float> next(n * c);
-    for (int r = 0; r < rounds; ++r) {
-        parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-            std::vector<float> acc(c);
-            for (std::size_t i = b; i < e; ++i) {
-                std::fill(acc.begin(), acc.end(), 0.0f);
-                std::size_t valid = 0;
-                for (std::size_t j = 0; j < k; ++j) {
-                    const I v = neighbors[i * k + j];
-                    if (v < 0) continue;
-                    const float* row = cur.data() + static_cast<std::size_t>(v) * c;
-                    for (std::size_t a = 0; a < c; ++a) acc[a] += row[a];
-                    ++valid;
-                }
-                const float den = static_cast<float>(valid + 1);
-                const float* self = cur.data() + i * c;
-                float* o = next.data() + i * c;
-                for (std::size_t a = 0; a < c; ++a) o[a] = (acc[a] + self[a]) / den;
-            }
-        });
+    if (rounds <= 0 || n == 0 || c == 0) return std::vector<float>(values, values + n * c);
+    auto round = c == 4 ? &smooth_round<4, I> : c == 3 ? &smooth_round<3, I> : &smooth_round<0, I>;
+    std::vector<float> cur(n * c), next;
+    round(values, cur.data(), n, c, neighbors, k, threads);  // the first round reads the input in place
+    for (int r = 1; r < rounds; ++r) {
+        next.resize(n * c);
+        round(cur.data(), next.data(), n, c, neighbors, k, threads);
         cur.swap(next);
     }
     return cur;
