@@ -83,63 +83,71 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
             "the cloud spans too many voxels to key in 64 bits: choose a larger voxel size");
     const int total_bits = bits[0] + bits[1] + bits[2];
 
-    std::vector<std::uint64_t> keys(n);
-    std::vector<std::uint32_t> idx(n);
-    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) {
-            std::uint64_t kx = static_cast<std::uint64_t>(cell(i, 0) - cmin[0]);
-            std::uint64_t ky = static_cast<std::uint64_t>(cell(i, 1) - cmin[1]);
-            std::uint64_t kz = static_cast<std::uint64_t>(cell(i, 2) - cmin[2]);
-            keys[i] = (((kx << bits[1]) | ky) << bits[2]) | kz;
-            idx[i] = static_cast<std::uint32_t>(i);
-        }
-    });
-    radix_sort_pairs(keys, idx, total_bits, threads);
-
-    // Voxel boundaries in sorted order -> offsets.
-    const int t = resolve_threads(threads);
-    const std::size_t chunks = static_cast<std::size_t>(t);
-    const std::vector<std::size_t> starts_per_chunk = run_starts(keys, chunks, t);
-    const std::size_t m = starts_per_chunk[chunks];
-    g.offsets.assign(m + 1, 0);
-    g.offsets[m] = static_cast<index_t>(n);
-    g.order.resize(n);
-    g.inverse.resize(n);
-    parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
-        std::size_t v = starts_per_chunk[c];  // voxels started before this chunk
-        for (std::size_t i = b; i < e; ++i) {
-            if (i == 0 || keys[i] != keys[i - 1]) g.offsets[v++] = static_cast<index_t>(i);
-            g.order[i] = static_cast<index_t>(idx[i]);
-            g.inverse[idx[i]] = static_cast<index_t>(v - 1);
-        }
-    });
-    std::vector<std::uint32_t>().swap(idx);
-
-    g.coords.resize(m * 3);
-    g.counts.resize(m);
-    g.means.resize(m * 3);
-    const std::uint64_t mask_y = (bits[1] == 64) ? ~0ull : ((1ull << bits[1]) - 1);
-    const std::uint64_t mask_z = (bits[2] == 64) ? ~0ull : ((1ull << bits[2]) - 1);
-    parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t v = b; v < e; ++v) {
-            const std::size_t s = static_cast<std::size_t>(g.offsets[v]);
-            const std::size_t f = static_cast<std::size_t>(g.offsets[v + 1]);
-            const std::uint64_t k = keys[s];
-            const std::uint64_t kz = k & mask_z;
-            const std::uint64_t ky = (k >> bits[2]) & mask_y;
-            const std::uint64_t kx = bits[1] + bits[2] >= 64 ? 0 : (k >> (bits[1] + bits[2]));
-            g.coords[v * 3 + 0] = static_cast<std::int32_t>(static_cast<double>(kx) + cmin[0]);
-            g.coords[v * 3 + 1] = static_cast<std::int32_t>(static_cast<double>(ky) + cmin[1]);
-            g.coords[v * 3 + 2] = static_cast<std::int32_t>(static_cast<double>(kz) + cmin[2]);
-            g.counts[v] = static_cast<index_t>(f - s);
-            double acc[3] = {0.0, 0.0, 0.0};
-            for (std::size_t i = s; i < f; ++i) {
-                const std::size_t p = static_cast<std::size_t>(g.order[i]);
-                for (int a = 0; a < 3; ++a) acc[a] += static_cast<double>(xyz[p * 3 + a]);
+    // Keys of at most 32 bits (most scans: e.g. 11 + 11 + 8 bits) are sorted as uint32.
+    auto run = [&](auto key_type) {
+        using K = decltype(key_type);
+        std::vector<K> keys(n);
+        std::vector<std::uint32_t> idx(n);
+        parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t i = b; i < e; ++i) {
+                std::uint64_t kx = static_cast<std::uint64_t>(cell(i, 0) - cmin[0]);
+                std::uint64_t ky = static_cast<std::uint64_t>(cell(i, 1) - cmin[1]);
+                std::uint64_t kz = static_cast<std::uint64_t>(cell(i, 2) - cmin[2]);
+                keys[i] = static_cast<K>((((kx << bits[1]) | ky) << bits[2]) | kz);
+                idx[i] = static_cast<std::uint32_t>(i);
             }
-            for (int a = 0; a < 3; ++a) g.means[v * 3 + a] = acc[a] / static_cast<double>(f - s);
-        }
-    });
+        });
+        radix_sort_pairs(keys, idx, total_bits, threads);
+
+        // Voxel boundaries in sorted order -> offsets.
+        const int t = resolve_threads(threads);
+        const std::size_t chunks = static_cast<std::size_t>(t);
+        const std::vector<std::size_t> starts_per_chunk = run_starts(keys, chunks, t);
+        const std::size_t m = starts_per_chunk[chunks];
+        g.offsets.assign(m + 1, 0);
+        g.offsets[m] = static_cast<index_t>(n);
+        g.order.resize(n);
+        g.inverse.resize(n);
+        parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
+            std::size_t v = starts_per_chunk[c];  // voxels started before this chunk
+            for (std::size_t i = b; i < e; ++i) {
+                if (i == 0 || keys[i] != keys[i - 1]) g.offsets[v++] = static_cast<index_t>(i);
+                g.order[i] = static_cast<index_t>(idx[i]);
+                g.inverse[idx[i]] = static_cast<index_t>(v - 1);
+            }
+        });
+        std::vector<std::uint32_t>().swap(idx);
+
+        g.coords.resize(m * 3);
+        g.counts.resize(m);
+        g.means.resize(m * 3);
+        const std::uint64_t mask_y = (bits[1] == 64) ? ~0ull : ((1ull << bits[1]) - 1);
+        const std::uint64_t mask_z = (bits[2] == 64) ? ~0ull : ((1ull << bits[2]) - 1);
+        parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t v = b; v < e; ++v) {
+                const std::size_t s = static_cast<std::size_t>(g.offsets[v]);
+                const std::size_t f = static_cast<std::size_t>(g.offsets[v + 1]);
+                const std::uint64_t k = keys[s];
+                const std::uint64_t kz = k & mask_z;
+                const std::uint64_t ky = (k >> bits[2]) & mask_y;
+                const std::uint64_t kx = bits[1] + bits[2] >= 64 ? 0 : (k >> (bits[1] + bits[2]));
+                g.coords[v * 3 + 0] = static_cast<std::int32_t>(static_cast<double>(kx) + cmin[0]);
+                g.coords[v * 3 + 1] = static_cast<std::int32_t>(static_cast<double>(ky) + cmin[1]);
+                g.coords[v * 3 + 2] = static_cast<std::int32_t>(static_cast<double>(kz) + cmin[2]);
+                g.counts[v] = static_cast<index_t>(f - s);
+                double acc[3] = {0.0, 0.0, 0.0};
+                for (std::size_t i = s; i < f; ++i) {
+                    const std::size_t p = static_cast<std::size_t>(g.order[i]);
+                    for (int a = 0; a < 3; ++a) acc[a] += static_cast<double>(xyz[p * 3 + a]);
+                }
+                for (int a = 0; a < 3; ++a) g.means[v * 3 + a] = acc[a] / static_cast<double>(f - s);
+            }
+        });
+    };
+    if (total_bits <= 32)
+        run(std::uint32_t{});
+    else
+        run(std::uint64_t{});
     return g;
 }
 
