@@ -409,31 +409,35 @@ def choose_voxel_size(points: Any, *, model: Any = None) -> float:
 
     Geometric mode (``model=None``): the largest of :data:`AUTO_VOXEL_SIZES` (0.1 ... 0.3 m)
     whose point-weighted occupancy is at most :data:`AUTO_OCCUPANCY` (3 points share the
-    voxel of an average point), estimated on a fixed-seed sample of :data:`AUTO_SAMPLE`
-    points. Airborne scans (10-40 pts/m2) get 0.3 m, dense mobile or indoor scans 0.1 m.
+    voxel of an average point; the smallest size when none is), estimated on a fixed-seed
+    sample of :data:`AUTO_SAMPLE` points. Airborne scans (10-40 pts/m2) get 0.3 m, dense mobile or indoor scans 0.1 m.
     With a learned model: :data:`DEFAULT_VOXEL_SIZE` (0.1 m, the input density the bundled
     encoder was trained on).
     """
     if _check_model(model) is not None:
         return DEFAULT_VOXEL_SIZE
-    xyz, _ = _split_points(points)
+    return _auto_voxel_size(_split_points(points)[0])
+
+
+def _auto_voxel_size(xyz: np.ndarray) -> float:
+    """choose_voxel_size of geometric mode on validated (N, 3) coordinates."""
     n = len(xyz)
     if n == 0:
         return AUTO_VOXEL_SIZES[-1]
     if n > AUTO_SAMPLE:
         # sorted, duplicate-free indices: a Bernoulli-like sample read in memory order
-        idx = np.unique(np.random.default_rng(0).integers(0, n, AUTO_SAMPLE))
+        # (np.sort + run starts: np.unique without counts is ~30x slower in numpy 2.4)
+        idx = np.sort(np.random.default_rng(0).integers(0, n, AUTO_SAMPLE))
+        idx = idx[np.r_[True, idx[1:] != idx[:-1]]]
         sample = xyz[idx].astype(np.float64)
     else:
         sample = xyz.astype(np.float64)
     sample -= sample.min(axis=0)
     p = len(sample) / n
-    chosen = AUTO_VOXEL_SIZES[0]
-    for size in AUTO_VOXEL_SIZES[1:]:
-        if _sample_occupancy(sample, p, size) > AUTO_OCCUPANCY:
-            break
-        chosen = size
-    return chosen
+    for size in sorted(AUTO_VOXEL_SIZES, reverse=True)[:-1]:  # sparse scans stop at the first
+        if _sample_occupancy(sample, p, size) <= AUTO_OCCUPANCY:
+            return size
+    return min(AUTO_VOXEL_SIZES)
 
 
 def segment(
@@ -515,7 +519,7 @@ def segment(
     names = ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster", "propagate"]
     stages = _Stages(names, progress and n > 0)
     if voxel_size is None:  # timed with the voxelize stage
-        voxel_size = choose_voxel_size(xyz, model=model)
+        voxel_size = DEFAULT_VOXEL_SIZE if model is not None else _auto_voxel_size(xyz)
 
     # 1. voxelize (float64 origin; voxel means come back in the input frame as float64)
     grid = ops.voxelize(xyz, voxel_size, threads=threads)
