@@ -12,6 +12,9 @@ namespace overseg {
 
 namespace {
 
+// bits of 1.0f (the weight of every edge of unit rows)
+constexpr std::uint32_t kOneBits = 0x3f800000u;
+
 struct Nbr {
     std::int32_t id;
     float w;  // summed weight of the edges to that region
@@ -342,6 +345,46 @@ inline bool pair_before(double k1, std::int32_t a1, std::int32_t b1, double k2, 
     return b1 < b2;
 }
 
+// Best partner (smallest (key, lo, hi)) of the rows [b, e) of g: the key of pair_key, with
+// the width C (0: c at run time), the row layout (UNIT: ids only) and PLAIN (all knobs 0:
+// key = dH, the same expression as pair_key) fixed at compile time.
+template <class T, int C, bool UNIT, bool PLAIN>
+void best_rows(const Csr& g, const T* __restrict mean, const double* __restrict w, std::size_t c_rt,
+               const ClusterOptions& opt, double w_ref, std::size_t b, std::size_t e, std::int32_t* __restrict best,
+               double* __restrict bkey) {
+    const std::size_t c = C > 0 ? static_cast<std::size_t>(C) : c_rt;
+    const std::size_t* __restrict off = g.off.data();
+    const std::int32_t* __restrict ids = UNIT ? g.ids.data() : nullptr;
+    const Nbr* __restrict adj = UNIT ? nullptr : g.adj.data();
+    for (std::size_t i = b; i < e; ++i) {
+        const auto r = static_cast<std::int32_t>(i);
+        const T* mr = mean + i * c;
+        const double wr = w ? w[i] : 1.0;
+        double bk = 0.0;
+        std::int32_t bn = -1;
+        const std::size_t q0 = off[i], q1 = off[i + 1];
+        for (std::size_t q = q0; q < q1; ++q) {
+            const std::int32_t x = UNIT ? ids[q] : adj[q].id;
+            const T* mx = mean + static_cast<std::size_t>(x) * c;
+            const double wx = w ? w[x] : 1.0;
+            double k;
+            if (PLAIN) {
+                const double d2 = C > 0 ? sqdist_n(mr, mx, static_cast<std::size_t>(C)) : sqdist(mr, mx, c);
+                const double ws = wr + wx;
+                k = wr * wx / ws * d2;
+            } else {
+                k = pair_key(mr, mx, c, wr, wx, UNIT ? 1.0 : static_cast<double>(adj[q].w), opt, w_ref);
+            }
+            if (bn < 0 || pair_before(k, std::min(r, x), std::max(r, x), bk, std::min(r, bn), std::max(r, bn))) {
+                bk = k;
+                bn = x;
+            }
+        }
+        best[i] = bn;
+        bkey[i] = bk;
+    }
+}
+
 // One synchronous coarsening round over a snapshot: every region finds its best partner
 // (the greedy key and tie-break), mutual-best pairs with key <= regularization merge (at
 // most max_merges of them, the cheapest by (key, lo, hi)), and the graph is contracted.
@@ -356,27 +399,22 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     const std::size_t m = g.off.size() - 1;
     auto wt = [&](std::size_t r) { return w ? w[r] : 1.0; };
     const bool unit = g.unit;
-    auto nb_id = [&](std::size_t q) { return unit ? g.ids[q] : g.adj[q].id; };
-    auto nb_w = [&](std::size_t q) { return unit ? 1.0f : g.adj[q].w; };
     std::vector<std::int32_t> best(m, -1);
     std::vector<double> bkey(m, 0.0);
+    const bool plain = opt.size_exponent == 0.0 && opt.boundary_exponent == 0.0 && opt.boundary_weight == 0.0;
     parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) {
-            const auto r = static_cast<std::int32_t>(i);
-            const T* mr = mean + i * c;
-            const double wr = wt(i);
-            double bk = 0.0;
-            std::int32_t bn = -1;
-            for (std::size_t q = g.off[i]; q < g.off[i + 1]; ++q) {
-                const std::int32_t x = nb_id(q);
-                const double k = pair_key(mr, mean + static_cast<std::size_t>(x) * c, c, wr, wt(x), nb_w(q), opt, w_ref);
-                if (bn < 0 || pair_before(k, std::min(r, x), std::max(r, x), bk, std::min(r, bn), std::max(r, bn))) {
-                    bk = k;
-                    bn = x;
-                }
+        // the width, the row layout and the knobs fixed per instantiation: no per-edge switch
+        if (c == 8) {
+            if (unit) {
+                if (plain) best_rows<T, 8, true, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+                else best_rows<T, 8, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+            } else {
+                if (plain) best_rows<T, 8, false, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+                else best_rows<T, 8, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
             }
-            best[i] = bn;
-            bkey[i] = bk;
+        } else {
+            if (unit) best_rows<T, 0, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+            else best_rows<T, 0, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
         }
     });
     // Global order: the greedy still has to make m - n_target merges from here, which it takes
@@ -515,6 +553,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     std::vector<std::size_t> rend(std::max<std::size_t>(rchunks, 1), 0);
     parallel_chunks(M, rchunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
         std::vector<double> acc(c);
+        std::vector<std::uint64_t> buf(256);
         std::size_t cur = ub[b];
         for (std::size_t R = b; R < e; ++R) {
             const std::size_t m0 = moff[R], m1 = moff[R + 1];
@@ -534,32 +573,34 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
                 for (std::size_t j = 0; j < c; ++j) out_mean[R * c + j] = static_cast<T>(acc[j] / ws);
                 out_w[R] = ws;
             }
-            Nbr* row = out.adj.data() + cur;
+            // the contracted row as 64-bit (id, w) keys in a small scratch buffer (id >= 0 and
+            // w >= 0: the float's bits order like its value), sorted, then duplicates summed
+            // into the output row
             std::size_t k = 0;
+            if (buf.size() < ub[R + 1] - ub[R]) buf.resize(2 * (ub[R + 1] - ub[R]));
+            std::uint64_t* rk = buf.data();
+            const auto self = static_cast<std::int32_t>(R);
             for (std::size_t mq = m0; mq < m1; ++mq) {
                 const auto ur = static_cast<std::size_t>(members[mq]);
-                for (std::size_t q = g.off[ur]; q < g.off[ur + 1]; ++q) {
-                    const std::int32_t y = nid[static_cast<std::size_t>(nb_id(q))];
-                    if (y != static_cast<std::int32_t>(R)) row[k++] = {y, nb_w(q)};
+                const std::size_t q0 = g.off[ur], q1 = g.off[ur + 1];
+                if (unit) {
+                    const std::int32_t* ids = g.ids.data();
+                    for (std::size_t q = q0; q < q1; ++q) {
+                        const std::int32_t y = nid[static_cast<std::size_t>(ids[q])];
+                        rk[k] = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(y)) << 32) | kOneBits;
+                        k += y != self;
+                    }
+                } else {
+                    const Nbr* adj = g.adj.data();
+                    for (std::size_t q = q0; q < q1; ++q) {
+                        const std::int32_t y = nid[static_cast<std::size_t>(adj[q].id)];
+                        std::uint32_t wb;
+                        std::memcpy(&wb, &adj[q].w, 4);
+                        rk[k] = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(y)) << 32) | wb;
+                        k += y != self;
+                    }
                 }
             }
-            // sort by (id, w): as one 64-bit key (id >= 0 and w >= 0, so the float's bits
-            // order like its value)
-            auto pack = [](const Nbr& p) {
-                std::uint32_t wb;
-                std::memcpy(&wb, &p.w, 4);
-                return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(p.id)) << 32) | wb;
-            };
-            auto unpack = [](std::uint64_t x) {
-                Nbr p;
-                p.id = static_cast<std::int32_t>(x >> 32);
-                const auto wb = static_cast<std::uint32_t>(x);
-                std::memcpy(&p.w, &wb, 4);
-                return p;
-            };
-            static_assert(sizeof(Nbr) == 8, "Nbr packs into 64 bits");
-            auto* rk = reinterpret_cast<std::uint64_t*>(row);
-            for (std::size_t i = 0; i < k; ++i) rk[i] = pack(row[i]);
             if (k <= 32) {
                 for (std::size_t i = 1; i < k; ++i) {
                     const std::uint64_t v = rk[i];
@@ -573,15 +614,19 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
             } else {
                 std::sort(rk, rk + k);
             }
-            for (std::size_t i = 0; i < k; ++i) row[i] = unpack(rk[i]);
+            Nbr* row = out.adj.data() + cur;
             std::size_t deg = 0;
             for (std::size_t q = 0; q < k;) {
-                std::size_t q2 = q;
+                const std::uint64_t id = rk[q] >> 32;
                 double sum = 0.0;
-                const std::int32_t id = row[q].id;
-                while (q2 < k && row[q2].id == id) sum += row[q2++].w;
-                row[deg++] = {id, static_cast<float>(sum)};
-                q = q2;
+                do {
+                    const auto wb = static_cast<std::uint32_t>(rk[q]);
+                    float wf;
+                    std::memcpy(&wf, &wb, 4);
+                    sum += wf;
+                    ++q;
+                } while (q < k && (rk[q] >> 32) == id);
+                row[deg++] = {static_cast<std::int32_t>(id), static_cast<float>(sum)};
             }
             out.off[R + 1] = deg;
             cur += deg;
