@@ -12,9 +12,6 @@ namespace overseg {
 
 namespace {
 
-// bits of 1.0f (the weight of every edge of unit rows)
-constexpr std::uint32_t kOneBits = 0x3f800000u;
-
 struct Nbr {
     std::int32_t id;
     float w;  // summed weight of the edges to that region
@@ -527,8 +524,8 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     std::vector<std::int32_t>().swap(grp);
     out_mean.resize(M * c);
     out_w.resize(M);
-    // Rows: written at upper-bound offsets (summed member degrees), sorted and summed in
-    // place, then packed forward in order (no second buffer).
+    // Rows: written from upper-bound offsets (summed member degrees) with duplicates summed,
+    // then packed forward in order (no second buffer).
     std::vector<std::size_t> ub(M + 1, 0);
     out.unit = false;
     decltype(out.ids)().swap(out.ids);
@@ -546,14 +543,19 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     out.adj.resize(ub[M]);
     out.off.resize(M + 1);
     out.off[0] = 0;
-    // Each chunk packs its rows forward from its first upper bound (cursor), so the pages
-    // between the chunks' packed blocks are never touched (lower peak RSS, fewer page
-    // faults); the blocks are moved into place after.
-    const std::size_t rchunks = fixed_chunks(M);
-    std::vector<std::size_t> rend(std::max<std::size_t>(rchunks, 1), 0);
-    parallel_chunks(M, rchunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
+    // Each thread packs its rows forward from its first upper bound (cursor), so the pages
+    // between the threads' packed blocks are never touched (lower peak RSS, fewer page
+    // faults); the blocks are moved into place after. Duplicates are summed through a
+    // per-thread position array over the new ids (no sort): a row lists its neighbours in
+    // order of first appearance (members in id order, each member's row in order), the
+    // same for any thread count.
+    const std::size_t nth = std::min<std::size_t>(static_cast<std::size_t>(resolve_threads(threads)), M);
+    std::vector<std::size_t> rend(nth, 0);
+    parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t t) {
         std::vector<double> acc(c);
-        std::vector<std::uint64_t> buf(256);
+        std::vector<std::int32_t, NoInit<std::int32_t>> pos(M);
+        std::fill(pos.begin(), pos.end(), -1);
+        std::vector<double> sum(256);
         std::size_t cur = ub[b];
         for (std::size_t R = b; R < e; ++R) {
             const std::size_t m0 = moff[R], m1 = moff[R + 1];
@@ -573,72 +575,45 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
                 for (std::size_t j = 0; j < c; ++j) out_mean[R * c + j] = static_cast<T>(acc[j] / ws);
                 out_w[R] = ws;
             }
-            // the contracted row as 64-bit (id, w) keys in a small scratch buffer (id >= 0 and
-            // w >= 0: the float's bits order like its value), sorted, then duplicates summed
-            // into the output row
-            std::size_t k = 0;
-            if (buf.size() < ub[R + 1] - ub[R]) buf.resize(2 * (ub[R + 1] - ub[R]));
-            std::uint64_t* rk = buf.data();
+            const std::size_t need = ub[R + 1] - ub[R];
+            if (sum.size() < need) sum.resize(2 * need);
+            Nbr* row = out.adj.data() + cur;
+            double* sm = sum.data();
+            std::int32_t* ps = pos.data();
             const auto self = static_cast<std::int32_t>(R);
+            std::int32_t k = 0;
             for (std::size_t mq = m0; mq < m1; ++mq) {
                 const auto ur = static_cast<std::size_t>(members[mq]);
                 const std::size_t q0 = g.off[ur], q1 = g.off[ur + 1];
-                if (unit) {
-                    const std::int32_t* ids = g.ids.data();
-                    for (std::size_t q = q0; q < q1; ++q) {
-                        const std::int32_t y = nid[static_cast<std::size_t>(ids[q])];
-                        rk[k] = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(y)) << 32) | kOneBits;
-                        k += y != self;
-                    }
-                } else {
-                    const Nbr* adj = g.adj.data();
-                    for (std::size_t q = q0; q < q1; ++q) {
-                        const std::int32_t y = nid[static_cast<std::size_t>(adj[q].id)];
-                        std::uint32_t wb;
-                        std::memcpy(&wb, &adj[q].w, 4);
-                        rk[k] = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(y)) << 32) | wb;
-                        k += y != self;
+                for (std::size_t q = q0; q < q1; ++q) {
+                    const std::int32_t y = nid[static_cast<std::size_t>(unit ? g.ids[q] : g.adj[q].id)];
+                    if (y == self) continue;
+                    const double wq = unit ? 1.0 : static_cast<double>(g.adj[q].w);
+                    const std::int32_t p = ps[y];
+                    if (p < 0) {
+                        ps[y] = k;
+                        row[k].id = y;
+                        sm[k++] = wq;
+                    } else {
+                        sm[p] += wq;
                     }
                 }
             }
-            if (k <= 32) {
-                for (std::size_t i = 1; i < k; ++i) {
-                    const std::uint64_t v = rk[i];
-                    std::size_t p = i;
-                    while (p > 0 && v < rk[p - 1]) {
-                        rk[p] = rk[p - 1];
-                        --p;
-                    }
-                    rk[p] = v;
-                }
-            } else {
-                std::sort(rk, rk + k);
+            for (std::int32_t i = 0; i < k; ++i) {
+                row[i].w = static_cast<float>(sm[i]);
+                ps[row[i].id] = -1;
             }
-            Nbr* row = out.adj.data() + cur;
-            std::size_t deg = 0;
-            for (std::size_t q = 0; q < k;) {
-                const std::uint64_t id = rk[q] >> 32;
-                double sum = 0.0;
-                do {
-                    const auto wb = static_cast<std::uint32_t>(rk[q]);
-                    float wf;
-                    std::memcpy(&wf, &wb, 4);
-                    sum += wf;
-                    ++q;
-                } while (q < k && (rk[q] >> 32) == id);
-                row[deg++] = {static_cast<std::int32_t>(id), static_cast<float>(sum)};
-            }
-            out.off[R + 1] = deg;
-            cur += deg;
+            out.off[R + 1] = static_cast<std::size_t>(k);
+            cur += static_cast<std::size_t>(k);
         }
-        rend[ch] = cur;
+        rend[t] = cur;
     });
     for (std::size_t R = 0; R < M; ++R) out.off[R + 1] += out.off[R];
-    for (std::size_t ch = 0; ch < rchunks; ++ch) {
-        const std::size_t b = M * ch / rchunks;  // parallel_chunks' bounds
+    for (std::size_t t = 0; t < nth; ++t) {
+        const std::size_t b = M * t / nth;  // parallel_for's bounds
         const std::size_t src = ub[b], dst = out.off[b];
-        if (src != dst && rend[ch] > src)
-            std::memmove(out.adj.data() + dst, out.adj.data() + src, (rend[ch] - src) * sizeof(Nbr));
+        if (src != dst && rend[t] > src)
+            std::memmove(out.adj.data() + dst, out.adj.data() + src, (rend[t] - src) * sizeof(Nbr));
     }
     out.adj.resize(out.off[M]);
     return merges;
