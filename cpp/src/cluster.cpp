@@ -3,7 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <type_traits>
 #include <utility>
+#if defined(__SSE2__) || defined(_M_X64)
+#include <emmintrin.h>
+#endif
 
 #include "overseg/radix.hpp"
 #include "overseg/regions.hpp"
@@ -310,6 +314,40 @@ inline double sqdist_n(const T* ma, const T* mb, std::size_t c) {
     return d2;
 }
 
+#if defined(__SSE2__) || defined(_M_X64)
+// float x 8: the differences and squares two lanes at a time (cvtps2pd, subpd, mulpd: the
+// same IEEE operations as the scalar loop), then summed in index order as sqdist_n does:
+// bit-identical to it.
+inline double sqdist8(const float* ma, const float* mb) {
+    const __m128 a0 = _mm_loadu_ps(ma), a1 = _mm_loadu_ps(ma + 4);
+    const __m128 b0 = _mm_loadu_ps(mb), b1 = _mm_loadu_ps(mb + 4);
+    const __m128d d0 = _mm_sub_pd(_mm_cvtps_pd(a0), _mm_cvtps_pd(b0));
+    const __m128d d1 = _mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(a0, a0)), _mm_cvtps_pd(_mm_movehl_ps(b0, b0)));
+    const __m128d d2 = _mm_sub_pd(_mm_cvtps_pd(a1), _mm_cvtps_pd(b1));
+    const __m128d d3 = _mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(a1, a1)), _mm_cvtps_pd(_mm_movehl_ps(b1, b1)));
+    const __m128d s0 = _mm_mul_pd(d0, d0), s1 = _mm_mul_pd(d1, d1), s2 = _mm_mul_pd(d2, d2), s3 = _mm_mul_pd(d3, d3);
+    double d2s = 0.0;
+    d2s += _mm_cvtsd_f64(s0);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s0, s0));
+    d2s += _mm_cvtsd_f64(s1);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s1, s1));
+    d2s += _mm_cvtsd_f64(s2);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s2, s2));
+    d2s += _mm_cvtsd_f64(s3);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s3, s3));
+    return d2s;
+}
+#define OVERSEG_SQDIST8 1
+#endif
+
+template <class T>
+inline double sqdist_fixed8(const T* ma, const T* mb) {
+#ifdef OVERSEG_SQDIST8
+    if constexpr (std::is_same<T, float>::value) return sqdist8(ma, mb);
+#endif
+    return sqdist_n(ma, mb, 8);
+}
+
 template <class T>
 inline double sqdist(const T* ma, const T* mb, std::size_t c) {
     switch (c) {  // a constant width per case: the inlined loop is unrolled
@@ -317,7 +355,7 @@ inline double sqdist(const T* ma, const T* mb, std::size_t c) {
         case 4: return sqdist_n(ma, mb, 4);
         case 6: return sqdist_n(ma, mb, 6);
         case 7: return sqdist_n(ma, mb, 7);
-        case 8: return sqdist_n(ma, mb, 8);
+        case 8: return sqdist_fixed8(ma, mb);
         case 9: return sqdist_n(ma, mb, 9);
         default: return sqdist_n(ma, mb, c);
     }
@@ -366,7 +404,7 @@ void best_rows(const Csr& g, const T* __restrict mean, const double* __restrict 
             const double wx = w ? w[x] : 1.0;
             double k;
             if (PLAIN) {
-                const double d2 = C > 0 ? sqdist_n(mr, mx, static_cast<std::size_t>(C)) : sqdist(mr, mx, c);
+                const double d2 = C == 8 ? sqdist_fixed8(mr, mx) : C > 0 ? sqdist_n(mr, mx, static_cast<std::size_t>(C)) : sqdist(mr, mx, c);
                 const double ws = wr + wx;
                 k = wr * wx / ws * d2;
             } else {
@@ -498,11 +536,67 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     if (merges == 0) return 0;
     std::vector<double>().swap(bkey);
     const std::size_t M = m - merges;
-    // New ids in order of smallest member; member lists in increasing id order.
-    std::vector<std::int32_t>& gid = best;  // group (root) -> new id
-    std::fill(gid.begin(), gid.end(), -1);
-    std::vector<std::size_t> moff(M + 1, 0);
-    {
+    // New ids in order of smallest member; member lists in increasing id order. ub[R]: start
+    // of row R at upper-bound offsets (summed member degrees).
+    std::vector<std::int32_t>& nid = partner;  // old region -> new region
+    std::vector<std::int32_t, NoInit<std::int32_t>> members(m);
+    std::vector<std::size_t, NoInit<std::size_t>> moff(M + 1), ub(M + 1);
+    if (!stars) {
+        // singletons and pairs only, a group's smallest member is grp[i] == i (the root):
+        // ids by a two-pass parallel count over fixed chunks (root i in chunk ch gets the
+        // next id after the roots of the chunks before)
+        struct Acc {
+            std::size_t roots = 0, mem = 0, deg = 0;
+        };
+        std::vector<Acc> acc(std::max<std::size_t>(chunks, 1));
+        auto deg = [&](std::size_t u) { return g.off[u + 1] - g.off[u]; };
+        parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
+            Acc a;
+            for (std::size_t i = b; i < e; ++i) {
+                if (grp[i] != static_cast<std::int32_t>(i)) continue;
+                ++a.roots;
+                a.deg += deg(i);
+                const std::int32_t p = partner[i];
+                if (p >= 0) {
+                    ++a.mem;
+                    a.deg += deg(static_cast<std::size_t>(p));
+                }
+                ++a.mem;
+            }
+            acc[ch] = a;
+        });
+        Acc run;
+        for (auto& a : acc) {
+            const Acc x = a;
+            a = run;
+            run.roots += x.roots;
+            run.mem += x.mem;
+            run.deg += x.deg;
+        }
+        moff[M] = m;
+        ub[M] = run.deg;
+        parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
+            std::size_t R = acc[ch].roots, mp = acc[ch].mem, d = acc[ch].deg;
+            for (std::size_t i = b; i < e; ++i) {
+                if (grp[i] != static_cast<std::int32_t>(i)) continue;
+                const std::int32_t p = partner[i];
+                moff[R] = mp;
+                ub[R] = d;
+                members[mp++] = static_cast<std::int32_t>(i);
+                d += deg(i);
+                nid[i] = static_cast<std::int32_t>(R);
+                if (p >= 0) {  // p > i: its chunk skips it (grp[p] != p), never reads partner[p]
+                    members[mp++] = p;
+                    d += deg(static_cast<std::size_t>(p));
+                    nid[static_cast<std::size_t>(p)] = static_cast<std::int32_t>(R);
+                }
+                ++R;
+            }
+        });
+    } else {
+        std::vector<std::int32_t>& gid = best;  // group (root) -> new id
+        std::fill(gid.begin(), gid.end(), -1);
+        std::fill(moff.begin(), moff.end(), 0);
         std::int32_t next = 0;
         for (std::size_t i = 0; i < m; ++i) {
             std::int32_t& id = gid[static_cast<std::size_t>(grp[i])];
@@ -510,36 +604,32 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
             ++moff[static_cast<std::size_t>(id) + 1];
         }
         for (std::size_t R = 0; R < M; ++R) moff[R + 1] += moff[R];
-    }
-    std::vector<std::int32_t>& nid = partner;  // old region -> new region
-    std::vector<std::int32_t> members(m);
-    {
-        std::vector<std::size_t> fill(moff.begin(), moff.end() - 1);
-        for (std::size_t i = 0; i < m; ++i) {
-            const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
-            nid[i] = R;
-            members[fill[static_cast<std::size_t>(R)]++] = static_cast<std::int32_t>(i);
+        {
+            std::vector<std::size_t> fill(moff.begin(), moff.end() - 1);
+            for (std::size_t i = 0; i < m; ++i) {
+                const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
+                nid[i] = R;
+                members[fill[static_cast<std::size_t>(R)]++] = static_cast<std::int32_t>(i);
+            }
         }
+        ub[0] = 0;
+        parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t R = b; R < e; ++R) {
+                std::size_t d = 0;
+                for (std::size_t q = moff[R]; q < moff[R + 1]; ++q) {
+                    const auto u = static_cast<std::size_t>(members[q]);
+                    d += g.off[u + 1] - g.off[u];
+                }
+                ub[R + 1] = d;
+            }
+        });
+        for (std::size_t R = 0; R < M; ++R) ub[R + 1] += ub[R];
     }
     std::vector<std::int32_t>().swap(grp);
     out_mean.resize(M * c);
     out_w.resize(M);
-    // Rows: written from upper-bound offsets (summed member degrees) with duplicates summed,
-    // then packed forward in order (no second buffer).
-    std::vector<std::size_t> ub(M + 1, 0);
     out.unit = false;
     decltype(out.ids)().swap(out.ids);
-    parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t R = b; R < e; ++R) {
-            std::size_t d = 0;
-            for (std::size_t q = moff[R]; q < moff[R + 1]; ++q) {
-                const auto u = static_cast<std::size_t>(members[q]);
-                d += g.off[u + 1] - g.off[u];
-            }
-            ub[R + 1] = d;
-        }
-    });
-    for (std::size_t R = 0; R < M; ++R) ub[R + 1] += ub[R];
     out.adj.resize(ub[M]);
     out.off.resize(M + 1);
     out.off[0] = 0;
