@@ -434,8 +434,9 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     const std::size_t m = g.off.size() - 1;
     auto wt = [&](std::size_t r) { return w ? w[r] : 1.0; };
     const bool unit = g.unit;
-    std::vector<std::int32_t> best(m, -1);
-    std::vector<double> bkey(m, 0.0);
+    // every entry written below (no serial zeroing)
+    std::vector<std::int32_t, NoInit<std::int32_t>> best(m);
+    std::vector<double, NoInit<double>> bkey(m);
     const bool plain = opt.size_exponent == 0.0 && opt.boundary_exponent == 0.0 && opt.boundary_weight == 0.0;
     parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         // the width, the row layout and the knobs fixed per instantiation: no per-edge switch
@@ -473,7 +474,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     }
     // partner[r]: the region r merges with this round, or -1.
     std::vector<std::int32_t>& partner = newid;
-    partner.assign(m, -1);
+    partner.resize(m);  // every entry written below
     const std::size_t chunks = fixed_chunks(m);
     std::vector<std::size_t> cnt(std::max<std::size_t>(chunks, 1), 0);
     parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
@@ -483,6 +484,8 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
             if (x >= 0 && best[static_cast<std::size_t>(x)] == static_cast<std::int32_t>(i) && bkey[i] <= limit) {
                 partner[i] = x;
                 k += static_cast<std::size_t>(x) > i;
+            } else {
+                partner[i] = -1;
             }
         }
         cnt[ch] = k;
@@ -507,7 +510,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     }
     // Satellites (early rounds only, see cluster.hpp): an unmatched region whose best partner
     // is matched joins that pair's group when its key is below the limit too.
-    std::vector<std::int32_t> grp(m);
+    std::vector<std::int32_t, NoInit<std::int32_t>> grp(m);  // every entry written below
     std::size_t merges = pairs;
     if (stars) {
         std::vector<std::size_t> sc(std::max<std::size_t>(chunks, 1), 0);
@@ -534,7 +537,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
         });
     }
     if (merges == 0) return 0;
-    std::vector<double>().swap(bkey);
+    decltype(bkey)().swap(bkey);
     const std::size_t M = m - merges;
     // New ids in order of smallest member; member lists in increasing id order. ub[R]: start
     // of row R at upper-bound offsets (summed member degrees).
@@ -594,7 +597,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
             }
         });
     } else {
-        std::vector<std::int32_t>& gid = best;  // group (root) -> new id
+        auto& gid = best;  // group (root) -> new id
         std::fill(gid.begin(), gid.end(), -1);
         std::fill(moff.begin(), moff.end(), 0);
         std::int32_t next = 0;
@@ -625,7 +628,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
         });
         for (std::size_t R = 0; R < M; ++R) ub[R + 1] += ub[R];
     }
-    std::vector<std::int32_t>().swap(grp);
+    decltype(grp)().swap(grp);
     out_mean.resize(M * c);
     out_w.resize(M);
     out.unit = false;
