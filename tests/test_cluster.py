@@ -338,6 +338,39 @@ def test_coarsen_count_connectivity_threads(rng, coarsen, target):
     assert c.max() + 1 == target and is_connected_partition(edges, c)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize(
+    "knobs",
+    [{}, {"size_exponent": 0.5}, {"boundary_weight": 0.01}, {"edge_weights": True}],
+)
+def test_width8_kernels_match_generic_width(rng, dtype, knobs):
+    """8 features take the fixed-width paths (best partners, SSE2 float distance); a zero 9th
+    column leaves every key unchanged (the squares are summed in index order), so the
+    generic-width paths must give the same labels, for any thread count."""
+    edges, feats, w = spatial_graph(rng, n=5000)
+    f8 = np.column_stack([feats, 0.3 * rng.random((len(feats), 3))]).astype(dtype)
+    assert f8.shape[1] == 8
+    f9 = np.column_stack([f8, np.zeros(len(f8), dtype)])
+    kw = dict(knobs)
+    if kw.pop("edge_weights", False):
+        kw["edge_weights"] = rng.integers(1, 4, len(edges)).astype(float) / 3  # weighted rows
+    for target in (40, 400):
+        a = ops.cluster_superpoints(edges, f8, weights=w, n_superpoints=target, coarsen=2, threads=1, **kw)
+        assert a.max() + 1 == target and is_connected_partition(edges, a)
+        np.testing.assert_array_equal(
+            a, ops.cluster_superpoints(edges, f9, weights=w, n_superpoints=target, coarsen=2, threads=1, **kw)
+        )
+        for t in (2, 3):
+            np.testing.assert_array_equal(
+                a, ops.cluster_superpoints(edges, f8, weights=w, n_superpoints=target, coarsen=2, threads=t, **kw)
+            )
+        # the exact greedy (same distance function) too
+        np.testing.assert_array_equal(
+            ops.cluster_superpoints(edges, f8, weights=w, n_superpoints=target, **kw),
+            ops.cluster_superpoints(edges, f9, weights=w, n_superpoints=target, **kw),
+        )
+
+
 @pytest.mark.parametrize("coarsen", [0, 2])
 def test_int32_edges_match_int64(rng, coarsen):
     """int32 (E, 2) edges are read in place (no int64 copy) and give the same result, for
