@@ -3,7 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <type_traits>
 #include <utility>
+#if defined(__SSE2__) || defined(_M_X64)
+#include <emmintrin.h>
+#endif
 
 #include "overseg/radix.hpp"
 #include "overseg/regions.hpp"
@@ -310,6 +314,40 @@ inline double sqdist_n(const T* ma, const T* mb, std::size_t c) {
     return d2;
 }
 
+#if defined(__SSE2__) || defined(_M_X64)
+// float x 8: the differences and squares two lanes at a time (cvtps2pd, subpd, mulpd: the
+// same IEEE operations as the scalar loop), then summed in index order as sqdist_n does:
+// bit-identical to it.
+inline double sqdist8(const float* ma, const float* mb) {
+    const __m128 a0 = _mm_loadu_ps(ma), a1 = _mm_loadu_ps(ma + 4);
+    const __m128 b0 = _mm_loadu_ps(mb), b1 = _mm_loadu_ps(mb + 4);
+    const __m128d d0 = _mm_sub_pd(_mm_cvtps_pd(a0), _mm_cvtps_pd(b0));
+    const __m128d d1 = _mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(a0, a0)), _mm_cvtps_pd(_mm_movehl_ps(b0, b0)));
+    const __m128d d2 = _mm_sub_pd(_mm_cvtps_pd(a1), _mm_cvtps_pd(b1));
+    const __m128d d3 = _mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(a1, a1)), _mm_cvtps_pd(_mm_movehl_ps(b1, b1)));
+    const __m128d s0 = _mm_mul_pd(d0, d0), s1 = _mm_mul_pd(d1, d1), s2 = _mm_mul_pd(d2, d2), s3 = _mm_mul_pd(d3, d3);
+    double d2s = 0.0;
+    d2s += _mm_cvtsd_f64(s0);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s0, s0));
+    d2s += _mm_cvtsd_f64(s1);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s1, s1));
+    d2s += _mm_cvtsd_f64(s2);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s2, s2));
+    d2s += _mm_cvtsd_f64(s3);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s3, s3));
+    return d2s;
+}
+#define OVERSEG_SQDIST8 1
+#endif
+
+template <class T>
+inline double sqdist_fixed8(const T* ma, const T* mb) {
+#ifdef OVERSEG_SQDIST8
+    if constexpr (std::is_same<T, float>::value) return sqdist8(ma, mb);
+#endif
+    return sqdist_n(ma, mb, 8);
+}
+
 template <class T>
 inline double sqdist(const T* ma, const T* mb, std::size_t c) {
     switch (c) {  // a constant width per case: the inlined loop is unrolled
@@ -317,7 +355,7 @@ inline double sqdist(const T* ma, const T* mb, std::size_t c) {
         case 4: return sqdist_n(ma, mb, 4);
         case 6: return sqdist_n(ma, mb, 6);
         case 7: return sqdist_n(ma, mb, 7);
-        case 8: return sqdist_n(ma, mb, 8);
+        case 8: return sqdist_fixed8(ma, mb);
         case 9: return sqdist_n(ma, mb, 9);
         default: return sqdist_n(ma, mb, c);
     }
@@ -342,6 +380,46 @@ inline bool pair_before(double k1, std::int32_t a1, std::int32_t b1, double k2, 
     return b1 < b2;
 }
 
+// Best partner (smallest (key, lo, hi)) of the rows [b, e) of g: the key of pair_key, with
+// the width C (0: c at run time), the row layout (UNIT: ids only) and PLAIN (all knobs 0:
+// key = dH, the same expression as pair_key) fixed at compile time.
+template <class T, int C, bool UNIT, bool PLAIN>
+void best_rows(const Csr& g, const T* __restrict mean, const double* __restrict w, std::size_t c_rt,
+               const ClusterOptions& opt, double w_ref, std::size_t b, std::size_t e, std::int32_t* __restrict best,
+               double* __restrict bkey) {
+    const std::size_t c = C > 0 ? static_cast<std::size_t>(C) : c_rt;
+    const std::size_t* __restrict off = g.off.data();
+    const std::int32_t* __restrict ids = UNIT ? g.ids.data() : nullptr;
+    const Nbr* __restrict adj = UNIT ? nullptr : g.adj.data();
+    for (std::size_t i = b; i < e; ++i) {
+        const auto r = static_cast<std::int32_t>(i);
+        const T* mr = mean + i * c;
+        const double wr = w ? w[i] : 1.0;
+        double bk = 0.0;
+        std::int32_t bn = -1;
+        const std::size_t q0 = off[i], q1 = off[i + 1];
+        for (std::size_t q = q0; q < q1; ++q) {
+            const std::int32_t x = UNIT ? ids[q] : adj[q].id;
+            const T* mx = mean + static_cast<std::size_t>(x) * c;
+            const double wx = w ? w[x] : 1.0;
+            double k;
+            if (PLAIN) {
+                const double d2 = C == 8 ? sqdist_fixed8(mr, mx) : C > 0 ? sqdist_n(mr, mx, static_cast<std::size_t>(C)) : sqdist(mr, mx, c);
+                const double ws = wr + wx;
+                k = wr * wx / ws * d2;
+            } else {
+                k = pair_key(mr, mx, c, wr, wx, UNIT ? 1.0 : static_cast<double>(adj[q].w), opt, w_ref);
+            }
+            if (bn < 0 || pair_before(k, std::min(r, x), std::max(r, x), bk, std::min(r, bn), std::max(r, bn))) {
+                bk = k;
+                bn = x;
+            }
+        }
+        best[i] = bn;
+        bkey[i] = bk;
+    }
+}
+
 // One synchronous coarsening round over a snapshot: every region finds its best partner
 // (the greedy key and tie-break), mutual-best pairs with key <= regularization merge (at
 // most max_merges of them, the cheapest by (key, lo, hi)), and the graph is contracted.
@@ -356,27 +434,23 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     const std::size_t m = g.off.size() - 1;
     auto wt = [&](std::size_t r) { return w ? w[r] : 1.0; };
     const bool unit = g.unit;
-    auto nb_id = [&](std::size_t q) { return unit ? g.ids[q] : g.adj[q].id; };
-    auto nb_w = [&](std::size_t q) { return unit ? 1.0f : g.adj[q].w; };
-    std::vector<std::int32_t> best(m, -1);
-    std::vector<double> bkey(m, 0.0);
+    // every entry written below (no serial zeroing)
+    std::vector<std::int32_t, NoInit<std::int32_t>> best(m);
+    std::vector<double, NoInit<double>> bkey(m);
+    const bool plain = opt.size_exponent == 0.0 && opt.boundary_exponent == 0.0 && opt.boundary_weight == 0.0;
     parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) {
-            const auto r = static_cast<std::int32_t>(i);
-            const T* mr = mean + i * c;
-            const double wr = wt(i);
-            double bk = 0.0;
-            std::int32_t bn = -1;
-            for (std::size_t q = g.off[i]; q < g.off[i + 1]; ++q) {
-                const std::int32_t x = nb_id(q);
-                const double k = pair_key(mr, mean + static_cast<std::size_t>(x) * c, c, wr, wt(x), nb_w(q), opt, w_ref);
-                if (bn < 0 || pair_before(k, std::min(r, x), std::max(r, x), bk, std::min(r, bn), std::max(r, bn))) {
-                    bk = k;
-                    bn = x;
-                }
+        // the width, the row layout and the knobs fixed per instantiation: no per-edge switch
+        if (c == 8) {
+            if (unit) {
+                if (plain) best_rows<T, 8, true, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+                else best_rows<T, 8, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+            } else {
+                if (plain) best_rows<T, 8, false, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+                else best_rows<T, 8, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
             }
-            best[i] = bn;
-            bkey[i] = bk;
+        } else {
+            if (unit) best_rows<T, 0, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+            else best_rows<T, 0, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
         }
     });
     // Global order: the greedy still has to make m - n_target merges from here, which it takes
@@ -400,7 +474,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     }
     // partner[r]: the region r merges with this round, or -1.
     std::vector<std::int32_t>& partner = newid;
-    partner.assign(m, -1);
+    partner.resize(m);  // every entry written below
     const std::size_t chunks = fixed_chunks(m);
     std::vector<std::size_t> cnt(std::max<std::size_t>(chunks, 1), 0);
     parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
@@ -410,6 +484,8 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
             if (x >= 0 && best[static_cast<std::size_t>(x)] == static_cast<std::int32_t>(i) && bkey[i] <= limit) {
                 partner[i] = x;
                 k += static_cast<std::size_t>(x) > i;
+            } else {
+                partner[i] = -1;
             }
         }
         cnt[ch] = k;
@@ -434,7 +510,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     }
     // Satellites (early rounds only, see cluster.hpp): an unmatched region whose best partner
     // is matched joins that pair's group when its key is below the limit too.
-    std::vector<std::int32_t> grp(m);
+    std::vector<std::int32_t, NoInit<std::int32_t>> grp(m);  // every entry written below
     std::size_t merges = pairs;
     if (stars) {
         std::vector<std::size_t> sc(std::max<std::size_t>(chunks, 1), 0);
@@ -461,13 +537,69 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
         });
     }
     if (merges == 0) return 0;
-    std::vector<double>().swap(bkey);
+    decltype(bkey)().swap(bkey);
     const std::size_t M = m - merges;
-    // New ids in order of smallest member; member lists in increasing id order.
-    std::vector<std::int32_t>& gid = best;  // group (root) -> new id
-    std::fill(gid.begin(), gid.end(), -1);
-    std::vector<std::size_t> moff(M + 1, 0);
-    {
+    // New ids in order of smallest member; member lists in increasing id order. ub[R]: start
+    // of row R at upper-bound offsets (summed member degrees).
+    std::vector<std::int32_t>& nid = partner;  // old region -> new region
+    std::vector<std::int32_t, NoInit<std::int32_t>> members(m);
+    std::vector<std::size_t, NoInit<std::size_t>> moff(M + 1), ub(M + 1);
+    if (!stars) {
+        // singletons and pairs only, a group's smallest member is grp[i] == i (the root):
+        // ids by a two-pass parallel count over fixed chunks (root i in chunk ch gets the
+        // next id after the roots of the chunks before)
+        struct Acc {
+            std::size_t roots = 0, mem = 0, deg = 0;
+        };
+        std::vector<Acc> acc(std::max<std::size_t>(chunks, 1));
+        auto deg = [&](std::size_t u) { return g.off[u + 1] - g.off[u]; };
+        parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
+            Acc a;
+            for (std::size_t i = b; i < e; ++i) {
+                if (grp[i] != static_cast<std::int32_t>(i)) continue;
+                ++a.roots;
+                a.deg += deg(i);
+                const std::int32_t p = partner[i];
+                if (p >= 0) {
+                    ++a.mem;
+                    a.deg += deg(static_cast<std::size_t>(p));
+                }
+                ++a.mem;
+            }
+            acc[ch] = a;
+        });
+        Acc run;
+        for (auto& a : acc) {
+            const Acc x = a;
+            a = run;
+            run.roots += x.roots;
+            run.mem += x.mem;
+            run.deg += x.deg;
+        }
+        moff[M] = m;
+        ub[M] = run.deg;
+        parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
+            std::size_t R = acc[ch].roots, mp = acc[ch].mem, d = acc[ch].deg;
+            for (std::size_t i = b; i < e; ++i) {
+                if (grp[i] != static_cast<std::int32_t>(i)) continue;
+                const std::int32_t p = partner[i];
+                moff[R] = mp;
+                ub[R] = d;
+                members[mp++] = static_cast<std::int32_t>(i);
+                d += deg(i);
+                nid[i] = static_cast<std::int32_t>(R);
+                if (p >= 0) {  // p > i: its chunk skips it (grp[p] != p), never reads partner[p]
+                    members[mp++] = p;
+                    d += deg(static_cast<std::size_t>(p));
+                    nid[static_cast<std::size_t>(p)] = static_cast<std::int32_t>(R);
+                }
+                ++R;
+            }
+        });
+    } else {
+        auto& gid = best;  // group (root) -> new id
+        std::fill(gid.begin(), gid.end(), -1);
+        std::fill(moff.begin(), moff.end(), 0);
         std::int32_t next = 0;
         for (std::size_t i = 0; i < m; ++i) {
             std::int32_t& id = gid[static_cast<std::size_t>(grp[i])];
@@ -475,46 +607,48 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
             ++moff[static_cast<std::size_t>(id) + 1];
         }
         for (std::size_t R = 0; R < M; ++R) moff[R + 1] += moff[R];
-    }
-    std::vector<std::int32_t>& nid = partner;  // old region -> new region
-    std::vector<std::int32_t> members(m);
-    {
-        std::vector<std::size_t> fill(moff.begin(), moff.end() - 1);
-        for (std::size_t i = 0; i < m; ++i) {
-            const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
-            nid[i] = R;
-            members[fill[static_cast<std::size_t>(R)]++] = static_cast<std::int32_t>(i);
+        {
+            std::vector<std::size_t> fill(moff.begin(), moff.end() - 1);
+            for (std::size_t i = 0; i < m; ++i) {
+                const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
+                nid[i] = R;
+                members[fill[static_cast<std::size_t>(R)]++] = static_cast<std::int32_t>(i);
+            }
         }
+        ub[0] = 0;
+        parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t R = b; R < e; ++R) {
+                std::size_t d = 0;
+                for (std::size_t q = moff[R]; q < moff[R + 1]; ++q) {
+                    const auto u = static_cast<std::size_t>(members[q]);
+                    d += g.off[u + 1] - g.off[u];
+                }
+                ub[R + 1] = d;
+            }
+        });
+        for (std::size_t R = 0; R < M; ++R) ub[R + 1] += ub[R];
     }
-    std::vector<std::int32_t>().swap(grp);
+    decltype(grp)().swap(grp);
     out_mean.resize(M * c);
     out_w.resize(M);
-    // Rows: written at upper-bound offsets (summed member degrees), sorted and summed in
-    // place, then packed forward in order (no second buffer).
-    std::vector<std::size_t> ub(M + 1, 0);
     out.unit = false;
     decltype(out.ids)().swap(out.ids);
-    parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t R = b; R < e; ++R) {
-            std::size_t d = 0;
-            for (std::size_t q = moff[R]; q < moff[R + 1]; ++q) {
-                const auto u = static_cast<std::size_t>(members[q]);
-                d += g.off[u + 1] - g.off[u];
-            }
-            ub[R + 1] = d;
-        }
-    });
-    for (std::size_t R = 0; R < M; ++R) ub[R + 1] += ub[R];
     out.adj.resize(ub[M]);
     out.off.resize(M + 1);
     out.off[0] = 0;
-    // Each chunk packs its rows forward from its first upper bound (cursor), so the pages
-    // between the chunks' packed blocks are never touched (lower peak RSS, fewer page
-    // faults); the blocks are moved into place after.
-    const std::size_t rchunks = fixed_chunks(M);
-    std::vector<std::size_t> rend(std::max<std::size_t>(rchunks, 1), 0);
-    parallel_chunks(M, rchunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
+    // Each thread packs its rows forward from its first upper bound (cursor), so the pages
+    // between the threads' packed blocks are never touched (lower peak RSS, fewer page
+    // faults); the blocks are moved into place after. Duplicates are summed through a
+    // per-thread position array over the new ids (no sort): a row lists its neighbours in
+    // order of first appearance (members in id order, each member's row in order), the
+    // same for any thread count.
+    const std::size_t nth = std::min<std::size_t>(static_cast<std::size_t>(resolve_threads(threads)), M);
+    std::vector<std::size_t> rend(nth, 0);
+    parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t t) {
         std::vector<double> acc(c);
+        std::vector<std::int32_t, NoInit<std::int32_t>> pos(M);
+        std::fill(pos.begin(), pos.end(), -1);
+        std::vector<double> sum(256);
         std::size_t cur = ub[b];
         for (std::size_t R = b; R < e; ++R) {
             const std::size_t m0 = moff[R], m1 = moff[R + 1];
@@ -534,66 +668,45 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
                 for (std::size_t j = 0; j < c; ++j) out_mean[R * c + j] = static_cast<T>(acc[j] / ws);
                 out_w[R] = ws;
             }
+            const std::size_t need = ub[R + 1] - ub[R];
+            if (sum.size() < need) sum.resize(2 * need);
             Nbr* row = out.adj.data() + cur;
-            std::size_t k = 0;
+            double* sm = sum.data();
+            std::int32_t* ps = pos.data();
+            const auto self = static_cast<std::int32_t>(R);
+            std::int32_t k = 0;
             for (std::size_t mq = m0; mq < m1; ++mq) {
                 const auto ur = static_cast<std::size_t>(members[mq]);
-                for (std::size_t q = g.off[ur]; q < g.off[ur + 1]; ++q) {
-                    const std::int32_t y = nid[static_cast<std::size_t>(nb_id(q))];
-                    if (y != static_cast<std::int32_t>(R)) row[k++] = {y, nb_w(q)};
-                }
-            }
-            // sort by (id, w): as one 64-bit key (id >= 0 and w >= 0, so the float's bits
-            // order like its value)
-            auto pack = [](const Nbr& p) {
-                std::uint32_t wb;
-                std::memcpy(&wb, &p.w, 4);
-                return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(p.id)) << 32) | wb;
-            };
-            auto unpack = [](std::uint64_t x) {
-                Nbr p;
-                p.id = static_cast<std::int32_t>(x >> 32);
-                const auto wb = static_cast<std::uint32_t>(x);
-                std::memcpy(&p.w, &wb, 4);
-                return p;
-            };
-            static_assert(sizeof(Nbr) == 8, "Nbr packs into 64 bits");
-            auto* rk = reinterpret_cast<std::uint64_t*>(row);
-            for (std::size_t i = 0; i < k; ++i) rk[i] = pack(row[i]);
-            if (k <= 32) {
-                for (std::size_t i = 1; i < k; ++i) {
-                    const std::uint64_t v = rk[i];
-                    std::size_t p = i;
-                    while (p > 0 && v < rk[p - 1]) {
-                        rk[p] = rk[p - 1];
-                        --p;
+                const std::size_t q0 = g.off[ur], q1 = g.off[ur + 1];
+                for (std::size_t q = q0; q < q1; ++q) {
+                    const std::int32_t y = nid[static_cast<std::size_t>(unit ? g.ids[q] : g.adj[q].id)];
+                    if (y == self) continue;
+                    const double wq = unit ? 1.0 : static_cast<double>(g.adj[q].w);
+                    const std::int32_t p = ps[y];
+                    if (p < 0) {
+                        ps[y] = k;
+                        row[k].id = y;
+                        sm[k++] = wq;
+                    } else {
+                        sm[p] += wq;
                     }
-                    rk[p] = v;
                 }
-            } else {
-                std::sort(rk, rk + k);
             }
-            for (std::size_t i = 0; i < k; ++i) row[i] = unpack(rk[i]);
-            std::size_t deg = 0;
-            for (std::size_t q = 0; q < k;) {
-                std::size_t q2 = q;
-                double sum = 0.0;
-                const std::int32_t id = row[q].id;
-                while (q2 < k && row[q2].id == id) sum += row[q2++].w;
-                row[deg++] = {id, static_cast<float>(sum)};
-                q = q2;
+            for (std::int32_t i = 0; i < k; ++i) {
+                row[i].w = static_cast<float>(sm[i]);
+                ps[row[i].id] = -1;
             }
-            out.off[R + 1] = deg;
-            cur += deg;
+            out.off[R + 1] = static_cast<std::size_t>(k);
+            cur += static_cast<std::size_t>(k);
         }
-        rend[ch] = cur;
+        rend[t] = cur;
     });
     for (std::size_t R = 0; R < M; ++R) out.off[R + 1] += out.off[R];
-    for (std::size_t ch = 0; ch < rchunks; ++ch) {
-        const std::size_t b = M * ch / rchunks;  // parallel_chunks' bounds
+    for (std::size_t t = 0; t < nth; ++t) {
+        const std::size_t b = M * t / nth;  // parallel_for's bounds
         const std::size_t src = ub[b], dst = out.off[b];
-        if (src != dst && rend[ch] > src)
-            std::memmove(out.adj.data() + dst, out.adj.data() + src, (rend[ch] - src) * sizeof(Nbr));
+        if (src != dst && rend[t] > src)
+            std::memmove(out.adj.data() + dst, out.adj.data() + src, (rend[t] - src) * sizeof(Nbr));
     }
     out.adj.resize(out.off[M]);
     return merges;
