@@ -272,7 +272,7 @@ def test_sampled_occupancy_estimates_the_exact_one(size):
 
 def test_choose_voxel_size_follows_the_density():
     from overseg import synthetic
-    from overseg.segment import AUTO_VOXEL_SIZES, DEFAULT_VOXEL_SIZE, choose_voxel_size
+    from overseg.segment import AUTO_VOXEL_SIZES, choose_voxel_size
 
     sparse = synthetic.generate_scene("urban", n_points=300_000, seed=1).xyz  # ALS-like, ~15 pts/m2
     dense = synthetic.generate_scene("street", n_points=300_000, seed=1).xyz  # mobile mapping
@@ -288,8 +288,7 @@ def test_choose_voxel_size_follows_the_density():
     nxt = AUTO_VOXEL_SIZES[AUTO_VOXEL_SIZES.index(v) + 1]
     assert _exact_occupancy(denser, nxt) > 3.0 * 0.95
     assert v == choose_voxel_size(denser)  # deterministic
-    # learned models keep the voxel they were trained for; degenerate inputs give a size
-    assert choose_voxel_size(sparse, model="default") == DEFAULT_VOXEL_SIZE
+    # degenerate inputs give a size
     assert choose_voxel_size(np.zeros((0, 3))) in AUTO_VOXEL_SIZES
     assert choose_voxel_size(np.zeros((1, 3))) in AUTO_VOXEL_SIZES
     assert choose_voxel_size(np.full((50, 3), 5e5)) == AUTO_VOXEL_SIZES[0]  # duplicates
@@ -303,3 +302,17 @@ def test_default_voxel_size_is_the_chosen_one(scene):
     assert det.voxel_size == choose_voxel_size(xyz)
     ref = segment(xyz, 100, model=None, voxel_size=det.voxel_size)
     np.testing.assert_array_equal(det.labels, ref)
+
+
+def test_model_mode_uses_the_encoder_grid(scene):
+    pytest.importorskip("torch")
+    from overseg import model as model_mod
+    from overseg.segment import choose_voxel_size
+
+    xyz, _ = scene
+    net = model_mod.build_model(backbone="ptv3", preset="tiny", voxel_size=0.4)
+    assert choose_voxel_size(xyz, model=net) == 0.4
+    det = segment(xyz[:8000], 40, model=net, return_details=True)
+    assert det.mode == "model" and det.voxel_size == 0.4
+    bundled = model_mod.load_model("default")
+    assert choose_voxel_size(xyz, model="default") == bundled.voxel_size == 0.2

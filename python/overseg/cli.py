@@ -178,7 +178,7 @@ def _add_segment(sub) -> None:
     p.add_argument("input", metavar="IN", help="input point cloud (.las .laz .ply .npy .npz .txt .xyz .csv)")
     p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension)")
     p.add_argument("--n-superpoints", type=_positive_int, default=None, metavar="N", help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of surface")
-    p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m in geometric mode, 0.1 m with a learned model)")
+    p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m, in geometric mode; the model's grid, 0.2 m for the bundled one, in learned mode)")
     p.add_argument("--model", type=_model_arg, default="default", metavar="PATH|none|default", help="learned encoder checkpoint, 'default' (bundled) or 'none' (geometric features)")
     p.add_argument("--features", default="auto", metavar="LIST", help="comma-separated per-point fields used as features, 'auto' (intensity, colour when present) or 'none'")
     p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")

@@ -5,7 +5,7 @@ Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
 1. ``voxelize`` the points and average coordinates and features per voxel. The voxel edge
    defaults to :func:`choose_voxel_size`: 0.1 to 0.3 m from the point density in geometric
    mode (0.3 m for airborne scans, whose ~0.2 m point spacing makes finer voxels copies of
-   the points), 0.1 m with a learned model. Coordinates are recentred on a float64 origin
+   the points), the encoder's own grid with a learned model (0.2 m). Coordinates are recentred on a float64 origin
    first, so UTM/Lambert coordinates in float32 or float64 keep millimetre precision.
 2. ``knn`` over voxel centroids: one exact k-NN query gives both the neighbourhoods for the
    per-voxel descriptors and the voxel adjacency graph.
@@ -56,7 +56,7 @@ __all__ = [
     "geometric_descriptors",
 ]
 
-#: voxel edge of model mode (half the bundled encoder's 0.2 m grid) and the finest auto size
+#: voxel edge for an encoder that does not state its grid (the finest automatic size too)
 DEFAULT_VOXEL_SIZE = 0.1
 #: voxel_size=None (geometric mode): the largest of these edges (m) whose point-weighted
 #: occupancy (points sharing an average point's voxel, itself included) is at most
@@ -344,19 +344,12 @@ def _check_model(model: Any) -> Any:
     return model
 
 
-def _embed(
-    model: Any, voxel_xyz: np.ndarray, feats: np.ndarray | None, threads: int, progress: bool, extra_cols: int = 0
-) -> np.ndarray | None:
-    """Learned per-voxel embeddings, or None (with a warning) when the default model is unavailable.
-
-    The result has ``extra_cols`` more (uninitialised) columns for the caller to fill: the
-    encoder writes straight into the left block, so no (M, d) copy is made for the
-    concatenation (1.2 GB at 10M voxels).
-    """
+def _load_net(model: Any) -> Any:
+    """The encoder of ``model``, or None (with a warning) when the default model is unavailable."""
     try:
         from . import model as model_mod  # imports torch
 
-        net = model_mod.load_model(model)
+        return model_mod.load_model(model)
     except (ImportError, FileNotFoundError, AttributeError) as exc:
         if not (isinstance(model, str) and model == "default"):
             raise InputError(f"model: could not load {model!r}: {exc}") from None
@@ -367,6 +360,19 @@ def _embed(
             stacklevel=3,
         )
         return None
+
+
+def _embed(
+    net: Any, voxel_xyz: np.ndarray, feats: np.ndarray | None, threads: int, progress: bool, extra_cols: int = 0
+) -> np.ndarray:
+    """Learned per-voxel embeddings of a loaded encoder.
+
+    The result has ``extra_cols`` more (uninitialised) columns for the caller to fill: the
+    encoder writes straight into the left block, so no (M, d) copy is made for the
+    concatenation (1.2 GB at 10M voxels).
+    """
+    from . import model as model_mod
+
     f32 = None if feats is None else feats.astype(np.float32)
     d = getattr(net, "out_dim", None)
     if isinstance(d, numbers.Integral) and d > 0:
@@ -380,6 +386,11 @@ def _embed(
     if extra_cols:
         emb = np.concatenate([emb, np.empty((len(emb), extra_cols), dtype=np.float32)], axis=1)
     return emb
+
+
+def _net_voxel_size(net: Any) -> float:
+    v = getattr(net, "voxel_size", None)
+    return float(v) if isinstance(v, numbers.Real) and v > 0 else DEFAULT_VOXEL_SIZE
 
 
 def default_n_superpoints(voxel_xyz: np.ndarray, resolution: float = DEFAULT_RESOLUTION, *, threads: int = 0) -> int:
@@ -411,11 +422,15 @@ def choose_voxel_size(points: Any, *, model: Any = None) -> float:
     whose point-weighted occupancy is at most :data:`AUTO_OCCUPANCY` (3 points share the
     voxel of an average point; the smallest size when none is), estimated on a fixed-seed
     sample of :data:`AUTO_SAMPLE` points. Airborne scans (10-40 pts/m2) get 0.3 m, dense mobile or indoor scans 0.1 m.
-    With a learned model: :data:`DEFAULT_VOXEL_SIZE` (0.1 m, the input density the bundled
-    encoder was trained on).
+    With a learned model: the model's own grid (``model.voxel_size``: 0.2 m for the bundled
+    encoder, so every graph node is one encoder voxel); geometric mode's choice when the
+    default model is not available (the fallback of :func:`segment`).
     """
-    if _check_model(model) is not None:
-        return DEFAULT_VOXEL_SIZE
+    model = _check_model(model)
+    if model is not None:
+        net = _load_net(model)
+        if net is not None:
+            return _net_voxel_size(net)
     return _auto_voxel_size(_split_points(points)[0])
 
 
@@ -466,7 +481,8 @@ def segment(
     voxel_size : float, optional
         Edge of the voxels the graph is built on (metres). Points in one voxel share an id.
         None (default): :func:`choose_voxel_size` - 0.1 to 0.3 m from the point density in
-        geometric mode (0.3 m for airborne scans), 0.1 m with a learned model.
+        geometric mode (0.3 m for airborne scans), the encoder's grid with a learned model
+        (0.2 m for the bundled one).
     model : "default", None, path or module
         "default": the bundled learned encoder (falls back to geometric descriptors with a
         RuntimeWarning when unavailable); None/"none": geometric descriptors; a checkpoint
@@ -518,8 +534,12 @@ def segment(
 
     names = ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster", "propagate"]
     stages = _Stages(names, progress and n > 0)
-    if voxel_size is None:  # timed with the voxelize stage
-        voxel_size = DEFAULT_VOXEL_SIZE if model is not None else _auto_voxel_size(xyz)
+    # the encoder is loaded first (timed with the voxelize stage): its grid is the default voxel,
+    # and a default model that cannot load falls back to geometric mode before any work
+    net = _load_net(model) if model is not None else None
+    mode = "geometric" if net is None else "model"
+    if voxel_size is None:
+        voxel_size = _net_voxel_size(net) if net is not None else _auto_voxel_size(xyz)
 
     # 1. voxelize (float64 origin; voxel means come back in the input frame as float64)
     grid = ops.voxelize(xyz, voxel_size, threads=threads)
@@ -536,20 +556,18 @@ def segment(
         inverse = inverse.astype(np.int32)  # only indexes the voxel labels at the end
     stages.done("voxelize")
 
-    mode = "geometric" if model is None else "model"
     if m <= 1:
         vlab = np.zeros(m, dtype=np.int64)
         edges = np.zeros((0, 2), dtype=np.int64)
         for s in names[1:-1]:
             stages.done(s)
     else:
-        # learned embeddings first: a model that cannot load falls back to geometric mode,
-        # which needs the wider feature neighbourhood in the k-NN query below
+        # learned embeddings first (geometric mode needs the wider feature neighbourhood in
+        # the k-NN query below)
         desc = None
+        if net is not None:
+            desc = _embed(net, means, vfeat, threads, progress, extra_cols=3 if MODEL_XYZ_WEIGHT else 0)
         if model is not None:
-            desc = _embed(model, means, vfeat, threads, progress, extra_cols=3 if MODEL_XYZ_WEIGHT else 0)
-            if desc is None:
-                mode = "geometric"
             stages.done("embed")
         if not return_details:
             means = None  # float64 voxel means: only the details need them from here on
