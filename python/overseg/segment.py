@@ -259,24 +259,40 @@ def geometric_descriptors(
     spatial_scale : float
         Metres per unit of the coordinate features.
     """
-    cols = []
+    # each group is written into its columns of one preallocated float32 array (no concat)
+    m = len(local_xyz)
+    use_feat = features is not None and features.shape[1] and WEIGHTS["features"]
+    widths = [
+        3 if WEIGHTS["xyz"] else 0,
+        4 if WEIGHTS["eigen"] else 0,
+        3 if WEIGHTS["normal"] else 0,
+        1 if WEIGHTS["height"] else 0,
+        features.shape[1] if use_feat else 0,
+    ]
+    out = np.empty((m, sum(widths)), dtype=np.float32)
+    col = np.cumsum([0] + widths)
     if WEIGHTS["xyz"]:
-        cols.append((WEIGHTS["xyz"] / spatial_scale) * local_xyz.astype(np.float32))
+        np.multiply(local_xyz, np.float32(WEIGHTS["xyz"] / spatial_scale), out=out[:, col[0] : col[1]])
     if WEIGHTS["eigen"] or WEIGHTS["normal"]:
         gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
         if WEIGHTS["eigen"]:
-            eig = np.stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality], axis=1).astype(np.float32)
-            cols.append(WEIGHTS["eigen"] * ops.smooth_rows(eig, neighbors, SMOOTHING, threads=threads))
+            eig = np.empty((m, 4), dtype=np.float32)
+            for j, v in enumerate((gf.linearity, gf.planarity, gf.scattering, gf.verticality)):
+                eig[:, j] = v
+            eig = ops.smooth_rows(eig, neighbors, SMOOTHING, threads=threads)
+            np.multiply(eig, np.float32(WEIGHTS["eigen"]), out=out[:, col[1] : col[2]])
+            del eig
         if WEIGHTS["normal"]:
             normals = np.abs(np.asarray(gf.normals, dtype=np.float32))
-            cols.append(WEIGHTS["normal"] * ops.smooth_rows(normals, neighbors, SMOOTHING, threads=threads))
+            normals = ops.smooth_rows(normals, neighbors, SMOOTHING, threads=threads)
+            np.multiply(normals, np.float32(WEIGHTS["normal"]), out=out[:, col[2] : col[3]])
         del gf
     if WEIGHTS["height"]:
         h = _height_above_ground(local_xyz, threads)
-        cols.append(WEIGHTS["height"] * np.log1p(h / HEIGHT_SCALE)[:, None])
-    if features is not None and features.shape[1] and WEIGHTS["features"]:
-        cols.append(WEIGHTS["features"] * _robust_scale(features) / math.sqrt(features.shape[1]))
-    return np.ascontiguousarray(np.concatenate(cols, axis=1), dtype=np.float32)
+        out[:, col[3]] = WEIGHTS["height"] * np.log1p(h / np.float32(HEIGHT_SCALE))
+    if use_feat:
+        out[:, col[4] : col[5]] = WEIGHTS["features"] * _robust_scale(features) / math.sqrt(features.shape[1])
+    return out
 
 
 def surface_area(local_xyz: np.ndarray, *, threads: int = 0) -> float:
