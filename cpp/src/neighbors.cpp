@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <map>
 #include <thread>
@@ -566,6 +567,99 @@ inline void insert_cand(Cand* buf, std::size_t k, double d2, std::uint32_t id, s
     buf[pos] = Cand{d2, id, at};
 }
 
+// Per-query kernels of grid_knn. The distance loop is compiled for AVX2 and the baseline
+// target (GCC function multiversioning, chosen at load time), without FMA: AVX2 gives the
+// same bits as the baseline for dx*dx + dy*dy + dz*dz (AVX-512 would enable FMA
+// contraction). The rank count uses GCC vector types at the native width of AVX-512, AVX2
+// or the baseline (a wider type would be split into scalar code), picked at run time.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__) && \
+    !defined(OVERSEG_NO_CLONES)
+#define OVERSEG_KNN_X86 1
+#define OVERSEG_KNN_CLONES_NOFMA __attribute__((target_clones("avx2", "default")))
+#else
+#define OVERSEG_KNN_CLONES_NOFMA
+#endif
+
+// d[j] = squared distance from q to candidate j.
+OVERSEG_KNN_CLONES_NOFMA
+void block_d2(const double* __restrict x, const double* __restrict y, const double* __restrict z, std::size_t nc,
+              double qx, double qy, double qz, double* __restrict d) {
+    for (std::size_t j = 0; j < nc; ++j) {
+        const double ex = qx - x[j];
+        const double ey = qy - y[j];
+        const double ez = qz - z[j];
+        d[j] = ex * ex + ey * ey + ez * ez;
+    }
+}
+
+// Ranks of m values by a branch-free count (8 values at a time against every value): the
+// value of rank r is pd[sel[r]] (sel: room for m entries). pd holds m values followed by
+// +inf up to a multiple of 8. Returns false when two values are equal (the ranks are then
+// not a permutation; the caller breaks the ties by id instead): the ranks sum to
+// m (m - 1) / 2 exactly when all values differ.
+using RankFn = bool (*)(const double*, std::size_t, std::uint32_t*);
+
+#if defined(__GNUC__)
+template <class VD, class VI>
+__attribute__((always_inline)) inline bool rank_select_v(const double* __restrict pd, std::size_t m,
+                                                         std::uint32_t* __restrict sel) {
+    constexpr std::size_t W = sizeof(VD) / sizeof(double), NV = 8 / W;
+    const std::size_t mp = (m + 7) & ~std::size_t(7);
+    std::size_t total = 0;
+    for (std::size_t i0 = 0; i0 < mp; i0 += 8) {
+        VD di[NV];
+        VI acc[NV];
+        for (std::size_t q = 0; q < NV; ++q) {
+            std::memcpy(&di[q], pd + i0 + q * W, sizeof(VD));
+            acc[q] = VI{};
+        }
+        for (std::size_t j = 0; j < m; ++j) {
+            const VD dj = VD{} + pd[j];
+            for (std::size_t q = 0; q < NV; ++q) acc[q] -= (VI)(dj < di[q]);
+        }
+        std::int64_t lt[8];
+        std::memcpy(lt, acc, sizeof(lt));
+        const std::size_t le = std::min<std::size_t>(8, m - i0);
+        for (std::size_t l = 0; l < le; ++l) {
+            const std::size_t r = static_cast<std::size_t>(lt[l]);
+            total += r;
+            sel[r] = static_cast<std::uint32_t>(i0 + l);
+        }
+    }
+    return total == m * (m - 1) / 2;
+}
+
+typedef double v2d __attribute__((vector_size(16)));
+typedef std::int64_t v2i __attribute__((vector_size(16)));
+bool rank_select_base(const double* pd, std::size_t m, std::uint32_t* sel) {
+    return rank_select_v<v2d, v2i>(pd, m, sel);
+}
+#if defined(OVERSEG_KNN_X86)
+typedef double v4d __attribute__((vector_size(32)));
+typedef std::int64_t v4i __attribute__((vector_size(32)));
+typedef double v8d __attribute__((vector_size(64)));
+typedef std::int64_t v8i __attribute__((vector_size(64)));
+__attribute__((target("avx2"))) bool rank_select_avx2(const double* pd, std::size_t m, std::uint32_t* sel) {
+    return rank_select_v<v4d, v4i>(pd, m, sel);
+}
+__attribute__((target("avx512f"))) bool rank_select_avx512(const double* pd, std::size_t m, std::uint32_t* sel) {
+    return rank_select_v<v8d, v8i>(pd, m, sel);
+}
+#endif
+RankFn pick_rank_select() {
+#if defined(OVERSEG_KNN_X86)
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f")) return rank_select_avx512;
+    if (__builtin_cpu_supports("avx2")) return rank_select_avx2;
+#endif
+    return rank_select_base;
+}
+#else
+// Without vector types: always the insertion under (d^2, id).
+bool rank_select_none(const double*, std::size_t, std::uint32_t*) { return false; }
+RankFn pick_rank_select() { return rank_select_none; }
+#endif
+
 template <class T>
 inline void scan_points(const Grid<T>& g, std::uint32_t b, std::uint32_t e, const double q[3], std::uint32_t self,
                         Cand* buf, std::size_t k) {
@@ -596,6 +690,7 @@ inline void scan_shell(const Grid<T>& g, const std::int64_t c[3], std::int64_t r
 }
 
 constexpr std::int64_t kMaxRing = 16;
+constexpr std::size_t kRankMax = 64;  // rank selection for at most this many passing candidates
 
 // Fused geometric features: row i from its final neighbour list (buf, k entries sorted by
 // (d2, id), kNoId at the end), offsets in double from p_i in table order as in
@@ -648,10 +743,11 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
     const std::size_t chunks = std::min<std::size_t>(cells, static_cast<std::size_t>(workers) * 64);
     std::vector<std::vector<std::uint32_t>> open(chunks);
     const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
+    const RankFn rank_select = pick_rank_select();
     parallel_chunks(cells, chunks, workers, [&](std::size_t cb, std::size_t ce, std::size_t chunk) {
         std::vector<Cand> buf(k);
-        std::vector<double> gx, gy, gz, dd;
-        std::vector<std::uint32_t> gid, gpos, pass_buf;
+        std::vector<double> gx, gy, gz, dd, pd_buf;
+        std::vector<std::uint32_t> gid, gpos, pass_buf, sel(kRankMax);
         std::vector<double> off(feat ? 3 * (k + 1) : 0);
         double guess = std::numeric_limits<double>::infinity(), guess_hi = guess;
         constexpr double kGuessLo = 1.5;
@@ -679,7 +775,9 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
             const std::size_t nc = gx.size();
             dd.resize(nc);
             pass_buf.resize(nc + 1);
+            pd_buf.resize(nc + 8);
             std::uint32_t* pass = pass_buf.data();
+            double* pd = pd_buf.data();
             const double* x = gx.data();
             const double* y = gy.data();
             const double* z = gz.data();
@@ -688,12 +786,7 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                 const double q[3] = {static_cast<double>(g.px[s]), static_cast<double>(g.py[s]),
                                      static_cast<double>(g.pz[s])};
                 const std::uint32_t self = g.ids[s];
-                for (std::size_t j = 0; j < nc; ++j) {
-                    const double ex = q[0] - x[j];
-                    const double ey = q[1] - y[j];
-                    const double ez = q[2] - z[j];
-                    d[j] = ex * ex + ey * ey + ez * ez;
-                }
+                block_d2(x, y, z, nc, q[0], q[1], q[2], d);
                 // Select under a guessed bound (1.5x the previous query's k-th d^2): when k
                 // candidates pass it they include the top k; otherwise (counted before any
                 // insertion) select again under 3x, then unbounded. (A branch-free rank
@@ -703,11 +796,29 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                     std::size_t m = 0;  // branch-free compaction of the candidates within bound
                     for (std::size_t j = 0; j < nc; ++j) {
                         pass[m] = static_cast<std::uint32_t>(j);
+                        pd[m] = d[j];
                         m += static_cast<std::size_t>((d[j] <= bound) & (gid[j] != self));
                     }
                     if (m < k && bound < r2) {
                         bound = bound < guess_hi ? std::min(r2, guess_hi) : r2;
                         continue;
+                    }
+                    // Distinct d^2 (the usual case): the order (d^2, id) is the order of d^2,
+                    // taken from the ranks; else insertion under (d^2, id).
+                    bool ranked = false;
+                    if (m <= kRankMax) {
+                        for (std::size_t t = m; t < ((m + 7) & ~std::size_t(7)); ++t)
+                            pd[t] = std::numeric_limits<double>::infinity();
+                        ranked = rank_select(pd, m, sel.data());
+                    }
+                    if (ranked) {
+                        const std::size_t top = std::min(m, k);
+                        for (std::size_t t = 0; t < top; ++t) {
+                            const std::uint32_t j = pass[sel[t]];
+                            buf[t] = Cand{d[j], gid[j], gpos[j]};
+                        }
+                        for (std::size_t t = top; t < k; ++t) buf[t] = Cand{bound, kNoId};
+                        break;
                     }
                     for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{bound, kNoId};
                     for (std::size_t t = 0; t < m; ++t) {
