@@ -378,6 +378,25 @@ def test_symmetric_edges_large_thread_invariant(rng):
         ops.symmetric_edges(np.array([[1, 4]], dtype=np.int32))
 
 
+@pytest.mark.parametrize("k", [8, 16, 5])
+def test_symmetric_edges_knn_tables_many_chunks(rng, k):
+    # kNN-like tables (mostly mutual, neighbour ids close and far) over many row chunks,
+    # with repeated entries (gaps closed after the write), self entries and padding
+    n = 90000
+    xyz = np.c_[rng.random((n, 2)) * 200, rng.normal(0, 0.3, n)]
+    table = ops.knn(xyz[rng.permutation(n)], k, return_distances=False, threads=2)
+    table[::97, 1] = table[::97, 0]  # repeats
+    table[5::301, -1] = np.arange(5, n, 301)  # self
+    table[7::53, 2:] = -1  # padding
+    table[n - 3, :] = table[n - 3, 0]  # one row of a single repeated id
+    want = symmetric_edges_ref(table)
+    for t in (table, table.astype(np.int32)):
+        for threads in (1, 2, 3):
+            np.testing.assert_array_equal(ops.symmetric_edges(t, threads=threads), want)
+    clean = ops.knn(xyz, k, return_distances=False, threads=2)
+    np.testing.assert_array_equal(ops.symmetric_edges(clean, threads=2), symmetric_edges_ref(clean))
+
+
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_knn_graph_equals_knn_then_symmetric_edges(rng, dtype):
     xyz = np.c_[rng.random((6000, 2)) * 30, rng.normal(0, 0.2, 6000)].astype(dtype)
