@@ -11,9 +11,32 @@
 #include <map>
 #include <thread>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__) && \
+    !defined(OVERSEG_NO_CLONES)
+#include <immintrin.h>
+#endif
+
 namespace overseg {
 
 namespace {
+
+// Reserves room for n elements; on Linux, large buffers are marked for transparent huge
+// pages before their first touch (one fault per 2 MiB instead of per 4 KiB page).
+template <class V>
+void reserve_big(V& v, std::size_t n) {
+    v.reserve(n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    const std::size_t bytes = v.capacity() * sizeof(typename V::value_type);
+    if (bytes < (std::size_t(16) << 20)) return;
+    constexpr std::uintptr_t kHuge = std::uintptr_t(1) << 21;
+    const std::uintptr_t b = (reinterpret_cast<std::uintptr_t>(v.data()) + kHuge - 1) & ~(kHuge - 1);
+    const std::uintptr_t e = (reinterpret_cast<std::uintptr_t>(v.data()) + bytes) & ~(kHuge - 1);
+    if (e > b) madvise(reinterpret_cast<void*>(b), e - b, MADV_HUGEPAGE);  // advice only: errors ignored
+#endif
+}
 
 constexpr std::size_t kLeafSize = 16;
 constexpr std::uint32_t kNoId = 0xFFFFFFFFu;
@@ -300,13 +323,16 @@ RowWriter make_result(KnnResult& r, std::size_t n, std::size_t k, const KnnOptio
     if (opt.int32) {
         require(n <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max()),
                 "int32 indices need fewer than 2^31 points");
+        reserve_big(r.indices32, n * k);
         r.indices32.assign(n * k, -1);
         w.i32 = r.indices32.data();
     } else {
+        reserve_big(r.indices, n * k);
         r.indices.assign(n * k, -1);
         w.i64 = r.indices.data();
     }
     if (opt.distances) {
+        reserve_big(r.distances, n * k);
         r.distances.assign(n * k, std::numeric_limits<float>::infinity());
         w.dist = r.distances.data();
     }
@@ -654,7 +680,74 @@ RankFn pick_rank_select() {
 #endif
     return rank_select_base;
 }
-#else
+#endif
+
+// Compaction of the candidates within bound: pass[0, m) = the j < nc with d[j] <= bound
+// (in order), pd[0, m) = their d[j]; returns m. d[nc, nc + 4) must be NaN; pass and pd
+// need room for nc + 4 entries.
+using CompactFn = std::size_t (*)(const double*, std::size_t, double, std::uint32_t*, double*);
+
+std::size_t compact_base(const double* d, std::size_t nc, double bound, std::uint32_t* pass, double* pd) {
+    std::size_t m = 0;
+    for (std::size_t j = 0; j < nc; ++j) {
+        pass[m] = static_cast<std::uint32_t>(j);
+        pd[m] = d[j];
+        m += static_cast<std::size_t>(d[j] <= bound);
+    }
+    return m;
+}
+
+#if defined(OVERSEG_KNN_X86)
+// For each 4-bit mask, the set lanes first: as pairs of float lanes (a double each) and as
+// lane numbers.
+struct CompactLut {
+    alignas(32) std::int32_t perm[16][8];
+    alignas(16) std::int32_t lane[16][4];
+    CompactLut() {
+        for (int mk = 0; mk < 16; ++mk) {
+            int c = 0;
+            for (int l = 0; l < 4; ++l)
+                if (mk >> l & 1) {
+                    perm[mk][2 * c] = 2 * l;
+                    perm[mk][2 * c + 1] = 2 * l + 1;
+                    lane[mk][c++] = l;
+                }
+            for (; c < 4; ++c) {
+                perm[mk][2 * c] = perm[mk][2 * c + 1] = 0;
+                lane[mk][c] = 0;
+            }
+        }
+    }
+};
+const CompactLut kCompactLut;
+
+__attribute__((target("avx2"))) std::size_t compact_avx2(const double* d, std::size_t nc, double bound,
+                                                         std::uint32_t* pass, double* pd) {
+    const __m256d bv = _mm256_set1_pd(bound);
+    std::size_t m = 0;
+    for (std::size_t j = 0; j < nc; j += 4) {
+        const __m256d v = _mm256_loadu_pd(d + j);
+        const int mk = _mm256_movemask_pd(_mm256_cmp_pd(v, bv, _CMP_LE_OQ));
+        const __m256i perm = _mm256_load_si256(reinterpret_cast<const __m256i*>(kCompactLut.perm[mk]));
+        _mm256_storeu_pd(pd + m, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), perm)));
+        const __m128i lane = _mm_load_si128(reinterpret_cast<const __m128i*>(kCompactLut.lane[mk]));
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(pass + m),
+                         _mm_add_epi32(lane, _mm_set1_epi32(static_cast<int>(j))));
+        m += static_cast<std::size_t>(__builtin_popcount(static_cast<unsigned>(mk)));
+    }
+    return m;
+}
+#endif
+
+CompactFn pick_compact() {
+#if defined(OVERSEG_KNN_X86)
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx2")) return compact_avx2;
+#endif
+    return compact_base;
+}
+
+#if !defined(__GNUC__)
 // Without vector types: always the insertion under (d^2, id).
 bool rank_select_none(const double*, std::size_t, std::uint32_t*) { return false; }
 RankFn pick_rank_select() { return rank_select_none; }
@@ -744,6 +837,7 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
     std::vector<std::vector<std::uint32_t>> open(chunks);
     const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
     const RankFn rank_select = pick_rank_select();
+    const CompactFn compact = pick_compact();
     parallel_chunks(cells, chunks, workers, [&](std::size_t cb, std::size_t ce, std::size_t chunk) {
         std::vector<Cand> buf(k);
         std::vector<double> gx, gy, gz, dd, pd_buf;
@@ -756,25 +850,32 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
             const std::int64_t c[3] = {static_cast<std::int64_t>(key / d2 / d1),
                                        static_cast<std::int64_t>((key / d2) % d1),
                                        static_cast<std::int64_t>(key % d2)};
-            gx.clear();
-            gy.clear();
-            gz.clear();
-            gid.clear();
-            gpos.clear();
-            std::uint32_t pb, pe;
+            std::uint32_t pb, pe, rb[9], re[9];
+            std::size_t nr = 0, nc = 0, self_base = 0;
             for (std::int64_t dx = -1; dx <= 1; ++dx)
                 for (std::int64_t dy = -1; dy <= 1; ++dy)
-                    if (g.range(c[0] + dx, c[1] + dy, c[2] - 1, c[2] + 1, pb, pe))
-                        for (std::uint32_t i = pb; i < pe; ++i) {
-                            gx.push_back(static_cast<double>(g.px[i]));
-                            gy.push_back(static_cast<double>(g.py[i]));
-                            gz.push_back(static_cast<double>(g.pz[i]));
-                            gid.push_back(g.ids[i]);
-                            gpos.push_back(i);
-                        }
-            const std::size_t nc = gx.size();
-            dd.resize(nc);
-            pass_buf.resize(nc + 1);
+                    if (g.range(c[0] + dx, c[1] + dy, c[2] - 1, c[2] + 1, pb, pe)) {
+                        if (dx == 0 && dy == 0) self_base = nc - pb;  // this cell's column
+                        rb[nr] = pb;
+                        re[nr++] = pe;
+                        nc += pe - pb;
+                    }
+            gx.resize(nc);
+            gy.resize(nc);
+            gz.resize(nc);
+            gid.resize(nc);
+            gpos.resize(nc);
+            for (std::size_t t = 0, o = 0; t < nr; ++t)
+                for (std::uint32_t i = rb[t]; i < re[t]; ++i, ++o) {
+                    gx[o] = static_cast<double>(g.px[i]);
+                    gy[o] = static_cast<double>(g.py[i]);
+                    gz[o] = static_cast<double>(g.pz[i]);
+                    gid[o] = g.ids[i];
+                    gpos[o] = i;
+                }
+            dd.resize(nc + 4);
+            for (std::size_t t = nc; t < nc + 4; ++t) dd[t] = std::numeric_limits<double>::quiet_NaN();
+            pass_buf.resize(nc + 8);
             pd_buf.resize(nc + 8);
             std::uint32_t* pass = pass_buf.data();
             double* pd = pd_buf.data();
@@ -787,18 +888,13 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                                      static_cast<double>(g.pz[s])};
                 const std::uint32_t self = g.ids[s];
                 block_d2(x, y, z, nc, q[0], q[1], q[2], d);
+                d[self_base + s] = std::numeric_limits<double>::quiet_NaN();  // never within a bound
                 // Select under a guessed bound (1.5x the previous query's k-th d^2): when k
                 // candidates pass it they include the top k; otherwise (counted before any
-                // insertion) select again under 3x, then unbounded. (A branch-free rank
-                // selection of the passing candidates, m^2 compares, was slower.)
+                // insertion) select again under 3x, then unbounded.
                 double bound = std::min(r2, guess);
                 for (;;) {
-                    std::size_t m = 0;  // branch-free compaction of the candidates within bound
-                    for (std::size_t j = 0; j < nc; ++j) {
-                        pass[m] = static_cast<std::uint32_t>(j);
-                        pd[m] = d[j];
-                        m += static_cast<std::size_t>((d[j] <= bound) & (gid[j] != self));
-                    }
+                    const std::size_t m = compact(d, nc, bound, pass, pd);
                     if (m < k && bound < r2) {
                         bound = bound < guess_hi ? std::min(r2, guess_hi) : r2;
                         continue;
@@ -1136,6 +1232,7 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
                              static_cast<std::uint64_t>(n * c / chunks)) - rkey.begin());
     for (std::size_t c = 0; c < chunks; ++c)
         offset[c + 1] = offset[c] + own_total[c + 1] + (rev_begin[c + 1] - rev_begin[c]);
+    reserve_big(out, offset[chunks] * 2);
     out.resize(offset[chunks] * 2);
     parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t c) {
         index_t* o = out.data() + offset[c] * 2;
