@@ -1089,6 +1089,8 @@ template <std::size_t K, class I>
 std::size_t edges_scan(const I* tab, std::size_t n, std::size_t k, std::size_t st, std::size_t b, std::size_t e,
                        std::vector<std::uint32_t>& rev) {
     const std::size_t kk = K ? K : k;
+    std::vector<std::uint32_t> low_buf(kk);
+    std::uint32_t* low = low_buf.data();
     std::size_t own_n = 0;
     for (std::size_t i = b; i < e; ++i) {
         const I* row = tab + i * st;
@@ -1099,14 +1101,20 @@ std::size_t edges_scan(const I* tab, std::size_t n, std::size_t k, std::size_t s
             bad |= row[j] >= static_cast<I>(n);
         }
         if (bad) throw std::invalid_argument("neighbour index out of range");
+        // The entries 0 <= v < i (a coin flip each) compacted first without branches, then
+        // searched; only the rare unlisted pairs branch.
+        std::size_t nl = 0;
         for (std::size_t j = 0; j < kk; ++j) {
             const I v = row[j];
-            if (v < 0 || v >= self) continue;
-            const I* urow = tab + static_cast<std::size_t>(v) * st;
-            bool listed = false;
-            for (std::size_t x = 0; x < kk; ++x) listed |= urow[x] == self;
-            if (listed) continue;
-            rev.push_back(static_cast<std::uint32_t>(v));
+            low[nl] = static_cast<std::uint32_t>(v);
+            nl += static_cast<std::size_t>((v >= 0) & (v < self));
+        }
+        for (std::size_t t = 0; t < nl; ++t) {
+            const I* urow = tab + static_cast<std::size_t>(low[t]) * st;
+            I hit = 0;
+            for (std::size_t x = 0; x < kk; ++x) hit |= static_cast<I>(urow[x] == self);
+            if (hit) continue;
+            rev.push_back(low[t]);
             rev.push_back(static_cast<std::uint32_t>(i));
         }
     }
