@@ -348,8 +348,10 @@ def _index_table(x: Any, name: str, n_rows: int | None, high: int) -> np.ndarray
 def symmetric_edges(indices: Any, *, threads: int = 0) -> np.ndarray:
     """Unique undirected edges of a neighbour table.
 
-    Bucketed by the smaller endpoint (counting sort), each bucket sorted and deduplicated:
-    O(N k) time, 4 bytes per table entry of scratch besides the result.
+    The partners j > i of node i are row i's entries above i (sorted per row) merged with
+    the rows j > i that list i while row i does not list j (found from row j, radix-sorted
+    pairs): O(N k^2) time for the row searches (k small), scratch only for the one-way
+    pairs besides the result.
 
     Parameters
     ----------

@@ -25,12 +25,16 @@
 // Distances are computed in double from the stored coordinates (float32 input is
 // stored exactly; float64 input is recentred on `origin` in double), always as
 // dx*dx + dy*dy + dz*dz in that order.
+// Grid selection: the candidates within the bound are compacted (AVX2 when available),
+// and when their d^2 all differ their order comes from a branch-free SIMD rank count
+// (then (d^2, id) is the order of d^2); with a tie, insertion under (d^2, id).
 // knn_edges symmetrises an (N, k) neighbour table into unique undirected edges
-// (i < j) in lexicographic order: entries bucketed by their smaller endpoint (counting
-// pass, which also records per row the entries it kept for k <= 32, then a filling pass;
-// each thread owns a contiguous id range), each bucket insertion-sorted and deduplicated
-// in place; O(N k) time, 4 bytes per entry (+ 4 per row) of scratch, results independent
-// of the thread count.
+// (i < j) in lexicographic order: the partners j > i of node i are row i's entries above
+// i (sorted per row, repeats dropped) merged with the rows j > i that list i while row i
+// does not list j (found from row j by a search of row i, kept as (i, j) pairs produced in
+// row order and stably radix-sorted by i); both passes run over a fixed chunking of the
+// rows and write in place, so the result is independent of the thread count. O(N k^2)
+// time (row searches), scratch about 32 bytes per one-way pair.
 #pragma once
 
 #include <cstdint>
