@@ -597,7 +597,8 @@ inline void insert_cand(Cand* buf, std::size_t k, double d2, std::uint32_t id, s
 // target (GCC function multiversioning, chosen at load time), without FMA: AVX2 gives the
 // same bits as the baseline for dx*dx + dy*dy + dz*dz (AVX-512 would enable FMA
 // contraction). The rank count uses GCC vector types at the native width of AVX-512, AVX2
-// or the baseline (a wider type would be split into scalar code), picked at run time.
+// or the baseline (a wider type would be split into scalar code), picked at run time;
+// other compilers keep the insertion.
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__) && \
     !defined(OVERSEG_NO_CLONES)
 #define OVERSEG_KNN_X86 1
@@ -625,7 +626,7 @@ void block_d2(const double* __restrict x, const double* __restrict y, const doub
 // m (m - 1) / 2 exactly when all values differ.
 using RankFn = bool (*)(const double*, std::size_t, std::uint32_t*);
 
-#if defined(__GNUC__)
+#if defined(__GNUC__) && !defined(__clang__)
 template <class VD, class VI>
 __attribute__((always_inline)) inline bool rank_select_v(const double* __restrict pd, std::size_t m,
                                                          std::uint32_t* __restrict sel) {
@@ -747,7 +748,7 @@ CompactFn pick_compact() {
     return compact_base;
 }
 
-#if !defined(__GNUC__)
+#if !(defined(__GNUC__) && !defined(__clang__))
 // Without vector types: always the insertion under (d^2, id).
 bool rank_select_none(const double*, std::size_t, std::uint32_t*) { return false; }
 RankFn pick_rank_select() { return rank_select_none; }
