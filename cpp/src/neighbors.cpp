@@ -6,13 +6,37 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <map>
 #include <thread>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__) && \
+    !defined(OVERSEG_NO_CLONES)
+#include <immintrin.h>
+#endif
+
 namespace overseg {
 
 namespace {
+
+// Reserves room for n elements; on Linux, large buffers are marked for transparent huge
+// pages before their first touch (one fault per 2 MiB instead of per 4 KiB page).
+template <class V>
+void reserve_big(V& v, std::size_t n) {
+    v.reserve(n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    const std::size_t bytes = v.capacity() * sizeof(typename V::value_type);
+    if (bytes < (std::size_t(16) << 20)) return;
+    constexpr std::uintptr_t kHuge = std::uintptr_t(1) << 21;
+    const std::uintptr_t b = (reinterpret_cast<std::uintptr_t>(v.data()) + kHuge - 1) & ~(kHuge - 1);
+    const std::uintptr_t e = (reinterpret_cast<std::uintptr_t>(v.data()) + bytes) & ~(kHuge - 1);
+    if (e > b) madvise(reinterpret_cast<void*>(b), e - b, MADV_HUGEPAGE);  // advice only: errors ignored
+#endif
+}
 
 constexpr std::size_t kLeafSize = 16;
 constexpr std::uint32_t kNoId = 0xFFFFFFFFu;
@@ -299,13 +323,16 @@ RowWriter make_result(KnnResult& r, std::size_t n, std::size_t k, const KnnOptio
     if (opt.int32) {
         require(n <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max()),
                 "int32 indices need fewer than 2^31 points");
+        reserve_big(r.indices32, n * k);
         r.indices32.assign(n * k, -1);
         w.i32 = r.indices32.data();
     } else {
+        reserve_big(r.indices, n * k);
         r.indices.assign(n * k, -1);
         w.i64 = r.indices.data();
     }
     if (opt.distances) {
+        reserve_big(r.distances, n * k);
         r.distances.assign(n * k, std::numeric_limits<float>::infinity());
         w.dist = r.distances.data();
     }
@@ -566,6 +593,167 @@ inline void insert_cand(Cand* buf, std::size_t k, double d2, std::uint32_t id, s
     buf[pos] = Cand{d2, id, at};
 }
 
+// Per-query kernels of grid_knn. The distance loop is compiled for AVX2 and the baseline
+// target (GCC function multiversioning, chosen at load time), without FMA: AVX2 gives the
+// same bits as the baseline for dx*dx + dy*dy + dz*dz (AVX-512 would enable FMA
+// contraction). The rank count uses GCC vector types at the native width of AVX-512, AVX2
+// or the baseline (a wider type would be split into scalar code), picked at run time;
+// other compilers keep the insertion.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__) && \
+    !defined(OVERSEG_NO_CLONES)
+#define OVERSEG_KNN_X86 1
+#define OVERSEG_KNN_CLONES_NOFMA __attribute__((target_clones("avx2", "default")))
+#else
+#define OVERSEG_KNN_CLONES_NOFMA
+#endif
+
+// d[j] = squared distance from q to candidate j.
+OVERSEG_KNN_CLONES_NOFMA
+void block_d2(const double* __restrict x, const double* __restrict y, const double* __restrict z, std::size_t nc,
+              double qx, double qy, double qz, double* __restrict d) {
+    for (std::size_t j = 0; j < nc; ++j) {
+        const double ex = qx - x[j];
+        const double ey = qy - y[j];
+        const double ez = qz - z[j];
+        d[j] = ex * ex + ey * ey + ez * ez;
+    }
+}
+
+// Ranks of m values by a branch-free count (8 values at a time against every value): the
+// value of rank r is pd[sel[r]] (sel: room for m entries). pd holds m values followed by
+// +inf up to a multiple of 8. Returns false when two values are equal (the ranks are then
+// not a permutation; the caller breaks the ties by id instead): the ranks sum to
+// m (m - 1) / 2 exactly when all values differ.
+using RankFn = bool (*)(const double*, std::size_t, std::uint32_t*);
+
+#if defined(__GNUC__) && !defined(__clang__)
+template <class VD, class VI>
+__attribute__((always_inline)) inline bool rank_select_v(const double* __restrict pd, std::size_t m,
+                                                         std::uint32_t* __restrict sel) {
+    constexpr std::size_t W = sizeof(VD) / sizeof(double), NV = 8 / W;
+    const std::size_t mp = (m + 7) & ~std::size_t(7);
+    std::size_t total = 0;
+    for (std::size_t i0 = 0; i0 < mp; i0 += 8) {
+        VD di[NV];
+        VI acc[NV];
+        for (std::size_t q = 0; q < NV; ++q) {
+            std::memcpy(&di[q], pd + i0 + q * W, sizeof(VD));
+            acc[q] = VI{};
+        }
+        for (std::size_t j = 0; j < m; ++j) {
+            const VD dj = VD{} + pd[j];
+            for (std::size_t q = 0; q < NV; ++q) acc[q] -= (VI)(dj < di[q]);
+        }
+        std::int64_t lt[8];
+        std::memcpy(lt, acc, sizeof(lt));
+        const std::size_t le = std::min<std::size_t>(8, m - i0);
+        for (std::size_t l = 0; l < le; ++l) {
+            const std::size_t r = static_cast<std::size_t>(lt[l]);
+            total += r;
+            sel[r] = static_cast<std::uint32_t>(i0 + l);
+        }
+    }
+    return total == m * (m - 1) / 2;
+}
+
+typedef double v2d __attribute__((vector_size(16)));
+typedef std::int64_t v2i __attribute__((vector_size(16)));
+bool rank_select_base(const double* pd, std::size_t m, std::uint32_t* sel) {
+    return rank_select_v<v2d, v2i>(pd, m, sel);
+}
+#if defined(OVERSEG_KNN_X86)
+typedef double v4d __attribute__((vector_size(32)));
+typedef std::int64_t v4i __attribute__((vector_size(32)));
+typedef double v8d __attribute__((vector_size(64)));
+typedef std::int64_t v8i __attribute__((vector_size(64)));
+__attribute__((target("avx2"))) bool rank_select_avx2(const double* pd, std::size_t m, std::uint32_t* sel) {
+    return rank_select_v<v4d, v4i>(pd, m, sel);
+}
+__attribute__((target("avx512f"))) bool rank_select_avx512(const double* pd, std::size_t m, std::uint32_t* sel) {
+    return rank_select_v<v8d, v8i>(pd, m, sel);
+}
+#endif
+RankFn pick_rank_select() {
+#if defined(OVERSEG_KNN_X86)
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f")) return rank_select_avx512;
+    if (__builtin_cpu_supports("avx2")) return rank_select_avx2;
+#endif
+    return rank_select_base;
+}
+#endif
+
+// Compaction of the candidates within bound: pass[0, m) = the j < nc with d[j] <= bound
+// (in order), pd[0, m) = their d[j]; returns m. d[nc, nc + 4) must be NaN; pass and pd
+// need room for nc + 4 entries.
+using CompactFn = std::size_t (*)(const double*, std::size_t, double, std::uint32_t*, double*);
+
+std::size_t compact_base(const double* d, std::size_t nc, double bound, std::uint32_t* pass, double* pd) {
+    std::size_t m = 0;
+    for (std::size_t j = 0; j < nc; ++j) {
+        pass[m] = static_cast<std::uint32_t>(j);
+        pd[m] = d[j];
+        m += static_cast<std::size_t>(d[j] <= bound);
+    }
+    return m;
+}
+
+#if defined(OVERSEG_KNN_X86)
+// For each 4-bit mask, the set lanes first: as pairs of float lanes (a double each) and as
+// lane numbers.
+struct CompactLut {
+    alignas(32) std::int32_t perm[16][8];
+    alignas(16) std::int32_t lane[16][4];
+    CompactLut() {
+        for (int mk = 0; mk < 16; ++mk) {
+            int c = 0;
+            for (int l = 0; l < 4; ++l)
+                if (mk >> l & 1) {
+                    perm[mk][2 * c] = 2 * l;
+                    perm[mk][2 * c + 1] = 2 * l + 1;
+                    lane[mk][c++] = l;
+                }
+            for (; c < 4; ++c) {
+                perm[mk][2 * c] = perm[mk][2 * c + 1] = 0;
+                lane[mk][c] = 0;
+            }
+        }
+    }
+};
+const CompactLut kCompactLut;
+
+__attribute__((target("avx2"))) std::size_t compact_avx2(const double* d, std::size_t nc, double bound,
+                                                         std::uint32_t* pass, double* pd) {
+    const __m256d bv = _mm256_set1_pd(bound);
+    std::size_t m = 0;
+    for (std::size_t j = 0; j < nc; j += 4) {
+        const __m256d v = _mm256_loadu_pd(d + j);
+        const int mk = _mm256_movemask_pd(_mm256_cmp_pd(v, bv, _CMP_LE_OQ));
+        const __m256i perm = _mm256_load_si256(reinterpret_cast<const __m256i*>(kCompactLut.perm[mk]));
+        _mm256_storeu_pd(pd + m, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), perm)));
+        const __m128i lane = _mm_load_si128(reinterpret_cast<const __m128i*>(kCompactLut.lane[mk]));
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(pass + m),
+                         _mm_add_epi32(lane, _mm_set1_epi32(static_cast<int>(j))));
+        m += static_cast<std::size_t>(__builtin_popcount(static_cast<unsigned>(mk)));
+    }
+    return m;
+}
+#endif
+
+CompactFn pick_compact() {
+#if defined(OVERSEG_KNN_X86)
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx2")) return compact_avx2;
+#endif
+    return compact_base;
+}
+
+#if !(defined(__GNUC__) && !defined(__clang__))
+// Without vector types: always the insertion under (d^2, id).
+bool rank_select_none(const double*, std::size_t, std::uint32_t*) { return false; }
+RankFn pick_rank_select() { return rank_select_none; }
+#endif
+
 template <class T>
 inline void scan_points(const Grid<T>& g, std::uint32_t b, std::uint32_t e, const double q[3], std::uint32_t self,
                         Cand* buf, std::size_t k) {
@@ -596,6 +784,7 @@ inline void scan_shell(const Grid<T>& g, const std::int64_t c[3], std::int64_t r
 }
 
 constexpr std::int64_t kMaxRing = 16;
+constexpr std::size_t kRankMax = 64;  // rank selection for at most this many passing candidates
 
 // Fused geometric features: row i from its final neighbour list (buf, k entries sorted by
 // (d2, id), kNoId at the end), offsets in double from p_i in table order as in
@@ -648,10 +837,12 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
     const std::size_t chunks = std::min<std::size_t>(cells, static_cast<std::size_t>(workers) * 64);
     std::vector<std::vector<std::uint32_t>> open(chunks);
     const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
+    const RankFn rank_select = pick_rank_select();
+    const CompactFn compact = pick_compact();
     parallel_chunks(cells, chunks, workers, [&](std::size_t cb, std::size_t ce, std::size_t chunk) {
         std::vector<Cand> buf(k);
-        std::vector<double> gx, gy, gz, dd;
-        std::vector<std::uint32_t> gid, gpos, pass_buf;
+        std::vector<double> gx, gy, gz, dd, pd_buf;
+        std::vector<std::uint32_t> gid, gpos, pass_buf, sel(kRankMax);
         std::vector<double> off(feat ? 3 * (k + 1) : 0);
         double guess = std::numeric_limits<double>::infinity(), guess_hi = guess;
         constexpr double kGuessLo = 1.5;
@@ -660,26 +851,35 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
             const std::int64_t c[3] = {static_cast<std::int64_t>(key / d2 / d1),
                                        static_cast<std::int64_t>((key / d2) % d1),
                                        static_cast<std::int64_t>(key % d2)};
-            gx.clear();
-            gy.clear();
-            gz.clear();
-            gid.clear();
-            gpos.clear();
-            std::uint32_t pb, pe;
+            std::uint32_t pb, pe, rb[9], re[9];
+            std::size_t nr = 0, nc = 0, self_base = 0;
             for (std::int64_t dx = -1; dx <= 1; ++dx)
                 for (std::int64_t dy = -1; dy <= 1; ++dy)
-                    if (g.range(c[0] + dx, c[1] + dy, c[2] - 1, c[2] + 1, pb, pe))
-                        for (std::uint32_t i = pb; i < pe; ++i) {
-                            gx.push_back(static_cast<double>(g.px[i]));
-                            gy.push_back(static_cast<double>(g.py[i]));
-                            gz.push_back(static_cast<double>(g.pz[i]));
-                            gid.push_back(g.ids[i]);
-                            gpos.push_back(i);
-                        }
-            const std::size_t nc = gx.size();
-            dd.resize(nc);
-            pass_buf.resize(nc + 1);
+                    if (g.range(c[0] + dx, c[1] + dy, c[2] - 1, c[2] + 1, pb, pe)) {
+                        if (dx == 0 && dy == 0) self_base = nc - pb;  // this cell's column
+                        rb[nr] = pb;
+                        re[nr++] = pe;
+                        nc += pe - pb;
+                    }
+            gx.resize(nc);
+            gy.resize(nc);
+            gz.resize(nc);
+            gid.resize(nc);
+            gpos.resize(nc);
+            for (std::size_t t = 0, o = 0; t < nr; ++t)
+                for (std::uint32_t i = rb[t]; i < re[t]; ++i, ++o) {
+                    gx[o] = static_cast<double>(g.px[i]);
+                    gy[o] = static_cast<double>(g.py[i]);
+                    gz[o] = static_cast<double>(g.pz[i]);
+                    gid[o] = g.ids[i];
+                    gpos[o] = i;
+                }
+            dd.resize(nc + 4);
+            for (std::size_t t = nc; t < nc + 4; ++t) dd[t] = std::numeric_limits<double>::quiet_NaN();
+            pass_buf.resize(nc + 8);
+            pd_buf.resize(nc + 8);
             std::uint32_t* pass = pass_buf.data();
+            double* pd = pd_buf.data();
             const double* x = gx.data();
             const double* y = gy.data();
             const double* z = gz.data();
@@ -688,26 +888,34 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                 const double q[3] = {static_cast<double>(g.px[s]), static_cast<double>(g.py[s]),
                                      static_cast<double>(g.pz[s])};
                 const std::uint32_t self = g.ids[s];
-                for (std::size_t j = 0; j < nc; ++j) {
-                    const double ex = q[0] - x[j];
-                    const double ey = q[1] - y[j];
-                    const double ez = q[2] - z[j];
-                    d[j] = ex * ex + ey * ey + ez * ez;
-                }
+                block_d2(x, y, z, nc, q[0], q[1], q[2], d);
+                d[self_base + s] = std::numeric_limits<double>::quiet_NaN();  // never within a bound
                 // Select under a guessed bound (1.5x the previous query's k-th d^2): when k
                 // candidates pass it they include the top k; otherwise (counted before any
-                // insertion) select again under 3x, then unbounded. (A branch-free rank
-                // selection of the passing candidates, m^2 compares, was slower.)
+                // insertion) select again under 3x, then unbounded.
                 double bound = std::min(r2, guess);
                 for (;;) {
-                    std::size_t m = 0;  // branch-free compaction of the candidates within bound
-                    for (std::size_t j = 0; j < nc; ++j) {
-                        pass[m] = static_cast<std::uint32_t>(j);
-                        m += static_cast<std::size_t>((d[j] <= bound) & (gid[j] != self));
-                    }
+                    const std::size_t m = compact(d, nc, bound, pass, pd);
                     if (m < k && bound < r2) {
                         bound = bound < guess_hi ? std::min(r2, guess_hi) : r2;
                         continue;
+                    }
+                    // Distinct d^2 (the usual case): the order (d^2, id) is the order of d^2,
+                    // taken from the ranks; else insertion under (d^2, id).
+                    bool ranked = false;
+                    if (m <= kRankMax) {
+                        for (std::size_t t = m; t < ((m + 7) & ~std::size_t(7)); ++t)
+                            pd[t] = std::numeric_limits<double>::infinity();
+                        ranked = rank_select(pd, m, sel.data());
+                    }
+                    if (ranked) {
+                        const std::size_t top = std::min(m, k);
+                        for (std::size_t t = 0; t < top; ++t) {
+                            const std::uint32_t j = pass[sel[t]];
+                            buf[t] = Cand{d[j], gid[j], gpos[j]};
+                        }
+                        for (std::size_t t = top; t < k; ++t) buf[t] = Cand{bound, kNoId};
+                        break;
                     }
                     for (std::size_t j = 0; j < k; ++j) buf[j] = Cand{bound, kNoId};
                     for (std::size_t t = 0; t < m; ++t) {
@@ -857,6 +1065,122 @@ KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t
     return r;
 }
 
+namespace {
+
+inline void cas(std::uint32_t& a, std::uint32_t& b) {
+    const std::uint32_t lo = std::min(a, b), hi = std::max(a, b);
+    a = lo;
+    b = hi;
+}
+
+// Sorts v[0, 8) (branch-free network of 19 compare-exchanges).
+inline void sort8(std::uint32_t* v) {
+    cas(v[0], v[2]), cas(v[1], v[3]), cas(v[4], v[6]), cas(v[5], v[7]);
+    cas(v[0], v[4]), cas(v[1], v[5]), cas(v[2], v[6]), cas(v[3], v[7]);
+    cas(v[0], v[1]), cas(v[2], v[3]), cas(v[4], v[5]), cas(v[6], v[7]);
+    cas(v[2], v[4]), cas(v[3], v[5]);
+    cas(v[1], v[4]), cas(v[3], v[6]);
+    cas(v[1], v[2]), cas(v[3], v[4]), cas(v[5], v[6]);
+}
+
+// Pass 1 of knn_edges over rows [b, e): returns the number of entries v > i of the rows
+// (repeats included) and appends the pairs (u, i) of entries u < i whose row u does not
+// list i. K: the row length when fixed at compile time (0: k).
+template <std::size_t K, class I>
+std::size_t edges_scan(const I* tab, std::size_t n, std::size_t k, std::size_t st, std::size_t b, std::size_t e,
+                       std::vector<std::uint32_t>& rev) {
+    const std::size_t kk = K ? K : k;
+    std::vector<std::uint32_t> low_buf(kk);
+    std::uint32_t* low = low_buf.data();
+    std::size_t own_n = 0;
+    for (std::size_t i = b; i < e; ++i) {
+        const I* row = tab + i * st;
+        const I self = static_cast<I>(i);
+        bool bad = false;
+        for (std::size_t j = 0; j < kk; ++j) {
+            own_n += row[j] > self;
+            bad |= row[j] >= static_cast<I>(n);
+        }
+        if (bad) throw std::invalid_argument("neighbour index out of range");
+        // The entries 0 <= v < i (a coin flip each) compacted first without branches, then
+        // searched; only the rare unlisted pairs branch.
+        std::size_t nl = 0;
+        for (std::size_t j = 0; j < kk; ++j) {
+            const I v = row[j];
+            low[nl] = static_cast<std::uint32_t>(v);
+            nl += static_cast<std::size_t>((v >= 0) & (v < self));
+        }
+        for (std::size_t t = 0; t < nl; ++t) {
+            const I* urow = tab + static_cast<std::size_t>(low[t]) * st;
+            I hit = 0;
+            for (std::size_t x = 0; x < kk; ++x) hit |= static_cast<I>(urow[x] == self);
+            if (hit) continue;
+            rev.push_back(low[t]);
+            rev.push_back(static_cast<std::uint32_t>(i));
+        }
+    }
+    return own_n;
+}
+
+// Pass 2 over rows [b, e): writes the sorted unique partners of every node (its entries
+// v > i merged with its pairs rkey/rval[r, re), sorted by partner) from o; returns the end.
+template <std::size_t K, class I>
+index_t* edges_write(const I* tab, std::size_t k, std::size_t st, std::size_t b, std::size_t e,
+                     const std::uint64_t* rkey, const std::uint32_t* rval, std::size_t r, std::size_t re, index_t* o) {
+    const std::size_t kk = K ? K : k;
+    std::vector<std::uint32_t> own_buf(std::max<std::size_t>(kk, 8));
+    std::uint32_t* own = own_buf.data();
+    for (std::size_t i = b; i < e; ++i) {
+        const I* row = tab + i * st;
+        const I self = static_cast<I>(i);
+        std::size_t m = 0;
+        for (std::size_t j = 0; j < kk; ++j) {  // branch-free compaction of the entries v > i
+            own[m] = static_cast<std::uint32_t>(row[j]);
+            m += row[j] > self;
+        }
+        if (kk <= 8) {
+            for (std::size_t x = m; x < 8; ++x) own[x] = kNoId;
+            sort8(own);
+        } else if (m > 16) {
+            std::sort(own, own + m);
+        } else {
+            for (std::size_t x = 1; x < m; ++x) {
+                const std::uint32_t v = own[x];
+                std::size_t y = x;
+                for (; y > 0 && own[y - 1] > v; --y) own[y] = own[y - 1];
+                own[y] = v;
+            }
+        }
+        const index_t a = static_cast<index_t>(i);
+        std::uint32_t last = kNoId;
+        if (r == re || rkey[r] != i) {  // no pairs: the sorted entries, repeats skipped
+            for (std::size_t x = 0; x < m; ++x) {
+                const std::uint32_t v = own[x];
+                o[0] = a;
+                o[1] = static_cast<index_t>(v);
+                o += 2 * static_cast<std::size_t>(v != last);
+                last = v;
+            }
+            continue;
+        }
+        std::size_t x = 0;
+        while (x < m || (r < re && rkey[r] == i)) {
+            std::uint32_t v;
+            if (x < m && (!(r < re && rkey[r] == i) || own[x] < rval[r]))
+                v = own[x++];
+            else
+                v = rval[r++];
+            if (v == last) continue;
+            last = v;
+            *o++ = a;
+            *o++ = static_cast<index_t>(v);
+        }
+    }
+    return o;
+}
+
+}  // namespace
+
 template <class I>
 std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
     std::vector<index_t> out;
@@ -866,124 +1190,78 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     require(n < static_cast<std::size_t>(kNoId), "knn_edges supports at most 2^32 - 2 nodes");
     const int workers = resolve_threads(threads);
     const std::size_t chunks = fixed_chunks(n, 16384, 1024);
-    // Row a lists b (a < b): the pair is then also entered from row a, so row b skips it
-    // (kNN graphs are mostly mutual: this halves the scattered writes).
-    // Entry (i, v) goes to the bucket of min(i, v) as partner max(i, v). Each thread owns a
-    // contiguous id range and writes only the buckets in it (no atomics: neighbour ids are
-    // mostly close to the row id); entries for other ranges are kept aside and added after.
-    const std::size_t t = static_cast<std::size_t>(std::max(1, std::min<int>(workers, static_cast<int>(n))));
-    auto lo_of = [&](std::size_t w) { return n * w / t; };
-    std::vector<std::uint32_t> fill(n, 0);
-    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> remote(t);
-    // The loop state lives in locals: stores to fill / part (uint32) may alias an int32
-    // table, so through the lambda's references every entry would reload it all. Entries
-    // of row i into its own bucket are counted in a register and stored once per row.
-    // The counting pass records, per row, which entries it kept (k <= 32), so that the
-    // writing pass reads no other row.
-    const bool use_mask = k <= 32;
-    std::vector<std::uint32_t> kept(use_mask ? n : 0);
-    auto scan = [&](std::size_t w, bool write, std::uint32_t* part, const std::size_t* off) {
-        const std::size_t b = lo_of(w), e = lo_of(w + 1);
-        const I* const tab = indices;
-        const std::size_t kk = k, st = stride, nn = n;
-        std::uint32_t* const fl = fill.data();
-        std::uint32_t* const km = use_mask ? kept.data() : nullptr;
-        std::vector<std::pair<std::uint32_t, std::uint32_t>>& rem = remote[w];
-        for (std::size_t i = b; i < e; ++i) {
-            const I* row = tab + i * st;
-            std::uint32_t own = fl[i];  // 0: only later rows (and the remote entries) add to bucket i
-            std::uint32_t* own_out = write ? part + off[i] : nullptr;
-            const std::uint32_t mask_in = (write && km) ? km[i] : ~std::uint32_t(0);
-            std::uint32_t mask_out = 0;
-            for (std::size_t j = 0; j < kk; ++j) {
-                if (!((mask_in >> (j & 31)) & 1u)) continue;
-                const I v = row[j];
-                if (!write && v >= static_cast<I>(nn)) throw std::invalid_argument("neighbour index out of range");
-                if (v < 0 || static_cast<std::size_t>(v) == i) continue;
-                const std::size_t u = static_cast<std::size_t>(v);
-                if (u > i) {  // bucket i (in range), partner u
-                    if (write)
-                        own_out[own] = static_cast<std::uint32_t>(u);
-                    ++own;
-                    mask_out |= 1u << (j & 31);
-                    continue;
-                }
-                if (!(write && km)) {
-                    const I* urow = tab + u * st;
-                    bool listed = false;
-                    for (std::size_t x = 0; x < kk; ++x) listed |= urow[x] == static_cast<I>(i);
-                    if (listed) continue;
-                }
-                mask_out |= 1u << (j & 31);
-                // bucket u, partner i
-                if (u < b) {
-                    if (!write) rem.emplace_back(static_cast<std::uint32_t>(u), static_cast<std::uint32_t>(i));
-                    continue;
-                }
-                if (write)
-                    part[off[u] + fl[u]++] = static_cast<std::uint32_t>(i);
-                else
-                    ++fl[u];
-            }
-            fl[i] = own;
-            if (!write && km) km[i] = mask_out;
-        }
-    };
-    parallel_chunks(t, t, static_cast<int>(t), [&](std::size_t wb, std::size_t we, std::size_t) {
-        for (std::size_t w = wb; w < we; ++w) scan(w, false, nullptr, nullptr);
+    // The partners b > a of node a are (1) the entries b > a of row a and (2) the rows b > a
+    // that list a while row a does not list b. Part (1) needs no search; part (2) is found
+    // from row b (entry a < b, row a searched for b) and kept as pairs (a, b), produced in
+    // increasing b per chunk and stably sorted by a, so every node's part (2) is sorted.
+    // The parts are disjoint; part (1) is sorted per row and both are merged in place.
+    std::vector<std::vector<std::uint32_t>> rev_part(chunks);  // (a, b) pairs, interleaved
+    std::vector<std::size_t> own_total(chunks + 1, 0);
+    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t c) {
+        std::vector<std::uint32_t>& rev = rev_part[c];
+        if (k == 8)
+            own_total[c + 1] = edges_scan<8>(indices, n, k, stride, b, e, rev);
+        else if (k == 16)
+            own_total[c + 1] = edges_scan<16>(indices, n, k, stride, b, e, rev);
+        else
+            own_total[c + 1] = edges_scan<0>(indices, n, k, stride, b, e, rev);
     });
-    for (const auto& rv : remote)
-        for (const auto& pr : rv) ++fill[pr.first];
-    std::vector<std::size_t> off(n + 1);
-    off[0] = 0;
-    for (std::size_t a = 0; a < n; ++a) {
-        off[a + 1] = off[a] + fill[a];
-        fill[a] = 0;
+    // Part (2) of all nodes: stable sort by a of the pairs in chunk (= b) order, repeats
+    // (a row listing a node twice) dropped.
+    std::size_t nrev = 0;
+    for (const auto& v : rev_part) nrev += v.size() / 2;
+    std::vector<std::uint64_t> rkey(nrev);
+    std::vector<std::uint32_t> rval(nrev);
+    {
+        std::size_t o = 0;
+        for (auto& v : rev_part) {
+            for (std::size_t x = 0; x < v.size(); x += 2, ++o) {
+                rkey[o] = v[x];
+                rval[o] = v[x + 1];
+            }
+            std::vector<std::uint32_t>().swap(v);
+        }
     }
-    std::vector<std::uint32_t> part(off[n]);
-    parallel_chunks(t, t, static_cast<int>(t), [&](std::size_t wb, std::size_t we, std::size_t) {
-        for (std::size_t w = wb; w < we; ++w) scan(w, true, part.data(), off.data());
-    });
-    for (const auto& rv : remote)
-        for (const auto& pr : rv) part[off[pr.first] + fill[pr.first]++] = pr.second;
-    std::vector<std::uint32_t>().swap(fill);
-    std::vector<std::uint32_t>().swap(kept);
-    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>>().swap(remote);
-    // 3. sort + unique each bucket in place; unique counts per chunk for the output offsets
-    std::vector<std::uint32_t> ucount(n);
-    std::vector<std::size_t> chunk_total(chunks + 1, 0);
-    parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t c) {
-        std::size_t tot = 0;
-        for (std::size_t a = b; a < e; ++a) {
-            std::uint32_t* p = part.data() + off[a];
-            const std::size_t m = off[a + 1] - off[a];
-            for (std::size_t x = 1; x < m; ++x) {  // insertion sort: buckets hold ~2k entries
-                const std::uint32_t v = p[x];
-                std::size_t y = x;
-                for (; y > 0 && p[y - 1] > v; --y) p[y] = p[y - 1];
-                p[y] = v;
+    radix_sort_pairs(rkey, rval, bit_width_u64(n), threads);
+    {
+        std::size_t u = 0;
+        for (std::size_t x = 0; x < nrev; ++x)
+            if (u == 0 || rkey[x] != rkey[u - 1] || rval[x] != rval[u - 1]) {
+                rkey[u] = rkey[x];
+                rval[u] = rval[x];
+                ++u;
             }
-            std::size_t u = 0;
-            for (std::size_t x = 0; x < m; ++x)
-                if (u == 0 || p[x] != p[u - 1]) p[u++] = p[x];
-            ucount[a] = static_cast<std::uint32_t>(u);
-            tot += u;
-        }
-        chunk_total[c + 1] = tot;
-    });
-    for (std::size_t c = 0; c < chunks; ++c) chunk_total[c + 1] += chunk_total[c];
-    // 4. write (a, b) pairs in order
-    out.resize(chunk_total[chunks] * 2);
+        nrev = u;
+    }
+    // Room per chunk: its part (1) entries (repeats included) plus its nodes' part (2).
+    std::vector<std::size_t> rev_begin(chunks + 1), offset(chunks + 1, 0), written(chunks, 0);
+    for (std::size_t c = 0; c <= chunks; ++c)
+        rev_begin[c] = static_cast<std::size_t>(
+            std::lower_bound(rkey.begin(), rkey.begin() + static_cast<std::ptrdiff_t>(nrev),
+                             static_cast<std::uint64_t>(n * c / chunks)) - rkey.begin());
+    for (std::size_t c = 0; c < chunks; ++c)
+        offset[c + 1] = offset[c] + own_total[c + 1] + (rev_begin[c + 1] - rev_begin[c]);
+    reserve_big(out, offset[chunks] * 2);
+    out.resize(offset[chunks] * 2);
     parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t c) {
-        index_t* o = out.data() + chunk_total[c] * 2;
-        for (std::size_t a = b; a < e; ++a) {
-            const std::uint32_t* p = part.data() + off[a];
-            for (std::size_t x = 0; x < ucount[a]; ++x) {
-                *o++ = static_cast<index_t>(a);
-                *o++ = static_cast<index_t>(p[x]);
-            }
-        }
+        index_t* o = out.data() + offset[c] * 2;
+        index_t* end;
+        if (k == 8)
+            end = edges_write<8>(indices, k, stride, b, e, rkey.data(), rval.data(), rev_begin[c], rev_begin[c + 1], o);
+        else if (k == 16)
+            end = edges_write<16>(indices, k, stride, b, e, rkey.data(), rval.data(), rev_begin[c], rev_begin[c + 1], o);
+        else
+            end = edges_write<0>(indices, k, stride, b, e, rkey.data(), rval.data(), rev_begin[c], rev_begin[c + 1], o);
+        written[c] = static_cast<std::size_t>(end - o) / 2;
     });
+    // Rows with repeated entries leave gaps: close them (in order).
+    std::size_t total = 0;
+    for (std::size_t c = 0; c < chunks; ++c) {
+        if (total != offset[c] && written[c])
+            std::memmove(out.data() + total * 2, out.data() + offset[c] * 2, written[c] * 2 * sizeof(index_t));
+        total += written[c];
+    }
+    out.resize(total * 2);
     return out;
 }
 
