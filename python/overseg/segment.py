@@ -21,8 +21,9 @@ Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
 
 Measured (geometric mode, 1050 superpoints per file, the 11 labeled ALS files of
 ../shared/data, 0.05 m evaluation sampling, k=20, tolerance 1, micro-averaged, 2026-12-13
-with coarsen=2 clustering): automatic voxel size (0.3 m on these files) OOA 98.05, BR 97.68,
-BP 13.67; 0.1 m voxels 98.13 / 97.61 / 12.78 (regular grid 86.16/94.14/13.09,
+with the current defaults: automatic voxel size (0.3 m on these files), FEATURE_K=12,
+coarsen=1.5): OOA 98.11, BR 97.63, BP 13.62; at 4000 superpoints 98.79 / 99.89 / 13.01.
+Earlier default (0.1 m voxels, k=16, coarsen=2): 98.13 / 97.61 / 12.78 (regular grid 86.16/94.14/13.09,
 VCCS 94.22/85.57/13.11, SPG 97.73/81.66/21.86). ``BOUNDARY_WEIGHT`` trades BR for BP (an
 earlier tuning run: 0.003 -> BR 92.0 / BP 17.3, 0.01 -> BR 84.5 / BP 19.9).
 
@@ -72,8 +73,10 @@ AUTO_SAMPLE = 1 << 17
 DEFAULT_RESOLUTION = 2.0
 #: neighbours per voxel in the adjacency graph handed to the clustering
 DEFAULT_K = 8
-#: neighbours per voxel for the covariance (normals, eigen-features)
-FEATURE_K = 16
+#: neighbours per voxel for the covariance (normals, eigen-features); 12 and 16 score the same
+#: on the ALS files (OOA/BR/BP 98.11/97.69/13.64 vs 98.05/97.68/13.67 at 1050 superpoints,
+#: 98.79/99.89/13.01 vs 98.78/99.94/13.02 at 4000) and 12 is ~15 % cheaper in kNN + features
+FEATURE_K = 12
 #: cell (m) and window (cells) of the local ground estimate used for "height above ground"
 GROUND_CELL = 1.0
 GROUND_WINDOW = 25
@@ -98,9 +101,10 @@ AREA_CELL = 0.5
 SIZE_EXPONENT = 0.0
 BOUNDARY_WEIGHT = 0.0
 #: parallel coarsening rounds down to COARSEN x target regions before the exact greedy
-#: (9.2M-voxel graph: 17.7 s instead of 100.8 s CPU, Ward energy +0.8 %; same OOA/BR/BP
-#: on the ALS tiles within 0.2 points); None = exact greedy from the first merge
-COARSEN = 2.0
+#: (9.2M-voxel graph at coarsen=2: 17.7 s instead of 100.8 s CPU, Ward energy +0.8 %; same
+#: OOA/BR/BP on the ALS tiles within 0.2 points; 1.5 moves less work into the serial greedy,
+#: same scores: 98.05/97.76/13.71 at 1050 superpoints); None = exact greedy from the first merge
+COARSEN = 1.5
 #: rounds of neighbourhood averaging of the eigen-features / |normal| (denoises them)
 SMOOTHING = 1
 
