@@ -7,6 +7,9 @@
 namespace overseg {
 
 void init_features(GeometricFeatures& f, std::size_t n) {
+    for (auto* v : {&f.linearity, &f.planarity, &f.scattering, &f.verticality}) reserve_big(*v, n);
+    reserve_big(f.normals, n * 3);
+    reserve_big(f.eigenvalues, n * 3);
     f.linearity.assign(n, 0.0f);
     f.planarity.assign(n, 0.0f);
     f.scattering.assign(n, 1.0f);
@@ -152,7 +155,9 @@ std::vector<float> smooth_rows(const float* values, std::size_t n, std::size_t c
                                int rounds, int threads) {
     if (rounds <= 0 || n == 0 || c == 0) return std::vector<float>(values, values + n * c);
     auto round = c == 4 ? &smooth_round<4, I> : c == 3 ? &smooth_round<3, I> : &smooth_round<0, I>;
-    std::vector<float> cur(n * c), next;
+    std::vector<float> cur, next;
+    reserve_big(cur, n * c);
+    cur.resize(n * c);
     round(values, cur.data(), n, c, neighbors, k, threads);  // the first round reads the input in place
     for (int r = 1; r < rounds; ++r) {
         next.resize(n * c);

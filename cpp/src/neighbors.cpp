@@ -11,9 +11,6 @@
 #include <map>
 #include <thread>
 
-#if defined(__linux__)
-#include <sys/mman.h>
-#endif
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__) && \
     !defined(OVERSEG_NO_CLONES)
 #include <immintrin.h>
@@ -23,20 +20,6 @@ namespace overseg {
 
 namespace {
 
-// Reserves room for n elements; on Linux, large buffers are marked for transparent huge
-// pages before their first touch (one fault per 2 MiB instead of per 4 KiB page).
-template <class V>
-void reserve_big(V& v, std::size_t n) {
-    v.reserve(n);
-#if defined(__linux__) && defined(MADV_HUGEPAGE)
-    const std::size_t bytes = v.capacity() * sizeof(typename V::value_type);
-    if (bytes < (std::size_t(16) << 20)) return;
-    constexpr std::uintptr_t kHuge = std::uintptr_t(1) << 21;
-    const std::uintptr_t b = (reinterpret_cast<std::uintptr_t>(v.data()) + kHuge - 1) & ~(kHuge - 1);
-    const std::uintptr_t e = (reinterpret_cast<std::uintptr_t>(v.data()) + bytes) & ~(kHuge - 1);
-    if (e > b) madvise(reinterpret_cast<void*>(b), e - b, MADV_HUGEPAGE);  // advice only: errors ignored
-#endif
-}
 
 constexpr std::size_t kLeafSize = 16;
 constexpr std::uint32_t kNoId = 0xFFFFFFFFu;
@@ -527,7 +510,10 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
     g.margin = 1e-9 * (mag + g.s);
     const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
     const std::uint64_t max_key = (static_cast<std::uint64_t>(g.dim[0]) * d1) * d2;
-    std::vector<std::uint64_t> keys(n);
+    std::vector<std::uint64_t> keys;
+    reserve_big(keys, n);
+    keys.resize(n);
+    reserve_big(g.ids, n);
     g.ids.resize(n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
@@ -539,9 +525,10 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
         }
     });
     radix_sort_pairs(keys, g.ids, bit_width_u64(max_key), threads);
-    g.px.resize(n);
-    g.py.resize(n);
-    g.pz.resize(n);
+    for (auto* v : {&g.px, &g.py, &g.pz}) {
+        reserve_big(*v, n);
+        v->resize(n);
+    }
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             const std::size_t id = g.ids[i];

@@ -86,8 +86,12 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
     // Keys of at most 32 bits (most scans: e.g. 11 + 11 + 8 bits) are sorted as uint32.
     auto run = [&](auto key_type) {
         using K = decltype(key_type);
-        std::vector<K> keys(n);
-        std::vector<std::uint32_t> idx(n);
+        std::vector<K> keys;
+        std::vector<std::uint32_t> idx;
+        reserve_big(keys, n);
+        reserve_big(idx, n);
+        keys.resize(n);
+        idx.resize(n);
         parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
             for (std::size_t i = b; i < e; ++i) {
                 std::uint64_t kx = static_cast<std::uint64_t>(cell(i, 0) - cmin[0]);
@@ -106,6 +110,8 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
         const std::size_t m = starts_per_chunk[chunks];
         g.offsets.assign(m + 1, 0);
         g.offsets[m] = static_cast<index_t>(n);
+        reserve_big(g.order, n);
+        reserve_big(g.inverse, n);
         g.order.resize(n);
         g.inverse.resize(n);
         parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
@@ -118,6 +124,9 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
         });
         std::vector<std::uint32_t>().swap(idx);
 
+        reserve_big(g.coords, m * 3);
+        reserve_big(g.counts, m);
+        reserve_big(g.means, m * 3);
         g.coords.resize(m * 3);
         g.counts.resize(m);
         g.means.resize(m * 3);
@@ -173,8 +182,12 @@ OccupiedCells occupied_cells(const T* xyz, std::size_t n, double size, std::int6
     const int pbits = bits[0] + bits[1] + bits[2];
     require(pbits + 3 * cbits <= 64, "the cloud spans too many cells to key in 64 bits: choose a larger cell size");
     // parent-major keys: equal parents are adjacent after the sort, so one scan counts both
-    std::vector<std::uint64_t> keys(n);
-    std::vector<std::uint32_t> dummy(n);
+    std::vector<std::uint64_t> keys;
+    std::vector<std::uint32_t> dummy;
+    reserve_big(keys, n);
+    reserve_big(dummy, n);
+    keys.resize(n);
+    dummy.resize(n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             std::uint64_t pk = 0, ck = 0;

@@ -18,6 +18,10 @@
 #include <thread>
 #include <vector>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 namespace overseg {
 
 using index_t = std::int64_t;
@@ -72,6 +76,21 @@ void parallel_for(std::size_t n, int threads, Fn&& fn) {
 inline std::size_t fixed_chunks(std::size_t n, std::size_t grain = 65536, std::size_t max_chunks = 256) {
     if (n == 0) return 0;
     return std::max<std::size_t>(1, std::min(max_chunks, (n + grain - 1) / grain));
+}
+
+// Reserves room for n elements; on Linux, large buffers are marked for transparent huge
+// pages before their first touch (one fault per 2 MiB instead of per 4 KiB page).
+template <class V>
+void reserve_big(V& v, std::size_t n) {
+    v.reserve(n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    const std::size_t bytes = v.capacity() * sizeof(typename V::value_type);
+    if (bytes < (std::size_t(16) << 20)) return;
+    constexpr std::uintptr_t kHuge = std::uintptr_t(1) << 21;
+    const std::uintptr_t b = (reinterpret_cast<std::uintptr_t>(v.data()) + kHuge - 1) & ~(kHuge - 1);
+    const std::uintptr_t e = (reinterpret_cast<std::uintptr_t>(v.data()) + bytes) & ~(kHuge - 1);
+    if (e > b) madvise(reinterpret_cast<void*>(b), e - b, MADV_HUGEPAGE);  // advice only: errors ignored
+#endif
 }
 
 inline void require(bool ok, const std::string& message) {
