@@ -7,6 +7,8 @@ to a temporary .npy. Each measured pipeline runs in a fresh subprocess that load
 peak RSS (``ru_maxrss``) belongs to that pipeline alone (it includes the 240 MB input array):
 
 * ``overseg``: ``segment(xyz, model=None, threads=T, return_details=True)``, time per stage.
+* ``labels``: ``labels = segment(xyz, model=None, threads=T)`` (what the targets are about),
+  ``--repeat`` fresh processes (default 3); the median run is reported and judged.
 * ``reference``: the same first stages with numpy/scipy: voxel keys with ``np.floor`` +
   ``np.unique(return_inverse)``, voxel means with ``np.bincount``, then
   ``scipy.spatial.cKDTree(...).query(k+1, workers=T)`` on the voxel centroids. It stops there
@@ -106,6 +108,7 @@ def main(argv=None) -> int:
     ap.add_argument("--voxel-size", default="auto", help="voxel edge in metres or 'auto' (segment's default, voxel_size=None)")
     ap.add_argument("--n-superpoints", default="none", help="target count or 'none' (default resolution)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeat", type=int, default=3, help="labels-only runs (median reported)")
     ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
     args = ap.parse_args(argv)
 
@@ -123,7 +126,12 @@ def main(argv=None) -> int:
         n = len(cloud.xyz)
         del cloud
         ov = _child(CHILD_OVERSEG, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
-        lab = _child(CHILD_LABELS, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
+        # the labels-only run is what the targets are about: repeated (fresh process each time)
+        # and judged on the median, because single runs on a shared VM vary by +-20 %
+        labs = [_child(CHILD_LABELS, path, str(args.threads), str(args.voxel_size), args.n_superpoints)
+                for _ in range(max(1, args.repeat))]
+        labs.sort(key=lambda r: r["wall"])
+        lab = labs[len(labs) // 2]
         # the reference grids the points with the voxel segment() used
         ref = _child(CHILD_REFERENCE, path, str(args.threads), repr(ov["voxel_size"]), str(max(DEFAULT_K, FEATURE_K)))
 
@@ -145,7 +153,9 @@ def main(argv=None) -> int:
         ("**total**", "**" + cell(tm["total"], cm["total"]) + "**", cell(rt["total"], rc["total"]) + " (voxelize+kNN only)"),
         ("peak RSS (GiB, incl. the input array), return_details=True", f"{ov['peak_rss_kb'] / 2**20:.2f}",
          f"{ref['peak_rss_kb'] / 2**20:.2f}"),
-        ("`labels = segment(xyz)` (no details): wall / CPU (s)", cell(lab["wall"], lab["cpu"]), "-"),
+        ("`labels = segment(xyz)` (no details): wall / CPU (s), median of "
+         f"{len(labs)} runs (all: {', '.join(cell(r['wall'], r['cpu']) for r in labs)})",
+         cell(lab["wall"], lab["cpu"]), "-"),
         ("`labels = segment(xyz)`: peak RSS (GiB, incl. the input array)", f"{lab['peak_rss_kb'] / 2**20:.2f}", "-"),
     ]
     cmd = "python benchmarks/bench_segment.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -170,7 +180,8 @@ def main(argv=None) -> int:
          f"{'met' if lab['wall'] <= 10 else 'NOT met'}; peak RSS <= 2.5 GB -> "
          f"{'met' if lab['peak_rss_kb'] * 1024 <= 2.5e9 else 'NOT met'}; "
          if n >= 10_000_000 else f"- `labels = segment(xyz)` ({n:,} points; the targets are for 10M): ")
-        + f"wall {lab['wall']:.1f} s, CPU {lab['cpu']:.1f} s over {args.threads} threads, peak RSS "
+        + f"median of {len(labs)} runs wall {lab['wall']:.1f} s (range {labs[0]['wall']:.1f}-{labs[-1]['wall']:.1f}), "
+        f"CPU {lab['cpu']:.1f} s over {args.threads} threads, peak RSS "
         f"{lab['peak_rss_kb'] * 1024 / 1e9:.2f} GB; stage split below from the return_details=True run",
         "",
         "| stage | overseg wall / CPU (s) | numpy/scipy reference wall / CPU (s) |",

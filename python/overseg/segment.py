@@ -568,7 +568,8 @@ def segment(
     vfeat = ops.voxel_mean(feats, grid, threads=threads) if feats is not None and n else None
     if vfeat is not None and vfeat.ndim == 1:
         vfeat = vfeat[:, None]
-    local = np.ascontiguousarray(grid.means - origin, dtype=np.float32)
+    local = np.empty((m, 3), dtype=np.float32)  # float64 difference rounded once, no temporary
+    np.subtract(grid.means, origin, out=local, casting="same_kind")
     # keep only what the later stages use (order/offsets/coords are ~30 bytes per point)
     inverse, counts, means = grid.inverse, grid.counts, grid.means
     del grid
