@@ -426,7 +426,7 @@ def _case_cluster(inp, threads):
     return (lambda: ops.cluster_superpoints(e, f, n_superpoints=target, threads=threads), None)
 
 
-@register("cluster_coarsen", needs=("cloud", "voxels", "voxel_graph"), note="cluster_superpoints(coarsen=2) as segment() runs it vs the exact greedy (reference column)")
+@register("cluster_coarsen", needs=("cloud", "voxels", "voxel_graph"), note="cluster_superpoints(coarsen=2) vs the exact greedy (reference column); segment() uses coarsen=1.5")
 def _case_cluster_coarsen(inp, threads):
     e, f = inp["vox_edges"], inp["vox_feats"]
     target = max(1, len(f) // 50)
