@@ -68,7 +68,7 @@ det = segment(xyz, model=model, threads=threads, return_details=True)
 wall, cpu = time.perf_counter() - t, time.process_time() - c
 print(json.dumps({"wall": wall, "cpu": cpu, "timings": det.timings, "cpu_timings": det.cpu_timings,
                   "embed": emb, "mode": det.mode, "n_superpoints": det.n_superpoints,
-                  "n_voxels": int(len(det.voxel_counts)), "rss_input_kb": rss0, "peak_rss_kb": rss(),
+                  "n_voxels": int(len(det.voxel_counts)), "voxel_size": det.voxel_size, "rss_input_kb": rss0, "peak_rss_kb": rss(),
                   "torch_threads": torch.get_num_threads()}))
 """
 
@@ -131,7 +131,7 @@ def speed(args, argv) -> int:
         f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         f"- machine: {_machine()}",
         f"- command: `{cmd.strip()}`",
-        f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets); segment voxel 0.1 m -> "
+        f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets); segment voxel {res.get('voxel_size', 0.1):g} m -> "
         f"{res['n_voxels']:,} voxels, {res['n_superpoints']:,} superpoints, mode {res['mode']}",
         "- the encoder runs in the 'embed' stage (overseg.model.embed, tiled)",
     ]
