@@ -198,6 +198,7 @@ def test_default_model_falls_back_loudly(scene):
 
 def test_package_exports():
     assert overseg.segment is segment
+    assert overseg.choose_voxel_size(np.zeros((3, 3))) in overseg.segment.__globals__["AUTO_VOXEL_SIZES"]
     assert issubclass(overseg.InputError, ValueError)
     assert isinstance(overseg.__version__, str)
     assert callable(overseg.load) and callable(overseg.save)
