@@ -198,12 +198,10 @@ inline Csr build_csr(const I* edges, std::size_t e, const double* edge_weights, 
         // low[t][x]: edges (u, x) in range t; up[x]: run length of edges (x, v)
         std::vector<std::vector<std::uint32_t, NoInit<std::uint32_t>>> low(static_cast<std::size_t>(P));
         std::vector<std::uint32_t, NoInit<std::uint32_t>> up;
-        reserve_big(up, n);
-        up.resize(n);
+        resize_big(up, n);
         parallel_chunks(static_cast<std::size_t>(P), static_cast<std::size_t>(P), P, [&](std::size_t t, std::size_t, std::size_t) {
             auto& l = low[t];
-            reserve_big(l, n);
-            l.resize(n);
+            resize_big(l, n);
             std::fill(l.begin(), l.end(), 0u);
             // up[] of the nodes in [n t / P, n (t+1) / P) zeroed here; written below only after
             // the barrier of this parallel_chunks call
@@ -219,8 +217,7 @@ inline Csr build_csr(const I* edges, std::size_t e, const double* edge_weights, 
         });
         // degrees -> offsets (two-pass parallel prefix); low[t][x] -> start of range t's
         // entries in row x (relative), up[x] -> start of the upper part (relative)
-        reserve_big(g.off, n + 1);
-        g.off.resize(n + 1);
+        resize_big(g.off, n + 1);
         const int Q = resolve_threads(threads);
         const std::size_t nc = static_cast<std::size_t>(Q);
         std::vector<std::size_t> part(nc + 1, 0);
@@ -261,12 +258,10 @@ inline Csr build_csr(const I* edges, std::size_t e, const double* edge_weights, 
         };
         if (allow_unit) {
             g.unit = true;
-            reserve_big(g.ids, g.off[n]);
-            g.ids.resize(g.off[n]);
+            resize_big(g.ids, g.off[n]);
             fill(g.ids.data(), [](std::int32_t x) { return x; });
         } else {
-            reserve_big(g.adj, g.off[n]);
-            g.adj.resize(g.off[n]);
+            resize_big(g.adj, g.off[n]);
             fill(g.adj.data(), [](std::int32_t x) { return Nbr{x, 1.0f}; });
         }
         return g;
@@ -480,8 +475,7 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
     }
     // partner[r]: the region r merges with this round, or -1.
     std::vector<std::int32_t>& partner = newid;
-    reserve_big(partner, m);
-    partner.resize(m);  // every entry written below
+    resize_big(partner, m);  // every entry written below
     const std::size_t chunks = fixed_chunks(m);
     std::vector<std::size_t> cnt(std::max<std::size_t>(chunks, 1), 0);
     parallel_chunks(m, chunks, threads, [&](std::size_t b, std::size_t e, std::size_t ch) {
@@ -636,16 +630,12 @@ std::size_t coarsen_round(const Csr& g, const T* mean, const double* w, std::siz
         for (std::size_t R = 0; R < M; ++R) ub[R + 1] += ub[R];
     }
     decltype(grp)().swap(grp);
-    reserve_big(out_mean, M * c);
-    reserve_big(out_w, M);
-    out_mean.resize(M * c);
-    out_w.resize(M);
+    resize_big(out_mean, M * c);
+    resize_big(out_w, M);
     out.unit = false;
     decltype(out.ids)().swap(out.ids);
-    reserve_big(out.adj, ub[M]);
-    reserve_big(out.off, M + 1);
-    out.adj.resize(ub[M]);
-    out.off.resize(M + 1);
+    resize_big(out.adj, ub[M]);
+    resize_big(out.off, M + 1);
     out.off[0] = 0;
     // Each thread packs its rows forward from its first upper bound (cursor), so the pages
     // between the threads' packed blocks are never touched (lower peak RSS, fewer page

@@ -7,15 +7,12 @@
 namespace overseg {
 
 void init_features(GeometricFeatures& f, std::size_t n) {
-    for (auto* v : {&f.linearity, &f.planarity, &f.scattering, &f.verticality}) reserve_big(*v, n);
-    reserve_big(f.normals, n * 3);
-    reserve_big(f.eigenvalues, n * 3);
-    f.linearity.assign(n, 0.0f);
-    f.planarity.assign(n, 0.0f);
-    f.scattering.assign(n, 1.0f);
-    f.verticality.assign(n, 0.0f);
-    f.normals.assign(n * 3, 0.0f);
-    f.eigenvalues.assign(n * 3, 0.0f);
+    assign_big(f.linearity, n, 0.0f);
+    assign_big(f.planarity, n, 0.0f);
+    assign_big(f.scattering, n, 1.0f);
+    assign_big(f.verticality, n, 0.0f);
+    assign_big(f.normals, n * 3, 0.0f);
+    assign_big(f.eigenvalues, n * 3, 0.0f);
 }
 
 void features_from_offsets(const double* d, std::size_t m, GeometricFeatures& f, std::size_t i) {
@@ -156,8 +153,7 @@ std::vector<float> smooth_rows(const float* values, std::size_t n, std::size_t c
     if (rounds <= 0 || n == 0 || c == 0) return std::vector<float>(values, values + n * c);
     auto round = c == 4 ? &smooth_round<4, I> : c == 3 ? &smooth_round<3, I> : &smooth_round<0, I>;
     std::vector<float> cur, next;
-    reserve_big(cur, n * c);
-    cur.resize(n * c);
+    resize_big(cur, n * c);
     round(values, cur.data(), n, c, neighbors, k, threads);  // the first round reads the input in place
     for (int r = 1; r < rounds; ++r) {
         next.resize(n * c);

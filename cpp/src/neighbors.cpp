@@ -306,17 +306,14 @@ RowWriter make_result(KnnResult& r, std::size_t n, std::size_t k, const KnnOptio
     if (opt.int32) {
         require(n <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max()),
                 "int32 indices need fewer than 2^31 points");
-        reserve_big(r.indices32, n * k);
-        r.indices32.assign(n * k, -1);
+        assign_big(r.indices32, n * k, -1);
         w.i32 = r.indices32.data();
     } else {
-        reserve_big(r.indices, n * k);
-        r.indices.assign(n * k, -1);
+        assign_big(r.indices, n * k, -1);
         w.i64 = r.indices.data();
     }
     if (opt.distances) {
-        reserve_big(r.distances, n * k);
-        r.distances.assign(n * k, std::numeric_limits<float>::infinity());
+        assign_big(r.distances, n * k, std::numeric_limits<float>::infinity());
         w.dist = r.distances.data();
     }
     return w;
@@ -511,10 +508,8 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
     const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
     const std::uint64_t max_key = (static_cast<std::uint64_t>(g.dim[0]) * d1) * d2;
     std::vector<std::uint64_t> keys;
-    reserve_big(keys, n);
-    keys.resize(n);
-    reserve_big(g.ids, n);
-    g.ids.resize(n);
+    resize_big(keys, n);
+    resize_big(g.ids, n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             std::uint64_t c[3];
@@ -525,10 +520,7 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
         }
     });
     radix_sort_pairs(keys, g.ids, bit_width_u64(max_key), threads);
-    for (auto* v : {&g.px, &g.py, &g.pz}) {
-        reserve_big(*v, n);
-        v->resize(n);
-    }
+    for (auto* v : {&g.px, &g.py, &g.pz}) resize_big(*v, n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             const std::size_t id = g.ids[i];
@@ -1228,8 +1220,7 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
                              static_cast<std::uint64_t>(n * c / chunks)) - rkey.begin());
     for (std::size_t c = 0; c < chunks; ++c)
         offset[c + 1] = offset[c] + own_total[c + 1] + (rev_begin[c + 1] - rev_begin[c]);
-    reserve_big(out, offset[chunks] * 2);
-    out.resize(offset[chunks] * 2);
+    resize_big(out, offset[chunks] * 2);
     parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t c) {
         index_t* o = out.data() + offset[c] * 2;
         index_t* end;

@@ -88,10 +88,8 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
         using K = decltype(key_type);
         std::vector<K> keys;
         std::vector<std::uint32_t> idx;
-        reserve_big(keys, n);
-        reserve_big(idx, n);
-        keys.resize(n);
-        idx.resize(n);
+        resize_big(keys, n);
+        resize_big(idx, n);
         parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
             for (std::size_t i = b; i < e; ++i) {
                 std::uint64_t kx = static_cast<std::uint64_t>(cell(i, 0) - cmin[0]);
@@ -110,10 +108,8 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
         const std::size_t m = starts_per_chunk[chunks];
         g.offsets.assign(m + 1, 0);
         g.offsets[m] = static_cast<index_t>(n);
-        reserve_big(g.order, n);
-        reserve_big(g.inverse, n);
-        g.order.resize(n);
-        g.inverse.resize(n);
+        resize_big(g.order, n);
+        resize_big(g.inverse, n);
         parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
             std::size_t v = starts_per_chunk[c];  // voxels started before this chunk
             for (std::size_t i = b; i < e; ++i) {
@@ -124,12 +120,9 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
         });
         std::vector<std::uint32_t>().swap(idx);
 
-        reserve_big(g.coords, m * 3);
-        reserve_big(g.counts, m);
-        reserve_big(g.means, m * 3);
-        g.coords.resize(m * 3);
-        g.counts.resize(m);
-        g.means.resize(m * 3);
+        resize_big(g.coords, m * 3);
+        resize_big(g.counts, m);
+        resize_big(g.means, m * 3);
         const std::uint64_t mask_y = (bits[1] == 64) ? ~0ull : ((1ull << bits[1]) - 1);
         const std::uint64_t mask_z = (bits[2] == 64) ? ~0ull : ((1ull << bits[2]) - 1);
         parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
@@ -184,10 +177,8 @@ OccupiedCells occupied_cells(const T* xyz, std::size_t n, double size, std::int6
     // parent-major keys: equal parents are adjacent after the sort, so one scan counts both
     std::vector<std::uint64_t> keys;
     std::vector<std::uint32_t> dummy;
-    reserve_big(keys, n);
-    reserve_big(dummy, n);
-    keys.resize(n);
-    dummy.resize(n);
+    resize_big(keys, n);
+    resize_big(dummy, n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             std::uint64_t pk = 0, ck = 0;

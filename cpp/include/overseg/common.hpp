@@ -93,6 +93,18 @@ void reserve_big(V& v, std::size_t n) {
 #endif
 }
 
+// v.resize(n) / v.assign(n, value) into a buffer reserved by reserve_big (first touch after the advice).
+template <class V>
+void resize_big(V& v, std::size_t n) {
+    reserve_big(v, n);
+    v.resize(n);
+}
+template <class V>
+void assign_big(V& v, std::size_t n, const typename V::value_type& value) {
+    reserve_big(v, n);
+    v.assign(n, value);
+}
+
 inline void require(bool ok, const std::string& message) {
     if (!ok) throw std::invalid_argument(message);
 }

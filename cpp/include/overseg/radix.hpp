@@ -30,10 +30,8 @@ void radix_sort_pairs(std::vector<K>& keys, std::vector<std::uint32_t>& payload,
     const int t = std::max(1, std::min<int>(resolve_threads(threads), static_cast<int>((n + 65535) / 65536)));
     std::vector<K> keys_tmp;
     std::vector<std::uint32_t> pay_tmp;
-    reserve_big(keys_tmp, n);
-    reserve_big(pay_tmp, n);
-    keys_tmp.resize(n);
-    pay_tmp.resize(n);
+    resize_big(keys_tmp, n);
+    resize_big(pay_tmp, n);
     std::vector<std::size_t> hist(static_cast<std::size_t>(t) * kBuckets);
     for (int shift = 0; shift < key_bits; shift += kDigit) {
         std::fill(hist.begin(), hist.end(), 0);
