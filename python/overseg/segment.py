@@ -5,8 +5,9 @@ Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
 1. ``voxelize`` the points and average coordinates and features per voxel. The voxel edge
    defaults to :func:`choose_voxel_size`: 0.1 to 0.3 m from the point density in geometric
    mode (0.3 m for airborne scans, whose ~0.2 m point spacing makes finer voxels copies of
-   the points), the encoder's own grid with a learned model (0.2 m). Coordinates are recentred on a float64 origin
-   first, so UTM/Lambert coordinates in float32 or float64 keep millimetre precision.
+   the points), the encoder's own grid with a learned model (0.2 m). Coordinates are
+   recentred on a float64 origin first, so UTM/Lambert coordinates in float32 or float64
+   keep millimetre precision.
 2. ``knn`` over voxel centroids: one exact k-NN query gives both the neighbourhoods for the
    per-voxel descriptors and the voxel adjacency graph.
 3. Per-voxel descriptors. ``model=None`` (geometric mode): surface normal, linearity,
@@ -280,10 +281,7 @@ def geometric_descriptors(
     if WEIGHTS["eigen"] or WEIGHTS["normal"]:
         gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
         if WEIGHTS["eigen"]:
-            eig = np.empty((m, 4), dtype=np.float32)
-            for j, v in enumerate((gf.linearity, gf.planarity, gf.scattering, gf.verticality)):
-                eig[:, j] = v
-            eig = ops.smooth_rows(eig, neighbors, SMOOTHING, threads=threads)
+            eig = ops.smooth_rows(gf.as_array(), neighbors, SMOOTHING, threads=threads)
             np.multiply(eig, np.float32(WEIGHTS["eigen"]), out=out[:, col[1] : col[2]])
             del eig
         if WEIGHTS["normal"]:
