@@ -115,7 +115,9 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(REPO / "python"))
     import numpy as np
     from overseg import synthetic
-    from overseg.segment import DEFAULT_K, FEATURE_K
+    from overseg.config import DEFAULT_CONFIG
+
+    DEFAULT_K, FEATURE_K = DEFAULT_CONFIG.k, DEFAULT_CONFIG.feature_k
 
     t = time.perf_counter()
     cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed, utm_offset=True)

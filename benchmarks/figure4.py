@@ -23,17 +23,14 @@ from _p4_common import append_results, command_line  # noqa: E402
 
 
 def embeddings(sc, model: str, threads: int) -> np.ndarray:
-    import importlib
-
     from overseg import ops
-
-    segment = importlib.import_module("overseg.segment")
+    from overseg._pipeline import geometric_descriptors
     if model == "geometric":
         local = np.ascontiguousarray(sc.xyz, dtype=np.float32)
         nb, _ = ops.knn(local, min(16, len(local) - 1), threads=threads)
         feats = None  # attribute columns differ between files; geometry only
         # position suppressed (huge spatial_scale): only the geometric descriptors are compared
-        desc = segment.geometric_descriptors(local, nb, feats, spatial_scale=1e9, threads=threads)
+        desc = geometric_descriptors(local, nb, feats, spatial_scale=1e9, origin=sc.origin, threads=threads)
         return np.asarray(desc, dtype=np.float32)
     from overseg import model as mm
 

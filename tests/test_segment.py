@@ -198,7 +198,8 @@ def test_default_model_falls_back_loudly(scene):
 
 def test_package_exports():
     assert overseg.segment is segment
-    assert overseg.choose_voxel_size(np.zeros((3, 3))) in overseg.segment.__globals__["AUTO_VOXEL_SIZES"]
+    assert overseg.choose_voxel_size(np.zeros((3, 3))) in overseg.SegmentConfig().auto_voxel_sizes
+    assert "segment" not in {m.rsplit(".", 1)[-1] for m in __import__("sys").modules if m.startswith("overseg.")}
     assert issubclass(overseg.InputError, ValueError)
     assert isinstance(overseg.__version__, str)
     assert callable(overseg.load) and callable(overseg.save)
@@ -227,16 +228,16 @@ def test_point_cloud_input(scene):
 
 @pytest.mark.parametrize("resolution", [0.5, 1.0, 1.5, 2.0, 3.0, 0.7])
 def test_area_and_default_count_match_the_two_pass_definitions(resolution):
-    import importlib
+    from overseg import _pipeline as seg_mod
+    from overseg.config import DEFAULT_CONFIG as cfg
 
-    seg_mod = importlib.import_module("overseg.segment")
     xyz, _ = toy_scene(20000, seed=3, offset=(500000.0, 5000000.0, 40.0))
     grid = overseg.ops.voxelize(xyz, 0.1)
     local = np.ascontiguousarray(grid.means - grid.origin, dtype=np.float32)
-    area, count = seg_mod._area_and_default_count(local, resolution, None, 2)
-    assert area == seg_mod.surface_area(local) == overseg.ops.voxelize(local, seg_mod.AREA_CELL).n_voxels * 0.25
+    area, count = seg_mod._area_and_default_count(local, resolution, None, cfg, 2)
+    assert area == seg_mod.surface_area(local) == overseg.ops.voxelize(local, cfg.area_cell).n_voxels * 0.25
     assert count == seg_mod.default_n_superpoints(local, resolution) == overseg.ops.voxelize(local, resolution).n_voxels
-    assert seg_mod._area_and_default_count(local, resolution, 77, 1) == (area, 77)
+    assert seg_mod._area_and_default_count(local, resolution, 77, cfg, 1) == (area, 77)
 
 
 def test_labels_only_path_equals_details_labels():
@@ -259,7 +260,10 @@ def _exact_occupancy(xyz: np.ndarray, size: float) -> float:
 @pytest.mark.parametrize("size", [0.1, 0.2, 0.3])
 def test_sampled_occupancy_estimates_the_exact_one(size):
     from overseg import synthetic
-    from overseg.segment import AUTO_SAMPLE, _sample_occupancy
+    from overseg._pipeline import _sample_occupancy
+    from overseg.config import DEFAULT_CONFIG
+
+    AUTO_SAMPLE = DEFAULT_CONFIG.auto_sample
 
     xyz = synthetic.generate_scene("urban", n_points=600_000, seed=3).xyz
     rng = np.random.default_rng(1)
@@ -272,8 +276,10 @@ def test_sampled_occupancy_estimates_the_exact_one(size):
 
 
 def test_choose_voxel_size_follows_the_density():
-    from overseg import synthetic
-    from overseg.segment import AUTO_VOXEL_SIZES, choose_voxel_size
+    from overseg import choose_voxel_size, synthetic
+    from overseg.config import DEFAULT_CONFIG
+
+    AUTO_VOXEL_SIZES = DEFAULT_CONFIG.auto_voxel_sizes
 
     sparse = synthetic.generate_scene("urban", n_points=300_000, seed=1).xyz  # ALS-like, ~15 pts/m2
     dense = synthetic.generate_scene("street", n_points=300_000, seed=1).xyz  # mobile mapping
@@ -296,7 +302,7 @@ def test_choose_voxel_size_follows_the_density():
 
 
 def test_default_voxel_size_is_the_chosen_one(scene):
-    from overseg.segment import choose_voxel_size
+    from overseg import choose_voxel_size
 
     xyz, _ = scene
     det = segment(xyz, 100, model=None, return_details=True)
@@ -307,8 +313,8 @@ def test_default_voxel_size_is_the_chosen_one(scene):
 
 def test_model_mode_uses_the_encoder_grid(scene):
     pytest.importorskip("torch")
+    from overseg import choose_voxel_size
     from overseg import model as model_mod
-    from overseg.segment import choose_voxel_size
 
     xyz, _ = scene
     net = model_mod.build_model(backbone="ptv3", preset="tiny", voxel_size=0.4)

@@ -111,7 +111,7 @@ def test_features_and_edge_cases(big_scene):
 
 
 def test_tiles_share_one_automatic_voxel_size(big_scene):
-    from overseg.segment import choose_voxel_size
+    from overseg import choose_voxel_size
 
     v = choose_voxel_size(big_scene)
     auto = segment_tiles(big_scene, 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None)

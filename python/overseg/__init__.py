@@ -1,7 +1,8 @@
 """overseg: LiDAR point cloud oversegmentation into superpoints.
 
 The public API is small: :func:`segment` turns points into per-point superpoint ids
-(:func:`choose_voxel_size` tells which voxel it will use),
+(:func:`choose_voxel_size` tells which voxel it will use, :class:`SegmentConfig` holds every
+tuning knob),
 :func:`load` / :func:`save` read and write point cloud files (:mod:`overseg.io`),
 :mod:`overseg.ops` exposes the validated native kernels, :mod:`overseg.tiles` segments huge
 scans tile by tile. Imports stay light: torch is only imported when a learned model is used,
@@ -12,10 +13,22 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+from ._pipeline import Segmentation, choose_voxel_size, segment
+from .config import DescriptorWeights, SegmentConfig
 from .errors import InputError, OversegError
-from .segment import Segmentation, choose_voxel_size, segment
 
-__all__ = ["InputError", "OversegError", "Segmentation", "segment", "choose_voxel_size", "load", "save", "__version__"]
+__all__ = [
+    "InputError",
+    "OversegError",
+    "Segmentation",
+    "SegmentConfig",
+    "DescriptorWeights",
+    "segment",
+    "choose_voxel_size",
+    "load",
+    "save",
+    "__version__",
+]
 
 
 def __getattr__(name: str):

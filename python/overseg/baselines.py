@@ -8,7 +8,7 @@ Three methods, as compared in the paper's Table 2 and in ``overseg evaluate``:
     not guaranteed to be connected (a cell may hold a roof edge and the ground below it).
 ``vccs``
     VCCS supervoxels (Papon et al., CVPR 2013), native (``ops.vccs``): the cloud is voxelised
-    at ``voxel_resolution`` (0.2 m default, as in ../shared/data/README.md), seeds are laid on
+    at ``voxel_resolution`` (0.2 m default, as in the reference comparison), seeds are laid on
     a ``seed_resolution`` grid and grown breadth-first over the 26-adjacency with the
     spatial/normal(/colour) distance of the paper; every supervoxel is 26-connected over the
     voxels. Knob: ``seed_resolution``; larger = fewer supervoxels.

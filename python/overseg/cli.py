@@ -130,37 +130,21 @@ def _features_from(cloud, spec: str):
 
 
 def superpoint_metrics(xyz, labels, superpoints, *, grid: float = 0.05, k: int = 20, threads: int = 0) -> dict:
-    """OOA / BR / BP (percent) of ``superpoints`` against semantic ``labels`` (-1 ignored).
+    """OOA / BR / BP (percent, rounded) of ``superpoints`` against ``labels`` (-1 ignored).
 
-    Protocol of DESIGN.md: one sample per ``grid`` voxel (majority label and majority
-    superpoint of its points), directed k=20 nearest-neighbour edges, tolerance 1.
+    :func:`overseg.protocol.evaluate_partition`: one sample per ``grid`` voxel (majority
+    label and majority superpoint of its points), directed k=20 edges, tolerance 1.
     """
-    import numpy as np
+    from . import protocol
 
-    from . import ops
-
-    g = ops.voxelize(xyz, grid, threads=threads)
-    lab = ops.voxel_majority(labels, g, threads=threads)
-    sp = ops.voxel_majority(superpoints, g, threads=threads)
-    local = np.ascontiguousarray(g.means - g.origin, dtype=np.float32)
-    kk = min(k, g.n_voxels - 1)
-    if kk < 1:
-        edges = np.zeros((0, 2), dtype=np.int64)
-    else:
-        nb, _ = ops.knn(local, kk, threads=threads)
-        src = np.repeat(np.arange(len(nb), dtype=np.int64), nb.shape[1])
-        dst = nb.reshape(-1)
-        ok = dst >= 0
-        edges = np.stack([src[ok], dst[ok]], axis=1)
-    bm = ops.boundary_metrics(lab, sp, edges, tolerance=1, threads=threads)
-    oa = ops.oracle_accuracy(lab, sp, threads=threads)
+    r = protocol.evaluate_partition(xyz, labels, superpoints, grid=grid, k=k, threads=threads)
     return {
-        "ooa": round(float(oa.ooa), 2),
-        "br": round(float(bm.recall), 2),
-        "bp": round(float(bm.precision), 2),
-        "n_superpoints": int(len(np.unique(superpoints))),
-        "n_points": int(len(xyz)),
-        "n_samples": int(g.n_voxels),
+        "ooa": round(r["ooa"], 2),
+        "br": round(r["br"], 2),
+        "bp": round(r["bp"], 2),
+        "n_superpoints": r["n_superpoints"],
+        "n_points": r["n_points"],
+        "n_samples": r["n_samples"],
     }
 
 
@@ -193,7 +177,7 @@ def _add_segment(sub) -> None:
 
 def _cmd_segment(args) -> int:
     from . import io
-    from .segment import choose_voxel_size, segment
+    from ._pipeline import choose_voxel_size, segment
 
     t0 = time.perf_counter()
     cloud = _read(args.input)
@@ -297,8 +281,8 @@ def _cmd_demo(args) -> int:
     import numpy as np
 
     from . import io, synthetic
+    from ._pipeline import segment
     from .render import render_bev
-    from .segment import segment
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():

@@ -1,11 +1,11 @@
 """Fair comparison of oversegmentation methods: ``overseg evaluate`` and :func:`evaluate`.
 
-Protocol (DESIGN.md "Metrics", ../shared/data/README.md "Numbers to beat"):
+Protocol (:mod:`overseg.protocol`, shared with the demo and the training validation):
 
 1. Each scene is sampled to one point per ``grid`` voxel (0.05 m default, as SPCNet's
    evaluation): the sample is the **voxel mean** of its points' coordinates with the
-   **majority label** of its points (``ops.voxelize`` + ``ops.voxel_majority``; the ``prune``
-   step of the SSP/SPCNet code does the same). Intensity and colour are voxel means.
+   **majority label** of its points (:func:`overseg.protocol.sample`; the ``prune`` step of
+   the SSP/SPCNet code does the same). Intensity and colour are voxel means.
 2. Labels: a raw field (``classification`` by default) mapped by a label map
    (:mod:`overseg.labelmaps`, ``asprs-default`` by default); -1 = ignored.
 3. Graph: ``ops.knn`` with k=20 over the samples, DIRECTED edges i->j for each neighbour j
@@ -15,8 +15,7 @@ Protocol (DESIGN.md "Metrics", ../shared/data/README.md "Numbers to beat"):
    closest count seen is kept when that is impossible); the achieved count is reported.
    ``overseg``/``overseg-geometric`` (``overseg.segment`` with ``model="default"`` /
    ``model=None``) have the requested ``n_superpoints`` as their knob.
-5. Metrics (``ops.boundary_metrics``, ``ops.oracle_accuracy``, tolerance 1, ignored points
-   excluded): OOA, BR, BP per scene, and micro-averaged over scenes by summing the raw
+5. Metrics (:func:`overseg.protocol.score`: tolerance 1, ignored points excluded): OOA, BR, BP per scene, and micro-averaged over scenes by summing the raw
    counts (correct/total, recalled/GT transitions, correct/predicted transitions).
 
 Scenes: file paths (any format :func:`overseg.io.read` reads), :class:`overseg.io.PointCloud`
@@ -39,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from . import baselines, labelmaps, ops
+from . import baselines, labelmaps, ops, protocol
 from ._validate import as_index_array, check_positive, check_threads
 from .errors import InputError
 
@@ -176,10 +175,9 @@ def prepare_scene(
     xyz = np.asarray(cloud.xyz, dtype=np.float64)
     if len(xyz) == 0:
         raise InputError(f"scene: {name} has no points")
-    g = ops.voxelize(xyz, grid, threads=threads)
-    origin = np.floor(g.means.min(axis=0))
-    local = np.ascontiguousarray(g.means - origin)
-    lab = ops.voxel_majority(lab_full, g, threads=threads)
+    smp = protocol.sample(xyz, lab_full, grid=grid, k=k, threads=threads)
+    g = smp.voxels
+    local, lab, edges, origin = smp.xyz, smp.labels, smp.edges, smp.origin
     attrs = getattr(cloud, "attributes", {}) or {}
     colors = None
     if all(c in attrs for c in ("red", "green", "blue")):
@@ -188,21 +186,7 @@ def prepare_scene(
     intensity = None
     if "intensity" in attrs:
         intensity = ops.voxel_mean(np.asarray(attrs["intensity"], dtype=np.float64), g, threads=threads)
-    edges = knn_edges_directed(local, k, threads=threads)
     return EvalScene(name, local, lab, edges, origin, int(len(xyz)), colors, intensity, lmap.class_names, grid, k)
-
-
-def knn_edges_directed(xyz: np.ndarray, k: int, *, threads: int = 0) -> np.ndarray:
-    """Directed edges i->j for each of the k nearest neighbours j of i (self excluded)."""
-    m = len(xyz)
-    kk = min(k, m - 1)
-    if kk < 1:
-        return np.zeros((0, 2), dtype=np.int64)
-    nb, _ = ops.knn(np.ascontiguousarray(xyz, dtype=np.float32), kk, threads=threads)
-    src = np.repeat(np.arange(m, dtype=np.int64), nb.shape[1])
-    dst = nb.reshape(-1)
-    ok = dst >= 0
-    return np.ascontiguousarray(np.stack([src[ok], dst[ok]], axis=1))
 
 
 # ---------------------------------------------------------------- methods
@@ -214,9 +198,7 @@ def _count(sp: np.ndarray) -> int:
 
 def _run_overseg(sc: EvalScene, target: int, model: Any, tolerance: float, threads: int, max_iter: int,
                  params: dict[str, Any]) -> baselines.BaselineResult:
-    import importlib
-
-    _segment_mod = importlib.import_module("overseg.segment")
+    from ._pipeline import segment
 
     feats = sc.features()
     t0 = time.perf_counter()
@@ -227,7 +209,7 @@ def _run_overseg(sc: EvalScene, target: int, model: Any, tolerance: float, threa
         t = time.perf_counter()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            out = _segment_mod.segment(sc.xyz, n_superpoints=max(1, int(round(req))), model=model,
+            out = segment(sc.xyz, n_superpoints=max(1, int(round(req))), model=model,
                                        features=feats, threads=threads, **seg_kwargs)
         for w in caught:
             msg = str(w.message)
@@ -297,25 +279,11 @@ def run_method(sc: EvalScene, method: str, target: int, *, tolerance: float = 0.
 
 
 def scene_metrics(sc: EvalScene, superpoints: np.ndarray, *, threads: int = 0) -> dict[str, Any]:
-    """OOA/BR/BP and their raw counts for one scene."""
+    """OOA/BR/BP and their raw counts for one scene (:func:`overseg.protocol.score`)."""
     sp = as_index_array(superpoints, "superpoints", length=sc.n_points, low=0)
-    bm = ops.boundary_metrics(sc.labels, sp, sc.edges, tolerance=1, threads=threads)
-    oa = ops.oracle_accuracy(sc.labels, sp, threads=threads)
-    return {
-        "ooa": float(oa.ooa),
-        "br": float(bm.recall),
-        "bp": float(bm.precision),
-        "ooa_correct": int(oa.correct),
-        "ooa_total": int(oa.total),
-        "gt_transitions": int(bm.gt_transitions),
-        "gt_recalled": int(bm.gt_recalled),
-        "pred_transitions": int(bm.pred_transitions),
-        "pred_correct": int(bm.pred_correct),
-    }
-
-
-def _pct(a: int, b: int) -> float:
-    return 100.0 * a / b if b else float("nan")
+    out = protocol.score(sc.labels, sp, sc.edges, threads=threads)
+    out.pop("n_superpoints")
+    return out
 
 
 def evaluate_scene(
@@ -366,15 +334,16 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault((r["method"], int(r["target"])), []).append(r)
     out = []
     for (method, target), rs in groups.items():
-        s = {key: sum(int(r[key]) for r in rs) for key in
+        c = protocol.combine(rs)
+        s = {key: c[key] for key in
              ("ooa_correct", "ooa_total", "gt_transitions", "gt_recalled", "pred_transitions", "pred_correct")}
         out.append({
             "method": method,
             "target": target,
             "scenes": len(rs),
-            "ooa": _pct(s["ooa_correct"], s["ooa_total"]),
-            "br": _pct(s["gt_recalled"], s["gt_transitions"]),
-            "bp": _pct(s["pred_correct"], s["pred_transitions"]),
+            "ooa": c["ooa"],
+            "br": c["br"],
+            "bp": c["bp"],
             "mean_superpoints": float(np.mean([r["n_superpoints"] for r in rs])),
             "seconds": float(sum(r["seconds"] for r in rs)),
             "seconds_total": float(sum(r["seconds_total"] for r in rs)),
@@ -750,7 +719,7 @@ def add_cli(subparsers) -> None:
         "evaluate",
         help="compare oversegmentation methods (OOA/BR/BP at matched superpoint counts)",
         description=(
-            "Evaluate superpoint methods on labeled scenes with the protocol of DESIGN.md: "
+            "Evaluate superpoint methods on labeled scenes with the protocol of overseg.protocol: "
             "0.05 m voxel sampling (mean point, majority label), k=20 directed neighbour graph, "
             "tolerance 1, each method's knob bisected to the target count (+-5%%), micro-averaged "
             "OOA/BR/BP. Scenes: files, or synthetic:KIND[:N_POINTS[:SEED]]."

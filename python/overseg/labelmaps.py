@@ -8,7 +8,7 @@ through a lookup table, so it costs one gather per point.
 Built-in maps (``get(name)``):
 
 ``asprs-default``
-    ASPRS LAS classes as suggested in ``../shared/data/README.md``: ground=2,
+    ASPRS LAS classes grouped for superpoint evaluation: ground=2,
     vegetation=3,4,5 (merged), building=6, water=9, bridge=17, structure=64; everything
     else (0/1 never classified/unclassified, 7/18 noise, ...) is ignored.
 ``sensaturban``
@@ -139,7 +139,7 @@ def _enumerated(name: str, names: Sequence[str], start: int = 0) -> LabelMap:
     return LabelMap(name, {start + i: i for i in range(len(names))}, tuple(names))
 
 
-# ASPRS LAS 1.4 standard classes used by ../shared/data/README.md's evaluation protocol.
+# ASPRS LAS 1.4 standard classes, grouped as the evaluation protocol uses them.
 _ASPRS_DEFAULT = [
     ("ground", [2]),
     ("vegetation", [3, 4, 5]),

@@ -917,21 +917,17 @@ def cluster_superpoints(
     O(E log E + sum of merged-region degrees), sequential merging (identical output for
     any ``threads``).
 
-    Knobs, as measured on 11 real ALS tiles at 1050 superpoints (OOA / BR / BP, see the
-    README): plain Ward (all knobs 0) gives the highest boundary recall;
+    Knobs (measured in ``benchmarks/RESULTS.md``): plain Ward (all knobs 0) gives the
+    highest boundary recall;
     ``boundary_exponent=1`` is the SPG-like "cost per unit of removed boundary" order
     (higher BP, much lower BR, many tiny leftovers); ``size_exponent > 0`` evens sizes
     (BR up, BP down); the additive ``boundary_weight`` lowered BR without raising BP.
 
-    Recommended point-cloud recipe (geometric mode, all knobs 0): on a k=20 neighbour
-    graph, per node ``[xyz / 64 m, linearity, planarity, scattering, verticality (of the
-    k=20 neighbourhood, averaged once over the neighbours), min(height above a local
-    ground estimate, 2 m)]``: 98.23 / 94.68 / 15.65 OOA / BR / BP micro-averaged over the
-    11 labeled ALS tiles of ``../shared/data`` at 1050 superpoints (0.05 m voxels),
-    against 97.73 / 81.66 / 21.86 for SPG and 86.16 / 94.14 / 13.09 for a grid. Dropping
-    ``xyz`` gives 98.21 / 95.28 / 14.24; a larger spatial weight (``xyz / 16``) trades
-    BR for regularity. Learned embeddings can be used directly (append ``xyz / s`` for
-    compactness).
+    Point-cloud recipe (what ``segment(model=None)`` uses, all knobs 0): per node
+    ``xyz / s`` (compactness; a larger spatial weight trades BR for regularity),
+    linearity, planarity, scattering, verticality of the k-NN neighbourhood averaged
+    over the neighbours, and a compressed height above the local ground. Learned
+    embeddings can be used directly (append ``xyz / s`` for compactness).
 
     Parameters
     ----------
@@ -969,10 +965,8 @@ def cluster_superpoints(
         ``>= 16 * n_superpoints`` regions remain, unmatched regions also join the pair
         their best partner belongs to. Same stopping guarantees (count, connectivity);
         identical output for any ``threads``; the partition differs slightly from the exact
-        greedy's. Measured with ``coarsen=2`` (recommended): 9.2M-node graph of a 10M-point
-        ``segment()`` run: ~10 s CPU / +1.1 GB (int32 edges) instead of 60-85 s / 1.8 GB, Ward energy +0.8 %;
-        11 labeled ALS tiles: OOA / BR / BP 98.13 / 97.61 / 12.78 vs 98.09 / 97.65 / 12.57;
-        synthetic kNN graphs with random features: up to +6 % energy.
+        greedy's (a slightly higher Ward energy; the speed and quality trade-off is measured
+        in ``benchmarks/RESULTS.md``).
     threads : int
 
     Returns
@@ -1514,7 +1508,7 @@ def boundary_metrics(
     """Boundary recall (BR) and precision (BP) of superpoints against semantic labels.
 
     Definitions (SSP, Landrieu & Boussaha 2019; SPCNet, Lu et al. 2025), on the edges of
-    the evaluation graph (DESIGN.md: k-NN with k = 20, directed i -> j for each neighbour
+    the evaluation graph (:mod:`overseg.protocol`: k-NN with k = 20, directed i -> j for each neighbour
     j of i, used exactly as given, so a mutual pair counts twice):
 
     - Edges touching an unlabeled point (label -1) are dropped from everything: from

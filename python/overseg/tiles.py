@@ -22,17 +22,17 @@ address of a running Dask scheduler; a ``distributed.Client`` is used as is.
 
 from __future__ import annotations
 
-import math
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ._pipeline import choose_voxel_size, resolve_model
 from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
 from .errors import InputError
-from .segment import choose_voxel_size
+from .spatial import Tile, tile_members
+from .spatial import plan_tiles as _plan_grid
 
 __all__ = ["Tile", "plan_tiles", "segment_tiles", "DEFAULT_TILE_SIZE", "DEFAULT_HALO"]
 
@@ -40,33 +40,9 @@ DEFAULT_TILE_SIZE = 100.0
 DEFAULT_HALO = 5.0
 
 
-@dataclass(frozen=True)
-class Tile:
-    """One tile: grid index, core bounds [xmin, xmax) x [ymin, ymax) and halo width (metres)."""
-
-    ix: int
-    iy: int
-    xmin: float
-    ymin: float
-    xmax: float
-    ymax: float
-    halo: float
-    n_core: int = 0
-
-    def contains(self, xy: np.ndarray, with_halo: bool = False) -> np.ndarray:
-        h = self.halo if with_halo else 0.0
-        return (
-            (xy[:, 0] >= self.xmin - h) & (xy[:, 0] < self.xmax + h) & (xy[:, 1] >= self.ymin - h) & (xy[:, 1] < self.ymax + h)
-        )
-
-
 def _snap(value: float, step: float) -> float:
     snapped = max(1, round(value / step)) * step
     return float(snapped)
-
-
-def _tile_index(xy: np.ndarray, tile_size: float) -> np.ndarray:
-    return np.floor(xy / tile_size).astype(np.int64)
 
 
 def plan_tiles(
@@ -89,19 +65,14 @@ def plan_tiles(
     halo = 0.0 if halo == 0 else _snap(check_positive(halo, "halo"), voxel_size)
     if len(pts) == 0:
         return []
-    idx = _tile_index(pts[:, :2].astype(np.float64), tile_size)
-    cells, counts = np.unique(idx[:, ::-1], axis=0, return_counts=True)  # (iy, ix) order
-    return [
-        Tile(int(ix), int(iy), float(ix * tile_size), float(iy * tile_size), float((ix + 1) * tile_size), float((iy + 1) * tile_size), halo, int(c))
-        for (iy, ix), c in zip(cells, counts)
-    ]
+    return _plan_grid(pts[:, :2], tile_size, halo)[0]
 
 
 def _segment_tile(xyz: np.ndarray, feats: np.ndarray | None, n_core: int, target: int | None, kwargs: dict) -> np.ndarray:
     """Segment one tile (core points first, then halo) and return compact ids of the core points."""
     import warnings
 
-    from .segment import segment
+    from ._pipeline import segment
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the fallback warning is issued once by the caller
@@ -111,44 +82,11 @@ def _segment_tile(xyz: np.ndarray, feats: np.ndarray | None, n_core: int, target
     return compact.reshape(-1).astype(np.int64)
 
 
-def _tile_members(order: np.ndarray, starts: dict, tile: Tile, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(core point ids, halo point ids) of ``tile`` from the points sorted by tile index."""
-    core = order[starts[(tile.iy, tile.ix)][0] : starts[(tile.iy, tile.ix)][1]]
-    if tile.halo <= 0:
-        return core, np.zeros(0, dtype=np.int64)
-    reach = 1 if tile.halo <= (tile.xmax - tile.xmin) else int(math.ceil(tile.halo / (tile.xmax - tile.xmin)))
-    halo_parts = []
-    for dy in range(-reach, reach + 1):
-        for dx in range(-reach, reach + 1):
-            if dx == 0 and dy == 0:
-                continue
-            span = starts.get((tile.iy + dy, tile.ix + dx))
-            if span is None:
-                continue
-            cand = order[span[0] : span[1]]
-            halo_parts.append(cand[tile.contains(xy[cand], with_halo=True)])
-    halo = np.sort(np.concatenate(halo_parts)) if halo_parts else np.zeros(0, dtype=np.int64)
-    return core, halo
-
-
 def _check_fallback(kwargs: dict) -> None:
     """Resolve model='default' once here so a missing model warns once, not once per tile."""
     model = kwargs.get("model", "default")
-    if isinstance(model, str) and model == "default":
-        import warnings
-
-        try:
-            from . import model as model_mod
-
-            model_mod.load_model("default")
-        except (ImportError, FileNotFoundError, AttributeError) as exc:
-            warnings.warn(
-                f"overseg.segment_tiles: the default learned model is not available ({type(exc).__name__}: {exc}); "
-                "falling back to geometric descriptors (model=None)",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-            kwargs["model"] = None
+    if isinstance(model, str) and model == "default" and resolve_model(model, caller="overseg.segment_tiles", stacklevel=4) is None:
+        kwargs["model"] = None
 
 
 def segment_tiles(
@@ -214,31 +152,26 @@ def segment_tiles(
         raise InputError(f"n_superpoints: expected a positive integer or None, got {n_superpoints!r}")
     if voxel_size is None:
         voxel_size = choose_voxel_size(xyz, model=segment_kwargs.get("model", "default"))
-    tiles = plan_tiles(xyz, tile_size, halo, voxel_size=voxel_size)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
+    voxel_size = check_positive(voxel_size, "voxel_size")
+    tile_size = _snap(check_positive(tile_size, "tile_size"), voxel_size)
+    halo = 0.0 if halo == 0 else _snap(check_positive(halo, "halo"), voxel_size)
+    tiles, order, spans = _plan_grid(xyz[:, :2], tile_size, halo)
     kwargs = dict(segment_kwargs, voxel_size=voxel_size, threads=threads)
     _check_fallback(kwargs)
     if n_superpoints is None and kwargs.get("regularization") is None:
         # the default resolution, counted once on the whole scan (halos would count twice)
-        from .segment import DEFAULT_RESOLUTION, default_n_superpoints
+        from ._pipeline import default_n_superpoints
+        from .config import DEFAULT_CONFIG
 
-        n_superpoints = default_n_superpoints(xyz, kwargs.get("resolution", DEFAULT_RESOLUTION), threads=threads)
-
-    ts = tiles[0].xmax - tiles[0].xmin
-    idx = _tile_index(xyz[:, :2].astype(np.float64), ts)
-    key = idx[:, 1] * (1 << 32) + (idx[:, 0] - idx[:, 0].min())
-    order = np.argsort(key, kind="stable")
-    sk = key[order]
-    bounds = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1], True])
-    starts = {}
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        p = order[a]
-        starts[(int(idx[p, 1]), int(idx[p, 0]))] = (int(a), int(b))
+        cfg = kwargs.get("config") or DEFAULT_CONFIG
+        resolution = kwargs.get("resolution") or cfg.resolution
+        n_superpoints = default_n_superpoints(xyz, resolution, threads=threads)
 
     jobs = []
     for t in tiles:
-        core, halo_ids = _tile_members(order, starts, t, xyz)
+        core, halo_ids = tile_members(t, order, spans, xyz)
         members = np.concatenate([core, halo_ids])
         target = None
         if n_superpoints is not None:

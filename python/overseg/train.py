@@ -7,7 +7,8 @@ where supported; bf16 on CPU on request), a seed, a checkpoint every epoch
 (``RUN_DIR/last.pt``, resumable with ``--resume``), the best weights by validation score
 (``RUN_DIR/best.pt``), a JSON-lines and a CSV log, and every ``val_every`` epochs a
 validation that segments held-out blocks with :func:`overseg.segment` and scores them with
-``ops.oracle_accuracy`` / ``ops.boundary_metrics`` (k=20 directed graph, tolerance 1).
+the evaluation protocol of :mod:`overseg.protocol` (0.05 m sampling, k=20 directed graph,
+tolerance 1).
 
 Distributed data parallel: start with ``torchrun --nproc-per-node N -m overseg.train
 DATASET -o RUN_DIR`` (or ``overseg train --nproc N``, which launches torchrun itself). Each
@@ -187,17 +188,11 @@ def _amp_context(amp: str, device):
     return (lambda: torch.autocast(device.type, dtype=dtype)), scaler
 
 
-def _block_metrics(xyz: np.ndarray, labels: np.ndarray, sp: np.ndarray, threads: int):
-    """OOA and BR/BP of one block on its own k=20 directed neighbour graph."""
-    from . import ops
+def _block_metrics(xyz: np.ndarray, labels: np.ndarray, sp: np.ndarray, threads: int) -> dict:
+    """Scores of one block under the evaluation protocol (:func:`overseg.protocol.evaluate_partition`)."""
+    from . import protocol
 
-    k = min(20, len(xyz) - 1)
-    nb, _ = ops.knn(xyz, k, threads=threads)
-    src = np.repeat(np.arange(len(xyz), dtype=np.int64), nb.shape[1])
-    dst = nb.reshape(-1)
-    ok = dst >= 0
-    edges = np.stack([src[ok], dst[ok]], axis=1)
-    return ops.oracle_accuracy(labels, sp, threads=threads), ops.boundary_metrics(labels, sp, edges, threads=threads)
+    return protocol.evaluate_partition(xyz, labels, sp, threads=threads)
 
 
 def validate(model, blocks: Sequence[Dict[str, Any]], *, threads: int = 0, loss_fn=None) -> Dict[str, float]:
@@ -205,9 +200,9 @@ def validate(model, blocks: Sequence[Dict[str, Any]], *, threads: int = 0, loss_
     count) and micro-average OOA/BR/BP over them; also the mean distillation loss."""
     import torch
 
-    from .segment import segment
+    from ._pipeline import segment
 
-    ooa = br = None
+    rows = []
     n_sp = 0
     losses = []
     was = model.training
@@ -228,16 +223,17 @@ def validate(model, blocks: Sequence[Dict[str, Any]], *, threads: int = 0, loss_
                 continue
             sp = segment(xyz, model=model, voxel_size=model.voxel_size, threads=threads)
             n_sp += int(sp.max()) + 1
-            o, b = _block_metrics(xyz, lab, sp, threads)
-            ooa = o if ooa is None else ooa + o
-            br = b if br is None else br + b
+            rows.append(_block_metrics(xyz, lab, sp, threads))
     finally:
         model.train(was)
     out: Dict[str, float] = {}
     if losses:
         out["val_loss"] = float(np.mean(losses))
-    if ooa is not None and br is not None:
-        out.update(val_ooa=float(ooa.ooa), val_br=float(br.recall), val_bp=float(br.precision),
+    if rows:
+        from . import protocol
+
+        c = protocol.combine(rows)
+        out.update(val_ooa=float(c["ooa"]), val_br=float(c["br"]), val_bp=float(c["bp"]),
                    val_superpoints=float(n_sp) / max(1, len(blocks)))
     return out
 

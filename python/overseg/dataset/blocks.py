@@ -1,8 +1,8 @@
 """Cut a scene into square blocks in the horizontal plane (paper section 3.1).
 
 Blocks are squares of side ``block_size`` laid on a regular grid of step
-``block_size - overlap`` that starts at the scene's minimum x and y, so the same scene always
-gives the same blocks. With ``overlap > 0`` a point belongs to every block that covers it.
+``block_size - overlap`` aligned on multiples of the step (:func:`overseg.spatial.grid_blocks`,
+the alignment of every tiling in overseg), so the same scene always gives the same blocks. With ``overlap > 0`` a point belongs to every block that covers it.
 A block covers ``[x0, x0 + size) x [y0, y0 + size)``. Blocks with fewer than ``min_points``
 points are dropped.
 """
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import spatial
 from .._validate import as_points, check_positive
 from ..errors import InputError
 
@@ -27,7 +28,8 @@ class Block:
     Attributes
     ----------
     index : (int, int)
-        Grid position (column along x, row along y) of the block, 0-based.
+        Grid position (column along x, row along y) of the block: it covers
+        ``[column * step, column * step + size)`` along x, likewise along y.
     bounds : (xmin, ymin, xmax, ymax)
         Square footprint in the scene frame (float64).
     point_ids : (n,) int64
@@ -89,35 +91,11 @@ def make_blocks(
     stride = size - ov
     x = pts[:, 0].astype(np.float64)
     y = pts[:, 1].astype(np.float64)
-    x0, y0 = float(x.min()), float(y.min())
-    fx = (x - x0) / stride
-    fy = (y - y0) / stride
-    cx = np.floor(fx).astype(np.int64)
-    cy = np.floor(fy).astype(np.int64)
-    # Block i covers [i*stride, i*stride + size): a point in grid cell c is also in blocks
-    # c-1, c-2, ... as long as it lies before their far edge.
-    reach = int(np.ceil(size / stride))
-    ncol = int(cx.max()) + 1
-    keys_all = []
-    ids_all = []
-    ids = np.arange(n, dtype=np.int64)
-    for dx in range(reach):
-        bx = cx - dx
-        okx = (bx >= 0) & (x - x0 < bx * stride + size)
-        if not okx.any():
-            continue
-        for dy in range(reach):
-            by = cy - dy
-            ok = okx & (by >= 0) & (y - y0 < by * stride + size)
-            if not ok.any():
-                continue
-            keys_all.append(by[ok] * ncol + bx[ok])
-            ids_all.append(ids[ok])
-    keys = np.concatenate(keys_all)
-    pids = np.concatenate(ids_all)
-    order = np.lexsort((pids, keys))
-    keys = keys[order]
-    pids = pids[order]
+    cells, pids = spatial.grid_blocks(pts[:, :2], size, ov)
+    ncol_min = int(cells[:, 0].min())
+    nrow_min = int(cells[:, 1].min())
+    ncol = int(cells[:, 0].max()) - ncol_min + 1
+    keys = (cells[:, 1] - nrow_min) * ncol + (cells[:, 0] - ncol_min)
     uniq, start, counts = np.unique(keys, return_index=True, return_counts=True)
     if not (0.0 <= float(min_coverage) <= 1.0):
         raise InputError(f"min_coverage: expected a share in [0, 1], got {min_coverage!r}")
@@ -128,8 +106,10 @@ def make_blocks(
         if c < min_points:
             continue
         row, col = divmod(int(key), ncol)
-        bx0 = x0 + col * stride
-        by0 = y0 + row * stride
+        row += nrow_min
+        col += ncol_min
+        bx0 = col * stride
+        by0 = row * stride
         ids_b = pids[s : s + c].copy()
         if min_coverage > 0:
             cx_b = np.floor((x[ids_b] - bx0) / cell).astype(np.int64)

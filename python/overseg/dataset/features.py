@@ -7,8 +7,9 @@ function both sides call):
 - ``intensity``: the scene's intensity divided by its 99th percentile, clipped to [0, 1]
   (0 when the scene has no intensity). Scans from different sensors span 0..2^16 or 0..2^12,
   so a per-scene robust scale is the only comparable one.
-- ``height``: height above the local ground, estimated as the lowest point within a
-  ``ground_cell`` metre grid cell and its 8 neighbours, divided by 10 m.
+- ``height``: height above the local ground (:func:`overseg.spatial.height_above_ground`:
+  the lowest point within a ``ground_cell`` metre grid cell and its 8 neighbours), divided
+  by 10 m.
 - ``r``, ``g``, ``b``: colour in [0, 1] (16-bit or 8-bit LAS colour detected from its maximum);
   0.5 when the scene has no colour.
 """
@@ -19,6 +20,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from .. import spatial
 from .._validate import as_points
 from ..errors import InputError
 
@@ -30,29 +32,14 @@ HEIGHT_SCALE = 10.0
 
 
 def height_above_ground(xyz, ground_cell: float = 10.0) -> np.ndarray:
-    """z minus the lowest z in the surrounding 3x3 cells of a ``ground_cell`` grid (float64)."""
-    pts = as_points(xyz, "xyz").astype(np.float64, copy=False)
-    if len(pts) == 0:
-        return np.zeros(0)
+    """z minus the lowest z of the ``ground_cell`` grid cells within one cell around a point.
+
+    :func:`overseg.spatial.height_above_ground` with a 3-cell window (float32).
+    """
+    pts = as_points(xyz, "xyz")
     if not ground_cell > 0:
         raise InputError(f"ground_cell: expected a positive number, got {ground_cell!r}")
-    cx = np.floor((pts[:, 0] - pts[:, 0].min()) / ground_cell).astype(np.int64) + 1
-    cy = np.floor((pts[:, 1] - pts[:, 1].min()) / ground_cell).astype(np.int64) + 1
-    w, h = int(cx.max()) + 2, int(cy.max()) + 2
-    grid = np.full(w * h, np.inf)
-    np.minimum.at(grid, cy * w + cx, pts[:, 2])
-    grid = grid.reshape(h, w)
-    low = grid.copy()
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            shifted = np.full_like(grid, np.inf)
-            ys = slice(max(dy, 0), h + min(dy, 0))
-            yd = slice(max(-dy, 0), h + min(-dy, 0))
-            xs = slice(max(dx, 0), w + min(dx, 0))
-            xd = slice(max(-dx, 0), w + min(-dx, 0))
-            shifted[yd, xd] = grid[ys, xs]
-            low = np.minimum(low, shifted)
-    return pts[:, 2] - low[cy, cx]
+    return spatial.height_above_ground(pts, cell=float(ground_cell), window=3.0 * float(ground_cell))
 
 
 def _colour(attributes: Mapping[str, np.ndarray], n: int) -> np.ndarray | None:

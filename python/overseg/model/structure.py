@@ -29,6 +29,7 @@ import torch
 from torch import Tensor
 
 from .. import ops
+from ..spatial import height_above_ground
 
 __all__ = ["SparseLevel", "BlockBatch", "prepare_blocks", "FEATURE_RECIPES", "recipe_channels"]
 
@@ -42,22 +43,6 @@ __all__ = ["SparseLevel", "BlockBatch", "prepare_blocks", "FEATURE_RECIPES", "re
 FEATURE_RECIPES = ("offset", "height", "feat")
 GROUND_CELL = 1.0
 GROUND_WINDOW = 15.0
-
-
-def _local_ground(means: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """Local ground height under each voxel (see FEATURE_RECIPES)."""
-    from scipy import ndimage
-
-    if len(means) == 0:
-        return np.zeros(0)
-    cell = np.floor((means[:, :2] - origin[None, :2]) / GROUND_CELL).astype(np.int64)
-    cell -= cell.min(axis=0)
-    shape = tuple(int(v) + 1 for v in cell.max(axis=0))
-    low = np.full(shape, np.inf)
-    np.minimum.at(low, (cell[:, 0], cell[:, 1]), means[:, 2])
-    w = int(round(GROUND_WINDOW / GROUND_CELL)) | 1
-    ground = ndimage.minimum_filter(low, size=w, mode="constant", cval=np.inf)
-    return ground[cell[:, 0], cell[:, 1]]
 
 
 def recipe_channels(recipe: Sequence[str], n_feat: int) -> int:
@@ -323,8 +308,8 @@ def prepare_blocks(
                 parts.append(off.astype(np.float32))
                 parts.append(np.ones((m, 1), dtype=np.float32))
             elif part == "height":
-                ground = _local_ground(grid.means, grid.origin)
-                parts.append(((grid.means[:, 2:3] - ground[:, None]) / coord_scale).astype(np.float32))
+                h = height_above_ground(grid.means, cell=GROUND_CELL, window=GROUND_WINDOW, threads=threads)
+                parts.append((h[:, None] / coord_scale).astype(np.float32))
             elif part == "feat":
                 if f is None:
                     raise ValueError("feature recipe has 'feat' but a block has no features")
