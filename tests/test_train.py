@@ -113,8 +113,8 @@ def test_logs_checkpoints_and_resume(tiny_ds, tmp_path):
     assert resumed["epochs_done"] == 2 and len(resumed["history"]) == 2
     # resuming gives the same run as training straight through
     assert resumed["history"][-1]["loss"] == pytest.approx(full["history"][-1]["loss"], rel=1e-3)
-    a = torch.load(run / "last.pt", weights_only=False)["state_dict"]
-    b = torch.load(tmp_path / "full" / "last.pt", weights_only=False)["state_dict"]
+    a = torch.load(run / "last.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "full" / "last.pt", weights_only=True)["state_dict"]
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=1e-3, atol=1e-4)
     lines = (run / "log.jsonl").read_text().splitlines()
@@ -193,7 +193,7 @@ def test_ddp_two_cpu_processes(tiny_ds, tmp_path):
     assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["world_size"] == 2
-    hist = torch.load(out / "last.pt", weights_only=False)["history"]
+    hist = torch.load(out / "last.pt", weights_only=True)["history"]
     assert len(hist) == 1
     # the DistributedSampler gives each rank its half of the training blocks; the logged
     # step count is summed over both ranks

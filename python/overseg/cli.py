@@ -24,7 +24,7 @@ from typing import Any
 from ._argtypes import nonneg_int as _nonneg_int
 from ._argtypes import positive_float as _positive_float
 from ._argtypes import positive_int as _positive_int
-from .errors import InputError
+from .errors import InputError, MissingDependencyError
 
 __all__ = ["main", "build_parser", "CLI_MODULES"]
 
@@ -387,7 +387,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     prog = f"overseg {args.command}"
     try:
         return int(args.func(args) or 0)
-    except (CliError, InputError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except (CliError, InputError, MissingDependencyError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"{prog}: error: {msg}", file=sys.stderr)
         return EXIT_USAGE

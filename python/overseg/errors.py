@@ -12,3 +12,17 @@ class InputError(OversegError, ValueError):
 
     The message names the argument (or file), what was expected and what was given.
     """
+
+
+class MissingDependencyError(OversegError, ImportError):
+    """An optional dependency of the requested feature is not installed.
+
+    The message names the package and the ``pip install "overseg[EXTRA]"`` that provides it.
+    """
+
+
+def missing_dependency(feature: str, package: str, extra: str, exc: BaseException) -> MissingDependencyError:
+    """The error to raise when ``feature`` needs ``package`` (from the extra ``extra``)."""
+    return MissingDependencyError(
+        f'{feature} needs {package}, which is not installed: pip install "overseg[{extra}]" ({exc})'
+    )

@@ -292,8 +292,8 @@ def _run(jobs: list, payload, scheduler: Any, workers: int | None, progress: boo
 def _run_dask(jobs: list, payload, scheduler: Any, workers: int | None, bar) -> list:
     try:
         from distributed import Client, LocalCluster
-    except ImportError as exc:  # pragma: no cover - dask is a dependency
-        raise InputError(f"scheduler: Dask distributed is not installed ({exc})") from None
+    except ImportError as exc:
+        raise InputError(f'scheduler: Dask distributed is not installed: pip install "overseg[dask]" ({exc})') from None
     own_client = own_cluster = None
     if isinstance(scheduler, Client):
         client = scheduler

@@ -150,6 +150,11 @@ def _collate(samples: List[Dict[str, Any]]) -> List[Dict[str, Any]]:
     return samples
 
 
+def _require_torch() -> None:
+    """Import torch through :mod:`overseg.model`, whose error names the extra to install."""
+    from . import model  # noqa: F401
+
+
 def _dist_env() -> tuple:
     ws = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -268,6 +273,7 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
     dict with ``epochs_done``, ``best_score``, ``history`` (list of per-epoch rows),
     ``last``/``best`` checkpoint paths and ``stopped_early`` (time budget).
     """
+    _require_torch()
     import torch
     import torch.distributed as dist
     from torch.utils.data import DataLoader

@@ -697,7 +697,10 @@ def _progress(total: int, enabled: bool, initial: int = 0):
 
 
 def _run_dask(todo, out: Path, settings, teacher, *, workers: int, scheduler: str | None, on_done) -> None:
-    from distributed import Client, LocalCluster, as_completed
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:
+        raise InputError(f'workers/scheduler: Dask distributed is not installed: pip install "overseg[dask]" ({exc})') from None
 
     cluster = None
     if scheduler is None:

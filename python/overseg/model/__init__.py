@@ -4,7 +4,17 @@
 - :class:`DistillationLoss` — Eq. 4-7 (intra-region compactness + inter-region margin).
 - :func:`load_model` / :func:`embed` — checkpoints (``"default"`` = bundled weights) and
   memory-bounded, tiled per-point embeddings for the segmentation pipeline.
+
+Everything here needs PyTorch (the ``overseg[learned]`` extra); without it, importing this
+package raises :class:`overseg.errors.MissingDependencyError` (an ImportError) that says so.
 """
+
+from ..errors import missing_dependency
+
+try:
+    import torch  # noqa: F401
+except ImportError as _exc:
+    raise missing_dependency("the learned model (overseg.model)", "PyTorch", "learned", _exc) from _exc
 
 from .core import BACKBONES, PRESETS, OversegModel, build_model
 from .inference import (

@@ -3,7 +3,9 @@
 - :func:`save_checkpoint` / :func:`load_model`: a checkpoint is a ``torch.save`` dict with
   ``format="overseg-model"``, the model ``config`` (backbone, preset, architecture, input
   channels, feature recipe, voxel size) and its ``state_dict``; training checkpoints add
-  optimizer/scheduler state under other keys and load the same way. ``load_model("default")``
+  optimizer/scheduler state under other keys and load the same way. Checkpoints hold plain
+  data only (tensors, str, int, float, bool, None, lists, tuples, dicts) and are read with
+  ``torch.load(weights_only=True)``: a file that pickles anything else is refused. ``load_model("default")``
   loads the weights bundled in ``overseg/weights/``.
 - :func:`embed`: embeddings of an arbitrarily large cloud. The cloud is recentred on a
   float64 origin aligned to the coarsest grid of the encoder, cut into square xy tiles
@@ -20,8 +22,11 @@
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import os
+import pickle
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple, Union
@@ -62,10 +67,35 @@ def save_checkpoint(path: Union[str, os.PathLike], model: OversegModel, **extra:
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
     payload = {"format": _FORMAT, "version": 1, "config": model.config, "state_dict": state}
     payload.update(extra)
+    _check_plain(payload, "checkpoint")
     tmp = path.with_name(f".{path.name}.tmp.{os.getpid()}")
     torch.save(payload, tmp)
     os.replace(tmp, path)
     return path
+
+
+_SCALARS = (str, int, float, bool, type(None))
+_TORCH_PLAIN = (torch.Tensor, torch.Size, torch.dtype, torch.device)
+
+
+def _check_plain(value: Any, where: str) -> None:
+    """Raise InputError unless ``value`` is data that ``torch.load(weights_only=True)`` reads
+    (exact types: a numpy scalar is a float subclass but is refused on loading)."""
+    if type(value) in _SCALARS or isinstance(value, _TORCH_PLAIN):
+        return
+    if type(value) in (dict, collections.OrderedDict):
+        for k, v in value.items():
+            if type(k) not in (str, int):
+                raise InputError(f"{where}: keys must be str or int, got {type(k).__name__}")
+            _check_plain(v, f"{where}[{k!r}]")
+    elif type(value) in (list, tuple):
+        for i, v in enumerate(value):
+            _check_plain(v, f"{where}[{i}]")
+    else:
+        raise InputError(
+            f"{where}: {type(value).__name__} cannot be stored in a checkpoint "
+            "(plain data only: tensors, str, int, float, bool, None, lists, tuples, dicts)"
+        )
 
 
 def load_checkpoint(path: Union[str, os.PathLike], map_location: str = "cpu") -> Dict[str, Any]:
@@ -74,8 +104,17 @@ def load_checkpoint(path: Union[str, os.PathLike], map_location: str = "cpu") ->
     if not path.is_file():
         raise FileNotFoundError(f"model checkpoint not found: {path}")
     try:
-        ck = torch.load(path, map_location=map_location, weights_only=False)
+        # weights_only: unpickling is restricted to tensors and plain containers, so a file
+        # cannot run code while it loads
+        ck = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # noqa: BLE001
+        refused = re.search(r"Unsupported (?:global|class):?\s*(?:GLOBAL\s+)?([\w.]+)", str(exc))
+        if isinstance(exc, pickle.UnpicklingError) and refused:
+            raise InputError(
+                f"model: {path} was refused: it pickles {refused.group(1)!r}, not plain data (tensors, str, "
+                "int, float, bool, None, lists, tuples, dicts), which could run code when loaded; "
+                "save checkpoints with overseg.model.save_checkpoint"
+            ) from None
         raise InputError(f"model: {path} is not a readable torch checkpoint ({exc})") from None
     if not isinstance(ck, dict) or ck.get("format") != _FORMAT or "config" not in ck or "state_dict" not in ck:
         raise InputError(f"model: {path} is not an overseg model checkpoint (missing format/config/state_dict)")
