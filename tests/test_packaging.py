@@ -137,3 +137,11 @@ def test_wheel_in_a_venv_without_torch(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     r = _run([py, str(CHECK), str(work)], cwd=tmp_path, env=dict(env, OMP_NUM_THREADS="1"), timeout=1800)
     assert "no-extras checks passed" in r.stdout
+
+
+def test_ci_runs_the_readme_test_command():
+    ci = [ln for ln in (REPO / ".ci" / "run").read_text().splitlines() if ln and not ln.startswith(("#", "set ", "cd "))]
+    readme = (REPO / "README.md").read_text()
+    assert len(ci) == 1 and ci[0].endswith("python -m pytest")
+    assert f"```bash\n{ci[0]}\n```" in readme
+    assert "learned" in ci[0] and "dask" in ci[0] and "test" in ci[0]
