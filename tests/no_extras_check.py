@@ -85,8 +85,11 @@ def main(work: Path) -> None:
     assert {r["method"] for r in res["summary"]} == {"overseg-geometric", "grid", "vccs"}, res["summary"]
 
     # the CLI: --help, geometric segment of a file, learned default falling back, train refused
+    overseg.cli.build_parser()  # imports every CLI module
+    assert not _loaded_optional(), _loaded_optional()
     r = _cli("--help")
-    assert r.returncode == 0 and "segment" in r.stdout, r.stderr
+    assert r.returncode == 0, r.stderr
+    assert all(c in r.stdout for c in ("segment", "demo", "build-dataset", "train", "evaluate")), r.stdout
     src = work / "scene.laz"
     overseg.io.write(src, cloud)
     out = work / "scene_sp.laz"
