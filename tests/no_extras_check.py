@@ -80,6 +80,15 @@ def main(work: Path) -> None:
     else:
         raise AssertionError("scheduler='dask' ran without Dask")
 
+    from overseg.dataset import build_dataset
+
+    try:
+        build_dataset([cloud], work / "dataset", workers=2, progress=False)
+    except InputError as exc:
+        assert 'pip install "overseg[dask]"' in str(exc), exc
+    else:
+        raise AssertionError("build_dataset(workers=2) ran without Dask")
+
     res = overseg.evaluate.evaluate([cloud], methods=["overseg-geometric", "grid", "vccs"], n_superpoints=60,
                                     label_field=None, threads=1)
     assert {r["method"] for r in res["summary"]} == {"overseg-geometric", "grid", "vccs"}, res["summary"]
