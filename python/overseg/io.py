@@ -46,7 +46,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["PointCloud", "read", "write", "iter_chunks", "LasWriter", "FORMATS", "detect_format"]
+__all__ = ["PointCloud", "read", "write", "iter_chunks", "LasWriter", "FORMATS", "detect_format", "PLY_NAMES"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -321,6 +321,8 @@ def read(path: PathLike, *, labels: str | None = None, format: str | None = None
         raise InputError(f"{p}: cannot read as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
     cloud.meta.setdefault("format", fmt)
     cloud.meta["path"] = str(p)
+    if fmt not in ("las", "laz"):
+        _read_prj(p, cloud.meta)
     return _apply_labels(cloud, labels, p)
 
 
@@ -332,6 +334,7 @@ def write(
     field: str = "superpoint",
     format: str | None = None,
     ascii: bool | None = None,
+    ply_names: str = "both",
 ) -> Path:
     """Write ``cloud`` (every point and attribute) and optional superpoint ids to ``path``.
 
@@ -346,6 +349,16 @@ def write(
     ascii:
         PLY only: text (True) or binary little-endian (False); default keeps the source
         PLY's encoding, binary otherwise.
+    ply_names:
+        PLY only: how vertex properties other than x/y/z, normals, colours and intensity
+        are named. ``"both"`` (default): the plain name (``superpoint``) plus a copy named
+        ``scalar_<name>`` (``scalar_superpoint``), the naming CloudCompare loads as a scalar
+        field; ``"plain"``: plain names only; ``"cloudcompare"``: ``scalar_<name>`` only.
+        :func:`read` returns the plain names in every case (the copies are dropped).
+
+    The cloud's CRS (``meta["crs_wkt"]`` / ``meta["epsg"]``) is written where the format
+    can carry it: LAS VLRs, PLY ``comment crs ...`` lines, NPZ arrays ``crs_wkt`` /
+    ``crs_epsg``, and a ``.prj`` sidecar (WKT) next to text and NPY files.
 
     Returns the written path. The file is written to a temporary name and renamed, so a
     failed write never leaves a half-written file.
@@ -354,6 +367,8 @@ def write(
     if not isinstance(cloud, PointCloud):
         raise InputError(f"cloud: expected an overseg.io.PointCloud, got {type(cloud).__name__}")
     fieldname = _check_field(field)
+    if ply_names not in PLY_NAMES:
+        raise InputError(f"ply_names: expected one of {', '.join(PLY_NAMES)}, got {ply_names!r}")
     sp = _check_superpoints(superpoints, len(cloud))
     fmt = _check_format(format) if format is not None else detect_format(p, head=b"")
     if fmt == "las" and p.suffix.lower() == ".laz":
@@ -370,8 +385,13 @@ def write(
         attrs[fieldname] = sp
     tmp = _atomic_target(p)
     try:
-        _WRITERS[fmt](tmp, p, cloud, attrs, fieldname if sp is not None else None, fmt, ascii)
+        if fmt == "ply":
+            _write_ply(tmp, p, cloud, attrs, fieldname if sp is not None else None, fmt, ascii, names=ply_names)
+        else:
+            _WRITERS[fmt](tmp, p, cloud, attrs, fieldname if sp is not None else None, fmt, ascii)
         _finish(tmp, p)
+        if fmt in _PRJ_FORMATS:
+            _write_prj(p, cloud.meta)
     except InputError:
         _cleanup(tmp)
         raise
@@ -588,6 +608,7 @@ def _new_las_header(cloud: PointCloud, attrs: dict[str, np.ndarray]):
     header.scales = scale
     header.offsets = offset
     header.generating_software = "overseg"
+    _add_las_crs(header, cloud.meta)
     return header
 
 
@@ -806,9 +827,155 @@ def _set_las_xyz(las, xyz: np.ndarray, *, fixed_offset: bool = False) -> None:
     las.Z = ints[2].astype(np.int32)
 
 
+# --------------------------------------------------------------------------- CRS
+
+_PRJ_FORMATS = ("text", "npy", "kitti")  # formats whose CRS goes to a .prj sidecar (WKT)
+
+
+def _clean_wkt(wkt: Any) -> str | None:
+    """One-line WKT (newlines and runs of blanks collapsed, trailing NULs dropped)."""
+    if not isinstance(wkt, str):
+        return None
+    text = " ".join(wkt.replace("\x00", " ").split())
+    return text or None
+
+
+def _crs_of(meta: dict[str, Any]) -> tuple[str | None, int | None]:
+    """(WKT, EPSG code) of a cloud's meta, either may be None."""
+    wkt = _clean_wkt(meta.get("crs_wkt"))
+    epsg = meta.get("epsg")
+    try:
+        epsg = int(epsg) if epsg is not None and int(epsg) > 0 else None
+    except (TypeError, ValueError):
+        epsg = None
+    return wkt, epsg
+
+
+def _prj_path(p: Path) -> Path:
+    return p.with_suffix(".prj")
+
+
+def _write_prj(p: Path, meta: dict[str, Any]) -> None:
+    """``name.prj`` (ESRI convention: the CRS as one WKT line) next to ``p`` when the cloud
+    has a WKT CRS; an existing sidecar is left alone when it has none."""
+    wkt, _ = _crs_of(meta)
+    if wkt is None:
+        return
+    prj = _prj_path(p)
+    tmp = _atomic_target(prj)
+    try:
+        tmp.write_text(wkt + "\n", encoding="utf-8")
+        _finish(tmp, prj)
+    except OSError as exc:
+        _cleanup(tmp)
+        raise InputError(f"{prj}: cannot write the CRS sidecar ({exc.strerror or exc})") from None
+
+
+def _read_prj(p: Path, meta: dict[str, Any]) -> None:
+    """CRS from a ``.prj`` sidecar into ``meta["crs_wkt"]`` when the file carried none."""
+    prj = _prj_path(p)
+    if meta.get("crs_wkt") or prj == p or not prj.is_file():
+        return
+    try:
+        text = prj.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return
+    wkt = _clean_wkt(text)
+    if wkt:
+        meta["crs_wkt"] = wkt
+        meta["crs_source"] = str(prj)
+
+
+def _add_las_crs(header, meta: dict[str, Any]) -> None:
+    """WKT CRS VLR on a new LAS 1.4 header (clouds read from PLY/NPZ/text with a CRS)."""
+    wkt, _ = _crs_of(meta)
+    if wkt is None:
+        return
+    from laspy.vlrs.known import WktCoordinateSystemVlr
+
+    header.vlrs.append(WktCoordinateSystemVlr(wkt))
+    header.global_encoding.wkt = True
+
+
 # --------------------------------------------------------------------------- PLY
 
 _PLY_TYPES = {np.dtype(t) for t in ("i1", "u1", "i2", "u2", "i4", "u4", "f4", "f8")}
+
+#: accepted values of ``write(..., ply_names=)``
+PLY_NAMES = ("both", "plain", "cloudcompare")
+#: CloudCompare's scalar-field prefix: a vertex property ``scalar_NAME`` loads as field NAME
+PLY_SCALAR_PREFIX = "scalar_"
+# vertex properties CloudCompare loads under their own name (case-insensitive): no copy needed
+_CC_NATIVE = frozenset(
+    ("x", "y", "z", "nx", "ny", "nz", "red", "green", "blue", "alpha", "diffuse_red",
+     "diffuse_green", "diffuse_blue", "diffuse_alpha", "intensity", "scalar", "gray", "grey")
+)
+_CRS_COMMENT = "crs "
+_EPSG_COMMENT = "crs_epsg "
+
+
+def _ply_scalar_names(names: list[str], style: str) -> list[tuple[str, str]]:
+    """(source name, written name) pairs of the non-coordinate vertex properties."""
+    if style == "plain":
+        return [(n, n) for n in names]
+    taken = {n.lower() for n in names}
+    out = []
+    for n in names:
+        low = n.lower()
+        twin = PLY_SCALAR_PREFIX + n
+        needs = low not in _CC_NATIVE and not low.startswith(PLY_SCALAR_PREFIX) and twin.lower() not in taken
+        if style == "both" or not needs:
+            out.append((n, n))
+        if needs:
+            out.append((n, twin))
+    return out
+
+
+def _ply_merge_scalar(attrs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], str]:
+    """Plain names back from CloudCompare's ``scalar_NAME``: a copy of an existing property
+    with equal values is dropped, one without a plain twin is renamed. Returns the
+    attributes and the naming style found ("both", "cloudcompare" or "plain")."""
+    out: dict[str, np.ndarray] = {}
+    low = {k.lower() for k in attrs}
+    dropped = renamed = 0
+    for k, v in attrs.items():
+        if k.lower().startswith(PLY_SCALAR_PREFIX) and len(k) > len(PLY_SCALAR_PREFIX):
+            base = k[len(PLY_SCALAR_PREFIX):]
+            if base in attrs:
+                other = attrs[base]
+                if other.shape == v.shape and other.dtype == v.dtype and np.array_equal(other, v):
+                    dropped += 1
+                    continue
+            elif base.lower() not in low and base.lower() not in ("x", "y", "z"):
+                out[base] = v
+                renamed += 1
+                continue
+        out[k] = v
+    style = "cloudcompare" if renamed and not dropped else ("both" if dropped else "plain")
+    return out, style
+
+
+def _ply_crs_comments(meta: dict[str, Any]) -> list[str]:
+    wkt, epsg = _crs_of(meta)
+    out = []
+    if wkt is not None:
+        out.append(_CRS_COMMENT + wkt)
+    if epsg is not None:
+        out.append(f"{_EPSG_COMMENT}{epsg}")
+    return out
+
+
+def _ply_split_comments(comments: list[str], meta: dict[str, Any]) -> list[str]:
+    """Comments without the ``crs``/``crs_epsg`` lines, whose values go into ``meta``."""
+    rest = []
+    for c in comments:
+        if c.startswith(_EPSG_COMMENT) and c[len(_EPSG_COMMENT):].strip().isdigit():
+            meta["epsg"] = int(c[len(_EPSG_COMMENT):].strip())
+        elif c.startswith(_CRS_COMMENT) and c[len(_CRS_COMMENT):].strip():
+            meta["crs_wkt"] = c[len(_CRS_COMMENT):].strip()
+        else:
+            rest.append(c)
+    return rest
 
 
 def _read_ply(p: Path) -> PointCloud:
@@ -843,18 +1010,22 @@ def _read_ply(p: Path) -> PointCloud:
             attrs[pr.name] = np.asarray(col)
         else:
             attrs[pr.name] = np.array(col).astype(np.dtype(col.dtype).newbyteorder("="))
-    meta = {
+    attrs, style = _ply_merge_scalar(attrs)
+    meta: dict[str, Any] = {}
+    comments = _ply_split_comments(list(ply.comments), meta)
+    meta.update({
         "format": "ply",
         "ply_text": bool(ply.text),
         "ply_byte_order": ply.byte_order,
-        "ply_comments": list(ply.comments),
+        "ply_names": style,
+        "ply_comments": comments,
         "ply_obj_info": list(ply.obj_info),
         "ply_xyz_names": xn,
         "ply_xyz_dtype": [np.dtype(data[n].dtype).newbyteorder("=").str for n in xn],
         "ply_vertex_comments": list(getattr(v, "comments", [])),
         "ply_list_properties": list_props,
         "ply_other_elements": [e for e in ply.elements if e.name != "vertex"],
-    }
+    })
     return PointCloud(xyz=xyz, attributes=attrs, meta=meta)
 
 
@@ -874,7 +1045,8 @@ def _ply_dtype(a: np.ndarray, name: str) -> tuple[np.dtype, np.ndarray]:
     raise InputError(f"cloud.attributes[{name!r}]: dtype {a.dtype} cannot be stored in PLY")
 
 
-def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, ascii_) -> None:
+def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, ascii_,
+               names: str = "both") -> None:
     import plyfile
 
     meta = cloud.meta if cloud.meta.get("format") == "ply" else {}
@@ -888,6 +1060,7 @@ def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.n
         fields.append((xn[i], dt))
         cols.append((xn[i], cloud.xyz[:, i].astype(dt)))
     list_props = meta.get("ply_list_properties", {})
+    scalars: dict[str, np.ndarray] = {}
     for name, arr in attrs.items():
         a = np.asarray(arr)
         if name in list_props or a.dtype == object:
@@ -896,13 +1069,17 @@ def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.n
             continue
         if a.ndim == 2:
             for j in range(a.shape[1]):
-                dt, c = _ply_dtype(np.ascontiguousarray(a[:, j]), name)
-                fields.append((f"{name}_{j}", dt))
-                cols.append((f"{name}_{j}", c))
+                scalars[f"{name}_{j}"] = np.ascontiguousarray(a[:, j])
             continue
-        dt, c = _ply_dtype(a, name)
-        fields.append((name, dt))
-        cols.append((name, c))
+        scalars[name] = a
+    converted = {name: _ply_dtype(a, name) for name, a in scalars.items()}
+    for src, written in _ply_scalar_names(list(scalars), names):
+        dt, c = converted[src]
+        fields.append((written, dt))
+        cols.append((written, c))
+    if len({f[0] for f in fields}) != len(fields):
+        dup = sorted({f[0] for f in fields if [g[0] for g in fields].count(f[0]) > 1})
+        raise InputError(f"cloud.attributes: PLY property names clash: {', '.join(dup)}")
     arr = np.empty(n, dtype=fields)
     for name, c in cols:
         arr[name] = c
@@ -915,14 +1092,18 @@ def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.n
                                      comments=meta.get("ply_vertex_comments", []))
     text = bool(meta.get("ply_text", False)) if ascii_ is None else bool(ascii_)
     elements = [el] + list(meta.get("ply_other_elements", []))
+    comments = [c for c in meta.get("ply_comments", [])
+                if not (c.startswith(_CRS_COMMENT) or c.startswith(_EPSG_COMMENT))]
+    comments += _ply_crs_comments(cloud.meta)
     ply = plyfile.PlyData(elements, text=text, byte_order="<" if not text else "=",
-                          comments=meta.get("ply_comments", []), obj_info=meta.get("ply_obj_info", []))
+                          comments=comments, obj_info=meta.get("ply_obj_info", []))
     with open(tmp, "wb") as f:
         ply.write(f)
 
 
 # --------------------------------------------------------------------------- NPY / NPZ
 
+_NPZ_CRS_WKT, _NPZ_CRS_EPSG = "crs_wkt", "crs_epsg"  # 0-d arrays holding the CRS
 _XYZ_KEYS = ("xyz", "points", "coord", "coords", "pos", "positions", "point", "coordinates")
 
 
@@ -981,7 +1162,13 @@ def _from_named(arrays: dict[str, np.ndarray], p: Path, fmt: str, meta: dict[str
 def _read_npz(p: Path) -> PointCloud:
     with np.load(str(p), allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
-    return _from_named(arrays, p, "npz", {})
+    meta: dict[str, Any] = {}
+    wkt, epsg = arrays.get(_NPZ_CRS_WKT), arrays.get(_NPZ_CRS_EPSG)
+    if wkt is not None and wkt.ndim == 0 and wkt.dtype.kind == "U":
+        meta["crs_wkt"] = str(arrays.pop(_NPZ_CRS_WKT))
+    if epsg is not None and epsg.ndim == 0 and epsg.dtype.kind in "iu":
+        meta["epsg"] = int(arrays.pop(_NPZ_CRS_EPSG))
+    return _from_named(arrays, p, "npz", meta)
 
 
 def _write_npz(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii) -> None:
@@ -999,6 +1186,11 @@ def _write_npz(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.n
         out[k] = np.asarray(v)
     for k, v in meta.get("npz_extra", {}).items():
         out.setdefault(k, v)
+    wkt, epsg = _crs_of(cloud.meta)
+    if wkt is not None and _NPZ_CRS_WKT not in out:
+        out[_NPZ_CRS_WKT] = np.array(wkt)
+    if epsg is not None and _NPZ_CRS_EPSG not in out:
+        out[_NPZ_CRS_EPSG] = np.array(epsg, np.int64)
     with open(tmp, "wb") as f:
         np.savez(f, **out)
 
