@@ -1,6 +1,6 @@
 """Command line interface: ``overseg`` (console script) and ``python -m overseg``.
 
-Subcommands here: ``segment``, ``render``, ``demo``. Other subcommands are discovered: every
+Subcommands here: ``segment``, ``render``, ``demo``, ``colorize``, ``view``. Other subcommands are discovered: every
 module of :data:`CLI_MODULES` that imports defines ``add_cli(subparsers)``, which adds its
 parsers with ``set_defaults(func=fn)`` where ``fn(args) -> int`` is the exit code.
 
@@ -187,6 +187,7 @@ def _add_segment(sub) -> None:
     p.add_argument("--halo", type=_positive_float, default=5.0, metavar="M", help="halo around each tile in metres (default 5)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="with --tile-size: 'processes' (default), 'serial', 'dask' (LocalCluster) or a Dask scheduler address")
     p.add_argument("--workers", type=_positive_int, default=None, metavar="W", help="with --tile-size: pool / LocalCluster size")
+    p.add_argument("--colorize", action="store_true", help="also write the superpoints as RGB colours (originals kept as orig_red/orig_green/orig_blue), for viewers without scalar fields")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_segment)
 
@@ -229,6 +230,10 @@ def _cmd_segment(args) -> int:
                 threads=args.threads,
                 progress=not args.quiet,
             )
+    if args.colorize:
+        from .colorize import colorize
+
+        cloud = colorize(cloud, ids, threads=args.threads)
     io.write(args.output, cloud, superpoints=ids)
     if args.picture:
         from .render import render_bev
@@ -282,7 +287,8 @@ def _add_demo(sub) -> None:
         "demo",
         help="segment a synthetic urban scene and score it (offline)",
         description="Generate a labeled synthetic urban scan, segment it with the default model, "
-        "write DIR/demo.laz (with a 'superpoint' field), DIR/demo.png and DIR/metrics.json (OOA/BR/BP).",
+        "write DIR/demo.laz (with a 'superpoint' field), DIR/demo.png, DIR/view.html (interactive 3D view) "
+        "and DIR/metrics.json (OOA/BR/BP).",
     )
     p.add_argument("-o", "--output", metavar="DIR", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--points", type=_positive_int, default=300_000, metavar="N", help="points in the scene (default 300000)")
@@ -323,6 +329,7 @@ def _cmd_demo(args) -> int:
     io.write(out / "demo.laz", cloud, superpoints=ids)
     labels = np.asarray(cloud.labels, dtype=np.int64)
     render_bev(cloud.xyz, ids, labels, path=out / "demo.png", threads=args.threads)
+    _demo_view(out / "view.html", cloud, ids, labels, args.threads)
     metrics = superpoint_metrics(cloud.xyz, labels, ids, threads=args.threads)
     metrics.update(
         {
@@ -337,15 +344,95 @@ def _cmd_demo(args) -> int:
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     print(
         f"{metrics['n_points']} points -> {metrics['n_superpoints']} superpoints ({det.mode}) in {t_seg:.2f} s: "
-        f"OOA {metrics['ooa']:.2f}  BR {metrics['br']:.2f}  BP {metrics['bp']:.2f}  -> {out}/demo.laz, demo.png, metrics.json"
+        f"OOA {metrics['ooa']:.2f}  BR {metrics['br']:.2f}  BP {metrics['bp']:.2f}  -> {out}/demo.laz, demo.png, view.html, metrics.json"
     )
+    return 0
+
+
+def _demo_view(path: Path, cloud, ids, labels, threads: int) -> None:
+    from . import labelmaps
+    from .view import write_view
+
+    write_view(path, cloud.xyz, {"superpoint": ids}, labels=labels, label_names=labelmaps.get("synthetic").class_names,
+               label_field="class", title="overseg demo", threads=threads)
+
+
+# ------------------------------------------------------------------ colorize
+
+
+def _add_colorize(sub) -> None:
+    p = sub.add_parser(
+        "colorize",
+        help="write superpoints as RGB colours into a copy of a cloud",
+        description="Copy IN to OUT with the superpoints of FIELD as red/green/blue (one colour per superpoint, "
+        "touching superpoints in different colours), so any viewer shows them. The input's colours are kept as "
+        "orig_red/orig_green/orig_blue; LAS point formats without RGB are upgraded to the matching one with RGB.",
+    )
+    p.add_argument("input", metavar="IN", help="segmented point cloud (e.g. the output of 'overseg segment')")
+    p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension)")
+    p.add_argument("--field", default="superpoint", metavar="FIELD", help="field with superpoint ids (default 'superpoint')")
+    p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
+    p.set_defaults(func=_cmd_colorize)
+
+
+def _cmd_colorize(args) -> int:
+    from . import io
+    from .colorize import colorize
+
+    cloud = _read(args.input)
+    if args.field not in cloud.attributes:
+        raise CliError(f"--field: {args.input} has no field {args.field!r} (fields: {', '.join(sorted(cloud.attributes))})")
+    out = colorize(cloud, field=args.field, threads=args.threads)
+    io.write(args.output, out)
+    print(f"{len(out)} points, superpoints of {args.field!r} as RGB -> {args.output}")
+    return 0
+
+
+# ------------------------------------------------------------------ view
+
+
+def _add_view(sub) -> None:
+    from .view import DEFAULT_BUDGET
+
+    p = sub.add_parser(
+        "view",
+        help="interactive 3D view (one self-contained HTML file)",
+        description="Write OUT.html: a WebGL view of IN (subsampled to --budget points) coloured by superpoint, "
+        "hierarchy level (FIELD_* fields), label or error map, with point size control, orbit/zoom and a click "
+        "that shows the superpoint's id, size and majority label. The page works offline.",
+    )
+    p.add_argument("input", metavar="IN", help="segmented point cloud (e.g. the output of 'overseg segment')")
+    p.add_argument("-o", "--output", metavar="OUT.html", required=True, help="HTML file to write")
+    p.add_argument("--field", default="superpoint", metavar="FIELD", help="field with superpoint ids (default 'superpoint'); FIELD_* fields are shown as further levels")
+    p.add_argument("--labels", default="auto", metavar="FIELD", help="semantic label field ('classification' is mapped with the ASPRS default map), 'auto' or 'none'")
+    p.add_argument("--budget", type=_positive_int, default=DEFAULT_BUDGET, metavar="N", help=f"most points shown (default {DEFAULT_BUDGET})")
+    p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
+    p.set_defaults(func=_cmd_view)
+
+
+def _cmd_view(args) -> int:
+    from . import labelmaps
+    from .view import view_cloud
+
+    cloud = _read(args.input)
+    if args.field not in cloud.attributes:
+        raise CliError(f"--field: {args.input} has no field {args.field!r} (fields: {', '.join(sorted(cloud.attributes))})")
+    labels = _labels_from(cloud, args.labels)
+    source = args.labels
+    if source == "auto":
+        source = None if getattr(cloud, "labels", None) is not None else ("classification" if "classification" in cloud.attributes else None)
+    names = labelmaps.get("asprs-default").class_names if source == "classification" else None
+    out = view_cloud(cloud, args.output, field=args.field, labels=labels, label_names=names,
+                     label_field=source or "", budget=args.budget, title=Path(args.input).name, threads=args.threads)
+    shown = min(len(cloud), args.budget)
+    print(f"{args.output}: {shown} of {len(cloud)} points, {out.stat().st_size / 1e6:.1f} MB")
     return 0
 
 
 # ------------------------------------------------------------------ main
 
 
-OWN_COMMANDS = ("segment", "render", "demo")
+OWN_COMMANDS = ("segment", "render", "demo", "colorize", "view")
 
 
 def _first_command(argv: Sequence[str]) -> str | None:
@@ -366,6 +453,8 @@ def build_parser(discover: bool = True) -> argparse.ArgumentParser:
     _add_segment(sub)
     _add_render(sub)
     _add_demo(sub)
+    _add_colorize(sub)
+    _add_view(sub)
     for name in CLI_MODULES if discover else ():
         try:
             mod = importlib.import_module(name)
