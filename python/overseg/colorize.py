@@ -94,7 +94,7 @@ def superpoint_adjacency(xyz: Any, superpoints: Any, *, voxel_size: float | None
     if n == 0:
         return np.zeros((0, 2), np.int64)
     if voxel_size is None:
-        from .segment import choose_voxel_size
+        from ._pipeline import choose_voxel_size
 
         voxel_size = ADJACENCY_VOXEL_FACTOR * choose_voxel_size(pts, model=None)
     g = ops.voxelize(pts, voxel_size, threads=threads)
