@@ -10,7 +10,9 @@ unknown; ``format=`` overrides):
                reused on write, so X/Y/Z integers round-trip exactly. Scaled extra bytes are
                kept as their stored integers (``meta["las_scaled_extra"]`` has scale/offset).
 ``.ply``       plyfile, ASCII or binary. Vertex x/y/z plus every vertex property; other
-               elements (faces, ...) and comments are written back unchanged.
+               elements (faces, ...) and comments are written back unchanged. Properties
+               are also written as CloudCompare's ``scalar_NAME`` (``ply_names``) and read
+               back under their plain names; the CRS is a ``comment crs WKT`` line.
 ``.npy``       (N, 3+C) numeric array (columns after x, y, z are ``col3``, ``col4``...), or a
                structured array with fields x, y, z.
 ``.npz``       named arrays: ``xyz``/``points``/``coord``/``pos`` (N, 3) or ``x``, ``y``,
@@ -26,6 +28,8 @@ unknown; ``format=`` overrides):
 files older than LAS 1.4 are upgraded to 1.4 with the same point format), a PLY vertex
 property ``superpoint`` (uint32), an NPZ array, a text/NPY column. A cloud's ``labels``
 that did not come from one of its attributes are written as a field ``label``.
+The CRS (``meta["crs_wkt"]``, ``meta["epsg"]``) goes to LAS VLRs, PLY comments, NPZ arrays
+``crs_wkt``/``crs_epsg`` and a ``.prj`` sidecar for text/NPY/KITTI files, and is read back.
 Bad, truncated, empty or unknown files raise :class:`overseg.errors.InputError` naming the
 file.
 """
