@@ -344,6 +344,14 @@ def _demo_view(path: Path, cloud, ids, labels, threads: int) -> None:
 # ------------------------------------------------------------------ colorize
 
 
+def _read_with_field(path: str, field: str, option: str):
+    """The cloud of ``path``, which must have the attribute ``field`` (named by ``option``)."""
+    cloud = _read(path)
+    if field not in cloud.attributes:
+        raise CliError(f"{option}: {path} has no field {field!r} (fields: {', '.join(sorted(cloud.attributes))})")
+    return cloud
+
+
 def _add_colorize(sub) -> None:
     p = sub.add_parser(
         "colorize",
@@ -363,9 +371,7 @@ def _cmd_colorize(args) -> int:
     from . import io
     from .colorize import colorize
 
-    cloud = _read(args.input)
-    if args.field not in cloud.attributes:
-        raise CliError(f"--field: {args.input} has no field {args.field!r} (fields: {', '.join(sorted(cloud.attributes))})")
+    cloud = _read_with_field(args.input, args.field, "--field")
     out = colorize(cloud, field=args.field, threads=args.threads)
     io.write(args.output, out)
     print(f"{len(out)} points, superpoints of {args.field!r} as RGB -> {args.output}")
@@ -398,9 +404,7 @@ def _cmd_view(args) -> int:
     from . import labelmaps
     from .view import view_cloud
 
-    cloud = _read(args.input)
-    if args.field not in cloud.attributes:
-        raise CliError(f"--field: {args.input} has no field {args.field!r} (fields: {', '.join(sorted(cloud.attributes))})")
+    cloud = _read_with_field(args.input, args.field, "--field")
     labels = _labels_from(cloud, args.labels)
     source = args.labels
     if source == "auto":

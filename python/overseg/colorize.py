@@ -68,7 +68,7 @@ _PALETTE_LAB = _srgb_to_lab(PALETTE / 255.0)
 _PALETTE_DIST = np.linalg.norm(_PALETTE_LAB[:, None] - _PALETTE_LAB[None], axis=-1)
 
 
-def _hash_ids(ids: np.ndarray) -> np.ndarray:
+def hash_ids(ids: np.ndarray) -> np.ndarray:
     """64-bit mix of each id (splitmix64 finaliser): a stable pseudo-random number per id."""
     x = ids.astype(np.int64).astype(np.uint64)
     with np.errstate(over="ignore"):
@@ -135,7 +135,7 @@ def superpoint_palette(ids: Any, edges: Any = None) -> tuple[np.ndarray, np.ndar
     """
     uniq = np.unique(as_index_array(ids, "ids"))
     s = len(uniq)
-    color = (_hash_ids(uniq) % np.uint64(PALETTE_SIZE)).astype(np.int64)
+    color = (hash_ids(uniq) % np.uint64(PALETTE_SIZE)).astype(np.int64)
     if edges is None or s < 2:
         return uniq, color.astype(np.uint8)
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import ops
 from ._validate import as_index_array, as_points, check_positive
+from .colorize import hash_ids
 from .errors import InputError
 
 __all__ = ["render_bev", "superpoint_colors", "error_mask", "save_png"]
@@ -33,12 +34,7 @@ MIN_SIDE = 800  # automatic pixel size: smaller pictures are enlarged (nearest n
 
 def superpoint_colors(ids: np.ndarray) -> np.ndarray:
     """(len(ids), 3) uint8 colours from a 64-bit hash of each id (deterministic; -1 -> grey)."""
-    x = np.asarray(ids, dtype=np.int64).astype(np.uint64)
-    with np.errstate(over="ignore"):
-        x = x + np.uint64(0x9E3779B97F4A7C15)
-        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        x = x ^ (x >> np.uint64(31))
+    x = hash_ids(np.asarray(ids, dtype=np.int64))
     rgb = np.stack([(x >> np.uint64(s)) & np.uint64(0xFF) for s in (0, 8, 16)], axis=1).astype(np.int64)
     rgb = 50 + rgb * 190 // 255  # avoid near-black (boundaries) and near-white (background)
     out = rgb.astype(np.uint8)
