@@ -165,3 +165,16 @@ def test_cli_colorize_and_segment_colorize(tmp_path):
     first = np.flatnonzero(sp == sp[0])
     assert len(np.unique(col[first], axis=0)) == 1
     assert len(np.unique(col, axis=0)) > 5
+
+
+def test_colour_depth():
+    xyz, ids = _grid_cloud()
+    cloud = io.PointCloud(xyz, {"red": np.zeros(len(xyz), np.uint16), "green": np.zeros(len(xyz), np.uint16),
+                                "blue": np.zeros(len(xyz), np.uint16)})
+    wide = cz.colorize(cloud, ids, threads=1)  # uint16 input colours -> 16-bit
+    narrow = cz.colorize(cloud, ids, bits=8, threads=1)
+    assert wide.attributes["red"].dtype == np.uint16 and narrow.attributes["red"].dtype == np.uint8
+    np.testing.assert_array_equal(wide.attributes["red"], narrow.attributes["red"].astype(np.uint16) * 257)
+    assert narrow.attributes["orig_red"].dtype == np.uint16
+    with pytest.raises(InputError, match="bits"):
+        cz.colorize(cloud, ids, bits=12)

@@ -217,7 +217,7 @@ def _cmd_segment(args) -> int:
     if args.colorize:
         from .colorize import colorize
 
-        cloud = colorize(cloud, ids, threads=args.threads)
+        cloud = colorize(cloud, ids, bits=_color_bits(args.output), threads=args.threads)
     io.write(args.output, cloud, superpoints=ids)
     if args.picture:
         from .render import render_bev
@@ -352,6 +352,11 @@ def _read_with_field(path: str, field: str, option: str):
     return cloud
 
 
+def _color_bits(path: str) -> int:
+    """Colour depth for an output file: 16-bit for LAS/LAZ, 8-bit for the others."""
+    return 16 if Path(path).suffix.lower() in (".las", ".laz") else 8
+
+
 def _add_colorize(sub) -> None:
     p = sub.add_parser(
         "colorize",
@@ -372,7 +377,7 @@ def _cmd_colorize(args) -> int:
     from .colorize import colorize
 
     cloud = _read_with_field(args.input, args.field, "--field")
-    out = colorize(cloud, field=args.field, threads=args.threads)
+    out = colorize(cloud, field=args.field, bits=_color_bits(args.output), threads=args.threads)
     io.write(args.output, out)
     print(f"{len(out)} points, superpoints of {args.field!r} as RGB -> {args.output}")
     return 0

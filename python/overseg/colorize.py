@@ -205,7 +205,8 @@ def _las_rgb_header(meta: dict[str, Any]) -> dict[str, Any]:
     return meta
 
 
-def colorize(cloud: Any, superpoints: Any = None, *, field: str = "superpoint", threads: int = 0):
+def colorize(cloud: Any, superpoints: Any = None, *, field: str = "superpoint", bits: int | None = None,
+             threads: int = 0):
     """A copy of ``cloud`` with its superpoints as RGB.
 
     Parameters
@@ -215,11 +216,14 @@ def colorize(cloud: Any, superpoints: Any = None, *, field: str = "superpoint", 
         Ids to colour; by default the cloud's attribute ``field``.
     field : str
         Attribute holding the ids when ``superpoints`` is None (default ``"superpoint"``).
+    bits : 8 or 16, optional
+        Colour depth: 16 (uint16, 0-65535, what LAS files hold) or 8 (uint8, what PLY
+        viewers expect). Default: 16 for clouds read from LAS and inputs with uint16
+        colours, else 8. Pick it from the output format when writing another format.
 
     Returns
     -------
-    PointCloud with ``red``/``green``/``blue`` set to the superpoint colours (uint16 scaled
-    to 0-65535 for LAS clouds and for inputs whose colours were uint16, uint8 otherwise). The
+    PointCloud with ``red``/``green``/``blue`` set to the superpoint colours. The
     input's own colours are kept as ``orig_red``/``orig_green``/``orig_blue`` (colourising a
     colourised cloud again keeps the first originals). Clouds from LAS files with a point
     format lacking RGB (0, 1, 4, 6, 9) get the matching format with RGB (2, 3, 5, 7, 10).
@@ -234,6 +238,8 @@ def colorize(cloud: Any, superpoints: Any = None, *, field: str = "superpoint", 
                 f"field: the cloud has no field {field!r} (fields: {', '.join(sorted(cloud.attributes)) or 'none'})"
             )
         superpoints = cloud.attributes[field]
+    if bits not in (None, 8, 16):
+        raise InputError(f"bits: expected 8, 16 or None, got {bits!r}")
     ids = as_index_array(superpoints, "superpoints", length=len(cloud), low=-1)
     rgb = superpoint_rgb(cloud.xyz, ids, threads=threads)
     attrs = dict(cloud.attributes)
@@ -242,7 +248,7 @@ def colorize(cloud: Any, superpoints: Any = None, *, field: str = "superpoint", 
     if had_rgb and not all(o in attrs for o in ORIGINAL_COLOR_FIELDS):
         for c, o in zip(_RGB, ORIGINAL_COLOR_FIELDS):
             attrs[o] = attrs[c]
-    wide = cloud.meta.get("las_header") is not None or src_dtype == np.uint16
+    wide = bits == 16 if bits is not None else (cloud.meta.get("las_header") is not None or src_dtype == np.uint16)
     for j, c in enumerate(_RGB):
         attrs[c] = rgb[:, j].astype(np.uint16) * np.uint16(257) if wide else rgb[:, j].copy()
     return PointCloud(xyz=cloud.xyz, attributes=attrs, labels=cloud.labels, meta=_las_rgb_header(cloud.meta))
