@@ -206,3 +206,14 @@ def test_browser_renders_the_page(tmp_path, scene):
     assert int(size.group(1)) == int((ids == int(sp.group(1))).sum())
     assert "majority label:" in info.group(2)
     assert not np.array_equal(img, img2)  # another colouring
+
+
+def test_levels_from_a_text_file(tmp_path):
+    xyz = np.random.default_rng(0).random((500, 3)) * 10
+    c = io.PointCloud(xyz, {"superpoint_1": (np.arange(500) // 50).astype(np.uint32),
+                            "superpoint_frac": np.full(500, 0.5)})
+    back = io.read(io.write(tmp_path / "t.csv", c, np.arange(500) // 10))
+    assert back.attributes["superpoint_1"].dtype == np.float64
+    assert view.superpoint_fields(back.attributes) == ["superpoint", "superpoint_1"]
+    d = _page_data(view.view_cloud(back, tmp_path / "t.html", threads=1))
+    assert [lv["count"] for lv in d["levels"]] == [50, 10]

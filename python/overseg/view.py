@@ -206,11 +206,23 @@ def write_view(
     return p
 
 
+def _is_id_field(values: Any) -> bool:
+    a = np.asarray(values)
+    if a.ndim != 1:
+        return False
+    if np.issubdtype(a.dtype, np.integer):
+        return True
+    # text formats read every column back as float64
+    return bool(np.issubdtype(a.dtype, np.floating) and np.all(np.isfinite(a)) and np.all(a == np.round(a))
+                and (a.size == 0 or a.min() >= 0))
+
+
 def superpoint_fields(attributes: Mapping[str, Any], field: str = "superpoint") -> list[str]:
-    """``field`` and the hierarchy levels ``field_*`` of integer dtype among ``attributes``."""
+    """``field`` and the hierarchy levels ``field_*`` (integer ids, or integer-valued floats as
+    read from text files) among ``attributes``."""
     out = [field] if field in attributes else []
     for k, v in attributes.items():
-        if k.startswith(field + "_") and np.issubdtype(np.asarray(v).dtype, np.integer):
+        if k.startswith(field + "_") and _is_id_field(v):
             out.append(k)
     return out
 
