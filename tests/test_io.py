@@ -294,7 +294,9 @@ def _real_round_trip(src: Path, tmp_path: Path, limit):
     assert np.allclose(b.header.scales, a_header.scales) and np.allclose(b.header.offsets, a_header.offsets)
     # CRS and other VLRs survive (laspy regenerates the extra-bytes and LASzip VLRs)
     skip = {("LASF_Spec", 4), ("laszip encoded", 22204)}
-    va = {(v.user_id, v.record_id) for v in a_header.vlrs} - skip
+    # a COPC source is written as plain LAZ: its octree records describe a layout the output
+    # does not have (and laspy cannot write them)
+    va = {(v.user_id, v.record_id) for v in a_header.vlrs if v.user_id != "copc"} - skip
     vb = {(v.user_id, v.record_id) for v in b.header.vlrs}
     assert va <= vb, (src.name, va - vb)
     for v in a_header.vlrs:

@@ -633,6 +633,18 @@ def _las_type(arr: np.ndarray) -> tuple[str, np.ndarray]:
     raise InputError(f"attribute of shape {a.shape} cannot be stored in LAS extra bytes (at most 3 values per point)")
 
 
+def _drop_copc_records(header) -> None:
+    """Remove the COPC info/hierarchy records of a header read from a COPC file.
+
+    They describe the octree layout of the source file; the output keeps the points in the
+    input order (a plain LAS/LAZ file, which laspy writes and every COPC reader's fallback
+    reads), so they would be wrong there.
+    """
+    header.vlrs = type(header.vlrs)([v for v in header.vlrs if getattr(v, "user_id", "") != "copc"])
+    if getattr(header, "evlrs", None):
+        header.evlrs = type(header.evlrs)([v for v in header.evlrs if getattr(v, "user_id", "") != "copc"])
+
+
 def _las_plan(cloud: PointCloud, attrs: dict[str, np.ndarray]):
     """Header for writing ``attrs`` (the source header when the cloud came from LAS, else a
     new LAS 1.4 one), with extra dimensions added for fields the point format lacks
@@ -643,6 +655,8 @@ def _las_plan(cloud: PointCloud, attrs: dict[str, np.ndarray]):
     src = meta.get("las_header")
     from_las = src is not None and meta.get("format") in ("las", "laz")
     header = copy.deepcopy(src) if from_las else _new_las_header(cloud, attrs)
+    if from_las:
+        _drop_copc_records(header)
     pf = header.point_format
     std = set(pf.standard_dimension_names)
     existing = set(pf.extra_dimension_names)
