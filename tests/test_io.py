@@ -420,3 +420,20 @@ def test_empty_cloud_round_trip(tmp_path, ext):
     assert len(d) == 0
     if ext != "npy":
         assert "superpoint" in d.attributes and "intensity" in d.attributes
+
+
+def test_text_columns_named_like_las_bit_fields_round_trip_to_las(tmp_path):
+    # every column of a CSV reads back as float64; whole values that fit a sub-byte LAS field
+    # go into it, others are kept as a float extra dimension (no value is lost or wrapped)
+    rng = np.random.default_rng(0)
+    xyz = rng.uniform(0, 10, (200, 3))
+    attrs = {"return_number": np.ones(200), "classification": np.full(200, 2.0),
+             "number_of_returns": np.full(200, 40.0), "intensity": np.arange(200.0)}
+    io.write(tmp_path / "a.csv", io.PointCloud(xyz, attributes=attrs))
+    txt = io.read(tmp_path / "a.csv")
+    io.write(tmp_path / "a.las", txt)
+    back = io.read(tmp_path / "a.las")
+    np.testing.assert_array_equal(back.attributes["return_number"], 1)
+    np.testing.assert_array_equal(back.attributes["classification"], 2)
+    np.testing.assert_array_equal(back.attributes["intensity"], np.arange(200))
+    np.testing.assert_array_equal(back.attributes["number_of_returns_value"], 40.0)

@@ -669,7 +669,12 @@ def _las_plan(cloud: PointCloud, attrs: dict[str, np.ndarray]):
         dim = name
         if name in std:
             dt = np.dtype(pf.dtype()[name]) if name in pf.dtype().names else None
-            if a.ndim == 1 and (dt is None or _fits(a, dt)):
+            if dt is None:  # a sub-byte field (return_number, flags, ...): unsigned num_bits
+                bits = pf.dimension_by_name(name).num_bits
+                fits = _fits(a, np.dtype(np.int64)) and (a.size == 0 or (a.min() >= 0 and a.max() < 2**bits))
+            else:
+                fits = _fits(a, dt)
+            if a.ndim == 1 and fits:
                 target[name] = name
                 continue
             dim = f"{name}_value"  # incompatible values (e.g. float intensity) kept as extra bytes
@@ -694,16 +699,25 @@ def _las_data(header, cloud: PointCloud, attrs: dict[str, np.ndarray], target: d
 
     las = laspy.LasData(header)
     las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
+    std = set(header.point_format.standard_dimension_names)
     _set_las_xyz(las, cloud.xyz, fixed_offset=fixed_offset)
     for name, dim in target.items():
         a = np.asarray(attrs[name])
         if a.dtype == bool:
             a = a.astype(np.uint8)
+        elif dim == name and dim in std and np.issubdtype(a.dtype, np.floating) and not _las_float_dim(header, dim):
+            a = a.astype(np.int64)  # whole numbers read from a text file (checked by _las_plan)
         if dim in scaled and not np.issubdtype(a.dtype, np.floating):
             las.points.array[dim] = a  # stored integers of a scaled extra dimension
         else:
             las[dim] = a
     return las
+
+
+def _las_float_dim(header, name: str) -> bool:
+    import laspy
+
+    return header.point_format.dimension_by_name(name).kind == laspy.DimensionKind.FloatingPoint
 
 
 def _write_las(tmp: Path, target_path: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt: str,
