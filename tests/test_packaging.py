@@ -140,7 +140,10 @@ def test_wheel_in_a_venv_without_torch(tmp_path):
 
 
 def test_ci_runs_the_readme_test_command():
-    ci = [ln for ln in (REPO / ".ci" / "run").read_text().splitlines() if ln and not ln.startswith(("#", "set ", "cd "))]
+    # besides the README's command, .ci/run may only try to install the optional system tools
+    # (chromium, cloudcompare, xvfb) whose tests skip without them
+    ci = [ln for ln in (REPO / ".ci" / "run").read_text().splitlines()
+          if ln and not ln.startswith(("#", "set ", "cd ")) and "apt-get install" not in ln]
     readme = (REPO / "README.md").read_text()
     assert len(ci) == 1 and ci[0].endswith("python -m pytest")
     assert f"```bash\n{ci[0]}\n```" in readme
