@@ -1,0 +1,635 @@
+"""The superpoint graph: adjacency of superpoints with per-superpoint and per-edge features.
+
+Two superpoints are adjacent when an edge of the node graph the clustering ran on (the
+voxel k-NN graph of :func:`overseg.segment`) joins them. Features are computed once at the
+finest level from the points and the node graph as additive statistics (counts, sums,
+centred second moments, bounding boxes, label histograms; per node pair across a boundary:
+count, sum and sum of squares of the offsets), and every coarser level of a hierarchy
+aggregates them through its parent map (Chan's pairwise update for the moments): one pass
+over the points whatever the number of levels.
+
+Per superpoint: centroid, point count, axis-aligned extent, the covariance eigen-features
+(linearity, planarity, scattering, verticality, as :func:`overseg.ops.geometric_features`
+defines them), normal, mean of the per-point attributes, majority label and its share.
+Per directed edge ``src -> dst`` (both directions are stored): shared boundary size (node
+pairs joined across the boundary), centroid offset ``centroid[dst] - centroid[src]``,
+mean and standard deviation of the boundary offsets (coordinate of the ``dst``-side node
+minus the ``src``-side node, per axis), size ratio ``size[dst] / size[src]`` and the angle
+between the two normals (radians, in [0, pi/2]).
+
+Export: :meth:`SuperpointGraph.save` / :func:`save_graphs` (one ``.npz``),
+:func:`load_graphs`, and :meth:`SuperpointGraph.to_pyg` (``torch_geometric.data.Data``,
+only when torch_geometric is installed: the optional extra ``overseg[pyg]``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+from typing import Any, Sequence
+
+import numpy as np
+
+from ._validate import as_array, as_edges, as_float_matrix, as_points, describe
+from .errors import InputError
+
+__all__ = [
+    "SuperpointGraph",
+    "superpoint_graph",
+    "superpoint_graphs",
+    "graphs_from_details",
+    "save_graphs",
+    "load_graphs",
+    "NODE_FEATURES",
+    "EDGE_FEATURES",
+]
+
+#: columns of :meth:`SuperpointGraph.node_features` (then one column per attribute)
+NODE_FEATURES = (
+    "centroid_x", "centroid_y", "centroid_z", "log_size", "extent_x", "extent_y", "extent_z",
+    "linearity", "planarity", "scattering", "verticality", "normal_x", "normal_y", "normal_z",
+)  # fmt: skip
+#: columns of :meth:`SuperpointGraph.edge_features`
+EDGE_FEATURES = (
+    "log_boundary_size", "centroid_offset_x", "centroid_offset_y", "centroid_offset_z",
+    "offset_mean_x", "offset_mean_y", "offset_mean_z", "offset_std_x", "offset_std_y", "offset_std_z",
+    "log_size_ratio", "normal_angle",
+)  # fmt: skip
+
+_NPZ_VERSION = 1
+
+
+@dataclass
+class SuperpointGraph:
+    """One level of superpoints as a graph (all numpy arrays).
+
+    Attributes
+    ----------
+    centroid : (S, 3) float64
+        Mean point coordinate (input frame).
+    size : (S,) int64
+        Points per superpoint.
+    extent : (S, 3) float64
+        Axis-aligned bounding box size of the points.
+    eigenvalues : (S, 3) float64
+        ``l1 >= l2 >= l3`` of the population covariance of the points.
+    linearity, planarity, scattering, verticality : (S,) float64
+        Eigen-features of the covariance, as in :func:`overseg.ops.geometric_features`
+        (a superpoint without extent: 0, 0, 1, 0).
+    normal : (S, 3) float64
+        Unit eigenvector of ``l3``, ``n_z >= 0`` (``(0, 0, 1)`` without extent).
+    attributes : (S, C) float64
+        Mean of each per-point attribute (C = 0 when none were given).
+    attribute_names : tuple of str
+    majority_label : (S,) int64 or None
+        Most frequent label among the superpoint's labelled points (labels >= 0; ties to
+        the smallest label; -1 when none is labelled). None when no labels were given.
+    majority_share : (S,) float64 or None
+        Share of the labelled points that carry the majority label (0 when none).
+    edge_index : (2, E) int64
+        Directed edges ``src -> dst``, both directions of every adjacent pair, sorted by
+        (src, dst).
+    boundary_size : (E,) int64
+        Node-graph edges joining the two superpoints.
+    centroid_offset : (E, 3) float64
+    offset_mean, offset_std : (E, 3) float64
+        Mean and population standard deviation of the boundary offsets (per axis).
+    size_ratio : (E,) float64
+        ``size[dst] / size[src]``.
+    normal_angle : (E,) float64
+        Angle between the unoriented normals, radians in [0, pi/2].
+    parent : (S,) int64 or None
+        Id of each superpoint in the next coarser level (None for the coarsest or a single
+        level).
+    level : int
+        0 = finest.
+    """
+
+    centroid: np.ndarray
+    size: np.ndarray
+    extent: np.ndarray
+    eigenvalues: np.ndarray
+    linearity: np.ndarray
+    planarity: np.ndarray
+    scattering: np.ndarray
+    verticality: np.ndarray
+    normal: np.ndarray
+    attributes: np.ndarray
+    attribute_names: tuple
+    majority_label: np.ndarray | None
+    majority_share: np.ndarray | None
+    edge_index: np.ndarray
+    boundary_size: np.ndarray
+    centroid_offset: np.ndarray
+    offset_mean: np.ndarray
+    offset_std: np.ndarray
+    size_ratio: np.ndarray
+    normal_angle: np.ndarray
+    parent: np.ndarray | None = None
+    level: int = 0
+
+    @property
+    def n_superpoints(self) -> int:
+        return int(len(self.size))
+
+    @property
+    def n_edges(self) -> int:
+        """Directed edges (twice the number of adjacent pairs)."""
+        return int(self.edge_index.shape[1])
+
+    def __len__(self) -> int:
+        return self.n_superpoints
+
+    def node_features(self, *, center: bool = True) -> tuple[np.ndarray, tuple]:
+        """(S, F) float32 matrix of :data:`NODE_FEATURES` then the attribute means, and the names.
+
+        ``center``: centroids relative to the mean centroid (large UTM coordinates would
+        lose precision in float32 and mean nothing to a model).
+        """
+        cen = self.centroid - (self.centroid.mean(axis=0) if center and len(self.centroid) else 0.0)
+        cols = [
+            cen,
+            np.log(np.maximum(self.size, 1))[:, None],
+            self.extent,
+            np.stack([self.linearity, self.planarity, self.scattering, self.verticality], axis=1),
+            self.normal,
+            self.attributes,
+        ]
+        x = np.concatenate([np.asarray(c, dtype=np.float64).reshape(len(self.size), -1) for c in cols], axis=1)
+        return x.astype(np.float32), NODE_FEATURES + tuple(self.attribute_names)
+
+    def edge_features(self) -> tuple[np.ndarray, tuple]:
+        """(E, 12) float32 matrix of :data:`EDGE_FEATURES` (log boundary size and log size ratio)."""
+        e = self.n_edges
+        cols = [
+            np.log(np.maximum(self.boundary_size, 1))[:, None],
+            self.centroid_offset,
+            self.offset_mean,
+            self.offset_std,
+            np.log(self.size_ratio)[:, None] if e else np.zeros((0, 1)),
+            self.normal_angle[:, None],
+        ]
+        x = np.concatenate([np.asarray(c, dtype=np.float64).reshape(e, -1) for c in cols], axis=1)
+        return x.astype(np.float32), EDGE_FEATURES
+
+    def to_dict(self, prefix: str = "") -> dict[str, np.ndarray]:
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            if f.name == "attribute_names":
+                v = np.asarray(list(v), dtype=str)
+            out[prefix + f.name] = np.asarray(v)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict[str, np.ndarray], prefix: str = "") -> "SuperpointGraph":
+        kw: dict[str, Any] = {}
+        for f in fields(cls):
+            key = prefix + f.name
+            if key not in d:
+                if f.name in ("majority_label", "majority_share", "parent"):
+                    kw[f.name] = None
+                    continue
+                raise InputError(f"graph file: missing array {key!r}")
+            v = d[key]
+            if f.name == "attribute_names":
+                v = tuple(str(s) for s in v.tolist())
+            elif f.name == "level":
+                v = int(v)
+            kw[f.name] = v
+        return cls(**kw)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write this graph to ``path`` (``.npz``); :func:`load_graphs` reads it back."""
+        save_graphs(path, [self])
+
+    def to_pyg(self, *, center: bool = True) -> Any:
+        """A ``torch_geometric.data.Data``: ``x`` (node features), ``edge_index``,
+        ``edge_attr``, ``pos`` (centroids), ``size``, ``y`` (majority label, when known),
+        ``parent`` (when known); ``x_names`` / ``edge_attr_names`` list the columns.
+
+        Raises ImportError naming the extra when torch_geometric is not installed.
+        """
+        try:
+            import torch
+            from torch_geometric.data import Data
+        except ImportError as exc:
+            raise ImportError(
+                f"SuperpointGraph.to_pyg needs torch_geometric ({exc}); install the extra: pip install 'overseg[pyg]'"
+            ) from None
+        x, xn = self.node_features(center=center)
+        ea, en = self.edge_features()
+        data = Data(
+            x=torch.from_numpy(x),
+            edge_index=torch.from_numpy(np.ascontiguousarray(self.edge_index, dtype=np.int64)),
+            edge_attr=torch.from_numpy(ea),
+            pos=torch.from_numpy(self.centroid.astype(np.float32)),
+        )
+        data.sp_size = torch.from_numpy(self.size.astype(np.int64))
+        if self.majority_label is not None:
+            data.y = torch.from_numpy(self.majority_label.astype(np.int64))
+        if self.parent is not None:
+            data.parent = torch.from_numpy(self.parent.astype(np.int64))
+        data.x_names = list(xn)
+        data.edge_attr_names = list(en)
+        data.level = self.level
+        return data
+
+
+def save_graphs(path: str | os.PathLike, graphs: Sequence[SuperpointGraph]) -> None:
+    """Write the levels of a hierarchy (or one graph) to one ``.npz`` (arrays ``level{l}/name``)."""
+    d: dict[str, np.ndarray] = {"version": np.asarray(_NPZ_VERSION), "n_levels": np.asarray(len(graphs))}
+    for lvl, g in enumerate(graphs):
+        if not isinstance(g, SuperpointGraph):
+            raise InputError(f"graphs: expected SuperpointGraph items, got {type(g).__name__}")
+        d.update(g.to_dict(prefix=f"level{lvl}/"))
+    np.savez_compressed(path, **d)
+
+
+def load_graphs(path: str | os.PathLike) -> list[SuperpointGraph]:
+    """The graphs written by :func:`save_graphs` / :meth:`SuperpointGraph.save`, finest first."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{os.fspath(path)}: not a superpoint graph .npz ({exc})") from None
+    if "n_levels" not in d or int(d.get("version", -1)) != _NPZ_VERSION:
+        raise InputError(f"{os.fspath(path)}: not a superpoint graph .npz written by overseg.graph.save_graphs")
+    return [SuperpointGraph.from_dict(d, prefix=f"level{lvl}/") for lvl in range(int(d["n_levels"]))]
+
+
+# ---------------------------------------------------------------- statistics
+
+
+@dataclass
+class _Stats:
+    """Additive statistics of one level (coordinates relative to ``origin``)."""
+
+    count: np.ndarray  # (S,) float64
+    mean: np.ndarray  # (S, 3)
+    m2: np.ndarray  # (S, 3, 3) centred second moments (sums)
+    lo: np.ndarray  # (S, 3)
+    hi: np.ndarray  # (S, 3)
+    attr_sum: np.ndarray  # (S, C)
+    hist_key: np.ndarray | None  # (H,) s * n_classes + class index, sorted unique
+    hist_count: np.ndarray | None  # (H,)
+    pairs: np.ndarray  # (K, 2) a < b
+    pair_count: np.ndarray  # (K,)
+    pair_sum: np.ndarray  # (K, 3) offsets from a's node to b's node
+    pair_sq: np.ndarray  # (K, 3)
+
+
+def _reduce_pairs(keys: np.ndarray, count: np.ndarray, dsum: np.ndarray, dsq: np.ndarray, s: int):
+    uniq, inv = np.unique(keys, return_inverse=True)
+    inv = inv.reshape(-1)
+    k = len(uniq)
+    cnt = np.bincount(inv, weights=count, minlength=k)
+    ps = np.stack([np.bincount(inv, weights=dsum[:, a], minlength=k) for a in range(3)], axis=1) if k else np.zeros((0, 3))
+    pq = np.stack([np.bincount(inv, weights=dsq[:, a], minlength=k) for a in range(3)], axis=1) if k else np.zeros((0, 3))
+    pairs = np.stack([uniq // s, uniq % s], axis=1) if k else np.zeros((0, 2), dtype=np.int64)
+    return pairs, cnt, ps, pq
+
+
+def _finest_stats(
+    rel: np.ndarray,
+    point_sp: np.ndarray,
+    s: int,
+    node_xyz: np.ndarray,
+    node_sp: np.ndarray,
+    edges: np.ndarray,
+    attributes: np.ndarray | None,
+    labels: np.ndarray | None,
+    n_classes: int,
+) -> _Stats:
+    count = np.bincount(point_sp, minlength=s).astype(np.float64)
+    safe = np.maximum(count, 1.0)
+    mean = np.stack([np.bincount(point_sp, weights=rel[:, a], minlength=s) for a in range(3)], axis=1) / safe[:, None]
+    d = rel - mean[point_sp]
+    m2 = np.empty((s, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            m2[:, a, b] = m2[:, b, a] = np.bincount(point_sp, weights=d[:, a] * d[:, b], minlength=s)
+    del d
+    order = np.argsort(point_sp, kind="stable")
+    starts = np.searchsorted(point_sp[order], np.arange(s))
+    srt = rel[order]
+    lo = np.minimum.reduceat(srt, starts, axis=0) if len(srt) else np.zeros((0, 3))
+    hi = np.maximum.reduceat(srt, starts, axis=0) if len(srt) else np.zeros((0, 3))
+    del srt, order
+    c = 0 if attributes is None else attributes.shape[1]
+    attr_sum = np.zeros((s, c))
+    for j in range(c):
+        attr_sum[:, j] = np.bincount(point_sp, weights=attributes[:, j], minlength=s)
+    hist_key = hist_count = None
+    if labels is not None:
+        ok = labels >= 0
+        keys = point_sp[ok] * n_classes + labels[ok]
+        hist_key, hist_count = np.unique(keys, return_counts=True)
+        hist_count = hist_count.astype(np.float64)
+
+    # node pairs across a boundary, counted once each, offsets oriented from the smaller id
+    u, v = edges[:, 0], edges[:, 1]
+    la, lb = node_sp[u], node_sp[v]
+    cross = (la != lb) & (u != v)
+    u, v, la, lb = u[cross], v[cross], la[cross], lb[cross]
+    m = len(node_sp)
+    nkey = np.unique(np.minimum(u, v).astype(np.int64) * m + np.maximum(u, v))
+    u, v = nkey // m, nkey % m
+    la, lb = node_sp[u], node_sp[v]
+    swap = la > lb
+    a_node = np.where(swap, v, u)
+    b_node = np.where(swap, u, v)
+    delta = node_xyz[b_node] - node_xyz[a_node]
+    pa, pb = np.minimum(la, lb), np.maximum(la, lb)
+    pairs, pc, ps, pq = _reduce_pairs(pa * s + pb, np.ones(len(pa)), delta, delta * delta, max(s, 1))
+    return _Stats(count, mean, m2, lo, hi, attr_sum, hist_key, hist_count, pairs, pc, ps, pq)
+
+
+def _coarser_stats(st: _Stats, parent: np.ndarray, n_classes: int) -> _Stats:
+    s = int(parent.max()) + 1 if len(parent) else 0
+    count = np.bincount(parent, weights=st.count, minlength=s)
+    safe = np.maximum(count, 1.0)
+    mean = np.stack([np.bincount(parent, weights=st.mean[:, a] * st.count, minlength=s) for a in range(3)], axis=1)
+    mean /= safe[:, None]
+    dm = st.mean - mean[parent]
+    within = st.m2 + st.count[:, None, None] * dm[:, :, None] * dm[:, None, :]
+    m2 = np.empty((s, 3, 3))
+    for a in range(3):
+        for b in range(3):
+            m2[:, a, b] = np.bincount(parent, weights=within[:, a, b], minlength=s)
+    lo = np.full((s, 3), np.inf)
+    hi = np.full((s, 3), -np.inf)
+    np.minimum.at(lo, parent, st.lo)
+    np.maximum.at(hi, parent, st.hi)
+    attr_sum = np.zeros((s, st.attr_sum.shape[1]))
+    for j in range(st.attr_sum.shape[1]):
+        attr_sum[:, j] = np.bincount(parent, weights=st.attr_sum[:, j], minlength=s)
+    hist_key = hist_count = None
+    if st.hist_key is not None:
+        keys = parent[st.hist_key // n_classes] * n_classes + st.hist_key % n_classes
+        hist_key, inv = np.unique(keys, return_inverse=True)
+        hist_count = np.bincount(inv.reshape(-1), weights=st.hist_count, minlength=len(hist_key))
+    pa, pb = parent[st.pairs[:, 0]], parent[st.pairs[:, 1]]
+    keep = pa != pb
+    pa, pb = pa[keep], pb[keep]
+    sign = np.where(pa > pb, -1.0, 1.0)[:, None]
+    pairs, pc, ps, pq = _reduce_pairs(
+        np.minimum(pa, pb) * s + np.maximum(pa, pb), st.pair_count[keep], st.pair_sum[keep] * sign, st.pair_sq[keep], max(s, 1)
+    )
+    return _Stats(count, mean, m2, lo, hi, attr_sum, hist_key, hist_count, pairs, pc, ps, pq)
+
+
+def _eigen_features(cov: np.ndarray, no_extent: np.ndarray):
+    """linearity, planarity, scattering, verticality, normal, eigenvalues of (S, 3, 3) covariances.
+
+    ``no_extent``: superpoints whose points all coincide (their covariance is round-off).
+    """
+    s = len(cov)
+    lam, vec = np.linalg.eigh(cov) if s else (np.zeros((0, 3)), np.zeros((0, 3, 3)))
+    lam = np.maximum(lam[:, ::-1], 0.0)  # l1 >= l2 >= l3
+    vec = vec[:, :, ::-1]  # columns v1, v2, v3
+    flat = no_extent | ~(lam[:, 0] > 0)
+    sq = np.sqrt(lam)
+    s1 = np.where(flat, 1.0, sq[:, 0])
+    lin = np.where(flat, 0.0, (sq[:, 0] - sq[:, 1]) / s1)
+    pla = np.where(flat, 0.0, (sq[:, 1] - sq[:, 2]) / s1)
+    sca = np.where(flat, 1.0, sq[:, 2] / s1)
+    u = np.einsum("sj,sij->si", lam, np.abs(vec))
+    un = np.linalg.norm(u, axis=1)
+    ver = np.where(flat | ~(un > 0), 0.0, np.abs(u[:, 2]) / np.where(un > 0, un, 1.0))
+    n = vec[:, :, 2].copy()
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    flip = (n[:, 2] < 0) | ((n[:, 2] == 0) & ((n[:, 1] < 0) | ((n[:, 1] == 0) & (n[:, 0] < 0))))
+    n[flip] *= -1.0
+    n[flat] = (0.0, 0.0, 1.0)
+    lam[flat] = 0.0
+    return lin, pla, sca, ver, n, lam
+
+
+def _majority(st: _Stats, s: int, n_classes: int, classes: np.ndarray):
+    label = np.full(s, -1, dtype=np.int64)
+    share = np.zeros(s)
+    if st.hist_key is None or len(st.hist_key) == 0:
+        return label, share
+    sp = st.hist_key // n_classes
+    cls = st.hist_key % n_classes
+    order = np.lexsort((cls, -st.hist_count, sp))  # per superpoint: largest count, then smallest class
+    sp_o = sp[order]
+    first = order[np.r_[True, sp_o[1:] != sp_o[:-1]]]
+    total = np.bincount(sp, weights=st.hist_count, minlength=s)
+    label[sp[first]] = classes[cls[first]]
+    share[sp[first]] = st.hist_count[first] / total[sp[first]]
+    return label, share
+
+
+def _graph_from_stats(
+    st: _Stats, origin: np.ndarray, attribute_names: tuple, classes: np.ndarray | None, n_classes: int, level: int,
+    parent: np.ndarray | None,
+) -> SuperpointGraph:  # fmt: skip
+    s = len(st.count)
+    safe = np.maximum(st.count, 1.0)
+    cov = st.m2 / safe[:, None, None]
+    lin, pla, sca, ver, normal, lam = _eigen_features(cov, (st.hi <= st.lo).all(axis=1))
+    maj = share = None
+    if classes is not None:
+        maj, share = _majority(st, s, n_classes, classes)
+    a, b = st.pairs[:, 0], st.pairs[:, 1]
+    src = np.concatenate([a, b])
+    dst = np.concatenate([b, a])
+    order = np.lexsort((dst, src))
+    src, dst = src[order], dst[order]
+    cnt = np.concatenate([st.pair_count, st.pair_count])[order]
+    dsum = np.concatenate([st.pair_sum, -st.pair_sum])[order]
+    dsq = np.concatenate([st.pair_sq, st.pair_sq])[order]
+    dmean = dsum / np.maximum(cnt, 1.0)[:, None]
+    dstd = np.sqrt(np.maximum(dsq / np.maximum(cnt, 1.0)[:, None] - dmean * dmean, 0.0))
+    cos = np.abs(np.einsum("ij,ij->i", normal[src], normal[dst]))
+    return SuperpointGraph(
+        centroid=st.mean + origin,
+        size=st.count.astype(np.int64),
+        extent=(st.hi - st.lo) if s else np.zeros((0, 3)),
+        eigenvalues=lam,
+        linearity=lin,
+        planarity=pla,
+        scattering=sca,
+        verticality=ver,
+        normal=normal,
+        attributes=st.attr_sum / safe[:, None],
+        attribute_names=tuple(attribute_names),
+        majority_label=maj,
+        majority_share=share,
+        edge_index=np.stack([src, dst]).astype(np.int64),
+        boundary_size=np.rint(cnt).astype(np.int64),
+        centroid_offset=st.mean[dst] - st.mean[src],
+        offset_mean=dmean,
+        offset_std=dstd,
+        size_ratio=st.count[dst] / np.maximum(st.count[src], 1.0),
+        normal_angle=np.arccos(np.clip(cos, 0.0, 1.0)),
+        parent=parent,
+        level=level,
+    )
+
+
+def _ids(x: Any, name: str, n: int, high: int | None = None) -> np.ndarray:
+    arr = as_array(x, name)
+    if arr.shape != (n,) or not (np.issubdtype(arr.dtype, np.integer) or arr.size == 0):
+        raise InputError(f"{name}: expected ({n},) integer ids, got {describe(arr)}")
+    arr = arr.astype(np.int64, copy=False)
+    if n and (int(arr.min()) < 0 or (high is not None and int(arr.max()) >= high)):
+        raise InputError(f"{name}: expected ids in [0, {high if high is not None else 'inf'}), got range [{arr.min()}, {arr.max()}]")
+    return arr
+
+
+def superpoint_graphs(
+    xyz: Any,
+    node_labels: Any,
+    edges: Any,
+    *,
+    node_of_point: Any = None,
+    node_xyz: Any = None,
+    parents: Sequence[Any] = (),
+    attributes: Any = None,
+    attribute_names: Sequence[str] | None = None,
+    labels: Any = None,
+) -> list[SuperpointGraph]:
+    """The superpoint graph of every level of a hierarchy (one level when ``parents`` is empty).
+
+    Parameters
+    ----------
+    xyz : (N, 3) float array
+        Point coordinates (any frame; float64 recommended for UTM).
+    node_labels : (M,) integer array
+        Finest-level superpoint id of every graph node, 0..S-1.
+    edges : (E, 2) integer array
+        Node graph (voxel adjacency of :func:`overseg.segment`); direction and duplicates
+        do not matter (each node pair counts once).
+    node_of_point : (N,) integer array, optional
+        Node of every point (the voxel inverse); default: the nodes are the points.
+    node_xyz : (M, 3) float array, optional
+        Node coordinates for the boundary offsets (voxel centroids); default: the mean of
+        the node's points.
+    parents : sequence of integer arrays
+        ``parents[l]``: id in level ``l + 1`` of each level-``l`` superpoint.
+    attributes : (N,) or (N, C) float array, optional
+        Per-point attributes averaged per superpoint.
+    attribute_names : names of the attribute columns (default ``attr0``, ``attr1``, ...)
+    labels : (N,) integer array, optional
+        Semantic label per point (negative = unlabelled) for the majority label.
+
+    Returns
+    -------
+    list of SuperpointGraph, finest first.
+    """
+    pts = as_points(xyz, "xyz")
+    n = len(pts)
+    if node_of_point is None:
+        nop = np.arange(n, dtype=np.int64)
+        m = n
+    else:
+        nop = _ids(node_of_point, "node_of_point", n)
+        m = int(nop.max()) + 1 if n else 0
+    nl = as_array(node_labels, "node_labels")
+    if node_of_point is not None and len(nl) > m:
+        m = len(nl)
+    nl = _ids(nl, "node_labels", m)
+    s = int(nl.max()) + 1 if m else 0
+    e = as_edges(edges, "edges", n_nodes=m)
+    origin = pts[0].astype(np.float64) if n else np.zeros(3)
+    rel = pts.astype(np.float64) - origin
+    if node_xyz is None:
+        cnt = np.maximum(np.bincount(nop, minlength=m), 1)
+        nxyz = np.stack([np.bincount(nop, weights=rel[:, a], minlength=m) for a in range(3)], axis=1) / cnt[:, None]
+    else:
+        nxyz = as_float_matrix(node_xyz, "node_xyz").astype(np.float64)
+        if nxyz.shape != (m, 3):
+            raise InputError(f"node_xyz: expected shape ({m}, 3), got {describe(nxyz)}")
+        nxyz = nxyz - origin
+    attr = None
+    names: tuple = ()
+    if attributes is not None:
+        attr = as_array(attributes, "attributes")
+        if attr.ndim == 1:
+            attr = attr[:, None]
+        attr = as_float_matrix(attr, "attributes").astype(np.float64)
+        if len(attr) != n:
+            raise InputError(f"attributes: expected one row per point ({n}), got {describe(attr)}")
+        names = tuple(attribute_names) if attribute_names is not None else tuple(f"attr{j}" for j in range(attr.shape[1]))
+        if len(names) != attr.shape[1]:
+            raise InputError(f"attribute_names: expected {attr.shape[1]} names, got {len(names)}")
+    classes = lab_idx = None
+    n_classes = 1
+    if labels is not None:
+        lab = as_array(labels, "labels")
+        if lab.shape != (n,) or not (np.issubdtype(lab.dtype, np.integer) or lab.size == 0):
+            raise InputError(f"labels: expected ({n},) integer labels, got {describe(lab)}")
+        lab = lab.astype(np.int64, copy=False)
+        classes, lab_idx = np.unique(np.where(lab >= 0, lab, -1), return_inverse=True)
+        lab_idx = lab_idx.reshape(-1)
+        if len(classes) and classes[0] < 0:
+            lab_idx = lab_idx - 1  # unlabelled -> -1
+            classes = classes[1:]
+        n_classes = max(len(classes), 1)
+    pars = []
+    sizes = [s]
+    for lvl, p in enumerate(parents):
+        pa = _ids(p, f"parents[{lvl}]", sizes[-1])
+        sizes.append(int(pa.max()) + 1 if len(pa) else 0)
+        pars.append(pa)
+
+    st = _finest_stats(rel, nl[nop], s, nxyz, nl, e, attr, lab_idx, n_classes)
+    out = []
+    for lvl in range(len(pars) + 1):
+        par = pars[lvl] if lvl < len(pars) else None
+        out.append(_graph_from_stats(st, origin, names, classes, n_classes, lvl, par))
+        if par is not None:
+            st = _coarser_stats(st, par, n_classes)
+    return out
+
+
+def superpoint_graph(
+    xyz: Any,
+    superpoints: Any,
+    edges: Any,
+    *,
+    attributes: Any = None,
+    attribute_names: Sequence[str] | None = None,
+    labels: Any = None,
+) -> SuperpointGraph:
+    """The superpoint graph of one partition of points over a point graph (``edges`` on points)."""
+    return superpoint_graphs(
+        xyz, superpoints, edges, attributes=attributes, attribute_names=attribute_names, labels=labels
+    )[0]
+
+
+def graphs_from_details(
+    details: Any,
+    points: Any,
+    *,
+    attributes: Any = None,
+    attribute_names: Sequence[str] | None = None,
+    labels: Any = None,
+) -> list[SuperpointGraph]:
+    """Superpoint graphs of every level of a ``segment(..., return_details=True)`` result.
+
+    ``details``: a :class:`overseg.Segmentation` (one level) or a hierarchy result (several);
+    ``points``: the (N, 3+) coordinates that were segmented.
+    """
+    pts = as_array(points, "points")
+    if pts.ndim != 2 or pts.shape[1] < 3:
+        raise InputError(f"points: expected shape (N, 3+), got {describe(pts)}")
+    levels = getattr(details, "levels", None)
+    finest = levels[0] if levels else details
+    parents = [lv.parent for lv in levels[:-1]] if levels else []
+    return superpoint_graphs(
+        pts[:, :3],
+        finest.voxel_labels,
+        details.edges,
+        node_of_point=details.voxel_inverse,
+        node_xyz=details.voxel_centroids,
+        parents=parents,
+        attributes=attributes,
+        attribute_names=attribute_names,
+        labels=labels,
+    )

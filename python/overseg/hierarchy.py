@@ -1,0 +1,293 @@
+"""Nested superpoint levels from one agglomeration: coarser levels continue the greedy.
+
+The merge key of :func:`overseg.ops.cluster_superpoints` depends only on the two regions'
+masses, weighted mean features and shared boundary weight. A region of the greedy is
+therefore fully described by (summed weight, weighted mean, boundaries to its neighbours),
+and continuing the exact greedy from a partition with S regions is the same as running the
+exact greedy on the *contracted* graph of that partition: one node per region with its mean
+feature and summed weight, one edge per pair of adjacent regions with the summed weight of
+the edges joining them (:func:`contract`). Region ids of the kernel are numbered by smallest
+member node, and so are the contracted nodes, so ties break in the same order too.
+
+:func:`nest` runs that continuation level after level (finest to coarsest): every level is a
+union of regions of the one before (nested by construction), every region stays connected,
+and each level has exactly its count unless the graph has more connected components. The
+cost after the first level is one pass over the edges per level plus a greedy on a graph of
+S nodes.
+
+The input of :func:`nest` is a :class:`RegionGraph`: anything that can provide node
+statistics (summed weights, weighted mean features) and weighted region adjacency can be
+nested, e.g. the contracted voxel graph of one :func:`overseg.segment` run or a superpoint
+graph stitched from tiles.
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import ops
+from ._validate import as_array, as_edges, as_float_matrix, check_threads, describe
+from .errors import InputError
+
+__all__ = ["RegionGraph", "contract", "nest", "check_counts", "check_regularizations", "compose"]
+
+#: edges processed per chunk in :func:`contract` (bounds the temporaries at ~100 MB)
+CONTRACT_CHUNK = 1 << 22
+
+
+@dataclass
+class RegionGraph:
+    """Weighted region adjacency with per-region statistics.
+
+    Attributes
+    ----------
+    features : (S, C) float64
+        Weighted mean feature of each region.
+    weights : (S,) float64
+        Summed node weight of each region (> 0).
+    edges : (K, 2) int64
+        Unique pairs ``(a, b)``, ``a < b``, of adjacent regions, sorted.
+    boundary : (K,) float64
+        Summed weight of the node edges joining ``a`` and ``b`` (1 per edge by default):
+        the ``s_ab`` of the merge key.
+    """
+
+    features: np.ndarray
+    weights: np.ndarray
+    edges: np.ndarray
+    boundary: np.ndarray
+
+    def __len__(self) -> int:
+        return int(len(self.weights))
+
+    def __post_init__(self) -> None:
+        self.features = as_float_matrix(self.features, "features").astype(np.float64, copy=False)
+        s = len(self.features)
+        self.weights = np.asarray(as_array(self.weights, "weights"), dtype=np.float64)
+        if self.weights.shape != (s,):
+            raise InputError(f"weights: expected shape ({s},) (one per region), got {describe(self.weights)}")
+        if s and not (np.isfinite(self.weights).all() and (self.weights > 0).all()):
+            raise InputError("weights: expected finite values > 0")
+        self.edges = as_edges(self.edges, "edges", n_nodes=s)
+        self.boundary = np.asarray(as_array(self.boundary, "boundary"), dtype=np.float64)
+        if self.boundary.shape != (len(self.edges),):
+            raise InputError(f"boundary: expected shape ({len(self.edges)},) (one per edge), got {describe(self.boundary)}")
+        if len(self.boundary) and not (np.isfinite(self.boundary).all() and (self.boundary >= 0).all()):
+            raise InputError("boundary: expected finite values >= 0")
+
+
+def _labels(labels: Any, n: int) -> tuple[np.ndarray, int]:
+    lab = as_array(labels, "labels")
+    if lab.shape != (n,) or not (np.issubdtype(lab.dtype, np.integer) or lab.size == 0):
+        raise InputError(f"labels: expected ({n},) integer ids (one per node), got {describe(lab)}")
+    lab = lab.astype(np.int64, copy=False)
+    if n == 0:
+        return lab, 0
+    lo, hi = int(lab.min()), int(lab.max())
+    if lo < 0:
+        raise InputError(f"labels: expected ids >= 0, found {lo}")
+    s = hi + 1
+    if np.bincount(lab, minlength=s).min() == 0:
+        raise InputError("labels: expected consecutive ids 0..S-1 (some id in between has no node)")
+    return lab, s
+
+
+def contract(
+    edges: Any,
+    labels: Any,
+    features: Any,
+    weights: Any = None,
+    edge_weights: Any = None,
+) -> RegionGraph:
+    """The region graph of a partition of a node graph.
+
+    Parameters
+    ----------
+    edges : (E, 2) integer array
+        Node graph (direction, duplicates and self-loops allowed, as for
+        :func:`overseg.ops.cluster_superpoints`; duplicates add up in the boundary).
+    labels : (N,) integer array
+        Region id of every node, 0..S-1, every id used.
+    features : (N, C) float array
+    weights : (N,) positive floats, optional (default 1)
+    edge_weights : (E,) non-negative floats, optional (default 1)
+
+    Returns
+    -------
+    RegionGraph
+        Weighted means (float64), summed weights, unique sorted region pairs and the summed
+        weight of the node edges between them (edges inside one region are dropped).
+    """
+    feats = as_float_matrix(features, "features")
+    n = len(feats)
+    lab, s = _labels(labels, n)
+    e = edges if isinstance(edges, np.ndarray) and edges.dtype in (np.int32, np.int64) and edges.ndim == 2 else None
+    if e is None or e.shape[1] != 2 or (len(e) and (int(e.min()) < 0 or int(e.max()) >= n)):
+        e = as_edges(edges, "edges", n_nodes=n)
+    w = np.ones(n) if weights is None else np.asarray(as_array(weights, "weights"), dtype=np.float64)
+    if w.shape != (n,):
+        raise InputError(f"weights: expected shape ({n},) (one per node), got {describe(w)}")
+    if n and not (np.isfinite(w).all() and (w > 0).all()):
+        raise InputError("weights: expected finite values > 0")
+    ew = None
+    if edge_weights is not None:
+        ew = np.asarray(as_array(edge_weights, "edge_weights"), dtype=np.float64)
+        if ew.shape != (len(e),):
+            raise InputError(f"edge_weights: expected shape ({len(e)},) (one per edge), got {describe(ew)}")
+        if len(ew) and not (np.isfinite(ew).all() and (ew >= 0).all()):
+            raise InputError("edge_weights: expected finite values >= 0")
+
+    mass = np.bincount(lab, weights=w, minlength=s)
+    mean = np.empty((s, feats.shape[1]), dtype=np.float64)
+    for c in range(feats.shape[1]):
+        mean[:, c] = np.bincount(lab, weights=w * feats[:, c], minlength=s)
+    mean /= np.maximum(mass, np.finfo(np.float64).tiny)[:, None]
+
+    # region pairs of the edges that cross a boundary, chunk by chunk (the node graph can
+    # be ~10x the node count); region ids fit in int32 whenever node ids do
+    lab_small = lab.astype(np.int32) if s < 2**31 else lab
+    keys, kw = [], []
+    for b in range(0, len(e), CONTRACT_CHUNK):
+        ec = e[b : b + CONTRACT_CHUNK]
+        la = lab_small[ec[:, 0]]
+        lb = lab_small[ec[:, 1]]
+        cross = la != lb
+        la, lb = la[cross].astype(np.int64), lb[cross].astype(np.int64)
+        keys.append(np.minimum(la, lb) * s + np.maximum(la, lb))
+        if ew is not None:
+            kw.append(ew[b : b + CONTRACT_CHUNK][cross])
+    allkeys = np.concatenate(keys) if keys else np.zeros(0, dtype=np.int64)
+    uniq, inv = np.unique(allkeys, return_inverse=True)
+    bnd = np.bincount(inv.reshape(-1), weights=np.concatenate(kw) if ew is not None and kw else None, minlength=len(uniq))
+    pairs = np.stack([uniq // max(s, 1), uniq % max(s, 1)], axis=1) if len(uniq) else np.zeros((0, 2), dtype=np.int64)
+    return RegionGraph(features=mean, weights=mass, edges=pairs, boundary=bnd.astype(np.float64))
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def check_counts(counts: Any, name: str = "n_superpoints") -> list[int]:
+    """Validated superpoint counts of a hierarchy: positive integers, strictly decreasing.
+
+    Levels are given finest first and are not reordered (``labels[l]`` belongs to
+    ``counts[l]``): an unsorted or repeated list is refused rather than silently sorted.
+    """
+    if isinstance(counts, (str, bytes)) or not isinstance(counts, Sequence) and not isinstance(counts, np.ndarray):
+        raise InputError(f"{name}: expected a sequence of positive integers, got {counts!r}")
+    out = []
+    for c in counts:
+        if isinstance(c, bool) or not isinstance(c, numbers.Integral) or c < 1:
+            raise InputError(f"{name}: expected positive integers, got {list(counts)!r}")
+        out.append(int(c))
+    if not out:
+        raise InputError(f"{name}: expected at least one count, got an empty list")
+    if any(b >= a for a, b in zip(out, out[1:])):
+        raise InputError(
+            f"{name}: expected strictly decreasing counts, finest level first (e.g. [20000, 4000, 1000]), got {out!r}"
+        )
+    return out
+
+
+def check_regularizations(values: Any, name: str = "regularization") -> list[float]:
+    """Validated regularizations of a hierarchy: finite, >= 0, strictly increasing (finest first)."""
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) and not isinstance(values, np.ndarray):
+        raise InputError(f"{name}: expected a sequence of numbers >= 0, got {values!r}")
+    out = []
+    for v in values:
+        if not _is_number(v) or not np.isfinite(v) or v < 0:
+            raise InputError(f"{name}: expected finite numbers >= 0, got {list(values)!r}")
+        out.append(float(v))
+    if not out:
+        raise InputError(f"{name}: expected at least one value, got an empty list")
+    if any(b <= a for a, b in zip(out, out[1:])):
+        raise InputError(f"{name}: expected strictly increasing values, finest level first, got {out!r}")
+    return out
+
+
+def nest(
+    graph: RegionGraph,
+    n_superpoints: Sequence[int] | None = None,
+    regularization: Sequence[float] | None = None,
+    *,
+    size_exponent: float = 0.0,
+    boundary_weight: float = 0.0,
+    boundary_exponent: float = 0.0,
+    coarsen: float | None = None,
+    threads: int = 0,
+) -> list[np.ndarray]:
+    """Coarser and coarser partitions of a region graph, each a union of the previous one.
+
+    Level ``l`` runs :func:`overseg.ops.cluster_superpoints` on the contracted graph of
+    level ``l - 1`` (level -1 being ``graph`` itself) with the target ``n_superpoints[l]``
+    or the stopping key ``regularization[l]``: with ``coarsen=None`` this is exactly the
+    continuation of the greedy that produced ``graph``'s regions (see the module
+    docstring). Two remarks: with ``size_exponent != 0`` the size reference ``w_ref`` is
+    total weight / target as in a separate run (with ``regularization`` levels: / the
+    region count of the level below); ``coarsen`` (the kernel's parallel pre-phase) only
+    acts where a level has more than ``coarsen`` x its target regions, and makes the result
+    differ slightly from the exact continuation.
+
+    Parameters
+    ----------
+    graph : RegionGraph
+    n_superpoints : strictly decreasing positive integers, optional
+    regularization : strictly increasing numbers >= 0, optional (exactly one of the two)
+    size_exponent, boundary_weight, boundary_exponent : the merge-key knobs, as in
+        :func:`overseg.ops.cluster_superpoints` (use the values of the finer run).
+    coarsen : float, optional
+    threads : int
+
+    Returns
+    -------
+    list of (S_{l-1},) int64
+        ``parents[l][i]``: the level-``l`` region that region ``i`` of level ``l - 1``
+        belongs to (``parents[0]`` maps the nodes of ``graph``), ids 0..S_l-1 numbered by
+        smallest member node.
+    """
+    if not isinstance(graph, RegionGraph):
+        raise InputError(f"graph: expected a RegionGraph, got {type(graph).__name__}")
+    if (n_superpoints is None) == (regularization is None):
+        raise InputError("n_superpoints/regularization: expected exactly one of them (a list per level)")
+    stops: list[tuple[int | None, float | None]]
+    if n_superpoints is not None:
+        stops = [(c, None) for c in check_counts(n_superpoints)]
+    else:
+        stops = [(None, r) for r in check_regularizations(regularization)]
+    threads = check_threads(threads)
+    parents = []
+    g = graph
+    for target, reg in stops:
+        n = len(g)
+        if n == 0:
+            parents.append(np.zeros(0, dtype=np.int64))
+            continue
+        lab = ops.cluster_superpoints(
+            g.edges,
+            g.features,
+            weights=g.weights,
+            edge_weights=g.boundary,
+            n_superpoints=min(target, n) if target is not None else None,
+            regularization=reg,
+            size_exponent=size_exponent,
+            boundary_weight=boundary_weight,
+            boundary_exponent=boundary_exponent,
+            coarsen=coarsen,
+            threads=threads,
+        )
+        lab = np.asarray(lab, dtype=np.int64)
+        parents.append(lab)
+        g = contract(g.edges, lab, g.features, g.weights, g.boundary)
+    return parents
+
+
+def compose(labels: np.ndarray, parents: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Per-level ids of the nodes of ``labels``: ``[labels, parents[0][labels], ...]``."""
+    out = [np.asarray(labels, dtype=np.int64)]
+    for p in parents:
+        out.append(np.asarray(p, dtype=np.int64)[out[-1]])
+    return out

@@ -1,0 +1,209 @@
+"""overseg.hierarchy: nested levels equal the continued greedy; nesting, connectivity, counts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from overseg import ops
+from overseg.errors import InputError
+from overseg.hierarchy import (
+    RegionGraph,
+    check_counts,
+    check_regularizations,
+    compose,
+    contract,
+    nest,
+)
+from scipy.sparse.csgraph import connected_components
+
+
+def _graph(n=2500, seed=0, k=6, c=2):
+    rng = np.random.default_rng(seed)
+    xyz = rng.random((n, 3)) * np.array([3.0, 3.0, 0.5])
+    edges = ops.knn_edges(xyz, k)
+    feats = np.concatenate([xyz, rng.random((n, c))], axis=1)
+    weights = rng.integers(1, 6, n).astype(np.float64)
+    return edges, feats, weights
+
+
+def contract_ref(edges, labels, feats, weights, edge_weights=None):
+    """Region graph written out with loops and dicts."""
+    s = int(labels.max()) + 1
+    mass = np.zeros(s)
+    acc = np.zeros((s, feats.shape[1]))
+    for i, r in enumerate(labels):
+        mass[r] += weights[i]
+        acc[r] += weights[i] * feats[i]
+    bnd: dict = {}
+    for q, (u, v) in enumerate(edges):
+        a, b = labels[u], labels[v]
+        if a != b:
+            key = (min(a, b), max(a, b))
+            bnd[key] = bnd.get(key, 0.0) + (1.0 if edge_weights is None else edge_weights[q])
+    keys = sorted(bnd)
+    return acc / mass[:, None], mass, np.array(keys, dtype=np.int64).reshape(-1, 2), np.array([bnd[k] for k in keys])
+
+
+def _connected(edges, labels, members):
+    """Every region of `labels` is connected in the node graph."""
+    n = len(labels)
+    keep = labels[edges[:, 0]] == labels[edges[:, 1]]
+    e = edges[keep]
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    # one component per region
+    return len(np.unique(comp)) == members
+
+
+def test_contract_matches_reference():
+    edges, feats, w = _graph(n=600)
+    lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=50)
+    ew = np.random.default_rng(1).random(len(edges))
+    dup = np.concatenate([edges, edges[:, ::-1]])  # directions and duplicates add up
+    g = contract(dup, lab, feats, w, np.concatenate([ew, ew]))
+    mean, mass, pairs, bnd = contract_ref(dup, lab, feats, w, np.concatenate([ew, ew]))
+    np.testing.assert_allclose(g.features, mean, rtol=1e-12)
+    np.testing.assert_allclose(g.weights, mass)
+    np.testing.assert_array_equal(g.edges, pairs)
+    np.testing.assert_allclose(g.boundary, bnd, rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "knobs",
+    [{}, {"boundary_exponent": 1.0}, {"boundary_weight": 0.02}, {"size_exponent": 0.5}],
+    ids=["ward", "boundary_exponent", "boundary_weight", "size_exponent"],
+)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_contracted_greedy_equals_continued_greedy(knobs, seed):
+    """Exact greedy on the nodes to c2 == exact greedy to c1, then on the contracted graph to c2.
+
+    Continuous random features make exact key ties between different pairs (where rounding of
+    the means could pick another order) practically impossible; equal ids break ties the
+    same way in both runs because region ids are ordered by smallest member node.
+    """
+    edges, feats, w = _graph(seed=seed)
+    c1, c2, c3 = 300, 60, 12
+    direct = [ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=c, **knobs) for c in (c1, c2, c3)]
+    g = contract(edges, direct[0], feats, w)
+    parents = nest(g, [c2, c3], **knobs)
+    levels = compose(direct[0], parents)
+    for got, want in zip(levels, direct):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_regularization_levels_equal_continued_greedy():
+    edges, feats, w = _graph(seed=4)
+    regs = [0.002, 0.02, 0.2]
+    direct = [ops.cluster_superpoints(edges, feats, weights=w, regularization=r) for r in regs]
+    parents = nest(contract(edges, direct[0], feats, w), regularization=regs[1:])
+    for got, want in zip(compose(direct[0], parents), direct):
+        np.testing.assert_array_equal(got, want)
+    counts = [int(x.max()) + 1 for x in direct]
+    assert counts[0] > counts[1] > counts[2]
+
+
+def test_boundary_weights_carry_over_with_edge_weights():
+    """Boundary knobs use s_ab: the contracted boundary (summed edge weights) keeps the order."""
+    edges, feats, w = _graph(seed=5)
+    ew = np.random.default_rng(0).integers(1, 4, len(edges)).astype(np.float64)
+    kw = dict(boundary_exponent=1.0)
+    d1 = ops.cluster_superpoints(edges, feats, weights=w, edge_weights=ew, n_superpoints=200, **kw)
+    d2 = ops.cluster_superpoints(edges, feats, weights=w, edge_weights=ew, n_superpoints=40, **kw)
+    p = nest(contract(edges, d1, feats, w, ew), [40], **kw)[0]
+    np.testing.assert_array_equal(p[d1], d2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    n=st.integers(2, 300),
+    seed=st.integers(0, 10_000),
+    counts=st.lists(st.integers(1, 120), min_size=1, max_size=4, unique=True),
+    k=st.integers(1, 5),
+    coarsen=st.sampled_from([None, 1.5]),
+)
+def test_levels_nest_stay_connected_and_hit_counts(n, seed, counts, k, coarsen):
+    counts = sorted(counts, reverse=True)
+    rng = np.random.default_rng(seed)
+    xyz = rng.random((n, 3))
+    if seed % 3 == 0:
+        xyz = np.round(xyz * 3) / 3  # many duplicate points: ties everywhere
+    edges = ops.knn_edges(xyz, min(k, n - 1))
+    feats = xyz if seed % 2 else rng.random((n, 2))
+    first = ops.cluster_superpoints(edges, feats, n_superpoints=min(n, counts[0] * 2))
+    parents = nest(contract(edges, first, feats), counts, coarsen=coarsen)
+    levels = compose(first, parents)
+    n_comp = connected_components(sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)), directed=False)[0]
+    for lvl in range(1, len(levels)):
+        lab, prev = levels[lvl], levels[lvl - 1]
+        s = int(lab.max()) + 1
+        assert np.array_equal(np.unique(lab), np.arange(s))
+        # nested: every finer region lies inside one coarser region
+        assert len(np.unique(np.stack([prev, lab]), axis=1).T) == int(prev.max()) + 1
+        assert _connected(edges, lab, s)
+        target = counts[lvl - 1]
+        prev_count = int(prev.max()) + 1
+        # exact count unless the graph has more components (never merged)
+        assert s == min(prev_count, max(target, n_comp))
+
+
+def test_hits_counts_on_a_voxel_graph():
+    edges, feats, w = _graph(n=4000, seed=7)
+    first = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=800, coarsen=1.5)
+    counts = [400, 100, 25]
+    levels = compose(first, nest(contract(edges, first, feats, w), counts))
+    assert [int(x.max()) + 1 for x in levels] == [800] + counts
+
+
+def test_region_graph_input_from_tiles():
+    """nest() runs on any region statistics, e.g. a superpoint graph stitched from tiles."""
+    edges, feats, w = _graph(n=1500, seed=8)
+    lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=120)
+    ref = contract(edges, lab, feats, w)
+    g = RegionGraph(features=ref.features, weights=ref.weights, edges=ref.edges, boundary=ref.boundary)
+    p = nest(g, [30])[0]
+    np.testing.assert_array_equal(p[lab], ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=30))
+
+
+def test_validation():
+    assert check_counts([2000, 400, 100]) == [2000, 400, 100]
+    with pytest.raises(InputError, match="strictly decreasing"):
+        check_counts([100, 400])
+    with pytest.raises(InputError, match="strictly decreasing"):
+        check_counts([100, 100])
+    with pytest.raises(InputError, match="positive integers"):
+        check_counts([100, 0])
+    with pytest.raises(InputError, match="positive integers"):
+        check_counts([100, 2.5])
+    with pytest.raises(InputError, match="empty"):
+        check_counts([])
+    with pytest.raises(InputError, match="sequence"):
+        check_counts("100")
+    assert check_regularizations([0.1, 1]) == [0.1, 1.0]
+    with pytest.raises(InputError, match="strictly increasing"):
+        check_regularizations([1.0, 0.1])
+    with pytest.raises(InputError, match="finite"):
+        check_regularizations([0.1, float("nan")])
+    edges, feats, w = _graph(n=50)
+    lab = ops.cluster_superpoints(edges, feats, n_superpoints=10)
+    g = contract(edges, lab, feats)
+    with pytest.raises(InputError, match="exactly one"):
+        nest(g)
+    with pytest.raises(InputError, match="exactly one"):
+        nest(g, [5], [0.1])
+    with pytest.raises(InputError, match="RegionGraph"):
+        nest(object(), [5])
+    with pytest.raises(InputError, match="labels"):
+        contract(edges, lab[:-1], feats)
+    with pytest.raises(InputError, match="consecutive"):
+        contract(edges, np.where(lab == 0, 1, lab), feats)
+    with pytest.raises(InputError, match="weights"):
+        contract(edges, lab, feats, -np.ones(len(feats)))
+    with pytest.raises(InputError, match="edges"):
+        contract(np.array([[0, 99]]), lab, feats)
+    with pytest.raises(InputError, match="weights"):
+        RegionGraph(features=g.features, weights=np.zeros(len(g)), edges=g.edges, boundary=g.boundary)
+    empty = contract(np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
+    assert len(empty) == 0 and nest(empty, [3])[0].shape == (0,)
