@@ -207,3 +207,25 @@ def test_validation():
         RegionGraph(features=g.features, weights=np.zeros(len(g)), edges=g.edges, boundary=g.boundary)
     empty = contract(np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
     assert len(empty) == 0 and nest(empty, [3])[0].shape == (0,)
+
+
+def test_feature_scales():
+    edges, feats, w = _graph(n=1200, seed=9)
+    lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=150)
+    g = contract(edges, lab, feats, w)
+    plain = nest(g, [40, 10])
+    c = feats.shape[1]
+    # a uniform multiplier scales every key alike: same levels
+    same = nest(g, [40, 10], feature_scales=[np.full(c, 3.0), None])
+    for a, b in zip(plain, same):
+        np.testing.assert_array_equal(a, b)
+    # per-column multipliers: level l clusters the scaled means
+    scale = np.r_[0.2, 0.2, 0.2, np.ones(c - 3)]
+    got = nest(g, [40], feature_scales=[scale])[0]
+    scaled = RegionGraph(features=g.features * scale, weights=g.weights, edges=g.edges, boundary=g.boundary)
+    np.testing.assert_array_equal(got, nest(scaled, [40])[0])
+    assert not np.array_equal(got, plain[0])
+    with pytest.raises(InputError, match="feature_scales"):
+        nest(g, [40, 10], feature_scales=[scale])
+    with pytest.raises(InputError, match="feature_scales"):
+        nest(g, [40], feature_scales=[np.ones(c + 1)])

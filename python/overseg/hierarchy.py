@@ -218,6 +218,7 @@ def nest(
     boundary_weight: float = 0.0,
     boundary_exponent: float = 0.0,
     coarsen: float | None = None,
+    feature_scales: Sequence[Any] | None = None,
     threads: int = 0,
 ) -> list[np.ndarray]:
     """Coarser and coarser partitions of a region graph, each a union of the previous one.
@@ -240,6 +241,10 @@ def nest(
     size_exponent, boundary_weight, boundary_exponent : the merge-key knobs, as in
         :func:`overseg.ops.cluster_superpoints` (use the values of the finer run).
     coarsen : float, optional
+    feature_scales : one (C,) multiplier (or None) per level, optional
+        Level ``l`` clusters ``features * feature_scales[l]`` (the contracted means are
+        kept unscaled). E.g. :func:`overseg.segment` weakens its xyz columns at coarser
+        levels as a separate run at that count would; all ones = the exact continuation.
     threads : int
 
     Returns
@@ -259,16 +264,28 @@ def nest(
     else:
         stops = [(None, r) for r in check_regularizations(regularization)]
     threads = check_threads(threads)
+    c = graph.features.shape[1]
+    scales: list[np.ndarray | None] = [None] * len(stops)
+    if feature_scales is not None:
+        if len(feature_scales) != len(stops):
+            raise InputError(f"feature_scales: expected one entry per level ({len(stops)}), got {len(feature_scales)}")
+        for lvl, fs in enumerate(feature_scales):
+            if fs is None:
+                continue
+            arr = np.asarray(as_array(fs, "feature_scales"), dtype=np.float64)
+            if arr.shape != (c,) or not np.isfinite(arr).all():
+                raise InputError(f"feature_scales[{lvl}]: expected {c} finite multipliers, got {describe(arr)}")
+            scales[lvl] = arr
     parents = []
     g = graph
-    for target, reg in stops:
+    for (target, reg), scale in zip(stops, scales):
         n = len(g)
         if n == 0:
             parents.append(np.zeros(0, dtype=np.int64))
             continue
         lab = ops.cluster_superpoints(
             g.edges,
-            g.features,
+            g.features if scale is None else g.features * scale,
             weights=g.weights,
             edge_weights=g.boundary,
             n_superpoints=min(target, n) if target is not None else None,
