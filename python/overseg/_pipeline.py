@@ -36,7 +36,7 @@ import os
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -44,6 +44,7 @@ from . import ops
 from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
 from .config import DEFAULT_CONFIG, SegmentConfig
 from .errors import InputError
+from .hierarchy import Hierarchy, check_counts, check_regularizations, nest_voxels
 from .spatial import height_above_ground
 
 __all__ = [
@@ -188,6 +189,11 @@ def _as_features(features: Any, n: int) -> np.ndarray | None:
     if len(arr) != n:
         raise InputError(f"features: expected one row per point ({n}), got {describe(arr)}")
     return arr
+
+
+def _is_level_list(value: Any) -> bool:
+    """A list/tuple/array of per-level values (several nested levels)."""
+    return isinstance(value, (list, tuple, np.ndarray))
 
 
 def _check_count(value: Any, name: str) -> int | None:
@@ -569,7 +575,7 @@ def _details(labels, vlab, vox: _Voxels, edges, voxel_size, mode, stages, cfg) -
 
 def segment(
     points: Any,
-    n_superpoints: int | None = None,
+    n_superpoints: int | Sequence[int] | None = None,
     *,
     voxel_size: float | None = None,
     model: Any = "default",
@@ -579,18 +585,23 @@ def segment(
     return_details: bool = False,
     k: int | None = None,
     resolution: float | None = None,
-    regularization: float | None = None,
+    regularization: float | Sequence[float] | None = None,
     config: SegmentConfig | None = None,
-) -> np.ndarray | Segmentation:
+) -> np.ndarray | list[np.ndarray] | Segmentation | Hierarchy:
     """Partition a point cloud into spatially connected superpoints.
 
     Parameters
     ----------
     points : (N, 3) or (N, 3 + C) array or tensor, float32/float64, or a PointCloud
         Coordinates at any scale (UTM is fine); extra columns are used as features.
-    n_superpoints : int, optional
+    n_superpoints : int or sequence of ints, optional
         Target number of superpoints; the result is within +-10 %. By default the number of
         occupied ``resolution``-metre cubes (about one superpoint per 2 m x 2 m of surface).
+        A strictly decreasing list (finest first, e.g. ``[20000, 4000, 1000]``) gives nested
+        levels from one clustering pass (:mod:`overseg.hierarchy`): level ``l + 1`` is a
+        union of level-``l`` superpoints, every superpoint is connected, every count is hit
+        unless the voxel graph has more connected components. An unsorted list is refused
+        (InputError), not reordered.
     voxel_size : float, optional
         Edge of the voxels the graph is built on (metres). Points in one voxel share an id.
         None (default): :func:`choose_voxel_size` -- chosen from the point density in
@@ -606,21 +617,24 @@ def segment(
     progress : bool
         Show a tqdm bar over the stages.
     return_details : bool
-        Return a :class:`Segmentation` instead of the id array.
+        Return a :class:`Segmentation` instead of the id array (with several levels a
+        :class:`overseg.hierarchy.Hierarchy`: per level labels, centroids, sizes, parents).
     k : int, optional
         Neighbours per voxel in the adjacency graph (default ``config.k``).
     resolution : float, optional
         Metres per superpoint side for the default count (default ``config.resolution``;
         ignored when ``n_superpoints`` or ``regularization`` is given).
-    regularization : float, optional
+    regularization : float or sequence of floats, optional
         Fixed clustering regularisation instead of a target count (locality-preserving:
-        used by :mod:`overseg.tiles` so that tiles agree with an untiled run).
+        used by :mod:`overseg.tiles` so that tiles agree with an untiled run). A strictly
+        increasing list gives nested levels, as a list of counts does.
     config : SegmentConfig, optional
         Every other knob (:mod:`overseg.config`); default :data:`overseg.config.DEFAULT_CONFIG`.
 
     Returns
     -------
-    (N,) int64 ids 0..S-1, or a :class:`Segmentation`.
+    (N,) int64 ids 0..S-1, or a :class:`Segmentation`; with several levels a list of
+    (N,) int64 arrays (finest first) or a :class:`overseg.hierarchy.Hierarchy`.
 
     Raises
     ------
@@ -640,12 +654,27 @@ def segment(
     k = cfg.k if k is None else k
     if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
         raise InputError(f"k: expected a positive integer, got {k!r}")
+    level_counts = level_regs = None
+    if _is_level_list(n_superpoints):
+        level_counts = check_counts(n_superpoints, "n_superpoints")
+        n_superpoints = level_counts[0]
+    if _is_level_list(regularization):
+        level_regs = check_regularizations(regularization, "regularization")
+        regularization = level_regs[0]
+        if not regularization > 0:
+            raise InputError(f"regularization: expected positive values, got {level_regs!r}")
+    if (level_counts is not None or level_regs is not None) and (n_superpoints is not None) == (regularization is not None):
+        raise InputError("n_superpoints/regularization: give the levels as a list in one of them and leave the other out")
     n_superpoints = _check_count(n_superpoints, "n_superpoints")
     if regularization is not None:
         regularization = check_positive(regularization, "regularization")
     model = _check_model(model)
 
-    names = ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster", "propagate"]
+    multi = level_counts is not None or level_regs is not None
+    names = (
+        ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster"]
+        + (["levels"] if multi else []) + ["propagate"]
+    )  # fmt: skip
     stages = _Stages(names, progress and n > 0)
     # the encoder loads first (timed with voxelize): its grid is the default voxel, and a
     # default model that cannot load falls back to geometric mode before any work
@@ -660,6 +689,8 @@ def segment(
 
     if m <= 1:
         vlab = np.zeros(m, dtype=np.int64)
+        n_lv = len(level_counts or level_regs or [0])
+        vlabs, parents = [vlab] * n_lv, [np.zeros(m, dtype=np.int64)] * (n_lv - 1)
         edges = np.zeros((0, 2), dtype=np.int64)
         for s in names[1:-1]:
             stages.done(s)
@@ -690,9 +721,28 @@ def segment(
         stages.done("descriptors")
 
         vlab = _cluster_stage(edges, desc, weights, target, regularization, voxel_size, cfg, threads)
-        del desc, weights
         stages.done("cluster")
+        if multi:
+            # the coarser levels continue the greedy on the contracted graph of the finest
+            xyz_cols = (slice(-3, None) if cfg.model_xyz_weight else None) if net is not None else (
+                slice(0, 3) if cfg.weights.xyz else None)  # fmt: skip
+            counts = None if level_counts is None else [target] + level_counts[1:]
+            vlabs, parents = nest_voxels(edges, desc, weights, vlab, counts, level_regs, xyz_columns=xyz_cols,
+                                         size_exponent=cfg.size_exponent, boundary_weight=cfg.boundary_weight,
+                                         threads=threads)  # fmt: skip
+            stages.done("levels")
+        del desc, weights
 
+    if multi:
+        labels_per_level = [v[vox.inverse] if n else np.zeros(0, dtype=np.int64) for v in vlabs]
+        stages.done("propagate")
+        stages.close()
+        if not return_details:
+            return labels_per_level
+        edges = edges.astype(np.int64, copy=False)  # one copy shared by the levels
+        segs = [_details(lab, v, vox, edges, voxel_size, mode, stages, cfg) for lab, v in zip(labels_per_level, vlabs)]
+        n_lv = len(vlabs)
+        return Hierarchy.from_segmentations(segs, parents, level_counts or [None] * n_lv, level_regs or [None] * n_lv)
     labels = vlab[vox.inverse] if n else np.zeros(0, dtype=np.int64)
     stages.done("propagate")
     stages.close()

@@ -161,7 +161,8 @@ def _add_segment(sub) -> None:
     )
     p.add_argument("input", metavar="IN", help="input point cloud (.las .laz .ply .npy .npz .txt .xyz .csv)")
     p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension)")
-    p.add_argument("--n-superpoints", type=_positive_int, default=None, metavar="N", help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of surface")
+    p.add_argument("--n-superpoints", type=_level_counts, default=None, metavar="N[,N...]", help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of surface. Several strictly decreasing counts (e.g. 20000,4000,1000) give nested levels from one run, written as superpoint_0, superpoint_1, ... ('superpoint' = the finest)")
+    p.add_argument("--graph", metavar="OUT.npz", default=None, help="also write the superpoint graph of every level (overseg.graph.load_graphs reads it)")
     p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m, in geometric mode; the model's grid, 0.2 m for the bundled one, in learned mode)")
     p.add_argument("--model", type=_model_arg, default="default", metavar="PATH|none|default", help="learned encoder checkpoint, 'default' (bundled) or 'none' (geometric features)")
     p.add_argument("--features", default="auto", metavar="LIST", help="comma-separated per-point fields used as features, 'auto' (intensity, colour when present) or 'none'")
@@ -175,14 +176,33 @@ def _add_segment(sub) -> None:
     p.set_defaults(func=_cmd_segment)
 
 
+def _level_counts(text: str) -> int | list[int]:
+    """--n-superpoints: one positive integer, or a comma-separated strictly decreasing list."""
+    parts = [t.strip() for t in text.split(",")]
+    if len(parts) == 1:
+        return _positive_int(text)
+    counts = [_positive_int(t) for t in parts]
+    if any(b >= a for a, b in zip(counts, counts[1:])):
+        raise argparse.ArgumentTypeError(f"expected strictly decreasing counts, finest first (e.g. 20000,4000,1000), got {text!r}")
+    return counts
+
+
 def _cmd_segment(args) -> int:
+    import numpy as np
+
     from . import io
     from ._pipeline import choose_voxel_size, segment
 
     t0 = time.perf_counter()
+    levels = isinstance(args.n_superpoints, list)
+    if args.graph is not None and not args.graph.lower().endswith(".npz"):
+        raise CliError(f"--graph: expected a .npz path, got {args.graph!r}")
+    if args.tile_size is not None and (levels or args.graph is not None):
+        raise CliError("--tile-size: several --n-superpoints levels and --graph need an untiled run (tiled hierarchies are not supported yet)")
     cloud = _read(args.input)
-    feats, _ = _features_from(cloud, args.features)
+    feats, feat_names = _features_from(cloud, args.features)
     n = len(cloud.xyz)
+    det = None
     with _Warnings():
         voxel = args.voxel_size if args.voxel_size is not None else choose_voxel_size(cloud.xyz, model=args.model)
         if args.tile_size is not None:
@@ -204,7 +224,7 @@ def _cmd_segment(args) -> int:
         else:
             if args.scheduler is not None or args.workers is not None:
                 raise CliError("--scheduler/--workers need --tile-size")
-            ids = segment(
+            out = segment(
                 cloud.xyz,
                 args.n_superpoints,
                 voxel_size=voxel,
@@ -212,15 +232,31 @@ def _cmd_segment(args) -> int:
                 features=feats,
                 threads=args.threads,
                 progress=not args.quiet,
+                return_details=args.graph is not None,
             )
+            if args.graph is not None:
+                det = out
+                out = det.labels
+            ids = out[0] if levels else out
+            if levels:
+                for lvl, lab in enumerate(out):
+                    cloud.attributes[f"superpoint_{lvl}"] = lab.astype(np.uint32)
     io.write(args.output, cloud, superpoints=ids)
+    if det is not None:
+        from .graph import graphs_from_details, save_graphs
+
+        graphs = graphs_from_details(det, cloud.xyz, attributes=feats, attribute_names=feat_names,
+                                     labels=_labels_from(cloud, "auto"))  # fmt: skip
+        save_graphs(args.graph, graphs)
     if args.picture:
         from .render import render_bev
 
         labels = _labels_from(cloud, "auto")
         render_bev(cloud.xyz, ids, labels, path=args.picture, threads=args.threads)
-    s = int(ids.max()) + 1 if len(ids) else 0
-    print(f"{n} points -> {s} superpoints ({voxel:g} m voxels) in {time.perf_counter() - t0:.2f} s -> {args.output}")
+    counts = [int(x.max()) + 1 if len(x) else 0 for x in (out if levels else [ids])]
+    what = " / ".join(str(c) for c in counts) + (" nested" if levels else "")
+    print(f"{n} points -> {what} superpoints ({voxel:g} m voxels) in {time.perf_counter() - t0:.2f} s -> {args.output}"
+          + (f", graph -> {args.graph}" if det is not None else ""))  # fmt: skip
     return 0
 
 
@@ -236,7 +272,8 @@ def _add_render(sub) -> None:
     )
     p.add_argument("input", metavar="IN", help="segmented point cloud (e.g. the output of 'overseg segment')")
     p.add_argument("-o", "--output", metavar="OUT.png", required=True, help="PNG to write")
-    p.add_argument("--superpoints", default="superpoint", metavar="FIELD", help="field with superpoint ids (default 'superpoint')")
+    p.add_argument("--superpoints", default="superpoint", metavar="FIELD", help="field with superpoint ids (default 'superpoint'; a level of a nested run: superpoint_1, ...)")
+    p.add_argument("--level", type=_nonneg_int, default=None, metavar="L", help="draw level L of a nested run (the field superpoint_L)")
     p.add_argument("--labels", default="auto", metavar="FIELD", help="semantic label field ('classification' is mapped with the ASPRS default map), 'auto' or 'none'")
     p.add_argument("--pixel-size", type=_positive_float, default=None, metavar="M", help="metres per pixel (default: automatic)")
     p.add_argument("--no-boundaries", action="store_true", help="do not draw superpoint boundaries")
@@ -249,6 +286,8 @@ def _cmd_render(args) -> int:
     from .render import render_bev
 
     cloud = _read(args.input)
+    if args.level is not None:
+        args.superpoints = f"superpoint_{args.level}"
     if args.superpoints not in cloud.attributes:
         raise CliError(f"--superpoints: {args.input} has no field {args.superpoints!r} (fields: {', '.join(sorted(cloud.attributes))})")
     sp = np.asarray(cloud.attributes[args.superpoints]).astype(np.int64)

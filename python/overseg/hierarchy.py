@@ -23,6 +23,7 @@ graph stitched from tiles.
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -33,7 +34,17 @@ from . import ops
 from ._validate import as_array, as_edges, as_float_matrix, check_threads, describe
 from .errors import InputError
 
-__all__ = ["RegionGraph", "contract", "nest", "check_counts", "check_regularizations", "compose"]
+__all__ = [
+    "RegionGraph",
+    "Level",
+    "Hierarchy",
+    "contract",
+    "nest",
+    "nest_voxels",
+    "check_counts",
+    "check_regularizations",
+    "compose",
+]
 
 #: edges processed per chunk in :func:`contract` (bounds the temporaries at ~100 MB)
 CONTRACT_CHUNK = 1 << 22
@@ -78,6 +89,109 @@ class RegionGraph:
             raise InputError(f"boundary: expected shape ({len(self.edges)},) (one per edge), got {describe(self.boundary)}")
         if len(self.boundary) and not (np.isfinite(self.boundary).all() and (self.boundary >= 0).all()):
             raise InputError("boundary: expected finite values >= 0")
+
+
+@dataclass
+class Level:
+    """One level of a hierarchy returned by ``segment(..., return_details=True)``.
+
+    Attributes
+    ----------
+    labels : (N,) int64
+        Superpoint id of every input point, 0..S-1 (numbered by smallest member voxel).
+    voxel_labels : (M,) int64
+        Superpoint id of every voxel.
+    centroids : (S, 3) float64
+        Mean input coordinate of each superpoint's points.
+    sizes : (S,) int64
+        Points per superpoint.
+    parent : (S,) int64 or None
+        Id of each superpoint in the next (coarser) level; None for the coarsest.
+    n_superpoints : int
+        S.
+    target : int or None
+        The requested count (None for a regularization level).
+    regularization : float or None
+        The requested stopping key (None for a count level).
+    """
+
+    labels: np.ndarray
+    voxel_labels: np.ndarray
+    centroids: np.ndarray
+    sizes: np.ndarray
+    parent: np.ndarray | None
+    n_superpoints: int
+    target: int | None = None
+    regularization: float | None = None
+
+    def __len__(self) -> int:
+        return int(len(self.labels))
+
+
+@dataclass
+class Hierarchy:
+    """Nested levels of one :func:`overseg.segment` run, finest first (``return_details=True``).
+
+    ``levels[l + 1]`` is a union of ``levels[l]`` superpoints: ``levels[l].parent`` maps one
+    onto the other, and ``levels[l + 1].voxel_labels == levels[l].parent[levels[l].voxel_labels]``.
+    The voxel graph fields are those of :class:`overseg.Segmentation`.
+    """
+
+    levels: list
+    voxel_inverse: np.ndarray
+    voxel_centroids: np.ndarray
+    voxel_counts: np.ndarray
+    edges: np.ndarray
+    voxel_size: float
+    origin: np.ndarray
+    mode: str
+    timings: dict
+    cpu_timings: dict
+    config: Any = None
+
+    @property
+    def labels(self) -> list:
+        """Per-level (N,) point ids, finest first."""
+        return [lv.labels for lv in self.levels]
+
+    @property
+    def n_superpoints(self) -> list:
+        return [lv.n_superpoints for lv in self.levels]
+
+    def __len__(self) -> int:
+        return int(len(self.voxel_inverse))
+
+    @classmethod
+    def from_segmentations(cls, segs: Sequence[Any], parents: Sequence[np.ndarray], targets: Sequence[Any],
+                           regularizations: Sequence[Any]) -> "Hierarchy":  # fmt: skip
+        """One :class:`Level` per single-level result (sharing one voxel graph)."""
+        first = segs[0]
+        levels = [
+            Level(
+                labels=sg.labels,
+                voxel_labels=sg.voxel_labels,
+                centroids=sg.centroids,
+                sizes=sg.sizes,
+                parent=parents[lvl] if lvl < len(parents) else None,
+                n_superpoints=sg.n_superpoints,
+                target=targets[lvl],
+                regularization=regularizations[lvl],
+            )
+            for lvl, sg in enumerate(segs)
+        ]
+        return cls(
+            levels=levels,
+            voxel_inverse=first.voxel_inverse,
+            voxel_centroids=first.voxel_centroids,
+            voxel_counts=first.voxel_counts,
+            edges=first.edges,
+            voxel_size=first.voxel_size,
+            origin=first.origin,
+            mode=first.mode,
+            timings=first.timings,
+            cpu_timings=first.cpu_timings,
+            config=getattr(first, "config", None),
+        )
 
 
 def _labels(labels: Any, n: int) -> tuple[np.ndarray, int]:
@@ -308,3 +422,50 @@ def compose(labels: np.ndarray, parents: Sequence[np.ndarray]) -> list[np.ndarra
     for p in parents:
         out.append(np.asarray(p, dtype=np.int64)[out[-1]])
     return out
+
+
+def nest_voxels(
+    edges: np.ndarray,
+    descriptors: np.ndarray,
+    weights: np.ndarray,
+    finest: np.ndarray,
+    n_superpoints: Sequence[int] | None = None,
+    regularization: Sequence[float] | None = None,
+    *,
+    xyz_columns: slice | None = None,
+    size_exponent: float = 0.0,
+    boundary_weight: float = 0.0,
+    threads: int = 0,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """All levels of :func:`overseg.segment` from its finest voxel labels.
+
+    ``n_superpoints`` / ``regularization``: every level's count (or key), finest first;
+    ``finest`` is the clustering at the first one. ``xyz_columns``: the descriptor columns
+    holding ``xyz / spatial_scale``; with counts, level ``l`` multiplies them by
+    ``sqrt(count_l / count_0)``, which gives the spatial scale a separate run at
+    ``count_l`` would use (its expected superpoint side). Every coarser level is the exact
+    greedy on the contracted graph of the level before.
+
+    Returns (voxel labels per level, finest included; parents of every level but the last).
+    """
+    stops = n_superpoints if n_superpoints is not None else regularization
+    if stops is None or len(stops) < 2:
+        return [np.asarray(finest, dtype=np.int64)], []
+    graph = contract(edges, finest, descriptors, weights)
+    scales = None
+    if xyz_columns is not None and n_superpoints is not None:
+        scales = []
+        for c in n_superpoints[1:]:
+            sc = np.ones(graph.features.shape[1])
+            sc[xyz_columns] = math.sqrt(c / n_superpoints[0])
+            scales.append(sc)
+    parents = nest(
+        graph,
+        None if n_superpoints is None else n_superpoints[1:],
+        None if regularization is None else regularization[1:],
+        size_exponent=size_exponent,
+        boundary_weight=boundary_weight,
+        feature_scales=scales,
+        threads=threads,
+    )
+    return compose(finest, parents), parents
