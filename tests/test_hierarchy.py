@@ -229,3 +229,147 @@ def test_feature_scales():
         nest(g, [40, 10], feature_scales=[scale])
     with pytest.raises(InputError, match="feature_scales"):
         nest(g, [40], feature_scales=[np.ones(c + 1)])
+
+
+# ---------------------------------------------------------------- overseg.segment with levels
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from overseg import synthetic
+
+    return synthetic.generate_scene("urban", n_points=40_000, seed=3, utm_offset=True)
+
+
+def _voxel_connected(det, lvl) -> bool:
+    lab = det.levels[lvl].voxel_labels
+    return _connected(det.edges, lab, int(lab.max()) + 1)
+
+
+def test_segment_levels_nest_connect_and_hit_counts(scene):
+    import overseg
+
+    counts = [800, 200, 50, 12]
+    det = overseg.segment(scene.xyz, counts, model=None, threads=1, return_details=True)
+    assert isinstance(det, overseg.Hierarchy)
+    assert len(det.levels) == 4
+    for lvl, (lv, c) in enumerate(zip(det.levels, counts)):
+        assert abs(lv.n_superpoints - c) <= 0.1 * c
+        assert lv.target == c and lv.regularization is None
+        assert lv.labels.shape == (len(scene.xyz),) and lv.labels.dtype == np.int64
+        np.testing.assert_array_equal(lv.labels, lv.voxel_labels[det.voxel_inverse])
+        assert lv.sizes.sum() == len(scene.xyz)
+        np.testing.assert_allclose(lv.centroids, np.stack([scene.xyz[lv.labels == i].mean(0) for i in range(lv.n_superpoints)]), atol=1e-6)
+        assert _voxel_connected(det, lvl)
+        if lvl + 1 < len(counts):
+            nxt = det.levels[lvl + 1]
+            np.testing.assert_array_equal(nxt.labels, lv.parent[lv.labels])
+            assert lv.parent.shape == (lv.n_superpoints,)
+        else:
+            assert lv.parent is None
+    # the plain result: one (N,) array per level, equal to the details' labels
+    labs = overseg.segment(scene.xyz, counts, model=None, threads=1)
+    assert isinstance(labs, list) and len(labs) == 4
+    for a, lv in zip(labs, det.levels):
+        np.testing.assert_array_equal(a, lv.labels)
+
+
+def test_finest_level_equals_a_single_level_run(scene):
+    import overseg
+
+    single = overseg.segment(scene.xyz, 600, model=None, threads=1)
+    labs = overseg.segment(scene.xyz, [600, 100], model=None, threads=1)
+    np.testing.assert_array_equal(labs[0], single)
+    assert isinstance(single, np.ndarray) and single.ndim == 1
+
+
+def test_regularization_levels(scene):
+    import overseg
+
+    labs = overseg.segment(scene.xyz[:20000], regularization=[0.01, 0.1, 1.0], model=None, threads=1)
+    counts = [int(x.max()) + 1 for x in labs]
+    assert counts[0] > counts[1] > counts[2] >= 1
+    for fine, coarse in zip(labs, labs[1:]):
+        assert len(np.unique(np.stack([fine, coarse]), axis=1).T) == int(fine.max()) + 1
+
+
+def test_segment_level_validation(scene):
+    import overseg
+
+    xyz = scene.xyz[:2000]
+    with pytest.raises(InputError, match="strictly decreasing"):
+        overseg.segment(xyz, [100, 400], model=None)
+    with pytest.raises(InputError, match="strictly decreasing"):
+        overseg.segment(xyz, [100, 100], model=None)
+    with pytest.raises(InputError, match="positive integers"):
+        overseg.segment(xyz, [100, -1], model=None)
+    with pytest.raises(InputError, match="empty"):
+        overseg.segment(xyz, [], model=None)
+    with pytest.raises(InputError, match="one of them"):
+        overseg.segment(xyz, [100, 10], regularization=0.1, model=None)
+    with pytest.raises(InputError, match="strictly increasing"):
+        overseg.segment(xyz, regularization=[1.0, 0.1], model=None)
+    # one-element list: a list of one level
+    out = overseg.segment(xyz, [50], model=None, threads=1)
+    assert isinstance(out, list) and len(out) == 1 and int(out[0].max()) + 1 == 50
+
+
+def test_tiny_clouds_with_levels():
+    import overseg
+
+    one = overseg.segment(np.zeros((5, 3)), [3, 1], model=None)
+    assert [x.tolist() for x in one] == [[0] * 5, [0] * 5]
+    empty = overseg.segment(np.zeros((0, 3)), [3, 1], model=None, return_details=True)
+    assert [lv.n_superpoints for lv in empty.levels] == [0, 0]
+
+
+def test_graphs_from_segment_details(scene):
+    import overseg
+    from overseg.graph import graphs_from_details
+
+    xyz = scene.xyz[:15000]
+    det = overseg.segment(xyz, [300, 60], model=None, threads=1, return_details=True)
+    graphs = graphs_from_details(det, xyz, labels=scene.labels[:15000])
+    assert [g.n_superpoints for g in graphs] == det.n_superpoints
+    np.testing.assert_array_equal(graphs[0].parent, det.levels[0].parent)
+    for g, lv in zip(graphs, det.levels):
+        np.testing.assert_allclose(g.centroid, lv.centroids, atol=1e-6)
+        np.testing.assert_array_equal(g.size, lv.sizes)
+        src, dst = g.edge_index
+        adjacent = {(int(a), int(b)) for a, b in zip(lv.voxel_labels[det.edges[:, 0]], lv.voxel_labels[det.edges[:, 1]]) if a != b}
+        assert {(int(a), int(b)) for a, b in zip(src, dst)} == adjacent | {(b, a) for a, b in adjacent}
+    single = overseg.segment(xyz, 300, model=None, threads=1, return_details=True)
+    g1 = graphs_from_details(single, xyz)
+    assert len(g1) == 1 and g1[0].n_superpoints == 300
+
+
+def test_cli_levels_graph_and_render(tmp_path, scene):
+    from overseg import io
+    from overseg.cli import main
+    from overseg.graph import load_graphs
+
+    src = tmp_path / "scene.las"
+    cloud = io.PointCloud(xyz=scene.xyz[:20000], attributes={"intensity": (np.arange(20000) % 300).astype(np.uint16)})
+    io.write(src, cloud)
+    out = tmp_path / "out.las"
+    graph = tmp_path / "g.npz"
+    rc = main(["segment", str(src), "-o", str(out), "--n-superpoints", "400,100,25", "--model", "none", "--graph", str(graph), "-q"])
+    assert rc == 0
+    back = io.read(out)
+    assert len(back) == 20000
+    for lvl, c in enumerate([400, 100, 25]):
+        assert int(back.attributes[f"superpoint_{lvl}"].max()) + 1 == c
+    np.testing.assert_array_equal(back.attributes["superpoint"], back.attributes["superpoint_0"])
+    np.testing.assert_array_equal(back.attributes["intensity"], cloud.attributes["intensity"])
+    graphs = load_graphs(graph)
+    assert [g.n_superpoints for g in graphs] == [400, 100, 25]
+    assert graphs[0].attribute_names == ("intensity",)
+    png = tmp_path / "l1.png"
+    assert main(["render", str(out), "-o", str(png), "--level", "1"]) == 0 and png.exists()
+    assert main(["render", str(out), "-o", str(png), "--superpoints", "superpoint_2"]) == 0
+    assert main(["render", str(out), "-o", str(png), "--level", "7"]) == 2
+    with pytest.raises(SystemExit) as exc:  # argparse: the usage error exits with code 2
+        main(["segment", str(src), "-o", str(out), "--n-superpoints", "100,400", "--model", "none"])
+    assert exc.value.code == 2
+    assert main(["segment", str(src), "-o", str(out), "--n-superpoints", "400,100", "--tile-size", "20", "--model", "none"]) == 2
+    assert main(["segment", str(src), "-o", str(out), "--graph", str(tmp_path / "g.txt"), "--model", "none"]) == 2

@@ -16,11 +16,14 @@ __version__ = "0.1.0"
 from ._pipeline import Segmentation, choose_voxel_size, segment
 from .config import DescriptorWeights, SegmentConfig
 from .errors import InputError, OversegError
+from .hierarchy import Hierarchy, Level
 
 __all__ = [
     "InputError",
     "OversegError",
     "Segmentation",
+    "Hierarchy",
+    "Level",
     "SegmentConfig",
     "DescriptorWeights",
     "segment",
