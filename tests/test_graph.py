@@ -290,3 +290,17 @@ def test_to_pyg_without_torch_geometric_names_the_extra(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", fake_import)
     with pytest.raises(ImportError, match=r"overseg\[pyg\]"):
         g.to_pyg()
+
+
+def test_readme_example():
+    """The PyTorch example of the README section runs and its loss goes down."""
+    import re
+    from pathlib import Path
+
+    pytest.importorskip("torch")
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    m = re.search(r"<!-- hierarchy-example -->\n```python\n(.*?)```", text, re.S)
+    assert m, "README: the hierarchy example block is missing"
+    ns: dict = {}
+    exec(compile(m.group(1), "README.md:hierarchy-example", "exec"), ns)
+    assert ns["losses"][-1] < 0.7 * ns["losses"][0]
