@@ -373,3 +373,21 @@ def test_cli_levels_graph_and_render(tmp_path, scene):
     assert exc.value.code == 2
     assert main(["segment", str(src), "-o", str(out), "--n-superpoints", "400,100", "--tile-size", "20", "--model", "none"]) == 2
     assert main(["segment", str(src), "-o", str(out), "--graph", str(tmp_path / "g.txt"), "--model", "none"]) == 2
+
+
+def test_evaluate_nested_rows_and_cost():
+    from overseg import evaluate as ev
+
+    res = ev.evaluate(["synthetic:urban:20000:1"], ["overseg-geometric"], [300, 80], threads=1, nested=True)
+    nested = [r for r in res["results"] if r["method"] == "overseg-geometric-nested"]
+    assert [r["target"] for r in nested] == [300, 80]
+    assert [r["n_superpoints"] for r in nested] == [300, 80]
+    for r in nested:
+        assert 0 <= r["ooa"] <= 100 and 0 <= r["br"] <= 100 and 0 <= r["bp"] <= 100
+    cost = {c["target"]: c for c in res["nesting_cost"]}
+    assert set(cost) == {300, 80}
+    # the finest level is the same clustering as the separate run at that count
+    assert cost[300]["d_ooa"] == 0 and cost[300]["d_br"] == 0 and cost[300]["d_bp"] == 0
+    assert "nesting cost" in ev.to_markdown(res)
+    with pytest.raises(InputError, match="overseg"):
+        ev.evaluate_nested(None, "grid", [10])

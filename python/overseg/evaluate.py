@@ -47,6 +47,8 @@ __all__ = [
     "EvalScene",
     "prepare_scene",
     "evaluate_scene",
+    "evaluate_nested",
+    "nesting_cost",
     "evaluate",
     "summarize",
     "to_markdown",
@@ -327,6 +329,52 @@ def evaluate_scene(
     return row
 
 
+#: suffix of the rows of a nested run (:func:`evaluate_nested`)
+NESTED_SUFFIX = "-nested"
+
+
+def evaluate_nested(sc: EvalScene, method: str, targets: Sequence[int], *, threads: int = 0,
+                    params: dict[str, Any] | None = None) -> list[dict[str, Any]]:  # fmt: skip
+    """Every level of ONE nested ``overseg.segment(xyz, sorted targets)`` run, one row each.
+
+    ``method``: "overseg" or "overseg-geometric". No per-level bisection (one run gives all
+    levels; each count is hit exactly unless the graph has more components). Rows carry the
+    method name with :data:`NESTED_SUFFIX`; ``seconds`` is the whole run's time, on the
+    finest level's row (0 on the others).
+    """
+    from ._pipeline import segment
+
+    if method not in ("overseg", "overseg-geometric"):
+        raise InputError(f"nested: only overseg methods have nested levels, got {method!r}")
+    params = dict(params or {})
+    model = params.pop("model", "default") if method == "overseg" else None
+    params.pop("model", None)
+    counts = sorted({int(t) for t in targets}, reverse=True)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        levels = segment(sc.xyz, counts, model=model, features=sc.features(), threads=threads, **params)
+    seconds = time.perf_counter() - t0
+    rows = []
+    for lvl, (target, lab) in enumerate(zip(counts, levels)):
+        row: dict[str, Any] = {
+            "scene": sc.name,
+            "method": method + NESTED_SUFFIX,
+            "target": int(target),
+            "n_superpoints": _count(lab),
+            "knob": "level",
+            "knob_value": float(lvl),
+            "bisection_runs": 1,
+            "seconds": round(seconds if lvl == 0 else 0.0, 3),
+            "seconds_total": round(seconds if lvl == 0 else 0.0, 3),
+            "n_points": sc.n_points,
+            "n_raw_points": sc.n_raw_points,
+        }
+        row.update(scene_metrics(sc, lab, threads=threads))
+        rows.append(row)
+    return rows
+
+
 def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Micro-averaged metrics per (method, target): raw counts summed over scenes."""
     groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
@@ -366,6 +414,7 @@ def evaluate(
     params: dict[str, dict[str, Any]] | None = None,
     progress: bool = False,
     keep_superpoints: bool = False,
+    nested: bool = False,
 ) -> dict[str, Any]:
     """Evaluate several methods on several scenes at one or several target counts.
 
@@ -375,6 +424,9 @@ def evaluate(
     methods : names from :data:`METHODS`
     n_superpoints : int or sequence of ints (targets; several give curves)
     params : per-method keyword arguments, e.g. ``{"spg": {"backend": "cut-pursuit"}}``
+    nested : also run every overseg method ONCE per scene with all targets as nested levels
+        (:func:`evaluate_nested`): rows ``<method>-nested`` next to the separate runs, and
+        the differences in ``nesting_cost``.
 
     Returns
     -------
@@ -416,6 +468,14 @@ def evaluate(
                     print(f"{sc.name} {m} @{target}: {row['n_superpoints']} sp, OOA {row['ooa']:.2f} "
                           f"BR {row['br']:.2f} BP {row['bp']:.2f} ({row['seconds_total']:.1f} s)",
                           file=sys.stderr, flush=True)
+        for m in methods if nested else ():
+            if not m.startswith("overseg"):
+                continue
+            for row in evaluate_nested(sc, m, targets, threads=threads, params=params.get(m)):
+                rows.append(row)
+                if progress:
+                    print(f"{sc.name} {row['method']} @{row['target']}: {row['n_superpoints']} sp, OOA {row['ooa']:.2f} "
+                          f"BR {row['br']:.2f} BP {row['bp']:.2f}", file=sys.stderr, flush=True)
     out = {
         "protocol": {"grid": grid, "k": k, "edges": "directed kNN i->j", "tolerance_edges": 1,
                      "count_tolerance": tolerance, "label_field": label_field,
@@ -427,6 +487,8 @@ def evaluate(
         "results": rows,
         "summary": summarize(rows),
     }
+    if nested:
+        out["nesting_cost"] = nesting_cost(out["summary"])
     if keep_superpoints:
         out["_superpoints"] = sps
         out["_scenes"] = prepared
@@ -434,6 +496,22 @@ def evaluate(
 
 
 # ---------------------------------------------------------------- reporting
+
+
+def nesting_cost(summary: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Nested minus separate runs (micro-averaged OOA / BR / BP points) per method and target."""
+    sep = {(s["method"], s["target"]): s for s in summary}
+    out = []
+    for s in summary:
+        if not s["method"].endswith(NESTED_SUFFIX):
+            continue
+        base = sep.get((s["method"][: -len(NESTED_SUFFIX)], s["target"]))
+        if base is None:
+            continue
+        out.append({"method": base["method"], "target": s["target"],
+                    **{f"d_{k}": s[k] - base[k] for k in ("ooa", "br", "bp")},
+                    "superpoints_nested": s["mean_superpoints"], "superpoints_separate": base["mean_superpoints"]})  # fmt: skip
+    return out
 
 
 def to_markdown(result: dict[str, Any], *, per_scene: bool = True) -> str:
@@ -444,6 +522,13 @@ def to_markdown(result: dict[str, Any], *, per_scene: bool = True) -> str:
     for s in result["summary"]:
         lines.append(f"| {s['method']} | {s['target']} | {s['ooa']:.2f} | {s['br']:.2f} | {s['bp']:.2f} | "
                      f"{s['mean_superpoints']:.0f} | {s['scenes']} | {s['seconds']:.1f} |")
+    if result.get("nesting_cost"):
+        lines.append("")
+        lines.append("| nesting cost: method | target | OOA nested - separate | BR | BP | superpoints nested / separate |")
+        lines.append("|---|---|---|---|---|---|")
+        for c in result["nesting_cost"]:
+            lines.append(f"| {c['method']} | {c['target']} | {c['d_ooa']:+.2f} | {c['d_br']:+.2f} | {c['d_bp']:+.2f} | "
+                         f"{c['superpoints_nested']:.0f} / {c['superpoints_separate']:.0f} |")
     if per_scene:
         lines.append("")
         lines.append("| scene | method | target | superpoints | OOA | BR | BP | knob | seconds |")
@@ -740,6 +825,9 @@ def add_cli(subparsers) -> None:
     p.add_argument("--model", default="default", help="model of the 'overseg' method (default: bundled weights)")
     p.add_argument("--spg-backend", default="native", choices=["native", "cut-pursuit", "auto"],
                    help="l0 solver of the spg baseline (default native)")
+    p.add_argument("--nested", action="store_true",
+                   help="also run each overseg method once with all targets as nested levels and report "
+                        "every level next to the separate runs (nesting cost table)")
     p.add_argument("--json", metavar="OUT", help="write all results as JSON")
     p.add_argument("--markdown", metavar="OUT", help="write the tables as markdown")
     p.add_argument("--curves", metavar="PNG", help="draw BR/OOA/BP against the count (several targets)")
@@ -761,7 +849,7 @@ def _cmd_evaluate(args) -> int:
     result = evaluate(
         args.scenes, args.methods, args.n_superpoints, label_field=args.label_field, label_map=args.label_map,
         grid=args.grid, k=args.k, tolerance=args.tolerance, threads=args.threads, params=params,
-        progress=not args.quiet, keep_superpoints=bool(args.figures),
+        progress=not args.quiet, keep_superpoints=bool(args.figures), nested=args.nested,
     )
     md = to_markdown(result)
     print(md, end="")
