@@ -391,3 +391,35 @@ def test_evaluate_nested_rows_and_cost():
     assert "nesting cost" in ev.to_markdown(res)
     with pytest.raises(InputError, match="overseg"):
         ev.evaluate_nested(None, "grid", [10])
+
+
+def test_region_graph_from_tile_sums_equals_contract():
+    """Partial sums per 'tile' (a tiled run's hand-over) rebuild the contracted graph exactly."""
+    from overseg.hierarchy import region_graph_from_sums
+
+    edges, feats, w = _graph(n=2000, seed=11)
+    lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=150)
+    ref = contract(edges, lab, feats, w)
+    rng = np.random.default_rng(0)
+    tile = rng.integers(0, 4, len(feats))  # arbitrary tiles: regions are cut by them
+    ids, ws, sums, pairs, bnd = [], [], [], [], []
+    for t in range(4):
+        inside = tile == t
+        r, inv = np.unique(lab[inside], return_inverse=True)
+        ids.append(r)
+        ws.append(np.bincount(inv, weights=w[inside]))
+        sums.append(np.stack([np.bincount(inv, weights=(w * feats[:, c])[inside]) for c in range(feats.shape[1])], 1))
+        # each tile reports the edges whose first node it owns, with its label pairs and counts
+        own = edges[tile[edges[:, 0]] == t]
+        la, lb = lab[own[:, 0]], lab[own[:, 1]]
+        pr, cnt = np.unique(np.stack([lb, la], 1), axis=0, return_counts=True)  # direction does not matter
+        pairs.append(pr)
+        bnd.append(cnt.astype(float))
+    g = region_graph_from_sums(np.concatenate(ids), np.concatenate(ws), np.concatenate(sums), np.concatenate(pairs), np.concatenate(bnd))
+    np.testing.assert_allclose(g.features, ref.features, rtol=1e-12)
+    np.testing.assert_allclose(g.weights, ref.weights)
+    np.testing.assert_array_equal(g.edges, ref.edges)
+    np.testing.assert_allclose(g.boundary, ref.boundary)
+    np.testing.assert_array_equal(nest(g, [40])[0], nest(ref, [40])[0])
+    with pytest.raises(InputError, match="contribution"):
+        region_graph_from_sums([0, 2], [1.0, 1.0], np.ones((2, 1)), np.zeros((0, 2), dtype=int))

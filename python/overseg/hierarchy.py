@@ -39,6 +39,7 @@ __all__ = [
     "Level",
     "Hierarchy",
     "contract",
+    "region_graph_from_sums",
     "nest",
     "nest_voxels",
     "check_counts",
@@ -279,6 +280,68 @@ def contract(
     bnd = np.bincount(inv.reshape(-1), weights=np.concatenate(kw) if ew is not None and kw else None, minlength=len(uniq))
     pairs = np.stack([uniq // max(s, 1), uniq % max(s, 1)], axis=1) if len(uniq) else np.zeros((0, 2), dtype=np.int64)
     return RegionGraph(features=mean, weights=mass, edges=pairs, boundary=bnd.astype(np.float64))
+
+
+def region_graph_from_sums(
+    region_ids: Any,
+    weights: Any,
+    weighted_feature_sums: Any,
+    pairs: Any,
+    boundary: Any = None,
+    *,
+    n_regions: int | None = None,
+) -> RegionGraph:
+    """A :class:`RegionGraph` from partial sums, e.g. one contribution per tile of a tiled run.
+
+    Parameters
+    ----------
+    region_ids : (K,) integer array
+        Global region id of each contribution (repeats add up: a region cut by tile borders
+        has one row per tile).
+    weights : (K,) floats > 0
+        Summed node weight of the contribution.
+    weighted_feature_sums : (K, C) floats
+        ``sum(w_i f_i)`` over the contribution's nodes.
+    pairs : (P, 2) integer array
+        Adjacent region pairs, any direction, repeats add up (one row per node edge, or
+        per tile with the tile's count in ``boundary``); self-pairs are dropped.
+    boundary : (P,) floats >= 0, optional
+        Boundary weight of each row (default 1).
+    n_regions : int, optional
+        Number of regions (default ``max(region_ids) + 1``); every id must have a contribution.
+    """
+    ids = as_array(region_ids, "region_ids")
+    if ids.ndim != 1 or not (np.issubdtype(ids.dtype, np.integer) or ids.size == 0):
+        raise InputError(f"region_ids: expected (K,) integer ids, got {describe(ids)}")
+    ids = ids.astype(np.int64, copy=False)
+    k = len(ids)
+    if k and int(ids.min()) < 0:
+        raise InputError("region_ids: expected ids >= 0")
+    s = int(n_regions) if n_regions is not None else (int(ids.max()) + 1 if k else 0)
+    if k and int(ids.max()) >= s:
+        raise InputError(f"region_ids: expected ids < n_regions={s}")
+    w = np.asarray(as_array(weights, "weights"), dtype=np.float64)
+    if w.shape != (k,):
+        raise InputError(f"weights: expected shape ({k},), got {describe(w)}")
+    fs = as_float_matrix(weighted_feature_sums, "weighted_feature_sums").astype(np.float64, copy=False)
+    if len(fs) != k:
+        raise InputError(f"weighted_feature_sums: expected {k} rows, got {describe(fs)}")
+    mass = np.bincount(ids, weights=w, minlength=s)
+    if s and not (mass > 0).all():
+        raise InputError("region_ids: every region needs a contribution with a positive weight")
+    mean = np.stack([np.bincount(ids, weights=fs[:, c], minlength=s) for c in range(fs.shape[1])], axis=1)
+    mean = mean.reshape(s, fs.shape[1]) / np.maximum(mass, np.finfo(np.float64).tiny)[:, None]
+    pr = as_edges(pairs, "pairs", n_nodes=s)
+    b = np.ones(len(pr)) if boundary is None else np.asarray(as_array(boundary, "boundary"), dtype=np.float64)
+    if b.shape != (len(pr),):
+        raise InputError(f"boundary: expected shape ({len(pr)},), got {describe(b)}")
+    keep = pr[:, 0] != pr[:, 1]
+    pr, b = pr[keep], b[keep]
+    key = np.minimum(pr[:, 0], pr[:, 1]) * max(s, 1) + np.maximum(pr[:, 0], pr[:, 1])
+    uniq, inv = np.unique(key, return_inverse=True)
+    bnd = np.bincount(inv.reshape(-1), weights=b, minlength=len(uniq))
+    edges = np.stack([uniq // max(s, 1), uniq % max(s, 1)], axis=1) if len(uniq) else np.zeros((0, 2), dtype=np.int64)
+    return RegionGraph(features=mean, weights=mass, edges=edges, boundary=bnd)
 
 
 def _is_number(v: Any) -> bool:
