@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -32,3 +33,26 @@ def cpu_model(fallback: str) -> str:
     except OSError:
         pass
     return fallback
+
+
+def machine_line() -> str:
+    """CPU, cores, RAM, OS and Python of this machine, for the 'machine:' line of RESULTS.md."""
+    cpu = cpu_model(platform.processor() or "unknown CPU")
+    try:
+        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+        mem_s = f", {mem:.0f} GiB RAM"
+    except (ValueError, OSError):
+        mem_s = ""
+    return f"{cpu}, {os.cpu_count()} logical cores{mem_s}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+
+
+def save_synthetic_scene(folder: str, n_points: int, seed: int) -> tuple[str, int]:
+    """The urban synthetic scene (UTM offsets) as float64 ``folder/scene.npy``: (path, point count)."""
+    sys.path.insert(0, str(REPO / "python"))
+    import numpy as np
+    from overseg import synthetic
+
+    cloud = synthetic.generate_scene("urban", n_points=n_points, seed=seed, utm_offset=True)
+    path = os.path.join(folder, "scene.npy")
+    np.save(path, np.ascontiguousarray(cloud.xyz, dtype=np.float64))
+    return path, len(cloud.xyz)

@@ -22,13 +22,13 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import os
-import platform
 import sys
 import tempfile
 from pathlib import Path
 
 from _bench_common import child as _child
-from _bench_common import cpu_model
+from _bench_common import machine_line as _machine
+from _bench_common import save_synthetic_scene
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -70,16 +70,6 @@ print(json.dumps(out))
 """
 
 
-def _machine() -> str:
-    cpu = cpu_model(platform.processor() or "unknown CPU")
-    try:
-        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-        mem_s = f", {mem:.0f} GiB RAM"
-    except (ValueError, OSError):
-        mem_s = ""
-    return f"{cpu}, {os.cpu_count()} logical cores{mem_s}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=10_000_000)
@@ -89,16 +79,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
     args = ap.parse_args(argv)
 
-    sys.path.insert(0, str(REPO / "python"))
-    import numpy as np
-    from overseg import synthetic
-
-    cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed, utm_offset=True)
     with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "scene.npy")
-        np.save(path, np.ascontiguousarray(cloud.xyz, dtype=np.float64))
-        n = len(cloud.xyz)
-        del cloud
+        path, n = save_synthetic_scene(tmp, args.points, args.seed)
         res = {m: _child(CHILD, path, str(args.threads), m, args.levels) for m in ("single", "hierarchy", "separate", "graph")}
 
     single, hier, sep, gr = res["single"], res["hierarchy"], res["separate"], res["graph"]

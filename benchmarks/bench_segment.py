@@ -24,14 +24,13 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import os
-import platform
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from _bench_common import child as _child
-from _bench_common import cpu_model
+from _bench_common import machine_line as _machine
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -89,16 +88,6 @@ print(json.dumps({"voxelize": t1 - t0, "knn": t2 - t1, "total": t2 - t0,
                   "cpu": {"voxelize": c1 - c0, "knn": c2 - c1, "total": c2 - c0}, "n_voxels": int(len(uniq)),
                   "rss_input_kb": rss0, "peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
-
-
-def _machine() -> str:
-    cpu = cpu_model(platform.processor() or "unknown CPU")
-    try:
-        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-        mem_s = f", {mem:.0f} GiB RAM"
-    except (ValueError, OSError):
-        mem_s = ""
-    return f"{cpu}, {os.cpu_count()} logical cores{mem_s}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
 
 
 def main(argv=None) -> int:
