@@ -18,6 +18,8 @@ Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
    available, a warning names the fallback and the geometric descriptors are used.
 4. ``cluster_superpoints`` on the voxel graph with the voxel point counts as weights: every
    superpoint is connected in the voxel graph and the count is within +-10 % of the target.
+   With a list of counts (or regularizations), the coarser levels continue the greedy on the
+   contracted graph of the finest level (:mod:`overseg.hierarchy`): nested, connected levels.
 5. Voxel ids are propagated back to every input point (the voxel inverse): no point is lost.
 
 Every knob comes from a frozen :class:`overseg.config.SegmentConfig` (``config=``); the
