@@ -304,3 +304,16 @@ def test_readme_example():
     ns: dict = {}
     exec(compile(m.group(1), "README.md:hierarchy-example", "exec"), ns)
     assert ns["losses"][-1] < 0.7 * ns["losses"][0]
+
+
+def test_edge_order_direction_and_duplicates_do_not_matter():
+    xyz, grid, edges, _, vlab = _cloud(n=500, n_sp=20, seed=5)
+    ref = superpoint_graphs(xyz, vlab, edges, node_of_point=grid.inverse, node_xyz=grid.means)[0]
+    rng = np.random.default_rng(0)
+    messy = np.concatenate([edges, edges[:, ::-1], edges[rng.integers(0, len(edges), 50)]])[rng.permutation(2 * len(edges) + 50)]
+    got = superpoint_graphs(xyz, vlab, messy, node_of_point=grid.inverse, node_xyz=grid.means)[0]
+    for k, v in ref.to_dict().items():
+        if v.dtype.kind == "f":
+            np.testing.assert_allclose(got.to_dict()[k], v, rtol=1e-12, atol=1e-12)
+        else:
+            np.testing.assert_array_equal(got.to_dict()[k], v)

@@ -335,7 +335,9 @@ def _finest_stats(
     cross = (la != lb) & (u != v)
     u, v, la, lb = u[cross], v[cross], la[cross], lb[cross]
     m = len(node_sp)
-    nkey = np.unique(np.minimum(u, v).astype(np.int64) * m + np.maximum(u, v))
+    nkey = np.minimum(u, v).astype(np.int64) * m + np.maximum(u, v)
+    if not (nkey[1:] > nkey[:-1]).all():  # sorted unique pairs (knn_graph's) need no hashing
+        nkey = np.unique(nkey)
     u, v = nkey // m, nkey % m
     la, lb = node_sp[u], node_sp[v]
     swap = la > lb
