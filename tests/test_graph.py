@@ -252,6 +252,8 @@ def test_bad_inputs_raise_input_error():
         superpoint_graph(xyz, np.zeros(10, dtype=int), edges, attributes=np.zeros((9, 1)))
     with pytest.raises(InputError, match="labels"):
         superpoint_graph(xyz, np.zeros(10, dtype=int), edges, labels=np.zeros(10))
+    with pytest.raises(InputError, match="has no point"):
+        superpoint_graph(xyz, np.r_[np.zeros(5, dtype=int), np.full(5, 2)], edges)
     with pytest.raises(InputError, match="parents"):
         superpoint_graphs(xyz, np.zeros(10, dtype=int), edges, parents=[np.zeros(2, dtype=int)])
 

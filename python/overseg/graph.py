@@ -304,6 +304,8 @@ def _finest_stats(
     n_classes: int,
 ) -> _Stats:
     count = np.bincount(point_sp, minlength=s).astype(np.float64)
+    if s and not (count > 0).all():
+        raise InputError(f"node_labels: superpoint {int(np.argmin(count))} has no point (ids must be 0..S-1, each with points)")
     safe = np.maximum(count, 1.0)
     mean = np.stack([np.bincount(point_sp, weights=rel[:, a], minlength=s) for a in range(3)], axis=1) / safe[:, None]
     d = rel - mean[point_sp]
