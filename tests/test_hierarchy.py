@@ -423,3 +423,16 @@ def test_region_graph_from_tile_sums_equals_contract():
     np.testing.assert_array_equal(nest(g, [40])[0], nest(ref, [40])[0])
     with pytest.raises(InputError, match="contribution"):
         region_graph_from_sums([0, 2], [1.0, 1.0], np.ones((2, 1)), np.zeros((0, 2), dtype=int))
+
+
+@pytest.mark.slow
+def test_levels_in_learned_mode(scene):
+    """Model mode: the xyz columns appended to the embeddings are the ones rescaled per level."""
+    import overseg
+
+    pytest.importorskip("torch")
+    det = overseg.segment(scene.xyz[:20000], [200, 50, 10], threads=1, return_details=True)
+    assert det.mode == "model" and det.n_superpoints == [200, 50, 10]
+    for fine, coarse in zip(det.levels, det.levels[1:]):
+        np.testing.assert_array_equal(coarse.voxel_labels, fine.parent[fine.voxel_labels])
+    assert all(_voxel_connected(det, lvl) for lvl in range(3))
