@@ -1,19 +1,22 @@
 """Benchmark of learned-mode segmentation: ``overseg.segment(points, model=...)``.
 
     python benchmarks/bench_model.py [--points 10000000] [--threads 2] [--model default] [--no-append]
-    python benchmarks/bench_model.py --card [--model PATH]     # model-card comparison
+    python benchmarks/bench_model.py --scene ../shared/data/more/lidarhd_semis_0299_6802.laz   # a real file
+    python benchmarks/bench_model.py --card [--split test] [--model PATH]     # model-card comparison
 
-Speed mode: an urban synthetic scan (overseg.synthetic, UTM-like offsets) is generated once
-and saved to a temporary .npy; a fresh subprocess loads it and runs
-``segment(xyz, model=MODEL, threads=T, return_details=True)``, so its peak RSS
+Speed mode: an urban synthetic scan (overseg.synthetic, UTM-like offsets; or the file given
+with ``--scene``) is saved to a temporary .npy; for ``model=MODEL`` and then for geometric
+mode (``model=None``, the reference, same run) a fresh subprocess loads it and runs
+``segment(xyz, model=..., threads=T, return_details=True)``, so its peak RSS
 (``ru_maxrss``) belongs to the pipeline (it includes the input array). The time of the
 encoder alone (``overseg.model.embed`` on the voxel centroids) is reported from the stage
 timings ("embed") and, separately, by wrapping ``overseg.model.embed`` in the child
 (wall and CPU time, peak RSS before and after it). With ``--points`` below 10M the 10M figure is extrapolated
 linearly and the section says so.
 
-Card mode: the model-card numbers. The held-out ALS files (never in the training set) are
-evaluated with the protocol of :mod:`overseg.evaluate` (0.05 m voxel sampling, k=20 directed
+Card mode: the model-card numbers. The held-back files of ``--split`` (``val``: used to
+choose the epoch and the embedding weight; ``test``: reported only; never in the training
+set) are evaluated with the protocol of :mod:`overseg.evaluate` (0.05 m voxel sampling, k=20 directed
 graph, tolerance 1, ~1050 superpoints per file reached by bisecting each method's count,
 micro-averaged) for ``model=MODEL`` and ``model=None`` (geometric mode).
 
@@ -38,11 +41,20 @@ from _bench_common import cpu_model
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 SHARED = Path(os.environ.get("OVERSEG_SHARED_DATA", REPO.parent / "shared" / "data"))
-HELD_OUT = (
-    "ign_lidarhd/pdaltools__test_data_77055_627760_LA93_IGN69.laz",
-    "ahn/ahn_2397_9705.laz",
-    "lastools/house.laz",
-)
+#: held-back files of the bundled model (whole files, never in its training set)
+HELD_OUT = {
+    "val": (
+        "ign_lidarhd/pdaltools__test_data_77055_627760_LA93_IGN69.laz",
+        "ahn/ahn_2397_9705.laz",
+        "lastools/house.laz",
+    ),
+    "test": (
+        "more/pyfor_forest.laz",
+        "more/lidarhd_semis_0299_6802.laz",
+        "more/lidR_topography.laz",
+        "more/lidarprod_870000_6618000.laz",
+    ),
+}
 
 CHILD = r"""
 import json, resource, sys, time
@@ -95,13 +107,23 @@ def speed(args, argv) -> int:
     import numpy as np
     from overseg import synthetic
 
-    cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed, utm_offset=True)
+    if args.scene:
+        from overseg import io
+
+        cloud = io.read(args.scene)
+        scene_desc = f"file {os.path.basename(args.scene)}"
+    else:
+        cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed, utm_offset=True)
+        scene_desc = f"overseg.synthetic urban (seed {args.seed}, UTM offsets)"
+    xy = np.asarray(cloud.xyz[:, :2], dtype=np.float64)
+    footprint = float(np.prod(xy.max(0) - xy.min(0))) if len(xy) else 0.0
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "scene.npy")
         np.save(path, np.ascontiguousarray(cloud.xyz, dtype=np.float64))
         n = len(cloud.xyz)
         del cloud
         res = _child(CHILD, path, str(args.threads), args.model)
+        ref = _child(CHILD, path, str(args.threads), "none") if args.model != "none" else None
     tm = res["timings"]
     ctm = res.get("cpu_timings", {})
     emb = res.get("embed") or {}
@@ -119,6 +141,14 @@ def speed(args, argv) -> int:
                          f"{v - emb['wall']:.2f} / {ctm.get(k, float('nan')) - emb['cpu']:.2f}"))
     rows.append(("**total**", f"**{res['wall']:.2f} / {res.get('cpu', float('nan')):.2f}**"))
     rows.append(("peak RSS (GiB, incl. input array)", f"{gib:.2f}"))
+    rows.append(("microseconds per point / per voxel (wall)",
+                 f"{1e6 * res['wall'] / max(n, 1):.2f} / {1e6 * res['wall'] / max(res['n_voxels'], 1):.2f}"))
+    if ref is not None:
+        rows.append((f"geometric mode (model=None, voxel {ref['voxel_size']:g} m, {ref['n_voxels']:,} voxels), same run: total",
+                     f"{ref['wall']:.2f} / {ref.get('cpu', float('nan')):.2f}"))
+        rows.append(("geometric mode peak RSS (GiB)", f"{ref['peak_rss_kb'] / 2**20:.2f}"))
+        rows.append(("geometric mode microseconds per point / per voxel (wall)",
+                     f"{1e6 * ref['wall'] / max(n, 1):.2f} / {1e6 * ref['wall'] / max(ref['n_voxels'], 1):.2f}"))
     if emb:
         rows.append(("peak RSS before / after embed (GiB)",
                      f"{emb['rss_before_kb'] / 2**20:.2f} / {emb['rss_after_kb'] / 2**20:.2f}"))
@@ -131,14 +161,15 @@ def speed(args, argv) -> int:
         f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         f"- machine: {_machine()}",
         f"- command: `{cmd.strip()}`",
-        f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets); segment voxel {res.get('voxel_size', 0.1):g} m -> "
+        f"- scene: {scene_desc}, {n:,} points over a {footprint / 1e6:.3g} km2 footprint; segment voxel {res.get('voxel_size', 0.1):g} m -> "
         f"{res['n_voxels']:,} voxels, {res['n_superpoints']:,} superpoints, mode {res['mode']}",
-        "- the encoder runs in the 'embed' stage (overseg.model.embed, tiled)",
+        "- a PTv3 encoder runs in the 'embed' stage (overseg.model.embed, tiled); the hybrid encoder in "
+        "'descriptors' (its inputs and MLP, next to the geometric columns)",
     ]
-    if extrap:
+    if extrap and not args.scene:
         lines.append(f"- 10M points NOT measured: linear extrapolation x{scale:.1f} gives ~{est:.0f} s "
                      f"(target <= 30 s -> {'met' if est <= 30 else 'NOT met'}); RSS grows roughly linearly too")
-    else:
+    elif not args.scene:
         lines.append(f"- targets (10M points, 2 cores): <= 30 s -> {'met' if res['wall'] <= 30 else 'NOT met'}; "
                      f"peak RSS <= 4 GB (3.73 GiB) -> {'met' if gib <= 3.73 else 'NOT met'}")
     if emb:
@@ -153,7 +184,8 @@ def card(args, argv) -> int:
     sys.path.insert(0, str(REPO / "python"))
     from overseg.evaluate import evaluate
 
-    scenes = [str(SHARED / f) for f in HELD_OUT]
+    held = HELD_OUT[args.split]
+    scenes = [str(SHARED / f) for f in held]
     missing = [s for s in scenes if not os.path.exists(s)]
     if missing:
         raise SystemExit(f"held-out files not found: {missing}")
@@ -164,12 +196,12 @@ def card(args, argv) -> int:
     cmd = "python benchmarks/bench_model.py " + " ".join(argv if argv is not None else sys.argv[1:])
     lines = [
         "",
-        f"## bench_model --card: learned ({args.model}) vs geometric on the held-out ALS files",
+        f"## bench_model --card: learned ({args.model}) vs geometric on the held-back {args.split.upper()} files",
         "",
         f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         f"- machine: {_machine()}",
         f"- command: `{cmd.strip()}` ({wall:.0f} s)",
-        f"- files: {', '.join(HELD_OUT)}; protocol of overseg.evaluate (0.05 m sampling, k=20 directed graph, "
+        f"- files: {', '.join(held)}; protocol of overseg.evaluate (0.05 m sampling, k=20 directed graph, "
         f"tolerance 1, target {args.n_superpoints} superpoints per file, micro-averaged)",
         "",
         "| method | OOA | BR | BP | mean superpoints |",
@@ -197,7 +229,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--model", default="default", help="'default', a checkpoint path, or 'none'")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--card", action="store_true", help="held-out comparison for the model card")
+    ap.add_argument("--scene", default=None, help="speed mode: time this point cloud file instead of a synthetic scan")
+    ap.add_argument("--card", action="store_true", help="held-back comparison for the model card")
+    ap.add_argument("--split", default="val", choices=sorted(HELD_OUT), help="card mode: which held-back files")
     ap.add_argument("--n-superpoints", type=int, default=1050)
     ap.add_argument("--json", default=None, help="card mode: also write the results here")
     ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")

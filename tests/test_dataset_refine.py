@@ -160,3 +160,70 @@ def test_graph_and_empty():
     assert empty.n_regions == 0 and len(empty.region) == 0
     with pytest.raises(ValueError, match="labels"):
         refine_regions(pts, np.array([0, 0, 0]), np.array([1, 1]))
+
+
+def _sparse_scene(rng, spacing=1.8):
+    """A 0.3 pts/m2-like scan: ground plus a roof 6 m up, points ~1.8 m apart."""
+    g = np.arange(0.0, 60.0, spacing)
+    gx, gy = np.meshgrid(g, g)
+    pts = np.stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)], 1)
+    pts[:, :2] += rng.uniform(-0.2, 0.2, (len(pts), 2))
+    roof = (pts[:, 0] > 20) & (pts[:, 0] < 40) & (pts[:, 1] > 20) & (pts[:, 1] < 40)
+    pts[roof, 2] = 6.0
+    return pts.astype(np.float32), roof.astype(np.int64)
+
+
+def test_sparse_scan_graph_follows_spacing_and_leaves_no_singletons():
+    rng = np.random.default_rng(3)
+    pts, labels = _sparse_scene(rng)
+    lifted = np.zeros(len(pts), np.int64)
+    fixed = refine_regions(pts, lifted, labels, min_region=20)
+    assert fixed.small_share > 0.9  # a 1 m graph over 1.8 m spacing: (almost) all singletons
+    res = refine_regions(pts, lifted, labels, min_region=20, spacing_factor=3.0, drop_small=True)
+    assert res.radius > 1.0 and res.small_share == 0.0
+    assert res.n_regions == 2 and (res.region >= 0).all()
+    for value in (0, 1):
+        assert len(np.unique(res.region[labels == value])) == 1
+
+
+def test_unlabeled_points_join_a_neighbouring_region():
+    rng = np.random.default_rng(4)
+    pts = rng.uniform([0, 0, 0], [10, 10, 0.1], (2000, 3)).astype(np.float32)
+    labels = np.zeros(len(pts), np.int64)
+    lifted = np.where(pts[:, 0] < 5, 0, 1)
+    # the whole of mask 1 is unlabeled (e.g. class 1 "unclassified"): it must not end as
+    # singletons or a class of its own, but take the label of the neighbouring region
+    labels[lifted == 1] = -1
+    res = refine_regions(pts, lifted, labels, min_region=20, spacing_factor=3.0, drop_small=True)
+    assert (res.region >= 0).all()
+    assert res.small_share == 0.0
+    sizes = np.bincount(res.region)
+    assert sizes.min() >= 20
+    # unlabeled points reached only through another region take its label: one region or
+    # two (split by the mask), never a fragment
+    assert res.n_regions <= 2
+    # with the old behaviour (propagate within the region only) mask 1 is a class of its own
+    old = refine_regions(pts, lifted, labels, min_region=20, unlabeled="class")
+    assert old.n_regions == 2
+
+
+def test_fragments_without_a_same_label_neighbour_are_dropped_from_the_loss():
+    rng = np.random.default_rng(2)
+    big = rng.uniform([0, 0, 0], [5, 5, 0.2], (400, 3))
+    lone = rng.uniform([0, 0, 30.0], [0.2, 0.2, 30.1], (5, 3))  # far above: no region to join
+    other = rng.uniform([0, 0, 0.5], [0.2, 0.2, 0.6], (5, 3))  # other label, touching the big one
+    pts = np.concatenate([big, lone, other]).astype(np.float32)
+    labels = np.r_[np.zeros(405, np.int64), np.ones(5, np.int64)]
+    lifted = np.zeros(len(pts), np.int64)
+    res = refine_regions(pts, lifted, labels, min_region=20, drop_small=True)
+    assert (res.region[400:] == -1).all() and (res.region[:400] >= 0).all()
+    assert res.n_small_points == 10 and abs(res.small_share - 10 / 410) < 1e-12
+    keep = refine_regions(pts, lifted, labels, min_region=20)
+    assert (keep.region >= 0).all() and keep.n_small_points == 10
+    # no singleton survives where a same-label neighbour exists
+    sizes = np.bincount(keep.region)
+    e = keep.edges
+    for r in np.flatnonzero(sizes < 20):
+        nbr = np.r_[keep.region[e[keep.region[e[:, 0]] == r, 1]], keep.region[e[keep.region[e[:, 1]] == r, 0]]]
+        lab_r = labels[keep.region == r][0]
+        assert not [t for t in np.unique(nbr) if t != r and labels[keep.region == t][0] == lab_r]

@@ -298,6 +298,8 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
             min_region=settings["min_region"],
             merge_radius=settings["merge_radius"],
             unlabeled=settings["unlabeled"],
+            spacing_factor=settings.get("spacing_factor", 0.0),
+            drop_small=settings.get("drop_small", False),
             threads=threads,
         )
         arrays = {
@@ -324,6 +326,8 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
             "n_lifted_unmasked": int((lifted < 0).sum()),
             "n_split": int(ref.n_split),
             "n_regions": int(ref.n_regions),
+            "n_small_points": int(ref.n_small_points),
+            "graph_radius": float(ref.radius),
             "hash": sample_hash(arrays),
         }
         yield arrays, meta
@@ -399,6 +403,7 @@ def process_scene(spec: SceneSpec, out_dir: str, settings: Mapping[str, Any], te
         "n_samples": len(samples),
         "n_points_in_samples": int(sum(s["n_points"] for s in samples)),
         "n_regions": int(sum(s["n_regions"] for s in samples)),
+        "n_small_points": int(sum(s.get("n_small_points", 0) for s in samples)),
         "seconds": round(time.perf_counter() - t0, 3),
         "shards": shards,
         "samples": samples,
@@ -509,6 +514,8 @@ def build_dataset(
     knn: int = 10,
     max_radius: float = 1.0,
     unlabeled: str = "propagate",
+    spacing_factor: float = 3.0,
+    drop_small: bool = True,
     labels: str | None = "classification",
     label_map: Any = "auto",
     features: Sequence[str] = DEFAULT_FEATURES,
@@ -548,6 +555,10 @@ def build_dataset(
     knn, max_radius : 3D graph (k nearest neighbours within max_radius m) for refinement.
     unlabeled : ``"propagate"``: unlabeled points follow their labelled neighbours and do not
         cut regions; ``"class"``: they are a class of their own.
+    spacing_factor : the refinement graph radius is at least this many median point
+        spacings (sparse scans keep a connected graph); 0 = ``max_radius`` as given.
+    drop_small : regions still below ``min_region`` after merging get region -1 (left out of
+        the loss) instead of staying as fragments.
     labels : attribute holding the raw class codes (LAS ``classification``); scenes without it
         use ``cloud.labels``; scenes with neither are rejected.
     label_map : ``"auto"`` (``asprs-default`` for LAS classification; a non-LAS cloud's own
@@ -622,6 +633,8 @@ def build_dataset(
         knn=int(knn),
         max_radius=float(max_radius),
         unlabeled=str(unlabeled),
+        spacing_factor=float(spacing_factor),
+        drop_small=bool(drop_small),
         labels=labels,
         label_map=_label_map_spec(label_map),
         features=list(features),

@@ -7,15 +7,27 @@
    graph limited to ``max_radius`` (:func:`overseg.ops.split_components`). This removes mixed
    regions and separates pieces that share a pixel footprint but not space (a roof and the
    ground under its overhang). Finally regions smaller than ``min_region`` points are merged
-   into an adjacent region with the same label (:func:`overseg.ops.merge_small`).
+   into an adjacent region with the same label (:func:`overseg.ops.merge_small`), or into the
+   nearest large same-label region within ``merge_radius``; what is still below
+   ``min_region`` after that is marked -1 (``drop_small=True``): the distillation loss ignores
+   -1, so fragments no teacher mask can vouch for teach the student nothing.
+
+The graph radius can follow the point spacing (``build_dataset`` turns this and
+``drop_small`` on): ``max_radius`` is raised to ``spacing_factor``
+times the median nearest-neighbour distance of the block (a 0.3 pts/m2 scan has ~1.8 m
+spacing: a fixed 1 m graph would leave every point alone), and ``merge_radius`` to twice
+the graph radius.
 
 Labels are used only here. Unlabeled points (label -1: unclassified, noise, classes a label
 map ignores) carry no ground truth, so by default (``unlabeled="propagate"``) they do not cut
 regions: inside its lifted region each one takes, hop by hop over the graph, the majority
 label of its already-labelled neighbours; those that no labelled point of their region reaches
-form a class of their own (as with ``unlabeled="class"``, where every unlabeled point does).
-Every point ends in exactly one region, every region is connected in the graph and holds one
-ground-truth label among its labelled points.
+then take, the same way, the label of labelled neighbours in *other* regions (they split off
+as a piece of their region and the small-region merge joins them to that neighbour); only
+unlabeled points no labelled point reaches at all form a class of their own (as with
+``unlabeled="class"``, where every unlabeled point does). Every point ends in one region or,
+for fragments below ``min_region`` with no same-label region to join, in none (-1); every
+region is connected in the graph and holds one ground-truth label among its labelled points.
 """
 
 from __future__ import annotations
@@ -28,12 +40,24 @@ from .. import ops
 from .._validate import as_index_array, as_points
 from ..errors import InputError
 
-__all__ = ["lift", "RefineResult", "refine_regions", "block_graph", "propagate_labels"]
+__all__ = ["lift", "RefineResult", "refine_regions", "block_graph", "graph_radius", "propagate_labels"]
 
 
 def lift(label_image, pixel_index, *, threads: int = 0) -> np.ndarray:
     """Per-point mask id (int64), -1 where the point's pixel has no mask or it is outside."""
     return np.asarray(ops.lift_masks(label_image, pixel_index, threads=threads), dtype=np.int64)
+
+
+def graph_radius(xyz, max_radius: float = 1.0, spacing_factor: float = 3.0, *, threads: int = 0) -> float:
+    """``max_radius`` raised to ``spacing_factor`` x the median nearest-neighbour distance."""
+    pts = as_points(xyz, "xyz")
+    if len(pts) < 2 or not spacing_factor > 0:
+        return float(max_radius)
+    _, dist = ops.knn(np.ascontiguousarray(pts, dtype=np.float32), 1, threads=threads)
+    d = np.asarray(dist, dtype=np.float64).reshape(-1)
+    d = d[np.isfinite(d) & (d >= 0)]
+    spacing = float(np.median(d)) if len(d) else 0.0
+    return max(float(max_radius), float(spacing_factor) * spacing)
 
 
 def block_graph(xyz, *, k: int = 10, max_radius: float = 1.0, threads: int = 0) -> np.ndarray:
@@ -44,11 +68,13 @@ def block_graph(xyz, *, k: int = 10, max_radius: float = 1.0, threads: int = 0) 
 
 def propagate_labels(edges, region, labels, *, max_hops: int = 64) -> np.ndarray:
     """Fill unlabeled (-1) nodes with the majority label of labelled graph neighbours of the
-    same region, one hop at a time (ties -> smaller label); unreached nodes stay -1."""
+    same region (any region when ``region`` is None), one hop at a time (ties -> smaller
+    label); unreached nodes stay -1."""
     lab = np.asarray(labels, dtype=np.int64).copy()
-    reg = np.asarray(region, dtype=np.int64)
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    e = e[reg[e[:, 0]] == reg[e[:, 1]]]
+    if region is not None:
+        reg = np.asarray(region, dtype=np.int64)
+        e = e[reg[e[:, 0]] == reg[e[:, 1]]]
     a = np.concatenate([e[:, 0], e[:, 1]])
     b = np.concatenate([e[:, 1], e[:, 0]])
     for _ in range(int(max_hops)):
@@ -69,20 +95,31 @@ def propagate_labels(edges, region, labels, *, max_hops: int = 64) -> np.ndarray
 class RefineResult:
     """Output of :func:`refine_regions`.
 
-    region : (n,) int64 refined region ids 0..K-1 (no -1).
+    region : (n,) int64 refined region ids 0..K-1; -1 for the points of fragments below
+        ``min_region`` that had no same-label region to join (``drop_small=True``).
     lifted : (n,) int64 ids straight from the masks (-1 = no mask).
     edges : (E, 2) int64 the 3D graph used.
     n_split : regions after splitting, before merging.
+    n_small_points : points left in regions below ``min_region`` after merging (the points
+        marked -1 when ``drop_small``).
+    radius : graph radius used (m).
     """
 
     region: np.ndarray
     lifted: np.ndarray
     edges: np.ndarray
     n_split: int
+    n_small_points: int = 0
+    radius: float = 0.0
 
     @property
     def n_regions(self) -> int:
         return int(self.region.max()) + 1 if len(self.region) else 0
+
+    @property
+    def small_share(self) -> float:
+        """Share of points in regions below ``min_region`` after merging."""
+        return self.n_small_points / len(self.region) if len(self.region) else 0.0
 
 
 def refine_regions(
@@ -96,6 +133,8 @@ def refine_regions(
     min_region: int = 20,
     merge_radius: float = 2.0,
     unlabeled: str = "propagate",
+    spacing_factor: float = 0.0,
+    drop_small: bool = False,
     threads: int = 0,
 ) -> RefineResult:
     """Split lifted regions by GT label and 3D connectivity, then merge small ones.
@@ -106,14 +145,19 @@ def refine_regions(
     lifted : (n,) region id per point from :func:`lift` (-1 = no mask).
     labels : (n,) ground-truth label per point (-1 = unlabeled).
     edges : optional precomputed (E, 2) graph; built with :func:`block_graph` otherwise.
-    k, max_radius : graph parameters.
+    k, max_radius : graph parameters (``max_radius`` is raised by ``spacing_factor``).
     min_region : regions with fewer points are merged into an adjacent same-label region.
     merge_radius : a small region left without a same-label graph neighbour joins the region
         of the nearest same-label point of a large region within this distance (m); the
         joining pair is added to ``edges`` so regions stay connected in the returned graph.
         0 = off.
     unlabeled : ``"propagate"`` (unlabeled points follow their labelled neighbours within the
-        region) or ``"class"`` (unlabeled points are a class of their own).
+        region, else in neighbouring regions) or ``"class"`` (unlabeled points are a class of
+        their own).
+    spacing_factor : graph radius = max(max_radius, spacing_factor x median nearest-neighbour
+        distance); merge_radius is raised to twice that radius. 0 = fixed radii.
+    drop_small : mark regions still below ``min_region`` after merging -1 (ignored by the
+        loss) instead of keeping them.
     """
     if unlabeled not in ("propagate", "class"):
         raise InputError(f"unlabeled: expected 'propagate' or 'class', got {unlabeled!r}")
@@ -124,13 +168,19 @@ def refine_regions(
     if n == 0:
         empty = np.zeros(0, dtype=np.int64)
         return RefineResult(empty, empty, np.zeros((0, 2), dtype=np.int64), 0)
+    radius = float(max_radius)
     if edges is None:
-        edges = block_graph(pts, k=k, max_radius=max_radius, threads=threads)
+        radius = graph_radius(pts, max_radius, spacing_factor, threads=threads)
+        edges = block_graph(pts, k=k, max_radius=radius, threads=threads)
+    if merge_radius > 0:
+        merge_radius = max(float(merge_radius), 2.0 * radius)
     edges = np.asarray(edges, dtype=np.int64)
     # points without a mask: one extra region, split below into its connected pieces
     reg = np.where(reg < 0, (int(reg.max()) + 1) if n else 0, reg)
     if unlabeled == "propagate" and (lab < 0).any():
         lab = propagate_labels(edges, reg, lab)
+        if (lab < 0).any():  # no labelled point of their own region reaches them
+            lab = propagate_labels(edges, None, lab)
     # (remaining) unlabeled points: a class of their own, split from labelled ones
     lab = np.where(lab < 0, (int(lab.max()) + 1), lab)
     split = np.asarray(ops.split_components(edges, reg, lab, threads=threads), dtype=np.int64)
@@ -143,7 +193,14 @@ def refine_regions(
                 edges = np.concatenate([edges, links])
     else:
         merged = split
-    return RefineResult(merged, np.asarray(lifted, dtype=np.int64).copy(), edges, n_split)
+    sizes = np.bincount(merged)
+    small = sizes[merged] < int(min_region)
+    n_small = int(small.sum())
+    if drop_small and n_small:
+        keep = _renumber_by_first(merged[~small])
+        merged = np.full(n, -1, dtype=np.int64)
+        merged[~small] = keep
+    return RefineResult(merged, np.asarray(lifted, dtype=np.int64).copy(), edges, n_split, n_small, radius)
 
 
 def _renumber_by_first(region: np.ndarray) -> np.ndarray:

@@ -55,8 +55,10 @@ def save_checkpoint(path: Union[str, os.PathLike], model: OversegModel, **extra:
     """Write ``model`` (config + weights) and any ``extra`` entries to ``path`` atomically."""
     if isinstance(model, torch.nn.parallel.DistributedDataParallel):
         model = model.module  # type: ignore[assignment]
-    if not isinstance(model, OversegModel):
-        raise InputError(f"model: expected an OversegModel, got {type(model).__name__}")
+    from .hybrid import HybridEncoder
+
+    if not isinstance(model, (OversegModel, HybridEncoder)):
+        raise InputError(f"model: expected an OversegModel or HybridEncoder, got {type(model).__name__}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
@@ -90,7 +92,9 @@ def load_model(spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, de
     """
     if isinstance(spec, torch.nn.parallel.DistributedDataParallel):
         spec = spec.module
-    if isinstance(spec, OversegModel):
+    from .hybrid import HybridEncoder
+
+    if isinstance(spec, (OversegModel, HybridEncoder)):
         return spec.eval()
     if isinstance(spec, torch.nn.Module):
         raise InputError(
@@ -105,7 +109,7 @@ def load_model(spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, de
     else:
         raise InputError(f"model: expected 'default', a checkpoint path or a model, got {type(spec).__name__}")
     ck = load_checkpoint(path)
-    model = OversegModel(ck["config"])
+    model = HybridEncoder(ck["config"]) if ck["config"].get("backbone") == "hybrid" else OversegModel(ck["config"])
     model.load_state_dict(ck["state_dict"])
     return model.to(device).eval()
 

@@ -1,0 +1,261 @@
+"""Training of the hybrid encoder (:mod:`overseg.model.hybrid`) on a distillation dataset.
+
+Each block of the dataset is voxelized the way ``segment(model=None)`` would voxelize a
+scan of that size (automatic voxel edge, the same k-NN neighbourhood and ground estimate);
+its hybrid inputs and the majority teacher region of every voxel (-1: no region, ignored
+by the loss) are computed once and cached in ``RUN_DIR/inputs.npz``. An epoch is one pass
+over the cached blocks in a seeded random order, in batches of ``batch_blocks`` blocks, with
+the distillation loss of the paper (Eq. 4-7, ``margin``, ``lam``; L_intra averaged over a
+block's regions). Each block contributes a seeded random subset of at most
+``max_voxels`` voxels per epoch (the loss needs region means, not every voxel; on two shared
+cores this is what keeps an epoch short). Every epoch writes ``RUN_DIR/last.pt`` (model, optimizer, scheduler,
+history: resumable with ``resume=True``, also after a kill at any point: checkpoints are
+written atomically); every ``val_every`` epochs the model segments the validation scenes at
+``val_target`` superpoints per scene (the protocol of :mod:`overseg.evaluate`), the
+micro-averaged OOA/BR/BP are logged to ``RUN_DIR/log.csv`` / ``log.jsonl``, and the
+checkpoint of the best OOA + BR is kept as ``RUN_DIR/best.pt``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .. import ops
+from ..errors import InputError
+
+__all__ = ["block_inputs", "train_hybrid", "validate_hybrid"]
+
+
+def _ground_height(local_xyz: np.ndarray, threads: int) -> np.ndarray:
+    """Height above the local ground estimate segment() uses."""
+    try:
+        from ..spatial import height_above_ground
+    except ImportError:  # before the shared spatial module
+        from ..segment import _height_above_ground
+
+        return _height_above_ground(local_xyz, threads)
+    return height_above_ground(local_xyz, threads=threads)
+
+
+def _feature_k() -> int:
+    try:
+        from ..config import SegmentConfig
+
+        return int(SegmentConfig().feature_k)
+    except (ImportError, AttributeError, TypeError):
+        from ..segment import FEATURE_K
+
+        return int(FEATURE_K)
+
+
+def block_inputs(coord: np.ndarray, region: np.ndarray, *, threads: int = 0):
+    """(inputs (M, F) float32, voxel region (M,) int64, voxel size) of one block."""
+    from ..segment import choose_voxel_size
+    from .hybrid import hybrid_inputs
+
+    xyz = np.asarray(coord, dtype=np.float64)
+    size = choose_voxel_size(xyz, model=None)
+    grid = ops.voxelize(xyz, size, threads=threads)
+    m = grid.n_voxels
+    local = np.ascontiguousarray(grid.means - np.asarray(grid.origin, dtype=np.float64), dtype=np.float32)
+    reg = ops.voxel_majority(np.asarray(region, dtype=np.int64), grid, threads=threads)
+    if m < 3:
+        return np.zeros((0, 18), np.float32), np.zeros(0, np.int64), size
+    nb, _ = ops.knn_graph(local, min(_feature_k(), m - 1), 1, threads=threads)
+    x = hybrid_inputs(local, nb, grid.counts, _ground_height(local, threads), voxel_size=size, threads=threads)
+    return x, np.asarray(reg, dtype=np.int64), size
+
+
+def _cache_inputs(dataset: str, path: Path, threads: int, log: Callable[[str], None]) -> Dict[str, np.ndarray]:
+    from ..dataset import DistillationDataset
+
+    if path.is_file():
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    ds = DistillationDataset(dataset, as_numpy=True)
+    xs: List[np.ndarray] = []
+    rs: List[np.ndarray] = []
+    offsets = [0]
+    scenes = []
+    t0 = time.perf_counter()
+    for i in range(len(ds)):
+        s = ds.read(i)
+        x, r, _ = block_inputs(s["coord"], s["region"], threads=threads)
+        xs.append(x)
+        rs.append(r)
+        offsets.append(offsets[-1] + len(x))
+        scenes.append(s["scene"])
+    log(f"inputs of {len(ds)} blocks ({offsets[-1]} voxels) in {time.perf_counter() - t0:.1f} s")
+    out = {
+        "x": np.concatenate(xs).astype(np.float32),
+        "region": np.concatenate(rs).astype(np.int64),
+        "offsets": np.asarray(offsets, dtype=np.int64),
+        "scene": np.asarray(scenes),
+    }
+    tmp = path.with_name(f".{path.name}.tmp.npz")
+    np.savez(tmp, **out)
+    os.replace(tmp, path)
+    return out
+
+
+def validate_hybrid(net, scenes: Sequence[Any], *, target: int = 1050, threads: int = 0,
+                    segment_params: Optional[dict] = None) -> Dict[str, float]:
+    """Micro-averaged OOA/BR/BP (percent) of ``net`` on prepared evaluation scenes at ``target``
+    superpoints per scene (``overseg.evaluate.run_method``'s count bisection)."""
+    from ..evaluate import run_method, scene_metrics
+
+    was = net.training
+    net.eval()
+    tot = dict(ooa_correct=0, ooa_total=0, gt_transitions=0, gt_recalled=0, pred_transitions=0, pred_correct=0)
+    counts = []
+    try:
+        for sc in scenes:
+            params = dict(segment_params or {})
+            params["model"] = net
+            res = run_method(sc, "overseg", target, threads=threads, params=params)
+            m = scene_metrics(sc, res.labels, threads=threads)
+            for k in tot:
+                tot[k] += m[k]
+            counts.append(int(res.count))
+    finally:
+        net.train(was)
+
+    def pct(a, b):
+        return 100.0 * tot[a] / tot[b] if tot[b] else float("nan")
+
+    return {"val_ooa": pct("ooa_correct", "ooa_total"), "val_br": pct("gt_recalled", "gt_transitions"),
+            "val_bp": pct("pred_correct", "pred_transitions"), "val_superpoints": float(np.mean(counts) if counts else 0)}
+
+
+def _save(path: Path, payload: Dict[str, Any]) -> None:
+    import torch
+
+    tmp = path.with_name(f".{path.name}.tmp.{os.getpid()}")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def train_hybrid(
+    dataset: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    val_scenes: Sequence[Any] = (),
+    epochs: int = 40,
+    batch_blocks: int = 8,
+    lr: float = 3e-3,
+    hidden: int = 32,
+    out_dim: int = 8,
+    embed_weight: float = 1.0,
+    margin: float = 0.5,
+    lam: float = 0.3,
+    seed: int = 0,
+    threads: int = 0,
+    val_every: int = 1,
+    val_target: int = 1050,
+    max_voxels: Optional[int] = 4096,
+    resume: bool = False,
+    stop_epoch: Optional[int] = None,
+    log: Optional[Callable[[str], None]] = None,
+) -> Dict[str, Any]:
+    """Train a :class:`~overseg.model.hybrid.HybridEncoder`; returns {"history", "best", "epochs_done"}.
+
+    ``val_scenes``: :class:`overseg.evaluate.EvalScene` objects (whole held-back files) or
+    anything :func:`overseg.evaluate.prepare_scene` accepts.
+    """
+    import torch
+
+    from ..evaluate import EvalScene, prepare_scene
+    from .hybrid import build_hybrid
+    from .inference import load_checkpoint
+    from .loss import DistillationLoss
+
+    if epochs < 1 or batch_blocks < 1:
+        raise InputError(f"epochs, batch_blocks: expected positive integers, got {epochs}, {batch_blocks}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    say = log or (lambda msg: print(msg, flush=True))
+    if threads > 0:
+        torch.set_num_threads(threads)
+    data = _cache_inputs(os.fspath(dataset), out / "inputs.npz", threads, say)
+    x_all = torch.from_numpy(data["x"])
+    r_all = torch.from_numpy(data["region"])
+    off = data["offsets"]
+    n_blocks = len(off) - 1
+    if n_blocks == 0:
+        raise InputError(f"dataset: {dataset} has no blocks")
+    scenes = [sc if isinstance(sc, EvalScene) else prepare_scene(sc, threads=threads) for sc in val_scenes]
+
+    torch.manual_seed(int(seed))
+    net = build_hybrid(hidden=hidden, out_dim=out_dim, embed_weight=embed_weight)
+    labelled = data["region"] >= 0
+    net.set_standardisation(data["x"][labelled].mean(0), data["x"][labelled].std(0))
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs)
+    loss_fn = DistillationLoss(margin=margin, lam=lam, use_inter=True, intra_reduction="mean")
+    history: List[Dict[str, Any]] = []
+    best = None
+    start = 0
+    last = out / "last.pt"
+    if resume and last.is_file():
+        ck = load_checkpoint(last)
+        net.load_state_dict(ck["state_dict"])
+        net.config.update(ck["config"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        history = list(ck.get("history", []))
+        best = ck.get("best")
+        start = int(ck["epoch"])
+        say(f"resumed after epoch {start}")
+    for epoch in range(start, epochs):
+        if stop_epoch is not None and epoch >= stop_epoch:
+            break
+        t0 = time.perf_counter()
+        net.train()
+        rng = np.random.default_rng([seed, epoch])
+        order = rng.permutation(n_blocks)
+        losses = []
+        for a in range(0, n_blocks, batch_blocks):
+            ids = order[a : a + batch_blocks]
+            parts = []
+            for i in ids:
+                span = np.arange(off[i], off[i + 1])
+                if max_voxels is not None and len(span) > max_voxels:
+                    span = np.sort(rng.choice(span, int(max_voxels), replace=False))
+                parts.append(span)
+            idx = np.concatenate(parts)
+            blk = np.repeat(np.arange(len(ids)), [len(p) for p in parts])
+            it = torch.from_numpy(idx)
+            z = net(x_all[it])
+            loss = loss_fn(z, r_all[it], torch.from_numpy(blk))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        sched.step()
+        row: Dict[str, Any] = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "lr": float(opt.param_groups[0]["lr"]),
+                               "train_seconds": round(time.perf_counter() - t0, 2)}
+        if scenes and ((epoch + 1) % val_every == 0 or epoch + 1 == epochs):
+            t1 = time.perf_counter()
+            row.update(validate_hybrid(net, scenes, target=val_target, threads=threads))
+            row["val_seconds"] = round(time.perf_counter() - t1, 2)
+            score = row["val_ooa"] + row["val_br"]
+            if best is None or score > best["score"]:
+                best = {"score": score, "epoch": epoch + 1}
+                _save(out / "best.pt", {"format": "overseg-model", "version": 1, "config": net.config,
+                                        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+                                        "epoch": epoch + 1, "metrics": row})
+        history.append(row)
+        say(json.dumps(row))
+        with open(out / "log.jsonl", "a") as fh:
+            fh.write(json.dumps(row) + "\n")
+        _save(last, {"format": "overseg-model", "version": 1, "config": net.config,
+                     "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+                     "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "history": history,
+                     "best": best, "epoch": epoch + 1})
+    return {"history": history, "best": best, "epochs_done": len(history)}
