@@ -132,6 +132,14 @@ def test_bundled_weights_load_unchanged(rng):
     assert set(state) == set(trusted["state_dict"])
     for k, v in trusted["state_dict"].items():
         assert torch.equal(state[k], v), k
+    if trusted["config"].get("backbone") == "hybrid":
+        from overseg.model.hybrid import HYBRID_INPUTS, HybridEncoder, hybrid_embed
+
+        reference = HybridEncoder(trusted["config"])
+        reference.load_state_dict(trusted["state_dict"])
+        x = rng.normal(size=(2000, len(HYBRID_INPUTS))).astype(np.float32)
+        np.testing.assert_array_equal(hybrid_embed(model, x, threads=1), hybrid_embed(reference.eval(), x, threads=1))
+        return
     xyz = rng.uniform(0, 30, (2000, 3)) + np.array([650000.0, 6860000.0, 40.0])
     reference = inference.OversegModel(trusted["config"])
     reference.load_state_dict(trusted["state_dict"])

@@ -119,7 +119,10 @@ def test_bundled_default_model_loads_and_embeds(rng):
     path = inference.weights_path()
     if not path.is_file():
         pytest.fail(f"bundled weights missing: {path}")
+    from overseg.model.hybrid import HYBRID_INPUTS, HybridEncoder, hybrid_embed
+
     m = load_model("default")
-    assert path.stat().st_size < 8 * 1024 * 1024
-    z = embed(m, _cloud(rng, n=3000), threads=1)
+    assert path.stat().st_size < 5 * 1024 * 1024
+    assert isinstance(m, HybridEncoder) and not m.training
+    z = hybrid_embed(m, rng.normal(size=(3000, len(HYBRID_INPUTS))).astype(np.float32), threads=1)
     assert z.shape == (3000, m.out_dim) and np.isfinite(z).all()

@@ -321,5 +321,5 @@ def test_model_mode_uses_the_encoder_grid(scene):
     assert choose_voxel_size(xyz, model=net) == 0.4
     det = segment(xyz[:8000], 40, model=net, return_details=True)
     assert det.mode == "model" and det.voxel_size == 0.4
-    bundled = model_mod.load_model("default")
-    assert choose_voxel_size(xyz, model="default") == bundled.voxel_size == 0.2
+    # the bundled hybrid encoder works on geometric mode's automatic grid
+    assert choose_voxel_size(xyz, model="default") == choose_voxel_size(xyz, model=None)

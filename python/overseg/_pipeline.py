@@ -54,7 +54,13 @@ __all__ = [
     "geometric_descriptors",
     "surface_area",
     "resolve_model",
+    "DEFAULT_MODEL",
 ]
+
+#: what ``segment(points)`` (and the CLI's ``--model``) use when no model is named: None =
+#: geometric descriptors, "default" = the bundled learned encoder. Chosen by the held-back
+#: comparison of the model card (``overseg/weights/README.md``).
+DEFAULT_MODEL: Optional[str] = "default"
 
 
 @dataclass
@@ -291,12 +297,13 @@ def choose_voxel_size(points: Any, *, model: Any = None, config: Optional[Segmen
     qualifies), estimated on a fixed-seed sample of ``config.auto_sample`` points: sparse
     airborne scans get coarse voxels, dense mobile or indoor scans fine ones. With a
     learned model: the model's own grid (``model.voxel_size``), so every graph node is one
-    encoder voxel; geometric mode's choice when the default model is not available (the
-    fallback of :func:`segment`).
+    encoder voxel; geometric mode's choice for the hybrid encoder (it works on geometric
+    mode's grid) and when the default model is not available (the fallback of
+    :func:`segment`).
     """
     cfg = _check_config(config)
     net = resolve_model(model, caller="overseg.choose_voxel_size")
-    if net is not None:
+    if net is not None and not _is_hybrid(net):
         return _net_voxel_size(net, cfg)
     return _auto_voxel_size(_split_points(points)[0], cfg)
 
@@ -328,6 +335,8 @@ def geometric_descriptors(
     origin: Any = None,
     config: Optional[SegmentConfig] = None,
     threads: int = 0,
+    extra_cols: int = 0,
+    parts: Optional[dict] = None,
 ) -> np.ndarray:
     """Per-voxel geometric descriptors used by ``segment(model=None)``.
 
@@ -347,6 +356,10 @@ def geometric_descriptors(
         Metres per unit of the coordinate features.
     origin : (3,) float64 offset of ``local_xyz`` (aligns the ground cells); default 0
     config : SegmentConfig, optional
+    extra_cols : uninitialised columns appended on the right for the caller (the hybrid
+        encoder's embedding), so no (M, D) concatenation copy is made
+    parts : optional dict that receives the unsmoothed ``"eigen"`` (M, 4) block and the
+        ``"height"`` above ground (M,) (computed when absent from the weights), for reuse
     """
     cfg = _check_config(config)
     w = cfg.weights
@@ -360,12 +373,14 @@ def geometric_descriptors(
         1 if w.height else 0,
         features.shape[1] if use_feat else 0,
     ]
-    out = np.empty((m, sum(widths)), dtype=np.float32)
+    out = np.empty((m, sum(widths) + int(extra_cols)), dtype=np.float32)
     col = np.cumsum([0] + widths)
     if w.xyz:
         np.multiply(local_xyz, np.float32(w.xyz / spatial_scale), out=out[:, col[0] : col[1]])
-    if w.eigen or w.normal:
+    if w.eigen or w.normal or parts is not None:
         gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
+        if parts is not None:
+            parts["eigen"] = gf.as_array()
         if w.eigen:
             eig = ops.smooth_rows(gf.as_array(), neighbors, cfg.smoothing, threads=threads)
             np.multiply(eig, np.float32(w.eigen), out=out[:, col[1] : col[2]])
@@ -375,9 +390,12 @@ def geometric_descriptors(
             normals = ops.smooth_rows(normals, neighbors, cfg.smoothing, threads=threads)
             np.multiply(normals, np.float32(w.normal), out=out[:, col[2] : col[3]])
         del gf
-    if w.height:
+    if w.height or parts is not None:
         h = height_above_ground(local_xyz, cell=cfg.ground_cell, window=cfg.ground_window, origin=origin, threads=threads)
-        out[:, col[3]] = w.height * np.log1p(h / np.float32(cfg.height_scale))
+        if parts is not None:
+            parts["height"] = h
+        if w.height:
+            out[:, col[3]] = w.height * np.log1p(h / np.float32(cfg.height_scale))
     if use_feat:
         out[:, col[4] : col[5]] = w.features * _robust_scale(features) / math.sqrt(features.shape[1])
     return out
@@ -407,6 +425,33 @@ def _embed(
     if extra_cols:
         emb = np.concatenate([emb, np.empty((len(emb), extra_cols), dtype=np.float32)], axis=1)
     return emb
+
+
+def _is_hybrid(net: Any) -> bool:
+    from .model.hybrid import is_hybrid
+
+    return is_hybrid(net)
+
+
+def _hybrid_descriptors(net, vox: _Voxels, neighbors, scale: float, voxel_size: float, cfg: SegmentConfig,
+                        threads: int, stages: _Stages) -> np.ndarray:
+    """Geometric descriptors with the hybrid encoder's embedding x ``embed_weight`` on the right.
+
+    The encoder's inputs reuse the covariance features and the ground estimate of the
+    geometric columns (stage "descriptors"); its MLP is stage "embed".
+    """
+    from .model.hybrid import hybrid_embed, hybrid_inputs
+
+    parts: dict = {}
+    d = int(net.out_dim)
+    desc = geometric_descriptors(vox.local, neighbors, vox.features, spatial_scale=scale, origin=vox.origin,
+                                 config=cfg, threads=threads, extra_cols=d, parts=parts)
+    x = hybrid_inputs(vox.local, neighbors, vox.counts, parts.pop("height"), voxel_size=voxel_size,
+                      eigen=parts.pop("eigen"), threads=threads)
+    stages.done("descriptors")
+    hybrid_embed(net, x, threads=threads, out=desc[:, desc.shape[1] - d :], scale=net.embed_weight)
+    stages.done("embed")
+    return desc
 
 
 # ------------------------------------------------------------------ counts
@@ -572,7 +617,7 @@ def segment(
     n_superpoints: int | None = None,
     *,
     voxel_size: float | None = None,
-    model: Any = "default",
+    model: Any = DEFAULT_MODEL,
     features: Any = None,
     threads: int = 0,
     progress: bool = False,
@@ -651,8 +696,13 @@ def segment(
     # default model that cannot load falls back to geometric mode before any work
     net = resolve_model(model) if model is not None else None
     mode = "geometric" if net is None else "model"
+    # the hybrid encoder works on geometric mode's grid and neighbourhoods (embedded after them)
+    hybrid = net is not None and _is_hybrid(net)
+    if hybrid:
+        names = ["voxelize", "knn", "descriptors", "embed", "cluster", "propagate"]
+        stages._names = names
     if voxel_size is None:
-        voxel_size = _net_voxel_size(net, cfg) if net is not None else _auto_voxel_size(xyz, cfg)
+        voxel_size = _net_voxel_size(net, cfg) if net is not None and not hybrid else _auto_voxel_size(xyz, cfg)
 
     vox = _voxelize_stage(xyz, feats, voxel_size, not return_details, threads)
     m = vox.n_voxels
@@ -665,9 +715,9 @@ def segment(
             stages.done(s)
     else:
         desc = None
-        if net is not None:
+        if net is not None and not hybrid:
             desc = _embed(net, vox.means, vox.features, threads, progress, extra_cols=3 if cfg.model_xyz_weight else 0)
-        if model is not None:
+        if model is not None and not hybrid:
             stages.done("embed")
         if not return_details:
             vox.means = None  # float64 voxel means: only the details need them from here on
@@ -676,7 +726,9 @@ def segment(
         stages.done("knn")
 
         target, scale = _target_and_scale(vox.local, n_superpoints, regularization, resolution, cfg, threads)
-        if desc is None:
+        if hybrid:
+            desc = _hybrid_descriptors(net, vox, neighbors, scale, voxel_size, cfg, threads, stages)
+        elif desc is None:
             desc = geometric_descriptors(vox.local, neighbors, vox.features, spatial_scale=scale, origin=vox.origin,
                                          config=cfg, threads=threads)
         elif cfg.model_xyz_weight:
@@ -687,7 +739,8 @@ def segment(
         if not return_details:
             vox.local = vox.counts = None  # not needed by the clustering
         vox.features = None
-        stages.done("descriptors")
+        if not hybrid:
+            stages.done("descriptors")
 
         vlab = _cluster_stage(edges, desc, weights, target, regularization, voxel_size, cfg, threads)
         del desc, weights

@@ -44,6 +44,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def _default_model() -> Any:
+    from ._pipeline import DEFAULT_MODEL
+
+    return DEFAULT_MODEL
+
+
 def _model_arg(text: str) -> Any:
     return None if text.lower() in ("none", "geometric") else text
 
@@ -163,7 +169,7 @@ def _add_segment(sub) -> None:
     p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension)")
     p.add_argument("--n-superpoints", type=_positive_int, default=None, metavar="N", help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of surface")
     p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m, in geometric mode; the model's grid, 0.2 m for the bundled one, in learned mode)")
-    p.add_argument("--model", type=_model_arg, default="default", metavar="PATH|none|default", help="learned encoder checkpoint, 'default' (bundled) or 'none' (geometric features)")
+    p.add_argument("--model", type=_model_arg, default=_default_model(), metavar="PATH|none|default", help=f"learned encoder checkpoint, 'default' (bundled) or 'none' (geometric features); default: {_default_model() or 'none'}")
     p.add_argument("--features", default="auto", metavar="LIST", help="comma-separated per-point fields used as features, 'auto' (intensity, colour when present) or 'none'")
     p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
     p.add_argument("--picture", metavar="OUT.png", default=None, help="also write a bird's-eye-view picture")
@@ -271,7 +277,7 @@ def _add_demo(sub) -> None:
     p.add_argument("-o", "--output", metavar="DIR", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--points", type=_positive_int, default=300_000, metavar="N", help="points in the scene (default 300000)")
     p.add_argument("--n-superpoints", type=_positive_int, default=1000, metavar="N", help="target number of superpoints (default 1000, as in the paper's comparisons)")
-    p.add_argument("--model", type=_model_arg, default="default", metavar="PATH|none|default", help="encoder (default: bundled)")
+    p.add_argument("--model", type=_model_arg, default=_default_model(), metavar="PATH|none|default", help=f"encoder: 'default' (bundled), a checkpoint or 'none' (geometric); default: {_default_model() or 'none'}")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="scene seed")
     p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
     p.set_defaults(func=_cmd_demo)

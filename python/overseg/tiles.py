@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ._pipeline import choose_voxel_size, resolve_model
+from ._pipeline import DEFAULT_MODEL, choose_voxel_size, resolve_model
 from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
 from .errors import InputError
 from .spatial import Tile, tile_members
@@ -84,7 +84,7 @@ def _segment_tile(xyz: np.ndarray, feats: np.ndarray | None, n_core: int, target
 
 def _check_fallback(kwargs: dict) -> None:
     """Resolve model='default' once here so a missing model warns once, not once per tile."""
-    model = kwargs.get("model", "default")
+    model = kwargs.get("model", DEFAULT_MODEL)
     if isinstance(model, str) and model == "default" and resolve_model(model, caller="overseg.segment_tiles", stacklevel=4) is None:
         kwargs["model"] = None
 
@@ -151,7 +151,7 @@ def segment_tiles(
     if n_superpoints is not None and (isinstance(n_superpoints, bool) or int(n_superpoints) != n_superpoints or n_superpoints < 1):
         raise InputError(f"n_superpoints: expected a positive integer or None, got {n_superpoints!r}")
     if voxel_size is None:
-        voxel_size = choose_voxel_size(xyz, model=segment_kwargs.get("model", "default"))
+        voxel_size = choose_voxel_size(xyz, model=segment_kwargs.get("model", DEFAULT_MODEL))
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     voxel_size = check_positive(voxel_size, "voxel_size")

@@ -463,7 +463,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     d = TrainConfig()
     p.add_argument("dataset", help="dataset directory (overseg build-dataset)")
     p.add_argument("-o", "--output", required=True, help="run directory (checkpoints, logs)")
-    p.add_argument("--backbone", default=d.backbone, choices=["ptv3", "sparseconv", "kpconv"])
+    p.add_argument("--backbone", default=d.backbone, choices=["ptv3", "sparseconv", "kpconv", "hybrid"],
+                   help="hybrid: geometric voxel inputs + per-voxel MLP (overseg.model.hybrid), validated on --val-files")
     p.add_argument("--preset", default=d.preset, choices=["tiny", "base"])
     p.add_argument("--out-dim", type=int, default=None, help="embedding dimension (preset default)")
     p.add_argument("--voxel-size", type=float, default=d.voxel_size)
@@ -494,6 +495,10 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
     p.add_argument("--nproc", type=int, default=1, help="launch N DDP processes with torchrun")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--val-files", nargs="*", default=[], metavar="FILE",
+                   help="hybrid: whole held-back files segmented at 1050 superpoints for the per-epoch validation")
+    p.add_argument("--max-voxels", type=int, default=1024, help="hybrid: voxels sampled per block and epoch")
+    p.add_argument("--embed-weight", type=float, default=1.0, help="hybrid: embedding weight next to the geometric columns")
 
 
 def _config_from_args(a: argparse.Namespace) -> TrainConfig:
@@ -527,6 +532,15 @@ def _run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={a.nproc}",
                "-m", "overseg.train", *cleaned]
         return subprocess.call(cmd)
+    if a.backbone == "hybrid":
+        from .model.hybrid_train import train_hybrid
+
+        res = train_hybrid(a.dataset, a.output, val_scenes=a.val_files, epochs=a.epochs, batch_blocks=a.batch_size,
+                           lr=a.lr, out_dim=a.out_dim or 8, embed_weight=a.embed_weight, margin=a.margin, lam=a.lam,
+                           seed=a.seed, threads=a.threads, val_every=a.val_every, max_voxels=a.max_voxels,
+                           resume=a.resume, stop_epoch=a.stop_epoch)
+        print(json.dumps({"epochs_done": res["epochs_done"], "best": res["best"]}))
+        return 0
     res = train(a.dataset, a.output, _config_from_args(a), resume=a.resume)
     if int(os.environ.get("RANK", "0")) == 0:
         last = res["history"][-1] if res["history"] else {}

@@ -32,43 +32,28 @@ from ..errors import InputError
 __all__ = ["block_inputs", "train_hybrid", "validate_hybrid"]
 
 
-def _ground_height(local_xyz: np.ndarray, threads: int) -> np.ndarray:
-    """Height above the local ground estimate segment() uses."""
-    try:
-        from ..spatial import height_above_ground
-    except ImportError:  # before the shared spatial module
-        from ..segment import _height_above_ground
-
-        return _height_above_ground(local_xyz, threads)
-    return height_above_ground(local_xyz, threads=threads)
-
-
-def _feature_k() -> int:
-    try:
-        from ..config import SegmentConfig
-
-        return int(SegmentConfig().feature_k)
-    except (ImportError, AttributeError, TypeError):
-        from ..segment import FEATURE_K
-
-        return int(FEATURE_K)
 
 
 def block_inputs(coord: np.ndarray, region: np.ndarray, *, threads: int = 0):
     """(inputs (M, F) float32, voxel region (M,) int64, voxel size) of one block."""
-    from ..segment import choose_voxel_size
+    from .._pipeline import choose_voxel_size
+    from ..config import DEFAULT_CONFIG as cfg
+    from ..spatial import height_above_ground
     from .hybrid import hybrid_inputs
 
     xyz = np.asarray(coord, dtype=np.float64)
     size = choose_voxel_size(xyz, model=None)
     grid = ops.voxelize(xyz, size, threads=threads)
     m = grid.n_voxels
-    local = np.ascontiguousarray(grid.means - np.asarray(grid.origin, dtype=np.float64), dtype=np.float32)
+    origin = np.asarray(grid.origin, dtype=np.float64)
+    local = np.ascontiguousarray(grid.means - origin, dtype=np.float32)
     reg = ops.voxel_majority(np.asarray(region, dtype=np.int64), grid, threads=threads)
     if m < 3:
         return np.zeros((0, 18), np.float32), np.zeros(0, np.int64), size
-    nb, _ = ops.knn_graph(local, min(_feature_k(), m - 1), 1, threads=threads)
-    x = hybrid_inputs(local, nb, grid.counts, _ground_height(local, threads), voxel_size=size, threads=threads)
+    # the neighbourhood and ground estimate of segment(): feature_k neighbours (>= the graph's k)
+    nb, _ = ops.knn_graph(local, min(max(cfg.k, cfg.feature_k), m - 1), 1, threads=threads)
+    h = height_above_ground(local, cell=cfg.ground_cell, window=cfg.ground_window, origin=origin, threads=threads)
+    x = hybrid_inputs(local, nb, grid.counts, h, voxel_size=size, threads=threads)
     return x, np.asarray(reg, dtype=np.int64), size
 
 
@@ -109,28 +94,21 @@ def validate_hybrid(net, scenes: Sequence[Any], *, target: int = 1050, threads: 
     """Micro-averaged OOA/BR/BP (percent) of ``net`` on prepared evaluation scenes at ``target``
     superpoints per scene (``overseg.evaluate.run_method``'s count bisection)."""
     from ..evaluate import run_method, scene_metrics
+    from ..protocol import combine
 
     was = net.training
     net.eval()
-    tot = dict(ooa_correct=0, ooa_total=0, gt_transitions=0, gt_recalled=0, pred_transitions=0, pred_correct=0)
-    counts = []
+    rows = []
     try:
         for sc in scenes:
             params = dict(segment_params or {})
             params["model"] = net
             res = run_method(sc, "overseg", target, threads=threads, params=params)
-            m = scene_metrics(sc, res.labels, threads=threads)
-            for k in tot:
-                tot[k] += m[k]
-            counts.append(int(res.count))
+            rows.append(dict(scene_metrics(sc, res.labels, threads=threads), n_superpoints=int(res.count)))
     finally:
         net.train(was)
-
-    def pct(a, b):
-        return 100.0 * tot[a] / tot[b] if tot[b] else float("nan")
-
-    return {"val_ooa": pct("ooa_correct", "ooa_total"), "val_br": pct("gt_recalled", "gt_transitions"),
-            "val_bp": pct("pred_correct", "pred_transitions"), "val_superpoints": float(np.mean(counts) if counts else 0)}
+    tot = combine(rows)
+    return {"val_ooa": tot["ooa"], "val_br": tot["br"], "val_bp": tot["bp"], "val_superpoints": tot["mean_superpoints"]}
 
 
 def _save(path: Path, payload: Dict[str, Any]) -> None:
@@ -146,7 +124,7 @@ def train_hybrid(
     out_dir: str | os.PathLike,
     *,
     val_scenes: Sequence[Any] = (),
-    epochs: int = 40,
+    epochs: int = 30,
     batch_blocks: int = 8,
     lr: float = 3e-3,
     hidden: int = 32,
@@ -158,7 +136,7 @@ def train_hybrid(
     threads: int = 0,
     val_every: int = 1,
     val_target: int = 1050,
-    max_voxels: Optional[int] = 4096,
+    max_voxels: Optional[int] = 1024,
     resume: bool = False,
     stop_epoch: Optional[int] = None,
     log: Optional[Callable[[str], None]] = None,

@@ -42,7 +42,7 @@ from .structure import GROUND_WINDOW
 __all__ = ["DEFAULT_WEIGHTS", "weights_path", "save_checkpoint", "load_checkpoint", "load_model", "embed"]
 
 #: File name of the bundled default model inside ``overseg/weights/``.
-DEFAULT_WEIGHTS = "overseg_ptv3_tiny.pt"
+DEFAULT_WEIGHTS = "overseg_hybrid.pt"
 _EPS = 1e-6
 #: Default tile edge of :func:`embed`, metres. The encoder sees no further than its
 #: receptive field and 128-voxel attention patches whatever the tile, so the tile only
