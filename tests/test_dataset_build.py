@@ -64,21 +64,31 @@ def test_samples_are_complete_pure_and_connected(built, scenes):
         # local coordinates: the block footprint starts at the origin
         assert s["coord"][:, :2].min() >= 0 and s["coord"][:, :2].max() < 30.0 + 1e-3
         assert s["coord"][:, 2].min() == 0.0
-        # every point in exactly one region, ids 0..K-1
-        assert s["region"].min() == 0 and len(np.unique(s["region"])) == s["region"].max() + 1 == meta["n_regions"]
+        # every point in one region (ids 0..K-1) or, for fragments below min_region with no
+        # same-label region to join, in none (-1, left out of the loss); the record counts them
+        reg = s["region"]
+        kept = reg >= 0
+        assert reg.min() >= -1 and len(np.unique(reg[kept])) == reg.max() + 1 == meta["n_regions"]
+        assert meta["n_small_points"] == int((~kept).sum())
         # pure: one ground-truth label per region among its labelled points
-        have = s["label"] >= 0
-        pairs = np.unique(np.stack([s["region"][have], s["label"][have]], 1), axis=0)
+        have = (s["label"] >= 0) & kept
+        pairs = np.unique(np.stack([reg[have], s["label"][have]], 1), axis=0)
         assert len(pairs) == len(np.unique(pairs[:, 0]))
-        # connected over the same 3D graph the builder used
+        # connected over the same 3D graph the builder used (radius from the point spacing)
         from overseg.dataset import block_graph
 
-        e = block_graph(s["coord"], k=10, max_radius=1.0)
-        e = e[s["region"][e[:, 0]] == s["region"][e[:, 1]]]
-        ncomp, _ = connected_components(sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+        assert meta["graph_radius"] >= 1.0
+        idx = np.flatnonzero(kept)
+        e = block_graph(s["coord"][idx], k=10, max_radius=meta["graph_radius"])
+        e = e[reg[idx][e[:, 0]] == reg[idx][e[:, 1]]]
+        m = len(idx)
+        ncomp, _ = connected_components(sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m, m)), directed=False)
         assert ncomp == meta["n_regions"]
     # points kept: all but those of dropped sparse blocks
     assert total == man["counts"]["points"]
+    for rec in man.scenes:
+        assert rec["n_small_points"] == sum(x["n_small_points"] for x in man.samples if x["scene"] == rec["key"])
+        assert rec["n_small_points"] < 0.05 * rec["n_points_in_samples"]
     n_scene = sum(len(c.xyz) for _, c in scenes)
     assert 0.9 * n_scene < total <= n_scene
 
