@@ -13,9 +13,12 @@ Pipeline (every stage is a native kernel from :mod:`overseg.ops`):
 3. Per-voxel descriptors. ``model=None`` (geometric mode): surface normal, linearity,
    planarity, scattering, verticality (``geometric_features``), height above a local ground
    estimate (:func:`overseg.spatial.height_above_ground`), plus the per-point ``features`` (intensity, colour), each scaled to a
-   comparable range. ``model="default"`` or a path: the learned encoder of
-   :mod:`overseg.model` embeds every voxel; when the encoder or its bundled weights are not
-   available, a warning names the fallback and the geometric descriptors are used.
+   comparable range. ``model="default"``: the bundled hybrid encoder
+   (:mod:`overseg.model.hybrid`) appends a learned embedding of those same per-voxel inputs
+   to the geometric columns (stage "embed", after "descriptors"); a PTv3-family checkpoint
+   embeds every voxel of its own grid before the k-NN query instead. When the encoder or its
+   bundled weights are not available, a warning names the fallback and the geometric
+   descriptors are used.
 4. ``cluster_superpoints`` on the voxel graph with the voxel point counts as weights: every
    superpoint is connected in the voxel graph and the count is within +-10 % of the target.
 5. Voxel ids are propagated back to every input point (the voxel inverse): no point is lost.
@@ -151,6 +154,10 @@ class _Stages:
             self._bar.update(1)
             if self._i < len(self._names):
                 self._bar.set_postfix_str(self._names[self._i])
+
+    def reorder(self, names: list[str]) -> None:
+        """New stage order (same stages) for the progress bar."""
+        self._names = names
 
     def close(self) -> dict:
         self.timings["total"] = time.perf_counter() - self._t0
@@ -700,7 +707,7 @@ def segment(
     hybrid = net is not None and _is_hybrid(net)
     if hybrid:
         names = ["voxelize", "knn", "descriptors", "embed", "cluster", "propagate"]
-        stages._names = names
+        stages.reorder(names)
     if voxel_size is None:
         voxel_size = _net_voxel_size(net, cfg) if net is not None and not hybrid else _auto_voxel_size(xyz, cfg)
 
