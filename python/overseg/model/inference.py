@@ -42,7 +42,7 @@ from .structure import GROUND_WINDOW
 __all__ = ["DEFAULT_WEIGHTS", "weights_path", "save_checkpoint", "load_checkpoint", "load_model", "embed"]
 
 #: File name of the bundled default model inside ``overseg/weights/``.
-DEFAULT_WEIGHTS = "overseg_ptv3_tiny.pt"
+DEFAULT_WEIGHTS = "overseg_hybrid.pt"
 _EPS = 1e-6
 #: Default tile edge of :func:`embed`, metres. The encoder sees no further than its
 #: receptive field and 128-voxel attention patches whatever the tile, so the tile only
@@ -60,8 +60,10 @@ def save_checkpoint(path: Union[str, os.PathLike], model: OversegModel, **extra:
     """Write ``model`` (config + weights) and any ``extra`` entries to ``path`` atomically."""
     if isinstance(model, torch.nn.parallel.DistributedDataParallel):
         model = model.module  # type: ignore[assignment]
-    if not isinstance(model, OversegModel):
-        raise InputError(f"model: expected an OversegModel, got {type(model).__name__}")
+    from .hybrid import HybridEncoder
+
+    if not isinstance(model, (OversegModel, HybridEncoder)):
+        raise InputError(f"model: expected an OversegModel or HybridEncoder, got {type(model).__name__}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
@@ -129,7 +131,9 @@ def load_model(spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, de
     """
     if isinstance(spec, torch.nn.parallel.DistributedDataParallel):
         spec = spec.module
-    if isinstance(spec, OversegModel):
+    from .hybrid import HybridEncoder
+
+    if isinstance(spec, (OversegModel, HybridEncoder)):
         return spec.eval()
     if isinstance(spec, torch.nn.Module):
         raise InputError(
@@ -144,7 +148,7 @@ def load_model(spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, de
     else:
         raise InputError(f"model: expected 'default', a checkpoint path or a model, got {type(spec).__name__}")
     ck = load_checkpoint(path)
-    model = OversegModel(ck["config"])
+    model = HybridEncoder(ck["config"]) if ck["config"].get("backbone") == "hybrid" else OversegModel(ck["config"])
     model.load_state_dict(ck["state_dict"])
     return model.to(device).eval()
 
