@@ -43,14 +43,23 @@ def test_chunking_invariance_in_tile_cores(model, rng):
     assert np.median((whole * split).sum(1)) > 0.98
 
 
-def test_tiles_even_cover_every_point_once(model, rng):
+def test_tiles_cover_every_point_once(model, rng):
     xy = rng.uniform(3.0, 33.0, (5000, 2))
-    xy[:50] = 3.0 + np.round((xy[:50] - 3.0) / 15.0) * 15.0  # points on the tile edges, corners 3 and 33
-    tiles = inference._tiles(xy, 16.0, 10**9)
-    # 30 m of extent -> 2 x 2 equal tiles of ~15 m starting at the minimum, not 16 m + a sliver
-    assert len(tiles) == 4
-    assert all(abs(s - 15.0) < 0.1 for _, _, s in tiles)
-    assert min(t[0] for t in tiles) == xy[:, 0].min() and min(t[1] for t in tiles) == xy[:, 1].min()
+    xy[:50] = 3.0 + np.round((xy[:50] - 3.0) / 15.0) * 15.0  # points on tile edges
+    for max_points in (10**9, 400):
+        tiles = inference._tiles(xy, 16.0, 2.0, max_points)
+        seen = np.zeros(len(xy), dtype=int)
+        for core, members in tiles:
+            seen[core] += 1
+            assert len(core) <= max_points
+            np.testing.assert_array_equal(members[: len(core)], core)
+            if max_points == 10**9:
+                # one tile per 16 m grid cell; members = every point within 2 m of its square
+                lo = np.floor(xy[core[0]] / 16.0) * 16.0
+                near = ((xy >= lo - 2.0) & (xy < lo + 18.0)).all(axis=1)
+                np.testing.assert_array_equal(np.sort(members), np.flatnonzero(near))
+        assert (seen == 1).all()
+    assert len(inference._tiles(xy, 16.0, 2.0, 10**9)) == 9  # 3 x 3 tiles on multiples of 16 m
     for tile, halo in ((7.5, 3.0), (10.0, 2.0)):
         z = embed(model, _cloud(rng, n=3000), tile=tile, halo=halo, threads=1)
         np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-4)  # no row left empty

@@ -8,16 +8,15 @@
   ``torch.load(weights_only=True)``: a file that pickles anything else is refused. ``load_model("default")``
   loads the weights bundled in ``overseg/weights/``.
 - :func:`embed`: embeddings of an arbitrarily large cloud. The cloud is recentred on a
-  float64 origin aligned to the coarsest grid of the encoder, cut into square xy tiles
-  (``tile`` metres, split further by a quadtree until a tile holds at most ``max_points``
-  points), each tile is run with a ``halo`` of context around it, and every point takes the
+  float64 origin aligned to the coarsest grid of the encoder, cut into the square xy tiles
+  of :func:`overseg.spatial.plan_tiles` (``tile`` metres on multiples of ``tile``, split
+  further into quadrants until a tile holds at most ``max_points`` points), each tile is run with a ``halo`` of context around it, and every point takes the
   embedding computed in the tile whose *core* contains it. All tiles share one voxel grid,
   so pooling parents and kernel maps agree across tiles; the halo absorbs the receptive
   field near a tile border. Patch attention cuts the tile's voxels, sorted along a curve,
   into runs of ``patch_size``, so any change of a tile's voxel set moves patch borders
-  throughout the tile: tiled embeddings differ from an untiled pass by a few percent
-  wherever patches move (bundled model, 1M-point urban scene: mean cosine 0.991 to the
-  untiled pass for 50 m and for 150 m tiles alike).
+  throughout the tile: tiled embeddings differ slightly from an untiled pass wherever
+  patches move.
 """
 
 from __future__ import annotations
@@ -34,6 +33,7 @@ from typing import Any, Dict, List, Optional, Tuple, Union
 import numpy as np
 import torch
 
+from .. import spatial
 from .._validate import as_float_matrix, as_points, check_threads, describe
 from ..errors import InputError
 from .core import OversegModel
@@ -43,7 +43,6 @@ __all__ = ["DEFAULT_WEIGHTS", "weights_path", "save_checkpoint", "load_checkpoin
 
 #: File name of the bundled default model inside ``overseg/weights/``.
 DEFAULT_WEIGHTS = "overseg_hybrid.pt"
-_EPS = 1e-6
 #: Default tile edge of :func:`embed`, metres. The encoder sees no further than its
 #: receptive field and 128-voxel attention patches whatever the tile, so the tile only
 #: trades memory for halo overhead ((tile + 2 halo)^2 / tile^2: 2.3x at 50 m, 1.4x at 150 m).
@@ -171,40 +170,37 @@ def _levels(model: OversegModel) -> int:
     return len(arch["enc_channels"])
 
 
-def _tiles(xy: np.ndarray, tile: float, max_points: int) -> List[Tuple[float, float, float]]:
-    """Square tiles (x0, y0, size) covering ``xy``, on a grid starting at the minimum x and y
-    of the points (no tile core wasted on empty margin), of the largest size <= ``tile``
-    that divides the extent evenly, quadtree-split above max_points."""
+def _tiles(xy: np.ndarray, tile: float, halo: float, max_points: int) -> List[Tuple[np.ndarray, np.ndarray]]:
+    """(core ids, member ids = core then halo) of the tiles covering ``xy``.
+
+    The tiles are :func:`overseg.spatial.plan_tiles`'s (aligned on multiples of ``tile``),
+    each split into quadrants (the same alignment at half the size) until its core holds at
+    most ``max_points`` points. Every point is in exactly one core.
+    """
     if len(xy) == 0:
         return []
-    lo = xy.min(axis=0)
-    # even tiles no larger than `tile` (no thin last row), a hair wider so the maximum fits
-    ext = xy.max(axis=0) - lo
-    even = float(np.max(ext / np.maximum(np.ceil(ext / tile), 1.0)))
-    tile = min(tile, even * (1 + 1e-9) + 1e-6)
-    nx = int(np.floor((xy[:, 0].max() - lo[0]) / tile)) + 1
-    ny = int(np.floor((xy[:, 1].max() - lo[1]) / tile)) + 1
-    key = (np.floor((xy[:, 0] - lo[0]) / tile).astype(np.int64) * ny
-           + np.floor((xy[:, 1] - lo[1]) / tile).astype(np.int64))
-    counts = np.bincount(key, minlength=nx * ny)
-    out: List[Tuple[float, float, float]] = []
-    stack = [(lo[0] + i * tile, lo[1] + j * tile, tile, int(counts[i * ny + j])) for i in range(nx)
-             for j in range(ny) if counts[i * ny + j] > 0]
-    while stack:
-        x0, y0, s, c = stack.pop()
-        if c <= max_points or s <= 1.0:
-            out.append((x0, y0, s))
-            continue
-        h = s / 2
-        m = (xy[:, 0] >= x0) & (xy[:, 0] < x0 + s) & (xy[:, 1] >= y0) & (xy[:, 1] < y0 + s)
-        sub = xy[m]
-        for dx in (0, 1):
-            for dy in (0, 1):
-                a, b = x0 + dx * h, y0 + dy * h
-                cnt = int(np.count_nonzero((sub[:, 0] >= a) & (sub[:, 0] < a + h) & (sub[:, 1] >= b) & (sub[:, 1] < b + h)))
-                if cnt:
-                    stack.append((a, b, h, cnt))
-    out.sort()
+    grid, order, spans = spatial.plan_tiles(xy, tile, halo)
+    out: List[Tuple[np.ndarray, np.ndarray]] = []
+    for t in grid:
+        core, hal = spatial.tile_members(t, order, spans, xy)
+        stack = [(t.xmin, t.ymin, t.size, core, np.concatenate([core, hal]))]
+        while stack:
+            x0, y0, s, c, mem = stack.pop()
+            if len(c) <= max_points or s <= 1.0:
+                out.append((c, np.concatenate([c, np.setdiff1d(mem, c, assume_unique=True)])))
+                continue
+            h = s / 2
+            cx = xy[c, 0] >= x0 + h
+            cy = xy[c, 1] >= y0 + h
+            for dx in (0, 1):
+                for dy in (0, 1):
+                    sub = c[(cx == bool(dx)) & (cy == bool(dy))]
+                    if not len(sub):
+                        continue
+                    a, b = x0 + dx * h, y0 + dy * h
+                    p = xy[mem]
+                    near = (p[:, 0] >= a - halo) & (p[:, 0] < a + h + halo) & (p[:, 1] >= b - halo) & (p[:, 1] < b + h + halo)
+                    stack.append((a, b, h, sub, mem[near]))
     return out
 
 
@@ -235,9 +231,9 @@ def embed(
     progress : bool
         tqdm bar over tiles.
     tile, halo : float, optional
-        Largest tile edge and context margin in metres (default :data:`DEFAULT_TILE` = 150
-        m, shrunk so that equal tiles span the cloud; halo 10% of the tile, at least 8
-        coarsest voxels and, with the "height" input, half the ground-estimate window).
+        Tile edge and context margin in metres (default :data:`DEFAULT_TILE` = 150 m; halo
+        10% of the tile, at least 8 coarsest voxels and, with the "height" input, half the
+        ground-estimate window).
     max_points : int
         Tiles are split until a tile's core holds at most this many points; bounds memory.
     out : (M, d) float32 array, optional
@@ -281,18 +277,8 @@ def embed(
     # Recentre on an origin aligned to the coarsest grid so every tile shares all levels.
     origin = np.floor((pts.min(axis=0) - halo) / coarse) * coarse
     local = pts - origin
-    tiles = _tiles(local[:, :2], float(tile), int(max_points))
-    # Sort points into a coarse bucket grid once, to find tile members quickly.
-    bucket = float(tile)
-    bx = np.floor(local[:, 0] / bucket).astype(np.int64)
-    by = np.floor(local[:, 1] / bucket).astype(np.int64)
-    nby = int(by.max()) + 1
-    bkey = bx * nby + by
-    order = np.argsort(bkey, kind="stable")
-    skey = bkey[order]
-    del bx, by, bkey
+    tiles = _tiles(pts[:, :2], float(tile), float(halo), int(max_points))
     device = next(model.parameters()).device
-    done = np.zeros(len(pts), dtype=bool)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -302,35 +288,16 @@ def embed(
     model.eval()
     try:
         with _torch_threads(threads), torch.inference_mode():
-            for x0, y0, s in tiles:
-                lo_x, hi_x, lo_y, hi_y = x0 - halo, x0 + s + halo, y0 - halo, y0 + s + halo
-                cand = []
-                for i in range(int(np.floor(max(lo_x, 0) / bucket)), int(np.floor(hi_x / bucket)) + 1):
-                    for j in range(int(np.floor(max(lo_y, 0) / bucket)), min(int(np.floor(hi_y / bucket)), nby - 1) + 1):
-                        k = i * nby + j
-                        a, b = np.searchsorted(skey, [k, k + 1])
-                        if b > a:
-                            cand.append(order[a:b])
-                if not cand:
-                    continue
-                idx = np.concatenate(cand)
+            for core_ids, idx in tiles:
                 p = local[idx]
-                inside = (p[:, 0] >= lo_x) & (p[:, 0] < hi_x) & (p[:, 1] >= lo_y) & (p[:, 1] < hi_y)
-                idx = idx[inside]
-                p = p[inside]
-                # cores widened by 1 um and first tile wins: a point on a rounded tile edge
-                # still gets exactly one tile
-                core = ((p[:, 0] >= x0 - _EPS) & (p[:, 0] < x0 + s + _EPS) & (p[:, 1] >= y0 - _EPS)
-                        & (p[:, 1] < y0 + s + _EPS) & ~done[idx])
-                if not core.any():
-                    continue
+                core = np.zeros(len(idx), dtype=bool)
+                core[: len(core_ids)] = True
                 f = [feat[idx]] if feat is not None else None
                 batch = model.prepare([p], f, origins=[np.zeros(3)], device=device, threads=threads)
                 z = model(batch)[batch.point_voxel[torch.from_numpy(np.flatnonzero(core)).to(device)]]
                 out[idx[core]] = z.float().cpu().numpy()
-                done[idx[core]] = True
                 # drop this tile's activations and cached maps before the next tile is built
-                del batch, z, p, idx, core, cand
+                del batch, z, p, idx, core
                 if bar is not None:
                     bar.update(1)
     finally:
