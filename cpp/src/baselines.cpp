@@ -4,6 +4,9 @@
 
 #include <Eigen/Dense>
 
+#include "overseg/csr.hpp"
+#include "overseg/union_find.hpp"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -83,11 +86,6 @@ private:
     std::size_t mask_ = 0;
     std::vector<std::uint64_t> keys_;
     std::vector<index_t> vals_;
-};
-
-struct Csr {
-    std::vector<index_t> offsets, targets;
-    std::size_t degree(std::size_t i) const { return static_cast<std::size_t>(offsets[i + 1] - offsets[i]); }
 };
 
 Csr build_adjacency(const std::int32_t* coords, std::size_t m, const VoxelIndex& idx, int threads) {
@@ -277,14 +275,6 @@ private:
     double ws_, wn_, wc_;
 };
 
-index_t uf_find(std::vector<index_t>& parent, index_t x) {
-    while (parent[x] != x) {
-        parent[x] = parent[parent[x]];
-        x = parent[x];
-    }
-    return x;
-}
-
 std::vector<index_t> renumber_by_first(const std::vector<index_t>& lab) {
     std::unordered_map<index_t, index_t> ids;
     ids.reserve(lab.size() / 4 + 1);
@@ -473,8 +463,7 @@ std::vector<index_t> vccs_cleanup(std::vector<index_t> owner, const Csr& g, std:
         index_t& b = best_piece[static_cast<std::size_t>(piece_owner[p])];
         if (b < 0 || piece_size[p] > piece_size[static_cast<std::size_t>(b)]) b = static_cast<index_t>(p);
     }
-    std::vector<index_t> parent(np);
-    for (std::size_t p = 0; p < np; ++p) parent[p] = static_cast<index_t>(p);
+    UnionFind<index_t> pieces(np);
     // per orphan piece: adjacency counts to other pieces
     std::vector<std::vector<index_t>> members(np);
     for (std::size_t v = 0; v < m; ++v) {
@@ -497,11 +486,11 @@ std::vector<index_t> vccs_cleanup(std::vector<index_t> owner, const Csr& g, std:
                 best_count = kv.second;
             }
         if (best < 0) best = best_piece[static_cast<std::size_t>(piece_owner[p])];  // isolated: attached by distance
-        const index_t a = uf_find(parent, static_cast<index_t>(p)), b = uf_find(parent, best);
-        if (a != b) parent[std::max(a, b)] = std::min(a, b);
+        const index_t a = pieces.find(static_cast<index_t>(p)), b = pieces.find(best);
+        if (a != b) pieces.attach(std::max(a, b), std::min(a, b));
     }
     std::vector<index_t> lab(m);
-    for (std::size_t v = 0; v < m; ++v) lab[v] = uf_find(parent, piece[v]);
+    for (std::size_t v = 0; v < m; ++v) lab[v] = pieces.find(piece[v]);
     return renumber_by_first(lab);
 }
 
@@ -683,9 +672,8 @@ std::vector<index_t> l0_partition(const float* features, std::size_t n, std::siz
             fsum[i * d + q] = w * f;
         }
     }
-    std::vector<index_t> parent(n);
+    UnionFind<index_t> comp(n);
     std::vector<std::uint32_t> stamp(n, 0);
-    for (std::size_t i = 0; i < n; ++i) parent[i] = static_cast<index_t>(i);
 
     auto ratio = [&](index_t a, index_t b, double w_ab) {
         const double wa = wsum[a], wb = wsum[b];
@@ -716,7 +704,7 @@ std::vector<index_t> l0_partition(const float* features, std::size_t n, std::siz
     while (!heap.empty() && ncomp > min_components) {
         Entry top = heap.top();
         heap.pop();
-        const index_t a = uf_find(parent, top.a), b = uf_find(parent, top.b);
+        const index_t a = comp.find(top.a), b = comp.find(top.b);
         if (a == b) continue;
         if (a != top.a || b != top.b || stamp[a] != top.sa || stamp[b] != top.sb) {
             // stale: re-evaluate the current pair once
@@ -734,7 +722,7 @@ std::vector<index_t> l0_partition(const float* features, std::size_t n, std::siz
         auto& ag = adj[static_cast<std::size_t>(gone)];
         ak.erase(gone);
         ag.erase(keep);
-        parent[gone] = keep;
+        comp.attach(gone, keep);
         wsum[keep] += wsum[gone];
         for (std::size_t q = 0; q < d; ++q) fsum[keep * d + q] += fsum[gone * d + q];
         ++stamp[keep];
@@ -759,7 +747,7 @@ std::vector<index_t> l0_partition(const float* features, std::size_t n, std::siz
         }
     }
     std::vector<index_t> lab(n);
-    for (std::size_t i = 0; i < n; ++i) lab[i] = uf_find(parent, static_cast<index_t>(i));
+    for (std::size_t i = 0; i < n; ++i) lab[i] = comp.find(static_cast<index_t>(i));
     return renumber_by_first(lab);
 }
 

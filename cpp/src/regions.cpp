@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "overseg/radix.hpp"
+#include "overseg/union_find.hpp"
 
 namespace overseg {
 
@@ -15,28 +16,6 @@ void check_edges(const index_t* edges, std::size_t e, std::size_t n) {
     for (std::size_t i = 0; i < 2 * e; ++i)
         require(edges[i] >= 0 && static_cast<std::size_t>(edges[i]) < n, "edge node id out of range [0, n)");
 }
-
-struct UnionFind {
-    std::vector<index_t> parent, size;
-    explicit UnionFind(std::size_t n) : parent(n), size(n, 1) {
-        for (std::size_t i = 0; i < n; ++i) parent[i] = static_cast<index_t>(i);
-    }
-    index_t find(index_t x) {
-        while (parent[x] != x) {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        return x;
-    }
-    void unite(index_t a, index_t b) {
-        a = find(a);
-        b = find(b);
-        if (a == b) return;
-        if (size[a] < size[b] || (size[a] == size[b] && b < a)) std::swap(a, b);
-        parent[b] = a;
-        size[a] += size[b];
-    }
-};
 
 }  // namespace
 
@@ -82,20 +61,23 @@ std::vector<index_t> split_components(const index_t* edges, std::size_t e, const
                                       const index_t* label, std::size_t n, int threads) {
     if (n == 0) return {};
     check_edges(edges, e, n);
-    UnionFind uf(n);
+    // union by size (ties: the smaller root survives)
+    UnionFind<index_t> uf(n);
+    std::vector<index_t> size(n, 1);
     for (std::size_t k = 0; k < e; ++k) {
         const index_t u = edges[2 * k], v = edges[2 * k + 1];
         if (u == v || region[u] < 0 || region[u] != region[v] || label[u] != label[v]) continue;
-        uf.unite(u, v);
+        index_t a = uf.find(u), b = uf.find(v);
+        if (a == b) continue;
+        if (size[a] < size[b] || (size[a] == size[b] && b < a)) std::swap(a, b);
+        uf.attach(b, a);
+        size[a] += size[b];
     }
     std::vector<index_t> root(n, -1);
     parallel_for(n, threads, [&](std::size_t b, std::size_t f, std::size_t) {
         for (std::size_t i = b; i < f; ++i) {
             if (region[i] < 0) continue;
-            // read-only walk: no path compression across threads
-            index_t x = static_cast<index_t>(i);
-            while (uf.parent[x] != x) x = uf.parent[x];
-            root[i] = x;
+            root[i] = uf.find_readonly(static_cast<index_t>(i));  // no path compression across threads
         }
     });
     std::vector<index_t> out;
@@ -167,15 +149,7 @@ std::vector<index_t> merge_small(const index_t* edges, std::size_t e, const inde
     }
     std::vector<std::uint64_t>().swap(keys);
 
-    std::vector<index_t> parent(R);
-    for (std::size_t a = 0; a < R; ++a) parent[a] = static_cast<index_t>(a);
-    auto find = [&](index_t x) {
-        while (parent[x] != x) {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        return x;
-    };
+    UnionFind<index_t> uf(R);
 
     using Item = std::pair<index_t, index_t>;  // (size, id), min-heap
     std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
@@ -187,11 +161,11 @@ std::vector<index_t> merge_small(const index_t* edges, std::size_t e, const inde
         const Item it = heap.top();
         heap.pop();
         const index_t s = it.second;
-        if (parent[s] != s || size[s] != it.first) continue;  // merged away or grown since
+        if (!uf.is_root(s) || size[s] != it.first) continue;  // merged away or grown since
         // Resolve, deduplicate and compact the adjacency of s.
         touched.clear();
         for (const auto& nb : adj[s]) {
-            const index_t t = find(nb.first);
+            const index_t t = uf.find(nb.first);
             if (t == s) continue;
             if (acc[t] == 0) touched.push_back(static_cast<std::int32_t>(t));
             acc[t] += nb.second;
@@ -209,7 +183,7 @@ std::vector<index_t> merge_small(const index_t* edges, std::size_t e, const inde
             }
         }
         if (best < 0) continue;  // no same-label neighbour: it can never get one
-        parent[s] = best;
+        uf.attach(s, best);
         size[best] += size[s];
         if (adj[s].size() > adj[best].size()) adj[s].swap(adj[best]);
         adj[best].insert(adj[best].end(), adj[s].begin(), adj[s].end());
@@ -219,7 +193,7 @@ std::vector<index_t> merge_small(const index_t* edges, std::size_t e, const inde
 
     std::vector<index_t> root(n, -1);
     for (std::size_t i = 0; i < n; ++i)
-        if (rid[i] >= 0) root[i] = find(rid[i]);
+        if (rid[i] >= 0) root[i] = uf.find(rid[i]);
     std::vector<index_t> out;
     renumber_by_first(root.data(), n, out);
     return out;

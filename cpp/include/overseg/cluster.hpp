@@ -15,33 +15,14 @@
 // exceeds `regularization`; only graph neighbours merge, so every region is connected.
 // Connected components are never merged, so their number is a floor on the count.
 //
-// Implementation: unique undirected edges by radix sort; every region keeps its best
-// partner (smallest (key, min id, max id)) in an indexed 4-ary min-heap with one entry per
-// region. After merging a and b (the merged region keeps the smaller id) its adjacency is
-// rebuilt (stale ids resolved by union-find, duplicates summed through a scratch position
-// array), its best partner recomputed, and each neighbour either compares its best
-// against the new region or, when its best was a or b, rescans its own list. This is
-// exactly the global greedy order, in O(E log E + sum over merges of d (C + log N)) where
-// d is the merged region's number of neighbouring regions (bounded on spatial graphs
-// when features include coordinates; a single region absorbing a whole scene would make
-// it quadratic), O(N C + E) memory. Sequential merging: the result is identical for any
-// thread count (threads only speed up the edge sort and the initial best partners).
-//
-// Coarsening (coarsen >= 1): synchronous rounds over a snapshot in which every region
-// computes its best partner (same key and tie-break) in parallel and every mutual-best pair
-// merges, then the graph is contracted into compressed rows (summed boundary weights,
-// weighted means; region ids stay ordered by smallest member node). Mutual best pairs are
-// the merges the greedy would also make first when keys only rise with merging (Ward's
-// reducibility). Only pairs with key <= regularization merge, and, with a count target, key
-// <= the (m - n_target) / m quantile of the m regions' best keys (the greedy takes its
-// remaining m - n_target merges from the cheapest regions): without that global limit every
-// area would coarsen at the same pace and cheap areas would end up over-split (+12 % Ward
-// energy on segment()-like graphs). While >= 16 x n_target regions remain, an unmatched
-// region whose best partner is matched also joins that pair (below the same limits): far
-// fewer rounds, <= 1 % energy. Never below n_target (the cheapest pairs first). Rounds
-// stop at coarsen x n_target regions, at < 1 % merges per round or when nothing merges; the
-// exact greedy finishes. Every step is per region or in a fixed order: identical for any
-// thread count.
+// Implementation, one file per stage: the region adjacency of the input graph
+// (cluster_adjacency.hpp, O(n + E)); with coarsen >= 1, parallel rounds in which every
+// mutual-best pair merges and the graph is contracted (cluster_coarsen.hpp,
+// cluster_contract.hpp; O(E c) per round); then the exact global greedy with an indexed
+// heap of every region's best partner (cluster_greedy.hpp; O(E log E + sum over merges of
+// d (C + log N)) for d neighbouring regions of the merged one). Keys and their tie-break
+// order: cluster_keys.hpp. Every step is per region or in a fixed order: the result is
+// identical for any thread count.
 // References: J. H. Ward (1963) hierarchical grouping; Mumford & Shah (1989);
 // Guinard & Landrieu (2017) / EZ-SP greedy l0 partitions.
 #pragma once
@@ -61,7 +42,7 @@ struct ClusterOptions {
     double boundary_weight = 0.0;  // reward per unit of removed shared boundary
     double boundary_exponent = 0.0;  // key divided by s_ab^boundary_exponent (1 = SPG-like ratio order)
     // 0: exact global greedy from the first merge. >= 1: parallel coarsening rounds first
-    // (mutual-best pairs merge, see below) until at most coarsen x n_target regions remain
+    // (mutual-best pairs merge, see cluster_coarsen.hpp) until at most coarsen x n_target regions remain
     // (with a regularization only: until a round merges < 1 % of the regions), then the
     // exact greedy on the contracted graph.
     double coarsen = 0.0;

@@ -1,40 +1,13 @@
-// Exact k-nearest neighbours in 3-D.
-// Self queries (knn), default algorithm: a uniform grid. The cell side s is chosen so that
-// the cell of an average point holds about max(4, k/2) points (point-weighted occupancy
-// sum(count^2)/N, estimated on a deterministic ~2^17-point subsample, a few secant steps
-// on log s); the points are radix-sorted by cell key ((ix * ny + iy) * nz + iz), so the
-// cells of one (x, y) column are contiguous, and columns are found through a dense table
-// (or a hash when the (x, y) grid is much larger than N). Queries run cell by cell: the
-// candidates of the 3x3x3 block are gathered once per cell, every query computes all its
-// squared distances and keeps the top k under (d^2, id) (first under a bound guessed from
-// the previous query, redone unbounded when fewer than k pass). A query is final once its
-// k-th d^2 is strictly below the squared distance from the query to the outside of the
-// searched block (shrunk by a margin far above the rounding of the cell bounds); else the
-// block grows ring by ring, and queries still open after 16 rings (isolated outliers)
-// finish on the kd-tree below. Cost O(N) expected for surface-like clouds (plus the sort).
-// kd-tree (algorithm 1, knn_query, and the fallback): a bucket kd-tree (leaves of at
-// most kLeafSize points) built by median splits (std::nth_element on the total order
-// (coordinate, point id)) along the widest axis of the cell; every node keeps the tight
-// bounding box of its points and their smallest id. A self query scans its own leaf, then
-// walks up the ancestors and searches each sibling subtree depth-first, nearer child first,
-// skipping a subtree when its box distance and smallest id cannot beat the current k-th
-// candidate under the order (d^2, id). External queries (knn_query) search from the root.
-// Build O(N log N); a query O(log N + k) expected (Friedman, Bentley & Finkel 1977).
-// Both give the unique exact top-k with ties broken by the smaller id, so the result is
-// the same for any algorithm, tree/grid shape and thread count.
-// Distances are computed in double from the stored coordinates (float32 input is
-// stored exactly; float64 input is recentred on `origin` in double), always as
-// dx*dx + dy*dy + dz*dz in that order.
-// Grid selection: the candidates within the bound are compacted (AVX2 when available),
-// and when their d^2 all differ their order comes from a branch-free SIMD rank count
-// (then (d^2, id) is the order of d^2); with a tie, insertion under (d^2, id).
-// knn_edges symmetrises an (N, k) neighbour table into unique undirected edges
-// (i < j) in lexicographic order: the partners j > i of node i are row i's entries above
-// i (sorted per row, repeats dropped) merged with the rows j > i that list i while row i
-// does not list j (found from row j by a search of row i, kept as (i, j) pairs produced in
-// row order and stably radix-sorted by i); both passes run over a fixed chunking of the
-// rows and write in place, so the result is independent of the thread count. O(N k^2)
-// time (row searches), scratch about 32 bytes per one-way pair.
+// Exact k-nearest neighbours in 3-D: the public entry points of the kNN kernels.
+// Self queries (knn) run on a uniform grid by default (knn_grid.hpp; O(N) expected on
+// surface-like clouds), with the few queries the grid leaves open, and algorithm 1, on a
+// bucket kd-tree (kdtree.hpp; build O(N log N), query O(log N + k)); external queries
+// (knn_query) use the kd-tree. Both give the unique exact top-k under (d^2, id), ties
+// broken by the smaller id (knn_rows.hpp), so the result is the same for any algorithm,
+// tree/grid shape and thread count. The grid's distance, compaction and rank kernels are
+// SIMD with run-time dispatch (knn_simd.hpp). knn_graph fuses the query with the
+// geometric features of every row (knn_features.hpp) and the edge symmetrisation
+// (knn_edges.hpp, O(N k^2)).
 #pragma once
 
 #include <cstdint>

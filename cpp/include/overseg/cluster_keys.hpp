@@ -1,0 +1,105 @@
+// Merge keys of the clustering kernel (see cluster.hpp for the energy): for regions a, b
+// with means mu, masses w and shared boundary s,
+//     key = w_a w_b / (w_a + w_b) * ||mu_a - mu_b||^2 * ((w_a + w_b) / w_ref)^size_exponent
+//           / s^boundary_exponent - boundary_weight * s,
+// and the total order of candidate pairs (key, min id, max id) that every stage (the
+// coarsening rounds and the exact greedy) breaks ties with. The squared distance is summed
+// in index order (the same rounding for every width; an SSE2 path for 8 float32 features
+// performs the same IEEE operations); common widths get a fixed-length loop the compiler
+// unrolls. O(c) per key.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <type_traits>
+#if defined(__SSE2__) || defined(_M_X64)
+#include <emmintrin.h>
+#endif
+
+#include "overseg/cluster.hpp"
+
+namespace overseg {
+namespace cluster_detail {
+
+// Squared distance, summed in index order (the same rounding for every c); common widths
+// get a fixed-length loop the compiler unrolls.
+template <class T>
+inline double sqdist_n(const T* ma, const T* mb, std::size_t c) {
+    double d2 = 0.0;
+    for (std::size_t j = 0; j < c; ++j) {
+        const double d = static_cast<double>(ma[j]) - static_cast<double>(mb[j]);
+        d2 += d * d;
+    }
+    return d2;
+}
+
+#if defined(__SSE2__) || defined(_M_X64)
+// float x 8: the differences and squares two lanes at a time (cvtps2pd, subpd, mulpd: the
+// same IEEE operations as the scalar loop), then summed in index order as sqdist_n does:
+// bit-identical to it.
+inline double sqdist8(const float* ma, const float* mb) {
+    const __m128 a0 = _mm_loadu_ps(ma), a1 = _mm_loadu_ps(ma + 4);
+    const __m128 b0 = _mm_loadu_ps(mb), b1 = _mm_loadu_ps(mb + 4);
+    const __m128d d0 = _mm_sub_pd(_mm_cvtps_pd(a0), _mm_cvtps_pd(b0));
+    const __m128d d1 = _mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(a0, a0)), _mm_cvtps_pd(_mm_movehl_ps(b0, b0)));
+    const __m128d d2 = _mm_sub_pd(_mm_cvtps_pd(a1), _mm_cvtps_pd(b1));
+    const __m128d d3 = _mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(a1, a1)), _mm_cvtps_pd(_mm_movehl_ps(b1, b1)));
+    const __m128d s0 = _mm_mul_pd(d0, d0), s1 = _mm_mul_pd(d1, d1), s2 = _mm_mul_pd(d2, d2), s3 = _mm_mul_pd(d3, d3);
+    double d2s = 0.0;
+    d2s += _mm_cvtsd_f64(s0);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s0, s0));
+    d2s += _mm_cvtsd_f64(s1);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s1, s1));
+    d2s += _mm_cvtsd_f64(s2);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s2, s2));
+    d2s += _mm_cvtsd_f64(s3);
+    d2s += _mm_cvtsd_f64(_mm_unpackhi_pd(s3, s3));
+    return d2s;
+}
+#define OVERSEG_SQDIST8 1
+#endif
+
+template <class T>
+inline double sqdist_fixed8(const T* ma, const T* mb) {
+#ifdef OVERSEG_SQDIST8
+    if constexpr (std::is_same<T, float>::value) return sqdist8(ma, mb);
+#endif
+    return sqdist_n(ma, mb, 8);
+}
+
+template <class T>
+inline double sqdist(const T* ma, const T* mb, std::size_t c) {
+    switch (c) {  // a constant width per case: the inlined loop is unrolled
+        case 3: return sqdist_n(ma, mb, 3);
+        case 4: return sqdist_n(ma, mb, 4);
+        case 6: return sqdist_n(ma, mb, 6);
+        case 7: return sqdist_n(ma, mb, 7);
+        case 8: return sqdist_fixed8(ma, mb);
+        case 9: return sqdist_n(ma, mb, 9);
+        default: return sqdist_n(ma, mb, c);
+    }
+}
+
+template <class T>
+inline double pair_key(const T* ma, const T* mb, std::size_t c, double wa, double wb, double shared,
+                       const ClusterOptions& opt, double w_ref) {
+    const double d2 = sqdist(ma, mb, c);
+    const double ws = wa + wb;
+    double k = wa * wb / ws * d2;
+    if (opt.size_exponent != 0.0) k *= std::pow(ws / w_ref, opt.size_exponent);
+    if (opt.boundary_exponent != 0.0) k /= std::pow(std::max(shared, 1e-12), opt.boundary_exponent);
+    if (opt.boundary_weight != 0.0) k -= opt.boundary_weight * shared;
+    return k;
+}
+
+// (key, lo, hi) lexicographic order of candidate pairs.
+inline bool pair_before(double k1, std::int32_t a1, std::int32_t b1, double k2, std::int32_t a2, std::int32_t b2) {
+    if (k1 != k2) return k1 < k2;
+    if (a1 != a2) return a1 < a2;
+    return b1 < b2;
+}
+
+}  // namespace cluster_detail
+}  // namespace overseg

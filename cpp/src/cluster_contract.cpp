@@ -1,0 +1,106 @@
+#include "overseg/cluster_contract.hpp"
+
+#include <algorithm>
+#include <cstring>
+
+namespace overseg {
+namespace cluster_detail {
+
+template <class T>
+void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c,
+                      const RegionGroups& groups, const std::vector<std::int32_t>& new_id, int threads,
+                      RegionAdjacency& out, std::vector<T>& out_mean, std::vector<double>& out_w) {
+    const std::size_t M = groups.count;
+    const auto& members = groups.members;
+    const auto& moff = groups.member_off;
+    const auto& ub = groups.row_cap;
+    const std::vector<std::int32_t>& nid = new_id;
+    const bool unit = g.unit;
+    auto wt = [&](std::size_t r) { return w ? w[r] : 1.0; };
+    resize_big(out_mean, M * c);
+    resize_big(out_w, M);
+    out.unit = false;
+    decltype(out.ids)().swap(out.ids);
+    resize_big(out.adj, ub[M]);
+    resize_big(out.off, M + 1);
+    out.off[0] = 0;
+    // Each thread packs its rows forward from its first row capacity (cursor); the blocks
+    // are moved into place after.
+    const std::size_t nth = std::min<std::size_t>(static_cast<std::size_t>(resolve_threads(threads)), M);
+    std::vector<std::size_t> rend(nth, 0);
+    parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t t) {
+        std::vector<double> acc(c);
+        std::vector<std::int32_t, NoInit<std::int32_t>> pos(M);
+        std::fill(pos.begin(), pos.end(), -1);
+        std::vector<double> sum(256);
+        std::size_t cur = ub[b];
+        for (std::size_t R = b; R < e; ++R) {
+            const std::size_t m0 = moff[R], m1 = moff[R + 1];
+            if (m1 - m0 == 1) {
+                const auto ua = static_cast<std::size_t>(members[m0]);
+                std::copy(mean + ua * c, mean + (ua + 1) * c, out_mean.begin() + R * c);
+                out_w[R] = wt(ua);
+            } else {
+                std::fill(acc.begin(), acc.end(), 0.0);
+                double ws = 0.0;
+                for (std::size_t q = m0; q < m1; ++q) {
+                    const auto u = static_cast<std::size_t>(members[q]);
+                    const double wu = wt(u);
+                    ws += wu;
+                    for (std::size_t j = 0; j < c; ++j) acc[j] += wu * static_cast<double>(mean[u * c + j]);
+                }
+                for (std::size_t j = 0; j < c; ++j) out_mean[R * c + j] = static_cast<T>(acc[j] / ws);
+                out_w[R] = ws;
+            }
+            const std::size_t need = ub[R + 1] - ub[R];
+            if (sum.size() < need) sum.resize(2 * need);
+            Nbr* row = out.adj.data() + cur;
+            double* sm = sum.data();
+            std::int32_t* ps = pos.data();
+            const auto self = static_cast<std::int32_t>(R);
+            std::int32_t k = 0;
+            for (std::size_t mq = m0; mq < m1; ++mq) {
+                const auto ur = static_cast<std::size_t>(members[mq]);
+                const std::size_t q0 = g.off[ur], q1 = g.off[ur + 1];
+                for (std::size_t q = q0; q < q1; ++q) {
+                    const std::int32_t y = nid[static_cast<std::size_t>(unit ? g.ids[q] : g.adj[q].id)];
+                    if (y == self) continue;
+                    const double wq = unit ? 1.0 : static_cast<double>(g.adj[q].w);
+                    const std::int32_t p = ps[y];
+                    if (p < 0) {
+                        ps[y] = k;
+                        row[k].id = y;
+                        sm[k++] = wq;
+                    } else {
+                        sm[p] += wq;
+                    }
+                }
+            }
+            for (std::int32_t i = 0; i < k; ++i) {
+                row[i].w = static_cast<float>(sm[i]);
+                ps[row[i].id] = -1;
+            }
+            out.off[R + 1] = static_cast<std::size_t>(k);
+            cur += static_cast<std::size_t>(k);
+        }
+        rend[t] = cur;
+    });
+    for (std::size_t R = 0; R < M; ++R) out.off[R + 1] += out.off[R];
+    for (std::size_t t = 0; t < nth; ++t) {
+        const std::size_t b = M * t / nth;  // parallel_for's bounds
+        const std::size_t src = ub[b], dst = out.off[b];
+        if (src != dst && rend[t] > src)
+            std::memmove(out.adj.data() + dst, out.adj.data() + src, (rend[t] - src) * sizeof(Nbr));
+    }
+    out.adj.resize(out.off[M]);
+}
+
+template void contract_regions<float>(const RegionAdjacency&, const float*, const double*, std::size_t,
+                                      const RegionGroups&, const std::vector<std::int32_t>&, int, RegionAdjacency&,
+                                      std::vector<float>&, std::vector<double>&);
+template void contract_regions<double>(const RegionAdjacency&, const double*, const double*, std::size_t,
+                                       const RegionGroups&, const std::vector<std::int32_t>&, int, RegionAdjacency&,
+                                       std::vector<double>&, std::vector<double>&);
+
+}  // namespace cluster_detail
+}  // namespace overseg
