@@ -37,7 +37,9 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_options(overseg_kernels PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
 endif()
 
-nanobind_add_module(_core NB_STATIC cpp/bindings.cpp)
+# Only the binding files include nanobind: one per kernel family, plus module.cpp.
+file(GLOB OVERSEG_BINDING_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/cpp/bindings/*.cpp")
+nanobind_add_module(_core NB_STATIC ${OVERSEG_BINDING_SOURCES})
 target_link_libraries(_core PRIVATE overseg_kernels)
 
 install(TARGETS _core LIBRARY DESTINATION overseg)

@@ -1,0 +1,64 @@
+// Bindings of the geometric feature kernels (overseg/features.hpp).
+#include "arrays.hpp"
+
+#include "overseg/features.hpp"
+
+namespace overseg_bindings {
+
+namespace {
+
+using namespace nb::literals;
+
+template <class T, class I>
+nb::tuple geometric_features_impl(In2<T> xyz, In2<I> neighbors, int threads) {
+    if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
+    const std::size_t n = xyz.shape(0);
+    if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per point");
+    const std::size_t k = neighbors.shape(1);
+    overseg::GeometricFeatures f;
+    {
+        nb::gil_scoped_release release;
+        f = overseg::geometric_features<T, I>(xyz.data(), n, neighbors.data(), k, threads);
+    }
+    return nb::make_tuple(to_numpy(std::move(f.linearity), {n}), to_numpy(std::move(f.planarity), {n}),
+                          to_numpy(std::move(f.scattering), {n}), to_numpy(std::move(f.verticality), {n}),
+                          to_numpy(std::move(f.normals), {n, 3}), to_numpy(std::move(f.eigenvalues), {n, 3}));
+}
+
+template <class I>
+Out<float> smooth_rows_impl(In2<float> values, In2<I> neighbors, int rounds, int threads) {
+    const std::size_t n = values.shape(0), c = values.shape(1);
+    if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per value row");
+    const std::size_t k = neighbors.shape(1);
+    std::vector<float> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::smooth_rows<I>(values.data(), n, c, neighbors.data(), k, rounds, threads);
+    }
+    return to_numpy(std::move(out), {n, c});
+}
+
+}  // namespace
+
+void bind_features(nb::module_& m) {
+    const char* const geometric_features_doc =
+        "Covariance features of each point's neighbourhood: (linearity, planarity, scattering, verticality (n,), "
+        "normals (n, 3), eigenvalues (n, 3)), float32.";
+    const char* const smooth_rows_doc =
+        "`rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) "
+        "float32.";
+    m.def("geometric_features_f32", &geometric_features_impl<float, index_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
+    m.def("geometric_features_f64", &geometric_features_impl<double, index_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
+    m.def("geometric_features_f32_i32", &geometric_features_impl<float, std::int32_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
+    m.def("geometric_features_f64_i32", &geometric_features_impl<double, std::int32_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
+    m.def("smooth_rows", &smooth_rows_impl<index_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(), "rounds"_a,
+          "threads"_a, smooth_rows_doc);
+    m.def("smooth_rows_i32", &smooth_rows_impl<std::int32_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(),
+          "rounds"_a, "threads"_a, smooth_rows_doc);
+}
+
+}  // namespace overseg_bindings
