@@ -1,6 +1,6 @@
 """Command line interface: ``overseg`` (console script) and ``python -m overseg``.
 
-Subcommands here: ``segment``, ``render``, ``demo``. Other subcommands are discovered: every
+Subcommands here: ``segment``, ``render``, ``demo``, ``colorize``, ``view``. Other subcommands are discovered: every
 module of :data:`CLI_MODULES` that imports defines ``add_cli(subparsers)``, which adds its
 parsers with ``set_defaults(func=fn)`` where ``fn(args) -> int`` is the exit code.
 
@@ -24,7 +24,7 @@ from typing import Any
 from ._argtypes import nonneg_int as _nonneg_int
 from ._argtypes import positive_float as _positive_float
 from ._argtypes import positive_int as _positive_int
-from .errors import InputError
+from .errors import InputError, MissingDependencyError
 
 __all__ = ["main", "build_parser", "CLI_MODULES"]
 
@@ -130,37 +130,21 @@ def _features_from(cloud, spec: str):
 
 
 def superpoint_metrics(xyz, labels, superpoints, *, grid: float = 0.05, k: int = 20, threads: int = 0) -> dict:
-    """OOA / BR / BP (percent) of ``superpoints`` against semantic ``labels`` (-1 ignored).
+    """OOA / BR / BP (percent, rounded) of ``superpoints`` against ``labels`` (-1 ignored).
 
-    Protocol of DESIGN.md: one sample per ``grid`` voxel (majority label and majority
-    superpoint of its points), directed k=20 nearest-neighbour edges, tolerance 1.
+    :func:`overseg.protocol.evaluate_partition`: one sample per ``grid`` voxel (majority
+    label and majority superpoint of its points), directed k=20 edges, tolerance 1.
     """
-    import numpy as np
+    from . import protocol
 
-    from . import ops
-
-    g = ops.voxelize(xyz, grid, threads=threads)
-    lab = ops.voxel_majority(labels, g, threads=threads)
-    sp = ops.voxel_majority(superpoints, g, threads=threads)
-    local = np.ascontiguousarray(g.means - g.origin, dtype=np.float32)
-    kk = min(k, g.n_voxels - 1)
-    if kk < 1:
-        edges = np.zeros((0, 2), dtype=np.int64)
-    else:
-        nb, _ = ops.knn(local, kk, threads=threads)
-        src = np.repeat(np.arange(len(nb), dtype=np.int64), nb.shape[1])
-        dst = nb.reshape(-1)
-        ok = dst >= 0
-        edges = np.stack([src[ok], dst[ok]], axis=1)
-    bm = ops.boundary_metrics(lab, sp, edges, tolerance=1, threads=threads)
-    oa = ops.oracle_accuracy(lab, sp, threads=threads)
+    r = protocol.evaluate_partition(xyz, labels, superpoints, grid=grid, k=k, threads=threads)
     return {
-        "ooa": round(float(oa.ooa), 2),
-        "br": round(float(bm.recall), 2),
-        "bp": round(float(bm.precision), 2),
-        "n_superpoints": int(len(np.unique(superpoints))),
-        "n_points": int(len(xyz)),
-        "n_samples": int(g.n_voxels),
+        "ooa": round(r["ooa"], 2),
+        "br": round(r["br"], 2),
+        "bp": round(r["bp"], 2),
+        "n_superpoints": r["n_superpoints"],
+        "n_points": r["n_points"],
+        "n_samples": r["n_samples"],
     }
 
 
@@ -187,13 +171,14 @@ def _add_segment(sub) -> None:
     p.add_argument("--halo", type=_positive_float, default=5.0, metavar="M", help="halo around each tile in metres (default 5)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="with --tile-size: 'processes' (default), 'serial', 'dask' (LocalCluster) or a Dask scheduler address")
     p.add_argument("--workers", type=_positive_int, default=None, metavar="W", help="with --tile-size: pool / LocalCluster size")
+    p.add_argument("--colorize", action="store_true", help="also write the superpoints as RGB colours (originals kept as orig_red/orig_green/orig_blue), for viewers without scalar fields")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_segment)
 
 
 def _cmd_segment(args) -> int:
     from . import io
-    from .segment import choose_voxel_size, segment
+    from ._pipeline import choose_voxel_size, segment
 
     t0 = time.perf_counter()
     cloud = _read(args.input)
@@ -229,6 +214,10 @@ def _cmd_segment(args) -> int:
                 threads=args.threads,
                 progress=not args.quiet,
             )
+    if args.colorize:
+        from .colorize import colorize
+
+        cloud = colorize(cloud, ids, bits=_color_bits(args.output), threads=args.threads)
     io.write(args.output, cloud, superpoints=ids)
     if args.picture:
         from .render import render_bev
@@ -282,7 +271,8 @@ def _add_demo(sub) -> None:
         "demo",
         help="segment a synthetic urban scene and score it (offline)",
         description="Generate a labeled synthetic urban scan, segment it with the default model, "
-        "write DIR/demo.laz (with a 'superpoint' field), DIR/demo.png and DIR/metrics.json (OOA/BR/BP).",
+        "write DIR/demo.laz (with a 'superpoint' field), DIR/demo.png, DIR/view.html (interactive 3D view) "
+        "and DIR/metrics.json (OOA/BR/BP).",
     )
     p.add_argument("-o", "--output", metavar="DIR", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--points", type=_positive_int, default=300_000, metavar="N", help="points in the scene (default 300000)")
@@ -297,8 +287,8 @@ def _cmd_demo(args) -> int:
     import numpy as np
 
     from . import io, synthetic
+    from ._pipeline import segment
     from .render import render_bev
-    from .segment import segment
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
@@ -323,6 +313,7 @@ def _cmd_demo(args) -> int:
     io.write(out / "demo.laz", cloud, superpoints=ids)
     labels = np.asarray(cloud.labels, dtype=np.int64)
     render_bev(cloud.xyz, ids, labels, path=out / "demo.png", threads=args.threads)
+    _demo_view(out / "view.html", cloud, ids, labels, args.threads)
     metrics = superpoint_metrics(cloud.xyz, labels, ids, threads=args.threads)
     metrics.update(
         {
@@ -337,15 +328,104 @@ def _cmd_demo(args) -> int:
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     print(
         f"{metrics['n_points']} points -> {metrics['n_superpoints']} superpoints ({det.mode}) in {t_seg:.2f} s: "
-        f"OOA {metrics['ooa']:.2f}  BR {metrics['br']:.2f}  BP {metrics['bp']:.2f}  -> {out}/demo.laz, demo.png, metrics.json"
+        f"OOA {metrics['ooa']:.2f}  BR {metrics['br']:.2f}  BP {metrics['bp']:.2f}  -> {out}/demo.laz, demo.png, view.html, metrics.json"
     )
+    return 0
+
+
+def _demo_view(path: Path, cloud, ids, labels, threads: int) -> None:
+    from . import labelmaps
+    from .view import write_view
+
+    write_view(path, cloud.xyz, {"superpoint": ids}, labels=labels, label_names=labelmaps.get("synthetic").class_names,
+               label_field="class", title="overseg demo", threads=threads)
+
+
+# ------------------------------------------------------------------ colorize
+
+
+def _read_with_field(path: str, field: str, option: str):
+    """The cloud of ``path``, which must have the attribute ``field`` (named by ``option``)."""
+    cloud = _read(path)
+    if field not in cloud.attributes:
+        raise CliError(f"{option}: {path} has no field {field!r} (fields: {', '.join(sorted(cloud.attributes))})")
+    return cloud
+
+
+def _color_bits(path: str) -> int:
+    """Colour depth for an output file: 16-bit for LAS/LAZ, 8-bit for the others."""
+    return 16 if Path(path).suffix.lower() in (".las", ".laz") else 8
+
+
+def _add_colorize(sub) -> None:
+    p = sub.add_parser(
+        "colorize",
+        help="write superpoints as RGB colours into a copy of a cloud",
+        description="Copy IN to OUT with the superpoints of FIELD as red/green/blue (one colour per superpoint, "
+        "touching superpoints in different colours), so any viewer shows them. The input's colours are kept as "
+        "orig_red/orig_green/orig_blue; LAS point formats without RGB are upgraded to the matching one with RGB.",
+    )
+    p.add_argument("input", metavar="IN", help="segmented point cloud (e.g. the output of 'overseg segment')")
+    p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension)")
+    p.add_argument("--field", default="superpoint", metavar="FIELD", help="field with superpoint ids (default 'superpoint')")
+    p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
+    p.set_defaults(func=_cmd_colorize)
+
+
+def _cmd_colorize(args) -> int:
+    from . import io
+    from .colorize import colorize
+
+    cloud = _read_with_field(args.input, args.field, "--field")
+    out = colorize(cloud, field=args.field, bits=_color_bits(args.output), threads=args.threads)
+    io.write(args.output, out)
+    print(f"{len(out)} points, superpoints of {args.field!r} as RGB -> {args.output}")
+    return 0
+
+
+# ------------------------------------------------------------------ view
+
+
+def _add_view(sub) -> None:
+    from .view import DEFAULT_BUDGET
+
+    p = sub.add_parser(
+        "view",
+        help="interactive 3D view (one self-contained HTML file)",
+        description="Write OUT.html: a WebGL view of IN (subsampled to --budget points) coloured by superpoint, "
+        "hierarchy level (FIELD_* fields), label or error map, with point size control, orbit/zoom and a click "
+        "that shows the superpoint's id, size and majority label. The page works offline.",
+    )
+    p.add_argument("input", metavar="IN", help="segmented point cloud (e.g. the output of 'overseg segment')")
+    p.add_argument("-o", "--output", metavar="OUT.html", required=True, help="HTML file to write")
+    p.add_argument("--field", default="superpoint", metavar="FIELD", help="field with superpoint ids (default 'superpoint'); FIELD_* fields are shown as further levels")
+    p.add_argument("--labels", default="auto", metavar="FIELD", help="semantic label field ('classification' is mapped with the ASPRS default map), 'auto' or 'none'")
+    p.add_argument("--budget", type=_positive_int, default=DEFAULT_BUDGET, metavar="N", help=f"most points shown (default {DEFAULT_BUDGET})")
+    p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
+    p.set_defaults(func=_cmd_view)
+
+
+def _cmd_view(args) -> int:
+    from . import labelmaps
+    from .view import view_cloud
+
+    cloud = _read_with_field(args.input, args.field, "--field")
+    labels = _labels_from(cloud, args.labels)
+    source = args.labels
+    if source == "auto":
+        source = None if getattr(cloud, "labels", None) is not None else ("classification" if "classification" in cloud.attributes else None)
+    names = labelmaps.get("asprs-default").class_names if source == "classification" else None
+    out = view_cloud(cloud, args.output, field=args.field, labels=labels, label_names=names,
+                     label_field=source or "", budget=args.budget, title=Path(args.input).name, threads=args.threads)
+    shown = min(len(cloud), args.budget)
+    print(f"{args.output}: {shown} of {len(cloud)} points, {out.stat().st_size / 1e6:.1f} MB")
     return 0
 
 
 # ------------------------------------------------------------------ main
 
 
-OWN_COMMANDS = ("segment", "render", "demo")
+OWN_COMMANDS = ("segment", "render", "demo", "colorize", "view")
 
 
 def _first_command(argv: Sequence[str]) -> str | None:
@@ -366,6 +446,8 @@ def build_parser(discover: bool = True) -> argparse.ArgumentParser:
     _add_segment(sub)
     _add_render(sub)
     _add_demo(sub)
+    _add_colorize(sub)
+    _add_view(sub)
     for name in CLI_MODULES if discover else ():
         try:
             mod = importlib.import_module(name)
@@ -387,7 +469,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     prog = f"overseg {args.command}"
     try:
         return int(args.func(args) or 0)
-    except (CliError, InputError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except (CliError, InputError, MissingDependencyError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"{prog}: error: {msg}", file=sys.stderr)
         return EXIT_USAGE
