@@ -15,6 +15,10 @@ settings.register_profile(
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "overseg"))
 
+# kernel tests check identical results for more threads than this machine may have cores;
+# the cap of overseg._validate.check_threads would otherwise reduce them to the core count
+os.environ.setdefault("OVERSEG_MAX_THREADS", "64")
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("OVERSEG_SHARED_DATA", REPO.parent / "shared" / "data"))
 

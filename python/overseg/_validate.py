@@ -2,16 +2,31 @@
 
 Every helper takes the argument's ``name`` so that errors say which argument is wrong,
 what was expected and what was given.
+
+dtype rules of coordinate, feature and value arrays (:func:`as_float_matrix`):
+
+* float32 and float64 are used as given (no copy when C-contiguous);
+* float16 becomes float32 (exact); longer floats (float128) become float64;
+* integers (any width, signed or unsigned) become float64, exactly: values beyond
+  +-2**53, which float64 cannot hold exactly, raise :class:`InputError`;
+* bool, complex, object, string and datetime arrays raise :class:`InputError` (convert a
+  mask explicitly, e.g. ``mask.astype(np.float32)``, if a 0/1 column is really meant).
+
+``threads`` (:func:`check_threads`): 0 means all cores; a request above the usable core
+count (:func:`usable_cores`) is capped at it with a ``UserWarning`` (oversubscribed
+kernels only slow down; the results are the same for any thread count).
 """
 
 from __future__ import annotations
 
 import numbers
+import os
+import warnings
 from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, ResultCountWarning
 
 __all__ = [
     "as_array",
@@ -20,8 +35,12 @@ __all__ = [
     "as_edges",
     "as_float_matrix",
     "check_threads",
+    "usable_cores",
     "check_positive",
     "check_length",
+    "count_tolerance",
+    "result_count_note",
+    "warn_result_count",
     "describe",
 ]
 
@@ -64,6 +83,34 @@ def _check_finite(arr: np.ndarray, name: str) -> None:
         )
 
 
+_EXACT_INT = 2**53  # float64 holds every integer of magnitude <= 2**53 exactly
+
+
+def _to_float(arr: np.ndarray, name: str, dtypes: tuple[type, ...], default_dtype: type) -> np.ndarray:
+    """``arr`` converted by the dtype rules of the module docstring."""
+    kind = arr.dtype.kind
+    if kind == "f":
+        if arr.dtype.itemsize < 4:
+            return arr.astype(np.float32 if np.float32 in dtypes else default_dtype)
+        return arr.astype(np.float64 if np.float64 in dtypes else default_dtype)
+    if kind in "iu":
+        if arr.dtype.itemsize == 8 and arr.size:
+            lo, hi = int(arr.min()), int(arr.max())
+            if lo < -_EXACT_INT or hi > _EXACT_INT:
+                raise InputError(
+                    f"{name}: integer values beyond +-2**53 cannot be converted to float64 exactly "
+                    f"(range [{lo}, {hi}]); convert them to float yourself if the rounding is acceptable"
+                )
+        return arr.astype(default_dtype)
+    allowed = "/".join(np.dtype(d).name for d in dtypes)
+    if kind == "b":
+        raise InputError(
+            f"{name}: expected a {allowed} (or integer) array, got {describe(arr)}; "
+            "booleans are not accepted as numbers (convert explicitly, e.g. .astype(np.float32))"
+        )
+    raise InputError(f"{name}: expected a {allowed} (or integer) array, got {describe(arr)}")
+
+
 def as_float_matrix(
     x: Any,
     name: str,
@@ -75,18 +122,15 @@ def as_float_matrix(
 ) -> np.ndarray:
     """C-contiguous 2-D float array with ``cols`` columns (any when None).
 
-    float32/float64 keep their dtype; integer input is converted to ``default_dtype``.
+    ``dtypes`` are kept; other dtypes follow the rules of the module docstring (integers
+    -> ``default_dtype``, float16 -> float32, bool/complex/object -> InputError).
     """
     arr = as_array(x, name)
     if arr.ndim != 2 or (cols is not None and arr.shape[1] != cols):
         want = f"(N, {cols})" if cols is not None else "(N, C)"
         raise InputError(f"{name}: expected shape {want}, got {describe(arr)}")
     if arr.dtype.type not in dtypes:
-        if np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating) or arr.dtype == bool:
-            arr = arr.astype(default_dtype)
-        else:
-            allowed = "/".join(np.dtype(d).name for d in dtypes)
-            raise InputError(f"{name}: expected a {allowed} array, got {describe(arr)}")
+        arr = _to_float(arr, name, dtypes, default_dtype)
     arr = np.ascontiguousarray(arr)
     if finite:
         _check_finite(arr, name)
@@ -146,11 +190,36 @@ def as_edges(x: Any, name: str = "edges", *, n_nodes: int) -> np.ndarray:
     return as_index_array(arr, name, ndim=2, low=0, high=n_nodes)
 
 
-def check_threads(threads: Any) -> int:
-    """Validate the ``threads`` argument (0 = all cores)."""
+def usable_cores() -> int:
+    """The thread cap of :func:`check_threads`: the cores this process may run on (its CPU
+    affinity where the OS reports it), or ``OVERSEG_MAX_THREADS`` when that is set to a
+    positive integer (for hosts whose affinity under-reports, and for tests that exercise
+    more threads than the machine has)."""
+    env = os.environ.get("OVERSEG_MAX_THREADS", "").strip()
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def check_threads(threads: Any, name: str = "threads") -> int:
+    """Validate a thread count (0 = all cores); above the usable core count it is capped at
+    that count with a ``UserWarning``."""
     if isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 0:
-        raise InputError(f"threads: expected an integer >= 0 (0 = all cores), got {threads!r}")
-    return int(threads)
+        raise InputError(f"{name}: expected an integer >= 0 (0 = all cores), got {threads!r}")
+    threads = int(threads)
+    cores = usable_cores()
+    if threads > cores:
+        warnings.warn(
+            f"{name}={threads} exceeds the {cores} usable cores; using {cores} "
+            "(more threads than cores only slow the kernels down)",
+            UserWarning,
+            stacklevel=3,
+        )
+        threads = cores
+    return threads
 
 
 def check_positive(value: Any, name: str, *, integer: bool = False, allow_inf: bool = False) -> float:
@@ -170,3 +239,49 @@ def check_positive(value: Any, name: str, *, integer: bool = False, allow_inf: b
 def check_length(arr: np.ndarray, n: int, name: str, what: str = "points") -> None:
     if len(arr) != n:
         raise InputError(f"{name}: expected one value per {what[:-1] if what.endswith('s') else what} ({n}), got {len(arr)}")
+
+
+def count_tolerance(asked: int) -> int:
+    """Largest accepted |returned - asked| superpoint count: 10 % of ``asked``, at least 1."""
+    return max(1, int(0.1 * asked))
+
+
+def result_count_note(
+    asked: int | None,
+    got: int,
+    *,
+    n_points: int,
+    n_voxels: int | None = None,
+    voxel_size: float | None = None,
+    regularization: float | None = None,
+    who: str = "overseg.segment",
+) -> str | None:
+    """Why ``got`` superpoints are not the ``asked`` ones (None when within the tolerance or
+    when nothing was asked)."""
+    if asked is None:
+        return None
+    if regularization is not None:
+        return (
+            f"{who}: n_superpoints={asked} is ignored because regularization={regularization:g} "
+            "fixes the clustering (the count follows from it; pass one of the two)"
+        )
+    if abs(got - asked) <= count_tolerance(asked):
+        return None
+    head = f"{who}: asked for {asked} superpoints, returned {got}"
+    if n_points == 0:
+        return f"{head}: the cloud is empty"
+    vs = f"voxel_size={voxel_size:g}" if voxel_size is not None else "this voxel size"
+    if n_voxels is not None and n_voxels <= 1:
+        return f"{head}: the cloud lies inside one voxel at {vs} (its extent is tiny); use a smaller voxel_size"
+    if n_voxels is not None and asked > n_voxels:
+        return (
+            f"{head}: {asked} exceeds the {n_voxels} voxels at {vs} (a superpoint holds at least one voxel); "
+            "use a smaller voxel_size for more"
+        )
+    return f"{head}: outside the +-10 % tolerance of the clustering (disconnected parts or very uneven density)"
+
+
+def warn_result_count(note: str | None, stacklevel: int = 3) -> None:
+    """Issue ``note`` (from :func:`result_count_note`) as a :class:`ResultCountWarning`."""
+    if note:
+        warnings.warn(note, ResultCountWarning, stacklevel=stacklevel)

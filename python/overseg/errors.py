@@ -12,3 +12,11 @@ class InputError(OversegError, ValueError):
 
     The message names the argument (or file), what was expected and what was given.
     """
+
+
+class ResultCountWarning(UserWarning, RuntimeWarning):
+    """The number of superpoints returned differs from the number asked for; the message
+    says why (tiny extent, fewer voxels than superpoints, a fixed regularization, ...).
+
+    A ``UserWarning`` (and, for code that filtered the older ``RuntimeWarning``, also one).
+    """

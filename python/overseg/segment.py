@@ -46,7 +46,15 @@ from typing import Any
 import numpy as np
 
 from . import ops
-from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
+from ._validate import (
+    as_array,
+    as_float_matrix,
+    check_positive,
+    check_threads,
+    describe,
+    result_count_note,
+    warn_result_count,
+)
 from .errors import InputError
 
 __all__ = [
@@ -549,6 +557,8 @@ def segment(
     if regularization is not None:
         regularization = check_positive(regularization, "regularization")
     model = _check_model(model)
+    if n_superpoints is not None and regularization is not None:
+        warn_result_count(result_count_note(n_superpoints, 0, n_points=n, regularization=regularization))
 
     names = ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster", "propagate"]
     stages = _Stages(names, progress and n > 0)
@@ -618,15 +628,8 @@ def segment(
         stages.done("descriptors")
 
         # 4. cluster
-        if target is not None:
-            if target > m:
-                warnings.warn(
-                    f"overseg.segment: n_superpoints={target} exceeds the {m} voxels at voxel_size={voxel_size}; "
-                    f"returning {m} superpoints (use a smaller voxel_size for more)",
-                    RuntimeWarning,
-                    stacklevel=2,
-                )
-                target = m
+        if target is not None and target > m:
+            target = m  # one superpoint per voxel at most (reported by the count check below)
         vlab = ops.cluster_superpoints(
             edges,
             desc,
@@ -645,6 +648,9 @@ def segment(
     labels = vlab[inverse] if n else np.zeros(0, dtype=np.int64)
     stages.done("propagate")
     timings = stages.close()
+    if regularization is None:
+        got = int(vlab.max()) + 1 if m else 0
+        warn_result_count(result_count_note(n_superpoints, got, n_points=n, n_voxels=m, voxel_size=voxel_size))
     if not return_details:
         return labels
     s = int(vlab.max()) + 1 if m else 0
