@@ -6,6 +6,12 @@ parsers with ``set_defaults(func=fn)`` where ``fn(args) -> int`` is the exit cod
 
 Bad arguments, missing or corrupt files and other input errors print one line
 (``overseg <command>: error: ...``) to stderr and exit with code 2, without a traceback.
+Every output path and option is checked before any work starts (a command's
+``set_defaults(check=fn)`` names its check, run by :func:`main` first). Ctrl-C (SIGINT) at
+any stage prints one line ``overseg <command>: interrupted`` and exits with code 130; files
+are written under a temporary ``.NAME.PID.partial`` name and renamed when complete, and the
+temporaries a killed run left are removed by the next run that writes the same output. A
+worker process that dies, or memory running out, is one line and exit code 1.
 """
 
 from __future__ import annotations
@@ -14,7 +20,10 @@ import argparse
 import importlib
 import json
 import os
+import re
+import signal
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Sequence
@@ -30,7 +39,9 @@ __all__ = ["main", "build_parser", "CLI_MODULES"]
 
 CLI_MODULES = ["overseg.dataset.cli", "overseg.train", "overseg.evaluate"]
 
+EXIT_FAILURE = 1
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
 class CliError(Exception):
@@ -125,7 +136,7 @@ def _features_from(cloud, spec: str):
     cols = []
     for nme in names:
         a = np.asarray(attrs[nme], dtype=np.float64)
-        cols.append(a.reshape(len(a), -1))
+        cols.append(a[:, None] if a.ndim == 1 else a.reshape(a.shape[0], -1))
     return np.concatenate(cols, axis=1), names
 
 
@@ -164,6 +175,185 @@ def superpoint_metrics(xyz, labels, superpoints, *, grid: float = 0.05, k: int =
     }
 
 
+# ------------------------------------------------------------------ outputs: checked first, written whole
+
+_PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
+_PICTURE_EXTENSIONS = (".png",)
+_SCHEDULER_WORDS = ("processes", "serial", "dask")
+_SCHEDULER_ADDRESS = re.compile(r"^(?:(?:tcp|tls|inproc|ucx|ws|wss)://\S+|[A-Za-z0-9_.-]+:\d{1,5})$")
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def remove_stale_partials(path: str | os.PathLike) -> list[Path]:
+    """Remove the ``.NAME.PID.partial`` temporaries of output ``path`` whose writer process
+    is gone (a run that was killed while writing); returns the removed paths."""
+    p = Path(path)
+    removed = []
+    try:
+        entries = list(p.parent.iterdir()) if p.parent.is_dir() else []
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _PARTIAL.match(entry.name)
+        if m is None or m.group("name") != p.name or _pid_alive(int(m.group("pid"))):
+            continue
+        try:
+            entry.unlink()
+            removed.append(entry)
+        except OSError:
+            pass
+    return removed
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
+def _check_writable_dir(folder: Path, option: str, target: Path) -> None:
+    if not folder.exists():
+        raise CliError(f"{option}: cannot write {target}: folder {folder} does not exist")
+    if not folder.is_dir():
+        raise CliError(f"{option}: cannot write {target}: {folder} is not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise CliError(f"{option}: cannot write {target}: folder {folder} is not writable")
+    # access() says yes to root on read-only mounts: create (and remove) the temporary
+    from .io import _atomic_target
+
+    probe = _atomic_target(folder / target.name)
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        return
+    except OSError as exc:
+        raise CliError(f"{option}: cannot write {target}: {exc.strerror or exc}") from None
+    os.close(fd)
+    try:
+        os.unlink(probe)
+    except OSError:
+        pass
+
+
+def check_output_file(
+    path: str | os.PathLike,
+    option: str,
+    *,
+    kind: str = "cloud",
+    inputs: Sequence[str | os.PathLike] = (),
+    overwrite_inputs: bool = False,
+    superpoints: bool = True,
+) -> Path:
+    """Validate an output file before any work: its format is known (``kind`` "cloud": a
+    point cloud extension, "png": a picture), its folder exists and is writable, it is not a
+    folder and not one of ``inputs`` (unless ``overwrite_inputs``). Removes the stale
+    temporaries a killed earlier run left for it."""
+    from . import io
+
+    p = Path(path)
+    if kind == "png":
+        if p.suffix.lower() not in _PICTURE_EXTENSIONS:
+            raise CliError(f"{option}: {p}: a picture is written as PNG; expected a .png file name")
+    else:
+        try:
+            fmt = io.detect_format(p, head=b"")
+        except InputError:
+            known = ", ".join(sorted(io.FORMATS))
+            raise CliError(f"{option}: {p}: unknown output format {p.suffix or '(no extension)'!r}; expected one of {known}") from None
+        if superpoints and fmt == "kitti":
+            raise CliError(f"{option}: {p}: KITTI .bin holds only x, y, z, intensity and cannot store superpoint ids; write .laz, .ply, .npz or .csv")
+    if p.is_dir():
+        raise CliError(f"{option}: {p} is a folder; expected a file name")
+    _check_writable_dir(p.parent if str(p.parent) else Path("."), option, p)
+    for src in inputs:
+        if _same_file(p, Path(src)):
+            if not overwrite_inputs:
+                raise CliError(f"{option}: {p} is the input file; refusing to replace it (pass --overwrite to replace it when the run succeeds)")
+    remove_stale_partials(p)
+    return p
+
+
+def write_whole(path: str | os.PathLike, write: Any) -> Path:
+    """Call ``write(tmp)`` on a temporary ``.NAME.PID.partial`` next to ``path`` and rename
+    it to ``path`` when it returns, so ``path`` is never a partial file."""
+    from .io import _atomic_target
+
+    p = Path(path)
+    tmp = _atomic_target(p)
+    try:
+        write(tmp)
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
+    return p
+
+
+def _save_png(image, path: str | os.PathLike) -> Path:
+    from .render import save_png
+
+    def write(tmp: Path) -> None:
+        try:
+            save_png(image, tmp)
+        except OSError as exc:
+            raise CliError(f"{path}: cannot write ({exc.strerror or exc})") from None
+
+    return write_whole(path, write)
+
+
+def check_scheduler(value: str | None) -> str | None:
+    """``--scheduler``: processes, serial, dask or a Dask scheduler address."""
+    if value is None or value in _SCHEDULER_WORDS or _SCHEDULER_ADDRESS.match(value):
+        return value
+    raise CliError(
+        f"--scheduler: expected processes, serial, dask or a Dask scheduler address such as "
+        f"tcp://HOST:8786, got {value!r}"
+    )
+
+
+def cap_threads(args, option: str = "--threads") -> None:
+    """Cap ``args.threads`` at the usable core count, with one warning line."""
+    from ._validate import usable_cores
+
+    threads = getattr(args, "threads", None)
+    if isinstance(threads, int) and threads > usable_cores():
+        cores = usable_cores()
+        _warn_line(f"{option} {threads} exceeds the {cores} usable cores; using {cores}")
+        args.threads = cores
+
+
+def _check_input_file(path: str, option: str = "IN") -> None:
+    p = Path(path)
+    if not p.exists():
+        raise CliError(f"{path}: no such file")
+    if p.is_dir():
+        raise CliError(f"{path}: is a folder, expected a point cloud file")
+    if not os.access(p, os.R_OK):
+        raise CliError(f"{path}: not readable (permission denied)")
+
+
+def _check_model_arg(model: Any) -> None:
+    if isinstance(model, str) and model != "default" and not os.path.exists(model):
+        raise CliError(f"--model: {model}: no such checkpoint (use 'default', 'none' or a checkpoint path)")
+
+
 # ------------------------------------------------------------------ segment
 
 
@@ -187,8 +377,36 @@ def _add_segment(sub) -> None:
     p.add_argument("--halo", type=_positive_float, default=5.0, metavar="M", help="halo around each tile in metres (default 5)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="with --tile-size: 'processes' (default), 'serial', 'dask' (LocalCluster) or a Dask scheduler address")
     p.add_argument("--workers", type=_positive_int, default=None, metavar="W", help="with --tile-size: pool / LocalCluster size")
+    p.add_argument("--overwrite", action="store_true", help="allow OUT to be IN: the input is replaced when the run succeeds")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_segment)
+    p.set_defaults(func=_cmd_segment, check=_check_segment)
+
+
+def _check_segment(args) -> None:
+    """Every path and option of ``segment``, before the input is read."""
+    _check_input_file(args.input)
+    check_output_file(args.output, "-o", inputs=[args.input], overwrite_inputs=args.overwrite)
+    if args.picture is not None:
+        check_output_file(args.picture, "--picture", kind="png", inputs=[args.input])
+        if _same_file(Path(args.picture), Path(args.output)):
+            raise CliError(f"--picture: {args.picture} is also the -o output")
+    if args.tile_size is None and (args.scheduler is not None or args.workers is not None):
+        raise CliError("--scheduler/--workers need --tile-size")
+    check_scheduler(args.scheduler)
+    _check_model_arg(args.model)
+    cap_threads(args)
+
+
+def _tiled_count_note(asked: int | None, got: int, n: int) -> str | None:
+    from ._validate import count_tolerance
+
+    if asked is None or abs(got - asked) <= count_tolerance(asked):
+        return None
+    why = "the cloud is empty" if n == 0 else (
+        "each tile is clustered on its own and superpoints are cut at the tile borders; "
+        "larger tiles come closer"
+    )
+    return f"asked for {asked} superpoints, returned {got}: {why}"
 
 
 def _cmd_segment(args) -> int:
@@ -218,8 +436,6 @@ def _cmd_segment(args) -> int:
                 progress=not args.quiet,
             )
         else:
-            if args.scheduler is not None or args.workers is not None:
-                raise CliError("--scheduler/--workers need --tile-size")
             ids = segment(
                 cloud.xyz,
                 args.n_superpoints,
@@ -229,13 +445,17 @@ def _cmd_segment(args) -> int:
                 threads=args.threads,
                 progress=not args.quiet,
             )
+    s = int(ids.max()) + 1 if len(ids) else 0
+    if args.tile_size is not None and args.n_superpoints is not None:
+        note = _tiled_count_note(args.n_superpoints, s, n)
+        if note:
+            _warn_line(note)
     io.write(args.output, cloud, superpoints=ids)
     if args.picture:
         from .render import render_bev
 
         labels = _labels_from(cloud, "auto")
-        render_bev(cloud.xyz, ids, labels, path=args.picture, threads=args.threads)
-    s = int(ids.max()) + 1 if len(ids) else 0
+        _save_png(render_bev(cloud.xyz, ids, labels, threads=args.threads), args.picture)
     print(f"{n} points -> {s} superpoints ({voxel:g} m voxels) in {time.perf_counter() - t0:.2f} s -> {args.output}")
     return 0
 
@@ -256,7 +476,12 @@ def _add_render(sub) -> None:
     p.add_argument("--labels", default="auto", metavar="FIELD", help="semantic label field ('classification' is mapped with the ASPRS default map), 'auto' or 'none'")
     p.add_argument("--pixel-size", type=_positive_float, default=None, metavar="M", help="metres per pixel (default: automatic)")
     p.add_argument("--no-boundaries", action="store_true", help="do not draw superpoint boundaries")
-    p.set_defaults(func=_cmd_render)
+    p.set_defaults(func=_cmd_render, check=_check_render)
+
+
+def _check_render(args) -> None:
+    _check_input_file(args.input)
+    check_output_file(args.output, "-o", kind="png", inputs=[args.input])
 
 
 def _cmd_render(args) -> int:
@@ -269,7 +494,8 @@ def _cmd_render(args) -> int:
         raise CliError(f"--superpoints: {args.input} has no field {args.superpoints!r} (fields: {', '.join(sorted(cloud.attributes))})")
     sp = np.asarray(cloud.attributes[args.superpoints]).astype(np.int64)
     labels = _labels_from(cloud, args.labels)
-    img = render_bev(cloud.xyz, sp, labels, pixel_size=args.pixel_size, path=args.output, boundaries=not args.no_boundaries)
+    img = render_bev(cloud.xyz, sp, labels, pixel_size=args.pixel_size, boundaries=not args.no_boundaries)
+    _save_png(img, args.output)
     print(f"{args.output}: {img.shape[1]}x{img.shape[0]} pixels")
     return 0
 
@@ -290,7 +516,27 @@ def _add_demo(sub) -> None:
     p.add_argument("--model", type=_model_arg, default="default", metavar="PATH|none|default", help="encoder (default: bundled)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="scene seed")
     p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
-    p.set_defaults(func=_cmd_demo)
+    p.set_defaults(func=_cmd_demo, check=_check_demo)
+
+
+_DEMO_FILES = ("demo.laz", "demo.png", "metrics.json")
+
+
+def _check_demo(args) -> None:
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"-o: {out} exists and is not a folder")
+    if out.is_dir():
+        _check_writable_dir(out, "-o", out / _DEMO_FILES[0])
+        for name in _DEMO_FILES:
+            remove_stale_partials(out / name)
+    else:
+        base = out.parent
+        while not base.exists() and base != base.parent:
+            base = base.parent
+        _check_writable_dir(base, "-o", out)
+    _check_model_arg(args.model)
+    cap_threads(args)
 
 
 def _cmd_demo(args) -> int:
@@ -301,8 +547,6 @@ def _cmd_demo(args) -> int:
     from .segment import segment
 
     out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise CliError(f"-o: {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed)
@@ -322,7 +566,7 @@ def _cmd_demo(args) -> int:
     t_seg = det.timings["total"]
     io.write(out / "demo.laz", cloud, superpoints=ids)
     labels = np.asarray(cloud.labels, dtype=np.int64)
-    render_bev(cloud.xyz, ids, labels, path=out / "demo.png", threads=args.threads)
+    _save_png(render_bev(cloud.xyz, ids, labels, threads=args.threads), out / "demo.png")
     metrics = superpoint_metrics(cloud.xyz, labels, ids, threads=args.threads)
     metrics.update(
         {
@@ -334,7 +578,7 @@ def _cmd_demo(args) -> int:
             "protocol": "one sample per 0.05 m voxel, directed k=20 kNN edges, tolerance 1",
         }
     )
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    write_whole(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(metrics, indent=2) + "\n"))
     print(
         f"{metrics['n_points']} points -> {metrics['n_superpoints']} superpoints ({det.mode}) in {t_seg:.2f} s: "
         f"OOA {metrics['ooa']:.2f}  BR {metrics['br']:.2f}  BP {metrics['bp']:.2f}  -> {out}/demo.laz, demo.png, metrics.json"
@@ -377,23 +621,173 @@ def build_parser(discover: bool = True) -> argparse.ArgumentParser:
     return parser
 
 
+class _Interrupt:
+    """SIGINT handling for one command, installed by :func:`main`.
+
+    The first Ctrl-C raises KeyboardInterrupt in the main thread after (1) marking the run
+    interrupted, so that whatever exception it turns into on its way up (a reader or writer
+    may wrap it) is reported as ``interrupted`` with exit code 130, (2) terminating the
+    worker processes this process started (a process pool would otherwise finish every
+    queued job before it shuts down), and (3) silencing stderr and logging, so that shutdown
+    noise of pools and Dask clusters cannot add lines to the one this class prints. A second
+    Ctrl-C exits at once. Worker processes started during the command are spawned with
+    SIGINT blocked: a terminal Ctrl-C reaches the whole process group, and only this
+    process should act on it.
+    """
+
+    def __init__(self, prog: str) -> None:
+        self.prog = prog
+        self.interrupted = False
+        self._err_fd: int | None = None
+        self._old_handler: Any = None
+        self._active = False
+
+    def __enter__(self) -> _Interrupt:
+        if threading.current_thread() is threading.main_thread():
+            self._old_handler = signal.signal(signal.SIGINT, self._handle)
+            self._active = True
+            _spawn_children_without_sigint()
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        if self._active:
+            signal.signal(signal.SIGINT, self._old_handler)
+            self._active = False
+        return False
+
+    def _handle(self, signum, frame) -> None:
+        if self.interrupted:
+            self.report()
+            os._exit(EXIT_INTERRUPTED)
+        self.interrupted = True
+        self._silence()
+        _terminate_children()
+        raise KeyboardInterrupt
+
+    def _silence(self) -> None:
+        import logging
+
+        logging.disable(logging.CRITICAL)
+        try:
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+        try:
+            self._err_fd = os.dup(2)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            os.close(devnull)
+        except OSError:
+            self._err_fd = None
+
+    def report(self) -> None:
+        """Print the one ``interrupted`` line (on the real stderr)."""
+        line = f"{self.prog}: interrupted\n".encode()
+        try:
+            os.write(self._err_fd if self._err_fd is not None else 2, line)
+        except OSError:
+            pass
+
+
+def _terminate_children() -> None:
+    import multiprocessing
+
+    for child in multiprocessing.active_children():
+        try:
+            child.terminate()
+        except (OSError, ValueError, AttributeError):
+            pass
+
+
+_SPAWN_PATCHED = False
+
+
+def _spawn_children_without_sigint() -> None:
+    """Start multiprocessing's spawned children (process pools, Dask workers) with SIGINT
+    blocked: the signal mask survives fork and exec, and the child interpreter keeps it."""
+    global _SPAWN_PATCHED
+    if _SPAWN_PATCHED:
+        return
+    from multiprocessing import util
+
+    spawn = util.spawnv_passfds
+
+    def spawnv_passfds_sigint_blocked(path, args, passfds):
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            return spawn(path, args, passfds)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    util.spawnv_passfds = spawnv_passfds_sigint_blocked
+    if hasattr(os, "register_at_fork"):  # fork-started children: ignore it there
+        os.register_at_fork(after_in_child=_ignore_sigint_after_fork)
+    _SPAWN_PATCHED = True
+
+
+def _ignore_sigint_after_fork() -> None:
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except (ValueError, OSError):
+        pass
+
+
+def _is_worker_failure(exc: BaseException) -> bool:
+    """A process pool broken by a dead worker, or a Dask worker/cluster failure."""
+    module = type(exc).__module__ or ""
+    return type(exc).__name__ in ("BrokenProcessPool", "KilledWorker") or module.split(".")[0] in (
+        "distributed",
+        "tornado",
+    )
+
+
+def _error_message(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(discover=_first_command(argv) not in OWN_COMMANDS)
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return EXIT_USAGE
-    prog = f"overseg {args.command}"
+    prog = "overseg"
+    guard = _Interrupt(prog)
     try:
-        return int(args.func(args) or 0)
-    except (CliError, InputError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"{prog}: error: {msg}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
+        with guard:
+            parser = build_parser(discover=_first_command(argv) not in OWN_COMMANDS)
+            args = parser.parse_args(argv)
+            if not getattr(args, "func", None):
+                parser.print_help(sys.stderr)
+                return EXIT_USAGE
+            prog = guard.prog = f"overseg {args.command}"
+            check = getattr(args, "check", None)
+            if callable(check):
+                check(args)
+            rc = int(args.func(args) or 0)
+        if guard.interrupted:
+            guard.report()
+            return EXIT_INTERRUPTED
+        return rc
+    except SystemExit:
+        if guard.interrupted:
+            guard.report()
+            return EXIT_INTERRUPTED
+        raise
+    except BaseException as exc:
+        if guard.interrupted or isinstance(exc, KeyboardInterrupt):
+            guard.interrupted = True
+            guard.report()
+            return EXIT_INTERRUPTED
+        if isinstance(exc, (CliError, InputError, FileNotFoundError, IsADirectoryError, PermissionError)):
+            print(f"{prog}: error: {_error_message(exc)}", file=sys.stderr)
+            return EXIT_USAGE
+        if _is_worker_failure(exc):
+            print(f"{prog}: error: a worker process or the Dask cluster failed ({type(exc).__name__}: "
+                  f"{_error_message(exc)}); no output was written", file=sys.stderr)
+            return EXIT_FAILURE
+        if isinstance(exc, MemoryError):
+            print(f"{prog}: error: out of memory (try --tile-size for large scans)",
+                  file=sys.stderr)
+            return EXIT_FAILURE
+        raise
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,288 @@
+"""Fault injection: `overseg segment` interrupted (SIGINT), killed (SIGKILL), out of disk
+(RLIMIT_FSIZE), writing where it cannot, and losing a worker process, on the serial,
+process-pool and Dask executors.
+
+Each scenario runs tests/_fault_child.py (the CLI with one fault injected at a named point)
+in its own session, so that SIGINT can go to the whole process group the way a terminal
+Ctrl-C does. After each: the exit code is the documented one, stderr is one line, no file
+exists under the output name unless it is complete, the input is byte-identical, and the
+next run (in this process) leaves no temporary behind and writes a complete output. The
+scenarios run concurrently in one module fixture to keep the suite short.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import resource
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import subprocess_env
+from overseg import cli, io, synthetic
+
+CHILD = Path(__file__).with_name("_fault_child.py")
+N_POINTS = 3000
+TILED = ["--tile-size", "20", "--halo", "2"]
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _fsize_limit(limit: int):
+    def set_limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return set_limit
+
+
+# name -> (fault, extra arguments, output name, subprocess options)
+SCENARIOS = {
+    "sigint-read": ("sigint:read", [], "out.laz", {}),
+    "sigint-cluster": ("sigint:cluster", [], "out.laz", {}),
+    "sigint-write": ("sigint:write", [], "out.laz", {}),
+    "sigkill-write": ("sigkill:write", [], "out.laz", {}),
+    "sigkill-cluster": ("sigkill:cluster", [], "out.laz", {}),
+    "sigint-processes": ("sigint:tile", [*TILED, "--scheduler", "processes", "--workers", "2"], "out.laz", {}),
+    "worker-killed-processes": ("sigkill:tile", [*TILED, "--scheduler", "processes", "--workers", "2"], "out.laz", {}),
+    "sigint-dask": ("sigint:tile", [*TILED, "--scheduler", "dask", "--workers", "1"], "out.laz", {}),
+    "full-disk": ("", [], "out.laz", {"preexec_fn": _fsize_limit(8192)}),
+    "unwritable-output": ("", [], "/proc/out.laz", {}),
+    "output-is-input": ("", [], "in.las", {}),
+}
+
+
+def _args(output: str, extra: list[str]) -> list[str]:
+    return ["segment", "in.las", "-o", output, "-q", "--model", "none", "--threads", "1", *extra]
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("fault-source")
+    cloud = synthetic.generate_scene("urban", n_points=N_POINTS, seed=3)
+    return io.write(folder / "in.las", cloud)
+
+
+def _run_scenario(name: str, folder: Path, source: Path) -> dict:
+    fault, extra, output, options = SCENARIOS[name]
+    folder.mkdir()
+    shutil.copy(source, folder / "in.las")
+    env = subprocess_env(OVERSEG_FAULT=fault, OVERSEG_FAULT_MARK=str(folder / "killed-once"))
+    env.pop("OVERSEG_MAX_THREADS", None)
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, str(CHILD), *_args(output, extra)], cwd=folder, env=env, capture_output=True, text=True,
+        timeout=240, start_new_session=True, **options,
+    )
+    time.sleep(0.2)  # let a killed process group finish dying before the folder is inspected
+    return {
+        "rc": proc.returncode,
+        "stderr": proc.stderr,
+        "stdout": proc.stdout,
+        "seconds": time.perf_counter() - t0,
+        "files": sorted(p.name for p in folder.iterdir()),
+        "folder": folder,
+    }
+
+
+@pytest.fixture(scope="module")
+def outcomes(tmp_path_factory, source) -> dict:
+    root = tmp_path_factory.mktemp("faults")
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        futures = {name: pool.submit(_run_scenario, name, root / name, source) for name in SCENARIOS}
+        return {name: f.result() for name, f in futures.items()}
+
+
+def _one_line(res: dict) -> str:
+    lines = [ln for ln in res["stderr"].splitlines() if ln.strip()]
+    assert len(lines) == 1, res["stderr"]
+    assert "Traceback" not in res["stderr"]
+    return lines[0]
+
+
+def _partials(folder: Path) -> list[str]:
+    return [p.name for p in folder.iterdir() if p.name.endswith(".partial")]
+
+
+def _next_run_is_clean(res: dict, source: Path, capsys) -> None:
+    """The input is untouched; a new run removes stale temporaries and writes a whole file."""
+    folder = res["folder"]
+    assert _sha(folder / "in.las") == _sha(source)
+    rc = cli.main(["segment", str(folder / "in.las"), "-o", str(folder / "out.laz"), "-q", "--model", "none",
+                   "--threads", "1"])
+    capsys.readouterr()
+    assert rc == 0
+    assert _partials(folder) == []
+    back = io.read(folder / "out.laz")
+    assert len(back) == N_POINTS and "superpoint" in back.attributes
+    assert _sha(folder / "in.las") == _sha(source)
+
+
+@pytest.mark.parametrize("name", ["sigint-read", "sigint-cluster", "sigint-write", "sigint-processes", "sigint-dask"])
+def test_sigint_exits_130_with_one_line_and_no_output(outcomes, source, capsys, name):
+    res = outcomes[name]
+    assert res["rc"] == cli.EXIT_INTERRUPTED, res
+    assert _one_line(res) == "overseg segment: interrupted"
+    assert "out.laz" not in res["files"]
+    assert _partials(res["folder"]) == []  # an interrupted write removes its own temporary
+    _next_run_is_clean(res, source, capsys)
+
+
+@pytest.mark.parametrize("name", ["sigkill-write", "sigkill-cluster"])
+def test_sigkill_leaves_no_output_and_the_next_run_removes_the_temporary(outcomes, source, capsys, name):
+    res = outcomes[name]
+    assert res["rc"] == -signal.SIGKILL, res
+    assert "out.laz" not in res["files"]
+    if name == "sigkill-write":
+        stale = _partials(res["folder"])
+        assert len(stale) == 1 and stale[0].startswith(".out.laz.")  # killed mid-write
+        assert (res["folder"] / stale[0]).stat().st_size > 0
+    _next_run_is_clean(res, source, capsys)
+
+
+def test_worker_killed_in_a_process_pool(outcomes, source, capsys):
+    res = outcomes["worker-killed-processes"]
+    assert res["rc"] == cli.EXIT_FAILURE, res
+    line = _one_line(res)
+    assert line.startswith("overseg segment: error: a worker process") and "no output was written" in line
+    assert "out.laz" not in res["files"] and _partials(res["folder"]) == []
+    _next_run_is_clean(res, source, capsys)
+
+
+def test_full_disk_is_one_line_and_leaves_nothing(outcomes, source, capsys):
+    res = outcomes["full-disk"]
+    assert res["rc"] == cli.EXIT_USAGE, res
+    line = _one_line(res)
+    assert "out.laz: cannot write" in line and "File too large" in line
+    assert "out.laz" not in res["files"] and _partials(res["folder"]) == []
+    _next_run_is_clean(res, source, capsys)
+
+
+def test_unwritable_output_fails_before_any_work(outcomes):
+    res = outcomes["unwritable-output"]
+    assert res["rc"] == cli.EXIT_USAGE, res
+    assert "cannot write /proc/out.laz" in _one_line(res)
+    assert res["stdout"] == ""
+
+
+def test_output_equal_to_input_is_refused(outcomes, source):
+    res = outcomes["output-is-input"]
+    assert res["rc"] == cli.EXIT_USAGE, res
+    assert "is the input file" in _one_line(res) and "--overwrite" in res["stderr"]
+    assert _sha(res["folder"] / "in.las") == _sha(source)
+
+
+def test_overwrite_replaces_the_input_only_when_complete(tmp_path, source, capsys):
+    target = tmp_path / "in.las"
+    shutil.copy(source, target)
+    before = io.read(target)
+    assert cli.main(["segment", str(target), "-o", str(target), "--overwrite", "-q", "--model", "none"]) == 0
+    capsys.readouterr()
+    after = io.read(target)
+    assert len(after) == len(before) and "superpoint" in after.attributes
+    np.testing.assert_array_equal(after.xyz, before.xyz)
+    assert _partials(tmp_path) == []
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_folder_fails_before_any_work(tmp_path, source, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        assert cli.main(["segment", str(source), "-o", str(ro / "out.laz"), "-q", "--model", "none"]) == cli.EXIT_USAGE
+    finally:
+        ro.chmod(0o755)
+    assert "not writable" in capsys.readouterr().err
+
+
+def test_stale_temporaries_of_live_processes_and_other_outputs_are_kept(tmp_path):
+    dead = _dead_pid()
+    mine = tmp_path / f".out.laz.{os.getpid()}.partial"
+    stale = tmp_path / f".out.laz.{dead}.partial"
+    other = tmp_path / f".other.laz.{dead}.partial"
+    for p in (mine, stale, other):
+        p.write_bytes(b"x")
+    assert cli.remove_stale_partials(tmp_path / "out.laz") == [stale]
+    assert mine.exists() and other.exists() and not stale.exists()
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+# ------------------------------------------------------------------ longer runs (-m slow)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheduler", ["serial", "processes", "dask"])
+def test_sigint_at_random_times_is_always_one_line(tmp_path, source, scheduler):
+    """Ctrl-C to the whole process group at random moments of a tiled run: exit 130, one
+    line, never a traceback (the Dask case printed several about 1 time in 7)."""
+    shutil.copy(source, tmp_path / "in.las")
+    rng = np.random.default_rng(0)
+    env = subprocess_env()
+    env.pop("OVERSEG_MAX_THREADS", None)
+    for delay in rng.uniform(0.5, 8.0, 6):
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "overseg", *_args("out.laz", [*TILED, "--scheduler", scheduler, "--workers", "2"])],
+            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        )
+        time.sleep(delay)
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+        out, err = proc.communicate(timeout=120)
+        if proc.returncode == 0:  # finished before the signal
+            assert io.read(tmp_path / "out.laz").n_points == N_POINTS
+            continue
+        assert proc.returncode == cli.EXIT_INTERRUPTED, (delay, err)
+        assert err.strip() == "overseg segment: interrupted", (delay, err)
+        assert _partials(tmp_path) == []
+
+
+@pytest.mark.slow
+def test_worker_killed_in_dask_is_retried_or_one_line(tmp_path, source):
+    shutil.copy(source, tmp_path / "in.las")
+    env = subprocess_env(OVERSEG_FAULT="sigkill:tile", OVERSEG_FAULT_MARK=str(tmp_path / "killed-once"))
+    proc = subprocess.run(
+        [sys.executable, str(CHILD), *_args("out.laz", [*TILED, "--scheduler", "dask", "--workers", "1"])],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240, start_new_session=True,
+    )
+    if proc.returncode == 0:
+        assert io.read(tmp_path / "out.laz").n_points == N_POINTS
+    else:
+        assert proc.returncode == cli.EXIT_FAILURE, proc.stderr
+        assert "a worker process or the Dask cluster failed" in proc.stderr
+        assert not (tmp_path / "out.laz").exists()
+
+
+@pytest.mark.slow
+def test_sigkill_of_a_dask_run_leaves_no_process_behind(tmp_path, source):
+    shutil.copy(source, tmp_path / "in.las")
+    env = subprocess_env(OVERSEG_FAULT="sigkill-parent:tile")
+    proc = subprocess.Popen(
+        [sys.executable, str(CHILD), *_args("out.laz", [*TILED, "--scheduler", "dask", "--workers", "1"])],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+    )
+    proc.communicate(timeout=240)
+    deadline = time.time() + 30
+    while time.time() < deadline:
+        left = subprocess.run(["ps", "-o", "pid=,stat=", "-g", str(proc.pid)], capture_output=True, text=True).stdout
+        alive = [ln for ln in left.splitlines() if ln.strip() and "Z" not in ln.split()[1]]
+        if not alive:
+            break
+        time.sleep(1)
+    assert not alive, left
+    assert not (tmp_path / "out.laz").exists()
