@@ -33,6 +33,7 @@ file.
 from __future__ import annotations
 
 import copy
+import math
 import os
 import re
 import struct
@@ -319,9 +320,18 @@ def read(path: PathLike, *, labels: str | None = None, format: str | None = None
         raise
     except Exception as exc:  # noqa: BLE001 - every backend error becomes a clear InputError
         raise InputError(f"{p}: cannot read as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
+    _check_finite_xyz(cloud, p)
     cloud.meta.setdefault("format", fmt)
     cloud.meta["path"] = str(p)
     return _apply_labels(cloud, labels, p)
+
+
+def _check_finite_xyz(cloud: PointCloud, p: Path) -> None:
+    bad = ~np.isfinite(cloud.xyz).all(axis=1)
+    if bad.any():
+        raise InputError(
+            f"{p}: {int(bad.sum())} point(s) have NaN or infinite coordinates (first at point {int(np.argmax(bad))})"
+        )
 
 
 def write(
@@ -513,19 +523,83 @@ def _check_las_file(p: Path) -> None:
     pf = pf_raw & 0x3F
     if pf not in _LAS_MIN_RECORD or rec_len < _LAS_MIN_RECORD[pf]:
         raise InputError(f"{p}: corrupt LAS header (point format {pf}, record length {rec_len})")
+    scales = struct.unpack_from("<3d", head, 131)
+    offsets = struct.unpack_from("<3d", head, 155)
+    if not all(math.isfinite(v) and v != 0 for v in scales) or not all(math.isfinite(v) for v in offsets):
+        raise InputError(f"{p}: corrupt LAS header (scale {scales}, offset {offsets}: expected finite, non-zero scales)")
     count = legacy_count
-    if minor >= 4 and len(head) >= 255:
+    if minor >= 4:
+        if len(head) < 375 or header_size < 375:
+            raise InputError(f"{p}: corrupt LAS 1.4 header (header size {header_size}, expected 375)")
         start_evlr, n_evlr, count14 = struct.unpack_from("<QIQ", head, 235)
         count = count14 or legacy_count
-        if n_evlr and (start_evlr > size or start_evlr + 60 * n_evlr > size):
-            raise InputError(f"{p}: corrupt or truncated LAS file (extended VLRs beyond the end of the file)")
+        if n_evlr and (start_evlr < offset_points or start_evlr > size or start_evlr + 60 * n_evlr > size):
+            raise InputError(f"{p}: corrupt or truncated LAS file (extended VLRs outside the file)")
     if not compressed and offset_points + count * rec_len > size:
         have = max(size - offset_points, 0) // rec_len
         raise InputError(
             f"{p}: truncated LAS file: the header announces {count} points but the file holds {have}"
         )
-    if compressed and count > 0 and size - offset_points < 8:
-        raise InputError(f"{p}: truncated LAZ file: no compressed point data")
+    if compressed and count > 0:
+        if size - offset_points < 8:
+            raise InputError(f"{p}: truncated LAZ file: no compressed point data")
+        _check_laz_count(p, size, header_size, offset_points, n_vlrs, count)
+
+
+def _laszip_vlr(f, p: Path, header_size: int, offset_points: int, n_vlrs: int) -> bytes:
+    """The record of the LASzip VLR (how the points are compressed)."""
+    pos = header_size
+    for _ in range(n_vlrs):
+        f.seek(pos)
+        rec = f.read(54)
+        if len(rec) < 54:
+            break
+        user_id = rec[2:18].rstrip(b"\0")
+        record_id, length = struct.unpack_from("<HH", rec, 18)
+        if pos + 54 + length > offset_points:
+            raise InputError(f"{p}: corrupt LAS header (a VLR of {length} bytes runs into the point data)")
+        if user_id == b"laszip encoded" and record_id == 22204:
+            return f.read(length)
+        pos += 54 + length
+    raise InputError(f"{p}: corrupt LAZ file (compressed points but no LASzip VLR)")
+
+
+def _check_laz_count(p: Path, size: int, header_size: int, offset_points: int, n_vlrs: int, count: int) -> None:
+    """The header's point count against the LAZ chunk table (the decompressor allocates the
+    announced count up front, so a corrupt count must not reach it)."""
+    import lazrs
+
+    with open(p, "rb") as f:
+        vlr_data = _laszip_vlr(f, p, header_size, offset_points, n_vlrs)
+        if len(vlr_data) < 34:
+            raise InputError(f"{p}: corrupt LAZ file (LASzip VLR of {len(vlr_data)} bytes)")
+        chunk_size = struct.unpack_from("<I", vlr_data, 12)[0]
+        f.seek(offset_points)
+        (table_at,) = struct.unpack("<q", f.read(8))
+        if table_at == -1:  # written by a streaming compressor: the offset is at the end of the file
+            f.seek(size - 8)
+            (table_at,) = struct.unpack("<q", f.read(8))
+        if not offset_points + 8 <= table_at <= size - 8:
+            raise InputError(f"{p}: corrupt or truncated LAZ file (chunk table offset {table_at} outside the point data)")
+        f.seek(table_at)
+        version, n_chunks = struct.unpack("<II", f.read(8))
+        if n_chunks == 0 or n_chunks > table_at - offset_points:  # every chunk holds a byte at least
+            raise InputError(f"{p}: corrupt LAZ file (chunk table announces {n_chunks} chunks)")
+        if chunk_size != 0xFFFFFFFF:
+            if count > n_chunks * chunk_size:
+                raise InputError(
+                    f"{p}: corrupt LAZ header: it announces {count} points but the chunk table holds at most "
+                    f"{n_chunks * chunk_size}"
+                )
+            return
+        try:
+            f.seek(offset_points)
+            table = lazrs.read_chunk_table(f, lazrs.LazVlr(vlr_data))
+        except Exception as exc:  # noqa: BLE001
+            raise InputError(f"{p}: corrupt LAZ chunk table ({type(exc).__name__}: {exc})") from None
+        held = sum(int(c[0]) for c in table) if table is not None else count
+        if count > held:
+            raise InputError(f"{p}: corrupt LAZ header: it announces {count} points but the chunks hold {held}")
 
 
 def _las_meta(header, fmt: str) -> dict[str, Any]:
@@ -573,8 +647,9 @@ def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
     raw = las.points.array
     xyz = np.empty((len(raw), 3), np.float64)
     sc, of = header.scales, header.offsets
-    for i, c in enumerate("XYZ"):
-        xyz[:, i] = raw[c] * float(sc[i]) + float(of[i])
+    with np.errstate(over="ignore", invalid="ignore"):  # a corrupt scale: refused by read()
+        for i, c in enumerate("XYZ"):
+            xyz[:, i] = raw[c] * float(sc[i]) + float(of[i])
     attrs: dict[str, np.ndarray] = {}
     meta.get("las_scaled_extra", {})
     for name in pf.dimension_names:
@@ -850,6 +925,59 @@ def _set_las_xyz(las, xyz: np.ndarray, *, fixed_offset: bool = False) -> None:
 _PLY_TYPES = {np.dtype(t) for t in ("i1", "u1", "i2", "u2", "i4", "u4", "f4", "f8")}
 
 
+_PLY_SIZES = {
+    "char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2, "uint16": 2,
+    "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8,
+}
+_PLY_HEADER_MAX = 1 << 20
+
+
+def _check_ply_header(p: Path) -> bool:
+    """The element counts of a PLY header against the bytes after it: the reader allocates
+    every declared row up front, so a corrupt count must not reach it. A binary row takes at
+    least its fixed-size properties plus one count per list; a text row two bytes per
+    property (a digit and a separator). Returns whether a binary file has list properties."""
+    with open(p, "rb") as f:
+        head = f.read(_PLY_HEADER_MAX)
+    end = re.search(rb"(^|\n)end_header\r?\n", head)
+    if end is None:
+        raise InputError(f"{p}: corrupt PLY file (no 'end_header' line in the first {_PLY_HEADER_MAX} bytes)")
+    body = p.stat().st_size - end.end()
+    lines = head[: end.start()].decode("latin-1").splitlines()
+    fmt = next((ln.split()[1] for ln in lines if ln.startswith("format ") and len(ln.split()) > 1), None)
+    text = fmt == "ascii"
+    need = 0
+    has_lists = False
+    elements: list[list] = []
+    for ln in lines:
+        tok = ln.split()
+        if not tok:
+            continue
+        if tok[0] == "element" and len(tok) == 3:
+            try:
+                count = int(tok[2])
+            except ValueError:
+                raise InputError(f"{p}: corrupt PLY header line {ln[:60]!r}") from None
+            if count < 0:
+                raise InputError(f"{p}: corrupt PLY header: element {tok[1]!r} has {count} rows")
+            elements.append([tok[1], count, 0])
+        elif tok[0] == "property" and elements:
+            if len(tok) >= 5 and tok[1] == "list":
+                has_lists = True
+                size = 1 if text else _PLY_SIZES.get(tok[2], 1)
+            else:
+                size = 1 if text else _PLY_SIZES.get(tok[1] if len(tok) > 1 else "", 1)
+            elements[-1][2] += 2 if text else size
+    for name, count, row in elements:
+        need += count * max(row, 1)
+        if need > body:
+            raise InputError(
+                f"{p}: corrupt or truncated PLY file: element {name!r} announces {count} rows, "
+                f"more than the {body} bytes after the header can hold"
+            )
+    return has_lists and not text
+
+
 def _read_ply(p: Path) -> PointCloud:
     import plyfile
 
@@ -857,7 +985,14 @@ def _read_ply(p: Path) -> PointCloud:
         head = f.read(3)
     if head != b"ply":
         raise InputError(f"{p}: not a PLY file (no 'ply' magic)")
-    ply = plyfile.PlyData.read(str(p))
+    if _check_ply_header(p):
+        # binary list lengths are read from the data: from memory, a corrupt length reads
+        # what is there instead of allocating the length it announces
+        import io as _bytes_io
+
+        ply = plyfile.PlyData.read(_bytes_io.BytesIO(p.read_bytes()))
+    else:
+        ply = plyfile.PlyData.read(str(p))
     names = [e.name for e in ply.elements]
     if "vertex" not in names:
         raise InputError(f"{p}: PLY file has no 'vertex' element (elements: {', '.join(names) or 'none'})")
@@ -965,7 +1100,41 @@ def _write_ply(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.n
 _XYZ_KEYS = ("xyz", "points", "coord", "coords", "pos", "positions", "point", "coordinates")
 
 
+def _check_npy_header(f, p: Path, available: int, member: str = "") -> None:
+    """The shape and dtype of an ``.npy`` header against the ``available`` bytes (numpy
+    allocates the declared array before reading it, so a corrupt shape must not reach it).
+    Leaves ``f`` anywhere."""
+    what = f"{p}{':' + member if member else ''}"
+    start = f.read(12)
+    if len(start) < 10 or start[:6] != b"\x93NUMPY" or start[6] not in (1, 2, 3) or start[7] != 0:
+        raise InputError(f"{what}: not an NPY array (bad magic or version {tuple(start[6:8])})")
+    header_len = struct.unpack_from("<H", start, 8)[0] if start[6] == 1 else struct.unpack_from("<I", start.ljust(12, b"\0"), 8)[0]
+    if header_len > available:
+        raise InputError(f"{what}: corrupt NPY header (length {header_len}, beyond the {available} bytes)")
+    f.seek(0)
+    try:
+        version = np.lib.format.read_magic(f)
+        if version == (1, 0):
+            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(f)
+        else:
+            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(f)
+    except Exception as exc:  # noqa: BLE001 - any header problem is a corrupt file
+        raise InputError(f"{what}: corrupt NPY header ({type(exc).__name__}: {exc})") from None
+    if any(int(d) < 0 for d in shape):
+        raise InputError(f"{what}: corrupt NPY header (negative dimension in shape {shape})")
+    declared = math.prod(int(d) for d in shape) * dtype.itemsize
+    if dtype.hasobject:
+        raise InputError(f"{what}: holds Python objects (dtype {dtype}), which are not read (no pickles)")
+    if declared > available:
+        raise InputError(
+            f"{what}: corrupt or truncated NPY data: the header announces shape {shape} of {dtype} "
+            f"({declared} bytes) but only {available} bytes follow"
+        )
+
+
 def _read_npy(p: Path) -> PointCloud:
+    with open(p, "rb") as f:
+        _check_npy_header(f, p, p.stat().st_size)
     arr = np.load(str(p), allow_pickle=False)
     if arr.dtype.names:
         return _from_named({n: arr[n] for n in arr.dtype.names}, p, "npy", {"npy_structured": True})
@@ -1017,7 +1186,23 @@ def _from_named(arrays: dict[str, np.ndarray], p: Path, fmt: str, meta: dict[str
     return PointCloud(xyz=xyz.astype(np.float64), attributes=attrs, meta=meta)
 
 
+def _check_npz_members(p: Path) -> None:
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(p) as zf:
+            for info in zf.infolist():
+                if info.filename.endswith(".npy"):
+                    with zf.open(info) as f:
+                        _check_npy_header(f, p, info.file_size, info.filename)
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a broken archive is a corrupt file
+        raise InputError(f"{p}: corrupt NPZ archive ({type(exc).__name__}: {exc})") from None
+
+
 def _read_npz(p: Path) -> PointCloud:
+    _check_npz_members(p)
     with np.load(str(p), allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     return _from_named(arrays, p, "npz", {})
@@ -1114,6 +1299,7 @@ def _write_kitti(tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np
 # --------------------------------------------------------------------------- text
 
 _BLOCK = 1 << 24  # bytes parsed per np.fromstring call
+_TEXT_MAX_COLUMNS = 1024  # every column becomes an attribute: a wider "point file" is not one
 _COMMENT = (b"#", b"//", b"%")
 
 
@@ -1192,6 +1378,8 @@ def _read_text(p: Path) -> PointCloud:
         raise InputError(f"{p}: no numeric data lines found")
     delim = _detect_delim(first)
     ncols = len(_split(first, delim))
+    if ncols > _TEXT_MAX_COLUMNS:
+        raise InputError(f"{p}: line {lineno}: {ncols} columns; a point file has at most {_TEXT_MAX_COLUMNS}")
     if ncols < 3:
         raise InputError(f"{p}: line {lineno}: expected at least 3 columns (x y z), got {ncols}")
     if names is not None and len(names) != ncols:
