@@ -1,5 +1,14 @@
-"""Shared by the benchmark scripts: run a measurement in a fresh interpreter (so that peak RSS
-belongs to that measurement alone) and name the CPU for RESULTS.md."""
+"""Shared by the benchmark scripts: choose which overseg is timed, run a measurement in a fresh
+interpreter (so that peak RSS belongs to that measurement alone) and name the CPU for
+RESULTS.md.
+
+The scripts time the *installed* package: whatever ``import overseg`` resolves to on the
+normal ``sys.path`` (site-packages after ``pip install``, or the folder in ``PYTHONPATH``).
+``--source`` on the command line, or ``OVERSEG_BENCH_SOURCE=1``, puts this checkout's
+``python/`` first instead (it needs the development build of ``_core`` there). Every script
+prints the installation path and version it timed (:func:`use_overseg`), and the children
+it starts import that same installation (:func:`overseg_env`).
+"""
 
 from __future__ import annotations
 
@@ -10,13 +19,43 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+SOURCE_FLAG = "--source"
+
+
+def use_overseg(argv: list[str] | None = None) -> str:
+    """Import overseg from the installation (or from this checkout's ``python/`` with
+    ``--source`` / ``OVERSEG_BENCH_SOURCE=1``; the flag is removed from ``sys.argv``), print
+    which one, and return its package folder."""
+    args = sys.argv if argv is None else argv
+    source = os.environ.get("OVERSEG_BENCH_SOURCE", "") not in ("", "0")
+    if SOURCE_FLAG in args:
+        args.remove(SOURCE_FLAG)
+        source = True
+    if source:
+        sys.path.insert(0, str(REPO / "python"))
+    try:
+        import overseg
+    except ImportError as exc:
+        where = "this checkout's python/ (--source)" if source else "the installation"
+        raise SystemExit(f"cannot import overseg from {where}: {exc}") from None
+    folder = str(Path(overseg.__file__).resolve().parent)
+    print(f"# timing overseg {overseg.__version__} from {folder}{' (--source)' if source else ''}", flush=True)
+    return folder
+
+
+def overseg_env(env: dict | None = None) -> dict:
+    """Environment for a child interpreter that imports the overseg this process imported."""
+    import overseg
+
+    env = dict(os.environ if env is None else env)
+    root = str(Path(overseg.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
+    return env
 
 
 def child(code: str, *args: str) -> dict:
     """Run ``code`` in a new Python process; its last stdout line is a JSON result."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "python"), env.get("PYTHONPATH", "")])
-    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env)
+    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=overseg_env())
     if res.returncode != 0:
         raise SystemExit(f"benchmark child failed:\n{res.stderr}")
     return json.loads(res.stdout.strip().splitlines()[-1])

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _bench_common import overseg_env, use_overseg  # noqa: E402
 
 
 def capture_graph(path: Path, n_points: int, threads: int) -> None:
@@ -101,6 +103,8 @@ def main() -> None:
     ap.add_argument("--exact-energy", type=float, default=None, help="Ward energy of the exact greedy (skips no run)")
     ap.add_argument("--child-coarsen", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--labels", default=None, help=argparse.SUPPRESS)
+    if "--child-coarsen" not in sys.argv:
+        use_overseg()
     args = ap.parse_args()
     if args.labels:
         child(args)
@@ -119,8 +123,8 @@ def main() -> None:
     energies = {}
     for name, c, core in runs:
         labels = f"/tmp/bench_cluster_{os.getpid()}.npy"
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (core, str(ROOT / "python"), env.get("PYTHONPATH")) if p)
+        env = overseg_env()
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (core, env.get("PYTHONPATH")) if p)
         cmd = [sys.executable, __file__, "--graph", str(graph), "--threads", str(args.threads), "--labels", labels,
                "--target", str(args.target)]
         if c is not None:

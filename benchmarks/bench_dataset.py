@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _bench_common import use_overseg  # noqa: E402
 
 
 class TreeRss:
@@ -103,6 +105,7 @@ def main(argv=None) -> int:
     ap.add_argument("--block-size", type=float, default=50.0)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--no-append", action="store_true")
+    use_overseg(argv)
     args = ap.parse_args(argv)
 
     from overseg.dataset import build_dataset

@@ -16,8 +16,10 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _bench_common import use_overseg  # noqa: E402
+
+use_overseg()
 
 from _p4_common import SYNTHETIC, als_paths, append_results, command_line  # noqa: E402
 from overseg import evaluate as ev  # noqa: E402
@@ -34,6 +36,8 @@ def main(argv=None) -> int:
     p.add_argument("--figures", default=None, help="directory for Figure-3 pictures")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--append", action="store_true", help="append the tables to benchmarks/RESULTS.md")
+    p.add_argument("--points", type=int, default=None,
+                   help="--set synthetic: points per scene instead of the test set's (a quick smoke run)")
     a = p.parse_args(argv)
     methods = [m for m in a.methods.split(",") if m]
     targets = [int(t) for t in a.n_superpoints.split(",")]
@@ -41,6 +45,8 @@ def main(argv=None) -> int:
         scenes, label_field, label_map = als_paths(), "classification", "asprs-default"
     else:
         scenes, label_field, label_map = SYNTHETIC, "labels", "synthetic"
+        if a.points:
+            scenes = [":".join(sc.split(":")[:2] + [str(a.points)] + sc.split(":")[3:]) for sc in scenes]
     os.makedirs(a.out, exist_ok=True)
     t0 = time.perf_counter()
     res = ev.evaluate(scenes, methods, targets, label_field=label_field, label_map=label_map, threads=a.threads,

@@ -41,11 +41,11 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from _bench_common import cpu_model
+from _bench_common import cpu_model, overseg_env, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-sys.path.insert(0, str(REPO / "python"))
+use_overseg()
 
 from overseg import ops  # noqa: E402
 
@@ -489,7 +489,7 @@ def worker(args) -> None:
 def _run_sub(argv: list[str], timeout: float) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), *argv]
     try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=overseg_env())
     except subprocess.TimeoutExpired:
         return {"error": f"timeout after {timeout:.0f} s"}
     if p.returncode != 0:

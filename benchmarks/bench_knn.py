@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from _bench_common import overseg_env, use_overseg  # noqa: E402
 
 PRELUDE = r"""
 import json, resource, sys, time
@@ -144,8 +146,7 @@ def make_data(points: int, path: str) -> None:
         "g = ops.voxelize(xyz, 0.1, threads=0)\n"
         "np.save(sys.argv[2], np.ascontiguousarray(g.means - np.asarray(g.origin), dtype=np.float32))\n"
     )
-    env = dict(os.environ, PYTHONPATH=str(REPO / "python"))
-    subprocess.run([sys.executable, "-c", code, str(points), path], check=True, env=env)
+    subprocess.run([sys.executable, "-c", code, str(points), path], check=True, env=overseg_env())
 
 
 def main() -> None:
@@ -156,12 +157,14 @@ def main() -> None:
     ap.add_argument("--k", type=int, default=16)
     ap.add_argument("--k-graph", type=int, default=8)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--pkg", default=str(REPO / "python"), help="python/ folder of the build to measure")
+    ap.add_argument("--pkg", default=None, help="folder holding the overseg package of another build to measure "
+                    "(default: the installed one, or this checkout's python/ with --source)")
+    use_overseg()
     args = ap.parse_args()
     data = args.data or f"/tmp/overseg_bench_knn_{args.points}.npy"
     if not os.path.exists(data):
         make_data(args.points, data)
-    env = dict(os.environ, PYTHONPATH=args.pkg)
+    env = dict(os.environ, PYTHONPATH=args.pkg) if args.pkg else overseg_env()
     for st in args.stages.split(","):
         res = subprocess.run(
             [sys.executable, "-c", PRELUDE + STAGES[st], data, str(args.k), str(args.k_graph), str(args.threads)],

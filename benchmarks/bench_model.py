@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 
 from _bench_common import child as _child
-from _bench_common import cpu_model
+from _bench_common import cpu_model, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -91,7 +91,6 @@ def _append(text: str, no_append: bool) -> None:
 
 
 def speed(args, argv) -> int:
-    sys.path.insert(0, str(REPO / "python"))
     import numpy as np
     from overseg import synthetic
 
@@ -150,7 +149,6 @@ def speed(args, argv) -> int:
 
 
 def card(args, argv) -> int:
-    sys.path.insert(0, str(REPO / "python"))
     from overseg.evaluate import evaluate
 
     scenes = [str(SHARED / f) for f in HELD_OUT]
@@ -201,6 +199,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n-superpoints", type=int, default=1050)
     ap.add_argument("--json", default=None, help="card mode: also write the results here")
     ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
+    use_overseg(argv)
     args = ap.parse_args(argv)
     return card(args, argv) if args.card else speed(args, argv)
 

@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 from _bench_common import child as _child
-from _bench_common import cpu_model
+from _bench_common import cpu_model, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -110,9 +110,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeat", type=int, default=3, help="labels-only runs (median reported)")
     ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
+    use_overseg(argv)
     args = ap.parse_args(argv)
 
-    sys.path.insert(0, str(REPO / "python"))
     import numpy as np
     from overseg import synthetic
     from overseg.segment import DEFAULT_K, FEATURE_K

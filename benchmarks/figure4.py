@@ -16,8 +16,10 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _bench_common import use_overseg  # noqa: E402
+
+use_overseg()
 
 from _p4_common import append_results, command_line  # noqa: E402
 

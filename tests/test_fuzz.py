@@ -383,3 +383,21 @@ def test_dtype_rules_of_coordinates():
                        (np.full((4, 3), 2**60, np.int64), "beyond"), (xyz.astype(object), "object")]:
         with pytest.raises(InputError, match=match):
             segment(bad, 5, model=None)
+
+
+@pytest.mark.slow
+def test_atheris_native_boundary_target(tmp_path):
+    """A short coverage-guided run of tests/fuzz_native.py (skipped when atheris is absent)."""
+    pytest.importorskip("atheris")
+    import subprocess
+    import sys
+
+    from conftest import subprocess_env
+
+    target = Path(__file__).with_name("fuzz_native.py")
+    res = subprocess.run(
+        [sys.executable, str(target), "-atheris_runs=4000", "-max_len=4096", f"-artifact_prefix={tmp_path}/"],
+        capture_output=True, text=True, timeout=900, env=subprocess_env(), cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "Done 4000" in res.stderr

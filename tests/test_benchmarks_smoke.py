@@ -1,0 +1,94 @@
+"""Every benchmark script runs on a tiny input against the installed package: the overseg that
+``import overseg`` resolves to in this test process (the scripts run in subprocesses with this
+process's ``sys.path``; in a dev checkout with PYTHONPATH=python that is the source tree, after
+``pip install`` it is site-packages). Each script must print which installation and version
+it timed. Nothing is appended to benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import overseg
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+FOLDER = str(Path(overseg.__file__).resolve().parent)
+TIMED = f"# timing overseg {overseg.__version__} from {FOLDER}"
+
+
+def _env(pythonpath: list[str]) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(pythonpath)
+    env["OMP_NUM_THREADS"] = "1"
+    env.pop("OVERSEG_BENCH_SOURCE", None)
+    return env
+
+
+def _same_sys_path() -> list[str]:
+    return [p for p in sys.path if p and os.path.isdir(p)]
+
+
+# script -> arguments of a tiny run (ablation trains models on a built dataset: only its
+# start-up, which is where the installed package is imported, runs here)
+RUNS = {
+    "bench_segment.py": ["--points", "3000", "--repeat", "1", "--threads", "1", "--no-append"],
+    "bench_kernels.py": ["--points", "3000", "--only", "voxelize", "--threads", "1", "--no-append"],
+    "bench_knn.py": ["--points", "3000", "--stages", "knn", "--threads", "1", "--data", "{tmp}/knn.npy"],
+    "bench_dataset.py": ["--points", "3000", "--tiles", "1", "--workers", "1", "--no-append"],
+    "bench_cluster.py": ["--graph", "{tmp}/graph.npz", "--n-points", "3000", "--coarsen", "0", "--threads", "1"],
+    "bench_model.py": ["--points", "3000", "--model", "none", "--threads", "1", "--no-append"],
+    "bench_evaluate.py": ["--set", "synthetic", "--points", "3000", "--methods", "grid", "--n-superpoints", "20",
+                          "--threads", "1", "--out", "{tmp}/eval"],
+    "figure4.py": ["synthetic:urban:3000", "--model", "geometric", "--queries", "20", "--pool", "100",
+                   "--threads", "1", "--out", "{tmp}/fig4"],
+    "ablation.py": ["--help"],
+}
+
+
+def test_every_benchmark_script_has_a_smoke_run():
+    scripts = {p.name for p in BENCH.glob("*.py") if not p.name.startswith("_")}
+    assert scripts == set(RUNS), scripts ^ set(RUNS)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict:
+    results_md = BENCH / "RESULTS.md"
+    before = results_md.read_bytes() if results_md.exists() else b""
+
+    def run(name: str):
+        tmp = tmp_path_factory.mktemp(name.replace(".py", ""))
+        args = [a.format(tmp=tmp) for a in RUNS[name]]
+        return subprocess.run([sys.executable, str(BENCH / name), *args], capture_output=True, text=True,
+                              env=_env(_same_sys_path()), cwd=tmp, timeout=600)
+
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        out = dict(zip(RUNS, pool.map(run, RUNS)))
+    assert (results_md.read_bytes() if results_md.exists() else b"") == before
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(RUNS))
+def test_benchmark_runs_on_the_installed_package_and_says_which(runs, name):
+    res = runs[name]
+    assert res.returncode == 0, (res.stdout[-2000:], res.stderr[-3000:])
+    assert TIMED in res.stdout, res.stdout[:500]
+
+
+def test_the_source_tree_is_used_only_on_request(tmp_path):
+    """A script must not put this checkout's python/ before the installation."""
+    fake = tmp_path / "site" / "overseg"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text('__version__ = "9.9.9"\n')
+    script = str(BENCH / "bench_dataset.py")
+    res = subprocess.run([sys.executable, script, "--help"], capture_output=True, text=True,
+                         env=_env([str(tmp_path / "site")]), timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert f"# timing overseg 9.9.9 from {fake}" in res.stdout
+    res = subprocess.run([sys.executable, script, "--source", "--help"], capture_output=True, text=True,
+                         env=_env([str(tmp_path / "site")]), timeout=120)
+    assert f"from {BENCH.parent / 'python' / 'overseg'} (--source)" in res.stdout
