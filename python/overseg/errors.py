@@ -14,6 +14,20 @@ class InputError(OversegError, ValueError):
     """
 
 
+class MissingDependencyError(OversegError, ImportError):
+    """An optional dependency of the requested feature is not installed.
+
+    The message names the package and the ``pip install "overseg[EXTRA]"`` that provides it.
+    """
+
+
+def missing_dependency(feature: str, package: str, extra: str, exc: BaseException) -> MissingDependencyError:
+    """The error to raise when ``feature`` needs ``package`` (from the extra ``extra``)."""
+    return MissingDependencyError(
+        f'{feature} needs {package}, which is not installed: pip install "overseg[{extra}]" ({exc})'
+    )
+
+
 class ResultCountWarning(UserWarning, RuntimeWarning):
     """The number of superpoints returned differs from the number asked for; the message
     says why (tiny extent, fewer voxels than superpoints, a fixed regularization, ...).
