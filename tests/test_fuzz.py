@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from overseg import io, ops, segment, synthetic
 from overseg.errors import InputError
@@ -28,8 +28,10 @@ from overseg.errors import InputError
 N = 120
 PEAK_LIMIT = 64 << 20  # bytes a read of a corrupt file of a few kB may allocate
 HANG_LIMIT = 30  # seconds before a read counts as hung
-FAST = settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
-LONG = settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck))
+# no "explain" phase: on a failure it re-parses the sources for minutes
+PHASES = [Phase.explicit, Phase.reuse, Phase.generate, Phase.shrink]
+FAST = settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), phases=PHASES)
+LONG = settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck), phases=PHASES)
 
 
 # ------------------------------------------------------------------ the files
@@ -370,6 +372,14 @@ def test_ops_validation_layer_never_raises_anything_but_input_error(x, y, k, siz
        n_sp=st.sampled_from([None, -1, 0, 1, 5, 10**12, True, 2.0]))
 def test_ops_validation_layer_long(x, y, k, size, n_sp):
     _check_ops(x, y, k, size, n_sp)
+
+
+def test_empty_two_dimensional_values_are_an_input_error_or_a_result():
+    """Found by the fuzz run: smooth_rows reshaped a (0, 0) array and raised ValueError."""
+    empty = np.zeros((0, 0), np.int8)
+    _check_ops(empty, np.array(True), -1, 0.0, None)
+    out = ops.smooth_rows(np.zeros((0, 2), np.float32), np.zeros((0, 3), np.int64))
+    assert out.shape == (0, 2)
 
 
 def test_dtype_rules_of_coordinates():

@@ -1392,7 +1392,7 @@ def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 
         raise InputError(f"values: expected shape (N,) or (N, C), got {describe(arr)}")
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise InputError(f"values: expected a numeric array, got {describe(arr)}")
-    v = np.ascontiguousarray(arr.reshape(len(arr), -1) if arr.ndim == 2 else arr[:, None], dtype=np.float32)
+    v = np.ascontiguousarray(arr if arr.ndim == 2 else arr[:, None], dtype=np.float32)
     if isinstance(rounds, bool) or not isinstance(rounds, numbers.Integral) or rounds < 0:
         raise InputError(f"rounds: expected an integer >= 0, got {rounds!r}")
     idx = _index_table(neighbors, "neighbors", len(v), len(v))
