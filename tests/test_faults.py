@@ -286,3 +286,99 @@ def test_sigkill_of_a_dask_run_leaves_no_process_behind(tmp_path, source):
         time.sleep(1)
     assert not alive, left
     assert not (tmp_path / "out.laz").exists()
+
+
+# ------------------------------------------------------------------ checks before any work (in process)
+
+
+def _no_read(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("the input was read before the options were checked")
+
+    monkeypatch.setattr(io, "read", refuse)
+
+
+@pytest.mark.parametrize("output, picture, extra, message", [
+    ("out.xyzw", None, [], "unknown output format"),
+    ("missing/out.laz", None, [], "does not exist"),
+    ("in.las/out.laz", None, [], "is not a folder"),
+    ("out.bin", None, [], "cannot store superpoint ids"),
+    ("out.laz", "missing/p.png", [], "--picture: cannot write missing/p.png"),
+    ("out.laz", "p.jpg", [], "expected a .png"),
+    ("out.laz", None, ["--tile-size", "20", "--scheduler", "bogus"], "--scheduler: expected processes, serial, dask"),
+    ("out.laz", None, ["--scheduler", "dask"], "need --tile-size"),
+    ("out.laz", None, ["--model", "missing.pt"], "no such checkpoint"),
+    ("in.las", None, [], "is the input file"),
+])
+def test_outputs_and_options_are_checked_before_the_input_is_read(tmp_path, source, monkeypatch, capsys,
+                                                                   output, picture, extra, message):
+    shutil.copy(source, tmp_path / "in.las")
+    monkeypatch.chdir(tmp_path)
+    _no_read(monkeypatch)
+    argv = ["segment", "in.las", "-o", output, "-q", *extra] + (["--picture", picture] if picture else [])
+    assert cli.main(argv) == cli.EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.las"]
+
+
+def test_empty_las_with_features_segments(tmp_path, capsys):
+    laspy = pytest.importorskip("laspy")
+    las = laspy.LasData(laspy.LasHeader(version="1.2", point_format=3))
+    las.write(str(tmp_path / "empty.las"))
+    rc = cli.main(["segment", str(tmp_path / "empty.las"), "-o", str(tmp_path / "out.laz"), "-q", "--model", "none"])
+    assert rc == 0, capsys.readouterr().err
+    assert "0 points -> 0 superpoints" in capsys.readouterr().out
+    assert len(io.read(tmp_path / "out.laz")) == 0
+
+
+def test_threads_above_the_cores_are_capped_with_one_line(tmp_path, source, monkeypatch, capsys):
+    monkeypatch.delenv("OVERSEG_MAX_THREADS", raising=False)
+    rc = cli.main(["segment", str(source), "-o", str(tmp_path / "out.laz"), "-q", "--model", "none", "--threads", "1000"])
+    assert rc == 0
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == [f"overseg: warning: --threads 1000 exceeds the {_cores()} usable cores; using {_cores()}"]
+
+
+def _cores() -> int:
+    from overseg._validate import usable_cores
+
+    return usable_cores()
+
+
+def test_check_threads_caps_with_a_user_warning(monkeypatch):
+    from overseg._validate import check_threads
+
+    monkeypatch.delenv("OVERSEG_MAX_THREADS", raising=False)
+    with pytest.warns(UserWarning, match="exceeds the"):
+        assert check_threads(10_000) == _cores()
+    assert check_threads(0) == 0
+    monkeypatch.setenv("OVERSEG_MAX_THREADS", "7")
+    assert check_threads(7) == 7
+
+
+def test_a_count_other_than_asked_warns_with_the_reason(tmp_path, capsys):
+    from overseg import segment
+    from overseg.errors import ResultCountWarning
+
+    rng = np.random.default_rng(0)
+    cases = [
+        (rng.random((300, 3)) * 1e-3, {"n_superpoints": 100}, "inside one voxel"),
+        (rng.random((50, 3)) * 10, {"n_superpoints": 1000}, "exceeds the"),
+        (rng.random((2000, 3)) * [40, 40, 1], {"n_superpoints": 50, "regularization": 0.5}, "is ignored because regularization"),
+        (np.zeros((0, 3)), {"n_superpoints": 10}, "the cloud is empty"),
+    ]
+    for xyz, kwargs, why in cases:
+        with pytest.warns(ResultCountWarning, match=why):
+            segment(xyz, model=None, **kwargs)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ResultCountWarning)
+        segment(rng.random((3000, 3)) * [40, 40, 1], 40, model=None)  # within the tolerance: silent
+    tiny = io.PointCloud(xyz=rng.random((300, 3)) * 1e-3)
+    io.write(tmp_path / "tiny.npz", tiny)
+    assert cli.main(["segment", str(tmp_path / "tiny.npz"), "-o", str(tmp_path / "o.npz"), "-q", "--model", "none",
+                     "--n-superpoints", "100"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "asked for 100 superpoints, returned 1" in err[0]
