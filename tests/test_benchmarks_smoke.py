@@ -46,6 +46,7 @@ RUNS = {
                           "--threads", "1", "--out", "{tmp}/eval"],
     "figure4.py": ["synthetic:urban:3000", "--model", "geometric", "--queries", "20", "--pool", "100",
                    "--threads", "1", "--out", "{tmp}/fig4"],
+    "bench_view.py": ["--points", "3000", "--threads", "1"],
     "ablation.py": ["--help"],
 }
 
