@@ -47,6 +47,7 @@ RUNS = {
     "figure4.py": ["synthetic:urban:3000", "--model", "geometric", "--queries", "20", "--pool", "100",
                    "--threads", "1", "--out", "{tmp}/fig4"],
     "bench_view.py": ["--points", "3000", "--threads", "1"],
+    "bench_hierarchy.py": ["--points", "3000", "--threads", "1", "--levels", "40,10", "--no-append"],
     "ablation.py": ["--help"],
 }
 
