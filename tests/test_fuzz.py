@@ -352,24 +352,27 @@ def _ops_calls(x, y, k, size, n_sp):
     return calls
 
 
+OPS_ARGUMENTS = {
+    "x": arrays(), "y": arrays(), "k": st.sampled_from([-1, 0, 1, 3, 10**6, 2.5, "3", None]),
+    "size": st.sampled_from([0.0, -1.0, 1e-300, 0.1, 1.0, 1e300, float("nan"), float("inf"), "1"]),
+    "n_sp": st.sampled_from([None, -1, 0, 1, 5, 10**12, True, 2.0]),
+}
+
+
 def _check_ops(x, y, k, size, n_sp):
     for fn, args, kwargs in _ops_calls(x, y, k, size, n_sp):
         _expect_result_or_input_error(fn, *args, **kwargs)
 
 
 @FAST
-@given(x=arrays(), y=arrays(), k=st.sampled_from([-1, 0, 1, 3, 10**6, 2.5, "3", None]),
-       size=st.sampled_from([0.0, -1.0, 1e-300, 0.1, 1.0, 1e300, float("nan"), float("inf"), "1"]),
-       n_sp=st.sampled_from([None, -1, 0, 1, 5, 10**12, True, 2.0]))
+@given(**OPS_ARGUMENTS)
 def test_ops_validation_layer_never_raises_anything_but_input_error(x, y, k, size, n_sp):
     _check_ops(x, y, k, size, n_sp)
 
 
 @pytest.mark.slow
 @LONG
-@given(x=arrays(), y=arrays(), k=st.sampled_from([-1, 0, 1, 3, 10**6, 2.5, "3", None]),
-       size=st.sampled_from([0.0, -1.0, 1e-300, 0.1, 1.0, 1e300, float("nan"), float("inf"), "1"]),
-       n_sp=st.sampled_from([None, -1, 0, 1, 5, 10**12, True, 2.0]))
+@given(**OPS_ARGUMENTS)
 def test_ops_validation_layer_long(x, y, k, size, n_sp):
     _check_ops(x, y, k, size, n_sp)
 
