@@ -233,7 +233,7 @@ def test_sigint_at_random_times_is_always_one_line(tmp_path, source, scheduler):
     rng = np.random.default_rng(0)
     env = subprocess_env()
     env.pop("OVERSEG_MAX_THREADS", None)
-    for delay in rng.uniform(0.5, 8.0, 6):
+    for delay in rng.uniform(2.5, 9.0, 6):  # after start-up: a Ctrl-C while Python imports the package is Python's own
         proc = subprocess.Popen(
             [sys.executable, "-m", "overseg", *_args("out.laz", [*TILED, "--scheduler", scheduler, "--workers", "2"])],
             cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
