@@ -28,7 +28,7 @@ from pathlib import Path
 
 from _bench_common import child as _child
 from _bench_common import machine_line as _machine
-from _bench_common import save_synthetic_scene
+from _bench_common import save_synthetic_scene, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -77,6 +77,7 @@ def main(argv=None) -> int:
     ap.add_argument("--levels", default="20000,4000,1000,250", help="comma-separated counts, finest first")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
+    use_overseg(argv)
     args = ap.parse_args(argv)
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from _bench_common import child as _child
 from _bench_common import machine_line as _machine
+from _bench_common import use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -99,9 +100,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeat", type=int, default=3, help="labels-only runs (median reported)")
     ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
+    use_overseg(argv)
     args = ap.parse_args(argv)
 
-    sys.path.insert(0, str(REPO / "python"))
     import numpy as np
     from overseg import synthetic
     from overseg.config import DEFAULT_CONFIG

@@ -22,12 +22,15 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bench_common import use_overseg  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--points", type=int, default=1_000_000)
     ap.add_argument("--threads", type=int, default=2)
+    use_overseg()
     args = ap.parse_args()
 
     from overseg import colorize, labelmaps, segment, synthetic, view

@@ -46,7 +46,15 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from . import ops
-from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
+from ._validate import (
+    as_array,
+    as_float_matrix,
+    check_positive,
+    check_threads,
+    describe,
+    result_count_note,
+    warn_result_count,
+)
 from .config import DEFAULT_CONFIG, SegmentConfig
 from .errors import InputError
 from .hierarchy import Hierarchy, check_counts, check_regularizations, nest_voxels
@@ -572,13 +580,7 @@ def _cluster_stage(
 ) -> np.ndarray:
     m = len(desc)
     if target is not None and target > m:
-        warnings.warn(
-            f"overseg.segment: n_superpoints={target} exceeds the {m} voxels at voxel_size={voxel_size}; "
-            f"returning {m} superpoints (use a smaller voxel_size for more)",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-        target = m
+        target = m  # one superpoint per voxel at most (segment() reports the count it returns)
     vlab = ops.cluster_superpoints(
         edges,
         desc,
@@ -723,6 +725,8 @@ def segment(
     if regularization is not None:
         regularization = check_positive(regularization, "regularization")
     model = _check_model(model)
+    if n_superpoints is not None and regularization is not None:
+        warn_result_count(result_count_note(n_superpoints, 0, n_points=n, regularization=regularization))
 
     multi = level_counts is not None or level_regs is not None
     names = (
@@ -808,6 +812,9 @@ def segment(
     labels = vlab[vox.inverse] if n else np.zeros(0, dtype=np.int64)
     stages.done("propagate")
     stages.close()
+    if regularization is None:
+        got = int(vlab.max()) + 1 if len(vlab) else 0
+        warn_result_count(result_count_note(n_superpoints, got, n_points=n, n_voxels=len(vlab), voxel_size=voxel_size))
     if not return_details:
         return labels
     return _details(labels, vlab, vox, edges, voxel_size, mode, stages, cfg)

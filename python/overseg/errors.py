@@ -26,3 +26,11 @@ def missing_dependency(feature: str, package: str, extra: str, exc: BaseExceptio
     return MissingDependencyError(
         f'{feature} needs {package}, which is not installed: pip install "overseg[{extra}]" ({exc})'
     )
+
+
+class ResultCountWarning(UserWarning, RuntimeWarning):
+    """The number of superpoints returned differs from the number asked for; the message
+    says why (tiny extent, fewer voxels than superpoints, a fixed regularization, ...).
+
+    A ``UserWarning`` (and, for code that filtered the older ``RuntimeWarning``, also one).
+    """
