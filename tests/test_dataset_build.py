@@ -259,7 +259,11 @@ def test_label_map_dict_and_las_file(tmp_path, shared_data):
     assert man.samples[0]["source"] == str(path)
     s = DistillationDataset(tmp_path / "ahn", as_numpy=True).read(0)
     assert set(np.unique(s["label"]).tolist()) <= set(np.unique(auto).tolist())
-    assert s["region"].min() == 0
-    have = s["label"] >= 0
+    # regions are numbered from 0; -1 marks the few fragments below min_region that the
+    # clean-up could not join (left out of the loss)
+    reg = s["region"]
+    assert reg.min() >= -1 and (reg >= 0).any() and np.unique(reg[reg >= 0])[0] == 0
+    assert (reg == -1).mean() < 0.02
+    have = (s["label"] >= 0) & (reg >= 0)
     pairs = np.unique(np.stack([s["region"][have], s["label"][have]], 1), axis=0)
     assert len(pairs) == len(np.unique(pairs[:, 0]))

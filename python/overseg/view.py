@@ -193,11 +193,16 @@ def write_view(
     template = resources.files("overseg").joinpath(TEMPLATE).read_text(encoding="utf-8")
     text = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
     html = template.replace(_DATA_MARK, text, 1)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.partial")
+    from .io import _atomic_target
+
+    tmp = _atomic_target(p)
     try:
         tmp.write_text(html, encoding="utf-8")
         os.replace(tmp, p)
-    except OSError as exc:
+    except BaseException as exc:
+        if not isinstance(exc, OSError):
+            tmp.unlink(missing_ok=True)
+            raise
         try:
             tmp.unlink()
         except OSError:
