@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..executors import Scatter, TaskFailure, run_tasks
 from .bev import choose_pixel_size, render_block
 from .blocks import block_hash, make_blocks
 from .features import DEFAULT_FEATURES, FEATURE_NAMES, point_features
@@ -673,12 +674,33 @@ def build_dataset(
             bar.set_postfix_str(f"{os.path.basename(rec['source'])}: {rec.get('n_samples', 'failed')} blocks")
         _assemble(out, settings, teacher_cfg, specs, records)
 
+    def failed(spec: SceneSpec, exc: BaseException) -> dict:
+        rec = {
+            "key": spec.key,
+            "source": spec.source,
+            "status": "failed",
+            "error": f"{type(exc).__name__}: {exc}",
+            "settings_hash": _shash(task_settings),
+        }
+        atomic_write_json(_marker(out, spec.key, failed=True), rec)
+        return rec
+
+    def finished(i: int, value: Any) -> None:
+        done(failed(todo[i], value.error) if isinstance(value, TaskFailure) else value)
+
     try:
-        if todo and use_dask:
-            _run_dask(todo, out, task_settings, tch, workers=workers, scheduler=scheduler, on_done=done)
-        else:
-            for spec in todo:
-                done(process_scene(spec, os.fspath(out), task_settings, tch))
+        if todo:
+            # in-memory clouds go to a Dask cluster as data, not inside the task graph
+            tasks = [(Scatter(spec) if spec.cloud is not None else spec, os.fspath(out), task_settings, tch) for spec in todo]
+            run_tasks(
+                process_scene,
+                tasks,
+                scheduler=(scheduler or "dask") if use_dask else "serial",
+                workers=workers,
+                retries=0 if not use_dask else None,
+                errors="return" if use_dask else "raise",
+                on_done=finished,
+            )
     finally:
         if bar is not None:
             bar.close()
@@ -694,50 +716,3 @@ def _progress(total: int, enabled: bool, initial: int = 0):
     from tqdm.auto import tqdm
 
     return tqdm(total=total, initial=initial, unit="scene", desc="build-dataset", disable=None)
-
-
-def _run_dask(todo, out: Path, settings, teacher, *, workers: int, scheduler: str | None, on_done) -> None:
-    from distributed import Client, LocalCluster, as_completed
-
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=int(workers),
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        client = Client(cluster)
-    else:
-        try:
-            client = Client(scheduler, timeout="30s")
-        except (OSError, TimeoutError) as exc:
-            raise InputError(f"scheduler: cannot connect to a Dask scheduler at {scheduler!r} ({exc})") from None
-    try:
-        futures = {}
-        for spec in todo:
-            # in-memory clouds go to the cluster as data, not inside the task graph
-            arg = client.scatter(spec, hash=False) if spec.cloud is not None else spec
-            fut = client.submit(
-                process_scene, arg, os.fspath(out), settings, teacher, key=f"overseg-scene-{spec.key}-{time.time_ns()}", pure=False
-            )
-            futures[fut] = spec
-        for fut in as_completed(list(futures)):
-            spec = futures[fut]
-            try:
-                rec = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a worker died or the task could not run
-                rec = {
-                    "key": spec.key,
-                    "source": spec.source,
-                    "status": "failed",
-                    "error": f"{type(exc).__name__}: {exc}",
-                    "settings_hash": _shash(settings),
-                }
-                atomic_write_json(_marker(out, spec.key, failed=True), rec)
-            on_done(rec)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
