@@ -317,7 +317,8 @@ def _run_dask(fn, tasks, retries, n_workers, scheduler, kind, finish) -> None:
         tag = uuid.uuid4().hex[:8]
         name = getattr(fn, "__name__", "task")
         for i, args in enumerate(tasks):
-            sent = tuple(client.scatter(a.value, hash=False) if isinstance(a, Scatter) else a for a in args)
+            # a list of one: scatter would split a dict or list into one future per item
+            sent = tuple(client.scatter([a.value], hash=False)[0] if isinstance(a, Scatter) else a for a in args)
             # Dask reruns a task whose worker died (up to distributed.scheduler.allowed-failures)
             # and, with retries=, one that raised
             fut = client.submit(_dask_call, fn, *sent, key=f"overseg-{name}-{tag}-{i}", pure=False, retries=retries)

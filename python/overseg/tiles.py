@@ -1,43 +1,73 @@
-"""Tile-wise segmentation of scans too large for one call: :func:`segment_tiles`.
+"""Tile-wise segmentation of scans larger than memory: :func:`segment_tiles` (arrays) and
+:func:`segment_files` (LAS/LAZ/COPC files, folders of adjacent tiles).
 
 The plane is cut into square tiles of ``tile_size`` metres aligned on multiples of
-``tile_size`` (so tilings of neighbouring scans line up, and so do the voxel grids, because
-``tile_size`` and ``halo`` are snapped to multiples of ``voxel_size``). Every point belongs to
-exactly one tile's *core* (its ``floor(x / tile_size), floor(y / tile_size)`` cell). A tile is
-segmented on its core plus a ``halo`` band of the neighbouring tiles' points, which gives the
-clustering context at the border; only the ids of the core points are kept. Tile ids are made
-globally unique by offsetting each tile's compacted ids with the number of superpoints of the
-tiles before it (tiles in row-major order of their grid index), so the result is deterministic
-and independent of the executor and of the completion order.
+``tile_size`` (so the tilings of neighbouring files line up). Every point belongs to exactly
+one tile's *core* (its ``floor(x / tile_size), floor(y / tile_size)`` cell).
 
-Superpoints never cross tile borders (they are cut at the core boundary). With a fixed
-``regularization`` the clustering is local, so superpoints well inside a tile core are the same
-as in an untiled run; with ``n_superpoints`` each tile gets a share of the target proportional
-to its points (the total is approximate: cut superpoints at the borders add a few).
+Pass 1 segments every tile on its core plus a ``halo`` band of the neighbouring tiles'
+points (context for the descriptors) and keeps the ids of the core points. Its superpoints
+stop at the tile borders.
 
-Executors: ``scheduler=None`` or "processes" -> a local ``concurrent.futures`` process pool;
-"serial" -> in this process; "dask" -> a ``distributed.LocalCluster``; any other string -> the
-address of a running Dask scheduler; a ``distributed.Client`` is used as is.
+Pass 2 removes the seams: every first-pass superpoint that touches a tile border is given to
+the *window* (a tile-sized square centred on a tile corner) holding its centroid. A window
+re-clusters the points within ``band + halo`` of the two border lines crossing it, with the
+same target density, and its superpoints replace the first-pass superpoints it was given
+(whole superpoints only, so nothing is cut anew). The replaced region is a union of whole
+first-pass superpoints, so the new superpoints end on first-pass superpoint boundaries, and
+they cross the tile borders where the scan asks for it.
+
+Ids are made globally unique by offsetting each tile's (then each window's) compact ids in
+row-major order of the grid, then compacted, so the result is deterministic and independent
+of the executor, the worker count and the completion order.
+
+Files are streamed: one pass per input writes its points (coordinates, point index,
+features) into per-tile scratch files under ``OUTDIR/.overseg-state``; workers read their
+tile and halo from those files by path (COPC inputs: by a spatial query of the file itself,
+no scratch copy); each task writes its result file there (atomically), so a re-run skips
+the finished tiles; the outputs are written chunk by chunk in the input's point order with
+every attribute, to a temporary name renamed at the end. The driver never holds a whole
+cloud: memory is bounded by the tile (plus a 4-byte id per point in a memory-mapped file).
+Executors: :mod:`overseg.executors`.
 """
 
 from __future__ import annotations
 
+import glob
+import hashlib
+import json
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+import shutil
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
 from .errors import InputError
+from .executors import Scatter, run_tasks
 from .segment import choose_voxel_size
 
-__all__ = ["Tile", "plan_tiles", "segment_tiles", "DEFAULT_TILE_SIZE", "DEFAULT_HALO"]
+__all__ = [
+    "Tile",
+    "plan_tiles",
+    "segment_tiles",
+    "segment_files",
+    "FilesReport",
+    "DEFAULT_TILE_SIZE",
+    "DEFAULT_HALO",
+    "STATE_DIR",
+]
 
 DEFAULT_TILE_SIZE = 100.0
 DEFAULT_HALO = 5.0
+#: scratch and resume state of segment_files, inside the output folder
+STATE_DIR = ".overseg-state"
+STATE_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -69,13 +99,33 @@ def _tile_index(xy: np.ndarray, tile_size: float) -> np.ndarray:
     return np.floor(xy / tile_size).astype(np.int64)
 
 
+def _grid(tile_size: float, halo: float, voxel_size: float | None) -> tuple[float, float]:
+    tile_size = check_positive(tile_size, "tile_size")
+    if halo != 0:
+        halo = check_positive(halo, "halo")
+    if voxel_size is not None:
+        voxel_size = check_positive(voxel_size, "voxel_size")
+        tile_size = _snap(tile_size, voxel_size)
+        halo = 0.0 if halo == 0 else _snap(halo, voxel_size)
+    return float(tile_size), float(halo)
+
+
+def _tiles_from_counts(counts: dict[tuple[int, int], int], tile_size: float, halo: float) -> list[Tile]:
+    """Tiles of the (iy, ix) -> core count map, row-major."""
+    return [
+        Tile(ix, iy, ix * tile_size, iy * tile_size, (ix + 1) * tile_size, (iy + 1) * tile_size, halo, int(c))
+        for (iy, ix), c in sorted(counts.items())
+        if c > 0
+    ]
+
+
 def plan_tiles(
     xyz: Any, tile_size: float = DEFAULT_TILE_SIZE, halo: float = DEFAULT_HALO, *, voxel_size: float | None = None
 ) -> list[Tile]:
     """Non-empty tiles covering ``xyz``, in row-major order of (iy, ix).
 
     ``tile_size`` and ``halo`` are snapped to multiples of ``voxel_size`` (None:
-    :func:`overseg.segment.choose_voxel_size` of the geometric mode on ``xyz``).
+    :func:`overseg.choose_voxel_size` of the geometric mode on ``xyz``).
     """
     pts = as_float_matrix(as_array(xyz, "xyz"), "xyz")
     if pts.shape[1] < 2:
@@ -84,59 +134,430 @@ def plan_tiles(
         if pts.shape[1] < 3:
             raise InputError(f"xyz: voxel_size=None needs (N, 3) coordinates, got {describe(pts)}")
         voxel_size = choose_voxel_size(pts)
-    voxel_size = check_positive(voxel_size, "voxel_size")
-    tile_size = _snap(check_positive(tile_size, "tile_size"), voxel_size)
-    halo = 0.0 if halo == 0 else _snap(check_positive(halo, "halo"), voxel_size)
+    tile_size, halo = _grid(tile_size, halo, voxel_size)
     if len(pts) == 0:
         return []
     idx = _tile_index(pts[:, :2].astype(np.float64), tile_size)
     cells, counts = np.unique(idx[:, ::-1], axis=0, return_counts=True)  # (iy, ix) order
-    return [
-        Tile(int(ix), int(iy), float(ix * tile_size), float(iy * tile_size), float((ix + 1) * tile_size), float((iy + 1) * tile_size), halo, int(c))
-        for (iy, ix), c in zip(cells, counts)
-    ]
+    return _tiles_from_counts({(int(a), int(b)): int(c) for (a, b), c in zip(cells, counts)}, tile_size, halo)
 
 
-def _segment_tile(xyz: np.ndarray, feats: np.ndarray | None, n_core: int, target: int | None, kwargs: dict) -> np.ndarray:
-    """Segment one tile (core points first, then halo) and return compact ids of the core points."""
-    import warnings
+# ------------------------------------------------------------------ point sources
+#
+# A source hands a task the points of a rectangle as a "batch": xyz (n, 3) float64, ref (n,)
+# int64 (the point's global index: position in the input array, or file offset + index in the
+# file) and features (n, C) float64 or None. Batches come in increasing ref order.
 
+
+@dataclass
+class _Batch:
+    xyz: np.ndarray
+    ref: np.ndarray
+    feats: np.ndarray | None
+
+    def select(self, mask: np.ndarray) -> _Batch:
+        return _Batch(self.xyz[mask], self.ref[mask], None if self.feats is None else self.feats[mask])
+
+    @staticmethod
+    def concat(parts: list[_Batch], n_feats: int) -> _Batch:
+        if not parts:
+            return _Batch(np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, n_feats)) if n_feats else None)
+        b = _Batch(
+            np.concatenate([p.xyz for p in parts]),
+            np.concatenate([p.ref for p in parts]),
+            None if n_feats == 0 else np.concatenate([p.feats for p in parts]),
+        )
+        order = np.argsort(b.ref, kind="stable")
+        return b.select(order) if len(order) and (np.diff(b.ref) < 0).any() else b
+
+
+def _in_rect(xy: np.ndarray, rect: tuple[float, float, float, float]) -> np.ndarray:
+    return (xy[:, 0] >= rect[0]) & (xy[:, 0] < rect[2]) & (xy[:, 1] >= rect[1]) & (xy[:, 1] < rect[3])
+
+
+def _cells_of(rect: tuple[float, float, float, float], tile_size: float) -> list[tuple[int, int]]:
+    """(iy, ix) of the tiles a rectangle overlaps."""
+    x0, y0 = math.floor(rect[0] / tile_size), math.floor(rect[1] / tile_size)
+    # inclusive upper cells: floor(x / size) of a point just below the edge may round up to it
+    x1, y1 = math.floor(rect[2] / tile_size), math.floor(rect[3] / tile_size)
+    return [(iy, ix) for iy in range(y0, y1 + 1) for ix in range(x0, x1 + 1)]
+
+
+class _MemorySource:
+    """Points held in memory, sorted by tile; :meth:`subset` cuts what one task needs."""
+
+    def __init__(self, xyz: np.ndarray, feats: np.ndarray | None, tile_size: float, ref: np.ndarray | None = None):
+        self.xyz, self.feats, self.tile_size = xyz, feats, tile_size
+        self.ref = np.arange(len(xyz), dtype=np.int64) if ref is None else ref
+        idx = _tile_index(xyz[:, :2], tile_size)
+        key = (idx[:, 1] << 32) + (idx[:, 0] & 0xFFFFFFFF) if len(xyz) else np.zeros(0, np.int64)
+        self._order = np.argsort(key, kind="stable")
+        sk = key[self._order]
+        cuts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1], True]) if len(sk) else np.zeros(1, np.int64)
+        self._spans = {}
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            p = self._order[a]
+            self._spans[(int(idx[p, 1]), int(idx[p, 0]))] = (int(a), int(b))
+
+    def counts(self) -> dict[tuple[int, int], int]:
+        return {k: b - a for k, (a, b) in self._spans.items()}
+
+    def load(self, rect) -> _Batch:
+        ids = [self._order[a:b] for c in _cells_of(rect, self.tile_size) if (s := self._spans.get(c)) for a, b in [s]]
+        ids = np.sort(np.concatenate(ids)) if ids else np.zeros(0, np.int64)
+        sel = ids[_in_rect(self.xyz[ids], rect)]
+        return _Batch(self.xyz[sel], self.ref[sel], None if self.feats is None else self.feats[sel])
+
+    def subset(self, rect) -> _MemorySource:
+        b = self.load(rect)
+        return _MemorySource(b.xyz, b.feats, self.tile_size, b.ref)
+
+    @property
+    def n_feats(self) -> int:
+        return 0 if self.feats is None else self.feats.shape[1]
+
+
+def _record_dtype(n_feats: int) -> np.dtype:
+    fields = [("xyz", "<f8", (3,)), ("ref", "<i8")]
+    if n_feats:
+        fields.append(("feats", "<f8", (n_feats,)))
+    return np.dtype(fields)
+
+
+@dataclass
+class _SpillSource:
+    """Per-(file, tile) scratch files of records written by the planning pass; read by path."""
+
+    folder: str
+    tile_size: float
+    n_feats: int
+    files: dict = field(default_factory=dict)  # (iy, ix) -> [input numbers with points there]
+
+    def path(self, file_no: int, cell: tuple[int, int]) -> str:
+        return os.path.join(self.folder, f"f{file_no}_y{cell[0]}_x{cell[1]}.bin")
+
+    def load(self, rect) -> _Batch:
+        dt = _record_dtype(self.n_feats)
+        parts = []
+        for cell in _cells_of(rect, self.tile_size):
+            for f in self.files.get(cell, ()):
+                rec = np.fromfile(self.path(f, cell), dtype=dt)
+                b = _Batch(rec["xyz"], rec["ref"], rec["feats"] if self.n_feats else None)
+                parts.append(b.select(_in_rect(b.xyz, rect)))
+        return _Batch.concat(parts, self.n_feats)
+
+    def subset(self, rect) -> _SpillSource:
+        return self
+
+
+@dataclass
+class _CopcSource:
+    """A COPC file read by spatial queries of its octree; refs are indices in file order."""
+
+    path: str
+    base: int
+    tile_size: float
+    feature_names: tuple = ()
+
+    @property
+    def n_feats(self) -> int:
+        return len(self.feature_names)
+
+    def load(self, rect) -> _Batch:
+        import laspy
+        from laspy import copc
+
+        with laspy.CopcReader.open(self.path) as reader:
+            starts = _copc_node_starts(reader)
+            bounds = copc.Bounds(mins=np.array([rect[0], rect[1]]), maxs=np.array([rect[2], rect[3]]))
+            bounds = bounds.ensure_3d(reader.header.mins, reader.header.maxs)
+            nodes = copc.load_octree_for_query(reader.source, reader.copc_info, reader.root_page, query_bounds=bounds)
+            nodes = sorted((n for n in nodes if n.point_count > 0), key=lambda n: n.offset)
+            if not nodes:
+                return _Batch.concat([], self.n_feats)
+            # the points come back node after node in offset order (the file's point order)
+            pts = reader._fetch_and_decompress_points_of_nodes(nodes)
+            ref = np.concatenate([np.arange(starts[n.offset], starts[n.offset] + n.point_count) for n in nodes]) + self.base
+        xyz = np.stack([np.asarray(pts.x, np.float64), np.asarray(pts.y, np.float64), np.asarray(pts.z, np.float64)], axis=1)
+        feats = _feature_columns(pts, self.feature_names)
+        b = _Batch(xyz, ref.astype(np.int64), feats)
+        return b.select(_in_rect(xyz, rect))
+
+    def subset(self, rect) -> _CopcSource:
+        return self
+
+
+def _copc_node_starts(reader) -> dict[int, int]:
+    """Offset of every octree node's chunk -> index of its first point in file order."""
+    from laspy import copc
+
+    nodes = copc.load_octree_for_query(reader.source, reader.copc_info, reader.root_page)
+    nodes = sorted((n for n in nodes if n.point_count > 0), key=lambda n: n.offset)
+    counts = np.array([n.point_count for n in nodes], np.int64)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]]) if len(nodes) else np.zeros(0, np.int64)
+    return {n.offset: int(s) for n, s in zip(nodes, first)}
+
+
+def _feature_columns(points, names: Sequence[str]) -> np.ndarray | None:
+    if not names:
+        return None
+    cols = [np.asarray(points[n], np.float64).reshape(len(points), -1) for n in names]
+    return np.concatenate(cols, axis=1)
+
+
+# ------------------------------------------------------------------ the two passes
+
+
+def _tile_rect(t: tuple[int, int], ts: float, grow: float = 0.0) -> tuple[float, float, float, float]:
+    iy, ix = t
+    return (ix * ts - grow, iy * ts - grow, (ix + 1) * ts + grow, (iy + 1) * ts + grow)
+
+
+def _window_rect(c: tuple[int, int], ts: float, grow: float = 0.0) -> tuple[float, float, float, float]:
+    """The tile-sized square centred on the corner (ix * ts, iy * ts)."""
+    iy, ix = c
+    return (ix * ts - ts / 2 - grow, iy * ts - ts / 2 - grow, ix * ts + ts / 2 + grow, iy * ts + ts / 2 + grow)
+
+
+def _target(n_loaded: int, params: dict) -> int | None:
+    density = params.get("density")
+    if density is None:
+        return None  # regularization, or the default count of the loaded points
+    return max(1, int(round(density * n_loaded)))
+
+
+def _cluster(batch: _Batch, params: dict) -> np.ndarray:
     from .segment import segment
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # the fallback warning is issued once by the caller
-        labels = segment(xyz, target, features=feats, **kwargs)
-    core = labels[:n_core]
-    _, compact = np.unique(core, return_inverse=True)
-    return compact.reshape(-1).astype(np.int64)
+        warnings.simplefilter("ignore", RuntimeWarning)  # the fallback warning is issued once by the driver
+        return segment(batch.xyz, _target(len(batch.xyz), params), features=batch.feats, **params["segment"])
 
 
-def _tile_members(order: np.ndarray, starts: dict, tile: Tile, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(core point ids, halo point ids) of ``tile`` from the points sorted by tile index."""
-    core = order[starts[(tile.iy, tile.ix)][0] : starts[(tile.iy, tile.ix)][1]]
-    if tile.halo <= 0:
-        return core, np.zeros(0, dtype=np.int64)
-    reach = 1 if tile.halo <= (tile.xmax - tile.xmin) else int(math.ceil(tile.halo / (tile.xmax - tile.xmin)))
-    halo_parts = []
-    for dy in range(-reach, reach + 1):
-        for dx in range(-reach, reach + 1):
-            if dx == 0 and dy == 0:
-                continue
-            span = starts.get((tile.iy + dy, tile.ix + dx))
-            if span is None:
-                continue
-            cand = order[span[0] : span[1]]
-            halo_parts.append(cand[tile.contains(xy[cand], with_halo=True)])
-    halo = np.sort(np.concatenate(halo_parts)) if halo_parts else np.zeros(0, dtype=np.int64)
-    return core, halo
+def _save(path: str | None, result: dict) -> dict:
+    """Write a task result atomically when the task has a result path; return what the driver keeps."""
+    if path is None:
+        return result
+    tmp = f"{path}.{os.getpid()}.partial.npz"
+    np.savez(tmp, **result)
+    os.replace(tmp, path)
+    return {"n": int(result["n"])}
+
+
+def _pass1_task(source, cell: tuple[int, int], params: dict, result_path: str | None) -> dict:
+    """Segment one tile (core + halo); the core points' refs, compact ids and per-id sizes."""
+    ts, halo = params["tile_size"], params["halo"]
+    batch = source.load(_tile_rect(cell, ts, halo + 1e-6))  # + a rounding margin for the core test below
+    idx = _tile_index(batch.xyz[:, :2], ts)  # the planner's own test, not the rectangle's
+    core = (idx[:, 0] == cell[1]) & (idx[:, 1] == cell[0])
+    if not core.any():
+        return _save(result_path, {"ref": np.zeros(0, np.int64), "label": np.zeros(0, np.int32), "n": 0,
+                                   "size": np.zeros(0, np.int64), "xy_sum": np.zeros((0, 2)),
+                                   "xy_min": np.zeros((0, 2)), "xy_max": np.zeros((0, 2))})
+    labels = _cluster(batch, params)[core]
+    _, compact = np.unique(labels, return_inverse=True)
+    compact = compact.reshape(-1)
+    n = int(compact.max()) + 1
+    xy = batch.xyz[core, :2] - np.array([cell[1] * ts, cell[0] * ts])
+    lo = np.full((n, 2), np.inf)
+    hi = np.full((n, 2), -np.inf)
+    for i in (0, 1):
+        np.minimum.at(lo[:, i], compact, xy[:, i])
+        np.maximum.at(hi[:, i], compact, xy[:, i])
+    # per-superpoint stats in tile-local metres (weights, centroid sums, bounding boxes)
+    return _save(result_path, {
+        "xy_min": lo,
+        "xy_max": hi,
+        "ref": batch.ref[core],
+        "label": compact.astype(np.int32),
+        "n": n,
+        "size": np.bincount(compact, minlength=n),
+        "xy_sum": np.stack([np.bincount(compact, weights=xy[:, i], minlength=n) for i in (0, 1)], axis=1),
+    })
+
+
+def _pass2_task(source, corner: tuple[int, int], params: dict, first: dict, result_path: str | None) -> dict:
+    """Re-cluster the border bands of one window and return the replacement of the first-pass
+    superpoints it owns: their points' refs and new compact ids."""
+    ts, halo, band = params["tile_size"], params["halo"], params["band"]
+    reach = band + halo
+    iy, ix = corner
+    x0, y0 = ix * ts, iy * ts
+    batch = source.load(_window_rect(corner, ts, reach))
+    xy = batch.xyz[:, :2]
+    near = (np.abs(xy[:, 0] - x0) < reach) | (np.abs(xy[:, 1] - y0) < reach)
+    batch = batch.select(near)
+    empty = {"ref": np.zeros(0, np.int64), "label": np.zeros(0, np.int32), "n": 0}
+    if len(batch.ref) == 0:
+        return _save(result_path, empty)
+    g = _first_labels(batch.ref, first)  # global first-pass ids
+    owned = np.isin(g, first["owner_ids"][first["owner_window"] == first["window_index"][corner]])
+    # only superpoints loaded whole are replaced (the rest keep their first-pass ids)
+    ids, loaded = np.unique(g[owned], return_counts=True)
+    whole = ids[loaded == first["sizes"][ids]]
+    keep = np.isin(g, whole)
+    if not keep.any():
+        return _save(result_path, empty)
+    labels = _cluster(batch, params)[keep]
+    _, compact = np.unique(labels, return_inverse=True)
+    compact = compact.reshape(-1)
+    return _save(result_path, {"ref": batch.ref[keep], "label": compact.astype(np.int32), "n": int(compact.max()) + 1})
+
+
+def _first_labels(ref: np.ndarray, first: dict) -> np.ndarray:
+    """Global first-pass ids of points by ref, from the sorted (ref, id) table of the nearby tiles."""
+    pos = np.searchsorted(first["ref"], ref)
+    pos = np.minimum(pos, len(first["ref"]) - 1)
+    if len(ref) and not (first["ref"][pos] == ref).all():  # pragma: no cover - guarded by construction
+        raise RuntimeError("overseg.tiles: a window loaded a point no tile segmented")
+    return first["label"][pos]
+
+
+# ------------------------------------------------------------------ the driver
+
+
+class _Results:
+    """Task results in memory or as files of the state folder."""
+
+    def __init__(self, folder: str | None):
+        self.folder = folder
+        self.memory: dict = {}
+        if folder is not None:
+            os.makedirs(folder, exist_ok=True)
+
+    def path(self, name: str) -> str | None:
+        return None if self.folder is None else os.path.join(self.folder, f"{name}.npz")
+
+    def done(self, name: str) -> bool:
+        p = self.path(name)
+        return name in self.memory if p is None else os.path.exists(p)
+
+    def put(self, name: str, value: dict) -> None:
+        if self.folder is None:
+            self.memory[name] = value
+
+    def get(self, name: str) -> dict:
+        if self.folder is None:
+            return self.memory[name]
+        with np.load(self.path(name)) as z:
+            return {k: z[k] for k in z.files}
+
+
+def _tname(c):
+    return f"tile_y{c[0]}_x{c[1]}"
+
+
+def _wname(c):
+    return f"window_y{c[0]}_x{c[1]}"
+
+
+def _run_passes(source, cells: list[tuple[int, int]], params: dict, results: _Results, *, scheduler, workers, progress,
+                stitch: bool) -> tuple[list, list, dict]:
+    """Pass 1 over ``cells`` and pass 2 over their corners. Returns (cells, corners, offsets)
+    where offsets maps each cell/corner name to its first global id."""
+    ts = params["tile_size"]
+    todo = [c for c in cells if not results.done(_tname(c))]
+    tasks = [(Scatter(source.subset(_tile_rect(c, ts, params["halo"]))), c, params, results.path(_tname(c))) for c in todo]
+    run_tasks(_pass1_task, tasks, scheduler=scheduler, workers=workers, progress=progress, desc="tiles", unit="tile",
+              on_done=lambda i, v: results.put(_tname(todo[i]), v))
+    offsets, sizes, total = {}, [], 0
+    owner_ids, owner_window = [], []
+    cellset = set(cells)
+    corners = sorted({(iy + dy, ix + dx) for iy, ix in cells for dy in (0, 1) for dx in (0, 1)}) if stitch else []
+    window_index = {c: i for i, c in enumerate(corners)}
+    touch = params["touch"]
+    for c in cells:
+        r = results.get(_tname(c))
+        offsets[_tname(c)] = total
+        n = int(r["n"])
+        if n and stitch:
+            xy = r["xy_sum"] / np.maximum(r["size"], 1)[:, None]
+            touching = _touching(r, c, ts, touch, cellset)
+            if touching.any():
+                cen = xy[touching] + np.array([c[1] * ts, c[0] * ts])
+                wx = np.floor(cen[:, 0] / ts + 0.5).astype(np.int64)
+                wy = np.floor(cen[:, 1] / ts + 0.5).astype(np.int64)
+                owner_ids.append(np.flatnonzero(touching) + total)
+                owner_window.append(np.array([window_index.get((int(a), int(b)), -1) for a, b in zip(wy, wx)], np.int64))
+        sizes.append(r["size"])
+        total += n
+    if not stitch or not owner_ids:
+        return cells, [], offsets | {"_total": total}
+    first_common = {
+        "sizes": np.concatenate(sizes),
+        "owner_ids": np.concatenate(owner_ids),
+        "owner_window": np.concatenate(owner_window),
+        "window_index": window_index,
+    }
+    used = sorted(set(first_common["owner_window"].tolist()) - {-1})
+    corners = [corners[i] for i in used]
+    todo = [c for c in corners if not results.done(_wname(c))]
+    tasks = []
+    for c in todo:
+        near = [t for t in _cells_of(_window_rect(c, ts, params["band"] + params["halo"]), ts) if t in cellset]
+        refs, labs = [], []
+        for t in near:
+            r = results.get(_tname(t))
+            refs.append(r["ref"])
+            labs.append(r["label"].astype(np.int64) + offsets[_tname(t)])
+        ref = np.concatenate(refs)
+        order = np.argsort(ref, kind="stable")
+        first = dict(first_common, ref=ref[order], label=np.concatenate(labs)[order])
+        tasks.append((Scatter(source.subset(_window_rect(c, ts, params["band"] + params["halo"]))), c, params,
+                      Scatter(first), results.path(_wname(c))))
+    run_tasks(_pass2_task, tasks, scheduler=scheduler, workers=workers, progress=progress, desc="seams", unit="window",
+              on_done=lambda i, v: results.put(_wname(todo[i]), v))
+    for c in corners:
+        offsets[_wname(c)] = total
+        total += int(results.get(_wname(c))["n"])
+    return cells, corners, offsets | {"_total": total}
+
+
+def _touching(r: dict, cell, ts: float, touch: float, cellset: set) -> np.ndarray:
+    """Per first-pass id of a tile: does it come within ``touch`` of a border the tile shares
+    with a non-empty tile?"""
+    n = int(r["n"])
+    lo, hi = r["xy_min"], r["xy_max"]
+    iy, ix = cell
+    hit = np.zeros(n, bool)
+    if (iy, ix - 1) in cellset:
+        hit |= lo[:, 0] < touch
+    if (iy, ix + 1) in cellset:
+        hit |= hi[:, 0] > ts - touch
+    if (iy - 1, ix) in cellset:
+        hit |= lo[:, 1] < touch
+    if (iy + 1, ix) in cellset:
+        hit |= hi[:, 1] > ts - touch
+    return hit
+
+
+def _assemble(out: np.ndarray, results: _Results, cells, corners, offsets, base: int = 0) -> np.ndarray:
+    """Write every result's global ids into ``out`` (indexed by ref - base); the ids in use."""
+    used = np.zeros(offsets["_total"], bool)
+    for names in ([_tname(c) for c in cells], [_wname(c) for c in corners]):
+        for name in names:
+            r = results.get(name)
+            g = r["label"].astype(np.int64) + offsets[name]
+            out[r["ref"] - base] = g
+    for s in range(0, len(out), 1 << 22):
+        used[np.asarray(out[s : s + (1 << 22)])] = True
+    return used
+
+
+def _params(tile_size, halo, band, voxel_size, n_superpoints, n_total, segment_kwargs, threads) -> dict:
+    kwargs = dict(segment_kwargs, voxel_size=voxel_size, threads=threads)
+    density = None
+    if n_superpoints is not None and kwargs.get("regularization") is None and n_total:
+        density = n_superpoints / n_total
+    band = 2.0 * halo if band is None else check_positive(band, "band")
+    return {"tile_size": tile_size, "halo": halo, "band": float(band), "touch": float(voxel_size), "density": density,
+            "segment": kwargs}
 
 
 def _check_fallback(kwargs: dict) -> None:
     """Resolve model='default' once here so a missing model warns once, not once per tile."""
     model = kwargs.get("model", "default")
     if isinstance(model, str) and model == "default":
-        import warnings
-
         try:
             from . import model as model_mod
 
@@ -151,6 +572,12 @@ def _check_fallback(kwargs: dict) -> None:
             kwargs["model"] = None
 
 
+def _check_count(n_superpoints: Any) -> int | None:
+    if n_superpoints is not None and (isinstance(n_superpoints, bool) or int(n_superpoints) != n_superpoints or n_superpoints < 1):
+        raise InputError(f"n_superpoints: expected a positive integer or None, got {n_superpoints!r}")
+    return None if n_superpoints is None else int(n_superpoints)
+
+
 def segment_tiles(
     points: Any,
     n_superpoints: int | None = None,
@@ -163,30 +590,35 @@ def segment_tiles(
     voxel_size: float | None = None,
     threads: int = 1,
     progress: bool = False,
+    stitch: bool = True,
+    band: float | None = None,
     **segment_kwargs: Any,
 ) -> np.ndarray:
-    """Segment a large scan tile by tile and stitch one global numbering.
+    """Segment a large scan tile by tile into one global partition without seams.
 
     Parameters
     ----------
     points : (N, 3) or (N, 3 + C) array/tensor (extra columns are features)
     n_superpoints : int, optional
-        Total target; each tile gets a share proportional to its point count (core + halo).
-        Default: the default resolution of :func:`overseg.segment` counted on the whole scan
-        (unless ``regularization`` is given).
+        Total target: every tile and border window gets the same count per point. Default:
+        the default resolution of :func:`overseg.segment`, counted per tile.
     tile_size, halo : float
         Tile edge and halo width in metres (snapped to multiples of ``voxel_size``).
-    scheduler : None | "processes" | "serial" | "dask" | address | distributed.Client
+    scheduler : see :mod:`overseg.executors` ("serial", "processes", "dask", an address, a Client)
     workers : int, optional
         Pool size (processes / LocalCluster workers); default: CPU count.
     features : (N,) or (N, C) array, optional
     voxel_size : float, optional
-        One voxel edge for every tile (so their grids line up); None:
-        :func:`overseg.segment.choose_voxel_size` on the whole scan.
+        One voxel edge for every tile; None: :func:`overseg.choose_voxel_size` on the scan.
     threads : int
-        Kernel threads inside each tile task (default 1: parallelism comes from the pool).
+        Kernel threads inside each task (default 1: parallelism comes from the pool).
     progress : bool
-        tqdm bar over tiles.
+        tqdm bars over tiles and windows.
+    stitch : bool
+        Re-cluster the border bands so that superpoints cross tile borders (pass 2); False:
+        superpoints stop at the borders.
+    band : float, optional
+        Half-width of the re-clustered border bands in metres (default ``2 * halo``).
     **segment_kwargs
         Passed to :func:`overseg.segment` (model, k, resolution, regularization).
 
@@ -198,133 +630,457 @@ def segment_tiles(
     if arr.ndim != 2 or arr.shape[1] < 3:
         raise InputError(f"points: expected shape (N, 3) or (N, 3 + C), got {describe(arr)}")
     arr = as_float_matrix(arr, "points")
-    xyz = arr[:, :3]
+    xyz = np.ascontiguousarray(arr[:, :3], dtype=np.float64)
     n = len(xyz)
-    feats = None
-    if arr.shape[1] > 3:
-        feats = arr[:, 3:]
+    feats = arr[:, 3:].astype(np.float64) if arr.shape[1] > 3 else None
     if features is not None:
         f = as_array(features, "features")
         f = as_float_matrix(f[:, None] if f.ndim == 1 else f, "features")
         if len(f) != n:
             raise InputError(f"features: expected one row per point ({n}), got {describe(f)}")
+        f = f.astype(np.float64)
         feats = f if feats is None else np.concatenate([feats, f], axis=1)
     threads = check_threads(threads)
-    if n_superpoints is not None and (isinstance(n_superpoints, bool) or int(n_superpoints) != n_superpoints or n_superpoints < 1):
-        raise InputError(f"n_superpoints: expected a positive integer or None, got {n_superpoints!r}")
+    n_superpoints = _check_count(n_superpoints)
+    from .executors import check_scheduler
+
+    check_scheduler(scheduler)
     if voxel_size is None:
-        voxel_size = choose_voxel_size(xyz, model=segment_kwargs.get("model", "default"))
-    tiles = plan_tiles(xyz, tile_size, halo, voxel_size=voxel_size)
+        voxel_size = choose_voxel_size(xyz, model=segment_kwargs.get("model", "default")) if n else 0.1
+    ts, halo = _grid(tile_size, halo, voxel_size)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    kwargs = dict(segment_kwargs, voxel_size=voxel_size, threads=threads)
-    _check_fallback(kwargs)
-    if n_superpoints is None and kwargs.get("regularization") is None:
-        # the default resolution, counted once on the whole scan (halos would count twice)
-        from .segment import DEFAULT_RESOLUTION, default_n_superpoints
-
-        n_superpoints = default_n_superpoints(xyz, kwargs.get("resolution", DEFAULT_RESOLUTION), threads=threads)
-
-    ts = tiles[0].xmax - tiles[0].xmin
-    idx = _tile_index(xyz[:, :2].astype(np.float64), ts)
-    key = idx[:, 1] * (1 << 32) + (idx[:, 0] - idx[:, 0].min())
-    order = np.argsort(key, kind="stable")
-    sk = key[order]
-    bounds = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1], True])
-    starts = {}
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        p = order[a]
-        starts[(int(idx[p, 1]), int(idx[p, 0]))] = (int(a), int(b))
-
-    jobs = []
-    for t in tiles:
-        core, halo_ids = _tile_members(order, starts, t, xyz)
-        members = np.concatenate([core, halo_ids])
-        target = None
-        if n_superpoints is not None:
-            target = max(1, int(round(n_superpoints * len(members) / n)))
-        jobs.append((core, members, target))
-
-    def payload(job):
-        core, members, target = job
-        return (xyz[members], None if feats is None else feats[members], len(core), target, kwargs)
-
-    results = _run(jobs, payload, scheduler, workers, progress)
-
+    params = _params(ts, halo, band, voxel_size, n_superpoints, n, segment_kwargs, threads)
+    _check_fallback(params["segment"])
+    source = _MemorySource(xyz, feats, ts)
+    results = _Results(None)
+    cells, corners, offsets = _run_passes(source, sorted(source.counts()), params, results, scheduler=scheduler,
+                                          workers=workers, progress=progress, stitch=stitch)
     labels = np.full(n, -1, dtype=np.int64)
-    offset = 0
-    for (core, _, _), res in zip(jobs, results):
-        labels[core] = res + offset
-        offset += int(res.max()) + 1 if len(res) else 0
+    used = _assemble(labels, results, cells, corners, offsets)
     if (labels < 0).any():  # pragma: no cover - guarded by construction
         raise RuntimeError("segment_tiles: some points were not assigned to a tile")
-    return labels
+    return (np.cumsum(used) - 1)[labels]
 
 
-def _run(jobs: list, payload, scheduler: Any, workers: int | None, progress: bool) -> list:
-    """Execute _segment_tile over the jobs on the chosen executor, results in job order."""
-    from tqdm.auto import tqdm
+# ------------------------------------------------------------------ files and folders
 
-    bar = tqdm(total=len(jobs), desc="tiles", unit="tile", disable=not progress, leave=False)
+_LAS_SUFFIXES = (".las", ".laz")
+
+
+def _expand_inputs(inputs: Any) -> list[Path]:
+    """A file, a folder (its .las/.laz files), a glob pattern or a list of those -> sorted paths."""
+    items = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
+    out: list[Path] = []
+    for item in items:
+        if not isinstance(item, (str, os.PathLike)):
+            raise InputError(f"inputs: expected file paths, a folder or a glob pattern, got {type(item).__name__}")
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in _LAS_SUFFIXES)
+            if not found:
+                raise InputError(f"{p}: folder holds no .las or .laz file")
+            out.extend(found)
+        elif any(ch in str(item) for ch in "*?["):
+            found = sorted(Path(q) for q in glob.glob(str(item)) if Path(q).suffix.lower() in _LAS_SUFFIXES)
+            if not found:
+                raise InputError(f"{item}: no .las or .laz file matches")
+            out.extend(found)
+        else:
+            out.append(p)  # missing files are reported per file later
+    seen, unique = set(), []
+    for p in out:
+        key = os.path.abspath(p)
+        if key not in seen:
+            seen.add(key)
+            unique.append(p)
+    if not unique:
+        raise InputError("inputs: no input file given")
+    return unique
+
+
+def _output_name(p: Path) -> str:
+    name = p.name
+    if name.lower().endswith(".copc.laz"):
+        return name[: -len(".copc.laz")] + ".laz"  # the output is plain LAZ
+    return name
+
+
+@dataclass
+class _Input:
+    path: str
+    base: int  # ref of its first point
+    count: int
+    copc: bool
+    mins: tuple
+    maxs: tuple
+
+
+@dataclass
+class FilesReport:
+    """What :func:`segment_files` did: outputs written, per-file errors, sizes."""
+
+    outputs: dict[str, str]  # input path -> output path
+    errors: dict[str, str]  # input path -> message
+    n_points: int
+    n_superpoints: int
+    n_tiles: int
+    n_windows: int
+    voxel_size: float
+    skipped: bool = False  # everything was already done by an earlier run
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+
+def _open_input(p: Path) -> tuple[Any, bool]:
+    """The laspy header of an input and whether it is COPC; InputError naming the file if not."""
+    import laspy
+
+    from . import io
+
+    if not p.exists():
+        raise InputError(f"{p}: no such file")
+    if p.is_dir():
+        raise InputError(f"{p}: is a directory, expected a LAS/LAZ file")
+    if p.suffix.lower() not in _LAS_SUFFIXES:
+        raise InputError(f"{p}: segment_files reads .las/.laz files, got {p.suffix or 'no extension'!r}")
+    io._check_las_file(p)
     try:
-        if isinstance(scheduler, str) and scheduler == "serial":
-            out = []
-            for j in jobs:
-                out.append(_segment_tile(*payload(j)))
-                bar.update(1)
-            return out
-        if scheduler is None or (isinstance(scheduler, str) and scheduler == "processes"):
-            import multiprocessing as mp
-
-            nw = workers or min(len(jobs), os.cpu_count() or 1)
-            with ProcessPoolExecutor(max_workers=max(1, nw), mp_context=mp.get_context("spawn")) as ex:
-                futs = [ex.submit(_segment_tile, *payload(j)) for j in jobs]
-                out = []
-                for f in futs:
-                    out.append(f.result())
-                    bar.update(1)
-                return out
-        return _run_dask(jobs, payload, scheduler, workers, bar)
-    finally:
-        bar.close()
+        with laspy.open(str(p), laz_backend=io._laz_backend()) as r:
+            header = r.header
+    except Exception as exc:  # noqa: BLE001 - every backend error names the file
+        raise InputError(f"{p}: cannot read as LAS ({type(exc).__name__}: {exc})") from None
+    copc = any(getattr(v, "user_id", "") == "copc" for v in header.vlrs)
+    return header, copc
 
 
-def _run_dask(jobs: list, payload, scheduler: Any, workers: int | None, bar) -> list:
+def _settings_hash(d: dict) -> str:
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True, default=str))
+    os.replace(tmp, path)
+
+
+def _chunk_xyz_feats(las_points, header, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray | None]:
+    xyz = np.empty((len(las_points), 3), np.float64)
+    for i, c in enumerate("XYZ"):
+        xyz[:, i] = np.asarray(las_points[c], np.float64) * float(header.scales[i]) + float(header.offsets[i])
+    return xyz, _feature_columns(las_points, names)
+
+
+def _spill(inp: _Input, file_no: int, source: _SpillSource, ts: float, names, chunk_size: int, counts: dict) -> None:
+    """Stream one input into its per-tile scratch files (its own: a failure removes only them)."""
+    import laspy
+
+    from . import io
+
+    dt = _record_dtype(source.n_feats)
+    mine: dict = {}
+    written: set = set()
     try:
-        from distributed import Client, LocalCluster
-    except ImportError as exc:  # pragma: no cover - dask is a dependency
-        raise InputError(f"scheduler: Dask distributed is not installed ({exc})") from None
-    own_client = own_cluster = None
-    if isinstance(scheduler, Client):
-        client = scheduler
-    elif isinstance(scheduler, str) and scheduler == "dask":
-        own_cluster = LocalCluster(
-            n_workers=workers or min(len(jobs), os.cpu_count() or 1),
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-        )
-        client = own_client = Client(own_cluster)
-    elif isinstance(scheduler, str):
+        with laspy.open(inp.path, laz_backend=io._laz_backend()) as reader:
+            start = 0
+            for pts in reader.chunk_iterator(int(chunk_size)):
+                xyz, feats = _chunk_xyz_feats(pts, reader.header, names)
+                idx = _tile_index(xyz[:, :2], ts)
+                key = (idx[:, 1] << 32) + (idx[:, 0] & 0xFFFFFFFF)
+                order = np.argsort(key, kind="stable")
+                sk = key[order]
+                cuts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1], True])
+                for a, b in zip(cuts[:-1], cuts[1:]):
+                    sel = order[a:b]
+                    cell = (int(idx[sel[0], 1]), int(idx[sel[0], 0]))
+                    rec = np.empty(len(sel), dt)
+                    rec["xyz"] = xyz[sel]
+                    rec["ref"] = inp.base + start + sel
+                    if source.n_feats:
+                        rec["feats"] = feats[sel]
+                    path = source.path(file_no, cell)
+                    with open(path, "ab") as f:
+                        rec.tofile(f)
+                    written.add(path)
+                    mine[cell] = mine.get(cell, 0) + len(sel)
+                start += len(pts)
+        if start != inp.count:
+            raise InputError(f"{inp.path}: truncated file: {start} of {inp.count} points could be read")
+    except BaseException as exc:
+        for path in written:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+        if isinstance(exc, InputError) or not isinstance(exc, Exception):
+            raise
+        raise InputError(f"{inp.path}: cannot read as LAS ({type(exc).__name__}: {exc})") from None
+    for cell, c in mine.items():
+        counts[cell] = counts.get(cell, 0) + c
+        source.files.setdefault(cell, []).append(file_no)
+
+
+def _first_points(inp: _Input, chunk_size: int) -> np.ndarray:
+    """Full-density points of one input to choose the voxel size from (COPC: the densest node)."""
+    import laspy
+
+    from . import io
+
+    if inp.copc:
+        from laspy import copc
+
+        with laspy.CopcReader.open(inp.path) as reader:
+            nodes = copc.load_octree_for_query(reader.source, reader.copc_info, reader.root_page)
+            deepest = max(n.key.level for n in nodes)
+            node = max((n for n in nodes if n.key.level == deepest), key=lambda n: n.point_count)
+            pts = reader.query(copc.Bounds(mins=node.bounds.mins[:2], maxs=node.bounds.maxs[:2]))
+            return np.stack([np.asarray(pts.x), np.asarray(pts.y), np.asarray(pts.z)], axis=1).astype(np.float64)
+    with laspy.open(inp.path, laz_backend=io._laz_backend()) as reader:
+        for pts in reader.chunk_iterator(int(chunk_size)):
+            return _chunk_xyz_feats(pts, reader.header, ())[0]
+    return np.zeros((0, 3))
+
+
+def _copc_cells(inp: _Input, ts: float, counts: dict, files: dict, file_no: int) -> None:
+    """Tiles a COPC file may have points in (from the octree's non-empty nodes) and point counts
+    spread over them by area (only the set matters: a task finds its own points)."""
+    import laspy
+    from laspy import copc
+
+    with laspy.CopcReader.open(inp.path) as reader:
+        nodes = copc.load_octree_for_query(reader.source, reader.copc_info, reader.root_page)
+        deepest = max(n.key.level for n in nodes)
+        for n in nodes:
+            if n.point_count <= 0 or n.key.level != deepest and any(c.point_count > 0 for c in n.childs):
+                continue
+            lo = np.maximum(n.bounds.mins[:2], inp.mins[:2])
+            hi = np.minimum(n.bounds.maxs[:2], inp.maxs[:2])
+            cells = _cells_of((lo[0], lo[1], hi[0], hi[1]), ts)
+            for cell in cells:
+                counts[cell] = counts.get(cell, 0) + max(1, n.point_count // len(cells))
+                if file_no not in files.setdefault(cell, []):
+                    files[cell].append(file_no)
+
+
+@dataclass
+class _CopcFiles:
+    """Several COPC inputs as one source: a rectangle queries every file it overlaps."""
+
+    sources: list
+    tile_size: float
+    feature_names: tuple = ()
+
+    @property
+    def n_feats(self) -> int:
+        return len(self.feature_names)
+
+    def load(self, rect) -> _Batch:
+        parts = [s.load(rect) for s, lo, hi in self.sources
+                 if lo[0] < rect[2] and hi[0] >= rect[0] and lo[1] < rect[3] and hi[1] >= rect[1]]
+        return _Batch.concat(parts, self.n_feats)
+
+    def subset(self, rect) -> _CopcFiles:
+        return self
+
+
+def segment_files(
+    inputs: Any,
+    output: Any,
+    n_superpoints: int | None = None,
+    *,
+    tile_size: float = DEFAULT_TILE_SIZE,
+    halo: float = DEFAULT_HALO,
+    scheduler: Any = None,
+    workers: int | None = None,
+    features: Sequence[str] = (),
+    voxel_size: float | None = None,
+    threads: int = 1,
+    progress: bool = False,
+    stitch: bool = True,
+    band: float | None = None,
+    resume: bool = True,
+    chunk_size: int = 1_000_000,
+    keep_state: bool = False,
+    **segment_kwargs: Any,
+) -> FilesReport:
+    """Segment LAS/LAZ/COPC files (a file, a folder, a glob or a list) as one scan, streamed.
+
+    Adjacent files are one scan: halos and border windows take points from the neighbouring
+    files, and ids are unique over all outputs. Every input gets one output (``output`` is a
+    folder; with a single input it may be the output file) holding every input point and
+    attribute in the input's order plus a ``superpoint`` field. A re-run with the same
+    settings reuses the finished tiles from ``OUTDIR/.overseg-state``; a file that is
+    missing or corrupt is reported in :attr:`FilesReport.errors` and the others still finish.
+
+    ``features``: per-point dimensions of the files used as features (e.g. ("intensity",)).
+    ``n_superpoints``: total target over all files. Other parameters as :func:`segment_tiles`.
+    The scratch copy (coordinates, point index and features, 32 bytes per point + 8 per
+    feature) and the results are removed after a complete run unless ``keep_state``.
+    """
+    from . import io
+    from .executors import check_scheduler
+
+    check_scheduler(scheduler)
+    threads = check_threads(threads)
+    n_superpoints = _check_count(n_superpoints)
+    if isinstance(chunk_size, bool) or int(chunk_size) != chunk_size or chunk_size < 1:
+        raise InputError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
+    names = tuple(features or ())
+    paths = _expand_inputs(inputs)
+    out = Path(output) if isinstance(output, (str, os.PathLike)) else None
+    if out is None:
+        raise InputError(f"output: expected a folder or file path, got {type(output).__name__}")
+    single_file = len(paths) == 1 and out.suffix.lower() in _LAS_SUFFIXES and not out.is_dir()
+    out_dir = out.parent if single_file else out
+    if not single_file:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    elif not out_dir.exists():
+        raise InputError(f"{out}: directory {out_dir} does not exist")
+    state = out_dir / STATE_DIR / (out.name if single_file else "scan")
+    targets = {str(p): str(out if single_file else out_dir / _output_name(p)) for p in paths}
+    if len(set(targets.values())) != len(targets):
+        raise InputError("inputs: two inputs have the same file name; their outputs would collide")
+
+    errors: dict[str, str] = {}
+    inputs_ok: list[_Input] = []
+    headers = {}
+    base = 0
+    for p in paths:
         try:
-            client = own_client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise InputError(f"scheduler: could not connect to Dask scheduler at {scheduler!r} ({exc})") from None
+            header, is_copc = _open_input(p)
+            missing = [nm for nm in names if nm not in header.point_format.dimension_names]
+            if missing:
+                raise InputError(f"{p}: has no dimension {missing[0]!r} for the features")
+        except InputError as exc:
+            errors[str(p)] = str(exc)
+            continue
+        count = int(header.point_count)
+        inputs_ok.append(_Input(str(p), base, count, is_copc, tuple(header.mins), tuple(header.maxs)))
+        headers[str(p)] = header
+        base += count
+    n_total = base
+    copc_mode = bool(inputs_ok) and all(i.copc for i in inputs_ok)
+    settings = {
+        "version": STATE_VERSION,
+        "inputs": [(i.path, os.path.getsize(i.path), os.stat(i.path).st_mtime_ns) for i in inputs_ok],
+        "tile_size": tile_size, "halo": halo, "band": band, "voxel_size": voxel_size, "n_superpoints": n_superpoints,
+        "features": names, "stitch": stitch, "segment": {k: str(v) for k, v in sorted(segment_kwargs.items())},
+    }
+    shash = _settings_hash(settings)
+    manifest_path = state / "manifest.json"
+    manifest = {}
+    if resume and manifest_path.is_file():
+        try:
+            manifest = json.loads(manifest_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            manifest = {}
+    if manifest.get("settings_hash") != shash:
+        shutil.rmtree(state, ignore_errors=True)
+        manifest = {"settings_hash": shash, "settings": settings, "outputs": {}}
+    state.mkdir(parents=True, exist_ok=True)
+    done_outputs = manifest.get("outputs", {})
+    if inputs_ok and all(done_outputs.get(i.path) == targets[i.path] and Path(targets[i.path]).exists() for i in inputs_ok):
+        plan = manifest["plan"]
+        return FilesReport({i.path: targets[i.path] for i in inputs_ok}, errors, n_total, int(plan["n_superpoints"]),
+                           int(plan["n_tiles"]), int(plan["n_windows"]), float(plan["voxel_size"]), skipped=True)
+    if not inputs_ok:
+        return FilesReport({}, errors, 0, 0, 0, 0, float(voxel_size or 0.0))
+
+    # plan: the voxel size, the grid, and per-tile scratch files (not for COPC)
+    plan = manifest.get("plan")
+    if plan is None:
+        if voxel_size is None:
+            sample = _first_points(inputs_ok[0], chunk_size)
+            voxel = choose_voxel_size(sample, model=segment_kwargs.get("model", "default")) if len(sample) else 0.1
+        else:
+            voxel = check_positive(voxel_size, "voxel_size")
+        ts, hl = _grid(tile_size, halo, voxel)
+        counts: dict = {}
+        files: dict = {}
+        shutil.rmtree(state / "points", ignore_errors=True)
+        (state / "points").mkdir()
+        spill = _SpillSource(str(state / "points"), ts, len(names), files)
+        good = []
+        for no, inp in enumerate(inputs_ok):
+            try:
+                if copc_mode:
+                    _copc_cells(inp, ts, counts, files, no)
+                else:
+                    _spill(inp, no, spill, ts, names, chunk_size, counts)
+                good.append(no)
+            except InputError as exc:
+                errors[inp.path] = str(exc)
+        plan = {"voxel_size": voxel, "tile_size": ts, "halo": hl, "good": good,
+                "cells": [[k[0], k[1], c] for k, c in sorted(counts.items())],
+                "files": [[k[0], k[1], v] for k, v in sorted(files.items())], "errors": errors}
+        manifest["plan"] = plan  # the scratch files are complete: a re-run starts from here
+        _write_json(manifest_path, manifest)
     else:
-        raise InputError(f"scheduler: expected None, 'processes', 'serial', 'dask', an address or a distributed.Client, got {scheduler!r}")
+        errors.update(plan["errors"])
+    voxel, ts, hl = float(plan["voxel_size"]), float(plan["tile_size"]), float(plan["halo"])
+    files = {(a, b): v for a, b, v in plan["files"]}
+    good = [inputs_ok[i] for i in plan["good"]]
+    n_good = sum(i.count for i in good)
+    if copc_mode:
+        source = _CopcFiles([(_CopcSource(i.path, i.base, ts, names), i.mins, i.maxs) for i in good], ts, names)
+    else:
+        source = _SpillSource(str(state / "points"), ts, len(names), files)
+    cells = [(a, b) for a, b, c in plan["cells"] if c > 0]
+
+    params = _params(ts, hl, band, voxel, n_superpoints, n_good, segment_kwargs, threads)
+    _check_fallback(params["segment"])
+    results = _Results(str(state / "results"))
+    cells, corners, offsets = _run_passes(source, cells, params, results, scheduler=scheduler, workers=workers,
+                                          progress=progress, stitch=stitch)
+    total = offsets["_total"]
+    dtype = np.int32 if total < 2**31 else np.int64
+    ids = np.lib.format.open_memmap(str(state / "ids.npy"), mode="w+", dtype=dtype, shape=(max(n_total, 1),))
+    ids[:] = -1
+    used = _assemble(ids, results, cells, corners, offsets)
+    remap = (np.cumsum(used) - 1).astype(dtype)
+    n_sp = int(used.sum())
+    plan.update(n_superpoints=n_sp, n_tiles=len(cells), n_windows=len(corners))
+    manifest["plan"] = plan
+    _write_json(manifest_path, manifest)
+
+    outputs: dict[str, str] = {}
+    for inp in good:
+        target = targets[inp.path]
+        try:
+            _write_output(inp, target, ids, remap, chunk_size, io)
+        except InputError as exc:
+            errors[inp.path] = str(exc)
+            continue
+        outputs[inp.path] = target
+        manifest["outputs"][inp.path] = target
+        _write_json(manifest_path, manifest)
+    del ids
+    if not errors and not keep_state:
+        for sub in ("points", "results", "ids.npy"):
+            p = state / sub
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+    return FilesReport(outputs, errors, n_good, n_sp, len(cells), len(corners), voxel)
+
+
+def _write_output(inp: _Input, target: str, ids: np.ndarray, remap: np.ndarray, chunk_size: int, io) -> None:
+    """Stream the input again and write it with its ids, chunk by chunk, in its point order."""
+    writer = None
+    start = inp.base
     try:
-        futs = []
-        for j in jobs:
-            xyz_t, f_t, n_core, target, kw = payload(j)
-            data = client.scatter([xyz_t, f_t] if f_t is not None else [xyz_t])
-            futs.append(client.submit(_segment_tile, data[0], data[1] if f_t is not None else None, n_core, target, kw, pure=False))
-        out = []
-        for f in futs:
-            out.append(f.result())
-            bar.update(1)
-        return out
-    finally:
-        if own_client is not None:
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
+        for chunk in io.iter_chunks(inp.path, chunk_size):
+            sp = ids[start : start + len(chunk)]
+            if (sp < 0).any():  # pragma: no cover - guarded by construction
+                raise RuntimeError(f"overseg.tiles: {inp.path}: points without a superpoint")
+            if writer is None:
+                writer = io.LasWriter(target, chunk)
+            writer.write(chunk, remap[sp].astype(np.uint32))
+            start += len(chunk)
+        if writer is None:
+            raise InputError(f"{inp.path}: no points")
+        writer.close()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
