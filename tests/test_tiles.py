@@ -40,9 +40,24 @@ def test_plan_covers_every_point_once(big_scene):
     assert abs((t.xmax - t.xmin) - 30.0) < 1e-9 and abs(t.halo - 1.0) < 1e-9
 
 
-def check_stitched(xyz, labels):
+def check_ids(xyz, labels):
     assert labels.shape == (len(xyz),) and labels.dtype == np.int64
     np.testing.assert_array_equal(np.unique(labels), np.arange(labels.max() + 1))  # every point one id, no gaps
+
+
+def crossing_share(xyz, labels):
+    """Share of superpoints with points in more than one tile."""
+    tk = tile_of(xyz)
+    s = labels.max() + 1
+    lo = np.full(s, np.iinfo(np.int64).max)
+    hi = np.full(s, np.iinfo(np.int64).min)
+    np.minimum.at(lo, labels, tk)
+    np.maximum.at(hi, labels, tk)
+    return float((lo != hi).mean())
+
+
+def check_cut(xyz, labels):
+    check_ids(xyz, labels)
     # no superpoint crosses a tile border
     tk = tile_of(xyz)
     order = np.argsort(labels, kind="stable")
@@ -78,16 +93,34 @@ def test_dask_local_cluster_matches_untiled_interiors(big_scene):
         with distributed.Client(cluster) as client:
             tiled = segment_tiles(big_scene, tile_size=TILE, halo=HALO, scheduler=client, **reg)
     np.testing.assert_array_equal(tiled, serial)  # executor-independent numbering
-    check_stitched(big_scene, tiled)
+    check_ids(big_scene, tiled)
+    # the seam pass replaces only superpoints that touch a border: interiors are the untiled ones
     share, n_cand = interior_agreement(big_scene, untiled, tiled, margin=HALO)
     assert n_cand >= 20
     assert share >= 0.9, (share, n_cand)
+    cut = segment_tiles(big_scene, tile_size=TILE, halo=HALO, scheduler="serial", stitch=False, **reg)
+    check_cut(big_scene, cut)
+    share, _ = interior_agreement(big_scene, untiled, cut, margin=HALO)
+    assert share >= 0.9
+
+
+def test_seam_pass_lets_superpoints_cross_borders(big_scene):
+    """Untiled superpoints cross the tile lines; cut tiles none; stitched ones about as many."""
+    reg = {"model": None}
+    untiled = segment(big_scene, 300, **reg)
+    stitched = segment_tiles(big_scene, 300, tile_size=TILE, halo=HALO, scheduler="serial", **reg)
+    cut = segment_tiles(big_scene, 300, tile_size=TILE, halo=HALO, scheduler="serial", stitch=False, **reg)
+    check_ids(big_scene, stitched)
+    u, s, c = crossing_share(big_scene, untiled), crossing_share(big_scene, stitched), crossing_share(big_scene, cut)
+    assert c == 0.0 and u > 0.03
+    assert s >= 0.7 * u, (u, s)
+    assert 270 <= stitched.max() + 1 <= 345
 
 
 def test_count_target_is_shared_between_tiles(big_scene):
     labels = segment_tiles(big_scene, 200, tile_size=TILE, halo=HALO, scheduler="serial", model=None)
-    check_stitched(big_scene, labels)
-    assert 180 <= labels.max() + 1 <= 260  # borders cut a few superpoints
+    check_ids(big_scene, labels)
+    assert 180 <= labels.max() + 1 <= 230
 
 
 @pytest.mark.slow
@@ -100,7 +133,7 @@ def test_process_pool(big_scene):
 def test_features_and_edge_cases(big_scene):
     f = big_scene[:, 2] * 3.0
     lab = segment_tiles(np.c_[big_scene, f], 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None)
-    check_stitched(big_scene, lab)
+    check_ids(big_scene, lab)
     assert segment_tiles(np.zeros((0, 3)), scheduler="serial", model=None).shape == (0,)
     with pytest.raises(InputError, match="points"):
         segment_tiles(np.zeros((5, 2)), scheduler="serial")
@@ -111,7 +144,7 @@ def test_features_and_edge_cases(big_scene):
 
 
 def test_tiles_share_one_automatic_voxel_size(big_scene):
-    from overseg.segment import choose_voxel_size
+    from overseg import choose_voxel_size
 
     v = choose_voxel_size(big_scene)
     auto = segment_tiles(big_scene, 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None)

@@ -618,6 +618,9 @@ def _las_plan(cloud: PointCloud, attrs: dict[str, np.ndarray]):
     src = meta.get("las_header")
     from_las = src is not None and meta.get("format") in ("las", "laz")
     header = copy.deepcopy(src) if from_las else _new_las_header(cloud, attrs)
+    if from_las and any(getattr(v, "user_id", "") == "copc" for v in header.vlrs):
+        # a COPC source is written as plain LAS/LAZ: its octree VLRs would describe another layout
+        header.vlrs = type(header.vlrs)([v for v in header.vlrs if getattr(v, "user_id", "") != "copc"])
     pf = header.point_format
     std = set(pf.standard_dimension_names)
     existing = set(pf.extra_dimension_names)

@@ -313,6 +313,11 @@ def _tile_rect(t: tuple[int, int], ts: float, grow: float = 0.0) -> tuple[float,
     return (ix * ts - grow, iy * ts - grow, (ix + 1) * ts + grow, (iy + 1) * ts + grow)
 
 
+def _tile_load_rect(cell: tuple[int, int], params: dict) -> tuple[float, float, float, float]:
+    """What a tile task reads: core + halo + a rounding margin for its core test."""
+    return _tile_rect(cell, params["tile_size"], params["halo"] + 1e-6)
+
+
 def _window_rect(c: tuple[int, int], ts: float, grow: float = 0.0) -> tuple[float, float, float, float]:
     """The tile-sized square centred on the corner (ix * ts, iy * ts)."""
     iy, ix = c
@@ -346,8 +351,8 @@ def _save(path: str | None, result: dict) -> dict:
 
 def _pass1_task(source, cell: tuple[int, int], params: dict, result_path: str | None) -> dict:
     """Segment one tile (core + halo); the core points' refs, compact ids and per-id sizes."""
-    ts, halo = params["tile_size"], params["halo"]
-    batch = source.load(_tile_rect(cell, ts, halo + 1e-6))  # + a rounding margin for the core test below
+    ts = params["tile_size"]
+    batch = source.load(_tile_load_rect(cell, params))
     idx = _tile_index(batch.xyz[:, :2], ts)  # the planner's own test, not the rectangle's
     core = (idx[:, 0] == cell[1]) & (idx[:, 1] == cell[0])
     if not core.any():
@@ -390,11 +395,10 @@ def _pass2_task(source, corner: tuple[int, int], params: dict, first: dict, resu
     empty = {"ref": np.zeros(0, np.int64), "label": np.zeros(0, np.int32), "n": 0}
     if len(batch.ref) == 0:
         return _save(result_path, empty)
-    g = _first_labels(batch.ref, first)  # global first-pass ids
-    owned = np.isin(g, first["owner_ids"][first["owner_window"] == first["window_index"][corner]])
+    g = _first_labels(batch.ref, first["tiles"])  # global first-pass ids
     # only superpoints loaded whole are replaced (the rest keep their first-pass ids)
-    ids, loaded = np.unique(g[owned], return_counts=True)
-    whole = ids[loaded == first["sizes"][ids]]
+    ids, loaded = np.unique(g[np.isin(g, first["owned"])], return_counts=True)
+    whole = ids[loaded == first["owned_size"][np.searchsorted(first["owned"], ids)]]
     keep = np.isin(g, whole)
     if not keep.any():
         return _save(result_path, empty)
@@ -404,13 +408,23 @@ def _pass2_task(source, corner: tuple[int, int], params: dict, first: dict, resu
     return _save(result_path, {"ref": batch.ref[keep], "label": compact.astype(np.int32), "n": int(compact.max()) + 1})
 
 
-def _first_labels(ref: np.ndarray, first: dict) -> np.ndarray:
-    """Global first-pass ids of points by ref, from the sorted (ref, id) table of the nearby tiles."""
-    pos = np.searchsorted(first["ref"], ref)
-    pos = np.minimum(pos, len(first["ref"]) - 1)
-    if len(ref) and not (first["ref"][pos] == ref).all():  # pragma: no cover - guarded by construction
+def _first_labels(ref: np.ndarray, tiles: list) -> np.ndarray:
+    """Global first-pass ids of points by ref, from the results of the nearby tiles (each a
+    result dict or the path of its file, with the tile's first global id)."""
+    refs, labels = [], []
+    for r, offset in tiles:
+        if isinstance(r, str):
+            with np.load(r) as z:
+                r = {"ref": z["ref"], "label": z["label"]}
+        refs.append(r["ref"])
+        labels.append(r["label"].astype(np.int64) + offset)
+    all_ref = np.concatenate(refs)
+    order = np.argsort(all_ref, kind="stable")
+    all_ref, all_label = all_ref[order], np.concatenate(labels)[order]
+    pos = np.minimum(np.searchsorted(all_ref, ref), max(len(all_ref) - 1, 0))
+    if len(ref) and not (all_ref[pos] == ref).all():  # pragma: no cover - guarded by construction
         raise RuntimeError("overseg.tiles: a window loaded a point no tile segmented")
-    return first["label"][pos]
+    return all_label[pos]
 
 
 # ------------------------------------------------------------------ the driver
@@ -457,9 +471,13 @@ def _run_passes(source, cells: list[tuple[int, int]], params: dict, results: _Re
     where offsets maps each cell/corner name to its first global id."""
     ts = params["tile_size"]
     todo = [c for c in cells if not results.done(_tname(c))]
-    tasks = [(Scatter(source.subset(_tile_rect(c, ts, params["halo"]))), c, params, results.path(_tname(c))) for c in todo]
+    tasks = []
+    for c in todo:
+        src = source.subset(_tile_load_rect(c, params))  # by path except in memory (then sent as data)
+        tasks.append((Scatter(src) if isinstance(src, _MemorySource) else src, c, params, results.path(_tname(c))))
     run_tasks(_pass1_task, tasks, scheduler=scheduler, workers=workers, progress=progress, desc="tiles", unit="tile",
               on_done=lambda i, v: results.put(_tname(todo[i]), v))
+    cells = [c for c in cells if int(results.get(_tname(c))["n"]) > 0]  # a COPC plan may hold empty tiles
     offsets, sizes, total = {}, [], 0
     owner_ids, owner_window = [], []
     cellset = set(cells)
@@ -483,28 +501,22 @@ def _run_passes(source, cells: list[tuple[int, int]], params: dict, results: _Re
         total += n
     if not stitch or not owner_ids:
         return cells, [], offsets | {"_total": total}
-    first_common = {
-        "sizes": np.concatenate(sizes),
-        "owner_ids": np.concatenate(owner_ids),
-        "owner_window": np.concatenate(owner_window),
-        "window_index": window_index,
-    }
-    used = sorted(set(first_common["owner_window"].tolist()) - {-1})
+    all_sizes = np.concatenate(sizes)
+    owner_ids, owner_window = np.concatenate(owner_ids), np.concatenate(owner_window)
+    used = sorted(set(owner_window.tolist()) - {-1})
     corners = [corners[i] for i in used]
     todo = [c for c in corners if not results.done(_wname(c))]
     tasks = []
     for c in todo:
-        near = [t for t in _cells_of(_window_rect(c, ts, params["band"] + params["halo"]), ts) if t in cellset]
-        refs, labs = [], []
-        for t in near:
-            r = results.get(_tname(t))
-            refs.append(r["ref"])
-            labs.append(r["label"].astype(np.int64) + offsets[_tname(t)])
-        ref = np.concatenate(refs)
-        order = np.argsort(ref, kind="stable")
-        first = dict(first_common, ref=ref[order], label=np.concatenate(labs)[order])
-        tasks.append((Scatter(source.subset(_window_rect(c, ts, params["band"] + params["halo"]))), c, params,
-                      Scatter(first), results.path(_wname(c))))
+        rect = _window_rect(c, ts, params["band"] + params["halo"])
+        near = [t for t in _cells_of(rect, ts) if t in cellset]
+        owned = owner_ids[owner_window == window_index[c]]
+        # file mode: the task reads the first-pass results of the nearby tiles by path
+        tiles = [(results.path(_tname(t)) or results.get(_tname(t)), offsets[_tname(t)]) for t in near]
+        first = {"owned": owned, "owned_size": all_sizes[owned], "tiles": tiles}
+        arg = first if results.folder is not None else Scatter(first)
+        src = source.subset(rect)
+        tasks.append((Scatter(src) if isinstance(src, _MemorySource) else src, c, params, arg, results.path(_wname(c))))
     run_tasks(_pass2_task, tasks, scheduler=scheduler, workers=workers, progress=progress, desc="seams", unit="window",
               on_done=lambda i, v: results.put(_wname(todo[i]), v))
     for c in corners:
