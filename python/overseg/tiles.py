@@ -47,10 +47,12 @@ from typing import Any
 
 import numpy as np
 
+from ._pipeline import choose_voxel_size, resolve_model
 from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
 from .errors import InputError
 from .executors import Scatter, run_tasks
-from .segment import choose_voxel_size
+from .spatial import Tile, tile_index
+from .spatial import plan_tiles as _plan_grid
 
 __all__ = [
     "Tile",
@@ -70,33 +72,13 @@ STATE_DIR = ".overseg-state"
 STATE_VERSION = 1
 
 
-@dataclass(frozen=True)
-class Tile:
-    """One tile: grid index, core bounds [xmin, xmax) x [ymin, ymax) and halo width (metres)."""
-
-    ix: int
-    iy: int
-    xmin: float
-    ymin: float
-    xmax: float
-    ymax: float
-    halo: float
-    n_core: int = 0
-
-    def contains(self, xy: np.ndarray, with_halo: bool = False) -> np.ndarray:
-        h = self.halo if with_halo else 0.0
-        return (
-            (xy[:, 0] >= self.xmin - h) & (xy[:, 0] < self.xmax + h) & (xy[:, 1] >= self.ymin - h) & (xy[:, 1] < self.ymax + h)
-        )
-
-
 def _snap(value: float, step: float) -> float:
     snapped = max(1, round(value / step)) * step
     return float(snapped)
 
 
 def _tile_index(xy: np.ndarray, tile_size: float) -> np.ndarray:
-    return np.floor(xy / tile_size).astype(np.int64)
+    return tile_index(xy, tile_size)
 
 
 def _grid(tile_size: float, halo: float, voxel_size: float | None) -> tuple[float, float]:
@@ -108,15 +90,6 @@ def _grid(tile_size: float, halo: float, voxel_size: float | None) -> tuple[floa
         tile_size = _snap(tile_size, voxel_size)
         halo = 0.0 if halo == 0 else _snap(halo, voxel_size)
     return float(tile_size), float(halo)
-
-
-def _tiles_from_counts(counts: dict[tuple[int, int], int], tile_size: float, halo: float) -> list[Tile]:
-    """Tiles of the (iy, ix) -> core count map, row-major."""
-    return [
-        Tile(ix, iy, ix * tile_size, iy * tile_size, (ix + 1) * tile_size, (iy + 1) * tile_size, halo, int(c))
-        for (iy, ix), c in sorted(counts.items())
-        if c > 0
-    ]
 
 
 def plan_tiles(
@@ -137,9 +110,7 @@ def plan_tiles(
     tile_size, halo = _grid(tile_size, halo, voxel_size)
     if len(pts) == 0:
         return []
-    idx = _tile_index(pts[:, :2].astype(np.float64), tile_size)
-    cells, counts = np.unique(idx[:, ::-1], axis=0, return_counts=True)  # (iy, ix) order
-    return _tiles_from_counts({(int(a), int(b)): int(c) for (a, b), c in zip(cells, counts)}, tile_size, halo)
+    return _plan_grid(pts[:, :2], tile_size, halo)[0]
 
 
 # ------------------------------------------------------------------ point sources
@@ -332,7 +303,7 @@ def _target(n_loaded: int, params: dict) -> int | None:
 
 
 def _cluster(batch: _Batch, params: dict) -> np.ndarray:
-    from .segment import segment
+    from ._pipeline import segment
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the fallback warning is issued once by the driver
@@ -569,19 +540,8 @@ def _params(tile_size, halo, band, voxel_size, n_superpoints, n_total, segment_k
 def _check_fallback(kwargs: dict) -> None:
     """Resolve model='default' once here so a missing model warns once, not once per tile."""
     model = kwargs.get("model", "default")
-    if isinstance(model, str) and model == "default":
-        try:
-            from . import model as model_mod
-
-            model_mod.load_model("default")
-        except (ImportError, FileNotFoundError, AttributeError) as exc:
-            warnings.warn(
-                f"overseg.segment_tiles: the default learned model is not available ({type(exc).__name__}: {exc}); "
-                "falling back to geometric descriptors (model=None)",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-            kwargs["model"] = None
+    if isinstance(model, str) and model == "default" and resolve_model(model, caller="overseg.segment_tiles", stacklevel=4) is None:
+        kwargs["model"] = None
 
 
 def _check_count(n_superpoints: Any) -> int | None:
