@@ -216,3 +216,29 @@ def test_dask_worker_killed_mid_job(tile_folder, tmp_path):
         assert len(a) == len(b) == len(io.read(tile_folder / n))
         np.testing.assert_array_equal(a.attributes["superpoint"], b.attributes["superpoint"])
     assert rep.n_superpoints == expect_rep.n_superpoints
+
+
+def test_cli_folder_command(tile_folder, tmp_path, capsys):
+    from overseg.cli import main
+
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for n in os.listdir(tile_folder):
+        (folder / n).write_bytes((tile_folder / n).read_bytes())
+    (folder / "zz_bad.laz").write_bytes(b"garbage" * 100)
+    argv = ["segment", str(folder), "-o", str(tmp_path / "out"), "--tile-size", "30", "--halo", "4", "--model", "none",
+            "--voxel-size", "0.2", "--n-superpoints", "400", "--scheduler", "serial", "--features", "none", "-q"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "zz_bad.laz" in err and err.count("error:") == 1
+    assert sorted(n for n in os.listdir(tmp_path / "out") if not n.startswith(".")) == sorted(os.listdir(tile_folder))
+    (folder / "zz_bad.laz").unlink()
+    assert main(argv) == 0
+    assert "already done" in capsys.readouterr().out
+    rep = segment_files(tile_folder, tmp_path / "api", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW)
+    for n in os.listdir(tile_folder):
+        np.testing.assert_array_equal(io.read(tmp_path / "out" / n).attributes["superpoint"],
+                                      io.read(tmp_path / "api" / n).attributes["superpoint"])
+    assert rep.ok
+    one = str(tile_folder / sorted(os.listdir(tile_folder))[0])
+    assert main(["segment", one, "-o", str(tmp_path / "x.las"), "--fresh"]) == 2  # --fresh needs a streamed run

@@ -157,10 +157,11 @@ def _add_segment(sub) -> None:
         help="segment a point cloud file into superpoints",
         description="Segment IN into superpoints and write OUT with a 'superpoint' field "
         "(LAS/LAZ extra dimension, PLY property, NPZ array). Large scans can be cut into tiles "
-        "with a halo and segmented in parallel on a process pool or Dask.",
+        "with a halo and segmented in parallel on a process pool or Dask; LAS/LAZ/COPC files, "
+        "folders and globs of adjacent tiles are streamed (one output per input in OUT).",
     )
-    p.add_argument("input", metavar="IN", help="input point cloud (.las .laz .ply .npy .npz .txt .xyz .csv)")
-    p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension)")
+    p.add_argument("input", metavar="IN", nargs="+", help="input point cloud (.las .laz .ply .npy .npz .txt .xyz .csv), or LAS/LAZ files, folders or globs of adjacent tiles")
+    p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension), or a folder for several LAS/LAZ inputs")
     p.add_argument("--n-superpoints", type=_positive_int, default=None, metavar="N", help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of surface")
     p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m, in geometric mode; the model's grid, 0.2 m for the bundled one, in learned mode)")
     p.add_argument("--model", type=_model_arg, default="default", metavar="PATH|none|default", help="learned encoder checkpoint, 'default' (bundled) or 'none' (geometric features)")
@@ -171,8 +172,71 @@ def _add_segment(sub) -> None:
     p.add_argument("--halo", type=_positive_float, default=5.0, metavar="M", help="halo around each tile in metres (default 5)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="with --tile-size: 'processes' (default), 'serial', 'dask' (LocalCluster) or a Dask scheduler address")
     p.add_argument("--workers", type=_positive_int, default=None, metavar="W", help="with --tile-size: pool / LocalCluster size")
+    p.add_argument("--no-seams", dest="seams", action="store_false", help="with --tile-size: skip the pass that re-clusters the tile borders (superpoints stop at them)")
+    p.add_argument("--fresh", action="store_true", help="streamed runs: ignore the finished tiles of an earlier run in OUT/.overseg-state")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_segment)
+
+
+def _streamed(args) -> bool:
+    """LAS/LAZ inputs tiled, several inputs, a folder or a glob: the streamed files path."""
+    if len(args.input) > 1:
+        return True
+    one = args.input[0]
+    if os.path.isdir(one) or any(ch in one for ch in "*?["):
+        return True
+    return args.tile_size is not None and Path(one).suffix.lower() in (".las", ".laz")
+
+
+def _stream_features(paths, spec: str) -> tuple:
+    """--features for streamed LAS inputs, from the first readable header."""
+    if spec is None or spec.lower() == "none":
+        return ()
+    if spec != "auto":
+        return tuple(s.strip() for s in spec.split(",") if s.strip())
+    import laspy
+
+    for p in paths:
+        try:
+            with laspy.open(str(p)) as r:
+                dims = set(r.header.point_format.dimension_names)
+        except Exception:  # noqa: BLE001 - unreadable files are reported per file by segment_files
+            continue
+        return tuple(n for n in ("intensity", "red", "green", "blue") if n in dims)
+    return ()
+
+
+def _cmd_segment_files(args, t0: float) -> int:
+    from .tiles import DEFAULT_TILE_SIZE, _expand_inputs, segment_files
+
+    if args.picture:
+        raise CliError("--picture is not available for streamed (tiled LAS/LAZ, folder) inputs")
+    paths = _expand_inputs(args.input)
+    with _Warnings():
+        rep = segment_files(
+            paths,
+            args.output,
+            args.n_superpoints,
+            tile_size=args.tile_size or DEFAULT_TILE_SIZE,
+            halo=args.halo,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            features=_stream_features(paths, args.features),
+            voxel_size=args.voxel_size,
+            model=args.model,
+            threads=1 if args.threads == 0 else args.threads,
+            progress=not args.quiet,
+            stitch=args.seams,
+            resume=not args.fresh,
+        )
+    for msg in rep.errors.values():
+        print(f"overseg segment: error: {msg}", file=sys.stderr)
+    done = "already done, " if rep.skipped else ""
+    print(
+        f"{len(rep.outputs)} of {len(paths)} files, {rep.n_points} points -> {rep.n_superpoints} superpoints "
+        f"({rep.n_tiles} tiles, {rep.voxel_size:g} m voxels) {done}in {time.perf_counter() - t0:.2f} s -> {args.output}"
+    )
+    return EXIT_USAGE if rep.errors else 0
 
 
 def _cmd_segment(args) -> int:
@@ -180,6 +244,11 @@ def _cmd_segment(args) -> int:
     from ._pipeline import choose_voxel_size, segment
 
     t0 = time.perf_counter()
+    if _streamed(args):
+        return _cmd_segment_files(args, t0)
+    args.input = args.input[0]
+    if (not args.seams and args.tile_size is None) or args.fresh:
+        raise CliError("--no-seams needs --tile-size; --fresh needs a streamed LAS/LAZ run")
     cloud = _read(args.input)
     feats, _ = _features_from(cloud, args.features)
     n = len(cloud.xyz)
@@ -200,6 +269,7 @@ def _cmd_segment(args) -> int:
                 model=args.model,
                 threads=1 if args.threads == 0 else args.threads,
                 progress=not args.quiet,
+                stitch=args.seams,
             )
         else:
             if args.scheduler is not None or args.workers is not None:
