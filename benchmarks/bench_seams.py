@@ -1,0 +1,130 @@
+"""Seams of tiled segmentation: tiled (with and without the seam pass) vs untiled.
+
+    python benchmarks/bench_seams.py [--synthetic 20000000] [--threads 2] [--no-append]
+
+Scenes:
+
+* ``ign6``: the six contiguous 50 m IGN LiDAR HD tiles of ../shared/data/ign_lidarhd as one
+  scan (406k points), at 1050 superpoints per file (6300), cut into 50 m tiles (the files'
+  own borders) and 25 m tiles.
+* ``synthetic``: an urban scene of overseg.synthetic (``--synthetic`` points, 0 to skip) at
+  its default superpoint count, cut into 100 m tiles.
+
+For each: OOA / BR / BP (overseg.protocol: 0.05 m sampling, k=20, tolerance 1) of the
+untiled run, the tiled run with the seam pass (default) and without it (``stitch=False``),
+the superpoint count, and the share of superpoints whose points lie in more than one tile
+(untiled: how often the scene's own superpoints cross the tile lines; the seam pass should
+get close to it; without it the share is 0 by construction). Geometric mode, halo 5 m,
+serial tiles with ``--threads`` kernel threads (the partition does not depend on the
+executor). A markdown section is appended to benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+SHARED = Path(os.environ.get("OVERSEG_SHARED_DATA", REPO.parent / "shared" / "data"))
+if not SHARED.is_dir():
+    SHARED = Path("/work/shared/data")
+
+
+def crossing_share(xyz: np.ndarray, labels: np.ndarray, tile_size: float) -> float:
+    t = np.floor(xyz[:, :2] / tile_size).astype(np.int64)
+    key = t[:, 1] * (1 << 32) + (t[:, 0] - t[:, 0].min())
+    s = int(labels.max()) + 1
+    lo = np.full(s, np.iinfo(np.int64).max)
+    hi = np.full(s, np.iinfo(np.int64).min)
+    np.minimum.at(lo, labels, key)
+    np.maximum.at(hi, labels, key)
+    return 100.0 * float((lo != hi).mean())
+
+
+def measure(name, xyz, labels, target, tile_sizes, threads, rows):
+    from overseg import choose_voxel_size, protocol, segment
+    from overseg.tiles import plan_tiles, segment_tiles
+
+    voxel = choose_voxel_size(xyz, model=None)
+
+    t = time.perf_counter()
+    sampled = protocol.sample(xyz, labels, threads=threads)
+    print(f"{name}: sampled in {time.perf_counter() - t:.1f} s", flush=True)
+    t = time.perf_counter()
+    untiled = segment(xyz, target, model=None, threads=threads)
+    wall_u = time.perf_counter() - t
+    base = protocol.evaluate_partition(xyz, labels, untiled, sampled=sampled, threads=threads)
+    for ts in tile_sizes:
+        tiles = plan_tiles(xyz[:100], ts, 5.0, voxel_size=voxel)  # the tile edge snapped to the voxel grid
+        ts = tiles[0].xmax - tiles[0].xmin
+        rows.append((name, "untiled", ts, base, crossing_share(xyz, untiled, ts), wall_u))
+        for stitch in (True, False):
+            t = time.perf_counter()
+            tiled = segment_tiles(xyz, target, tile_size=ts, halo=5.0, scheduler="serial", threads=threads, model=None,
+                                  stitch=stitch, voxel_size=voxel)
+            wall = time.perf_counter() - t
+            m = protocol.evaluate_partition(xyz, labels, tiled, sampled=sampled, threads=threads)
+            rows.append((name, "tiled + seam pass" if stitch else "tiled, no seam pass", ts, m,
+                         crossing_share(xyz, tiled, ts), wall))
+            print(rows[-1][:3], {k: m[k] for k in ("ooa", "br", "bp", "n_superpoints") if k in m}, flush=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--synthetic", type=int, default=20_000_000)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--no-append", action="store_true")
+    args = ap.parse_args()
+    sys.path.insert(0, str(REPO / "python"))
+    from overseg import io, labelmaps
+    from overseg.synthetic import generate_scene
+
+    rows: list = []
+    ign = sorted((SHARED / "ign_lidarhd").glob("pdaltools__test_data_*.laz"))
+    if len(ign) == 6:
+        clouds = [io.read(p) for p in ign]
+        xyz = np.concatenate([c.xyz for c in clouds])
+        lm = labelmaps.get("asprs-default")
+        labels = np.concatenate([lm.apply(c.attributes["classification"]) for c in clouds])
+        measure("ign6 (406k points)", xyz, labels, 1050 * 6, (50.0, 25.0), args.threads, rows)
+    else:
+        print(f"skipping the IGN scan: {SHARED / 'ign_lidarhd'} has not the six tiles")
+    if args.synthetic:
+        t = time.perf_counter()
+        cloud = generate_scene("urban", args.synthetic, seed=0, utm_offset=True)
+        print(f"synthetic scene of {args.synthetic} points in {time.perf_counter() - t:.1f} s", flush=True)
+        measure(f"synthetic urban ({args.synthetic / 1e6:g}M points)", cloud.xyz, cloud.labels, None, (100.0,),
+                args.threads, rows)
+        del cloud
+
+    key = {"ooa": "OOA", "br": "BR", "bp": "BP"}
+    lines = ["| scene | run | tile (m) | OOA | BR | BP | superpoints | in > 1 tile (%) | wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, run, ts, m, cross, wall in rows:
+        vals = " | ".join(f"{m[k]:.2f}" for k in key)
+        lines.append(f"| {name} | {run} | {ts:.4g} | {vals} | {m['n_superpoints']} | {cross:.1f} | {wall:.1f} |")
+    table = "\n".join(lines)
+    print(table)
+    if not args.no_append:
+        load = os.getloadavg()
+        with open(HERE / "RESULTS.md", "a") as f:
+            f.write(
+                f"\n## Tiled vs untiled: seams ({_dt.date.today().isoformat()})\n\n"
+                f"Machine: {platform.machine()}, {os.cpu_count()} cores, load {load[0]:.1f}; "
+                f"command: `python benchmarks/bench_seams.py --synthetic {args.synthetic} --threads {args.threads}`. "
+                "Geometric mode, halo 5 m, serial tiles; protocol 0.05 m / k=20 / tolerance 1.\n\n"
+                f"{table}\n"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
