@@ -120,3 +120,21 @@ def test_dask_local_cluster(tmp_path):
             out = run_tasks(bad_input, [(1,)], scheduler=client, retries=3, errors="return")
             assert isinstance(out[0], TaskFailure) and isinstance(out[0].error, InputError)
             assert run_tasks(sum_array, [(Scatter([4, 5]),)], scheduler=client) == [9]
+
+
+def slow_square(x):
+    import time
+
+    time.sleep(0.5)
+    return x * x
+
+
+def test_interrupt_shuts_the_pool_down():
+    import multiprocessing as mp
+
+    def stop(i, v):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_tasks(slow_square, [(i,) for i in range(8)], scheduler="processes", workers=2, on_done=stop)
+    assert [p for p in mp.active_children() if p.is_alive()] == []  # no worker left behind
