@@ -816,24 +816,11 @@ def _first_points(inp: _Input, chunk_size: int) -> np.ndarray:
 
 
 def _copc_cells(inp: _Input, ts: float, counts: dict, files: dict, file_no: int) -> None:
-    """Tiles a COPC file may have points in (from the octree's non-empty nodes) and point counts
-    spread over them by area (only the set matters: a task finds its own points)."""
-    import laspy
-    from laspy import copc
-
-    with laspy.CopcReader.open(inp.path) as reader:
-        nodes = copc.load_octree_for_query(reader.source, reader.copc_info, reader.root_page)
-        deepest = max(n.key.level for n in nodes)
-        for n in nodes:
-            if n.point_count <= 0 or n.key.level != deepest and any(c.point_count > 0 for c in n.childs):
-                continue
-            lo = np.maximum(n.bounds.mins[:2], inp.mins[:2])
-            hi = np.minimum(n.bounds.maxs[:2], inp.maxs[:2])
-            cells = _cells_of((lo[0], lo[1], hi[0], hi[1]), ts)
-            for cell in cells:
-                counts[cell] = counts.get(cell, 0) + max(1, n.point_count // len(cells))
-                if file_no not in files.setdefault(cell, []):
-                    files[cell].append(file_no)
+    """The tiles of a COPC file's header bounds (a task finds its own points by query; tiles
+    that turn out empty cost one octree lookup and yield nothing)."""
+    for cell in _cells_of((inp.mins[0], inp.mins[1], inp.maxs[0], inp.maxs[1]), ts):
+        counts[cell] = counts.get(cell, 0) + 1
+        files.setdefault(cell, []).append(file_no)
 
 
 @dataclass
