@@ -32,3 +32,17 @@ def cpu_model(fallback: str) -> str:
     except OSError:
         pass
     return fallback
+
+
+def append_results(title: str, command: str, notes: str, table: str) -> None:
+    """Append a dated section (machine, load, command, notes, table) to benchmarks/RESULTS.md."""
+    import datetime
+    import platform
+
+    load = os.getloadavg()[0]
+    with open(REPO / "benchmarks" / "RESULTS.md", "a") as f:
+        f.write(
+            f"\n## {title} ({datetime.date.today().isoformat()})\n\n"
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores, load {load:.1f}; command: `{command}`. {notes}\n\n"
+            f"{table}\n"
+        )

@@ -22,14 +22,13 @@ executor). A markdown section is appended to benchmarks/RESULTS.md.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from _bench_common import append_results
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -114,15 +113,9 @@ def main() -> int:
     table = "\n".join(lines)
     print(table)
     if not args.no_append:
-        load = os.getloadavg()
-        with open(HERE / "RESULTS.md", "a") as f:
-            f.write(
-                f"\n## Tiled vs untiled: seams ({_dt.date.today().isoformat()})\n\n"
-                f"Machine: {platform.machine()}, {os.cpu_count()} cores, load {load[0]:.1f}; "
-                f"command: `python benchmarks/bench_seams.py --synthetic {args.synthetic} --threads {args.threads}`. "
-                "Geometric mode, halo 5 m, serial tiles; protocol 0.05 m / k=20 / tolerance 1.\n\n"
-                f"{table}\n"
-            )
+        append_results("Tiled vs untiled: seams",
+                       f"python benchmarks/bench_seams.py --synthetic {args.synthetic} --threads {args.threads}",
+                       "Geometric mode, halo 5 m, serial tiles; protocol 0.05 m / k=20 / tolerance 1.", table)
     return 0
 
 

@@ -21,10 +21,8 @@ to benchmarks/RESULTS.md.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import math
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -34,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _bench_common import append_results
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -170,16 +169,11 @@ def main() -> int:
     table = "\n".join(rows)
     print(table)
     if not args.no_append:
-        load = os.getloadavg()
-        with open(HERE / "RESULTS.md", "a") as f:
-            f.write(
-                f"\n## Streamed tiles: {args.points / 1e6:g}M-point LAZ ({_dt.date.today().isoformat()})\n\n"
-                f"Machine: {platform.machine()}, {os.cpu_count()} cores, load {load[0]:.1f}; command: "
-                f"`python benchmarks/bench_tiles.py --points {args.points} --reference {args.reference} "
-                f"--workers {args.workers} --tile-size {args.tile_size:g}`. Geometric mode, features auto "
-                "(intensity), seam pass on, LAZ in and out; every output point counted.\n\n"
-                f"{table}\n"
-            )
+        append_results(f"Streamed tiles: {args.points / 1e6:g}M-point LAZ",
+                       f"python benchmarks/bench_tiles.py --points {args.points} --reference {args.reference} "
+                       f"--workers {args.workers} --tile-size {args.tile_size:g}",
+                       "Geometric mode, features auto (intensity), seam pass on, LAZ in and out; every output point "
+                       "counted.", table)
     return 0
 
 
