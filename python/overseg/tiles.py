@@ -514,16 +514,17 @@ def _touching(r: dict, cell, ts: float, touch: float, cellset: set) -> np.ndarra
     return hit
 
 
-def _assemble(out: np.ndarray, results: _Results, cells, corners, offsets, base: int = 0) -> np.ndarray:
-    """Write every result's global ids into ``out`` (indexed by ref - base); the ids in use."""
+def _assemble(out: np.ndarray, results: _Results, cells, corners, offsets) -> np.ndarray:
+    """Write every result's global ids into ``out`` (indexed by ref); the ids in use."""
     used = np.zeros(offsets["_total"], bool)
     for names in ([_tname(c) for c in cells], [_wname(c) for c in corners]):
         for name in names:
             r = results.get(name)
             g = r["label"].astype(np.int64) + offsets[name]
-            out[r["ref"] - base] = g
+            out[r["ref"]] = g
     for s in range(0, len(out), 1 << 22):
-        used[np.asarray(out[s : s + (1 << 22)])] = True
+        ids = np.asarray(out[s : s + (1 << 22)])
+        used[ids[ids >= 0]] = True  # -1: the points of an input that failed
     return used
 
 
