@@ -48,38 +48,70 @@ def crossing_share(xyz: np.ndarray, labels: np.ndarray, tile_size: float) -> flo
     return 100.0 * float((lo != hi).mean())
 
 
+def blocks_of(xyz, max_points=3_000_000, block=250.0, offset=37.0):
+    """Point ids of square blocks (``block`` m, lines offset from the tile lines) when the cloud
+    is over ``max_points``, else one block of every point."""
+    if len(xyz) <= max_points:
+        return [np.arange(len(xyz))]
+    key = np.floor((xyz[:, :2] - offset) / block).astype(np.int64)
+    k = key[:, 1] * (1 << 32) + (key[:, 0] - key[:, 0].min())
+    order = np.argsort(k, kind="stable")
+    cuts = np.flatnonzero(np.r_[True, k[order][1:] != k[order][:-1], True])
+    return [np.sort(order[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def evaluate_all(xyz, labels, partitions, threads):
+    """OOA/BR/BP of every partition. Large clouds are scored block by block (sampled once per
+    block for all partitions) and the raw counts summed (protocol.combine): the evaluation
+    graph then lacks the edges that cross a block line, the same for every partition, and
+    memory stays bounded."""
+    from overseg import protocol
+
+    per = [[] for _ in partitions]
+    for idx in blocks_of(xyz):
+        s = protocol.sample(xyz[idx], labels[idx], threads=threads)
+        for i, sp in enumerate(partitions):
+            per[i].append(protocol.evaluate_partition(xyz[idx], labels[idx], sp[idx], sampled=s, threads=threads))
+        del s
+    out = []
+    for sp, rows in zip(partitions, per):
+        m = protocol.combine(rows)
+        m["n_superpoints"] = int(len(np.unique(sp)))
+        out.append(m)
+    return out
+
+
 def measure(name, xyz, labels, target, tile_sizes, threads, rows):
-    from overseg import choose_voxel_size, protocol, segment
+    from overseg import choose_voxel_size, segment
     from overseg.tiles import plan_tiles, segment_tiles
 
     voxel = choose_voxel_size(xyz, model=None)
-
     t = time.perf_counter()
-    sampled = protocol.sample(xyz, labels, threads=threads)
-    print(f"{name}: sampled in {time.perf_counter() - t:.1f} s", flush=True)
-    t = time.perf_counter()
-    untiled = segment(xyz, target, model=None, threads=threads)
+    untiled = segment(xyz, target, model=None, threads=threads).astype(np.int32)
     wall_u = time.perf_counter() - t
-    base = protocol.evaluate_partition(xyz, labels, untiled, sampled=sampled, threads=threads)
+    runs = []
     for ts in tile_sizes:
         tiles = plan_tiles(xyz[:100], ts, 5.0, voxel_size=voxel)  # the tile edge snapped to the voxel grid
         ts = tiles[0].xmax - tiles[0].xmin
-        rows.append((name, "untiled", ts, base, crossing_share(xyz, untiled, ts), wall_u))
+        runs.append(("untiled", ts, untiled, wall_u))
         for stitch in (True, False):
             t = time.perf_counter()
             tiled = segment_tiles(xyz, target, tile_size=ts, halo=5.0, scheduler="serial", threads=threads, model=None,
-                                  stitch=stitch, voxel_size=voxel)
-            wall = time.perf_counter() - t
-            m = protocol.evaluate_partition(xyz, labels, tiled, sampled=sampled, threads=threads)
-            rows.append((name, "tiled + seam pass" if stitch else "tiled, no seam pass", ts, m,
-                         crossing_share(xyz, tiled, ts), wall))
-            print(rows[-1][:3], {k: m[k] for k in ("ooa", "br", "bp", "n_superpoints") if k in m}, flush=True)
+                                  stitch=stitch, voxel_size=voxel).astype(np.int32)
+            runs.append(("tiled + seam pass" if stitch else "tiled, no seam pass", ts, tiled, time.perf_counter() - t))
+            print(name, runs[-1][0], f"{ts:.4g} m: {runs[-1][3]:.1f} s", flush=True)
+    t = time.perf_counter()
+    scores = evaluate_all(xyz, labels, [r[2] for r in runs], threads)
+    print(f"{name}: evaluated in {time.perf_counter() - t:.1f} s", flush=True)
+    for (run, ts, sp, wall), m in zip(runs, scores):
+        rows.append((name, run, ts, m, crossing_share(xyz, sp, ts), wall))
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--synthetic", type=int, default=20_000_000)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--no-shared", action="store_true", help="skip the IGN scan")
     ap.add_argument("--no-append", action="store_true")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO / "python"))
@@ -88,7 +120,9 @@ def main() -> int:
 
     rows: list = []
     ign = sorted((SHARED / "ign_lidarhd").glob("pdaltools__test_data_*.laz"))
-    if len(ign) == 6:
+    if args.no_shared:
+        pass
+    elif len(ign) == 6:
         clouds = [io.read(p) for p in ign]
         xyz = np.concatenate([c.xyz for c in clouds])
         lm = labelmaps.get("asprs-default")
