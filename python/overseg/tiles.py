@@ -898,8 +898,11 @@ def segment_files(
         out_dir.mkdir(parents=True, exist_ok=True)
     elif not out_dir.exists():
         raise InputError(f"{out}: directory {out_dir} does not exist")
+    # absolute paths: tasks on remote workers read them (the folder must be shared)
+    paths = [Path(os.path.abspath(p)) for p in paths]
+    out_dir = Path(os.path.abspath(out_dir))
     state = out_dir / STATE_DIR / (out.name if single_file else "scan")
-    targets = {str(p): str(out if single_file else out_dir / _output_name(p)) for p in paths}
+    targets = {str(p): str(out_dir / out.name if single_file else out_dir / _output_name(p)) for p in paths}
     if len(set(targets.values())) != len(targets):
         raise InputError("inputs: two inputs have the same file name; their outputs would collide")
 
