@@ -129,7 +129,7 @@ def _import_distributed():
         import distributed
     except ImportError as exc:
         raise InputError(
-            f"scheduler: Dask is not installed ({exc}); install it with `pip install overseg[dask]` "
+            f"scheduler: Dask is not installed ({exc}); install it with pip install \"overseg[dask]\" "
             "or use scheduler='processes'"
         ) from None
     return distributed
