@@ -83,7 +83,7 @@ def evaluate_all(xyz, labels, partitions, threads):
 
 def measure(name, xyz, labels, target, tile_sizes, threads, rows):
     from overseg import choose_voxel_size, segment
-    from overseg.tiles import plan_tiles, segment_tiles
+    from overseg.tiles import segment_tiles
 
     voxel = choose_voxel_size(xyz, model=None)
     t = time.perf_counter()
@@ -91,8 +91,7 @@ def measure(name, xyz, labels, target, tile_sizes, threads, rows):
     wall_u = time.perf_counter() - t
     runs = []
     for ts in tile_sizes:
-        tiles = plan_tiles(xyz[:100], ts, 5.0, voxel_size=voxel)  # the tile edge snapped to the voxel grid
-        ts = tiles[0].xmax - tiles[0].xmin
+        ts = max(1, round(ts / voxel)) * voxel  # the tile edge snapped to the voxel grid, as the tiler does
         runs.append(("untiled", ts, untiled, wall_u))
         for stitch in (True, False):
             t = time.perf_counter()
