@@ -227,7 +227,6 @@ class _CopcSource:
 
     path: str
     base: int
-    tile_size: float
     feature_names: tuple = ()
 
     @property
@@ -828,13 +827,8 @@ def _copc_cells(inp: _Input, ts: float, counts: dict, files: dict, file_no: int)
 class _CopcFiles:
     """Several COPC inputs as one source: a rectangle queries every file it overlaps."""
 
-    sources: list
-    tile_size: float
-    feature_names: tuple = ()
-
-    @property
-    def n_feats(self) -> int:
-        return len(self.feature_names)
+    sources: list  # (_CopcSource, header mins, header maxs)
+    n_feats: int
 
     def load(self, rect) -> _Batch:
         parts = [s.load(rect) for s, lo, hi in self.sources
@@ -987,7 +981,7 @@ def segment_files(
     good = [inputs_ok[i] for i in plan["good"]]
     n_good = sum(i.count for i in good)
     if copc_mode:
-        source = _CopcFiles([(_CopcSource(i.path, i.base, ts, names), i.mins, i.maxs) for i in good], ts, names)
+        source = _CopcFiles([(_CopcSource(i.path, i.base, names), i.mins, i.maxs) for i in good], len(names))
     else:
         source = _SpillSource(str(state / "points"), ts, len(names), files)
     cells = [(a, b) for a, b, c in plan["cells"] if c > 0]
