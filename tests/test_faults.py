@@ -149,12 +149,21 @@ def test_sigkill_leaves_no_output_and_the_next_run_removes_the_temporary(outcome
 
 
 def test_worker_killed_in_a_process_pool(outcomes, source, capsys):
+    # the executor rebuilds the pool and reruns the unfinished tiles: the job completes
+    # with every point, and the ids equal a run without the fault
     res = outcomes["worker-killed-processes"]
-    assert res["rc"] == cli.EXIT_FAILURE, res
-    line = _one_line(res)
-    assert line.startswith("overseg segment: error: a worker process") and "no output was written" in line
-    assert "out.laz" not in res["files"] and _partials(res["folder"]) == []
-    _next_run_is_clean(res, source, capsys)
+    assert res["rc"] == 0, res
+    assert "Traceback" not in res["stderr"]
+    assert "out.laz" in res["files"] and _partials(res["folder"]) == []
+    back = io.read(res["folder"] / "out.laz")
+    assert len(back) == N_POINTS
+    folder = res["folder"]
+    rc = cli.main(["segment", str(folder / "in.las"), "-o", str(folder / "clean.laz"), "-q", "--model", "none",
+                   "--threads", "1", *TILED, "--scheduler", "serial", "--fresh"])
+    capsys.readouterr()
+    assert rc == 0
+    np.testing.assert_array_equal(io.read(folder / "clean.laz").attributes["superpoint"], back.attributes["superpoint"])
+    assert _sha(folder / "in.las") == _sha(source)
 
 
 def test_full_disk_is_one_line_and_leaves_nothing(outcomes, source, capsys):

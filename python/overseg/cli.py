@@ -356,10 +356,11 @@ def _add_segment(sub) -> None:
         help="segment a point cloud file into superpoints",
         description="Segment IN into superpoints and write OUT with a 'superpoint' field "
         "(LAS/LAZ extra dimension, PLY property, NPZ array). Large scans can be cut into tiles "
-        "with a halo and segmented in parallel on a process pool or Dask.",
+        "with a halo and segmented in parallel on a process pool or Dask; LAS/LAZ/COPC files, "
+        "folders and globs of adjacent tiles are streamed (one output per input in OUT).",
     )
-    p.add_argument("input", metavar="IN", help="input point cloud (.las .laz .ply .npy .npz .txt .xyz .csv)")
-    p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension)")
+    p.add_argument("input", metavar="IN", nargs="+", help="input point cloud (.las .laz .ply .npy .npz .txt .xyz .csv), or LAS/LAZ files, folders or globs of adjacent tiles")
+    p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension), or a folder for several LAS/LAZ inputs")
     p.add_argument("--n-superpoints", type=_level_counts, default=None, metavar="N[,N...]", help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of surface. Several strictly decreasing counts (e.g. 20000,4000,1000) give nested levels from one run, written as superpoint_0, superpoint_1, ... ('superpoint' = the finest)")
     p.add_argument("--graph", metavar="OUT.npz", default=None, help="also write the superpoint graph of every level (overseg.graph.load_graphs reads it)")
     p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m, in geometric mode; the model's grid, 0.2 m for the bundled one, in learned mode)")
@@ -373,24 +374,63 @@ def _add_segment(sub) -> None:
     p.add_argument("--workers", type=_positive_int, default=None, metavar="W", help="with --tile-size: pool / LocalCluster size")
     p.add_argument("--overwrite", action="store_true", help="allow OUT to be IN: the input is replaced when the run succeeds")
     p.add_argument("--colorize", action="store_true", help="also write the superpoints as RGB colours (originals kept as orig_red/orig_green/orig_blue), for viewers without scalar fields")
+    p.add_argument("--no-seams", dest="seams", action="store_false", help="with --tile-size: skip the pass that re-clusters the tile borders (superpoints stop at them)")
+    p.add_argument("--fresh", action="store_true", help="streamed runs: ignore the finished tiles of an earlier run in OUT/.overseg-state")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_segment, check=_check_segment)
 
 
+def _check_streamed_segment(args) -> None:
+    """Paths and options of a streamed ``segment`` (several LAS/LAZ inputs, a folder, a glob,
+    or one LAS/LAZ file with --tile-size), before any input is read."""
+    from .tiles import _expand_inputs
+
+    if args.picture is not None:
+        raise CliError("--picture is not available for streamed (tiled LAS/LAZ, folder) inputs")
+    if isinstance(args.n_superpoints, list) or args.graph is not None or args.colorize:
+        raise CliError("several --n-superpoints levels, --graph and --colorize need one untiled input "
+                       "(streamed tiles write the finest level only)")
+    paths = _expand_inputs(args.input)
+    if not paths:
+        raise CliError(f"IN: no LAS/LAZ files match {' '.join(args.input)}")
+    out = Path(args.output)
+    if len(paths) == 1 and out.suffix.lower() in (".las", ".laz"):
+        check_output_file(out, "-o", inputs=paths, overwrite_inputs=args.overwrite)
+    else:
+        if out.exists() and not out.is_dir():
+            raise CliError(f"-o: {out} is a file; several inputs are written into a folder (one output per input)")
+        parent = out if out.is_dir() else out.parent
+        if not parent.is_dir():
+            raise CliError(f"-o: folder {parent} does not exist")
+        if not os.access(parent, os.W_OK):
+            raise CliError(f"-o: folder {parent} is not writable")
+        if any(_same_file(out, Path(q).parent) for q in paths) and not args.overwrite:
+            raise CliError(f"-o: {out} is the folder of the inputs; write into another folder (or pass --overwrite)")
+
+
 def _check_segment(args) -> None:
     """Every path and option of ``segment``, before the input is read."""
-    _check_input_file(args.input)
-    check_output_file(args.output, "-o", inputs=[args.input], overwrite_inputs=args.overwrite)
-    if args.picture is not None:
-        check_output_file(args.picture, "--picture", kind="png", inputs=[args.input])
-        if _same_file(Path(args.picture), Path(args.output)):
-            raise CliError(f"--picture: {args.picture} is also the -o output")
+    if (not args.seams and args.tile_size is None) or (args.fresh and not _streamed(args)):
+        raise CliError("--no-seams needs --tile-size; --fresh needs a streamed LAS/LAZ run")
     if args.tile_size is None and (args.scheduler is not None or args.workers is not None):
         raise CliError("--scheduler/--workers need --tile-size")
+    if _streamed(args):
+        _check_streamed_segment(args)
+        check_scheduler(args.scheduler)
+        _check_model_arg(args.model)
+        cap_threads(args)
+        return
+    inp = args.input[0]
+    _check_input_file(inp)
+    check_output_file(args.output, "-o", inputs=[inp], overwrite_inputs=args.overwrite)
+    if args.picture is not None:
+        check_output_file(args.picture, "--picture", kind="png", inputs=[inp])
+        if _same_file(Path(args.picture), Path(args.output)):
+            raise CliError(f"--picture: {args.picture} is also the -o output")
     if args.graph is not None:
         if not args.graph.lower().endswith(".npz"):
             raise CliError(f"--graph: expected a .npz path, got {args.graph!r}")
-        check_output_file(args.graph, "--graph", inputs=[args.input, args.output], superpoints=False)
+        check_output_file(args.graph, "--graph", inputs=[inp, args.output], superpoints=False)
     if args.tile_size is not None and (isinstance(args.n_superpoints, list) or args.graph is not None):
         raise CliError("--tile-size: several --n-superpoints levels and --graph need an untiled run (tiled hierarchies are not supported yet)")
     check_scheduler(args.scheduler)
@@ -421,6 +461,67 @@ def _level_counts(text: str) -> int | list[int]:
     return counts
 
 
+def _streamed(args) -> bool:
+    """LAS/LAZ inputs tiled, several inputs, a folder or a glob: the streamed files path."""
+    if len(args.input) > 1:
+        return True
+    one = args.input[0]
+    if os.path.isdir(one) or any(ch in one for ch in "*?["):
+        return True
+    return args.tile_size is not None and Path(one).suffix.lower() in (".las", ".laz")
+
+
+def _stream_features(paths, spec: str) -> tuple:
+    """--features for streamed LAS inputs, from the first readable header."""
+    if spec is None or spec.lower() == "none":
+        return ()
+    if spec != "auto":
+        return tuple(s.strip() for s in spec.split(",") if s.strip())
+    import laspy
+
+    for p in paths:
+        try:
+            with laspy.open(str(p)) as r:
+                dims = set(r.header.point_format.dimension_names)
+        except Exception:  # noqa: BLE001 - unreadable files are reported per file by segment_files
+            continue
+        return tuple(n for n in ("intensity", "red", "green", "blue") if n in dims)
+    return ()
+
+
+def _cmd_segment_files(args, t0: float) -> int:
+    from .tiles import DEFAULT_TILE_SIZE, _expand_inputs, segment_files
+
+    if args.picture:
+        raise CliError("--picture is not available for streamed (tiled LAS/LAZ, folder) inputs")
+    paths = _expand_inputs(args.input)
+    with _Warnings():
+        rep = segment_files(
+            paths,
+            args.output,
+            args.n_superpoints,
+            tile_size=args.tile_size or DEFAULT_TILE_SIZE,
+            halo=args.halo,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            features=_stream_features(paths, args.features),
+            voxel_size=args.voxel_size,
+            model=args.model,
+            threads=1 if args.threads == 0 else args.threads,
+            progress=not args.quiet,
+            stitch=args.seams,
+            resume=not args.fresh,
+        )
+    for msg in rep.errors.values():
+        print(f"overseg segment: error: {msg}", file=sys.stderr)
+    done = "already done, " if rep.skipped else ""
+    print(
+        f"{len(rep.outputs)} of {len(paths)} files, {rep.n_points} points -> {rep.n_superpoints} superpoints "
+        f"({rep.n_tiles} tiles, {rep.voxel_size:g} m voxels) {done}in {time.perf_counter() - t0:.2f} s -> {args.output}"
+    )
+    return EXIT_USAGE if rep.errors else 0
+
+
 def _cmd_segment(args) -> int:
     import numpy as np
 
@@ -428,6 +529,9 @@ def _cmd_segment(args) -> int:
     from ._pipeline import choose_voxel_size, segment
 
     t0 = time.perf_counter()
+    if _streamed(args):
+        return _cmd_segment_files(args, t0)
+    args.input = args.input[0]
     levels = isinstance(args.n_superpoints, list)
     cloud = _read(args.input)
     feats, feat_names = _features_from(cloud, args.features)
@@ -450,6 +554,7 @@ def _cmd_segment(args) -> int:
                 model=args.model,
                 threads=1 if args.threads == 0 else args.threads,
                 progress=not args.quiet,
+                stitch=args.seams,
             )
         else:
             out = segment(
