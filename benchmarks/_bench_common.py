@@ -86,8 +86,9 @@ def machine_line() -> str:
 
 
 def save_synthetic_scene(folder: str, n_points: int, seed: int) -> tuple[str, int]:
-    """The urban synthetic scene (UTM offsets) as float64 ``folder/scene.npy``: (path, point count)."""
-    sys.path.insert(0, str(REPO / "python"))
+    """The urban synthetic scene (UTM offsets) as float64 ``folder/scene.npy``: (path, point count).
+
+    Uses the overseg that :func:`use_overseg` imported."""
     import numpy as np
     from overseg import synthetic
 

@@ -28,13 +28,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _bench_common import append_results
+from _bench_common import append_results, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 SHARED = Path(os.environ.get("OVERSEG_SHARED_DATA", REPO.parent / "shared" / "data"))
-if not SHARED.is_dir():
-    SHARED = Path("/work/shared/data")
 
 
 def crossing_share(xyz: np.ndarray, labels: np.ndarray, tile_size: float) -> float:
@@ -112,8 +110,8 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-shared", action="store_true", help="skip the IGN scan")
     ap.add_argument("--no-append", action="store_true")
+    use_overseg()
     args = ap.parse_args()
-    sys.path.insert(0, str(REPO / "python"))
     from overseg import io, labelmaps
     from overseg.synthetic import generate_scene
 

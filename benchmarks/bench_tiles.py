@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _bench_common import append_results
+from _bench_common import append_results, overseg_env, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -124,9 +124,9 @@ def main() -> int:
     ap.add_argument("--tile-size", type=float, default=200.0)
     ap.add_argument("--keep", default=None, help="folder for the files (kept); default a temporary folder")
     ap.add_argument("--no-append", action="store_true")
+    use_overseg()
     args = ap.parse_args()
-    sys.path.insert(0, str(REPO / "python"))
-    env = dict(os.environ, PYTHONPATH=str(REPO / "python"), OMP_NUM_THREADS="1")
+    env = overseg_env(dict(os.environ, OMP_NUM_THREADS="1"))
 
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_tiles_", dir=os.environ.get("TMPDIR", "/tmp")))
     work.mkdir(parents=True, exist_ok=True)
