@@ -95,4 +95,8 @@ def test_the_source_tree_is_used_only_on_request(tmp_path):
     assert f"# timing overseg 9.9.9 from {fake}" in res.stdout
     res = subprocess.run([sys.executable, script, "--source", "--help"], capture_output=True, text=True,
                          env=_env([str(tmp_path / "site")]), timeout=120)
-    assert f"from {BENCH.parent / 'python' / 'overseg'} (--source)" in res.stdout
+    pkg = BENCH.parent / "python" / "overseg"
+    if list(pkg.glob("_core*.so")) or list(pkg.glob("_core*.pyd")):
+        assert f"from {BENCH.parent / 'python' / 'overseg'} (--source)" in res.stdout
+    else:  # a checkout without a development build: --source says it cannot import it
+        assert res.returncode != 0 and "cannot import overseg from this checkout's python/ (--source)" in res.stderr

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 import pytest
 from overseg import InputError
@@ -137,4 +138,7 @@ def test_interrupt_shuts_the_pool_down():
 
     with pytest.raises(KeyboardInterrupt):
         run_tasks(slow_square, [(i,) for i in range(8)], scheduler="processes", workers=2, on_done=stop)
+    deadline = time.monotonic() + 10.0  # terminated workers exit asynchronously
+    while [p for p in mp.active_children() if p.is_alive()] and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert [p for p in mp.active_children() if p.is_alive()] == []  # no worker left behind

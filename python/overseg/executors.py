@@ -268,8 +268,10 @@ def _run_pool(fn, tasks, retries, n_workers, finish) -> None:
 
 def _abandon_pool(ex: ProcessPoolExecutor) -> None:
     """Stop a pool now: cancel the queue and end its worker processes."""
-    procs = list(getattr(ex, "_processes", {}).values())
+    seen = dict(getattr(ex, "_processes", None) or {})
     ex.shutdown(wait=False, cancel_futures=True)
+    seen.update(getattr(ex, "_processes", None) or {})  # a worker the pool started meanwhile
+    procs = list(seen.values())
     for p in procs:
         if p.is_alive():
             p.terminate()
