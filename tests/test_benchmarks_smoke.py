@@ -64,8 +64,11 @@ def runs(tmp_path_factory) -> dict:
     results_md = BENCH / "RESULTS.md"
     before = results_md.read_bytes() if results_md.exists() else b""
 
+    # the folders are made before the threads start: pytest's mktemp is not thread-safe
+    tmps = {name: tmp_path_factory.mktemp(name.replace(".py", "")) for name in RUNS}
+
     def run(name: str):
-        tmp = tmp_path_factory.mktemp(name.replace(".py", ""))
+        tmp = tmps[name]
         args = [a.format(tmp=tmp) for a in RUNS[name]]
         return subprocess.run([sys.executable, str(BENCH / name), *args], capture_output=True, text=True,
                               env=_env(_same_sys_path()), cwd=tmp, timeout=600)
