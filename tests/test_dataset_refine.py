@@ -177,7 +177,7 @@ def test_sparse_scan_graph_follows_spacing_and_leaves_no_singletons():
     rng = np.random.default_rng(3)
     pts, labels = _sparse_scene(rng)
     lifted = np.zeros(len(pts), np.int64)
-    fixed = refine_regions(pts, lifted, labels, min_region=20)
+    fixed = refine_regions(pts, lifted, labels, min_region=20, merge_radius=0.0)
     assert fixed.small_share > 0.9  # a 1 m graph over 1.8 m spacing: (almost) all singletons
     res = refine_regions(pts, lifted, labels, min_region=20, spacing_factor=3.0, drop_small=True)
     assert res.radius > 1.0 and res.small_share == 0.0
@@ -227,3 +227,40 @@ def test_fragments_without_a_same_label_neighbour_are_dropped_from_the_loss():
         nbr = np.r_[keep.region[e[keep.region[e[:, 0]] == r, 1]], keep.region[e[keep.region[e[:, 1]] == r, 0]]]
         lab_r = labels[keep.region == r][0]
         assert not [t for t in np.unique(nbr) if t != r and labels[keep.region == t][0] == lab_r]
+
+
+def test_nearby_small_fragments_of_one_label_are_grouped_not_dropped():
+    """A sparse stand of small crowns: fragments of 6 points, 1.5 m apart in a chain, no large
+    region of their label anywhere; grouped they reach min_region, a far-away one stays out."""
+    rng = np.random.default_rng(5)
+    ground = rng.uniform([0, 0, 0], [20, 20, 0.1], (800, 3))
+    crowns = [rng.uniform([x, 10, 8], [x + 0.1, 10.1, 8.1], (6, 3)) for x in (2.0, 3.5, 5.0, 6.5)]
+    lone = rng.uniform([18, 18, 8], [18.1, 18.1, 8.1], (6, 3))
+    pts = np.concatenate([ground, *crowns, lone]).astype(np.float32)
+    labels = np.r_[np.zeros(800, np.int64), np.ones(30, np.int64)]
+    lifted = np.r_[np.zeros(800, np.int64), np.repeat(np.arange(1, 6), 6)]
+    res = refine_regions(pts, lifted, labels, min_region=20, merge_radius=2.0, max_radius=0.5, drop_small=True)
+    grouped = res.region[800:824]
+    assert (grouped >= 0).all() and len(np.unique(grouped)) == 1
+    assert (res.region[824:] == -1).all() and res.n_small_points == 6
+    # the grouped region is connected in the returned graph (its joining pairs were added)
+    e = res.edges
+    inside = (res.region[e[:, 0]] == grouped[0]) & (res.region[e[:, 1]] == grouped[0])
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    ids = np.flatnonzero(res.region == grouped[0])
+    remap = {int(v): i for i, v in enumerate(ids)}
+    ee = np.array([[remap[int(a)], remap[int(b)]] for a, b in e[inside]])
+    ncomp, _ = connected_components(coo_matrix((np.ones(len(ee)), (ee[:, 0], ee[:, 1])), shape=(24, 24)), directed=False)
+    assert ncomp == 1
+    # gaps wider than group_radius are not bridged; 0 turns the grouping off
+    for g in (1.0, 0.0):
+        wide = refine_regions(pts, lifted, labels, min_region=20, merge_radius=2.0, group_radius=g, max_radius=0.5,
+                              drop_small=True)
+        assert (wide.region[800:] == -1).all()
+    # the default group radius is 1.5 x merge_radius: 0.9 m does not bridge 1.4 m gaps, 1.0 m does
+    # (max_radius 0.3: merge_radius is raised to at least 2 x the graph radius)
+    assert (refine_regions(pts, lifted, labels, min_region=20, merge_radius=0.9, max_radius=0.3,
+                           drop_small=True).region[800:824] == -1).all()
+    assert (refine_regions(pts, lifted, labels, min_region=20, merge_radius=1.0, max_radius=0.3,
+                           drop_small=True).region[800:824] >= 0).all()

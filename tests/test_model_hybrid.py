@@ -88,3 +88,38 @@ def test_training_learns_logs_validates_and_resumes(tmp_path):
     a = torch.load(tmp_path / "full" / "last.pt", weights_only=True)["state_dict"]
     b = torch.load(tmp_path / "split" / "last.pt", weights_only=True)["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_training_pools_several_datasets_and_recomputes_a_stale_cache(tmp_path):
+    a = make_dataset(tmp_path / "a", n_blocks=3, seed=1, size=12.0, density=5.0)
+    b = make_dataset(tmp_path / "b", n_blocks=2, seed=2, size=9.0, density=8.0)
+    kw = dict(epochs=1, batch_blocks=2, threads=1, seed=0)
+    one = train_hybrid(a, tmp_path / "run", **kw)
+    assert one["epochs_done"] == 1
+    with np.load(tmp_path / "run" / "inputs.npz") as z:
+        n_one = len(z["offsets"]) - 1
+    both = train_hybrid([a, b], tmp_path / "run", **kw)  # same run folder: the cached inputs are stale
+    assert both["epochs_done"] == 1
+    with np.load(tmp_path / "run" / "inputs.npz") as z:
+        off = z["offsets"]
+        assert len(off) - 1 == n_one + 2
+    xa = block_inputs(*_block(a, 0))[0]
+    xb = block_inputs(*_block(b, 1))[0]
+    with np.load(tmp_path / "run" / "inputs.npz") as z:
+        assert np.array_equal(z["x"][off[0]:off[1]], xa)
+        assert np.array_equal(z["x"][off[n_one + 1]:off[n_one + 2]], xb)
+
+
+def _block(directory, i):
+    from overseg.dataset import DistillationDataset
+
+    s = DistillationDataset(directory, as_numpy=True).read(i)
+    return s["coord"], s["region"]
+
+
+def test_train_cli_refuses_several_datasets_for_other_backbones(tmp_path, capsys):
+    from overseg.train import main
+
+    a = make_dataset(tmp_path / "a", n_blocks=2, seed=1)
+    assert main([str(a), str(a), "-o", str(tmp_path / "r"), "--backbone", "ptv3"]) == 2
+    assert "several datasets need --backbone hybrid" in capsys.readouterr().err

@@ -461,7 +461,8 @@ def _write_csv(path: Path, rows: List[Dict[str, Any]]) -> None:
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
     d = TrainConfig()
-    p.add_argument("dataset", help="dataset directory (overseg build-dataset)")
+    p.add_argument("dataset", nargs="+",
+                   help="dataset directory (overseg build-dataset); --backbone hybrid pools several")
     p.add_argument("-o", "--output", required=True, help="run directory (checkpoints, logs)")
     p.add_argument("--backbone", default=d.backbone, choices=["ptv3", "sparseconv", "kpconv", "hybrid"],
                    help="hybrid: geometric voxel inputs + per-voxel MLP (overseg.model.hybrid), validated on --val-files")
@@ -532,6 +533,9 @@ def _run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={a.nproc}",
                "-m", "overseg.train", *cleaned]
         return subprocess.call(cmd)
+    if a.backbone != "hybrid" and len(a.dataset) > 1:
+        print("overseg train: error: several datasets need --backbone hybrid", file=sys.stderr)
+        return 2
     if a.backbone == "hybrid":
         from .model.hybrid_train import train_hybrid
 
@@ -541,7 +545,7 @@ def _run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
                            resume=a.resume, stop_epoch=a.stop_epoch)
         print(json.dumps({"epochs_done": res["epochs_done"], "best": res["best"]}))
         return 0
-    res = train(a.dataset, a.output, _config_from_args(a), resume=a.resume)
+    res = train(a.dataset[0], a.output, _config_from_args(a), resume=a.resume)
     if int(os.environ.get("RANK", "0")) == 0:
         last = res["history"][-1] if res["history"] else {}
         print(json.dumps({"epochs_done": res["epochs_done"], "best_score": res["best_score"], "last": last,

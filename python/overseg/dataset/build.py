@@ -298,6 +298,7 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
             max_radius=settings["max_radius"],
             min_region=settings["min_region"],
             merge_radius=settings["merge_radius"],
+            group_radius=settings.get("group_radius", 0.0),
             unlabeled=settings["unlabeled"],
             spacing_factor=settings.get("spacing_factor", 0.0),
             drop_small=settings.get("drop_small", False),
@@ -512,6 +513,7 @@ def build_dataset(
     min_coverage: float = 0.1,
     min_region: int = 20,
     merge_radius: float = 2.0,
+    group_radius: float | None = None,
     knn: int = 10,
     max_radius: float = 1.0,
     unlabeled: str = "propagate",
@@ -553,6 +555,8 @@ def build_dataset(
     min_region : refined regions with fewer points are merged into a same-label neighbour.
     merge_radius : small regions without a same-label graph neighbour join the nearest large
         same-label region within this distance (m); 0 = off.
+    group_radius : small same-label regions still left within this distance of each other
+        are grouped into one (None = 1.5 x the spacing-raised ``merge_radius``; 0 = off).
     knn, max_radius : 3D graph (k nearest neighbours within max_radius m) for refinement.
     unlabeled : ``"propagate"``: unlabeled points follow their labelled neighbours and do not
         cut regions; ``"class"``: they are a class of their own.
@@ -631,6 +635,7 @@ def build_dataset(
         min_coverage=float(min_coverage),
         min_region=int(min_region),
         merge_radius=float(merge_radius),
+        group_radius=None if group_radius is None else float(group_radius),
         knn=int(knn),
         max_radius=float(max_radius),
         unlabeled=str(unlabeled),

@@ -98,6 +98,7 @@ def _cmd_build(args) -> int:
         min_coverage=args.min_coverage,
         min_region=args.min_region,
         merge_radius=args.merge_radius,
+        group_radius=args.group_radius,
         unlabeled=args.unlabeled,
         labels=args.labels,
         label_map=_label_map_arg(args.label_map),
@@ -227,6 +228,7 @@ def add_cli(subparsers) -> None:
     p.add_argument("--min-points", type=int, default=1000, metavar="N", help="drop blocks with fewer points (default 1000)")
     p.add_argument("--min-coverage", type=float, default=0.1, metavar="F", help="drop blocks covering less than this share of their footprint (default 0.1)")
     p.add_argument("--min-region", type=_positive_int, default=20, metavar="N", help="merge refined regions smaller than N points (default 20)")
+    p.add_argument("--group-radius", type=_nonneg_float, default=None, metavar="M", help="small same-label regions still left within M metres of each other are grouped into one (default: 1.5 x the spacing-raised merge radius, 0 = off)")
     p.add_argument("--merge-radius", type=_nonneg_float, default=2.0, metavar="M", help="small regions with no same-label neighbour join the nearest same-label region within M metres (default 2, 0 = off)")
     p.add_argument("--unlabeled", choices=("propagate", "class"), default="propagate", help="unlabeled points follow their labelled neighbours (default) or form a class of their own")
     p.add_argument("--labels", default="classification", metavar="FIELD", help="field with the ground-truth class codes (default classification)")

@@ -8,9 +8,12 @@
    regions and separates pieces that share a pixel footprint but not space (a roof and the
    ground under its overhang). Finally regions smaller than ``min_region`` points are merged
    into an adjacent region with the same label (:func:`overseg.ops.merge_small`), or into the
-   nearest large same-label region within ``merge_radius``; what is still below
-   ``min_region`` after that is marked -1 (``drop_small=True``): the distillation loss ignores
-   -1, so fragments no teacher mask can vouch for teach the student nothing.
+   nearest large same-label region within ``merge_radius``; same-label fragments still below
+   ``min_region`` that lie within ``group_radius`` of each other are then grouped (a sparse
+   stand of small tree crowns is one region of canopy, not a scatter of dropped points);
+   what is still below ``min_region`` after that is marked -1 (``drop_small=True``): the
+   distillation loss ignores -1, so fragments no teacher mask can vouch for teach the
+   student nothing.
 
 The graph radius can follow the point spacing (``build_dataset`` turns this and
 ``drop_small`` on): ``max_radius`` is raised to ``spacing_factor``
@@ -132,6 +135,7 @@ def refine_regions(
     max_radius: float = 1.0,
     min_region: int = 20,
     merge_radius: float = 2.0,
+    group_radius: float | None = None,
     unlabeled: str = "propagate",
     spacing_factor: float = 0.0,
     drop_small: bool = False,
@@ -151,6 +155,10 @@ def refine_regions(
         of the nearest same-label point of a large region within this distance (m); the
         joining pair is added to ``edges`` so regions stay connected in the returned graph.
         0 = off.
+    group_radius : small same-label regions still left within this distance of each other
+        are then grouped into one region (the joining pairs are added to ``edges`` too); None
+        = 1.5 x the (spacing-raised) ``merge_radius``: crowns of a sparse stand lie further
+        apart than a crown's points; 0 = off.
     unlabeled : ``"propagate"`` (unlabeled points follow their labelled neighbours within the
         region, else in neighbouring regions) or ``"class"`` (unlabeled points are a class of
         their own).
@@ -191,6 +199,11 @@ def refine_regions(
             merged, links = _attach_fragments(pts, merged, lab, int(min_region), float(merge_radius))
             if len(links):
                 edges = np.concatenate([edges, links])
+        grouping = 1.5 * float(merge_radius) if group_radius is None else float(group_radius)
+        if grouping > 0:
+            merged, joins = _group_fragments(pts, merged, lab, int(min_region), grouping)
+            if len(joins):
+                edges = np.concatenate([edges, joins])
     else:
         merged = split
     sizes = np.bincount(merged)
@@ -243,3 +256,43 @@ def _attach_fragments(pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_
         return region, np.zeros((0, 2), dtype=np.int64)
     out = _renumber_by_first(target[region])
     return out, np.concatenate(links).astype(np.int64)
+
+
+def _group_fragments(pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_size: int, radius: float):
+    """Union the same-label regions smaller than ``min_size`` that have points within ``radius``
+    of each other. Returns (region, (L, 2) links: one point pair per joined region pair)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    sizes = np.bincount(region)
+    small_pt = sizes[region] < min_size
+    if small_pt.sum() < 2:
+        return region, np.zeros((0, 2), dtype=np.int64)
+    links = []
+    for value in np.unique(lab[small_pt]):
+        frag = np.flatnonzero(small_pt & (lab == value))
+        if len(frag) < 2:
+            continue
+        pairs = cKDTree(pts[frag].astype(np.float64)).query_pairs(radius, output_type="ndarray")
+        if not len(pairs):
+            continue
+        a, b = frag[pairs[:, 0]], frag[pairs[:, 1]]
+        cross = region[a] != region[b]
+        a, b = a[cross], b[cross]
+        if not len(a):
+            continue
+        ra, rb = np.minimum(region[a], region[b]), np.maximum(region[a], region[b])
+        # one link per region pair: the pair with the smallest point ids (deterministic)
+        order = np.lexsort((np.maximum(a, b), np.minimum(a, b), rb, ra))
+        ra, rb, a, b = ra[order], rb[order], a[order], b[order]
+        first = np.r_[True, (ra[1:] != ra[:-1]) | (rb[1:] != rb[:-1])]
+        links.append(np.stack([a[first], b[first]], axis=1))
+    if not links:
+        return region, np.zeros((0, 2), dtype=np.int64)
+    lk = np.concatenate(links).astype(np.int64)
+    s = len(sizes)
+    g = coo_matrix((np.ones(len(lk)), (region[lk[:, 0]], region[lk[:, 1]])), shape=(s, s))
+    _, comp = connected_components(g, directed=False)
+    return _renumber_by_first(comp[region].astype(np.int64)), lk
+

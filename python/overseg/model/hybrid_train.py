@@ -57,31 +57,47 @@ def block_inputs(coord: np.ndarray, region: np.ndarray, *, threads: int = 0):
     return x, np.asarray(reg, dtype=np.int64), size
 
 
-def _cache_inputs(dataset: str, path: Path, threads: int, log: Callable[[str], None]) -> Dict[str, np.ndarray]:
-    from ..dataset import DistillationDataset
+def _dataset_list(dataset: Any) -> List[str]:
+    items = [dataset] if isinstance(dataset, (str, os.PathLike)) else list(dataset)
+    if not items:
+        raise InputError("dataset: expected a dataset directory or a non-empty list of them")
+    return [os.fspath(d) for d in items]
 
+
+def _cache_inputs(datasets: Sequence[str], path: Path, threads: int, log: Callable[[str], None]) -> Dict[str, np.ndarray]:
+    from ..dataset import DistillationDataset
+    from ..dataset.store import content_hash
+
+    opened = [DistillationDataset(d, as_numpy=True) for d in datasets]
+    # the cache belongs to exactly these datasets' contents: a rebuilt or added one invalidates it
+    key = "|".join(ds.manifest.content_hash or content_hash(str(m.get("block_hash", "")) for m in ds.manifest.get("samples", []))
+                   for ds in opened)
     if path.is_file():
         with np.load(path) as z:
-            return {k: z[k] for k in z.files}
-    ds = DistillationDataset(dataset, as_numpy=True)
+            if "datasets_key" in z.files and str(z["datasets_key"]) == key:
+                return {k: z[k] for k in z.files}
+        log(f"{path} was computed from other datasets: recomputing")
     xs: List[np.ndarray] = []
     rs: List[np.ndarray] = []
     offsets = [0]
     scenes = []
     t0 = time.perf_counter()
-    for i in range(len(ds)):
-        s = ds.read(i)
-        x, r, _ = block_inputs(s["coord"], s["region"], threads=threads)
-        xs.append(x)
-        rs.append(r)
-        offsets.append(offsets[-1] + len(x))
-        scenes.append(s["scene"])
-    log(f"inputs of {len(ds)} blocks ({offsets[-1]} voxels) in {time.perf_counter() - t0:.1f} s")
+    for ds in opened:
+        for i in range(len(ds)):
+            s = ds.read(i)
+            x, r, _ = block_inputs(s["coord"], s["region"], threads=threads)
+            xs.append(x)
+            rs.append(r)
+            offsets.append(offsets[-1] + len(x))
+            scenes.append(s["scene"])
+    log(f"inputs of {len(offsets) - 1} blocks ({offsets[-1]} voxels) from {len(opened)} dataset(s) "
+        f"in {time.perf_counter() - t0:.1f} s")
     out = {
-        "x": np.concatenate(xs).astype(np.float32),
-        "region": np.concatenate(rs).astype(np.int64),
+        "x": np.concatenate(xs).astype(np.float32) if xs else np.zeros((0, 18), np.float32),
+        "region": np.concatenate(rs).astype(np.int64) if rs else np.zeros(0, np.int64),
         "offsets": np.asarray(offsets, dtype=np.int64),
         "scene": np.asarray(scenes),
+        "datasets_key": np.asarray(key),
     }
     tmp = path.with_name(f".{path.name}.tmp.npz")
     np.savez(tmp, **out)
@@ -120,7 +136,7 @@ def _save(path: Path, payload: Dict[str, Any]) -> None:
 
 
 def train_hybrid(
-    dataset: str | os.PathLike,
+    dataset: str | os.PathLike | Sequence[str | os.PathLike],
     out_dir: str | os.PathLike,
     *,
     val_scenes: Sequence[Any] = (),
@@ -143,6 +159,8 @@ def train_hybrid(
 ) -> Dict[str, Any]:
     """Train a :class:`~overseg.model.hybrid.HybridEncoder`; returns {"history", "best", "epochs_done"}.
 
+    ``dataset``: one dataset directory or several (e.g. outdoor scenes in 50 m blocks and
+    indoor rooms built with smaller blocks); their blocks are pooled.
     ``val_scenes``: :class:`overseg.evaluate.EvalScene` objects (whole held-back files) or
     anything :func:`overseg.evaluate.prepare_scene` accepts.
     """
@@ -160,13 +178,14 @@ def train_hybrid(
     say = log or (lambda msg: print(msg, flush=True))
     if threads > 0:
         torch.set_num_threads(threads)
-    data = _cache_inputs(os.fspath(dataset), out / "inputs.npz", threads, say)
+    datasets = _dataset_list(dataset)
+    data = _cache_inputs(datasets, out / "inputs.npz", threads, say)
     x_all = torch.from_numpy(data["x"])
     r_all = torch.from_numpy(data["region"])
     off = data["offsets"]
     n_blocks = len(off) - 1
     if n_blocks == 0:
-        raise InputError(f"dataset: {dataset} has no blocks")
+        raise InputError(f"dataset: {', '.join(datasets)} has no blocks")
     scenes = [sc if isinstance(sc, EvalScene) else prepare_scene(sc, threads=threads) for sc in val_scenes]
 
     torch.manual_seed(int(seed))
