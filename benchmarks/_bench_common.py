@@ -98,6 +98,14 @@ def save_synthetic_scene(folder: str, n_points: int, seed: int) -> tuple[str, in
     return path, len(cloud.xyz)
 
 
+def print_and_append(text: str, no_append: bool = False) -> None:
+    """Print a finished RESULTS.md section and append it there unless ``no_append``."""
+    print(text)
+    if not no_append:
+        with open(REPO / "benchmarks" / "RESULTS.md", "a", encoding="utf-8") as fh:
+            fh.write(text)
+
+
 def append_results(title: str, command: str, notes: str, table: str) -> None:
     """Append a dated section (machine, load, command, notes, table) to benchmarks/RESULTS.md."""
     import datetime

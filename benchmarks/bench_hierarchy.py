@@ -28,7 +28,7 @@ from pathlib import Path
 
 from _bench_common import child as _child
 from _bench_common import machine_line as _machine
-from _bench_common import save_synthetic_scene, use_overseg
+from _bench_common import print_and_append, save_synthetic_scene, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -122,11 +122,7 @@ def main(argv=None) -> int:
     for name, r in rows:
         extra = f" (each: {', '.join(f'{x:.2f}' for x in r['each'])})" if "each" in r else ""
         lines.append(f"| {name} | {r['wall']:.2f} / {r['cpu']:.2f}{extra} | {gib(r):.2f} | {r['counts']} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if not args.no_append:
-        with open(HERE / "RESULTS.md", "a", encoding="utf-8") as fh:
-            fh.write(text)
+    print_and_append("\n".join(lines) + "\n", args.no_append)
     return 0
 
 

@@ -36,7 +36,7 @@ import time
 from pathlib import Path
 
 from _bench_common import child as _child
-from _bench_common import cpu_model, use_overseg
+from _bench_common import cpu_model, print_and_append, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -96,10 +96,7 @@ def _machine() -> str:
 
 
 def _append(text: str, no_append: bool) -> None:
-    print(text)
-    if not no_append:
-        with open(HERE / "RESULTS.md", "a", encoding="utf-8") as fh:
-            fh.write(text)
+    print_and_append(text, no_append)
 
 
 def speed(args, argv) -> int:

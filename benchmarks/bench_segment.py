@@ -31,7 +31,7 @@ from pathlib import Path
 
 from _bench_common import child as _child
 from _bench_common import machine_line as _machine
-from _bench_common import use_overseg
+from _bench_common import print_and_append, use_overseg
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -180,11 +180,7 @@ def main(argv=None) -> int:
         "|---|---|---|",
     ]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if not args.no_append:
-        with open(HERE / "RESULTS.md", "a", encoding="utf-8") as fh:
-            fh.write(text)
+    print_and_append("\n".join(lines) + "\n", args.no_append)
     return 0
 
 
