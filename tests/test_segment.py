@@ -323,3 +323,15 @@ def test_model_mode_uses_the_encoder_grid(scene):
     assert det.mode == "model" and det.voxel_size == 0.4
     # the bundled hybrid encoder works on geometric mode's automatic grid
     assert choose_voxel_size(xyz, model="default") == choose_voxel_size(xyz, model=None)
+
+
+def test_stage_timings_keep_model_loading_apart_and_list_every_stage():
+    pytest.importorskip("torch")
+    from overseg import synthetic
+
+    xyz = synthetic.generate_scene("urban", n_points=20_000, seed=1).xyz
+    det = segment(xyz, [400, 100], model="default", return_details=True, threads=1)
+    stages = {"load model", "voxelize", "knn", "descriptors", "embed", "cluster", "levels", "propagate", "total"}
+    assert stages <= set(det.timings) and stages <= set(det.cpu_timings)
+    tiny = segment(xyz[:1], model="default", return_details=True, threads=1)
+    assert {"load model", "voxelize", "propagate"} <= set(tiny.timings)

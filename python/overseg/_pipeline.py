@@ -107,8 +107,8 @@ class Segmentation:
     mode : str
         "geometric" or "model".
     timings : dict[str, float]
-        Wall-clock seconds per stage (voxelize, embed (model mode), knn, descriptors, cluster,
-        propagate, total).
+        Wall-clock seconds per stage (load model and embed (model mode), voxelize, knn,
+        descriptors, cluster, levels (several counts), propagate, total).
     cpu_timings : dict[str, float]
         Process CPU seconds (all threads) per stage, same keys: robust on a loaded machine.
     config : SegmentConfig
@@ -729,19 +729,22 @@ def segment(
         warn_result_count(result_count_note(n_superpoints, 0, n_points=n, regularization=regularization))
 
     multi = level_counts is not None or level_regs is not None
+    load = ["load model"] if model is not None else []
     names = (
-        ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster"]
+        load + ["voxelize"] + (["embed"] if model is not None else []) + ["knn", "descriptors", "cluster"]
         + (["levels"] if multi else []) + ["propagate"]
     )  # fmt: skip
     stages = _Stages(names, progress and n > 0)
-    # the encoder loads first (timed with voxelize): its grid is the default voxel, and a
+    # the encoder loads first (its own stage): its grid is the default voxel, and a
     # default model that cannot load falls back to geometric mode before any work
     net = resolve_model(model) if model is not None else None
+    if model is not None:
+        stages.done("load model")
     mode = "geometric" if net is None else "model"
     # the hybrid encoder works on geometric mode's grid and neighbourhoods (embedded after them)
     hybrid = net is not None and _is_hybrid(net)
     if hybrid:
-        names = ["voxelize", "knn", "descriptors", "embed", "cluster", "propagate"]
+        names = load + ["voxelize", "knn", "descriptors", "embed", "cluster"] + (["levels"] if multi else []) + ["propagate"]
         stages.reorder(names)
     if voxel_size is None:
         voxel_size = _net_voxel_size(net, cfg) if net is not None and not hybrid else _auto_voxel_size(xyz, cfg)
@@ -755,7 +758,7 @@ def segment(
         n_lv = len(level_counts or level_regs or [0])
         vlabs, parents = [vlab] * n_lv, [np.zeros(m, dtype=np.int64)] * (n_lv - 1)
         edges = np.zeros((0, 2), dtype=np.int64)
-        for s in names[1:-1]:
+        for s in names[names.index("voxelize") + 1 : -1]:
             stages.done(s)
     else:
         desc = None
