@@ -19,6 +19,13 @@ def test_build_dataset_and_show_sample(tmp_path, capsys):
     # resumable: the second run skips the scene and gives the same dataset
     assert main(["build-dataset", "synthetic:urban:40000:2", "-o", str(out), "--block-size", "30", "--min-points", "300", "-q"]) == 0
     assert load_manifest(out).content_hash == man.content_hash
+    st = man["settings"]
+    assert st["spacing_factor"] == 3.0 and st["drop_small"] is True and st["group_radius"] is None
+    other = tmp_path / "ds2"
+    assert main(["build-dataset", "synthetic:urban:40000:2", "-o", str(other), "--block-size", "30", "--min-points", "300",
+                 "--spacing-factor", "0", "--keep-small", "--group-radius", "0.5", "-q"]) == 0
+    st2 = load_manifest(other)["settings"]
+    assert st2["spacing_factor"] == 0.0 and st2["drop_small"] is False and st2["group_radius"] == 0.5
     png = tmp_path / "s.png"
     assert main(["show-sample", str(out), "1", "-o", str(png)]) == 0
     from PIL import Image

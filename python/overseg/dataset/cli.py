@@ -99,6 +99,8 @@ def _cmd_build(args) -> int:
         min_region=args.min_region,
         merge_radius=args.merge_radius,
         group_radius=args.group_radius,
+        spacing_factor=args.spacing_factor,
+        drop_small=not args.keep_small,
         unlabeled=args.unlabeled,
         labels=args.labels,
         label_map=_label_map_arg(args.label_map),
@@ -230,6 +232,8 @@ def add_cli(subparsers) -> None:
     p.add_argument("--min-region", type=_positive_int, default=20, metavar="N", help="merge refined regions smaller than N points (default 20)")
     p.add_argument("--group-radius", type=_nonneg_float, default=None, metavar="M", help="small same-label regions still left within M metres of each other are grouped into one (default: 1.5 x the spacing-raised merge radius, 0 = off)")
     p.add_argument("--merge-radius", type=_nonneg_float, default=2.0, metavar="M", help="small regions with no same-label neighbour join the nearest same-label region within M metres (default 2, 0 = off)")
+    p.add_argument("--spacing-factor", type=_nonneg_float, default=3.0, metavar="F", help="refinement graph radius of at least F median point spacings (default 3, 0 = the fixed 1 m)")
+    p.add_argument("--keep-small", action="store_true", help="keep regions still below --min-region after merging instead of marking them -1 (ignored by the loss)")
     p.add_argument("--unlabeled", choices=("propagate", "class"), default="propagate", help="unlabeled points follow their labelled neighbours (default) or form a class of their own")
     p.add_argument("--labels", default="classification", metavar="FIELD", help="field with the ground-truth class codes (default classification)")
     p.add_argument("--label-map", default=None, metavar="NAME|JSON", help="label map: a name of overseg.labelmaps, JSON text or file, or 'none' (default: asprs-default for LAS classification)")
