@@ -118,3 +118,13 @@ def test_demo_offline(tmp_path):
         assert key in m
     assert m["n_points"] == 15000 and 0 <= m["bp"] <= 100 and m["ooa"] > 50
     assert "OOA" in res.stdout
+    # the other mode on the same scene (the bundled encoder when the default is geometric)
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        return
+    o = m["other_mode"]
+    assert {o["mode"], m["mode"]} == {"geometric", "model"} and o["n_superpoints"] > 0 and o["ooa"] > 50
+    assert f"{o['mode']} mode" in res.stdout
+    res2 = run("demo", "-o", tmp_path / "demo2", "--points", "15000", "--no-compare")
+    assert res2.returncode == 0 and "other_mode" not in json.loads((tmp_path / "demo2" / "metrics.json").read_text())

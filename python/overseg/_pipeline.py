@@ -74,7 +74,7 @@ __all__ = [
 #: what ``segment(points)`` (and the CLI's ``--model``) use when no model is named: None =
 #: geometric descriptors, "default" = the bundled learned encoder. Chosen by the held-back
 #: comparison of the model card (``overseg/weights/README.md``).
-DEFAULT_MODEL: Optional[str] = "default"
+DEFAULT_MODEL: Optional[str] = None
 
 
 @dataclass

@@ -662,6 +662,8 @@ def _add_demo(sub) -> None:
     p.add_argument("--model", type=_model_arg, default=_default_model(), metavar="PATH|none|default", help=f"encoder: 'default' (bundled), a checkpoint or 'none' (geometric); default: {_default_model() or 'none'}")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="scene seed")
     p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
+    p.add_argument("--no-compare", dest="compare", action="store_false",
+                   help="skip the second run in the other mode (geometric <-> bundled encoder) that metrics.json compares")
     p.set_defaults(func=_cmd_demo, check=_check_demo)
 
 
@@ -712,6 +714,7 @@ def _cmd_demo(args) -> int:
     t_seg = det.timings["total"]
     io.write(out / "demo.laz", cloud, superpoints=ids)
     labels = np.asarray(cloud.labels, dtype=np.int64)
+    other = _demo_other_mode(cloud.xyz, feats, labels, args, det.mode) if args.compare else None
     _save_png(render_bev(cloud.xyz, ids, labels, threads=args.threads), out / "demo.png")
     _demo_view(out / "view.html", cloud, ids, labels, args.threads)
     metrics = superpoint_metrics(cloud.xyz, labels, ids, threads=args.threads)
@@ -725,12 +728,38 @@ def _cmd_demo(args) -> int:
             "protocol": "one sample per 0.05 m voxel, directed k=20 kNN edges, tolerance 1",
         }
     )
+    if other is not None:
+        metrics["other_mode"] = other
     write_whole(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(metrics, indent=2) + "\n"))
     print(
         f"{metrics['n_points']} points -> {metrics['n_superpoints']} superpoints ({det.mode}) in {t_seg:.2f} s: "
         f"OOA {metrics['ooa']:.2f}  BR {metrics['br']:.2f}  BP {metrics['bp']:.2f}  -> {out}/demo.laz, demo.png, view.html, metrics.json"
     )
+    if other is not None:
+        print(f"  same scene, {other['mode']} mode: {other['n_superpoints']} superpoints in {other['segment_seconds']:.2f} s: "
+              f"OOA {other['ooa']:.2f}  BR {other['br']:.2f}  BP {other['bp']:.2f}")
     return 0
+
+
+def _demo_other_mode(xyz, feats, labels, args, mode: str):
+    """The demo scene segmented in the other mode (the bundled encoder when the main run was
+    geometric, geometric mode otherwise), so metrics.json shows the measured choice of default.
+    None when the bundled encoder cannot run here (no torch)."""
+    from ._pipeline import segment
+
+    if mode == "geometric":
+        try:
+            import torch  # noqa: F401
+        except ImportError:
+            return None
+        model = "default"
+    else:
+        model = None
+    with _Warnings():
+        det = segment(xyz, args.n_superpoints, model=model, features=feats, threads=args.threads, return_details=True)
+    m = superpoint_metrics(xyz, labels, det.labels, threads=args.threads)
+    return {"mode": det.mode, "model": model, "n_superpoints": m["n_superpoints"], "ooa": m["ooa"], "br": m["br"],
+            "bp": m["bp"], "segment_seconds": round(det.timings["total"], 3)}
 
 
 def _demo_view(path: Path, cloud, ids, labels, threads: int) -> None:
