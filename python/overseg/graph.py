@@ -40,6 +40,8 @@ __all__ = [
     "graphs_from_details",
     "save_graphs",
     "load_graphs",
+    "partial_stats",
+    "graphs_from_partials",
     "NODE_FEATURES",
     "EDGE_FEATURES",
 ]
@@ -292,22 +294,13 @@ def _reduce_pairs(keys: np.ndarray, count: np.ndarray, dsum: np.ndarray, dsq: np
     return pairs, cnt, ps, pq
 
 
-def _finest_stats(
-    rel: np.ndarray,
-    point_sp: np.ndarray,
-    s: int,
-    node_xyz: np.ndarray,
-    node_sp: np.ndarray,
-    edges: np.ndarray,
-    attributes: np.ndarray | None,
-    labels: np.ndarray | None,
-    n_classes: int,
-) -> _Stats:
+def _node_stats(rel, point_sp, s, attributes, labels, n_classes):
+    """Per-superpoint point statistics: count, mean, centred second moments, box, attribute
+    sums and (with labels) the (superpoint, class) histogram; ``point_sp`` in 0..s-1."""
     count = np.bincount(point_sp, minlength=s).astype(np.float64)
-    if s and not (count > 0).all():
-        raise InputError(f"node_labels: superpoint {int(np.argmin(count))} has no point (ids must be 0..S-1, each with points)")
     safe = np.maximum(count, 1.0)
     mean = np.stack([np.bincount(point_sp, weights=rel[:, a], minlength=s) for a in range(3)], axis=1) / safe[:, None]
+    mean = mean.reshape(s, 3)
     d = rel - mean[point_sp]
     m2 = np.empty((s, 3, 3))
     for a in range(3):
@@ -330,33 +323,54 @@ def _finest_stats(
         keys = point_sp[ok] * n_classes + labels[ok]
         hist_key, hist_count = np.unique(keys, return_counts=True)
         hist_count = hist_count.astype(np.float64)
+    return count, mean, m2, lo, hi, attr_sum, hist_key, hist_count
 
-    # node pairs across a boundary, counted once each, offsets oriented from the smaller id
+
+def _pair_stats(node_xyz: np.ndarray, node_sp: np.ndarray, edges: np.ndarray, s: int):
+    """Node pairs across a boundary, each counted once, offsets oriented from the smaller
+    superpoint id: (pairs a < b, count, offset sums, offset squares)."""
     u, v = edges[:, 0], edges[:, 1]
     la, lb = node_sp[u], node_sp[v]
     cross = (la != lb) & (u != v)
-    u, v, la, lb = u[cross], v[cross], la[cross], lb[cross]
+    u, v = u[cross], v[cross]
     m = len(node_sp)
     nkey = np.minimum(u, v).astype(np.int64) * m + np.maximum(u, v)
     if not (nkey[1:] > nkey[:-1]).all():  # sorted unique pairs (knn_graph's) need no hashing
         nkey = np.unique(nkey)
-    u, v = nkey // m, nkey % m
+    u, v = nkey // max(m, 1), nkey % max(m, 1)
     la, lb = node_sp[u], node_sp[v]
     swap = la > lb
     a_node = np.where(swap, v, u)
     b_node = np.where(swap, u, v)
     delta = node_xyz[b_node] - node_xyz[a_node]
     pa, pb = np.minimum(la, lb), np.maximum(la, lb)
-    pairs, pc, ps, pq = _reduce_pairs(pa * s + pb, np.ones(len(pa)), delta, delta * delta, max(s, 1))
-    return _Stats(count, mean, m2, lo, hi, attr_sum, hist_key, hist_count, pairs, pc, ps, pq)
+    return _reduce_pairs(pa * s + pb, np.ones(len(pa)), delta, delta * delta, max(s, 1))
 
 
-def _coarser_stats(st: _Stats, parent: np.ndarray, n_classes: int) -> _Stats:
-    s = int(parent.max()) + 1 if len(parent) else 0
+def _finest_stats(
+    rel: np.ndarray,
+    point_sp: np.ndarray,
+    s: int,
+    node_xyz: np.ndarray,
+    node_sp: np.ndarray,
+    edges: np.ndarray,
+    attributes: np.ndarray | None,
+    labels: np.ndarray | None,
+    n_classes: int,
+) -> _Stats:
+    nodes = _node_stats(rel, point_sp, s, attributes, labels, n_classes)
+    if s and not (nodes[0] > 0).all():
+        raise InputError(f"node_labels: superpoint {int(np.argmin(nodes[0]))} has no point (ids must be 0..S-1, each with points)")
+    return _Stats(*nodes, *_pair_stats(node_xyz, node_sp, edges, s))
+
+
+def _group_nodes(st: _Stats, parent: np.ndarray, s: int, n_classes: int) -> tuple:
+    """The node statistics of the groups ``parent`` maps the rows of ``st`` onto (Chan's
+    pairwise update for the moments): a coarser level, or the tiles' rows of one superpoint."""
     count = np.bincount(parent, weights=st.count, minlength=s)
     safe = np.maximum(count, 1.0)
     mean = np.stack([np.bincount(parent, weights=st.mean[:, a] * st.count, minlength=s) for a in range(3)], axis=1)
-    mean /= safe[:, None]
+    mean = mean.reshape(s, 3) / safe[:, None]
     dm = st.mean - mean[parent]
     within = st.m2 + st.count[:, None, None] * dm[:, :, None] * dm[:, None, :]
     m2 = np.empty((s, 3, 3))
@@ -375,14 +389,20 @@ def _coarser_stats(st: _Stats, parent: np.ndarray, n_classes: int) -> _Stats:
         keys = parent[st.hist_key // n_classes] * n_classes + st.hist_key % n_classes
         hist_key, inv = np.unique(keys, return_inverse=True)
         hist_count = np.bincount(inv.reshape(-1), weights=st.hist_count, minlength=len(hist_key))
+    return count, mean, m2, lo, hi, attr_sum, hist_key, hist_count
+
+
+def _coarser_stats(st: _Stats, parent: np.ndarray, n_classes: int) -> _Stats:
+    s = int(parent.max()) + 1 if len(parent) else 0
+    nodes = _group_nodes(st, parent, s, n_classes)
     pa, pb = parent[st.pairs[:, 0]], parent[st.pairs[:, 1]]
     keep = pa != pb
     pa, pb = pa[keep], pb[keep]
     sign = np.where(pa > pb, -1.0, 1.0)[:, None]
-    pairs, pc, ps, pq = _reduce_pairs(
+    pairs = _reduce_pairs(
         np.minimum(pa, pb) * s + np.maximum(pa, pb), st.pair_count[keep], st.pair_sum[keep] * sign, st.pair_sq[keep], max(s, 1)
     )
-    return _Stats(count, mean, m2, lo, hi, attr_sum, hist_key, hist_count, pairs, pc, ps, pq)
+    return _Stats(*nodes, *pairs)
 
 
 def _eigen_features(cov: np.ndarray, no_extent: np.ndarray):
@@ -587,6 +607,105 @@ def superpoint_graphs(
     for lvl in range(len(pars) + 1):
         par = pars[lvl] if lvl < len(pars) else None
         out.append(_graph_from_stats(st, origin, names, classes, n_classes, lvl, par))
+        if par is not None:
+            st = _coarser_stats(st, par, n_classes)
+    return out
+
+
+def partial_stats(
+    rel: np.ndarray,
+    point_sp: np.ndarray,
+    node_xyz: np.ndarray,
+    node_sp: np.ndarray,
+    edges: np.ndarray,
+    *,
+    attributes: np.ndarray | None = None,
+    labels: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """One share (e.g. one tile's) of the finest-level statistics, in global superpoint ids.
+
+    ``rel``/``point_sp``: coordinates (relative to an origin every share uses) and global
+    id of the points the share owns (each point in exactly one share); ``node_xyz`` /
+    ``node_sp``: every graph node the share sees (its own and its neighbours'), with
+    ``edges`` the node edges the share counts (each edge of the global node graph in
+    exactly one share). ``attributes`` (n, C) and ``labels`` (n,) (raw ids, negative =
+    unlabelled) belong to the owned points. :func:`graphs_from_partials` combines the
+    shares exactly as one :func:`superpoint_graphs` call over all points would see them.
+    """
+    ids, compact = np.unique(point_sp, return_inverse=True)
+    compact = compact.reshape(-1)
+    k = len(ids)
+    count, mean, m2, lo, hi, attr_sum, _, _ = _node_stats(rel, compact, k, attributes, None, 1)
+    out = {"ids": ids.astype(np.int64), "count": count, "mean": mean, "m2": m2, "lo": lo, "hi": hi, "attr_sum": attr_sum}
+    if labels is not None:
+        ok = labels >= 0
+        key, hc = np.unique(np.stack([point_sp[ok], labels[ok]], axis=1).reshape(-1, 2), axis=0, return_counts=True)
+        out.update(hist_sp=key[:, 0].astype(np.int64), hist_label=key[:, 1].astype(np.int64), hist_count=hc.astype(np.float64))
+    s = int(node_sp.max()) + 1 if len(node_sp) else 1
+    pairs, pc, ps, pq = _pair_stats(node_xyz, node_sp, edges, s)
+    out.update(pairs=pairs.astype(np.int64), pair_count=pc, pair_sum=ps, pair_sq=pq)
+    return out
+
+
+def graphs_from_partials(
+    parts: Sequence[dict],
+    n_superpoints: int,
+    *,
+    origin: Any,
+    parents: Sequence[Any] = (),
+    attribute_names: Sequence[str] | None = None,
+) -> list[SuperpointGraph]:
+    """The superpoint graphs of every level from :func:`partial_stats` shares (finest first).
+
+    ``n_superpoints``: S of the finest level (every id 0..S-1 needs points in some share);
+    ``origin``: what the shares' coordinates are relative to; ``parents`` as for
+    :func:`superpoint_graphs`.
+    """
+    s = int(n_superpoints)
+    cat = {k: np.concatenate([p[k] for p in parts]) if parts else None for k in ("ids", "count", "mean", "m2", "lo", "hi")}
+    if not parts:
+        raise InputError("parts: expected at least one share of statistics")
+    ids = cat["ids"].astype(np.int64)
+    if len(ids) and (int(ids.min()) < 0 or int(ids.max()) >= s):
+        raise InputError(f"parts: superpoint ids outside [0, {s})")
+    attr = np.concatenate([p["attr_sum"] for p in parts])
+    rows = _Stats(cat["count"], cat["mean"], cat["m2"], cat["lo"], cat["hi"], attr, None, None,
+                  np.zeros((0, 2), np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))  # fmt: skip
+    count, mean, m2, lo, hi, attr_sum, _, _ = _group_nodes(rows, ids, s, 1)
+    if s and not (count > 0).all():
+        raise InputError(f"parts: superpoint {int(np.argmin(count))} has no point in any share")
+    classes = hist_key = hist_count = None
+    n_classes = 1
+    if all("hist_sp" in p for p in parts):
+        hsp = np.concatenate([p["hist_sp"] for p in parts])
+        hlab = np.concatenate([p["hist_label"] for p in parts])
+        hcnt = np.concatenate([p["hist_count"] for p in parts])
+        classes, cls = np.unique(hlab, return_inverse=True)
+        n_classes = max(len(classes), 1)
+        hist_key, inv = np.unique(hsp * n_classes + cls.reshape(-1), return_inverse=True)
+        hist_count = np.bincount(inv.reshape(-1), weights=hcnt, minlength=len(hist_key))
+    pairs = np.concatenate([p["pairs"] for p in parts]).reshape(-1, 2)
+    pairs_red = _reduce_pairs(
+        pairs[:, 0] * s + pairs[:, 1], np.concatenate([p["pair_count"] for p in parts]),
+        np.concatenate([p["pair_sum"] for p in parts]).reshape(-1, 3),
+        np.concatenate([p["pair_sq"] for p in parts]).reshape(-1, 3), max(s, 1),
+    )  # fmt: skip
+    st = _Stats(count, mean, m2, lo, hi, attr_sum, hist_key, hist_count, *pairs_red)
+    c = attr_sum.shape[1]
+    names = tuple(attribute_names) if attribute_names is not None else tuple(f"attr{j}" for j in range(c))
+    if len(names) != c:
+        raise InputError(f"attribute_names: expected {c} names, got {len(names)}")
+    org = np.asarray(origin, dtype=np.float64).reshape(3)
+    pars = []
+    size = s
+    for lvl, p in enumerate(parents):
+        pa = _ids(p, f"parents[{lvl}]", size)
+        size = int(pa.max()) + 1 if len(pa) else 0
+        pars.append(pa)
+    out = []
+    for lvl in range(len(pars) + 1):
+        par = pars[lvl] if lvl < len(pars) else None
+        out.append(_graph_from_stats(st, org, names, classes, n_classes, lvl, par))
         if par is not None:
             st = _coarser_stats(st, par, n_classes)
     return out
