@@ -68,6 +68,8 @@ __all__ = [
     "geometric_descriptors",
     "surface_area",
     "resolve_model",
+    "voxel_descriptors",
+    "VoxelDescriptors",
     "DEFAULT_MODEL",
 ]
 
@@ -334,18 +336,23 @@ def choose_voxel_size(points: Any, *, model: Any = None, config: Optional[Segmen
 # ------------------------------------------------------------------ descriptors
 
 
+def _robust_center_spread(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per column: median and a robust spread (IQR/1.35, falling back to std, then 1)."""
+    med = np.median(x, axis=0)
+    q75, q25 = np.percentile(x, [75, 25], axis=0)
+    spread = (q75 - q25) / 1.349
+    std = x.std(axis=0)
+    return med, np.where(spread > 1e-9, spread, np.where(std > 1e-9, std, 1.0))
+
+
 def _robust_scale(x: np.ndarray) -> np.ndarray:
-    """Standardise columns by their median and a robust spread (IQR/1.35, falling back to std)."""
+    """Standardise columns by their median and a robust spread (:func:`_robust_center_spread`)."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
     if len(x) == 0:
         return x.astype(np.float32)
-    med = np.median(x, axis=0)
-    q75, q25 = np.percentile(x, [75, 25], axis=0)
-    spread = (q75 - q25) / 1.349
-    std = x.std(axis=0)
-    spread = np.where(spread > 1e-9, spread, np.where(std > 1e-9, std, 1.0))
+    med, spread = _robust_center_spread(x)
     return ((x - med) / spread).astype(np.float32)
 
 
@@ -389,15 +396,8 @@ def geometric_descriptors(
     # each group is written into its columns of one preallocated float32 array (no concat)
     m = len(local_xyz)
     use_feat = features is not None and features.shape[1] and w.features
-    widths = [
-        3 if w.xyz else 0,
-        4 if w.eigen else 0,
-        3 if w.normal else 0,
-        1 if w.height else 0,
-        features.shape[1] if use_feat else 0,
-    ]
-    out = np.empty((m, sum(widths) + int(extra_cols)), dtype=np.float32)
-    col = np.cumsum([0] + widths)
+    col = _descriptor_offsets(cfg, features.shape[1] if use_feat else 0)
+    out = np.empty((m, int(col[-1]) + int(extra_cols)), dtype=np.float32)
     if w.xyz:
         np.multiply(local_xyz, np.float32(w.xyz / spatial_scale), out=out[:, col[0] : col[1]])
     if w.eigen or w.normal or parts is not None:
@@ -422,6 +422,26 @@ def geometric_descriptors(
     if use_feat:
         out[:, col[4] : col[5]] = w.features * _robust_scale(features) / math.sqrt(features.shape[1])
     return out
+
+
+def _descriptor_offsets(cfg: SegmentConfig, n_feats: int) -> np.ndarray:
+    """Column offsets of the groups of :func:`geometric_descriptors`: xyz, eigen, normal,
+    height, features (a group of weight 0 has width 0)."""
+    w = cfg.weights
+    widths = [3 if w.xyz else 0, 4 if w.eigen else 0, 3 if w.normal else 0, 1 if w.height else 0,
+              n_feats if w.features else 0]  # fmt: skip
+    return np.cumsum([0] + widths)
+
+
+def _xyz_columns(net: Any, cfg: SegmentConfig) -> tuple[slice | None, float]:
+    """The descriptor columns holding ``xyz * weight / spatial_scale`` and that weight.
+
+    Geometric mode and the hybrid encoder (geometric columns first, embedding appended):
+    the first three; another encoder: the three appended to its embedding.
+    """
+    if net is not None and not _is_hybrid(net):
+        return (slice(-3, None) if cfg.model_xyz_weight else None), float(cfg.model_xyz_weight)
+    return (slice(0, 3) if cfg.weights.xyz else None), float(cfg.weights.xyz)
 
 
 def _embed(
@@ -626,6 +646,97 @@ def _details(labels, vlab, vox: _Voxels, edges, voxel_size, mode, stages, cfg) -
     )
 
 
+# ------------------------------------------------------------------ descriptors without clustering
+
+
+@dataclass
+class VoxelDescriptors:
+    """The voxel graph and per-voxel descriptors :func:`segment` clusters (see
+    :func:`voxel_descriptors`).
+
+    ``xyz_columns`` hold ``(centroid - origin) * xyz_weight / spatial_scale``;
+    ``feature_columns`` hold ``feature_weight * (f - median) / spread / sqrt(C)`` of the voxel
+    feature means ``features`` (the robust standardisation of the cloud given). A caller
+    that combines several clouds (tiles) replaces both with values in one common frame:
+    they are affine in the voxel centroids and feature means.
+    """
+
+    inverse: np.ndarray  # (N,) voxel of every point
+    means: np.ndarray  # (M, 3) float64 voxel centroids, input frame
+    counts: np.ndarray  # (M,) int64 points per voxel
+    edges: np.ndarray  # (E, 2) int64 voxel k-NN graph, unique i < j
+    descriptors: np.ndarray  # (M, D) float32
+    features: np.ndarray | None  # (M, C) float64 voxel means of the point features
+    xyz_columns: slice | None
+    xyz_weight: float
+    feature_columns: slice | None
+    feature_weight: float
+
+
+def voxel_descriptors(
+    xyz: np.ndarray,
+    features: np.ndarray | None,
+    *,
+    voxel_size: float,
+    model: Any = None,
+    k: int | None = None,
+    spatial_scale: float = 1.0,
+    config: SegmentConfig | None = None,
+    threads: int = 0,
+) -> VoxelDescriptors:
+    """Voxelize, k-NN graph and descriptors exactly as :func:`segment` does before it
+    clusters, for callers that cluster elsewhere (the global levels of a tiled run).
+
+    ``xyz``: (N, 3) coordinates; ``features``: (N, C) or None; ``model``: as for
+    :func:`segment` (resolved here; "default" falls back to geometric mode with a warning);
+    ``spatial_scale``: metres per unit of the xyz columns.
+    """
+    cfg = _check_config(config)
+    pts, _ = _split_points(xyz)
+    feats = _as_features(features, len(pts))
+    voxel_size = check_positive(voxel_size, "voxel_size")
+    threads = check_threads(threads)
+    k = cfg.k if k is None else k
+    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
+        raise InputError(f"k: expected a positive integer, got {k!r}")
+    net = resolve_model(_check_model(model), caller="overseg.voxel_descriptors")
+    hybrid = net is not None and _is_hybrid(net)
+    vox = _voxelize_stage(pts, feats, voxel_size, False, threads)
+    m = vox.n_voxels
+    xyz_cols, xyz_w = _xyz_columns(net, cfg)
+    n_feats = 0 if vox.features is None or net is not None and not hybrid else vox.features.shape[1]
+    col = _descriptor_offsets(cfg, n_feats)
+    feat_cols = slice(int(col[4]), int(col[5])) if col[5] > col[4] else None
+    if m <= 1:
+        if net is None or hybrid:  # one voxel, no graph: only the width of the descriptors matters
+            d = int(col[-1]) + (int(net.out_dim) if hybrid else 0)
+        else:
+            d = _embed_dim(net) + (3 if xyz_cols is not None else 0)
+        return VoxelDescriptors(vox.inverse.astype(np.int64), vox.means, vox.counts, np.zeros((0, 2), np.int64),
+                                np.zeros((m, d), np.float32), vox.features, xyz_cols, xyz_w, feat_cols,
+                                float(cfg.weights.features))  # fmt: skip
+    stages = _Stages(["voxelize"], False)
+    if net is not None and not hybrid:
+        desc = _embed(net, vox.means, vox.features, threads, False, extra_cols=3 if cfg.model_xyz_weight else 0)
+        neighbors, edges = _graph_stage(vox.local, k, cfg.feature_k, True, threads)
+        if cfg.model_xyz_weight:
+            np.multiply(vox.local, np.float32(cfg.model_xyz_weight / spatial_scale), out=desc[:, -3:])
+    else:
+        neighbors, edges = _graph_stage(vox.local, k, cfg.feature_k, False, threads)
+        if hybrid:
+            desc = _hybrid_descriptors(net, vox, neighbors, spatial_scale, voxel_size, cfg, threads, stages)
+        else:
+            desc = geometric_descriptors(vox.local, neighbors, vox.features, spatial_scale=spatial_scale,
+                                         origin=vox.origin, config=cfg, threads=threads)  # fmt: skip
+    return VoxelDescriptors(vox.inverse.astype(np.int64), vox.means, vox.counts, edges.astype(np.int64), desc,
+                            vox.features, xyz_cols, xyz_w, feat_cols, float(cfg.weights.features))  # fmt: skip
+
+
+def _embed_dim(net: Any) -> int:
+    d = getattr(net, "out_dim", None)
+    return int(d) if isinstance(d, numbers.Integral) and d > 0 else 0
+
+
 # ------------------------------------------------------------------ segment
 
 
@@ -790,8 +901,7 @@ def segment(
         stages.done("cluster")
         if multi:
             # the coarser levels continue the greedy on the contracted graph of the finest
-            xyz_cols = (slice(-3, None) if cfg.model_xyz_weight else None) if net is not None else (
-                slice(0, 3) if cfg.weights.xyz else None)  # fmt: skip
+            xyz_cols = _xyz_columns(net, cfg)[0]
             counts = None if level_counts is None else [target] + level_counts[1:]
             vlabs, parents = nest_voxels(edges, desc, weights, vlab, counts, level_regs, xyz_columns=xyz_cols,
                                          size_exponent=cfg.size_exponent, boundary_weight=cfg.boundary_weight,

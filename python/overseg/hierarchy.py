@@ -42,6 +42,7 @@ __all__ = [
     "region_graph_from_sums",
     "nest",
     "nest_voxels",
+    "level_scales",
     "check_counts",
     "check_regularizations",
     "compose",
@@ -487,6 +488,23 @@ def compose(labels: np.ndarray, parents: Sequence[np.ndarray]) -> list[np.ndarra
     return out
 
 
+def level_scales(n_features: int, xyz_columns: slice | None, n_superpoints: Sequence[int]) -> list[np.ndarray] | None:
+    """``feature_scales`` of :func:`nest` for the levels after the first of ``n_superpoints``.
+
+    Level ``l`` multiplies the xyz columns (those holding ``xyz / spatial_scale`` of the
+    finest level) by ``sqrt(count_l / count_0)``: the spatial scale a separate run at
+    ``count_l`` would use (its expected superpoint side). None without xyz columns.
+    """
+    if xyz_columns is None:
+        return None
+    scales = []
+    for c in n_superpoints[1:]:
+        sc = np.ones(n_features)
+        sc[xyz_columns] = math.sqrt(c / n_superpoints[0])
+        scales.append(sc)
+    return scales
+
+
 def nest_voxels(
     edges: np.ndarray,
     descriptors: np.ndarray,
@@ -515,13 +533,7 @@ def nest_voxels(
     if stops is None or len(stops) < 2:
         return [np.asarray(finest, dtype=np.int64)], []
     graph = contract(edges, finest, descriptors, weights)
-    scales = None
-    if xyz_columns is not None and n_superpoints is not None:
-        scales = []
-        for c in n_superpoints[1:]:
-            sc = np.ones(graph.features.shape[1])
-            sc[xyz_columns] = math.sqrt(c / n_superpoints[0])
-            scales.append(sc)
+    scales = None if n_superpoints is None else level_scales(graph.features.shape[1], xyz_columns, n_superpoints)
     parents = nest(
         graph,
         None if n_superpoints is None else n_superpoints[1:],
