@@ -586,12 +586,16 @@ def _target_and_scale(
     threads: int,
 ) -> tuple[int | None, float]:
     """Cluster target (None with a regularization) and the spatial scale of the xyz columns."""
-    target = None
-    side = resolution
     if regularization is None:
         area, target = _area_and_default_count(local, resolution, n_superpoints, cfg, threads)
-        side = math.sqrt(max(area, 1e-6) / target)
-    return target, cfg.spatial_alpha * side
+        return target, spatial_scale(area, target, cfg)
+    return None, cfg.spatial_alpha * resolution
+
+
+def spatial_scale(area: float, target: int, config: SegmentConfig | None = None) -> float:
+    """Metres per unit of the xyz descriptor columns: ``spatial_alpha`` x the expected
+    superpoint side ``sqrt(area / target)`` (area: :func:`surface_area`)."""
+    return _check_config(config).spatial_alpha * math.sqrt(max(area, 1e-6) / target)
 
 
 def _cluster_stage(

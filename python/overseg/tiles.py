@@ -125,18 +125,22 @@ class _Batch:
     xyz: np.ndarray
     ref: np.ndarray
     feats: np.ndarray | None
+    labels: np.ndarray | None = None  # semantic labels for the superpoint graph, when asked
 
     def select(self, mask: np.ndarray) -> _Batch:
-        return _Batch(self.xyz[mask], self.ref[mask], None if self.feats is None else self.feats[mask])
+        return _Batch(self.xyz[mask], self.ref[mask], None if self.feats is None else self.feats[mask],
+                      None if self.labels is None else self.labels[mask])  # fmt: skip
 
     @staticmethod
     def concat(parts: list[_Batch], n_feats: int) -> _Batch:
         if not parts:
             return _Batch(np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, n_feats)) if n_feats else None)
+        has_labels = all(p.labels is not None for p in parts)
         b = _Batch(
             np.concatenate([p.xyz for p in parts]),
             np.concatenate([p.ref for p in parts]),
             None if n_feats == 0 else np.concatenate([p.feats for p in parts]),
+            np.concatenate([p.labels for p in parts]) if has_labels else None,
         )
         order = np.argsort(b.ref, kind="stable")
         return b.select(order) if len(order) and (np.diff(b.ref) < 0).any() else b
@@ -157,8 +161,9 @@ def _cells_of(rect: tuple[float, float, float, float], tile_size: float) -> list
 class _MemorySource:
     """Points held in memory, sorted by tile; :meth:`subset` cuts what one task needs."""
 
-    def __init__(self, xyz: np.ndarray, feats: np.ndarray | None, tile_size: float, ref: np.ndarray | None = None):
-        self.xyz, self.feats, self.tile_size = xyz, feats, tile_size
+    def __init__(self, xyz: np.ndarray, feats: np.ndarray | None, tile_size: float, ref: np.ndarray | None = None,
+                 labels: np.ndarray | None = None):  # fmt: skip
+        self.xyz, self.feats, self.tile_size, self.labels = xyz, feats, tile_size, labels
         self.ref = np.arange(len(xyz), dtype=np.int64) if ref is None else ref
         idx = _tile_index(xyz[:, :2], tile_size)
         key = (idx[:, 1] << 32) + (idx[:, 0] & 0xFFFFFFFF) if len(xyz) else np.zeros(0, np.int64)
@@ -177,21 +182,24 @@ class _MemorySource:
         ids = [self._order[a:b] for c in _cells_of(rect, self.tile_size) if (s := self._spans.get(c)) for a, b in [s]]
         ids = np.sort(np.concatenate(ids)) if ids else np.zeros(0, np.int64)
         sel = ids[_in_rect(self.xyz[ids], rect)]
-        return _Batch(self.xyz[sel], self.ref[sel], None if self.feats is None else self.feats[sel])
+        return _Batch(self.xyz[sel], self.ref[sel], None if self.feats is None else self.feats[sel],
+                      None if self.labels is None else self.labels[sel])  # fmt: skip
 
     def subset(self, rect) -> _MemorySource:
         b = self.load(rect)
-        return _MemorySource(b.xyz, b.feats, self.tile_size, b.ref)
+        return _MemorySource(b.xyz, b.feats, self.tile_size, b.ref, b.labels)
 
     @property
     def n_feats(self) -> int:
         return 0 if self.feats is None else self.feats.shape[1]
 
 
-def _record_dtype(n_feats: int) -> np.dtype:
+def _record_dtype(n_feats: int, labels: bool = False) -> np.dtype:
     fields = [("xyz", "<f8", (3,)), ("ref", "<i8")]
     if n_feats:
         fields.append(("feats", "<f8", (n_feats,)))
+    if labels:
+        fields.append(("label", "<i8"))
     return np.dtype(fields)
 
 
@@ -203,17 +211,19 @@ class _SpillSource:
     tile_size: float
     n_feats: int
     files: dict = field(default_factory=dict)  # (iy, ix) -> [input numbers with points there]
+    labels: bool = False  # records carry a semantic label (for the superpoint graph)
 
     def path(self, file_no: int, cell: tuple[int, int]) -> str:
         return os.path.join(self.folder, f"f{file_no}_y{cell[0]}_x{cell[1]}.bin")
 
     def load(self, rect) -> _Batch:
-        dt = _record_dtype(self.n_feats)
+        dt = _record_dtype(self.n_feats, self.labels)
         parts = []
         for cell in _cells_of(rect, self.tile_size):
             for f in self.files.get(cell, ()):
                 rec = np.fromfile(self.path(f, cell), dtype=dt)
-                b = _Batch(rec["xyz"], rec["ref"], rec["feats"] if self.n_feats else None)
+                b = _Batch(rec["xyz"], rec["ref"], rec["feats"] if self.n_feats else None,
+                           rec["label"] if self.labels else None)  # fmt: skip
                 parts.append(b.select(_in_rect(b.xyz, rect)))
         return _Batch.concat(parts, self.n_feats)
 
@@ -397,6 +407,208 @@ def _first_labels(ref: np.ndarray, tiles: list) -> np.ndarray:
     return all_label[pos]
 
 
+# ------------------------------------------------------------------ pass 3: global levels and graph
+#
+# Why a third pass and not a by-product of passes 1/2: the region graph is over the *final*
+# finest superpoints, which exist only after the seam windows have replaced the first-pass
+# ones near the borders, and its cross-border edges need the final ids of the halo voxels
+# too. A pass over the tiles after the global ids are known reads each tile + halo once more
+# by path (as pass 1 does, so it streams, retries and resumes the same way) and hands the
+# driver only per-superpoint sums and region pairs. It costs one more voxelization, k-NN
+# and descriptor computation per tile, no clustering.
+#
+# Ownership: a voxel belongs to the tile whose core holds its first point (by point index:
+# every tile that loads the voxel loads all of its points and picks the same one). Sums come
+# from the voxels a tile owns; an edge of the voxel k-NN graph is counted by the tile that
+# owns both ends, or, across a border, by the one of the two owning tiles that comes first in
+# row-major order (both see the edge: one end is in the other's halo), so every edge of the
+# global voxel graph is counted exactly once.
+
+
+@dataclass
+class _IdsInMemory:
+    """Final finest ids of the points a task may load (in-memory runs), by ref."""
+
+    ref: np.ndarray  # sorted
+    ids: np.ndarray
+
+    def __call__(self, ref: np.ndarray) -> np.ndarray:
+        return self.ids[np.searchsorted(self.ref, ref)]
+
+
+@dataclass
+class _IdsFile:
+    """Final finest ids of every point (streamed runs): the memory-mapped ids file, by path."""
+
+    path: str
+
+    def __call__(self, ref: np.ndarray) -> np.ndarray:
+        return np.asarray(np.load(self.path, mmap_mode="r")[ref], np.int64)
+
+
+def _before(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-major (iy, ix) order of tile indices (columns x, y): a comes before b."""
+    return (a[:, 1] < b[:, 1]) | ((a[:, 1] == b[:, 1]) & (a[:, 0] < b[:, 0]))
+
+
+def _levels_task(source, cell: tuple[int, int], params: dict, lookup, result_path: str | None) -> dict:
+    """One tile's share of the global region graph of the finest superpoints (and, when
+    asked, of the superpoint graph statistics)."""
+    from ._pipeline import voxel_descriptors
+    from .config import DEFAULT_CONFIG
+    from .graph import partial_stats
+
+    ts = params["tile_size"]
+    batch = source.load(_tile_load_rect(cell, params))
+    idx = _tile_index(batch.xyz[:, :2], ts)
+    core = (idx[:, 0] == cell[1]) & (idx[:, 1] == cell[0])
+    if not core.any():
+        return _save(result_path, {"n": 0})
+    gid = lookup(batch.ref)
+    kw = params["segment"]
+    cfg = kw.get("config") or DEFAULT_CONFIG
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the fallback warning is issued once by the driver
+        vd = voxel_descriptors(batch.xyz, batch.feats, voxel_size=kw["voxel_size"], model=kw.get("model", DEFAULT_MODEL),
+                               k=kw.get("k"), config=cfg, threads=kw["threads"])  # fmt: skip
+    n, m = len(gid), len(vd.counts)
+    first = np.empty(m, np.int64)
+    first[vd.inverse[::-1]] = np.arange(n)[::-1]
+    vsp = gid[first]
+    own = core[first]
+    vtile = idx[first]
+    u, v = vd.edges[:, 0], vd.edges[:, 1]
+    counted = (own[u] & own[v]) | (own[u] & ~own[v] & _before(vtile[u], vtile[v])) | (
+        own[v] & ~own[u] & _before(vtile[v], vtile[u]))  # fmt: skip
+    edges = vd.edges[counted]
+    origin = np.asarray(params["origin"], np.float64)
+
+    o = np.flatnonzero(own)
+    ids, inv = np.unique(vsp[o], return_inverse=True)
+    inv = inv.reshape(-1)
+    k = len(ids)
+    w = vd.counts[o].astype(np.float64)
+
+    def sums(x: np.ndarray) -> np.ndarray:
+        return np.stack([np.bincount(inv, weights=w * x[:, c], minlength=k) for c in range(x.shape[1])], axis=1).reshape(k, -1)
+
+    cols = np.arange(vd.descriptors.shape[1])
+    out = {"n": k, "ids": ids.astype(np.int64), "weight": np.bincount(inv, weights=w, minlength=k),
+           "desc_sum": sums(vd.descriptors[o].astype(np.float64)), "xyz_sum": sums(vd.means[o] - origin),
+           "xyz_cols": cols[vd.xyz_columns] if vd.xyz_columns is not None else cols[:0], "xyz_weight": vd.xyz_weight,
+           "feat_cols": cols[vd.feature_columns] if vd.feature_columns is not None else cols[:0],
+           "feat_weight": vd.feature_weight}  # fmt: skip
+    if vd.features is not None:
+        out["feat_sum"] = sums(vd.features[o])
+        from ._pipeline import _robust_center_spread
+
+        med, spread = _robust_center_spread(vd.features[o]) if len(o) else (np.zeros(vd.features.shape[1]),) * 2
+        out.update(feat_median=med, feat_spread=spread, feat_count=len(o))
+    pa, pb = vsp[edges[:, 0]], vsp[edges[:, 1]]
+    cross = pa != pb
+    pa, pb = pa[cross], pb[cross]
+    smax = int(vsp.max()) + 1
+    key, cnt = np.unique(np.minimum(pa, pb) * smax + np.maximum(pa, pb), return_counts=True)
+    out["pairs"] = np.stack([key // smax, key % smax], axis=1).reshape(-1, 2)
+    out["boundary"] = cnt.astype(np.float64)
+    # the area of segment()'s default spatial scale: occupied area cells, each counted by the
+    # tile that holds its lower corner (its voxels are all loaded: the halo exceeds a cell)
+    ac = cfg.area_cell
+    cells = np.floor(vd.means / ac).astype(np.int64)
+    corner_tile = _tile_index(cells[:, :2] * ac + ac * 1e-6, ts)
+    mine = (corner_tile[:, 0] == cell[1]) & (corner_tile[:, 1] == cell[0])
+    out["area"] = float(len(np.unique(cells[mine], axis=0))) * ac * ac
+    if params.get("graph"):
+        g = partial_stats(batch.xyz[core] - origin, gid[core], vd.means - origin, vsp, edges,
+                          attributes=None if batch.feats is None else batch.feats[core],
+                          labels=None if batch.labels is None else batch.labels[core])  # fmt: skip
+        out.update({f"g_{name}": val for name, val in g.items()})
+    return _save(result_path, out)
+
+
+def _lname(c, graph: bool):
+    return f"{'graph' if graph else 'levels'}_y{c[0]}_x{c[1]}"
+
+
+@dataclass
+class _Levels:
+    """What pass 3 gives the driver: the parents of every coarser level and the graphs."""
+
+    parents: list
+    graphs: list | None
+
+
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    out = np.empty(values.shape[1])
+    for c in range(values.shape[1]):
+        order = np.argsort(values[:, c], kind="stable")
+        cum = np.cumsum(weights[order])
+        out[c] = values[order[np.searchsorted(cum, 0.5 * cum[-1])], c]
+    return out
+
+
+def _run_levels(source, cells, params: dict, results: _Results, lookup_for, n_sp: int, counts: list[int] | None,
+                *, scheduler, workers, progress, threads: int, attribute_names=None) -> _Levels:  # fmt: skip
+    """Pass 3 over ``cells`` and the global agglomeration of the finest superpoints."""
+    from ._pipeline import spatial_scale
+    from .config import DEFAULT_CONFIG
+    from .graph import graphs_from_partials
+    from .hierarchy import level_scales, nest, region_graph_from_sums
+
+    graph = bool(params.get("graph"))
+    todo = [c for c in cells if not results.done(_lname(c, graph))]
+    tasks = []
+    for c in todo:
+        rect = _tile_load_rect(c, params)
+        src = source.subset(rect)
+        mem = isinstance(src, _MemorySource)
+        tasks.append((Scatter(src) if mem else src, c, params, lookup_for(src), results.path(_lname(c, graph))))
+    run_tasks(_levels_task, tasks, scheduler=scheduler, workers=workers, progress=progress, desc="levels", unit="tile",
+              on_done=lambda i, v: results.put(_lname(todo[i], graph), v))
+    parts = [r for r in (results.get(_lname(c, graph)) for c in cells) if int(r["n"]) > 0]
+    parents: list = []
+    if counts is not None and len(counts) > 1 and n_sp > 0:
+        kw = params["segment"]
+        cfg = kw.get("config") or DEFAULT_CONFIG
+        ids = np.concatenate([p["ids"] for p in parts])
+        w = np.concatenate([p["weight"] for p in parts])
+        sums = np.concatenate([p["desc_sum"] for p in parts])
+        # the xyz and feature columns are affine in the voxel centroids and feature means, so
+        # their sums are rebuilt in one frame for all tiles: one spatial scale (segment()'s,
+        # for the whole scan at the finest count) and one standardisation of the features
+        head = parts[0]
+        xyz_cols = np.asarray(head["xyz_cols"], np.int64)
+        if len(xyz_cols):
+            scale = spatial_scale(sum(float(p["area"]) for p in parts), counts[0], cfg)
+            sums[:, xyz_cols] = np.concatenate([p["xyz_sum"] for p in parts]) * (float(head["xyz_weight"]) / scale)
+        fcols = np.asarray(head["feat_cols"], np.int64)
+        if len(fcols):
+            fs = np.concatenate([p["feat_sum"] for p in parts])
+            fw = np.array([float(p["feat_count"]) for p in parts])
+            med = _weighted_median(np.stack([p["feat_median"] for p in parts]), fw)
+            spread = _weighted_median(np.stack([p["feat_spread"] for p in parts]), fw)
+            sums[:, fcols] = float(head["feat_weight"]) * (fs - w[:, None] * med) / spread / math.sqrt(fs.shape[1])
+        xyz_cols = slice(int(xyz_cols[0]), int(xyz_cols[-1]) + 1) if len(xyz_cols) else None
+        pairs = np.concatenate([p["pairs"] for p in parts]).reshape(-1, 2)
+        bnd = np.concatenate([p["boundary"] for p in parts])
+        rg = region_graph_from_sums(ids, w, sums, pairs, bnd, n_regions=n_sp)
+        parents = nest(rg, counts[1:], size_exponent=cfg.size_exponent, boundary_weight=cfg.boundary_weight,
+                       feature_scales=level_scales(rg.features.shape[1], xyz_cols, counts), threads=threads)  # fmt: skip
+    graphs = None
+    if graph and n_sp > 0:
+        gparts = [{k[2:]: v for k, v in p.items() if k.startswith("g_")} for p in parts]
+        graphs = graphs_from_partials(gparts, n_sp, origin=params["origin"], parents=parents,
+                                      attribute_names=attribute_names)  # fmt: skip
+    return _Levels(parents, graphs)
+
+
+def _level_maps(parents: list, n_sp: int) -> list[np.ndarray]:
+    """Per level, the id of every finest superpoint (level 0: the identity)."""
+    from .hierarchy import compose
+
+    return compose(np.arange(n_sp, dtype=np.int64), parents)
+
+
 # ------------------------------------------------------------------ the driver
 
 
@@ -550,9 +762,30 @@ def _check_count(n_superpoints: Any) -> int | None:
     return None if n_superpoints is None else int(n_superpoints)
 
 
+def _check_levels(n_superpoints: Any, segment_kwargs: dict) -> tuple[int | None, list[int] | None]:
+    """(finest count, every level's count or None) of a tiled run."""
+    from .hierarchy import check_counts
+
+    reg = segment_kwargs.get("regularization")
+    if isinstance(reg, (list, tuple, np.ndarray)):
+        raise InputError("regularization: tiled runs take one value; nested levels come from a list of n_superpoints")
+    if isinstance(n_superpoints, (list, tuple, np.ndarray)):
+        counts = check_counts(n_superpoints, "n_superpoints")
+        if reg is not None:
+            raise InputError("n_superpoints/regularization: a list of counts and a regularization exclude each other")
+        return counts[0], counts
+    return _check_count(n_superpoints), None
+
+
+def _origin(cells: list[tuple[int, int]], ts: float) -> list[float]:
+    """The frame of every tile's coordinate sums: the corner of the first tile."""
+    iy, ix = min(cells) if cells else (0, 0)
+    return [ix * ts, iy * ts, 0.0]
+
+
 def segment_tiles(
     points: Any,
-    n_superpoints: int | None = None,
+    n_superpoints: int | Sequence[int] | None = None,
     *,
     tile_size: float = DEFAULT_TILE_SIZE,
     halo: float = DEFAULT_HALO,
@@ -564,16 +797,23 @@ def segment_tiles(
     progress: bool = False,
     stitch: bool = True,
     band: float | None = None,
+    return_graphs: bool = False,
+    graph_labels: Any = None,
+    feature_names: Sequence[str] | None = None,
     **segment_kwargs: Any,
-) -> np.ndarray:
+) -> Any:
     """Segment a large scan tile by tile into one global partition without seams.
 
     Parameters
     ----------
     points : (N, 3) or (N, 3 + C) array/tensor (extra columns are features)
-    n_superpoints : int, optional
+    n_superpoints : int or sequence of ints, optional
         Total target: every tile and border window gets the same count per point. Default:
-        the default resolution of :func:`overseg.segment`, counted per tile.
+        the default resolution of :func:`overseg.segment`, counted per tile. A strictly
+        decreasing list (finest first) gives nested levels with global ids: the finest is
+        the tiled partition, the coarser ones come from one agglomeration of the global
+        region graph of the finest superpoints (pass 3, :mod:`overseg.hierarchy`), so a
+        coarse superpoint may span tiles.
     tile_size, halo : float
         Tile edge and halo width in metres (snapped to multiples of ``voxel_size``).
     scheduler : see :mod:`overseg.executors` ("serial", "processes", "dask", an address, a Client)
@@ -591,12 +831,19 @@ def segment_tiles(
         superpoints stop at the borders.
     band : float, optional
         Half-width of the re-clustered border bands in metres (default ``2 * halo``).
+    return_graphs : bool
+        Also return the superpoint graph of every level (:mod:`overseg.graph`), built from
+        per-tile statistics over global ids (edges across tile borders included).
+    graph_labels : (N,) integer array, optional
+        Semantic labels for the graphs' majority label (negative = unlabelled).
+    feature_names : names of the feature columns in the graphs (default attr0, attr1, ...)
     **segment_kwargs
         Passed to :func:`overseg.segment` (model, k, resolution, regularization).
 
     Returns
     -------
-    (N,) int64 global ids 0..S-1; every point gets exactly one id.
+    (N,) int64 global ids 0..S-1 (every point gets exactly one id); with a list of counts a
+    list of those, finest first; with ``return_graphs`` a pair (ids, list of SuperpointGraph).
     """
     arr = as_array(points, "points")
     if arr.ndim != 2 or arr.shape[1] < 3:
@@ -613,7 +860,13 @@ def segment_tiles(
         f = f.astype(np.float64)
         feats = f if feats is None else np.concatenate([feats, f], axis=1)
     threads = check_threads(threads)
-    n_superpoints = _check_count(n_superpoints)
+    n_superpoints, counts = _check_levels(n_superpoints, segment_kwargs)
+    glab = None
+    if graph_labels is not None:
+        glab = as_array(graph_labels, "graph_labels")
+        if glab.shape != (n,) or not (np.issubdtype(glab.dtype, np.integer) or glab.size == 0):
+            raise InputError(f"graph_labels: expected ({n},) integer labels, got {describe(glab)}")
+        glab = glab.astype(np.int64)
     from .executors import check_scheduler
 
     check_scheduler(scheduler)
@@ -621,10 +874,12 @@ def segment_tiles(
         voxel_size = choose_voxel_size(xyz, model=segment_kwargs.get("model", DEFAULT_MODEL)) if n else 0.1
     ts, halo = _grid(tile_size, halo, voxel_size)
     if n == 0:
-        return np.zeros(0, dtype=np.int64)
+        empty = np.zeros(0, dtype=np.int64)
+        out = [empty] * len(counts) if counts else empty
+        return (out, []) if return_graphs else out
     params = _params(ts, halo, band, voxel_size, n_superpoints, n, segment_kwargs, threads)
     _check_fallback(params["segment"])
-    source = _MemorySource(xyz, feats, ts)
+    source = _MemorySource(xyz, feats, ts, labels=glab)
     results = _Results(None)
     cells, corners, offsets = _run_passes(source, sorted(source.counts()), params, results, scheduler=scheduler,
                                           workers=workers, progress=progress, stitch=stitch)
@@ -632,7 +887,16 @@ def segment_tiles(
     used = _assemble(labels, results, cells, corners, offsets)
     if (labels < 0).any():  # pragma: no cover - guarded by construction
         raise RuntimeError("segment_tiles: some points were not assigned to a tile")
-    return (np.cumsum(used) - 1)[labels]
+    final = (np.cumsum(used) - 1)[labels]
+    if counts is None and not return_graphs:
+        return final
+    n_sp = int(final.max()) + 1
+    params.update(graph=return_graphs, origin=_origin(cells, ts))
+    lv = _run_levels(source, cells, params, results, lambda src: _IdsInMemory(src.ref, final[src.ref]), n_sp, counts,
+                     scheduler=scheduler, workers=workers, progress=progress, threads=threads,
+                     attribute_names=feature_names)  # fmt: skip
+    out = [mp[final] for mp in _level_maps(lv.parents, n_sp)] if counts else final
+    return (out, lv.graphs) if return_graphs else out
 
 
 # ------------------------------------------------------------------ files and folders
@@ -700,6 +964,8 @@ class FilesReport:
     n_windows: int
     voxel_size: float
     skipped: bool = False  # everything was already done by an earlier run
+    level_superpoints: list = field(default_factory=list)  # per nested level (finest first), when asked
+    graph: str | None = None  # the superpoint graph file, when asked
 
     @property
     def ok(self) -> bool:
@@ -751,7 +1017,7 @@ def _spill(inp: _Input, file_no: int, source: _SpillSource, ts: float, names, ch
 
     from . import io
 
-    dt = _record_dtype(source.n_feats)
+    dt = _record_dtype(source.n_feats, source.labels)
     mine: dict = {}
     written: set = set()
     try:
@@ -759,6 +1025,7 @@ def _spill(inp: _Input, file_no: int, source: _SpillSource, ts: float, names, ch
             start = 0
             for pts in reader.chunk_iterator(int(chunk_size)):
                 xyz, feats = _chunk_xyz_feats(pts, reader.header, names)
+                labels = _chunk_labels(pts, reader.header) if source.labels else None
                 idx = _tile_index(xyz[:, :2], ts)
                 key = (idx[:, 1] << 32) + (idx[:, 0] & 0xFFFFFFFF)
                 order = np.argsort(key, kind="stable")
@@ -772,6 +1039,8 @@ def _spill(inp: _Input, file_no: int, source: _SpillSource, ts: float, names, ch
                     rec["ref"] = inp.base + start + sel
                     if source.n_feats:
                         rec["feats"] = feats[sel]
+                    if source.labels:
+                        rec["label"] = labels[sel]
                     path = source.path(file_no, cell)
                     with open(path, "ab") as f:
                         rec.tofile(f)
@@ -792,6 +1061,17 @@ def _spill(inp: _Input, file_no: int, source: _SpillSource, ts: float, names, ch
     for cell, c in mine.items():
         counts[cell] = counts.get(cell, 0) + c
         source.files.setdefault(cell, []).append(file_no)
+
+
+def _chunk_labels(las_points, header) -> np.ndarray:
+    """Semantic labels of a chunk for the superpoint graph: the LAS classification mapped
+    with the ``asprs-default`` map (what ``overseg segment --graph`` uses untiled)."""
+    from . import labelmaps
+
+    if "classification" not in header.point_format.dimension_names:
+        return np.full(len(las_points), -1, np.int64)
+    raw = np.asarray(las_points["classification"])
+    return np.asarray(labelmaps.get("asprs-default").apply(raw), np.int64)
 
 
 def _first_points(inp: _Input, chunk_size: int) -> np.ndarray:
@@ -842,7 +1122,7 @@ class _CopcFiles:
 def segment_files(
     inputs: Any,
     output: Any,
-    n_superpoints: int | None = None,
+    n_superpoints: int | Sequence[int] | None = None,
     *,
     tile_size: float = DEFAULT_TILE_SIZE,
     halo: float = DEFAULT_HALO,
@@ -857,6 +1137,7 @@ def segment_files(
     resume: bool = True,
     chunk_size: int = 1_000_000,
     keep_state: bool = False,
+    graph: str | os.PathLike | None = None,
     **segment_kwargs: Any,
 ) -> FilesReport:
     """Segment LAS/LAZ/COPC files (a file, a folder, a glob or a list) as one scan, streamed.
@@ -869,7 +1150,14 @@ def segment_files(
     missing or corrupt is reported in :attr:`FilesReport.errors` and the others still finish.
 
     ``features``: per-point dimensions of the files used as features (e.g. ("intensity",)).
-    ``n_superpoints``: total target over all files. Other parameters as :func:`segment_tiles`.
+    ``n_superpoints``: total target over all files; a strictly decreasing list gives nested
+    levels with ids global over all files (written as ``superpoint_0``, ``superpoint_1``, ...;
+    ``superpoint`` = the finest), from one agglomeration of the global region graph (pass 3).
+    ``graph``: also write the superpoint graph of every level of the whole job to this
+    ``.npz`` (:func:`overseg.graph.load_graphs`; majority labels from the LAS
+    classification, mapped with ``asprs-default``, except for COPC inputs). Pass 3 results
+    are kept in the state folder like those of passes 1 and 2, so a re-run skips them.
+    Other parameters as :func:`segment_tiles`.
     The scratch copy (coordinates, point index and features, 32 bytes per point + 8 per
     feature) and the results are removed after a complete run unless ``keep_state``.
     """
@@ -878,7 +1166,14 @@ def segment_files(
 
     check_scheduler(scheduler)
     threads = check_threads(threads)
-    n_superpoints = _check_count(n_superpoints)
+    n_superpoints, level_counts = _check_levels(n_superpoints, segment_kwargs)
+    graph_path = None
+    if graph is not None:
+        if not isinstance(graph, (str, os.PathLike)) or not os.fspath(graph).lower().endswith(".npz"):
+            raise InputError(f"graph: expected a .npz path, got {graph!r}")
+        graph_path = Path(os.path.abspath(graph))
+        if not graph_path.parent.is_dir():
+            raise InputError(f"graph: directory {graph_path.parent} does not exist")
     if isinstance(chunk_size, bool) or int(chunk_size) != chunk_size or chunk_size < 1:
         raise InputError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
     names = tuple(features or ())
@@ -922,8 +1217,8 @@ def segment_files(
     settings = {
         "version": STATE_VERSION,
         "inputs": [(i.path, os.path.getsize(i.path), os.stat(i.path).st_mtime_ns) for i in inputs_ok],
-        "tile_size": tile_size, "halo": halo, "band": band, "voxel_size": voxel_size, "n_superpoints": n_superpoints,
-        "features": names, "stitch": stitch, "segment": {k: str(v) for k, v in sorted(segment_kwargs.items())},
+        "tile_size": tile_size, "halo": halo, "band": band, "voxel_size": voxel_size, "n_superpoints": level_counts or n_superpoints,
+        "graph": graph_path is not None, "features": names, "stitch": stitch, "segment": {k: str(v) for k, v in sorted(segment_kwargs.items())},
     }
     shash = _settings_hash(settings)
     manifest_path = state / "manifest.json"
@@ -938,10 +1233,13 @@ def segment_files(
         manifest = {"settings_hash": shash, "settings": settings, "outputs": {}}
     state.mkdir(parents=True, exist_ok=True)
     done_outputs = manifest.get("outputs", {})
-    if inputs_ok and all(done_outputs.get(i.path) == targets[i.path] and Path(targets[i.path]).exists() for i in inputs_ok):
+    if inputs_ok and all(done_outputs.get(i.path) == targets[i.path] and Path(targets[i.path]).exists() for i in inputs_ok) \
+            and (graph_path is None or manifest.get("graph") == str(graph_path) and graph_path.exists()):
         plan = manifest["plan"]
         return FilesReport({i.path: targets[i.path] for i in inputs_ok}, errors, n_total, int(plan["n_superpoints"]),
-                           int(plan["n_tiles"]), int(plan["n_windows"]), float(plan["voxel_size"]), skipped=True)
+                           int(plan["n_tiles"]), int(plan["n_windows"]), float(plan["voxel_size"]), skipped=True,
+                           level_superpoints=list(plan.get("levels", [])),
+                           graph=None if graph_path is None else str(graph_path))  # fmt: skip
     if not inputs_ok:
         return FilesReport({}, errors, 0, 0, 0, 0, float(voxel_size or 0.0))
 
@@ -958,7 +1256,7 @@ def segment_files(
         files: dict = {}
         shutil.rmtree(state / "points", ignore_errors=True)
         (state / "points").mkdir()
-        spill = _SpillSource(str(state / "points"), ts, len(names), files)
+        spill = _SpillSource(str(state / "points"), ts, len(names), files, labels=graph_path is not None)
         good = []
         for no, inp in enumerate(inputs_ok):
             try:
@@ -983,7 +1281,7 @@ def segment_files(
     if copc_mode:
         source = _CopcFiles([(_CopcSource(i.path, i.base, names), i.mins, i.maxs) for i in good], len(names))
     else:
-        source = _SpillSource(str(state / "points"), ts, len(names), files)
+        source = _SpillSource(str(state / "points"), ts, len(names), files, labels=graph_path is not None)
     cells = [(a, b) for a, b, c in plan["cells"] if c > 0]
 
     params = _params(ts, hl, band, voxel, n_superpoints, n_good, segment_kwargs, threads)
@@ -999,6 +1297,22 @@ def segment_files(
     remap = (np.cumsum(used) - 1).astype(dtype)
     n_sp = int(used.sum())
     plan.update(n_superpoints=n_sp, n_tiles=len(cells), n_windows=len(corners))
+    maps = None
+    lv = None
+    if (level_counts is not None or graph_path is not None) and n_sp:
+        # pass 3 reads the final finest ids by path: compact them in place first
+        for a in range(0, len(ids), 1 << 22):
+            blk = np.asarray(ids[a : a + (1 << 22)])
+            ids[a : a + (1 << 22)] = np.where(blk >= 0, remap[np.maximum(blk, 0)], -1)
+        ids.flush()
+        remap = None
+        params.update(graph=graph_path is not None, origin=_origin(cells, ts))
+        ids_file = _IdsFile(str(state / "ids.npy"))
+        lv = _run_levels(source, cells, params, results, lambda src: ids_file, n_sp, level_counts, scheduler=scheduler,
+                         workers=workers, progress=progress, threads=threads, attribute_names=names)  # fmt: skip
+        if level_counts is not None:
+            maps = _level_maps(lv.parents, n_sp)
+            plan["levels"] = [int(mp.max()) + 1 if len(mp) else 0 for mp in maps]
     manifest["plan"] = plan
     _write_json(manifest_path, manifest)
 
@@ -1006,7 +1320,7 @@ def segment_files(
     for inp in good:
         target = targets[inp.path]
         try:
-            _write_output(inp, target, ids, remap, chunk_size, io)
+            _write_output(inp, target, ids, remap, chunk_size, io, maps)
         except InputError as exc:
             errors[inp.path] = str(exc)
             continue
@@ -1014,15 +1328,28 @@ def segment_files(
         manifest["outputs"][inp.path] = target
         _write_json(manifest_path, manifest)
     del ids
+    if graph_path is not None and lv is not None and lv.graphs is not None:
+        from .graph import save_graphs
+
+        tmp = graph_path.with_name(f".{graph_path.stem}.{os.getpid()}.partial.npz")
+        save_graphs(tmp, lv.graphs)
+        os.replace(tmp, graph_path)
+        manifest["graph"] = str(graph_path)
+        _write_json(manifest_path, manifest)
     if not errors and not keep_state:
         for sub in ("points", "results", "ids.npy"):
             p = state / sub
             shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-    return FilesReport(outputs, errors, n_good, n_sp, len(cells), len(corners), voxel)
+    return FilesReport(outputs, errors, n_good, n_sp, len(cells), len(corners), voxel,
+                       level_superpoints=list(plan.get("levels", [])),
+                       graph=str(graph_path) if graph_path is not None and manifest.get("graph") else None)  # fmt: skip
 
 
-def _write_output(inp: _Input, target: str, ids: np.ndarray, remap: np.ndarray, chunk_size: int, io) -> None:
-    """Stream the input again and write it with its ids, chunk by chunk, in its point order."""
+def _write_output(inp: _Input, target: str, ids: np.ndarray, remap: np.ndarray | None, chunk_size: int, io,
+                  maps: list | None = None) -> None:  # fmt: skip
+    """Stream the input again and write it with its ids, chunk by chunk, in its point order
+    (``remap``: compaction of the ids, None when already compact; ``maps``: per level, the
+    id of every finest superpoint, written as ``superpoint_0``, ``superpoint_1``, ...)."""
     writer = None
     start = inp.base
     try:
@@ -1030,9 +1357,12 @@ def _write_output(inp: _Input, target: str, ids: np.ndarray, remap: np.ndarray, 
             sp = ids[start : start + len(chunk)]
             if (sp < 0).any():  # pragma: no cover - guarded by construction
                 raise RuntimeError(f"overseg.tiles: {inp.path}: points without a superpoint")
+            sp = np.asarray(sp, np.int64) if remap is None else remap[sp]
+            for lvl, mp in enumerate(maps or ()):
+                chunk.attributes[f"superpoint_{lvl}"] = mp[sp].astype(np.uint32)
             if writer is None:
                 writer = io.LasWriter(target, chunk)
-            writer.write(chunk, remap[sp].astype(np.uint32))
+            writer.write(chunk, sp.astype(np.uint32))
             start += len(chunk)
         if writer is None:
             raise InputError(f"{inp.path}: no points")
