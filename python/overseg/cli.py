@@ -387,10 +387,13 @@ def _check_streamed_segment(args) -> None:
 
     if args.picture is not None:
         raise CliError("--picture is not available for streamed (tiled LAS/LAZ, folder) inputs")
-    if isinstance(args.n_superpoints, list) or args.graph is not None or args.colorize:
-        raise CliError("several --n-superpoints levels, --graph and --colorize need one untiled input "
-                       "(streamed tiles write the finest level only)")
+    if args.colorize:
+        raise CliError("--colorize needs one untiled input (streamed tiles write the superpoint fields only)")
     paths = _expand_inputs(args.input)
+    if args.graph is not None:
+        if not args.graph.lower().endswith(".npz"):
+            raise CliError(f"--graph: expected a .npz path, got {args.graph!r}")
+        check_output_file(args.graph, "--graph", inputs=[*paths, args.output], superpoints=False)
     if not paths:
         raise CliError(f"IN: no LAS/LAZ files match {' '.join(args.input)}")
     out = Path(args.output)
@@ -431,8 +434,6 @@ def _check_segment(args) -> None:
         if not args.graph.lower().endswith(".npz"):
             raise CliError(f"--graph: expected a .npz path, got {args.graph!r}")
         check_output_file(args.graph, "--graph", inputs=[inp, args.output], superpoints=False)
-    if args.tile_size is not None and (isinstance(args.n_superpoints, list) or args.graph is not None):
-        raise CliError("--tile-size: several --n-superpoints levels and --graph need an untiled run (tiled hierarchies are not supported yet)")
     check_scheduler(args.scheduler)
     _check_model_arg(args.model)
     cap_threads(args)
@@ -511,13 +512,16 @@ def _cmd_segment_files(args, t0: float) -> int:
             progress=not args.quiet,
             stitch=args.seams,
             resume=not args.fresh,
+            graph=args.graph,
         )
     for msg in rep.errors.values():
         print(f"overseg segment: error: {msg}", file=sys.stderr)
     done = "already done, " if rep.skipped else ""
+    what = " / ".join(str(c) for c in rep.level_superpoints) + " nested" if rep.level_superpoints else str(rep.n_superpoints)
     print(
-        f"{len(rep.outputs)} of {len(paths)} files, {rep.n_points} points -> {rep.n_superpoints} superpoints "
+        f"{len(rep.outputs)} of {len(paths)} files, {rep.n_points} points -> {what} superpoints "
         f"({rep.n_tiles} tiles, {rep.voxel_size:g} m voxels) {done}in {time.perf_counter() - t0:.2f} s -> {args.output}"
+        + (f", graph -> {rep.graph}" if rep.graph else "")
     )
     return EXIT_USAGE if rep.errors else 0
 
@@ -542,7 +546,7 @@ def _cmd_segment(args) -> int:
         if args.tile_size is not None:
             from .tiles import segment_tiles
 
-            ids = segment_tiles(
+            out = segment_tiles(
                 cloud.xyz,
                 args.n_superpoints,
                 tile_size=args.tile_size,
@@ -555,7 +559,13 @@ def _cmd_segment(args) -> int:
                 threads=1 if args.threads == 0 else args.threads,
                 progress=not args.quiet,
                 stitch=args.seams,
+                return_graphs=args.graph is not None,
+                graph_labels=_labels_from(cloud, "auto") if args.graph is not None else None,
+                feature_names=feat_names,
             )
+            if args.graph is not None:
+                out, tiled_graphs = out
+            ids = out[0] if levels else out
         else:
             out = segment(
                 cloud.xyz,
@@ -571,24 +581,27 @@ def _cmd_segment(args) -> int:
                 det = out
                 out = det.labels
             ids = out[0] if levels else out
-            if levels:
-                for lvl, lab in enumerate(out):
-                    cloud.attributes[f"superpoint_{lvl}"] = lab.astype(np.uint32)
+        if levels:
+            for lvl, lab in enumerate(out):
+                cloud.attributes[f"superpoint_{lvl}"] = lab.astype(np.uint32)
     if args.colorize:
         from .colorize import colorize
 
         cloud = colorize(cloud, ids, bits=_color_bits(args.output), threads=args.threads)
     s = int(ids.max()) + 1 if len(ids) else 0
     if args.tile_size is not None and args.n_superpoints is not None:
-        note = _tiled_count_note(args.n_superpoints, s, n)
+        note = _tiled_count_note(args.n_superpoints[0] if levels else args.n_superpoints, s, n)
         if note:
             _warn_line(note)
     io.write(args.output, cloud, superpoints=ids)
-    if det is not None:
+    if args.graph is not None:
         from .graph import graphs_from_details, save_graphs
 
-        graphs = graphs_from_details(det, cloud.xyz, attributes=feats, attribute_names=feat_names,
-                                     labels=_labels_from(cloud, "auto"))  # fmt: skip
+        if det is not None:
+            graphs = graphs_from_details(det, cloud.xyz, attributes=feats, attribute_names=feat_names,
+                                         labels=_labels_from(cloud, "auto"))  # fmt: skip
+        else:
+            graphs = tiled_graphs
         save_graphs(args.graph, graphs)
     if args.picture:
         from .render import render_bev
@@ -598,7 +611,7 @@ def _cmd_segment(args) -> int:
     counts = [int(x.max()) + 1 if len(x) else 0 for x in (out if levels else [ids])]
     what = " / ".join(str(c) for c in counts) + (" nested" if levels else "")
     print(f"{n} points -> {what} superpoints ({voxel:g} m voxels) in {time.perf_counter() - t0:.2f} s -> {args.output}"
-          + (f", graph -> {args.graph}" if det is not None else ""))  # fmt: skip
+          + (f", graph -> {args.graph}" if args.graph is not None else ""))  # fmt: skip
     return 0
 
 
