@@ -371,7 +371,10 @@ def test_cli_levels_graph_and_render(tmp_path, scene):
     with pytest.raises(SystemExit) as exc:  # argparse: the usage error exits with code 2
         main(["segment", str(src), "-o", str(out), "--n-superpoints", "100,400", "--model", "none"])
     assert exc.value.code == 2
-    assert main(["segment", str(src), "-o", str(out), "--n-superpoints", "400,100", "--tile-size", "20", "--model", "none"]) == 2
+    # tiled (streamed) runs make nested levels too (tests/test_tiled_hierarchy.py covers them)
+    assert main(["segment", str(src), "-o", str(out), "--n-superpoints", "400,100", "--tile-size", "20", "--model", "none",
+                 "--scheduler", "serial", "-q"]) == 0  # fmt: skip
+    assert int(io.read(out).attributes["superpoint_1"].max()) + 1 == 100
     assert main(["segment", str(src), "-o", str(out), "--graph", str(tmp_path / "g.txt"), "--model", "none"]) == 2
 
 

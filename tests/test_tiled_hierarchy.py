@@ -213,6 +213,21 @@ def test_streamed_files_through_the_cli(scene, tmp_path, capsys):
     assert "already done" in capsys.readouterr().out
 
 
+def test_in_memory_tiled_cli_run_with_graph(scene, tmp_path):
+    """A non-LAS input with --tile-size goes through segment_tiles: levels and graph too."""
+    from overseg.cli import main
+
+    src, out, gpath = tmp_path / "scan.npz", tmp_path / "out.npz", tmp_path / "g.npz"
+    io.write(src, io.PointCloud(scene.xyz, {"intensity": scene.attributes["intensity"]}))
+    assert main(["segment", str(src), "-o", str(out), "--tile-size", str(TILE), "--halo", str(HALO), "--voxel-size",
+                 str(VOXEL), "--model", "none", "--n-superpoints", "600,150", "--graph", str(gpath), "--scheduler",
+                 "serial", "-q"]) == 0  # fmt: skip
+    back = io.read(out)
+    graphs = load_graphs(gpath)
+    assert [g.n_superpoints for g in graphs] == [int(back.attributes[f"superpoint_{lvl}"].max()) + 1 for lvl in (0, 1)]
+    assert graphs[0].attribute_names == ("intensity",)
+
+
 def test_streamed_resume_reuses_level_results(scene, tmp_path, monkeypatch):
     from overseg import tiles
 
