@@ -185,11 +185,11 @@ def test_default_model_falls_back_loudly(scene):
     except (ImportError, FileNotFoundError, AttributeError):
         available = False
     if available:
-        det = segment(xyz[:5000], 20, return_details=True)
+        det = segment(xyz[:5000], 20, model="default", return_details=True)
         assert det.mode == "model"
         return
     with pytest.warns(RuntimeWarning, match="falling back to geometric"):
-        det = segment(xyz[:5000], 20, return_details=True)
+        det = segment(xyz[:5000], 20, model="default", return_details=True)
     assert det.mode == "geometric"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
