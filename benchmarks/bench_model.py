@@ -191,7 +191,7 @@ def card(args, argv) -> int:
     cmd = "python benchmarks/bench_model.py " + " ".join(argv if argv is not None else sys.argv[1:])
     lines = [
         "",
-        f"## bench_model --card: learned ({args.model}) vs geometric on the held-back {args.split.upper()} files",
+        f"## bench_model --card: learned (model='{args.model}') vs geometric on the held-back {args.split.upper()} files",
         "",
         f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         f"- machine: {_machine()}",
