@@ -242,3 +242,34 @@ def test_cli_folder_command(tile_folder, tmp_path, capsys):
     assert rep.ok
     one = str(tile_folder / sorted(os.listdir(tile_folder))[0])
     assert main(["segment", one, "-o", str(tmp_path / "x.las"), "--fresh"]) == 2  # --fresh needs a streamed run
+
+
+def test_copc_levels_and_graph_carry_majority_labels(shared_data, tmp_path, monkeypatch):
+    """COPC tile reads carry the labels too: the graph of a COPC run equals the graph of the
+    same points streamed from a plain LAZ copy, majority labels included. lone-star is all
+    class 0 (never classified, unlabelled), so the label of a chunk is derived from its
+    intensity here, the same way for both readers."""
+    src_path = shared_data / "formats" / "lone-star.copc.laz"
+    if not src_path.exists():
+        pytest.skip("lone-star.copc.laz absent")
+    pytest.importorskip("lazrs")
+    import overseg.tiles as tiles_mod
+    from overseg.graph import load_graphs
+
+    monkeypatch.setattr(tiles_mod, "_chunk_labels",
+                        lambda pts, header: (np.asarray(pts["intensity"]).astype(np.int64) // 64) % 4)
+    src = io.read(src_path)
+    plain = tmp_path / "plain.laz"
+    io.write(plain, src)
+    counts = [2000, 400]
+    a = segment_files(src_path, tmp_path / "copc", counts, tile_size=12.0, halo=1.0, scheduler="serial",
+                      graph=tmp_path / "copc.npz", **KW)
+    b = segment_files(plain, tmp_path / "plain", counts, tile_size=12.0, halo=1.0, scheduler="serial",
+                      graph=tmp_path / "plain.npz", **KW)
+    assert a.ok and b.ok
+    ga, gb = load_graphs(tmp_path / "copc.npz"), load_graphs(tmp_path / "plain.npz")
+    assert len(ga) == len(gb) == 2
+    for x, y in zip(ga, gb):
+        assert x.majority_label is not None and len(np.unique(x.majority_label)) > 1
+        np.testing.assert_array_equal(x.majority_label, y.majority_label)
+        np.testing.assert_array_equal(x.edge_index, y.edge_index)

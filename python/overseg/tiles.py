@@ -238,6 +238,7 @@ class _CopcSource:
     path: str
     base: int
     feature_names: tuple = ()
+    labels: bool = False  # carry the mapped classification (for the superpoint graph)
 
     @property
     def n_feats(self) -> int:
@@ -254,13 +255,16 @@ class _CopcSource:
             nodes = copc.load_octree_for_query(reader.source, reader.copc_info, reader.root_page, query_bounds=bounds)
             nodes = sorted((n for n in nodes if n.point_count > 0), key=lambda n: n.offset)
             if not nodes:
-                return _Batch.concat([], self.n_feats)
+                empty = _Batch.concat([], self.n_feats)
+                empty.labels = np.zeros(0, np.int64) if self.labels else None
+                return empty
             # the points come back node after node in offset order (the file's point order)
             pts = reader._fetch_and_decompress_points_of_nodes(nodes)
             ref = np.concatenate([np.arange(starts[n.offset], starts[n.offset] + n.point_count) for n in nodes]) + self.base
+            labels = _chunk_labels(pts, reader.header) if self.labels else None
         xyz = np.stack([np.asarray(pts.x, np.float64), np.asarray(pts.y, np.float64), np.asarray(pts.z, np.float64)], axis=1)
         feats = _feature_columns(pts, self.feature_names)
-        b = _Batch(xyz, ref.astype(np.int64), feats)
+        b = _Batch(xyz, ref.astype(np.int64), feats, labels)
         return b.select(_in_rect(xyz, rect))
 
     def subset(self, rect) -> _CopcSource:
@@ -1279,7 +1283,8 @@ def segment_files(
     good = [inputs_ok[i] for i in plan["good"]]
     n_good = sum(i.count for i in good)
     if copc_mode:
-        source = _CopcFiles([(_CopcSource(i.path, i.base, names), i.mins, i.maxs) for i in good], len(names))
+        source = _CopcFiles([(_CopcSource(i.path, i.base, names, labels=graph_path is not None), i.mins, i.maxs)
+                             for i in good], len(names))
     else:
         source = _SpillSource(str(state / "points"), ts, len(names), files, labels=graph_path is not None)
     cells = [(a, b) for a, b, c in plan["cells"] if c > 0]
