@@ -76,6 +76,12 @@ def write_scene(path: Path, ref_path: Path, n_total: int, piece: int) -> float:
     return time.perf_counter() - t0
 
 
+def io_chunks(path: Path):
+    from overseg import io
+
+    return io.iter_chunks(path, 5_000_000)
+
+
 def run_monitored(cmd: list[str], env: dict) -> dict:
     """Run ``cmd``; wall time, its exit code and the peak RSS of it and of each child (bytes)."""
     import psutil
@@ -123,6 +129,8 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tile-size", type=float, default=200.0)
     ap.add_argument("--keep", default=None, help="folder for the files (kept); default a temporary folder")
+    ap.add_argument("--levels", default=None, metavar="N1,N2,...",
+                    help="also a streamed run with nested levels and --graph (pass 3), next to the plain one")
     ap.add_argument("--no-append", action="store_true")
     use_overseg()
     args = ap.parse_args()
@@ -143,12 +151,22 @@ def main() -> int:
         tiled = run_monitored([py, "-m", "overseg", "segment", str(big), "-o", str(work / "out"), "--model", "none",
                                "--tile-size", f"{args.tile_size:g}", "--workers", str(args.workers), "-q"], env)
         print(tiled["out"], flush=True)
+        nested = None
+        if args.levels:
+            shutil.rmtree(work / "out_levels", ignore_errors=True)
+            nested = run_monitored([py, "-m", "overseg", "segment", str(big), "-o", str(work / "out_levels"), "--model",
+                                    "none", "--tile-size", f"{args.tile_size:g}", "--workers", str(args.workers),
+                                    "--n-superpoints", args.levels, "--graph", str(work / "graph.npz"), "-q"], env)
+            print(nested["out"], flush=True)
+            if nested["rc"]:
+                print("the nested run failed", file=sys.stderr)
+                return 1
+            n_lv = sum(len(c) for c in io_chunks(work / "out_levels" / "big.laz"))
+            assert n_lv == args.points, (n_lv, args.points)
         if in_mem["rc"] or tiled["rc"]:
             print("a run failed", file=sys.stderr)
             return 1
-        from overseg import io
-
-        n_out = sum(len(c) for c in io.iter_chunks(work / "out" / "big.laz", 5_000_000))
+        n_out = sum(len(c) for c in io_chunks(work / "out" / "big.laz"))
         assert n_out == args.points, (n_out, args.points)
     finally:
         if not args.keep:
@@ -166,12 +184,18 @@ def main() -> int:
         f"{per_big:.2f} | {per_big / per_ref:.2f} | {tiled['driver'] / gib:.2f} | "
         f"{', '.join(f'{w / gib:.2f}' for w in tiled['workers'])} | {tiled['total'] / gib:.2f} |",
     ]
+    if nested is not None:
+        per_lv = nested["wall"] / (args.points / 1e6)
+        rows.append(f"| streamed + levels {args.levels} + graph | {args.points / 1e6:g}M | {nested['wall']:.1f} | "
+                    f"{per_lv:.2f} | {per_lv / per_ref:.2f} | {nested['driver'] / gib:.2f} | "
+                    f"{', '.join(f'{w / gib:.2f}' for w in nested['workers'])} | {nested['total'] / gib:.2f} |")
     table = "\n".join(rows)
     print(table)
     if not args.no_append:
         append_results(f"Streamed tiles: {args.points / 1e6:g}M-point LAZ",
                        f"python benchmarks/bench_tiles.py --points {args.points} --reference {args.reference} "
-                       f"--workers {args.workers} --tile-size {args.tile_size:g}",
+                       f"--workers {args.workers} --tile-size {args.tile_size:g}"
+                       + (f" --levels {args.levels}" if args.levels else ""),
                        "Geometric mode, features auto (intensity), seam pass on, LAZ in and out; every output point "
                        "counted.", table)
     return 0

@@ -51,7 +51,8 @@ RUNS = {
     "ablation.py": ["--help"],
     "bench_seams.py": ["--synthetic", "20000", "--no-shared", "--threads", "1", "--no-append"],
     "bench_tiled_hierarchy.py": ["--points", "20000", "--tile-size", "20", "--levels", "300,60", "--no-append"],
-    "bench_tiles.py": ["--points", "20000", "--reference", "20000", "--workers", "1", "--tile-size", "20", "--no-append"],
+    "bench_tiles.py": ["--points", "20000", "--reference", "20000", "--workers", "1", "--tile-size", "20", "--levels", "200,50",
+                       "--no-append"],
 }
 
 
