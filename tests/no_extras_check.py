@@ -53,10 +53,16 @@ def main(work: Path) -> None:
     geometric = overseg.segment(xyz, model=None, threads=1)
     assert geometric.shape == (len(xyz),) and geometric.min() == 0 and geometric.max() > 10
 
-    # the learned default falls back to geometric mode and says what to install
+    # the default (geometric mode) needs no extra and warns nothing; the bundled learned
+    # encoder falls back to geometric mode and says what to install
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        fallback = overseg.segment(xyz, threads=1)
+        default = overseg.segment(xyz, threads=1)
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in caught]
+    assert np.array_equal(default, geometric)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fallback = overseg.segment(xyz, model="default", threads=1)
     messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
     assert any('pip install "overseg[learned]"' in m for m in messages), messages
     assert np.array_equal(fallback, geometric)
@@ -93,7 +99,7 @@ def main(work: Path) -> None:
                                     label_field=None, threads=1)
     assert {r["method"] for r in res["summary"]} == {"overseg-geometric", "grid", "vccs"}, res["summary"]
 
-    # the CLI: --help, geometric segment of a file, learned default falling back, train refused
+    # the CLI: --help, geometric segment of a file, --model default falling back, train refused
     overseg.cli.build_parser()  # imports every CLI module
     assert not _loaded_optional(), _loaded_optional()
     r = _cli("--help")
@@ -109,6 +115,8 @@ def main(work: Path) -> None:
     ids = back.attributes["superpoint"]
     assert ids.min() == 0 and len(np.unique(ids)) == ids.max() + 1 > 10
     r = _cli("segment", str(src), "-o", str(work / "default_sp.laz"), "--threads", "1")
+    assert r.returncode == 0 and "overseg[learned]" not in r.stderr, r.stderr  # the default is geometric
+    r = _cli("segment", str(src), "-o", str(work / "learned_sp.laz"), "--model", "default", "--threads", "1")
     assert r.returncode == 0 and 'pip install "overseg[learned]"' in r.stderr, r.stderr
     r = _cli("train", str(work / "no_dataset"), "-o", str(work / "run"))
     assert r.returncode == 2 and 'pip install "overseg[learned]"' in r.stderr and "Traceback" not in r.stderr, r.stderr
