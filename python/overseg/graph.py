@@ -595,21 +595,9 @@ def superpoint_graphs(
             lab_idx = lab_idx - 1  # unlabelled -> -1
             classes = classes[1:]
         n_classes = max(len(classes), 1)
-    pars = []
-    sizes = [s]
-    for lvl, p in enumerate(parents):
-        pa = _ids(p, f"parents[{lvl}]", sizes[-1])
-        sizes.append(int(pa.max()) + 1 if len(pa) else 0)
-        pars.append(pa)
-
+    pars = _check_parents(parents, s)
     st = _finest_stats(rel, nl[nop], s, nxyz, nl, e, attr, lab_idx, n_classes)
-    out = []
-    for lvl in range(len(pars) + 1):
-        par = pars[lvl] if lvl < len(pars) else None
-        out.append(_graph_from_stats(st, origin, names, classes, n_classes, lvl, par))
-        if par is not None:
-            st = _coarser_stats(st, par, n_classes)
-    return out
+    return _graphs_of_levels(st, origin, names, classes, n_classes, pars)
 
 
 def partial_stats(
@@ -696,16 +684,26 @@ def graphs_from_partials(
     if len(names) != c:
         raise InputError(f"attribute_names: expected {c} names, got {len(names)}")
     org = np.asarray(origin, dtype=np.float64).reshape(3)
+    return _graphs_of_levels(st, org, names, classes, n_classes, _check_parents(parents, s))
+
+
+def _check_parents(parents, n_finest: int) -> list:
+    """Validated parent arrays, level by level (each indexes the previous level's ids)."""
     pars = []
-    size = s
+    size = n_finest
     for lvl, p in enumerate(parents):
         pa = _ids(p, f"parents[{lvl}]", size)
         size = int(pa.max()) + 1 if len(pa) else 0
         pars.append(pa)
+    return pars
+
+
+def _graphs_of_levels(st, origin, names, classes, n_classes: int, pars: list) -> list:
+    """One graph per level from the finest level's statistics, coarsened through ``pars``."""
     out = []
     for lvl in range(len(pars) + 1):
         par = pars[lvl] if lvl < len(pars) else None
-        out.append(_graph_from_stats(st, org, names, classes, n_classes, lvl, par))
+        out.append(_graph_from_stats(st, origin, names, classes, n_classes, lvl, par))
         if par is not None:
             st = _coarser_stats(st, par, n_classes)
     return out
