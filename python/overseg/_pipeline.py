@@ -260,7 +260,7 @@ def resolve_model(model: Any, *, caller: str = "overseg.segment", stacklevel: in
         if not (isinstance(model, str) and model == "default"):
             raise InputError(f"model: could not load {model!r}: {exc}") from None
         warnings.warn(
-            f"{caller}: the default learned model is not available ({type(exc).__name__}: {exc}); "
+            f"{caller}: the bundled learned model is not available ({type(exc).__name__}: {exc}); "
             "falling back to geometric descriptors (model=None)",
             RuntimeWarning,
             stacklevel=stacklevel,
@@ -777,10 +777,11 @@ def segment(
         Edge of the voxels the graph is built on (metres). Points in one voxel share an id.
         None (default): :func:`choose_voxel_size` -- chosen from the point density in
         geometric mode, the encoder's grid with a learned model.
-    model : "default", None, path or module
-        "default": the bundled learned encoder (falls back to geometric descriptors with a
-        RuntimeWarning when unavailable); None/"none": geometric descriptors; a checkpoint
-        path or an ``nn.Module``: that encoder.
+    model : None (the default), "default", path or module
+        None/"none": geometric descriptors (the default: on held-back scans the bundled
+        encoder does not beat them, see the model card); "default": the bundled learned
+        encoder (falls back to geometric descriptors with a RuntimeWarning when
+        unavailable); a checkpoint path or an ``nn.Module``: that encoder.
     features : (N,) or (N, C) array, optional
         Per-point attributes (intensity, rgb, ...); standardised per column.
     threads : int

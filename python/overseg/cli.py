@@ -363,7 +363,7 @@ def _add_segment(sub) -> None:
     p.add_argument("-o", "--output", metavar="OUT", required=True, help="output file (format from the extension), or a folder for several LAS/LAZ inputs")
     p.add_argument("--n-superpoints", type=_level_counts, default=None, metavar="N[,N...]", help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of surface. Several strictly decreasing counts (e.g. 20000,4000,1000) give nested levels from one run, written as superpoint_0, superpoint_1, ... ('superpoint' = the finest)")
     p.add_argument("--graph", metavar="OUT.npz", default=None, help="also write the superpoint graph of every level (overseg.graph.load_graphs reads it)")
-    p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m, in geometric mode; the model's grid, 0.2 m for the bundled one, in learned mode)")
+    p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="S", help="voxel size in metres (default: from the point density, 0.1-0.3 m, in geometric mode and with the bundled hybrid encoder; a PTv3-family checkpoint's own grid)")
     p.add_argument("--model", type=_model_arg, default=_default_model(), metavar="PATH|none|default", help=f"learned encoder checkpoint, 'default' (bundled) or 'none' (geometric features); default: {_default_model() or 'none'}")
     p.add_argument("--features", default="auto", metavar="LIST", help="comma-separated per-point fields used as features, 'auto' (intensity, colour when present) or 'none'")
     p.add_argument("--threads", type=_nonneg_int, default=0, metavar="T", help="kernel threads (0 = all cores)")
