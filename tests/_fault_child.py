@@ -3,6 +3,8 @@
 Usage: ``python tests/_fault_child.py ARGS...`` with ``OVERSEG_FAULT=ACTION:POINT``:
 
 ACTION  ``sigint`` (SIGINT to this process group, as a terminal Ctrl-C sends it),
+        ``sigterm`` (SIGTERM to the main ``overseg`` process only, as ``kill PID`` or a
+        batch scheduler's time limit sends it; from a tile job: to its parent),
         ``sigkill`` (SIGKILL to this process) or ``sigkill-parent`` (SIGKILL to the
         parent process: from a worker, the main ``overseg`` process);
 POINT   ``read`` (inside the file reader), ``cluster`` (at the clustering kernel),
@@ -21,13 +23,17 @@ import signal
 import sys
 
 ACTION, _, POINT = os.environ.get("OVERSEG_FAULT", "").partition(":")
-SIGNALS = {"sigint": signal.SIGINT, "sigkill": signal.SIGKILL, "sigkill-parent": signal.SIGKILL}
+SIGNALS = {"sigint": signal.SIGINT, "sigterm": signal.SIGTERM, "sigkill": signal.SIGKILL,
+           "sigkill-parent": signal.SIGKILL}
+_MAIN_PID = int(os.environ.setdefault("OVERSEG_FAULT_MAIN_PID", str(os.getpid())))  # inherited by workers
 
 
 def fire() -> None:
     sig = SIGNALS[ACTION]
     if ACTION == "sigkill-parent":
         os.kill(os.getppid(), sig)
+    elif ACTION == "sigterm":
+        os.kill(_MAIN_PID, sig)
     elif sig == signal.SIGINT:
         os.killpg(os.getpgrp(), sig)  # every process of the group, like a terminal
     else:

@@ -49,6 +49,9 @@ SCENARIOS = {
     "sigint-read": ("sigint:read", [], "out.laz", {}),
     "sigint-cluster": ("sigint:cluster", [], "out.laz", {}),
     "sigint-write": ("sigint:write", [], "out.laz", {}),
+    "sigterm-cluster": ("sigterm:cluster", [], "out.laz", {}),
+    "sigterm-write": ("sigterm:write", [], "out.laz", {}),
+    "sigterm-processes": ("sigterm:tile", [*TILED, "--scheduler", "processes", "--workers", "2"], "out.laz", {}),
     "sigkill-write": ("sigkill:write", [], "out.laz", {}),
     "sigkill-cluster": ("sigkill:cluster", [], "out.laz", {}),
     "sigint-processes": ("sigint:tile", [*TILED, "--scheduler", "processes", "--workers", "2"], "out.laz", {}),
@@ -133,6 +136,18 @@ def test_sigint_exits_130_with_one_line_and_no_output(outcomes, source, capsys, 
     assert _one_line(res) == "overseg segment: interrupted"
     assert "out.laz" not in res["files"]
     assert _partials(res["folder"]) == []  # an interrupted write removes its own temporary
+    _next_run_is_clean(res, source, capsys)
+
+
+@pytest.mark.parametrize("name", ["sigterm-cluster", "sigterm-write", "sigterm-processes"])
+def test_sigterm_exits_143_with_one_line_and_no_output(outcomes, source, capsys, name):
+    """SIGTERM to the main process only (kill PID, a scheduler's time limit): the same clean
+    stop as Ctrl-C, its worker processes terminated, exit 143."""
+    res = outcomes[name]
+    assert res["rc"] == cli.EXIT_TERMINATED, res
+    assert _one_line(res) == "overseg segment: terminated"
+    assert "out.laz" not in res["files"]
+    assert _partials(res["folder"]) == []
     _next_run_is_clean(res, source, capsys)
 
 

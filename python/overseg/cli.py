@@ -42,6 +42,7 @@ CLI_MODULES = ["overseg.dataset.cli", "overseg.train", "overseg.evaluate"]
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM
 
 
 class CliError(Exception):
@@ -914,7 +915,7 @@ def build_parser(discover: bool = True) -> argparse.ArgumentParser:
 
 
 class _Interrupt:
-    """SIGINT handling for one command, installed by :func:`main`.
+    """SIGINT and SIGTERM handling for one command, installed by :func:`main`.
 
     The first Ctrl-C raises KeyboardInterrupt in the main thread after (1) marking the run
     interrupted, so that whatever exception it turns into on its way up (a reader or writer
@@ -924,34 +925,44 @@ class _Interrupt:
     noise of pools and Dask clusters cannot add lines to the one this class prints. A second
     Ctrl-C exits at once. Worker processes started during the command are spawned with
     SIGINT blocked: a terminal Ctrl-C reaches the whole process group, and only this
-    process should act on it.
+    process should act on it. SIGTERM (``kill PID``, a job scheduler's time limit) takes the
+    same path and ends with one ``terminated`` line and exit code 143.
     """
+
+    _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self, prog: str) -> None:
         self.prog = prog
         self.interrupted = False
+        self.signum = signal.SIGINT
         self._err_fd: int | None = None
         self._old_handler: Any = None
         self._active = False
 
     def __enter__(self) -> _Interrupt:
         if threading.current_thread() is threading.main_thread():
-            self._old_handler = signal.signal(signal.SIGINT, self._handle)
+            self._old_handler = {sig: signal.signal(sig, self._handle) for sig in self._SIGNALS}
             self._active = True
             _spawn_children_without_sigint()
         return self
 
     def __exit__(self, *exc) -> bool:
         if self._active:
-            signal.signal(signal.SIGINT, self._old_handler)
+            for sig, old in self._old_handler.items():
+                signal.signal(sig, old)
             self._active = False
         return False
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_TERMINATED if self.signum == signal.SIGTERM else EXIT_INTERRUPTED
 
     def _handle(self, signum, frame) -> None:
         if self.interrupted:
             self.report()
-            os._exit(EXIT_INTERRUPTED)
+            os._exit(self.exit_code)
         self.interrupted = True
+        self.signum = signum
         self._silence()
         _terminate_children()
         raise KeyboardInterrupt
@@ -973,8 +984,9 @@ class _Interrupt:
             self._err_fd = None
 
     def report(self) -> None:
-        """Print the one ``interrupted`` line (on the real stderr)."""
-        line = f"{self.prog}: interrupted\n".encode()
+        """Print the one ``interrupted`` / ``terminated`` line (on the real stderr)."""
+        word = "terminated" if self.signum == signal.SIGTERM else "interrupted"
+        line = f"{self.prog}: {word}\n".encode()
         try:
             os.write(self._err_fd if self._err_fd is not None else 2, line)
         except OSError:
@@ -1056,18 +1068,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             rc = int(args.func(args) or 0)
         if guard.interrupted:
             guard.report()
-            return EXIT_INTERRUPTED
+            return guard.exit_code
         return rc
     except SystemExit:
         if guard.interrupted:
             guard.report()
-            return EXIT_INTERRUPTED
+            return guard.exit_code
         raise
     except BaseException as exc:
         if guard.interrupted or isinstance(exc, KeyboardInterrupt):
             guard.interrupted = True
             guard.report()
-            return EXIT_INTERRUPTED
+            return guard.exit_code
         if isinstance(exc, (CliError, InputError, MissingDependencyError, FileNotFoundError, IsADirectoryError, PermissionError)):
             print(f"{prog}: error: {_error_message(exc)}", file=sys.stderr)
             return EXIT_USAGE
