@@ -627,8 +627,11 @@ def partial_stats(
     out = {"ids": ids.astype(np.int64), "count": count, "mean": mean, "m2": m2, "lo": lo, "hi": hi, "attr_sum": attr_sum}
     if labels is not None:
         ok = labels >= 0
-        key, hc = np.unique(np.stack([point_sp[ok], labels[ok]], axis=1).reshape(-1, 2), axis=0, return_counts=True)
-        out.update(hist_sp=key[:, 0].astype(np.int64), hist_label=key[:, 1].astype(np.int64), hist_count=hc.astype(np.float64))
+        sp_ok, lab_ok = point_sp[ok].astype(np.int64), labels[ok].astype(np.int64)
+        span = int(lab_ok.max()) + 1 if len(lab_ok) else 1
+        # one int64 key per (superpoint, label): a 1-D unique is ~40x faster than rows (axis=0)
+        key, hc = np.unique(sp_ok * span + lab_ok, return_counts=True)
+        out.update(hist_sp=key // span, hist_label=key % span, hist_count=hc.astype(np.float64))
     s = int(node_sp.max()) + 1 if len(node_sp) else 1
     pairs, pc, ps, pq = _pair_stats(node_xyz, node_sp, edges, s)
     out.update(pairs=pairs.astype(np.int64), pair_count=pc, pair_sum=ps, pair_sq=pq)

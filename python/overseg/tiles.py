@@ -521,7 +521,14 @@ def _levels_task(source, cell: tuple[int, int], params: dict, lookup, result_pat
     cells = np.floor(vd.means / ac).astype(np.int64)
     corner_tile = _tile_index(cells[:, :2] * ac + ac * 1e-6, ts)
     mine = (corner_tile[:, 0] == cell[1]) & (corner_tile[:, 1] == cell[0])
-    out["area"] = float(len(np.unique(cells[mine], axis=0))) * ac * ac
+    cm = cells[mine]
+    if len(cm):  # occupied cells counted by a 1-D key (a row-wise unique is ~25x slower)
+        cm = cm - cm.min(0)
+        dims = cm.max(0) + 1
+        n_cells = len(np.unique((cm[:, 0] * dims[1] + cm[:, 1]) * dims[2] + cm[:, 2]))
+    else:
+        n_cells = 0
+    out["area"] = float(n_cells) * ac * ac
     if params.get("graph"):
         g = partial_stats(batch.xyz[core] - origin, gid[core], vd.means - origin, vsp, edges,
                           attributes=None if batch.feats is None else batch.feats[core],
