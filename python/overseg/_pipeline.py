@@ -720,20 +720,28 @@ def voxel_descriptors(
                                 np.zeros((m, d), np.float32), vox.features, xyz_cols, xyz_w, feat_cols,
                                 float(cfg.weights.features))  # fmt: skip
     stages = _Stages(["voxelize"], False)
+    desc = None
     if net is not None and not hybrid:
         desc = _embed(net, vox.means, vox.features, threads, False, extra_cols=3 if cfg.model_xyz_weight else 0)
-        neighbors, edges = _graph_stage(vox.local, k, cfg.feature_k, True, threads)
-        if cfg.model_xyz_weight:
-            np.multiply(vox.local, np.float32(cfg.model_xyz_weight / spatial_scale), out=desc[:, -3:])
-    else:
-        neighbors, edges = _graph_stage(vox.local, k, cfg.feature_k, False, threads)
-        if hybrid:
-            desc = _hybrid_descriptors(net, vox, neighbors, spatial_scale, voxel_size, cfg, threads, stages)
-        else:
-            desc = geometric_descriptors(vox.local, neighbors, vox.features, spatial_scale=spatial_scale,
-                                         origin=vox.origin, config=cfg, threads=threads)  # fmt: skip
+    neighbors, edges = _graph_stage(vox.local, k, cfg.feature_k, desc is not None, threads)
+    desc = _finish_descriptors(net, hybrid, vox, neighbors, desc, spatial_scale, voxel_size, cfg, threads, stages)
     return VoxelDescriptors(vox.inverse.astype(np.int64), vox.means, vox.counts, edges.astype(np.int64), desc,
                             vox.features, xyz_cols, xyz_w, feat_cols, float(cfg.weights.features))  # fmt: skip
+
+
+def _finish_descriptors(net, hybrid: bool, vox: _Voxels, neighbors, desc, scale: float, voxel_size: float,
+                        cfg: SegmentConfig, threads: int, stages: _Stages) -> np.ndarray:
+    """The per-voxel descriptors once the k-NN table exists: the hybrid encoder's (geometric
+    columns + embedding), geometric mode's, or a learned embedding ``desc`` (from
+    :func:`_embed`) with its xyz / scale columns filled in for compactness."""
+    if hybrid:
+        return _hybrid_descriptors(net, vox, neighbors, scale, voxel_size, cfg, threads, stages)
+    if desc is None:
+        return geometric_descriptors(vox.local, neighbors, vox.features, spatial_scale=scale, origin=vox.origin,
+                                     config=cfg, threads=threads)  # fmt: skip
+    if cfg.model_xyz_weight:
+        np.multiply(vox.local, np.float32(cfg.model_xyz_weight / scale), out=desc[:, -3:])
+    return desc
 
 
 def _embed_dim(net: Any) -> int:
@@ -889,14 +897,7 @@ def segment(
         stages.done("knn")
 
         target, scale = _target_and_scale(vox.local, n_superpoints, regularization, resolution, cfg, threads)
-        if hybrid:
-            desc = _hybrid_descriptors(net, vox, neighbors, scale, voxel_size, cfg, threads, stages)
-        elif desc is None:
-            desc = geometric_descriptors(vox.local, neighbors, vox.features, spatial_scale=scale, origin=vox.origin,
-                                         config=cfg, threads=threads)
-        elif cfg.model_xyz_weight:
-            # learned embeddings + xyz / s for compactness
-            np.multiply(vox.local, np.float32(cfg.model_xyz_weight / scale), out=desc[:, -3:])
+        desc = _finish_descriptors(net, hybrid, vox, neighbors, desc, scale, voxel_size, cfg, threads, stages)
         del neighbors
         weights = vox.counts.astype(np.float64)
         if not return_details:
