@@ -381,6 +381,15 @@ def _add_segment(sub) -> None:
     p.set_defaults(func=_cmd_segment, check=_check_segment)
 
 
+def _check_graph_output(graph: str | None, others: list) -> None:
+    """``--graph``: a writable .npz path that is none of the run's inputs or outputs."""
+    if graph is None:
+        return
+    if not graph.lower().endswith(".npz"):
+        raise CliError(f"--graph: expected a .npz path, got {graph!r}")
+    check_output_file(graph, "--graph", inputs=others, superpoints=False)
+
+
 def _check_streamed_segment(args) -> None:
     """Paths and options of a streamed ``segment`` (several LAS/LAZ inputs, a folder, a glob,
     or one LAS/LAZ file with --tile-size), before any input is read."""
@@ -391,10 +400,7 @@ def _check_streamed_segment(args) -> None:
     if args.colorize:
         raise CliError("--colorize needs one untiled input (streamed tiles write the superpoint fields only)")
     paths = _expand_inputs(args.input)
-    if args.graph is not None:
-        if not args.graph.lower().endswith(".npz"):
-            raise CliError(f"--graph: expected a .npz path, got {args.graph!r}")
-        check_output_file(args.graph, "--graph", inputs=[*paths, args.output], superpoints=False)
+    _check_graph_output(args.graph, [*paths, args.output])
     if not paths:
         raise CliError(f"IN: no LAS/LAZ files match {' '.join(args.input)}")
     out = Path(args.output)
@@ -431,10 +437,7 @@ def _check_segment(args) -> None:
         check_output_file(args.picture, "--picture", kind="png", inputs=[inp])
         if _same_file(Path(args.picture), Path(args.output)):
             raise CliError(f"--picture: {args.picture} is also the -o output")
-    if args.graph is not None:
-        if not args.graph.lower().endswith(".npz"):
-            raise CliError(f"--graph: expected a .npz path, got {args.graph!r}")
-        check_output_file(args.graph, "--graph", inputs=[inp, args.output], superpoints=False)
+    _check_graph_output(args.graph, [inp, args.output])
     check_scheduler(args.scheduler)
     _check_model_arg(args.model)
     cap_threads(args)
