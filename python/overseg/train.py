@@ -515,6 +515,9 @@ def _config_from_args(a: argparse.Namespace) -> TrainConfig:
 
 
 def _run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
+    if a.backbone != "hybrid" and len(a.dataset) > 1:  # refused before any worker starts
+        print("overseg train: error: several datasets need --backbone hybrid", file=sys.stderr)
+        return 2
     if a.nproc > 1 and int(os.environ.get("WORLD_SIZE", "1")) == 1:
         args = list(argv if argv is not None else sys.argv[1:])
         if args and args[0] == "train":
@@ -533,9 +536,6 @@ def _run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={a.nproc}",
                "-m", "overseg.train", *cleaned]
         return subprocess.call(cmd)
-    if a.backbone != "hybrid" and len(a.dataset) > 1:
-        print("overseg train: error: several datasets need --backbone hybrid", file=sys.stderr)
-        return 2
     if a.backbone == "hybrid":
         from .model.hybrid_train import train_hybrid
 
