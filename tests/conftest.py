@@ -16,7 +16,7 @@ settings.register_profile(
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "overseg"))
 
 # kernel tests check identical results for more threads than this machine may have cores;
-# the cap of overseg._validate.check_threads would otherwise reduce them to the core count
+# the cap of overseg.validation.check_threads would otherwise reduce them to the core count
 os.environ.setdefault("OVERSEG_MAX_THREADS", "64")
 
 REPO = Path(__file__).resolve().parents[1]

@@ -365,13 +365,13 @@ def test_threads_above_the_cores_are_capped_with_one_line(tmp_path, source, monk
 
 
 def _cores() -> int:
-    from overseg._validate import usable_cores
+    from overseg.validation import usable_cores
 
     return usable_cores()
 
 
 def test_check_threads_caps_with_a_user_warning(monkeypatch):
-    from overseg._validate import check_threads
+    from overseg.validation import check_threads
 
     monkeypatch.delenv("OVERSEG_MAX_THREADS", raising=False)
     with pytest.warns(UserWarning, match="exceeds the"):

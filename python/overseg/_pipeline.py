@@ -46,7 +46,11 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from . import ops
-from ._validate import (
+from .config import DEFAULT_CONFIG, SegmentConfig
+from .errors import InputError
+from .hierarchy import Hierarchy, check_counts, check_regularizations, nest_voxels
+from .spatial import height_above_ground
+from .validation import (
     as_array,
     as_float_matrix,
     check_positive,
@@ -55,10 +59,6 @@ from ._validate import (
     result_count_note,
     warn_result_count,
 )
-from .config import DEFAULT_CONFIG, SegmentConfig
-from .errors import InputError
-from .hierarchy import Hierarchy, check_counts, check_regularizations, nest_voxels
-from .spatial import height_above_ground
 
 __all__ = [
     "segment",

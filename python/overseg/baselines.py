@@ -43,8 +43,8 @@ from typing import Any, Callable
 import numpy as np
 
 from . import ops
-from ._validate import as_float_matrix, as_points, check_positive, check_threads
 from .errors import InputError
+from .validation import as_float_matrix, as_points, check_positive, check_threads
 
 __all__ = [
     "BaselineResult",

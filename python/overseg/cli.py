@@ -224,9 +224,9 @@ def _check_writable_dir(folder: Path, option: str, target: Path) -> None:
     if not os.access(folder, os.W_OK | os.X_OK):
         raise CliError(f"{option}: cannot write {target}: folder {folder} is not writable")
     # access() says yes to root on read-only mounts: create (and remove) the temporary
-    from .io import _atomic_target
+    from .io.atomic import partial_path
 
-    probe = _atomic_target(folder / target.name)
+    probe = partial_path(folder / target.name)
     try:
         fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:
@@ -284,20 +284,9 @@ def check_output_file(
 def write_whole(path: str | os.PathLike, write: Any) -> Path:
     """Call ``write(tmp)`` on a temporary ``.NAME.PID.partial`` next to ``path`` and rename
     it to ``path`` when it returns, so ``path`` is never a partial file."""
-    from .io import _atomic_target
+    from .io.atomic import atomic_write
 
-    p = Path(path)
-    tmp = _atomic_target(p)
-    try:
-        write(tmp)
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
-    return p
+    return atomic_write(path, write)
 
 
 def _save_png(image, path: str | os.PathLike) -> Path:
@@ -324,7 +313,7 @@ def check_scheduler(value: str | None) -> str | None:
 
 def cap_threads(args, option: str = "--threads") -> None:
     """Cap ``args.threads`` at the usable core count, with one warning line."""
-    from ._validate import usable_cores
+    from .validation import usable_cores
 
     threads = getattr(args, "threads", None)
     if isinstance(threads, int) and threads > usable_cores():
@@ -444,7 +433,7 @@ def _check_segment(args) -> None:
 
 
 def _tiled_count_note(asked: int | None, got: int, n: int) -> str | None:
-    from ._validate import count_tolerance
+    from .validation import count_tolerance
 
     if asked is None or abs(got - asked) <= count_tolerance(asked):
         return None

@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from . import ops
-from ._validate import as_index_array, as_points
 from .errors import InputError
+from .validation import as_index_array, as_points
 
 __all__ = ["PALETTE", "superpoint_adjacency", "superpoint_palette", "superpoint_rgb", "colorize",
            "ORIGINAL_COLOR_FIELDS"]

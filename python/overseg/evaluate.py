@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 
 from . import baselines, labelmaps, ops, protocol
-from ._validate import as_index_array, check_positive, check_threads
 from .errors import InputError
+from .validation import as_index_array, check_positive, check_threads
 
 __all__ = [
     "METHODS",

@@ -30,8 +30,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ._validate import as_array, as_edges, as_float_matrix, as_points, describe
 from .errors import InputError
+from .validation import as_array, as_edges, as_float_matrix, as_points, describe
 
 __all__ = [
     "SuperpointGraph",

@@ -31,8 +31,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import ops
-from ._validate import as_array, as_edges, as_float_matrix, check_threads, describe
 from .errors import InputError
+from .validation import as_array, as_edges, as_float_matrix, check_threads, describe
 
 __all__ = [
     "RegionGraph",

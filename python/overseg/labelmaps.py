@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_array, describe
 from .errors import InputError
+from .validation import as_array, describe
 
 __all__ = ["LabelMap", "get", "parse", "resolve", "available"]
 

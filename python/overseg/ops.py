@@ -16,7 +16,8 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from . import _core
-from ._validate import (
+from .errors import InputError
+from .validation import (
     as_array,
     as_edges,
     as_float_matrix,
@@ -26,7 +27,6 @@ from ._validate import (
     check_threads,
     describe,
 )
-from .errors import InputError
 
 __all__ = [
     "VoxelGrid",

@@ -22,7 +22,7 @@ from typing import Any, Iterable, Optional
 import numpy as np
 
 from . import ops
-from ._validate import as_index_array, as_points, check_positive, check_threads
+from .validation import as_index_array, as_points, check_positive, check_threads
 
 __all__ = [
     "DEFAULT_GRID",

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from . import ops
-from ._validate import as_index_array, as_points, check_positive
 from .colorize import hash_ids
 from .errors import InputError
+from .validation import as_index_array, as_points, check_positive
 
 __all__ = ["render_bev", "superpoint_colors", "error_mask", "save_png"]
 

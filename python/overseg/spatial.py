@@ -22,8 +22,8 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from ._validate import as_points, check_positive
 from .errors import InputError
+from .validation import as_points, check_positive
 
 __all__ = [
     "height_above_ground",

@@ -48,11 +48,11 @@ from typing import Any
 import numpy as np
 
 from ._pipeline import DEFAULT_MODEL, choose_voxel_size, resolve_model
-from ._validate import as_array, as_float_matrix, check_positive, check_threads, describe
 from .errors import InputError
 from .executors import Scatter, run_tasks
 from .spatial import Tile, tile_index
 from .spatial import plan_tiles as _plan_grid
+from .validation import as_array, as_float_matrix, check_positive, check_threads, describe
 
 __all__ = [
     "Tile",

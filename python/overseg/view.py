@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_index_array, as_points
 from .errors import InputError
+from .validation import as_index_array, as_points
 
 __all__ = ["write_view", "view_cloud", "DEFAULT_BUDGET", "superpoint_fields"]
 
@@ -193,9 +193,9 @@ def write_view(
     template = resources.files("overseg").joinpath(TEMPLATE).read_text(encoding="utf-8")
     text = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
     html = template.replace(_DATA_MARK, text, 1)
-    from .io import _atomic_target
+    from .io.atomic import partial_path
 
-    tmp = _atomic_target(p)
+    tmp = partial_path(p)
     try:
         tmp.write_text(html, encoding="utf-8")
         os.replace(tmp, p)

@@ -22,8 +22,8 @@ import numpy as np
 from scipy import ndimage
 
 from .. import ops
-from .._validate import as_points, check_positive
 from ..errors import InputError
+from ..validation import as_points, check_positive
 
 __all__ = ["BlockImage", "point_density", "choose_pixel_size", "auto_fill_radius", "fill_gaps", "render_block"]
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import spatial
-from .._validate import as_points, check_positive
 from ..errors import InputError
+from ..validation import as_points, check_positive
 
 __all__ = ["Block", "make_blocks", "block_hash"]
 

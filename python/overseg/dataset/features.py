@@ -21,8 +21,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from .. import spatial
-from .._validate import as_points
 from ..errors import InputError
+from ..validation import as_points
 
 __all__ = ["FEATURE_NAMES", "DEFAULT_FEATURES", "point_features", "height_above_ground"]
 

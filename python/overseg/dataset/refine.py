@@ -40,8 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import ops
-from .._validate import as_index_array, as_points
 from ..errors import InputError
+from ..validation import as_index_array, as_points
 
 __all__ = ["lift", "RefineResult", "refine_regions", "block_graph", "graph_radius", "propagate_labels"]
 

@@ -34,8 +34,8 @@ import numpy as np
 import torch
 
 from .. import spatial
-from .._validate import as_float_matrix, as_points, check_threads, describe
 from ..errors import InputError
+from ..validation import as_float_matrix, as_points, check_threads, describe
 from .core import OversegModel
 from .structure import GROUND_WINDOW
 

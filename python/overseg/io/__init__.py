@@ -49,7 +49,8 @@ from typing import Any, Union
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
+from .atomic import commit, discard, partial_path
 
 __all__ = ["PointCloud", "read", "write", "iter_chunks", "LasWriter", "FORMATS", "detect_format", "PLY_NAMES"]
 
@@ -246,19 +247,6 @@ def _with_labels(cloud: PointCloud) -> dict[str, np.ndarray]:
     return attrs
 
 
-def _atomic_target(p: Path) -> Path:
-    return p.with_name(f".{p.name}.{os.getpid()}.partial")
-
-
-def _finish(tmp: Path, p: Path) -> None:
-    os.replace(tmp, p)
-
-
-def _cleanup(tmp: Path) -> None:
-    try:
-        tmp.unlink()
-    except OSError:
-        pass
 
 
 def _apply_labels(cloud: PointCloud, labels: Any, p: Path) -> PointCloud:
@@ -397,33 +385,33 @@ def write(
             if k.lower() == fieldname.lower():
                 raise InputError(f"field: {fieldname!r} clashes with the existing field {k!r}")
         attrs[fieldname] = sp
-    tmp = _atomic_target(p)
+    tmp = partial_path(p)
     try:
         if fmt == "ply":
             _write_ply(tmp, p, cloud, attrs, fieldname if sp is not None else None, fmt, ascii, names=ply_names)
         else:
             _WRITERS[fmt](tmp, p, cloud, attrs, fieldname if sp is not None else None, fmt, ascii)
-        _finish(tmp, p)
+        commit(tmp, p)
         if fmt in _PRJ_FORMATS:
             _write_prj(p, cloud.meta)
     except InputError:
-        _cleanup(tmp)
+        discard(tmp)
         raise
     except OSError as exc:
-        _cleanup(tmp)
+        discard(tmp)
         raise InputError(f"{p}: cannot write ({exc.strerror or exc})") from None
     except MemoryError:
-        _cleanup(tmp)
+        discard(tmp)
         raise
     except Exception as exc:  # noqa: BLE001 - backend errors become a clear InputError
         os_error = _os_error_in(exc)
         reason = (os_error.strerror or str(os_error)) if os_error is not None else _disk_limit_reached(tmp)
-        _cleanup(tmp)
+        discard(tmp)
         if reason:  # e.g. a full disk seen through the LAZ compressor
             raise InputError(f"{p}: cannot write ({reason})") from None
         raise InputError(f"{p}: cannot write as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
     except BaseException:
-        _cleanup(tmp)
+        discard(tmp)
         raise
     return p
 
@@ -877,7 +865,7 @@ class LasWriter:
         self._names = list(attrs)
         self._header, self._target = _las_plan(template, attrs)
         self._scaled = template.meta.get("las_scaled_extra", {}) if template.meta.get("las_header") is not None else {}
-        self._tmp = _atomic_target(p)
+        self._tmp = partial_path(p)
         compress = p.suffix.lower() == ".laz"
         self._labels_field = template.meta.get("labels_field")
         self.count = 0
@@ -885,7 +873,7 @@ class LasWriter:
             self._writer = laspy.open(str(self._tmp), mode="w", header=self._header, do_compress=compress,
                                       laz_backend=_laz_backend() if compress else None)
         except Exception as exc:  # noqa: BLE001
-            _cleanup(self._tmp)
+            discard(self._tmp)
             raise InputError(f"{p}: cannot open for writing ({type(exc).__name__}: {exc})") from None
 
     def write(self, cloud: PointCloud, superpoints: Any = None) -> None:
@@ -916,7 +904,7 @@ class LasWriter:
         if self._writer is not None:
             self._writer.close()
             self._writer = None
-            _finish(self._tmp, self.path)
+            commit(self._tmp, self.path)
 
     def abort(self) -> None:
         if self._writer is not None:
@@ -925,7 +913,7 @@ class LasWriter:
             except Exception:  # noqa: BLE001
                 pass
             self._writer = None
-        _cleanup(self._tmp)
+        discard(self._tmp)
 
     def __enter__(self) -> LasWriter:
         return self
@@ -1008,12 +996,12 @@ def _write_prj(p: Path, meta: dict[str, Any]) -> None:
     if wkt is None:
         return
     prj = _prj_path(p)
-    tmp = _atomic_target(prj)
+    tmp = partial_path(prj)
     try:
         tmp.write_text(wkt + "\n", encoding="utf-8")
-        _finish(tmp, prj)
+        commit(tmp, prj)
     except OSError as exc:
-        _cleanup(tmp)
+        discard(tmp)
         raise InputError(f"{prj}: cannot write the CRS sidecar ({exc.strerror or exc})") from None
 
 
