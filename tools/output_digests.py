@@ -96,7 +96,7 @@ def run(big: bool) -> dict[str, str]:
         out[f"tiles|{model}|1500"] = digest(segment_tiles(cloud.xyz, 1500, tile_size=50.0, model=model))
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "scan.laz"
-        overseg.save(cloud, src)
+        overseg.save(src, cloud)
         dst = Path(tmp) / "out"
         segment_files(src, dst, [6000, 1500], tile_size=50.0)
         got = overseg.load(next(dst.glob("*.la[sz]")))
