@@ -22,7 +22,7 @@ Built-in maps (``get(name)``):
 ``stpls3d``
     STPLS3D's semantic classes (ids 0..19), identity.
 ``synthetic``
-    Identity over :data:`overseg.synthetic.CLASS_NAMES`.
+    Identity over :data:`SYNTHETIC_CLASSES`, the classes of :mod:`overseg.synthetic`.
 ``identity``
     Every non-negative code is its own class (class names are the codes).
 
@@ -45,7 +45,7 @@ import numpy as np
 from .errors import InputError
 from .validation import as_array, describe
 
-__all__ = ["LabelMap", "get", "parse", "resolve", "available"]
+__all__ = ["LabelMap", "SYNTHETIC_CLASSES", "get", "parse", "resolve", "available"]
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,8 @@ class LabelMap:
         for raw, cls in self.mapping.items():
             if not (0 <= int(cls) < n):
                 raise InputError(
-                    f"label map {self.name!r}: class id {cls} for raw code {raw} is outside 0..{n - 1}"
+                    f"label map {self.name!r}: class id {cls} for raw code {raw} "
+                    f"is outside 0..{n - 1}"
                 )
             if int(raw) < 0:
                 raise InputError(f"label map {self.name!r}: raw codes must be >= 0, got {raw}")
@@ -94,7 +95,8 @@ class LabelMap:
         """Map raw codes (any integer array or tensor) to int64 class ids, -1 = ignored."""
         arr = as_array(raw, "labels")
         if arr.size and not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool):
-            if np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+            floating = np.issubdtype(arr.dtype, np.floating)
+            if floating and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
                 arr = arr.astype(np.int64)
             else:
                 raise InputError(f"labels: expected integer class codes, got {describe(arr)}")
@@ -179,18 +181,24 @@ _STPLS3D = [
 ]
 
 
-def _synthetic() -> LabelMap:
-    from . import synthetic  # imported lazily: synthetic is owned by another module
+#: Classes of the procedural scenes of :mod:`overseg.synthetic` (label id = position); the one
+#: home of that table (``overseg.synthetic.CLASS_NAMES`` is built from it).
+SYNTHETIC_CLASSES: tuple[str, ...] = (
+    "ground",
+    "building",
+    "vegetation",  # trees: crowns and trunks
+    "low_vegetation",  # bushes
+    "car",
+    "pole",  # poles and street lights
+    "floor",
+    "wall",
+    "ceiling",
+    "furniture",
+)
 
-    cn = synthetic.CLASS_NAMES
-    if isinstance(cn, Mapping):
-        ids = sorted(int(k) for k in cn)
-        if ids != list(range(len(ids))):
-            raise InputError(f"synthetic.CLASS_NAMES: expected ids 0..K-1, got {ids}")
-        names = tuple(str(cn[i]) for i in ids)
-    else:
-        names = tuple(str(n) for n in cn)
-    return LabelMap("synthetic", {i: i for i in range(len(names))}, names)
+
+def _synthetic() -> LabelMap:
+    return LabelMap("synthetic", {i: i for i in range(len(SYNTHETIC_CLASSES))}, SYNTHETIC_CLASSES)
 
 
 _BUILTIN = {
@@ -216,7 +224,9 @@ def get(name: str) -> LabelMap:
     if key == "toronto-3d":
         key = "toronto3d"
     if key not in _BUILTIN:
-        raise InputError(f"label_map: expected one of {', '.join(_BUILTIN)} or a JSON mapping, got {name!r}")
+        raise InputError(
+            f"label_map: expected one of {', '.join(_BUILTIN)} or a JSON mapping, got {name!r}"
+        )
     return _BUILTIN[key]()
 
 
@@ -235,7 +245,9 @@ def _from_obj(obj: Any, name: str) -> LabelMap:
             try:
                 groups.append((str(cls_name), [int(c) for c in codes]))
             except (TypeError, ValueError):
-                raise InputError(f"label_map: codes of class {cls_name!r} must be integers, got {codes!r}") from None
+                raise InputError(
+                    f"label_map: codes of class {cls_name!r} must be integers, got {codes!r}"
+                ) from None
         return _from_groups(name, groups)
     if "mapping" in obj:
         raw_map = obj["mapping"]
@@ -248,7 +260,9 @@ def _from_obj(obj: Any, name: str) -> LabelMap:
         n = (max(mapping.values()) + 1) if mapping else 0
         names = obj.get("names") or [str(i) for i in range(n)]
         if len(names) < n:
-            raise InputError(f"label_map: 'names' lists {len(names)} classes but the mapping uses {n}")
+            raise InputError(
+                f"label_map: 'names' lists {len(names)} classes but the mapping uses {n}"
+            )
         return LabelMap(name, mapping, tuple(str(s) for s in names))
     raise InputError("label_map: JSON object needs a 'classes' or a 'mapping' key")
 
@@ -266,7 +280,9 @@ def parse(text_or_path: str) -> LabelMap:
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"label_map: {s[:60]!r} is neither a built-in name, a JSON file nor valid JSON ({exc})") from None
+        raise InputError(
+            f"label_map: {s[:60]!r} is neither a built-in name, a JSON file nor valid JSON ({exc})"
+        ) from None
     return _from_obj(obj, name)
 
 
@@ -281,4 +297,7 @@ def resolve(spec: Any) -> LabelMap:
         if key in _BUILTIN or key == "toronto-3d":
             return get(key)
         return parse(spec)
-    raise InputError(f"label_map: expected a name, JSON string/file, dict or LabelMap, got {type(spec).__name__}")
+    raise InputError(
+        "label_map: expected a name, JSON string/file, dict or LabelMap, "
+        f"got {type(spec).__name__}"
+    )

@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import subprocess_env
 from overseg import labelmaps
 from overseg.errors import InputError
 
@@ -10,7 +11,8 @@ def test_asprs_default_matches_readme_protocol():
     lm = labelmaps.get("asprs-default")
     raw = np.array([0, 1, 2, 3, 4, 5, 6, 7, 9, 17, 18, 64, 65, 11, 255, 31], dtype=np.uint8)
     out = lm.apply(raw)
-    g, v, b, w, br, st = (lm.class_names.index(n) for n in ("ground", "vegetation", "building", "water", "bridge", "structure"))
+    names = ("ground", "vegetation", "building", "water", "bridge", "structure")
+    g, v, b, w, br, st = (lm.class_names.index(n) for n in names)
     assert out.dtype == np.int64
     assert out.tolist() == [-1, -1, g, v, v, v, b, -1, w, br, -1, st, -1, -1, -1, -1]
     assert lm.n_classes == 6
@@ -73,3 +75,24 @@ def test_errors():
         labelmaps.parse('{"classes": {"a": [1], "b": [1]}}')
     with pytest.raises(InputError, match="labels"):
         labelmaps.get("dales").apply(np.array([0.5]))
+
+
+def test_synthetic_class_table_lives_here():
+    # labelmaps owns the table and does not import the scene generator
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, overseg.labelmaps as lm; "
+        "assert 'overseg.synthetic' not in sys.modules, 'labelmaps imported synthetic'; "
+        "print(len(lm.SYNTHETIC_CLASSES))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True,
+        env=subprocess_env(),
+    )
+    assert out.stdout.strip() == "10"
+    from overseg import synthetic
+
+    assert synthetic.CLASS_NAMES == dict(enumerate(labelmaps.SYNTHETIC_CLASSES))
+    assert labelmaps.get("synthetic").class_names == labelmaps.SYNTHETIC_CLASSES

@@ -133,7 +133,8 @@ def test_indoor_rooms_closed():
 def test_utm_offset():
     a = synthetic.generate_scene("urban", 20_000, seed=5)
     b = synthetic.generate_scene("urban", 20_000, seed=5, utm_offset=True)
-    np.testing.assert_allclose(b.xyz - a.xyz, np.broadcast_to([500000.0, 5000000.0, 0.0], a.xyz.shape))
+    utm = np.broadcast_to([500000.0, 5000000.0, 0.0], a.xyz.shape)
+    np.testing.assert_allclose(b.xyz - a.xyz, utm)
     c = synthetic.generate_scene("urban", 20_000, seed=5, utm_offset=(1000.0, 2000.0, 30.0))
     np.testing.assert_allclose(c.xyz - a.xyz, np.broadcast_to([1000.0, 2000.0, 30.0], a.xyz.shape))
     assert b.meta["offset"] == (500000.0, 5000000.0, 0.0)
@@ -194,3 +195,12 @@ def test_extent_box_places_the_scene():
     lo, hi = c.xyz[:, :2].min(0), c.xyz[:, :2].max(0)
     assert np.all(lo > [99.0, 199.0]) and np.all(hi < [151.0, 261.0])
     assert c.meta["extent"][:2] == (100.0, 200.0)
+
+
+def test_public_names_of_the_package():
+    # the split into scene modules keeps every public name at overseg.synthetic
+    for name in ("CLASS_NAMES", "ASPRS_CODES", "CLASS_COLORS", "SCENE_KINDS", "UTM_OFFSET",
+                 "generate_scene"):
+        assert hasattr(synthetic, name), name
+    assert set(synthetic.__all__) <= set(dir(synthetic))
+    assert synthetic.SCENE_KINDS == ("urban", "street", "indoor")
