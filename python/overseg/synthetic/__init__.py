@@ -30,6 +30,17 @@ has its own instance id (``attributes["instance"]``, int32; -1 for terrain). Int
 ``attributes["intensity"]`` (uint16, class and object dependent with noise); ``rgb=True``
 adds ``red``/``green``/``blue`` (uint16, LAS convention value*256).
 The result is deterministic for given arguments and seed.
+
+``attributes=True`` replaces that plain intensity and colour by material-dependent LiDAR
+attributes (:mod:`.materials`; the sensors in :mod:`.als`, :mod:`.mls` and the indoor
+stations): ``material`` (:data:`MATERIAL_NAMES`), intensity with incidence and range falloff
+and a calibration per ``point_source_id`` (flight line, scanner head, station),
+``return_number`` / ``number_of_returns``, shaded colours and optionally ``nir``. They come
+from a random stream of their own, so the points and labels do not change.
+
+Modules: :mod:`.common` (object table, terrain, cell index, output arrays, palettes),
+:mod:`.urban_layout` and :mod:`.urban` (the ALS scene), :mod:`.street` (MLS),
+:mod:`.indoor` (TLS), :mod:`.materials`, :mod:`.als`, :mod:`.mls` (attributes).
 """
 
 from __future__ import annotations
@@ -44,12 +55,14 @@ from ..io import PointCloud
 from ..labelmaps import SYNTHETIC_CLASSES
 from . import indoor, street, urban
 from .common import Output
+from .materials import MATERIAL_NAMES
 
 __all__ = [
     "CLASS_NAMES",
     "ASPRS_CODES",
     "CLASS_COLORS",
     "SCENE_KINDS",
+    "MATERIAL_NAMES",
     "generate_scene",
 ]
 
@@ -78,6 +91,8 @@ CLASS_COLORS: dict[int, tuple[int, int, int]] = {
 SCENE_KINDS = ("urban", "street", "indoor")
 
 UTM_OFFSET = (500000.0, 5000000.0, 0.0)
+
+_ATTRIBUTE_STREAM = 0x41545452  # second seed word of the attributes' random stream
 
 
 def _check_kind(kind: Any) -> str:
@@ -122,6 +137,8 @@ def generate_scene(
     density: float | None = None,
     rgb: bool = False,
     noise: float = 0.02,
+    attributes: bool = False,
+    nir: bool = False,
 ) -> PointCloud:
     """A labeled synthetic LiDAR scan.
 
@@ -149,13 +166,27 @@ def generate_scene(
         Also produce ``red``/``green``/``blue`` attributes (uint16).
     noise:
         Sensor noise standard deviation in metres (vertical / along the range).
+    attributes:
+        Material-dependent LiDAR attributes (:mod:`overseg.synthetic.materials`): every point
+        gets a ``material`` (uint8, :data:`MATERIAL_NAMES`), an ``intensity`` drawn from the
+        material's reflectance with incidence-angle and range falloff and the calibration of
+        the sensor that recorded it (``point_source_id``, uint16: the urban flight line, the
+        street scanner head, the indoor station), ``return_number`` and
+        ``number_of_returns`` (uint8: canopies, hedges, poles and edges give several returns,
+        hard surfaces one) and, with ``rgb``, colours from the material shaded by the sun.
+        The attributes come from a random stream of their own: the points, labels and
+        instances are the same as with ``attributes=False`` (which keeps the plain
+        class-dependent intensity and palette colours of earlier releases, bit for bit).
+    nir:
+        With ``attributes``, also a near-infrared ``nir`` attribute (uint16, 0-65535).
 
     Returns
     -------
     PointCloud with ``labels`` (int64 classes of :data:`CLASS_NAMES`), attributes
     ``intensity`` (uint16), ``instance`` (int32, -1 for terrain), ``classification``
     (uint8 ASPRS-like code, :data:`ASPRS_CODES`) and optionally ``red``/``green``/``blue``;
-    ``meta`` holds the scene parameters and class names.
+    ``meta`` holds the scene parameters and class names (with ``attributes``: also
+    ``materials`` and the ``sensor``: flight lines / heads / stations and their calibration).
     """
     kind = _check_kind(kind)
     if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 0:
@@ -183,15 +214,30 @@ def generate_scene(
             ) from None
         if not np.all(np.isfinite(offset)):
             raise InputError(f"utm_offset: expected finite numbers, got {utm_offset!r}")
+    if not isinstance(attributes, (bool, np.bool_)):
+        raise InputError(f"attributes: expected True or False, got {attributes!r}")
+    if not isinstance(nir, (bool, np.bool_)):
+        raise InputError(f"nir: expected True or False, got {nir!r}")
+    if nir and not attributes:
+        raise InputError("nir: the near-infrared channel needs attributes=True")
     rng = np.random.default_rng(int(seed))
+    # the attributes' own stream: the geometry's draws are the same with and without it
+    arng = np.random.default_rng([int(seed), _ATTRIBUTE_STREAM]) if attributes else None
+    nir = bool(nir)
     if n == 0:
         out, info = Output(0, rgb), {"extent": (0.0, 0.0, 0.0, 0.0)}
+        if attributes:
+            out.enable_attributes(nir)
     elif kind == "urban":
-        out, info = urban.scan(n, rng, ext, float(density or 25.0), rgb, float(noise))
+        out, info = urban.scan(n, rng, ext, float(density or 25.0), rgb, float(noise), arng, nir)
     elif kind == "street":
-        out, info = street.scan(n, rng, ext, float(density or 5000.0), rgb, float(noise))
+        out, info = street.scan(
+            n, rng, ext, float(density or 5000.0), rgb, float(noise), arng, nir
+        )
     else:
-        out, info = indoor.scan(n, rng, ext, float(density or 150_000.0), rgb, float(noise))
+        out, info = indoor.scan(
+            n, rng, ext, float(density or 150_000.0), rgb, float(noise), arng, nir
+        )
     xyz = out.xyz
     if extent is not None and not isinstance(extent, (int, float)) and len(tuple(extent)) == 4:
         offset = offset + np.array(
@@ -211,6 +257,13 @@ def generate_scene(
         attrs["red"] = np.ascontiguousarray(out.rgb[:, 0])
         attrs["green"] = np.ascontiguousarray(out.rgb[:, 1])
         attrs["blue"] = np.ascontiguousarray(out.rgb[:, 2])
+    if out.attributes:
+        attrs["return_number"] = out.return_number
+        attrs["number_of_returns"] = out.number_of_returns
+        attrs["point_source_id"] = out.point_source_id
+        attrs["material"] = out.material
+        if out.nir is not None:
+            attrs["nir"] = out.nir
     x0, y0, x1, y1 = info["extent"]
     meta = {
         "format": "synthetic",
@@ -223,4 +276,7 @@ def generate_scene(
         "asprs_codes": dict(ASPRS_CODES),
         **{k: v for k, v in info.items() if k != "extent"},
     }
+    if out.attributes:
+        meta["attributes"] = True
+        meta["materials"] = dict(MATERIAL_NAMES)
     return PointCloud(xyz=xyz, attributes=attrs, labels=out.labels, meta=meta)

@@ -26,6 +26,8 @@ __all__ = [
     "GROUND_RGB",
     "TREE_RGB",
     "CAR_RGB",
+    "ROOF_RGB",
+    "FACADE_RGB",
     "ObjectTable",
     "params",
     "Terrain",
@@ -44,6 +46,10 @@ INF32 = np.float32(np.inf)
 
 # palettes shared by the urban and street scenes (RGB 0-255)
 GROUND_RGB = np.array([[70, 70, 75], [165, 160, 150], [150, 140, 125], [85, 125, 55]], np.float32)
+ROOF_RGB = np.array([[160, 65, 50], [95, 95, 100], [60, 60, 66], [175, 165, 150]], np.float32)
+FACADE_RGB = np.array(
+    [[215, 205, 185], [180, 120, 90], [150, 150, 155], [230, 225, 215]], np.float32
+)
 TREE_RGB = np.array([[45, 95, 40], [70, 120, 45], [35, 80, 45], [90, 130, 60]], np.float32)
 CAR_RGB = np.array(
     [[200, 200, 205], [30, 30, 35], [150, 20, 25], [30, 60, 140], [120, 120, 125], [230, 230, 230]],
@@ -152,6 +158,31 @@ class Output:
         self.intensity = np.empty(n, np.uint16)
         self.rgb = np.empty((n, 3), np.uint16) if rgb else None
         self.n = n
+        self.attributes = False
+
+    def enable_attributes(self, nir: bool) -> None:
+        """Also hold the material-dependent attributes (``generate_scene(attributes=True)``)."""
+        n = self.n
+        self.attributes = True
+        self.material = np.zeros(n, np.uint8)
+        self.return_number = np.ones(n, np.uint8)
+        self.number_of_returns = np.ones(n, np.uint8)
+        self.point_source_id = np.ones(n, np.uint16)
+        self.nir = np.empty(n, np.uint16) if nir else None
+
+    def put_attributes(self, pos, mat, inten, col, nir, rn, nr, src):
+        """Material, returns, sensor id, and intensity / colour / NIR replacing the plain ones."""
+        m = len(mat)
+        sl = slice(pos, pos + m)
+        self.material[sl] = mat
+        self.return_number[sl] = rn
+        self.number_of_returns[sl] = nr
+        self.point_source_id[sl] = src
+        self.intensity[sl] = (np.clip(inten, 0, 1) * 65535).astype(np.uint16)
+        if self.rgb is not None and col is not None:
+            self.rgb[sl] = (np.clip(col, 0, 255) * 256).astype(np.uint16)
+        if self.nir is not None and nir is not None:
+            self.nir[sl] = (np.clip(nir, 0, 1) * 65535).astype(np.uint16)
 
     def put_direct(self, pos, xyz, lab, inst, inten, col):
         m = len(xyz)

@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from .common import INF32, Output
+from .materials import Renderer, material_id
 
 __all__ = ["scan"]
 
@@ -98,7 +99,13 @@ def _indoor_layout(rng: np.random.Generator, n_rooms: int, extent):
     return rooms, boxes, item, nbox
 
 
-def scan(n: int, rng: np.random.Generator, extent, ppr: float, rgb: bool, noise: float):
+def scan(
+    n: int, rng: np.random.Generator, extent, ppr: float, rgb: bool, noise: float,
+    arng: np.random.Generator | None = None, nir: bool = False,
+):  # fmt: skip
+    """Indoor points; with ``arng`` (the attribute stream) also the TLS attributes (one
+    ``point_source_id`` and calibration per station, single returns), the geometry
+    unchanged."""
     n_rooms = max(1, int(round(n / ppr)))
     rooms, boxes, item, nbox = _indoor_layout(rng, n_rooms, extent)
     n_rooms = len(rooms)
@@ -117,6 +124,10 @@ def scan(n: int, rng: np.random.Generator, extent, ppr: float, rgb: bool, noise:
         1,
     )
     out = Output(n, rgb)
+    renderer = None
+    if arng is not None:
+        out.enable_attributes(nir)
+        renderer = Renderer(arng, n_rooms, r_ref=3.0, r0=4.0, sun=False, rgb=rgb, nir=nir)
     pos = 0
     lo = np.float32(np.sin(np.radians(-55.0)))
     wall_i = np.array([0.35, 0.7, 0.6, 0.6, 0.6, 0.6], np.float32)
@@ -179,6 +190,9 @@ def scan(n: int, rng: np.random.Generator, extent, ppr: float, rgb: bool, noise:
             col = np.where(furn[:, None], _FURN_RGB[item_col[room, fi]], col).astype(np.float32)
             col += rng.standard_normal((m, 1), dtype=np.float32) * np.float32(6)
         out.put_direct(pos, xyz, lab, inst, inten, col)
+        if renderer is not None:
+            furn_col = item_col[room, fi]
+            _attributes(out, pos, renderer, room, d, t, face, furn, furn_col, floor_col[room])
         pos += m
     ext = (
         float(rooms[:, 0].min() - 0.1),
@@ -186,4 +200,40 @@ def scan(n: int, rng: np.random.Generator, extent, ppr: float, rgb: bool, noise:
         float(rooms[:, 1].max() + 0.1),
         float(rooms[:, 3].max() + 0.1),
     )
-    return out, dict(extent=ext, n_rooms=int(n_rooms), stations=st)
+    info = dict(extent=ext, n_rooms=int(n_rooms), stations=st)
+    if renderer is not None:
+        info["sensor"] = {"kind": "tls", "calibration": renderer.calibration()}
+    return out, info
+
+
+_FACE_NORMAL = np.array(
+    [[0, 0, 1], [0, 0, -1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]], np.float64
+)
+_FACE_MAT = np.array(
+    [material_id(n) for n in ("floor_wood", "ceiling") + ("wall_paint",) * 4], np.int64
+)
+_FLOOR_MAT = np.array([material_id("floor_wood"), material_id("floor_tile")], np.int64)
+# furniture material of each _FURN_RGB colour: dark wood, white laminate, dark plastic,
+# light wood, blue fabric
+_FURN_MAT = np.array(
+    [material_id(n) for n in ("wood", "laminate", "plastic", "wood", "fabric")], np.int64
+)
+
+
+def _attributes(out, pos, renderer, room, d, t, face, furn, furn_col, floor_col) -> None:
+    """Materials, normals and the station's attributes of one room's points."""
+    m = len(t)
+    ray = (d * t).T.astype(np.float64)
+    normal = _FACE_NORMAL[face]
+    normal[furn] = -d.T[furn]  # furniture faces turned to the scanner
+    mat = np.where(face == 0, _FLOOR_MAT[floor_col], _FACE_MAT[face])
+    mat = np.where(furn, _FURN_MAT[furn_col], mat)
+    base = np.where(
+        (face == 0)[:, None], _FLOOR_RGB[floor_col].astype(np.float64),
+        np.where((face == 1)[:, None], 240.0, np.array([225.0, 220.0, 210.0])),
+    )  # fmt: skip
+    base = np.where(furn[:, None], _FURN_RGB[furn_col], base)
+    src = np.full(m, room + 1, np.int64)
+    inten, col, nir = renderer.render(mat, normal, ray, src, base_rgb=base)
+    ones = np.ones(m, np.int64)
+    out.put_attributes(pos, mat, inten, col, nir, ones, ones, src)

@@ -14,6 +14,7 @@ from .common import (
     CAR,
     CAR_RGB,
     CHUNK,
+    FACADE_RGB,
     GROUND_RGB,
     INF32,
     KIND_CLASS,
@@ -26,12 +27,9 @@ from .common import (
     Terrain,
     params,
 )
+from .mls import MlsSensor, depth_steps
 
 __all__ = ["scan"]
-
-_FACADE_RGB = np.array(
-    [[215, 205, 185], [180, 120, 90], [150, 150, 155], [230, 225, 215]], np.float32
-)
 
 
 def _street_layout(
@@ -337,7 +335,12 @@ def _cast_profiles(xs, ang_c, ang_s, kind, P, index, zt, rng, sensor_y, sensor_h
     return hits.t, hits.obj, oy, oz, ground
 
 
-def scan(n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise: float):
+def scan(
+    n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise: float,
+    arng: np.random.Generator | None = None, nir: bool = False,
+):  # fmt: skip
+    """Street points; with ``arng`` (the attribute stream) also the MLS attributes
+    (:class:`.mls.MlsSensor`), the geometry unchanged."""
     L = extent[0] if extent is not None else max(n / ppm, 20.0)
     terr = Terrain(rng, amplitude=1.0)
     zt = lambda x: terr(np.asarray(x, np.float64), np.zeros(np.shape(x)))  # noqa: E731
@@ -349,6 +352,7 @@ def scan(n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise:
     ang = ang[np.sin(ang) > -np.cos(np.radians(25.0))]  # the vehicle hides the nadir
     ang_c = np.cos(ang).astype(np.float32)
     ang_s = np.sin(ang).astype(np.float32)
+    sensor = MlsSensor(arng, kind, P, ang_c, ang_s, rgb, nir) if arng is not None else None
 
     def cast(xs):
         t, obj, oy, oz, ground = _cast_profiles(
@@ -378,6 +382,10 @@ def scan(n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise:
             yy.ravel()[rec] += np.sign(yy.ravel()[rec]) * np.float32(0.18)
         idx = np.flatnonzero(keep.ravel())
         row = idx // t.shape[1]
+        extra = None
+        if sensor is not None:  # ray (angle) index and depth steps, for the attributes
+            behind, front = depth_steps(t, keep)
+            extra = (idx % t.shape[1], behind.ravel()[idx], front.ravel()[idx])
         return (
             xs[row],
             yy.ravel()[idx],
@@ -385,6 +393,7 @@ def scan(n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise:
             obj.ravel()[idx],
             t.ravel()[idx],
             win.ravel()[idx],
+            extra,
         )
 
     # hit rate from a pilot of random profiles, then evenly spaced profiles along the street
@@ -392,6 +401,8 @@ def scan(n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise:
     rate = max(len(pilot[0]) / (48 * len(ang)), 1e-3)
     n_prof = int(math.ceil(n / (rate * len(ang)) * 1.04)) + 1
     out = Output(n, rgb)
+    if sensor is not None:
+        out.enable_attributes(nir)
     pos = 0
     per_chunk = max(1, CHUNK // len(ang))
     frac = 0.5
@@ -400,7 +411,7 @@ def scan(n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise:
         for c0 in range(0, n_prof, per_chunk):
             if pos >= n:
                 break
-            x, y, z, obj, t, win = cast(xs_all[c0 : c0 + per_chunk])
+            x, y, z, obj, t, win, extra = cast(xs_all[c0 : c0 + per_chunk])
             m = min(len(x), n - pos)
             x, y, z, obj, t, win = x[:m], y[:m], z[:m], obj[:m], t[:m], win[:m]
             has = obj >= 0
@@ -420,7 +431,7 @@ def scan(n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise:
                 ci = P[o, 13].astype(np.int64)
                 col = np.where(road[:, None], GROUND_RGB[0], GROUND_RGB[1]).astype(np.float32)
                 for kk, pal in (
-                    (BUILDING, _FACADE_RGB),
+                    (BUILDING, FACADE_RGB),
                     (TREE, TREE_RGB),
                     (BUSH, TREE_RGB),
                     (CAR, CAR_RGB),
@@ -433,9 +444,15 @@ def scan(n: int, rng: np.random.Generator, extent, ppm: float, rgb: bool, noise:
                 col += rng.standard_normal((m, 1), dtype=np.float32) * np.float32(8)
             xyz = np.stack([x, y.astype(np.float64), z.astype(np.float64)], 1)
             out.put_direct(pos, xyz, lab, obj, inten, col)
+            if sensor is not None:
+                aidx, behind, front = (e[:m] for e in extra)
+                sensor.points(out, pos, x, y, z, obj, t, win, aidx, behind, front)
             pos += m
         frac = (
             frac + 0.381966
         ) % 1.0  # more passes between the profiles if the pilot was optimistic
     traj = (0.0, L, sensor_y, sensor_h)
-    return out, dict(extent=(0.0, -30.0, L, 30.0), n_objects=int(len(kind)), trajectory=traj)
+    info = dict(extent=(0.0, -30.0, L, 30.0), n_objects=int(len(kind)), trajectory=traj)
+    if sensor is not None:
+        info["sensor"] = sensor.meta()
+    return out, info

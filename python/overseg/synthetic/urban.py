@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from .als import CANOPY_INNER, CANOPY_THROUGH, CANOPY_TOP, VERTICAL, AlsSensor
 from .common import (
     BUILDING,
     BUSH,
@@ -18,6 +19,7 @@ from .common import (
     KIND_CLASS,
     NEG,
     POLE,
+    ROOF_RGB,
     TREE,
     TREE_RGB,
     CellIndex,
@@ -29,7 +31,6 @@ from .urban_layout import HEIGHT_FNS, gather, ground_material, h_building, urban
 __all__ = ["scan"]
 
 _GROUND_INTENSITY = np.array([0.10, 0.30, 0.28, 0.42], np.float32)
-_ROOF_RGB = np.array([[160, 65, 50], [95, 95, 100], [60, 60, 66], [175, 165, 150]], np.float32)
 _WALL_RGB = np.array([210, 200, 185], np.float32)
 
 
@@ -180,7 +181,12 @@ def _vertical_samples(
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(zs), np.concatenate(os_)
 
 
-def scan(n: int, rng: np.random.Generator, extent, density: float, rgb: bool, noise: float):
+def scan(
+    n: int, rng: np.random.Generator, extent, density: float, rgb: bool, noise: float,
+    arng: np.random.Generator | None = None, nir: bool = False,
+):  # fmt: skip
+    """Urban points; with ``arng`` (the attribute stream) also the ALS attributes
+    (:class:`.als.AlsSensor`), the geometry unchanged."""
     if extent is None:
         side = math.sqrt(n / density)
         W = H = side
@@ -200,6 +206,10 @@ def scan(n: int, rng: np.random.Generator, extent, density: float, rgb: bool, no
     n_top = n - len(vx)
 
     out = Output(n, rgb)
+    sensor = None
+    if arng is not None:
+        out.enable_attributes(nir)
+        sensor = AlsSensor(arng, W, H, kind, P, terrain, lay, rgb, nir)
     # pulses: uniform per m^2, generated tile by tile (row-major 25 m tiles) for locality
     tile = 25.0
     ntx, nty = int(math.ceil(W / tile)), int(math.ceil(H / tile))
@@ -233,6 +243,7 @@ def scan(n: int, rng: np.random.Generator, extent, density: float, rgb: bool, no
             is_tree = obj >= 0
             is_tree[is_tree] = kind[obj[is_tree]] == TREE
             tr = np.flatnonzero(is_tree)
+            cat = np.zeros(m, np.int8) if sensor is not None else None
             if len(tr):
                 u = rng.random(len(tr), dtype=np.float32)
                 through = u < 0.22  # pulse passes the canopy: next surface below
@@ -248,13 +259,25 @@ def scan(n: int, rng: np.random.Generator, extent, density: float, rgb: bool, no
                 z[t] = b + rng.random(len(t), dtype=np.float32) * (z[t] - b)
                 t = tr[rough]
                 z[t] -= np.abs(rng.standard_normal(len(t), dtype=np.float32)) * 0.18
+                if cat is not None:
+                    cat[tr[through]] = CANOPY_THROUGH
+                    cat[tr[inner]] = CANOPY_INNER
+                    cat[tr[rough]] = CANOPY_TOP
             _put(out, pos, x, y, z, obj, rng, kind, P, lay, noise)
+            if sensor is not None:
+                sensor.points(out, pos, x, y, obj, cat)
         pos += m
         t_start = t_end
     for s0 in range(0, len(vx), CHUNK):
         sl = slice(s0, s0 + CHUNK)
         _put(out, pos + s0, vx[sl], vy[sl], vz[sl], vo[sl], rng, kind, P, lay, noise, vertical=True)
-    return out, dict(extent=(0.0, 0.0, W, H), density=density, n_objects=int(len(kind)))
+        if sensor is not None:
+            cat = np.full(len(vx[sl]), VERTICAL, np.int8)
+            sensor.points(out, pos + s0, vx[sl], vy[sl], vo[sl], cat)
+    info = dict(extent=(0.0, 0.0, W, H), density=density, n_objects=int(len(kind)))
+    if sensor is not None:
+        info["sensor"] = sensor.meta()
+    return out, info
 
 
 def _put(out, pos, x, y, z, obj, rng, kind, P, lay, noise, vertical=False):
@@ -284,7 +307,7 @@ def _put(out, pos, x, y, z, obj, rng, kind, P, lay, noise, vertical=False):
     if out.rgb is not None:
         ci = P[o, 13].astype(np.int64)
         col = GROUND_RGB[mat]
-        for kk, pal in ((BUILDING, _ROOF_RGB), (TREE, TREE_RGB), (BUSH, TREE_RGB), (CAR, CAR_RGB)):
+        for kk, pal in ((BUILDING, ROOF_RGB), (TREE, TREE_RGB), (BUSH, TREE_RGB), (CAR, CAR_RGB)):
             msk = kd == kk
             if msk.any():
                 col[msk] = pal[ci[msk] % len(pal)]
