@@ -166,14 +166,18 @@ class AttributeColumns:
 # ------------------------------------------------------------------ normalisation helpers
 
 
-def _spread(x: np.ndarray) -> np.ndarray:
-    """Per column of (n, C): 1.4826 MAD, falling back to IQR/1.349, std, then 0."""
+def _center_spread(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per column of (n, C): the median and 1.4826 MAD, falling back (only where the MAD is
+    0) to IQR/1.349, then the standard deviation, then 0."""
     med = np.median(x, axis=0)
-    mad = _MAD_TO_SIGMA * np.median(np.abs(x - med), axis=0)
-    q75, q25 = np.percentile(x, [75, 25], axis=0)
-    iqr = (q75 - q25) / 1.349
-    std = x.std(axis=0)
-    return np.where(mad > 1e-12, mad, np.where(iqr > 1e-12, iqr, np.where(std > 1e-12, std, 0.0)))
+    sp = _MAD_TO_SIGMA * np.median(np.abs(x - med), axis=0)
+    flat = np.flatnonzero(sp <= 1e-12)
+    if len(flat):
+        q75, q25 = np.percentile(x[:, flat], [75, 25], axis=0)
+        iqr = (q75 - q25) / 1.349
+        std = x[:, flat].std(axis=0)
+        sp[flat] = np.where(iqr > 1e-12, iqr, np.where(std > 1e-12, std, 0.0))
+    return med, sp
 
 
 def robust_standardise(
@@ -195,12 +199,10 @@ def robust_standardise(
         return out[:, 0] if one else out
 
     def apply(rows, ref):
-        med = np.median(ref, axis=0)
-        sp = _spread(ref)
+        med, sp = _center_spread(ref)
         out[rows] = np.where(sp > 0, (a[rows] - med) / np.where(sp > 0, sp, 1.0), 0.0)
 
-    everything = np.arange(len(a))
-    apply(everything, a)
+    apply(slice(None), a)
     if groups is not None:
         g = np.asarray(groups)
         ids, inv, counts = np.unique(g, return_inverse=True, return_counts=True)
