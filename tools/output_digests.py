@@ -52,8 +52,11 @@ def scans() -> list[Path]:
 
 
 def attribute_columns(cloud) -> np.ndarray | None:
-    cols = [np.asarray(cloud.attributes[n], np.float64) for n in ("intensity", "red", "green", "blue")
-            if n in cloud.attributes]  # fmt: skip
+    cols = [
+        np.asarray(cloud.attributes[n], np.float64)
+        for n in ("intensity", "red", "green", "blue")
+        if n in cloud.attributes
+    ]
     return np.stack(cols, 1) if cols else None
 
 
@@ -62,7 +65,14 @@ def run(big: bool) -> dict[str, str]:
     from overseg import synthetic
 
     try:
-        from overseg.pipeline import voxel_descriptors
+        from overseg import pipeline
+
+        def voxel_descriptors(xyz, feats, *, voxel_size, model, threads):
+            provider = pipeline.resolve(model)
+            g = pipeline.voxelize(xyz, feats, voxel_size=voxel_size, threads=threads)
+            g = pipeline.neighbours(g, provider=provider, threads=threads)
+            g = pipeline.describe(g, spatial_scale=1.0, provider=provider, threads=threads)
+            return g.replace(edges=g.edges.astype(np.int64))
     except ImportError:  # before the pipeline package
         from overseg._pipeline import voxel_descriptors
     from overseg.tiles import segment_files, segment_tiles
@@ -70,43 +80,77 @@ def run(big: bool) -> dict[str, str]:
     out: dict[str, str] = {}
     clouds = [(p.relative_to(SHARED).as_posix(), overseg.load(p)) for p in scans()]
     for kind, n in (("urban", 300_000), ("street", 200_000), ("indoor", 200_000)):
-        clouds.append((f"synthetic_{kind}", synthetic.generate_scene(kind, n_points=n, seed=3, utm_offset=True)))
+        clouds.append(
+            (
+                f"synthetic_{kind}",
+                synthetic.generate_scene(kind, n_points=n, seed=3, utm_offset=True),
+            )
+        )
     for name, cloud in clouds:
         xyz = cloud.xyz
         feats = attribute_columns(cloud)
         for model in (None, "default"):
             tag = f"{name}|{model}"
             out[f"{tag}|1050"] = digest(overseg.segment(xyz, 1050, model=model, threads=2))
-            out[f"{tag}|levels"] = digest(overseg.segment(xyz, [4000, 1000, 250], model=model, threads=2))
+            out[f"{tag}|levels"] = digest(
+                overseg.segment(xyz, [4000, 1000, 250], model=model, threads=2)
+            )
             if feats is not None:
-                out[f"{tag}|1050|attrs"] = digest(overseg.segment(xyz, 1050, model=model, features=feats,
-                                                                  threads=2))  # fmt: skip
+                out[f"{tag}|1050|attrs"] = digest(
+                    overseg.segment(xyz, 1050, model=model, features=feats, threads=2)
+                )
             vs = overseg.choose_voxel_size(xyz, model=model)
             vd = voxel_descriptors(xyz, feats, voxel_size=vs, model=model, threads=2)
-            out[f"{tag}|descriptors"] = digest(vd.inverse, vd.means, vd.counts, vd.edges, vd.descriptors)
+            out[f"{tag}|descriptors"] = digest(
+                vd.inverse, vd.means, vd.counts, vd.edges, vd.descriptors
+            )
         print(f"  {name}: done", file=sys.stderr, flush=True)
 
     cloud = synthetic.generate_scene("urban", n_points=300_000, seed=5, utm_offset=True)
     for model in (None, "default"):
-        labels, graphs = segment_tiles(cloud.xyz, [6000, 1500, 300], tile_size=50.0, model=model,
-                                       return_graphs=True, graph_labels=cloud.labels)  # fmt: skip
+        labels, graphs = segment_tiles(
+            cloud.xyz,
+            [6000, 1500, 300],
+            tile_size=50.0,
+            model=model,
+            return_graphs=True,
+            graph_labels=cloud.labels,
+        )
         out[f"tiles|{model}|levels"] = digest(labels)
-        out[f"tiles|{model}|graphs"] = digest([digest(*[np.asarray(v) for _, v in sorted(vars(g).items())
-                                                         if isinstance(v, np.ndarray)]) for g in graphs])  # fmt: skip
-        out[f"tiles|{model}|1500"] = digest(segment_tiles(cloud.xyz, 1500, tile_size=50.0, model=model))
+        out[f"tiles|{model}|graphs"] = digest(
+            [
+                digest(
+                    *[
+                        np.asarray(v)
+                        for _, v in sorted(vars(g).items())
+                        if isinstance(v, np.ndarray)
+                    ]
+                )
+                for g in graphs
+            ]
+        )
+        out[f"tiles|{model}|1500"] = digest(
+            segment_tiles(cloud.xyz, 1500, tile_size=50.0, model=model)
+        )
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "scan.laz"
         overseg.save(src, cloud)
         dst = Path(tmp) / "out"
         segment_files(src, dst, [6000, 1500], tile_size=50.0)
         got = overseg.load(next(dst.glob("*.la[sz]")))
-        out["files|geometric"] = digest(*[got.attributes[k] for k in sorted(got.attributes) if k.startswith("superpoint")])
+        out["files|geometric"] = digest(
+            *[got.attributes[k] for k in sorted(got.attributes) if k.startswith("superpoint")]
+        )
     if big:
         t = time.perf_counter()
         cloud = synthetic.generate_scene("urban", n_points=10_000_000, seed=0, utm_offset=True)
-        print(f"  10M cloud generated in {time.perf_counter() - t:.0f} s", file=sys.stderr, flush=True)
+        print(
+            f"  10M cloud generated in {time.perf_counter() - t:.0f} s", file=sys.stderr, flush=True
+        )
         for model in (None, "default"):
-            out[f"10M|{model}|10000"] = digest(overseg.segment(cloud.xyz, 10000, model=model, threads=2))
+            out[f"10M|{model}|10000"] = digest(
+                overseg.segment(cloud.xyz, 10000, model=model, threads=2)
+            )
     return out
 
 
@@ -124,7 +168,10 @@ def main() -> int:
         ref = json.loads(Path(args.compare).read_text())
         common = sorted(set(ref) & set(got))
         diff = [k for k in common if ref[k] != got[k]]
-        print(f"compared {len(common)} digests: {len(common) - len(diff)} identical, {len(diff)} differ")
+        print(
+            f"compared {len(common)} digests: {len(common) - len(diff)} identical, "
+            f"{len(diff)} differ"
+        )
         for k in diff:
             print("  differs:", k)
         for k in sorted(set(ref) ^ set(got)):

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from ._pipeline import Segmentation, choose_voxel_size, segment
 from .config import DescriptorWeights, SegmentConfig
 from .errors import InputError, OversegError
 from .hierarchy import Hierarchy, Level
+from .pipeline import Segmentation, choose_voxel_size, segment
 
 __all__ = [
     "InputError",

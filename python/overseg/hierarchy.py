@@ -82,14 +82,21 @@ class RegionGraph:
         s = len(self.features)
         self.weights = np.asarray(as_array(self.weights, "weights"), dtype=np.float64)
         if self.weights.shape != (s,):
-            raise InputError(f"weights: expected shape ({s},) (one per region), got {describe(self.weights)}")
+            raise InputError(
+                f"weights: expected shape ({s},) (one per region), got {describe(self.weights)}"
+            )
         if s and not (np.isfinite(self.weights).all() and (self.weights > 0).all()):
             raise InputError("weights: expected finite values > 0")
         self.edges = as_edges(self.edges, "edges", n_nodes=s)
         self.boundary = np.asarray(as_array(self.boundary, "boundary"), dtype=np.float64)
         if self.boundary.shape != (len(self.edges),):
-            raise InputError(f"boundary: expected shape ({len(self.edges)},) (one per edge), got {describe(self.boundary)}")
-        if len(self.boundary) and not (np.isfinite(self.boundary).all() and (self.boundary >= 0).all()):
+            raise InputError(
+                f"boundary: expected shape ({len(self.edges)},) (one per edge), "
+                f"got {describe(self.boundary)}"
+            )
+        if len(self.boundary) and not (
+            np.isfinite(self.boundary).all() and (self.boundary >= 0).all()
+        ):
             raise InputError("boundary: expected finite values >= 0")
 
 
@@ -135,17 +142,15 @@ class Hierarchy:
     """Nested levels of one :func:`overseg.segment` run, finest first (``return_details=True``).
 
     ``levels[l + 1]`` is a union of ``levels[l]`` superpoints: ``levels[l].parent`` maps one
-    onto the other, and ``levels[l + 1].voxel_labels == levels[l].parent[levels[l].voxel_labels]``.
-    The voxel graph fields are those of :class:`overseg.Segmentation`.
+    onto the other, and
+    ``levels[l + 1].voxel_labels == levels[l].parent[levels[l].voxel_labels]``.
+    ``graph`` is the run's :class:`overseg.voxel_graph.VoxelGraph`, shared by the levels;
+    ``voxel_inverse``, ``voxel_centroids``, ``voxel_counts``, ``edges``, ``voxel_size`` and
+    ``origin`` read it, as on :class:`overseg.Segmentation`.
     """
 
     levels: list
-    voxel_inverse: np.ndarray
-    voxel_centroids: np.ndarray
-    voxel_counts: np.ndarray
-    edges: np.ndarray
-    voxel_size: float
-    origin: np.ndarray
+    graph: Any
     mode: str
     timings: dict
     cpu_timings: dict
@@ -160,12 +165,41 @@ class Hierarchy:
     def n_superpoints(self) -> list:
         return [lv.n_superpoints for lv in self.levels]
 
+    @property
+    def voxel_inverse(self) -> np.ndarray:
+        return self.graph.inverse
+
+    @property
+    def voxel_centroids(self) -> np.ndarray:
+        return self.graph.centroids
+
+    @property
+    def voxel_counts(self) -> np.ndarray:
+        return self.graph.counts
+
+    @property
+    def edges(self) -> np.ndarray:
+        return self.graph.edges
+
+    @property
+    def voxel_size(self) -> float:
+        return self.graph.voxel_size
+
+    @property
+    def origin(self) -> np.ndarray:
+        return self.graph.origin
+
     def __len__(self) -> int:
         return int(len(self.voxel_inverse))
 
     @classmethod
-    def from_segmentations(cls, segs: Sequence[Any], parents: Sequence[np.ndarray], targets: Sequence[Any],
-                           regularizations: Sequence[Any]) -> "Hierarchy":  # fmt: skip
+    def from_segmentations(
+        cls,
+        segs: Sequence[Any],
+        parents: Sequence[np.ndarray],
+        targets: Sequence[Any],
+        regularizations: Sequence[Any],
+    ) -> "Hierarchy":
         """One :class:`Level` per single-level result (sharing one voxel graph)."""
         first = segs[0]
         levels = [
@@ -183,12 +217,7 @@ class Hierarchy:
         ]
         return cls(
             levels=levels,
-            voxel_inverse=first.voxel_inverse,
-            voxel_centroids=first.voxel_centroids,
-            voxel_counts=first.voxel_counts,
-            edges=first.edges,
-            voxel_size=first.voxel_size,
-            origin=first.origin,
+            graph=first.graph,
             mode=first.mode,
             timings=first.timings,
             cpu_timings=first.cpu_timings,
@@ -241,10 +270,18 @@ def contract(
     feats = as_float_matrix(features, "features")
     n = len(feats)
     lab, s = _labels(labels, n)
-    e = edges if isinstance(edges, np.ndarray) and edges.dtype in (np.int32, np.int64) and edges.ndim == 2 else None
+    e = (
+        edges
+        if isinstance(edges, np.ndarray) and edges.dtype in (np.int32, np.int64) and edges.ndim == 2
+        else None
+    )
     if e is None or e.shape[1] != 2 or (len(e) and (int(e.min()) < 0 or int(e.max()) >= n)):
         e = as_edges(edges, "edges", n_nodes=n)
-    w = np.ones(n) if weights is None else np.asarray(as_array(weights, "weights"), dtype=np.float64)
+    w = (
+        np.ones(n)
+        if weights is None
+        else np.asarray(as_array(weights, "weights"), dtype=np.float64)
+    )
     if w.shape != (n,):
         raise InputError(f"weights: expected shape ({n},) (one per node), got {describe(w)}")
     if n and not (np.isfinite(w).all() and (w > 0).all()):
@@ -253,7 +290,9 @@ def contract(
     if edge_weights is not None:
         ew = np.asarray(as_array(edge_weights, "edge_weights"), dtype=np.float64)
         if ew.shape != (len(e),):
-            raise InputError(f"edge_weights: expected shape ({len(e)},) (one per edge), got {describe(ew)}")
+            raise InputError(
+                f"edge_weights: expected shape ({len(e)},) (one per edge), got {describe(ew)}"
+            )
         if len(ew) and not (np.isfinite(ew).all() and (ew >= 0).all()):
             raise InputError("edge_weights: expected finite values >= 0")
 
@@ -278,8 +317,16 @@ def contract(
             kw.append(ew[b : b + CONTRACT_CHUNK][cross])
     allkeys = np.concatenate(keys) if keys else np.zeros(0, dtype=np.int64)
     uniq, inv = np.unique(allkeys, return_inverse=True)
-    bnd = np.bincount(inv.reshape(-1), weights=np.concatenate(kw) if ew is not None and kw else None, minlength=len(uniq))
-    pairs = np.stack([uniq // max(s, 1), uniq % max(s, 1)], axis=1) if len(uniq) else np.zeros((0, 2), dtype=np.int64)
+    bnd = np.bincount(
+        inv.reshape(-1),
+        weights=np.concatenate(kw) if ew is not None and kw else None,
+        minlength=len(uniq),
+    )
+    pairs = (
+        np.stack([uniq // max(s, 1), uniq % max(s, 1)], axis=1)
+        if len(uniq)
+        else np.zeros((0, 2), dtype=np.int64)
+    )
     return RegionGraph(features=mean, weights=mass, edges=pairs, boundary=bnd.astype(np.float64))
 
 
@@ -324,16 +371,24 @@ def region_graph_from_sums(
     w = np.asarray(as_array(weights, "weights"), dtype=np.float64)
     if w.shape != (k,):
         raise InputError(f"weights: expected shape ({k},), got {describe(w)}")
-    fs = as_float_matrix(weighted_feature_sums, "weighted_feature_sums").astype(np.float64, copy=False)
+    fs = as_float_matrix(weighted_feature_sums, "weighted_feature_sums").astype(
+        np.float64, copy=False
+    )
     if len(fs) != k:
         raise InputError(f"weighted_feature_sums: expected {k} rows, got {describe(fs)}")
     mass = np.bincount(ids, weights=w, minlength=s)
     if s and not (mass > 0).all():
         raise InputError("region_ids: every region needs a contribution with a positive weight")
-    mean = np.stack([np.bincount(ids, weights=fs[:, c], minlength=s) for c in range(fs.shape[1])], axis=1)
+    mean = np.stack(
+        [np.bincount(ids, weights=fs[:, c], minlength=s) for c in range(fs.shape[1])], axis=1
+    )
     mean = mean.reshape(s, fs.shape[1]) / np.maximum(mass, np.finfo(np.float64).tiny)[:, None]
     pr = as_edges(pairs, "pairs", n_nodes=s)
-    b = np.ones(len(pr)) if boundary is None else np.asarray(as_array(boundary, "boundary"), dtype=np.float64)
+    b = (
+        np.ones(len(pr))
+        if boundary is None
+        else np.asarray(as_array(boundary, "boundary"), dtype=np.float64)
+    )
     if b.shape != (len(pr),):
         raise InputError(f"boundary: expected shape ({len(pr)},), got {describe(b)}")
     keep = pr[:, 0] != pr[:, 1]
@@ -341,7 +396,11 @@ def region_graph_from_sums(
     key = np.minimum(pr[:, 0], pr[:, 1]) * max(s, 1) + np.maximum(pr[:, 0], pr[:, 1])
     uniq, inv = np.unique(key, return_inverse=True)
     bnd = np.bincount(inv.reshape(-1), weights=b, minlength=len(uniq))
-    edges = np.stack([uniq // max(s, 1), uniq % max(s, 1)], axis=1) if len(uniq) else np.zeros((0, 2), dtype=np.int64)
+    edges = (
+        np.stack([uniq // max(s, 1), uniq % max(s, 1)], axis=1)
+        if len(uniq)
+        else np.zeros((0, 2), dtype=np.int64)
+    )
     return RegionGraph(features=mean, weights=mass, edges=edges, boundary=bnd)
 
 
@@ -355,7 +414,11 @@ def check_counts(counts: Any, name: str = "n_superpoints") -> list[int]:
     Levels are given finest first and are not reordered (``labels[l]`` belongs to
     ``counts[l]``): an unsorted or repeated list is refused rather than silently sorted.
     """
-    if isinstance(counts, (str, bytes)) or not isinstance(counts, Sequence) and not isinstance(counts, np.ndarray):
+    if (
+        isinstance(counts, (str, bytes))
+        or not isinstance(counts, Sequence)
+        and not isinstance(counts, np.ndarray)
+    ):
         raise InputError(f"{name}: expected a sequence of positive integers, got {counts!r}")
     out = []
     for c in counts:
@@ -366,14 +429,20 @@ def check_counts(counts: Any, name: str = "n_superpoints") -> list[int]:
         raise InputError(f"{name}: expected at least one count, got an empty list")
     if any(b >= a for a, b in zip(out, out[1:])):
         raise InputError(
-            f"{name}: expected strictly decreasing counts, finest level first (e.g. [20000, 4000, 1000]), got {out!r}"
+            f"{name}: expected strictly decreasing counts, finest level first "
+            f"(e.g. [20000, 4000, 1000]), got {out!r}"
         )
     return out
 
 
 def check_regularizations(values: Any, name: str = "regularization") -> list[float]:
-    """Validated regularizations of a hierarchy: finite, >= 0, strictly increasing (finest first)."""
-    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) and not isinstance(values, np.ndarray):
+    """Validated regularizations of a hierarchy: finite, >= 0, strictly increasing (finest
+    first)."""
+    if (
+        isinstance(values, (str, bytes))
+        or not isinstance(values, Sequence)
+        and not isinstance(values, np.ndarray)
+    ):
         raise InputError(f"{name}: expected a sequence of numbers >= 0, got {values!r}")
     out = []
     for v in values:
@@ -383,7 +452,9 @@ def check_regularizations(values: Any, name: str = "regularization") -> list[flo
     if not out:
         raise InputError(f"{name}: expected at least one value, got an empty list")
     if any(b <= a for a, b in zip(out, out[1:])):
-        raise InputError(f"{name}: expected strictly increasing values, finest level first, got {out!r}")
+        raise InputError(
+            f"{name}: expected strictly increasing values, finest level first, got {out!r}"
+        )
     return out
 
 
@@ -435,7 +506,9 @@ def nest(
     if not isinstance(graph, RegionGraph):
         raise InputError(f"graph: expected a RegionGraph, got {type(graph).__name__}")
     if (n_superpoints is None) == (regularization is None):
-        raise InputError("n_superpoints/regularization: expected exactly one of them (a list per level)")
+        raise InputError(
+            "n_superpoints/regularization: expected exactly one of them (a list per level)"
+        )
     stops: list[tuple[int | None, float | None]]
     if n_superpoints is not None:
         stops = [(c, None) for c in check_counts(n_superpoints)]
@@ -446,13 +519,18 @@ def nest(
     scales: list[np.ndarray | None] = [None] * len(stops)
     if feature_scales is not None:
         if len(feature_scales) != len(stops):
-            raise InputError(f"feature_scales: expected one entry per level ({len(stops)}), got {len(feature_scales)}")
+            raise InputError(
+                f"feature_scales: expected one entry per level ({len(stops)}), "
+                f"got {len(feature_scales)}"
+            )
         for lvl, fs in enumerate(feature_scales):
             if fs is None:
                 continue
             arr = np.asarray(as_array(fs, "feature_scales"), dtype=np.float64)
             if arr.shape != (c,) or not np.isfinite(arr).all():
-                raise InputError(f"feature_scales[{lvl}]: expected {c} finite multipliers, got {describe(arr)}")
+                raise InputError(
+                    f"feature_scales[{lvl}]: expected {c} finite multipliers, got {describe(arr)}"
+                )
             scales[lvl] = arr
     parents = []
     g = graph
@@ -488,7 +566,9 @@ def compose(labels: np.ndarray, parents: Sequence[np.ndarray]) -> list[np.ndarra
     return out
 
 
-def level_scales(n_features: int, xyz_columns: slice | None, n_superpoints: Sequence[int]) -> list[np.ndarray] | None:
+def level_scales(
+    n_features: int, xyz_columns: slice | None, n_superpoints: Sequence[int]
+) -> list[np.ndarray] | None:
     """``feature_scales`` of :func:`nest` for the levels after the first of ``n_superpoints``.
 
     Level ``l`` multiplies the xyz columns (those holding ``xyz / spatial_scale`` of the
@@ -533,7 +613,11 @@ def nest_voxels(
     if stops is None or len(stops) < 2:
         return [np.asarray(finest, dtype=np.int64)], []
     graph = contract(edges, finest, descriptors, weights)
-    scales = None if n_superpoints is None else level_scales(graph.features.shape[1], xyz_columns, n_superpoints)
+    scales = (
+        None
+        if n_superpoints is None
+        else level_scales(graph.features.shape[1], xyz_columns, n_superpoints)
+    )
     parents = nest(
         graph,
         None if n_superpoints is None else n_superpoints[1:],

@@ -1,0 +1,182 @@
+"""The learned descriptor providers, registered with :mod:`overseg.providers`.
+
+Importing this module registers :func:`learned_provider` as the
+:data:`overseg.providers.LEARNED` factory; :func:`overseg.providers.resolve` imports it on
+first use of a learned model ("default", a checkpoint path, an ``nn.Module``), so
+geometric mode never imports torch. Two providers:
+
+- :class:`HybridProvider` (:mod:`overseg.model.hybrid`): geometric mode's grid and
+  neighbourhoods; the geometric columns with the hybrid MLP's embedding x ``embed_weight``
+  on the right. The MLP inputs reuse the covariance features and the ground estimate of
+  the geometric columns (stage "descriptors"); the MLP is stage "embed".
+- :class:`EncoderProvider` (PTv3 / sparse-conv / KPConv checkpoints): the encoder's own
+  grid; its embedding of every voxel (stage "embed") plus, with
+  ``config.model_xyz_weight``, three ``xyz * weight / spatial_scale`` columns.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any, Optional
+
+import numpy as np
+
+from .. import providers
+from ..config import SegmentConfig
+from ..errors import InputError
+from ..validation import as_array, describe
+from ..voxel_graph import DescriptorLayout, VoxelGraph
+from .hybrid import hybrid_embed, hybrid_inputs, is_hybrid
+from .inference import embed, load_model
+
+__all__ = ["HybridProvider", "EncoderProvider", "learned_provider"]
+
+
+def _no_stage(name: str) -> None:
+    return None
+
+
+class HybridProvider:
+    """Geometric descriptors + the hybrid encoder's embedding (see the module docstring)."""
+
+    name = "hybrid"
+    mode = "model"
+    uses_neighbourhoods = True
+    needs_centroids = False
+    stage_names = ("descriptors", "embed")
+
+    def __init__(self, net: Any):
+        self.net = net
+
+    def voxel_size(self, config: SegmentConfig) -> Optional[float]:
+        return None  # geometric mode's grid
+
+    def layout(self, config: SegmentConfig, n_features: int) -> DescriptorLayout:
+        return providers.geometric_layout(config, n_features, extra=int(self.net.out_dim))
+
+    def describe(
+        self,
+        graph: VoxelGraph,
+        *,
+        spatial_scale: float,
+        config: SegmentConfig,
+        threads: int = 0,
+        progress: bool = False,
+        done=_no_stage,
+    ) -> np.ndarray:
+        net = self.net
+        parts: dict = {}
+        d = int(net.out_dim)
+        desc = providers.geometric_descriptors(
+            graph.local,
+            graph.neighbors,
+            graph.features,
+            spatial_scale=spatial_scale,
+            origin=graph.origin,
+            config=config,
+            threads=threads,
+            extra_cols=d,
+            parts=parts,
+        )
+        x = hybrid_inputs(
+            graph.local,
+            graph.neighbors,
+            graph.counts,
+            parts.pop("height"),
+            voxel_size=graph.voxel_size,
+            eigen=parts.pop("eigen"),
+            threads=threads,
+        )
+        done("descriptors")
+        hybrid_embed(
+            net, x, threads=threads, out=desc[:, desc.shape[1] - d :], scale=net.embed_weight
+        )
+        done("embed")
+        return desc
+
+
+def _embed_dim(net: Any) -> int:
+    d = getattr(net, "out_dim", None)
+    return int(d) if isinstance(d, numbers.Integral) and d > 0 else 0
+
+
+class EncoderProvider:
+    """A point encoder's per-voxel embedding (+ xyz columns), on the encoder's own grid."""
+
+    name = "encoder"
+    mode = "model"
+    uses_neighbourhoods = False
+    needs_centroids = True
+    stage_names = ("embed", "descriptors")
+
+    def __init__(self, net: Any):
+        self.net = net
+
+    def voxel_size(self, config: SegmentConfig) -> Optional[float]:
+        v = getattr(self.net, "voxel_size", None)
+        return float(v) if isinstance(v, numbers.Real) and v > 0 else config.model_voxel_size
+
+    def layout(self, config: SegmentConfig, n_features: int) -> DescriptorLayout:
+        xyz = 3 if config.model_xyz_weight else 0
+        return DescriptorLayout(
+            width=_embed_dim(self.net) + xyz,
+            xyz_columns=slice(-3, None) if xyz else None,
+            xyz_weight=float(config.model_xyz_weight),
+            feature_columns=None,
+            feature_weight=float(config.weights.features),
+        )
+
+    def describe(
+        self,
+        graph: VoxelGraph,
+        *,
+        spatial_scale: float,
+        config: SegmentConfig,
+        threads: int = 0,
+        progress: bool = False,
+        done=_no_stage,
+    ) -> np.ndarray:
+        extra = 3 if config.model_xyz_weight else 0
+        desc = self._embed(graph.centroids, graph.features, threads, progress, extra)
+        done("embed")
+        if config.model_xyz_weight:
+            scale = np.float32(config.model_xyz_weight / spatial_scale)
+            np.multiply(graph.local, scale, out=desc[:, -3:])
+        done("descriptors")
+        return desc
+
+    def _embed(
+        self,
+        voxel_xyz: np.ndarray,
+        feats: np.ndarray | None,
+        threads: int,
+        progress: bool,
+        extra_cols: int,
+    ) -> np.ndarray:
+        """Learned per-voxel embeddings with ``extra_cols`` more (uninitialised) columns: the
+        encoder writes straight into the left block, so no (M, d) copy is made."""
+        net = self.net
+        f32 = None if feats is None else feats.astype(np.float32)
+        d = getattr(net, "out_dim", None)
+        if isinstance(d, numbers.Integral) and d > 0:
+            buf = np.empty((len(voxel_xyz), int(d) + extra_cols), dtype=np.float32)
+            embed(net, voxel_xyz, f32, threads=threads, progress=progress, out=buf[:, : int(d)])
+            return buf
+        emb = embed(net, voxel_xyz, f32, threads=threads, progress=progress)
+        emb = np.ascontiguousarray(as_array(emb, "embeddings"), dtype=np.float32)
+        if emb.ndim != 2 or len(emb) != len(voxel_xyz):
+            raise InputError(
+                f"model: embed returned {describe(emb)}, expected ({len(voxel_xyz)}, d)"
+            )
+        if extra_cols:
+            emb = np.concatenate([emb, np.empty((len(emb), extra_cols), dtype=np.float32)], axis=1)
+        return emb
+
+
+def learned_provider(model: Any) -> HybridProvider | EncoderProvider:
+    """The provider of "default", a checkpoint path or a model object (loaded here)."""
+    net = load_model(model)
+    return HybridProvider(net) if is_hybrid(net) else EncoderProvider(net)
+
+
+providers.register_provider(providers.LEARNED, learned_provider)

@@ -1,0 +1,139 @@
+"""The voxel graph: the one object every stage of :mod:`overseg.pipeline` takes and returns.
+
+:func:`overseg.pipeline.voxelize` creates it (voxel keys, centroids, counts, feature means,
+the point -> voxel inverse), :func:`~overseg.pipeline.neighbours` adds the k-NN table and the
+adjacency edges, :func:`~overseg.pipeline.describe` adds the per-voxel descriptors and their
+column :class:`DescriptorLayout`; :func:`~overseg.pipeline.cluster`,
+:func:`~overseg.pipeline.nest` and :func:`~overseg.pipeline.propagate` read it. A
+:class:`overseg.Segmentation` and a :class:`overseg.Hierarchy` hold the graph of their run.
+
+Stages never modify the graph they are given: each returns a new :class:`VoxelGraph`
+(``dataclasses.replace``) that shares the arrays it did not change, so a caller may keep
+any intermediate graph. Arrays a later stage does not need may be ``None`` (``segment()``
+without details drops them early to bound its memory).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+__all__ = ["DescriptorLayout", "VoxelGraph"]
+
+
+@dataclass(frozen=True)
+class DescriptorLayout:
+    """Where the descriptor columns of a :class:`VoxelGraph` come from.
+
+    Attributes
+    ----------
+    width : int
+        Number of descriptor columns D.
+    xyz_columns : slice or None
+        Columns holding ``(centroid - origin) * xyz_weight / spatial_scale`` (compactness);
+        None without them.
+    xyz_weight : float
+    feature_columns : slice or None
+        Columns holding ``feature_weight * (f - median) / spread / sqrt(C)`` of the voxel
+        feature means (robust standardisation of the cloud described); None without them.
+    feature_weight : float
+    spatial_scale : float or None
+        Metres per unit of the xyz columns (None until described).
+
+    The xyz and feature columns are affine in the voxel centroids and feature means: a
+    caller that combines several clouds (tiles) can rebuild them in one common frame.
+    """
+
+    width: int
+    xyz_columns: Optional[slice]
+    xyz_weight: float
+    feature_columns: Optional[slice]
+    feature_weight: float
+    spatial_scale: Optional[float] = None
+
+
+@dataclass
+class VoxelGraph:
+    """Voxels of one point cloud, their adjacency and their descriptors.
+
+    Attributes
+    ----------
+    voxel_size : float
+        Voxel edge (m).
+    origin : (3,) float64
+        Float64 origin the coordinates were recentred on (the grid corner).
+    inverse : (N,) int64 (int32 in a labels-only run)
+        Voxel id of every input point.
+    n_voxels : int
+        M.
+    coords : (M, 3) int32 or None
+        Integer voxel keys relative to ``origin`` (sorted x, y, z).
+    centroids : (M, 3) float64 or None
+        Mean input coordinate of each voxel (input frame).
+    local : (M, 3) float32 or None
+        ``centroids - origin`` rounded once to float32 (what the kernels work on).
+    counts : (M,) int64 or None
+        Points per voxel.
+    features : (M, C) float64 or None
+        Voxel means of the per-point features.
+    neighbors : (M, k) int32/int64 or None
+        k-NN table of the voxel centroids (-1 padded, self excluded), after
+        :func:`~overseg.pipeline.neighbours` when the descriptors use neighbourhoods.
+    edges : (E, 2) int32/int64 or None
+        Symmetric voxel adjacency (unique pairs ``i < j``) the clustering runs on.
+    descriptors : (M, D) float32 or None
+        Per-voxel descriptors (after :func:`~overseg.pipeline.describe`).
+    layout : DescriptorLayout or None
+        Column layout of ``descriptors``.
+    """
+
+    voxel_size: float
+    origin: np.ndarray
+    inverse: np.ndarray
+    n_voxels: int
+    coords: Optional[np.ndarray] = None
+    centroids: Optional[np.ndarray] = None
+    local: Optional[np.ndarray] = None
+    counts: Optional[np.ndarray] = None
+    features: Optional[np.ndarray] = None
+    neighbors: Optional[np.ndarray] = None
+    edges: Optional[np.ndarray] = None
+    descriptors: Optional[np.ndarray] = None
+    layout: Optional[DescriptorLayout] = None
+
+    def __len__(self) -> int:
+        return int(self.n_voxels)
+
+    @property
+    def n_points(self) -> int:
+        return int(len(self.inverse))
+
+    def replace(self, **changes) -> "VoxelGraph":
+        """A new graph with ``changes`` (the other arrays are shared, not copied)."""
+        return dataclasses.replace(self, **changes)
+
+    # the names of the former VoxelDescriptors container (overseg._pipeline.voxel_descriptors)
+
+    @property
+    def means(self) -> Optional[np.ndarray]:
+        """Alias of :attr:`centroids`."""
+        return self.centroids
+
+    @property
+    def xyz_columns(self) -> Optional[slice]:
+        return None if self.layout is None else self.layout.xyz_columns
+
+    @property
+    def xyz_weight(self) -> float:
+        return 0.0 if self.layout is None else self.layout.xyz_weight
+
+    @property
+    def feature_columns(self) -> Optional[slice]:
+        return None if self.layout is None else self.layout.feature_columns
+
+    @property
+    def feature_weight(self) -> float:
+        return 0.0 if self.layout is None else self.layout.feature_weight
