@@ -23,8 +23,14 @@ from . import ops
 from .errors import InputError
 from .validation import as_index_array, as_points
 
-__all__ = ["PALETTE", "superpoint_adjacency", "superpoint_palette", "superpoint_rgb", "colorize",
-           "ORIGINAL_COLOR_FIELDS"]
+__all__ = [
+    "PALETTE",
+    "superpoint_adjacency",
+    "superpoint_palette",
+    "superpoint_rgb",
+    "colorize",
+    "ORIGINAL_COLOR_FIELDS",
+]
 
 PALETTE_SIZE = 20
 ADJACENCY_K = 8  # voxel neighbours linked when building the superpoint adjacency
@@ -42,7 +48,9 @@ def _srgb_to_lab(rgb: np.ndarray) -> np.ndarray:
     m = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
     xyz = c @ m.T / np.array([0.95047, 1.0, 1.08883])
     f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
-    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], -1)
+    return np.stack(
+        [116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], -1
+    )
 
 
 def _make_palette(n: int) -> np.ndarray:
@@ -79,8 +87,9 @@ def hash_ids(ids: np.ndarray) -> np.ndarray:
     return x
 
 
-def superpoint_adjacency(xyz: Any, superpoints: Any, *, voxel_size: float | None = None,
-                         threads: int = 0) -> np.ndarray:
+def superpoint_adjacency(
+    xyz: Any, superpoints: Any, *, voxel_size: float | None = None, threads: int = 0
+) -> np.ndarray:
     """(E, 2) int64 pairs ``a < b`` of touching superpoint ids.
 
     Points are grouped into voxels (``voxel_size``; default: three times the geometric-mode voxel
@@ -94,7 +103,7 @@ def superpoint_adjacency(xyz: Any, superpoints: Any, *, voxel_size: float | None
     if n == 0:
         return np.zeros((0, 2), np.int64)
     if voxel_size is None:
-        from ._pipeline import choose_voxel_size
+        from .pipeline import choose_voxel_size
 
         voxel_size = ADJACENCY_VOXEL_FACTOR * choose_voxel_size(pts, model=None)
     g = ops.voxelize(pts, voxel_size, threads=threads)
@@ -159,13 +168,13 @@ def superpoint_palette(ids: Any, edges: Any = None) -> tuple[np.ndarray, np.ndar
     off = offsets.tolist()
     dist = _PALETTE_DIST.tolist()
     for v in np.flatnonzero(clash).tolist():
-        used = {col[u] for u in nbr[off[v]:off[v + 1]]}
+        used = {col[u] for u in nbr[off[v] : off[v + 1]]}
         if col[v] not in used:
             continue
         free = [c for c in range(PALETTE_SIZE) if c not in used]
         if not free:  # more neighbours than colours: the entry its neighbours use least
             counts = [0] * PALETTE_SIZE
-            for u in nbr[off[v]:off[v + 1]]:
+            for u in nbr[off[v] : off[v + 1]]:
                 counts[col[u]] += 1
             col[v] = min(range(PALETTE_SIZE), key=lambda c: (counts[c], c))
             continue
@@ -205,8 +214,14 @@ def _las_rgb_header(meta: dict[str, Any]) -> dict[str, Any]:
     return meta
 
 
-def colorize(cloud: Any, superpoints: Any = None, *, field: str = "superpoint", bits: int | None = None,
-             threads: int = 0):
+def colorize(
+    cloud: Any,
+    superpoints: Any = None,
+    *,
+    field: str = "superpoint",
+    bits: int | None = None,
+    threads: int = 0,
+):
     """A copy of ``cloud`` with its superpoints as RGB.
 
     Parameters
@@ -235,7 +250,8 @@ def colorize(cloud: Any, superpoints: Any = None, *, field: str = "superpoint", 
     if superpoints is None:
         if field not in cloud.attributes:
             raise InputError(
-                f"field: the cloud has no field {field!r} (fields: {', '.join(sorted(cloud.attributes)) or 'none'})"
+                f"field: the cloud has no field {field!r} "
+                f"(fields: {', '.join(sorted(cloud.attributes)) or 'none'})"
             )
         superpoints = cloud.attributes[field]
     if bits not in (None, 8, 16):
@@ -248,7 +264,13 @@ def colorize(cloud: Any, superpoints: Any = None, *, field: str = "superpoint", 
     if had_rgb and not all(o in attrs for o in ORIGINAL_COLOR_FIELDS):
         for c, o in zip(_RGB, ORIGINAL_COLOR_FIELDS):
             attrs[o] = attrs[c]
-    wide = bits == 16 if bits is not None else (cloud.meta.get("las_header") is not None or src_dtype == np.uint16)
+    wide = (
+        bits == 16
+        if bits is not None
+        else (cloud.meta.get("las_header") is not None or src_dtype == np.uint16)
+    )
     for j, c in enumerate(_RGB):
         attrs[c] = rgb[:, j].astype(np.uint16) * np.uint16(257) if wide else rgb[:, j].copy()
-    return PointCloud(xyz=cloud.xyz, attributes=attrs, labels=cloud.labels, meta=_las_rgb_header(cloud.meta))
+    return PointCloud(
+        xyz=cloud.xyz, attributes=attrs, labels=cloud.labels, meta=_las_rgb_header(cloud.meta)
+    )

@@ -48,15 +48,36 @@ __all__ = [
 
 #: columns of :meth:`SuperpointGraph.node_features` (then one column per attribute)
 NODE_FEATURES = (
-    "centroid_x", "centroid_y", "centroid_z", "log_size", "extent_x", "extent_y", "extent_z",
-    "linearity", "planarity", "scattering", "verticality", "normal_x", "normal_y", "normal_z",
-)  # fmt: skip
+    "centroid_x",
+    "centroid_y",
+    "centroid_z",
+    "log_size",
+    "extent_x",
+    "extent_y",
+    "extent_z",
+    "linearity",
+    "planarity",
+    "scattering",
+    "verticality",
+    "normal_x",
+    "normal_y",
+    "normal_z",
+)
 #: columns of :meth:`SuperpointGraph.edge_features`
 EDGE_FEATURES = (
-    "log_boundary_size", "centroid_offset_x", "centroid_offset_y", "centroid_offset_z",
-    "offset_mean_x", "offset_mean_y", "offset_mean_z", "offset_std_x", "offset_std_y", "offset_std_z",
-    "log_size_ratio", "normal_angle",
-)  # fmt: skip
+    "log_boundary_size",
+    "centroid_offset_x",
+    "centroid_offset_y",
+    "centroid_offset_z",
+    "offset_mean_x",
+    "offset_mean_y",
+    "offset_mean_z",
+    "offset_std_x",
+    "offset_std_y",
+    "offset_std_z",
+    "log_size_ratio",
+    "normal_angle",
+)
 
 _NPZ_VERSION = 1
 
@@ -157,11 +178,13 @@ class SuperpointGraph:
             self.normal,
             self.attributes,
         ]
-        x = np.concatenate([np.asarray(c, dtype=np.float64).reshape(len(self.size), -1) for c in cols], axis=1)
+        x = np.concatenate(
+            [np.asarray(c, dtype=np.float64).reshape(len(self.size), -1) for c in cols], axis=1
+        )
         return x.astype(np.float32), NODE_FEATURES + tuple(self.attribute_names)
 
     def edge_features(self) -> tuple[np.ndarray, tuple]:
-        """(E, 12) float32 matrix of :data:`EDGE_FEATURES` (log boundary size and log size ratio)."""
+        """(E, 12) float32 matrix of :data:`EDGE_FEATURES` (log boundary size, log size ratio)."""
         e = self.n_edges
         cols = [
             np.log(np.maximum(self.boundary_size, 1))[:, None],
@@ -219,7 +242,8 @@ class SuperpointGraph:
             from torch_geometric.data import Data
         except ImportError as exc:
             raise ImportError(
-                f"SuperpointGraph.to_pyg needs torch_geometric ({exc}); install the extra: pip install 'overseg[pyg]'"
+                f"SuperpointGraph.to_pyg needs torch_geometric ({exc}); install the extra: "
+                "pip install 'overseg[pyg]'"
             ) from None
         x, xn = self.node_features(center=center)
         ea, en = self.edge_features()
@@ -242,7 +266,10 @@ class SuperpointGraph:
 
 def save_graphs(path: str | os.PathLike, graphs: Sequence[SuperpointGraph]) -> None:
     """Write the levels of a hierarchy (or one graph) to one ``.npz`` (arrays ``level{l}/name``)."""
-    d: dict[str, np.ndarray] = {"version": np.asarray(_NPZ_VERSION), "n_levels": np.asarray(len(graphs))}
+    d: dict[str, np.ndarray] = {
+        "version": np.asarray(_NPZ_VERSION),
+        "n_levels": np.asarray(len(graphs)),
+    }
     for lvl, g in enumerate(graphs):
         if not isinstance(g, SuperpointGraph):
             raise InputError(f"graphs: expected SuperpointGraph items, got {type(g).__name__}")
@@ -258,8 +285,12 @@ def load_graphs(path: str | os.PathLike) -> list[SuperpointGraph]:
     except (OSError, ValueError) as exc:
         raise InputError(f"{os.fspath(path)}: not a superpoint graph .npz ({exc})") from None
     if "n_levels" not in d or int(d.get("version", -1)) != _NPZ_VERSION:
-        raise InputError(f"{os.fspath(path)}: not a superpoint graph .npz written by overseg.graph.save_graphs")
-    return [SuperpointGraph.from_dict(d, prefix=f"level{lvl}/") for lvl in range(int(d["n_levels"]))]
+        raise InputError(
+            f"{os.fspath(path)}: not a superpoint graph .npz written by overseg.graph.save_graphs"
+        )
+    return [
+        SuperpointGraph.from_dict(d, prefix=f"level{lvl}/") for lvl in range(int(d["n_levels"]))
+    ]
 
 
 # ---------------------------------------------------------------- statistics
@@ -288,8 +319,16 @@ def _reduce_pairs(keys: np.ndarray, count: np.ndarray, dsum: np.ndarray, dsq: np
     inv = inv.reshape(-1)
     k = len(uniq)
     cnt = np.bincount(inv, weights=count, minlength=k)
-    ps = np.stack([np.bincount(inv, weights=dsum[:, a], minlength=k) for a in range(3)], axis=1) if k else np.zeros((0, 3))
-    pq = np.stack([np.bincount(inv, weights=dsq[:, a], minlength=k) for a in range(3)], axis=1) if k else np.zeros((0, 3))
+    ps = (
+        np.stack([np.bincount(inv, weights=dsum[:, a], minlength=k) for a in range(3)], axis=1)
+        if k
+        else np.zeros((0, 3))
+    )
+    pq = (
+        np.stack([np.bincount(inv, weights=dsq[:, a], minlength=k) for a in range(3)], axis=1)
+        if k
+        else np.zeros((0, 3))
+    )
     pairs = np.stack([uniq // s, uniq % s], axis=1) if k else np.zeros((0, 2), dtype=np.int64)
     return pairs, cnt, ps, pq
 
@@ -299,13 +338,18 @@ def _node_stats(rel, point_sp, s, attributes, labels, n_classes):
     sums and (with labels) the (superpoint, class) histogram; ``point_sp`` in 0..s-1."""
     count = np.bincount(point_sp, minlength=s).astype(np.float64)
     safe = np.maximum(count, 1.0)
-    mean = np.stack([np.bincount(point_sp, weights=rel[:, a], minlength=s) for a in range(3)], axis=1) / safe[:, None]
+    mean = (
+        np.stack([np.bincount(point_sp, weights=rel[:, a], minlength=s) for a in range(3)], axis=1)
+        / safe[:, None]
+    )
     mean = mean.reshape(s, 3)
     d = rel - mean[point_sp]
     m2 = np.empty((s, 3, 3))
     for a in range(3):
         for b in range(a, 3):
-            m2[:, a, b] = m2[:, b, a] = np.bincount(point_sp, weights=d[:, a] * d[:, b], minlength=s)
+            m2[:, a, b] = m2[:, b, a] = np.bincount(
+                point_sp, weights=d[:, a] * d[:, b], minlength=s
+            )
     del d
     order = np.argsort(point_sp, kind="stable")
     starts = np.searchsorted(point_sp[order], np.arange(s))
@@ -360,7 +404,10 @@ def _finest_stats(
 ) -> _Stats:
     nodes = _node_stats(rel, point_sp, s, attributes, labels, n_classes)
     if s and not (nodes[0] > 0).all():
-        raise InputError(f"node_labels: superpoint {int(np.argmin(nodes[0]))} has no point (ids must be 0..S-1, each with points)")
+        raise InputError(
+            f"node_labels: superpoint {int(np.argmin(nodes[0]))} has no point "
+            "(ids must be 0..S-1, each with points)"
+        )
     return _Stats(*nodes, *_pair_stats(node_xyz, node_sp, edges, s))
 
 
@@ -369,7 +416,10 @@ def _group_nodes(st: _Stats, parent: np.ndarray, s: int, n_classes: int) -> tupl
     pairwise update for the moments): a coarser level, or the tiles' rows of one superpoint."""
     count = np.bincount(parent, weights=st.count, minlength=s)
     safe = np.maximum(count, 1.0)
-    mean = np.stack([np.bincount(parent, weights=st.mean[:, a] * st.count, minlength=s) for a in range(3)], axis=1)
+    mean = np.stack(
+        [np.bincount(parent, weights=st.mean[:, a] * st.count, minlength=s) for a in range(3)],
+        axis=1,
+    )
     mean = mean.reshape(s, 3) / safe[:, None]
     dm = st.mean - mean[parent]
     within = st.m2 + st.count[:, None, None] * dm[:, :, None] * dm[:, None, :]
@@ -400,7 +450,11 @@ def _coarser_stats(st: _Stats, parent: np.ndarray, n_classes: int) -> _Stats:
     pa, pb = pa[keep], pb[keep]
     sign = np.where(pa > pb, -1.0, 1.0)[:, None]
     pairs = _reduce_pairs(
-        np.minimum(pa, pb) * s + np.maximum(pa, pb), st.pair_count[keep], st.pair_sum[keep] * sign, st.pair_sq[keep], max(s, 1)
+        np.minimum(pa, pb) * s + np.maximum(pa, pb),
+        st.pair_count[keep],
+        st.pair_sum[keep] * sign,
+        st.pair_sq[keep],
+        max(s, 1),
     )
     return _Stats(*nodes, *pairs)
 
@@ -439,7 +493,9 @@ def _majority(st: _Stats, s: int, n_classes: int, classes: np.ndarray):
         return label, share
     sp = st.hist_key // n_classes
     cls = st.hist_key % n_classes
-    order = np.lexsort((cls, -st.hist_count, sp))  # per superpoint: largest count, then smallest class
+    order = np.lexsort(
+        (cls, -st.hist_count, sp)
+    )  # per superpoint: largest count, then smallest class
     sp_o = sp[order]
     first = order[np.r_[True, sp_o[1:] != sp_o[:-1]]]
     total = np.bincount(sp, weights=st.hist_count, minlength=s)
@@ -449,9 +505,14 @@ def _majority(st: _Stats, s: int, n_classes: int, classes: np.ndarray):
 
 
 def _graph_from_stats(
-    st: _Stats, origin: np.ndarray, attribute_names: tuple, classes: np.ndarray | None, n_classes: int, level: int,
+    st: _Stats,
+    origin: np.ndarray,
+    attribute_names: tuple,
+    classes: np.ndarray | None,
+    n_classes: int,
+    level: int,
     parent: np.ndarray | None,
-) -> SuperpointGraph:  # fmt: skip
+) -> SuperpointGraph:
     s = len(st.count)
     safe = np.maximum(st.count, 1.0)
     cov = st.m2 / safe[:, None, None]
@@ -502,7 +563,10 @@ def _ids(x: Any, name: str, n: int, high: int | None = None) -> np.ndarray:
         raise InputError(f"{name}: expected ({n},) integer ids, got {describe(arr)}")
     arr = arr.astype(np.int64, copy=False)
     if n and (int(arr.min()) < 0 or (high is not None and int(arr.max()) >= high)):
-        raise InputError(f"{name}: expected ids in [0, {high if high is not None else 'inf'}), got range [{arr.min()}, {arr.max()}]")
+        raise InputError(
+            f"{name}: expected ids in [0, {high if high is not None else 'inf'}), "
+            f"got range [{arr.min()}, {arr.max()}]"
+        )
     return arr
 
 
@@ -564,7 +628,10 @@ def superpoint_graphs(
     rel = pts.astype(np.float64) - origin
     if node_xyz is None:
         cnt = np.maximum(np.bincount(nop, minlength=m), 1)
-        nxyz = np.stack([np.bincount(nop, weights=rel[:, a], minlength=m) for a in range(3)], axis=1) / cnt[:, None]
+        nxyz = (
+            np.stack([np.bincount(nop, weights=rel[:, a], minlength=m) for a in range(3)], axis=1)
+            / cnt[:, None]
+        )
     else:
         nxyz = as_float_matrix(node_xyz, "node_xyz").astype(np.float64)
         if nxyz.shape != (m, 3):
@@ -579,7 +646,11 @@ def superpoint_graphs(
         attr = as_float_matrix(attr, "attributes").astype(np.float64)
         if len(attr) != n:
             raise InputError(f"attributes: expected one row per point ({n}), got {describe(attr)}")
-        names = tuple(attribute_names) if attribute_names is not None else tuple(f"attr{j}" for j in range(attr.shape[1]))
+        names = (
+            tuple(attribute_names)
+            if attribute_names is not None
+            else tuple(f"attr{j}" for j in range(attr.shape[1]))
+        )
         if len(names) != attr.shape[1]:
             raise InputError(f"attribute_names: expected {attr.shape[1]} names, got {len(names)}")
     classes = lab_idx = None
@@ -624,7 +695,15 @@ def partial_stats(
     compact = compact.reshape(-1)
     k = len(ids)
     count, mean, m2, lo, hi, attr_sum, _, _ = _node_stats(rel, compact, k, attributes, None, 1)
-    out = {"ids": ids.astype(np.int64), "count": count, "mean": mean, "m2": m2, "lo": lo, "hi": hi, "attr_sum": attr_sum}
+    out = {
+        "ids": ids.astype(np.int64),
+        "count": count,
+        "mean": mean,
+        "m2": m2,
+        "lo": lo,
+        "hi": hi,
+        "attr_sum": attr_sum,
+    }
     if labels is not None:
         ok = labels >= 0
         sp_ok, lab_ok = point_sp[ok].astype(np.int64), labels[ok].astype(np.int64)
@@ -653,15 +732,30 @@ def graphs_from_partials(
     :func:`superpoint_graphs`.
     """
     s = int(n_superpoints)
-    cat = {k: np.concatenate([p[k] for p in parts]) if parts else None for k in ("ids", "count", "mean", "m2", "lo", "hi")}
+    cat = {
+        k: np.concatenate([p[k] for p in parts]) if parts else None
+        for k in ("ids", "count", "mean", "m2", "lo", "hi")
+    }
     if not parts:
         raise InputError("parts: expected at least one share of statistics")
     ids = cat["ids"].astype(np.int64)
     if len(ids) and (int(ids.min()) < 0 or int(ids.max()) >= s):
         raise InputError(f"parts: superpoint ids outside [0, {s})")
     attr = np.concatenate([p["attr_sum"] for p in parts])
-    rows = _Stats(cat["count"], cat["mean"], cat["m2"], cat["lo"], cat["hi"], attr, None, None,
-                  np.zeros((0, 2), np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))  # fmt: skip
+    rows = _Stats(
+        cat["count"],
+        cat["mean"],
+        cat["m2"],
+        cat["lo"],
+        cat["hi"],
+        attr,
+        None,
+        None,
+        np.zeros((0, 2), np.int64),
+        np.zeros(0),
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+    )
     count, mean, m2, lo, hi, attr_sum, _, _ = _group_nodes(rows, ids, s, 1)
     if s and not (count > 0).all():
         raise InputError(f"parts: superpoint {int(np.argmin(count))} has no point in any share")
@@ -677,13 +771,19 @@ def graphs_from_partials(
         hist_count = np.bincount(inv.reshape(-1), weights=hcnt, minlength=len(hist_key))
     pairs = np.concatenate([p["pairs"] for p in parts]).reshape(-1, 2)
     pairs_red = _reduce_pairs(
-        pairs[:, 0] * s + pairs[:, 1], np.concatenate([p["pair_count"] for p in parts]),
+        pairs[:, 0] * s + pairs[:, 1],
+        np.concatenate([p["pair_count"] for p in parts]),
         np.concatenate([p["pair_sum"] for p in parts]).reshape(-1, 3),
-        np.concatenate([p["pair_sq"] for p in parts]).reshape(-1, 3), max(s, 1),
-    )  # fmt: skip
+        np.concatenate([p["pair_sq"] for p in parts]).reshape(-1, 3),
+        max(s, 1),
+    )
     st = _Stats(count, mean, m2, lo, hi, attr_sum, hist_key, hist_count, *pairs_red)
     c = attr_sum.shape[1]
-    names = tuple(attribute_names) if attribute_names is not None else tuple(f"attr{j}" for j in range(c))
+    names = (
+        tuple(attribute_names)
+        if attribute_names is not None
+        else tuple(f"attr{j}" for j in range(c))
+    )
     if len(names) != c:
         raise InputError(f"attribute_names: expected {c} names, got {len(names)}")
     org = np.asarray(origin, dtype=np.float64).reshape(3)
@@ -723,7 +823,12 @@ def superpoint_graph(
 ) -> SuperpointGraph:
     """The superpoint graph of one partition of points over a point graph (``edges`` on points)."""
     return superpoint_graphs(
-        xyz, superpoints, edges, attributes=attributes, attribute_names=attribute_names, labels=labels
+        xyz,
+        superpoints,
+        edges,
+        attributes=attributes,
+        attribute_names=attribute_names,
+        labels=labels,
     )[0]
 
 

@@ -109,7 +109,9 @@ def sample(
     local = np.ascontiguousarray(g.means - origin)
     vlab = ops.voxel_majority(np.where(lab >= 0, lab, -1), g, threads=threads)
     edges = evaluation_edges(local, k, threads=threads)
-    return EvalSample(local, vlab, np.asarray(g.inverse, dtype=np.int64), origin, edges, grid, int(k), g)
+    return EvalSample(
+        local, vlab, np.asarray(g.inverse, dtype=np.int64), origin, edges, grid, int(k), g
+    )
 
 
 def score(labels: Any, superpoints: Any, edges: Any, *, threads: int = 0) -> dict:
@@ -138,7 +140,14 @@ def _pct(a: int, b: int) -> float:
 
 def combine(rows: Iterable[dict]) -> dict:
     """Micro-average of :func:`score` results: raw counts summed, percentages recomputed."""
-    keys = ("ooa_correct", "ooa_total", "gt_transitions", "gt_recalled", "pred_transitions", "pred_correct")
+    keys = (
+        "ooa_correct",
+        "ooa_total",
+        "gt_transitions",
+        "gt_recalled",
+        "pred_transitions",
+        "pred_correct",
+    )
     tot = {k: 0 for k in keys}
     n = 0
     sps = 0

@@ -132,7 +132,10 @@ class Tile:
         """Mask of the points of ``xy`` (same frame as the bounds) in the core (or core + halo)."""
         h = self.halo if with_halo else 0.0
         return (
-            (xy[:, 0] >= self.xmin - h) & (xy[:, 0] < self.xmax + h) & (xy[:, 1] >= self.ymin - h) & (xy[:, 1] < self.ymax + h)
+            (xy[:, 0] >= self.xmin - h)
+            & (xy[:, 0] < self.xmax + h)
+            & (xy[:, 1] >= self.ymin - h)
+            & (xy[:, 1] < self.ymax + h)
         )
 
 
@@ -166,7 +169,9 @@ def plan_tiles(
         iy += int(lo[1])
         ix += int(lo[0])
         spans[(iy, ix)] = (s, e)
-        tiles.append(Tile(ix, iy, ix * size, iy * size, (ix + 1) * size, (iy + 1) * size, float(halo), e - s))
+        tiles.append(
+            Tile(ix, iy, ix * size, iy * size, (ix + 1) * size, (iy + 1) * size, float(halo), e - s)
+        )
     return tiles, order, spans
 
 

@@ -14,7 +14,9 @@ from ..errors import missing_dependency
 try:
     import torch  # noqa: F401
 except ImportError as _exc:
-    raise missing_dependency("the learned model (overseg.model)", "PyTorch", "learned", _exc) from _exc
+    raise missing_dependency(
+        "the learned model (overseg.model)", "PyTorch", "learned", _exc
+    ) from _exc
 
 from .core import BACKBONES, PRESETS, OversegModel, build_model
 from .inference import (

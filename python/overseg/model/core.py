@@ -32,32 +32,53 @@ PRESETS: Dict[str, Dict[str, Dict[str, Any]]] = {
     "ptv3": {
         "tiny": dict(
             out_dim=32,
-            enc_channels=(16, 32, 64, 64), enc_depths=(1, 1, 1, 1), enc_heads=(1, 2, 4, 4),
-            dec_channels=(16, 32, 64), dec_depths=(1, 1, 1), dec_heads=(1, 2, 4),
-            patch_size=128, mlp_ratio=2.0,
+            enc_channels=(16, 32, 64, 64),
+            enc_depths=(1, 1, 1, 1),
+            enc_heads=(1, 2, 4, 4),
+            dec_channels=(16, 32, 64),
+            dec_depths=(1, 1, 1),
+            dec_heads=(1, 2, 4),
+            patch_size=128,
+            mlp_ratio=2.0,
         ),
         "base": dict(
             out_dim=384,
-            enc_channels=(32, 64, 128, 256, 512), enc_depths=(2, 2, 2, 6, 2), enc_heads=(2, 4, 8, 16, 32),
-            dec_channels=(64, 64, 128, 256), dec_depths=(2, 2, 2, 2), dec_heads=(4, 4, 8, 16),
-            patch_size=1024, mlp_ratio=4.0,
+            enc_channels=(32, 64, 128, 256, 512),
+            enc_depths=(2, 2, 2, 6, 2),
+            enc_heads=(2, 4, 8, 16, 32),
+            dec_channels=(64, 64, 128, 256),
+            dec_depths=(2, 2, 2, 2),
+            dec_heads=(4, 4, 8, 16),
+            patch_size=1024,
+            mlp_ratio=4.0,
         ),
     },
     "sparseconv": {
         "tiny": dict(
-            out_dim=32, enc_channels=(16, 32, 64, 64), enc_depths=(1, 1, 1, 1),
-            dec_channels=(16, 32, 64), dec_depths=(1, 1, 1),
+            out_dim=32,
+            enc_channels=(16, 32, 64, 64),
+            enc_depths=(1, 1, 1, 1),
+            dec_channels=(16, 32, 64),
+            dec_depths=(1, 1, 1),
         ),
         "base": dict(
-            out_dim=384, enc_channels=(32, 64, 128, 256, 256), enc_depths=(2, 2, 2, 2, 2),
-            dec_channels=(64, 64, 128, 256), dec_depths=(2, 2, 2, 2),
+            out_dim=384,
+            enc_channels=(32, 64, 128, 256, 256),
+            enc_depths=(2, 2, 2, 2, 2),
+            dec_channels=(64, 64, 128, 256),
+            dec_depths=(2, 2, 2, 2),
         ),
     },
     "kpconv": {
-        "tiny": dict(out_dim=32, enc_channels=(16, 32, 64), enc_depths=(1, 1, 1), dec_channels=(16, 32), k=12),
+        "tiny": dict(
+            out_dim=32, enc_channels=(16, 32, 64), enc_depths=(1, 1, 1), dec_channels=(16, 32), k=12
+        ),
         "base": dict(
-            out_dim=384, enc_channels=(64, 128, 256, 512), enc_depths=(1, 2, 2, 2),
-            dec_channels=(128, 128, 256), k=16,
+            out_dim=384,
+            enc_channels=(64, 128, 256, 512),
+            enc_depths=(1, 2, 2, 2),
+            dec_channels=(128, 128, 256),
+            k=16,
         ),
     },
 }
@@ -112,8 +133,14 @@ class OversegModel(nn.Module):
         if device is None:
             device = next(self.parameters()).device
         return prepare_blocks(
-            coords, feats, voxel_size=self.voxel_size, recipe=self.recipe,
-            coord_scale=float(self.config["coord_scale"]), origins=origins, device=device, threads=threads,
+            coords,
+            feats,
+            voxel_size=self.voxel_size,
+            recipe=self.recipe,
+            coord_scale=float(self.config["coord_scale"]),
+            origins=origins,
+            device=device,
+            threads=threads,
         )
 
     def forward(self, batch: BlockBatch) -> Tensor:
@@ -170,18 +197,29 @@ def build_model(
     expected = recipe_channels(recipe, n_feat)
     if in_channels is not None and int(in_channels) != expected:
         raise ValueError(
-            f"in_channels: the recipe {recipe} with n_feat={n_feat} gives {expected} channels, got {in_channels}"
+            f"in_channels: the recipe {recipe} with n_feat={n_feat} gives {expected} channels, "
+            f"got {in_channels}"
         )
     arch = dict(PRESETS[backbone][preset])
     if out_dim is not None:
         arch["out_dim"] = int(out_dim)
     for key, val in overrides.items():
-        if key not in arch and key not in ("normalize", "shuffle_orders", "orders", "radius_factor"):
+        if key not in arch and key not in (
+            "normalize",
+            "shuffle_orders",
+            "orders",
+            "radius_factor",
+        ):
             raise ValueError(f"unknown architecture option {key!r} for backbone {backbone!r}")
         arch[key] = val
     config = dict(
-        backbone=backbone, preset=preset, in_channels=expected, voxel_size=float(voxel_size),
-        recipe=list(recipe), n_feat=int(n_feat), coord_scale=float(coord_scale),
+        backbone=backbone,
+        preset=preset,
+        in_channels=expected,
+        voxel_size=float(voxel_size),
+        recipe=list(recipe),
+        n_feat=int(n_feat),
+        coord_scale=float(coord_scale),
         arch={k: (list(v) if isinstance(v, tuple) else v) for k, v in arch.items()},
     )
     return OversegModel(config)

@@ -80,7 +80,7 @@ class PatchAttention(nn.Module):
         for s, n_p, pp in ((0, n_full, p), (n_full * p, 1 if v % p else 0, v % p)):
             if n_p == 0:
                 continue
-            t = qkv[s:s + n_p * pp].view(n_p, pp, 3, h, c // h).permute(2, 0, 3, 1, 4)
+            t = qkv[s : s + n_p * pp].view(n_p, pp, 3, h, c // h).permute(2, 0, 3, 1, 4)
             o = F.scaled_dot_product_attention(t[0], t[1], t[2])  # (n_p, H, pp, Ch)
             outs.append(o.transpose(1, 2).reshape(n_p * pp, c))
         out = outs[0] if len(outs) == 1 else torch.cat(outs, dim=0)
@@ -99,7 +99,9 @@ class PTv3Block(nn.Module):
         self.attn = PatchAttention(channels, heads, patch_size)
         self.norm2 = nn.LayerNorm(channels)
         hidden = int(channels * mlp_ratio)
-        self.mlp = nn.Sequential(nn.Linear(channels, hidden), nn.GELU(), nn.Linear(hidden, channels))
+        self.mlp = nn.Sequential(
+            nn.Linear(channels, hidden), nn.GELU(), nn.Linear(hidden, channels)
+        )
 
     def forward(self, x: Tensor, level: SparseLevel, order: str) -> Tensor:
         x = x + self.cpe_norm(self.cpe_lin(self.cpe_conv(x, level)))
@@ -182,17 +184,27 @@ class PTv3Encoder(nn.Module):
         for s in range(n):
             if s > 0:
                 self.pools.append(SerializedPooling(enc_channels[s - 1], enc_channels[s]))
-            self.enc.append(nn.ModuleList(
-                [PTv3Block(enc_channels[s], enc_heads[s], patch_size, mlp_ratio) for _ in range(enc_depths[s])]
-            ))
+            self.enc.append(
+                nn.ModuleList(
+                    [
+                        PTv3Block(enc_channels[s], enc_heads[s], patch_size, mlp_ratio)
+                        for _ in range(enc_depths[s])
+                    ]
+                )
+            )
         self.unpools = nn.ModuleList()
         self.dec = nn.ModuleList()
         for s in reversed(range(n - 1)):
             c_in = enc_channels[s + 1] if s == n - 2 else dec_channels[s + 1]
             self.unpools.append(SerializedUnpooling(c_in, enc_channels[s], dec_channels[s]))
-            self.dec.append(nn.ModuleList(
-                [PTv3Block(dec_channels[s], dec_heads[s], patch_size, mlp_ratio) for _ in range(dec_depths[s])]
-            ))
+            self.dec.append(
+                nn.ModuleList(
+                    [
+                        PTv3Block(dec_channels[s], dec_heads[s], patch_size, mlp_ratio)
+                        for _ in range(dec_depths[s])
+                    ]
+                )
+            )
         c_out = dec_channels[0] if n > 1 else enc_channels[0]
         self.head_norm = nn.LayerNorm(c_out)
         self.head = nn.Linear(c_out, out_dim)
@@ -230,4 +242,3 @@ class PTv3Encoder(nn.Module):
                 x = blk(x, level, orders[i % len(orders)])
         z = self.head(self.head_norm(x))
         return F.normalize(z, dim=1) if self.normalize else z
-

@@ -14,8 +14,9 @@ per-voxel MLP on multi-scale versions of those inputs:
 - the log of the voxel's point count relative to the median count (local density).
 
 Every input but verticality (whose definition sums component-wise absolute eigenvectors)
-is invariant to rotations about z and to translations. The MLP (``n_inputs -> hidden -> hidden -> out_dim``, ReLU, L2-normalised output)
-is trained with the paper's distillation loss (Eq. 4-7) on teacher regions, voxel by voxel
+is invariant to rotations about z and to translations. The MLP
+(``n_inputs -> hidden -> hidden -> out_dim``, ReLU, L2-normalised output) is trained with
+the paper's distillation loss (Eq. 4-7) on teacher regions, voxel by voxel
 (:func:`overseg.train.train_hybrid`). At segmentation time its embedding, times
 ``embed_weight``, is appended to the geometric descriptor columns before
 ``cluster_superpoints``: with ``embed_weight = 0`` the result is geometric mode exactly.
@@ -35,14 +36,35 @@ from torch import Tensor, nn
 
 from .. import ops
 
-__all__ = ["HYBRID_INPUTS", "HybridEncoder", "build_hybrid", "hybrid_inputs", "hybrid_embed", "is_hybrid"]
+__all__ = [
+    "HYBRID_INPUTS",
+    "HybridEncoder",
+    "build_hybrid",
+    "hybrid_inputs",
+    "hybrid_embed",
+    "is_hybrid",
+]
 
 #: names of the per-voxel input columns, in order
 HYBRID_INPUTS = (
-    "linearity", "planarity", "scattering", "verticality",
-    "linearity_s1", "planarity_s1", "scattering_s1", "verticality_s1",
-    "linearity_s3", "planarity_s3", "scattering_s3", "verticality_s3",
-    "height", "dz_s1", "zspread_s1", "dz_s3", "zspread_s3", "density",
+    "linearity",
+    "planarity",
+    "scattering",
+    "verticality",
+    "linearity_s1",
+    "planarity_s1",
+    "scattering_s1",
+    "verticality_s1",
+    "linearity_s3",
+    "planarity_s3",
+    "scattering_s3",
+    "verticality_s3",
+    "height",
+    "dz_s1",
+    "zspread_s1",
+    "dz_s3",
+    "zspread_s3",
+    "density",
 )
 #: version of the input recipe stored in the checkpoint (inputs must match the training)
 INPUT_VERSION = 1
@@ -97,7 +119,9 @@ def hybrid_inputs(
     del cols
     out[:, 4:8] = s1[:, 0:4]
     out[:, 8:12] = s3[:, 0:4]
-    out[:, 12] = np.log1p(np.maximum(np.asarray(height, dtype=np.float32), 0.0) / np.float32(_HEIGHT_SCALE))
+    out[:, 12] = np.log1p(
+        np.maximum(np.asarray(height, dtype=np.float32), 0.0) / np.float32(_HEIGHT_SCALE)
+    )
     inv_v = np.float32(1.0 / float(voxel_size))
     for col, s in ((13, s1), (15, s3)):
         mean_z = s[:, 4]
@@ -126,9 +150,13 @@ class HybridEncoder(nn.Module):
         if cfg.get("backbone") != "hybrid":
             raise ValueError(f"backbone: expected 'hybrid', got {cfg.get('backbone')!r}")
         n_in = int(cfg.get("n_inputs", len(HYBRID_INPUTS)))
-        if n_in != len(HYBRID_INPUTS) or int(cfg.get("input_version", INPUT_VERSION)) != INPUT_VERSION:
+        if (
+            n_in != len(HYBRID_INPUTS)
+            or int(cfg.get("input_version", INPUT_VERSION)) != INPUT_VERSION
+        ):
             raise ValueError(
-                f"hybrid model: inputs (n={n_in}, version {cfg.get('input_version')}) do not match this "
+                f"hybrid model: inputs (n={n_in}, version {cfg.get('input_version')}) "
+                "do not match this "
                 f"overseg (n={len(HYBRID_INPUTS)}, version {INPUT_VERSION})"
             )
         hidden = int(cfg.get("hidden", 32))
@@ -141,7 +169,11 @@ class HybridEncoder(nn.Module):
         self.register_buffer("mean", torch.tensor(cfg["input_mean"], dtype=torch.float32))
         self.register_buffer("std", torch.tensor(cfg["input_std"], dtype=torch.float32))
         self.net = nn.Sequential(
-            nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out_dim)
+            nn.Linear(n_in, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, out_dim),
         )
 
     @property
@@ -168,13 +200,25 @@ class HybridEncoder(nn.Module):
 def build_hybrid(hidden: int = 32, out_dim: int = 8, embed_weight: float = 1.0) -> HybridEncoder:
     """A fresh :class:`HybridEncoder`."""
     return HybridEncoder(
-        {"backbone": "hybrid", "hidden": int(hidden), "out_dim": int(out_dim), "n_inputs": len(HYBRID_INPUTS),
-         "input_version": INPUT_VERSION, "embed_weight": float(embed_weight)}
+        {
+            "backbone": "hybrid",
+            "hidden": int(hidden),
+            "out_dim": int(out_dim),
+            "n_inputs": len(HYBRID_INPUTS),
+            "input_version": INPUT_VERSION,
+            "embed_weight": float(embed_weight),
+        }
     )
 
 
-def hybrid_embed(net: HybridEncoder, inputs: np.ndarray, *, threads: int = 0, out: Optional[np.ndarray] = None,
-                 scale: float = 1.0) -> np.ndarray:
+def hybrid_embed(
+    net: HybridEncoder,
+    inputs: np.ndarray,
+    *,
+    threads: int = 0,
+    out: Optional[np.ndarray] = None,
+    scale: float = 1.0,
+) -> np.ndarray:
     """(M, out_dim) float32 embeddings x ``scale`` of precomputed inputs, in chunks (no grad)."""
     m = len(inputs)
     if out is None:

@@ -8,8 +8,9 @@ over the cached blocks in a seeded random order, in batches of ``batch_blocks`` 
 the distillation loss of the paper (Eq. 4-7, ``margin``, ``lam``; L_intra averaged over a
 block's regions). Each block contributes a seeded random subset of at most
 ``max_voxels`` voxels per epoch (the loss needs region means, not every voxel; on two shared
-cores this is what keeps an epoch short). Every epoch writes ``RUN_DIR/last.pt`` (model, optimizer, scheduler,
-history: resumable with ``resume=True``, also after a kill at any point: checkpoints are
+cores this is what keeps an epoch short). Every epoch writes ``RUN_DIR/last.pt`` (model,
+optimizer, scheduler, history: resumable with ``resume=True``, also after a kill at any
+point: checkpoints are
 written atomically); every ``val_every`` epochs the model segments the validation scenes at
 ``val_target`` superpoints per scene (the protocol of :mod:`overseg.evaluate`), the
 micro-averaged OOA/BR/BP are logged to ``RUN_DIR/log.csv`` / ``log.jsonl``, and the
@@ -32,8 +33,6 @@ from ..errors import InputError
 __all__ = ["block_inputs", "train_hybrid", "validate_hybrid"]
 
 
-
-
 def block_inputs(coord: np.ndarray, region: np.ndarray, *, threads: int = 0):
     """(inputs (M, F) float32, voxel region (M,) int64, voxel size) of one block."""
     from .._pipeline import choose_voxel_size
@@ -52,7 +51,9 @@ def block_inputs(coord: np.ndarray, region: np.ndarray, *, threads: int = 0):
         return np.zeros((0, 18), np.float32), np.zeros(0, np.int64), size
     # the neighbourhood and ground estimate of segment(): feature_k neighbours (>= the graph's k)
     nb, _ = ops.knn_graph(local, min(max(cfg.k, cfg.feature_k), m - 1), 1, threads=threads)
-    h = height_above_ground(local, cell=cfg.ground_cell, window=cfg.ground_window, origin=origin, threads=threads)
+    h = height_above_ground(
+        local, cell=cfg.ground_cell, window=cfg.ground_window, origin=origin, threads=threads
+    )
     x = hybrid_inputs(local, nb, grid.counts, h, voxel_size=size, threads=threads)
     return x, np.asarray(reg, dtype=np.int64), size
 
@@ -64,14 +65,19 @@ def _dataset_list(dataset: Any) -> List[str]:
     return [os.fspath(d) for d in items]
 
 
-def _cache_inputs(datasets: Sequence[str], path: Path, threads: int, log: Callable[[str], None]) -> Dict[str, np.ndarray]:
+def _cache_inputs(
+    datasets: Sequence[str], path: Path, threads: int, log: Callable[[str], None]
+) -> Dict[str, np.ndarray]:
     from ..dataset import DistillationDataset
     from ..dataset.store import content_hash
 
     opened = [DistillationDataset(d, as_numpy=True) for d in datasets]
     # the cache belongs to exactly these datasets' contents: a rebuilt or added one invalidates it
-    key = "|".join(ds.manifest.content_hash or content_hash(str(m.get("block_hash", "")) for m in ds.manifest.get("samples", []))
-                   for ds in opened)
+    key = "|".join(
+        ds.manifest.content_hash
+        or content_hash(str(m.get("block_hash", "")) for m in ds.manifest.get("samples", []))
+        for ds in opened
+    )
     if path.is_file():
         with np.load(path) as z:
             if "datasets_key" in z.files and str(z["datasets_key"]) == key:
@@ -90,8 +96,10 @@ def _cache_inputs(datasets: Sequence[str], path: Path, threads: int, log: Callab
             rs.append(r)
             offsets.append(offsets[-1] + len(x))
             scenes.append(s["scene"])
-    log(f"inputs of {len(offsets) - 1} blocks ({offsets[-1]} voxels) from {len(opened)} dataset(s) "
-        f"in {time.perf_counter() - t0:.1f} s")
+    log(
+        f"inputs of {len(offsets) - 1} blocks ({offsets[-1]} voxels) from {len(opened)} dataset(s) "
+        f"in {time.perf_counter() - t0:.1f} s"
+    )
     out = {
         "x": np.concatenate(xs).astype(np.float32) if xs else np.zeros((0, 18), np.float32),
         "region": np.concatenate(rs).astype(np.int64) if rs else np.zeros(0, np.int64),
@@ -105,8 +113,14 @@ def _cache_inputs(datasets: Sequence[str], path: Path, threads: int, log: Callab
     return out
 
 
-def validate_hybrid(net, scenes: Sequence[Any], *, target: int = 1050, threads: int = 0,
-                    segment_params: Optional[dict] = None) -> Dict[str, float]:
+def validate_hybrid(
+    net,
+    scenes: Sequence[Any],
+    *,
+    target: int = 1050,
+    threads: int = 0,
+    segment_params: Optional[dict] = None,
+) -> Dict[str, float]:
     """Micro-averaged OOA/BR/BP (percent) of ``net`` on prepared evaluation scenes at ``target``
     superpoints per scene (``overseg.evaluate.run_method``'s count bisection)."""
     from ..evaluate import run_method, scene_metrics
@@ -120,11 +134,18 @@ def validate_hybrid(net, scenes: Sequence[Any], *, target: int = 1050, threads: 
             params = dict(segment_params or {})
             params["model"] = net
             res = run_method(sc, "overseg", target, threads=threads, params=params)
-            rows.append(dict(scene_metrics(sc, res.labels, threads=threads), n_superpoints=int(res.count)))
+            rows.append(
+                dict(scene_metrics(sc, res.labels, threads=threads), n_superpoints=int(res.count))
+            )
     finally:
         net.train(was)
     tot = combine(rows)
-    return {"val_ooa": tot["ooa"], "val_br": tot["br"], "val_bp": tot["bp"], "val_superpoints": tot["mean_superpoints"]}
+    return {
+        "val_ooa": tot["ooa"],
+        "val_br": tot["br"],
+        "val_bp": tot["bp"],
+        "val_superpoints": tot["mean_superpoints"],
+    }
 
 
 def _save(path: Path, payload: Dict[str, Any]) -> None:
@@ -157,7 +178,9 @@ def train_hybrid(
     stop_epoch: Optional[int] = None,
     log: Optional[Callable[[str], None]] = None,
 ) -> Dict[str, Any]:
-    """Train a :class:`~overseg.model.hybrid.HybridEncoder`; returns {"history", "best", "epochs_done"}.
+    """Train a :class:`~overseg.model.hybrid.HybridEncoder`.
+
+    Returns {"history", "best", "epochs_done"}.
 
     ``dataset``: one dataset directory or several (e.g. outdoor scenes in 50 m blocks and
     indoor rooms built with smaller blocks); their blocks are pooled.
@@ -172,7 +195,9 @@ def train_hybrid(
     from .loss import DistillationLoss
 
     if epochs < 1 or batch_blocks < 1:
-        raise InputError(f"epochs, batch_blocks: expected positive integers, got {epochs}, {batch_blocks}")
+        raise InputError(
+            f"epochs, batch_blocks: expected positive integers, got {epochs}, {batch_blocks}"
+        )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     say = log or (lambda msg: print(msg, flush=True))
@@ -186,7 +211,9 @@ def train_hybrid(
     n_blocks = len(off) - 1
     if n_blocks == 0:
         raise InputError(f"dataset: {', '.join(datasets)} has no blocks")
-    scenes = [sc if isinstance(sc, EvalScene) else prepare_scene(sc, threads=threads) for sc in val_scenes]
+    scenes = [
+        sc if isinstance(sc, EvalScene) else prepare_scene(sc, threads=threads) for sc in val_scenes
+    ]
 
     torch.manual_seed(int(seed))
     net = build_hybrid(hidden=hidden, out_dim=out_dim, embed_weight=embed_weight)
@@ -235,8 +262,12 @@ def train_hybrid(
             opt.step()
             losses.append(float(loss.detach()))
         sched.step()
-        row: Dict[str, Any] = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "lr": float(opt.param_groups[0]["lr"]),
-                               "train_seconds": round(time.perf_counter() - t0, 2)}
+        row: Dict[str, Any] = {
+            "epoch": epoch + 1,
+            "loss": float(np.mean(losses)),
+            "lr": float(opt.param_groups[0]["lr"]),
+            "train_seconds": round(time.perf_counter() - t0, 2),
+        }
         if scenes and ((epoch + 1) % val_every == 0 or epoch + 1 == epochs):
             t1 = time.perf_counter()
             row.update(validate_hybrid(net, scenes, target=val_target, threads=threads))
@@ -244,15 +275,33 @@ def train_hybrid(
             score = row["val_ooa"] + row["val_br"]
             if best is None or score > best["score"]:
                 best = {"score": score, "epoch": epoch + 1}
-                _save(out / "best.pt", {"format": "overseg-model", "version": 1, "config": net.config,
-                                        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
-                                        "epoch": epoch + 1, "metrics": row})
+                _save(
+                    out / "best.pt",
+                    {
+                        "format": "overseg-model",
+                        "version": 1,
+                        "config": net.config,
+                        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+                        "epoch": epoch + 1,
+                        "metrics": row,
+                    },
+                )
         history.append(row)
         say(json.dumps(row))
         with open(out / "log.jsonl", "a") as fh:
             fh.write(json.dumps(row) + "\n")
-        _save(last, {"format": "overseg-model", "version": 1, "config": net.config,
-                     "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
-                     "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "history": history,
-                     "best": best, "epoch": epoch + 1})
+        _save(
+            last,
+            {
+                "format": "overseg-model",
+                "version": 1,
+                "config": net.config,
+                "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "history": history,
+                "best": best,
+                "epoch": epoch + 1,
+            },
+        )
     return {"history": history, "best": best, "epochs_done": len(history)}

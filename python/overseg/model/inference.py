@@ -5,13 +5,14 @@
   channels, feature recipe, voxel size) and its ``state_dict``; training checkpoints add
   optimizer/scheduler state under other keys and load the same way. Checkpoints hold plain
   data only (tensors, str, int, float, bool, None, lists, tuples, dicts) and are read with
-  ``torch.load(weights_only=True)``: a file that pickles anything else is refused. ``load_model("default")``
-  loads the weights bundled in ``overseg/weights/``.
+  ``torch.load(weights_only=True)``: a file that pickles anything else is refused.
+  ``load_model("default")`` loads the weights bundled in ``overseg/weights/``.
 - :func:`embed`: embeddings of an arbitrarily large cloud. The cloud is recentred on a
   float64 origin aligned to the coarsest grid of the encoder, cut into the square xy tiles
   of :func:`overseg.spatial.plan_tiles` (``tile`` metres on multiples of ``tile``, split
-  further into quadrants until a tile holds at most ``max_points`` points), each tile is run with a ``halo`` of context around it, and every point takes the
-  embedding computed in the tile whose *core* contains it. All tiles share one voxel grid,
+  further into quadrants until a tile holds at most ``max_points`` points), each tile is
+  run with a ``halo`` of context around it, and every point takes the embedding computed in
+  the tile whose *core* contains it. All tiles share one voxel grid,
   so pooling parents and kernel maps agree across tiles; the halo absorbs the receptive
   field near a tile border. Patch attention cuts the tile's voxels, sorted along a curve,
   into runs of ``patch_size``, so any change of a tile's voxel set moves patch borders
@@ -39,7 +40,14 @@ from ..validation import as_float_matrix, as_points, check_threads, describe
 from .core import OversegModel
 from .structure import GROUND_WINDOW
 
-__all__ = ["DEFAULT_WEIGHTS", "weights_path", "save_checkpoint", "load_checkpoint", "load_model", "embed"]
+__all__ = [
+    "DEFAULT_WEIGHTS",
+    "weights_path",
+    "save_checkpoint",
+    "load_checkpoint",
+    "load_model",
+    "embed",
+]
 
 #: File name of the bundled default model inside ``overseg/weights/``.
 DEFAULT_WEIGHTS = "overseg_hybrid.pt"
@@ -62,7 +70,9 @@ def save_checkpoint(path: Union[str, os.PathLike], model: OversegModel, **extra:
     from .hybrid import HybridEncoder
 
     if not isinstance(model, (OversegModel, HybridEncoder)):
-        raise InputError(f"model: expected an OversegModel or HybridEncoder, got {type(model).__name__}")
+        raise InputError(
+            f"model: expected an OversegModel or HybridEncoder, got {type(model).__name__}"
+        )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
@@ -112,17 +122,27 @@ def load_checkpoint(path: Union[str, os.PathLike], map_location: str = "cpu") ->
         refused = re.search(r"Unsupported (?:global|class):?\s*(?:GLOBAL\s+)?([\w.]+)", str(exc))
         if isinstance(exc, pickle.UnpicklingError) and refused:
             raise InputError(
-                f"model: {path} was refused: it pickles {refused.group(1)!r}, not plain data (tensors, str, "
+                f"model: {path} was refused: it pickles {refused.group(1)!r}, "
+                "not plain data (tensors, str, "
                 "int, float, bool, None, lists, tuples, dicts), which could run code when loaded; "
                 "save checkpoints with overseg.model.save_checkpoint"
             ) from None
         raise InputError(f"model: {path} is not a readable torch checkpoint ({exc})") from None
-    if not isinstance(ck, dict) or ck.get("format") != _FORMAT or "config" not in ck or "state_dict" not in ck:
-        raise InputError(f"model: {path} is not an overseg model checkpoint (missing format/config/state_dict)")
+    if (
+        not isinstance(ck, dict)
+        or ck.get("format") != _FORMAT
+        or "config" not in ck
+        or "state_dict" not in ck
+    ):
+        raise InputError(
+            f"model: {path} is not an overseg model checkpoint (missing format/config/state_dict)"
+        )
     return ck
 
 
-def load_model(spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, device: str = "cpu") -> OversegModel:
+def load_model(
+    spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, device: str = "cpu"
+) -> OversegModel:
     """Model for :func:`embed` from ``"default"`` (bundled weights), a checkpoint path or a
     model object. The model is returned in eval mode.
 
@@ -136,7 +156,8 @@ def load_model(spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, de
         return spec.eval()
     if isinstance(spec, torch.nn.Module):
         raise InputError(
-            f"model: expected 'default', a checkpoint path or an overseg OversegModel, got {type(spec).__name__}"
+            "model: expected 'default', a checkpoint path or an overseg OversegModel, "
+            f"got {type(spec).__name__}"
         )
     if isinstance(spec, str) and spec == "default":
         path = weights_path()
@@ -145,9 +166,15 @@ def load_model(spec: Union[str, os.PathLike, torch.nn.Module] = "default", *, de
     elif isinstance(spec, (str, os.PathLike)):
         path = Path(spec)
     else:
-        raise InputError(f"model: expected 'default', a checkpoint path or a model, got {type(spec).__name__}")
+        raise InputError(
+            f"model: expected 'default', a checkpoint path or a model, got {type(spec).__name__}"
+        )
     ck = load_checkpoint(path)
-    model = HybridEncoder(ck["config"]) if ck["config"].get("backbone") == "hybrid" else OversegModel(ck["config"])
+    model = (
+        HybridEncoder(ck["config"])
+        if ck["config"].get("backbone") == "hybrid"
+        else OversegModel(ck["config"])
+    )
     model.load_state_dict(ck["state_dict"])
     return model.to(device).eval()
 
@@ -170,7 +197,9 @@ def _levels(model: OversegModel) -> int:
     return len(arch["enc_channels"])
 
 
-def _tiles(xy: np.ndarray, tile: float, halo: float, max_points: int) -> List[Tuple[np.ndarray, np.ndarray]]:
+def _tiles(
+    xy: np.ndarray, tile: float, halo: float, max_points: int
+) -> List[Tuple[np.ndarray, np.ndarray]]:
     """(core ids, member ids = core then halo) of the tiles covering ``xy``.
 
     The tiles are :func:`overseg.spatial.plan_tiles`'s (aligned on multiples of ``tile``),
@@ -199,7 +228,12 @@ def _tiles(xy: np.ndarray, tile: float, halo: float, max_points: int) -> List[Tu
                         continue
                     a, b = x0 + dx * h, y0 + dy * h
                     p = xy[mem]
-                    near = (p[:, 0] >= a - halo) & (p[:, 0] < a + h + halo) & (p[:, 1] >= b - halo) & (p[:, 1] < b + h + halo)
+                    near = (
+                        (p[:, 0] >= a - halo)
+                        & (p[:, 0] < a + h + halo)
+                        & (p[:, 1] >= b - halo)
+                        & (p[:, 1] < b + h + halo)
+                    )
                     stack.append((a, b, h, sub, mem[near]))
     return out
 
@@ -251,7 +285,9 @@ def embed(
     feat = None
     if "feat" in model.recipe:
         if features is None:
-            raise InputError(f"features: this model needs {model.n_feat} extra point feature(s), got None")
+            raise InputError(
+                f"features: this model needs {model.n_feat} extra point feature(s), got None"
+            )
         feat = as_float_matrix(features, "features").astype(np.float32, copy=False)
         if feat.shape != (len(pts), model.n_feat):
             raise InputError(
@@ -260,9 +296,16 @@ def embed(
     d = model.out_dim
     if out is None:
         out = np.zeros((len(pts), d), dtype=np.float32)
-    elif (not isinstance(out, np.ndarray) or out.dtype != np.float32 or out.shape != (len(pts), d)
-          or not out.flags.writeable):
-        raise InputError(f"out: expected a writable float32 array of shape ({len(pts)}, {d}), got {describe(out)}")
+    elif (
+        not isinstance(out, np.ndarray)
+        or out.dtype != np.float32
+        or out.shape != (len(pts), d)
+        or not out.flags.writeable
+    ):
+        raise InputError(
+            f"out: expected a writable float32 array of shape ({len(pts)}, {d}), "
+            f"got {describe(out)}"
+        )
     if len(pts) == 0:
         return out
     coarse = model.voxel_size * (2 ** (_levels(model) - 1))
@@ -294,7 +337,9 @@ def embed(
                 core[: len(core_ids)] = True
                 f = [feat[idx]] if feat is not None else None
                 batch = model.prepare([p], f, origins=[np.zeros(3)], device=device, threads=threads)
-                z = model(batch)[batch.point_voxel[torch.from_numpy(np.flatnonzero(core)).to(device)]]
+                z = model(batch)[
+                    batch.point_voxel[torch.from_numpy(np.flatnonzero(core)).to(device)]
+                ]
                 out[idx[core]] = z.float().cpu().numpy()
                 # drop this tile's activations and cached maps before the next tile is built
                 del batch, z, p, idx, core

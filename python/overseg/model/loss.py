@@ -147,7 +147,9 @@ def distillation_loss(
         hinge = torch.where(pair, hinge, torch.zeros_like(hinge))
         npairs = (j_per_block * (j_per_block - 1)).to(zl.dtype)
         inter_sum = hinge.sum(dim=(1, 2))
-        inter = torch.where(npairs > 0, inter_sum / npairs.clamp(min=1.0), torch.zeros_like(inter_sum))
+        inter = torch.where(
+            npairs > 0, inter_sum / npairs.clamp(min=1.0), torch.zeros_like(inter_sum)
+        )
     else:
         inter = torch.zeros_like(intra)
 
@@ -178,8 +180,13 @@ class DistillationLoss(nn.Module):
     kept in ``self.last_parts`` (detached) for logging.
     """
 
-    def __init__(self, margin: float = 0.5, lam: float = 0.3, use_inter: bool = True,
-                 intra_reduction: str = "sum"):
+    def __init__(
+        self,
+        margin: float = 0.5,
+        lam: float = 0.3,
+        use_inter: bool = True,
+        intra_reduction: str = "sum",
+    ):
         super().__init__()
         if not margin > 0:
             raise ValueError(f"margin: expected a positive number, got {margin!r}")
@@ -195,11 +202,19 @@ class DistillationLoss(nn.Module):
 
     def forward(self, z: Tensor, region: Tensor, block: Optional[Tensor] = None) -> Tensor:
         loss, parts = distillation_loss(
-            z, region, block, margin=self.margin, lam=self.lam, use_inter=self.use_inter,
+            z,
+            region,
+            block,
+            margin=self.margin,
+            lam=self.lam,
+            use_inter=self.use_inter,
             intra_reduction=self.intra_reduction,
         )
         self.last_parts = parts
         return loss
 
     def extra_repr(self) -> str:
-        return f"margin={self.margin}, lam={self.lam}, use_inter={self.use_inter}, intra={self.intra_reduction}"
+        return (
+            f"margin={self.margin}, lam={self.lam}, use_inter={self.use_inter}, "
+            f"intra={self.intra_reduction}"
+        )

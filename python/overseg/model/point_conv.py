@@ -47,8 +47,14 @@ def kernel_points(n: int = 15) -> Tensor:
 class KPConv(nn.Module):
     """Rigid kernel point convolution over k-NN neighbourhoods of a :class:`SparseLevel`."""
 
-    def __init__(self, in_channels: int, out_channels: int, n_kernel: int = 15, k: int = 16,
-                 sigma: float = 0.5):
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        n_kernel: int = 15,
+        k: int = 16,
+        sigma: float = 0.5,
+    ):
         super().__init__()
         self.k = int(k)
         self.sigma = float(sigma)
@@ -73,7 +79,9 @@ class KPConv(nn.Module):
             e = min(v, s + step)
             nb = nbr[s:e]
             d = (posp[nb] - pos[s:e, None, :]) / radius  # (n, k+1, 3)
-            dist = torch.linalg.vector_norm(d[:, :, None, :] - kp[None, None], dim=-1)  # (n, k+1, K)
+            dist = torch.linalg.vector_norm(
+                d[:, :, None, :] - kp[None, None], dim=-1
+            )  # (n, k+1, K)
             corr = torch.clamp(1.0 - dist / self.sigma, min=0.0)
             wf = torch.einsum("njk,njc->nkc", corr, xp[nb])
             outs.append(wf.reshape(e - s, -1) @ w2)
@@ -114,7 +122,7 @@ class KPConvUNet(nn.Module):
         if len(enc_depths) != n or len(dec_channels) != n - 1:
             raise ValueError("enc_depths must match enc_channels; dec_channels has one entry less")
         self.normalize = normalize
-        self.radii = [radius_factor * voxel_size * (2 ** s) for s in range(n)]
+        self.radii = [radius_factor * voxel_size * (2**s) for s in range(n)]
         self.stem = KPConv(in_channels, enc_channels[0], k=k)
         self.stem_norm = nn.LayerNorm(enc_channels[0])
         self.pools = nn.ModuleList()
@@ -122,7 +130,9 @@ class KPConvUNet(nn.Module):
         for s in range(n):
             if s > 0:
                 self.pools.append(SerializedPooling(enc_channels[s - 1], enc_channels[s]))
-            self.enc.append(nn.ModuleList([KPResBlock(enc_channels[s], k) for _ in range(enc_depths[s])]))
+            self.enc.append(
+                nn.ModuleList([KPResBlock(enc_channels[s], k) for _ in range(enc_depths[s])])
+            )
         self.unpools = nn.ModuleList()
         for s in reversed(range(n - 1)):
             c_in = enc_channels[s + 1] if s == n - 2 else dec_channels[s + 1]

@@ -86,8 +86,12 @@ def _native_ok(x: Tensor, weight: Tensor, kmap: Tensor) -> bool:
     """The native kernel serves float32 CPU tensors when no gradient is needed."""
     if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
         return False
-    return (x.device.type == "cpu" and weight.device.type == "cpu" and kmap.device.type == "cpu"
-            and weight.dtype == torch.float32)
+    return (
+        x.device.type == "cpu"
+        and weight.device.type == "cpu"
+        and kmap.device.type == "cpu"
+        and weight.dtype == torch.float32
+    )
 
 
 def submconv(x: Tensor, weight: Tensor, kmap: Tensor) -> Tensor:
@@ -209,7 +213,9 @@ class SparseConvUNet(nn.Module):
             c_in = enc_channels[s + 1] if s == len(dec_channels) - 1 else dec_channels[s + 1]
             self.ups.append(UpConv(c_in, dec_channels[s]))
             self.fuse.append(nn.Linear(dec_channels[s] + enc_channels[s], dec_channels[s]))
-            self.dec.append(nn.ModuleList([SparseResBlock(dec_channels[s]) for _ in range(dec_depths[s])]))
+            self.dec.append(
+                nn.ModuleList([SparseResBlock(dec_channels[s]) for _ in range(dec_depths[s])])
+            )
         self.head_norm = nn.LayerNorm(dec_channels[0] if dec_channels else enc_channels[0])
         self.head = nn.Linear(dec_channels[0] if dec_channels else enc_channels[0], out_dim)
 

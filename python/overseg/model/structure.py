@@ -56,7 +56,9 @@ def recipe_channels(recipe: Sequence[str], n_feat: int) -> int:
         elif part == "feat":
             c += n_feat
         else:
-            raise ValueError(f"feature recipe: unknown part {part!r}, expected one of {FEATURE_RECIPES}")
+            raise ValueError(
+                f"feature recipe: unknown part {part!r}, expected one of {FEATURE_RECIPES}"
+            )
     return c
 
 
@@ -100,7 +102,9 @@ class SparseLevel:
             else:
                 km = ops.kernel_map(self.coords_np, batch=self.batch_np, threads=self.threads)
                 km = np.where(km < 0, v, km)
-            self._cache["kmap"] = torch.from_numpy(np.ascontiguousarray(km, dtype=np.int64)).to(self.device)
+            self._cache["kmap"] = torch.from_numpy(np.ascontiguousarray(km, dtype=np.int64)).to(
+                self.device
+            )
         return self._cache["kmap"]  # type: ignore[return-value]
 
     def patches(self, order: str, size: int) -> Tuple[Tensor, Tensor, Tensor]:
@@ -119,7 +123,9 @@ class SparseLevel:
                 where = np.zeros(0, dtype=np.int64)
                 p = size
             else:
-                codes = ops.serialize(self.coords_np, order, batch=self.batch_np, threads=self.threads)
+                codes = ops.serialize(
+                    self.coords_np, order, batch=self.batch_np, threads=self.threads
+                )
                 perm = np.argsort(codes, kind="stable")
                 sb = self.batch_np[perm]
                 n_b = np.bincount(self.batch_np, minlength=self.n_blocks)
@@ -178,8 +184,13 @@ class SparseLevel:
                 cnt.index_add_(0, t_parent, torch.ones(v, dtype=self.pos.dtype, device=self.device))
                 ppos = ssum / cnt.clamp(min=1)[:, None]
             coarse = SparseLevel(
-                np.asarray(pcoords, dtype=np.int64), pbatch, self.n_blocks, self.device,
-                pos=ppos, stride=self.stride * 2, threads=self.threads,
+                np.asarray(pcoords, dtype=np.int64),
+                pbatch,
+                self.n_blocks,
+                self.device,
+                pos=ppos,
+                stride=self.stride * 2,
+                threads=self.threads,
             )
             self._cache["down"] = (t_parent, coarse)
         return self._cache["down"]  # type: ignore[return-value]
@@ -189,7 +200,9 @@ class SparseLevel:
         if "choff" not in self._cache:
             c = np.remainder(self.coords_np, 2)
             off = c[:, 0] * 4 + c[:, 1] * 2 + c[:, 2]
-            self._cache["choff"] = torch.from_numpy(np.ascontiguousarray(off, dtype=np.int64)).to(self.device)
+            self._cache["choff"] = torch.from_numpy(np.ascontiguousarray(off, dtype=np.int64)).to(
+                self.device
+            )
         return self._cache["choff"]  # type: ignore[return-value]
 
     def neighbors(self, k: int) -> Tensor:
@@ -201,8 +214,11 @@ class SparseLevel:
             out = np.full((v, k + 1), v, dtype=np.int64)
             out[:, 0] = np.arange(v)
             if v:
-                pos = (self.pos.detach().cpu().numpy().astype(np.float64) if self.pos is not None
-                       else self.coords_np.astype(np.float64) * self.stride)
+                pos = (
+                    self.pos.detach().cpu().numpy().astype(np.float64)
+                    if self.pos is not None
+                    else self.coords_np.astype(np.float64) * self.stride
+                )
                 bounds = np.flatnonzero(np.diff(self.batch_np)) + 1
                 starts = np.concatenate([[0], bounds])
                 ends = np.concatenate([bounds, [v]])
@@ -213,7 +229,7 @@ class SparseLevel:
                         continue
                     ind, _ = ops.knn(pos[s:e], min(k, e - s - 1), threads=self.threads)
                     ind = np.where(ind < 0, v, ind + s)
-                    out[s:e, 1:1 + ind.shape[1]] = ind
+                    out[s:e, 1 : 1 + ind.shape[1]] = ind
             self._cache[key] = torch.from_numpy(out).to(self.device)
         return self._cache[key]  # type: ignore[return-value]
 
@@ -308,14 +324,20 @@ def prepare_blocks(
                 parts.append(off.astype(np.float32))
                 parts.append(np.ones((m, 1), dtype=np.float32))
             elif part == "height":
-                h = height_above_ground(grid.means, cell=GROUND_CELL, window=GROUND_WINDOW, threads=threads)
+                h = height_above_ground(
+                    grid.means, cell=GROUND_CELL, window=GROUND_WINDOW, threads=threads
+                )
                 parts.append((h[:, None] / coord_scale).astype(np.float32))
             elif part == "feat":
                 if f is None:
                     raise ValueError("feature recipe has 'feat' but a block has no features")
-                parts.append(ops.voxel_mean(f, grid, threads=threads).astype(np.float32).reshape(m, -1))
+                parts.append(
+                    ops.voxel_mean(f, grid, threads=threads).astype(np.float32).reshape(m, -1)
+                )
             else:
-                raise ValueError(f"feature recipe: unknown part {part!r}, expected one of {FEATURE_RECIPES}")
+                raise ValueError(
+                    f"feature recipe: unknown part {part!r}, expected one of {FEATURE_RECIPES}"
+                )
         all_feat.append(np.concatenate(parts, axis=1) if parts else np.zeros((m, 0), np.float32))
         all_coords.append(grid.coords.astype(np.int64))
         all_batch.append(np.full(m, b, dtype=np.int64))
@@ -326,7 +348,9 @@ def prepare_blocks(
     cat = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)  # noqa: E731
     feat = torch.from_numpy(cat(all_feat, (0, 0)).astype(np.float32)).to(device)
     pos = torch.from_numpy(cat(all_pos, (0, 3)).astype(np.float32)).to(device)
-    level = SparseLevel(cat(all_coords, (0, 3)), cat(all_batch, (0,)), n_blocks, device, pos=pos, threads=threads)
+    level = SparseLevel(
+        cat(all_coords, (0, 3)), cat(all_batch, (0,)), n_blocks, device, pos=pos, threads=threads
+    )
     return BlockBatch(
         level=level,
         feat=feat,
