@@ -141,10 +141,14 @@ def test_wheel_in_a_venv_without_torch(tmp_path):
 
 def test_ci_runs_the_readme_test_command():
     # besides the README's command, .ci/run may only try to install the optional system tools
-    # (chromium, cloudcompare, xvfb) whose tests skip without them
-    ci = [ln for ln in (REPO / ".ci" / "run").read_text().splitlines()
-          if ln and not ln.startswith(("#", "set ", "cd ")) and "apt-get install" not in ln]
+    # (chromium, cloudcompare, xvfb) whose tests skip without them, and must make a new venv
+    # first, so that CI sees what a new user's resolver picks (not what an old venv kept)
+    lines = [ln for ln in (REPO / ".ci" / "run").read_text().splitlines()
+             if ln and not ln.startswith(("#", "set ", "cd ")) and "apt-get install" not in ln]
+    assert len(lines) == 2, lines
+    venv, ci = lines
+    assert "mktemp -d" in venv and "-m venv" in venv and "/bin/activate" in venv
     readme = (REPO / "README.md").read_text()
-    assert len(ci) == 1 and ci[0].endswith("python -m pytest")
-    assert f"```bash\n{ci[0]}\n```" in readme
-    assert "learned" in ci[0] and "dask" in ci[0] and "test" in ci[0]
+    assert ci.endswith("python -m pytest")
+    assert f"```bash\n{ci}\n```" in readme
+    assert "learned" in ci and "dask" in ci and "test" in ci
