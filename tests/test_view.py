@@ -217,3 +217,34 @@ def test_levels_from_a_text_file(tmp_path):
     assert view.superpoint_fields(back.attributes) == ["superpoint", "superpoint_1"]
     d = _page_data(view.view_cloud(back, tmp_path / "t.html", threads=1))
     assert [lv["count"] for lv in d["levels"]] == [50, 10]
+
+
+HOSTILE = '<!--<script x="</script>">&amp; a\u2028b'
+
+
+def test_embedded_json_escapes_markup():
+    text = view.embed_json({"title": HOSTILE, "k": ["<", ">", "&"]})
+    assert "<" not in text and ">" not in text and "&" not in text
+    assert json.loads(text) == {"title": HOSTILE, "k": ["<", ">", "&"]}
+
+
+def test_hostile_names_stay_data(tmp_path, scene):
+    """A title, level field or label field containing ``<!--<script`` used to make the
+    browser's parser swallow the viewer script (the page stayed on "loading")."""
+    cloud, ids = scene
+    page = view.write_view(tmp_path / "v.html", cloud.xyz, {HOSTILE: ids}, labels=cloud.labels,
+                           label_names=[HOSTILE] * 16, label_field=HOSTILE, title=HOSTILE, threads=1)
+    text = page.read_text(encoding="utf-8")
+    assert text.count("<script") == 2  # the data block and the viewer, nothing from the names
+    d = _page_data(page)
+    assert d["title"] == HOSTILE and d["levels"][0]["field"] == HOSTILE
+    assert d["labels"]["field"] == HOSTILE
+
+
+@pytest.mark.skipif(_chromium() is None, reason="headless Chromium not installed (apt-get install chromium)")
+def test_browser_renders_a_page_with_hostile_names(tmp_path, scene):
+    cloud, ids = scene
+    page = view.write_view(tmp_path / "v.html", cloud.xyz, {HOSTILE: ids}, labels=cloud.labels,
+                           label_names=[HOSTILE] * 16, label_field=HOSTILE, title=HOSTILE, threads=1)
+    dom, log, img = run_browser(page, tmp_path)
+    _check_page(dom, log, img)

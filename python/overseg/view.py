@@ -43,6 +43,16 @@ def _b64(a: np.ndarray) -> dict[str, str]:
     return {"dtype": a.dtype.name, "b64": base64.b64encode(a.astype(dt, copy=False).tobytes()).decode("ascii")}
 
 
+
+def embed_json(data: Any) -> str:
+    """``data`` as JSON that is safe inside ``<script type="application/json">``: ``<``, ``>``
+    and ``&`` are written as ``\\u003c`` / ``\\u003e`` / ``\\u0026`` (JSON.parse reads them back),
+    so no string in it (a file name, a field name) can close the element or open a
+    ``<!--<script`` sequence that makes the HTML parser swallow the viewer's script."""
+    text = json.dumps(data, separators=(",", ":"))
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
 def _smallest_uint(n_values: int) -> type:
     return np.uint8 if n_values <= 0xFF else (np.uint16 if n_values <= 0xFFFF else np.uint32)
 
@@ -191,7 +201,7 @@ def write_view(
     if rgb8 is not None:
         data["rgb"] = _b64(rgb8[idx].reshape(-1))
     template = resources.files("overseg").joinpath(TEMPLATE).read_text(encoding="utf-8")
-    text = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
+    text = embed_json(data)
     html = template.replace(_DATA_MARK, text, 1)
     from .io.atomic import partial_path
 
