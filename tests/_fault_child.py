@@ -86,8 +86,8 @@ def _patch_write() -> None:
 
         return writer_firing
 
-    for fmt, writer in list(io._WRITERS.items()):
-        io._WRITERS[fmt] = wrap(writer)
+    for fmt, writer in list(io.dispatch.WRITERS.items()):
+        io.dispatch.WRITERS[fmt] = wrap(writer)
 
 
 def _patch_read() -> None:
@@ -100,8 +100,8 @@ def _patch_read() -> None:
 
         return reader_firing
 
-    for fmt, reader in list(io._READERS.items()):
-        io._READERS[fmt] = wrap(reader)
+    for fmt, reader in list(io.dispatch.READERS.items()):
+        io.dispatch.READERS[fmt] = wrap(reader)
 
 
 def _patch_cluster() -> None:

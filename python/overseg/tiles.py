@@ -995,9 +995,9 @@ def _open_input(p: Path) -> tuple[Any, bool]:
         raise InputError(f"{p}: is a directory, expected a LAS/LAZ file")
     if p.suffix.lower() not in _LAS_SUFFIXES:
         raise InputError(f"{p}: segment_files reads .las/.laz files, got {p.suffix or 'no extension'!r}")
-    io._check_las_file(p)
+    io.las.check_las_file(p)
     try:
-        with laspy.open(str(p), laz_backend=io._laz_backend()) as r:
+        with laspy.open(str(p), laz_backend=io.las.laz_backend()) as r:
             header = r.header
     except Exception as exc:  # noqa: BLE001 - every backend error names the file
         raise InputError(f"{p}: cannot read as LAS ({type(exc).__name__}: {exc})") from None
@@ -1032,7 +1032,7 @@ def _spill(inp: _Input, file_no: int, source: _SpillSource, ts: float, names, ch
     mine: dict = {}
     written: set = set()
     try:
-        with laspy.open(inp.path, laz_backend=io._laz_backend()) as reader:
+        with laspy.open(inp.path, laz_backend=io.las.laz_backend()) as reader:
             start = 0
             for pts in reader.chunk_iterator(int(chunk_size)):
                 xyz, feats = _chunk_xyz_feats(pts, reader.header, names)
@@ -1100,7 +1100,7 @@ def _first_points(inp: _Input, chunk_size: int) -> np.ndarray:
             node = max((n for n in nodes if n.key.level == deepest), key=lambda n: n.point_count)
             pts = reader.query(copc.Bounds(mins=node.bounds.mins[:2], maxs=node.bounds.maxs[:2]))
             return np.stack([np.asarray(pts.x), np.asarray(pts.y), np.asarray(pts.z)], axis=1).astype(np.float64)
-    with laspy.open(inp.path, laz_backend=io._laz_backend()) as reader:
+    with laspy.open(inp.path, laz_backend=io.las.laz_backend()) as reader:
         for pts in reader.chunk_iterator(int(chunk_size)):
             return _chunk_xyz_feats(pts, reader.header, ())[0]
     return np.zeros((0, 3))

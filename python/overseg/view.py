@@ -193,20 +193,11 @@ def write_view(
     template = resources.files("overseg").joinpath(TEMPLATE).read_text(encoding="utf-8")
     text = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
     html = template.replace(_DATA_MARK, text, 1)
-    from .io.atomic import partial_path
+    from .io.atomic import atomic_write
 
-    tmp = partial_path(p)
     try:
-        tmp.write_text(html, encoding="utf-8")
-        os.replace(tmp, p)
-    except BaseException as exc:
-        if not isinstance(exc, OSError):
-            tmp.unlink(missing_ok=True)
-            raise
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+        atomic_write(p, lambda tmp: tmp.write_text(html, encoding="utf-8"))
+    except OSError as exc:
         raise InputError(f"{p}: cannot write ({exc.strerror or exc})") from None
     return p
 

@@ -407,7 +407,7 @@ def test_atheris_native_boundary_target(tmp_path):
 
     from conftest import subprocess_env
 
-    target = Path(__file__).with_name("fuzz_native.py")
+    target = Path(__file__).parents[1] / "fuzz_native.py"
     res = subprocess.run(
         [sys.executable, str(target), "-atheris_runs=4000", "-max_len=4096", f"-artifact_prefix={tmp_path}/"],
         capture_output=True, text=True, timeout=900, env=subprocess_env(), cwd=tmp_path,

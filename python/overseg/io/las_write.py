@@ -1,0 +1,355 @@
+"""LAS / LAZ writing: the header planned from the source (or a new LAS 1.4 one), extra
+dimensions for new fields, the untiled writer and :class:`LasWriter` for chunked output."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .atomic import commit, discard, partial_path
+from .cloud import (
+    PathLike,
+    PointCloud,
+    as_path,
+    check_field,
+    check_superpoints,
+    fits_dtype,
+    with_labels,
+)
+from .crs import crs_of
+from .formats import detect_format
+from .las import laz_backend
+
+
+def _new_las_header(cloud: PointCloud, attrs: dict[str, np.ndarray]):
+    import laspy
+
+    names = set(attrs)
+    if "nir" in names and {"red", "green", "blue"} <= names:
+        pf = 8
+    elif {"red", "green", "blue"} <= names:
+        pf = 7
+    else:
+        pf = 6
+    header = laspy.LasHeader(version="1.4", point_format=pf)
+    xyz = cloud.xyz
+    scale = np.array([0.001, 0.001, 0.001])
+    if len(xyz):
+        lo, hi = xyz.min(0), xyz.max(0)
+        offset = np.floor(lo / 1000.0) * 1000.0
+        # coarser scale when the extent would not fit 32-bit integers at 1 mm
+        span = np.maximum(hi - offset, 0)
+        while np.any(span / scale > 2**31 - 2):
+            scale = np.where(span / scale > 2**31 - 2, scale * 10, scale)
+    else:
+        offset = np.zeros(3)
+    header.scales = scale
+    header.offsets = offset
+    header.generating_software = "overseg"
+    _add_las_crs(header, cloud.meta)
+    return header
+
+
+def _las_type(arr: np.ndarray) -> tuple[str, np.ndarray]:
+    """LAS extra-bytes type string and the array converted to it."""
+    a = np.asarray(arr)
+    if a.dtype == bool:
+        a = a.astype(np.uint8)
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        raise InputError(f"attribute of dtype {a.dtype} cannot be stored in LAS extra bytes")
+    if np.issubdtype(a.dtype, np.floating) and a.dtype.itemsize < 4:
+        a = a.astype(np.float32)
+    base = a.dtype.newbyteorder("=").str.lstrip("<>=|")
+    if a.ndim == 1:
+        return base, a
+    if a.ndim == 2 and 1 < a.shape[1] <= 3:
+        return f"{a.shape[1]}{base}", a
+    raise InputError(
+        f"attribute of shape {a.shape} cannot be stored in LAS extra bytes "
+        "(at most 3 values per point)"
+    )
+
+
+def _drop_copc_records(header) -> None:
+    """Remove the COPC info/hierarchy records of a header read from a COPC file.
+
+    They describe the octree layout of the source file; the output keeps the points in the
+    input order (a plain LAS/LAZ file, which laspy writes and every COPC reader's fallback
+    reads), so they would be wrong there.
+    """
+    header.vlrs = type(header.vlrs)([v for v in header.vlrs if getattr(v, "user_id", "") != "copc"])
+    if getattr(header, "evlrs", None):
+        header.evlrs = type(header.evlrs)(
+            [v for v in header.evlrs if getattr(v, "user_id", "") != "copc"]
+        )
+
+
+def _las_plan(cloud: PointCloud, attrs: dict[str, np.ndarray]):
+    """Header for writing ``attrs`` (the source header when the cloud came from LAS, else a
+    new LAS 1.4 one), with extra dimensions added for fields the point format lacks
+    (upgrading the file to LAS 1.4 first). Returns (header, {field: dimension name})."""
+    import laspy
+
+    meta = cloud.meta
+    src = meta.get("las_header")
+    from_las = src is not None and meta.get("format") in ("las", "laz")
+    header = copy.deepcopy(src) if from_las else _new_las_header(cloud, attrs)
+    if from_las:
+        _drop_copc_records(header)
+    pf = header.point_format
+    std = set(pf.standard_dimension_names)
+    existing = set(pf.extra_dimension_names)
+    target: dict[str, str] = {}
+    new_extra: list[tuple[str, str]] = []
+    for name, arr in attrs.items():
+        if name in ("X", "Y", "Z") or name.lower() in ("x", "y", "z"):
+            continue
+        a = np.asarray(arr)
+        dim = name
+        if name in std:
+            dt = np.dtype(pf.dtype()[name]) if name in pf.dtype().names else None
+            if dt is None:  # a sub-byte field (return_number, flags, ...): unsigned num_bits
+                bits = pf.dimension_by_name(name).num_bits
+                fits = fits_dtype(a, np.dtype(np.int64)) and (
+                    a.size == 0 or (a.min() >= 0 and a.max() < 2**bits)
+                )
+            else:
+                fits = fits_dtype(a, dt)
+            if a.ndim == 1 and fits:
+                target[name] = name
+                continue
+            dim = f"{name}_value"  # incompatible values (e.g. float intensity) kept as extra bytes
+        if len(dim) > 32:
+            raise InputError(
+                f"cloud.attributes: LAS field names have at most 32 characters, got {dim!r}"
+            )
+        target[name] = dim
+        if dim in existing:
+            continue
+        t, _ = _las_type(a)
+        new_extra.append((dim, t))
+        existing.add(dim)
+    if new_extra:
+        if header.version.minor < 4:
+            header = laspy.convert(laspy.LasData(header), file_version="1.4").header
+        header.add_extra_dims([laspy.ExtraBytesParams(name=nm, type=t) for nm, t in new_extra])
+    return header, target
+
+
+def _las_data(
+    header,
+    cloud: PointCloud,
+    attrs: dict[str, np.ndarray],
+    target: dict[str, str],
+    scaled,
+    *,
+    fixed_offset: bool = False,
+):
+    import laspy
+
+    las = laspy.LasData(header)
+    las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
+    std = set(header.point_format.standard_dimension_names)
+    _set_las_xyz(las, cloud.xyz, fixed_offset=fixed_offset)
+    for name, dim in target.items():
+        a = np.asarray(attrs[name])
+        if a.dtype == bool:
+            a = a.astype(np.uint8)
+        elif (
+            dim == name
+            and dim in std
+            and np.issubdtype(a.dtype, np.floating)
+            and not _las_float_dim(header, dim)
+        ):
+            a = a.astype(np.int64)  # whole numbers read from a text file (checked by _las_plan)
+        if dim in scaled and not np.issubdtype(a.dtype, np.floating):
+            las.points.array[dim] = a  # stored integers of a scaled extra dimension
+        else:
+            las[dim] = a
+    return las
+
+
+def _las_float_dim(header, name: str) -> bool:
+    import laspy
+
+    return header.point_format.dimension_by_name(name).kind == laspy.DimensionKind.FloatingPoint
+
+
+def write_las(
+    tmp: Path,
+    target_path: Path,
+    cloud: PointCloud,
+    attrs: dict[str, np.ndarray],
+    spfield,
+    fmt: str,
+    _ascii,
+) -> None:
+    header, target = _las_plan(cloud, attrs)
+    scaled = (
+        cloud.meta.get("las_scaled_extra", {}) if cloud.meta.get("las_header") is not None else {}
+    )
+    las = _las_data(header, cloud, attrs, target, scaled)
+    compress = fmt == "laz"
+    with open(tmp, "wb") as f:
+        las.write(f, do_compress=compress, laz_backend=laz_backend() if compress else None)
+
+
+class LasWriter:
+    """Stream a cloud to a LAS/LAZ file chunk by chunk (for scans larger than memory).
+
+    The header is planned from ``template`` (a cloud or a first chunk, e.g. from
+    :func:`iter_chunks`): its LAS header, VLRs and fields, plus ``field`` (uint32) when
+    ``superpoints`` is True. Every chunk must have the template's attributes.
+    The file appears under its name only when the writer is closed without error::
+
+        with io.LasWriter("out.laz", first_chunk) as w:
+            for chunk, ids in ...:
+                w.write(chunk, ids)
+    """
+
+    def __init__(
+        self,
+        path: PathLike,
+        template: PointCloud,
+        *,
+        superpoints: bool = True,
+        field: str = "superpoint",
+    ) -> None:
+        import laspy
+
+        p = as_path(path)
+        fmt = detect_format(p, head=b"")
+        if fmt not in ("las", "laz"):
+            raise InputError(
+                f"{p}: LasWriter writes .las or .laz files, got {p.suffix or 'no extension'!r}"
+            )
+        if not isinstance(template, PointCloud):
+            raise InputError(
+                f"template: expected an overseg.io.PointCloud, got {type(template).__name__}"
+            )
+        if not p.parent.exists():
+            raise InputError(f"{p}: directory {p.parent} does not exist")
+        self.path = p
+        self.field = check_field(field) if superpoints else None
+        attrs = with_labels(template)
+        if self.field is not None:
+            attrs[self.field] = np.zeros(len(template), np.uint32)
+        self._names = list(attrs)
+        self._header, self._target = _las_plan(template, attrs)
+        self._scaled = (
+            template.meta.get("las_scaled_extra", {})
+            if template.meta.get("las_header") is not None
+            else {}
+        )
+        self._tmp = partial_path(p)
+        compress = p.suffix.lower() == ".laz"
+        self._labels_field = template.meta.get("labels_field")
+        self.count = 0
+        try:
+            self._writer = laspy.open(
+                str(self._tmp),
+                mode="w",
+                header=self._header,
+                do_compress=compress,
+                laz_backend=laz_backend() if compress else None,
+            )
+        except Exception as exc:  # noqa: BLE001
+            discard(self._tmp)
+            raise InputError(
+                f"{p}: cannot open for writing ({type(exc).__name__}: {exc})"
+            ) from None
+
+    def write(self, cloud: PointCloud, superpoints: Any = None) -> None:
+        if not isinstance(cloud, PointCloud):
+            raise InputError(
+                f"cloud: expected an overseg.io.PointCloud, got {type(cloud).__name__}"
+            )
+        attrs = with_labels(cloud)
+        if self.field is not None:
+            sp = check_superpoints(superpoints, len(cloud))
+            if sp is None:
+                raise InputError(
+                    "superpoints: this writer stores superpoint ids; pass one id per point"
+                )
+            attrs[self.field] = sp
+        elif superpoints is not None:
+            raise InputError("superpoints: this writer was opened with superpoints=False")
+        missing = [k for k in self._names if k not in attrs]
+        if missing:
+            raise InputError(
+                f"cloud: chunk lacks the fields {', '.join(missing)} of the first chunk"
+            )
+        attrs = {k: attrs[k] for k in self._names}
+        try:
+            las = _las_data(
+                self._header, cloud, attrs, self._target, self._scaled, fixed_offset=True
+            )
+            self._writer.write_points(las.points)
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise InputError(
+                f"{self.path}: cannot write chunk ({type(exc).__name__}: {exc})"
+            ) from None
+        self.count += len(cloud)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+            commit(self._tmp, self.path)
+
+    def abort(self) -> None:
+        if self._writer is not None:
+            try:
+                self._writer.close()
+            except Exception:  # noqa: BLE001
+                pass
+            self._writer = None
+        discard(self._tmp)
+
+    def __enter__(self) -> LasWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def _set_las_xyz(las, xyz: np.ndarray, *, fixed_offset: bool = False) -> None:
+    """Integer X/Y/Z from float coordinates with the header's scale and offset (new offsets
+    when the coordinates no longer fit 32-bit integers, unless ``fixed_offset``)."""
+    h = las.header
+    sc = np.asarray(h.scales, np.float64)
+    of = np.asarray(h.offsets, np.float64)
+    ints = [np.round((xyz[:, i] - of[i]) / sc[i]) for i in range(3)]
+    if len(xyz) and any(v.min() < -(2**31) or v.max() > 2**31 - 1 for v in ints):
+        if fixed_offset:
+            raise InputError(
+                "cloud.xyz: coordinates out of the range of the file's scale and offset"
+            )
+        of = np.floor(xyz.min(0))
+        h.offsets = of
+        ints = [np.round((xyz[:, i] - of[i]) / sc[i]) for i in range(3)]
+        if any(v.min() < -(2**31) or v.max() > 2**31 - 1 for v in ints):
+            raise InputError("cloud.xyz: coordinates span too far for the LAS scale factors")
+    las.X = ints[0].astype(np.int32)
+    las.Y = ints[1].astype(np.int32)
+    las.Z = ints[2].astype(np.int32)
+
+
+def _add_las_crs(header, meta: dict[str, Any]) -> None:
+    """WKT CRS VLR on a new LAS 1.4 header (clouds read from PLY/NPZ/text with a CRS)."""
+    wkt, _ = crs_of(meta)
+    if wkt is None:
+        return
+    from laspy.vlrs.known import WktCoordinateSystemVlr
+
+    header.vlrs.append(WktCoordinateSystemVlr(wkt))
+    header.global_encoding.wkt = True
