@@ -7,13 +7,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from overseg import ops
 from overseg.errors import InputError
+from overseg.ops.neighbors import knn_origin
 from reference import knn_brute_ref, knn_ckdtree_ref, symmetric_edges_ref
 
 
 def frame(xyz):
     """The coordinates the kernel works on (float64 input is recentred in float64)."""
     x = np.asarray(xyz)
-    o = ops._knn_origin(np.ascontiguousarray(x))
+    o = knn_origin(np.ascontiguousarray(x))
     return x.astype(np.float64) - (np.asarray(o) if o is not None else 0.0)
 
 
@@ -173,7 +174,7 @@ def test_knn_query(rng, dtype):
     ref = (rng.random((1500, 3)) * 10).astype(dtype)
     qry = np.concatenate([rng.random((400, 3)) * 12 - 1, ref[:50]]).astype(dtype)
     idx, dist = ops.knn_query(ref, qry, 9, threads=2)
-    o = ops._knn_origin(ref)
+    o = knn_origin(ref)
     shift = np.asarray(o) if o is not None else 0.0
     ridx, rdist = knn_brute_ref(ref.astype(np.float64) - shift, 9, query=qry.astype(np.float64) - shift)
     np.testing.assert_array_equal(idx, ridx)

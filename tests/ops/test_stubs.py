@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-STUB = Path(__file__).resolve().parents[1] / "python" / "overseg" / "_core.pyi"
+STUB = Path(__file__).resolve().parents[2] / "python" / "overseg" / "_core.pyi"
 
 
 def _stubgen_available() -> bool:
@@ -55,5 +55,6 @@ def test_committed_stub_matches_the_built_module(tmp_path):
         )
         pytest.fail(
             "python/overseg/_core.pyi is stale: the bindings changed without regenerating it. "
-            f"Run tools/gen_stubs.sh (nanobind {nanobind.__version__}) and commit the result.\n{diff}"
+            f"Run tools/gen_stubs.sh (nanobind {nanobind.__version__}) and commit the "
+            f"result.\n{diff}"
         )

@@ -1,0 +1,147 @@
+"""Covariance features of neighbourhoods and neighbour smoothing
+(``cpp/bindings/features.cpp``).
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .. import _core
+from ..errors import InputError
+from ..validation import (
+    as_array,
+    as_points,
+    check_threads,
+    describe,
+)
+from .common import call, index_table
+
+__all__ = [
+    "GeometricFeatures",
+    "geometric_features",
+    "smooth_rows",
+    "FEATURE_NAMES",
+]
+
+
+FEATURE_NAMES = ("linearity", "planarity", "scattering", "verticality")
+
+
+@dataclass(frozen=True)
+class GeometricFeatures:
+    """Result of :func:`geometric_features` (all float32).
+
+    Attributes
+    ----------
+    linearity, planarity, scattering : (N,)
+        ``(s1 - s2) / s1``, ``(s2 - s3) / s1``, ``s3 / s1`` with ``s_i = sqrt(l_i)`` the
+        square roots of the covariance eigenvalues ``l1 >= l2 >= l3`` (as in SPG); they
+        sum to 1.
+    verticality : (N,)
+        ``|u_z| / |u|`` with ``u = l1 |v1| + l2 |v2| + l3 |v3|`` (eigenvectors v_i,
+        component-wise absolute values), as in SPG: near 1 for poles, ~0.7 for walls,
+        near 0 for horizontal surfaces.
+    normals : (N, 3)
+        Unit eigenvector of the smallest eigenvalue, oriented so that ``n_z >= 0``.
+    eigenvalues : (N, 3)
+        ``l1, l2, l3`` of the population covariance (divided by the point count).
+    """
+
+    linearity: np.ndarray
+    planarity: np.ndarray
+    scattering: np.ndarray
+    verticality: np.ndarray
+    normals: np.ndarray
+    eigenvalues: np.ndarray
+
+    def as_array(self) -> np.ndarray:
+        """(N, 4) float32 columns ``[linearity, planarity, scattering, verticality]``."""
+        return np.stack([self.linearity, self.planarity, self.scattering, self.verticality], axis=1)
+
+    def __len__(self) -> int:
+        return int(len(self.linearity))
+
+
+def geometric_features(xyz: Any, neighbors: Any, *, threads: int = 0) -> GeometricFeatures:
+    """Covariance (eigenvalue) features of each point's neighbourhood.
+
+    The neighbourhood of point i is i itself plus every valid entry of ``neighbors[i]``
+    (-1 padding and entries equal to i are ignored; repeated entries count repeatedly).
+    Offsets from the point are taken in float64, the population covariance is
+    decomposed with Eigen's ``SelfAdjointEigenSolver<Matrix3d>``; negative round-off
+    eigenvalues are clamped to 0.
+
+    A neighbourhood without extent (no valid neighbour, or all its points identical)
+    gets ``linearity = planarity = 0``, ``scattering = 1``, ``verticality = 0``,
+    ``normal = (0, 0, 1)`` and zero eigenvalues, never NaN. Collinear neighbourhoods
+    give linearity 1 and a normal perpendicular to the line (which one is arbitrary).
+
+    Parameters
+    ----------
+    xyz : (N, 3) float32 or float64 array or tensor
+    neighbors : (N, k) integer array (int32 or int64), values in [-1, N)
+        E.g. the indices returned by :func:`knn`.
+    threads : int
+
+    Returns
+    -------
+    GeometricFeatures
+    """
+    pts = as_points(xyz, "xyz")
+    idx = index_table(neighbors, "neighbors", len(pts), len(pts))
+    threads = check_threads(threads)
+    if idx.dtype == np.int32:
+        fn = (
+            _core.geometric_features_f32_i32
+            if pts.dtype == np.float32
+            else _core.geometric_features_f64_i32
+        )
+    else:
+        fn = (
+            _core.geometric_features_f32
+            if pts.dtype == np.float32
+            else _core.geometric_features_f64
+        )
+    lin, plan, scat, vert, normals, eig = call(fn, pts, idx, threads)
+    return GeometricFeatures(lin, plan, scat, vert, normals, eig)
+
+
+def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 0) -> np.ndarray:
+    """``rounds`` passes of averaging each row with its neighbours' rows.
+
+    One pass: ``out[i] = (values[i] + sum(values[j] for valid j in neighbors[i])) / (valid + 1)``
+    (-1 entries ignored), summed in float32 in column order, then the row itself, then one
+    division: for C >= 2 columns bit-identical to the numpy expression
+    ``((values[nb] * valid[..., None]).sum(1) + values) / (valid.sum(1) + 1)`` (for C == 1
+    numpy sums pairwise, so the two agree to float32 rounding).
+    Each pass reads the previous pass's rows (Jacobi style).
+
+    Parameters
+    ----------
+    values : (N,) or (N, C) float array (computed in float32)
+    neighbors : (N, k) integer array, values in [-1, N) (int32 is used without a copy)
+    rounds : int >= 0 (0 returns a float32 copy)
+    threads : int
+
+    Returns
+    -------
+    (N, C) float32 (or (N,) for 1-D input)
+    """
+
+    arr = as_array(values, "values")
+    if arr.ndim not in (1, 2):
+        raise InputError(f"values: expected shape (N,) or (N, C), got {describe(arr)}")
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise InputError(f"values: expected a numeric array, got {describe(arr)}")
+    v = np.ascontiguousarray(arr if arr.ndim == 2 else arr[:, None], dtype=np.float32)
+    if isinstance(rounds, bool) or not isinstance(rounds, numbers.Integral) or rounds < 0:
+        raise InputError(f"rounds: expected an integer >= 0, got {rounds!r}")
+    idx = index_table(neighbors, "neighbors", len(v), len(v))
+    threads = check_threads(threads)
+    fn = _core.smooth_rows_i32 if idx.dtype == np.int32 else _core.smooth_rows
+    out = call(fn, v, idx, int(rounds), threads)
+    return out[:, 0] if arr.ndim == 1 else out
