@@ -12,7 +12,7 @@ from overseg._pipeline import DEFAULT_MODEL
 
 
 def _parsed_model(command: str, tmp_path) -> object:
-    parser = cli.build_parser(discover=False)
+    parser = cli.build_parser()
     argv = {"segment": ["segment", str(tmp_path / "in.las"), "-o", str(tmp_path / "out.las")],
             "demo": ["demo", "-o", str(tmp_path / "demo")]}[command]
     return parser.parse_args(argv).model

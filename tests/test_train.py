@@ -185,7 +185,7 @@ def test_ddp_two_cpu_processes(tiny_ds, tmp_path):
     out = tmp_path / "ddp"
     r = subprocess.run(
         [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-         "-m", "overseg.train", str(tiny_ds), "-o", str(out), "--epochs", "1", "--batch-size", "2",
+         "-m", "overseg", "train", str(tiny_ds), "-o", str(out), "--epochs", "1", "--batch-size", "2",
          "--voxel-size", "0.3", "--val-blocks", "0", "--threads", "1", "--device", "cpu", "--quiet",
          "--backbone", "sparseconv"],
         capture_output=True, text=True, env=_env(), timeout=300,

@@ -25,7 +25,6 @@ objects, or ``synthetic:KIND[:N_POINTS[:SEED]]`` (``overseg.synthetic.generate_s
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -53,7 +52,6 @@ __all__ = [
     "summarize",
     "to_markdown",
     "plot_curves",
-    "add_cli",
     "feature_consistency",
     "block_ids",
     "plot_consistency",
@@ -776,90 +774,3 @@ def plot_consistency(fc: dict[str, Any], path: str, class_names: Sequence[str] =
             dr.rectangle([lx, ly, lx + 12, ly + 10], fill=colors[s_])
             dr.text((lx + 16, ly - 1), s_.replace("_", " "), fill=(0, 0, 0), font=font)
     img.save(path, format="PNG")
-
-
-# ---------------------------------------------------------------- CLI
-
-
-def _targets(text: str) -> list[int]:
-    try:
-        vals = [int(float(t)) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not vals or min(vals) < 1:
-        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
-    return vals
-
-
-def _methods(text: str) -> list[str]:
-    vals = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [v for v in vals if v not in METHODS]
-    if bad or not vals:
-        raise argparse.ArgumentTypeError(f"unknown method {bad[0] if bad else text!r} (choose from {', '.join(METHODS)})")
-    return vals
-
-
-def add_cli(subparsers) -> None:
-    p = subparsers.add_parser(
-        "evaluate",
-        help="compare oversegmentation methods (OOA/BR/BP at matched superpoint counts)",
-        description=(
-            "Evaluate superpoint methods on labeled scenes with the protocol of overseg.protocol: "
-            "0.05 m voxel sampling (mean point, majority label), k=20 directed neighbour graph, "
-            "tolerance 1, each method's knob bisected to the target count (+-5%%), micro-averaged "
-            "OOA/BR/BP. Scenes: files, or synthetic:KIND[:N_POINTS[:SEED]]."
-        ),
-    )
-    p.add_argument("scenes", nargs="+", metavar="SCENE")
-    p.add_argument("--methods", type=_methods, default=list(DEFAULT_METHODS),
-                   help=f"comma-separated, from {', '.join(METHODS)} (default: {','.join(DEFAULT_METHODS)})")
-    p.add_argument("--n-superpoints", type=_targets, default=[1050], metavar="N[,N...]",
-                   help="target count(s); several give curves (default 1050)")
-    p.add_argument("--label-field", default="classification",
-                   help="per-point field with raw class codes, or 'labels' (default classification)")
-    p.add_argument("--label-map", default="asprs-default",
-                   help=f"built-in ({', '.join(labelmaps.available())}) or a JSON mapping/file")
-    p.add_argument("--grid", type=float, default=0.05, help="evaluation voxel size in metres (default 0.05)")
-    p.add_argument("--k", type=int, default=20, help="neighbours of the evaluation graph (default 20)")
-    p.add_argument("--tolerance", type=float, default=0.05, help="accepted relative count deviation (default 0.05)")
-    p.add_argument("--model", default="default", help="model of the 'overseg' method (default: bundled weights)")
-    p.add_argument("--spg-backend", default="native", choices=["native", "cut-pursuit", "auto"],
-                   help="l0 solver of the spg baseline (default native)")
-    p.add_argument("--nested", action="store_true",
-                   help="also run each overseg method once with all targets as nested levels and report "
-                        "every level next to the separate runs (nesting cost table)")
-    p.add_argument("--json", metavar="OUT", help="write all results as JSON")
-    p.add_argument("--markdown", metavar="OUT", help="write the tables as markdown")
-    p.add_argument("--curves", metavar="PNG", help="draw BR/OOA/BP against the count (several targets)")
-    p.add_argument("--figures", metavar="DIR", help="write Figure-3 style BEV pictures + error maps per scene/method")
-    p.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores)")
-    p.add_argument("--quiet", action="store_true", help="no per-run progress lines on stderr")
-    p.set_defaults(func=_cmd_evaluate)
-
-
-def _cmd_evaluate(args) -> int:
-    if args.grid <= 0:
-        raise InputError(f"--grid: expected a positive number, got {args.grid}")
-    if args.k < 1:
-        raise InputError(f"--k: expected a positive integer, got {args.k}")
-    for s in args.scenes:
-        if not s.startswith("synthetic:") and not os.path.exists(s):
-            raise InputError(f"{s}: no such file")
-    params = {"spg": {"backend": args.spg_backend}, "overseg": {"model": args.model}}
-    result = evaluate(
-        args.scenes, args.methods, args.n_superpoints, label_field=args.label_field, label_map=args.label_map,
-        grid=args.grid, k=args.k, tolerance=args.tolerance, threads=args.threads, params=params,
-        progress=not args.quiet, keep_superpoints=bool(args.figures), nested=args.nested,
-    )
-    md = to_markdown(result)
-    print(md, end="")
-    if args.json:
-        write_json(result, args.json)
-    if args.markdown:
-        with open(args.markdown, "w", encoding="utf-8") as fh:
-            fh.write(md)
-    if args.curves:
-        plot_curves(result, args.curves)
-    if args.figures:
-        render_figures(result, args.figures, threads=args.threads)
-    return 0

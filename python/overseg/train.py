@@ -10,8 +10,9 @@ validation that segments held-out blocks with :func:`overseg.segment` and scores
 the evaluation protocol of :mod:`overseg.protocol` (0.05 m sampling, k=20 directed graph,
 tolerance 1).
 
-Distributed data parallel: start with ``torchrun --nproc-per-node N -m overseg.train
-DATASET -o RUN_DIR`` (or ``overseg train --nproc N``, which launches torchrun itself). Each
+Distributed data parallel: start with ``torchrun --nproc-per-node N -m overseg train
+DATASET -o RUN_DIR`` (or ``overseg train --nproc N``, which launches torchrun itself; the
+command line is :mod:`overseg.cli.train`). Each
 process reads its shard of the blocks through a ``DistributedSampler``; the backend is gloo
 on CPU and nccl on CUDA. Only rank 0 writes logs and checkpoints.
 
@@ -21,11 +22,9 @@ run sees the same blocks as an uninterrupted one.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import os
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -36,7 +35,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-__all__ = ["TrainConfig", "train", "add_cli", "main", "Augment"]
+__all__ = ["TrainConfig", "train", "Augment"]
 
 
 @dataclass
@@ -456,117 +455,14 @@ def _write_csv(path: Path, rows: List[Dict[str, Any]]) -> None:
     os.replace(tmp, path)
 
 
-# ---------------------------------------------------------------- command line
+def __getattr__(name: str):
+    # deprecated alias (one release): the command line moved to overseg.cli.train
+    if name == "main":
+        import warnings
 
+        warnings.warn("overseg.train.main is deprecated: run `overseg train ...` or "
+                      "overseg.cli.main(['train', ...])", DeprecationWarning, stacklevel=2)
+        from .cli.train import main
 
-def _add_arguments(p: argparse.ArgumentParser) -> None:
-    d = TrainConfig()
-    p.add_argument("dataset", nargs="+",
-                   help="dataset directory (overseg build-dataset); --backbone hybrid pools several")
-    p.add_argument("-o", "--output", required=True, help="run directory (checkpoints, logs)")
-    p.add_argument("--backbone", default=d.backbone, choices=["ptv3", "sparseconv", "kpconv", "hybrid"],
-                   help="hybrid: geometric voxel inputs + per-voxel MLP (overseg.model.hybrid), validated on --val-files")
-    p.add_argument("--preset", default=d.preset, choices=["tiny", "base"])
-    p.add_argument("--out-dim", type=int, default=None, help="embedding dimension (preset default)")
-    p.add_argument("--voxel-size", type=float, default=d.voxel_size)
-    p.add_argument("--recipe", default=",".join(d.recipe), help="input features: offset,height,feat")
-    p.add_argument("--epochs", type=int, default=d.epochs)
-    p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--weight-decay", type=float, default=d.weight_decay)
-    p.add_argument("--margin", type=float, default=d.margin)
-    p.add_argument("--lam", type=float, default=d.lam)
-    p.add_argument("--no-inter", action="store_true", help="drop L_inter (ablation)")
-    p.add_argument("--intra", default=d.intra_reduction, choices=["sum", "mean"],
-                   help="L_intra over a block's regions: sum (Eq. 5) or mean")
-    p.add_argument("--max-points", type=int, default=d.max_points, help="crop blocks to this many points")
-    p.add_argument("--steps-per-epoch", type=int, default=None)
-    p.add_argument("--val-every", type=int, default=d.val_every)
-    p.add_argument("--val-blocks", type=int, default=d.val_blocks)
-    p.add_argument("--val-fraction", type=float, default=None)
-    p.add_argument("--amp", default=d.amp, choices=["auto", "off", "bf16", "fp16"])
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--device", default=d.device)
-    p.add_argument("--workers", type=int, default=d.workers)
-    p.add_argument("--threads", type=int, default=d.threads)
-    p.add_argument("--time-budget", type=float, default=None, help="seconds; stop after the epoch it runs out")
-    p.add_argument("--stop-epoch", type=int, default=None,
-                   help="stop after this epoch (split a run into sessions; continue with --resume)")
-    p.add_argument("--no-augment", action="store_true")
-    p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
-    p.add_argument("--nproc", type=int, default=1, help="launch N DDP processes with torchrun")
-    p.add_argument("--quiet", action="store_true")
-    p.add_argument("--val-files", nargs="*", default=[], metavar="FILE",
-                   help="hybrid: whole held-back files segmented at 1050 superpoints for the per-epoch validation")
-    p.add_argument("--max-voxels", type=int, default=1024, help="hybrid: voxels sampled per block and epoch")
-    p.add_argument("--embed-weight", type=float, default=1.0, help="hybrid: embedding weight next to the geometric columns")
-
-
-def _config_from_args(a: argparse.Namespace) -> TrainConfig:
-    return TrainConfig(
-        backbone=a.backbone, preset=a.preset, out_dim=a.out_dim, voxel_size=a.voxel_size,
-        recipe=[r for r in a.recipe.split(",") if r], epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
-        weight_decay=a.weight_decay, margin=a.margin, lam=a.lam, use_inter=not a.no_inter, intra_reduction=a.intra,
-        max_points=a.max_points, steps_per_epoch=a.steps_per_epoch, val_every=a.val_every,
-        val_blocks=a.val_blocks, val_fraction=a.val_fraction, amp=a.amp, seed=a.seed, device=a.device,
-        workers=a.workers, threads=a.threads, time_budget=a.time_budget, stop_epoch=a.stop_epoch, augment=not a.no_augment,
-        progress=not a.quiet,
-    )
-
-
-def _run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
-    if a.backbone != "hybrid" and len(a.dataset) > 1:  # refused before any worker starts
-        print("overseg train: error: several datasets need --backbone hybrid", file=sys.stderr)
-        return 2
-    if a.nproc > 1 and int(os.environ.get("WORLD_SIZE", "1")) == 1:
-        args = list(argv if argv is not None else sys.argv[1:])
-        if args and args[0] == "train":
-            args = args[1:]
-        cleaned, skip = [], False
-        for x in args:
-            if skip:
-                skip = False
-                continue
-            if x == "--nproc":
-                skip = True
-                continue
-            if x.startswith("--nproc="):
-                continue
-            cleaned.append(x)
-        cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={a.nproc}",
-               "-m", "overseg.train", *cleaned]
-        return subprocess.call(cmd)
-    if a.backbone == "hybrid":
-        from .model.hybrid_train import train_hybrid
-
-        res = train_hybrid(a.dataset, a.output, val_scenes=a.val_files, epochs=a.epochs, batch_blocks=a.batch_size,
-                           lr=a.lr, out_dim=a.out_dim or 8, embed_weight=a.embed_weight, margin=a.margin, lam=a.lam,
-                           seed=a.seed, threads=a.threads, val_every=a.val_every, max_voxels=a.max_voxels,
-                           resume=a.resume, stop_epoch=a.stop_epoch)
-        print(json.dumps({"epochs_done": res["epochs_done"], "best": res["best"]}))
-        return 0
-    res = train(a.dataset[0], a.output, _config_from_args(a), resume=a.resume)
-    if int(os.environ.get("RANK", "0")) == 0:
-        last = res["history"][-1] if res["history"] else {}
-        print(json.dumps({"epochs_done": res["epochs_done"], "best_score": res["best_score"], "last": last,
-                          "stopped_early": res["stopped_early"]}))
-    return 0
-
-
-def add_cli(subparsers) -> None:
-    """Register ``overseg train``."""
-    p = subparsers.add_parser("train", help="train the distillation encoder on a dataset",
-                              description=__doc__.split("\n\n")[0])
-    _add_arguments(p)
-    p.set_defaults(func=_run)
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    p = argparse.ArgumentParser(prog="overseg-train", description=__doc__.split("\n\n")[0])
-    _add_arguments(p)
-    a = p.parse_args(argv)
-    return _run(a, argv if argv is not None else sys.argv[1:])
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+        return main
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

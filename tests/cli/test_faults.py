@@ -2,7 +2,7 @@
 (RLIMIT_FSIZE), writing where it cannot, and losing a worker process, on the serial,
 process-pool and Dask executors.
 
-Each scenario runs tests/_fault_child.py (the CLI with one fault injected at a named point)
+Each scenario runs tests/cli/_fault_child.py (the CLI with one fault injected at a named point)
 in its own session, so that SIGINT can go to the whole process group the way a terminal
 Ctrl-C does. After each: the exit code is the documented one, stderr is one line, no file
 exists under the output name unless it is complete, the input is byte-identical, and the
@@ -51,12 +51,32 @@ SCENARIOS = {
     "sigint-write": ("sigint:write", [], "out.laz", {}),
     "sigterm-cluster": ("sigterm:cluster", [], "out.laz", {}),
     "sigterm-write": ("sigterm:write", [], "out.laz", {}),
-    "sigterm-processes": ("sigterm:tile", [*TILED, "--scheduler", "processes", "--workers", "2"], "out.laz", {}),
+    "sigterm-processes": (
+        "sigterm:tile",
+        [*TILED, "--scheduler", "processes", "--workers", "2"],
+        "out.laz",
+        {},
+    ),
     "sigkill-write": ("sigkill:write", [], "out.laz", {}),
     "sigkill-cluster": ("sigkill:cluster", [], "out.laz", {}),
-    "sigint-processes": ("sigint:tile", [*TILED, "--scheduler", "processes", "--workers", "2"], "out.laz", {}),
-    "worker-killed-processes": ("sigkill:tile", [*TILED, "--scheduler", "processes", "--workers", "2"], "out.laz", {}),
-    "sigint-dask": ("sigint:tile", [*TILED, "--scheduler", "dask", "--workers", "1"], "out.laz", {}),
+    "sigint-processes": (
+        "sigint:tile",
+        [*TILED, "--scheduler", "processes", "--workers", "2"],
+        "out.laz",
+        {},
+    ),
+    "worker-killed-processes": (
+        "sigkill:tile",
+        [*TILED, "--scheduler", "processes", "--workers", "2"],
+        "out.laz",
+        {},
+    ),
+    "sigint-dask": (
+        "sigint:tile",
+        [*TILED, "--scheduler", "dask", "--workers", "1"],
+        "out.laz",
+        {},
+    ),
     "full-disk": ("", [], "out.laz", {"preexec_fn": _fsize_limit(8192)}),
     "unwritable-output": ("", [], "/proc/out.laz", {}),
     "output-is-input": ("", [], "in.las", {}),
@@ -82,8 +102,14 @@ def _run_scenario(name: str, folder: Path, source: Path) -> dict:
     env.pop("OVERSEG_MAX_THREADS", None)
     t0 = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, str(CHILD), *_args(output, extra)], cwd=folder, env=env, capture_output=True, text=True,
-        timeout=240, start_new_session=True, **options,
+        [sys.executable, str(CHILD), *_args(output, extra)],
+        cwd=folder,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        start_new_session=True,
+        **options,
     )
     time.sleep(0.2)  # let a killed process group finish dying before the folder is inspected
     return {
@@ -100,7 +126,9 @@ def _run_scenario(name: str, folder: Path, source: Path) -> dict:
 def outcomes(tmp_path_factory, source) -> dict:
     root = tmp_path_factory.mktemp("faults")
     with ThreadPoolExecutor(max_workers=4) as pool:
-        futures = {name: pool.submit(_run_scenario, name, root / name, source) for name in SCENARIOS}
+        futures = {
+            name: pool.submit(_run_scenario, name, root / name, source) for name in SCENARIOS
+        }
         return {name: f.result() for name, f in futures.items()}
 
 
@@ -119,8 +147,19 @@ def _next_run_is_clean(res: dict, source: Path, capsys) -> None:
     """The input is untouched; a new run removes stale temporaries and writes a whole file."""
     folder = res["folder"]
     assert _sha(folder / "in.las") == _sha(source)
-    rc = cli.main(["segment", str(folder / "in.las"), "-o", str(folder / "out.laz"), "-q", "--model", "none",
-                   "--threads", "1"])
+    rc = cli.main(
+        [
+            "segment",
+            str(folder / "in.las"),
+            "-o",
+            str(folder / "out.laz"),
+            "-q",
+            "--model",
+            "none",
+            "--threads",
+            "1",
+        ]
+    )
     capsys.readouterr()
     assert rc == 0
     assert _partials(folder) == []
@@ -129,7 +168,9 @@ def _next_run_is_clean(res: dict, source: Path, capsys) -> None:
     assert _sha(folder / "in.las") == _sha(source)
 
 
-@pytest.mark.parametrize("name", ["sigint-read", "sigint-cluster", "sigint-write", "sigint-processes", "sigint-dask"])
+@pytest.mark.parametrize(
+    "name", ["sigint-read", "sigint-cluster", "sigint-write", "sigint-processes", "sigint-dask"]
+)
 def test_sigint_exits_130_with_one_line_and_no_output(outcomes, source, capsys, name):
     res = outcomes[name]
     assert res["rc"] == cli.EXIT_INTERRUPTED, res
@@ -152,7 +193,9 @@ def test_sigterm_exits_143_with_one_line_and_no_output(outcomes, source, capsys,
 
 
 @pytest.mark.parametrize("name", ["sigkill-write", "sigkill-cluster"])
-def test_sigkill_leaves_no_output_and_the_next_run_removes_the_temporary(outcomes, source, capsys, name):
+def test_sigkill_leaves_no_output_and_the_next_run_removes_the_temporary(
+    outcomes, source, capsys, name
+):
     res = outcomes[name]
     assert res["rc"] == -signal.SIGKILL, res
     assert "out.laz" not in res["files"]
@@ -173,11 +216,28 @@ def test_worker_killed_in_a_process_pool(outcomes, source, capsys):
     back = io.read(res["folder"] / "out.laz")
     assert len(back) == N_POINTS
     folder = res["folder"]
-    rc = cli.main(["segment", str(folder / "in.las"), "-o", str(folder / "clean.laz"), "-q", "--model", "none",
-                   "--threads", "1", *TILED, "--scheduler", "serial", "--fresh"])
+    rc = cli.main(
+        [
+            "segment",
+            str(folder / "in.las"),
+            "-o",
+            str(folder / "clean.laz"),
+            "-q",
+            "--model",
+            "none",
+            "--threads",
+            "1",
+            *TILED,
+            "--scheduler",
+            "serial",
+            "--fresh",
+        ]
+    )
     capsys.readouterr()
     assert rc == 0
-    np.testing.assert_array_equal(io.read(folder / "clean.laz").attributes["superpoint"], back.attributes["superpoint"])
+    np.testing.assert_array_equal(
+        io.read(folder / "clean.laz").attributes["superpoint"], back.attributes["superpoint"]
+    )
     assert _sha(folder / "in.las") == _sha(source)
 
 
@@ -208,7 +268,12 @@ def test_overwrite_replaces_the_input_only_when_complete(tmp_path, source, capsy
     target = tmp_path / "in.las"
     shutil.copy(source, target)
     before = io.read(target)
-    assert cli.main(["segment", str(target), "-o", str(target), "--overwrite", "-q", "--model", "none"]) == 0
+    assert (
+        cli.main(
+            ["segment", str(target), "-o", str(target), "--overwrite", "-q", "--model", "none"]
+        )
+        == 0
+    )
     capsys.readouterr()
     after = io.read(target)
     assert len(after) == len(before) and "superpoint" in after.attributes
@@ -222,7 +287,10 @@ def test_read_only_folder_fails_before_any_work(tmp_path, source, capsys):
     ro.mkdir()
     ro.chmod(0o555)
     try:
-        assert cli.main(["segment", str(source), "-o", str(ro / "out.laz"), "-q", "--model", "none"]) == cli.EXIT_USAGE
+        assert (
+            cli.main(["segment", str(source), "-o", str(ro / "out.laz"), "-q", "--model", "none"])
+            == cli.EXIT_USAGE
+        )
     finally:
         ro.chmod(0o755)
     assert "not writable" in capsys.readouterr().err
@@ -257,10 +325,22 @@ def test_sigint_at_random_times_is_always_one_line(tmp_path, source, scheduler):
     rng = np.random.default_rng(0)
     env = subprocess_env()
     env.pop("OVERSEG_MAX_THREADS", None)
-    for delay in rng.uniform(2.5, 9.0, 6):  # after start-up: a Ctrl-C while Python imports the package is Python's own
+    for delay in rng.uniform(
+        2.5, 9.0, 6
+    ):  # after start-up: a Ctrl-C while Python imports the package is Python's own
         proc = subprocess.Popen(
-            [sys.executable, "-m", "overseg", *_args("out.laz", [*TILED, "--scheduler", scheduler, "--workers", "2"])],
-            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+            [
+                sys.executable,
+                "-m",
+                "overseg",
+                *_args("out.laz", [*TILED, "--scheduler", scheduler, "--workers", "2"]),
+            ],
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
         )
         time.sleep(delay)
         try:
@@ -279,10 +359,21 @@ def test_sigint_at_random_times_is_always_one_line(tmp_path, source, scheduler):
 @pytest.mark.slow
 def test_worker_killed_in_dask_is_retried_or_one_line(tmp_path, source):
     shutil.copy(source, tmp_path / "in.las")
-    env = subprocess_env(OVERSEG_FAULT="sigkill:tile", OVERSEG_FAULT_MARK=str(tmp_path / "killed-once"))
+    env = subprocess_env(
+        OVERSEG_FAULT="sigkill:tile", OVERSEG_FAULT_MARK=str(tmp_path / "killed-once")
+    )
     proc = subprocess.run(
-        [sys.executable, str(CHILD), *_args("out.laz", [*TILED, "--scheduler", "dask", "--workers", "1"])],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240, start_new_session=True,
+        [
+            sys.executable,
+            str(CHILD),
+            *_args("out.laz", [*TILED, "--scheduler", "dask", "--workers", "1"]),
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        start_new_session=True,
     )
     if proc.returncode == 0:
         assert io.read(tmp_path / "out.laz").n_points == N_POINTS
@@ -297,13 +388,23 @@ def test_sigkill_of_a_dask_run_leaves_no_process_behind(tmp_path, source):
     shutil.copy(source, tmp_path / "in.las")
     env = subprocess_env(OVERSEG_FAULT="sigkill-parent:tile")
     proc = subprocess.Popen(
-        [sys.executable, str(CHILD), *_args("out.laz", [*TILED, "--scheduler", "dask", "--workers", "1"])],
-        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+        [
+            sys.executable,
+            str(CHILD),
+            *_args("out.laz", [*TILED, "--scheduler", "dask", "--workers", "1"]),
+        ],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
     )
     proc.communicate(timeout=240)
     deadline = time.time() + 30
     while time.time() < deadline:
-        left = subprocess.run(["ps", "-o", "pid=,stat=", "-g", str(proc.pid)], capture_output=True, text=True).stdout
+        left = subprocess.run(
+            ["ps", "-o", "pid=,stat=", "-g", str(proc.pid)], capture_output=True, text=True
+        ).stdout
         alive = [ln for ln in left.splitlines() if ln.strip() and "Z" not in ln.split()[1]]
         if not alive:
             break
@@ -312,7 +413,7 @@ def test_sigkill_of_a_dask_run_leaves_no_process_behind(tmp_path, source):
     assert not (tmp_path / "out.laz").exists()
 
 
-# ------------------------------------------------------------------ checks before any work (in process)
+# ------------------------------------------------------------ checks before any work (in process)
 
 
 def _no_read(monkeypatch):
@@ -322,24 +423,35 @@ def _no_read(monkeypatch):
     monkeypatch.setattr(io, "read", refuse)
 
 
-@pytest.mark.parametrize("output, picture, extra, message", [
-    ("out.xyzw", None, [], "unknown output format"),
-    ("missing/out.laz", None, [], "does not exist"),
-    ("in.las/out.laz", None, [], "is not a folder"),
-    ("out.bin", None, [], "cannot store superpoint ids"),
-    ("out.laz", "missing/p.png", [], "--picture: cannot write missing/p.png"),
-    ("out.laz", "p.jpg", [], "expected a .png"),
-    ("out.laz", None, ["--tile-size", "20", "--scheduler", "bogus"], "--scheduler: expected processes, serial, dask"),
-    ("out.laz", None, ["--scheduler", "dask"], "need --tile-size"),
-    ("out.laz", None, ["--model", "missing.pt"], "no such checkpoint"),
-    ("in.las", None, [], "is the input file"),
-])
-def test_outputs_and_options_are_checked_before_the_input_is_read(tmp_path, source, monkeypatch, capsys,
-                                                                   output, picture, extra, message):
+@pytest.mark.parametrize(
+    "output, picture, extra, message",
+    [
+        ("out.xyzw", None, [], "unknown output format"),
+        ("missing/out.laz", None, [], "does not exist"),
+        ("in.las/out.laz", None, [], "is not a folder"),
+        ("out.bin", None, [], "cannot store superpoint ids"),
+        ("out.laz", "missing/p.png", [], "--picture: cannot write missing/p.png"),
+        ("out.laz", "p.jpg", [], "expected a .png"),
+        (
+            "out.laz",
+            None,
+            ["--tile-size", "20", "--scheduler", "bogus"],
+            "--scheduler: expected processes, serial, dask",
+        ),
+        ("out.laz", None, ["--scheduler", "dask"], "need --tile-size"),
+        ("out.laz", None, ["--model", "missing.pt"], "no such checkpoint"),
+        ("in.las", None, [], "is the input file"),
+    ],
+)
+def test_outputs_and_options_are_checked_before_the_input_is_read(
+    tmp_path, source, monkeypatch, capsys, output, picture, extra, message
+):
     shutil.copy(source, tmp_path / "in.las")
     monkeypatch.chdir(tmp_path)
     _no_read(monkeypatch)
-    argv = ["segment", "in.las", "-o", output, "-q", *extra] + (["--picture", picture] if picture else [])
+    argv = ["segment", "in.las", "-o", output, "-q", *extra] + (
+        ["--picture", picture] if picture else []
+    )
     assert cli.main(argv) == cli.EXIT_USAGE
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
@@ -350,7 +462,17 @@ def test_empty_las_with_features_segments(tmp_path, capsys):
     laspy = pytest.importorskip("laspy")
     las = laspy.LasData(laspy.LasHeader(version="1.2", point_format=3))
     las.write(str(tmp_path / "empty.las"))
-    rc = cli.main(["segment", str(tmp_path / "empty.las"), "-o", str(tmp_path / "out.laz"), "-q", "--model", "none"])
+    rc = cli.main(
+        [
+            "segment",
+            str(tmp_path / "empty.las"),
+            "-o",
+            str(tmp_path / "out.laz"),
+            "-q",
+            "--model",
+            "none",
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     assert "0 points -> 0 superpoints" in capsys.readouterr().out
     assert len(io.read(tmp_path / "out.laz")) == 0
@@ -358,10 +480,24 @@ def test_empty_las_with_features_segments(tmp_path, capsys):
 
 def test_threads_above_the_cores_are_capped_with_one_line(tmp_path, source, monkeypatch, capsys):
     monkeypatch.delenv("OVERSEG_MAX_THREADS", raising=False)
-    rc = cli.main(["segment", str(source), "-o", str(tmp_path / "out.laz"), "-q", "--model", "none", "--threads", "1000"])
+    rc = cli.main(
+        [
+            "segment",
+            str(source),
+            "-o",
+            str(tmp_path / "out.laz"),
+            "-q",
+            "--model",
+            "none",
+            "--threads",
+            "1000",
+        ]
+    )
     assert rc == 0
     lines = capsys.readouterr().err.strip().splitlines()
-    assert lines == [f"overseg: warning: --threads 1000 exceeds the {_cores()} usable cores; using {_cores()}"]
+    assert lines == [
+        f"overseg: warning: --threads 1000 exceeds the {_cores()} usable cores; using {_cores()}"
+    ]
 
 
 def _cores() -> int:
@@ -389,7 +525,11 @@ def test_a_count_other_than_asked_warns_with_the_reason(tmp_path, capsys):
     cases = [
         (rng.random((300, 3)) * 1e-3, {"n_superpoints": 100}, "inside one voxel"),
         (rng.random((50, 3)) * 10, {"n_superpoints": 1000}, "exceeds the"),
-        (rng.random((2000, 3)) * [40, 40, 1], {"n_superpoints": 50, "regularization": 0.5}, "is ignored because regularization"),
+        (
+            rng.random((2000, 3)) * [40, 40, 1],
+            {"n_superpoints": 50, "regularization": 0.5},
+            "is ignored because regularization",
+        ),
         (np.zeros((0, 3)), {"n_superpoints": 10}, "the cloud is empty"),
     ]
     for xyz, kwargs, why in cases:
@@ -402,7 +542,21 @@ def test_a_count_other_than_asked_warns_with_the_reason(tmp_path, capsys):
         segment(rng.random((3000, 3)) * [40, 40, 1], 40, model=None)  # within the tolerance: silent
     tiny = io.PointCloud(xyz=rng.random((300, 3)) * 1e-3)
     io.write(tmp_path / "tiny.npz", tiny)
-    assert cli.main(["segment", str(tmp_path / "tiny.npz"), "-o", str(tmp_path / "o.npz"), "-q", "--model", "none",
-                     "--n-superpoints", "100"]) == 0
+    assert (
+        cli.main(
+            [
+                "segment",
+                str(tmp_path / "tiny.npz"),
+                "-o",
+                str(tmp_path / "o.npz"),
+                "-q",
+                "--model",
+                "none",
+                "--n-superpoints",
+                "100",
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "asked for 100 superpoints, returned 1" in err[0]

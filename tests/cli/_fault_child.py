@@ -1,6 +1,6 @@
 """Run ``overseg`` with one fault injected at a named point (driven by tests/test_faults.py).
 
-Usage: ``python tests/_fault_child.py ARGS...`` with ``OVERSEG_FAULT=ACTION:POINT``:
+Usage: ``python tests/cli/_fault_child.py ARGS...`` with ``OVERSEG_FAULT=ACTION:POINT``:
 
 ACTION  ``sigint`` (SIGINT to this process group, as a terminal Ctrl-C sends it),
         ``sigterm`` (SIGTERM to the main ``overseg`` process only, as ``kill PID`` or a
@@ -23,9 +23,15 @@ import signal
 import sys
 
 ACTION, _, POINT = os.environ.get("OVERSEG_FAULT", "").partition(":")
-SIGNALS = {"sigint": signal.SIGINT, "sigterm": signal.SIGTERM, "sigkill": signal.SIGKILL,
-           "sigkill-parent": signal.SIGKILL}
-_MAIN_PID = int(os.environ.setdefault("OVERSEG_FAULT_MAIN_PID", str(os.getpid())))  # inherited by workers
+SIGNALS = {
+    "sigint": signal.SIGINT,
+    "sigterm": signal.SIGTERM,
+    "sigkill": signal.SIGKILL,
+    "sigkill-parent": signal.SIGKILL,
+}
+_MAIN_PID = int(
+    os.environ.setdefault("OVERSEG_FAULT_MAIN_PID", str(os.getpid()))
+)  # inherited by workers
 
 
 def fire() -> None:
@@ -120,7 +126,7 @@ _REAL_TILE = None
 
 
 def segment_tile_firing(*a, **k):
-    """tiles._pass1_task (a tile job) that fires first (a module-level function: pickled by name)."""
+    """tiles._pass1_task (a tile job) that fires first (module-level: pickled by name)."""
     mark = os.environ.get("OVERSEG_FAULT_MARK")
     if ACTION == "sigkill" and mark:
         try:
@@ -140,7 +146,12 @@ def _patch_tile() -> None:
     tiles._pass1_task = segment_tile_firing
 
 
-PATCHES = {"read": _patch_read, "cluster": _patch_cluster, "write": _patch_write, "tile": _patch_tile}
+PATCHES = {
+    "read": _patch_read,
+    "cluster": _patch_cluster,
+    "write": _patch_write,
+    "tile": _patch_tile,
+}
 
 if ACTION in SIGNALS and POINT in PATCHES:
     PATCHES[POINT]()

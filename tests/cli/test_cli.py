@@ -12,13 +12,18 @@ import numpy as np
 import pytest
 from conftest import subprocess_env
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def run(*args, cwd=None, timeout=300):
     env = subprocess_env()
     return subprocess.run(
-        [sys.executable, "-m", "overseg", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout
+        [sys.executable, "-m", "overseg", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=timeout,
     )
 
 
@@ -30,7 +35,9 @@ def one_line_error(res):
     return lines[0]
 
 
-def write_las(path: Path, n: int = 20000, seed: int = 0, offset=(650000.0, 6860000.0, 40.0)) -> np.ndarray:
+def write_las(
+    path: Path, n: int = 20000, seed: int = 0, offset=(650000.0, 6860000.0, 40.0)
+) -> np.ndarray:
     laspy = pytest.importorskip("laspy")
     rng = np.random.default_rng(seed)
     ground = np.c_[rng.random((n // 2, 2)) * 30, rng.normal(0, 0.02, n // 2)]
@@ -56,8 +63,12 @@ def test_help(cmd):
 
 def test_bad_arguments_exit_2_with_one_line(tmp_path):
     one_line_error(run("segment"))
-    one_line_error(run("segment", tmp_path / "in.laz", "-o", tmp_path / "o.laz", "--n-superpoints", "-3"))
-    one_line_error(run("segment", tmp_path / "in.laz", "-o", tmp_path / "o.laz", "--voxel-size", "abc"))
+    one_line_error(
+        run("segment", tmp_path / "in.laz", "-o", tmp_path / "o.laz", "--n-superpoints", "-3")
+    )
+    one_line_error(
+        run("segment", tmp_path / "in.laz", "-o", tmp_path / "o.laz", "--voxel-size", "abc")
+    )
     one_line_error(run("no-such-command"))
     msg = one_line_error(run("segment", tmp_path / "missing.laz", "-o", tmp_path / "o.laz"))
     assert "missing.laz" in msg
@@ -78,7 +89,19 @@ def test_segment_then_render(tmp_path):
     xyz = write_las(src, n=10000)
     out = tmp_path / "seg.laz"
     pic = tmp_path / "seg.png"
-    res = run("segment", src, "-o", out, "--n-superpoints", "60", "--model", "none", "--picture", pic, "-q")
+    res = run(
+        "segment",
+        src,
+        "-o",
+        out,
+        "--n-superpoints",
+        "60",
+        "--model",
+        "none",
+        "--picture",
+        pic,
+        "-q",
+    )
     assert res.returncode == 0, res.stderr
     assert "points" in res.stdout and "superpoints" in res.stdout
     las = laspy.read(str(out))
@@ -100,7 +123,21 @@ def test_segment_tiled(tmp_path):
     src = tmp_path / "scan.laz"
     xyz = write_las(src, n=6000)
     out = tmp_path / "tiled.laz"
-    res = run("segment", src, "-o", out, "--model", "none", "--tile-size", "15", "--halo", "2", "--scheduler", "serial", "-q")
+    res = run(
+        "segment",
+        src,
+        "-o",
+        out,
+        "--model",
+        "none",
+        "--tile-size",
+        "15",
+        "--halo",
+        "2",
+        "--scheduler",
+        "serial",
+        "-q",
+    )
     assert res.returncode == 0, res.stderr
     sp = np.asarray(laspy.read(str(out))["superpoint"]).astype(np.int64)
     assert len(sp) == len(xyz)
@@ -124,7 +161,13 @@ def test_demo_offline(tmp_path):
     except ImportError:
         return
     o = m["other_mode"]
-    assert {o["mode"], m["mode"]} == {"geometric", "model"} and o["n_superpoints"] > 0 and o["ooa"] > 50
+    assert (
+        {o["mode"], m["mode"]} == {"geometric", "model"}
+        and o["n_superpoints"] > 0
+        and o["ooa"] > 50
+    )
     assert f"{o['mode']} mode" in res.stdout
     res2 = run("demo", "-o", tmp_path / "demo2", "--points", "15000", "--no-compare")
-    assert res2.returncode == 0 and "other_mode" not in json.loads((tmp_path / "demo2" / "metrics.json").read_text())
+    assert res2.returncode == 0 and "other_mode" not in json.loads(
+        (tmp_path / "demo2" / "metrics.json").read_text()
+    )

@@ -1,0 +1,163 @@
+"""What several commands share: the one-line error, warning lines, reading a cloud and its
+label / feature fields, the ``--model`` argument and the demo's protocol metrics."""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "CliError",
+    "warn_line",
+    "WarningLines",
+    "read_cloud",
+    "read_with_field",
+    "labels_from",
+    "features_from",
+    "superpoint_metrics",
+    "default_model",
+    "model_arg",
+    "color_bits",
+]
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit code 2."""
+
+
+def warn_line(message: str) -> None:
+    print(f"overseg: warning: {message}", file=sys.stderr)
+
+
+class WarningLines:
+    """Show warnings raised during a command as single 'overseg: warning:' lines."""
+
+    def __enter__(self):
+        self._cm = warnings.catch_warnings(record=True)
+        self._log = self._cm.__enter__()
+        warnings.simplefilter("always")
+        return self
+
+    def __exit__(self, *exc):
+        log = list(self._log)
+        self._cm.__exit__(*exc)
+        seen = set()
+        for w in log:
+            msg = str(w.message)
+            if msg not in seen:
+                seen.add(msg)
+                warn_line(msg)
+        return False
+
+
+def default_model() -> Any:
+    from .._pipeline import DEFAULT_MODEL
+
+    return DEFAULT_MODEL
+
+
+def model_arg(text: str) -> Any:
+    """``--model``: a checkpoint path or 'default'; 'none' / 'geometric' is geometric mode."""
+    return None if text.lower() in ("none", "geometric") else text
+
+
+def color_bits(path: str) -> int:
+    """Colour depth for an output file: 16-bit for LAS/LAZ, 8-bit for the others."""
+    return 16 if Path(path).suffix.lower() in (".las", ".laz") else 8
+
+
+def _fields(cloud) -> str:
+    return ", ".join(sorted(cloud.attributes))
+
+
+def read_cloud(path: str):
+    import os
+
+    from .. import io
+
+    if not os.path.exists(path):
+        raise CliError(f"{path}: no such file")
+    return io.read(path)
+
+
+def read_with_field(path: str, field: str, option: str):
+    """The cloud of ``path``, which must have the attribute ``field`` (named by ``option``)."""
+    cloud = read_cloud(path)
+    if field not in cloud.attributes:
+        raise CliError(f"{option}: {path} has no field {field!r} (fields: {_fields(cloud)})")
+    return cloud
+
+
+def labels_from(cloud, field: str | None):
+    """Semantic labels: cloud.labels, or an attribute (LAS classification mapped with
+    asprs-default)."""
+    import numpy as np
+
+    if field is None or field.lower() == "none":
+        return None
+    if field == "auto":
+        if getattr(cloud, "labels", None) is not None:
+            return cloud.labels
+        field = "classification" if "classification" in cloud.attributes else None
+        if field is None:
+            return None
+    if field not in cloud.attributes:
+        raise CliError(f"--labels: the file has no field {field!r} (fields: {_fields(cloud)})")
+    raw = np.asarray(cloud.attributes[field])
+    if field == "classification":
+        from .. import labelmaps
+
+        return labelmaps.get("asprs-default").apply(raw)
+    return raw.astype(np.int64)
+
+
+def features_from(cloud, spec: str):
+    """(N, C) per-point features named by --features ('auto': intensity and colour when
+    present)."""
+    import numpy as np
+
+    if spec is None or spec.lower() == "none":
+        return None, []
+    attrs = cloud.attributes
+    if spec == "auto":
+        names = [n for n in ("intensity", "red", "green", "blue") if n in attrs]
+    else:
+        names = [s.strip() for s in spec.split(",") if s.strip()]
+        missing = [s for s in names if s not in attrs]
+        if missing:
+            raise CliError(
+                f"--features: the file has no field {missing[0]!r} (fields: {_fields(cloud)})"
+            )
+    if not names:
+        return None, []
+    cols = []
+    for nme in names:
+        a = np.asarray(attrs[nme], dtype=np.float64)
+        cols.append(a[:, None] if a.ndim == 1 else a.reshape(a.shape[0], -1))
+    return np.concatenate(cols, axis=1), names
+
+
+def superpoint_metrics(xyz, labels, superpoints, *, grid: float | None = None,
+                       k: int | None = None, threads: int = 0) -> dict:
+    """OOA / BR / BP (percent, rounded) of ``superpoints`` against ``labels`` (-1 ignored).
+
+    :func:`overseg.protocol.evaluate_partition`: one sample per ``grid`` voxel (majority
+    label and majority superpoint of its points), directed k-nearest-neighbour edges,
+    tolerance 1; ``grid`` and ``k`` default to the protocol's
+    (:data:`overseg.protocol.DEFAULT_GRID`, :data:`overseg.protocol.DEFAULT_K`).
+    """
+    from .. import protocol
+
+    grid = protocol.DEFAULT_GRID if grid is None else grid
+    k = protocol.DEFAULT_K if k is None else k
+    r = protocol.evaluate_partition(xyz, labels, superpoints, grid=grid, k=k, threads=threads)
+    return {
+        "ooa": round(r["ooa"], 2),
+        "br": round(r["br"], 2),
+        "bp": round(r["bp"], 2),
+        "n_superpoints": r["n_superpoints"],
+        "n_points": r["n_points"],
+        "n_samples": r["n_samples"],
+    }
