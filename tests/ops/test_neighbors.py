@@ -11,6 +11,11 @@ from overseg.ops.neighbors import knn_origin
 from reference import knn_brute_ref, knn_ckdtree_ref, symmetric_edges_ref
 
 
+def F32(x: float) -> float:
+    """The float32 nearest ``x``, as a Python float (exact in float32 and float64)."""
+    return float(np.float32(x))
+
+
 def frame(xyz):
     """The coordinates the kernel works on (float64 input is recentred in float64)."""
     x = np.asarray(xyz)
@@ -312,18 +317,26 @@ def test_grid_degenerate_clouds(rng, dtype):
             np.testing.assert_array_equal(dist, ref_dist)
 
 
+def _cloud_of(dtype, n_max: int, samples: list, bound: float):
+    """(n, 3) arrays of ``dtype`` whose every drawn value ``dtype`` represents exactly:
+    float32-exact samples (``F32(0.1)`` is the float32 nearest 0.1) and floats of the
+    dtype's width, as hypothesis >= 6.177 requires."""
+    width = 32 if np.dtype(dtype) == np.float32 else 64
+    return hnp.arrays(
+        dtype,
+        st.integers(2, n_max).map(lambda n: (n, 3)),
+        elements=st.sampled_from(samples) | st.floats(-bound, bound, allow_nan=False, width=width),
+    )
+
+
 @given(
-    hnp.arrays(
-        np.float64,
-        st.integers(2, 300).map(lambda n: (n, 3)),
-        elements=st.sampled_from([0.0, 1.0, 0.5, -3.0, 0.1, 7.0]) | st.floats(-20, 20, allow_nan=False),
+    st.sampled_from([np.float32, np.float64]).flatmap(
+        lambda dt: _cloud_of(dt, 300, [0.0, 1.0, 0.5, -3.0, F32(0.1), 7.0], 20.0)
     ),
     st.integers(1, 20),
     st.sampled_from([np.inf, 0.0, 0.6, 3.5]),
-    st.sampled_from([np.float32, np.float64]),
 )
-def test_property_grid_matches_brute_force(xyz, k, radius, dtype):
-    xyz = xyz.astype(dtype)
+def test_property_grid_matches_brute_force(xyz, k, radius):
     idx, dist = ops.knn(xyz, k, max_radius=radius, threads=2, algorithm="grid")
     ref_idx, ref_dist = knn_brute_ref(frame(xyz), k, radius)
     np.testing.assert_array_equal(idx, ref_idx)
@@ -472,7 +485,7 @@ def test_knn_graph_features_equal_geometric_features(rng):
 @settings(max_examples=40, deadline=None)
 @given(
     xyz=hnp.arrays(np.float32, st.tuples(st.integers(1, 120), st.just(3)),
-                   elements=st.sampled_from([0.0, 0.5, 1.0, 1.5, 3.0, -2.0, 1e-3])),
+                   elements=st.sampled_from([0.0, 0.5, 1.0, 1.5, 3.0, -2.0, F32(1e-3)])),
     k=st.integers(1, 12),
     threads=st.integers(1, 3),
 )
