@@ -44,7 +44,7 @@ import numpy as np
 
 from . import ops
 from .errors import InputError
-from .validation import as_float_matrix, as_points, check_positive, check_threads
+from .validation import as_float_matrix, as_points, check_count, check_positive, check_threads
 
 __all__ = [
     "BaselineResult",
@@ -113,7 +113,7 @@ def bisect_count(
     BisectionResult
         The closest result seen (in relative deviation) when the tolerance is never met.
     """
-    target = int(check_positive(target, "target", integer=True))
+    target = check_count(target, "target")
     lo, hi = float(lo), float(hi)
     if not (0 < lo < hi):
         raise InputError(f"bisect_count: expected 0 < lo < hi, got lo={lo}, hi={hi}")
@@ -330,8 +330,8 @@ def spg_graph(
     p = _recentred(xyz)
     threads = check_threads(threads)
     voxel_resolution = check_positive(voxel_resolution, "voxel_resolution")
-    k_features = int(check_positive(k_features, "k_features", integer=True))
-    k_graph = int(check_positive(k_graph, "k_graph", integer=True))
+    k_features = check_count(k_features, "k_features")
+    k_graph = check_count(k_graph, "k_graph")
     g = ops.voxelize(p, voxel_resolution, threads=threads)
     cen = g.means.astype(np.float32)
     m = len(cen)
@@ -468,7 +468,7 @@ def run(
     """
     if method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    n_superpoints = int(check_positive(n_superpoints, "n_superpoints", integer=True))
+    n_superpoints = check_count(n_superpoints, "n_superpoints")
     threads = check_threads(threads)
     p = _recentred(xyz)
     if len(p) == 0:

@@ -15,32 +15,13 @@ the measurement is in ``benchmarks/RESULTS.md``.
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional, Tuple
 
 from .errors import InputError
+from .validation import check_count, check_nonnegative, check_positive
 
 __all__ = ["DescriptorWeights", "SegmentConfig", "DEFAULT_CONFIG"]
-
-
-def _finite_nonneg(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
-        raise InputError(f"{name}: expected a finite number >= 0, got {value!r}")
-    return float(value)
-
-
-def _positive(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
-        raise InputError(f"{name}: expected a finite number > 0, got {value!r}")
-    return float(value)
-
-
-def _positive_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise InputError(f"{name}: expected a positive integer, got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -65,7 +46,8 @@ class DescriptorWeights:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, _finite_nonneg(getattr(self, f.name), f"weights.{f.name}"))
+            value = check_nonnegative(getattr(self, f.name), f"weights.{f.name}")
+            object.__setattr__(self, f.name, value)
 
 
 @dataclass(frozen=True)
@@ -134,22 +116,20 @@ class SegmentConfig:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        sizes = tuple(_positive(v, "auto_voxel_sizes") for v in tuple(self.auto_voxel_sizes))
+        sizes = tuple(check_positive(v, "auto_voxel_sizes") for v in tuple(self.auto_voxel_sizes))
         if not sizes:
             raise InputError("auto_voxel_sizes: expected at least one voxel size")
         set_(self, "auto_voxel_sizes", tuple(sorted(sizes)))
-        for name in ("auto_occupancy", "model_voxel_size", "height_scale", "ground_cell", "ground_window",
-                     "spatial_alpha", "resolution", "area_cell"):
-            set_(self, name, _positive(getattr(self, name), name))
+        for name in ("auto_occupancy", "model_voxel_size", "height_scale", "ground_cell",
+                     "ground_window", "spatial_alpha", "resolution", "area_cell"):
+            set_(self, name, check_positive(getattr(self, name), name))
         for name in ("auto_sample", "k", "feature_k"):
-            set_(self, name, _positive_int(getattr(self, name), name))
-        if isinstance(self.smoothing, bool) or not isinstance(self.smoothing, numbers.Integral) or self.smoothing < 0:
-            raise InputError(f"smoothing: expected an integer >= 0, got {self.smoothing!r}")
-        set_(self, "smoothing", int(self.smoothing))
+            set_(self, name, check_count(getattr(self, name), name))
+        set_(self, "smoothing", check_count(self.smoothing, "smoothing", minimum=0))
         for name in ("model_xyz_weight", "size_exponent", "boundary_weight"):
-            set_(self, name, _finite_nonneg(getattr(self, name), name))
+            set_(self, name, check_nonnegative(getattr(self, name), name))
         if self.coarsen is not None:
-            c = _positive(self.coarsen, "coarsen")
+            c = check_positive(self.coarsen, "coarsen")
             if c < 1:
                 raise InputError(f"coarsen: expected None or a number >= 1, got {self.coarsen!r}")
             set_(self, "coarsen", c)
@@ -160,7 +140,9 @@ class SegmentConfig:
                 raise InputError(f"weights: unknown descriptor groups {sorted(unknown)}")
             w = DescriptorWeights(**dict(w))
         if not isinstance(w, DescriptorWeights):
-            raise InputError(f"weights: expected DescriptorWeights or a mapping, got {type(w).__name__}")
+            raise InputError(
+                f"weights: expected DescriptorWeights or a mapping, got {type(w).__name__}"
+            )
         set_(self, "weights", w)
 
     def replace(self, **changes: Any) -> "SegmentConfig":

@@ -1,4 +1,4 @@
-"""Input checks shared by ops.py and the pipelines (no native code here).
+"""Input checks shared by overseg.ops and the pipelines (no native code here).
 
 Every helper takes the argument's ``name`` so that errors say which argument is wrong,
 what was expected and what was given.
@@ -11,16 +11,32 @@ dtype rules of coordinate, feature and value arrays (:func:`as_float_matrix`):
   +-2**53, which float64 cannot hold exactly, raise :class:`InputError`;
 * bool, complex, object, string and datetime arrays raise :class:`InputError` (convert a
   mask explicitly, e.g. ``mask.astype(np.float32)``, if a 0/1 column is really meant).
+* arrays in the other byte order (big-endian ``>f4``, ``>f8``, ``>i8`` ... on a
+  little-endian machine, as read from some files) are converted to native order first
+  (:func:`as_array`, a copy with the same values), then follow these rules.
 
 ``threads`` (:func:`check_threads`): 0 means all cores; a request above the usable core
 count (:func:`usable_cores`) is capped at it with a ``UserWarning`` (oversubscribed
 kernels only slow down; the results are the same for any thread count).
+
+Scalar arguments (one rule each, used by config, ops, the pipeline, tiles and the CLI):
+
+* counts (:func:`check_count`): Python or numpy integers only; ``bool`` and floats are
+  refused, also integral ones (``3.0``): a count that arrives as a float was computed
+  somewhere and silently truncating it hides that. ``None`` only where the caller allows it;
+* positive numbers (:func:`check_positive`), numbers >= 0 (:func:`check_nonnegative`) and
+  finite numbers (:func:`check_number`): any real (Python or numpy, integers included),
+  never ``bool``, finite unless the caller allows +inf;
+* scheduler addresses (:func:`check_scheduler_address`): ``[scheme://]HOST:PORT[/path]``
+  with scheme tcp, tls, ucx, ws or wss, HOST a name, an IPv4 address or a bracketed IPv6
+  address, PORT 1..65535; or ``inproc://ID``.
 """
 
 from __future__ import annotations
 
 import numbers
 import os
+import re
 import warnings
 from typing import Any
 
@@ -30,13 +46,19 @@ from .errors import InputError, ResultCountWarning
 
 __all__ = [
     "as_array",
+    "native_byte_order",
     "as_points",
     "as_index_array",
     "as_edges",
     "as_float_matrix",
     "check_threads",
     "usable_cores",
+    "check_count",
     "check_positive",
+    "check_nonnegative",
+    "check_number",
+    "check_scheduler_address",
+    "SCHEDULER_WORDS",
     "check_length",
     "count_tolerance",
     "result_count_note",
@@ -56,10 +78,20 @@ def describe(x: Any) -> str:
     return f"{type(x).__name__}"
 
 
+def native_byte_order(arr: np.ndarray) -> np.ndarray:
+    """``arr`` itself when its dtype is in the machine's byte order, else a copy in native
+    order with the same values (``>f4`` -> ``float32``, ``>i8`` -> ``int64`` on a
+    little-endian machine); the native kernels read native order only."""
+    if arr.dtype.isnative:
+        return arr
+    return arr.astype(arr.dtype.newbyteorder("="))
+
+
 def as_array(x: Any, name: str) -> np.ndarray:
-    """numpy array view of a numpy array, torch tensor or array-like (no copy when possible)."""
+    """numpy array view of a numpy array, torch tensor or array-like (no copy when possible),
+    in native byte order (:func:`native_byte_order`)."""
     if isinstance(x, np.ndarray):
-        return x
+        return native_byte_order(x)
     mod = type(x).__module__
     if mod.startswith("torch"):
         return x.detach().cpu().numpy()
@@ -71,22 +103,26 @@ def as_array(x: Any, name: str) -> np.ndarray:
         raise InputError(f"{name}: expected an array, got {describe(x)} ({exc})") from None
     if arr.dtype == object:
         raise InputError(f"{name}: expected a numeric array, got {describe(x)} with dtype object")
-    return arr
+    return native_byte_order(arr)
 
 
 def _check_finite(arr: np.ndarray, name: str) -> None:
     if arr.size and not np.isfinite(arr).all():
-        bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1)) if arr.ndim else []
+        rows_ok = np.isfinite(arr.reshape(len(arr), -1)).all(axis=1) if arr.ndim else None
+        bad = np.flatnonzero(~rows_ok) if arr.ndim else []
         first = int(bad[0]) if len(bad) else 0
         raise InputError(
-            f"{name}: expected finite values, found NaN or inf in {len(bad)} row(s) (first at row {first})"
+            f"{name}: expected finite values, found NaN or inf in {len(bad)} row(s) "
+            f"(first at row {first})"
         )
 
 
 _EXACT_INT = 2**53  # float64 holds every integer of magnitude <= 2**53 exactly
 
 
-def _to_float(arr: np.ndarray, name: str, dtypes: tuple[type, ...], default_dtype: type) -> np.ndarray:
+def _to_float(
+    arr: np.ndarray, name: str, dtypes: tuple[type, ...], default_dtype: type
+) -> np.ndarray:
     """``arr`` converted by the dtype rules of the module docstring."""
     kind = arr.dtype.kind
     if kind == "f":
@@ -99,7 +135,8 @@ def _to_float(arr: np.ndarray, name: str, dtypes: tuple[type, ...], default_dtyp
             if lo < -_EXACT_INT or hi > _EXACT_INT:
                 raise InputError(
                     f"{name}: integer values beyond +-2**53 cannot be converted to float64 exactly "
-                    f"(range [{lo}, {hi}]); convert them to float yourself if the rounding is acceptable"
+                    f"(range [{lo}, {hi}]); convert them to float yourself if the rounding "
+                    "is acceptable"
                 )
         return arr.astype(default_dtype)
     allowed = "/".join(np.dtype(d).name for d in dtypes)
@@ -160,14 +197,17 @@ def as_index_array(
     if arr.ndim != ndim:
         raise InputError(f"{name}: expected a {ndim}-D integer array, got {describe(arr)}")
     if not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool):
-        if np.issubdtype(arr.dtype, np.floating) and arr.size and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+        floating = np.issubdtype(arr.dtype, np.floating)
+        if floating and arr.size and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
             pass
         elif arr.size == 0 and np.issubdtype(arr.dtype, np.floating):
             pass
         else:
             raise InputError(f"{name}: expected an integer array, got {describe(arr)}")
     if length is not None and arr.shape[0] != length:
-        raise InputError(f"{name}: expected length {length} (one per point/node), got {arr.shape[0]}")
+        raise InputError(
+            f"{name}: expected length {length} (one per point/node), got {arr.shape[0]}"
+        )
     if arr.size:
         if low is not None:
             mn = arr.min()
@@ -222,23 +262,105 @@ def check_threads(threads: Any, name: str = "threads") -> int:
     return threads
 
 
-def check_positive(value: Any, name: str, *, integer: bool = False, allow_inf: bool = False) -> float:
-    """A positive finite number (or +inf when allowed)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def check_count(
+    value: Any,
+    name: str,
+    *,
+    minimum: int = 1,
+    maximum: int | None = None,
+    allow_none: bool = False,
+) -> int | None:
+    """A count: a Python or numpy integer >= ``minimum`` (and <= ``maximum`` when given),
+    returned as ``int``; ``None`` passes through when ``allow_none``.
+
+    ``bool`` and floats are refused, integral ones (``3.0``) too (module docstring).
+    """
+    if value is None and allow_none:
+        return None
+    ok = isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+    if ok:
+        ok = value >= minimum and (maximum is None or value <= maximum)
+    if not ok:
+        if maximum is not None:
+            want = f"an integer in [{minimum}, {maximum}]"
+        elif minimum == 1:
+            want = "a positive integer"
+        else:
+            want = f"an integer >= {minimum}"
+        none = " or None" if allow_none else ""
+        raise InputError(f"{name}: expected {want}{none}, got {value!r}")
+    return int(value)
+
+
+def check_positive(
+    value: Any, name: str, *, integer: bool = False, allow_inf: bool = False
+) -> float:
+    """A positive finite number (or +inf when allowed), as ``float``; with ``integer`` a
+    positive count (:func:`check_count`), as ``int``."""
+    if integer:
+        return check_count(value, name)
+    if not _is_real(value):
         raise InputError(f"{name}: expected a positive number, got {value!r}")
     v = float(value)
     if not (v > 0) or (not allow_inf and not np.isfinite(v)):
-        raise InputError(f"{name}: expected a positive{' finite' if not allow_inf else ''} number, got {value!r}")
-    if integer:
-        if not isinstance(value, numbers.Integral):
-            raise InputError(f"{name}: expected a positive integer, got {value!r}")
-        return int(value)
+        finite = "" if allow_inf else " finite"
+        raise InputError(f"{name}: expected a positive{finite} number, got {value!r}")
     return v
+
+
+def check_nonnegative(value: Any, name: str, *, allow_inf: bool = False) -> float:
+    """A finite number >= 0 (or +inf when allowed), as ``float``."""
+    if not _is_real(value) or not (float(value) >= 0) or (
+        not allow_inf and not np.isfinite(float(value))
+    ):
+        what = "a number >= 0 (inf allowed)" if allow_inf else "a finite number >= 0"
+        raise InputError(f"{name}: expected {what}, got {value!r}")
+    return float(value)
+
+
+def check_number(value: Any, name: str) -> float:
+    """A finite number, as ``float``."""
+    if not _is_real(value) or not np.isfinite(float(value)):
+        raise InputError(f"{name}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+#: the scheduler words every ``scheduler=`` / ``--scheduler`` accepts besides an address
+SCHEDULER_WORDS = ("serial", "processes", "dask")
+
+_SCHEDULER_ADDRESS = re.compile(
+    r"(?:(?:tcp|tls|ucx|ws|wss)://)?"
+    r"(?:[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:.]+\])"
+    r":(?P<port>[0-9]{1,5})(?:/\S*)?"
+    r"|inproc://\S+"
+)
+
+
+def check_scheduler_address(value: Any, name: str = "scheduler", *, words: tuple = ()) -> str:
+    """A Dask scheduler address (module docstring), or one of ``words`` (e.g.
+    :data:`SCHEDULER_WORDS`), stripped of surrounding blanks. Checks the form only: nothing
+    is contacted."""
+    s = value.strip() if isinstance(value, str) else None
+    if s is not None and s in words:
+        return s
+    m = _SCHEDULER_ADDRESS.fullmatch(s) if s is not None else None
+    if m is None or (m.group("port") is not None and not 1 <= int(m.group("port")) <= 65535):
+        choices = "".join(f"{w!r}, " for w in words[:-1]) + (f"{words[-1]!r} or " if words else "")
+        raise InputError(
+            f"{name}: expected {choices}a Dask scheduler address like 'tcp://HOST:8786', "
+            f"got {value!r}"
+        )
+    return s
 
 
 def check_length(arr: np.ndarray, n: int, name: str, what: str = "points") -> None:
     if len(arr) != n:
-        raise InputError(f"{name}: expected one value per {what[:-1] if what.endswith('s') else what} ({n}), got {len(arr)}")
+        one = what[:-1] if what.endswith("s") else what
+        raise InputError(f"{name}: expected one value per {one} ({n}), got {len(arr)}")
 
 
 def count_tolerance(asked: int) -> int:
@@ -272,13 +394,20 @@ def result_count_note(
         return f"{head}: the cloud is empty"
     vs = f"voxel_size={voxel_size:g}" if voxel_size is not None else "this voxel size"
     if n_voxels is not None and n_voxels <= 1:
-        return f"{head}: the cloud lies inside one voxel at {vs} (its extent is tiny); use a smaller voxel_size"
+        return (
+            f"{head}: the cloud lies inside one voxel at {vs} (its extent is tiny); "
+            "use a smaller voxel_size"
+        )
     if n_voxels is not None and asked > n_voxels:
         return (
-            f"{head}: {asked} exceeds the {n_voxels} voxels at {vs} (a superpoint holds at least one voxel); "
+            f"{head}: {asked} exceeds the {n_voxels} voxels at {vs} "
+            "(a superpoint holds at least one voxel); "
             "use a smaller voxel_size for more"
         )
-    return f"{head}: outside the +-10 % tolerance of the clustering (disconnected parts or very uneven density)"
+    return (
+        f"{head}: outside the +-10 % tolerance of the clustering "
+        "(disconnected parts or very uneven density)"
+    )
 
 
 def warn_result_count(note: str | None, stacklevel: int = 3) -> None:

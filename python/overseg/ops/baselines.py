@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import numbers
 from typing import Any, Optional
 
 import numpy as np
@@ -15,6 +14,8 @@ from ..validation import (
     as_array,
     as_edges,
     as_float_matrix,
+    check_count,
+    check_nonnegative,
     check_positive,
     check_threads,
     describe,
@@ -127,15 +128,8 @@ def vccs(
         ("normal_importance", normal_importance),
         ("color_importance", color_importance),
     ):
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v) or v < 0:
-            raise InputError(f"{name}: expected a finite number >= 0, got {v!r}")
-        imp.append(float(v))
-    if (
-        isinstance(refine_iterations, bool)
-        or not isinstance(refine_iterations, numbers.Integral)
-        or refine_iterations < 0
-    ):
-        raise InputError(f"refine_iterations: expected an integer >= 0, got {refine_iterations!r}")
+        imp.append(check_nonnegative(v, name))
+    refine_iterations = check_count(refine_iterations, "refine_iterations", minimum=0)
     threads = check_threads(threads)
     if m == 0:
         return np.zeros(0, dtype=np.int64)
@@ -192,12 +186,7 @@ def l0_partition(
     f = as_float_matrix(features, "features")
     n = len(f)
     e = as_edges(edges, "edges", n_nodes=max(n, 1)) if n else np.zeros((0, 2), dtype=np.int64)
-    if (
-        isinstance(reg_strength, bool)
-        or not isinstance(reg_strength, numbers.Real)
-        or not (reg_strength >= 0)
-    ):
-        raise InputError(f"reg_strength: expected a number >= 0, got {reg_strength!r}")
+    reg_strength = check_nonnegative(reg_strength, "reg_strength", allow_inf=True)
     ew = None
     if edge_weights is not None:
         ew = np.ascontiguousarray(as_array(edge_weights, "edge_weights"), dtype=np.float64).reshape(
@@ -216,12 +205,7 @@ def l0_partition(
             raise InputError(f"node_weights: expected one value per node ({n}), got {len(nw)}")
         if nw.size and (not np.isfinite(nw).all() or nw.min() <= 0):
             raise InputError("node_weights: expected finite values > 0")
-    if (
-        isinstance(min_components, bool)
-        or not isinstance(min_components, numbers.Integral)
-        or min_components < 1
-    ):
-        raise InputError(f"min_components: expected an integer >= 1, got {min_components!r}")
+    min_components = check_count(min_components, "min_components")
     threads = check_threads(threads)
     if n == 0:
         return np.zeros(0, dtype=np.int64)

@@ -16,6 +16,8 @@ from ..validation import (
     as_float_matrix,
     as_index_array,
     as_points,
+    check_count,
+    check_number,
     check_positive,
     check_threads,
     describe,
@@ -260,19 +262,9 @@ def bev_to_uint8(
         )
     if mode not in BEV_MODES:
         raise InputError(f"mode: expected one of {BEV_MODES}, got {mode!r}")
-    if (
-        isinstance(max_hole_area, bool)
-        or not isinstance(max_hole_area, (int, np.integer))
-        or max_hole_area < 0
-    ):
-        raise InputError(f"max_hole_area: expected an integer >= 0, got {max_hole_area!r}")
-    for nm, v in (("azimuth", azimuth), ("altitude", altitude)):
-        if (
-            isinstance(v, bool)
-            or not isinstance(v, (int, float, np.floating, np.integer))
-            or not np.isfinite(v)
-        ):
-            raise InputError(f"{nm}: expected a finite number of degrees, got {v!r}")
+    max_hole_area = check_count(max_hole_area, "max_hole_area", minimum=0)
+    azimuth = check_number(azimuth, "azimuth")
+    altitude = check_number(altitude, "altitude")
     range_scale = check_positive(range_scale, "range_scale")
     threads = check_threads(threads)
     ch = tuple(raster.channels)

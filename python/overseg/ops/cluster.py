@@ -14,7 +14,9 @@ from ..validation import (
     as_array,
     as_edges,
     as_float_matrix,
-    check_positive,
+    check_count,
+    check_nonnegative,
+    check_number,
     check_threads,
     describe,
 )
@@ -34,44 +36,21 @@ def _cluster_stop(n_superpoints: Any, regularization: Any, count_name: str) -> t
         raise InputError(f"{count_name}/regularization: expected at least one of them, got neither")
     target = 0
     if n_superpoints is not None:
-        target = int(check_positive(n_superpoints, count_name, integer=True))
+        target = check_count(n_superpoints, count_name)
     reg = np.inf
     if regularization is not None:
-        if isinstance(regularization, bool) or not isinstance(
-            regularization, (int, float, np.integer, np.floating)
-        ):
-            raise InputError(
-                f"regularization: expected a finite number >= 0, got {regularization!r}"
-            )
-        reg = float(regularization)
-        if not (np.isfinite(reg) and reg >= 0):
-            raise InputError(
-                f"regularization: expected a finite number >= 0, got {regularization!r}"
-            )
+        reg = check_nonnegative(regularization, "regularization")
     return target, reg
 
 
 def _cluster_knobs(
     size_exponent: Any, boundary_weight: Any, boundary_exponent: Any
 ) -> tuple[float, float, float]:
-    out = []
-    for name, v in (
-        ("size_exponent", size_exponent),
-        ("boundary_weight", boundary_weight),
-        ("boundary_exponent", boundary_exponent),
-    ):
-        if (
-            isinstance(v, bool)
-            or not isinstance(v, (int, float, np.integer, np.floating))
-            or not np.isfinite(v)
-        ):
-            raise InputError(f"{name}: expected a finite number, got {v!r}")
-        out.append(float(v))
-    if out[1] < 0:
-        raise InputError(f"boundary_weight: expected a number >= 0, got {boundary_weight!r}")
-    if out[2] < 0:
-        raise InputError(f"boundary_exponent: expected a number >= 0, got {boundary_exponent!r}")
-    return out[0], out[1], out[2]
+    return (
+        check_number(size_exponent, "size_exponent"),
+        check_nonnegative(boundary_weight, "boundary_weight"),
+        check_nonnegative(boundary_exponent, "boundary_exponent"),
+    )
 
 
 def _cluster_coarsen(coarsen: Any) -> float:

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,6 +14,7 @@ from ..errors import InputError
 from ..validation import (
     as_array,
     as_points,
+    check_count,
     check_threads,
     describe,
 )
@@ -138,8 +138,7 @@ def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise InputError(f"values: expected a numeric array, got {describe(arr)}")
     v = np.ascontiguousarray(arr if arr.ndim == 2 else arr[:, None], dtype=np.float32)
-    if isinstance(rounds, bool) or not isinstance(rounds, numbers.Integral) or rounds < 0:
-        raise InputError(f"rounds: expected an integer >= 0, got {rounds!r}")
+    rounds = check_count(rounds, "rounds", minimum=0)
     idx = index_table(neighbors, "neighbors", len(v), len(v))
     threads = check_threads(threads)
     fn = _core.smooth_rows_i32 if idx.dtype == np.int32 else _core.smooth_rows

@@ -14,6 +14,7 @@ from ..errors import InputError
 from ..validation import (
     as_edges,
     as_index_array,
+    check_count,
     check_threads,
 )
 from .common import call
@@ -172,8 +173,7 @@ def boundary_metrics(
     """
     lab, sp = _labels_and_superpoints(labels, superpoints)
     e = as_edges(edges, "edges", n_nodes=len(sp))
-    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, np.integer)) or tolerance < 0:
-        raise InputError(f"tolerance: expected an integer >= 0, got {tolerance!r}")
+    tolerance = check_count(tolerance, "tolerance", minimum=0)
     threads = check_threads(threads)
     counts = call(_core.boundary_counts, lab, sp, e, int(tolerance), threads)
     return BoundaryMetrics.from_counts(*counts, tolerance=int(tolerance))

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import numbers
 from typing import Any, Optional
 
 import numpy as np
@@ -14,6 +13,8 @@ from ..errors import InputError
 from ..validation import (
     as_array,
     as_points,
+    check_count,
+    check_nonnegative,
     check_threads,
 )
 from .common import call, index_table
@@ -29,20 +30,12 @@ __all__ = [
 
 
 def _check_k(k: Any) -> int:
-
-    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or int(k) <= 0:
-        raise InputError(f"k: expected a positive integer, got {k!r}")
-    return int(k)
+    return check_count(k, "k")
 
 
 def _check_radius(max_radius: Any) -> float:
-
-    if isinstance(max_radius, bool) or not isinstance(max_radius, numbers.Real):
-        raise InputError(f"max_radius: expected a number >= 0 (inf = no limit), got {max_radius!r}")
-    r = float(max_radius)
-    if not (r >= 0):
-        raise InputError(f"max_radius: expected a number >= 0 (inf = no limit), got {max_radius!r}")
-    return r
+    """max_radius >= 0; inf = no limit."""
+    return check_nonnegative(max_radius, "max_radius", allow_inf=True)
 
 
 def knn_origin(pts: np.ndarray) -> Optional[list]:
@@ -277,12 +270,7 @@ def knn_graph(
 
     pts = as_points(xyz, "xyz")
     k = _check_k(k)
-    if (
-        isinstance(k_graph, bool)
-        or not isinstance(k_graph, numbers.Integral)
-        or not 0 <= int(k_graph) <= k
-    ):
-        raise InputError(f"k_graph: expected an integer in [0, k={k}], got {k_graph!r}")
+    k_graph = check_count(k_graph, "k_graph", minimum=0, maximum=k)
     r = _check_radius(max_radius)
     threads = check_threads(threads)
     int32 = _check_index_dtype(index_dtype)

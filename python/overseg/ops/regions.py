@@ -12,7 +12,7 @@ from .. import _core
 from ..validation import (
     as_edges,
     as_index_array,
-    check_positive,
+    check_count,
     check_threads,
 )
 from .common import call
@@ -93,6 +93,6 @@ def merge_small(
         Region ids 0..K-1 in order of smallest member node id; -1 where ``region`` is -1.
     """
     e, reg, lab = _region_inputs(edges, region, label)
-    min_size = check_positive(min_size, "min_size", integer=True)
+    min_size = check_count(min_size, "min_size")
     threads = check_threads(threads)
     return call(_core.merge_small, e, reg, lab, int(min_size), threads)

@@ -11,6 +11,7 @@ import numpy as np
 from .. import _core
 from ..errors import InputError
 from ..validation import (
+    check_count,
     check_threads,
 )
 from .common import as_batch, as_grid_coords, call
@@ -77,13 +78,7 @@ def serialize(
                 f"grid_coords: expected values < 2**{_MAX_DEPTH} (63-bit codes), found {cmax}"
             )
     else:
-        if (
-            isinstance(depth, bool)
-            or not isinstance(depth, (int, np.integer))
-            or not 1 <= depth <= _MAX_DEPTH
-        ):
-            raise InputError(f"depth: expected an integer in 1..{_MAX_DEPTH}, got {depth!r}")
-        depth = int(depth)
+        depth = check_count(depth, "depth", maximum=_MAX_DEPTH)
         if cmax >= (1 << depth):
             raise InputError(
                 f"grid_coords: expected values < 2**depth = {1 << depth}, found {cmax}"

@@ -12,7 +12,7 @@ from .. import _core
 from ..errors import InputError
 from ..validation import (
     as_array,
-    check_positive,
+    check_count,
     check_threads,
 )
 from .common import as_batch, as_grid_coords, call
@@ -31,8 +31,8 @@ def kernel_offsets(kernel_size: int = 3, dilation: int = 1) -> np.ndarray:
     Lexicographic in (dx, dy, dz), each in ``-r..r`` (``r = kernel_size // 2``) times
     ``dilation``; the centre (self) offset is column ``kernel_size**3 // 2``.
     """
-    k = int(check_positive(kernel_size, "kernel_size", integer=True))
-    d = int(check_positive(dilation, "dilation", integer=True))
+    k = check_count(kernel_size, "kernel_size")
+    d = check_count(dilation, "dilation")
     r = k // 2
     g = np.arange(-r, r + 1, dtype=np.int64) * d
     return np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -71,10 +71,10 @@ def kernel_map(
     """
     coords = as_grid_coords(grid_coords)
     bat = as_batch(batch, len(coords))
-    k = check_positive(kernel_size, "kernel_size", integer=True)
+    k = check_count(kernel_size, "kernel_size")
     if k % 2 == 0 or k > 15:
         raise InputError(f"kernel_size: expected an odd integer in 1..15, got {kernel_size!r}")
-    d = check_positive(dilation, "dilation", integer=True)
+    d = check_count(dilation, "dilation")
     threads = check_threads(threads)
     return call(_core.kernel_map, coords, bat, int(k), int(d), threads)
 
@@ -108,7 +108,7 @@ def downsample_map(
     """
     coords = as_grid_coords(grid_coords)
     bat = as_batch(batch, len(coords))
-    s = check_positive(stride, "stride", integer=True)
+    s = check_count(stride, "stride")
     threads = check_threads(threads)
     if len(coords) >= 2**32 - 1:
         raise InputError(f"grid_coords: at most 2**32 - 2 cells supported, got {len(coords)}")

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
@@ -17,6 +16,7 @@ from ..validation import (
     as_float_matrix,
     as_index_array,
     as_points,
+    check_count,
     check_positive,
     check_threads,
     describe,
@@ -140,12 +140,7 @@ def occupied_cells(xyz: Any, size: float, factor: int = 1, *, threads: int = 0) 
 
     pts = as_points(xyz, "xyz")
     size = check_positive(size, "size")
-    if (
-        isinstance(factor, bool)
-        or not isinstance(factor, numbers.Integral)
-        or not 1 <= int(factor) <= 2**20
-    ):
-        raise InputError(f"factor: expected an integer in [1, 2^20], got {factor!r}")
+    factor = check_count(factor, "factor", maximum=2**20)
     threads = check_threads(threads)
     fn = _core.occupied_cells_f32 if pts.dtype == np.float32 else _core.occupied_cells_f64
     cells, parents = call(fn, pts, float(size), int(factor), threads)
