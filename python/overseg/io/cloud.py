@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Union
@@ -182,21 +183,34 @@ def with_labels(cloud: PointCloud) -> dict[str, np.ndarray]:
     return attrs
 
 
+def find_name(names: Iterable[str], wanted: str, what: str) -> str | None:
+    """The name among ``names`` that stands for ``wanted``: ``wanted`` itself when present,
+    else the one name equal to it ignoring case, else None. Several names that differ from
+    ``wanted`` only in case, and no exact one, are ambiguous: InputError (``what`` names
+    the file or container)."""
+    names = list(names)
+    if wanted in names:
+        return wanted
+    hits = [n for n in names if n.lower() == wanted.lower()]
+    if len(hits) > 1:
+        raise InputError(
+            f"{what}: ambiguous names for {wanted!r}: {', '.join(map(repr, hits))} differ "
+            "only in case and none is exactly the name; rename all but one"
+        )
+    return hits[0] if hits else None
+
+
 def apply_labels(cloud: PointCloud, labels: Any, p: Path) -> PointCloud:
     if labels is None:
         return cloud
     if not isinstance(labels, str):
         raise InputError(f"labels: expected None or a field name, got {labels!r}")
-    key = labels
-    if key not in cloud.attributes:
-        low = {k.lower(): k for k in cloud.attributes}
-        if key.lower() in low:
-            key = low[key.lower()]
-        else:
-            raise InputError(
-                f"labels: {p} has no field {labels!r}; "
-                f"fields: {', '.join(cloud.attributes) or 'none'}"
-            )
+    key = find_name(cloud.attributes, labels, f"labels: {p}")
+    if key is None:
+        raise InputError(
+            f"labels: {p} has no field {labels!r}; "
+            f"fields: {', '.join(cloud.attributes) or 'none'}"
+        )
     arr = np.asarray(cloud.attributes[key])
     if arr.ndim != 1:
         raise InputError(

@@ -75,6 +75,8 @@ def check_las_file(p: Path) -> None:
             start_evlr < offset_points or start_evlr > size or start_evlr + 60 * n_evlr > size
         ):
             raise InputError(f"{p}: corrupt or truncated LAS file (extended VLRs outside the file)")
+        if n_evlr:
+            _check_evlrs(p, size, start_evlr, n_evlr)
     if not compressed and offset_points + count * rec_len > size:
         have = max(size - offset_points, 0) // rec_len
         raise InputError(
@@ -85,6 +87,28 @@ def check_las_file(p: Path) -> None:
         if size - offset_points < 8:
             raise InputError(f"{p}: truncated LAZ file: no compressed point data")
         _check_laz_count(p, size, header_size, offset_points, n_vlrs, count)
+
+
+def _check_evlrs(p: Path, size: int, start: int, n_evlr: int) -> None:
+    """Every extended VLR's ``record_length_after_header`` against the file size (laspy
+    allocates the announced length before reading it)."""
+    pos = start
+    with open(p, "rb") as f:
+        for i in range(n_evlr):
+            f.seek(pos)
+            rec = f.read(60)
+            if len(rec) < 60:
+                raise InputError(
+                    f"{p}: corrupt or truncated LAS file (extended VLR {i + 1} of {n_evlr} "
+                    f"starts at byte {pos}, beyond the {size} bytes of the file)"
+                )
+            (length,) = struct.unpack_from("<Q", rec, 20)
+            if length > size - pos - 60:
+                raise InputError(
+                    f"{p}: corrupt or truncated LAS file: extended VLR {i + 1} of {n_evlr} "
+                    f"announces {length} bytes, beyond the {size} bytes of the file"
+                )
+            pos += 60 + length
 
 
 def _laszip_vlr(f, p: Path, header_size: int, offset_points: int, n_vlrs: int) -> bytes:

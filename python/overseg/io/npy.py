@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .cloud import PointCloud, flat_columns
+from .cloud import PointCloud, find_name, flat_columns
 from .crs import crs_of
 
 _NPZ_CRS_WKT, _NPZ_CRS_EPSG = "crs_wkt", "crs_epsg"  # 0-d arrays holding the CRS
@@ -76,20 +76,22 @@ def read_npy(p: Path) -> PointCloud:
 def _from_named(
     arrays: dict[str, np.ndarray], p: Path, fmt: str, meta: dict[str, Any]
 ) -> PointCloud:
-    low = {k.lower(): k for k in arrays}
+    what = f"{p}: {fmt.upper()} arrays"
     xyz = None
     keys: Any = None
     for k in _XYZ_KEYS:
-        if k in low:
-            a = np.asarray(arrays[low[k]])
+        key = find_name(arrays, k, what)
+        if key is not None:
+            a = np.asarray(arrays[key])
             if a.ndim == 2 and a.shape[1] == 3:
-                xyz, keys = a, low[k]
+                xyz, keys = a, key
                 break
-    if xyz is None and all(c in low for c in ("x", "y", "z")):
-        cols = [np.asarray(arrays[low[c]]) for c in ("x", "y", "z")]
-        if all(c.ndim == 1 and len(c) == len(cols[0]) for c in cols):
+    if xyz is None:
+        names = [find_name(arrays, c, what) for c in ("x", "y", "z")]
+        cols = [np.asarray(arrays[k]) for k in names if k is not None]
+        if len(cols) == 3 and all(c.ndim == 1 and len(c) == len(cols[0]) for c in cols):
             xyz = np.stack(cols, 1)
-            keys = [low["x"], low["y"], low["z"]]
+            keys = names
     if xyz is None:
         raise InputError(
             f"{p}: no coordinates found: expected an (N, 3) array named one of "

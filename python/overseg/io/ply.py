@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .cloud import PointCloud, fits_dtype
+from .cloud import PointCloud, find_name, fits_dtype
 from .crs import crs_of
 
 _PLY_TYPES = {np.dtype(t) for t in ("i1", "u1", "i2", "u2", "i4", "u4", "f4", "f8")}
@@ -208,12 +208,11 @@ def read_ply(p: Path) -> PointCloud:
     v = ply["vertex"]
     data = v.data
     props = [pr.name for pr in v.properties]
-    low = {n.lower(): n for n in props}
-    if not all(c in low for c in ("x", "y", "z")):
+    xn = [find_name(props, c, f"{p}: PLY vertex properties") for c in ("x", "y", "z")]
+    if None in xn:
         raise InputError(
             f"{p}: PLY vertex element has no x, y, z properties (has: {', '.join(props)})"
         )
-    xn = [low["x"], low["y"], low["z"]]
     xyz = np.empty((len(data), 3), np.float64)
     for i, n in enumerate(xn):
         xyz[:, i] = data[n]

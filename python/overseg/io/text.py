@@ -3,13 +3,14 @@ block parsing with ``np.fromstring``, exact shortest number formats on write."""
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from .cloud import PointCloud, flat_columns
+from .cloud import PointCloud, find_name, flat_columns
 
 _BLOCK = 1 << 24  # bytes parsed per np.fromstring call
 _TEXT_MAX_COLUMNS = 1024  # every column becomes an attribute: a wider "point file" is not one
@@ -35,6 +36,42 @@ def _detect_delim(line: bytes) -> bytes | None:
         if d in line:
             return d if d != b"\t" else None
     return None
+
+
+_QUOTED = r'"(?:[^"]|"")*"'  # RFC 4180: a field in double quotes, "" is one quote
+
+
+def _header_names(line: bytes) -> list[str]:
+    """The names of a header line. Names in double quotes (RFC 4180, as :func:`write_text`
+    writes names that hold the delimiter, a quote, a line break or blanks) are unquoted;
+    other names lose surrounding quotes and blanks."""
+    if b'"' not in line:
+        return [t.decode("utf-8", "replace").strip("\"'") for t in _split(line, _detect_delim(line))]
+    text = line.decode("utf-8", "replace")
+    delim = _detect_delim(re.sub(_QUOTED, "", text).encode())
+    sep = r"\s+" if delim is None else re.escape(delim.decode())
+    plain = r'[^"\s]+' if delim is None else rf'[^"{re.escape(delim.decode())}]+'
+    fields: list[list[str]] = [[]]
+    for tok in re.findall(rf"{_QUOTED}|{sep}|{plain}|\"", text):
+        if re.fullmatch(sep, tok):
+            fields.append([])
+        elif tok.startswith('"') and len(tok) > 1 and tok.endswith('"'):
+            fields[-1].append(tok[1:-1].replace('""', '"'))
+        else:
+            fields[-1].append(tok.strip())
+    return ["".join(f) for f in fields]
+
+
+def _header_name(name: str, delim: str) -> str:
+    """``name`` as written in a header: in double quotes (a quote doubled) when it holds a
+    delimiter the reader detects (comma, semicolon, tab), a quote, a line break or blanks at
+    its ends (or any blank with a blank delimiter), or reads as a number; else as it is."""
+    blank = delim.isspace() and any(c.isspace() for c in name)
+    special = any(c in name for c in (delim, ",", ";", "\t", '"', "\n", "\r"))
+    special = special or name != name.strip()
+    if blank or special or _is_number(name.encode()):
+        return '"' + name.replace('"', '""') + '"'
+    return name
 
 
 def read_text(p: Path) -> PointCloud:
@@ -64,9 +101,15 @@ def read_text(p: Path) -> PointCloud:
             ]
             pos = nxt
             continue
+        while names is None and line.count(b'"') % 2 and nl >= 0:
+            nl = data.find(b"\n", nxt)  # a quoted name holds a line break: the header goes on
+            end = n_total if nl < 0 else nl
+            line = data[pos:end].strip()
+            lineno += 1
+            nxt = end + 1
         toks = _split(line, _detect_delim(line))
         if names is None and not all(_is_number(t) for t in toks if t):
-            names = [t.decode("utf-8", "replace").strip("\"'") for t in toks]
+            names = _header_names(line)
             pos = nxt
             continue
         if len(toks) == 1 and _is_number(toks[0]) and names is None and first is None:
@@ -81,12 +124,7 @@ def read_text(p: Path) -> PointCloud:
     if first is None:
         if names is not None and len(names) >= 3:  # a header and no rows: an empty cloud
             names = _dedupe(names)
-            low = [nm.lower().lstrip("/") for nm in names]
-            xi = (
-                [low.index(c) for c in ("x", "y", "z")]
-                if all(c in low for c in ("x", "y", "z"))
-                else [0, 1, 2]
-            )
+            xi = _xyz_columns(names, p)
             delim0 = b"," if b"," in data else (b";" if b";" in data else None)
             return PointCloud(
                 xyz=np.zeros((0, 3)),
@@ -157,11 +195,7 @@ def read_text(p: Path) -> PointCloud:
     if names is None:
         names = ["x", "y", "z"] + [f"col{i}" for i in range(3, ncols)]
     names = _dedupe(names)
-    low = [nm.lower().lstrip("/") for nm in names]
-    if all(c in low for c in ("x", "y", "z")):
-        xi = [low.index("x"), low.index("y"), low.index("z")]
-    else:
-        xi = [0, 1, 2]
+    xi = _xyz_columns(names, p)
     xyz = M[:, xi]
     attrs = {nm: np.ascontiguousarray(M[:, j]) for j, nm in enumerate(names) if j not in xi}
     meta = {
@@ -174,6 +208,17 @@ def read_text(p: Path) -> PointCloud:
         "text_xyz_names": [names[j] for j in xi],
     }
     return PointCloud(xyz=xyz, attributes=attrs, meta=meta)
+
+
+def _xyz_columns(names: list[str], p: Path) -> list[int]:
+    """Indices of the x, y, z columns (names compared without a leading ``//``): the exact
+    name first, else the one name equal to it ignoring case; the first three columns when a
+    coordinate has no name."""
+    bare = [nm.lstrip("/") for nm in names]
+    found = [find_name(bare, c, f"{p}: text columns") for c in ("x", "y", "z")]
+    if None in found:
+        return [0, 1, 2]
+    return [bare.index(nm) for nm in found]
 
 
 _SEP_BYTES = np.zeros(256, bool)
@@ -293,7 +338,7 @@ def write_text(
     step = 200_000
     with open(tmp, "w", newline="\n") as f:
         if header:
-            f.write(delim.join(names) + "\n")
+            f.write(delim.join(_header_name(nm, delim) for nm in names) + "\n")
         for s in range(0, len(cloud), step):
             M = np.empty((min(step, len(cloud) - s), ncol), np.float64)
             for j, c in enumerate(cols):
