@@ -31,7 +31,7 @@ that did not come from one of its attributes are written as a field ``label``.
 The CRS (``meta["crs_wkt"]``, ``meta["epsg"]``) goes to LAS VLRs, PLY comments, NPZ arrays
 ``crs_wkt``/``crs_epsg`` and a ``.prj`` sidecar for text/NPY/KITTI files, and is read back.
 Bad, truncated, empty or unknown files raise :class:`overseg.errors.InputError` naming the
-file.
+file. :func:`check_writable` refuses, before any work, what a writer would refuse later.
 
 Modules: :mod:`.cloud` (PointCloud and the shared checks), :mod:`.formats` (extension
 table, sniffing), :mod:`.dispatch` (read / write / iter_chunks), :mod:`.las` (LAS/LAZ/COPC
@@ -45,7 +45,7 @@ from __future__ import annotations
 from . import atomic, cloud, crs, dispatch, formats, kitti, las, las_write, npy, ply, text
 from .atomic import commit, discard, partial_path
 from .cloud import PathLike, PointCloud
-from .dispatch import iter_chunks, read, write
+from .dispatch import check_writable, iter_chunks, read, write
 from .formats import FORMATS, detect_format
 from .las_write import LasWriter
 from .ply import PLY_NAMES, PLY_SCALAR_PREFIX
@@ -54,6 +54,7 @@ __all__ = [
     "PointCloud",
     "read",
     "write",
+    "check_writable",
     "iter_chunks",
     "LasWriter",
     "FORMATS",

@@ -34,12 +34,18 @@ class PointCloud:
         Format information: ``format`` ("las", "laz", "ply", "npy", "npz", "text",
         "synthetic", ...) and whatever is needed to write the file back (LAS header with
         scale/offset/point format/version/VLRs, PLY comments, text delimiter, ...).
+    las_xyz:
+        Optional (N, 3) int32: a LAS file's stored integer X/Y/Z, kept only when its scale
+        and offset are such that float64 ``xyz`` cannot give them back exactly (offsets
+        like 1e16). The LAS writers copy them, instead of recomputing them from ``xyz``,
+        when the header is kept and ``xyz`` still equals what they scale to.
     """
 
     xyz: np.ndarray
     attributes: dict[str, np.ndarray] = field(default_factory=dict)
     labels: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    las_xyz: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         xyz = np.asarray(self.xyz)
@@ -70,6 +76,13 @@ class PointCloud:
                     )
             self.labels = np.ascontiguousarray(lab, dtype=np.int64)
         self.meta = dict(self.meta)
+        if self.las_xyz is not None:
+            raw = np.asarray(self.las_xyz)
+            if raw.shape != (n, 3) or not np.issubdtype(raw.dtype, np.integer):
+                raise InputError(
+                    f"PointCloud.las_xyz: expected ({n}, 3) integers, got {raw.dtype} {raw.shape}"
+                )
+            self.las_xyz = np.ascontiguousarray(raw, dtype=np.int32)
 
     def __len__(self) -> int:
         return int(self.xyz.shape[0])
@@ -99,6 +112,7 @@ class PointCloud:
             attributes={k: v[sel] for k, v in self.attributes.items()},
             labels=None if self.labels is None else self.labels[sel],
             meta=dict(self.meta),
+            las_xyz=None if self.las_xyz is None else self.las_xyz[sel],
         )
 
     def copy(self) -> PointCloud:
@@ -108,6 +122,7 @@ class PointCloud:
             attributes={k: v.copy() for k, v in self.attributes.items()},
             labels=None if self.labels is None else self.labels.copy(),
             meta=dict(self.meta),
+            las_xyz=None if self.las_xyz is None else self.las_xyz.copy(),
         )
 
     def __repr__(self) -> str:

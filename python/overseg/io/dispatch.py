@@ -4,7 +4,7 @@ checks common to every format, the atomic rename and the errors of a failed writ
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,12 +23,12 @@ from .cloud import (
 )
 from .crs import PRJ_FORMATS, read_prj, write_prj
 from .formats import check_format, detect_format
-from .kitti import read_kitti, write_kitti
+from .kitti import check_kitti, read_kitti, write_kitti
 from .las import iter_las_chunks, read_las
-from .las_write import write_las
-from .npy import read_npy, read_npz, write_npy, write_npz
-from .ply import PLY_NAMES, read_ply, write_ply
-from .text import read_text, write_text
+from .las_write import check_las, write_las
+from .npy import check_npy, check_npz, read_npy, read_npz, write_npy, write_npz
+from .ply import PLY_NAMES, check_ply, read_ply, write_ply
+from .text import check_text, read_text, write_text
 
 
 def read(path: PathLike, *, labels: str | None = None, format: str | None = None) -> PointCloud:
@@ -122,26 +122,8 @@ def write(
     Returns the written path. The file is written to a temporary name and renamed, so a
     failed write never leaves a half-written file.
     """
-    p = as_path(path)
-    if not isinstance(cloud, PointCloud):
-        raise InputError(f"cloud: expected an overseg.io.PointCloud, got {type(cloud).__name__}")
-    fieldname = check_field(field)
-    if ply_names not in PLY_NAMES:
-        raise InputError(f"ply_names: expected one of {', '.join(PLY_NAMES)}, got {ply_names!r}")
-    sp = check_superpoints(superpoints, len(cloud))
-    fmt = check_format(format) if format is not None else detect_format(p, head=b"")
-    if fmt == "las" and p.suffix.lower() == ".laz":
-        fmt = "laz"
-    if not p.parent.exists():
-        raise InputError(f"{p}: directory {p.parent} does not exist")
-    attrs = with_labels(cloud)
-    if sp is not None:
-        for k in attrs:
-            if k == fieldname:
-                continue
-            if k.lower() == fieldname.lower():
-                raise InputError(f"field: {fieldname!r} clashes with the existing field {k!r}")
-        attrs[fieldname] = sp
+    p, fmt, attrs, fieldname = _prepare(path, cloud, superpoints, field, format, ply_names)
+    sp = attrs.get(fieldname) if superpoints is not None else None
     tmp = partial_path(p)
     try:
         if fmt == "ply":
@@ -185,6 +167,73 @@ def write(
     except BaseException:
         discard(tmp)
         raise
+    return p
+
+
+def _prepare(path, cloud, superpoints, field, format, ply_names):
+    """The checks of :func:`write` before any format code: (path, format, attributes to
+    write with the ids under ``field`` when ``superpoints`` is not None, field)."""
+    p = as_path(path)
+    if not isinstance(cloud, PointCloud):
+        raise InputError(f"cloud: expected an overseg.io.PointCloud, got {type(cloud).__name__}")
+    fieldname = check_field(field)
+    if ply_names not in PLY_NAMES:
+        raise InputError(f"ply_names: expected one of {', '.join(PLY_NAMES)}, got {ply_names!r}")
+    sp = check_superpoints(superpoints, len(cloud))
+    fmt = check_format(format) if format is not None else detect_format(p, head=b"")
+    if fmt == "las" and p.suffix.lower() == ".laz":
+        fmt = "laz"
+    if not p.parent.exists():
+        raise InputError(f"{p}: directory {p.parent} does not exist")
+    attrs = with_labels(cloud)
+    if sp is not None:
+        for k in attrs:
+            if k == fieldname:
+                continue
+            if k.lower() == fieldname.lower():
+                raise InputError(f"field: {fieldname!r} clashes with the existing field {k!r}")
+        attrs[fieldname] = sp
+    return p, fmt, attrs, fieldname
+
+
+def check_writable(
+    path: PathLike,
+    cloud: PointCloud,
+    *,
+    superpoints: bool = True,
+    field: str = "superpoint",
+    extra_fields: Iterable[str] = (),
+    format: str | None = None,
+    ply_names: str = "both",
+) -> Path:
+    """Refuse, before any work, what :func:`write` (or :class:`LasWriter`) would refuse when
+    writing ``cloud`` to ``path`` after a segmentation: raises the InputError the writer
+    would raise, writes nothing, returns the path.
+
+    ``superpoints``: the ids will be written as ``field`` (uint32); ``extra_fields``: names
+    of further uint32 fields the run adds (nested levels ``superpoint_0``, ...). Checked:
+    the format, the folder, field names (identifiers; LAS extra dimensions of at most 32
+    characters; PLY names and CRS WKT in ASCII, without blanks), clashes between names,
+    dtypes each format can store, 64-bit integers a format cannot hold exactly (PLY, text),
+    LAZ waveform fields of point formats 9 and 10, coordinates beyond the LAS scale, and
+    what KITTI .bin cannot hold. Values are checked on the points of ``cloud``: for a
+    streamed run pass its first chunk (:class:`LasWriter` checks every chunk again).
+    """
+    if not isinstance(cloud, PointCloud):
+        raise InputError(f"cloud: expected an overseg.io.PointCloud, got {type(cloud).__name__}")
+    n = len(cloud)
+    ids = np.zeros(n, np.uint32) if superpoints else None
+    extra = [check_field(nm) for nm in extra_fields]
+    if extra:
+        cloud = PointCloud(
+            cloud.xyz,
+            {**cloud.attributes, **{nm: np.zeros(n, np.uint32) for nm in extra}},
+            cloud.labels,
+            cloud.meta,
+            cloud.las_xyz,
+        )
+    p, fmt, attrs, _ = _prepare(path, cloud, ids, field, format, ply_names)
+    CHECKS[fmt](p, cloud, attrs, fmt, ply_names)
     return p
 
 
@@ -249,6 +298,15 @@ def iter_chunks(
     yield from iter_las_chunks(p, int(chunk_size), fmt, labels=labels)
 
 
+CHECKS = {
+    "las": lambda p, cloud, attrs, fmt, _names: check_las(p, cloud, attrs, fmt),
+    "laz": lambda p, cloud, attrs, fmt, _names: check_las(p, cloud, attrs, fmt),
+    "ply": lambda p, cloud, attrs, fmt, names: check_ply(cloud, attrs, names),
+    "npy": lambda p, cloud, attrs, fmt, _names: check_npy(cloud, attrs),
+    "npz": lambda p, cloud, attrs, fmt, _names: check_npz(cloud, attrs),
+    "text": lambda p, cloud, attrs, fmt, _names: check_text(cloud, attrs),
+    "kitti": lambda p, cloud, attrs, fmt, _names: check_kitti(cloud, attrs),
+}
 READERS = {
     "las": read_las,
     "laz": read_las,

@@ -28,15 +28,20 @@ def read_kitti(p: Path) -> PointCloud:
     )
 
 
-def write_kitti(
-    tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii
-) -> None:
+def check_kitti(cloud: PointCloud, attrs: dict[str, np.ndarray]) -> None:
+    """Raise the InputError that :func:`write_kitti` would raise, without writing."""
     extra = [k for k in attrs if k != "intensity"]
     if extra:
         raise InputError(
             f"KITTI .bin holds only x, y, z, intensity; cannot store {', '.join(extra)} "
             "(write .laz, .ply, .npz or .csv instead)"
         )
+
+
+def write_kitti(
+    tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii
+) -> None:
+    check_kitti(cloud, attrs)
     inten = np.asarray(attrs.get("intensity", np.zeros(len(cloud))), np.float32)
     out = np.empty((len(cloud), 4), "<f4")
     out[:, :3] = cloud.xyz

@@ -240,7 +240,22 @@ def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
             attrs[name] = np.array(raw[name])
         else:  # sub-byte fields (return_number, classification of formats 0-5, flags)
             attrs[name] = np.array(las[name])
-    return PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta))
+    las_xyz = None
+    if not xyz_recomputable(sc, of):
+        las_xyz = np.stack([raw["X"], raw["Y"], raw["Z"]], 1)
+    return PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta), las_xyz=las_xyz)
+
+
+def xyz_recomputable(scales, offsets) -> bool:
+    """Whether every int32 X/Y/Z comes back from its float64 coordinate ``X * s + o`` as
+    ``round((x - o) / s)``: true unless the offset is so large (or the scale so small) that
+    the float64 spacing near ``|o| + 2**31 * |s|`` is not well below the scale (1e16 with
+    1 cm; the rounding errors of both directions stay under a quarter of a unit then)."""
+    for s, o in zip(scales, offsets):
+        s, o = abs(float(s)), abs(float(o))
+        if not (math.isfinite(s) and math.isfinite(o)) or np.spacing(o + 2.0**31 * s) * 8 > s:
+            return False
+    return True
 
 
 def read_las(p: Path) -> PointCloud:

@@ -154,7 +154,8 @@ def _las_data(
     las = laspy.LasData(header)
     las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
     std = set(header.point_format.standard_dimension_names)
-    _set_las_xyz(las, cloud.xyz, fixed_offset=fixed_offset)
+    ints = _las_ints(las.header, cloud, fixed_offset=fixed_offset)
+    las.X, las.Y, las.Z = ints
     for name, dim in target.items():
         a = np.asarray(attrs[name])
         if a.dtype == bool:
@@ -189,6 +190,7 @@ def write_las(
     _ascii,
 ) -> None:
     header, target = _las_plan(cloud, attrs)
+    _check_laz_waveform(header, fmt, attrs, target, target_path)
     scaled = (
         cloud.meta.get("las_scaled_extra", {}) if cloud.meta.get("las_header") is not None else {}
     )
@@ -196,6 +198,44 @@ def write_las(
     compress = fmt == "laz"
     with open(tmp, "wb") as f:
         las.write(f, do_compress=compress, laz_backend=laz_backend() if compress else None)
+
+
+def check_las(path: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], fmt: str) -> None:
+    """Raise the InputError that :func:`write_las` would raise for these attributes (field
+    names, types, waveform fields in LAZ, coordinates beyond the scale), without writing."""
+    header, target = _las_plan(cloud, attrs)
+    _check_laz_waveform(header, fmt, attrs, target, path)
+    _las_ints(header, cloud)
+
+
+#: the point format 9/10 fields that laspy + lazrs do not give back from LAZ (issue 23)
+LAZ_INEXACT_WAVEFORM = (
+    "wavepacket_offset",
+    "wavepacket_size",
+    "return_point_wave_location",
+    "x_t",
+    "y_t",
+    "z_t",
+)
+
+
+def _check_laz_waveform(header, fmt: str, attrs: dict[str, np.ndarray], target, path) -> None:
+    """LAZ output of point formats 9 and 10 with waveform values: laspy 2.7 + lazrs change
+    them on compression (``laspy.read(f).write("x.laz")`` alone does), so they are refused;
+    zeros (no waveforms) come back exactly."""
+    pf = int(header.point_format.id)
+    if fmt != "laz" or pf not in (9, 10):
+        return
+    bad = [
+        name
+        for name, dim in target.items()
+        if dim in LAZ_INEXACT_WAVEFORM and np.any(np.asarray(attrs[name]) != 0)
+    ]
+    if bad:
+        raise InputError(
+            f"{path}: LAZ cannot hold the waveform fields of point format {pf} exactly "
+            f"(laspy/lazrs compression changes {', '.join(bad)}); write a .las file instead"
+        )
 
 
 class LasWriter:
@@ -240,6 +280,8 @@ class LasWriter:
             attrs[self.field] = np.zeros(len(template), np.uint32)
         self._names = list(attrs)
         self._header, self._target = _las_plan(template, attrs)
+        self._fmt = "laz" if p.suffix.lower() == ".laz" else "las"
+        _check_laz_waveform(self._header, self._fmt, attrs, self._target, p)
         self._scaled = (
             template.meta.get("las_scaled_extra", {})
             if template.meta.get("las_header") is not None
@@ -284,6 +326,7 @@ class LasWriter:
                 f"cloud: chunk lacks the fields {', '.join(missing)} of the first chunk"
             )
         attrs = {k: attrs[k] for k in self._names}
+        _check_laz_waveform(self._header, self._fmt, attrs, self._target, self.path)
         try:
             las = _las_data(
                 self._header, cloud, attrs, self._target, self._scaled, fixed_offset=True
@@ -322,13 +365,19 @@ class LasWriter:
             self.abort()
 
 
-def _set_las_xyz(las, xyz: np.ndarray, *, fixed_offset: bool = False) -> None:
-    """Integer X/Y/Z from float coordinates with the header's scale and offset (new offsets
-    when the coordinates no longer fit 32-bit integers, unless ``fixed_offset``)."""
-    h = las.header
+def _las_ints(h, cloud: PointCloud, *, fixed_offset: bool = False) -> list[np.ndarray]:
+    """Integer X/Y/Z for header ``h``: the cloud's stored integers when it kept them
+    (:attr:`PointCloud.las_xyz`), ``h`` has the scale and offset they were read with and
+    ``xyz`` still equals what they scale to; else computed from the float coordinates (new
+    offsets in ``h`` when they no longer fit 32-bit integers, unless ``fixed_offset``)."""
+    xyz = cloud.xyz
     sc = np.asarray(h.scales, np.float64)
     of = np.asarray(h.offsets, np.float64)
-    ints = [np.round((xyz[:, i] - of[i]) / sc[i]) for i in range(3)]
+    kept = _kept_ints(cloud, sc, of)
+    ints = [
+        kept[i] if kept[i] is not None else np.round((xyz[:, i] - of[i]) / sc[i])
+        for i in range(3)
+    ]
     if len(xyz) and any(v.min() < -(2**31) or v.max() > 2**31 - 1 for v in ints):
         if fixed_offset:
             raise InputError(
@@ -339,9 +388,25 @@ def _set_las_xyz(las, xyz: np.ndarray, *, fixed_offset: bool = False) -> None:
         ints = [np.round((xyz[:, i] - of[i]) / sc[i]) for i in range(3)]
         if any(v.min() < -(2**31) or v.max() > 2**31 - 1 for v in ints):
             raise InputError("cloud.xyz: coordinates span too far for the LAS scale factors")
-    las.X = ints[0].astype(np.int32)
-    las.Y = ints[1].astype(np.int32)
-    las.Z = ints[2].astype(np.int32)
+    return [v.astype(np.int32) for v in ints]
+
+
+def _kept_ints(cloud: PointCloud, sc: np.ndarray, of: np.ndarray) -> list[np.ndarray | None]:
+    """Per axis, the stored integers of :attr:`PointCloud.las_xyz` when the header keeps
+    the scale and offset they were read with and the axis's coordinates were not changed
+    since; None for the other axes."""
+    raw = cloud.las_xyz
+    src = cloud.meta.get("las_header")
+    if raw is None or src is None or cloud.meta.get("format") not in ("las", "laz"):
+        return [None, None, None]
+    src_sc = np.asarray(src.scales, np.float64)
+    src_of = np.asarray(src.offsets, np.float64)
+    out: list[np.ndarray | None] = []
+    for i in range(3):
+        same = src_sc[i] == sc[i] and src_of[i] == of[i]
+        col = raw[:, i]
+        out.append(col if same and np.array_equal(col * sc[i] + of[i], cloud.xyz[:, i]) else None)
+    return out
 
 
 def _add_las_crs(header, meta: dict[str, Any]) -> None:

@@ -149,6 +149,17 @@ def read_npz(p: Path) -> PointCloud:
 def write_npz(
     tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii
 ) -> None:
+    out = _npz_arrays(cloud, attrs)
+    with open(tmp, "wb") as f:
+        np.savez(f, **out)
+
+
+def check_npz(cloud: PointCloud, attrs: dict[str, np.ndarray]) -> None:
+    """Raise the InputError that :func:`write_npz` would raise, without writing."""
+    _npz_arrays(cloud, attrs)
+
+
+def _npz_arrays(cloud: PointCloud, attrs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     meta = cloud.meta if cloud.meta.get("format") in ("npz",) else {}
     keys = meta.get("npz_xyz_keys", "xyz")
     out: dict[str, np.ndarray] = {}
@@ -168,20 +179,20 @@ def write_npz(
         out[_NPZ_CRS_WKT] = np.array(wkt)
     if epsg is not None and _NPZ_CRS_EPSG not in out:
         out[_NPZ_CRS_EPSG] = np.array(epsg, np.int64)
-    with open(tmp, "wb") as f:
-        np.savez(f, **out)
+    return out
 
 
 def write_npy(
     tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii
 ) -> None:
-    if cloud.meta.get("npy_structured"):
-        names, cols = flat_columns(cloud, attrs)
+    names, cols = flat_columns(cloud, attrs)
+    # a structured array when the source was one, or when a column (64-bit integers beyond
+    # 2**53) has no exact float64 value: a plain array would change it
+    if cloud.meta.get("npy_structured") or not all(_exact_in(c, np.dtype("f8")) for c in cols):
         arr = np.empty(len(cloud), dtype=[(nm, c.dtype) for nm, c in zip(names, cols)])
         for nm, c in zip(names, cols):
             arr[nm] = c
     else:
-        names, cols = flat_columns(cloud, attrs)
         dt = (
             np.dtype(cloud.meta.get("npy_dtype", "f8"))
             if cloud.meta.get("format") == "npy"
@@ -199,4 +210,13 @@ def write_npy(
 def _exact_in(c: np.ndarray, dt: np.dtype) -> bool:
     if c.dtype == dt or c.size == 0:
         return True
+    if np.issubdtype(c.dtype, np.integer) and np.issubdtype(dt, np.floating):
+        limit = 2 ** (np.finfo(dt).nmant + 1)  # every integer up to here is exact
+        if int(c.min()) < -limit or int(c.max()) > limit:
+            return False
     return bool(np.array_equal(c.astype(dt).astype(c.dtype), c))
+
+
+def check_npy(cloud: PointCloud, attrs: dict[str, np.ndarray]) -> None:
+    """Raise the InputError that :func:`write_npy` would raise, without writing."""
+    flat_columns(cloud, attrs)

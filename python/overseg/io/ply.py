@@ -258,26 +258,40 @@ def _ply_dtype(a: np.ndarray, name: str) -> tuple[np.dtype, np.ndarray]:
         for cand in ("i4", "u4"):
             if fits_dtype(a, np.dtype(cand)):
                 return np.dtype(cand), a.astype(cand)
-        return np.dtype("f8"), a.astype("f8")
+        if a.size and (int(a.min()) < -(2**53) or int(a.max()) > 2**53):
+            raise InputError(
+                f"cloud.attributes[{name!r}]: {a.dtype} values in [{int(a.min())}, "
+                f"{int(a.max())}] cannot be stored exactly in PLY (no 64-bit integer type; a "
+                "double holds integers up to 2**53): write .las/.laz, .npz or .npy instead"
+            )
+        return np.dtype("f8"), a.astype("f8")  # exact: every value within 2**53
     if np.issubdtype(dt, np.floating):
         return np.dtype("f8"), a.astype("f8")
     raise InputError(f"cloud.attributes[{name!r}]: dtype {a.dtype} cannot be stored in PLY")
 
 
-def write_ply(
-    tmp: Path,
-    target: Path,
-    cloud: PointCloud,
-    attrs: dict[str, np.ndarray],
-    spfield,
-    fmt,
-    ascii_,
-    names: str = "both",
-) -> None:
-    import plyfile
+def _ply_ascii(what: str, text: str, kind: str) -> None:
+    """PLY headers are ASCII lines: names without blanks, comments without line breaks."""
+    if not text.isascii():
+        raise InputError(
+            f"{what}: {kind} {text[:60]!r} holds non-ASCII characters, which a PLY header "
+            "cannot hold: write .las/.laz, .npz or a text file instead"
+        )
+    if kind == "name" and (not text or any(c.isspace() for c in text)):
+        raise InputError(f"{what}: PLY property names hold no blanks, got {text!r}")
+    if kind != "name" and any(c in text for c in "\r\n"):
+        raise InputError(f"{what}: PLY comments are one line, got {text[:60]!r}")
 
+
+def check_ply(cloud: PointCloud, attrs: dict[str, np.ndarray], names: str = "both") -> None:
+    """Raise the InputError that :func:`write_ply` would raise, without writing."""
+    _ply_plan(cloud, attrs, names)
+
+
+def _ply_plan(cloud: PointCloud, attrs: dict[str, np.ndarray], names: str):
+    """The vertex fields, their columns and the comments of the PLY file of ``cloud``;
+    InputError for what PLY cannot hold (before anything is written)."""
     meta = cloud.meta if cloud.meta.get("format") == "ply" else {}
-    n = len(cloud)
     xn = meta.get("ply_xyz_names", ["x", "y", "z"])
     xdt = meta.get("ply_xyz_dtype", ["f8", "f8", "f8"])
     fields: list[tuple] = []
@@ -307,14 +321,41 @@ def write_ply(
     if len({f[0] for f in fields}) != len(fields):
         dup = sorted({f[0] for f in fields if [g[0] for g in fields].count(f[0]) > 1})
         raise InputError(f"cloud.attributes: PLY property names clash: {', '.join(dup)}")
-    arr = np.empty(n, dtype=fields)
+    for name, dt in fields:
+        if dt is object and name not in list_props:
+            raise InputError(f"cloud.attributes[{name!r}]: object arrays cannot be stored in PLY")
+        _ply_ascii("cloud.attributes", name, "name")
+    comments = [
+        c
+        for c in meta.get("ply_comments", [])
+        if not (c.startswith(_CRS_COMMENT) or c.startswith(_EPSG_COMMENT))
+    ]
+    for c in _ply_crs_comments(cloud.meta):
+        _ply_ascii("cloud.meta['crs_wkt']", c[len(_CRS_COMMENT) :], "CRS (WKT)")
+        comments.append(c)
+    for c in comments:
+        _ply_ascii("cloud.meta['ply_comments']", c, "comment")
+    return meta, fields, cols, list_props, comments
+
+
+def write_ply(
+    tmp: Path,
+    target: Path,
+    cloud: PointCloud,
+    attrs: dict[str, np.ndarray],
+    spfield,
+    fmt,
+    ascii_,
+    names: str = "both",
+) -> None:
+    import plyfile
+
+    meta, fields, cols, list_props, comments = _ply_plan(cloud, attrs, names)
+    arr = np.empty(len(cloud), dtype=fields)
     for name, c in cols:
         arr[name] = c
     len_types = {k: v[0] for k, v in list_props.items()}
     val_types = {k: v[1] for k, v in list_props.items()}
-    for name, dt in fields:
-        if dt is object and name not in list_props:
-            raise InputError(f"cloud.attributes[{name!r}]: object arrays cannot be stored in PLY")
     el = plyfile.PlyElement.describe(
         arr,
         "vertex",
@@ -324,12 +365,6 @@ def write_ply(
     )
     text = bool(meta.get("ply_text", False)) if ascii_ is None else bool(ascii_)
     elements = [el] + list(meta.get("ply_other_elements", []))
-    comments = [
-        c
-        for c in meta.get("ply_comments", [])
-        if not (c.startswith(_CRS_COMMENT) or c.startswith(_EPSG_COMMENT))
-    ]
-    comments += _ply_crs_comments(cloud.meta)
     ply = plyfile.PlyData(
         elements,
         text=text,

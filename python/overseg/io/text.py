@@ -46,7 +46,8 @@ def _header_names(line: bytes) -> list[str]:
     writes names that hold the delimiter, a quote, a line break or blanks) are unquoted;
     other names lose surrounding quotes and blanks."""
     if b'"' not in line:
-        return [t.decode("utf-8", "replace").strip("\"'") for t in _split(line, _detect_delim(line))]
+        toks = _split(line, _detect_delim(line))
+        return [t.decode("utf-8", "replace").strip("\"'") for t in toks]
     text = line.decode("utf-8", "replace")
     delim = _detect_delim(re.sub(_QUOTED, "", text).encode())
     sep = r"\s+" if delim is None else re.escape(delim.decode())
@@ -307,6 +308,25 @@ def _float_format(c: np.ndarray) -> str:
     return "%r"
 
 
+def _check_text_integers(names: list[str], cols: list[np.ndarray]) -> None:
+    """Text rows are formatted from float64: integers beyond 2**53 would change."""
+    for nm, c in zip(names, cols):
+        if c.size and np.issubdtype(c.dtype, np.integer):
+            lo, hi = int(c.min()), int(c.max())
+            if lo < -(2**53) or hi > 2**53:
+                raise InputError(
+                    f"cloud.attributes[{nm!r}]: {c.dtype} values in [{lo}, {hi}] cannot be "
+                    "written exactly as text (integers up to 2**53): write .las/.laz, .npz "
+                    "or .npy instead"
+                )
+
+
+def check_text(cloud: PointCloud, attrs: dict[str, np.ndarray]) -> None:
+    """Raise the InputError that :func:`write_text` would raise, without writing."""
+    names, cols = flat_columns(cloud, attrs)
+    _check_text_integers(names, cols)
+
+
 def write_text(
     tmp: Path, target: Path, cloud: PointCloud, attrs: dict[str, np.ndarray], spfield, fmt, _ascii
 ) -> None:
@@ -323,13 +343,10 @@ def write_text(
         header = True
     if delim == "\t":
         delim = "\t"
+    _check_text_integers(names, cols)
     fmts = []
     for c in cols:
         if np.issubdtype(c.dtype, np.integer) or c.dtype == bool:
-            if c.size and (np.abs(c.astype(np.float64)).max() > 2**53):
-                raise InputError(
-                    "cloud.attributes: integer values beyond 2**53 cannot be written as text"
-                )
             fmts.append("%d")
         else:
             fmts.append(_float_format(c))
