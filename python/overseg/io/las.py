@@ -75,6 +75,8 @@ def check_las_file(p: Path) -> None:
             start_evlr < offset_points or start_evlr > size or start_evlr + 60 * n_evlr > size
         ):
             raise InputError(f"{p}: corrupt or truncated LAS file (extended VLRs outside the file)")
+        if n_evlr:
+            _check_evlrs(p, size, start_evlr, n_evlr)
     if not compressed and offset_points + count * rec_len > size:
         have = max(size - offset_points, 0) // rec_len
         raise InputError(
@@ -85,6 +87,28 @@ def check_las_file(p: Path) -> None:
         if size - offset_points < 8:
             raise InputError(f"{p}: truncated LAZ file: no compressed point data")
         _check_laz_count(p, size, header_size, offset_points, n_vlrs, count)
+
+
+def _check_evlrs(p: Path, size: int, start: int, n_evlr: int) -> None:
+    """Every extended VLR's ``record_length_after_header`` against the file size (laspy
+    allocates the announced length before reading it)."""
+    pos = start
+    with open(p, "rb") as f:
+        for i in range(n_evlr):
+            f.seek(pos)
+            rec = f.read(60)
+            if len(rec) < 60:
+                raise InputError(
+                    f"{p}: corrupt or truncated LAS file (extended VLR {i + 1} of {n_evlr} "
+                    f"starts at byte {pos}, beyond the {size} bytes of the file)"
+                )
+            (length,) = struct.unpack_from("<Q", rec, 20)
+            if length > size - pos - 60:
+                raise InputError(
+                    f"{p}: corrupt or truncated LAS file: extended VLR {i + 1} of {n_evlr} "
+                    f"announces {length} bytes, beyond the {size} bytes of the file"
+                )
+            pos += 60 + length
 
 
 def _laszip_vlr(f, p: Path, header_size: int, offset_points: int, n_vlrs: int) -> bytes:
@@ -216,7 +240,22 @@ def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
             attrs[name] = np.array(raw[name])
         else:  # sub-byte fields (return_number, classification of formats 0-5, flags)
             attrs[name] = np.array(las[name])
-    return PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta))
+    las_xyz = None
+    if not xyz_recomputable(sc, of):
+        las_xyz = np.stack([raw["X"], raw["Y"], raw["Z"]], 1)
+    return PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta), las_xyz=las_xyz)
+
+
+def xyz_recomputable(scales, offsets) -> bool:
+    """Whether every int32 X/Y/Z comes back from its float64 coordinate ``X * s + o`` as
+    ``round((x - o) / s)``: true unless the offset is so large (or the scale so small) that
+    the float64 spacing near ``|o| + 2**31 * |s|`` is not well below the scale (1e16 with
+    1 cm; the rounding errors of both directions stay under a quarter of a unit then)."""
+    for s, o in zip(scales, offsets):
+        s, o = abs(float(s)), abs(float(o))
+        if not (math.isfinite(s) and math.isfinite(o)) or np.spacing(o + 2.0**31 * s) * 8 > s:
+            return False
+    return True
 
 
 def read_las(p: Path) -> PointCloud:
