@@ -26,6 +26,7 @@ __all__ = [
     "check_output_file",
     "check_output_folder",
     "check_input_file",
+    "check_input_folder",
     "check_inputs",
     "check_outputs",
     "check_model_arg",
@@ -137,12 +138,13 @@ def check_output_file(
     inputs: Sequence[str | os.PathLike] = (),
     overwrite_inputs: bool = False,
     superpoints: bool = True,
+    make_parents: bool = False,
 ) -> Path:
     """Validate an output file before any work: its format is known (``kind`` "cloud": a
     point cloud extension, "png": a picture, "html": a page, "npz": a NumPy archive, "file":
-    any), its folder exists and is writable, it is not a folder and not one of ``inputs``
-    (unless ``overwrite_inputs``). Removes the stale temporaries a killed earlier run left
-    for it."""
+    any), its folder exists (``make_parents``: its nearest existing ancestor) and is
+    writable, it is not a folder and not one of ``inputs`` (unless ``overwrite_inputs``).
+    Removes the stale temporaries a killed earlier run left for it."""
     p = Path(path)
     if kind == "png":
         if p.suffix.lower() not in _PICTURE_EXTENSIONS:
@@ -161,7 +163,10 @@ def check_output_file(
         _check_cloud_format(p, option, superpoints)
     if p.is_dir():
         raise CliError(f"{option}: {p} is a folder; expected a file name")
-    check_writable_dir(p.parent if str(p.parent) else Path("."), option, p)
+    folder = p.parent if str(p.parent) else Path(".")
+    if make_parents:
+        folder = _existing_ancestor(folder)
+    check_writable_dir(folder, option, p)
     for src in inputs:
         if same_file(p, Path(src)) and not overwrite_inputs:
             raise CliError(
@@ -170,6 +175,12 @@ def check_output_file(
             )
     remove_stale_partials(p)
     return p
+
+
+def _existing_ancestor(folder: Path) -> Path:
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return folder
 
 
 def check_output_folder(
@@ -197,10 +208,7 @@ def check_output_folder(
         if out.is_dir():
             check_writable_dir(out, option, out / (files[0] if files else "x"))
         else:
-            base = out.parent
-            while not base.exists() and base != base.parent:
-                base = base.parent
-            check_writable_dir(base, option, out)
+            check_writable_dir(_existing_ancestor(out.parent), option, out)
     else:
         parent = out if out.is_dir() else out.parent
         if not parent.is_dir():
@@ -229,11 +237,25 @@ def check_input_file(path: str, option: str = "IN") -> None:
         raise CliError(f"{path}: not readable (permission denied)")
 
 
+def check_input_folder(path: str, option: str = "DIR") -> None:
+    """``path`` is an existing, readable folder."""
+    p = Path(path)
+    if not p.exists():
+        raise CliError(f"{path}: no such folder")
+    if not p.is_dir():
+        raise CliError(f"{path}: is not a folder")
+    if not os.access(p, os.R_OK | os.X_OK):
+        raise CliError(f"{path}: not readable (permission denied)")
+
+
 def check_inputs(inputs: Sequence[Input]) -> None:
-    """Every declared input of kind "file" is a readable file."""
+    """Every declared input exists and is readable: kind "file" a file, "dir" a folder;
+    "any" is not checked here (the command or the library reports it)."""
     for item in inputs:
         if item.kind == "file":
             check_input_file(item.path, item.option)
+        elif item.kind == "dir":
+            check_input_folder(item.path, item.option)
 
 
 def _target(out: Output) -> Path:
@@ -262,7 +284,7 @@ def check_outputs(outputs: Sequence[Output], inputs: Sequence[Input] = ()) -> No
         else:
             check_output_file(out.path, out.option, kind=out.kind, inputs=sources,
                               overwrite_inputs=out.overwrite_inputs,
-                              superpoints=out.superpoints)
+                              superpoints=out.superpoints, make_parents=out.make_parents)
 
 
 def check_model_arg(model: Any) -> None:

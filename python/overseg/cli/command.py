@@ -34,8 +34,8 @@ class Output:
     a log), ``"dir"`` (a folder the command creates or fills). ``superpoints``: a cloud output
     that must store superpoint ids (KITTI .bin cannot). ``overwrite_inputs``: the output may
     replace an input (``--overwrite``). A ``"dir"`` output names the ``files`` it writes
-    inside (their stale temporaries are removed) and whether missing parent folders are
-    created (``make_parents``).
+    inside (their stale temporaries are removed). ``make_parents``: missing parent folders
+    are created by the command (the nearest existing one must be writable).
     """
 
     option: str
@@ -49,8 +49,9 @@ class Output:
 
 @dataclass(frozen=True)
 class Input:
-    """A path a command reads: ``kind`` ``"file"`` (must be a readable file) or ``"any"``
-    (a file or a folder, checked by the command itself)."""
+    """A path a command reads: ``kind`` ``"file"`` (a readable file), ``"dir"`` (a readable
+    folder) or ``"any"`` (checked later by the command or the library: a streamed run
+    reports a missing file among many per file)."""
 
     option: str
     path: str

@@ -10,8 +10,9 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-from .argtypes import nonneg_float, positive_float, positive_int
-from .command import Command
+from .argtypes import nonneg_float, nonneg_int, positive_float, positive_int
+from .checks import check_scheduler, save_png
+from .command import Command, Input, Output
 
 __all__ = ["BUILD_DATASET", "SHOW_SAMPLE", "label_map_arg"]
 
@@ -173,12 +174,29 @@ def _add_build(p: argparse.ArgumentParser) -> None:
                    help="run scenes on a Dask scheduler (tcp://host:8786)")
     g.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help="run scenes on a local Dask cluster of N worker processes")
-    p.add_argument("--threads", type=int, default=0, metavar="T",
+    p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
                    help="kernel threads per task (0 = all cores)")
     p.add_argument("--no-resume", action="store_true",
                    help="rebuild from scratch instead of skipping finished scenes")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.add_argument("-v", "--verbose", action="store_true", help="log each scene")
+
+
+def _check_build(args) -> None:
+    if args.teacher == "sam":
+        _sam_options(args)
+    check_scheduler(args.scheduler)
+
+
+def _scene_inputs(args) -> list[Input]:
+    # build_dataset checks every scene before any work, with its own message
+    return [Input("SCENES", s, kind="any") for s in args.scenes
+            if not str(s).startswith("synthetic:")]
+
+
+def _dataset_output(args) -> list[Output]:
+    # a dataset folder may sit next to its scenes: no input collision check
+    return [Output("-o", args.output, kind="dir", make_parents=True, overwrite_inputs=True)]
 
 
 BUILD_DATASET = Command(
@@ -191,7 +209,9 @@ BUILD_DATASET = Command(
     "synthetic:KIND[:N[:SEED]].",
     add_arguments=_add_build,
     run=_run_build,
-    threads=None,
+    check=_check_build,
+    inputs=_scene_inputs,
+    outputs=_dataset_output,
 )
 
 
@@ -205,13 +225,15 @@ def _add_show(p: argparse.ArgumentParser) -> None:
 
 
 def _run_show(args) -> int:
+    import numpy as np
+
     from ..dataset.preview import render_sample
 
     img = render_sample(args.directory, args.index)
     out = Path(args.output)
     if out.parent and not out.parent.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
-    img.save(out)
+    save_png(np.asarray(img.convert("RGB")), out)
     print(f"sample {args.index} -> {out}")
     return 0
 
@@ -223,5 +245,7 @@ SHOW_SAMPLE = Command(
     "saw, the teacher's masks and the refined 3D regions (seen from above), as a PNG.",
     add_arguments=_add_show,
     run=_run_show,
+    inputs=lambda args: [Input("DIR", args.directory, kind="dir")],
+    outputs=lambda args: [Output("-o", args.output, kind="png", make_parents=True)],
     threads=None,
 )

@@ -4,11 +4,11 @@ counts on labelled scenes (:func:`overseg.evaluate.evaluate`)."""
 from __future__ import annotations
 
 import argparse
-import os
 
 from .. import protocol
-from ..errors import InputError
-from .command import Command
+from .argtypes import nonneg_float, nonneg_int, positive_float, positive_int
+from .checks import write_whole
+from .command import Command, Input, Output
 
 __all__ = ["COMMAND", "targets_arg", "methods_arg"]
 
@@ -53,11 +53,11 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default classification)")
     p.add_argument("--label-map", default="asprs-default",
                    help=f"built-in ({', '.join(labelmaps.available())}) or a JSON mapping/file")
-    p.add_argument("--grid", type=float, default=grid,
+    p.add_argument("--grid", type=positive_float, default=grid,
                    help=f"evaluation voxel size in metres (default {grid:g})")
-    p.add_argument("--k", type=int, default=k,
+    p.add_argument("--k", type=positive_int, default=k,
                    help=f"neighbours of the evaluation graph (default {k})")
-    p.add_argument("--tolerance", type=float, default=0.05,
+    p.add_argument("--tolerance", type=nonneg_float, default=0.05,
                    help="accepted relative count deviation (default 0.05)")
     p.add_argument("--model", default="default",
                    help="model of the 'overseg' method (default: bundled weights)")
@@ -72,20 +72,14 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="draw BR/OOA/BP against the count (several targets)")
     p.add_argument("--figures", metavar="DIR",
                    help="write Figure-3 style BEV pictures + error maps per scene/method")
-    p.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores)")
+    p.add_argument("--threads", type=nonneg_int, default=0,
+                   help="worker threads (0 = all cores)")
     p.add_argument("--quiet", action="store_true", help="no per-run progress lines on stderr")
 
 
 def _run(args) -> int:
     from ..evaluate import evaluate, plot_curves, render_figures, to_markdown, write_json
 
-    if args.grid <= 0:
-        raise InputError(f"--grid: expected a positive number, got {args.grid}")
-    if args.k < 1:
-        raise InputError(f"--k: expected a positive integer, got {args.k}")
-    for s in args.scenes:
-        if not s.startswith("synthetic:") and not os.path.exists(s):
-            raise InputError(f"{s}: no such file")
     params = {"spg": {"backend": args.spg_backend}, "overseg": {"model": args.model}}
     result = evaluate(
         args.scenes, args.methods, args.n_superpoints, label_field=args.label_field,
@@ -98,13 +92,30 @@ def _run(args) -> int:
     if args.json:
         write_json(result, args.json)
     if args.markdown:
-        with open(args.markdown, "w", encoding="utf-8") as fh:
-            fh.write(md)
+        write_whole(args.markdown, lambda tmp: tmp.write_text(md, encoding="utf-8"))
     if args.curves:
         plot_curves(result, args.curves)
     if args.figures:
         render_figures(result, args.figures, threads=args.threads)
     return 0
+
+
+def _inputs(args) -> list[Input]:
+    return [Input("SCENE", s) for s in args.scenes if not s.startswith("synthetic:")]
+
+
+def _outputs(args) -> list[Output]:
+    outs = []
+    if args.json:
+        outs.append(Output("--json", args.json, kind="file"))
+    if args.markdown:
+        outs.append(Output("--markdown", args.markdown, kind="file"))
+    if args.curves:
+        outs.append(Output("--curves", args.curves, kind="png"))
+    if args.figures:
+        outs.append(Output("--figures", args.figures, kind="dir", make_parents=True,
+                           overwrite_inputs=True))
+    return outs
 
 
 COMMAND = Command(
@@ -119,5 +130,6 @@ COMMAND = Command(
     ),
     add_arguments=_add_arguments,
     run=_run,
-    threads=None,
+    inputs=_inputs,
+    outputs=_outputs,
 )

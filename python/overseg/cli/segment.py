@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -47,10 +48,12 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     model = default_model()
     p.add_argument("input", metavar="IN", nargs="+",
                    help="input point cloud (.las .laz .ply .npy .npz .txt .xyz .csv), or "
-                   "LAS/LAZ files, folders or globs of adjacent tiles")
+                   "LAS/LAZ files, folders or globs of adjacent tiles (quote a glob; an "
+                   "existing file is never a pattern: a[1].laz is that file when it exists, "
+                   "and a glob only when it does not)")
     p.add_argument("-o", "--output", metavar="OUT", required=True,
                    help="output file (format from the extension), or a folder for several "
-                   "LAS/LAZ inputs")
+                   "LAS/LAZ inputs (then not named like a point cloud file)")
     p.add_argument("--n-superpoints", type=level_counts, default=None, metavar="N[,N...]",
                    help="target number of superpoints (+-10%%); default: one per ~2 m x 2 m of "
                    "surface. Several strictly decreasing counts (e.g. 20000,4000,1000) give "
@@ -96,20 +99,27 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
+def is_pattern(name: str) -> bool:
+    """``name`` is a glob pattern: it has ``*``, ``?`` or ``[`` and names no existing path
+    (an existing file called ``a[1].laz`` is that file)."""
+    return any(ch in name for ch in "*?[") and not os.path.lexists(name)
+
+
 def is_streamed(args) -> bool:
     """LAS/LAZ inputs tiled, several inputs, a folder or a glob: the streamed files path."""
     if len(args.input) > 1:
         return True
     one = args.input[0]
-    if os.path.isdir(one) or any(ch in one for ch in "*?["):
+    if os.path.isdir(one) or is_pattern(one):
         return True
     return args.tile_size is not None and Path(one).suffix.lower() in _LAS_SUFFIXES
 
 
 def _expand(args) -> list[Path]:
-    from ..tiles import _expand_inputs
+    # TODO(merge): overseg.tiles.expand_inputs (public, tiles helper) replaces this import
+    from ..tiles import _expand_inputs as expand_inputs
 
-    return _expand_inputs(args.input)
+    return expand_inputs(args.input)
 
 
 def _check(args) -> None:
@@ -141,13 +151,31 @@ def _inputs(args) -> list[Input]:
     return [Input("IN", str(q), kind="any") for q in paths]
 
 
+def _named_like_a_cloud(path: Path) -> bool:
+    from .. import io
+    from ..errors import InputError
+
+    try:
+        io.detect_format(path, head=b"")
+    except InputError:
+        return False
+    return True
+
+
 def _outputs(args) -> list[Output]:
     outs = []
     if is_streamed(args):
         n_inputs = len(_expand(args))
-        if n_inputs == 1 and Path(args.output).suffix.lower() in _LAS_SUFFIXES:
+        out = Path(args.output)
+        if n_inputs == 1 and out.suffix.lower() in _LAS_SUFFIXES:
             outs.append(Output("-o", args.output, overwrite_inputs=args.overwrite))
         else:
+            if n_inputs > 1 and not out.is_dir() and _named_like_a_cloud(out):
+                raise CliError(
+                    f"-o: {out}: {n_inputs} inputs are written into a folder (one output "
+                    f"per input), and {out.name} is named like a point cloud file; name a "
+                    "folder without a point cloud extension"
+                )
             outs.append(Output("-o", args.output, kind="dir",
                                overwrite_inputs=args.overwrite))
     else:
@@ -250,6 +278,23 @@ def _segment_tiled(args, cloud, feats, feat_names, voxel):
     return out if args.graph is not None else (out, None)
 
 
+_SUPERPOINT_FIELD = re.compile(r"^superpoint(_\d+)?$")
+
+
+def _drop_old_superpoints(cloud, name: str) -> None:
+    """Remove the ``superpoint`` / ``superpoint_N`` fields of an earlier run from ``cloud``
+    (re-segmenting an output), with one warning line naming them: this run writes its own,
+    and old levels next to new ones would read as one hierarchy."""
+    old = sorted((n for n in cloud.attributes if _SUPERPOINT_FIELD.match(n)),
+                 key=lambda n: (n != "superpoint", len(n), n))
+    if not old:
+        return
+    for n in old:
+        del cloud.attributes[n]
+    warn_line(f"{name} already has the superpoint fields of an earlier run "
+              f"({', '.join(old)}); they are replaced by this run's")
+
+
 def _run(args) -> int:
     import numpy as np
 
@@ -286,6 +331,7 @@ def _run(args) -> int:
                 det = out
                 out = det.labels
         ids = out[0] if levels else out
+        _drop_old_superpoints(cloud, args.input)
         if levels:
             for lvl, lab in enumerate(out):
                 cloud.attributes[f"superpoint_{lvl}"] = lab.astype(np.uint32)

@@ -17,7 +17,9 @@ from collections.abc import Sequence
 from typing import Optional
 
 from ..train import TrainConfig
-from .command import Command
+from .argtypes import nonneg_int, positive_float, positive_int
+from .command import Command, Input, Output
+from .common import CliError
 
 __all__ = ["COMMAND", "config_from_args", "torchrun_command"]
 
@@ -33,43 +35,45 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="hybrid: geometric voxel inputs + per-voxel MLP (overseg.model.hybrid), "
                    "validated on --val-files")
     p.add_argument("--preset", default=d.preset, choices=["tiny", "base"])
-    p.add_argument("--out-dim", type=int, default=None, help="embedding dimension (preset default)")
-    p.add_argument("--voxel-size", type=float, default=d.voxel_size)
+    p.add_argument("--out-dim", type=positive_int, default=None,
+                   help="embedding dimension (preset default)")
+    p.add_argument("--voxel-size", type=positive_float, default=d.voxel_size)
     p.add_argument("--recipe", default=",".join(d.recipe),
                    help="input features: offset,height,feat")
-    p.add_argument("--epochs", type=int, default=d.epochs)
-    p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--epochs", type=positive_int, default=d.epochs)
+    p.add_argument("--batch-size", type=positive_int, default=d.batch_size)
+    p.add_argument("--lr", type=positive_float, default=d.lr)
     p.add_argument("--weight-decay", type=float, default=d.weight_decay)
     p.add_argument("--margin", type=float, default=d.margin)
     p.add_argument("--lam", type=float, default=d.lam)
     p.add_argument("--no-inter", action="store_true", help="drop L_inter (ablation)")
     p.add_argument("--intra", default=d.intra_reduction, choices=["sum", "mean"],
                    help="L_intra over a block's regions: sum (Eq. 5) or mean")
-    p.add_argument("--max-points", type=int, default=d.max_points,
+    p.add_argument("--max-points", type=positive_int, default=d.max_points,
                    help="crop blocks to this many points")
-    p.add_argument("--steps-per-epoch", type=int, default=None)
-    p.add_argument("--val-every", type=int, default=d.val_every)
-    p.add_argument("--val-blocks", type=int, default=d.val_blocks)
+    p.add_argument("--steps-per-epoch", type=positive_int, default=None)
+    p.add_argument("--val-every", type=positive_int, default=d.val_every)
+    p.add_argument("--val-blocks", type=nonneg_int, default=d.val_blocks)
     p.add_argument("--val-fraction", type=float, default=None)
     p.add_argument("--amp", default=d.amp, choices=["auto", "off", "bf16", "fp16"])
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--seed", type=nonneg_int, default=d.seed)
     p.add_argument("--device", default=d.device)
-    p.add_argument("--workers", type=int, default=d.workers)
-    p.add_argument("--threads", type=int, default=d.threads)
-    p.add_argument("--time-budget", type=float, default=None,
+    p.add_argument("--workers", type=nonneg_int, default=d.workers)
+    p.add_argument("--threads", type=nonneg_int, default=d.threads)
+    p.add_argument("--time-budget", type=positive_float, default=None,
                    help="seconds; stop after the epoch it runs out")
-    p.add_argument("--stop-epoch", type=int, default=None,
+    p.add_argument("--stop-epoch", type=positive_int, default=None,
                    help="stop after this epoch (split a run into sessions; continue with "
                    "--resume)")
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
-    p.add_argument("--nproc", type=int, default=1, help="launch N DDP processes with torchrun")
+    p.add_argument("--nproc", type=positive_int, default=1,
+                   help="launch N DDP processes with torchrun")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--val-files", nargs="*", default=[], metavar="FILE",
                    help="hybrid: whole held-back files segmented at 1050 superpoints for the "
                    "per-epoch validation")
-    p.add_argument("--max-voxels", type=int, default=1024,
+    p.add_argument("--max-voxels", type=positive_int, default=1024,
                    help="hybrid: voxels sampled per block and epoch")
     p.add_argument("--embed-weight", type=float, default=1.0,
                    help="hybrid: embedding weight next to the geometric columns")
@@ -110,12 +114,25 @@ def torchrun_command(nproc: int, argv: Sequence[str]) -> list[str]:
             f"--nproc-per-node={nproc}", "-m", "overseg", "train", *cleaned]
 
 
-def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
-    """Run parsed ``overseg train`` arguments; ``argv`` (default ``sys.argv[1:]``) is passed on
-    to the torchrun launch of ``--nproc``."""
+def _check(a: argparse.Namespace) -> None:
     if a.backbone != "hybrid" and len(a.dataset) > 1:  # refused before any worker starts
-        print("overseg train: error: several datasets need --backbone hybrid", file=sys.stderr)
-        return 2
+        raise CliError("several datasets need --backbone hybrid")
+
+
+def _inputs(a: argparse.Namespace) -> list[Input]:
+    return ([Input("DATASET", d, kind="dir") for d in a.dataset]
+            + [Input("--val-files", f) for f in a.val_files])
+
+
+def _outputs(a: argparse.Namespace) -> list[Output]:
+    # the run folder may sit next to the datasets: no input collision check
+    return [Output("-o", a.output, kind="dir", make_parents=True, overwrite_inputs=True)]
+
+
+def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
+    """Run parsed ``overseg train`` arguments (after :func:`overseg.cli.preflight`); ``argv``
+    (default: the command line :func:`overseg.cli.main` parsed, else ``sys.argv[1:]``) is
+    passed on to the torchrun launch of ``--nproc``."""
     if a.nproc > 1 and int(os.environ.get("WORLD_SIZE", "1")) == 1:
         argv = argv if argv is not None else getattr(a, "argv", None)
         return subprocess.call(torchrun_command(a.nproc, argv if argv is not None
@@ -141,12 +158,11 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``overseg train`` alone (the deprecated ``overseg.train.main``): parse ``argv`` (the
-    arguments after ``train``) and run them."""
-    p = argparse.ArgumentParser(prog="overseg-train", description=COMMAND.description)
-    _add_arguments(p)
-    a = p.parse_args(argv)
-    return run(a, argv if argv is not None else sys.argv[1:])
+    """``overseg train ARGV`` (the deprecated ``overseg.train.main``): ``argv`` are the
+    arguments after ``train`` (default ``sys.argv[1:]``)."""
+    from .app import main as overseg_main
+
+    return overseg_main(["train", *(sys.argv[1:] if argv is None else argv)])
 
 
 COMMAND = Command(
@@ -156,5 +172,7 @@ COMMAND = Command(
     "``overseg train DATASET -o RUN_DIR``.",
     add_arguments=_add_arguments,
     run=run,
-    threads=None,
+    check=_check,
+    inputs=_inputs,
+    outputs=_outputs,
 )
