@@ -120,7 +120,7 @@ _REAL_TILE = None
 
 
 def segment_tile_firing(*a, **k):
-    """tiles._pass1_task (a tile job) that fires first (a module-level function: pickled by name)."""
+    """tiles.pass1.tile_task (a tile job) that fires first (a module-level function: pickled by name)."""
     mark = os.environ.get("OVERSEG_FAULT_MARK")
     if ACTION == "sigkill" and mark:
         try:
@@ -134,10 +134,10 @@ def segment_tile_firing(*a, **k):
 
 def _patch_tile() -> None:
     global _REAL_TILE
-    from overseg import tiles
+    from overseg.tiles import pass1
 
-    _REAL_TILE = tiles._pass1_task
-    tiles._pass1_task = segment_tile_firing
+    _REAL_TILE = pass1.tile_task
+    pass1.tile_task = segment_tile_firing
 
 
 PATCHES = {"read": _patch_read, "cluster": _patch_cluster, "write": _patch_write, "tile": _patch_tile}

@@ -18,13 +18,22 @@ COUNTS = [600, 150, 40]
 # no height column: the local ground estimate looks 25 m around, beyond any halo, so only its
 # column may differ between a tile and the whole scan
 CFG = SegmentConfig().replace(weights={"height": 0.0})
-KW = {"tile_size": TILE, "halo": HALO, "voxel_size": VOXEL, "model": None, "config": CFG, "scheduler": "serial"}
+KW = {
+    "tile_size": TILE,
+    "halo": HALO,
+    "voxel_size": VOXEL,
+    "model": None,
+    "config": CFG,
+    "scheduler": "serial",
+}
 
 
 @pytest.fixture(scope="module")
 def scene():
     """A 40 m x 40 m urban scene (four 20 m tiles), at UTM-like coordinates."""
-    return synthetic.generate_scene("urban", n_points=30_000, seed=5, extent=(500000.0, 5000000.0, 500040.0, 5000040.0))
+    return synthetic.generate_scene(
+        "urban", n_points=30_000, seed=5, extent=(500000.0, 5000000.0, 500040.0, 5000040.0)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +65,10 @@ def region_graph_ref(grid, edges, vlab):
     pairs, bnd = np.unique(key, axis=0, return_counts=True)
     s = int(vlab.max()) + 1
     w = np.bincount(vlab, weights=grid.counts, minlength=s)
-    cen = np.stack([np.bincount(vlab, weights=grid.counts * grid.means[:, c], minlength=s) for c in range(3)], axis=1)
+    cen = np.stack(
+        [np.bincount(vlab, weights=grid.counts * grid.means[:, c], minlength=s) for c in range(3)],
+        axis=1,
+    )
     return pairs, bnd.astype(float), w, cen / w[:, None]
 
 
@@ -118,11 +130,21 @@ def test_region_graph_equals_the_untiled_reference(scene, monkeypatch):
     t = np.floor(scene.xyz[:, :2] / TILE).astype(np.int64)
     iy, ix = min(zip(t[:, 1].tolist(), t[:, 0].tolist()))  # the frame: the corner of the first tile
     origin = np.array([ix * TILE, iy * TILE, 0.0])
-    np.testing.assert_allclose(rg.features[:, :3], (cen - origin) * CFG.weights.xyz / scale, atol=1e-9)
+    np.testing.assert_allclose(
+        rg.features[:, :3], (cen - origin) * CFG.weights.xyz / scale, atol=1e-9
+    )
     # the other columns: region means of the descriptors of the whole scan
     vd = voxel_descriptors(scene.xyz, None, voxel_size=VOXEL, model=None, config=CFG, threads=1)
-    ref = np.stack([np.bincount(vlab, weights=grid.counts * vd.descriptors[:, c], minlength=len(w))
-                    for c in range(vd.descriptors.shape[1])], axis=1) / w[:, None]  # fmt: skip
+    ref = (
+        np.stack(
+            [
+                np.bincount(vlab, weights=grid.counts * vd.descriptors[:, c], minlength=len(w))
+                for c in range(vd.descriptors.shape[1])
+            ],
+            axis=1,
+        )
+        / w[:, None]
+    )
     np.testing.assert_allclose(rg.features[:, 3:], ref[:, 3:], atol=1e-4)
 
 
@@ -131,15 +153,32 @@ def test_graph_equals_the_untiled_graph_and_crosses_borders(scene, tiled):
     assert [g.n_superpoints for g in graphs] == [int(lab.max()) + 1 for lab in levels]
     grid, edges, vlab = voxel_graph(scene.xyz, levels[0])
     parents = [g.parent for g in graphs[:-1]]
-    ref = superpoint_graphs(scene.xyz, vlab, edges, node_of_point=grid.inverse, node_xyz=grid.means, parents=parents,
-                            labels=scene.labels)  # fmt: skip
+    ref = superpoint_graphs(
+        scene.xyz,
+        vlab,
+        edges,
+        node_of_point=grid.inverse,
+        node_xyz=grid.means,
+        parents=parents,
+        labels=scene.labels,
+    )
     for g, r in zip(graphs, ref):
         np.testing.assert_array_equal(g.edge_index, r.edge_index)
         np.testing.assert_array_equal(g.boundary_size, r.boundary_size)
         np.testing.assert_array_equal(g.size, r.size)
         np.testing.assert_array_equal(g.majority_label, r.majority_label)
-        for name in ("centroid", "extent", "eigenvalues", "offset_mean", "offset_std", "centroid_offset", "size_ratio"):
-            np.testing.assert_allclose(getattr(g, name), getattr(r, name), rtol=1e-7, atol=1e-7, err_msg=name)
+        for name in (
+            "centroid",
+            "extent",
+            "eigenvalues",
+            "offset_mean",
+            "offset_std",
+            "centroid_offset",
+            "size_ratio",
+        ):
+            np.testing.assert_allclose(
+                getattr(g, name), getattr(r, name), rtol=1e-7, atol=1e-7, err_msg=name
+            )
         # symmetric, only between adjacent superpoints, edges across tile borders present
         src, dst = g.edge_index
         fwd = set(zip(src.tolist(), dst.tolist()))
@@ -153,7 +192,9 @@ def test_a_coarse_superpoint_spans_tile_borders():
     """A flat ground plane cut into four tiles: at 4 superpoints, some must cross a border."""
     rng = np.random.default_rng(0)
     n = 20_000
-    xyz = np.column_stack([rng.uniform(0, 40, n), rng.uniform(0, 40, n), rng.normal(0, 0.01, n)]) + [300000.0, 0.0, 10.0]
+    xyz = np.column_stack(
+        [rng.uniform(0, 40, n), rng.uniform(0, 40, n), rng.normal(0, 0.01, n)]
+    ) + [300000.0, 0.0, 10.0]
     levels = segment_tiles(xyz, [400, 40, 4], **KW)
     tk = tile_key(xyz)
     coarse = levels[-1]
@@ -166,7 +207,9 @@ def test_a_coarse_superpoint_spans_tile_borders():
 
 def test_serial_and_process_pool_give_identical_ids(scene, tiled):
     kw = dict(KW, scheduler="processes", workers=2)
-    levels, graphs = segment_tiles(scene.xyz, COUNTS, return_graphs=True, graph_labels=scene.labels, **kw)
+    levels, graphs = segment_tiles(
+        scene.xyz, COUNTS, return_graphs=True, graph_labels=scene.labels, **kw
+    )
     for a, b in zip(levels, tiled[0]):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(graphs[1].edge_index, tiled[1][1].edge_index)
@@ -184,9 +227,27 @@ def test_streamed_files_through_the_cli(scene, tmp_path, capsys):
     for i, t in enumerate(np.unique(tk)):
         io.write(folder / f"t{i}.las", cloud.subset(np.flatnonzero(tk == t)))
     out, gpath = tmp_path / "out", tmp_path / "graph.npz"
-    argv = ["segment", str(folder), "-o", str(out), "--tile-size", str(TILE), "--halo", str(HALO), "--voxel-size",
-            str(VOXEL), "--model", "none", "--n-superpoints", ",".join(map(str, COUNTS)), "--graph", str(gpath),
-            "--scheduler", "serial", "-q"]  # fmt: skip
+    argv = [
+        "segment",
+        str(folder),
+        "-o",
+        str(out),
+        "--tile-size",
+        str(TILE),
+        "--halo",
+        str(HALO),
+        "--voxel-size",
+        str(VOXEL),
+        "--model",
+        "none",
+        "--n-superpoints",
+        ",".join(map(str, COUNTS)),
+        "--graph",
+        str(gpath),
+        "--scheduler",
+        "serial",
+        "-q",
+    ]
     assert main(argv) == 0
     assert "nested" in capsys.readouterr().out
     files = sorted(out.glob("*.las"))
@@ -202,9 +263,14 @@ def test_streamed_files_through_the_cli(scene, tmp_path, capsys):
     assert n == len(scene.xyz)
     lab = [np.concatenate(cols[f"superpoint_{lvl}"]) for lvl in range(3)]
     for lvl in range(3):
-        np.testing.assert_array_equal(np.unique(lab[lvl]), np.arange(lab[lvl].max() + 1))  # one id space over the files
+        np.testing.assert_array_equal(
+            np.unique(lab[lvl]), np.arange(lab[lvl].max() + 1)
+        )  # one id space over the files
     for lvl in (1, 2):
-        assert len(np.unique(np.stack([lab[lvl - 1], lab[lvl]], axis=1), axis=0)) == lab[lvl - 1].max() + 1
+        assert (
+            len(np.unique(np.stack([lab[lvl - 1], lab[lvl]], axis=1), axis=0))
+            == lab[lvl - 1].max() + 1
+        )
     graphs = load_graphs(gpath)
     assert [g.n_superpoints for g in graphs] == [int(x.max()) + 1 for x in lab]
     assert graphs[0].size.sum() == n and graphs[0].majority_label is not None
@@ -219,17 +285,42 @@ def test_in_memory_tiled_cli_run_with_graph(scene, tmp_path):
 
     src, out, gpath = tmp_path / "scan.npz", tmp_path / "out.npz", tmp_path / "g.npz"
     io.write(src, io.PointCloud(scene.xyz, {"intensity": scene.attributes["intensity"]}))
-    assert main(["segment", str(src), "-o", str(out), "--tile-size", str(TILE), "--halo", str(HALO), "--voxel-size",
-                 str(VOXEL), "--model", "none", "--n-superpoints", "600,150", "--graph", str(gpath), "--scheduler",
-                 "serial", "-q"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "segment",
+                str(src),
+                "-o",
+                str(out),
+                "--tile-size",
+                str(TILE),
+                "--halo",
+                str(HALO),
+                "--voxel-size",
+                str(VOXEL),
+                "--model",
+                "none",
+                "--n-superpoints",
+                "600,150",
+                "--graph",
+                str(gpath),
+                "--scheduler",
+                "serial",
+                "-q",
+            ]
+        )
+        == 0
+    )
     back = io.read(out)
     graphs = load_graphs(gpath)
-    assert [g.n_superpoints for g in graphs] == [int(back.attributes[f"superpoint_{lvl}"].max()) + 1 for lvl in (0, 1)]
+    assert [g.n_superpoints for g in graphs] == [
+        int(back.attributes[f"superpoint_{lvl}"].max()) + 1 for lvl in (0, 1)
+    ]
     assert graphs[0].attribute_names == ("intensity",)
 
 
 def test_streamed_resume_reuses_level_results(scene, tmp_path, monkeypatch):
-    from overseg import tiles
+    from overseg.tiles import levels
 
     src = tmp_path / "scan.las"
     io.write(src, io.PointCloud(scene.xyz, {}))
@@ -237,12 +328,14 @@ def test_streamed_resume_reuses_level_results(scene, tmp_path, monkeypatch):
     first = segment_files(src, tmp_path / "a", COUNTS, keep_state=True, **kw)
     (tmp_path / "a" / "scan.las").unlink()
     calls = []
-    real = tiles._levels_task
-    monkeypatch.setattr(tiles, "_levels_task", lambda *a: calls.append(a) or real(*a))
+    real = levels.levels_task
+    monkeypatch.setattr(levels, "levels_task", lambda *a: calls.append(a) or real(*a))
     again = segment_files(src, tmp_path / "a", COUNTS, keep_state=True, **kw)
     assert not calls and again.level_superpoints == first.level_superpoints
     a = laspy_ids(tmp_path / "a" / "scan.las")
-    mem = segment_tiles(io.read(src).xyz, COUNTS, **kw)  # the coordinates as stored (LAS scales them)
+    mem = segment_tiles(
+        io.read(src).xyz, COUNTS, **kw
+    )  # the coordinates as stored (LAS scales them)
     for lvl in range(3):
         np.testing.assert_array_equal(a[lvl], mem[lvl])
 
@@ -278,6 +371,9 @@ def test_quality_close_to_untiled(scene):
     for lvl in (1, 2):
         u = evaluate_partition(scene.xyz, scene.labels, untiled[lvl], sampled=s)
         t = evaluate_partition(scene.xyz, scene.labels, tiled[lvl], sampled=s)
-        print(f"level {lvl}: untiled OOA/BR/BP {u['ooa']:.1f}/{u['br']:.1f}/{u['bp']:.1f} ({u['n_superpoints']}), "
-              f"tiled {t['ooa']:.1f}/{t['br']:.1f}/{t['bp']:.1f} ({t['n_superpoints']})")
+        print(
+            f"level {lvl}: untiled OOA/BR/BP {u['ooa']:.1f}/{u['br']:.1f}/{u['bp']:.1f} "
+            f"({u['n_superpoints']}), "
+            f"tiled {t['ooa']:.1f}/{t['br']:.1f}/{t['bp']:.1f} ({t['n_superpoints']})"
+        )
         assert t["ooa"] > u["ooa"] - 10.0

@@ -42,7 +42,13 @@ def sum_array(a):
 @pytest.mark.parametrize("scheduler", ["serial", "processes"])
 def test_results_in_task_order(scheduler):
     done = []
-    out = run_tasks(square, [(i,) for i in range(7)], scheduler=scheduler, workers=2, on_done=lambda i, v: done.append(i))
+    out = run_tasks(
+        square,
+        [(i,) for i in range(7)],
+        scheduler=scheduler,
+        workers=2,
+        on_done=lambda i, v: done.append(i),
+    )
     assert out == [i * i for i in range(7)]
     assert sorted(done) == list(range(7))
     assert run_tasks(square, [], scheduler=scheduler) == []
@@ -51,7 +57,13 @@ def test_results_in_task_order(scheduler):
 
 @pytest.mark.parametrize("scheduler", ["serial", "processes"])
 def test_failed_task_is_retried(tmp_path, scheduler):
-    out = run_tasks(flaky, [(str(tmp_path / f"m{i}"), i) for i in range(3)], scheduler=scheduler, workers=2, retries=1)
+    out = run_tasks(
+        flaky,
+        [(str(tmp_path / f"m{i}"), i) for i in range(3)],
+        scheduler=scheduler,
+        workers=2,
+        retries=1,
+    )
     assert out == [1, 2, 3]
     for p in tmp_path.iterdir():
         p.unlink()
@@ -64,7 +76,12 @@ def test_lost_pool_worker_is_replaced(tmp_path):
     for i in (0, 2, 3):
         (tmp_path / f"m{i}").touch()
     tasks = [(str(tmp_path / f"m{i}"), i) for i in range(4)]
-    assert run_tasks(die_once, tasks, scheduler="processes", workers=2, retries=1) == [0, -1, -2, -3]
+    assert run_tasks(die_once, tasks, scheduler="processes", workers=2, retries=1) == [
+        0,
+        -1,
+        -2,
+        -3,
+    ]
 
 
 def test_input_errors_are_not_retried_and_can_be_returned(tmp_path):
@@ -114,7 +131,9 @@ def test_unreachable_scheduler_is_an_input_error(monkeypatch):
 
 def test_dask_local_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
         with distributed.Client(cluster) as client:
             assert run_tasks(square, [(i,) for i in range(5)], scheduler=client) == [0, 1, 4, 9, 16]
             assert run_tasks(flaky, [(str(tmp_path / "m"), 1)], scheduler=client, retries=1) == [2]
@@ -137,8 +156,71 @@ def test_interrupt_shuts_the_pool_down():
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run_tasks(slow_square, [(i,) for i in range(8)], scheduler="processes", workers=2, on_done=stop)
+        run_tasks(
+            slow_square, [(i,) for i in range(8)], scheduler="processes", workers=2, on_done=stop
+        )
     deadline = time.monotonic() + 10.0  # terminated workers exit asynchronously
     while [p for p in mp.active_children() if p.is_alive()] and time.monotonic() < deadline:
         time.sleep(0.05)
     assert [p for p in mp.active_children() if p.is_alive()] == []  # no worker left behind
+
+
+_DRIVER = '''
+import os, sys, time
+from overseg.executors import run_tasks
+
+
+def hold(folder, i):
+    open(os.path.join(folder, f"worker{i}.{os.getpid()}"), "w").close()
+    time.sleep(120)
+    return i
+
+
+if __name__ == "__main__":
+    run_tasks(hold, [(sys.argv[1], i) for i in range(2)], scheduler="processes", workers=2)
+'''
+
+
+def _gone(pid: int) -> bool:
+    import psutil
+
+    try:
+        return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
+def test_pool_workers_exit_when_the_driver_is_killed(tmp_path):
+    """Issue 23 defect 8: after SIGKILL of the driver, its pool workers (and the
+    multiprocessing resource tracker) notice and exit within seconds instead of running on
+    as orphans."""
+    import signal
+    import subprocess
+
+    psutil = pytest.importorskip("psutil")
+    from conftest import subprocess_env
+
+    script = tmp_path / "driver.py"
+    script.write_text(_DRIVER)
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)], env=subprocess_env(),
+                            cwd=tmp_path, start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.time() + 90
+        while len(list(tmp_path.glob("worker*"))) < 2:
+            assert time.time() < deadline and proc.poll() is None, "the workers did not start"
+            time.sleep(0.2)
+        workers = [int(p.name.split(".")[1]) for p in tmp_path.glob("worker*")]
+        children = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
+        assert set(workers) <= set(children)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.time() + 10
+        while not all(_gone(p) for p in children) and time.time() < deadline:
+            time.sleep(0.2)
+        left = [p for p in children if not _gone(p)]
+        assert not left, f"processes left running after the driver was killed: {left}"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever is left of the test's session
+        except (ProcessLookupError, PermissionError):
+            pass

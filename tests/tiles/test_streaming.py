@@ -65,7 +65,16 @@ def read_all(paths):
 def test_one_tile_streamed_equals_in_memory(scene_file, tmp_path):
     """The acceptance check: a file smaller than one tile gives the ids of the untiled run."""
     out = tmp_path / "out.laz"
-    rep = segment_files(scene_file, out, 300, tile_size=1000.0, halo=HALO, scheduler="serial", chunk_size=20000, **KW)
+    rep = segment_files(
+        scene_file,
+        out,
+        300,
+        tile_size=1000.0,
+        halo=HALO,
+        scheduler="serial",
+        chunk_size=20000,
+        **KW,
+    )
     assert rep.ok and rep.n_tiles == 1 and rep.n_windows == 0
     src = io.read(scene_file)
     got = io.read(out)
@@ -77,51 +86,86 @@ def test_one_tile_streamed_equals_in_memory(scene_file, tmp_path):
     # the scratch state is gone after a complete run, only the manifest stays
     assert sorted(os.listdir(tmp_path / STATE_DIR / "out.laz")) == ["manifest.json"]
     # a re-run with the same settings has nothing to do
-    again = segment_files(scene_file, out, 300, tile_size=1000.0, halo=HALO, scheduler="serial", **KW)
+    again = segment_files(
+        scene_file, out, 300, tile_size=1000.0, halo=HALO, scheduler="serial", **KW
+    )
     assert again.skipped and again.n_superpoints == rep.n_superpoints
 
 
 def test_folder_is_one_scan(tile_folder, tmp_path):
     """Four adjacent tile files give the ids of the in-memory tiled run on their union."""
-    rep = segment_files(tile_folder, tmp_path / "out", 400, tile_size=TILE, halo=HALO, scheduler="serial",
-                        features=("intensity",), chunk_size=7000, **KW)
+    rep = segment_files(
+        tile_folder,
+        tmp_path / "out",
+        400,
+        tile_size=TILE,
+        halo=HALO,
+        scheduler="serial",
+        features=("intensity",),
+        chunk_size=7000,
+        **KW,
+    )
     names = sorted(os.listdir(tile_folder))
     src, xyz = read_all([tile_folder / n for n in names])
-    assert rep.ok and rep.n_tiles == len(plan_tiles(xyz, TILE, HALO, voxel_size=VOXEL)) and len(rep.outputs) == 4
+    assert (
+        rep.ok
+        and rep.n_tiles == len(plan_tiles(xyz, TILE, HALO, voxel_size=VOXEL))
+        and len(rep.outputs) == 4
+    )
     outs = [io.read(tmp_path / "out" / n) for n in names]
     ids = np.concatenate([o.attributes["superpoint"].astype(np.int64) for o in outs])
     inten = np.concatenate([c.attributes["intensity"] for c in src]).astype(np.float64)
-    expect = segment_tiles(xyz, 400, tile_size=TILE, halo=HALO, scheduler="serial", features=inten, **KW)
+    expect = segment_tiles(
+        xyz, 400, tile_size=TILE, halo=HALO, scheduler="serial", features=inten, **KW
+    )
     np.testing.assert_array_equal(ids, expect)
     assert rep.n_superpoints == ids.max() + 1
     np.testing.assert_array_equal(np.unique(ids), np.arange(ids.max() + 1))  # unique over all files
-    crossing = [np.isin(outs[0].attributes["superpoint"], o.attributes["superpoint"]).any() for o in outs[1:]]
+    crossing = [
+        np.isin(outs[0].attributes["superpoint"], o.attributes["superpoint"]).any()
+        for o in outs[1:]
+    ]
     assert any(crossing)  # superpoints continue into the neighbouring files
     for c, o in zip(src, outs):
         np.testing.assert_array_equal(o.xyz, c.xyz)
-        np.testing.assert_array_equal(o.attributes["classification"], c.attributes["classification"])
+        np.testing.assert_array_equal(
+            o.attributes["classification"], c.attributes["classification"]
+        )
 
 
 def test_resume_skips_finished_tiles(tile_folder, tmp_path, monkeypatch):
-    import overseg.tiles as tiles
+    from overseg.tiles import pass1, seams
 
     def broken(*args):
         raise RuntimeError("window failed")
 
-    monkeypatch.setattr(tiles, "_pass2_task", broken)
+    monkeypatch.setattr(seams, "window_task", broken)
     with pytest.raises(RuntimeError, match="window failed"):
-        segment_files(tile_folder, tmp_path / "out", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW)
+        segment_files(
+            tile_folder, tmp_path / "out", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW
+        )
     results = tmp_path / "out" / STATE_DIR / "scan" / "results"
     first = {p.name: p.stat().st_mtime_ns for p in results.iterdir()}
     assert len(first) >= 4 and not any(p.suffix == ".laz" for p in (tmp_path / "out").iterdir())
     monkeypatch.undo()
     calls = []
-    real = tiles._pass1_task
-    monkeypatch.setattr(tiles, "_pass1_task", lambda *a: calls.append(a) or real(*a))
-    rep = segment_files(tile_folder, tmp_path / "out", 400, tile_size=TILE, halo=HALO, scheduler="serial", keep_state=True, **KW)
+    real = pass1.tile_task
+    monkeypatch.setattr(pass1, "tile_task", lambda *a: calls.append(a) or real(*a))
+    rep = segment_files(
+        tile_folder,
+        tmp_path / "out",
+        400,
+        tile_size=TILE,
+        halo=HALO,
+        scheduler="serial",
+        keep_state=True,
+        **KW,
+    )
     assert rep.ok and calls == []  # no tile redone
     assert all(results.joinpath(n).stat().st_mtime_ns == t for n, t in first.items())
-    fresh = segment_files(tile_folder, tmp_path / "fresh", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW)
+    fresh = segment_files(
+        tile_folder, tmp_path / "fresh", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW
+    )
     for n in rep.outputs.values():
         a = io.read(n).attributes["superpoint"]
         b = io.read(tmp_path / "fresh" / os.path.basename(n)).attributes["superpoint"]
@@ -137,9 +181,20 @@ def test_bad_files_are_reported_and_the_others_finish(tile_folder, tmp_path):
     good = (tile_folder / sorted(os.listdir(tile_folder))[3]).read_bytes()
     (folder / "t_9_truncated.las").write_bytes(good[: len(good) // 2])
     (folder / "t_9_garbage.laz").write_bytes(b"not a las file at all" * 20)
-    rep = segment_files([folder, tmp_path / "missing.las"], tmp_path / "out", 300, tile_size=TILE, halo=HALO,
-                        scheduler="serial", **KW)
-    assert set(map(os.path.basename, rep.errors)) == {"t_9_truncated.las", "t_9_garbage.laz", "missing.las"}
+    rep = segment_files(
+        [folder, tmp_path / "missing.las"],
+        tmp_path / "out",
+        300,
+        tile_size=TILE,
+        halo=HALO,
+        scheduler="serial",
+        **KW,
+    )
+    assert set(map(os.path.basename, rep.errors)) == {
+        "t_9_truncated.las",
+        "t_9_garbage.laz",
+        "missing.las",
+    }
     assert "truncated" in rep.errors[str(folder / "t_9_truncated.las")]
     assert "no such file" in rep.errors[str(tmp_path / "missing.las")]
     assert len(rep.outputs) == 3
@@ -154,7 +209,9 @@ def test_failed_output_leaves_no_file(scene_file, tmp_path, monkeypatch):
         raise InputError("disk full")
 
     monkeypatch.setattr(io.LasWriter, "write", fail)
-    rep = segment_files(scene_file, tmp_path / "o.laz", 100, tile_size=1000.0, halo=HALO, scheduler="serial", **KW)
+    rep = segment_files(
+        scene_file, tmp_path / "o.laz", 100, tile_size=1000.0, halo=HALO, scheduler="serial", **KW
+    )
     assert "disk full" in rep.errors[str(scene_file)]
     assert not (tmp_path / "o.laz").exists()
     assert not [n for n in os.listdir(tmp_path) if n.endswith(".partial")]
@@ -167,7 +224,9 @@ def test_bad_arguments(scene_file, tmp_path):
         segment_files(scene_file, tmp_path / "o", scheduler="bogus", **KW)
     with pytest.raises(InputError, match="chunk_size"):
         segment_files(scene_file, tmp_path / "o", chunk_size=0, **KW)
-    rep = segment_files(scene_file, tmp_path / "o", features=("nonexistent",), scheduler="serial", **KW)
+    rep = segment_files(
+        scene_file, tmp_path / "o", features=("nonexistent",), scheduler="serial", **KW
+    )
     assert "nonexistent" in rep.errors[str(scene_file)] and not rep.outputs
 
 
@@ -177,7 +236,9 @@ def test_copc_spatial_queries(shared_data, tmp_path):
     if not src_path.exists():
         pytest.skip("lone-star.copc.laz absent")
     pytest.importorskip("lazrs")
-    rep = segment_files(src_path, tmp_path / "out", 2000, tile_size=12.0, halo=1.0, scheduler="serial", **KW)
+    rep = segment_files(
+        src_path, tmp_path / "out", 2000, tile_size=12.0, halo=1.0, scheduler="serial", **KW
+    )
     assert rep.ok and rep.n_tiles >= 6
     out = io.read(tmp_path / "out" / "lone-star.laz")
     src = io.read(src_path)
@@ -189,8 +250,12 @@ def test_copc_spatial_queries(shared_data, tmp_path):
 def test_dask_worker_killed_mid_job(tile_folder, tmp_path):
     """Two worker processes, one killed while tiles run: the job completes, no point lost."""
     distributed = pytest.importorskip("distributed")
-    expect_rep = segment_files(tile_folder, tmp_path / "serial", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    expect_rep = segment_files(
+        tile_folder, tmp_path / "serial", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW
+    )
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         with distributed.Client(cluster) as client:
             client.wait_for_workers(2)
             pids = list(client.run(os.getpid).values())
@@ -207,7 +272,15 @@ def test_dask_worker_killed_mid_job(tile_folder, tmp_path):
 
             t = threading.Thread(target=killer)
             t.start()
-            rep = segment_files(tile_folder, tmp_path / "dask", 400, tile_size=TILE, halo=HALO, scheduler=client, **KW)
+            rep = segment_files(
+                tile_folder,
+                tmp_path / "dask",
+                400,
+                tile_size=TILE,
+                halo=HALO,
+                scheduler=client,
+                **KW,
+            )
             t.join()
     assert killed and rep.ok
     for n in sorted(os.listdir(tile_folder)):
@@ -226,22 +299,49 @@ def test_cli_folder_command(tile_folder, tmp_path, capsys):
     for n in os.listdir(tile_folder):
         (folder / n).write_bytes((tile_folder / n).read_bytes())
     (folder / "zz_bad.laz").write_bytes(b"garbage" * 100)
-    argv = ["segment", str(folder), "-o", str(tmp_path / "out"), "--tile-size", "30", "--halo", "4", "--model", "none",
-            "--voxel-size", "0.2", "--n-superpoints", "400", "--scheduler", "serial", "--features", "none", "-q"]
+    argv = [
+        "segment",
+        str(folder),
+        "-o",
+        str(tmp_path / "out"),
+        "--tile-size",
+        "30",
+        "--halo",
+        "4",
+        "--model",
+        "none",
+        "--voxel-size",
+        "0.2",
+        "--n-superpoints",
+        "400",
+        "--scheduler",
+        "serial",
+        "--features",
+        "none",
+        "-q",
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "zz_bad.laz" in err and err.count("error:") == 1
-    assert sorted(n for n in os.listdir(tmp_path / "out") if not n.startswith(".")) == sorted(os.listdir(tile_folder))
+    assert sorted(n for n in os.listdir(tmp_path / "out") if not n.startswith(".")) == sorted(
+        os.listdir(tile_folder)
+    )
     (folder / "zz_bad.laz").unlink()
     assert main(argv) == 0
     assert "already done" in capsys.readouterr().out
-    rep = segment_files(tile_folder, tmp_path / "api", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW)
+    rep = segment_files(
+        tile_folder, tmp_path / "api", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW
+    )
     for n in os.listdir(tile_folder):
-        np.testing.assert_array_equal(io.read(tmp_path / "out" / n).attributes["superpoint"],
-                                      io.read(tmp_path / "api" / n).attributes["superpoint"])
+        np.testing.assert_array_equal(
+            io.read(tmp_path / "out" / n).attributes["superpoint"],
+            io.read(tmp_path / "api" / n).attributes["superpoint"],
+        )
     assert rep.ok
     one = str(tile_folder / sorted(os.listdir(tile_folder))[0])
-    assert main(["segment", one, "-o", str(tmp_path / "x.las"), "--fresh"]) == 2  # --fresh needs a streamed run
+    assert (
+        main(["segment", one, "-o", str(tmp_path / "x.las"), "--fresh"]) == 2
+    )  # --fresh needs a streamed run
 
 
 def test_copc_levels_and_graph_carry_majority_labels(shared_data, tmp_path, monkeypatch):
@@ -253,19 +353,38 @@ def test_copc_levels_and_graph_carry_majority_labels(shared_data, tmp_path, monk
     if not src_path.exists():
         pytest.skip("lone-star.copc.laz absent")
     pytest.importorskip("lazrs")
-    import overseg.tiles as tiles_mod
     from overseg.graph import load_graphs
+    from overseg.tiles import lasfiles
 
-    monkeypatch.setattr(tiles_mod, "_chunk_labels",
-                        lambda pts, header: (np.asarray(pts["intensity"]).astype(np.int64) // 64) % 4)
+    monkeypatch.setattr(
+        lasfiles,
+        "chunk_labels",
+        lambda pts, header: (np.asarray(pts["intensity"]).astype(np.int64) // 64) % 4,
+    )
     src = io.read(src_path)
     plain = tmp_path / "plain.laz"
     io.write(plain, src)
     counts = [2000, 400]
-    a = segment_files(src_path, tmp_path / "copc", counts, tile_size=12.0, halo=1.0, scheduler="serial",
-                      graph=tmp_path / "copc.npz", **KW)
-    b = segment_files(plain, tmp_path / "plain", counts, tile_size=12.0, halo=1.0, scheduler="serial",
-                      graph=tmp_path / "plain.npz", **KW)
+    a = segment_files(
+        src_path,
+        tmp_path / "copc",
+        counts,
+        tile_size=12.0,
+        halo=1.0,
+        scheduler="serial",
+        graph=tmp_path / "copc.npz",
+        **KW,
+    )
+    b = segment_files(
+        plain,
+        tmp_path / "plain",
+        counts,
+        tile_size=12.0,
+        halo=1.0,
+        scheduler="serial",
+        graph=tmp_path / "plain.npz",
+        **KW,
+    )
     assert a.ok and b.ok
     ga, gb = load_graphs(tmp_path / "copc.npz"), load_graphs(tmp_path / "plain.npz")
     assert len(ga) == len(gb) == 2

@@ -42,7 +42,9 @@ def test_plan_covers_every_point_once(big_scene):
 
 def check_ids(xyz, labels):
     assert labels.shape == (len(xyz),) and labels.dtype == np.int64
-    np.testing.assert_array_equal(np.unique(labels), np.arange(labels.max() + 1))  # every point one id, no gaps
+    np.testing.assert_array_equal(
+        np.unique(labels), np.arange(labels.max() + 1)
+    )  # every point one id, no gaps
 
 
 def crossing_share(xyz, labels):
@@ -89,7 +91,9 @@ def test_dask_local_cluster_matches_untiled_interiors(big_scene):
     reg = {"regularization": REGULARIZATION, "model": None}
     untiled = segment(big_scene, **reg)
     serial = segment_tiles(big_scene, tile_size=TILE, halo=HALO, scheduler="serial", **reg)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
+    ) as cluster:
         with distributed.Client(cluster) as client:
             tiled = segment_tiles(big_scene, tile_size=TILE, halo=HALO, scheduler=client, **reg)
     np.testing.assert_array_equal(tiled, serial)  # executor-independent numbering
@@ -98,7 +102,9 @@ def test_dask_local_cluster_matches_untiled_interiors(big_scene):
     share, n_cand = interior_agreement(big_scene, untiled, tiled, margin=HALO)
     assert n_cand >= 20
     assert share >= 0.9, (share, n_cand)
-    cut = segment_tiles(big_scene, tile_size=TILE, halo=HALO, scheduler="serial", stitch=False, **reg)
+    cut = segment_tiles(
+        big_scene, tile_size=TILE, halo=HALO, scheduler="serial", stitch=False, **reg
+    )
     check_cut(big_scene, cut)
     share, _ = interior_agreement(big_scene, untiled, cut, margin=HALO)
     assert share >= 0.9
@@ -109,30 +115,42 @@ def test_seam_pass_lets_superpoints_cross_borders(big_scene):
     reg = {"model": None}
     untiled = segment(big_scene, 300, **reg)
     stitched = segment_tiles(big_scene, 300, tile_size=TILE, halo=HALO, scheduler="serial", **reg)
-    cut = segment_tiles(big_scene, 300, tile_size=TILE, halo=HALO, scheduler="serial", stitch=False, **reg)
+    cut = segment_tiles(
+        big_scene, 300, tile_size=TILE, halo=HALO, scheduler="serial", stitch=False, **reg
+    )
     check_ids(big_scene, stitched)
-    u, s, c = crossing_share(big_scene, untiled), crossing_share(big_scene, stitched), crossing_share(big_scene, cut)
+    u, s, c = (
+        crossing_share(big_scene, untiled),
+        crossing_share(big_scene, stitched),
+        crossing_share(big_scene, cut),
+    )
     assert c == 0.0 and u > 0.03
     assert s >= 0.7 * u, (u, s)
     assert 270 <= stitched.max() + 1 <= 345
 
 
 def test_count_target_is_shared_between_tiles(big_scene):
-    labels = segment_tiles(big_scene, 200, tile_size=TILE, halo=HALO, scheduler="serial", model=None)
+    labels = segment_tiles(
+        big_scene, 200, tile_size=TILE, halo=HALO, scheduler="serial", model=None
+    )
     check_ids(big_scene, labels)
     assert 180 <= labels.max() + 1 <= 230
 
 
 @pytest.mark.slow
 def test_process_pool(big_scene):
-    a = segment_tiles(big_scene, 200, tile_size=TILE, halo=HALO, scheduler="processes", workers=2, model=None)
+    a = segment_tiles(
+        big_scene, 200, tile_size=TILE, halo=HALO, scheduler="processes", workers=2, model=None
+    )
     b = segment_tiles(big_scene, 200, tile_size=TILE, halo=HALO, scheduler="serial", model=None)
     np.testing.assert_array_equal(a, b)
 
 
 def test_features_and_edge_cases(big_scene):
     f = big_scene[:, 2] * 3.0
-    lab = segment_tiles(np.c_[big_scene, f], 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None)
+    lab = segment_tiles(
+        np.c_[big_scene, f], 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None
+    )
     check_ids(big_scene, lab)
     assert segment_tiles(np.zeros((0, 3)), scheduler="serial", model=None).shape == (0,)
     with pytest.raises(InputError, match="points"):
@@ -148,6 +166,8 @@ def test_tiles_share_one_automatic_voxel_size(big_scene):
 
     v = choose_voxel_size(big_scene)
     auto = segment_tiles(big_scene, 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None)
-    fixed = segment_tiles(big_scene, 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None, voxel_size=v)
+    fixed = segment_tiles(
+        big_scene, 100, tile_size=TILE, halo=HALO, scheduler="serial", model=None, voxel_size=v
+    )
     np.testing.assert_array_equal(auto, fixed)
     assert plan_tiles(big_scene, TILE, HALO) == plan_tiles(big_scene, TILE, HALO, voxel_size=v)
