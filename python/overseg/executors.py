@@ -31,6 +31,8 @@ from __future__ import annotations
 import os
 import re
 import signal
+import threading
+import time
 import uuid
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -40,7 +42,15 @@ from typing import Any
 
 from .errors import InputError
 
-__all__ = ["ExecutorDefaults", "DEFAULTS", "TaskFailure", "Scatter", "run_tasks", "check_scheduler", "default_workers"]
+__all__ = [
+    "ExecutorDefaults",
+    "DEFAULTS",
+    "TaskFailure",
+    "Scatter",
+    "run_tasks",
+    "check_scheduler",
+    "default_workers",
+]
 
 
 @dataclass(frozen=True)
@@ -64,7 +74,9 @@ class ExecutorDefaults:
 
 DEFAULTS = ExecutorDefaults()
 
-_ADDRESS = re.compile(r"^((tcp|tls|inproc|ucx|ws|wss)://)?[A-Za-z0-9_.\-\[\]:]+:\d+(/.*)?$|^inproc://\S+$")
+_ADDRESS = re.compile(
+    r"^((tcp|tls|inproc|ucx|ws|wss)://)?[A-Za-z0-9_.\-\[\]:]+:\d+(/.*)?$|^inproc://\S+$"
+)
 
 
 @dataclass
@@ -129,7 +141,8 @@ def _import_distributed():
         import distributed
     except ImportError as exc:
         raise InputError(
-            f"scheduler: Dask is not installed ({exc}); install it with pip install \"overseg[dask]\" "
+            f"scheduler: Dask is not installed ({exc}); "
+            'install it with pip install "overseg[dask]" '
             "or use scheduler='processes'"
         ) from None
     return distributed
@@ -143,8 +156,28 @@ def _unwrap(args: Sequence[Any]) -> tuple:
     return tuple(a.value if isinstance(a, Scatter) else a for a in args)
 
 
-def _ignore_sigint() -> None:
+#: seconds between two checks of a pool worker that its driver is still alive
+PARENT_POLL = 0.5
+
+
+def _exit_when_orphaned(parent: int, poll: float) -> None:
+    """Watch the driver process: when it is gone (SIGKILL, OOM killer) this worker is
+    re-parented and ends itself at once, without cleanup (the task it runs is abandoned)."""
+    while True:
+        time.sleep(poll)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(parent: int, poll: float = PARENT_POLL) -> None:
+    """Pool worker set-up: ignore SIGINT (the driver handles Ctrl-C and ends the pool) and
+    exit when the driver dies. The multiprocessing resource tracker then exits as well: it
+    stops when the last process holding its pipe (the driver and the workers) is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if os.getppid() != parent:  # the driver died before this worker started
+        os._exit(1)
+    threading.Thread(target=_exit_when_orphaned, args=(parent, poll), daemon=True,
+                     name="overseg-parent-watch").start()
 
 
 def run_tasks(
@@ -232,7 +265,12 @@ def _run_pool(fn, tasks, retries, n_workers, finish) -> None:
     while pending:
         # a worker process that dies breaks the whole pool: every unfinished task is charged
         # one attempt and resubmitted to a fresh pool
-        ex = ProcessPoolExecutor(max_workers=n_workers, mp_context=mp.get_context("spawn"), initializer=_ignore_sigint)
+        ex = ProcessPoolExecutor(
+            max_workers=n_workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(os.getpid(),),
+        )
         futures = {}
         try:
             for i in pending:
@@ -313,17 +351,24 @@ def _run_dask(fn, tasks, retries, n_workers, scheduler, kind, finish) -> None:
         try:
             client = distributed.Client(scheduler.strip(), timeout=f"{DEFAULTS.connect_timeout}s")
         except (OSError, TimeoutError) as exc:
-            raise InputError(f"scheduler: cannot connect to a Dask scheduler at {scheduler!r} ({exc})") from None
+            raise InputError(
+                f"scheduler: cannot connect to a Dask scheduler at {scheduler!r} ({exc})"
+            ) from None
     futures: dict = {}
     try:
         tag = uuid.uuid4().hex[:8]
         name = getattr(fn, "__name__", "task")
         for i, args in enumerate(tasks):
             # a list of one: scatter would split a dict or list into one future per item
-            sent = tuple(client.scatter([a.value], hash=False)[0] if isinstance(a, Scatter) else a for a in args)
+            sent = tuple(
+                client.scatter([a.value], hash=False)[0] if isinstance(a, Scatter) else a
+                for a in args
+            )
             # Dask reruns a task whose worker died (up to distributed.scheduler.allowed-failures)
             # and, with retries=, one that raised
-            fut = client.submit(_dask_call, fn, *sent, key=f"overseg-{name}-{tag}-{i}", pure=False, retries=retries)
+            fut = client.submit(
+                _dask_call, fn, *sent, key=f"overseg-{name}-{tag}-{i}", pure=False, retries=retries
+            )
             futures[fut] = i
         for fut in distributed.as_completed(list(futures)):
             i = futures[fut]
