@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import io
 from ..errors import InputError
+from ..io import las
 from .planning import Rect, cells_of, in_rect, tile_index
 from .sources import Batch, feature_columns
 
@@ -99,7 +99,7 @@ def las_reader(path: str | os.PathLike):
     """A laspy reader of ``path`` with overseg's LAZ backend."""
     import laspy
 
-    return laspy.open(str(path), laz_backend=io._laz_backend())  # noqa: SLF001 - io's backend choice
+    return laspy.open(str(path), laz_backend=las.laz_backend())
 
 
 def open_input(p: Path) -> tuple[Any, bool]:
@@ -112,7 +112,7 @@ def open_input(p: Path) -> tuple[Any, bool]:
         raise InputError(
             f"{p}: segment_files reads .las/.laz files, got {p.suffix or 'no extension'!r}"
         )
-    io._check_las_file(p)  # noqa: SLF001 - io's header checks
+    las.check_las_file(p)
     try:
         with las_reader(p) as r:
             header = r.header
