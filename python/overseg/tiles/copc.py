@@ -9,7 +9,7 @@ import numpy as np
 from . import lasfiles
 from .lasfiles import Input
 from .planning import Rect, cells_of, in_rect
-from .sources import Batch, feature_columns
+from .sources import Batch, check_finite_features, feature_columns
 
 __all__ = ["CopcSource", "CopcFiles", "copc_cells", "node_starts"]
 
@@ -62,6 +62,7 @@ class CopcSource:
             axis=1,
         )
         feats = feature_columns(pts, self.feature_names)
+        check_finite_features(feats, self.feature_names, self.path, ref - self.base)
         b = Batch(xyz, ref.astype(np.int64), feats, labels)
         return b.select(in_rect(xyz, rect))
 

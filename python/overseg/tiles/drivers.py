@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,7 @@ from .lasfiles import (
     spill,
 )
 from .manifest import STATE_DIR, STATE_VERSION, Manifest
+from .outdir import FolderLock, NoSpaceError, is_no_space, no_space, open_ids
 from .planning import DEFAULT_HALO, DEFAULT_TILE_SIZE, grid, origin
 from .records import Execution, LevelSettings, TileSettings, segment_args
 from .results import Results
@@ -252,6 +254,7 @@ def segment_files(
     chunk_size: int = 1_000_000,
     keep_state: bool = False,
     graph: str | os.PathLike | None = None,
+    wait: bool = False,
     **segment_kwargs: Any,
 ) -> FilesReport:
     """Segment LAS/LAZ/COPC files (a file, a folder, a glob or a list) as one scan, streamed.
@@ -274,6 +277,13 @@ def segment_files(
     Other parameters as :func:`segment_tiles`.
     The scratch copy (coordinates, point index and features, 32 bytes per point + 8 per
     feature) and the results are removed after a complete run unless ``keep_state``.
+
+    One run at a time writes into an output folder: a second run into it raises InputError
+    at once, or with ``wait`` waits until the first is done. An input without points is
+    skipped with a warning (no output); the voxel size (``voxel_size=None``) is chosen from
+    points of every input. A full disk (outputs, scratch or state files) raises one
+    InputError naming the file ("no space left on device"); nothing about the inputs is
+    recorded then, so a re-run after space is freed goes on where this one stopped.
     """
     check_scheduler(scheduler)
     threads = check_threads(threads)
@@ -281,7 +291,6 @@ def segment_files(
     graph_path = _check_graph_path(graph)
     if isinstance(chunk_size, bool) or int(chunk_size) != chunk_size or chunk_size < 1:
         raise InputError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
-    names = tuple(features or ())
     paths = expand_inputs(inputs)
     out = Path(output) if isinstance(output, (str, os.PathLike)) else None
     if out is None:
@@ -289,39 +298,92 @@ def segment_files(
     single_file = len(paths) == 1 and out.suffix.lower() in LAS_SUFFIXES and not out.is_dir()
     out_dir = out.parent if single_file else out
     if not single_file:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        with no_space(out_dir):
+            out_dir.mkdir(parents=True, exist_ok=True)
     elif not out_dir.exists():
         raise InputError(f"{out}: directory {out_dir} does not exist")
     # absolute paths: tasks on remote workers read them (the folder must be shared)
     paths = [Path(os.path.abspath(p)) for p in paths]
     out_dir = Path(os.path.abspath(out_dir))
-    state = out_dir / STATE_DIR / (out.name if single_file else "scan")
     targets = {
         str(p): str(out_dir / out.name if single_file else out_dir / output_name(p)) for p in paths
     }
     if len(set(targets.values())) != len(targets):
         raise InputError("inputs: two inputs have the same file name; their outputs would collide")
+    job = FilesJob(
+        targets=targets,
+        state=out_dir / STATE_DIR / (out.name if single_file else "scan"),
+        n_superpoints=n_superpoints,
+        level_counts=level_counts,
+        graph=graph_path,
+        features=tuple(features or ()),
+        tile_size=tile_size,
+        halo=halo,
+        band=band,
+        voxel_size=voxel_size,
+        threads=threads,
+        stitch=stitch,
+        resume=resume,
+        chunk_size=int(chunk_size),
+        keep_state=keep_state,
+        segment_kwargs=segment_kwargs,
+        execution=Execution(scheduler, workers, progress),
+    )
+    with no_space(job.state.parent):
+        job.state.parent.mkdir(exist_ok=True)
+    with FolderLock(job.state.parent / f"{job.state.name}.lock", wait=wait), no_space(out_dir):
+        return _run_files(job)
 
+
+@dataclass(frozen=True)
+class FilesJob:
+    """The checked arguments of one :func:`segment_files` run."""
+
+    targets: dict  # input path -> output path
+    state: Path  # the state folder of this run (scratch, results, manifest)
+    n_superpoints: int | None
+    level_counts: list | None
+    graph: Path | None
+    features: tuple
+    tile_size: float
+    halo: float
+    band: float | None
+    voxel_size: float | None
+    threads: int
+    stitch: bool
+    resume: bool
+    chunk_size: int
+    keep_state: bool
+    segment_kwargs: dict
+    execution: Execution
+
+    def settings(self, inputs_ok: list[Input]) -> dict:
+        """What a re-run must share with this one to reuse its state."""
+        return {
+            "version": STATE_VERSION,
+            "inputs": [
+                (i.path, os.path.getsize(i.path), os.stat(i.path).st_mtime_ns) for i in inputs_ok
+            ],
+            "tile_size": self.tile_size,
+            "halo": self.halo,
+            "band": self.band,
+            "voxel_size": self.voxel_size,
+            "n_superpoints": self.level_counts or self.n_superpoints,
+            "graph": self.graph is not None,
+            "features": self.features,
+            "stitch": self.stitch,
+            "segment": {k: str(v) for k, v in sorted(self.segment_kwargs.items())},
+        }
+
+
+def _run_files(job: FilesJob) -> FilesReport:
+    """segment_files once the output folder is locked."""
+    targets, state, names, graph_path = job.targets, job.state, job.features, job.graph
     errors: dict[str, str] = {}
-    inputs_ok = _open_inputs(paths, names, errors)
+    inputs_ok = _open_inputs([Path(p) for p in targets], names, errors)
     n_total = sum(i.count for i in inputs_ok)
     copc_mode = bool(inputs_ok) and all(i.copc for i in inputs_ok)
-    settings = {
-        "version": STATE_VERSION,
-        "inputs": [
-            (i.path, os.path.getsize(i.path), os.stat(i.path).st_mtime_ns) for i in inputs_ok
-        ],
-        "tile_size": tile_size,
-        "halo": halo,
-        "band": band,
-        "voxel_size": voxel_size,
-        "n_superpoints": level_counts or n_superpoints,
-        "graph": graph_path is not None,
-        "features": names,
-        "stitch": stitch,
-        "segment": {k: str(v) for k, v in sorted(segment_kwargs.items())},
-    }
-    manifest = Manifest(state, settings, resume)
+    manifest = Manifest(state, job.settings(inputs_ok), job.resume)
     if manifest.all_done({i.path: targets[i.path] for i in inputs_ok}, graph_path):
         plan = manifest.plan
         return FilesReport(
@@ -337,25 +399,12 @@ def segment_files(
             graph=None if graph_path is None else str(graph_path),
         )
     if not inputs_ok:
-        return FilesReport({}, errors, 0, 0, 0, 0, float(voxel_size or 0.0))
+        return FilesReport({}, errors, 0, 0, 0, 0, float(job.voxel_size or 0.0))
 
     # plan: the voxel size, the grid, and per-tile scratch files (not for COPC)
     plan = manifest.plan
     if plan is None:
-        model = segment_kwargs.get("model", stages.DEFAULT_MODEL)
-        plan = _plan(
-            inputs_ok,
-            state,
-            voxel_size,
-            tile_size,
-            halo,
-            names,
-            chunk_size,
-            copc_mode,
-            graph_path is not None,
-            model,
-            errors,
-        )
+        plan = _plan(job, inputs_ok, copc_mode, errors)
         manifest.plan = plan  # the scratch files are complete: a re-run starts from here
         manifest.save()
     else:
@@ -375,21 +424,31 @@ def segment_files(
     cells = [(a, b) for a, b, c in plan["cells"] if c > 0]
 
     tsettings = tile_settings(
-        ts, hl, band, voxel, n_superpoints, n_good, segment_kwargs, threads, caller="segment_files"
+        ts,
+        hl,
+        job.band,
+        voxel,
+        job.n_superpoints,
+        n_good,
+        job.segment_kwargs,
+        job.threads,
+        caller="segment_files",
     )
-    execution = Execution(scheduler, workers, progress)
+    execution = job.execution
     results = Results(str(state / "results"))
-    cells, corners, offsets = seams.run_passes(source, cells, tsettings, results, execution, stitch)
+    cells, corners, offsets = seams.run_passes(
+        source, cells, tsettings, results, execution, job.stitch
+    )
     total = offsets["_total"]
     dtype = np.int32 if total < 2**31 else np.int64
-    ids = writing.open_ids(state / "ids.npy", n_total, dtype)
+    ids = open_ids(state / "ids.npy", n_total, dtype)
     used = seams.assemble(ids, results, cells, corners, offsets)
     remap = (np.cumsum(used) - 1).astype(dtype)
     n_sp = int(used.sum())
     plan.update(n_superpoints=n_sp, n_tiles=len(cells), n_windows=len(corners))
     maps = None
     lv = None
-    if (level_counts is not None or graph_path is not None) and n_sp:
+    if (job.level_counts is not None or graph_path is not None) and n_sp:
         # pass 3 reads the final finest ids by path: compact them in place first
         writing.compact_ids(ids, remap)
         remap = None
@@ -402,12 +461,12 @@ def segment_files(
             results,
             lambda src: ids_file,
             n_sp,
-            level_counts,
+            job.level_counts,
             execution,
-            threads=threads,
+            threads=job.threads,
             attribute_names=names,
         )
-        if level_counts is not None:
+        if job.level_counts is not None:
             maps = levels.level_maps(lv.parents, n_sp)
             plan["levels"] = [int(mp.max()) + 1 if len(mp) else 0 for mp in maps]
     manifest.plan = plan
@@ -417,8 +476,12 @@ def segment_files(
     for inp in good:
         target = targets[inp.path]
         try:
-            writing.write_output(inp, target, ids, remap, chunk_size, maps)
+            writing.write_output(inp, target, ids, remap, job.chunk_size, maps)
+        except NoSpaceError:
+            raise
         except InputError as exc:
+            if is_no_space(exc, Path(target).parent):
+                raise NoSpaceError(f"{target}: cannot write (no space left on device)") from None
             errors[inp.path] = str(exc)
             continue
         outputs[inp.path] = target
@@ -429,7 +492,7 @@ def segment_files(
         writing.write_graphs(graph_path, lv.graphs)
         manifest.graph = str(graph_path)
         manifest.save()
-    if not errors and not keep_state:
+    if not errors and not job.keep_state:
         writing.remove_scratch(state)
     return FilesReport(
         outputs,
@@ -456,7 +519,8 @@ def _check_graph_path(graph: Any) -> Path | None:
 
 
 def _open_inputs(paths: list[Path], names: tuple, errors: dict[str, str]) -> list[Input]:
-    """The readable inputs with their first global point index; the others go to ``errors``."""
+    """The readable inputs with their first global point index; the others go to
+    ``errors``; an input without points is skipped with a warning."""
     inputs_ok: list[Input] = []
     base = 0
     for p in paths:
@@ -469,6 +533,11 @@ def _open_inputs(paths: list[Path], names: tuple, errors: dict[str, str]) -> lis
             errors[str(p)] = str(exc)
             continue
         count = int(header.point_count)
+        if count == 0:
+            warnings.warn(
+                f"{p}: no points, skipped (no output is written for it)", UserWarning, stacklevel=5
+            )
+            continue
         inputs_ok.append(
             Input(str(p), base, count, is_copc, tuple(header.mins), tuple(header.maxs))
         )
@@ -476,40 +545,43 @@ def _open_inputs(paths: list[Path], names: tuple, errors: dict[str, str]) -> lis
     return inputs_ok
 
 
-def _plan(
-    inputs_ok: list[Input],
-    state: Path,
-    voxel_size,
-    tile_size,
-    halo,
-    names,
-    chunk_size,
-    copc_mode: bool,
-    labels: bool,
-    model,
-    errors: dict[str, str],
-) -> dict:
+def _voxel_sample(inputs: list[Input], chunk_size: int) -> np.ndarray:
+    """Full-density points of every input to choose the voxel size from: the first points
+    of each (about ``chunk_size`` in all; COPC: each file's densest node)."""
+    share = -(-chunk_size // len(inputs))
+    parts = [first_points(inp, share) for inp in inputs]
+    return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+
+def _plan(job: FilesJob, inputs_ok: list[Input], copc_mode: bool, errors: dict[str, str]) -> dict:
     """The voxel size, the grid, the non-empty tiles and (not for COPC) the per-tile scratch
-    files of every input; an input that cannot be read goes to ``errors``."""
-    if voxel_size is None:
-        sample = first_points(inputs_ok[0], chunk_size)
+    files of every input; an input that cannot be read goes to ``errors`` (a full disk
+    stops the run and records nothing)."""
+    state, names = job.state, job.features
+    if job.voxel_size is None:
+        model = job.segment_kwargs.get("model", stages.DEFAULT_MODEL)
+        sample = _voxel_sample(inputs_ok, job.chunk_size)
         voxel = stages.choose_voxel_size(sample, model=model) if len(sample) else 0.1
     else:
-        voxel = check_positive(voxel_size, "voxel_size")
-    ts, hl = grid(tile_size, halo, voxel)
+        voxel = check_positive(job.voxel_size, "voxel_size")
+    ts, hl = grid(job.tile_size, job.halo, voxel)
     counts: dict = {}
     files: dict = {}
     shutil.rmtree(state / "points", ignore_errors=True)
     (state / "points").mkdir()
-    spilled = SpillSource(str(state / "points"), ts, len(names), files, labels=labels)
+    spilled = SpillSource(
+        str(state / "points"), ts, len(names), files, labels=job.graph is not None
+    )
     good = []
     for no, inp in enumerate(inputs_ok):
         try:
             if copc_mode:
                 copc_cells(inp, ts, counts, files, no)
             else:
-                spill(inp, no, spilled, ts, names, chunk_size, counts)
+                spill(inp, no, spilled, ts, names, job.chunk_size, counts)
             good.append(no)
+        except NoSpaceError:
+            raise
         except InputError as exc:
             errors[inp.path] = str(exc)
     return {
@@ -519,5 +591,5 @@ def _plan(
         "good": good,
         "cells": [[k[0], k[1], c] for k, c in sorted(counts.items())],
         "files": [[k[0], k[1], v] for k, v in sorted(files.items())],
-        "errors": errors,
+        "errors": dict(errors),  # what the inputs are: a later output failure is not
     }

@@ -15,8 +15,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import las
+from .outdir import no_space
 from .planning import Rect, cells_of, in_rect, tile_index
-from .sources import Batch, feature_columns
+from .sources import Batch, check_finite_features, feature_columns
 
 __all__ = [
     "LAS_SUFFIXES",
@@ -214,6 +215,7 @@ def spill(
                 if pts is None:
                     break
                 xyz, feats = chunk_xyz_feats(pts, reader.header, names)
+                check_finite_features(feats, names, inp.path, np.arange(start, start + len(pts)))
                 labels = chunk_labels(pts, reader.header) if source.labels else None
                 idx = tile_index(xyz[:, :2], ts)
                 key = (idx[:, 1] << 32) + (idx[:, 0] & 0xFFFFFFFF)
@@ -232,7 +234,7 @@ def spill(
                         rec["label"] = labels[sel]
                     path = source.path(file_no, cell)
                     written.add(path)
-                    with open(path, "ab") as f:
+                    with no_space(path), open(path, "ab") as f:
                         rec.tofile(f)
                     mine[cell] = mine.get(cell, 0) + len(sel)
                 start += len(pts)
@@ -252,8 +254,9 @@ def spill(
         source.files.setdefault(cell, []).append(file_no)
 
 
-def first_points(inp: Input, chunk_size: int) -> np.ndarray:
-    """Full-density points of one input to choose the voxel size from (COPC: the densest node)."""
+def first_points(inp: Input, limit: int) -> np.ndarray:
+    """Full-density points of one input to choose the voxel size from: its first ``limit``
+    points (COPC: its densest node)."""
     import laspy
 
     if inp.copc:
@@ -266,7 +269,7 @@ def first_points(inp: Input, chunk_size: int) -> np.ndarray:
             pts = reader.query(copc.Bounds(mins=node.bounds.mins[:2], maxs=node.bounds.maxs[:2]))
             xyz = np.stack([np.asarray(pts.x), np.asarray(pts.y), np.asarray(pts.z)], axis=1)
             return xyz.astype(np.float64)
-    with las_reader(inp.path) as reader:
-        for pts in reader.chunk_iterator(int(chunk_size)):
+    with _reading(inp.path, las_reader, inp.path) as reader:
+        for pts in reader.chunk_iterator(int(limit)):
             return chunk_xyz_feats(pts, reader.header, ())[0]
     return np.zeros((0, 3))

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ..io.atomic import atomic_path
+from .outdir import no_space
 
 __all__ = ["STATE_DIR", "STATE_VERSION", "Manifest", "settings_hash", "write_json"]
 
@@ -30,7 +31,7 @@ def settings_hash(d: dict) -> str:
 
 def write_json(path: Path, data: dict) -> None:
     """Write ``data`` as JSON to ``path`` atomically."""
-    with atomic_path(path) as tmp:
+    with no_space(path), atomic_path(path) as tmp:
         tmp.write_text(json.dumps(data, indent=1, sort_keys=True, default=str))
 
 
@@ -52,7 +53,8 @@ class Manifest:
         if data.get("settings_hash") != shash:
             shutil.rmtree(state, ignore_errors=True)
             data = {"settings_hash": shash, "settings": settings, "outputs": {}}
-        state.mkdir(parents=True, exist_ok=True)
+        with no_space(state):
+            state.mkdir(parents=True, exist_ok=True)
         self.data = data
 
     @property

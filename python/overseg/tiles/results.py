@@ -8,6 +8,7 @@ import os
 import numpy as np
 
 from ..io.atomic import atomic_path
+from .outdir import no_space
 
 __all__ = ["Results", "save"]
 
@@ -17,7 +18,7 @@ def save(path: str | None, result: dict) -> dict:
     driver keeps (the whole result in memory, else only its size)."""
     if path is None:
         return result
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+    with no_space(path), atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, **result)
     return {"n": int(result["n"])}
 
@@ -29,7 +30,8 @@ class Results:
         self.folder = folder
         self.memory: dict = {}
         if folder is not None:
-            os.makedirs(folder, exist_ok=True)
+            with no_space(folder):
+                os.makedirs(folder, exist_ok=True)
 
     def path(self, name: str) -> str | None:
         return None if self.folder is None else os.path.join(self.folder, f"{name}.npz")

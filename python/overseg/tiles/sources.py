@@ -14,10 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..executors import Scatter
 from .planning import Rect, cells_of, in_rect, tile_index
 
-__all__ = ["Batch", "MemorySource", "feature_columns", "task_arg"]
+__all__ = ["Batch", "MemorySource", "feature_columns", "check_finite_features", "task_arg"]
 
 
 @dataclass
@@ -117,6 +118,25 @@ def feature_columns(points, names: Sequence[str]) -> np.ndarray | None:
         return None
     cols = [np.asarray(points[n], np.float64).reshape(len(points), -1) for n in names]
     return np.concatenate(cols, axis=1)
+
+
+def check_finite_features(
+    feats: np.ndarray | None, names: Sequence[str], path: str, index: np.ndarray
+) -> None:
+    """InputError naming the file, the feature and the point (its index in the file) when a
+    feature value is NaN or infinite (``index``: the file index of every row)."""
+    if feats is None:
+        return
+    bad = ~np.isfinite(feats)
+    if not bad.any():
+        return
+    row, col = (int(v[0]) for v in np.nonzero(bad))
+    # a multi-value dimension gives several columns: then name the column
+    name = repr(names[col]) if len(names) == feats.shape[1] else f"column {col}"
+    raise InputError(
+        f"{path}: feature {name} of point {int(index[row])} is {feats[row, col]} "
+        "(features must be finite)"
+    )
 
 
 def task_arg(src):

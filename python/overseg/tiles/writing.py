@@ -15,17 +15,11 @@ from ..errors import InputError
 from ..graph import save_graphs
 from ..io.atomic import atomic_path
 from .lasfiles import Input
+from .outdir import no_space
 
-__all__ = ["open_ids", "compact_ids", "write_output", "write_graphs", "remove_scratch"]
+__all__ = ["compact_ids", "write_output", "write_graphs", "remove_scratch"]
 
 _BLOCK = 1 << 22
-
-
-def open_ids(path: Path, n_points: int, dtype) -> np.ndarray:
-    """A new memory-mapped ``.npy`` of ``n_points`` ids, all -1."""
-    ids = np.lib.format.open_memmap(str(path), mode="w+", dtype=dtype, shape=(max(n_points, 1),))
-    ids[:] = -1
-    return ids
 
 
 def compact_ids(ids: np.ndarray, remap: np.ndarray) -> None:
@@ -47,32 +41,33 @@ def write_output(
     """Stream the input again and write it with its ids, chunk by chunk, in its point order
     (``remap``: compaction of the ids, None when already compact; ``maps``: per level, the
     id of every finest superpoint, written as ``superpoint_0``, ``superpoint_1``, ...)."""
-    writer = None
-    start = inp.base
-    try:
-        for chunk in io.iter_chunks(inp.path, chunk_size):
-            sp = ids[start : start + len(chunk)]
-            if (sp < 0).any():  # pragma: no cover - guarded by construction
-                raise RuntimeError(f"overseg.tiles: {inp.path}: points without a superpoint")
-            sp = np.asarray(sp, np.int64) if remap is None else remap[sp]
-            for lvl, mp in enumerate(maps or ()):
-                chunk.attributes[f"superpoint_{lvl}"] = mp[sp].astype(np.uint32)
+    with no_space(target):
+        writer = None
+        start = inp.base
+        try:
+            for chunk in io.iter_chunks(inp.path, chunk_size):
+                sp = ids[start : start + len(chunk)]
+                if (sp < 0).any():  # pragma: no cover - guarded by construction
+                    raise RuntimeError(f"overseg.tiles: {inp.path}: points without a superpoint")
+                sp = np.asarray(sp, np.int64) if remap is None else remap[sp]
+                for lvl, mp in enumerate(maps or ()):
+                    chunk.attributes[f"superpoint_{lvl}"] = mp[sp].astype(np.uint32)
+                if writer is None:
+                    writer = io.LasWriter(target, chunk)
+                writer.write(chunk, sp.astype(np.uint32))
+                start += len(chunk)
             if writer is None:
-                writer = io.LasWriter(target, chunk)
-            writer.write(chunk, sp.astype(np.uint32))
-            start += len(chunk)
-        if writer is None:
-            raise InputError(f"{inp.path}: no points")
-        writer.close()
-    except BaseException:
-        if writer is not None:
-            writer.abort()
-        raise
+                raise InputError(f"{inp.path}: no points")
+            writer.close()
+        except BaseException:
+            if writer is not None:
+                writer.abort()
+            raise
 
 
 def write_graphs(path: Path, graphs: list) -> None:
     """Write the superpoint graphs of a run to ``path`` atomically."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+    with no_space(path), atomic_path(path) as tmp, open(tmp, "wb") as f:
         save_graphs(f, graphs)
 
 
