@@ -266,3 +266,15 @@ def test_full_disk_is_one_line_and_a_rerun_goes_on(folder, tmp_path, when):
     assert got.keys() == want.keys() == {"t0.las", "t1.las", "t2.las"}
     for name in got:
         np.testing.assert_array_equal(got[name], want[name])
+
+
+# ------------------------------------------------------------------ defect 10: literal names
+
+
+def test_existing_name_with_glob_characters_is_that_file(tmp_path):
+    from overseg.tiles import expand_inputs
+
+    a = write_las(tmp_path / "a[1].las", ground(500, 1))
+    write_las(tmp_path / "a1.las", ground(500, 2))
+    assert expand_inputs(str(a)) == [a]
+    assert expand_inputs(str(tmp_path / "a[1]*.las")) == [tmp_path / "a1.las"]  # a pattern

@@ -39,7 +39,8 @@ LAS_SUFFIXES = (".las", ".laz")
 
 def expand_inputs(inputs: Any) -> list[Path]:
     """A file, a folder (its .las/.laz files), a glob pattern or a list of those -> sorted
-    paths (each once)."""
+    paths (each once). A name that exists is that file or folder, also when it holds glob
+    characters (``a[1].laz``); only a name that does not exist is a pattern."""
     items = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
     out: list[Path] = []
     for item in items:
@@ -56,7 +57,7 @@ def expand_inputs(inputs: Any) -> list[Path]:
             if not found:
                 raise InputError(f"{p}: folder holds no .las or .laz file")
             out.extend(found)
-        elif any(ch in str(item) for ch in "*?["):
+        elif not p.exists() and any(ch in str(item) for ch in "*?["):  # a path is a path
             found = sorted(
                 Path(q) for q in glob.glob(str(item)) if Path(q).suffix.lower() in LAS_SUFFIXES
             )
