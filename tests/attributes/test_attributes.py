@@ -17,7 +17,7 @@ def _cloud(n=200, seed=0, **fields):
 
 
 def _cli_rule(cloud, spec):
-    """The CLI's --features rule (cli._features_from), written out as the reference."""
+    """The CLI's --features rule (cli.common.features_from), written out as the reference."""
     if spec is None or spec.lower() == "none":
         return None, []
     attrs = cloud.attributes
@@ -67,10 +67,10 @@ def test_superset_of_the_cli_rule(spec):
 
 
 def test_same_columns_as_the_cli_function_itself():
-    cli = pytest.importorskip("overseg.cli")
-    fn = getattr(cli, "_features_from", None)
+    common = pytest.importorskip("overseg.cli.common")
+    fn = getattr(common, "features_from", None)
     if fn is None:
-        pytest.skip("the CLI no longer has _features_from")
+        pytest.skip("the CLI no longer has cli.common.features_from")
     c = _cloud(100, 3, intensity=np.arange(100, dtype=np.uint16),
                red=np.arange(100, dtype=np.uint16) * 3)  # fmt: skip
     for spec in ("auto", "red,intensity"):
@@ -368,3 +368,27 @@ def test_edge_differences():
     assert A.edge_differences(v, np.zeros((0, 2), int)).shape == (0, 2)
     with pytest.raises(InputError, match="edges"):
         A.edge_differences(v, np.array([[0, 3]]))
+
+
+def test_neighbour_table_from_ops_knn():
+    ops = pytest.importorskip("overseg.ops")
+    rng = np.random.default_rng(3)
+    xyz = rng.random((6, 3))
+    v = rng.random((6, 2))
+    for dtype in (np.int64, np.int32):
+        nb = ops.knn(xyz, 8, return_distances=False, index_dtype=dtype)  # k > n: -1 padding
+        assert (nb == -1).any()
+        got, _ = A.neighbour_differences(v, nb, stats=("mean_abs", "max_abs", "mean"))
+        np.testing.assert_allclose(got, _loop_differences(v, nb), rtol=1e-6)
+
+
+@pytest.mark.parametrize("gain,offset", [(2.5, -40.0), (0.01, 3.0), (1.0, 1e6)])
+def test_standardising_is_affine_invariant(gain, offset):
+    x = np.random.default_rng(8).gamma(2.0, 10.0, 1000)
+    np.testing.assert_allclose(
+        A.robust_standardise(gain * x + offset), A.robust_standardise(x), rtol=1e-6, atol=1e-6
+    )
+    # and so is the intensity column: another sensor's scale gives the same input
+    a = A.point_attributes({"intensity": x})
+    b = A.point_attributes({"intensity": gain * x + offset})
+    np.testing.assert_allclose(a.values, b.values, rtol=1e-5, atol=1e-5)
