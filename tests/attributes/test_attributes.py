@@ -235,8 +235,9 @@ def test_return_columns_by_hand():
 
 
 def test_constant_fields():
-    c = _cloud(50, intensity=np.full(50, 0, np.uint16), red=np.zeros(50), green=np.zeros(50),
-               blue=np.zeros(50), return_number=np.ones(50), number_of_returns=np.ones(50))  # fmt: skip
+    zeros, ones = np.zeros(50), np.ones(50)
+    c = _cloud(50, intensity=np.full(50, 0, np.uint16), red=zeros, green=zeros, blue=zeros,
+               return_number=ones, number_of_returns=ones)  # fmt: skip
     auto = A.point_attributes(c)
     assert auto.features is None and auto.names == ()
     assert set(auto.report.constant) == {"intensity", "red", "green", "blue", "return_number",

@@ -190,7 +190,7 @@ def test_renderer_reference():
 
 
 def test_written_and_read_back_through_io(tmp_path, scenes):
-    for kind in ("urban", "indoor"):
+    for kind in KINDS:
         c = scenes[kind]
         path = tmp_path / f"{kind}.las"
         io.write(path, c)
