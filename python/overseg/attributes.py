@@ -1,8 +1,9 @@
 """The scan attributes the segmentation uses: which, normalised how, and what was absent.
 
 :func:`point_attributes` turns a :class:`~overseg.io.PointCloud` (or a dict of per-point
-fields) and a spec into per-point columns, their names and an :class:`AttributeReport` of
-what was used and what the scan lacked; nothing is silently zero-filled. The rule is a
+fields; a bare ``(N, 3)`` array has none and stays geometry-only) and a spec into per-point
+columns, their names and an :class:`AttributeReport` of what was used and what the scan
+lacked; nothing is silently zero-filled. The rule is a
 superset of the CLI's ``--features`` (``overseg segment FILE``), so the API and the CLI can
 share it:
 
@@ -361,6 +362,8 @@ def _fields(cloud: Any) -> tuple[dict[str, Any], int | None]:
     elif hasattr(cloud, "attributes") and hasattr(cloud, "xyz"):
         attrs = dict(cloud.attributes)
         n = len(cloud.xyz)
+    elif getattr(cloud, "ndim", None) == 2 and hasattr(cloud, "shape"):
+        attrs, n = {}, int(cloud.shape[0])  # a bare (N, 3) array: geometry only
     else:
         raise InputError(
             f"cloud: expected a PointCloud or a dict of per-point fields, got {describe(cloud)}"
@@ -424,7 +427,8 @@ def point_attributes(
 
     Parameters
     ----------
-    cloud : PointCloud or dict of per-point arrays
+    cloud : PointCloud, dict of per-point arrays, or a bare (N, 3) array (no attributes:
+        geometry only, every auto field reported absent)
     spec : "auto", "none"/None, a comma-separated string or a sequence of field names
     normalise : robust per-scan (per flight line for intensity) standardisation
     missing : "error" (a listed field the cloud lacks raises InputError) or "skip"
@@ -437,7 +441,8 @@ def point_attributes(
     if missing not in ("error", "skip"):
         raise InputError(f"missing: expected 'error' or 'skip', got {missing!r}")
     attrs, n = _fields(cloud)
-    xyz = None if isinstance(cloud, Mapping) else np.asarray(cloud.xyz)
+    has_xyz = hasattr(cloud, "xyz") and not isinstance(cloud, Mapping)
+    xyz = np.asarray(cloud.xyz) if has_xyz else None
     mode, names = _parse_spec(spec)
     if n is None:
         n = next((len(as_array(v, k)) for k, v in attrs.items()), 0)

@@ -261,6 +261,11 @@ def test_missing_fields_are_reported_or_refused():
     assert set(bare.report.absent) == {"intensity", "red", "green", "blue", "nir",
                                        "return_number", "number_of_returns"}  # fmt: skip
     assert A.point_attributes(c, "none").names == () and A.point_attributes(c, None).names == ()
+    # a bare (N, 3) array stays geometry-only
+    arr = A.point_attributes(np.zeros((5, 3)))
+    assert arr.features is None and arr.values.shape == (5, 0) and "intensity" in arr.report.absent
+    with pytest.raises(InputError, match="intensity"):
+        A.point_attributes(np.zeros((5, 3)), "intensity")
 
 
 def test_nan_is_refused():
@@ -287,7 +292,7 @@ def test_names_aliases_dicts_and_extra_fields():
     with pytest.raises(InputError, match="missing"):
         A.point_attributes(d, missing="zero")
     with pytest.raises(InputError, match="cloud"):
-        A.point_attributes(np.zeros((3, 3)))
+        A.point_attributes(np.zeros(3))
 
 
 @pytest.mark.parametrize("seed", [2, 7])
