@@ -88,7 +88,15 @@ def test_palette_colouring_property(n_sp, n_edges, seed):
 def test_colorize_ply_keeps_original_colours(tmp_path):
     xyz, ids = _grid_cloud()
     rgb = np.random.default_rng(1).integers(0, 256, (len(xyz), 3)).astype(np.uint8)
-    cloud = io.PointCloud(xyz, {"red": rgb[:, 0], "green": rgb[:, 1], "blue": rgb[:, 2], "superpoint": ids.astype(np.uint32)})
+    cloud = io.PointCloud(
+        xyz,
+        {
+            "red": rgb[:, 0],
+            "green": rgb[:, 1],
+            "blue": rgb[:, 2],
+            "superpoint": ids.astype(np.uint32),
+        },
+    )
     out = cz.colorize(cloud, threads=1)
     np.testing.assert_array_equal(out.attributes["orig_red"], rgb[:, 0])
     np.testing.assert_array_equal(out.attributes["orig_blue"], rgb[:, 2])
@@ -105,7 +113,9 @@ def test_colorize_ply_keeps_original_colours(tmp_path):
     back = io.read(tmp_path / "c.ply")
     for k in ("red", "orig_red", "superpoint"):
         np.testing.assert_array_equal(back.attributes[k], again.attributes[k])
-    assert cloud.attributes["red"] is not out.attributes["red"] and np.array_equal(cloud.attributes["red"], rgb[:, 0])
+    assert cloud.attributes["red"] is not out.attributes["red"] and np.array_equal(
+        cloud.attributes["red"], rgb[:, 0]
+    )
 
 
 def test_colorize_upgrades_las_point_format(tmp_path):
@@ -145,18 +155,47 @@ def test_cli_colorize_and_segment_colorize(tmp_path):
     xyz, ids = _grid_cloud()
     src = io.write(tmp_path / "in.laz", io.PointCloud(xyz, {"superpoint": ids.astype(np.uint32)}))
     out = tmp_path / "col.laz"
-    r = subprocess.run([sys.executable, "-m", "overseg", "colorize", str(src), "-o", str(out), "--threads", "1"],
-                       capture_output=True, text=True, env=subprocess_env())
+    r = subprocess.run(
+        [sys.executable, "-m", "overseg", "colorize", str(src), "-o", str(out), "--threads", "1"],
+        capture_output=True,
+        text=True,
+        env=subprocess_env(),
+    )
     assert r.returncode == 0, r.stderr
     c = io.read(out)
-    assert c.meta["point_format"] in (7, 8) and {"red", "green", "blue", "superpoint"} <= set(c.attributes)
-    r = subprocess.run([sys.executable, "-m", "overseg", "colorize", str(src), "-o", str(out), "--field", "nope"],
-                       capture_output=True, text=True, env=subprocess_env())
+    assert c.meta["point_format"] in (7, 8) and {"red", "green", "blue", "superpoint"} <= set(
+        c.attributes
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "overseg", "colorize", str(src), "-o", str(out), "--field", "nope"],
+        capture_output=True,
+        text=True,
+        env=subprocess_env(),
+    )
     assert r.returncode == 2 and "no field 'nope'" in r.stderr
     seg = tmp_path / "seg.ply"
-    r = subprocess.run([sys.executable, "-m", "overseg", "segment", str(src), "-o", str(seg), "--model", "none",
-                        "--n-superpoints", "20", "--colorize", "--threads", "1", "-q"],
-                       capture_output=True, text=True, env=subprocess_env())
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "overseg",
+            "segment",
+            str(src),
+            "-o",
+            str(seg),
+            "--model",
+            "none",
+            "--n-superpoints",
+            "20",
+            "--colorize",
+            "--threads",
+            "1",
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+        env=subprocess_env(),
+    )
     assert r.returncode == 0, r.stderr
     s = io.read(seg)
     sp = s.attributes["superpoint"]
@@ -169,12 +208,20 @@ def test_cli_colorize_and_segment_colorize(tmp_path):
 
 def test_colour_depth():
     xyz, ids = _grid_cloud()
-    cloud = io.PointCloud(xyz, {"red": np.zeros(len(xyz), np.uint16), "green": np.zeros(len(xyz), np.uint16),
-                                "blue": np.zeros(len(xyz), np.uint16)})
+    cloud = io.PointCloud(
+        xyz,
+        {
+            "red": np.zeros(len(xyz), np.uint16),
+            "green": np.zeros(len(xyz), np.uint16),
+            "blue": np.zeros(len(xyz), np.uint16),
+        },
+    )
     wide = cz.colorize(cloud, ids, threads=1)  # uint16 input colours -> 16-bit
     narrow = cz.colorize(cloud, ids, bits=8, threads=1)
     assert wide.attributes["red"].dtype == np.uint16 and narrow.attributes["red"].dtype == np.uint8
-    np.testing.assert_array_equal(wide.attributes["red"], narrow.attributes["red"].astype(np.uint16) * 257)
+    np.testing.assert_array_equal(
+        wide.attributes["red"], narrow.attributes["red"].astype(np.uint16) * 257
+    )
     assert narrow.attributes["orig_red"].dtype == np.uint16
     with pytest.raises(InputError, match="bits"):
         cz.colorize(cloud, ids, bits=12)

@@ -44,7 +44,12 @@ def contract_ref(edges, labels, feats, weights, edge_weights=None):
             key = (min(a, b), max(a, b))
             bnd[key] = bnd.get(key, 0.0) + (1.0 if edge_weights is None else edge_weights[q])
     keys = sorted(bnd)
-    return acc / mass[:, None], mass, np.array(keys, dtype=np.int64).reshape(-1, 2), np.array([bnd[k] for k in keys])
+    return (
+        acc / mass[:, None],
+        mass,
+        np.array(keys, dtype=np.int64).reshape(-1, 2),
+        np.array([bnd[k] for k in keys]),
+    )
 
 
 def _connected(edges, labels, members):
@@ -86,7 +91,10 @@ def test_contracted_greedy_equals_continued_greedy(knobs, seed):
     """
     edges, feats, w = _graph(seed=seed)
     c1, c2, c3 = 300, 60, 12
-    direct = [ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=c, **knobs) for c in (c1, c2, c3)]
+    direct = [
+        ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=c, **knobs)
+        for c in (c1, c2, c3)
+    ]
     g = contract(edges, direct[0], feats, w)
     parents = nest(g, [c2, c3], **knobs)
     levels = compose(direct[0], parents)
@@ -135,7 +143,10 @@ def test_levels_nest_stay_connected_and_hit_counts(n, seed, counts, k, coarsen):
     first = ops.cluster_superpoints(edges, feats, n_superpoints=min(n, counts[0] * 2))
     parents = nest(contract(edges, first, feats), counts, coarsen=coarsen)
     levels = compose(first, parents)
-    n_comp = connected_components(sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)), directed=False)[0]
+    n_comp = connected_components(
+        sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)),
+        directed=False,
+    )[0]
     for lvl in range(1, len(levels)):
         lab, prev = levels[lvl], levels[lvl - 1]
         s = int(lab.max()) + 1
@@ -162,9 +173,13 @@ def test_region_graph_input_from_tiles():
     edges, feats, w = _graph(n=1500, seed=8)
     lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=120)
     ref = contract(edges, lab, feats, w)
-    g = RegionGraph(features=ref.features, weights=ref.weights, edges=ref.edges, boundary=ref.boundary)
+    g = RegionGraph(
+        features=ref.features, weights=ref.weights, edges=ref.edges, boundary=ref.boundary
+    )
     p = nest(g, [30])[0]
-    np.testing.assert_array_equal(p[lab], ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=30))
+    np.testing.assert_array_equal(
+        p[lab], ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=30)
+    )
 
 
 def test_validation():
@@ -204,8 +219,12 @@ def test_validation():
     with pytest.raises(InputError, match="edges"):
         contract(np.array([[0, 99]]), lab, feats)
     with pytest.raises(InputError, match="weights"):
-        RegionGraph(features=g.features, weights=np.zeros(len(g)), edges=g.edges, boundary=g.boundary)
-    empty = contract(np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
+        RegionGraph(
+            features=g.features, weights=np.zeros(len(g)), edges=g.edges, boundary=g.boundary
+        )
+    empty = contract(
+        np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+    )
     assert len(empty) == 0 and nest(empty, [3])[0].shape == (0,)
 
 
@@ -222,7 +241,9 @@ def test_feature_scales():
     # per-column multipliers: level l clusters the scaled means
     scale = np.r_[0.2, 0.2, 0.2, np.ones(c - 3)]
     got = nest(g, [40], feature_scales=[scale])[0]
-    scaled = RegionGraph(features=g.features * scale, weights=g.weights, edges=g.edges, boundary=g.boundary)
+    scaled = RegionGraph(
+        features=g.features * scale, weights=g.weights, edges=g.edges, boundary=g.boundary
+    )
     np.testing.assert_array_equal(got, nest(scaled, [40])[0])
     assert not np.array_equal(got, plain[0])
     with pytest.raises(InputError, match="feature_scales"):
@@ -259,7 +280,11 @@ def test_segment_levels_nest_connect_and_hit_counts(scene):
         assert lv.labels.shape == (len(scene.xyz),) and lv.labels.dtype == np.int64
         np.testing.assert_array_equal(lv.labels, lv.voxel_labels[det.voxel_inverse])
         assert lv.sizes.sum() == len(scene.xyz)
-        np.testing.assert_allclose(lv.centroids, np.stack([scene.xyz[lv.labels == i].mean(0) for i in range(lv.n_superpoints)]), atol=1e-6)
+        np.testing.assert_allclose(
+            lv.centroids,
+            np.stack([scene.xyz[lv.labels == i].mean(0) for i in range(lv.n_superpoints)]),
+            atol=1e-6,
+        )
         assert _voxel_connected(det, lvl)
         if lvl + 1 < len(counts):
             nxt = det.levels[lvl + 1]
@@ -286,7 +311,9 @@ def test_finest_level_equals_a_single_level_run(scene):
 def test_regularization_levels(scene):
     import overseg
 
-    labs = overseg.segment(scene.xyz[:20000], regularization=[0.01, 0.1, 1.0], model=None, threads=1)
+    labs = overseg.segment(
+        scene.xyz[:20000], regularization=[0.01, 0.1, 1.0], model=None, threads=1
+    )
     counts = [int(x.max()) + 1 for x in labs]
     assert counts[0] > counts[1] > counts[2] >= 1
     for fine, coarse in zip(labs, labs[1:]):
@@ -336,8 +363,14 @@ def test_graphs_from_segment_details(scene):
         np.testing.assert_allclose(g.centroid, lv.centroids, atol=1e-6)
         np.testing.assert_array_equal(g.size, lv.sizes)
         src, dst = g.edge_index
-        adjacent = {(int(a), int(b)) for a, b in zip(lv.voxel_labels[det.edges[:, 0]], lv.voxel_labels[det.edges[:, 1]]) if a != b}
-        assert {(int(a), int(b)) for a, b in zip(src, dst)} == adjacent | {(b, a) for a, b in adjacent}
+        adjacent = {
+            (int(a), int(b))
+            for a, b in zip(lv.voxel_labels[det.edges[:, 0]], lv.voxel_labels[det.edges[:, 1]])
+            if a != b
+        }
+        assert {(int(a), int(b)) for a, b in zip(src, dst)} == adjacent | {
+            (b, a) for a, b in adjacent
+        }
     single = overseg.segment(xyz, 300, model=None, threads=1, return_details=True)
     g1 = graphs_from_details(single, xyz)
     assert len(g1) == 1 and g1[0].n_superpoints == 300
@@ -349,11 +382,27 @@ def test_cli_levels_graph_and_render(tmp_path, scene):
     from overseg.graph import load_graphs
 
     src = tmp_path / "scene.las"
-    cloud = io.PointCloud(xyz=scene.xyz[:20000], attributes={"intensity": (np.arange(20000) % 300).astype(np.uint16)})
+    cloud = io.PointCloud(
+        xyz=scene.xyz[:20000], attributes={"intensity": (np.arange(20000) % 300).astype(np.uint16)}
+    )
     io.write(src, cloud)
     out = tmp_path / "out.las"
     graph = tmp_path / "g.npz"
-    rc = main(["segment", str(src), "-o", str(out), "--n-superpoints", "400,100,25", "--model", "none", "--graph", str(graph), "-q"])
+    rc = main(
+        [
+            "segment",
+            str(src),
+            "-o",
+            str(out),
+            "--n-superpoints",
+            "400,100,25",
+            "--model",
+            "none",
+            "--graph",
+            str(graph),
+            "-q",
+        ]
+    )
     assert rc == 0
     back = io.read(out)
     assert len(back) == 20000
@@ -372,16 +421,50 @@ def test_cli_levels_graph_and_render(tmp_path, scene):
         main(["segment", str(src), "-o", str(out), "--n-superpoints", "100,400", "--model", "none"])
     assert exc.value.code == 2
     # tiled (streamed) runs make nested levels too (tests/test_tiled_hierarchy.py covers them)
-    assert main(["segment", str(src), "-o", str(out), "--n-superpoints", "400,100", "--tile-size", "20", "--model", "none",
-                 "--scheduler", "serial", "-q"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "segment",
+                str(src),
+                "-o",
+                str(out),
+                "--n-superpoints",
+                "400,100",
+                "--tile-size",
+                "20",
+                "--model",
+                "none",
+                "--scheduler",
+                "serial",
+                "-q",
+            ]
+        )
+        == 0
+    )
     assert int(io.read(out).attributes["superpoint_1"].max()) + 1 == 100
-    assert main(["segment", str(src), "-o", str(out), "--graph", str(tmp_path / "g.txt"), "--model", "none"]) == 2
+    assert (
+        main(
+            [
+                "segment",
+                str(src),
+                "-o",
+                str(out),
+                "--graph",
+                str(tmp_path / "g.txt"),
+                "--model",
+                "none",
+            ]
+        )
+        == 2
+    )
 
 
 def test_evaluate_nested_rows_and_cost():
     from overseg import evaluate as ev
 
-    res = ev.evaluate(["synthetic:urban:20000:1"], ["overseg-geometric"], [300, 80], threads=1, nested=True)
+    res = ev.evaluate(
+        ["synthetic:urban:20000:1"], ["overseg-geometric"], [300, 80], threads=1, nested=True
+    )
     nested = [r for r in res["results"] if r["method"] == "overseg-geometric-nested"]
     assert [r["target"] for r in nested] == [300, 80]
     assert [r["n_superpoints"] for r in nested] == [300, 80]
@@ -411,14 +494,30 @@ def test_region_graph_from_tile_sums_equals_contract():
         r, inv = np.unique(lab[inside], return_inverse=True)
         ids.append(r)
         ws.append(np.bincount(inv, weights=w[inside]))
-        sums.append(np.stack([np.bincount(inv, weights=(w * feats[:, c])[inside]) for c in range(feats.shape[1])], 1))
+        sums.append(
+            np.stack(
+                [
+                    np.bincount(inv, weights=(w * feats[:, c])[inside])
+                    for c in range(feats.shape[1])
+                ],
+                1,
+            )
+        )
         # each tile reports the edges whose first node it owns, with its label pairs and counts
         own = edges[tile[edges[:, 0]] == t]
         la, lb = lab[own[:, 0]], lab[own[:, 1]]
-        pr, cnt = np.unique(np.stack([lb, la], 1), axis=0, return_counts=True)  # direction does not matter
+        pr, cnt = np.unique(
+            np.stack([lb, la], 1), axis=0, return_counts=True
+        )  # direction does not matter
         pairs.append(pr)
         bnd.append(cnt.astype(float))
-    g = region_graph_from_sums(np.concatenate(ids), np.concatenate(ws), np.concatenate(sums), np.concatenate(pairs), np.concatenate(bnd))
+    g = region_graph_from_sums(
+        np.concatenate(ids),
+        np.concatenate(ws),
+        np.concatenate(sums),
+        np.concatenate(pairs),
+        np.concatenate(bnd),
+    )
     np.testing.assert_allclose(g.features, ref.features, rtol=1e-12)
     np.testing.assert_allclose(g.weights, ref.weights)
     np.testing.assert_array_equal(g.edges, ref.edges)

@@ -36,7 +36,10 @@ def test_version_has_one_source():
     pp = _pyproject()
     assert "version" not in pp["project"] and "version" in pp["project"]["dynamic"]
     provider = pp["tool"]["scikit-build"]["metadata"]["version"]
-    assert provider == {"provider": "scikit_build_core.metadata.regex", "input": "python/overseg/__init__.py"}
+    assert provider == {
+        "provider": "scikit_build_core.metadata.regex",
+        "input": "python/overseg/__init__.py",
+    }
     source = (REPO / provider["input"]).read_text()
     # the default pattern of scikit-build-core's regex provider
     found = re.findall(r"(?im)^(?:__version__|VERSION)(?: ?: ?str)? *= *(['\"])v?(.+?)\1", source)
@@ -51,7 +54,9 @@ def test_installed_metadata_matches_the_imported_package():
         pytest.skip("overseg is not installed (only imported from the source tree)")
     installed = Path(dist.locate_file("overseg")).resolve()
     if installed != Path(overseg.__file__).resolve().parent:
-        pytest.skip(f"the imported overseg ({overseg.__file__}) is not the installed one ({installed})")
+        pytest.skip(
+            f"the imported overseg ({overseg.__file__}) is not the installed one ({installed})"
+        )
     assert dist.version == overseg.__version__
     assert dist.metadata["License-Expression"] == "BSD-3-Clause"
 
@@ -101,8 +106,14 @@ def test_works_without_torch_and_dask(tmp_path):
     env["PYTHONPATH"] = os.pathsep.join([str(shim), pkg_root, env.get("PYTHONPATH", "")])
     work = tmp_path / "work"
     work.mkdir()
-    r = subprocess.run([sys.executable, str(CHECK), str(work)], capture_output=True, text=True, env=env,
-                       cwd=tmp_path, timeout=900)
+    r = subprocess.run(
+        [sys.executable, str(CHECK), str(work)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=900,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "no-extras checks passed" in r.stdout
 
@@ -120,7 +131,10 @@ def test_wheel_in_a_venv_without_torch(tmp_path):
     wheel = os.environ.get("OVERSEG_WHEEL")
     if wheel is None:
         dist = tmp_path / "dist"
-        _run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "-w", str(dist)], timeout=7200)
+        _run(
+            [sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "-w", str(dist)],
+            timeout=7200,
+        )
         wheel = str(next(dist.glob("overseg-*.whl")))
     venv = tmp_path / "venv"
     _run([sys.executable, "-m", "venv", str(venv)], timeout=600)
@@ -128,14 +142,24 @@ def test_wheel_in_a_venv_without_torch(tmp_path):
     _run([py, "-m", "pip", "install", "--no-deps", wheel], timeout=600)
     _run([py, "-m", "pip", "install", *sorted(CORE_DEPS)], timeout=1800)
     _run([py, "-m", "pip", "check"], timeout=300)
-    r = _run([py, "-c", "import importlib.metadata as m, overseg; print(overseg.__file__, overseg.__version__, "
-              "m.version('overseg'))"], cwd=tmp_path, timeout=300)
+    r = _run(
+        [
+            py,
+            "-c",
+            "import importlib.metadata as m, overseg; print(overseg.__file__, overseg.__version__, "
+            "m.version('overseg'))",
+        ],
+        cwd=tmp_path,
+        timeout=300,
+    )
     path, version, meta_version = r.stdout.split()
     assert path.startswith(str(venv)) and version == meta_version == overseg.__version__
     work = tmp_path / "work"
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    r = _run([py, str(CHECK), str(work)], cwd=tmp_path, env=dict(env, OMP_NUM_THREADS="1"), timeout=1800)
+    r = _run(
+        [py, str(CHECK), str(work)], cwd=tmp_path, env=dict(env, OMP_NUM_THREADS="1"), timeout=1800
+    )
     assert "no-extras checks passed" in r.stdout
 
 
@@ -143,8 +167,11 @@ def test_ci_runs_the_readme_test_command():
     # besides the README's command, .ci/run may only try to install the optional system tools
     # (chromium, cloudcompare, xvfb) whose tests skip without them, and must make a new venv
     # first, so that CI sees what a new user's resolver picks (not what an old venv kept)
-    lines = [ln for ln in (REPO / ".ci" / "run").read_text().splitlines()
-             if ln and not ln.startswith(("#", "set ", "cd ")) and "apt-get install" not in ln]
+    lines = [
+        ln
+        for ln in (REPO / ".ci" / "run").read_text().splitlines()
+        if ln and not ln.startswith(("#", "set ", "cd ")) and "apt-get install" not in ln
+    ]
     assert len(lines) == 2, lines
     venv, ci = lines
     assert "mktemp -d" in venv and "-m venv" in venv and "/bin/activate" in venv

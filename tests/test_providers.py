@@ -150,7 +150,7 @@ def _imports(path: Path) -> set[str]:
         ("providers.py", ("overseg.model", "overseg.pipeline", "overseg._pipeline")),
         ("voxel_graph.py", ("overseg.",)),
         ("hierarchy.py", ("overseg.pipeline", "overseg.model", "overseg.providers")),
-        pytest.param(
+        (
             "model",
             (
                 "overseg.pipeline",
@@ -160,9 +160,6 @@ def _imports(path: Path) -> set[str]:
                 "overseg.train",
                 "overseg.protocol",
                 "overseg.tiles",
-            ),
-            marks=pytest.mark.xfail(
-                strict=True, reason="model/hybrid_train.py (a training driver) is still in model/"
             ),
         ),
     ],

@@ -1,4 +1,5 @@
-"""The shared layers: SegmentConfig, spatial helpers (ground, tiles, blocks), evaluation protocol."""
+"""The shared layers: SegmentConfig, spatial helpers (ground, tiles, blocks), evaluation
+protocol."""
 
 from __future__ import annotations
 
@@ -20,8 +21,17 @@ def test_config_is_frozen_and_validated():
     cfg = SegmentConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.k = 4
-    for bad in [dict(k=0), dict(feature_k=-1), dict(coarsen=0.5), dict(auto_voxel_sizes=()), dict(ground_window=float("nan")),
-                dict(weights={"nope": 1.0}), dict(weights=3), dict(smoothing=-1), dict(boundary_weight=-1.0)]:
+    for bad in [
+        dict(k=0),
+        dict(feature_k=-1),
+        dict(coarsen=0.5),
+        dict(auto_voxel_sizes=()),
+        dict(ground_window=float("nan")),
+        dict(weights={"nope": 1.0}),
+        dict(weights=3),
+        dict(smoothing=-1),
+        dict(boundary_weight=-1.0),
+    ]:
         with pytest.raises(InputError):
             SegmentConfig(**bad)
     assert SegmentConfig(auto_voxel_sizes=(0.3, 0.1)).auto_voxel_sizes == (0.1, 0.3)
@@ -29,7 +39,11 @@ def test_config_is_frozen_and_validated():
 
 def test_config_replace_and_roundtrip():
     cfg = DEFAULT_CONFIG.replace(coarsen=None, weights={"height": 1.0})
-    assert cfg.coarsen is None and cfg.weights.height == 1.0 and cfg.weights.eigen == DEFAULT_CONFIG.weights.eigen
+    assert (
+        cfg.coarsen is None
+        and cfg.weights.height == 1.0
+        and cfg.weights.eigen == DEFAULT_CONFIG.weights.eigen
+    )
     assert DEFAULT_CONFIG.coarsen == 1.5  # the default is untouched
     assert SegmentConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(InputError):
@@ -50,10 +64,14 @@ def test_segment_reads_its_knobs_from_the_config():
     same = overseg.segment(xyz, 80, model=None, threads=1, config=SegmentConfig())
     np.testing.assert_array_equal(base, same)
     # a different recipe gives a different partition, and the default config is unchanged after it
-    other = overseg.segment(xyz, 80, model=None, threads=1, config=SegmentConfig(weights={"height": 0.0, "eigen": 3.0}))
+    other = overseg.segment(
+        xyz, 80, model=None, threads=1, config=SegmentConfig(weights={"height": 0.0, "eigen": 3.0})
+    )
     assert not np.array_equal(base, other)
     np.testing.assert_array_equal(base, overseg.segment(xyz, 80, model=None, threads=1))
-    det = overseg.segment(xyz, 80, model=None, threads=1, config=SegmentConfig(coarsen=None), return_details=True)
+    det = overseg.segment(
+        xyz, 80, model=None, threads=1, config=SegmentConfig(coarsen=None), return_details=True
+    )
     assert det.config.coarsen is None
     with pytest.raises(InputError, match="config"):
         overseg.segment(xyz, 80, model=None, config={"k": 3})
@@ -112,7 +130,9 @@ def test_height_above_ground_local_frame_equals_world_frame():
     b = spatial.height_above_ground(local, cell=1.0, window=9.0, origin=origin)
     np.testing.assert_allclose(a, b, atol=2e-3)
     assert len(spatial.height_above_ground(np.zeros((0, 3)))) == 0
-    np.testing.assert_array_equal(spatial.height_above_ground(np.full((5, 3), 3.0)), 0.0)  # duplicates
+    np.testing.assert_array_equal(
+        spatial.height_above_ground(np.full((5, 3), 3.0)), 0.0
+    )  # duplicates
 
 
 def test_ground_is_local_so_a_tile_with_a_halo_agrees():
@@ -147,7 +167,9 @@ def test_plan_tiles_cover_every_point_once_with_halo():
         assert prev is None or key > prev
         prev = key
     assert (seen == 1).all()
-    np.testing.assert_array_equal(spatial.tile_index(xy, 25.0), np.floor(xy / 25.0).astype(np.int64))
+    np.testing.assert_array_equal(
+        spatial.tile_index(xy, 25.0), np.floor(xy / 25.0).astype(np.int64)
+    )
 
 
 def test_grid_blocks_membership_matches_definition():
@@ -161,8 +183,13 @@ def test_grid_blocks_membership_matches_definition():
         assert ok.all()
         # each point is in exactly the blocks covering it
         for i in range(0, 2000, 97):
-            covering = {(cx, cy) for cx in range(-5, 40) for cy in range(-5, 40)
-                        if cx * step <= xy[i, 0] < cx * step + size and cy * step <= xy[i, 1] < cy * step + size}
+            covering = {
+                (cx, cy)
+                for cx in range(-5, 40)
+                for cy in range(-5, 40)
+                if cx * step <= xy[i, 0] < cx * step + size
+                and cy * step <= xy[i, 1] < cy * step + size
+            }
             assert {tuple(c) for c in cells[pids == i]} == covering
     with pytest.raises(InputError):
         spatial.grid_blocks(xy, 10.0, 10.0)
@@ -205,15 +232,22 @@ def test_protocol_matches_reference_and_micro_averages():
         r = protocol.evaluate_partition(xyz, lab, sp, sampled=s)
         psp = s.partition(sp)
         ooa, br, bp = _reference_scores(s.labels, psp, s.edges)
-        assert r["ooa"] == pytest.approx(ooa) and r["br"] == pytest.approx(br) and r["bp"] == pytest.approx(bp)
+        assert (
+            r["ooa"] == pytest.approx(ooa)
+            and r["br"] == pytest.approx(br)
+            and r["bp"] == pytest.approx(bp)
+        )
         assert r["n_points"] == len(xyz) and r["n_superpoints"] == 60
         # the sample is one point per 0.05 m voxel, edges directed with k = 20
         assert s.n_samples == ops.voxelize(xyz, 0.05).n_voxels
         assert len(s.edges) == 20 * s.n_samples
         rows.append(r)
     c = protocol.combine(rows)
-    assert c["ooa"] == pytest.approx(100.0 * (rows[0]["ooa_correct"] + rows[1]["ooa_correct"])
-                                     / (rows[0]["ooa_total"] + rows[1]["ooa_total"]))
+    assert c["ooa"] == pytest.approx(
+        100.0
+        * (rows[0]["ooa_correct"] + rows[1]["ooa_correct"])
+        / (rows[0]["ooa_total"] + rows[1]["ooa_total"])
+    )
     assert c["n_scenes"] == 2 and c["mean_superpoints"] == 60
 
 
@@ -224,8 +258,12 @@ def test_demo_evaluate_and_training_share_the_protocol():
     sp = overseg.segment(xyz, 40, model=None, threads=1)
     ref = protocol.evaluate_partition(xyz, lab, sp)
     demo = cli.superpoint_metrics(xyz, lab, sp)
-    assert demo["ooa"] == round(ref["ooa"], 2) and demo["br"] == round(ref["br"], 2) and demo["bp"] == round(ref["bp"], 2)
-    assert train._block_metrics(xyz, lab, sp, 0)["br"] == ref["br"]
+    assert (
+        demo["ooa"] == round(ref["ooa"], 2)
+        and demo["br"] == round(ref["br"], 2)
+        and demo["bp"] == round(ref["bp"], 2)
+    )
+    assert train.distill.block_metrics(xyz, lab, sp, 0)["br"] == ref["br"]
     cloud = overseg.io.PointCloud(xyz, labels=lab, meta={"format": "synthetic"})
     sc = evaluate.prepare_scene(cloud, name="s")
     s = protocol.sample(xyz, overseg.labelmaps.resolve("synthetic").apply(lab))

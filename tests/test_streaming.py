@@ -11,7 +11,7 @@ import pytest
 from overseg import io, segment
 from overseg.errors import InputError
 from overseg.tiles import STATE_DIR, plan_tiles, segment_files, segment_tiles
-from test_segment import toy_scene
+from pipeline.test_segment import toy_scene
 
 TILE = 30.0
 HALO = 4.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from overseg import InputError, segment
 from overseg.tiles import plan_tiles, segment_tiles
-from test_segment import toy_scene
+from pipeline.test_segment import toy_scene
 
 TILE = 30.0
 HALO = 4.0

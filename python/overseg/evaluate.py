@@ -198,7 +198,7 @@ def _count(sp: np.ndarray) -> int:
 
 def _run_overseg(sc: EvalScene, target: int, model: Any, tolerance: float, threads: int, max_iter: int,
                  params: dict[str, Any]) -> baselines.BaselineResult:
-    from ._pipeline import segment
+    from .pipeline import segment
 
     feats = sc.features()
     t0 = time.perf_counter()
@@ -340,7 +340,7 @@ def evaluate_nested(sc: EvalScene, method: str, targets: Sequence[int], *, threa
     method name with :data:`NESTED_SUFFIX`; ``seconds`` is the whole run's time, on the
     finest level's row (0 on the others).
     """
-    from ._pipeline import segment
+    from .pipeline import segment
 
     if method not in ("overseg", "overseg-geometric"):
         raise InputError(f"nested: only overseg methods have nested levels, got {method!r}")

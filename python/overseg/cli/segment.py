@@ -254,7 +254,7 @@ def _run(args) -> int:
     import numpy as np
 
     from .. import io
-    from .._pipeline import choose_voxel_size, segment
+    from ..pipeline import choose_voxel_size, segment
 
     t0 = time.perf_counter()
     if is_streamed(args):

@@ -121,7 +121,7 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         return subprocess.call(torchrun_command(a.nproc, argv if argv is not None
                                                 else sys.argv[1:]))
     if a.backbone == "hybrid":
-        from ..model.hybrid_train import train_hybrid
+        from ..train import train_hybrid
 
         res = train_hybrid(a.dataset, a.output, val_scenes=a.val_files, epochs=a.epochs,
                            batch_blocks=a.batch_size, lr=a.lr, out_dim=a.out_dim or 8,

@@ -36,6 +36,7 @@ import torch
 
 from .. import spatial
 from ..errors import InputError
+from ..io.atomic import atomic_path
 from ..validation import as_float_matrix, as_points, check_threads, describe
 from .core import OversegModel
 from .structure import GROUND_WINDOW
@@ -79,9 +80,8 @@ def save_checkpoint(path: Union[str, os.PathLike], model: OversegModel, **extra:
     payload = {"format": _FORMAT, "version": 1, "config": model.config, "state_dict": state}
     payload.update(extra)
     _check_plain(payload, "checkpoint")
-    tmp = path.with_name(f".{path.name}.tmp.{os.getpid()}")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
     return path
 
 

@@ -74,8 +74,21 @@ def test_segment_and_cli_refuse_a_pickled_payload(tmp_path, rng):
     las = tmp_path / "in.laz"
     io.write(las, io.PointCloud(xyz))
     r = subprocess.run(
-        [sys.executable, "-m", "overseg", "segment", str(las), "-o", str(tmp_path / "out.laz"), "--model", str(path)],
-        capture_output=True, text=True, env=subprocess_env(OMP_NUM_THREADS="1"), timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "overseg",
+            "segment",
+            str(las),
+            "-o",
+            str(tmp_path / "out.laz"),
+            "--model",
+            str(path),
+        ],
+        capture_output=True,
+        text=True,
+        env=subprocess_env(OMP_NUM_THREADS="1"),
+        timeout=300,
     )
     assert r.returncode == 2, r.stderr
     assert "refused" in r.stderr and "Traceback" not in r.stderr
@@ -98,8 +111,15 @@ def test_training_checkpoint_state_loads_weights_only(tmp_path):
     model.point_embeddings(batch).pow(2).sum().backward()
     opt.step()
     sched.step()
-    extra = dict(optimizer=opt.state_dict(), scheduler=sched.state_dict(), epoch=0, history=[{"loss": 1.5}],
-                 best_score=None, train_config={"recipe": ("offset", "height"), "lr": 1e-3}, torch_rng=torch.get_rng_state())
+    extra = dict(
+        optimizer=opt.state_dict(),
+        scheduler=sched.state_dict(),
+        epoch=0,
+        history=[{"loss": 1.5}],
+        best_score=None,
+        train_config={"recipe": ("offset", "height"), "lr": 1e-3},
+        torch_rng=torch.get_rng_state(),
+    )
     path = save_checkpoint(tmp_path / "last.pt", model, **extra)
     ck = load_checkpoint(path)
     opt2 = torch.optim.Adam(model.parameters(), lr=1e-3, weight_decay=1e-4)
@@ -109,7 +129,9 @@ def test_training_checkpoint_state_loads_weights_only(tmp_path):
     assert sched2.last_epoch == 1 and ck["train_config"]["recipe"] == ("offset", "height")
     for k, v in opt.state_dict()["state"].items():
         for name, t in v.items():
-            assert torch.equal(torch.as_tensor(ck["optimizer"]["state"][k][name]), torch.as_tensor(t))
+            assert torch.equal(
+                torch.as_tensor(ck["optimizer"]["state"][k][name]), torch.as_tensor(t)
+            )
     assert torch.equal(ck["torch_rng"], torch.get_rng_state())
 
 
@@ -138,9 +160,13 @@ def test_bundled_weights_load_unchanged(rng):
         reference = HybridEncoder(trusted["config"])
         reference.load_state_dict(trusted["state_dict"])
         x = rng.normal(size=(2000, len(HYBRID_INPUTS))).astype(np.float32)
-        np.testing.assert_array_equal(hybrid_embed(model, x, threads=1), hybrid_embed(reference.eval(), x, threads=1))
+        np.testing.assert_array_equal(
+            hybrid_embed(model, x, threads=1), hybrid_embed(reference.eval(), x, threads=1)
+        )
         return
     xyz = rng.uniform(0, 30, (2000, 3)) + np.array([650000.0, 6860000.0, 40.0])
     reference = inference.OversegModel(trusted["config"])
     reference.load_state_dict(trusted["state_dict"])
-    np.testing.assert_array_equal(embed(model, xyz, threads=1), embed(reference.eval(), xyz, threads=1))
+    np.testing.assert_array_equal(
+        embed(model, xyz, threads=1), embed(reference.eval(), xyz, threads=1)
+    )

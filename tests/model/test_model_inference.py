@@ -11,7 +11,11 @@ from overseg.model import build_model, embed, inference, load_model, save_checkp
 
 def _cloud(rng, n=6000, extent=30.0, offset=(650000.0, 6860000.0, 40.0)):
     xy = rng.uniform(0, extent, (n, 2))
-    z = 0.3 * np.sin(xy[:, 0] / 4) + np.where((xy[:, 0] % 10) < 4, 3.0, 0.0) + rng.normal(0, 0.02, n)
+    z = (
+        0.3 * np.sin(xy[:, 0] / 4)
+        + np.where((xy[:, 0] % 10) < 4, 3.0, 0.0)
+        + rng.normal(0, 0.02, n)
+    )
     return np.c_[xy, z] + np.asarray(offset)
 
 
@@ -63,7 +67,9 @@ def test_tiles_cover_every_point_once(model, rng):
     for tile, halo in ((7.5, 3.0), (10.0, 2.0)):
         z = embed(model, _cloud(rng, n=3000), tile=tile, halo=halo, threads=1)
         np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-4)  # no row left empty
-    grid = np.stack(np.meshgrid(np.arange(0, 30.01, 2.5), np.arange(0, 30.01, 2.5)), -1).reshape(-1, 2)
+    grid = np.stack(np.meshgrid(np.arange(0, 30.01, 2.5), np.arange(0, 30.01, 2.5)), -1).reshape(
+        -1, 2
+    )
     z = embed(model, np.c_[grid, np.zeros(len(grid))] + 1000.0, tile=7.5, halo=3.0, threads=1)
     np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-4)
 
@@ -75,8 +81,12 @@ def test_embed_into_out_view(model, rng):
     got = embed(model, xyz, threads=1, out=wide[:, : model.out_dim])
     assert np.shares_memory(got, wide)
     np.testing.assert_array_equal(wide[:, : model.out_dim], ref)
-    assert (wide[:, model.out_dim:] == 7.0).all()
-    for bad in (np.zeros((len(xyz), model.out_dim)), np.zeros((3, model.out_dim), np.float32), [[0.0]]):
+    assert (wide[:, model.out_dim :] == 7.0).all()
+    for bad in (
+        np.zeros((len(xyz), model.out_dim)),
+        np.zeros((3, model.out_dim), np.float32),
+        [[0.0]],
+    ):
         with pytest.raises(InputError, match="out"):
             embed(model, xyz, threads=1, out=bad)
 
@@ -96,7 +106,9 @@ def test_checkpoint_roundtrip(tmp_path, rng):
     assert loaded.config == m.config and not loaded.training
     xyz = _cloud(rng, n=2000)
     f = rng.uniform(0, 1, (len(xyz), 1)).astype(np.float32)
-    np.testing.assert_allclose(embed(m, xyz, f, threads=1), embed(loaded, xyz, f, threads=1), atol=1e-6)
+    np.testing.assert_allclose(
+        embed(m, xyz, f, threads=1), embed(loaded, xyz, f, threads=1), atol=1e-6
+    )
     assert load_model(str(path)).config == m.config
     with pytest.raises(InputError, match="features"):
         embed(loaded, xyz, None)
@@ -106,14 +118,20 @@ def test_checkpoint_roundtrip(tmp_path, rng):
 
 def test_model_without_feat_recipe_ignores_features(model, rng):
     xyz = _cloud(rng, n=1000)
-    np.testing.assert_allclose(embed(model, xyz, None, threads=1), embed(model, xyz, np.ones((1000, 2)), threads=1), atol=1e-6)
+    np.testing.assert_allclose(
+        embed(model, xyz, None, threads=1),
+        embed(model, xyz, np.ones((1000, 2)), threads=1),
+        atol=1e-6,
+    )
 
 
 def test_load_model_specs(tmp_path, monkeypatch, model):
     assert load_model(model) is model
     with pytest.raises(FileNotFoundError):
         load_model(tmp_path / "missing.pt")
-    monkeypatch.setattr(inference, "weights_path", lambda name=inference.DEFAULT_WEIGHTS: tmp_path / name)
+    monkeypatch.setattr(
+        inference, "weights_path", lambda name=inference.DEFAULT_WEIGHTS: tmp_path / name
+    )
     with pytest.raises(FileNotFoundError, match="bundled"):
         load_model("default")
     bad = tmp_path / "bad.pt"

@@ -15,8 +15,8 @@ from overseg import (  # noqa: E402
 from overseg.evaluate import prepare_scene  # noqa: E402
 from overseg.model import load_model, save_checkpoint  # noqa: E402
 from overseg.model.hybrid import HYBRID_INPUTS, build_hybrid, hybrid_embed, hybrid_inputs  # noqa: E402
-from overseg.model.hybrid_train import block_inputs, train_hybrid  # noqa: E402
-from test_train import make_dataset  # noqa: E402
+from overseg.train import block_inputs, train_hybrid  # noqa: E402
+from train.test_train import make_dataset  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +98,9 @@ def test_training_pools_several_datasets_and_recomputes_a_stale_cache(tmp_path):
     assert one["epochs_done"] == 1
     with np.load(tmp_path / "run" / "inputs.npz") as z:
         n_one = len(z["offsets"]) - 1
-    both = train_hybrid([a, b], tmp_path / "run", **kw)  # same run folder: the cached inputs are stale
+    both = train_hybrid(
+        [a, b], tmp_path / "run", **kw
+    )  # same run folder: the cached inputs are stale
     assert both["epochs_done"] == 1
     with np.load(tmp_path / "run" / "inputs.npz") as z:
         off = z["offsets"]
@@ -106,8 +108,8 @@ def test_training_pools_several_datasets_and_recomputes_a_stale_cache(tmp_path):
     xa = block_inputs(*_block(a, 0))[0]
     xb = block_inputs(*_block(b, 1))[0]
     with np.load(tmp_path / "run" / "inputs.npz") as z:
-        assert np.array_equal(z["x"][off[0]:off[1]], xa)
-        assert np.array_equal(z["x"][off[n_one + 1]:off[n_one + 2]], xb)
+        assert np.array_equal(z["x"][off[0] : off[1]], xa)
+        assert np.array_equal(z["x"][off[n_one + 1] : off[n_one + 2]], xb)
 
 
 def _block(directory, i):
@@ -118,7 +120,7 @@ def _block(directory, i):
 
 
 def test_train_cli_refuses_several_datasets_for_other_backbones(tmp_path, capsys):
-    from overseg.train import main
+    from overseg.cli.train import main
 
     a = make_dataset(tmp_path / "a", n_blocks=2, seed=1)
     assert main([str(a), str(a), "-o", str(tmp_path / "r"), "--backbone", "ptv3"]) == 2

@@ -16,7 +16,9 @@ def loop_reference(z, region, block, margin=0.5, lam=0.3, use_inter=True):
     per_block = []
     intras, inters = [], []
     for b in sorted(set(block.tolist())):
-        ids = sorted({int(r) for r, bb in zip(region.tolist(), block.tolist()) if bb == b and r >= 0})
+        ids = sorted(
+            {int(r) for r, bb in zip(region.tolist(), block.tolist()) if bb == b and r >= 0}
+        )
         if not ids:
             continue
         mus = []
@@ -74,9 +76,13 @@ def test_gradcheck_float64():
     region = torch.randint(-1, 5, (40,), generator=g)
     block = torch.randint(0, 2, (40,), generator=g)
     # margin large enough that every hinge is active (gradient through the distances)
-    assert torch.autograd.gradcheck(lambda x: distillation_loss(x, region, block, margin=10.0)[0], (z,))
+    assert torch.autograd.gradcheck(
+        lambda x: distillation_loss(x, region, block, margin=10.0)[0], (z,)
+    )
     # and a margin where some hinges are inactive
-    assert torch.autograd.gradcheck(lambda x: distillation_loss(x, region, block, margin=1.0)[0], (z,))
+    assert torch.autograd.gradcheck(
+        lambda x: distillation_loss(x, region, block, margin=1.0)[0], (z,)
+    )
 
 
 def test_one_region_has_no_inter_term():
@@ -118,7 +124,9 @@ def test_perfect_clusters_give_zero_and_collapse_gives_lambda_margin():
     z = centres[region]
     assert distillation_loss(z, region)[0].item() == pytest.approx(0.0, abs=1e-7)
     collapsed = torch.ones(40, 4)
-    assert distillation_loss(collapsed, region, margin=0.5, lam=0.3)[0].item() == pytest.approx(0.15, rel=1e-6)
+    assert distillation_loss(collapsed, region, margin=0.5, lam=0.3)[0].item() == pytest.approx(
+        0.15, rel=1e-6
+    )
 
 
 def test_half_precision_input_is_computed_in_float32():

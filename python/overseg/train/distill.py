@@ -35,7 +35,11 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-__all__ = ["TrainConfig", "train", "Augment"]
+from .. import protocol
+from ..io.atomic import atomic_path, atomic_write
+from ..pipeline import segment
+
+__all__ = ["TrainConfig", "train", "validate", "block_metrics", "Augment"]
 
 
 @dataclass
@@ -118,7 +122,9 @@ class Augment:
         if self.scale:
             xyz = xyz * rng.uniform(self.scale[0], self.scale[1])
         if self.jitter > 0:
-            xyz = xyz + np.clip(rng.normal(0, self.jitter, xyz.shape), -self.jitter_clip, self.jitter_clip)
+            xyz = xyz + np.clip(
+                rng.normal(0, self.jitter, xyz.shape), -self.jitter_clip, self.jitter_clip
+            )
         out = dict(sample)
         out["coord"] = (xyz + centre).astype(np.float32)
         for k in ("feat", "region", "label"):
@@ -135,7 +141,9 @@ class _Blocks:
         self.augment = augment
         self.seed = seed
         self.epoch = 0
-        self.crop = Augment(rotate=False, flip=False, scale=(), jitter=0, dropout=0, max_points=max_points)
+        self.crop = Augment(
+            rotate=False, flip=False, scale=(), jitter=0, dropout=0, max_points=max_points
+        )
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -152,7 +160,7 @@ def _collate(samples: List[Dict[str, Any]]) -> List[Dict[str, Any]]:
 
 def _require_torch() -> None:
     """Import torch through :mod:`overseg.model`, whose error names the extra to install."""
-    from . import model  # noqa: F401
+    from .. import model  # noqa: F401
 
 
 def _dist_env() -> tuple:
@@ -192,19 +200,19 @@ def _amp_context(amp: str, device):
     return (lambda: torch.autocast(device.type, dtype=dtype)), scaler
 
 
-def _block_metrics(xyz: np.ndarray, labels: np.ndarray, sp: np.ndarray, threads: int) -> dict:
-    """Scores of one block under the evaluation protocol (:func:`overseg.protocol.evaluate_partition`)."""
-    from . import protocol
+def block_metrics(xyz: np.ndarray, labels: np.ndarray, sp: np.ndarray, threads: int) -> dict:
+    """Scores of one block under the evaluation protocol
+    (:func:`overseg.protocol.evaluate_partition`)."""
 
     return protocol.evaluate_partition(xyz, labels, sp, threads=threads)
 
 
-def validate(model, blocks: Sequence[Dict[str, Any]], *, threads: int = 0, loss_fn=None) -> Dict[str, float]:
+def validate(
+    model, blocks: Sequence[Dict[str, Any]], *, threads: int = 0, loss_fn=None
+) -> Dict[str, float]:
     """Segment held-out blocks with the model (``overseg.segment``, its default superpoint
     count) and micro-average OOA/BR/BP over them; also the mean distillation loss."""
     import torch
-
-    from ._pipeline import segment
 
     rows = []
     n_sp = 0
@@ -227,18 +235,20 @@ def validate(model, blocks: Sequence[Dict[str, Any]], *, threads: int = 0, loss_
                 continue
             sp = segment(xyz, model=model, voxel_size=model.voxel_size, threads=threads)
             n_sp += int(sp.max()) + 1
-            rows.append(_block_metrics(xyz, lab, sp, threads))
+            rows.append(block_metrics(xyz, lab, sp, threads))
     finally:
         model.train(was)
     out: Dict[str, float] = {}
     if losses:
         out["val_loss"] = float(np.mean(losses))
     if rows:
-        from . import protocol
-
         c = protocol.combine(rows)
-        out.update(val_ooa=float(c["ooa"]), val_br=float(c["br"]), val_bp=float(c["bp"]),
-                   val_superpoints=float(n_sp) / max(1, len(blocks)))
+        out.update(
+            val_ooa=float(c["ooa"]),
+            val_br=float(c["br"]),
+            val_bp=float(c["bp"]),
+            val_superpoints=float(n_sp) / max(1, len(blocks)),
+        )
     return out
 
 
@@ -251,8 +261,14 @@ def _score(row: Dict[str, float]) -> Optional[float]:
     return None
 
 
-def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Optional[TrainConfig] = None,
-          *, resume: bool = False, **overrides: Any) -> Dict[str, Any]:
+def train(
+    dataset: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    config: Optional[TrainConfig] = None,
+    *,
+    resume: bool = False,
+    **overrides: Any,
+) -> Dict[str, Any]:
     """Train an encoder on a distillation dataset.
 
     Parameters
@@ -274,9 +290,9 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
     from torch.utils.data import DataLoader
     from torch.utils.data.distributed import DistributedSampler
 
-    from .dataset import DistillationDataset
-    from .model import DistillationLoss, build_model, load_checkpoint, save_checkpoint
-    from .model.core import OversegModel
+    from ..dataset import DistillationDataset
+    from ..model import DistillationLoss, build_model, load_checkpoint, save_checkpoint
+    from ..model.core import OversegModel
 
     cfg = TrainConfig() if config is None else TrainConfig(**asdict(config))
     for k, v in overrides.items():
@@ -289,7 +305,18 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
     if resume and last_path.is_file():
         ck = load_checkpoint(last_path)
         stored = ck.get("train_config", {})
-        keep = {k: getattr(cfg, k) for k in ("epochs", "time_budget", "stop_epoch", "progress", "workers", "threads", "device")}
+        keep = {
+            k: getattr(cfg, k)
+            for k in (
+                "epochs",
+                "time_budget",
+                "stop_epoch",
+                "progress",
+                "workers",
+                "threads",
+                "device",
+            )
+        }
         cfg = TrainConfig(**{**asdict(cfg), **stored, **keep})
     if cfg.epochs < 1 or cfg.batch_size < 1:
         raise ValueError("epochs and batch_size must be >= 1")
@@ -307,7 +334,9 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
     torch.manual_seed(cfg.seed + rank)
     np.random.seed(cfg.seed + rank)
 
-    train_ds = DistillationDataset(dataset, split="train", val_fraction=cfg.val_fraction, as_numpy=True)
+    train_ds = DistillationDataset(
+        dataset, split="train", val_fraction=cfg.val_fraction, as_numpy=True
+    )
     val_ds = DistillationDataset(dataset, split="val", val_fraction=cfg.val_fraction, as_numpy=True)
     if len(train_ds) == 0:
         train_ds = DistillationDataset(dataset, split=None, as_numpy=True)
@@ -317,8 +346,14 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
         model = OversegModel(ck["config"])
         model.load_state_dict(ck["state_dict"])
     else:
-        model = build_model(cfg.backbone, cfg.preset, out_dim=cfg.out_dim, voxel_size=cfg.voxel_size,
-                            recipe=tuple(cfg.recipe), n_feat=n_feat)
+        model = build_model(
+            cfg.backbone,
+            cfg.preset,
+            out_dim=cfg.out_dim,
+            voxel_size=cfg.voxel_size,
+            recipe=tuple(cfg.recipe),
+            n_feat=n_feat,
+        )
         manifest_settings = train_ds.manifest.get("settings", {})
         if "block_size" in manifest_settings:
             model.config["block_size"] = float(manifest_settings["block_size"])
@@ -334,22 +369,46 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
         history = list(ck.get("history", []))
         best = ck.get("best_score")
         torch.set_rng_state(ck["torch_rng"])
-    loss_fn = DistillationLoss(margin=cfg.margin, lam=cfg.lam, use_inter=cfg.use_inter,
-                               intra_reduction=cfg.intra_reduction)
+    loss_fn = DistillationLoss(
+        margin=cfg.margin, lam=cfg.lam, use_inter=cfg.use_inter, intra_reduction=cfg.intra_reduction
+    )
     autocast, scaler = _amp_context(cfg.amp, device)
 
-    blocks = _Blocks(train_ds, Augment(max_points=cfg.max_points) if cfg.augment else None, cfg.seed, cfg.max_points)
-    sampler = DistributedSampler(blocks, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed) if distributed else None
+    blocks = _Blocks(
+        train_ds,
+        Augment(max_points=cfg.max_points) if cfg.augment else None,
+        cfg.seed,
+        cfg.max_points,
+    )
+    sampler = (
+        DistributedSampler(blocks, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed)
+        if distributed
+        else None
+    )
     gen = torch.Generator().manual_seed(cfg.seed)
-    loader = DataLoader(blocks, batch_size=cfg.batch_size, shuffle=sampler is None, sampler=sampler,
-                        num_workers=cfg.workers, collate_fn=_collate, generator=gen if sampler is None else None,
-                        persistent_workers=False)
-    val_blocks = [val_ds.read(i) for i in range(min(cfg.val_blocks, len(val_ds)))] if is_main else []
+    loader = DataLoader(
+        blocks,
+        batch_size=cfg.batch_size,
+        shuffle=sampler is None,
+        sampler=sampler,
+        num_workers=cfg.workers,
+        collate_fn=_collate,
+        generator=gen if sampler is None else None,
+        persistent_workers=False,
+    )
+    val_blocks = (
+        [val_ds.read(i) for i in range(min(cfg.val_blocks, len(val_ds)))] if is_main else []
+    )
 
     if is_main:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps({"train": asdict(cfg), "model": model.config,
-                                                     "dataset": str(dataset), "world_size": world}, indent=2))
+        run = {
+            "train": asdict(cfg),
+            "model": model.config,
+            "dataset": str(dataset),
+            "world_size": world,
+        }
+        atomic_write(out / "config.json", lambda p: p.write_text(json.dumps(run, indent=2)))
     t0 = time.time()
     stopped = False
     epoch = start_epoch - 1
@@ -360,20 +419,29 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
             sampler.set_epoch(epoch)
         net.train()
         sums = torch.zeros(4, dtype=torch.float64)
-        steps = len(loader) if cfg.steps_per_epoch is None else min(len(loader), cfg.steps_per_epoch)
+        steps = (
+            len(loader) if cfg.steps_per_epoch is None else min(len(loader), cfg.steps_per_epoch)
+        )
         bar = None
         if is_main and cfg.progress:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch", leave=False)
+            bar = tqdm(
+                total=steps, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch", leave=False
+            )
         te = time.time()
         for step, samples in enumerate(loader):
             if step >= steps:
                 break
-            batch = model.prepare([s["coord"] for s in samples],
-                                  [s["feat"] for s in samples] if "feat" in cfg.recipe else None,
-                                  device=device, threads=cfg.threads)
-            region = torch.from_numpy(np.concatenate([np.asarray(s["region"], dtype=np.int64) for s in samples])).to(device)
+            batch = model.prepare(
+                [s["coord"] for s in samples],
+                [s["feat"] for s in samples] if "feat" in cfg.recipe else None,
+                device=device,
+                threads=cfg.threads,
+            )
+            region = torch.from_numpy(
+                np.concatenate([np.asarray(s["region"], dtype=np.int64) for s in samples])
+            ).to(device)
             with autocast():
                 z = net(batch)[batch.point_voxel]
             loss = loss_fn(z.float(), region, batch.point_block)
@@ -386,7 +454,10 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
                 loss.backward()
                 opt.step()
             p = loss_fn.last_parts
-            sums += torch.tensor([float(loss.detach()), float(p["intra"]), float(p["inter"]), 1.0], dtype=torch.float64)
+            sums += torch.tensor(
+                [float(loss.detach()), float(p["intra"]), float(p["inter"]), 1.0],
+                dtype=torch.float64,
+            )
             if bar is not None:
                 bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
                 bar.update(1)
@@ -402,10 +473,20 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
             stopped = bool(flag.item() > 0)
         sched.step()
         n = max(1.0, float(sums[3]))
-        row: Dict[str, Any] = {"epoch": epoch + 1, "loss": float(sums[0]) / n, "intra": float(sums[1]) / n,
-                               "inter": float(sums[2]) / n, "lr": opt.param_groups[0]["lr"],
-                               "steps": int(sums[3]), "epoch_s": round(time.time() - te, 2)}
-        do_val = is_main and val_blocks and ((epoch + 1) % max(1, cfg.val_every) == 0 or epoch + 1 == cfg.epochs or stopped)
+        row: Dict[str, Any] = {
+            "epoch": epoch + 1,
+            "loss": float(sums[0]) / n,
+            "intra": float(sums[1]) / n,
+            "inter": float(sums[2]) / n,
+            "lr": opt.param_groups[0]["lr"],
+            "steps": int(sums[3]),
+            "epoch_s": round(time.time() - te, 2),
+        }
+        do_val = (
+            is_main
+            and val_blocks
+            and ((epoch + 1) % max(1, cfg.val_every) == 0 or epoch + 1 == cfg.epochs or stopped)
+        )
         if do_val:
             row.update(validate(model, val_blocks, threads=cfg.threads, loss_fn=loss_fn))
         if is_main:
@@ -416,24 +497,46 @@ def train(dataset: str | os.PathLike, out_dir: str | os.PathLike, config: Option
             improved = score is not None and (best is None or score > best)
             if improved:
                 best = score
-            extra = dict(optimizer=opt.state_dict(), scheduler=sched.state_dict(), epoch=epoch,
-                         history=history, best_score=best, train_config=asdict(cfg),
-                         torch_rng=torch.get_rng_state())
+            extra = dict(
+                optimizer=opt.state_dict(),
+                scheduler=sched.state_dict(),
+                epoch=epoch,
+                history=history,
+                best_score=best,
+                train_config=asdict(cfg),
+                torch_rng=torch.get_rng_state(),
+            )
             save_checkpoint(last_path, model, **extra)
             if improved or not best_path.exists():
-                save_checkpoint(best_path, model, epoch=epoch, score=score, history=history, train_config=asdict(cfg))
+                save_checkpoint(
+                    best_path,
+                    model,
+                    epoch=epoch,
+                    score=score,
+                    history=history,
+                    train_config=asdict(cfg),
+                )
             with open(out / "log.jsonl", "a") as fh:
                 fh.write(json.dumps(row) + "\n")
             _write_csv(out / "log.csv", history)
             if cfg.progress:
-                msg = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items())
+                msg = " ".join(
+                    f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()
+                )
                 print(f"[overseg train] {msg}", file=sys.stderr, flush=True)
         if distributed:
             dist.barrier()
         if stopped or (cfg.stop_epoch is not None and epoch + 1 >= cfg.stop_epoch):
             break
-    result = {"epochs_done": epoch + 1, "best_score": best, "history": history, "last": str(last_path),
-              "best": str(best_path), "stopped_early": stopped, "world_size": world}
+    result = {
+        "epochs_done": epoch + 1,
+        "best_score": best,
+        "history": history,
+        "last": str(last_path),
+        "best": str(best_path),
+        "stopped_early": stopped,
+        "world_size": world,
+    }
     if distributed:
         dist.barrier()
         dist.destroy_process_group()
@@ -446,23 +549,8 @@ def _write_csv(path: Path, rows: List[Dict[str, Any]]) -> None:
         for k in r:
             if k not in keys:
                 keys.append(k)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         for r in rows:
             w.writerow(r)
-    os.replace(tmp, path)
-
-
-def __getattr__(name: str):
-    # deprecated alias (one release): the command line moved to overseg.cli.train
-    if name == "main":
-        import warnings
-
-        warnings.warn("overseg.train.main is deprecated: run `overseg train ...` or "
-                      "overseg.cli.main(['train', ...])", DeprecationWarning, stacklevel=2)
-        from .cli.train import main
-
-        return main
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -28,7 +28,8 @@ HAS_PYG = importlib.util.find_spec("torch_geometric") is not None
 
 
 def eigen_ref(pts: np.ndarray):
-    """Per-superpoint covariance features, written out with np.cov as geometric_features defines them."""
+    """Per-superpoint covariance features, written out with np.cov as geometric_features
+    defines them."""
     if len(pts) < 2 or not (np.abs(pts - pts[0]).max() > 0):
         return 0.0, 0.0, 1.0, 0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3)
     cov = np.cov(pts.T, bias=True)
@@ -53,7 +54,17 @@ def graph_ref(xyz, sp, node_of_point, node_xyz, edges, attributes=None, labels=N
     for i in range(s):
         p = xyz[sp == i]
         lin, pla, sca, ver, n, lam = eigen_ref(p)
-        d = dict(centroid=p.mean(0), size=len(p), extent=p.max(0) - p.min(0), lin=lin, pla=pla, sca=sca, ver=ver, normal=n, lam=lam)
+        d = dict(
+            centroid=p.mean(0),
+            size=len(p),
+            extent=p.max(0) - p.min(0),
+            lin=lin,
+            pla=pla,
+            sca=sca,
+            ver=ver,
+            normal=n,
+            lam=lam,
+        )
         if attributes is not None:
             d["attr"] = attributes[sp == i].mean(0)
         if labels is not None:
@@ -97,13 +108,23 @@ def check_against_ref(g: SuperpointGraph, nodes, edges_ref, attributes=False, la
     assert g.n_superpoints == s
     for i in range(s):
         r = nodes[i]
-        np.testing.assert_allclose(g.centroid[i], r["centroid"], rtol=0, atol=1e-6)  # UTM: ulp ~1e-9
+        np.testing.assert_allclose(
+            g.centroid[i], r["centroid"], rtol=0, atol=1e-6
+        )  # UTM: ulp ~1e-9
         assert g.size[i] == r["size"]
         np.testing.assert_allclose(g.extent[i], r["extent"], atol=1e-9)
         np.testing.assert_allclose(g.eigenvalues[i], r["lam"], atol=1e-9)
-        for name, key in (("linearity", "lin"), ("planarity", "pla"), ("scattering", "sca"), ("verticality", "ver")):
-            np.testing.assert_allclose(getattr(g, name)[i], r[key], atol=1e-6, err_msg=f"{name} of superpoint {i}")
-        # the normal is defined up to the tie-break orientation; near-isotropic ones are not compared
+        for name, key in (
+            ("linearity", "lin"),
+            ("planarity", "pla"),
+            ("scattering", "sca"),
+            ("verticality", "ver"),
+        ):
+            np.testing.assert_allclose(
+                getattr(g, name)[i], r[key], atol=1e-6, err_msg=f"{name} of superpoint {i}"
+            )
+        # the normal is defined up to the tie-break orientation; near-isotropic ones are not
+        # compared
         if r["lam"][1] - r["lam"][2] > 1e-6 * max(r["lam"][0], 1e-12):
             np.testing.assert_allclose(g.normal[i], r["normal"], atol=1e-5)
         if attributes:
@@ -116,12 +137,17 @@ def check_against_ref(g: SuperpointGraph, nodes, edges_ref, attributes=False, la
     for key, r in edges_ref.items():
         k = got[key]
         assert g.boundary_size[k] == r["boundary"]
-        np.testing.assert_allclose(g.centroid_offset[k], r["coff"], atol=1e-6)  # reference: UTM differences
+        np.testing.assert_allclose(
+            g.centroid_offset[k], r["coff"], atol=1e-6
+        )  # reference: UTM differences
         np.testing.assert_allclose(g.offset_mean[k], r["omean"], atol=1e-9)
         np.testing.assert_allclose(g.offset_std[k], r["ostd"], atol=1e-6)
         np.testing.assert_allclose(g.size_ratio[k], r["ratio"])
         a, b = key
-        well_defined = all(nodes[x]["lam"][1] - nodes[x]["lam"][2] > 1e-6 * max(nodes[x]["lam"][0], 1e-12) for x in (a, b))
+        well_defined = all(
+            nodes[x]["lam"][1] - nodes[x]["lam"][2] > 1e-6 * max(nodes[x]["lam"][0], 1e-12)
+            for x in (a, b)
+        )
         if well_defined:
             np.testing.assert_allclose(g.normal_angle[k], r["angle"], atol=1e-5)
 
@@ -132,8 +158,12 @@ def _cloud(n=600, seed=0, n_sp=25, voxel=0.08):
     grid = ops.voxelize(xyz, voxel)
     local = (grid.means - grid.origin).astype(np.float32)
     edges = ops.knn_edges(local, 6)
-    desc = np.concatenate([local, rng.random((grid.n_voxels, 2)).astype(np.float32)], axis=1).astype(np.float64)
-    vlab = ops.cluster_superpoints(edges, desc, weights=grid.counts.astype(float), n_superpoints=n_sp)
+    desc = np.concatenate(
+        [local, rng.random((grid.n_voxels, 2)).astype(np.float32)], axis=1
+    ).astype(np.float64)
+    vlab = ops.cluster_superpoints(
+        edges, desc, weights=grid.counts.astype(float), n_superpoints=n_sp
+    )
     return xyz, grid, edges, desc, vlab
 
 
@@ -146,7 +176,14 @@ def test_single_level_matches_reference():
     attrs = rng.random((len(xyz), 2))
     labels = rng.integers(-1, 4, len(xyz))
     g = superpoint_graphs(
-        xyz, vlab, edges, node_of_point=grid.inverse, node_xyz=grid.means, attributes=attrs, attribute_names=["i", "r"], labels=labels
+        xyz,
+        vlab,
+        edges,
+        node_of_point=grid.inverse,
+        node_xyz=grid.means,
+        attributes=attrs,
+        attribute_names=["i", "r"],
+        labels=labels,
     )[0]
     nodes, er = graph_ref(xyz, vlab[grid.inverse], grid.inverse, grid.means, edges, attrs, labels)
     check_against_ref(g, nodes, er, attributes=True, labels=True)
@@ -159,12 +196,21 @@ def test_every_level_of_a_hierarchy_matches_reference():
     parents = nest(contract(edges, vlab, desc, grid.counts.astype(float)), [15, 5])
     labels = np.random.default_rng(2).integers(0, 3, len(xyz))
     graphs = superpoint_graphs(
-        xyz, vlab, edges, node_of_point=grid.inverse, node_xyz=grid.means, parents=parents, labels=labels, attributes=xyz[:, 2]
+        xyz,
+        vlab,
+        edges,
+        node_of_point=grid.inverse,
+        node_xyz=grid.means,
+        parents=parents,
+        labels=labels,
+        attributes=xyz[:, 2],
     )
     assert [g.n_superpoints for g in graphs] == [40, 15, 5]
     for lvl, (g, vl) in enumerate(zip(graphs, compose(vlab, parents))):
         assert g.level == lvl
-        nodes, er = graph_ref(xyz, vl[grid.inverse], grid.inverse, grid.means, edges, xyz[:, 2:3], labels)
+        nodes, er = graph_ref(
+            xyz, vl[grid.inverse], grid.inverse, grid.means, edges, xyz[:, 2:3], labels
+        )
         check_against_ref(g, nodes, er, attributes=True, labels=True)
         if lvl < 2:
             np.testing.assert_array_equal(g.parent, parents[lvl])
@@ -212,7 +258,15 @@ def test_point_graph_property(n, n_sp, seed, degenerate):
     g = superpoint_graph(xyz, sp, edges, labels=rng.integers(0, 3, n))
     nodes, er = graph_ref(xyz, sp, np.arange(n), xyz, edges, None, rng.integers(0, 3, n) * 0 - 1)
     check_against_ref(g, nodes, er)
-    for arr in (g.linearity, g.planarity, g.scattering, g.verticality, g.normal, g.normal_angle, g.offset_std):
+    for arr in (
+        g.linearity,
+        g.planarity,
+        g.scattering,
+        g.verticality,
+        g.normal,
+        g.normal_angle,
+        g.offset_std,
+    ):
         assert np.isfinite(arr).all()
     np.testing.assert_allclose(g.linearity + g.planarity + g.scattering, 1.0, atol=1e-9)
 
@@ -221,7 +275,13 @@ def test_feature_matrices_and_npz_round_trip(tmp_path):
     xyz, grid, edges, desc, vlab = _cloud(n=700, n_sp=30)
     parents = nest(contract(edges, vlab, desc, grid.counts.astype(float)), [8])
     graphs = superpoint_graphs(
-        xyz, vlab, edges, node_of_point=grid.inverse, node_xyz=grid.means, parents=parents, labels=np.zeros(len(xyz), dtype=int)
+        xyz,
+        vlab,
+        edges,
+        node_of_point=grid.inverse,
+        node_xyz=grid.means,
+        parents=parents,
+        labels=np.zeros(len(xyz), dtype=int),
     )
     x, names = graphs[0].node_features()
     assert x.shape == (30, len(NODE_FEATURES)) and x.dtype == np.float32 and names == NODE_FEATURES
@@ -258,14 +318,24 @@ def test_bad_inputs_raise_input_error():
         superpoint_graphs(xyz, np.zeros(10, dtype=int), edges, parents=[np.zeros(2, dtype=int)])
 
 
-@pytest.mark.skipif(not HAS_PYG, reason="torch_geometric not installed (optional extra overseg[pyg])")
+@pytest.mark.skipif(
+    not HAS_PYG, reason="torch_geometric not installed (optional extra overseg[pyg])"
+)
 def test_to_pyg_data():
     import torch
 
     xyz, grid, edges, desc, vlab = _cloud(n=700, n_sp=30)
     parents = nest(contract(edges, vlab, desc, grid.counts.astype(float)), [8])
     labels = np.random.default_rng(0).integers(0, 3, len(xyz))
-    graphs = superpoint_graphs(xyz, vlab, edges, node_of_point=grid.inverse, node_xyz=grid.means, parents=parents, labels=labels)
+    graphs = superpoint_graphs(
+        xyz,
+        vlab,
+        edges,
+        node_of_point=grid.inverse,
+        node_xyz=grid.means,
+        parents=parents,
+        labels=labels,
+    )
     data = graphs[0].to_pyg()
     assert data.num_nodes == 30 and data.x.dtype == torch.float32
     assert data.edge_index.shape == (2, graphs[0].n_edges)
@@ -297,10 +367,11 @@ def test_to_pyg_without_torch_geometric_names_the_extra(monkeypatch):
 def test_readme_example():
     """The PyTorch example of the README section runs and its loss goes down."""
     import re
-    from pathlib import Path
+
+    from conftest import REPO
 
     pytest.importorskip("torch")
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    text = (REPO / "README.md").read_text(encoding="utf-8")
     m = re.search(r"<!-- hierarchy-example -->\n```python\n(.*?)```", text, re.S)
     assert m, "README: the hierarchy example block is missing"
     ns: dict = {}
@@ -312,10 +383,25 @@ def test_edge_order_direction_and_duplicates_do_not_matter():
     xyz, grid, edges, _, vlab = _cloud(n=500, n_sp=20, seed=5)
     ref = superpoint_graphs(xyz, vlab, edges, node_of_point=grid.inverse, node_xyz=grid.means)[0]
     rng = np.random.default_rng(0)
-    messy = np.concatenate([edges, edges[:, ::-1], edges[rng.integers(0, len(edges), 50)]])[rng.permutation(2 * len(edges) + 50)]
+    messy = np.concatenate([edges, edges[:, ::-1], edges[rng.integers(0, len(edges), 50)]])[
+        rng.permutation(2 * len(edges) + 50)
+    ]
     got = superpoint_graphs(xyz, vlab, messy, node_of_point=grid.inverse, node_xyz=grid.means)[0]
     for k, v in ref.to_dict().items():
         if v.dtype.kind == "f":
             np.testing.assert_allclose(got.to_dict()[k], v, rtol=1e-12, atol=1e-12)
         else:
             np.testing.assert_array_equal(got.to_dict()[k], v)
+
+
+def test_save_graphs_is_atomic_and_keeps_the_npz_suffix_rule(tmp_path):
+    import overseg
+    from overseg.graph import graphs_from_details, load_graphs, save_graphs
+
+    xyz = np.random.default_rng(0).random((400, 3)) * 5
+    (g,) = graphs_from_details(overseg.segment(xyz, 8, return_details=True, threads=1), xyz)
+    save_graphs(tmp_path / "plain", [g])  # np.savez_compressed's rule: ".npz" is added
+    save_graphs(tmp_path / "named.npz", [g, g])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["named.npz", "plain.npz"]
+    assert len(load_graphs(tmp_path / "plain.npz")) == 1
+    assert len(load_graphs(tmp_path / "named.npz")) == 2

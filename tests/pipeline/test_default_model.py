@@ -6,26 +6,29 @@ import inspect
 import warnings
 
 import numpy as np
+import overseg
 import pytest
-from overseg import _pipeline, cli, segment, synthetic
-from overseg._pipeline import DEFAULT_MODEL
+from overseg import cli, pipeline, segment, synthetic
+from overseg.pipeline import DEFAULT_MODEL
 
 
 def _parsed_model(command: str, tmp_path) -> object:
     parser = cli.build_parser()
-    argv = {"segment": ["segment", str(tmp_path / "in.las"), "-o", str(tmp_path / "out.las")],
-            "demo": ["demo", "-o", str(tmp_path / "demo")]}[command]
+    argv = {
+        "segment": ["segment", str(tmp_path / "in.las"), "-o", str(tmp_path / "out.las")],
+        "demo": ["demo", "-o", str(tmp_path / "demo")],
+    }[command]
     return parser.parse_args(argv).model
 
 
 def test_documented_default_is_what_segment_and_the_cli_use(tmp_path):
     assert DEFAULT_MODEL in (None, "default")
     assert inspect.signature(segment).parameters["model"].default == DEFAULT_MODEL
-    assert inspect.signature(_pipeline.segment).parameters["model"].default == DEFAULT_MODEL
+    assert inspect.signature(pipeline.segment).parameters["model"].default == DEFAULT_MODEL
     for command in ("segment", "demo"):
         assert _parsed_model(command, tmp_path) == DEFAULT_MODEL
     # the model card and the README state the same default
-    card = (_pipeline.__file__.rsplit("/", 1)[0] + "/weights/README.md")
+    card = overseg.__file__.rsplit("/", 1)[0] + "/weights/README.md"
     text = open(card, encoding="utf-8").read()
     phrase = "model=None" if DEFAULT_MODEL is None else 'model="default"'
     assert f"default of `overseg.segment` is `{phrase}`" in text
@@ -47,7 +50,9 @@ def test_learned_mode_is_one_argument_away_and_falls_back_loudly(monkeypatch, tm
     det = segment(xyz, 150, model="default", threads=1, return_details=True)
     assert det.mode == "model"
     # bundled weights missing: a RuntimeWarning names the fallback, geometric mode runs
-    monkeypatch.setattr(inference, "weights_path", lambda name=inference.DEFAULT_WEIGHTS: tmp_path / name)
+    monkeypatch.setattr(
+        inference, "weights_path", lambda name=inference.DEFAULT_WEIGHTS: tmp_path / name
+    )
     with pytest.warns(RuntimeWarning, match="falling back to geometric"):
         det = segment(xyz, 150, model="default", threads=1, return_details=True)
     assert det.mode == "geometric"

@@ -17,7 +17,7 @@ from overseg.model.structure import SparseLevel, prepare_blocks
 def random_level(rng, n_cells=60, side=6, n_blocks=2):
     coords, batch = [], []
     for b in range(n_blocks):
-        cells = rng.choice(side ** 3, size=n_cells, replace=False)
+        cells = rng.choice(side**3, size=n_cells, replace=False)
         c = np.stack(np.unravel_index(cells, (side, side, side)), axis=1)
         coords.append(c)
         batch.append(np.full(n_cells, b))
@@ -121,8 +121,8 @@ def test_patch_attention_sorted_path_equals_padded_path(rng, n_cells, patch):
         plain.sorted_patches = lambda *a: None  # force the padded, masked path
         ref = attn(x, plain, order)
         torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-6)
-        g1, = torch.autograd.grad(got.square().sum(), x)
-        g2, = torch.autograd.grad(ref.square().sum(), x)
+        (g1,) = torch.autograd.grad(got.square().sum(), x)
+        (g2,) = torch.autograd.grad(ref.square().sum(), x)
         torch.testing.assert_close(g1, g2, rtol=1e-4, atol=1e-5)
 
 
@@ -203,7 +203,9 @@ def test_build_model_validates():
         build_model("ptv3", "tiny", in_channels=7)
     with pytest.raises(ValueError, match="n_feat"):
         build_model("ptv3", "tiny", recipe=("offset", "feat"))
-    m = build_model("ptv3", "tiny", in_channels=6, recipe=("offset", "height", "feat"), n_feat=1, out_dim=16)
+    m = build_model(
+        "ptv3", "tiny", in_channels=6, recipe=("offset", "height", "feat"), n_feat=1, out_dim=16
+    )
     assert m.config["in_channels"] == 6 and m.out_dim == 16
     with pytest.raises(ValueError, match="unknown architecture option"):
         build_model("ptv3", "tiny", kernel=5)

@@ -56,7 +56,11 @@ def make_block(rng, size=16.0, density=6.0):
     rid = 1000
     for x0, y0, w, d, h in boxes:
         m = int(w * d * density)
-        roof = np.c_[rng.uniform(x0, x0 + w, m), rng.uniform(y0, y0 + d, m), np.full(m, h) + rng.normal(0, 0.01, m)]
+        roof = np.c_[
+            rng.uniform(x0, x0 + w, m),
+            rng.uniform(y0, y0 + d, m),
+            np.full(m, h) + rng.normal(0, 0.01, m),
+        ]
         parts = [roof] + [_wall(rng, x0, y0, w, d, h, side, density) for side in range(4)]
         for p in parts:
             pts.append(p)
@@ -76,13 +80,36 @@ def make_dataset(directory, n_blocks=8, seed=0, size=16.0, density=6.0):
     samples, meta = [], []
     for i in range(n_blocks):
         xyz, region, label = make_block(rng, size, density)
-        samples.append(dict(coord=xyz, feat=rng.uniform(0, 1, (len(xyz), 1)).astype(np.float32), region=region,
-                            label=label, origin=np.array([1000.0 * i, 0, 0])))
+        samples.append(
+            dict(
+                coord=xyz,
+                feat=rng.uniform(0, 1, (len(xyz), 1)).astype(np.float32),
+                region=region,
+                label=label,
+                origin=np.array([1000.0 * i, 0, 0]),
+            )
+        )
         h = hashlib.sha256(f"{seed}-{i}".encode()).hexdigest()
-        meta.append(dict(block_hash=h, shard="s-0000.npz", key=i, source=f"synthetic-{i}", scene="s", block=[i, 0]))
+        meta.append(
+            dict(
+                block_hash=h,
+                shard="s-0000.npz",
+                key=i,
+                source=f"synthetic-{i}",
+                scene="s",
+                block=[i, 0],
+            )
+        )
     write_shard(d / "shards" / "s-0000.npz", samples)
-    write_manifest(d, {"format": FORMAT, "samples": meta, "settings": {"val_fraction": 0.25, "block_size": size},
-                       "feature_names": ["intensity"]})
+    write_manifest(
+        d,
+        {
+            "format": FORMAT,
+            "samples": meta,
+            "settings": {"val_fraction": 0.25, "block_size": size},
+            "feature_names": ["intensity"],
+        },
+    )
     return d
 
 
@@ -91,7 +118,9 @@ def tiny_ds(tmp_path_factory):
     return make_dataset(tmp_path_factory.mktemp("ds") / "tiny", n_blocks=8, size=12.0, density=5.0)
 
 
-FAST = dict(epochs=3, batch_size=2, voxel_size=0.3, val_blocks=0, threads=1, progress=False, device="cpu")
+FAST = dict(
+    epochs=3, batch_size=2, voxel_size=0.3, val_blocks=0, threads=1, progress=False, device="cpu"
+)
 
 
 @pytest.mark.parametrize("backbone", ["ptv3", "sparseconv", "kpconv"])
@@ -143,7 +172,9 @@ def test_time_budget_stops_early(tiny_ds, tmp_path):
 def test_augment_keeps_points_aligned_and_bounded():
     rng = np.random.default_rng(0)
     xyz, region, label = make_block(rng, 12.0, 5.0)
-    s = dict(coord=xyz, region=region, label=label, feat=np.arange(len(xyz), dtype=np.float32)[:, None])
+    s = dict(
+        coord=xyz, region=region, label=label, feat=np.arange(len(xyz), dtype=np.float32)[:, None]
+    )
     out = Augment(max_points=300)(s, np.random.default_rng(1))
     assert len(out["coord"]) == len(out["region"]) == len(out["label"]) == len(out["feat"]) <= 300
     kept = out["feat"][:, 0].astype(int)
@@ -172,9 +203,30 @@ def _env():
 def test_cli_train_entry(tiny_ds, tmp_path):
     out = tmp_path / "cli"
     r = subprocess.run(
-        [sys.executable, "-m", "overseg", "train", str(tiny_ds), "-o", str(out), "--epochs", "1",
-         "--batch-size", "4", "--voxel-size", "0.3", "--val-blocks", "0", "--threads", "1", "--quiet"],
-        capture_output=True, text=True, env=_env(), timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "overseg",
+            "train",
+            str(tiny_ds),
+            "-o",
+            str(out),
+            "--epochs",
+            "1",
+            "--batch-size",
+            "4",
+            "--voxel-size",
+            "0.3",
+            "--val-blocks",
+            "0",
+            "--threads",
+            "1",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=300,
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert json.loads(r.stdout.strip().splitlines()[-1])["epochs_done"] == 1
@@ -184,11 +236,39 @@ def test_cli_train_entry(tiny_ds, tmp_path):
 def test_ddp_two_cpu_processes(tiny_ds, tmp_path):
     out = tmp_path / "ddp"
     r = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-         "-m", "overseg", "train", str(tiny_ds), "-o", str(out), "--epochs", "1", "--batch-size", "2",
-         "--voxel-size", "0.3", "--val-blocks", "0", "--threads", "1", "--device", "cpu", "--quiet",
-         "--backbone", "sparseconv"],
-        capture_output=True, text=True, env=_env(), timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--standalone",
+            "--nproc-per-node",
+            "2",
+            "-m",
+            "overseg",
+            "train",
+            str(tiny_ds),
+            "-o",
+            str(out),
+            "--epochs",
+            "1",
+            "--batch-size",
+            "2",
+            "--voxel-size",
+            "0.3",
+            "--val-blocks",
+            "0",
+            "--threads",
+            "1",
+            "--device",
+            "cpu",
+            "--quiet",
+            "--backbone",
+            "sparseconv",
+        ],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=300,
     )
     assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
     cfg = json.loads((out / "config.json").read_text())

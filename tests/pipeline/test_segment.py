@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import warnings
 
 import numpy as np
@@ -12,16 +13,26 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 
-def toy_scene(n: int = 30000, seed: int = 0, offset=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+def toy_scene(
+    n: int = 30000, seed: int = 0, offset=(0.0, 0.0, 0.0)
+) -> tuple[np.ndarray, np.ndarray]:
     """Ground plane, two flat-roofed boxes with walls and a spherical crown; labels 0/1/2."""
     rng = np.random.default_rng(seed)
     n_g, n_b, n_t = n // 2, n // 3, n - n // 2 - n // 3
     g = np.c_[rng.random((n_g, 2)) * 40.0, rng.normal(0.0, 0.02, n_g)]
-    roofs = np.c_[rng.random((n_b // 2, 2)) * [8.0, 6.0] + [5.0, 5.0], 6.0 + rng.normal(0, 0.02, n_b // 2)]
+    roofs = np.c_[
+        rng.random((n_b // 2, 2)) * [8.0, 6.0] + [5.0, 5.0], 6.0 + rng.normal(0, 0.02, n_b // 2)
+    ]
     t = rng.random(n_b - n_b // 2)
-    walls = np.c_[5.0 + 8.0 * t, np.full_like(t, 5.0) + rng.normal(0, 0.02, len(t)), rng.random(len(t)) * 6.0]
+    walls = np.c_[
+        5.0 + 8.0 * t, np.full_like(t, 5.0) + rng.normal(0, 0.02, len(t)), rng.random(len(t)) * 6.0
+    ]
     d = rng.normal(size=(n_t, 3))
-    crown = d / np.linalg.norm(d, axis=1, keepdims=True) * 2.5 * rng.random((n_t, 1)) ** 0.3 + [28.0, 28.0, 5.0]
+    crown = d / np.linalg.norm(d, axis=1, keepdims=True) * 2.5 * rng.random((n_t, 1)) ** 0.3 + [
+        28.0,
+        28.0,
+        5.0,
+    ]
     xyz = np.r_[g, roofs, walls, crown] + np.asarray(offset)
     lab = np.r_[np.zeros(n_g), np.ones(n_b), np.full(n_t, 2)].astype(np.int64)
     return xyz, lab
@@ -62,12 +73,19 @@ def test_details_are_consistent(scene):
     det = segment(xyz, 100, model=None, return_details=True)
     s = det.n_superpoints
     assert det.sizes.sum() == len(xyz) and det.sizes.shape == (s,) and (det.sizes > 0).all()
-    ref = np.stack([np.bincount(det.labels, weights=xyz[:, c], minlength=s) for c in range(3)], 1) / det.sizes[:, None]
+    ref = (
+        np.stack([np.bincount(det.labels, weights=xyz[:, c], minlength=s) for c in range(3)], 1)
+        / det.sizes[:, None]
+    )
     np.testing.assert_allclose(det.centroids, ref, atol=1e-6)
     assert det.centroids.dtype == np.float64
     assert {"voxelize", "knn", "descriptors", "cluster", "propagate", "total"} <= set(det.timings)
     assert det.mode == "geometric"
-    assert det.edges.ndim == 2 and det.edges.shape[1] == 2 and (det.edges[:, 0] < det.edges[:, 1]).all()
+    assert (
+        det.edges.ndim == 2
+        and det.edges.shape[1] == 2
+        and (det.edges[:, 0] < det.edges[:, 1]).all()
+    )
 
 
 def test_superpoints_follow_structure(scene):
@@ -199,7 +217,9 @@ def test_default_model_falls_back_loudly(scene):
 def test_package_exports():
     assert overseg.segment is segment
     assert overseg.choose_voxel_size(np.zeros((3, 3))) in overseg.SegmentConfig().auto_voxel_sizes
-    assert "segment" not in {m.rsplit(".", 1)[-1] for m in __import__("sys").modules if m.startswith("overseg.")}
+    # no module shadows the function: overseg.segment and overseg.pipeline.segment are it
+    assert "overseg.segment" not in sys.modules and "overseg.pipeline.segment" not in sys.modules
+    assert overseg.pipeline.segment is segment
     assert issubclass(overseg.InputError, ValueError)
     assert isinstance(overseg.__version__, str)
     assert callable(overseg.load) and callable(overseg.save)
@@ -228,16 +248,24 @@ def test_point_cloud_input(scene):
 
 @pytest.mark.parametrize("resolution", [0.5, 1.0, 1.5, 2.0, 3.0, 0.7])
 def test_area_and_default_count_match_the_two_pass_definitions(resolution):
-    from overseg import _pipeline as seg_mod
+    from overseg import pipeline as seg_mod
     from overseg.config import DEFAULT_CONFIG as cfg
 
     xyz, _ = toy_scene(20000, seed=3, offset=(500000.0, 5000000.0, 40.0))
     grid = overseg.ops.voxelize(xyz, 0.1)
     local = np.ascontiguousarray(grid.means - grid.origin, dtype=np.float32)
-    area, count = seg_mod._area_and_default_count(local, resolution, None, cfg, 2)
-    assert area == seg_mod.surface_area(local) == overseg.ops.voxelize(local, cfg.area_cell).n_voxels * 0.25
-    assert count == seg_mod.default_n_superpoints(local, resolution) == overseg.ops.voxelize(local, resolution).n_voxels
-    assert seg_mod._area_and_default_count(local, resolution, 77, cfg, 1) == (area, 77)
+    area, count = seg_mod.area_and_default_count(local, resolution, None, cfg, 2)
+    assert (
+        area
+        == seg_mod.surface_area(local)
+        == overseg.ops.voxelize(local, cfg.area_cell).n_voxels * 0.25
+    )
+    assert (
+        count
+        == seg_mod.default_n_superpoints(local, resolution)
+        == overseg.ops.voxelize(local, resolution).n_voxels
+    )
+    assert seg_mod.area_and_default_count(local, resolution, 77, cfg, 1) == (area, 77)
 
 
 def test_labels_only_path_equals_details_labels():
@@ -260,8 +288,8 @@ def _exact_occupancy(xyz: np.ndarray, size: float) -> float:
 @pytest.mark.parametrize("size", [0.1, 0.2, 0.3])
 def test_sampled_occupancy_estimates_the_exact_one(size):
     from overseg import synthetic
-    from overseg._pipeline import _sample_occupancy
     from overseg.config import DEFAULT_CONFIG
+    from overseg.pipeline.voxel_size import sample_occupancy
 
     AUTO_SAMPLE = DEFAULT_CONFIG.auto_sample
 
@@ -269,7 +297,7 @@ def test_sampled_occupancy_estimates_the_exact_one(size):
     rng = np.random.default_rng(1)
     idx = np.unique(rng.integers(0, len(xyz), AUTO_SAMPLE))
     sample = xyz[idx] - xyz.min(axis=0)
-    est = _sample_occupancy(sample, len(idx) / len(xyz), size)
+    est = sample_occupancy(sample, len(idx) / len(xyz), size)
     exact = _exact_occupancy(xyz, size)
     assert exact > 1.02  # the estimator is tested where points do share voxels
     assert abs(est - exact) <= 0.05 * exact
@@ -331,7 +359,17 @@ def test_stage_timings_keep_model_loading_apart_and_list_every_stage():
 
     xyz = synthetic.generate_scene("urban", n_points=20_000, seed=1).xyz
     det = segment(xyz, [400, 100], model="default", return_details=True, threads=1)
-    stages = {"load model", "voxelize", "knn", "descriptors", "embed", "cluster", "levels", "propagate", "total"}
+    stages = {
+        "load model",
+        "voxelize",
+        "knn",
+        "descriptors",
+        "embed",
+        "cluster",
+        "levels",
+        "propagate",
+        "total",
+    }
     assert stages <= set(det.timings) and stages <= set(det.cpu_timings)
     tiny = segment(xyz[:1], model="default", return_details=True, threads=1)
     assert {"load model", "voxelize", "propagate"} <= set(tiny.timings)
