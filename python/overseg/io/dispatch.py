@@ -3,7 +3,6 @@ checks common to every format, the atomic rename and the errors of a failed writ
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -11,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .atomic import commit, discard, partial_path
+from .atomic import commit, discard, failure_reason, partial_path
 from .cloud import (
     PathLike,
     PointCloud,
@@ -145,21 +144,13 @@ def write(
     except InputError:
         discard(tmp)
         raise
-    except OSError as exc:
-        discard(tmp)
-        raise InputError(f"{p}: cannot write ({exc.strerror or exc})") from None
     except MemoryError:
         discard(tmp)
         raise
     except Exception as exc:  # noqa: BLE001 - backend errors become a clear InputError
-        os_error = _os_error_in(exc)
-        reason = (
-            (os_error.strerror or str(os_error))
-            if os_error is not None
-            else _disk_limit_reached(tmp)
-        )
+        reason = failure_reason(exc, tmp)
         discard(tmp)
-        if reason:  # e.g. a full disk seen through the LAZ compressor
+        if reason:  # a full disk or a file size limit, also when seen through the LAZ compressor
             raise InputError(f"{p}: cannot write ({reason})") from None
         raise InputError(
             f"{p}: cannot write as {fmt.upper()} ({type(exc).__name__}: {exc})"
@@ -235,41 +226,6 @@ def check_writable(
     p, fmt, attrs, _ = _prepare(path, cloud, ids, field, format, ply_names)
     CHECKS[fmt](p, cloud, attrs, fmt, ply_names)
     return p
-
-
-def _disk_limit_reached(tmp: Path) -> str | None:
-    """Why writing ``tmp`` failed when a backend swallowed the OS error: the file size
-    limit (``ulimit -f``) reached, or the disk full; None when neither."""
-    try:
-        size = tmp.stat().st_size
-    except OSError:
-        size = 0
-    try:
-        import resource
-
-        limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
-        if limit != resource.RLIM_INFINITY and size + (1 << 16) >= limit:
-            return f"File too large: the file size limit (ulimit -f) of {limit} bytes was reached"
-    except (ImportError, OSError, ValueError):
-        pass
-    try:
-        st = os.statvfs(tmp.parent)
-        if st.f_bavail * st.f_frsize < (1 << 20):
-            return "No space left on device"
-    except (AttributeError, OSError):
-        pass
-    return None
-
-
-def _os_error_in(exc: BaseException) -> OSError | None:
-    """The OSError among ``exc``'s causes and contexts (backends wrap the file's own error)."""
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, OSError):
-            return exc
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__
-    return None
 
 
 def iter_chunks(

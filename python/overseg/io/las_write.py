@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .atomic import commit, discard, partial_path
+from .atomic import commit, discard, failure_reason, partial_path
 from .cloud import (
     PathLike,
     PointCloud,
@@ -291,19 +291,19 @@ class LasWriter:
         compress = p.suffix.lower() == ".laz"
         self._labels_field = template.meta.get("labels_field")
         self.count = 0
-        try:
+        self._file = self._writer = None
+        try:  # the file is ours to close, also when laspy fails half-way (a full disk)
+            self._file = open(self._tmp, "wb+")
             self._writer = laspy.open(
-                str(self._tmp),
+                self._file,
                 mode="w",
                 header=self._header,
+                closefd=False,
                 do_compress=compress,
                 laz_backend=laz_backend() if compress else None,
             )
         except Exception as exc:  # noqa: BLE001
-            discard(self._tmp)
-            raise InputError(
-                f"{p}: cannot open for writing ({type(exc).__name__}: {exc})"
-            ) from None
+            self._fail(exc, "cannot open for writing")
 
     def write(self, cloud: PointCloud, superpoints: Any = None) -> None:
         if not isinstance(cloud, PointCloud):
@@ -327,33 +327,59 @@ class LasWriter:
             )
         attrs = {k: attrs[k] for k in self._names}
         _check_laz_waveform(self._header, self._fmt, attrs, self._target, self.path)
+        if self._writer is None:
+            raise InputError(f"{self.path}: the writer is closed")
         try:
             las = _las_data(
                 self._header, cloud, attrs, self._target, self._scaled, fixed_offset=True
             )
-            self._writer.write_points(las.points)
         except InputError:
             raise
         except Exception as exc:  # noqa: BLE001
             raise InputError(
                 f"{self.path}: cannot write chunk ({type(exc).__name__}: {exc})"
             ) from None
+        try:
+            self._writer.write_points(las.points)
+        except Exception as exc:  # noqa: BLE001
+            self._fail(exc, "cannot write chunk")
         self.count += len(cloud)
 
     def close(self) -> None:
+        """Finish the file and give it its name; on a failure (a full disk) the temporary is
+        removed and an InputError says why."""
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            try:
+                self._writer.close()
+                self._file.close()
+            except Exception as exc:  # noqa: BLE001
+                self._fail(exc, "cannot finish")
+            self._writer = self._file = None
             commit(self._tmp, self.path)
 
     def abort(self) -> None:
+        """Drop the file: close what is open (ignoring the errors of a failed write) and
+        remove the temporary."""
         if self._writer is not None:
             try:
                 self._writer.close()
             except Exception:  # noqa: BLE001
                 pass
-            self._writer = None
+        if self._file is not None:
+            try:
+                self._file.close()
+            except OSError:
+                pass
+        self._writer = self._file = None
         discard(self._tmp)
+
+    def _fail(self, exc: BaseException, what: str) -> None:
+        """Abort, then raise one InputError: the file system's reason when there is one."""
+        reason = failure_reason(exc, self._tmp)
+        self.abort()
+        if reason:
+            raise InputError(f"{self.path}: cannot write ({reason})") from None
+        raise InputError(f"{self.path}: {what} ({type(exc).__name__}: {exc})") from None
 
     def __enter__(self) -> LasWriter:
         return self
