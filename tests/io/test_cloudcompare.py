@@ -17,9 +17,12 @@ import pytest
 from overseg import io
 from overseg.errors import InputError
 
-WKT = ('PROJCS["RGF93 v1 / Lambert-93",GEOGCS["RGF93 v1",DATUM["Reseau_Geodesique_Francais_1993_v1",'
-       'SPHEROID["GRS 1980",6378137,298.257222101]],PRIMEM["Greenwich",0],UNIT["degree",0.0174532925199433]],'
-       'PROJECTION["Lambert_Conformal_Conic_2SP"],UNIT["metre",1],AUTHORITY["EPSG","2154"]]')
+WKT = (
+    'PROJCS["RGF93 v1 / Lambert-93",GEOGCS["RGF93 v1",DATUM["Reseau_Geodesique_Francais_1993_v1",'
+    'SPHEROID["GRS 1980",6378137,298.257222101]],PRIMEM["Greenwich",0],'
+    'UNIT["degree",0.0174532925199433]],'
+    'PROJECTION["Lambert_Conformal_Conic_2SP"],UNIT["metre",1],AUTHORITY["EPSG","2154"]]'
+)
 
 
 def _cloud(n=500, seed=0):
@@ -66,7 +69,9 @@ def test_ply_names_round_trip(tmp_path, names):
 def test_ply_names_keep_distinct_scalar_fields(tmp_path):
     """A file's own ``foo`` and ``scalar_foo`` with different values both survive."""
     xyz = np.random.default_rng(0).random((50, 3))
-    cloud = io.PointCloud(xyz, {"foo": np.arange(50, dtype=np.int32), "scalar_foo": np.zeros(50, np.int32)})
+    cloud = io.PointCloud(
+        xyz, {"foo": np.arange(50, dtype=np.int32), "scalar_foo": np.zeros(50, np.int32)}
+    )
     p = io.write(tmp_path / "a.ply", cloud)
     assert _props(p).count("scalar_foo") == 1
     back = io.read(p)
@@ -96,7 +101,9 @@ def test_crs_survives_every_format(tmp_path, ext):
     assert las.meta["crs_wkt"].rstrip("\x00").strip() == WKT
     ply = io.read(io.write(tmp_path / "c.ply", las))
     assert ply.meta["crs_wkt"] == WKT
-    assert not [c for c in ply.meta["ply_comments"] if c.startswith("crs")]  # no duplicated CRS lines
+    assert not [
+        c for c in ply.meta["ply_comments"] if c.startswith("crs")
+    ]  # no duplicated CRS lines
 
 
 def test_crs_absent_and_multiline(tmp_path):
@@ -110,11 +117,15 @@ def test_crs_absent_and_multiline(tmp_path):
     pretty = WKT.replace(",", ",\n    ")
     c = io.PointCloud(xyz, meta={"crs_wkt": pretty})
     back = io.read(io.write(tmp_path / "m.ply", c))
-    assert "\n" not in back.meta["crs_wkt"] and back.meta["crs_wkt"].replace(" ", "") == WKT.replace(" ", "")
+    assert "\n" not in back.meta["crs_wkt"] and back.meta["crs_wkt"].replace(
+        " ", ""
+    ) == WKT.replace(" ", "")
     # a .prj written by another program is read for files without their own CRS
     (tmp_path / "other.prj").write_text(pretty + "\n")
     io.write(tmp_path / "other.ply", plain)
-    assert io.read(tmp_path / "other.ply").meta["crs_wkt"].startswith('PROJCS["RGF93 v1 / Lambert-93"')
+    assert (
+        io.read(tmp_path / "other.ply").meta["crs_wkt"].startswith('PROJCS["RGF93 v1 / Lambert-93"')
+    )
 
 
 # ---------------------------------------------------------------- real CloudCompare
@@ -126,10 +137,26 @@ _XVFB = shutil.which("xvfb-run")
 def cloudcompare_header(ply, tmp_path) -> list[str]:
     """Field names of the ASC file CloudCompare exports from ``ply`` (its header line)."""
     out = tmp_path / "cc_export.asc"
-    cmd = [_XVFB, "-a", _CC, "-SILENT", "-AUTO_SAVE", "OFF", "-O", str(ply), "-C_EXPORT_FMT", "ASC",
-           "-ADD_HEADER", "-SAVE_CLOUDS", "FILE", str(out)]
+    cmd = [
+        _XVFB,
+        "-a",
+        _CC,
+        "-SILENT",
+        "-AUTO_SAVE",
+        "OFF",
+        "-O",
+        str(ply),
+        "-C_EXPORT_FMT",
+        "ASC",
+        "-ADD_HEADER",
+        "-SAVE_CLOUDS",
+        "FILE",
+        str(out),
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert out.exists(), f"CloudCompare wrote no ASC (rc {r.returncode}): {r.stdout[-1500:]}{r.stderr[-500:]}"
+    assert out.exists(), (
+        f"CloudCompare wrote no ASC (rc {r.returncode}): {r.stdout[-1500:]}{r.stderr[-500:]}"
+    )
     first = out.read_text().splitlines()[0]
     assert first.startswith("//"), first
     return first[2:].replace(",", " ").split()
@@ -145,7 +172,14 @@ def test_cloudcompare_loads_every_field(tmp_path):
     col = colorize.colorize(cloud, sp, threads=1)
     ply = io.write(tmp_path / "seg.ply", col, sp)
     fields = cloudcompare_header(ply, tmp_path)
-    for k in ("superpoint", "superpoint_1", "classification", "gps_time", "return_number", "intensity"):
+    for k in (
+        "superpoint",
+        "superpoint_1",
+        "classification",
+        "gps_time",
+        "return_number",
+        "intensity",
+    ):
         assert k in fields, fields
     assert fields[:6] == ["X", "Y", "Z", "R", "G", "B"]
     # with plain names CloudCompare drops the superpoint field (why "both" is the default)

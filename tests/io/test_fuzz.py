@@ -30,8 +30,12 @@ PEAK_LIMIT = 64 << 20  # bytes a read of a corrupt file of a few kB may allocate
 HANG_LIMIT = 30  # seconds before a read counts as hung
 # no "explain" phase: on a failure it re-parses the sources for minutes
 PHASES = [Phase.explicit, Phase.reuse, Phase.generate, Phase.shrink]
-FAST = settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), phases=PHASES)
-LONG = settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck), phases=PHASES)
+FAST = settings(
+    max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), phases=PHASES
+)
+LONG = settings(
+    max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck), phases=PHASES
+)
 
 
 # ------------------------------------------------------------------ the files
@@ -60,8 +64,14 @@ def files(tmp_path_factory) -> dict[str, bytes]:
     folder = tmp_path_factory.mktemp("fuzz-src")
     cloud = synthetic.generate_scene("urban", n_points=N, seed=5)
     out = {"a12.las": _las("1.2", 3, cloud), "a14.las": _las("1.4", 6, cloud)}
-    for name, kw in [("a.laz", {}), ("a.ply", {}), ("a_text.ply", {"ascii": True}), ("a.csv", {}),
-                     ("a.txt", {}), ("a.npz", {})]:
+    for name, kw in [
+        ("a.laz", {}),
+        ("a.ply", {}),
+        ("a_text.ply", {"ascii": True}),
+        ("a.csv", {}),
+        ("a.txt", {}),
+        ("a.npz", {}),
+    ]:
         out[name] = io.write(folder / name, cloud, superpoints=np.arange(N) % 7, **kw).read_bytes()
     buf = BytesIO()
     np.save(buf, np.c_[cloud.xyz, cloud.attributes["intensity"]])
@@ -92,7 +102,9 @@ def read_bytes(tmp: Path, name: str, data: bytes):
         tracemalloc.stop()
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
-        assert peak < max(PEAK_LIMIT, 40 * len(data)), f"{name}: {peak} bytes allocated for {len(data)} bytes of file"
+        assert peak < max(PEAK_LIMIT, 40 * len(data)), (
+            f"{name}: {peak} bytes allocated for {len(data)} bytes of file"
+        )
 
 
 # ------------------------------------------------------------------ section boundaries
@@ -120,7 +132,15 @@ def _ply_sections(data: bytes) -> list[int]:
 
 def _npy_sections(data: bytes) -> list[int]:
     header_len = struct.unpack_from("<H", data, 8)[0]
-    return [6, 8, 10, 10 + header_len // 2, 10 + header_len, 10 + header_len + 8, 10 + header_len + 32]
+    return [
+        6,
+        8,
+        10,
+        10 + header_len // 2,
+        10 + header_len,
+        10 + header_len + 8,
+        10 + header_len + 32,
+    ]
 
 
 def _zip_sections(data: bytes) -> list[int]:
@@ -131,13 +151,33 @@ def _text_sections(data: bytes) -> list[int]:
     return [m.end() for m in re.finditer(rb"\n", data)][:8] + [data.index(b"\n") // 2]
 
 
-SECTIONS = {".las": _las_sections, ".laz": _las_sections, ".ply": _ply_sections, ".npy": _npy_sections,
-            ".npz": _zip_sections, ".csv": _text_sections, ".txt": _text_sections,
-            ".bin": lambda d: [4, 15, 16, 17, 16 * 3 + 5]}
+SECTIONS = {
+    ".las": _las_sections,
+    ".laz": _las_sections,
+    ".ply": _ply_sections,
+    ".npy": _npy_sections,
+    ".npz": _zip_sections,
+    ".csv": _text_sections,
+    ".txt": _text_sections,
+    ".bin": lambda d: [4, 15, 16, 17, 16 * 3 + 5],
+}
 
 
-@pytest.mark.parametrize("name", ["a12.las", "a14.las", "a.laz", "a.ply", "a_text.ply", "a.csv", "a.txt",
-                                  "a.npy", "a.npz", "a.bin"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "a12.las",
+        "a14.las",
+        "a.laz",
+        "a.ply",
+        "a_text.ply",
+        "a.csv",
+        "a.txt",
+        "a.npy",
+        "a.npz",
+        "a.bin",
+    ],
+)
 def test_truncation_at_every_section_boundary(files, tmp_path, name):
     data = files[name]
     cuts = {0, 1, len(data) - 1, len(data) // 2}
@@ -145,8 +185,12 @@ def test_truncation_at_every_section_boundary(files, tmp_path, name):
         cuts |= {c - 1, c, c + 1}
     for cut in sorted(c for c in cuts if 0 <= c < len(data)):
         got = read_bytes(tmp_path, name, data[:cut])
-        if isinstance(got, io.PointCloud):  # a cut between text rows or KITTI records: a smaller valid file
-            assert name in ("a.csv", "a.txt", "a_text.ply") or (name == "a.bin" and cut % 16 == 0), (name, cut)
+        if isinstance(
+            got, io.PointCloud
+        ):  # a cut between text rows or KITTI records: a smaller valid file
+            assert name in ("a.csv", "a.txt", "a_text.ply") or (
+                name == "a.bin" and cut % 16 == 0
+            ), (name, cut)
             assert len(got) <= N
 
 
@@ -233,7 +277,10 @@ def test_ply_wrong_counts_and_huge_sizes(files, tmp_path):
             got = read_bytes(tmp_path, name, v)
             if isinstance(got, io.PointCloud):
                 assert len(got) <= N
-        extra = data.replace(b"end_header", b"element face 1000000000\nproperty list uchar int vertex_indices\nend_header")
+        extra = data.replace(
+            b"end_header",
+            b"element face 1000000000\nproperty list uchar int vertex_indices\nend_header",
+        )
         assert isinstance(read_bytes(tmp_path, name, extra), InputError)
         as_list = re.sub(rb"property (\w+) x\n", rb"property list uint \1 x\n", data)
         assert isinstance(read_bytes(tmp_path, name, as_list), InputError)
@@ -241,15 +288,25 @@ def test_ply_wrong_counts_and_huge_sizes(files, tmp_path):
 
 def _npy_with_shape(data: bytes, shape: str) -> bytes:
     header_len = struct.unpack_from("<H", data, 8)[0]
-    header = re.sub(rb"'shape': \([^)]*\)", b"'shape': " + shape.encode(), data[10: 10 + header_len])
+    header = re.sub(
+        rb"'shape': \([^)]*\)", b"'shape': " + shape.encode(), data[10 : 10 + header_len]
+    )
     header = header.rstrip(b"\n ").ljust(header_len - 1)[: header_len - 1] + b"\n"
-    return data[:10] + header + data[10 + header_len:]
+    return data[:10] + header + data[10 + header_len :]
 
 
 def test_npy_npz_wrong_shapes_and_huge_sizes(files, tmp_path):
     data = files["a.npy"]
-    for shape in (f"({N - 1}, 4)", f"({N + 1}, 4)", "(10000000000, 4)", f"({N}, 4000000000)", "(-1, 4)",
-                  f"({N},)", "()", f"({N}, 2)"):
+    for shape in (
+        f"({N - 1}, 4)",
+        f"({N + 1}, 4)",
+        "(10000000000, 4)",
+        f"({N}, 4000000000)",
+        "(-1, 4)",
+        f"({N},)",
+        "()",
+        f"({N}, 2)",
+    ):
         got = read_bytes(tmp_path, "a.npy", _npy_with_shape(data, shape))
         if isinstance(got, io.PointCloud):
             assert len(got) < N
@@ -270,9 +327,18 @@ def test_npy_npz_wrong_shapes_and_huge_sizes(files, tmp_path):
 def test_text_and_kitti_corruptions(files, tmp_path):
     text = files["a.csv"]
     cases = [
-        text + b"1,2\n", text + "1,2,\u00e4\n".encode(), text.replace(b",", b";", 5), b"\x00\x01" * 50,
-        b"# only a comment\n", b"1,2,3" + b",4" * 20000 + b"\n", text.replace(b"\n", b"\r\n"),
-        text.split(b"\n")[0] + b"\n" + b"nan,1,2" + b",0" * (text.split(b"\n")[0].count(b",") - 2) + b"\n",
+        text + b"1,2\n",
+        text + "1,2,\u00e4\n".encode(),
+        text.replace(b",", b";", 5),
+        b"\x00\x01" * 50,
+        b"# only a comment\n",
+        b"1,2,3" + b",4" * 20000 + b"\n",
+        text.replace(b"\n", b"\r\n"),
+        text.split(b"\n")[0]
+        + b"\n"
+        + b"nan,1,2"
+        + b",0" * (text.split(b"\n")[0].count(b",") - 2)
+        + b"\n",
     ]
     for v in cases:
         got = read_bytes(tmp_path, "a.csv", v)
@@ -284,23 +350,42 @@ def test_text_and_kitti_corruptions(files, tmp_path):
 
 
 @FAST
-@given(blob=st.binary(min_size=1, max_size=600), suffix=st.sampled_from([".las", ".laz", ".ply", ".npy", ".npz",
-                                                                          ".csv", ".txt", ".bin", ".xyz"]))
+@given(
+    blob=st.binary(min_size=1, max_size=600),
+    suffix=st.sampled_from(
+        [".las", ".laz", ".ply", ".npy", ".npz", ".csv", ".txt", ".bin", ".xyz"]
+    ),
+)
 def test_random_bytes_under_every_extension(tmp_path_factory, blob, suffix):
     read_bytes(tmp_path_factory.mktemp("blob"), "r" + suffix, blob)
 
 
 @pytest.mark.slow
 @LONG
-@given(blob=st.binary(min_size=1, max_size=2000), suffix=st.sampled_from([".las", ".laz", ".ply", ".npy", ".npz",
-                                                                           ".csv", ".txt", ".bin", ".xyz"]))
+@given(
+    blob=st.binary(min_size=1, max_size=2000),
+    suffix=st.sampled_from(
+        [".las", ".laz", ".ply", ".npy", ".npz", ".csv", ".txt", ".bin", ".xyz"]
+    ),
+)
 def test_random_bytes_under_every_extension_long(tmp_path_factory, blob, suffix):
     read_bytes(tmp_path_factory.mktemp("blob"), "r" + suffix, blob)
 
 
 # ------------------------------------------------------------------ the ops validation layer
 
-DTYPES = ["bool", "int8", "uint16", "int32", "int64", "uint64", "float16", "float32", "float64", "complex64"]
+DTYPES = [
+    "bool",
+    "int8",
+    "uint16",
+    "int32",
+    "int64",
+    "uint64",
+    "float16",
+    "float32",
+    "float64",
+    "complex64",
+]
 
 
 @st.composite
@@ -353,7 +438,9 @@ def _ops_calls(x, y, k, size, n_sp):
 
 
 OPS_ARGUMENTS = {
-    "x": arrays(), "y": arrays(), "k": st.sampled_from([-1, 0, 1, 3, 10**6, 2.5, "3", None]),
+    "x": arrays(),
+    "y": arrays(),
+    "k": st.sampled_from([-1, 0, 1, 3, 10**6, 2.5, "3", None]),
     "size": st.sampled_from([0.0, -1.0, 1e-300, 0.1, 1.0, 1e300, float("nan"), float("inf"), "1"]),
     "n_sp": st.sampled_from([None, -1, 0, 1, 5, 10**12, True, 2.0]),
 }
@@ -391,9 +478,15 @@ def test_dtype_rules_of_coordinates():
     np.testing.assert_array_equal(segment(xyz.round().astype(np.int32), 5, model=None), ref)
     np.testing.assert_array_equal(segment(xyz.round().astype(np.uint16), 5, model=None), ref)
     half = xyz.astype(np.float16)
-    np.testing.assert_array_equal(segment(half, 5, model=None), segment(half.astype(np.float32), 5, model=None))
-    for bad, match in [(xyz > 5, "booleans are not accepted"), (xyz.astype(np.complex64), "complex64"),
-                       (np.full((4, 3), 2**60, np.int64), "beyond"), (xyz.astype(object), "object")]:
+    np.testing.assert_array_equal(
+        segment(half, 5, model=None), segment(half.astype(np.float32), 5, model=None)
+    )
+    for bad, match in [
+        (xyz > 5, "booleans are not accepted"),
+        (xyz.astype(np.complex64), "complex64"),
+        (np.full((4, 3), 2**60, np.int64), "beyond"),
+        (xyz.astype(object), "object"),
+    ]:
         with pytest.raises(InputError, match=match):
             segment(bad, 5, model=None)
 
@@ -409,8 +502,18 @@ def test_atheris_native_boundary_target(tmp_path):
 
     target = Path(__file__).parents[1] / "fuzz_native.py"
     res = subprocess.run(
-        [sys.executable, str(target), "-atheris_runs=4000", "-max_len=4096", f"-artifact_prefix={tmp_path}/"],
-        capture_output=True, text=True, timeout=900, env=subprocess_env(), cwd=tmp_path,
+        [
+            sys.executable,
+            str(target),
+            "-atheris_runs=4000",
+            "-max_len=4096",
+            f"-artifact_prefix={tmp_path}/",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=subprocess_env(),
+        cwd=tmp_path,
     )
     assert res.returncode == 0, res.stderr[-3000:]
     assert "Done 4000" in res.stderr

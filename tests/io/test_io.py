@@ -30,7 +30,9 @@ def _same_attrs(a, b, exact_dtype=True):
         w = b.attributes[k]
         if exact_dtype:
             assert w.dtype == v.dtype, k
-        np.testing.assert_array_equal(np.asarray(w).astype(np.float64), np.asarray(v).astype(np.float64), err_msg=k)
+        np.testing.assert_array_equal(
+            np.asarray(w).astype(np.float64), np.asarray(v).astype(np.float64), err_msg=k
+        )
 
 
 @pytest.mark.parametrize("ext", FORMATS)
@@ -46,9 +48,12 @@ def test_round_trip_generated(tmp_path, cloud, superpoints, ext):
         np.testing.assert_array_equal(back.xyz, cloud.xyz)
     if ext == "npy":  # plain (N, C) array: x, y, z, then the attributes in order, then the ids
         cols = list(cloud.attributes) + ["label", "superpoint"]
-        np.testing.assert_array_equal(back.attributes[f"col{3 + cols.index('superpoint')}"], superpoints)
-        np.testing.assert_array_equal(back.attributes[f"col{3 + cols.index('intensity')}"],
-                                      cloud.attributes["intensity"])
+        np.testing.assert_array_equal(
+            back.attributes[f"col{3 + cols.index('superpoint')}"], superpoints
+        )
+        np.testing.assert_array_equal(
+            back.attributes[f"col{3 + cols.index('intensity')}"], cloud.attributes["intensity"]
+        )
         return
     np.testing.assert_array_equal(back.attributes["superpoint"], superpoints)
     np.testing.assert_array_equal(back.labels, cloud.labels)
@@ -72,7 +77,7 @@ def test_superpoint_field_readable_by_backends(tmp_path, cloud, superpoints):
     assert ply["vertex"]["superpoint"].dtype.kind == "u"
     z = np.load(tmp_path / "x.npz") if (io.write(tmp_path / "x.npz", cloud, superpoints)) else None
     np.testing.assert_array_equal(z["superpoint"], superpoints)
-    text = (tmp_path / "b.csv")
+    text = tmp_path / "b.csv"
     io.write(text, cloud, superpoints)
     header = text.read_text().split("\n", 1)[0].split(",")
     assert header[:3] == ["x", "y", "z"] and header[-1] == "superpoint"
@@ -93,8 +98,10 @@ def test_las_to_las_identical_integers(tmp_path, cloud, superpoints):
 
 
 def test_ply_keeps_other_elements_and_types(tmp_path):
-    verts = np.array([(0.5, 1.5, 2.5, 7, 0.25), (1.0, 2.0, 3.0, 8, 0.5), (2.0, 0.0, 1.0, 9, 0.75)],
-                     dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("flag", "u1"), ("q", "f8")])
+    verts = np.array(
+        [(0.5, 1.5, 2.5, 7, 0.25), (1.0, 2.0, 3.0, 8, 0.5), (2.0, 0.0, 1.0, 9, 0.75)],
+        dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("flag", "u1"), ("q", "f8")],
+    )
     faces = np.array([([0, 1, 2],)], dtype=[("vertex_indices", "O")])
     el_v = plyfile.PlyElement.describe(verts, "vertex")
     el_f = plyfile.PlyElement.describe(faces, "face", val_types={"vertex_indices": "i4"})
@@ -112,7 +119,9 @@ def test_ply_keeps_other_elements_and_types(tmp_path):
 
 def test_text_header_delimiters_and_comments(tmp_path):
     p = tmp_path / "a.csv"
-    p.write_text("// exported\nX;Y;Z;Intensity;Class\n1.5;2.25;3;10;2\n4;5;6.125;20;6\n\n7;8;9;30;2\n")
+    p.write_text(
+        "// exported\nX;Y;Z;Intensity;Class\n1.5;2.25;3;10;2\n4;5;6.125;20;6\n\n7;8;9;30;2\n"
+    )
     c = io.read(p, labels="class")
     np.testing.assert_array_equal(c.xyz, [[1.5, 2.25, 3], [4, 5, 6.125], [7, 8, 9]])
     np.testing.assert_array_equal(c.attributes["Intensity"], [10, 20, 30])
@@ -162,8 +171,9 @@ def test_iter_chunks(tmp_path, cloud):
     parts = list(io.iter_chunks(tmp_path / "a.laz", 6000))
     assert [len(p) for p in parts] == [6000, 6000, 6000, 2000]
     np.testing.assert_array_equal(np.concatenate([p.xyz for p in parts]), full.xyz)
-    np.testing.assert_array_equal(np.concatenate([p.attributes["intensity"] for p in parts]),
-                                  full.attributes["intensity"])
+    np.testing.assert_array_equal(
+        np.concatenate([p.attributes["intensity"] for p in parts]), full.attributes["intensity"]
+    )
     io.write(tmp_path / "a.npz", cloud)
     assert sum(len(p) for p in io.iter_chunks(tmp_path / "a.npz", 7000)) == len(cloud)
 
@@ -179,7 +189,10 @@ def test_errors_name_the_file(tmp_path, cloud):
     unknown = tmp_path / "thing.dat"
     unknown.write_bytes(bytes(range(256)))
     notply = tmp_path / "bad.ply"
-    notply.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\nend_header\n\x00")
+    notply.write_bytes(
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\n"
+        b"end_header\n\x00"
+    )
     badnpy = tmp_path / "bad.npy"
     badnpy.write_bytes(b"\x93NUMPY garbage")
     badcsv = tmp_path / "bad.csv"
@@ -251,7 +264,9 @@ def test_point_cloud_validation():
 
 
 def _shared_files(root: Path):
-    return sorted(p for p in root.rglob("*") if p.suffix.lower() in (".las", ".laz", ".ply", ".bin"))
+    return sorted(
+        p for p in root.rglob("*") if p.suffix.lower() in (".las", ".laz", ".ply", ".bin")
+    )
 
 
 SUBSET = 30_000  # points per real file in the default run (full files with -m slow)
@@ -284,14 +299,18 @@ def _real_round_trip(src: Path, tmp_path: Path, limit):
     for dim in "XYZ":
         np.testing.assert_array_equal(np.asarray(a[dim]), b[dim], err_msg=f"{src.name} {dim}")
     for dim in a_header.point_format.dimension_names:
-        np.testing.assert_array_equal(np.asarray(a[dim]), np.asarray(b[dim]), err_msg=f"{src.name} {dim}")
+        np.testing.assert_array_equal(
+            np.asarray(a[dim]), np.asarray(b[dim]), err_msg=f"{src.name} {dim}"
+        )
     np.testing.assert_array_equal(back.xyz, c.xyz)
     _same_attrs(c, back)
     np.testing.assert_array_equal(np.asarray(b["superpoint"]), sp)
     assert np.asarray(b["superpoint"]).dtype == np.uint32
     assert str(b.header.version) == "1.4"
     assert b.point_format.id == a_header.point_format.id
-    assert np.allclose(b.header.scales, a_header.scales) and np.allclose(b.header.offsets, a_header.offsets)
+    assert np.allclose(b.header.scales, a_header.scales) and np.allclose(
+        b.header.offsets, a_header.offsets
+    )
     # CRS and other VLRs survive (laspy regenerates the extra-bytes and LASzip VLRs)
     skip = {("LASF_Spec", 4), ("laszip encoded", 22204)}
     # a COPC source is written as plain LAZ: its octree records describe a layout the output
@@ -302,7 +321,9 @@ def _real_round_trip(src: Path, tmp_path: Path, limit):
     for v in a_header.vlrs:
         if type(v).__name__ in ("WktCoordinateSystemVlr", "GeoKeyDirectoryVlr"):
             same = [w for w in b.header.vlrs if type(w).__name__ == type(v).__name__]
-            assert same and bytes(same[0].record_data_bytes()) == bytes(v.record_data_bytes()), src.name
+            assert same and bytes(same[0].record_data_bytes()) == bytes(v.record_data_bytes()), (
+                src.name
+            )
 
 
 def test_real_scans_round_trip(shared_data, tmp_path):
@@ -335,7 +356,11 @@ def test_real_extra_bytes_and_colour(shared_data, tmp_path):
 
 
 def test_real_truncated_laz(shared_data, tmp_path):
-    src = next(iter(sorted((shared_data / "ahn").glob("*.laz"))), None) if (shared_data / "ahn").exists() else None
+    src = (
+        next(iter(sorted((shared_data / "ahn").glob("*.laz"))), None)
+        if (shared_data / "ahn").exists()
+        else None
+    )
     if src is None:
         pytest.skip("no AHN tile")
     data = src.read_bytes()
@@ -348,7 +373,11 @@ def test_real_truncated_laz(shared_data, tmp_path):
 
 
 def test_real_labels_classification(shared_data):
-    files = sorted((shared_data / "lastools").glob("*.laz")) if (shared_data / "lastools").exists() else []
+    files = (
+        sorted((shared_data / "lastools").glob("*.laz"))
+        if (shared_data / "lastools").exists()
+        else []
+    )
     if not files:
         pytest.skip("no LAStools samples")
     c = io.read(files[0], labels="classification")
@@ -383,7 +412,7 @@ def test_las_writer_streams_chunks(tmp_path, cloud):
     with io.LasWriter(tmp_path / "out.laz", chunks[0]) as w:
         s = 0
         for ch in chunks:
-            w.write(ch, sp_all[s: s + len(ch)])
+            w.write(ch, sp_all[s : s + len(ch)])
             s += len(ch)
     assert w.count == len(cloud)
     whole = io.read(tmp_path / "src.laz")
@@ -427,8 +456,12 @@ def test_text_columns_named_like_las_bit_fields_round_trip_to_las(tmp_path):
     # go into it, others are kept as a float extra dimension (no value is lost or wrapped)
     rng = np.random.default_rng(0)
     xyz = rng.uniform(0, 10, (200, 3))
-    attrs = {"return_number": np.ones(200), "classification": np.full(200, 2.0),
-             "number_of_returns": np.full(200, 40.0), "intensity": np.arange(200.0)}
+    attrs = {
+        "return_number": np.ones(200),
+        "classification": np.full(200, 2.0),
+        "number_of_returns": np.full(200, 40.0),
+        "intensity": np.arange(200.0),
+    }
     io.write(tmp_path / "a.csv", io.PointCloud(xyz, attributes=attrs))
     txt = io.read(tmp_path / "a.csv")
     io.write(tmp_path / "a.las", txt)
