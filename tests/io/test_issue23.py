@@ -47,6 +47,24 @@ def test_evlr_length_beyond_the_file_is_an_input_error(tmp_path, length):
         next(io.iter_chunks(path, 10))
 
 
+def test_cli_reports_a_corrupt_evlr_as_bad_input(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import subprocess_env
+
+    path = _las14_with_evlr(tmp_path / "evlr.las")
+    data = bytearray(path.read_bytes())
+    (start,) = struct.unpack_from("<Q", data, 235)
+    struct.pack_into("<Q", data, start + 20, 2**62)
+    path.write_bytes(bytes(data))
+    r = subprocess.run([sys.executable, "-m", "overseg", "segment", str(path), "-o",
+                        str(tmp_path / "out.laz")], capture_output=True, text=True,
+                       env=subprocess_env(), timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "extended VLR 1 of 1 announces" in r.stderr and "memory" not in r.stderr
+
+
 # ------------------------------------------------------------------ 11: exact names first
 
 
