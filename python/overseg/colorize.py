@@ -21,6 +21,7 @@ import numpy as np
 
 from . import ops
 from .errors import InputError
+from .pipeline import choose_voxel_size
 from .validation import as_index_array, as_points
 
 __all__ = [
@@ -103,8 +104,6 @@ def superpoint_adjacency(
     if n == 0:
         return np.zeros((0, 2), np.int64)
     if voxel_size is None:
-        from .pipeline import choose_voxel_size
-
         voxel_size = ADJACENCY_VOXEL_FACTOR * choose_voxel_size(pts, model=None)
     g = ops.voxelize(pts, voxel_size, threads=threads)
     maj = ops.voxel_majority(ids, g, threads=threads)

@@ -22,6 +22,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from . import ops
 from .errors import InputError
 from .validation import as_points, check_positive
 
@@ -69,8 +70,6 @@ def height_above_ground(
     threads : kernel threads, 0 = all cores
     """
     from scipy.ndimage import minimum_filter
-
-    from . import ops
 
     pts = as_points(xyz, "xyz")
     cell = check_positive(cell, "cell")

@@ -39,6 +39,7 @@ from ..errors import InputError
 from ..io.atomic import atomic_path
 from ..validation import as_float_matrix, as_points, check_threads, describe
 from .core import OversegModel
+from .hybrid import HybridEncoder
 from .structure import GROUND_WINDOW
 
 __all__ = [
@@ -68,8 +69,6 @@ def save_checkpoint(path: Union[str, os.PathLike], model: OversegModel, **extra:
     """Write ``model`` (config + weights) and any ``extra`` entries to ``path`` atomically."""
     if isinstance(model, torch.nn.parallel.DistributedDataParallel):
         model = model.module  # type: ignore[assignment]
-    from .hybrid import HybridEncoder
-
     if not isinstance(model, (OversegModel, HybridEncoder)):
         raise InputError(
             f"model: expected an OversegModel or HybridEncoder, got {type(model).__name__}"
@@ -150,8 +149,6 @@ def load_model(
     """
     if isinstance(spec, torch.nn.parallel.DistributedDataParallel):
         spec = spec.module
-    from .hybrid import HybridEncoder
-
     if isinstance(spec, (OversegModel, HybridEncoder)):
         return spec.eval()
     if isinstance(spec, torch.nn.Module):

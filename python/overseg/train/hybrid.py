@@ -30,6 +30,7 @@ import numpy as np
 from .. import ops
 from ..config import DEFAULT_CONFIG
 from ..errors import InputError
+from ..evaluate import EvalScene, prepare_scene, run_method, scene_metrics
 from ..io.atomic import atomic_path
 from ..pipeline import choose_voxel_size
 from ..protocol import combine
@@ -126,8 +127,6 @@ def validate_hybrid(
 ) -> Dict[str, float]:
     """Micro-averaged OOA/BR/BP (percent) of ``net`` on prepared evaluation scenes at ``target``
     superpoints per scene (``overseg.evaluate.run_method``'s count bisection)."""
-    from ..evaluate import run_method, scene_metrics
-
     was = net.training
     net.eval()
     rows = []
@@ -190,7 +189,6 @@ def train_hybrid(
     """
     import torch
 
-    from ..evaluate import EvalScene, prepare_scene
     from ..model.hybrid import build_hybrid
     from ..model.inference import load_checkpoint
     from ..model.loss import DistillationLoss
