@@ -118,7 +118,8 @@ def main(work: Path) -> None:
     assert r.returncode == 0 and "overseg[learned]" not in r.stderr, r.stderr  # the default is geometric
     r = _cli("segment", str(src), "-o", str(work / "learned_sp.laz"), "--model", "default", "--threads", "1")
     assert r.returncode == 0 and 'pip install "overseg[learned]"' in r.stderr, r.stderr
-    r = _cli("train", str(work / "no_dataset"), "-o", str(work / "run"))
+    (work / "empty_dataset").mkdir()  # exists (the CLI's pre-flight check), torch is missing
+    r = _cli("train", str(work / "empty_dataset"), "-o", str(work / "run"))
     assert r.returncode == 2 and 'pip install "overseg[learned]"' in r.stderr and "Traceback" not in r.stderr, r.stderr
 
     assert not _loaded_optional(), _loaded_optional()

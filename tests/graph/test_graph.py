@@ -405,3 +405,6 @@ def test_save_graphs_is_atomic_and_keeps_the_npz_suffix_rule(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["named.npz", "plain.npz"]
     assert len(load_graphs(tmp_path / "plain.npz")) == 1
     assert len(load_graphs(tmp_path / "named.npz")) == 2
+    with open(tmp_path / "file.npz", "wb") as fh:  # an open file is written as given
+        save_graphs(fh, [g])
+    assert len(load_graphs(tmp_path / "file.npz")) == 1

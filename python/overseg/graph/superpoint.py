@@ -233,7 +233,8 @@ class SuperpointGraph:
 
 
 def save_graphs(path: str | os.PathLike, graphs: Sequence[SuperpointGraph]) -> None:
-    """Write the levels of a hierarchy (or one graph) to one ``.npz`` (arrays ``level{l}/name``)."""
+    """Write the levels of a hierarchy (or one graph) to one ``.npz`` (arrays ``level{l}/name``):
+    a path (written atomically; ``.npz`` is added when missing) or an open binary file."""
     d: dict[str, np.ndarray] = {
         "version": np.asarray(_NPZ_VERSION),
         "n_levels": np.asarray(len(graphs)),
@@ -242,6 +243,9 @@ def save_graphs(path: str | os.PathLike, graphs: Sequence[SuperpointGraph]) -> N
         if not isinstance(g, SuperpointGraph):
             raise InputError(f"graphs: expected SuperpointGraph items, got {type(g).__name__}")
         d.update(g.to_dict(prefix=f"level{lvl}/"))
+    if hasattr(path, "write"):  # an open binary file (the caller makes the write atomic)
+        np.savez_compressed(path, **d)
+        return
     # np.savez_compressed adds ".npz" to a name without it; the atomic write keeps that rule
     target = os.fspath(path)
     if not target.endswith(".npz"):

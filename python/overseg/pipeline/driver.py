@@ -19,10 +19,16 @@ from ..config import DEFAULT_CONFIG, SegmentConfig
 from ..errors import InputError
 from ..hierarchy import Hierarchy, check_counts, check_regularizations
 from ..providers import check_config, check_model, resolve
-from ..validation import check_positive, check_threads, result_count_note, warn_result_count
+from ..validation import (
+    check_count,
+    check_positive,
+    check_threads,
+    result_count_note,
+    warn_result_count,
+)
 from ..voxel_graph import VoxelGraph
 from . import stages as st
-from .inputs import as_features, check_count, is_level_list, split_points
+from .inputs import as_features, is_level_list, split_points
 from .timing import StageTimer
 from .voxel_size import provider_voxel_size
 
@@ -167,7 +173,7 @@ def _check_levels(n_superpoints, regularization):
             "n_superpoints/regularization: give the levels as a list in one of them "
             "and leave the other out"
         )
-    n_superpoints = check_count(n_superpoints, "n_superpoints")
+    n_superpoints = check_count(n_superpoints, "n_superpoints", allow_none=True)
     if regularization is not None:
         regularization = check_positive(regularization, "regularization")
     return n_superpoints, regularization, level_counts, level_regs

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numbers
 from typing import Any
 
 import numpy as np
@@ -10,7 +9,7 @@ import numpy as np
 from ..errors import InputError
 from ..validation import as_array, as_float_matrix, describe
 
-__all__ = ["split_points", "as_features", "is_level_list", "check_count"]
+__all__ = ["split_points", "as_features", "is_level_list"]
 
 
 def split_points(points: Any) -> tuple[np.ndarray, np.ndarray | None]:
@@ -42,12 +41,3 @@ def as_features(features: Any, n: int) -> np.ndarray | None:
 def is_level_list(value: Any) -> bool:
     """A list/tuple/array of per-level values (several nested levels)."""
     return isinstance(value, (list, tuple, np.ndarray))
-
-
-def check_count(value: Any, name: str) -> int | None:
-    """A positive integer superpoint count, or None."""
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise InputError(f"{name}: expected a positive integer or None, got {value!r}")
-    return int(value)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -30,7 +29,7 @@ from .. import hierarchy, ops
 from ..config import DEFAULT_CONFIG, SegmentConfig
 from ..errors import InputError
 from ..providers import DescriptorProvider, GeometricProvider, check_config, feature_count
-from ..validation import as_float_matrix, as_points, check_positive, check_threads
+from ..validation import as_float_matrix, as_points, check_count, check_positive, check_threads
 from ..validation import describe as describe_array
 from ..voxel_graph import VoxelGraph
 
@@ -113,10 +112,7 @@ def voxelize(
 
 def check_k(k: Any, config: SegmentConfig) -> int:
     """``k`` (None: ``config.k``) as a positive integer."""
-    k = config.k if k is None else k
-    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
-        raise InputError(f"k: expected a positive integer, got {k!r}")
-    return int(k)
+    return check_count(config.k if k is None else k, "k")
 
 
 def neighbours(
