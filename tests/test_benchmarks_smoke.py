@@ -49,6 +49,7 @@ RUNS = {
     "bench_view.py": ["--points", "3000", "--threads", "1"],
     "bench_hierarchy.py": ["--points", "3000", "--threads", "1", "--levels", "40,10", "--no-append"],
     "ablation.py": ["--help"],
+    "bench_validation.py": ["synthetic:urban:3000", "--counts", "20", "--areas", "50", "--quiet"],
     "bench_seams.py": ["--synthetic", "20000", "--no-shared", "--threads", "1", "--no-append"],
     "bench_tiled_hierarchy.py": ["--points", "20000", "--tile-size", "20", "--levels", "300,60", "--no-append"],
     "bench_tiles.py": ["--points", "20000", "--reference", "20000", "--workers", "1", "--tile-size", "20", "--levels", "200,50",

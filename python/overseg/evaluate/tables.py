@@ -1,0 +1,127 @@
+"""Summaries and tables of evaluation results: micro-averages (raw counts summed over
+scenes), the cost of nesting, markdown tables and the JSON file."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .. import protocol
+
+__all__ = ["NESTED_SUFFIX", "summarize", "nesting_cost", "to_markdown", "write_json"]
+
+#: suffix of the rows of a nested run (:func:`overseg.evaluate.evaluate_nested`)
+NESTED_SUFFIX = "-nested"
+
+
+def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Micro-averaged metrics per (method, target): raw counts summed over scenes."""
+    groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["method"], int(r["target"])), []).append(r)
+    out = []
+    for (method, target), rs in groups.items():
+        c = protocol.combine(rs)
+        s = {
+            key: c[key]
+            for key in (
+                "ooa_correct",
+                "ooa_total",
+                "gt_transitions",
+                "gt_recalled",
+                "pred_transitions",
+                "pred_correct",
+            )
+        }
+        out.append(
+            {
+                "method": method,
+                "target": target,
+                "scenes": len(rs),
+                "ooa": c["ooa"],
+                "br": c["br"],
+                "bp": c["bp"],
+                "mean_superpoints": float(np.mean([r["n_superpoints"] for r in rs])),
+                "seconds": float(sum(r["seconds"] for r in rs)),
+                "seconds_total": float(sum(r["seconds_total"] for r in rs)),
+                **s,
+            }
+        )
+    return out
+
+
+def nesting_cost(summary: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Nested minus separate runs (micro-averaged OOA / BR / BP points) per method and target."""
+    sep = {(s["method"], s["target"]): s for s in summary}
+    out = []
+    for s in summary:
+        if not s["method"].endswith(NESTED_SUFFIX):
+            continue
+        base = sep.get((s["method"][: -len(NESTED_SUFFIX)], s["target"]))
+        if base is None:
+            continue
+        out.append(
+            {
+                "method": base["method"],
+                "target": s["target"],
+                **{f"d_{k}": s[k] - base[k] for k in ("ooa", "br", "bp")},
+                "superpoints_nested": s["mean_superpoints"],
+                "superpoints_separate": base["mean_superpoints"],
+            }
+        )
+    return out
+
+
+def to_markdown(result: dict[str, Any], *, per_scene: bool = True) -> str:
+    """Markdown tables: micro-averaged summary (and per-scene rows)."""
+    lines = []
+    lines.append("| method | target | OOA | BR | BP | mean superpoints | scenes | seconds |")
+    lines.append("|---|---|---|---|---|---|---|---|")
+    for s in result["summary"]:
+        lines.append(
+            f"| {s['method']} | {s['target']} | {s['ooa']:.2f} | {s['br']:.2f} | {s['bp']:.2f} | "
+            f"{s['mean_superpoints']:.0f} | {s['scenes']} | {s['seconds']:.1f} |"
+        )
+    if result.get("nesting_cost"):
+        lines.append("")
+        lines.append(
+            "| nesting cost: method | target | OOA nested - separate | BR | BP "
+            "| superpoints nested / separate |"
+        )
+        lines.append("|---|---|---|---|---|---|")
+        for c in result["nesting_cost"]:
+            lines.append(
+                f"| {c['method']} | {c['target']} | {c['d_ooa']:+.2f} | {c['d_br']:+.2f} "
+                f"| {c['d_bp']:+.2f} | "
+                f"{c['superpoints_nested']:.0f} / {c['superpoints_separate']:.0f} |"
+            )
+    if per_scene:
+        lines.append("")
+        lines.append("| scene | method | target | superpoints | OOA | BR | BP | knob | seconds |")
+        lines.append("|---|---|---|---|---|---|---|---|---|")
+        for r in result["results"]:
+            lines.append(
+                f"| {r['scene']} | {r['method']} | {r['target']} | {r['n_superpoints']} "
+                f"| {r['ooa']:.2f} | {r['br']:.2f} | {r['bp']:.2f} "
+                f"| {r['knob']}={r['knob_value']:.4g} | {r['seconds']:.2f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _json_default(o: Any):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def write_json(result: dict[str, Any], path: str) -> None:
+    clean = {k: v for k, v in result.items() if not k.startswith("_")}
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(clean, fh, indent=1, default=_json_default, allow_nan=True)
