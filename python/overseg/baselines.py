@@ -248,7 +248,9 @@ def vccs(
         p = _recentred(xyz)
         if len(p) == 0:
             return np.zeros(0, dtype=np.int64)
-        voxels = _vccs_voxels(p, check_positive(voxel_resolution, "voxel_resolution"), colors, threads)
+        voxels = _vccs_voxels(
+            p, check_positive(voxel_resolution, "voxel_resolution"), colors, threads
+        )
     else:
         voxels = _voxels
     g, centroids, vcol = voxels
@@ -338,10 +340,14 @@ def spg_graph(
     kf = min(k_features, max(m - 1, 1))
     nbr_f, _ = ops.knn(cen, kf, threads=threads)
     geo = ops.geometric_features(cen, nbr_f, threads=threads)
-    feats = np.stack([geo.linearity, geo.planarity, geo.scattering, 2.0 * geo.verticality], axis=1).astype(np.float32)
+    feats = np.stack(
+        [geo.linearity, geo.planarity, geo.scattering, 2.0 * geo.verticality], axis=1
+    ).astype(np.float32)
     c = _scale_colors(colors, len(p))
     if c is not None:
-        feats = np.concatenate([feats, ops.voxel_mean(c, g, threads=threads).astype(np.float32)], axis=1)
+        feats = np.concatenate(
+            [feats, ops.voxel_mean(c, g, threads=threads).astype(np.float32)], axis=1
+        )
     kg = min(k_graph, kf)
     nbr = nbr_f[:, :kg]
     # distances of the first kg neighbours (knn is sorted by distance)
@@ -357,8 +363,13 @@ def spg_graph(
 
 def _spg_partition(graph: SpgGraph, reg_strength: float, backend: str, threads: int) -> np.ndarray:
     if backend == "native":
-        return ops.l0_partition(graph.features, graph.edges, reg_strength=reg_strength,
-                                edge_weights=graph.edge_weights, threads=threads)
+        return ops.l0_partition(
+            graph.features,
+            graph.edges,
+            reg_strength=reg_strength,
+            edge_weights=graph.edge_weights,
+            threads=threads,
+        )
     if backend == "cut-pursuit":
         import cut_pursuit_py
 
@@ -385,7 +396,10 @@ def _resolve_backend(backend: str) -> str:
     if backend == "auto":
         return "cut-pursuit" if cut_pursuit_available() else "native"
     if backend == "cut-pursuit" and not cut_pursuit_available():
-        raise InputError("backend: 'cut-pursuit' needs the optional package cut-pursuit-py (pip install cut-pursuit-py)")
+        raise InputError(
+            "backend: 'cut-pursuit' needs the optional package cut-pursuit-py "
+            "(pip install cut-pursuit-py)"
+        )
     if backend not in ("native", "cut-pursuit"):
         raise InputError(f"backend: expected 'native', 'cut-pursuit' or 'auto', got {backend!r}")
     return backend
@@ -406,15 +420,26 @@ def spg(
 ) -> np.ndarray:
     """SPG geometric partition; per-point id 0..S-1 (see the module docstring)."""
     threads = check_threads(threads)
-    if isinstance(reg_strength, bool) or not isinstance(reg_strength, (int, float)) or not reg_strength >= 0:
+    if (
+        isinstance(reg_strength, bool)
+        or not isinstance(reg_strength, (int, float))
+        or not reg_strength >= 0
+    ):
         raise InputError(f"reg_strength: expected a number >= 0, got {reg_strength!r}")
     backend = _resolve_backend(backend)
     graph = _graph
     if graph is None:
         if len(as_points(xyz, "xyz")) == 0:
             return np.zeros(0, dtype=np.int64)
-        graph = spg_graph(xyz, voxel_resolution=voxel_resolution, k_features=k_features, k_graph=k_graph,
-                          edge_weight_threshold=edge_weight_threshold, colors=colors, threads=threads)
+        graph = spg_graph(
+            xyz,
+            voxel_resolution=voxel_resolution,
+            k_features=k_features,
+            k_graph=k_graph,
+            edge_weight_threshold=edge_weight_threshold,
+            colors=colors,
+            threads=threads,
+        )
     lab = _spg_partition(graph, float(reg_strength), backend, threads)
     return lab[graph.grid.inverse]
 
@@ -472,7 +497,9 @@ def run(
     threads = check_threads(threads)
     p = _recentred(xyz)
     if len(p) == 0:
-        return BaselineResult(method, np.zeros(0, dtype=np.int64), METHODS[method], math.nan, 0, 0, 0.0, 0.0, params)
+        return BaselineResult(
+            method, np.zeros(0, dtype=np.int64), METHODS[method], math.nan, 0, 0, 0.0, 0.0, params
+        )
     t0 = time.perf_counter()
     area = _extent_area(p)
     # a starting guess for the knob that gives about n_superpoints cells on a flat scene
@@ -493,7 +520,9 @@ def run(
         kw = {k: v for k, v in params.items() if k != "voxel_resolution"}
 
         def fn(k: float) -> np.ndarray:
-            return vccs(p, seed_resolution=k, voxel_resolution=vr, threads=threads, _voxels=voxels, **kw)
+            return vccs(
+                p, seed_resolution=k, voxel_resolution=vr, threads=threads, _voxels=voxels, **kw
+            )
 
         lo, hi = max(side / 3.0, 2.0 * vr), max(side * 3.0, 8.0 * vr)
     else:  # spg
@@ -515,10 +544,21 @@ def run(
         times[k] = time.perf_counter() - t
         return out
 
-    res = bisect_count(timed, n_superpoints, lo, hi, decreasing=True, tolerance=tolerance, max_iter=max_iter)
+    res = bisect_count(
+        timed, n_superpoints, lo, hi, decreasing=True, tolerance=tolerance, max_iter=max_iter
+    )
     total = time.perf_counter() - t0
-    return BaselineResult(method, res.labels, METHODS[method], res.knob, res.count, res.iterations, total,
-                          t_pre + times.get(res.knob, 0.0), dict(params))
+    return BaselineResult(
+        method,
+        res.labels,
+        METHODS[method],
+        res.knob,
+        res.count,
+        res.iterations,
+        total,
+        t_pre + times.get(res.knob, 0.0),
+        dict(params),
+    )
 
 
 #: method name -> name of its count knob

@@ -40,8 +40,12 @@ def test_micro_average_equals_summed_counts(scenes):
         corr = sum(r["ooa_correct"] for r in rows)
         tot = sum(r["ooa_total"] for r in rows)
         assert s["ooa"] == pytest.approx(100.0 * corr / tot)
-        assert s["br"] == pytest.approx(100.0 * sum(r["gt_recalled"] for r in rows) / sum(r["gt_transitions"] for r in rows))
-        assert s["bp"] == pytest.approx(100.0 * sum(r["pred_correct"] for r in rows) / sum(r["pred_transitions"] for r in rows))
+        assert s["br"] == pytest.approx(
+            100.0 * sum(r["gt_recalled"] for r in rows) / sum(r["gt_transitions"] for r in rows)
+        )
+        assert s["bp"] == pytest.approx(
+            100.0 * sum(r["pred_correct"] for r in rows) / sum(r["pred_transitions"] for r in rows)
+        )
         for r in rows:  # per-scene percentages are consistent with the counts
             assert r["ooa"] == pytest.approx(100.0 * r["ooa_correct"] / r["ooa_total"])
     # the micro-average equals the metrics of the disjoint union of the scenes
@@ -76,8 +80,26 @@ def test_unknown_method_and_markdown(scenes):
 def test_cli_json_markdown_curves(tmp_path):
     out_json, out_md, png = tmp_path / "r.json", tmp_path / "r.md", tmp_path / "c.png"
     env = subprocess_env()
-    cmd = [sys.executable, "-m", "overseg", "evaluate", SCENE, "--methods", "grid,grid3d", "--n-superpoints", "80,160",
-           "--json", str(out_json), "--markdown", str(out_md), "--curves", str(png), "--quiet", "--threads", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "overseg",
+        "evaluate",
+        SCENE,
+        "--methods",
+        "grid,grid3d",
+        "--n-superpoints",
+        "80,160",
+        "--json",
+        str(out_json),
+        "--markdown",
+        str(out_md),
+        "--curves",
+        str(png),
+        "--quiet",
+        "--threads",
+        "1",
+    ]
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
     assert p.returncode == 0, p.stderr
     data = json.loads(out_json.read_text())
@@ -89,8 +111,13 @@ def test_cli_json_markdown_curves(tmp_path):
     im = Image.open(png)
     assert im.size[0] > 600 and im.size[1] > 300
     # bad input: one-line error, exit code 2
-    p = subprocess.run([sys.executable, "-m", "overseg", "evaluate", "/nonexistent.laz"], capture_output=True,
-                       text=True, env=env, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", "overseg", "evaluate", "/nonexistent.laz"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert p.returncode == 2 and "no such file" in p.stderr
 
 
@@ -114,4 +141,6 @@ def test_feature_consistency_and_plot(tmp_path):
     png = tmp_path / "f4.png"
     ev.plot_consistency(fc, str(png), ["a", "b", "c"])
     assert png.stat().st_size > 1000
-    assert np.array_equal(ev.block_ids(np.array([[0, 0, 0], [11, 0, 0], [0, 25, 1.0]]), 10.0), [0, 2, 1])
+    assert np.array_equal(
+        ev.block_ids(np.array([[0, 0, 0], [11, 0, 0], [0, 25, 1.0]]), 10.0), [0, 2, 1]
+    )

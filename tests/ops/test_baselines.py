@@ -126,7 +126,9 @@ def test_bisect_count_hits_target_and_reports_best():
     res = baselines.bisect_count(lambda k: np.arange(int(1000 / k**2)), 250, 0.1, 1.0)
     assert abs(res.count - 250) <= 12 and res.iterations <= 30
     # unreachable tolerance: best seen is returned
-    res = baselines.bisect_count(lambda k: np.arange(10 if k < 1 else 1000), 500, 0.5, 2.0, max_iter=12)
+    res = baselines.bisect_count(
+        lambda k: np.arange(10 if k < 1 else 1000), 500, 0.5, 2.0, max_iter=12
+    )
     assert res.count in (10, 1000)
 
 
@@ -159,7 +161,9 @@ def test_spg_cut_pursuit_backend_matches_native_scale(small_scene):
     k_cp, k_nat = lab_cp.max() + 1, lab_nat.max() + 1
     assert 0.33 < k_cp / k_nat < 3.0  # same energy, two solvers: same order of magnitude
     # the regularisation acts (through the edge weights, see the module docstring)
-    assert baselines.spg(scene, reg_strength=1.0, backend="cut-pursuit", _graph=graph).max() + 1 < k_cp
+    assert (
+        baselines.spg(scene, reg_strength=1.0, backend="cut-pursuit", _graph=graph).max() + 1 < k_cp
+    )
     vox = np.zeros(graph.grid.n_voxels, dtype=np.int64)
     vox[graph.grid.inverse] = lab_cp
     assert n_pieces(graph.edges, vox) == k_cp

@@ -72,7 +72,11 @@ def test_degenerate_inputs():
     assert e.image.shape == (0, 0, 3) and e.pixel_index.shape == (0,)
     assert ops.bev_to_uint8(e).shape == (0, 0, 3)
     e = ops.rasterize_bev(np.zeros((0, 3)), 1.0, bounds=(0, 0, 4, 2), attrs=np.zeros((0, 1)))
-    assert e.image.shape == (2, 4, 4) and (e.image[..., 2] == 0).all() and np.isnan(e.image[..., 0]).all()
+    assert (
+        e.image.shape == (2, 4, 4)
+        and (e.image[..., 2] == 0).all()
+        and np.isnan(e.image[..., 0]).all()
+    )
     assert (ops.bev_to_uint8(e) == 0).all()
     one = ops.rasterize_bev(np.array([[5.0, 5.0, 1.0]]), 0.5)
     assert one.shape == (1, 1) and one.pixel_index.tolist() == [0] and one.image[0, 0, 2] == 1
@@ -86,10 +90,15 @@ def test_degenerate_inputs():
 def test_array_kinds(rng):
     base = rng.random((3000, 6)) * 20
     ref_img, ref_pix, _ = rasterize_bev_ref(base[:, :3], 0.7, attrs=base[:, 3:5])
-    for xyz, att in [(base[:, :3], base[:, 3:5]), (np.asfortranarray(base[:, :3]), np.asfortranarray(base[:, 3:5]))]:
+    for xyz, att in [
+        (base[:, :3], base[:, 3:5]),
+        (np.asfortranarray(base[:, :3]), np.asfortranarray(base[:, 3:5])),
+    ]:
         assert_raster_equal(ops.rasterize_bev(xyz, 0.7, attrs=att), ref_img, ref_pix)
     torch = pytest.importorskip("torch")
-    r = ops.rasterize_bev(torch.from_numpy(base[:, :3].copy()), 0.7, attrs=torch.from_numpy(base[:, 3:5].copy()))
+    r = ops.rasterize_bev(
+        torch.from_numpy(base[:, :3].copy()), 0.7, attrs=torch.from_numpy(base[:, 3:5].copy())
+    )
     assert_raster_equal(r, ref_img, ref_pix)
 
 
@@ -103,11 +112,15 @@ def test_thread_invariance(rng):
         np.testing.assert_array_equal(a.pixel_index, b.pixel_index)
     u1 = ops.bev_to_uint8(a, threads=1)
     np.testing.assert_array_equal(u1, ops.bev_to_uint8(a, threads=2))
-    np.testing.assert_array_equal(ops.bev_to_uint8(a, mode="color", threads=1), ops.bev_to_uint8(a, mode="color", threads=4))
+    np.testing.assert_array_equal(
+        ops.bev_to_uint8(a, mode="color", threads=1), ops.bev_to_uint8(a, mode="color", threads=4)
+    )
 
 
 @given(
-    hnp.arrays(np.float64, st.tuples(st.integers(1, 80), st.just(3)), elements=st.floats(-50, 50, width=32)),
+    hnp.arrays(
+        np.float64, st.tuples(st.integers(1, 80), st.just(3)), elements=st.floats(-50, 50, width=32)
+    ),
     st.sampled_from([0.3, 1.0, 4.0]),
     st.booleans(),
 )
@@ -127,8 +140,13 @@ def grid_raster(z, pixel_size=1.0, extra=None, names=None):
     rows, cols = np.nonzero(np.isfinite(z))
     xyz = np.stack([(cols + 0.5) * pixel_size, (h - rows - 0.5) * pixel_size, z[rows, cols]], 1)
     attrs = None if extra is None else extra[rows, cols]
-    return ops.rasterize_bev(xyz, pixel_size, bounds=(0, 0, w * pixel_size, h * pixel_size), attrs=attrs,
-                             attr_names=names)
+    return ops.rasterize_bev(
+        xyz,
+        pixel_size,
+        bounds=(0, 0, w * pixel_size, h * pixel_size),
+        attrs=attrs,
+        attr_names=names,
+    )
 
 
 def test_hillshade_flat_and_tilted():
@@ -140,7 +158,9 @@ def test_hillshade_flat_and_tilted():
     yy, xx = np.mgrid[0:20, 0:30].astype(float)
     east = grid_raster(xx * 1.0)
     u = ops.bev_to_uint8(east)
-    expect = 255 * (0.5 + np.sqrt(2) / 2) / np.sqrt(2)  # n = (-1, 0, 1)/sqrt2, L = (-1/2, 1/2, 1/sqrt2)
+    expect = (
+        255 * (0.5 + np.sqrt(2) / 2) / np.sqrt(2)
+    )  # n = (-1, 0, 1)/sqrt2, L = (-1/2, 1/2, 1/sqrt2)
     assert np.abs(u[..., 0].astype(float) - expect).max() <= 1
     # rising towards the north (row 0): faces south, darker than facing north
     north = ops.bev_to_uint8(grid_raster((20 - yy) * 1.0))
@@ -236,7 +256,9 @@ def test_lift_masks(rng):
     img = np.arange(r.shape[0] * r.shape[1]).reshape(r.shape)
     np.testing.assert_array_equal(ops.lift_masks(img, r.pixel_index), r.pixel_index)
     torch = pytest.importorskip("torch")
-    np.testing.assert_array_equal(ops.lift_masks(torch.from_numpy(lab), torch.from_numpy(pix)), want)
+    np.testing.assert_array_equal(
+        ops.lift_masks(torch.from_numpy(lab), torch.from_numpy(pix)), want
+    )
 
 
 @pytest.mark.parametrize(

@@ -17,7 +17,10 @@ from reference import (
 def grid_graph(h, w):
     idx = np.arange(h * w).reshape(h, w)
     return np.concatenate(
-        [np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1), np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1)]
+        [
+            np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
+            np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1),
+        ]
     )
 
 
@@ -66,11 +69,15 @@ def test_matches_bruteforce_greedy(seed, knobs):
         np.testing.assert_array_equal(got, ref, err_msg=f"target={target}")
     # regularization stop
     got = ops.cluster_superpoints(edges, feats, regularization=0.8, **knobs)
-    np.testing.assert_array_equal(got, cluster_superpoints_ref(edges, feats, regularization=0.8, **knobs))
+    np.testing.assert_array_equal(
+        got, cluster_superpoints_ref(edges, feats, regularization=0.8, **knobs)
+    )
 
 
 @settings(max_examples=30)
-@given(st.integers(1, 25), st.integers(0, 60), st.integers(1, 30), st.integers(0, 2**31), st.booleans())
+@given(
+    st.integers(1, 25), st.integers(0, 60), st.integers(1, 30), st.integers(0, 2**31), st.booleans()
+)
 def test_property_bruteforce_and_invariants(n, e, target, seed, ties):
     rng = np.random.default_rng(seed)
     edges = rng.integers(0, n, (e, 2))
@@ -96,8 +103,12 @@ def test_knn_graph_count_connectivity_threads(rng, target):
     assert is_connected_partition(edges, a)
     np.testing.assert_array_equal(a, renumber_by_first_ref(a))
     for t in (2, 4):
-        np.testing.assert_array_equal(a, ops.cluster_superpoints(edges, feats, n_superpoints=target, threads=t))
-    np.testing.assert_array_equal(a, ops.cluster_superpoints(edges, feats, n_superpoints=target, threads=1))
+        np.testing.assert_array_equal(
+            a, ops.cluster_superpoints(edges, feats, n_superpoints=target, threads=t)
+        )
+    np.testing.assert_array_equal(
+        a, ops.cluster_superpoints(edges, feats, n_superpoints=target, threads=1)
+    )
 
 
 def test_respects_feature_boundary(rng):
@@ -124,18 +135,27 @@ def test_float32_float64_torch_and_weights(rng):
     np.testing.assert_array_equal(a, t)
     # doubling every weight doubles every key: same partition
     w = np.full(len(xyz), 2.0)
-    np.testing.assert_array_equal(a, ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=50))
+    np.testing.assert_array_equal(
+        a, ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=50)
+    )
     # edge weights only matter through the boundary term
     ew = rng.random(len(edges))
-    np.testing.assert_array_equal(a, ops.cluster_superpoints(edges, feats, edge_weights=ew, n_superpoints=50))
-    c = ops.cluster_superpoints(edges, feats, edge_weights=ew, boundary_weight=0.01, n_superpoints=50)
+    np.testing.assert_array_equal(
+        a, ops.cluster_superpoints(edges, feats, edge_weights=ew, n_superpoints=50)
+    )
+    c = ops.cluster_superpoints(
+        edges, feats, edge_weights=ew, boundary_weight=0.01, n_superpoints=50
+    )
     assert c.max() + 1 == 50 and is_connected_partition(edges, c)
 
 
 def test_regularization_monotone(rng):
     xyz, feats, _ = two_planes(rng, 2000)
     edges = knn_graph(xyz, 6)
-    counts = [ops.cluster_superpoints(edges, feats, regularization=r).max() + 1 for r in (1e-4, 1e-3, 1e-2, 1e-1)]
+    counts = [
+        ops.cluster_superpoints(edges, feats, regularization=r).max() + 1
+        for r in (1e-4, 1e-3, 1e-2, 1e-1)
+    ]
     assert counts == sorted(counts, reverse=True) and counts[0] > counts[-1]
     # both given: the first stop wins
     both = ops.cluster_superpoints(edges, feats, regularization=1e-1, n_superpoints=counts[-1] + 20)
@@ -148,24 +168,39 @@ def test_regularization_monotone(rng):
 
 
 def test_degenerate():
-    assert ops.cluster_superpoints(np.zeros((0, 2)), np.zeros((0, 3)), n_superpoints=5).shape == (0,)
-    assert ops.cluster_superpoints(np.zeros((0, 2)), np.zeros((1, 3)), n_superpoints=5).tolist() == [0]
+    assert ops.cluster_superpoints(np.zeros((0, 2)), np.zeros((0, 3)), n_superpoints=5).shape == (
+        0,
+    )
+    assert ops.cluster_superpoints(
+        np.zeros((0, 2)), np.zeros((1, 3)), n_superpoints=5
+    ).tolist() == [0]
     # no edges: nothing can merge, every node is its own component
     assert ops.cluster_superpoints([], np.zeros((4, 2)), n_superpoints=1).tolist() == [0, 1, 2, 3]
     # disconnected graph: components are a floor on the count
     edges = np.array([[0, 1], [1, 2], [3, 4]])
-    assert ops.cluster_superpoints(edges, np.zeros((6, 1)), n_superpoints=1).tolist() == [0, 0, 0, 1, 1, 2]
+    assert ops.cluster_superpoints(edges, np.zeros((6, 1)), n_superpoints=1).tolist() == [
+        0,
+        0,
+        0,
+        1,
+        1,
+        2,
+    ]
     # identical features: ties broken by id, still exact and connected
     e = grid_graph(10, 10)
     sp = ops.cluster_superpoints(e, np.ones((100, 4)), n_superpoints=7)
     assert sp.max() + 1 == 7 and is_connected_partition(e, sp)
-    np.testing.assert_array_equal(sp, cluster_superpoints_ref(e, np.ones((100, 4)), n_superpoints=7))
+    np.testing.assert_array_equal(
+        sp, cluster_superpoints_ref(e, np.ones((100, 4)), n_superpoints=7)
+    )
     # self-loops and duplicated / reversed edges
     e2 = np.concatenate([e, e[:, ::-1], np.stack([np.arange(100)] * 2, 1)])
     sp2 = ops.cluster_superpoints(e2, np.ones((100, 4)), n_superpoints=7)
     assert sp2.max() + 1 == 7 and is_connected_partition(e, sp2)
     # target above the node count: nothing merges
-    assert ops.cluster_superpoints(e, np.zeros((100, 1)), n_superpoints=1000).tolist() == list(range(100))
+    assert ops.cluster_superpoints(e, np.zeros((100, 1)), n_superpoints=1000).tolist() == list(
+        range(100)
+    )
     # zero columns
     assert ops.cluster_superpoints(e, np.zeros((100, 0)), n_superpoints=3).max() == 2
 
@@ -198,10 +233,16 @@ def test_cluster_grid_matches_graph_version(rng):
 
 def test_cluster_grid_degenerate():
     assert ops.cluster_grid(np.zeros((0, 5, 2)), n_segments=3).shape == (0, 5)
-    assert ops.cluster_grid(np.zeros((3, 3)), n_segments=3, mask=np.zeros((3, 3), bool)).tolist() == [[-1] * 3] * 3
+    assert (
+        ops.cluster_grid(np.zeros((3, 3)), n_segments=3, mask=np.zeros((3, 3), bool)).tolist()
+        == [[-1] * 3] * 3
+    )
     img = np.full((2, 2), np.nan)
     m = np.array([[True, False], [False, False]])
-    assert ops.cluster_grid(np.where(m, 0.0, img), n_segments=1, mask=m).tolist() == [[0, -1], [-1, -1]]
+    assert ops.cluster_grid(np.where(m, 0.0, img), n_segments=1, mask=m).tolist() == [
+        [0, -1],
+        [-1, -1],
+    ]
 
 
 # ---------------------------------------------------------------- bad input
@@ -255,14 +296,16 @@ def test_bad_input():
         ops.cluster_grid(np.zeros((2, 2)))
 
 
-# ---------------------------------------------------------------- real scan (skipped without ../shared/data)
+# -------------------------------------------- real scan (skipped without ../shared/data)
 
 
 def test_real_als_tile_quality(shared_data):
     """The recommended geometric recipe on a real IGN LiDAR HD tile beats the README baselines'
     OOA and BR at ~1050 superpoints (0.05 m voxels, k=20 graph, tolerance 1)."""
     laspy = pytest.importorskip("laspy")
-    las = laspy.read(shared_data / "ign_lidarhd" / "pdaltools__test_data_77055_627755_LA93_IGN69.laz")
+    las = laspy.read(
+        shared_data / "ign_lidarhd" / "pdaltools__test_data_77055_627755_LA93_IGN69.laz"
+    )
     xyz = np.stack([las.x, las.y, las.z], 1)
     xyz = xyz - np.floor(xyz.min(0))
     lut = np.full(256, -1, np.int64)
@@ -272,7 +315,9 @@ def test_real_als_tile_quality(shared_data):
     lab = ops.voxel_majority(lut[np.asarray(las.classification)], grid)
     nn, _ = ops.knn(p, 20)
     gf = ops.geometric_features(p, nn)
-    geo = np.column_stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality]).astype(np.float64)
+    geo = np.column_stack([gf.linearity, gf.planarity, gf.scattering, gf.verticality]).astype(
+        np.float64
+    )
     geo = (geo + geo[nn].sum(1)) / 21.0  # one smoothing pass over the neighbours
     # height above the lowest point of the 3x3 block of 3 m cells around each point, clipped at 2 m
     cell = np.floor(p[:, :2] / 3.0).astype(np.int64)
@@ -294,7 +339,9 @@ def test_real_als_tile_quality(shared_data):
     # a regular 2-D grid with about as many cells (measured 91.91 / 98.27 / 12.87) is far less
     # pure and less precise
     side = np.sqrt(np.ptp(p[:, 0]) * np.ptp(p[:, 1]) / 1050)
-    cells = np.unique(np.floor(p[:, :2] / side).astype(np.int64), axis=0, return_inverse=True)[1].reshape(-1)
+    cells = np.unique(np.floor(p[:, :2] / side).astype(np.int64), axis=0, return_inverse=True)[
+        1
+    ].reshape(-1)
     g_ooa = ops.oracle_accuracy(lab, cells).ooa
     g_bm = ops.boundary_metrics(lab, cells, edges)
     assert ooa > g_ooa + 5 and bm.precision > g_bm.precision + 2 and bm.recall > g_bm.recall - 1
@@ -325,16 +372,22 @@ def spatial_graph(rng, n=6000, k=8):
 @pytest.mark.parametrize("target", [1, 30, 700])
 def test_coarsen_count_connectivity_threads(rng, coarsen, target):
     edges, feats, w = spatial_graph(rng)
-    a = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target, coarsen=coarsen, threads=1)
+    a = ops.cluster_superpoints(
+        edges, feats, weights=w, n_superpoints=target, coarsen=coarsen, threads=1
+    )
     assert a.max() + 1 == target
     assert is_connected_partition(edges, a)
     np.testing.assert_array_equal(a, renumber_by_first_ref(a))
     for t in (2, 3):
-        b = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target, coarsen=coarsen, threads=t)
+        b = ops.cluster_superpoints(
+            edges, feats, weights=w, n_superpoints=target, coarsen=coarsen, threads=t
+        )
         np.testing.assert_array_equal(a, b)
     # float32 features and unsorted / duplicated / reversed edges give a valid result too
     e2 = np.concatenate([edges[::-1], edges[:100, ::-1]])
-    c = ops.cluster_superpoints(e2, feats.astype(np.float32), weights=w, n_superpoints=target, coarsen=coarsen)
+    c = ops.cluster_superpoints(
+        e2, feats.astype(np.float32), weights=w, n_superpoints=target, coarsen=coarsen
+    )
     assert c.max() + 1 == target and is_connected_partition(edges, c)
 
 
@@ -355,14 +408,22 @@ def test_width8_kernels_match_generic_width(rng, dtype, knobs):
     if kw.pop("edge_weights", False):
         kw["edge_weights"] = rng.integers(1, 4, len(edges)).astype(float) / 3  # weighted rows
     for target in (40, 400):
-        a = ops.cluster_superpoints(edges, f8, weights=w, n_superpoints=target, coarsen=2, threads=1, **kw)
+        a = ops.cluster_superpoints(
+            edges, f8, weights=w, n_superpoints=target, coarsen=2, threads=1, **kw
+        )
         assert a.max() + 1 == target and is_connected_partition(edges, a)
         np.testing.assert_array_equal(
-            a, ops.cluster_superpoints(edges, f9, weights=w, n_superpoints=target, coarsen=2, threads=1, **kw)
+            a,
+            ops.cluster_superpoints(
+                edges, f9, weights=w, n_superpoints=target, coarsen=2, threads=1, **kw
+            ),
         )
         for t in (2, 3):
             np.testing.assert_array_equal(
-                a, ops.cluster_superpoints(edges, f8, weights=w, n_superpoints=target, coarsen=2, threads=t, **kw)
+                a,
+                ops.cluster_superpoints(
+                    edges, f8, weights=w, n_superpoints=target, coarsen=2, threads=t, **kw
+                ),
             )
         # the exact greedy (same distance function) too
         np.testing.assert_array_equal(
@@ -381,9 +442,17 @@ def test_int32_edges_match_int64(rng, coarsen):
     ew = rng.random(len(e2)) + 0.5
     for e, kw in ((edges, {}), (e2, {}), (e2, {"edge_weights": ew})):
         for t in (1, 2, 3):
-            a = ops.cluster_superpoints(e, feats, weights=w, n_superpoints=50, coarsen=coarsen, threads=t, **kw)
+            a = ops.cluster_superpoints(
+                e, feats, weights=w, n_superpoints=50, coarsen=coarsen, threads=t, **kw
+            )
             b = ops.cluster_superpoints(
-                e.astype(np.int32), feats, weights=w, n_superpoints=50, coarsen=coarsen, threads=t, **kw
+                e.astype(np.int32),
+                feats,
+                weights=w,
+                n_superpoints=50,
+                coarsen=coarsen,
+                threads=t,
+                **kw,
             )
             np.testing.assert_array_equal(a, b)
     bad = edges.astype(np.int32)
@@ -406,15 +475,21 @@ def test_coarsen_quality_close_to_exact(seed):
     rng = np.random.default_rng(seed)
     edges, feats, w = spatial_graph(rng, n=8000)
     for target in (40, 400):
-        exact = ward_energy(ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target), feats, w)
+        exact = ward_energy(
+            ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target), feats, w
+        )
         # measured (3 seeds): within 1.8 %, except 5.5 % once at target 40 (200 nodes per
         # superpoint: the early satellite merges of the coarse phase cost most there)
         for coarsen, tol in ((1, 1.07), (2, 1.07), (8, 1.07)):
-            lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=target, coarsen=coarsen)
+            lab = ops.cluster_superpoints(
+                edges, feats, weights=w, n_superpoints=target, coarsen=coarsen
+            )
             assert ward_energy(lab, feats, w) <= tol * exact, (target, coarsen)
     # pure random features (no spatial coherence at all) are the hard case: measured <= 6.6 %
     feats = rng.normal(size=(len(w), 4))
-    exact = ward_energy(ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=300), feats, w)
+    exact = ward_energy(
+        ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=300), feats, w
+    )
     lab = ops.cluster_superpoints(edges, feats, weights=w, n_superpoints=300, coarsen=2)
     assert ward_energy(lab, feats, w) <= 1.08 * exact
 
@@ -435,7 +510,9 @@ def test_coarsen_segment_like_graph(rng):
     exact = ops.cluster_superpoints(edges, desc, weights=w, n_superpoints=target)
     e0 = ward_energy(exact, desc.astype(np.float64), w)
     for coarsen in (2, 4):
-        lab = ops.cluster_superpoints(edges, desc, weights=w, n_superpoints=target, coarsen=coarsen, threads=2)
+        lab = ops.cluster_superpoints(
+            edges, desc, weights=w, n_superpoints=target, coarsen=coarsen, threads=2
+        )
         n_comp = len(np.unique(ops.cluster_superpoints(edges, desc, n_superpoints=1)))
         assert lab.max() + 1 == max(target, n_comp) and is_connected_partition(edges, lab)
         # measured <= 0.8 % (+12 % before the global key limit of the coarse rounds)
@@ -452,7 +529,10 @@ def test_coarsen_regularization_only_merges_below(rng, reg):
     # count stays close to the exact greedy's
     s = lab.max() + 1
     mass = np.bincount(lab, w, s)
-    mu = np.stack([np.bincount(lab, w * feats[:, j], s) for j in range(feats.shape[1])], 1) / mass[:, None]
+    mu = (
+        np.stack([np.bincount(lab, w * feats[:, j], s) for j in range(feats.shape[1])], 1)
+        / mass[:, None]
+    )
     a, b = lab[edges[:, 0]], lab[edges[:, 1]]
     m = a != b
     a, b = a[m], b[m]
@@ -466,19 +546,43 @@ def test_coarsen_regularization_only_merges_below(rng, reg):
         rise += np.bincount(lab, w * (feats[:, j] - mu[lab, j]) ** 2, s)
     assert (rise <= internal * reg + 1e-9).all()
     assert abs(s - (exact.max() + 1)) <= 0.05 * (exact.max() + 1) + 2
-    np.testing.assert_array_equal(lab, ops.cluster_superpoints(edges, feats, weights=w, regularization=reg, coarsen=2, threads=3))
+    np.testing.assert_array_equal(
+        lab,
+        ops.cluster_superpoints(edges, feats, weights=w, regularization=reg, coarsen=2, threads=3),
+    )
 
 
 def test_coarsen_degenerate():
     kw = dict(coarsen=2)
-    assert ops.cluster_superpoints(np.zeros((0, 2)), np.zeros((1, 3)), n_superpoints=5, **kw).tolist() == [0]
-    assert ops.cluster_superpoints([], np.zeros((4, 2)), n_superpoints=1, **kw).tolist() == [0, 1, 2, 3]
-    assert ops.cluster_superpoints([], np.zeros((4, 2)), regularization=1.0, **kw).tolist() == [0, 1, 2, 3]
+    assert ops.cluster_superpoints(
+        np.zeros((0, 2)), np.zeros((1, 3)), n_superpoints=5, **kw
+    ).tolist() == [0]
+    assert ops.cluster_superpoints([], np.zeros((4, 2)), n_superpoints=1, **kw).tolist() == [
+        0,
+        1,
+        2,
+        3,
+    ]
+    assert ops.cluster_superpoints([], np.zeros((4, 2)), regularization=1.0, **kw).tolist() == [
+        0,
+        1,
+        2,
+        3,
+    ]
     edges = np.array([[0, 1], [1, 2], [3, 4]])
-    assert ops.cluster_superpoints(edges, np.zeros((6, 1)), n_superpoints=1, **kw).tolist() == [0, 0, 0, 1, 1, 2]
+    assert ops.cluster_superpoints(edges, np.zeros((6, 1)), n_superpoints=1, **kw).tolist() == [
+        0,
+        0,
+        0,
+        1,
+        1,
+        2,
+    ]
     # many components: the count floor is the number of components
     e = np.stack([np.arange(0, 1000, 2), np.arange(1, 1000, 2)], 1)
-    lab = ops.cluster_superpoints(e, np.random.default_rng(0).random((1000, 2)), n_superpoints=10, **kw)
+    lab = ops.cluster_superpoints(
+        e, np.random.default_rng(0).random((1000, 2)), n_superpoints=10, **kw
+    )
     np.testing.assert_array_equal(lab, np.arange(1000) // 2)
     # identical features (all ties), duplicates and self-loops, huge weights
     g = grid_graph(20, 20)
@@ -489,10 +593,12 @@ def test_coarsen_degenerate():
     # coarsen ratios at / above the node count skip the pre-phase: identical to exact
     f = np.random.default_rng(1).random((400, 2))
     np.testing.assert_array_equal(
-        ops.cluster_superpoints(g, f, n_superpoints=50, coarsen=8), ops.cluster_superpoints(g, f, n_superpoints=50)
+        ops.cluster_superpoints(g, f, n_superpoints=50, coarsen=8),
+        ops.cluster_superpoints(g, f, n_superpoints=50),
     )
     np.testing.assert_array_equal(
-        ops.cluster_superpoints(g, f, n_superpoints=50, coarsen=0), ops.cluster_superpoints(g, f, n_superpoints=50)
+        ops.cluster_superpoints(g, f, n_superpoints=50, coarsen=0),
+        ops.cluster_superpoints(g, f, n_superpoints=50),
     )
     for bad in (0.5, -1, np.nan, np.inf, "2", True):
         with pytest.raises(InputError, match="coarsen"):

@@ -18,7 +18,9 @@ def compare(f, ref, atol=2e-5):
         assert got.dtype == np.float32
         want = ref[name]
         if name == "eigenvalues":
-            np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-9 * max(1.0, want.max(initial=0)))
+            np.testing.assert_allclose(
+                got, want, rtol=1e-5, atol=1e-9 * max(1.0, want.max(initial=0))
+            )
         else:
             np.testing.assert_allclose(got, want, atol=atol, err_msg=name)
 
@@ -80,7 +82,9 @@ def test_degenerate_neighbourhoods():
     )
     f = ops.geometric_features(xyz, nb)
     arr = f.as_array()
-    assert np.isfinite(arr).all() and np.isfinite(f.normals).all() and np.isfinite(f.eigenvalues).all()
+    assert (
+        np.isfinite(arr).all() and np.isfinite(f.normals).all() and np.isfinite(f.eigenvalues).all()
+    )
     for i in (1, 2, 3, 5):
         assert arr[i].tolist() == [0.0, 0.0, 1.0, 0.0]
         assert f.normals[i].tolist() == [0.0, 0.0, 1.0]
@@ -144,7 +148,11 @@ def test_utm_and_thread_invariance(rng):
 
 
 @given(
-    hnp.arrays(np.float64, st.integers(1, 40).map(lambda n: (n, 3)), elements=st.floats(-100, 100, width=64)),
+    hnp.arrays(
+        np.float64,
+        st.integers(1, 40).map(lambda n: (n, 3)),
+        elements=st.floats(-100, 100, width=64),
+    ),
     st.integers(1, 10),
     st.integers(0, 2**31 - 1),
 )
@@ -158,7 +166,9 @@ def test_property_finite_and_bounded(xyz, k, seed):
     np.testing.assert_allclose(arr[:, :3].sum(1), 1.0, atol=1e-5)
     np.testing.assert_allclose(np.linalg.norm(f.normals, axis=1), 1.0, atol=1e-5)
     assert (f.normals[:, 2] >= 0).all()
-    assert (f.eigenvalues[:, 0] >= f.eigenvalues[:, 1]).all() and (f.eigenvalues[:, 1] >= f.eigenvalues[:, 2]).all()
+    assert (f.eigenvalues[:, 0] >= f.eigenvalues[:, 1]).all() and (
+        f.eigenvalues[:, 1] >= f.eigenvalues[:, 2]
+    ).all()
     np.testing.assert_array_equal(arr, ops.geometric_features(xyz, nb, threads=1).as_array())
 
 
@@ -212,8 +222,14 @@ def test_smooth_rows_matches_numpy(rng, rounds):
 @given(
     st.integers(1, 40).flatmap(
         lambda n: st.tuples(
-            hnp.arrays(np.float32, st.integers(1, 5).map(lambda c: (n, c)), elements=st.floats(-100, 100, width=32)),
-            hnp.arrays(np.int64, st.integers(0, 9).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)),
+            hnp.arrays(
+                np.float32,
+                st.integers(1, 5).map(lambda c: (n, c)),
+                elements=st.floats(-100, 100, width=32),
+            ),
+            hnp.arrays(
+                np.int64, st.integers(0, 9).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)
+            ),
         )
     ),
     st.integers(0, 3),

@@ -67,7 +67,9 @@ def test_hand_computed_chain():
     assert (b1.gt_recalled, b1.pred_correct) == (0, 0) and b1.recall == 0.0
     b2 = ops.boundary_metrics(labels, sp, e, tolerance=2)
     # grown by one hop: Pred nodes {0,1,2,3,4,5}, GT nodes {1,2,3,4}
-    assert (b2.gt_recalled, b2.pred_correct) == (2, 4) and b2.recall == 100.0 and b2.precision == 100.0
+    assert (
+        (b2.gt_recalled, b2.pred_correct) == (2, 4) and b2.recall == 100.0 and b2.precision == 100.0
+    )
     # perfect superpoints
     bp = ops.boundary_metrics(labels, labels, e, tolerance=0)
     assert bp.recall == 100.0 and bp.precision == 100.0
@@ -106,10 +108,16 @@ def test_micro_average(rng):
     tot = bms[0] + bms[1] + bms[2]
     assert tot == sum(bms)
     assert tot.gt_transitions == sum(b.gt_transitions for b in bms)
-    assert tot.recall == pytest.approx(100.0 * sum(b.gt_recalled for b in bms) / sum(b.gt_transitions for b in bms))
-    assert tot.precision == pytest.approx(100.0 * sum(b.pred_correct for b in bms) / sum(b.pred_transitions for b in bms))
+    assert tot.recall == pytest.approx(
+        100.0 * sum(b.gt_recalled for b in bms) / sum(b.gt_transitions for b in bms)
+    )
+    assert tot.precision == pytest.approx(
+        100.0 * sum(b.pred_correct for b in bms) / sum(b.pred_transitions for b in bms)
+    )
     ot = sum(oas)
-    assert ot.total == sum(o.total for o in oas) and ot.ooa == pytest.approx(100.0 * ot.correct / ot.total)
+    assert ot.total == sum(o.total for o in oas) and ot.ooa == pytest.approx(
+        100.0 * ot.correct / ot.total
+    )
     assert ot.n_superpoints == sum(o.n_superpoints for o in oas)
     with pytest.raises(InputError, match="tolerance"):
         bms[0] + ops.boundary_metrics(*parts[0], tolerance=2)
@@ -117,13 +125,22 @@ def test_micro_average(rng):
 
 def test_degenerate_inputs():
     empty = ops.boundary_metrics(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2), int))
-    assert (empty.gt_transitions, empty.pred_transitions, empty.recall, empty.precision) == (0, 0, 100.0, 100.0)
+    assert (empty.gt_transitions, empty.pred_transitions, empty.recall, empty.precision) == (
+        0,
+        0,
+        100.0,
+        100.0,
+    )
     oa = ops.oracle_accuracy(np.zeros(0, int), np.zeros(0, int))
     assert (oa.correct, oa.total, oa.ooa, oa.n_superpoints) == (0, 0, 100.0, 0)
     one = ops.boundary_metrics([0], [0], np.zeros((0, 2), int))
     assert one.recall == 100.0
     self_loops = ops.boundary_metrics([0, 1], [0, 0], [[0, 0], [1, 1], [0, 1]])
-    assert (self_loops.gt_transitions, self_loops.gt_recalled, self_loops.pred_transitions) == (1, 0, 0)
+    assert (self_loops.gt_transitions, self_loops.gt_recalled, self_loops.pred_transitions) == (
+        1,
+        0,
+        0,
+    )
     assert self_loops.recall == 0.0 and self_loops.precision == 100.0
     unl = ops.oracle_accuracy([-1, -1], [0, 1])
     assert (unl.total, unl.ooa, unl.n_superpoints) == (0, 100.0, 2)
@@ -132,14 +149,21 @@ def test_degenerate_inputs():
 def test_array_kinds(rng):
     labels, sp, edges = random_case(rng, n=200)
     ref = ops.boundary_metrics(labels, sp, edges)
-    assert ops.boundary_metrics(labels.astype(np.int32), sp.astype(np.int16), edges.astype(np.int32)) == ref
+    assert (
+        ops.boundary_metrics(labels.astype(np.int32), sp.astype(np.int16), edges.astype(np.int32))
+        == ref
+    )
     assert ops.boundary_metrics(labels, sp, np.asfortranarray(edges)) == ref
     wide = np.repeat(edges, 2, axis=1)[:, ::2]
     assert ops.boundary_metrics(labels, sp, wide) == ref
     torch = pytest.importorskip("torch")
-    t = ops.boundary_metrics(torch.from_numpy(labels), torch.from_numpy(sp), torch.from_numpy(edges))
+    t = ops.boundary_metrics(
+        torch.from_numpy(labels), torch.from_numpy(sp), torch.from_numpy(edges)
+    )
     assert t == ref
-    assert ops.oracle_accuracy(torch.from_numpy(labels), torch.from_numpy(sp)) == ops.oracle_accuracy(labels, sp)
+    assert ops.oracle_accuracy(
+        torch.from_numpy(labels), torch.from_numpy(sp)
+    ) == ops.oracle_accuracy(labels, sp)
 
 
 def test_thread_invariance(rng):

@@ -51,7 +51,9 @@ def test_surface_cloud_matches_ckdtree(rng):
 
 
 def test_ties_and_duplicates_broken_by_index(rng):
-    lattice = np.stack(np.meshgrid(np.arange(6), np.arange(5), np.arange(4), indexing="ij"), -1).reshape(-1, 3)
+    lattice = np.stack(
+        np.meshgrid(np.arange(6), np.arange(5), np.arange(4), indexing="ij"), -1
+    ).reshape(-1, 3)
     xyz = np.concatenate([lattice, lattice[::3], lattice[:7]]).astype(np.float64)
     xyz = xyz[rng.permutation(len(xyz))]
     idx, dist = check(xyz, 10)
@@ -124,7 +126,9 @@ def test_utm_coordinates(rng, dtype):
 
 
 def test_huge_extent_few_points(rng):
-    xyz = np.concatenate([rng.random((50, 3)) * 1e-3, rng.random((50, 3)) * 1e7, [[1e9, -1e9, 5e8]]])
+    xyz = np.concatenate(
+        [rng.random((50, 3)) * 1e-3, rng.random((50, 3)) * 1e7, [[1e9, -1e9, 5e8]]]
+    )
     check(xyz, 6)
 
 
@@ -151,14 +155,17 @@ def test_thread_invariance(rng):
     for x, y in ((a, b), (a, c)):
         np.testing.assert_array_equal(x[0], y[0])
         np.testing.assert_array_equal(x[1], y[1])
-    np.testing.assert_array_equal(ops.knn_edges(xyz, 16, threads=1), ops.knn_edges(xyz, 16, threads=2))
+    np.testing.assert_array_equal(
+        ops.knn_edges(xyz, 16, threads=1), ops.knn_edges(xyz, 16, threads=2)
+    )
 
 
 @given(
     hnp.arrays(
         np.float64,
         st.integers(1, 80).map(lambda n: (n, 3)),
-        elements=st.sampled_from([0.0, 1.0, 2.5, -3.0, 0.125, 7.0]) | st.floats(-50, 50, allow_nan=False),
+        elements=st.sampled_from([0.0, 1.0, 2.5, -3.0, 0.125, 7.0])
+        | st.floats(-50, 50, allow_nan=False),
     ),
     st.integers(1, 12),
     st.sampled_from([np.inf, 0.0, 1.0, 3.5]),
@@ -181,15 +188,22 @@ def test_knn_query(rng, dtype):
     idx, dist = ops.knn_query(ref, qry, 9, threads=2)
     o = knn_origin(ref)
     shift = np.asarray(o) if o is not None else 0.0
-    ridx, rdist = knn_brute_ref(ref.astype(np.float64) - shift, 9, query=qry.astype(np.float64) - shift)
+    ridx, rdist = knn_brute_ref(
+        ref.astype(np.float64) - shift, 9, query=qry.astype(np.float64) - shift
+    )
     np.testing.assert_array_equal(idx, ridx)
     np.testing.assert_array_equal(dist, rdist)
     assert np.all(dist[-50:, 0] == 0)  # query points on reference points find them
     idx, dist = ops.knn_query(ref, qry, 4, max_radius=0.3)
-    ridx, _ = knn_brute_ref(ref.astype(np.float64) - shift, 4, 0.3, query=qry.astype(np.float64) - shift)
+    ridx, _ = knn_brute_ref(
+        ref.astype(np.float64) - shift, 4, 0.3, query=qry.astype(np.float64) - shift
+    )
     np.testing.assert_array_equal(idx, ridx)
     # mixed dtypes are promoted to float64; empty sides
-    assert ops.knn_query(ref.astype(np.float32), qry.astype(np.float64), 3)[0].shape == (len(qry), 3)
+    assert ops.knn_query(ref.astype(np.float32), qry.astype(np.float64), 3)[0].shape == (
+        len(qry),
+        3,
+    )
     assert ops.knn_query(np.zeros((0, 3)), qry, 3)[0].tolist() == [[-1, -1, -1]] * len(qry)
     assert ops.knn_query(ref, np.zeros((0, 3)), 3)[0].shape == (0, 3)
 
@@ -212,7 +226,9 @@ def test_knn_edges(rng):
 def test_symmetric_edges_table():
     table = np.array([[1, 2, -1], [0, -1, -1], [2, 0, 1], [-1, -1, -1]], dtype=np.int32)
     np.testing.assert_array_equal(ops.symmetric_edges(table), [[0, 1], [0, 2], [1, 2]])
-    np.testing.assert_array_equal(ops.symmetric_edges(table.astype(np.int64)), symmetric_edges_ref(table))
+    np.testing.assert_array_equal(
+        ops.symmetric_edges(table.astype(np.int64)), symmetric_edges_ref(table)
+    )
     with pytest.raises(InputError, match="indices"):
         ops.symmetric_edges(np.array([[1, 4]]))
     with pytest.raises(InputError, match="indices"):
@@ -264,7 +280,10 @@ def test_bad_threads_and_query():
 
 def all_algorithms(xyz, k, max_radius=np.inf, threads=1):
     """knn with every algorithm; asserts they agree exactly and returns the result."""
-    res = [ops.knn(xyz, k, max_radius=max_radius, threads=threads, algorithm=a) for a in ("grid", "kdtree", "auto")]
+    res = [
+        ops.knn(xyz, k, max_radius=max_radius, threads=threads, algorithm=a)
+        for a in ("grid", "kdtree", "auto")
+    ]
     for idx, dist in res[1:]:
         np.testing.assert_array_equal(idx, res[0][0])
         np.testing.assert_array_equal(dist, res[0][1])
@@ -273,7 +292,9 @@ def all_algorithms(xyz, k, max_radius=np.inf, threads=1):
 
 def test_grid_surface_scene_matches_ckdtree(rng):
     # roofs / ground / wall / tree-like blob on a 0.1 m lattice, as the voxel centroids of segment()
-    g = np.stack(np.meshgrid(np.arange(0, 30, 0.1), np.arange(0, 20, 0.1), indexing="ij"), -1).reshape(-1, 2)
+    g = np.stack(
+        np.meshgrid(np.arange(0, 30, 0.1), np.arange(0, 20, 0.1), indexing="ij"), -1
+    ).reshape(-1, 2)
     g = g + rng.normal(0, 0.01, g.shape)  # no exact ties (cKDTree does not order them by index)
     ground = np.c_[g, 0.02 * np.sin(g[:, 0])]
     wall = np.c_[np.full(3000, 12.0), rng.random(3000) * 20, rng.random(3000) * 6]
@@ -300,11 +321,15 @@ def test_grid_isolated_points_and_outliers(rng):
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_grid_degenerate_clouds(rng, dtype):
-    lattice = np.stack(np.meshgrid(np.arange(9), np.arange(8), np.arange(3), indexing="ij"), -1).reshape(-1, 3)
+    lattice = np.stack(
+        np.meshgrid(np.arange(9), np.arange(8), np.arange(3), indexing="ij"), -1
+    ).reshape(-1, 3)
     cases = [
         np.concatenate([lattice, lattice[::2], lattice[:5]]),  # exact ties and duplicates
         np.tile([[3.0, -2.0, 7.5]], (300, 1)),  # all identical
-        np.c_[np.zeros(400), np.zeros(400), np.round(rng.random(400) * 40)],  # on an axis, many duplicates
+        np.c_[
+            np.zeros(400), np.zeros(400), np.round(rng.random(400) * 40)
+        ],  # on an axis, many duplicates
         np.c_[rng.random(500) * 100, rng.random(500) * 1e-6, np.zeros(500)],  # nearly collinear
         rng.random((700, 3)) * [60, 60, 20] + [770000.0, 6277000.0, 50.0],  # UTM
     ]
@@ -367,7 +392,9 @@ def test_index_dtype_and_no_distances(rng):
     st.integers(1, 60).flatmap(
         lambda n: st.tuples(
             st.just(n),
-            hnp.arrays(np.int64, st.integers(0, 12).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)),
+            hnp.arrays(
+                np.int64, st.integers(0, 12).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)
+            ),
         )
     )
 )
@@ -387,7 +414,9 @@ def test_symmetric_edges_large_thread_invariant(rng):
     table[::5, 0] = np.arange(0, n, 5)  # self entries
     want = symmetric_edges_ref(table)
     for threads in (1, 2, 7):
-        np.testing.assert_array_equal(ops.symmetric_edges(table.astype(np.int32), threads=threads), want)
+        np.testing.assert_array_equal(
+            ops.symmetric_edges(table.astype(np.int32), threads=threads), want
+        )
     with pytest.raises(InputError, match="indices"):
         ops.symmetric_edges(np.array([[1, 4]], dtype=np.int32))
 
@@ -454,7 +483,12 @@ def fused_cases(rng):
         ("coplanar", np.c_[rng.random((2000, 2)), np.zeros(2000)]),
         ("identical", np.zeros((40, 3), dtype=np.float32)),
         ("utm64", rng.random((3000, 3)) * [200, 200, 30] + [512345.0, 5412345.0, 250.0]),
-        ("utm32", (rng.random((3000, 3)) * [200, 200, 30] + [512345.0, 5412345.0, 250.0]).astype(np.float32)),
+        (
+            "utm32",
+            (rng.random((3000, 3)) * [200, 200, 30] + [512345.0, 5412345.0, 250.0]).astype(
+                np.float32
+            ),
+        ),
         ("outliers", np.r_[rng.random((3000, 3)), rng.random((20, 3)) * 1e4].astype(np.float32)),
         ("tiny", rng.random((5, 3)).astype(np.float32)),
         ("one", np.ones((1, 3))),
@@ -470,7 +504,9 @@ def test_knn_graph_features_equal_geometric_features(rng):
             kg = min(kg, k)
             for threads in (1, 3):
                 for dt in (np.int32, np.int64):
-                    nb, edges, gf = ops.knn_graph(xyz, k, kg, threads=threads, index_dtype=dt, features=True)
+                    nb, edges, gf = ops.knn_graph(
+                        xyz, k, kg, threads=threads, index_dtype=dt, features=True
+                    )
                     nb2, edges2 = ops.knn_graph(xyz, k, kg, threads=threads, index_dtype=dt)
                     np.testing.assert_array_equal(nb, nb2, err_msg=name)
                     np.testing.assert_array_equal(edges, edges2, err_msg=name)
@@ -484,8 +520,11 @@ def test_knn_graph_features_equal_geometric_features(rng):
 
 @settings(max_examples=40, deadline=None)
 @given(
-    xyz=hnp.arrays(np.float32, st.tuples(st.integers(1, 120), st.just(3)),
-                   elements=st.sampled_from([0.0, 0.5, 1.0, 1.5, 3.0, -2.0, F32(1e-3)])),
+    xyz=hnp.arrays(
+        np.float32,
+        st.tuples(st.integers(1, 120), st.just(3)),
+        elements=st.sampled_from([0.0, 0.5, 1.0, 1.5, 3.0, -2.0, F32(1e-3)]),
+    ),
     k=st.integers(1, 12),
     threads=st.integers(1, 3),
 )

@@ -20,7 +20,10 @@ def random_graph(rng, n, e, n_regions=4, n_labels=3, p_none=0.1):
 def grid_edges(h, w):
     idx = np.arange(h * w).reshape(h, w)
     return np.concatenate(
-        [np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1), np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1)]
+        [
+            np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
+            np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1),
+        ]
     )
 
 
@@ -54,13 +57,17 @@ def test_split_sparse_region_values_and_int32(rng):
         ops.split_components(edges, big, label), split_components_ref(edges, region, label)
     )
     np.testing.assert_array_equal(
-        ops.split_components(edges.astype(np.int32), region.astype(np.int32), label.astype(np.int16)),
+        ops.split_components(
+            edges.astype(np.int32), region.astype(np.int32), label.astype(np.int16)
+        ),
         split_components_ref(edges, region, label),
     )
 
 
 def test_split_degenerate():
-    assert ops.split_components(np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0)).shape == (0,)
+    assert ops.split_components(
+        np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0)
+    ).shape == (0,)
     assert ops.split_components(np.zeros((0, 2)), [3], [1]).tolist() == [0]
     # no edges: every node its own component; self-loops and duplicates change nothing
     assert ops.split_components([], [5, 5, 5], [0, 0, 0]).tolist() == [0, 1, 2]
@@ -69,7 +76,13 @@ def test_split_degenerate():
     assert ops.split_components(e, [-1, -1, -1], [0, 0, 0]).tolist() == [-1, -1, -1]
 
 
-@given(st.integers(0, 40), st.integers(0, 80), st.integers(1, 4), st.integers(1, 3), st.integers(0, 2**31))
+@given(
+    st.integers(0, 40),
+    st.integers(0, 80),
+    st.integers(1, 4),
+    st.integers(1, 3),
+    st.integers(0, 2**31),
+)
 def test_split_property(n, e, n_regions, n_labels, seed):
     rng = np.random.default_rng(seed)
     edges, region, label = random_graph(rng, n, e if n else 0, n_regions, n_labels)
@@ -114,12 +127,22 @@ def test_merge_small_matches_reference(seed):
     label = rng.integers(0, 3, n)  # mixed regions: majority label decides
     for min_size in (1, 3, 8):
         out = ops.merge_small(edges, region, label, min_size, threads=1)
-        np.testing.assert_array_equal(out, merge_small_ref(edges, region, label, min_size), err_msg=f"{min_size}")
-        np.testing.assert_array_equal(out, ops.merge_small(edges, region, label, min_size, threads=2))
+        np.testing.assert_array_equal(
+            out, merge_small_ref(edges, region, label, min_size), err_msg=f"{min_size}"
+        )
+        np.testing.assert_array_equal(
+            out, ops.merge_small(edges, region, label, min_size, threads=2)
+        )
         assert (out[region < 0] == -1).all() and (out[region >= 0] >= 0).all()
 
 
-@given(st.integers(1, 30), st.integers(0, 60), st.integers(1, 8), st.integers(1, 6), st.integers(0, 2**31))
+@given(
+    st.integers(1, 30),
+    st.integers(0, 60),
+    st.integers(1, 8),
+    st.integers(1, 6),
+    st.integers(0, 2**31),
+)
 def test_merge_small_property(n, e, n_regions, min_size, seed):
     rng = np.random.default_rng(seed)
     edges, region, label = random_graph(rng, n, e, n_regions, 2)

@@ -25,7 +25,9 @@ def test_matches_bit_loop_reference(rng, order, depth):
 
 
 def test_known_values():
-    assert morton_ref(1, 0, 0, 1) == 4 and morton_ref(0, 1, 0, 1) == 2 and morton_ref(0, 0, 1, 1) == 1
+    assert (
+        morton_ref(1, 0, 0, 1) == 4 and morton_ref(0, 1, 0, 1) == 2 and morton_ref(0, 0, 1, 1) == 1
+    )
     c = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]])
     np.testing.assert_array_equal(ops.serialize(c, "z", depth=1), [4, 2, 1, 7])
     np.testing.assert_array_equal(ops.serialize(c, "z-trans", depth=1), [2, 4, 1, 7])
@@ -33,7 +35,9 @@ def test_known_values():
     rng = np.random.default_rng(0)
     c = rng.integers(0, 1000, (500, 3))
     for o in ("z", "hilbert"):
-        np.testing.assert_array_equal(ops.serialize(c, o + "-trans"), ops.serialize(c[:, [1, 0, 2]], o))
+        np.testing.assert_array_equal(
+            ops.serialize(c, o + "-trans"), ops.serialize(c[:, [1, 0, 2]], o)
+        )
 
 
 @pytest.mark.parametrize("depth", [1, 2, 3, 4])
@@ -56,7 +60,9 @@ def test_hilbert_walks_adjacent_cells(depth):
 def test_hilbert_reference_matches_at_depth(rng):
     coords = rng.integers(0, 1 << 12, (50, 3))
     for x, y, z in coords:
-        assert ops.serialize(np.array([[x, y, z]]), "hilbert", depth=12)[0] == hilbert_ref(int(x), int(y), int(z), 12)
+        assert ops.serialize(np.array([[x, y, z]]), "hilbert", depth=12)[0] == hilbert_ref(
+            int(x), int(y), int(z), 12
+        )
 
 
 def test_batch_in_high_bits(rng):
@@ -65,7 +71,9 @@ def test_batch_in_high_bits(rng):
     for order in ORDERS:
         codes = ops.serialize(coords, order, batch=batch, depth=6)
         np.testing.assert_array_equal(codes >> 18, batch)
-        np.testing.assert_array_equal(codes & ((1 << 18) - 1), ops.serialize(coords, order, depth=6))
+        np.testing.assert_array_equal(
+            codes & ((1 << 18) - 1), ops.serialize(coords, order, depth=6)
+        )
         np.testing.assert_array_equal(codes, serialize_ref(coords, order, 6, batch))
         # sorting groups by batch
         assert (np.diff(batch[np.argsort(codes, kind="stable")]) >= 0).all()
@@ -95,7 +103,9 @@ def test_degenerate_and_array_kinds(rng):
     np.testing.assert_array_equal(ops.serialize(base[:, ::2].astype(np.int32), "hilbert"), ref)
     np.testing.assert_array_equal(ops.serialize(base[:, ::2].astype(np.uint16), "hilbert"), ref)
     torch = pytest.importorskip("torch")
-    np.testing.assert_array_equal(ops.serialize(torch.from_numpy(base[:, ::2].copy()), "hilbert"), ref)
+    np.testing.assert_array_equal(
+        ops.serialize(torch.from_numpy(base[:, ::2].copy()), "hilbert"), ref
+    )
 
 
 def test_thread_invariance(rng):
@@ -110,7 +120,9 @@ def test_thread_invariance(rng):
 
 
 @given(
-    hnp.arrays(np.int64, st.tuples(st.integers(1, 80), st.just(3)), elements=st.integers(0, 2**10 - 1)),
+    hnp.arrays(
+        np.int64, st.tuples(st.integers(1, 80), st.just(3)), elements=st.integers(0, 2**10 - 1)
+    ),
     st.sampled_from(ORDERS),
     st.integers(10, 21),
 )

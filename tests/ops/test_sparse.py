@@ -46,7 +46,7 @@ def test_kernel_map_batches_negative_and_duplicates(rng):
     b2 = np.concatenate([batch, batch[:50]])
     km = ops.kernel_map(c2, batch=b2)
     np.testing.assert_array_equal(km, kernel_map_ref(c2, b2))
-    assert (km[len(c):, 13] == np.arange(50)).all()
+    assert (km[len(c) :, 13] == np.arange(50)).all()
     # cells in different batches never neighbour each other
     i, k = np.nonzero(km >= 0)
     assert (b2[km[i, k]] == b2[i]).all()
@@ -102,7 +102,9 @@ def test_downsample_map_matches_unique(rng, stride):
 def test_downsample_map_degenerate():
     parent, pc, pb = ops.downsample_map(np.zeros((0, 3), int))
     assert parent.shape == (0,) and pc.shape == (0, 3) and pb.shape == (0,)
-    parent, pc, pb = ops.downsample_map(np.array([[-1, -1, -1], [0, 0, 0], [1, 1, 1], [-2, -2, -2]]))
+    parent, pc, pb = ops.downsample_map(
+        np.array([[-1, -1, -1], [0, 0, 0], [1, 1, 1], [-2, -2, -2]])
+    )
     assert parent.tolist() == [0, 1, 1, 0] and pc.tolist() == [[-1, -1, -1], [0, 0, 0]]
 
 
@@ -116,7 +118,9 @@ def test_property_matches_reference(coords, kernel_size, dilation, batched):
     batch = (np.abs(coords[:, 0]) % 2) if batched else None
     km = ops.kernel_map(coords, batch=batch, kernel_size=kernel_size, dilation=dilation, threads=2)
     np.testing.assert_array_equal(km, kernel_map_ref(coords, batch, kernel_size, dilation))
-    for got, want in zip(ops.downsample_map(coords, 2, batch=batch), downsample_map_ref(coords, 2, batch)):
+    for got, want in zip(
+        ops.downsample_map(coords, 2, batch=batch), downsample_map_ref(coords, 2, batch)
+    ):
         np.testing.assert_array_equal(got, want)
 
 
@@ -190,11 +194,15 @@ def test_submconv_threads_rectangular_and_torch(rng):
     np.testing.assert_array_equal(a, ops.submconv(x, km, w, threads=7))
     # a map with fewer output rows than inputs and fewer columns than 27
     sub = km[::3, 9:18]
-    np.testing.assert_allclose(ops.submconv(x, sub, w[9:18]), submconv_loop_ref(x, sub, w[9:18]), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(
+        ops.submconv(x, sub, w[9:18]), submconv_loop_ref(x, sub, w[9:18]), rtol=1e-4, atol=1e-4
+    )
     torch = pytest.importorskip("torch")
     t = ops.submconv(torch.from_numpy(x), torch.from_numpy(km), torch.from_numpy(w))
     np.testing.assert_array_equal(t, a)
-    assert ops.submconv(np.zeros((0, 4), np.float32), np.zeros((0, 27), np.int64), np.zeros((27, 4, 3), np.float32)).shape == (0, 3)
+    assert ops.submconv(
+        np.zeros((0, 4), np.float32), np.zeros((0, 27), np.int64), np.zeros((27, 4, 3), np.float32)
+    ).shape == (0, 3)
 
 
 def test_submconv_bad_input():

@@ -16,7 +16,9 @@ def check_against_ref(xyz, size, origin=None, threads=1):
     np.testing.assert_array_equal(g.inverse, inv)
     np.testing.assert_array_equal(g.coords, coords)
     np.testing.assert_array_equal(g.counts, counts)
-    np.testing.assert_allclose(g.means, means, rtol=1e-12, atol=1e-9 * max(1.0, np.abs(xyz).max(initial=0)))
+    np.testing.assert_allclose(
+        g.means, means, rtol=1e-12, atol=1e-9 * max(1.0, np.abs(xyz).max(initial=0))
+    )
     np.testing.assert_allclose(g.origin, org)
     # CSR order lists each voxel's points in ascending id order
     assert g.offsets[0] == 0 and g.offsets[-1] == len(xyz)
@@ -84,7 +86,9 @@ def test_voxel_mean_and_majority(rng):
     np.testing.assert_allclose(mean, ref, rtol=1e-12)
     np.testing.assert_allclose(ops.voxel_mean(attrs[:, 0], g), ref[:, 0], rtol=1e-12)
     labels = rng.integers(-1, 4, 5000)
-    np.testing.assert_array_equal(ops.voxel_majority(labels, g), voxel_majority_ref(labels, g.inverse, g.n_voxels))
+    np.testing.assert_array_equal(
+        ops.voxel_majority(labels, g), voxel_majority_ref(labels, g.inverse, g.n_voxels)
+    )
 
 
 @given(
