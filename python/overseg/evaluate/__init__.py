@@ -56,13 +56,14 @@ from .runs import (
     scene_metrics,
 )
 from .scenes import EvalScene, prepare_scene
-from .tables import NESTED_SUFFIX, nesting_cost, summarize, to_markdown, write_json
+from .tables import NESTED_SUFFIX, RAW_COUNTS, nesting_cost, summarize, to_markdown, write_json
 
 __all__ = [
     "METHODS",
     "DEFAULT_METHODS",
     "COUNT_TOLERANCE",
     "NESTED_SUFFIX",
+    "RAW_COUNTS",
     "EvalScene",
     "prepare_scene",
     "run_method",

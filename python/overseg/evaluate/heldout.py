@@ -37,6 +37,7 @@ from ..errors import InputError
 from ..validation import as_points, check_count, check_positive, check_threads
 from .runs import COUNT_TOLERANCE, evaluate_scene
 from .scenes import EvalScene, prepare_scene
+from .tables import RAW_COUNTS
 
 __all__ = [
     "HELDOUT_COUNTS",
@@ -241,17 +242,7 @@ def _summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "bp": c["bp"],
                 "superpoints": n_sp,
                 "m2_per_superpoint": area / max(1, n_sp),
-                **{
-                    key: c[key]
-                    for key in (
-                        "ooa_correct",
-                        "ooa_total",
-                        "gt_transitions",
-                        "gt_recalled",
-                        "pred_transitions",
-                        "pred_correct",
-                    )
-                },
+                **{key: c[key] for key in RAW_COUNTS},
             }
         )
     return out

@@ -11,10 +11,19 @@ import numpy as np
 
 from .. import protocol
 
-__all__ = ["NESTED_SUFFIX", "summarize", "nesting_cost", "to_markdown", "write_json"]
+__all__ = ["NESTED_SUFFIX", "RAW_COUNTS", "summarize", "nesting_cost", "to_markdown", "write_json"]
 
 #: suffix of the rows of a nested run (:func:`overseg.evaluate.evaluate_nested`)
 NESTED_SUFFIX = "-nested"
+#: the raw counts of a score row that micro-averaging sums (:func:`overseg.protocol.combine`)
+RAW_COUNTS = (
+    "ooa_correct",
+    "ooa_total",
+    "gt_transitions",
+    "gt_recalled",
+    "pred_transitions",
+    "pred_correct",
+)
 
 
 def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -25,17 +34,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for (method, target), rs in groups.items():
         c = protocol.combine(rs)
-        s = {
-            key: c[key]
-            for key in (
-                "ooa_correct",
-                "ooa_total",
-                "gt_transitions",
-                "gt_recalled",
-                "pred_transitions",
-                "pred_correct",
-            )
-        }
+        s = {key: c[key] for key in RAW_COUNTS}
         out.append(
             {
                 "method": method,
