@@ -1,0 +1,91 @@
+"""Command line defects of issue 23 (items 10, 18, 21), each run in process through
+``overseg.cli.main``."""
+
+from __future__ import annotations
+
+import pytest
+from overseg import cli, io, synthetic
+
+
+def _scene(path, n, seed=0):
+    cloud = synthetic.generate_scene("urban", n_points=n, seed=seed)
+    io.write(path, cloud)
+    return path
+
+
+def _one_error_line(capsys) -> str:
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1, err
+    assert "error:" in err[0] and "Traceback" not in err[0]
+    return err[0]
+
+
+# ---------------------------------------------------------------- 10: an existing path is a path
+
+
+def test_existing_file_with_glob_characters_is_that_file(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    literal = _scene(tmp_path / "a[1].laz", 3000, seed=1)
+    _scene(tmp_path / "a1.laz", 5000, seed=2)  # what the glob a[1].laz matches
+    out = tmp_path / "o.laz"
+    rc = cli.main(["segment", str(literal), "-o", str(out), "--model", "none", "-q",
+                   "--n-superpoints", "30"])
+    assert rc == 0, capsys.readouterr().err
+    assert len(io.read(out)) == 3000
+
+
+def test_a_glob_that_names_no_file_is_still_expanded(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    _scene(tmp_path / "t1.laz", 2000, seed=1)
+    _scene(tmp_path / "t2.laz", 2000, seed=2)
+    out = tmp_path / "out"
+    rc = cli.main(["segment", str(tmp_path / "t[12].laz"), "-o", str(out), "--model", "none",
+                   "-q", "--tile-size", "50", "--scheduler", "serial", "--n-superpoints", "20"])
+    assert rc == 0, capsys.readouterr().err
+    assert sorted(p.name for p in out.glob("*.laz")) == ["t1.laz", "t2.laz"]
+
+
+def test_segment_help_says_when_a_name_is_a_glob(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["segment", "--help"])
+    assert "an existing file is never a pattern" in " ".join(capsys.readouterr().out.split())
+
+
+# ------------------------------------------------------- 18: two outputs on one path collide
+
+
+def test_graph_and_output_on_one_path_collide(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    src = _scene(tmp_path / "scan.laz", 2000)
+    both = tmp_path / "x.npz"
+    rc = cli.main(["segment", str(src), "-o", str(both), "--graph", str(both), "--model", "none"])
+    assert rc == cli.EXIT_USAGE
+    line = _one_error_line(capsys)
+    assert "collide" in line and "input" not in line, line
+    assert "--graph" in line and "-o" in line
+    assert not both.exists()
+
+
+# ------------------------------- 21: several inputs and an output named like a point cloud file
+
+
+def test_several_inputs_refuse_an_output_with_a_point_cloud_suffix(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    _scene(tmp_path / "t1.laz", 1500, seed=1)
+    _scene(tmp_path / "t2.laz", 1500, seed=2)
+    out = tmp_path / "x.laz"
+    rc = cli.main(["segment", str(tmp_path / "t*.laz"), "-o", str(out), "--model", "none", "-q"])
+    assert rc == cli.EXIT_USAGE
+    line = _one_error_line(capsys)
+    assert "x.laz" in line and "2 inputs" in line and "folder" in line, line
+    assert not out.exists()
+
+
+def test_one_input_with_a_point_cloud_output_is_still_a_file(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    _scene(tmp_path / "t1.laz", 1500, seed=1)
+    out = tmp_path / "x.laz"
+    rc = cli.main(["segment", str(tmp_path / "t*.laz"), "-o", str(out), "--model", "none", "-q",
+                   "--tile-size", "50", "--scheduler", "serial", "--n-superpoints", "20"])
+    assert rc == 0, capsys.readouterr().err
+    assert out.is_file()
