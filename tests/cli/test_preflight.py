@@ -157,3 +157,18 @@ def test_threads_are_capped_the_same_way_for_every_command(tmp_path, capsys, mon
     cli.preflight(args.command_spec, args)
     assert args.threads == usable_cores()
     assert "usable cores" in capsys.readouterr().err
+
+
+def test_train_without_torch_names_the_extra_before_anything_else(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import subprocess_env
+
+    code = ("import sys; sys.modules['torch'] = None; from overseg.cli import main; "
+            f"sys.exit(main(['train', {str(tmp_path / 'none')!r}, '-o', "
+            f"{str(tmp_path / 'run')!r}]))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env=subprocess_env(), timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert 'pip install "overseg[learned]"' in r.stderr and "Traceback" not in r.stderr

@@ -115,6 +115,9 @@ def torchrun_command(nproc: int, argv: Sequence[str]) -> list[str]:
 
 
 def _check(a: argparse.Namespace) -> None:
+    # first: without torch nothing else matters (the error names the extra to install)
+    from .. import model  # noqa: F401
+
     if a.backbone != "hybrid" and len(a.dataset) > 1:  # refused before any worker starts
         raise CliError("several datasets need --backbone hybrid")
 
