@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Union
@@ -33,12 +34,18 @@ class PointCloud:
         Format information: ``format`` ("las", "laz", "ply", "npy", "npz", "text",
         "synthetic", ...) and whatever is needed to write the file back (LAS header with
         scale/offset/point format/version/VLRs, PLY comments, text delimiter, ...).
+    las_xyz:
+        Optional (N, 3) int32: a LAS file's stored integer X/Y/Z, kept only when its scale
+        and offset are such that float64 ``xyz`` cannot give them back exactly (offsets
+        like 1e16). The LAS writers copy them, instead of recomputing them from ``xyz``,
+        when the header is kept and ``xyz`` still equals what they scale to.
     """
 
     xyz: np.ndarray
     attributes: dict[str, np.ndarray] = field(default_factory=dict)
     labels: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    las_xyz: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         xyz = np.asarray(self.xyz)
@@ -69,6 +76,13 @@ class PointCloud:
                     )
             self.labels = np.ascontiguousarray(lab, dtype=np.int64)
         self.meta = dict(self.meta)
+        if self.las_xyz is not None:
+            raw = np.asarray(self.las_xyz)
+            if raw.shape != (n, 3) or not np.issubdtype(raw.dtype, np.integer):
+                raise InputError(
+                    f"PointCloud.las_xyz: expected ({n}, 3) integers, got {raw.dtype} {raw.shape}"
+                )
+            self.las_xyz = np.ascontiguousarray(raw, dtype=np.int32)
 
     def __len__(self) -> int:
         return int(self.xyz.shape[0])
@@ -98,6 +112,7 @@ class PointCloud:
             attributes={k: v[sel] for k, v in self.attributes.items()},
             labels=None if self.labels is None else self.labels[sel],
             meta=dict(self.meta),
+            las_xyz=None if self.las_xyz is None else self.las_xyz[sel],
         )
 
     def copy(self) -> PointCloud:
@@ -107,6 +122,7 @@ class PointCloud:
             attributes={k: v.copy() for k, v in self.attributes.items()},
             labels=None if self.labels is None else self.labels.copy(),
             meta=dict(self.meta),
+            las_xyz=None if self.las_xyz is None else self.las_xyz.copy(),
         )
 
     def __repr__(self) -> str:
@@ -182,21 +198,34 @@ def with_labels(cloud: PointCloud) -> dict[str, np.ndarray]:
     return attrs
 
 
+def find_name(names: Iterable[str], wanted: str, what: str) -> str | None:
+    """The name among ``names`` that stands for ``wanted``: ``wanted`` itself when present,
+    else the one name equal to it ignoring case, else None. Several names that differ from
+    ``wanted`` only in case, and no exact one, are ambiguous: InputError (``what`` names
+    the file or container)."""
+    names = list(names)
+    if wanted in names:
+        return wanted
+    hits = [n for n in names if n.lower() == wanted.lower()]
+    if len(hits) > 1:
+        raise InputError(
+            f"{what}: ambiguous names for {wanted!r}: {', '.join(map(repr, hits))} differ "
+            "only in case and none is exactly the name; rename all but one"
+        )
+    return hits[0] if hits else None
+
+
 def apply_labels(cloud: PointCloud, labels: Any, p: Path) -> PointCloud:
     if labels is None:
         return cloud
     if not isinstance(labels, str):
         raise InputError(f"labels: expected None or a field name, got {labels!r}")
-    key = labels
-    if key not in cloud.attributes:
-        low = {k.lower(): k for k in cloud.attributes}
-        if key.lower() in low:
-            key = low[key.lower()]
-        else:
-            raise InputError(
-                f"labels: {p} has no field {labels!r}; "
-                f"fields: {', '.join(cloud.attributes) or 'none'}"
-            )
+    key = find_name(cloud.attributes, labels, f"labels: {p}")
+    if key is None:
+        raise InputError(
+            f"labels: {p} has no field {labels!r}; "
+            f"fields: {', '.join(cloud.attributes) or 'none'}"
+        )
     arr = np.asarray(cloud.attributes[key])
     if arr.ndim != 1:
         raise InputError(
