@@ -436,7 +436,7 @@ def _no_read(monkeypatch):
             "out.laz",
             None,
             ["--tile-size", "20", "--scheduler", "bogus"],
-            "--scheduler: expected processes, serial, dask",
+            "--scheduler: expected 'serial', 'processes', 'dask' or a Dask scheduler address",
         ),
         ("out.laz", None, ["--scheduler", "dask"], "need --tile-size"),
         ("out.laz", None, ["--model", "missing.pt"], "no such checkpoint"),

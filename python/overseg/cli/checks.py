@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..validation import SCHEDULER_WORDS, check_scheduler_address
 from .command import Input, Output
 from .common import CliError, warn_line
 
@@ -38,10 +39,6 @@ __all__ = [
 
 _PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
 _PICTURE_EXTENSIONS = (".png",)
-_SCHEDULER_WORDS = ("processes", "serial", "dask")
-_SCHEDULER_ADDRESS = re.compile(
-    r"^(?:(?:tcp|tls|inproc|ucx|ws|wss)://\S+|[A-Za-z0-9_.-]+:\d{1,5})$"
-)
 
 
 def _pid_alive(pid: int) -> bool:
@@ -294,14 +291,15 @@ def check_model_arg(model: Any) -> None:
         )
 
 
-def check_scheduler(value: str | None) -> str | None:
-    """``--scheduler``: processes, serial, dask or a Dask scheduler address."""
-    if value is None or value in _SCHEDULER_WORDS or _SCHEDULER_ADDRESS.match(value):
-        return value
-    raise CliError(
-        f"--scheduler: expected processes, serial, dask or a Dask scheduler address such as "
-        f"tcp://HOST:8786, got {value!r}"
-    )
+def check_scheduler(value: str | None, option: str = "--scheduler") -> str | None:
+    """``--scheduler``: None, processes, serial, dask or a Dask scheduler address
+    (:func:`overseg.validation.check_scheduler_address`; the form only)."""
+    if value is None:
+        return None
+    try:
+        return check_scheduler_address(value, option, words=SCHEDULER_WORDS)
+    except InputError as exc:
+        raise CliError(str(exc)) from None
 
 
 def cap_threads(args, option: str = "--threads") -> None:

@@ -53,7 +53,7 @@ class WarningLines:
 
 
 def default_model() -> Any:
-    from .._pipeline import DEFAULT_MODEL
+    from ..pipeline import DEFAULT_MODEL
 
     return DEFAULT_MODEL
 

@@ -57,7 +57,7 @@ def _run(args) -> int:
     import numpy as np
 
     from .. import io, synthetic
-    from .._pipeline import segment
+    from ..pipeline import segment
     from ..render import render_bev
 
     out = Path(args.output)
@@ -114,7 +114,7 @@ def _other_mode(xyz, feats, labels, args, mode: str):
     """The demo scene segmented in the other mode (the bundled encoder when the main run was
     geometric, geometric mode otherwise), so metrics.json shows the measured choice of
     default. None when the bundled encoder cannot run here (no torch)."""
-    from .._pipeline import segment
+    from ..pipeline import segment
 
     if mode == "geometric":
         try:

@@ -116,8 +116,7 @@ def is_streamed(args) -> bool:
 
 
 def _expand(args) -> list[Path]:
-    # TODO(merge): overseg.tiles.expand_inputs (public, tiles helper) replaces this import
-    from ..tiles import _expand_inputs as expand_inputs
+    from ..tiles import expand_inputs
 
     return expand_inputs(args.input)
 
@@ -299,7 +298,7 @@ def _run(args) -> int:
     import numpy as np
 
     from .. import io
-    from .._pipeline import choose_voxel_size, segment
+    from ..pipeline import choose_voxel_size, segment
 
     t0 = time.perf_counter()
     if is_streamed(args):
