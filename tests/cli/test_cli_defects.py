@@ -34,6 +34,17 @@ def test_existing_file_with_glob_characters_is_that_file(tmp_path, capsys):
     assert len(io.read(out)) == 3000
 
 
+def test_existing_file_with_glob_characters_is_that_file_when_tiled(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    literal = _scene(tmp_path / "a[1].laz", 3000, seed=1)
+    _scene(tmp_path / "a1.laz", 5000, seed=2)
+    out = tmp_path / "o.laz"
+    rc = cli.main(["segment", str(literal), "-o", str(out), "--model", "none", "-q",
+                   "--n-superpoints", "30", "--tile-size", "50", "--scheduler", "serial"])
+    assert rc == 0, capsys.readouterr().err
+    assert len(io.read(out)) == 3000
+
+
 def test_a_glob_that_names_no_file_is_still_expanded(tmp_path, capsys):
     pytest.importorskip("laspy")
     _scene(tmp_path / "t1.laz", 2000, seed=1)
