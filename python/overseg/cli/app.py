@@ -7,6 +7,7 @@ import sys
 import warnings
 from collections.abc import Sequence
 
+from .. import __version__
 from ..errors import InputError, MissingDependencyError
 from .checks import cap_threads, check_inputs, check_outputs
 from .command import Command
@@ -33,8 +34,6 @@ def build_parser(commands: Sequence[Command] = COMMANDS, *,
     """The ``overseg`` parser with a subparser for each of ``commands`` (default: all).
 
     ``discover`` is deprecated and ignored (commands are no longer discovered)."""
-    from .. import __version__
-
     if discover is not None:
         warnings.warn("build_parser(discover=...) is deprecated and ignored: every command "
                       "is in overseg.cli.registry.COMMANDS", DeprecationWarning, stacklevel=2)

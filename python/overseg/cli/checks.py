@@ -15,8 +15,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .. import io
 from ..errors import InputError
-from ..validation import SCHEDULER_WORDS, check_scheduler_address
+from ..io.atomic import atomic_write, partial_path
+from ..render import save_png as write_png
+from ..validation import SCHEDULER_WORDS, check_scheduler_address, usable_cores
 from .command import Input, Output
 from .common import CliError, warn_line
 
@@ -93,8 +96,6 @@ def check_writable_dir(folder: Path, option: str, target: Path) -> None:
     if not os.access(folder, os.W_OK | os.X_OK):
         raise CliError(f"{option}: cannot write {target}: folder {folder} is not writable")
     # access() says yes to root on read-only mounts: create (and remove) the temporary
-    from ..io.atomic import partial_path
-
     probe = partial_path(folder / target.name)
     try:
         fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
@@ -110,8 +111,6 @@ def check_writable_dir(folder: Path, option: str, target: Path) -> None:
 
 
 def _check_cloud_format(p: Path, option: str, superpoints: bool) -> None:
-    from .. import io
-
     try:
         fmt = io.detect_format(p, head=b"")
     except InputError:
@@ -304,8 +303,6 @@ def check_scheduler(value: str | None, option: str = "--scheduler") -> str | Non
 
 def cap_threads(args, option: str = "--threads") -> None:
     """Cap ``args.threads`` at the usable core count, with one warning line."""
-    from ..validation import usable_cores
-
     threads = getattr(args, "threads", None)
     if isinstance(threads, int) and threads > usable_cores():
         cores = usable_cores()
@@ -316,18 +313,15 @@ def cap_threads(args, option: str = "--threads") -> None:
 def write_whole(path: str | os.PathLike, write: Any) -> Path:
     """Call ``write(tmp)`` on a temporary ``.NAME.PID.partial`` next to ``path`` and rename
     it to ``path`` when it returns, so ``path`` is never a partial file."""
-    from ..io.atomic import atomic_write
-
     return atomic_write(path, write)
 
 
 def save_png(image, path: str | os.PathLike) -> Path:
     """Write an RGB image as PNG, whole or not at all."""
-    from ..render import save_png as _write_png
 
     def write(tmp: Path) -> None:
         try:
-            _write_png(image, tmp)
+            write_png(image, tmp)
         except OSError as exc:
             raise CliError(f"{path}: cannot write ({exc.strerror or exc})") from None
 

@@ -3,10 +3,16 @@ label / feature fields, the ``--model`` argument and the demo's protocol metrics
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+from .. import io, labelmaps, protocol
+from ..pipeline import DEFAULT_MODEL
 
 __all__ = [
     "CliError",
@@ -53,8 +59,7 @@ class WarningLines:
 
 
 def default_model() -> Any:
-    from ..pipeline import DEFAULT_MODEL
-
+    """The default of ``--model``: :data:`overseg.pipeline.DEFAULT_MODEL`."""
     return DEFAULT_MODEL
 
 
@@ -73,10 +78,6 @@ def _fields(cloud) -> str:
 
 
 def read_cloud(path: str):
-    import os
-
-    from .. import io
-
     if not os.path.exists(path):
         raise CliError(f"{path}: no such file")
     return io.read(path)
@@ -93,8 +94,6 @@ def read_with_field(path: str, field: str, option: str):
 def labels_from(cloud, field: str | None):
     """Semantic labels: cloud.labels, or an attribute (LAS classification mapped with
     asprs-default)."""
-    import numpy as np
-
     if field is None or field.lower() == "none":
         return None
     if field == "auto":
@@ -107,8 +106,6 @@ def labels_from(cloud, field: str | None):
         raise CliError(f"--labels: the file has no field {field!r} (fields: {_fields(cloud)})")
     raw = np.asarray(cloud.attributes[field])
     if field == "classification":
-        from .. import labelmaps
-
         return labelmaps.get("asprs-default").apply(raw)
     return raw.astype(np.int64)
 
@@ -116,8 +113,6 @@ def labels_from(cloud, field: str | None):
 def features_from(cloud, spec: str):
     """(N, C) per-point features named by --features ('auto': intensity and colour when
     present)."""
-    import numpy as np
-
     if spec is None or spec.lower() == "none":
         return None, []
     attrs = cloud.attributes
@@ -148,8 +143,6 @@ def superpoint_metrics(xyz, labels, superpoints, *, grid: float | None = None,
     tolerance 1; ``grid`` and ``k`` default to the protocol's
     (:data:`overseg.protocol.DEFAULT_GRID`, :data:`overseg.protocol.DEFAULT_K`).
     """
-    from .. import protocol
-
     grid = protocol.DEFAULT_GRID if grid is None else grid
     k = protocol.DEFAULT_K if k is None else k
     r = protocol.evaluate_partition(xyz, labels, superpoints, grid=grid, k=k, threads=threads)

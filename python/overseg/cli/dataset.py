@@ -9,6 +9,8 @@ import logging
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import InputError
 from .argtypes import nonneg_float, nonneg_int, positive_float, positive_int
 from .checks import check_scheduler, save_png
@@ -55,6 +57,7 @@ def _sam_options(args) -> dict:
 
 
 def _run_build(args) -> int:
+    # overseg.dataset imports scipy (a second at start-up): only its two commands need it
     from ..dataset import build_dataset
     from ..dataset.scenes import parse_scene_args
 
@@ -225,8 +228,6 @@ def _add_show(p: argparse.ArgumentParser) -> None:
 
 
 def _run_show(args) -> int:
-    import numpy as np
-
     from ..dataset.preview import render_sample
 
     img = render_sample(args.directory, args.index)

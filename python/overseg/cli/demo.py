@@ -7,6 +7,12 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
+
+from .. import io, labelmaps, protocol
+from ..pipeline import segment
+from ..render import render_bev
+from ..view import write_view
 from .argtypes import nonneg_int, positive_int
 from .checks import check_model_arg, save_png, write_whole
 from .command import Command, Output
@@ -47,18 +53,12 @@ def _outputs(args) -> list[Output]:
 
 
 def _protocol_text() -> str:
-    from .. import protocol
-
     return (f"one sample per {protocol.DEFAULT_GRID:g} m voxel, directed "
             f"k={protocol.DEFAULT_K} kNN edges, tolerance 1")
 
 
 def _run(args) -> int:
-    import numpy as np
-
-    from .. import io, synthetic
-    from ..pipeline import segment
-    from ..render import render_bev
+    from .. import synthetic  # the scene generators: only the demo needs them
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -114,8 +114,6 @@ def _other_mode(xyz, feats, labels, args, mode: str):
     """The demo scene segmented in the other mode (the bundled encoder when the main run was
     geometric, geometric mode otherwise), so metrics.json shows the measured choice of
     default. None when the bundled encoder cannot run here (no torch)."""
-    from ..pipeline import segment
-
     if mode == "geometric":
         try:
             import torch  # noqa: F401
@@ -134,9 +132,6 @@ def _other_mode(xyz, feats, labels, args, mode: str):
 
 
 def _view(path: Path, cloud, ids, labels, threads: int) -> None:
-    from .. import labelmaps
-    from ..view import write_view
-
     write_view(path, cloud.xyz, {"superpoint": ids}, labels=labels,
                label_names=labelmaps.get("synthetic").class_names, label_field="class",
                title="overseg demo", threads=threads)

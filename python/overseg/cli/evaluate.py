@@ -5,7 +5,16 @@ from __future__ import annotations
 
 import argparse
 
-from .. import protocol
+from .. import labelmaps, protocol
+from ..evaluate import (
+    DEFAULT_METHODS,
+    METHODS,
+    evaluate,
+    plot_curves,
+    render_figures,
+    to_markdown,
+    write_json,
+)
 from .argtypes import nonneg_float, nonneg_int, positive_float, positive_int
 from .checks import write_whole
 from .command import Command, Input, Output
@@ -27,8 +36,6 @@ def targets_arg(text: str) -> list[int]:
 
 def methods_arg(text: str) -> list[str]:
     """``--methods``: comma-separated names of :data:`overseg.evaluate.METHODS`."""
-    from ..evaluate import METHODS
-
     vals = [t.strip() for t in text.split(",") if t.strip()]
     bad = [v for v in vals if v not in METHODS]
     if bad or not vals:
@@ -38,9 +45,6 @@ def methods_arg(text: str) -> list[str]:
 
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
-    from .. import labelmaps
-    from ..evaluate import DEFAULT_METHODS, METHODS
-
     grid, k = protocol.DEFAULT_GRID, protocol.DEFAULT_K
     p.add_argument("scenes", nargs="+", metavar="SCENE")
     p.add_argument("--methods", type=methods_arg, default=list(DEFAULT_METHODS),
@@ -78,8 +82,6 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args) -> int:
-    from ..evaluate import evaluate, plot_curves, render_figures, to_markdown, write_json
-
     params = {"spg": {"backend": args.spg_backend}, "overseg": {"model": args.model}}
     result = evaluate(
         args.scenes, args.methods, args.n_superpoints, label_field=args.label_field,

@@ -9,6 +9,15 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
+from .. import io
+from ..colorize import colorize
+from ..errors import InputError
+from ..graph import graphs_from_details, save_graphs
+from ..pipeline import choose_voxel_size, segment
+from ..render import render_bev
+from ..validation import count_tolerance
 from .argtypes import nonneg_int, positive_float, positive_int
 from .checks import check_model_arg, check_scheduler, save_png
 from .command import Command, Input, Output
@@ -116,6 +125,7 @@ def is_streamed(args) -> bool:
 
 
 def _expand(args) -> list[Path]:
+    # overseg.tiles (process pools, Dask glue) is imported only by the runs that use it
     from ..tiles import expand_inputs
 
     return expand_inputs(args.input)
@@ -151,9 +161,6 @@ def _inputs(args) -> list[Input]:
 
 
 def _named_like_a_cloud(path: Path) -> bool:
-    from .. import io
-    from ..errors import InputError
-
     try:
         io.detect_format(path, head=b"")
     except InputError:
@@ -187,8 +194,6 @@ def _outputs(args) -> list[Output]:
 
 
 def _tiled_count_note(asked: int | None, got: int, n: int) -> str | None:
-    from ..validation import count_tolerance
-
     if asked is None or abs(got - asked) <= count_tolerance(asked):
         return None
     why = "the cloud is empty" if n == 0 else (
@@ -204,7 +209,7 @@ def _stream_features(paths, spec: str) -> tuple:
         return ()
     if spec != "auto":
         return tuple(s.strip() for s in spec.split(",") if s.strip())
-    import laspy
+    import laspy  # an optional extra's reader: imported by the LAS runs only
 
     for p in paths:
         try:
@@ -295,11 +300,6 @@ def _drop_old_superpoints(cloud, name: str) -> None:
 
 
 def _run(args) -> int:
-    import numpy as np
-
-    from .. import io
-    from ..pipeline import choose_voxel_size, segment
-
     t0 = time.perf_counter()
     if is_streamed(args):
         return _run_files(args, t0)
@@ -335,8 +335,6 @@ def _run(args) -> int:
             for lvl, lab in enumerate(out):
                 cloud.attributes[f"superpoint_{lvl}"] = lab.astype(np.uint32)
     if args.colorize:
-        from ..colorize import colorize
-
         cloud = colorize(cloud, ids, bits=color_bits(args.output), threads=args.threads)
     s = int(ids.max()) + 1 if len(ids) else 0
     if args.tile_size is not None and args.n_superpoints is not None:
@@ -346,8 +344,6 @@ def _run(args) -> int:
             warn_line(note)
     io.write(args.output, cloud, superpoints=ids)
     if args.graph is not None:
-        from ..graph import graphs_from_details, save_graphs
-
         if det is not None:
             graphs = graphs_from_details(det, cloud.xyz, attributes=feats,
                                          attribute_names=feat_names,
@@ -356,8 +352,6 @@ def _run(args) -> int:
             graphs = tiled_graphs
         save_graphs(args.graph, graphs)
     if args.picture:
-        from ..render import render_bev
-
         labels = labels_from(cloud, "auto")
         save_png(render_bev(cloud.xyz, ids, labels, threads=args.threads), args.picture)
     counts = [int(x.max()) + 1 if len(x) else 0 for x in (out if levels else [ids])]

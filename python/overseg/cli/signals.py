@@ -5,6 +5,8 @@
 
 from __future__ import annotations
 
+import logging
+import multiprocessing
 import os
 import signal
 import sys
@@ -73,8 +75,6 @@ class Interrupt:
         raise KeyboardInterrupt
 
     def _silence(self) -> None:
-        import logging
-
         logging.disable(logging.CRITICAL)
         try:
             sys.stderr.flush()
@@ -99,8 +99,6 @@ class Interrupt:
 
 
 def _terminate_children() -> None:
-    import multiprocessing
-
     for child in multiprocessing.active_children():
         try:
             child.terminate()
@@ -117,7 +115,7 @@ def _spawn_children_without_sigint() -> None:
     global _SPAWN_PATCHED
     if _SPAWN_PATCHED:
         return
-    from multiprocessing import util
+    from multiprocessing import util  # a submodule: loaded when first used
 
     spawn = util.spawnv_passfds
 

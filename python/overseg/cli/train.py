@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import Optional
 
-from ..train import TrainConfig
+from ..train import TrainConfig, train
 from .argtypes import nonneg_int, positive_float, positive_int
 from .command import Command, Input, Output
 from .common import CliError
@@ -115,7 +115,8 @@ def torchrun_command(nproc: int, argv: Sequence[str]) -> list[str]:
 
 
 def _check(a: argparse.Namespace) -> None:
-    # first: without torch nothing else matters (the error names the extra to install)
+    # first: without torch nothing else matters (the error names the extra to install);
+    # torch is imported only by the commands that need it
     from .. import model  # noqa: F401
 
     if a.backbone != "hybrid" and len(a.dataset) > 1:  # refused before any worker starts
@@ -141,7 +142,7 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         return subprocess.call(torchrun_command(a.nproc, argv if argv is not None
                                                 else sys.argv[1:]))
     if a.backbone == "hybrid":
-        from ..model.hybrid_train import train_hybrid
+        from ..model.hybrid_train import train_hybrid  # torch
 
         res = train_hybrid(a.dataset, a.output, val_scenes=a.val_files, epochs=a.epochs,
                            batch_blocks=a.batch_size, lr=a.lr, out_dim=a.out_dim or 8,
@@ -150,8 +151,6 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
                            max_voxels=a.max_voxels, resume=a.resume, stop_epoch=a.stop_epoch)
         print(json.dumps({"epochs_done": res["epochs_done"], "best": res["best"]}))
         return 0
-    from ..train import train
-
     res = train(a.dataset[0], a.output, config_from_args(a), resume=a.resume)
     if int(os.environ.get("RANK", "0")) == 0:
         last = res["history"][-1] if res["history"] else {}
@@ -163,7 +162,7 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """``overseg train ARGV`` (the deprecated ``overseg.train.main``): ``argv`` are the
     arguments after ``train`` (default ``sys.argv[1:]``)."""
-    from .app import main as overseg_main
+    from .app import main as overseg_main  # app imports this module through the registry
 
     return overseg_main(["train", *(sys.argv[1:] if argv is None else argv)])
 

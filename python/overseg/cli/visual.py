@@ -7,6 +7,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
+from .. import io, labelmaps
+from ..colorize import colorize
+from ..render import render_bev
+from ..view import DEFAULT_BUDGET, view_cloud
 from .argtypes import nonneg_int, positive_float, positive_int
 from .checks import save_png
 from .command import Command, Input, Output
@@ -42,10 +48,6 @@ def _add_render(p: argparse.ArgumentParser) -> None:
 
 
 def _run_render(args) -> int:
-    import numpy as np
-
-    from ..render import render_bev
-
     cloud = read_cloud(args.input)
     if args.level is not None:
         args.superpoints = f"superpoint_{args.level}"
@@ -90,9 +92,6 @@ def _add_colorize(p: argparse.ArgumentParser) -> None:
 
 
 def _run_colorize(args) -> int:
-    from .. import io
-    from ..colorize import colorize
-
     cloud = read_with_field(args.input, args.field, "--field")
     out = colorize(cloud, field=args.field, bits=color_bits(args.output), threads=args.threads)
     io.write(args.output, out)
@@ -119,8 +118,6 @@ COLORIZE = Command(
 
 
 def _add_view(p: argparse.ArgumentParser) -> None:
-    from ..view import DEFAULT_BUDGET
-
     p.add_argument("input", metavar="IN", help=_SEGMENTED_HELP)
     p.add_argument("-o", "--output", metavar="OUT.html", required=True,
                    help="HTML file to write")
@@ -135,9 +132,6 @@ def _add_view(p: argparse.ArgumentParser) -> None:
 
 
 def _run_view(args) -> int:
-    from .. import labelmaps
-    from ..view import view_cloud
-
     cloud = read_with_field(args.input, args.field, "--field")
     labels = labels_from(cloud, args.labels)
     source = args.labels
