@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import Optional
 
-from ..train import TrainConfig, train
+from ..train import TrainConfig, train, train_hybrid
 from .argtypes import nonneg_int, positive_float, positive_int
 from .command import Command, Input, Output
 from .common import CliError
@@ -142,8 +142,6 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         return subprocess.call(torchrun_command(a.nproc, argv if argv is not None
                                                 else sys.argv[1:]))
     if a.backbone == "hybrid":
-        from ..model.hybrid_train import train_hybrid  # torch
-
         res = train_hybrid(a.dataset, a.output, val_scenes=a.val_files, epochs=a.epochs,
                            batch_blocks=a.batch_size, lr=a.lr, out_dim=a.out_dim or 8,
                            embed_weight=a.embed_weight, margin=a.margin, lam=a.lam,
