@@ -1,8 +1,9 @@
-"""Command line defects of issue 23 (items 10, 18, 21), each run in process through
+"""Command line defects of issue 23 (items 10, 15, 18, 21), each run in process through
 ``overseg.cli.main``."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from overseg import cli, io, synthetic
 
@@ -60,6 +61,47 @@ def test_segment_help_says_when_a_name_is_a_glob(capsys):
     with pytest.raises(SystemExit):
         cli.main(["segment", "--help"])
     assert "an existing file is never a pattern" in " ".join(capsys.readouterr().out.split())
+
+
+# ------------------------------------------- 15: re-segmenting replaces the old superpoint fields
+
+
+def _fields(path) -> set:
+    return {n for n in io.read(path).attributes if n.startswith("superpoint")}
+
+
+@pytest.mark.parametrize("suffix", ["laz", "ply", "npz"])
+def test_resegmenting_an_output_with_levels_replaces_them(tmp_path, capsys, suffix):
+    pytest.importorskip("laspy")
+    src = _scene(tmp_path / f"scan.{suffix}", 6000)
+    first = tmp_path / f"first.{suffix}"
+    assert cli.main(["segment", str(src), "-o", str(first), "--model", "none", "-q",
+                     "--n-superpoints", "120,40,10"]) == 0
+    assert _fields(first) == {"superpoint", "superpoint_0", "superpoint_1", "superpoint_2"}
+    capsys.readouterr()
+
+    again = tmp_path / f"again.{suffix}"
+    assert cli.main(["segment", str(first), "-o", str(again), "--model", "none", "-q",
+                     "--n-superpoints", "50"]) == 0
+    assert _fields(again) == {"superpoint"}
+    notes = [ln for ln in capsys.readouterr().err.splitlines() if "superpoint" in ln]
+    assert len(notes) == 1 and "replaced" in notes[0], notes
+    assert "superpoint_0" in notes[0] and "superpoint_2" in notes[0]
+
+    two = tmp_path / f"two.{suffix}"
+    assert cli.main(["segment", str(first), "-o", str(two), "--model", "none", "-q",
+                     "--n-superpoints", "60,20"]) == 0
+    assert _fields(two) == {"superpoint", "superpoint_0", "superpoint_1"}
+    sp = io.read(two).attributes
+    assert np.array_equal(np.asarray(sp["superpoint"]), np.asarray(sp["superpoint_0"]))
+
+
+def test_a_first_segmentation_says_nothing_about_old_fields(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    src = _scene(tmp_path / "scan.laz", 3000)
+    assert cli.main(["segment", str(src), "-o", str(tmp_path / "o.laz"), "--model", "none",
+                     "-q", "--n-superpoints", "30"]) == 0
+    assert "replaced" not in capsys.readouterr().err
 
 
 # ------------------------------------------------------- 18: two outputs on one path collide

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import re
 import sys
@@ -295,6 +296,14 @@ def _drop_old_superpoints(cloud, name: str) -> None:
         return
     for n in old:
         del cloud.attributes[n]
+    header = cloud.meta.get("las_header")  # a LAS source: its header declares them too
+    if header is not None:
+        extra = set(header.point_format.extra_dimension_names)
+        header = copy.deepcopy(header)
+        for n in old:
+            if n in extra:
+                header.point_format.remove_extra_dimension(n)
+        cloud.meta["las_header"] = header
     warn_line(f"{name} already has the superpoint fields of an earlier run "
               f"({', '.join(old)}); they are replaced by this run's")
 
