@@ -49,6 +49,7 @@ __all__ = [
     "Scatter",
     "run_tasks",
     "check_scheduler",
+    "check_scheduler_reachable",
     "default_workers",
 ]
 
@@ -136,6 +137,34 @@ def check_scheduler(scheduler: Any) -> str:
     )
 
 
+def check_scheduler_reachable(scheduler: Any, timeout: float | None = None) -> None:
+    """For a Dask scheduler address (``tcp://HOST:PORT``, ``tls://...``, ``HOST:PORT``):
+    InputError at once when nothing answers on HOST:PORT, before any work is done (a
+    connect that fails is otherwise retried by ``distributed`` for ``connect_timeout``
+    seconds, after the caller's preparation ran). Other schedulers pass; ``inproc://`` and
+    the ``ucx``/``ws`` transports are not probed. ``timeout``: seconds for the TCP connect
+    (default ``DEFAULTS.connect_timeout``)."""
+    import socket
+
+    if check_scheduler(scheduler) != "address":
+        return
+    s = scheduler.strip()
+    scheme, _, rest = s.rpartition("://")
+    if scheme not in ("", "tcp", "tls"):
+        return
+    hostport = rest.split("/", 1)[0]
+    host, _, port = hostport.rpartition(":")
+    host = host.strip("[]")
+    wait = DEFAULTS.connect_timeout if timeout is None else float(timeout)
+    try:
+        socket.create_connection((host, int(port)), timeout=wait).close()
+    except (OSError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise InputError(
+            f"scheduler: no Dask scheduler answers at {scheduler!r} ({reason})"
+        ) from None
+
+
 def _import_distributed():
     try:
         import distributed
@@ -176,8 +205,9 @@ def _init_worker(parent: int, poll: float = PARENT_POLL) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if os.getppid() != parent:  # the driver died before this worker started
         os._exit(1)
-    threading.Thread(target=_exit_when_orphaned, args=(parent, poll), daemon=True,
-                     name="overseg-parent-watch").start()
+    threading.Thread(
+        target=_exit_when_orphaned, args=(parent, poll), daemon=True, name="overseg-parent-watch"
+    ).start()
 
 
 def run_tasks(

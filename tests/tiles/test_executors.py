@@ -6,6 +6,7 @@ import os
 import sys
 import time
 
+import numpy as np
 import pytest
 from overseg import InputError
 from overseg.executors import Scatter, TaskFailure, check_scheduler, default_workers, run_tasks
@@ -165,7 +166,7 @@ def test_interrupt_shuts_the_pool_down():
     assert [p for p in mp.active_children() if p.is_alive()] == []  # no worker left behind
 
 
-_DRIVER = '''
+_DRIVER = """
 import os, sys, time
 from overseg.executors import run_tasks
 
@@ -178,7 +179,7 @@ def hold(folder, i):
 
 if __name__ == "__main__":
     run_tasks(hold, [(sys.argv[1], i) for i in range(2)], scheduler="processes", workers=2)
-'''
+"""
 
 
 def _gone(pid: int) -> bool:
@@ -202,8 +203,12 @@ def test_pool_workers_exit_when_the_driver_is_killed(tmp_path):
 
     script = tmp_path / "driver.py"
     script.write_text(_DRIVER)
-    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)], env=subprocess_env(),
-                            cwd=tmp_path, start_new_session=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(tmp_path)],
+        env=subprocess_env(),
+        cwd=tmp_path,
+        start_new_session=True,
+    )
     try:
         deadline = time.time() + 90
         while len(list(tmp_path.glob("worker*"))) < 2:
@@ -224,3 +229,30 @@ def test_pool_workers_exit_when_the_driver_is_killed(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)  # whatever is left of the test's session
         except (ProcessLookupError, PermissionError):
             pass
+
+
+def test_unreachable_scheduler_is_refused_before_any_work(tmp_path):
+    """Issue 23 defect 22: a Dask address where nothing listens fails at once, before the
+    streamed run spills its scratch copy (not after distributed's 30 s connect timeout)."""
+    import socket
+
+    from overseg import io
+    from overseg.executors import check_scheduler_reachable
+    from overseg.tiles import STATE_DIR, segment_files
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    with pytest.raises(InputError, match="no Dask scheduler answers"):
+        check_scheduler_reachable(address)
+    check_scheduler_reachable("serial")
+    rng = np.random.default_rng(0)
+    io.write(tmp_path / "a.las", io.PointCloud(rng.uniform(0, 30, (2000, 3)), {}))
+    t0 = time.perf_counter()
+    with pytest.raises(InputError, match="no Dask scheduler answers"):
+        segment_files(
+            tmp_path / "a.las", tmp_path / "out", 50, tile_size=10.0, scheduler=address, model=None
+        )
+    assert time.perf_counter() - t0 < 10
+    assert not (tmp_path / "out" / STATE_DIR / "scan" / "points").exists()

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..executors import check_scheduler
+from ..executors import check_scheduler, check_scheduler_reachable
 from ..hierarchy import check_counts
 from ..validation import as_array, as_float_matrix, check_positive, check_threads, describe
 from . import levels, seams, stages, writing
@@ -289,6 +289,7 @@ def segment_files(
     threads = check_threads(threads)
     n_superpoints, level_counts = check_levels(n_superpoints, segment_kwargs)
     graph_path = _check_graph_path(graph)
+    check_scheduler_reachable(scheduler)  # before the spill, not after it
     if isinstance(chunk_size, bool) or int(chunk_size) != chunk_size or chunk_size < 1:
         raise InputError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
     paths = expand_inputs(inputs)
