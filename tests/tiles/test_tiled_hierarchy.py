@@ -102,8 +102,8 @@ def test_levels_are_global_nested_connected_and_hit_counts(scene, tiled):
 def test_region_graph_equals_the_untiled_reference(scene, monkeypatch):
     """The key check: the region graph pass 3 assembles from tiles is the one built from all
     voxels at once (same edges, boundary weights, weights, xyz and descriptor means)."""
-    from overseg import hierarchy
-    from overseg._pipeline import spatial_scale, voxel_descriptors
+    from overseg import hierarchy, pipeline
+    from overseg.pipeline import spatial_scale
 
     seen = {}
     real_nest = hierarchy.nest
@@ -134,7 +134,9 @@ def test_region_graph_equals_the_untiled_reference(scene, monkeypatch):
         rg.features[:, :3], (cen - origin) * CFG.weights.xyz / scale, atol=1e-9
     )
     # the other columns: region means of the descriptors of the whole scan
-    vd = voxel_descriptors(scene.xyz, None, voxel_size=VOXEL, model=None, config=CFG, threads=1)
+    vd = pipeline.voxelize(scene.xyz, voxel_size=VOXEL, threads=1)
+    vd = pipeline.neighbours(vd, config=CFG, threads=1)
+    vd = pipeline.describe(vd, spatial_scale=1.0, config=CFG, threads=1)
     ref = (
         np.stack(
             [

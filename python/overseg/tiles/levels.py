@@ -61,14 +61,16 @@ def _before(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a[:, 1] < b[:, 1]) | ((a[:, 1] == b[:, 1]) & (a[:, 0] < b[:, 0]))
 
 
-def _area_share(means: np.ndarray, cell: tuple[int, int], ts: float, cfg) -> float:
+def _area_share(centroids: np.ndarray, cell: tuple[int, int], ts: float, cfg) -> float:
     """This tile's share of segment()'s area estimate: the occupied area cells whose lower
     corner lies in its core (their voxels are all loaded: the halo exceeds a cell)."""
     ac = cfg.area_cell
-    corner = np.floor(means / ac)[:, :2] * ac + ac * 1e-6
-    mine = tile_index(corner, ts)
-    mine = (mine[:, 0] == cell[1]) & (mine[:, 1] == cell[0])
-    return stages.occupied_area(means[mine], cfg)
+
+    def mine(cells: np.ndarray) -> np.ndarray:
+        corner = tile_index(cells[:, :2] * ac + ac * 1e-6, ts)
+        return (corner[:, 0] == cell[1]) & (corner[:, 1] == cell[0])
+
+    return stages.area_share(centroids, mine, cfg)
 
 
 def levels_task(
@@ -83,9 +85,9 @@ def levels_task(
     if not core.any():
         return save(result_path, {"n": 0})
     gid = lookup(batch.ref)
-    cfg = stages.config_of(tiles.segment)
+    cfg = tiles.segment.config
     vd = stages.voxel_graph(batch.xyz, batch.feats, tiles.segment)
-    n, m = len(gid), len(vd.counts)
+    n, m = len(gid), vd.n_voxels
     first = np.empty(m, np.int64)
     first[vd.inverse[::-1]] = np.arange(n)[::-1]
     vsp = gid[first]
@@ -111,16 +113,17 @@ def levels_task(
         return np.stack(cols, axis=1).reshape(k, -1)
 
     cols = np.arange(vd.descriptors.shape[1])
+    lay = vd.layout
     out = {
         "n": k,
         "ids": ids.astype(np.int64),
         "weight": np.bincount(inv, weights=w, minlength=k),
         "desc_sum": sums(vd.descriptors[o].astype(np.float64)),
-        "xyz_sum": sums(vd.means[o] - origin),
-        "xyz_cols": cols[vd.xyz_columns] if vd.xyz_columns is not None else cols[:0],
-        "xyz_weight": vd.xyz_weight,
-        "feat_cols": cols[vd.feature_columns] if vd.feature_columns is not None else cols[:0],
-        "feat_weight": vd.feature_weight,
+        "xyz_sum": sums(vd.centroids[o] - origin),
+        "xyz_cols": cols[lay.xyz_columns] if lay.xyz_columns is not None else cols[:0],
+        "xyz_weight": lay.xyz_weight,
+        "feat_cols": cols[lay.feature_columns] if lay.feature_columns is not None else cols[:0],
+        "feat_weight": lay.feature_weight,
     }
     if vd.features is not None:
         out["feat_sum"] = sums(vd.features[o])
@@ -136,12 +139,12 @@ def levels_task(
     key, cnt = np.unique(np.minimum(pa, pb) * smax + np.maximum(pa, pb), return_counts=True)
     out["pairs"] = np.stack([key // smax, key % smax], axis=1).reshape(-1, 2)
     out["boundary"] = cnt.astype(np.float64)
-    out["area"] = _area_share(vd.means, cell, ts, cfg)
+    out["area"] = _area_share(vd.centroids, cell, ts, cfg)
     if settings.graph:
         g = sp_graph.partial_stats(
             batch.xyz[core] - origin,
             gid[core],
-            vd.means - origin,
+            vd.centroids - origin,
             vsp,
             edges,
             attributes=None if batch.feats is None else batch.feats[core],
@@ -172,7 +175,7 @@ def _nest(
     parts: list[dict], counts: list[int], n_sp: int, settings: LevelSettings, threads: int
 ) -> list:
     """The global agglomeration of the finest superpoints from the tiles' sums."""
-    cfg = stages.config_of(settings.tiles.segment)
+    cfg = settings.tiles.segment.config
     ids = np.concatenate([p["ids"] for p in parts])
     w = np.concatenate([p["weight"] for p in parts])
     sums = np.concatenate([p["desc_sum"] for p in parts])

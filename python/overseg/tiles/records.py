@@ -28,15 +28,16 @@ SEGMENT_KEYS = ("model", "k", "resolution", "regularization", "config")
 
 @dataclass(frozen=True)
 class SegmentArgs:
-    """The pipeline settings every tile and window is segmented with."""
+    """The pipeline settings every tile and window is segmented with (checked, segment()'s
+    defaults filled in: :func:`segment_args`)."""
 
     voxel_size: float
     threads: int
-    model: Any = stages.DEFAULT_MODEL
-    k: int | None = None
-    resolution: float | None = None
-    regularization: float | None = None
-    config: Any = None  # a SegmentConfig, None: the default
+    model: Any  # None (geometric), "default", a checkpoint path or a module
+    k: int
+    resolution: float
+    regularization: float | None
+    config: Any  # a SegmentConfig
 
     def without_fallback(self, caller: str = "overseg.segment_tiles") -> SegmentArgs:
         """Resolve model='default' once in the driver, so that a missing model warns once
@@ -47,12 +48,16 @@ class SegmentArgs:
 
 
 def segment_args(segment_kwargs: dict, voxel_size: float, threads: int, caller: str) -> SegmentArgs:
-    """The :class:`SegmentArgs` of a driver's ``**segment_kwargs``; TypeError naming an
-    argument the tiled drivers do not take."""
+    """The :class:`SegmentArgs` of a driver's ``**segment_kwargs`` (model, k, resolution,
+    regularization, config); TypeError naming an argument the tiled drivers do not take."""
     unknown = sorted(set(segment_kwargs) - set(SEGMENT_KEYS))
     if unknown:
         raise TypeError(f"{caller}() got an unexpected keyword argument {unknown[0]!r}")
-    return SegmentArgs(voxel_size=voxel_size, threads=threads, **segment_kwargs)
+    kw = {"model": stages.DEFAULT_MODEL, **segment_kwargs}
+    checked = stages.check_segment_args(
+        kw["model"], kw.get("k"), kw.get("resolution"), kw.get("regularization"), kw.get("config")
+    )
+    return SegmentArgs(voxel_size=voxel_size, threads=threads, **checked)
 
 
 @dataclass(frozen=True)
