@@ -29,7 +29,6 @@ print no tracebacks of their own.
 from __future__ import annotations
 
 import os
-import re
 import signal
 import threading
 import time
@@ -41,6 +40,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import InputError
+from .validation import SCHEDULER_WORDS, check_count, check_scheduler_address
 
 __all__ = [
     "ExecutorDefaults",
@@ -75,10 +75,6 @@ class ExecutorDefaults:
 
 DEFAULTS = ExecutorDefaults()
 
-_ADDRESS = re.compile(
-    r"^((tcp|tls|inproc|ucx|ws|wss)://)?[A-Za-z0-9_.\-\[\]:]+:\d+(/.*)?$|^inproc://\S+$"
-)
-
 
 @dataclass
 class TaskFailure:
@@ -104,9 +100,7 @@ class Scatter:
 def default_workers(n_tasks: int, workers: int | None = None) -> int:
     """``workers`` if given, else one per CPU core; never more than the tasks (at least 1)."""
     if workers is not None:
-        if isinstance(workers, bool) or int(workers) != workers or workers < 1:
-            raise InputError(f"workers: expected a positive integer or None, got {workers!r}")
-        return int(workers)
+        return check_count(workers, "workers")
     return max(1, min(int(n_tasks), os.cpu_count() or 1))
 
 
@@ -116,15 +110,8 @@ def check_scheduler(scheduler: Any) -> str:
     if scheduler is None:
         return "processes"
     if isinstance(scheduler, str):
-        s = scheduler.strip()
-        if s in ("serial", "processes", "dask"):
-            return s
-        if _ADDRESS.match(s):
-            return "address"
-        raise InputError(
-            f"scheduler: expected 'serial', 'processes', 'dask' or a Dask scheduler address like "
-            f"'tcp://HOST:PORT', got {scheduler!r}"
-        )
+        s = check_scheduler_address(scheduler, "scheduler", words=SCHEDULER_WORDS)
+        return s if s in SCHEDULER_WORDS else "address"
     try:
         from distributed import Client
     except ImportError:
@@ -241,9 +228,7 @@ def run_tasks(
     kind = check_scheduler(scheduler)
     if errors not in ("raise", "return"):
         raise InputError(f"errors: expected 'raise' or 'return', got {errors!r}")
-    retries = DEFAULTS.retries if retries is None else retries
-    if isinstance(retries, bool) or int(retries) != retries or retries < 0:
-        raise InputError(f"retries: expected an integer >= 0, got {retries!r}")
+    retries = check_count(DEFAULTS.retries if retries is None else retries, "retries", minimum=0)
     tasks = [tuple(t) for t in tasks]
     n_workers = default_workers(len(tasks), workers)
     results: list = [None] * len(tasks)

@@ -278,3 +278,55 @@ def test_existing_name_with_glob_characters_is_that_file(tmp_path):
     write_las(tmp_path / "a1.las", ground(500, 2))
     assert expand_inputs(str(a)) == [a]
     assert expand_inputs(str(tmp_path / "a[1]*.las")) == [tmp_path / "a1.las"]  # a pattern
+
+
+# ------------------------------------------------------------------ one validation vocabulary
+
+
+def test_counts_follow_segment(folder, tmp_path):
+    """n_superpoints=3.0 is refused as segment() refuses it (tiles accepted it), and so is a
+    float chunk_size."""
+    from overseg import InputError, segment
+    from overseg.tiles import segment_tiles
+
+    xyz = ground(500, 1)
+    with pytest.raises(InputError, match="n_superpoints"):
+        segment(xyz, 3.0)
+    with pytest.raises(InputError, match="n_superpoints"):
+        segment_tiles(xyz, 3.0, **KW)
+    with pytest.raises(InputError, match="n_superpoints"):
+        segment_files(folder, tmp_path / "out", 3.0, **KW)
+    with pytest.raises(InputError, match="chunk_size"):
+        segment_files(folder, tmp_path / "out", 30, chunk_size=1000.0, **KW)
+
+
+# ------------------------------------------------------------------ defect 16: stale temporaries
+
+
+@pytest.mark.parametrize("resume", [True, False])
+def test_stale_partials_of_dead_runs_are_removed(folder, tmp_path, resume):
+    """The temporaries a killed run left next to the outputs and in the state folder are
+    removed by the next run (also a fresh one); a live writer's are kept."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    out = tmp_path / "out"
+    results = out / STATE_DIR / "scan" / "results"
+    results.mkdir(parents=True)
+    stale = [
+        out / f".t0.las.{dead.pid}.partial",
+        out / f".graph.npz.{dead.pid}.partial",
+        results / f".tile_y0_x0.npz.{dead.pid}.partial",
+    ]
+    alive = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    live = out / f".t1.las.{alive.pid}.partial"  # a writer that is still running
+    other = out / f".notes.txt.{dead.pid}.partial"  # not an output of this run
+    for p in [*stale, live, other]:
+        p.write_bytes(b"partial")
+    try:
+        rep = segment_files(folder, out, 150, graph=out / "graph.npz", resume=resume, **KW)
+    finally:
+        alive.kill()
+        alive.wait()
+    assert rep.ok
+    assert not any(p.exists() for p in stale)
+    assert live.exists() and other.exists()

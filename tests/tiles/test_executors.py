@@ -110,6 +110,15 @@ def test_bad_scheduler_and_workers():
     assert default_workers(1) == 1 and default_workers(5, 3) == 3
     with pytest.raises(InputError, match="retries"):
         run_tasks(square, [(1,)], scheduler="serial", retries=-1)
+    # one vocabulary (overseg.validation): a count that is a float is refused, also 3.0
+    for name, call in (
+        ("workers", lambda: default_workers(3, 2.0)),
+        ("retries", lambda: run_tasks(square, [(1,)], scheduler="serial", retries=1.0)),
+    ):
+        with pytest.raises(InputError, match=name):
+            call()
+    with pytest.raises(InputError, match="scheduler"):
+        check_scheduler("tcp://host")  # no port
     with pytest.raises(InputError, match="errors"):
         run_tasks(square, [(1,)], scheduler="serial", errors="ignore")
 

@@ -16,7 +16,14 @@ import numpy as np
 from ..errors import InputError
 from ..executors import check_scheduler, check_scheduler_reachable
 from ..hierarchy import check_counts
-from ..validation import as_array, as_float_matrix, check_positive, check_threads, describe
+from ..validation import (
+    as_array,
+    as_float_matrix,
+    check_count,
+    check_positive,
+    check_threads,
+    describe,
+)
 from . import levels, seams, stages, writing
 from .copc import CopcFiles, CopcSource, copc_cells
 from .lasfiles import (
@@ -30,7 +37,14 @@ from .lasfiles import (
     spill,
 )
 from .manifest import STATE_DIR, STATE_VERSION, Manifest
-from .outdir import FolderLock, NoSpaceError, is_no_space, no_space, open_ids
+from .outdir import (
+    FolderLock,
+    NoSpaceError,
+    is_no_space,
+    no_space,
+    open_ids,
+    remove_stale_partials,
+)
 from .planning import DEFAULT_HALO, DEFAULT_TILE_SIZE, grid, origin
 from .records import Execution, LevelSettings, TileSettings, segment_args
 from .results import Results
@@ -61,16 +75,6 @@ def tile_settings(
     )
 
 
-def check_count(n_superpoints: Any) -> int | None:
-    if n_superpoints is not None and (
-        isinstance(n_superpoints, bool) or int(n_superpoints) != n_superpoints or n_superpoints < 1
-    ):
-        raise InputError(
-            f"n_superpoints: expected a positive integer or None, got {n_superpoints!r}"
-        )
-    return None if n_superpoints is None else int(n_superpoints)
-
-
 def check_levels(n_superpoints: Any, segment_kwargs: dict) -> tuple[int | None, list[int] | None]:
     """(finest count, every level's count or None) of a tiled run."""
     reg = segment_kwargs.get("regularization")
@@ -87,7 +91,7 @@ def check_levels(n_superpoints: Any, segment_kwargs: dict) -> tuple[int | None, 
                 "a list of counts and a regularization exclude each other"
             )
         return counts[0], counts
-    return check_count(n_superpoints), None
+    return check_count(n_superpoints, "n_superpoints", allow_none=True), None
 
 
 def segment_tiles(
@@ -175,6 +179,7 @@ def segment_tiles(
             raise InputError(f"graph_labels: expected ({n},) integer labels, got {describe(glab)}")
         glab = glab.astype(np.int64)
     check_scheduler(scheduler)
+    check_scheduler_reachable(scheduler)
     if voxel_size is None:
         model = segment_kwargs.get("model", stages.DEFAULT_MODEL)
         voxel_size = stages.choose_voxel_size(xyz, model=model) if n else 0.1
@@ -290,8 +295,7 @@ def segment_files(
     n_superpoints, level_counts = check_levels(n_superpoints, segment_kwargs)
     graph_path = _check_graph_path(graph)
     check_scheduler_reachable(scheduler)  # before the spill, not after it
-    if isinstance(chunk_size, bool) or int(chunk_size) != chunk_size or chunk_size < 1:
-        raise InputError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
+    chunk_size = check_count(chunk_size, "chunk_size")
     paths = expand_inputs(inputs)
     out = Path(output) if isinstance(output, (str, os.PathLike)) else None
     if out is None:
@@ -380,6 +384,11 @@ class FilesJob:
 def _run_files(job: FilesJob) -> FilesReport:
     """segment_files once the output folder is locked."""
     targets, state, names, graph_path = job.targets, job.state, job.features, job.graph
+    # temporaries of runs that were killed while writing (also with resume=False)
+    for target in [*map(Path, targets.values()), *([graph_path] if graph_path else [])]:
+        remove_stale_partials(target.parent, target.name)
+    for folder in (state, state / "results"):
+        remove_stale_partials(folder)
     errors: dict[str, str] = {}
     inputs_ok = _open_inputs([Path(p) for p in targets], names, errors)
     n_total = sum(i.count for i in inputs_ok)
