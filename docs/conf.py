@@ -59,6 +59,12 @@ autodoc_preserve_defaults = True
 napoleon_google_docstring = False
 napoleon_numpy_docstring = True
 napoleon_use_rtype = False
+# the knob groups of overseg.SegmentConfig's docstring, rendered like "Parameters"
+napoleon_custom_sections = [
+    (name, "params_style")
+    for name in ("Voxel rule", "Neighbourhoods", "Descriptors", "Count",
+                 "Clustering (:func:`overseg.ops.cluster_superpoints`)")
+]
 
 # --- broken references fail the build (tools/build_docs.sh passes -n -W). Targets outside
 # overseg (numpy, torch, typing, the free-text types of numpydoc "Parameters" sections such as

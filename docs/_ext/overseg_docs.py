@@ -199,35 +199,30 @@ def public_names(mod) -> list[str]:
 
 
 def documented_modules(root: str = "overseg") -> list[str]:
-    """Every public module of the package that gets a page: the top level, every public
-    top-level unit, and inside a package each public submodule holding a public name the
-    package does not re-export."""
+    """Every public module of the package, depth first: each gets a page. A name a package
+    re-exports from one of them is described on the defining module's page."""
     import importlib
     import pkgutil
 
     out = []
 
-    def walk(name: str, top: bool) -> None:
+    def walk(name: str) -> None:
         mod = importlib.import_module(name)
         out.append(name)
         if not hasattr(mod, "__path__"):
             return
-        exported = {n: getattr(mod, n, None) for n in getattr(mod, "__all__", [])}
         for info in sorted(pkgutil.iter_modules(mod.__path__), key=lambda i: i.name):
             if info.name.startswith("_"):
                 continue
             sub_name = f"{name}.{info.name}"
             try:
-                sub = importlib.import_module(sub_name)
+                importlib.import_module(sub_name)
             except ImportError as exc:  # an optional dependency is missing: say so
                 logger.warning("API reference: cannot import %s (%s)", sub_name, exc)
                 continue
-            names = public_names(sub)
-            own = top or any(exported.get(n, None) is not getattr(sub, n) for n in names)
-            if own and (names or top or hasattr(sub, "__path__")):
-                walk(sub_name, False)
+            walk(sub_name)
 
-    walk(root, True)
+    walk(root)
     return out
 
 
