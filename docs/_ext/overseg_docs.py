@@ -63,7 +63,7 @@ def subcommands(parser: argparse.ArgumentParser) -> dict[str, tuple[str, argpars
 
 def _usage(parser: argparse.ArgumentParser) -> str:
     formatter = parser._get_formatter()
-    formatter._width = 96
+    formatter._width = 88
     formatter.add_usage(parser.usage, parser._actions, parser._mutually_exclusive_groups)
     return formatter.format_help().strip()
 
@@ -95,7 +95,7 @@ def _options_rst(prog: str, parser: argparse.ArgumentParser) -> list[str]:
 def cli_rst(parser: argparse.ArgumentParser) -> list[str]:
     """The reST of the whole command-line reference."""
     subs = subcommands(parser)
-    lines = [_text(parser.description), "", "::", ""]
+    lines = [_text(parser.description), "", ".. code-block:: text", ""]
     lines += ["   " + ln for ln in _usage(parser).splitlines()] + [""]
     lines += [".. list-table::", "   :header-rows: 1", "", "   * - command", "     - what it does"]
     for name, (short, _) in subs.items():
@@ -109,7 +109,8 @@ def cli_rst(parser: argparse.ArgumentParser) -> list[str]:
             lines += [f"*{_text(short)}*", ""]
         if sub.description:
             lines += [_text(sub.description), ""]
-        lines += ["::", ""] + ["   " + ln for ln in _usage(sub).splitlines()] + [""]
+        lines += [".. code-block:: text", ""]
+        lines += ["   " + ln for ln in _usage(sub).splitlines()] + [""]
         lines += _options_rst(sub.prog, sub)
         if sub.epilog:
             lines += [_text(sub.epilog), ""]
