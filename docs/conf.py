@@ -74,6 +74,7 @@ napoleon_custom_sections = [
 nitpicky = True
 nitpick_ignore_regex = [
     (r"py:(class|obj|data|exc)", r"(?!overseg\.).*"),
+    (r"py:mod", r"(?!overseg(\.|$)).*"),  # standard-library modules (no intersphinx offline)
 ]
 
 # --- MyST: the Markdown pages and the included files (RESULTS.md, ARCHITECTURE.md, model card)

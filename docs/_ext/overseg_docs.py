@@ -172,10 +172,40 @@ def png_scraper(block: Any, block_vars: dict[str, Any], gallery_conf: dict[str, 
 _DOCUMENTED_KINDS = {"module", "class", "exception", "function", "method"}
 
 
+_SURFACE: set[int] = set()
+
+
+def public_surface() -> set[int]:
+    """ids of the objects a user imports: every name of ``overseg.__all__`` and of the
+    ``__all__`` of each public top-level unit (``overseg.io``, ``overseg.tiles``, ...), their
+    modules included. The helpers a package keeps in its own submodules are documented too,
+    but only these must have a docstring."""
+    import importlib
+    import pkgutil
+
+    if _SURFACE:
+        return _SURFACE
+    root = importlib.import_module("overseg")
+    units = [root]
+    for info in pkgutil.iter_modules(root.__path__):
+        if not info.name.startswith("_"):
+            try:
+                units.append(importlib.import_module(f"overseg.{info.name}"))
+            except ImportError:
+                continue
+    for mod in units:
+        _SURFACE.add(id(mod))
+        for n in public_names(mod):
+            _SURFACE.add(id(getattr(mod, n, None)))
+    return _SURFACE
+
+
 def _check_docstring(app, what, name, obj, options, lines) -> None:
     public = not any(part.startswith("_") for part in name.split("."))
     if what in _DOCUMENTED_KINDS and public and not any(line.strip() for line in lines):
-        logger.warning("%s %s has no docstring (every public name is documented)", what, name)
+        if id(obj) in public_surface():
+            logger.warning("%s %s has no docstring (every public name is documented)", what,
+                           name)
 
 
 # ---------------------------------------------------------------- API reference pages
@@ -286,15 +316,69 @@ def module_page(name: str, documented: set[str]) -> str:
                 lines += ["   :no-value:", ""]
     if aliases:
         lines += [".. rubric:: Re-exported names", ""]
-        role = {"class": "class", "exception": "exc", "function": "func", "data": "data"}
         for attr, kind, real in aliases:
-            directive = {"data": "data"}.get(kind, kind)
-            lines += [f".. py:{directive}:: {attr}", "   :no-contents-entry:", "",
-                      f"   Alias of :{role[kind]}:`{real}`.", ""]
+            lines += [f".. overseg-alias:: {name}.{attr}", f"   :target: {real}",
+                      f"   :kind: {kind}", ""]
     subs = [m for m in documented if m.rpartition(".")[0] == name]
     if subs:
         lines += [".. rubric:: Modules", ""] + [f"* :mod:`{m}`" for m in subs] + [""]
     return "\n".join(lines)
+
+
+_ROLE = {"class": "class", "exception": "exc", "function": "func", "data": "data"}
+
+
+class OversegAlias(SphinxDirective):
+    """``.. overseg-alias:: overseg.io.PointCloud`` with ``:target:`` (the defining module's
+    name) and ``:kind:``: an entry for a re-exported name that links to the one description.
+
+    The name is registered in the Python domain as an *alias* (like autodoc's ``:canonical:``),
+    so ``:class:`overseg.io.PointCloud``` resolves and appears in ``objects.inv``, while a short
+    or fuzzy reference (``PointCloud``) finds the defining entry only: no ambiguity.
+    """
+
+    required_arguments = 1
+    option_spec = {"target": str, "kind": str}
+
+    def run(self) -> list[nodes.Node]:
+        name = self.arguments[0]
+        kind = self.options.get("kind", "function")
+        target = self.options["target"]
+        node_id = name
+        anchor = nodes.target("", "", ids=[node_id])
+        self.state.document.note_explicit_target(anchor)
+        domain = self.env.get_domain("py")
+        domain.note_object(name, kind, node_id, aliased=True, location=self.get_location())
+        short = name.rpartition(".")[2]
+        text = f"``{short}`` -- alias of :{_ROLE.get(kind, 'obj')}:`{target}`."
+        box = nodes.container()
+        self.state.nested_parse(StringList([text], source=name), self.content_offset, box)
+        return [anchor, *box.children]
+
+
+def _missing_reference(app, env, node, contnode):
+    """A short Python reference written against a package's namespace (``:func:`knn``` in
+    ``overseg.ops.features``, where ``knn`` is ``overseg.ops.knn``) is looked up in the
+    enclosing packages, innermost first."""
+    if node.get("refdomain") != "py":
+        return None
+    target = node.get("reftarget", "")
+    module = node.get("py:module") or ""
+    if not module.startswith("overseg") or target.startswith("overseg"):
+        return None
+    domain = env.get_domain("py")
+    parts = module.split(".")
+    for depth in range(len(parts) - 1, 0, -1):
+        parent = ".".join(parts[:depth])
+        found = domain.find_obj(env, parent, None, target, node.get("reftype"), 0)
+        if found:
+            full, _ = found[0]
+            new = node.deepcopy()
+            new["reftarget"] = full
+            new["py:module"] = parent
+            return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"],
+                                       full, new, contnode)
+    return None
 
 
 def write_api_pages(app) -> None:
@@ -316,6 +400,8 @@ def write_api_pages(app) -> None:
 
 def setup(app):
     app.add_directive("overseg-cli", OversegCli)
+    app.add_directive("overseg-alias", OversegAlias)
     app.connect("builder-inited", write_api_pages)
+    app.connect("missing-reference", _missing_reference)
     app.connect("autodoc-process-docstring", _check_docstring)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
