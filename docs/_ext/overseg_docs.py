@@ -356,37 +356,62 @@ class OversegAlias(SphinxDirective):
         return [anchor, *box.children]
 
 
+ALIASES: dict[str, str] = {}  # re-exported name -> the defining module's name
+
+
+def _through_alias(name: str) -> str:
+    """``overseg.graph.SuperpointGraph.to_pyg`` -> ``overseg.graph.superpoint.SuperpointGraph
+    .to_pyg``: a member reference through a re-exported class name."""
+    head = name
+    while head:
+        if head in ALIASES:
+            return ALIASES[head] + name[len(head):]
+        head = head.rpartition(".")[0]
+    return name
+
+
 def _missing_reference(app, env, node, contnode):
-    """A short Python reference written against a package's namespace (``:func:`knn``` in
-    ``overseg.ops.features``, where ``knn`` is ``overseg.ops.knn``) is looked up in the
-    enclosing packages, innermost first."""
+    """Python references the domain does not find on its own: a member reached through a
+    re-exported name (``overseg.graph.SuperpointGraph.to_pyg``), and a short reference written
+    against a package's namespace (``:func:`knn``` in ``overseg.ops.features``, where ``knn``
+    is ``overseg.ops.knn``), looked up in the enclosing packages, innermost first."""
     if node.get("refdomain") != "py":
         return None
     target = node.get("reftarget", "")
     module = node.get("py:module") or ""
-    if not module.startswith("overseg") or target.startswith("overseg"):
+    if not (module.startswith("overseg") or target.startswith("overseg")):
         return None
     domain = env.get_domain("py")
-    parts = module.split(".")
-    for depth in range(len(parts) - 1, 0, -1):
-        parent = ".".join(parts[:depth])
-        found = domain.find_obj(env, parent, None, target, node.get("reftype"), 0)
+    candidates = [target] if target.startswith("overseg") else []
+    parts = module.split(".") if module.startswith("overseg") else []
+    candidates += [".".join(parts[:d] + [target]) for d in range(len(parts), 0, -1)]
+    for cand in candidates:
+        full = _through_alias(cand)
+        found = domain.find_obj(env, "", None, full, node.get("reftype"), 0)
         if found:
             full, _ = found[0]
             new = node.deepcopy()
             new["reftarget"] = full
-            new["py:module"] = parent
             return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"],
                                        full, new, contnode)
     return None
 
 
 def write_api_pages(app) -> None:
+    import importlib
+
     out = Path(app.srcdir) / "generated"
     out.mkdir(exist_ok=True)
     mods = documented_modules()
     documented = set(mods)
     keep = set()
+    ALIASES.clear()
+    for name in mods:
+        mod = importlib.import_module(name)
+        for attr in public_names(mod):
+            real = canonical(name, attr, documented)
+            if real:
+                ALIASES[f"{name}.{attr}"] = real
     for name in mods:
         path = out / f"{name}.rst"
         text = module_page(name, documented)
