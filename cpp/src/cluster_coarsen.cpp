@@ -11,6 +11,8 @@ namespace cluster_detail {
 
 namespace {
 
+constexpr std::size_t kPrefetch = 16;  // adjacency entries ahead
+
 // Best partner (smallest (key, lo, hi)) of the rows [b, e) of g: the key of pair_key, with
 // the width C (0: c at run time), the row layout (UNIT: ids only) and PLAIN (all knobs 0:
 // key = dH, the same expression as pair_key) fixed at compile time.
@@ -22,6 +24,7 @@ void best_rows(const RegionAdjacency& g, const T* __restrict mean, const double*
     const std::size_t* __restrict off = g.off.data();
     const std::int32_t* __restrict ids = UNIT ? g.ids.data() : nullptr;
     const Nbr* __restrict adj = UNIT ? nullptr : g.adj.data();
+    const std::size_t q_end = off[g.off.size() - 1];
     for (std::size_t i = b; i < e; ++i) {
         const auto r = static_cast<std::int32_t>(i);
         const T* mr = mean + i * c;
@@ -30,6 +33,11 @@ void best_rows(const RegionAdjacency& g, const T* __restrict mean, const double*
         std::int32_t bn = -1;
         const std::size_t q0 = off[i], q1 = off[i + 1];
         for (std::size_t q = q0; q < q1; ++q) {
+            if (q + kPrefetch < q_end) {  // the mean (and mass) of an entry kPrefetch ahead
+                const auto xa = static_cast<std::size_t>(UNIT ? ids[q + kPrefetch] : adj[q + kPrefetch].id);
+                __builtin_prefetch(mean + xa * c, 0, 3);
+                if (w) __builtin_prefetch(w + xa, 0, 3);
+            }
             const std::int32_t x = UNIT ? ids[q] : adj[q].id;
             const T* mx = mean + static_cast<std::size_t>(x) * c;
             const double wx = w ? w[x] : 1.0;

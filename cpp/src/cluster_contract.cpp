@@ -6,6 +6,12 @@
 namespace overseg {
 namespace cluster_detail {
 
+namespace {
+constexpr std::size_t kPrefetch = 16;  // adjacency entries ahead
+constexpr std::size_t kAhead = 4;      // new regions ahead
+inline void prefetch(const void* p) { __builtin_prefetch(p, 0, 3); }
+}  // namespace
+
 template <class T>
 void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c,
                       const RegionGroups& groups, const std::vector<std::int32_t>& new_id, int threads,
@@ -16,6 +22,7 @@ void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, 
     const auto& ub = groups.row_cap;
     const std::vector<std::int32_t>& nid = new_id;
     const bool unit = g.unit;
+    const std::size_t g_end = g.off.back();
     auto wt = [&](std::size_t r) { return w ? w[r] : 1.0; };
     resize_big(out_mean, M * c);
     resize_big(out_w, M);
@@ -36,6 +43,14 @@ void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, 
         std::size_t cur = ub[b];
         for (std::size_t R = b; R < e; ++R) {
             const std::size_t m0 = moff[R], m1 = moff[R + 1];
+            // the members of a region kAhead rows on (their means, masses and rows)
+            if (R + kAhead < M)
+                for (std::size_t mq = moff[R + kAhead]; mq < moff[R + kAhead + 1]; ++mq) {
+                    const auto u = static_cast<std::size_t>(members[mq]);
+                    prefetch(mean + u * c);
+                    if (w) prefetch(w + u);
+                    prefetch(&g.off[u]);
+                }
             if (m1 - m0 == 1) {
                 const auto ua = static_cast<std::size_t>(members[m0]);
                 std::copy(mean + ua * c, mean + (ua + 1) * c, out_mean.begin() + R * c);
@@ -63,6 +78,9 @@ void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, 
                 const auto ur = static_cast<std::size_t>(members[mq]);
                 const std::size_t q0 = g.off[ur], q1 = g.off[ur + 1];
                 for (std::size_t q = q0; q < q1; ++q) {
+                    // the new id of an entry kPrefetch ahead (rows are contiguous in adj / ids)
+                    if (q + kPrefetch < g_end)
+                        prefetch(&nid[static_cast<std::size_t>(unit ? g.ids[q + kPrefetch] : g.adj[q + kPrefetch].id)]);
                     const std::int32_t y = nid[static_cast<std::size_t>(unit ? g.ids[q] : g.adj[q].id)];
                     if (y == self) continue;
                     const double wq = unit ? 1.0 : static_cast<double>(g.adj[q].w);
