@@ -5,6 +5,7 @@
 
 #include "overseg/cluster_contract.hpp"
 #include "overseg/cluster_keys.hpp"
+#include "overseg/prefetch.hpp"
 
 namespace overseg {
 namespace cluster_detail {
@@ -35,8 +36,8 @@ void best_rows(const RegionAdjacency& g, const T* __restrict mean, const double*
         for (std::size_t q = q0; q < q1; ++q) {
             if (q + kPrefetch < q_end) {  // the mean (and mass) of an entry kPrefetch ahead
                 const auto xa = static_cast<std::size_t>(UNIT ? ids[q + kPrefetch] : adj[q + kPrefetch].id);
-                __builtin_prefetch(mean + xa * c, 0, 3);
-                if (w) __builtin_prefetch(w + xa, 0, 3);
+                prefetch_read(mean + xa * c);
+                if (w) prefetch_read(w + xa);
             }
             const std::int32_t x = UNIT ? ids[q] : adj[q].id;
             const T* mx = mean + static_cast<std::size_t>(x) * c;

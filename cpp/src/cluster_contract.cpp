@@ -3,13 +3,15 @@
 #include <algorithm>
 #include <cstring>
 
+#include "overseg/prefetch.hpp"
+
 namespace overseg {
 namespace cluster_detail {
 
 namespace {
 constexpr std::size_t kPrefetch = 16;  // adjacency entries ahead
 constexpr std::size_t kAhead = 4;      // new regions ahead
-inline void prefetch(const void* p) { __builtin_prefetch(p, 0, 3); }
+inline void prefetch(const void* p) { prefetch_read(p); }
 }  // namespace
 
 template <class T>

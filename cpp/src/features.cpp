@@ -4,7 +4,13 @@
 #include <algorithm>
 #include <cmath>
 
+#include "overseg/prefetch.hpp"
+
 namespace overseg {
+
+namespace {
+constexpr std::size_t kAhead = 2;  // rows ahead whose neighbours are prefetched
+}  // namespace
 
 void init_features(GeometricFeatures& f, std::size_t n) {
     assign_big(f.linearity, n, 0.0f);
@@ -91,6 +97,7 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neigh
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         std::vector<double> d(3 * (k + 1));
         for (std::size_t i = b; i < e; ++i) {
+            if (i + kAhead < e) prefetch_rows(xyz, 3, n, neighbors + (i + kAhead) * k, k);
             const double px = static_cast<double>(xyz[i * 3 + 0]);
             const double py = static_cast<double>(xyz[i * 3 + 1]);
             const double pz = static_cast<double>(xyz[i * 3 + 2]);

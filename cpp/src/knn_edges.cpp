@@ -4,6 +4,7 @@
 #include <cstring>
 #include <stdexcept>
 
+#include "overseg/prefetch.hpp"
 #include "overseg/radix.hpp"
 
 namespace overseg {
@@ -11,6 +12,7 @@ namespace overseg {
 namespace {
 
 constexpr std::uint32_t kNoNode = 0xFFFFFFFFu;
+constexpr std::size_t kAhead = 2;  // rows ahead whose listed rows are prefetched
 
 inline void cas(std::uint32_t& a, std::uint32_t& b) {
     const std::uint32_t lo = std::min(a, b), hi = std::max(a, b);
@@ -39,6 +41,7 @@ std::size_t edges_scan(const I* tab, std::size_t n, std::size_t k, std::size_t s
     std::uint32_t* low = low_buf.data();
     std::size_t own_n = 0;
     for (std::size_t i = b; i < e; ++i) {
+        if (i + kAhead < e) prefetch_rows(tab, st, n, tab + (i + kAhead) * st, kk);  // rows searched soon
         const I* row = tab + i * st;
         const I self = static_cast<I>(i);
         bool bad = false;

@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "overseg/knn_simd.hpp"
+#include "overseg/prefetch.hpp"
 #include "overseg/radix.hpp"
 
 namespace overseg {
@@ -20,6 +21,7 @@ struct ColSlot {
     std::uint32_t cb, ce;  // cell range of the column
 };
 constexpr std::uint64_t kEmptyCol = ~std::uint64_t(0);
+constexpr std::size_t kPrefetch = 16;  // sorted points ahead
 
 inline std::uint64_t mix64(std::uint64_t x) {
     x += 0x9E3779B97F4A7C15ull;
@@ -205,6 +207,7 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
     for (auto* v : {&g.px, &g.py, &g.pz}) resize_big(*v, n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
+            if (i + kPrefetch < e) prefetch_read(xyz + std::size_t(g.ids[i + kPrefetch]) * 3);
             const std::size_t id = g.ids[i];
             g.px[i] = stored(xyz, id, 0, origin);
             g.py[i] = stored(xyz, id, 1, origin);
@@ -340,6 +343,7 @@ std::vector<std::uint32_t> grid_knn(const Grid<T>& g, std::size_t k, double r2, 
                 const double q[3] = {static_cast<double>(g.px[s]), static_cast<double>(g.py[s]),
                                      static_cast<double>(g.pz[s])};
                 const std::uint32_t self = g.ids[s];
+                if (s + 1 < g.ids.size()) out.prefetch(g.ids[s + 1]);  // the next query's row
                 block_d2(x, y, z, nc, q[0], q[1], q[2], d);
                 d[self_base + s] = std::numeric_limits<double>::quiet_NaN();  // never within a bound
                 // Select under a guessed bound (1.5x the previous query's k-th d^2): when k

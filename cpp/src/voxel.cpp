@@ -4,11 +4,14 @@
 #include <cmath>
 #include <limits>
 
+#include "overseg/prefetch.hpp"
 #include "overseg/radix.hpp"
 
 namespace overseg {
 
 namespace {
+
+constexpr std::size_t kPrefetch = 16;  // sorted entries ahead
 
 template <class T>
 void min_max(const T* xyz, std::size_t n, int threads, double lo[3], double hi[3]) {
@@ -113,6 +116,7 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
         parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
             std::size_t v = starts_per_chunk[c];  // voxels started before this chunk
             for (std::size_t i = b; i < e; ++i) {
+                if (i + kPrefetch < e) prefetch_write(&g.inverse[idx[i + kPrefetch]]);
                 if (i == 0 || keys[i] != keys[i - 1]) g.offsets[v++] = static_cast<index_t>(i);
                 g.order[i] = static_cast<index_t>(idx[i]);
                 g.inverse[idx[i]] = static_cast<index_t>(v - 1);
@@ -139,6 +143,8 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
                 g.counts[v] = static_cast<index_t>(f - s);
                 double acc[3] = {0.0, 0.0, 0.0};
                 for (std::size_t i = s; i < f; ++i) {
+                    // the point kPrefetch ahead in voxel order (order runs on over the voxels)
+                    if (i + kPrefetch < n) prefetch_read(xyz + static_cast<std::size_t>(g.order[i + kPrefetch]) * 3);
                     const std::size_t p = static_cast<std::size_t>(g.order[i]);
                     for (int a = 0; a < 3; ++a) acc[a] += static_cast<double>(xyz[p * 3 + a]);
                 }

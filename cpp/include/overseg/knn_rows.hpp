@@ -14,6 +14,7 @@
 
 #include "overseg/common.hpp"
 #include "overseg/neighbors.hpp"
+#include "overseg/prefetch.hpp"
 
 namespace overseg {
 namespace knn_detail {
@@ -71,6 +72,18 @@ struct RowWriter {
             write_row(buf, k, i32 + row * k, od);
         else
             write_row(buf, k, i64 + row * k, od);
+    }
+    // Asks for the cache lines of a row written soon (rows are written in the grid's
+    // cell order, scattered over the table): a hint only, the row is unchanged.
+    void prefetch(std::size_t row) const {
+        const char* p = i32 ? reinterpret_cast<const char*>(i32 + row * k) : reinterpret_cast<const char*>(i64 + row * k);
+        const std::size_t bytes = k * (i32 ? sizeof(std::int32_t) : sizeof(index_t));
+        prefetch_write(p);
+        prefetch_write(p + bytes - 1);
+        if (dist) {
+            prefetch_write(dist + row * k);
+            prefetch_write(dist + row * k + k - 1);
+        }
     }
 };
 
