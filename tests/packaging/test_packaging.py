@@ -14,7 +14,7 @@ from pathlib import Path
 import overseg
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 CHECK = Path(__file__).with_name("no_extras_check.py")
 CORE_DEPS = {"numpy", "scipy", "laspy", "lazrs", "plyfile", "tqdm", "pillow"}
 

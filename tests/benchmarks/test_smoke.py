@@ -16,7 +16,7 @@ from pathlib import Path
 import overseg
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 FOLDER = str(Path(overseg.__file__).resolve().parent)
 TIMED = f"# timing overseg {overseg.__version__} from {FOLDER}"
 

@@ -1,6 +1,6 @@
-"""Checks run in a Python without torch and Dask (tests/test_packaging.py starts it).
+"""Checks run in a Python without torch and Dask (tests/packaging/test_packaging.py starts it).
 
-    python tests/no_extras_check.py WORKDIR
+    python tests/packaging/no_extras_check.py WORKDIR
 
 Geometric segmentation, file I/O, tiles on the serial/process executors, evaluation of the
 geometric methods and the CLI must work; the learned default and the Dask scheduler must
