@@ -591,7 +591,7 @@ def neighbour_differences(
     ----------
     values : (M, C) voxel means of the attribute columns (finite)
     neighbors : (M, k) neighbour ids (``ops.knn``); -1 padding and a row's own id are skipped
-    stats : any of ``"mean_abs"`` (mean |v_i - v_j| over the neighbours j), ``"max_abs"``
+    stats : any of ``"mean_abs"`` (mean ``|v_i - v_j|`` over the neighbours j), ``"max_abs"``
         (the largest), ``"mean"`` (v_i minus the neighbours' mean: signed contrast)
     names : names of the C columns (default ``c0..``); output names are ``name:stat``
 
@@ -648,7 +648,8 @@ def neighbour_differences(
 
 
 def edge_differences(values: Any, edges: Any) -> np.ndarray:
-    """|v[a] - v[b]| per edge (E, C) float32 for (E, 2) voxel ids (a learned boundary's input)."""
+    """``|v[a] - v[b]|`` per edge: (E, C) float32 for (E, 2) voxel ids (a learned boundary's
+    input)."""
     v = as_array(values, "values")
     if v.ndim != 2:
         raise InputError(f"values: expected shape (M, C), got {describe(v)}")

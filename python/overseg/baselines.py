@@ -47,6 +47,7 @@ from .errors import InputError
 from .validation import as_float_matrix, as_points, check_count, check_positive, check_threads
 
 __all__ = [
+    "SpgGraph",
     "BaselineResult",
     "BisectionResult",
     "METHODS",
@@ -104,7 +105,7 @@ def bisect_count(
         True when a larger knob gives fewer superpoints (grid cell size, VCCS seed
         resolution, SPG regularisation).
     tolerance : float
-        Accepted relative deviation |count - target| / target.
+        Accepted relative deviation ``|count - target| / target``.
     max_iter : int
         Calls to ``fn`` at most (bracket widening included).
 

@@ -32,7 +32,7 @@ class DescriptorWeights:
     ----------
     xyz : coordinates / spatial scale (compactness of the superpoints)
     eigen : linearity, planarity, scattering, verticality (each in [0, 1])
-    normal : |normal| components
+    normal : ``|normal|`` components
     height : log1p(height above the local ground / ``height_scale``)
     features : robust-standardised per-point attributes (intensity, colour); the group has
         unit total variance whatever its number of columns
@@ -68,7 +68,7 @@ class SegmentConfig:
     --------------
     k : neighbours per voxel in the adjacency graph handed to the clustering.
     feature_k : neighbours per voxel for the covariance (normals, eigen-features).
-    smoothing : rounds of neighbourhood averaging of the eigen-features / |normal|.
+    smoothing : rounds of neighbourhood averaging of the eigen-features / ``|normal|``.
 
     Descriptors
     -----------

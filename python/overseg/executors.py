@@ -6,13 +6,13 @@ order, so callers stay deterministic.
 
 Schedulers (the ``scheduler`` argument):
 
-=====================  ===================================================================
-``"serial"``           in this process, one task after the other
-``None``/"processes"   a ``concurrent.futures`` pool of spawned processes on this machine
-``"dask"``             a ``distributed.LocalCluster`` of worker processes started here
-``"tcp://HOST:PORT"``  a running Dask scheduler (also ``tls://``, ``inproc://``, ``HOST:PORT``)
-``distributed.Client`` that client, used as is and left open
-=====================  ===================================================================
+======================  ======================================================================
+``"serial"``            in this process, one task after the other
+``None``/"processes"    a ``concurrent.futures`` pool of spawned processes on this machine
+``"dask"``              a ``distributed.LocalCluster`` of worker processes started here
+``"tcp://HOST:PORT"``   a running Dask scheduler (also ``tls://``, ``inproc://``, ``HOST:PORT``)
+``distributed.Client``  that client, used as is and left open
+======================  ======================================================================
 
 Defaults (:data:`DEFAULTS`): one worker per CPU core but never more workers than tasks, one
 thread per worker, ``retries`` reruns of a failed task, a connect timeout for remote

@@ -76,7 +76,7 @@ class DescriptorProvider(Protocol):
     name : str
         Registry name ("geometric", "hybrid", "encoder", ...).
     mode : str
-        "geometric" or "model" (:attr:`overseg.Segmentation.mode`).
+        "geometric" or "model" (``overseg.Segmentation.mode``).
     net : object or None
         The loaded encoder, None for geometric descriptors.
     uses_neighbourhoods : bool
@@ -195,7 +195,7 @@ def geometric_descriptors(
     Columns (each group times its ``config.weights`` entry; groups of weight 0 are left out):
     ``xyz / spatial_scale`` (compactness), linearity, planarity, scattering, verticality
     (``ops.geometric_features`` over the k-NN neighbourhood, averaged ``config.smoothing``
-    times over the neighbours), |normal|, log-compressed height above the local ground
+    times over the neighbours), ``|normal|``, log-compressed height above the local ground
     (:func:`overseg.spatial.height_above_ground`), and robust-standardised ``features``
     columns (the feature group has unit total variance whatever the number of columns).
 

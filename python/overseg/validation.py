@@ -358,13 +358,14 @@ def check_scheduler_address(value: Any, name: str = "scheduler", *, words: tuple
 
 
 def check_length(arr: np.ndarray, n: int, name: str, what: str = "points") -> None:
+    """Raise InputError unless ``arr`` holds one value per point (``n`` of them)."""
     if len(arr) != n:
         one = what[:-1] if what.endswith("s") else what
         raise InputError(f"{name}: expected one value per {one} ({n}), got {len(arr)}")
 
 
 def count_tolerance(asked: int) -> int:
-    """Largest accepted |returned - asked| superpoint count: 10 % of ``asked``, at least 1."""
+    """Largest accepted ``|returned - asked|`` superpoint count: 10 % of ``asked``, at least 1."""
     return max(1, int(0.1 * asked))
 
 

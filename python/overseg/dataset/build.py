@@ -570,7 +570,7 @@ def build_dataset(
         ``labels`` when it has them, e.g. synthetic scenes; identity otherwise), a
         name of :mod:`overseg.labelmaps`, a JSON string/file, a dict ``{raw: class}``, or None
         (labels as they are).
-    features : per-point features stored with each sample (see :mod:`.features`).
+    features : per-point features stored with each sample (see :mod:`overseg.dataset.features`).
     val_fraction : share of blocks that ``DistillationDataset(split="val")`` returns.
     shard_size : samples per npz shard.
     workers : > 1 runs scenes on a Dask LocalCluster with this many worker processes.

@@ -98,14 +98,22 @@ def propagate_labels(edges, region, labels, *, max_hops: int = 64) -> np.ndarray
 class RefineResult:
     """Output of :func:`refine_regions`.
 
-    region : (n,) int64 refined region ids 0..K-1; -1 for the points of fragments below
-        ``min_region`` that had no same-label region to join (``drop_small=True``).
-    lifted : (n,) int64 ids straight from the masks (-1 = no mask).
-    edges : (E, 2) int64 the 3D graph used.
-    n_split : regions after splitting, before merging.
-    n_small_points : points left in regions below ``min_region`` after merging (the points
-        marked -1 when ``drop_small``).
-    radius : graph radius used (m).
+    Attributes
+    ----------
+    region : (n,) int64
+        Refined region ids 0..K-1; -1 for the points of fragments below ``min_region`` that
+        had no same-label region to join (``drop_small=True``).
+    lifted : (n,) int64
+        Ids straight from the masks (-1 = no mask).
+    edges : (E, 2) int64
+        The 3D graph used.
+    n_split : int
+        Regions after splitting, before merging.
+    n_small_points : int
+        Points left in regions below ``min_region`` after merging (the points marked -1 when
+        ``drop_small``).
+    radius : float
+        Graph radius used (m).
     """
 
     region: np.ndarray

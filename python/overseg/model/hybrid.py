@@ -17,7 +17,7 @@ Every input but verticality (whose definition sums component-wise absolute eigen
 is invariant to rotations about z and to translations. The MLP
 (``n_inputs -> hidden -> hidden -> out_dim``, ReLU, L2-normalised output) is trained with
 the paper's distillation loss (Eq. 4-7) on teacher regions, voxel by voxel
-(:func:`overseg.train.train_hybrid`). At segmentation time its embedding, times
+(``overseg.train.train_hybrid``). At segmentation time its embedding, times
 ``embed_weight``, is appended to the geometric descriptor columns before
 ``cluster_superpoints``: with ``embed_weight = 0`` the result is geometric mode exactly.
 

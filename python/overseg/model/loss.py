@@ -166,6 +166,9 @@ def distillation_loss(
 class DistillationLoss(nn.Module):
     """``L = L_intra + lam * L_inter`` (Eq. 7) per block, averaged over the batch.
 
+    ``forward(z, region, block=None)`` returns the scalar loss; the last components are
+    kept in ``self.last_parts`` (detached) for logging.
+
     Parameters
     ----------
     margin : float
@@ -174,10 +177,8 @@ class DistillationLoss(nn.Module):
         Weight of the separation term (paper: 0.3).
     use_inter : bool
         False drops L_inter (the paper's ablation "w/o L_inter").
-    intra_reduction : "sum" (Eq. 5, default) or "mean" over the regions of a block.
-
-    ``forward(z, region, block=None)`` returns the scalar loss; the last components are
-    kept in ``self.last_parts`` (detached) for logging.
+    intra_reduction : {"sum", "mean"}
+        How L_intra combines the regions of a block: "sum" (Eq. 5, default) or "mean".
     """
 
     def __init__(

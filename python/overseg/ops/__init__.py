@@ -1,6 +1,6 @@
 """Validated wrappers of every native kernel.
 
-This package is the only one that imports :mod:`overseg._core`. Each function accepts numpy
+This package is the only one that imports ``overseg._core``. Each function accepts numpy
 arrays or torch tensors (moved to the CPU), checks shapes, dtypes, finiteness and index
 ranges, and raises :class:`overseg.errors.InputError` with a message that names the
 argument, what was expected and what was given. Results are numpy arrays or small

@@ -96,7 +96,7 @@ def cluster_superpoints(
     """Partition a graph into connected superpoints of homogeneous features.
 
     Greedy agglomeration of a piecewise-constant (Ward / Mumford-Shah-like) energy: every
-    node starts as its own region; the adjacent pair (a, b) with the smallest key
+    node starts as its own region; the adjacent pair (a, b) with the smallest key ::
 
         key = w_a w_b / (w_a + w_b) * ||mu_a - mu_b||^2
               * ((w_a + w_b) / w_ref)^size_exponent / s_ab^boundary_exponent

@@ -1,6 +1,7 @@
 """:func:`segment`: raw points to superpoints, a short composition of the stages.
 
-``voxelize -> neighbours -> describe -> cluster [-> nest] -> propagate`` (:mod:`.stages`),
+``voxelize -> neighbours -> describe -> cluster [-> nest] -> propagate``
+(:mod:`overseg.pipeline.stages`),
 with the descriptor provider of ``model`` (:func:`overseg.providers.resolve`), the voxel
 edge of :func:`choose_voxel_size` and the target count / spatial scale of
 :func:`~overseg.pipeline.stages.target_and_scale`. Without details, arrays no later stage

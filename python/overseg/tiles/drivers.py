@@ -269,7 +269,7 @@ def segment_files(
     folder; with a single input it may be the output file) holding every input point and
     attribute in the input's order plus a ``superpoint`` field. A re-run with the same
     settings reuses the finished tiles from ``OUTDIR/.overseg-state``; a file that is
-    missing or corrupt is reported in :attr:`FilesReport.errors` and the others still finish.
+    missing or corrupt is reported in ``FilesReport.errors`` and the others still finish.
 
     ``features``: per-point dimensions of the files used as features (e.g. ("intensity",)).
     ``n_superpoints``: total target over all files; a strictly decreasing list gives nested

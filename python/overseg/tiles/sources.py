@@ -60,7 +60,7 @@ class Batch:
 
 
 class MemorySource:
-    """Points held in memory, sorted by tile; :meth:`subset` cuts what one task needs."""
+    """Points held in memory, sorted by tile; ``subset()`` cuts what one task needs."""
 
     #: a task gets its subset as data (Dask: scattered), not a path to read
     in_memory = True
