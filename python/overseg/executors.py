@@ -29,8 +29,9 @@ print no tracebacks of their own.
 from __future__ import annotations
 
 import os
-import re
 import signal
+import threading
+import time
 import uuid
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -39,8 +40,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import InputError
+from .validation import SCHEDULER_WORDS, check_count, check_scheduler_address
 
-__all__ = ["ExecutorDefaults", "DEFAULTS", "TaskFailure", "Scatter", "run_tasks", "check_scheduler", "default_workers"]
+__all__ = [
+    "ExecutorDefaults",
+    "DEFAULTS",
+    "TaskFailure",
+    "Scatter",
+    "run_tasks",
+    "check_scheduler",
+    "check_scheduler_reachable",
+    "default_workers",
+]
 
 
 @dataclass(frozen=True)
@@ -63,8 +74,6 @@ class ExecutorDefaults:
 
 
 DEFAULTS = ExecutorDefaults()
-
-_ADDRESS = re.compile(r"^((tcp|tls|inproc|ucx|ws|wss)://)?[A-Za-z0-9_.\-\[\]:]+:\d+(/.*)?$|^inproc://\S+$")
 
 
 @dataclass
@@ -91,9 +100,7 @@ class Scatter:
 def default_workers(n_tasks: int, workers: int | None = None) -> int:
     """``workers`` if given, else one per CPU core; never more than the tasks (at least 1)."""
     if workers is not None:
-        if isinstance(workers, bool) or int(workers) != workers or workers < 1:
-            raise InputError(f"workers: expected a positive integer or None, got {workers!r}")
-        return int(workers)
+        return check_count(workers, "workers")
     return max(1, min(int(n_tasks), os.cpu_count() or 1))
 
 
@@ -103,15 +110,8 @@ def check_scheduler(scheduler: Any) -> str:
     if scheduler is None:
         return "processes"
     if isinstance(scheduler, str):
-        s = scheduler.strip()
-        if s in ("serial", "processes", "dask"):
-            return s
-        if _ADDRESS.match(s):
-            return "address"
-        raise InputError(
-            f"scheduler: expected 'serial', 'processes', 'dask' or a Dask scheduler address like "
-            f"'tcp://HOST:PORT', got {scheduler!r}"
-        )
+        s = check_scheduler_address(scheduler, "scheduler", words=SCHEDULER_WORDS)
+        return s if s in SCHEDULER_WORDS else "address"
     try:
         from distributed import Client
     except ImportError:
@@ -124,12 +124,41 @@ def check_scheduler(scheduler: Any) -> str:
     )
 
 
+def check_scheduler_reachable(scheduler: Any, timeout: float | None = None) -> None:
+    """For a Dask scheduler address (``tcp://HOST:PORT``, ``tls://...``, ``HOST:PORT``):
+    InputError at once when nothing answers on HOST:PORT, before any work is done (a
+    connect that fails is otherwise retried by ``distributed`` for ``connect_timeout``
+    seconds, after the caller's preparation ran). Other schedulers pass; ``inproc://`` and
+    the ``ucx``/``ws`` transports are not probed. ``timeout``: seconds for the TCP connect
+    (default ``DEFAULTS.connect_timeout``)."""
+    import socket
+
+    if check_scheduler(scheduler) != "address":
+        return
+    s = scheduler.strip()
+    scheme, _, rest = s.rpartition("://")
+    if scheme not in ("", "tcp", "tls"):
+        return
+    hostport = rest.split("/", 1)[0]
+    host, _, port = hostport.rpartition(":")
+    host = host.strip("[]")
+    wait = DEFAULTS.connect_timeout if timeout is None else float(timeout)
+    try:
+        socket.create_connection((host, int(port)), timeout=wait).close()
+    except (OSError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise InputError(
+            f"scheduler: no Dask scheduler answers at {scheduler!r} ({reason})"
+        ) from None
+
+
 def _import_distributed():
     try:
         import distributed
     except ImportError as exc:
         raise InputError(
-            f"scheduler: Dask is not installed ({exc}); install it with pip install \"overseg[dask]\" "
+            f"scheduler: Dask is not installed ({exc}); "
+            'install it with pip install "overseg[dask]" '
             "or use scheduler='processes'"
         ) from None
     return distributed
@@ -143,8 +172,29 @@ def _unwrap(args: Sequence[Any]) -> tuple:
     return tuple(a.value if isinstance(a, Scatter) else a for a in args)
 
 
-def _ignore_sigint() -> None:
+#: seconds between two checks of a pool worker that its driver is still alive
+PARENT_POLL = 0.5
+
+
+def _exit_when_orphaned(parent: int, poll: float) -> None:
+    """Watch the driver process: when it is gone (SIGKILL, OOM killer) this worker is
+    re-parented and ends itself at once, without cleanup (the task it runs is abandoned)."""
+    while True:
+        time.sleep(poll)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(parent: int, poll: float = PARENT_POLL) -> None:
+    """Pool worker set-up: ignore SIGINT (the driver handles Ctrl-C and ends the pool) and
+    exit when the driver dies. The multiprocessing resource tracker then exits as well: it
+    stops when the last process holding its pipe (the driver and the workers) is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if os.getppid() != parent:  # the driver died before this worker started
+        os._exit(1)
+    threading.Thread(
+        target=_exit_when_orphaned, args=(parent, poll), daemon=True, name="overseg-parent-watch"
+    ).start()
 
 
 def run_tasks(
@@ -178,9 +228,7 @@ def run_tasks(
     kind = check_scheduler(scheduler)
     if errors not in ("raise", "return"):
         raise InputError(f"errors: expected 'raise' or 'return', got {errors!r}")
-    retries = DEFAULTS.retries if retries is None else retries
-    if isinstance(retries, bool) or int(retries) != retries or retries < 0:
-        raise InputError(f"retries: expected an integer >= 0, got {retries!r}")
+    retries = check_count(DEFAULTS.retries if retries is None else retries, "retries", minimum=0)
     tasks = [tuple(t) for t in tasks]
     n_workers = default_workers(len(tasks), workers)
     results: list = [None] * len(tasks)
@@ -232,7 +280,12 @@ def _run_pool(fn, tasks, retries, n_workers, finish) -> None:
     while pending:
         # a worker process that dies breaks the whole pool: every unfinished task is charged
         # one attempt and resubmitted to a fresh pool
-        ex = ProcessPoolExecutor(max_workers=n_workers, mp_context=mp.get_context("spawn"), initializer=_ignore_sigint)
+        ex = ProcessPoolExecutor(
+            max_workers=n_workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(os.getpid(),),
+        )
         futures = {}
         try:
             for i in pending:
@@ -313,17 +366,24 @@ def _run_dask(fn, tasks, retries, n_workers, scheduler, kind, finish) -> None:
         try:
             client = distributed.Client(scheduler.strip(), timeout=f"{DEFAULTS.connect_timeout}s")
         except (OSError, TimeoutError) as exc:
-            raise InputError(f"scheduler: cannot connect to a Dask scheduler at {scheduler!r} ({exc})") from None
+            raise InputError(
+                f"scheduler: cannot connect to a Dask scheduler at {scheduler!r} ({exc})"
+            ) from None
     futures: dict = {}
     try:
         tag = uuid.uuid4().hex[:8]
         name = getattr(fn, "__name__", "task")
         for i, args in enumerate(tasks):
             # a list of one: scatter would split a dict or list into one future per item
-            sent = tuple(client.scatter([a.value], hash=False)[0] if isinstance(a, Scatter) else a for a in args)
+            sent = tuple(
+                client.scatter([a.value], hash=False)[0] if isinstance(a, Scatter) else a
+                for a in args
+            )
             # Dask reruns a task whose worker died (up to distributed.scheduler.allowed-failures)
             # and, with retries=, one that raised
-            fut = client.submit(_dask_call, fn, *sent, key=f"overseg-{name}-{tag}-{i}", pure=False, retries=retries)
+            fut = client.submit(
+                _dask_call, fn, *sent, key=f"overseg-{name}-{tag}-{i}", pure=False, retries=retries
+            )
             futures[fut] = i
         for fut in distributed.as_completed(list(futures)):
             i = futures[fut]

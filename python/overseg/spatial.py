@@ -22,6 +22,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from . import ops
 from .errors import InputError
 from .validation import as_points, check_positive
 
@@ -69,8 +70,6 @@ def height_above_ground(
     threads : kernel threads, 0 = all cores
     """
     from scipy.ndimage import minimum_filter
-
-    from . import ops
 
     pts = as_points(xyz, "xyz")
     cell = check_positive(cell, "cell")
@@ -132,7 +131,10 @@ class Tile:
         """Mask of the points of ``xy`` (same frame as the bounds) in the core (or core + halo)."""
         h = self.halo if with_halo else 0.0
         return (
-            (xy[:, 0] >= self.xmin - h) & (xy[:, 0] < self.xmax + h) & (xy[:, 1] >= self.ymin - h) & (xy[:, 1] < self.ymax + h)
+            (xy[:, 0] >= self.xmin - h)
+            & (xy[:, 0] < self.xmax + h)
+            & (xy[:, 1] >= self.ymin - h)
+            & (xy[:, 1] < self.ymax + h)
         )
 
 
@@ -166,7 +168,9 @@ def plan_tiles(
         iy += int(lo[1])
         ix += int(lo[0])
         spans[(iy, ix)] = (s, e)
-        tiles.append(Tile(ix, iy, ix * size, iy * size, (ix + 1) * size, (iy + 1) * size, float(halo), e - s))
+        tiles.append(
+            Tile(ix, iy, ix * size, iy * size, (ix + 1) * size, (iy + 1) * size, float(halo), e - s)
+        )
     return tiles, order, spans
 
 
