@@ -12,28 +12,28 @@ mirrors the package folders.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "python" / "overseg"
 TESTS = Path(__file__).resolve().parent
 
+ARCHITECTURE = PKG.parents[1] / "ARCHITECTURE.md"
+
+
+def _layers_from_architecture() -> list[tuple[str, ...]]:
+    """The layer table of ARCHITECTURE.md (``| N | `unit`, `unit` | ... |``), bottom-up: the
+    document states the layering and this test holds the code to it."""
+    rows = {}
+    for line in ARCHITECTURE.read_text(encoding="utf-8").splitlines():
+        m = re.match(r"^\|\s*(\d+)\s*\|([^|]*)\|", line)
+        if m:
+            rows[int(m.group(1))] = tuple(re.findall(r"`([A-Za-z_][A-Za-z0-9_]*)`", m.group(2)))
+    return [rows[i] for i in sorted(rows)]
+
+
 # bottom-up; a unit sees only the units of the layers below it
-LAYERS: list[tuple[str, ...]] = [
-    ("errors", "_core"),
-    ("validation",),
-    ("ops",),
-    ("config", "io", "executors", "labelmaps"),
-    ("spatial", "protocol", "synthetic", "attributes"),
-    ("voxel_graph", "hierarchy", "graph"),
-    ("providers",),
-    ("pipeline", "model"),
-    ("colorize", "baselines", "dataset"),
-    ("render", "view", "tiles"),
-    ("evaluate",),
-    ("train",),
-    ("cli",),
-    ("__main__", "__init__"),
-]
+LAYERS: list[tuple[str, ...]] = _layers_from_architecture()
 # the deprecated aliases of moved modules forward to their new home; they are leaves that
 # nothing inside the package may import
 ALIASES: tuple[str, ...] = ("_pipeline",)
@@ -135,6 +135,13 @@ def _edges() -> list[tuple[str, str, str, int]]:
             for t in targets:
                 edges.append((module, t, _unit(t), line))
     return edges
+
+
+def test_architecture_states_the_layers():
+    assert len(LAYERS) >= 10 and all(LAYERS), LAYERS
+    assert LAYERS[0] == ("errors", "_core") and "cli" in LAYERS[-2]
+    seen = [u for layer in LAYERS for u in layer]
+    assert len(seen) == len(set(seen)), "a unit named in two layers"
 
 
 def test_every_unit_has_a_layer():
