@@ -172,10 +172,11 @@ def test_ci_runs_the_readme_test_command():
         for ln in (REPO / ".ci" / "run").read_text().splitlines()
         if ln and not ln.startswith(("#", "set ", "cd ")) and "apt-get install" not in ln
     ]
-    assert len(lines) == 2, lines
-    venv, ci = lines
+    assert len(lines) == 3, lines
+    venv, ci, docs = lines
     assert "mktemp -d" in venv and "-m venv" in venv and "/bin/activate" in venv
     readme = (REPO / "README.md").read_text()
     assert ci.endswith("python -m pytest")
     assert f"```bash\n{ci}\n```" in readme
-    assert "learned" in ci and "dask" in ci and "test" in ci
+    assert "learned" in ci and "dask" in ci and "test" in ci and "docs" in ci
+    assert docs == "tools/build_docs.sh" and (REPO / docs).is_file()
