@@ -13,7 +13,6 @@ import numpy as np
 from .. import io
 from ..errors import InputError
 from ..graph import save_graphs
-from ..io.atomic import atomic_path
 from .lasfiles import Input
 from .outdir import no_space
 
@@ -66,9 +65,9 @@ def write_output(
 
 
 def write_graphs(path: Path, graphs: list) -> None:
-    """Write the superpoint graphs of a run to ``path`` atomically."""
-    with no_space(path), atomic_path(path) as tmp, open(tmp, "wb") as f:
-        save_graphs(f, graphs)
+    """Write the superpoint graphs of a run to ``path`` (atomically: :func:`save_graphs`)."""
+    with no_space(path):
+        save_graphs(path, graphs)  # atomic itself
 
 
 def remove_scratch(state: Path) -> None:
