@@ -116,8 +116,7 @@ def is_streamed(args) -> bool:
 
 
 def _expand(args) -> list[Path]:
-    # TODO(merge): overseg.tiles.expand_inputs (public, tiles helper) replaces this import
-    from ..tiles import _expand_inputs as expand_inputs
+    from ..tiles import expand_inputs
 
     return expand_inputs(args.input)
 

@@ -44,6 +44,3 @@ __all__ = [
     "DEFAULT_HALO",
     "STATE_DIR",
 ]
-
-#: the CLI's name until it imports :func:`expand_inputs`
-_expand_inputs = expand_inputs
