@@ -82,7 +82,7 @@ def test_register_provider_and_the_learned_fallback(monkeypatch):
     providers.register_provider(providers.LEARNED, unavailable)
     assert providers.LEARNED in providers.registered_providers()
     with pytest.warns(RuntimeWarning, match="no torch here.*falling back to geometric"):
-        assert isinstance(providers.resolve("default"), providers.GeometricProvider)
+        assert type(providers.resolve("default")) is providers.GeometricProvider
     with pytest.warns(RuntimeWarning, match="overseg.choose_voxel_size"):
         overseg.choose_voxel_size(scene(500), model="default")
     ck = Path(__file__)  # an existing path that is no checkpoint: an error, not a fallback

@@ -33,6 +33,7 @@ import numpy as np
 from . import ops
 from .errors import InputError
 from .validation import as_array, as_edges, as_float_matrix, check_threads, describe
+from .voxel_graph import GraphFields, VoxelGraph
 
 __all__ = [
     "RegionGraph",
@@ -138,7 +139,7 @@ class Level:
 
 
 @dataclass
-class Hierarchy:
+class Hierarchy(GraphFields):
     """Nested levels of one :func:`overseg.segment` run, finest first (``return_details=True``).
 
     ``levels[l + 1]`` is a union of ``levels[l]`` superpoints: ``levels[l].parent`` maps one
@@ -150,7 +151,7 @@ class Hierarchy:
     """
 
     levels: list
-    graph: Any
+    graph: VoxelGraph
     mode: str
     timings: dict
     cpu_timings: dict
@@ -164,30 +165,6 @@ class Hierarchy:
     @property
     def n_superpoints(self) -> list:
         return [lv.n_superpoints for lv in self.levels]
-
-    @property
-    def voxel_inverse(self) -> np.ndarray:
-        return self.graph.inverse
-
-    @property
-    def voxel_centroids(self) -> np.ndarray:
-        return self.graph.centroids
-
-    @property
-    def voxel_counts(self) -> np.ndarray:
-        return self.graph.counts
-
-    @property
-    def edges(self) -> np.ndarray:
-        return self.graph.edges
-
-    @property
-    def voxel_size(self) -> float:
-        return self.graph.voxel_size
-
-    @property
-    def origin(self) -> np.ndarray:
-        return self.graph.origin
 
     def __len__(self) -> int:
         return int(len(self.voxel_inverse))

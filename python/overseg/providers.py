@@ -284,7 +284,22 @@ class GeometricProvider:
         progress: bool = False,
         done: Done = _no_stage,
     ) -> np.ndarray:
-        desc = geometric_descriptors(
+        desc = self.columns(graph, spatial_scale, config, threads)
+        done("descriptors")
+        return desc
+
+    def columns(
+        self,
+        graph: VoxelGraph,
+        spatial_scale: float,
+        config: SegmentConfig,
+        threads: int = 0,
+        extra_cols: int = 0,
+        parts: Optional[dict] = None,
+    ) -> np.ndarray:
+        """:func:`geometric_descriptors` of ``graph`` (``extra_cols`` / ``parts`` as there:
+        what a provider that adds columns on the right reuses)."""
+        return geometric_descriptors(
             graph.local,
             graph.neighbors,
             graph.features,
@@ -292,9 +307,9 @@ class GeometricProvider:
             origin=graph.origin,
             config=config,
             threads=threads,
+            extra_cols=extra_cols,
+            parts=parts,
         )
-        done("descriptors")
-        return desc
 
     def __repr__(self) -> str:
         return "GeometricProvider()"

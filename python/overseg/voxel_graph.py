@@ -21,7 +21,7 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["DescriptorLayout", "VoxelGraph"]
+__all__ = ["DescriptorLayout", "VoxelGraph", "GraphFields"]
 
 
 @dataclass(frozen=True)
@@ -137,3 +137,37 @@ class VoxelGraph:
     @property
     def feature_weight(self) -> float:
         return 0.0 if self.layout is None else self.layout.feature_weight
+
+
+class GraphFields:
+    """The voxel graph fields of a result holding its :class:`VoxelGraph` as ``graph``
+    (:class:`overseg.Segmentation`, :class:`overseg.Hierarchy`), read from the graph."""
+
+    @property
+    def voxel_inverse(self) -> np.ndarray:
+        """(N,) int64 voxel id of every input point."""
+        return self.graph.inverse
+
+    @property
+    def voxel_centroids(self) -> np.ndarray:
+        """(M, 3) float64 mean coordinate of each voxel (input frame)."""
+        return self.graph.centroids
+
+    @property
+    def voxel_counts(self) -> np.ndarray:
+        """(M,) int64 points per voxel."""
+        return self.graph.counts
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(E, 2) int64 voxel adjacency graph the clustering ran on."""
+        return self.graph.edges
+
+    @property
+    def voxel_size(self) -> float:
+        return self.graph.voxel_size
+
+    @property
+    def origin(self) -> np.ndarray:
+        """(3,) float64 origin the coordinates were recentred on before float32 work."""
+        return self.graph.origin

@@ -36,20 +36,16 @@ def _no_stage(name: str) -> None:
     return None
 
 
-class HybridProvider:
-    """Geometric descriptors + the hybrid encoder's embedding (see the module docstring)."""
+class HybridProvider(providers.GeometricProvider):
+    """Geometric descriptors + the hybrid encoder's embedding (see the module docstring):
+    geometric mode's grid, neighbourhoods and columns, with the embedding on the right."""
 
     name = "hybrid"
     mode = "model"
-    uses_neighbourhoods = True
-    needs_centroids = False
     stage_names = ("descriptors", "embed")
 
     def __init__(self, net: Any):
         self.net = net
-
-    def voxel_size(self, config: SegmentConfig) -> Optional[float]:
-        return None  # geometric mode's grid
 
     def layout(self, config: SegmentConfig, n_features: int) -> DescriptorLayout:
         return providers.geometric_layout(config, n_features, extra=int(self.net.out_dim))
@@ -67,17 +63,7 @@ class HybridProvider:
         net = self.net
         parts: dict = {}
         d = int(net.out_dim)
-        desc = providers.geometric_descriptors(
-            graph.local,
-            graph.neighbors,
-            graph.features,
-            spatial_scale=spatial_scale,
-            origin=graph.origin,
-            config=config,
-            threads=threads,
-            extra_cols=d,
-            parts=parts,
-        )
+        desc = self.columns(graph, spatial_scale, config, threads, extra_cols=d, parts=parts)
         x = hybrid_inputs(
             graph.local,
             graph.neighbors,

@@ -26,7 +26,7 @@ from ..validation import (
     result_count_note,
     warn_result_count,
 )
-from ..voxel_graph import VoxelGraph
+from ..voxel_graph import GraphFields, VoxelGraph
 from . import stages as st
 from .inputs import as_features, is_level_list, split_points
 from .timing import StageTimer
@@ -41,7 +41,7 @@ DEFAULT_MODEL: Optional[str] = None
 
 
 @dataclass
-class Segmentation:
+class Segmentation(GraphFields):
     """Detailed result of :func:`segment` (``return_details=True``).
 
     Attributes
@@ -85,35 +85,6 @@ class Segmentation:
 
     def __len__(self) -> int:
         return int(len(self.labels))
-
-    @property
-    def voxel_inverse(self) -> np.ndarray:
-        """(N,) int64 voxel id of every input point."""
-        return self.graph.inverse
-
-    @property
-    def voxel_centroids(self) -> np.ndarray:
-        """(M, 3) float64 mean coordinate of each voxel (input frame)."""
-        return self.graph.centroids
-
-    @property
-    def voxel_counts(self) -> np.ndarray:
-        """(M,) int64 points per voxel."""
-        return self.graph.counts
-
-    @property
-    def edges(self) -> np.ndarray:
-        """(E, 2) int64 voxel adjacency graph the clustering ran on."""
-        return self.graph.edges
-
-    @property
-    def voxel_size(self) -> float:
-        return self.graph.voxel_size
-
-    @property
-    def origin(self) -> np.ndarray:
-        """(3,) float64 origin the coordinates were recentred on before float32 work."""
-        return self.graph.origin
 
 
 def resolve_model(model: Any, *, caller: str = "overseg.segment", stacklevel: int = 3) -> Any:
