@@ -1,7 +1,10 @@
-"""Command line defects of issue 23 (items 10, 15, 18, 21), each run in process through
+"""Command line defects of issue 23 (items 10, 15, 18, 21, 22), each run in process through
 ``overseg.cli.main``."""
 
 from __future__ import annotations
+
+import socket
+import time
 
 import numpy as np
 import pytest
@@ -142,3 +145,40 @@ def test_one_input_with_a_point_cloud_output_is_still_a_file(tmp_path, capsys):
                    "--tile-size", "50", "--scheduler", "serial", "--n-superpoints", "20"])
     assert rc == 0, capsys.readouterr().err
     assert out.is_file()
+
+
+# ------------------------------------------ 22: an unreachable Dask scheduler, before any work
+
+
+def _closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("form", ["tcp://127.0.0.1:{port}", "127.0.0.1:{port}"])
+def test_unreachable_scheduler_fails_in_one_line_before_any_work(tmp_path, capsys, form):
+    pytest.importorskip("laspy")
+    _scene(tmp_path / "t1.laz", 1500, seed=1)
+    _scene(tmp_path / "t2.laz", 1500, seed=2)
+    out = tmp_path / "out"
+    address = form.format(port=_closed_port())
+    t0 = time.perf_counter()
+    rc = cli.main(["segment", str(tmp_path / "t*.laz"), "-o", str(out), "--model", "none", "-q",
+                   "--tile-size", "20", "--scheduler", address])
+    took = time.perf_counter() - t0
+    assert rc == cli.EXIT_USAGE
+    line = _one_error_line(capsys)
+    assert "--scheduler: no Dask scheduler answers" in line and address in line, line
+    assert took < 10, took
+    assert not out.exists()  # no spill, no state folder
+
+
+def test_unreachable_scheduler_of_build_dataset_fails_before_any_work(tmp_path, capsys):
+    out = tmp_path / "ds"
+    address = f"tcp://127.0.0.1:{_closed_port()}"
+    rc = cli.main(["build-dataset", "synthetic:urban:2000", "-o", str(out), "--scheduler",
+                   address, "-q"])
+    assert rc == cli.EXIT_USAGE
+    assert "no Dask scheduler answers" in _one_error_line(capsys)
+    assert not out.exists()

@@ -17,6 +17,7 @@ from typing import Any
 
 from .. import io
 from ..errors import InputError
+from ..executors import check_scheduler_reachable
 from ..io.atomic import atomic_write, partial_path
 from ..render import save_png as write_png
 from ..validation import SCHEDULER_WORDS, check_scheduler_address, usable_cores
@@ -35,6 +36,7 @@ __all__ = [
     "check_outputs",
     "check_model_arg",
     "check_scheduler",
+    "check_scheduler_answers",
     "cap_threads",
     "write_whole",
     "save_png",
@@ -299,6 +301,18 @@ def check_scheduler(value: str | None, option: str = "--scheduler") -> str | Non
         return check_scheduler_address(value, option, words=SCHEDULER_WORDS)
     except InputError as exc:
         raise CliError(str(exc)) from None
+
+
+def check_scheduler_answers(value: str | None, option: str = "--scheduler") -> None:
+    """A ``--scheduler`` address must answer before any work starts
+    (:func:`overseg.executors.check_scheduler_reachable`: a TCP connect, refused at once
+    where nothing listens); scheduler words pass."""
+    if value is None:
+        return
+    try:
+        check_scheduler_reachable(value)
+    except InputError as exc:
+        raise CliError(f"{option}: {str(exc).removeprefix('scheduler: ')}") from None
 
 
 def cap_threads(args, option: str = "--threads") -> None:

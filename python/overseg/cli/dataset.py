@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import InputError
 from .argtypes import nonneg_float, nonneg_int, positive_float, positive_int
-from .checks import check_scheduler, save_png
+from .checks import check_scheduler, check_scheduler_answers, save_png
 from .command import Command, Input, Output
 
 __all__ = ["BUILD_DATASET", "SHOW_SAMPLE", "label_map_arg"]
@@ -189,6 +189,7 @@ def _check_build(args) -> None:
     if args.teacher == "sam":
         _sam_options(args)
     check_scheduler(args.scheduler)
+    check_scheduler_answers(args.scheduler)
 
 
 def _scene_inputs(args) -> list[Input]:

@@ -20,7 +20,7 @@ from ..pipeline import choose_voxel_size, segment
 from ..render import render_bev
 from ..validation import count_tolerance
 from .argtypes import nonneg_int, positive_float, positive_int
-from .checks import check_model_arg, check_scheduler, save_png
+from .checks import check_model_arg, check_scheduler, check_scheduler_answers, save_png
 from .command import Command, Input, Output
 from .common import (
     CliError,
@@ -150,6 +150,7 @@ def _check(args) -> None:
             )
     check_scheduler(args.scheduler)
     check_model_arg(args.model)
+    check_scheduler_answers(args.scheduler)  # last: it may wait for a connect
 
 
 def _inputs(args) -> list[Input]:
