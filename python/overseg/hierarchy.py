@@ -32,7 +32,7 @@ import numpy as np
 
 from . import ops
 from .errors import InputError
-from .validation import as_array, as_edges, as_float_matrix, check_threads, describe
+from .validation import as_array, as_edges, as_float_matrix, check_count, check_threads, describe
 from .voxel_graph import GraphFields, VoxelGraph
 
 __all__ = [
@@ -397,11 +397,7 @@ def check_counts(counts: Any, name: str = "n_superpoints") -> list[int]:
         and not isinstance(counts, np.ndarray)
     ):
         raise InputError(f"{name}: expected a sequence of positive integers, got {counts!r}")
-    out = []
-    for c in counts:
-        if isinstance(c, bool) or not isinstance(c, numbers.Integral) or c < 1:
-            raise InputError(f"{name}: expected positive integers, got {list(counts)!r}")
-        out.append(int(c))
+    out = [check_count(c, f"{name}[{i}]") for i, c in enumerate(counts)]
     if not out:
         raise InputError(f"{name}: expected at least one count, got an empty list")
     if any(b >= a for a, b in zip(out, out[1:])):

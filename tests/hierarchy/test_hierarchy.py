@@ -188,9 +188,9 @@ def test_validation():
         check_counts([100, 400])
     with pytest.raises(InputError, match="strictly decreasing"):
         check_counts([100, 100])
-    with pytest.raises(InputError, match="positive integers"):
+    with pytest.raises(InputError, match="positive integer"):
         check_counts([100, 0])
-    with pytest.raises(InputError, match="positive integers"):
+    with pytest.raises(InputError, match="positive integer"):
         check_counts([100, 2.5])
     with pytest.raises(InputError, match="empty"):
         check_counts([])
@@ -328,7 +328,7 @@ def test_segment_level_validation(scene):
         overseg.segment(xyz, [100, 400], model=None)
     with pytest.raises(InputError, match="strictly decreasing"):
         overseg.segment(xyz, [100, 100], model=None)
-    with pytest.raises(InputError, match="positive integers"):
+    with pytest.raises(InputError, match="positive integer"):
         overseg.segment(xyz, [100, -1], model=None)
     with pytest.raises(InputError, match="empty"):
         overseg.segment(xyz, [], model=None)

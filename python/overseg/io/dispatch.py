@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..validation import check_count
 from .atomic import commit, discard, failure_reason, partial_path
 from .cloud import (
     PathLike,
@@ -236,12 +237,7 @@ def iter_chunks(
     LAS/LAZ files are streamed (laspy chunk iterator: memory bounded by the chunk);
     other formats are read once and sliced.
     """
-    if (
-        isinstance(chunk_size, bool)
-        or not isinstance(chunk_size, (int, np.integer))
-        or chunk_size <= 0
-    ):
-        raise InputError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
+    check_count(chunk_size, "chunk_size")
     p = as_path(path)
     if not p.exists():
         raise InputError(f"{p}: no such file")

@@ -53,6 +53,7 @@ import numpy as np
 from ..errors import InputError
 from ..io import PointCloud
 from ..labelmaps import SYNTHETIC_CLASSES
+from ..validation import check_nonnegative, check_positive
 from . import indoor, street, urban
 from .common import Output
 from .materials import MATERIAL_NAMES
@@ -195,12 +196,9 @@ def generate_scene(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise InputError(f"seed: expected an integer, got {seed!r}")
     ext = _extent_xy(extent)
-    if density is not None and not (
-        isinstance(density, (int, float)) and np.isfinite(density) and density > 0
-    ):
-        raise InputError(f"density: expected a positive number, got {density!r}")
-    if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise >= 0):
-        raise InputError(f"noise: expected a number >= 0 (metres), got {noise!r}")
+    if density is not None:
+        density = check_positive(density, "density")
+    noise = check_nonnegative(noise, "noise")
     if utm_offset is True:
         offset = np.array(UTM_OFFSET)
     elif utm_offset is False or utm_offset is None:
