@@ -21,7 +21,9 @@ class MissingDependencyError(OversegError, ImportError):
     """
 
 
-def missing_dependency(feature: str, package: str, extra: str, exc: BaseException) -> MissingDependencyError:
+def missing_dependency(
+    feature: str, package: str, extra: str, exc: BaseException
+) -> MissingDependencyError:
     """The error to raise when ``feature`` needs ``package`` (from the extra ``extra``)."""
     return MissingDependencyError(
         f'{feature} needs {package}, which is not installed: pip install "overseg[{extra}]" ({exc})'

@@ -40,8 +40,10 @@ _DATA_MARK = "__OVERSEG_DATA__"
 def _b64(a: np.ndarray) -> dict[str, str]:
     a = np.ascontiguousarray(a)
     dt = a.dtype.newbyteorder("<")
-    return {"dtype": a.dtype.name, "b64": base64.b64encode(a.astype(dt, copy=False).tobytes()).decode("ascii")}
-
+    return {
+        "dtype": a.dtype.name,
+        "b64": base64.b64encode(a.astype(dt, copy=False).tobytes()).decode("ascii"),
+    }
 
 
 def embed_json(data: Any) -> str:
@@ -63,7 +65,9 @@ def _sample(n: int, budget: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, size=budget, replace=False))
 
 
-def _majority(inv: np.ndarray, n_sp: int, lab: np.ndarray | None, n_lab: int) -> tuple[np.ndarray, np.ndarray]:
+def _majority(
+    inv: np.ndarray, n_sp: int, lab: np.ndarray | None, n_lab: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Majority label index (-1: no labeled point) and its share in permille per superpoint
     (ties -> smallest label)."""
     maj = np.full(n_sp, -1, np.int32)
@@ -151,7 +155,9 @@ def write_view(
         if label_names is not None:
             names = [str(s) for s in label_names]
             if lab.size and lab.max() >= len(names):
-                raise InputError(f"labels: value {int(lab.max())} has no name (label_names has {len(names)})")
+                raise InputError(
+                    f"labels: value {int(lab.max())} has no name (label_names has {len(names)})"
+                )
             lab_compact = lab
         else:
             vals = np.unique(lab[lab >= 0])
@@ -192,7 +198,9 @@ def write_view(
         "xyz": _b64(q.reshape(-1)),
         "levels": out_levels,
         "palette": PALETTE.astype(int).tolist(),
-        "point_size": float(point_size) if point_size is not None else (3.0 if len(idx) < 200_000 else 2.0),
+        "point_size": (
+            float(point_size) if point_size is not None else (3.0 if len(idx) < 200_000 else 2.0)
+        ),
     }
     if lab_compact is not None:
         li = (lab_compact[idx] + 1).astype(_smallest_uint(len(names) + 1))
@@ -219,8 +227,12 @@ def _is_id_field(values: Any) -> bool:
     if np.issubdtype(a.dtype, np.integer):
         return True
     # text formats read every column back as float64
-    return bool(np.issubdtype(a.dtype, np.floating) and np.all(np.isfinite(a)) and np.all(a == np.round(a))
-                and (a.size == 0 or a.min() >= 0))
+    return bool(
+        np.issubdtype(a.dtype, np.floating)
+        and np.all(np.isfinite(a))
+        and np.all(a == np.round(a))
+        and (a.size == 0 or a.min() >= 0)
+    )
 
 
 def superpoint_fields(attributes: Mapping[str, Any], field: str = "superpoint") -> list[str]:
@@ -233,9 +245,18 @@ def superpoint_fields(attributes: Mapping[str, Any], field: str = "superpoint") 
     return out
 
 
-def view_cloud(cloud: Any, path: str | os.PathLike, *, field: str = "superpoint", labels: Any = None,
-               label_names: Sequence[str] | None = None, label_field: str | None = None,
-               budget: int = DEFAULT_BUDGET, title: str | None = None, threads: int = 0) -> Path:
+def view_cloud(
+    cloud: Any,
+    path: str | os.PathLike,
+    *,
+    field: str = "superpoint",
+    labels: Any = None,
+    label_names: Sequence[str] | None = None,
+    label_field: str | None = None,
+    budget: int = DEFAULT_BUDGET,
+    title: str | None = None,
+    threads: int = 0,
+) -> Path:
     """:func:`write_view` of a :class:`~overseg.io.PointCloud`: its ``field`` and
     ``field_*`` levels, ``labels`` (default: none), and its RGB (the pre-colourisation
     ``orig_*`` colours when present)."""
@@ -248,12 +269,23 @@ def view_cloud(cloud: Any, path: str | os.PathLike, *, field: str = "superpoint"
     names = superpoint_fields(attrs, field)
     if not names:
         raise InputError(
-            f"field: the cloud has no superpoint field {field!r} (fields: {', '.join(sorted(attrs)) or 'none'})"
+            f"field: the cloud has no superpoint field {field!r} "
+            f"(fields: {', '.join(sorted(attrs)) or 'none'})"
         )
     rgb = None
     for cols in (ORIGINAL_COLOR_FIELDS, ("red", "green", "blue")):
         if all(c in attrs for c in cols):
             rgb = np.stack([np.asarray(attrs[c]) for c in cols], axis=1)
             break
-    return write_view(path, cloud.xyz, {k: attrs[k] for k in names}, labels=labels, label_names=label_names,
-                      label_field=label_field, rgb=rgb, budget=budget, title=title, threads=threads)
+    return write_view(
+        path,
+        cloud.xyz,
+        {k: attrs[k] for k in names},
+        labels=labels,
+        label_names=label_names,
+        label_field=label_field,
+        rgb=rgb,
+        budget=budget,
+        title=title,
+        threads=threads,
+    )

@@ -25,7 +25,14 @@ from .. import ops
 from ..errors import InputError
 from ..validation import as_points, check_positive
 
-__all__ = ["BlockImage", "point_density", "choose_pixel_size", "auto_fill_radius", "fill_gaps", "render_block"]
+__all__ = [
+    "BlockImage",
+    "point_density",
+    "choose_pixel_size",
+    "auto_fill_radius",
+    "fill_gaps",
+    "render_block",
+]
 
 
 @dataclass(frozen=True)
@@ -71,7 +78,9 @@ def point_density(xy) -> float:
     return len(arr) / float(max(len(np.unique(key)), 1))
 
 
-def auto_fill_radius(density: float, pixel_size: float, *, points: float = 2.0, max_radius: int = 4) -> int:
+def auto_fill_radius(
+    density: float, pixel_size: float, *, points: float = 2.0, max_radius: int = 4
+) -> int:
     """Smallest radius (pixels, 1..max_radius) whose disc holds about ``points`` points."""
     if density <= 0:
         return 1
@@ -79,7 +88,9 @@ def auto_fill_radius(density: float, pixel_size: float, *, points: float = 2.0, 
     return int(np.clip(np.ceil(r), 1, max_radius))
 
 
-def fill_gaps(image: np.ndarray, occupied: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def fill_gaps(
+    image: np.ndarray, occupied: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Copy the nearest occupied pixel into empty pixels at most ``radius`` pixels away.
 
     Returns the filled (H, W, C) image and the mask of pixels that now hold a value.
@@ -157,17 +168,27 @@ def render_block(
     occupied = raster.channel("count") > 0
     if isinstance(fill_radius, str):
         if fill_radius != "auto":
-            raise InputError(f"fill_radius: expected a number of pixels or 'auto', got {fill_radius!r}")
+            raise InputError(
+                f"fill_radius: expected a number of pixels or 'auto', got {fill_radius!r}"
+            )
         fill_radius = auto_fill_radius(point_density(pts), float(pixel_size)) if len(pts) else 0
     if fill_radius > 0:
         img, _ = fill_gaps(raster.image, occupied, float(fill_radius))
         raster = dataclasses.replace(raster, image=np.ascontiguousarray(img, dtype=np.float32))
     image = np.asarray(
-        ops.bev_to_uint8(raster, mode=mode, fill_holes=max_hole_area > 0, max_hole_area=int(max_hole_area), threads=threads),
+        ops.bev_to_uint8(
+            raster,
+            mode=mode,
+            fill_holes=max_hole_area > 0,
+            max_hole_area=int(max_hole_area),
+            threads=threads,
+        ),
         dtype=np.uint8,
     )
     if image.shape != raster.shape + (3,):
-        raise RuntimeError(f"bev_to_uint8 returned shape {image.shape}, expected {raster.shape + (3,)}")
+        raise RuntimeError(
+            f"bev_to_uint8 returned shape {image.shape}, expected {raster.shape + (3,)}"
+        )
     filled = occupied | image.any(axis=2)
     return BlockImage(
         image=image,

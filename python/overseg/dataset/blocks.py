@@ -2,7 +2,8 @@
 
 Blocks are squares of side ``block_size`` laid on a regular grid of step
 ``block_size - overlap`` aligned on multiples of the step (:func:`overseg.spatial.grid_blocks`,
-the alignment of every tiling in overseg), so the same scene always gives the same blocks. With ``overlap > 0`` a point belongs to every block that covers it.
+the alignment of every tiling in overseg), so the same scene always gives the same blocks. With
+``overlap > 0`` a point belongs to every block that covers it.
 A block covers ``[x0, x0 + size) x [y0, y0 + size)``. Blocks with fewer than ``min_points``
 points are dropped.
 """

@@ -91,7 +91,12 @@ def scene_specs(scenes: Any) -> list[SceneSpec]:
     """
     if isinstance(scenes, (str, os.PathLike)) or _is_cloud(scenes):
         scenes = [scenes]
-    if isinstance(scenes, tuple) and len(scenes) == 2 and isinstance(scenes[0], str) and _is_cloud(scenes[1]):
+    if (
+        isinstance(scenes, tuple)
+        and len(scenes) == 2
+        and isinstance(scenes[0], str)
+        and _is_cloud(scenes[1])
+    ):
         scenes = [scenes]
     specs: list[SceneSpec] = []
     seen: set[str] = set()
@@ -112,7 +117,8 @@ def scene_specs(scenes: Any) -> list[SceneSpec]:
             spec = SceneSpec(key=key, source=str(name), cloud=cloud)
         else:
             raise InputError(
-                f"scenes[{i}]: expected a file path, a PointCloud or a (name, PointCloud) pair, got {type(s).__name__}"
+                f"scenes[{i}]: expected a file path, a PointCloud or a (name, PointCloud) pair, "
+                f"got {type(s).__name__}"
             )
         if spec.key in seen:
             log.warning("scene %s given twice; processed once", spec.source)
@@ -129,15 +135,26 @@ def _label_map_spec(label_map: Any) -> Any:
     if label_map is None or isinstance(label_map, str):
         return label_map
     if isinstance(label_map, Mapping):
-        return {str(k): (v if not isinstance(v, (list, tuple)) else list(v)) for k, v in label_map.items()}
+        return {
+            str(k): (v if not isinstance(v, (list, tuple)) else list(v))
+            for k, v in label_map.items()
+        }
     name = getattr(label_map, "name", None)
     mapping = getattr(label_map, "mapping", None)
     if name is not None and mapping is not None:
-        return {"name": name, "mapping": {str(k): int(v) for k, v in mapping.items()}, "names": list(label_map.class_names)}
-    raise InputError(f"label_map: expected a name, a dict, a LabelMap or None, got {type(label_map).__name__}")
+        return {
+            "name": name,
+            "mapping": {str(k): int(v) for k, v in mapping.items()},
+            "names": list(label_map.class_names),
+        }
+    raise InputError(
+        f"label_map: expected a name, a dict, a LabelMap or None, got {type(label_map).__name__}"
+    )
 
 
-def _apply_label_map(raw: np.ndarray, label_map: Any, *, from_las_classification: bool) -> np.ndarray:
+def _apply_label_map(
+    raw: np.ndarray, label_map: Any, *, from_las_classification: bool
+) -> np.ndarray:
     from .. import labelmaps
 
     if isinstance(label_map, str) and label_map == "auto":
@@ -153,7 +170,9 @@ def _apply_label_map(raw: np.ndarray, label_map: Any, *, from_las_classification
         try:
             mapping = {int(k): int(v) for k, v in label_map.items()}
         except (TypeError, ValueError):
-            raise InputError("label_map: a plain dict must map integer raw codes to integer class ids") from None
+            raise InputError(
+                "label_map: a plain dict must map integer raw codes to integer class ids"
+            ) from None
         label_map = {"mapping": {str(k): v for k, v in mapping.items()}}
     return np.asarray(labelmaps.resolve(label_map).apply(raw), dtype=np.int64)
 
@@ -183,12 +202,14 @@ def load_scene_labels(cloud: Any, labels: str | None, label_map: Any, source: st
     if raw is None:
         have = sorted(attrs)
         raise InputError(
-            f"scene {source!r}: no labels (no attribute {labels!r} and no cloud.labels; attributes: {have}); "
+            f"scene {source!r}: no labels (no attribute {labels!r} and no cloud.labels; "
+            f"attributes: {have}); "
             "dataset construction needs ground-truth labels to refine the teacher's regions"
         )
     if raw.ndim != 1 or len(raw) != n:
         raise InputError(
-            f"scene {source!r}: labels: expected one label per point ({n}), got shape {tuple(raw.shape)}"
+            f"scene {source!r}: labels: expected one label per point ({n}), "
+            f"got shape {tuple(raw.shape)}"
         )
     return _apply_label_map(raw, label_map, from_las_classification=from_las)
 
@@ -206,7 +227,8 @@ def _check_las_header(path: str, labels: str | None) -> None:
         raise InputError(f"scene {path!r}: cannot read the LAS header ({exc})") from None
     if labels not in dims:
         raise InputError(
-            f"scene {path!r}: no labels: field {labels!r} not in the file (fields: {sorted(dims)}); "
+            f"scene {path!r}: no labels: field {labels!r} not in the file "
+            f"(fields: {sorted(dims)}); "
             "dataset construction needs ground-truth labels"
         )
 
@@ -251,7 +273,9 @@ def _load(spec: SceneSpec, settings: Mapping[str, Any]):
     return io.read(spec.path)
 
 
-def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], teacher: MaskGenerator):
+def _block_samples(
+    spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], teacher: MaskGenerator
+):
     """Yield (sample arrays, sample metadata) for every kept block of a scene."""
     threads = int(settings.get("threads", 0))
     xyz = np.ascontiguousarray(np.asarray(cloud.xyz, dtype=np.float64))
@@ -259,11 +283,14 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
     attrs = getattr(cloud, "attributes", {}) or {}
     feats = point_features(xyz, attrs, settings["features"], ground_cell=settings["ground_cell"])
     # BEV attributes: intensity and colour when the scene has them
-    bev_names = (("intensity",) if "intensity" in attrs else ()) + (("r", "g", "b") if _has_colour(attrs) else ())
+    bev_names = (("intensity",) if "intensity" in attrs else ()) + (
+        ("r", "g", "b") if _has_colour(attrs) else ()
+    )
     bev_cols = point_features(xyz, attrs, bev_names) if bev_names else None
     bev_attr_names = tuple({"r": "red", "g": "green", "b": "blue"}.get(n, n) for n in bev_names)
     blocks = make_blocks(
-        xyz, settings["block_size"], settings["overlap"], settings["min_points"], settings.get("min_coverage", 0.0)
+        xyz, settings["block_size"], settings["overlap"], settings["min_points"],
+        settings.get("min_coverage", 0.0),
     )
     for b in blocks:
         ids = b.point_ids
@@ -273,7 +300,9 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
         size = settings["block_size"]
         bounds = (0.0, 0.0, float(size), float(size))
         ps = settings["pixel_size"] or choose_pixel_size(
-            local[:, :2], pixel_range=tuple(settings["pixel_range"]), points_per_pixel=settings["points_per_pixel"]
+            local[:, :2],
+            pixel_range=tuple(settings["pixel_range"]),
+            points_per_pixel=settings["points_per_pixel"],
         )
         img = render_block(
             local,
@@ -288,7 +317,9 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
         )
         masks = np.asarray(teacher.generate(img.image), dtype=np.int32)
         if masks.shape != img.shape:
-            raise RuntimeError(f"teacher returned a label image of shape {masks.shape}, expected {img.shape}")
+            raise RuntimeError(
+                f"teacher returned a label image of shape {masks.shape}, expected {img.shape}"
+            )
         lifted = lift(masks, img.pixel_index, threads=threads)
         ref = refine_regions(
             local,
@@ -336,14 +367,18 @@ def _block_samples(spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], tea
 
 
 def _has_colour(attrs: Mapping[str, Any]) -> bool:
-    return all(k in attrs for k in ("red", "green", "blue")) or all(k in attrs for k in ("r", "g", "b"))
+    return all(k in attrs for k in ("red", "green", "blue")) or all(
+        k in attrs for k in ("r", "g", "b")
+    )
 
 
 def _marker(out: Path, key: str, failed: bool = False) -> Path:
     return out / "scenes" / (f"{key}.failed.json" if failed else f"{key}.json")
 
 
-def process_scene(spec: SceneSpec, out_dir: str, settings: Mapping[str, Any], teacher: MaskGenerator) -> dict:
+def process_scene(
+    spec: SceneSpec, out_dir: str, settings: Mapping[str, Any], teacher: MaskGenerator
+) -> dict:
     """Run the whole pipeline on one scene and write its shards and done marker.
 
     Never raises for a problem of the scene itself: the error is written to
@@ -369,7 +404,8 @@ def process_scene(spec: SceneSpec, out_dir: str, settings: Mapping[str, Any], te
         pending.clear()
 
     try:
-        for stale in (out / "shards").glob(f"{spec.key}-[0-9][0-9][0-9][0-9].npz"):  # from an earlier, unfinished run
+        # from an earlier, unfinished run
+        for stale in (out / "shards").glob(f"{spec.key}-[0-9][0-9][0-9][0-9].npz"):
             stale.unlink()
         teacher = _worker_teacher(teacher)
         cloud = _load(spec, settings)
@@ -435,7 +471,13 @@ def _finished(out: Path, spec: SceneSpec, shash: str) -> dict | None:
     return rec
 
 
-def _assemble(out: Path, settings: dict, teacher_cfg: dict, specs: Sequence[SceneSpec], records: Mapping[str, dict]) -> Manifest:
+def _assemble(
+    out: Path,
+    settings: dict,
+    teacher_cfg: dict,
+    specs: Sequence[SceneSpec],
+    records: Mapping[str, dict],
+) -> Manifest:
     shash = settings_hash(settings)
     scenes = []
     shards = []
@@ -661,9 +703,14 @@ def build_dataset(
             old = {}
         if old.get("format") == FORMAT and old.get("settings_hash") not in (None, shash):
             prev = old.get("settings", {})
-            diff = sorted(k for k in set(prev) | set(settings) if k != "threads" and prev.get(k) != settings.get(k))
+            diff = sorted(
+                k
+                for k in set(prev) | set(settings)
+                if k != "threads" and prev.get(k) != settings.get(k)
+            )
             raise InputError(
-                f"out_dir: {os.fspath(out)!r} holds a dataset built with other settings (differ: {diff}); "
+                f"out_dir: {os.fspath(out)!r} holds a dataset built with other settings "
+                f"(differ: {diff}); "
                 "use another directory or resume=False to rebuild"
             )
     (out / "shards").mkdir(parents=True, exist_ok=True)
@@ -689,7 +736,9 @@ def build_dataset(
             log.error("scene %s failed: %s", rec["source"], rec["error"])
         if bar is not None:
             bar.update(1)
-            bar.set_postfix_str(f"{os.path.basename(rec['source'])}: {rec.get('n_samples', 'failed')} blocks")
+            bar.set_postfix_str(
+                f"{os.path.basename(rec['source'])}: {rec.get('n_samples', 'failed')} blocks"
+            )
         _assemble(out, settings, teacher_cfg, specs, records)
 
     def failed(spec: SceneSpec, exc: BaseException) -> dict:
@@ -709,7 +758,8 @@ def build_dataset(
     try:
         if todo:
             # in-memory clouds go to a Dask cluster as data, not inside the task graph
-            tasks = [(Scatter(spec) if spec.cloud is not None else spec, os.fspath(out), task_settings, tch) for spec in todo]
+            tasks = [(Scatter(spec) if spec.cloud is not None else spec, os.fspath(out),
+                      task_settings, tch) for spec in todo]
             run_tasks(
                 process_scene,
                 tasks,
@@ -724,7 +774,8 @@ def build_dataset(
             bar.close()
     man = _assemble(out, settings, teacher_cfg, specs, records)
     if man.failed:
-        log.error("%d of %d scenes failed: %s", len(man.failed), len(specs), ", ".join(s["source"] for s in man.failed))
+        log.error("%d of %d scenes failed: %s", len(man.failed), len(specs),
+                  ", ".join(s["source"] for s in man.failed))
     return man
 
 

@@ -39,14 +39,18 @@ def height_above_ground(xyz, ground_cell: float = 10.0) -> np.ndarray:
     pts = as_points(xyz, "xyz")
     if not ground_cell > 0:
         raise InputError(f"ground_cell: expected a positive number, got {ground_cell!r}")
-    return spatial.height_above_ground(pts, cell=float(ground_cell), window=3.0 * float(ground_cell))
+    return spatial.height_above_ground(
+        pts, cell=float(ground_cell), window=3.0 * float(ground_cell)
+    )
 
 
 def _colour(attributes: Mapping[str, np.ndarray], n: int) -> np.ndarray | None:
     names = [("red", "green", "blue"), ("r", "g", "b")]
     for trio in names:
         if all(k in attributes for k in trio):
-            rgb = np.stack([np.asarray(attributes[k], dtype=np.float64).reshape(-1) for k in trio], axis=1)
+            rgb = np.stack(
+                [np.asarray(attributes[k], dtype=np.float64).reshape(-1) for k in trio], axis=1
+            )
             if len(rgb) != n:
                 return None
             top = float(rgb.max()) if len(rgb) else 0.0

@@ -43,7 +43,14 @@ from .. import ops
 from ..errors import InputError
 from ..validation import as_index_array, as_points
 
-__all__ = ["lift", "RefineResult", "refine_regions", "block_graph", "graph_radius", "propagate_labels"]
+__all__ = [
+    "lift",
+    "RefineResult",
+    "refine_regions",
+    "block_graph",
+    "graph_radius",
+    "propagate_labels",
+]
 
 
 def lift(label_image, pixel_index, *, threads: int = 0) -> np.ndarray:
@@ -51,7 +58,9 @@ def lift(label_image, pixel_index, *, threads: int = 0) -> np.ndarray:
     return np.asarray(ops.lift_masks(label_image, pixel_index, threads=threads), dtype=np.int64)
 
 
-def graph_radius(xyz, max_radius: float = 1.0, spacing_factor: float = 3.0, *, threads: int = 0) -> float:
+def graph_radius(
+    xyz, max_radius: float = 1.0, spacing_factor: float = 3.0, *, threads: int = 0
+) -> float:
     """``max_radius`` raised to ``spacing_factor`` x the median nearest-neighbour distance."""
     pts = as_points(xyz, "xyz")
     if len(pts) < 2 or not spacing_factor > 0:
@@ -66,7 +75,9 @@ def graph_radius(xyz, max_radius: float = 1.0, spacing_factor: float = 3.0, *, t
 def block_graph(xyz, *, k: int = 10, max_radius: float = 1.0, threads: int = 0) -> np.ndarray:
     """Undirected k-NN edges (E, 2) of a block, limited to ``max_radius`` metres."""
     pts = as_points(xyz, "xyz")
-    return np.asarray(ops.knn_edges(pts, int(k), max_radius=float(max_radius), threads=threads), dtype=np.int64)
+    return np.asarray(
+        ops.knn_edges(pts, int(k), max_radius=float(max_radius), threads=threads), dtype=np.int64
+    )
 
 
 def propagate_labels(edges, region, labels, *, max_hops: int = 64) -> np.ndarray:
@@ -194,9 +205,13 @@ def refine_regions(
     split = np.asarray(ops.split_components(edges, reg, lab, threads=threads), dtype=np.int64)
     n_split = int(split.max()) + 1 if n else 0
     if min_region > 1:
-        merged = np.asarray(ops.merge_small(edges, split, lab, int(min_region), threads=threads), dtype=np.int64)
+        merged = np.asarray(
+            ops.merge_small(edges, split, lab, int(min_region), threads=threads), dtype=np.int64
+        )
         if merge_radius > 0:
-            merged, links = _attach_fragments(pts, merged, lab, int(min_region), float(merge_radius))
+            merged, links = _attach_fragments(
+                pts, merged, lab, int(min_region), float(merge_radius)
+            )
             if len(links):
                 edges = np.concatenate([edges, links])
         grouping = 1.5 * float(merge_radius) if group_radius is None else float(group_radius)
@@ -213,7 +228,9 @@ def refine_regions(
         keep = _renumber_by_first(merged[~small])
         merged = np.full(n, -1, dtype=np.int64)
         merged[~small] = keep
-    return RefineResult(merged, np.asarray(lifted, dtype=np.int64).copy(), edges, n_split, n_small, radius)
+    return RefineResult(
+        merged, np.asarray(lifted, dtype=np.int64).copy(), edges, n_split, n_small, radius
+    )
 
 
 def _renumber_by_first(region: np.ndarray) -> np.ndarray:
@@ -224,7 +241,9 @@ def _renumber_by_first(region: np.ndarray) -> np.ndarray:
     return rank[inv.reshape(-1)]
 
 
-def _attach_fragments(pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_size: int, radius: float):
+def _attach_fragments(
+    pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_size: int, radius: float
+):
     """Join each region smaller than ``min_size`` to the region of the nearest same-label point
     of a region of at least ``min_size`` within ``radius``. Returns (region, (L, 2) links)."""
     from scipy.spatial import cKDTree
@@ -240,7 +259,9 @@ def _attach_fragments(pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_
         frag = np.flatnonzero(small_pt & (lab == value))
         if len(big) == 0:
             continue
-        d, j = cKDTree(pts[big].astype(np.float64)).query(pts[frag].astype(np.float64), distance_upper_bound=radius)
+        d, j = cKDTree(pts[big].astype(np.float64)).query(
+            pts[frag].astype(np.float64), distance_upper_bound=radius
+        )
         ok = np.isfinite(d)
         if not ok.any():
             continue
@@ -258,7 +279,9 @@ def _attach_fragments(pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_
     return out, np.concatenate(links).astype(np.int64)
 
 
-def _group_fragments(pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_size: int, radius: float):
+def _group_fragments(
+    pts: np.ndarray, region: np.ndarray, lab: np.ndarray, min_size: int, radius: float
+):
     """Union the same-label regions smaller than ``min_size`` that have points within ``radius``
     of each other. Returns (region, (L, 2) links: one point pair per joined region pair)."""
     from scipy.sparse import coo_matrix

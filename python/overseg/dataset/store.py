@@ -91,7 +91,8 @@ def write_shard(path: Path, samples: Sequence[Mapping[str, np.ndarray]]) -> None
 
 
 def split_of(block_hash: str, val_fraction: float) -> str:
-    """``"val"`` for a deterministic ``val_fraction`` share of blocks (by hash), else ``"train"``."""
+    """``"val"`` for a deterministic ``val_fraction`` share of blocks (by hash), else
+    ``"train"``."""
     u = int(block_hash[:8], 16) / float(1 << 32)
     return "val" if u < val_fraction else "train"
 
@@ -122,7 +123,9 @@ class Manifest(dict):
     def from_json(cls, text: str) -> Manifest:
         obj = json.loads(text)
         if not isinstance(obj, dict) or obj.get("format") != FORMAT:
-            raise InputError(f"manifest: expected a JSON object with format {FORMAT!r}, got {str(obj)[:80]!r}")
+            raise InputError(
+                f"manifest: expected a JSON object with format {FORMAT!r}, got {str(obj)[:80]!r}"
+            )
         return cls(obj)
 
 
@@ -130,7 +133,10 @@ def load_manifest(directory: str | os.PathLike) -> Manifest:
     """Read DIR/manifest.json (InputError when the directory is not a dataset)."""
     path = Path(directory) / MANIFEST
     if not path.is_file():
-        raise InputError(f"dataset: no {MANIFEST} in {os.fspath(directory)!r}; is it a directory written by build_dataset?")
+        raise InputError(
+            f"dataset: no {MANIFEST} in {os.fspath(directory)!r}; "
+            "is it a directory written by build_dataset?"
+        )
     return Manifest.from_json(path.read_text())
 
 
@@ -178,7 +184,11 @@ class DistillationDataset:
         self.manifest = load_manifest(self.directory)
         if split not in (None, "train", "val"):
             raise InputError(f"split: expected None, 'train' or 'val', got {split!r}")
-        vf = self.manifest.get("settings", {}).get("val_fraction", 0.1) if val_fraction is None else val_fraction
+        vf = (
+            self.manifest.get("settings", {}).get("val_fraction", 0.1)
+            if val_fraction is None
+            else val_fraction
+        )
         if not (0.0 <= float(vf) <= 1.0):
             raise InputError(f"val_fraction: expected a number in [0, 1], got {val_fraction!r}")
         self.val_fraction = float(vf)

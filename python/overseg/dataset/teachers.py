@@ -48,7 +48,10 @@ def check_image(image: Any, name: str = "image") -> np.ndarray:
     """(H, W, 3) uint8 C-contiguous array, or InputError."""
     arr = np.asarray(image)
     if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
-        raise InputError(f"{name}: expected an (H, W, 3) uint8 image, got array of shape {arr.shape} and dtype {arr.dtype}")
+        raise InputError(
+            f"{name}: expected an (H, W, 3) uint8 image, "
+            f"got array of shape {arr.shape} and dtype {arr.dtype}"
+        )
     if arr.shape[0] == 0 or arr.shape[1] == 0:
         raise InputError(f"{name}: expected a non-empty image, got shape {arr.shape}")
     return np.ascontiguousarray(arr)
@@ -215,20 +218,24 @@ class SamMaskGenerator(MaskGenerator):
     ) -> None:
         unknown = sorted(set(options) - set(SAM_OPTIONS))
         if unknown:
-            raise InputError(f"SamMaskGenerator: unknown options {unknown}; expected some of {list(SAM_OPTIONS)}")
+            raise InputError(
+                f"SamMaskGenerator: unknown options {unknown}; expected some of {list(SAM_OPTIONS)}"
+            )
         if overlap not in ("area", "score"):
             raise InputError(f"overlap: expected 'area' or 'score', got {overlap!r}")
         self.is_sam2 = str(model_type).startswith("sam2")
         if not self.is_sam2 and model_type not in SAM_MODEL_TYPES:
             raise InputError(
-                f"model_type: expected one of {list(SAM_MODEL_TYPES)} or a SAM 2 type (sam2_hiera_*, sam2.1_hiera_*), got {model_type!r}"
+                f"model_type: expected one of {list(SAM_MODEL_TYPES)} or a SAM 2 type "
+                f"(sam2_hiera_*, sam2.1_hiera_*), got {model_type!r}"
             )
         if checkpoint is not None:
             checkpoint = os.path.expanduser(os.fspath(checkpoint))
         if model is None:
             if checkpoint is None:
                 raise InputError(
-                    "checkpoint: the SAM teacher needs a checkpoint file (e.g. sam_vit_h_4b8939.pth, "
+                    "checkpoint: the SAM teacher needs a checkpoint file "
+                    "(e.g. sam_vit_h_4b8939.pth, "
                     "downloaded from the segment-anything repository) or a built model; got None"
                 )
             if not os.path.isfile(checkpoint):
@@ -260,7 +267,8 @@ class SamMaskGenerator(MaskGenerator):
             from segment_anything import SamAutomaticMaskGenerator, sam_model_registry
         except ImportError as exc:
             raise ImportError(
-                "the SAM teacher needs segment-anything and torchvision (pip install 'overseg[sam]'): " f"{exc}"
+                "the SAM teacher needs segment-anything and torchvision "
+                f"(pip install 'overseg[sam]'): {exc}"
             ) from exc
         return SamAutomaticMaskGenerator, sam_model_registry
 
@@ -290,7 +298,9 @@ class SamMaskGenerator(MaskGenerator):
         model = model.to(device)
         model.eval()
         self._model = model
-        self._generator = gen_cls(model, output_mode="binary_mask", min_mask_region_area=0, **self.options)
+        self._generator = gen_cls(
+            model, output_mode="binary_mask", min_mask_region_area=0, **self.options
+        )
         return self._generator
 
     def __getstate__(self):
@@ -380,9 +390,13 @@ class ClassicalMaskGenerator(MaskGenerator):
         threads: int = 0,
     ) -> None:
         if segment_area is not None and not segment_area > 0:
-            raise InputError(f"segment_area: expected a positive number of pixels or None, got {segment_area!r}")
+            raise InputError(
+                f"segment_area: expected a positive number of pixels or None, got {segment_area!r}"
+            )
         if int(segments_per_image) != segments_per_image or segments_per_image < 1:
-            raise InputError(f"segments_per_image: expected a positive integer, got {segments_per_image!r}")
+            raise InputError(
+                f"segments_per_image: expected a positive integer, got {segments_per_image!r}"
+            )
         if n_segments is not None and (int(n_segments) != n_segments or n_segments < 1):
             raise InputError(f"n_segments: expected a positive integer or None, got {n_segments!r}")
         if sigma < 0:
@@ -394,7 +408,8 @@ class ClassicalMaskGenerator(MaskGenerator):
         self.sigma = float(sigma)
         if compactness < 0 or size_exponent < 0 or boundary_weight < 0:
             raise InputError(
-                f"compactness, size_exponent, boundary_weight: expected >= 0, got {compactness!r}, {size_exponent!r}, {boundary_weight!r}"
+                "compactness, size_exponent, boundary_weight: expected >= 0, "
+                f"got {compactness!r}, {size_exponent!r}, {boundary_weight!r}"
             )
         self.compactness = float(compactness)
         self.size_exponent = float(size_exponent)
@@ -411,8 +426,12 @@ class ClassicalMaskGenerator(MaskGenerator):
         if self.sigma > 0:
             # normalised convolution: empty pixels do not darken their neighbours
             w = ndimage.gaussian_filter(mask.astype(np.float32), self.sigma)
-            sm = np.stack([ndimage.gaussian_filter(feat[..., c] * mask, self.sigma) for c in range(3)], axis=2)
-            feat = np.where(mask[..., None], sm / np.maximum(w, 1e-6)[..., None], 0.0).astype(np.float32)
+            sm = np.stack(
+                [ndimage.gaussian_filter(feat[..., c] * mask, self.sigma) for c in range(3)], axis=2
+            )
+            feat = np.where(mask[..., None], sm / np.maximum(w, 1e-6)[..., None], 0.0).astype(
+                np.float32
+            )
         area = self.segment_area or (mask.size / self.segments_per_image)
         if self.compactness > 0:
             scale = self.compactness / np.sqrt(area)
@@ -457,8 +476,13 @@ def get_teacher(teacher: str | MaskGenerator = "classical", **options: Any) -> M
     """
     if isinstance(teacher, MaskGenerator):
         if options:
-            raise InputError("teacher options can only be given with a teacher name, not with a MaskGenerator instance")
+            raise InputError(
+                "teacher options can only be given with a teacher name, "
+                "not with a MaskGenerator instance"
+            )
         return teacher
     if not isinstance(teacher, str) or teacher not in TEACHERS:
-        raise InputError(f"teacher: expected one of {sorted(TEACHERS)} or a MaskGenerator, got {teacher!r}")
+        raise InputError(
+            f"teacher: expected one of {sorted(TEACHERS)} or a MaskGenerator, got {teacher!r}"
+        )
     return TEACHERS[teacher](**options)
