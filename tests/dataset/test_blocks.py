@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dataset.test_scenes import toy_scene
 from overseg.dataset import (
     auto_fill_radius,
     choose_pixel_size,
@@ -14,7 +15,6 @@ from overseg.dataset import (
     render_block,
 )
 from overseg.errors import InputError
-from test_dataset_scenes import toy_scene
 
 
 def test_blocks_partition_without_overlap(rng):

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from dataset.test_scenes import toy_scene
 from overseg import synthetic
 from overseg.dataset import (
     DistillationDataset,
@@ -20,7 +21,6 @@ from overseg.dataset import build as build_mod
 from overseg.errors import InputError
 from overseg.io import PointCloud
 from scipy.sparse.csgraph import connected_components
-from test_dataset_scenes import toy_scene
 
 # merge_radius=0: regions must then be connected in the plain k-NN graph, checked below
 FAST = dict(block_size=30.0, min_points=500, merge_radius=0.0, progress=False)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from dataset.test_scenes import toy_scene
 from overseg.dataset import block_graph, lift, propagate_labels, refine_regions, render_block
 from scipy.sparse.csgraph import connected_components
-from test_dataset_scenes import toy_scene
 
 
 def lift_ref(label_image, pixel_index):
