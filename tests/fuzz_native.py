@@ -23,7 +23,17 @@ with atheris.instrument_imports():
     from overseg import io, ops
     from overseg.errors import InputError
 
-DTYPES = [np.bool_, np.int8, np.uint8, np.int32, np.int64, np.uint64, np.float16, np.float32, np.float64]
+DTYPES = [
+    np.bool_,
+    np.int8,
+    np.uint8,
+    np.int32,
+    np.int64,
+    np.uint64,
+    np.float16,
+    np.float32,
+    np.float64,
+]
 SUFFIXES = [".las", ".laz", ".ply", ".npy", ".npz", ".csv", ".bin"]
 TMP = tempfile.mkdtemp(prefix="overseg-fuzz-")
 

@@ -111,7 +111,11 @@ def rasterize_bev_ref(xyz, pixel_size, bounds=None, attrs=None):
     xmin, ymin, xmax, ymax = map(float, bounds)
     w = max(1, int(np.ceil((xmax - xmin) / pixel_size - 1e-9)))
     h = max(1, int(np.ceil((ymax - ymin) / pixel_size - 1e-9)))
-    a = np.zeros((len(x), 0)) if attrs is None else np.asarray(attrs, dtype=np.float64).reshape(len(x), -1)
+    a = (
+        np.zeros((len(x), 0))
+        if attrs is None
+        else np.asarray(attrs, dtype=np.float64).reshape(len(x), -1)
+    )
     c = a.shape[1]
     inside = (x[:, 0] >= xmin) & (x[:, 0] <= xmax) & (x[:, 1] >= ymin) & (x[:, 1] <= ymax)
     col = np.clip(np.floor((x[:, 0] - xmin) / pixel_size), 0, w - 1).astype(np.int64)
@@ -190,7 +194,11 @@ def split_components_ref(edges: np.ndarray, region: np.ndarray, label: np.ndarra
 
     n = len(region)
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    keep = (region[e[:, 0]] == region[e[:, 1]]) & (label[e[:, 0]] == label[e[:, 1]]) & (region[e[:, 0]] >= 0)
+    keep = (
+        (region[e[:, 0]] == region[e[:, 1]])
+        & (label[e[:, 0]] == label[e[:, 1]])
+        & (region[e[:, 0]] >= 0)
+    )
     e = e[keep]
     g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     _, comp = connected_components(g, directed=False)
@@ -198,7 +206,9 @@ def split_components_ref(edges: np.ndarray, region: np.ndarray, label: np.ndarra
     return renumber_by_first_ref(comp)
 
 
-def merge_small_ref(edges: np.ndarray, region: np.ndarray, label: np.ndarray, min_size: int) -> np.ndarray:
+def merge_small_ref(
+    edges: np.ndarray, region: np.ndarray, label: np.ndarray, min_size: int
+) -> np.ndarray:
     """The documented rule of ops.merge_small as a slow loop: repeatedly take the small
     region of smallest (size, id) that has a same-label neighbour and merge it into the
     neighbour with the most connecting edges (ties: larger, then smaller id)."""
@@ -307,7 +317,10 @@ def cluster_grid_edges_ref(h: int, w: int, mask=None):
     node = np.full(h * w, -1, np.int64)
     node[m.reshape(-1)] = np.arange(int(m.sum()))
     idx = node.reshape(h, w)
-    pairs = [np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1), np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1)]
+    pairs = [
+        np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
+        np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1),
+    ]
     e = np.concatenate(pairs)
     e = e[(e >= 0).all(1)]
     return e, node

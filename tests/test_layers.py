@@ -104,7 +104,11 @@ class _Imports(ast.NodeVisitor):
         self.generic_visit(node)
 
     def visit_Attribute(self, node: ast.Attribute) -> None:
-        if isinstance(node.value, ast.Name) and node.value.id in self.module_aliases and _private(node.attr):
+        if (
+            isinstance(node.value, ast.Name)
+            and node.value.id in self.module_aliases
+            and _private(node.attr)
+        ):
             self.private_reads.append((self.module_aliases[node.value.id], node.attr, node.lineno))
         self.generic_visit(node)
 
@@ -153,7 +157,9 @@ def test_no_upward_or_sideways_import():
             bad.append(f"{module}:{line} imports the deprecated alias {target}")
             continue
         if src in LAYER_OF and unit in LAYER_OF and LAYER_OF[unit] >= LAYER_OF[src]:
-            bad.append(f"{module}:{line} imports {target} (layer {LAYER_OF[unit]} >= {LAYER_OF[src]})")
+            bad.append(
+                f"{module}:{line} imports {target} (layer {LAYER_OF[unit]} >= {LAYER_OF[src]})"
+            )
     assert not bad, "imports against the layers:\n" + "\n".join(bad)
 
 
@@ -241,5 +247,6 @@ def test_tests_mirror_the_package():
     loose = sorted(p.name for p in TESTS.glob("test_*.py"))
     allowed = {"test_layers.py", "test_lint.py"}
     assert not [n for n in loose if n not in allowed], (
-        f"test files outside the folders that mirror the package: {[n for n in loose if n not in allowed]}"
+        "test files outside the folders that mirror the package: "
+        f"{[n for n in loose if n not in allowed]}"
     )

@@ -30,7 +30,20 @@ def test_ruff_check_is_clean():
 
 
 _MARKERS = ("<" * 7 + " ", "=" * 7, ">" * 7 + " ")
-_TEXT_EXT = {".py", ".md", ".toml", ".txt", ".cpp", ".hpp", ".h", ".pyi", ".html", ".cfg", ".sh", ""}
+_TEXT_EXT = {
+    ".py",
+    ".md",
+    ".toml",
+    ".txt",
+    ".cpp",
+    ".hpp",
+    ".h",
+    ".pyi",
+    ".html",
+    ".cfg",
+    ".sh",
+    "",
+}
 
 
 def _checked_files(root: Path) -> list[Path]:

@@ -38,22 +38,90 @@ def _same_sys_path() -> list[str]:
 RUNS = {
     "bench_segment.py": ["--points", "3000", "--repeat", "1", "--threads", "1", "--no-append"],
     "bench_kernels.py": ["--points", "3000", "--only", "voxelize", "--threads", "1", "--no-append"],
-    "bench_knn.py": ["--points", "3000", "--stages", "knn", "--threads", "1", "--data", "{tmp}/knn.npy"],
+    "bench_knn.py": [
+        "--points",
+        "3000",
+        "--stages",
+        "knn",
+        "--threads",
+        "1",
+        "--data",
+        "{tmp}/knn.npy",
+    ],
     "bench_dataset.py": ["--points", "3000", "--tiles", "1", "--workers", "1", "--no-append"],
-    "bench_cluster.py": ["--graph", "{tmp}/graph.npz", "--n-points", "3000", "--coarsen", "0", "--threads", "1"],
+    "bench_cluster.py": [
+        "--graph",
+        "{tmp}/graph.npz",
+        "--n-points",
+        "3000",
+        "--coarsen",
+        "0",
+        "--threads",
+        "1",
+    ],
     "bench_model.py": ["--points", "3000", "--model", "none", "--threads", "1", "--no-append"],
-    "bench_evaluate.py": ["--set", "synthetic", "--points", "3000", "--methods", "grid", "--n-superpoints", "20",
-                          "--threads", "1", "--out", "{tmp}/eval"],
-    "figure4.py": ["synthetic:urban:3000", "--model", "geometric", "--queries", "20", "--pool", "100",
-                   "--threads", "1", "--out", "{tmp}/fig4"],
+    "bench_evaluate.py": [
+        "--set",
+        "synthetic",
+        "--points",
+        "3000",
+        "--methods",
+        "grid",
+        "--n-superpoints",
+        "20",
+        "--threads",
+        "1",
+        "--out",
+        "{tmp}/eval",
+    ],
+    "figure4.py": [
+        "synthetic:urban:3000",
+        "--model",
+        "geometric",
+        "--queries",
+        "20",
+        "--pool",
+        "100",
+        "--threads",
+        "1",
+        "--out",
+        "{tmp}/fig4",
+    ],
     "bench_view.py": ["--points", "3000", "--threads", "1"],
-    "bench_hierarchy.py": ["--points", "3000", "--threads", "1", "--levels", "40,10", "--no-append"],
+    "bench_hierarchy.py": [
+        "--points",
+        "3000",
+        "--threads",
+        "1",
+        "--levels",
+        "40,10",
+        "--no-append",
+    ],
     "ablation.py": ["--help"],
     "bench_validation.py": ["synthetic:urban:3000", "--counts", "20", "--areas", "50", "--quiet"],
     "bench_seams.py": ["--synthetic", "20000", "--no-shared", "--threads", "1", "--no-append"],
-    "bench_tiled_hierarchy.py": ["--points", "20000", "--tile-size", "20", "--levels", "300,60", "--no-append"],
-    "bench_tiles.py": ["--points", "20000", "--reference", "20000", "--workers", "1", "--tile-size", "20", "--levels", "200,50",
-                       "--no-append"],
+    "bench_tiled_hierarchy.py": [
+        "--points",
+        "20000",
+        "--tile-size",
+        "20",
+        "--levels",
+        "300,60",
+        "--no-append",
+    ],
+    "bench_tiles.py": [
+        "--points",
+        "20000",
+        "--reference",
+        "20000",
+        "--workers",
+        "1",
+        "--tile-size",
+        "20",
+        "--levels",
+        "200,50",
+        "--no-append",
+    ],
 }
 
 
@@ -73,8 +141,14 @@ def runs(tmp_path_factory) -> dict:
     def run(name: str):
         tmp = tmps[name]
         args = [a.format(tmp=tmp) for a in RUNS[name]]
-        return subprocess.run([sys.executable, str(BENCH / name), *args], capture_output=True, text=True,
-                              env=_env(_same_sys_path()), cwd=tmp, timeout=600)
+        return subprocess.run(
+            [sys.executable, str(BENCH / name), *args],
+            capture_output=True,
+            text=True,
+            env=_env(_same_sys_path()),
+            cwd=tmp,
+            timeout=600,
+        )
 
     with ThreadPoolExecutor(max_workers=3) as pool:
         out = dict(zip(RUNS, pool.map(run, RUNS)))
@@ -99,10 +173,18 @@ def test_the_source_tree_is_used_only_on_request(tmp_path):
                          env=_env([str(tmp_path / "site")]), timeout=120)
     assert res.returncode == 0, res.stderr
     assert f"# timing overseg 9.9.9 from {fake}" in res.stdout
-    res = subprocess.run([sys.executable, script, "--source", "--help"], capture_output=True, text=True,
-                         env=_env([str(tmp_path / "site")]), timeout=120)
+    res = subprocess.run(
+        [sys.executable, script, "--source", "--help"],
+        capture_output=True,
+        text=True,
+        env=_env([str(tmp_path / "site")]),
+        timeout=120,
+    )
     pkg = BENCH.parent / "python" / "overseg"
     if list(pkg.glob("_core*.so")) or list(pkg.glob("_core*.pyd")):
         assert f"from {BENCH.parent / 'python' / 'overseg'} (--source)" in res.stdout
     else:  # a checkout without a development build: --source says it cannot import it
-        assert res.returncode != 0 and "cannot import overseg from this checkout's python/ (--source)" in res.stderr
+        assert (
+            res.returncode != 0
+            and "cannot import overseg from this checkout's python/ (--source)" in res.stderr
+        )

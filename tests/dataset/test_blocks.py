@@ -27,7 +27,12 @@ def test_blocks_partition_without_overlap(rng):
         p = xyz[b.point_ids]
         x0, y0, x1, y1 = b.bounds
         assert x1 - x0 == pytest.approx(50.0) and y1 - y0 == pytest.approx(50.0)
-        assert (p[:, 0] >= x0).all() and (p[:, 0] < x1).all() and (p[:, 1] >= y0).all() and (p[:, 1] < y1).all()
+        assert (
+            (p[:, 0] >= x0).all()
+            and (p[:, 0] < x1).all()
+            and (p[:, 1] >= y0).all()
+            and (p[:, 1] < y1).all()
+        )
         assert np.all(np.diff(b.point_ids) > 0)
     again = make_blocks(xyz, 50.0, 0.0, min_points=0)
     assert [b.index for b in again] == [b.index for b in blocks]
@@ -43,7 +48,9 @@ def test_blocks_overlap_and_min_points(rng):
         x0, y0, x1, y1 = b.bounds
         assert ((p[:, 0] >= x0) & (p[:, 0] < x1) & (p[:, 1] >= y0) & (p[:, 1] < y1)).all()
         # brute force: every point inside the footprint is in the block
-        inside = np.flatnonzero((xyz[:, 0] >= x0) & (xyz[:, 0] < x1) & (xyz[:, 1] >= y0) & (xyz[:, 1] < y1))
+        inside = np.flatnonzero(
+            (xyz[:, 0] >= x0) & (xyz[:, 0] < x1) & (xyz[:, 1] >= y0) & (xyz[:, 1] < y1)
+        )
         assert np.array_equal(inside, b.point_ids)
         cover[b.point_ids] += 1
     assert cover.min() >= 1 and cover.max() == 4
@@ -99,7 +106,9 @@ def test_render_block_fills_small_holes_only(rng):
     assert not img.occupied[r_small, c_small] and img.filled[r_small, c_small]
     assert img.image[r_small, c_small].any()
     assert not img.filled[r_big, c_big] and not img.image[r_big, c_big].any()
-    none = render_block(pts, bounds=(0.0, 0.0, 20.0, 20.0), pixel_size=0.2, max_hole_area=0, fill_radius=0)
+    none = render_block(
+        pts, bounds=(0.0, 0.0, 20.0, 20.0), pixel_size=0.2, max_hole_area=0, fill_radius=0
+    )
     assert not none.filled[r_small, c_small]
 
 
@@ -112,7 +121,11 @@ def test_fill_gaps_nearest_within_radius():
     d = np.hypot(*np.meshgrid(np.arange(9) - 4, np.arange(9) - 4))
     assert np.array_equal(filled, d <= 2)
     assert np.all(out[filled] == (7.0, 1.0)) and np.all(out[~filled] == 0.0)
-    assert auto_fill_radius(30.0, 0.25) == 1 and auto_fill_radius(4.0, 0.25) == 2 and auto_fill_radius(0.01, 0.25) == 4
+    assert (
+        auto_fill_radius(30.0, 0.25) == 1
+        and auto_fill_radius(4.0, 0.25) == 2
+        and auto_fill_radius(0.01, 0.25) == 4
+    )
 
 
 def test_sparse_scan_lines_give_a_solid_image(rng):
@@ -124,7 +137,9 @@ def test_sparse_scan_lines_give_a_solid_image(rng):
     img = render_block(pts, bounds=(0.0, 0.0, 30.0, 30.0), pixel_size=0.25)
     assert img.occupied.mean() < 0.2
     assert img.filled[2:-2, 2:-2].all()  # gaps between lines are closed
-    raw = render_block(pts, bounds=(0.0, 0.0, 30.0, 30.0), pixel_size=0.25, fill_radius=0, max_hole_area=0)
+    raw = render_block(
+        pts, bounds=(0.0, 0.0, 30.0, 30.0), pixel_size=0.25, fill_radius=0, max_hole_area=0
+    )
     assert raw.filled.mean() < 0.2
 
 
@@ -134,7 +149,14 @@ def test_render_block_image_and_pixel_index():
     sel = (xyz[:, 0] < 30) & (xyz[:, 1] < 30)
     local = (xyz[sel] - [0, 0, xyz[sel, 2].min()]).astype(np.float32)
     ps = 0.25
-    img = render_block(local, bounds=(0.0, 0.0, 30.0, 30.0), pixel_size=ps, attrs=point_features(xyz[sel], {"intensity": cloud.attributes["intensity"][sel]}, ("intensity",)))
+    img = render_block(
+        local,
+        bounds=(0.0, 0.0, 30.0, 30.0),
+        pixel_size=ps,
+        attrs=point_features(
+            xyz[sel], {"intensity": cloud.attributes["intensity"][sel]}, ("intensity",)
+        ),
+    )
     assert img.image.shape == (120, 120, 3) and img.image.dtype == np.uint8
     # row 0 is the north edge; each point lies in (the closure of) its pixel
     x = local[:, 0].astype(np.float64)

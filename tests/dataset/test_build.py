@@ -1,4 +1,5 @@
-"""build_dataset end to end: store, manifest, DistillationDataset, Dask vs serial, resume, errors."""
+"""build_dataset end to end: store, manifest, DistillationDataset, Dask vs serial, resume,
+errors."""
 
 from __future__ import annotations
 
@@ -82,12 +83,16 @@ def test_samples_are_complete_pure_and_connected(built, scenes):
         e = block_graph(s["coord"][idx], k=10, max_radius=meta["graph_radius"])
         e = e[reg[idx][e[:, 0]] == reg[idx][e[:, 1]]]
         m = len(idx)
-        ncomp, _ = connected_components(sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m, m)), directed=False)
+        ncomp, _ = connected_components(
+            sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m, m)), directed=False
+        )
         assert ncomp == meta["n_regions"]
     # points kept: all but those of dropped sparse blocks
     assert total == man["counts"]["points"]
     for rec in man.scenes:
-        assert rec["n_small_points"] == sum(x["n_small_points"] for x in man.samples if x["scene"] == rec["key"])
+        assert rec["n_small_points"] == sum(
+            x["n_small_points"] for x in man.samples if x["scene"] == rec["key"]
+        )
         assert rec["n_small_points"] < 0.05 * rec["n_points_in_samples"]
     n_scene = sum(len(c.xyz) for _, c in scenes)
     assert 0.9 * n_scene < total <= n_scene
@@ -134,7 +139,8 @@ def test_dataset_torch_split_and_collate(built):
     keys = lambda d: {(s["scene"], tuple(s["block"])) for s in d.samples}  # noqa: E731
     assert not keys(tr) & keys(va)
     assert all(split_of(s["block_hash"], 0.3) == "val" for s in va.samples)
-    assert keys(DistillationDataset(out, split="val", val_fraction=0.3)) == keys(va)  # deterministic
+    # deterministic
+    assert keys(DistillationDataset(out, split="val", val_fraction=0.3)) == keys(va)
     s = full[0]
     assert isinstance(s["coord"], torch.Tensor) and s["coord"].dtype == torch.float32
     batch = collate_blocks([full[0], full[1], full[2]])
@@ -146,7 +152,9 @@ def test_dataset_torch_split_and_collate(built):
     assert batch["n_regions"].tolist() == nreg
     assert int(batch["region_global"].max()) + 1 == sum(nreg)
     assert batch["origin"].dtype == torch.float64 and batch["origin"].shape == (3, 3)
-    loader = torch.utils.data.DataLoader(full, batch_size=2, collate_fn=collate_blocks, num_workers=0)
+    loader = torch.utils.data.DataLoader(
+        full, batch_size=2, collate_fn=collate_blocks, num_workers=0
+    )
     assert sum(len(b["offset"]) for b in loader) == len(full)
     with pytest.raises(IndexError):
         full.read(len(full))
@@ -220,7 +228,8 @@ def test_scene_without_labels_or_wrong_length_is_rejected(tmp_path):
     with pytest.raises(InputError, match="no labels"):
         build_dataset([nolab], tmp_path / "a", **FAST)
     bad = PointCloud(cloud.xyz, {}, labels=None)
-    bad.attributes["classification"] = np.zeros(len(cloud.xyz) - 3, np.uint8)  # bypasses the container check
+    # bypasses the container check
+    bad.attributes["classification"] = np.zeros(len(cloud.xyz) - 3, np.uint8)
     with pytest.raises(InputError, match="one label per point"):
         build_dataset([bad], tmp_path / "b", **FAST)
     with pytest.raises(InputError, match="file not found"):
@@ -250,7 +259,11 @@ def test_label_map_dict_and_las_file(tmp_path, shared_data):
     )
     auto = load_scene_labels(cloud, "classification", "auto", "ahn")
     raw = np.asarray(las.classification)
-    assert np.all(auto[raw == 1] == -1) and len(np.unique(auto[raw == 2])) == 1 and len(np.unique(auto[raw == 6])) == 1
+    assert (
+        np.all(auto[raw == 1] == -1)
+        and len(np.unique(auto[raw == 2])) == 1
+        and len(np.unique(auto[raw == 6])) == 1
+    )
     custom = load_scene_labels(cloud, "classification", {2: 0, 6: 1}, "ahn")
     assert np.array_equal(custom, np.select([raw == 2, raw == 6], [0, 1], -1))
     # straight from the file (overseg.io.read), LAS classification through asprs-default

@@ -65,7 +65,9 @@ def test_refined_regions_pure_connected_and_complete():
     assert (lifted == -1).any()
     res = refine_regions(local, lifted, labels, k=10, max_radius=1.0, min_region=20)
     assert_pure_and_connected(res.region, labels, res.edges)
-    strict = refine_regions(local, lifted, labels, k=10, max_radius=1.0, min_region=20, unlabeled="class")
+    strict = refine_regions(
+        local, lifted, labels, k=10, max_radius=1.0, min_region=20, unlabeled="class"
+    )
     assert_pure_and_connected(strict.region, labels, strict.edges, strict=True)
     assert res.n_split >= res.n_regions
     assert np.array_equal(res.lifted, lifted)
@@ -74,7 +76,9 @@ def test_refined_regions_pure_connected_and_complete():
     small = np.flatnonzero(sizes < 20)
     e = res.edges
     for r in small:
-        touching = np.concatenate([res.region[e[res.region[e[:, 0]] == r, 1]], res.region[e[res.region[e[:, 1]] == r, 0]]])
+        touching = np.concatenate(
+            [res.region[e[res.region[e[:, 0]] == r, 1]], res.region[e[res.region[e[:, 1]] == r, 0]]]
+        )
         lab_r = labels[res.region == r][0]
         others = [t for t in np.unique(touching) if t != r and labels[res.region == t][0] == lab_r]
         assert not others
@@ -84,7 +88,11 @@ def test_overhang_roof_and_ground_are_split():
     cloud = toy_scene(0)
     local, labels = _block(cloud)
     # one mask over the whole overhang strip x in [18, 20): roof above, ground below
-    lifted = np.where((local[:, 0] >= 18.0) & (local[:, 0] < 20.0) & (local[:, 1] >= 18.0) & (local[:, 1] < 34.0), 0, 1)
+    lifted = np.where(
+        (local[:, 0] >= 18.0) & (local[:, 0] < 20.0) & (local[:, 1] >= 18.0) & (local[:, 1] < 34.0),
+        0,
+        1,
+    )
     res = refine_regions(local, lifted, labels, min_region=1)
     strip = lifted == 0
     roof = strip & (labels == 1) & (local[:, 2] > 5.0)
@@ -118,9 +126,15 @@ def test_unlabeled_points_follow_their_neighbours():
     region = np.array([0, 0, 0, 0, 0, 1])
     labels = np.array([3, -1, -1, -1, 7, -1])
     got = propagate_labels(edges, region, labels)
-    assert got.tolist() == [3, 3, 3, 7, 7, -1]  # node 2: tie between 3 and 7 -> smaller; node 5 unreached
+    # node 2: tie between 3 and 7 -> smaller; node 5 unreached
+    assert got.tolist() == [3, 3, 3, 7, 7, -1]
     # not across regions
-    assert propagate_labels(edges, np.array([0, 1, 1, 1, 1, 1]), np.array([3, -1, -1, -1, -1, -1])).tolist() == [3] + [-1] * 5
+    assert (
+        propagate_labels(
+            edges, np.array([0, 1, 1, 1, 1, 1]), np.array([3, -1, -1, -1, -1, -1])
+        ).tolist()
+        == [3] + [-1] * 5
+    )
     pts = np.column_stack([np.arange(6) * 0.5, np.zeros(6), np.zeros(6)]).astype(np.float32)
     res = refine_regions(pts, region, labels, edges=edges, min_region=1)
     assert res.region.tolist() == [0, 0, 0, 1, 1, 2]
@@ -156,7 +170,9 @@ def test_graph_and_empty():
     assert e.tolist() == [[0, 1]]
     res = refine_regions(pts, np.array([0, 0, 0]), np.array([1, 1, 1]), edges=e, min_region=1)
     assert res.region.tolist() == [0, 0, 1]
-    empty = refine_regions(np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    empty = refine_regions(
+        np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    )
     assert empty.n_regions == 0 and len(empty.region) == 0
     with pytest.raises(ValueError, match="labels"):
         refine_regions(pts, np.array([0, 0, 0]), np.array([1, 1]))
@@ -224,7 +240,10 @@ def test_fragments_without_a_same_label_neighbour_are_dropped_from_the_loss():
     sizes = np.bincount(keep.region)
     e = keep.edges
     for r in np.flatnonzero(sizes < 20):
-        nbr = np.r_[keep.region[e[keep.region[e[:, 0]] == r, 1]], keep.region[e[keep.region[e[:, 1]] == r, 0]]]
+        nbr = np.r_[
+            keep.region[e[keep.region[e[:, 0]] == r, 1]],
+            keep.region[e[keep.region[e[:, 1]] == r, 0]],
+        ]
         lab_r = labels[keep.region == r][0]
         assert not [t for t in np.unique(nbr) if t != r and labels[keep.region == t][0] == lab_r]
 
@@ -239,7 +258,9 @@ def test_nearby_small_fragments_of_one_label_are_grouped_not_dropped():
     pts = np.concatenate([ground, *crowns, lone]).astype(np.float32)
     labels = np.r_[np.zeros(800, np.int64), np.ones(30, np.int64)]
     lifted = np.r_[np.zeros(800, np.int64), np.repeat(np.arange(1, 6), 6)]
-    res = refine_regions(pts, lifted, labels, min_region=20, merge_radius=2.0, max_radius=0.5, drop_small=True)
+    res = refine_regions(
+        pts, lifted, labels, min_region=20, merge_radius=2.0, max_radius=0.5, drop_small=True
+    )
     grouped = res.region[800:824]
     assert (grouped >= 0).all() and len(np.unique(grouped)) == 1
     assert (res.region[824:] == -1).all() and res.n_small_points == 6
@@ -251,12 +272,22 @@ def test_nearby_small_fragments_of_one_label_are_grouped_not_dropped():
     ids = np.flatnonzero(res.region == grouped[0])
     remap = {int(v): i for i, v in enumerate(ids)}
     ee = np.array([[remap[int(a)], remap[int(b)]] for a, b in e[inside]])
-    ncomp, _ = connected_components(coo_matrix((np.ones(len(ee)), (ee[:, 0], ee[:, 1])), shape=(24, 24)), directed=False)
+    ncomp, _ = connected_components(
+        coo_matrix((np.ones(len(ee)), (ee[:, 0], ee[:, 1])), shape=(24, 24)), directed=False
+    )
     assert ncomp == 1
     # gaps wider than group_radius are not bridged; 0 turns the grouping off
     for g in (1.0, 0.0):
-        wide = refine_regions(pts, lifted, labels, min_region=20, merge_radius=2.0, group_radius=g, max_radius=0.5,
-                              drop_small=True)
+        wide = refine_regions(
+            pts,
+            lifted,
+            labels,
+            min_region=20,
+            merge_radius=2.0,
+            group_radius=g,
+            max_radius=0.5,
+            drop_small=True,
+        )
         assert (wide.region[800:] == -1).all()
     # the default group radius is 1.5 x merge_radius: 0.9 m does not bridge 1.4 m gaps, 1.0 m does
     # (max_radius 0.3: merge_radius is raised to at least 2 x the graph radius)

@@ -11,7 +11,9 @@ import numpy as np
 from overseg.io import PointCloud
 
 
-def toy_scene(seed: int = 0, spacing: float = 0.3, extent: float = 60.0, offset=(0.0, 0.0, 0.0)) -> PointCloud:
+def toy_scene(
+    seed: int = 0, spacing: float = 0.3, extent: float = 60.0, offset=(0.0, 0.0, 0.0)
+) -> PointCloud:
     rng = np.random.default_rng(seed)
     parts, labels = [], []
     g = np.arange(0.0, extent, spacing)
@@ -54,7 +56,12 @@ def toy_scene(seed: int = 0, spacing: float = 0.3, extent: float = 60.0, offset=
     xyz = np.concatenate(parts) + np.asarray(offset, dtype=np.float64)
     lab = np.concatenate(labels)
     inten = np.choose(np.clip(lab, 0, 2), [300.0, 900.0, 500.0]) + rng.uniform(0, 50, len(lab))
-    return PointCloud(xyz=xyz, attributes={"intensity": inten.astype(np.uint16)}, labels=lab, meta={"format": "synthetic", "name": f"toy{seed}"})
+    return PointCloud(
+        xyz=xyz,
+        attributes={"intensity": inten.astype(np.uint16)},
+        labels=lab,
+        meta={"format": "synthetic", "name": f"toy{seed}"},
+    )
 
 
 def test_toy_scene_is_labelled_and_deterministic():

@@ -1,4 +1,5 @@
-"""2D teachers: overlap resolution, the classical teacher and the SAM adapter on a tiny random SAM."""
+"""2D teachers: overlap resolution, the classical teacher and the SAM adapter on a tiny random
+SAM."""
 
 from __future__ import annotations
 
@@ -41,10 +42,14 @@ def test_overlap_smallest_area_wins():
     big[:, :] = True
     small = np.zeros((10, 10), bool)
     small[2:4, 2:4] = True
-    lab = masks_to_label_image([{"segmentation": big, "area": 100}, {"segmentation": small, "area": 4}], (10, 10))
+    lab = masks_to_label_image(
+        [{"segmentation": big, "area": 100}, {"segmentation": small, "area": 4}], (10, 10)
+    )
     assert lab[0, 0] == 0 and lab[2, 2] == 1 and (lab == 1).sum() == 4
     # order of the input does not matter
-    lab2 = masks_to_label_image([{"segmentation": small, "area": 4}, {"segmentation": big, "area": 100}], (10, 10))
+    lab2 = masks_to_label_image(
+        [{"segmentation": small, "area": 4}, {"segmentation": big, "area": 100}], (10, 10)
+    )
     assert np.array_equal(lab, lab2)
     _check_label_image(lab, (10, 10))
 
@@ -59,7 +64,11 @@ def test_overlap_by_score_and_empty():
         {"segmentation": b, "predicted_iou": 0.95, "stability_score": 0.95},
     ]
     lab = masks_to_label_image(recs, (6, 6), overlap="score")
-    assert np.all(lab[:, 2:] == lab[0, 5]) and np.all(lab[:, :2] == lab[0, 0]) and lab[0, 0] != lab[0, 5]
+    assert (
+        np.all(lab[:, 2:] == lab[0, 5])
+        and np.all(lab[:, :2] == lab[0, 0])
+        and lab[0, 0] != lab[0, 5]
+    )
     assert np.all(masks_to_label_image([], (3, 4)) == -1)
     with pytest.raises(InputError, match="overlap"):
         masks_to_label_image(recs, (6, 6), overlap="largest")
@@ -93,7 +102,9 @@ def test_classical_teacher_valid_and_deterministic():
     assert isinstance(pickle.loads(pickle.dumps(t)), ClassicalMaskGenerator)
     # resolution independent default: a number of segments per (occupied share of the) image
     assert ClassicalMaskGenerator(segments_per_image=20).generate(img).max() + 1 == 20
-    assert ClassicalMaskGenerator(segments_per_image=20, compactness=1.0).generate(img).max() + 1 == 20
+    assert (
+        ClassicalMaskGenerator(segments_per_image=20, compactness=1.0).generate(img).max() + 1 == 20
+    )
     with pytest.raises(InputError, match="image"):
         t.generate(img[..., 0])
     with pytest.raises(InputError, match="image"):
@@ -134,20 +145,39 @@ def _tiny_sam(seed=0, img_size=64):
     d, patch = 32, 16
     emb = img_size // patch
     enc = ImageEncoderViT(
-        img_size=img_size, patch_size=patch, in_chans=3, embed_dim=32, depth=2, num_heads=2, mlp_ratio=2.0,
-        out_chans=d, qkv_bias=True, norm_layer=partial(torch.nn.LayerNorm, eps=1e-6), use_rel_pos=True,
-        window_size=2, global_attn_indexes=(1,),
+        img_size=img_size,
+        patch_size=patch,
+        in_chans=3,
+        embed_dim=32,
+        depth=2,
+        num_heads=2,
+        mlp_ratio=2.0,
+        out_chans=d,
+        qkv_bias=True,
+        norm_layer=partial(torch.nn.LayerNorm, eps=1e-6),
+        use_rel_pos=True,
+        window_size=2,
+        global_attn_indexes=(1,),
     )
-    pe = PromptEncoder(embed_dim=d, image_embedding_size=(emb, emb), input_image_size=(img_size, img_size), mask_in_chans=4)
+    pe = PromptEncoder(
+        embed_dim=d,
+        image_embedding_size=(emb, emb),
+        input_image_size=(img_size, img_size),
+        mask_in_chans=4,
+    )
     dec = MaskDecoder(
         num_multimask_outputs=3,
         transformer=TwoWayTransformer(depth=1, embedding_dim=d, mlp_dim=64, num_heads=2),
         transformer_dim=d, iou_head_depth=2, iou_head_hidden_dim=32,
     )
-    return Sam(enc, pe, dec, pixel_mean=[123.675, 116.28, 103.53], pixel_std=[58.395, 57.12, 57.375]).eval()
+    return Sam(
+        enc, pe, dec, pixel_mean=[123.675, 116.28, 103.53], pixel_std=[58.395, 57.12, 57.375]
+    ).eval()
 
 
-SAM_TEST_OPTIONS = dict(points_per_side=4, pred_iou_thresh=0.0, stability_score_thresh=0.0, box_nms_thresh=0.9)
+SAM_TEST_OPTIONS = dict(
+    points_per_side=4, pred_iou_thresh=0.0, stability_score_thresh=0.0, box_nms_thresh=0.9
+)
 
 
 def test_sam_adapter_on_tiny_random_sam():
@@ -179,7 +209,9 @@ def test_sam_adapter_from_checkpoint(tmp_path, monkeypatch):
     ref = _tiny_sam(seed=3)
     import segment_anything
 
-    monkeypatch.setitem(segment_anything.sam_model_registry, "vit_b", lambda checkpoint=None: _tiny_sam(seed=99))
+    monkeypatch.setitem(
+        segment_anything.sam_model_registry, "vit_b", lambda checkpoint=None: _tiny_sam(seed=99)
+    )
     ckpt = tmp_path / "sam_tiny.pth"
     torch.save(ref.state_dict(), ckpt)
     t = SamMaskGenerator(checkpoint=ckpt, model_type="vit_b", device="cpu", **SAM_TEST_OPTIONS)
@@ -190,7 +222,9 @@ def test_sam_adapter_from_checkpoint(tmp_path, monkeypatch):
     _check_label_image(lab, (64, 64))
     for name, p in t._model.state_dict().items():
         assert torch.equal(p, ref.state_dict()[name]), name
-    assert np.array_equal(lab, SamMaskGenerator(model=ref, device="cpu", **SAM_TEST_OPTIONS).generate(img))
+    assert np.array_equal(
+        lab, SamMaskGenerator(model=ref, device="cpu", **SAM_TEST_OPTIONS).generate(img)
+    )
 
 
 @pytest.mark.slow
@@ -204,7 +238,14 @@ def test_sam_adapter_real_vit_b_architecture(tmp_path):
     torch.manual_seed(0)
     ckpt = tmp_path / "sam_vit_b_random.pth"
     torch.save(sam_model_registry["vit_b"](checkpoint=None).state_dict(), ckpt)
-    t = SamMaskGenerator(checkpoint=ckpt, model_type="vit_b", device="cpu", points_per_side=2, pred_iou_thresh=0.0, stability_score_thresh=0.0)
+    t = SamMaskGenerator(
+        checkpoint=ckpt,
+        model_type="vit_b",
+        device="cpu",
+        points_per_side=2,
+        pred_iou_thresh=0.0,
+        stability_score_thresh=0.0,
+    )
     _check_label_image(t.generate(_test_image(64, 64)), (64, 64))
 
 
@@ -229,21 +270,35 @@ def test_sam2_path_wiring(tmp_path, monkeypatch):
         def generate(self, image):
             seg = np.zeros(image.shape[:2], bool)
             seg[:10] = True
-            return [{"segmentation": seg, "area": int(seg.sum()), "predicted_iou": 0.9, "stability_score": 0.95}]
+            return [
+                {
+                    "segmentation": seg,
+                    "area": int(seg.sum()),
+                    "predicted_iou": 0.9,
+                    "stability_score": 0.95,
+                }
+            ]
 
     pkg = types.ModuleType("sam2")
     bs = types.ModuleType("sam2.build_sam")
     bs.build_sam2 = build_sam2
     amg = types.ModuleType("sam2.automatic_mask_generator")
     amg.SAM2AutomaticMaskGenerator = Gen
-    for name, mod in (("sam2", pkg), ("sam2.build_sam", bs), ("sam2.automatic_mask_generator", amg)):
+    for name, mod in (
+        ("sam2", pkg),
+        ("sam2.build_sam", bs),
+        ("sam2.automatic_mask_generator", amg),
+    ):
         monkeypatch.setitem(sys.modules, name, mod)
     ckpt = tmp_path / "sam2.1_hiera_large.pt"
     ckpt.write_bytes(b"x")
     t = SamMaskGenerator(ckpt, model_type="sam2.1_hiera_l", device="cpu", points_per_side=8)
     lab = t.generate(_test_image(40, 30))
     assert calls["build"] == ("configs/sam2.1/sam2.1_hiera_l.yaml", str(ckpt), "cpu")
-    assert calls["options"]["points_per_side"] == 8 and calls["options"]["output_mode"] == "binary_mask"
+    assert (
+        calls["options"]["points_per_side"] == 8
+        and calls["options"]["output_mode"] == "binary_mask"
+    )
     assert np.all(lab[:10] == 0) and np.all(lab[10:] == -1)
     assert t.config()["backend"] == "sam2"
     monkeypatch.delitem(sys.modules, "sam2.build_sam")

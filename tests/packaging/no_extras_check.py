@@ -24,8 +24,13 @@ def _loaded_optional() -> list[str]:
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "overseg", *args], capture_output=True, text=True, env=env,
-                          timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "overseg", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
 
 
 def main(work: Path) -> None:
@@ -58,7 +63,9 @@ def main(work: Path) -> None:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         default = overseg.segment(xyz, threads=1)
-    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in caught]
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], [
+        str(w.message) for w in caught
+    ]
     assert np.array_equal(default, geometric)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -77,7 +84,9 @@ def main(work: Path) -> None:
     from overseg.tiles import segment_tiles
 
     for scheduler in ("serial", "processes"):
-        tiled = segment_tiles(xyz, tile_size=40.0, halo=4.0, scheduler=scheduler, workers=2, model=None)
+        tiled = segment_tiles(
+            xyz, tile_size=40.0, halo=4.0, scheduler=scheduler, workers=2, model=None
+        )
         assert tiled.shape == (len(xyz),) and tiled.min() >= 0, scheduler
     try:
         segment_tiles(xyz, tile_size=40.0, scheduler="dask", model=None)
@@ -95,32 +104,57 @@ def main(work: Path) -> None:
     else:
         raise AssertionError("build_dataset(workers=2) ran without Dask")
 
-    res = overseg.evaluate.evaluate([cloud], methods=["overseg-geometric", "grid", "vccs"], n_superpoints=60,
-                                    label_field=None, threads=1)
-    assert {r["method"] for r in res["summary"]} == {"overseg-geometric", "grid", "vccs"}, res["summary"]
+    res = overseg.evaluate.evaluate(
+        [cloud],
+        methods=["overseg-geometric", "grid", "vccs"],
+        n_superpoints=60,
+        label_field=None,
+        threads=1,
+    )
+    assert {r["method"] for r in res["summary"]} == {"overseg-geometric", "grid", "vccs"}, (
+        res["summary"]
+    )
 
     # the CLI: --help, geometric segment of a file, --model default falling back, train refused
     overseg.cli.build_parser()  # imports every CLI module
     assert not _loaded_optional(), _loaded_optional()
     r = _cli("--help")
     assert r.returncode == 0, r.stderr
-    assert all(c in r.stdout for c in ("segment", "demo", "build-dataset", "train", "evaluate")), r.stdout
+    assert all(c in r.stdout for c in ("segment", "demo", "build-dataset", "train", "evaluate")), (
+        r.stdout
+    )
     src = work / "scene.laz"
     overseg.io.write(src, cloud)
     out = work / "scene_sp.laz"
     r = _cli("segment", str(src), "-o", str(out), "--model", "none", "--threads", "1")
     assert r.returncode == 0, r.stderr
     back = overseg.io.read(out)
-    assert len(back.xyz) == len(xyz) and set(cloud.attributes) | {"superpoint"} <= set(back.attributes)
+    assert len(back.xyz) == len(xyz) and (
+        set(cloud.attributes) | {"superpoint"} <= set(back.attributes)
+    )
     ids = back.attributes["superpoint"]
     assert ids.min() == 0 and len(np.unique(ids)) == ids.max() + 1 > 10
     r = _cli("segment", str(src), "-o", str(work / "default_sp.laz"), "--threads", "1")
-    assert r.returncode == 0 and "overseg[learned]" not in r.stderr, r.stderr  # the default is geometric
-    r = _cli("segment", str(src), "-o", str(work / "learned_sp.laz"), "--model", "default", "--threads", "1")
+    # the default is geometric
+    assert r.returncode == 0 and "overseg[learned]" not in r.stderr, r.stderr
+    r = _cli(
+        "segment",
+        str(src),
+        "-o",
+        str(work / "learned_sp.laz"),
+        "--model",
+        "default",
+        "--threads",
+        "1",
+    )
     assert r.returncode == 0 and 'pip install "overseg[learned]"' in r.stderr, r.stderr
     (work / "empty_dataset").mkdir()  # exists (the CLI's pre-flight check), torch is missing
     r = _cli("train", str(work / "empty_dataset"), "-o", str(work / "run"))
-    assert r.returncode == 2 and 'pip install "overseg[learned]"' in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert (
+        r.returncode == 2
+        and 'pip install "overseg[learned]"' in r.stderr
+        and "Traceback" not in r.stderr
+    ), r.stderr
 
     assert not _loaded_optional(), _loaded_optional()
     print("no-extras checks passed")

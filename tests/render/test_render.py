@@ -12,7 +12,9 @@ from PIL import Image
 def grid_cloud(n=20000, seed=0):
     rng = np.random.default_rng(seed)
     xyz = np.c_[rng.random((n, 2)) * 20.0, rng.random(n) * 0.1] + [500000.0, 4000000.0, 10.0]
-    sp = (np.floor((xyz[:, 0] - 500000.0) / 5.0) + 4 * np.floor((xyz[:, 1] - 4000000.0) / 5.0)).astype(np.int64)
+    sp = (
+        np.floor((xyz[:, 0] - 500000.0) / 5.0) + 4 * np.floor((xyz[:, 1] - 4000000.0) / 5.0)
+    ).astype(np.int64)
     return xyz, sp
 
 
@@ -63,7 +65,9 @@ def test_error_panel_marks_minority_points():
 def test_error_mask_and_colors():
     lab = np.array([0, 0, 1, 1, 1, -1, 2])
     sp = np.array([0, 0, 0, 1, 1, 1, 1])
-    np.testing.assert_array_equal(error_mask(lab, sp), [False, False, True, False, False, False, True])
+    np.testing.assert_array_equal(
+        error_mask(lab, sp), [False, False, True, False, False, False, True]
+    )
     c1 = superpoint_colors(np.arange(100))
     c2 = superpoint_colors(np.arange(100))
     np.testing.assert_array_equal(c1, c2)

@@ -36,7 +36,9 @@ def _page_data(path: Path) -> dict:
 
 
 def _arr(spec: dict) -> np.ndarray:
-    return np.frombuffer(base64.b64decode(spec["b64"]), dtype=np.dtype(_DTYPES[spec["dtype"]]).newbyteorder("<"))
+    return np.frombuffer(
+        base64.b64decode(spec["b64"]), dtype=np.dtype(_DTYPES[spec["dtype"]]).newbyteorder("<")
+    )
 
 
 @pytest.fixture(scope="module")
@@ -51,9 +53,15 @@ def scene():
 def test_embedded_data_matches_the_cloud(tmp_path, scene):
     cloud, ids = scene
     coarse = ids // 4
-    out = view.write_view(tmp_path / "v.html", cloud.xyz, {"superpoint": ids, "superpoint_1": coarse},
-                          labels=cloud.labels, label_names=labelmaps.get("synthetic").class_names,
-                          budget=10_000, threads=1)
+    out = view.write_view(
+        tmp_path / "v.html",
+        cloud.xyz,
+        {"superpoint": ids, "superpoint_1": coarse},
+        labels=cloud.labels,
+        label_names=labelmaps.get("synthetic").class_names,
+        budget=10_000,
+        threads=1,
+    )
     text = out.read_text()
     assert "<script src" not in text and "http://" not in text and "https://" not in text  # offline
     d = _page_data(out)
@@ -87,9 +95,13 @@ def test_embedded_data_matches_the_cloud(tmp_path, scene):
 
 def test_budget_and_errors(tmp_path, scene):
     cloud, ids = scene
-    d = _page_data(view.write_view(tmp_path / "a.html", cloud.xyz, {"superpoint": ids}, budget=123, threads=1))
+    d = _page_data(
+        view.write_view(tmp_path / "a.html", cloud.xyz, {"superpoint": ids}, budget=123, threads=1)
+    )
     assert d["n"] == 123 and "labels" not in d
-    d2 = _page_data(view.write_view(tmp_path / "b.html", cloud.xyz, {"superpoint": ids}, budget=123, threads=1))
+    d2 = _page_data(
+        view.write_view(tmp_path / "b.html", cloud.xyz, {"superpoint": ids}, budget=123, threads=1)
+    )
     assert d2["xyz"] == d["xyz"]  # fixed-seed sample
     with pytest.raises(InputError, match="budget"):
         view.write_view(tmp_path / "c.html", cloud.xyz, {"superpoint": ids}, budget=0)
@@ -114,14 +126,38 @@ def test_cli_view_levels_and_rgb(tmp_path, scene):
     c.attributes["blue"] = np.zeros(len(c), np.uint16)
     src = io.write(tmp_path / "in.laz", c)
     out = tmp_path / "v.html"
-    r = subprocess.run([sys.executable, "-m", "overseg", "view", str(src), "-o", str(out), "--labels", "label",
-                        "--budget", "5000", "--threads", "1"], capture_output=True, text=True, env=subprocess_env())
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "overseg",
+            "view",
+            str(src),
+            "-o",
+            str(out),
+            "--labels",
+            "label",
+            "--budget",
+            "5000",
+            "--threads",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        env=subprocess_env(),
+    )
     assert r.returncode == 0, r.stderr
     d = _page_data(out)
     assert [lv["field"] for lv in d["levels"]] == ["superpoint", "superpoint_2"]
-    assert d["n"] == 5000 and "rgb" in d and _arr(d["rgb"]).reshape(-1, 3)[0].tolist() == [200, 0, 0]
-    r = subprocess.run([sys.executable, "-m", "overseg", "view", str(src), "-o", str(out), "--field", "nope"],
-                       capture_output=True, text=True, env=subprocess_env())
+    assert (
+        d["n"] == 5000 and "rgb" in d and _arr(d["rgb"]).reshape(-1, 3)[0].tolist() == [200, 0, 0]
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "overseg", "view", str(src), "-o", str(out), "--field", "nope"],
+        capture_output=True,
+        text=True,
+        env=subprocess_env(),
+    )
     assert r.returncode == 2 and "no field 'nope'" in r.stderr
 
 
@@ -136,20 +172,35 @@ CHROMIUM_FLAGS = [
 
 
 def _chromium() -> str | None:
-    for name in (os.environ.get("OVERSEG_CHROMIUM"), "chromium", "chromium-browser", "google-chrome"):
+    for name in (
+        os.environ.get("OVERSEG_CHROMIUM"),
+        "chromium",
+        "chromium-browser",
+        "google-chrome",
+    ):
         if name and shutil.which(name):
             return shutil.which(name)
     return None
 
 
-def run_browser(page: Path, tmp: Path, fragment: str = "", size=(1000, 650)) -> tuple[str, str, np.ndarray]:
+def run_browser(
+    page: Path, tmp: Path, fragment: str = "", size=(1000, 650)
+) -> tuple[str, str, np.ndarray]:
     """Open ``page`` in headless Chromium: (DOM after the scripts ran, stderr log, screenshot)."""
     from PIL import Image
 
     exe = _chromium()
     shot = tmp / f"shot{abs(hash(fragment))}.png"
-    cmd = [exe, *CHROMIUM_FLAGS, f"--user-data-dir={tmp / 'chromium-profile'}", f"--window-size={size[0]},{size[1]}",
-           "--virtual-time-budget=15000", "--dump-dom", f"--screenshot={shot}", page.resolve().as_uri() + fragment]
+    cmd = [
+        exe,
+        *CHROMIUM_FLAGS,
+        f"--user-data-dir={tmp / 'chromium-profile'}",
+        f"--window-size={size[0]},{size[1]}",
+        "--virtual-time-budget=15000",
+        "--dump-dom",
+        f"--screenshot={shot}",
+        page.resolve().as_uri() + fragment,
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stderr[-2000:]
     assert shot.exists(), "no screenshot written"
@@ -170,7 +221,9 @@ def _check_page(dom: str, log: str, img: np.ndarray) -> None:
     assert errors.group(1).strip() == "", errors.group(1)
     assert _body_attr(dom, "data-ready") == "1", dom[-800:]
     assert "<title>overseg view: ready</title>" in dom
-    console = [ln for ln in log.splitlines() if "CONSOLE" in ln and ("Uncaught" in ln or "rror" in ln)]
+    console = [
+        ln for ln in log.splitlines() if "CONSOLE" in ln and ("Uncaught" in ln or "rror" in ln)
+    ]
     assert not console, console
     assert img.std() > 20  # not blank
     # the points: many colours and a good share of the canvas away from the background
@@ -180,12 +233,21 @@ def _check_page(dom: str, log: str, img: np.ndarray) -> None:
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
 
 
-@pytest.mark.skipif(_chromium() is None, reason="headless Chromium not installed (apt-get install chromium)")
+@pytest.mark.skipif(
+    _chromium() is None, reason="headless Chromium not installed (apt-get install chromium)"
+)
 def test_browser_renders_the_page(tmp_path, scene):
     cloud, ids = scene
-    page = view.write_view(tmp_path / "view.html", cloud.xyz, {"superpoint": ids}, labels=cloud.labels,
-                           label_names=labelmaps.get("synthetic").class_names, label_field="class",
-                           title="overseg demo", threads=1)
+    page = view.write_view(
+        tmp_path / "view.html",
+        cloud.xyz,
+        {"superpoint": ids},
+        labels=cloud.labels,
+        label_names=labelmaps.get("synthetic").class_names,
+        label_field="class",
+        title="overseg demo",
+        threads=1,
+    )
     dom, log, img = run_browser(page, tmp_path)
     _check_page(dom, log, img)
     for key in ("decode", "webgl", "draw"):
@@ -232,8 +294,16 @@ def test_hostile_names_stay_data(tmp_path, scene):
     """A title, level field or label field containing ``<!--<script`` used to make the
     browser's parser swallow the viewer script (the page stayed on "loading")."""
     cloud, ids = scene
-    page = view.write_view(tmp_path / "v.html", cloud.xyz, {HOSTILE: ids}, labels=cloud.labels,
-                           label_names=[HOSTILE] * 16, label_field=HOSTILE, title=HOSTILE, threads=1)
+    page = view.write_view(
+        tmp_path / "v.html",
+        cloud.xyz,
+        {HOSTILE: ids},
+        labels=cloud.labels,
+        label_names=[HOSTILE] * 16,
+        label_field=HOSTILE,
+        title=HOSTILE,
+        threads=1,
+    )
     text = page.read_text(encoding="utf-8")
     assert text.count("<script") == 2  # the data block and the viewer, nothing from the names
     d = _page_data(page)
@@ -241,10 +311,20 @@ def test_hostile_names_stay_data(tmp_path, scene):
     assert d["labels"]["field"] == HOSTILE
 
 
-@pytest.mark.skipif(_chromium() is None, reason="headless Chromium not installed (apt-get install chromium)")
+@pytest.mark.skipif(
+    _chromium() is None, reason="headless Chromium not installed (apt-get install chromium)"
+)
 def test_browser_renders_a_page_with_hostile_names(tmp_path, scene):
     cloud, ids = scene
-    page = view.write_view(tmp_path / "v.html", cloud.xyz, {HOSTILE: ids}, labels=cloud.labels,
-                           label_names=[HOSTILE] * 16, label_field=HOSTILE, title=HOSTILE, threads=1)
+    page = view.write_view(
+        tmp_path / "v.html",
+        cloud.xyz,
+        {HOSTILE: ids},
+        labels=cloud.labels,
+        label_names=[HOSTILE] * 16,
+        label_field=HOSTILE,
+        title=HOSTILE,
+        threads=1,
+    )
     dom, log, img = run_browser(page, tmp_path)
     _check_page(dom, log, img)
