@@ -40,7 +40,10 @@ def use_overseg(argv: list[str] | None = None) -> str:
         where = "this checkout's python/ (--source)" if source else "the installation"
         raise SystemExit(f"cannot import overseg from {where}: {exc}") from None
     folder = str(Path(overseg.__file__).resolve().parent)
-    print(f"# timing overseg {overseg.__version__} from {folder}{' (--source)' if source else ''}", flush=True)
+    print(
+        f"# timing overseg {overseg.__version__} from {folder}{' (--source)' if source else ''}",
+        flush=True,
+    )
     return folder
 
 
@@ -56,7 +59,9 @@ def overseg_env(env: dict | None = None) -> dict:
 
 def child(code: str, *args: str) -> dict:
     """Run ``code`` in a new Python process; its last stdout line is a JSON result."""
-    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=overseg_env())
+    res = subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, env=overseg_env()
+    )
     if res.returncode != 0:
         raise SystemExit(f"benchmark child failed:\n{res.stderr}")
     return json.loads(res.stdout.strip().splitlines()[-1])
@@ -82,7 +87,10 @@ def machine_line() -> str:
         mem_s = f", {mem:.0f} GiB RAM"
     except (ValueError, OSError):
         mem_s = ""
-    return f"{cpu}, {os.cpu_count()} logical cores{mem_s}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+    return (
+        f"{cpu}, {os.cpu_count()} logical cores{mem_s}, {platform.system()} {platform.release()}, "
+        f"Python {platform.python_version()}"
+    )
 
 
 def save_synthetic_scene(folder: str, n_points: int, seed: int) -> tuple[str, int]:
@@ -115,6 +123,7 @@ def append_results(title: str, command: str, notes: str, table: str) -> None:
     with open(REPO / "benchmarks" / "RESULTS.md", "a") as f:
         f.write(
             f"\n## {title} ({datetime.date.today().isoformat()})\n\n"
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores, load {load:.1f}; command: `{command}`. {notes}\n\n"
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores, load {load:.1f}; command: "
+            f"`{command}`. {notes}\n\n"
             f"{table}\n"
         )

@@ -47,11 +47,15 @@ def als_paths() -> list[str]:
 
 def machine() -> str:
     try:
-        cpu = subprocess.run(["bash", "-c", "lscpu | sed -n 's/^Model name: *//p'"], capture_output=True,
-                             text=True).stdout.strip()
+        cpu = subprocess.run(
+            ["bash", "-c", "lscpu | sed -n 's/^Model name: *//p'"], capture_output=True, text=True
+        ).stdout.strip()
     except Exception:  # noqa: BLE001
         cpu = platform.processor()
-    return f"{platform.system()} {platform.machine()}, {os.cpu_count()} cores ({cpu or 'cpu'}), Python {platform.python_version()}"
+    return (
+        f"{platform.system()} {platform.machine()}, {os.cpu_count()} cores ({cpu or 'cpu'}), "
+        f"Python {platform.python_version()}"
+    )
 
 
 def append_results(title: str, command: str, body: str, notes: str = "") -> None:

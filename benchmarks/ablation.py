@@ -41,18 +41,29 @@ LABELS = {
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--dataset", required=True)
     p.add_argument("--out", required=True)
-    p.add_argument("--scenes", nargs="+", required=True, help="labeled evaluation scenes (files or synthetic:...)")
+    p.add_argument(
+        "--scenes",
+        nargs="+",
+        required=True,
+        help="labeled evaluation scenes (files or synthetic:...)",
+    )
     p.add_argument("--variants", default="full,no-inter,sparseconv,kpconv")
     p.add_argument("--epochs", type=int, default=2)
     p.add_argument("--steps-per-epoch", type=int, default=6)
     p.add_argument("--batch-size", type=int, default=2)
     p.add_argument("--max-points", type=int, default=8000)
     p.add_argument("--preset", default="tiny")
-    p.add_argument("--val-blocks", type=int, default=2, help="validation blocks per epoch (kept small on CPU)")
-    p.add_argument("--time-budget", type=float, default=None, help="seconds per variant (training stops early)")
+    p.add_argument(
+        "--val-blocks", type=int, default=2, help="validation blocks per epoch (kept small on CPU)"
+    )
+    p.add_argument(
+        "--time-budget", type=float, default=None, help="seconds per variant (training stops early)"
+    )
     p.add_argument("--n-superpoints", type=int, default=1050)
     p.add_argument("--label-field", default="classification")
     p.add_argument("--label-map", default="asprs-default")
@@ -69,42 +80,74 @@ def main(argv=None) -> int:
         if v not in VARIANTS:
             raise SystemExit(f"unknown variant {v!r} (choose from {', '.join(VARIANTS)})")
     os.makedirs(a.out, exist_ok=True)
-    scenes = [ev.prepare_scene(s, label_field=a.label_field, label_map=a.label_map, threads=a.threads) for s in a.scenes]
+    scenes = [
+        ev.prepare_scene(s, label_field=a.label_field, label_map=a.label_map, threads=a.threads)
+        for s in a.scenes
+    ]
     rows = []
     for v in variants:
         run_dir = os.path.join(a.out, v)
         t0 = time.perf_counter()
-        cfg = tr.TrainConfig(epochs=a.epochs, steps_per_epoch=a.steps_per_epoch, batch_size=a.batch_size,
-                             max_points=a.max_points, preset=a.preset, seed=a.seed, threads=a.threads,
-                             time_budget=a.time_budget, val_every=max(1, a.epochs), val_blocks=a.val_blocks, progress=False,
-                             device="cpu", **VARIANTS[v])
+        cfg = tr.TrainConfig(
+            epochs=a.epochs,
+            steps_per_epoch=a.steps_per_epoch,
+            batch_size=a.batch_size,
+            max_points=a.max_points,
+            preset=a.preset,
+            seed=a.seed,
+            threads=a.threads,
+            time_budget=a.time_budget,
+            val_every=max(1, a.epochs),
+            val_blocks=a.val_blocks,
+            progress=False,
+            device="cpu",
+            **VARIANTS[v],
+        )
         info = tr.train(a.dataset, run_dir, cfg)
         t_train = time.perf_counter() - t0
         ckpt = info.get("last") or os.path.join(run_dir, "last.pt")
         res = ev.evaluate(scenes, ["overseg"], a.n_superpoints, threads=a.threads,
                           params={"overseg": {"model": str(ckpt)}})
         s = res["summary"][0]
-        row = {"variant": v, "setting": LABELS[v], **VARIANTS[v], "epochs_done": info.get("epochs_done"),
-               "train_seconds": round(t_train, 1), "ooa": s["ooa"], "br": s["br"], "bp": s["bp"],
-               "mean_superpoints": s["mean_superpoints"], "checkpoint": str(ckpt),
-               "final_loss": (info.get("history") or [{}])[-1].get("loss")}
+        row = {
+            "variant": v,
+            "setting": LABELS[v],
+            **VARIANTS[v],
+            "epochs_done": info.get("epochs_done"),
+            "train_seconds": round(t_train, 1),
+            "ooa": s["ooa"],
+            "br": s["br"],
+            "bp": s["bp"],
+            "mean_superpoints": s["mean_superpoints"],
+            "checkpoint": str(ckpt),
+            "final_loss": (info.get("history") or [{}])[-1].get("loss"),
+        }
         rows.append(row)
         print(json.dumps(row), flush=True)
         with open(os.path.join(a.out, "ablation.json"), "w") as fh:
             json.dump({"args": vars(a), "rows": rows}, fh, indent=1, default=str)
-    lines = ["| setting | OOA | BR | BP | mean superpoints | epochs | train s |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| setting | OOA | BR | BP | mean superpoints | epochs | train s |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['setting']} | {r['ooa']:.2f} | {r['br']:.2f} | {r['bp']:.2f} | "
-                     f"{r['mean_superpoints']:.0f} | {r['epochs_done']} | {r['train_seconds']:.0f} |")
+        lines.append(
+            f"| {r['setting']} | {r['ooa']:.2f} | {r['br']:.2f} | {r['bp']:.2f} | "
+            f"{r['mean_superpoints']:.0f} | {r['epochs_done']} | {r['train_seconds']:.0f} |"
+        )
     md = "\n".join(lines) + "\n"
     print(md)
     with open(os.path.join(a.out, "ablation.md"), "w") as fh:
         fh.write(md)
     if a.append:
-        append_results("Table 3 ablation (loss terms and backbones)", command_line(), md,
-                       f"dataset {a.dataset}; scenes: {', '.join(os.path.basename(s) for s in a.scenes)}; "
-                       f"{a.epochs} epochs x {a.steps_per_epoch} steps, batch {a.batch_size}, "
-                       f"max_points {a.max_points}, preset {a.preset}, CPU")
+        append_results(
+            "Table 3 ablation (loss terms and backbones)",
+            command_line(),
+            md,
+            f"dataset {a.dataset}; scenes: {', '.join(os.path.basename(s) for s in a.scenes)}; "
+            f"{a.epochs} epochs x {a.steps_per_epoch} steps, batch {a.batch_size}, "
+            f"max_points {a.max_points}, preset {a.preset}, CPU",
+        )
     return 0
 
 

@@ -9,8 +9,8 @@ urban scan; it is captured once (a few minutes for 10M points) and cached as an 
 configuration then runs in its own subprocess: wall and process CPU seconds of the call,
 peak RSS of the process and its rise over the loaded inputs, the superpoint count, and the
 Ward energy (within-superpoint weighted squared error of the features) relative to the
-exact greedy's (the baseline build's when given). ``--core`` runs an alternative _core build (a directory holding
-overseg/_core*.so), e.g. the previous commit's, for a same-run baseline.
+exact greedy's (the baseline build's when given). ``--core`` runs an alternative _core build
+(a directory holding overseg/_core*.so), e.g. the previous commit's, for a same-run baseline.
 """
 
 from __future__ import annotations
@@ -72,11 +72,23 @@ def child(args: argparse.Namespace) -> None:
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0, c0 = time.perf_counter(), time.process_time()
     kw = {} if args.child_coarsen is None else {"coarsen": args.child_coarsen}
-    lab = ops.cluster_superpoints(edges, feats, weights=weights, n_superpoints=target, threads=args.threads, **kw)
+    lab = ops.cluster_superpoints(
+        edges, feats, weights=weights, n_superpoints=target, threads=args.threads, **kw
+    )
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     np.save(args.labels, lab)
-    print(json.dumps(dict(wall=wall, cpu=cpu, rss_mb=rss1 / 1024, rss_rise_mb=(rss1 - rss0) / 1024, count=int(lab.max() + 1))))
+    print(
+        json.dumps(
+            dict(
+                wall=wall,
+                cpu=cpu,
+                rss_mb=rss1 / 1024,
+                rss_rise_mb=(rss1 - rss0) / 1024,
+                count=int(lab.max() + 1),
+            )
+        )
+    )
 
 
 def ward_energy(lab: np.ndarray, feats: np.ndarray, w: np.ndarray) -> float:
@@ -91,16 +103,34 @@ def ward_energy(lab: np.ndarray, feats: np.ndarray, w: np.ndarray) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--graph", default="/tmp/cl_graph.npz")
     ap.add_argument("--n-points", type=int, default=10_000_000)
     ap.add_argument("--coarsen", type=float, nargs="+", default=[0, 2, 4, 8])
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--target", type=int, default=0, help="superpoint count (default: what segment() asked for)")
-    ap.add_argument("--core", default=None, help="directory with overseg/_core*.so to use instead (baseline)")
-    ap.add_argument("--base-coarsen", type=float, default=None, help="coarsen of the --core baseline run (default exact)")
-    ap.add_argument("--int32", action="store_true", help="pass the edges as int32 (E, 2) (baseline: int64)")
-    ap.add_argument("--exact-energy", type=float, default=None, help="Ward energy of the exact greedy (skips no run)")
+    ap.add_argument(
+        "--target", type=int, default=0, help="superpoint count (default: what segment() asked for)"
+    )
+    ap.add_argument(
+        "--core", default=None, help="directory with overseg/_core*.so to use instead (baseline)"
+    )
+    ap.add_argument(
+        "--base-coarsen",
+        type=float,
+        default=None,
+        help="coarsen of the --core baseline run (default exact)",
+    )
+    ap.add_argument(
+        "--int32", action="store_true", help="pass the edges as int32 (E, 2) (baseline: int64)"
+    )
+    ap.add_argument(
+        "--exact-energy",
+        type=float,
+        default=None,
+        help="Ward energy of the exact greedy (skips no run)",
+    )
     ap.add_argument("--child-coarsen", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--labels", default=None, help=argparse.SUPPRESS)
     if "--child-coarsen" not in sys.argv:
@@ -115,8 +145,12 @@ def main() -> None:
         capture_graph(graph, args.n_points, args.threads)
         print(f"captured {graph} in {time.perf_counter() - t:.0f} s", flush=True)
     g = np.load(graph)
-    print(f"graph: {len(g['features'])} nodes, {len(g['edges'])} edges, {g['features'].shape[1]} features, "
-          f"target {int(args.target or g['n_superpoints'])}, threads {args.threads}", flush=True)
+    print(
+        f"graph: {len(g['features'])} nodes, {len(g['edges'])} edges, {g['features'].shape[1]} "
+        "features, "
+        f"target {int(args.target or g['n_superpoints'])}, threads {args.threads}",
+        flush=True,
+    )
     bc = args.base_coarsen
     runs = [(f"base c={bc:g}" if bc else "base exact", bc, args.core)] if args.core else []
     runs += [(f"coarsen={c:g}" if c else "exact", c, None) for c in args.coarsen]
@@ -125,8 +159,18 @@ def main() -> None:
         labels = f"/tmp/bench_cluster_{os.getpid()}.npy"
         env = overseg_env()
         env["PYTHONPATH"] = os.pathsep.join(p for p in (core, env.get("PYTHONPATH")) if p)
-        cmd = [sys.executable, __file__, "--graph", str(graph), "--threads", str(args.threads), "--labels", labels,
-               "--target", str(args.target)]
+        cmd = [
+            sys.executable,
+            __file__,
+            "--graph",
+            str(graph),
+            "--threads",
+            str(args.threads),
+            "--labels",
+            labels,
+            "--target",
+            str(args.target),
+        ]
         if c is not None:
             cmd += ["--child-coarsen", str(c)]
         if args.int32 and core is None:
@@ -141,9 +185,14 @@ def main() -> None:
         energies[name] = ward_energy(lab, g["features"], g["weights"])
         ref = args.exact_energy or energies.get("base exact", energies.get("exact"))
         rel = f"{energies[name] / ref:.4f}" if ref else "-"
-        print(f"{name:>12}: wall {r['wall']:7.2f} s  cpu {r['cpu']:7.2f} s  peak RSS {r['rss_mb']:6.0f} MB "
-              f"(+{r['rss_rise_mb']:5.0f} MB over inputs)  count {r['count']}  Ward energy {energies[name]:.6g}"
-              f" / exact's {rel}", flush=True)
+        print(
+            f"{name:>12}: wall {r['wall']:7.2f} s  cpu {r['cpu']:7.2f} s  peak RSS "
+            f"{r['rss_mb']:6.0f} MB "
+            f"(+{r['rss_rise_mb']:5.0f} MB over inputs)  count {r['count']}  Ward energy "
+            f"{energies[name]:.6g}"
+            f" / exact's {rel}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

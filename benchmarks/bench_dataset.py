@@ -92,7 +92,12 @@ def make_tiles(n_points: int, tiles: int, seed: int):
     out = []
     for t in range(tiles):
         sel = np.flatnonzero(tile_id == t)
-        tile = PointCloud(cloud.xyz[sel], {"intensity": cloud.attributes["intensity"][sel]}, labels=cloud.labels[sel], meta={"format": "synthetic"})
+        tile = PointCloud(
+            cloud.xyz[sel],
+            {"intensity": cloud.attributes["intensity"][sel]},
+            labels=cloud.labels[sel],
+            meta={"format": "synthetic"},
+        )
         out.append((f"tile_{t:02d}", tile))
     return out
 
@@ -118,7 +123,9 @@ def main(argv=None) -> int:
         load0 = os.getloadavg()[0]
         with TreeRss() as rss:
             t1 = time.perf_counter()
-            man = build_dataset(scenes, tmp / "ds", block_size=args.block_size, workers=args.workers, progress=False)
+            man = build_dataset(
+                scenes, tmp / "ds", block_size=args.block_size, workers=args.workers, progress=False
+            )
             wall = time.perf_counter() - t1
         load1 = os.getloadavg()[0]
         c = man["counts"]
@@ -154,24 +161,31 @@ def main(argv=None) -> int:
 def append(res: dict, argv) -> None:
     import psutil
 
-    cmd = "python benchmarks/bench_dataset.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = "python benchmarks/bench_dataset.py " + " ".join(
+        argv if argv is not None else sys.argv[1:]
+    )
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     cpu = platform.processor() or platform.machine()
     lines = [
         "",
         f"## Dataset construction (classical teacher) — {now}",
         "",
-        f"Machine: {os.cpu_count()} cores ({cpu}), {psutil.virtual_memory().total / 2**30:.0f} GiB RAM, "
+        f"Machine: {os.cpu_count()} cores ({cpu}), {psutil.virtual_memory().total / 2**30:.0f} GiB "
+        "RAM, "
         f"Python {platform.python_version()}. Command: `{cmd.strip()}`.",
-        f"Synthetic urban scene of {res['points']:,} points cut into {res['tiles']} tiles (one Dask task per tile, "
+        f"Synthetic urban scene of {res['points']:,} points cut into {res['tiles']} tiles (one "
+        "Dask task per tile, "
         f"{res['workers']} worker processes), 50 m blocks, classical teacher (ops.cluster_grid), "
         f"kNN k=10 r=1 m refinement. 1-min load average {res['loadavg_start']:.1f} at the start, "
         f"{res['loadavg_end']:.1f} at the end (other jobs on the machine slow every number down).",
         "",
-        "| blocks | points in blocks | regions | wall s | blocks/s | Mpoints/s | peak RSS driver MB | peak RSS worker MB | peak RSS total MB | dataset MB |",
+        "| blocks | points in blocks | regions | wall s | blocks/s | Mpoints/s | peak RSS driver "
+        "MB | peak RSS worker MB | peak RSS total MB | dataset MB |",
         "|---|---|---|---|---|---|---|---|---|---|",
-        f"| {res['blocks']} | {res['points_in_blocks']:,} | {res['regions']:,} | {res['wall']:.1f} | {res['blocks_per_s']:.2f} | "
-        f"{res['points_per_s'] / 1e6:.3f} | {res['peak_driver_mb']:.0f} | {res['peak_worker_mb']:.0f} | {res['peak_total_mb']:.0f} | {res['dataset_mb']:.0f} |",
+        f"| {res['blocks']} | {res['points_in_blocks']:,} | {res['regions']:,} | {res['wall']:.1f} "
+        f"| {res['blocks_per_s']:.2f} | "
+        f"{res['points_per_s'] / 1e6:.3f} | {res['peak_driver_mb']:.0f} | "
+        f"{res['peak_worker_mb']:.0f} | {res['peak_total_mb']:.0f} | {res['dataset_mb']:.0f} |",
         "",
     ]
     with open(HERE / "RESULTS.md", "a", encoding="utf-8") as f:

@@ -3,7 +3,8 @@
 
     python benchmarks/bench_evaluate.py --set als --append
     python benchmarks/bench_evaluate.py --set synthetic --append
-    python benchmarks/bench_evaluate.py --set als --methods grid,vccs --n-superpoints 250,500,1050,2000 --curves /tmp/c.png
+    python benchmarks/bench_evaluate.py --set als --methods grid,vccs \\
+        --n-superpoints 250,500,1050,2000 --curves /tmp/c.png
 
 Writes JSON + markdown under --out; --append adds the micro-averaged table (and the
 per-scene table) with the command to benchmarks/RESULTS.md.
@@ -26,7 +27,9 @@ from overseg import evaluate as ev  # noqa: E402
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--set", choices=["als", "synthetic"], default="als")
     p.add_argument("--methods", default=",".join(ev.DEFAULT_METHODS))
     p.add_argument("--n-superpoints", default="1050")
@@ -35,9 +38,15 @@ def main(argv=None) -> int:
     p.add_argument("--curves", default=None)
     p.add_argument("--figures", default=None, help="directory for Figure-3 pictures")
     p.add_argument("--threads", type=int, default=0)
-    p.add_argument("--append", action="store_true", help="append the tables to benchmarks/RESULTS.md")
-    p.add_argument("--points", type=int, default=None,
-                   help="--set synthetic: points per scene instead of the test set's (a quick smoke run)")
+    p.add_argument(
+        "--append", action="store_true", help="append the tables to benchmarks/RESULTS.md"
+    )
+    p.add_argument(
+        "--points",
+        type=int,
+        default=None,
+        help="--set synthetic: points per scene instead of the test set's (a quick smoke run)",
+    )
     a = p.parse_args(argv)
     methods = [m for m in a.methods.split(",") if m]
     targets = [int(t) for t in a.n_superpoints.split(",")]
@@ -46,11 +55,22 @@ def main(argv=None) -> int:
     else:
         scenes, label_field, label_map = SYNTHETIC, "labels", "synthetic"
         if a.points:
-            scenes = [":".join(sc.split(":")[:2] + [str(a.points)] + sc.split(":")[3:]) for sc in scenes]
+            scenes = [
+                ":".join(sc.split(":")[:2] + [str(a.points)] + sc.split(":")[3:]) for sc in scenes
+            ]
     os.makedirs(a.out, exist_ok=True)
     t0 = time.perf_counter()
-    res = ev.evaluate(scenes, methods, targets, label_field=label_field, label_map=label_map, threads=a.threads,
-                      params={"spg": {"backend": a.spg_backend}}, progress=True, keep_superpoints=bool(a.figures))
+    res = ev.evaluate(
+        scenes,
+        methods,
+        targets,
+        label_field=label_field,
+        label_map=label_map,
+        threads=a.threads,
+        params={"spg": {"backend": a.spg_backend}},
+        progress=True,
+        keep_superpoints=bool(a.figures),
+    )
     wall = time.perf_counter() - t0
     md = ev.to_markdown(res)
     print(md)
@@ -62,10 +82,16 @@ def main(argv=None) -> int:
     if a.figures:
         ev.render_figures(res, a.figures, threads=a.threads)
     if a.append:
-        title = {"als": "Table 2 (ALS, ../shared/data, 11 labeled files)", "synthetic": "Table 2 (synthetic test set)"}[a.set]
-        notes = (f"protocol: 0.05 m voxel-mean sampling with majority labels, {label_map} labels, k=20 directed "
-                 f"graph, tolerance 1, knob bisected per scene to +-5%, micro-averaged; spg backend "
-                 f"{a.spg_backend}; wall {wall:.0f} s")
+        title = {
+            "als": "Table 2 (ALS, ../shared/data, 11 labeled files)",
+            "synthetic": "Table 2 (synthetic test set)",
+        }[a.set]
+        notes = (
+            f"protocol: 0.05 m voxel-mean sampling with majority labels, {label_map} labels, k=20 "
+            "directed "
+            f"graph, tolerance 1, knob bisected per scene to +-5%, micro-averaged; spg backend "
+            f"{a.spg_backend}; wall {wall:.0f} s"
+        )
         append_results(title, command_line(), md, notes)
     return 0
 

@@ -1,6 +1,7 @@
 """Nested levels in one call against separate single-level calls (overseg.segment, geometric mode).
 
-    python benchmarks/bench_hierarchy.py [--points 10000000] [--threads 2] [--levels 20000,4000,1000,250]
+    python benchmarks/bench_hierarchy.py [--points 10000000] [--threads 2] \\
+        [--levels 20000,4000,1000,250]
 
 The scene is generated once (overseg.synthetic, urban, UTM-like offsets) and saved to a
 temporary .npy. Each measurement runs in a fresh subprocess so that its peak RSS
@@ -74,15 +75,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=10_000_000)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--levels", default="20000,4000,1000,250", help="comma-separated counts, finest first")
+    ap.add_argument(
+        "--levels", default="20000,4000,1000,250", help="comma-separated counts, finest first"
+    )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--no-append", action="store_true", help="print only, do not append to RESULTS.md")
+    ap.add_argument(
+        "--no-append", action="store_true", help="print only, do not append to RESULTS.md"
+    )
     use_overseg(argv)
     args = ap.parse_args(argv)
 
     with tempfile.TemporaryDirectory() as tmp:
         path, n = save_synthetic_scene(tmp, args.points, args.seed)
-        res = {m: _child(CHILD, path, str(args.threads), m, args.levels) for m in ("single", "hierarchy", "separate", "graph")}
+        res = {
+            m: _child(CHILD, path, str(args.threads), m, args.levels)
+            for m in ("single", "hierarchy", "separate", "graph")
+        }
 
     single, hier, sep, gr = res["single"], res["hierarchy"], res["separate"], res["graph"]
 
@@ -94,7 +102,9 @@ def main(argv=None) -> int:
         (f"hierarchy, one call ({args.levels})", hier),
         (f"separate calls ({args.levels})", sep),
     ]
-    cmd = "python benchmarks/bench_hierarchy.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = "python benchmarks/bench_hierarchy.py " + " ".join(
+        argv if argv is not None else sys.argv[1:]
+    )
     try:
         load = "load average {:.1f} / {:.1f} / {:.1f}".format(*os.getloadavg())
     except OSError:
@@ -103,17 +113,22 @@ def main(argv=None) -> int:
     ratio_m = gib(hier) / gib(single)
     lines = [
         "",
-        f"## bench_hierarchy: nested levels in one call, {n / 1e6:g}M points, threads={args.threads}",
+        f"## bench_hierarchy: nested levels in one call, {n / 1e6:g}M points, "
+        f"threads={args.threads}",
         "",
-        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; {load} at the end (shared machine)",
+        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; {load} at "
+        "the end (shared machine)",
         f"- machine: {_machine()}",
         f"- command: `{cmd.strip()}`",
-        f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets); voxel {gr['voxel_size']:g} m (auto) -> "
+        f"- scene: overseg.synthetic urban (seed {args.seed}, UTM offsets); voxel "
+        f"{gr['voxel_size']:g} m (auto) -> "
         f"{gr['n_voxels']:,} voxels; geometric mode; one run each (fresh process)",
-        f"- hierarchy / single-level call: **{ratio_t:.2f}x** wall, **{ratio_m:.2f}x** peak RSS (aim <= 1.15x); "
+        f"- hierarchy / single-level call: **{ratio_t:.2f}x** wall, **{ratio_m:.2f}x** peak RSS "
+        "(aim <= 1.15x); "
         f"separate calls / hierarchy: {sep['wall'] / hier['wall']:.2f}x wall",
         f"- superpoint graphs of all levels (`graphs_from_details`, after the hierarchy call): "
-        f"{gr['graph_wall']:.2f} s wall / {gr['graph_cpu']:.2f} s CPU; directed edges per level {gr['edges']}; "
+        f"{gr['graph_wall']:.2f} s wall / {gr['graph_cpu']:.2f} s CPU; directed edges per level "
+        f"{gr['edges']}; "
         f"peak RSS of that process {gib(gr):.2f} GiB (return_details=True)",
         "",
         "| run | wall / CPU (s) | peak RSS (GiB, incl. input) | superpoints per level |",
@@ -121,7 +136,9 @@ def main(argv=None) -> int:
     ]
     for name, r in rows:
         extra = f" (each: {', '.join(f'{x:.2f}' for x in r['each'])})" if "each" in r else ""
-        lines.append(f"| {name} | {r['wall']:.2f} / {r['cpu']:.2f}{extra} | {gib(r):.2f} | {r['counts']} |")
+        lines.append(
+            f"| {name} | {r['wall']:.2f} / {r['cpu']:.2f}{extra} | {gib(r):.2f} | {r['counts']} |"
+        )
     print_and_append("\n".join(lines) + "\n", args.no_append)
     return 0
 

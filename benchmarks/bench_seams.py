@@ -69,7 +69,11 @@ def evaluate_all(xyz, labels, partitions, threads):
     for idx in blocks_of(xyz):
         s = protocol.sample(xyz[idx], labels[idx], threads=threads)
         for i, sp in enumerate(partitions):
-            per[i].append(protocol.evaluate_partition(xyz[idx], labels[idx], sp[idx], sampled=s, threads=threads))
+            per[i].append(
+                protocol.evaluate_partition(
+                    xyz[idx], labels[idx], sp[idx], sampled=s, threads=threads
+                )
+            )
         del s
     out = []
     for sp, rows in zip(partitions, per):
@@ -89,13 +93,30 @@ def measure(name, xyz, labels, target, tile_sizes, threads, rows):
     wall_u = time.perf_counter() - t
     runs = []
     for ts in tile_sizes:
-        ts = max(1, round(ts / voxel)) * voxel  # the tile edge snapped to the voxel grid, as the tiler does
+        # the tile edge snapped to the voxel grid, as the tiler does
+        ts = max(1, round(ts / voxel)) * voxel
         runs.append(("untiled", ts, untiled, wall_u))
         for stitch in (True, False):
             t = time.perf_counter()
-            tiled = segment_tiles(xyz, target, tile_size=ts, halo=5.0, scheduler="serial", threads=threads, model=None,
-                                  stitch=stitch, voxel_size=voxel).astype(np.int32)
-            runs.append(("tiled + seam pass" if stitch else "tiled, no seam pass", ts, tiled, time.perf_counter() - t))
+            tiled = segment_tiles(
+                xyz,
+                target,
+                tile_size=ts,
+                halo=5.0,
+                scheduler="serial",
+                threads=threads,
+                model=None,
+                stitch=stitch,
+                voxel_size=voxel,
+            ).astype(np.int32)
+            runs.append(
+                (
+                    "tiled + seam pass" if stitch else "tiled, no seam pass",
+                    ts,
+                    tiled,
+                    time.perf_counter() - t,
+                )
+            )
             print(name, runs[-1][0], f"{ts:.4g} m: {runs[-1][3]:.1f} s", flush=True)
     t = time.perf_counter()
     scores = evaluate_all(xyz, labels, [r[2] for r in runs], threads)
@@ -130,23 +151,42 @@ def main() -> int:
     if args.synthetic:
         t = time.perf_counter()
         cloud = generate_scene("urban", args.synthetic, seed=0, utm_offset=True)
-        print(f"synthetic scene of {args.synthetic} points in {time.perf_counter() - t:.1f} s", flush=True)
-        measure(f"synthetic urban ({args.synthetic / 1e6:g}M points)", cloud.xyz, cloud.labels, None, (100.0,),
-                args.threads, rows)
+        print(
+            f"synthetic scene of {args.synthetic} points in {time.perf_counter() - t:.1f} s",
+            flush=True,
+        )
+        measure(
+            f"synthetic urban ({args.synthetic / 1e6:g}M points)",
+            cloud.xyz,
+            cloud.labels,
+            None,
+            (100.0,),
+            args.threads,
+            rows,
+        )
         del cloud
 
     key = {"ooa": "OOA", "br": "BR", "bp": "BP"}
-    lines = ["| scene | run | tile (m) | OOA | BR | BP | superpoints | in > 1 tile (%) | wall (s) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| scene | run | tile (m) | OOA | BR | BP | superpoints | in > 1 tile (%) | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, run, ts, m, cross, wall in rows:
         vals = " | ".join(f"{m[k]:.2f}" for k in key)
-        lines.append(f"| {name} | {run} | {ts:.4g} | {vals} | {m['n_superpoints']} | {cross:.1f} | {wall:.1f} |")
+        lines.append(
+            f"| {name} | {run} | {ts:.4g} | {vals} | {m['n_superpoints']} | {cross:.1f} | "
+            f"{wall:.1f} |"
+        )
     table = "\n".join(lines)
     print(table)
     if not args.no_append:
-        append_results("Tiled vs untiled: seams",
-                       f"python benchmarks/bench_seams.py --synthetic {args.synthetic} --threads {args.threads}",
-                       "Geometric mode, halo 5 m, serial tiles; protocol 0.05 m / k=20 / tolerance 1.", table)
+        append_results(
+            "Tiled vs untiled: seams",
+            f"python benchmarks/bench_seams.py --synthetic {args.synthetic} --threads "
+            f"{args.threads}",
+            "Geometric mode, halo 5 m, serial tiles; protocol 0.05 m / k=20 / tolerance 1.",
+            table,
+        )
     return 0
 
 

@@ -1,6 +1,7 @@
 """Nested levels of a tiled run (pass 3, one global agglomeration) against the untiled nested run.
 
-    python benchmarks/bench_tiled_hierarchy.py [--points 300000] [--tile-size 50] [--levels 6000,1500,300]
+    python benchmarks/bench_tiled_hierarchy.py [--points 300000] [--tile-size 50] \\
+        [--levels 6000,1500,300]
 
 One synthetic urban scene (overseg.synthetic, geometric mode, serial scheduler, one thread):
 OOA / BR / BP (overseg.protocol) of every level for ``segment(xyz, levels)`` and
@@ -33,7 +34,13 @@ def main() -> None:
 
     counts = [int(c) for c in args.levels.split(",")]
     cloud = synthetic.generate_scene("urban", n_points=args.points, seed=1)
-    kw = {"tile_size": args.tile_size, "halo": args.halo, "model": None, "scheduler": "serial", "threads": 1}
+    kw = {
+        "tile_size": args.tile_size,
+        "halo": args.halo,
+        "model": None,
+        "scheduler": "serial",
+        "threads": 1,
+    }
     times = {}
     t = time.perf_counter()
     segment_tiles(cloud.xyz, counts[0], **kw)
@@ -46,12 +53,18 @@ def main() -> None:
     times["levels + graphs"] = time.perf_counter() - t
     untiled = segment(cloud.xyz, counts, model=None, threads=1)
     s = sample(cloud.xyz, cloud.labels)
-    rows = ["| level | asked | untiled S | untiled OOA / BR / BP | tiled S | tiled OOA / BR / BP |", "|---|---|---|---|---|---|"]
+    rows = [
+        "| level | asked | untiled S | untiled OOA / BR / BP | tiled S | tiled OOA / BR / BP |",
+        "|---|---|---|---|---|---|",
+    ]
     for lvl, c in enumerate(counts):
         u = evaluate_partition(cloud.xyz, cloud.labels, untiled[lvl], sampled=s)
         r = evaluate_partition(cloud.xyz, cloud.labels, tiled[lvl], sampled=s)
-        rows.append(f"| {lvl} | {c} | {u['n_superpoints']} | {u['ooa']:.1f} / {u['br']:.1f} / {u['bp']:.1f} | "
-                    f"{r['n_superpoints']} | {r['ooa']:.1f} / {r['br']:.1f} / {r['bp']:.1f} |")
+        rows.append(
+            f"| {lvl} | {c} | {u['n_superpoints']} | {u['ooa']:.1f} / {u['br']:.1f} / "
+            f"{u['bp']:.1f} | "
+            f"{r['n_superpoints']} | {r['ooa']:.1f} / {r['br']:.1f} / {r['bp']:.1f} |"
+        )
     rows.append("")
     rows.append("segment_tiles wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()))
     table = "\n".join(rows)
@@ -60,7 +73,8 @@ def main() -> None:
         append_results(
             "bench_tiled_hierarchy: global nested levels of a tiled run",
             " ".join(["python benchmarks/bench_tiled_hierarchy.py", *sys.argv[1:]]),
-            f"Synthetic urban scene, {args.points} points, {args.tile_size:g} m tiles, {args.halo:g} m halo, geometric "
+            f"Synthetic urban scene, {args.points} points, {args.tile_size:g} m tiles, "
+            f"{args.halo:g} m halo, geometric "
             "mode, serial, 1 thread; shared 2-core VM (another job running).",
             table,
         )

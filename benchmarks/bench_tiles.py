@@ -58,15 +58,22 @@ def write_scene(path: Path, ref_path: Path, n_total: int, piece: int) -> float:
             cloud = generate_scene("urban", n, seed=i, extent=(cx, cy, cx + side, cy + side))
             cloud.meta = {"format": "synthetic"}
             if writer is None:
-                corners = np.array([[x0, y0, cloud.xyz[:, 2].min() - 100.0],
-                                    [x0 + cols * side, y0 + cols * side, cloud.xyz[:, 2].max() + 200.0]])
+                corners = np.array(
+                    [
+                        [x0, y0, cloud.xyz[:, 2].min() - 100.0],
+                        [x0 + cols * side, y0 + cols * side, cloud.xyz[:, 2].max() + 200.0],
+                    ]
+                )
                 template = io.PointCloud(corners, {k: v[:2] for k, v in cloud.attributes.items()},
                                          labels=cloud.labels[:2], meta=cloud.meta)
                 writer = io.LasWriter(path, template, superpoints=False)
                 io.write(ref_path, cloud)
             writer.write(cloud)
             done += n
-            print(f"  piece {i + 1}/{n_pieces}: {done} points, {time.perf_counter() - t0:.0f} s", flush=True)
+            print(
+                f"  piece {i + 1}/{n_pieces}: {done} points, {time.perf_counter() - t0:.0f} s",
+                flush=True,
+            )
             del cloud
         writer.close()
     except BaseException:
@@ -87,7 +94,9 @@ def run_monitored(cmd: list[str], env: dict) -> dict:
     import psutil
 
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     peaks: dict[int, int] = {}
     total_peak = [0]
     stop = threading.Event()
@@ -119,7 +128,14 @@ def run_monitored(cmd: list[str], env: dict) -> dict:
     driver = peaks.pop(proc.pid, 0)
     # the pool's resource tracker and other helpers stay tiny; workers are the big children
     workers = sorted((v for v in peaks.values() if v > 200 << 20), reverse=True)
-    return {"wall": wall, "rc": proc.returncode, "out": out, "driver": driver, "workers": workers, "total": total_peak[0]}
+    return {
+        "wall": wall,
+        "rc": proc.returncode,
+        "out": out,
+        "driver": driver,
+        "workers": workers,
+        "total": total_peak[0],
+    }
 
 
 def main() -> int:
@@ -128,35 +144,99 @@ def main() -> int:
     ap.add_argument("--reference", type=int, default=10_000_000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tile-size", type=float, default=200.0)
-    ap.add_argument("--keep", default=None, help="folder for the files (kept); default a temporary folder")
-    ap.add_argument("--levels", default=None, metavar="N1,N2,...",
-                    help="also a streamed run with nested levels and --graph (pass 3), next to the plain one")
+    ap.add_argument(
+        "--keep", default=None, help="folder for the files (kept); default a temporary folder"
+    )
+    ap.add_argument(
+        "--levels",
+        default=None,
+        metavar="N1,N2,...",
+        help="also a streamed run with nested levels and --graph (pass 3), next to the plain one",
+    )
     ap.add_argument("--no-append", action="store_true")
     use_overseg()
     args = ap.parse_args()
     env = overseg_env(dict(os.environ, OMP_NUM_THREADS="1"))
 
-    work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_tiles_", dir=os.environ.get("TMPDIR", "/tmp")))
+    work = (
+        Path(args.keep)
+        if args.keep
+        else Path(tempfile.mkdtemp(prefix="bench_tiles_", dir=os.environ.get("TMPDIR", "/tmp")))
+    )
     work.mkdir(parents=True, exist_ok=True)
     big, ref = work / "big.laz", work / "ref.laz"
     try:
         if not big.exists():
             gen = write_scene(big, ref, args.points, args.reference)
-            print(f"generated {args.points} points in {gen:.0f} s ({big.stat().st_size / 1e9:.2f} GB LAZ)", flush=True)
+            print(
+                f"generated {args.points} points in {gen:.0f} s ({big.stat().st_size / 1e9:.2f} GB "
+                "LAZ)",
+                flush=True,
+            )
         py = sys.executable
-        in_mem = run_monitored([py, "-m", "overseg", "segment", str(ref), "-o", str(work / "ref_out.laz"), "--model", "none",
-                                "-q"], env)
+        in_mem = run_monitored(
+            [
+                py,
+                "-m",
+                "overseg",
+                "segment",
+                str(ref),
+                "-o",
+                str(work / "ref_out.laz"),
+                "--model",
+                "none",
+                "-q",
+            ],
+            env,
+        )
         print(in_mem["out"], flush=True)
         shutil.rmtree(work / "out", ignore_errors=True)
-        tiled = run_monitored([py, "-m", "overseg", "segment", str(big), "-o", str(work / "out"), "--model", "none",
-                               "--tile-size", f"{args.tile_size:g}", "--workers", str(args.workers), "-q"], env)
+        tiled = run_monitored(
+            [
+                py,
+                "-m",
+                "overseg",
+                "segment",
+                str(big),
+                "-o",
+                str(work / "out"),
+                "--model",
+                "none",
+                "--tile-size",
+                f"{args.tile_size:g}",
+                "--workers",
+                str(args.workers),
+                "-q",
+            ],
+            env,
+        )
         print(tiled["out"], flush=True)
         nested = None
         if args.levels:
             shutil.rmtree(work / "out_levels", ignore_errors=True)
-            nested = run_monitored([py, "-m", "overseg", "segment", str(big), "-o", str(work / "out_levels"), "--model",
-                                    "none", "--tile-size", f"{args.tile_size:g}", "--workers", str(args.workers),
-                                    "--n-superpoints", args.levels, "--graph", str(work / "graph.npz"), "-q"], env)
+            nested = run_monitored(
+                [
+                    py,
+                    "-m",
+                    "overseg",
+                    "segment",
+                    str(big),
+                    "-o",
+                    str(work / "out_levels"),
+                    "--model",
+                    "none",
+                    "--tile-size",
+                    f"{args.tile_size:g}",
+                    "--workers",
+                    str(args.workers),
+                    "--n-superpoints",
+                    args.levels,
+                    "--graph",
+                    str(work / "graph.npz"),
+                    "-q",
+                ],
+                env,
+            )
             print(nested["out"], flush=True)
             if nested["rc"]:
                 print("the nested run failed", file=sys.stderr)
@@ -176,28 +256,39 @@ def main() -> int:
     per_ref = in_mem["wall"] / (args.reference / 1e6)
     per_big = tiled["wall"] / (args.points / 1e6)
     rows = [
-        "| run | points | wall (s) | s per M points | ratio | driver peak RSS (GiB) | worker peaks (GiB) | sum peak (GiB) |",
+        "| run | points | wall (s) | s per M points | ratio | driver peak RSS (GiB) | worker peaks "
+        "(GiB) | sum peak (GiB) |",
         "|---|---|---|---|---|---|---|---|",
-        f"| in-memory `overseg segment` | {args.reference / 1e6:g}M | {in_mem['wall']:.1f} | {per_ref:.2f} | 1.00 | "
+        f"| in-memory `overseg segment` | {args.reference / 1e6:g}M | {in_mem['wall']:.1f} | "
+        f"{per_ref:.2f} | 1.00 | "
         f"{in_mem['driver'] / gib:.2f} | - | {in_mem['total'] / gib:.2f} |",
-        f"| streamed, {args.workers} workers, {args.tile_size:g} m tiles | {args.points / 1e6:g}M | {tiled['wall']:.1f} | "
+        f"| streamed, {args.workers} workers, {args.tile_size:g} m tiles | {args.points / 1e6:g}M "
+        f"| {tiled['wall']:.1f} | "
         f"{per_big:.2f} | {per_big / per_ref:.2f} | {tiled['driver'] / gib:.2f} | "
         f"{', '.join(f'{w / gib:.2f}' for w in tiled['workers'])} | {tiled['total'] / gib:.2f} |",
     ]
     if nested is not None:
         per_lv = nested["wall"] / (args.points / 1e6)
-        rows.append(f"| streamed + levels {args.levels} + graph | {args.points / 1e6:g}M | {nested['wall']:.1f} | "
-                    f"{per_lv:.2f} | {per_lv / per_ref:.2f} | {nested['driver'] / gib:.2f} | "
-                    f"{', '.join(f'{w / gib:.2f}' for w in nested['workers'])} | {nested['total'] / gib:.2f} |")
+        rows.append(
+            f"| streamed + levels {args.levels} + graph | {args.points / 1e6:g}M | "
+            f"{nested['wall']:.1f} | "
+            f"{per_lv:.2f} | {per_lv / per_ref:.2f} | {nested['driver'] / gib:.2f} | "
+            f"{', '.join(f'{w / gib:.2f}' for w in nested['workers'])} | "
+            f"{nested['total'] / gib:.2f} |"
+        )
     table = "\n".join(rows)
     print(table)
     if not args.no_append:
-        append_results(f"Streamed tiles: {args.points / 1e6:g}M-point LAZ",
-                       f"python benchmarks/bench_tiles.py --points {args.points} --reference {args.reference} "
-                       f"--workers {args.workers} --tile-size {args.tile_size:g}"
-                       + (f" --levels {args.levels}" if args.levels else ""),
-                       "Geometric mode, features auto (intensity), seam pass on, LAZ in and out; every output point "
-                       "counted.", table)
+        append_results(
+            f"Streamed tiles: {args.points / 1e6:g}M-point LAZ",
+            f"python benchmarks/bench_tiles.py --points {args.points} --reference {args.reference} "
+            f"--workers {args.workers} --tile-size {args.tile_size:g}"
+            + (f" --levels {args.levels}" if args.levels else ""),
+            "Geometric mode, features auto (intensity), seam pass on, LAZ in and out; every output "
+            "point "
+            "counted.",
+            table,
+        )
     return 0
 
 

@@ -57,26 +57,48 @@ def main() -> None:
             t = time.perf_counter()
             dom, _, _ = run_browser(page, tmp, "#pick=500,325")
             wall = time.perf_counter() - t
-            browser = {k: _body_attr(dom, f"data-{k}-ms") for k in ("decode", "webgl", "draw", "pick")}
+            browser = {
+                k: _body_attr(dom, f"data-{k}-ms") for k in ("decode", "webgl", "draw", "pick")
+            }
             browser["wall"] = f"{wall:.1f}"
     except ImportError:
         pass
     load = os.getloadavg()
-    print(f"## bench_view: overseg view / colorize, {args.points:,} points, threads={args.threads}\n")
+    print(
+        f"## bench_view: overseg view / colorize, {args.points:,} points, threads={args.threads}\n"
+    )
     print(f"- date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; load average "
           f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} at the end (shared machine)")
-    print(f"- machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical cores, Python {platform.python_version()}")
-    print(f"- command: `python benchmarks/bench_view.py --points {args.points} --threads {args.threads}`")
-    print(f"- scene: synthetic urban seed 0, {len(np.unique(ids)):,} superpoints (geometric mode, no target)\n")
+    print(
+        f"- machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical cores, "
+        f"Python {platform.python_version()}"
+    )
+    print(
+        f"- command: `python benchmarks/bench_view.py --points {args.points} --threads "
+        f"{args.threads}`"
+    )
+    print(
+        f"- scene: synthetic urban seed 0, {len(np.unique(ids)):,} superpoints (geometric mode, no "
+        "target)\n"
+    )
     print("| step | time |\n|---|---|")
-    print(f"| reference: hash colours (render.superpoint_colors, no neighbour fix-up) | {t_hash:.2f} s |")
+    print(
+        f"| reference: hash colours (render.superpoint_colors, no neighbour fix-up) | {t_hash:.2f} "
+        "s |"
+    )
     print(f"| colorize.superpoint_rgb (adjacency + palette colouring) | {t_rgb:.2f} s |")
     print(f"| view.write_view ({page.stat().st_size / 1e6:.1f} MB HTML) | {t_view:.2f} s |")
     if browser:
-        print(f"| headless Chromium (SwiftShader, no GPU): data decoded / WebGL set up / first frame | "
-              f"{browser['decode']} / {browser['webgl']} / {browser['draw']} ms after the script starts |")
+        print(
+            "| headless Chromium (SwiftShader, no GPU): data decoded / WebGL set up / first frame "
+            "| "
+            f"{browser['decode']} / {browser['webgl']} / {browser['draw']} ms after the script "
+            "starts |"
+        )
         print(f"| one click (CPU nearest projected point over all points) | {browser['pick']} ms |")
-        print(f"| browser wall time (start, parse, render, screenshot, exit) | {browser['wall']} s |")
+        print(
+            f"| browser wall time (start, parse, render, screenshot, exit) | {browser['wall']} s |"
+        )
 
 
 if __name__ == "__main__":

@@ -32,7 +32,9 @@ def embeddings(sc, model: str, threads: int) -> np.ndarray:
         nb, _ = ops.knn(local, min(16, len(local) - 1), threads=threads)
         feats = None  # attribute columns differ between files; geometry only
         # position suppressed (huge spatial_scale): only the geometric descriptors are compared
-        desc = geometric_descriptors(local, nb, feats, spatial_scale=1e9, origin=sc.origin, threads=threads)
+        desc = geometric_descriptors(
+            local, nb, feats, spatial_scale=1e9, origin=sc.origin, threads=threads
+        )
         return np.asarray(desc, dtype=np.float32)
     from overseg import model as mm
 
@@ -41,7 +43,9 @@ def embeddings(sc, model: str, threads: int) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("scenes", nargs="+")
     p.add_argument("--model", default="default")
     p.add_argument("--out", default="/tmp/overseg_fig4")
@@ -90,8 +94,13 @@ def main(argv=None) -> int:
     md = "\n".join(lines) + "\n"
     print(md)
     if a.append:
-        append_results(f"Figure 4 feature consistency (model: {a.model})", command_line(), md,
-                       f"block {a.block_size} m, {a.queries} queries/class, pools of {a.pool}, sampling {a.grid} m")
+        append_results(
+            f"Figure 4 feature consistency (model: {a.model})",
+            command_line(),
+            md,
+            f"block {a.block_size} m, {a.queries} queries/class, pools of {a.pool}, sampling "
+            f"{a.grid} m",
+        )
     return 0
 
 
