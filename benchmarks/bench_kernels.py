@@ -140,7 +140,9 @@ def _cloud(inp: Inputs):
 
         pc = synthetic.generate_scene("urban", n_points=inp.n_points, seed=inp.seed)
         xyz = np.asarray(pc.xyz, dtype=np.float64)
-        labels = np.asarray(pc.labels if pc.labels is not None else np.zeros(len(xyz)), dtype=np.int64)
+        labels = np.asarray(
+            pc.labels if pc.labels is not None else np.zeros(len(xyz)), dtype=np.int64
+        )
         inten = np.asarray(pc.attributes.get("intensity", np.zeros(len(xyz))), dtype=np.float32)
         source = "overseg.synthetic.generate_scene('urban')"
     except (ImportError, AttributeError):
@@ -159,7 +161,12 @@ def _knn16(inp: Inputs):
 def _voxels(inp: Inputs):
     g = ops.voxelize(inp["xyz"], 0.1, threads=0)
     lab = ops.voxel_majority(inp["labels"], g)
-    return {"vox_coords": g.coords, "vox_means": g.means, "vox_inverse": g.inverse, "vox_labels": lab}
+    return {
+        "vox_coords": g.coords,
+        "vox_means": g.means,
+        "vox_inverse": g.inverse,
+        "vox_labels": lab,
+    }
 
 
 @input_builder("voxel_graph", deps=("cloud", "voxels"))
@@ -343,7 +350,10 @@ def _case_knn(inp, threads):
     from scipy.spatial import cKDTree
 
     xyz = inp["xyz"]
-    return (lambda: ops.knn(xyz, 16, threads=threads), lambda: cKDTree(xyz).query(xyz, 17, workers=2))
+    return (
+        lambda: ops.knn(xyz, 16, threads=threads),
+        lambda: cKDTree(xyz).query(xyz, 17, workers=2),
+    )
 
 
 @register("knn_query", note="k=4, 1M queries vs cKDTree query(workers=2)")
@@ -352,8 +362,13 @@ def _case_knn_query(inp, threads):
 
     xyz = inp["xyz"]
     rng = np.random.default_rng(3)
-    q = xyz[rng.integers(0, len(xyz), min(len(xyz), 1_000_000))] + rng.normal(0, 0.05, (min(len(xyz), 1_000_000), 3))
-    return (lambda: ops.knn_query(xyz, q, 4, threads=threads), lambda: cKDTree(xyz).query(q, 4, workers=2))
+    q = xyz[rng.integers(0, len(xyz), min(len(xyz), 1_000_000))] + rng.normal(
+        0, 0.05, (min(len(xyz), 1_000_000), 3)
+    )
+    return (
+        lambda: ops.knn_query(xyz, q, 4, threads=threads),
+        lambda: cKDTree(xyz).query(q, 4, workers=2),
+    )
 
 
 @register("knn_edges", note="k=16 symmetric edges vs cKDTree + numpy unique pairs")
@@ -362,10 +377,17 @@ def _case_knn_edges(inp, threads):
     return (lambda: ops.knn_edges(xyz, 16, threads=threads), lambda: knn_edges_ref(xyz, 16))
 
 
-@register("geometric_features", needs=("cloud", "knn16"), note="k=16 neighbourhoods vs numpy einsum + eigh")
+@register(
+    "geometric_features",
+    needs=("cloud", "knn16"),
+    note="k=16 neighbourhoods vs numpy einsum + eigh",
+)
 def _case_features(inp, threads):
     xyz, idx = inp["xyz"], inp["knn16"]
-    return (lambda: ops.geometric_features(xyz, idx, threads=threads), lambda: features_ref(xyz, idx))
+    return (
+        lambda: ops.geometric_features(xyz, idx, threads=threads),
+        lambda: features_ref(xyz, idx),
+    )
 
 
 @register("rasterize_bev", note="0.25 m pixels, intensity channel vs numpy bincount/maximum.at")
@@ -377,7 +399,11 @@ def _case_bev(inp, threads):
     )
 
 
-@register("lift_masks", needs=("cloud", "bev"), note="per-point lookup of a BEV label image vs numpy indexing")
+@register(
+    "lift_masks",
+    needs=("cloud", "bev"),
+    note="per-point lookup of a BEV label image vs numpy indexing",
+)
 def _case_lift(inp, threads):
     img, pix = inp["bev_label_image"], inp["bev_pixel_index"]
 
@@ -388,13 +414,21 @@ def _case_lift(inp, threads):
     return (lambda: ops.lift_masks(img, pix, threads=threads), ref)
 
 
-@register("serialize", needs=("cloud", "voxels"), note="z-order codes of 0.1 m voxel coords vs numpy bit loop")
+@register(
+    "serialize",
+    needs=("cloud", "voxels"),
+    note="z-order codes of 0.1 m voxel coords vs numpy bit loop",
+)
 def _case_serialize(inp, threads):
     c = inp["vox_coords"]
     return (lambda: ops.serialize(c, "z", threads=threads), lambda: morton_ref(c))
 
 
-@register("kernel_map", needs=("cloud", "voxels"), note="3x3x3 neighbour map of voxels vs numpy searchsorted")
+@register(
+    "kernel_map",
+    needs=("cloud", "voxels"),
+    note="3x3x3 neighbour map of voxels vs numpy searchsorted",
+)
 def _case_kernel_map(inp, threads):
     c = inp["vox_coords"]
     return (lambda: ops.kernel_map(c, threads=threads), lambda: kernel_map_ref(c))
@@ -406,27 +440,48 @@ def _case_downsample(inp, threads):
     return (lambda: ops.downsample_map(c, 2, threads=threads), lambda: downsample_ref(c))
 
 
-@register("split_components", needs=("cloud", "voxels", "voxel_graph"), note="voxel kNN graph, 4 m cells x label vs scipy connected_components")
+@register(
+    "split_components",
+    needs=("cloud", "voxels", "voxel_graph"),
+    note="voxel kNN graph, 4 m cells x label vs scipy connected_components",
+)
 def _case_split(inp, threads):
     e, reg, lab = inp["vox_edges"], inp["vox_region"], inp["vox_labels"]
-    return (lambda: ops.split_components(e, reg, lab, threads=threads), lambda: split_components_ref(e, reg, lab))
+    return (
+        lambda: ops.split_components(e, reg, lab, threads=threads),
+        lambda: split_components_ref(e, reg, lab),
+    )
 
 
-@register("merge_small", needs=("cloud", "voxels", "voxel_graph"), note="min_size 20 on the split pieces (no reference)")
+@register(
+    "merge_small",
+    needs=("cloud", "voxels", "voxel_graph"),
+    note="min_size 20 on the split pieces (no reference)",
+)
 def _case_merge(inp, threads):
     e, reg, lab = inp["vox_edges"], inp["vox_region"], inp["vox_labels"]
     pieces = ops.split_components(e, reg, lab)
     return (lambda: ops.merge_small(e, pieces, lab, 20, threads=threads), None)
 
 
-@register("cluster_superpoints", needs=("cloud", "voxels", "voxel_graph"), note="exact greedy (coarsen=None), voxel graph, geometric features, 1 superpoint / 50 voxels (no reference)")
+@register(
+    "cluster_superpoints",
+    needs=("cloud", "voxels", "voxel_graph"),
+    note=("exact greedy (coarsen=None), voxel graph, geometric features, "
+          "1 superpoint / 50 voxels (no reference)"),
+)
 def _case_cluster(inp, threads):
     e, f = inp["vox_edges"], inp["vox_feats"]
     target = max(1, len(f) // 50)
     return (lambda: ops.cluster_superpoints(e, f, n_superpoints=target, threads=threads), None)
 
 
-@register("cluster_coarsen", needs=("cloud", "voxels", "voxel_graph"), note="cluster_superpoints(coarsen=2) vs the exact greedy (reference column); segment() uses coarsen=1.5")
+@register(
+    "cluster_coarsen",
+    needs=("cloud", "voxels", "voxel_graph"),
+    note=("cluster_superpoints(coarsen=2) vs the exact greedy (reference column); "
+          "segment() uses coarsen=1.5"),
+)
 def _case_cluster_coarsen(inp, threads):
     e, f = inp["vox_edges"], inp["vox_feats"]
     target = max(1, len(f) // 50)
@@ -436,17 +491,28 @@ def _case_cluster_coarsen(inp, threads):
     )
 
 
-@register("oracle_accuracy", needs=("cloud", "voxels", "voxel_graph"), note="voxel labels vs 4 m cells, numpy bincount")
+@register(
+    "oracle_accuracy",
+    needs=("cloud", "voxels", "voxel_graph"),
+    note="voxel labels vs 4 m cells, numpy bincount",
+)
 def _case_ooa(inp, threads):
     lab, sp = inp["vox_labels"], inp["vox_region"]
     return (lambda: ops.oracle_accuracy(lab, sp, threads=threads), lambda: oracle_ref(lab, sp))
 
 
-@register("boundary_metrics", needs=("cloud", "voxels", "voxel_graph"), note="directed voxel kNN k=10 edges, numpy dilation")
+@register(
+    "boundary_metrics",
+    needs=("cloud", "voxels", "voxel_graph"),
+    note="directed voxel kNN k=10 edges, numpy dilation",
+)
 def _case_br(inp, threads):
     lab, sp = inp["vox_labels"], inp["vox_region"]
     e = _directed(inp["vox_knn10"])
-    return (lambda: ops.boundary_metrics(lab, sp, e, threads=threads), lambda: boundary_ref(lab, sp, e))
+    return (
+        lambda: ops.boundary_metrics(lab, sp, e, threads=threads),
+        lambda: boundary_ref(lab, sp, e),
+    )
 
 
 # ---------------------------------------------------------------- measurement
@@ -509,7 +575,8 @@ def machine_description() -> str:
     load = ""
     if hasattr(os, "getloadavg"):
         load = "load average at start %.1f / %.1f / %.1f (1/5/15 min)" % os.getloadavg()
-    return f"{cpu}, {os.cpu_count()} logical cores, {mem}Python {platform.python_version()}, numpy {np.__version__}; {load}"
+    return (f"{cpu}, {os.cpu_count()} logical cores, {mem}Python {platform.python_version()}, "
+            f"numpy {np.__version__}; {load}")
 
 
 def main(argv=None) -> int:
@@ -520,7 +587,9 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated case names")
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--timeout", type=float, default=1800.0, help="per measurement, seconds")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
+    ap.add_argument(
+        "--no-append", action="store_true", help="print only; do not append to RESULTS.md"
+    )
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--which", choices=["prepare", "kernel", "reference"], help=argparse.SUPPRESS)
@@ -537,10 +606,19 @@ def main(argv=None) -> int:
     if unknown:
         print(f"unknown case(s): {', '.join(unknown)}; see --list", file=sys.stderr)
         return 2
-    command = "python benchmarks/bench_kernels.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    command = "python benchmarks/bench_kernels.py " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
+    )
     started = _dt.datetime.now(_dt.timezone.utc)
     machine = machine_description()
-    common = ["--points", str(args.points), "--seed", str(args.seed), "--threads", str(args.threads)]
+    common = [
+        "--points",
+        str(args.points),
+        "--seed",
+        str(args.seed),
+        "--threads",
+        str(args.threads),
+    ]
     rows, source = [], ""
     for name in names:
         prep = _run_sub([*common, "--case", name, "--which", "prepare"], args.timeout)
@@ -550,7 +628,11 @@ def main(argv=None) -> int:
             continue
         source = prep.get("source", source)
         k = _run_sub([*common, "--case", name, "--which", "kernel"], args.timeout)
-        r = {"skipped": True} if args.skip_reference else _run_sub([*common, "--case", name, "--which", "reference"], args.timeout)
+        r = (
+            {"skipped": True}
+            if args.skip_reference
+            else _run_sub([*common, "--case", name, "--which", "reference"], args.timeout)
+        )
         rows.append((name, k, r))
         print(f"{name}: kernel {k} reference {r}", file=sys.stderr, flush=True)
 
@@ -570,7 +652,8 @@ def main(argv=None) -> int:
         f"kernels with threads={args.threads}; each measurement in its own subprocess "
         "(peak RSS includes the loaded inputs).",
         "",
-        "| kernel | what | kernel s | reference s | speed-up | kernel peak RSS MB | reference peak RSS MB |",
+        "| kernel | what | kernel s | reference s | speed-up | kernel peak RSS MB "
+        "| reference peak RSS MB |",
         "|---|---|---|---|---|---|---|",
     ]
     for name, k, r in rows:
@@ -578,7 +661,8 @@ def main(argv=None) -> int:
         if "seconds" in k and "seconds" in r and k["seconds"] > 0:
             ratio = f"{r['seconds'] / k['seconds']:.1f}x"
         lines.append(
-            f"| {name} | {CASES[name]['note']} | {cell_t(k)} | {cell_t(r) if r else '—'} | {ratio} | {cell_m(k)} | {cell_m(r) if r else '—'} |"
+            f"| {name} | {CASES[name]['note']} | {cell_t(k)} | {cell_t(r) if r else '—'} "
+            f"| {ratio} | {cell_m(k)} | {cell_m(r) if r else '—'} |"
         )
     table = "\n".join(lines) + "\n"
     print(table)

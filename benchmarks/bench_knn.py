@@ -2,7 +2,8 @@
 
     python benchmarks/bench_knn.py --points 10000000 --stages knn,edges,features,smooth,ckdtree
     python benchmarks/bench_knn.py --data local.npy --pkg /path/to/other/python   # other build
-    python benchmarks/bench_knn.py --points 10000000 --stages stage_new,stage_fused   # fused features
+    # fused features:
+    python benchmarks/bench_knn.py --points 10000000 --stages stage_new,stage_fused
 
 Input: ``generate_scene('urban', points)`` voxelized at 0.1 m, float32 voxel means recentred
 on the grid origin (as in segment.py), cached in --data. Every stage prints wall and process
@@ -142,23 +143,31 @@ def make_data(points: int, path: str) -> None:
     code = (
         "import sys, numpy as np\n"
         "from overseg import synthetic, ops\n"
-        "xyz = np.asarray(synthetic.generate_scene('urban', n_points=int(sys.argv[1]), seed=0).xyz)\n"
+        "xyz = np.asarray(synthetic.generate_scene('urban', n_points=int(sys.argv[1]),"
+        " seed=0).xyz)\n"
         "g = ops.voxelize(xyz, 0.1, threads=0)\n"
-        "np.save(sys.argv[2], np.ascontiguousarray(g.means - np.asarray(g.origin), dtype=np.float32))\n"
+        "np.save(sys.argv[2], np.ascontiguousarray(g.means - np.asarray(g.origin),"
+        " dtype=np.float32))\n"
     )
     subprocess.run([sys.executable, "-c", code, str(points), path], check=True, env=overseg_env())
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--points", type=int, default=1_000_000)
     ap.add_argument("--data", default=None, help="cached .npy of float32 voxel centroids")
     ap.add_argument("--stages", default="knn,edges,features,smooth")
     ap.add_argument("--k", type=int, default=16)
     ap.add_argument("--k-graph", type=int, default=8)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--pkg", default=None, help="folder holding the overseg package of another build to measure "
-                    "(default: the installed one, or this checkout's python/ with --source)")
+    ap.add_argument(
+        "--pkg",
+        default=None,
+        help="folder holding the overseg package of another build to measure "
+        "(default: the installed one, or this checkout's python/ with --source)",
+    )
     use_overseg()
     args = ap.parse_args()
     data = args.data or f"/tmp/overseg_bench_knn_{args.points}.npy"
@@ -167,16 +176,29 @@ def main() -> None:
     env = dict(os.environ, PYTHONPATH=args.pkg) if args.pkg else overseg_env()
     for st in args.stages.split(","):
         res = subprocess.run(
-            [sys.executable, "-c", PRELUDE + STAGES[st], data, str(args.k), str(args.k_graph), str(args.threads)],
-            capture_output=True, text=True, env=env,
+            [
+                sys.executable,
+                "-c",
+                PRELUDE + STAGES[st],
+                data,
+                str(args.k),
+                str(args.k_graph),
+                str(args.threads),
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
         )
         if res.returncode != 0:
             print(f"{st:14s} failed: {res.stderr.strip().splitlines()[-1:]}")
             continue
         r = json.loads(res.stdout.strip().splitlines()[-1])
         extra = {key: v for key, v in r.items() if key not in ("wall", "cpu", "rss_gb")}
-        print(f"{st:14s} wall {r['wall']:7.2f} s  cpu {r['cpu']:7.2f} s  peak RSS {r['rss_gb']:.2f} GB  {extra or ''}",
-              flush=True)
+        print(
+            f"{st:14s} wall {r['wall']:7.2f} s  cpu {r['cpu']:7.2f} s  "
+            f"peak RSS {r['rss_gb']:.2f} GB  {extra or ''}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":
