@@ -25,6 +25,7 @@ from . import ops
 from .validation import as_index_array, as_points, check_positive, check_threads
 
 __all__ = [
+    "RAW_COUNTS",
     "DEFAULT_GRID",
     "DEFAULT_K",
     "EvalSample",
@@ -38,6 +39,15 @@ __all__ = [
 #: sampling voxel (metres) and neighbours of the evaluation graph
 DEFAULT_GRID = 0.05
 DEFAULT_K = 20
+#: the raw counts of a :func:`score` row that micro-averaging (:func:`combine`) sums
+RAW_COUNTS = (
+    "ooa_correct",
+    "ooa_total",
+    "gt_transitions",
+    "gt_recalled",
+    "pred_transitions",
+    "pred_correct",
+)
 
 
 @dataclass
@@ -140,14 +150,7 @@ def _pct(a: int, b: int) -> float:
 
 def combine(rows: Iterable[dict]) -> dict:
     """Micro-average of :func:`score` results: raw counts summed, percentages recomputed."""
-    keys = (
-        "ooa_correct",
-        "ooa_total",
-        "gt_transitions",
-        "gt_recalled",
-        "pred_transitions",
-        "pred_correct",
-    )
+    keys = RAW_COUNTS
     tot = {k: 0 for k in keys}
     n = 0
     sps = 0

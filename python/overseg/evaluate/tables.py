@@ -15,15 +15,7 @@ __all__ = ["NESTED_SUFFIX", "RAW_COUNTS", "summarize", "nesting_cost", "to_markd
 
 #: suffix of the rows of a nested run (:func:`overseg.evaluate.evaluate_nested`)
 NESTED_SUFFIX = "-nested"
-#: the raw counts of a score row that micro-averaging sums (:func:`overseg.protocol.combine`)
-RAW_COUNTS = (
-    "ooa_correct",
-    "ooa_total",
-    "gt_transitions",
-    "gt_recalled",
-    "pred_transitions",
-    "pred_correct",
-)
+RAW_COUNTS = protocol.RAW_COUNTS  # the raw counts micro-averaging sums
 
 
 def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
