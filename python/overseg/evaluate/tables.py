@@ -113,6 +113,7 @@ def _json_default(o: Any):
 
 
 def write_json(result: dict[str, Any], path: str) -> None:
+    """Write ``result`` (of :func:`overseg.evaluate.evaluate`; ``_`` keys left out) as JSON."""
     clean = {k: v for k, v in result.items() if not k.startswith("_")}
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(clean, fh, indent=1, default=_json_default, allow_nan=True)

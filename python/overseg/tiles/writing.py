@@ -65,7 +65,8 @@ def write_output(
 
 
 def write_graphs(path: Path, graphs: list) -> None:
-    """Write the superpoint graphs of a run to ``path`` (atomically: :func:`save_graphs`)."""
+    """Write the superpoint graphs of a run to ``path``
+    (atomically: :func:`~overseg.graph.save_graphs`)."""
     with no_space(path):
         save_graphs(path, graphs)  # atomic itself
 
