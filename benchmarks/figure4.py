@@ -26,7 +26,7 @@ from _p4_common import append_results, command_line  # noqa: E402
 
 def embeddings(sc, model: str, threads: int) -> np.ndarray:
     from overseg import ops
-    from overseg._pipeline import geometric_descriptors
+    from overseg.providers import geometric_descriptors
     if model == "geometric":
         local = np.ascontiguousarray(sc.xyz, dtype=np.float32)
         nb, _ = ops.knn(local, min(16, len(local) - 1), threads=threads)

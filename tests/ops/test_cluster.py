@@ -496,7 +496,7 @@ def test_coarsen_quality_close_to_exact(seed):
 
 def test_coarsen_segment_like_graph(rng):
     """Voxel graph + geometric descriptors as overseg.segment builds them."""
-    from overseg._pipeline import geometric_descriptors
+    from overseg.providers import geometric_descriptors
     from overseg.synthetic import generate_scene
 
     pc = generate_scene("urban", n_points=60_000, seed=1)
