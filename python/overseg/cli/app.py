@@ -12,6 +12,7 @@ from ..errors import InputError, MissingDependencyError
 from .checks import cap_threads, check_inputs, check_outputs
 from .command import Command
 from .common import CliError
+from .preload import PreloadError, command_imports, preload
 from .registry import COMMANDS
 from .signals import EXIT_FAILURE, EXIT_USAGE, Interrupt
 
@@ -49,14 +50,17 @@ def build_parser(commands: Sequence[Command] = COMMANDS, *,
 def preflight(cmd: Command, args: argparse.Namespace) -> None:
     """Every check of ``cmd`` before any work, the same way for every command: its own
     option checks, its inputs readable, its outputs writable and not colliding (with each
-    other or an input), and ``--threads`` capped at the usable cores."""
+    other or an input), ``--threads`` capped at the usable cores, and the libraries the work
+    needs loaded (a memory limit fails here, in one line: :mod:`overseg.cli.preload`)."""
     if cmd.check is not None:
         cmd.check(args)
     inputs = list(cmd.inputs(args))
     check_inputs(inputs)
-    check_outputs(list(cmd.outputs(args)), inputs)
+    outputs = list(cmd.outputs(args))
+    check_outputs(outputs, inputs)
     if cmd.threads is not None:
         cap_threads(args, cmd.threads)
+    preload(command_imports(cmd, args, inputs, outputs))
 
 
 def _is_worker_failure(exc: BaseException) -> bool:
@@ -113,6 +117,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{prog}: error: a worker process or the Dask cluster failed "
                   f"({type(exc).__name__}: {_error_message(exc)}); no output was written",
                   file=sys.stderr)
+            return EXIT_FAILURE
+        if isinstance(exc, PreloadError):
+            print(f"{prog}: error: {exc}", file=sys.stderr)
             return EXIT_FAILURE
         if isinstance(exc, MemoryError):
             print(f"{prog}: error: out of memory (try --tile-size for large scans)",

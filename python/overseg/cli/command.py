@@ -11,6 +11,10 @@ Every subcommand is a :class:`Command` in :data:`overseg.cli.registry.COMMANDS`.
 * its work: ``run(args) -> int``, the exit code. Heavy libraries (torch, scipy, the dataset
   builder) are imported inside ``run``, so that building the parser stays fast and needs no
   optional package.
+* its pre-flight imports: ``imports(args)``, the libraries the work needs (scipy, torch;
+  the LAS readers are added for LAS paths), loaded by the pre-flight so that a memory
+  limit fails in one line before any work (:mod:`overseg.cli.preload`); ``None`` for a
+  command that does no heavy work.
 """
 
 from __future__ import annotations
@@ -75,6 +79,7 @@ class Command:
     inputs: Callable[[Args], Sequence[Input]] = _none
     outputs: Callable[[Args], Sequence[Output]] = _none
     threads: Optional[str] = "--threads"
+    imports: Optional[Callable[[Args], Sequence[str]]] = None
 
     def add_parser(self, subparsers) -> argparse.ArgumentParser:
         """The subcommand's parser, with its arguments and ``command=self`` as a default."""

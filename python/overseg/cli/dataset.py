@@ -15,6 +15,7 @@ from ..errors import InputError
 from .argtypes import nonneg_float, nonneg_int, positive_float, positive_int
 from .checks import check_scheduler, check_scheduler_answers, save_png
 from .command import Command, Input, Output
+from .preload import learned_imports
 
 __all__ = ["BUILD_DATASET", "SHOW_SAMPLE", "label_map_arg"]
 
@@ -216,6 +217,7 @@ BUILD_DATASET = Command(
     check=_check_build,
     inputs=_scene_inputs,
     outputs=_dataset_output,
+    imports=learned_imports,
 )
 
 

@@ -17,6 +17,7 @@ from .argtypes import nonneg_int, positive_int
 from .checks import check_model_arg, save_png, write_whole
 from .command import Command, Output
 from .common import WarningLines, default_model, model_arg, superpoint_metrics
+from .preload import work_imports
 
 __all__ = ["COMMAND", "DEMO_FILES"]
 
@@ -147,4 +148,5 @@ COMMAND = Command(
     run=_run,
     check=_check,
     outputs=_outputs,
+    imports=work_imports,
 )

@@ -18,6 +18,7 @@ from ..evaluate import (
 from .argtypes import nonneg_float, nonneg_int, positive_float, positive_int
 from .checks import write_whole
 from .command import Command, Input, Output
+from .preload import work_imports
 
 __all__ = ["COMMAND", "targets_arg", "methods_arg"]
 
@@ -134,4 +135,5 @@ COMMAND = Command(
     run=_run,
     inputs=_inputs,
     outputs=_outputs,
+    imports=work_imports,
 )

@@ -33,6 +33,7 @@ from .common import (
     read_cloud,
     warn_line,
 )
+from .preload import work_imports
 from .signals import EXIT_USAGE
 
 __all__ = ["COMMAND", "level_counts", "is_streamed"]
@@ -384,4 +385,5 @@ COMMAND = Command(
     check=_check,
     inputs=_inputs,
     outputs=_outputs,
+    imports=work_imports,
 )

@@ -20,6 +20,7 @@ from ..train import TrainConfig, train, train_hybrid
 from .argtypes import nonneg_int, positive_float, positive_int
 from .command import Command, Input, Output
 from .common import CliError
+from .preload import learned_imports
 
 __all__ = ["COMMAND", "config_from_args", "torchrun_command"]
 
@@ -175,4 +176,5 @@ COMMAND = Command(
     check=_check,
     inputs=_inputs,
     outputs=_outputs,
+    imports=learned_imports,
 )

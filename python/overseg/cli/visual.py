@@ -17,6 +17,7 @@ from .argtypes import nonneg_int, positive_float, positive_int
 from .checks import save_png
 from .command import Command, Input, Output
 from .common import CliError, color_bits, labels_from, read_cloud, read_with_field
+from .preload import work_imports
 
 __all__ = ["RENDER", "COLORIZE", "VIEW"]
 
@@ -75,6 +76,7 @@ RENDER = Command(
     inputs=_input,
     outputs=lambda args: [Output("-o", args.output, kind="png")],
     threads=None,
+    imports=work_imports,
 )
 
 
@@ -111,6 +113,7 @@ COLORIZE = Command(
     inputs=_input,
     # KITTI .bin cannot hold the colours either
     outputs=lambda args: [Output("-o", args.output)],
+    imports=work_imports,
 )
 
 
@@ -160,4 +163,5 @@ VIEW = Command(
     run=_run_view,
     inputs=_input,
     outputs=lambda args: [Output("-o", args.output, kind="html")],
+    imports=work_imports,
 )
