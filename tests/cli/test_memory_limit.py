@@ -11,7 +11,6 @@ import sys
 import numpy as np
 import pytest
 from conftest import subprocess_env
-
 from overseg.cli import preload as pl
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_AS, /proc")

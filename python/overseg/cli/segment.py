@@ -224,10 +224,44 @@ def _stream_features(paths, spec: str) -> tuple:
     return ()
 
 
+def _new_fields(args) -> list[str]:
+    """The fields this run adds next to ``superpoint``: nested levels, --colorize colours."""
+    levels = args.n_superpoints if isinstance(args.n_superpoints, list) else ()
+    return [f"superpoint_{i}" for i in range(len(levels))] + (
+        ["red", "green", "blue"] if args.colorize else [])
+
+
+def _without_old_superpoints(cloud):
+    """``cloud`` without the superpoint fields of an earlier run (a shallow copy)."""
+    keep = {n: a for n, a in cloud.attributes.items() if not _SUPERPOINT_FIELD.match(n)}
+    return io.PointCloud(cloud.xyz, keep, cloud.labels, cloud.meta, cloud.las_xyz)
+
+
+def _check_stream_outputs(args, paths) -> None:
+    """Refuse, before any tile is segmented, an output the writer would refuse at the end
+    (io.check_writable on the first chunk of every input; an unreadable input is reported
+    per file by the run)."""
+    from ..tiles.lasfiles import output_name
+
+    out = Path(args.output)
+    single = len(paths) == 1 and out.suffix.lower() in _LAS_SUFFIXES and not out.is_dir()
+    for p in paths:
+        try:
+            chunk = next(iter(io.iter_chunks(p, 10_000)), None)
+        except (InputError, OSError):
+            continue
+        if chunk is None:
+            continue
+        target = out if single else out / output_name(Path(p))
+        io.check_writable(target, _without_old_superpoints(chunk),
+                          extra_fields=_new_fields(args))
+
+
 def _run_files(args, t0: float) -> int:
     from ..tiles import DEFAULT_TILE_SIZE, segment_files
 
     paths = _expand(args)
+    _check_stream_outputs(args, paths)
     with WarningLines():
         rep = segment_files(
             paths,
@@ -318,6 +352,9 @@ def _run(args) -> int:
     levels = isinstance(args.n_superpoints, list)
     cloud = read_cloud(args.input)
     feats, feat_names = features_from(cloud, args.features)
+    # what the writer would refuse at the end is refused now, before the segmentation
+    io.check_writable(args.output, _without_old_superpoints(cloud),
+                      extra_fields=_new_fields(args))
     n = len(cloud.xyz)
     det = tiled_graphs = None
     with WarningLines():

@@ -1,0 +1,125 @@
+"""Issue 23 item 20 (CLI wiring of io.check_writable) and item 15 on the streamed path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from overseg import cli, io, synthetic
+from overseg.cli import segment as seg_cli
+from overseg.errors import InputError
+
+
+def _scene(path, n, seed=0, **attrs):
+    cloud = synthetic.generate_scene("urban", n_points=n, seed=seed)
+    cloud = io.PointCloud(cloud.xyz, {**cloud.attributes, **{
+        k: np.full(len(cloud.xyz), 1.5, np.float32) for k in attrs}}, cloud.labels)
+    io.write(path, cloud)
+    return path
+
+
+@pytest.fixture
+def no_segmentation(monkeypatch):
+    """The segmentation must not be reached: the output check comes first."""
+    def reached(*a, **k):
+        raise AssertionError("the segmentation ran before the output was checked")
+
+    monkeypatch.setattr(seg_cli, "segment", reached)
+    monkeypatch.setattr(seg_cli, "choose_voxel_size", reached)
+
+
+def _one_error_line(capsys) -> str:
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1, err
+    assert "error:" in err[0] and "Traceback" not in err[0]
+    return err[0]
+
+
+def test_a_ply_output_with_a_non_ascii_field_fails_before_the_segmentation(
+        tmp_path, capsys, no_segmentation):
+    src = _scene(tmp_path / "scan.npz", 2000, **{"höhe": 1})
+    out = tmp_path / "o.ply"
+    assert cli.main(["segment", str(src), "-o", str(out), "--model", "none", "-q"]) == 2
+    assert "non-ASCII" in _one_error_line(capsys)
+    assert not out.exists()
+
+
+def test_a_las_output_with_a_long_field_name_fails_before_the_segmentation(
+        tmp_path, capsys, no_segmentation):
+    pytest.importorskip("laspy")
+    src = _scene(tmp_path / "scan.npz", 2000, **{"a_field_name_longer_than_32_characters": 1})
+    out = tmp_path / "o.laz"
+    assert cli.main(["segment", str(src), "-o", str(out), "--model", "none", "-q"]) == 2
+    assert "32 characters" in _one_error_line(capsys)
+    assert not out.exists()
+
+
+def test_the_nested_level_fields_are_checked_too(tmp_path, capsys, monkeypatch,
+                                                 no_segmentation):
+    src = _scene(tmp_path / "scan.npz", 2000)
+    seen = []
+    real = io.check_writable
+
+    def spy(path, cloud, **kw):
+        seen.append(list(kw.get("extra_fields", ())))
+        return real(path, cloud, **kw)
+
+    monkeypatch.setattr(seg_cli.io, "check_writable", spy)
+    with pytest.raises(AssertionError, match="segmentation ran"):
+        cli.main(["segment", str(src), "-o", str(tmp_path / "o.ply"), "--model", "none",
+                  "-q", "--n-superpoints", "60,20", "--colorize"])
+    assert seen == [["superpoint_0", "superpoint_1", "red", "green", "blue"]]
+
+
+def test_a_streamed_run_checks_every_output_before_any_tile(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("laspy")
+    src = _scene(tmp_path / "scan.laz", 2000)
+    import overseg.tiles as tiles
+
+    def refuse(path, cloud, **kw):
+        raise InputError(f"{path}: refused by the check")
+
+    def reached(*a, **k):
+        raise AssertionError("segment_files ran before the outputs were checked")
+
+    monkeypatch.setattr(seg_cli.io, "check_writable", refuse)
+    monkeypatch.setattr(tiles, "segment_files", reached)
+    out = tmp_path / "out"
+    rc = cli.main(["segment", str(src), "-o", str(out), "--tile-size", "50", "--model",
+                   "none", "-q", "--scheduler", "serial"])
+    assert rc == 2
+    line = _one_error_line(capsys)
+    assert "refused by the check" in line and str(out / "scan.laz") in line
+
+
+# ------------------------------------------------ 15: re-segmenting through the streamed path
+
+
+def _fields(path) -> set:
+    return {n for n in io.read(path).attributes if n.startswith("superpoint")}
+
+
+def test_resegmenting_a_streamed_output_with_levels_replaces_them(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    src = _scene(tmp_path / "scan.laz", 6000)
+    first = tmp_path / "first.laz"
+    assert cli.main(["segment", str(src), "-o", str(first), "--model", "none", "-q",
+                     "--n-superpoints", "120,40,10"]) == 0
+    assert _fields(first) == {"superpoint", "superpoint_0", "superpoint_1", "superpoint_2"}
+    capsys.readouterr()
+
+    again = tmp_path / "again.laz"
+    assert cli.main(["segment", str(first), "-o", str(again), "--model", "none", "-q",
+                     "--n-superpoints", "50", "--tile-size", "50", "--scheduler",
+                     "serial"]) == 0
+    assert _fields(again) == {"superpoint"}
+    notes = [ln for ln in capsys.readouterr().err.splitlines() if "superpoint" in ln]
+    assert len(notes) == 1 and "replaced" in notes[0], notes
+    assert "superpoint_0" in notes[0] and "superpoint_2" in notes[0]
+
+    two = tmp_path / "two.laz"
+    assert cli.main(["segment", str(first), "-o", str(two), "--model", "none", "-q",
+                     "--n-superpoints", "60,20", "--tile-size", "50", "--scheduler",
+                     "serial"]) == 0
+    assert _fields(two) == {"superpoint", "superpoint_0", "superpoint_1"}
+    sp = io.read(two).attributes
+    assert np.array_equal(np.asarray(sp["superpoint"]), np.asarray(sp["superpoint_0"]))
