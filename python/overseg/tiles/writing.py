@@ -5,7 +5,10 @@ end) and the superpoint graph file."""
 
 from __future__ import annotations
 
+import copy
+import re
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +19,35 @@ from ..graph import save_graphs
 from .lasfiles import Input
 from .outdir import no_space
 
-__all__ = ["compact_ids", "write_output", "write_graphs", "remove_scratch"]
+__all__ = ["compact_ids", "write_output", "write_graphs", "remove_scratch",
+           "SUPERPOINT_FIELD", "drop_old_superpoints"]
 
 _BLOCK = 1 << 22
+
+#: the fields a run writes: ``superpoint`` and the nested levels ``superpoint_N``
+SUPERPOINT_FIELD = re.compile(r"^superpoint(_\d+)?$")
+
+
+def drop_old_superpoints(chunk: io.PointCloud, header_of: dict) -> list[str]:
+    """Remove from ``chunk`` the ``superpoint`` / ``superpoint_N`` fields of an earlier run
+    (the input is an overseg output): from its attributes and from its LAS header's extra
+    dimensions (a copy, made once per file and kept in ``header_of``). Returns their names,
+    finest first."""
+    old = sorted((n for n in chunk.attributes if SUPERPOINT_FIELD.match(n)),
+                 key=lambda n: (n != "superpoint", len(n), n))
+    for n in old:
+        del chunk.attributes[n]
+    header = chunk.meta.get("las_header")
+    if old and header is not None:
+        if id(header) not in header_of:
+            mine = copy.deepcopy(header)
+            extra = set(mine.point_format.extra_dimension_names)
+            for n in old:
+                if n in extra:
+                    mine.point_format.remove_extra_dimension(n)
+            header_of[id(header)] = (header, mine)  # the source kept alive: ids stay unique
+        chunk.meta["las_header"] = header_of[id(header)][1]
+    return old
 
 
 def compact_ids(ids: np.ndarray, remap: np.ndarray) -> None:
@@ -43,8 +72,11 @@ def write_output(
     with no_space(target):
         writer = None
         start = inp.base
+        headers: dict = {}
+        replaced: dict = {}
         try:
             for chunk in io.iter_chunks(inp.path, chunk_size):
+                replaced.update(dict.fromkeys(drop_old_superpoints(chunk, headers)))
                 sp = ids[start : start + len(chunk)]
                 if (sp < 0).any():  # pragma: no cover - guarded by construction
                     raise RuntimeError(f"overseg.tiles: {inp.path}: points without a superpoint")
@@ -58,6 +90,10 @@ def write_output(
             if writer is None:
                 raise InputError(f"{inp.path}: no points")
             writer.close()
+            if replaced:
+                warnings.warn(f"{inp.path} already has the superpoint fields of an earlier "
+                              f"run ({', '.join(replaced)}); they are replaced by this run's",
+                              stacklevel=2)
         except BaseException:
             if writer is not None:
                 writer.abort()
