@@ -84,6 +84,7 @@ def test_a_streamed_run_checks_every_output_before_any_tile(tmp_path, capsys, mo
     monkeypatch.setattr(seg_cli.io, "check_writable", refuse)
     monkeypatch.setattr(tiles, "segment_files", reached)
     out = tmp_path / "out"
+    out.mkdir()
     rc = cli.main(["segment", str(src), "-o", str(out), "--tile-size", "50", "--model",
                    "none", "-q", "--scheduler", "serial"])
     assert rc == 2

@@ -252,7 +252,11 @@ def _check_stream_outputs(args, paths) -> None:
             continue
         if chunk is None:
             continue
-        target = out if single else out / output_name(Path(p))
+        # a folder the run creates: its names are checked in the nearest existing parent
+        folder = out
+        while not single and not folder.is_dir() and folder != folder.parent:
+            folder = folder.parent
+        target = out if single else folder / output_name(Path(p))
         io.check_writable(target, _without_old_superpoints(chunk),
                           extra_fields=_new_fields(args))
 
