@@ -10,7 +10,6 @@ complete (:mod:`overseg.io.atomic`); the temporaries a killed run left are remov
 from __future__ import annotations
 
 import os
-import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from typing import Any
 from .. import io
 from ..errors import InputError
 from ..executors import check_scheduler_reachable
+from ..io import atomic
 from ..io.atomic import atomic_write, partial_path
 from ..render import save_png as write_png
 from ..validation import SCHEDULER_WORDS, check_scheduler_address, usable_cores
@@ -42,41 +42,15 @@ __all__ = [
     "save_png",
 ]
 
-_PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
 _PICTURE_EXTENSIONS = (".png",)
-
-
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's live process
-        return True
-    return True
 
 
 def remove_stale_partials(path: str | os.PathLike) -> list[Path]:
     """Remove the ``.NAME.PID.partial`` temporaries of output ``path`` whose writer process
-    is gone (a run that was killed while writing); returns the removed paths."""
+    is gone (a run that was killed while writing); returns the removed paths
+    (:func:`overseg.io.atomic.remove_stale_partials` for the file's folder and name)."""
     p = Path(path)
-    removed = []
-    try:
-        entries = list(p.parent.iterdir()) if p.parent.is_dir() else []
-    except OSError:
-        return removed
-    for entry in entries:
-        m = _PARTIAL.match(entry.name)
-        if m is None or m.group("name") != p.name or _pid_alive(int(m.group("pid"))):
-            continue
-        try:
-            entry.unlink()
-            removed.append(entry)
-        except OSError:
-            pass
-    return removed
+    return atomic.remove_stale_partials(p.parent, p.name)
 
 
 def same_file(a: Path, b: Path) -> bool:

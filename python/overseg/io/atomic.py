@@ -6,13 +6,18 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 __all__ = [
     "partial_path", "commit", "discard", "atomic_path", "atomic_write", "failure_reason",
+    "remove_stale_partials",
 ]
+
+#: the name :func:`partial_path` gives: ``.NAME.PID.partial``
+_PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
 
 
 def partial_path(path: str | os.PathLike) -> Path:
@@ -107,3 +112,40 @@ def _os_error_in(exc: BaseException) -> OSError | None:
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
     return None
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def remove_stale_partials(folder: str | os.PathLike, name: str | None = None) -> list[Path]:
+    """Remove the ``.NAME.PID.partial`` temporaries (:func:`partial_path`) in ``folder``
+    whose writer process is gone (a run killed while writing): those of the file ``name``,
+    or all of them (a folder of overseg's own state). Returns the removed paths; a live
+    writer's temporary is kept."""
+    folder = Path(folder)
+    removed = []
+    try:
+        entries = list(folder.iterdir()) if folder.is_dir() else []
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _PARTIAL.match(entry.name)
+        if m is None or name is not None and m.group("name") != name:
+            continue
+        if _pid_alive(int(m.group("pid"))):
+            continue
+        try:
+            entry.unlink()
+            removed.append(entry)
+        except OSError:
+            pass
+    return removed

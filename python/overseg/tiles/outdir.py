@@ -6,7 +6,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
-import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..io.atomic import remove_stale_partials
 
 __all__ = [
     "NoSpaceError",
@@ -150,42 +150,3 @@ class FolderLock:
         if self._fd is not None:
             os.close(self._fd)  # releases the lock
             self._fd = None
-
-
-_PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
-
-
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's live process
-        return True
-    return True
-
-
-def remove_stale_partials(folder: Path, name: str | None = None) -> list[Path]:
-    """Remove the ``.NAME.PID.partial`` temporaries (:func:`overseg.io.atomic.partial_path`)
-    in ``folder`` whose writer process is gone (a run killed while writing): those of the
-    file ``name``, or all of them (a folder of overseg's own state). Returns the removed
-    paths; a live writer's temporary is kept."""
-    removed = []
-    try:
-        entries = list(folder.iterdir()) if folder.is_dir() else []
-    except OSError:
-        return removed
-    for entry in entries:
-        m = _PARTIAL.match(entry.name)
-        if m is None or name is not None and m.group("name") != name:
-            continue
-        if _pid_alive(int(m.group("pid"))):
-            continue
-        try:
-            entry.unlink()
-            removed.append(entry)
-        except OSError:
-            pass
-    return removed
