@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import io, labelmaps, protocol
 from ..pipeline import segment
-from ..render import render_bev
+from ..render import render_figure
 from ..view import write_view
 from .argtypes import nonneg_int, positive_int
 from .checks import check_model_arg, save_png, write_whole
@@ -82,7 +82,9 @@ def _run(args) -> int:
     io.write(out / "demo.laz", cloud, superpoints=ids)
     labels = np.asarray(cloud.labels, dtype=np.int64)
     other = _other_mode(cloud.xyz, feats, labels, args, det.mode) if args.compare else None
-    save_png(render_bev(cloud.xyz, ids, labels, threads=args.threads), out / "demo.png")
+    title = f"overseg demo: {len(cloud.xyz):,} points ({det.mode} mode)"
+    save_png(render_figure(cloud.xyz, ids, labels, title=title, threads=args.threads),
+             out / "demo.png")
     _view(out / "view.html", cloud, ids, labels, args.threads)
     metrics = superpoint_metrics(cloud.xyz, labels, ids, threads=args.threads)
     metrics.update(

@@ -17,7 +17,7 @@ from ..colorize import colorize
 from ..errors import InputError
 from ..graph import graphs_from_details, save_graphs
 from ..pipeline import choose_voxel_size, segment
-from ..render import render_bev
+from ..render import render_figure
 from ..validation import count_tolerance
 from .argtypes import nonneg_int, positive_float, positive_int
 from .checks import check_model_arg, check_scheduler, check_scheduler_answers, save_png
@@ -405,7 +405,8 @@ def _run(args) -> int:
         save_graphs(args.graph, graphs)
     if args.picture:
         labels = labels_from(cloud, "auto")
-        save_png(render_bev(cloud.xyz, ids, labels, threads=args.threads), args.picture)
+        save_png(render_figure(cloud.xyz, ids, labels, title=Path(args.input).name,
+                               threads=args.threads), args.picture)
     counts = [int(x.max()) + 1 if len(x) else 0 for x in (out if levels else [ids])]
     what = " / ".join(str(c) for c in counts) + (" nested" if levels else "")
     print(f"{n} points -> {what} superpoints ({voxel:g} m voxels) in "

@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import io, labelmaps
 from ..colorize import colorize
-from ..render import render_bev
+from ..render import render_figure
 from ..view import DEFAULT_BUDGET, view_cloud
 from .argtypes import nonneg_int, positive_float, positive_int
 from .checks import save_png
@@ -58,8 +58,9 @@ def _run_render(args) -> int:
                        f"(fields: {fields})")
     sp = np.asarray(cloud.attributes[args.superpoints]).astype(np.int64)
     labels = labels_from(cloud, args.labels)
-    img = render_bev(cloud.xyz, sp, labels, pixel_size=args.pixel_size,
-                     boundaries=not args.no_boundaries)
+    img = render_figure(cloud.xyz, sp, labels,
+                        title=f"{Path(args.input).name}: {args.superpoints}",
+                        pixel_size=args.pixel_size, boundaries=not args.no_boundaries)
     save_png(img, args.output)
     print(f"{args.output}: {img.shape[1]}x{img.shape[0]} pixels")
     return 0

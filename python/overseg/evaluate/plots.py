@@ -108,6 +108,7 @@ def render_figures(result: dict[str, Any], out_dir: str, *, threads: int = 0) ->
         sc = scenes[scene]
         safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in scene)
         path = os.path.join(out_dir, f"{safe}__{method}__{target}.png")
-        render.render_bev(sc.xyz, sp, sc.labels, path=path, threads=threads)
+        render.render_figure(sc.xyz, sp, sc.labels, title=f"{scene}: {method}, target {target}",
+                             path=path, threads=threads)
         paths.append(path)
     return paths
