@@ -124,3 +124,41 @@ def test_resegmenting_a_streamed_output_with_levels_replaces_them(tmp_path, caps
     assert _fields(two) == {"superpoint", "superpoint_0", "superpoint_1"}
     sp = io.read(two).attributes
     assert np.array_equal(np.asarray(sp["superpoint"]), np.asarray(sp["superpoint_0"]))
+
+
+# ------------------------------------------------ --wait: another run holds the output folder
+
+
+def test_wait_waits_for_another_run_into_the_same_folder(tmp_path, capsys):
+    pytest.importorskip("laspy")
+    import fcntl
+    import os
+    import threading
+
+    from overseg.tiles import STATE_DIR
+
+    src = _scene(tmp_path / "scan.laz", 3000)
+    out = tmp_path / "out"
+    (out / STATE_DIR).mkdir(parents=True)
+    fd = os.open(out / STATE_DIR / "scan.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # "another run" holds the folder
+    argv = ["segment", str(src), "-o", str(out), "--tile-size", "50", "--model", "none",
+            "-q", "--scheduler", "serial", "--n-superpoints", "30"]
+    released = threading.Timer(1.0, os.close, [fd])
+    try:
+        assert cli.main(argv) == 2
+        assert "another overseg run" in _one_error_line(capsys)
+        released.start()
+        assert cli.main([*argv, "--wait"]) == 0
+    finally:
+        if released.ident is None:
+            os.close(fd)  # the timer never started: release the lock here
+        else:
+            released.join()
+    assert (out / "scan.laz").exists()
+
+
+def test_wait_needs_a_streamed_run(tmp_path, capsys):
+    src = _scene(tmp_path / "scan.npz", 500)
+    assert cli.main(["segment", str(src), "-o", str(tmp_path / "o.npz"), "--wait"]) == 2
+    assert "--wait needs a streamed" in _one_error_line(capsys)

@@ -107,6 +107,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fresh", action="store_true",
                    help="streamed runs: ignore the finished tiles of an earlier run in "
                    "OUT/.overseg-state")
+    p.add_argument("--wait", action="store_true",
+                   help="streamed runs: when another run is writing into OUT, wait for it to "
+                   "finish (then resume from its finished tiles) instead of stopping")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
@@ -137,6 +140,9 @@ def _check(args) -> None:
     """Option combinations of ``segment``, before any path is looked at."""
     if (not args.seams and args.tile_size is None) or (args.fresh and not is_streamed(args)):
         raise CliError("--no-seams needs --tile-size; --fresh needs a streamed LAS/LAZ run")
+    if args.wait and not is_streamed(args):
+        raise CliError("--wait needs a streamed LAS/LAZ run (--tile-size, several inputs, "
+                       "a folder or a glob)")
     if args.tile_size is None and (args.scheduler is not None or args.workers is not None):
         raise CliError("--scheduler/--workers need --tile-size")
     if is_streamed(args):
@@ -283,6 +289,7 @@ def _run_files(args, t0: float) -> int:
             stitch=args.seams,
             resume=not args.fresh,
             graph=args.graph,
+            wait=args.wait,
         )
     for msg in rep.errors.values():
         print(f"overseg segment: error: {msg}", file=sys.stderr)
