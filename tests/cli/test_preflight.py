@@ -54,8 +54,11 @@ def test_every_writing_command_declares_its_outputs(name, tmp_path):
 
 
 def test_commands_are_imported_not_discovered():
-    """The registry imports the command modules; no string list and importlib."""
+    """The registry imports the command modules; no string list and importlib (preload.py
+    imports third-party libraries by name in the pre-flight, not commands)."""
     for path in CLI_DIR.glob("*.py"):
+        if path.name == "preload.py":
+            continue
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)):
