@@ -17,7 +17,7 @@ from ..colorize import colorize
 from ..errors import InputError
 from ..graph import graphs_from_details, save_graphs
 from ..pipeline import choose_voxel_size, segment
-from ..render import render_bev
+from ..render import render_figure
 from ..validation import count_tolerance
 from .argtypes import nonneg_int, positive_float, positive_int
 from .checks import check_model_arg, check_scheduler, check_scheduler_answers, save_png
@@ -33,6 +33,7 @@ from .common import (
     read_cloud,
     warn_line,
 )
+from .preload import work_imports
 from .signals import EXIT_USAGE
 
 __all__ = ["COMMAND", "level_counts", "is_streamed"]
@@ -106,6 +107,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fresh", action="store_true",
                    help="streamed runs: ignore the finished tiles of an earlier run in "
                    "OUT/.overseg-state")
+    p.add_argument("--wait", action="store_true",
+                   help="streamed runs: when another run is writing into OUT, wait for it to "
+                   "finish (then resume from its finished tiles) instead of stopping")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
@@ -136,6 +140,9 @@ def _check(args) -> None:
     """Option combinations of ``segment``, before any path is looked at."""
     if (not args.seams and args.tile_size is None) or (args.fresh and not is_streamed(args)):
         raise CliError("--no-seams needs --tile-size; --fresh needs a streamed LAS/LAZ run")
+    if args.wait and not is_streamed(args):
+        raise CliError("--wait needs a streamed LAS/LAZ run (--tile-size, several inputs, "
+                       "a folder or a glob)")
     if args.tile_size is None and (args.scheduler is not None or args.workers is not None):
         raise CliError("--scheduler/--workers need --tile-size")
     if is_streamed(args):
@@ -223,10 +230,48 @@ def _stream_features(paths, spec: str) -> tuple:
     return ()
 
 
+def _new_fields(args) -> list[str]:
+    """The fields this run adds next to ``superpoint``: nested levels, --colorize colours."""
+    levels = args.n_superpoints if isinstance(args.n_superpoints, list) else ()
+    return [f"superpoint_{i}" for i in range(len(levels))] + (
+        ["red", "green", "blue"] if args.colorize else [])
+
+
+def _without_old_superpoints(cloud):
+    """``cloud`` without the superpoint fields of an earlier run (a shallow copy)."""
+    keep = {n: a for n, a in cloud.attributes.items() if not _SUPERPOINT_FIELD.match(n)}
+    return io.PointCloud(cloud.xyz, keep, cloud.labels, cloud.meta, cloud.las_xyz)
+
+
+def _check_stream_outputs(args, paths) -> None:
+    """Refuse, before any tile is segmented, an output the writer would refuse at the end
+    (io.check_writable on the first chunk of every input; an unreadable input is reported
+    per file by the run)."""
+    from ..tiles.lasfiles import output_name
+
+    out = Path(args.output)
+    single = len(paths) == 1 and out.suffix.lower() in _LAS_SUFFIXES and not out.is_dir()
+    for p in paths:
+        try:
+            chunk = next(iter(io.iter_chunks(p, 10_000)), None)
+        except (InputError, OSError):
+            continue
+        if chunk is None:
+            continue
+        # a folder the run creates: its names are checked in the nearest existing parent
+        folder = out
+        while not single and not folder.is_dir() and folder != folder.parent:
+            folder = folder.parent
+        target = out if single else folder / output_name(Path(p))
+        io.check_writable(target, _without_old_superpoints(chunk),
+                          extra_fields=_new_fields(args))
+
+
 def _run_files(args, t0: float) -> int:
     from ..tiles import DEFAULT_TILE_SIZE, segment_files
 
     paths = _expand(args)
+    _check_stream_outputs(args, paths)
     with WarningLines():
         rep = segment_files(
             paths,
@@ -244,6 +289,7 @@ def _run_files(args, t0: float) -> int:
             stitch=args.seams,
             resume=not args.fresh,
             graph=args.graph,
+            wait=args.wait,
         )
     for msg in rep.errors.values():
         print(f"overseg segment: error: {msg}", file=sys.stderr)
@@ -317,6 +363,9 @@ def _run(args) -> int:
     levels = isinstance(args.n_superpoints, list)
     cloud = read_cloud(args.input)
     feats, feat_names = features_from(cloud, args.features)
+    # what the writer would refuse at the end is refused now, before the segmentation
+    io.check_writable(args.output, _without_old_superpoints(cloud),
+                      extra_fields=_new_fields(args))
     n = len(cloud.xyz)
     det = tiled_graphs = None
     with WarningLines():
@@ -363,7 +412,8 @@ def _run(args) -> int:
         save_graphs(args.graph, graphs)
     if args.picture:
         labels = labels_from(cloud, "auto")
-        save_png(render_bev(cloud.xyz, ids, labels, threads=args.threads), args.picture)
+        save_png(render_figure(cloud.xyz, ids, labels, title=Path(args.input).name,
+                               threads=args.threads), args.picture)
     counts = [int(x.max()) + 1 if len(x) else 0 for x in (out if levels else [ids])]
     what = " / ".join(str(c) for c in counts) + (" nested" if levels else "")
     print(f"{n} points -> {what} superpoints ({voxel:g} m voxels) in "
@@ -384,4 +434,5 @@ COMMAND = Command(
     check=_check,
     inputs=_inputs,
     outputs=_outputs,
+    imports=work_imports,
 )

@@ -11,12 +11,13 @@ import numpy as np
 
 from .. import io, labelmaps
 from ..colorize import colorize
-from ..render import render_bev
+from ..render import render_figure
 from ..view import DEFAULT_BUDGET, view_cloud
 from .argtypes import nonneg_int, positive_float, positive_int
 from .checks import save_png
 from .command import Command, Input, Output
 from .common import CliError, color_bits, labels_from, read_cloud, read_with_field
+from .preload import work_imports
 
 __all__ = ["RENDER", "COLORIZE", "VIEW"]
 
@@ -57,8 +58,9 @@ def _run_render(args) -> int:
                        f"(fields: {fields})")
     sp = np.asarray(cloud.attributes[args.superpoints]).astype(np.int64)
     labels = labels_from(cloud, args.labels)
-    img = render_bev(cloud.xyz, sp, labels, pixel_size=args.pixel_size,
-                     boundaries=not args.no_boundaries)
+    img = render_figure(cloud.xyz, sp, labels,
+                        title=f"{Path(args.input).name}: {args.superpoints}",
+                        pixel_size=args.pixel_size, boundaries=not args.no_boundaries)
     save_png(img, args.output)
     print(f"{args.output}: {img.shape[1]}x{img.shape[0]} pixels")
     return 0
@@ -75,6 +77,7 @@ RENDER = Command(
     inputs=_input,
     outputs=lambda args: [Output("-o", args.output, kind="png")],
     threads=None,
+    imports=work_imports,
 )
 
 
@@ -111,6 +114,7 @@ COLORIZE = Command(
     inputs=_input,
     # KITTI .bin cannot hold the colours either
     outputs=lambda args: [Output("-o", args.output)],
+    imports=work_imports,
 )
 
 
@@ -160,4 +164,5 @@ VIEW = Command(
     run=_run_view,
     inputs=_input,
     outputs=lambda args: [Output("-o", args.output, kind="html")],
+    imports=work_imports,
 )
