@@ -53,12 +53,18 @@ __all__ = [
     "robust_center_spread",
     "robust_scale",
     "feature_count",
+    "BOUNDARY",
+    "provider_edge_weights",
 ]
 
 #: registry name of the factory that loads "default", checkpoint paths and nn.Modules
 LEARNED = "learned"
 #: provider modules imported on first use of their name (they call register_provider)
-PROVIDER_MODULES = {LEARNED: "overseg.model.provider"}
+PROVIDER_MODULES = {LEARNED: "overseg.model.provider", "boundary": "overseg.model.boundary"}
+#: registry name of the learned contour prior (``model="boundary"``, a prior's ``.npz`` file
+#: or a :class:`overseg.model.boundary.BoundaryPrior`): geometric descriptors + per-edge
+#: boundary weights (:func:`provider_edge_weights`)
+BOUNDARY = "boundary"
 
 Done = Callable[[str], None]
 
@@ -343,12 +349,30 @@ def check_model(model: Any) -> Any:
     if isinstance(model, str):
         if model.lower() in ("none", "geometric", ""):
             return None
-        if model != "default" and not os.path.exists(model):
+        if model not in ("default", BOUNDARY) and not os.path.exists(model):
             raise InputError(
                 f"model: expected 'default', None or an existing checkpoint path, got {model!r} "
                 "(file not found)"
             )
     return model
+
+
+def _is_boundary(model: Any) -> bool:
+    if isinstance(model, str):
+        return model == BOUNDARY or model.lower().endswith(".npz")
+    return getattr(model, "provider", None) == BOUNDARY
+
+
+def provider_edge_weights(
+    provider: Any, graph: VoxelGraph, config: Optional[SegmentConfig] = None
+) -> Optional[tuple[np.ndarray, float]]:
+    """``provider.edge_weights(graph, config)`` -> (per-edge weights, boundary_exponent) for
+    the cluster stage, or None when the provider has no such method or returns None (the
+    geometric provider: the clustering runs exactly as without it)."""
+    fn = getattr(provider, "edge_weights", None)
+    if fn is None or graph.edges is None or len(graph.edges) == 0:
+        return None
+    return fn(graph, check_config(config))
 
 
 def resolve(
@@ -365,6 +389,11 @@ def resolve(
         return GeometricProvider()
     if isinstance(model, DescriptorProvider):  # every attribute and method of the protocol
         return model
+    if _is_boundary(model):
+        try:
+            return _factory(BOUNDARY)(model)
+        except (ImportError, FileNotFoundError) as exc:
+            raise InputError(f"model: could not load {model!r}: {exc}") from None
     try:
         return _factory(LEARNED)(model)
     except (ImportError, FileNotFoundError, AttributeError) as exc:

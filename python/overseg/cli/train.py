@@ -31,9 +31,11 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    "several")
     p.add_argument("-o", "--output", required=True, help="run directory (checkpoints, logs)")
     p.add_argument("--backbone", default=d.backbone,
-                   choices=["ptv3", "sparseconv", "kpconv", "hybrid"],
+                   choices=["ptv3", "sparseconv", "kpconv", "hybrid", "boundary"],
                    help="hybrid: geometric voxel inputs + per-voxel MLP (overseg.model.hybrid), "
-                   "validated on --val-files")
+                   "validated on --val-files; boundary: the learned contour prior "
+                   "(overseg.train.boundary; DATASET = the labeled-scan folder ../shared/data, "
+                   "its training files; writes RUN_DIR/prior.npz)")
     p.add_argument("--preset", default=d.preset, choices=["tiny", "base"])
     p.add_argument("--out-dim", type=positive_int, default=None,
                    help="embedding dimension (preset default)")
@@ -115,8 +117,9 @@ def torchrun_command(nproc: int, argv: Sequence[str]) -> list[str]:
 
 
 def _check(a: argparse.Namespace) -> None:
-    if a.backbone != "hybrid" and len(a.dataset) > 1:  # refused before any worker starts
-        raise CliError("several datasets need --backbone hybrid")
+    # refused before any worker starts
+    if a.backbone not in ("hybrid", "boundary") and len(a.dataset) > 1:
+        raise CliError("several datasets need --backbone hybrid or boundary")
 
 
 def _inputs(a: argparse.Namespace) -> list[Input]:
@@ -137,6 +140,8 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         argv = argv if argv is not None else getattr(a, "argv", None)
         return subprocess.call(torchrun_command(a.nproc, argv if argv is not None
                                                 else sys.argv[1:]))
+    if a.backbone == "boundary":
+        return _run_boundary(a)
     if a.backbone == "hybrid":
         from ..train import train_hybrid
 
@@ -154,6 +159,19 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         last = res["history"][-1] if res["history"] else {}
         print(json.dumps({"epochs_done": res["epochs_done"], "best_score": res["best_score"],
                           "last": last, "stopped_early": res["stopped_early"]}))
+    return 0
+
+
+def _run_boundary(a: argparse.Namespace) -> int:
+    from ..train.boundary import BoundaryTrainConfig, train_boundary
+
+    cfg = BoundaryTrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, seed=a.seed,
+                              threads=a.threads or 2)  # fmt: skip
+    prior = train_boundary(a.output, cfg, root=a.dataset[0], resume=a.resume,
+                           stop_epoch=a.stop_epoch, log=(lambda m: None) if a.quiet else print)
+    print(json.dumps({"prior": os.path.join(a.output, "prior.npz"),
+                      "epochs_done": prior.meta.get("epochs_done"),
+                      "n_edges": prior.meta.get("n_edges")}))  # fmt: skip
     return 0
 
 

@@ -9,6 +9,7 @@ needs are dropped from the graph as soon as possible (bounded memory on 10M+ poi
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
@@ -18,7 +19,7 @@ import numpy as np
 from ..config import DEFAULT_CONFIG, SegmentConfig
 from ..errors import InputError
 from ..hierarchy import Hierarchy, check_counts, check_regularizations
-from ..providers import check_config, check_model, resolve
+from ..providers import check_config, check_model, provider_edge_weights, resolve
 from ..validation import check_positive, check_threads, result_count_note, warn_result_count
 from ..voxel_graph import VoxelGraph
 from . import stages as st
@@ -56,7 +57,7 @@ class Segmentation:
         are not kept). ``voxel_inverse``, ``voxel_centroids``, ``voxel_counts``, ``edges``,
         ``voxel_size`` and ``origin`` read it.
     mode : str
-        "geometric" or "model".
+        "geometric", "model" or "boundary" (the learned contour prior).
     timings : dict[str, float]
         Wall-clock seconds per stage (load model and embed (model mode), voxelize, knn,
         descriptors, cluster, levels (several counts), propagate, total).
@@ -64,6 +65,9 @@ class Segmentation:
         Process CPU seconds (all threads) per stage, same keys: robust on a loaded machine.
     config : SegmentConfig
         The configuration the run used.
+    attributes : tuple of str
+        Attribute groups ("intensity", "rgb") the learned contour prior used
+        (``mode="boundary"``); empty otherwise.
     """
 
     labels: np.ndarray
@@ -76,6 +80,7 @@ class Segmentation:
     timings: dict = field(default_factory=dict)
     cpu_timings: dict = field(default_factory=dict)
     config: SegmentConfig = DEFAULT_CONFIG
+    attributes: tuple = ()
 
     def __len__(self) -> int:
         return int(len(self.labels))
@@ -278,6 +283,7 @@ def segment(
     if voxel_size is None:
         voxel_size = provider_voxel_size(provider, xyz, cfg)
 
+    ew = None
     graph = st.voxelize_checked(xyz, feats, voxel_size, not return_details, threads)
     timer.done("voxelize")
     if not (return_details or provider.needs_centroids):
@@ -304,6 +310,7 @@ def segment(
             progress=progress,
             done=timer.done,
         )
+        ew = provider_edge_weights(provider, graph, cfg)  # None in geometric mode
         # not needed by the clustering (the float64 centroids only by the details)
         graph = graph.replace(
             neighbors=None,
@@ -311,7 +318,10 @@ def segment(
             local=None,
             centroids=graph.centroids if return_details else None,
         )
-        vlab = st.cluster(graph, target, regularization=regularization, config=cfg, threads=threads)
+        vlab = st.cluster(
+            graph, target, regularization=regularization, config=cfg, threads=threads,
+            edge_weights=ew,
+        )  # fmt: skip
         timer.done("cluster")
         vlabs, parents = [vlab], []
         if multi:
@@ -347,7 +357,10 @@ def segment(
         )
     if not return_details:
         return labels
-    return _summary(labels, vlab, graph, provider.mode, timer, cfg)
+    seg = _summary(labels, vlab, graph, provider.mode, timer, cfg)
+    if ew is not None:
+        seg = dataclasses.replace(seg, attributes=tuple(getattr(provider, "last_attributes", ())))
+    return seg
 
 
 def voxel_descriptors(

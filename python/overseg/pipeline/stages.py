@@ -289,10 +289,19 @@ def cluster(
     regularization: float | None = None,
     config: Optional[SegmentConfig] = None,
     threads: int = 0,
+    edge_weights: Optional[tuple[np.ndarray, float]] = None,
 ) -> np.ndarray:
     """(M,) int64 superpoint id of every voxel: ``ops.cluster_superpoints`` on the graph's
-    edges and descriptors, weighted by the voxel point counts (target capped at M)."""
+    edges and descriptors, weighted by the voxel point counts (target capped at M).
+
+    ``edge_weights``: (per-edge weights, boundary_exponent) from a provider's
+    ``edge_weights(graph)`` (:func:`overseg.providers.provider_edge_weights`; the learned
+    contour prior), None for geometric mode (the call is then exactly the one without it).
+    """
     cfg = check_config(config)
+    extra = {}
+    if edge_weights is not None:
+        extra = {"edge_weights": edge_weights[0], "boundary_exponent": float(edge_weights[1])}
     m = graph.n_voxels
     if m <= 1:
         return np.zeros(m, dtype=np.int64)
@@ -309,6 +318,7 @@ def cluster(
         boundary_weight=cfg.boundary_weight,
         coarsen=cfg.coarsen,
         threads=threads,
+        **extra,
     )
     return np.asarray(vlab, dtype=np.int64)
 
