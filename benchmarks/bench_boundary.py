@@ -22,10 +22,23 @@ import os
 import time
 
 from overseg import evaluate
-from overseg.model.boundary import BoundaryPrior
+from overseg.model.boundary import load_models
 from overseg.train import boundary as tb
 
 GRID = ((1.0, 0.25), (1.0, 0.5), (2.0, 0.5), (1.0, 1.0))
+EMBED_WEIGHTS = (0.5, 1.0, 2.0)
+BOTH = ((1.0, 1.0, 0.25), (1.0, 1.0, 0.5), (0.5, 1.0, 0.5))  # (embed weight, gamma, b)
+#: file type of each held-back file (the model card's per-type table)
+TYPES = {
+    "ign_lidarhd/pdaltools__test_data_77055_627760_LA93_IGN69.laz": "village (IGN LiDAR HD)",
+    "ahn/ahn_2397_9705.laz": "city (AHN3)",
+    "lastools/house.laz": "village, one house (LAStools)",
+    "more/ams_ahn4_2463_9714.laz": "city with colour (AHN4 Amsterdam)",
+    "more/pyfor_forest.laz": "forest (pyfor)",
+    "more/lidarhd_semis_0299_6802.laz": "rural thinned 1 km (IGN, bridge)",
+    "more/lidR_topography.laz": "forest, hilly, lake (lidR)",
+    "more/lidarprod_870000_6618000.laz": "village full density (IGN lidar-prod)",
+}
 
 
 def _graphs(files, root, xyz_only, log):
@@ -50,7 +63,8 @@ def _table(summary, variants, settings):
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("prior")
+    ap.add_argument("prior", help="a save_models .npz with the prior")
+    ap.add_argument("--embedding", default=None, help="a save_models .npz with the embedding")
     ap.add_argument("--data", default="../shared/data")
     ap.add_argument("--xyz-only", action="store_true", help="no attribute columns, no attributes")
     ap.add_argument("-o", "--output", default=None)
@@ -60,10 +74,16 @@ def main(argv=None):
     def log(m):
         print(f"[{time.time() - t0:.0f}s] {m}", flush=True)
 
-    prior = BoundaryPrior.load(a.prior)
+    prior = load_models(a.prior)[0]
+    emb = load_models(a.embedding)[1] if a.embedding else None
     variants = {"geometric": None}
     for gamma, be in GRID:
         variants[f"prior g{gamma:g} b{be:g}"] = (prior, (), gamma, be)
+    if emb is not None:
+        for w in EMBED_WEIGHTS:
+            variants[f"embedding w{w:g}"] = (None, (), 1.0, 0.0, emb, w)
+        for w, gamma, be in BOTH:
+            variants[f"both w{w:g} g{gamma:g} b{be:g}"] = (prior, (), gamma, be, emb, w)
     settings = ["250", "1050", "4000", "25m2", "100m2"]
     val = _graphs(tb.VAL_FILES, a.data, a.xyz_only, log)
     rows_val = tb.evaluate_boundary(val, variants, log=log)
@@ -87,14 +107,18 @@ def main(argv=None):
     print("\n## test (micro OOA / BR / BP; chosen on validation: %s, meets rule: %s)\n"
           % (chosen, wins))  # fmt: skip
     print(_table(st, list(variants), settings))
-    print("\n## per test / validation file (1050, 25m2)\n")
+    print("\n## per file (OOA / BR / BP at 1050, 25 m2, 100 m2)\n")
+    best = {kind: max((v for v in variants if v.startswith(kind)),
+                      key=lambda v: sum(sv[(v, s)]["ooa"] + sv[(v, s)]["br"] for s in rule))
+            for kind in ("prior", "embedding", "both") if any(v.startswith(kind) for v in variants)}
+    print("best of each kind on validation:", best)
+    rows = rows_val + rows_test
     for f in list(tb.VAL_FILES) + list(tb.TEST_FILES):
-        rows = rows_val + rows_test
         s = tb.summarise(rows, [f])
-        for v in ("geometric", chosen):
+        for v in ["geometric"] + sorted(set(best.values())):
             cells = [f"{s[(v, k)]['ooa']:.2f} / {s[(v, k)]['br']:.2f} / {s[(v, k)]['bp']:.2f}"
-                     for k in ("1050", "25m2")]  # fmt: skip
-            print(f"| {f} | {v} | " + " | ".join(cells) + " |")
+                     for k in ("1050", "25m2", "100m2")]  # fmt: skip
+            print(f"| {f} ({TYPES.get(f, '')}) | {v} | " + " | ".join(cells) + " |")
     if a.output:
         with open(a.output, "w") as fh:
             json.dump({"chosen": chosen, "meets_rule": wins, "val": rows_val, "test": rows_test,

@@ -360,6 +360,8 @@ def check_model(model: Any) -> Any:
 def _is_boundary(model: Any) -> bool:
     if isinstance(model, str):
         return model == BOUNDARY or model.lower().endswith(".npz")
+    if isinstance(model, tuple):  # (prior, embedding)
+        return any(getattr(m, "provider", None) == BOUNDARY for m in model)
     return getattr(model, "provider", None) == BOUNDARY
 
 

@@ -131,3 +131,44 @@ def test_geometric_mode_unchanged_and_provider_path(graph, tmp_path):
     assert np.array_equal(same, geo)
     geo2 = overseg.segment(xyz, 60, features=feats)
     assert np.array_equal(geo2, geo)
+
+
+def test_embedding_provider_and_bundle(graph, tmp_path):
+    from overseg.model.boundary import (
+        BoundaryEmbedding,
+        drop_voxel_groups,
+        load_models,
+        save_models,
+        voxel_inputs,
+    )
+
+    xyz, feats = _cloud()
+    base = providers.geometric_layout(overseg.config.DEFAULT_CONFIG, 4)
+    v = voxel_inputs(graph.descriptors, base, graph.neighbors, graph.features)
+    assert v.present == ("intensity", "rgb") and len(v.x) == graph.n_voxels
+    d = voxel_inputs(graph.descriptors, base, graph.neighbors, graph.features, drop=("rgb",))
+    assert np.array_equal(d.x, drop_voxel_groups(v.x, ("rgb",)))
+    net, _ = _prior(v.x.shape[1], seed=1)
+    torch.manual_seed(1)
+    net[-1] = torch.nn.Linear(8, 3)
+    mean, std = np.zeros(v.x.shape[1], np.float32), np.ones(v.x.shape[1], np.float32)
+    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+    emb = BoundaryEmbedding(mean, std, [m.weight.detach().numpy().T.copy() for m in lin],
+                            [m.bias.detach().numpy().copy() for m in lin], weight=2.0)
+    with torch.no_grad():
+        ref = net(torch.from_numpy(v.x)).numpy()
+    np.testing.assert_allclose(emb.forward(v.x), ref, rtol=1e-4, atol=1e-5)
+    z = emb.embed(v.x)
+    assert abs(np.sqrt((z.astype(np.float64) ** 2).sum(1).mean()) - 2.0) < 1e-3
+    _, prior = _prior(_inputs(graph).x.shape[1])
+    path = str(tmp_path / "both.npz")
+    save_models(path, prior=prior, embedding=emb)
+    p2, e2 = load_models(path)
+    assert np.array_equal(e2.embed(v.x), z) and p2.gamma == prior.gamma
+    seg = overseg.segment(xyz, 40, features=feats, model=emb, return_details=True)
+    assert seg.mode == "boundary" and seg.attributes == ("intensity", "rgb")
+    assert seg.graph.layout.width == base.width + 3
+    both = overseg.segment(xyz, 40, features=feats, model=path, return_details=True)
+    assert both.n_superpoints == 40
+    assert np.array_equal(overseg.segment(xyz, 40, features=feats, model=(prior, emb)),
+                          both.labels)  # fmt: skip

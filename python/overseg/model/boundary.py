@@ -44,7 +44,13 @@ __all__ = [
     "edge_inputs",
     "geometric_columns",
     "drop_groups",
+    "drop_voxel_groups",
+    "voxel_inputs",
+    "BoundaryEmbedding",
+    "MLP",
     "load_prior",
+    "load_models",
+    "save_models",
     "boundary_provider",
 ]
 
@@ -121,6 +127,24 @@ def attribute_slots(
     return out, tuple(present)
 
 
+def _voxel_attributes(features, names, drop, neighbors):
+    """Masked attribute slots (M, 4), their neighbour contrast (M, 4), flags, groups present."""
+    attrs, present = attribute_slots(features, names)
+    present = tuple(p for p in present if p not in set(drop))
+    n_slots = len(ATTRIBUTE_SLOTS)
+    flags = np.zeros(len(ATTRIBUTE_GROUPS), np.float32)
+    if not present:
+        return None, None, flags, present
+    mask = np.zeros(n_slots, bool)
+    for gi, (group, slots) in enumerate(ATTRIBUTE_GROUPS.items()):
+        if group in present:
+            mask[list(slots)] = True
+            flags[gi] = 1.0
+    a = np.where(mask, attrs, 0.0)
+    noise, _ = neighbour_differences(a, neighbors)
+    return a, noise, flags, present
+
+
 def edge_inputs(
     descriptors: np.ndarray,
     layout: DescriptorLayout,
@@ -133,24 +157,16 @@ def edge_inputs(
     drop: Sequence[str] = (),
 ) -> EdgeInputs:
     """The prior's inputs for every edge (see the module docstring); ``drop``: attribute
-    groups to treat as absent (training's attribute dropout, or a caller's choice)."""
+    groups to treat as absent (training's attribute dropout, or a caller's choice).
+    ``layout``: the geometric layout (columns beyond its width, e.g. an embedding, unused)."""
     g = np.asarray(descriptors, dtype=np.float32)[:, geometric_columns(layout)]
     e = np.asarray(edges, dtype=np.int64)
     i, j = e[:, 0], e[:, 1]
-    attrs, present = attribute_slots(features, names)
-    present = tuple(p for p in present if p not in set(drop))
+    a, noise, flags, present = _voxel_attributes(features, names, drop, neighbors)
     n_slots = len(ATTRIBUTE_SLOTS)
-    flags = np.zeros(len(ATTRIBUTE_GROUPS), np.float32)
     a_diff = np.zeros((len(e), n_slots), np.float32)
     a_noise = np.zeros((len(e), n_slots), np.float32)
     if present:
-        mask = np.zeros(n_slots, bool)
-        for gi, (group, slots) in enumerate(ATTRIBUTE_GROUPS.items()):
-            if group in present:
-                mask[list(slots)] = True
-                flags[gi] = 1.0
-        a = np.where(mask, attrs, 0.0)
-        noise, _ = neighbour_differences(a, neighbors)
         a_diff = np.abs(a[i] - a[j]).astype(np.float32)
         a_noise = (0.5 * (noise[i] + noise[j])).astype(np.float32)
     loc = np.asarray(local, dtype=np.float64)
@@ -165,6 +181,42 @@ def edge_inputs(
         np.hypot(d[:, 0], d[:, 1])[:, None].astype(np.float32),
     ]
     return EdgeInputs(np.ascontiguousarray(np.concatenate(geo, axis=1), np.float32), present)
+
+
+def voxel_inputs(
+    descriptors: np.ndarray,
+    layout: DescriptorLayout,
+    neighbors: np.ndarray,
+    features: Optional[np.ndarray] = None,
+    names: Optional[Sequence[str]] = None,
+    drop: Sequence[str] = (),
+) -> EdgeInputs:
+    """The embedding's per-voxel inputs (M, n_geo + 10): geometric columns, attribute slots,
+    their neighbour contrast (0 where absent) and the presence flags."""
+    g = np.asarray(descriptors, dtype=np.float32)[:, geometric_columns(layout)]
+    m, n_slots = len(g), len(ATTRIBUTE_SLOTS)
+    a, noise, flags, present = _voxel_attributes(features, names, drop, neighbors)
+    if not present:
+        a = noise = np.zeros((m, n_slots), np.float32)
+    x = np.concatenate([g, a.astype(np.float32), noise.astype(np.float32),
+                        np.broadcast_to(flags, (m, len(flags)))], axis=1)  # fmt: skip
+    return EdgeInputs(np.ascontiguousarray(x, np.float32), present)
+
+
+def drop_voxel_groups(v: np.ndarray, groups: Sequence[str]) -> np.ndarray:
+    """:func:`voxel_inputs` with the attribute ``groups`` made absent."""
+    if not groups:
+        return v
+    v = np.array(v, dtype=np.float32, copy=True)
+    n_slots, n_groups = len(ATTRIBUTE_SLOTS), len(ATTRIBUTE_GROUPS)
+    a0 = v.shape[1] - n_groups - 2 * n_slots
+    for gi, (group, slots) in enumerate(ATTRIBUTE_GROUPS.items()):
+        if group in groups:
+            for s_ in slots:
+                v[:, a0 + s_] = 0.0
+                v[:, a0 + n_slots + s_] = 0.0
+            v[:, a0 + 2 * n_slots + gi] = 0.0
+    return v
 
 
 def drop_groups(x: np.ndarray, groups: Sequence[str]) -> np.ndarray:
@@ -190,39 +242,65 @@ def n_inputs(n_geometric: int) -> int:
 
 
 @dataclass
-class BoundaryPrior:
-    """An MLP ``x -> logit`` over :func:`edge_inputs` (ReLU hidden layers), numpy inference.
+class MLP:
+    """A ReLU MLP ``x -> (N, out)`` with input standardisation, numpy inference (float32).
 
-    ``mean``/``std`` standardise the inputs; ``weights``/``biases`` are the layers (the
-    last one has one output). ``meta``: training provenance (files, epochs, scores).
+    ``mean``/``std`` standardise the inputs; ``weights`` (in, out) / ``biases`` the layers.
+    ``meta``: training provenance (files, epochs, scores).
     """
 
     mean: np.ndarray
     std: np.ndarray
     weights: list
     biases: list
-    gamma: float = 1.0
-    boundary_exponent: float = 0.5
     meta: dict = field(default_factory=dict)
-    provider = "boundary"  # providers.resolve(prior) -> BoundaryProvider (class attribute)
 
     @property
     def n_inputs(self) -> int:
         return int(self.weights[0].shape[0])
 
-    def logits(self, x: np.ndarray, chunk: int = 1 << 18) -> np.ndarray:
+    def forward(self, x: np.ndarray, chunk: int = 1 << 18) -> np.ndarray:
         x = np.asarray(x, dtype=np.float32)
         if x.ndim != 2 or x.shape[1] != self.n_inputs:
-            raise InputError(f"x: expected (E, {self.n_inputs}) inputs, got {x.shape}")
-        out = np.empty(len(x), np.float32)
+            raise InputError(f"x: expected (N, {self.n_inputs}) inputs, got {x.shape}")
+        out = np.empty((len(x), self.weights[-1].shape[1]), np.float32)
         for s in range(0, len(x), chunk):
             h = (x[s : s + chunk] - self.mean) / self.std
             for k, (w, b) in enumerate(zip(self.weights, self.biases)):
                 h = h @ w + b
                 if k < len(self.weights) - 1:
                     np.maximum(h, 0.0, out=h)
-            out[s : s + chunk] = h[:, 0]
+            out[s : s + chunk] = h
         return out
+
+    def _arrays(self, prefix: str) -> dict:
+        out = {f"{prefix}mean": self.mean, f"{prefix}std": self.std}
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            out[f"{prefix}w{k}"] = w
+            out[f"{prefix}b{k}"] = b
+        return out
+
+    @staticmethod
+    def _parts(z, prefix: str, n: int) -> dict:
+        return {
+            "mean": z[f"{prefix}mean"].astype(np.float32),
+            "std": z[f"{prefix}std"].astype(np.float32),
+            "weights": [z[f"{prefix}w{k}"].astype(np.float32) for k in range(n)],
+            "biases": [z[f"{prefix}b{k}"].astype(np.float32) for k in range(n)],
+        }
+
+
+@dataclass
+class BoundaryPrior(MLP):
+    """The contour prior: :func:`edge_inputs` -> logit of a class change (one output).
+    The clustering gets ``(1 - p) ** gamma`` as edge weights and ``boundary_exponent``."""
+
+    gamma: float = 1.0
+    boundary_exponent: float = 0.5
+    provider = "boundary"  # providers.resolve(prior) -> BoundaryProvider (class attribute)
+
+    def logits(self, x: np.ndarray) -> np.ndarray:
+        return self.forward(x)[:, 0]
 
     def probability(self, x: np.ndarray) -> np.ndarray:
         """p = sigmoid(logit), (E,) float32 in [0, 1]."""
@@ -234,38 +312,77 @@ class BoundaryPrior:
         return np.clip(1.0 - np.asarray(p, np.float64), 1e-3, 1.0) ** self.gamma
 
     def save(self, path: str) -> None:
-        from ..io.atomic import atomic_path
-
-        arrays = {"mean": self.mean, "std": self.std}
-        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
-            arrays[f"w{k}"] = w
-            arrays[f"b{k}"] = b
-        import json
-
-        arrays["config"] = np.frombuffer(json.dumps({
-            "layers": len(self.weights), "gamma": self.gamma,
-            "boundary_exponent": self.boundary_exponent, "meta": self.meta,
-        }).encode(), np.uint8)  # fmt: skip
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
+        save_models(path, prior=self)
 
     @classmethod
     def load(cls, path: str) -> "BoundaryPrior":
-        import json
+        prior, _ = load_models(path)
+        if prior is None:
+            raise InputError(f"{path}: holds no boundary prior")
+        return prior
 
-        with np.load(path) as z:
-            cfg = json.loads(bytes(z["config"]).decode())
-            n = int(cfg["layers"])
-            return cls(
-                mean=z["mean"].astype(np.float32),
-                std=z["std"].astype(np.float32),
-                weights=[z[f"w{k}"].astype(np.float32) for k in range(n)],
-                biases=[z[f"b{k}"].astype(np.float32) for k in range(n)],
-                gamma=float(cfg["gamma"]),
-                boundary_exponent=float(cfg["boundary_exponent"]),
-                meta=dict(cfg.get("meta", {})),
-            )
+
+@dataclass
+class BoundaryEmbedding(MLP):
+    """A per-voxel embedding (:func:`voxel_inputs` -> d columns) trained so that
+    ``||z_i - z_j||^2`` scores a class change (Siamese); appended to the descriptors after a
+    per-scan standardisation to unit total variance, times ``weight``."""
+
+    weight: float = 1.0
+    provider = "boundary"
+
+    @property
+    def dim(self) -> int:
+        return int(self.weights[-1].shape[1])
+
+    def embed(self, v: np.ndarray) -> np.ndarray:
+        z = self.forward(v)
+        z -= z.mean(0)
+        tot = float(np.sqrt((z.astype(np.float64) ** 2).sum(1).mean())) if len(z) else 0.0
+        if tot > 0:
+            z *= np.float32(self.weight / tot)
+        return z
+
+
+def save_models(path: str, prior: Optional[BoundaryPrior] = None,
+                embedding: Optional[BoundaryEmbedding] = None) -> None:  # fmt: skip
+    """One ``.npz`` with a prior and / or an embedding (atomic write)."""
+    import json
+
+    from ..io.atomic import atomic_path
+
+    arrays, cfg = {}, {}
+    if prior is not None:
+        arrays.update(prior._arrays("p_"))
+        cfg["prior"] = {"layers": len(prior.weights), "gamma": prior.gamma,
+                        "boundary_exponent": prior.boundary_exponent, "meta": prior.meta}
+    if embedding is not None:
+        arrays.update(embedding._arrays("e_"))
+        cfg["embedding"] = {"layers": len(embedding.weights), "weight": embedding.weight,
+                            "meta": embedding.meta}  # fmt: skip
+    arrays["config"] = np.frombuffer(json.dumps(cfg).encode(), np.uint8)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+
+def load_models(path: str) -> tuple[Optional[BoundaryPrior], Optional[BoundaryEmbedding]]:
+    """The prior and the embedding of a :func:`save_models` file (None where absent)."""
+    import json
+
+    with np.load(path) as z:
+        cfg = json.loads(bytes(z["config"]).decode())
+        prior = emb = None
+        if "prior" in cfg:
+            c = cfg["prior"]
+            prior = BoundaryPrior(**MLP._parts(z, "p_", int(c["layers"])),
+                                  meta=dict(c.get("meta", {})), gamma=float(c["gamma"]),
+                                  boundary_exponent=float(c["boundary_exponent"]))  # fmt: skip
+        if "embedding" in cfg:
+            c = cfg["embedding"]
+            emb = BoundaryEmbedding(**MLP._parts(z, "e_", int(c["layers"])),
+                                    meta=dict(c.get("meta", {})), weight=float(c["weight"]))
+    return prior, emb
 
 
 #: the bundled prior's file (python/overseg/weights/); used only when it exists
@@ -273,39 +390,79 @@ BUNDLED = os.path.join(os.path.dirname(os.path.dirname(__file__)), "weights",
                        "overseg_boundary.npz")  # fmt: skip
 
 
-def load_prior(model: Any) -> BoundaryPrior:
-    """A :class:`BoundaryPrior` from itself, "boundary" (the bundled file) or an .npz path."""
+def load_prior(model: Any) -> tuple[Optional[BoundaryPrior], Optional[BoundaryEmbedding]]:
+    """(prior, embedding) of a BoundaryPrior / BoundaryEmbedding, a (prior, embedding)
+    pair, "boundary" (the bundled file) or a :func:`save_models` path."""
     if isinstance(model, BoundaryPrior):
-        return model
+        return model, None
+    if isinstance(model, BoundaryEmbedding):
+        return None, model
+    if isinstance(model, tuple) and len(model) == 2:
+        return model[0], model[1]
     path = os.fspath(model)
     if path == "boundary":
         path = BUNDLED
     if not os.path.exists(path):
         raise FileNotFoundError(f"boundary prior {path!r} not found")
-    return BoundaryPrior.load(path)
+    return load_models(path)
 
 
 class BoundaryProvider(providers.GeometricProvider):
-    """Geometric mode's descriptors + the prior's per-edge weights for the clustering.
+    """Geometric mode's descriptors (+ the embedding's columns on the right) and the
+    prior's per-edge weights for the clustering (either part may be None).
 
     ``feature_names``: names of the ``features`` columns (default by their count,
-    :data:`DEFAULT_NAMES`); ``drop``: attribute groups not to use. After each
-    :meth:`edge_weights` call, ``last_attributes`` holds the attribute groups used.
+    :data:`DEFAULT_NAMES`); ``drop``: attribute groups not to use. ``last_attributes``:
+    the attribute groups the last call used.
     """
 
     name = "boundary"
     mode = "boundary"
 
-    def __init__(self, prior: BoundaryPrior, feature_names=None, drop: Sequence[str] = ()):
+    def __init__(self, prior: Optional[BoundaryPrior] = None,
+                 embedding: Optional[BoundaryEmbedding] = None, feature_names=None,
+                 drop: Sequence[str] = ()):  # fmt: skip
+        if prior is None and embedding is None:
+            raise InputError("BoundaryProvider: needs a prior, an embedding or both")
         self.prior = prior
+        self.embedding = embedding
         self.feature_names = None if feature_names is None else tuple(feature_names)
         self.drop = tuple(drop)
         self.last_attributes: tuple[str, ...] = ()
 
+    def layout(self, config: SegmentConfig, n_features: int) -> DescriptorLayout:
+        extra = self.embedding.dim if self.embedding is not None else 0
+        return providers.geometric_layout(config, n_features, extra=extra)
+
+    def describe(self, graph: VoxelGraph, *, spatial_scale: float, config: SegmentConfig,
+                 threads: int = 0, progress: bool = False, done=None) -> np.ndarray:  # fmt: skip
+        if self.embedding is None:
+            return super().describe(graph, spatial_scale=spatial_scale, config=config,
+                                    threads=threads, progress=progress,
+                                    **({} if done is None else {"done": done}))  # fmt: skip
+        d = self.embedding.dim
+        desc = providers.geometric_descriptors(
+            graph.local, graph.neighbors, graph.features, spatial_scale=spatial_scale,
+            origin=graph.origin, config=config, threads=threads, extra_cols=d,
+        )  # fmt: skip
+        base = providers.geometric_layout(config, providers.feature_count(graph))
+        v = voxel_inputs(desc, base, graph.neighbors, graph.features, self.feature_names,
+                         self.drop)  # fmt: skip
+        self.last_attributes = v.present
+        desc[:, desc.shape[1] - d :] = self.embedding.embed(v.x)
+        if done is not None:
+            done("descriptors")
+        return desc
+
     def edge_weights(self, graph: VoxelGraph, config: Optional[SegmentConfig] = None):
-        """(edge weights (E,), boundary_exponent) for :func:`overseg.pipeline.cluster`."""
+        """(edge weights (E,), boundary_exponent) for :func:`overseg.pipeline.cluster`, or
+        None without a prior."""
+        if self.prior is None:
+            return None
+        cfg = providers.check_config(config)
+        base = providers.geometric_layout(cfg, providers.feature_count(graph))
         inp = edge_inputs(
-            graph.descriptors, graph.layout, graph.local, graph.neighbors, graph.edges,
+            graph.descriptors, base, graph.local, graph.neighbors, graph.edges,
             graph.voxel_size, graph.features, self.feature_names, self.drop,
         )  # fmt: skip
         self.last_attributes = inp.present
@@ -313,12 +470,14 @@ class BoundaryProvider(providers.GeometricProvider):
         return self.prior.edge_weights(p), float(self.prior.boundary_exponent)
 
     def __repr__(self) -> str:
-        return f"BoundaryProvider(gamma={self.prior.gamma}, b={self.prior.boundary_exponent})"
+        return f"BoundaryProvider(prior={self.prior is not None}, " \
+            f"embedding={self.embedding is not None})"
 
 
 def boundary_provider(model: Any) -> BoundaryProvider:
     """The provider factory registered as ``"boundary"`` in :mod:`overseg.providers`."""
-    return BoundaryProvider(load_prior(model))
+    prior, emb = load_prior(model)
+    return BoundaryProvider(prior, emb)
 
 
 providers.register_provider("boundary", boundary_provider)

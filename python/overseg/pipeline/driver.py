@@ -358,8 +358,8 @@ def segment(
     if not return_details:
         return labels
     seg = _summary(labels, vlab, graph, provider.mode, timer, cfg)
-    if ew is not None:
-        seg = dataclasses.replace(seg, attributes=tuple(getattr(provider, "last_attributes", ())))
+    if hasattr(provider, "last_attributes"):  # the learned contour prior / embedding
+        seg = dataclasses.replace(seg, attributes=tuple(provider.last_attributes))
     return seg
 
 

@@ -31,9 +31,13 @@ from ..config import DEFAULT_CONFIG
 from ..model.boundary import (
     ATTRIBUTE_GROUPS,
     ATTRIBUTE_SLOTS,
+    BoundaryEmbedding,
     BoundaryPrior,
     drop_groups,
+    drop_voxel_groups,
     edge_inputs,
+    save_models,
+    voxel_inputs,
 )
 from ..pipeline import choose_voxel_size, describe, neighbours, target_and_scale, voxelize
 
@@ -43,6 +47,7 @@ __all__ = [
     "scene_graph",
     "prepare_edges",
     "train_boundary",
+    "train_embedding",
     "evaluate_boundary",
     "fixed_size_count",
     "DEFAULT_RULE",
@@ -114,6 +119,7 @@ class SceneGraph:
     graph: Any  # VoxelGraph (descriptors at spatial_scale 1)
     voxel_labels: np.ndarray
     x: np.ndarray  # (E, F) prior inputs, every attribute present
+    v: np.ndarray  # (M, Fv) embedding inputs, every attribute present
     present: tuple[str, ...]
     y: np.ndarray  # (E,) float32 class change
     valid: np.ndarray  # (E,) bool both voxels labeled
@@ -141,10 +147,11 @@ def scene_graph(
     ) if features else ()
     inp = edge_inputs(g.descriptors, g.layout, g.local, g.neighbors, g.edges, vs, g.features,
                       names or None)  # fmt: skip
+    vin = voxel_inputs(g.descriptors, g.layout, g.neighbors, g.features, names or None)
     e = np.asarray(g.edges, np.int64)
     y = (vlab[e[:, 0]] != vlab[e[:, 1]]).astype(np.float32)
     valid = (vlab[e[:, 0]] >= 0) & (vlab[e[:, 1]] >= 0)
-    return SceneGraph(scene.name, scene, g, vlab, inp.x, inp.present, y, valid)
+    return SceneGraph(scene.name, scene, g, vlab, inp.x, vin.x, inp.present, y, valid)
 
 
 def _scenes(files: Sequence[str], root: str, synthetic: Sequence, threads: int, log):
@@ -297,6 +304,117 @@ def train_boundary(
     return prior
 
 
+def prepare_voxels(files, root, cfg: BoundaryTrainConfig, synthetic=SYNTHETIC, log=print):
+    """Per scene: voxel inputs and a seeded edge sample (i, j, y) for the embedding."""
+    rng = np.random.default_rng(cfg.seed + 1)
+    vs, es, ys, off = [], [], [], [0]
+    for sg in _scenes(files, root, synthetic, cfg.threads, log):
+        keep = sg.valid & ((sg.y > 0) | (rng.random(len(sg.y)) < cfg.negative_fraction))
+        idx = np.flatnonzero(keep)
+        if len(idx) > cfg.max_edges_per_scene:
+            idx = np.sort(rng.choice(idx, cfg.max_edges_per_scene, replace=False))
+        vs.append(sg.v)
+        es.append(np.asarray(sg.graph.edges, np.int64)[idx] + off[-1])
+        ys.append(sg.y[idx])
+        off.append(off[-1] + len(sg.v))
+    edge_scene = np.concatenate([np.full(len(y), k) for k, y in enumerate(ys)])
+    return (np.concatenate(vs), np.asarray(off), np.concatenate(es), np.concatenate(ys),
+            edge_scene)  # fmt: skip
+
+
+def train_embedding(
+    run_dir: str,
+    cfg: Optional[BoundaryTrainConfig] = None,
+    *,
+    dim: int = 4,
+    weight: float = 1.0,
+    files: Sequence[str] = TRAIN_FILES,
+    root: str = "../shared/data",
+    synthetic: Sequence = SYNTHETIC,
+    resume: bool = True,
+    stop_epoch: Optional[int] = None,
+    log: Callable[[str], None] = print,
+) -> BoundaryEmbedding:
+    """Train the Siamese per-voxel embedding (``||z_i - z_j||^2`` scores a class change,
+    BCE on ``a * d2 - b``) in ``run_dir`` (``voxels.npz``, ``embedding.pt``,
+    ``embedding.npz``); attribute groups are dropped per scene and epoch (never per voxel:
+    that would fake boundaries). Resumable and seeded per epoch as :func:`train_boundary`."""
+    import torch
+
+    cfg = cfg if cfg is not None else BoundaryTrainConfig()
+    os.makedirs(run_dir, exist_ok=True)
+    data = os.path.join(run_dir, "voxels.npz")
+    ckpt = os.path.join(run_dir, "embedding.pt")
+    if not resume:
+        for f in (data, ckpt):
+            if os.path.exists(f):
+                os.remove(f)
+    if os.path.exists(data):
+        with np.load(data) as z:
+            v, off, e, y, es = z["v"], z["off"], z["e"], z["y"], z["es"]
+    else:
+        v, off, e, y, es = prepare_voxels(files, root, cfg, synthetic, log)
+        from ..io.atomic import atomic_path
+
+        with atomic_path(data) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, v=v, off=off, e=e, y=y, es=es)
+    mean = v.mean(0).astype(np.float32)
+    std = (v.std(0) + 1e-6).astype(np.float32)
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(max(1, cfg.threads))
+    net = _net(v.shape[1], cfg.hidden)
+    net[-1] = torch.nn.Linear(cfg.hidden[-1], dim)
+    ab = torch.nn.Parameter(torch.tensor([1.0, 1.0]))
+    opt = torch.optim.Adam(list(net.parameters()) + [ab], cfg.lr)
+    start = 0
+    if os.path.exists(ckpt):
+        st = torch.load(ckpt, weights_only=True)
+        net.load_state_dict(st["net"])
+        ab.data.copy_(st["ab"])
+        opt.load_state_dict(st["opt"])
+        start = int(st["epoch"])
+    pos = float(y.mean()) if len(y) else 0.5
+    lossf = torch.nn.BCEWithLogitsLoss(pos_weight=torch.tensor((1 - pos) / max(pos, 1e-6)))
+    n_sc = len(off) - 1
+    end = cfg.epochs if stop_epoch is None else min(cfg.epochs, int(stop_epoch))
+    for ep in range(start, end):
+        rng = np.random.default_rng([cfg.seed, ep, 7])
+        total = 0.0
+        for k in rng.permutation(n_sc):
+            drop = tuple(gp for gp in ATTRIBUTE_GROUPS if rng.random() < cfg.drop_rate)
+            vk = drop_voxel_groups(v[off[k] : off[k + 1]], drop)
+            ek = e[es == k] - off[k]
+            yk = y[es == k]
+            if len(yk) == 0:
+                continue
+            z = net(torch.from_numpy((vk - mean) / std))
+            d2 = ((z[ek[:, 0]] - z[ek[:, 1]]) ** 2).sum(1)
+            loss = lossf(ab[0] * d2 - ab[1], torch.from_numpy(yk))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach())
+        from ..io.atomic import atomic_path
+
+        with atomic_path(ckpt) as tmp:
+            torch.save({"net": net.state_dict(), "ab": ab.detach(), "opt": opt.state_dict(),
+                        "epoch": ep + 1}, tmp)  # fmt: skip
+        log(f"embedding epoch {ep + 1}/{cfg.epochs} loss {total / max(n_sc, 1):.4f}")
+        start = ep + 1
+    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+    emb = BoundaryEmbedding(
+        mean=mean, std=std,
+        weights=[m.weight.detach().numpy().T.astype(np.float32).copy() for m in lin],
+        biases=[m.bias.detach().numpy().astype(np.float32).copy() for m in lin],
+        weight=weight,
+        meta={"config": asdict(cfg), "dim": dim, "epochs_done": start, "n_edges": int(len(y)),
+              "train_files": list(files), "target": "ground-truth class change"},
+    )  # fmt: skip
+    save_models(os.path.join(run_dir, "embedding.npz"), embedding=emb)
+    return emb
+
+
 # ------------------------------------------------------------------ measurement
 
 
@@ -308,13 +426,15 @@ def fixed_size_count(scene: Any, area_per_superpoint: float, cell: float = 1.0) 
     return max(1, int(round(n_cells * cell * cell / area_per_superpoint)))
 
 
-def _cluster(sg: SceneGraph, target: int, ew, threads: int) -> np.ndarray:
+def _cluster(sg: SceneGraph, target: int, ew, threads: int, z=None) -> np.ndarray:
     g = sg.graph
     t, scale = target_and_scale(g, target, None, DEFAULT_CONFIG.resolution, DEFAULT_CONFIG,
                                 threads)  # fmt: skip
     desc = g.descriptors.copy()
     if g.layout.xyz_columns is not None:
         desc[:, g.layout.xyz_columns] /= np.float32(scale)
+    if z is not None:
+        desc = np.ascontiguousarray(np.concatenate([desc, z], axis=1))
     kw = {} if ew is None else {"edge_weights": ew[0], "boundary_exponent": ew[1]}
     vlab = ops.cluster_superpoints(
         g.edges, desc, weights=g.counts.astype(np.float64), n_superpoints=min(t, g.n_voxels),
@@ -334,24 +454,31 @@ def evaluate_boundary(
     log: Callable[[str], None] = print,
 ) -> list[dict]:
     """Per-file scores of each variant: ``variants[name] = None`` (geometric mode) or
-    ``(prior, drop, gamma, boundary_exponent)``. Settings: the counts and one superpoint per
-    ``area`` m^2 of occupied ground. Rows: file, variant, setting, score dict."""
+    ``(prior, drop, gamma, boundary_exponent[, embedding, embed_weight])`` (prior may be
+    None: embedding only). Settings: the counts and one superpoint per ``area`` m^2 of
+    occupied ground. Rows: file, variant, setting, score dict."""
     rows = []
     for sg in scenes:
         probs = {}
         settings = [(str(c), c) for c in counts]
         settings += [(f"{a:g}m2", fixed_size_count(sg.scene, a)) for a in areas]
         for name, var in variants.items():
-            ew_fn = None
+            ew_fn, z = None, None
             if var is not None:
-                prior, drop, gamma, be = var
-                key = (id(prior), tuple(drop))
-                if key not in probs:
-                    probs[key] = prior.probability(drop_groups(sg.x, drop))
-                p = probs[key]
-                ew_fn = (np.clip(1.0 - p.astype(np.float64), 1e-3, 1.0) ** gamma, float(be))
+                prior, drop, gamma, be = var[:4]
+                if prior is not None:
+                    key = (id(prior), tuple(drop))
+                    if key not in probs:
+                        probs[key] = prior.probability(drop_groups(sg.x, drop))
+                    p = probs[key]
+                    ew_fn = (np.clip(1.0 - p.astype(np.float64), 1e-3, 1.0) ** gamma,
+                             float(be))  # fmt: skip
+                if len(var) > 4 and var[4] is not None:
+                    emb = var[4]
+                    emb.weight = float(var[5])
+                    z = emb.embed(drop_voxel_groups(sg.v, drop))
             for sname, c in settings:
-                sp = _cluster(sg, c, ew_fn, threads)
+                sp = _cluster(sg, c, ew_fn, threads, z)
                 r = protocol.score(sg.scene.labels, sp, sg.scene.edges, threads=threads)
                 rows.append({"file": sg.name, "variant": name, "setting": sname, "target": c,
                              "score": r})  # fmt: skip
