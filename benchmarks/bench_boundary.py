@@ -68,21 +68,27 @@ def main(argv=None):
     ap.add_argument("--data", default="../shared/data")
     ap.add_argument("--xyz-only", action="store_true", help="no attribute columns, no attributes")
     ap.add_argument("-o", "--output", default=None)
+    ap.add_argument("--prior-grid", default=None, help="gamma:b,... (default: GRID)")
+    ap.add_argument("--both-grid", default=None, help="w:gamma:b,... (default: BOTH)")
     a = ap.parse_args(argv)
     t0 = time.time()
 
     def log(m):
         print(f"[{time.time() - t0:.0f}s] {m}", flush=True)
 
+    grid = GRID if a.prior_grid is None else [
+        tuple(float(t) for t in g.split(":")) for g in a.prior_grid.split(",")]
+    both = BOTH if a.both_grid is None else [
+        tuple(float(t) for t in g.split(":")) for g in a.both_grid.split(",")]
     prior = load_models(a.prior)[0]
     emb = load_models(a.embedding)[1] if a.embedding else None
     variants = {"geometric": None}
-    for gamma, be in GRID:
+    for gamma, be in grid:
         variants[f"prior g{gamma:g} b{be:g}"] = (prior, (), gamma, be)
     if emb is not None:
         for w in EMBED_WEIGHTS:
             variants[f"embedding w{w:g}"] = (None, (), 1.0, 0.0, emb, w)
-        for w, gamma, be in BOTH:
+        for w, gamma, be in both:
             variants[f"both w{w:g} g{gamma:g} b{be:g}"] = (prior, (), gamma, be, emb, w)
     settings = ["250", "1050", "4000", "25m2", "100m2"]
     val = _graphs(tb.VAL_FILES, a.data, a.xyz_only, log)

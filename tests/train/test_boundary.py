@@ -70,3 +70,25 @@ def test_fixed_size_count():
 
     assert tb.fixed_size_count(S, 1.0) == 3
     assert tb.fixed_size_count(S, 100.0) == 1
+
+
+def test_cli_backbone_boundary(tmp_path, monkeypatch, capsys):
+    from overseg import cli
+
+    seen = {}
+
+    def fake(run_dir, cfg, *, root, resume, stop_epoch, log):
+        seen.update(run_dir=run_dir, cfg=cfg, root=root, resume=resume, stop_epoch=stop_epoch)
+        return tb.BoundaryPrior(np.zeros(2, np.float32), np.ones(2, np.float32),
+                                [np.zeros((2, 1), np.float32)], [np.zeros(1, np.float32)],
+                                meta={"epochs_done": 2, "n_edges": 5})  # fmt: skip
+
+    monkeypatch.setattr(tb, "train_boundary", fake)
+    data = tmp_path / "data"
+    data.mkdir()
+    rc = cli.main(["train", str(data), "-o", str(tmp_path / "run"), "--backbone", "boundary",
+                   "--epochs", "2", "--resume", "--stop-epoch", "1", "--seed", "4"])  # fmt: skip
+    assert rc == 0
+    assert seen["root"] == str(data) and seen["resume"] and seen["stop_epoch"] == 1
+    assert seen["cfg"].epochs == 2 and seen["cfg"].seed == 4
+    assert '"epochs_done": 2' in capsys.readouterr().out
