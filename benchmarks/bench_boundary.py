@@ -26,7 +26,7 @@ from overseg.model.boundary import load_models
 from overseg.train import boundary as tb
 
 GRID = ((1.0, 0.25), (1.0, 0.5), (2.0, 0.5), (1.0, 1.0))
-EMBED_WEIGHTS = (0.5, 1.0, 2.0)
+EMBED_WEIGHTS = (0.5, 1.0, 2.0, 3.0)
 BOTH = ((1.0, 1.0, 0.25), (1.0, 1.0, 0.5), (0.5, 1.0, 0.5))  # (embed weight, gamma, b)
 #: file type of each held-back file (the model card's per-type table)
 TYPES = {
@@ -77,9 +77,9 @@ def main(argv=None):
         print(f"[{time.time() - t0:.0f}s] {m}", flush=True)
 
     grid = GRID if a.prior_grid is None else [
-        tuple(float(t) for t in g.split(":")) for g in a.prior_grid.split(",")]
+        tuple(float(t) for t in g.split(":")) for g in a.prior_grid.split(",") if g]
     both = BOTH if a.both_grid is None else [
-        tuple(float(t) for t in g.split(":")) for g in a.both_grid.split(",")]
+        tuple(float(t) for t in g.split(":")) for g in a.both_grid.split(",") if g]
     prior = load_models(a.prior)[0]
     emb = load_models(a.embedding)[1] if a.embedding else None
     variants = {"geometric": None}

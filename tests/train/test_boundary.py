@@ -74,21 +74,34 @@ def test_fixed_size_count():
 
 def test_cli_backbone_boundary(tmp_path, monkeypatch, capsys):
     from overseg import cli
+    from overseg.model.boundary import load_models
 
     seen = {}
 
-    def fake(run_dir, cfg, *, root, resume, stop_epoch, log):
+    def fake_prior(run_dir, cfg, *, root, resume, stop_epoch, log):
         seen.update(run_dir=run_dir, cfg=cfg, root=root, resume=resume, stop_epoch=stop_epoch)
         return tb.BoundaryPrior(np.zeros(2, np.float32), np.ones(2, np.float32),
                                 [np.zeros((2, 1), np.float32)], [np.zeros(1, np.float32)],
-                                meta={"epochs_done": 2, "n_edges": 5})  # fmt: skip
+                                meta={"epochs_done": 2})  # fmt: skip
 
-    monkeypatch.setattr(tb, "train_boundary", fake)
+    def fake_emb(run_dir, cfg, *, dim, weight, root, resume, stop_epoch, log):
+        seen.update(dim=dim, weight=weight)
+        return tb.BoundaryEmbedding(np.zeros(2, np.float32), np.ones(2, np.float32),
+                                    [np.zeros((2, dim), np.float32)],
+                                    [np.zeros(dim, np.float32)], weight=weight,
+                                    meta={"epochs_done": 2})  # fmt: skip
+
+    monkeypatch.setattr(tb, "train_boundary", fake_prior)
+    monkeypatch.setattr(tb, "train_embedding", fake_emb)
     data = tmp_path / "data"
     data.mkdir()
     rc = cli.main(["train", str(data), "-o", str(tmp_path / "run"), "--backbone", "boundary",
-                   "--epochs", "2", "--resume", "--stop-epoch", "1", "--seed", "4"])  # fmt: skip
+                   "--epochs", "2", "--resume", "--stop-epoch", "1", "--seed", "4",
+                   "--out-dim", "3", "--embed-weight", "2"])  # fmt: skip
     assert rc == 0
     assert seen["root"] == str(data) and seen["resume"] and seen["stop_epoch"] == 1
     assert seen["cfg"].epochs == 2 and seen["cfg"].seed == 4
-    assert '"epochs_done": 2' in capsys.readouterr().out
+    assert seen["dim"] == 3 and seen["weight"] == 2.0
+    assert '"epochs_done": [2, 2]' in capsys.readouterr().out
+    prior, emb = load_models(str(tmp_path / "run" / "boundary.npz"))
+    assert prior is not None and emb.dim == 3 and emb.weight == 2.0

@@ -35,7 +35,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="hybrid: geometric voxel inputs + per-voxel MLP (overseg.model.hybrid), "
                    "validated on --val-files; boundary: the learned contour prior "
                    "(overseg.train.boundary; DATASET = the labeled-scan folder ../shared/data, "
-                   "its training files; writes RUN_DIR/prior.npz)")
+                   "its training files; writes RUN_DIR/prior.npz, embedding.npz (--out-dim, "
+                   "--embed-weight) and boundary.npz (both), each a --model file)")
     p.add_argument("--preset", default=d.preset, choices=["tiny", "base"])
     p.add_argument("--out-dim", type=positive_int, default=None,
                    help="embedding dimension (preset default)")
@@ -163,15 +164,24 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
 
 
 def _run_boundary(a: argparse.Namespace) -> int:
-    from ..train.boundary import BoundaryTrainConfig, train_boundary
+    from ..model.boundary import save_models
+    from ..train import boundary as tb
 
-    cfg = BoundaryTrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, seed=a.seed,
-                              threads=a.threads or 2)  # fmt: skip
-    prior = train_boundary(a.output, cfg, root=a.dataset[0], resume=a.resume,
-                           stop_epoch=a.stop_epoch, log=(lambda m: None) if a.quiet else print)
+    cfg = tb.BoundaryTrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
+                                 seed=a.seed, threads=a.threads or 2)  # fmt: skip
+    log = (lambda m: None) if a.quiet else print
+    prior = tb.train_boundary(a.output, cfg, root=a.dataset[0], resume=a.resume,
+                              stop_epoch=a.stop_epoch, log=log)  # fmt: skip
+    emb = tb.train_embedding(a.output, cfg, dim=a.out_dim or 4, weight=a.embed_weight,
+                             root=a.dataset[0], resume=a.resume, stop_epoch=a.stop_epoch,
+                             log=log)  # fmt: skip
+    both = os.path.join(a.output, "boundary.npz")
+    os.makedirs(a.output, exist_ok=True)
+    save_models(both, prior=prior, embedding=emb)
     print(json.dumps({"prior": os.path.join(a.output, "prior.npz"),
-                      "epochs_done": prior.meta.get("epochs_done"),
-                      "n_edges": prior.meta.get("n_edges")}))  # fmt: skip
+                      "embedding": os.path.join(a.output, "embedding.npz"), "both": both,
+                      "epochs_done": [prior.meta.get("epochs_done"),
+                                      emb.meta.get("epochs_done")]}))  # fmt: skip
     return 0
 
 
