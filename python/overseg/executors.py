@@ -6,13 +6,13 @@ order, so callers stay deterministic.
 
 Schedulers (the ``scheduler`` argument):
 
-=====================  ===================================================================
-``"serial"``           in this process, one task after the other
-``None``/"processes"   a ``concurrent.futures`` pool of spawned processes on this machine
-``"dask"``             a ``distributed.LocalCluster`` of worker processes started here
-``"tcp://HOST:PORT"``  a running Dask scheduler (also ``tls://``, ``inproc://``, ``HOST:PORT``)
-``distributed.Client`` that client, used as is and left open
-=====================  ===================================================================
+======================  ======================================================================
+``"serial"``            in this process, one task after the other
+``None``/"processes"    a ``concurrent.futures`` pool of spawned processes on this machine
+``"dask"``              a ``distributed.LocalCluster`` of worker processes started here
+``"tcp://HOST:PORT"``   a running Dask scheduler (also ``tls://``, ``inproc://``, ``HOST:PORT``)
+``distributed.Client``  that client, used as is and left open
+======================  ======================================================================
 
 Defaults (:data:`DEFAULTS`): one worker per CPU core but never more workers than tasks, one
 thread per worker, ``retries`` reruns of a failed task, a connect timeout for remote
@@ -29,7 +29,6 @@ print no tracebacks of their own.
 from __future__ import annotations
 
 import os
-import re
 import signal
 import threading
 import time
@@ -41,6 +40,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import InputError
+from .validation import SCHEDULER_WORDS, check_count, check_scheduler_address
 
 __all__ = [
     "ExecutorDefaults",
@@ -49,6 +49,7 @@ __all__ = [
     "Scatter",
     "run_tasks",
     "check_scheduler",
+    "check_scheduler_reachable",
     "default_workers",
 ]
 
@@ -73,10 +74,6 @@ class ExecutorDefaults:
 
 
 DEFAULTS = ExecutorDefaults()
-
-_ADDRESS = re.compile(
-    r"^((tcp|tls|inproc|ucx|ws|wss)://)?[A-Za-z0-9_.\-\[\]:]+:\d+(/.*)?$|^inproc://\S+$"
-)
 
 
 @dataclass
@@ -103,9 +100,7 @@ class Scatter:
 def default_workers(n_tasks: int, workers: int | None = None) -> int:
     """``workers`` if given, else one per CPU core; never more than the tasks (at least 1)."""
     if workers is not None:
-        if isinstance(workers, bool) or int(workers) != workers or workers < 1:
-            raise InputError(f"workers: expected a positive integer or None, got {workers!r}")
-        return int(workers)
+        return check_count(workers, "workers")
     return max(1, min(int(n_tasks), os.cpu_count() or 1))
 
 
@@ -115,15 +110,8 @@ def check_scheduler(scheduler: Any) -> str:
     if scheduler is None:
         return "processes"
     if isinstance(scheduler, str):
-        s = scheduler.strip()
-        if s in ("serial", "processes", "dask"):
-            return s
-        if _ADDRESS.match(s):
-            return "address"
-        raise InputError(
-            f"scheduler: expected 'serial', 'processes', 'dask' or a Dask scheduler address like "
-            f"'tcp://HOST:PORT', got {scheduler!r}"
-        )
+        s = check_scheduler_address(scheduler, "scheduler", words=SCHEDULER_WORDS)
+        return s if s in SCHEDULER_WORDS else "address"
     try:
         from distributed import Client
     except ImportError:
@@ -134,6 +122,34 @@ def check_scheduler(scheduler: Any) -> str:
         f"scheduler: expected None, 'serial', 'processes', 'dask', a Dask scheduler address or a "
         f"distributed.Client, got {type(scheduler).__name__}"
     )
+
+
+def check_scheduler_reachable(scheduler: Any, timeout: float | None = None) -> None:
+    """For a Dask scheduler address (``tcp://HOST:PORT``, ``tls://...``, ``HOST:PORT``):
+    InputError at once when nothing answers on HOST:PORT, before any work is done (a
+    connect that fails is otherwise retried by ``distributed`` for ``connect_timeout``
+    seconds, after the caller's preparation ran). Other schedulers pass; ``inproc://`` and
+    the ``ucx``/``ws`` transports are not probed. ``timeout``: seconds for the TCP connect
+    (default ``DEFAULTS.connect_timeout``)."""
+    import socket
+
+    if check_scheduler(scheduler) != "address":
+        return
+    s = scheduler.strip()
+    scheme, _, rest = s.rpartition("://")
+    if scheme not in ("", "tcp", "tls"):
+        return
+    hostport = rest.split("/", 1)[0]
+    host, _, port = hostport.rpartition(":")
+    host = host.strip("[]")
+    wait = DEFAULTS.connect_timeout if timeout is None else float(timeout)
+    try:
+        socket.create_connection((host, int(port)), timeout=wait).close()
+    except (OSError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise InputError(
+            f"scheduler: no Dask scheduler answers at {scheduler!r} ({reason})"
+        ) from None
 
 
 def _import_distributed():
@@ -176,8 +192,9 @@ def _init_worker(parent: int, poll: float = PARENT_POLL) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if os.getppid() != parent:  # the driver died before this worker started
         os._exit(1)
-    threading.Thread(target=_exit_when_orphaned, args=(parent, poll), daemon=True,
-                     name="overseg-parent-watch").start()
+    threading.Thread(
+        target=_exit_when_orphaned, args=(parent, poll), daemon=True, name="overseg-parent-watch"
+    ).start()
 
 
 def run_tasks(
@@ -211,9 +228,7 @@ def run_tasks(
     kind = check_scheduler(scheduler)
     if errors not in ("raise", "return"):
         raise InputError(f"errors: expected 'raise' or 'return', got {errors!r}")
-    retries = DEFAULTS.retries if retries is None else retries
-    if isinstance(retries, bool) or int(retries) != retries or retries < 0:
-        raise InputError(f"retries: expected an integer >= 0, got {retries!r}")
+    retries = check_count(DEFAULTS.retries if retries is None else retries, "retries", minimum=0)
     tasks = [tuple(t) for t in tasks]
     n_workers = default_workers(len(tasks), workers)
     results: list = [None] * len(tasks)

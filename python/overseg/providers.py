@@ -82,7 +82,7 @@ class DescriptorProvider(Protocol):
     name : str
         Registry name ("geometric", "hybrid", "encoder", ...).
     mode : str
-        "geometric" or "model" (:attr:`overseg.Segmentation.mode`).
+        "geometric" or "model" (``overseg.Segmentation.mode``).
     net : object or None
         The loaded encoder, None for geometric descriptors.
     uses_neighbourhoods : bool
@@ -201,7 +201,7 @@ def geometric_descriptors(
     Columns (each group times its ``config.weights`` entry; groups of weight 0 are left out):
     ``xyz / spatial_scale`` (compactness), linearity, planarity, scattering, verticality
     (``ops.geometric_features`` over the k-NN neighbourhood, averaged ``config.smoothing``
-    times over the neighbours), |normal|, log-compressed height above the local ground
+    times over the neighbours), ``|normal|``, log-compressed height above the local ground
     (:func:`overseg.spatial.height_above_ground`), and robust-standardised ``features``
     columns (the feature group has unit total variance whatever the number of columns).
 
@@ -290,7 +290,22 @@ class GeometricProvider:
         progress: bool = False,
         done: Done = _no_stage,
     ) -> np.ndarray:
-        desc = geometric_descriptors(
+        desc = self.columns(graph, spatial_scale, config, threads)
+        done("descriptors")
+        return desc
+
+    def columns(
+        self,
+        graph: VoxelGraph,
+        spatial_scale: float,
+        config: SegmentConfig,
+        threads: int = 0,
+        extra_cols: int = 0,
+        parts: Optional[dict] = None,
+    ) -> np.ndarray:
+        """:func:`geometric_descriptors` of ``graph`` (``extra_cols`` / ``parts`` as there:
+        what a provider that adds columns on the right reuses)."""
+        return geometric_descriptors(
             graph.local,
             graph.neighbors,
             graph.features,
@@ -298,9 +313,9 @@ class GeometricProvider:
             origin=graph.origin,
             config=config,
             threads=threads,
+            extra_cols=extra_cols,
+            parts=parts,
         )
-        done("descriptors")
-        return desc
 
     def __repr__(self) -> str:
         return "GeometricProvider()"

@@ -15,7 +15,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .. import io
 from ..errors import InputError
+from ..executors import check_scheduler_reachable
+from ..io.atomic import atomic_write, partial_path
+from ..render import save_png as write_png
+from ..validation import SCHEDULER_WORDS, check_scheduler_address, usable_cores
 from .command import Input, Output
 from .common import CliError, warn_line
 
@@ -31,6 +36,7 @@ __all__ = [
     "check_outputs",
     "check_model_arg",
     "check_scheduler",
+    "check_scheduler_answers",
     "cap_threads",
     "write_whole",
     "save_png",
@@ -38,10 +44,6 @@ __all__ = [
 
 _PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
 _PICTURE_EXTENSIONS = (".png",)
-_SCHEDULER_WORDS = ("processes", "serial", "dask")
-_SCHEDULER_ADDRESS = re.compile(
-    r"^(?:(?:tcp|tls|inproc|ucx|ws|wss)://\S+|[A-Za-z0-9_.-]+:\d{1,5})$"
-)
 
 
 def _pid_alive(pid: int) -> bool:
@@ -96,8 +98,6 @@ def check_writable_dir(folder: Path, option: str, target: Path) -> None:
     if not os.access(folder, os.W_OK | os.X_OK):
         raise CliError(f"{option}: cannot write {target}: folder {folder} is not writable")
     # access() says yes to root on read-only mounts: create (and remove) the temporary
-    from ..io.atomic import partial_path
-
     probe = partial_path(folder / target.name)
     try:
         fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
@@ -113,8 +113,6 @@ def check_writable_dir(folder: Path, option: str, target: Path) -> None:
 
 
 def _check_cloud_format(p: Path, option: str, superpoints: bool) -> None:
-    from .. import io
-
     try:
         fmt = io.detect_format(p, head=b"")
     except InputError:
@@ -294,20 +292,31 @@ def check_model_arg(model: Any) -> None:
         )
 
 
-def check_scheduler(value: str | None) -> str | None:
-    """``--scheduler``: processes, serial, dask or a Dask scheduler address."""
-    if value is None or value in _SCHEDULER_WORDS or _SCHEDULER_ADDRESS.match(value):
-        return value
-    raise CliError(
-        f"--scheduler: expected processes, serial, dask or a Dask scheduler address such as "
-        f"tcp://HOST:8786, got {value!r}"
-    )
+def check_scheduler(value: str | None, option: str = "--scheduler") -> str | None:
+    """``--scheduler``: None, processes, serial, dask or a Dask scheduler address
+    (:func:`overseg.validation.check_scheduler_address`; the form only)."""
+    if value is None:
+        return None
+    try:
+        return check_scheduler_address(value, option, words=SCHEDULER_WORDS)
+    except InputError as exc:
+        raise CliError(str(exc)) from None
+
+
+def check_scheduler_answers(value: str | None, option: str = "--scheduler") -> None:
+    """A ``--scheduler`` address must answer before any work starts
+    (:func:`overseg.executors.check_scheduler_reachable`: a TCP connect, refused at once
+    where nothing listens); scheduler words pass."""
+    if value is None:
+        return
+    try:
+        check_scheduler_reachable(value)
+    except InputError as exc:
+        raise CliError(f"{option}: {str(exc).removeprefix('scheduler: ')}") from None
 
 
 def cap_threads(args, option: str = "--threads") -> None:
     """Cap ``args.threads`` at the usable core count, with one warning line."""
-    from ..validation import usable_cores
-
     threads = getattr(args, "threads", None)
     if isinstance(threads, int) and threads > usable_cores():
         cores = usable_cores()
@@ -318,18 +327,15 @@ def cap_threads(args, option: str = "--threads") -> None:
 def write_whole(path: str | os.PathLike, write: Any) -> Path:
     """Call ``write(tmp)`` on a temporary ``.NAME.PID.partial`` next to ``path`` and rename
     it to ``path`` when it returns, so ``path`` is never a partial file."""
-    from ..io.atomic import atomic_write
-
     return atomic_write(path, write)
 
 
 def save_png(image, path: str | os.PathLike) -> Path:
     """Write an RGB image as PNG, whole or not at all."""
-    from ..render import save_png as _write_png
 
     def write(tmp: Path) -> None:
         try:
-            _write_png(image, tmp)
+            write_png(image, tmp)
         except OSError as exc:
             raise CliError(f"{path}: cannot write ({exc.strerror or exc})") from None
 

@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import Optional
 
-from ..train import TrainConfig
+from ..train import TrainConfig, train, train_hybrid
 from .argtypes import nonneg_int, positive_float, positive_int
 from .command import Command, Input, Output
 from .common import CliError
@@ -118,6 +118,10 @@ def torchrun_command(nproc: int, argv: Sequence[str]) -> list[str]:
 
 
 def _check(a: argparse.Namespace) -> None:
+    # first: without torch nothing else matters (the error names the extra to install);
+    # torch is imported only by the commands that need it
+    from .. import model  # noqa: F401
+
     # refused before any worker starts
     if a.backbone not in ("hybrid", "boundary") and len(a.dataset) > 1:
         raise CliError("several datasets need --backbone hybrid or boundary")
@@ -144,8 +148,6 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
     if a.backbone == "boundary":
         return _run_boundary(a)
     if a.backbone == "hybrid":
-        from ..train import train_hybrid
-
         res = train_hybrid(a.dataset, a.output, val_scenes=a.val_files, epochs=a.epochs,
                            batch_blocks=a.batch_size, lr=a.lr, out_dim=a.out_dim or 8,
                            embed_weight=a.embed_weight, margin=a.margin, lam=a.lam,
@@ -153,8 +155,6 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
                            max_voxels=a.max_voxels, resume=a.resume, stop_epoch=a.stop_epoch)
         print(json.dumps({"epochs_done": res["epochs_done"], "best": res["best"]}))
         return 0
-    from ..train import train
-
     res = train(a.dataset[0], a.output, config_from_args(a), resume=a.resume)
     if int(os.environ.get("RANK", "0")) == 0:
         last = res["history"][-1] if res["history"] else {}
@@ -188,7 +188,7 @@ def _run_boundary(a: argparse.Namespace) -> int:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """``overseg train ARGV`` (the deprecated ``overseg.train.main``): ``argv`` are the
     arguments after ``train`` (default ``sys.argv[1:]``)."""
-    from .app import main as overseg_main
+    from .app import main as overseg_main  # app imports this module through the registry
 
     return overseg_main(["train", *(sys.argv[1:] if argv is None else argv)])
 

@@ -1,6 +1,7 @@
 """:func:`segment`: raw points to superpoints, a short composition of the stages.
 
-``voxelize -> neighbours -> describe -> cluster [-> nest] -> propagate`` (:mod:`.stages`),
+``voxelize -> neighbours -> describe -> cluster [-> nest] -> propagate``
+(:mod:`overseg.pipeline.stages`),
 with the descriptor provider of ``model`` (:func:`overseg.providers.resolve`), the voxel
 edge of :func:`choose_voxel_size` and the target count / spatial scale of
 :func:`~overseg.pipeline.stages.target_and_scale`. Without details, arrays no later stage
@@ -20,10 +21,16 @@ from ..config import DEFAULT_CONFIG, SegmentConfig
 from ..errors import InputError
 from ..hierarchy import Hierarchy, check_counts, check_regularizations
 from ..providers import check_config, check_model, provider_edge_weights, resolve
-from ..validation import check_positive, check_threads, result_count_note, warn_result_count
-from ..voxel_graph import VoxelGraph
+from ..validation import (
+    check_count,
+    check_positive,
+    check_threads,
+    result_count_note,
+    warn_result_count,
+)
+from ..voxel_graph import GraphFields, VoxelGraph
 from . import stages as st
-from .inputs import as_features, check_count, is_level_list, split_points
+from .inputs import as_features, is_level_list, split_points
 from .timing import StageTimer
 from .voxel_size import provider_voxel_size
 
@@ -36,7 +43,7 @@ DEFAULT_MODEL: Optional[str] = None
 
 
 @dataclass
-class Segmentation:
+class Segmentation(GraphFields):
     """Detailed result of :func:`segment` (``return_details=True``).
 
     Attributes
@@ -84,35 +91,6 @@ class Segmentation:
 
     def __len__(self) -> int:
         return int(len(self.labels))
-
-    @property
-    def voxel_inverse(self) -> np.ndarray:
-        """(N,) int64 voxel id of every input point."""
-        return self.graph.inverse
-
-    @property
-    def voxel_centroids(self) -> np.ndarray:
-        """(M, 3) float64 mean coordinate of each voxel (input frame)."""
-        return self.graph.centroids
-
-    @property
-    def voxel_counts(self) -> np.ndarray:
-        """(M,) int64 points per voxel."""
-        return self.graph.counts
-
-    @property
-    def edges(self) -> np.ndarray:
-        """(E, 2) int64 voxel adjacency graph the clustering ran on."""
-        return self.graph.edges
-
-    @property
-    def voxel_size(self) -> float:
-        return self.graph.voxel_size
-
-    @property
-    def origin(self) -> np.ndarray:
-        """(3,) float64 origin the coordinates were recentred on before float32 work."""
-        return self.graph.origin
 
 
 def resolve_model(model: Any, *, caller: str = "overseg.segment", stacklevel: int = 3) -> Any:
@@ -172,7 +150,7 @@ def _check_levels(n_superpoints, regularization):
             "n_superpoints/regularization: give the levels as a list in one of them "
             "and leave the other out"
         )
-    n_superpoints = check_count(n_superpoints, "n_superpoints")
+    n_superpoints = check_count(n_superpoints, "n_superpoints", allow_none=True)
     if regularization is not None:
         regularization = check_positive(regularization, "regularization")
     return n_superpoints, regularization, level_counts, level_regs
@@ -283,7 +261,6 @@ def segment(
     if voxel_size is None:
         voxel_size = provider_voxel_size(provider, xyz, cfg)
 
-    ew = None
     graph = st.voxelize_checked(xyz, feats, voxel_size, not return_details, threads)
     timer.done("voxelize")
     if not (return_details or provider.needs_centroids):
