@@ -419,11 +419,13 @@ def train_embedding(
 
 
 def fixed_size_count(scene: Any, area_per_superpoint: float, cell: float = 1.0) -> int:
-    """Superpoints for one per ``area_per_superpoint`` m^2 of occupied ground area (distinct
-    ``cell`` x ``cell`` m xy cells holding a sample)."""
-    keys = np.floor(np.asarray(scene.xyz)[:, :2] / cell).astype(np.int64)
-    n_cells = len(np.unique(keys, axis=0))
-    return max(1, int(round(n_cells * cell * cell / area_per_superpoint)))
+    """Superpoints for one per ``area_per_superpoint`` m^2 of occupied ground area
+    (:func:`overseg.evaluate.heldout.occupied_ground_area`: distinct ``cell`` x ``cell`` m
+    xy cells holding a sample; :func:`~overseg.evaluate.heldout.superpoints_for_area`)."""
+    from ..evaluate.heldout import occupied_ground_area, superpoints_for_area
+
+    area = occupied_ground_area(np.asarray(scene.xyz), cell)
+    return superpoints_for_area(area, area_per_superpoint)
 
 
 def _cluster(sg: SceneGraph, target: int, ew, threads: int, z=None) -> np.ndarray:
