@@ -172,3 +172,17 @@ def test_embedding_provider_and_bundle(graph, tmp_path):
     assert both.n_superpoints == 40
     assert np.array_equal(overseg.segment(xyz, 40, features=feats, model=(prior, emb)),
                           both.labels)  # fmt: skip
+
+
+def test_chunked_edge_probabilities_equal_whole(graph):
+    from overseg.model.boundary import edge_probabilities
+
+    x = _inputs(graph).x
+    _, prior = _prior(x.shape[1])
+    whole = prior.probability(x)
+    for chunk in (1000, 1 << 18):
+        p, present = edge_probabilities(prior, graph.descriptors, graph.layout, graph.local,
+                                        graph.neighbors, graph.edges, graph.voxel_size,
+                                        graph.features, chunk=chunk)  # fmt: skip
+        np.testing.assert_allclose(p, whole, rtol=1e-6, atol=1e-7)
+        assert present == ("intensity", "rgb")

@@ -42,6 +42,7 @@ __all__ = [
     "EdgeInputs",
     "attribute_slots",
     "edge_inputs",
+    "edge_probabilities",
     "geometric_columns",
     "drop_groups",
     "drop_voxel_groups",
@@ -160,16 +161,20 @@ def edge_inputs(
     groups to treat as absent (training's attribute dropout, or a caller's choice).
     ``layout``: the geometric layout (columns beyond its width, e.g. an embedding, unused)."""
     g = np.asarray(descriptors, dtype=np.float32)[:, geometric_columns(layout)]
-    e = np.asarray(edges, dtype=np.int64)
-    i, j = e[:, 0], e[:, 1]
     a, noise, flags, present = _voxel_attributes(features, names, drop, neighbors)
+    loc = np.asarray(local, dtype=np.float64)
+    x = _edge_rows(g, a, noise, flags, loc, np.asarray(edges, dtype=np.int64), voxel_size)
+    return EdgeInputs(x, present)
+
+
+def _edge_rows(g, a, noise, flags, loc, e, voxel_size) -> np.ndarray:
+    i, j = e[:, 0], e[:, 1]
     n_slots = len(ATTRIBUTE_SLOTS)
     a_diff = np.zeros((len(e), n_slots), np.float32)
     a_noise = np.zeros((len(e), n_slots), np.float32)
-    if present:
+    if a is not None:
         a_diff = np.abs(a[i] - a[j]).astype(np.float32)
         a_noise = (0.5 * (noise[i] + noise[j])).astype(np.float32)
-    loc = np.asarray(local, dtype=np.float64)
     d = (loc[j] - loc[i]) / float(voxel_size)
     geo = [
         np.abs(g[i] - g[j]),
@@ -180,7 +185,34 @@ def edge_inputs(
         np.abs(d[:, 2:3]).astype(np.float32),
         np.hypot(d[:, 0], d[:, 1])[:, None].astype(np.float32),
     ]
-    return EdgeInputs(np.ascontiguousarray(np.concatenate(geo, axis=1), np.float32), present)
+    return np.ascontiguousarray(np.concatenate(geo, axis=1), np.float32)
+
+
+def edge_probabilities(
+    prior: "BoundaryPrior",
+    descriptors: np.ndarray,
+    layout: DescriptorLayout,
+    local: np.ndarray,
+    neighbors: np.ndarray,
+    edges: np.ndarray,
+    voxel_size: float,
+    features: Optional[np.ndarray] = None,
+    names: Optional[Sequence[str]] = None,
+    drop: Sequence[str] = (),
+    chunk: int = 1 << 18,
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """``prior.probability(edge_inputs(...).x)`` and the groups present, built ``chunk``
+    edges at a time (the (E, F) input matrix is never held whole)."""
+    g = np.asarray(descriptors, dtype=np.float32)[:, geometric_columns(layout)]
+    a, noise, flags, present = _voxel_attributes(features, names, drop, neighbors)
+    loc = np.asarray(local, dtype=np.float64)
+    e = np.asarray(edges, dtype=np.int64)
+    p = np.empty(len(e), np.float32)
+    for s in range(0, len(e), chunk):
+        p[s : s + chunk] = prior.probability(
+            _edge_rows(g, a, noise, flags, loc, e[s : s + chunk], voxel_size)
+        )
+    return p, present
 
 
 def voxel_inputs(
@@ -461,12 +493,11 @@ class BoundaryProvider(providers.GeometricProvider):
             return None
         cfg = providers.check_config(config)
         base = providers.geometric_layout(cfg, providers.feature_count(graph))
-        inp = edge_inputs(
-            graph.descriptors, base, graph.local, graph.neighbors, graph.edges,
+        p, present = edge_probabilities(
+            self.prior, graph.descriptors, base, graph.local, graph.neighbors, graph.edges,
             graph.voxel_size, graph.features, self.feature_names, self.drop,
         )  # fmt: skip
-        self.last_attributes = inp.present
-        p = self.prior.probability(inp.x)
+        self.last_attributes = present
         return self.prior.edge_weights(p), float(self.prior.boundary_exponent)
 
     def __repr__(self) -> str:
