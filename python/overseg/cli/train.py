@@ -32,9 +32,12 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    "several")
     p.add_argument("-o", "--output", required=True, help="run directory (checkpoints, logs)")
     p.add_argument("--backbone", default=d.backbone,
-                   choices=["ptv3", "sparseconv", "kpconv", "hybrid"],
+                   choices=["ptv3", "sparseconv", "kpconv", "hybrid", "boundary"],
                    help="hybrid: geometric voxel inputs + per-voxel MLP (overseg.model.hybrid), "
-                   "validated on --val-files")
+                   "validated on --val-files; boundary: the learned contour prior "
+                   "(overseg.train.boundary; DATASET = the labeled-scan folder ../shared/data, "
+                   "its training files; writes RUN_DIR/prior.npz, embedding.npz (--out-dim, "
+                   "--embed-weight) and boundary.npz (both), each a --model file)")
     p.add_argument("--preset", default=d.preset, choices=["tiny", "base"])
     p.add_argument("--out-dim", type=positive_int, default=None,
                    help="embedding dimension (preset default)")
@@ -120,8 +123,9 @@ def _check(a: argparse.Namespace) -> None:
     # torch is imported only by the commands that need it
     from .. import model  # noqa: F401
 
-    if a.backbone != "hybrid" and len(a.dataset) > 1:  # refused before any worker starts
-        raise CliError("several datasets need --backbone hybrid")
+    # refused before any worker starts
+    if a.backbone not in ("hybrid", "boundary") and len(a.dataset) > 1:
+        raise CliError("several datasets need --backbone hybrid or boundary")
 
 
 def _inputs(a: argparse.Namespace) -> list[Input]:
@@ -142,6 +146,8 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         argv = argv if argv is not None else getattr(a, "argv", None)
         return subprocess.call(torchrun_command(a.nproc, argv if argv is not None
                                                 else sys.argv[1:]))
+    if a.backbone == "boundary":
+        return _run_boundary(a)
     if a.backbone == "hybrid":
         res = train_hybrid(a.dataset, a.output, val_scenes=a.val_files, epochs=a.epochs,
                            batch_blocks=a.batch_size, lr=a.lr, out_dim=a.out_dim or 8,
@@ -155,6 +161,28 @@ def run(a: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         last = res["history"][-1] if res["history"] else {}
         print(json.dumps({"epochs_done": res["epochs_done"], "best_score": res["best_score"],
                           "last": last, "stopped_early": res["stopped_early"]}))
+    return 0
+
+
+def _run_boundary(a: argparse.Namespace) -> int:
+    from ..model.boundary import save_models
+    from ..train import boundary as tb
+
+    cfg = tb.BoundaryTrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
+                                 seed=a.seed, threads=a.threads or 2)  # fmt: skip
+    log = (lambda m: None) if a.quiet else print
+    prior = tb.train_boundary(a.output, cfg, root=a.dataset[0], resume=a.resume,
+                              stop_epoch=a.stop_epoch, log=log)  # fmt: skip
+    emb = tb.train_embedding(a.output, cfg, dim=a.out_dim or 4, weight=a.embed_weight,
+                             root=a.dataset[0], resume=a.resume, stop_epoch=a.stop_epoch,
+                             log=log)  # fmt: skip
+    both = os.path.join(a.output, "boundary.npz")
+    os.makedirs(a.output, exist_ok=True)
+    save_models(both, prior=prior, embedding=emb)
+    print(json.dumps({"prior": os.path.join(a.output, "prior.npz"),
+                      "embedding": os.path.join(a.output, "embedding.npz"), "both": both,
+                      "epochs_done": [prior.meta.get("epochs_done"),
+                                      emb.meta.get("epochs_done")]}))  # fmt: skip
     return 0
 
 
