@@ -17,7 +17,7 @@ kB) that reads, for every k-NN edge (i, j) of the voxel graph:
 Output: ``p_ij``, the probability that the two voxels belong to different ground-truth
 classes. :class:`BoundaryProvider` is geometric mode's descriptors plus per-edge weights
 ``(1 - p) ** gamma`` for the clustering's boundary term (``boundary_exponent``); see
-``docs/notes/learn.md`` for what it measured.
+``docs/guide/training.md`` (learned boundaries) for what it measured.
 """
 
 from __future__ import annotations
