@@ -224,6 +224,19 @@ def prior_from_net(net, mean, std, cfg: BoundaryTrainConfig, meta=None) -> Bound
     )
 
 
+def run_files(run_dir: str, data_name: str, ckpt_name: str, resume: bool) -> tuple[str, str]:
+    """The input cache and checkpoint paths of a training run in ``run_dir`` (created);
+    without ``resume`` both are removed, so the run starts afresh."""
+    os.makedirs(run_dir, exist_ok=True)
+    data = os.path.join(run_dir, data_name)
+    ckpt = os.path.join(run_dir, ckpt_name)
+    if not resume:
+        for f in (data, ckpt):
+            if os.path.exists(f):
+                os.remove(f)
+    return data, ckpt
+
+
 def train_boundary(
     run_dir: str,
     cfg: Optional[BoundaryTrainConfig] = None,
@@ -243,13 +256,7 @@ def train_boundary(
     import torch
 
     cfg = cfg if cfg is not None else BoundaryTrainConfig()
-    os.makedirs(run_dir, exist_ok=True)
-    data = os.path.join(run_dir, "edges.npz")
-    ckpt = os.path.join(run_dir, "checkpoint.pt")
-    if not resume:
-        for f in (data, ckpt):
-            if os.path.exists(f):
-                os.remove(f)
+    data, ckpt = run_files(run_dir, "edges.npz", "checkpoint.pt", resume)
     if os.path.exists(data):
         with np.load(data) as z:
             x, y = z["x"], z["y"]
@@ -342,13 +349,7 @@ def train_embedding(
     import torch
 
     cfg = cfg if cfg is not None else BoundaryTrainConfig()
-    os.makedirs(run_dir, exist_ok=True)
-    data = os.path.join(run_dir, "voxels.npz")
-    ckpt = os.path.join(run_dir, "embedding.pt")
-    if not resume:
-        for f in (data, ckpt):
-            if os.path.exists(f):
-                os.remove(f)
+    data, ckpt = run_files(run_dir, "voxels.npz", "embedding.pt", resume)
     if os.path.exists(data):
         with np.load(data) as z:
             v, off, e, y, es = z["v"], z["off"], z["e"], z["y"], z["es"]
