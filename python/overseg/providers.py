@@ -226,11 +226,21 @@ def geometric_descriptors(
         gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
         if parts is not None:
             parts["eigen"] = gf.as_array()
-        if w.eigen:
+        if w.eigen and w.normal:
+            # one smoothing pass over the neighbour table for both groups: smooth_rows
+            # averages every column on its own, so the split block equals two calls
+            block = np.empty((m, 7), dtype=np.float32)
+            block[:, :4] = gf.as_array()
+            np.abs(np.asarray(gf.normals, dtype=np.float32), out=block[:, 4:])
+            block = ops.smooth_rows(block, neighbors, cfg.smoothing, threads=threads)
+            np.multiply(block[:, :4], np.float32(w.eigen), out=out[:, col[1] : col[2]])
+            np.multiply(block[:, 4:], np.float32(w.normal), out=out[:, col[2] : col[3]])
+            del block
+        elif w.eigen:
             eig = ops.smooth_rows(gf.as_array(), neighbors, cfg.smoothing, threads=threads)
             np.multiply(eig, np.float32(w.eigen), out=out[:, col[1] : col[2]])
             del eig
-        if w.normal:
+        elif w.normal:
             normals = np.abs(np.asarray(gf.normals, dtype=np.float32))
             normals = ops.smooth_rows(normals, neighbors, cfg.smoothing, threads=threads)
             np.multiply(normals, np.float32(w.normal), out=out[:, col[2] : col[3]])
