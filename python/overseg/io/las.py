@@ -224,26 +224,41 @@ def _las_meta(header, fmt: str) -> dict[str, Any]:
 
 
 def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
+    """The cloud of the point records ``las``: whole fields are views of the record array
+    (no copy; the cloud keeps the records, see :func:`las_records`), sub-byte fields are
+    unpacked into arrays of their own."""
     pf = las.point_format
     raw = las.points.array
     xyz = np.empty((len(raw), 3), np.float64)
     sc, of = header.scales, header.offsets
     with np.errstate(over="ignore", invalid="ignore"):  # a corrupt scale: refused by read()
-        for i, c in enumerate("XYZ"):
-            xyz[:, i] = raw[c] * float(sc[i]) + float(of[i])
+        for i, c in enumerate("XYZ"):  # in place: the same float64 products and sums
+            np.multiply(raw[c], float(sc[i]), out=xyz[:, i])
+            np.add(xyz[:, i], float(of[i]), out=xyz[:, i])
     attrs: dict[str, np.ndarray] = {}
-    meta.get("las_scaled_extra", {})
     for name in pf.dimension_names:
         if name in ("X", "Y", "Z"):
             continue
         if name in raw.dtype.names:  # whole fields, scaled extra bytes as stored integers
-            attrs[name] = np.array(raw[name])
+            attrs[name] = raw[name]
         else:  # sub-byte fields (return_number, classification of formats 0-5, flags)
             attrs[name] = np.array(las[name])
     las_xyz = None
     if not xyz_recomputable(sc, of):
         las_xyz = np.stack([raw["X"], raw["Y"], raw["Z"]], 1)
-    return PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta), las_xyz=las_xyz)
+    cloud = PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta), las_xyz=las_xyz)
+    cloud._las_records = raw  # noqa: SLF001 - read back by las_records() only
+    return cloud
+
+
+def las_records(cloud: PointCloud) -> np.ndarray | None:
+    """The point record array a cloud was read from (its whole-field attributes are views
+    of it), or None for clouds not read by :func:`read_las` / made otherwise. The LAS
+    writer starts the output records from a copy of it instead of rebuilding every field."""
+    raw = getattr(cloud, "_las_records", None)
+    if raw is None or len(raw) != len(cloud):
+        return None
+    return raw
 
 
 def xyz_recomputable(scales, offsets) -> bool:

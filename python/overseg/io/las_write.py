@@ -22,7 +22,7 @@ from .cloud import (
 )
 from .crs import crs_of
 from .formats import detect_format
-from .las import laz_backend
+from .las import las_records, laz_backend, xyz_recomputable
 
 
 def _new_las_header(cloud: PointCloud, attrs: dict[str, np.ndarray]):
@@ -157,21 +157,141 @@ def _las_data(
     ints = _las_ints(las.header, cloud, fixed_offset=fixed_offset)
     las.X, las.Y, las.Z = ints
     for name, dim in target.items():
-        a = np.asarray(attrs[name])
-        if a.dtype == bool:
-            a = a.astype(np.uint8)
-        elif (
-            dim == name
-            and dim in std
-            and np.issubdtype(a.dtype, np.floating)
-            and not _las_float_dim(header, dim)
-        ):
-            a = a.astype(np.int64)  # whole numbers read from a text file (checked by _las_plan)
-        if dim in scaled and not np.issubdtype(a.dtype, np.floating):
-            las.points.array[dim] = a  # stored integers of a scaled extra dimension
-        else:
-            las[dim] = a
+        _set_dim(las, header, std, scaled, dim, name, attrs[name])
     return las
+
+
+def _set_dim(las, header, std, scaled, dim: str, name: str, values) -> None:
+    """Store attribute ``name`` as dimension ``dim`` of ``las``."""
+    a = np.asarray(values)
+    if a.dtype == bool:
+        a = a.astype(np.uint8)
+    elif (
+        dim == name
+        and dim in std
+        and np.issubdtype(a.dtype, np.floating)
+        and not _las_float_dim(header, dim)
+    ):
+        a = a.astype(np.int64)  # whole numbers read from a text file (checked by _las_plan)
+    if dim in scaled and not np.issubdtype(a.dtype, np.floating):
+        las.points.array[dim] = a  # stored integers of a scaled extra dimension
+    else:
+        las[dim] = a
+
+
+def _same_memory(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether ``a`` is exactly the array view ``b`` (same bytes, layout and dtype)."""
+    ia, ib = a.__array_interface__, b.__array_interface__
+    return (
+        a.dtype == b.dtype
+        and a.shape == b.shape
+        and a.strides == b.strides
+        and ia["data"][0] == ib["data"][0]
+    )
+
+
+def _same_values(a: np.ndarray, stored: np.ndarray) -> bool:
+    """Whether writing ``a`` over the field ``stored`` would leave its bytes unchanged."""
+    if _same_memory(a, stored):
+        return True
+    if a.dtype != stored.dtype or a.shape != stored.shape:
+        return False
+    if a.dtype.kind == "f":  # bytes, not values: -0.0 and NaN payloads
+        u = np.dtype(f"u{a.dtype.itemsize}")
+        return bool(np.array_equal(a.view(u), stored.view(u)))
+    return bool(np.array_equal(a, stored))
+
+
+def _las_data_from_records(header, cloud: PointCloud, attrs, target, scaled):
+    """The output records started from a copy of the source records the cloud was read
+    from (:func:`las_records`), with only the fields that differ from them written (the new
+    superpoint field, changed attributes, moved coordinates): the same point data as
+    :func:`_las_data` builds from zeros, without rebuilding every field. None when the
+    records cannot be used (a cloud not read from LAS, a changed point layout, a source
+    field the output does not write)."""
+    import laspy
+
+    raw = las_records(cloud)
+    src = cloud.meta.get("las_header")
+    if raw is None or src is None or cloud.meta.get("format") not in ("las", "laz"):
+        return None
+    pf = header.point_format
+    old, new = raw.dtype, pf.dtype()
+    if old.names is None or sum(old[n].itemsize for n in old.names) != old.itemsize:
+        return None  # padding bytes: the writer would zero them
+    for n in old.names:
+        if n not in new.names or new.fields[n][:2] != old.fields[n][:2]:
+            return None
+    src_dims = [d for d in src.point_format.dimension_names if d not in ("X", "Y", "Z")]
+    if int(src.point_format.id) != int(pf.id) or any(target.get(d) != d for d in src_dims):
+        return None
+    n_pts = len(raw)
+    out = np.zeros(n_pts, new)
+    out.view(np.uint8).reshape(n_pts, new.itemsize)[:, : old.itemsize] = raw.view(
+        np.uint8
+    ).reshape(n_pts, old.itemsize)
+    las = laspy.LasData(header)
+    las.points = laspy.ScaleAwarePointRecord(out, pf, header.scales, header.offsets)
+    sc = np.asarray(header.scales, np.float64)
+    of = np.asarray(header.offsets, np.float64)
+    src_sc = np.asarray(src.scales, np.float64)
+    src_of = np.asarray(src.offsets, np.float64)
+    moved = not (np.array_equal(sc, src_sc) and np.array_equal(of, src_of))
+    if not xyz_recomputable(sc, of) and cloud.las_xyz is None:
+        moved = True  # the integers are recomputed from xyz, as _las_data does
+    if not moved:
+        with np.errstate(over="ignore", invalid="ignore"):
+            for i, c in enumerate("XYZ"):  # what the reader computed from these integers
+                back = np.multiply(out[c], sc[i])
+                back += of[i]
+                if not np.array_equal(back, cloud.xyz[:, i]):
+                    moved = True
+                    break
+                del back
+    if moved:
+        las.X, las.Y, las.Z = _las_ints(las.header, cloud)
+    std = set(pf.standard_dimension_names)
+    whole = set(old.names)
+    same_bits = _unchanged_bit_fields(raw, int(pf.id), attrs, target)
+    for name, dim in target.items():
+        a = np.asarray(attrs[name])
+        if dim == name and dim in whole and _same_values(a, raw[dim]):
+            continue  # (the attributes read are views of raw: the same memory, no pass)
+        if dim == name and dim in same_bits:
+            continue
+        _set_dim(las, header, std, scaled, dim, name, a)
+    return las
+
+
+def _unchanged_bit_fields(raw: np.ndarray, pf_id: int, attrs, target) -> set[str]:
+    """The sub-byte fields (return_number, flags, ...) whose attributes, packed into their
+    byte, give back that byte of ``raw`` exactly (one read of each byte field, not one
+    unpacking per sub-field); only bytes whose bits the sub-fields cover entirely."""
+    from laspy.point import dims as ldims
+
+    same: set[str] = set()
+    for byte_name, subs in ldims.COMPOSED_FIELDS[pf_id].items():
+        if byte_name not in raw.dtype.names:
+            continue
+        dt = raw.dtype[byte_name]
+        packed = np.zeros(len(raw), dt)
+        cover = 0
+        for sf in subs:
+            a = attrs.get(sf.name)
+            if target.get(sf.name) != sf.name or a is None:
+                break
+            a = np.asarray(a)
+            mask = int(sf.mask)
+            lsb = (mask & -mask).bit_length() - 1
+            # _las_plan targets a sub-field under its own name only when 0 <= a < 2**bits
+            if a.dtype.kind not in "biu" or a.shape != packed.shape:
+                break
+            packed |= np.left_shift(a.astype(dt), lsb, dtype=dt)
+            cover |= mask
+        else:
+            if cover == (1 << (8 * dt.itemsize)) - 1 and np.array_equal(packed, raw[byte_name]):
+                same.update(sf.name for sf in subs)
+    return same
 
 
 def _las_float_dim(header, name: str) -> bool:
@@ -194,7 +314,9 @@ def write_las(
     scaled = (
         cloud.meta.get("las_scaled_extra", {}) if cloud.meta.get("las_header") is not None else {}
     )
-    las = _las_data(header, cloud, attrs, target, scaled)
+    las = _las_data_from_records(header, cloud, attrs, target, scaled)
+    if las is None:
+        las = _las_data(header, cloud, attrs, target, scaled)
     compress = fmt == "laz"
     with open(tmp, "wb") as f:
         las.write(f, do_compress=compress, laz_backend=laz_backend() if compress else None)
