@@ -170,3 +170,21 @@ def test_geometric_descriptors_smooth_both_groups_in_one_pass(monkeypatch):
     w = cfg.weights
     np.testing.assert_array_equal(out[:, col[1] : col[2]], eig * np.float32(w.eigen))
     np.testing.assert_array_equal(out[:, col[2] : col[3]], nrm * np.float32(w.normal))
+
+
+@pytest.mark.parametrize("pf", range(11))
+def test_sub_byte_fields_unpack_as_laspy_does(pf):
+    h = laspy.LasHeader(version="1.4", point_format=pf)
+    las = laspy.LasData(h)
+    las.points = laspy.ScaleAwarePointRecord.zeros(3000, header=h)
+    a = las.points.array
+    rng = np.random.default_rng(pf)
+    for name in a.dtype.names:
+        if a.dtype[name].kind in "iu" and a.dtype[name].shape == ():
+            a[name] = rng.integers(0, 256, 3000).astype(a.dtype[name])
+    got = las_mod._sub_fields(a, pf)
+    assert got and set(got) <= set(las.point_format.dimension_names)
+    for name, v in got.items():
+        ref = np.array(las[name])
+        assert v.dtype == ref.dtype and v.flags.c_contiguous
+        np.testing.assert_array_equal(v, ref, err_msg=name)

@@ -236,12 +236,15 @@ def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
             np.multiply(raw[c], float(sc[i]), out=xyz[:, i])
             np.add(xyz[:, i], float(of[i]), out=xyz[:, i])
     attrs: dict[str, np.ndarray] = {}
+    bits = _sub_fields(raw, int(pf.id))
     for name in pf.dimension_names:
         if name in ("X", "Y", "Z"):
             continue
         if name in raw.dtype.names:  # whole fields, scaled extra bytes as stored integers
             attrs[name] = raw[name]
-        else:  # sub-byte fields (return_number, classification of formats 0-5, flags)
+        elif name in bits:  # sub-byte fields, unpacked from one contiguous copy of the byte
+            attrs[name] = bits[name]
+        else:
             attrs[name] = np.array(las[name])
     las_xyz = None
     if not xyz_recomputable(sc, of):
@@ -249,6 +252,25 @@ def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
     cloud = PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta), las_xyz=las_xyz)
     cloud._las_records = raw  # noqa: SLF001 - read back by las_records() only
     return cloud
+
+
+def _sub_fields(raw: np.ndarray, pf_id: int) -> dict[str, np.ndarray]:
+    """The sub-byte fields (return_number, flags, classification of formats 0-5) of the
+    records, as laspy unpacks them (``(byte & mask) >> lsb`` in the byte's dtype), each
+    byte field read once."""
+    from laspy.point import dims as ldims
+
+    out: dict[str, np.ndarray] = {}
+    for byte_name, subs in ldims.COMPOSED_FIELDS.get(pf_id, {}).items():
+        if byte_name not in raw.dtype.names:
+            continue
+        b = np.ascontiguousarray(raw[byte_name])
+        for sf in subs:
+            mask = int(sf.mask)
+            lsb = (mask & -mask).bit_length() - 1
+            v = np.bitwise_and(b, b.dtype.type(mask))
+            out[sf.name] = np.right_shift(v, lsb, out=v)
+    return out
 
 
 def las_records(cloud: PointCloud) -> np.ndarray | None:
