@@ -224,26 +224,63 @@ def _las_meta(header, fmt: str) -> dict[str, Any]:
 
 
 def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
+    """The cloud of the point records ``las``: whole fields are views of the record array
+    (no copy; the cloud keeps the records, see :func:`las_records`), sub-byte fields are
+    unpacked into arrays of their own."""
     pf = las.point_format
     raw = las.points.array
     xyz = np.empty((len(raw), 3), np.float64)
     sc, of = header.scales, header.offsets
     with np.errstate(over="ignore", invalid="ignore"):  # a corrupt scale: refused by read()
-        for i, c in enumerate("XYZ"):
-            xyz[:, i] = raw[c] * float(sc[i]) + float(of[i])
+        for i, c in enumerate("XYZ"):  # in place: the same float64 products and sums
+            np.multiply(raw[c], float(sc[i]), out=xyz[:, i])
+            np.add(xyz[:, i], float(of[i]), out=xyz[:, i])
     attrs: dict[str, np.ndarray] = {}
-    meta.get("las_scaled_extra", {})
+    bits = _sub_fields(raw, int(pf.id))
     for name in pf.dimension_names:
         if name in ("X", "Y", "Z"):
             continue
         if name in raw.dtype.names:  # whole fields, scaled extra bytes as stored integers
-            attrs[name] = np.array(raw[name])
-        else:  # sub-byte fields (return_number, classification of formats 0-5, flags)
+            attrs[name] = raw[name]
+        elif name in bits:  # sub-byte fields, unpacked from one contiguous copy of the byte
+            attrs[name] = bits[name]
+        else:
             attrs[name] = np.array(las[name])
     las_xyz = None
     if not xyz_recomputable(sc, of):
         las_xyz = np.stack([raw["X"], raw["Y"], raw["Z"]], 1)
-    return PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta), las_xyz=las_xyz)
+    cloud = PointCloud(xyz=xyz, attributes=attrs, meta=dict(meta), las_xyz=las_xyz)
+    cloud._las_records = raw  # noqa: SLF001 - read back by las_records() only
+    return cloud
+
+
+def _sub_fields(raw: np.ndarray, pf_id: int) -> dict[str, np.ndarray]:
+    """The sub-byte fields (return_number, flags, classification of formats 0-5) of the
+    records, as laspy unpacks them (``(byte & mask) >> lsb`` in the byte's dtype), each
+    byte field read once."""
+    from laspy.point import dims as ldims
+
+    out: dict[str, np.ndarray] = {}
+    for byte_name, subs in ldims.COMPOSED_FIELDS.get(pf_id, {}).items():
+        if byte_name not in raw.dtype.names:
+            continue
+        b = np.ascontiguousarray(raw[byte_name])
+        for sf in subs:
+            mask = int(sf.mask)
+            lsb = (mask & -mask).bit_length() - 1
+            v = np.bitwise_and(b, b.dtype.type(mask))
+            out[sf.name] = np.right_shift(v, lsb, out=v)
+    return out
+
+
+def las_records(cloud: PointCloud) -> np.ndarray | None:
+    """The point record array a cloud was read from (its whole-field attributes are views
+    of it), or None for clouds not read by :func:`read_las` / made otherwise. The LAS
+    writer starts the output records from a copy of it instead of rebuilding every field."""
+    raw = getattr(cloud, "_las_records", None)
+    if raw is None or len(raw) != len(cloud):
+        return None
+    return raw
 
 
 def xyz_recomputable(scales, offsets) -> bool:
