@@ -19,11 +19,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
-from overseg import evaluate
-from overseg.model.boundary import load_models
-from overseg.train import boundary as tb
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _bench_common import use_overseg  # noqa: E402
+
+use_overseg()
+
+from overseg import evaluate  # noqa: E402
+from overseg.model.boundary import load_models  # noqa: E402
+from overseg.train import boundary as tb  # noqa: E402
 
 GRID = ((1.0, 0.25), (1.0, 0.5), (2.0, 0.5), (1.0, 1.0))
 EMBED_WEIGHTS = (0.5, 1.0, 2.0, 3.0)

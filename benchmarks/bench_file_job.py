@@ -30,6 +30,11 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _bench_common import use_overseg  # noqa: E402
+
+use_overseg()
+
 REPO = Path(__file__).resolve().parents[1]
 
 LASPY = """

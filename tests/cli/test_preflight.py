@@ -126,7 +126,9 @@ def test_train_inputs_and_outputs_are_checked_before_training(tmp_path, capsys):
     assert "--epochs" in _one_line(capsys)
     rc = cli.main(["train", str(ds), str(ds), "-o", str(tmp_path / "r2")])
     assert rc == 2
-    assert _one_line(capsys) == "overseg train: error: several datasets need --backbone hybrid"
+    assert _one_line(capsys) == (
+        "overseg train: error: several datasets need --backbone hybrid or boundary"
+    )
     assert not (tmp_path / "r2").exists()
 
 

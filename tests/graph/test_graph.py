@@ -364,18 +364,18 @@ def test_to_pyg_without_torch_geometric_names_the_extra(monkeypatch):
         g.to_pyg()
 
 
-def test_readme_example():
-    """The PyTorch example of the README section runs and its loss goes down."""
+def test_guide_example():
+    """The PyTorch example of the levels-and-graph guide runs and its loss goes down."""
     import re
 
     from conftest import REPO
 
     pytest.importorskip("torch")
-    text = (REPO / "README.md").read_text(encoding="utf-8")
+    text = (REPO / "docs" / "guide" / "hierarchy.md").read_text(encoding="utf-8")
     m = re.search(r"<!-- hierarchy-example -->\n```python\n(.*?)```", text, re.S)
-    assert m, "README: the hierarchy example block is missing"
+    assert m, "docs/guide/hierarchy.md: the hierarchy example block is missing"
     ns: dict = {}
-    exec(compile(m.group(1), "README.md:hierarchy-example", "exec"), ns)
+    exec(compile(m.group(1), "docs/guide/hierarchy.md:hierarchy-example", "exec"), ns)
     assert ns["losses"][-1] < 0.7 * ns["losses"][0]
 
 

@@ -105,9 +105,17 @@ def _headroom() -> int | None:
     return soft - size
 
 
+def _installed(top: str) -> bool:
+    """Whether ``top`` can be found; an import hook that refuses it counts as absent."""
+    try:
+        return importlib.util.find_spec(top) is not None
+    except (ImportError, ValueError):
+        return False
+
+
 def _load(name: str) -> bool:
     top = name.split(".")[0]
-    if top in HEADROOM and top not in sys.modules and importlib.util.find_spec(top):
+    if top in HEADROOM and top not in sys.modules and _installed(top):
         left = _headroom()
         if left is not None and left < HEADROOM[top]:
             raise PreloadError(_line(name, MemoryError()))
