@@ -33,7 +33,7 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _bench_common import use_overseg  # noqa: E402
 
-use_overseg()
+OVERSEG_DIR = use_overseg()  # the overseg timed as 'after' (installed, or --source)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -95,7 +95,7 @@ def main() -> None:
     ap.add_argument("--tmp", type=Path, default=Path("/tmp"))
     ap.add_argument("--results", type=Path, default=None, help="append the results here")
     args = ap.parse_args()
-    after_dir = str(REPO / "python")
+    after_dir = str(Path(OVERSEG_DIR).parent)
     src = args.input or args.tmp / f"bench_file_job_{args.points}.laz"
     if not src.exists():
         code = ("import sys; import overseg; from overseg.synthetic import generate_scene; "
