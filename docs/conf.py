@@ -11,7 +11,9 @@ ROOT = DOCS.parent
 # the package of this checkout (python/) when its native module is built there (a development
 # tree, tools/dev_build.sh), else the installed one (CI: pip install .); OVERSEG_DOCS_INSTALLED=1
 # forces the installed one
-checkout_built = any((ROOT / "python" / "overseg").glob("_core*"))
+# (the compiled module, not the committed _core.pyi stub)
+_pkg = ROOT / "python" / "overseg"
+checkout_built = any(_pkg.glob("_core*.so")) or any(_pkg.glob("_core*.pyd"))
 if os.environ.get("OVERSEG_DOCS_INSTALLED") != "1" and checkout_built:
     sys.path.insert(0, str(ROOT / "python"))
 sys.path.insert(0, str(DOCS / "_ext"))

@@ -13,7 +13,8 @@ rm -rf docs/auto_examples docs/generated   # examples and API pages are made fre
 python -m sphinx -b html -n -W --keep-going -T -E docs "$out"
 echo "docs: built $out in $(( $(date +%s) - start )) s"
 # the same package the build documented (docs/conf.py): this checkout's when its _core is built
-if compgen -G "python/overseg/_core*" >/dev/null && [ "${OVERSEG_DOCS_INSTALLED:-}" != 1 ]; then
+# (the compiled module, not the committed _core.pyi stub)
+if compgen -G "python/overseg/_core*.so" >/dev/null && [ "${OVERSEG_DOCS_INSTALLED:-}" != 1 ]; then
     export PYTHONPATH="$PWD/python${PYTHONPATH:+:$PYTHONPATH}"
 fi
 OVERSEG_DOCS_HTML="$out" python -m pytest -q -p no:cacheprovider tests/docs/test_docs.py
