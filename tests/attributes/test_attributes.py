@@ -67,10 +67,9 @@ def test_superset_of_the_cli_rule(spec):
 
 
 def test_same_columns_as_the_cli_function_itself():
-    common = pytest.importorskip("overseg.cli.common")
-    fn = getattr(common, "features_from", None)
-    if fn is None:
-        pytest.skip("the CLI no longer has cli.common.features_from")
+    # the CLI's own rule: if it moves or goes, this test must fail, not skip
+    from overseg.cli.common import features_from as fn
+
     c = _cloud(100, 3, intensity=np.arange(100, dtype=np.uint16),
                red=np.arange(100, dtype=np.uint16) * 3)  # fmt: skip
     for spec in ("auto", "red,intensity"):
