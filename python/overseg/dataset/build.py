@@ -44,7 +44,8 @@ from .store import (
 )
 from .teachers import MaskGenerator, get_teacher
 
-__all__ = ["build_dataset", "process_scene", "SceneSpec", "scene_specs", "load_scene_labels"]
+__all__ = ["build_dataset", "process_scene", "SceneSpec", "scene_specs", "load_scene_labels",
+           "refined_blocks"]  # fmt: skip
 
 log = logging.getLogger("overseg.dataset")
 
@@ -273,10 +274,15 @@ def _load(spec: SceneSpec, settings: Mapping[str, Any]):
     return io.read(spec.path)
 
 
-def _block_samples(
+def _block_samples(spec, cloud, settings, teacher):
+    """Yield (sample arrays, sample metadata) for every kept block of a scene."""
+    return ((arrays, meta) for _, arrays, meta in refined_blocks(spec, cloud, settings, teacher))
+
+
+def refined_blocks(
     spec: SceneSpec, cloud: Any, settings: Mapping[str, Any], teacher: MaskGenerator
 ):
-    """Yield (sample arrays, sample metadata) for every kept block of a scene."""
+    """Yield (block, sample arrays, sample metadata) for every kept block of a scene."""
     threads = int(settings.get("threads", 0))
     xyz = np.ascontiguousarray(np.asarray(cloud.xyz, dtype=np.float64))
     labels = load_scene_labels(cloud, settings["labels"], settings["label_map"], spec.source)
@@ -363,7 +369,7 @@ def _block_samples(
             "graph_radius": float(ref.radius),
             "hash": sample_hash(arrays),
         }
-        yield arrays, meta
+        yield b, arrays, meta
 
 
 def _has_colour(attrs: Mapping[str, Any]) -> bool:

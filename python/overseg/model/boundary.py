@@ -5,17 +5,23 @@ kB) that reads, for every k-NN edge (i, j) of the voxel graph:
 
 - the geometric descriptor columns of geometric mode except xyz and the feature columns
   (eigen-features, normal, height): ``|g_i - g_j|`` and ``(g_i + g_j) / 2``;
-- the attribute slots :data:`ATTRIBUTE_SLOTS` (intensity, red, green, blue) of the voxel
-  means, each robustly standardised per scan (intensity after ``log1p``): ``|a_i - a_j|``
-  and the two voxels' mean neighbour contrast (:func:`overseg.attributes.neighbour_differences`,
+- the attribute slots :data:`ATTRIBUTE_SLOTS` of the voxel means, read by column name
+  (the names of :func:`overseg.attributes.point_attributes`: intensity, red, green, blue,
+  nir and the return columns return_ratio, number_of_returns, is_last, is_single):
+  intensity, colour and NIR robustly standardised per scan (affine-invariant, so raw values
+  and ``point_attributes``' normalised ones give the same slots; clipped to +-``CLIP``),
+  the return columns as given (``point_attributes``' fixed scales); ``|a_i - a_j|`` and the
+  two voxels' mean neighbour contrast (:func:`overseg.attributes.neighbour_differences`,
   how noisy the attribute is there), zero where absent;
-- one presence flag per attribute group (:data:`ATTRIBUTE_GROUPS`: intensity, rgb), so one
-  model serves scans with and without each attribute (trained with attributes dropped at
-  random; an absent attribute is never zero-filled silently: its flag says so);
+- one presence flag per attribute group (:data:`ATTRIBUTE_GROUPS`: intensity, rgb, nir,
+  returns), so one model serves scans with and without each attribute (trained with
+  attributes dropped at random; an absent attribute is never zero-filled silently: its
+  flag says so);
 - ``|dz|`` and the horizontal distance of the edge in voxel units.
 
 Output: ``p_ij``, the probability that the two voxels belong to different ground-truth
-classes. :class:`BoundaryProvider` is geometric mode's descriptors plus per-edge weights
+classes (or, trained on that target, to different refined teacher regions).
+:class:`BoundaryProvider` is geometric mode's descriptors plus per-edge weights
 ``(1 - p) ** gamma`` for the clustering's boundary term (``boundary_exponent``); see
 ``docs/guide/training.md`` (learned boundaries) for what it measured.
 """
@@ -29,7 +35,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from .. import providers
-from ..attributes import neighbour_differences
+from ..attributes import CLIP, RETURN_COLUMNS, neighbour_differences
 from ..config import SegmentConfig
 from ..errors import InputError
 from ..voxel_graph import DescriptorLayout, VoxelGraph
@@ -55,10 +61,13 @@ __all__ = [
     "boundary_provider",
 ]
 
-#: the attribute columns the prior reads, in this order
-ATTRIBUTE_SLOTS: tuple[str, ...] = ("intensity", "red", "green", "blue")
+#: the attribute columns the prior reads, in this order (point_attributes' names)
+ATTRIBUTE_SLOTS: tuple[str, ...] = ("intensity", "red", "green", "blue", "nir") + RETURN_COLUMNS
 #: presence groups: a group is present or absent as a whole
-ATTRIBUTE_GROUPS: dict[str, tuple[int, ...]] = {"intensity": (0,), "rgb": (1, 2, 3)}
+ATTRIBUTE_GROUPS: dict[str, tuple[int, ...]] = {
+    "intensity": (0,), "rgb": (1, 2, 3), "nir": (4,), "returns": (5, 6, 7, 8)}  # fmt: skip
+#: groups whose columns are used as given (fixed scales), not standardised per scan
+FIXED_SCALE_GROUPS: tuple[str, ...] = ("returns",)
 #: the feature-column names assumed for a features array of that many columns (the CLI's
 #: ``--features auto`` order: intensity first, then red, green, blue)
 DEFAULT_NAMES: dict[int, tuple[str, ...]] = {
@@ -94,11 +103,12 @@ def _robust(x: np.ndarray) -> np.ndarray:
 def attribute_slots(
     features: Optional[np.ndarray], names: Optional[Sequence[str]] = None
 ) -> tuple[np.ndarray, tuple[str, ...]]:
-    """(M, 4) robustly standardised attribute slots and the groups present.
+    """(M, len(ATTRIBUTE_SLOTS)) attribute slots and the groups present.
 
     ``features``: voxel means (M, C) or None; ``names`` their column names (default by the
-    column count, :data:`DEFAULT_NAMES`; other counts use no attribute). A group is present
-    when all its columns are named and not constant.
+    column count, :data:`DEFAULT_NAMES`; other counts use no attribute; unknown names are
+    ignored). A group is present when all its columns are named and finite and, for the
+    standardised groups, none is constant (for the returns: not all of them).
     """
     if features is None:
         return np.zeros((0, len(ATTRIBUTE_SLOTS))), ()
@@ -119,13 +129,21 @@ def attribute_slots(
         if min(idx) < 0:
             continue
         block = f[:, idx]
-        if group == "intensity":
-            block = np.log1p(np.maximum(block, 0.0))
-        if not np.isfinite(block).all() or (block.max(0) - block.min(0) <= 0).any():
+        flat = block.max(0) - block.min(0) <= 0 if m else np.ones(len(idx), bool)
+        fixed = group in FIXED_SCALE_GROUPS
+        if not np.isfinite(block).all() or (flat.all() if fixed else flat.any()):
             continue
-        out[:, list(slots)] = _robust(block)
+        out[:, list(slots)] = block if fixed else np.clip(_robust(block), -CLIP, CLIP)
         present.append(group)
     return out, tuple(present)
+
+
+def _edge_parts(descriptors, layout, local, neighbors, features, names, drop):
+    """The per-voxel parts of :func:`edge_inputs`: geometric columns, attributes, their
+    neighbour contrast, the flags, the groups present and the voxel positions."""
+    g = np.asarray(descriptors, dtype=np.float32)[:, geometric_columns(layout)]
+    a, noise, flags, present = _voxel_attributes(features, names, drop, neighbors)
+    return g, a, noise, flags, present, np.asarray(local, dtype=np.float64)
 
 
 def _voxel_attributes(features, names, drop, neighbors):
@@ -160,9 +178,8 @@ def edge_inputs(
     """The prior's inputs for every edge (see the module docstring); ``drop``: attribute
     groups to treat as absent (training's attribute dropout, or a caller's choice).
     ``layout``: the geometric layout (columns beyond its width, e.g. an embedding, unused)."""
-    g = np.asarray(descriptors, dtype=np.float32)[:, geometric_columns(layout)]
-    a, noise, flags, present = _voxel_attributes(features, names, drop, neighbors)
-    loc = np.asarray(local, dtype=np.float64)
+    g, a, noise, flags, present, loc = _edge_parts(descriptors, layout, local, neighbors,
+                                                   features, names, drop)  # fmt: skip
     x = _edge_rows(g, a, noise, flags, loc, np.asarray(edges, dtype=np.int64), voxel_size)
     return EdgeInputs(x, present)
 
@@ -203,9 +220,8 @@ def edge_probabilities(
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """``prior.probability(edge_inputs(...).x)`` and the groups present, built ``chunk``
     edges at a time (the (E, F) input matrix is never held whole)."""
-    g = np.asarray(descriptors, dtype=np.float32)[:, geometric_columns(layout)]
-    a, noise, flags, present = _voxel_attributes(features, names, drop, neighbors)
-    loc = np.asarray(local, dtype=np.float64)
+    g, a, noise, flags, present, loc = _edge_parts(descriptors, layout, local, neighbors,
+                                                   features, names, drop)  # fmt: skip
     e = np.asarray(edges, dtype=np.int64)
     p = np.empty(len(e), np.float32)
     for s in range(0, len(e), chunk):
@@ -223,7 +239,8 @@ def voxel_inputs(
     names: Optional[Sequence[str]] = None,
     drop: Sequence[str] = (),
 ) -> EdgeInputs:
-    """The embedding's per-voxel inputs (M, n_geo + 10): geometric columns, attribute slots,
+    """The embedding's per-voxel inputs (M, n_geo + 2 * len(ATTRIBUTE_SLOTS) +
+    len(ATTRIBUTE_GROUPS)): geometric columns, attribute slots,
     their neighbour contrast (0 where absent) and the presence flags."""
     g = np.asarray(descriptors, dtype=np.float32)[:, geometric_columns(layout)]
     m, n_slots = len(g), len(ATTRIBUTE_SLOTS)
@@ -235,30 +252,14 @@ def voxel_inputs(
     return EdgeInputs(np.ascontiguousarray(x, np.float32), present)
 
 
-def drop_voxel_groups(v: np.ndarray, groups: Sequence[str]) -> np.ndarray:
-    """:func:`voxel_inputs` with the attribute ``groups`` made absent."""
-    if not groups:
-        return v
-    v = np.array(v, dtype=np.float32, copy=True)
-    n_slots, n_groups = len(ATTRIBUTE_SLOTS), len(ATTRIBUTE_GROUPS)
-    a0 = v.shape[1] - n_groups - 2 * n_slots
-    for gi, (group, slots) in enumerate(ATTRIBUTE_GROUPS.items()):
-        if group in groups:
-            for s_ in slots:
-                v[:, a0 + s_] = 0.0
-                v[:, a0 + n_slots + s_] = 0.0
-            v[:, a0 + 2 * n_slots + gi] = 0.0
-    return v
-
-
-def drop_groups(x: np.ndarray, groups: Sequence[str]) -> np.ndarray:
-    """Inputs ``x`` of :func:`edge_inputs` with the attribute ``groups`` made absent (their
-    columns 0, their flag 0): what ``edge_inputs(..., drop=groups)`` gives."""
+def _zero_groups(x: np.ndarray, groups: Sequence[str], tail: int) -> np.ndarray:
+    """``x`` with the attribute columns and flags of ``groups`` zeroed; the attribute block
+    (slots, contrast, flags) ends ``tail`` columns before the last column."""
     if not groups:
         return x
     x = np.array(x, dtype=np.float32, copy=True)
     n_slots, n_groups = len(ATTRIBUTE_SLOTS), len(ATTRIBUTE_GROUPS)
-    a0 = x.shape[1] - 2 - n_groups - 2 * n_slots  # first attribute column
+    a0 = x.shape[1] - tail - n_groups - 2 * n_slots  # first attribute column
     for gi, (group, slots) in enumerate(ATTRIBUTE_GROUPS.items()):
         if group in groups:
             for s in slots:
@@ -266,6 +267,17 @@ def drop_groups(x: np.ndarray, groups: Sequence[str]) -> np.ndarray:
                 x[:, a0 + n_slots + s] = 0.0
             x[:, a0 + 2 * n_slots + gi] = 0.0
     return x
+
+
+def drop_voxel_groups(v: np.ndarray, groups: Sequence[str]) -> np.ndarray:
+    """:func:`voxel_inputs` with the attribute ``groups`` made absent."""
+    return _zero_groups(v, groups, 0)
+
+
+def drop_groups(x: np.ndarray, groups: Sequence[str]) -> np.ndarray:
+    """Inputs ``x`` of :func:`edge_inputs` with the attribute ``groups`` made absent (their
+    columns 0, their flag 0): what ``edge_inputs(..., drop=groups)`` gives."""
+    return _zero_groups(x, groups, 2)
 
 
 def n_inputs(n_geometric: int) -> int:

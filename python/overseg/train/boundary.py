@@ -28,6 +28,7 @@ import numpy as np
 
 from .. import evaluate, ops, protocol
 from ..config import DEFAULT_CONFIG
+from ..errors import InputError
 from ..model.boundary import (
     ATTRIBUTE_GROUPS,
     ATTRIBUTE_SLOTS,
@@ -86,28 +87,47 @@ TRAIN_FILES: tuple[str, ...] = (
     "more/ign_brittany_0292_6833_dec.laz",
     "more/ign_doubs_0906_6665_dec.laz",
     "more/quebec_wires.laz",
+    "formats/extra_bytes.laz",
+    "formats/sample_rgb.las",
 )
 #: synthetic training scenes (kind, n_points, seed): material-dependent intensity and colour
 SYNTHETIC: tuple[tuple[str, int, int], ...] = (
     ("urban", 150_000, 101),
     ("street", 150_000, 102),
     ("indoor", 100_000, 103),
+    ("indoor", 150_000, 104),
 )
 
 
 @dataclass
 class BoundaryTrainConfig:
+    """Settings of a prior / embedding training run (both read the same prepared scenes)."""
+
+    #: hidden layer widths of the MLPs
     hidden: tuple[int, ...] = (32, 32)
     epochs: int = 6
+    #: edges per optimiser step (prior; the embedding takes one step per scene)
     batch_size: int = 4096
     lr: float = 3e-3
+    #: share of the non-boundary edges kept per scene, and at most this many edges per scene
     negative_fraction: float = 0.15
     max_edges_per_scene: int = 60_000
+    #: probability that an edge (prior) / a scene (embedding) loses an attribute group
     drop_rate: float = 0.3
     seed: int = 0
+    #: the exported prior's edge weights ``(1 - p) ** gamma`` and ``boundary_exponent``
     gamma: float = 1.0
     boundary_exponent: float = 0.5
     threads: int = 2
+    #: what counts as a boundary: one of :data:`TARGETS`
+    target: str = "class"
+    #: teacher-region blocks keep at least this many points (thinned 1 km tiles hold a few
+    #: hundred per 50 m block; build_dataset's 1000 would drop them all)
+    region_min_points: int = 100
+
+
+#: the training targets (see the module docstring)
+TARGETS: tuple[str, ...] = ("class", "region")
 
 
 @dataclass
@@ -124,69 +144,221 @@ class SceneGraph:
     y: np.ndarray  # (E,) float32 class change
     valid: np.ndarray  # (E,) bool both voxels labeled
     meta: dict = field(default_factory=dict)
+    y_region: Optional[np.ndarray] = None  # (E,) float32 teacher-region change
+    valid_region: Optional[np.ndarray] = None  # (E,) bool both in a region, one block
+
+
+def load_scene(source: Any, root: str = "", threads: int = 2):
+    """(EvalScene, attribute voxel means (M, C) or None, their names) of a labeled file
+    (``source``: a path under ``root``) or a synthetic scene (``(kind, n_points, seed)``,
+    generated with material-dependent attributes): the evaluation protocol's sample and
+    :func:`overseg.attributes.point_attributes` ``(cloud, "auto")`` averaged over its voxels."""
+    from .. import io
+    from ..attributes import point_attributes
+
+    if isinstance(source, (tuple, list)):
+        from ..synthetic import generate_scene
+
+        kind, n, seed = source
+        cloud = generate_scene(kind, n_points=int(n), seed=int(seed), attributes=True, rgb=True)
+        name = f"synthetic:{kind}:{int(n)}:{int(seed)}"
+    else:
+        cloud, name = io.read(os.path.join(root, source)), str(source)
+    sc = evaluate.prepare_scene(cloud, name=name, threads=threads)
+    cols = point_attributes(cloud, "auto", missing="skip")
+    if not cols.names:
+        return sc, None, ()
+    grid = ops.voxelize(np.asarray(cloud.xyz, np.float64), sc.grid, threads=threads)
+    if grid.n_voxels != sc.n_points:
+        raise RuntimeError(f"{name}: attribute voxels differ from the protocol sample")
+    means = ops.voxel_mean(np.asarray(cols.values, np.float64), grid, threads=threads)
+    return sc, means, tuple(cols.names)
+
+
+def teacher_regions(scene: Any, *, threads: int = 2, min_points: int = 100):
+    """Refined teacher regions (:func:`overseg.dataset.regions.scene_regions`, classical
+    teacher, build_dataset's settings but ``min_points`` and no coverage limit) of an
+    ``evaluate.EvalScene``'s sample: its intensity / colour feed the BEV images, its labels
+    split the regions."""
+    from ..dataset.regions import scene_regions
+    from ..io import PointCloud
+
+    attrs = {} if scene.intensity is None else {"intensity": np.asarray(scene.intensity)}
+    if scene.colors is not None:
+        attrs.update(zip(("red", "green", "blue"), np.asarray(scene.colors).T))
+    cloud = PointCloud(np.asarray(scene.xyz), attributes=attrs, labels=np.asarray(scene.labels))
+    return scene_regions(cloud, name=scene.name, threads=threads, labels=None, label_map=None,
+                         min_points=int(min_points), min_coverage=0.0)  # fmt: skip
+
+
+def majority(inverse: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Most frequent non-negative value per group (``inverse``: group of each item, ``n``
+    groups; -1 where a group has none; ties -> the smallest value)."""
+    inv = np.asarray(inverse, np.int64)
+    val = np.asarray(values, np.int64)
+    ok = val >= 0
+    out = np.full(int(n), -1, np.int64)
+    if not ok.any():
+        return out
+    key = inv[ok] * (int(val.max()) + 1) + val[ok]
+    u, cnt = np.unique(key, return_counts=True)
+    grp, v = u // (int(val.max()) + 1), u % (int(val.max()) + 1)
+    order = np.lexsort((v, -cnt, grp))
+    first = np.ones(len(order), bool)
+    first[1:] = grp[order][1:] != grp[order][:-1]
+    out[grp[order][first]] = v[order][first]
+    return out
+
+
+def _group_means(values: np.ndarray, inverse: np.ndarray, n: int) -> np.ndarray:
+    cnt = np.maximum(np.bincount(inverse, minlength=n), 1).astype(np.float64)
+    return np.stack([np.bincount(inverse, weights=c, minlength=n) / cnt for c in values.T], 1)
 
 
 def scene_graph(
-    scene: Any, *, threads: int = 2, config=DEFAULT_CONFIG, features: bool = True
-) -> SceneGraph:
-    """Voxel graph, prior inputs and class-change targets of an ``evaluate.EvalScene``
-    (``features=False``: xyz only, the attributes neither in the descriptors nor the prior)."""
+    scene: Any, *, threads: int = 2, config=DEFAULT_CONFIG, features: bool = True,
+    attributes: Optional[np.ndarray] = None, attribute_names: Sequence[str] = (),
+    regions: Any = None,
+) -> SceneGraph:  # fmt: skip
+    """Voxel graph, model inputs and targets of an ``evaluate.EvalScene``.
+
+    ``features=False``: xyz only, the attributes neither in the descriptors nor the models.
+    ``attributes``: per-sample attribute columns named ``attribute_names`` for the models'
+    slots (:func:`load_scene`; default: the scene's intensity / RGB). ``regions``: a
+    :class:`~overseg.dataset.regions.SceneRegions` of the sample (the ``"region"`` target).
+    """
     feats = scene.features() if features else None
     vs = choose_voxel_size(scene.xyz, config=config)
     g = voxelize(scene.xyz, feats, voxel_size=vs, threads=threads)
     g = neighbours(g, provider=None, config=config, threads=threads)
     g = describe(g, spatial_scale=1.0, config=config, threads=threads)
-    lab = np.asarray(scene.labels)
-    ok = lab >= 0
-    n_lab = int(lab.max()) + 2 if ok.any() else 1
-    hist = np.zeros((g.n_voxels, n_lab), np.int64)
-    np.add.at(hist, (g.inverse[ok], lab[ok]), 1)
-    vlab = np.where(hist.sum(1) > 0, hist.argmax(1), -1)
-    names = (("intensity",) if scene.intensity is not None else ()) + (
-        ("red", "green", "blue") if scene.colors is not None else ()
-    ) if features else ()
-    inp = edge_inputs(g.descriptors, g.layout, g.local, g.neighbors, g.edges, vs, g.features,
+    inverse = np.asarray(g.inverse, np.int64)
+    vlab = majority(inverse, np.asarray(scene.labels), g.n_voxels)
+    names: tuple = ()
+    model_feats = g.features
+    if features and attributes is not None and len(attribute_names):
+        model_feats = _group_means(np.asarray(attributes, np.float64), inverse, g.n_voxels)
+        names = tuple(attribute_names)
+    elif features:
+        names = (("intensity",) if scene.intensity is not None else ()) + (
+            ("red", "green", "blue") if scene.colors is not None else ())  # fmt: skip
+    else:
+        model_feats = None
+    inp = edge_inputs(g.descriptors, g.layout, g.local, g.neighbors, g.edges, vs, model_feats,
                       names or None)  # fmt: skip
-    vin = voxel_inputs(g.descriptors, g.layout, g.neighbors, g.features, names or None)
+    vin = voxel_inputs(g.descriptors, g.layout, g.neighbors, model_feats, names or None)
     e = np.asarray(g.edges, np.int64)
     y = (vlab[e[:, 0]] != vlab[e[:, 1]]).astype(np.float32)
     valid = (vlab[e[:, 0]] >= 0) & (vlab[e[:, 1]] >= 0)
-    return SceneGraph(scene.name, scene, g, vlab, inp.x, vin.x, inp.present, y, valid)
+    yr = vr = None
+    if regions is not None:
+        vreg = majority(inverse, regions.region, g.n_voxels)
+        vblk = majority(inverse, regions.block, g.n_voxels)
+        yr = (vreg[e[:, 0]] != vreg[e[:, 1]]).astype(np.float32)
+        vr = (vreg[e[:, 0]] >= 0) & (vreg[e[:, 1]] >= 0) & (vblk[e[:, 0]] == vblk[e[:, 1]])
+    return SceneGraph(scene.name, scene, g, vlab, inp.x, vin.x, inp.present, y, valid,
+                      y_region=yr, valid_region=vr)  # fmt: skip
 
 
-def _scenes(files: Sequence[str], root: str, synthetic: Sequence, threads: int, log):
-    for f in files:
-        t = time.time()
-        sc = evaluate.prepare_scene(os.path.join(root, f), name=f, threads=threads)
-        yield scene_graph(sc, threads=threads)
-        log(f"prepared {f} ({time.time() - t:.1f} s)")
-    from ..synthetic import generate_scene
+def _cache_dir(run_dir: str, files, synthetic, cfg: BoundaryTrainConfig) -> str:
+    import hashlib
+    import json
 
-    for kind, n, seed in synthetic:
-        cloud = generate_scene(kind, n_points=n, seed=seed, attributes=True, rgb=True)
-        sc = evaluate.prepare_scene(cloud, name=f"synthetic:{kind}:{n}:{seed}", threads=threads)
-        yield scene_graph(sc, threads=threads)
-        log(f"prepared synthetic {kind}")
+    key = {"files": list(files), "synthetic": [list(t) for t in synthetic],
+           "negative_fraction": cfg.negative_fraction, "seed": cfg.seed,
+           "max_edges_per_scene": cfg.max_edges_per_scene,
+           "region_min_points": cfg.region_min_points, "inputs": n_inputs_key()}  # fmt: skip
+    h = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+    return os.path.join(run_dir, f"scenes-{h}")
 
 
-def prepare_edges(
+def n_inputs_key() -> list:
+    """What the cached inputs depend on in :mod:`overseg.model.boundary` (slot layout)."""
+    return [list(ATTRIBUTE_SLOTS), sorted(ATTRIBUTE_GROUPS)]
+
+
+def _sample(sg: SceneGraph, cfg: BoundaryTrainConfig, k: int) -> dict:
+    """The kept edges of one scene (both targets) and its voxel inputs."""
+    rng = np.random.default_rng([cfg.seed, k])
+    yr = sg.y_region if sg.y_region is not None else np.zeros_like(sg.y)
+    vr = sg.valid_region if sg.valid_region is not None else np.zeros_like(sg.valid)
+    pos = (sg.valid & (sg.y > 0)) | (vr & (yr > 0))
+    keep = (sg.valid | vr) & (pos | (rng.random(len(sg.y)) < cfg.negative_fraction))
+    idx = np.flatnonzero(keep)
+    if len(idx) > cfg.max_edges_per_scene:
+        idx = np.sort(rng.choice(idx, cfg.max_edges_per_scene, replace=False))
+    return {"x": sg.x[idx], "yc": sg.y[idx], "vc": sg.valid[idx], "yr": yr[idx],
+            "vr": vr[idx], "e": np.asarray(sg.graph.edges, np.int64)[idx], "v": sg.v}
+
+
+def prepare_scenes(
+    run_dir: str,
     files: Sequence[str],
     root: str,
     cfg: BoundaryTrainConfig,
     synthetic: Sequence = SYNTHETIC,
     log: Callable[[str], None] = print,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Training edges ``(x, y)`` of the files and the synthetic scenes (see the module doc)."""
-    rng = np.random.default_rng(cfg.seed)
-    xs, ys = [], []
-    for sg in _scenes(files, root, synthetic, cfg.threads, log):
-        keep = sg.valid & ((sg.y > 0) | (rng.random(len(sg.y)) < cfg.negative_fraction))
-        idx = np.flatnonzero(keep)
-        if len(idx) > cfg.max_edges_per_scene:
-            idx = np.sort(rng.choice(idx, cfg.max_edges_per_scene, replace=False))
-        xs.append(sg.x[idx])
-        ys.append(sg.y[idx])
+) -> list[dict]:
+    """The prepared scenes of a run (see the module docstring), each cached on its own in
+    ``run_dir`` as soon as it is done (an interrupted preparation resumes)."""
+    from ..io.atomic import atomic_path
+
+    cache = _cache_dir(run_dir, files, synthetic, cfg)
+    os.makedirs(cache, exist_ok=True)
+    out = []
+    for k, src in enumerate(list(files) + [tuple(t) for t in synthetic]):
+        path = os.path.join(cache, f"{k:03d}.npz")
+        if not os.path.exists(path):
+            t = time.time()
+            sc, attrs, names = load_scene(src, root, cfg.threads)
+            reg = teacher_regions(sc, threads=cfg.threads, min_points=cfg.region_min_points)
+            sg = scene_graph(sc, threads=cfg.threads, attributes=attrs, attribute_names=names,
+                             regions=reg)  # fmt: skip
+            with atomic_path(path) as tmp:
+                with open(tmp, "wb") as fh:
+                    np.savez(fh, **_sample(sg, cfg, k))
+            log(f"prepared {sc.name} ({time.time() - t:.1f} s, {reg.n_regions} teacher regions)")
+        with np.load(path) as z:
+            out.append({n: z[n] for n in z.files})
+    return out
+
+
+def _target(target: str) -> tuple[str, str]:
+    if target not in TARGETS:
+        raise InputError(f"target: expected one of {TARGETS}, got {target!r}")
+    yk, vk = ("yc", "vc") if target == "class" else ("yr", "vr")
+    return yk, vk
+
+
+def prepare_edges(scenes: Sequence[dict], target: str = "class") -> tuple[np.ndarray, np.ndarray]:
+    """The prior's training edges ``(x, y)`` of prepared scenes for ``target``."""
+    yk, vk = _target(target)
+    xs = [sc["x"][sc[vk]] for sc in scenes]
+    ys = [sc[yk][sc[vk]].astype(np.float32) for sc in scenes]
     return np.concatenate(xs), np.concatenate(ys)
+
+
+def prepare_voxels(scenes: Sequence[dict], target: str = "class"):
+    """The embedding's data of prepared scenes for ``target``: voxel inputs, scene offsets,
+    edges (i, j) into them, targets and the scene of each edge."""
+    yk, vk = _target(target)
+    vs, es, ys, off = [], [], [], [0]
+    for sc in scenes:
+        ok = sc[vk]
+        vs.append(sc["v"])
+        es.append(sc["e"][ok] + off[-1])
+        ys.append(sc[yk][ok].astype(np.float32))
+        off.append(off[-1] + len(sc["v"]))
+    edge_scene = np.concatenate([np.full(len(y), k) for k, y in enumerate(ys)])
+    return (np.concatenate(vs), np.asarray(off), np.concatenate(es), np.concatenate(ys),
+            edge_scene)  # fmt: skip
+
+
+def _standardisation(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Input mean and std; a column constant in the training data (a presence flag that is
+    always 1 before dropout) gets std 1, so dropout's zeros stay in range."""
+    std = x.std(0)
+    return x.mean(0).astype(np.float32), np.where(std > 1e-4, std, 1.0).astype(np.float32)
 
 
 def _dropout(x: np.ndarray, rate: float, rng: np.random.Generator) -> np.ndarray:
@@ -197,44 +369,60 @@ def _dropout(x: np.ndarray, rate: float, rng: np.random.Generator) -> np.ndarray
     return out
 
 
-def _net(n_in: int, hidden: Sequence[int]):
+def _net(n_in: int, hidden: Sequence[int], n_out: int = 1):
     import torch
 
     layers, d = [], n_in
     for h in hidden:
         layers += [torch.nn.Linear(d, h), torch.nn.ReLU()]
         d = h
-    layers.append(torch.nn.Linear(d, 1))
+    layers.append(torch.nn.Linear(d, n_out))
     return torch.nn.Sequential(*layers)
+
+
+def _numpy_layers(net) -> dict:
+    import torch
+
+    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+    return {"weights": [m.weight.detach().numpy().T.astype(np.float32).copy() for m in lin],
+            "biases": [m.bias.detach().numpy().astype(np.float32).copy() for m in lin]}
 
 
 def prior_from_net(net, mean, std, cfg: BoundaryTrainConfig, meta=None) -> BoundaryPrior:
     """The numpy :class:`BoundaryPrior` of a trained torch MLP."""
+    return BoundaryPrior(mean=np.asarray(mean, np.float32), std=np.asarray(std, np.float32),
+                         **_numpy_layers(net), gamma=cfg.gamma,
+                         boundary_exponent=cfg.boundary_exponent, meta=dict(meta or {}))
+
+
+def run_files(run_dir: str, kind: str, target: str, resume: bool) -> tuple[str, str]:
+    """The checkpoint and the export path of a ``kind`` ("prior" / "embedding") run for
+    ``target`` in ``run_dir`` (created); without ``resume`` the checkpoint is removed, so
+    the run starts afresh (the prepared scenes are deterministic and kept)."""
+    os.makedirs(run_dir, exist_ok=True)
+    suffix = "" if target == "class" else f"_{target}"
+    ckpt = {"prior": "checkpoint", "embedding": "embedding"}[kind]
+    ckpt = os.path.join(run_dir, f"{ckpt}{suffix}.pt")
+    if not resume and os.path.exists(ckpt):
+        os.remove(ckpt)
+    return ckpt, os.path.join(run_dir, f"{kind}{suffix}.npz")
+
+
+def _save_checkpoint(path: str, state: dict) -> None:
     import torch
 
-    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
-    return BoundaryPrior(
-        mean=np.asarray(mean, np.float32),
-        std=np.asarray(std, np.float32),
-        weights=[m.weight.detach().numpy().T.astype(np.float32).copy() for m in lin],
-        biases=[m.bias.detach().numpy().astype(np.float32).copy() for m in lin],
-        gamma=cfg.gamma,
-        boundary_exponent=cfg.boundary_exponent,
-        meta=dict(meta or {}),
-    )
+    from ..io.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
 
 
-def run_files(run_dir: str, data_name: str, ckpt_name: str, resume: bool) -> tuple[str, str]:
-    """The input cache and checkpoint paths of a training run in ``run_dir`` (created);
-    without ``resume`` both are removed, so the run starts afresh."""
-    os.makedirs(run_dir, exist_ok=True)
-    data = os.path.join(run_dir, data_name)
-    ckpt = os.path.join(run_dir, ckpt_name)
-    if not resume:
-        for f in (data, ckpt):
-            if os.path.exists(f):
-                os.remove(f)
-    return data, ckpt
+def _meta(cfg, files, synthetic, n_edges, epochs_done) -> dict:
+    target = {"class": "ground-truth class change", "region": "refined teacher region change"}
+    return {"config": asdict(cfg), "train_files": list(files),
+            "synthetic": [list(s) for s in synthetic], "n_edges": int(n_edges),
+            "target": target[cfg.target], "attributes": list(ATTRIBUTE_SLOTS),
+            "epochs_done": int(epochs_done)}  # fmt: skip
 
 
 def train_boundary(
@@ -248,27 +436,18 @@ def train_boundary(
     stop_epoch: Optional[int] = None,
     log: Callable[[str], None] = print,
 ) -> BoundaryPrior:
-    """Train the prior in ``run_dir``; returns the exported prior (also ``prior.npz``).
+    """Train the prior in ``run_dir``; returns the exported prior (also ``prior.npz``,
+    ``prior_region.npz`` for the region target).
 
-    ``resume``: continue from ``run_dir``'s checkpoint and edge cache when present (else
-    both are rebuilt). ``stop_epoch``: stop after that epoch (a later call resumes).
+    ``resume``: continue from ``run_dir``'s checkpoint when present. ``stop_epoch``: stop
+    after that epoch (a later call resumes).
     """
     import torch
 
     cfg = cfg if cfg is not None else BoundaryTrainConfig()
-    data, ckpt = run_files(run_dir, "edges.npz", "checkpoint.pt", resume)
-    if os.path.exists(data):
-        with np.load(data) as z:
-            x, y = z["x"], z["y"]
-    else:
-        x, y = prepare_edges(files, root, cfg, synthetic, log)
-        from ..io.atomic import atomic_path
-
-        with atomic_path(data) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, x=x, y=y)
-    mean = x.mean(0).astype(np.float32)
-    std = (x.std(0) + 1e-6).astype(np.float32)
+    ckpt, export = run_files(run_dir, "prior", cfg.target, resume)
+    x, y = prepare_edges(prepare_scenes(run_dir, files, root, cfg, synthetic, log), cfg.target)
+    mean, std = _standardisation(x)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(max(1, cfg.threads))
     net = _net(x.shape[1], cfg.hidden)
@@ -296,37 +475,13 @@ def train_boundary(
             loss.backward()
             opt.step()
             total += float(loss.detach()) * len(idx)
-        from ..io.atomic import atomic_path
-
-        with atomic_path(ckpt) as tmp:
-            torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "epoch": ep + 1}, tmp)
+        _save_checkpoint(ckpt, {"net": net.state_dict(), "opt": opt.state_dict(), "epoch": ep + 1})
         log(f"epoch {ep + 1}/{cfg.epochs} loss {total / max(len(yt), 1):.4f}")
         start = ep + 1
-    meta = {"config": asdict(cfg), "train_files": list(files),
-            "synthetic": [list(s) for s in synthetic], "n_edges": int(len(y)),
-            "boundary_share": pos, "target": "ground-truth class change",
-            "attributes": list(ATTRIBUTE_SLOTS), "epochs_done": start}  # fmt: skip
+    meta = dict(_meta(cfg, files, synthetic, len(y), start), boundary_share=pos)
     prior = prior_from_net(net, mean, std, cfg, meta)
-    prior.save(os.path.join(run_dir, "prior.npz"))
+    prior.save(export)
     return prior
-
-
-def prepare_voxels(files, root, cfg: BoundaryTrainConfig, synthetic=SYNTHETIC, log=print):
-    """Per scene: voxel inputs and a seeded edge sample (i, j, y) for the embedding."""
-    rng = np.random.default_rng(cfg.seed + 1)
-    vs, es, ys, off = [], [], [], [0]
-    for sg in _scenes(files, root, synthetic, cfg.threads, log):
-        keep = sg.valid & ((sg.y > 0) | (rng.random(len(sg.y)) < cfg.negative_fraction))
-        idx = np.flatnonzero(keep)
-        if len(idx) > cfg.max_edges_per_scene:
-            idx = np.sort(rng.choice(idx, cfg.max_edges_per_scene, replace=False))
-        vs.append(sg.v)
-        es.append(np.asarray(sg.graph.edges, np.int64)[idx] + off[-1])
-        ys.append(sg.y[idx])
-        off.append(off[-1] + len(sg.v))
-    edge_scene = np.concatenate([np.full(len(y), k) for k, y in enumerate(ys)])
-    return (np.concatenate(vs), np.asarray(off), np.concatenate(es), np.concatenate(ys),
-            edge_scene)  # fmt: skip
 
 
 def train_embedding(
@@ -342,26 +497,17 @@ def train_embedding(
     stop_epoch: Optional[int] = None,
     log: Callable[[str], None] = print,
 ) -> BoundaryEmbedding:
-    """Train the Siamese per-voxel embedding (``||z_i - z_j||^2`` scores a class change,
-    BCE on ``a * d2 - b``) in ``run_dir`` (``voxels.npz``, ``embedding.pt``,
-    ``embedding.npz``); attribute groups are dropped per scene and epoch (never per voxel:
-    that would fake boundaries). Resumable and seeded per epoch as :func:`train_boundary`."""
+    """Train the Siamese per-voxel embedding (``||z_i - z_j||^2`` scores a boundary of
+    ``cfg.target``, BCE on ``a * d2 - b``) in ``run_dir`` (``embedding[_region].pt`` /
+    ``.npz``); attribute groups are dropped per scene and epoch (never per voxel: that
+    would fake boundaries). Resumable and seeded per epoch as :func:`train_boundary`."""
     import torch
 
     cfg = cfg if cfg is not None else BoundaryTrainConfig()
-    data, ckpt = run_files(run_dir, "voxels.npz", "embedding.pt", resume)
-    if os.path.exists(data):
-        with np.load(data) as z:
-            v, off, e, y, es = z["v"], z["off"], z["e"], z["y"], z["es"]
-    else:
-        v, off, e, y, es = prepare_voxels(files, root, cfg, synthetic, log)
-        from ..io.atomic import atomic_path
-
-        with atomic_path(data) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, v=v, off=off, e=e, y=y, es=es)
-    mean = v.mean(0).astype(np.float32)
-    std = (v.std(0) + 1e-6).astype(np.float32)
+    ckpt, export = run_files(run_dir, "embedding", cfg.target, resume)
+    scenes = prepare_scenes(run_dir, files, root, cfg, synthetic, log)
+    v, off, e, y, es = prepare_voxels(scenes, cfg.target)
+    mean, std = _standardisation(v)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(max(1, cfg.threads))
     net = _net(v.shape[1], cfg.hidden)
@@ -396,23 +542,13 @@ def train_embedding(
             loss.backward()
             opt.step()
             total += float(loss.detach())
-        from ..io.atomic import atomic_path
-
-        with atomic_path(ckpt) as tmp:
-            torch.save({"net": net.state_dict(), "ab": ab.detach(), "opt": opt.state_dict(),
-                        "epoch": ep + 1}, tmp)  # fmt: skip
+        _save_checkpoint(ckpt, {"net": net.state_dict(), "ab": ab.detach(),
+                                "opt": opt.state_dict(), "epoch": ep + 1})  # fmt: skip
         log(f"embedding epoch {ep + 1}/{cfg.epochs} loss {total / max(n_sc, 1):.4f}")
         start = ep + 1
-    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
-    emb = BoundaryEmbedding(
-        mean=mean, std=std,
-        weights=[m.weight.detach().numpy().T.astype(np.float32).copy() for m in lin],
-        biases=[m.bias.detach().numpy().astype(np.float32).copy() for m in lin],
-        weight=weight,
-        meta={"config": asdict(cfg), "dim": dim, "epochs_done": start, "n_edges": int(len(y)),
-              "train_files": list(files), "target": "ground-truth class change"},
-    )  # fmt: skip
-    save_models(os.path.join(run_dir, "embedding.npz"), embedding=emb)
+    meta = dict(_meta(cfg, files, synthetic, len(y), start), dim=dim)
+    emb = BoundaryEmbedding(mean=mean, std=std, **_numpy_layers(net), weight=weight, meta=meta)
+    save_models(export, embedding=emb)
     return emb
 
 
