@@ -6,17 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from overseg.attributes import point_attributes
-from overseg.model.boundary import (
-    ATTRIBUTE_GROUPS,
-    ATTRIBUTE_SLOTS,
-    attribute_slots,
-    drop_groups,
-    drop_voxel_groups,
-    edge_inputs,
-    geometric_columns,
-    n_inputs,
-    voxel_inputs,
-)
+from overseg.model import boundary as mb
 from overseg.pipeline import describe, neighbours, voxelize
 from overseg.synthetic import generate_scene
 
@@ -38,16 +28,16 @@ def scan():
 
 def test_slots_read_point_attributes_names(scan):
     g, names = scan
-    assert set(names) == set(ATTRIBUTE_SLOTS)
-    slots, present = attribute_slots(g.features, names)
-    assert present == tuple(ATTRIBUTE_GROUPS)  # intensity, rgb, nir, returns
+    assert set(names) == set(mb.ATTRIBUTE_SLOTS)
+    slots, present = mb.attribute_slots(g.features, names)
+    assert present == tuple(mb.ATTRIBUTE_GROUPS)  # intensity, rgb, nir, returns
     # the return columns keep point_attributes' fixed scales (voxel means, not refitted)
     for n in ("return_ratio", "number_of_returns", "is_last", "is_single"):
-        np.testing.assert_allclose(slots[:, ATTRIBUTE_SLOTS.index(n)],
+        np.testing.assert_allclose(slots[:, mb.ATTRIBUTE_SLOTS.index(n)],
                                    g.features[:, names.index(n)])  # fmt: skip
     # column order does not matter, only the names
     perm = np.random.default_rng(0).permutation(len(names))
-    again, p2 = attribute_slots(g.features[:, perm], [names[i] for i in perm])
+    again, p2 = mb.attribute_slots(g.features[:, perm], [names[i] for i in perm])
     assert p2 == present and np.allclose(again, slots)
 
 
@@ -55,8 +45,8 @@ def test_standardised_groups_are_affine_invariant():
     rng = np.random.default_rng(1)
     f = rng.random((200, 5)) * [900, 255, 255, 255, 255]
     names = ("intensity", "red", "green", "blue", "nir")
-    a, pa = attribute_slots(f, names)
-    b, pb = attribute_slots(f * 3.5 + 40.0, names)  # raw vs rescaled (normalised) values
+    a, pa = mb.attribute_slots(f, names)
+    b, pb = mb.attribute_slots(f * 3.5 + 40.0, names)  # raw vs rescaled (normalised) values
     assert pa == pb == ("intensity", "rgb", "nir")
     np.testing.assert_allclose(a, b, atol=1e-9)
     assert np.abs(a).max() <= 10.0
@@ -66,27 +56,28 @@ def test_returns_absent_only_when_all_constant():
     rng = np.random.default_rng(2)
     names = ("return_ratio", "number_of_returns", "is_last", "is_single")
     ones = np.ones((100, 4))
-    assert attribute_slots(ones, names)[1] == ()
+    assert mb.attribute_slots(ones, names)[1] == ()
     some = ones.copy()
     some[:50, 0] = 0.5 * rng.random(50)
-    assert attribute_slots(some, names)[1] == ("returns",)
+    assert mb.attribute_slots(some, names)[1] == ("returns",)
     # a group needs all its names
-    assert attribute_slots(some[:, :3], names[:3])[1] == ()
+    assert mb.attribute_slots(some[:, :3], names[:3])[1] == ()
 
 
 def test_dropout_of_new_groups_equals_absent(scan):
     g, names = scan
     kw = dict(features=g.features, names=names)
-    full = edge_inputs(g.descriptors, g.layout, g.local, g.neighbors, g.edges, g.voxel_size, **kw)
-    assert full.x.shape[1] == n_inputs(len(geometric_columns(g.layout)))
-    v = voxel_inputs(g.descriptors, g.layout, g.neighbors, **kw)
+    full = mb.edge_inputs(g.descriptors, g.layout, g.local, g.neighbors, g.edges, g.voxel_size,
+                          **kw)
+    assert full.x.shape[1] == mb.n_inputs(len(mb.geometric_columns(g.layout)))
+    v = mb.voxel_inputs(g.descriptors, g.layout, g.neighbors, **kw)
     for drop in [("nir",), ("returns",), ("rgb", "returns")]:
-        d = edge_inputs(g.descriptors, g.layout, g.local, g.neighbors, g.edges, g.voxel_size,
+        d = mb.edge_inputs(g.descriptors, g.layout, g.local, g.neighbors, g.edges, g.voxel_size,
                         drop=drop, **kw)  # fmt: skip
-        assert np.array_equal(d.x, drop_groups(full.x, drop))
+        assert np.array_equal(d.x, mb.drop_groups(full.x, drop))
         assert not set(drop) & set(d.present)
-        dv = voxel_inputs(g.descriptors, g.layout, g.neighbors, drop=drop, **kw)
-        assert np.array_equal(dv.x, drop_voxel_groups(v.x, drop))
+        dv = mb.voxel_inputs(g.descriptors, g.layout, g.neighbors, drop=drop, **kw)
+        assert np.array_equal(dv.x, mb.drop_voxel_groups(v.x, drop))
     # without names, the CLI's 4 raw columns mean intensity + rgb
     four = g.features[:, [names.index(n) for n in ("intensity", "red", "green", "blue")]]
-    assert attribute_slots(four)[1] == ("intensity", "rgb")
+    assert mb.attribute_slots(four)[1] == ("intensity", "rgb")

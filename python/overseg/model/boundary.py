@@ -206,27 +206,24 @@ def _edge_rows(g, a, noise, flags, loc, e, voxel_size) -> np.ndarray:
 
 
 def edge_probabilities(
-    prior: "BoundaryPrior",
-    descriptors: np.ndarray,
-    layout: DescriptorLayout,
-    local: np.ndarray,
-    neighbors: np.ndarray,
-    edges: np.ndarray,
-    voxel_size: float,
-    features: Optional[np.ndarray] = None,
-    names: Optional[Sequence[str]] = None,
-    drop: Sequence[str] = (),
-    chunk: int = 1 << 18,
+    prior: "BoundaryPrior", *args: Any, chunk: int = 1 << 18, **kwargs: Any
 ) -> tuple[np.ndarray, tuple[str, ...]]:
-    """``prior.probability(edge_inputs(...).x)`` and the groups present, built ``chunk``
-    edges at a time (the (E, F) input matrix is never held whole)."""
-    g, a, noise, flags, present, loc = _edge_parts(descriptors, layout, local, neighbors,
-                                                   features, names, drop)  # fmt: skip
-    e = np.asarray(edges, dtype=np.int64)
+    """``prior.probability(edge_inputs(*args, **kwargs).x)`` and the groups present, built
+    ``chunk`` edges at a time (the (E, F) input matrix is never held whole); the other
+    arguments are :func:`edge_inputs`'."""
+    import inspect
+
+    b = inspect.signature(edge_inputs).bind(*args, **kwargs)
+    b.apply_defaults()
+    k = b.arguments
+    g, a, noise, flags, present, loc = _edge_parts(k["descriptors"], k["layout"], k["local"],
+                                                   k["neighbors"], k["features"], k["names"],
+                                                   k["drop"])  # fmt: skip
+    e = np.asarray(k["edges"], dtype=np.int64)
     p = np.empty(len(e), np.float32)
     for s in range(0, len(e), chunk):
         p[s : s + chunk] = prior.probability(
-            _edge_rows(g, a, noise, flags, loc, e[s : s + chunk], voxel_size)
+            _edge_rows(g, a, noise, flags, loc, e[s : s + chunk], k["voxel_size"])
         )
     return p, present
 

@@ -47,6 +47,14 @@ __all__ = [
     "SceneGraph",
     "scene_graph",
     "prepare_edges",
+    "prepare_voxels",
+    "prepare_scenes",
+    "load_scene",
+    "teacher_regions",
+    "majority",
+    "TARGETS",
+    "TrainRun",
+    "train_run",
     "train_boundary",
     "train_embedding",
     "evaluate_boundary",
@@ -417,17 +425,23 @@ def _save_checkpoint(path: str, state: dict) -> None:
         torch.save(state, tmp)
 
 
-def _meta(cfg, files, synthetic, n_edges, epochs_done) -> dict:
-    target = {"class": "ground-truth class change", "region": "refined teacher region change"}
-    return {"config": asdict(cfg), "train_files": list(files),
-            "synthetic": [list(s) for s in synthetic], "n_edges": int(n_edges),
-            "target": target[cfg.target], "attributes": list(ATTRIBUTE_SLOTS),
-            "epochs_done": int(epochs_done)}  # fmt: skip
+@dataclass
+class TrainRun:
+    """One training run's settings, paths and prepared scenes (:func:`train_run`)."""
+
+    cfg: BoundaryTrainConfig
+    checkpoint: str
+    export: str
+    scenes: list
+    end: int  # the last epoch this call trains
+    log: Callable[[str], None]
+    meta: dict  # provenance for the exported model (files, synthetic scenes, config)
 
 
-def train_boundary(
+def train_run(
     run_dir: str,
-    cfg: Optional[BoundaryTrainConfig] = None,
+    cfg: Optional[BoundaryTrainConfig],
+    kind: str,
     *,
     files: Sequence[str] = TRAIN_FILES,
     root: str = "../shared/data",
@@ -435,18 +449,32 @@ def train_boundary(
     resume: bool = True,
     stop_epoch: Optional[int] = None,
     log: Callable[[str], None] = print,
-) -> BoundaryPrior:
-    """Train the prior in ``run_dir``; returns the exported prior (also ``prior.npz``,
-    ``prior_region.npz`` for the region target).
+) -> TrainRun:
+    """The run of :func:`train_boundary` (``kind="prior"``) / :func:`train_embedding`
+    (``"embedding"``): their keywords are these. ``files`` under ``root`` and the
+    ``synthetic`` scenes are the training data; ``resume``: continue from ``run_dir``'s
+    checkpoint when present; ``stop_epoch``: stop after that epoch (a later call resumes)."""
+    cfg = cfg if cfg is not None else BoundaryTrainConfig()
+    _target(cfg.target)  # an unknown target fails before any work
+    ckpt, export = run_files(run_dir, kind, cfg.target, resume)
+    scenes = prepare_scenes(run_dir, files, root, cfg, synthetic, log)
+    end = cfg.epochs if stop_epoch is None else min(cfg.epochs, int(stop_epoch))
+    target = {"class": "ground-truth class change", "region": "refined teacher region change"}
+    meta = {"config": asdict(cfg), "train_files": list(files),
+            "synthetic": [list(t) for t in synthetic], "target": target[cfg.target],
+            "attributes": list(ATTRIBUTE_SLOTS)}  # fmt: skip
+    return TrainRun(cfg, ckpt, export, scenes, end, log, meta)
 
-    ``resume``: continue from ``run_dir``'s checkpoint when present. ``stop_epoch``: stop
-    after that epoch (a later call resumes).
-    """
+
+def train_boundary(run_dir: str, cfg: Optional[BoundaryTrainConfig] = None,
+                   **run: Any) -> BoundaryPrior:  # fmt: skip
+    """Train the prior in ``run_dir``; returns the exported prior (also ``prior.npz``,
+    ``prior_region.npz`` for the region target). Keywords: :func:`train_run`'s."""
     import torch
 
-    cfg = cfg if cfg is not None else BoundaryTrainConfig()
-    ckpt, export = run_files(run_dir, "prior", cfg.target, resume)
-    x, y = prepare_edges(prepare_scenes(run_dir, files, root, cfg, synthetic, log), cfg.target)
+    r = train_run(run_dir, cfg, "prior", **run)
+    cfg, ckpt, log = r.cfg, r.checkpoint, r.log
+    x, y = prepare_edges(r.scenes, cfg.target)
     mean, std = _standardisation(x)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(max(1, cfg.threads))
@@ -460,8 +488,7 @@ def train_boundary(
         start = int(st["epoch"])
     pos = float(y.mean()) if len(y) else 0.5
     lossf = torch.nn.BCEWithLogitsLoss(pos_weight=torch.tensor((1 - pos) / max(pos, 1e-6)))
-    end = cfg.epochs if stop_epoch is None else min(cfg.epochs, int(stop_epoch))
-    for ep in range(start, end):
+    for ep in range(start, r.end):
         rng = np.random.default_rng([cfg.seed, ep])
         xe = (_dropout(x, cfg.drop_rate, rng) - mean) / std
         xt, yt = torch.from_numpy(xe.astype(np.float32)), torch.from_numpy(y)
@@ -478,35 +505,24 @@ def train_boundary(
         _save_checkpoint(ckpt, {"net": net.state_dict(), "opt": opt.state_dict(), "epoch": ep + 1})
         log(f"epoch {ep + 1}/{cfg.epochs} loss {total / max(len(yt), 1):.4f}")
         start = ep + 1
-    meta = dict(_meta(cfg, files, synthetic, len(y), start), boundary_share=pos)
+    meta = dict(r.meta, n_edges=int(len(y)), epochs_done=start, boundary_share=pos)
     prior = prior_from_net(net, mean, std, cfg, meta)
-    prior.save(export)
+    prior.save(r.export)
     return prior
 
 
-def train_embedding(
-    run_dir: str,
-    cfg: Optional[BoundaryTrainConfig] = None,
-    *,
-    dim: int = 4,
-    weight: float = 1.0,
-    files: Sequence[str] = TRAIN_FILES,
-    root: str = "../shared/data",
-    synthetic: Sequence = SYNTHETIC,
-    resume: bool = True,
-    stop_epoch: Optional[int] = None,
-    log: Callable[[str], None] = print,
-) -> BoundaryEmbedding:
+def train_embedding(run_dir: str, cfg: Optional[BoundaryTrainConfig] = None, *, dim: int = 4,
+                    weight: float = 1.0, **run: Any) -> BoundaryEmbedding:  # fmt: skip
     """Train the Siamese per-voxel embedding (``||z_i - z_j||^2`` scores a boundary of
     ``cfg.target``, BCE on ``a * d2 - b``) in ``run_dir`` (``embedding[_region].pt`` /
     ``.npz``); attribute groups are dropped per scene and epoch (never per voxel: that
-    would fake boundaries). Resumable and seeded per epoch as :func:`train_boundary`."""
+    would fake boundaries). Resumable and seeded per epoch as :func:`train_boundary`;
+    keywords: :func:`train_run`'s."""
     import torch
 
-    cfg = cfg if cfg is not None else BoundaryTrainConfig()
-    ckpt, export = run_files(run_dir, "embedding", cfg.target, resume)
-    scenes = prepare_scenes(run_dir, files, root, cfg, synthetic, log)
-    v, off, e, y, es = prepare_voxels(scenes, cfg.target)
+    r = train_run(run_dir, cfg, "embedding", **run)
+    cfg, ckpt, log = r.cfg, r.checkpoint, r.log
+    v, off, e, y, es = prepare_voxels(r.scenes, cfg.target)
     mean, std = _standardisation(v)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(max(1, cfg.threads))
@@ -524,8 +540,7 @@ def train_embedding(
     pos = float(y.mean()) if len(y) else 0.5
     lossf = torch.nn.BCEWithLogitsLoss(pos_weight=torch.tensor((1 - pos) / max(pos, 1e-6)))
     n_sc = len(off) - 1
-    end = cfg.epochs if stop_epoch is None else min(cfg.epochs, int(stop_epoch))
-    for ep in range(start, end):
+    for ep in range(start, r.end):
         rng = np.random.default_rng([cfg.seed, ep, 7])
         total = 0.0
         for k in rng.permutation(n_sc):
@@ -546,9 +561,9 @@ def train_embedding(
                                 "opt": opt.state_dict(), "epoch": ep + 1})  # fmt: skip
         log(f"embedding epoch {ep + 1}/{cfg.epochs} loss {total / max(n_sc, 1):.4f}")
         start = ep + 1
-    meta = dict(_meta(cfg, files, synthetic, len(y), start), dim=dim)
+    meta = dict(r.meta, n_edges=int(len(y)), epochs_done=start, dim=dim)
     emb = BoundaryEmbedding(mean=mean, std=std, **_numpy_layers(net), weight=weight, meta=meta)
-    save_models(export, embedding=emb)
+    save_models(r.export, embedding=emb)
     return emb
 
 
