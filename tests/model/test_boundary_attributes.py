@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from overseg.attributes import point_attributes
+from overseg.errors import InputError
 from overseg.model import boundary as mb
 from overseg.pipeline import describe, neighbours, voxelize
 from overseg.synthetic import generate_scene
@@ -81,3 +82,24 @@ def test_dropout_of_new_groups_equals_absent(scan):
     # without names, the CLI's 4 raw columns mean intensity + rgb
     four = g.features[:, [names.index(n) for n in ("intensity", "red", "green", "blue")]]
     assert mb.attribute_slots(four)[1] == ("intensity", "rgb")
+
+
+def test_provider_reads_columns_by_name(scan):
+    torch = pytest.importorskip("torch")
+    from overseg.train import boundary as tb
+
+    g, names = scan
+    torch.manual_seed(0)
+    n_in = mb.n_inputs(len(mb.geometric_columns(g.layout)))
+    width = len(names)
+    prior = tb.prior_from_net(tb._net(n_in, (8,)), np.zeros(n_in), np.ones(n_in),
+                              tb.BoundaryTrainConfig())  # fmt: skip
+    named = mb.BoundaryProvider(prior, feature_names=names)
+    ew, _ = named.edge_weights(g)
+    assert named.last_attributes == tuple(mb.ATTRIBUTE_GROUPS) and ew.shape == (len(g.edges),)
+    # without names, 9 columns match no DEFAULT_NAMES entry: no attribute is read (reported)
+    bare = mb.BoundaryProvider(prior)
+    bare.edge_weights(g)
+    assert width not in mb.DEFAULT_NAMES and bare.last_attributes == ()
+    with pytest.raises(InputError, match="names"):
+        mb.BoundaryProvider(prior, feature_names=names[:3]).edge_weights(g)
