@@ -72,6 +72,7 @@ __all__ = [
     "AttributeReport",
     "AttributeColumns",
     "point_attributes",
+    "parse_spec",
     "robust_standardise",
     "align_flight_lines",
     "colour_depth",
@@ -402,7 +403,9 @@ def _column(attrs, key: str, n: int | None, name: str) -> np.ndarray:
     return a
 
 
-def _parse_spec(spec: Any) -> tuple[str, tuple[str, ...]]:
+def parse_spec(spec: Any) -> tuple[str, tuple[str, ...]]:
+    """``("none", ())``, ``("auto", ())`` or ``("list", names)`` for a spec (InputError if it is
+    none of "auto", "none"/None/"", a comma-separated string or a sequence of names)."""
     if spec is None:
         return "none", ()
     if isinstance(spec, str):
@@ -443,7 +446,7 @@ def point_attributes(
     attrs, n = _fields(cloud)
     has_xyz = hasattr(cloud, "xyz") and not isinstance(cloud, Mapping)
     xyz = np.asarray(cloud.xyz) if has_xyz else None
-    mode, names = _parse_spec(spec)
+    mode, names = parse_spec(spec)
     if n is None:
         n = next((len(as_array(v, k)) for k, v in attrs.items()), 0)
     shown_spec = mode if mode != "list" else names
@@ -517,7 +520,8 @@ def point_attributes(
             lacking(w)
             continue
         a = colour_vals[w] if w in colour_vals else _column(attrs, key, n, w)
-        a2 = a.astype(np.float64).reshape(n, -1)
+        a2 = a.astype(np.float64)
+        a2 = a2[:, None] if a2.ndim == 1 else a2.reshape(n, -1)  # (n, C), also for n = 0
         if n and np.all(a2 == a2[:1]):
             if mode == "auto":
                 constant.append(w)

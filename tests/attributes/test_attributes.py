@@ -67,16 +67,27 @@ def test_superset_of_the_cli_rule(spec):
 
 
 def test_same_columns_as_the_cli_function_itself():
-    # the CLI's own rule: if it moves or goes, this test must fail, not skip
+    # the CLI's own rule: if it moves or goes, this test must fail, not skip (since issue 21
+    # it is point_attributes itself, through overseg.pipeline.inputs.attribute_columns)
     from overseg.cli.common import features_from as fn
 
     c = _cloud(100, 3, intensity=np.arange(100, dtype=np.uint16),
                red=np.arange(100, dtype=np.uint16) * 3)  # fmt: skip
     for spec in ("auto", "red,intensity"):
         ref, names = fn(c, spec)
-        got = A.point_attributes(c, spec, normalise=False)
+        got = A.point_attributes(c, spec)  # the CLI now uses the rule itself, normalised
         assert list(got.names) == names
         np.testing.assert_array_equal(got.values, ref)
+    assert fn(c, "none") == (None, [])
+
+
+def test_empty_clouds_give_empty_columns():
+    c = _cloud(0, 0, intensity=np.zeros(0, np.uint16), red=np.zeros(0, np.uint16),
+               return_number=np.zeros(0, np.uint8), number_of_returns=np.zeros(0, np.uint8))
+    for normalise in (True, False):
+        got = A.point_attributes(c, "auto", normalise=normalise)
+        assert got.values.shape == (0, 2 + len(A.RETURN_COLUMNS))
+        assert got.names == ("intensity", "red", *A.RETURN_COLUMNS)
 
 
 def test_auto_order_and_report():

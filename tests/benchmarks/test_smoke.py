@@ -101,6 +101,7 @@ RUNS = {
     "bench_boundary.py": ["--help"],  # a real run scores held-back scans for minutes
     "bench_file_job.py": ["--points", "3000", "--repeat", "1"],
     "bench_validation.py": ["synthetic:urban:3000", "--counts", "20", "--areas", "50", "--quiet"],
+    "bench_attributes.py": ["synthetic:urban:3000", "--quiet"],
     "bench_seams.py": ["--synthetic", "20000", "--no-shared", "--threads", "1", "--no-append"],
     "bench_tiled_hierarchy.py": [
         "--points",

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from .. import io, labelmaps, protocol
-from ..pipeline import DEFAULT_MODEL
+from ..errors import InputError
+from ..pipeline import DEFAULT_ATTRIBUTES, DEFAULT_MODEL, attribute_columns
 
 __all__ = [
     "CliError",
@@ -22,6 +23,8 @@ __all__ = [
     "read_with_field",
     "labels_from",
     "features_from",
+    "default_features",
+    "attributes_note",
     "superpoint_metrics",
     "default_model",
     "model_arg",
@@ -110,28 +113,31 @@ def labels_from(cloud, field: str | None):
     return raw.astype(np.int64)
 
 
+def default_features() -> str:
+    """The default of ``--features``: :data:`overseg.pipeline.DEFAULT_ATTRIBUTES` (the
+    default of ``segment(PointCloud)``, decided by the held-back measurement)."""
+    return DEFAULT_ATTRIBUTES
+
+
 def features_from(cloud, spec: str):
-    """(N, C) per-point features named by --features ('auto': intensity and colour when
-    present)."""
-    if spec is None or spec.lower() == "none":
+    """(N, C) float32 columns and their names for ``--features`` (None, [] without any):
+    :func:`overseg.pipeline.inputs.attribute_columns`, the rule of
+    ``segment(cloud, attributes=spec)``, so a file segments the same through the CLI and the
+    API. 'auto': intensity, colour, NIR and the return columns the file has and that vary;
+    a list: those fields (a field the file lacks, NaN values: CliError)."""
+    try:
+        cols = attribute_columns(cloud, spec)
+    except InputError as exc:
+        raise CliError(f"--features: {str(exc).removeprefix('attributes: ')}") from None
+    if cols is None or cols.features is None:
         return None, []
-    attrs = cloud.attributes
-    if spec == "auto":
-        names = [n for n in ("intensity", "red", "green", "blue") if n in attrs]
-    else:
-        names = [s.strip() for s in spec.split(",") if s.strip()]
-        missing = [s for s in names if s not in attrs]
-        if missing:
-            raise CliError(
-                f"--features: the file has no field {missing[0]!r} (fields: {_fields(cloud)})"
-            )
-    if not names:
-        return None, []
-    cols = []
-    for nme in names:
-        a = np.asarray(attrs[nme], dtype=np.float64)
-        cols.append(a[:, None] if a.ndim == 1 else a.reshape(a.shape[0], -1))
-    return np.concatenate(cols, axis=1), names
+    return cols.values, list(cols.names)
+
+
+def attributes_note(names) -> str:
+    """The summary line's account of the attribute columns: ``attributes: a, b`` or
+    ``geometry only``."""
+    return f"attributes: {', '.join(names)}" if len(names) else "geometry only"
 
 
 def superpoint_metrics(xyz, labels, superpoints, *, grid: float | None = None,

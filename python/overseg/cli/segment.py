@@ -25,7 +25,9 @@ from .command import Command, Input, Output
 from .common import (
     CliError,
     WarningLines,
+    attributes_note,
     color_bits,
+    default_features,
     default_model,
     features_from,
     labels_from,
@@ -80,9 +82,11 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=model_arg, default=model, metavar="PATH|none|default",
                    help="learned encoder checkpoint, 'default' (bundled) or 'none' (geometric "
                    f"features); default: {model or 'none'}")
-    p.add_argument("--features", default="auto", metavar="LIST",
-                   help="comma-separated per-point fields used as features, 'auto' "
-                   "(intensity, colour when present) or 'none'")
+    p.add_argument("--features", default=default_features(), metavar="LIST|auto|none",
+                   help="per-point fields segmented with, normalised per scan (as "
+                   "overseg.segment(PointCloud, attributes=...)): comma-separated names, 'auto' "
+                   "(intensity, colour, NIR, returns when present) or 'none' (geometry only); "
+                   f"default: {default_features()}")
     p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
                    help="kernel threads (0 = all cores)")
     p.add_argument("--picture", metavar="OUT.png", default=None,
@@ -416,7 +420,8 @@ def _run(args) -> int:
                                threads=args.threads), args.picture)
     counts = [int(x.max()) + 1 if len(x) else 0 for x in (out if levels else [ids])]
     what = " / ".join(str(c) for c in counts) + (" nested" if levels else "")
-    print(f"{n} points -> {what} superpoints ({voxel:g} m voxels) in "
+    print(f"{n} points -> {what} superpoints ({voxel:g} m voxels, "
+          f"{attributes_note(feat_names)}) in "
           f"{time.perf_counter() - t0:.2f} s -> {args.output}"
           + (f", graph -> {args.graph}" if args.graph is not None else ""))
     return 0

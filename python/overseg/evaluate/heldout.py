@@ -18,13 +18,21 @@ count brought within 5 % of the target). Scores are per file and micro-averaged 
 (raw counts summed, :func:`overseg.protocol.combine`), per mode and setting.
 
 A *mode* is a name and a ``model`` argument of :func:`overseg.segment`: ``None`` (geometric
-mode), ``"default"`` or a checkpoint path. Nothing here chooses a model: choose on the
-validation files, then run the test files once (``benchmarks/bench_validation.py``).
+mode), ``"default"`` or a checkpoint path, segmented with the scene's intensity and colour
+(per-sample means of the raw values, :meth:`EvalScene.features`). A mode can instead be a
+dict ``{"model": ..., "attributes": SPEC}``: its columns are then
+:func:`overseg.pipeline.inputs.attribute_columns` of the file's PointCloud (the rule of
+``segment(PointCloud)`` and of the CLI: ``"none"`` = xyz only, ``"auto"`` = every attribute
+the scan has, normalised per scan and per flight line), computed per point and averaged per
+evaluation sample. Nothing here chooses a model: choose on the validation files, then run
+the test files once (``benchmarks/bench_validation.py``, ``benchmarks/bench_attributes.py``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -32,8 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import ops, protocol
+from .. import io, ops, protocol
 from ..errors import InputError
+from ..pipeline.inputs import attribute_columns
 from ..validation import as_points, check_count, check_positive, check_threads
 from .runs import COUNT_TOLERANCE, evaluate_scene
 from .scenes import EvalScene, prepare_scene
@@ -48,6 +57,7 @@ __all__ = [
     "heldout_settings",
     "evaluate_heldout",
     "heldout_markdown",
+    "rule_summary",
 ]
 
 #: fixed superpoint counts per file
@@ -110,10 +120,64 @@ def _check_modes(modes: Any) -> dict[str, Any]:
             f"modes: expected a mapping of names to model arguments, e.g. "
             f"{{'geometric': None, 'learned': 'default'}}, got {modes!r}"
         )
-    for name in modes:
+    for name, value in modes.items():
         if not isinstance(name, str) or not name:
             raise InputError(f"modes: expected non-empty string names, got {name!r}")
+        if isinstance(value, Mapping) and (
+            set(value) - {"model", "attributes"} or "attributes" not in value
+        ):
+            raise InputError(
+                f"modes[{name!r}]: expected a model argument or a dict with the keys 'model' "
+                f"and 'attributes', got {value!r}"
+            )
     return dict(modes)
+
+
+def _mode(value: Any) -> tuple[Any, Any, bool]:
+    """(model, attribute spec, whether the spec replaces the scene's intensity and colour)."""
+    if isinstance(value, Mapping):
+        return value.get("model"), value["attributes"], True
+    return value, None, False
+
+
+@dataclasses.dataclass
+class _ColumnsScene(EvalScene):
+    """An EvalScene whose segmentation columns are given (per sample), not its raw
+    intensity and colour."""
+
+    columns: np.ndarray | None = None
+
+    def features(self) -> np.ndarray | None:
+        return self.columns
+
+
+def _with_columns(sc: EvalScene, cloud: Any, spec: Any, threads: int):
+    """``sc`` segmented with the attribute columns of ``spec`` (per-sample means of the
+    per-point columns of :func:`attribute_columns`) and their names."""
+    cols = attribute_columns(cloud, spec)
+    values, names = None, ()
+    if cols is not None and cols.features is not None:
+        pts = np.asarray(cloud.xyz, dtype=np.float64)
+        grid = ops.voxelize(pts, sc.grid, threads=threads)  # the samples of prepare_scene
+        values = np.ascontiguousarray(ops.voxel_mean(cols.values, grid, threads=threads))
+        values = values.reshape(len(values), -1)
+        names = cols.names
+    fields = {f.name: getattr(sc, f.name) for f in dataclasses.fields(EvalScene)}
+    return _ColumnsScene(**fields, columns=values), names
+
+
+def _cloud_of(spec: Any) -> Any:
+    """The PointCloud of a scene spec for the attribute modes (a path or a PointCloud)."""
+    if hasattr(spec, "xyz") and hasattr(spec, "attributes"):
+        return spec
+    if isinstance(spec, (str, os.PathLike)) and not os.fspath(spec).startswith("synthetic:"):
+        if not os.path.exists(spec):
+            raise InputError(f"scene: {spec}: no such file")
+        return io.read(spec)
+    raise InputError(
+        f"modes: a mode with 'attributes' needs the scene's per-point fields: give files or "
+        f"PointClouds as scenes, got {type(spec).__name__} {str(spec)[:60]!r}"
+    )
 
 
 def evaluate_heldout(
@@ -163,24 +227,33 @@ def evaluate_heldout(
     extra.pop("model", None)
     rows: list[dict[str, Any]] = []
     info = []
+    with_attributes = any(_mode(v)[2] for v in modes.values())
     for spec in scenes:
+        cloud = _cloud_of(spec) if with_attributes else None
+        name = os.path.basename(os.fspath(spec)) if isinstance(spec, (str, os.PathLike)) else None
         sc = (
             spec
             if isinstance(spec, EvalScene)
             else prepare_scene(
-                spec, label_field=label_field, label_map=label_map, grid=grid, k=k, threads=threads
+                spec if cloud is None else cloud, label_field=label_field, label_map=label_map,
+                grid=grid, k=k, threads=threads, name=name if cloud is not None else None,
             )
-        )
+        )  # fmt: skip
         area = occupied_ground_area(sc.xyz, ground_cell, threads=threads)
         info.append({"scene": sc.name, "n_points": sc.n_points, "ground_area_m2": area})
         settings = heldout_settings(area, counts, areas)
-        for mode, model in modes.items():
+        for mode, value in modes.items():
+            model, attr_spec, own_columns = _mode(value)
+            used = None
+            msc = sc
+            if own_columns:
+                msc, used = _with_columns(sc, cloud, attr_spec, threads)
             method = "overseg-geometric" if model is None else "overseg"
             for setting, target in settings:
                 t = time.perf_counter()
                 target = min(target, max(1, sc.n_points))
                 r = evaluate_scene(
-                    sc,
+                    msc,
                     method,
                     target,
                     tolerance=tolerance,
@@ -193,6 +266,8 @@ def evaluate_heldout(
                     ground_area_m2=area,
                     m2_per_superpoint=area / max(1, r["n_superpoints"]),
                 )
+                if used is not None:
+                    r["attributes"] = list(used)
                 rows.append(r)
                 if progress:
                     print(
@@ -213,14 +288,31 @@ def evaluate_heldout(
             "ground_cell": ground_cell,
             "averaging": "micro (raw counts summed over files)",
         },
-        "modes": {
-            m: (v if isinstance(v, (str, type(None))) else type(v).__name__)
-            for m, v in modes.items()
-        },
+        "modes": {m: _mode_info(v) for m, v in modes.items()},
         "scenes": info,
         "results": rows,
         "summary": _summarize(rows),
     }
+
+
+def _mode_info(value: Any) -> Any:
+    model, spec, own = _mode(value)
+    shown = model if isinstance(model, (str, type(None))) else type(model).__name__
+    if not own:
+        return shown
+    return {"model": shown, "attributes": spec if isinstance(spec, (str, type(None)))
+            else list(spec)}  # fmt: skip
+
+
+def rule_summary(result: dict[str, Any]) -> dict[tuple[str, str], dict[str, Any]]:
+    """The micro-averages of :func:`evaluate_heldout` keyed ``(mode, setting)`` with the
+    settings named as in ``overseg.train.boundary.DEFAULT_RULE`` (``"1050"``, ``"25m2"``,
+    ``"100m2"``), the form its ``meets_default_rule`` reads."""
+    out = {}
+    for s in result["summary"]:
+        name = s["setting"].split("=", 1)[-1]
+        out[(s["mode"], name)] = s
+    return out
 
 
 def _summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:

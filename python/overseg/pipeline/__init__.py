@@ -40,7 +40,15 @@ from ..providers import (
     robust_center_spread,
 )
 from ..voxel_graph import DescriptorLayout, VoxelGraph
-from .driver import DEFAULT_MODEL, Segmentation, resolve_model, segment, voxel_descriptors
+from .driver import (
+    DEFAULT_ATTRIBUTES,
+    DEFAULT_MODEL,
+    Segmentation,
+    resolve_model,
+    segment,
+    voxel_descriptors,
+)
+from .inputs import attribute_columns
 from .stages import (
     area_and_default_count,
     area_cell_keys,
@@ -66,6 +74,8 @@ __all__ = [
     "DescriptorLayout",
     "DescriptorProvider",
     "DEFAULT_MODEL",
+    "DEFAULT_ATTRIBUTES",
+    "attribute_columns",
     "choose_voxel_size",
     "voxelize",
     "neighbours",

@@ -30,16 +30,32 @@ from ..validation import (
 )
 from ..voxel_graph import GraphFields, VoxelGraph
 from . import stages as st
-from .inputs import as_features, is_level_list, split_points
+from .inputs import as_features, attribute_columns, is_level_list, split_points
 from .timing import StageTimer
 from .voxel_size import provider_voxel_size
 
-__all__ = ["segment", "Segmentation", "DEFAULT_MODEL", "resolve_model", "voxel_descriptors"]
+__all__ = [
+    "segment",
+    "Segmentation",
+    "DEFAULT_MODEL",
+    "DEFAULT_ATTRIBUTES",
+    "resolve_model",
+    "voxel_descriptors",
+]
 
 #: what ``segment(points)`` (and the CLI's ``--model``) use when no model is named: None =
 #: geometric descriptors, "default" = the bundled learned encoder. Chosen by the held-back
 #: comparison of the model card (``overseg/weights/README.md``).
 DEFAULT_MODEL: Optional[str] = None
+
+#: which attributes of a PointCloud ``segment()`` (``attributes=``) and the CLI
+#: (``overseg segment --features``) use when none are named: "none" = geometry only, "auto" =
+#: every attribute the scan has (:func:`overseg.pipeline.inputs.attribute_columns`). Decided by
+#: the held-back measurement of ``benchmarks/bench_attributes.py`` under the defaults' rule
+#: (``overseg.train.boundary.DEFAULT_RULE``): on the test files of the model card the attribute
+#: columns do not beat xyz only on OOA and BR at 1050 superpoints and at one superpoint per
+#: 25 m^2 and 100 m^2, so the default is geometry only (``benchmarks/attributes/``).
+DEFAULT_ATTRIBUTES: str = "none"
 
 
 @dataclass
@@ -73,8 +89,12 @@ class Segmentation(GraphFields):
     config : SegmentConfig
         The configuration the run used.
     attributes : tuple of str
-        Attribute groups ("intensity", "rgb") the learned contour prior used
-        (``mode="boundary"``); empty otherwise.
+        The names of the extra (non-geometric) columns the call segmented with, in column
+        order: the scan's attribute columns (``attributes=``, e.g. ``("intensity", "red",
+        "green", "blue", "return_ratio", ...)``), then ``feature_0``, ``feature_1``, ... for
+        ``features=`` and the extra columns of an (N, 3 + C) array; empty for geometry only.
+        With the learned contour prior (``mode="boundary"``): the attribute groups
+        ("intensity", "rgb") the prior read.
     """
 
     labels: np.ndarray
@@ -87,7 +107,7 @@ class Segmentation(GraphFields):
     timings: dict = field(default_factory=dict)
     cpu_timings: dict = field(default_factory=dict)
     config: SegmentConfig = DEFAULT_CONFIG
-    attributes: tuple = ()
+    attributes: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return int(len(self.labels))
@@ -104,7 +124,7 @@ def resolve_model(model: Any, *, caller: str = "overseg.segment", stacklevel: in
     return resolve(model, caller=caller, stacklevel=stacklevel + 1).net
 
 
-def _summary(labels, vlab, graph: VoxelGraph, mode, timer, cfg) -> Segmentation:
+def _summary(labels, vlab, graph: VoxelGraph, mode, timer, cfg, attributes=()) -> Segmentation:
     m = graph.n_voxels
     s = int(vlab.max()) + 1 if m else 0
     vc = graph.counts.astype(np.float64)
@@ -130,6 +150,7 @@ def _summary(labels, vlab, graph: VoxelGraph, mode, timer, cfg) -> Segmentation:
         timings=timer.timings,
         cpu_timings=timer.cpu_timings,
         config=cfg,
+        attributes=tuple(attributes),
     )
 
 
@@ -163,6 +184,7 @@ def segment(
     voxel_size: float | None = None,
     model: Any = DEFAULT_MODEL,
     features: Any = None,
+    attributes: Any = DEFAULT_ATTRIBUTES,
     threads: int = 0,
     progress: bool = False,
     return_details: bool = False,
@@ -176,7 +198,9 @@ def segment(
     Parameters
     ----------
     points : (N, 3) or (N, 3 + C) array or tensor, float32/float64, or a PointCloud
-        Coordinates at any scale (UTM is fine); extra columns are used as features.
+        Coordinates at any scale (UTM is fine); extra columns are used as features. A
+        PointCloud (``overseg.load``) brings its attribute fields (see ``attributes``); an
+        array has none (geometry only).
     n_superpoints : int or sequence of ints, optional
         Target number of superpoints; the result is within +-10 %. By default the number of
         occupied ``resolution``-metre cubes (about one superpoint per 2 m x 2 m of surface).
@@ -196,7 +220,18 @@ def segment(
         unavailable); a checkpoint path or an ``nn.Module``: that encoder; an object with
         the :class:`overseg.providers.DescriptorProvider` methods: its descriptors.
     features : (N,) or (N, C) array, optional
-        Per-point attributes (intensity, rgb, ...); standardised per column.
+        Per-point columns of your own (any values); standardised per column, after the
+        ``attributes`` columns.
+    attributes : "none", "auto" or a list of field names
+        Which fields of a PointCloud become columns, by the one rule of
+        :func:`overseg.pipeline.inputs.attribute_columns` (the CLI's ``--features``): "auto"
+        = intensity, red, green, blue, nir and the return columns that the scan has and that
+        vary; names = those fields (a field the scan lacks raises InputError); each robustly
+        normalised per scan, intensity per flight line (``point_source_id``); absent fields
+        are absent, never zero-filled. Default :data:`DEFAULT_ATTRIBUTES` ("none": on the
+        held-back test files the columns did not beat geometry only). Arrays: "auto" and
+        "none" mean geometry only, names raise InputError. ``Segmentation.attributes``
+        names the columns used.
     threads : int
         Worker threads for the kernels, 0 = all cores.
     progress : bool
@@ -232,6 +267,11 @@ def segment(
     feats = as_features(features, n)
     if extra is not None:
         feats = extra if feats is None else np.concatenate([extra, feats], axis=1)
+    cols = attribute_columns(points, attributes)
+    used = () if feats is None else tuple(f"feature_{i}" for i in range(feats.shape[1]))
+    if cols is not None and cols.features is not None:
+        used = cols.names + used
+        feats = cols.values if feats is None else np.concatenate([cols.values, feats], axis=1)
     if voxel_size is not None:
         voxel_size = check_positive(voxel_size, "voxel_size")
     threads = check_threads(threads)
@@ -317,7 +357,7 @@ def segment(
         if not return_details:
             return labels_per_level
         segs = [
-            _summary(lab, v, graph, provider.mode, timer, cfg)
+            _summary(lab, v, graph, provider.mode, timer, cfg, used)
             for lab, v in zip(labels_per_level, vlabs)
         ]
         n_lv = len(vlabs)
@@ -334,7 +374,7 @@ def segment(
         )
     if not return_details:
         return labels
-    seg = _summary(labels, vlab, graph, provider.mode, timer, cfg)
+    seg = _summary(labels, vlab, graph, provider.mode, timer, cfg, used)
     if hasattr(provider, "last_attributes"):  # the learned contour prior / embedding
         seg = dataclasses.replace(seg, attributes=tuple(provider.last_attributes))
     return seg
