@@ -400,6 +400,8 @@ def test_cli_levels_graph_and_render(tmp_path, scene):
             "none",
             "--graph",
             str(graph),
+            "--features",  # issue 21: no attribute columns by default (DEFAULT_ATTRIBUTES)
+            "intensity",
             "-q",
         ]
     )

@@ -308,6 +308,8 @@ def test_in_memory_tiled_cli_run_with_graph(scene, tmp_path):
                 str(gpath),
                 "--scheduler",
                 "serial",
+                "--features",  # issue 21: no attribute columns by default
+                "intensity",
                 "-q",
             ]
         )
