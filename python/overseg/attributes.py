@@ -3,15 +3,16 @@
 :func:`point_attributes` turns a :class:`~overseg.io.PointCloud` (or a dict of per-point
 fields; a bare ``(N, 3)`` array has none and stays geometry-only) and a spec into per-point
 columns, their names and an :class:`AttributeReport` of what was used and what the scan
-lacked; nothing is silently zero-filled. The rule is a
-superset of the CLI's ``--features`` (``overseg segment FILE``), so the API and the CLI can
-share it:
+lacked; nothing is silently zero-filled. It is the one rule of
+``segment(PointCloud, attributes=spec)`` and of the CLI's ``--features spec`` (``overseg
+segment FILE``), both through :func:`overseg.pipeline.inputs.attribute_columns`, so a file
+gives the same superpoints through both:
 
 ``"none"`` (or None)
     No columns.
 ``"auto"``
     Every known attribute the scan has, in this order: ``intensity``, ``red``, ``green``,
-    ``blue`` (the CLI's ``auto`` columns, first and in its order), ``nir``, then the return
+    ``blue`` (the CLI's former ``auto`` columns, first and in their order), ``nir``, then the return
     columns ``return_ratio``, ``number_of_returns``, ``is_last``, ``is_single``. A field that
     is constant over the scan carries nothing (LAS files store 0 where a sensor recorded no
     colour or intensity) and is left out; the report names it under ``constant``.
