@@ -86,7 +86,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="per-point fields segmented with, normalised per scan (as "
                    "overseg.segment(PointCloud, attributes=...)): comma-separated names, 'auto' "
                    "(intensity, colour, NIR, returns when present) or 'none' (geometry only); "
-                   f"default: {default_features()}")
+                   "streamed LAS/LAZ runs read the named fields per tile ('auto': intensity, "
+                   f"colour); default: {default_features()}")
     p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
                    help="kernel threads (0 = all cores)")
     p.add_argument("--picture", metavar="OUT.png", default=None,
