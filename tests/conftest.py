@@ -4,7 +4,10 @@ need them skip cleanly when that folder is absent."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -45,3 +48,36 @@ def subprocess_env(**extra: str) -> dict:
     env["PYTHONPATH"] = os.pathsep.join([pkg_root, env.get("PYTHONPATH", "")])
     env.update(extra)
     return env
+
+
+def run_python(*args: Any, timeout: float | None = None, **extra_env: str):
+    """``python ARGS`` in a subprocess with :func:`subprocess_env` (plus ``extra_env``), its
+    output captured as text; returns the ``subprocess.CompletedProcess``."""
+    return subprocess.run(
+        [sys.executable, *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=subprocess_env(**extra_env),
+        timeout=timeout,
+    )
+
+
+def cli_argv(command: str, *positional: Any, **options: Any) -> list[str]:
+    """An ``overseg`` command line, the options in the order given: a one-letter name takes
+    one dash, a longer one two with ``_`` as ``-``, ``True`` stands for a bare flag::
+
+        cli_argv("segment", src, o=out, tile_size=20, q=True)
+        == ["segment", str(src), "-o", str(out), "--tile-size", "20", "-q"]
+    """
+    argv = [command, *map(str, positional)]
+    for name, value in options.items():
+        argv.append(f"-{name}" if len(name) == 1 else "--" + name.replace("_", "-"))
+        if value is not True:
+            argv.append(str(value))
+    return argv
+
+
+def segment_argv(src: Any, out: Any, **options: Any) -> list[str]:
+    """``overseg segment SRC -o OUT --model none ... -q``: a quiet geometric run, ``options``
+    in between as for :func:`cli_argv`."""
+    return cli_argv("segment", src, o=out, model="none", **options, q=True)

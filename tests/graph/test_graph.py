@@ -167,6 +167,23 @@ def _cloud(n=600, seed=0, n_sp=25, voxel=0.08):
     return xyz, grid, edges, desc, vlab
 
 
+def _hierarchy_graphs(cloud, counts, **kwargs):
+    """The parents of a ``_cloud`` nested to ``counts`` and the graphs of every level, the
+    voxels as the graph's nodes."""
+    xyz, grid, edges, desc, vlab = cloud
+    parents = nest(contract(edges, vlab, desc, grid.counts.astype(float)), counts)
+    graphs = superpoint_graphs(
+        xyz,
+        vlab,
+        edges,
+        node_of_point=grid.inverse,
+        node_xyz=grid.means,
+        parents=parents,
+        **kwargs,
+    )
+    return parents, graphs
+
+
 # ---------------------------------------------------------------- tests
 
 
@@ -192,19 +209,10 @@ def test_single_level_matches_reference():
 
 
 def test_every_level_of_a_hierarchy_matches_reference():
-    xyz, grid, edges, desc, vlab = _cloud(n=900, n_sp=40)
-    parents = nest(contract(edges, vlab, desc, grid.counts.astype(float)), [15, 5])
+    cloud = _cloud(n=900, n_sp=40)
+    xyz, grid, edges, _, vlab = cloud
     labels = np.random.default_rng(2).integers(0, 3, len(xyz))
-    graphs = superpoint_graphs(
-        xyz,
-        vlab,
-        edges,
-        node_of_point=grid.inverse,
-        node_xyz=grid.means,
-        parents=parents,
-        labels=labels,
-        attributes=xyz[:, 2],
-    )
+    parents, graphs = _hierarchy_graphs(cloud, [15, 5], labels=labels, attributes=xyz[:, 2])
     assert [g.n_superpoints for g in graphs] == [40, 15, 5]
     for lvl, (g, vl) in enumerate(zip(graphs, compose(vlab, parents))):
         assert g.level == lvl
@@ -272,17 +280,8 @@ def test_point_graph_property(n, n_sp, seed, degenerate):
 
 
 def test_feature_matrices_and_npz_round_trip(tmp_path):
-    xyz, grid, edges, desc, vlab = _cloud(n=700, n_sp=30)
-    parents = nest(contract(edges, vlab, desc, grid.counts.astype(float)), [8])
-    graphs = superpoint_graphs(
-        xyz,
-        vlab,
-        edges,
-        node_of_point=grid.inverse,
-        node_xyz=grid.means,
-        parents=parents,
-        labels=np.zeros(len(xyz), dtype=int),
-    )
+    cloud = _cloud(n=700, n_sp=30)
+    _, graphs = _hierarchy_graphs(cloud, [8], labels=np.zeros(len(cloud[0]), dtype=int))
     x, names = graphs[0].node_features()
     assert x.shape == (30, len(NODE_FEATURES)) and x.dtype == np.float32 and names == NODE_FEATURES
     assert np.isfinite(x).all() and abs(x[:, :3].mean()) < 1  # centred, not UTM
@@ -324,18 +323,9 @@ def test_bad_inputs_raise_input_error():
 def test_to_pyg_data():
     import torch
 
-    xyz, grid, edges, desc, vlab = _cloud(n=700, n_sp=30)
-    parents = nest(contract(edges, vlab, desc, grid.counts.astype(float)), [8])
-    labels = np.random.default_rng(0).integers(0, 3, len(xyz))
-    graphs = superpoint_graphs(
-        xyz,
-        vlab,
-        edges,
-        node_of_point=grid.inverse,
-        node_xyz=grid.means,
-        parents=parents,
-        labels=labels,
-    )
+    cloud = _cloud(n=700, n_sp=30)
+    labels = np.random.default_rng(0).integers(0, 3, len(cloud[0]))
+    parents, graphs = _hierarchy_graphs(cloud, [8], labels=labels)
     data = graphs[0].to_pyg()
     assert data.num_nodes == 30 and data.x.dtype == torch.float32
     assert data.edge_index.shape == (2, graphs[0].n_edges)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from conftest import cli_argv, segment_argv
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from overseg import ops
@@ -388,21 +389,7 @@ def test_cli_levels_graph_and_render(tmp_path, scene):
     io.write(src, cloud)
     out = tmp_path / "out.las"
     graph = tmp_path / "g.npz"
-    rc = main(
-        [
-            "segment",
-            str(src),
-            "-o",
-            str(out),
-            "--n-superpoints",
-            "400,100,25",
-            "--model",
-            "none",
-            "--graph",
-            str(graph),
-            "-q",
-        ]
-    )
+    rc = main(segment_argv(src, out, n_superpoints="400,100,25", graph=graph))
     assert rc == 0
     back = io.read(out)
     assert len(back) == 20000
@@ -421,42 +408,10 @@ def test_cli_levels_graph_and_render(tmp_path, scene):
         main(["segment", str(src), "-o", str(out), "--n-superpoints", "100,400", "--model", "none"])
     assert exc.value.code == 2
     # tiled (streamed) runs make nested levels too (tests/test_tiled_hierarchy.py covers them)
-    assert (
-        main(
-            [
-                "segment",
-                str(src),
-                "-o",
-                str(out),
-                "--n-superpoints",
-                "400,100",
-                "--tile-size",
-                "20",
-                "--model",
-                "none",
-                "--scheduler",
-                "serial",
-                "-q",
-            ]
-        )
-        == 0
-    )
+    argv = segment_argv(src, out, n_superpoints="400,100", tile_size=20, scheduler="serial")
+    assert main(argv) == 0
     assert int(io.read(out).attributes["superpoint_1"].max()) + 1 == 100
-    assert (
-        main(
-            [
-                "segment",
-                str(src),
-                "-o",
-                str(out),
-                "--graph",
-                str(tmp_path / "g.txt"),
-                "--model",
-                "none",
-            ]
-        )
-        == 2
-    )
+    assert main(cli_argv("segment", src, o=out, graph=tmp_path / "g.txt", model="none")) == 2
 
 
 def test_evaluate_nested_rows_and_cost():

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_python, segment_argv
 from overseg import choose_voxel_size, io
 from overseg.tiles import STATE_DIR, segment_files
 
@@ -72,21 +73,7 @@ def test_empty_file_in_a_folder_does_not_fail_the_cli(folder, tmp_path, capsys):
     src = tmp_path / "in"
     shutil.copytree(folder, src)
     write_las(src / "a_empty.las", np.zeros((0, 3)))
-    argv = [
-        "segment",
-        str(src),
-        "-o",
-        str(tmp_path / "out"),
-        "--tile-size",
-        "20",
-        "--halo",
-        "2",
-        "--model",
-        "none",
-        "--scheduler",
-        "serial",
-        "-q",
-    ]
+    argv = segment_argv(src, tmp_path / "out", tile_size=20, halo=2, scheduler="serial")
     assert main(argv) == 0
     err = capsys.readouterr().err
     assert "a_empty.las" in err and "error" not in err
@@ -163,29 +150,10 @@ def test_second_run_into_the_same_folder_refuses_or_waits(folder, tmp_path):
         while not _lock_held(lock):
             assert first.poll() is None and time.time() < deadline, first.stderr.read()
             time.sleep(0.05)
-        argv = [
-            sys.executable,
-            "-m",
-            "overseg",
-            "segment",
-            str(folder),
-            "-o",
-            str(out),
-            "--tile-size",
-            "20",
-            "--halo",
-            "2",
-            "--model",
-            "none",
-            "--n-superpoints",
-            "200",
-            "--scheduler",
-            "serial",
-            "-q",
-        ]
-        second = subprocess.run(
-            argv, env=subprocess_env(), capture_output=True, text=True, timeout=120
+        argv = segment_argv(
+            folder, out, tile_size=20, halo=2, n_superpoints=200, scheduler="serial"
         )
+        second = run_python("-m", "overseg", *argv, timeout=120)
         assert second.returncode == 2, second.stderr
         lines = second.stderr.strip().splitlines()
         assert len(lines) == 1 and "another overseg run" in lines[0] and str(out) in lines[0]

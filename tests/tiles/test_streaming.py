@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import segment_argv
 from overseg import io, segment
 from overseg.errors import InputError
 from overseg.tiles import STATE_DIR, plan_tiles, segment_files, segment_tiles
@@ -17,6 +18,7 @@ TILE = 30.0
 HALO = 4.0
 VOXEL = 0.2
 KW = {"model": None, "voxel_size": VOXEL}
+SERIAL = {"tile_size": TILE, "halo": HALO, "scheduler": "serial", **KW}  # a serial tiled run
 
 
 def scene_cloud(seed=3):
@@ -98,12 +100,9 @@ def test_folder_is_one_scan(tile_folder, tmp_path):
         tile_folder,
         tmp_path / "out",
         400,
-        tile_size=TILE,
-        halo=HALO,
-        scheduler="serial",
         features=("intensity",),
         chunk_size=7000,
-        **KW,
+        **SERIAL,
     )
     names = sorted(os.listdir(tile_folder))
     src, xyz = read_all([tile_folder / n for n in names])
@@ -115,9 +114,7 @@ def test_folder_is_one_scan(tile_folder, tmp_path):
     outs = [io.read(tmp_path / "out" / n) for n in names]
     ids = np.concatenate([o.attributes["superpoint"].astype(np.int64) for o in outs])
     inten = np.concatenate([c.attributes["intensity"] for c in src]).astype(np.float64)
-    expect = segment_tiles(
-        xyz, 400, tile_size=TILE, halo=HALO, scheduler="serial", features=inten, **KW
-    )
+    expect = segment_tiles(xyz, 400, features=inten, **SERIAL)
     np.testing.assert_array_equal(ids, expect)
     assert rep.n_superpoints == ids.max() + 1
     np.testing.assert_array_equal(np.unique(ids), np.arange(ids.max() + 1))  # unique over all files
@@ -141,9 +138,7 @@ def test_resume_skips_finished_tiles(tile_folder, tmp_path, monkeypatch):
 
     monkeypatch.setattr(seams, "window_task", broken)
     with pytest.raises(RuntimeError, match="window failed"):
-        segment_files(
-            tile_folder, tmp_path / "out", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW
-        )
+        segment_files(tile_folder, tmp_path / "out", 400, **SERIAL)
     results = tmp_path / "out" / STATE_DIR / "scan" / "results"
     first = {p.name: p.stat().st_mtime_ns for p in results.iterdir()}
     assert len(first) >= 4 and not any(p.suffix == ".laz" for p in (tmp_path / "out").iterdir())
@@ -155,17 +150,12 @@ def test_resume_skips_finished_tiles(tile_folder, tmp_path, monkeypatch):
         tile_folder,
         tmp_path / "out",
         400,
-        tile_size=TILE,
-        halo=HALO,
-        scheduler="serial",
         keep_state=True,
-        **KW,
+        **SERIAL,
     )
     assert rep.ok and calls == []  # no tile redone
     assert all(results.joinpath(n).stat().st_mtime_ns == t for n, t in first.items())
-    fresh = segment_files(
-        tile_folder, tmp_path / "fresh", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW
-    )
+    fresh = segment_files(tile_folder, tmp_path / "fresh", 400, **SERIAL)
     for n in rep.outputs.values():
         a = io.read(n).attributes["superpoint"]
         b = io.read(tmp_path / "fresh" / os.path.basename(n)).attributes["superpoint"]
@@ -185,10 +175,7 @@ def test_bad_files_are_reported_and_the_others_finish(tile_folder, tmp_path):
         [folder, tmp_path / "missing.las"],
         tmp_path / "out",
         300,
-        tile_size=TILE,
-        halo=HALO,
-        scheduler="serial",
-        **KW,
+        **SERIAL,
     )
     assert set(map(os.path.basename, rep.errors)) == {
         "t_9_truncated.las",
@@ -250,9 +237,7 @@ def test_copc_spatial_queries(shared_data, tmp_path):
 def test_dask_worker_killed_mid_job(tile_folder, tmp_path):
     """Two worker processes, one killed while tiles run: the job completes, no point lost."""
     distributed = pytest.importorskip("distributed")
-    expect_rep = segment_files(
-        tile_folder, tmp_path / "serial", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW
-    )
+    expect_rep = segment_files(tile_folder, tmp_path / "serial", 400, **SERIAL)
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
@@ -299,27 +284,10 @@ def test_cli_folder_command(tile_folder, tmp_path, capsys):
     for n in os.listdir(tile_folder):
         (folder / n).write_bytes((tile_folder / n).read_bytes())
     (folder / "zz_bad.laz").write_bytes(b"garbage" * 100)
-    argv = [
-        "segment",
-        str(folder),
-        "-o",
-        str(tmp_path / "out"),
-        "--tile-size",
-        "30",
-        "--halo",
-        "4",
-        "--model",
-        "none",
-        "--voxel-size",
-        "0.2",
-        "--n-superpoints",
-        "400",
-        "--scheduler",
-        "serial",
-        "--features",
-        "none",
-        "-q",
-    ]
+    argv = segment_argv(
+        folder, tmp_path / "out", tile_size=30, halo=4, voxel_size=0.2, n_superpoints=400,
+        scheduler="serial", features="none"
+    )
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "zz_bad.laz" in err and err.count("error:") == 1
@@ -329,9 +297,7 @@ def test_cli_folder_command(tile_folder, tmp_path, capsys):
     (folder / "zz_bad.laz").unlink()
     assert main(argv) == 0
     assert "already done" in capsys.readouterr().out
-    rep = segment_files(
-        tile_folder, tmp_path / "api", 400, tile_size=TILE, halo=HALO, scheduler="serial", **KW
-    )
+    rep = segment_files(tile_folder, tmp_path / "api", 400, **SERIAL)
     for n in os.listdir(tile_folder):
         np.testing.assert_array_equal(
             io.read(tmp_path / "out" / n).attributes["superpoint"],
@@ -365,25 +331,12 @@ def test_copc_levels_and_graph_carry_majority_labels(shared_data, tmp_path, monk
     plain = tmp_path / "plain.laz"
     io.write(plain, src)
     counts = [2000, 400]
-    a = segment_files(
-        src_path,
-        tmp_path / "copc",
-        counts,
-        tile_size=12.0,
-        halo=1.0,
-        scheduler="serial",
-        graph=tmp_path / "copc.npz",
-        **KW,
-    )
-    b = segment_files(
-        plain,
-        tmp_path / "plain",
-        counts,
-        tile_size=12.0,
-        halo=1.0,
-        scheduler="serial",
-        graph=tmp_path / "plain.npz",
-        **KW,
+    a, b = (
+        segment_files(
+            path, tmp_path / name, counts, tile_size=12.0, halo=1.0, scheduler="serial",
+            graph=tmp_path / f"{name}.npz", **KW
+        )
+        for path, name in ((src_path, "copc"), (plain, "plain"))
     )
     assert a.ok and b.ok
     ga, gb = load_graphs(tmp_path / "copc.npz"), load_graphs(tmp_path / "plain.npz")

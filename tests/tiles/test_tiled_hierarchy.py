@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from conftest import segment_argv
 from overseg import SegmentConfig, io, ops, synthetic
 from overseg.graph import load_graphs, superpoint_graphs
 from overseg.tiles import segment_files, segment_tiles
@@ -218,6 +219,14 @@ def test_serial_and_process_pool_give_identical_ids(scene, tiled):
     np.testing.assert_array_equal(graphs[1].offset_std, tiled[1][1].offset_std)
 
 
+def _tiled_argv(src, out, counts: str, gpath) -> list[str]:
+    """``overseg segment`` of ``src`` tiled as the in-memory runs here, levels and graph."""
+    return segment_argv(
+        src, out, tile_size=TILE, halo=HALO, voxel_size=VOXEL, n_superpoints=counts, graph=gpath,
+        scheduler="serial"
+    )
+
+
 def test_streamed_files_through_the_cli(scene, tmp_path, capsys):
     import laspy
     from overseg.cli import main
@@ -229,27 +238,7 @@ def test_streamed_files_through_the_cli(scene, tmp_path, capsys):
     for i, t in enumerate(np.unique(tk)):
         io.write(folder / f"t{i}.las", cloud.subset(np.flatnonzero(tk == t)))
     out, gpath = tmp_path / "out", tmp_path / "graph.npz"
-    argv = [
-        "segment",
-        str(folder),
-        "-o",
-        str(out),
-        "--tile-size",
-        str(TILE),
-        "--halo",
-        str(HALO),
-        "--voxel-size",
-        str(VOXEL),
-        "--model",
-        "none",
-        "--n-superpoints",
-        ",".join(map(str, COUNTS)),
-        "--graph",
-        str(gpath),
-        "--scheduler",
-        "serial",
-        "-q",
-    ]
+    argv = _tiled_argv(folder, out, ",".join(map(str, COUNTS)), gpath)
     assert main(argv) == 0
     assert "nested" in capsys.readouterr().out
     files = sorted(out.glob("*.las"))
@@ -287,32 +276,7 @@ def test_in_memory_tiled_cli_run_with_graph(scene, tmp_path):
 
     src, out, gpath = tmp_path / "scan.npz", tmp_path / "out.npz", tmp_path / "g.npz"
     io.write(src, io.PointCloud(scene.xyz, {"intensity": scene.attributes["intensity"]}))
-    assert (
-        main(
-            [
-                "segment",
-                str(src),
-                "-o",
-                str(out),
-                "--tile-size",
-                str(TILE),
-                "--halo",
-                str(HALO),
-                "--voxel-size",
-                str(VOXEL),
-                "--model",
-                "none",
-                "--n-superpoints",
-                "600,150",
-                "--graph",
-                str(gpath),
-                "--scheduler",
-                "serial",
-                "-q",
-            ]
-        )
-        == 0
-    )
+    assert main(_tiled_argv(src, out, "600,150", gpath)) == 0
     back = io.read(out)
     graphs = load_graphs(gpath)
     assert [g.n_superpoints for g in graphs] == [
