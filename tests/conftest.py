@@ -62,6 +62,19 @@ def run_python(*args: Any, timeout: float | None = None, **extra_env: str):
     )
 
 
+def modules_after(code: str, timeout: float = 120) -> set[str]:
+    """The names in ``sys.modules`` once ``code`` has run in a fresh interpreter (an error
+    in ``code`` fails the calling test with its traceback)."""
+    r = run_python("-c", code + "\nimport sys\nprint('\\n'.join(sys.modules))", timeout=timeout)
+    assert r.returncode == 0, r.stderr
+    return set(r.stdout.split())
+
+
+def run_overseg(*argv: Any, timeout: float | None = None, **extra_env: str):
+    """``python -m overseg ARGV`` as :func:`run_python` runs it."""
+    return run_python("-m", "overseg", *argv, timeout=timeout, **extra_env)
+
+
 def cli_argv(command: str, *positional: Any, **options: Any) -> list[str]:
     """An ``overseg`` command line, the options in the order given: a one-letter name takes
     one dash, a longer one two with ``_`` as ``-``, ``True`` stands for a bare flag::
@@ -81,3 +94,41 @@ def segment_argv(src: Any, out: Any, **options: Any) -> list[str]:
     """``overseg segment SRC -o OUT --model none ... -q``: a quiet geometric run, ``options``
     in between as for :func:`cli_argv`."""
     return cli_argv("segment", src, o=out, model="none", **options, q=True)
+
+
+# the LAS 1.3+ waveform fields
+LAS_WAVEFORM_FIELDS = ("wavepacket_offset", "wavepacket_size", "return_point_wave_location",
+                       "x_t", "y_t", "z_t")
+
+
+def random_las(path: Any, pf: int, n: int, *, seed: int = 0, waveform: bool = True,
+               extra: bool = False) -> None:
+    """Write a LAS file of point format ``pf`` (version 1.2, 1.3 or 1.4 as the format needs)
+    with ``n`` points of random values in every field, the waveform fields left zero unless
+    ``waveform``, with the extra-byte fields ``height`` (f4) and ``count3`` (3u2) when
+    ``extra``."""
+    import laspy
+
+    rng = np.random.default_rng(seed + pf)
+    version = "1.4" if pf >= 6 else ("1.3" if pf >= 4 else "1.2")
+    h = laspy.LasHeader(version=version, point_format=pf)
+    h.scales = [0.01, 0.01, 0.001]
+    h.offsets = [500_000.0, 6_000_000.0, 0.0]
+    if extra:
+        h.add_extra_dims([laspy.ExtraBytesParams("height", "f4"),
+                          laspy.ExtraBytesParams("count3", "3u2")])
+    las = laspy.LasData(h)
+    las.points = laspy.ScaleAwarePointRecord.zeros(n, header=h)
+    a = las.points.array
+    for name in a.dtype.names:
+        dt = a.dtype[name].base
+        shape = (n,) + a.dtype[name].shape
+        if name in LAS_WAVEFORM_FIELDS and not waveform:
+            continue
+        if dt.kind in "iu":
+            info = np.iinfo(dt)
+            lo, hi = max(int(info.min), -(2**31)), min(int(info.max), 2**31 - 1)
+            a[name] = rng.integers(lo, hi, shape, endpoint=True).astype(dt)
+        else:
+            a[name] = rng.normal(size=shape).astype(dt)
+    las.write(str(path))

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import segment_argv
 from overseg import cli, io, synthetic
 
 
@@ -73,27 +74,31 @@ def _fields(path) -> set:
     return {n for n in io.read(path).attributes if n.startswith("superpoint")}
 
 
-@pytest.mark.parametrize("suffix", ["laz", "ply", "npz"])
-def test_resegmenting_an_output_with_levels_replaces_them(tmp_path, capsys, suffix):
+# the streamed path (issue 23 item 15 there): the re-segmentations run tiled
+STREAMED = ["--tile-size", "50", "--scheduler", "serial"]
+
+
+@pytest.mark.parametrize(
+    "suffix, rerun",
+    [("laz", []), ("ply", []), ("npz", []), pytest.param("laz", STREAMED, id="laz-streamed")],
+)
+def test_resegmenting_an_output_with_levels_replaces_them(tmp_path, capsys, suffix, rerun):
     pytest.importorskip("laspy")
     src = _scene(tmp_path / f"scan.{suffix}", 6000)
     first = tmp_path / f"first.{suffix}"
-    assert cli.main(["segment", str(src), "-o", str(first), "--model", "none", "-q",
-                     "--n-superpoints", "120,40,10"]) == 0
+    assert cli.main(segment_argv(src, first, n_superpoints="120,40,10")) == 0
     assert _fields(first) == {"superpoint", "superpoint_0", "superpoint_1", "superpoint_2"}
     capsys.readouterr()
 
     again = tmp_path / f"again.{suffix}"
-    assert cli.main(["segment", str(first), "-o", str(again), "--model", "none", "-q",
-                     "--n-superpoints", "50"]) == 0
+    assert cli.main(segment_argv(first, again, n_superpoints=50) + rerun) == 0
     assert _fields(again) == {"superpoint"}
     notes = [ln for ln in capsys.readouterr().err.splitlines() if "superpoint" in ln]
     assert len(notes) == 1 and "replaced" in notes[0], notes
     assert "superpoint_0" in notes[0] and "superpoint_2" in notes[0]
 
     two = tmp_path / f"two.{suffix}"
-    assert cli.main(["segment", str(first), "-o", str(two), "--model", "none", "-q",
-                     "--n-superpoints", "60,20"]) == 0
+    assert cli.main(segment_argv(first, two, n_superpoints="60,20") + rerun) == 0
     assert _fields(two) == {"superpoint", "superpoint_0", "superpoint_1"}
     sp = io.read(two).attributes
     assert np.array_equal(np.asarray(sp["superpoint"]), np.asarray(sp["superpoint_0"]))

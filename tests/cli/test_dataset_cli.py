@@ -4,72 +4,34 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import cli_argv
 from overseg.cli import main
 from overseg.dataset import load_manifest
 
 
+def _build_argv(out, **options) -> list[str]:
+    """``overseg build-dataset`` of one small synthetic scene in 30 m blocks, quiet."""
+    return cli_argv(
+        "build-dataset", "synthetic:urban:40000:2", o=out, block_size=30, min_points=300, **options,
+        q=True
+    )
+
+
 def test_build_dataset_and_show_sample(tmp_path, capsys):
     out = tmp_path / "ds"
-    rc = main(
-        [
-            "build-dataset",
-            "synthetic:urban:40000:2",
-            "-o",
-            str(out),
-            "--block-size",
-            "30",
-            "--min-points",
-            "300",
-            "-q",
-        ]
-    )
+    rc = main(_build_argv(out))
     assert rc == 0, capsys.readouterr().err
     msg = capsys.readouterr().out
     assert "blocks" in msg and str(out) in msg
     man = load_manifest(out)
     assert man["counts"]["samples"] >= 2 and man["settings"]["block_size"] == 30.0
     # resumable: the second run skips the scene and gives the same dataset
-    assert (
-        main(
-            [
-                "build-dataset",
-                "synthetic:urban:40000:2",
-                "-o",
-                str(out),
-                "--block-size",
-                "30",
-                "--min-points",
-                "300",
-                "-q",
-            ]
-        )
-        == 0
-    )
+    assert main(_build_argv(out)) == 0
     assert load_manifest(out).content_hash == man.content_hash
     st = man["settings"]
     assert st["spacing_factor"] == 3.0 and st["drop_small"] is True and st["group_radius"] is None
     other = tmp_path / "ds2"
-    assert (
-        main(
-            [
-                "build-dataset",
-                "synthetic:urban:40000:2",
-                "-o",
-                str(other),
-                "--block-size",
-                "30",
-                "--min-points",
-                "300",
-                "--spacing-factor",
-                "0",
-                "--keep-small",
-                "--group-radius",
-                "0.5",
-                "-q",
-            ]
-        )
-        == 0
-    )
+    assert main(_build_argv(other, spacing_factor=0, keep_small=True, group_radius=0.5)) == 0
     st2 = load_manifest(other)["settings"]
     assert (
         st2["spacing_factor"] == 0.0 and st2["drop_small"] is False and st2["group_radius"] == 0.5

@@ -44,39 +44,28 @@ def _fsize_limit(limit: int):
     return set_limit
 
 
+PROCESSES = [*TILED, "--scheduler", "processes", "--workers", "2"]
+DASK = [*TILED, "--scheduler", "dask", "--workers", "1"]
+
+
+def _fault(fault: str, extra: list[str] = ()) -> tuple:
+    """A scenario that injects ``fault`` into a run writing out.laz."""
+    return (fault, list(extra), "out.laz", {})
+
+
 # name -> (fault, extra arguments, output name, subprocess options)
 SCENARIOS = {
-    "sigint-read": ("sigint:read", [], "out.laz", {}),
-    "sigint-cluster": ("sigint:cluster", [], "out.laz", {}),
-    "sigint-write": ("sigint:write", [], "out.laz", {}),
-    "sigterm-cluster": ("sigterm:cluster", [], "out.laz", {}),
-    "sigterm-write": ("sigterm:write", [], "out.laz", {}),
-    "sigterm-processes": (
-        "sigterm:tile",
-        [*TILED, "--scheduler", "processes", "--workers", "2"],
-        "out.laz",
-        {},
-    ),
-    "sigkill-write": ("sigkill:write", [], "out.laz", {}),
-    "sigkill-cluster": ("sigkill:cluster", [], "out.laz", {}),
-    "sigint-processes": (
-        "sigint:tile",
-        [*TILED, "--scheduler", "processes", "--workers", "2"],
-        "out.laz",
-        {},
-    ),
-    "worker-killed-processes": (
-        "sigkill:tile",
-        [*TILED, "--scheduler", "processes", "--workers", "2"],
-        "out.laz",
-        {},
-    ),
-    "sigint-dask": (
-        "sigint:tile",
-        [*TILED, "--scheduler", "dask", "--workers", "1"],
-        "out.laz",
-        {},
-    ),
+    "sigint-read": _fault("sigint:read"),
+    "sigint-cluster": _fault("sigint:cluster"),
+    "sigint-write": _fault("sigint:write"),
+    "sigterm-cluster": _fault("sigterm:cluster"),
+    "sigterm-write": _fault("sigterm:write"),
+    "sigterm-processes": _fault("sigterm:tile", PROCESSES),
+    "sigkill-write": _fault("sigkill:write"),
+    "sigkill-cluster": _fault("sigkill:cluster"),
+    "sigint-processes": _fault("sigint:tile", PROCESSES),
+    "worker-killed-processes": _fault("sigkill:tile", PROCESSES),
+    "sigint-dask": _fault("sigint:tile", DASK),
     "full-disk": ("", [], "out.laz", {"preexec_fn": _fsize_limit(8192)}),
     "unwritable-output": ("", [], "/proc/out.laz", {}),
     "output-is-input": ("", [], "in.las", {}),
@@ -85,6 +74,20 @@ SCENARIOS = {
 
 def _args(output: str, extra: list[str]) -> list[str]:
     return ["segment", "in.las", "-o", output, "-q", "--model", "none", "--threads", "1", *extra]
+
+
+def _run_child(folder: Path, output: str, extra: list[str], env: dict, **options):
+    """The fault child's ``overseg segment`` in ``folder``, in a process group of its own."""
+    return subprocess.run(
+        [sys.executable, str(CHILD), *_args(output, extra)],
+        cwd=folder,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        start_new_session=True,
+        **options,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -101,16 +104,7 @@ def _run_scenario(name: str, folder: Path, source: Path) -> dict:
     env = subprocess_env(OVERSEG_FAULT=fault, OVERSEG_FAULT_MARK=str(folder / "killed-once"))
     env.pop("OVERSEG_MAX_THREADS", None)
     t0 = time.perf_counter()
-    proc = subprocess.run(
-        [sys.executable, str(CHILD), *_args(output, extra)],
-        cwd=folder,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=240,
-        start_new_session=True,
-        **options,
-    )
+    proc = _run_child(folder, output, extra, env, **options)
     time.sleep(0.2)  # let a killed process group finish dying before the folder is inspected
     return {
         "rc": proc.returncode,
@@ -362,19 +356,7 @@ def test_worker_killed_in_dask_is_retried_or_one_line(tmp_path, source):
     env = subprocess_env(
         OVERSEG_FAULT="sigkill:tile", OVERSEG_FAULT_MARK=str(tmp_path / "killed-once")
     )
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(CHILD),
-            *_args("out.laz", [*TILED, "--scheduler", "dask", "--workers", "1"]),
-        ],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=240,
-        start_new_session=True,
-    )
+    proc = _run_child(tmp_path, "out.laz", DASK, env)
     if proc.returncode == 0:
         assert io.read(tmp_path / "out.laz").n_points == N_POINTS
     else:

@@ -1,4 +1,5 @@
-"""Issue 23 item 20 (CLI wiring of io.check_writable) and item 15 on the streamed path."""
+"""Issue 23 item 20 (CLI wiring of io.check_writable); item 15 on the streamed path is the
+``laz-streamed`` case of test_cli_defects.py."""
 
 from __future__ import annotations
 
@@ -90,40 +91,6 @@ def test_a_streamed_run_checks_every_output_before_any_tile(tmp_path, capsys, mo
     assert rc == 2
     line = _one_error_line(capsys)
     assert "refused by the check" in line and str(out / "scan.laz") in line
-
-
-# ------------------------------------------------ 15: re-segmenting through the streamed path
-
-
-def _fields(path) -> set:
-    return {n for n in io.read(path).attributes if n.startswith("superpoint")}
-
-
-def test_resegmenting_a_streamed_output_with_levels_replaces_them(tmp_path, capsys):
-    pytest.importorskip("laspy")
-    src = _scene(tmp_path / "scan.laz", 6000)
-    first = tmp_path / "first.laz"
-    assert cli.main(["segment", str(src), "-o", str(first), "--model", "none", "-q",
-                     "--n-superpoints", "120,40,10"]) == 0
-    assert _fields(first) == {"superpoint", "superpoint_0", "superpoint_1", "superpoint_2"}
-    capsys.readouterr()
-
-    again = tmp_path / "again.laz"
-    assert cli.main(["segment", str(first), "-o", str(again), "--model", "none", "-q",
-                     "--n-superpoints", "50", "--tile-size", "50", "--scheduler",
-                     "serial"]) == 0
-    assert _fields(again) == {"superpoint"}
-    notes = [ln for ln in capsys.readouterr().err.splitlines() if "superpoint" in ln]
-    assert len(notes) == 1 and "replaced" in notes[0], notes
-    assert "superpoint_0" in notes[0] and "superpoint_2" in notes[0]
-
-    two = tmp_path / "two.laz"
-    assert cli.main(["segment", str(first), "-o", str(two), "--model", "none", "-q",
-                     "--n-superpoints", "60,20", "--tile-size", "50", "--scheduler",
-                     "serial"]) == 0
-    assert _fields(two) == {"superpoint", "superpoint_0", "superpoint_1"}
-    sp = io.read(two).attributes
-    assert np.array_equal(np.asarray(sp["superpoint"]), np.asarray(sp["superpoint_0"]))
 
 
 # ------------------------------------------------ --wait: another run holds the output folder

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
-from conftest import subprocess_env
+from conftest import run_overseg, segment_argv
 from hypothesis import given
 from hypothesis import strategies as st
 from overseg import colorize as cz
@@ -155,47 +152,16 @@ def test_cli_colorize_and_segment_colorize(tmp_path):
     xyz, ids = _grid_cloud()
     src = io.write(tmp_path / "in.laz", io.PointCloud(xyz, {"superpoint": ids.astype(np.uint32)}))
     out = tmp_path / "col.laz"
-    r = subprocess.run(
-        [sys.executable, "-m", "overseg", "colorize", str(src), "-o", str(out), "--threads", "1"],
-        capture_output=True,
-        text=True,
-        env=subprocess_env(),
-    )
+    r = run_overseg("colorize", src, "-o", out, "--threads", "1")
     assert r.returncode == 0, r.stderr
     c = io.read(out)
     assert c.meta["point_format"] in (7, 8) and {"red", "green", "blue", "superpoint"} <= set(
         c.attributes
     )
-    r = subprocess.run(
-        [sys.executable, "-m", "overseg", "colorize", str(src), "-o", str(out), "--field", "nope"],
-        capture_output=True,
-        text=True,
-        env=subprocess_env(),
-    )
+    r = run_overseg("colorize", src, "-o", out, "--field", "nope")
     assert r.returncode == 2 and "no field 'nope'" in r.stderr
     seg = tmp_path / "seg.ply"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "overseg",
-            "segment",
-            str(src),
-            "-o",
-            str(seg),
-            "--model",
-            "none",
-            "--n-superpoints",
-            "20",
-            "--colorize",
-            "--threads",
-            "1",
-            "-q",
-        ],
-        capture_output=True,
-        text=True,
-        env=subprocess_env(),
-    )
+    r = run_overseg(*segment_argv(src, seg, n_superpoints=20, colorize=True, threads=1))
     assert r.returncode == 0, r.stderr
     s = io.read(seg)
     sp = s.attributes["superpoint"]

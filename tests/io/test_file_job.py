@@ -8,39 +8,15 @@ import laspy
 import numpy as np
 import overseg
 import pytest
+from conftest import random_las
 from overseg import io, ops, providers
 from overseg.io import las as las_mod
 from overseg.io import las_write
 from overseg.synthetic import generate_scene
 
-_WAVE = ("wavepacket_offset", "wavepacket_size", "return_point_wave_location", "x_t", "y_t",
-         "z_t")
-
 
 def _source(path, pf, n=2000, seed=0, waveform=True, extra=True):
-    rng = np.random.default_rng(seed + pf)
-    version = "1.4" if pf >= 6 else ("1.3" if pf >= 4 else "1.2")
-    h = laspy.LasHeader(version=version, point_format=pf)
-    h.scales = [0.01, 0.01, 0.001]
-    h.offsets = [500_000.0, 6_000_000.0, 0.0]
-    if extra:
-        h.add_extra_dims([laspy.ExtraBytesParams("height", "f4"),
-                          laspy.ExtraBytesParams("count3", "3u2")])
-    las = laspy.LasData(h)
-    las.points = laspy.ScaleAwarePointRecord.zeros(n, header=h)
-    a = las.points.array
-    for name in a.dtype.names:
-        dt = a.dtype[name].base
-        shape = (n,) + a.dtype[name].shape
-        if name in _WAVE and not waveform:
-            continue
-        if dt.kind in "iu":
-            info = np.iinfo(dt)
-            lo, hi = max(int(info.min), -(2**31)), min(int(info.max), 2**31 - 1)
-            a[name] = rng.integers(lo, hi, shape, endpoint=True).astype(dt)
-        else:
-            a[name] = rng.normal(size=shape).astype(dt)
-    las.write(str(path))
+    random_las(path, pf, n, seed=seed, waveform=waveform, extra=extra)
 
 
 def _rebuilt(cloud):

@@ -349,25 +349,18 @@ def test_text_and_kitti_corruptions(files, tmp_path):
         assert isinstance(read_bytes(tmp_path, "a.bin", v), InputError)
 
 
+SUFFIXES = st.sampled_from([".las", ".laz", ".ply", ".npy", ".npz", ".csv", ".txt", ".bin", ".xyz"])
+
+
 @FAST
-@given(
-    blob=st.binary(min_size=1, max_size=600),
-    suffix=st.sampled_from(
-        [".las", ".laz", ".ply", ".npy", ".npz", ".csv", ".txt", ".bin", ".xyz"]
-    ),
-)
+@given(blob=st.binary(min_size=1, max_size=600), suffix=SUFFIXES)
 def test_random_bytes_under_every_extension(tmp_path_factory, blob, suffix):
     read_bytes(tmp_path_factory.mktemp("blob"), "r" + suffix, blob)
 
 
 @pytest.mark.slow
 @LONG
-@given(
-    blob=st.binary(min_size=1, max_size=2000),
-    suffix=st.sampled_from(
-        [".las", ".laz", ".ply", ".npy", ".npz", ".csv", ".txt", ".bin", ".xyz"]
-    ),
-)
+@given(blob=st.binary(min_size=1, max_size=2000), suffix=SUFFIXES)
 def test_random_bytes_under_every_extension_long(tmp_path_factory, blob, suffix):
     read_bytes(tmp_path_factory.mktemp("blob"), "r" + suffix, blob)
 

@@ -8,6 +8,7 @@ import struct
 
 import numpy as np
 import pytest
+from conftest import LAS_WAVEFORM_FIELDS, random_las
 from overseg import io
 from overseg.errors import InputError
 
@@ -187,30 +188,8 @@ def test_text_names_the_64_bit_field_it_refuses(tmp_path):
 # ------------------------------------------------------------------ 2: every point format
 
 
-_WAVE = ("wavepacket_offset", "wavepacket_size", "return_point_wave_location", "x_t", "y_t",
-         "z_t")
-
-
 def _las_of_format(path, pf, n=3000, waveform=True, seed=0):
-    rng = np.random.default_rng(seed + pf)
-    version = "1.4" if pf >= 6 else ("1.3" if pf >= 4 else "1.2")
-    h = laspy.LasHeader(version=version, point_format=pf)
-    h.scales = [0.01, 0.01, 0.001]
-    h.offsets = [500_000.0, 6_000_000.0, 0.0]
-    las = laspy.LasData(h)
-    las.points = laspy.ScaleAwarePointRecord.zeros(n, header=h)
-    a = las.points.array
-    for name in a.dtype.names:
-        dt = a.dtype[name]
-        if name in _WAVE and not waveform:
-            continue
-        if dt.kind in "iu":
-            info = np.iinfo(dt)
-            lo, hi = max(int(info.min), -(2**31)), min(int(info.max), 2**31 - 1)
-            a[name] = rng.integers(lo, hi, n, endpoint=True).astype(dt)
-        else:
-            a[name] = rng.normal(size=n).astype(dt)
-    las.write(str(path))
+    random_las(path, pf, n, seed=seed, waveform=waveform)
     return laspy.read(str(path)).points.array.copy()
 
 
@@ -255,7 +234,7 @@ def test_laz_waveform_fields_are_refused_before_the_work_and_las_keeps_them(tmp_
     _assert_same_points(io.write(tmp_path / "out.las", cloud, ids), ref, ids)
     # a streamed file whose waveforms start after the first chunk: refused at that chunk
     later = cloud.copy()
-    for name in _WAVE:
+    for name in LAS_WAVEFORM_FIELDS:
         later.attributes[name][:1000] = 0
     with pytest.raises(InputError, match="LAZ cannot hold"):
         with io.LasWriter(tmp_path / "streamed.laz", later.subset(slice(0, 1000))) as w:

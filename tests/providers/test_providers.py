@@ -4,14 +4,12 @@ and the one-way imports (pipeline -/-> model, model -/-> pipeline)."""
 from __future__ import annotations
 
 import ast
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import overseg
 import pytest
-from conftest import subprocess_env
+from conftest import modules_after
 from overseg import InputError, SegmentConfig, pipeline, providers
 
 PKG = Path(overseg.__file__).resolve().parent
@@ -109,22 +107,14 @@ def test_learned_providers_register_themselves_on_first_use():
 
 def test_geometric_mode_imports_no_model_code():
     code = (
-        "import sys, numpy as np, overseg\n"
+        "import numpy as np, overseg\n"
         "x = np.random.default_rng(0).random((3000, 3)) * 10\n"
         "overseg.segment(x, 20, threads=1)\n"
-        "bad = [m for m in sys.modules if m == 'torch' or m.startswith('overseg.model')]\n"
-        "assert not bad, bad\n"
         "from overseg import providers\n"
         "assert providers.LEARNED not in providers.registered_providers()\n"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code],
-        env=subprocess_env(),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == 0, r.stderr
+    bad = [m for m in modules_after(code) if m == "torch" or m.startswith("overseg.model")]
+    assert not bad, bad
 
 
 def _imports(path: Path) -> set[str]:

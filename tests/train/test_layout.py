@@ -4,11 +4,9 @@ release with a DeprecationWarning, and importing it needs no torch."""
 from __future__ import annotations
 
 import importlib
-import subprocess
-import sys
 
 import pytest
-from conftest import subprocess_env
+from conftest import modules_after
 
 
 def test_the_drivers_live_in_train():
@@ -41,17 +39,6 @@ def test_train_main_alias_warns_and_is_the_cli():
 
 
 def test_importing_train_needs_no_torch():
-    code = (
-        "import sys\n"
-        "import overseg.train\n"
-        "assert 'torch' not in sys.modules, 'torch imported'\n"
-        "assert not [m for m in sys.modules if m.startswith('overseg.model')]\n"
-    )
-    r = subprocess.run(
-        [sys.executable, "-c", code],
-        env=subprocess_env(),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == 0, r.stderr
+    mods = modules_after("import overseg.train")
+    assert "torch" not in mods, "torch imported"
+    assert not [m for m in mods if m.startswith("overseg.model")]

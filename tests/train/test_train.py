@@ -6,15 +6,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import overseg
 import pytest
 import torch
+from conftest import cli_argv, run_overseg, run_python
 from overseg.dataset.store import FORMAT, write_manifest, write_shard
 from overseg.model import load_model
 from overseg.train import Augment, train
@@ -192,42 +190,17 @@ def test_bad_settings(tiny_ds, tmp_path):
         train(tiny_ds, tmp_path / "r", **{**FAST, "epochs": 0})
 
 
-def _env():
-    env = dict(os.environ)
-    pkg_root = str(Path(overseg.__file__).resolve().parents[1])
-    env["PYTHONPATH"] = pkg_root + os.pathsep + env.get("PYTHONPATH", "")
-    env["OMP_NUM_THREADS"] = "1"
-    return env
+def _train_argv(dataset, out, **options) -> list[str]:
+    """``overseg train`` of one quick epoch on one thread, no validation, then ``options``."""
+    return cli_argv(
+        "train", dataset, o=out, epochs=1, voxel_size=0.3, val_blocks=0, threads=1, quiet=True,
+        **options
+    )
 
 
 def test_cli_train_entry(tiny_ds, tmp_path):
     out = tmp_path / "cli"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "overseg",
-            "train",
-            str(tiny_ds),
-            "-o",
-            str(out),
-            "--epochs",
-            "1",
-            "--batch-size",
-            "4",
-            "--voxel-size",
-            "0.3",
-            "--val-blocks",
-            "0",
-            "--threads",
-            "1",
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        env=_env(),
-        timeout=300,
-    )
+    r = run_overseg(*_train_argv(tiny_ds, out, batch_size=4), timeout=300, OMP_NUM_THREADS="1")
     assert r.returncode == 0, r.stderr[-2000:]
     assert json.loads(r.stdout.strip().splitlines()[-1])["epochs_done"] == 1
     assert (out / "last.pt").is_file()
@@ -235,40 +208,10 @@ def test_cli_train_entry(tiny_ds, tmp_path):
 
 def test_ddp_two_cpu_processes(tiny_ds, tmp_path):
     out = tmp_path / "ddp"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "torch.distributed.run",
-            "--standalone",
-            "--nproc-per-node",
-            "2",
-            "-m",
-            "overseg",
-            "train",
-            str(tiny_ds),
-            "-o",
-            str(out),
-            "--epochs",
-            "1",
-            "--batch-size",
-            "2",
-            "--voxel-size",
-            "0.3",
-            "--val-blocks",
-            "0",
-            "--threads",
-            "1",
-            "--device",
-            "cpu",
-            "--quiet",
-            "--backbone",
-            "sparseconv",
-        ],
-        capture_output=True,
-        text=True,
-        env=_env(),
-        timeout=300,
+    argv = _train_argv(tiny_ds, out, batch_size=2, device="cpu", backbone="sparseconv")
+    r = run_python(
+        "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2", "-m", "overseg",
+        *argv, timeout=300, OMP_NUM_THREADS="1"
     )
     assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
     cfg = json.loads((out / "config.json").read_text())

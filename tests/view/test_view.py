@@ -16,12 +16,11 @@ import os
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import subprocess_env
+from conftest import cli_argv, run_overseg
 from overseg import io, labelmaps, synthetic, view
 from overseg.errors import InputError
 
@@ -126,38 +125,14 @@ def test_cli_view_levels_and_rgb(tmp_path, scene):
     c.attributes["blue"] = np.zeros(len(c), np.uint16)
     src = io.write(tmp_path / "in.laz", c)
     out = tmp_path / "v.html"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "overseg",
-            "view",
-            str(src),
-            "-o",
-            str(out),
-            "--labels",
-            "label",
-            "--budget",
-            "5000",
-            "--threads",
-            "1",
-        ],
-        capture_output=True,
-        text=True,
-        env=subprocess_env(),
-    )
+    r = run_overseg(*cli_argv("view", src, o=out, labels="label", budget=5000, threads=1))
     assert r.returncode == 0, r.stderr
     d = _page_data(out)
     assert [lv["field"] for lv in d["levels"]] == ["superpoint", "superpoint_2"]
     assert (
         d["n"] == 5000 and "rgb" in d and _arr(d["rgb"]).reshape(-1, 3)[0].tolist() == [200, 0, 0]
     )
-    r = subprocess.run(
-        [sys.executable, "-m", "overseg", "view", str(src), "-o", str(out), "--field", "nope"],
-        capture_output=True,
-        text=True,
-        env=subprocess_env(),
-    )
+    r = run_overseg("view", src, "-o", out, "--field", "nope")
     assert r.returncode == 2 and "no field 'nope'" in r.stderr
 
 
@@ -290,11 +265,10 @@ def test_embedded_json_escapes_markup():
     assert json.loads(text) == {"title": HOSTILE, "k": ["<", ">", "&"]}
 
 
-def test_hostile_names_stay_data(tmp_path, scene):
-    """A title, level field or label field containing ``<!--<script`` used to make the
-    browser's parser swallow the viewer script (the page stayed on "loading")."""
+def _hostile_page(tmp_path, scene) -> Path:
+    """The viewer of ``scene`` with HOSTILE as its title, level field, label field and names."""
     cloud, ids = scene
-    page = view.write_view(
+    return view.write_view(
         tmp_path / "v.html",
         cloud.xyz,
         {HOSTILE: ids},
@@ -304,6 +278,12 @@ def test_hostile_names_stay_data(tmp_path, scene):
         title=HOSTILE,
         threads=1,
     )
+
+
+def test_hostile_names_stay_data(tmp_path, scene):
+    """A title, level field or label field containing ``<!--<script`` used to make the
+    browser's parser swallow the viewer script (the page stayed on "loading")."""
+    page = _hostile_page(tmp_path, scene)
     text = page.read_text(encoding="utf-8")
     assert text.count("<script") == 2  # the data block and the viewer, nothing from the names
     d = _page_data(page)
@@ -315,16 +295,6 @@ def test_hostile_names_stay_data(tmp_path, scene):
     _chromium() is None, reason="headless Chromium not installed (apt-get install chromium)"
 )
 def test_browser_renders_a_page_with_hostile_names(tmp_path, scene):
-    cloud, ids = scene
-    page = view.write_view(
-        tmp_path / "v.html",
-        cloud.xyz,
-        {HOSTILE: ids},
-        labels=cloud.labels,
-        label_names=[HOSTILE] * 16,
-        label_field=HOSTILE,
-        title=HOSTILE,
-        threads=1,
-    )
+    page = _hostile_page(tmp_path, scene)
     dom, log, img = run_browser(page, tmp_path)
     _check_page(dom, log, img)
