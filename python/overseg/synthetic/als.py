@@ -23,8 +23,19 @@ import math
 
 import numpy as np
 
-from .common import BUILDING, BUSH, CAR, CAR_RGB, POLE, ROOF_RGB, TREE, TREE_RGB, Terrain
-from .materials import Renderer, material_id, material_rgb, random_normals
+from .common import (
+    BUILDING,
+    BUSH,
+    CAR,
+    CAR_RGB,
+    POLE,
+    ROOF_RGB,
+    TREE,
+    TREE_RGB,
+    Terrain,
+    hit_objects,
+)  # fmt: skip
+from .materials import Renderer, Surfaces, material_id
 from .urban_layout import HEIGHT_FNS, gather, ground_material
 
 __all__ = ["AlsSensor", "CANOPY_TOP", "CANOPY_INNER", "CANOPY_THROUGH", "VERTICAL"]
@@ -162,18 +173,12 @@ class AlsSensor:
         m = len(x)
         x = np.asarray(x, np.float64)
         y = np.asarray(y, np.float64)
-        has = obj >= 0
-        o = np.maximum(obj, 0)
-        kd = np.where(has, self.kind[o] if len(self.kind) else -1, -1)
         P = self.P
+        has, o, kd, ci = hit_objects(obj, self.kind, P)
         vertical = cat == VERTICAL
-        mat = np.zeros(m, np.int64)
-        normal = np.zeros((m, 3))
-        normal[:, 2] = 1.0
+        surf = Surfaces(m)
+        normal = surf.normal
         edge = np.zeros(m, bool)
-        base = np.zeros((m, 3))
-        custom = np.zeros(m, bool)  # base colour from the object's palette
-        gain = np.ones(m)
 
         g = ~has
         if g.any():
@@ -182,9 +187,8 @@ class AlsSensor:
                 x[g].astype(np.float32), y[g].astype(np.float32),
                 lay["lot_type"], lay["nlx"], lay["nly"],
             )  # fmt: skip
-            mat[g] = _GROUND_MAT[gm]
+            surf.mat[g] = _GROUND_MAT[gm]
             normal[g] = self._ground_normals(x[g], y[g])
-        ci = np.where(has, P[o, 13], 0).astype(np.int64) if len(P) else np.zeros(m, np.int64)
         for kk in (BUILDING, CAR, POLE):
             t = np.flatnonzero((kd == kk) & ~vertical)
             if len(t):
@@ -198,52 +202,34 @@ class AlsSensor:
             on_t = flat & (x[b] >= tr[:, 0]) & (x[b] <= tr[:, 1])
             on_t &= (y[b] >= tr[:, 2]) & (y[b] <= tr[:, 3])
             tiles = np.isin(ci[b] % 4, (0, 3))
-            mat[b] = np.where(
+            surf.mat[b] = np.where(
                 flat, np.where(on_t, _M["terrace"], _M["roof_flat"]),
                 np.where(tiles, _M["roof_tiles"], _M["roof_slate"]),
             )  # fmt: skip
-            pitched = b[~flat]
-            base[pitched] = ROOF_RGB[ci[pitched] % 4]
-            custom[pitched] = True
+            surf.colour(b[~flat], ROOF_RGB, ci)
         w = np.flatnonzero((kd == BUILDING) & vertical)
         if len(w):
-            mat[w] = _M["facade"]
+            surf.mat[w] = _M["facade"]
             normal[w] = self._wall_normals(x[w], y[w], o[w])
         # vegetation
         t = np.flatnonzero((kd == TREE) & ~vertical)
-        if len(t):
-            mat[t] = np.where(P[o[t], 9] == 1, _M["needles"], _M["leaves"])
-            base[t] = TREE_RGB[ci[t] % 4]
-            custom[t] = True
+        surf.paint(t, np.where(P[o[t], 9] == 1, _M["needles"], _M["leaves"]), TREE_RGB, ci)
         t = np.flatnonzero((kd == TREE) & vertical)
         if len(t):
-            mat[t] = _M["bark"]
+            surf.mat[t] = _M["bark"]
             normal[t] = self._radial_normals(x[t], y[t], o[t])
-        t = np.flatnonzero(kd == BUSH)
-        if len(t):
-            mat[t] = _M["hedge"]
-            base[t] = TREE_RGB[ci[t] % 4]
-            custom[t] = True
-        leafy = np.flatnonzero(((kd == TREE) & ~vertical) | (kd == BUSH))
-        if len(leafy):
-            normal[leafy] = random_normals(rng, len(leafy))
+        surf.paint(np.flatnonzero(kd == BUSH), _M["hedge"], TREE_RGB, ci)
+        surf.leaves(rng, np.flatnonzero(((kd == TREE) & ~vertical) | (kd == BUSH)))
         # cars: paint colour sets the reflectance; poles: metal
-        t = np.flatnonzero(kd == CAR)
-        if len(t):
-            mat[t] = _M["car_paint"]
-            paint = CAR_RGB[ci[t] % len(CAR_RGB)].astype(np.float64)
-            base[t] = paint
-            custom[t] = True
-            lum = paint @ np.array([0.2126, 0.7152, 0.0722]) / 255.0
-            gain[t] = 0.25 + 1.5 * lum
+        surf.paint_body(np.flatnonzero(kd == CAR), _M["car_paint"], CAR_RGB, ci)
         t = np.flatnonzero(kd == POLE)
         if len(t):
-            mat[t] = _M["metal"]
+            surf.mat[t] = _M["metal"]
             tv = t[vertical[t]]
             normal[tv] = self._radial_normals(x[tv], y[tv], o[tv])
 
         rn, nr = self._returns(m, kd, cat, edge, vertical)
-        gain = np.where(nr > 1, 0.6 * gain, gain)
+        gain = np.where(nr > 1, 0.6 * surf.gain, surf.gain)
         # sensor of each point and the beam from it
         line = self._sources(y)
         xyz = out.xyz[pos:pos + m]
@@ -251,11 +237,8 @@ class AlsSensor:
             [np.zeros(m), xyz[:, 1] - self.lines_y[line], xyz[:, 2] - self.altitude], 1
         )
         src = line + 1
-        inten, col, nir = self.renderer.render(
-            mat, normal, ray, src, gain=gain,
-            base_rgb=np.where(custom[:, None], base, material_rgb(mat)),
-        )  # fmt: skip
-        out.put_attributes(pos, mat, inten, col, nir, rn, nr, src)
+        inten, col, nir = surf.render(self.renderer, ray, src, gain)
+        out.put_attributes(pos, surf.mat, inten, col, nir, rn, nr, src)
 
     def _returns(self, m, kd, cat, edge, vertical):
         rng = self.rng

@@ -8,6 +8,7 @@ Internal to :mod:`overseg.synthetic`; the names are public so that the scene mod
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ __all__ = [
     "FACADE_RGB",
     "ObjectTable",
     "params",
+    "hit_objects",
     "Terrain",
     "CellIndex",
     "Output",
@@ -84,6 +86,19 @@ def params(n: int, **cols: Any) -> np.ndarray:
     for k, v in cols.items():
         p[:, int(k[1:])] = v
     return p
+
+
+def hit_objects(
+    obj: np.ndarray, kind: np.ndarray, P: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per point of the object ids ``obj`` (-1: ground) of an object table (``kind``, params
+    ``P``): whether it hit an object, the object id (0 for ground), the object's kind (-1 for
+    ground) and colour index (parameter column 13; 0 for ground)."""
+    has = obj >= 0
+    o = np.maximum(obj, 0)
+    kd = np.where(has, kind[o] if len(kind) else -1, -1)
+    ci = np.where(has, P[o, 13], 0).astype(np.int64) if len(P) else np.zeros(len(obj), np.int64)
+    return has, o, kd, ci
 
 
 class Terrain:
@@ -146,6 +161,25 @@ class CellIndex:
         cx = np.clip(((x - self.x0) / self.cell).astype(np.int64), 0, self.nx - 1)
         cy = np.clip(((y - self.y0) / self.cell).astype(np.int64), 0, self.ny - 1)
         return cy * self.nx + cx
+
+    def candidates(
+        self, cells: np.ndarray, kind: np.ndarray
+    ) -> Iterator[tuple[np.ndarray, np.ndarray, int]]:
+        """The candidate objects of queries in ``cells`` (one cell per query), as
+        ``(rows, obj, kk)``: the queries ``rows`` and, one per row, an object ``obj`` of kind
+        ``kk`` listed in its cell; the k-th listed object of every cell in round k, each round
+        kind by kind."""
+        start = self.start[cells]
+        count = self.start[cells + 1] - start
+        for k in range(self.max_count):
+            rows = np.flatnonzero(count > k)
+            if len(rows) == 0:
+                break
+            obj = self.objs[start[rows] + k]
+            kd = kind[obj]
+            for kk in np.unique(kd):
+                m = kd == kk
+                yield rows[m], obj[m], kk
 
 
 class Output:

@@ -23,10 +23,13 @@ separate from the geometry, so the points of a scene are the same with and witho
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 __all__ = [
-    "MATERIAL_NAMES", "MATERIALS", "Renderer", "random_normals", "material_id", "material_rgb",
+    "MATERIAL_NAMES", "MATERIALS", "Renderer", "Surfaces", "random_normals", "material_id",
+    "material_rgb",
 ]  # fmt: skip
 
 # name, reflectance (0-1, normal incidence at the reference range), relative spread,
@@ -172,3 +175,51 @@ class Renderer:
         if self.nir:
             nir = _NIR[mat] * shade * (1.0 + 0.08 * rng.standard_normal(m))
         return inten, col, nir
+
+
+_LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance of an RGB colour
+
+
+class Surfaces:
+    """The surface of ``m`` points that a scene fills in, class of object by class of object:
+    material ids ``mat``, unit normals ``normal`` (up until set), base colours ``base`` where
+    ``custom`` is set (an object's palette colour; elsewhere the material's own) and a
+    per-object reflectance factor ``gain`` (1 until set)."""
+
+    def __init__(self, m: int) -> None:
+        self.mat = np.zeros(m, np.int64)
+        self.normal = np.zeros((m, 3))
+        self.normal[:, 2] = 1.0
+        self.base = np.zeros((m, 3))
+        self.custom = np.zeros(m, bool)
+        self.gain = np.ones(m)
+
+    def colour(self, idx: np.ndarray, palette: np.ndarray, ci: np.ndarray) -> None:
+        """Points ``idx`` take their object's colour: ``palette`` at its colour index ``ci``."""
+        self.base[idx] = palette[ci[idx] % len(palette)]
+        self.custom[idx] = True
+
+    def paint(self, idx: np.ndarray, material: Any, palette: np.ndarray, ci: np.ndarray) -> None:
+        """Points ``idx`` get ``material`` (an id, or one per point) and their object's colour."""
+        self.mat[idx] = material
+        self.colour(idx, palette, ci)
+
+    def paint_body(self, idx: np.ndarray, material: int, palette: np.ndarray,
+                   ci: np.ndarray) -> None:
+        """As :meth:`paint`, and the colour also sets the reflectance (car paint: a light car
+        reflects more than a dark one): ``gain`` 0.25 + 1.5 x the colour's luminance (0-1)."""
+        self.paint(idx, material, palette, ci)
+        self.gain[idx] = 0.25 + 1.5 * (self.base[idx] @ _LUMA / 255.0)
+
+    def leaves(self, rng: np.random.Generator, idx: np.ndarray) -> None:
+        """Leaf orientations (:func:`random_normals`) as the normals of points ``idx``."""
+        if len(idx):
+            self.normal[idx] = random_normals(rng, len(idx))
+
+    def render(self, renderer: Renderer, ray: np.ndarray, src: np.ndarray,
+               gain: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """:meth:`Renderer.render` of these surfaces, with reflectance factors ``gain``."""
+        return renderer.render(
+            self.mat, self.normal, ray, src, gain=gain,
+            base_rgb=np.where(self.custom[:, None], self.base, material_rgb(self.mat)),
+        )  # fmt: skip

@@ -16,8 +16,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import BUILDING, BUSH, CAR, CAR_RGB, FACADE_RGB, GROUND_RGB, POLE, TREE, TREE_RGB
-from .materials import Renderer, material_id, material_rgb, random_normals
+from .common import (
+    BUILDING,
+    BUSH,
+    CAR,
+    CAR_RGB,
+    FACADE_RGB,
+    GROUND_RGB,
+    POLE,
+    TREE,
+    TREE_RGB,
+    hit_objects,
+)  # fmt: skip
+from .materials import Renderer, Surfaces, material_id, material_rgb
 
 __all__ = ["MlsSensor", "depth_steps"]
 
@@ -63,25 +74,18 @@ class MlsSensor:
         m = len(x)
         y = np.asarray(y, np.float64)
         z = np.asarray(z, np.float64)
-        has = obj >= 0
-        o = np.maximum(obj, 0)
-        kd = np.where(has, self.kind[o] if len(self.kind) else -1, -1)
-        ci = np.where(has, P[o, 13], 0).astype(np.int64) if len(P) else np.zeros(m, np.int64)
+        has, o, kd, ci = hit_objects(obj, self.kind, P)
         d = np.stack([np.zeros(m), self.ang_c[aidx], self.ang_s[aidx]], 1)
         ray = d * np.asarray(t, np.float64)[:, None]
-        mat = np.zeros(m, np.int64)
-        normal = np.zeros((m, 3))
-        normal[:, 2] = 1.0
-        base = np.zeros((m, 3))
-        custom = np.zeros(m, bool)
-        gain = np.ones(m)
+        surf = Surfaces(m)
+        mat, normal = surf.mat, surf.normal
         sy = np.where(y >= 0, 1.0, -1.0)
 
         g = ~has
         road = np.abs(y) < 5.5
         mat[g] = np.where(road[g], _M["asphalt"], _M["concrete"])
-        base[g] = np.where(road[g][:, None], GROUND_RGB[0], GROUND_RGB[1])
-        custom[g] = True
+        surf.base[g] = np.where(road[g][:, None], GROUND_RGB[0], GROUND_RGB[1])
+        surf.custom[g] = True
         curb = g & (np.abs(np.abs(y) - 5.5) < 0.03)
         normal[curb] = np.stack([np.zeros(curb.sum()), -sy[curb], np.zeros(curb.sum())], 1)
 
@@ -92,16 +96,11 @@ class MlsSensor:
                 [np.zeros((~roof).sum()), -sy[b[~roof]], np.zeros((~roof).sum())], 1
             )
             mat[b] = np.where(win[b], _M["glass"], _M["facade"])
-            base[b] = np.where(win[b][:, None], material_rgb(mat[b]), FACADE_RGB[ci[b] % 4])
-            custom[b] = True
+            surf.base[b] = np.where(win[b][:, None], material_rgb(mat[b]), FACADE_RGB[ci[b] % 4])
+            surf.custom[b] = True
         c = np.flatnonzero(kd == CAR)
-        if len(c):
-            mat[c] = _M["car_paint"]
-            paint = CAR_RGB[ci[c] % len(CAR_RGB)].astype(np.float64)
-            base[c] = paint
-            custom[c] = True
-            gain[c] = 0.25 + 1.5 * (paint @ np.array([0.2126, 0.7152, 0.0722]) / 255.0)
-            normal[c] = -d[c]
+        surf.paint_body(c, _M["car_paint"], CAR_RGB, ci)
+        normal[c] = -d[c]
         p = np.flatnonzero(kd == POLE)
         if len(p):
             mat[p] = _M["metal"]
@@ -113,19 +112,12 @@ class MlsSensor:
         if len(tr):
             bark[tr] = z[tr] < P[o[tr], 5] + P[o[tr], 11]
             mat[tr] = np.where(bark[tr], _M["bark"], _M["leaves"])
-            leaf = tr[~bark[tr]]
-            base[leaf] = TREE_RGB[ci[leaf] % 4]
-            custom[leaf] = True
+            surf.colour(tr[~bark[tr]], TREE_RGB, ci)
             bk = tr[bark[tr]]
             normal[bk] = -d[bk]
-        bu = np.flatnonzero(kd == BUSH)
-        if len(bu):
-            mat[bu] = _M["hedge"]
-            base[bu] = TREE_RGB[ci[bu] % 4]
-            custom[bu] = True
+        surf.paint(np.flatnonzero(kd == BUSH), _M["hedge"], TREE_RGB, ci)
         veg = np.flatnonzero(((kd == TREE) & ~bark) | (kd == BUSH))
-        if len(veg):
-            normal[veg] = random_normals(rng, len(veg))
+        surf.leaves(rng, veg)
 
         rn = np.ones(m, np.int64)
         nr = np.ones(m, np.int64)
@@ -136,10 +128,7 @@ class MlsSensor:
         if len(veg):
             nr[veg] = np.asarray((1, 2, 3))[rng.choice(3, size=len(veg), p=(0.35, 0.4, 0.25))]
             rn[veg] = 1 + (rng.random(len(veg)) * nr[veg]).astype(np.int64)
-        gain = np.where(nr > 1, 0.6 * gain, gain)
+        gain = np.where(nr > 1, 0.6 * surf.gain, surf.gain)
         src = np.where(d[:, 1] < 0, 1, 2)
-        inten, col, nir = self.renderer.render(
-            mat, normal, ray, src, gain=gain,
-            base_rgb=np.where(custom[:, None], base, material_rgb(mat)),
-        )  # fmt: skip
+        inten, col, nir = surf.render(self.renderer, ray, src, gain)
         out.put_attributes(pos, mat, inten, col, nir, rn, nr, src)

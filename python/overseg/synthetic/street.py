@@ -236,102 +236,91 @@ def _cast_profiles(xs, ang_c, ang_s, kind, P, index, zt, rng, sensor_y, sensor_h
         )
         hits.t[:] = t_g
         cells = index.cells_of(xs32, np.zeros(R, np.float32))
-        start = index.start[cells]
-        count = index.start[cells + 1] - start
         Pt = P.T
-        for k in range(index.max_count):
-            rows = np.flatnonzero(count > k)
-            if len(rows) == 0:
-                break
-            obj = index.objs[start[rows] + k]
-            kd = kind[obj]
-            for kk in np.unique(kd):
-                m = kd == kk
-                r_ = rows[m]
-                o = obj[m]
-                g = lambda i, o=o: Pt[i][o].astype(np.float32)[:, None]  # noqa: E731
-                x = xs32[r_][:, None]
-                oyr, ozr, icr, isr, cr, sr = oy[r_], oz[r_], ic, is_, c, s
-                if kk == BUILDING:
-                    inside = (x >= g(0)) & (x <= g(1))
-                    t = _ray_rect(oyr, ozr, icr, isr, g(2), g(3), g(4), g(5))
-                    hits.merge(r_, np.where(inside, t, INF32), o)
-                elif kk == CAR:
-                    u = x - g(0)
-                    Lc, Wc, Hc, base = g(4), g(5), g(6), g(7)
-                    eu = np.abs(2 * u / Lc)
-                    body_top = base + 0.25 + 0.6 * np.sqrt(np.clip(1 - eu**8, 0, 1))
-                    uc = np.abs((u - g(8)) / (0.3 * Lc))
-                    cab_top = base + Hc * np.sqrt(np.clip(1 - uc**4, 0, 1))
-                    ok = eu < 1
-                    t = _ray_rect(
-                        oyr, ozr, icr, isr, g(1) - Wc / 2, g(1) + Wc / 2, base + 0.2, body_top
+        for r_, o, kk in index.candidates(cells, kind):
+            g = lambda i, o=o: Pt[i][o].astype(np.float32)[:, None]  # noqa: E731
+            x = xs32[r_][:, None]
+            oyr, ozr, icr, isr, cr, sr = oy[r_], oz[r_], ic, is_, c, s
+            if kk == BUILDING:
+                inside = (x >= g(0)) & (x <= g(1))
+                t = _ray_rect(oyr, ozr, icr, isr, g(2), g(3), g(4), g(5))
+                hits.merge(r_, np.where(inside, t, INF32), o)
+            elif kk == CAR:
+                u = x - g(0)
+                Lc, Wc, Hc, base = g(4), g(5), g(6), g(7)
+                eu = np.abs(2 * u / Lc)
+                body_top = base + 0.25 + 0.6 * np.sqrt(np.clip(1 - eu**8, 0, 1))
+                uc = np.abs((u - g(8)) / (0.3 * Lc))
+                cab_top = base + Hc * np.sqrt(np.clip(1 - uc**4, 0, 1))
+                ok = eu < 1
+                t = _ray_rect(
+                    oyr, ozr, icr, isr, g(1) - Wc / 2, g(1) + Wc / 2, base + 0.2, body_top
+                )
+                t2 = _ray_rect(
+                    oyr, ozr, icr, isr, g(1) - 0.42 * Wc, g(1) + 0.42 * Wc, body_top, cab_top
+                )
+                t = np.minimum(t, np.where(uc < 1, t2, INF32))
+                hits.merge(r_, np.where(ok, t, INF32), o)
+            elif kk == POLE:
+                dx = x - g(0)
+                r, top, base, dirn, la = g(2), g(4) + g(3), g(4), g(6), g(7)
+                hw = np.sqrt(np.maximum(r * r - dx * dx, 0))
+                t = np.where(
+                    np.abs(dx) < r,
+                    _ray_rect(oyr, ozr, icr, isr, g(1) - hw, g(1) + hw, base, top),
+                    INF32,
+                )
+                end = g(1) + dirn * la
+                ta = _ray_rect(
+                    oyr,
+                    ozr,
+                    icr,
+                    isr,
+                    np.minimum(g(1), end),
+                    np.maximum(g(1), end),
+                    top - 0.08,
+                    top,
+                )
+                t = np.minimum(t, np.where((np.abs(dx) < 0.06) & (la > 0), ta, INF32))
+                h0 = g(1) + dirn * (la - 0.35)
+                h1 = g(1) + dirn * (la + 0.2)
+                th = _ray_rect(
+                    oyr, ozr, icr, isr, np.minimum(h0, h1), np.maximum(h0, h1), top - 0.2, top
+                )
+                t = np.minimum(t, np.where((np.abs(dx) < 0.18) & (la > 0), th, INF32))
+                hits.merge(r_, t, o)
+            else:  # tree crown (+ trunk) or bush: porous ellipsoids
+                dx = x - g(0)
+                r = g(2)
+                f = np.sqrt(np.clip(1 - (dx / r) ** 2, 0, 1))
+                ok = (np.abs(dx) < r) & (f > 0.05)
+                t1, t2 = _ray_ellipse(
+                    oyr,
+                    ozr,
+                    cr,
+                    sr,
+                    g(1),
+                    g(4),
+                    np.maximum(r * f, 1e-3),
+                    np.maximum(g(3) * f, 1e-3),
+                )
+                t1 = np.where(ok, t1, INF32)
+                hit = np.flatnonzero(np.isfinite(t1))
+                if len(hit):
+                    p_stop = 0.6 if kk == TREE else 0.85
+                    u = rng.random(len(hit), dtype=np.float32)
+                    depth = rng.exponential(0.35, len(hit)).astype(np.float32)
+                    tf1 = t1.ravel()
+                    tf2 = t2.ravel()
+                    tf1[hit] = np.where(
+                        u < p_stop, tf1[hit] + np.minimum(depth, tf2[hit] - tf1[hit]), INF32
                     )
-                    t2 = _ray_rect(
-                        oyr, ozr, icr, isr, g(1) - 0.42 * Wc, g(1) + 0.42 * Wc, body_top, cab_top
-                    )
-                    t = np.minimum(t, np.where(uc < 1, t2, INF32))
-                    hits.merge(r_, np.where(ok, t, INF32), o)
-                elif kk == POLE:
-                    dx = x - g(0)
-                    r, top, base, dirn, la = g(2), g(4) + g(3), g(4), g(6), g(7)
-                    hw = np.sqrt(np.maximum(r * r - dx * dx, 0))
-                    t = np.where(
-                        np.abs(dx) < r,
-                        _ray_rect(oyr, ozr, icr, isr, g(1) - hw, g(1) + hw, base, top),
-                        INF32,
-                    )
-                    end = g(1) + dirn * la
-                    ta = _ray_rect(
-                        oyr,
-                        ozr,
-                        icr,
-                        isr,
-                        np.minimum(g(1), end),
-                        np.maximum(g(1), end),
-                        top - 0.08,
-                        top,
-                    )
-                    t = np.minimum(t, np.where((np.abs(dx) < 0.06) & (la > 0), ta, INF32))
-                    h0 = g(1) + dirn * (la - 0.35)
-                    h1 = g(1) + dirn * (la + 0.2)
-                    th = _ray_rect(
-                        oyr, ozr, icr, isr, np.minimum(h0, h1), np.maximum(h0, h1), top - 0.2, top
-                    )
-                    t = np.minimum(t, np.where((np.abs(dx) < 0.18) & (la > 0), th, INF32))
-                    hits.merge(r_, t, o)
-                else:  # tree crown (+ trunk) or bush: porous ellipsoids
-                    dx = x - g(0)
-                    r = g(2)
-                    f = np.sqrt(np.clip(1 - (dx / r) ** 2, 0, 1))
-                    ok = (np.abs(dx) < r) & (f > 0.05)
-                    t1, t2 = _ray_ellipse(
-                        oyr,
-                        ozr,
-                        cr,
-                        sr,
-                        g(1),
-                        g(4),
-                        np.maximum(r * f, 1e-3),
-                        np.maximum(g(3) * f, 1e-3),
-                    )
-                    t1 = np.where(ok, t1, INF32)
-                    hit = np.flatnonzero(np.isfinite(t1))
-                    if len(hit):
-                        p_stop = 0.6 if kk == TREE else 0.85
-                        u = rng.random(len(hit), dtype=np.float32)
-                        depth = rng.exponential(0.35, len(hit)).astype(np.float32)
-                        tf1 = t1.ravel()
-                        tf2 = t2.ravel()
-                        tf1[hit] = np.where(
-                            u < p_stop, tf1[hit] + np.minimum(depth, tf2[hit] - tf1[hit]), INF32
-                        )
-                    if kk == TREE:
-                        tr = g(6)
-                        hw = np.sqrt(np.maximum(tr * tr - dx * dx, 0))
-                        tt = _ray_rect(oyr, ozr, icr, isr, g(1) - hw, g(1) + hw, g(5), g(4))
-                        t1 = np.minimum(t1, np.where(np.abs(dx) < tr, tt, INF32))
-                    hits.merge(r_, t1, o)
+                if kk == TREE:
+                    tr = g(6)
+                    hw = np.sqrt(np.maximum(tr * tr - dx * dx, 0))
+                    tt = _ray_rect(oyr, ozr, icr, isr, g(1) - hw, g(1) + hw, g(5), g(4))
+                    t1 = np.minimum(t1, np.where(np.abs(dx) < tr, tt, INF32))
+                hits.merge(r_, t1, o)
     return hits.t, hits.obj, oy, oz, ground
 
 

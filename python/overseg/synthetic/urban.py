@@ -48,29 +48,17 @@ def _eval_top(x, y, kind, Pt, index: CellIndex):
     bot = np.full(n, NEG, np.float32)
     if index.max_count == 0 or n == 0:
         return z_top, o_top, z_und, o_und, bot
-    cell = index.cells_of(x, y)
-    start = index.start[cell]
-    count = index.start[cell + 1] - start
-    for k in range(index.max_count):
-        sel = np.flatnonzero(count > k)
-        if len(sel) == 0:
-            break
-        obj = index.objs[start[sel] + k]
-        kd = kind[obj]
-        for kk in np.unique(kd):
-            m = kd == kk
-            pts = sel[m]
-            o = obj[m]
-            z, zb = HEIGHT_FNS[int(kk)](gather(Pt, o), x[pts], y[pts])
-            better = z > z_top[pts]
-            z_top[pts] = np.where(better, z, z_top[pts])
-            o_top[pts] = np.where(better, o, o_top[pts])
-            if kk == TREE:
-                bot[pts] = np.where(better, zb, bot[pts])
-            else:
-                bu = z > z_und[pts]
-                z_und[pts] = np.where(bu, z, z_und[pts])
-                o_und[pts] = np.where(bu, o, o_und[pts])
+    for pts, o, kk in index.candidates(index.cells_of(x, y), kind):
+        z, zb = HEIGHT_FNS[int(kk)](gather(Pt, o), x[pts], y[pts])
+        better = z > z_top[pts]
+        z_top[pts] = np.where(better, z, z_top[pts])
+        o_top[pts] = np.where(better, o, o_top[pts])
+        if kk == TREE:
+            bot[pts] = np.where(better, zb, bot[pts])
+        else:
+            bu = z > z_und[pts]
+            z_und[pts] = np.where(bu, z, z_und[pts])
+            o_und[pts] = np.where(bu, o, o_und[pts])
     return z_top, o_top, z_und, o_und, bot
 
 

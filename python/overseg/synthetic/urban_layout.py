@@ -228,15 +228,22 @@ def urban_layout(rng: np.random.Generator, W: float, H: float, terrain: Terrain)
         rr = 1.25 * r
         objs.add(kind, P, np.stack([cx - rr, cx + rr, cy - rr, cy + rr], 1))
 
+    def sub_cells(lot: int, side: int, share: float) -> tuple[np.ndarray, np.ndarray]:
+        """The ``side`` x ``side`` sub-cells of the lots of type ``lot``, each kept with
+        probability ``share`` (the first of a lot always): their lot and sub-cell index."""
+        sel = np.flatnonzero(lot_type == lot)
+        if len(sel) == 0:
+            return sel, sel
+        cells = side * side
+        li = np.repeat(sel, cells)
+        sub = np.tile(np.arange(cells), len(sel))
+        keep = rng.random(len(sel) * cells) < share
+        keep[::cells] |= True  # at least one per lot
+        return li[keep], sub[keep]
+
     # -- parks: 3x3 sub-cells of 8 m, one tree each (75 %)
-    sel = np.flatnonzero(lot_type == _LOT_PARK)
-    if len(sel):
-        k = len(sel) * 9
-        li = np.repeat(sel, 9)
-        sub = np.tile(np.arange(9), len(sel))
-        keep = rng.random(k) < 0.75
-        keep[::9] |= True  # at least one tree per park
-        li, sub = li[keep], sub[keep]
+    li, sub = sub_cells(_LOT_PARK, 3, 0.75)
+    if len(li):
         n = len(li)
         cone = rng.random(n) < 0.3
         r = np.where(cone, rng.uniform(1.4, 2.4, n), rng.uniform(1.8, 3.2, n))
@@ -247,14 +254,8 @@ def urban_layout(rng: np.random.Generator, W: float, H: float, terrain: Terrain)
         trees(cx, cy, r, c, rng.uniform(1.5, 3.5, n), cone, TREE)
 
     # -- gardens: 4x4 sub-cells of 6 m, one bush each (45 %)
-    sel = np.flatnonzero(lot_type == _LOT_GARDEN)
-    if len(sel):
-        k = len(sel) * 16
-        li = np.repeat(sel, 16)
-        sub = np.tile(np.arange(16), len(sel))
-        keep = rng.random(k) < 0.45
-        keep[::16] |= True
-        li, sub = li[keep], sub[keep]
+    li, sub = sub_cells(_LOT_GARDEN, 4, 0.45)
+    if len(li):
         n = len(li)
         r = rng.uniform(0.5, 1.6, n)
         jit = np.maximum(3.0 - 1.3 * r, 0.0)
