@@ -32,6 +32,11 @@ VARIANTS = {
     "sparseconv": {"backbone": "sparseconv", "use_inter": True},
     "kpconv": {"backbone": "kpconv", "use_inter": True},
 }
+# the options every variant trains with (TrainConfig fields of the same names)
+SAME_FOR_ALL = (
+    "epochs", "steps_per_epoch", "batch_size", "max_points", "preset", "seed", "threads",
+    "time_budget", "val_blocks",
+)  # fmt: skip
 LABELS = {
     "full": "(a) full loss (PTv3)",
     "no-inter": "(a) w/o L_inter (PTv3)",
@@ -89,16 +94,8 @@ def main(argv=None) -> int:
         run_dir = os.path.join(a.out, v)
         t0 = time.perf_counter()
         cfg = tr.TrainConfig(
-            epochs=a.epochs,
-            steps_per_epoch=a.steps_per_epoch,
-            batch_size=a.batch_size,
-            max_points=a.max_points,
-            preset=a.preset,
-            seed=a.seed,
-            threads=a.threads,
-            time_budget=a.time_budget,
+            **{name: getattr(a, name) for name in SAME_FOR_ALL},
             val_every=max(1, a.epochs),
-            val_blocks=a.val_blocks,
             progress=False,
             device="cpu",
             **VARIANTS[v],

@@ -174,68 +174,24 @@ def main() -> int:
                 flush=True,
             )
         py = sys.executable
-        in_mem = run_monitored(
-            [
-                py,
-                "-m",
-                "overseg",
-                "segment",
-                str(ref),
-                "-o",
-                str(work / "ref_out.laz"),
-                "--model",
-                "none",
-                "-q",
-            ],
-            env,
-        )
+
+        def segment(src: Path, out: Path, *options: str) -> dict:
+            """``overseg segment SRC -o OUT --model none OPTIONS -q``, monitored."""
+            argv = [py, "-m", "overseg", "segment", str(src), "-o", str(out), "--model", "none"]
+            return run_monitored([*argv, *options, "-q"], env)
+
+        in_mem = segment(ref, work / "ref_out.laz")
         print(in_mem["out"], flush=True)
         shutil.rmtree(work / "out", ignore_errors=True)
-        tiled = run_monitored(
-            [
-                py,
-                "-m",
-                "overseg",
-                "segment",
-                str(big),
-                "-o",
-                str(work / "out"),
-                "--model",
-                "none",
-                "--tile-size",
-                f"{args.tile_size:g}",
-                "--workers",
-                str(args.workers),
-                "-q",
-            ],
-            env,
-        )
+        tiled_options = ["--tile-size", f"{args.tile_size:g}", "--workers", str(args.workers)]
+        tiled = segment(big, work / "out", *tiled_options)
         print(tiled["out"], flush=True)
         nested = None
         if args.levels:
             shutil.rmtree(work / "out_levels", ignore_errors=True)
-            nested = run_monitored(
-                [
-                    py,
-                    "-m",
-                    "overseg",
-                    "segment",
-                    str(big),
-                    "-o",
-                    str(work / "out_levels"),
-                    "--model",
-                    "none",
-                    "--tile-size",
-                    f"{args.tile_size:g}",
-                    "--workers",
-                    str(args.workers),
-                    "--n-superpoints",
-                    args.levels,
-                    "--graph",
-                    str(work / "graph.npz"),
-                    "-q",
-                ],
-                env,
+            nested = segment(
+                big, work / "out_levels", *tiled_options, "--n-superpoints", args.levels,
+                "--graph", str(work / "graph.npz"),
             )
             print(nested["out"], flush=True)
             if nested["rc"]:

@@ -17,6 +17,24 @@ def random_graph(rng, n, e, n_regions=4, n_labels=3, p_none=0.1):
     return edges, region, label
 
 
+def region_graphs(min_n, max_n, max_e, max_regions, n_labels):
+    """Strategy: the ``random_graph`` of a random seed with ``min_n..max_n`` nodes, up to
+    ``max_e`` edges (none without nodes), ``1..max_regions`` regions and a number of labels
+    drawn from the strategy ``n_labels``."""
+
+    def build(n, e, n_regions, labels, seed):
+        return random_graph(np.random.default_rng(seed), n, e if n else 0, n_regions, labels)
+
+    return st.builds(
+        build,
+        st.integers(min_n, max_n),
+        st.integers(0, max_e),
+        st.integers(1, max_regions),
+        n_labels,
+        st.integers(0, 2**31),
+    )
+
+
 def grid_edges(h, w):
     idx = np.arange(h * w).reshape(h, w)
     return np.concatenate(
@@ -76,16 +94,9 @@ def test_split_degenerate():
     assert ops.split_components(e, [-1, -1, -1], [0, 0, 0]).tolist() == [-1, -1, -1]
 
 
-@given(
-    st.integers(0, 40),
-    st.integers(0, 80),
-    st.integers(1, 4),
-    st.integers(1, 3),
-    st.integers(0, 2**31),
-)
-def test_split_property(n, e, n_regions, n_labels, seed):
-    rng = np.random.default_rng(seed)
-    edges, region, label = random_graph(rng, n, e if n else 0, n_regions, n_labels)
+@given(region_graphs(0, 40, 80, 4, st.integers(1, 3)))
+def test_split_property(graph):
+    edges, region, label = graph
     out = ops.split_components(edges, region, label)
     np.testing.assert_array_equal(out, split_components_ref(edges, region, label))
 
@@ -136,16 +147,9 @@ def test_merge_small_matches_reference(seed):
         assert (out[region < 0] == -1).all() and (out[region >= 0] >= 0).all()
 
 
-@given(
-    st.integers(1, 30),
-    st.integers(0, 60),
-    st.integers(1, 8),
-    st.integers(1, 6),
-    st.integers(0, 2**31),
-)
-def test_merge_small_property(n, e, n_regions, min_size, seed):
-    rng = np.random.default_rng(seed)
-    edges, region, label = random_graph(rng, n, e, n_regions, 2)
+@given(region_graphs(1, 30, 60, 8, st.just(2)), st.integers(1, 6))
+def test_merge_small_property(graph, min_size):
+    edges, region, label = graph
     out = ops.merge_small(edges, region, label, min_size)
     np.testing.assert_array_equal(out, merge_small_ref(edges, region, label, min_size))
     # merging only ever unions input regions

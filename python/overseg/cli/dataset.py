@@ -57,6 +57,14 @@ def _sam_options(args) -> dict:
     return opts
 
 
+# the build-dataset options that build_dataset takes as they are, under the same names
+_BUILD_AS_GIVEN = (
+    "block_size", "overlap", "pixel_size", "min_points", "min_coverage", "min_region",
+    "merge_radius", "group_radius", "spacing_factor", "unlabeled", "labels", "val_fraction",
+    "scheduler", "threads",
+)  # fmt: skip
+
+
 def _run_build(args) -> int:
     # overseg.dataset imports scipy (a second at start-up): only its two commands need it
     from ..dataset import build_dataset
@@ -75,23 +83,10 @@ def _run_build(args) -> int:
         args.output,
         teacher=args.teacher,
         teacher_options=opts,
-        block_size=args.block_size,
-        overlap=args.overlap,
-        pixel_size=args.pixel_size,
-        min_points=args.min_points,
-        min_coverage=args.min_coverage,
-        min_region=args.min_region,
-        merge_radius=args.merge_radius,
-        group_radius=args.group_radius,
-        spacing_factor=args.spacing_factor,
+        **{name: getattr(args, name) for name in _BUILD_AS_GIVEN},
         drop_small=not args.keep_small,
-        unlabeled=args.unlabeled,
-        labels=args.labels,
         label_map=label_map_arg(args.label_map),
-        val_fraction=args.val_fraction,
         workers=args.workers or 1,
-        scheduler=args.scheduler,
-        threads=args.threads,
         resume=not args.no_resume,
         progress=not args.quiet,
     )

@@ -30,12 +30,39 @@ def _input(args) -> list[Input]:
     return [Input("IN", args.input)]
 
 
+def _segmented_command(kind: str, **fields) -> Command:
+    """A command that reads the segmented cloud IN and writes ``-o`` OUT, a ``kind`` output
+    (see :class:`Output`); ``fields``: the rest of its :class:`Command`."""
+    return Command(
+        inputs=_input,
+        outputs=lambda args: [Output("-o", args.output, kind=kind)],
+        imports=work_imports,
+        **fields,
+    )
+
+
+def _add_in_out(p: argparse.ArgumentParser, metavar: str, help: str) -> None:
+    """IN, a segmented cloud, and ``-o/--output`` (required)."""
+    p.add_argument("input", metavar="IN", help=_SEGMENTED_HELP)
+    p.add_argument("-o", "--output", metavar=metavar, required=True, help=help)
+
+
+def _add_field(p: argparse.ArgumentParser, more: str = "") -> None:
+    """``--field``: the superpoint field of IN (``more``: the rest of its help)."""
+    p.add_argument("--field", default="superpoint", metavar="FIELD",
+                   help="field with superpoint ids (default 'superpoint')" + more)
+
+
+def _add_threads(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
+                   help="kernel threads (0 = all cores)")
+
+
 # ------------------------------------------------------------------ render
 
 
 def _add_render(p: argparse.ArgumentParser) -> None:
-    p.add_argument("input", metavar="IN", help=_SEGMENTED_HELP)
-    p.add_argument("-o", "--output", metavar="OUT.png", required=True, help="PNG to write")
+    _add_in_out(p, "OUT.png", "PNG to write")
     p.add_argument("--superpoints", default="superpoint", metavar="FIELD",
                    help="field with superpoint ids (default 'superpoint'; a level of a nested "
                    "run: superpoint_1, ...)")
@@ -66,7 +93,8 @@ def _run_render(args) -> int:
     return 0
 
 
-RENDER = Command(
+RENDER = _segmented_command(
+    "png",
     name="render",
     help="bird's-eye-view picture of a segmented point cloud",
     description="Write a top-down PNG of the superpoints of IN (random colours, boundaries "
@@ -74,10 +102,7 @@ RENDER = Command(
     "superpoint's majority (red).",
     add_arguments=_add_render,
     run=_run_render,
-    inputs=_input,
-    outputs=lambda args: [Output("-o", args.output, kind="png")],
     threads=None,
-    imports=work_imports,
 )
 
 
@@ -85,13 +110,9 @@ RENDER = Command(
 
 
 def _add_colorize(p: argparse.ArgumentParser) -> None:
-    p.add_argument("input", metavar="IN", help=_SEGMENTED_HELP)
-    p.add_argument("-o", "--output", metavar="OUT", required=True,
-                   help="output file (format from the extension)")
-    p.add_argument("--field", default="superpoint", metavar="FIELD",
-                   help="field with superpoint ids (default 'superpoint')")
-    p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
-                   help="kernel threads (0 = all cores)")
+    _add_in_out(p, "OUT", "output file (format from the extension)")
+    _add_field(p)
+    _add_threads(p)
 
 
 def _run_colorize(args) -> int:
@@ -102,7 +123,9 @@ def _run_colorize(args) -> int:
     return 0
 
 
-COLORIZE = Command(
+# KITTI .bin cannot hold the colours either: a cloud output that stores superpoints
+COLORIZE = _segmented_command(
+    "cloud",
     name="colorize",
     help="write superpoints as RGB colours into a copy of a cloud",
     description="Copy IN to OUT with the superpoints of FIELD as red/green/blue (one colour "
@@ -111,10 +134,6 @@ COLORIZE = Command(
     "without RGB are upgraded to the matching one with RGB.",
     add_arguments=_add_colorize,
     run=_run_colorize,
-    inputs=_input,
-    # KITTI .bin cannot hold the colours either
-    outputs=lambda args: [Output("-o", args.output)],
-    imports=work_imports,
 )
 
 
@@ -122,17 +141,12 @@ COLORIZE = Command(
 
 
 def _add_view(p: argparse.ArgumentParser) -> None:
-    p.add_argument("input", metavar="IN", help=_SEGMENTED_HELP)
-    p.add_argument("-o", "--output", metavar="OUT.html", required=True,
-                   help="HTML file to write")
-    p.add_argument("--field", default="superpoint", metavar="FIELD",
-                   help="field with superpoint ids (default 'superpoint'); FIELD_* fields are "
-                   "shown as further levels")
+    _add_in_out(p, "OUT.html", "HTML file to write")
+    _add_field(p, "; FIELD_* fields are shown as further levels")
     p.add_argument("--labels", default="auto", metavar="FIELD", help=_LABELS_HELP)
     p.add_argument("--budget", type=positive_int, default=DEFAULT_BUDGET, metavar="N",
                    help=f"most points shown (default {DEFAULT_BUDGET})")
-    p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
-                   help="kernel threads (0 = all cores)")
+    _add_threads(p)
 
 
 def _run_view(args) -> int:
@@ -153,7 +167,8 @@ def _run_view(args) -> int:
     return 0
 
 
-VIEW = Command(
+VIEW = _segmented_command(
+    "html",
     name="view",
     help="interactive 3D view (one self-contained HTML file)",
     description="Write OUT.html: a WebGL view of IN (subsampled to --budget points) coloured "
@@ -162,7 +177,4 @@ VIEW = Command(
     "label. The page works offline.",
     add_arguments=_add_view,
     run=_run_view,
-    inputs=_input,
-    outputs=lambda args: [Output("-o", args.output, kind="html")],
-    imports=work_imports,
 )
