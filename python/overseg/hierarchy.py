@@ -32,7 +32,15 @@ import numpy as np
 
 from . import ops
 from .errors import InputError
-from .validation import as_array, as_edges, as_float_matrix, check_count, check_threads, describe
+from .validation import (
+    as_array,
+    as_edges,
+    as_float_matrix,
+    as_weights,
+    check_count,
+    check_threads,
+    describe,
+)
 from .voxel_graph import GraphFields, VoxelGraph
 
 __all__ = [
@@ -254,24 +262,10 @@ def contract(
     )
     if e is None or e.shape[1] != 2 or (len(e) and (int(e.min()) < 0 or int(e.max()) >= n)):
         e = as_edges(edges, "edges", n_nodes=n)
-    w = (
-        np.ones(n)
-        if weights is None
-        else np.asarray(as_array(weights, "weights"), dtype=np.float64)
-    )
-    if w.shape != (n,):
-        raise InputError(f"weights: expected shape ({n},) (one per node), got {describe(w)}")
-    if n and not (np.isfinite(w).all() and (w > 0).all()):
-        raise InputError("weights: expected finite values > 0")
+    w = np.ones(n) if weights is None else as_weights(weights, "weights", n, "node", positive=True)
     ew = None
     if edge_weights is not None:
-        ew = np.asarray(as_array(edge_weights, "edge_weights"), dtype=np.float64)
-        if ew.shape != (len(e),):
-            raise InputError(
-                f"edge_weights: expected shape ({len(e)},) (one per edge), got {describe(ew)}"
-            )
-        if len(ew) and not (np.isfinite(ew).all() and (ew >= 0).all()):
-            raise InputError("edge_weights: expected finite values >= 0")
+        ew = as_weights(edge_weights, "edge_weights", len(e), "edge", positive=False)
 
     mass = np.bincount(lab, weights=w, minlength=s)
     mean = np.empty((s, feats.shape[1]), dtype=np.float64)

@@ -60,6 +60,7 @@ __all__ = [
     "check_scheduler_address",
     "SCHEDULER_WORDS",
     "check_length",
+    "as_weights",
     "count_tolerance",
     "result_count_note",
     "warn_result_count",
@@ -362,6 +363,18 @@ def check_length(arr: np.ndarray, n: int, name: str, what: str = "points") -> No
     if len(arr) != n:
         one = what[:-1] if what.endswith("s") else what
         raise InputError(f"{name}: expected one value per {one} ({n}), got {len(arr)}")
+
+
+def as_weights(x: Any, name: str, n: int, what: str, *, positive: bool) -> np.ndarray:
+    """``x`` as (n,) float64 weights, one per ``what`` (``"node"``, ``"edge"``), finite and
+    each > 0 (``positive``) or >= 0; :class:`InputError` otherwise."""
+    arr = as_array(x, name)
+    w = np.ascontiguousarray(arr, dtype=np.float64)
+    if w.shape != (n,):
+        raise InputError(f"{name}: expected shape ({n},) (one per {what}), got {describe(arr)}")
+    if n and not (np.isfinite(w).all() and ((w > 0) if positive else (w >= 0)).all()):
+        raise InputError(f"{name}: expected finite values {'>' if positive else '>='} 0")
+    return w
 
 
 def count_tolerance(asked: int) -> int:

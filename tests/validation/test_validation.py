@@ -13,6 +13,7 @@ from overseg.validation import (
     as_float_matrix,
     as_index_array,
     as_points,
+    as_weights,
     check_count,
     check_nonnegative,
     check_number,
@@ -161,3 +162,29 @@ def test_segment_takes_big_endian_points_and_features():
     ref32 = np.asarray(segment(xyz.astype(np.float32), 40, model=None))
     got32 = np.asarray(segment(xyz.astype(">f4"), 40, model=None))
     np.testing.assert_array_equal(got32, ref32)
+
+
+def test_as_weights_one_finite_weight_per_node_or_edge():
+    w = as_weights(np.array([1, 2, 3], np.int32), "weights", 3, "node", positive=True)
+    assert w.dtype == np.float64 and w.flags.c_contiguous and w.tolist() == [1.0, 2.0, 3.0]
+    assert as_weights([0.0, 2.0], "edge_weights", 2, "edge", positive=False).tolist() == [0, 2]
+    assert len(as_weights([], "weights", 0, "node", positive=True)) == 0
+    with pytest.raises(InputError, match=r"weights: expected shape \(3,\) \(one per node\), got "
+                       r"array of shape \(2,\) and dtype int64"):
+        as_weights(np.array([1, 2]), "weights", 3, "node", positive=True)
+    with pytest.raises(InputError, match="weights: expected finite values > 0"):
+        as_weights([1.0, 0.0], "weights", 2, "node", positive=True)
+    for bad in ([1.0, -1.0], [1.0, np.nan], [np.inf, 1.0]):
+        with pytest.raises(InputError, match="edge_weights: expected finite values >= 0"):
+            as_weights(bad, "edge_weights", 2, "edge", positive=False)
+
+
+def test_contract_checks_its_weights():
+    from overseg.hierarchy import contract
+
+    edges = np.array([[0, 1], [1, 2]])
+    labels, feats = np.array([0, 0, 1]), np.zeros((3, 2))
+    with pytest.raises(InputError, match=r"weights: expected shape \(3,\) \(one per node\)"):
+        contract(edges, labels, feats, weights=np.ones(2))
+    with pytest.raises(InputError, match="edge_weights: expected finite values >= 0"):
+        contract(edges, labels, feats, edge_weights=[1.0, -2.0])
