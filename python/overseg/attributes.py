@@ -3,15 +3,16 @@
 :func:`point_attributes` turns a :class:`~overseg.io.PointCloud` (or a dict of per-point
 fields; a bare ``(N, 3)`` array has none and stays geometry-only) and a spec into per-point
 columns, their names and an :class:`AttributeReport` of what was used and what the scan
-lacked; nothing is silently zero-filled. The rule is a
-superset of the CLI's ``--features`` (``overseg segment FILE``), so the API and the CLI can
-share it:
+lacked; nothing is silently zero-filled. It is the one rule of
+``segment(PointCloud, attributes=spec)`` and of the CLI's ``--features spec`` (``overseg
+segment FILE``), both through :func:`overseg.pipeline.inputs.attribute_columns`, so a file
+gives the same superpoints through both:
 
 ``"none"`` (or None)
     No columns.
 ``"auto"``
     Every known attribute the scan has, in this order: ``intensity``, ``red``, ``green``,
-    ``blue`` (the CLI's ``auto`` columns, first and in its order), ``nir``, then the return
+    ``blue`` (the CLI's former ``auto`` columns, first and in their order), ``nir``, then the return
     columns ``return_ratio``, ``number_of_returns``, ``is_last``, ``is_single``. A field that
     is constant over the scan carries nothing (LAS files store 0 where a sensor recorded no
     colour or intensity) and is left out; the report names it under ``constant``.
@@ -72,6 +73,7 @@ __all__ = [
     "AttributeReport",
     "AttributeColumns",
     "point_attributes",
+    "parse_spec",
     "robust_standardise",
     "align_flight_lines",
     "colour_depth",
@@ -402,7 +404,9 @@ def _column(attrs, key: str, n: int | None, name: str) -> np.ndarray:
     return a
 
 
-def _parse_spec(spec: Any) -> tuple[str, tuple[str, ...]]:
+def parse_spec(spec: Any) -> tuple[str, tuple[str, ...]]:
+    """``("none", ())``, ``("auto", ())`` or ``("list", names)`` for a spec (InputError if it is
+    none of "auto", "none"/None/"", a comma-separated string or a sequence of names)."""
     if spec is None:
         return "none", ()
     if isinstance(spec, str):
@@ -443,7 +447,7 @@ def point_attributes(
     attrs, n = _fields(cloud)
     has_xyz = hasattr(cloud, "xyz") and not isinstance(cloud, Mapping)
     xyz = np.asarray(cloud.xyz) if has_xyz else None
-    mode, names = _parse_spec(spec)
+    mode, names = parse_spec(spec)
     if n is None:
         n = next((len(as_array(v, k)) for k, v in attrs.items()), 0)
     shown_spec = mode if mode != "list" else names
@@ -517,7 +521,8 @@ def point_attributes(
             lacking(w)
             continue
         a = colour_vals[w] if w in colour_vals else _column(attrs, key, n, w)
-        a2 = a.astype(np.float64).reshape(n, -1)
+        a2 = a.astype(np.float64)
+        a2 = a2[:, None] if a2.ndim == 1 else a2.reshape(n, -1)  # (n, C), also for n = 0
         if n and np.all(a2 == a2[:1]):
             if mode == "auto":
                 constant.append(w)
