@@ -79,6 +79,11 @@ class VoxelGraph:
         Points per voxel.
     features : (M, C) float64 or None
         Voxel means of the per-point features.
+    feature_names : tuple of str or None
+        Names of the ``features`` columns when they are a scan's attribute columns
+        (``segment(points, attributes=...)``: :func:`overseg.attributes.point_attributes`
+        names, then ``feature_0``, ... for ``features=``), so a provider that reads
+        attributes by name (the learned boundary models) finds them; None otherwise.
     neighbors : (M, k) int32/int64 or None
         k-NN table of the voxel centroids (-1 padded, self excluded), after
         :func:`~overseg.pipeline.neighbours` when the descriptors use neighbourhoods.
@@ -103,6 +108,7 @@ class VoxelGraph:
     edges: Optional[np.ndarray] = None
     descriptors: Optional[np.ndarray] = None
     layout: Optional[DescriptorLayout] = None
+    feature_names: Optional[tuple[str, ...]] = None
 
     def __len__(self) -> int:
         return int(self.n_voxels)

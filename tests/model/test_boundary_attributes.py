@@ -103,3 +103,25 @@ def test_provider_reads_columns_by_name(scan):
     assert width not in mb.DEFAULT_NAMES and bare.last_attributes == ()
     with pytest.raises(InputError, match="names"):
         mb.BoundaryProvider(prior, feature_names=names[:3]).edge_weights(g)
+
+
+def test_segment_hands_the_attribute_names_to_the_provider():
+    torch = pytest.importorskip("torch")
+    import overseg
+    from overseg.train import boundary as tb
+
+    cloud = generate_scene("urban", n_points=6000, seed=3, attributes=True, rgb=True)
+    g = describe(neighbours(voxelize(np.asarray(cloud.xyz), None, voxel_size=0.5)),
+                 spatial_scale=1.0)  # fmt: skip
+    torch.manual_seed(0)
+    n_in = mb.n_inputs(len(mb.geometric_columns(g.layout)))
+    prior = tb.prior_from_net(tb._net(n_in, (8,)), np.zeros(n_in), np.ones(n_in),
+                              tb.BoundaryTrainConfig())  # fmt: skip
+    seg = overseg.segment(cloud, 200, model=mb.BoundaryProvider(prior), attributes="auto",
+                          voxel_size=0.5, return_details=True)  # fmt: skip
+    assert seg.graph.feature_names == point_attributes(cloud, "auto").names
+    assert {"intensity", "rgb", "returns"} <= set(seg.attributes)  # the groups it read
+    # geometry only: no names, no attribute read
+    bare = overseg.segment(cloud, 200, model=mb.BoundaryProvider(prior), attributes="none",
+                           voxel_size=0.5, return_details=True)  # fmt: skip
+    assert bare.graph.feature_names is None and bare.attributes == ()

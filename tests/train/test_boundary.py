@@ -3,6 +3,9 @@ run on generated scenes, the default rule."""
 
 from __future__ import annotations
 
+import json
+import os
+
 import numpy as np
 import pytest
 
@@ -105,3 +108,11 @@ def test_cli_backbone_boundary(tmp_path, monkeypatch, capsys):
     assert '"epochs_done": [2, 2]' in capsys.readouterr().out
     prior, emb = load_models(str(tmp_path / "run" / "boundary.npz"))
     assert prior is not None and emb.dim == 3 and emb.weight == 2.0
+    assert seen["cfg"].target == "class"
+    # --target region: the teacher-region target, its own file names
+    rc = cli.main(["train", str(data), "-o", str(tmp_path / "run"), "--backbone", "boundary",
+                   "--epochs", "2", "--target", "region", "--quiet"])  # fmt: skip
+    assert rc == 0 and seen["cfg"].target == "region"
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["prior"].endswith("prior_region.npz") and out["both"].endswith("boundary_region.npz")
+    assert os.path.exists(out["both"])

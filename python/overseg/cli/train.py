@@ -81,6 +81,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="hybrid: voxels sampled per block and epoch")
     p.add_argument("--embed-weight", type=float, default=1.0,
                    help="hybrid: embedding weight next to the geometric columns")
+    p.add_argument("--target", default="class", choices=["class", "region"],
+                   help="boundary: what an edge learns as a boundary: a ground-truth class "
+                   "change, or a change of the refined teacher regions (files *_region.npz)")
 
 
 def config_from_args(a: argparse.Namespace) -> TrainConfig:
@@ -169,18 +172,21 @@ def _run_boundary(a: argparse.Namespace) -> int:
     from ..train import boundary as tb
 
     cfg = tb.BoundaryTrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
-                                 seed=a.seed, threads=a.threads or 2)  # fmt: skip
+                                 seed=a.seed, threads=a.threads or 2,
+                                 target=a.target)  # fmt: skip
     log = (lambda m: None) if a.quiet else print
     prior = tb.train_boundary(a.output, cfg, root=a.dataset[0], resume=a.resume,
                               stop_epoch=a.stop_epoch, log=log)  # fmt: skip
     emb = tb.train_embedding(a.output, cfg, dim=a.out_dim or 4, weight=a.embed_weight,
                              root=a.dataset[0], resume=a.resume, stop_epoch=a.stop_epoch,
                              log=log)  # fmt: skip
-    both = os.path.join(a.output, "boundary.npz")
+    suffix = "" if a.target == "class" else f"_{a.target}"
+    both = os.path.join(a.output, f"boundary{suffix}.npz")
     os.makedirs(a.output, exist_ok=True)
     save_models(both, prior=prior, embedding=emb)
-    print(json.dumps({"prior": os.path.join(a.output, "prior.npz"),
-                      "embedding": os.path.join(a.output, "embedding.npz"), "both": both,
+    print(json.dumps({"prior": tb.run_files(a.output, "prior", a.target, True)[1],
+                      "embedding": tb.run_files(a.output, "embedding", a.target, True)[1],
+                      "both": both,
                       "epochs_done": [prior.meta.get("epochs_done"),
                                       emb.meta.get("epochs_done")]}))  # fmt: skip
     return 0

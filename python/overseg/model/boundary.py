@@ -452,9 +452,10 @@ class BoundaryProvider(providers.GeometricProvider):
     """Geometric mode's descriptors (+ the embedding's columns on the right) and the
     prior's per-edge weights for the clustering (either part may be None).
 
-    ``feature_names``: names of the ``features`` columns (default by their count,
-    :data:`DEFAULT_NAMES`); ``drop``: attribute groups not to use. ``last_attributes``:
-    the attribute groups the last call used.
+    ``feature_names``: names of the ``features`` columns (default: the graph's
+    ``feature_names``, which ``segment(points, attributes=...)`` sets to the attribute
+    columns' names; else by their count, :data:`DEFAULT_NAMES`); ``drop``: attribute groups
+    not to use. ``last_attributes``: the attribute groups the last call used.
     """
 
     name = "boundary"
@@ -470,6 +471,9 @@ class BoundaryProvider(providers.GeometricProvider):
         self.feature_names = None if feature_names is None else tuple(feature_names)
         self.drop = tuple(drop)
         self.last_attributes: tuple[str, ...] = ()
+
+    def _names(self, graph: VoxelGraph):
+        return self.feature_names if self.feature_names is not None else graph.feature_names
 
     def layout(self, config: SegmentConfig, n_features: int) -> DescriptorLayout:
         extra = self.embedding.dim if self.embedding is not None else 0
@@ -487,7 +491,7 @@ class BoundaryProvider(providers.GeometricProvider):
             origin=graph.origin, config=config, threads=threads, extra_cols=d,
         )  # fmt: skip
         base = providers.geometric_layout(config, providers.feature_count(graph))
-        v = voxel_inputs(desc, base, graph.neighbors, graph.features, self.feature_names,
+        v = voxel_inputs(desc, base, graph.neighbors, graph.features, self._names(graph),
                          self.drop)  # fmt: skip
         self.last_attributes = v.present
         desc[:, desc.shape[1] - d :] = self.embedding.embed(v.x)
@@ -504,7 +508,7 @@ class BoundaryProvider(providers.GeometricProvider):
         base = providers.geometric_layout(cfg, providers.feature_count(graph))
         p, present = edge_probabilities(
             self.prior, graph.descriptors, base, graph.local, graph.neighbors, graph.edges,
-            graph.voxel_size, graph.features, self.feature_names, self.drop,
+            graph.voxel_size, graph.features, self._names(graph), self.drop,
         )  # fmt: skip
         self.last_attributes = present
         return self.prior.edge_weights(p), float(self.prior.boundary_exponent)

@@ -302,6 +302,8 @@ def segment(
         voxel_size = provider_voxel_size(provider, xyz, cfg)
 
     graph = st.voxelize_checked(xyz, feats, voxel_size, not return_details, threads)
+    if cols is not None and cols.features is not None:  # attribute columns: by name
+        graph = graph.replace(feature_names=used)
     timer.done("voxelize")
     if not (return_details or provider.needs_centroids):
         graph = graph.replace(centroids=None)  # float64: only the details need them from here on
