@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 #include <utility>
 
 #include "overseg/cluster_adjacency.hpp"
@@ -36,7 +37,13 @@ std::vector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T*
     std::vector<T> mean;
     std::vector<double> w;
     std::vector<std::int32_t> map;  // node -> current region (empty: identity)
-    if (opt.coarsen > 0.0) coarsen_regions(g, features, weights, n, c, opt, w_ref, target, threads, mean, w, map);
+    if (opt.coarsen > 0.0) {
+        EdgeList list;
+        if constexpr (std::is_same<I, std::int32_t>::value) list.e32 = edges;
+        else list.e64 = edges;
+        list.e = e;
+        coarsen_regions(g, features, weights, n, c, opt, w_ref, target, threads, &list, mean, w, map);
+    }
     if (map.empty()) {
         mean.assign(features, features + n * c);
         w.assign(n, 1.0);

@@ -4,6 +4,7 @@
 #include <utility>
 
 #include "overseg/cluster_contract.hpp"
+#include "overseg/cluster_edge_best.hpp"
 #include "overseg/cluster_keys.hpp"
 #include "overseg/prefetch.hpp"
 
@@ -42,15 +43,9 @@ void best_rows(const RegionAdjacency& g, const T* __restrict mean, const double*
             const std::int32_t x = UNIT ? ids[q] : adj[q].id;
             const T* mx = mean + static_cast<std::size_t>(x) * c;
             const double wx = w ? w[x] : 1.0;
-            double k;
-            if (PLAIN) {
-                const double d2 = C == 8 ? sqdist_fixed8(mr, mx) : C > 0 ? sqdist_n(mr, mx, static_cast<std::size_t>(C)) : sqdist(mr, mx, c);
-                const double ws = wr + wx;
-                k = wr * wx / ws * d2;
-            } else {
-                k = pair_key(mr, mx, c, wr, wx, UNIT ? 1.0 : static_cast<double>(adj[q].w), opt, w_ref);
-            }
-            if (bn < 0 || pair_before(k, std::min(r, x), std::max(r, x), bk, std::min(r, bn), std::max(r, bn))) {
+            const double k =
+                round_key<T, C, PLAIN>(mr, mx, c, wr, wx, UNIT ? 1.0 : static_cast<double>(adj[q].w), opt, w_ref);
+            if (partner_before(k, x, bk, bn)) {
                 bk = k;
                 bn = x;
             }
@@ -303,12 +298,15 @@ void number_groups(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, i
 template <class T>
 std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c,
                           const ClusterOptions& opt, double w_ref, std::size_t max_merges, bool stars, int threads,
-                          std::vector<std::int32_t>& newid, RegionAdjacency& out, std::vector<T>& out_mean,
+                          const EdgeList* edges, std::vector<std::int32_t>& newid, RegionAdjacency& out, std::vector<T>& out_mean,
                           std::vector<double>& out_w) {
     const std::size_t m = g.off.size() - 1;
     Scratch<std::int32_t> best(m);
     Scratch<double> bkey(m);
-    best_partners(g, mean, w, c, opt, w_ref, threads, best, bkey);
+    if (edges)  // the node graph's unit rows: one key per edge of its sorted list
+        edge_best_partners(*edges, mean, w, m, c, opt, w_ref, threads, best.data(), bkey.data());
+    else
+        best_partners(g, mean, w, c, opt, w_ref, threads, best, bkey);
     const double limit = merge_limit(best, bkey, opt);
     std::vector<std::int32_t>& partner = newid;  // then the new ids, in place
     std::size_t pairs = mutual_pairs(best, bkey, limit, threads, partner);
@@ -335,8 +333,8 @@ std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double*
 
 template <class T>
 void coarsen_regions(RegionAdjacency& g, const T* features, const double* weights, std::size_t n, std::size_t c,
-                     const ClusterOptions& opt, double w_ref, std::size_t target, int threads, std::vector<T>& mean,
-                     std::vector<double>& w, std::vector<std::int32_t>& map) {
+                     const ClusterOptions& opt, double w_ref, std::size_t target, int threads, const EdgeList* edges,
+                     std::vector<T>& mean, std::vector<double>& w, std::vector<std::int32_t>& map) {
     // Rounds until at most coarsen x target regions remain (count target), or a round merges
     // fewer than 1 % of the regions (then the exact greedy finishes).
     const double stop = opt.n_target > 0 ? opt.coarsen * static_cast<double>(opt.n_target) : 0.0;
@@ -354,7 +352,8 @@ void coarsen_regions(RegionAdjacency& g, const T* features, const double* weight
         const double* wp = map.empty() ? weights : w.data();
         const bool stars = stars_above > 0 && static_cast<double>(m) >= stars_above;
         const std::size_t merged =
-            coarsen_round(g, mp, wp, c, opt, w_ref, m - target, stars, threads, newid, g2, mean2, w2);
+            coarsen_round(g, mp, wp, c, opt, w_ref, m - target, stars, threads, round == 0 && g.unit ? edges : nullptr,
+                          newid, g2, mean2, w2);
         if (merged == 0) break;
         std::swap(g, g2);
         mean.swap(mean2);
@@ -377,10 +376,10 @@ void coarsen_regions(RegionAdjacency& g, const T* features, const double* weight
 }
 
 template void coarsen_regions<float>(RegionAdjacency&, const float*, const double*, std::size_t, std::size_t,
-                                     const ClusterOptions&, double, std::size_t, int, std::vector<float>&,
+                                     const ClusterOptions&, double, std::size_t, int, const EdgeList*, std::vector<float>&,
                                      std::vector<double>&, std::vector<std::int32_t>&);
 template void coarsen_regions<double>(RegionAdjacency&, const double*, const double*, std::size_t, std::size_t,
-                                      const ClusterOptions&, double, std::size_t, int, std::vector<double>&,
+                                      const ClusterOptions&, double, std::size_t, int, const EdgeList*, std::vector<double>&,
                                       std::vector<double>&, std::vector<std::int32_t>&);
 
 }  // namespace cluster_detail

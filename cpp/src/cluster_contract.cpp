@@ -11,6 +11,7 @@ namespace cluster_detail {
 namespace {
 constexpr std::size_t kPrefetch = 16;  // adjacency entries ahead
 constexpr std::size_t kAhead = 4;      // new regions ahead
+constexpr std::size_t kExactCount = std::size_t(1) << 24;  // float counts 0..2^24 exactly
 inline void prefetch(const void* p) { prefetch_read(p); }
 }  // namespace
 
@@ -70,35 +71,58 @@ void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, 
                 out_w[R] = ws;
             }
             const std::size_t need = ub[R + 1] - ub[R];
-            if (sum.size() < need) sum.resize(2 * need);
+            if ((!unit || need >= kExactCount) && sum.size() < need) sum.resize(2 * need);
             Nbr* row = out.adj.data() + cur;
             double* sm = sum.data();
             std::int32_t* ps = pos.data();
             const auto self = static_cast<std::int32_t>(R);
             std::int32_t k = 0;
-            for (std::size_t mq = m0; mq < m1; ++mq) {
-                const auto ur = static_cast<std::size_t>(members[mq]);
-                const std::size_t q0 = g.off[ur], q1 = g.off[ur + 1];
-                for (std::size_t q = q0; q < q1; ++q) {
-                    // the new id of an entry kPrefetch ahead (rows are contiguous in adj / ids)
-                    if (q + kPrefetch < g_end)
-                        prefetch(&nid[static_cast<std::size_t>(unit ? g.ids[q + kPrefetch] : g.adj[q + kPrefetch].id)]);
-                    const std::int32_t y = nid[static_cast<std::size_t>(unit ? g.ids[q] : g.adj[q].id)];
-                    if (y == self) continue;
-                    const double wq = unit ? 1.0 : static_cast<double>(g.adj[q].w);
-                    const std::int32_t p = ps[y];
-                    if (p < 0) {
-                        ps[y] = k;
-                        row[k].id = y;
-                        sm[k++] = wq;
-                    } else {
-                        sm[p] += wq;
+            if (unit && need < kExactCount) {
+                // unit rows: every weight is 1, so the boundaries are counts, summed in the
+                // float itself (exact below 2^24, the value the double sum rounds to)
+                const std::int32_t* __restrict ids = g.ids.data();
+                for (std::size_t mq = m0; mq < m1; ++mq) {
+                    const auto ur = static_cast<std::size_t>(members[mq]);
+                    const std::size_t q0 = g.off[ur], q1 = g.off[ur + 1];
+                    for (std::size_t q = q0; q < q1; ++q) {
+                        if (q + kPrefetch < g_end) prefetch(&nid[static_cast<std::size_t>(ids[q + kPrefetch])]);
+                        const std::int32_t y = nid[static_cast<std::size_t>(ids[q])];
+                        if (y == self) continue;
+                        const std::int32_t p = ps[y];
+                        if (p < 0) {
+                            ps[y] = k;
+                            row[k++] = {y, 1.0f};
+                        } else {
+                            row[p].w += 1.0f;
+                        }
                     }
                 }
-            }
-            for (std::int32_t i = 0; i < k; ++i) {
-                row[i].w = static_cast<float>(sm[i]);
-                ps[row[i].id] = -1;
+                for (std::int32_t i = 0; i < k; ++i) ps[row[i].id] = -1;
+            } else {
+                for (std::size_t mq = m0; mq < m1; ++mq) {
+                    const auto ur = static_cast<std::size_t>(members[mq]);
+                    const std::size_t q0 = g.off[ur], q1 = g.off[ur + 1];
+                    for (std::size_t q = q0; q < q1; ++q) {
+                        // the new id of an entry kPrefetch ahead (rows are contiguous in adj / ids)
+                        if (q + kPrefetch < g_end)
+                            prefetch(&nid[static_cast<std::size_t>(unit ? g.ids[q + kPrefetch] : g.adj[q + kPrefetch].id)]);
+                        const std::int32_t y = nid[static_cast<std::size_t>(unit ? g.ids[q] : g.adj[q].id)];
+                        if (y == self) continue;
+                        const double wq = unit ? 1.0 : static_cast<double>(g.adj[q].w);
+                        const std::int32_t p = ps[y];
+                        if (p < 0) {
+                            ps[y] = k;
+                            row[k].id = y;
+                            sm[k++] = wq;
+                        } else {
+                            sm[p] += wq;
+                        }
+                    }
+                }
+                for (std::int32_t i = 0; i < k; ++i) {
+                    row[i].w = static_cast<float>(sm[i]);
+                    ps[row[i].id] = -1;
+                }
             }
             out.off[R + 1] = static_cast<std::size_t>(k);
             cur += static_cast<std::size_t>(k);

@@ -13,7 +13,9 @@
 // Never below n_target (the cheapest pairs first). Rounds stop at coarsen x n_target
 // regions, at < 1 % merges per round or when nothing merges. A round costs O(E c + m) and
 // halves the region count or better on spatial graphs; every step is per region or in a
-// fixed order, so the result is identical for any thread count.
+// fixed order, so the result is identical for any thread count. The first round on the
+// unit rows of the input takes its best partners from the sorted edge list
+// (cluster_edge_best.hpp).
 #pragma once
 
 #include <cstddef>
@@ -22,6 +24,7 @@
 
 #include "overseg/cluster.hpp"
 #include "overseg/cluster_adjacency.hpp"
+#include "overseg/cluster_edge_best.hpp"
 
 namespace overseg {
 namespace cluster_detail {
@@ -29,11 +32,13 @@ namespace cluster_detail {
 // Coarsens g (the graph of the n nodes, features (n, c), weights (n) or nullptr = all 1)
 // in place. On return, g is the contracted graph in weighted rows and, when any round
 // merged, mean / w hold its regions' means and masses and map the region of every node
-// (map empty: nothing merged, g is the node graph).
+// (map empty: nothing merged, g is the node graph). edges: the input edge list when g holds
+// its unit rows (the first round then takes its best partners from the list,
+// cluster_edge_best.hpp), else nullptr.
 template <class T>
 void coarsen_regions(RegionAdjacency& g, const T* features, const double* weights, std::size_t n, std::size_t c,
-                     const ClusterOptions& opt, double w_ref, std::size_t target, int threads, std::vector<T>& mean,
-                     std::vector<double>& w, std::vector<std::int32_t>& map);
+                     const ClusterOptions& opt, double w_ref, std::size_t target, int threads, const EdgeList* edges,
+                     std::vector<T>& mean, std::vector<double>& w, std::vector<std::int32_t>& map);
 
 }  // namespace cluster_detail
 }  // namespace overseg

@@ -5,7 +5,9 @@
 // (summed member degrees) of its first row, summing duplicates through a per-thread
 // position array over the new ids (no sort), then the packed blocks are moved into place.
 // A row lists its neighbours in order of first appearance (members in id order, each
-// member's row in order): the same for any thread count. O(m c + E) time; the pages between
+// member's row in order): the same for any thread count. Unit rows (the first round) count
+// each boundary in its float weight directly (exact below 2^24, the value the double sum
+// rounds to; larger rows take the double sums). O(m c + E) time; the pages between
 // the threads' packed blocks are never touched (lower peak RSS, fewer page faults).
 #pragma once
 

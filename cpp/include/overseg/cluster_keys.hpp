@@ -6,7 +6,8 @@
 // coarsening rounds and the exact greedy) breaks ties with. The squared distance is summed
 // in index order (the same rounding for every width; an SSE2 path for 8 float32 features
 // performs the same IEEE operations); common widths get a fixed-length loop the compiler
-// unrolls. O(c) per key.
+// unrolls. The key is symmetric bit for bit (a - b and b - a square to the same value,
+// sums and products commute), so one key per edge serves both endpoints. O(c) per key.
 #pragma once
 
 #include <algorithm>
@@ -94,11 +95,31 @@ inline double pair_key(const T* ma, const T* mb, std::size_t c, double wa, doubl
     return k;
 }
 
+// pair_key with the width C (0: c at run time) and PLAIN (every knob 0: key = dH, the same
+// expression as pair_key) fixed at compile time, for the per-edge loops of the rounds.
+template <class T, int C, bool PLAIN>
+inline double round_key(const T* ma, const T* mb, std::size_t c, double wa, double wb, double shared,
+                        const ClusterOptions& opt, double w_ref) {
+    if (PLAIN) {
+        const double d2 = C == 8 ? sqdist_fixed8(ma, mb) : C > 0 ? sqdist_n(ma, mb, static_cast<std::size_t>(C)) : sqdist(ma, mb, c);
+        const double ws = wa + wb;
+        return wa * wb / ws * d2;
+    }
+    return pair_key(ma, mb, c, wa, wb, shared, opt, w_ref);
+}
+
 // (key, lo, hi) lexicographic order of candidate pairs.
 inline bool pair_before(double k1, std::int32_t a1, std::int32_t b1, double k2, std::int32_t a2, std::int32_t b2) {
     if (k1 != k2) return k1 < k2;
     if (a1 != a2) return a1 < a2;
     return b1 < b2;
+}
+
+// The same order among the candidates x of one region r (x != r, distinct): (key,
+// min(r, x), max(r, x)) orders them as (key, x) does, since r is in both pairs. bn < 0: no
+// candidate yet (x comes first). NaN keys compare as in pair_before.
+inline bool partner_before(double k, std::int32_t x, double bk, std::int32_t bn) {
+    return bn < 0 || k < bk || (k == bk && x < bn);
 }
 
 }  // namespace cluster_detail

@@ -1,0 +1,114 @@
+// First-round best partners from the sorted edge list (see cluster_edge_best.hpp).
+#include "overseg/cluster_edge_best.hpp"
+
+#include <algorithm>
+#include <vector>
+
+#include "overseg/cluster_keys.hpp"
+#include "overseg/prefetch.hpp"
+
+namespace overseg {
+namespace cluster_detail {
+
+namespace {
+
+constexpr std::size_t kPrefetch = 16;  // edges ahead
+
+struct Spill {
+    double key;
+    std::int32_t node, nb;
+};
+
+// A region takes x (key k) when it has no partner yet or (k, x) comes first.
+inline void offer(std::int32_t x, double k, std::int32_t& bn, double& bk) {
+    if (partner_before(k, x, bk, bn)) {
+        bk = k;
+        bn = x;
+    }
+}
+
+// Edges [k0, k1) whose nodes below n_hi belong to this range; the others are spilled.
+template <class T, class I, int C, bool PLAIN>
+void edge_range(const I* __restrict edges, std::size_t k0, std::size_t k1, std::size_t n_hi, const T* __restrict mean,
+                const double* __restrict w, std::size_t c_rt, const ClusterOptions& opt, double w_ref,
+                std::int32_t* __restrict best, double* __restrict bkey, std::vector<Spill>& spill) {
+    const std::size_t c = C > 0 ? static_cast<std::size_t>(C) : c_rt;
+    std::size_t k = k0;
+    while (k < k1) {
+        const I u = edges[2 * k];
+        const auto r = static_cast<std::int32_t>(u);
+        const T* mr = mean + static_cast<std::size_t>(u) * c;
+        const double wr = w ? w[u] : 1.0;
+        // the lower neighbours' edges came before this run: start from their best
+        std::int32_t bn = best[u];
+        double bk = bkey[u];
+        for (; k < k1 && edges[2 * k] == u; ++k) {
+            if (k + kPrefetch < k1) {  // the mean (and mass) of an endpoint kPrefetch ahead
+                const auto xa = static_cast<std::size_t>(edges[2 * (k + kPrefetch) + 1]);
+                prefetch_read(mean + xa * c);
+                if (w) prefetch_read(w + xa);
+            }
+            const I v = edges[2 * k + 1];
+            const auto x = static_cast<std::int32_t>(v);
+            const double key = round_key<T, C, PLAIN>(mr, mean + static_cast<std::size_t>(v) * c, c, wr,
+                                                      w ? w[v] : 1.0, 1.0, opt, w_ref);
+            offer(x, key, bn, bk);
+            if (static_cast<std::size_t>(v) < n_hi) offer(r, key, best[v], bkey[v]);
+            else spill.push_back({key, x, r});
+        }
+        best[u] = bn;
+        bkey[u] = bk;
+    }
+}
+
+template <class T, class I>
+void edge_best(const I* edges, std::size_t e, const T* mean, const double* w, std::size_t n, std::size_t c,
+               const ClusterOptions& opt, double w_ref, int threads, std::int32_t* best, double* bkey) {
+    const int P = e < (std::size_t(1) << 16) ? 1 : resolve_threads(threads);
+    const auto Pz = static_cast<std::size_t>(P);
+    // range t: edges [eb[t], eb[t + 1]), nodes [nb[t], nb[t + 1])
+    std::vector<std::size_t> eb(Pz + 1, e), nb(Pz + 1, n);
+    eb[0] = 0;
+    nb[0] = 0;
+    for (std::size_t t = 1; t < Pz; ++t) {
+        std::size_t k = std::max(eb[t - 1], e * t / Pz);
+        while (k > 0 && k < e && edges[2 * k] == edges[2 * k - 2]) ++k;
+        eb[t] = k;
+        nb[t] = k < e ? static_cast<std::size_t>(edges[2 * k]) : n;
+    }
+    const bool plain = opt.size_exponent == 0.0 && opt.boundary_exponent == 0.0 && opt.boundary_weight == 0.0;
+    std::vector<std::vector<Spill>> spills(Pz);
+    parallel_chunks(Pz, Pz, P, [&](std::size_t t, std::size_t, std::size_t) {
+        std::fill(best + nb[t], best + nb[t + 1], -1);
+        std::fill(bkey + nb[t], bkey + nb[t + 1], 0.0);
+        const std::size_t hi = nb[t + 1];
+        if (c == 8) {
+            if (plain) edge_range<T, I, 8, true>(edges, eb[t], eb[t + 1], hi, mean, w, c, opt, w_ref, best, bkey, spills[t]);
+            else edge_range<T, I, 8, false>(edges, eb[t], eb[t + 1], hi, mean, w, c, opt, w_ref, best, bkey, spills[t]);
+        } else {
+            edge_range<T, I, 0, false>(edges, eb[t], eb[t + 1], hi, mean, w, c, opt, w_ref, best, bkey, spills[t]);
+        }
+    });
+    for (const auto& sp : spills)
+        for (const Spill& s : sp) offer(s.nb, s.key, best[s.node], bkey[s.node]);
+}
+
+}  // namespace
+
+template <class T>
+void edge_best_partners(const EdgeList& edges, const T* features, const double* weights, std::size_t n,
+                        std::size_t c, const ClusterOptions& opt, double w_ref, int threads, std::int32_t* best,
+                        double* bkey) {
+    if (edges.e32)
+        edge_best(edges.e32, edges.e, features, weights, n, c, opt, w_ref, threads, best, bkey);
+    else
+        edge_best(edges.e64, edges.e, features, weights, n, c, opt, w_ref, threads, best, bkey);
+}
+
+template void edge_best_partners<float>(const EdgeList&, const float*, const double*, std::size_t, std::size_t,
+                                        const ClusterOptions&, double, int, std::int32_t*, double*);
+template void edge_best_partners<double>(const EdgeList&, const double*, const double*, std::size_t, std::size_t,
+                                         const ClusterOptions&, double, int, std::int32_t*, double*);
+
+}  // namespace cluster_detail
+}  // namespace overseg

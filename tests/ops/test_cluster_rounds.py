@@ -1,0 +1,121 @@
+"""The coarsening rounds' fast paths of ``ops.cluster_superpoints`` against the general ones.
+
+Edges in the form of ``symmetric_edges`` (u < v, strictly increasing, no edge weights) take
+the unit path: the first round's best partners come from the edge list (one key per edge,
+``cluster_edge_best.cpp``) and its contraction counts the boundaries in float. The same graph
+given in any other order takes the general path (radix-sorted weighted rows, one key per
+row entry, double sums). Both must give the same labels for every thread count.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from overseg import ops
+from reference import is_connected_partition
+
+
+def shuffled_same_graph(edges, rng):
+    """The same undirected edges, shuffled and with random directions (the general path)."""
+    e = edges[rng.permutation(len(edges))].copy()
+    flip = rng.random(len(e)) < 0.5
+    e[flip] = e[flip][:, ::-1]
+    return e
+
+
+def unique_pairs(raw, n):
+    """Sorted unique u < v pairs of a raw edge list (self-loops dropped)."""
+    raw = np.asarray(raw, dtype=np.int64).reshape(-1, 2)
+    raw = raw[raw[:, 0] != raw[:, 1]]
+    if not len(raw):
+        return np.zeros((0, 2), np.int64)
+    lo, hi = raw.min(1), raw.max(1)
+    key = np.unique(lo * n + hi)
+    return np.stack([key // n, key % n], 1)
+
+
+def knn_edges(xyz, k):
+    from scipy.spatial import cKDTree
+
+    _, nn = cKDTree(xyz).query(xyz, k + 1)
+    return ops.symmetric_edges(nn[:, 1:])
+
+
+KNOBS = [
+    dict(),
+    dict(size_exponent=0.5),
+    dict(boundary_weight=0.2),
+    dict(boundary_exponent=1.0, size_exponent=-0.3),
+]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 40),
+    e=st.integers(0, 120),
+    seed=st.integers(0, 2**31 - 1),
+    target=st.integers(1, 12),
+    levels=st.integers(1, 3),
+    coarsen=st.sampled_from([1.0, 1.5, 4.0]),
+    knob=st.integers(0, len(KNOBS) - 1),
+    weighted=st.booleans(),
+)
+def test_property_unit_path_matches_general_path(
+    n, e, seed, target, levels, coarsen, knob, weighted
+):
+    """Tiny random graphs (duplicate pairs and self-loops in the raw list, isolated nodes,
+    one node), features with many exact ties (a few integer levels): identical labels."""
+    rng = np.random.default_rng(seed)
+    edges = unique_pairs(rng.integers(0, n, (e, 2)), n)
+    feats = rng.integers(0, levels + 1, (n, 3)).astype(np.float64)
+    w = rng.integers(1, 4, n).astype(np.float64) if weighted else None
+    kw = dict(weights=w, n_superpoints=target, coarsen=coarsen, **KNOBS[knob])
+    a = ops.cluster_superpoints(edges, feats, threads=1, **kw)
+    b = ops.cluster_superpoints(shuffled_same_graph(edges, rng), feats, threads=1, **kw)
+    np.testing.assert_array_equal(a, b)
+    for t in (2, 3):
+        np.testing.assert_array_equal(ops.cluster_superpoints(edges, feats, threads=t, **kw), a)
+    assert is_connected_partition(edges, a)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("knob", range(len(KNOBS)))
+def test_large_graph_thread_ranges(rng, dtype, knob):
+    """More than 2^16 edges: the first round splits the edge list into one range per thread
+    and passes the endpoints owned by a later range on (spills); quantized features make
+    equal keys common, so the tie-break by partner id is exercised across the ranges."""
+    n = 14000
+    xyz = rng.random((n, 3)) * [40, 40, 4]
+    edges = knn_edges(xyz, 8)
+    assert len(edges) > 2**16
+    feats = np.column_stack([np.round(xyz / 4), (xyz[:, 0] > 20)]).astype(dtype)
+    feats = np.column_stack([feats, np.zeros((n, 4), dtype)])  # width 8: the SSE2 key path
+    w = rng.integers(1, 6, n).astype(np.float64)
+    kw = dict(weights=w, n_superpoints=300, coarsen=1.5, **KNOBS[knob])
+    a = ops.cluster_superpoints(edges, feats, threads=1, **kw)
+    general = shuffled_same_graph(edges, rng)
+    np.testing.assert_array_equal(ops.cluster_superpoints(general, feats, threads=2, **kw), a)
+    for t in (2, 3, 4):
+        np.testing.assert_array_equal(ops.cluster_superpoints(edges, feats, threads=t, **kw), a)
+        np.testing.assert_array_equal(
+            ops.cluster_superpoints(edges.astype(np.int32), feats, threads=t, **kw), a
+        )
+    assert a.max() + 1 == 300
+
+
+def test_utm_scale_features_and_one_node():
+    """Features at UTM magnitudes (large, nearly equal means) and the one-node graph."""
+    rng = np.random.default_rng(5)
+    n = 3000
+    xyz = rng.random((n, 3)) * [20, 20, 2] + [512000.0, 5400000.0, 300.0]
+    edges = knn_edges(xyz - xyz.min(0), 6)
+    feats = xyz / 0.5
+    kw = dict(n_superpoints=40, coarsen=2.0)
+    a = ops.cluster_superpoints(edges, feats, threads=1, **kw)
+    b = ops.cluster_superpoints(shuffled_same_graph(edges, rng), feats, threads=2, **kw)
+    np.testing.assert_array_equal(a, b)
+    one = ops.cluster_superpoints(np.zeros((0, 2), np.int64), np.ones((1, 3)), n_superpoints=1,
+                                  coarsen=1.5)
+    np.testing.assert_array_equal(one, [0])
