@@ -30,10 +30,10 @@ template <class T>
 using Out = nb::ndarray<nb::numpy, T>;
 
 // Moves a vector onto the heap and lends its buffer to numpy; the capsule frees it.
-template <class T>
-Out<T> to_numpy(std::vector<T>&& v, std::initializer_list<std::size_t> shape) {
-    auto* owner = new std::vector<T>(std::move(v));
-    nb::capsule del(owner, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
+template <class T, class A>
+Out<T> to_numpy(std::vector<T, A>&& v, std::initializer_list<std::size_t> shape) {
+    auto* owner = new std::vector<T, A>(std::move(v));
+    nb::capsule del(owner, [](void* p) noexcept { delete static_cast<std::vector<T, A>*>(p); });
     std::vector<std::size_t> s(shape);
     return Out<T>(owner->data(), s.size(), s.data(), del);
 }

@@ -89,8 +89,8 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
     // Keys of at most 32 bits (most scans: e.g. 11 + 11 + 8 bits) are sorted as uint32.
     auto run = [&](auto key_type) {
         using K = decltype(key_type);
-        std::vector<K> keys;
-        std::vector<std::uint32_t> idx;
+        RawVector<K> keys;
+        RawVector<std::uint32_t> idx;
         resize_big(keys, n);
         resize_big(idx, n);
         parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
@@ -109,7 +109,7 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
         const std::size_t chunks = static_cast<std::size_t>(t);
         const std::vector<std::size_t> starts_per_chunk = run_starts(keys, chunks, t);
         const std::size_t m = starts_per_chunk[chunks];
-        g.offsets.assign(m + 1, 0);
+        resize_big(g.offsets, m + 1);  // every entry written below (one start per voxel)
         g.offsets[m] = static_cast<index_t>(n);
         resize_big(g.order, n);
         resize_big(g.inverse, n);
@@ -122,7 +122,7 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
                 g.inverse[idx[i]] = static_cast<index_t>(v - 1);
             }
         });
-        std::vector<std::uint32_t>().swap(idx);
+        decltype(idx)().swap(idx);
 
         resize_big(g.coords, m * 3);
         resize_big(g.counts, m);
@@ -181,8 +181,8 @@ OccupiedCells occupied_cells(const T* xyz, std::size_t n, double size, std::int6
     const int pbits = bits[0] + bits[1] + bits[2];
     require(pbits + 3 * cbits <= 64, "the cloud spans too many cells to key in 64 bits: choose a larger cell size");
     // parent-major keys: equal parents are adjacent after the sort, so one scan counts both
-    std::vector<std::uint64_t> keys;
-    std::vector<std::uint32_t> dummy;
+    RawVector<std::uint64_t> keys;
+    RawVector<std::uint32_t> dummy;
     resize_big(keys, n);
     resize_big(dummy, n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {

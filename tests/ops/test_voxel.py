@@ -75,6 +75,20 @@ def test_thread_invariance(rng):
         np.testing.assert_array_equal(getattr(a, f), getattr(c, f))
 
 
+@pytest.mark.parametrize("threads", [2, 3])
+@pytest.mark.parametrize("span", [[300, 300, 20], [9000, 9000, 600]])
+def test_parallel_passes_write_every_entry(rng, threads, span):
+    """Clouds large enough for every parallel pass (radix scatter, CSR, per-voxel means),
+    with 32-bit and (wide span at 2 cm) 64-bit voxel keys and duplicated points: every
+    output matches the reference (the buffers are not zero-filled before those passes)."""
+    xyz = rng.random((150000, 3)) * span + [512000.0, 5400000.0, 100.0]
+    xyz = np.concatenate([xyz, xyz[:5000]])  # exact duplicates share a voxel
+    size = 0.5 if span[0] < 1000 else 0.02
+    g = check_against_ref(xyz, size, threads=threads)
+    assert g.n_voxels > 1000
+    np.testing.assert_array_equal(np.diff(g.offsets), g.counts)
+
+
 def test_voxel_mean_and_majority(rng):
     xyz = rng.random((5000, 3)) * 10
     g = ops.voxelize(xyz, 1.0)

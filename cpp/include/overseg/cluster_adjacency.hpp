@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "overseg/common.hpp"
+#include "overseg/no_init.hpp"
 
 namespace overseg {
 namespace cluster_detail {
@@ -26,24 +27,8 @@ struct Nbr {
     float w;  // summed weight of the edges to that region
 };
 
-// Allocator that leaves trivially constructible elements uninitialised on resize (the
-// rows are written right after, in parallel: no serial zeroing pass).
-template <class V>
-struct NoInit : std::allocator<V> {
-    using value_type = V;
-    template <class U>
-    struct rebind {
-        using other = NoInit<U>;
-    };
-    NoInit() = default;
-    template <class U>
-    NoInit(const NoInit<U>&) {}
-    template <class U, class... A>
-    void construct(U* p, A&&... a) {
-        if constexpr (sizeof...(A) == 0) ::new (static_cast<void*>(p)) U;
-        else ::new (static_cast<void*>(p)) U(std::forward<A>(a)...);
-    }
-};
+// the rows are written right after, in parallel: no serial zeroing pass (no_init.hpp)
+using overseg::NoInit;
 
 struct RegionAdjacency {
     std::vector<std::size_t, NoInit<std::size_t>> off;

@@ -19,17 +19,19 @@ inline int bit_width_u64(std::uint64_t v) {
 }
 
 // Sorts keys ascending; payload is permuted alongside. key_bits: highest significant bit + 1.
-// K: std::uint64_t, or std::uint32_t for keys of at most 32 bits (a third less memory traffic).
-template <class K>
-void radix_sort_pairs(std::vector<K>& keys, std::vector<std::uint32_t>& payload, int key_bits, int threads) {
+// Keys: a vector of std::uint64_t, or of std::uint32_t for keys of at most 32 bits (a third
+// less memory traffic); payload: a vector of std::uint32_t. The scratch buffers have the same
+// vector types: with RawVector (no_init.hpp) they are first touched by the parallel scatter.
+template <class KV, class PV>
+void radix_sort_pairs(KV& keys, PV& payload, int key_bits, int threads) {
     const std::size_t n = keys.size();
     if (n < 2 || key_bits <= 0) return;
     const int passes = (key_bits + 11) / 12;
     const int kDigit = (key_bits + passes - 1) / passes;
     const std::size_t kBuckets = std::size_t(1) << kDigit;
     const int t = std::max(1, std::min<int>(resolve_threads(threads), static_cast<int>((n + 65535) / 65536)));
-    std::vector<K> keys_tmp;
-    std::vector<std::uint32_t> pay_tmp;
+    KV keys_tmp;
+    PV pay_tmp;
     resize_big(keys_tmp, n);
     resize_big(pay_tmp, n);
     std::vector<std::size_t> hist(static_cast<std::size_t>(t) * kBuckets);
@@ -73,8 +75,8 @@ void radix_sort_pairs(std::vector<K>& keys, std::vector<std::uint32_t>& payload,
 // Runs of equal keys in a sorted array, counted over `chunks` equal chunks of [0, n) (the
 // chunking of parallel_chunks): returns starts with starts[c] = runs begun before chunk c and
 // starts[chunks] = number of runs, so chunk c can number the runs it begins from starts[c].
-template <class K>
-std::vector<std::size_t> run_starts(const std::vector<K>& keys, std::size_t chunks, int threads) {
+template <class KV>
+std::vector<std::size_t> run_starts(const KV& keys, std::size_t chunks, int threads) {
     std::vector<std::size_t> starts(chunks + 1, 0);
     parallel_chunks(keys.size(), chunks, threads, [&](std::size_t b, std::size_t e, std::size_t c) {
         std::size_t s = 0;

@@ -11,16 +11,19 @@
 #include <vector>
 
 #include "overseg/common.hpp"
+#include "overseg/no_init.hpp"
 
 namespace overseg {
 
+// Every array is written in full by the parallel passes that fill it (RawVector: no serial
+// zeroing, the page faults of its first touch are spread over the threads).
 struct VoxelGrid {
-    std::vector<index_t> inverse;   // (N,) voxel id of each point
-    std::vector<std::int32_t> coords;  // (M,3) integer voxel coordinates relative to origin
-    std::vector<index_t> counts;    // (M,) points per voxel
-    std::vector<double> means;      // (M,3) mean xyz (same frame as the input)
-    std::vector<index_t> order;     // (N,) point ids sorted by voxel (CSR with offsets)
-    std::vector<index_t> offsets;   // (M+1,)
+    RawVector<index_t> inverse;       // (N,) voxel id of each point
+    RawVector<std::int32_t> coords;   // (M,3) integer voxel coordinates relative to origin
+    RawVector<index_t> counts;        // (M,) points per voxel
+    RawVector<double> means;          // (M,3) mean xyz (same frame as the input)
+    RawVector<index_t> order;         // (N,) point ids sorted by voxel (CSR with offsets)
+    RawVector<index_t> offsets;       // (M+1,)
     double origin[3] = {0.0, 0.0, 0.0};
 };
 
