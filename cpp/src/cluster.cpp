@@ -34,15 +34,21 @@ std::vector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T*
     const std::size_t target = opt.n_target > 0 ? static_cast<std::size_t>(opt.n_target) : 1;
 
     RegionAdjacency g = build_region_adjacency(edges, e, edge_weights, n, threads, opt.coarsen > 0.0);
+    RawVector<std::int32_t> map;  // node -> current region (empty: identity)
     std::vector<T> mean;
     std::vector<double> w;
-    std::vector<std::int32_t> map;  // node -> current region (empty: identity)
     if (opt.coarsen > 0.0) {
         EdgeList list;
         if constexpr (std::is_same<I, std::int32_t>::value) list.e32 = edges;
         else list.e64 = edges;
         list.e = e;
-        coarsen_regions(g, features, weights, n, c, opt, w_ref, target, threads, &list, mean, w, map);
+        RawVector<T> cmean;
+        RawVector<double> cw;
+        coarsen_regions(g, features, weights, n, c, opt, w_ref, target, threads, &list, cmean, cw, map);
+        if (!map.empty()) {  // the contracted regions (a few times n_target: a short copy)
+            mean.assign(cmean.begin(), cmean.end());
+            w.assign(cw.begin(), cw.end());
+        }
     }
     if (map.empty()) {
         mean.assign(features, features + n * c);
@@ -51,7 +57,8 @@ std::vector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T*
     }
     const std::vector<std::int32_t> root =
         greedy_merge(std::move(g), std::move(mean), std::move(w), c, opt, w_ref, target, threads);
-    std::vector<index_t> lab(n);
+    RawVector<index_t> lab;  // every entry written below
+    resize_big(lab, n);
     if (map.empty()) {
         for (std::size_t i = 0; i < n; ++i) lab[i] = root[i];
     } else {

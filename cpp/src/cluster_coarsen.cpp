@@ -109,7 +109,7 @@ double merge_limit(const Scratch<std::int32_t>& best, const Scratch<double>& bke
 // partner[r]: the region r merges with (mutual best, key <= limit), or -1. Returns the
 // number of pairs.
 std::size_t mutual_pairs(const Scratch<std::int32_t>& best, const Scratch<double>& bkey, double limit, int threads,
-                         std::vector<std::int32_t>& partner) {
+                         RawVector<std::int32_t>& partner) {
     const std::size_t m = best.size();
     resize_big(partner, m);  // every entry written below
     const std::size_t chunks = fixed_chunks(m);
@@ -134,7 +134,7 @@ std::size_t mutual_pairs(const Scratch<std::int32_t>& best, const Scratch<double
 
 // Keeps the cheapest max_merges of the pairs (under (key, lo, hi)); returns the pair count.
 std::size_t keep_cheapest_pairs(const Scratch<double>& bkey, std::size_t pairs, std::size_t max_merges,
-                                std::vector<std::int32_t>& partner) {
+                                RawVector<std::int32_t>& partner) {
     if (pairs <= max_merges) return pairs;
     const std::size_t m = bkey.size();
     std::vector<std::pair<double, std::int32_t>> cand;
@@ -157,7 +157,7 @@ std::size_t keep_cheapest_pairs(const Scratch<double>& bkey, std::size_t pairs, 
 // its key is below the limit too, unless that would exceed max_merges (then stars is
 // cleared and only the pairs merge). Returns the merge count.
 std::size_t assign_groups(const Scratch<std::int32_t>& best, const Scratch<double>& bkey,
-                          const std::vector<std::int32_t>& partner, double limit, std::size_t pairs,
+                          const RawVector<std::int32_t>& partner, double limit, std::size_t pairs,
                           std::size_t max_merges, int threads, bool& stars, Scratch<std::int32_t>& grp) {
     const std::size_t m = best.size();
     const std::size_t chunks = fixed_chunks(m);
@@ -195,9 +195,9 @@ std::size_t assign_groups(const Scratch<std::int32_t>& best, const Scratch<doubl
 // (nid aliases it: a root's partner p > i lies in a chunk that skips it, so partner[p] is
 // never read after nid[p] is written).
 void number_pairs(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, int threads,
-                  std::vector<std::int32_t>& partner, RegionGroups& groups) {
+                  RawVector<std::int32_t>& partner, RegionGroups& groups) {
     const std::size_t m = grp.size(), M = groups.count;
-    std::vector<std::int32_t>& nid = partner;
+    RawVector<std::int32_t>& nid = partner;
     auto& members = groups.members;
     auto& moff = groups.member_off;
     auto& ub = groups.row_cap;
@@ -255,7 +255,7 @@ void number_pairs(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, in
 // New ids for groups of any size (with satellites), in order of smallest member, by a
 // sequential scan; group_id is scratch (m entries). Writes nid (old region -> new region).
 void number_groups(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, int threads,
-                   Scratch<std::int32_t>& group_id, std::vector<std::int32_t>& nid, RegionGroups& groups) {
+                   Scratch<std::int32_t>& group_id, RawVector<std::int32_t>& nid, RegionGroups& groups) {
     const std::size_t m = grp.size(), M = groups.count;
     auto& members = groups.members;
     auto& moff = groups.member_off;
@@ -298,8 +298,8 @@ void number_groups(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, i
 template <class T>
 std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c,
                           const ClusterOptions& opt, double w_ref, std::size_t max_merges, bool stars, int threads,
-                          const EdgeList* edges, std::vector<std::int32_t>& newid, RegionAdjacency& out, std::vector<T>& out_mean,
-                          std::vector<double>& out_w) {
+                          const EdgeList* edges, RawVector<std::int32_t>& newid, RegionAdjacency& out, RawVector<T>& out_mean,
+                          RawVector<double>& out_w) {
     const std::size_t m = g.off.size() - 1;
     Scratch<std::int32_t> best(m);
     Scratch<double> bkey(m);
@@ -308,7 +308,7 @@ std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double*
     else
         best_partners(g, mean, w, c, opt, w_ref, threads, best, bkey);
     const double limit = merge_limit(best, bkey, opt);
-    std::vector<std::int32_t>& partner = newid;  // then the new ids, in place
+    RawVector<std::int32_t>& partner = newid;  // then the new ids, in place
     std::size_t pairs = mutual_pairs(best, bkey, limit, threads, partner);
     pairs = keep_cheapest_pairs(bkey, pairs, max_merges, partner);
     Scratch<std::int32_t> grp(m);
@@ -334,17 +334,17 @@ std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double*
 template <class T>
 void coarsen_regions(RegionAdjacency& g, const T* features, const double* weights, std::size_t n, std::size_t c,
                      const ClusterOptions& opt, double w_ref, std::size_t target, int threads, const EdgeList* edges,
-                     std::vector<T>& mean, std::vector<double>& w, std::vector<std::int32_t>& map) {
+                     RawVector<T>& mean, RawVector<double>& w, RawVector<std::int32_t>& map) {
     // Rounds until at most coarsen x target regions remain (count target), or a round merges
     // fewer than 1 % of the regions (then the exact greedy finishes).
     const double stop = opt.n_target > 0 ? opt.coarsen * static_cast<double>(opt.n_target) : 0.0;
     // Satellites while at least kStarRatio x n_target regions remain (count target only).
     constexpr double kStarRatio = 16.0;
     const double stars_above = opt.n_target > 0 ? kStarRatio * static_cast<double>(opt.n_target) : 0.0;
-    std::vector<std::int32_t> newid;
+    RawVector<std::int32_t> newid;
     RegionAdjacency g2;  // the next level, written into the buffers of the level before (ping-pong)
-    std::vector<T> mean2;
-    std::vector<double> w2;
+    RawVector<T> mean2;
+    RawVector<double> w2;
     for (int round = 0; round < 200; ++round) {
         const std::size_t m = g.off.size() - 1;
         if (static_cast<double>(m) <= stop || m <= target) break;
@@ -376,11 +376,11 @@ void coarsen_regions(RegionAdjacency& g, const T* features, const double* weight
 }
 
 template void coarsen_regions<float>(RegionAdjacency&, const float*, const double*, std::size_t, std::size_t,
-                                     const ClusterOptions&, double, std::size_t, int, const EdgeList*, std::vector<float>&,
-                                     std::vector<double>&, std::vector<std::int32_t>&);
+                                     const ClusterOptions&, double, std::size_t, int, const EdgeList*, RawVector<float>&,
+                                     RawVector<double>&, RawVector<std::int32_t>&);
 template void coarsen_regions<double>(RegionAdjacency&, const double*, const double*, std::size_t, std::size_t,
-                                      const ClusterOptions&, double, std::size_t, int, const EdgeList*, std::vector<double>&,
-                                      std::vector<double>&, std::vector<std::int32_t>&);
+                                      const ClusterOptions&, double, std::size_t, int, const EdgeList*, RawVector<double>&,
+                                      RawVector<double>&, RawVector<std::int32_t>&);
 
 }  // namespace cluster_detail
 }  // namespace overseg

@@ -17,13 +17,13 @@ inline void prefetch(const void* p) { prefetch_read(p); }
 
 template <class T>
 void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c,
-                      const RegionGroups& groups, const std::vector<std::int32_t>& new_id, int threads,
-                      RegionAdjacency& out, std::vector<T>& out_mean, std::vector<double>& out_w) {
+                      const RegionGroups& groups, const RawVector<std::int32_t>& new_id, int threads,
+                      RegionAdjacency& out, RawVector<T>& out_mean, RawVector<double>& out_w) {
     const std::size_t M = groups.count;
     const auto& members = groups.members;
     const auto& moff = groups.member_off;
     const auto& ub = groups.row_cap;
-    const std::vector<std::int32_t>& nid = new_id;
+    const RawVector<std::int32_t>& nid = new_id;
     const bool unit = g.unit;
     const std::size_t g_end = g.off.back();
     auto wt = [&](std::size_t r) { return w ? w[r] : 1.0; };
@@ -140,11 +140,11 @@ void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, 
 }
 
 template void contract_regions<float>(const RegionAdjacency&, const float*, const double*, std::size_t,
-                                      const RegionGroups&, const std::vector<std::int32_t>&, int, RegionAdjacency&,
-                                      std::vector<float>&, std::vector<double>&);
+                                      const RegionGroups&, const RawVector<std::int32_t>&, int, RegionAdjacency&,
+                                      RawVector<float>&, RawVector<double>&);
 template void contract_regions<double>(const RegionAdjacency&, const double*, const double*, std::size_t,
-                                       const RegionGroups&, const std::vector<std::int32_t>&, int, RegionAdjacency&,
-                                       std::vector<double>&, std::vector<double>&);
+                                       const RegionGroups&, const RawVector<std::int32_t>&, int, RegionAdjacency&,
+                                       RawVector<double>&, RawVector<double>&);
 
 }  // namespace cluster_detail
 }  // namespace overseg

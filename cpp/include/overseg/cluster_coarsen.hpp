@@ -38,7 +38,7 @@ namespace cluster_detail {
 template <class T>
 void coarsen_regions(RegionAdjacency& g, const T* features, const double* weights, std::size_t n, std::size_t c,
                      const ClusterOptions& opt, double w_ref, std::size_t target, int threads, const EdgeList* edges,
-                     std::vector<T>& mean, std::vector<double>& w, std::vector<std::int32_t>& map);
+                     RawVector<T>& mean, RawVector<double>& w, RawVector<std::int32_t>& map);
 
 }  // namespace cluster_detail
 }  // namespace overseg

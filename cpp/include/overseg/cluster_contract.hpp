@@ -33,8 +33,8 @@ struct RegionGroups {
 // region -> new region) into out / out_mean / out_w (weighted rows; the buffers are reused).
 template <class T>
 void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c,
-                      const RegionGroups& groups, const std::vector<std::int32_t>& new_id, int threads,
-                      RegionAdjacency& out, std::vector<T>& out_mean, std::vector<double>& out_w);
+                      const RegionGroups& groups, const RawVector<std::int32_t>& new_id, int threads,
+                      RegionAdjacency& out, RawVector<T>& out_mean, RawVector<double>& out_w);
 
 }  // namespace cluster_detail
 }  // namespace overseg
