@@ -261,22 +261,32 @@ void number_groups(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, i
     auto& moff = groups.member_off;
     auto& ub = groups.row_cap;
     auto& gid = group_id;  // group (root) -> new id
-    std::fill(gid.begin(), gid.end(), -1);
-    std::fill(moff.begin(), moff.end(), 0);
+    // the serial scans below write members and moff in scattered order: both are first
+    // touched here in parallel (their page faults spread over the threads)
+    parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::fill(gid.begin() + static_cast<std::ptrdiff_t>(b), gid.begin() + static_cast<std::ptrdiff_t>(e), -1);
+        std::fill(members.begin() + static_cast<std::ptrdiff_t>(b), members.begin() + static_cast<std::ptrdiff_t>(e), 0);
+    });
+    parallel_for(M + 1, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::fill(moff.begin() + static_cast<std::ptrdiff_t>(b), moff.begin() + static_cast<std::ptrdiff_t>(e), 0);
+    });
     std::int32_t next = 0;
     for (std::size_t i = 0; i < m; ++i) {
         std::int32_t& id = gid[static_cast<std::size_t>(grp[i])];
         if (id < 0) id = next++;
         ++moff[static_cast<std::size_t>(id) + 1];
     }
-    for (std::size_t R = 0; R < M; ++R) moff[R + 1] += moff[R];
-    {
-        std::vector<std::size_t> fill(moff.begin(), moff.end() - 1);
-        for (std::size_t i = 0; i < m; ++i) {
-            const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
-            nid[i] = R;
-            members[fill[static_cast<std::size_t>(R)]++] = static_cast<std::int32_t>(i);
-        }
+    // moff[R + 1] = start of group R, then the fill cursor of R: it ends at the start of R + 1
+    std::size_t run = 0;
+    for (std::size_t R = 0; R < M; ++R) {
+        const std::size_t cnt = moff[R + 1];
+        moff[R + 1] = run;
+        run += cnt;
+    }
+    for (std::size_t i = 0; i < m; ++i) {
+        const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
+        nid[i] = R;
+        members[moff[static_cast<std::size_t>(R) + 1]++] = static_cast<std::int32_t>(i);
     }
     ub[0] = 0;
     parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
@@ -317,9 +327,9 @@ std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double*
     decltype(bkey)().swap(bkey);
     RegionGroups groups;
     groups.count = m - merges;
-    groups.members.resize(m);
-    groups.member_off.resize(groups.count + 1);
-    groups.row_cap.resize(groups.count + 1);
+    resize_big(groups.members, m);
+    resize_big(groups.member_off, groups.count + 1);
+    resize_big(groups.row_cap, groups.count + 1);
     if (stars)
         number_groups(g, grp, threads, best, newid, groups);
     else
