@@ -4,6 +4,7 @@
 #include <utility>
 
 #include "overseg/cluster_contract.hpp"
+#include "overseg/cluster_edge_best.hpp"
 #include "overseg/cluster_keys.hpp"
 #include "overseg/prefetch.hpp"
 
@@ -42,15 +43,9 @@ void best_rows(const RegionAdjacency& g, const T* __restrict mean, const double*
             const std::int32_t x = UNIT ? ids[q] : adj[q].id;
             const T* mx = mean + static_cast<std::size_t>(x) * c;
             const double wx = w ? w[x] : 1.0;
-            double k;
-            if (PLAIN) {
-                const double d2 = C == 8 ? sqdist_fixed8(mr, mx) : C > 0 ? sqdist_n(mr, mx, static_cast<std::size_t>(C)) : sqdist(mr, mx, c);
-                const double ws = wr + wx;
-                k = wr * wx / ws * d2;
-            } else {
-                k = pair_key(mr, mx, c, wr, wx, UNIT ? 1.0 : static_cast<double>(adj[q].w), opt, w_ref);
-            }
-            if (bn < 0 || pair_before(k, std::min(r, x), std::max(r, x), bk, std::min(r, bn), std::max(r, bn))) {
+            const double k =
+                round_key<T, C, PLAIN>(mr, mx, c, wr, wx, UNIT ? 1.0 : static_cast<double>(adj[q].w), opt, w_ref);
+            if (partner_before(k, x, bk, bn)) {
                 bk = k;
                 bn = x;
             }
@@ -114,7 +109,7 @@ double merge_limit(const Scratch<std::int32_t>& best, const Scratch<double>& bke
 // partner[r]: the region r merges with (mutual best, key <= limit), or -1. Returns the
 // number of pairs.
 std::size_t mutual_pairs(const Scratch<std::int32_t>& best, const Scratch<double>& bkey, double limit, int threads,
-                         std::vector<std::int32_t>& partner) {
+                         RawVector<std::int32_t>& partner) {
     const std::size_t m = best.size();
     resize_big(partner, m);  // every entry written below
     const std::size_t chunks = fixed_chunks(m);
@@ -139,7 +134,7 @@ std::size_t mutual_pairs(const Scratch<std::int32_t>& best, const Scratch<double
 
 // Keeps the cheapest max_merges of the pairs (under (key, lo, hi)); returns the pair count.
 std::size_t keep_cheapest_pairs(const Scratch<double>& bkey, std::size_t pairs, std::size_t max_merges,
-                                std::vector<std::int32_t>& partner) {
+                                RawVector<std::int32_t>& partner) {
     if (pairs <= max_merges) return pairs;
     const std::size_t m = bkey.size();
     std::vector<std::pair<double, std::int32_t>> cand;
@@ -162,7 +157,7 @@ std::size_t keep_cheapest_pairs(const Scratch<double>& bkey, std::size_t pairs, 
 // its key is below the limit too, unless that would exceed max_merges (then stars is
 // cleared and only the pairs merge). Returns the merge count.
 std::size_t assign_groups(const Scratch<std::int32_t>& best, const Scratch<double>& bkey,
-                          const std::vector<std::int32_t>& partner, double limit, std::size_t pairs,
+                          const RawVector<std::int32_t>& partner, double limit, std::size_t pairs,
                           std::size_t max_merges, int threads, bool& stars, Scratch<std::int32_t>& grp) {
     const std::size_t m = best.size();
     const std::size_t chunks = fixed_chunks(m);
@@ -200,9 +195,9 @@ std::size_t assign_groups(const Scratch<std::int32_t>& best, const Scratch<doubl
 // (nid aliases it: a root's partner p > i lies in a chunk that skips it, so partner[p] is
 // never read after nid[p] is written).
 void number_pairs(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, int threads,
-                  std::vector<std::int32_t>& partner, RegionGroups& groups) {
+                  RawVector<std::int32_t>& partner, RegionGroups& groups) {
     const std::size_t m = grp.size(), M = groups.count;
-    std::vector<std::int32_t>& nid = partner;
+    RawVector<std::int32_t>& nid = partner;
     auto& members = groups.members;
     auto& moff = groups.member_off;
     auto& ub = groups.row_cap;
@@ -260,28 +255,38 @@ void number_pairs(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, in
 // New ids for groups of any size (with satellites), in order of smallest member, by a
 // sequential scan; group_id is scratch (m entries). Writes nid (old region -> new region).
 void number_groups(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, int threads,
-                   Scratch<std::int32_t>& group_id, std::vector<std::int32_t>& nid, RegionGroups& groups) {
+                   Scratch<std::int32_t>& group_id, RawVector<std::int32_t>& nid, RegionGroups& groups) {
     const std::size_t m = grp.size(), M = groups.count;
     auto& members = groups.members;
     auto& moff = groups.member_off;
     auto& ub = groups.row_cap;
     auto& gid = group_id;  // group (root) -> new id
-    std::fill(gid.begin(), gid.end(), -1);
-    std::fill(moff.begin(), moff.end(), 0);
+    // the serial scans below write members and moff in scattered order: both are first
+    // touched here in parallel (their page faults spread over the threads)
+    parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::fill(gid.begin() + static_cast<std::ptrdiff_t>(b), gid.begin() + static_cast<std::ptrdiff_t>(e), -1);
+        std::fill(members.begin() + static_cast<std::ptrdiff_t>(b), members.begin() + static_cast<std::ptrdiff_t>(e), 0);
+    });
+    parallel_for(M + 1, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::fill(moff.begin() + static_cast<std::ptrdiff_t>(b), moff.begin() + static_cast<std::ptrdiff_t>(e), 0);
+    });
     std::int32_t next = 0;
     for (std::size_t i = 0; i < m; ++i) {
         std::int32_t& id = gid[static_cast<std::size_t>(grp[i])];
         if (id < 0) id = next++;
         ++moff[static_cast<std::size_t>(id) + 1];
     }
-    for (std::size_t R = 0; R < M; ++R) moff[R + 1] += moff[R];
-    {
-        std::vector<std::size_t> fill(moff.begin(), moff.end() - 1);
-        for (std::size_t i = 0; i < m; ++i) {
-            const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
-            nid[i] = R;
-            members[fill[static_cast<std::size_t>(R)]++] = static_cast<std::int32_t>(i);
-        }
+    // moff[R + 1] = start of group R, then the fill cursor of R: it ends at the start of R + 1
+    std::size_t run = 0;
+    for (std::size_t R = 0; R < M; ++R) {
+        const std::size_t cnt = moff[R + 1];
+        moff[R + 1] = run;
+        run += cnt;
+    }
+    for (std::size_t i = 0; i < m; ++i) {
+        const std::int32_t R = gid[static_cast<std::size_t>(grp[i])];
+        nid[i] = R;
+        members[moff[static_cast<std::size_t>(R) + 1]++] = static_cast<std::int32_t>(i);
     }
     ub[0] = 0;
     parallel_for(M, threads, [&](std::size_t b, std::size_t e, std::size_t) {
@@ -303,14 +308,17 @@ void number_groups(const RegionAdjacency& g, const Scratch<std::int32_t>& grp, i
 template <class T>
 std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c,
                           const ClusterOptions& opt, double w_ref, std::size_t max_merges, bool stars, int threads,
-                          std::vector<std::int32_t>& newid, RegionAdjacency& out, std::vector<T>& out_mean,
-                          std::vector<double>& out_w) {
+                          const EdgeList* edges, RawVector<std::int32_t>& newid, RegionAdjacency& out, RawVector<T>& out_mean,
+                          RawVector<double>& out_w) {
     const std::size_t m = g.off.size() - 1;
     Scratch<std::int32_t> best(m);
     Scratch<double> bkey(m);
-    best_partners(g, mean, w, c, opt, w_ref, threads, best, bkey);
+    if (edges)  // the node graph's unit rows: one key per edge of its sorted list
+        edge_best_partners(*edges, mean, w, m, c, opt, w_ref, threads, best.data(), bkey.data());
+    else
+        best_partners(g, mean, w, c, opt, w_ref, threads, best, bkey);
     const double limit = merge_limit(best, bkey, opt);
-    std::vector<std::int32_t>& partner = newid;  // then the new ids, in place
+    RawVector<std::int32_t>& partner = newid;  // then the new ids, in place
     std::size_t pairs = mutual_pairs(best, bkey, limit, threads, partner);
     pairs = keep_cheapest_pairs(bkey, pairs, max_merges, partner);
     Scratch<std::int32_t> grp(m);
@@ -319,9 +327,9 @@ std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double*
     decltype(bkey)().swap(bkey);
     RegionGroups groups;
     groups.count = m - merges;
-    groups.members.resize(m);
-    groups.member_off.resize(groups.count + 1);
-    groups.row_cap.resize(groups.count + 1);
+    resize_big(groups.members, m);
+    resize_big(groups.member_off, groups.count + 1);
+    resize_big(groups.row_cap, groups.count + 1);
     if (stars)
         number_groups(g, grp, threads, best, newid, groups);
     else
@@ -335,18 +343,18 @@ std::size_t coarsen_round(const RegionAdjacency& g, const T* mean, const double*
 
 template <class T>
 void coarsen_regions(RegionAdjacency& g, const T* features, const double* weights, std::size_t n, std::size_t c,
-                     const ClusterOptions& opt, double w_ref, std::size_t target, int threads, std::vector<T>& mean,
-                     std::vector<double>& w, std::vector<std::int32_t>& map) {
+                     const ClusterOptions& opt, double w_ref, std::size_t target, int threads, const EdgeList* edges,
+                     RawVector<T>& mean, RawVector<double>& w, RawVector<std::int32_t>& map) {
     // Rounds until at most coarsen x target regions remain (count target), or a round merges
     // fewer than 1 % of the regions (then the exact greedy finishes).
     const double stop = opt.n_target > 0 ? opt.coarsen * static_cast<double>(opt.n_target) : 0.0;
     // Satellites while at least kStarRatio x n_target regions remain (count target only).
     constexpr double kStarRatio = 16.0;
     const double stars_above = opt.n_target > 0 ? kStarRatio * static_cast<double>(opt.n_target) : 0.0;
-    std::vector<std::int32_t> newid;
+    RawVector<std::int32_t> newid;
     RegionAdjacency g2;  // the next level, written into the buffers of the level before (ping-pong)
-    std::vector<T> mean2;
-    std::vector<double> w2;
+    RawVector<T> mean2;
+    RawVector<double> w2;
     for (int round = 0; round < 200; ++round) {
         const std::size_t m = g.off.size() - 1;
         if (static_cast<double>(m) <= stop || m <= target) break;
@@ -354,7 +362,8 @@ void coarsen_regions(RegionAdjacency& g, const T* features, const double* weight
         const double* wp = map.empty() ? weights : w.data();
         const bool stars = stars_above > 0 && static_cast<double>(m) >= stars_above;
         const std::size_t merged =
-            coarsen_round(g, mp, wp, c, opt, w_ref, m - target, stars, threads, newid, g2, mean2, w2);
+            coarsen_round(g, mp, wp, c, opt, w_ref, m - target, stars, threads, round == 0 && g.unit ? edges : nullptr,
+                          newid, g2, mean2, w2);
         if (merged == 0) break;
         std::swap(g, g2);
         mean.swap(mean2);
@@ -377,11 +386,11 @@ void coarsen_regions(RegionAdjacency& g, const T* features, const double* weight
 }
 
 template void coarsen_regions<float>(RegionAdjacency&, const float*, const double*, std::size_t, std::size_t,
-                                     const ClusterOptions&, double, std::size_t, int, std::vector<float>&,
-                                     std::vector<double>&, std::vector<std::int32_t>&);
+                                     const ClusterOptions&, double, std::size_t, int, const EdgeList*, RawVector<float>&,
+                                     RawVector<double>&, RawVector<std::int32_t>&);
 template void coarsen_regions<double>(RegionAdjacency&, const double*, const double*, std::size_t, std::size_t,
-                                      const ClusterOptions&, double, std::size_t, int, std::vector<double>&,
-                                      std::vector<double>&, std::vector<std::int32_t>&);
+                                      const ClusterOptions&, double, std::size_t, int, const EdgeList*, RawVector<double>&,
+                                      RawVector<double>&, RawVector<std::int32_t>&);
 
 }  // namespace cluster_detail
 }  // namespace overseg
