@@ -49,15 +49,18 @@ A spread of zero falls back to the IQR / 1.349, then to the standard deviation, 
 ``normalise=False`` the columns are the raw field values (float64 as the CLI gives them)
 and the return columns as above. NaN or inf in a used field raises InputError.
 
-:func:`neighbour_differences` gives per-voxel attribute differences to the k-NN neighbours
-(from voxel means and a neighbour table) and :func:`edge_differences` per-edge differences,
-both vectorised numpy.
+The rule is a fit and an apply: :func:`fit_attributes` fits it on a scan (which columns, the
+colour depth, the per-column median / spread, the per-line gain / offset) into a small frozen
+:class:`AttributeNormaliser`, whose ``apply(points)`` gives the columns of any of the scan's
+points, per point; ``point_attributes(cloud)`` is ``fit_attributes(cloud).apply(cloud)``
+(tiled and streamed runs fit once and apply per tile). :func:`neighbour_differences` and
+:func:`edge_differences` give per-voxel / per-edge attribute differences (vectorised numpy).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -72,7 +75,11 @@ __all__ = [
     "MIN_LINE_POINTS",
     "AttributeReport",
     "AttributeColumns",
+    "ColumnRule",
+    "AttributeNormaliser",
     "point_attributes",
+    "fit_attributes",
+    "spec_fields",
     "parse_spec",
     "robust_standardise",
     "align_flight_lines",
@@ -134,21 +141,14 @@ class AttributeReport:
     normalised: bool = True
 
     def to_dict(self) -> dict:
-        return {
-            "spec": self.spec if isinstance(self.spec, str) or self.spec is None
-            else list(self.spec),
-            "used": list(self.used),
-            "absent": list(self.absent),
-            "constant": list(self.constant),
-            "columns": list(self.columns),
-            "per_line": self.per_line,
-            "n_lines": self.n_lines,
-            "line_calibration": [dict(c) for c in self.line_calibration],
-            "colour_depth": self.colour_depth,
-            "nir_depth": self.nir_depth,
-            "invalid_returns": self.invalid_returns,
-            "normalised": self.normalised,
-        }  # fmt: skip
+        """JSON-ready: lists for the tuples (:meth:`from_dict` reads it back)."""
+        d = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> AttributeReport:
+        """The report of :meth:`to_dict`."""
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 @dataclass(frozen=True)
@@ -197,26 +197,14 @@ def robust_standardise(
     one = a.ndim == 1
     if one:
         a = a[:, None]
-    out = np.zeros_like(a)
     if len(a) == 0:
-        return out[:, 0] if one else out
-
-    def apply(rows, ref):
-        med, sp = _center_spread(ref)
-        out[rows] = np.where(sp > 0, (a[rows] - med) / np.where(sp > 0, sp, 1.0), 0.0)
-
-    apply(slice(None), a)
+        return np.zeros_like(a[:, 0] if one else a)
+    out = _scale(a, *_center_spread(a), clip)
     if groups is not None:
-        g = np.asarray(groups)
-        ids, inv, counts = np.unique(g, return_inverse=True, return_counts=True)
-        if len(ids) > 1:
-            order = np.argsort(inv, kind="stable")
-            bounds = np.concatenate([[0], np.cumsum(counts)])
-            for j in range(len(ids)):
-                if counts[j] >= min_group:
-                    rows = order[bounds[j]:bounds[j + 1]]
-                    apply(rows, a[rows])
-    np.clip(out, -clip, clip, out=out)
+        ids, inv, counts = np.unique(np.asarray(groups), return_inverse=True, return_counts=True)
+        for j in np.flatnonzero(counts >= min_group) if len(ids) > 1 else ():
+            rows = np.flatnonzero(inv == j)
+            out[rows] = _scale(a[rows], *_center_spread(a[rows]), clip)
     return out[:, 0] if one else out
 
 
@@ -320,34 +308,6 @@ def _quantile_fit(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return 1.0, float(np.median(b - a))
 
 
-def _per_line(v: np.ndarray, lines: np.ndarray, xyz: np.ndarray | None):
-    """Intensity standardised across flight lines: aligned where they overlap, else per line."""
-    ids, inv, counts = np.unique(lines, return_inverse=True, return_counts=True)
-    if xyz is not None:
-        aligned, calib = align_flight_lines(xyz, v, lines)
-    else:
-        aligned = v.astype(np.float64)
-        calib = [{"point_source_id": i.item(), "gain": 1.0, "offset": 0.0, "method": "none",
-                  "cells": 0} for i in ids]  # fmt: skip
-    joint = np.array([c["method"] in ("reference", "overlap") for c in calib])
-    if joint.sum() < 2:  # nothing overlapped the reference: every line on its own
-        joint[:] = False
-    out = np.zeros((len(v), 1))
-    in_joint = joint[inv]
-    if in_joint.any():
-        out[in_joint, 0] = robust_standardise(aligned[in_joint])
-    scan_wide = robust_standardise(aligned)
-    for j in np.flatnonzero(~joint):
-        rows = np.flatnonzero(inv == j)
-        if counts[j] >= MIN_LINE_POINTS:
-            out[rows, 0] = robust_standardise(aligned[rows])
-            calib[j]["method"] = "own"
-        else:
-            out[rows, 0] = scan_wide[rows]
-            calib[j]["method"] = "scan"
-    return out, tuple(calib)
-
-
 def colour_depth(*channels: np.ndarray) -> int:
     """16 when any value of the channels exceeds 255, else 8 (bits per channel)."""
     hi = max((float(np.max(c)) if len(c) else 0.0) for c in channels)
@@ -421,27 +381,201 @@ def parse_spec(spec: Any) -> tuple[str, tuple[str, ...]]:
     raise InputError(f"attributes: expected 'auto', 'none' or a list of field names, got {spec!r}")
 
 
-# ------------------------------------------------------------------ the main function
+# ------------------------------------------------------------------ fit and apply
 
 
-def point_attributes(
-    cloud: Any, spec: Any = "auto", *, normalise: bool = True, missing: str = "error"
-) -> AttributeColumns:
-    """Per-point attribute columns of ``cloud`` for ``spec`` (see the module docstring).
+@dataclass(frozen=True)
+class ColumnRule:
+    """How one field of the scan (the two return fields for the return columns) becomes
+    columns, with the statistics :func:`fit_attributes` fitted on the scan.
 
-    Parameters
-    ----------
-    cloud : PointCloud, dict of per-point arrays, or a bare (N, 3) array (no attributes:
-        geometry only, every auto field reported absent)
-    spec : "auto", "none"/None, a comma-separated string or a sequence of field names
-    normalise : robust per-scan (per flight line for intensity) standardisation
-    missing : "error" (a listed field the cloud lacks raises InputError) or "skip"
-        (reported in ``report.absent``)
-
-    Returns
-    -------
-    AttributeColumns with ``values`` (N, C), ``names`` and ``report``.
+    ``kind``: ``"robust"`` (``(x / divisor - center) / spread`` per column, 0 where the
+    spread is 0, clipped to +-``CLIP``), ``"lines"`` (intensity per flight line: ``gain * x +
+    offset`` when ``aligned``, then the line's center and spread; ``lines`` holds
+    ``(point_source_id, gain, offset, center, spread)`` per line, ``center`` / ``spread`` the
+    scan's, for lines the fit did not see), ``"returns"`` (the four return columns) or
+    ``"raw"`` (the values as they are). ``fields``: the keys read (``"lines"``: intensity,
+    point_source_id; ``"returns"``: return_number, number_of_returns); ``names``: the columns.
     """
+
+    kind: str
+    fields: tuple[str, ...]
+    names: tuple[str, ...]
+    divisor: float = 1.0
+    center: tuple[float, ...] = ()
+    spread: tuple[float, ...] = ()
+    lines: tuple[tuple, ...] = ()
+    aligned: bool = False
+
+    def columns(self, attrs: Mapping[str, Any], n: int) -> np.ndarray:
+        """(n, C) float64 columns of the fields in ``attrs``."""
+        if self.kind == "returns":
+            rn, nr = (_column(attrs, k, n, w).astype(np.float64).reshape(n)
+                      for k, w in zip(self.fields, ("return_number", "number_of_returns")))
+            return _return_columns(rn, nr)[0]
+        a = _column(attrs, self.fields[0], n, self.names[0]).astype(np.float64)
+        a = a[:, None] if a.ndim == 1 else a.reshape(n, -1)  # (n, C), also for n = 0
+        if self.kind == "raw":
+            return a
+        if self.kind == "robust":
+            x = a / self.divisor if self.divisor != 1.0 else a
+            return _scale(x, np.asarray(self.center), np.asarray(self.spread))
+        ln = _column(attrs, self.fields[1], n, "point_source_id")
+        ln = ln if ln.ndim == 1 else ln[:, 0]
+        ids = np.asarray([t[0] for t in self.lines])
+        table = np.asarray([t[1:] for t in self.lines] + [(1.0, 0.0, *self.center, *self.spread)],
+                           np.float64)  # fmt: skip
+        row = np.full(n, len(ids), np.int64)  # a line the fit did not see: the scan's statistics
+        if len(ids) and n:
+            pos = np.minimum(np.searchsorted(ids, ln), len(ids) - 1)
+            row = np.where(ids[pos] == ln, pos, row)
+        v = a[:, 0]
+        x = table[row, 0] * v + table[row, 1] if self.aligned else v
+        return _scale(x[:, None], table[row, 2][:, None], table[row, 3][:, None])
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ColumnRule:
+        """The rule of ``dataclasses.asdict(rule)`` (after a JSON round trip too)."""
+        d = dict(d, lines=tuple(map(tuple, d["lines"])))
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+@dataclass(frozen=True)
+class AttributeNormaliser:
+    """The attribute rule fitted on a scan (:func:`fit_attributes`), applied to any of its
+    points: a frozen, picklable record of per-column statistics (a few hundred bytes; the
+    tiles of a tiled or streamed run each get it). ``apply(fields)`` gives the columns of
+    :func:`point_attributes` for those points: fitted on a whole cloud, ``apply`` of the
+    cloud is bit-identical to ``point_attributes(cloud)`` and ``apply`` of any subset of its
+    points the same rows (every step after the fit is per point)."""
+
+    rules: tuple[ColumnRule, ...]
+    report: AttributeReport
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The output columns, in order."""
+        return self.report.columns
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The fields ``apply`` reads, each once, in order."""
+        return tuple(dict.fromkeys(k for r in self.rules for k in r.fields))
+
+    def apply(self, cloud: Any) -> np.ndarray:
+        """(N, C) columns (float32; float64 raw when fitted with ``normalise=False``) of a
+        PointCloud or a dict of per-point fields (at least :attr:`fields`)."""
+        attrs, n = _fields(cloud)
+        if n is None:  # a dict: the length of the fields read (of any field without one)
+            first = [k for k in self.fields if k in attrs] or list(attrs)
+            n = len(as_array(attrs[first[0]], first[0])) if first else 0
+        for k in (k for k in self.fields if k not in attrs):
+            raise InputError(f"attributes: the points have no field {k!r} "
+                             f"(the fitted rule reads {', '.join(self.fields)})")  # fmt: skip
+        dtype = np.float32 if self.report.normalised else np.float64
+        cols = [r.columns(attrs, n) for r in self.rules] or [np.zeros((n, 0))]
+        return np.ascontiguousarray(np.concatenate(cols, axis=1).astype(dtype))
+
+    def to_dict(self) -> dict:
+        """JSON-ready; :meth:`from_dict` gives an equal record (floats round-trip exactly)."""
+        return {"rules": [asdict(r) for r in self.rules], "report": self.report.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> AttributeNormaliser:
+        rules = tuple(ColumnRule.from_dict(r) for r in d["rules"])
+        return cls(rules, AttributeReport.from_dict(d["report"]))
+
+
+def _scale(x: np.ndarray, center, spread, clip: float = CLIP) -> np.ndarray:
+    """``(x - center) / spread`` (0 where the spread is 0), clipped to +-``clip``."""
+    out = np.where(spread > 0, (x - center) / np.where(spread > 0, spread, 1.0), 0.0)
+    return np.clip(out, -clip, clip, out=out)
+
+
+def _fit_stats(x: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Per column of (n, C): the center and spread of :func:`robust_standardise`."""
+    if len(x) == 0:
+        return (0.0,) * x.shape[1], (0.0,) * x.shape[1]
+    med, sp = _center_spread(x)
+    return tuple(map(float, med)), tuple(map(float, sp))
+
+
+def _fit_lines(key: str, src_key: str, v: np.ndarray, lines: np.ndarray, xyz) -> tuple:
+    """The "lines" rule of intensity (:func:`align_flight_lines` where lines overlap, else
+    each line's or the scan's statistics) and the per-line calibration of the report."""
+    ids, inv, counts = np.unique(lines, return_inverse=True, return_counts=True)
+    if xyz is not None:
+        aligned, calib = align_flight_lines(xyz, v, lines)
+    else:
+        aligned = v
+        calib = [{"point_source_id": i.item(), "gain": 1.0, "offset": 0.0, "method": "none",
+                  "cells": 0} for i in ids]  # fmt: skip
+    joint = np.array([c["method"] in ("reference", "overlap") for c in calib])
+    if joint.sum() < 2:  # nothing overlapped the reference: every line on its own
+        joint[:] = False
+    scan = _fit_stats(aligned[:, None])
+    together = _fit_stats(aligned[joint[inv]][:, None]) if joint.any() else scan
+    table = []
+    for j in range(len(ids)):
+        stats = together
+        if not joint[j]:
+            own = counts[j] >= MIN_LINE_POINTS
+            calib[j]["method"] = "own" if own else "scan"
+            stats = _fit_stats(aligned[np.flatnonzero(inv == j)][:, None]) if own else scan
+        table.append((ids[j].item(), float(calib[j]["gain"]), float(calib[j]["offset"]),
+                      stats[0][0], stats[1][0]))  # fmt: skip
+    rule = ColumnRule("lines", (key, src_key), ("intensity",), center=scan[0], spread=scan[1],
+                      lines=tuple(table), aligned=xyz is not None)  # fmt: skip
+    return rule, tuple(calib)
+
+
+def _wanted(mode: str, names: tuple[str, ...]) -> list[str]:
+    """The fields a spec asks for, in column order ("returns": the two return fields)."""
+    if mode == "auto":
+        return [*AUTO_ORDER[:-2], "returns"]  # the two return fields give the return columns
+    wanted: list[str] = []
+    for nm in names if mode == "list" else ():
+        group = _GROUPS.get(nm.lower())
+        if group:
+            wanted += [g for g in group if g not in wanted]
+        elif nm.lower() in _RETURN_NAMES:
+            if "returns" not in wanted:
+                wanted.append("returns")
+        elif nm not in wanted:
+            wanted.append(nm)
+    return wanted
+
+
+def spec_fields(spec: Any, available: Sequence[str]) -> tuple[str, ...]:
+    """The fields among ``available`` (e.g. a LAS file's dimension names) that
+    :func:`fit_attributes` may read for ``spec``, point_source_id included when intensity is
+    read (what a streamed run copies per point before the fit); a listed field that is not
+    available raises InputError."""
+    mode, names = parse_spec(spec)
+    attrs = dict.fromkeys(available)
+    keys: list[str] = []
+    for w in _wanted(mode, names):
+        for x in ("return_number", "number_of_returns") if w == "returns" else (w,):
+            k = _lookup(attrs, x)
+            if k is None and mode == "list":
+                raise InputError(f"attributes: the points have no field {x!r} "
+                                 f"(fields: {', '.join(sorted(attrs))})")  # fmt: skip
+            if k is not None and k not in keys:
+                keys.append(k)
+    src = _lookup(attrs, "point_source_id")
+    if src is not None and src not in keys and _lookup(dict.fromkeys(keys), "intensity"):
+        keys.append(src)
+    return tuple(keys)
+
+
+def fit_attributes(
+    cloud: Any, spec: Any = "auto", *, normalise: bool = True, missing: str = "error"
+) -> AttributeNormaliser:
+    """The attribute rule of ``spec`` fitted on ``cloud`` (see the module docstring): which
+    columns (a field constant over the cloud is left out by ``auto``), the colour depth, the
+    per-column median / spread and the per-flight-line gain / offset. Arguments as
+    :func:`point_attributes`; ``.apply(points)`` gives the columns of any of the scan's points
+    (``point_attributes(cloud)`` is ``fit_attributes(cloud).apply(cloud)``)."""
     if missing not in ("error", "skip"):
         raise InputError(f"missing: expected 'error' or 'skip', got {missing!r}")
     attrs, n = _fields(cloud)
@@ -450,28 +584,7 @@ def point_attributes(
     mode, names = parse_spec(spec)
     if n is None:
         n = next((len(as_array(v, k)) for k, v in attrs.items()), 0)
-    shown_spec = mode if mode != "list" else names
-
-    # which fields, in order
-    wanted: list[str] = []
-    if mode == "auto":
-        wanted = list(AUTO_ORDER)
-    elif mode == "list":
-        for nm in names:
-            group = _GROUPS.get(nm.lower())
-            if group:
-                wanted += [g for g in group if g not in wanted]
-            elif nm.lower() in _RETURN_NAMES:
-                if "returns" not in wanted:
-                    wanted.append("returns")
-            elif nm not in wanted:
-                wanted.append(nm)
-    if mode == "auto":
-        wanted = [w for w in wanted if w not in ("return_number", "number_of_returns")]
-        wanted.append("returns")
-
-    cols: list[np.ndarray] = []
-    col_names: list[str] = []
+    rules: list[ColumnRule] = []
     used: list[str] = []
     absent: list[str] = []
     constant: list[str] = []
@@ -497,7 +610,7 @@ def point_attributes(
     colour_keys = {c: _lookup(attrs, c) for c in _COLOUR}
     colour_vals = {c: _column(attrs, k, n, c) for c, k in colour_keys.items() if k is not None}
 
-    for w in wanted:
+    for w in _wanted(mode, names):
         if w == "returns":
             rk, nk = _lookup(attrs, "return_number"), _lookup(attrs, "number_of_returns")
             if rk is None or nk is None:
@@ -510,10 +623,8 @@ def point_attributes(
             if mode == "auto" and n and np.all(nr == nr[0]) and np.all(rn == rn[0]):
                 constant += ["return_number", "number_of_returns"]
                 continue
-            block, bad = _return_columns(rn, nr)
-            info["invalid_returns"] = bad
-            cols.append(block)
-            col_names += list(RETURN_COLUMNS)
+            info["invalid_returns"] = _return_columns(rn, nr)[1]
+            rules.append(ColumnRule("returns", (rk, nk), RETURN_COLUMNS))
             used += [rk, nk]
             continue
         key = colour_keys.get(w) if w in _COLOUR else _lookup(attrs, w)
@@ -524,46 +635,62 @@ def point_attributes(
         a2 = a.astype(np.float64)
         a2 = a2[:, None] if a2.ndim == 1 else a2.reshape(n, -1)  # (n, C), also for n = 0
         if n and np.all(a2 == a2[:1]):
-            if mode == "auto":
-                constant.append(w)
-                continue
             constant.append(w)
+            if mode == "auto":
+                continue
+        cols = (w,) if a2.shape[1] == 1 else tuple(f"{w}[{i}]" for i in range(a2.shape[1]))
+        divisor = 1.0
         if w in _COLOUR or w == "nir":
-            if w in _COLOUR:
-                depth = colour_depth(*colour_vals.values())
-                info["colour_depth"] = depth
-            else:
-                depth = colour_depth(a)
-                info["nir_depth"] = depth
-            scaled = a2 / (65535.0 if depth == 16 else 255.0)
-            block = robust_standardise(scaled) if normalise else a2
-        elif w == "intensity":
-            per_line = normalise and lines is not None and info["n_lines"] > 1 and a2.shape[1] == 1
+            depth = colour_depth(*colour_vals.values()) if w in _COLOUR else colour_depth(a)
+            info["colour_depth" if w in _COLOUR else "nir_depth"] = depth
+            divisor = 65535.0 if depth == 16 else 255.0
+        per_line = (w == "intensity" and normalise and lines is not None
+                    and info["n_lines"] > 1 and a2.shape[1] == 1)  # fmt: skip
+        if w == "intensity":
             info["per_line"] = bool(per_line)
-            if per_line:
-                block, calib = _per_line(a2[:, 0], lines, xyz)
-                info["line_calibration"] = calib
-            else:
-                block = robust_standardise(a2) if normalise else a2
+        if not normalise:
+            rule = ColumnRule("raw", (key,), cols)
+        elif per_line:
+            rule, info["line_calibration"] = _fit_lines(key, src_key, a2[:, 0], lines, xyz)
         else:
-            block = robust_standardise(a2) if normalise else a2
-        cols.append(block)
-        col_names += [w] if block.shape[1] == 1 else [f"{w}[{i}]" for i in range(block.shape[1])]
+            center, spread = _fit_stats(a2 / divisor if divisor != 1.0 else a2)
+            rule = ColumnRule("robust", (key,), cols, divisor, center, spread)
+        rules.append(rule)
         used.append(key)
 
-    dtype = np.float32 if normalise else np.float64
-    values = np.concatenate(cols, axis=1).astype(dtype) if cols else np.zeros((n, 0), dtype)
     report = AttributeReport(
-        spec=shown_spec,
+        spec=mode if mode != "list" else names,
         used=tuple(used),
         absent=tuple(absent),
         constant=tuple(constant),
-        columns=tuple(col_names),
+        columns=tuple(c for r in rules for c in r.names),
         normalised=bool(normalise),
         **info,
     )
-    return AttributeColumns(values=np.ascontiguousarray(values), names=tuple(col_names),
-                            report=report)  # fmt: skip
+    return AttributeNormaliser(tuple(rules), report)
+
+
+def point_attributes(
+    cloud: Any, spec: Any = "auto", *, normalise: bool = True, missing: str = "error"
+) -> AttributeColumns:
+    """Per-point attribute columns of ``cloud`` for ``spec`` (see the module docstring):
+    :func:`fit_attributes` on the cloud, applied to the cloud.
+
+    Parameters
+    ----------
+    cloud : PointCloud, dict of per-point arrays, or a bare (N, 3) array (no attributes:
+        geometry only, every auto field reported absent)
+    spec : "auto", "none"/None, a comma-separated string or a sequence of field names
+    normalise : robust per-scan (per flight line for intensity) standardisation
+    missing : "error" (a listed field the cloud lacks raises InputError) or "skip"
+        (reported in ``report.absent``)
+
+    Returns
+    -------
+    AttributeColumns with ``values`` (N, C), ``names`` and ``report``.
+    """
+    fit = fit_attributes(cloud, spec, normalise=normalise, missing=missing)
+    return AttributeColumns(values=fit.apply(cloud), names=fit.names, report=fit.report)
 
 
 def _return_columns(rn: np.ndarray, nr: np.ndarray) -> tuple[np.ndarray, int]:
