@@ -86,8 +86,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="per-point fields segmented with, normalised per scan (as "
                    "overseg.segment(PointCloud, attributes=...)): comma-separated names, 'auto' "
                    "(intensity, colour, NIR, returns when present) or 'none' (geometry only); "
-                   "streamed LAS/LAZ runs read the named fields per tile ('auto': intensity, "
-                   f"colour); default: {default_features()}")
+                   "tiled and streamed runs fit the normalisation once on the whole scan; "
+                   f"default: {default_features()}")
     p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
                    help="kernel threads (0 = all cores)")
     p.add_argument("--picture", metavar="OUT.png", default=None,
@@ -217,24 +217,6 @@ def _tiled_count_note(asked: int | None, got: int, n: int) -> str | None:
     return f"asked for {asked} superpoints, returned {got}: {why}"
 
 
-def _stream_features(paths, spec: str) -> tuple:
-    """--features for streamed LAS inputs, from the first readable header."""
-    if spec is None or spec.lower() == "none":
-        return ()
-    if spec != "auto":
-        return tuple(s.strip() for s in spec.split(",") if s.strip())
-    import laspy  # an optional extra's reader: imported by the LAS runs only
-
-    for p in paths:
-        try:
-            with laspy.open(str(p)) as r:
-                dims = set(r.header.point_format.dimension_names)
-        except Exception:  # noqa: BLE001 - unreadable files are reported per file later
-            continue
-        return tuple(n for n in ("intensity", "red", "green", "blue") if n in dims)
-    return ()
-
-
 def _new_fields(args) -> list[str]:
     """The fields this run adds next to ``superpoint``: nested levels, --colorize colours."""
     levels = args.n_superpoints if isinstance(args.n_superpoints, list) else ()
@@ -286,7 +268,7 @@ def _run_files(args, t0: float) -> int:
             halo=args.halo,
             scheduler=args.scheduler,
             workers=args.workers,
-            features=_stream_features(paths, args.features),
+            attributes=args.features,
             voxel_size=args.voxel_size,
             model=args.model,
             threads=1 if args.threads == 0 else args.threads,
@@ -305,7 +287,8 @@ def _run_files(args, t0: float) -> int:
         what = str(rep.n_superpoints)
     print(
         f"{len(rep.outputs)} of {len(paths)} files, {rep.n_points} points -> {what} superpoints "
-        f"({rep.n_tiles} tiles, {rep.voxel_size:g} m voxels) {done}in "
+        f"({rep.n_tiles} tiles, {rep.voxel_size:g} m voxels, {attributes_note(rep.attributes)}) "
+        f"{done}in "
         f"{time.perf_counter() - t0:.2f} s -> {args.output}"
         + (f", graph -> {rep.graph}" if rep.graph else "")
     )

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import warnings
@@ -13,9 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from ..attributes import AttributeNormaliser, fit_attributes, parse_spec, spec_fields
 from ..errors import InputError
 from ..executors import check_scheduler, check_scheduler_reachable
 from ..hierarchy import check_counts
+from ..pipeline import DEFAULT_ATTRIBUTES
+from ..pipeline.inputs import attribute_columns, is_cloud
 from ..validation import (
     as_array,
     as_float_matrix,
@@ -28,12 +32,14 @@ from . import levels, seams, stages, writing
 from .copc import CopcFiles, CopcSource, copc_cells
 from .lasfiles import (
     LAS_SUFFIXES,
+    AttributeSample,
     Input,
     SpillSource,
     expand_inputs,
     first_points,
     open_input,
     output_name,
+    sample_file,
     spill,
 )
 from .manifest import STATE_DIR, STATE_VERSION, Manifest
@@ -48,7 +54,7 @@ from .outdir import (
 from .planning import DEFAULT_HALO, DEFAULT_TILE_SIZE, grid, origin
 from .records import Execution, LevelSettings, TileSettings, segment_args
 from .results import Results
-from .sources import MemorySource
+from .sources import AttributeSource, MemorySource
 
 __all__ = ["segment_tiles", "segment_files", "FilesReport"]
 
@@ -111,13 +117,14 @@ def segment_tiles(
     return_graphs: bool = False,
     graph_labels: Any = None,
     feature_names: Sequence[str] | None = None,
+    attributes: Any = DEFAULT_ATTRIBUTES,
     **segment_kwargs: Any,
 ) -> Any:
     """Segment a large scan tile by tile into one global partition without seams.
 
     Parameters
     ----------
-    points : (N, 3) or (N, 3 + C) array/tensor (extra columns are features)
+    points : (N, 3) or (N, 3 + C) array/tensor (extra columns are features), or a PointCloud
     n_superpoints : int or sequence of ints, optional
         Total target: every tile and border window gets the same count per point. Default:
         the default resolution of :func:`overseg.segment`, counted per tile. A strictly
@@ -147,7 +154,13 @@ def segment_tiles(
         per-tile statistics over global ids (edges across tile borders included).
     graph_labels : (N,) integer array, optional
         Semantic labels for the graphs' majority label (negative = unlabelled).
-    feature_names : names of the feature columns in the graphs (default attr0, attr1, ...)
+    feature_names : names of the feature columns in the graphs (default: the attribute
+        columns' names for ``attributes``, else attr0, attr1, ...)
+    attributes : "auto", "none" or field names, for a PointCloud
+        The attribute columns of :func:`overseg.segment`'s ``attributes=`` (the rule of
+        :func:`overseg.attributes.point_attributes`, fitted on the whole cloud, so every
+        tile gets the columns the untiled run would), before ``features``; default
+        :data:`overseg.pipeline.DEFAULT_ATTRIBUTES`; a bare array has no attributes.
     **segment_kwargs
         Passed to :func:`overseg.segment` (model, k, resolution, regularization, config).
 
@@ -156,7 +169,8 @@ def segment_tiles(
     (N,) int64 global ids 0..S-1 (every point gets exactly one id); with a list of counts a
     list of those, finest first; with ``return_graphs`` a pair (ids, list of SuperpointGraph).
     """
-    arr = as_array(points, "points")
+    cols = attribute_columns(points, attributes)
+    arr = as_array(points.xyz if is_cloud(points) else points, "points")
     if arr.ndim != 2 or arr.shape[1] < 3:
         raise InputError(f"points: expected shape (N, 3) or (N, 3 + C), got {describe(arr)}")
     arr = as_float_matrix(arr, "points")
@@ -170,6 +184,12 @@ def segment_tiles(
             raise InputError(f"features: expected one row per point ({n}), got {describe(f)}")
         f = f.astype(np.float64)
         feats = f if feats is None else np.concatenate([feats, f], axis=1)
+    if cols is not None and cols.features is not None:  # first, as segment() orders them
+        other = 0 if feats is None else feats.shape[1]
+        a = cols.values.astype(np.float64)
+        feats = a if feats is None else np.concatenate([a, feats], axis=1)
+        if feature_names is None:
+            feature_names = (*cols.names, *(f"feature_{i}" for i in range(other)))
     threads = check_threads(threads)
     n_superpoints, counts = check_levels(n_superpoints, segment_kwargs)
     glab = None
@@ -234,6 +254,7 @@ class FilesReport:
     skipped: bool = False  # everything was already done by an earlier run
     level_superpoints: list = field(default_factory=list)  # per nested level (finest first)
     graph: str | None = None  # the superpoint graph file, when asked
+    attributes: tuple = ()  # the attribute / feature columns segmented with (as Segmentation's)
 
     @property
     def ok(self) -> bool:
@@ -260,6 +281,7 @@ def segment_files(
     keep_state: bool = False,
     graph: str | os.PathLike | None = None,
     wait: bool = False,
+    attributes: Any = None,
     **segment_kwargs: Any,
 ) -> FilesReport:
     """Segment LAS/LAZ/COPC files (a file, a folder, a glob or a list) as one scan, streamed.
@@ -271,7 +293,14 @@ def segment_files(
     settings reuses the finished tiles from ``OUTDIR/.overseg-state``; a file that is
     missing or corrupt is reported in ``FilesReport.errors`` and the others still finish.
 
-    ``features``: per-point dimensions of the files used as features (e.g. ("intensity",)).
+    ``features``: per-point dimensions of the files used as features, raw (e.g.
+    ("intensity",)). ``attributes``: "auto" or field names: the attribute columns of
+    :func:`overseg.segment`'s ``attributes=`` instead (:func:`overseg.attributes.
+    point_attributes`: robust per scan, intensity per flight line), fitted once on the whole
+    scan during the planning pass, on every k-th point (at most
+    :data:`overseg.tiles.lasfiles.ATTRIBUTE_SAMPLE`; a smaller scan on all of its points, so
+    its columns are those of the in-memory rule exactly) and applied in every tile; "auto"
+    reads the fields every input has. ``FilesReport.attributes`` names the columns.
     ``n_superpoints``: total target over all files; a strictly decreasing list gives nested
     levels with ids global over all files (written as ``superpoint_0``, ``superpoint_1``, ...;
     ``superpoint`` = the finest), from one agglomeration of the global region graph (pass 3).
@@ -293,6 +322,10 @@ def segment_files(
     check_scheduler(scheduler)
     threads = check_threads(threads)
     n_superpoints, level_counts = check_levels(n_superpoints, segment_kwargs)
+    mode, names = parse_spec(attributes)
+    if mode != "none" and features:
+        raise InputError("features/attributes: raw features and the attribute rule exclude "
+                         "each other; list the fields in attributes")  # fmt: skip
     graph_path = _check_graph_path(graph)
     check_scheduler_reachable(scheduler)  # before the spill, not after it
     chunk_size = check_count(chunk_size, "chunk_size")
@@ -322,6 +355,7 @@ def segment_files(
         level_counts=level_counts,
         graph=graph_path,
         features=tuple(features or ()),
+        attributes=None if mode == "none" else mode if mode == "auto" else list(names),
         tile_size=tile_size,
         halo=halo,
         band=band,
@@ -361,6 +395,7 @@ class FilesJob:
     keep_state: bool
     segment_kwargs: dict
     execution: Execution
+    attributes: Any = None  # the attribute spec ("auto" or a list of names), None: raw features
 
     def settings(self, inputs_ok: list[Input]) -> dict:
         """What a re-run must share with this one to reuse its state."""
@@ -378,11 +413,14 @@ class FilesJob:
             "features": self.features,
             "stitch": self.stitch,
             "segment": {k: str(v) for k, v in sorted(self.segment_kwargs.items())},
+            **({"attributes": self.attributes} if self.attributes is not None else {}),
         }
 
 
 def _run_files(job: FilesJob) -> FilesReport:
     """segment_files once the output folder is locked."""
+    if job.attributes is not None:  # the raw fields the rule reads, copied per point
+        job = dataclasses.replace(job, features=_attribute_fields(job.attributes, job.targets))
     targets, state, names, graph_path = job.targets, job.state, job.features, job.graph
     # temporaries of runs that were killed while writing (also with resume=False)
     for target in [*map(Path, targets.values()), *([graph_path] if graph_path else [])]:
@@ -407,6 +445,7 @@ def _run_files(job: FilesJob) -> FilesReport:
             skipped=True,
             level_superpoints=list(plan.get("levels", [])),
             graph=None if graph_path is None else str(graph_path),
+            attributes=_columns(plan, names),
         )
     if not inputs_ok:
         return FilesReport({}, errors, 0, 0, 0, 0, float(job.voxel_size or 0.0))
@@ -431,6 +470,9 @@ def _run_files(job: FilesJob) -> FilesReport:
         )
     else:
         source = SpillSource(str(state / "points"), ts, len(names), files, labels=labels)
+    if "attributes" in plan:  # the rule fitted on the scan, applied in every tile
+        source = AttributeSource(source, names, AttributeNormaliser.from_dict(plan["attributes"]))
+    columns = _columns(plan, names)
     cells = [(a, b) for a, b, c in plan["cells"] if c > 0]
 
     tsettings = tile_settings(
@@ -474,7 +516,7 @@ def _run_files(job: FilesJob) -> FilesReport:
             job.level_counts,
             execution,
             threads=job.threads,
-            attribute_names=names,
+            attribute_names=columns,
         )
         if job.level_counts is not None:
             maps = levels.level_maps(lv.parents, n_sp)
@@ -514,7 +556,39 @@ def _run_files(job: FilesJob) -> FilesReport:
         voxel,
         level_superpoints=list(plan.get("levels", [])),
         graph=str(graph_path) if graph_path is not None and manifest.graph else None,
+        attributes=columns,
     )
+
+
+def _columns(plan: dict, names: tuple) -> tuple[str, ...]:
+    """The columns a planned run segments with: the fitted rule's, else the raw features."""
+    if "attributes" in plan:
+        return tuple(plan["attributes"]["report"]["columns"])
+    return tuple(names)
+
+
+def _attribute_fields(spec: Any, targets: dict) -> tuple[str, ...]:
+    """The raw fields the attribute rule of ``spec`` reads (:func:`overseg.attributes.
+    spec_fields`): among the dimensions of every readable input ("auto"), or of any (a list:
+    an input that lacks one is reported per file). One value per point each."""
+    dims = []
+    for p in targets:
+        try:
+            header, _ = open_input(Path(p))
+        except InputError:
+            continue  # reported per file by _open_inputs
+        dims.append(header.point_format)
+    if not dims:
+        return ()
+    names = [list(pf.dimension_names) for pf in dims]
+    every = [d for d in names[0] if all(d in n for n in names)]
+    fields = spec_fields(spec, every if spec == "auto" else dict.fromkeys(sum(names, [])))
+    for pf in dims:
+        for f in fields:
+            if f in pf.dimension_names and pf.dimension_by_name(f).num_elements != 1:
+                raise InputError(f"attributes: {f!r} has several values per point; "
+                                 "pass it as features")  # fmt: skip
+    return fields
 
 
 def _check_graph_path(graph: Any) -> Path | None:
@@ -583,18 +657,27 @@ def _plan(job: FilesJob, inputs_ok: list[Input], copc_mode: bool, errors: dict[s
         str(state / "points"), ts, len(names), files, labels=job.graph is not None
     )
     good = []
+    sample = None
+    if job.attributes is not None:
+        sample = AttributeSample(sum(i.count for i in inputs_ok), names)
     for no, inp in enumerate(inputs_ok):
         try:
             if copc_mode:
                 copc_cells(inp, ts, counts, files, no)
+                if sample is not None:
+                    sample_file(inp, no, names, job.chunk_size, sample)
             else:
-                spill(inp, no, spilled, ts, names, job.chunk_size, counts)
+                spill(inp, no, spilled, ts, names, job.chunk_size, counts, sample)
             good.append(no)
         except NoSpaceError:
             raise
         except InputError as exc:
             errors[inp.path] = str(exc)
+    fitted = {}
+    if sample is not None:  # the rule fitted on the whole scan's sample
+        fitted["attributes"] = fit_attributes(sample.cloud(), job.attributes).to_dict()
     return {
+        **fitted,
         "voxel_size": voxel,
         "tile_size": ts,
         "halo": hl,

@@ -32,9 +32,15 @@ __all__ = [
     "SpillSource",
     "spill",
     "first_points",
+    "ATTRIBUTE_SAMPLE",
+    "AttributeSample",
+    "sample_file",
 ]
 
 LAS_SUFFIXES = (".las", ".laz")
+#: points of a streamed scan the attribute rule is fitted on (every k-th point by global index;
+#: a scan of at most this many points is fitted on all of them: the in-memory fit exactly)
+ATTRIBUTE_SAMPLE = 2_000_000
 
 
 def expand_inputs(inputs: Any) -> list[Path]:
@@ -198,25 +204,87 @@ def _reading(path: str, fn, *args):
         raise InputError(f"{path}: cannot read as LAS ({type(exc).__name__}: {exc})") from None
 
 
+class AttributeSample:
+    """A deterministic subsample of a streamed scan's points and raw fields for the fit of the
+    attribute rule (:func:`overseg.attributes.fit_attributes`): every ``stride``-th point by
+    global index, ``stride = ceil(n_total / cap)`` (1 for a scan of at most ``cap`` points),
+    gathered during the planning pass. xyz and ``len(fields)`` float64 columns per point:
+    ``cap`` = 2 million points with 7 fields is 160 MB at most."""
+
+    def __init__(self, n_total: int, fields: Sequence[str], cap: int | None = None):
+        cap = ATTRIBUTE_SAMPLE if cap is None else cap
+        self.stride = max(1, -(-int(n_total) // int(cap)))
+        self.fields = tuple(fields)
+        self.parts: dict[int, list] = {}
+
+    def add(self, file_no: int, first: int, xyz: np.ndarray, feats: np.ndarray | None) -> None:
+        """The chunk of ``file_no`` whose first point has global index ``first``."""
+        keep = (first + np.arange(len(xyz))) % self.stride == 0
+        raw = feats[keep] if feats is not None else np.zeros((int(keep.sum()), 0))
+        self.parts.setdefault(file_no, []).append((xyz[keep], raw))
+
+    def drop(self, file_no: int) -> None:
+        """Forget an input that failed (it is not part of the scan)."""
+        self.parts.pop(file_no, None)
+
+    def cloud(self):
+        """The sample as a PointCloud whose attributes are the raw fields."""
+        from ..io import PointCloud
+        from .sources import fields_table
+
+        parts = [p for no in sorted(self.parts) for p in self.parts[no]]
+        xyz = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 3))
+        raw = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, len(self.fields)))
+        return PointCloud(np.ascontiguousarray(xyz), fields_table(raw, self.fields))
+
+
+def sample_file(inp: Input, file_no: int, names, chunk_size: int, sample: AttributeSample) -> None:
+    """The attribute sample of an input that is not spilled (COPC): one sequential read in
+    file order (the order of the refs of :class:`overseg.tiles.copc.CopcSource`)."""
+    try:
+        with _reading(inp.path, las_reader, inp.path) as reader:
+            for start, _, xyz, feats in _read_chunks(inp, reader, names, chunk_size):
+                sample.add(file_no, inp.base + start, xyz, feats)
+    except BaseException:
+        sample.drop(file_no)
+        raise
+
+
+def _read_chunks(inp: Input, reader, names, chunk_size: int):
+    """(first index in the file, LAS points, xyz, checked feature columns) per chunk."""
+    start = 0
+    chunks = reader.chunk_iterator(int(chunk_size))
+    while (pts := _reading(inp.path, next, chunks, None)) is not None:
+        xyz, feats = chunk_xyz_feats(pts, reader.header, names)
+        check_finite_features(feats, names, inp.path, np.arange(start, start + len(pts)))
+        yield start, pts, xyz, feats
+        start += len(pts)
+
+
 def spill(
-    inp: Input, file_no: int, source: SpillSource, ts: float, names, chunk_size: int, counts: dict
+    inp: Input,
+    file_no: int,
+    source: SpillSource,
+    ts: float,
+    names,
+    chunk_size: int,
+    counts: dict,
+    sample: AttributeSample | None = None,
 ) -> None:
     """Stream one input into its per-tile scratch files (its own: a failure removes only
-    them). A failure to read the input is an InputError naming it; a failure to write the
-    scratch files (a full disk) is raised as the OSError it is."""
+    them), adding its points to ``sample`` (the attribute fit's) on the way. A failure to
+    read the input is an InputError naming it; a failure to write the scratch files (a full
+    disk) is raised as the OSError it is."""
     dt = record_dtype(source.n_feats, source.labels)
     mine: dict = {}
     written: set = set()
     try:
         with _reading(inp.path, las_reader, inp.path) as reader:
-            start = 0
-            chunks = reader.chunk_iterator(int(chunk_size))
-            while True:
-                pts = _reading(inp.path, next, chunks, None)
-                if pts is None:
-                    break
-                xyz, feats = chunk_xyz_feats(pts, reader.header, names)
-                check_finite_features(feats, names, inp.path, np.arange(start, start + len(pts)))
+            seen = 0
+            for start, pts, xyz, feats in _read_chunks(inp, reader, names, chunk_size):
+                seen = start + len(pts)
+                if sample is not None:
+                    sample.add(file_no, inp.base + start, xyz, feats)
                 labels = chunk_labels(pts, reader.header) if source.labels else None
                 idx = tile_index(xyz[:, :2], ts)
                 key = (idx[:, 1] << 32) + (idx[:, 0] & 0xFFFFFFFF)
@@ -238,12 +306,13 @@ def spill(
                     with no_space(path), open(path, "ab") as f:
                         rec.tofile(f)
                     mine[cell] = mine.get(cell, 0) + len(sel)
-                start += len(pts)
-        if start != inp.count:
+        if seen != inp.count:
             raise InputError(
-                f"{inp.path}: truncated file: {start} of {inp.count} points could be read"
+                f"{inp.path}: truncated file: {seen} of {inp.count} points could be read"
             )
     except BaseException:
+        if sample is not None:
+            sample.drop(file_no)
         for path in written:
             try:
                 os.unlink(path)

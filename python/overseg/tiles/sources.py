@@ -5,20 +5,31 @@ input array, or file offset + index in the file) and features (n, C) float64 or 
 Batches come in increasing ref order. Sources: :class:`MemorySource` (an array held in
 memory, cut per task and sent as data), :class:`overseg.tiles.lasfiles.SpillSource`
 (per-tile scratch files of LAS/LAZ inputs, read by path) and
-:class:`overseg.tiles.copc.CopcFiles` (spatial queries of COPC files)."""
+:class:`overseg.tiles.copc.CopcFiles` (spatial queries of COPC files);
+:class:`AttributeSource` turns the raw fields of a file source into the attribute columns of
+a rule fitted on the scan (:class:`overseg.attributes.AttributeNormaliser`)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from ..attributes import AttributeNormaliser
 from ..errors import InputError
 from ..executors import Scatter
 from .planning import Rect, cells_of, in_rect, tile_index
 
-__all__ = ["Batch", "MemorySource", "feature_columns", "check_finite_features", "task_arg"]
+__all__ = [
+    "Batch",
+    "MemorySource",
+    "AttributeSource",
+    "feature_columns",
+    "check_finite_features",
+    "task_arg",
+]
 
 
 @dataclass
@@ -110,6 +121,45 @@ class MemorySource:
     @property
     def n_feats(self) -> int:
         return 0 if self.feats is None else self.feats.shape[1]
+
+
+@dataclass
+class AttributeSource:
+    """A file source whose feature columns are raw fields (``fields``, one column each, as
+    read), handed out as the columns of ``rule`` (fitted once on the scan, applied per batch:
+    each point gets the columns it would get in the whole scan). The rule is a few hundred
+    bytes: every task gets it with the source."""
+
+    inner: Any
+    fields: tuple[str, ...]
+    rule: AttributeNormaliser
+
+    @property
+    def in_memory(self) -> bool:
+        return self.inner.in_memory
+
+    @property
+    def n_feats(self) -> int:
+        return len(self.rule.names)
+
+    def load(self, rect: Rect) -> Batch:
+        b = self.inner.load(rect)
+        raw = b.feats if b.feats is not None else np.zeros((len(b.ref), len(self.fields)))
+        cols = self.rule.apply(fields_table(raw, self.fields))
+        b.feats = cols.astype(np.float64) if cols.shape[1] else None
+        return b
+
+    def subset(self, rect: Rect) -> AttributeSource:
+        return AttributeSource(self.inner.subset(rect), self.fields, self.rule)
+
+
+def fields_table(raw: np.ndarray, fields: Sequence[str]) -> dict[str, np.ndarray]:
+    """The (n, F) raw columns as a dict of fields (point_source_id as integers: flight-line ids)."""
+    table = {f: raw[:, i] for i, f in enumerate(fields)}
+    for f in fields:
+        if f.lower() == "point_source_id":
+            table[f] = table[f].astype(np.int64)
+    return table
 
 
 def feature_columns(points, names: Sequence[str]) -> np.ndarray | None:
