@@ -16,7 +16,15 @@ from ..view import write_view
 from .argtypes import nonneg_int, positive_int
 from .checks import check_model_arg, save_png, write_whole
 from .command import Command, Output
-from .common import WarningLines, default_model, model_arg, superpoint_metrics
+from .common import (
+    WarningLines,
+    attributes_note,
+    default_features,
+    default_model,
+    features_from,
+    model_arg,
+    superpoint_metrics,
+)
 from .preload import work_imports
 
 __all__ = ["COMMAND", "DEMO_FILES"]
@@ -37,6 +45,10 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=model_arg, default=model, metavar="PATH|none|default",
                    help="encoder: 'default' (bundled), a checkpoint or 'none' (geometric); "
                    f"default: {model or 'none'}")
+    p.add_argument("--features", default=default_features(), metavar="LIST|auto|none",
+                   help="scene fields segmented with, by the rule of overseg segment "
+                   "--features (the scene has intensity): 'auto', names or 'none' (geometry "
+                   f"only); default: {default_features()}")
     p.add_argument("--seed", type=nonneg_int, default=0, help="scene seed")
     p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
                    help="kernel threads (0 = all cores)")
@@ -66,13 +78,13 @@ def _run(args) -> int:
     t0 = time.perf_counter()
     cloud = synthetic.generate_scene("urban", n_points=args.points, seed=args.seed)
     t_gen = time.perf_counter() - t0
-    feats = cloud.attributes.get("intensity")
+    features_from(cloud, args.features)  # a bad --features is a one-line error
     with WarningLines():
         det = segment(
-            cloud.xyz,
+            cloud,
             args.n_superpoints,
             model=args.model,
-            features=feats,
+            attributes=args.features,
             threads=args.threads,
             progress=True,
             return_details=True,
@@ -81,7 +93,7 @@ def _run(args) -> int:
     t_seg = det.timings["total"]
     io.write(out / "demo.laz", cloud, superpoints=ids)
     labels = np.asarray(cloud.labels, dtype=np.int64)
-    other = _other_mode(cloud.xyz, feats, labels, args, det.mode) if args.compare else None
+    other = _other_mode(cloud, labels, args, det.mode) if args.compare else None
     title = f"overseg demo: {len(cloud.xyz):,} points ({det.mode} mode)"
     save_png(render_figure(cloud.xyz, ids, labels, title=title, threads=args.threads),
              out / "demo.png")
@@ -91,6 +103,7 @@ def _run(args) -> int:
         {
             "mode": det.mode,
             "voxel_size": det.voxel_size,
+            "attributes": list(det.attributes),
             "segment_seconds": round(t_seg, 3),
             "generate_seconds": round(t_gen, 3),
             "timings": {k: round(v, 3) for k, v in det.timings.items()},
@@ -102,7 +115,8 @@ def _run(args) -> int:
     text = json.dumps(metrics, indent=2) + "\n"
     write_whole(out / "metrics.json", lambda tmp: tmp.write_text(text))
     print(
-        f"{metrics['n_points']} points -> {metrics['n_superpoints']} superpoints ({det.mode}) "
+        f"{metrics['n_points']} points -> {metrics['n_superpoints']} superpoints ({det.mode}, "
+        f"{attributes_note(det.attributes)}) "
         f"in {t_seg:.2f} s: OOA {metrics['ooa']:.2f}  BR {metrics['br']:.2f}  "
         f"BP {metrics['bp']:.2f}  -> {out}/demo.laz, demo.png, view.html, metrics.json"
     )
@@ -113,7 +127,7 @@ def _run(args) -> int:
     return 0
 
 
-def _other_mode(xyz, feats, labels, args, mode: str):
+def _other_mode(cloud, labels, args, mode: str):
     """The demo scene segmented in the other mode (the bundled encoder when the main run was
     geometric, geometric mode otherwise), so metrics.json shows the measured choice of
     default. None when the bundled encoder cannot run here (no torch)."""
@@ -126,9 +140,9 @@ def _other_mode(xyz, feats, labels, args, mode: str):
     else:
         model = None
     with WarningLines():
-        det = segment(xyz, args.n_superpoints, model=model, features=feats,
+        det = segment(cloud, args.n_superpoints, model=model, attributes=args.features,
                       threads=args.threads, return_details=True)
-    m = superpoint_metrics(xyz, labels, det.labels, threads=args.threads)
+    m = superpoint_metrics(cloud.xyz, labels, det.labels, threads=args.threads)
     return {"mode": det.mode, "model": model, "n_superpoints": m["n_superpoints"],
             "ooa": m["ooa"], "br": m["br"], "bp": m["bp"],
             "segment_seconds": round(det.timings["total"], 3)}
