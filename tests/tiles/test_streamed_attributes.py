@@ -10,7 +10,7 @@ from overseg import io
 from overseg.attributes import fit_attributes
 from overseg.pipeline import attribute_columns
 from overseg.tiles import lasfiles, segment_files, segment_tiles
-from tiles.test_streaming import SERIAL, TILE, scene_cloud
+from tiles.test_streaming import SERIAL, scene_cloud, write_tiles
 
 
 def rich_cloud():
@@ -36,14 +36,7 @@ def rich_cloud():
 
 @pytest.fixture(scope="module")
 def rich_folder(tmp_path_factory):
-    cloud = rich_cloud()
-    folder = tmp_path_factory.mktemp("rich")
-    idx = np.floor(cloud.xyz[:, :2] / TILE).astype(np.int64)
-    for iy in np.unique(idx[:, 1]):
-        for ix in np.unique(idx[:, 0]):
-            sel = np.flatnonzero((idx[:, 0] == ix) & (idx[:, 1] == iy))
-            io.write(folder / f"t_{iy}_{ix}.las", cloud.subset(sel))
-    return folder
+    return write_tiles(rich_cloud(), tmp_path_factory.mktemp("rich"))
 
 
 def union(folder):
@@ -136,3 +129,23 @@ def test_copc_streamed_attributes(shared_data, tmp_path):
     out = io.read(tmp_path / "out" / "lone-star.laz")
     expect = segment_tiles(src, 2000, attributes="auto", **kw)
     np.testing.assert_array_equal(out.attributes["superpoint"].astype(np.int64), expect)
+
+
+def test_cli_streamed_run_names_the_columns(rich_folder, tmp_path, capsys):
+    """overseg segment FOLDER --features auto: the rule (not the raw fields per tile), and the
+    summary line says which columns; the default stays geometry only."""
+    from conftest import segment_argv
+    from overseg.cli import main
+
+    kw = {"tile_size": 30, "halo": 4, "voxel_size": 0.2, "n_superpoints": 400,
+          "scheduler": "serial"}  # fmt: skip
+    assert main(segment_argv(rich_folder, tmp_path / "cli", features="auto", **kw)) == 0
+    line = capsys.readouterr().out
+    rep = segment_files(rich_folder, tmp_path / "api", 400, attributes="auto", **SERIAL)
+    assert f"attributes: {', '.join(rep.attributes)})" in line and "return_ratio" in line
+    np.testing.assert_array_equal(streamed_ids(rich_folder, tmp_path / "cli"),
+                                  streamed_ids(rich_folder, tmp_path / "api"))  # fmt: skip
+    assert main(segment_argv(rich_folder, tmp_path / "plain", **kw)) == 0  # the default
+    assert "geometry only)" in capsys.readouterr().out
+    np.testing.assert_array_equal(streamed_ids(rich_folder, tmp_path / "plain"),
+                                  segment_tiles(union(rich_folder).xyz, 400, **SERIAL))

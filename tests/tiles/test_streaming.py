@@ -43,19 +43,20 @@ def scene_file(tmp_path_factory):
     return p
 
 
-@pytest.fixture(scope="module")
-def tile_folder(tmp_path_factory):
-    """The scene cut into its four 30 m tiles, one LAS file each (names sort in row-major order)."""
-    cloud = scene_cloud()
-    folder = tmp_path_factory.mktemp("tiles")
+def write_tiles(cloud, folder):
+    """``cloud`` cut into its 30 m tiles, one LAS file each (names sort in row-major order)."""
     idx = np.floor(cloud.xyz[:, :2] / TILE).astype(np.int64)
-    order = []
     for iy in np.unique(idx[:, 1]):
         for ix in np.unique(idx[:, 0]):
             sel = np.flatnonzero((idx[:, 0] == ix) & (idx[:, 1] == iy))
             io.write(folder / f"t_{iy}_{ix}.las", cloud.subset(sel))
-            order.append(sel)
     return folder
+
+
+@pytest.fixture(scope="module")
+def tile_folder(tmp_path_factory):
+    """The scene cut into its four 30 m tiles, one LAS file each."""
+    return write_tiles(scene_cloud(), tmp_path_factory.mktemp("tiles"))
 
 
 def read_all(paths):

@@ -119,6 +119,12 @@ def default_features() -> str:
     return DEFAULT_ATTRIBUTES
 
 
+def features_argument(p, help: str) -> None:
+    """``--features LIST|auto|none`` (default :func:`default_features`), ``help`` + the default."""
+    p.add_argument("--features", default=default_features(), metavar="LIST|auto|none",
+                   help=f"{help}; default: {default_features()}")
+
+
 def features_from(cloud, spec: str):
     """(N, C) float32 columns and their names for ``--features`` (None, [] without any):
     :func:`overseg.pipeline.inputs.attribute_columns`, the rule of

@@ -19,8 +19,8 @@ from .command import Command, Output
 from .common import (
     WarningLines,
     attributes_note,
-    default_features,
     default_model,
+    features_argument,
     features_from,
     model_arg,
     superpoint_metrics,
@@ -45,10 +45,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=model_arg, default=model, metavar="PATH|none|default",
                    help="encoder: 'default' (bundled), a checkpoint or 'none' (geometric); "
                    f"default: {model or 'none'}")
-    p.add_argument("--features", default=default_features(), metavar="LIST|auto|none",
-                   help="scene fields segmented with, by the rule of overseg segment "
-                   "--features (the scene has intensity): 'auto', names or 'none' (geometry "
-                   f"only); default: {default_features()}")
+    features_argument(p, "scene fields segmented with, by the rule of overseg segment "
+                      "--features (the scene has intensity): 'auto', names or 'none' (geometry "
+                      "only)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="scene seed")
     p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
                    help="kernel threads (0 = all cores)")

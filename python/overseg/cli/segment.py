@@ -27,8 +27,8 @@ from .common import (
     WarningLines,
     attributes_note,
     color_bits,
-    default_features,
     default_model,
+    features_argument,
     features_from,
     labels_from,
     model_arg,
@@ -82,12 +82,11 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=model_arg, default=model, metavar="PATH|none|default",
                    help="learned encoder checkpoint, 'default' (bundled) or 'none' (geometric "
                    f"features); default: {model or 'none'}")
-    p.add_argument("--features", default=default_features(), metavar="LIST|auto|none",
-                   help="per-point fields segmented with, normalised per scan (as "
-                   "overseg.segment(PointCloud, attributes=...)): comma-separated names, 'auto' "
-                   "(intensity, colour, NIR, returns when present) or 'none' (geometry only); "
-                   "tiled and streamed runs fit the normalisation once on the whole scan; "
-                   f"default: {default_features()}")
+    features_argument(p, "per-point fields segmented with, normalised per scan (as "
+                      "overseg.segment(PointCloud, attributes=...)): comma-separated names, "
+                      "'auto' (intensity, colour, NIR, returns when present) or 'none' (geometry "
+                      "only); tiled and streamed runs fit the normalisation once on the whole "
+                      "scan")
     p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
                    help="kernel threads (0 = all cores)")
     p.add_argument("--picture", metavar="OUT.png", default=None,
