@@ -149,3 +149,19 @@ def test_cli_streamed_run_names_the_columns(rich_folder, tmp_path, capsys):
     assert "geometry only)" in capsys.readouterr().out
     np.testing.assert_array_equal(streamed_ids(rich_folder, tmp_path / "plain"),
                                   segment_tiles(union(rich_folder).xyz, 400, **SERIAL))
+
+
+def test_process_pool_and_graph_carry_the_rule(rich_folder, tmp_path):
+    """Every task of a process pool gets the fitted record (the ids of the serial run), and
+    the superpoint graph of a streamed run names and carries the rule's columns."""
+    from overseg.graph import load_graphs
+
+    serial = segment_files(rich_folder, tmp_path / "s", 400, attributes="auto",
+                           graph=tmp_path / "s.npz", **SERIAL)  # fmt: skip
+    pool = segment_files(rich_folder, tmp_path / "p", 400, attributes="auto",
+                         **{**SERIAL, "scheduler": "processes"}, workers=2)  # fmt: skip
+    assert serial.ok and pool.ok and pool.attributes == serial.attributes
+    np.testing.assert_array_equal(streamed_ids(rich_folder, tmp_path / "p"),
+                                  streamed_ids(rich_folder, tmp_path / "s"))  # fmt: skip
+    (g,) = load_graphs(tmp_path / "s.npz")
+    assert g.attribute_names == serial.attributes

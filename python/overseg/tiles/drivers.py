@@ -663,9 +663,9 @@ def _plan(job: FilesJob, inputs_ok: list[Input], copc_mode: bool, errors: dict[s
     for no, inp in enumerate(inputs_ok):
         try:
             if copc_mode:
-                copc_cells(inp, ts, counts, files, no)
-                if sample is not None:
+                if sample is not None:  # first: a file that fails it adds no tiles
                     sample_file(inp, no, names, job.chunk_size, sample)
+                copc_cells(inp, ts, counts, files, no)
             else:
                 spill(inp, no, spilled, ts, names, job.chunk_size, counts, sample)
             good.append(no)
