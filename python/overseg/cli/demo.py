@@ -45,10 +45,10 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=model_arg, default=model, metavar="PATH|none|default",
                    help="encoder: 'default' (bundled), a checkpoint or 'none' (geometric); "
                    f"default: {model or 'none'}")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="scene seed")
     features_argument(p, "scene fields segmented with, by the rule of overseg segment "
                       "--features (the scene has intensity): 'auto', names or 'none' (geometry "
                       "only)")
-    p.add_argument("--seed", type=nonneg_int, default=0, help="scene seed")
     p.add_argument("--threads", type=nonneg_int, default=0, metavar="T",
                    help="kernel threads (0 = all cores)")
     p.add_argument("--no-compare", dest="compare", action="store_false",
