@@ -61,21 +61,23 @@ nb::tuple knn_query_impl(In2<T> ref, In2<T> query, std::size_t k, double max_rad
 
 template <class T>
 nb::tuple knn_graph_impl(In2<T> xyz, std::size_t k, std::size_t k_graph, double max_radius, nb::object origin_obj,
-                         int threads, bool int32, bool features) {
+                         int threads, bool int32, bool features, bool edges32) {
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
     double origin[3];
     const double* o = read_origin(origin_obj, origin) ? origin : nullptr;
     const std::size_t n = xyz.shape(0);
     overseg::KnnOptions opt = knn_options(false, int32, 0, 0.0);
     opt.features = features;
+    opt.edges32 = edges32;
     overseg::KnnGraph g;
     {
         nb::gil_scoped_release release;
         g = overseg::knn_graph<T>(xyz.data(), n, k, k_graph, max_radius, o, threads, opt);
     }
-    const std::size_t m = g.edges.size() / 2;
     nb::object idx = knn_out(std::move(g.knn), n, k, opt)[0];
-    auto edges = to_numpy(std::move(g.edges), {m, 2});
+    const std::size_t m = (edges32 ? g.edges32.size() : g.edges.size()) / 2;
+    nb::object edges = edges32 ? nb::cast(to_numpy(std::move(g.edges32), {m, 2}))
+                               : nb::cast(to_numpy(std::move(g.edges), {m, 2}));
     if (!features) return nb::make_tuple(idx, edges);
     overseg::GeometricFeatures& f = g.features;
     return nb::make_tuple(idx, edges, to_numpy(std::move(f.linearity), {n}), to_numpy(std::move(f.planarity), {n}),
@@ -106,7 +108,8 @@ void bind_neighbors(nb::module_& m) {
         "Exact k nearest reference points of every query point: (indices (q, k) int64 or int32, -1 padded; "
         "distances (q, k) float32 or None).";
     const char* const knn_graph_doc =
-        "One knn pass and the symmetric edges of its first k_graph columns: (indices (n, k), edges (E, 2) int64); "
+        "One knn pass and the symmetric edges of its first k_graph columns: (indices (n, k), edges (E, 2) int64, "
+        "or int32 with edges32=True); "
         "with features=True also linearity, planarity, scattering, verticality (n,), normals (n, 3) and "
         "eigenvalues (n, 3), float32.";
     const char* const knn_edges_doc =
@@ -121,9 +124,9 @@ void bind_neighbors(nb::module_& m) {
     m.def("knn_query_f64", &knn_query_impl<double>, "ref"_a.noconvert(), "query"_a.noconvert(), "k"_a,
           "max_radius"_a, "origin"_a.none(), "threads"_a, "distances"_a = true, "int32"_a = false, knn_query_doc);
     m.def("knn_graph_f32", &knn_graph_impl<float>, "xyz"_a.noconvert(), "k"_a, "k_graph"_a, "max_radius"_a,
-          "origin"_a.none(), "threads"_a, "int32"_a, "features"_a = false, knn_graph_doc);
+          "origin"_a.none(), "threads"_a, "int32"_a, "features"_a = false, "edges32"_a = false, knn_graph_doc);
     m.def("knn_graph_f64", &knn_graph_impl<double>, "xyz"_a.noconvert(), "k"_a, "k_graph"_a, "max_radius"_a,
-          "origin"_a.none(), "threads"_a, "int32"_a, "features"_a = false, knn_graph_doc);
+          "origin"_a.none(), "threads"_a, "int32"_a, "features"_a = false, "edges32"_a = false, knn_graph_doc);
     m.def("knn_edges", &knn_edges_impl<index_t>, "indices"_a.noconvert(), "threads"_a, knn_edges_doc);
     m.def("knn_edges_i32", &knn_edges_impl<std::int32_t>, "indices"_a.noconvert(), "threads"_a, knn_edges_doc);
 }

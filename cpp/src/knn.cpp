@@ -64,8 +64,12 @@ KnnGraph knn_graph(const T* xyz, std::size_t n, std::size_t k, std::size_t k_gra
     KnnGraph g;
     g.knn = knn_run(xyz, n, k, max_radius, origin, threads, opt, opt.features ? &g.features : nullptr);
     if (k_graph == 0) return g;
-    if (opt.int32)
+    if (opt.int32 && opt.edges32)
+        g.edges32 = knn_edges32(g.knn.indices32.data(), n, k_graph, threads, k);
+    else if (opt.int32)
         g.edges = knn_edges(g.knn.indices32.data(), n, k_graph, threads, k);
+    else if (opt.edges32)
+        g.edges32 = knn_edges32(g.knn.indices.data(), n, k_graph, threads, k);
     else
         g.edges = knn_edges(g.knn.indices.data(), n, k_graph, threads, k);
     return g;

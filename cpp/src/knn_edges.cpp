@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <limits>
 #include <stdexcept>
 
 #include "overseg/prefetch.hpp"
@@ -72,9 +73,9 @@ std::size_t edges_scan(const I* tab, std::size_t n, std::size_t k, std::size_t s
 
 // Pass 2 over rows [b, e): writes the sorted unique partners of every node (its entries
 // v > i merged with its pairs rkey/rval[r, re), sorted by partner) from o; returns the end.
-template <std::size_t K, class I>
-index_t* edges_write(const I* tab, std::size_t k, std::size_t st, std::size_t b, std::size_t e,
-                     const std::uint64_t* rkey, const std::uint32_t* rval, std::size_t r, std::size_t re, index_t* o) {
+template <std::size_t K, class I, class O>
+O* edges_write(const I* tab, std::size_t k, std::size_t st, std::size_t b, std::size_t e,
+               const std::uint32_t* rkey, const std::uint32_t* rval, std::size_t r, std::size_t re, O* o) {
     const std::size_t kk = K ? K : k;
     std::vector<std::uint32_t> own_buf(std::max<std::size_t>(kk, 8));
     std::uint32_t* own = own_buf.data();
@@ -99,13 +100,13 @@ index_t* edges_write(const I* tab, std::size_t k, std::size_t st, std::size_t b,
                 own[y] = v;
             }
         }
-        const index_t a = static_cast<index_t>(i);
+        const O a = static_cast<O>(i);
         std::uint32_t last = kNoNode;
         if (r == re || rkey[r] != i) {  // no pairs: the sorted entries, repeats skipped
             for (std::size_t x = 0; x < m; ++x) {
                 const std::uint32_t v = own[x];
                 o[0] = a;
-                o[1] = static_cast<index_t>(v);
+                o[1] = static_cast<O>(v);
                 o += 2 * static_cast<std::size_t>(v != last);
                 last = v;
             }
@@ -121,7 +122,7 @@ index_t* edges_write(const I* tab, std::size_t k, std::size_t st, std::size_t b,
             if (v == last) continue;
             last = v;
             *o++ = a;
-            *o++ = static_cast<index_t>(v);
+            *o++ = static_cast<O>(v);
         }
     }
     return o;
@@ -129,9 +130,9 @@ index_t* edges_write(const I* tab, std::size_t k, std::size_t st, std::size_t b,
 
 }  // namespace
 
-template <class I>
-std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
-    std::vector<index_t> out;
+template <class I, class O>
+std::vector<O> knn_edges_as(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
+    std::vector<O> out;
     if (n == 0 || k == 0) return out;
     if (stride == 0) stride = k;
     require(stride >= k, "knn_edges: row stride smaller than k");
@@ -158,7 +159,7 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     // (a row listing a node twice) dropped.
     std::size_t nrev = 0;
     for (const auto& v : rev_part) nrev += v.size() / 2;
-    std::vector<std::uint64_t> rkey(nrev);
+    std::vector<std::uint32_t> rkey(nrev);
     std::vector<std::uint32_t> rval(nrev);
     {
         std::size_t o = 0;
@@ -170,7 +171,7 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
             std::vector<std::uint32_t>().swap(v);
         }
     }
-    radix_sort_pairs(rkey, rval, bit_width_u64(n), threads);
+    radix_sort_pairs(rkey, rval, bit_width_u64(n), threads);  // node ids < 2^32 - 1: 32-bit keys
     {
         std::size_t u = 0;
         for (std::size_t x = 0; x < nrev; ++x)
@@ -186,13 +187,13 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     for (std::size_t c = 0; c <= chunks; ++c)
         rev_begin[c] = static_cast<std::size_t>(
             std::lower_bound(rkey.begin(), rkey.begin() + static_cast<std::ptrdiff_t>(nrev),
-                             static_cast<std::uint64_t>(n * c / chunks)) - rkey.begin());
+                             static_cast<std::uint32_t>(n * c / chunks)) - rkey.begin());
     for (std::size_t c = 0; c < chunks; ++c)
         offset[c + 1] = offset[c] + own_total[c + 1] + (rev_begin[c + 1] - rev_begin[c]);
     resize_big(out, offset[chunks] * 2);
     parallel_chunks(n, chunks, workers, [&](std::size_t b, std::size_t e, std::size_t c) {
-        index_t* o = out.data() + offset[c] * 2;
-        index_t* end;
+        O* o = out.data() + offset[c] * 2;
+        O* end;
         if (k == 8)
             end = edges_write<8>(indices, k, stride, b, e, rkey.data(), rval.data(), rev_begin[c], rev_begin[c + 1], o);
         else if (k == 16)
@@ -205,15 +206,32 @@ std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, i
     std::size_t total = 0;
     for (std::size_t c = 0; c < chunks; ++c) {
         if (total != offset[c] && written[c])
-            std::memmove(out.data() + total * 2, out.data() + offset[c] * 2, written[c] * 2 * sizeof(index_t));
+            std::memmove(out.data() + total * 2, out.data() + offset[c] * 2, written[c] * 2 * sizeof(O));
         total += written[c];
     }
     out.resize(total * 2);
     return out;
 }
 
+template <class I>
+std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
+    return knn_edges_as<I, index_t>(indices, n, k, threads, stride);
+}
+
+template <class I>
+std::vector<std::int32_t> knn_edges32(const I* indices, std::size_t n, std::size_t k, int threads,
+                                      std::size_t stride) {
+    require(n <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max()),
+            "knn_edges32: int32 edges need fewer than 2^31 nodes");
+    return knn_edges_as<I, std::int32_t>(indices, n, k, threads, stride);
+}
+
 template std::vector<index_t> knn_edges<index_t>(const index_t*, std::size_t, std::size_t, int, std::size_t);
 template std::vector<index_t> knn_edges<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int,
                                                       std::size_t);
+template std::vector<std::int32_t> knn_edges32<index_t>(const index_t*, std::size_t, std::size_t, int,
+                                                        std::size_t);
+template std::vector<std::int32_t> knn_edges32<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int,
+                                                             std::size_t);
 
 }  // namespace overseg

@@ -65,14 +65,14 @@ def knn_query_f64(ref: Annotated[NDArray[numpy.float64], dict(shape=(None, None)
     Exact k nearest reference points of every query point: (indices (q, k) int64 or int32, -1 padded; distances (q, k) float32 or None).
     """
 
-def knn_graph_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], k: int, k_graph: int, max_radius: float, origin: object | None, threads: int, int32: bool, features: bool = False) -> tuple:
+def knn_graph_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], k: int, k_graph: int, max_radius: float, origin: object | None, threads: int, int32: bool, features: bool = False, edges32: bool = False) -> tuple:
     """
-    One knn pass and the symmetric edges of its first k_graph columns: (indices (n, k), edges (E, 2) int64); with features=True also linearity, planarity, scattering, verticality (n,), normals (n, 3) and eigenvalues (n, 3), float32.
+    One knn pass and the symmetric edges of its first k_graph columns: (indices (n, k), edges (E, 2) int64, or int32 with edges32=True); with features=True also linearity, planarity, scattering, verticality (n,), normals (n, 3) and eigenvalues (n, 3), float32.
     """
 
-def knn_graph_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], k: int, k_graph: int, max_radius: float, origin: object | None, threads: int, int32: bool, features: bool = False) -> tuple:
+def knn_graph_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], k: int, k_graph: int, max_radius: float, origin: object | None, threads: int, int32: bool, features: bool = False, edges32: bool = False) -> tuple:
     """
-    One knn pass and the symmetric edges of its first k_graph columns: (indices (n, k), edges (E, 2) int64); with features=True also linearity, planarity, scattering, verticality (n,), normals (n, 3) and eigenvalues (n, 3), float32.
+    One knn pass and the symmetric edges of its first k_graph columns: (indices (n, k), edges (E, 2) int64, or int32 with edges32=True); with features=True also linearity, planarity, scattering, verticality (n,), normals (n, 3) and eigenvalues (n, 3), float32.
     """
 
 def knn_edges(indices: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.int64]:

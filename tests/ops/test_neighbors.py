@@ -461,6 +461,22 @@ def test_knn_graph_equals_knn_then_symmetric_edges(rng, dtype):
     assert nb.tolist() == [[-1, -1, -1]] and edges.shape == (0, 2)
 
 
+def test_knn_graph_int32_edges_equal_int64_edges(rng):
+    xyz = np.c_[rng.random((5000, 2)) * 20, rng.normal(0, 0.1, 5000)].astype(np.float32)
+    xyz[7::7] = xyz[3:-4:7]  # duplicates
+    for kg, dt in ((8, np.int32), (12, np.int64), (0, np.int32)):
+        for threads in (1, 2):
+            nb64, e64 = ops.knn_graph(xyz, 12, kg, threads=threads, index_dtype=dt)
+            nb32, e32 = ops.knn_graph(
+                xyz, 12, kg, threads=threads, index_dtype=dt, edge_dtype=np.int32
+            )
+            assert e64.dtype == np.int64 and e32.dtype == np.int32
+            np.testing.assert_array_equal(nb32, nb64)
+            np.testing.assert_array_equal(e32.reshape(-1, 2), e64.reshape(-1, 2))
+    with pytest.raises(InputError, match="edge_dtype"):
+        ops.knn_graph(xyz, 4, 2, edge_dtype=np.float32)
+
+
 GF_FIELDS = ("linearity", "planarity", "scattering", "verticality", "normals", "eigenvalues")
 
 

@@ -30,6 +30,7 @@ struct KnnOptions {
     int algorithm = 0;       // self knn: 0 auto, 1 kd-tree, 2 grid (open queries finish on the kd-tree)
     double cell_target = 0;  // grid: points per cell of an average point (0: max(4, k/2))
     bool features = false;   // knn_graph: also KnnGraph::features (geometric_features of the table)
+    bool edges32 = false;    // knn_graph: the edges in KnnGraph::edges32 (n < 2^31)
 };
 
 // Neighbours of every point among the others (self excluded; duplicates of a point at
@@ -50,9 +51,15 @@ KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t
 template <class I>
 std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride = 0);
 
+// knn_edges written as int32 (n < 2^31): the same pairs at half the memory.
+template <class I>
+std::vector<std::int32_t> knn_edges32(const I* indices, std::size_t n, std::size_t k, int threads,
+                                      std::size_t stride = 0);
+
 struct KnnGraph {
     KnnResult knn;               // (n, k) table as requested by the options
     std::vector<index_t> edges;  // knn_edges of its first k_graph columns, (E*2)
+    std::vector<std::int32_t> edges32;  // the same as int32 when KnnOptions::edges32 (edges empty)
     GeometricFeatures features;  // with KnnOptions::features: geometric_features(xyz, table), bit-identical
 };
 

@@ -51,14 +51,14 @@ def knn_origin(pts: np.ndarray) -> Optional[list]:
 _KNN_ALGORITHMS = {"auto": 0, "kdtree": 1, "grid": 2}
 
 
-def _check_index_dtype(index_dtype: Any) -> bool:
+def _check_index_dtype(index_dtype: Any, name: str = "index_dtype") -> bool:
     """True for int32 output, False for int64."""
     try:
         dt = np.dtype(index_dtype)
     except TypeError:
         dt = None
     if dt not in (np.dtype(np.int64), np.dtype(np.int32)):
-        raise InputError(f"index_dtype: expected numpy.int64 or numpy.int32, got {index_dtype!r}")
+        raise InputError(f"{name}: expected numpy.int64 or numpy.int32, got {index_dtype!r}")
     return dt == np.dtype(np.int32)
 
 
@@ -238,6 +238,7 @@ def knn_graph(
     threads: int = 0,
     index_dtype: Any = np.int32,
     features: bool = False,
+    edge_dtype: Any = np.int64,
 ) -> tuple:
     """One :func:`knn` pass giving both the neighbour table and a symmetric graph.
 
@@ -256,13 +257,16 @@ def knn_graph(
         Columns of the table (nearest first) that make the graph, 0 <= k_graph <= k.
     index_dtype : numpy.int32 (default) or numpy.int64
         Dtype of the returned table (int32 needs N < 2^31).
+    edge_dtype : numpy.int64 (default) or numpy.int32
+        Dtype of the returned edges; int32 (N < 2^31) is written directly, at half the
+        memory of int64 and without a converted copy.
     features : bool
         Also return the :class:`GeometricFeatures` of the table.
 
     Returns
     -------
     neighbors : (N, k) int32 (or int64), -1 padding
-    edges : (E, 2) int64
+    edges : (E, 2) int64 (or int32)
         Unique pairs ``(i, j)``, ``i < j``, sorted lexicographically.
     geometric : GeometricFeatures, only with ``features=True``
         Equal to ``geometric_features(xyz, neighbors)``.
@@ -274,10 +278,13 @@ def knn_graph(
     r = _check_radius(max_radius)
     threads = check_threads(threads)
     int32 = _check_index_dtype(index_dtype)
+    edges32 = _check_index_dtype(edge_dtype, "edge_dtype")
     if not isinstance(features, (bool, np.bool_)):
         raise InputError(f"features: expected a bool, got {features!r}")
     fn = _core.knn_graph_f32 if pts.dtype == np.float32 else _core.knn_graph_f64
-    out = call(fn, pts, k, int(k_graph), r, knn_origin(pts), threads, int32, bool(features))
+    out = call(
+        fn, pts, k, int(k_graph), r, knn_origin(pts), threads, int32, bool(features), edges32
+    )
     if not features:
         return out
     return out[0], out[1], GeometricFeatures(*out[2:])

@@ -139,9 +139,8 @@ def neighbours(
         return graph.replace(neighbors=None, edges=np.zeros((0, 2), dtype=np.int64))
     uses = bool(prov.uses_neighbourhoods)
     kq = min(max(k, cfg.feature_k) if uses else k, m - 1)
-    nb, edges = ops.knn_graph(graph.local, kq, min(k, kq), threads=threads)
-    if m < 2**31:
-        edges = edges.astype(np.int32)
+    edge_dtype = np.int32 if m < 2**31 else np.int64  # written as int32 directly, no copy
+    nb, edges = ops.knn_graph(graph.local, kq, min(k, kq), threads=threads, edge_dtype=edge_dtype)
     return graph.replace(neighbors=nb if uses else None, edges=edges)
 
 
