@@ -25,6 +25,20 @@ nb::tuple geometric_features_impl(In2<T> xyz, In2<I> neighbors, int threads) {
                           to_numpy(std::move(f.normals), {n, 3}), to_numpy(std::move(f.eigenvalues), {n, 3}));
 }
 
+template <class T, class I>
+Out<float> geometric_block_impl(In2<T> xyz, In2<I> neighbors, int threads) {
+    if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
+    const std::size_t n = xyz.shape(0);
+    if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per point");
+    const std::size_t k = neighbors.shape(1);
+    std::vector<float> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::geometric_block<T, I>(xyz.data(), n, neighbors.data(), k, threads);
+    }
+    return to_numpy(std::move(out), {n, overseg::kBlockColumns});
+}
+
 template <class I>
 Out<float> smooth_rows_impl(In2<float> values, In2<I> neighbors, int rounds, int threads) {
     const std::size_t n = values.shape(0), c = values.shape(1);
@@ -55,6 +69,17 @@ void bind_features(nb::module_& m) {
           "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
     m.def("geometric_features_f64_i32", &geometric_features_impl<double, std::int32_t>, "xyz"_a.noconvert(),
           "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
+    const char* const geometric_block_doc =
+        "Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each "
+        "point's neighbourhood: the values of geometric_features in one array.";
+    m.def("geometric_block_f32", &geometric_block_impl<float, index_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a, geometric_block_doc);
+    m.def("geometric_block_f64", &geometric_block_impl<double, index_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a, geometric_block_doc);
+    m.def("geometric_block_f32_i32", &geometric_block_impl<float, std::int32_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a, geometric_block_doc);
+    m.def("geometric_block_f64_i32", &geometric_block_impl<double, std::int32_t>, "xyz"_a.noconvert(),
+          "neighbors"_a.noconvert(), "threads"_a, geometric_block_doc);
     m.def("smooth_rows", &smooth_rows_impl<index_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(), "rounds"_a,
           "threads"_a, smooth_rows_doc);
     m.def("smooth_rows_i32", &smooth_rows_impl<std::int32_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(),

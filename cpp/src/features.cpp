@@ -21,7 +21,17 @@ void init_features(GeometricFeatures& f, std::size_t n) {
     assign_big(f.eigenvalues, n * 3, 0.0f);
 }
 
-void features_from_offsets(const double* d, std::size_t m, GeometricFeatures& f, std::size_t i) {
+namespace {
+
+// The features of one neighbourhood, before they are stored.
+struct FeatureRow {
+    float linearity = 0.0f, planarity = 0.0f, scattering = 1.0f, verticality = 0.0f;
+    float normal[3] = {0.0f, 0.0f, 1.0f};
+    float eigenvalues[3] = {0.0f, 0.0f, 0.0f};
+};
+
+FeatureRow feature_row(const double* d, std::size_t m) {
+    FeatureRow r;
     double mean[3] = {0.0, 0.0, 0.0};
     for (std::size_t j = 1; j < m; ++j)
         for (int a = 0; a < 3; ++a) mean[a] += d[j * 3 + a];
@@ -42,11 +52,7 @@ void features_from_offsets(const double* d, std::size_t m, GeometricFeatures& f,
     c(2, 0) = c(0, 2);
     c(2, 1) = c(1, 2);
     c /= static_cast<double>(m);
-    float* nrm = f.normals.data() + i * 3;
-    if (!(c.cwiseAbs().maxCoeff() > 0.0)) {  // no extent: documented defaults
-        nrm[2] = 1.0f;
-        return;
-    }
+    if (!(c.cwiseAbs().maxCoeff() > 0.0)) return r;  // no extent: documented defaults
     // Closed-form solve (~4x faster than the QR iterations); its eigenvalues carry an absolute
     // error of ~1e-8 l1 (a near-double root of the cubic), so nearly degenerate
     // neighbourhoods (lines, flat planes: l3 or l2 - l3 below 1e-4 l1) are solved again iteratively.
@@ -64,28 +70,61 @@ void features_from_offsets(const double* d, std::size_t m, GeometricFeatures& f,
     const Eigen::Vector3d v1 = es.eigenvectors().col(2);
     const Eigen::Vector3d v2 = es.eigenvectors().col(1);
     Eigen::Vector3d v3 = es.eigenvectors().col(0);
-    float* ev = f.eigenvalues.data() + i * 3;
-    ev[0] = static_cast<float>(l1);
-    ev[1] = static_cast<float>(l2);
-    ev[2] = static_cast<float>(l3);
-    if (!(l1 > 0.0)) {
-        nrm[2] = 1.0f;
-        return;
-    }
+    r.eigenvalues[0] = static_cast<float>(l1);
+    r.eigenvalues[1] = static_cast<float>(l2);
+    r.eigenvalues[2] = static_cast<float>(l3);
+    if (!(l1 > 0.0)) return r;
     const double s1 = std::sqrt(l1), s2 = std::sqrt(l2), s3 = std::sqrt(l3);
-    f.linearity[i] = static_cast<float>((s1 - s2) / s1);
-    f.planarity[i] = static_cast<float>((s2 - s3) / s1);
-    f.scattering[i] = static_cast<float>(s3 / s1);
+    r.linearity = static_cast<float>((s1 - s2) / s1);
+    r.planarity = static_cast<float>((s2 - s3) / s1);
+    r.scattering = static_cast<float>(s3 / s1);
     const Eigen::Vector3d u = l1 * v1.cwiseAbs() + l2 * v2.cwiseAbs() + l3 * v3.cwiseAbs();
     const double un = u.norm();
-    f.verticality[i] = un > 0.0 ? static_cast<float>(std::abs(u(2)) / un) : 0.0f;
+    r.verticality = un > 0.0 ? static_cast<float>(std::abs(u(2)) / un) : 0.0f;
     const double vn = v3.norm();
     if (vn > 0.0) v3 /= vn;
     const bool flip = v3(2) < 0.0 || (v3(2) == 0.0 && (v3(1) < 0.0 || (v3(1) == 0.0 && v3(0) < 0.0)));
     if (flip) v3 = -v3;
-    nrm[0] = static_cast<float>(v3(0));
-    nrm[1] = static_cast<float>(v3(1));
-    nrm[2] = static_cast<float>(v3(2));
+    r.normal[0] = static_cast<float>(v3(0));
+    r.normal[1] = static_cast<float>(v3(1));
+    r.normal[2] = static_cast<float>(v3(2));
+    return r;
+}
+
+// Offsets of row i's neighbourhood from p_i (exact zeros for duplicates of p_i), p_i itself
+// first, the valid neighbours in table order; returns their count m (>= 1).
+template <class T, class I>
+inline std::size_t row_offsets(const T* xyz, std::size_t n, const I* row, std::size_t k, std::size_t i, double* d) {
+    const double px = static_cast<double>(xyz[i * 3 + 0]);
+    const double py = static_cast<double>(xyz[i * 3 + 1]);
+    const double pz = static_cast<double>(xyz[i * 3 + 2]);
+    std::size_t m = 1;
+    d[0] = d[1] = d[2] = 0.0;
+    for (std::size_t j = 0; j < k; ++j) {
+        const I v = row[j];
+        if (v < 0 || static_cast<std::size_t>(v) == i) continue;
+        if (static_cast<std::size_t>(v) >= n) throw std::invalid_argument("neighbour index out of range");
+        const std::size_t q = static_cast<std::size_t>(v);
+        d[m * 3 + 0] = static_cast<double>(xyz[q * 3 + 0]) - px;
+        d[m * 3 + 1] = static_cast<double>(xyz[q * 3 + 1]) - py;
+        d[m * 3 + 2] = static_cast<double>(xyz[q * 3 + 2]) - pz;
+        ++m;
+    }
+    return m;
+}
+
+}  // namespace
+
+void features_from_offsets(const double* d, std::size_t m, GeometricFeatures& f, std::size_t i) {
+    const FeatureRow r = feature_row(d, m);
+    f.linearity[i] = r.linearity;
+    f.planarity[i] = r.planarity;
+    f.scattering[i] = r.scattering;
+    f.verticality[i] = r.verticality;
+    for (int a = 0; a < 3; ++a) {
+        f.normals[i * 3 + a] = r.normal[a];
+        f.eigenvalues[i * 3 + a] = r.eigenvalues[a];
+    }
 }
 
 template <class T, class I>
@@ -98,26 +137,33 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neigh
         std::vector<double> d(3 * (k + 1));
         for (std::size_t i = b; i < e; ++i) {
             if (i + kAhead < e) prefetch_rows(xyz, 3, n, neighbors + (i + kAhead) * k, k);
-            const double px = static_cast<double>(xyz[i * 3 + 0]);
-            const double py = static_cast<double>(xyz[i * 3 + 1]);
-            const double pz = static_cast<double>(xyz[i * 3 + 2]);
-            // Offsets from p_i (exact zeros for duplicates of p_i); p_i itself first.
-            std::size_t m = 1;
-            d[0] = d[1] = d[2] = 0.0;
-            for (std::size_t j = 0; j < k; ++j) {
-                const I v = neighbors[i * k + j];
-                if (v < 0 || static_cast<std::size_t>(v) == i) continue;
-                if (static_cast<std::size_t>(v) >= n) throw std::invalid_argument("neighbour index out of range");
-                const std::size_t q = static_cast<std::size_t>(v);
-                d[m * 3 + 0] = static_cast<double>(xyz[q * 3 + 0]) - px;
-                d[m * 3 + 1] = static_cast<double>(xyz[q * 3 + 1]) - py;
-                d[m * 3 + 2] = static_cast<double>(xyz[q * 3 + 2]) - pz;
-                ++m;
-            }
+            const std::size_t m = row_offsets(xyz, n, neighbors + i * k, k, i, d.data());
             features_from_offsets(d.data(), m, f, i);
         }
     });
     return f;
+}
+
+template <class T, class I>
+std::vector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads) {
+    std::vector<float> out;
+    resize_big(out, n * kBlockColumns);
+    if (n == 0) return out;
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::vector<double> d(3 * (k + 1));
+        for (std::size_t i = b; i < e; ++i) {
+            if (i + kAhead < e) prefetch_rows(xyz, 3, n, neighbors + (i + kAhead) * k, k);
+            const std::size_t m = row_offsets(xyz, n, neighbors + i * k, k, i, d.data());
+            const FeatureRow r = feature_row(d.data(), m);
+            float* o = out.data() + i * kBlockColumns;
+            o[0] = r.linearity;
+            o[1] = r.planarity;
+            o[2] = r.scattering;
+            o[3] = r.verticality;
+            for (int a = 0; a < 3; ++a) o[4 + a] = std::fabs(r.normal[a]);
+        }
+    });
+    return out;
 }
 
 namespace {
@@ -158,7 +204,8 @@ template <class I>
 std::vector<float> smooth_rows(const float* values, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
                                int rounds, int threads) {
     if (rounds <= 0 || n == 0 || c == 0) return std::vector<float>(values, values + n * c);
-    auto round = c == 4 ? &smooth_round<4, I> : c == 3 ? &smooth_round<3, I> : &smooth_round<0, I>;
+    auto round = c == kBlockColumns ? &smooth_round<kBlockColumns, I>
+                 : c == 4 ? &smooth_round<4, I> : c == 3 ? &smooth_round<3, I> : &smooth_round<0, I>;
     std::vector<float> cur, next;
     resize_big(cur, n * c);
     round(values, cur.data(), n, c, neighbors, k, threads);  // the first round reads the input in place
@@ -177,6 +224,12 @@ OVERSEG_GF(double, index_t)
 OVERSEG_GF(float, std::int32_t)
 OVERSEG_GF(double, std::int32_t)
 #undef OVERSEG_GF
+#define OVERSEG_GB(T, I) template std::vector<float> geometric_block<T, I>(const T*, std::size_t, const I*, std::size_t, int);
+OVERSEG_GB(float, index_t)
+OVERSEG_GB(double, index_t)
+OVERSEG_GB(float, std::int32_t)
+OVERSEG_GB(double, std::int32_t)
+#undef OVERSEG_GB
 template std::vector<float> smooth_rows<index_t>(const float*, std::size_t, std::size_t, const index_t*, std::size_t,
                                                  int, int);
 template std::vector<float> smooth_rows<std::int32_t>(const float*, std::size_t, std::size_t, const std::int32_t*,

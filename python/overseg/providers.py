@@ -228,21 +228,22 @@ def geometric_descriptors(
     out = np.empty((m, int(col[-1]) + int(extra_cols)), dtype=np.float32)
     if w.xyz:
         np.multiply(local_xyz, np.float32(w.xyz / spatial_scale), out=out[:, col[0] : col[1]])
-    if w.eigen or w.normal or parts is not None:
+    if w.eigen and w.normal:
+        # both groups from one (M, 7) block (ops.geometric_block: the features and |normal|
+        # in one pass) and one smoothing pass over the neighbour table: smooth_rows
+        # averages every column on its own, so the split block equals two calls
+        block = ops.geometric_block(local_xyz, neighbors, threads=threads)
+        if parts is not None:
+            parts["eigen"] = block[:, :4].copy()
+        block = ops.smooth_rows(block, neighbors, cfg.smoothing, threads=threads)
+        np.multiply(block[:, :4], np.float32(w.eigen), out=out[:, col[1] : col[2]])
+        np.multiply(block[:, 4:], np.float32(w.normal), out=out[:, col[2] : col[3]])
+        del block
+    elif w.eigen or w.normal or parts is not None:
         gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
         if parts is not None:
             parts["eigen"] = gf.as_array()
-        if w.eigen and w.normal:
-            # one smoothing pass over the neighbour table for both groups: smooth_rows
-            # averages every column on its own, so the split block equals two calls
-            block = np.empty((m, 7), dtype=np.float32)
-            block[:, :4] = gf.as_array()
-            np.abs(np.asarray(gf.normals, dtype=np.float32), out=block[:, 4:])
-            block = ops.smooth_rows(block, neighbors, cfg.smoothing, threads=threads)
-            np.multiply(block[:, :4], np.float32(w.eigen), out=out[:, col[1] : col[2]])
-            np.multiply(block[:, 4:], np.float32(w.normal), out=out[:, col[2] : col[3]])
-            del block
-        elif w.eigen:
+        if w.eigen:
             eig = ops.smooth_rows(gf.as_array(), neighbors, cfg.smoothing, threads=threads)
             np.multiply(eig, np.float32(w.eigen), out=out[:, col[1] : col[2]])
             del eig

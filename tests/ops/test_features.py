@@ -261,3 +261,47 @@ def test_int32_neighbors_same_features(rng):
     b = ops.geometric_features(xyz, idx.astype(np.int32), threads=2)
     for name in FIELDS:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def block_ref(xyz, nb, threads):
+    f = ops.geometric_features(xyz, nb, threads=threads)
+    return np.c_[f.as_array(), np.abs(f.normals)].astype(np.float32)
+
+
+def test_geometric_block_equals_features_and_abs_normals(rng):
+    pts = scene(rng, 1500)
+    cases = {
+        "scene": pts,
+        "duplicates": np.repeat(pts[:300], 3, axis=0),
+        "collinear": np.c_[np.arange(200.0), 2 * np.arange(200.0), np.zeros(200)],
+        "one point": np.zeros((1, 3)),
+        "utm": pts + np.array([6.5e5, 5.4e6, 320.0]),
+    }
+    for name, xyz in cases.items():
+        k = max(1, min(12, len(xyz) - 1))
+        idx, _ = ops.knn(xyz, k)
+        idx[::5, -1] = -1  # padding
+        for dtype in (np.float32, np.float64):
+            x = xyz.astype(dtype)
+            for nb in (idx, idx.astype(np.int32)):
+                for threads in (1, 3):
+                    got = ops.geometric_block(x, nb, threads=threads)
+                    assert got.dtype == np.float32 and got.shape == (len(x), 7)
+                    np.testing.assert_array_equal(got, block_ref(x, nb, threads), err_msg=name)
+    assert ops.geometric_block(np.zeros((0, 3)), np.zeros((0, 4), np.int32)).shape == (0, 7)
+    with pytest.raises(InputError, match="neighbors"):
+        ops.geometric_block(np.zeros((4, 3)), np.array([[0, 4]] * 4))
+
+
+@given(
+    hnp.arrays(
+        np.float64,
+        st.integers(1, 40).map(lambda n: (n, 3)),
+        elements=st.floats(-100, 100, width=64),
+    ),
+    st.integers(1, 10),
+    st.integers(0, 2**31 - 1),
+)
+def test_property_geometric_block(xyz, k, seed):
+    nb = np.random.default_rng(seed).integers(-1, len(xyz), size=(len(xyz), k))
+    np.testing.assert_array_equal(ops.geometric_block(xyz, nb, threads=2), block_ref(xyz, nb, 1))

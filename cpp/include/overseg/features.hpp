@@ -40,6 +40,14 @@ template <class T, class I>
 GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neighbors, std::size_t k,
                                      int threads);
 
+// The descriptor block of geometric mode in one pass, (n, kBlockColumns) float32 rows
+// [linearity, planarity, scattering, verticality, |n_x|, |n_y|, |n_z|]: the same values as
+// geometric_features (the normal's components as absolute values), without its six separate
+// arrays (no eigenvalues). O(N k).
+constexpr std::size_t kBlockColumns = 7;
+template <class T, class I>
+std::vector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads);
+
 // `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid j in neighbors[i]) / (valid + 1)
 // on (n, c) float32 rows (entries < 0 ignored; entries must be < n). Sums in float32 in
 // column order, then the row itself, then one division: for c >= 2 bit-identical to the

@@ -14,7 +14,13 @@ from .baselines import l0_partition, vccs, voxel_adjacency
 from .bev import BEV_MODES, BevRaster, bev_to_uint8, lift_masks, rasterize_bev
 from .cluster import cluster_grid, cluster_superpoints
 from .common import hardware_threads
-from .features import FEATURE_NAMES, GeometricFeatures, geometric_features, smooth_rows
+from .features import (
+    FEATURE_NAMES,
+    GeometricFeatures,
+    geometric_block,
+    geometric_features,
+    smooth_rows,
+)
 from .metrics import BoundaryMetrics, OracleAccuracy, boundary_metrics, oracle_accuracy
 from .neighbors import knn, knn_edges, knn_graph, knn_query, symmetric_edges
 from .regions import merge_small, split_components
@@ -51,6 +57,7 @@ __all__ = [
     "submconv",
     "GeometricFeatures",
     "geometric_features",
+    "geometric_block",
     "smooth_rows",
     "FEATURE_NAMES",
     "BoundaryMetrics",

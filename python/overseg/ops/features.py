@@ -23,6 +23,7 @@ from .common import call, index_table
 __all__ = [
     "GeometricFeatures",
     "geometric_features",
+    "geometric_block",
     "smooth_rows",
     "FEATURE_NAMES",
 ]
@@ -108,6 +109,32 @@ def geometric_features(xyz: Any, neighbors: Any, *, threads: int = 0) -> Geometr
         )
     lin, plan, scat, vert, normals, eig = call(fn, pts, idx, threads)
     return GeometricFeatures(lin, plan, scat, vert, normals, eig)
+
+
+def _feature_kernel(name: str, pts: np.ndarray, idx: np.ndarray):
+    """The ``_core`` variant ``name`` + ``_f32``/``_f64`` + ``_i32`` for these dtypes."""
+    suffix = ("_f32" if pts.dtype == np.float32 else "_f64") + (
+        "_i32" if idx.dtype == np.int32 else ""
+    )
+    return getattr(_core, name + suffix)
+
+
+def geometric_block(xyz: Any, neighbors: Any, *, threads: int = 0) -> np.ndarray:
+    """(N, 7) float32 ``[linearity, planarity, scattering, verticality, |n_x|, |n_y|, |n_z|]``.
+
+    The columns of :func:`geometric_features` that the geometric descriptors smooth, computed
+    in one pass into one array (the same values bit for bit: ``as_array()`` and
+    ``abs(normals)``), without the six separate arrays and their copies.
+
+    Parameters
+    ----------
+    xyz, neighbors, threads
+        As in :func:`geometric_features`.
+    """
+    pts = as_points(xyz, "xyz")
+    idx = index_table(neighbors, "neighbors", len(pts), len(pts))
+    threads = check_threads(threads)
+    return call(_feature_kernel("geometric_block", pts, idx), pts, idx, threads)
 
 
 def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 0) -> np.ndarray:
