@@ -1,3 +1,5 @@
+// The grid kNN of knn_grid.hpp: grid construction (cell side, cell sort) and the
+// cell-by-cell queries; O(N) expected on surface-like clouds plus an O(N) radix sort.
 #include "overseg/knn_grid.hpp"
 
 #include <algorithm>
@@ -165,6 +167,44 @@ double choose_cell(const T* xyz, std::size_t n, const double* origin, const doub
     return s;
 }
 
+// Points sorted by cell key (K: 32 or 64 bits, wide enough for max_key), their
+// coordinates gathered in that order, and the cells' keys and point ranges.
+template <class K, class T>
+void sort_into_cells(Grid<T>& g, const T* xyz, std::size_t n, const double* origin, std::uint64_t max_key,
+                     int threads) {
+    const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
+    std::vector<K> keys;
+    resize_big(keys, n);
+    resize_big(g.ids, n);
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            std::uint64_t c[3];
+            for (int a = 0; a < 3; ++a)
+                c[a] = static_cast<std::uint64_t>(g.cell_of(static_cast<double>(stored(xyz, i, a, origin)), a));
+            keys[i] = static_cast<K>((c[0] * d1 + c[1]) * d2 + c[2]);
+            g.ids[i] = static_cast<std::uint32_t>(i);
+        }
+    });
+    radix_sort_pairs(keys, g.ids, bit_width_u64(max_key), threads);
+    for (std::size_t i = 0; i < n; ++i)
+        if (i == 0 || keys[i] != keys[i - 1]) {
+            g.cell_key.push_back(static_cast<std::uint64_t>(keys[i]));
+            g.cell_begin.push_back(static_cast<std::uint32_t>(i));
+        }
+    g.cell_begin.push_back(static_cast<std::uint32_t>(n));
+    std::vector<K>().swap(keys);  // freed before the coordinates are gathered (lower peak)
+    for (auto* v : {&g.px, &g.py, &g.pz}) resize_big(*v, n);
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            if (i + kPrefetch < e) prefetch_read(xyz + std::size_t(g.ids[i + kPrefetch]) * 3);
+            const std::size_t id = g.ids[i];
+            g.px[i] = stored(xyz, id, 0, origin);
+            g.py[i] = stored(xyz, id, 1, origin);
+            g.pz[i] = stored(xyz, id, 2, origin);
+        }
+    });
+}
+
 template <class T>
 Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double target, int threads) {
     Grid<T> g;
@@ -191,36 +231,10 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
     g.margin = 1e-9 * (mag + g.s);
     const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
     const std::uint64_t max_key = (static_cast<std::uint64_t>(g.dim[0]) * d1) * d2;
-    std::vector<std::uint64_t> keys;
-    resize_big(keys, n);
-    resize_big(g.ids, n);
-    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) {
-            std::uint64_t c[3];
-            for (int a = 0; a < 3; ++a)
-                c[a] = static_cast<std::uint64_t>(g.cell_of(static_cast<double>(stored(xyz, i, a, origin)), a));
-            keys[i] = (c[0] * d1 + c[1]) * d2 + c[2];
-            g.ids[i] = static_cast<std::uint32_t>(i);
-        }
-    });
-    radix_sort_pairs(keys, g.ids, bit_width_u64(max_key), threads);
-    for (auto* v : {&g.px, &g.py, &g.pz}) resize_big(*v, n);
-    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) {
-            if (i + kPrefetch < e) prefetch_read(xyz + std::size_t(g.ids[i + kPrefetch]) * 3);
-            const std::size_t id = g.ids[i];
-            g.px[i] = stored(xyz, id, 0, origin);
-            g.py[i] = stored(xyz, id, 1, origin);
-            g.pz[i] = stored(xyz, id, 2, origin);
-        }
-    });
-    for (std::size_t i = 0; i < n; ++i)
-        if (i == 0 || keys[i] != keys[i - 1]) {
-            g.cell_key.push_back(keys[i]);
-            g.cell_begin.push_back(static_cast<std::uint32_t>(i));
-        }
-    g.cell_begin.push_back(static_cast<std::uint32_t>(n));
-    std::vector<std::uint64_t>().swap(keys);
+    if (max_key <= 0xFFFFFFFFull)  // 32-bit keys: half the key memory and sort traffic
+        sort_into_cells<std::uint32_t>(g, xyz, n, origin, max_key, threads);
+    else
+        sort_into_cells<std::uint64_t>(g, xyz, n, origin, max_key, threads);
     const std::size_t cells = g.cell_key.size();
     const std::uint64_t ncols = static_cast<std::uint64_t>(g.dim[0]) * d1;
     if (ncols <= 4 * static_cast<std::uint64_t>(n) + 4096) {  // dense column table

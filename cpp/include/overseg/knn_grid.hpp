@@ -1,7 +1,8 @@
 // Exact self kNN on a uniform grid (knn's default algorithm). The cell side s is chosen
 // so that the cell of an average point holds about cell_target points (point-weighted
 // occupancy sum(count^2)/N, estimated on a deterministic ~2^17-point subsample, a few
-// secant steps on log s); the points are radix-sorted by cell key ((ix * ny + iy) * nz + iz),
+// secant steps on log s); the points are radix-sorted by cell key ((ix * ny + iy) * nz + iz;
+// 32-bit keys when the grid has at most 2^32 cells, else 64-bit),
 // so the cells of one (x, y) column are contiguous, and columns are found through a dense
 // table (or a hash when the (x, y) grid is much larger than N). Queries run cell by cell:
 // the candidates of the 3x3x3 block are gathered once per cell, every query computes all
