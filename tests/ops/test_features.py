@@ -289,6 +289,9 @@ def test_geometric_block_equals_features_and_abs_normals(rng):
                     assert got.dtype == np.float32 and got.shape == (len(x), 7)
                     np.testing.assert_array_equal(got, block_ref(x, nb, threads), err_msg=name)
     assert ops.geometric_block(np.zeros((0, 3)), np.zeros((0, 4), np.int32)).shape == (0, 7)
+    idx, _ = ops.knn(pts, 8)
+    swapped = ops.geometric_block(pts.astype(">f8"), idx.astype(">i8"))  # other byte order
+    np.testing.assert_array_equal(swapped, ops.geometric_block(pts, idx))
     with pytest.raises(InputError, match="neighbors"):
         ops.geometric_block(np.zeros((4, 3)), np.array([[0, 4]] * 4))
 
