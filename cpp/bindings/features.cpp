@@ -61,25 +61,20 @@ void bind_features(nb::module_& m) {
     const char* const smooth_rows_doc =
         "`rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) "
         "float32.";
-    m.def("geometric_features_f32", &geometric_features_impl<float, index_t>, "xyz"_a.noconvert(),
-          "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
-    m.def("geometric_features_f64", &geometric_features_impl<double, index_t>, "xyz"_a.noconvert(),
-          "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
-    m.def("geometric_features_f32_i32", &geometric_features_impl<float, std::int32_t>, "xyz"_a.noconvert(),
-          "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
-    m.def("geometric_features_f64_i32", &geometric_features_impl<double, std::int32_t>, "xyz"_a.noconvert(),
-          "neighbors"_a.noconvert(), "threads"_a, geometric_features_doc);
+    // The four (coordinate dtype, index dtype) variants of an (xyz, neighbors, threads) kernel.
+#define OVERSEG_DEF_TABLE_KERNEL(name, impl, doc)                                                               \
+    m.def(name "_f32", &impl<float, index_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(), "threads"_a, doc);  \
+    m.def(name "_f64", &impl<double, index_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(), "threads"_a, doc); \
+    m.def(name "_f32_i32", &impl<float, std::int32_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(),            \
+          "threads"_a, doc);                                                                                     \
+    m.def(name "_f64_i32", &impl<double, std::int32_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(),           \
+          "threads"_a, doc)
+    OVERSEG_DEF_TABLE_KERNEL("geometric_features", geometric_features_impl, geometric_features_doc);
     const char* const geometric_block_doc =
         "Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each "
         "point's neighbourhood: the values of geometric_features in one array.";
-    m.def("geometric_block_f32", &geometric_block_impl<float, index_t>, "xyz"_a.noconvert(),
-          "neighbors"_a.noconvert(), "threads"_a, geometric_block_doc);
-    m.def("geometric_block_f64", &geometric_block_impl<double, index_t>, "xyz"_a.noconvert(),
-          "neighbors"_a.noconvert(), "threads"_a, geometric_block_doc);
-    m.def("geometric_block_f32_i32", &geometric_block_impl<float, std::int32_t>, "xyz"_a.noconvert(),
-          "neighbors"_a.noconvert(), "threads"_a, geometric_block_doc);
-    m.def("geometric_block_f64_i32", &geometric_block_impl<double, std::int32_t>, "xyz"_a.noconvert(),
-          "neighbors"_a.noconvert(), "threads"_a, geometric_block_doc);
+    OVERSEG_DEF_TABLE_KERNEL("geometric_block", geometric_block_impl, geometric_block_doc);
+#undef OVERSEG_DEF_TABLE_KERNEL
     m.def("smooth_rows", &smooth_rows_impl<index_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(), "rounds"_a,
           "threads"_a, smooth_rows_doc);
     m.def("smooth_rows_i32", &smooth_rows_impl<std::int32_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(),

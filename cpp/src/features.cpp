@@ -127,19 +127,31 @@ void features_from_offsets(const double* d, std::size_t m, GeometricFeatures& f,
     }
 }
 
+namespace {
+
+// store(i, d, m) for every row i with the offsets d (m of them) of its neighbourhood, rows
+// split over the threads (per-row results: the same for any split).
+template <class T, class I, class Store>
+void for_each_neighbourhood(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads,
+                            Store&& store) {
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        std::vector<double> d(3 * (k + 1));
+        for (std::size_t i = b; i < e; ++i) {
+            if (i + kAhead < e) prefetch_rows(xyz, 3, n, neighbors + (i + kAhead) * k, k);
+            store(i, d.data(), row_offsets(xyz, n, neighbors + i * k, k, i, d.data()));
+        }
+    });
+}
+
+}  // namespace
+
 template <class T, class I>
 GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neighbors, std::size_t k,
                                      int threads) {
     GeometricFeatures f;
     init_features(f, n);
-    if (n == 0) return f;
-    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        std::vector<double> d(3 * (k + 1));
-        for (std::size_t i = b; i < e; ++i) {
-            if (i + kAhead < e) prefetch_rows(xyz, 3, n, neighbors + (i + kAhead) * k, k);
-            const std::size_t m = row_offsets(xyz, n, neighbors + i * k, k, i, d.data());
-            features_from_offsets(d.data(), m, f, i);
-        }
+    for_each_neighbourhood(xyz, n, neighbors, k, threads, [&](std::size_t i, const double* d, std::size_t m) {
+        features_from_offsets(d, m, f, i);
     });
     return f;
 }
@@ -148,20 +160,14 @@ template <class T, class I>
 std::vector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads) {
     std::vector<float> out;
     resize_big(out, n * kBlockColumns);
-    if (n == 0) return out;
-    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        std::vector<double> d(3 * (k + 1));
-        for (std::size_t i = b; i < e; ++i) {
-            if (i + kAhead < e) prefetch_rows(xyz, 3, n, neighbors + (i + kAhead) * k, k);
-            const std::size_t m = row_offsets(xyz, n, neighbors + i * k, k, i, d.data());
-            const FeatureRow r = feature_row(d.data(), m);
-            float* o = out.data() + i * kBlockColumns;
-            o[0] = r.linearity;
-            o[1] = r.planarity;
-            o[2] = r.scattering;
-            o[3] = r.verticality;
-            for (int a = 0; a < 3; ++a) o[4 + a] = std::fabs(r.normal[a]);
-        }
+    for_each_neighbourhood(xyz, n, neighbors, k, threads, [&](std::size_t i, const double* d, std::size_t m) {
+        const FeatureRow r = feature_row(d, m);
+        float* o = out.data() + i * kBlockColumns;
+        o[0] = r.linearity;
+        o[1] = r.planarity;
+        o[2] = r.scattering;
+        o[3] = r.verticality;
+        for (int a = 0; a < 3; ++a) o[4 + a] = std::fabs(r.normal[a]);
     });
     return out;
 }

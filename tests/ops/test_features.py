@@ -170,6 +170,8 @@ def test_property_finite_and_bounded(xyz, k, seed):
         f.eigenvalues[:, 1] >= f.eigenvalues[:, 2]
     ).all()
     np.testing.assert_array_equal(arr, ops.geometric_features(xyz, nb, threads=1).as_array())
+    block = ops.geometric_block(xyz, nb, threads=2)  # the same values in one array
+    np.testing.assert_array_equal(block, np.c_[arr, np.abs(f.normals)])
 
 
 def test_bad_input():
@@ -294,17 +296,3 @@ def test_geometric_block_equals_features_and_abs_normals(rng):
     np.testing.assert_array_equal(swapped, ops.geometric_block(pts, idx))
     with pytest.raises(InputError, match="neighbors"):
         ops.geometric_block(np.zeros((4, 3)), np.array([[0, 4]] * 4))
-
-
-@given(
-    hnp.arrays(
-        np.float64,
-        st.integers(1, 40).map(lambda n: (n, 3)),
-        elements=st.floats(-100, 100, width=64),
-    ),
-    st.integers(1, 10),
-    st.integers(0, 2**31 - 1),
-)
-def test_property_geometric_block(xyz, k, seed):
-    nb = np.random.default_rng(seed).integers(-1, len(xyz), size=(len(xyz), k))
-    np.testing.assert_array_equal(ops.geometric_block(xyz, nb, threads=2), block_ref(xyz, nb, 1))

@@ -12,27 +12,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from overseg import ops
 from overseg.ops.neighbors import knn_origin
+from reference import knn_brute_ref, knn_ckdtree_ref
 
 ALGORITHMS = ("grid", "kdtree", "auto")
 
 
 def brute_knn(xyz: np.ndarray, k: int) -> np.ndarray:
-    """(n, k) ids sorted by (d^2, id), -1 padded: d^2 = dx*dx + dy*dy + dz*dz in float64
-    from the coordinates the kernels store (float64 input recentred like knn)."""
-    pts = xyz.astype(np.float64)
+    """(n, k) ids sorted by (d^2, id), -1 padded, from the coordinates the kernels store
+    (float64 input recentred like knn, so near-ties round the same way)."""
     origin = knn_origin(xyz)
-    if origin is not None:
-        pts = pts - np.asarray(origin)
-    n = len(pts)
-    out = np.full((n, k), -1, dtype=np.int64)
-    ids = np.arange(n)
-    for i in range(n):
-        d = pts[i] - pts
-        d2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
-        d2[i] = np.inf
-        order = np.lexsort((ids, d2))[: min(k, n - 1)]
-        out[i, : len(order)] = order
-    return out
+    pts = xyz.astype(np.float64) - (0.0 if origin is None else np.asarray(origin))
+    return knn_brute_ref(pts, k)[0]
 
 
 def check_all(xyz: np.ndarray, k: int) -> None:
@@ -100,7 +90,7 @@ def test_collinear_duplicates_and_tiny_clouds(dtype):
 def test_voxel_centroids_match_scipy_ckdtree(rng):
     """A 30k-voxel scene (ties are rare off the lattice): the ids of cKDTree's k + 1 nearest,
     itself dropped, for the grid and the kd-tree, at 1 and 2 threads."""
-    spatial = pytest.importorskip("scipy.spatial")
+    pytest.importorskip("scipy.spatial")
     a = 20000
     ground = np.c_[rng.random((a, 2)) * 60, rng.normal(0, 0.02, a)]
     wall = np.c_[np.full(a, 30.0) + rng.normal(0, 0.02, a), rng.random(a) * 60, rng.random(a) * 8]
@@ -111,8 +101,7 @@ def test_voxel_centroids_match_scipy_ckdtree(rng):
     centroids /= np.bincount(inverse.reshape(-1))[:, None]
     local = (centroids - centroids.min(0)).astype(np.float32)  # what the stage queries
     k = 12
-    _, ids = spatial.cKDTree(local.astype(np.float64)).query(local.astype(np.float64), k + 1)
-    want = np.array([row[row != i][:k] for i, row in enumerate(ids)])
+    want = knn_ckdtree_ref(local, k)[0]  # distinct centroids: each point is its own first
     for algorithm in ("grid", "kdtree"):
         for threads in (1, 2):
             got = ops.knn(local, k, threads=threads, return_distances=False, algorithm=algorithm)
