@@ -11,6 +11,16 @@ import numpy as np
 # ---------------------------------------------------------------- voxel
 
 
+#: bad (N, 3) point inputs of the native wrappers and the error each must name
+BAD_POINTS = [
+    (np.zeros((10, 2)), "shape"),
+    (np.zeros(10), "shape"),
+    (np.array([[0.0, np.nan, 1.0]]), "NaN"),
+    (np.array([[0.0, np.inf, 1.0]]), "NaN or inf"),
+    (np.array([["a", "b", "c"]]), "xyz"),
+]
+
+
 def voxelize_ref(xyz: np.ndarray, size: float, origin=None):
     """np.floor + np.unique(axis=0). Returns (inverse, coords, counts, means, origin)."""
     x = np.asarray(xyz, dtype=np.float64)

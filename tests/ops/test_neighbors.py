@@ -8,7 +8,7 @@ from hypothesis.extra import numpy as hnp
 from overseg import ops
 from overseg.errors import InputError
 from overseg.ops.neighbors import knn_origin
-from reference import knn_brute_ref, knn_ckdtree_ref, symmetric_edges_ref
+from reference import BAD_POINTS, knn_brute_ref, knn_ckdtree_ref, symmetric_edges_ref
 
 
 def F32(x: float) -> float:
@@ -237,16 +237,7 @@ def test_symmetric_edges_table():
         ops.symmetric_edges(np.array([1, 2]))
 
 
-@pytest.mark.parametrize(
-    "bad, match",
-    [
-        (np.zeros((10, 2)), "shape"),
-        (np.zeros(10), "shape"),
-        (np.array([[0.0, np.nan, 1.0]]), "NaN"),
-        (np.array([[0.0, np.inf, 1.0]]), "NaN or inf"),
-        (np.array([["a", "b", "c"]]), "xyz"),
-    ],
-)
+@pytest.mark.parametrize("bad, match", BAD_POINTS)
 def test_bad_points(bad, match):
     with pytest.raises(InputError, match=match):
         ops.knn(bad, 3)

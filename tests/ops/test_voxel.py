@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from overseg import ops
 from overseg.errors import InputError
-from reference import voxel_majority_ref, voxelize_ref
+from reference import BAD_POINTS, voxel_majority_ref, voxelize_ref
 
 
 def check_against_ref(xyz, size, origin=None, threads=1):
@@ -105,12 +105,19 @@ def test_voxel_mean_and_majority(rng):
     )
 
 
-@given(
-    hnp.arrays(
+def point_arrays(max_points: int):
+    """(n, 3) float64 clouds of 1..max_points points in [-1000, 1000] (duplicates likely)."""
+    return hnp.arrays(
         np.float64,
-        hnp.array_shapes(min_dims=2, max_dims=2, min_side=1, max_side=60).map(lambda s: (s[0], 3)),
+        hnp.array_shapes(min_dims=2, max_dims=2, min_side=1, max_side=max_points).map(
+            lambda s: (s[0], 3)
+        ),
         elements=st.floats(-1e3, 1e3, allow_nan=False, width=64),
-    ),
+    )
+
+
+@given(
+    point_arrays(60),
     st.sampled_from([0.01, 0.3, 1.0, 7.5]),
     st.sampled_from([0.0, 500000.0, 5000000.0]),
 )
@@ -122,16 +129,7 @@ def test_property_matches_reference(xyz, size, offset):
     np.testing.assert_array_equal(a.inverse, b.inverse)
 
 
-@pytest.mark.parametrize(
-    "bad, match",
-    [
-        (np.zeros((10, 2)), "shape"),
-        (np.zeros(10), "shape"),
-        (np.array([[0.0, np.nan, 1.0]]), "NaN"),
-        (np.array([[0.0, np.inf, 1.0]]), "NaN or inf"),
-        (np.array([["a", "b", "c"]]), "xyz"),
-    ],
-)
+@pytest.mark.parametrize("bad, match", BAD_POINTS)
 def test_bad_input(bad, match):
     with pytest.raises(InputError, match=match):
         ops.voxelize(bad, 1.0)
@@ -162,11 +160,7 @@ def occupied_ref(xyz, size, factor):
 
 
 @given(
-    hnp.arrays(
-        np.float64,
-        hnp.array_shapes(min_dims=2, max_dims=2, min_side=1, max_side=80).map(lambda s: (s[0], 3)),
-        elements=st.floats(-1e3, 1e3, allow_nan=False, width=64),
-    ),
+    point_arrays(80),
     st.sampled_from([0.01, 0.3, 0.5, 7.5]),
     st.sampled_from([1, 2, 4, 7]),
     st.sampled_from([0.0, 500000.0, 5000000.0]),
