@@ -1,7 +1,7 @@
 """Benchmark of learned-mode segmentation: ``overseg.segment(points, model=...)``.
 
     python benchmarks/bench_model.py [--points 10000000] [--threads 2] [--model default] \\
-        [--no-append]
+        [--repeat 3] [--no-append]
     # a real file:
     python benchmarks/bench_model.py --scene ../shared/data/more/lidarhd_semis_0299_6802.laz
     # model-card comparison:
@@ -11,7 +11,10 @@ Speed mode: an urban synthetic scan (overseg.synthetic, UTM-like offsets; or the
 with ``--scene``) is saved to a temporary .npy; for ``model=MODEL`` and then for geometric
 mode (``model=None``, the reference, same run) a fresh subprocess loads it and runs
 ``segment(xyz, model=..., threads=T, return_details=True)``, so its peak RSS
-(``ru_maxrss``) belongs to the pipeline (it includes the input array). The time of the
+(``ru_maxrss``) belongs to the pipeline (it includes the input array). With ``--repeat N``
+the two alternate N times and the run of median wall time of each is reported; every stage
+shows geometric mode's time next to it, and the table ends with the ratio learned /
+geometric (wall and CPU; target :data:`RATIO_TARGET`). The time of the
 encoder alone (``overseg.model.embed`` on the voxel centroids) is reported from the stage
 timings ("embed") and, separately, by wrapping ``overseg.model.embed`` in the child
 (wall and CPU time, peak RSS before and after it). With ``--points`` below 10M the 10M figure
@@ -59,6 +62,9 @@ HELD_OUT = {
     ),
 }
 
+#: issue 22 item 5: the learned mode costs at most this multiple of geometric mode's time
+RATIO_TARGET = 1.3
+
 CHILD = r"""
 import json, resource, sys, time
 import numpy as np
@@ -88,6 +94,11 @@ print(json.dumps({"wall": wall, "cpu": cpu, "timings": det.timings, "cpu_timings
                   "rss_input_kb": rss0, "peak_rss_kb": rss(),
                   "torch_threads": torch.get_num_threads()}))
 """
+
+
+def _median_run(runs: list) -> dict:
+    """The run of median wall time (the lower middle one of an even count)."""
+    return sorted(runs, key=lambda r: r["wall"])[(len(runs) - 1) // 2]
 
 
 def _machine() -> str:
@@ -127,8 +138,15 @@ def speed(args, argv) -> int:
         np.save(path, np.ascontiguousarray(cloud.xyz, dtype=np.float64))
         n = len(cloud.xyz)
         del cloud
-        res = _child(CHILD, path, str(args.threads), args.model)
-        ref = _child(CHILD, path, str(args.threads), "none") if args.model != "none" else None
+        # learned and geometric runs alternate (--repeat), so load changes on a shared
+        # machine hit both; each reported run is the one of median wall time
+        runs, refs = [], []
+        for _ in range(max(1, args.repeat)):
+            runs.append(_child(CHILD, path, str(args.threads), args.model))
+            if args.model != "none":
+                refs.append(_child(CHILD, path, str(args.threads), "none"))
+        res = _median_run(runs)
+        ref = _median_run(refs) if refs else None
     tm = res["timings"]
     ctm = res.get("cpu_timings", {})
     emb = res.get("embed") or {}
@@ -136,10 +154,13 @@ def speed(args, argv) -> int:
     gib = res["peak_rss_kb"] / 2**20
     extrap = n < 10_000_000
     rows = []
+    rtm = ref["timings"] if ref is not None else {}
+    rctm = ref.get("cpu_timings", {}) if ref is not None else {}
     for k, v in tm.items():
         if k == "total":
             continue
-        rows.append((k, f"{v:.2f} / {ctm.get(k, float('nan')):.2f}"))
+        same = f" (geometric {rtm[k]:.2f} / {rctm.get(k, float('nan')):.2f})" if k in rtm else ""
+        rows.append((k, f"{v:.2f} / {ctm.get(k, float('nan')):.2f}{same}"))
         if k == "embed" and emb:
             rows.append(("- of which overseg.model.embed", f"{emb['wall']:.2f} / {emb['cpu']:.2f}"))
             rows.append(("- of which the rest (loading the model)",
@@ -162,6 +183,12 @@ def speed(args, argv) -> int:
             )
         )
         rows.append(("geometric mode peak RSS (GiB)", f"{ref['peak_rss_kb'] / 2**20:.2f}"))
+        rows.append(
+            (
+                f"**learned / geometric** (target <= {RATIO_TARGET}; medians of {len(runs)})",
+                f"**{res['wall'] / ref['wall']:.2f} / {res['cpu'] / ref['cpu']:.2f}**",
+            )
+        )
         rows.append(
             (
                 "geometric mode microseconds per point / per voxel (wall)",
@@ -282,6 +309,12 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--model", default="default", help="'default', a checkpoint path, or 'none'")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="speed mode: alternate this many learned and geometric runs, report the medians",
+    )
     ap.add_argument(
         "--scene",
         default=None,

@@ -52,5 +52,6 @@ void bind_sparse(nb::module_& m);
 void bind_features(nb::module_& m);
 void bind_metrics(nb::module_& m);
 void bind_baselines(nb::module_& m);
+void bind_hybrid_rounds(nb::module_& m);
 
 }  // namespace overseg_bindings

@@ -30,4 +30,5 @@ NB_MODULE(_core, m) {
     bind_features(m);
     bind_metrics(m);
     bind_baselines(m);
+    bind_hybrid_rounds(m);
 }

@@ -21,26 +21,34 @@ the paper's distillation loss (Eq. 4-7) on teacher regions, voxel by voxel
 ``embed_weight``, is appended to the geometric descriptor columns before
 ``cluster_superpoints``: with ``embed_weight = 0`` the result is geometric mode exactly.
 
-The cost is one extra smoothing pass over 14 columns and a (M, 14) x (14, 32) x (32, 32) x
-(32, out_dim) MLP, run in chunks so memory stays at a few columns per voxel.
+At segmentation time (:func:`hybrid_describe`) the extra cost over geometric mode is one
+native kernel (:func:`overseg.ops.hybrid_rounds`: three averaging rounds over the
+eigen-features and z, the first round of the eigen-features taken from the geometric
+columns when they hold exactly that) and the (M, 18) x (18, 32) x (32, 32) x (32, out_dim)
+MLP, run block by block on worker threads with each block's inputs assembled in cache: no
+(M, 18) array is made, and the result is bit-identical to the whole-array recipe
+(:func:`hybrid_inputs` then :func:`hybrid_embed`) for any block size and thread count.
 """
 
 from __future__ import annotations
 
 import copy
-from typing import Any, Dict, Optional
+import threading
+from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
 from .. import ops
+from ..validation import usable_cores
 
 __all__ = [
     "HYBRID_INPUTS",
     "HybridEncoder",
     "build_hybrid",
     "hybrid_inputs",
+    "hybrid_describe",
     "hybrid_embed",
     "is_hybrid",
 ]
@@ -68,14 +76,74 @@ HYBRID_INPUTS = (
 )
 #: version of the input recipe stored in the checkpoint (inputs must match the training)
 INPUT_VERSION = 1
-#: voxels per MLP chunk at inference
+#: voxels per MLP chunk of hybrid_embed / per block of hybrid_inputs
 _CHUNK = 1 << 17
+#: voxels per block of hybrid_describe (inputs + MLP of a block stay in cache)
+_BLOCK = 1 << 14
 _HEIGHT_SCALE = 4.0
 
 
 def is_hybrid(net: Any) -> bool:
     """Whether ``net`` is a :class:`HybridEncoder`."""
     return isinstance(net, HybridEncoder)
+
+
+class _Smoothed:
+    """The global (whole-graph) parts of the hybrid inputs, computed once: the raw
+    eigen-features, their averages after 1 and 3 rounds and the height-step inputs at both
+    scales (:func:`overseg.ops.hybrid_rounds`: the rounds over ``[eigen, zc, zc^2]``, zc =
+    z minus its mean), the log height above ground and the log relative density. Row block
+    ``[a, b)`` of the (M, 18) inputs is then :meth:`fill` (no (M, 18) array). Every
+    transcendental runs in place on a contiguous array, each value exactly as the
+    whole-array expressions of the reference recipe compute it."""
+
+    def __init__(
+        self,
+        local_xyz: np.ndarray,
+        neighbors: np.ndarray,
+        counts: np.ndarray,
+        height: np.ndarray,
+        voxel_size: float,
+        eigen: Optional[np.ndarray],
+        eigen_s1: Optional[np.ndarray],
+        threads: int,
+    ):
+        m = len(local_xyz)
+        if eigen is None:
+            eigen = ops.geometric_features(local_xyz, neighbors, threads=threads).as_array()
+        self.eigen = np.ascontiguousarray(eigen, dtype=np.float32)
+        z = np.asarray(local_xyz[:, 2], dtype=np.float32)
+        # z, z^2 relative to the block mean: the float32 variance stays exact
+        self.smoothed, steps = ops.hybrid_rounds(
+            self.eigen,
+            local_xyz,
+            neighbors,
+            z_mean=np.float32(z.mean()),
+            voxel_size=voxel_size,
+            eigen_s1=eigen_s1,
+            threads=threads,
+        )
+        for row, fn in ((0, np.tanh), (1, np.log1p), (2, np.tanh), (3, np.log1p)):
+            fn(steps[row], out=steps[row])
+        self.steps = steps
+        hc = np.empty((2, m), dtype=np.float32)
+        np.maximum(np.asarray(height, dtype=np.float32), np.float32(0.0), out=hc[0])
+        np.divide(hc[0], np.float32(_HEIGHT_SCALE), out=hc[0])
+        np.log1p(hc[0], out=hc[0])
+        c = np.asarray(counts, dtype=np.float32)
+        med = float(np.median(c)) if m else 1.0
+        np.maximum(c, np.float32(1.0), out=hc[1])
+        np.divide(hc[1], np.float32(max(med, 1.0)), out=hc[1])
+        np.log(hc[1], out=hc[1])
+        self.hc = hc
+
+    def fill(self, x: np.ndarray, a: int, b: int) -> None:
+        """Rows ``a:b`` of the inputs into ``x`` ((b - a, 18) float32)."""
+        x[:, 0:4] = self.eigen[a:b]
+        x[:, 4:12] = self.smoothed[a:b]
+        x[:, 12] = self.hc[0, a:b]
+        x[:, 13:17] = self.steps[:, a:b].T
+        x[:, 17] = self.hc[1, a:b]
 
 
 def hybrid_inputs(
@@ -86,6 +154,7 @@ def hybrid_inputs(
     *,
     voxel_size: float,
     eigen: Optional[np.ndarray] = None,
+    eigen_s1: Optional[np.ndarray] = None,
     threads: int = 0,
 ) -> np.ndarray:
     """(M, len(HYBRID_INPUTS)) float32 inputs of the hybrid MLP.
@@ -99,40 +168,143 @@ def hybrid_inputs(
     voxel_size : voxel edge (m): the unit of the height steps.
     eigen : optional (M, 4) linearity/planarity/scattering/verticality already computed on
         ``neighbors`` (``ops.geometric_features(...).as_array()``).
+    eigen_s1 : optional (M, 4) float32 one round of ``ops.smooth_rows`` of ``eigen`` on
+        ``neighbors`` (geometric mode's smoothed eigen columns), reused instead of recomputed.
     """
     m = len(local_xyz)
     out = np.empty((m, len(HYBRID_INPUTS)), dtype=np.float32)
     if m == 0:
         return out
-    if eigen is None:
-        eigen = ops.geometric_features(local_xyz, neighbors, threads=threads).as_array()
-    out[:, 0:4] = eigen
-    z = np.asarray(local_xyz[:, 2], dtype=np.float32)
-    # eigen-features and z, z^2 (relative to the block mean: float32 variance stays exact)
-    zc = z - np.float32(z.mean())
-    cols = np.empty((m, 6), dtype=np.float32)
-    cols[:, 0:4] = eigen
-    cols[:, 4] = zc
-    cols[:, 5] = zc * zc
-    s1 = ops.smooth_rows(cols, neighbors, 1, threads=threads)
-    s3 = ops.smooth_rows(s1, neighbors, 2, threads=threads)
-    del cols
-    out[:, 4:8] = s1[:, 0:4]
-    out[:, 8:12] = s3[:, 0:4]
-    out[:, 12] = np.log1p(
-        np.maximum(np.asarray(height, dtype=np.float32), 0.0) / np.float32(_HEIGHT_SCALE)
-    )
-    inv_v = np.float32(1.0 / float(voxel_size))
-    for col, s in ((13, s1), (15, s3)):
-        mean_z = s[:, 4]
-        spread = np.sqrt(np.maximum(s[:, 5] - mean_z * mean_z, 0.0))
-        out[:, col] = np.tanh((zc - mean_z) * inv_v / np.float32(4.0))
-        out[:, col + 1] = np.log1p(spread * inv_v)
-    del s1, s3
-    c = np.asarray(counts, dtype=np.float32)
-    med = float(np.median(c)) if m else 1.0
-    out[:, 17] = np.log(np.maximum(c, 1.0) / np.float32(max(med, 1.0)))
+    sm = _Smoothed(local_xyz, neighbors, counts, height, voxel_size, eigen, eigen_s1, threads)
+    sm.fill(out, 0, m)
     return out
+
+
+def hybrid_describe(
+    net: "HybridEncoder",
+    local_xyz: np.ndarray,
+    neighbors: np.ndarray,
+    counts: np.ndarray,
+    height: np.ndarray,
+    *,
+    voxel_size: float,
+    out: np.ndarray,
+    eigen: Optional[np.ndarray] = None,
+    eigen_s1: Optional[np.ndarray] = None,
+    threads: int = 0,
+    done: Optional[Callable[[str], None]] = None,
+) -> np.ndarray:
+    """``hybrid_embed(net, hybrid_inputs(...), out=out, scale=net.embed_weight)`` without the
+    (M, 18) input array: the smoothing rounds run once over the whole graph, then each block
+    of :data:`_BLOCK` rows gets its inputs and its MLP pass while both are in cache, the
+    blocks shared out to ``threads`` workers (torch single-threaded in each; a block's rows
+    are computed exactly as in one whole-array pass, so the result does not depend on the
+    block size or the thread count). ``done("descriptors")`` is called after the smoothing."""
+    m = len(local_xyz)
+    if m == 0:
+        return out
+    sm = _Smoothed(local_xyz, neighbors, counts, height, voxel_size, eigen, eigen_s1, threads)
+    if done is not None:
+        done("descriptors")
+    scale = float(net.embed_weight)
+    n_in = len(HYBRID_INPUTS)
+
+    def work(blocks: range) -> None:
+        x = np.empty((_BLOCK, n_in), dtype=np.float32)
+        mlp = _BlockMlp(net, _BLOCK)
+        for i in blocks:
+            a, b = i * _BLOCK, min(m, (i + 1) * _BLOCK)
+            sm.fill(x[: b - a], a, b)
+            mlp(x[: b - a], out[a:b], scale)
+
+    _run_blocks(work, -(-m // _BLOCK), threads)
+    return out
+
+
+class _BlockMlp:
+    """``net(x) * scale`` of row blocks of at most ``rows`` rows into preallocated buffers
+    (no allocation, hence no page faults, per block): the same torch operations as
+    :meth:`HybridEncoder.forward` (``addmm`` is what ``nn.Linear`` runs on a 2-D input, the
+    norm and the clamp of ``F.normalize``), so bit-identical to it. A subclass that
+    overrides ``forward`` is run through its own forward instead."""
+
+    def __init__(self, net: "HybridEncoder", rows: int):
+        self.net = net
+        self.plain = type(net).forward is HybridEncoder.forward and _plain_mlp(net.net)
+        if self.plain:
+            lin = [net.net[0], net.net[2], net.net[4]]
+            self.layers = [(layer.bias, layer.weight.t()) for layer in lin]
+            self.bufs = [torch.empty((rows, layer.out_features)) for layer in lin]
+            self.norm = torch.empty((rows, 1))
+
+    def __call__(self, x: np.ndarray, out: np.ndarray, scale: float) -> None:
+        n = len(x)
+        xt = torch.from_numpy(x)
+        ot = torch.from_numpy(out)
+        if not self.plain:
+            z = self.net(xt)
+            if scale != 1.0:
+                z = z * scale
+            ot.copy_(z)
+            return
+        xt.sub_(self.net.mean).div_(self.net.std)
+        h = xt
+        for j, (bias, weight) in enumerate(self.layers):
+            nxt = self.bufs[j][:n]
+            torch.addmm(bias, h, weight, out=nxt)
+            if j < 2:
+                nxt.relu_()
+            h = nxt
+        nrm = self.norm[:n]
+        torch.linalg.vector_norm(h, 2, dim=1, keepdim=True, out=nrm)
+        nrm.clamp_min_(1e-12)
+        if scale != 1.0:
+            h.div_(nrm).mul_(scale)
+            ot.copy_(h)
+        else:
+            torch.div(h, nrm, out=ot)
+
+
+def _plain_mlp(seq: nn.Module) -> bool:
+    """Whether ``seq`` is the Linear-ReLU-Linear-ReLU-Linear stack of :class:`HybridEncoder`."""
+    kinds = (nn.Linear, nn.ReLU, nn.Linear, nn.ReLU, nn.Linear)
+    return (
+        isinstance(seq, nn.Sequential)
+        and len(seq) == len(kinds)
+        and all(type(layer) is kind for layer, kind in zip(seq, kinds))
+        and all(seq[i].bias is not None for i in (0, 2, 4))
+    )
+
+
+def _run_blocks(work: Callable[[range], None], n_blocks: int, threads: int) -> None:
+    """``work(range(t, n_blocks, T))`` for t < T on T threads (T = ``threads``, 0 = the
+    usable cores, at most ``n_blocks``), torch at one intra-op thread meanwhile."""
+    workers = max(1, min(threads if threads > 0 else usable_cores(), n_blocks))
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.inference_mode():
+            if workers == 1:
+                work(range(n_blocks))
+                return
+            errors: list = []
+
+            def run(t: int) -> None:
+                try:
+                    with torch.inference_mode():
+                        work(range(t, n_blocks, workers))
+                except BaseException as exc:  # noqa: BLE001 - re-raised in the caller
+                    errors.append(exc)
+
+            pool = [threading.Thread(target=run, args=(t,)) for t in range(workers)]
+            for th in pool:
+                th.start()
+            for th in pool:
+                th.join()
+            if errors:
+                raise errors[0]
+    finally:
+        torch.set_num_threads(old)
 
 
 class HybridEncoder(nn.Module):

@@ -26,7 +26,7 @@ from ..config import SegmentConfig
 from ..errors import InputError
 from ..validation import as_array, describe
 from ..voxel_graph import DescriptorLayout, VoxelGraph
-from .hybrid import hybrid_embed, hybrid_inputs, is_hybrid
+from .hybrid import hybrid_describe, is_hybrid
 from .inference import embed, load_model
 
 __all__ = ["HybridProvider", "EncoderProvider", "learned_provider"]
@@ -64,21 +64,31 @@ class HybridProvider(providers.GeometricProvider):
         parts: dict = {}
         d = int(net.out_dim)
         desc = self.columns(graph, spatial_scale, config, threads, extra_cols=d, parts=parts)
-        x = hybrid_inputs(
+        hybrid_describe(
+            net,
             graph.local,
             graph.neighbors,
             graph.counts,
             parts.pop("height"),
             voxel_size=graph.voxel_size,
+            out=desc[:, desc.shape[1] - d :],
             eigen=parts.pop("eigen"),
+            eigen_s1=_smoothed_eigen(desc, config),
             threads=threads,
-        )
-        done("descriptors")
-        hybrid_embed(
-            net, x, threads=threads, out=desc[:, desc.shape[1] - d :], scale=net.embed_weight
+            done=done,
         )
         done("embed")
         return desc
+
+
+def _smoothed_eigen(desc: np.ndarray, config: SegmentConfig) -> Optional[np.ndarray]:
+    """The geometric columns' eigen-features where they are exactly one round of
+    ``ops.smooth_rows`` of the raw ones (``smoothing`` 1, eigen weight 1: the default), the
+    hybrid inputs' first smoothing round; else None (the hybrid inputs compute it)."""
+    if config.smoothing != 1 or config.weights.eigen != 1.0:
+        return None
+    col = providers.descriptor_offsets(config, 0)
+    return desc[:, int(col[1]) : int(col[2])]
 
 
 def _embed_dim(net: Any) -> int:

@@ -15,6 +15,7 @@ from .bev import BEV_MODES, BevRaster, bev_to_uint8, lift_masks, rasterize_bev
 from .cluster import cluster_grid, cluster_superpoints
 from .common import hardware_threads
 from .features import FEATURE_NAMES, GeometricFeatures, geometric_features, smooth_rows
+from .hybrid_rounds import hybrid_rounds
 from .metrics import BoundaryMetrics, OracleAccuracy, boundary_metrics, oracle_accuracy
 from .neighbors import knn, knn_edges, knn_graph, knn_query, symmetric_edges
 from .regions import merge_small, split_components
@@ -52,6 +53,7 @@ __all__ = [
     "GeometricFeatures",
     "geometric_features",
     "smooth_rows",
+    "hybrid_rounds",
     "FEATURE_NAMES",
     "BoundaryMetrics",
     "OracleAccuracy",

@@ -1,0 +1,156 @@
+"""ops.hybrid_rounds: the hybrid encoder's three averaging rounds, bit for bit the numpy
+recipe of overseg.model.hybrid (smooth_rows over [eigen, zc, zc^2], then the step inputs)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from overseg import ops
+from overseg.errors import InputError
+
+
+def smooth_ref(values, neighbors, rounds):
+    """numpy: (sum of the valid neighbour rows in table order + the row) / (valid + 1)."""
+    v = np.asarray(values, dtype=np.float32)
+    nb = np.asarray(neighbors)
+    valid = nb >= 0
+    for _ in range(rounds):
+        g = v[np.where(valid, nb, 0)] * valid[:, :, None]
+        v = (g.sum(axis=1) + v) / (valid.sum(axis=1) + 1).astype(np.float32)[:, None]
+    return v
+
+
+def rounds_ref(eigen, xyz, neighbors, z_mean, voxel_size, smooth=smooth_ref):
+    """The reference recipe: (smoothed (N, 8), steps (4, N)) from whole-array numpy."""
+    zc = xyz[:, 2].astype(np.float32) - np.float32(z_mean)
+    cols = np.empty((len(xyz), 6), dtype=np.float32)
+    cols[:, :4] = eigen
+    cols[:, 4] = zc
+    cols[:, 5] = zc * zc
+    s1 = smooth(cols, neighbors, 1)
+    s3 = smooth(s1, neighbors, 2)
+    inv_v = np.float32(1.0 / voxel_size)
+    steps = []
+    for s in (s1, s3):
+        mean_z = s[:, 4]
+        steps.append((zc - mean_z) * inv_v / np.float32(4.0))
+        steps.append(np.sqrt(np.maximum(s[:, 5] - mean_z * mean_z, 0.0)) * inv_v)
+    return np.concatenate([s1[:, :4], s3[:, :4]], axis=1), np.stack(steps)
+
+
+def scene(rng, n=2000):
+    xyz = np.c_[rng.random((n, 2)) * 20, rng.random(n) * 3 + 100.0].astype(np.float32)
+    nb, _ = ops.knn_graph(xyz, 12, 1, threads=1)
+    nb = nb.copy()
+    nb[::5, 8:] = -1  # padding
+    eigen = ops.geometric_features(xyz, nb, threads=1).as_array()
+    return xyz, nb, eigen
+
+
+def test_equals_smooth_rows_and_the_numpy_recipe_bit_for_bit(rng):
+    xyz, nb, eigen = scene(rng)
+    zm = np.float32(xyz[:, 2].mean())
+    want_sm, want_st = rounds_ref(eigen, xyz, nb, zm, 0.3)
+    # the same with ops.smooth_rows as the averaging: the kernel is its arithmetic
+    sm2, st2 = rounds_ref(
+        eigen, xyz, nb, zm, 0.3, smooth=lambda v, n, r: ops.smooth_rows(v, n, r, threads=1)
+    )
+    np.testing.assert_array_equal(sm2, want_sm)
+    np.testing.assert_array_equal(st2, want_st)
+    for idx in (nb, nb.astype(np.int64)):
+        for threads in (1, 2, 5):
+            sm, steps = ops.hybrid_rounds(
+                eigen, xyz, idx, z_mean=zm, voxel_size=0.3, threads=threads
+            )
+            assert sm.dtype == steps.dtype == np.float32
+            assert sm.shape == (len(xyz), 8) and steps.shape == (4, len(xyz))
+            np.testing.assert_array_equal(sm, want_sm)
+            np.testing.assert_array_equal(steps, want_st)
+
+
+def test_reused_first_round_gives_the_same_result(rng):
+    xyz, nb, eigen = scene(rng, 1500)
+    zm = np.float32(xyz[:, 2].mean())
+    want = ops.hybrid_rounds(eigen, xyz, nb, z_mean=zm, voxel_size=0.25, threads=2)
+    s1 = ops.smooth_rows(eigen, nb, 1, threads=1)
+    block = np.full((len(xyz), 11), np.nan, dtype=np.float32)  # read in place, columns 3..6
+    block[:, 3:7] = s1
+    for given_s1 in (s1, block[:, 3:7], s1.astype(np.float64)):
+        got = ops.hybrid_rounds(
+            eigen, xyz, nb, z_mean=zm, voxel_size=0.25, eigen_s1=given_s1, threads=3
+        )
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+    # the first round really comes from eigen_s1: a different one changes columns 0..3
+    other = ops.hybrid_rounds(
+        eigen, xyz, nb, z_mean=zm, voxel_size=0.25, eigen_s1=s1 + 1, threads=1
+    )[0]
+    np.testing.assert_array_equal(other[:, :4], s1 + 1)
+
+
+def test_lone_voxels_and_zero_spread():
+    # a voxel without neighbours: its own row, zero spread exactly (+0, as numpy.maximum gives)
+    xyz = np.array([[0, 0, 1], [1, 0, 1], [5, 5, 2]], dtype=np.float32)
+    nb = np.array([[1], [0], [-1]])
+    eigen = np.array([[0, 0, 1, 0]] * 3, dtype=np.float32)
+    sm, steps = ops.hybrid_rounds(eigen, xyz, nb, z_mean=1.0, voxel_size=0.5, threads=1)
+    want_sm, want_st = rounds_ref(eigen, xyz, nb, 1.0, 0.5)
+    np.testing.assert_array_equal(sm, want_sm)
+    np.testing.assert_array_equal(steps, want_st)
+    assert not np.signbit(steps[[1, 3]]).any()
+    assert steps[0, 2] == 0 and steps[1, 2] == 0
+
+
+@given(
+    st.integers(1, 30).flatmap(
+        lambda n: st.tuples(
+            hnp.arrays(np.float32, (n, 4), elements=st.floats(0, 1, width=32)),
+            hnp.arrays(np.float32, (n, 3), elements=st.floats(-50, 50, width=32)),
+            hnp.arrays(
+                np.int64, st.integers(0, 8).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)
+            ),
+        )
+    ),
+    st.floats(0.05, 2.0),
+    st.integers(1, 4),
+)
+def test_property_matches_the_numpy_recipe(case, voxel_size, threads):
+    eigen, xyz, nb = case
+    zm = np.float32(xyz[:, 2].mean())
+    sm, steps = ops.hybrid_rounds(eigen, xyz, nb, z_mean=zm, voxel_size=voxel_size, threads=threads)
+    want_sm, want_st = rounds_ref(eigen, xyz, nb, zm, voxel_size)
+    np.testing.assert_array_equal(sm, want_sm)
+    np.testing.assert_array_equal(steps, want_st)
+    s1 = ops.hybrid_rounds(
+        eigen, xyz, nb, z_mean=zm, voxel_size=voxel_size, eigen_s1=want_sm[:, :4], threads=1
+    )
+    np.testing.assert_array_equal(s1[0], want_sm)
+    np.testing.assert_array_equal(s1[1], want_st)
+
+
+def test_empty_and_bad_inputs():
+    e = np.zeros((0, 4), np.float32)
+    sm, steps = ops.hybrid_rounds(
+        e, np.zeros((0, 3), np.float32), np.zeros((0, 2)), z_mean=0, voxel_size=1
+    )
+    assert sm.shape == (0, 8) and steps.shape == (4, 0)
+    xyz = np.zeros((3, 3), np.float32)
+    eig = np.zeros((3, 4), np.float32)
+    nb = np.array([[1], [2], [0]])
+    with pytest.raises(InputError, match="neighbors"):
+        ops.hybrid_rounds(eig, xyz, np.array([[1], [3], [0]]), z_mean=0, voxel_size=1)
+    with pytest.raises(InputError, match="neighbors"):
+        ops.hybrid_rounds(eig, xyz, nb[:2], z_mean=0, voxel_size=1)
+    with pytest.raises(InputError, match="eigen"):
+        ops.hybrid_rounds(eig[:, :3], xyz, nb, z_mean=0, voxel_size=1)
+    with pytest.raises(InputError, match="eigen_s1"):
+        ops.hybrid_rounds(eig, xyz, nb, z_mean=0, voxel_size=1, eigen_s1=eig[:2])
+    with pytest.raises(InputError, match="xyz"):
+        ops.hybrid_rounds(eig, xyz.astype(np.float64), nb, z_mean=0, voxel_size=1)
+    with pytest.raises(InputError, match="voxel_size"):
+        ops.hybrid_rounds(eig, xyz, nb, z_mean=0, voxel_size=0)
+    with pytest.raises(InputError, match="threads"):
+        ops.hybrid_rounds(eig, xyz, nb, z_mean=0, voxel_size=1, threads=-1)
