@@ -22,6 +22,7 @@ FAMILIES = {
     "features": "features",
     "metrics": "metrics",
     "baselines": "baselines",
+    "hybrid_rounds": "hybrid_rounds",
 }
 
 
