@@ -33,7 +33,9 @@ nb::tuple hybrid_rounds_impl(In2<float> eigen, In2<float> eigen_s1, int s1_col, 
         r = overseg::hybrid_rounds<I>(eigen.data(), s1, stride, xyz.data(), z_mean, inv_voxel, n, neighbors.data(), k,
                                       threads);
     }
-    return nb::make_tuple(to_numpy(std::move(r.smoothed), {n, 8}), to_numpy(std::move(r.steps), {4, n}));
+    const std::size_t n1 = r.eigen1.empty() ? 0 : n;
+    return nb::make_tuple(to_numpy(std::move(r.eigen1), {n1, 4}), to_numpy(std::move(r.eigen3), {n, 4}),
+                          to_numpy(std::move(r.steps), {4, n}));
 }
 
 }  // namespace
@@ -41,7 +43,8 @@ nb::tuple hybrid_rounds_impl(In2<float> eigen, In2<float> eigen_s1, int s1_col, 
 void bind_hybrid_rounds(nb::module_& m) {
     const char* const doc =
         "Three rounds of neighbourhood averaging of [eigen (4), z - z_mean, (z - z_mean)^2] (smooth_rows' "
-        "arithmetic): (smoothed (n, 8) = eigen after 1 | 3 rounds, steps (4, n) = per scale 1, 3 the height-step "
+        "arithmetic): (eigen after 1 round (n, 4; (0, 4) when eigen_s1 is given), after 3 rounds (n, 4), steps (4, n) "
+        "= per scale 1, 3 the height-step "
         "arguments ((zc - mean_z) * inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel), float32.";
     m.def("hybrid_rounds", &hybrid_rounds_impl<index_t>, "eigen"_a.noconvert(), "eigen_s1"_a.noconvert(),
           "s1_col"_a, "xyz"_a.noconvert(), "z_mean"_a, "inv_voxel"_a, "neighbors"_a.noconvert(), "threads"_a, doc);

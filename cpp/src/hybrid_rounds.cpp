@@ -9,7 +9,7 @@ namespace overseg {
 
 namespace {
 
-constexpr std::size_t kW = 8;      // lanes of a stored row: 4 eigen-features, zc, zc^2, 2 zero pads
+constexpr std::size_t kW = 6;      // lanes of a stored row: 4 eigen-features, zc, zc^2
 constexpr std::size_t kAhead = 2;  // rows ahead whose neighbours are prefetched
 
 // numpy.maximum(v, 0) in float32: +0 for -0, NaN kept
@@ -36,7 +36,7 @@ inline std::size_t checked(I v, std::size_t n) {
 // Round 1: rows [eigen, zc, zc^2] (eigen lanes copied from eigen_s1 when given) into s1.
 template <class I>
 void first_round(const float* eigen, const float* eigen_s1, std::size_t s1_stride, const float* xyz, float z_mean,
-                 float inv_voxel, std::size_t n, const I* neighbors, std::size_t k, float* s1, float* smoothed,
+                 float inv_voxel, std::size_t n, const I* neighbors, std::size_t k, float* s1, float* eigen1,
                  float* steps, int threads) {
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
@@ -70,21 +70,21 @@ void first_round(const float* eigen, const float* eigen_s1, std::size_t s1_strid
             const float zz = zc * zc;
             o[4] = (acc[4] + zc) / den;
             o[5] = (acc[5] + zz) / den;
-            o[6] = o[7] = 0.0f;
-            for (std::size_t a = 0; a < 4; ++a) smoothed[i * kW + a] = o[a];
+            if (eigen1)
+                for (std::size_t a = 0; a < 4; ++a) eigen1[i * 4 + a] = o[a];
             write_steps(steps, n, 0, i, zc, o[4], o[5], inv_voxel);
         }
     });
 }
 
-// Rounds 2 and 3 over the 8-lane rows: sink(i, averaged row).
+// Rounds 2 and 3 over the 6-lane rows: sink(i, averaged row).
 template <class I, class Sink>
 void next_round(const float* in, std::size_t n, const I* neighbors, std::size_t k, int threads, Sink&& sink) {
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             const I* row_nb = neighbors + i * k;
             if (i + kAhead < e) prefetch_rows(in, kW, n, row_nb + kAhead * k, k);
-            float acc[kW] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+            float acc[kW] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
             std::size_t valid = 0;
             for (std::size_t j = 0; j < k; ++j) {
                 const I v = row_nb[j];
@@ -109,23 +109,24 @@ HybridRounds hybrid_rounds(const float* eigen, const float* eigen_s1, std::size_
                            float z_mean, float inv_voxel, std::size_t n, const I* neighbors, std::size_t k,
                            int threads) {
     HybridRounds r;
-    resize_big(r.smoothed, n * kW);
     resize_big(r.steps, 4 * n);
+    if (!eigen_s1) resize_big(r.eigen1, n * 4);
     if (n == 0) return r;
     std::vector<float> s1, s2;
     resize_big(s1, n * kW);
-    first_round(eigen, eigen_s1, s1_stride, xyz, z_mean, inv_voxel, n, neighbors, k, s1.data(), r.smoothed.data(),
-                r.steps.data(), threads);
+    first_round(eigen, eigen_s1, s1_stride, xyz, z_mean, inv_voxel, n, neighbors, k, s1.data(),
+                eigen_s1 ? nullptr : r.eigen1.data(), r.steps.data(), threads);
     resize_big(s2, n * kW);
     float* s2p = s2.data();
     next_round(s1.data(), n, neighbors, k, threads, [&](std::size_t i, const float* o) {
         for (std::size_t a = 0; a < kW; ++a) s2p[i * kW + a] = o[a];
     });
-    std::vector<float>().swap(s1);
-    float* sm = r.smoothed.data();
+    std::vector<float>().swap(s1);  // the third round's output is smaller than s1: peak s1 + s2
+    resize_big(r.eigen3, n * 4);
+    float* e3 = r.eigen3.data();
     float* st = r.steps.data();
     next_round(s2p, n, neighbors, k, threads, [&](std::size_t i, const float* o) {
-        for (std::size_t a = 0; a < 4; ++a) sm[i * kW + 4 + a] = o[a];
+        for (std::size_t a = 0; a < 4; ++a) e3[i * 4 + a] = o[a];
         write_steps(st, n, 1, i, xyz[i * 3 + 2] - z_mean, o[4], o[5], inv_voxel);
     });
     return r;

@@ -245,10 +245,10 @@ def l0_partition(features: Annotated[NDArray[numpy.float32], dict(shape=(None, N
 
 def hybrid_rounds(eigen: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], eigen_s1: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], s1_col: int, xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], z_mean: float, inv_voxel: float, neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> tuple:
     """
-    Three rounds of neighbourhood averaging of [eigen (4), z - z_mean, (z - z_mean)^2] (smooth_rows' arithmetic): (smoothed (n, 8) = eigen after 1 | 3 rounds, steps (4, n) = per scale 1, 3 the height-step arguments ((zc - mean_z) * inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel), float32.
+    Three rounds of neighbourhood averaging of [eigen (4), z - z_mean, (z - z_mean)^2] (smooth_rows' arithmetic): (eigen after 1 round (n, 4; (0, 4) when eigen_s1 is given), after 3 rounds (n, 4), steps (4, n) = per scale 1, 3 the height-step arguments ((zc - mean_z) * inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel), float32.
     """
 
 def hybrid_rounds_i32(eigen: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], eigen_s1: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], s1_col: int, xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], z_mean: float, inv_voxel: float, neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> tuple:
     """
-    Three rounds of neighbourhood averaging of [eigen (4), z - z_mean, (z - z_mean)^2] (smooth_rows' arithmetic): (smoothed (n, 8) = eigen after 1 | 3 rounds, steps (4, n) = per scale 1, 3 the height-step arguments ((zc - mean_z) * inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel), float32.
+    Three rounds of neighbourhood averaging of [eigen (4), z - z_mean, (z - z_mean)^2] (smooth_rows' arithmetic): (eigen after 1 round (n, 4; (0, 4) when eigen_s1 is given), after 3 rounds (n, 4), steps (4, n) = per scale 1, 3 the height-step arguments ((zc - mean_z) * inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel), float32.
     """

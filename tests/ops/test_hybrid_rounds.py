@@ -24,7 +24,7 @@ def smooth_ref(values, neighbors, rounds):
 
 
 def rounds_ref(eigen, xyz, neighbors, z_mean, voxel_size, smooth=smooth_ref):
-    """The reference recipe: (smoothed (N, 8), steps (4, N)) from whole-array numpy."""
+    """The reference recipe: (eigen after 1 round, after 3 rounds, steps (4, N)), numpy."""
     zc = xyz[:, 2].astype(np.float32) - np.float32(z_mean)
     cols = np.empty((len(xyz), 6), dtype=np.float32)
     cols[:, :4] = eigen
@@ -38,7 +38,14 @@ def rounds_ref(eigen, xyz, neighbors, z_mean, voxel_size, smooth=smooth_ref):
         mean_z = s[:, 4]
         steps.append((zc - mean_z) * inv_v / np.float32(4.0))
         steps.append(np.sqrt(np.maximum(s[:, 5] - mean_z * mean_z, 0.0)) * inv_v)
-    return np.concatenate([s1[:, :4], s3[:, :4]], axis=1), np.stack(steps)
+    return s1[:, :4], s3[:, :4], np.stack(steps)
+
+
+def assert_same(got, want):
+    assert len(got) == len(want) == 3
+    for a, b in zip(got, want):
+        assert a.dtype == np.float32
+        np.testing.assert_array_equal(a, b)
 
 
 def scene(rng, n=2000):
@@ -53,22 +60,20 @@ def scene(rng, n=2000):
 def test_equals_smooth_rows_and_the_numpy_recipe_bit_for_bit(rng):
     xyz, nb, eigen = scene(rng)
     zm = np.float32(xyz[:, 2].mean())
-    want_sm, want_st = rounds_ref(eigen, xyz, nb, zm, 0.3)
+    want = rounds_ref(eigen, xyz, nb, zm, 0.3)
     # the same with ops.smooth_rows as the averaging: the kernel is its arithmetic
-    sm2, st2 = rounds_ref(
-        eigen, xyz, nb, zm, 0.3, smooth=lambda v, n, r: ops.smooth_rows(v, n, r, threads=1)
+    assert_same(
+        rounds_ref(
+            eigen, xyz, nb, zm, 0.3, smooth=lambda v, n, r: ops.smooth_rows(v, n, r, threads=1)
+        ),
+        want,
     )
-    np.testing.assert_array_equal(sm2, want_sm)
-    np.testing.assert_array_equal(st2, want_st)
     for idx in (nb, nb.astype(np.int64)):
         for threads in (1, 2, 5):
-            sm, steps = ops.hybrid_rounds(
-                eigen, xyz, idx, z_mean=zm, voxel_size=0.3, threads=threads
-            )
-            assert sm.dtype == steps.dtype == np.float32
-            assert sm.shape == (len(xyz), 8) and steps.shape == (4, len(xyz))
-            np.testing.assert_array_equal(sm, want_sm)
-            np.testing.assert_array_equal(steps, want_st)
+            got = ops.hybrid_rounds(eigen, xyz, idx, z_mean=zm, voxel_size=0.3, threads=threads)
+            assert got[0].shape == got[1].shape == (len(xyz), 4)
+            assert got[2].shape == (4, len(xyz))
+            assert_same(got, want)
 
 
 def test_reused_first_round_gives_the_same_result(rng):
@@ -82,13 +87,17 @@ def test_reused_first_round_gives_the_same_result(rng):
         got = ops.hybrid_rounds(
             eigen, xyz, nb, z_mean=zm, voxel_size=0.25, eigen_s1=given_s1, threads=3
         )
-        for a, b in zip(got, want):
-            np.testing.assert_array_equal(a, b)
-    # the first round really comes from eigen_s1: a different one changes columns 0..3
+        assert_same(got, want)
+    view = ops.hybrid_rounds(
+        eigen, xyz, nb, z_mean=zm, voxel_size=0.25, eigen_s1=block[:, 3:7], threads=1
+    )[0]
+    assert np.shares_memory(view, block)  # the given block, not a copy
+    # the first round really comes from eigen_s1: a different one changes the result
     other = ops.hybrid_rounds(
         eigen, xyz, nb, z_mean=zm, voxel_size=0.25, eigen_s1=s1 + 1, threads=1
-    )[0]
-    np.testing.assert_array_equal(other[:, :4], s1 + 1)
+    )
+    np.testing.assert_array_equal(other[0], s1 + 1)
+    assert not np.array_equal(other[1], want[1])
 
 
 def test_lone_voxels_and_zero_spread():
@@ -96,10 +105,9 @@ def test_lone_voxels_and_zero_spread():
     xyz = np.array([[0, 0, 1], [1, 0, 1], [5, 5, 2]], dtype=np.float32)
     nb = np.array([[1], [0], [-1]])
     eigen = np.array([[0, 0, 1, 0]] * 3, dtype=np.float32)
-    sm, steps = ops.hybrid_rounds(eigen, xyz, nb, z_mean=1.0, voxel_size=0.5, threads=1)
-    want_sm, want_st = rounds_ref(eigen, xyz, nb, 1.0, 0.5)
-    np.testing.assert_array_equal(sm, want_sm)
-    np.testing.assert_array_equal(steps, want_st)
+    got = ops.hybrid_rounds(eigen, xyz, nb, z_mean=1.0, voxel_size=0.5, threads=1)
+    assert_same(got, rounds_ref(eigen, xyz, nb, 1.0, 0.5))
+    steps = got[2]
     assert not np.signbit(steps[[1, 3]]).any()
     assert steps[0, 2] == 0 and steps[1, 2] == 0
 
@@ -120,23 +128,21 @@ def test_lone_voxels_and_zero_spread():
 def test_property_matches_the_numpy_recipe(case, voxel_size, threads):
     eigen, xyz, nb = case
     zm = np.float32(xyz[:, 2].mean())
-    sm, steps = ops.hybrid_rounds(eigen, xyz, nb, z_mean=zm, voxel_size=voxel_size, threads=threads)
-    want_sm, want_st = rounds_ref(eigen, xyz, nb, zm, voxel_size)
-    np.testing.assert_array_equal(sm, want_sm)
-    np.testing.assert_array_equal(steps, want_st)
-    s1 = ops.hybrid_rounds(
-        eigen, xyz, nb, z_mean=zm, voxel_size=voxel_size, eigen_s1=want_sm[:, :4], threads=1
+    want = rounds_ref(eigen, xyz, nb, zm, voxel_size)
+    got = ops.hybrid_rounds(eigen, xyz, nb, z_mean=zm, voxel_size=voxel_size, threads=threads)
+    assert_same(got, want)
+    reused = ops.hybrid_rounds(
+        eigen, xyz, nb, z_mean=zm, voxel_size=voxel_size, eigen_s1=want[0], threads=1
     )
-    np.testing.assert_array_equal(s1[0], want_sm)
-    np.testing.assert_array_equal(s1[1], want_st)
+    assert_same(reused, want)
 
 
 def test_empty_and_bad_inputs():
     e = np.zeros((0, 4), np.float32)
-    sm, steps = ops.hybrid_rounds(
+    e1, e3, steps = ops.hybrid_rounds(
         e, np.zeros((0, 3), np.float32), np.zeros((0, 2)), z_mean=0, voxel_size=1
     )
-    assert sm.shape == (0, 8) and steps.shape == (4, 0)
+    assert e1.shape == e3.shape == (0, 4) and steps.shape == (4, 0)
     xyz = np.zeros((3, 3), np.float32)
     eig = np.zeros((3, 4), np.float32)
     nb = np.array([[1], [2], [0]])

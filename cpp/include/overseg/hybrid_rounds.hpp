@@ -5,9 +5,10 @@
 // exactly as smooth_rows (overseg/features.hpp) averages it, so bit-identical to
 // smooth_rows(rows, 1) and smooth_rows(smooth_rows(rows, 1), 2). Round 1 may take the
 // eigen-features' first round from the caller (geometric mode's smoothed columns) and then
-// averages only zc, zc^2 (read from xyz, no (n, 6) input array). Rows are stored 8 lanes
-// wide (two zero pads: one 32-byte row per gather). Outputs:
-//   smoothed (n, 8): eigen after 1 round | eigen after 3 rounds;
+// averages only zc, zc^2 (read from xyz, no (n, 6) input array). The rounds' rows are
+// stored 6 lanes wide, at most two rounds alive at once. Outputs:
+//   eigen1 (n, 4): the eigen-features after 1 round (empty when eigen_s1 was given);
+//   eigen3 (n, 4): after 3 rounds;
 //   steps (4, n): per scale r in (1, 3), the arguments of the height-step inputs
 //     ((zc - mean_z) * inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel
 //     (max as numpy.maximum: -0 gives +0, NaN stays NaN).
@@ -22,8 +23,9 @@
 namespace overseg {
 
 struct HybridRounds {
-    std::vector<float> smoothed;  // (n, 8)
-    std::vector<float> steps;     // (4, n)
+    std::vector<float> eigen1;  // (n, 4) or empty
+    std::vector<float> eigen3;  // (n, 4)
+    std::vector<float> steps;   // (4, n)
 };
 
 // eigen (n, 4) row-major; eigen_s1: null, or row i at eigen_s1 + i * s1_stride (4 floats:

@@ -114,7 +114,7 @@ class _Smoothed:
         self.eigen = np.ascontiguousarray(eigen, dtype=np.float32)
         z = np.asarray(local_xyz[:, 2], dtype=np.float32)
         # z, z^2 relative to the block mean: the float32 variance stays exact
-        self.smoothed, steps = ops.hybrid_rounds(
+        self.s1, self.s3, steps = ops.hybrid_rounds(
             self.eigen,
             local_xyz,
             neighbors,
@@ -140,7 +140,8 @@ class _Smoothed:
     def fill(self, x: np.ndarray, a: int, b: int) -> None:
         """Rows ``a:b`` of the inputs into ``x`` ((b - a, 18) float32)."""
         x[:, 0:4] = self.eigen[a:b]
-        x[:, 4:12] = self.smoothed[a:b]
+        x[:, 4:8] = self.s1[a:b]
+        x[:, 8:12] = self.s3[a:b]
         x[:, 12] = self.hc[0, a:b]
         x[:, 13:17] = self.steps[:, a:b].T
         x[:, 17] = self.hc[1, a:b]

@@ -58,8 +58,10 @@ def hybrid_rounds(
 
     Returns
     -------
-    smoothed : (N, 8) float32
-        The eigen-features after 1 round (columns 0-3) and after 3 rounds (columns 4-7).
+    eigen_s1 : (N, 4) float32
+        The eigen-features after 1 round (``eigen_s1`` itself when it was given).
+    eigen_s3 : (N, 4) float32
+        The eigen-features after 3 rounds.
     steps : (4, N) float32
         Rows ``2 r``, ``2 r + 1`` for the scales r = 0 (1 round), 1 (3 rounds):
         ``((zc - mean_z) * inv_voxel) / 4`` and ``sqrt(max(mean_z2 - mean_z^2, 0)) *
@@ -79,7 +81,10 @@ def hybrid_rounds(
     if eigen_s1 is not None:
         s1, col = _s1_block(eigen_s1, n)
     fn = _core.hybrid_rounds_i32 if idx.dtype == np.int32 else _core.hybrid_rounds
-    return call(fn, eig, s1, col, pts, zm, inv_v, idx, threads)
+    e1, e3, steps = call(fn, eig, s1, col, pts, zm, inv_v, idx, threads)
+    if col >= 0:
+        e1 = s1[:, col : col + 4]
+    return e1, e3, steps
 
 
 def _s1_block(eigen_s1: Any, n: int) -> tuple[np.ndarray, int]:
