@@ -161,18 +161,42 @@ def test_describe_restores_torch_threads_and_raises_worker_errors(graph):
     assert torch.get_num_threads() == before
 
 
-def test_segment_reuses_the_geometric_first_round_only_when_it_is_exact():
-    from overseg.model.provider import _smoothed_eigen
-
-    desc = np.arange(40, dtype=np.float32).reshape(4, 10)
-    got = _smoothed_eigen(desc, DEFAULT_CONFIG)
-    assert got is not None and np.shares_memory(got, desc)
-    np.testing.assert_array_equal(got, desc[:, 3:7])  # after the 3 xyz columns
+@pytest.mark.parametrize(
+    "weights", [{}, {"normal": 0.5}, {"eigen": 0.5}, {"eigen": 0.0}, {"eigen": 2.0, "xyz": 0.0}]
+)
+@pytest.mark.parametrize("smoothing", [1, 2])
+def test_provider_descriptors_are_the_geometric_columns_then_the_embedding(
+    graph, weights, smoothing
+):
+    """The provider's shortcuts (its first round made by hybrid_rounds when the geometric
+    eigen columns are exactly that round, or read back from them) change no bit."""
     from dataclasses import replace
 
-    assert _smoothed_eigen(desc, replace(DEFAULT_CONFIG, smoothing=2)) is None
-    w = replace(DEFAULT_CONFIG.weights, eigen=0.5)
-    assert _smoothed_eigen(desc, replace(DEFAULT_CONFIG, weights=w)) is None
+    from overseg.model.provider import HybridProvider, _fuse_first_round
+    from overseg.providers import GeometricProvider
+    from overseg.voxel_graph import VoxelGraph
+
+    g = graph
+    cfg = replace(
+        DEFAULT_CONFIG, smoothing=smoothing, weights=replace(DEFAULT_CONFIG.weights, **weights)
+    )
+    assert _fuse_first_round(cfg) == (smoothing == 1 and not weights.get("eigen") == 0.0
+                                      and "normal" not in weights)  # fmt: skip
+    vg = VoxelGraph(
+        voxel_size=g["size"], origin=np.zeros(3), inverse=np.zeros(0, np.int64),
+        n_voxels=len(g["local"]), coords=None, centroids=None, local=g["local"],
+        counts=g["counts"], features=None, neighbors=g["nb"],
+    )  # fmt: skip
+    net = trained_like(7, 0.8)
+    got = HybridProvider(net).describe(vg, spatial_scale=3.0, config=cfg, threads=2)
+    want_geo = GeometricProvider().columns(vg, 3.0, cfg, 1)
+    h = height_above_ground(g["local"], cell=1.0, window=25.0, origin=np.zeros(3), threads=1)
+    x = inputs_ref(g["local"], g["nb"], g["counts"], h, g["size"], g["eigen"])
+    want = np.concatenate([want_geo, hybrid_embed(net, x, threads=1, scale=0.8)], axis=1)
+    assert same_bits(got, want)
+
+
+def test_segment_gives_the_same_labels_for_any_thread_count():
     cloud = synthetic.generate_scene("urban", n_points=30_000, seed=8)
     net = trained_like(6)
     a = segment(cloud.xyz, 200, model=net, threads=2)

@@ -194,17 +194,22 @@ def hybrid_describe(
     eigen_s1: Optional[np.ndarray] = None,
     threads: int = 0,
     done: Optional[Callable[[str], None]] = None,
+    first_round: Optional[Callable[[np.ndarray], None]] = None,
 ) -> np.ndarray:
     """``hybrid_embed(net, hybrid_inputs(...), out=out, scale=net.embed_weight)`` without the
     (M, 18) input array: the smoothing rounds run once over the whole graph, then each block
     of :data:`_BLOCK` rows gets its inputs and its MLP pass while both are in cache, the
     blocks shared out to ``threads`` workers (torch single-threaded in each; a block's rows
     are computed exactly as in one whole-array pass, so the result does not depend on the
-    block size or the thread count). ``done("descriptors")`` is called after the smoothing."""
+    block size or the thread count). After the smoothing, ``first_round`` gets the (M, 4)
+    eigen-features after one round (what geometric mode's eigen columns hold, for a caller
+    that left that round to this function) and ``done("descriptors")`` is called."""
     m = len(local_xyz)
     if m == 0:
         return out
     sm = _Smoothed(local_xyz, neighbors, counts, height, voxel_size, eigen, eigen_s1, threads)
+    if first_round is not None:
+        first_round(sm.s1)
     if done is not None:
         done("descriptors")
     scale = float(net.embed_weight)

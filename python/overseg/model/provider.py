@@ -8,7 +8,11 @@ geometric mode never imports torch. Two providers:
 - :class:`HybridProvider` (:mod:`overseg.model.hybrid`): geometric mode's grid and
   neighbourhoods; the geometric columns with the hybrid MLP's embedding x ``embed_weight``
   on the right. The MLP inputs reuse the covariance features and the ground estimate of
-  the geometric columns (stage "descriptors"); the MLP is stage "embed".
+  the geometric columns, and with the default weights (smoothing 1, normal weight 0) the
+  inputs' first averaging round (``ops.hybrid_rounds``) also makes the geometric eigen
+  columns, which then skip their own round: the same bits, one pass over the neighbour
+  table fewer (stage "descriptors"); the inputs' blocks and the MLP are stage "embed"
+  (:func:`overseg.model.hybrid.hybrid_describe`).
 - :class:`EncoderProvider` (PTv3 / sparse-conv / KPConv checkpoints): the encoder's own
   grid; its embedding of every voxel (stage "embed") plus, with
   ``config.model_xyz_weight``, three ``xyz * weight / spatial_scale`` columns.
@@ -16,6 +20,7 @@ geometric mode never imports torch. Two providers:
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 from typing import Any, Optional
 
@@ -63,7 +68,18 @@ class HybridProvider(providers.GeometricProvider):
         net = self.net
         parts: dict = {}
         d = int(net.out_dim)
-        desc = self.columns(graph, spatial_scale, config, threads, extra_cols=d, parts=parts)
+        fused = _fuse_first_round(config)
+        # fused: the geometric columns skip their smoothing round, hybrid_rounds' first round
+        # (the same arithmetic) fills them
+        cols_cfg = dataclasses.replace(config, smoothing=0) if fused else config
+        desc = self.columns(graph, spatial_scale, cols_cfg, threads, extra_cols=d, parts=parts)
+        col = providers.descriptor_offsets(config, 0)
+        eig_cols = desc[:, int(col[1]) : int(col[2])]
+        weight = np.float32(config.weights.eigen)
+
+        def first_round(s1: np.ndarray) -> None:  # geometric_descriptors' eigen columns
+            np.multiply(s1, weight, out=eig_cols)
+
         hybrid_describe(
             net,
             graph.local,
@@ -73,22 +89,30 @@ class HybridProvider(providers.GeometricProvider):
             voxel_size=graph.voxel_size,
             out=desc[:, desc.shape[1] - d :],
             eigen=parts.pop("eigen"),
-            eigen_s1=_smoothed_eigen(desc, config),
+            eigen_s1=None if fused else _smoothed_eigen(eig_cols, config),
             threads=threads,
             done=done,
+            first_round=first_round if fused else None,
         )
         done("embed")
         return desc
 
 
-def _smoothed_eigen(desc: np.ndarray, config: SegmentConfig) -> Optional[np.ndarray]:
-    """The geometric columns' eigen-features where they are exactly one round of
-    ``ops.smooth_rows`` of the raw ones (``smoothing`` 1, eigen weight 1: the default), the
-    hybrid inputs' first smoothing round; else None (the hybrid inputs compute it)."""
+def _fuse_first_round(config: SegmentConfig) -> bool:
+    """Whether the geometric eigen columns are one smoothing round of the eigen-features times
+    their weight and nothing else is smoothed with them (``smoothing`` 1, a non-zero eigen
+    weight, normal weight 0: the default), so the hybrid inputs' first round can make them."""
+    w = config.weights
+    return config.smoothing == 1 and w.eigen != 0 and w.normal == 0
+
+
+def _smoothed_eigen(eig_cols: np.ndarray, config: SegmentConfig) -> Optional[np.ndarray]:
+    """The geometric eigen columns where they are exactly one round of ``ops.smooth_rows`` of
+    the raw eigen-features (``smoothing`` 1, eigen weight 1), the hybrid inputs' first
+    smoothing round; else None (the hybrid inputs compute it)."""
     if config.smoothing != 1 or config.weights.eigen != 1.0:
         return None
-    col = providers.descriptor_offsets(config, 0)
-    return desc[:, int(col[1]) : int(col[2])]
+    return eig_cols
 
 
 def _embed_dim(net: Any) -> int:
