@@ -91,11 +91,12 @@ def is_hybrid(net: Any) -> bool:
 class _Smoothed:
     """The global (whole-graph) parts of the hybrid inputs, computed once: the raw
     eigen-features, their averages after 1 and 3 rounds and the height-step inputs at both
-    scales (:func:`overseg.ops.hybrid_rounds`: the rounds over ``[eigen, zc, zc^2]``, zc =
-    z minus its mean), the log height above ground and the log relative density. Row block
-    ``[a, b)`` of the (M, 18) inputs is then :meth:`fill` (no (M, 18) array). Every
-    transcendental runs in place on a contiguous array, each value exactly as the
-    whole-array expressions of the reference recipe compute it."""
+    scales before their tanh / log1p (:func:`overseg.ops.hybrid_rounds`: the rounds over
+    ``[eigen, zc, zc^2]``, zc = z minus its mean), the heights above ground, the counts and
+    their median. Row block ``[a, b)`` of the (M, 18) inputs is then :meth:`fill` (no
+    (M, 18) array; the elementwise functions run there, in the parallel block loop). Every
+    transcendental runs on a contiguous array, each value exactly as the whole-array
+    expressions of the reference recipe compute it."""
 
     def __init__(
         self,
@@ -123,28 +124,27 @@ class _Smoothed:
             eigen_s1=eigen_s1,
             threads=threads,
         )
-        for row, fn in ((0, np.tanh), (1, np.log1p), (2, np.tanh), (3, np.log1p)):
-            fn(steps[row], out=steps[row])
         self.steps = steps
-        hc = np.empty((2, m), dtype=np.float32)
-        np.maximum(np.asarray(height, dtype=np.float32), np.float32(0.0), out=hc[0])
-        np.divide(hc[0], np.float32(_HEIGHT_SCALE), out=hc[0])
-        np.log1p(hc[0], out=hc[0])
-        c = np.asarray(counts, dtype=np.float32)
-        med = float(np.median(c)) if m else 1.0
-        np.maximum(c, np.float32(1.0), out=hc[1])
-        np.divide(hc[1], np.float32(max(med, 1.0)), out=hc[1])
-        np.log(hc[1], out=hc[1])
-        self.hc = hc
+        self.height = np.asarray(height, dtype=np.float32)
+        self.counts = np.asarray(counts, dtype=np.float32)
+        med = float(np.median(self.counts)) if m else 1.0
+        self.med = np.float32(max(med, 1.0))
 
-    def fill(self, x: np.ndarray, a: int, b: int) -> None:
-        """Rows ``a:b`` of the inputs into ``x`` ((b - a, 18) float32)."""
+    def fill(self, x: np.ndarray, a: int, b: int, tmp: np.ndarray) -> None:
+        """Rows ``a:b`` of the inputs into ``x`` ((b - a, 18) float32); ``tmp``: a float32
+        scratch of at least b - a values (each transcendental runs on a contiguous array)."""
+        t = tmp[: b - a]
         x[:, 0:4] = self.eigen[a:b]
         x[:, 4:8] = self.s1[a:b]
         x[:, 8:12] = self.s3[a:b]
-        x[:, 12] = self.hc[0, a:b]
-        x[:, 13:17] = self.steps[:, a:b].T
-        x[:, 17] = self.hc[1, a:b]
+        np.maximum(self.height[a:b], np.float32(0.0), out=t)
+        np.divide(t, np.float32(_HEIGHT_SCALE), out=t)
+        x[:, 12] = np.log1p(t, out=t)
+        for row, fn in ((0, np.tanh), (1, np.log1p), (2, np.tanh), (3, np.log1p)):
+            x[:, 13 + row] = fn(self.steps[row, a:b], out=t)
+        np.maximum(self.counts[a:b], np.float32(1.0), out=t)
+        np.divide(t, self.med, out=t)
+        x[:, 17] = np.log(t, out=t)
 
 
 def hybrid_inputs(
@@ -177,7 +177,7 @@ def hybrid_inputs(
     if m == 0:
         return out
     sm = _Smoothed(local_xyz, neighbors, counts, height, voxel_size, eigen, eigen_s1, threads)
-    sm.fill(out, 0, m)
+    sm.fill(out, 0, m, np.empty(m, dtype=np.float32))
     return out
 
 
@@ -217,10 +217,11 @@ def hybrid_describe(
 
     def work(blocks: range) -> None:
         x = np.empty((_BLOCK, n_in), dtype=np.float32)
+        tmp = np.empty(_BLOCK, dtype=np.float32)
         mlp = _BlockMlp(net, _BLOCK)
         for i in blocks:
             a, b = i * _BLOCK, min(m, (i + 1) * _BLOCK)
-            sm.fill(x[: b - a], a, b)
+            sm.fill(x[: b - a], a, b, tmp)
             mlp(x[: b - a], out[a:b], scale)
 
     _run_blocks(work, -(-m // _BLOCK), threads)
