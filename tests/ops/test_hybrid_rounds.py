@@ -8,19 +8,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from ops.test_features import smooth_ref
 from overseg import ops
 from overseg.errors import InputError
-
-
-def smooth_ref(values, neighbors, rounds):
-    """numpy: (sum of the valid neighbour rows in table order + the row) / (valid + 1)."""
-    v = np.asarray(values, dtype=np.float32)
-    nb = np.asarray(neighbors)
-    valid = nb >= 0
-    for _ in range(rounds):
-        g = v[np.where(valid, nb, 0)] * valid[:, :, None]
-        v = (g.sum(axis=1) + v) / (valid.sum(axis=1) + 1).astype(np.float32)[:, None]
-    return v
 
 
 def rounds_ref(eigen, xyz, neighbors, z_mean, voxel_size, smooth=smooth_ref):
