@@ -482,6 +482,7 @@ class AttributeNormaliser:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> AttributeNormaliser:
+        """The normaliser of :meth:`to_dict` (after a JSON round trip too)."""
         rules = tuple(ColumnRule.from_dict(r) for r in d["rules"])
         return cls(rules, AttributeReport.from_dict(d["report"]))
 

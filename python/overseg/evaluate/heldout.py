@@ -19,7 +19,7 @@ count brought within 5 % of the target). Scores are per file and micro-averaged 
 
 A *mode* is a name and a ``model`` argument of :func:`overseg.segment`: ``None`` (geometric
 mode), ``"default"`` or a checkpoint path, segmented with the scene's intensity and colour
-(per-sample means of the raw values, :meth:`EvalScene.features`). A mode can instead be a
+(per-sample means of the raw values, ``EvalScene.features``). A mode can instead be a
 dict ``{"model": ..., "attributes": SPEC}``: its columns are then
 :func:`overseg.pipeline.inputs.attribute_columns` of the file's PointCloud (the rule of
 ``segment(PointCloud)`` and of the CLI: ``"none"`` = xyz only, ``"auto"`` = every attribute

@@ -33,7 +33,7 @@ def attribute_columns(points: Any, spec: Any) -> AttributeColumns | None:
     wrong length raise :class:`~overseg.errors.InputError`). An array or tensor has no
     named fields: geometry only with ``"auto"`` / ``"none"`` (None returned), InputError
     for a list of names. Returns the columns (``.features`` is None when the scan has none
-of the fields), or None for ``"none"`` and for arrays.
+    of the fields), or None for ``"none"`` and for arrays.
     """
     mode, names = parse_spec(spec)
     if not is_cloud(points):

@@ -295,9 +295,9 @@ def segment_files(
 
     ``features``: per-point dimensions of the files used as features, raw (e.g.
     ("intensity",)). ``attributes``: "auto" or field names: the attribute columns of
-    :func:`overseg.segment`'s ``attributes=`` instead (:func:`overseg.attributes.
-    point_attributes`: robust per scan, intensity per flight line), fitted once on the whole
-    scan during the planning pass, on every k-th point (at most
+    :func:`overseg.segment`'s ``attributes=`` instead
+    (:func:`overseg.attributes.point_attributes`: robust per scan, intensity per flight line),
+    fitted once on the whole scan during the planning pass, on every k-th point (at most
     :data:`overseg.tiles.lasfiles.ATTRIBUTE_SAMPLE`; a smaller scan on all of its points, so
     its columns are those of the in-memory rule exactly) and applied in every tile; "auto"
     reads the fields every input has. ``FilesReport.attributes`` names the columns.
@@ -568,9 +568,10 @@ def _columns(plan: dict, names: tuple) -> tuple[str, ...]:
 
 
 def _attribute_fields(spec: Any, targets: dict) -> tuple[str, ...]:
-    """The raw fields the attribute rule of ``spec`` reads (:func:`overseg.attributes.
-    spec_fields`): among the dimensions of every readable input ("auto"), or of any (a list:
-    an input that lacks one is reported per file). One value per point each."""
+    """The raw fields the attribute rule of ``spec`` reads
+    (:func:`overseg.attributes.spec_fields`): among the dimensions of every readable input
+    ("auto"), or of any (a list: an input that lacks one is reported per file). One value per
+    point each."""
     dims = []
     for p in targets:
         try:
