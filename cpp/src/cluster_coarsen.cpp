@@ -75,6 +75,14 @@ void best_partners(const RegionAdjacency& g, const T* mean, const double* w, std
                 if (plain) best_rows<T, 8, false, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
                 else best_rows<T, 8, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
             }
+        } else if (c == 16) {  // the learned mode's width (8 geometric + 8 embedding columns)
+            if (unit) {
+                if (plain) best_rows<T, 16, true, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+                else best_rows<T, 16, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+            } else {
+                if (plain) best_rows<T, 16, false, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+                else best_rows<T, 16, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+            }
         } else {
             if (unit) best_rows<T, 0, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
             else best_rows<T, 0, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());

@@ -85,6 +85,9 @@ void edge_best(const I* edges, std::size_t e, const T* mean, const double* w, st
         if (c == 8) {
             if (plain) edge_range<T, I, 8, true>(edges, eb[t], eb[t + 1], hi, mean, w, c, opt, w_ref, best, bkey, spills[t]);
             else edge_range<T, I, 8, false>(edges, eb[t], eb[t + 1], hi, mean, w, c, opt, w_ref, best, bkey, spills[t]);
+        } else if (c == 16) {  // the learned mode's width
+            if (plain) edge_range<T, I, 16, true>(edges, eb[t], eb[t + 1], hi, mean, w, c, opt, w_ref, best, bkey, spills[t]);
+            else edge_range<T, I, 16, false>(edges, eb[t], eb[t + 1], hi, mean, w, c, opt, w_ref, best, bkey, spills[t]);
         } else {
             edge_range<T, I, 0, false>(edges, eb[t], eb[t + 1], hi, mean, w, c, opt, w_ref, best, bkey, spills[t]);
         }

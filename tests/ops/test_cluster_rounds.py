@@ -119,3 +119,25 @@ def test_utm_scale_features_and_one_node():
     one = ops.cluster_superpoints(np.zeros((0, 2), np.int64), np.ones((1, 3)), n_superpoints=1,
                                   coarsen=1.5)
     np.testing.assert_array_equal(one, [0])
+
+
+@pytest.mark.parametrize("width", [8, 16])
+@pytest.mark.parametrize("knob", [0, 3])
+def test_fixed_width_paths_match_the_generic_width(rng, width, knob):
+    """Widths 8 (geometric mode) and 16 (geometric + the hybrid's embedding) have their own
+    compiled key loops; one zero column more takes the generic loop with the same squared
+    distances (d2 + 0.0 is d2), so the labels must not change, on both first-round paths."""
+    n = 12000
+    xyz = rng.random((n, 3)) * [40, 40, 4]
+    edges = knn_edges(xyz, 8)
+    feats = np.column_stack([np.round(xyz / 4), rng.random((n, width - 3))]).astype(np.float32)
+    padded = np.column_stack([feats, np.zeros((n, 1), np.float32)])
+    kw = dict(weights=rng.integers(1, 6, n).astype(np.float64), n_superpoints=250, coarsen=1.5,
+              **KNOBS[knob])  # fmt: skip
+    general = shuffled_same_graph(edges, rng)
+    for e in (edges, general):
+        for t in (1, 2):
+            np.testing.assert_array_equal(
+                ops.cluster_superpoints(e, feats, threads=t, **kw),
+                ops.cluster_superpoints(e, padded, threads=t, **kw),
+            )

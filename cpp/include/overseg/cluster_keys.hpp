@@ -79,6 +79,7 @@ inline double sqdist(const T* ma, const T* mb, std::size_t c) {
         case 7: return sqdist_n(ma, mb, 7);
         case 8: return sqdist_fixed8(ma, mb);
         case 9: return sqdist_n(ma, mb, 9);
+        case 16: return sqdist_n(ma, mb, 16);  // geometric 8 + the hybrid's 8-d embedding
         default: return sqdist_n(ma, mb, c);
     }
 }
