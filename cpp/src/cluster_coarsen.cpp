@@ -58,35 +58,32 @@ void best_rows(const RegionAdjacency& g, const T* __restrict mean, const double*
 template <class V>
 using Scratch = std::vector<V, NoInit<V>>;  // every entry written before it is read
 
+// best_rows with the width C, the row layout and the knobs fixed per instantiation
+template <class T, int C>
+void best_rows_fixed(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c, const ClusterOptions& opt,
+                     double w_ref, bool plain, std::size_t b, std::size_t e, std::int32_t* best, double* bkey) {
+    if (g.unit) {
+        if (plain) best_rows<T, C, true, true>(g, mean, w, c, opt, w_ref, b, e, best, bkey);
+        else best_rows<T, C, true, false>(g, mean, w, c, opt, w_ref, b, e, best, bkey);
+    } else {
+        if (plain) best_rows<T, C, false, true>(g, mean, w, c, opt, w_ref, b, e, best, bkey);
+        else best_rows<T, C, false, false>(g, mean, w, c, opt, w_ref, b, e, best, bkey);
+    }
+}
+
 // best[r], bkey[r]: the best partner of every region (-1: none) and its key.
 template <class T>
 void best_partners(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c, const ClusterOptions& opt,
                    double w_ref, int threads, Scratch<std::int32_t>& best, Scratch<double>& bkey) {
     const std::size_t m = g.off.size() - 1;
-    const bool unit = g.unit;
     const bool plain = opt.size_exponent == 0.0 && opt.boundary_exponent == 0.0 && opt.boundary_weight == 0.0;
     parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        // the width, the row layout and the knobs fixed per instantiation: no per-edge switch
-        if (c == 8) {
-            if (unit) {
-                if (plain) best_rows<T, 8, true, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-                else best_rows<T, 8, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-            } else {
-                if (plain) best_rows<T, 8, false, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-                else best_rows<T, 8, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-            }
-        } else if (c == 16) {  // the learned mode's width (8 geometric + 8 embedding columns)
-            if (unit) {
-                if (plain) best_rows<T, 16, true, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-                else best_rows<T, 16, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-            } else {
-                if (plain) best_rows<T, 16, false, true>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-                else best_rows<T, 16, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-            }
-        } else {
-            if (unit) best_rows<T, 0, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-            else best_rows<T, 0, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
-        }
+        // no per-edge switch: geometric mode's width 8 and the learned mode's 16 (8 geometric +
+        // the hybrid's 8-d embedding) compiled, other widths at run time
+        if (c == 8) best_rows_fixed<T, 8>(g, mean, w, c, opt, w_ref, plain, b, e, best.data(), bkey.data());
+        else if (c == 16) best_rows_fixed<T, 16>(g, mean, w, c, opt, w_ref, plain, b, e, best.data(), bkey.data());
+        else if (g.unit) best_rows<T, 0, true, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
+        else best_rows<T, 0, false, false>(g, mean, w, c, opt, w_ref, b, e, best.data(), bkey.data());
     });
 }
 
