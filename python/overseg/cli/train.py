@@ -180,12 +180,11 @@ def _run_boundary(a: argparse.Namespace) -> int:
     emb = tb.train_embedding(a.output, cfg, dim=a.out_dim or 4, weight=a.embed_weight,
                              root=a.dataset[0], resume=a.resume, stop_epoch=a.stop_epoch,
                              log=log)  # fmt: skip
-    suffix = "" if a.target == "class" else f"_{a.target}"
-    both = os.path.join(a.output, f"boundary{suffix}.npz")
+    both = tb.target_file(a.output, "boundary", a.target)
     os.makedirs(a.output, exist_ok=True)
     save_models(both, prior=prior, embedding=emb)
-    print(json.dumps({"prior": tb.run_files(a.output, "prior", a.target, True)[1],
-                      "embedding": tb.run_files(a.output, "embedding", a.target, True)[1],
+    print(json.dumps({"prior": tb.target_file(a.output, "prior", a.target),
+                      "embedding": tb.target_file(a.output, "embedding", a.target),
                       "both": both,
                       "epochs_done": [prior.meta.get("epochs_done"),
                                       emb.meta.get("epochs_done")]}))  # fmt: skip

@@ -57,6 +57,7 @@ __all__ = [
     "train_run",
     "train_boundary",
     "train_embedding",
+    "target_file",
     "evaluate_boundary",
     "fixed_size_count",
     "DEFAULT_RULE",
@@ -403,17 +404,23 @@ def prior_from_net(net, mean, std, cfg: BoundaryTrainConfig, meta=None) -> Bound
                          boundary_exponent=cfg.boundary_exponent, meta=dict(meta or {}))
 
 
+def target_file(run_dir: str, stem: str, target: str, ext: str = ".npz") -> str:
+    """``run_dir/STEM.npz`` for the class target, ``run_dir/STEM_TARGET.npz`` otherwise (the
+    names of a run's checkpoints and exported models)."""
+    suffix = "" if target == "class" else f"_{target}"
+    return os.path.join(run_dir, f"{stem}{suffix}{ext}")
+
+
 def run_files(run_dir: str, kind: str, target: str, resume: bool) -> tuple[str, str]:
     """The checkpoint and the export path of a ``kind`` ("prior" / "embedding") run for
     ``target`` in ``run_dir`` (created); without ``resume`` the checkpoint is removed, so
     the run starts afresh (the prepared scenes are deterministic and kept)."""
     os.makedirs(run_dir, exist_ok=True)
-    suffix = "" if target == "class" else f"_{target}"
-    ckpt = {"prior": "checkpoint", "embedding": "embedding"}[kind]
-    ckpt = os.path.join(run_dir, f"{ckpt}{suffix}.pt")
+    ckpt = target_file(run_dir, {"prior": "checkpoint", "embedding": "embedding"}[kind], target,
+                       ".pt")  # fmt: skip
     if not resume and os.path.exists(ckpt):
         os.remove(ckpt)
-    return ckpt, os.path.join(run_dir, f"{kind}{suffix}.npz")
+    return ckpt, target_file(run_dir, kind, target)
 
 
 def _save_checkpoint(path: str, state: dict) -> None:
