@@ -269,8 +269,9 @@ def segment(
         feats = extra if feats is None else np.concatenate([extra, feats], axis=1)
     cols = attribute_columns(points, attributes)
     used = () if feats is None else tuple(f"feature_{i}" for i in range(feats.shape[1]))
+    column_names = None  # set when attribute columns lead: providers read them by name
     if cols is not None and cols.features is not None:
-        used = cols.names + used
+        used = column_names = cols.names + used
         feats = cols.values if feats is None else np.concatenate([cols.values, feats], axis=1)
     if voxel_size is not None:
         voxel_size = check_positive(voxel_size, "voxel_size")
@@ -302,8 +303,7 @@ def segment(
         voxel_size = provider_voxel_size(provider, xyz, cfg)
 
     graph = st.voxelize_checked(xyz, feats, voxel_size, not return_details, threads)
-    if cols is not None and cols.features is not None:  # attribute columns: by name
-        graph = graph.replace(feature_names=used)
+    graph = graph.replace(feature_names=column_names)
     timer.done("voxelize")
     if not (return_details or provider.needs_centroids):
         graph = graph.replace(centroids=None)  # float64: only the details need them from here on
