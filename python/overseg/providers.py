@@ -216,8 +216,9 @@ def geometric_descriptors(
     config : SegmentConfig, optional
     extra_cols : uninitialised columns appended on the right for the caller (the hybrid
         encoder's embedding), so no (M, D) concatenation copy is made
-    parts : optional dict that receives the unsmoothed ``"eigen"`` (M, 4) block and the
-        ``"height"`` above ground (M,) (computed when absent from the weights), for reuse
+    parts : optional dict that receives the unsmoothed ``"eigen"`` (M, 4) features (a
+        float32 column view of ``ops.geometric_block``'s result) and the ``"height"`` above
+        ground (M,) (both computed when absent from the weights), for reuse
     """
     cfg = check_config(config)
     w = cfg.weights
@@ -228,26 +229,32 @@ def geometric_descriptors(
     out = np.empty((m, int(col[-1]) + int(extra_cols)), dtype=np.float32)
     if w.xyz:
         np.multiply(local_xyz, np.float32(w.xyz / spatial_scale), out=out[:, col[0] : col[1]])
-    if w.eigen and w.normal:
+    if (w.eigen and w.normal) or parts is not None:
         # both groups from one (M, 7) block (ops.geometric_block: the features and |normal|
         # in one pass) and one smoothing pass over the neighbour table: smooth_rows
-        # averages every column on its own, so the split block equals two calls
+        # averages every column on its own, so the split block equals two calls; the parts
+        # get a view of its eigen columns (no copy), and only the weighted columns are smoothed
         block = ops.geometric_block(local_xyz, neighbors, threads=threads)
         if parts is not None:
-            parts["eigen"] = block[:, :4].copy()
-        block = ops.smooth_rows(block, neighbors, cfg.smoothing, threads=threads)
-        np.multiply(block[:, :4], np.float32(w.eigen), out=out[:, col[1] : col[2]])
-        np.multiply(block[:, 4:], np.float32(w.normal), out=out[:, col[2] : col[3]])
+            parts["eigen"] = block[:, :4]
+        lo, hi = (4 if not w.eigen else 0), (4 if not w.normal else 7)
+        if w.eigen or w.normal:
+            cols = block[:, lo:hi]
+            if cfg.smoothing:
+                cols = ops.smooth_rows(cols, neighbors, cfg.smoothing, threads=threads)
+            if w.eigen:
+                np.multiply(cols[:, :4], np.float32(w.eigen), out=out[:, col[1] : col[2]])
+            if w.normal:
+                np.multiply(cols[:, -3:], np.float32(w.normal), out=out[:, col[2] : col[3]])
+            del cols
         del block
-    elif w.eigen or w.normal or parts is not None:
+    elif w.eigen or w.normal:
         gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
-        if parts is not None:
-            parts["eigen"] = gf.as_array()
         if w.eigen:
             eig = ops.smooth_rows(gf.as_array(), neighbors, cfg.smoothing, threads=threads)
             np.multiply(eig, np.float32(w.eigen), out=out[:, col[1] : col[2]])
             del eig
-        elif w.normal:
+        else:
             normals = np.abs(np.asarray(gf.normals, dtype=np.float32))
             normals = ops.smooth_rows(normals, neighbors, cfg.smoothing, threads=threads)
             np.multiply(normals, np.float32(w.normal), out=out[:, col[2] : col[3]])

@@ -150,3 +150,56 @@ def test_empty_and_bad_inputs():
         ops.hybrid_rounds(eig, xyz, nb, z_mean=0, voxel_size=0)
     with pytest.raises(InputError, match="threads"):
         ops.hybrid_rounds(eig, xyz, nb, z_mean=0, voxel_size=1, threads=-1)
+
+
+def test_rounds_in_row_ranges_equal_the_whole_graph_and_the_numpy_recipe(rng):
+    """HybridRounds: rounds 1 and 2 stored, the third computed for row ranges into the
+    caller's buffers (columns of a wider block), equal to the whole-graph recipe bit for bit
+    for any split and thread count; eigen read in place from a column view of a block."""
+    xyz, nb, eigen = scene(rng, 1700)
+    zm = np.float32(xyz[:, 2].mean())
+    want = rounds_ref(eigen, xyz, nb, zm, 0.3)
+    block = np.full((len(xyz), 7), np.nan, dtype=np.float32)
+    block[:, 2:6] = eigen
+    for given in (eigen, block[:, 2:6]):
+        r = ops.HybridRounds(given, xyz, nb.astype(np.int32), z_mean=zm, voxel_size=0.3,
+                             threads=2)  # fmt: skip
+        assert r.rows1.shape == r.rows2.shape == (len(xyz), 6) and len(r) == len(xyz)
+        np.testing.assert_array_equal(r.eigen_s1, want[0])
+        for cuts in ([0, len(xyz)], [0, 1, 513, 514, 1200, len(xyz)]):
+            e3 = np.full((len(xyz), 18), np.nan, dtype=np.float32)
+            steps = np.full((4, len(xyz)), np.nan, dtype=np.float32)
+            for a, b in zip(cuts[:-1], cuts[1:]):
+                out = np.empty((b - a + 3, 18), dtype=np.float32)  # more rows than needed
+                st_buf = np.empty((4, b - a + 5), dtype=np.float32)
+                r.third(a, b, out, st_buf, eigen_col=8, threads=3)
+                e3[a:b] = out[: b - a]
+                steps[:, a:b] = st_buf[:, : b - a]
+            np.testing.assert_array_equal(e3[:, 8:12], want[1])
+            np.testing.assert_array_equal(steps, want[2])
+
+
+def test_third_round_checks_its_range_and_buffers(rng):
+    xyz, nb, eigen = scene(rng, 50)
+    r = ops.HybridRounds(eigen, xyz, nb, z_mean=0.0, voxel_size=0.5)
+    e3 = np.empty((50, 4), np.float32)
+    steps = np.empty((4, 50), np.float32)
+    r.third(10, 10, e3, steps)  # an empty range writes nothing
+    with pytest.raises(InputError, match="stop"):
+        r.third(10, 51, e3, steps)
+    with pytest.raises(InputError, match="stop"):
+        r.third(20, 10, e3, steps)
+    with pytest.raises(InputError, match="eigen_out"):
+        r.third(0, 50, e3[:40], steps)
+    with pytest.raises(InputError, match="eigen_out"):
+        r.third(0, 50, e3, steps, eigen_col=1)
+    with pytest.raises(InputError, match="eigen_out"):
+        r.third(0, 50, e3.astype(np.float64), steps)
+    with pytest.raises(InputError, match="steps_out"):
+        r.third(0, 50, e3, steps[:3])
+    with pytest.raises(InputError, match="steps_out"):
+        r.third(0, 50, e3, steps[:, ::2])
+    ro = steps.copy()
+    ro.flags.writeable = False
+    with pytest.raises(InputError, match="steps_out"):
+        r.third(0, 50, e3, ro)

@@ -21,13 +21,14 @@ the paper's distillation loss (Eq. 4-7) on teacher regions, voxel by voxel
 ``embed_weight``, is appended to the geometric descriptor columns before
 ``cluster_superpoints``: with ``embed_weight = 0`` the result is geometric mode exactly.
 
-At segmentation time (:func:`hybrid_describe`) the extra cost over geometric mode is one
-native kernel (:func:`overseg.ops.hybrid_rounds`: three averaging rounds over the
+At segmentation time (:func:`hybrid_describe`) the extra cost over geometric mode is the
+native averaging rounds (:class:`overseg.ops.HybridRounds`: three rounds over the
 eigen-features and z, the first round of the eigen-features taken from the geometric
-columns when they hold exactly that) and the (M, 18) x (18, 32) x (32, 32) x (32, out_dim)
-MLP, run block by block on worker threads with each block's inputs assembled in cache: no
-(M, 18) array is made, and the result is bit-identical to the whole-array recipe
-(:func:`hybrid_inputs` then :func:`hybrid_embed`) for any block size and thread count.
+columns when they hold exactly that; rounds 1 and 2 over the whole graph, the third per
+block) and the (M, 18) x (18, 32) x (32, 32) x (32, out_dim) MLP, run block by block on
+worker threads with each block's inputs assembled in cache: no (M, 18) array is made, and
+the result is bit-identical to the whole-array recipe (:func:`hybrid_inputs` then
+:func:`hybrid_embed`) for any block size and thread count.
 """
 
 from __future__ import annotations
@@ -90,13 +91,13 @@ def is_hybrid(net: Any) -> bool:
 
 class _Smoothed:
     """The global (whole-graph) parts of the hybrid inputs, computed once: the raw
-    eigen-features, their averages after 1 and 3 rounds and the height-step inputs at both
-    scales before their tanh / log1p (:func:`overseg.ops.hybrid_rounds`: the rounds over
-    ``[eigen, zc, zc^2]``, zc = z minus its mean), the heights above ground, the counts and
-    their median. Row block ``[a, b)`` of the (M, 18) inputs is then :meth:`fill` (no
-    (M, 18) array; the elementwise functions run there, in the parallel block loop). Every
-    transcendental runs on a contiguous array, each value exactly as the whole-array
-    expressions of the reference recipe compute it."""
+    eigen-features, the first two averaging rounds over ``[eigen, zc, zc^2]`` (zc = z minus
+    its mean; :class:`overseg.ops.HybridRounds`), the heights above ground, the counts and
+    their median. Row block ``[a, b)`` of the (M, 18) inputs is then :meth:`fill`: the third
+    round and the height-step inputs of both scales for those rows only, then the
+    elementwise functions, in the parallel block loop (no (M, 18), (M, 4) or (4, M) array
+    is made). Every transcendental runs on a contiguous array, each value exactly as the
+    whole-array expressions of the reference recipe compute it."""
 
     def __init__(
         self,
@@ -110,12 +111,12 @@ class _Smoothed:
         threads: int,
     ):
         m = len(local_xyz)
-        if eigen is None:
-            eigen = ops.geometric_features(local_xyz, neighbors, threads=threads).as_array()
-        self.eigen = np.ascontiguousarray(eigen, dtype=np.float32)
+        if eigen is None:  # the first 4 columns of the block, read in place
+            eigen = ops.geometric_block(local_xyz, neighbors, threads=threads)[:, :4]
+        self.eigen = eigen if eigen.dtype == np.float32 else eigen.astype(np.float32)
         z = np.asarray(local_xyz[:, 2], dtype=np.float32)
         # z, z^2 relative to the block mean: the float32 variance stays exact
-        self.s1, self.s3, steps = ops.hybrid_rounds(
+        self.rounds = ops.HybridRounds(
             self.eigen,
             local_xyz,
             neighbors,
@@ -124,24 +125,26 @@ class _Smoothed:
             eigen_s1=eigen_s1,
             threads=threads,
         )
-        self.steps = steps
+        self.s1 = self.rounds.eigen_s1
         self.height = np.asarray(height, dtype=np.float32)
         self.counts = np.asarray(counts, dtype=np.float32)
         med = float(np.median(self.counts)) if m else 1.0
         self.med = np.float32(max(med, 1.0))
 
-    def fill(self, x: np.ndarray, a: int, b: int, tmp: np.ndarray) -> None:
-        """Rows ``a:b`` of the inputs into ``x`` ((b - a, 18) float32); ``tmp``: a float32
-        scratch of at least b - a values (each transcendental runs on a contiguous array)."""
-        t = tmp[: b - a]
+    def fill(self, x: np.ndarray, a: int, b: int, tmp: np.ndarray, steps: np.ndarray) -> None:
+        """Rows ``a:b`` of the inputs into ``x`` (C-contiguous (b - a, 18) float32); ``tmp``:
+        a float32 scratch of at least b - a values, ``steps`` one of shape (4, >= b - a)
+        (the third round's step arguments; each transcendental runs on a contiguous array)."""
+        n = b - a
+        t = tmp[:n]
         x[:, 0:4] = self.eigen[a:b]
         x[:, 4:8] = self.s1[a:b]
-        x[:, 8:12] = self.s3[a:b]
+        self.rounds.third(a, b, x, steps, eigen_col=8)  # columns 8:12, the 3-round scale
         np.maximum(self.height[a:b], np.float32(0.0), out=t)
         np.divide(t, np.float32(_HEIGHT_SCALE), out=t)
         x[:, 12] = np.log1p(t, out=t)
         for row, fn in ((0, np.tanh), (1, np.log1p), (2, np.tanh), (3, np.log1p)):
-            x[:, 13 + row] = fn(self.steps[row, a:b], out=t)
+            x[:, 13 + row] = fn(steps[row, :n], out=t)
         np.maximum(self.counts[a:b], np.float32(1.0), out=t)
         np.divide(t, self.med, out=t)
         x[:, 17] = np.log(t, out=t)
@@ -177,7 +180,7 @@ def hybrid_inputs(
     if m == 0:
         return out
     sm = _Smoothed(local_xyz, neighbors, counts, height, voxel_size, eigen, eigen_s1, threads)
-    sm.fill(out, 0, m, np.empty(m, dtype=np.float32))
+    sm.fill(out, 0, m, np.empty(m, dtype=np.float32), np.empty((4, m), dtype=np.float32))
     return out
 
 
@@ -218,10 +221,11 @@ def hybrid_describe(
     def work(blocks: range) -> None:
         x = np.empty((_BLOCK, n_in), dtype=np.float32)
         tmp = np.empty(_BLOCK, dtype=np.float32)
+        steps = np.empty((4, _BLOCK), dtype=np.float32)
         mlp = _BlockMlp(net, _BLOCK)
         for i in blocks:
             a, b = i * _BLOCK, min(m, (i + 1) * _BLOCK)
-            sm.fill(x[: b - a], a, b, tmp)
+            sm.fill(x[: b - a], a, b, tmp, steps)
             mlp(x[: b - a], out[a:b], scale)
 
     _run_blocks(work, -(-m // _BLOCK), threads)

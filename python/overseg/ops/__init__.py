@@ -21,7 +21,7 @@ from .features import (
     geometric_features,
     smooth_rows,
 )
-from .hybrid_rounds import hybrid_rounds
+from .hybrid_rounds import HybridRounds, hybrid_rounds
 from .metrics import BoundaryMetrics, OracleAccuracy, boundary_metrics, oracle_accuracy
 from .neighbors import knn, knn_edges, knn_graph, knn_query, symmetric_edges
 from .regions import merge_small, split_components
@@ -61,6 +61,7 @@ __all__ = [
     "geometric_block",
     "smooth_rows",
     "hybrid_rounds",
+    "HybridRounds",
     "FEATURE_NAMES",
     "BoundaryMetrics",
     "OracleAccuracy",

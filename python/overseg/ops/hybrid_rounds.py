@@ -1,5 +1,11 @@
 """The neighbourhood averages behind the hybrid encoder's inputs
 (``cpp/bindings/hybrid_rounds.cpp``).
+
+Three rounds of :func:`overseg.ops.smooth_rows`' averaging over ``[eigen, zc, zc^2]``:
+:class:`HybridRounds` stores rounds 1 and 2 (the only whole-graph arrays the third round
+reads) and computes round 3 and the height-step arguments for a range of rows into buffers
+of the caller (the hybrid encoder's block loop); :func:`hybrid_rounds` is the three rounds
+over the whole graph.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ from ..errors import InputError
 from ..validation import as_array, as_points, check_positive, check_threads, describe
 from .common import call, index_table
 
-__all__ = ["hybrid_rounds"]
+__all__ = ["hybrid_rounds", "HybridRounds"]
 
 _NO_S1 = np.zeros((0, 4), dtype=np.float32)
 
@@ -27,6 +33,123 @@ def _float32_rows(x: Any, name: str, n: int, min_cols: int) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
+def _four_columns(x: Any, name: str, n: int) -> tuple[np.ndarray, int]:
+    """(C-contiguous float32 block, first column) holding the (N, 4) ``x`` without a copy when
+    it is 4 columns of such a block (or the block itself), else a (N, 4) copy and 0."""
+    arr = as_array(x, name)
+    if arr.ndim != 2 or arr.shape != (n, 4):
+        raise InputError(f"{name}: expected shape ({n}, 4), got {describe(arr)}")
+    if arr.dtype == np.float32 and arr.flags.c_contiguous:
+        return arr, 0
+    base: Optional[np.ndarray] = arr.base if isinstance(arr.base, np.ndarray) else None
+    if (
+        base is not None
+        and arr.dtype == np.float32
+        and base.dtype == np.float32
+        and base.ndim == 2
+        and base.shape[0] == n
+        and base.flags.c_contiguous
+        and arr.strides == base.strides
+    ):
+        offset = (arr.__array_interface__["data"][0] - base.__array_interface__["data"][0]) // 4
+        if 0 <= offset <= base.shape[1] - 4:
+            return base, int(offset)
+    return _float32_rows(arr, name, n, 4), 0
+
+
+class HybridRounds:
+    """The three rounds of :func:`hybrid_rounds` with the third one left to the caller, a
+    range of rows at a time (the hybrid encoder's block loop: no (N, 4) and (4, N) outputs).
+
+    The constructor checks the arguments once and runs rounds 1 and 2 over the whole graph:
+    ``rows1``, ``rows2`` are the (N, 6) float32 averaged rows ``[eigen (4), zc, zc^2]``
+    (``zc = z - z_mean``), bit for bit ``smooth_rows(rows, 1)`` and ``smooth_rows(rows, 2)``,
+    and ``eigen_s1`` the (N, 4) eigen-features after round 1 (a column view: of ``rows1``, or
+    of the ``eigen_s1`` given). :meth:`third` computes round 3 and the height-step arguments
+    of both scales for rows ``start:stop`` into buffers of the caller.
+
+    ``eigen`` and ``eigen_s1`` ((N, 4)) are read in place when they are 4 columns of a
+    float32 C-contiguous block (a column view of ``ops.geometric_block``'s result, the
+    geometric descriptors' eigen columns), else copied. With ``eigen_s1`` (one round of
+    ``smooth_rows`` of ``eigen``, already computed) round 1 averages only zc and zc^2.
+    Parameters as in :func:`hybrid_rounds`.
+    """
+
+    def __init__(
+        self,
+        eigen: Any,
+        xyz: Any,
+        neighbors: Any,
+        *,
+        z_mean: float,
+        voxel_size: float,
+        eigen_s1: Any = None,
+        threads: int = 0,
+    ):
+        pts = as_points(xyz, "xyz")
+        if pts.dtype != np.float32:
+            raise InputError(f"xyz: expected float32 coordinates, got {describe(pts)}")
+        n = len(pts)
+        eig, col = _four_columns(eigen, "eigen", n)
+        self._idx = index_table(neighbors, "neighbors", n, n)
+        threads = check_threads(threads)
+        self._inv_voxel = float(np.float32(1.0 / check_positive(voxel_size, "voxel_size")))
+        self._z_mean = float(np.float32(z_mean))
+        s1, s1_col = _NO_S1, -1
+        if eigen_s1 is not None:
+            s1, s1_col = _four_columns(eigen_s1, "eigen_s1", n)
+        i32 = self._idx.dtype == np.int32
+        fn = _core.hybrid_averages_i32 if i32 else _core.hybrid_averages
+        zm = self._z_mean
+        self.rows1, self.rows2 = call(fn, eig, col, s1, s1_col, pts, zm, self._idx, threads)
+        self.eigen_s1 = self.rows1[:, :4] if s1_col < 0 else s1[:, s1_col : s1_col + 4]
+        self._xyz = pts
+        self._third = _core.hybrid_third_round_i32 if i32 else _core.hybrid_third_round
+
+    def __len__(self) -> int:
+        return int(len(self._xyz))
+
+    def third(
+        self,
+        start: int,
+        stop: int,
+        eigen_out: np.ndarray,
+        steps_out: np.ndarray,
+        *,
+        eigen_col: int = 0,
+        threads: int = 1,
+    ) -> None:
+        """Rows ``start:stop`` of round 3: their eigen-features into
+        ``eigen_out[:stop - start, eigen_col:eigen_col + 4]`` and their step arguments into
+        ``steps_out[:, :stop - start]`` (rows 0, 1: scale 1; rows 2, 3: scale 3, as the
+        ``steps`` of :func:`hybrid_rounds`). Both buffers: writable C-contiguous float32
+        arrays (``steps_out`` with 4 rows)."""
+        for name, buf in (("eigen_out", eigen_out), ("steps_out", steps_out)):
+            if not (
+                isinstance(buf, np.ndarray)
+                and buf.dtype == np.float32
+                and buf.ndim == 2
+                and buf.flags.c_contiguous
+                and buf.flags.writeable
+            ):
+                raise InputError(f"{name}: expected a writable C-contiguous 2-D float32 array")
+        call(
+            self._third,
+            self.rows1,
+            self.rows2,
+            self._xyz,
+            self._z_mean,
+            self._inv_voxel,
+            self._idx,
+            int(start),
+            int(stop),
+            eigen_out,
+            int(eigen_col),
+            steps_out,
+            check_threads(threads),
+        )
+
+
 def hybrid_rounds(
     eigen: Any,
     xyz: Any,
@@ -36,7 +159,7 @@ def hybrid_rounds(
     voxel_size: float,
     eigen_s1: Any = None,
     threads: int = 0,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Three rounds of neighbourhood averaging of ``[eigen, zc, zc^2]``, ``zc = z - z_mean``.
 
     Each round is :func:`overseg.ops.smooth_rows`' ``out[i] = (v[i] + sum of v[j] over the
@@ -59,7 +182,8 @@ def hybrid_rounds(
     Returns
     -------
     eigen_s1 : (N, 4) float32
-        The eigen-features after 1 round (``eigen_s1`` itself when it was given).
+        The eigen-features after 1 round (``eigen_s1`` itself when it was given, else a
+        column view of round 1's rows).
     eigen_s3 : (N, 4) float32
         The eigen-features after 3 rounds.
     steps : (4, N) float32
@@ -67,43 +191,12 @@ def hybrid_rounds(
         ``((zc - mean_z) * inv_voxel) / 4`` and ``sqrt(max(mean_z2 - mean_z^2, 0)) *
         inv_voxel``, with ``mean_z``, ``mean_z2`` the averages of zc, zc^2 at that scale.
     """
-    pts = as_points(xyz, "xyz")
-    if pts.dtype != np.float32:
-        raise InputError(f"xyz: expected float32 coordinates, got {describe(pts)}")
-    n = len(pts)
-    eig = _float32_rows(eigen, "eigen", n, 4)[:, :4]
-    eig = np.ascontiguousarray(eig)
-    idx = index_table(neighbors, "neighbors", n, n)
-    threads = check_threads(threads)
-    inv_v = float(np.float32(1.0 / check_positive(voxel_size, "voxel_size")))
-    zm = float(np.float32(z_mean))
-    s1, col = _NO_S1, -1
-    if eigen_s1 is not None:
-        s1, col = _s1_block(eigen_s1, n)
-    fn = _core.hybrid_rounds_i32 if idx.dtype == np.int32 else _core.hybrid_rounds
-    e1, e3, steps = call(fn, eig, s1, col, pts, zm, inv_v, idx, threads)
-    if col >= 0:
-        e1 = s1[:, col : col + 4]
-    return e1, e3, steps
-
-
-def _s1_block(eigen_s1: Any, n: int) -> tuple[np.ndarray, int]:
-    """(C-contiguous float32 block, first column) holding ``eigen_s1`` without a copy when it
-    is 4 columns of such a block, else a (N, 4) copy and 0."""
-    arr = as_array(eigen_s1, "eigen_s1")
-    if arr.ndim != 2 or arr.shape != (n, 4):
-        raise InputError(f"eigen_s1: expected shape ({n}, 4), got {describe(arr)}")
-    base: Optional[np.ndarray] = arr.base if isinstance(arr.base, np.ndarray) else None
-    if (
-        base is not None
-        and arr.dtype == np.float32
-        and base.dtype == np.float32
-        and base.ndim == 2
-        and base.shape[0] == n
-        and base.flags.c_contiguous
-        and arr.strides == base.strides
-    ):
-        offset = (arr.__array_interface__["data"][0] - base.__array_interface__["data"][0]) // 4
-        if 0 <= offset <= base.shape[1] - 4:
-            return base, int(offset)
-    return _float32_rows(arr, "eigen_s1", n, 4), 0
+    rounds = HybridRounds(
+        eigen, xyz, neighbors, z_mean=z_mean, voxel_size=voxel_size, eigen_s1=eigen_s1,
+        threads=threads,
+    )  # fmt: skip
+    n = len(rounds)
+    e3 = np.empty((n, 4), dtype=np.float32)
+    steps = np.empty((4, n), dtype=np.float32)
+    rounds.third(0, n, e3, steps, threads=threads)
+    return rounds.eigen_s1, e3, steps
