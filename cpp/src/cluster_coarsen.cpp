@@ -1,6 +1,7 @@
 #include "overseg/cluster_coarsen.hpp"
 
 #include <algorithm>
+#include <type_traits>
 #include <utility>
 
 #include "overseg/cluster_contract.hpp"
@@ -28,7 +29,6 @@ void best_rows(const RegionAdjacency& g, const T* __restrict mean, const double*
     const Nbr* __restrict adj = UNIT ? nullptr : g.adj.data();
     const std::size_t q_end = off[g.off.size() - 1];
     for (std::size_t i = b; i < e; ++i) {
-        const auto r = static_cast<std::int32_t>(i);
         const T* mr = mean + i * c;
         const double wr = w ? w[i] : 1.0;
         double bk = 0.0;
@@ -58,10 +58,77 @@ void best_rows(const RegionAdjacency& g, const T* __restrict mean, const double*
 template <class V>
 using Scratch = std::vector<V, NoInit<V>>;  // every entry written before it is read
 
+#ifdef OVERSEG_SQDIST_PAIR
+constexpr std::size_t kBatch = 32;  // row entries whose keys are computed before their offers
+
+// best_rows for float32 means of width C (8, 16) and the plain key (every knob 0): the keys
+// of up to kBatch entries of a row at a time, two per sqdist_pair chain (each bit-identical
+// to round_key), then the same comparisons in the same entry order as best_rows.
+template <int C, bool UNIT>
+void best_rows_batched(const RegionAdjacency& g, const float* __restrict mean, const double* __restrict w,
+                       std::size_t b, std::size_t e, std::int32_t* __restrict best, double* __restrict bkey) {
+    const std::size_t* __restrict off = g.off.data();
+    const std::int32_t* __restrict ids = UNIT ? g.ids.data() : nullptr;
+    const Nbr* __restrict adj = UNIT ? nullptr : g.adj.data();
+    const std::size_t q_end = off[g.off.size() - 1];
+    auto id = [&](std::size_t q) { return UNIT ? ids[q] : adj[q].id; };
+    double keys[kBatch];
+    for (std::size_t i = b; i < e; ++i) {
+        const float* mr = mean + i * C;
+        const double wr = w ? w[i] : 1.0;
+        double bk = 0.0;
+        std::int32_t bn = -1;
+        const std::size_t q1 = off[i + 1];
+        for (std::size_t q = off[i]; q < q1;) {
+            const std::size_t qb = std::min(q1, q + kBatch), nb = qb - q;
+            for (std::size_t j = q; j < qb; ++j)  // the mean (and mass) of an entry kPrefetch ahead
+                if (j + kPrefetch < q_end) {
+                    const auto xa = static_cast<std::size_t>(id(j + kPrefetch));
+                    prefetch_read(mean + xa * C);
+                    if (w) prefetch_read(w + xa);
+                }
+            std::size_t t = 0;
+            for (; t + 1 < nb; t += 2) {
+                const auto x0 = static_cast<std::size_t>(id(q + t)), x1 = static_cast<std::size_t>(id(q + t + 1));
+                const __m128d d2 = sqdist_pair<C>(mr, mean + x0 * C, mr, mean + x1 * C);
+                const double w0 = w ? w[x0] : 1.0, w1 = w ? w[x1] : 1.0;
+                keys[t] = wr * w0 / (wr + w0) * _mm_cvtsd_f64(d2);  // round_key's plain expression
+                keys[t + 1] = wr * w1 / (wr + w1) * _mm_cvtsd_f64(_mm_unpackhi_pd(d2, d2));
+            }
+            if (t < nb) {
+                const auto x = static_cast<std::size_t>(id(q + t));
+                ClusterOptions plain;
+                keys[t] = round_key<float, C, true>(mr, mean + x * C, C, wr, w ? w[x] : 1.0, 1.0, plain, 1.0);
+            }
+            for (std::size_t j = q; j < qb; ++j) {
+                const std::int32_t x = id(j);
+                if (partner_before(keys[j - q], x, bk, bn)) {
+                    bk = keys[j - q];
+                    bn = x;
+                }
+            }
+            q = qb;
+        }
+        best[i] = bn;
+        bkey[i] = bk;
+    }
+}
+#endif
+
+
 // best_rows with the width C, the row layout and the knobs fixed per instantiation
 template <class T, int C>
 void best_rows_fixed(const RegionAdjacency& g, const T* mean, const double* w, std::size_t c, const ClusterOptions& opt,
                      double w_ref, bool plain, std::size_t b, std::size_t e, std::int32_t* best, double* bkey) {
+#ifdef OVERSEG_SQDIST_PAIR
+    if constexpr (std::is_same<T, float>::value) {
+        if (plain) {  // two keys per chain
+            if (g.unit) best_rows_batched<C, true>(g, mean, w, b, e, best, bkey);
+            else best_rows_batched<C, false>(g, mean, w, b, e, best, bkey);
+            return;
+        }
+    }
+#endif
     if (g.unit) {
         if (plain) best_rows<T, C, true, true>(g, mean, w, c, opt, w_ref, b, e, best, bkey);
         else best_rows<T, C, true, false>(g, mean, w, c, opt, w_ref, b, e, best, bkey);

@@ -13,6 +13,28 @@ constexpr std::size_t kPrefetch = 16;  // adjacency entries ahead
 constexpr std::size_t kAhead = 4;      // new regions ahead
 constexpr std::size_t kExactCount = std::size_t(1) << 24;  // float counts 0..2^24 exactly
 inline void prefetch(const void* p) { prefetch_read(p); }
+
+// The weighted mean of the members' rows (width C; 0: c at run time, acc: c values of
+// scratch) into out; returns their summed mass. Each column is summed in member order in
+// double, the same operations for every C.
+template <class T, std::size_t C>
+inline double members_mean(const T* __restrict mean, const double* __restrict w, std::size_t c_rt,
+                           const std::int32_t* mem, std::size_t count, double* __restrict acc, T* __restrict out) {
+    const std::size_t c = C > 0 ? C : c_rt;
+    double fixed[C > 0 ? C : 1];
+    double* a = C > 0 ? fixed : acc;
+    for (std::size_t j = 0; j < c; ++j) a[j] = 0.0;
+    double ws = 0.0;
+    for (std::size_t q = 0; q < count; ++q) {
+        const auto u = static_cast<std::size_t>(mem[q]);
+        const double wu = w ? w[u] : 1.0;
+        ws += wu;
+        const T* mu = mean + u * c;
+        for (std::size_t j = 0; j < c; ++j) a[j] += wu * static_cast<double>(mu[j]);
+    }
+    for (std::size_t j = 0; j < c; ++j) out[j] = static_cast<T>(a[j] / ws);
+    return ws;
+}
 }  // namespace
 
 template <class T>
@@ -58,17 +80,12 @@ void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, 
                 const auto ua = static_cast<std::size_t>(members[m0]);
                 std::copy(mean + ua * c, mean + (ua + 1) * c, out_mean.begin() + R * c);
                 out_w[R] = wt(ua);
-            } else {
-                std::fill(acc.begin(), acc.end(), 0.0);
-                double ws = 0.0;
-                for (std::size_t q = m0; q < m1; ++q) {
-                    const auto u = static_cast<std::size_t>(members[q]);
-                    const double wu = wt(u);
-                    ws += wu;
-                    for (std::size_t j = 0; j < c; ++j) acc[j] += wu * static_cast<double>(mean[u * c + j]);
-                }
-                for (std::size_t j = 0; j < c; ++j) out_mean[R * c + j] = static_cast<T>(acc[j] / ws);
-                out_w[R] = ws;
+            } else {  // geometric mode's width 8 and the learned mode's 16 unrolled, in registers
+                const std::int32_t* mem = members.data() + m0;
+                T* o = out_mean.data() + R * c;
+                if (c == 8) out_w[R] = members_mean<T, 8>(mean, w, c, mem, m1 - m0, acc.data(), o);
+                else if (c == 16) out_w[R] = members_mean<T, 16>(mean, w, c, mem, m1 - m0, acc.data(), o);
+                else out_w[R] = members_mean<T, 0>(mean, w, c, mem, m1 - m0, acc.data(), o);
             }
             const std::size_t need = ub[R + 1] - ub[R];
             if ((!unit || need >= kExactCount) && sum.size() < need) sum.resize(2 * need);

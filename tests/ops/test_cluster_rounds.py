@@ -141,3 +141,25 @@ def test_fixed_width_paths_match_the_generic_width(rng, width, knob):
                 ops.cluster_superpoints(e, feats, threads=t, **kw),
                 ops.cluster_superpoints(e, padded, threads=t, **kw),
             )
+
+
+@pytest.mark.parametrize("width", [8, 16])
+def test_batched_keys_with_many_ties_match_the_generic_width(rng, width):
+    """The plain float32 keys of widths 8 and 16 are computed two at a time (sqdist_pair) in
+    the first round and the rows' best partners: with a few integer levels per column most
+    keys tie, so the partners come from the (key, id) tie-break; rows of odd length take the
+    scalar key for their last entry. The generic width (one zero column more) is the
+    reference, for both first-round paths and any thread count."""
+    n = 9000
+    xyz = rng.random((n, 3)) * [30, 30, 3]
+    edges = knn_edges(xyz, 7)
+    feats = rng.integers(0, 3, (n, width)).astype(np.float32)
+    padded = np.column_stack([feats, np.zeros((n, 1), np.float32)])
+    general = shuffled_same_graph(edges, rng)
+    for w in (None, rng.integers(1, 4, n).astype(np.float64)):
+        kw = dict(weights=w, n_superpoints=120, coarsen=1.5)
+        want = ops.cluster_superpoints(edges, padded, threads=1, **kw)
+        for e in (edges, general):
+            for t in (1, 2, 3):
+                got = ops.cluster_superpoints(e, feats, threads=t, **kw)
+                np.testing.assert_array_equal(got, want)

@@ -161,8 +161,8 @@ def test_rounds_in_row_ranges_equal_the_whole_graph_and_the_numpy_recipe(rng):
     want = rounds_ref(eigen, xyz, nb, zm, 0.3)
     block = np.full((len(xyz), 7), np.nan, dtype=np.float32)
     block[:, 2:6] = eigen
-    for given in (eigen, block[:, 2:6]):
-        r = ops.HybridRounds(given, xyz, nb.astype(np.int32), z_mean=zm, voxel_size=0.3,
+    for eig_in in (eigen, block[:, 2:6]):
+        r = ops.HybridRounds(eig_in, xyz, nb.astype(np.int32), z_mean=zm, voxel_size=0.3,
                              threads=2)  # fmt: skip
         assert r.rows1.shape == r.rows2.shape == (len(xyz), 6) and len(r) == len(xyz)
         np.testing.assert_array_equal(r.eigen_s1, want[0])

@@ -60,6 +60,33 @@ inline double sqdist8(const float* ma, const float* mb) {
     return d2s;
 }
 #define OVERSEG_SQDIST8 1
+
+// The squared distances of two row pairs at once, (a0, b0) in the low lane and (a1, b1) in
+// the high lane, width C (a multiple of 4) of float32: per lane the differences, squares and
+// index-order sum of sqdist_n (cvtps2pd, subpd, mulpd, addpd from 0.0: the same IEEE
+// operations), so each lane is bit-identical to it. Two keys share one chain of C additions
+// (the scalar loop's latency bound), which is what the batched first round uses.
+template <int C>
+inline __m128d sqdist_pair(const float* a0, const float* b0, const float* a1, const float* b1) {
+    static_assert(C % 4 == 0, "width must be a multiple of 4");
+    __m128d acc = _mm_setzero_pd();
+    for (int j = 0; j < C; j += 4) {
+        const __m128 A0 = _mm_loadu_ps(a0 + j), A1 = _mm_loadu_ps(a1 + j);
+        const __m128 B0 = _mm_loadu_ps(b0 + j), B1 = _mm_loadu_ps(b1 + j);
+        const __m128 alo = _mm_unpacklo_ps(A0, A1), ahi = _mm_unpackhi_ps(A0, A1);  // [j: a0 a1, j+1: a0 a1]
+        const __m128 blo = _mm_unpacklo_ps(B0, B1), bhi = _mm_unpackhi_ps(B0, B1);
+        __m128d d = _mm_sub_pd(_mm_cvtps_pd(alo), _mm_cvtps_pd(blo));
+        acc = _mm_add_pd(acc, _mm_mul_pd(d, d));
+        d = _mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(alo, alo)), _mm_cvtps_pd(_mm_movehl_ps(blo, blo)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(d, d));
+        d = _mm_sub_pd(_mm_cvtps_pd(ahi), _mm_cvtps_pd(bhi));
+        acc = _mm_add_pd(acc, _mm_mul_pd(d, d));
+        d = _mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(ahi, ahi)), _mm_cvtps_pd(_mm_movehl_ps(bhi, bhi)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(d, d));
+    }
+    return acc;
+}
+#define OVERSEG_SQDIST_PAIR 1
 #endif
 
 template <class T>

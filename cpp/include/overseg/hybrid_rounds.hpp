@@ -23,12 +23,14 @@
 #include <vector>
 
 #include "overseg/common.hpp"
+#include "overseg/no_init.hpp"
 
 namespace overseg {
 
+// (the rounds write every entry: first touched by the threads that write them, no zeroing)
 struct HybridAverages {
-    std::vector<float> rows1;  // (n, 6): round 1 of [eigen, zc, zc^2]
-    std::vector<float> rows2;  // (n, 6): round 2
+    RawVector<float> rows1;  // (n, 6): round 1 of [eigen, zc, zc^2]
+    RawVector<float> rows2;  // (n, 6): round 2
 };
 
 // eigen: row i at eigen + i * eigen_ld (4 floats); eigen_s1: null, or row i at
