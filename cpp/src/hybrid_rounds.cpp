@@ -36,7 +36,7 @@ inline std::size_t checked(I v, std::size_t n) {
 template <class I>
 void first_round(const float* eigen, std::size_t eigen_ld, const float* eigen_s1, std::size_t s1_stride,
                  const float* xyz, float z_mean, std::size_t n, const I* neighbors, std::size_t k, float* s1,
-                 int threads) {
+                 std::size_t ld1, int threads) {
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             const I* row_nb = neighbors + i * k;
@@ -59,7 +59,7 @@ void first_round(const float* eigen, std::size_t eigen_ld, const float* eigen_s1
                 ++valid;
             }
             const float den = static_cast<float>(valid + 1);
-            float* o = s1 + i * kW;
+            float* o = s1 + i * ld1;
             if (eigen_s1) {
                 for (std::size_t a = 0; a < 4; ++a) o[a] = eigen_s1[i * s1_stride + a];
             } else {
@@ -73,50 +73,51 @@ void first_round(const float* eigen, std::size_t eigen_ld, const float* eigen_s1
     });
 }
 
-// The average of the 6-lane rows of `in` over row i and its valid neighbours, into o.
+// The average of the 6-lane rows of `in` (row j at in + j * ld) over row i and its valid
+// neighbours, into o.
 template <class I>
-inline void average_row(const float* in, std::size_t n, const I* row_nb, std::size_t k, std::size_t i, float* o) {
+inline void average_row(const float* in, std::size_t ld, std::size_t n, const I* row_nb, std::size_t k, std::size_t i,
+                        float* o) {
     float acc[kW] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
     std::size_t valid = 0;
     for (std::size_t j = 0; j < k; ++j) {
         const I v = row_nb[j];
         if (v < 0) continue;
-        const float* row = in + checked(v, n) * kW;
+        const float* row = in + checked(v, n) * ld;
         for (std::size_t a = 0; a < kW; ++a) acc[a] += row[a];
         ++valid;
     }
     const float den = static_cast<float>(valid + 1);
-    const float* self = in + i * kW;
+    const float* self = in + i * ld;
     for (std::size_t a = 0; a < kW; ++a) o[a] = (acc[a] + self[a]) / den;
 }
 
 }  // namespace
 
 template <class I>
-HybridAverages hybrid_averages(const float* eigen, std::size_t eigen_ld, const float* eigen_s1, std::size_t s1_stride,
-                               const float* xyz, float z_mean, std::size_t n, const I* neighbors, std::size_t k,
-                               int threads) {
-    HybridAverages r;
-    if (n == 0) return r;
-    resize_big(r.rows1, n * kW);
-    first_round(eigen, eigen_ld, eigen_s1, s1_stride, xyz, z_mean, n, neighbors, k, r.rows1.data(), threads);
-    resize_big(r.rows2, n * kW);
-    const float* in = r.rows1.data();
-    float* out = r.rows2.data();
+RawVector<float> hybrid_averages(const float* eigen, std::size_t eigen_ld, const float* eigen_s1, std::size_t s1_stride,
+                                 const float* xyz, float z_mean, std::size_t n, const I* neighbors, std::size_t k,
+                                 float* rows1, std::size_t rows1_ld, int threads) {
+    RawVector<float> rows2;
+    if (n == 0) return rows2;
+    first_round(eigen, eigen_ld, eigen_s1, s1_stride, xyz, z_mean, n, neighbors, k, rows1, rows1_ld, threads);
+    resize_big(rows2, n * kW);
+    const float* in = rows1;
+    float* out = rows2.data();
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             const I* row_nb = neighbors + i * k;
-            if (i + kAhead < e) prefetch_rows(in, kW, n, row_nb + kAhead * k, k);
-            average_row(in, n, row_nb, k, i, out + i * kW);
+            if (i + kAhead < e) prefetch_rows(in, rows1_ld, n, row_nb + kAhead * k, k);
+            average_row(in, rows1_ld, n, row_nb, k, i, out + i * kW);
         }
     });
-    return r;
+    return rows2;
 }
 
 template <class I>
-void hybrid_third_round(const float* rows1, const float* rows2, const float* xyz, float z_mean, float inv_voxel,
-                        std::size_t n, const I* neighbors, std::size_t k, std::size_t a, std::size_t b, float* eigen3,
-                        std::size_t eigen3_ld, float* steps, std::size_t steps_ld, int threads) {
+void hybrid_third_round(const float* rows1, std::size_t rows1_ld, const float* rows2, const float* xyz, float z_mean,
+                        float inv_voxel, std::size_t n, const I* neighbors, std::size_t k, std::size_t a, std::size_t b,
+                        float* eigen3, std::size_t eigen3_ld, float* steps, std::size_t steps_ld, int threads) {
     if (b > n || a > b) throw std::invalid_argument("row range out of bounds");
     parallel_for(b - a, threads, [&](std::size_t lo, std::size_t hi, std::size_t) {
         for (std::size_t r = lo; r < hi; ++r) {
@@ -124,27 +125,28 @@ void hybrid_third_round(const float* rows1, const float* rows2, const float* xyz
             const I* row_nb = neighbors + i * k;
             if (r + kAhead < hi) prefetch_rows(rows2, kW, n, row_nb + kAhead * k, k);
             float o[kW];
-            average_row(rows2, n, row_nb, k, i, o);
+            average_row(rows2, kW, n, row_nb, k, i, o);
             float* e3 = eigen3 + r * eigen3_ld;
             for (std::size_t c = 0; c < 4; ++c) e3[c] = o[c];
             const float zc = xyz[i * 3 + 2] - z_mean;
-            const float* s1 = rows1 + i * kW;
+            const float* s1 = rows1 + i * rows1_ld;
             step_pair(zc, s1[4], s1[5], inv_voxel, steps[r], steps[steps_ld + r]);
             step_pair(zc, o[4], o[5], inv_voxel, steps[2 * steps_ld + r], steps[3 * steps_ld + r]);
         }
     });
 }
 
-template HybridAverages hybrid_averages<index_t>(const float*, std::size_t, const float*, std::size_t, const float*,
-                                                 float, std::size_t, const index_t*, std::size_t, int);
-template HybridAverages hybrid_averages<std::int32_t>(const float*, std::size_t, const float*, std::size_t,
-                                                      const float*, float, std::size_t, const std::int32_t*,
-                                                      std::size_t, int);
-template void hybrid_third_round<index_t>(const float*, const float*, const float*, float, float, std::size_t,
-                                          const index_t*, std::size_t, std::size_t, std::size_t, float*, std::size_t,
-                                          float*, std::size_t, int);
-template void hybrid_third_round<std::int32_t>(const float*, const float*, const float*, float, float, std::size_t,
-                                               const std::int32_t*, std::size_t, std::size_t, std::size_t, float*,
-                                               std::size_t, float*, std::size_t, int);
+template RawVector<float> hybrid_averages<index_t>(const float*, std::size_t, const float*, std::size_t, const float*,
+                                                   float, std::size_t, const index_t*, std::size_t, float*, std::size_t,
+                                                   int);
+template RawVector<float> hybrid_averages<std::int32_t>(const float*, std::size_t, const float*, std::size_t,
+                                                        const float*, float, std::size_t, const std::int32_t*,
+                                                        std::size_t, float*, std::size_t, int);
+template void hybrid_third_round<index_t>(const float*, std::size_t, const float*, const float*, float, float,
+                                          std::size_t, const index_t*, std::size_t, std::size_t, std::size_t, float*,
+                                          std::size_t, float*, std::size_t, int);
+template void hybrid_third_round<std::int32_t>(const float*, std::size_t, const float*, const float*, float, float,
+                                               std::size_t, const std::int32_t*, std::size_t, std::size_t, std::size_t,
+                                               float*, std::size_t, float*, std::size_t, int);
 
 }  // namespace overseg

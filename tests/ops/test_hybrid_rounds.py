@@ -203,3 +203,32 @@ def test_third_round_checks_its_range_and_buffers(rng):
     ro.flags.writeable = False
     with pytest.raises(InputError, match="steps_out"):
         r.third(0, 50, e3, ro)
+
+
+def test_rows1_in_a_callers_buffer_overwritten_range_by_range(rng):
+    """rows1_out: round 1's rows written into 6 columns of the caller's block (the hybrid
+    encoder's embedding columns); third(start, stop) reads them only at its own rows, so
+    overwriting each range after its third round (as the embedding does) changes nothing."""
+    xyz, nb, eigen = scene(rng, 1300)
+    zm = np.float32(xyz[:, 2].mean())
+    want = rounds_ref(eigen, xyz, nb, zm, 0.4)
+    block = np.full((len(xyz), 16), np.nan, dtype=np.float32)
+    r = ops.HybridRounds(eigen, xyz, nb, z_mean=zm, voxel_size=0.4, rows1_out=block[:, 8:14],
+                         threads=2)  # fmt: skip
+    assert np.shares_memory(r.rows1, block) and np.shares_memory(r.eigen_s1, block)
+    np.testing.assert_array_equal(r.eigen_s1, want[0])
+    e3 = np.empty((len(xyz), 4), np.float32)
+    steps = np.empty((4, len(xyz)), np.float32)
+    for a in range(0, len(xyz), 100):
+        b = min(len(xyz), a + 100)
+        out = np.empty((b - a, 4), np.float32)
+        st_buf = np.empty((4, b - a), np.float32)
+        r.third(a, b, out, st_buf)
+        e3[a:b], steps[:, a:b] = out, st_buf
+        block[a:b, 8:16] = -7.0  # the embedding of this range replaces round 1's rows
+    np.testing.assert_array_equal(e3, want[1])
+    np.testing.assert_array_equal(steps, want[2])
+    with pytest.raises(InputError, match="rows1_out"):
+        ops.HybridRounds(eigen, xyz, nb, z_mean=zm, voxel_size=0.4, rows1_out=block[:, ::2][:, :6])
+    with pytest.raises(InputError, match="rows1_out"):
+        ops.HybridRounds(eigen, xyz, nb, z_mean=zm, voxel_size=0.4, rows1_out=block[:, :5])

@@ -109,6 +109,7 @@ class _Smoothed:
         eigen: Optional[np.ndarray],
         eigen_s1: Optional[np.ndarray],
         threads: int,
+        rows1_out: Optional[np.ndarray] = None,
     ):
         m = len(local_xyz)
         if eigen is None:  # the first 4 columns of the block, read in place
@@ -123,6 +124,7 @@ class _Smoothed:
             z_mean=np.float32(z.mean()),
             voxel_size=voxel_size,
             eigen_s1=eigen_s1,
+            rows1_out=rows1_out,
             threads=threads,
         )
         self.s1 = self.rounds.eigen_s1
@@ -210,7 +212,12 @@ def hybrid_describe(
     m = len(local_xyz)
     if m == 0:
         return out
-    sm = _Smoothed(local_xyz, neighbors, counts, height, voxel_size, eigen, eigen_s1, threads)
+    # round 1's rows live in the embedding's columns until each block's MLP overwrites them
+    # (only that block's third round reads them): no (M, 6) array of their own
+    scratch = _rows1_columns(out)
+    sm = _Smoothed(
+        local_xyz, neighbors, counts, height, voxel_size, eigen, eigen_s1, threads, scratch
+    )
     if first_round is not None:
         first_round(sm.s1)
     if done is not None:
@@ -230,6 +237,24 @@ def hybrid_describe(
 
     _run_blocks(work, -(-m // _BLOCK), threads)
     return out
+
+
+def _rows1_columns(out: np.ndarray) -> Optional[np.ndarray]:
+    """``out[:, :6]`` when the embedding's destination can hold the six lanes of round 1's
+    rows in place (float32, at least 6 columns, the rows of a C-contiguous array), else
+    None (then :class:`overseg.ops.HybridRounds` allocates them)."""
+    if not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.ndim == 2):
+        return None
+    base = out if out.base is None else out.base
+    ok = (
+        out.shape[1] >= 6
+        and out.flags.writeable
+        and isinstance(base, np.ndarray)
+        and base.ndim == 2
+        and base.flags.c_contiguous
+        and out.strides == base.strides
+    )
+    return out[:, :6] if ok else None
 
 
 class _BlockMlp:

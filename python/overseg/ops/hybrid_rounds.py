@@ -33,12 +33,17 @@ def _float32_rows(x: Any, name: str, n: int, min_cols: int) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
-def _four_columns(x: Any, name: str, n: int) -> tuple[np.ndarray, int]:
-    """(C-contiguous float32 block, first column) holding the (N, 4) ``x`` without a copy when
-    it is 4 columns of such a block (or the block itself), else a (N, 4) copy and 0."""
+def _columns(
+    x: Any, name: str, n: int, width: int, writable: bool = False
+) -> tuple[np.ndarray, int]:
+    """(C-contiguous float32 block, first column) holding the (N, ``width``) ``x`` without a
+    copy when it is ``width`` columns of such a block (or the block itself), else a copy and
+    0; a ``writable`` buffer must be such a view (InputError otherwise)."""
     arr = as_array(x, name)
-    if arr.ndim != 2 or arr.shape != (n, 4):
-        raise InputError(f"{name}: expected shape ({n}, 4), got {describe(arr)}")
+    if arr.ndim != 2 or arr.shape != (n, width):
+        raise InputError(f"{name}: expected shape ({n}, {width}), got {describe(arr)}")
+    if writable and not (isinstance(arr, np.ndarray) and arr.flags.writeable):
+        raise InputError(f"{name}: expected a writable float32 array, got {describe(arr)}")
     if arr.dtype == np.float32 and arr.flags.c_contiguous:
         return arr, 0
     base: Optional[np.ndarray] = arr.base if isinstance(arr.base, np.ndarray) else None
@@ -52,9 +57,14 @@ def _four_columns(x: Any, name: str, n: int) -> tuple[np.ndarray, int]:
         and arr.strides == base.strides
     ):
         offset = (arr.__array_interface__["data"][0] - base.__array_interface__["data"][0]) // 4
-        if 0 <= offset <= base.shape[1] - 4:
+        if 0 <= offset <= base.shape[1] - width:
             return base, int(offset)
-    return _float32_rows(arr, name, n, 4), 0
+    if writable:
+        raise InputError(
+            f"{name}: expected {width} columns of a C-contiguous float32 array (written in "
+            f"place), got {describe(arr)}"
+        )
+    return _float32_rows(arr, name, n, width), 0
 
 
 class HybridRounds:
@@ -72,7 +82,11 @@ class HybridRounds:
     float32 C-contiguous block (a column view of ``ops.geometric_block``'s result, the
     geometric descriptors' eigen columns), else copied. With ``eigen_s1`` (one round of
     ``smooth_rows`` of ``eigen``, already computed) round 1 averages only zc and zc^2.
-    Parameters as in :func:`hybrid_rounds`.
+    ``rows1_out``: optional (N, 6) float32 buffer, 6 columns of a C-contiguous block, that
+    receives ``rows1`` (default: a new array). After the constructor only :meth:`third`
+    reads it, each call at its own rows: a caller may overwrite rows ``start:stop`` once
+    their third round has run (the hybrid encoder writes its embedding there: no (N, 6)
+    array of its own). Other parameters as in :func:`hybrid_rounds`.
     """
 
     def __init__(
@@ -84,24 +98,30 @@ class HybridRounds:
         z_mean: float,
         voxel_size: float,
         eigen_s1: Any = None,
+        rows1_out: Optional[np.ndarray] = None,
         threads: int = 0,
     ):
         pts = as_points(xyz, "xyz")
         if pts.dtype != np.float32:
             raise InputError(f"xyz: expected float32 coordinates, got {describe(pts)}")
         n = len(pts)
-        eig, col = _four_columns(eigen, "eigen", n)
+        eig, col = _columns(eigen, "eigen", n, 4)
         self._idx = index_table(neighbors, "neighbors", n, n)
         threads = check_threads(threads)
         self._inv_voxel = float(np.float32(1.0 / check_positive(voxel_size, "voxel_size")))
         self._z_mean = float(np.float32(z_mean))
         s1, s1_col = _NO_S1, -1
         if eigen_s1 is not None:
-            s1, s1_col = _four_columns(eigen_s1, "eigen_s1", n)
+            s1, s1_col = _columns(eigen_s1, "eigen_s1", n, 4)
         i32 = self._idx.dtype == np.int32
         fn = _core.hybrid_averages_i32 if i32 else _core.hybrid_averages
+        if rows1_out is None:
+            rows1_out = np.empty((n, 6), dtype=np.float32)
+        self._r1, self._r1_col = _columns(rows1_out, "rows1_out", n, 6, writable=True)
+        self.rows1 = self._r1[:, self._r1_col : self._r1_col + 6]
         zm = self._z_mean
-        self.rows1, self.rows2 = call(fn, eig, col, s1, s1_col, pts, zm, self._idx, threads)
+        r1, c1 = self._r1, self._r1_col
+        self.rows2 = call(fn, eig, col, s1, s1_col, pts, zm, self._idx, r1, c1, threads)
         self.eigen_s1 = self.rows1[:, :4] if s1_col < 0 else s1[:, s1_col : s1_col + 4]
         self._xyz = pts
         self._third = _core.hybrid_third_round_i32 if i32 else _core.hybrid_third_round
@@ -135,7 +155,8 @@ class HybridRounds:
                 raise InputError(f"{name}: expected a writable C-contiguous 2-D float32 array")
         call(
             self._third,
-            self.rows1,
+            self._r1,
+            self._r1_col,
             self.rows2,
             self._xyz,
             self._z_mean,
