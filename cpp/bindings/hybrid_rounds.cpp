@@ -11,36 +11,38 @@ using namespace nb::literals;
 
 template <class T>
 using Mut2 = nb::ndarray<T, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+// (n, width) rows of any row stride (e.g. columns of a wider array), the columns contiguous
+template <class T>
+using Rows = nb::ndarray<T, nb::ndim<2>, nb::device::cpu>;
 
-// Four columns [col, col + 4) of a C-contiguous (n, c) block: (first value, row stride).
-const float* four_columns(const In2<float>& a, int col, std::size_t n, const char* what, std::size_t& ld) {
-    if (col < 0 || a.shape(0) != n || a.shape(1) < static_cast<std::size_t>(col) + 4)
-        throw std::invalid_argument(std::string(what) + " must have n rows and columns col .. col + 3");
-    ld = a.shape(1);
-    return a.data() + col;
+// The first value and the row stride (in values) of an (n, width) array of rows.
+template <class T>
+T* rows_of(Rows<T>& a, std::size_t n, std::size_t width, const char* what, std::size_t& ld) {
+    if (a.shape(0) != n || a.shape(1) != width)
+        throw std::invalid_argument(std::string(what) + " must have shape (n, " + std::to_string(width) + ")");
+    ld = width;
+    if (n > 1) {
+        if (a.stride(1) != 1 || a.stride(0) < static_cast<std::int64_t>(width))
+            throw std::invalid_argument(std::string(what) + " must have contiguous columns and a row stride >= " +
+                                        std::to_string(width));
+        ld = static_cast<std::size_t>(a.stride(0));
+    }
+    return a.data();
 }
 
-// Six columns [col, col + 6) of a writable C-contiguous (n, c) block: (first value, row stride).
-float* six_columns(Mut2<float>& a, int col, std::size_t n, const char* what, std::size_t& ld) {
-    if (col < 0 || a.shape(0) != n || a.shape(1) < static_cast<std::size_t>(col) + 6)
-        throw std::invalid_argument(std::string(what) + " must have n rows and columns col .. col + 5");
-    ld = a.shape(1);
-    return a.data() + col;
-}
-
-// eigen: columns [eigen_col, eigen_col + 4) of a block (read in place); eigen_s1: the reused
-// first round in columns [s1_col, s1_col + 4), or s1_col < 0 (then round 1 averages the
-// eigen-features too); round 1's rows into columns [rows1_col, rows1_col + 6) of rows1_out.
+// eigen, eigen_s1 (n, 4) and rows1_out (n, 6): rows of any row stride, read / written in
+// place (columns of the caller's arrays); eigen_s1 with 0 rows: none (round 1 averages the
+// eigen-features too).
 template <class I>
-Out<float> hybrid_averages_impl(In2<float> eigen, int eigen_col, In2<float> eigen_s1, int s1_col, In2<float> xyz,
-                                float z_mean, In2<I> neighbors, Mut2<float> rows1_out, int rows1_col, int threads) {
+Out<float> hybrid_averages_impl(Rows<const float> eigen, Rows<const float> eigen_s1, In2<float> xyz, float z_mean,
+                                In2<I> neighbors, Rows<float> rows1_out, int threads) {
     const std::size_t n = xyz.shape(0);
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (n, 3)");
     if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per voxel");
     std::size_t eld = 0, stride = 0, ld1 = 0;
-    const float* e = four_columns(eigen, eigen_col, n, "eigen", eld);
-    const float* s1 = s1_col >= 0 ? four_columns(eigen_s1, s1_col, n, "eigen_s1", stride) : nullptr;
-    float* r1 = six_columns(rows1_out, rows1_col, n, "rows1_out", ld1);
+    const float* e = rows_of(eigen, n, 4, "eigen", eld);
+    const float* s1 = eigen_s1.shape(0) == 0 && n > 0 ? nullptr : rows_of(eigen_s1, n, 4, "eigen_s1", stride);
+    float* r1 = rows_of(rows1_out, n, 6, "rows1_out", ld1);
     const std::size_t k = neighbors.shape(1);
     overseg::RawVector<float> rows2;
     {
@@ -52,13 +54,13 @@ Out<float> hybrid_averages_impl(In2<float> eigen, int eigen_col, In2<float> eige
 }
 
 template <class I>
-void hybrid_third_round_impl(In2<float> rows1, int rows1_col, In2<float> rows2, In2<float> xyz, float z_mean,
+void hybrid_third_round_impl(Rows<const float> rows1, In2<float> rows2, In2<float> xyz, float z_mean,
                              float inv_voxel, In2<I> neighbors, std::size_t start, std::size_t stop,
                              Mut2<float> eigen3, int eigen3_col, Mut2<float> steps, int threads) {
     const std::size_t n = xyz.shape(0);
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (n, 3)");
-    if (rows1_col < 0 || rows1.shape(0) != n || rows1.shape(1) < static_cast<std::size_t>(rows1_col) + 6)
-        throw std::invalid_argument("rows1 must have n rows and columns col .. col + 5");
+    std::size_t ld1 = 0;
+    const float* r1 = rows_of(rows1, n, 6, "rows1", ld1);
     if (rows2.shape(0) != n || rows2.shape(1) != 6) throw std::invalid_argument("rows2 must have shape (n, 6)");
     if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per voxel");
     if (start > stop || stop > n) throw std::invalid_argument("start and stop must satisfy 0 <= start <= stop <= n");
@@ -71,7 +73,7 @@ void hybrid_third_round_impl(In2<float> rows1, int rows1_col, In2<float> rows2, 
     const std::size_t e3_ld = eigen3.shape(1), st_ld = steps.shape(1);
     float* st = steps.data();
     nb::gil_scoped_release release;
-    overseg::hybrid_third_round<I>(rows1.data() + rows1_col, rows1.shape(1), rows2.data(), xyz.data(), z_mean,
+    overseg::hybrid_third_round<I>(r1, ld1, rows2.data(), xyz.data(), z_mean,
                                    inv_voxel, n, neighbors.data(), neighbors.shape(1), start, stop, e3, e3_ld, st,
                                    st_ld, threads);
 }
@@ -81,25 +83,25 @@ void hybrid_third_round_impl(In2<float> rows1, int rows1_col, In2<float> rows2, 
 void bind_hybrid_rounds(nb::module_& m) {
     const char* const avg_doc =
         "Rounds 1 and 2 of neighbourhood averaging of [eigen (4), z - z_mean, (z - z_mean)^2] (smooth_rows' "
-        "arithmetic), float32: round 1's rows into rows1_out's columns rows1_col .. rows1_col + 5, round 2's rows "
-        "returned (n, 6); eigen is read from columns eigen_col .. eigen_col + 3, round 1's eigen lanes from "
-        "eigen_s1's columns s1_col .. s1_col + 3 when s1_col >= 0.";
+        "arithmetic), float32: round 1's rows into rows1_out (n, 6), round 2's rows returned (n, 6); round 1's "
+        "eigen lanes from eigen_s1 (n, 4) unless it has 0 rows. eigen, eigen_s1, rows1_out: rows of any row "
+        "stride (columns of wider arrays, in place).";
     const char* const third_doc =
         "Round 3 of the averaging for the rows start .. stop - 1 (from rows2): its eigen-features into eigen_out's "
-        "columns eigen_col .. eigen_col + 3 (row i - start), and steps_out[:, i - start] = per scale 1 (rows1's "
-        "columns rows1_col .. rows1_col + 5, read at those rows only), 3 the height-step arguments ((zc - mean_z) * "
+        "columns eigen_col .. eigen_col + 3 (row i - start), and steps_out[:, i - start] = per scale 1 (rows1 (n, 6), "
+        "any row stride, read at those rows only), 3 the height-step arguments ((zc - mean_z) * "
         "inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel, float32.";
-    m.def("hybrid_averages", &hybrid_averages_impl<index_t>, "eigen"_a.noconvert(), "eigen_col"_a,
-          "eigen_s1"_a.noconvert(), "s1_col"_a, "xyz"_a.noconvert(), "z_mean"_a, "neighbors"_a.noconvert(),
-          "rows1_out"_a.noconvert(), "rows1_col"_a, "threads"_a, avg_doc);
-    m.def("hybrid_averages_i32", &hybrid_averages_impl<std::int32_t>, "eigen"_a.noconvert(), "eigen_col"_a,
-          "eigen_s1"_a.noconvert(), "s1_col"_a, "xyz"_a.noconvert(), "z_mean"_a, "neighbors"_a.noconvert(),
-          "rows1_out"_a.noconvert(), "rows1_col"_a, "threads"_a, avg_doc);
-    m.def("hybrid_third_round", &hybrid_third_round_impl<index_t>, "rows1"_a.noconvert(), "rows1_col"_a,
+    m.def("hybrid_averages", &hybrid_averages_impl<index_t>, "eigen"_a.noconvert(),
+          "eigen_s1"_a.noconvert(), "xyz"_a.noconvert(), "z_mean"_a, "neighbors"_a.noconvert(),
+          "rows1_out"_a.noconvert(), "threads"_a, avg_doc);
+    m.def("hybrid_averages_i32", &hybrid_averages_impl<std::int32_t>, "eigen"_a.noconvert(),
+          "eigen_s1"_a.noconvert(), "xyz"_a.noconvert(), "z_mean"_a, "neighbors"_a.noconvert(),
+          "rows1_out"_a.noconvert(), "threads"_a, avg_doc);
+    m.def("hybrid_third_round", &hybrid_third_round_impl<index_t>, "rows1"_a.noconvert(),
           "rows2"_a.noconvert(), "xyz"_a.noconvert(), "z_mean"_a, "inv_voxel"_a, "neighbors"_a.noconvert(),
           "start"_a, "stop"_a, "eigen_out"_a.noconvert(), "eigen_col"_a, "steps_out"_a.noconvert(), "threads"_a,
           third_doc);
-    m.def("hybrid_third_round_i32", &hybrid_third_round_impl<std::int32_t>, "rows1"_a.noconvert(), "rows1_col"_a,
+    m.def("hybrid_third_round_i32", &hybrid_third_round_impl<std::int32_t>, "rows1"_a.noconvert(),
           "rows2"_a.noconvert(), "xyz"_a.noconvert(), "z_mean"_a, "inv_voxel"_a, "neighbors"_a.noconvert(),
           "start"_a, "stop"_a, "eigen_out"_a.noconvert(), "eigen_col"_a, "steps_out"_a.noconvert(), "threads"_a,
           third_doc);

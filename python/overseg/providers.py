@@ -184,6 +184,16 @@ def geometric_layout(config: SegmentConfig, n_features: int, extra: int = 0) -> 
     )
 
 
+def _aligned_rows(m: int, width: int) -> np.ndarray:
+    """An uninitialised C-contiguous (m, width) float32 array whose first row starts on a
+    64-byte boundary: the clustering gathers the rows of its neighbours, and a row of 16
+    (8) values then lies in one cache line instead of straddling two (numpy's own buffers
+    start 16 bytes past one)."""
+    buf = np.empty(m * width + 16, dtype=np.float32)
+    skip = (-buf.ctypes.data % 64) // 4
+    return buf[skip : skip + m * width].reshape(m, width)
+
+
 def geometric_descriptors(
     local_xyz: np.ndarray,
     neighbors: np.ndarray,
@@ -226,7 +236,7 @@ def geometric_descriptors(
     m = len(local_xyz)
     use_feat = features is not None and features.shape[1] and w.features
     col = descriptor_offsets(cfg, features.shape[1] if use_feat else 0)
-    out = np.empty((m, int(col[-1]) + int(extra_cols)), dtype=np.float32)
+    out = _aligned_rows(m, int(col[-1]) + int(extra_cols))
     if w.xyz:
         np.multiply(local_xyz, np.float32(w.xyz / spatial_scale), out=out[:, col[0] : col[1]])
     if (w.eigen and w.normal) or parts is not None:

@@ -202,3 +202,21 @@ def test_segment_gives_the_same_labels_for_any_thread_count():
     a = segment(cloud.xyz, 200, model=net, threads=2)
     b = segment(cloud.xyz, 200, model=net, threads=1)
     assert np.array_equal(a, b)
+
+
+def test_provider_descriptor_rows_start_on_cache_lines(graph):
+    """The descriptor array (geometric columns + embedding) starts on a 64-byte boundary, so
+    each 16-value row the clustering gathers is one cache line; values as before."""
+    from overseg.model.provider import HybridProvider
+    from overseg.providers import GeometricProvider
+    from overseg.voxel_graph import VoxelGraph
+
+    g = graph
+    vg = VoxelGraph(
+        voxel_size=g["size"], origin=np.zeros(3), inverse=np.zeros(0, np.int64),
+        n_voxels=len(g["local"]), coords=None, centroids=None, local=g["local"],
+        counts=g["counts"], features=None, neighbors=g["nb"],
+    )  # fmt: skip
+    for prov in (HybridProvider(trained_like(3)), GeometricProvider()):
+        d = prov.describe(vg, spatial_scale=2.0, config=DEFAULT_CONFIG, threads=2)
+        assert d.ctypes.data % 64 == 0 and d.flags.c_contiguous and d.dtype == np.float32

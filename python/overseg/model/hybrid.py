@@ -241,18 +241,15 @@ def hybrid_describe(
 
 def _rows1_columns(out: np.ndarray) -> Optional[np.ndarray]:
     """``out[:, :6]`` when the embedding's destination can hold the six lanes of round 1's
-    rows in place (float32, at least 6 columns, the rows of a C-contiguous array), else
+    rows in place (writable float32 rows with contiguous columns, at least 6 of them), else
     None (then :class:`overseg.ops.HybridRounds` allocates them)."""
-    if not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.ndim == 2):
-        return None
-    base = out if out.base is None else out.base
     ok = (
-        out.shape[1] >= 6
+        isinstance(out, np.ndarray)
+        and out.dtype == np.float32
+        and out.ndim == 2
+        and out.shape[1] >= 6
         and out.flags.writeable
-        and isinstance(base, np.ndarray)
-        and base.ndim == 2
-        and base.flags.c_contiguous
-        and out.strides == base.strides
+        and out.strides[1] == 4
     )
     return out[:, :6] if ok else None
 

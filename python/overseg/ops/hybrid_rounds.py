@@ -21,50 +21,33 @@ from .common import call, index_table
 
 __all__ = ["hybrid_rounds", "HybridRounds"]
 
-_NO_S1 = np.zeros((0, 4), dtype=np.float32)
+_NO_S1 = np.zeros((0, 4), dtype=np.float32)  # eigen_s1 with 0 rows: none
 
 
-def _float32_rows(x: Any, name: str, n: int, min_cols: int) -> np.ndarray:
-    arr = as_array(x, name)
-    if arr.ndim != 2 or arr.shape[0] != n or arr.shape[1] < min_cols:
-        raise InputError(f"{name}: expected shape ({n}, {min_cols}), got {describe(arr)}")
-    if not np.issubdtype(arr.dtype, np.floating):
-        raise InputError(f"{name}: expected a float array, got {describe(arr)}")
-    return np.ascontiguousarray(arr, dtype=np.float32)
-
-
-def _columns(
-    x: Any, name: str, n: int, width: int, writable: bool = False
-) -> tuple[np.ndarray, int]:
-    """(C-contiguous float32 block, first column) holding the (N, ``width``) ``x`` without a
-    copy when it is ``width`` columns of such a block (or the block itself), else a copy and
-    0; a ``writable`` buffer must be such a view (InputError otherwise)."""
+def _rows(x: Any, name: str, n: int, width: int, writable: bool = False) -> np.ndarray:
+    """The (N, ``width``) ``x`` as float32 rows with contiguous columns and any row stride,
+    without a copy when it already is one (e.g. columns of a wider float32 array), else a
+    C-contiguous copy; a ``writable`` buffer must be one (InputError otherwise)."""
     arr = as_array(x, name)
     if arr.ndim != 2 or arr.shape != (n, width):
         raise InputError(f"{name}: expected shape ({n}, {width}), got {describe(arr)}")
-    if writable and not (isinstance(arr, np.ndarray) and arr.flags.writeable):
-        raise InputError(f"{name}: expected a writable float32 array, got {describe(arr)}")
-    if arr.dtype == np.float32 and arr.flags.c_contiguous:
-        return arr, 0
-    base: Optional[np.ndarray] = arr.base if isinstance(arr.base, np.ndarray) else None
-    if (
-        base is not None
+    in_place = (
+        isinstance(arr, np.ndarray)
         and arr.dtype == np.float32
-        and base.dtype == np.float32
-        and base.ndim == 2
-        and base.shape[0] == n
-        and base.flags.c_contiguous
-        and arr.strides == base.strides
-    ):
-        offset = (arr.__array_interface__["data"][0] - base.__array_interface__["data"][0]) // 4
-        if 0 <= offset <= base.shape[1] - width:
-            return base, int(offset)
+        and (n <= 1 or (arr.strides[1] == 4 and arr.strides[0] >= 4 * width))
+    )
     if writable:
-        raise InputError(
-            f"{name}: expected {width} columns of a C-contiguous float32 array (written in "
-            f"place), got {describe(arr)}"
-        )
-    return _float32_rows(arr, name, n, width), 0
+        if not (in_place and arr.flags.writeable):
+            raise InputError(
+                f"{name}: expected writable float32 rows with contiguous columns (written in "
+                f"place), got {describe(arr)}"
+            )
+        return arr
+    if in_place:
+        return arr
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise InputError(f"{name}: expected a float array, got {describe(arr)}")
+    return np.ascontiguousarray(arr, dtype=np.float32)
 
 
 class HybridRounds:
@@ -78,15 +61,16 @@ class HybridRounds:
     of the ``eigen_s1`` given). :meth:`third` computes round 3 and the height-step arguments
     of both scales for rows ``start:stop`` into buffers of the caller.
 
-    ``eigen`` and ``eigen_s1`` ((N, 4)) are read in place when they are 4 columns of a
-    float32 C-contiguous block (a column view of ``ops.geometric_block``'s result, the
-    geometric descriptors' eigen columns), else copied. With ``eigen_s1`` (one round of
+    ``eigen`` and ``eigen_s1`` ((N, 4)) are read in place when they are float32 rows with
+    contiguous columns (a column view of ``ops.geometric_block``'s result, the geometric
+    descriptors' eigen columns), else copied. With ``eigen_s1`` (one round of
     ``smooth_rows`` of ``eigen``, already computed) round 1 averages only zc and zc^2.
-    ``rows1_out``: optional (N, 6) float32 buffer, 6 columns of a C-contiguous block, that
-    receives ``rows1`` (default: a new array). After the constructor only :meth:`third`
-    reads it, each call at its own rows: a caller may overwrite rows ``start:stop`` once
-    their third round has run (the hybrid encoder writes its embedding there: no (N, 6)
-    array of its own). Other parameters as in :func:`hybrid_rounds`.
+    ``rows1_out``: optional (N, 6) float32 buffer (rows with contiguous columns, any row
+    stride: e.g. 6 columns of a wider array) that receives ``rows1`` (default: a new
+    array). After the constructor only :meth:`third` reads it, each call at its own rows:
+    a caller may overwrite rows ``start:stop`` once their third round has run (the hybrid
+    encoder writes its embedding there: no (N, 6) array of its own). Other parameters as
+    in :func:`hybrid_rounds`.
     """
 
     def __init__(
@@ -105,24 +89,19 @@ class HybridRounds:
         if pts.dtype != np.float32:
             raise InputError(f"xyz: expected float32 coordinates, got {describe(pts)}")
         n = len(pts)
-        eig, col = _columns(eigen, "eigen", n, 4)
+        eig = _rows(eigen, "eigen", n, 4)
         self._idx = index_table(neighbors, "neighbors", n, n)
         threads = check_threads(threads)
         self._inv_voxel = float(np.float32(1.0 / check_positive(voxel_size, "voxel_size")))
         self._z_mean = float(np.float32(z_mean))
-        s1, s1_col = _NO_S1, -1
-        if eigen_s1 is not None:
-            s1, s1_col = _columns(eigen_s1, "eigen_s1", n, 4)
+        s1 = _NO_S1 if eigen_s1 is None else _rows(eigen_s1, "eigen_s1", n, 4)
         i32 = self._idx.dtype == np.int32
         fn = _core.hybrid_averages_i32 if i32 else _core.hybrid_averages
         if rows1_out is None:
             rows1_out = np.empty((n, 6), dtype=np.float32)
-        self._r1, self._r1_col = _columns(rows1_out, "rows1_out", n, 6, writable=True)
-        self.rows1 = self._r1[:, self._r1_col : self._r1_col + 6]
-        zm = self._z_mean
-        r1, c1 = self._r1, self._r1_col
-        self.rows2 = call(fn, eig, col, s1, s1_col, pts, zm, self._idx, r1, c1, threads)
-        self.eigen_s1 = self.rows1[:, :4] if s1_col < 0 else s1[:, s1_col : s1_col + 4]
+        self.rows1 = _rows(rows1_out, "rows1_out", n, 6, writable=True)
+        self.rows2 = call(fn, eig, s1, pts, self._z_mean, self._idx, self.rows1, threads)
+        self.eigen_s1 = self.rows1[:, :4] if eigen_s1 is None else s1
         self._xyz = pts
         self._third = _core.hybrid_third_round_i32 if i32 else _core.hybrid_third_round
 
@@ -155,8 +134,7 @@ class HybridRounds:
                 raise InputError(f"{name}: expected a writable C-contiguous 2-D float32 array")
         call(
             self._third,
-            self._r1,
-            self._r1_col,
+            self.rows1,
             self.rows2,
             self._xyz,
             self._z_mean,
@@ -196,8 +174,8 @@ def hybrid_rounds(
     z_mean : float32 value subtracted from z.
     voxel_size : the unit of the height steps (``inv_voxel = float32(1 / voxel_size)``).
     eigen_s1 : optional (N, 4) float array, ``smooth_rows(eigen, neighbors, 1)`` already
-        computed (e.g. geometric mode's smoothed columns; a column view is read in place when
-        it is a float32 C-contiguous block's columns): round 1 then averages only zc, zc^2.
+        computed (e.g. geometric mode's smoothed columns; a float32 column view is read in
+        place): round 1 then averages only zc, zc^2.
     threads : int
 
     Returns
