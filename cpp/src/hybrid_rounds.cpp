@@ -32,47 +32,6 @@ inline std::size_t checked(I v, std::size_t n) {
     return static_cast<std::size_t>(v);
 }
 
-// Round 1: rows [eigen, zc, zc^2] (eigen lanes copied from eigen_s1 when given) into s1.
-template <class I>
-void first_round(const float* eigen, std::size_t eigen_ld, const float* eigen_s1, std::size_t s1_stride,
-                 const float* xyz, float z_mean, std::size_t n, const I* neighbors, std::size_t k, float* s1,
-                 std::size_t ld1, int threads) {
-    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) {
-            const I* row_nb = neighbors + i * k;
-            if (i + kAhead < e) {
-                prefetch_rows(xyz, 3, n, row_nb + kAhead * k, k);
-                if (!eigen_s1) prefetch_rows(eigen, eigen_ld, n, row_nb + kAhead * k, k);
-            }
-            float acc[6] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
-            std::size_t valid = 0;
-            for (std::size_t j = 0; j < k; ++j) {
-                const I v = row_nb[j];
-                if (v < 0) continue;
-                const std::size_t q = checked(v, n);
-                if (!eigen_s1)
-                    for (std::size_t a = 0; a < 4; ++a) acc[a] += eigen[q * eigen_ld + a];
-                const float zc = xyz[q * 3 + 2] - z_mean;
-                const float zz = zc * zc;
-                acc[4] += zc;
-                acc[5] += zz;
-                ++valid;
-            }
-            const float den = static_cast<float>(valid + 1);
-            float* o = s1 + i * ld1;
-            if (eigen_s1) {
-                for (std::size_t a = 0; a < 4; ++a) o[a] = eigen_s1[i * s1_stride + a];
-            } else {
-                for (std::size_t a = 0; a < 4; ++a) o[a] = (acc[a] + eigen[i * eigen_ld + a]) / den;
-            }
-            const float zc = xyz[i * 3 + 2] - z_mean;
-            const float zz = zc * zc;
-            o[4] = (acc[4] + zc) / den;
-            o[5] = (acc[5] + zz) / den;
-        }
-    });
-}
-
 // The average of the 6-lane rows of `in` (row j at in + j * ld) over row i and its valid
 // neighbours, into o.
 template <class I>
@@ -100,8 +59,32 @@ RawVector<float> hybrid_averages(const float* eigen, std::size_t eigen_ld, const
                                  float* rows1, std::size_t rows1_ld, int threads) {
     RawVector<float> rows2;
     if (n == 0) return rows2;
-    first_round(eigen, eigen_ld, eigen_s1, s1_stride, xyz, z_mean, n, neighbors, k, rows1, rows1_ld, threads);
     resize_big(rows2, n * kW);
+    float* r0 = rows2.data();
+    // the input rows [eigen, zc, zc^2] packed in round 2's buffer (dead once round 1 is done):
+    // round 1 then gathers one 6-lane row per neighbour instead of the eigen-features and z
+    // from two arrays (the same float32 values, summed in the same order)
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            float* o = r0 + i * kW;
+            for (std::size_t a = 0; a < 4; ++a) o[a] = eigen_s1 ? 0.0f : eigen[i * eigen_ld + a];
+            const float zc = xyz[i * 3 + 2] - z_mean;
+            const float zz = zc * zc;
+            o[4] = zc;
+            o[5] = zz;
+        }
+    });
+    // round 1 (its eigen lanes copied from eigen_s1 when given), then round 2 over round 1
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i) {
+            const I* row_nb = neighbors + i * k;
+            if (i + kAhead < e) prefetch_rows(r0, kW, n, row_nb + kAhead * k, k);
+            float* o = rows1 + i * rows1_ld;
+            average_row(r0, kW, n, row_nb, k, i, o);
+            if (eigen_s1)
+                for (std::size_t a = 0; a < 4; ++a) o[a] = eigen_s1[i * s1_stride + a];
+        }
+    });
     const float* in = rows1;
     float* out = rows2.data();
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
