@@ -291,9 +291,8 @@ class _BlockMlp:
         nrm = self.norm[:n]
         torch.linalg.vector_norm(h, 2, dim=1, keepdim=True, out=nrm)
         nrm.clamp_min_(1e-12)
-        if scale != 1.0:
-            h.div_(nrm).mul_(scale)
-            ot.copy_(h)
+        if scale != 1.0:  # the product written straight into the output rows (no copy)
+            torch.mul(h.div_(nrm), scale, out=ot)
         else:
             torch.div(h, nrm, out=ot)
 
