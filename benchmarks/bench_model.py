@@ -213,8 +213,8 @@ def speed(args, argv) -> int:
         f"voxel {res.get('voxel_size', 0.1):g} m -> "
         f"{res['n_voxels']:,} voxels, {res['n_superpoints']:,} superpoints, mode {res['mode']}",
         "- a PTv3 encoder runs in the 'embed' stage (overseg.model.embed, tiled); the hybrid "
-        "encoder in "
-        "'descriptors' (its inputs and MLP, next to the geometric columns)",
+        "encoder's averaging rounds 1-2 in 'descriptors' (next to the geometric columns), its "
+        "third round, inputs and MLP block by block in 'embed'",
     ]
     if extrap and not args.scene:
         lines.append(

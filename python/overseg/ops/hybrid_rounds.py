@@ -79,10 +79,10 @@ class HybridRounds:
         xyz: Any,
         neighbors: Any,
         *,
-        z_mean: float,
-        voxel_size: float,
         eigen_s1: Any = None,
         rows1_out: Optional[np.ndarray] = None,
+        z_mean: float,
+        voxel_size: float,
         threads: int = 0,
     ):
         pts = as_points(xyz, "xyz")
