@@ -525,3 +525,114 @@ def oracle_accuracy_ref(labels, superpoints):
             correct += c[best]
             total += sum(c.values())
     return correct, total, len(groups)
+
+
+# ------------------------------------------------- LAZ extra-byte layers (ops.laz)
+class _FastAcModel:
+    """LASzip's adaptive 256-symbol ArithmeticModel (encoder side), written out plainly."""
+
+    def __init__(self):
+        self.count = [1] * 256
+        self.dist = [0] * 256
+        self.total = 0
+        self.cycle = 256
+        self.update()
+        self.cycle = self.until = (256 + 6) >> 1
+
+    def update(self):
+        self.total += self.cycle
+        if self.total > 1 << 15:
+            self.total = 0
+            for k in range(256):
+                self.count[k] = (self.count[k] + 1) >> 1
+                self.total += self.count[k]
+        scale = 0x80000000 // self.total
+        s = 0
+        for k in range(256):
+            self.dist[k] = (scale * s) >> 16
+            s += self.count[k]
+        self.cycle = min((5 * self.cycle) >> 2, (256 + 6) << 3)
+        self.until = self.cycle
+
+
+def _fastac_encode(symbols_and_models) -> bytes:
+    """Said's FastAC encoder as LASzip runs it (32-bit base and length, carry into the
+    bytes already written, the 2-3 zero bytes of ``done``)."""
+    out = bytearray()
+    base, length = 0, 0xFFFFFFFF
+
+    def carry():
+        i = len(out) - 1
+        while i >= 0 and out[i] == 0xFF:
+            out[i] = 0
+            i -= 1
+        if i >= 0:
+            out[i] += 1
+
+    def renorm():
+        nonlocal base, length
+        while True:
+            out.append(base >> 24)
+            base = (base << 8) & 0xFFFFFFFF
+            length = (length << 8) & 0xFFFFFFFF
+            if length >= 1 << 24:
+                break
+
+    for sym, m in symbols_and_models:
+        init = base
+        if sym == 255:
+            x = m.dist[sym] * (length >> 15)
+            base = (base + x) & 0xFFFFFFFF
+            length -= x
+        else:
+            length >>= 15
+            x = m.dist[sym] * length
+            base = (base + x) & 0xFFFFFFFF
+            length = m.dist[sym + 1] * length - x
+        if init > base:
+            carry()
+        if length < 1 << 24:
+            renorm()
+        m.count[sym] += 1
+        m.until -= 1
+        if m.until == 0:
+            m.update()
+    init = base
+    another = length > 2 * (1 << 24)
+    if another:
+        base = (base + (1 << 24)) & 0xFFFFFFFF
+        length = 1 << 23
+    else:
+        base = (base + (1 << 23)) & 0xFFFFFFFF
+        length = 1 << 15
+    if init > base:
+        carry()
+    renorm()
+    out += b"\0\0\0" if another else b"\0\0"
+    return bytes(out)
+
+
+def laz_byte_layer_ref(values, contexts=None) -> bytes:
+    """One LASzip BYTE14 v3 layer of the byte column ``values`` of one chunk: differences to
+    the last byte of the point's context (a fresh model and the previous context's last byte
+    on a first switch to a context; on a switch back, the previous context's last byte, as
+    LASzip v3 does), b"" when the byte never changes."""
+    v = [int(x) for x in values]
+    ctx = [0] * len(v) if contexts is None else [int(c) for c in contexts]
+    if all(x == v[0] for x in v):
+        return b""
+    models, last = {ctx[0]: _FastAcModel()}, {ctx[0]: v[0]}
+    cur = ctx[0]
+    coded = []
+    for p in range(1, len(v)):
+        c = ctx[p]
+        key = cur
+        if c != cur:
+            cur = c
+            if c not in models:
+                models[c] = _FastAcModel()
+                last[c] = last[key]
+                key = c
+        coded.append(((v[p] - last[key]) % 256, models[c]))
+        last[key] = v[p]
+    return _fastac_encode(coded)

@@ -53,5 +53,6 @@ void bind_features(nb::module_& m);
 void bind_metrics(nb::module_& m);
 void bind_baselines(nb::module_& m);
 void bind_hybrid_rounds(nb::module_& m);
+void bind_laz(nb::module_& m);
 
 }  // namespace overseg_bindings

@@ -31,4 +31,5 @@ NB_MODULE(_core, m) {
     bind_metrics(m);
     bind_baselines(m);
     bind_hybrid_rounds(m);
+    bind_laz(m);
 }

@@ -272,3 +272,8 @@ def hybrid_rounds_i32(eigen: Annotated[NDArray[numpy.float32], dict(shape=(None,
     """
     Three rounds of neighbourhood averaging of [eigen (4), z - z_mean, (z - z_mean)^2] (smooth_rows' arithmetic): (eigen after 1 round (n, 4; (0, 4) when eigen_s1 is given), after 3 rounds (n, 4), steps (4, n) = per scale 1, 3 the height-step arguments ((zc - mean_z) * inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel), float32.
     """
+
+def encode_byte_layers(values: Annotated[NDArray[numpy.uint8], dict(shape=(None, None), order='C', device='cpu', writable=False)], contexts: object | None, chunk_starts: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], threads: int) -> tuple:
+    """
+    LASzip BYTE14 v3 layers of new extra bytes: values (n, m) uint8, contexts (n,) uint8 scanner channels or None, chunk_starts (chunks + 1,) int64 -> (data uint8, sizes (chunks, m) uint32).
+    """

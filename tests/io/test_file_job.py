@@ -116,7 +116,15 @@ def test_cli_file_job_output_equals_the_rebuilding_writer(tmp_path):
     read = io.read(src)
     ids = np.asarray(laspy.read(str(tmp_path / "out.laz"))["superpoint"])
     slow = io.write(tmp_path / "slow.laz", _rebuilt(read), ids)
-    assert (tmp_path / "out.laz").read_bytes() == slow.read_bytes()
+    fast, ref = (tmp_path / "out.laz").read_bytes(), slow.read_bytes()
+    assert len(fast) == len(ref)
+    # the same bytes but the new descriptor's min and max in the extra-bytes VLR: the layered
+    # writer (io.laz_append) gives the true range, laspy 2.7 a wrong one
+    at = fast.index(b"superpoint\0") - 4
+    rng = slice(at + 64, at + 112)
+    assert fast[: rng.start] == ref[: rng.start] and fast[rng.stop :] == ref[rng.stop :]
+    lo, hi = np.frombuffer(fast[rng], "<u8")[[0, 3]]
+    assert (lo, hi) == (ids.min(), ids.max())
 
 
 def test_geometric_descriptors_smooth_both_groups_in_one_pass(monkeypatch):

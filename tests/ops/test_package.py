@@ -23,6 +23,7 @@ FAMILIES = {
     "metrics": "metrics",
     "baselines": "baselines",
     "hybrid_rounds": "hybrid_rounds",
+    "laz": "laz",
 }
 
 

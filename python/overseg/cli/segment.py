@@ -342,13 +342,50 @@ def _drop_old_superpoints(cloud, name: str) -> None:
               f"({', '.join(old)}); they are replaced by this run's")
 
 
+def _layered_source(args):
+    """The source as a layered LAZ file when this run writes OUT by adding its fields to
+    IN's compressed layers (:mod:`overseg.io.laz_append`): a LAZ 1.4 file of point format
+    6-8 to a .laz output, no --colorize (it changes the colours), no --tile-size, no
+    superpoint fields of an earlier run. None: the whole file is read and written."""
+    if (args.colorize or args.tile_size is not None
+            or Path(args.output).suffix.lower() != ".laz"
+            or Path(args.input).suffix.lower() != ".laz" or not os.path.isfile(args.input)):
+        return None
+    try:
+        src = io.laz_append.layered_laz(args.input)
+    except InputError:
+        return None  # the whole-file reader names the problem
+    if src is None or any(_SUPERPOINT_FIELD.match(n) for n in io.laz_append.field_names(src)):
+        return None
+    return src
+
+
+def _read_for_append(args, src):
+    """(cloud, source to append to or None): only the coordinate layers of ``src`` when the
+    run needs no attribute (geometry only, no picture, no graph), else the whole file; the
+    whole file, with no source, when a point is in a scanner channel other than 0."""
+    partial = args.features in (None, "none") and not args.picture and args.graph is None
+    if partial:
+        cloud, channels = io.laz_append.read_layered_xyz(src)
+    else:
+        cloud = read_cloud(args.input)
+        channels = cloud.attributes["scanner_channel"]
+    if io.laz_append.single_channel(channels):
+        return cloud, src
+    return (read_cloud(args.input) if partial else cloud), None
+
+
 def _run(args) -> int:
     t0 = time.perf_counter()
     if is_streamed(args):
         return _run_files(args, t0)
     args.input = args.input[0]
     levels = isinstance(args.n_superpoints, list)
-    cloud = read_cloud(args.input)
+    append_to = _layered_source(args)
+    if append_to is not None:
+        cloud, append_to = _read_for_append(args, append_to)
+    else:
+        cloud = read_cloud(args.input)
     feats, feat_names = features_from(cloud, args.features)
     # what the writer would refuse at the end is refused now, before the segmentation
     io.check_writable(args.output, _without_old_superpoints(cloud),
@@ -388,7 +425,12 @@ def _run(args) -> int:
         note = _tiled_count_note(asked, s, n)
         if note:
             warn_line(note)
-    io.write(args.output, cloud, superpoints=ids)
+    if append_to is not None:  # the same points and fields as io.write, the layers copied
+        fields = {k: v for k, v in cloud.attributes.items() if _SUPERPOINT_FIELD.match(k)}
+        fields["superpoint"] = ids.astype(np.uint32)
+        io.laz_append.write_appended(append_to, args.output, fields, threads=args.threads)
+    else:
+        io.write(args.output, cloud, superpoints=ids)
     if args.graph is not None:
         if det is not None:
             graphs = graphs_from_details(det, cloud.xyz, attributes=feats,

@@ -35,19 +35,34 @@ file. :func:`check_writable` refuses, before any work, what a writer would refus
 
 Modules: :mod:`.cloud` (PointCloud and the shared checks), :mod:`.formats` (extension
 table, sniffing), :mod:`.dispatch` (read / write / iter_chunks), :mod:`.las` (LAS/LAZ/COPC
-reading), :mod:`.las_write` (LAS/LAZ writing, :class:`LasWriter`), :mod:`.ply`, :mod:`.npy`
+reading), :mod:`.las_write` (LAS/LAZ writing, :class:`LasWriter`), :mod:`.laz_append` (new fields
+added to a LAZ 1.4 file's compressed layers, :func:`add_fields`), :mod:`.ply`, :mod:`.npy`
 (NPY/NPZ), :mod:`.text`, :mod:`.kitti`, :mod:`.crs` (CRS, ``.prj`` sidecars) and
 :mod:`.atomic` (the one temporary-name-and-rename of every write).
 """
 
 from __future__ import annotations
 
-from . import atomic, cloud, crs, dispatch, formats, kitti, las, las_write, npy, ply, text
+from . import (
+    atomic,
+    cloud,
+    crs,
+    dispatch,
+    formats,
+    kitti,
+    las,
+    las_write,
+    laz_append,
+    npy,
+    ply,
+    text,
+)
 from .atomic import commit, discard, partial_path
 from .cloud import PathLike, PointCloud
 from .dispatch import check_writable, iter_chunks, read, write
 from .formats import FORMATS, detect_format
 from .las_write import LasWriter
+from .laz_append import add_fields
 from .ply import PLY_NAMES, PLY_SCALAR_PREFIX
 
 __all__ = [
@@ -55,6 +70,7 @@ __all__ = [
     "read",
     "write",
     "check_writable",
+    "add_fields",
     "iter_chunks",
     "LasWriter",
     "FORMATS",
@@ -71,6 +87,7 @@ _REEXPORTED = (
     kitti,
     las,
     las_write,
+    laz_append,
     npy,
     ply,
     text,

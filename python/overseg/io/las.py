@@ -183,7 +183,7 @@ def _check_laz_count(
             )
 
 
-def _las_meta(header, fmt: str) -> dict[str, Any]:
+def las_meta(header, fmt: str) -> dict[str, Any]:
     pf = header.point_format
     meta: dict[str, Any] = {
         "format": fmt,
@@ -223,7 +223,7 @@ def _las_meta(header, fmt: str) -> dict[str, Any]:
     return meta
 
 
-def _las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
+def las_cloud(las, meta: dict[str, Any], header) -> PointCloud:
     """The cloud of the point records ``las``: whole fields are views of the record array
     (no copy; the cloud keeps the records, see :func:`las_records`), sub-byte fields are
     unpacked into arrays of their own."""
@@ -302,14 +302,14 @@ def read_las(p: Path) -> PointCloud:
     with laspy.open(str(p), laz_backend=laz_backend()) as reader:
         header = reader.header
         fmt = "laz" if header.are_points_compressed else "las"
-        meta = _las_meta(header, fmt)
+        meta = las_meta(header, fmt)
         las = reader.read()
     n_expected = int(header.point_count)
     if len(las.points) != n_expected:
         raise InputError(
             f"{p}: truncated file: {len(las.points)} of {n_expected} points could be read"
         )
-    return _las_cloud(las, meta, las.header)
+    return las_cloud(las, meta, las.header)
 
 
 def iter_las_chunks(
@@ -326,11 +326,11 @@ def iter_las_chunks(
         raise InputError(f"{p}: cannot read as LAS ({type(exc).__name__}: {exc})") from None
     with reader:
         header = reader.header
-        meta = _las_meta(header, fmt)
+        meta = las_meta(header, fmt)
         try:
             for pts in reader.chunk_iterator(chunk_size):
                 las = laspy.LasData(header=header, points=pts)
-                cloud = _las_cloud(las, meta, header)
+                cloud = las_cloud(las, meta, header)
                 yield apply_labels(cloud, labels, p)
         except InputError:
             raise

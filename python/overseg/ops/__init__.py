@@ -22,6 +22,7 @@ from .features import (
     smooth_rows,
 )
 from .hybrid_rounds import hybrid_rounds
+from .laz import encode_byte_layers
 from .metrics import BoundaryMetrics, OracleAccuracy, boundary_metrics, oracle_accuracy
 from .neighbors import knn, knn_edges, knn_graph, knn_query, symmetric_edges
 from .regions import merge_small, split_components
@@ -30,6 +31,7 @@ from .sparse import downsample_map, kernel_map, kernel_offsets, submconv
 from .voxel import VoxelGrid, occupied_cells, voxel_majority, voxel_mean, voxelize
 
 __all__ = [
+    "encode_byte_layers",
     "VoxelGrid",
     "voxelize",
     "occupied_cells",

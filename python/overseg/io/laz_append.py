@@ -1,0 +1,448 @@
+"""New per-point fields added to a LAZ 1.4 file without decoding its points again.
+
+LAZ files of point formats 6-8 (LASzip's "layered" chunks) store each field of each chunk
+as its own compressed layer. A job that only adds fields (the superpoint ids) can copy
+every layer of the source verbatim and encode the new extra bytes alone
+(:func:`overseg.ops.laz.encode_byte_layers`): the output holds the source's points bit
+for bit, its header, VLRs and EVLRs, with the new fields declared as extra dimensions.
+This is what ``overseg segment IN.laz -o OUT.laz`` does for such files; other files (LAS,
+LAZ of point formats 0-5 or 9-10, COPC) are read and written whole.
+
+Layout of a layered chunk (what LASzip, lazrs and PDAL write and read): the first point
+raw; the number of points (uint32); the byte length (uint32) of every layer, item by item
+(POINT14: 9 layers, RGB14: 1, RGBNIR14: 2, BYTE14: one per extra byte); the layers in the
+same order. New extra bytes go to the end of the record, so their raw first-point bytes
+follow the source's first point, their lengths follow the source's lengths and their
+layers follow the source's layers; the chunk table is rewritten with the new lengths.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..ops.laz import encode_byte_layers
+from .atomic import atomic_path, failure_reason
+from .cloud import PathLike, PointCloud, as_path, check_field
+from .dispatch import read, write
+from .las import check_las_file, las_cloud, las_meta, laz_backend
+
+__all__ = [
+    "LayeredLaz", "layered_laz", "read_layered_xyz", "read_channels", "single_channel",
+    "field_names", "append_fields", "write_appended", "add_fields",
+]
+
+#: LASzip item types and the number of layers each has in a chunk (version 3 items)
+_LAYERS = {10: 9, 11: 1, 12: 2}
+_POINT14, _BYTE14 = 10, 14
+#: LAS extra-bytes data type codes (LAS 1.4 R15, table 24)
+_EB_TYPES = {
+    "u1": 1, "i1": 2, "u2": 3, "i2": 4, "u4": 5, "i4": 6, "u8": 7, "i8": 8, "f4": 9, "f8": 10,
+}
+#: bytes per value of the extra-bytes types 1..10, and the record size of formats 6-8
+_EB_SIZES = (1, 1, 2, 2, 4, 4, 8, 8, 4, 8)
+_BASE_SIZE = {6: 30, 7: 36, 8: 38}
+_VLR_HEADER = 54
+_EB_STRUCT = 192
+
+
+@dataclass(frozen=True)
+class LayeredLaz:
+    """The parts of a layered LAZ 1.4 file that adding fields needs (no point decoded)."""
+
+    path: Path
+    header: bytes  #: the header block (``header_size`` bytes)
+    vlrs: tuple[tuple[bytes, bytes], ...]  #: (54-byte VLR header, record data) in order
+    after_vlrs: bytes  #: bytes between the last VLR and the point data
+    point_format: int
+    record_length: int
+    n_points: int
+    items: tuple[tuple[int, int, int], ...]  #: LASzip items (type, size, version)
+    n_layers: int  #: layer lengths per chunk
+    chunk_table: tuple[tuple[int, int], ...]  #: (points, bytes) per chunk
+    points_start: int  #: offset of the first chunk (after the chunk-table offset)
+    evlr_start: int  #: offset of the first EVLR (0: none)
+    laszip_index: int  #: position of the LASzip VLR in ``vlrs``
+
+
+def _vlr_key(vlr_header: bytes) -> tuple[bytes, int]:
+    return vlr_header[2:18].rstrip(b"\0"), struct.unpack_from("<H", vlr_header, 18)[0]
+
+
+def layered_laz(path: PathLike) -> LayeredLaz | None:
+    """The layered-LAZ description of ``path``, or None when new fields cannot be added to
+    it layer by layer (not LAZ 1.4 of point format 6, 7 or 8 with LASzip v3 items, a COPC
+    file, no chunk table, a record the items do not describe)."""
+    import lazrs
+
+    p = as_path(path)
+    check_las_file(p)
+    with open(p, "rb") as f:
+        head = f.read(375)
+        if len(head) < 375 or head[:4] != b"LASF" or (head[24], head[25]) != (1, 4):
+            return None
+        header_size, offset, n_vlrs = struct.unpack_from("<HII", head, 94)
+        pf_byte, record_length = head[104], struct.unpack_from("<H", head, 105)[0]
+        if not pf_byte & 0x80 or (pf_byte & 0x3F) not in (6, 7, 8) or header_size < 375:
+            return None
+        f.seek(0)
+        header = f.read(header_size)
+        vlrs = []
+        laszip = None
+        for i in range(n_vlrs):
+            vh = f.read(_VLR_HEADER)
+            if len(vh) < _VLR_HEADER:
+                return None
+            data = f.read(struct.unpack_from("<H", vh, 20)[0])
+            key = _vlr_key(vh)
+            if key[0] == b"copc":
+                return None
+            if key == (b"laszip encoded", 22204):
+                laszip = i
+            vlrs.append((vh, data))
+        if laszip is None or f.tell() > offset:
+            return None
+        after_vlrs = f.read(offset - f.tell())
+        items = _laszip_items(vlrs[laszip][1])
+        if items is None:
+            return None
+        if sum(size for _, size, _ in items) != record_length:
+            return None
+        eb = [d for vh, d in vlrs if _vlr_key(vh) == (b"LASF_Spec", 4)]
+        if _described_bytes(eb[0] if eb else b"") != record_length - _BASE_SIZE[pf_byte & 0x3F]:
+            return None  # undocumented extra bytes: new fields would be declared at their place
+        try:
+            table = lazrs.read_chunk_table(f, lazrs.LazVlr(vlrs[laszip][1]))
+        except Exception:  # noqa: BLE001 - no (or a broken) chunk table: the whole-file path
+            return None
+        points_start = offset + 8
+    n_points = struct.unpack_from("<Q", header, 247)[0]
+    chunk_size = struct.unpack_from("<I", vlrs[laszip][1], 12)[0]
+    if chunk_size != 0xFFFFFFFF and table:  # fixed-size chunks: the table holds no counts
+        last = n_points - chunk_size * (len(table) - 1)
+        if not 0 < last <= chunk_size:
+            return None
+        table = [(chunk_size, b) for _, b in table[:-1]] + [(last, table[-1][1])]
+    if not table or sum(c for c, _ in table) != n_points:
+        return None
+    evlr_start, n_evlrs = struct.unpack_from("<QI", header, 235)
+    n_layers = sum(_LAYERS.get(t, size) for t, size, _ in items)
+    return LayeredLaz(
+        path=p,
+        header=header,
+        vlrs=tuple(vlrs),
+        after_vlrs=after_vlrs,
+        point_format=pf_byte & 0x3F,
+        record_length=record_length,
+        n_points=n_points,
+        items=items,
+        n_layers=n_layers,
+        chunk_table=tuple((int(c), int(b)) for c, b in table),
+        points_start=points_start,
+        evlr_start=evlr_start if n_evlrs else 0,
+        laszip_index=laszip,
+    )
+
+
+def _described_bytes(data: bytes) -> int | None:
+    """The number of extra bytes per point the extra-bytes VLR ``data`` describes."""
+    if len(data) % _EB_STRUCT:
+        return None
+    total = 0
+    for k in range(0, len(data), _EB_STRUCT):
+        t, options = data[k + 2], data[k + 3]
+        if t == 0:
+            total += options  # "undocumented extra bytes": options holds their number
+        elif 1 <= t <= 30:
+            total += (1 + (t - 1) // 10) * _EB_SIZES[(t - 1) % 10]
+        else:
+            return None
+    return total
+
+
+def _laszip_items(data: bytes) -> tuple[tuple[int, int, int], ...] | None:
+    """The items of a LASzip VLR when they are layered v3 items this module can extend."""
+    if len(data) < 34:
+        return None
+    compressor, coder = struct.unpack_from("<HH", data, 0)
+    n_items = struct.unpack_from("<H", data, 32)[0]
+    if compressor != 3 or coder != 0 or len(data) != 34 + 6 * n_items:
+        return None
+    items = tuple(struct.unpack_from("<HHH", data, 34 + 6 * i) for i in range(n_items))
+    if not items or items[0][:2] != (_POINT14, 30):
+        return None
+    for k, (t, _, version) in enumerate(items):
+        if version != 3 or (t not in _LAYERS and t != _BYTE14):
+            return None
+        if t == _BYTE14 and k != len(items) - 1:
+            return None
+    return items
+
+
+def read_layered_xyz(src: LayeredLaz) -> tuple[PointCloud, np.ndarray]:
+    """The coordinates of ``src`` and the scanner channel of every point, decoding only the
+    x/y (with returns and channel) and z layers: a cloud with ``xyz`` and the return fields
+    (``return_number``, ``number_of_returns``, ``scanner_channel``), and the channels as
+    uint8 for :func:`append_fields`. The cloud's ``meta`` is the whole file's (its header,
+    every field in ``meta["extra_dims"]``), but only these attributes are read."""
+    import laspy
+    from laspy import DecompressionSelection as Sel
+
+    with laspy.open(
+        str(src.path),
+        laz_backend=laz_backend(),
+        decompression_selection=Sel.XY_RETURNS_CHANNEL | Sel.Z,
+    ) as reader:
+        header = reader.header
+        meta = las_meta(header, "laz")
+        las = reader.read()
+    if len(las.points) != src.n_points:
+        raise InputError(
+            f"{src.path}: truncated file: {len(las.points)} of {src.n_points} points could "
+            "be read"
+        )
+    full = las_cloud(las, meta, las.header)
+    keep = ("return_number", "number_of_returns", "scanner_channel")
+    cloud = PointCloud(
+        xyz=full.xyz,
+        attributes={k: full.attributes[k] for k in keep},
+        meta=full.meta,
+        las_xyz=full.las_xyz,
+    )
+    return cloud, np.asarray(full.attributes["scanner_channel"], np.uint8)
+
+
+def field_names(src: LayeredLaz) -> list[str]:
+    """Every dimension name of ``src`` (standard and extra), from its header."""
+    import laspy
+
+    with laspy.open(str(src.path), laz_backend=laz_backend()) as reader:
+        return list(reader.header.point_format.dimension_names)
+
+
+def read_channels(src: LayeredLaz) -> np.ndarray:
+    """The scanner channel (uint8) of every point of ``src``, decoding the first layer only."""
+    import laspy
+    from laspy import DecompressionSelection as Sel
+
+    with laspy.open(str(src.path), laz_backend=laz_backend(),
+                    decompression_selection=Sel.XY_RETURNS_CHANNEL) as reader:
+        las = reader.read()
+    if len(las.points) != src.n_points:
+        raise InputError(f"{src.path}: truncated file: {len(las.points)} of {src.n_points} "
+                         "points could be read")
+    return np.asarray(las.scanner_channel, np.uint8)
+
+
+def _field_bytes(fields: dict[str, np.ndarray], n: int) -> tuple[np.ndarray, list[bytes]]:
+    """The new fields as (n, M) little-endian bytes and their extra-bytes descriptors."""
+    columns, structs = [], []
+    for name, values in fields.items():
+        a = np.asarray(values)
+        if a.shape != (n,):
+            raise InputError(f"fields[{name!r}]: expected one value per point ({n}), got "
+                             f"shape {a.shape}")
+        code = _EB_TYPES.get(a.dtype.newbyteorder("=").str.lstrip("<>=|"))
+        if code is None:
+            raise InputError(f"fields[{name!r}]: dtype {a.dtype} cannot be an extra dimension")
+        a = np.ascontiguousarray(a, a.dtype.newbyteorder("<"))
+        columns.append(a.view(np.uint8).reshape(n, a.dtype.itemsize))
+        raw = name.encode("ascii", "replace")
+        if len(raw) > 32:
+            raise InputError(f"fields: LAS field names have at most 32 characters, got {name!r}")
+        desc = bytearray(_EB_STRUCT)
+        desc[2], desc[3] = code, 6  # options: min and max are set
+        desc[4 : 4 + len(raw)] = raw
+        kind = "<d" if a.dtype.kind == "f" else ("<q" if a.dtype.kind == "i" else "<Q")
+        if n:
+            struct.pack_into(kind, desc, 64, a.min().item())
+            struct.pack_into(kind, desc, 88, a.max().item())
+        structs.append(bytes(desc))
+    values = columns[0] if len(columns) == 1 else np.concatenate(columns, axis=1)
+    return np.ascontiguousarray(values), structs
+
+
+def _new_vlrs(src: LayeredLaz, structs: list[bytes], m: int) -> tuple[list[bytes], bytes]:
+    """The VLR block with the new extra dimensions declared (the extra-bytes VLR extended
+    or added, the LASzip items extended by ``m`` bytes), and the new LASzip record data."""
+    out = []
+    eb_done = False
+    laszip_data = b""
+    for i, (vh, data) in enumerate(src.vlrs):
+        if _vlr_key(vh) == (b"LASF_Spec", 4) and not eb_done:
+            data = data + b"".join(structs)
+            eb_done = True
+        elif i == src.laszip_index:
+            items = list(src.items)
+            if items[-1][0] == _BYTE14:
+                items[-1] = (_BYTE14, items[-1][1] + m, 3)
+            else:
+                items.append((_BYTE14, m, 3))
+            data = data[:32] + struct.pack("<H", len(items)) + b"".join(
+                struct.pack("<HHH", *it) for it in items
+            )
+            laszip_data = data
+        out.append(vh[:20] + struct.pack("<H", len(data)) + vh[22:] + data)
+    if not eb_done:
+        data = b"".join(structs)
+        vh = (b"\0\0" + b"LASF_Spec".ljust(16, b"\0") + struct.pack("<HH", 4, len(data))
+              + b"Extra Bytes Record".ljust(32, b"\0"))
+        out.insert(src.laszip_index, vh + data)
+    return out, laszip_data
+
+
+def single_channel(channels: np.ndarray) -> bool:
+    """Whether every point is in scanner channel 0: the files :func:`append_fields` takes.
+
+    Readers do not agree on the coding context of a multi-channel file's extra bytes
+    (LASzip keeps the current channel, lazrs 0 between channel switches), so the new
+    bytes of such a file are left to the whole-file writer (lazrs), as before."""
+    return not np.any(channels)
+
+
+def append_fields(
+    src: LayeredLaz,
+    tmp: Path,
+    fields: dict[str, np.ndarray],
+    *,
+    threads: int = 0,
+) -> None:
+    """Write ``src`` with the extra dimensions ``fields`` (name -> (N,) numbers) added to
+    ``tmp``: every compressed layer of the source copied, only the new bytes encoded.
+    Every point of ``src`` must be in scanner channel 0 (:func:`single_channel`)."""
+    import lazrs
+
+    n = src.n_points
+    values, structs = _field_bytes(fields, n)
+    m = values.shape[1]
+    counts = np.array([c for c, _ in src.chunk_table], np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    layers, sizes = encode_byte_layers(values, starts, threads=threads)
+    layer_ends = np.cumsum(sizes.ravel()).reshape(sizes.shape)
+    vlr_blocks, laszip_data = _new_vlrs(src, structs, m)
+    header = bytearray(src.header)
+    offset = len(header) + sum(len(b) for b in vlr_blocks) + len(src.after_vlrs)
+    struct.pack_into("<II", header, 96, offset, len(vlr_blocks))
+    struct.pack_into("<H", header, 105, src.record_length + m)
+    rec, nl = src.record_length, src.n_layers
+    head_len = rec + 4 + 4 * nl  # raw first point, point count, layer lengths
+    table = []
+    with open(src.path, "rb") as f, open(tmp, "wb") as out:
+        out.write(header)
+        for b in vlr_blocks:
+            out.write(b)
+        out.write(src.after_vlrs)
+        out.write(b"\0" * 8)  # the chunk table's offset, set below
+        f.seek(src.points_start)
+        layer_at = 0
+        for c, (count, nbytes) in enumerate(src.chunk_table):
+            chunk = f.read(nbytes)  # chunks follow each other: one sequential read
+            old = np.frombuffer(chunk, "<u4", nl, rec + 4) if len(chunk) >= head_len else None
+            if (old is None or len(chunk) != nbytes
+                    or struct.unpack_from("<I", chunk, rec)[0] != count
+                    or head_len + int(old.sum(dtype=np.int64)) != nbytes):
+                raise InputError(f"{src.path}: corrupt LAZ chunk {c} (its layer lengths do "
+                                 "not add up to the chunk table's size)")
+            new_len = int(layer_ends[c, -1]) - layer_at
+            view = memoryview(chunk)
+            out.write(view[:rec])
+            out.write(values[int(starts[c])].tobytes())
+            out.write(view[rec:head_len])
+            out.write(sizes[c].astype("<u4").tobytes())
+            out.write(view[head_len:])
+            out.write(layers[layer_at : layer_at + new_len].data)
+            layer_at += new_len
+            table.append((count, nbytes + m + 4 * m + new_len))
+        table_at = out.tell()
+        lazrs.write_chunk_table(out, table, lazrs.LazVlr(laszip_data))
+        if src.evlr_start:
+            struct.pack_into("<Q", header, 235, out.tell())
+            f.seek(src.evlr_start)
+            while block := f.read(1 << 24):
+                out.write(block)
+        out.seek(0)
+        out.write(header)
+        out.seek(offset)
+        out.write(struct.pack("<q", table_at))
+
+
+def add_fields(
+    source: PathLike,
+    destination: PathLike,
+    fields: dict[str, Any],
+    *,
+    threads: int = 0,
+) -> Path:
+    """Write ``source`` (a LAS/LAZ file) to ``destination`` with new per-point fields.
+
+    Every point, attribute, VLR and EVLR of the source is kept; ``fields`` (name -> one
+    integer or float per point, in file order) become LAS extra dimensions. For LAZ 1.4
+    files of point formats 6-8 the source's compressed layers are copied verbatim and only
+    the new bytes are encoded (a fraction of a decode + encode); other files are read and
+    written whole (:func:`overseg.io.read` + :func:`overseg.io.write`), with the same
+    points and fields as the result. The destination's extension must match the source's
+    (.laz -> .laz, .las -> .las).
+
+    Returns the written path (written under a temporary name and renamed).
+    """
+    src_path, dst = as_path(source), as_path(destination)
+    if src_path.suffix.lower() != dst.suffix.lower() or src_path.suffix.lower() not in (
+        ".las", ".laz"
+    ):
+        raise InputError(f"{dst}: add_fields writes a LAS/LAZ file like its source "
+                         f"({src_path.name}); got {dst.suffix or 'no extension'!r}")
+    if not dst.parent.exists():
+        raise InputError(f"{dst}: directory {dst.parent} does not exist")
+    for name in fields:
+        check_field(name)
+    layered = layered_laz(src_path) if src_path.suffix.lower() == ".laz" else None
+    existing = set()
+    if layered is None:
+        cloud = read(src_path)
+        existing = set(cloud.attributes)
+    else:
+        existing = set(field_names(layered))
+    clash = [k for k in fields if k.lower() in {e.lower() for e in existing}]
+    if clash:
+        raise InputError(f"fields: {', '.join(clash)} already in {src_path.name}")
+    if layered is None:
+        cloud.attributes.update({k: np.asarray(v) for k, v in fields.items()})
+        return write(dst, cloud)
+    n = layered.n_points
+    arrays = {k: np.asarray(v) for k, v in fields.items()}
+    for k, v in arrays.items():
+        if v.shape != (n,):
+            raise InputError(f"fields[{k!r}]: expected one value per point ({n}), "
+                             f"got shape {v.shape}")
+    if not single_channel(read_channels(layered)):
+        cloud = read(src_path)
+        cloud.attributes.update(arrays)
+        return write(dst, cloud)
+    return write_appended(layered, dst, arrays, threads=threads)
+
+
+def write_appended(
+    src: LayeredLaz, destination: PathLike, fields: dict[str, np.ndarray], *, threads: int = 0
+) -> Path:
+    """:func:`append_fields` to ``destination`` under a temporary name, renamed when
+    complete; a failed write (a full disk) raises an InputError naming the reason."""
+    dst = as_path(destination)
+    try:
+        with atomic_path(dst) as tmp:
+            try:
+                append_fields(src, tmp, fields, threads=threads)
+            except (InputError, MemoryError):
+                raise
+            except Exception as exc:  # noqa: BLE001 - the file system's reason, else the error
+                reason = failure_reason(exc, tmp)
+                raise InputError(
+                    f"{dst}: cannot write ({reason or f'{type(exc).__name__}: {exc}'})"
+                ) from None
+    except OSError as exc:  # the rename
+        raise InputError(f"{dst}: cannot write ({exc.strerror or exc})") from None
+    return dst
