@@ -32,61 +32,20 @@ held-back validation at fixed counts and at a fixed superpoint size).
 
 from __future__ import annotations
 
-from .consistency import block_ids, feature_consistency, plot_consistency
-from .heldout import (
-    GROUND_CELL,
-    HELDOUT_AREAS,
-    HELDOUT_COUNTS,
-    evaluate_heldout,
-    heldout_markdown,
-    heldout_settings,
-    occupied_ground_area,
-    superpoints_for_area,
-)
-from .plots import plot_curves, render_figures
-from .runs import (
-    COUNT_TOLERANCE,
-    DEFAULT_METHODS,
-    METHODS,
-    count_superpoints,
-    evaluate,
-    evaluate_nested,
-    evaluate_scene,
-    run_method,
-    scene_metrics,
-)
-from .scenes import EvalScene, prepare_scene
-from .tables import NESTED_SUFFIX, RAW_COUNTS, nesting_cost, summarize, to_markdown, write_json
+# ruff: noqa: F403 - the package re-exports each module's __all__ (as asyncio does)
+from . import consistency, heldout, plots, runs, scenes, tables
+from .consistency import *
+from .heldout import *
+from .plots import *
+from .runs import *
+from .scenes import *
+from .tables import *
 
 __all__ = [
-    "METHODS",
-    "DEFAULT_METHODS",
-    "COUNT_TOLERANCE",
-    "NESTED_SUFFIX",
-    "RAW_COUNTS",
-    "EvalScene",
-    "prepare_scene",
-    "run_method",
-    "scene_metrics",
-    "count_superpoints",
-    "evaluate_scene",
-    "evaluate_nested",
-    "nesting_cost",
-    "evaluate",
-    "summarize",
-    "to_markdown",
-    "write_json",
-    "plot_curves",
-    "render_figures",
-    "feature_consistency",
-    "block_ids",
-    "plot_consistency",
-    "HELDOUT_COUNTS",
-    "HELDOUT_AREAS",
-    "GROUND_CELL",
-    "occupied_ground_area",
-    "superpoints_for_area",
-    "heldout_settings",
-    "evaluate_heldout",
-    "heldout_markdown",
+    *runs.__all__,
+    *tables.__all__,
+    *scenes.__all__,
+    *plots.__all__,
+    *consistency.__all__,
+    *heldout.__all__,
 ]

@@ -10,63 +10,43 @@ the same result for any thread count.
 
 from __future__ import annotations
 
-from .baselines import l0_partition, vccs, voxel_adjacency
-from .bev import BEV_MODES, BevRaster, bev_to_uint8, lift_masks, rasterize_bev
-from .cluster import cluster_grid, cluster_superpoints
-from .common import hardware_threads
-from .features import (
-    FEATURE_NAMES,
-    GeometricFeatures,
-    geometric_block,
-    geometric_features,
-    smooth_rows,
+# ruff: noqa: F403 - the package re-exports each family module's __all__ (as asyncio does)
+from . import (
+    baselines,
+    bev,
+    cluster,
+    features,
+    metrics,
+    neighbors,
+    regions,
+    serialization,
+    sparse,
+    voxel,
 )
+from .baselines import *
+from .bev import *
+from .cluster import *
+from .common import hardware_threads
+from .features import *
 from .hybrid_rounds import hybrid_rounds
-from .metrics import BoundaryMetrics, OracleAccuracy, boundary_metrics, oracle_accuracy
-from .neighbors import knn, knn_edges, knn_graph, knn_query, symmetric_edges
-from .regions import merge_small, split_components
-from .serialization import SERIALIZE_ORDERS, serialize
-from .sparse import downsample_map, kernel_map, kernel_offsets, submconv
-from .voxel import VoxelGrid, occupied_cells, voxel_majority, voxel_mean, voxelize
+from .metrics import *
+from .neighbors import *
+from .regions import *
+from .serialization import *
+from .sparse import *
+from .voxel import *
 
 __all__ = [
-    "VoxelGrid",
-    "voxelize",
-    "occupied_cells",
-    "voxel_mean",
-    "voxel_majority",
+    *voxel.__all__,
     "hardware_threads",
-    "knn",
-    "knn_query",
-    "knn_edges",
-    "knn_graph",
-    "symmetric_edges",
-    "BevRaster",
-    "rasterize_bev",
-    "bev_to_uint8",
-    "lift_masks",
-    "BEV_MODES",
-    "split_components",
-    "merge_small",
-    "cluster_superpoints",
-    "cluster_grid",
-    "SERIALIZE_ORDERS",
-    "serialize",
-    "kernel_map",
-    "kernel_offsets",
-    "downsample_map",
-    "submconv",
-    "GeometricFeatures",
-    "geometric_features",
-    "geometric_block",
-    "smooth_rows",
+    *neighbors.__all__,
+    *bev.__all__,
+    *regions.__all__,
+    *cluster.__all__,
+    *serialization.__all__,
+    *sparse.__all__,
+    *features.__all__,
     "hybrid_rounds",
-    "FEATURE_NAMES",
-    "BoundaryMetrics",
-    "OracleAccuracy",
-    "boundary_metrics",
-    "oracle_accuracy",
-    "vccs",
-    "voxel_adjacency",
-    "l0_partition",
+    *metrics.__all__,
+    *baselines.__all__,
 ]

@@ -40,6 +40,7 @@ from ..providers import (
     robust_center_spread,
 )
 from ..voxel_graph import DescriptorLayout, VoxelGraph
+from . import stages
 from .driver import (
     DEFAULT_ATTRIBUTES,
     DEFAULT_MODEL,
@@ -49,22 +50,7 @@ from .driver import (
     voxel_descriptors,
 )
 from .inputs import attribute_columns
-from .stages import (
-    area_and_default_count,
-    area_cell_keys,
-    check_k,
-    cluster,
-    count_distinct_cells,
-    default_n_superpoints,
-    describe,
-    neighbours,
-    nest,
-    propagate,
-    spatial_scale,
-    surface_area,
-    target_and_scale,
-    voxelize,
-)
+from .stages import *  # noqa: F403 - every stage (stages.__all__)
 from .voxel_size import choose_voxel_size
 
 __all__ = [
@@ -77,20 +63,7 @@ __all__ = [
     "DEFAULT_ATTRIBUTES",
     "attribute_columns",
     "choose_voxel_size",
-    "voxelize",
-    "neighbours",
-    "describe",
-    "cluster",
-    "nest",
-    "propagate",
-    "check_k",
-    "target_and_scale",
-    "spatial_scale",
-    "surface_area",
-    "default_n_superpoints",
-    "area_and_default_count",
-    "area_cell_keys",
-    "count_distinct_cells",
+    *stages.__all__,
     "robust_center_spread",
     "geometric_descriptors",
     "resolve",
