@@ -55,6 +55,19 @@ class DescriptorLayout:
     spatial_scale: Optional[float] = None
 
 
+def _layout_field(name: str, empty: Optional[float]) -> property:
+    """A read-only property: the graph layout's ``name``, ``empty`` without a layout."""
+    return property(
+        lambda self: empty if self.layout is None else getattr(self.layout, name),
+        doc=f"``layout.{name}`` (``{empty}`` without a layout).",
+    )
+
+
+def _graph_field(name: str, doc: str) -> property:
+    """A read-only property: the field ``name`` of the object's :class:`VoxelGraph` ``graph``."""
+    return property(lambda self: getattr(self.graph, name), doc=doc)
+
+
 @dataclass
 class VoxelGraph:
     """Voxels of one point cloud, their adjacency and their descriptors.
@@ -128,52 +141,23 @@ class VoxelGraph:
         """Alias of :attr:`centroids`."""
         return self.centroids
 
-    @property
-    def xyz_columns(self) -> Optional[slice]:
-        return None if self.layout is None else self.layout.xyz_columns
-
-    @property
-    def xyz_weight(self) -> float:
-        return 0.0 if self.layout is None else self.layout.xyz_weight
-
-    @property
-    def feature_columns(self) -> Optional[slice]:
-        return None if self.layout is None else self.layout.feature_columns
-
-    @property
-    def feature_weight(self) -> float:
-        return 0.0 if self.layout is None else self.layout.feature_weight
+    xyz_columns = _layout_field("xyz_columns", None)
+    xyz_weight = _layout_field("xyz_weight", 0.0)
+    feature_columns = _layout_field("feature_columns", None)
+    feature_weight = _layout_field("feature_weight", 0.0)
 
 
 class GraphFields:
     """The voxel graph fields of a result holding its :class:`VoxelGraph` as ``graph``
     (:class:`overseg.Segmentation`, :class:`overseg.Hierarchy`), read from the graph."""
 
-    @property
-    def voxel_inverse(self) -> np.ndarray:
-        """(N,) int64 voxel id of every input point."""
-        return self.graph.inverse
-
-    @property
-    def voxel_centroids(self) -> np.ndarray:
-        """(M, 3) float64 mean coordinate of each voxel (input frame)."""
-        return self.graph.centroids
-
-    @property
-    def voxel_counts(self) -> np.ndarray:
-        """(M,) int64 points per voxel."""
-        return self.graph.counts
-
-    @property
-    def edges(self) -> np.ndarray:
-        """(E, 2) int64 voxel adjacency graph the clustering ran on."""
-        return self.graph.edges
-
-    @property
-    def voxel_size(self) -> float:
-        return self.graph.voxel_size
-
-    @property
-    def origin(self) -> np.ndarray:
-        """(3,) float64 origin the coordinates were recentred on before float32 work."""
-        return self.graph.origin
+    voxel_inverse = _graph_field("inverse", "(N,) int64 voxel id of every input point.")
+    voxel_centroids = _graph_field(
+        "centroids", "(M, 3) float64 mean coordinate of each voxel (input frame)."
+    )
+    voxel_counts = _graph_field("counts", "(M,) int64 points per voxel.")
+    edges = _graph_field("edges", "(E, 2) int64 voxel adjacency graph the clustering ran on.")
+    voxel_size = _graph_field("voxel_size", "Voxel edge length in metres.")
+    origin = _graph_field(
+        "origin", "(3,) float64 origin the coordinates were recentred on before float32 work."
+    )

@@ -35,6 +35,18 @@ def write_json(path: Path, data: dict) -> None:
         tmp.write_text(json.dumps(data, indent=1, sort_keys=True, default=str))
 
 
+def _entry(key: str, doc: str) -> property:
+    """A property reading and setting the manifest's ``key`` entry (None while unset)."""
+
+    def get(self: "Manifest") -> Any:
+        return self.data.get(key)
+
+    def set_(self: "Manifest", value: Any) -> None:
+        self.data[key] = value
+
+    return property(get, set_, doc=doc)
+
+
 class Manifest:
     """The manifest of one state folder (``state``); :meth:`save` writes it atomically."""
 
@@ -57,25 +69,12 @@ class Manifest:
             state.mkdir(parents=True, exist_ok=True)
         self.data = data
 
-    @property
-    def plan(self) -> dict | None:
-        return self.data.get("plan")
-
-    @plan.setter
-    def plan(self, plan: dict) -> None:
-        self.data["plan"] = plan
+    plan = _entry("plan", "The tile plan of the run (a dict), None until set.")
+    graph = _entry("graph", "Path of the superpoint-graph file written, None until set.")
 
     @property
     def outputs(self) -> dict[str, str]:
         return self.data.setdefault("outputs", {})
-
-    @property
-    def graph(self) -> str | None:
-        return self.data.get("graph")
-
-    @graph.setter
-    def graph(self, path: str) -> None:
-        self.data["graph"] = path
 
     def all_done(self, targets: dict[str, str], graph: Path | None) -> bool:
         """Every input's output (and the graph, when asked) was written by an earlier run
