@@ -77,6 +77,16 @@ def test_unknown_method_and_markdown(scenes):
     assert "| grid | 60 |" in md and "| grid | 120 |" in md
 
 
+def test_markdown_table():
+    assert ev.markdown_table(["a", "b c"], [[1, "x"], [2.5, None]]) == [
+        "| a | b c |",
+        "|---|---|",
+        "| 1 | x |",
+        "| 2.5 | None |",
+    ]
+    assert ev.markdown_table(["a"], []) == ["| a |", "|---|"]
+
+
 def test_cli_json_markdown_curves(tmp_path):
     out_json, out_md, png = tmp_path / "r.json", tmp_path / "r.md", tmp_path / "c.png"
     env = subprocess_env()

@@ -46,7 +46,7 @@ from ..pipeline.inputs import attribute_columns
 from ..validation import as_points, check_count, check_positive, check_threads
 from .runs import COUNT_TOLERANCE, evaluate_scene
 from .scenes import EvalScene, prepare_scene
-from .tables import RAW_COUNTS
+from .tables import RAW_COUNTS, markdown_table
 
 __all__ = [
     "HELDOUT_COUNTS",
@@ -340,6 +340,11 @@ def _summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def _scores(s: Mapping[str, Any] | None) -> str:
+    """One cell of the summary table: OOA / BR / BP, or "-" for a setting a mode lacks."""
+    return "-" if s is None else f"{s['ooa']:.2f} / {s['br']:.2f} / {s['bp']:.2f}"
+
+
 def heldout_markdown(result: dict[str, Any], *, per_file: bool = True) -> str:
     """Markdown: micro-averaged OOA / BR / BP per mode (rows) and setting (columns), then
     the per-file rows."""
@@ -348,29 +353,21 @@ def heldout_markdown(result: dict[str, Any], *, per_file: bool = True) -> str:
     modes = list(dict.fromkeys(s["mode"] for s in summary))
     by = {(s["mode"], s["setting"]): s for s in summary}
     n_files = len(result.get("scenes", ()))
-    lines = [
-        f"Micro-averaged over {n_files} file(s), OOA / BR / BP:",
-        "",
-        "| mode | " + " | ".join(settings) + " |",
-        "|---|" + "---|" * len(settings),
-    ]
-    for m in modes:
-        cells = []
-        for st in settings:
-            s = by.get((m, st))
-            cells.append("-" if s is None else f"{s['ooa']:.2f} / {s['br']:.2f} / {s['bp']:.2f}")
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    lines = [f"Micro-averaged over {n_files} file(s), OOA / BR / BP:", ""]
+    lines += markdown_table(
+        ["mode", *settings],
+        ([m, *(_scores(by.get((m, st))) for st in settings)] for m in modes),
+    )
     if per_file:
-        lines += [
-            "",
-            "| file | ground area (m2) | mode | setting | target | superpoints | "
-            "m2 per superpoint | OOA | BR | BP |",
-            "|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for r in result["results"]:
-            lines.append(
-                f"| {r['scene']} | {r['ground_area_m2']:.0f} | {r['mode']} | {r['setting']} | "
-                f"{r['target']} | {r['n_superpoints']} | {r['m2_per_superpoint']:.1f} | "
-                f"{r['ooa']:.2f} | {r['br']:.2f} | {r['bp']:.2f} |"
-            )
+        lines.append("")
+        lines += markdown_table(
+            ["file", "ground area (m2)", "mode", "setting", "target", "superpoints",
+             "m2 per superpoint", "OOA", "BR", "BP"],
+            (
+                [r["scene"], f"{r['ground_area_m2']:.0f}", r["mode"], r["setting"],
+                 r["target"], r["n_superpoints"], f"{r['m2_per_superpoint']:.1f}",
+                 f"{r['ooa']:.2f}", f"{r['br']:.2f}", f"{r['bp']:.2f}"]
+                for r in result["results"]
+            ),
+        )
     return "\n".join(lines) + "\n"

@@ -4,14 +4,22 @@ scenes), the cost of nesting, markdown tables and the JSON file."""
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
 from .. import protocol
 
-__all__ = ["NESTED_SUFFIX", "RAW_COUNTS", "summarize", "nesting_cost", "to_markdown", "write_json"]
+__all__ = [
+    "NESTED_SUFFIX",
+    "RAW_COUNTS",
+    "summarize",
+    "nesting_cost",
+    "markdown_table",
+    "to_markdown",
+    "write_json",
+]
 
 #: suffix of the rows of a nested run (:func:`overseg.evaluate.evaluate_nested`)
 NESTED_SUFFIX = "-nested"
@@ -66,39 +74,50 @@ def nesting_cost(summary: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
+    """The lines of a markdown table: the ``header`` cells, the rule, one line per row
+    (cells are formatted with ``str``)."""
+
+    def line(cells: Sequence[Any]) -> str:
+        return "| " + " | ".join(map(str, cells)) + " |"
+
+    return [line(header), "|" + "---|" * len(header), *(line(r) for r in rows)]
+
+
 def to_markdown(result: dict[str, Any], *, per_scene: bool = True) -> str:
     """Markdown tables: micro-averaged summary (and per-scene rows)."""
-    lines = []
-    lines.append("| method | target | OOA | BR | BP | mean superpoints | scenes | seconds |")
-    lines.append("|---|---|---|---|---|---|---|---|")
-    for s in result["summary"]:
-        lines.append(
-            f"| {s['method']} | {s['target']} | {s['ooa']:.2f} | {s['br']:.2f} | {s['bp']:.2f} | "
-            f"{s['mean_superpoints']:.0f} | {s['scenes']} | {s['seconds']:.1f} |"
-        )
+    lines = markdown_table(
+        ["method", "target", "OOA", "BR", "BP", "mean superpoints", "scenes", "seconds"],
+        (
+            [s["method"], s["target"], f"{s['ooa']:.2f}", f"{s['br']:.2f}",
+             f"{s['bp']:.2f}", f"{s['mean_superpoints']:.0f}", s["scenes"],
+             f"{s['seconds']:.1f}"]
+            for s in result["summary"]
+        ),
+    )
     if result.get("nesting_cost"):
         lines.append("")
-        lines.append(
-            "| nesting cost: method | target | OOA nested - separate | BR | BP "
-            "| superpoints nested / separate |"
+        lines += markdown_table(
+            ["nesting cost: method", "target", "OOA nested - separate", "BR", "BP",
+             "superpoints nested / separate"],
+            (
+                [c["method"], c["target"], f"{c['d_ooa']:+.2f}", f"{c['d_br']:+.2f}",
+                 f"{c['d_bp']:+.2f}",
+                 f"{c['superpoints_nested']:.0f} / {c['superpoints_separate']:.0f}"]
+                for c in result["nesting_cost"]
+            ),
         )
-        lines.append("|---|---|---|---|---|---|")
-        for c in result["nesting_cost"]:
-            lines.append(
-                f"| {c['method']} | {c['target']} | {c['d_ooa']:+.2f} | {c['d_br']:+.2f} "
-                f"| {c['d_bp']:+.2f} | "
-                f"{c['superpoints_nested']:.0f} / {c['superpoints_separate']:.0f} |"
-            )
     if per_scene:
         lines.append("")
-        lines.append("| scene | method | target | superpoints | OOA | BR | BP | knob | seconds |")
-        lines.append("|---|---|---|---|---|---|---|---|---|")
-        for r in result["results"]:
-            lines.append(
-                f"| {r['scene']} | {r['method']} | {r['target']} | {r['n_superpoints']} "
-                f"| {r['ooa']:.2f} | {r['br']:.2f} | {r['bp']:.2f} "
-                f"| {r['knob']}={r['knob_value']:.4g} | {r['seconds']:.2f} |"
-            )
+        lines += markdown_table(
+            ["scene", "method", "target", "superpoints", "OOA", "BR", "BP", "knob", "seconds"],
+            (
+                [r["scene"], r["method"], r["target"], r["n_superpoints"],
+                 f"{r['ooa']:.2f}", f"{r['br']:.2f}", f"{r['bp']:.2f}",
+                 f"{r['knob']}={r['knob_value']:.4g}", f"{r['seconds']:.2f}"]
+                for r in result["results"]
+            ),
+        )
     return "\n".join(lines) + "\n"
 
 
