@@ -18,44 +18,41 @@ import sys
 
 import numpy as np
 
-COMBOS = [
-    # (kind, n_points, seed, extent, utm_offset, kwargs)
-    ("urban", 0, 0, None, False, {}),
-    ("urban", 1, 0, None, False, {}),
-    ("urban", 997, 3, None, False, {}),
-    ("urban", 40_000, 0, None, False, {}),
-    ("urban", 40_000, 0, None, False, {"rgb": True}),
-    ("urban", 40_000, 7, None, True, {"rgb": True}),
-    ("urban", 30_000, 1, (50.0, 80.0), False, {}),
-    ("urban", 30_000, 2, (100.0, 200.0, 150.0, 260.0), False, {"rgb": True}),
-    ("urban", 30_000, 2, 70.0, (1000.0, 2000.0, 30.0), {}),
-    ("urban", 30_000, 4, None, False, {"density": 10.0, "noise": 0.0}),
-    ("urban", 30_000, 5, None, True, {"density": 60.0, "noise": 0.05, "rgb": True}),
-    ("urban", 60_000, 9, (120.0,), False, {"rgb": True}),
-    ("street", 0, 0, None, False, {}),
-    ("street", 1, 0, None, False, {}),
-    ("street", 997, 3, None, False, {}),
-    ("street", 40_000, 0, None, False, {}),
-    ("street", 40_000, 0, None, False, {"rgb": True}),
-    ("street", 40_000, 7, None, True, {"rgb": True}),
-    ("street", 30_000, 1, 25.0, False, {}),
-    ("street", 30_000, 2, None, (1000.0, 2000.0, 30.0), {"density": 2000.0}),
-    ("street", 30_000, 4, None, False, {"noise": 0.0, "rgb": True}),
-    ("street", 30_000, 5, (40.0, 10.0, 90.0, 20.0), False, {"rgb": True}),
-    ("indoor", 0, 0, None, False, {}),
-    ("indoor", 1, 0, None, False, {}),
-    ("indoor", 997, 3, None, False, {}),
-    ("indoor", 40_000, 0, None, False, {}),
-    ("indoor", 40_000, 0, None, False, {"rgb": True}),
-    ("indoor", 40_000, 7, None, True, {"rgb": True}),
-    ("indoor", 30_000, 1, (12.0, 9.0), False, {}),
-    ("indoor", 30_000, 2, None, False, {"density": 8000.0, "noise": 0.0, "rgb": True}),
-    ("indoor", 30_000, 4, (0.0, 0.0, 20.0, 6.0), (10.0, 20.0, 1.0), {"noise": 0.01}),
+#: (n_points, seed, extent, utm_offset, kwargs) every scene kind is generated with
+EVERY_KIND = [
+    (0, 0, None, False, {}),
+    (1, 0, None, False, {}),
+    (997, 3, None, False, {}),
+    (40_000, 0, None, False, {}),
+    (40_000, 0, None, False, {"rgb": True}),
+    (40_000, 7, None, True, {"rgb": True}),
     # more than one 2**21-point processing chunk
-    ("urban", 2_200_000, 1, None, False, {"rgb": True}),
-    ("street", 2_200_000, 1, None, False, {"rgb": True}),
-    ("indoor", 2_200_000, 1, None, False, {"rgb": True}),
+    (2_200_000, 1, None, False, {"rgb": True}),
 ]
+#: and the combinations of one kind
+PER_KIND = {
+    "urban": [
+        (30_000, 1, (50.0, 80.0), False, {}),
+        (30_000, 2, (100.0, 200.0, 150.0, 260.0), False, {"rgb": True}),
+        (30_000, 2, 70.0, (1000.0, 2000.0, 30.0), {}),
+        (30_000, 4, None, False, {"density": 10.0, "noise": 0.0}),
+        (30_000, 5, None, True, {"density": 60.0, "noise": 0.05, "rgb": True}),
+        (60_000, 9, (120.0,), False, {"rgb": True}),
+    ],
+    "street": [
+        (30_000, 1, 25.0, False, {}),
+        (30_000, 2, None, (1000.0, 2000.0, 30.0), {"density": 2000.0}),
+        (30_000, 4, None, False, {"noise": 0.0, "rgb": True}),
+        (30_000, 5, (40.0, 10.0, 90.0, 20.0), False, {"rgb": True}),
+    ],
+    "indoor": [
+        (30_000, 1, (12.0, 9.0), False, {}),
+        (30_000, 2, None, False, {"density": 8000.0, "noise": 0.0, "rgb": True}),
+        (30_000, 4, (0.0, 0.0, 20.0, 6.0), (10.0, 20.0, 1.0), {"noise": 0.01}),
+    ],
+}
+#: (kind, n_points, seed, extent, utm_offset, kwargs)
+COMBOS = [(kind, *c) for kind, own in PER_KIND.items() for c in EVERY_KIND + own]
 
 
 def _meta_digest(meta) -> str:
