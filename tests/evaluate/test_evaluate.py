@@ -77,6 +77,18 @@ def test_unknown_method_and_markdown(scenes):
     assert "| grid | 60 |" in md and "| grid | 120 |" in md
 
 
+def test_package_reexports_every_module_name():
+    import importlib
+
+    names = []
+    for mod in ("runs", "tables", "scenes", "plots", "consistency", "heldout"):
+        m = importlib.import_module(f"overseg.evaluate.{mod}")
+        names += m.__all__
+        for name in m.__all__:
+            assert getattr(ev, name) is getattr(m, name), name
+    assert ev.__all__ == names and len(set(names)) == len(names)
+
+
 def test_markdown_table():
     assert ev.markdown_table(["a", "b c"], [[1, "x"], [2.5, None]]) == [
         "| a | b c |",

@@ -51,6 +51,7 @@ def test_stages_do_not_modify_their_input_graph():
     xyz, feats = scene(5000)
     g0 = pipeline.voxelize(xyz, feats, voxel_size=0.3)
     assert isinstance(g0, VoxelGraph) and g0.edges is None and g0.descriptors is None
+    assert g0.xyz_columns is None and g0.xyz_weight == 0.0 and g0.feature_weight == 0.0
     g1 = pipeline.neighbours(g0)
     assert g0.edges is None and g1.edges is not None and g1.neighbors is not None
     assert g1.centroids is g0.centroids  # shared, not copied
@@ -99,6 +100,21 @@ def test_segmentation_and_hierarchy_hold_one_voxel_graph():
     h = overseg.segment(xyz, [60, 20], return_details=True, threads=1)
     assert isinstance(h, overseg.Hierarchy) and h.voxel_inverse is h.graph.inverse
     assert h.edges is h.graph.edges and h.voxel_size == det.voxel_size and len(h) == len(xyz)
+
+
+def test_package_reexports_every_stage():
+    from overseg.pipeline import stages
+
+    for name in stages.__all__:
+        assert name in pipeline.__all__ and getattr(pipeline, name) is getattr(stages, name)
+    assert len(set(pipeline.__all__)) == len(pipeline.__all__)
+
+
+def test_graph_fields_are_read_only():
+    det = overseg.segment(scene(3000)[0], 20, return_details=True, threads=1)
+    with pytest.raises(AttributeError):
+        det.voxel_inverse = None
+    assert "voxel id" in type(det).voxel_inverse.__doc__
 
 
 def test_area_cells_count_the_occupied_cubes():
