@@ -43,20 +43,7 @@ added to a LAZ 1.4 file's compressed layers, :func:`add_fields`), :mod:`.ply`, :
 
 from __future__ import annotations
 
-from . import (
-    atomic,
-    cloud,
-    crs,
-    dispatch,
-    formats,
-    kitti,
-    las,
-    las_write,
-    laz_append,
-    npy,
-    ply,
-    text,
-)
+from . import atomic, cloud, crs, dispatch, formats, kitti, las, las_write, npy, ply, text
 from .atomic import commit, discard, partial_path
 from .cloud import PathLike, PointCloud
 from .dispatch import check_writable, iter_chunks, read, write
@@ -87,7 +74,6 @@ _REEXPORTED = (
     kitti,
     las,
     las_write,
-    laz_append,
     npy,
     ply,
     text,
