@@ -11,21 +11,18 @@
 
 namespace overseg {
 
-inline void prefetch_read(const void* p) {
+// Write intent 0 (read) or 1 (write); locality 3: keep in every cache level.
+template <int Write>
+inline void prefetch(const void* p) {
 #if defined(__GNUC__) || defined(__clang__)
-    __builtin_prefetch(p, 0, 3);
+    __builtin_prefetch(p, Write, 3);
 #else
     (void)p;
 #endif
 }
 
-inline void prefetch_write(const void* p) {
-#if defined(__GNUC__) || defined(__clang__)
-    __builtin_prefetch(p, 1, 3);
-#else
-    (void)p;
-#endif
-}
+inline void prefetch_read(const void* p) { prefetch<0>(p); }
+inline void prefetch_write(const void* p) { prefetch<1>(p); }
 
 // Prefetches the rows base[v * width] of the ids v in ids[0, k) that lie in [0, n).
 template <class V, class I>
