@@ -28,6 +28,7 @@ from .validation import as_points, check_positive
 
 __all__ = [
     "height_above_ground",
+    "window_min",
     "tile_index",
     "Tile",
     "plan_tiles",
@@ -69,8 +70,6 @@ def height_above_ground(
     origin : (2,) or (3,) float64 offset of the frame of ``xyz``; default 0
     threads : kernel threads, 0 = all cores
     """
-    from scipy.ndimage import minimum_filter
-
     pts = as_points(xyz, "xyz")
     cell = check_positive(cell, "cell")
     window = check_positive(window, "window")
@@ -89,12 +88,26 @@ def height_above_ground(
     count = r.image[..., ch.index("count")]
     min_z = np.where(count > 0, min_z, np.inf)
     w = max(1, int(round(window / cell))) | 1
-    # mode="nearest" repeats edge cells, which a minimum over the window already contains
-    ground = minimum_filter(min_z, size=w, mode="nearest")
+    ground = window_min(min_z, w)
     pix = r.pixel_index
     g = ground.reshape(-1)[np.where(pix >= 0, pix, 0)]
     g = np.where(np.isfinite(g), g, float(pts[:, 2].min()))
     return np.maximum(pts[:, 2] - g, 0.0).astype(np.float32)
+
+
+def window_min(image: np.ndarray, size: int) -> np.ndarray:
+    """The minimum over the ``size`` x ``size`` window (odd ``size``) centred on every pixel
+    of a 2-D float image, windows clipped at the border: scipy's ``minimum_filter(image,
+    size, mode="nearest")`` exactly (the repeated edge pixels are inside every clipped
+    window anyway), as two 1-D passes over sliding views (no scipy import in ``segment``)."""
+    r = size // 2
+    out = np.asarray(image, np.float64)
+    for axis in (0, 1):
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (r, r)
+        padded = np.pad(out, pad, constant_values=np.inf)
+        out = np.lib.stride_tricks.sliding_window_view(padded, size, axis=axis).min(axis=-1)
+    return out
 
 
 def tile_index(xy, tile_size: float, origin: Optional[Sequence[float]] = None) -> np.ndarray:

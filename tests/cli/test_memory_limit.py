@@ -26,7 +26,7 @@ def _base_kib(env) -> int:
     return int(out.stdout)
 
 
-def _segment_under(tmp_path, extra_mib: int):
+def _segment_under(tmp_path, extra_mib: int, model: str = "none"):
     rng = np.random.default_rng(0)
     np.save(tmp_path / "s.npy", (rng.random((5000, 3)) * [30, 30, 2]).astype(np.float32))
     env = subprocess_env()
@@ -37,18 +37,19 @@ def _segment_under(tmp_path, extra_mib: int):
 
     return subprocess.run(
         [sys.executable, "-m", "overseg", "segment", str(tmp_path / "s.npy"), "-o",
-         str(tmp_path / "o.npz"), "-q", "--model", "none"],
+         str(tmp_path / "o.npz"), "-q", "--model", model],
         env=env, capture_output=True, text=True, timeout=90, preexec_fn=cap)
 
 
 @pytest.mark.parametrize("extra_mib", [20, 60])
 def test_a_memory_limit_fails_in_one_line_before_the_work(tmp_path, extra_mib):
-    # +20 MiB: the import fails ("failed to map segment from shared object");
-    # +60 MiB: it would spin in OpenBLAS's start-up (refused before it is tried)
-    r = _segment_under(tmp_path, extra_mib)
+    # the learned mode's torch (~3 GiB of address space) is refused before it is tried: an
+    # import under the limit may fail or spin in OpenBLAS's start-up
+    pytest.importorskip("torch")
+    r = _segment_under(tmp_path, extra_mib, model="default")
     assert r.returncode == 1, r.stderr
     assert r.stderr.strip().splitlines() == [
-        "overseg segment: error: out of memory while loading scipy.ndimage "
+        "overseg segment: error: out of memory while loading torch "
         "(address-space limit?)"], r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "o.npz").exists()
 

@@ -249,3 +249,31 @@ def test_undescribed_extra_bytes_take_the_whole_file_path(tmp_path):
     raw[at + 2], raw[at + 3] = 0, 0  # "undocumented", 0 bytes: 6 bytes left undescribed
     src.write_bytes(bytes(raw))
     assert laz_append.layered_laz(src) is None
+
+
+@pytest.mark.parametrize("batch", [1, 60_000, 1 << 20])
+def test_coordinates_only_read_equals_the_whole_read(tmp_path, batch):
+    src = tmp_path / "src.laz"
+    _las(src, 8, 130_000, channels=np.repeat([0, 1, 0], [50_000, 40_000, 40_000]))
+    layered = laz_append.layered_laz(src)
+    cloud, channels = laz_append.read_layered_xyz(layered, batch=batch)
+    whole = io.read(src)
+    assert cloud.xyz.dtype == np.float64 and cloud.attributes == {}
+    np.testing.assert_array_equal(cloud.xyz, whole.xyz)
+    np.testing.assert_array_equal(channels, whole.attributes["scanner_channel"])
+    assert cloud.meta["point_format"] == 8 and "las_header" in cloud.meta
+    assert not laz_append.single_channel(channels)
+
+
+def test_coordinates_only_read_keeps_the_integers_of_huge_offsets(tmp_path):
+    src = tmp_path / "src.laz"
+    h = laspy.LasHeader(version="1.4", point_format=6)
+    h.scales, h.offsets = [1e-9, 1e-9, 1e-9], [4e9, 4e9, 0.0]  # float64 cannot hold X*s+o
+    las = laspy.LasData(h)
+    las.points = laspy.ScaleAwarePointRecord.zeros(1000, header=h)
+    las.X = np.arange(1000) * 1000
+    las.write(str(src))
+    cloud, _ = laz_append.read_layered_xyz(laz_append.layered_laz(src))
+    whole = io.read(src)
+    np.testing.assert_array_equal(cloud.las_xyz, whole.las_xyz)
+    np.testing.assert_array_equal(cloud.xyz, whole.xyz)

@@ -1,10 +1,11 @@
 """Pre-flight imports: the libraries a command's work needs, loaded before the work starts.
 
-Under a memory limit (``ulimit -v``) a lazy import deep in the work (scipy in the ground
-estimate) fails with a long ImportError ("failed to map segment from shared object") after
-minutes of work, or spins in a native library's start-up. The commands that do work import
-what the job needs here, in the pre-flight, and a failure becomes one line
-("out of memory while loading scipy.ndimage (address-space limit?)") and exit code 1.
+Under a memory limit (``ulimit -v``) a lazy import deep in the work (torch in the learned
+mode, scipy in the dataset builder) fails with a long ImportError ("failed to map segment
+from shared object") after minutes of work, or spins in a native library's start-up. The
+commands that do work import what the job needs here, in the pre-flight, and a failure
+becomes one line
+("out of memory while loading torch (address-space limit?)") and exit code 1.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from .command import Args, Input, Output
 
 __all__ = ["PreloadError", "work_imports", "learned_imports", "las_imports", "preload"]
 
-#: what every segmentation needs (ground estimate, neighbour searches)
+#: what building a dataset and training need (BEV teachers, region refinement)
 SCIPY = ("scipy.ndimage", "scipy.spatial")
 #: the LAS/LAZ readers and writers
 LAS = ("laspy", "lazrs")
@@ -48,8 +49,9 @@ def _learned(args: Args) -> bool:
 
 
 def work_imports(args: Args) -> list[str]:
-    """scipy for every segmentation; torch when ``--model`` names a learned encoder."""
-    return [*SCIPY, *(["torch"] if _learned(args) else [])]
+    """torch when ``--model`` names a learned encoder (a geometric segmentation needs no
+    library beyond numpy and overseg's own kernels)."""
+    return ["torch"] if _learned(args) else []
 
 
 def learned_imports(args: Args) -> list[str]:

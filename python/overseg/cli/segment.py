@@ -387,9 +387,10 @@ def _run(args) -> int:
     else:
         cloud = read_cloud(args.input)
     feats, feat_names = features_from(cloud, args.features)
-    # what the writer would refuse at the end is refused now, before the segmentation
-    io.check_writable(args.output, _without_old_superpoints(cloud),
-                      extra_fields=_new_fields(args))
+    if append_to is None:  # (the layered writer adds fixed uint32 fields to kept points)
+        # what the writer would refuse at the end is refused now, before the segmentation
+        io.check_writable(args.output, _without_old_superpoints(cloud),
+                          extra_fields=_new_fields(args))
     n = len(cloud.xyz)
     det = tiled_graphs = None
     with WarningLines():

@@ -30,7 +30,7 @@ from ..ops.laz import encode_byte_layers
 from .atomic import atomic_path, failure_reason
 from .cloud import PathLike, PointCloud, as_path, check_field
 from .dispatch import read, write
-from .las import check_las_file, las_cloud, las_meta, laz_backend
+from .las import check_las_file, las_meta, laz_backend, xyz_recomputable
 
 __all__ = [
     "LayeredLaz", "layered_laz", "read_layered_xyz", "read_channels", "single_channel",
@@ -184,37 +184,58 @@ def _laszip_items(data: bytes) -> tuple[tuple[int, int, int], ...] | None:
     return items
 
 
-def read_layered_xyz(src: LayeredLaz) -> tuple[PointCloud, np.ndarray]:
+def read_layered_xyz(src: LayeredLaz, *, batch: int = 1 << 20) -> tuple[PointCloud, np.ndarray]:
     """The coordinates of ``src`` and the scanner channel of every point, decoding only the
-    x/y (with returns and channel) and z layers: a cloud with ``xyz`` and the return fields
-    (``return_number``, ``number_of_returns``, ``scanner_channel``), and the channels as
-    uint8 for :func:`append_fields`. The cloud's ``meta`` is the whole file's (its header,
-    every field in ``meta["extra_dims"]``), but only these attributes are read."""
+    x/y (with returns and channel) and z layers, ``batch`` points at a time (whole chunks,
+    decoded in parallel by lazrs) into one reused buffer: a cloud with ``xyz`` (float64, the
+    same values :func:`overseg.io.read` computes) and no attributes, its ``meta`` the whole
+    file's (header, field names), and the channels (uint8) for :func:`single_channel`."""
     import laspy
-    from laspy import DecompressionSelection as Sel
+    import lazrs
 
-    with laspy.open(
-        str(src.path),
-        laz_backend=laz_backend(),
-        decompression_selection=Sel.XY_RETURNS_CHANNEL | Sel.Z,
-    ) as reader:
+    with laspy.open(str(src.path), laz_backend=laz_backend()) as reader:
         header = reader.header
-        meta = las_meta(header, "laz")
-        las = reader.read()
-    if len(las.points) != src.n_points:
-        raise InputError(
-            f"{src.path}: truncated file: {len(las.points)} of {src.n_points} points could "
-            "be read"
-        )
-    full = las_cloud(las, meta, las.header)
-    keep = ("return_number", "number_of_returns", "scanner_channel")
-    cloud = PointCloud(
-        xyz=full.xyz,
-        attributes={k: full.attributes[k] for k in keep},
-        meta=full.meta,
-        las_xyz=full.las_xyz,
-    )
-    return cloud, np.asarray(full.attributes["scanner_channel"], np.uint8)
+    meta = las_meta(header, "laz")
+    n, rec = src.n_points, src.record_length
+    sc = [float(v) for v in header.scales]
+    of = [float(v) for v in header.offsets]
+    keep_ints = not xyz_recomputable(sc, of)
+    xyz = np.empty((n, 3), np.float64)
+    ints = np.empty((n, 3), np.int32) if keep_ints else None
+    channels = np.empty(n, np.uint8)
+    layout = np.dtype({"names": ["X", "Y", "Z", "flags"], "formats": ["<i4", "<i4", "<i4", "u1"],
+                       "offsets": [0, 4, 8, 15], "itemsize": rec})
+    # whole chunks per call: the parallel decompressor splits a call by chunk
+    bounds, acc = [0], 0
+    for count, _ in src.chunk_table:
+        acc += count
+        if acc - bounds[-1] >= batch or acc == n:
+            bounds.append(acc)
+    buf = bytearray(min(n, max(b - a for a, b in zip(bounds, bounds[1:]))) * rec)
+    sel = lazrs.DecompressionSelection(
+        lazrs.SELECTIVE_DECOMPRESS_XY_RETURNS_CHANNEL | lazrs.SELECTIVE_DECOMPRESS_Z)
+    with open(src.path, "rb") as f:
+        f.seek(src.points_start - 8)
+        dec = lazrs.ParLasZipDecompressor(f, src.vlrs[src.laszip_index][1], sel)
+        for a, b in zip(bounds, bounds[1:]):
+            view = memoryview(buf)[: (b - a) * rec]
+            try:
+                dec.decompress_many(view)
+            except Exception as exc:  # noqa: BLE001 - a truncated or corrupt chunk
+                raise InputError(f"{src.path}: cannot read as LAZ ({type(exc).__name__}: "
+                                 f"{exc})") from None
+            pts = np.frombuffer(view, layout)
+            with np.errstate(over="ignore", invalid="ignore"):  # as las_cloud computes them
+                for i, c in enumerate("XYZ"):
+                    np.multiply(pts[c], sc[i], out=xyz[a:b, i])
+                    np.add(xyz[a:b, i], of[i], out=xyz[a:b, i])
+                    if ints is not None:
+                        ints[a:b, i] = pts[c]
+            np.right_shift(pts["flags"], 4, out=channels[a:b])
+            channels[a:b] &= 3
+            del pts, view
+    cloud = PointCloud(xyz=xyz, attributes={}, meta=meta, las_xyz=ints)
+    return cloud, channels
 
 
 def field_names(src: LayeredLaz) -> list[str]:
