@@ -9,7 +9,8 @@ Every figure is a fresh process (wall seconds, CPU seconds = user + system, peak
   (the read itself not timed),
 - ``overseg segment`` as a whole process, "before" (``--baseline``: another tree's
   ``python/`` folder, e.g. the session's starting tree) and "after" (this checkout), with the
-  ratio to the laspy floor of the same repeat; both outputs are compared byte for byte.
+  ratio to the laspy floor of the same repeat; both outputs are compared point for point
+  (every field of every record; the files' bytes too).
 
     python benchmarks/bench_file_job.py --points 10000000 --baseline /work/wt/base/python \\
         --repeat 2 --results benchmarks/RESULTS.md
@@ -79,6 +80,13 @@ def run(cmd: list[str], env: dict | None = None) -> dict:
     return res
 
 
+def pf_of(path: Path) -> str:
+    import laspy
+
+    with laspy.open(str(path)) as r:
+        return f"{r.header.point_format.id} (LAS {r.header.version})"
+
+
 def env_for(python_dir: str) -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = python_dir
@@ -89,6 +97,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--points", type=int, default=10_000_000)
     ap.add_argument("--input", type=Path, default=None)
+    ap.add_argument("--point-format", type=int, default=6,
+                    help="LAS point format of the generated input (6: LAS 1.4, layered LAZ, "
+                         "the format overseg.save writes; 3: LAS 1.2, pointwise LAZ)")
     ap.add_argument("--baseline", default=None, help="the other tree's python/ folder")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--n-superpoints", type=int, default=10_000)
@@ -96,12 +107,20 @@ def main() -> None:
     ap.add_argument("--results", type=Path, default=None, help="append the results here")
     args = ap.parse_args()
     after_dir = str(Path(OVERSEG_DIR).parent)
-    src = args.input or args.tmp / f"bench_file_job_{args.points}.laz"
+    suffix = "" if args.point_format == 6 else f"_pf{args.point_format}"
+    src = args.input or args.tmp / f"bench_file_job_{args.points}{suffix}.laz"
     if not src.exists():
-        code = ("import sys; import overseg; from overseg.synthetic import generate_scene; "
-                "overseg.save(sys.argv[1], generate_scene('urban', n_points=int(sys.argv[2]), "
-                "seed=0, utm_offset=True))")
-        run([sys.executable, "-c", code, str(src), str(args.points)], env_for(after_dir))
+        base = args.tmp / f"bench_file_job_{args.points}.laz"
+        if not base.exists():
+            code = ("import sys; import overseg; from overseg.synthetic import generate_scene; "
+                    "overseg.save(sys.argv[1], generate_scene('urban', "
+                    "n_points=int(sys.argv[2]), seed=0, utm_offset=True))")
+            run([sys.executable, "-c", code, str(base), str(args.points)], env_for(after_dir))
+        if base != src:  # the same points in an older point format (LAS 1.2 for 0-3)
+            code = ("import sys, laspy; las = laspy.read(sys.argv[1]); pf = int(sys.argv[3]); "
+                    "laspy.convert(las, point_format_id=pf, "
+                    "file_version='1.2' if pf <= 3 else '1.4').write(sys.argv[2])")
+            run([sys.executable, "-c", code, str(base), str(src), str(args.point_format)])
     size = src.stat().st_size / 1e6
     trees = [("after", after_dir)]
     if args.baseline:
@@ -123,16 +142,21 @@ def main() -> None:
                                    "--quiet", "--overwrite"], env_for(tree)))
             print(name, rows[name][-1], flush=True)
     rows["floor"].append(run([sys.executable, "-c", FLOOR, str(src)]))
-    same = None
+    same = same_bytes = None
     if "before" in outs:
-        same = outs["before"].read_bytes() == outs["after"].read_bytes()
+        import laspy
+
+        a, b = (laspy.read(str(outs[k])).points.array for k in ("before", "after"))
+        same = a.dtype == b.dtype and a.tobytes() == b.tobytes()
+        same_bytes = outs["before"].read_bytes() == outs["after"].read_bytes()
 
     def med(name, key):
         return statistics.median(x[key] for x in rows[name])
 
     lines = [
         f"\n## bench_file_job.py, {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} "
-        f"UTC ({args.points:,} points, {size:.0f} MB LAZ, {args.repeat} interleaved repeats)\n",
+        f"UTC ({args.points:,} points, {size:.0f} MB LAZ, point format {pf_of(src)}, "
+        f"{args.repeat} interleaved repeats)\n",
         f"- load before: {LOAD0}; after: {os.popen('uptime').read().strip()}",
         f"- trees: before = `PYTHONPATH={args.baseline}`, after = `PYTHONPATH={after_dir}`",
         "",
@@ -159,7 +183,8 @@ def main() -> None:
         lines.append(f"- laspy inside (last repeat): read {lp['read']:.2f} s, "
                      f"write {lp['write']:.2f} s")
     if same is not None:
-        lines.append(f"- before and after outputs byte-identical: {same}")
+        lines.append(f"- before and after outputs: the same points and fields: {same}; "
+                     f"byte-identical files: {same_bytes}")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.results:
