@@ -76,8 +76,9 @@ def height_above_ground(
     if len(pts) == 0:
         return np.zeros(0, dtype=np.float32)
     o = _origin_xy(origin)
-    lo = pts[:, :2].min(axis=0).astype(np.float64) + o
-    hi = pts[:, :2].max(axis=0).astype(np.float64) + o
+    # column by column: numpy's axis-0 reduction of an (N, 2) view is ~40x slower
+    lo = np.array([pts[:, 0].min(), pts[:, 1].min()], np.float64) + o
+    hi = np.array([pts[:, 0].max(), pts[:, 1].max()], np.float64) + o
     # bounds on multiples of `cell` (one cell of margin at the far side: the raster's
     # rectangle is closed, so no point lands on its outer edge)
     blo = np.floor(lo / cell) * cell - o

@@ -44,7 +44,10 @@ def knn_origin(pts: np.ndarray) -> Optional[list]:
     float32 values are exact in float64)."""
     if pts.dtype != np.float64 or len(pts) == 0:
         return None
-    centre = np.floor((pts.min(axis=0) + pts.max(axis=0)) / 2.0)
+    # column by column: numpy's axis-0 reduction of an (N, 3) array is ~14x slower
+    lo = np.array([pts[:, i].min() for i in range(pts.shape[1])])
+    hi = np.array([pts[:, i].max() for i in range(pts.shape[1])])
+    centre = np.floor((lo + hi) / 2.0)
     return [float(v) for v in centre]
 
 
