@@ -32,6 +32,8 @@ The CRS (``meta["crs_wkt"]``, ``meta["epsg"]``) goes to LAS VLRs, PLY comments, 
 ``crs_wkt``/``crs_epsg`` and a ``.prj`` sidecar for text/NPY/KITTI files, and is read back.
 Bad, truncated, empty or unknown files raise :class:`overseg.errors.InputError` naming the
 file. :func:`check_writable` refuses, before any work, what a writer would refuse later.
+:func:`add_fields` writes a LAS/LAZ file again with new per-point fields; a LAZ 1.4 file of
+point format 6-8 keeps its compressed layers (only the new bytes are encoded).
 
 Modules: :mod:`.cloud` (PointCloud and the shared checks), :mod:`.formats` (extension
 table, sniffing), :mod:`.dispatch` (read / write / iter_chunks), :mod:`.las` (LAS/LAZ/COPC
