@@ -11,6 +11,8 @@ import laspy
 import numpy as np
 import pytest
 from conftest import random_las
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from overseg import cli, io
 from overseg.errors import InputError
 from overseg.io import laz_append
@@ -277,3 +279,74 @@ def test_coordinates_only_read_keeps_the_integers_of_huge_offsets(tmp_path):
     whole = io.read(src)
     np.testing.assert_array_equal(cloud.las_xyz, whole.las_xyz)
     np.testing.assert_array_equal(cloud.xyz, whole.xyz)
+
+
+# ------------------------------------------------------------------ corrupt sources
+def _layered_job(path: Path):
+    """The layered job on ``path``: None (the whole-file path takes it), an InputError or
+    the output cloud; any other exception, a hang or a large allocation fails the test."""
+    import signal
+    import tracemalloc
+
+    def alarm(signum, frame):
+        raise TimeoutError("the layered job did not finish in 30 s")
+
+    old = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(30)
+    tracemalloc.start()
+    try:
+        src = laz_append.layered_laz(path)
+        if src is None:
+            return None
+        cloud, _ = laz_append.read_layered_xyz(src)
+        out = laz_append.write_appended(src, path.with_name("out.laz"),
+                                        {"superpoint": np.zeros(src.n_points, np.uint32)})
+        return io.read(out)
+    except InputError as exc:
+        assert str(exc).strip()
+        return exc
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+        assert peak < 64 << 20, f"{peak} bytes allocated for a {path.stat().st_size}-byte file"
+
+
+@pytest.fixture(scope="module")
+def small_laz(tmp_path_factory):
+    p = tmp_path_factory.mktemp("fuzz") / "src.laz"
+    _las(p, 7, 60_000, extra=True)  # laspy's chunks of 50 000 points: two chunks
+    return p.read_bytes()
+
+
+def _chunk_cuts(data: bytes) -> list[int]:
+    offset = struct.unpack_from("<I", data, 96)[0]
+    rec = struct.unpack_from("<H", data, 105)[0]
+    first = offset + 8
+    return [offset, offset + 4, offset + 8, first + rec, first + rec + 4, first + rec + 40,
+            first + rec + 80, len(data) // 2, len(data) - 430, len(data) - 8, len(data) - 1]
+
+
+def test_corrupt_sources_truncated(small_laz, tmp_path):
+    for cut in sorted(set(_chunk_cuts(small_laz))):
+        p = tmp_path / "cut.laz"
+        p.write_bytes(small_laz[:cut])
+        got = _layered_job(p)
+        assert not isinstance(got, io.PointCloud) or len(got) == 60_000, cut
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_corrupt_sources_flipped(small_laz, tmp_path_factory, data):
+    raw = bytearray(small_laz)
+    offset = struct.unpack_from("<I", raw, 96)[0]
+    rec = struct.unpack_from("<H", raw, 105)[0]
+    span = offset + 8 + rec + 4 + 4 * 20  # header, VLRs, table offset, first point, lengths
+    for _ in range(data.draw(st.integers(1, 4))):
+        where = data.draw(st.one_of(st.integers(0, span - 1),
+                                    st.integers(len(raw) - 430, len(raw) - 1)))
+        raw[where] = data.draw(st.integers(0, 255))
+    p = tmp_path_factory.mktemp("flip") / "f.laz"
+    p.write_bytes(bytes(raw))
+    _layered_job(p)

@@ -190,11 +190,9 @@ def read_layered_xyz(src: LayeredLaz, *, batch: int = 1 << 20) -> tuple[PointClo
     decoded in parallel by lazrs) into one reused buffer: a cloud with ``xyz`` (float64, the
     same values :func:`overseg.io.read` computes) and no attributes, its ``meta`` the whole
     file's (header, field names), and the channels (uint8) for :func:`single_channel`."""
-    import laspy
     import lazrs
 
-    with laspy.open(str(src.path), laz_backend=laz_backend()) as reader:
-        header = reader.header
+    header = _header(src)
     meta = las_meta(header, "laz")
     n, rec = src.n_points, src.record_length
     sc = [float(v) for v in header.scales]
@@ -240,10 +238,19 @@ def read_layered_xyz(src: LayeredLaz, *, batch: int = 1 << 20) -> tuple[PointClo
 
 def field_names(src: LayeredLaz) -> list[str]:
     """Every dimension name of ``src`` (standard and extra), from its header."""
+    return list(_header(src).point_format.dimension_names)
+
+
+def _header(src: LayeredLaz):
+    """laspy's header of ``src``; its errors (a corrupt VLR) as an InputError."""
     import laspy
 
-    with laspy.open(str(src.path), laz_backend=laz_backend()) as reader:
-        return list(reader.header.point_format.dimension_names)
+    try:
+        with laspy.open(str(src.path), laz_backend=laz_backend()) as reader:
+            return reader.header
+    except Exception as exc:  # noqa: BLE001 - every backend error becomes a clear InputError
+        raise InputError(f"{src.path}: cannot read as LAZ ({type(exc).__name__}: {exc})"
+                         ) from None
 
 
 def read_channels(src: LayeredLaz) -> np.ndarray:
@@ -251,9 +258,13 @@ def read_channels(src: LayeredLaz) -> np.ndarray:
     import laspy
     from laspy import DecompressionSelection as Sel
 
-    with laspy.open(str(src.path), laz_backend=laz_backend(),
-                    decompression_selection=Sel.XY_RETURNS_CHANNEL) as reader:
-        las = reader.read()
+    try:
+        with laspy.open(str(src.path), laz_backend=laz_backend(),
+                        decompression_selection=Sel.XY_RETURNS_CHANNEL) as reader:
+            las = reader.read()
+    except Exception as exc:  # noqa: BLE001 - every backend error becomes a clear InputError
+        raise InputError(f"{src.path}: cannot read as LAZ ({type(exc).__name__}: {exc})"
+                         ) from None
     if len(las.points) != src.n_points:
         raise InputError(f"{src.path}: truncated file: {len(las.points)} of {src.n_points} "
                          "points could be read")
