@@ -353,10 +353,11 @@ def _layered_source(args):
         return None
     try:
         src = io.laz_append.layered_laz(args.input)
+        if src is None or any(_SUPERPOINT_FIELD.match(n)
+                              for n in io.laz_append.field_names(src)):
+            return None
     except InputError:
         return None  # the whole-file reader names the problem
-    if src is None or any(_SUPERPOINT_FIELD.match(n) for n in io.laz_append.field_names(src)):
-        return None
     return src
 
 
