@@ -350,3 +350,17 @@ def test_corrupt_sources_flipped(small_laz, tmp_path_factory, data):
     p = tmp_path_factory.mktemp("flip") / "f.laz"
     p.write_bytes(bytes(raw))
     _layered_job(p)
+
+
+@pytest.mark.parametrize("batch", [1, 50_000, 75_000])
+def test_batches_of_chunks_write_the_same_file(tmp_path, batch):
+    src = tmp_path / "src.laz"
+    _las(src, 6, 170_000)
+    layered = laz_append.layered_laz(src)
+    ids = ((np.arange(170_000) * 7919) % 300_007).astype(np.uint32)
+    mm = np.lib.format.open_memmap(tmp_path / "ids.npy", "w+", np.uint32, (170_000,))
+    mm[:] = ids
+    laz_append.append_fields(layered, tmp_path / "one.laz", {"superpoint": ids}, batch=1 << 30)
+    laz_append.append_fields(layered, tmp_path / "b.laz", {"superpoint": mm}, batch=batch)
+    assert (tmp_path / "one.laz").read_bytes() == (tmp_path / "b.laz").read_bytes()
+    np.testing.assert_array_equal(io.read(tmp_path / "b.laz").attributes["superpoint"], ids)

@@ -48,6 +48,7 @@ _EB_TYPES = {
 _EB_SIZES = (1, 1, 2, 2, 4, 4, 8, 8, 4, 8)
 _BASE_SIZE = {6: 30, 7: 36, 8: 38}
 _VLR_HEADER = 54
+_BLOCK = 1 << 21  # points per batch of the new fields (whole chunks)
 _EB_STRUCT = 192
 
 
@@ -271,32 +272,39 @@ def read_channels(src: LayeredLaz) -> np.ndarray:
     return np.asarray(las.scanner_channel, np.uint8)
 
 
-def _field_bytes(fields: dict[str, np.ndarray], n: int) -> tuple[np.ndarray, list[bytes]]:
-    """The new fields as (n, M) little-endian bytes and their extra-bytes descriptors."""
-    columns, structs = [], []
+def _field_types(fields: dict[str, Any], n: int) -> list[tuple[str, np.dtype, bytes]]:
+    """(name, little-endian dtype, extra-bytes descriptor) of every new field, checked; the
+    min and max in the descriptor are read block by block (fields may be memory-mapped)."""
+    out = []
     for name, values in fields.items():
-        a = np.asarray(values)
-        if a.shape != (n,):
+        shape, dt = np.shape(values), np.asarray(values[:0]).dtype
+        if shape != (n,):
             raise InputError(f"fields[{name!r}]: expected one value per point ({n}), got "
-                             f"shape {a.shape}")
-        code = _EB_TYPES.get(a.dtype.newbyteorder("=").str.lstrip("<>=|"))
+                             f"shape {shape}")
+        code = _EB_TYPES.get(dt.newbyteorder("=").str.lstrip("<>=|"))
         if code is None:
-            raise InputError(f"fields[{name!r}]: dtype {a.dtype} cannot be an extra dimension")
-        a = np.ascontiguousarray(a, a.dtype.newbyteorder("<"))
-        columns.append(a.view(np.uint8).reshape(n, a.dtype.itemsize))
+            raise InputError(f"fields[{name!r}]: dtype {dt} cannot be an extra dimension")
         raw = name.encode("ascii", "replace")
         if len(raw) > 32:
             raise InputError(f"fields: LAS field names have at most 32 characters, got {name!r}")
         desc = bytearray(_EB_STRUCT)
         desc[2], desc[3] = code, 6  # options: min and max are set
         desc[4 : 4 + len(raw)] = raw
-        kind = "<d" if a.dtype.kind == "f" else ("<q" if a.dtype.kind == "i" else "<Q")
+        kind = "<d" if dt.kind == "f" else ("<q" if dt.kind == "i" else "<Q")
         if n:
-            struct.pack_into(kind, desc, 64, a.min().item())
-            struct.pack_into(kind, desc, 88, a.max().item())
-        structs.append(bytes(desc))
-    values = columns[0] if len(columns) == 1 else np.concatenate(columns, axis=1)
-    return np.ascontiguousarray(values), structs
+            lo = min(np.asarray(values[i : i + _BLOCK]).min() for i in range(0, n, _BLOCK))
+            hi = max(np.asarray(values[i : i + _BLOCK]).max() for i in range(0, n, _BLOCK))
+            struct.pack_into(kind, desc, 64, lo.item())
+            struct.pack_into(kind, desc, 88, hi.item())
+        out.append((name, dt.newbyteorder("<"), bytes(desc)))
+    return out
+
+
+def _field_bytes(fields: dict[str, Any], types, a: int, b: int) -> np.ndarray:
+    """Points [a, b) of the new fields as (b - a, M) little-endian bytes, in field order."""
+    cols = [np.ascontiguousarray(fields[name][a:b], dt).view(np.uint8).reshape(b - a, -1)
+            for name, dt, _ in types]
+    return np.ascontiguousarray(cols[0] if len(cols) == 1 else np.concatenate(cols, axis=1))
 
 
 def _new_vlrs(src: LayeredLaz, structs: list[bytes], m: int) -> tuple[list[bytes], bytes]:
@@ -340,29 +348,26 @@ def single_channel(channels: np.ndarray) -> bool:
 def append_fields(
     src: LayeredLaz,
     tmp: Path,
-    fields: dict[str, np.ndarray],
+    fields: dict[str, Any],
     *,
     threads: int = 0,
+    batch: int = _BLOCK,
 ) -> None:
-    """Write ``src`` with the extra dimensions ``fields`` (name -> (N,) numbers) added to
-    ``tmp``: every compressed layer of the source copied, only the new bytes encoded.
-    Every point of ``src`` must be in scanner channel 0 (:func:`single_channel`)."""
+    """Write ``src`` with the extra dimensions ``fields`` (name -> (N,) numbers, numpy or
+    memory-mapped) added to ``tmp``: every compressed layer of the source copied, only the
+    new bytes encoded, about ``batch`` points (whole chunks) at a time, so memory stays
+    bounded by the batch. Every point of ``src`` must be in scanner channel 0
+    (:func:`single_channel`)."""
     import lazrs
 
-    n = src.n_points
-    values, structs = _field_bytes(fields, n)
-    m = values.shape[1]
-    counts = np.array([c for c, _ in src.chunk_table], np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    layers, sizes = encode_byte_layers(values, starts, threads=threads)
-    layer_ends = np.cumsum(sizes.ravel()).reshape(sizes.shape)
-    vlr_blocks, laszip_data = _new_vlrs(src, structs, m)
+    types = _field_types(fields, src.n_points)
+    m = sum(dt.itemsize for _, dt, _ in types)
+    starts = np.concatenate([[0], np.cumsum([c for c, _ in src.chunk_table])]).astype(np.int64)
+    vlr_blocks, laszip_data = _new_vlrs(src, [d for _, _, d in types], m)
     header = bytearray(src.header)
     offset = len(header) + sum(len(b) for b in vlr_blocks) + len(src.after_vlrs)
     struct.pack_into("<II", header, 96, offset, len(vlr_blocks))
     struct.pack_into("<H", header, 105, src.record_length + m)
-    rec, nl = src.record_length, src.n_layers
-    head_len = rec + 4 + 4 * nl  # raw first point, point count, layer lengths
     table = []
     with open(src.path, "rb") as f, open(tmp, "wb") as out:
         out.write(header)
@@ -371,25 +376,18 @@ def append_fields(
         out.write(src.after_vlrs)
         out.write(b"\0" * 8)  # the chunk table's offset, set below
         f.seek(src.points_start)
-        layer_at = 0
-        for c, (count, nbytes) in enumerate(src.chunk_table):
-            chunk = f.read(nbytes)  # chunks follow each other: one sequential read
-            old = np.frombuffer(chunk, "<u4", nl, rec + 4) if len(chunk) >= head_len else None
-            if (old is None or len(chunk) != nbytes
-                    or struct.unpack_from("<I", chunk, rec)[0] != count
-                    or head_len + int(old.sum(dtype=np.int64)) != nbytes):
-                raise InputError(f"{src.path}: corrupt LAZ chunk {c} (its layer lengths do "
-                                 "not add up to the chunk table's size)")
-            new_len = int(layer_ends[c, -1]) - layer_at
-            view = memoryview(chunk)
-            out.write(view[:rec])
-            out.write(values[int(starts[c])].tobytes())
-            out.write(view[rec:head_len])
-            out.write(sizes[c].astype("<u4").tobytes())
-            out.write(view[head_len:])
-            out.write(layers[layer_at : layer_at + new_len].data)
-            layer_at += new_len
-            table.append((count, nbytes + m + 4 * m + new_len))
+        c0 = 0
+        while c0 < len(src.chunk_table):  # a batch of whole chunks [c0, c1)
+            c1 = int(np.searchsorted(starts, starts[c0] + batch, "right")) - 1
+            c1 = min(max(c1, c0 + 1), len(src.chunk_table))
+            a, b = int(starts[c0]), int(starts[c1])
+            values = _field_bytes(fields, types, a, b)
+            layers, sizes = encode_byte_layers(values, starts[c0 : c1 + 1] - a, threads=threads)
+            at = 0
+            for c in range(c0, c1):
+                at = _copy_chunk(src, f, out, c, values[int(starts[c]) - a], sizes[c - c0],
+                                 layers, at, table)
+            c0 = c1
         table_at = out.tell()
         lazrs.write_chunk_table(out, table, lazrs.LazVlr(laszip_data))
         if src.evlr_start:
@@ -401,6 +399,34 @@ def append_fields(
         out.write(header)
         out.seek(offset)
         out.write(struct.pack("<q", table_at))
+
+
+def _copy_chunk(src: LayeredLaz, f, out, c: int, first: np.ndarray, sizes: np.ndarray,
+                layers: np.ndarray, at: int, table: list) -> int:
+    """Chunk ``c`` read from ``f`` (positioned at it) written to ``out`` with the new bytes:
+    ``first`` (the chunk's first point, stored raw), their layer lengths ``sizes`` and
+    layers (``layers[at:]``). Appends the new chunk's (points, bytes) to ``table``; returns
+    the position in ``layers`` after this chunk's."""
+    count, nbytes = src.chunk_table[c]
+    rec, nl = src.record_length, src.n_layers
+    head_len = rec + 4 + 4 * nl  # raw first point, point count, layer lengths
+    chunk = f.read(nbytes)  # chunks follow each other: one sequential read
+    old = np.frombuffer(chunk, "<u4", nl, rec + 4) if len(chunk) >= head_len else None
+    if (old is None or len(chunk) != nbytes or struct.unpack_from("<I", chunk, rec)[0] != count
+            or head_len + int(old.sum(dtype=np.int64)) != nbytes):
+        raise InputError(f"{src.path}: corrupt LAZ chunk {c} (its layer lengths do not add up "
+                         "to the chunk table's size)")
+    new_len = int(sizes.sum(dtype=np.int64))
+    view = memoryview(chunk)
+    out.write(view[:rec])
+    out.write(first.tobytes())
+    out.write(view[rec:head_len])
+    out.write(sizes.astype("<u4").tobytes())
+    out.write(view[head_len:])
+    out.write(layers[at : at + new_len].data)
+    m = len(first)
+    table.append((count, nbytes + m + 4 * m + new_len))
+    return at + new_len
 
 
 def add_fields(
