@@ -197,6 +197,9 @@ def test_failed_output_leaves_no_file(scene_file, tmp_path, monkeypatch):
         raise InputError("disk full")
 
     monkeypatch.setattr(io.LasWriter, "write", fail)
+    # a LAZ 1.4 input takes the layered writer
+    monkeypatch.setattr(io.laz_append, "append_fields",
+                        lambda *a, **k: fail(None, None))
     rep = segment_files(
         scene_file, tmp_path / "o.laz", 100, tile_size=1000.0, halo=HALO, scheduler="serial", **KW
     )
@@ -346,3 +349,27 @@ def test_copc_levels_and_graph_carry_majority_labels(shared_data, tmp_path, monk
         assert x.majority_label is not None and len(np.unique(x.majority_label)) > 1
         np.testing.assert_array_equal(x.majority_label, y.majority_label)
         np.testing.assert_array_equal(x.edge_index, y.edge_index)
+
+
+@pytest.mark.parametrize("counts", [100, [100, 25]])
+def test_layered_laz_inputs_keep_their_layers(scene_file, tmp_path, monkeypatch, counts):
+    """A LAZ 1.4 input's output is written by adding the fields to its compressed layers:
+    the same points and fields as the chunk-by-chunk writer gives."""
+    import laspy
+    from overseg.tiles import writing
+
+    assert io.laz_append.layered_laz(scene_file) is not None
+    calls = []
+    real = io.laz_append.append_fields
+    monkeypatch.setattr(io.laz_append, "append_fields",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    kw = dict(tile_size=1000.0, halo=HALO, scheduler="serial", **KW)
+    segment_files(scene_file, tmp_path / "a.laz", counts, **kw)
+    assert calls == [1]
+    monkeypatch.setattr(writing, "_layered_source", lambda *a: None)
+    segment_files(scene_file, tmp_path / "b.laz", counts, **kw)
+    assert calls == [1]
+    a, b = (laspy.read(str(tmp_path / n)) for n in ("a.laz", "b.laz"))
+    assert a.points.array.dtype == b.points.array.dtype
+    assert a.points.array.tobytes() == b.points.array.tobytes()
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".overseg-ids")]

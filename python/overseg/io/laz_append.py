@@ -33,7 +33,7 @@ from .dispatch import read, write
 from .las import check_las_file, las_meta, laz_backend, xyz_recomputable
 
 __all__ = [
-    "LayeredLaz", "layered_laz", "read_layered_xyz", "read_channels", "single_channel",
+    "LayeredLaz", "layered_laz", "read_layered_xyz", "in_channel_zero", "single_channel",
     "field_names", "append_fields", "write_appended", "add_fields",
 ]
 
@@ -185,37 +185,26 @@ def _laszip_items(data: bytes) -> tuple[tuple[int, int, int], ...] | None:
     return items
 
 
-def read_layered_xyz(src: LayeredLaz, *, batch: int = 1 << 20) -> tuple[PointCloud, np.ndarray]:
-    """The coordinates of ``src`` and the scanner channel of every point, decoding only the
-    x/y (with returns and channel) and z layers, ``batch`` points at a time (whole chunks,
-    decoded in parallel by lazrs) into one reused buffer: a cloud with ``xyz`` (float64, the
-    same values :func:`overseg.io.read` computes) and no attributes, its ``meta`` the whole
-    file's (header, field names), and the channels (uint8) for :func:`single_channel`."""
+def _decoded_batches(src: LayeredLaz, selection: int, batch: int):
+    """(a, b, records) for consecutive point ranges [a, b) of whole chunks, about ``batch``
+    points each, decoded by lazrs (in parallel over the chunks) with only the layers of
+    ``selection`` (a ``lazrs.SELECTIVE_DECOMPRESS_*`` mask) into one reused buffer; the
+    records are a view of it (X, Y, Z and the channel/flags byte), valid until the next."""
     import lazrs
 
-    header = _header(src)
-    meta = las_meta(header, "laz")
     n, rec = src.n_points, src.record_length
-    sc = [float(v) for v in header.scales]
-    of = [float(v) for v in header.offsets]
-    keep_ints = not xyz_recomputable(sc, of)
-    xyz = np.empty((n, 3), np.float64)
-    ints = np.empty((n, 3), np.int32) if keep_ints else None
-    channels = np.empty(n, np.uint8)
     layout = np.dtype({"names": ["X", "Y", "Z", "flags"], "formats": ["<i4", "<i4", "<i4", "u1"],
                        "offsets": [0, 4, 8, 15], "itemsize": rec})
-    # whole chunks per call: the parallel decompressor splits a call by chunk
     bounds, acc = [0], 0
-    for count, _ in src.chunk_table:
+    for count, _ in src.chunk_table:  # the parallel decompressor splits a call by chunk
         acc += count
         if acc - bounds[-1] >= batch or acc == n:
             bounds.append(acc)
     buf = bytearray(min(n, max(b - a for a, b in zip(bounds, bounds[1:]))) * rec)
-    sel = lazrs.DecompressionSelection(
-        lazrs.SELECTIVE_DECOMPRESS_XY_RETURNS_CHANNEL | lazrs.SELECTIVE_DECOMPRESS_Z)
     with open(src.path, "rb") as f:
         f.seek(src.points_start - 8)
-        dec = lazrs.ParLasZipDecompressor(f, src.vlrs[src.laszip_index][1], sel)
+        dec = lazrs.ParLasZipDecompressor(f, src.vlrs[src.laszip_index][1],
+                                          lazrs.DecompressionSelection(selection))
         for a, b in zip(bounds, bounds[1:]):
             view = memoryview(buf)[: (b - a) * rec]
             try:
@@ -224,17 +213,47 @@ def read_layered_xyz(src: LayeredLaz, *, batch: int = 1 << 20) -> tuple[PointClo
                 raise InputError(f"{src.path}: cannot read as LAZ ({type(exc).__name__}: "
                                  f"{exc})") from None
             pts = np.frombuffer(view, layout)
-            with np.errstate(over="ignore", invalid="ignore"):  # as las_cloud computes them
-                for i, c in enumerate("XYZ"):
-                    np.multiply(pts[c], sc[i], out=xyz[a:b, i])
-                    np.add(xyz[a:b, i], of[i], out=xyz[a:b, i])
-                    if ints is not None:
-                        ints[a:b, i] = pts[c]
-            np.right_shift(pts["flags"], 4, out=channels[a:b])
-            channels[a:b] &= 3
+            yield a, b, pts
             del pts, view
-    cloud = PointCloud(xyz=xyz, attributes={}, meta=meta, las_xyz=ints)
-    return cloud, channels
+
+
+def read_layered_xyz(src: LayeredLaz, *, batch: int = 1 << 20) -> tuple[PointCloud, np.ndarray]:
+    """The coordinates of ``src`` and the scanner channel of every point, decoding only the
+    x/y (with returns and channel) and z layers, ``batch`` points at a time (whole chunks)
+    into one reused buffer: a cloud with ``xyz`` (float64, the same values
+    :func:`overseg.io.read` computes) and no attributes, its ``meta`` the whole file's
+    (header, field names), and the channels (uint8) for :func:`single_channel`."""
+    import lazrs
+
+    meta = las_meta(_header(src), "laz")
+    n = src.n_points
+    sc = [float(v) for v in meta["scale"]]
+    of = [float(v) for v in meta["offset"]]
+    xyz = np.empty((n, 3), np.float64)
+    ints = None if xyz_recomputable(sc, of) else np.empty((n, 3), np.int32)
+    channels = np.empty(n, np.uint8)
+    sel = lazrs.SELECTIVE_DECOMPRESS_XY_RETURNS_CHANNEL | lazrs.SELECTIVE_DECOMPRESS_Z
+    for a, b, pts in _decoded_batches(src, sel, batch):
+        with np.errstate(over="ignore", invalid="ignore"):  # as las_cloud computes them
+            for i, c in enumerate("XYZ"):
+                np.multiply(pts[c], sc[i], out=xyz[a:b, i])
+                np.add(xyz[a:b, i], of[i], out=xyz[a:b, i])
+                if ints is not None:
+                    ints[a:b, i] = pts[c]
+        np.right_shift(pts["flags"], 4, out=channels[a:b])
+        channels[a:b] &= 3
+    return PointCloud(xyz=xyz, attributes={}, meta=meta, las_xyz=ints), channels
+
+
+def in_channel_zero(src: LayeredLaz, *, batch: int = 1 << 20) -> bool:
+    """Whether every point of ``src`` is in scanner channel 0 (:func:`single_channel`),
+    decoding the first layer only, batch by batch (stops at the first other channel)."""
+    import lazrs
+
+    for _, _, pts in _decoded_batches(src, lazrs.SELECTIVE_DECOMPRESS_XY_RETURNS_CHANNEL, batch):
+        if np.any(pts["flags"] & 0x30):
+            return False
+    return True
 
 
 def field_names(src: LayeredLaz) -> list[str]:
@@ -252,24 +271,6 @@ def _header(src: LayeredLaz):
     except Exception as exc:  # noqa: BLE001 - every backend error becomes a clear InputError
         raise InputError(f"{src.path}: cannot read as LAZ ({type(exc).__name__}: {exc})"
                          ) from None
-
-
-def read_channels(src: LayeredLaz) -> np.ndarray:
-    """The scanner channel (uint8) of every point of ``src``, decoding the first layer only."""
-    import laspy
-    from laspy import DecompressionSelection as Sel
-
-    try:
-        with laspy.open(str(src.path), laz_backend=laz_backend(),
-                        decompression_selection=Sel.XY_RETURNS_CHANNEL) as reader:
-            las = reader.read()
-    except Exception as exc:  # noqa: BLE001 - every backend error becomes a clear InputError
-        raise InputError(f"{src.path}: cannot read as LAZ ({type(exc).__name__}: {exc})"
-                         ) from None
-    if len(las.points) != src.n_points:
-        raise InputError(f"{src.path}: truncated file: {len(las.points)} of {src.n_points} "
-                         "points could be read")
-    return np.asarray(las.scanner_channel, np.uint8)
 
 
 def _field_types(fields: dict[str, Any], n: int) -> list[tuple[str, np.dtype, bytes]]:
@@ -477,7 +478,7 @@ def add_fields(
         if v.shape != (n,):
             raise InputError(f"fields[{k!r}]: expected one value per point ({n}), "
                              f"got shape {v.shape}")
-    if not single_channel(read_channels(layered)):
+    if not in_channel_zero(layered):
         cloud = read(src_path)
         cloud.attributes.update(arrays)
         return write(dst, cloud)

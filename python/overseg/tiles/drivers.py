@@ -528,7 +528,8 @@ def _run_files(job: FilesJob) -> FilesReport:
     for inp in good:
         target = targets[inp.path]
         try:
-            writing.write_output(inp, target, ids, remap, job.chunk_size, maps)
+            writing.write_output(inp, target, ids, remap, job.chunk_size, maps,
+                                 threads=job.threads)
         except NoSpaceError:
             raise
         except InputError as exc:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import copy
 import re
 import shutil
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -65,10 +66,18 @@ def write_output(
     remap: np.ndarray | None,
     chunk_size: int,
     maps: list | None = None,
+    *,
+    threads: int = 1,
 ) -> None:
     """Stream the input again and write it with its ids, chunk by chunk, in its point order
     (``remap``: compaction of the ids, None when already compact; ``maps``: per level, the
-    id of every finest superpoint, written as ``superpoint_0``, ``superpoint_1``, ...)."""
+    id of every finest superpoint, written as ``superpoint_0``, ``superpoint_1``, ...).
+    A LAZ 1.4 input of point format 6-8 written as LAZ keeps its compressed layers: only
+    the new fields are encoded (:func:`overseg.io.add_fields`)."""
+    layered = _layered_source(inp, target)
+    if layered is not None:
+        _append_output(layered, inp, target, ids, remap, maps, threads)
+        return
     with no_space(target):
         writer = None
         start = inp.base
@@ -98,6 +107,48 @@ def write_output(
             if writer is not None:
                 writer.abort()
             raise
+
+
+def _layered_source(inp: Input, target: str):
+    """The input as a layered LAZ file when its output can be written by adding the fields
+    to its compressed layers: a LAZ 1.4 file of point format 6-8 (not COPC) to a .laz
+    output, every point in scanner channel 0, no superpoint fields of an earlier run."""
+    if inp.copc or Path(target).suffix.lower() != ".laz":
+        return None
+    try:
+        src = io.laz_append.layered_laz(inp.path)
+        if (src is None or src.n_points != inp.count
+                or any(SUPERPOINT_FIELD.match(n) for n in io.laz_append.field_names(src))
+                or not io.laz_append.in_channel_zero(src)):
+            return None
+    except InputError:
+        return None  # the chunk-by-chunk writer names the problem
+    return src
+
+
+def _append_output(src, inp: Input, target: str, ids, remap, maps, threads: int) -> None:
+    """:func:`write_output` by :func:`overseg.io.laz_append.append_fields`: the ids (and
+    levels) of the input's points, block by block into memory-mapped uint32 files next to
+    the target (removed after), then added to the input's layers."""
+    n = src.n_points
+    with no_space(target), tempfile.TemporaryDirectory(
+        dir=Path(target).parent, prefix=".overseg-ids-"
+    ) as tmpdir:
+        names = [f"superpoint_{lvl}" for lvl in range(len(maps or ()))] + ["superpoint"]
+        fields = {k: np.lib.format.open_memmap(Path(tmpdir) / f"{k}.npy", "w+", np.uint32, (n,))
+                  for k in names}
+        for a in range(0, n, _BLOCK):
+            b = min(n, a + _BLOCK)
+            sp = np.asarray(ids[inp.base + a : inp.base + b])
+            if (sp < 0).any():  # pragma: no cover - guarded by construction
+                raise RuntimeError(f"overseg.tiles: {inp.path}: points without a superpoint")
+            sp = np.asarray(sp, np.int64) if remap is None else remap[sp]
+            fields["superpoint"][a:b] = sp
+            for lvl, mp in enumerate(maps or ()):
+                fields[f"superpoint_{lvl}"][a:b] = mp[sp]
+        with io.atomic.atomic_path(target) as tmp:
+            io.laz_append.append_fields(src, tmp, fields, threads=threads)
+        del fields
 
 
 def write_graphs(path: Path, graphs: list) -> None:
