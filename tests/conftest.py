@@ -132,3 +132,31 @@ def random_las(path: Any, pf: int, n: int, *, seed: int = 0, waveform: bool = Tr
         else:
             a[name] = rng.normal(size=shape).astype(dt)
     las.write(str(path))
+
+
+def guarded(fn, what: str, *, peak_limit: int, hang_limit: int = 30):
+    """``fn()``, its InputError returned instead of raised; fails the test on any other
+    exception, a run over ``hang_limit`` seconds, an empty error message or more than
+    ``peak_limit`` bytes allocated (numpy's allocations are traced by tracemalloc)."""
+    import signal
+    import tracemalloc
+
+    from overseg.errors import InputError
+
+    def alarm(signum, frame):
+        raise TimeoutError(f"{what} did not finish in {hang_limit} s")
+
+    old = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(hang_limit)
+    tracemalloc.start()
+    try:
+        return fn()
+    except InputError as exc:
+        assert str(exc).strip(), "empty error message"
+        return exc
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+        assert peak < peak_limit, f"{what}: {peak} bytes allocated"

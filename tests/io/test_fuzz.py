@@ -11,15 +11,14 @@ same properties with thousands.
 from __future__ import annotations
 
 import re
-import signal
 import struct
-import tracemalloc
 import zipfile
 from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import guarded
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from overseg import io, ops, segment, synthetic
@@ -80,31 +79,13 @@ def files(tmp_path_factory) -> dict[str, bytes]:
     return out
 
 
-def _alarm(signum, frame):
-    raise TimeoutError(f"read did not finish in {HANG_LIMIT} s")
-
-
 def read_bytes(tmp: Path, name: str, data: bytes):
     """io.read of ``data`` saved as ``name``: a PointCloud or InputError; fails the test on
     any other exception, a hang or a large allocation."""
     p = tmp / name
     p.write_bytes(data)
-    old = signal.signal(signal.SIGALRM, _alarm)
-    signal.alarm(HANG_LIMIT)
-    tracemalloc.start()
-    try:
-        return io.read(p)
-    except InputError as exc:
-        assert str(exc).strip(), "empty error message"
-        return exc
-    finally:
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
-        assert peak < max(PEAK_LIMIT, 40 * len(data)), (
-            f"{name}: {peak} bytes allocated for {len(data)} bytes of file"
-        )
+    return guarded(lambda: io.read(p), f"{name} ({len(data)} bytes)",
+                   peak_limit=max(PEAK_LIMIT, 40 * len(data)), hang_limit=HANG_LIMIT)
 
 
 # ------------------------------------------------------------------ section boundaries

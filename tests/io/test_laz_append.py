@@ -10,7 +10,7 @@ from pathlib import Path
 import laspy
 import numpy as np
 import pytest
-from conftest import random_las
+from conftest import guarded, random_las
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from overseg import cli, io
@@ -285,32 +285,17 @@ def test_coordinates_only_read_keeps_the_integers_of_huge_offsets(tmp_path):
 def _layered_job(path: Path):
     """The layered job on ``path``: None (the whole-file path takes it), an InputError or
     the output cloud; any other exception, a hang or a large allocation fails the test."""
-    import signal
-    import tracemalloc
 
-    def alarm(signum, frame):
-        raise TimeoutError("the layered job did not finish in 30 s")
-
-    old = signal.signal(signal.SIGALRM, alarm)
-    signal.alarm(30)
-    tracemalloc.start()
-    try:
+    def job():
         src = laz_append.layered_laz(path)
         if src is None:
             return None
-        cloud, _ = laz_append.read_layered_xyz(src)
+        laz_append.read_layered_xyz(src)
         out = laz_append.write_appended(src, path.with_name("out.laz"),
                                         {"superpoint": np.zeros(src.n_points, np.uint32)})
         return io.read(out)
-    except InputError as exc:
-        assert str(exc).strip()
-        return exc
-    finally:
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
-        assert peak < 64 << 20, f"{peak} bytes allocated for a {path.stat().st_size}-byte file"
+
+    return guarded(job, f"the layered job on {path.stat().st_size} bytes", peak_limit=64 << 20)
 
 
 @pytest.fixture(scope="module")
