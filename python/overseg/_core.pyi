@@ -282,3 +282,8 @@ def hybrid_third_round_i32(rows1: Annotated[NDArray[numpy.float32], dict(shape=(
     """
     Round 3 of the averaging for the rows start .. stop - 1 (from rows2): its eigen-features into eigen_out's columns eigen_col .. eigen_col + 3 (row i - start), and steps_out[:, i - start] = per scale 1 (rows1 (n, 6), any row stride, read at those rows only), 3 the height-step arguments ((zc - mean_z) * inv_voxel) / 4 and sqrt(max(mean_z2 - mean_z^2, 0)) * inv_voxel, float32.
     """
+
+def encode_byte_layers(values: Annotated[NDArray[numpy.uint8], dict(shape=(None, None), order='C', device='cpu', writable=False)], contexts: object | None, chunk_starts: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], threads: int) -> tuple:
+    """
+    LASzip BYTE14 v3 layers of new extra bytes: values (n, m) uint8, contexts (n,) uint8 scanner channels or None, chunk_starts (chunks + 1,) int64 -> (data uint8, sizes (chunks, m) uint32).
+    """

@@ -32,10 +32,13 @@ The CRS (``meta["crs_wkt"]``, ``meta["epsg"]``) goes to LAS VLRs, PLY comments, 
 ``crs_wkt``/``crs_epsg`` and a ``.prj`` sidecar for text/NPY/KITTI files, and is read back.
 Bad, truncated, empty or unknown files raise :class:`overseg.errors.InputError` naming the
 file. :func:`check_writable` refuses, before any work, what a writer would refuse later.
+:func:`add_fields` writes a LAS/LAZ file again with new per-point fields; a LAZ 1.4 file of
+point format 6-8 keeps its compressed layers (only the new bytes are encoded).
 
 Modules: :mod:`.cloud` (PointCloud and the shared checks), :mod:`.formats` (extension
 table, sniffing), :mod:`.dispatch` (read / write / iter_chunks), :mod:`.las` (LAS/LAZ/COPC
-reading), :mod:`.las_write` (LAS/LAZ writing, :class:`LasWriter`), :mod:`.ply`, :mod:`.npy`
+reading), :mod:`.las_write` (LAS/LAZ writing, :class:`LasWriter`), :mod:`.laz_append` (new fields
+added to a LAZ 1.4 file's compressed layers, :func:`add_fields`), :mod:`.ply`, :mod:`.npy`
 (NPY/NPZ), :mod:`.text`, :mod:`.kitti`, :mod:`.crs` (CRS, ``.prj`` sidecars) and
 :mod:`.atomic` (the one temporary-name-and-rename of every write).
 """
@@ -48,6 +51,7 @@ from .cloud import PathLike, PointCloud
 from .dispatch import check_writable, iter_chunks, read, write
 from .formats import FORMATS, detect_format
 from .las_write import LasWriter
+from .laz_append import add_fields
 from .ply import PLY_NAMES, PLY_SCALAR_PREFIX
 
 __all__ = [
@@ -55,6 +59,7 @@ __all__ = [
     "read",
     "write",
     "check_writable",
+    "add_fields",
     "iter_chunks",
     "LasWriter",
     "FORMATS",
