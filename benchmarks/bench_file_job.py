@@ -117,7 +117,10 @@ def main() -> None:
                     "n_points=int(sys.argv[2]), seed=0, utm_offset=True))")
             run([sys.executable, "-c", code, str(base), str(args.points)], env_for(after_dir))
         if base != src:  # the same points in an older point format (LAS 1.2 for 0-3)
-            code = ("import sys, laspy; las = laspy.read(sys.argv[1]); pf = int(sys.argv[3]); "
+            # (classes above 31 do not fit formats 0-5: they become 1, unclassified)
+            code = ("import sys, laspy, numpy as np; las = laspy.read(sys.argv[1]); "
+                    "pf = int(sys.argv[3]); c = np.asarray(las.classification); "
+                    "las.classification = np.where(c > 31, 1, c) if pf <= 5 else c; "
                     "laspy.convert(las, point_format_id=pf, "
                     "file_version='1.2' if pf <= 3 else '1.4').write(sys.argv[2])")
             run([sys.executable, "-c", code, str(base), str(src), str(args.point_format)])

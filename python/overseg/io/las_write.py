@@ -135,7 +135,11 @@ def _las_plan(cloud: PointCloud, attrs: dict[str, np.ndarray]):
         existing.add(dim)
     if new_extra:
         if header.version.minor < 4:
-            header = laspy.convert(laspy.LasData(header), file_version="1.4").header
+            # the header alone (no points: LasData(header) would allocate and convert
+            # point_count zero records)
+            empty = laspy.ScaleAwarePointRecord.zeros(0, header=header)
+            header = laspy.convert(laspy.LasData(header, points=empty),
+                                   file_version="1.4").header
         header.add_extra_dims([laspy.ExtraBytesParams(name=nm, type=t) for nm, t in new_extra])
     return header, target
 
