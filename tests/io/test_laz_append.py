@@ -20,9 +20,9 @@ from overseg.io import laz_append
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 
 
-def _las(path, pf=6, n=1000, *, seed=0, channels=None, extra=False, evlr=False, version="1.4"):
+def _las(path, pf=6, n=1000, *, seed=0, channels=None, extra=False, evlr=False):
     rng = np.random.default_rng(seed)
-    h = laspy.LasHeader(version=version, point_format=pf)
+    h = laspy.LasHeader(version="1.4", point_format=pf)
     h.scales, h.offsets = [0.01, 0.01, 0.001], [500_000.0, 6_000_000.0, 0.0]
     if extra:
         h.add_extra_dims([laspy.ExtraBytesParams("height", "f4"),

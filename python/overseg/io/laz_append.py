@@ -60,7 +60,6 @@ class LayeredLaz:
     header: bytes  #: the header block (``header_size`` bytes)
     vlrs: tuple[tuple[bytes, bytes], ...]  #: (54-byte VLR header, record data) in order
     after_vlrs: bytes  #: bytes between the last VLR and the point data
-    point_format: int
     record_length: int
     n_points: int
     items: tuple[tuple[int, int, int], ...]  #: LASzip items (type, size, version)
@@ -138,7 +137,6 @@ def layered_laz(path: PathLike) -> LayeredLaz | None:
         header=header,
         vlrs=tuple(vlrs),
         after_vlrs=after_vlrs,
-        point_format=pf_byte & 0x3F,
         record_length=record_length,
         n_points=n_points,
         items=items,
@@ -460,26 +458,22 @@ def add_fields(
     for name in fields:
         check_field(name)
     layered = layered_laz(src_path) if src_path.suffix.lower() == ".laz" else None
-    existing = set()
     if layered is None:
         cloud = read(src_path)
-        existing = set(cloud.attributes)
+        n, existing = len(cloud), set(cloud.attributes)
     else:
-        existing = set(field_names(layered))
+        n, existing = layered.n_points, set(field_names(layered))
     clash = [k for k in fields if k.lower() in {e.lower() for e in existing}]
     if clash:
         raise InputError(f"fields: {', '.join(clash)} already in {src_path.name}")
-    if layered is None:
-        cloud.attributes.update({k: np.asarray(v) for k, v in fields.items()})
-        return write(dst, cloud)
-    n = layered.n_points
     arrays = {k: np.asarray(v) for k, v in fields.items()}
     for k, v in arrays.items():
         if v.shape != (n,):
             raise InputError(f"fields[{k!r}]: expected one value per point ({n}), "
                              f"got shape {v.shape}")
-    if not in_channel_zero(layered):
-        cloud = read(src_path)
+    if layered is None or not in_channel_zero(layered):
+        if layered is not None:
+            cloud = read(src_path)
         cloud.attributes.update(arrays)
         return write(dst, cloud)
     return write_appended(layered, dst, arrays, threads=threads)
