@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import copy
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -16,6 +15,7 @@ from .. import io
 from ..colorize import colorize
 from ..errors import InputError
 from ..graph import graphs_from_details, save_graphs
+from ..io.cloud import SUPERPOINT_FIELDS
 from ..pipeline import choose_voxel_size, segment
 from ..render import render_figure
 from ..validation import count_tolerance
@@ -225,7 +225,7 @@ def _new_fields(args) -> list[str]:
 
 def _without_old_superpoints(cloud):
     """``cloud`` without the superpoint fields of an earlier run (a shallow copy)."""
-    keep = {n: a for n, a in cloud.attributes.items() if not _SUPERPOINT_FIELD.match(n)}
+    keep = {n: a for n, a in cloud.attributes.items() if not SUPERPOINT_FIELDS.match(n)}
     return io.PointCloud(cloud.xyz, keep, cloud.labels, cloud.meta, cloud.las_xyz)
 
 
@@ -317,14 +317,11 @@ def _segment_tiled(args, cloud, feats, feat_names, voxel):
     return out if args.graph is not None else (out, None)
 
 
-_SUPERPOINT_FIELD = re.compile(r"^superpoint(_\d+)?$")
-
-
 def _drop_old_superpoints(cloud, name: str) -> None:
     """Remove the ``superpoint`` / ``superpoint_N`` fields of an earlier run from ``cloud``
     (re-segmenting an output), with one warning line naming them: this run writes its own,
     and old levels next to new ones would read as one hierarchy."""
-    old = sorted((n for n in cloud.attributes if _SUPERPOINT_FIELD.match(n)),
+    old = sorted((n for n in cloud.attributes if SUPERPOINT_FIELDS.match(n)),
                  key=lambda n: (n != "superpoint", len(n), n))
     if not old:
         return
@@ -344,21 +341,11 @@ def _drop_old_superpoints(cloud, name: str) -> None:
 
 def _layered_source(args):
     """The source as a layered LAZ file when this run writes OUT by adding its fields to
-    IN's compressed layers (:mod:`overseg.io.laz_append`): a LAZ 1.4 file of point format
-    6-8 to a .laz output, no --colorize (it changes the colours), no --tile-size, no
-    superpoint fields of an earlier run. None: the whole file is read and written."""
-    if (args.colorize or args.tile_size is not None
-            or Path(args.output).suffix.lower() != ".laz"
-            or Path(args.input).suffix.lower() != ".laz" or not os.path.isfile(args.input)):
+    IN's compressed layers (:func:`overseg.io.laz_append.layered_source`; not with
+    --colorize, which changes the colours). None: the whole file is read and written."""
+    if args.colorize or not os.path.isfile(args.input):
         return None
-    try:
-        src = io.laz_append.layered_laz(args.input)
-        if src is None or any(_SUPERPOINT_FIELD.match(n)
-                              for n in io.laz_append.field_names(src)):
-            return None
-    except InputError:
-        return None  # the whole-file reader names the problem
-    return src
+    return io.laz_append.layered_source(args.input, args.output)
 
 
 def _read_for_append(args, src):
@@ -428,7 +415,7 @@ def _run(args) -> int:
         if note:
             warn_line(note)
     if append_to is not None:  # the same points and fields as io.write, the layers copied
-        fields = {k: v for k, v in cloud.attributes.items() if _SUPERPOINT_FIELD.match(k)}
+        fields = {k: v for k, v in cloud.attributes.items() if SUPERPOINT_FIELDS.match(k)}
         fields["superpoint"] = ids.astype(np.uint32)
         io.laz_append.write_appended(append_to, args.output, fields, threads=args.threads)
     else:

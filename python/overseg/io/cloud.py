@@ -142,6 +142,10 @@ def as_path(path: Any, name: str = "path") -> Path:
     )
 
 
+#: the fields overseg writes: ``superpoint`` and the nested levels ``superpoint_N``
+SUPERPOINT_FIELDS = re.compile(r"^superpoint(_\d+)?$")
+
+
 def check_superpoints(superpoints: Any, n: int) -> np.ndarray | None:
     if superpoints is None:
         return None

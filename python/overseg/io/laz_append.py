@@ -28,13 +28,13 @@ import numpy as np
 from ..errors import InputError
 from ..ops.laz import encode_byte_layers
 from .atomic import atomic_path, failure_reason
-from .cloud import PathLike, PointCloud, as_path, check_field
+from .cloud import SUPERPOINT_FIELDS, PathLike, PointCloud, as_path, check_field
 from .dispatch import read, write
 from .las import check_las_file, las_meta, laz_backend, xyz_recomputable
 
 __all__ = [
-    "LayeredLaz", "layered_laz", "read_layered_xyz", "in_channel_zero", "single_channel",
-    "field_names", "append_fields", "write_appended", "add_fields",
+    "LayeredLaz", "layered_laz", "layered_source", "read_layered_xyz", "in_channel_zero",
+    "single_channel", "field_names", "append_fields", "write_appended", "add_fields",
 ]
 
 #: LASzip item types and the number of layers each has in a chunk (version 3 items)
@@ -146,6 +146,23 @@ def layered_laz(path: PathLike) -> LayeredLaz | None:
         evlr_start=evlr_start if n_evlrs else 0,
         laszip_index=laszip,
     )
+
+
+def layered_source(source: PathLike, target: PathLike) -> LayeredLaz | None:
+    """``source`` as a layered LAZ file when ``target`` can be written by adding the
+    superpoint fields to its compressed layers: both ``.laz``, :func:`layered_laz` takes the
+    source, and the source has no superpoint fields of an earlier run (the whole-file
+    writers replace those). None otherwise, also for a header laspy cannot read (the
+    whole-file reader names the problem)."""
+    if as_path(source).suffix.lower() != ".laz" or as_path(target).suffix.lower() != ".laz":
+        return None
+    try:
+        src = layered_laz(source)
+        if src is None or any(SUPERPOINT_FIELDS.match(n) for n in field_names(src)):
+            return None
+    except InputError:
+        return None
+    return src
 
 
 def _described_bytes(data: bytes) -> int | None:

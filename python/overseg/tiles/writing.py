@@ -6,7 +6,6 @@ end) and the superpoint graph file."""
 from __future__ import annotations
 
 import copy
-import re
 import shutil
 import tempfile
 import warnings
@@ -17,6 +16,7 @@ import numpy as np
 from .. import io
 from ..errors import InputError
 from ..graph import save_graphs
+from ..io.cloud import SUPERPOINT_FIELDS
 from .lasfiles import Input
 from .outdir import no_space
 
@@ -26,7 +26,7 @@ __all__ = ["compact_ids", "write_output", "write_graphs", "remove_scratch",
 _BLOCK = 1 << 22
 
 #: the fields a run writes: ``superpoint`` and the nested levels ``superpoint_N``
-SUPERPOINT_FIELD = re.compile(r"^superpoint(_\d+)?$")
+SUPERPOINT_FIELD = SUPERPOINT_FIELDS
 
 
 def drop_old_superpoints(chunk: io.PointCloud, header_of: dict) -> list[str]:
@@ -111,15 +111,13 @@ def write_output(
 
 def _layered_source(inp: Input, target: str):
     """The input as a layered LAZ file when its output can be written by adding the fields
-    to its compressed layers: a LAZ 1.4 file of point format 6-8 (not COPC) to a .laz
-    output, every point in scanner channel 0, no superpoint fields of an earlier run."""
-    if inp.copc or Path(target).suffix.lower() != ".laz":
+    to its compressed layers (:func:`overseg.io.laz_append.layered_source`), not COPC,
+    every point in scanner channel 0."""
+    if inp.copc:
         return None
+    src = io.laz_append.layered_source(inp.path, target)
     try:
-        src = io.laz_append.layered_laz(inp.path)
-        if (src is None or src.n_points != inp.count
-                or any(SUPERPOINT_FIELD.match(n) for n in io.laz_append.field_names(src))
-                or not io.laz_append.in_channel_zero(src)):
+        if src is None or src.n_points != inp.count or not io.laz_append.in_channel_zero(src):
             return None
     except InputError:
         return None  # the chunk-by-chunk writer names the problem
