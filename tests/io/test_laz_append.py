@@ -10,7 +10,7 @@ from pathlib import Path
 import laspy
 import numpy as np
 import pytest
-from conftest import guarded, random_las
+from conftest import guarded, random_las, segment_argv
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from overseg import cli, io
@@ -182,8 +182,7 @@ def test_corrupt_chunk_is_refused_and_leaves_no_file(tmp_path):
 # ------------------------------------------------------------------ the CLI file job
 def _segment(tmp_path, src, *extra):
     out = tmp_path / "out.laz"
-    rc = cli.main(["segment", str(src), "-o", str(out), "-q", "--model", "none",
-                   "--n-superpoints", "40", "--overwrite", *extra])
+    rc = cli.main([*segment_argv(src, out, n_superpoints=40, overwrite=True), *extra])
     assert rc == 0
     return out
 
