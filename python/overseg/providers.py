@@ -24,9 +24,11 @@ work for an installed distribution, while overseg is also run from a checkout
 from __future__ import annotations
 
 import importlib
+import inspect
 import math
 import os
 import warnings
+from dataclasses import dataclass
 from typing import Any, Callable, Optional, Protocol, runtime_checkable
 
 import numpy as np
@@ -39,6 +41,7 @@ from .voxel_graph import DescriptorLayout, VoxelGraph
 
 __all__ = [
     "DescriptorProvider",
+    "DescribeRequest",
     "GeometricProvider",
     "LEARNED",
     "PROVIDER_MODULES",
@@ -71,6 +74,33 @@ Done = Callable[[str], None]
 
 def _no_stage(name: str) -> None:
     return None
+
+
+@dataclass(frozen=True)
+class DescribeRequest:
+    """What the describe stage gives a provider's :meth:`~DescriptorProvider.describe` with
+    the graph (one object, so a provider's signature does not grow with the stage's).
+
+    Attributes
+    ----------
+    spatial_scale : float
+        Metres per unit of the xyz columns (:func:`overseg.pipeline.spatial_scale`; a tiled
+        run gives one common value).
+    config : SegmentConfig
+        The run's settings (checked).
+    threads : int
+        Kernel threads (checked; 0 = all cores).
+    progress : bool
+        Whether a model provider shows a progress bar.
+    done : callable
+        ``done(name)``, called as each of the provider's ``stage_names`` finishes (timings).
+    """
+
+    spatial_scale: float
+    config: SegmentConfig = DEFAULT_CONFIG
+    threads: int = 0
+    progress: bool = False
+    done: Done = _no_stage
 
 
 @runtime_checkable
@@ -110,16 +140,7 @@ class DescriptorProvider(Protocol):
         """Column layout of the descriptors of a graph with ``n_features`` feature columns."""
         ...
 
-    def describe(
-        self,
-        graph: VoxelGraph,
-        *,
-        spatial_scale: float,
-        config: SegmentConfig,
-        threads: int,
-        progress: bool,
-        done: Done,
-    ) -> np.ndarray:
+    def describe(self, graph: VoxelGraph, request: DescribeRequest) -> np.ndarray:
         """(M, layout.width) float32 descriptors of ``graph`` (M > 1)."""
         ...
 
@@ -308,18 +329,10 @@ class GeometricProvider:
     def layout(self, config: SegmentConfig, n_features: int) -> DescriptorLayout:
         return geometric_layout(config, n_features)
 
-    def describe(
-        self,
-        graph: VoxelGraph,
-        *,
-        spatial_scale: float,
-        config: SegmentConfig,
-        threads: int = 0,
-        progress: bool = False,
-        done: Done = _no_stage,
-    ) -> np.ndarray:
-        desc = self.columns(graph, spatial_scale, config, threads)
-        done("descriptors")
+    def describe(self, graph: VoxelGraph, request: DescribeRequest) -> np.ndarray:
+        r = request
+        desc = self.columns(graph, r.spatial_scale, r.config, r.threads)
+        r.done("descriptors")
         return desc
 
     def columns(
@@ -420,6 +433,21 @@ def provider_edge_weights(
     return fn(graph, check_config(config))
 
 
+def _check_describe(provider: Any) -> None:
+    """InputError unless ``provider.describe`` takes ``(graph, request)``."""
+    try:
+        sig = inspect.signature(provider.describe)
+    except (TypeError, ValueError):  # no signature to read (a C method): let the call tell
+        return
+    try:
+        sig.bind(None, None)
+    except TypeError:
+        raise InputError(
+            f"model: {type(provider).__name__}.describe{sig} must take (graph, request), "
+            "request an overseg.providers.DescribeRequest"
+        ) from None
+
+
 def resolve(
     model: Any, *, caller: str = "overseg.segment", stacklevel: int = 3
 ) -> DescriptorProvider:
@@ -433,6 +461,7 @@ def resolve(
     if model is None:
         return GeometricProvider()
     if isinstance(model, DescriptorProvider):  # every attribute and method of the protocol
+        _check_describe(model)
         return model
     if _is_boundary(model):
         try:

@@ -8,14 +8,7 @@ from functools import partial
 
 import numpy as np
 import pytest
-from overseg.dataset import (
-    ClassicalMaskGenerator,
-    MaskGenerator,
-    SamMaskGenerator,
-    get_teacher,
-    masks_to_label_image,
-    remove_small_regions,
-)
+from overseg.dataset import teachers
 from overseg.errors import InputError
 
 
@@ -42,12 +35,12 @@ def test_overlap_smallest_area_wins():
     big[:, :] = True
     small = np.zeros((10, 10), bool)
     small[2:4, 2:4] = True
-    lab = masks_to_label_image(
+    lab = teachers.masks_to_label_image(
         [{"segmentation": big, "area": 100}, {"segmentation": small, "area": 4}], (10, 10)
     )
     assert lab[0, 0] == 0 and lab[2, 2] == 1 and (lab == 1).sum() == 4
     # order of the input does not matter
-    lab2 = masks_to_label_image(
+    lab2 = teachers.masks_to_label_image(
         [{"segmentation": small, "area": 4}, {"segmentation": big, "area": 100}], (10, 10)
     )
     assert np.array_equal(lab, lab2)
@@ -63,17 +56,17 @@ def test_overlap_by_score_and_empty():
         {"segmentation": a, "predicted_iou": 0.9, "stability_score": 0.9},
         {"segmentation": b, "predicted_iou": 0.95, "stability_score": 0.95},
     ]
-    lab = masks_to_label_image(recs, (6, 6), overlap="score")
+    lab = teachers.masks_to_label_image(recs, (6, 6), overlap="score")
     assert (
         np.all(lab[:, 2:] == lab[0, 5])
         and np.all(lab[:, :2] == lab[0, 0])
         and lab[0, 0] != lab[0, 5]
     )
-    assert np.all(masks_to_label_image([], (3, 4)) == -1)
+    assert np.all(teachers.masks_to_label_image([], (3, 4)) == -1)
     with pytest.raises(InputError, match="overlap"):
-        masks_to_label_image(recs, (6, 6), overlap="largest")
+        teachers.masks_to_label_image(recs, (6, 6), overlap="largest")
     with pytest.raises(InputError, match="masks\\[0\\]"):
-        masks_to_label_image([np.zeros((2, 2), bool)], (6, 6))
+        teachers.masks_to_label_image([np.zeros((2, 2), bool)], (6, 6))
 
 
 def test_remove_small_regions():
@@ -81,14 +74,14 @@ def test_remove_small_regions():
     m[2:12, 2:12] = True
     m[5, 5] = False  # 1-pixel hole
     m[17, 17] = True  # 1-pixel island
-    out = remove_small_regions(m, 4)
+    out = teachers.remove_small_regions(m, 4)
     assert out[5, 5] and not out[17, 17] and out[2:12, 2:12].all()
-    assert np.array_equal(remove_small_regions(m, 0), m)
+    assert np.array_equal(teachers.remove_small_regions(m, 0), m)
 
 
 def test_classical_teacher_valid_and_deterministic():
     img = _test_image()
-    t = ClassicalMaskGenerator(segment_area=200)
+    t = teachers.ClassicalMaskGenerator(segment_area=200)
     lab = t.generate(img)
     _check_label_image(lab, img.shape[:2])
     assert np.all(lab[:5, :5] == -1)  # empty pixels have no mask
@@ -99,11 +92,13 @@ def test_classical_teacher_valid_and_deterministic():
     top = set(np.unique(lab[10:40, 10:70]).tolist())
     left = set(np.unique(lab[60:90, 5:35]).tolist())
     assert not (top & left)
-    assert isinstance(pickle.loads(pickle.dumps(t)), ClassicalMaskGenerator)
+    assert isinstance(pickle.loads(pickle.dumps(t)), teachers.ClassicalMaskGenerator)
     # resolution independent default: a number of segments per (occupied share of the) image
-    assert ClassicalMaskGenerator(segments_per_image=20).generate(img).max() + 1 == 20
+    assert teachers.ClassicalMaskGenerator(segments_per_image=20).generate(img).max() + 1 == 20
     assert (
-        ClassicalMaskGenerator(segments_per_image=20, compactness=1.0).generate(img).max() + 1 == 20
+        teachers.ClassicalMaskGenerator(segments_per_image=20, compactness=1.0).generate(img).max()
+        + 1
+        == 20
     )
     with pytest.raises(InputError, match="image"):
         t.generate(img[..., 0])
@@ -112,20 +107,20 @@ def test_classical_teacher_valid_and_deterministic():
 
 
 def test_get_teacher():
-    assert isinstance(get_teacher("classical"), ClassicalMaskGenerator)
-    assert get_teacher("classical", segment_area=50).segment_area == 50
-    t = ClassicalMaskGenerator()
-    assert get_teacher(t) is t
+    assert isinstance(teachers.get_teacher("classical"), teachers.ClassicalMaskGenerator)
+    assert teachers.get_teacher("classical", segment_area=50).segment_area == 50
+    t = teachers.ClassicalMaskGenerator()
+    assert teachers.get_teacher(t) is t
     with pytest.raises(InputError, match="teacher"):
-        get_teacher("unet")
+        teachers.get_teacher("unet")
     with pytest.raises(InputError, match="checkpoint"):
-        get_teacher("sam")
+        teachers.get_teacher("sam")
     with pytest.raises(InputError, match="not found"):
-        get_teacher("sam", checkpoint="/nonexistent/sam_vit_h.pth")
+        teachers.get_teacher("sam", checkpoint="/nonexistent/sam_vit_h.pth")
     with pytest.raises(InputError, match="model_type"):
-        SamMaskGenerator(model=object(), model_type="vit_x")
+        teachers.SamMaskGenerator(model=object(), model_type="vit_x")
     with pytest.raises(InputError, match="unknown options"):
-        SamMaskGenerator(model=object(), points_per_sid=4)
+        teachers.SamMaskGenerator(model=object(), points_per_sid=4)
 
 
 def _tiny_sam(seed=0, img_size=64):
@@ -168,7 +163,9 @@ def _tiny_sam(seed=0, img_size=64):
     dec = MaskDecoder(
         num_multimask_outputs=3,
         transformer=TwoWayTransformer(depth=1, embedding_dim=d, mlp_dim=64, num_heads=2),
-        transformer_dim=d, iou_head_depth=2, iou_head_hidden_dim=32,
+        transformer_dim=d,
+        iou_head_depth=2,
+        iou_head_hidden_dim=32,
     )
     return Sam(
         enc, pe, dec, pixel_mean=[123.675, 116.28, 103.53], pixel_std=[58.395, 57.12, 57.375]
@@ -182,20 +179,22 @@ SAM_TEST_OPTIONS = dict(
 
 def test_sam_adapter_on_tiny_random_sam():
     sam = _tiny_sam()
-    t = SamMaskGenerator(model=sam, device="cpu", **SAM_TEST_OPTIONS)
-    assert isinstance(t, MaskGenerator)
+    t = teachers.SamMaskGenerator(model=sam, device="cpu", **SAM_TEST_OPTIONS)
+    assert isinstance(t, teachers.MaskGenerator)
     img = _test_image(120, 100)
     records = t.masks(img)
     lab = t.generate(img)
     _check_label_image(lab, img.shape[:2])
-    assert np.array_equal(lab, masks_to_label_image(records, img.shape[:2]))
+    assert np.array_equal(lab, teachers.masks_to_label_image(records, img.shape[:2]))
     if records:
         assert (lab >= 0).any()
     assert np.array_equal(lab, t.generate(img))  # deterministic
     cfg = t.config()
     assert cfg["name"] == "sam" and cfg["options"]["points_per_side"] == 4
     # small-region removal through the adapter
-    t2 = SamMaskGenerator(model=sam, device="cpu", min_mask_region_area=50, **SAM_TEST_OPTIONS)
+    t2 = teachers.SamMaskGenerator(
+        model=sam, device="cpu", min_mask_region_area=50, **SAM_TEST_OPTIONS
+    )
     _check_label_image(t2.generate(img), img.shape[:2])
 
 
@@ -214,7 +213,9 @@ def test_sam_adapter_from_checkpoint(tmp_path, monkeypatch):
     )
     ckpt = tmp_path / "sam_tiny.pth"
     torch.save(ref.state_dict(), ckpt)
-    t = SamMaskGenerator(checkpoint=ckpt, model_type="vit_b", device="cpu", **SAM_TEST_OPTIONS)
+    t = teachers.SamMaskGenerator(
+        checkpoint=ckpt, model_type="vit_b", device="cpu", **SAM_TEST_OPTIONS
+    )
     t = pickle.loads(pickle.dumps(t))  # picklable: the model is rebuilt from the checkpoint
     assert t._model is None
     img = _test_image(64, 64)
@@ -223,7 +224,7 @@ def test_sam_adapter_from_checkpoint(tmp_path, monkeypatch):
     for name, p in t._model.state_dict().items():
         assert torch.equal(p, ref.state_dict()[name]), name
     assert np.array_equal(
-        lab, SamMaskGenerator(model=ref, device="cpu", **SAM_TEST_OPTIONS).generate(img)
+        lab, teachers.SamMaskGenerator(model=ref, device="cpu", **SAM_TEST_OPTIONS).generate(img)
     )
 
 
@@ -238,7 +239,7 @@ def test_sam_adapter_real_vit_b_architecture(tmp_path):
     torch.manual_seed(0)
     ckpt = tmp_path / "sam_vit_b_random.pth"
     torch.save(sam_model_registry["vit_b"](checkpoint=None).state_dict(), ckpt)
-    t = SamMaskGenerator(
+    t = teachers.SamMaskGenerator(
         checkpoint=ckpt,
         model_type="vit_b",
         device="cpu",
@@ -292,7 +293,9 @@ def test_sam2_path_wiring(tmp_path, monkeypatch):
         monkeypatch.setitem(sys.modules, name, mod)
     ckpt = tmp_path / "sam2.1_hiera_large.pt"
     ckpt.write_bytes(b"x")
-    t = SamMaskGenerator(ckpt, model_type="sam2.1_hiera_l", device="cpu", points_per_side=8)
+    t = teachers.SamMaskGenerator(
+        ckpt, model_type="sam2.1_hiera_l", device="cpu", points_per_side=8
+    )
     lab = t.generate(_test_image(40, 30))
     assert calls["build"] == ("configs/sam2.1/sam2.1_hiera_l.yaml", str(ckpt), "cpu")
     assert (
@@ -304,4 +307,4 @@ def test_sam2_path_wiring(tmp_path, monkeypatch):
     monkeypatch.delitem(sys.modules, "sam2.build_sam")
     monkeypatch.setitem(sys.modules, "sam2.build_sam", None)  # import fails -> clear message
     with pytest.raises(ImportError, match="sam2"):
-        SamMaskGenerator(ckpt, model_type="sam2_hiera_l")
+        teachers.SamMaskGenerator(ckpt, model_type="sam2_hiera_l")

@@ -173,7 +173,7 @@ def test_provider_descriptors_are_the_geometric_columns_then_the_embedding(
     from dataclasses import replace
 
     from overseg.model.provider import HybridProvider, _fuse_first_round
-    from overseg.providers import GeometricProvider
+    from overseg.providers import DescribeRequest, GeometricProvider
     from overseg.voxel_graph import VoxelGraph
 
     g = graph
@@ -188,7 +188,7 @@ def test_provider_descriptors_are_the_geometric_columns_then_the_embedding(
         counts=g["counts"], features=None, neighbors=g["nb"],
     )  # fmt: skip
     net = trained_like(7, 0.8)
-    got = HybridProvider(net).describe(vg, spatial_scale=3.0, config=cfg, threads=2)
+    got = HybridProvider(net).describe(vg, DescribeRequest(3.0, cfg, threads=2))
     want_geo = GeometricProvider().columns(vg, 3.0, cfg, 1)
     h = height_above_ground(g["local"], cell=1.0, window=25.0, origin=np.zeros(3), threads=1)
     x = inputs_ref(g["local"], g["nb"], g["counts"], h, g["size"], g["eigen"])
@@ -208,7 +208,7 @@ def test_provider_descriptor_rows_start_on_cache_lines(graph):
     """The descriptor array (geometric columns + embedding) starts on a 64-byte boundary, so
     each 16-value row the clustering gathers is one cache line; values as before."""
     from overseg.model.provider import HybridProvider
-    from overseg.providers import GeometricProvider
+    from overseg.providers import DescribeRequest, GeometricProvider
     from overseg.voxel_graph import VoxelGraph
 
     g = graph
@@ -218,5 +218,5 @@ def test_provider_descriptor_rows_start_on_cache_lines(graph):
         counts=g["counts"], features=None, neighbors=g["nb"],
     )  # fmt: skip
     for prov in (HybridProvider(trained_like(3)), GeometricProvider()):
-        d = prov.describe(vg, spatial_scale=2.0, config=DEFAULT_CONFIG, threads=2)
+        d = prov.describe(vg, DescribeRequest(2.0, DEFAULT_CONFIG, threads=2))
         assert d.ctypes.data % 64 == 0 and d.flags.c_contiguous and d.dtype == np.float32

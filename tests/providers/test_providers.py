@@ -27,15 +27,8 @@ class Doubled(providers.GeometricProvider):
 
     name = "doubled"
 
-    def describe(self, graph, *, spatial_scale, config, threads=0, progress=False, done=None):
-        d = super().describe(
-            graph,
-            spatial_scale=spatial_scale,
-            config=config,
-            threads=threads,
-            progress=progress,
-            done=done,
-        )
+    def describe(self, graph, request):
+        d = super().describe(graph, request)
         d[:, 3:7] *= 2.0
         return d
 
@@ -65,6 +58,15 @@ def test_a_provider_object_plugs_into_segment():
     np.testing.assert_array_equal(pipeline.cluster(g, target, threads=1), det.voxel_labels)
     ref = overseg.segment(xyz, 40, threads=1)
     assert not np.array_equal(ref, det.labels)  # the provider's descriptors were used
+
+
+def test_a_provider_with_another_describe_signature_is_refused():
+    class OldStyle(Doubled):
+        def describe(self, graph, *, spatial_scale, config, threads, progress, done):
+            raise AssertionError("not called")
+
+    with pytest.raises(InputError, match=r"describe\(.*must take \(graph, request\)"):
+        overseg.segment(scene(), 40, model=OldStyle())
 
 
 def test_register_provider_and_the_learned_fallback(monkeypatch):

@@ -63,14 +63,22 @@ def same_file(a: Path, b: Path) -> bool:
     return a.resolve() == b.resolve()
 
 
+def _require(p: Path, is_dir: bool, mode: int, missing: str, other_kind: str, denied: str):
+    """CliError with the first message that applies: ``p`` does not exist, is a folder where
+    a file is wanted or the reverse, or lacks ``mode`` access (:func:`os.access`)."""
+    if not p.exists():
+        raise CliError(missing)
+    if p.is_dir() != is_dir:
+        raise CliError(other_kind)
+    if not os.access(p, mode):
+        raise CliError(denied)
+
+
 def check_writable_dir(folder: Path, option: str, target: Path) -> None:
     """``folder`` exists, is a folder and a file can be created in it (for ``target``)."""
-    if not folder.exists():
-        raise CliError(f"{option}: cannot write {target}: folder {folder} does not exist")
-    if not folder.is_dir():
-        raise CliError(f"{option}: cannot write {target}: {folder} is not a folder")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise CliError(f"{option}: cannot write {target}: folder {folder} is not writable")
+    why = f"{option}: cannot write {target}:"
+    _require(folder, True, os.W_OK | os.X_OK, f"{why} folder {folder} does not exist",
+             f"{why} {folder} is not a folder", f"{why} folder {folder} is not writable")
     # access() says yes to root on read-only mounts: create (and remove) the temporary
     probe = partial_path(folder / target.name)
     try:
@@ -183,10 +191,9 @@ def check_output_folder(
             check_writable_dir(_existing_ancestor(out.parent), option, out)
     else:
         parent = out if out.is_dir() else out.parent
-        if not parent.is_dir():
-            raise CliError(f"{option}: folder {parent} does not exist")
-        if not os.access(parent, os.W_OK):
-            raise CliError(f"{option}: folder {parent} is not writable")
+        missing = f"{option}: folder {parent} does not exist"
+        _require(parent, True, os.W_OK, missing, missing,
+                 f"{option}: folder {parent} is not writable")
     if any(same_file(out, Path(q).parent) for q in inputs) and not overwrite_inputs:
         raise CliError(
             f"{option}: {out} is the folder of the inputs; write into another folder "
@@ -200,24 +207,15 @@ def check_output_folder(
 
 def check_input_file(path: str, option: str = "IN") -> None:
     """``path`` is an existing, readable file (not a folder)."""
-    p = Path(path)
-    if not p.exists():
-        raise CliError(f"{path}: no such file")
-    if p.is_dir():
-        raise CliError(f"{path}: is a folder, expected a point cloud file")
-    if not os.access(p, os.R_OK):
-        raise CliError(f"{path}: not readable (permission denied)")
+    _require(Path(path), False, os.R_OK, f"{path}: no such file",
+             f"{path}: is a folder, expected a point cloud file",
+             f"{path}: not readable (permission denied)")
 
 
 def check_input_folder(path: str, option: str = "DIR") -> None:
     """``path`` is an existing, readable folder."""
-    p = Path(path)
-    if not p.exists():
-        raise CliError(f"{path}: no such folder")
-    if not p.is_dir():
-        raise CliError(f"{path}: is not a folder")
-    if not os.access(p, os.R_OK | os.X_OK):
-        raise CliError(f"{path}: not readable (permission denied)")
+    _require(Path(path), True, os.R_OK | os.X_OK, f"{path}: no such folder",
+             f"{path}: is not a folder", f"{path}: not readable (permission denied)")
 
 
 def check_inputs(inputs: Sequence[Input]) -> None:

@@ -479,24 +479,18 @@ class BoundaryProvider(providers.GeometricProvider):
         extra = self.embedding.dim if self.embedding is not None else 0
         return providers.geometric_layout(config, n_features, extra=extra)
 
-    def describe(self, graph: VoxelGraph, *, spatial_scale: float, config: SegmentConfig,
-                 threads: int = 0, progress: bool = False, done=None) -> np.ndarray:  # fmt: skip
+    def describe(self, graph: VoxelGraph, request: providers.DescribeRequest) -> np.ndarray:
         if self.embedding is None:
-            return super().describe(graph, spatial_scale=spatial_scale, config=config,
-                                    threads=threads, progress=progress,
-                                    **({} if done is None else {"done": done}))  # fmt: skip
+            return super().describe(graph, request)
         d = self.embedding.dim
-        desc = providers.geometric_descriptors(
-            graph.local, graph.neighbors, graph.features, spatial_scale=spatial_scale,
-            origin=graph.origin, config=config, threads=threads, extra_cols=d,
-        )  # fmt: skip
-        base = providers.geometric_layout(config, providers.feature_count(graph))
-        v = voxel_inputs(desc, base, graph.neighbors, graph.features, self._names(graph),
-                         self.drop)  # fmt: skip
+        r = request
+        desc = self.columns(graph, r.spatial_scale, r.config, r.threads, extra_cols=d)
+        base = providers.geometric_layout(r.config, providers.feature_count(graph))
+        names = self._names(graph)
+        v = voxel_inputs(desc, base, graph.neighbors, graph.features, names, self.drop)
         self.last_attributes = v.present
         desc[:, desc.shape[1] - d :] = self.embedding.embed(v.x)
-        if done is not None:
-            done("descriptors")
+        r.done("descriptors")
         return desc
 
     def edge_weights(self, graph: VoxelGraph, config: Optional[SegmentConfig] = None):

@@ -29,16 +29,13 @@ import numpy as np
 from .. import providers
 from ..config import SegmentConfig
 from ..errors import InputError
+from ..providers import DescribeRequest
 from ..validation import as_array, describe
 from ..voxel_graph import DescriptorLayout, VoxelGraph
 from .hybrid import hybrid_describe, is_hybrid
 from .inference import embed, load_model
 
 __all__ = ["HybridProvider", "EncoderProvider", "learned_provider"]
-
-
-def _no_stage(name: str) -> None:
-    return None
 
 
 class HybridProvider(providers.GeometricProvider):
@@ -55,16 +52,8 @@ class HybridProvider(providers.GeometricProvider):
     def layout(self, config: SegmentConfig, n_features: int) -> DescriptorLayout:
         return providers.geometric_layout(config, n_features, extra=int(self.net.out_dim))
 
-    def describe(
-        self,
-        graph: VoxelGraph,
-        *,
-        spatial_scale: float,
-        config: SegmentConfig,
-        threads: int = 0,
-        progress: bool = False,
-        done=_no_stage,
-    ) -> np.ndarray:
+    def describe(self, graph: VoxelGraph, request: DescribeRequest) -> np.ndarray:
+        config, threads = request.config, request.threads
         net = self.net
         parts: dict = {}
         d = int(net.out_dim)
@@ -72,7 +61,9 @@ class HybridProvider(providers.GeometricProvider):
         # fused: the geometric columns skip their smoothing round, hybrid_rounds' first round
         # (the same arithmetic) fills them
         cols_cfg = dataclasses.replace(config, smoothing=0) if fused else config
-        desc = self.columns(graph, spatial_scale, cols_cfg, threads, extra_cols=d, parts=parts)
+        desc = self.columns(
+            graph, request.spatial_scale, cols_cfg, threads, extra_cols=d, parts=parts
+        )
         col = providers.descriptor_offsets(config, 0)
         eig_cols = desc[:, int(col[1]) : int(col[2])]
         weight = np.float32(config.weights.eigen)
@@ -91,10 +82,10 @@ class HybridProvider(providers.GeometricProvider):
             eigen=parts.pop("eigen"),
             eigen_s1=None if fused else _smoothed_eigen(eig_cols, config),
             threads=threads,
-            done=done,
+            done=request.done,
             first_round=first_round if fused else None,
         )
-        done("embed")
+        request.done("embed")
         return desc
 
 
@@ -146,23 +137,14 @@ class EncoderProvider:
             feature_weight=float(config.weights.features),
         )
 
-    def describe(
-        self,
-        graph: VoxelGraph,
-        *,
-        spatial_scale: float,
-        config: SegmentConfig,
-        threads: int = 0,
-        progress: bool = False,
-        done=_no_stage,
-    ) -> np.ndarray:
-        extra = 3 if config.model_xyz_weight else 0
-        desc = self._embed(graph.centroids, graph.features, threads, progress, extra)
-        done("embed")
-        if config.model_xyz_weight:
-            scale = np.float32(config.model_xyz_weight / spatial_scale)
-            np.multiply(graph.local, scale, out=desc[:, -3:])
-        done("descriptors")
+    def describe(self, graph: VoxelGraph, request: DescribeRequest) -> np.ndarray:
+        r = request
+        w = r.config.model_xyz_weight
+        desc = self._embed(graph.centroids, graph.features, r.threads, r.progress, 3 if w else 0)
+        r.done("embed")
+        if w:
+            np.multiply(graph.local, np.float32(w / r.spatial_scale), out=desc[:, -3:])
+        r.done("descriptors")
         return desc
 
     def _embed(

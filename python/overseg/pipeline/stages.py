@@ -28,7 +28,13 @@ import numpy as np
 from .. import hierarchy, ops
 from ..config import DEFAULT_CONFIG, SegmentConfig
 from ..errors import InputError
-from ..providers import DescriptorProvider, GeometricProvider, check_config, feature_count
+from ..providers import (
+    DescribeRequest,
+    DescriptorProvider,
+    GeometricProvider,
+    check_config,
+    feature_count,
+)
 from ..validation import as_float_matrix, as_points, check_count, check_positive, check_threads
 from ..validation import describe as describe_array
 from ..voxel_graph import VoxelGraph
@@ -49,10 +55,6 @@ __all__ = [
     "area_cell_keys",
     "count_distinct_cells",
 ]
-
-
-def _stage_noop(name: str) -> None:
-    return None
 
 
 # ------------------------------------------------------------------ voxelize
@@ -174,14 +176,10 @@ def describe(
         return graph.replace(descriptors=np.zeros((m, layout.width), np.float32), layout=layout)
     if prov.uses_neighbourhoods and graph.neighbors is None:
         raise InputError("describe: the graph has no k-NN table (run neighbours() first)")
-    desc = prov.describe(
-        graph,
-        spatial_scale=spatial_scale,
-        config=cfg,
-        threads=check_threads(threads),
-        progress=bool(progress),
-        done=done or _stage_noop,
-    )
+    request = DescribeRequest(spatial_scale, cfg, check_threads(threads), bool(progress))
+    if done is not None:
+        request = dataclasses.replace(request, done=done)
+    desc = prov.describe(graph, request)
     return graph.replace(descriptors=desc, layout=layout)
 
 
