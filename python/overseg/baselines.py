@@ -44,6 +44,7 @@ import numpy as np
 
 from . import ops
 from .errors import InputError
+from .protocol import COUNT_TOLERANCE
 from .validation import as_float_matrix, as_points, check_count, check_positive, check_threads
 
 __all__ = [
@@ -88,7 +89,7 @@ def bisect_count(
     hi: float,
     *,
     decreasing: bool = True,
-    tolerance: float = 0.05,
+    tolerance: float = COUNT_TOLERANCE,
     max_iter: int = 30,
     expand: int = 8,
 ) -> BisectionResult:
@@ -474,7 +475,7 @@ def run(
     n_superpoints: int,
     *,
     colors: Any = None,
-    tolerance: float = 0.05,
+    tolerance: float = COUNT_TOLERANCE,
     max_iter: int = 30,
     threads: int = 0,
     **params: Any,

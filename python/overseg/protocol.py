@@ -12,6 +12,8 @@ following the reference code of SSP/SPCNet:
 3. **Scores**: BR/BP with tolerance 1 over that graph (edges touching an unlabeled sample are
    ignored) and OOA (each superpoint takes the majority label of its labeled samples), with
    raw counts so that a dataset is micro-averaged by summing them (:func:`combine`).
+4. **Counts**: methods are compared at the same superpoint count, each within
+   :data:`COUNT_TOLERANCE` (5 %) of the target.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ __all__ = [
     "RAW_COUNTS",
     "DEFAULT_GRID",
     "DEFAULT_K",
+    "COUNT_TOLERANCE",
     "EvalSample",
     "sample",
     "evaluation_edges",
@@ -39,6 +42,9 @@ __all__ = [
 #: sampling voxel (metres) and neighbours of the evaluation graph
 DEFAULT_GRID = 0.05
 DEFAULT_K = 20
+#: accepted relative deviation of a method's superpoint count from the target of a comparison
+#: (each method's knob is bisected until its count is within it)
+COUNT_TOLERANCE = 0.05
 #: the raw counts of a :func:`score` row that micro-averaging (:func:`combine`) sums
 RAW_COUNTS = (
     "ooa_correct",

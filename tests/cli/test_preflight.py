@@ -107,10 +107,16 @@ def test_evaluate_protocol_options_are_checked_by_their_argument_types(capsys):
 
 
 def test_evaluate_defaults_are_the_protocol_constants():
-    from overseg import protocol
+    import inspect
+
+    from overseg import baselines, evaluate, protocol
 
     args = cli.build_parser().parse_args(["evaluate", "synthetic:urban"])
     assert (args.grid, args.k) == (protocol.DEFAULT_GRID, protocol.DEFAULT_K)
+    assert args.tolerance == protocol.COUNT_TOLERANCE
+    # the count tolerance has one home: the comparison, the held-back runs and the baselines
+    for fn in (evaluate.evaluate, evaluate.evaluate_heldout, baselines.run, baselines.bisect_count):
+        assert inspect.signature(fn).parameters["tolerance"].default is protocol.COUNT_TOLERANCE
 
 
 def test_train_inputs_and_outputs_are_checked_before_training(tmp_path, capsys):

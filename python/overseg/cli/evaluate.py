@@ -46,7 +46,7 @@ def methods_arg(text: str) -> list[str]:
 
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
-    grid, k = protocol.DEFAULT_GRID, protocol.DEFAULT_K
+    grid, k, tol = protocol.DEFAULT_GRID, protocol.DEFAULT_K, protocol.COUNT_TOLERANCE
     p.add_argument("scenes", nargs="+", metavar="SCENE")
     p.add_argument("--methods", type=methods_arg, default=list(DEFAULT_METHODS),
                    help=f"comma-separated, from {', '.join(METHODS)} "
@@ -62,8 +62,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"evaluation voxel size in metres (default {grid:g})")
     p.add_argument("--k", type=positive_int, default=k,
                    help=f"neighbours of the evaluation graph (default {k})")
-    p.add_argument("--tolerance", type=nonneg_float, default=0.05,
-                   help="accepted relative count deviation (default 0.05)")
+    p.add_argument("--tolerance", type=nonneg_float, default=tol,
+                   help=f"accepted relative count deviation (default {tol:g})")
     p.add_argument("--model", default="default",
                    help="model of the 'overseg' method (default: bundled weights)")
     p.add_argument("--spg-backend", default="native", choices=["native", "cut-pursuit", "auto"],

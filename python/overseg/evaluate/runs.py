@@ -33,8 +33,8 @@ __all__ = [
 #: method names accepted by :func:`evaluate` (knob in parentheses in the docs)
 METHODS = ("overseg", "overseg-geometric", "grid", "grid3d", "vccs", "spg")
 DEFAULT_METHODS = ("overseg", "overseg-geometric", "grid", "vccs", "spg")
-#: accepted relative deviation of a method's superpoint count from the target
-COUNT_TOLERANCE = 0.05
+#: accepted relative deviation of a method's superpoint count from the target (the protocol's)
+COUNT_TOLERANCE = protocol.COUNT_TOLERANCE
 
 
 def count_superpoints(sp: np.ndarray) -> int:
