@@ -30,6 +30,8 @@ def test_prepare_scene_protocol(scenes):
     assert sc.edges.shape == (20 * sc.n_points, 2)
     assert np.all(np.bincount(sc.edges[:, 0], minlength=sc.n_points) == 20)
     assert not np.any(sc.edges[:, 0] == sc.edges[:, 1])
+    # a prepared scene is taken as it is (evaluate, evaluate_heldout and training pass them)
+    assert ev.prepare_scene(sc, grid=1.0, k=3) is sc
 
 
 def test_micro_average_equals_summed_counts(scenes):

@@ -231,13 +231,9 @@ def evaluate_heldout(
     for spec in scenes:
         cloud = _cloud_of(spec) if with_attributes else None
         name = os.path.basename(os.fspath(spec)) if isinstance(spec, (str, os.PathLike)) else None
-        sc = (
-            spec
-            if isinstance(spec, EvalScene)
-            else prepare_scene(
-                spec if cloud is None else cloud, label_field=label_field, label_map=label_map,
-                grid=grid, k=k, threads=threads, name=name if cloud is not None else None,
-            )
+        sc = prepare_scene(
+            spec if cloud is None else cloud, label_field=label_field, label_map=label_map,
+            grid=grid, k=k, threads=threads, name=name if cloud is not None else None,
         )  # fmt: skip
         area = occupied_ground_area(sc.xyz, ground_cell, threads=threads)
         info.append({"scene": sc.name, "n_points": sc.n_points, "ground_area_m2": area})

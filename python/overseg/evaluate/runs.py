@@ -188,12 +188,8 @@ def evaluate_scene(
     return_superpoints: bool = False,
 ) -> dict[str, Any]:
     """Evaluate one method on one scene (a path, PointCloud, spec or :class:`EvalScene`)."""
-    sc = (
-        scene
-        if isinstance(scene, EvalScene)
-        else prepare_scene(
-            scene, label_field=label_field, label_map=label_map, grid=grid, k=k, threads=threads
-        )
+    sc = prepare_scene(
+        scene, label_field=label_field, label_map=label_map, grid=grid, k=k, threads=threads
     )
     target = check_count(n_superpoints, "n_superpoints")
     res = run_method(sc, method, target, tolerance=tolerance, threads=threads, params=params)
@@ -324,12 +320,8 @@ def evaluate(
     prepared: list[EvalScene] = []
     for spec in scenes:
         t = time.perf_counter()
-        sc = (
-            spec
-            if isinstance(spec, EvalScene)
-            else prepare_scene(
-                spec, label_field=label_field, label_map=label_map, grid=grid, k=k, threads=threads
-            )
+        sc = prepare_scene(
+            spec, label_field=label_field, label_map=label_map, grid=grid, k=k, threads=threads
         )
         scene_info.append(
             {

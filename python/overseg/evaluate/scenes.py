@@ -112,8 +112,11 @@ def prepare_scene(
 
     ``synthetic:...`` scenes and PointClouds that carry ``labels`` with ``label_field`` left
     at "classification" use their ``labels`` with the ``synthetic`` map when the
-    label map is "asprs-default" and the cloud is synthetic.
+    label map is "asprs-default" and the cloud is synthetic. An :class:`EvalScene` is
+    already prepared and is returned as it is.
     """
+    if isinstance(scene, EvalScene):
+        return scene
     threads = check_threads(threads)
     grid = check_positive(grid, "grid")
     k = check_count(k, "k")

@@ -30,7 +30,7 @@ import numpy as np
 from .. import ops
 from ..config import DEFAULT_CONFIG
 from ..errors import InputError
-from ..evaluate import EvalScene, prepare_scene, run_method, scene_metrics
+from ..evaluate import prepare_scene, run_method, scene_metrics
 from ..io.atomic import atomic_path
 from ..pipeline import choose_voxel_size
 from ..protocol import combine
@@ -210,9 +210,7 @@ def train_hybrid(
     n_blocks = len(off) - 1
     if n_blocks == 0:
         raise InputError(f"dataset: {', '.join(datasets)} has no blocks")
-    scenes = [
-        sc if isinstance(sc, EvalScene) else prepare_scene(sc, threads=threads) for sc in val_scenes
-    ]
+    scenes = [prepare_scene(sc, threads=threads) for sc in val_scenes]
 
     torch.manual_seed(int(seed))
     net = build_hybrid(hidden=hidden, out_dim=out_dim, embed_weight=embed_weight)
