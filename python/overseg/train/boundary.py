@@ -40,7 +40,14 @@ from ..model.boundary import (
     save_models,
     voxel_inputs,
 )
-from ..pipeline import choose_voxel_size, describe, neighbours, target_and_scale, voxelize
+from ..pipeline import (
+    choose_voxel_size,
+    cluster,
+    describe,
+    neighbours,
+    target_and_scale,
+    voxelize,
+)
 
 __all__ = [
     "BoundaryTrainConfig",
@@ -596,13 +603,9 @@ def _cluster(sg: SceneGraph, target: int, ew, threads: int, z=None) -> np.ndarra
         desc[:, g.layout.xyz_columns] /= np.float32(scale)
     if z is not None:
         desc = np.ascontiguousarray(np.concatenate([desc, z], axis=1))
-    kw = {} if ew is None else {"edge_weights": ew[0], "boundary_exponent": ew[1]}
-    vlab = ops.cluster_superpoints(
-        g.edges, desc, weights=g.counts.astype(np.float64), n_superpoints=min(t, g.n_voxels),
-        size_exponent=DEFAULT_CONFIG.size_exponent, boundary_weight=DEFAULT_CONFIG.boundary_weight,
-        coarsen=DEFAULT_CONFIG.coarsen, threads=threads, **kw,
-    )  # fmt: skip
-    return np.asarray(vlab, np.int64)[g.inverse]
+    vlab = cluster(g.replace(descriptors=desc), t, config=DEFAULT_CONFIG, threads=threads,
+                   edge_weights=ew)  # fmt: skip
+    return vlab[g.inverse]
 
 
 def evaluate_boundary(
