@@ -37,7 +37,7 @@ Out<index_t> cluster_superpoints_impl(In2<I> edges, In2<T> features, In1<double>
     const double* ew = edge_weights.shape(0) ? edge_weights.data() : nullptr;
     const auto opt =
         cluster_options(n_target, regularization, size_exponent, boundary_weight, boundary_exponent, coarsen);
-    std::vector<index_t> out;
+    overseg::RawVector<index_t> out;
     {
         nb::gil_scoped_release release;
         out = overseg::cluster_superpoints<T, I>(edges.data(), e, features.data(), n, c, w, ew, opt, threads);

@@ -17,8 +17,59 @@ namespace overseg {
 
 using namespace cluster_detail;
 
+namespace {
+
+// ids[i] = root[map[i]] numbered by smallest member node (renumber_by_first of those ids)
+// in two parallel passes over the nodes: each chunk's first node of every root region
+// (chunks in node order, so the first chunk holding a region has its first node), then the
+// ids. Per-chunk tables of root.size() entries, used while they total at most n entries.
+RawVector<index_t> number_by_first_node(const std::vector<std::int32_t>& root, const RawVector<std::int32_t>& map,
+                                        std::size_t n, int threads) {
+    const std::size_t r = root.size();
+    const int t = resolve_threads(threads);
+    const std::size_t chunks = std::min(static_cast<std::size_t>(t), n);
+    RawVector<index_t> out;
+    if (r * chunks > n) {
+        RawVector<index_t> lab;
+        resize_big(lab, n);
+        parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t i = b; i < e; ++i) lab[i] = root[static_cast<std::size_t>(map[i])];
+        });
+        renumber_by_first(lab.data(), n, out);
+        return out;
+    }
+    constexpr std::uint32_t kNone = 0xffffffffu;
+    std::vector<std::vector<std::uint32_t>> first(chunks);
+    parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
+        std::vector<std::uint32_t>& f = first[c];
+        f.assign(r, kNone);
+        for (std::size_t i = b; i < e; ++i) {
+            std::uint32_t& slot = f[static_cast<std::size_t>(root[static_cast<std::size_t>(map[i])])];
+            if (slot == kNone) slot = static_cast<std::uint32_t>(i);
+        }
+    });
+    std::vector<std::pair<std::uint32_t, std::int32_t>> order;  // (first node, root region)
+    for (std::size_t x = 0; x < r; ++x)
+        for (std::size_t c = 0; c < chunks; ++c)
+            if (first[c][x] != kNone) {
+                order.emplace_back(first[c][x], static_cast<std::int32_t>(x));
+                break;
+            }
+    std::sort(order.begin(), order.end());
+    std::vector<index_t> rank(r, -1);
+    for (std::size_t k = 0; k < order.size(); ++k) rank[static_cast<std::size_t>(order[k].second)] = static_cast<index_t>(k);
+    resize_big(out, n);
+    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+        for (std::size_t i = b; i < e; ++i)
+            out[i] = rank[static_cast<std::size_t>(root[static_cast<std::size_t>(map[i])])];
+    });
+    return out;
+}
+
+}  // namespace
+
 template <class T, class I>
-std::vector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T* features, std::size_t n,
+RawVector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T* features, std::size_t n,
                                          std::size_t c, const double* weights, const double* edge_weights,
                                          const ClusterOptions& opt, int threads) {
     if (n == 0) return {};
@@ -57,16 +108,11 @@ std::vector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T*
     }
     const std::vector<std::int32_t> root =
         greedy_merge(std::move(g), std::move(mean), std::move(w), c, opt, w_ref, target, threads);
+    if (!map.empty()) return number_by_first_node(root, map, n, threads);
     RawVector<index_t> lab;  // every entry written below
     resize_big(lab, n);
-    if (map.empty()) {
-        for (std::size_t i = 0; i < n; ++i) lab[i] = root[i];
-    } else {
-        parallel_for(n, threads, [&](std::size_t b, std::size_t en, std::size_t) {
-            for (std::size_t i = b; i < en; ++i) lab[i] = root[static_cast<std::size_t>(map[i])];
-        });
-    }
-    std::vector<index_t> out;
+    for (std::size_t i = 0; i < n; ++i) lab[i] = root[i];
+    RawVector<index_t> out;
     renumber_by_first(lab.data(), n, out);
     return out;
 }
@@ -96,23 +142,23 @@ std::vector<index_t> cluster_grid(const T* image, std::size_t h, std::size_t w, 
             if (x + 1 < w && node[p + 1] >= 0) { edges.push_back(u32); edges.push_back(static_cast<std::int32_t>(node[p + 1])); }
             if (y + 1 < h && node[p + w] >= 0) { edges.push_back(u32); edges.push_back(static_cast<std::int32_t>(node[p + w])); }
         }
-    std::vector<index_t> lab = cluster_superpoints<T, std::int32_t>(edges.data(), edges.size() / 2, feats.data(), n, c, nullptr,
+    const RawVector<index_t> lab = cluster_superpoints<T, std::int32_t>(edges.data(), edges.size() / 2, feats.data(), n, c, nullptr,
                                                       nullptr, opt, threads);
     for (std::size_t p = 0; p < hw; ++p)
         if (node[p] >= 0) out[p] = lab[static_cast<std::size_t>(node[p])];
     return out;
 }
 
-template std::vector<index_t> cluster_superpoints<float, index_t>(const index_t*, std::size_t, const float*, std::size_t,
+template RawVector<index_t> cluster_superpoints<float, index_t>(const index_t*, std::size_t, const float*, std::size_t,
                                                          std::size_t, const double*, const double*,
                                                          const ClusterOptions&, int);
-template std::vector<index_t> cluster_superpoints<float, std::int32_t>(const std::int32_t*, std::size_t, const float*, std::size_t,
+template RawVector<index_t> cluster_superpoints<float, std::int32_t>(const std::int32_t*, std::size_t, const float*, std::size_t,
                                                          std::size_t, const double*, const double*,
                                                          const ClusterOptions&, int);
-template std::vector<index_t> cluster_superpoints<double, index_t>(const index_t*, std::size_t, const double*, std::size_t,
+template RawVector<index_t> cluster_superpoints<double, index_t>(const index_t*, std::size_t, const double*, std::size_t,
                                                          std::size_t, const double*, const double*,
                                                          const ClusterOptions&, int);
-template std::vector<index_t> cluster_superpoints<double, std::int32_t>(const std::int32_t*, std::size_t, const double*, std::size_t,
+template RawVector<index_t> cluster_superpoints<double, std::int32_t>(const std::int32_t*, std::size_t, const double*, std::size_t,
                                                          std::size_t, const double*, const double*,
                                                          const ClusterOptions&, int);
 template std::vector<index_t> cluster_grid<float>(const float*, std::size_t, std::size_t, std::size_t,

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <type_traits>
 #include <utility>
+#include <vector>
 
 #include "overseg/cluster_contract.hpp"
 #include "overseg/cluster_edge_best.hpp"
@@ -424,6 +425,9 @@ void coarsen_regions(RegionAdjacency& g, const T* features, const double* weight
     constexpr double kStarRatio = 16.0;
     const double stars_above = opt.n_target > 0 ? kStarRatio * static_cast<double>(opt.n_target) : 0.0;
     RawVector<std::int32_t> newid;
+    // the later rounds' region maps, composed once at the end (small) instead of each
+    // rewriting the node map
+    std::vector<RawVector<std::int32_t>> chain;
     RegionAdjacency g2;  // the next level, written into the buffers of the level before (ping-pong)
     RawVector<T> mean2;
     RawVector<double> w2;
@@ -443,11 +447,25 @@ void coarsen_regions(RegionAdjacency& g, const T* features, const double* weight
         if (map.empty()) {
             map.swap(newid);
         } else {
-            parallel_for(n, threads, [&](std::size_t b, std::size_t en, std::size_t) {
-                for (std::size_t i = b; i < en; ++i) map[i] = newid[static_cast<std::size_t>(map[i])];
-            });
+            chain.push_back(std::move(newid));
+            newid = RawVector<std::int32_t>();
         }
         if (merged * 100 < m) break;
+    }
+    if (!chain.empty()) {
+        RawVector<std::int32_t> comp = std::move(chain.back());
+        for (std::size_t j = chain.size() - 1; j-- > 0;) {
+            const RawVector<std::int32_t>& step = chain[j];
+            RawVector<std::int32_t> next;
+            resize_big(next, step.size());
+            parallel_for(step.size(), threads, [&](std::size_t b, std::size_t en, std::size_t) {
+                for (std::size_t r = b; r < en; ++r) next[r] = comp[static_cast<std::size_t>(step[r])];
+            });
+            comp.swap(next);
+        }
+        parallel_for(n, threads, [&](std::size_t b, std::size_t en, std::size_t) {
+            for (std::size_t i = b; i < en; ++i) map[i] = comp[static_cast<std::size_t>(map[i])];
+        });
     }
     g2 = RegionAdjacency();
     g.to_weighted();

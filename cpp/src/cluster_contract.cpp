@@ -35,6 +35,23 @@ inline double members_mean(const T* __restrict mean, const double* __restrict w,
     for (std::size_t j = 0; j < c; ++j) out[j] = static_cast<T>(a[j] / ws);
     return ws;
 }
+// memmove(base + dst, base + src, len entries) for dst < src, in pieces of at most
+// src - dst entries, each copied in parallel (a piece's source and destination do not
+// overlap, and it reads nothing that an earlier piece wrote): the same bytes as memmove.
+template <class V>
+void move_left(V* base, std::size_t dst, std::size_t src, std::size_t len, int threads) {
+    const std::size_t d = src - dst;
+    if (len < (std::size_t(1) << 16) || d * 8 < len || resolve_threads(threads) == 1) {
+        std::memmove(base + dst, base + src, len * sizeof(V));
+        return;
+    }
+    for (std::size_t k = 0; k < len; k += d) {
+        const std::size_t piece = std::min(d, len - k);
+        parallel_for(piece, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            std::memcpy(base + dst + k + b, base + src + k + b, (e - b) * sizeof(V));
+        });
+    }
+}
 }  // namespace
 
 template <class T>
@@ -150,8 +167,7 @@ void contract_regions(const RegionAdjacency& g, const T* mean, const double* w, 
     for (std::size_t t = 0; t < nth; ++t) {
         const std::size_t b = M * t / nth;  // parallel_for's bounds
         const std::size_t src = ub[b], dst = out.off[b];
-        if (src != dst && rend[t] > src)
-            std::memmove(out.adj.data() + dst, out.adj.data() + src, (rend[t] - src) * sizeof(Nbr));
+        if (src != dst && rend[t] > src) move_left(out.adj.data(), dst, src, rend[t] - src, threads);
     }
     out.adj.resize(out.off[M]);
 }

@@ -19,7 +19,8 @@ void check_edges(const index_t* edges, std::size_t e, std::size_t n) {
 
 }  // namespace
 
-index_t renumber_by_first(const index_t* ids, std::size_t n, std::vector<index_t>& out) {
+template <class Out>
+index_t renumber_by_first(const index_t* ids, std::size_t n, Out& out) {
     out.assign(n, -1);
     index_t mx = -1;
     for (std::size_t i = 0; i < n; ++i) mx = std::max(mx, ids[i]);
@@ -56,6 +57,9 @@ index_t renumber_by_first(const index_t* ids, std::size_t n, std::vector<index_t
     }
     return static_cast<index_t>(groups.size());
 }
+
+template index_t renumber_by_first<std::vector<index_t>>(const index_t*, std::size_t, std::vector<index_t>&);
+template index_t renumber_by_first<RawVector<index_t>>(const index_t*, std::size_t, RawVector<index_t>&);
 
 std::vector<index_t> split_components(const index_t* edges, std::size_t e, const index_t* region,
                                       const index_t* label, std::size_t n, int threads) {

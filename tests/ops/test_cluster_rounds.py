@@ -163,3 +163,24 @@ def test_batched_keys_with_many_ties_match_the_generic_width(rng, width):
             for t in (1, 2, 3):
                 got = ops.cluster_superpoints(e, feats, threads=t, **kw)
                 np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("target", [40, 60_000])
+def test_contraction_moves_and_first_node_numbering_for_any_thread_count(rng, target):
+    """A graph whose first contraction leaves more than 2^16 row entries to each thread
+    (their blocks are moved into place in parallel pieces, threads > 1, or by one memmove),
+    and targets that number the labels by per-chunk first nodes (few regions) or through the
+    whole-array renumbering (many regions per chunk): the same labels for every thread count,
+    connected, numbered by smallest member node, the count met."""
+    n = 150_000
+    xyz = rng.random((n, 3)) * [120, 120, 6]
+    edges = knn_edges(xyz, 6)
+    feats = np.column_stack([np.round(xyz / 3), np.zeros((n, 5))]).astype(np.float32)
+    kw = dict(n_superpoints=target, coarsen=1.5)
+    a = ops.cluster_superpoints(edges, feats, threads=1, **kw)
+    for t in (2, 3, 4):
+        np.testing.assert_array_equal(ops.cluster_superpoints(edges, feats, threads=t, **kw), a)
+    assert a.max() + 1 == target
+    _, first = np.unique(a, return_index=True)
+    assert np.all(np.diff(first) > 0) and first[0] == 0  # ids in order of their first node
+    assert is_connected_partition(edges, a)

@@ -32,6 +32,7 @@
 #include <vector>
 
 #include "overseg/common.hpp"
+#include "overseg/no_init.hpp"
 
 namespace overseg {
 
@@ -52,9 +53,9 @@ struct ClusterOptions {
 // int64 (I = std::int32_t reads int32 edges without a widened copy; same result);
 // features: (n,c) row-major; weights: (n,) positive or nullptr (all 1);
 // edge_weights: (e,) non-negative or nullptr (all 1). Returns ids 0..S-1 numbered by
-// smallest member node.
+// smallest member node (a RawVector: its pages are first touched by the threads that fill it).
 template <class T, class I = index_t>
-std::vector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T* features, std::size_t n,
+RawVector<index_t> cluster_superpoints(const I* edges, std::size_t e, const T* features, std::size_t n,
                                          std::size_t c, const double* weights, const double* edge_weights,
                                          const ClusterOptions& opt, int threads);
 

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "overseg/common.hpp"
+#include "overseg/no_init.hpp"
 
 namespace overseg {
 
@@ -32,7 +33,8 @@ std::vector<index_t> merge_small(const index_t* edges, std::size_t e, const inde
                                  const index_t* label, std::size_t n, index_t min_size, int threads);
 
 // Renumbers ids (>= 0; negative -> -1) to 0..K-1 in order of smallest member index.
-// Returns K.
-index_t renumber_by_first(const index_t* ids, std::size_t n, std::vector<index_t>& out);
+// Returns K. Out: std::vector<index_t> or RawVector<index_t>.
+template <class Out>
+index_t renumber_by_first(const index_t* ids, std::size_t n, Out& out);
 
 }  // namespace overseg
