@@ -66,7 +66,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .validation import as_array, describe
+from .validation import as_array, check_positive, describe
 
 __all__ = [
     "AUTO_ORDER",
@@ -237,8 +237,7 @@ def align_flight_lines(
             f"align_flight_lines: expected (N, 3) xyz, N values and N line ids, got "
             f"{describe(pts)}, {describe(v)}, {describe(ln)}"
         )
-    if not (cell > 0 and np.isfinite(cell)):
-        raise InputError(f"cell: expected a positive size in metres, got {cell!r}")
+    cell = check_positive(cell, "cell")
     out = v.copy()
     if len(v) == 0:
         return out, []

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .validation import as_index_array, as_points
+from .validation import as_index_array, as_points, check_count
 
 __all__ = ["write_view", "view_cloud", "DEFAULT_BUDGET", "superpoint_fields"]
 
@@ -146,8 +146,7 @@ def write_view(
     n = len(pts)
     if n == 0:
         raise InputError("xyz: expected at least one point to show, got 0")
-    if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 1:
-        raise InputError(f"budget: expected a positive integer, got {budget!r}")
+    budget = check_count(budget, "budget")
     levels = dict(levels or {})
     lab = None if labels is None else as_index_array(labels, "labels", length=n, low=-1)
     lab_compact, names = None, []

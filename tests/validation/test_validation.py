@@ -3,10 +3,13 @@ numbers, numbers >= 0, finite numbers, scheduler addresses and array byte order.
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 from overseg import SegmentConfig, segment
 from overseg.errors import InputError
+from overseg.io import PointCloud
 from overseg.validation import (
     SCHEDULER_WORDS,
     as_array,
@@ -134,6 +137,51 @@ def test_segment_config_uses_the_vocabulary():
     with pytest.raises(InputError, match="weights.xyz: expected a finite number >= 0"):
         SegmentConfig(weights={"xyz": -1.0})
     assert SegmentConfig(k=np.int64(6)).k == 6 and type(SegmentConfig(k=np.int64(6)).k) is int
+
+
+XYZ = np.random.default_rng(0).random((50, 3))
+#: (module, call, message): counts and positive numbers checked by validation's functions
+#: (floats such as 2.0 refused as counts, NaN as a size), with its messages
+VOCABULARY_CASES = {
+    "n_points": ("synthetic", lambda m: m.generate_scene("urban", n_points=100.0),
+                 "n_points: expected an integer >= 0"),
+    "seed": ("synthetic", lambda m: m.generate_scene("urban", n_points=100, seed=-1),
+             "seed: expected an integer >= 0"),
+    "cell": ("attributes", lambda m: m.align_flight_lines(XYZ, XYZ[:, 0], np.zeros(50), cell=0.0),
+             "cell: expected a positive finite number"),
+    "budget": ("view", lambda m: m.write_view("x.html", XYZ, budget=True),
+               "budget: expected a positive integer"),
+    "segments_per_image": ("dataset.teachers",
+                           lambda m: m.ClassicalMaskGenerator(segments_per_image=20.0),
+                           "segments_per_image: expected a positive integer, got 20.0"),
+    "n_segments": ("dataset.teachers", lambda m: m.ClassicalMaskGenerator(n_segments=0),
+                   "n_segments: expected a positive integer or None"),
+    "sigma": ("dataset.teachers", lambda m: m.ClassicalMaskGenerator(sigma=-1.0),
+              "sigma: expected a finite number >= 0"),
+    "ground_cell": ("dataset.features", lambda m: m.height_above_ground(XYZ, 0.0),
+                    "ground_cell: expected a positive finite number"),
+    "min_points": ("dataset.blocks", lambda m: m.make_blocks(XYZ, min_points=1.5),
+                   "min_points: expected an integer >= 0"),
+    "workers": ("dataset.build",
+                lambda m: m.build_dataset([PointCloud(XYZ)], "/no/out", workers=2.0),
+                "workers: expected a positive integer, got 2.0"),
+    "voxel_size": ("model.core", lambda m: m.build_model(voxel_size=float("nan")),
+                   "voxel_size: expected a positive finite number"),
+    "margin": ("model.loss", lambda m: m.DistillationLoss(margin=0.0),
+               "margin: expected a positive finite number"),
+    "lam": ("model.loss", lambda m: m.DistillationLoss(lam=-0.1),
+            "lam: expected a finite number >= 0"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(VOCABULARY_CASES))
+def test_library_entry_points_use_the_vocabulary(case):
+    module, call, message = VOCABULARY_CASES[case]
+    if module.startswith("model."):
+        pytest.importorskip("torch")
+    m = importlib.import_module(f"overseg.{module}")
+    with pytest.raises(InputError, match=message):
+        call(m)
 
 
 @pytest.mark.parametrize("dtype", [">f4", ">f8", ">i8", ">i4", ">u2", "<f4", "=f8"])

@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import spatial
 from ..errors import InputError
-from ..validation import as_points, check_positive
+from ..validation import as_points, check_count, check_positive
 
 __all__ = ["Block", "make_blocks", "block_hash"]
 
@@ -84,8 +84,7 @@ def make_blocks(
     ov = float(overlap)
     if not (0.0 <= ov < size):
         raise InputError(f"overlap: expected 0 <= overlap < block_size ({size}), got {overlap!r}")
-    if isinstance(min_points, bool) or int(min_points) != min_points or min_points < 0:
-        raise InputError(f"min_points: expected an integer >= 0, got {min_points!r}")
+    min_points = check_count(min_points, "min_points", minimum=0)
     n = len(pts)
     if n == 0:
         return []

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..executors import Scatter, TaskFailure, run_tasks
+from ..validation import check_count, check_positive
 from .bev import choose_pixel_size, render_block
 from .blocks import block_hash, make_blocks
 from .features import DEFAULT_FEATURES, FEATURE_NAMES, point_features
@@ -639,18 +640,16 @@ def build_dataset(
     bad = [f for f in features if f not in FEATURE_NAMES]
     if bad:
         raise InputError(f"features: expected names from {FEATURE_NAMES}, got unknown {bad}")
-    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
-        raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
+    workers = check_count(workers, "workers")
     if not (0.0 <= float(val_fraction) <= 1.0):
         raise InputError(f"val_fraction: expected a number in [0, 1], got {val_fraction!r}")
-    if pixel_size is not None and not pixel_size > 0:
-        raise InputError(f"pixel_size: expected a positive number or None, got {pixel_size!r}")
+    if pixel_size is not None:
+        pixel_size = check_positive(pixel_size, "pixel_size")
     if unlabeled not in ("propagate", "class"):
         raise InputError(f"unlabeled: expected 'propagate' or 'class', got {unlabeled!r}")
     if bev_mode not in ("hillshade", "color", "auto"):
         raise InputError(f"bev_mode: expected 'hillshade', 'color' or 'auto', got {bev_mode!r}")
-    if int(shard_size) < 1:
-        raise InputError(f"shard_size: expected an integer >= 1, got {shard_size!r}")
+    shard_size = check_count(shard_size, "shard_size")
     if isinstance(label_map, str) and label_map not in ("auto",):
         from .. import labelmaps
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import spatial
 from ..errors import InputError
-from ..validation import as_points
+from ..validation import as_points, check_positive
 
 __all__ = ["FEATURE_NAMES", "DEFAULT_FEATURES", "point_features", "height_above_ground"]
 
@@ -37,8 +37,7 @@ def height_above_ground(xyz, ground_cell: float = 10.0) -> np.ndarray:
     :func:`overseg.spatial.height_above_ground` with a 3-cell window (float32).
     """
     pts = as_points(xyz, "xyz")
-    if not ground_cell > 0:
-        raise InputError(f"ground_cell: expected a positive number, got {ground_cell!r}")
+    ground_cell = check_positive(ground_cell, "ground_cell")
     return spatial.height_above_ground(
         pts, cell=float(ground_cell), window=3.0 * float(ground_cell)
     )

@@ -32,6 +32,7 @@ from scipy import ndimage
 
 from .. import ops
 from ..errors import InputError
+from ..validation import check_count, check_nonnegative, check_positive
 
 __all__ = [
     "MaskGenerator",
@@ -389,18 +390,11 @@ class ClassicalMaskGenerator(MaskGenerator):
         ignore_empty: bool = True,
         threads: int = 0,
     ) -> None:
-        if segment_area is not None and not segment_area > 0:
-            raise InputError(
-                f"segment_area: expected a positive number of pixels or None, got {segment_area!r}"
-            )
-        if int(segments_per_image) != segments_per_image or segments_per_image < 1:
-            raise InputError(
-                f"segments_per_image: expected a positive integer, got {segments_per_image!r}"
-            )
-        if n_segments is not None and (int(n_segments) != n_segments or n_segments < 1):
-            raise InputError(f"n_segments: expected a positive integer or None, got {n_segments!r}")
-        if sigma < 0:
-            raise InputError(f"sigma: expected >= 0, got {sigma!r}")
+        if segment_area is not None:
+            segment_area = check_positive(segment_area, "segment_area")
+        segments_per_image = check_count(segments_per_image, "segments_per_image")
+        n_segments = check_count(n_segments, "n_segments", allow_none=True)
+        sigma = check_nonnegative(sigma, "sigma")
         self.segments_per_image = int(segments_per_image)
         self.segment_area = None if segment_area is None else float(segment_area)
         self.n_segments = None if n_segments is None else int(n_segments)

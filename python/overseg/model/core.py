@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..validation import check_positive
 from .encoder import PTv3Encoder
 from .point_conv import KPConvUNet
 from .sparse_conv import SparseConvUNet
@@ -187,8 +188,7 @@ def build_model(
         raise ValueError(f"backbone: expected one of {BACKBONES}, got {backbone!r}")
     if preset not in PRESETS[backbone]:
         raise ValueError(f"preset: expected one of {tuple(PRESETS[backbone])}, got {preset!r}")
-    if not voxel_size > 0:
-        raise ValueError(f"voxel_size: expected a positive number, got {voxel_size!r}")
+    voxel_size = check_positive(voxel_size, "voxel_size")
     recipe = tuple(recipe)
     if "feat" in recipe and n_feat <= 0:
         raise ValueError("recipe includes 'feat' but n_feat is 0")

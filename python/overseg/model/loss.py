@@ -30,6 +30,8 @@ from typing import Dict, Optional, Tuple
 import torch
 from torch import Tensor, nn
 
+from ..validation import check_nonnegative, check_positive
+
 __all__ = ["DistillationLoss", "distillation_loss"]
 
 
@@ -189,10 +191,8 @@ class DistillationLoss(nn.Module):
         intra_reduction: str = "sum",
     ):
         super().__init__()
-        if not margin > 0:
-            raise ValueError(f"margin: expected a positive number, got {margin!r}")
-        if not lam >= 0:
-            raise ValueError(f"lam: expected a number >= 0, got {lam!r}")
+        margin = check_positive(margin, "margin")
+        lam = check_nonnegative(lam, "lam")
         self.margin = float(margin)
         self.lam = float(lam)
         self.use_inter = bool(use_inter)

@@ -53,7 +53,7 @@ import numpy as np
 from ..errors import InputError
 from ..io import PointCloud
 from ..labelmaps import SYNTHETIC_CLASSES
-from ..validation import check_nonnegative, check_positive
+from ..validation import check_count, check_nonnegative, check_positive
 from . import indoor, street, urban
 from .common import Output
 from .materials import MATERIAL_NAMES
@@ -190,11 +190,8 @@ def generate_scene(
     ``materials`` and the ``sensor``: flight lines / heads / stations and their calibration).
     """
     kind = _check_kind(kind)
-    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 0:
-        raise InputError(f"n_points: expected an integer >= 0, got {n_points!r}")
-    n = int(n_points)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise InputError(f"seed: expected an integer, got {seed!r}")
+    n = check_count(n_points, "n_points", minimum=0)
+    seed = check_count(seed, "seed", minimum=0)
     ext = _extent_xy(extent)
     if density is not None:
         density = check_positive(density, "density")
