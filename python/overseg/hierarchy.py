@@ -24,7 +24,6 @@ graph stitched from tiles.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -38,6 +37,7 @@ from .validation import (
     as_float_matrix,
     as_weights,
     check_count,
+    check_nonnegative,
     check_threads,
     describe,
 )
@@ -375,10 +375,6 @@ def region_graph_from_sums(
     return RegionGraph(features=mean, weights=mass, edges=edges, boundary=bnd)
 
 
-def _is_number(v: Any) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool)
-
-
 def check_counts(counts: Any, name: str = "n_superpoints") -> list[int]:
     """Validated superpoint counts of a hierarchy: positive integers, strictly decreasing.
 
@@ -411,11 +407,7 @@ def check_regularizations(values: Any, name: str = "regularization") -> list[flo
         and not isinstance(values, np.ndarray)
     ):
         raise InputError(f"{name}: expected a sequence of numbers >= 0, got {values!r}")
-    out = []
-    for v in values:
-        if not _is_number(v) or not np.isfinite(v) or v < 0:
-            raise InputError(f"{name}: expected finite numbers >= 0, got {list(values)!r}")
-        out.append(float(v))
+    out = [check_nonnegative(v, f"{name}[{i}]") for i, v in enumerate(values)]
     if not out:
         raise InputError(f"{name}: expected at least one value, got an empty list")
     if any(b <= a for a, b in zip(out, out[1:])):

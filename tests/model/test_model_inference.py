@@ -153,3 +153,6 @@ def test_bundled_default_model_loads_and_embeds(rng):
     assert isinstance(m, HybridEncoder) and not m.training
     z = hybrid_embed(m, rng.normal(size=(3000, len(HYBRID_INPUTS))).astype(np.float32), threads=1)
     assert z.shape == (3000, m.out_dim) and np.isfinite(z).all()
+    # embed() runs point encoders; the hybrid encoder is refused with a pointer to segment()
+    with pytest.raises(InputError, match=r"embed\(\) runs a point encoder.*overseg.segment"):
+        embed("default", _cloud(rng, n=500))

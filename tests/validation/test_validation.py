@@ -171,13 +171,20 @@ VOCABULARY_CASES = {
                "margin: expected a positive finite number"),
     "lam": ("model.loss", lambda m: m.DistillationLoss(lam=-0.1),
             "lam: expected a finite number >= 0"),
+    "halo": ("model",
+             lambda m: m.inference.embed(m.core.build_model("ptv3", "tiny"), XYZ, halo=-1.0),
+             "halo: expected a finite number >= 0"),
+    "area_m2": ("evaluate.heldout", lambda m: m.superpoints_for_area(float("inf"), 25.0),
+                "area_m2: expected a finite number >= 0"),
+    "regularization": ("hierarchy", lambda m: m.check_regularizations([0.5, -1.0]),
+                       r"regularization\[1\]: expected a finite number >= 0"),
 }  # fmt: skip
 
 
 @pytest.mark.parametrize("case", sorted(VOCABULARY_CASES))
 def test_library_entry_points_use_the_vocabulary(case):
     module, call, message = VOCABULARY_CASES[case]
-    if module.startswith("model."):
+    if module.split(".")[0] == "model":
         pytest.importorskip("torch")
     m = importlib.import_module(f"overseg.{module}")
     with pytest.raises(InputError, match=message):

@@ -43,7 +43,13 @@ import numpy as np
 from .. import io, ops, protocol
 from ..errors import InputError
 from ..pipeline.inputs import attribute_columns
-from ..validation import as_points, check_count, check_positive, check_threads
+from ..validation import (
+    as_points,
+    check_count,
+    check_nonnegative,
+    check_positive,
+    check_threads,
+)
 from .runs import COUNT_TOLERANCE, evaluate_scene
 from .scenes import EvalScene, prepare_scene
 from .tables import RAW_COUNTS, markdown_table
@@ -88,12 +94,9 @@ def occupied_ground_area(xyz: Any, cell: float = GROUND_CELL, *, threads: int = 
 def superpoints_for_area(area_m2: float, m2_per_superpoint: float) -> int:
     """Superpoint count of the fixed-size setting: ``area_m2 / m2_per_superpoint`` rounded
     half up, at least 1."""
-    if isinstance(area_m2, bool) or not isinstance(area_m2, (int, float, np.number)):
-        raise InputError(f"area_m2: expected a number >= 0, got {area_m2!r}")
-    if not (float(area_m2) >= 0 and np.isfinite(float(area_m2))):
-        raise InputError(f"area_m2: expected a finite number >= 0, got {area_m2!r}")
+    area_m2 = check_nonnegative(area_m2, "area_m2")
     size = check_positive(m2_per_superpoint, "m2_per_superpoint")
-    return max(1, int(math.floor(float(area_m2) / size + 0.5)))
+    return max(1, int(math.floor(area_m2 / size + 0.5)))
 
 
 def heldout_settings(

@@ -37,7 +37,14 @@ import torch
 from .. import spatial
 from ..errors import InputError
 from ..io.atomic import atomic_path
-from ..validation import as_float_matrix, as_points, check_threads, describe
+from ..validation import (
+    as_float_matrix,
+    as_points,
+    check_nonnegative,
+    check_positive,
+    check_threads,
+    describe,
+)
 from .core import OversegModel
 from .hybrid import HybridEncoder
 from .structure import GROUND_WINDOW
@@ -277,6 +284,12 @@ def embed(
     """
     if not isinstance(model, OversegModel):
         model = load_model(model)
+    if not isinstance(model, OversegModel):  # the hybrid encoder reads a voxel graph
+        raise InputError(
+            f"model: embed() runs a point encoder (OversegModel); {type(model).__name__} "
+            "describes the voxel graph of segment(): use overseg.segment(points, model=...) "
+            "or overseg.pipeline.describe"
+        )
     pts = as_points(xyz, "xyz").astype(np.float64, copy=False)
     threads = check_threads(threads)
     feat = None
@@ -312,8 +325,7 @@ def embed(
         halo = max(0.1 * tile, 8 * coarse)
         if "height" in model.recipe:  # the local ground estimate looks GROUND_WINDOW / 2 around
             halo = max(halo, GROUND_WINDOW / 2)
-    if not tile > 0 or not halo >= 0:
-        raise InputError(f"tile/halo: expected tile > 0 and halo >= 0, got {tile!r}, {halo!r}")
+    tile, halo = check_positive(tile, "tile"), check_nonnegative(halo, "halo")
     # Recentre on an origin aligned to the coarsest grid so every tile shares all levels.
     origin = np.floor((pts.min(axis=0) - halo) / coarse) * coarse
     local = pts - origin
