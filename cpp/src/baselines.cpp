@@ -565,16 +565,18 @@ std::vector<index_t> vccs(const double* centroids, const std::int32_t* coords, s
             const index_t v = candidates[s];
             const std::int64_t x = coords[3 * v], y = coords[3 * v + 1], z = coords[3 * v + 2];
             double count = 0;
+            auto near = [&](std::size_t j) {  // voxel j's centroid within search_r of v's
+                double d2 = 0.0;
+                for (int a = 0; a < 3; ++a) {
+                    const double t = centroids[3 * j + a] - centroids[3 * v + a];
+                    d2 += t * t;
+                }
+                return d2 <= search_r * search_r;
+            };
             const double block = std::pow(2.0 * reach + 1.0, 3.0);
             if (block > static_cast<double>(m)) {
-                for (std::size_t j = 0; j < m && count < min_count; ++j) {
-                    double d2 = 0.0;
-                    for (int a = 0; a < 3; ++a) {
-                        const double t = centroids[3 * j + a] - centroids[3 * v + a];
-                        d2 += t * t;
-                    }
-                    if (d2 <= search_r * search_r) count += 1;
-                }
+                for (std::size_t j = 0; j < m && count < min_count; ++j)
+                    if (near(j)) count += 1;
                 keep[s] = count >= min_count ? 1 : 0;
                 continue;
             }
@@ -582,13 +584,7 @@ std::vector<index_t> vccs(const double* centroids, const std::int32_t* coords, s
                 for (int dy = -reach; dy <= reach && count < min_count; ++dy)
                     for (int dz = -reach; dz <= reach; ++dz) {
                         const index_t j = idx.find(x + dx, y + dy, z + dz);
-                        if (j < 0) continue;
-                        double d2 = 0.0;
-                        for (int a = 0; a < 3; ++a) {
-                            const double t = centroids[3 * j + a] - centroids[3 * v + a];
-                            d2 += t * t;
-                        }
-                        if (d2 <= search_r * search_r) count += 1;
+                        if (j >= 0 && near(static_cast<std::size_t>(j))) count += 1;
                     }
             keep[s] = count >= min_count ? 1 : 0;
         }
