@@ -35,6 +35,8 @@ from .validation import (
     as_array,
     as_edges,
     as_float_matrix,
+    as_index_array,
+    as_list,
     as_weights,
     check_count,
     check_nonnegative,
@@ -519,9 +521,16 @@ def nest(
 
 def compose(labels: np.ndarray, parents: Sequence[np.ndarray]) -> list[np.ndarray]:
     """Per-level ids of the nodes of ``labels``: ``[labels, parents[0][labels], ...]``."""
-    out = [np.asarray(labels, dtype=np.int64)]
-    for p in parents:
-        out.append(np.asarray(p, dtype=np.int64)[out[-1]])
+    out = [as_index_array(labels, "labels", low=0)]
+    for i, p in enumerate(as_list(parents, "parents", "a list of parent arrays")):
+        name = f"parents[{i}]"
+        parent = as_index_array(p, name, low=0)
+        if out[-1].size and int(out[-1].max()) >= len(parent):
+            raise InputError(
+                f"{name}: expected one id per region of the level below "
+                f"({int(out[-1].max()) + 1}), got {describe(parent)}"
+            )
+        out.append(parent[out[-1]])
     return out
 
 
@@ -534,6 +543,10 @@ def level_scales(
     finest level) by ``sqrt(count_l / count_0)``: the spatial scale a separate run at
     ``count_l`` would use (its expected superpoint side). None without xyz columns.
     """
+    check_count(n_features, "n_features", minimum=0)
+    if xyz_columns is not None and not isinstance(xyz_columns, slice):
+        raise InputError(f"xyz_columns: expected a slice or None, got {describe(xyz_columns)}")
+    check_counts(n_superpoints)
     if xyz_columns is None:
         return None
     scales = []
@@ -568,9 +581,14 @@ def nest_voxels(
 
     Returns (voxel labels per level, finest included; parents of every level but the last).
     """
+    if n_superpoints is not None:
+        check_counts(n_superpoints)
+    elif regularization is not None:
+        check_regularizations(regularization)
+    finest = as_index_array(finest, "finest", low=0)
     stops = n_superpoints if n_superpoints is not None else regularization
     if stops is None or len(stops) < 2:
-        return [np.asarray(finest, dtype=np.int64)], []
+        return [finest], []
     graph = contract(edges, finest, descriptors, weights)
     scales = (
         None

@@ -38,6 +38,7 @@ import numbers
 import os
 import re
 import warnings
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -65,6 +66,9 @@ __all__ = [
     "result_count_note",
     "warn_result_count",
     "describe",
+    "as_path",
+    "check_mapping",
+    "as_list",
 ]
 
 
@@ -83,6 +87,8 @@ def native_byte_order(arr: np.ndarray) -> np.ndarray:
     """``arr`` itself when its dtype is in the machine's byte order, else a copy in native
     order with the same values (``>f4`` -> ``float32``, ``>i8`` -> ``int64`` on a
     little-endian machine); the native kernels read native order only."""
+    if not isinstance(arr, np.ndarray):
+        raise InputError(f"arr: expected a numpy array, got {describe(arr)}")
     if arr.dtype.isnative:
         return arr
     return arr.astype(arr.dtype.newbyteorder("="))
@@ -189,14 +195,17 @@ def as_index_array(
     low: int | None = None,
     high: int | None = None,
     dtype: type = np.int64,
+    cols: int | None = None,
 ) -> np.ndarray:
-    """C-contiguous integer array (converted to ``dtype``), with optional length and range checks.
+    """C-contiguous integer array (converted to ``dtype``), with optional length, column
+    count (``cols``, 2-D arrays) and range checks.
 
     ``low``/``high`` bound the values: low <= v < high.
     """
     arr = as_array(x, name)
-    if arr.ndim != ndim:
-        raise InputError(f"{name}: expected a {ndim}-D integer array, got {describe(arr)}")
+    if arr.ndim != ndim or (cols is not None and arr.shape[1] != cols):
+        want = f"shape (N, {cols})" if cols is not None else f"a {ndim}-D integer array"
+        raise InputError(f"{name}: expected {want}, got {describe(arr)}")
     if not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool):
         floating = np.issubdtype(arr.dtype, np.floating)
         if floating and arr.size and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
@@ -223,6 +232,7 @@ def as_index_array(
 
 def as_edges(x: Any, name: str = "edges", *, n_nodes: int) -> np.ndarray:
     """(E, 2) C-contiguous int64 array of node ids in [0, n_nodes)."""
+    n_nodes = check_count(n_nodes, "n_nodes", minimum=0)
     arr = as_array(x, name)
     if arr.ndim != 2 or arr.shape[1] != 2:
         if arr.size == 0:
@@ -360,6 +370,9 @@ def check_scheduler_address(value: Any, name: str = "scheduler", *, words: tuple
 
 def check_length(arr: np.ndarray, n: int, name: str, what: str = "points") -> None:
     """Raise InputError unless ``arr`` holds one value per point (``n`` of them)."""
+    n = check_count(n, "n", minimum=0)
+    if not hasattr(arr, "__len__") or isinstance(arr, (str, bytes, Mapping)):
+        raise InputError(f"{name}: expected an array of one value per {what}, got {describe(arr)}")
     if len(arr) != n:
         one = what[:-1] if what.endswith("s") else what
         raise InputError(f"{name}: expected one value per {one} ({n}), got {len(arr)}")
@@ -368,7 +381,10 @@ def check_length(arr: np.ndarray, n: int, name: str, what: str = "points") -> No
 def as_weights(x: Any, name: str, n: int, what: str, *, positive: bool) -> np.ndarray:
     """``x`` as (n,) float64 weights, one per ``what`` (``"node"``, ``"edge"``), finite and
     each > 0 (``positive``) or >= 0; :class:`InputError` otherwise."""
+    n = check_count(n, "n", minimum=0)
     arr = as_array(x, name)
+    if arr.dtype.kind not in "biuf":
+        raise InputError(f"{name}: expected numeric weights (one per {what}), got {describe(arr)}")
     w = np.ascontiguousarray(arr, dtype=np.float64)
     if w.shape != (n,):
         raise InputError(f"{name}: expected shape ({n},) (one per {what}), got {describe(arr)}")
@@ -379,6 +395,7 @@ def as_weights(x: Any, name: str, n: int, what: str, *, positive: bool) -> np.nd
 
 def count_tolerance(asked: int) -> int:
     """Largest accepted ``|returned - asked|`` superpoint count: 10 % of ``asked``, at least 1."""
+    check_count(asked, "asked", minimum=0)
     return max(1, int(0.1 * asked))
 
 
@@ -394,6 +411,10 @@ def result_count_note(
 ) -> str | None:
     """Why ``got`` superpoints are not the ``asked`` ones (None when within the tolerance or
     when nothing was asked)."""
+    asked = check_count(asked, "asked", minimum=0, allow_none=True)
+    check_count(got, "got", minimum=0)
+    check_count(n_points, "n_points", minimum=0)
+    check_count(n_voxels, "n_voxels", minimum=0, allow_none=True)
     if asked is None:
         return None
     if regularization is not None:
@@ -426,5 +447,40 @@ def result_count_note(
 
 def warn_result_count(note: str | None, stacklevel: int = 3) -> None:
     """Issue ``note`` (from :func:`result_count_note`) as a :class:`ResultCountWarning`."""
+    if note is not None and not isinstance(note, str):
+        raise InputError(f"note: expected a str or None (result_count_note), got {describe(note)}")
+    stacklevel = check_count(stacklevel, "stacklevel")
     if note:
         warnings.warn(note, ResultCountWarning, stacklevel=stacklevel)
+
+
+def as_path(x: Any, name: str) -> Any:
+    """``x`` itself when it is a file name (``str`` or ``os.PathLike``); :class:`InputError`
+    naming the argument otherwise (checks the type only: nothing is opened)."""
+    if isinstance(x, (str, os.PathLike)) and not (isinstance(x, str) and not x):
+        return x
+    raise InputError(f"{name}: expected a file or folder name (str or os.PathLike), got {x!r:.80}")
+
+
+def check_mapping(x: Any, name: str, keys: tuple[str, ...] = (), what: str = "a dict") -> Mapping:
+    """``x`` when it is a mapping holding every key of ``keys``; :class:`InputError` naming
+    the argument and ``what`` it should be (``"a result of evaluate()"``) otherwise."""
+    if not isinstance(x, Mapping):
+        raise InputError(f"{name}: expected {what}, got {describe(x)}")
+    missing = [k for k in keys if k not in x]
+    if missing:
+        raise InputError(f"{name}: expected {what}, missing the key(s) {missing}")
+    return x
+
+
+def as_list(x: Any, name: str, what: str = "a list") -> list:
+    """``x`` as a list: a list, tuple or other sequence (not a string or a mapping), an
+    array's rows, or an iterator's items; :class:`InputError` naming the argument otherwise."""
+    if isinstance(x, (str, bytes, Mapping)) or x is None:
+        raise InputError(f"{name}: expected {what}, got {describe(x)}")
+    if isinstance(x, np.ndarray) and x.ndim == 0:
+        raise InputError(f"{name}: expected {what}, got {describe(x)}")
+    try:
+        return list(x)
+    except TypeError:
+        raise InputError(f"{name}: expected {what}, got {describe(x)}") from None

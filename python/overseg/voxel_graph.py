@@ -17,11 +17,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
-__all__ = ["DescriptorLayout", "VoxelGraph", "GraphFields"]
+from .errors import InputError
+from .validation import describe
+
+__all__ = ["DescriptorLayout", "VoxelGraph", "GraphFields", "check_graph", "FIELD_STAGES"]
 
 
 @dataclass(frozen=True)
@@ -161,3 +164,35 @@ class GraphFields:
     origin = _graph_field(
         "origin", "(3,) float64 origin the coordinates were recentred on before float32 work."
     )
+
+
+#: the stage of :mod:`overseg.pipeline` that fills each field a later stage reads
+FIELD_STAGES = {
+    "local": "voxelize",
+    "counts": "voxelize",
+    "centroids": "voxelize",
+    "neighbors": "neighbours",
+    "edges": "neighbours",
+    "descriptors": "describe",
+}
+
+
+def check_graph(
+    graph: Any, who: str, *, needs: tuple[str, ...] = (), name: str = "graph"
+) -> VoxelGraph:
+    """``graph`` when it is a :class:`VoxelGraph` holding every field of ``needs`` (checks of
+    the type and of ``None`` only: no pass over the arrays); :class:`InputError` naming the
+    argument, or the stage of :data:`FIELD_STAGES` to run first, otherwise. ``who`` is the
+    stage asking (``"cluster"``). A graph of at most one voxel needs no field: every stage
+    has its answer for it without them."""
+    if not isinstance(graph, VoxelGraph):
+        raise InputError(
+            f"{name}: expected an overseg.voxel_graph.VoxelGraph (from pipeline.voxelize), "
+            f"got {describe(graph)}"
+        )
+    for field in needs if graph.n_voxels > 1 else ():
+        if getattr(graph, field) is None:
+            stage = FIELD_STAGES.get(field)
+            first = f" (run pipeline.{stage}() first)" if stage else ""
+            raise InputError(f"{who}: {name} has no {field}{first}")
+    return graph

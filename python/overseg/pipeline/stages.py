@@ -35,9 +35,20 @@ from ..providers import (
     check_config,
     feature_count,
 )
-from ..validation import as_float_matrix, as_points, check_count, check_positive, check_threads
+from ..validation import (
+    as_float_matrix,
+    as_index_array,
+    as_points,
+    check_count,
+    check_nonnegative,
+    check_positive,
+    check_threads,
+)
 from ..validation import describe as describe_array
-from ..voxel_graph import VoxelGraph
+from ..voxel_graph import VoxelGraph, check_graph
+
+#: what the clustering stages read from the graph (filled by neighbours and describe)
+CLUSTER_FIELDS = ("edges", "descriptors", "counts")
 
 __all__ = [
     "voxelize",
@@ -114,7 +125,7 @@ def voxelize(
 
 def check_k(k: Any, config: SegmentConfig) -> int:
     """``k`` (None: ``config.k``) as a positive integer."""
-    return check_count(config.k if k is None else k, "k")
+    return check_count(check_config(config).k if k is None else k, "k")
 
 
 def neighbours(
@@ -132,6 +143,7 @@ def neighbours(
     are the symmetric k-nearest pairs, int32 when the ids fit (read in place by the
     clustering). Distances are not kept.
     """
+    check_graph(graph, "neighbours", needs=("local",))
     cfg = check_config(config)
     k = check_k(k, cfg)
     threads = check_threads(threads)
@@ -166,6 +178,7 @@ def describe(
     ``stage_names`` finishes (timings). Needs :func:`neighbours` first for providers that
     use neighbourhoods. A graph of at most one voxel gets zero descriptors.
     """
+    check_graph(graph, "describe")
     cfg = check_config(config)
     spatial_scale = check_positive(spatial_scale, "spatial_scale")
     prov = provider if provider is not None else GeometricProvider()
@@ -191,6 +204,7 @@ def surface_area(
 ) -> float:
     """Scanned surface area estimate (m^2): occupied ``config.area_cell`` cubes x area_cell^2."""
     cell = check_config(config).area_cell
+    local_xyz = as_points(local_xyz, "local_xyz", finite=False)  # the kernel checks the values
     if len(local_xyz) == 0:
         return 0.0
     return ops.occupied_cells(local_xyz, cell, threads=threads)[0] * cell**2
@@ -200,6 +214,8 @@ def default_n_superpoints(
     voxel_xyz: np.ndarray, resolution: float = DEFAULT_CONFIG.resolution, *, threads: int = 0
 ) -> int:
     """Target count used when ``n_superpoints`` is not given: occupied ``resolution``-m cubes."""
+    voxel_xyz = as_points(voxel_xyz, "voxel_xyz", finite=False)  # the kernel checks the values
+    check_positive(resolution, "resolution")
     if len(voxel_xyz) == 0:
         return 0
     return max(1, ops.occupied_cells(voxel_xyz, resolution, threads=threads)[0])
@@ -219,6 +235,9 @@ def area_and_default_count(
     ``occupied_cells`` sort counts both.
     """
     cell = check_config(config).area_cell
+    check_positive(resolution, "resolution")
+    check_count(n_superpoints, "n_superpoints", allow_none=True)
+    local_xyz = as_points(local_xyz, "local_xyz", finite=False)  # the kernel checks the values
     ratio = resolution / cell
     nested = abs(ratio - round(ratio)) <= 1e-9 and round(ratio) >= 1
     factor = int(round(ratio)) if nested else 1
@@ -234,6 +253,8 @@ def area_and_default_count(
 def spatial_scale(area: float, target: int, config: SegmentConfig | None = None) -> float:
     """Metres per unit of the xyz descriptor columns: ``spatial_alpha`` x the expected
     superpoint side ``sqrt(area / target)`` (area: :func:`surface_area`)."""
+    check_nonnegative(area, "area")
+    check_count(target, "target")
     return check_config(config).spatial_alpha * math.sqrt(max(area, 1e-6) / target)
 
 
@@ -248,9 +269,13 @@ def target_and_scale(
     """Cluster target (None with a regularization) and the spatial scale of the xyz columns:
     :func:`segment`'s defaults for one cloud (the area and the count of ``graph.local``)."""
     cfg = check_config(config)
+    check_positive(resolution, "resolution")
     if regularization is None:
+        check_graph(graph, "target_and_scale", needs=("local",))
         area, target = area_and_default_count(graph.local, resolution, n_superpoints, cfg, threads)
         return target, spatial_scale(area, target, cfg)
+    check_graph(graph, "target_and_scale")
+    check_nonnegative(regularization, "regularization")
     return None, cfg.spatial_alpha * resolution
 
 
@@ -258,13 +283,13 @@ def area_cell_keys(centroids: np.ndarray, config: Optional[SegmentConfig] = None
     """(M, 3) int64 index of the ``config.area_cell`` cube holding each voxel centroid, in the
     frame of the coordinates given (absolute coordinates: cells agree between tiles)."""
     ac = check_config(config).area_cell
-    return np.floor(np.asarray(centroids, np.float64) / ac).astype(np.int64)
+    return np.floor(np.asarray(as_points(centroids, "centroids"), np.float64) / ac).astype(np.int64)
 
 
 def count_distinct_cells(cells: np.ndarray) -> int:
     """Number of distinct rows of (K, 3) integer cell indices (:func:`area_cell_keys`); the
     area of :func:`surface_area` is that count x area_cell^2."""
-    cm = np.asarray(cells, np.int64).reshape(-1, 3)
+    cm = as_index_array(cells, "cells", ndim=2, cols=3)
     if not len(cm):
         return 0
     cm = cm - cm.min(0)  # one 1-D key per cell (a row-wise unique is ~25x slower)
@@ -291,9 +316,16 @@ def cluster(
     ``edge_weights(graph)`` (:func:`overseg.providers.provider_edge_weights`; the learned
     contour prior), None for geometric mode (the call is then exactly the one without it).
     """
+    check_graph(graph, "cluster", needs=CLUSTER_FIELDS)
     cfg = check_config(config)
+    check_count(n_superpoints, "n_superpoints", allow_none=True)
     extra = {}
     if edge_weights is not None:
+        if not (isinstance(edge_weights, tuple) and len(edge_weights) == 2):
+            raise InputError(
+                "edge_weights: expected a (per-edge weights, boundary_exponent) tuple or None, "
+                f"got {describe_array(edge_weights)}"
+            )
         extra = {"edge_weights": edge_weights[0], "boundary_exponent": float(edge_weights[1])}
     m = graph.n_voxels
     if m <= 1:
@@ -331,7 +363,13 @@ def nest(
     continue the greedy on the contracted graph (:func:`overseg.hierarchy.nest_voxels`),
     the xyz columns of ``graph.layout`` scaled as a separate run at each count would.
     """
+    check_graph(graph, "nest", needs=CLUSTER_FIELDS)
     cfg = check_config(config)
+    finest = as_index_array(finest, "finest", length=graph.n_voxels)
+    if n_superpoints is not None:
+        hierarchy.check_counts(n_superpoints)
+    elif regularization is not None:
+        hierarchy.check_regularizations(regularization)
     m = graph.n_voxels
     n_lv = len(n_superpoints if n_superpoints is not None else regularization or [0])
     if m <= 1:
@@ -354,6 +392,8 @@ def nest(
 
 def propagate(graph: VoxelGraph, voxel_labels: np.ndarray) -> np.ndarray:
     """(N,) int64 id of every input point: its voxel's label (no point is lost)."""
+    check_graph(graph, "propagate")
+    labels = as_index_array(voxel_labels, "voxel_labels", length=graph.n_voxels)
     if graph.n_points == 0:
         return np.zeros(0, dtype=np.int64)
-    return np.asarray(voxel_labels)[graph.inverse]
+    return labels[graph.inverse]
