@@ -24,7 +24,13 @@ from typing import Any, Iterable, Optional
 import numpy as np
 
 from . import ops
-from .validation import as_index_array, as_points, check_positive, check_threads
+from .validation import (
+    as_index_array,
+    as_points,
+    check_positive,
+    check_records,
+    check_threads,
+)
 
 __all__ = [
     "RAW_COUNTS",
@@ -132,7 +138,7 @@ def sample(
 
 def score(labels: Any, superpoints: Any, edges: Any, *, threads: int = 0) -> dict:
     """OOA / BR / BP (percent) and their raw counts for per-sample labels and superpoints."""
-    lab = np.asarray(labels)
+    lab = as_index_array(labels, "labels")
     sp = as_index_array(superpoints, "superpoints", length=len(lab), low=0)
     bm = ops.boundary_metrics(lab, sp, edges, tolerance=1, threads=threads)
     oa = ops.oracle_accuracy(lab, sp, threads=threads)
@@ -160,7 +166,7 @@ def combine(rows: Iterable[dict]) -> dict:
     tot = {k: 0 for k in keys}
     n = 0
     sps = 0
-    for r in rows:
+    for r in check_records(rows, "rows", keys, "a list of score() results"):
         n += 1
         sps += int(r.get("n_superpoints", 0))
         for k in keys:

@@ -69,6 +69,7 @@ __all__ = [
     "as_path",
     "check_mapping",
     "as_list",
+    "check_records",
 ]
 
 
@@ -454,12 +455,14 @@ def warn_result_count(note: str | None, stacklevel: int = 3) -> None:
         warnings.warn(note, ResultCountWarning, stacklevel=stacklevel)
 
 
-def as_path(x: Any, name: str) -> Any:
-    """``x`` itself when it is a file name (``str`` or ``os.PathLike``); :class:`InputError`
-    naming the argument otherwise (checks the type only: nothing is opened)."""
-    if isinstance(x, (str, os.PathLike)) and not (isinstance(x, str) and not x):
+def as_path(x: Any, name: str, what: str = "a file or folder name (str or os.PathLike)") -> Any:
+    """``x`` itself when it is a non-empty file name (``str`` or ``os.PathLike``);
+    :class:`InputError` naming the argument and ``what`` it should be otherwise (checks the
+    type only: nothing is opened)."""
+    if isinstance(x, os.PathLike) or (isinstance(x, str) and x):
         return x
-    raise InputError(f"{name}: expected a file or folder name (str or os.PathLike), got {x!r:.80}")
+    got = repr(x) if isinstance(x, (str, bytes)) else describe(x)
+    raise InputError(f"{name}: expected {what}, got {got}")
 
 
 def check_mapping(x: Any, name: str, keys: tuple[str, ...] = (), what: str = "a dict") -> Mapping:
@@ -484,3 +487,14 @@ def as_list(x: Any, name: str, what: str = "a list") -> list:
         return list(x)
     except TypeError:
         raise InputError(f"{name}: expected {what}, got {describe(x)}") from None
+
+
+def check_records(
+    x: Any, name: str, keys: tuple[str, ...] = (), what: str = "a list of dicts"
+) -> list:
+    """``x`` as a list of mappings (:func:`as_list`), each holding every key of ``keys``
+    (:func:`check_mapping`, the row named ``name[i]``)."""
+    rows = as_list(x, name, what)
+    for i, r in enumerate(rows):
+        check_mapping(r, f"{name}[{i}]", keys, f"a dict with the keys {list(keys)}")
+    return rows

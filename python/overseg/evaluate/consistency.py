@@ -10,7 +10,16 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..validation import as_index_array, check_count, check_positive
+from ..validation import (
+    as_float_matrix,
+    as_index_array,
+    as_list,
+    as_path,
+    check_count,
+    check_mapping,
+    check_positive,
+    describe,
+)
 
 __all__ = ["feature_consistency", "block_ids", "plot_consistency"]
 
@@ -46,12 +55,14 @@ def feature_consistency(
     (percent, one per class; NaN when a class has no candidates), ``mean[setting][k]`` (mean
     over classes), ``queries`` per class.
     """
-    emb = np.asarray(embeddings, dtype=np.float32)
+    emb = as_float_matrix(
+        embeddings, "embeddings", dtypes=(np.float32,), default_dtype=np.float32
+    )
     lab = as_index_array(labels, "labels", length=len(emb), low=-1)
     blk = as_index_array(blocks, "blocks", length=len(emb))
-    if emb.ndim != 2:
-        raise InputError(f"embeddings: expected shape (N, d), got {emb.shape}")
-    ks = sorted(check_count(k_, "ks") for k_ in ks)
+    ks = sorted(check_count(k_, "ks") for k_ in as_list(ks, "ks", "a list of k values"))
+    if not ks:
+        raise InputError("ks: expected at least one k")
     kmax = ks[-1]
     rng = np.random.default_rng(seed)
     labeled = np.flatnonzero(lab >= 0)
@@ -116,7 +127,12 @@ def feature_consistency(
 
 def block_ids(xyz: Any, block_size: float) -> np.ndarray:
     """Square xy blocks of ``block_size`` metres: (N,) int64 block id per point."""
-    p = np.asarray(xyz, dtype=np.float64)
+    block_size = check_positive(block_size, "block_size")
+    p = as_float_matrix(xyz, "xyz").astype(np.float64, copy=False)
+    if p.shape[1] < 2:
+        raise InputError(f"xyz: expected shape (N, 2+), got {describe(p)}")
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
     q = np.floor(
         (p[:, :2] - p[:, :2].min(axis=0)) / check_positive(block_size, "block_size")
     ).astype(np.int64)
@@ -134,6 +150,9 @@ def plot_consistency(fc: dict[str, Any], path: str, class_names: Sequence[str] =
         "cross_block": (255, 127, 14),
         "random": (160, 160, 160),
     }
+    check_mapping(fc, "fc", ("classes", "ks", "mean", "per_class"), "a feature_consistency() dict")
+    path = as_path(path, "path")
+    class_names = as_list(class_names, "class_names", "a list of class names")
     classes = fc["classes"]
     names = [class_names[c] if c < len(class_names) else str(c) for c in classes] + ["mean"]
     ks = fc["ks"]

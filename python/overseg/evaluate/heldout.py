@@ -44,6 +44,7 @@ from .. import io, ops, protocol
 from ..errors import InputError
 from ..pipeline.inputs import attribute_columns
 from ..validation import (
+    as_list,
     as_points,
     check_count,
     check_nonnegative,
@@ -52,7 +53,7 @@ from ..validation import (
 )
 from .runs import COUNT_TOLERANCE, evaluate_scene
 from .scenes import EvalScene, prepare_scene
-from .tables import RAW_COUNTS, markdown_table
+from .tables import RAW_COUNTS, check_result, markdown_table
 
 __all__ = [
     "HELDOUT_COUNTS",
@@ -220,10 +221,11 @@ def evaluate_heldout(
     threads = check_threads(threads)
     modes = _check_modes(modes)
     ground_cell = check_positive(ground_cell, "ground_cell")
-    counts = [check_count(c, "counts") for c in counts]
-    areas = [check_positive(a, "areas") for a in areas]
+    counts = [check_count(c, "counts") for c in as_list(counts, "counts", "a list of counts")]
+    areas = [check_positive(a, "areas") for a in as_list(areas, "areas", "a list of areas")]
     if not counts and not areas:
         raise InputError("counts/areas: expected at least one setting")
+    scenes = as_list(scenes, "scenes", "a list of scenes")
     if not scenes:
         raise InputError("scenes: expected at least one scene")
     extra = dict(params or {})
@@ -308,7 +310,7 @@ def rule_summary(result: dict[str, Any]) -> dict[tuple[str, str], dict[str, Any]
     settings named as in ``overseg.train.boundary.DEFAULT_RULE`` (``"1050"``, ``"25m2"``,
     ``"100m2"``), the form its ``meets_default_rule`` reads."""
     out = {}
-    for s in result["summary"]:
+    for s in check_result(result, ("summary",), "evaluate_heldout()")["summary"]:
         name = s["setting"].split("=", 1)[-1]
         out[(s["mode"], name)] = s
     return out
@@ -347,7 +349,7 @@ def _scores(s: Mapping[str, Any] | None) -> str:
 def heldout_markdown(result: dict[str, Any], *, per_file: bool = True) -> str:
     """Markdown: micro-averaged OOA / BR / BP per mode (rows) and setting (columns), then
     the per-file rows."""
-    summary = result["summary"]
+    summary = check_result(result, who="evaluate_heldout()")["summary"]
     settings = list(dict.fromkeys(s["setting"] for s in summary))
     modes = list(dict.fromkeys(s["mode"] for s in summary))
     by = {(s["mode"], s["setting"]): s for s in summary}

@@ -9,6 +9,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..errors import InputError
+from ..validation import as_path
+from .tables import check_result
 
 __all__ = ["plot_curves", "render_figures"]
 
@@ -31,7 +33,8 @@ def plot_curves(
     """Draw metric-vs-count curves (one panel per metric, one line per method) as a PNG (Pillow)."""
     from PIL import Image, ImageDraw, ImageFont
 
-    summary = result["summary"]
+    summary = check_result(result, ("summary",))["summary"]
+    path = as_path(path, "path")
     methods = list(dict.fromkeys(s["method"] for s in summary))
     pw, ph, ml, mr, mt, mb = 420, 320, 60, 20, 40, 50
     width = len(metrics) * (pw + ml + mr) + 10
@@ -101,7 +104,8 @@ def render_figures(result: dict[str, Any], out_dir: str, *, threads: int = 0) ->
     keep_superpoints)."""
     from .. import render
 
-    os.makedirs(out_dir, exist_ok=True)
+    check_result(result, ())
+    os.makedirs(as_path(out_dir, "out_dir"), exist_ok=True)
     paths = []
     scenes = {sc.name: sc for sc in result.get("_scenes", [])}
     for (scene, method, target), sp in result.get("_superpoints", {}).items():

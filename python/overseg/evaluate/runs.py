@@ -14,8 +14,8 @@ import numpy as np
 
 from .. import baselines, protocol
 from ..errors import InputError
-from ..validation import as_index_array, check_count, check_threads
-from .scenes import EvalScene, prepare_scene
+from ..validation import as_index_array, as_list, check_count, check_mapping, check_threads
+from .scenes import EvalScene, check_scene, prepare_scene
 from .tables import NESTED_SUFFIX, nesting_cost, summarize
 
 __all__ = [
@@ -39,6 +39,7 @@ COUNT_TOLERANCE = protocol.COUNT_TOLERANCE
 
 def count_superpoints(sp: np.ndarray) -> int:
     """Distinct ids of a partition."""
+    sp = as_index_array(sp, "sp")
     return int(len(np.unique(sp))) if sp.size else 0
 
 
@@ -143,7 +144,10 @@ def run_method(
     params: dict[str, Any] | None = None,
 ) -> baselines.BaselineResult:
     """Run one method on a prepared scene with its knob bisected to ``target`` +- tolerance."""
-    params = dict(params or {})
+    check_scene(sc)
+    check_method(method)
+    target = check_count(target, "target")
+    params = dict(check_params(params))
     if method == "overseg":
         model = params.pop("model", "default")
         return _run_overseg(sc, target, model, tolerance, threads, max_iter, params)
@@ -165,8 +169,23 @@ def run_method(
     raise InputError(f"methods: expected names from {', '.join(METHODS)}, got {method!r}")
 
 
+def check_method(method: Any, name: str = "methods") -> str:
+    """``method`` when it is one of :data:`METHODS`; InputError naming them otherwise."""
+    if not isinstance(method, str) or method not in METHODS:
+        raise InputError(f"{name}: expected names from {', '.join(METHODS)}, got {method!r:.80}")
+    return method
+
+
+def check_params(params: Any, name: str = "params") -> dict:
+    """``params`` (keyword arguments of a method; None: none) as a dict."""
+    if params is None:
+        return {}
+    return dict(check_mapping(params, name, (), "a dict of keyword arguments or None"))
+
+
 def scene_metrics(sc: EvalScene, superpoints: np.ndarray, *, threads: int = 0) -> dict[str, Any]:
     """OOA/BR/BP and their raw counts for one scene (:func:`overseg.protocol.score`)."""
+    check_scene(sc)
     sp = as_index_array(superpoints, "superpoints", length=sc.n_points, low=0)
     out = protocol.score(sc.labels, sp, sc.edges, threads=threads)
     out.pop("n_superpoints")
@@ -234,9 +253,11 @@ def evaluate_nested(
     """
     from ..pipeline import segment
 
-    if method not in ("overseg", "overseg-geometric"):
-        raise InputError(f"nested: only overseg methods have nested levels, got {method!r}")
-    params = dict(params or {})
+    check_scene(sc)
+    if not isinstance(method, str) or method not in ("overseg", "overseg-geometric"):
+        raise InputError(f"nested: only overseg methods have nested levels, got {method!r:.80}")
+    targets = [check_count(t, "targets") for t in as_list(targets, "targets", "a list of counts")]
+    params = dict(check_params(params))
     model = params.pop("model", "default") if method == "overseg" else None
     params.pop("model", None)
     counts = sorted({int(t) for t in targets}, reverse=True)
@@ -302,15 +323,15 @@ def evaluate(
     """
     threads = check_threads(threads)
     targets = (
-        [n_superpoints] if isinstance(n_superpoints, (int, np.integer)) else list(n_superpoints)
+        [n_superpoints]
+        if isinstance(n_superpoints, (int, np.integer))
+        else as_list(n_superpoints, "n_superpoints", "a count or a list of counts")
     )
     if not targets:
         raise InputError("n_superpoints: expected at least one target")
     targets = [check_count(t, "n_superpoints") for t in targets]
-    methods = list(methods)
-    for m in methods:
-        if m not in METHODS:
-            raise InputError(f"methods: expected names from {', '.join(METHODS)}, got {m!r}")
+    methods = [check_method(m) for m in as_list(methods, "methods", "a list of method names")]
+    scenes = as_list(scenes, "scenes", "a list of scenes")
     if not scenes:
         raise InputError("scenes: expected at least one scene")
     params = params or {}

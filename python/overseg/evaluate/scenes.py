@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import labelmaps, ops, protocol
 from ..errors import InputError
-from ..validation import check_count, check_positive, check_threads
+from ..validation import as_path, check_count, check_positive, check_threads, describe
 
 __all__ = ["EvalScene", "prepare_scene"]
 
@@ -46,11 +46,25 @@ class EvalScene:
         return np.concatenate(cols, axis=1) if cols else None
 
 
+#: what a scene argument of the evaluation may be
+SCENE_KINDS = "a path, a 'synthetic:KIND[:N[:SEED]]' spec, a PointCloud or an EvalScene"
+
+
+def check_scene(sc: Any, name: str = "sc") -> EvalScene:
+    """``sc`` when it is an :class:`EvalScene` (of :func:`prepare_scene`); InputError otherwise."""
+    if not isinstance(sc, EvalScene):
+        raise InputError(
+            f"{name}: expected an overseg.evaluate.EvalScene (from prepare_scene), "
+            f"got {describe(sc)}"
+        )
+    return sc
+
+
 def _load_cloud(spec: Any):
     """A PointCloud from a path, a 'synthetic:...' spec or a PointCloud."""
     if hasattr(spec, "xyz"):
         return spec, getattr(spec, "meta", {}).get("name", "cloud")
-    s = os.fspath(spec)
+    s = os.fspath(as_path(spec, "scene", SCENE_KINDS))
     if s.startswith("synthetic:"):
         from .. import synthetic
 

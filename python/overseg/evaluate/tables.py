@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from .. import protocol
+from ..validation import as_list, as_path, check_mapping, check_records
 
 __all__ = [
     "NESTED_SUFFIX",
@@ -24,10 +25,23 @@ __all__ = [
 #: suffix of the rows of a nested run (:func:`overseg.evaluate.evaluate_nested`)
 NESTED_SUFFIX = "-nested"
 RAW_COUNTS = protocol.RAW_COUNTS  # the raw counts micro-averaging sums
+#: the keys :func:`summarize` reads in a result row (and :func:`overseg.protocol.combine`'s)
+ROW_KEYS = ("method", "target", "n_superpoints", "seconds", "seconds_total", *RAW_COUNTS)
+#: the keys :func:`nesting_cost` reads in a summary row
+SUMMARY_KEYS = ("method", "target", "ooa", "br", "bp", "mean_superpoints")
+
+
+def check_result(
+    result: Any, keys: tuple[str, ...] = ("summary", "results"), who: str = "evaluate()"
+) -> Any:
+    """``result`` when it is a dict holding ``keys`` (a result of ``overseg.evaluate.<who>``);
+    :class:`~overseg.errors.InputError` naming what is missing otherwise."""
+    return check_mapping(result, "result", keys, f"a result of overseg.evaluate.{who}")
 
 
 def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Micro-averaged metrics per (method, target): raw counts summed over scenes."""
+    rows = check_records(rows, "rows", ROW_KEYS, "the rows of overseg.evaluate.evaluate()")
     groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["method"], int(r["target"])), []).append(r)
@@ -54,6 +68,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def nesting_cost(summary: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Nested minus separate runs (micro-averaged OOA / BR / BP points) per method and target."""
+    summary = check_records(summary, "summary", SUMMARY_KEYS, "the output of summarize()")
     sep = {(s["method"], s["target"]): s for s in summary}
     out = []
     for s in summary:
@@ -81,11 +96,15 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list
     def line(cells: Sequence[Any]) -> str:
         return "| " + " | ".join(map(str, cells)) + " |"
 
-    return [line(header), "|" + "---|" * len(header), *(line(r) for r in rows)]
+    header = as_list(header, "header", "a list of column names")
+    rows = as_list(rows, "rows", "a list of rows")
+    body = [line(as_list(r, f"rows[{i}]", "a list of cells")) for i, r in enumerate(rows)]
+    return [line(header), "|" + "---|" * len(header), *body]
 
 
 def to_markdown(result: dict[str, Any], *, per_scene: bool = True) -> str:
     """Markdown tables: micro-averaged summary (and per-scene rows)."""
+    check_result(result)
     lines = markdown_table(
         ["method", "target", "OOA", "BR", "BP", "mean superpoints", "scenes", "seconds"],
         (
@@ -133,6 +152,8 @@ def _json_default(o: Any):
 
 def write_json(result: dict[str, Any], path: str) -> None:
     """Write ``result`` (of :func:`overseg.evaluate.evaluate`; ``_`` keys left out) as JSON."""
-    clean = {k: v for k, v in result.items() if not k.startswith("_")}
+    check_mapping(result, "result", (), "a result of overseg.evaluate.evaluate()")
+    path = as_path(path, "path")
+    clean = {k: v for k, v in result.items() if not str(k).startswith("_")}
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(clean, fh, indent=1, default=_json_default, allow_nan=True)
