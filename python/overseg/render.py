@@ -23,7 +23,7 @@ import numpy as np
 from . import ops
 from .colorize import hash_ids
 from .errors import InputError
-from .validation import as_index_array, as_points, check_positive
+from .validation import as_array, as_index_array, as_path, as_points, check_positive, describe
 
 __all__ = ["render_bev", "render_figure", "superpoint_colors", "error_mask", "save_png"]
 
@@ -39,19 +39,20 @@ MIN_SIDE = 800  # automatic pixel size: smaller pictures are enlarged (nearest n
 
 def superpoint_colors(ids: np.ndarray) -> np.ndarray:
     """(len(ids), 3) uint8 colours from a 64-bit hash of each id (deterministic; -1 -> grey)."""
-    x = hash_ids(np.asarray(ids, dtype=np.int64))
+    ids = as_index_array(ids, "ids")
+    x = hash_ids(ids)
     rgb = np.stack([(x >> np.uint64(s)) & np.uint64(0xFF) for s in (0, 8, 16)], axis=1)
     rgb = rgb.astype(np.int64)
     rgb = 50 + rgb * 190 // 255  # avoid near-black (boundaries) and near-white (background)
     out = rgb.astype(np.uint8)
-    out[np.asarray(ids) < 0] = 128
+    out[ids < 0] = 128
     return out
 
 
 def error_mask(labels: np.ndarray, superpoints: np.ndarray) -> np.ndarray:
     """True for labeled points whose label differs from their superpoint's majority label."""
-    lab = np.asarray(labels, dtype=np.int64)
-    sp = np.asarray(superpoints, dtype=np.int64)
+    lab = as_index_array(labels, "labels")
+    sp = as_index_array(superpoints, "superpoints", length=len(lab))
     ok = (lab >= 0) & (sp >= 0)
     wrong = np.zeros(len(lab), dtype=bool)
     if not ok.any():
@@ -115,7 +116,11 @@ def save_png(image: np.ndarray, path: str | os.PathLike) -> None:
     """Write an (H, W, 3) uint8 image as PNG (Pillow)."""
     from PIL import Image
 
-    img = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8), mode="RGB")
+    arr = as_array(image, "image")
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+        raise InputError(f"image: expected an (H, W, 3) uint8 array, got {describe(arr)}")
+    path = as_path(path, "path")
+    img = Image.fromarray(np.ascontiguousarray(arr), mode="RGB")
     img.save(os.fspath(path), format="PNG")
 
 

@@ -28,13 +28,24 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .validation import as_index_array, as_points, check_count
+from .validation import (
+    as_index_array,
+    as_path,
+    as_points,
+    check_count,
+    check_mapping,
+    describe,
+)
 
 __all__ = ["write_view", "view_cloud", "DEFAULT_BUDGET", "superpoint_fields"]
 
 DEFAULT_BUDGET = 2_000_000
 TEMPLATE = "_view_template.html"
 _DATA_MARK = "__OVERSEG_DATA__"
+
+
+#: what the ``levels`` of :func:`write_view` are
+LEVELS_KIND = "a dict of superpoint field name -> (N,) ids"
 
 
 def _b64(a: np.ndarray) -> dict[str, str]:
@@ -139,7 +150,7 @@ def write_view(
     """
     from .colorize import PALETTE, superpoint_adjacency, superpoint_palette
 
-    p = Path(os.fspath(path))
+    p = Path(os.fspath(as_path(path, "path")))
     if not p.parent.exists():
         raise InputError(f"{p}: directory {p.parent} does not exist")
     pts = as_points(xyz, "xyz")
@@ -147,7 +158,7 @@ def write_view(
     if n == 0:
         raise InputError("xyz: expected at least one point to show, got 0")
     budget = check_count(budget, "budget")
-    levels = dict(levels or {})
+    levels = {} if levels is None else dict(check_mapping(levels, "levels", (), LEVELS_KIND))
     lab = None if labels is None else as_index_array(labels, "labels", length=n, low=-1)
     lab_compact, names = None, []
     if lab is not None:
@@ -237,6 +248,9 @@ def _is_id_field(values: Any) -> bool:
 def superpoint_fields(attributes: Mapping[str, Any], field: str = "superpoint") -> list[str]:
     """``field`` and the hierarchy levels ``field_*`` (integer ids, or integer-valued floats as
     read from text files) among ``attributes``."""
+    check_mapping(attributes, "attributes", (), "a dict of field name -> values")
+    if not isinstance(field, str):
+        raise InputError(f"field: expected a field name (str), got {describe(field)}")
     out = [field] if field in attributes else []
     for k, v in attributes.items():
         if k.startswith(field + "_") and _is_id_field(v):

@@ -9,7 +9,17 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import InputError
-from ..validation import as_array, as_edges, as_float_matrix, as_points, describe
+from ..validation import (
+    as_array,
+    as_edges,
+    as_float_matrix,
+    as_index_array,
+    as_points,
+    check_count,
+    check_length,
+    check_records,
+    describe,
+)
 from .superpoint import SuperpointGraph
 
 __all__ = [
@@ -418,6 +428,17 @@ def partial_stats(
     unlabelled) belong to the owned points. :func:`graphs_from_partials` combines the
     shares exactly as one :func:`superpoint_graphs` call over all points would see them.
     """
+    # shape and dtype checks only (no pass over the owned points): a share can be large
+    rel = as_points(rel, "rel", finite=False)
+    point_sp = as_index_array(point_sp, "point_sp", length=len(rel))
+    node_xyz = as_points(node_xyz, "node_xyz", finite=False)
+    node_sp = as_index_array(node_sp, "node_sp", length=len(node_xyz), low=0)
+    edges = as_edges(edges, "edges", n_nodes=len(node_xyz))
+    if attributes is not None:
+        attributes = as_float_matrix(attributes, "attributes", finite=False)
+        check_length(attributes, len(rel), "attributes")
+    if labels is not None:
+        labels = as_index_array(labels, "labels", length=len(rel))
     ids, compact = np.unique(point_sp, return_inverse=True)
     compact = compact.reshape(-1)
     k = len(ids)
@@ -444,6 +465,13 @@ def partial_stats(
     return out
 
 
+#: the arrays of every :func:`partial_stats` share that :func:`graphs_from_partials` reads
+PARTIAL_KEYS = (
+    "ids", "count", "mean", "m2", "lo", "hi", "attr_sum", "pairs", "pair_count", "pair_sum",
+    "pair_sq",
+)  # fmt: skip
+
+
 def graphs_from_partials(
     parts: Sequence[dict],
     n_superpoints: int,
@@ -458,7 +486,8 @@ def graphs_from_partials(
     ``origin``: what the shares' coordinates are relative to; ``parents`` as for
     :func:`superpoint_graphs`.
     """
-    s = int(n_superpoints)
+    s = check_count(n_superpoints, "n_superpoints", minimum=0)
+    parts = check_records(parts, "parts", PARTIAL_KEYS, "a list of partial_stats() results")
     cat = {
         k: np.concatenate([p[k] for p in parts]) if parts else None
         for k in ("ids", "count", "mean", "m2", "lo", "hi")
@@ -513,7 +542,8 @@ def graphs_from_partials(
     )
     if len(names) != c:
         raise InputError(f"attribute_names: expected {c} names, got {len(names)}")
-    org = np.asarray(origin, dtype=np.float64).reshape(3)
+    org = as_float_matrix(as_array(origin, "origin").reshape(1, -1), "origin", cols=3)
+    org = org.astype(np.float64, copy=False).reshape(3)
     return _graphs_of_levels(st, org, names, classes, n_classes, _check_parents(parents, s))
 
 
@@ -577,6 +607,11 @@ def graphs_from_details(
         raise InputError(f"points: expected shape (N, 3+), got {describe(pts)}")
     levels = getattr(details, "levels", None)
     finest = levels[0] if levels else details
+    if not all(hasattr(o, f) for o, f in ((finest, "voxel_labels"), (details, "voxel_inverse"))):
+        raise InputError(
+            "details: expected an overseg.Segmentation or Hierarchy of "
+            f"segment(..., return_details=True), got {describe(details)}"
+        )
     parents = [lv.parent for lv in levels[:-1]] if levels else []
     return superpoint_graphs(
         pts[:, :3],

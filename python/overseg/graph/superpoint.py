@@ -11,6 +11,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.atomic import atomic_path
+from ..validation import as_list, as_path
 
 __all__ = ["SuperpointGraph", "save_graphs", "load_graphs", "NODE_FEATURES", "EDGE_FEATURES"]
 
@@ -235,6 +236,9 @@ class SuperpointGraph:
 def save_graphs(path: str | os.PathLike, graphs: Sequence[SuperpointGraph]) -> None:
     """Write the levels of a hierarchy (or one graph) to one ``.npz`` (arrays ``level{l}/name``):
     a path (written atomically; ``.npz`` is added when missing) or an open binary file."""
+    if not hasattr(path, "write"):
+        as_path(path, "path", "a file name or an open binary file")
+    graphs = as_list(graphs, "graphs", "a list of SuperpointGraph")
     d: dict[str, np.ndarray] = {
         "version": np.asarray(_NPZ_VERSION),
         "n_levels": np.asarray(len(graphs)),
@@ -256,6 +260,8 @@ def save_graphs(path: str | os.PathLike, graphs: Sequence[SuperpointGraph]) -> N
 
 def load_graphs(path: str | os.PathLike) -> list[SuperpointGraph]:
     """The graphs written by :func:`save_graphs` / :meth:`SuperpointGraph.save`, finest first."""
+    if not hasattr(path, "read"):
+        as_path(path, "path", "a file name or an open binary file")
     try:
         with np.load(path, allow_pickle=False) as z:
             d = {k: z[k] for k in z.files}
