@@ -66,7 +66,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .validation import as_array, check_positive, describe
+from .validation import as_array, as_float_array, as_index_array, as_list, check_positive, describe
 
 __all__ = [
     "AUTO_ORDER",
@@ -193,7 +193,7 @@ def robust_standardise(
     ``point_source_id``), each group with at least ``min_group`` rows is standardised by
     its own statistics, the others by those of all rows.
     """
-    a = np.asarray(x, np.float64)
+    a = as_float_array(x, "x")
     one = a.ndim == 1
     if one:
         a = a[:, None]
@@ -201,7 +201,8 @@ def robust_standardise(
         return np.zeros_like(a[:, 0] if one else a)
     out = _scale(a, *_center_spread(a), clip)
     if groups is not None:
-        ids, inv, counts = np.unique(np.asarray(groups), return_inverse=True, return_counts=True)
+        groups = as_index_array(groups, "groups", length=len(a))
+        ids, inv, counts = np.unique(groups, return_inverse=True, return_counts=True)
         for j in np.flatnonzero(counts >= min_group) if len(ids) > 1 else ():
             rows = np.flatnonzero(inv == j)
             out[rows] = _scale(a[rows], *_center_spread(a[rows]), clip)
@@ -229,9 +230,8 @@ def align_flight_lines(
     Returns the aligned values (float64) and per line a dict ``point_source_id, gain,
     offset, method ("reference", "overlap" or "none"), cells`` (shared cells used).
     """
-    pts = np.asarray(xyz, np.float64)
-    v = np.asarray(values, np.float64).reshape(-1)
-    ln = np.asarray(lines).reshape(-1)
+    pts, v = as_float_array(xyz, "xyz"), as_float_array(values, "values").reshape(-1)
+    ln = as_array(lines, "lines").reshape(-1)
     if pts.ndim != 2 or pts.shape[1] < 2 or len(pts) != len(v) or len(ln) != len(v):
         raise InputError(
             f"align_flight_lines: expected (N, 3) xyz, N values and N line ids, got "
@@ -309,8 +309,8 @@ def _quantile_fit(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 
 def colour_depth(*channels: np.ndarray) -> int:
     """16 when any value of the channels exceeds 255, else 8 (bits per channel)."""
-    hi = max((float(np.max(c)) if len(c) else 0.0) for c in channels)
-    return 16 if hi > 255 else 8
+    arrs = [as_array(c, "channels") for c in channels]
+    return 16 if max((float(np.max(a)) if a.size else 0.0 for a in arrs), default=0.0) > 255 else 8
 
 
 # ------------------------------------------------------------------ the field table
@@ -552,7 +552,7 @@ def spec_fields(spec: Any, available: Sequence[str]) -> tuple[str, ...]:
     read (what a streamed run copies per point before the fit); a listed field that is not
     available raises InputError."""
     mode, names = parse_spec(spec)
-    attrs = dict.fromkeys(available)
+    attrs = dict.fromkeys(as_list(available, "available", "a list of field names"))
     keys: list[str] = []
     for w in _wanted(mode, names):
         for x in ("return_number", "number_of_returns") if w == "returns" else (w,):

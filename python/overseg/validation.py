@@ -70,6 +70,7 @@ __all__ = [
     "check_mapping",
     "as_list",
     "check_records",
+    "as_float_array",
 ]
 
 
@@ -498,3 +499,15 @@ def check_records(
     for i, r in enumerate(rows):
         check_mapping(r, f"{name}[{i}]", keys, f"a dict with the keys {list(keys)}")
     return rows
+
+
+def as_float_array(x: Any, name: str, *, ndims: tuple[int, ...] = (1, 2)) -> np.ndarray:
+    """``x`` as a float64 array of one of ``ndims`` dimensions (values per point, or columns
+    of them): any numeric dtype (bool included, as 0/1) converted as ``np.asarray(x,
+    np.float64)`` does; strings, objects and complex numbers raise :class:`InputError`. No
+    copy of a float64 array; no finiteness pass (the caller decides)."""
+    arr = as_array(x, name)
+    if arr.ndim not in ndims or arr.dtype.kind not in "biuf":
+        shapes = " or ".join(["(N,)", "(N, C)", "(N, C, D)"][d - 1] for d in ndims)
+        raise InputError(f"{name}: expected a numeric array of shape {shapes}, got {describe(arr)}")
+    return np.asarray(arr, np.float64)
