@@ -23,7 +23,15 @@ from scipy import ndimage
 
 from .. import ops
 from ..errors import InputError
-from ..validation import as_points, check_positive
+from ..validation import (
+    as_array,
+    as_float_array,
+    as_points,
+    check_nonnegative,
+    check_number,
+    check_positive,
+    describe,
+)
 
 __all__ = [
     "BlockImage",
@@ -68,7 +76,7 @@ class BlockImage:
 
 def point_density(xy) -> float:
     """Points per m^2 over the occupied 1 m cells of ``xy`` (so empty areas do not count)."""
-    arr = np.asarray(xy, dtype=np.float64)
+    arr = as_float_array(xy, "xy", ndims=(2,))
     if arr.ndim != 2 or arr.shape[1] < 2:
         raise InputError(f"xy: expected shape (N, 2) or (N, 3), got shape {arr.shape}")
     if len(arr) == 0:
@@ -82,6 +90,10 @@ def auto_fill_radius(
     density: float, pixel_size: float, *, points: float = 2.0, max_radius: int = 4
 ) -> int:
     """Smallest radius (pixels, 1..max_radius) whose disc holds about ``points`` points."""
+    check_number(density, "density")
+    check_positive(pixel_size, "pixel_size")
+    check_positive(points, "points")
+    check_positive(max_radius, "max_radius", integer=True)
     if density <= 0:
         return 1
     r = np.sqrt(points / (np.pi * density * pixel_size**2))
@@ -95,7 +107,14 @@ def fill_gaps(
 
     Returns the filled (H, W, C) image and the mask of pixels that now hold a value.
     """
-    occ = np.asarray(occupied, dtype=bool)
+    img = as_array(image, "image")
+    occ = as_array(occupied, "occupied").astype(bool, copy=False)
+    if img.ndim not in (2, 3) or occ.shape != img.shape[:2]:
+        raise InputError(
+            f"image/occupied: expected an (H, W[, C]) image and an (H, W) mask, got "
+            f"{describe(img)} and {describe(occ)}"
+        )
+    check_nonnegative(radius, "radius", allow_inf=True)
     if radius <= 0 or occ.all() or not occ.any():
         return image, occ
     dist, (ri, ci) = ndimage.distance_transform_edt(~occ, return_indices=True)
@@ -116,7 +135,7 @@ def choose_pixel_size(
     The density is measured over the occupied 1 m cells, so a half-empty block is not
     mistaken for a sparse one.
     """
-    arr = np.asarray(xy, dtype=np.float64)
+    arr = as_float_array(xy, "xy", ndims=(2,))
     if arr.ndim != 2 or arr.shape[1] < 2:
         raise InputError(f"xy: expected shape (N, 2) or (N, 3), got shape {arr.shape}")
     lo, hi = float(pixel_range[0]), float(pixel_range[1])
@@ -157,10 +176,14 @@ def render_block(
     max_hole_area : empty holes up to this many pixels are filled.
     """
     pts = as_points(xyz_local, "xyz_local")
+    pixel_size = check_positive(pixel_size, "pixel_size")
+    box = as_float_array(bounds, "bounds", ndims=(1,))
+    if box.shape != (4,):
+        raise InputError(f"bounds: expected (xmin, ymin, xmax, ymax), got {describe(box)}")
     raster = ops.rasterize_bev(
         pts,
         float(pixel_size),
-        bounds=tuple(float(b) for b in bounds),
+        bounds=tuple(float(b) for b in box),
         attrs=attrs,
         attr_names=None if attr_names is None else tuple(attr_names),
         threads=threads,

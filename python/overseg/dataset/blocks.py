@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import spatial
 from ..errors import InputError
-from ..validation import as_points, check_count, check_positive
+from ..validation import as_index_array, as_points, check_count, check_positive, describe
 
 __all__ = ["Block", "make_blocks", "block_hash"]
 
@@ -48,6 +48,9 @@ class Block:
 
 def block_hash(source: str, index: tuple[int, int]) -> str:
     """Stable hex digest of (scene key, block index): used for the train/val split."""
+    if not isinstance(source, str):
+        raise InputError(f"source: expected a scene key (str), got {describe(source)}")
+    index = as_index_array(index, "index", length=2)
     return hashlib.sha1(f"{source}|{int(index[0])}|{int(index[1])}".encode()).hexdigest()
 
 

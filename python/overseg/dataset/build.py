@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..executors import Scatter, TaskFailure, run_tasks
-from ..validation import check_count, check_positive
+from ..validation import as_list, as_path, check_count, check_mapping, check_positive, describe
 from .bev import choose_pixel_size, render_block
 from .blocks import block_hash, make_blocks
 from .features import DEFAULT_FEATURES, FEATURE_NAMES, point_features
@@ -102,7 +102,7 @@ def scene_specs(scenes: Any) -> list[SceneSpec]:
         scenes = [scenes]
     specs: list[SceneSpec] = []
     seen: set[str] = set()
-    for i, s in enumerate(list(scenes)):
+    for i, s in enumerate(as_list(scenes, "scenes", "paths or PointClouds")):
         if isinstance(s, (str, os.PathLike)):
             p = Path(s).expanduser()
             if not p.is_file():
@@ -187,6 +187,8 @@ def load_scene_labels(cloud: Any, labels: str | None, label_map: Any, source: st
     file's ``classification`` goes through ``asprs-default`` and a non-LAS cloud that carries
     ``labels`` (synthetic scenes) keeps them as they are.
     """
+    if not _is_cloud(cloud):
+        raise InputError(f"cloud: expected an overseg.io.PointCloud, got {describe(cloud)}")
     n = len(cloud.xyz)
     attrs = getattr(cloud, "attributes", {}) or {}
     meta = getattr(cloud, "meta", {}) or {}
@@ -391,7 +393,12 @@ def process_scene(
     Never raises for a problem of the scene itself: the error is written to
     ``scenes/<key>.failed.json`` and returned as a record with ``status="failed"``.
     """
-    out = Path(out_dir)
+    if not isinstance(spec, SceneSpec):
+        raise InputError(f"spec: expected a SceneSpec (scene_specs()), got {describe(spec)}")
+    out = Path(as_path(out_dir, "out_dir"))
+    check_mapping(settings, "settings", ("shard_size",), "the settings dict of build_dataset")
+    if not hasattr(teacher, "generate"):
+        raise InputError(f"teacher: expected a MaskGenerator, got {describe(teacher)}")
     t0 = time.perf_counter()
     shards: list[dict] = []
     samples: list[dict] = []

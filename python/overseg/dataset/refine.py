@@ -41,7 +41,7 @@ import numpy as np
 
 from .. import ops
 from ..errors import InputError
-from ..validation import as_index_array, as_points
+from ..validation import as_edges, as_index_array, as_points, check_count
 
 __all__ = [
     "lift",
@@ -84,11 +84,12 @@ def propagate_labels(edges, region, labels, *, max_hops: int = 64) -> np.ndarray
     """Fill unlabeled (-1) nodes with the majority label of labelled graph neighbours of the
     same region (any region when ``region`` is None), one hop at a time (ties -> smaller
     label); unreached nodes stay -1."""
-    lab = np.asarray(labels, dtype=np.int64).copy()
-    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    lab = as_index_array(labels, "labels").copy()
+    e = as_edges(edges, "edges", n_nodes=len(lab))
     if region is not None:
-        reg = np.asarray(region, dtype=np.int64)
+        reg = as_index_array(region, "region", length=len(lab))
         e = e[reg[e[:, 0]] == reg[e[:, 1]]]
+    max_hops = check_count(max_hops, "max_hops", minimum=0)
     a = np.concatenate([e[:, 0], e[:, 1]])
     b = np.concatenate([e[:, 1], e[:, 0]])
     for _ in range(int(max_hops)):

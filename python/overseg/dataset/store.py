@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -33,6 +34,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.atomic import atomic_path
+from ..validation import as_path, check_nonnegative, check_records
 
 __all__ = [
     "MANIFEST",
@@ -93,6 +95,11 @@ def write_shard(path: Path, samples: Sequence[Mapping[str, np.ndarray]]) -> None
 def split_of(block_hash: str, val_fraction: float) -> str:
     """``"val"`` for a deterministic ``val_fraction`` share of blocks (by hash), else
     ``"train"``."""
+    if not (isinstance(block_hash, str) and re.fullmatch("[0-9a-fA-F]{8,}", block_hash)):
+        raise InputError(
+            f"block_hash: expected a hex digest (block_hash()), got {block_hash!r:.40}"
+        )
+    val_fraction = check_nonnegative(val_fraction, "val_fraction")
     u = int(block_hash[:8], 16) / float(1 << 32)
     return "val" if u < val_fraction else "train"
 
@@ -131,7 +138,7 @@ class Manifest(dict):
 
 def load_manifest(directory: str | os.PathLike) -> Manifest:
     """Read DIR/manifest.json (InputError when the directory is not a dataset)."""
-    path = Path(directory) / MANIFEST
+    path = Path(as_path(directory, "directory")) / MANIFEST
     if not path.is_file():
         raise InputError(
             f"dataset: no {MANIFEST} in {os.fspath(directory)!r}; "
@@ -263,6 +270,10 @@ class DistillationDataset:
         self._cache.clear()
 
 
+#: the arrays of a sample that :func:`collate_blocks` reads
+SAMPLE_KEYS = ("coord", "feat", "region", "label", "origin")
+
+
 def collate_blocks(batch: Sequence[Mapping[str, Any]]) -> dict:
     """Concatenate a list of samples into one batch of points (torch tensors).
 
@@ -271,10 +282,10 @@ def collate_blocks(batch: Sequence[Mapping[str, Any]]) -> dict:
     ``offset`` (B,) cumulative point counts (end of each block, PTv3 convention),
     ``n_regions`` (B,), ``origin`` (B, 3) float64 and the lists ``source``, ``scene``, ``block``.
     """
-    import torch
-
+    batch = check_records(batch, "batch", SAMPLE_KEYS, "a list of dataset samples")
     if len(batch) == 0:
         raise InputError("batch: expected at least one sample, got an empty list")
+    import torch
 
     def t(x):
         return x if isinstance(x, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(x))

@@ -32,7 +32,16 @@ from scipy import ndimage
 
 from .. import ops
 from ..errors import InputError
-from ..validation import check_count, check_nonnegative, check_positive
+from ..validation import (
+    as_array,
+    as_index_array,
+    as_list,
+    check_count,
+    check_mapping,
+    check_nonnegative,
+    check_positive,
+    describe,
+)
 
 __all__ = [
     "MaskGenerator",
@@ -81,7 +90,10 @@ def remove_small_regions(mask: np.ndarray, min_area: int) -> np.ndarray:
     The same post-processing as SAM's ``min_mask_region_area`` (8-connected), written on
     scipy.ndimage so that it works without OpenCV.
     """
-    m = np.asarray(mask, dtype=bool)
+    m = as_array(mask, "mask").astype(bool, copy=False)
+    if m.ndim != 2:
+        raise InputError(f"mask: expected an (H, W) boolean mask, got {describe(m)}")
+    min_area = check_count(min_area, "min_area", minimum=0)
     if min_area <= 0 or not m.any():
         return m
     eight = np.ones((3, 3), dtype=bool)
@@ -126,16 +138,17 @@ def masks_to_label_image(
     """
     if overlap not in ("area", "score"):
         raise InputError(f"overlap: expected 'area' or 'score', got {overlap!r}")
-    h, w = int(shape[0]), int(shape[1])
+    h, w = (int(v) for v in as_index_array(shape, "shape", length=2, low=0))
     segs = []
     keys = []
-    for i, m in enumerate(masks):
+    for i, m in enumerate(as_list(masks, "masks", "a list of masks")):
         if isinstance(m, Mapping):
+            check_mapping(m, f"masks[{i}]", ("segmentation",), "a SAM-style mask dict")
             seg = np.asarray(m["segmentation"], dtype=bool)
             area = float(m.get("area", seg.sum()))
             score = float(m.get("predicted_iou", 1.0)) * float(m.get("stability_score", 1.0))
         else:
-            seg = np.asarray(m, dtype=bool)
+            seg = as_array(m, f"masks[{i}]").astype(bool, copy=False)
             area = float(seg.sum())
             score = 1.0
         if seg.shape != (h, w):
