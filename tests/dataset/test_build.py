@@ -280,3 +280,43 @@ def test_label_map_dict_and_las_file(tmp_path, shared_data):
     have = (s["label"] >= 0) & (reg >= 0)
     pairs = np.unique(np.stack([s["region"][have], s["label"][have]], 1), axis=0)
     assert len(pairs) == len(np.unique(pairs[:, 0]))
+
+
+def _dataset_bad_calls():
+    import overseg.dataset as ds
+    from overseg.dataset import store, teachers
+
+    edges = np.array([[0, 1], [1, 2]])
+    return [
+        (lambda: ds.split_of("zz", 0.1), r"block_hash: expected a hex digest"),
+        (lambda: ds.split_of("0123abcd", -1), r"val_fraction: expected a finite number >= 0"),
+        (lambda: ds.block_hash(3, (0, 0)), r"source: expected a scene key \(str\), got int"),
+        (lambda: ds.block_hash("a", (0,)), r"index: expected length 2"),
+        (lambda: ds.collate_blocks([{"coord": np.zeros((2, 3))}]), r"batch\[0\]: expected a d"),
+        (lambda: ds.collate_blocks(None), r"batch: expected a list of dataset samples"),
+        (lambda: ds.load_manifest(None), r"directory: expected a file or folder name"),
+        (lambda: ds.load_scene_labels(np.zeros((4, 3)), None, None, "s"), r"cloud: expected an"),
+        (lambda: ds.process_scene("scene.las", "out", {}, None), r"spec: expected a SceneSpec"),
+        (lambda: ds.build_dataset(3.5, "out"), r"scenes: expected paths or PointClouds, got"),
+        (lambda: ds.masks_to_label_image([{"area": 3}], (4, 4)), r"masks\[0\]: .*segmentation"),
+        (lambda: ds.masks_to_label_image([], "ab"), r"shape: expected"),
+        (lambda: teachers.remove_small_regions(np.zeros(5), 3), r"mask: expected an \(H, W\)"),
+        (lambda: teachers.remove_small_regions(np.zeros((5, 5)), 2.5), r"min_area: expected"),
+        (lambda: ds.propagate_labels(np.zeros((4, 3)), None, [0, 1]), r"edges: expected shape"),
+        (lambda: ds.propagate_labels(edges, [0], [0, -1, 1]), r"region: expected length 3"),
+        (lambda: ds.propagate_labels(edges, None, "abc"), r"labels: expected"),
+        (lambda: ds.point_density("xy"), r"xy: expected a numeric array of shape \(N, C\)"),
+        (lambda: ds.choose_pixel_size(None), r"xy: expected an array, got None"),
+        (lambda: ds.auto_fill_radius(None, 0.1), r"density: expected a finite number"),
+        (lambda: ds.fill_gaps(np.zeros((4, 4, 3)), np.zeros(5), 2), r"image/occupied: expected"),
+        (lambda: ds.fill_gaps(np.zeros((4, 4)), np.zeros((4, 4)), None), r"radius: expected"),
+        (lambda: ds.render_block(np.zeros((3, 3)), bounds=(0, 0, 1), pixel_size=0.1),
+         r"bounds: expected \(xmin, ymin, xmax, ymax\)"),
+        (lambda: store.write_manifest(None, {}), r"directory: expected a file or folder name"),
+    ]  # fmt: skip
+
+
+def test_dataset_functions_name_bad_arguments():
+    for call, pattern in _dataset_bad_calls():
+        with pytest.raises(InputError, match=pattern):
+            call()

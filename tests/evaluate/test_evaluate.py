@@ -168,3 +168,41 @@ def test_feature_consistency_and_plot(tmp_path):
     assert np.array_equal(
         ev.block_ids(np.array([[0, 0, 0], [11, 0, 0], [0, 25, 1.0]]), 10.0), [0, 2, 1]
     )
+
+
+def test_bad_arguments_are_named(scenes, tmp_path):
+    from overseg.errors import InputError
+
+    sc = scenes[1]
+    cases = [
+        (lambda: ev.to_markdown({}), r"result: expected a result of overseg.evaluate.evaluate\(\), "
+                                     r"missing the key\(s\) \['summary', 'results'\]"),
+        (lambda: ev.to_markdown([]), r"result: expected a result of .*, got list"),
+        (lambda: ev.write_json(None, tmp_path / "r.json"), r"result: expected a result"),
+        (lambda: ev.write_json({}, None), r"path: expected a file or folder name"),
+        (lambda: ev.heldout_markdown({"summary": []}), r"result: .*evaluate_heldout.*'results'"),
+        (lambda: ev.plot_curves({}, str(tmp_path / "c.png")), r"result: .*\['summary'\]"),
+        (lambda: ev.summarize([{"method": "grid"}]), r"rows\[0\]: expected a dict with the keys"),
+        (lambda: ev.summarize(3.5), r"rows: expected the rows of overseg.evaluate.evaluate"),
+        (lambda: ev.nesting_cost(None), r"summary: expected the output of summarize\(\)"),
+        (lambda: ev.run_method("scene.las", "grid", 10), r"sc: expected an overseg.evaluate."
+                                                         r"EvalScene \(from prepare_scene\)"),
+        (lambda: ev.run_method(sc, ["grid"], 10), r"methods: expected names from overseg, "),
+        (lambda: ev.run_method(sc, "grid", 10, params=[1]), r"params: expected a dict"),
+        (lambda: ev.scene_metrics(None, np.zeros(3)), r"sc: expected an overseg.evaluate.EvalS"),
+        (lambda: ev.evaluate_nested(sc, "overseg", 5), r"targets: expected a list of counts"),
+        (lambda: ev.evaluate(None), r"scenes: expected a list of scenes, got NoneType"),
+        (lambda: ev.evaluate(sc, "grid"), r"methods: expected a list of method names, got str"),
+        (lambda: ev.evaluate([np.zeros((4, 2))], ["grid"]), r"scene: expected a path, a 'synth"),
+        (lambda: ev.prepare_scene(3.5), r"scene: expected a path, a 'synthetic:KIND"),
+        (lambda: ev.count_superpoints("ab"), r"sp: expected a 1-D integer array"),
+        (lambda: ev.block_ids(np.zeros((4, 1)), 1.0), r"xyz: expected shape \(N, 2\+\)"),
+        (lambda: ev.feature_consistency(3.5, [0], [0]), r"embeddings: expected shape \(N, C\)"),
+        (lambda: ev.plot_consistency({}, "x.png"), r"fc: expected a feature_consistency\(\) dict"),
+        (lambda: ev.render_figures({}, None), r"out_dir: expected a file or folder name"),
+    ]
+    for call, pattern in cases:
+        with pytest.raises(InputError, match=pattern):
+            call()
+    assert ev.count_superpoints([]) == 0
+    assert len(ev.block_ids(np.zeros((0, 3)), 1.0)) == 0

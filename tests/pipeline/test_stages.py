@@ -152,3 +152,68 @@ def test_former_pipeline_names_warn_and_resolve():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert overseg.segment is pipeline.segment  # the public path does not warn
+
+
+def _tiny_graphs():
+    xyz, _ = scene(2000)
+    g = pipeline.voxelize(xyz, voxel_size=0.5)
+    return g, pipeline.neighbours(g)
+
+
+NOT_A_GRAPH = [
+    lambda bad: pipeline.neighbours(bad),
+    lambda bad: pipeline.describe(bad, spatial_scale=1.0),
+    lambda bad: pipeline.cluster(bad, 5),
+    lambda bad: pipeline.nest(bad, np.zeros(3, np.int64), [5, 2]),
+    lambda bad: pipeline.propagate(bad, np.zeros(3, np.int64)),
+    lambda bad: pipeline.target_and_scale(bad, 5, None, 1.0),
+]
+
+
+@pytest.mark.parametrize("call", NOT_A_GRAPH)
+@pytest.mark.parametrize("bad", [None, np.zeros((4, 3)), "cloud.las", {}])
+def test_stages_name_what_is_not_a_graph(call, bad):
+    want = r"^graph: expected an overseg.voxel_graph.VoxelGraph \(from pipeline.voxelize\), got "
+    with pytest.raises(InputError, match=want):
+        call(bad)
+
+
+def test_stages_name_the_stage_to_run_first():
+    g, gn = _tiny_graphs()
+    with pytest.raises(InputError, match=r"cluster: graph has no edges \(run pipeline.neighbours"):
+        pipeline.cluster(g, 5)
+    with pytest.raises(InputError, match=r"cluster: graph has no descriptors \(run pipeline.desc"):
+        pipeline.cluster(gn, 5)
+    with pytest.raises(InputError, match=r"nest: graph has no descriptors \(run pipeline.describe"):
+        pipeline.nest(gn, np.zeros(gn.n_voxels, np.int64), [5, 2])
+    with pytest.raises(InputError, match=r"neighbours: graph has no local \(run pipeline.voxelize"):
+        pipeline.neighbours(g.replace(local=None))
+    # a graph of one voxel needs none of them (every stage answers without)
+    one = pipeline.voxelize(np.zeros((4, 3)), voxel_size=0.3).replace(local=None)
+    assert pipeline.cluster(pipeline.neighbours(one), 3).tolist() == [0]
+
+
+def test_stage_arguments_are_named():
+    g, gn = _tiny_graphs()
+    d = pipeline.describe(gn, spatial_scale=1.0)
+    m = g.n_voxels
+    cases = [
+        (lambda: pipeline.propagate(g, np.zeros(m + 1, np.int64)), r"voxel_labels: expected len"),
+        (lambda: pipeline.propagate(g, "labels"), r"voxel_labels: expected"),
+        (lambda: pipeline.cluster(d, 3.5), r"n_superpoints: expected a positive integer"),
+        (lambda: pipeline.cluster(d, 5, edge_weights=np.ones(3)), r"edge_weights: expected a \("),
+        (lambda: pipeline.nest(d, np.zeros(m - 1, np.int64), [5, 2]), r"finest: expected len"),
+        (lambda: pipeline.nest(d, np.zeros(m, np.int64), [2, 5]), r"n_superpoints: expected st"),
+        (lambda: pipeline.count_distinct_cells(np.zeros((4, 2))), r"cells: expected shape \(N, 3"),
+        (lambda: pipeline.area_cell_keys("x"), r"centroids: expected"),
+        (lambda: pipeline.spatial_scale(-1.0, 5), r"area: expected a finite number >= 0"),
+        (lambda: pipeline.spatial_scale(10.0, [5]), r"target: expected a positive integer"),
+        (lambda: pipeline.surface_area(None), r"local_xyz: expected an array, got None"),
+        (lambda: pipeline.default_n_superpoints(3.5), r"voxel_xyz: expected shape \(N, 3\)"),
+        (lambda: pipeline.target_and_scale(gn, 5, None, "1"), r"resolution: expected a positive"),
+        (lambda: pipeline.check_k("3", None), r"k: expected a positive integer"),
+    ]
+    for call, pattern in cases:
+        with pytest.raises(InputError, match=pattern):
+            call()
+    assert pipeline.check_k(None, None) == SegmentConfig().k

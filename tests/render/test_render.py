@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from overseg import InputError
-from overseg.render import BACKGROUND, ERROR, error_mask, render_bev, superpoint_colors
+from overseg.render import (
+    BACKGROUND,
+    ERROR,
+    error_mask,
+    render_bev,
+    save_png,
+    superpoint_colors,
+)
 from PIL import Image
 
 
@@ -83,3 +90,21 @@ def test_bad_input():
         render_bev(np.zeros((0, 3)), np.zeros(0, np.int64))
     with pytest.raises(InputError, match="pixel_size"):
         render_bev(xyz, sp, pixel_size=-1.0)
+
+
+@pytest.mark.parametrize(
+    "call, pattern",
+    [
+        (lambda p: save_png(np.zeros((4, 2)), p), r"image: expected an \(H, W, 3\) uint8 array"),
+        (lambda p: save_png(np.zeros((4, 4, 3)), p), r"image: .* dtype float64"),
+        (lambda p: save_png(np.zeros((4, 4, 3), np.uint8), None), r"path: expected a file"),
+        (lambda p: superpoint_colors("ids"), r"ids: expected"),
+        (lambda p: superpoint_colors(np.zeros((4, 2), np.int64)), r"ids: expected a 1-D integer"),
+        (lambda p: error_mask(np.zeros(4, np.int64), np.zeros(3, np.int64)), r"superpoints: exp"),
+        (lambda p: error_mask(None, None), r"labels: expected an array, got None"),
+    ],
+)
+def test_helpers_name_bad_arguments(tmp_path, call, pattern):
+    with pytest.raises(InputError, match=pattern):
+        call(tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()

@@ -243,3 +243,38 @@ def test_contract_checks_its_weights():
         contract(edges, labels, feats, weights=np.ones(2))
     with pytest.raises(InputError, match="edge_weights: expected finite values >= 0"):
         contract(edges, labels, feats, edge_weights=[1.0, -2.0])
+
+
+def test_container_and_path_helpers():
+    from overseg.validation import (
+        as_float_array,
+        as_list,
+        as_path,
+        check_mapping,
+        check_records,
+    )
+    from overseg.voxel_graph import check_graph
+
+    assert as_path("a.las", "path") == "a.las"
+    assert as_list((1, 2), "x") == [1, 2] and as_list(np.zeros((2, 3)), "x")[1].shape == (3,)
+    assert check_records([{"a": 1}], "rows", ("a",)) == [{"a": 1}]
+    x = np.zeros((3, 2))
+    assert as_float_array(x, "x") is x and as_float_array([True], "x").dtype == np.float64
+    assert as_index_array(np.zeros((2, 3), np.int64), "c", ndim=2, cols=3).shape == (2, 3)
+    cases = [
+        (lambda: as_path("", "path"), r"path: expected a file or folder name .*, got ''"),
+        (lambda: as_path(3, "out", "a folder"), r"out: expected a folder, got int"),
+        (lambda: as_list("ab", "xs", "a list of names"), r"xs: expected a list of names, got str"),
+        (lambda: as_list(3.5, "xs"), r"xs: expected a list, got float"),
+        (lambda: check_mapping([], "r", what="a result"), r"r: expected a result, got list"),
+        (lambda: check_mapping({}, "r", ("a", "b")), r"r: expected a dict, missing the key\(s\)"),
+        (lambda: check_records([{}, 3], "rows"), r"rows\[0\]|rows\[1\]"),
+        (lambda: as_float_array(["a"], "v"), r"v: expected a numeric array of shape"),
+        (lambda: as_float_array(np.zeros((2, 2, 2)), "v"), r"shape \(N,\) or \(N, C\)"),
+        (lambda: as_index_array(np.zeros((2, 2), np.int64), "c", ndim=2, cols=3), r"\(N, 3\)"),
+        (lambda: check_graph(np.zeros(3), "cluster"), r"graph: expected an overseg.voxel_graph"),
+        (lambda: native_byte_order([1]), r"arr: expected a numpy array, got list"),
+    ]
+    for call, pattern in cases:
+        with pytest.raises(InputError, match=pattern):
+            call()

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.atomic import atomic_path
-from ..validation import as_path, check_nonnegative, check_records
+from ..validation import as_path, check_mapping, check_nonnegative, check_records
 
 __all__ = [
     "MANIFEST",
@@ -148,7 +148,8 @@ def load_manifest(directory: str | os.PathLike) -> Manifest:
 
 
 def write_manifest(directory: str | os.PathLike, manifest: Mapping[str, Any]) -> None:
-    atomic_write_json(Path(directory) / MANIFEST, dict(manifest))
+    manifest = check_mapping(manifest, "manifest", (), "a dict")
+    atomic_write_json(Path(as_path(directory, "directory")) / MANIFEST, dict(manifest))
 
 
 def content_hash(sample_hashes: Iterable[str]) -> str:
