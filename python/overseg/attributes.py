@@ -552,7 +552,8 @@ def spec_fields(spec: Any, available: Sequence[str]) -> tuple[str, ...]:
     read (what a streamed run copies per point before the fit); a listed field that is not
     available raises InputError."""
     mode, names = parse_spec(spec)
-    attrs = dict.fromkeys(as_list(available, "available", "a list of field names"))
+    fields = available if isinstance(available, Mapping) else as_list(available, "available")
+    attrs = dict.fromkeys(fields)
     keys: list[str] = []
     for w in _wanted(mode, names):
         for x in ("return_number", "number_of_returns") if w == "returns" else (w,):
