@@ -493,7 +493,7 @@ def run(
     params : extra keyword arguments of the method (e.g. ``voxel_resolution``,
         ``backend`` for spg).
     """
-    if method not in METHODS:
+    if not isinstance(method, str) or method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
     n_superpoints = check_count(n_superpoints, "n_superpoints")
     threads = check_threads(threads)

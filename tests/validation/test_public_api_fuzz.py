@@ -87,9 +87,6 @@ PENDING: set[str] = {
     "overseg.spatial.tile_index",
     "overseg.spatial.tile_members",
     "overseg.spatial.window_min",
-    # baselines.py and tiles/ (the lead's)
-    "overseg.baselines.run",
-    "overseg.tiles.lasfiles.expand_inputs",
 }
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import las
+from ..validation import as_list
 from .outdir import no_space
 from .planning import Rect, cells_of, in_rect, tile_index
 from .sources import Batch, check_finite_features, feature_columns
@@ -47,7 +48,8 @@ def expand_inputs(inputs: Any) -> list[Path]:
     """A file, a folder (its .las/.laz files), a glob pattern or a list of those -> sorted
     paths (each once). A name that exists is that file or folder, also when it holds glob
     characters (``a[1].laz``); only a name that does not exist is a pattern."""
-    items = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
+    what = "file paths, a folder or a glob pattern"
+    items = [inputs] if isinstance(inputs, (str, os.PathLike)) else as_list(inputs, "inputs", what)
     out: list[Path] = []
     for item in items:
         if not isinstance(item, (str, os.PathLike)):
