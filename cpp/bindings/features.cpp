@@ -31,7 +31,7 @@ Out<float> geometric_block_impl(In2<T> xyz, In2<I> neighbors, int threads) {
     const std::size_t n = xyz.shape(0);
     if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per point");
     const std::size_t k = neighbors.shape(1);
-    std::vector<float> out;
+    overseg::RawVector<float> out;
     {
         nb::gil_scoped_release release;
         out = overseg::geometric_block<T, I>(xyz.data(), n, neighbors.data(), k, threads);
@@ -39,17 +39,42 @@ Out<float> geometric_block_impl(In2<T> xyz, In2<I> neighbors, int threads) {
     return to_numpy(std::move(out), {n, overseg::kBlockColumns});
 }
 
+// values: (n, c) rows of any row stride (the columns of a wider block: no copy).
 template <class I>
-Out<float> smooth_rows_impl(In2<float> values, In2<I> neighbors, int rounds, int threads) {
+Out<float> smooth_rows_impl(Rows<const float> values, In2<I> neighbors, int rounds, int threads) {
     const std::size_t n = values.shape(0), c = values.shape(1);
+    std::size_t ld = 0;
+    const float* v = rows_of(values, n, c, "values", ld);
     if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per value row");
     const std::size_t k = neighbors.shape(1);
-    std::vector<float> out;
+    overseg::RawVector<float> out;
     {
         nb::gil_scoped_release release;
-        out = overseg::smooth_rows<I>(values.data(), n, c, neighbors.data(), k, rounds, threads);
+        overseg::resize_big(out, n * c);  // written in full by the kernel
+        overseg::smooth_rows_into<I>(v, n, c, ld, neighbors.data(), k, rounds, nullptr, out.data(), c, threads);
     }
     return to_numpy(std::move(out), {n, c});
+}
+
+// The last round times scale (c,) written into out (n, c), rows of any row stride (columns
+// of the caller's descriptor array); out may not overlap values.
+template <class I>
+void smooth_rows_into_impl(Rows<const float> values, In2<I> neighbors, int rounds, In1<float> scale,
+                           Rows<float> out, int threads) {
+    const std::size_t n = values.shape(0), c = values.shape(1);
+    std::size_t ld = 0, ld_out = 0;
+    const float* v = rows_of(values, n, c, "values", ld);
+    float* o = rows_of(out, n, c, "out", ld_out);
+    if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per value row");
+    if (scale.shape(0) != c) throw std::invalid_argument("scale must have one value per column");
+    if (n && c) {
+        const float* v_end = v + (n - 1) * ld + c;
+        const float* o_end = o + (n - 1) * ld_out + c;
+        if (o < v_end && v < o_end) throw std::invalid_argument("out must not overlap values");
+    }
+    const std::size_t k = neighbors.shape(1);
+    nb::gil_scoped_release release;
+    overseg::smooth_rows_into<I>(v, n, c, ld, neighbors.data(), k, rounds, scale.data(), o, ld_out, threads);
 }
 
 }  // namespace
@@ -60,7 +85,7 @@ void bind_features(nb::module_& m) {
         "normals (n, 3), eigenvalues (n, 3)), float32.";
     const char* const smooth_rows_doc =
         "`rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) "
-        "float32.";
+        "float32; values: rows of any row stride.";
     // The four (coordinate dtype, index dtype) variants of an (xyz, neighbors, threads) kernel.
 #define OVERSEG_DEF_TABLE_KERNEL(name, impl, doc)                                                               \
     m.def(name "_f32", &impl<float, index_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(), "threads"_a, doc);  \
@@ -79,6 +104,14 @@ void bind_features(nb::module_& m) {
           "threads"_a, smooth_rows_doc);
     m.def("smooth_rows_i32", &smooth_rows_impl<std::int32_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(),
           "rounds"_a, "threads"_a, smooth_rows_doc);
+    const char* const smooth_rows_into_doc =
+        "smooth_rows with its last round times scale (c,) written into out (n, c): values and out rows of any row "
+        "stride (columns of wider arrays), not overlapping.";
+    m.def("smooth_rows_into", &smooth_rows_into_impl<index_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(),
+          "rounds"_a, "scale"_a.noconvert(), "out"_a.noconvert(), "threads"_a, smooth_rows_into_doc);
+    m.def("smooth_rows_into_i32", &smooth_rows_into_impl<std::int32_t>, "values"_a.noconvert(),
+          "neighbors"_a.noconvert(), "rounds"_a, "scale"_a.noconvert(), "out"_a.noconvert(), "threads"_a,
+          smooth_rows_into_doc);
 }
 
 }  // namespace overseg_bindings

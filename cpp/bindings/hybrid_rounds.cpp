@@ -11,24 +11,6 @@ using namespace nb::literals;
 
 template <class T>
 using Mut2 = nb::ndarray<T, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-// (n, width) rows of any row stride (e.g. columns of a wider array), the columns contiguous
-template <class T>
-using Rows = nb::ndarray<T, nb::ndim<2>, nb::device::cpu>;
-
-// The first value and the row stride (in values) of an (n, width) array of rows.
-template <class T>
-T* rows_of(Rows<T>& a, std::size_t n, std::size_t width, const char* what, std::size_t& ld) {
-    if (a.shape(0) != n || a.shape(1) != width)
-        throw std::invalid_argument(std::string(what) + " must have shape (n, " + std::to_string(width) + ")");
-    ld = width;
-    if (n > 1) {
-        if (a.stride(1) != 1 || a.stride(0) < static_cast<std::int64_t>(width))
-            throw std::invalid_argument(std::string(what) + " must have contiguous columns and a row stride >= " +
-                                        std::to_string(width));
-        ld = static_cast<std::size_t>(a.stride(0));
-    }
-    return a.data();
-}
 
 // eigen, eigen_s1 (n, 4) and rows1_out (n, 6): rows of any row stride, read / written in
 // place (columns of the caller's arrays); eigen_s1 with 0 rows: none (round 1 averages the

@@ -88,7 +88,7 @@ nb::tuple knn_graph_impl(In2<T> xyz, std::size_t k, std::size_t k_graph, double 
 template <class I>
 Out<index_t> knn_edges_impl(In2<I> indices, int threads) {
     const std::size_t n = indices.shape(0), k = indices.shape(1);
-    std::vector<index_t> e;
+    overseg::RawVector<index_t> e;
     {
         nb::gil_scoped_release release;
         e = overseg::knn_edges<I>(indices.data(), n, k, threads);

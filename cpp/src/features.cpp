@@ -12,13 +12,13 @@ namespace {
 constexpr std::size_t kAhead = 2;  // rows ahead whose neighbours are prefetched
 }  // namespace
 
-void init_features(GeometricFeatures& f, std::size_t n) {
-    assign_big(f.linearity, n, 0.0f);
-    assign_big(f.planarity, n, 0.0f);
-    assign_big(f.scattering, n, 1.0f);
-    assign_big(f.verticality, n, 0.0f);
-    assign_big(f.normals, n * 3, 0.0f);
-    assign_big(f.eigenvalues, n * 3, 0.0f);
+void init_features(GeometricFeatures& f, std::size_t n, int threads) {
+    assign_big_parallel(f.linearity, n, 0.0f, threads);
+    assign_big_parallel(f.planarity, n, 0.0f, threads);
+    assign_big_parallel(f.scattering, n, 1.0f, threads);
+    assign_big_parallel(f.verticality, n, 0.0f, threads);
+    assign_big_parallel(f.normals, n * 3, 0.0f, threads);
+    assign_big_parallel(f.eigenvalues, n * 3, 0.0f, threads);
 }
 
 namespace {
@@ -149,7 +149,7 @@ template <class T, class I>
 GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neighbors, std::size_t k,
                                      int threads) {
     GeometricFeatures f;
-    init_features(f, n);
+    init_features(f, n, threads);
     for_each_neighbourhood(xyz, n, neighbors, k, threads, [&](std::size_t i, const double* d, std::size_t m) {
         features_from_offsets(d, m, f, i);
     });
@@ -157,8 +157,8 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neigh
 }
 
 template <class T, class I>
-std::vector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads) {
-    std::vector<float> out;
+RawVector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads) {
+    RawVector<float> out;  // every row written below
     resize_big(out, n * kBlockColumns);
     for_each_neighbourhood(xyz, n, neighbors, k, threads, [&](std::size_t i, const double* d, std::size_t m) {
         const FeatureRow r = feature_row(d, m);
@@ -174,11 +174,12 @@ std::vector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbo
 
 namespace {
 
-// One averaging round: out_i = (in_i + sum of in_j over valid neighbours j) / (valid + 1).
+// One averaging round: out_i = (in_i + sum of in_j over valid neighbours j) / (valid + 1),
+// times scale[a] when scale is given. Rows of any stride (in: in_stride, out: out_stride).
 // C > 0: the column count as a constant (unrolled); C == 0: c at run time.
 template <std::size_t C, class I>
-void smooth_round(const float* in, float* out, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
-                  int threads) {
+void smooth_round(const float* in, std::size_t in_stride, float* out, std::size_t out_stride, const float* scale,
+                  std::size_t n, std::size_t c, const I* neighbors, std::size_t k, int threads) {
     if (C) c = C;
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         std::vector<float> acc_buf(C ? 0 : c);
@@ -192,35 +193,69 @@ void smooth_round(const float* in, float* out, std::size_t n, std::size_t c, con
                 const I v = row_nb[j];
                 if (v < 0) continue;
                 if (static_cast<std::size_t>(v) >= n) throw std::invalid_argument("neighbour index out of range");
-                const float* row = in + static_cast<std::size_t>(v) * c;
+                const float* row = in + static_cast<std::size_t>(v) * in_stride;
                 for (std::size_t a = 0; a < c; ++a) acc[a] += row[a];
                 ++valid;
             }
             const float den = static_cast<float>(valid + 1);
-            const float* self = in + i * c;
-            float* o = out + i * c;
-            for (std::size_t a = 0; a < c; ++a) o[a] = (acc[a] + self[a]) / den;
+            const float* self = in + i * in_stride;
+            float* o = out + i * out_stride;
+            if (scale) {
+                for (std::size_t a = 0; a < c; ++a) {
+                    const float mean = (acc[a] + self[a]) / den;  // rounded to float before the product
+                    o[a] = mean * scale[a];
+                }
+            } else {
+                for (std::size_t a = 0; a < c; ++a) o[a] = (acc[a] + self[a]) / den;
+            }
         }
     });
+}
+
+template <class I>
+auto pick_round(std::size_t c) {
+    return c == kBlockColumns ? &smooth_round<kBlockColumns, I>
+           : c == 4           ? &smooth_round<4, I>
+           : c == 3           ? &smooth_round<3, I>
+                              : &smooth_round<0, I>;
 }
 
 }  // namespace
 
 template <class I>
-std::vector<float> smooth_rows(const float* values, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
-                               int rounds, int threads) {
-    if (rounds <= 0 || n == 0 || c == 0) return std::vector<float>(values, values + n * c);
-    auto round = c == kBlockColumns ? &smooth_round<kBlockColumns, I>
-                 : c == 4 ? &smooth_round<4, I> : c == 3 ? &smooth_round<3, I> : &smooth_round<0, I>;
-    std::vector<float> cur, next;
-    resize_big(cur, n * c);
-    round(values, cur.data(), n, c, neighbors, k, threads);  // the first round reads the input in place
-    for (int r = 1; r < rounds; ++r) {
-        next.resize(n * c);
-        round(cur.data(), next.data(), n, c, neighbors, k, threads);
-        cur.swap(next);
+void smooth_rows_into(const float* values, std::size_t n, std::size_t c, std::size_t in_stride, const I* neighbors,
+                      std::size_t k, int rounds, const float* scale, float* out, std::size_t out_stride, int threads) {
+    if (n == 0 || c == 0) return;
+    if (rounds <= 0) {
+        parallel_for(n, n < 65536 ? 1 : threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t i = b; i < e; ++i)
+                for (std::size_t a = 0; a < c; ++a)
+                    out[i * out_stride + a] = scale ? values[i * in_stride + a] * scale[a] : values[i * in_stride + a];
+        });
+        return;
     }
-    return cur;
+    const auto round = pick_round<I>(c);
+    // rounds - 1 passes into (n, c) buffers (first touched by the threads), the last into out
+    RawVector<float> cur, next;
+    const float* src = values;
+    std::size_t src_stride = in_stride;
+    for (int r = 1; r < rounds; ++r) {
+        resize_big(next, n * c);
+        round(src, src_stride, next.data(), c, nullptr, n, c, neighbors, k, threads);
+        cur.swap(next);
+        src = cur.data();
+        src_stride = c;
+    }
+    round(src, src_stride, out, out_stride, scale, n, c, neighbors, k, threads);
+}
+
+template <class I>
+RawVector<float> smooth_rows(const float* values, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
+                             int rounds, int threads) {
+    RawVector<float> out;
+    resize_big(out, n * c);  // written in full by the last round (or the copy of rounds == 0)
+    smooth_rows_into(values, n, c, c, neighbors, k, rounds, nullptr, out.data(), c, threads);
+    return out;
 }
 
 #define OVERSEG_GF(T, I) \
@@ -230,15 +265,21 @@ OVERSEG_GF(double, index_t)
 OVERSEG_GF(float, std::int32_t)
 OVERSEG_GF(double, std::int32_t)
 #undef OVERSEG_GF
-#define OVERSEG_GB(T, I) template std::vector<float> geometric_block<T, I>(const T*, std::size_t, const I*, std::size_t, int);
+#define OVERSEG_GB(T, I) template RawVector<float> geometric_block<T, I>(const T*, std::size_t, const I*, std::size_t, int);
 OVERSEG_GB(float, index_t)
 OVERSEG_GB(double, index_t)
 OVERSEG_GB(float, std::int32_t)
 OVERSEG_GB(double, std::int32_t)
 #undef OVERSEG_GB
-template std::vector<float> smooth_rows<index_t>(const float*, std::size_t, std::size_t, const index_t*, std::size_t,
-                                                 int, int);
-template std::vector<float> smooth_rows<std::int32_t>(const float*, std::size_t, std::size_t, const std::int32_t*,
-                                                      std::size_t, int, int);
+template RawVector<float> smooth_rows<index_t>(const float*, std::size_t, std::size_t, const index_t*, std::size_t,
+                                               int, int);
+template RawVector<float> smooth_rows<std::int32_t>(const float*, std::size_t, std::size_t, const std::int32_t*,
+                                                    std::size_t, int, int);
+#define OVERSEG_SRI(I)                                                                                           \
+    template void smooth_rows_into<I>(const float*, std::size_t, std::size_t, std::size_t, const I*, std::size_t, \
+                                      int, const float*, float*, std::size_t, int);
+OVERSEG_SRI(index_t)
+OVERSEG_SRI(std::int32_t)
+#undef OVERSEG_SRI
 
 }  // namespace overseg

@@ -323,7 +323,7 @@ KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t
                     double max_radius, const double* origin, int threads, const KnnOptions& opt) {
     check_args(n_ref, k, max_radius);
     KnnResult r;
-    const RowWriter out = make_result(r, n_query, k, opt);
+    const RowWriter out = make_result(r, n_query, k, opt, threads);
     if (n_ref == 0 || n_query == 0) return r;
     const Tree<T> t = build_tree(ref, n_ref, origin, threads);
     const double r2 = radius_sq(max_radius);

@@ -23,11 +23,11 @@ KnnResult knn_run(const T* xyz, std::size_t n, std::size_t k, double max_radius,
     check_args(n, k, max_radius);
     require(opt.algorithm >= 0 && opt.algorithm <= 2, "algorithm must be 0 (auto), 1 (kd-tree) or 2 (grid)");
     KnnResult r;
-    const RowWriter out = make_result(r, n, k, opt);
+    const RowWriter out = make_result(r, n, k, opt, threads);
     FeatureSink<T> sink;
     const FeatureSink<T>* feat = nullptr;
     if (features) {
-        init_features(*features, n);
+        init_features(*features, n, threads);
         sink.f = features;
         sink.k = k;
         sink.xyz = origin ? xyz : nullptr;

@@ -131,8 +131,8 @@ O* edges_write(const I* tab, std::size_t k, std::size_t st, std::size_t b, std::
 }  // namespace
 
 template <class I, class O>
-std::vector<O> knn_edges_as(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
-    std::vector<O> out;
+RawVector<O> knn_edges_as(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
+    RawVector<O> out;  // every pair written by the threads of pass 2 (no serial zeroing)
     if (n == 0 || k == 0) return out;
     if (stride == 0) stride = k;
     require(stride >= k, "knn_edges: row stride smaller than k");
@@ -159,8 +159,9 @@ std::vector<O> knn_edges_as(const I* indices, std::size_t n, std::size_t k, int 
     // (a row listing a node twice) dropped.
     std::size_t nrev = 0;
     for (const auto& v : rev_part) nrev += v.size() / 2;
-    std::vector<std::uint32_t> rkey(nrev);
-    std::vector<std::uint32_t> rval(nrev);
+    RawVector<std::uint32_t> rkey, rval;  // written in full below
+    resize_big(rkey, nrev);
+    resize_big(rval, nrev);
     {
         std::size_t o = 0;
         for (auto& v : rev_part) {
@@ -214,24 +215,24 @@ std::vector<O> knn_edges_as(const I* indices, std::size_t n, std::size_t k, int 
 }
 
 template <class I>
-std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
+RawVector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride) {
     return knn_edges_as<I, index_t>(indices, n, k, threads, stride);
 }
 
 template <class I>
-std::vector<std::int32_t> knn_edges32(const I* indices, std::size_t n, std::size_t k, int threads,
+RawVector<std::int32_t> knn_edges32(const I* indices, std::size_t n, std::size_t k, int threads,
                                       std::size_t stride) {
     require(n <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max()),
             "knn_edges32: int32 edges need fewer than 2^31 nodes");
     return knn_edges_as<I, std::int32_t>(indices, n, k, threads, stride);
 }
 
-template std::vector<index_t> knn_edges<index_t>(const index_t*, std::size_t, std::size_t, int, std::size_t);
-template std::vector<index_t> knn_edges<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int,
+template RawVector<index_t> knn_edges<index_t>(const index_t*, std::size_t, std::size_t, int, std::size_t);
+template RawVector<index_t> knn_edges<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int,
                                                       std::size_t);
-template std::vector<std::int32_t> knn_edges32<index_t>(const index_t*, std::size_t, std::size_t, int,
+template RawVector<std::int32_t> knn_edges32<index_t>(const index_t*, std::size_t, std::size_t, int,
                                                         std::size_t);
-template std::vector<std::int32_t> knn_edges32<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int,
+template RawVector<std::int32_t> knn_edges32<std::int32_t>(const std::int32_t*, std::size_t, std::size_t, int,
                                                              std::size_t);
 
 }  // namespace overseg

@@ -37,10 +37,11 @@ struct Grid {
     double lo[3] = {0, 0, 0};
     double s = 1.0, inv = 1.0, margin = 0.0;
     std::int64_t dim[3] = {1, 1, 1};
-    std::vector<T> px, py, pz;           // coordinates in cell order
-    std::vector<std::uint32_t> ids;      // point id in cell order
-    std::vector<std::uint64_t> cell_key; // sorted unique keys (col * dim[2] + iz)
-    std::vector<std::uint32_t> cell_begin;  // (cells + 1) offsets into px/ids
+    // RawVector: written in full by the parallel passes of sort_into_cells (no serial zeroing)
+    RawVector<T> px, py, pz;           // coordinates in cell order
+    RawVector<std::uint32_t> ids;      // point id in cell order
+    RawVector<std::uint64_t> cell_key; // sorted unique keys (col * dim[2] + iz)
+    RawVector<std::uint32_t> cell_begin;  // (cells + 1) offsets into px/ids
     std::vector<std::uint32_t> col_first;  // dense (dim0 * dim1 + 1) column -> first cell, or empty
     std::vector<ColSlot> table;            // else: hash of the occupied columns
     std::uint64_t mask = 0;
@@ -173,7 +174,7 @@ template <class K, class T>
 void sort_into_cells(Grid<T>& g, const T* xyz, std::size_t n, const double* origin, std::uint64_t max_key,
                      int threads) {
     const std::uint64_t d1 = static_cast<std::uint64_t>(g.dim[1]), d2 = static_cast<std::uint64_t>(g.dim[2]);
-    std::vector<K> keys;
+    RawVector<K> keys;
     resize_big(keys, n);
     resize_big(g.ids, n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
@@ -186,13 +187,23 @@ void sort_into_cells(Grid<T>& g, const T* xyz, std::size_t n, const double* orig
         }
     });
     radix_sort_pairs(keys, g.ids, bit_width_u64(max_key), threads);
-    for (std::size_t i = 0; i < n; ++i)
-        if (i == 0 || keys[i] != keys[i - 1]) {
-            g.cell_key.push_back(static_cast<std::uint64_t>(keys[i]));
-            g.cell_begin.push_back(static_cast<std::uint32_t>(i));
-        }
-    g.cell_begin.push_back(static_cast<std::uint32_t>(n));
-    std::vector<K>().swap(keys);  // freed before the coordinates are gathered (lower peak)
+    // The cells (runs of equal keys) numbered per chunk from the runs begun before it.
+    const int t = resolve_threads(threads);
+    const std::size_t chunks = static_cast<std::size_t>(t);
+    const std::vector<std::size_t> starts = run_starts(keys, chunks, t);
+    const std::size_t cells = starts[chunks];
+    resize_big(g.cell_key, cells);
+    resize_big(g.cell_begin, cells + 1);
+    parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
+        std::size_t v = starts[c];
+        for (std::size_t i = b; i < e; ++i)
+            if (i == 0 || keys[i] != keys[i - 1]) {
+                g.cell_key[v] = static_cast<std::uint64_t>(keys[i]);
+                g.cell_begin[v++] = static_cast<std::uint32_t>(i);
+            }
+    });
+    g.cell_begin[cells] = static_cast<std::uint32_t>(n);
+    RawVector<K>().swap(keys);  // freed before the coordinates are gathered (lower peak)
     for (auto* v : {&g.px, &g.py, &g.pz}) resize_big(*v, n);
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
@@ -213,12 +224,29 @@ Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double tar
         lo[a] = std::numeric_limits<double>::infinity();
         hi[a] = -std::numeric_limits<double>::infinity();
     }
-    for (std::size_t i = 0; i < n; ++i)
-        for (int a = 0; a < 3; ++a) {
-            const double v = static_cast<double>(stored(xyz, i, a, origin));
-            lo[a] = std::min(lo[a], v);
-            hi[a] = std::max(hi[a], v);
-        }
+    {  // bounds: per-thread extremes, then their extremes (exact, any split)
+        const int t = resolve_threads(threads);
+        std::vector<double> part(static_cast<std::size_t>(t) * 6);
+        for (int c = 0; c < t; ++c)
+            for (int a = 0; a < 3; ++a) {
+                part[c * 6 + a] = std::numeric_limits<double>::infinity();
+                part[c * 6 + 3 + a] = -std::numeric_limits<double>::infinity();
+            }
+        parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
+            double* p = part.data() + c * 6;
+            for (std::size_t i = b; i < e; ++i)
+                for (int a = 0; a < 3; ++a) {
+                    const double v = static_cast<double>(stored(xyz, i, a, origin));
+                    p[a] = std::min(p[a], v);
+                    p[3 + a] = std::max(p[3 + a], v);
+                }
+        });
+        for (int c = 0; c < t; ++c)
+            for (int a = 0; a < 3; ++a) {
+                lo[a] = std::min(lo[a], part[c * 6 + a]);
+                hi[a] = std::max(hi[a], part[c * 6 + 3 + a]);
+            }
+    }
     g.s = choose_cell(xyz, n, origin, lo, hi, target);
     g.inv = 1.0 / g.s;
     double mag = 0.0;

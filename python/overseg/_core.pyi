@@ -228,14 +228,24 @@ def geometric_block_f64_i32(xyz: Annotated[NDArray[numpy.float64], dict(shape=(N
     Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
     """
 
-def smooth_rows(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:
+def smooth_rows(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:
     """
-    `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) float32.
+    `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) float32; values: rows of any row stride.
     """
 
-def smooth_rows_i32(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:
+def smooth_rows_i32(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:
     """
-    `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) float32.
+    `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) float32; values: rows of any row stride.
+    """
+
+def smooth_rows_into(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, scale: Annotated[NDArray[numpy.float32], dict(shape=(None,), order='C', device='cpu', writable=False)], out: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu')], threads: int) -> None:
+    """
+    smooth_rows with its last round times scale (c,) written into out (n, c): values and out rows of any row stride (columns of wider arrays), not overlapping.
+    """
+
+def smooth_rows_into_i32(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, scale: Annotated[NDArray[numpy.float32], dict(shape=(None,), order='C', device='cpu', writable=False)], out: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu')], threads: int) -> None:
+    """
+    smooth_rows with its last round times scale (c,) written into out (n, c): values and out rows of any row stride (columns of wider arrays), not overlapping.
     """
 
 def boundary_counts(labels: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], superpoints: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], edges: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], tolerance: int, threads: int) -> tuple:

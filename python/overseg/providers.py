@@ -258,38 +258,30 @@ def geometric_descriptors(
     use_feat = features is not None and features.shape[1] and w.features
     col = descriptor_offsets(cfg, features.shape[1] if use_feat else 0)
     out = _aligned_rows(m, int(col[-1]) + int(extra_cols))
-    if w.xyz:
-        np.multiply(local_xyz, np.float32(w.xyz / spatial_scale), out=out[:, col[0] : col[1]])
-    if (w.eigen and w.normal) or parts is not None:
+    if w.eigen or w.normal or parts is not None:
         # both groups from one (M, 7) block (ops.geometric_block: the features and |normal|
-        # in one pass) and one smoothing pass over the neighbour table: smooth_rows
-        # averages every column on its own, so the split block equals two calls; the parts
-        # get a view of its eigen columns (no copy), and only the weighted columns are smoothed
+        # in one pass) and one smoothing pass over the neighbour table, which writes the
+        # weighted columns straight into their place in ``out`` (smooth_rows averages every
+        # column on its own and then multiplies by its float32 weight: the values of the
+        # smoothed group times the weight). Its threads are the first to write ``out``, so
+        # the fresh pages are touched in parallel; the parts get a view of the eigen columns
         block = ops.geometric_block(local_xyz, neighbors, threads=threads)
         if parts is not None:
             parts["eigen"] = block[:, :4]
         lo, hi = (4 if not w.eigen else 0), (4 if not w.normal else 7)
         if w.eigen or w.normal:
-            cols = block[:, lo:hi]
-            if cfg.smoothing:
-                cols = ops.smooth_rows(cols, neighbors, cfg.smoothing, threads=threads)
-            if w.eigen:
-                np.multiply(cols[:, :4], np.float32(w.eigen), out=out[:, col[1] : col[2]])
-            if w.normal:
-                np.multiply(cols[:, -3:], np.float32(w.normal), out=out[:, col[2] : col[3]])
-            del cols
+            scale = [w.eigen] * (4 if w.eigen else 0) + [w.normal] * (3 if w.normal else 0)
+            ops.smooth_rows(
+                block[:, lo:hi],
+                neighbors,
+                cfg.smoothing,
+                threads=threads,
+                out=out[:, col[1] : col[3]],
+                scale=scale,
+            )
         del block
-    elif w.eigen or w.normal:
-        gf = ops.geometric_features(local_xyz, neighbors, threads=threads)
-        if w.eigen:
-            eig = ops.smooth_rows(gf.as_array(), neighbors, cfg.smoothing, threads=threads)
-            np.multiply(eig, np.float32(w.eigen), out=out[:, col[1] : col[2]])
-            del eig
-        else:
-            normals = np.abs(np.asarray(gf.normals, dtype=np.float32))
-            normals = ops.smooth_rows(normals, neighbors, cfg.smoothing, threads=threads)
-            np.multiply(normals, np.float32(w.normal), out=out[:, col[2] : col[3]])
-        del gf
+    if w.xyz:
+        np.multiply(local_xyz, np.float32(w.xyz / spatial_scale), out=out[:, col[0] : col[1]])
     if w.height or parts is not None:
         h = height_above_ground(
             local_xyz,

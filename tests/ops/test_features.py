@@ -245,6 +245,83 @@ def test_property_smooth_rows(case, rounds):
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-4)
 
 
+@given(
+    st.integers(1, 40).flatmap(
+        lambda n: st.tuples(
+            hnp.arrays(
+                np.float32,
+                st.integers(2, 9).map(lambda c: (n, c)),
+                elements=st.floats(-1e6, 1e6, width=32),
+            ),
+            hnp.arrays(
+                np.int64, st.integers(0, 9).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)
+            ),
+            st.integers(0, 2),
+        )
+    ),
+    st.integers(0, 3),
+    st.lists(st.floats(-4, 4, width=32), min_size=1, max_size=1),
+)
+def test_property_smooth_rows_into_columns(case, rounds, weight):
+    """Columns of a wider array in, columns of a wider array out, times a float32 weight:
+    the values of smooth_rows on a copy times np.float32(weight), for every thread count
+    (repeated neighbours, padding, one row, large values)."""
+    vals, nb, lo = case
+    hi = vals.shape[1]
+    lo = min(lo, hi - 1)
+    cols = vals[:, lo:hi]  # a strided view (no copy)
+    plain = ops.smooth_rows(np.ascontiguousarray(cols), nb, rounds)
+    want = plain * np.float32(weight[0])
+    for threads in (1, 2, 3, 4):
+        wide = np.full((len(vals), hi - lo + 3), -7.0, dtype=np.float32)
+        got = ops.smooth_rows(
+            cols, nb.astype(np.int32), rounds, threads=threads, out=wide[:, 2:-1], scale=weight[0]
+        )
+        assert np.shares_memory(got, wide)
+        np.testing.assert_array_equal(wide[:, 2:-1], want)
+        np.testing.assert_array_equal(wide[:, :2], -7.0)  # the other columns untouched
+        np.testing.assert_array_equal(wide[:, -1], -7.0)
+        np.testing.assert_array_equal(ops.smooth_rows(cols, nb, rounds, threads=threads), plain)
+
+
+def test_smooth_rows_into_per_column_scale_and_geometric_columns(rng):
+    """The descriptor use: the eigen columns of geometric_block smoothed into a wider float32
+    array with one weight per column, equal to smoothing a copy and multiplying numpy-style."""
+    xyz = scene(rng, 3000).astype(np.float32) + np.float32(500.0)
+    idx, _ = ops.knn(xyz, 12, index_dtype=np.int32)
+    block = ops.geometric_block(xyz, idx, threads=2)
+    scale = np.array([1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5], dtype=np.float32)
+    for rounds in (0, 1, 2):
+        want = ops.smooth_rows(np.ascontiguousarray(block), idx, rounds) * scale
+        for threads in (1, 2, 4):
+            out = np.empty((len(xyz), 11), dtype=np.float32)
+            ops.smooth_rows(block, idx, rounds, threads=threads, out=out[:, 3:10], scale=scale)
+            np.testing.assert_array_equal(out[:, 3:10], want)
+            got = ops.smooth_rows(block[:, :4], idx, rounds, threads=threads)  # strided input
+            np.testing.assert_array_equal(got, ops.smooth_rows(block[:, :4].copy(), idx, rounds))
+
+
+def test_smooth_rows_into_bad_outputs():
+    vals = np.ones((4, 3), dtype=np.float32)
+    nb = np.zeros((4, 2), dtype=np.int64)
+    with pytest.raises(InputError, match="out"):
+        ops.smooth_rows(vals, nb, out=np.zeros((4, 2), dtype=np.float32))
+    with pytest.raises(InputError, match="out"):
+        ops.smooth_rows(vals, nb, out=np.zeros((4, 3), dtype=np.float64))
+    with pytest.raises(InputError, match="out"):
+        ops.smooth_rows(vals, nb, out=np.zeros((3, 4), dtype=np.float32).T[:, :3][:4])
+    with pytest.raises(InputError, match="overlap"):
+        ops.smooth_rows(vals, nb, out=vals)
+    ro = np.zeros((4, 3), dtype=np.float32)
+    ro.flags.writeable = False
+    with pytest.raises(InputError, match="writable"):
+        ops.smooth_rows(vals, nb, out=ro)
+    with pytest.raises(InputError, match="scale"):
+        ops.smooth_rows(vals, nb, scale=[1.0, 2.0])
+    with pytest.raises(InputError, match="2-D"):
+        ops.smooth_rows(vals[:, 0], nb, scale=2.0)
+
+
 def test_smooth_rows_bad_inputs():
     with pytest.raises(InputError, match="neighbors"):
         ops.smooth_rows(np.zeros((3, 2)), np.array([[0], [3], [1]]))

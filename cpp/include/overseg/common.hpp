@@ -105,6 +105,16 @@ void assign_big(V& v, std::size_t n, const typename V::value_type& value) {
     v.assign(n, value);
 }
 
+// v.assign(n, value) with the fill (the first touch of a fresh buffer: its page faults)
+// split over the threads. V: a RawVector (no_init.hpp), whose resize leaves the elements
+// for the threads; a std::vector is zeroed by resize first (correct, not faster).
+template <class V>
+void assign_big_parallel(V& v, std::size_t n, const typename V::value_type& value, int threads) {
+    resize_big(v, n);
+    const int t = n < (std::size_t(1) << 16) ? 1 : threads;
+    parallel_for(n, t, [&](std::size_t b, std::size_t e, std::size_t) { std::fill(v.data() + b, v.data() + e, value); });
+}
+
 inline void require(bool ok, const std::string& message) {
     if (!ok) throw std::invalid_argument(message);
 }

@@ -18,17 +18,19 @@
 #include <vector>
 
 #include "overseg/common.hpp"
+#include "overseg/no_init.hpp"
 
 namespace overseg {
 
+// RawVector: init_features fills them with the threads (no serial zeroing first).
 struct GeometricFeatures {
-    std::vector<float> linearity, planarity, scattering, verticality;  // (n,)
-    std::vector<float> normals;      // (n,3)
-    std::vector<float> eigenvalues;  // (n,3), descending
+    RawVector<float> linearity, planarity, scattering, verticality;  // (n,)
+    RawVector<float> normals;      // (n,3)
+    RawVector<float> eigenvalues;  // (n,3), descending
 };
 
-// Sizes every array to n rows with the no-extent defaults.
-void init_features(GeometricFeatures& f, std::size_t n);
+// Sizes every array to n rows with the no-extent defaults (filled by `threads` threads).
+void init_features(GeometricFeatures& f, std::size_t n, int threads);
 
 // Row i of f from the m offsets d (m*3, row-major) of the neighbourhood relative to p_i,
 // p_i itself first (d[0..2] == 0), the others in table order: the kernel of
@@ -45,8 +47,9 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neigh
 // geometric_features (the normal's components as absolute values), without its six separate
 // arrays (no eigenvalues). O(N k).
 constexpr std::size_t kBlockColumns = 7;
+// Rows written by the threads that compute them (RawVector: no serial zeroing first).
 template <class T, class I>
-std::vector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads);
+RawVector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads);
 
 // `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid j in neighbors[i]) / (valid + 1)
 // on (n, c) float32 rows (entries < 0 ignored; entries must be < n). Sums in float32 in
@@ -54,7 +57,17 @@ std::vector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbo
 // numpy reference `((values[nb] * valid).sum(1) + values) / (valid.sum(1) + 1)` (numpy sums
 // a single column pairwise). O(rounds n k c).
 template <class I>
-std::vector<float> smooth_rows(const float* values, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
-                               int rounds, int threads);
+RawVector<float> smooth_rows(const float* values, std::size_t n, std::size_t c, const I* neighbors, std::size_t k,
+                             int rounds, int threads);
+
+// smooth_rows on rows of any stride (row i, column a at values[i * in_stride + a]), the last
+// round written to out[i * out_stride + a], times scale[a] when scale is given (one float32
+// product of the smoothed value, as numpy's `smoothed * np.float32(w)`): the columns of a
+// wider block in, the columns of a wider descriptor array out, no copies in between. out
+// must not overlap values. The same values as smooth_rows bit for bit. rounds == 0: out =
+// values (times scale).
+template <class I>
+void smooth_rows_into(const float* values, std::size_t n, std::size_t c, std::size_t in_stride, const I* neighbors,
+                      std::size_t k, int rounds, const float* scale, float* out, std::size_t out_stride, int threads);
 
 }  // namespace overseg

@@ -87,20 +87,22 @@ struct RowWriter {
     }
 };
 
-inline RowWriter make_result(KnnResult& r, std::size_t n, std::size_t k, const KnnOptions& opt) {
+// The table filled with its padding by the threads (the first touch of the fresh rows spread
+// over them), before the queries write the rows.
+inline RowWriter make_result(KnnResult& r, std::size_t n, std::size_t k, const KnnOptions& opt, int threads) {
     RowWriter w;
     w.k = k;
     if (opt.int32) {
         require(n <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max()),
                 "int32 indices need fewer than 2^31 points");
-        assign_big(r.indices32, n * k, -1);
+        assign_big_parallel(r.indices32, n * k, -1, threads);
         w.i32 = r.indices32.data();
     } else {
-        assign_big(r.indices, n * k, -1);
+        assign_big_parallel(r.indices, n * k, -1, threads);
         w.i64 = r.indices.data();
     }
     if (opt.distances) {
-        assign_big(r.distances, n * k, std::numeric_limits<float>::infinity());
+        assign_big_parallel(r.distances, n * k, std::numeric_limits<float>::infinity(), threads);
         w.dist = r.distances.data();
     }
     return w;

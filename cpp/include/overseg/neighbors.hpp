@@ -15,13 +15,15 @@
 
 #include "overseg/common.hpp"
 #include "overseg/features.hpp"
+#include "overseg/no_init.hpp"
 
 namespace overseg {
 
+// RawVector: filled by the threads (make_result), no serial zeroing first.
 struct KnnResult {
-    std::vector<index_t> indices;        // (n_query, k), -1 padding (empty when int32)
-    std::vector<std::int32_t> indices32;  // (n_query, k) when KnnOptions::int32
-    std::vector<float> distances;        // (n_query, k), +inf padding (empty without distances)
+    RawVector<index_t> indices;        // (n_query, k), -1 padding (empty when int32)
+    RawVector<std::int32_t> indices32;  // (n_query, k) when KnnOptions::int32
+    RawVector<float> distances;        // (n_query, k), +inf padding (empty without distances)
 };
 
 struct KnnOptions {
@@ -48,18 +50,19 @@ KnnResult knn_query(const T* ref, std::size_t n_ref, const T* query, std::size_t
 // Unique undirected edges {i, j}, i < j, of a neighbour table (entries < 0 or equal to
 // the row are ignored; entries must be < n), sorted lexicographically. Returns (E*2).
 // I: index_t or std::int32_t; row i is indices[i * stride, i * stride + k) (stride 0: k).
+// The pairs are written by the threads (RawVector: no serial zeroing of the output first).
 template <class I>
-std::vector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride = 0);
+RawVector<index_t> knn_edges(const I* indices, std::size_t n, std::size_t k, int threads, std::size_t stride = 0);
 
 // knn_edges written as int32 (n < 2^31): the same pairs at half the memory.
 template <class I>
-std::vector<std::int32_t> knn_edges32(const I* indices, std::size_t n, std::size_t k, int threads,
+RawVector<std::int32_t> knn_edges32(const I* indices, std::size_t n, std::size_t k, int threads,
                                       std::size_t stride = 0);
 
 struct KnnGraph {
     KnnResult knn;               // (n, k) table as requested by the options
-    std::vector<index_t> edges;  // knn_edges of its first k_graph columns, (E*2)
-    std::vector<std::int32_t> edges32;  // the same as int32 when KnnOptions::edges32 (edges empty)
+    RawVector<index_t> edges;  // knn_edges of its first k_graph columns, (E*2)
+    RawVector<std::int32_t> edges32;  // the same as int32 when KnnOptions::edges32 (edges empty)
     GeometricFeatures features;  // with KnnOptions::features: geometric_features(xyz, table), bit-identical
 };
 

@@ -137,7 +137,24 @@ def geometric_block(xyz: Any, neighbors: Any, *, threads: int = 0) -> np.ndarray
     return call(_feature_kernel("geometric_block", pts, idx), pts, idx, threads)
 
 
-def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 0) -> np.ndarray:
+def _rows_view(arr: np.ndarray) -> bool:
+    """Whether a 2-D float32 array is rows the kernels read in place: contiguous columns and
+    a row stride of whole values, at least one row long (e.g. columns of a wider array)."""
+    if arr.dtype != np.float32 or arr.ndim != 2 or len(arr) <= 1:
+        return arr.dtype == np.float32 and arr.ndim == 2 and arr.flags.c_contiguous
+    c = arr.shape[1]
+    return arr.strides[1] == 4 and arr.strides[0] % 4 == 0 and arr.strides[0] >= 4 * c and c > 0
+
+
+def smooth_rows(
+    values: Any,
+    neighbors: Any,
+    rounds: int = 1,
+    *,
+    threads: int = 0,
+    out: Any = None,
+    scale: Any = None,
+) -> np.ndarray:
     """``rounds`` passes of averaging each row with its neighbours' rows.
 
     One pass: ``out[i] = (values[i] + sum(values[j] for valid j in neighbors[i])) / (valid + 1)``
@@ -149,14 +166,20 @@ def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 
 
     Parameters
     ----------
-    values : (N,) or (N, C) float array (computed in float32)
+    values : (N,) or (N, C) float array (computed in float32); float32 columns of a wider
+        array (contiguous columns, any row stride) are read in place, without a copy
     neighbors : (N, k) integer array, values in [-1, N) (int32 is used without a copy)
     rounds : int >= 0 (0 returns a float32 copy)
     threads : int
+    out : optional (N, C) float32 array the result is written into (e.g. columns of a wider
+        descriptor array: contiguous columns, any row stride; it must not overlap ``values``),
+        and returned; 2-D ``values`` only
+    scale : optional C factors (or one): the result times ``np.float32(scale)``, one float32
+        product per value (bit-identical to ``smooth_rows(...) * np.float32(scale)``)
 
     Returns
     -------
-    (N, C) float32 (or (N,) for 1-D input)
+    (N, C) float32 (or (N,) for 1-D input); ``out`` when given
     """
 
     arr = as_array(values, "values")
@@ -164,10 +187,36 @@ def smooth_rows(values: Any, neighbors: Any, rounds: int = 1, *, threads: int = 
         raise InputError(f"values: expected shape (N,) or (N, C), got {describe(arr)}")
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise InputError(f"values: expected a numeric array, got {describe(arr)}")
-    v = np.ascontiguousarray(arr if arr.ndim == 2 else arr[:, None], dtype=np.float32)
+    v = arr if arr.ndim == 2 and _rows_view(arr) else None
+    if v is None:
+        v = np.ascontiguousarray(arr if arr.ndim == 2 else arr[:, None], dtype=np.float32)
     rounds = check_count(rounds, "rounds", minimum=0)
     idx = index_table(neighbors, "neighbors", len(v), len(v))
     threads = check_threads(threads)
-    fn = _core.smooth_rows_i32 if idx.dtype == np.int32 else _core.smooth_rows
-    out = call(fn, v, idx, int(rounds), threads)
-    return out[:, 0] if arr.ndim == 1 else out
+    i32 = idx.dtype == np.int32
+    if out is None and scale is None:
+        fn = _core.smooth_rows_i32 if i32 else _core.smooth_rows
+        res = call(fn, v, idx, int(rounds), threads)
+        return res[:, 0] if arr.ndim == 1 else res
+    if arr.ndim != 2:
+        raise InputError(f"values: out and scale need 2-D values, got {describe(arr)}")
+    c = v.shape[1]
+    factors = np.ones(c, np.float32) if scale is None else np.asarray(scale, dtype=np.float32)
+    if factors.ndim == 0:
+        factors = np.full(c, factors, dtype=np.float32)
+    if factors.shape != (c,):
+        raise InputError(f"scale: expected one factor or {c}, got {describe(factors)}")
+    if out is None:
+        out = np.empty((len(v), c), dtype=np.float32)
+    if not isinstance(out, np.ndarray) or out.shape != v.shape or not _rows_view(out):
+        raise InputError(
+            f"out: expected a float32 array of shape {v.shape} with contiguous columns, "
+            f"got {describe(out)}"
+        )
+    if not out.flags.writeable:
+        raise InputError("out: expected a writable array")
+    if np.may_share_memory(out, v):
+        raise InputError("out: must not overlap values")
+    fn = _core.smooth_rows_into_i32 if i32 else _core.smooth_rows_into
+    call(fn, v, idx, int(rounds), factors, out, threads)
+    return out
