@@ -1,6 +1,8 @@
 // Bindings of the voxel kernels (overseg/voxel.hpp).
 #include "arrays.hpp"
 
+#include <limits>
+
 #include "overseg/voxel.hpp"
 
 namespace overseg_bindings {
@@ -10,22 +12,35 @@ namespace {
 using namespace nb::literals;
 
 template <class T>
-nb::tuple voxelize_impl(In2<T> xyz, double size, nb::object origin_obj, int threads) {
+nb::tuple voxelize_impl(In2<T> xyz, double size, nb::object origin_obj, int threads, bool inverse32, bool coords,
+                        bool means, bool local, bool order) {
     double origin[3];
     const double* origin_ptr = read_origin(origin_obj, origin) ? origin : nullptr;
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
     const std::size_t n = xyz.shape(0);
+    overseg::VoxelRequest request;
+    request.inverse32 = inverse32;
+    request.coords = coords;
+    request.means = means;
+    request.local = local;
+    request.order = order;
     overseg::VoxelGrid g;
     {
         nb::gil_scoped_release release;
-        g = overseg::voxelize<T>(xyz.data(), n, size, origin_ptr, threads);
+        g = overseg::voxelize<T>(xyz.data(), n, size, origin_ptr, threads, request);
     }
     const std::size_t m = g.counts.size();
     std::vector<double> org(g.origin, g.origin + 3);
-    return nb::make_tuple(to_numpy(std::move(g.inverse), {n}), to_numpy(std::move(g.coords), {m, 3}),
-                          to_numpy(std::move(g.counts), {m}), to_numpy(std::move(g.means), {m, 3}),
-                          to_numpy(std::move(g.order), {n}), to_numpy(std::move(g.offsets), {m + 1}),
-                          to_numpy(std::move(org), {3}));
+    // the arrays not asked for are None; the inverse is int32 when asked for and the ids fit
+    const bool inv32 = inverse32 && m <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max());
+    nb::object inv = inv32 ? nb::cast(to_numpy(std::move(g.inverse32), {n})) : nb::cast(to_numpy(std::move(g.inverse), {n}));
+    auto maybe = [](bool keep, auto&& v, std::initializer_list<std::size_t> shape) -> nb::object {
+        return keep ? nb::cast(to_numpy(std::move(v), shape)) : nb::none();
+    };
+    return nb::make_tuple(inv, maybe(coords, g.coords, {m, 3}), to_numpy(std::move(g.counts), {m}),
+                          maybe(means, g.means, {m, 3}), maybe(order, g.order, {n}),
+                          to_numpy(std::move(g.offsets), {m + 1}), to_numpy(std::move(org), {3}),
+                          maybe(local, g.local, {m, 3}));
 }
 
 template <class T>
@@ -68,8 +83,10 @@ Out<index_t> voxel_majority_impl(In1<index_t> labels, In1<index_t> order, In1<in
 
 void bind_voxel(nb::module_& m) {
     const char* const voxelize_doc =
-        "Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,), coords (m, 3) "
-        "int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,)).";
+        "Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,) int64, or int32 "
+        "with inverse32 when m < 2^31, coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets "
+        "(m + 1,), origin (3,), local (m, 3) float32 = means - origin); coords, means, order and local are None "
+        "unless asked for.";
     const char* const occupied_cells_doc =
         "(occupied cells of edge size, occupied cells of edge factor * size) of the (n, 3) points.";
     const char* const voxel_mean_doc =
@@ -77,8 +94,10 @@ void bind_voxel(nb::module_& m) {
     const char* const voxel_majority_doc =
         "Per-voxel most frequent label (m,) int64, negative labels ignored (-1 when none), ties to the smallest "
         "label.";
-    m.def("voxelize_f32", &voxelize_impl<float>, "xyz"_a.noconvert(), "size"_a, "origin"_a.none(), "threads"_a, voxelize_doc);
-    m.def("voxelize_f64", &voxelize_impl<double>, "xyz"_a.noconvert(), "size"_a, "origin"_a.none(), "threads"_a, voxelize_doc);
+    m.def("voxelize_f32", &voxelize_impl<float>, "xyz"_a.noconvert(), "size"_a, "origin"_a.none(), "threads"_a,
+          "inverse32"_a = false, "coords"_a = true, "means"_a = true, "local"_a = false, "order"_a = true, voxelize_doc);
+    m.def("voxelize_f64", &voxelize_impl<double>, "xyz"_a.noconvert(), "size"_a, "origin"_a.none(), "threads"_a,
+          "inverse32"_a = false, "coords"_a = true, "means"_a = true, "local"_a = false, "order"_a = true, voxelize_doc);
     m.def("occupied_cells_f32", &occupied_cells_impl<float>, "xyz"_a.noconvert(), "size"_a, "factor"_a, "threads"_a, occupied_cells_doc);
     m.def("occupied_cells_f64", &occupied_cells_impl<double>, "xyz"_a.noconvert(), "size"_a, "factor"_a, "threads"_a, occupied_cells_doc);
     m.def("voxel_mean_f32", &voxel_mean_impl<float>, "values"_a.noconvert(), "order"_a.noconvert(),

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <type_traits>
 
 #include "overseg/prefetch.hpp"
 #include "overseg/radix.hpp"
@@ -44,7 +45,8 @@ void min_max(const T* xyz, std::size_t n, int threads, double lo[3], double hi[3
 }  // namespace
 
 template <class T>
-VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origin, int threads) {
+VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origin, int threads,
+                   const VoxelRequest& request) {
     require(size > 0 && std::isfinite(size), "voxel size must be positive and finite");
     require(n < (std::size_t(1) << 32), "voxelize supports at most 2^32 - 1 points");
     VoxelGrid g;
@@ -111,22 +113,42 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
         const std::size_t m = starts_per_chunk[chunks];
         resize_big(g.offsets, m + 1);  // every entry written below (one start per voxel)
         g.offsets[m] = static_cast<index_t>(n);
-        resize_big(g.order, n);
-        resize_big(g.inverse, n);
-        parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
-            std::size_t v = starts_per_chunk[c];  // voxels started before this chunk
-            for (std::size_t i = b; i < e; ++i) {
-                if (i + kPrefetch < e) prefetch_write(&g.inverse[idx[i + kPrefetch]]);
-                if (i == 0 || keys[i] != keys[i - 1]) g.offsets[v++] = static_cast<index_t>(i);
-                g.order[i] = static_cast<index_t>(idx[i]);
-                g.inverse[idx[i]] = static_cast<index_t>(v - 1);
-            }
-        });
-        decltype(idx)().swap(idx);
+        const bool order = request.order;
+        const bool inv32 = request.inverse32 && m <= static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max());
+        if (order) resize_big(g.order, n);
+        if (inv32)
+            resize_big(g.inverse32, n);
+        else
+            resize_big(g.inverse, n);
+        // One loop per inverse type (the hot scatter stays branch-free).
+        auto boundaries = [&](auto* inverse) {
+            parallel_chunks(n, chunks, t, [&](std::size_t b, std::size_t e, std::size_t c) {
+                using I = std::remove_pointer_t<decltype(inverse)>;
+                std::size_t v = starts_per_chunk[c];  // voxels started before this chunk
+                for (std::size_t i = b; i < e; ++i) {
+                    if (i + kPrefetch < e) prefetch_write(&inverse[idx[i + kPrefetch]]);
+                    if (i == 0 || keys[i] != keys[i - 1]) g.offsets[v++] = static_cast<index_t>(i);
+                    if (order) g.order[i] = static_cast<index_t>(idx[i]);
+                    inverse[idx[i]] = static_cast<I>(v - 1);
+                }
+            });
+        };
+        if (inv32)
+            boundaries(g.inverse32.data());
+        else
+            boundaries(g.inverse.data());
+        // Point ids in voxel order for the sums below: order when kept (idx freed first, a lower
+        // peak), else idx itself (the same ids).
+        if (order) decltype(idx)().swap(idx);
 
-        resize_big(g.coords, m * 3);
+        if (request.coords) resize_big(g.coords, m * 3);
         resize_big(g.counts, m);
-        resize_big(g.means, m * 3);
+        if (request.means) resize_big(g.means, m * 3);
+        if (request.local) resize_big(g.local, m * 3);
+        const bool coords = request.coords, means = request.means, local = request.local;
+        auto point = [&](std::size_t i) {
+            return order ? static_cast<std::size_t>(g.order[i]) : static_cast<std::size_t>(idx[i]);
+        };
         const std::uint64_t mask_y = (bits[1] == 64) ? ~0ull : ((1ull << bits[1]) - 1);
         const std::uint64_t mask_z = (bits[2] == 64) ? ~0ull : ((1ull << bits[2]) - 1);
         parallel_for(m, threads, [&](std::size_t b, std::size_t e, std::size_t) {
@@ -137,18 +159,24 @@ VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origi
                 const std::uint64_t kz = k & mask_z;
                 const std::uint64_t ky = (k >> bits[2]) & mask_y;
                 const std::uint64_t kx = bits[1] + bits[2] >= 64 ? 0 : (k >> (bits[1] + bits[2]));
-                g.coords[v * 3 + 0] = static_cast<std::int32_t>(static_cast<double>(kx) + cmin[0]);
-                g.coords[v * 3 + 1] = static_cast<std::int32_t>(static_cast<double>(ky) + cmin[1]);
-                g.coords[v * 3 + 2] = static_cast<std::int32_t>(static_cast<double>(kz) + cmin[2]);
+                if (coords) {
+                    g.coords[v * 3 + 0] = static_cast<std::int32_t>(static_cast<double>(kx) + cmin[0]);
+                    g.coords[v * 3 + 1] = static_cast<std::int32_t>(static_cast<double>(ky) + cmin[1]);
+                    g.coords[v * 3 + 2] = static_cast<std::int32_t>(static_cast<double>(kz) + cmin[2]);
+                }
                 g.counts[v] = static_cast<index_t>(f - s);
                 double acc[3] = {0.0, 0.0, 0.0};
                 for (std::size_t i = s; i < f; ++i) {
-                    // the point kPrefetch ahead in voxel order (order runs on over the voxels)
-                    if (i + kPrefetch < n) prefetch_read(xyz + static_cast<std::size_t>(g.order[i + kPrefetch]) * 3);
-                    const std::size_t p = static_cast<std::size_t>(g.order[i]);
+                    // the point kPrefetch ahead in voxel order (the order runs on over the voxels)
+                    if (i + kPrefetch < n) prefetch_read(xyz + point(i + kPrefetch) * 3);
+                    const std::size_t p = point(i);
                     for (int a = 0; a < 3; ++a) acc[a] += static_cast<double>(xyz[p * 3 + a]);
                 }
-                for (int a = 0; a < 3; ++a) g.means[v * 3 + a] = acc[a] / static_cast<double>(f - s);
+                for (int a = 0; a < 3; ++a) {
+                    const double mean = acc[a] / static_cast<double>(f - s);
+                    if (means) g.means[v * 3 + a] = mean;
+                    if (local) g.local[v * 3 + a] = static_cast<float>(mean - g.origin[a]);
+                }
             }
         });
     };
@@ -253,8 +281,8 @@ std::vector<index_t> voxel_majority(const index_t* labels, std::size_t n, const 
     return out;
 }
 
-template VoxelGrid voxelize<float>(const float*, std::size_t, double, const double*, int);
-template VoxelGrid voxelize<double>(const double*, std::size_t, double, const double*, int);
+template VoxelGrid voxelize<float>(const float*, std::size_t, double, const double*, int, const VoxelRequest&);
+template VoxelGrid voxelize<double>(const double*, std::size_t, double, const double*, int, const VoxelRequest&);
 template OccupiedCells occupied_cells<float>(const float*, std::size_t, double, std::int64_t, int);
 template OccupiedCells occupied_cells<double>(const double*, std::size_t, double, std::int64_t, int);
 template std::vector<double> voxel_mean<float>(const float*, std::size_t, std::size_t, const index_t*,

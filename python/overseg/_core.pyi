@@ -10,14 +10,14 @@ from numpy.typing import NDArray
 def hardware_threads() -> int:
     """Number of hardware threads (what threads=0 uses)."""
 
-def voxelize_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, origin: object | None, threads: int) -> tuple:
+def voxelize_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, origin: object | None, threads: int, inverse32: bool = False, coords: bool = True, means: bool = True, local: bool = False, order: bool = True) -> tuple:
     """
-    Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,), coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,)).
+    Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,) int64, or int32 with inverse32 when m < 2^31, coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,), local (m, 3) float32 = means - origin); coords, means, order and local are None unless asked for.
     """
 
-def voxelize_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, origin: object | None, threads: int) -> tuple:
+def voxelize_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, origin: object | None, threads: int, inverse32: bool = False, coords: bool = True, means: bool = True, local: bool = False, order: bool = True) -> tuple:
     """
-    Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,), coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,)).
+    Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,) int64, or int32 with inverse32 when m < 2^31, coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,), local (m, 3) float32 = means - origin); coords, means, order and local are None unless asked for.
     """
 
 def occupied_cells_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, factor: int, threads: int) -> tuple:

@@ -129,6 +129,77 @@ def test_property_matches_reference(xyz, size, offset):
     np.testing.assert_array_equal(a.inverse, b.inverse)
 
 
+# (coords, means, order)
+FIELD_CHOICES = ((True,) * 3, (False,) * 3, (False, True, False), (True, False, True))
+
+
+def check_requested_fields(xyz, size, origin=None):
+    """Every combination of the optional outputs gives the default grid's arrays (None where
+    not asked for), the int32 inverse its values and local the numpy float32 subtraction,
+    for thread counts 1-4."""
+    full = ops.voxelize(xyz, size, origin, threads=1)
+    local = np.empty((full.n_voxels, 3), dtype=np.float32)
+    np.subtract(full.means, full.origin, out=local, casting="same_kind")
+    for threads in (1, 2, 3, 4):
+        for coords, means, order in FIELD_CHOICES:
+            for dtype in (np.int64, np.int32):
+                g = ops.voxelize(
+                    xyz, size, origin, threads=threads, index_dtype=dtype,
+                    coords=coords, means=means, order=order, local=True,
+                )  # fmt: skip
+                assert g.inverse.dtype == dtype
+                np.testing.assert_array_equal(g.inverse, full.inverse)
+                np.testing.assert_array_equal(g.counts, full.counts)
+                np.testing.assert_array_equal(g.offsets, full.offsets)
+                np.testing.assert_array_equal(g.origin, full.origin)
+                assert g.local.dtype == np.float32 and g.local.shape == (full.n_voxels, 3)
+                np.testing.assert_array_equal(g.local, local)
+                for name, kept in (("coords", coords), ("means", means), ("order", order)):
+                    if kept:
+                        np.testing.assert_array_equal(getattr(g, name), getattr(full, name))
+                    else:
+                        assert getattr(g, name) is None
+    return full
+
+
+def test_requested_fields_on_degenerate_clouds(rng):
+    pts = rng.random((3000, 3)) * [40, 30, 8]
+    cases = {
+        "scene": pts,
+        "duplicates": np.repeat(pts[:500], 4, axis=0),
+        "collinear": np.c_[np.linspace(0, 50, 800), np.linspace(0, 25, 800), np.zeros(800)],
+        "one point": np.array([[1.5, 2.5, -3.5]]),
+        "empty": np.zeros((0, 3)),
+        "utm": pts + [650000.0, 5400000.0, 320.0],
+    }
+    for xyz in cases.values():
+        for dtype in (np.float32, np.float64):
+            check_requested_fields(xyz.astype(dtype), 0.3)
+    check_requested_fields(cases["utm"], 0.3, origin=[650010.0, 5400005.0, 300.0])
+    big = rng.random((150000, 3)) * [300, 300, 20] + [512000.0, 5400000.0, 100.0]
+    check_requested_fields(np.concatenate([big, big[:5000]]), 0.5)
+
+
+@given(
+    point_arrays(60),
+    st.sampled_from([0.01, 0.3, 1.0]),
+    st.sampled_from([0.0, 500000.0]),
+)
+def test_property_requested_fields(xyz, size, offset):
+    check_requested_fields(xyz + offset, size)
+
+
+def test_grid_without_order_is_refused_by_the_reductions(rng):
+    xyz = rng.random((100, 3))
+    g = ops.voxelize(xyz, 0.5, order=False)
+    with pytest.raises(InputError, match="order"):
+        ops.voxel_mean(np.ones(100), g)
+    with pytest.raises(InputError, match="order"):
+        ops.voxel_majority(np.zeros(100, dtype=np.int64), g)
+    with pytest.raises(InputError, match="index_dtype"):
+        ops.voxelize(xyz, 0.5, index_dtype=np.int16)
+
+
 @pytest.mark.parametrize("bad, match", BAD_POINTS)
 def test_bad_input(bad, match):
     with pytest.raises(InputError, match=match):

@@ -17,21 +17,35 @@ namespace overseg {
 
 // Every array is written in full by the parallel passes that fill it (RawVector: no serial
 // zeroing, the page faults of its first touch are spread over the threads).
+// The arrays not asked for by a VoxelRequest stay empty.
 struct VoxelGrid {
     RawVector<index_t> inverse;       // (N,) voxel id of each point
+    RawVector<std::int32_t> inverse32;  // the same as int32 (VoxelRequest::inverse32, M < 2^31; inverse empty)
     RawVector<std::int32_t> coords;   // (M,3) integer voxel coordinates relative to origin
     RawVector<index_t> counts;        // (M,) points per voxel
     RawVector<double> means;          // (M,3) mean xyz (same frame as the input)
+    RawVector<float> local;           // (M,3) float(means - origin): the float64 difference rounded once
     RawVector<index_t> order;         // (N,) point ids sorted by voxel (CSR with offsets)
     RawVector<index_t> offsets;       // (M+1,)
     double origin[3] = {0.0, 0.0, 0.0};
+};
+
+// What voxelize writes besides counts and offsets (every array not needed is one fresh
+// buffer less to fault in and fill).
+struct VoxelRequest {
+    bool inverse32 = false;  // the inverse as int32 when the voxel ids fit (M < 2^31)
+    bool coords = true;
+    bool means = true;
+    bool local = false;      // means - origin as float32 (the same values either way)
+    bool order = true;
 };
 
 // xyz: (n,3) row-major. origin: 3 values or nullptr (then the grid-aligned floor of the
 // minimum, so coordinates start at 0). Throws std::invalid_argument when the occupied
 // range does not fit 63 key bits or int32 coordinates.
 template <class T>
-VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origin, int threads);
+VoxelGrid voxelize(const T* xyz, std::size_t n, double size, const double* origin, int threads,
+                   const VoxelRequest& request = {});
 
 // Number of occupied cubes of edge `size` (aligned on multiples of size: cell floor(x / size),
 // as voxelize with its default origin) and of the cubes of edge factor * size that contain

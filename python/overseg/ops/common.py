@@ -13,7 +13,14 @@ from .. import _core
 from ..errors import InputError
 from ..validation import as_array, as_index_array, describe
 
-__all__ = ["call", "hardware_threads", "index_table", "as_grid_coords", "as_batch"]
+__all__ = [
+    "call",
+    "hardware_threads",
+    "index_table",
+    "as_grid_coords",
+    "as_batch",
+    "check_index_dtype",
+]
 
 
 def hardware_threads() -> int:
@@ -54,3 +61,14 @@ def as_batch(batch: Any, n: int) -> Optional[np.ndarray]:
     if batch is None:
         return None
     return as_index_array(batch, "batch", length=n, low=0)
+
+
+def check_index_dtype(index_dtype: Any, name: str = "index_dtype") -> bool:
+    """True for int32 output, False for int64."""
+    try:
+        dt = np.dtype(index_dtype)
+    except TypeError:
+        dt = None
+    if dt not in (np.dtype(np.int64), np.dtype(np.int32)):
+        raise InputError(f"{name}: expected numpy.int64 or numpy.int32, got {index_dtype!r}")
+    return dt == np.dtype(np.int32)

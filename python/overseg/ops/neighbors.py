@@ -17,7 +17,7 @@ from ..validation import (
     check_nonnegative,
     check_threads,
 )
-from .common import call, index_table
+from .common import call, check_index_dtype, index_table
 from .features import GeometricFeatures
 
 __all__ = [
@@ -52,17 +52,6 @@ def knn_origin(pts: np.ndarray) -> Optional[list]:
 
 
 _KNN_ALGORITHMS = {"auto": 0, "kdtree": 1, "grid": 2}
-
-
-def _check_index_dtype(index_dtype: Any, name: str = "index_dtype") -> bool:
-    """True for int32 output, False for int64."""
-    try:
-        dt = np.dtype(index_dtype)
-    except TypeError:
-        dt = None
-    if dt not in (np.dtype(np.int64), np.dtype(np.int32)):
-        raise InputError(f"{name}: expected numpy.int64 or numpy.int32, got {index_dtype!r}")
-    return dt == np.dtype(np.int32)
 
 
 def knn(
@@ -121,7 +110,7 @@ def knn(
     k = _check_k(k)
     r = _check_radius(max_radius)
     threads = check_threads(threads)
-    int32 = _check_index_dtype(index_dtype)
+    int32 = check_index_dtype(index_dtype)
     if algorithm not in _KNN_ALGORITHMS:
         raise InputError(f"algorithm: expected one of {sorted(_KNN_ALGORITHMS)}, got {algorithm!r}")
     fn = _core.knn_f32 if pts.dtype == np.float32 else _core.knn_f64
@@ -280,8 +269,8 @@ def knn_graph(
     k_graph = check_count(k_graph, "k_graph", minimum=0, maximum=k)
     r = _check_radius(max_radius)
     threads = check_threads(threads)
-    int32 = _check_index_dtype(index_dtype)
-    edges32 = _check_index_dtype(edge_dtype, "edge_dtype")
+    int32 = check_index_dtype(index_dtype)
+    edges32 = check_index_dtype(edge_dtype, "edge_dtype")
     if not isinstance(features, (bool, np.bool_)):
         raise InputError(f"features: expected a bool, got {features!r}")
     fn = _core.knn_graph_f32 if pts.dtype == np.float32 else _core.knn_graph_f64

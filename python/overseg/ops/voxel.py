@@ -21,7 +21,7 @@ from ..validation import (
     check_threads,
     describe,
 )
-from .common import call
+from .common import call, check_index_dtype
 
 __all__ = [
     "VoxelGrid",
@@ -38,16 +38,16 @@ class VoxelGrid:
 
     Attributes
     ----------
-    inverse : (N,) int64
+    inverse : (N,) int64 (int32 with ``index_dtype=np.int32``)
         Voxel id of each input point, 0..M-1.
-    coords : (M, 3) int32
+    coords : (M, 3) int32, or None when not asked for
         Integer voxel coordinates relative to ``origin``; voxel ``(i, j, k)`` covers
         ``origin + [i, i+1) * size`` and so on. Sorted lexicographically (x, y, z).
     counts : (M,) int64
         Points per voxel.
-    means : (M, 3) float64
+    means : (M, 3) float64, or None when not asked for
         Mean coordinate of each voxel's points, in the input frame.
-    order : (N,) int64
+    order : (N,) int64, or None when not asked for
         Point ids grouped by voxel: the points of voxel v are
         ``order[offsets[v]:offsets[v + 1]]`` (ascending point id within a voxel).
     offsets : (M + 1,) int64
@@ -56,16 +56,20 @@ class VoxelGrid:
         Corner of voxel (0, 0, 0).
     size : float
         Edge length of a voxel.
+    local : (M, 3) float32, or None when not asked for
+        ``means - origin``: the float64 difference rounded once to float32 (what
+        ``np.subtract(means, origin, out=float32_array, casting="same_kind")`` gives).
     """
 
     inverse: np.ndarray
-    coords: np.ndarray
+    coords: Optional[np.ndarray]
     counts: np.ndarray
-    means: np.ndarray
-    order: np.ndarray
+    means: Optional[np.ndarray]
+    order: Optional[np.ndarray]
     offsets: np.ndarray
     origin: np.ndarray
     size: float
+    local: Optional[np.ndarray] = None
 
     @property
     def n_voxels(self) -> int:
@@ -77,7 +81,16 @@ class VoxelGrid:
 
 
 def voxelize(
-    xyz: Any, size: float, origin: Optional[Sequence[float]] = None, *, threads: int = 0
+    xyz: Any,
+    size: float,
+    origin: Optional[Sequence[float]] = None,
+    *,
+    threads: int = 0,
+    index_dtype: Any = np.int64,
+    coords: bool = True,
+    means: bool = True,
+    order: bool = True,
+    local: bool = False,
 ) -> VoxelGrid:
     """Group points into cubic voxels.
 
@@ -93,6 +106,15 @@ def voxelize(
         tiles line up.
     threads : int
         Worker threads, 0 = all cores.
+    index_dtype : numpy.int64 (default) or numpy.int32
+        Dtype of ``inverse``; int32 is written directly (no converted copy) when the voxel
+        ids fit (M < 2^31), else int64.
+    coords, means, order : bool
+        Whether to compute these arrays (None otherwise: one big fresh array less each;
+        :func:`voxel_mean` and :func:`voxel_majority` need ``order``).
+    local : bool
+        Also ``local = means - origin`` as float32, computed with the means (the means
+        themselves need not be kept).
 
     Returns
     -------
@@ -111,16 +133,20 @@ def voxelize(
                 f"origin: expected 3 finite values, got {describe(as_array(origin, 'origin'))}"
             )
         org = [float(v) for v in o]
+    int32 = check_index_dtype(index_dtype)
     fn = _core.voxelize_f32 if pts.dtype == np.float32 else _core.voxelize_f64
-    inv, coords, counts, means, order, offsets, origin_out = call(
-        fn, pts, float(size), org, threads
+    flags = [bool(coords), bool(means), bool(local), bool(order)]
+    inv, crd, counts, mns, odr, offsets, origin_out, loc = call(
+        fn, pts, float(size), org, threads, int32, *flags
     )
-    return VoxelGrid(inv, coords, counts, means, order, offsets, origin_out, float(size))
+    return VoxelGrid(inv, crd, counts, mns, odr, offsets, origin_out, float(size), loc)
 
 
 def _check_grid(grid: Any) -> VoxelGrid:
     if not isinstance(grid, VoxelGrid):
         raise InputError(f"grid: expected a VoxelGrid from ops.voxelize, got {type(grid).__name__}")
+    if grid.order is None:
+        raise InputError("grid: made without the point order (ops.voxelize(..., order=False))")
     return grid
 
 

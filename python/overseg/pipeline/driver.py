@@ -302,7 +302,8 @@ def segment(
     if voxel_size is None:
         voxel_size = provider_voxel_size(provider, xyz, cfg)
 
-    graph = st.voxelize_checked(xyz, feats, voxel_size, not return_details, threads)
+    keep_centroids = return_details or provider.needs_centroids
+    graph = st.voxelize_checked(xyz, feats, voxel_size, not return_details, threads, keep_centroids)
     graph = graph.replace(feature_names=column_names)
     timer.done("voxelize")
     if not (return_details or provider.needs_centroids):

@@ -61,28 +61,45 @@ __all__ = [
 
 
 def voxelize_checked(
-    xyz: np.ndarray, feats: np.ndarray | None, voxel_size: float, compact: bool, threads: int
+    xyz: np.ndarray,
+    feats: np.ndarray | None,
+    voxel_size: float,
+    compact: bool,
+    threads: int,
+    centroids: bool = True,
 ) -> VoxelGraph:
-    """:func:`voxelize` on already validated arrays (what :func:`overseg.segment` calls)."""
-    grid = ops.voxelize(xyz, voxel_size, threads=threads)
+    """:func:`voxelize` on already validated arrays (what :func:`overseg.segment` calls).
+
+    ``centroids=False``: no float64 ``centroids`` (a labels-only run that reads only the
+    float32 ``local``): the kernel computes the means and writes only their float32 copy.
+    """
+    with_feats = feats is not None and len(xyz) > 0
+    # only what the graph keeps: the kernel writes the float32 local means itself (float64
+    # difference rounded once, as np.subtract into float32), the int32 inverse directly, and
+    # no keys or point order unless they are used (order: the feature means)
+    grid = ops.voxelize(
+        xyz,
+        voxel_size,
+        threads=threads,
+        index_dtype=np.int32 if compact else np.int64,
+        coords=not compact,
+        means=bool(centroids),
+        order=with_feats,
+        local=True,
+    )
     m = grid.n_voxels
     origin = np.asarray(grid.origin, dtype=np.float64).copy()
-    vfeat = ops.voxel_mean(feats, grid, threads=threads) if feats is not None and len(xyz) else None
+    vfeat = ops.voxel_mean(feats, grid, threads=threads) if with_feats else None
     if vfeat is not None and vfeat.ndim == 1:
         vfeat = vfeat[:, None]
-    local = np.empty((m, 3), dtype=np.float32)  # float64 difference rounded once, no temporary
-    np.subtract(grid.means, origin, out=local, casting="same_kind")
-    inverse = grid.inverse
-    if compact and m < 2**31:
-        inverse = inverse.astype(np.int32)  # only indexes the voxel labels at the end
     return VoxelGraph(
         voxel_size=float(voxel_size),
         origin=origin,
-        inverse=inverse,
+        inverse=grid.inverse,  # int32 when compact and the voxel ids fit (only indexes labels)
         n_voxels=m,
-        coords=None if compact else grid.coords,
+        coords=grid.coords,
         centroids=grid.means,
-        local=local,
+        local=grid.local,
         counts=grid.counts,
         features=vfeat,
     )
