@@ -27,6 +27,30 @@ nb::tuple rasterize_bev_impl(In2<T> xyz, In2<A> attrs, double xmin, double ymin,
     return nb::make_tuple(to_numpy(std::move(r.image), {h, w, nc}), to_numpy(std::move(r.pixel), {n}));
 }
 
+template <class T>
+nb::tuple point_bounds_impl(In2<T> xyz, int threads) {
+    if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
+    double lo[3], hi[3];
+    {
+        nb::gil_scoped_release release;
+        overseg::point_bounds<T>(xyz.data(), xyz.shape(0), threads, lo, hi);
+    }
+    return nb::make_tuple(nb::make_tuple(lo[0], lo[1], lo[2]), nb::make_tuple(hi[0], hi[1], hi[2]));
+}
+
+template <class T>
+Out<float> height_over_ground_impl(In2<T> xyz, In1<index_t> pixel, In1<double> ground, int threads) {
+    if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
+    const std::size_t n = xyz.shape(0);
+    if (pixel.shape(0) != n) throw std::invalid_argument("pixel must have one entry per point");
+    overseg::RawVector<float> out;
+    {
+        nb::gil_scoped_release release;
+        out = overseg::height_over_ground<T>(xyz.data(), n, pixel.data(), ground.data(), ground.shape(0), threads);
+    }
+    return to_numpy(std::move(out), {n});
+}
+
 nb::tuple fill_holes_impl(In3<float> img, In2<std::uint8_t> valid, std::size_t max_area, int threads) {
     const std::size_t h = img.shape(0), w = img.shape(1), c = img.shape(2);
     if (valid.shape(0) != h || valid.shape(1) != w) throw std::invalid_argument("valid must have shape (H, W)");
@@ -107,6 +131,16 @@ void bind_bev(nb::module_& m) {
           "xmin"_a, "ymin"_a, "xmax"_a, "ymax"_a, "pixel_size"_a, "threads"_a, rasterize_bev_doc);
     m.def("rasterize_bev_f64_f64", &rasterize_bev_impl<double, double>, "xyz"_a.noconvert(), "attrs"_a.noconvert(),
           "xmin"_a, "ymin"_a, "xmax"_a, "ymax"_a, "pixel_size"_a, "threads"_a, rasterize_bev_doc);
+    const char* const point_bounds_doc = "((min x, y, z), (max x, y, z)) of the (n, 3) points, float64, exact.";
+    m.def("point_bounds_f32", &point_bounds_impl<float>, "xyz"_a.noconvert(), "threads"_a, point_bounds_doc);
+    m.def("point_bounds_f64", &point_bounds_impl<double>, "xyz"_a.noconvert(), "threads"_a, point_bounds_doc);
+    const char* const height_over_ground_doc =
+        "(n,) float32 max(z - ground[pixel], 0) in float64 (pixel -1: ground[0]; min z where the ground is not "
+        "finite), as spatial.height_above_ground's numpy expression.";
+    m.def("height_over_ground_f32", &height_over_ground_impl<float>, "xyz"_a.noconvert(), "pixel"_a.noconvert(),
+          "ground"_a.noconvert(), "threads"_a, height_over_ground_doc);
+    m.def("height_over_ground_f64", &height_over_ground_impl<double>, "xyz"_a.noconvert(), "pixel"_a.noconvert(),
+          "ground"_a.noconvert(), "threads"_a, height_over_ground_doc);
     m.def("bev_fill_holes", &fill_holes_impl, "image"_a.noconvert(), "valid"_a.noconvert(), "max_area"_a,
           "threads"_a, bev_fill_holes_doc);
     m.def("hillshade", &hillshade_impl, "z"_a.noconvert(), "valid"_a.noconvert(), "pixel_size"_a, "azimuth"_a,

@@ -32,7 +32,7 @@ BevRaster rasterize_bev(const T* xyz, std::size_t n, const A* attrs, std::size_t
     const float nan = std::numeric_limits<float>::quiet_NaN();
     r.image.assign(np * nc, nan);
     for (std::size_t p = 0; p < np; ++p) r.image[p * nc + 2] = 0.0f;
-    r.pixel.assign(n, -1);
+    resize_big(r.pixel, n);  // every entry written below (-1 outside the bounds)
     if (n == 0) return r;
 
     // Pixel of each point (independent per point).
@@ -40,7 +40,10 @@ BevRaster rasterize_bev(const T* xyz, std::size_t n, const A* attrs, std::size_t
     parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
         for (std::size_t i = b; i < e; ++i) {
             const double x = static_cast<double>(xyz[i * 3]), y = static_cast<double>(xyz[i * 3 + 1]);
-            if (!(x >= xmin && x <= xmax && y >= ymin && y <= ymax)) continue;
+            if (!(x >= xmin && x <= xmax && y >= ymin && y <= ymax)) {
+                r.pixel[i] = -1;
+                continue;
+            }
             index_t col = static_cast<index_t>(std::floor((x - xmin) / pixel_size));
             index_t row = static_cast<index_t>(std::floor((ymax - y) / pixel_size));
             col = std::min(std::max<index_t>(col, 0), W - 1);
@@ -87,6 +90,70 @@ BevRaster rasterize_bev(const T* xyz, std::size_t n, const A* attrs, std::size_t
         }
     });
     return r;
+}
+
+template <class T>
+void point_bounds(const T* xyz, std::size_t n, int threads, double lo[3], double hi[3]) {
+    const int t = n < 65536 ? 1 : resolve_threads(threads);
+    std::vector<double> part(static_cast<std::size_t>(t) * 6);
+    for (int c = 0; c < t; ++c)
+        for (int a = 0; a < 3; ++a) {
+            part[c * 6 + a] = std::numeric_limits<double>::infinity();
+            part[c * 6 + 3 + a] = -std::numeric_limits<double>::infinity();
+        }
+    parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
+        double* p = part.data() + c * 6;
+        for (std::size_t i = b; i < e; ++i)
+            for (int a = 0; a < 3; ++a) {
+                const double v = static_cast<double>(xyz[i * 3 + a]);
+                p[a] = std::min(p[a], v);
+                p[3 + a] = std::max(p[3 + a], v);
+            }
+    });
+    for (int a = 0; a < 3; ++a) {
+        lo[a] = std::numeric_limits<double>::infinity();
+        hi[a] = -std::numeric_limits<double>::infinity();
+        for (int c = 0; c < t; ++c) {
+            lo[a] = std::min(lo[a], part[c * 6 + a]);
+            hi[a] = std::max(hi[a], part[c * 6 + 3 + a]);
+        }
+    }
+}
+
+template <class T>
+RawVector<float> height_over_ground(const T* xyz, std::size_t n, const index_t* pixel, const double* ground,
+                                    std::size_t np_, int threads) {
+    RawVector<float> out;
+    resize_big(out, n);  // every entry written below
+    if (n == 0) return out;
+    require(np_ > 0, "height_over_ground: empty ground raster");
+    const int t = n < 65536 ? 1 : resolve_threads(threads);
+    std::vector<char> open(static_cast<std::size_t>(t), 0);  // a chunk met a non-finite ground
+    auto height = [](double z, double g) {
+        const double d = z - g;
+        return static_cast<float>(d > 0.0 ? d : 0.0);  // np.maximum(d, 0.0): +0.0 unless d > 0
+    };
+    parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
+        for (std::size_t i = b; i < e; ++i) {
+            const index_t p = pixel[i];
+            if (p >= static_cast<index_t>(np_)) throw std::invalid_argument("pixel index out of range");
+            const double g = ground[p >= 0 ? static_cast<std::size_t>(p) : 0];
+            if (!std::isfinite(g)) {
+                open[c] = 1;
+                continue;  // set below, once the fallback is known
+            }
+            out[i] = height(static_cast<double>(xyz[i * 3 + 2]), g);
+        }
+    });
+    if (std::find(open.begin(), open.end(), 1) == open.end()) return out;
+    double zmin = std::numeric_limits<double>::infinity();
+    for (std::size_t i = 0; i < n; ++i) zmin = std::min(zmin, static_cast<double>(xyz[i * 3 + 2]));
+    for (std::size_t i = 0; i < n; ++i) {
+        const index_t p = pixel[i];
+        const double g = ground[p >= 0 ? static_cast<std::size_t>(p) : 0];
+        if (!std::isfinite(g)) out[i] = height(static_cast<double>(xyz[i * 3 + 2]), zmin);
+    }
+    return out;
 }
 
 void fill_holes(float* img, std::uint8_t* valid, std::size_t h, std::size_t w, std::size_t c,
@@ -318,6 +385,12 @@ std::vector<index_t> lift_masks(const L* labels, std::size_t n_pixels, const ind
 #define OVERSEG_BEV(T, A)                                                                                      \
     template BevRaster rasterize_bev<T, A>(const T*, std::size_t, const A*, std::size_t, double, double, double, \
                                            double, double, int);
+template void point_bounds<float>(const float*, std::size_t, int, double*, double*);
+template void point_bounds<double>(const double*, std::size_t, int, double*, double*);
+template RawVector<float> height_over_ground<float>(const float*, std::size_t, const index_t*, const double*,
+                                                    std::size_t, int);
+template RawVector<float> height_over_ground<double>(const double*, std::size_t, const index_t*, const double*,
+                                                     std::size_t, int);
 OVERSEG_BEV(float, float)
 OVERSEG_BEV(float, double)
 OVERSEG_BEV(double, float)

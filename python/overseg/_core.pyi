@@ -105,6 +105,22 @@ def rasterize_bev_f64_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(Non
     Bird's-eye-view raster of the points in [xmin, xmax] x [ymin, ymax]: (image (H, W, 3 + C) float32 of max z, min z, count and attribute means; pixel (n,) int64, row * W + col or -1 outside).
     """
 
+def point_bounds_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> tuple:
+    """((min x, y, z), (max x, y, z)) of the (n, 3) points, float64, exact."""
+
+def point_bounds_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> tuple:
+    """((min x, y, z), (max x, y, z)) of the (n, 3) points, float64, exact."""
+
+def height_over_ground_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], pixel: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], ground: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+    """
+    (n,) float32 max(z - ground[pixel], 0) in float64 (pixel -1: ground[0]; min z where the ground is not finite), as spatial.height_above_ground's numpy expression.
+    """
+
+def height_over_ground_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], pixel: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], ground: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+    """
+    (n,) float32 max(z - ground[pixel], 0) in float64 (pixel -1: ground[0]; min z where the ground is not finite), as spatial.height_above_ground's numpy expression.
+    """
+
 def bev_fill_holes(image: Annotated[NDArray[numpy.float32], dict(shape=(None, None, None), order='C', device='cpu', writable=False)], valid: Annotated[NDArray[numpy.uint8], dict(shape=(None, None), order='C', device='cpu', writable=False)], max_area: int, threads: int) -> tuple:
     """
     Fills empty 4-connected pixel regions of at most max_area pixels from the outside in: (image (H, W, C) float32, valid (H, W) uint8).

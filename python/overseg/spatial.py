@@ -76,9 +76,9 @@ def height_above_ground(
     if len(pts) == 0:
         return np.zeros(0, dtype=np.float32)
     o = _origin_xy(origin)
-    # column by column: numpy's axis-0 reduction of an (N, 2) view is ~40x slower
-    lo = np.array([pts[:, 0].min(), pts[:, 1].min()], np.float64) + o
-    hi = np.array([pts[:, 0].max(), pts[:, 1].max()], np.float64) + o
+    lo3, hi3 = ops.point_bounds(pts, threads=threads)  # exact, over the threads
+    lo = lo3[:2] + o
+    hi = hi3[:2] + o
     # bounds on multiples of `cell` (one cell of margin at the far side: the raster's
     # rectangle is closed, so no point lands on its outer edge)
     blo = np.floor(lo / cell) * cell - o
@@ -90,10 +90,8 @@ def height_above_ground(
     min_z = np.where(count > 0, min_z, np.inf)
     w = max(1, int(round(window / cell))) | 1
     ground = window_min(min_z, w)
-    pix = r.pixel_index
-    g = ground.reshape(-1)[np.where(pix >= 0, pix, 0)]
-    g = np.where(np.isfinite(g), g, float(pts[:, 2].min()))
-    return np.maximum(pts[:, 2] - g, 0.0).astype(np.float32)
+    # max(z - ground under the point, 0) in float64, then float32, in one parallel pass
+    return ops.height_over_ground(pts, r.pixel_index, ground, threads=threads)
 
 
 def window_min(image: np.ndarray, size: int) -> np.ndarray:

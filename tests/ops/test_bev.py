@@ -310,3 +310,84 @@ def test_bev_to_uint8_and_lift_bad_input():
         ops.lift_masks(np.full((4, 5), -3), [0])
     with pytest.raises(InputError, match="pixel_index"):
         ops.lift_masks(lab, np.zeros((2, 2), int))
+
+
+# ------------------------------------------------------------ point bounds, height over ground
+
+
+def height_over_ground_ref(xyz, pixel, ground):
+    """The numpy expression height_above_ground used before the kernel."""
+    g = np.asarray(ground, np.float64).reshape(-1)[np.where(pixel >= 0, pixel, 0)]
+    g = np.where(np.isfinite(g), g, float(xyz[:, 2].min()))
+    return np.maximum(xyz[:, 2] - g, 0.0).astype(np.float32)
+
+
+def _height_cases(rng):
+    pts = rng.uniform([0, 0, -2], [30, 20, 6], (4000, 3))
+    zeros = np.zeros((300, 3))
+    zeros[::2, 2] = -0.0  # signed zeros: np.maximum(-0.0 - 0.0, 0.0) is +0.0
+    return {
+        "scene": pts,
+        "duplicates": np.repeat(pts[:400], 3, axis=0),
+        "collinear": np.c_[np.linspace(0, 9, 500), np.zeros(500), np.linspace(0, 3, 500)],
+        "one point": np.array([[1.0, 2.0, 3.0]]),
+        "signed zeros": zeros,
+        "utm": pts + [650000.0, 5400000.0, 320.0],
+    }
+
+
+def test_point_bounds_and_height_over_ground_match_numpy(rng):
+    for name, xyz in _height_cases(rng).items():
+        for dtype in (np.float32, np.float64):
+            x = xyz.astype(dtype)
+            n = len(x)
+            ground = rng.uniform(-3, 3, (7, 5))
+            ground[0, 1] = np.inf  # an empty ground cell: the lowest z instead
+            ground[2, 2] = -0.0
+            pixel = rng.integers(-1, ground.size, n)
+            want = height_over_ground_ref(x, pixel, ground)
+            for threads in (1, 2, 3, 4):
+                lo, hi = ops.point_bounds(x, threads=threads)
+                np.testing.assert_array_equal(lo, x.min(axis=0).astype(np.float64), err_msg=name)
+                np.testing.assert_array_equal(hi, x.max(axis=0).astype(np.float64), err_msg=name)
+                got = ops.height_over_ground(x, pixel, ground, threads=threads)
+                assert got.dtype == np.float32 and got.shape == (n,)
+                np.testing.assert_array_equal(got, want, err_msg=name)
+                assert not np.signbit(got).any()  # +0.0, as np.maximum gives
+
+
+def test_height_over_ground_large_and_bad_input(rng):
+    xyz = rng.uniform([0, 0, 0], [500, 500, 30], (200000, 3)).astype(np.float32)
+    ground = rng.uniform(0, 10, (50, 50))
+    pixel = rng.integers(0, ground.size, len(xyz))
+    want = height_over_ground_ref(xyz, pixel, ground)
+    for threads in (1, 2, 4):
+        np.testing.assert_array_equal(
+            ops.height_over_ground(xyz, pixel, ground, threads=threads), want
+        )
+    with pytest.raises(InputError, match="pixel"):
+        ops.height_over_ground(xyz[:10], pixel[:10] + ground.size, ground)
+    with pytest.raises(InputError, match="pixel"):
+        ops.height_over_ground(xyz[:10], pixel[:9], ground)
+    with pytest.raises(InputError, match="ground"):
+        ops.height_over_ground(xyz[:10], pixel[:10], np.zeros(0))
+    assert ops.height_over_ground(np.zeros((0, 3)), np.zeros(0, np.int64), ground).shape == (0,)
+    lo, hi = ops.point_bounds(np.zeros((0, 3)))
+    assert np.isposinf(lo).all() and np.isneginf(hi).all()
+
+
+@given(
+    hnp.arrays(
+        np.float64,
+        st.integers(1, 50).map(lambda n: (n, 3)),
+        elements=st.floats(-1e3, 1e3, width=32),
+    ),
+    st.sampled_from([0.0, 5.0e5]),
+    st.integers(1, 4),
+)
+def test_property_height_over_ground(xyz, offset, threads):
+    xyz = xyz + offset
+    ground = np.array([[np.inf, xyz[0, 2] - 1.0], [xyz[:, 2].max(), -0.0]])
+    pixel = (np.arange(len(xyz)) % 5) - 1  # -1 .. 3
+    got = ops.height_over_ground(xyz, pixel, ground, threads=threads)
+    np.testing.assert_array_equal(got, height_over_ground_ref(xyz, pixel, ground))

@@ -269,3 +269,33 @@ def test_demo_evaluate_and_training_share_the_protocol():
     s = protocol.sample(xyz, overseg.labelmaps.resolve("synthetic").apply(lab))
     np.testing.assert_array_equal(sc.labels, s.labels)
     np.testing.assert_array_equal(sc.edges, s.edges)
+
+
+def test_height_above_ground_equals_the_numpy_expression():
+    """The kernel tail (ops.point_bounds, ops.height_over_ground) gives the numpy expression's
+    values bit for bit, in a local frame with an origin and in UTM coordinates."""
+    from overseg import ops
+
+    xyz, _ = _scene(20000, seed=4)
+    for pts, origin in (
+        (xyz, None),
+        ((xyz - xyz.min(axis=0)).astype(np.float32), [5.0e5, 5.4e6, 0]),
+    ):
+        o = np.zeros(2) if origin is None else np.asarray(origin, np.float64)[:2]
+        lo = np.array([pts[:, 0].min(), pts[:, 1].min()], np.float64) + o
+        hi = np.array([pts[:, 0].max(), pts[:, 1].max()], np.float64) + o
+        blo = np.floor(lo / 1.0) * 1.0 - o
+        bhi = (np.floor(hi / 1.0) + 1.0) * 1.0 - o
+        r = ops.rasterize_bev(pts, 1.0, bounds=(blo[0], blo[1], bhi[0], bhi[1]))
+        ch = list(r.channels)
+        min_z = r.image[..., ch.index("min_z")].astype(np.float64)
+        min_z = np.where(r.image[..., ch.index("count")] > 0, min_z, np.inf)
+        ground = spatial.window_min(min_z, 15)
+        g = ground.reshape(-1)[np.where(r.pixel_index >= 0, r.pixel_index, 0)]
+        g = np.where(np.isfinite(g), g, float(pts[:, 2].min()))
+        want = np.maximum(pts[:, 2] - g, 0.0).astype(np.float32)
+        for threads in (1, 2, 3):
+            got = spatial.height_above_ground(
+                pts, cell=1.0, window=15.0, origin=origin, threads=threads
+            )
+            np.testing.assert_array_equal(got, want)

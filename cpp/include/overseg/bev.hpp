@@ -20,12 +20,13 @@
 #include <vector>
 
 #include "overseg/common.hpp"
+#include "overseg/no_init.hpp"
 
 namespace overseg {
 
 struct BevRaster {
     std::vector<float> image;        // (h, w, 3 + c) max_z, min_z, count, attribute means
-    std::vector<index_t> pixel;      // (n,) row * w + col, -1 outside the bounds
+    RawVector<index_t> pixel;        // (n,) row * w + col, -1 outside the bounds (written by the threads)
     std::size_t h = 0, w = 0, channels = 0;
 };
 
@@ -37,6 +38,19 @@ std::size_t bev_cells(double span, double pixel_size);
 template <class T, class A>
 BevRaster rasterize_bev(const T* xyz, std::size_t n, const A* attrs, std::size_t c, double xmin, double ymin,
                         double xmax, double ymax, double pixel_size, int threads);
+
+// Per-axis minimum and maximum of the (n,3) points as float64 (exact; lo = +inf, hi = -inf
+// when n == 0), over the threads.
+template <class T>
+void point_bounds(const T* xyz, std::size_t n, int threads, double lo[3], double hi[3]);
+
+// Height above a ground raster: max(z_i - g_i, 0) rounded to float32, g_i =
+// ground[pixel[i]] (ground[0] for pixel -1), or min z where g_i is not finite; z in float64.
+// The numpy expression of spatial.height_above_ground, bit for bit (np.maximum(d, 0.0)
+// gives +0.0 for d == -0.0, as here). ground: np_ float64 values.
+template <class T>
+RawVector<float> height_over_ground(const T* xyz, std::size_t n, const index_t* pixel, const double* ground,
+                                    std::size_t np_, int threads);
 
 // img (h,w,c) float32 is filled in place; valid (h*w) 0/1 is updated to mark filled pixels.
 void fill_holes(float* img, std::uint8_t* valid, std::size_t h, std::size_t w, std::size_t c,

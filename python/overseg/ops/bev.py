@@ -29,6 +29,8 @@ __all__ = [
     "rasterize_bev",
     "bev_to_uint8",
     "lift_masks",
+    "point_bounds",
+    "height_over_ground",
     "BEV_MODES",
 ]
 
@@ -332,3 +334,37 @@ def lift_masks(label_image: Any, pixel_index: Any, *, threads: int = 0) -> np.nd
     threads = check_threads(threads)
     fn = _core.lift_masks_i32 if lab.dtype == np.int32 else _core.lift_masks_i64
     return call(fn, lab, pix, threads)
+
+
+def point_bounds(xyz: Any, *, threads: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)``: the per-axis minimum and maximum of (N, 3) points as float64 (3,) arrays,
+    exact (the values of ``xyz[:, a].min()`` / ``.max()``) and over the threads; ``+inf`` /
+    ``-inf`` for no points."""
+    pts = as_points(xyz, "xyz")
+    fn = _core.point_bounds_f32 if pts.dtype == np.float32 else _core.point_bounds_f64
+    lo, hi = call(fn, pts, check_threads(threads))
+    return np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
+
+
+def height_over_ground(xyz: Any, pixel: Any, ground: Any, *, threads: int = 0) -> np.ndarray:
+    """(N,) float32 height of every point over a ground raster, in one pass over the threads:
+    ``np.maximum(z - g, 0.0).astype(np.float32)`` with ``g = ground.ravel()[pixel]`` in
+    float64 (``ground.ravel()[0]`` for a pixel < 0; the lowest z where ``g`` is not finite),
+    bit for bit (what :func:`overseg.spatial.height_above_ground` needs after its minimum
+    filter).
+
+    Parameters
+    ----------
+    xyz : (N, 3) float32 or float64 points (z in column 2)
+    pixel : (N,) integer flat raster index of every point (e.g. ``rasterize_bev``'s
+        ``pixel_index``), < ``ground.size``
+    ground : float raster (any shape), read as float64
+    threads : int
+    """
+    pts = as_points(xyz, "xyz")
+    pix = as_index_array(pixel, "pixel", length=len(pts))
+    g = np.ascontiguousarray(np.asarray(ground, dtype=np.float64).reshape(-1))
+    if len(pts) and g.size == 0:
+        raise InputError("ground: expected a non-empty raster")
+    fn = _core.height_over_ground_f32 if pts.dtype == np.float32 else _core.height_over_ground_f64
+    return call(fn, pts, pix, g, check_threads(threads))
