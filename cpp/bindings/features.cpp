@@ -26,7 +26,7 @@ nb::tuple geometric_features_impl(In2<T> xyz, In2<I> neighbors, int threads) {
 }
 
 template <class T, class I>
-Out<float> geometric_block_impl(In2<T> xyz, In2<I> neighbors, int threads) {
+Out<float> geometric_block_impl(In2<T> xyz, In2<I> neighbors, int threads, std::size_t columns) {
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
     const std::size_t n = xyz.shape(0);
     if (neighbors.shape(0) != n) throw std::invalid_argument("neighbors must have one row per point");
@@ -34,9 +34,9 @@ Out<float> geometric_block_impl(In2<T> xyz, In2<I> neighbors, int threads) {
     overseg::RawVector<float> out;
     {
         nb::gil_scoped_release release;
-        out = overseg::geometric_block<T, I>(xyz.data(), n, neighbors.data(), k, threads);
+        out = overseg::geometric_block<T, I>(xyz.data(), n, neighbors.data(), k, threads, columns);
     }
-    return to_numpy(std::move(out), {n, overseg::kBlockColumns});
+    return to_numpy(std::move(out), {n, columns});
 }
 
 // values: (n, c) rows of any row stride (the columns of a wider block: no copy).
@@ -86,19 +86,23 @@ void bind_features(nb::module_& m) {
     const char* const smooth_rows_doc =
         "`rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) "
         "float32; values: rows of any row stride.";
-    // The four (coordinate dtype, index dtype) variants of an (xyz, neighbors, threads) kernel.
-#define OVERSEG_DEF_TABLE_KERNEL(name, impl, doc)                                                               \
-    m.def(name "_f32", &impl<float, index_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(), "threads"_a, doc);  \
-    m.def(name "_f64", &impl<double, index_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(), "threads"_a, doc); \
-    m.def(name "_f32_i32", &impl<float, std::int32_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(),            \
-          "threads"_a, doc);                                                                                     \
-    m.def(name "_f64_i32", &impl<double, std::int32_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(),           \
-          "threads"_a, doc)
+    // The four (coordinate dtype, index dtype) variants of an (xyz, neighbors, threads, ...) kernel
+    // (the arguments after threads as nb::arg values).
+#define OVERSEG_DEF_TABLE_KERNEL(name, impl, doc, ...)                                                        \
+    m.def(name "_f32", &impl<float, index_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(), "threads"_a,      \
+          ##__VA_ARGS__, doc);                                                                                 \
+    m.def(name "_f64", &impl<double, index_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(), "threads"_a,     \
+          ##__VA_ARGS__, doc);                                                                                 \
+    m.def(name "_f32_i32", &impl<float, std::int32_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(),          \
+          "threads"_a, ##__VA_ARGS__, doc);                                                                    \
+    m.def(name "_f64_i32", &impl<double, std::int32_t>, "xyz"_a.noconvert(), "neighbors"_a.noconvert(),         \
+          "threads"_a, ##__VA_ARGS__, doc)
     OVERSEG_DEF_TABLE_KERNEL("geometric_features", geometric_features_impl, geometric_features_doc);
     const char* const geometric_block_doc =
         "Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each "
-        "point's neighbourhood: the values of geometric_features in one array.";
-    OVERSEG_DEF_TABLE_KERNEL("geometric_block", geometric_block_impl, geometric_block_doc);
+        "point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.";
+    OVERSEG_DEF_TABLE_KERNEL("geometric_block", geometric_block_impl, geometric_block_doc,
+                             "columns"_a = overseg::kBlockColumns);
 #undef OVERSEG_DEF_TABLE_KERNEL
     m.def("smooth_rows", &smooth_rows_impl<index_t>, "values"_a.noconvert(), "neighbors"_a.noconvert(), "rounds"_a,
           "threads"_a, smooth_rows_doc);

@@ -157,17 +157,21 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neigh
 }
 
 template <class T, class I>
-RawVector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads) {
+RawVector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads,
+                                 std::size_t columns) {
+    require(columns == kBlockColumns || columns == 4, "geometric_block: columns must be 4 or 7");
     RawVector<float> out;  // every row written below
-    resize_big(out, n * kBlockColumns);
+    resize_big(out, n * columns);
+    const bool normals = columns == kBlockColumns;
     for_each_neighbourhood(xyz, n, neighbors, k, threads, [&](std::size_t i, const double* d, std::size_t m) {
         const FeatureRow r = feature_row(d, m);
-        float* o = out.data() + i * kBlockColumns;
+        float* o = out.data() + i * columns;
         o[0] = r.linearity;
         o[1] = r.planarity;
         o[2] = r.scattering;
         o[3] = r.verticality;
-        for (int a = 0; a < 3; ++a) o[4 + a] = std::fabs(r.normal[a]);
+        if (normals)
+            for (int a = 0; a < 3; ++a) o[4 + a] = std::fabs(r.normal[a]);
     });
     return out;
 }
@@ -265,7 +269,8 @@ OVERSEG_GF(double, index_t)
 OVERSEG_GF(float, std::int32_t)
 OVERSEG_GF(double, std::int32_t)
 #undef OVERSEG_GF
-#define OVERSEG_GB(T, I) template RawVector<float> geometric_block<T, I>(const T*, std::size_t, const I*, std::size_t, int);
+#define OVERSEG_GB(T, I) \
+    template RawVector<float> geometric_block<T, I>(const T*, std::size_t, const I*, std::size_t, int, std::size_t);
 OVERSEG_GB(float, index_t)
 OVERSEG_GB(double, index_t)
 OVERSEG_GB(float, std::int32_t)

@@ -208,29 +208,49 @@ OccupiedCells occupied_cells(const T* xyz, std::size_t n, double size, std::int6
     }
     const int pbits = bits[0] + bits[1] + bits[2];
     require(pbits + 3 * cbits <= 64, "the cloud spans too many cells to key in 64 bits: choose a larger cell size");
-    // parent-major keys: equal parents are adjacent after the sort, so one scan counts both
-    RawVector<std::uint64_t> keys;
-    RawVector<std::uint32_t> dummy;
-    resize_big(keys, n);
-    resize_big(dummy, n);
-    parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
-        for (std::size_t i = b; i < e; ++i) {
-            std::uint64_t pk = 0, ck = 0;
-            for (int a = 0; a < 3; ++a) {
-                const std::int64_t c = static_cast<std::int64_t>(std::floor(static_cast<double>(xyz[i * 3 + a]) / size));
-                const std::int64_t p = fdiv(c);
-                pk = (pk << bits[a]) | static_cast<std::uint64_t>(p - pmin[a]);
-                ck = (ck << cbits) | static_cast<std::uint64_t>(c - p * factor);
+    const int total_bits = pbits + 3 * cbits;
+    // parent-major keys: equal parents are adjacent after the sort, so one scan counts both;
+    // keys of at most 32 bits are sorted as uint32, and no payload is carried
+    auto run = [&](auto key_type) {
+        using K = decltype(key_type);
+        RawVector<K> keys;
+        resize_big(keys, n);
+        parallel_for(n, threads, [&](std::size_t b, std::size_t e, std::size_t) {
+            for (std::size_t i = b; i < e; ++i) {
+                std::uint64_t pk = 0, ck = 0;
+                for (int a = 0; a < 3; ++a) {
+                    const std::int64_t c = static_cast<std::int64_t>(std::floor(static_cast<double>(xyz[i * 3 + a]) / size));
+                    const std::int64_t p = fdiv(c);
+                    pk = (pk << bits[a]) | static_cast<std::uint64_t>(p - pmin[a]);
+                    ck = (ck << cbits) | static_cast<std::uint64_t>(c - p * factor);
+                }
+                keys[i] = static_cast<K>((pk << (3 * cbits)) | ck);
             }
-            keys[i] = (pk << (3 * cbits)) | ck;
-            dummy[i] = 0;
+        });
+        radix_sort_pairs(keys, no_payload, total_bits, threads);
+        // runs of equal keys and of equal parents, counted per chunk (integers: any split)
+        const int t = resolve_threads(threads);
+        std::vector<std::size_t> cells(static_cast<std::size_t>(t), 0), parents(static_cast<std::size_t>(t), 0);
+        const int shift = 3 * cbits;
+        parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
+            std::size_t nc = 0, np = 0;
+            for (std::size_t i = b; i < e; ++i) {
+                const std::uint64_t k = keys[i], prev = i == 0 ? 0 : keys[i - 1];
+                nc += (i == 0 || k != prev);
+                np += (i == 0 || (k >> shift) != (prev >> shift));
+            }
+            cells[c] = nc;
+            parents[c] = np;
+        });
+        for (int c = 0; c < t; ++c) {
+            out.cells += cells[static_cast<std::size_t>(c)];
+            out.parents += parents[static_cast<std::size_t>(c)];
         }
-    });
-    radix_sort_pairs(keys, dummy, pbits + 3 * cbits, threads);
-    for (std::size_t i = 0; i < n; ++i) {
-        if (i == 0 || keys[i] != keys[i - 1]) ++out.cells;
-        if (i == 0 || (keys[i] >> (3 * cbits)) != (keys[i - 1] >> (3 * cbits))) ++out.parents;
-    }
+    };
+    if (total_bits <= 32)
+        run(std::uint32_t{});
+    else
+        run(std::uint64_t{});
     return out;
 }
 

@@ -224,24 +224,24 @@ def geometric_features_f64_i32(xyz: Annotated[NDArray[numpy.float64], dict(shape
     Covariance features of each point's neighbourhood: (linearity, planarity, scattering, verticality (n,), normals (n, 3), eigenvalues (n, 3)), float32.
     """
 
-def geometric_block_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+def geometric_block_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int, columns: int = 7) -> NDArray[numpy.float32]:
     """
-    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
-    """
-
-def geometric_block_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
-    """
-    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
+    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.
     """
 
-def geometric_block_f32_i32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+def geometric_block_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int, columns: int = 7) -> NDArray[numpy.float32]:
     """
-    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
+    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.
     """
 
-def geometric_block_f64_i32(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+def geometric_block_f32_i32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int, columns: int = 7) -> NDArray[numpy.float32]:
     """
-    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
+    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.
+    """
+
+def geometric_block_f64_i32(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int, columns: int = 7) -> NDArray[numpy.float32]:
+    """
+    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.
     """
 
 def smooth_rows(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:

@@ -260,12 +260,13 @@ def geometric_descriptors(
     out = _aligned_rows(m, int(col[-1]) + int(extra_cols))
     if w.eigen or w.normal or parts is not None:
         # both groups from one (M, 7) block (ops.geometric_block: the features and |normal|
-        # in one pass) and one smoothing pass over the neighbour table, which writes the
-        # weighted columns straight into their place in ``out`` (smooth_rows averages every
-        # column on its own and then multiplies by its float32 weight: the values of the
-        # smoothed group times the weight). Its threads are the first to write ``out``, so
-        # the fresh pages are touched in parallel; the parts get a view of the eigen columns
-        block = ops.geometric_block(local_xyz, neighbors, threads=threads)
+        # in one pass; (M, 4) without |normal| when its weight is 0) and one smoothing pass
+        # over the neighbour table, which writes the weighted columns straight into their
+        # place in ``out`` (smooth_rows averages every column on its own and then multiplies
+        # by its float32 weight: the values of the smoothed group times the weight). Its
+        # threads are the first to write ``out``, so the fresh pages are touched in
+        # parallel; the parts get a view of the eigen columns
+        block = ops.geometric_block(local_xyz, neighbors, threads=threads, normals=bool(w.normal))
         if parts is not None:
             parts["eigen"] = block[:, :4]
         lo, hi = (4 if not w.eigen else 0), (4 if not w.normal else 7)

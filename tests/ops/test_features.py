@@ -363,11 +363,17 @@ def test_geometric_block_equals_features_and_abs_normals(rng):
         for dtype in (np.float32, np.float64):
             x = xyz.astype(dtype)
             for nb in (idx, idx.astype(np.int32)):
-                for threads in (1, 3):
+                want = block_ref(x, nb, 1)
+                for threads in (1, 2, 3, 4):
                     got = ops.geometric_block(x, nb, threads=threads)
                     assert got.dtype == np.float32 and got.shape == (len(x), 7)
-                    np.testing.assert_array_equal(got, block_ref(x, nb, threads), err_msg=name)
+                    np.testing.assert_array_equal(got, want, err_msg=name)
+                    eig = ops.geometric_block(x, nb, threads=threads, normals=False)
+                    assert eig.shape == (len(x), 4) and eig.flags.c_contiguous
+                    np.testing.assert_array_equal(eig, want[:, :4], err_msg=name)
     assert ops.geometric_block(np.zeros((0, 3)), np.zeros((0, 4), np.int32)).shape == (0, 7)
+    empty = ops.geometric_block(np.zeros((0, 3)), np.zeros((0, 4), np.int32), normals=False)
+    assert empty.shape == (0, 4)
     idx, _ = ops.knn(pts, 8)
     swapped = ops.geometric_block(pts.astype(">f8"), idx.astype(">i8"))  # other byte order
     np.testing.assert_array_equal(swapped, ops.geometric_block(pts, idx))

@@ -48,8 +48,10 @@ GeometricFeatures geometric_features(const T* xyz, std::size_t n, const I* neigh
 // arrays (no eigenvalues). O(N k).
 constexpr std::size_t kBlockColumns = 7;
 // Rows written by the threads that compute them (RawVector: no serial zeroing first).
+// columns: kBlockColumns, or 4 for the eigen-features alone (rows of 4: no |normal|).
 template <class T, class I>
-RawVector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads);
+RawVector<float> geometric_block(const T* xyz, std::size_t n, const I* neighbors, std::size_t k, int threads,
+                                 std::size_t columns = kBlockColumns);
 
 // `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid j in neighbors[i]) / (valid + 1)
 // on (n, c) float32 rows (entries < 0 ignored; entries must be < n). Sums in float32 in

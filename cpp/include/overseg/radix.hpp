@@ -6,6 +6,7 @@
 
 #include <array>
 #include <cstdint>
+#include <type_traits>
 #include <vector>
 
 #include "overseg/common.hpp"
@@ -18,9 +19,14 @@ inline int bit_width_u64(std::uint64_t v) {
     return b;
 }
 
+// The payload of a keys-only sort (radix_sort_pairs(keys, no_payload, ...)): nothing is
+// allocated, moved or swapped for it.
+struct NoPayload {};
+inline NoPayload no_payload;
+
 // Sorts keys ascending; payload is permuted alongside. key_bits: highest significant bit + 1.
 // Keys: a vector of std::uint64_t, or of std::uint32_t for keys of at most 32 bits (a third
-// less memory traffic); payload: a vector of std::uint32_t. The scratch buffers have the same
+// less memory traffic); payload: a vector of std::uint32_t, or no_payload (keys only). The scratch buffers have the same
 // vector types: with RawVector (no_init.hpp) they are first touched by the parallel scatter.
 template <class KV, class PV>
 void radix_sort_pairs(KV& keys, PV& payload, int key_bits, int threads) {
@@ -30,10 +36,11 @@ void radix_sort_pairs(KV& keys, PV& payload, int key_bits, int threads) {
     const int kDigit = (key_bits + passes - 1) / passes;
     const std::size_t kBuckets = std::size_t(1) << kDigit;
     const int t = std::max(1, std::min<int>(resolve_threads(threads), static_cast<int>((n + 65535) / 65536)));
+    constexpr bool kPayload = !std::is_same_v<PV, NoPayload>;
     KV keys_tmp;
     PV pay_tmp;
     resize_big(keys_tmp, n);
-    resize_big(pay_tmp, n);
+    if constexpr (kPayload) resize_big(pay_tmp, n);
     std::vector<std::size_t> hist(static_cast<std::size_t>(t) * kBuckets);
     for (int shift = 0; shift < key_bits; shift += kDigit) {
         std::fill(hist.begin(), hist.end(), 0);
@@ -64,11 +71,11 @@ void radix_sort_pairs(KV& keys, PV& payload, int key_bits, int threads) {
             for (std::size_t i = b; i < e; ++i) {
                 std::size_t pos = h[(keys[i] >> shift) & (kBuckets - 1)]++;
                 keys_tmp[pos] = keys[i];
-                pay_tmp[pos] = payload[i];
+                if constexpr (kPayload) pay_tmp[pos] = payload[i];
             }
         });
         keys.swap(keys_tmp);
-        payload.swap(pay_tmp);
+        if constexpr (kPayload) payload.swap(pay_tmp);
     }
 }
 

@@ -119,7 +119,9 @@ def _feature_kernel(name: str, pts: np.ndarray, idx: np.ndarray):
     return getattr(_core, name + suffix)
 
 
-def geometric_block(xyz: Any, neighbors: Any, *, threads: int = 0) -> np.ndarray:
+def geometric_block(
+    xyz: Any, neighbors: Any, *, threads: int = 0, normals: bool = True
+) -> np.ndarray:
     """(N, 7) float32 ``[linearity, planarity, scattering, verticality, |n_x|, |n_y|, |n_z|]``.
 
     The columns of :func:`geometric_features` that the geometric descriptors smooth, computed
@@ -130,11 +132,14 @@ def geometric_block(xyz: Any, neighbors: Any, *, threads: int = 0) -> np.ndarray
     ----------
     xyz, neighbors, threads
         As in :func:`geometric_features`.
+    normals : bool
+        False: the (N, 4) eigen-features alone (the same values as the first four columns).
     """
     pts = as_points(xyz, "xyz")
     idx = index_table(neighbors, "neighbors", len(pts), len(pts))
     threads = check_threads(threads)
-    return call(_feature_kernel("geometric_block", pts, idx), pts, idx, threads)
+    cols = 7 if normals else 4
+    return call(_feature_kernel("geometric_block", pts, idx), pts, idx, threads, cols)
 
 
 def _rows_view(arr: np.ndarray) -> bool:
