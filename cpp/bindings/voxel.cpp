@@ -18,12 +18,7 @@ nb::tuple voxelize_impl(In2<T> xyz, double size, nb::object origin_obj, int thre
     const double* origin_ptr = read_origin(origin_obj, origin) ? origin : nullptr;
     if (xyz.shape(1) != 3) throw std::invalid_argument("xyz must have shape (N, 3)");
     const std::size_t n = xyz.shape(0);
-    overseg::VoxelRequest request;
-    request.inverse32 = inverse32;
-    request.coords = coords;
-    request.means = means;
-    request.local = local;
-    request.order = order;
+    const overseg::VoxelRequest request{inverse32, coords, means, local, order};
     overseg::VoxelGrid g;
     {
         nb::gil_scoped_release release;

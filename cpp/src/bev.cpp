@@ -6,6 +6,8 @@
 
 #include <algorithm>
 
+#include "overseg/bounds.hpp"
+
 namespace overseg {
 
 std::size_t bev_cells(double span, double pixel_size) {
@@ -94,30 +96,7 @@ BevRaster rasterize_bev(const T* xyz, std::size_t n, const A* attrs, std::size_t
 
 template <class T>
 void point_bounds(const T* xyz, std::size_t n, int threads, double lo[3], double hi[3]) {
-    const int t = n < 65536 ? 1 : resolve_threads(threads);
-    std::vector<double> part(static_cast<std::size_t>(t) * 6);
-    for (int c = 0; c < t; ++c)
-        for (int a = 0; a < 3; ++a) {
-            part[c * 6 + a] = std::numeric_limits<double>::infinity();
-            part[c * 6 + 3 + a] = -std::numeric_limits<double>::infinity();
-        }
-    parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
-        double* p = part.data() + c * 6;
-        for (std::size_t i = b; i < e; ++i)
-            for (int a = 0; a < 3; ++a) {
-                const double v = static_cast<double>(xyz[i * 3 + a]);
-                p[a] = std::min(p[a], v);
-                p[3 + a] = std::max(p[3 + a], v);
-            }
-    });
-    for (int a = 0; a < 3; ++a) {
-        lo[a] = std::numeric_limits<double>::infinity();
-        hi[a] = -std::numeric_limits<double>::infinity();
-        for (int c = 0; c < t; ++c) {
-            lo[a] = std::min(lo[a], part[c * 6 + a]);
-            hi[a] = std::max(hi[a], part[c * 6 + 3 + a]);
-        }
-    }
+    bounds_of(n, threads, [xyz](std::size_t i, int a) { return static_cast<double>(xyz[i * 3 + a]); }, lo, hi);
 }
 
 template <class T>

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 
+#include "overseg/bounds.hpp"
 #include "overseg/knn_simd.hpp"
 #include "overseg/prefetch.hpp"
 #include "overseg/radix.hpp"
@@ -220,33 +221,8 @@ template <class T>
 Grid<T> build_grid(const T* xyz, std::size_t n, const double* origin, double target, int threads) {
     Grid<T> g;
     double lo[3], hi[3];
-    for (int a = 0; a < 3; ++a) {
-        lo[a] = std::numeric_limits<double>::infinity();
-        hi[a] = -std::numeric_limits<double>::infinity();
-    }
-    {  // bounds: per-thread extremes, then their extremes (exact, any split)
-        const int t = resolve_threads(threads);
-        std::vector<double> part(static_cast<std::size_t>(t) * 6);
-        for (int c = 0; c < t; ++c)
-            for (int a = 0; a < 3; ++a) {
-                part[c * 6 + a] = std::numeric_limits<double>::infinity();
-                part[c * 6 + 3 + a] = -std::numeric_limits<double>::infinity();
-            }
-        parallel_chunks(n, static_cast<std::size_t>(t), t, [&](std::size_t b, std::size_t e, std::size_t c) {
-            double* p = part.data() + c * 6;
-            for (std::size_t i = b; i < e; ++i)
-                for (int a = 0; a < 3; ++a) {
-                    const double v = static_cast<double>(stored(xyz, i, a, origin));
-                    p[a] = std::min(p[a], v);
-                    p[3 + a] = std::max(p[3 + a], v);
-                }
-        });
-        for (int c = 0; c < t; ++c)
-            for (int a = 0; a < 3; ++a) {
-                lo[a] = std::min(lo[a], part[c * 6 + a]);
-                hi[a] = std::max(hi[a], part[c * 6 + 3 + a]);
-            }
-    }
+    bounds_of(
+        n, threads, [&](std::size_t i, int a) { return static_cast<double>(stored(xyz, i, a, origin)); }, lo, hi);
     g.s = choose_cell(xyz, n, origin, lo, hi, target);
     g.inv = 1.0 / g.s;
     double mag = 0.0;

@@ -221,21 +221,25 @@ def test_smooth_rows_matches_numpy(rng, rounds):
     np.testing.assert_array_equal(ops.smooth_rows(vals[:, 1], idx, rounds), want[:, 1])
 
 
-@given(
-    st.integers(1, 40).flatmap(
+def smooth_cases(columns, magnitude, *extra):
+    """(values (n, c) float32, neighbours (n, k) int64 with -1 padding and repeats, *extra) for
+    1..40 rows, c in ``columns``."""
+    return st.integers(1, 40).flatmap(
         lambda n: st.tuples(
             hnp.arrays(
                 np.float32,
-                st.integers(1, 5).map(lambda c: (n, c)),
-                elements=st.floats(-100, 100, width=32),
+                st.integers(*columns).map(lambda c: (n, c)),
+                elements=st.floats(-magnitude, magnitude, width=32),
             ),
             hnp.arrays(
                 np.int64, st.integers(0, 9).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)
             ),
+            *extra,
         )
-    ),
-    st.integers(0, 3),
-)
+    )
+
+
+@given(smooth_cases((1, 5), 100), st.integers(0, 3))
 def test_property_smooth_rows(case, rounds):
     vals, nb = case
     got, want = ops.smooth_rows(vals, nb, rounds, threads=2), smooth_ref(vals, nb, rounds)
@@ -246,19 +250,7 @@ def test_property_smooth_rows(case, rounds):
 
 
 @given(
-    st.integers(1, 40).flatmap(
-        lambda n: st.tuples(
-            hnp.arrays(
-                np.float32,
-                st.integers(2, 9).map(lambda c: (n, c)),
-                elements=st.floats(-1e6, 1e6, width=32),
-            ),
-            hnp.arrays(
-                np.int64, st.integers(0, 9).map(lambda k: (n, k)), elements=st.integers(-1, n - 1)
-            ),
-            st.integers(0, 2),
-        )
-    ),
+    smooth_cases((2, 9), 1e6, st.integers(0, 2)),
     st.integers(0, 3),
     st.lists(st.floats(-4, 4, width=32), min_size=1, max_size=1),
 )
