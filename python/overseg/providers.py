@@ -294,7 +294,11 @@ def geometric_descriptors(
         if parts is not None:
             parts["height"] = h
         if w.height:
-            out[:, col[3]] = w.height * np.log1p(h / np.float32(cfg.height_scale))
+            # w.height * log1p(h / height_scale) in float32 with one (M,) temporary
+            t = np.divide(h, np.float32(cfg.height_scale))
+            np.log1p(t, out=t)
+            np.multiply(t, w.height, out=t)
+            out[:, col[3]] = t
     if use_feat:
         scaled = robust_scale(features) / math.sqrt(features.shape[1])
         out[:, col[4] : col[5]] = w.features * scaled
