@@ -10,14 +10,14 @@ from numpy.typing import NDArray
 def hardware_threads() -> int:
     """Number of hardware threads (what threads=0 uses)."""
 
-def voxelize_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, origin: object | None, threads: int) -> tuple:
+def voxelize_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, origin: object | None, threads: int, inverse32: bool = False, coords: bool = True, means: bool = True, local: bool = False, order: bool = True) -> tuple:
     """
-    Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,), coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,)).
+    Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,) int64, or int32 with inverse32 when m < 2^31, coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,), local (m, 3) float32 = means - origin); coords, means, order and local are None unless asked for.
     """
 
-def voxelize_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, origin: object | None, threads: int) -> tuple:
+def voxelize_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, origin: object | None, threads: int, inverse32: bool = False, coords: bool = True, means: bool = True, local: bool = False, order: bool = True) -> tuple:
     """
-    Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,), coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,)).
+    Voxel grid of the (n, 3) points, voxels in lexicographic (x, y, z) order: (inverse (n,) int64, or int32 with inverse32 when m < 2^31, coords (m, 3) int32, counts (m,), means (m, 3) float64, order (n,), offsets (m + 1,), origin (3,), local (m, 3) float32 = means - origin); coords, means, order and local are None unless asked for.
     """
 
 def occupied_cells_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], size: float, factor: int, threads: int) -> tuple:
@@ -103,6 +103,22 @@ def rasterize_bev_f64_f32(xyz: Annotated[NDArray[numpy.float64], dict(shape=(Non
 def rasterize_bev_f64_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], attrs: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], xmin: float, ymin: float, xmax: float, ymax: float, pixel_size: float, threads: int) -> tuple:
     """
     Bird's-eye-view raster of the points in [xmin, xmax] x [ymin, ymax]: (image (H, W, 3 + C) float32 of max z, min z, count and attribute means; pixel (n,) int64, row * W + col or -1 outside).
+    """
+
+def point_bounds_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> tuple:
+    """((min x, y, z), (max x, y, z)) of the (n, 3) points, float64, exact."""
+
+def point_bounds_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> tuple:
+    """((min x, y, z), (max x, y, z)) of the (n, 3) points, float64, exact."""
+
+def height_over_ground_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], pixel: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], ground: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+    """
+    (n,) float32 max(z - ground[pixel], 0) in float64 (pixel -1: ground[0]; min z where the ground is not finite), as spatial.height_above_ground's numpy expression.
+    """
+
+def height_over_ground_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], pixel: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], ground: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+    """
+    (n,) float32 max(z - ground[pixel], 0) in float64 (pixel -1: ground[0]; min z where the ground is not finite), as spatial.height_above_ground's numpy expression.
     """
 
 def bev_fill_holes(image: Annotated[NDArray[numpy.float32], dict(shape=(None, None, None), order='C', device='cpu', writable=False)], valid: Annotated[NDArray[numpy.uint8], dict(shape=(None, None), order='C', device='cpu', writable=False)], max_area: int, threads: int) -> tuple:
@@ -208,34 +224,44 @@ def geometric_features_f64_i32(xyz: Annotated[NDArray[numpy.float64], dict(shape
     Covariance features of each point's neighbourhood: (linearity, planarity, scattering, verticality (n,), normals (n, 3), eigenvalues (n, 3)), float32.
     """
 
-def geometric_block_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+def geometric_block_f32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int, columns: int = 7) -> NDArray[numpy.float32]:
     """
-    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
-    """
-
-def geometric_block_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
-    """
-    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
+    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.
     """
 
-def geometric_block_f32_i32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
+def geometric_block_f64(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int, columns: int = 7) -> NDArray[numpy.float32]:
     """
-    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
-    """
-
-def geometric_block_f64_i32(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int) -> NDArray[numpy.float32]:
-    """
-    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood: the values of geometric_features in one array.
+    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.
     """
 
-def smooth_rows(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:
+def geometric_block_f32_i32(xyz: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int, columns: int = 7) -> NDArray[numpy.float32]:
     """
-    `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) float32.
+    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.
     """
 
-def smooth_rows_i32(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:
+def geometric_block_f64_i32(xyz: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], threads: int, columns: int = 7) -> NDArray[numpy.float32]:
     """
-    `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) float32.
+    Descriptor block (n, 7) float32 [linearity, planarity, scattering, verticality, |normal| (3)] of each point's neighbourhood (columns=4: the first four only): the values of geometric_features in one array.
+    """
+
+def smooth_rows(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:
+    """
+    `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) float32; values: rows of any row stride.
+    """
+
+def smooth_rows_i32(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, threads: int) -> NDArray[numpy.float32]:
+    """
+    `rounds` passes of out[i] = (v[i] + sum of v[j] over the valid neighbours j) / (valid + 1): (n, c) float32; values: rows of any row stride.
+    """
+
+def smooth_rows_into(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, scale: Annotated[NDArray[numpy.float32], dict(shape=(None,), order='C', device='cpu', writable=False)], out: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu')], threads: int) -> None:
+    """
+    smooth_rows with its last round times scale (c,) written into out (n, c): values and out rows of any row stride (columns of wider arrays), not overlapping.
+    """
+
+def smooth_rows_into_i32(values: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu', writable=False)], neighbors: Annotated[NDArray[numpy.int32], dict(shape=(None, None), order='C', device='cpu', writable=False)], rounds: int, scale: Annotated[NDArray[numpy.float32], dict(shape=(None,), order='C', device='cpu', writable=False)], out: Annotated[NDArray[numpy.float32], dict(shape=(None, None), device='cpu')], threads: int) -> None:
+    """
+    smooth_rows with its last round times scale (c,) written into out (n, c): values and out rows of any row stride (columns of wider arrays), not overlapping.
     """
 
 def boundary_counts(labels: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], superpoints: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], edges: Annotated[NDArray[numpy.int64], dict(shape=(None, None), order='C', device='cpu', writable=False)], tolerance: int, threads: int) -> tuple:
