@@ -37,7 +37,8 @@ from . import ops
 from .config import DEFAULT_CONFIG, SegmentConfig
 from .errors import InputError
 from .spatial import height_above_ground
-from .voxel_graph import DescriptorLayout, VoxelGraph
+from .validation import as_array, as_float_array, check_count, describe
+from .voxel_graph import DescriptorLayout, VoxelGraph, check_graph
 
 __all__ = [
     "DescriptorProvider",
@@ -159,6 +160,9 @@ def check_config(config: Any) -> SegmentConfig:
 
 def robust_center_spread(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per column: median and a robust spread (IQR/1.35, falling back to std, then 1)."""
+    x = as_array(x, "x")  # any numeric dtype as it is (the statistics follow its precision)
+    if x.ndim not in (1, 2) or x.dtype.kind not in "biuf" or len(x) == 0:
+        raise InputError(f"x: expected a non-empty numeric (N,) or (N, C) array, got {describe(x)}")
     med = np.median(x, axis=0)
     q75, q25 = np.percentile(x, [75, 25], axis=0)
     spread = (q75 - q25) / 1.349
@@ -168,7 +172,7 @@ def robust_center_spread(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def robust_scale(x: np.ndarray) -> np.ndarray:
     """Columns standardised by their median and robust spread (:func:`robust_center_spread`)."""
-    x = np.asarray(x, dtype=np.float64)
+    x = as_float_array(x, "x")
     if x.ndim == 1:
         x = x[:, None]
     if len(x) == 0:
@@ -180,7 +184,8 @@ def robust_scale(x: np.ndarray) -> np.ndarray:
 def descriptor_offsets(config: SegmentConfig, n_features: int) -> np.ndarray:
     """Column offsets of the groups of :func:`geometric_descriptors`: xyz, eigen, normal,
     height, features (a group of weight 0 has width 0)."""
-    w = config.weights
+    w = check_config(config).weights
+    n_features = check_count(n_features, "n_features", minimum=0)
     widths = [
         3 if w.xyz else 0,
         4 if w.eigen else 0,
@@ -193,9 +198,11 @@ def descriptor_offsets(config: SegmentConfig, n_features: int) -> np.ndarray:
 
 def geometric_layout(config: SegmentConfig, n_features: int, extra: int = 0) -> DescriptorLayout:
     """Layout of :func:`geometric_descriptors` (plus ``extra`` columns on the right)."""
+    config = check_config(config)
     col = descriptor_offsets(config, n_features)
     feat = slice(int(col[4]), int(col[5])) if col[5] > col[4] else None
     w = config.weights
+    extra = check_count(extra, "extra", minimum=0)
     return DescriptorLayout(
         width=int(col[-1]) + int(extra),
         xyz_columns=slice(0, 3) if w.xyz else None,
@@ -253,6 +260,10 @@ def geometric_descriptors(
     """
     cfg = check_config(config)
     w = cfg.weights
+    # the kernels check shapes and dtypes; the arrays are used as they are (no copies)
+    for name, arr in (("local_xyz", local_xyz), ("neighbors", neighbors), ("features", features)):
+        if not isinstance(arr, np.ndarray) and (arr is not None or name != "features"):
+            raise InputError(f"{name}: expected a numpy array, got {describe(arr)}")
     # each group is written into its columns of one preallocated float32 array (no concat)
     m = len(local_xyz)
     use_feat = features is not None and features.shape[1] and w.features
@@ -307,6 +318,7 @@ def geometric_descriptors(
 
 def feature_count(graph: VoxelGraph) -> int:
     """Feature columns of a graph (0 without features)."""
+    graph = check_graph(graph, "feature_count")
     return 0 if graph.features is None else int(graph.features.shape[1])
 
 

@@ -24,7 +24,15 @@ import numpy as np
 
 from . import ops
 from .errors import InputError
-from .validation import as_points, check_positive
+from .validation import (
+    as_array,
+    as_float_array,
+    as_points,
+    check_count,
+    check_mapping,
+    check_positive,
+    describe,
+)
 
 __all__ = [
     "height_above_ground",
@@ -99,8 +107,11 @@ def window_min(image: np.ndarray, size: int) -> np.ndarray:
     of a 2-D float image, windows clipped at the border: scipy's ``minimum_filter(image,
     size, mode="nearest")`` exactly (the repeated edge pixels are inside every clipped
     window anyway), as two 1-D passes over sliding views (no scipy import in ``segment``)."""
+    out = as_float_array(image, "image", ndims=(2,))
+    size = check_count(size, "size")
+    if size % 2 == 0:
+        raise InputError(f"size: expected an odd window size, got {size}")
     r = size // 2
-    out = np.asarray(image, np.float64)
     for axis in (0, 1):
         pad = [(0, 0), (0, 0)]
         pad[axis] = (r, r)
@@ -111,8 +122,8 @@ def window_min(image: np.ndarray, size: int) -> np.ndarray:
 
 def tile_index(xy, tile_size: float, origin: Optional[Sequence[float]] = None) -> np.ndarray:
     """(N, 2) int64 grid index ``floor((xy + origin) / tile_size)`` of every point (x, y)."""
-    a = np.asarray(xy, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] < 2:
+    a = as_float_array(xy, "xy", ndims=(2,))
+    if a.shape[1] < 2:
         raise InputError(f"xy: expected shape (N, 2) or (N, 3), got {a.shape}")
     size = check_positive(tile_size, "tile_size")
     return np.floor((a[:, :2] + _origin_xy(origin)) / size).astype(np.int64)
@@ -188,6 +199,12 @@ def plan_tiles(
 
 def tile_members(tile: Tile, order: np.ndarray, spans: dict, xy) -> Tuple[np.ndarray, np.ndarray]:
     """(core point ids, halo point ids) of ``tile``; ``xy`` in the tiles' frame, halo ids sorted."""
+    if not isinstance(tile, Tile):
+        raise InputError(f"tile: expected an overseg.spatial.Tile, got {describe(tile)}")
+    spans = check_mapping(spans, "spans", what="a dict of (iy, ix) -> (start, end)")
+    order, xy = as_array(order, "order"), as_array(xy, "xy")
+    if (tile.iy, tile.ix) not in spans:
+        raise InputError(f"spans: no entry for tile ({tile.iy}, {tile.ix})")
     s, e = spans[(tile.iy, tile.ix)]
     core = order[s:e]
     if tile.halo <= 0:
@@ -218,7 +235,9 @@ def grid_blocks(xy, size: float, overlap: float = 0.0) -> Tuple[np.ndarray, np.n
     ov = float(overlap)
     if not (0.0 <= ov < size):
         raise InputError(f"overlap: expected 0 <= overlap < block size ({size}), got {overlap!r}")
-    a = np.asarray(xy, dtype=np.float64)
+    a = as_float_array(xy, "xy", ndims=(2,))
+    if a.shape[1] < 2:
+        raise InputError(f"xy: expected shape (N, 2) or (N, 3), got {a.shape}")
     stride = size - ov
     c = np.floor(a[:, :2] / stride).astype(np.int64)
     reach = int(math.ceil(size / stride))

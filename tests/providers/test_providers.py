@@ -140,6 +140,7 @@ def _imports(path: Path) -> set[str]:
     [
         ("pipeline", ("overseg.model", "overseg.tiles", "overseg.cli", "overseg.evaluate")),
         ("providers.py", ("overseg.model", "overseg.pipeline", "overseg._pipeline")),
+        # the data container: only the two lowest layers (its check_graph's errors)
         ("voxel_graph.py", ("overseg.",)),
         ("hierarchy.py", ("overseg.pipeline", "overseg.model", "overseg.providers")),
         (
@@ -161,6 +162,9 @@ def test_one_way_imports(unit, forbidden):
     files = sorted(root.rglob("*.py")) if root.is_dir() else [root]
     for f in files:
         for m in _imports(f):
+            if unit == "voxel_graph.py" and m.split(".")[:2] in (["overseg", "errors"],
+                                                                ["overseg", "validation"]):
+                continue
             bad = [
                 p
                 for p in forbidden

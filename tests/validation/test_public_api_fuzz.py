@@ -70,24 +70,11 @@ BAD = [
 #: whole programs (argument parsers, file drivers, the demo): real work, covered elsewhere
 SKIP = {"main", "segment_files", "demo"}
 
-#: functions (``module.qualname`` of their definition) that still escape with a raw
-#: exception (AttributeError, TypeError, numpy ValueError ...) and are not fixed yet because
-#: their files belong to another work stream: the lead fixes them after merging that branch
-#: and empties this set (the test fails for a name that no longer escapes)
-PENDING: set[str] = {
-    # spatial.py, providers.py, ops/ (the descriptor-speed branch)
-    "overseg.ops.sparse.submconv",
-    "overseg.providers.descriptor_offsets",
-    "overseg.providers.feature_count",
-    "overseg.providers.geometric_descriptors",
-    "overseg.providers.geometric_layout",
-    "overseg.providers.robust_center_spread",
-    "overseg.providers.robust_scale",
-    "overseg.spatial.grid_blocks",
-    "overseg.spatial.tile_index",
-    "overseg.spatial.tile_members",
-    "overseg.spatial.window_min",
-}
+#: functions (``module.qualname`` of their definition) known to escape with a raw exception
+#: (AttributeError, TypeError, numpy ValueError ...) and not fixed yet; empty: every public
+#: function answers bad input with an OversegError (the test fails for a listed name that no
+#: longer escapes, so the set cannot go stale)
+PENDING: set[str] = set()
 
 
 def public_functions() -> list[tuple[str, object]]:

@@ -14,6 +14,7 @@ from ..validation import (
     as_array,
     check_count,
     check_threads,
+    describe,
 )
 from .common import as_batch, as_grid_coords, call
 
@@ -136,9 +137,14 @@ def submconv(features: Any, kernel_map: Any, weight: Any, *, threads: int = 0) -
         Sums in float32, per row over the offsets in column order, then the input
         channels (no gathered copy; cost O(present pairs * C_in * C_out)).
     """
-    x = np.ascontiguousarray(as_array(features, "features"), dtype=np.float32)
-    km = np.ascontiguousarray(as_array(kernel_map, "kernel_map"), dtype=np.int64)
-    w = np.ascontiguousarray(as_array(weight, "weight"), dtype=np.float32)
+    arrays = {n: as_array(a, n) for n, a in (("features", features), ("kernel_map", kernel_map),
+                                             ("weight", weight))}  # fmt: skip
+    for name, arr in arrays.items():
+        if arr.dtype.kind not in "biuf":
+            raise InputError(f"{name}: expected a numeric array, got {describe(arr)}")
+    x = np.ascontiguousarray(arrays["features"], dtype=np.float32)
+    km = np.ascontiguousarray(arrays["kernel_map"], dtype=np.int64)
+    w = np.ascontiguousarray(arrays["weight"], dtype=np.float32)
     if x.ndim != 2 or km.ndim != 2 or w.ndim != 3:
         raise InputError(
             f"submconv: expected features (N, C_in), kernel_map (M, K), weight (K, C_in, C_out); "
