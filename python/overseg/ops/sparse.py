@@ -10,12 +10,7 @@ import numpy as np
 
 from .. import _core
 from ..errors import InputError
-from ..validation import (
-    as_array,
-    check_count,
-    check_threads,
-    describe,
-)
+from ..validation import as_array, check_count, check_threads, describe
 from .common import as_batch, as_grid_coords, call
 
 __all__ = [
