@@ -72,7 +72,8 @@ def height_above_ground(
 
     Parameters
     ----------
-    xyz : (N, 3) float32/float64 coordinates (local or real-world)
+    xyz : (N, 3) float32 or float64 array
+        Coordinates, in a local frame or the real-world one.
     cell : ground cell edge, metres
     window : filter window, metres
     origin : (2,) or (3,) float64 offset of the frame of ``xyz``; default 0
