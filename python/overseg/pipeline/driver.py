@@ -306,8 +306,6 @@ def segment(
     graph = st.voxelize_checked(xyz, feats, voxel_size, not return_details, threads, keep_centroids)
     graph = graph.replace(feature_names=column_names)
     timer.done("voxelize")
-    if not (return_details or provider.needs_centroids):
-        graph = graph.replace(centroids=None)  # float64: only the details need them from here on
     if graph.n_voxels <= 1:
         n_lv = len(level_counts or level_regs or [0])
         vlabs = [np.zeros(graph.n_voxels, dtype=np.int64)] * n_lv

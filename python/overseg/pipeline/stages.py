@@ -195,17 +195,15 @@ def describe(
     ``stage_names`` finishes (timings). Needs :func:`neighbours` first for providers that
     use neighbourhoods. A graph of at most one voxel gets zero descriptors.
     """
-    check_graph(graph, "describe")
+    prov = provider if provider is not None else GeometricProvider()
+    check_graph(graph, "describe", needs=("neighbors",) if prov.uses_neighbourhoods else ())
     cfg = check_config(config)
     spatial_scale = check_positive(spatial_scale, "spatial_scale")
-    prov = provider if provider is not None else GeometricProvider()
     layout = prov.layout(cfg, feature_count(graph))
     layout = dataclasses.replace(layout, spatial_scale=float(spatial_scale))
     m = graph.n_voxels
     if m <= 1:
         return graph.replace(descriptors=np.zeros((m, layout.width), np.float32), layout=layout)
-    if prov.uses_neighbourhoods and graph.neighbors is None:
-        raise InputError("describe: the graph has no k-NN table (run neighbours() first)")
     request = DescribeRequest(spatial_scale, cfg, check_threads(threads), bool(progress))
     if done is not None:
         request = dataclasses.replace(request, done=done)
@@ -287,11 +285,10 @@ def target_and_scale(
     :func:`segment`'s defaults for one cloud (the area and the count of ``graph.local``)."""
     cfg = check_config(config)
     check_positive(resolution, "resolution")
+    check_graph(graph, "target_and_scale", needs=("local",) if regularization is None else ())
     if regularization is None:
-        check_graph(graph, "target_and_scale", needs=("local",))
         area, target = area_and_default_count(graph.local, resolution, n_superpoints, cfg, threads)
         return target, spatial_scale(area, target, cfg)
-    check_graph(graph, "target_and_scale")
     check_nonnegative(regularization, "regularization")
     return None, cfg.spatial_alpha * resolution
 
