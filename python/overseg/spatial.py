@@ -121,11 +121,17 @@ def window_min(image: np.ndarray, size: int) -> np.ndarray:
     return out
 
 
-def tile_index(xy, tile_size: float, origin: Optional[Sequence[float]] = None) -> np.ndarray:
-    """(N, 2) int64 grid index ``floor((xy + origin) / tile_size)`` of every point (x, y)."""
+def _as_xy(xy) -> np.ndarray:
+    """``xy`` as a float64 (N, >= 2) array (x, y first); InputError otherwise."""
     a = as_float_array(xy, "xy", ndims=(2,))
     if a.shape[1] < 2:
         raise InputError(f"xy: expected shape (N, 2) or (N, 3), got {a.shape}")
+    return a
+
+
+def tile_index(xy, tile_size: float, origin: Optional[Sequence[float]] = None) -> np.ndarray:
+    """(N, 2) int64 grid index ``floor((xy + origin) / tile_size)`` of every point (x, y)."""
+    a = _as_xy(xy)
     size = check_positive(tile_size, "tile_size")
     return np.floor((a[:, :2] + _origin_xy(origin)) / size).astype(np.int64)
 
@@ -236,9 +242,7 @@ def grid_blocks(xy, size: float, overlap: float = 0.0) -> Tuple[np.ndarray, np.n
     ov = float(overlap)
     if not (0.0 <= ov < size):
         raise InputError(f"overlap: expected 0 <= overlap < block size ({size}), got {overlap!r}")
-    a = as_float_array(xy, "xy", ndims=(2,))
-    if a.shape[1] < 2:
-        raise InputError(f"xy: expected shape (N, 2) or (N, 3), got {a.shape}")
+    a = _as_xy(xy)
     stride = size - ov
     c = np.floor(a[:, :2] / stride).astype(np.int64)
     reach = int(math.ceil(size / stride))
