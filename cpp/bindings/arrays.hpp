@@ -38,13 +38,12 @@ template <class T>
 T* rows_of(Rows<T>& a, std::size_t n, std::size_t width, const char* what, std::size_t& ld) {
     if (a.shape(0) != n || a.shape(1) != width)
         throw std::invalid_argument(std::string(what) + " must have shape (n, " + std::to_string(width) + ")");
-    ld = width;
-    if (n > 1) {
-        if (a.stride(1) != 1 || a.stride(0) < static_cast<std::int64_t>(width))
-            throw std::invalid_argument(std::string(what) + " must have contiguous columns and a row stride >= " +
-                                        std::to_string(width));
-        ld = static_cast<std::size_t>(a.stride(0));
-    }
+    // the columns are read as contiguous values in every row, a single row too
+    const bool columns = n == 0 || width <= 1 || a.stride(1) == 1;
+    if (!columns || (n > 1 && a.stride(0) < static_cast<std::int64_t>(width)))
+        throw std::invalid_argument(std::string(what) + " must have contiguous columns and a row stride >= " +
+                                    std::to_string(width));
+    ld = n > 1 ? static_cast<std::size_t>(a.stride(0)) : width;
     return a.data();
 }
 

@@ -232,3 +232,22 @@ def test_rows1_in_a_callers_buffer_overwritten_range_by_range(rng):
         ops.HybridRounds(eigen, xyz, nb, z_mean=zm, voxel_size=0.4, rows1_out=block[:, ::2][:, :6])
     with pytest.raises(InputError, match="rows1_out"):
         ops.HybridRounds(eigen, xyz, nb, z_mean=zm, voxel_size=0.4, rows1_out=block[:, :5])
+
+
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_column_strided_views_are_read_by_value(n):
+    """A view whose columns are not contiguous (every other column of a wider array) is
+    copied, one row as well as many: the rounds see its values, not the memory between
+    them (a single row was read in place as if contiguous)."""
+    base = (np.arange(n * 8, dtype=np.float32).reshape(n, 8) + 1) / 7
+    view = base[:, ::2]
+    xyz = np.zeros((n, 3), np.float32)
+    xyz[:, 0] = np.arange(n)
+    nb = np.full((n, 2), -1, np.int32)
+    nb[1:, 0] = np.arange(n - 1)
+    got = ops.HybridRounds(view, xyz, nb, z_mean=0.0, voxel_size=1.0, threads=1)
+    want = ops.HybridRounds(view.copy(), xyz, nb, z_mean=0.0, voxel_size=1.0, threads=1)
+    np.testing.assert_array_equal(got.rows1, want.rows1)
+    np.testing.assert_array_equal(got.rows2, want.rows2)
+    s = ops.smooth_rows(view, nb, 1, threads=1, scale=1.0)
+    np.testing.assert_array_equal(s, ops.smooth_rows(view.copy(), nb, 1, threads=1))

@@ -42,6 +42,7 @@ import torch
 from torch import Tensor, nn
 
 from .. import ops
+from ..ops.common import float32_rows
 from ..validation import usable_cores
 
 __all__ = [
@@ -243,15 +244,8 @@ def _rows1_columns(out: np.ndarray) -> Optional[np.ndarray]:
     """``out[:, :6]`` when the embedding's destination can hold the six lanes of round 1's
     rows in place (writable float32 rows with contiguous columns, at least 6 of them), else
     None (then :class:`overseg.ops.HybridRounds` allocates them)."""
-    ok = (
-        isinstance(out, np.ndarray)
-        and out.dtype == np.float32
-        and out.ndim == 2
-        and out.shape[1] >= 6
-        and out.flags.writeable
-        and out.strides[1] == 4
-    )
-    return out[:, :6] if ok else None
+    ok = isinstance(out, np.ndarray) and out.ndim == 2 and out.shape[1] >= 6
+    return out[:, :6] if ok and out.flags.writeable and float32_rows(out[:, :6]) else None
 
 
 class _BlockMlp:

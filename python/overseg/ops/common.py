@@ -20,6 +20,7 @@ __all__ = [
     "as_grid_coords",
     "as_batch",
     "check_index_dtype",
+    "float32_rows",
 ]
 
 
@@ -72,3 +73,16 @@ def check_index_dtype(index_dtype: Any, name: str = "index_dtype") -> bool:
     if dt not in (np.dtype(np.int64), np.dtype(np.int32)):
         raise InputError(f"{name}: expected numpy.int64 or numpy.int32, got {index_dtype!r}")
     return dt == np.dtype(np.int32)
+
+
+def float32_rows(arr: Any) -> bool:
+    """Whether ``arr`` is a 2-D float32 array the kernels read (and write) in place as rows:
+    contiguous columns and a row stride of whole values of at least one row (columns of a
+    wider array qualify; a single row needs contiguous columns only). The bindings' rule
+    (``rows_of`` in ``cpp/bindings/arrays.hpp``); anything else is copied or refused."""
+    if not (isinstance(arr, np.ndarray) and arr.dtype == np.float32 and arr.ndim == 2):
+        return False
+    n, c = arr.shape
+    columns = n == 0 or c <= 1 or arr.strides[1] == 4
+    rows = n <= 1 or (arr.strides[0] % 4 == 0 and arr.strides[0] >= 4 * c)
+    return columns and rows

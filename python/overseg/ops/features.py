@@ -18,7 +18,7 @@ from ..validation import (
     check_threads,
     describe,
 )
-from .common import call, index_table
+from .common import call, float32_rows, index_table
 
 __all__ = [
     "GeometricFeatures",
@@ -142,15 +142,6 @@ def geometric_block(
     return call(_feature_kernel("geometric_block", pts, idx), pts, idx, threads, cols)
 
 
-def _rows_view(arr: np.ndarray) -> bool:
-    """Whether a 2-D float32 array is rows the kernels read in place: contiguous columns and
-    a row stride of whole values, at least one row long (e.g. columns of a wider array)."""
-    if arr.dtype != np.float32 or arr.ndim != 2 or len(arr) <= 1:
-        return arr.dtype == np.float32 and arr.ndim == 2 and arr.flags.c_contiguous
-    c = arr.shape[1]
-    return arr.strides[1] == 4 and arr.strides[0] % 4 == 0 and arr.strides[0] >= 4 * c and c > 0
-
-
 def smooth_rows(
     values: Any,
     neighbors: Any,
@@ -192,7 +183,7 @@ def smooth_rows(
         raise InputError(f"values: expected shape (N,) or (N, C), got {describe(arr)}")
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise InputError(f"values: expected a numeric array, got {describe(arr)}")
-    v = arr if arr.ndim == 2 and _rows_view(arr) else None
+    v = arr if float32_rows(arr) else None
     if v is None:
         v = np.ascontiguousarray(arr if arr.ndim == 2 else arr[:, None], dtype=np.float32)
     rounds = check_count(rounds, "rounds", minimum=0)
@@ -213,7 +204,7 @@ def smooth_rows(
         raise InputError(f"scale: expected one factor or {c}, got {describe(factors)}")
     if out is None:
         out = np.empty((len(v), c), dtype=np.float32)
-    if not isinstance(out, np.ndarray) or out.shape != v.shape or not _rows_view(out):
+    if not isinstance(out, np.ndarray) or out.shape != v.shape or not float32_rows(out):
         raise InputError(
             f"out: expected a float32 array of shape {v.shape} with contiguous columns, "
             f"got {describe(out)}"

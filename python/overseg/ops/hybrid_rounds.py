@@ -17,7 +17,7 @@ import numpy as np
 from .. import _core
 from ..errors import InputError
 from ..validation import as_array, as_points, check_positive, check_threads, describe
-from .common import call, index_table
+from .common import call, float32_rows, index_table
 
 __all__ = ["hybrid_rounds", "HybridRounds"]
 
@@ -31,11 +31,7 @@ def _rows(x: Any, name: str, n: int, width: int, writable: bool = False) -> np.n
     arr = as_array(x, name)
     if arr.ndim != 2 or arr.shape != (n, width):
         raise InputError(f"{name}: expected shape ({n}, {width}), got {describe(arr)}")
-    in_place = (
-        isinstance(arr, np.ndarray)
-        and arr.dtype == np.float32
-        and (n <= 1 or (arr.strides[1] == 4 and arr.strides[0] >= 4 * width))
-    )
+    in_place = float32_rows(arr)
     if writable:
         if not (in_place and arr.flags.writeable):
             raise InputError(
