@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import sys
 import time
@@ -321,20 +320,13 @@ def _drop_old_superpoints(cloud, name: str) -> None:
     """Remove the ``superpoint`` / ``superpoint_N`` fields of an earlier run from ``cloud``
     (re-segmenting an output), with one warning line naming them: this run writes its own,
     and old levels next to new ones would read as one hierarchy."""
-    old = sorted((n for n in cloud.attributes if SUPERPOINT_FIELDS.match(n)),
-                 key=lambda n: (n != "superpoint", len(n), n))
-    if not old:
+    if not any(SUPERPOINT_FIELDS.match(n) for n in cloud.attributes):
         return
-    for n in old:
-        del cloud.attributes[n]
-    header = cloud.meta.get("las_header")  # a LAS source: its header declares them too
-    if header is not None:
-        extra = set(header.point_format.extra_dimension_names)
-        header = copy.deepcopy(header)
-        for n in old:
-            if n in extra:
-                header.point_format.remove_extra_dimension(n)
-        cloud.meta["las_header"] = header
+    # the streamed writer's rule (attributes and the LAS header's extra dimensions); only
+    # this rare path imports overseg.tiles
+    from ..tiles.writing import drop_old_superpoints
+
+    old = drop_old_superpoints(cloud, {})
     warn_line(f"{name} already has the superpoint fields of an earlier run "
               f"({', '.join(old)}); they are replaced by this run's")
 
