@@ -12,6 +12,7 @@ from typing import Any, Union
 
 import numpy as np
 
+from .. import validation
 from ..errors import InputError
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -135,11 +136,8 @@ class PointCloud:
 
 
 def as_path(path: Any, name: str = "path") -> Path:
-    if isinstance(path, (str, os.PathLike)):
-        return Path(path)
-    raise InputError(
-        f"{name}: expected a file path (str or os.PathLike), got {type(path).__name__}"
-    )
+    """``path`` as a Path (:func:`overseg.validation.as_path`: a non-empty str or PathLike)."""
+    return Path(validation.as_path(path, name, "a file path (str or os.PathLike)"))
 
 
 #: the fields overseg writes: ``superpoint`` and the nested levels ``superpoint_N``
