@@ -206,3 +206,10 @@ def test_bad_arguments_are_named(scenes, tmp_path):
             call()
     assert ev.count_superpoints([]) == 0
     assert len(ev.block_ids(np.zeros((0, 3)), 1.0)) == 0
+
+
+def test_every_method_is_overseg_or_a_baseline():
+    # run_method dispatches METHODS to overseg or baselines.run (no third kind)
+    from overseg import baselines
+
+    assert set(ev.METHODS) - {"overseg", "overseg-geometric"} == set(baselines.METHODS)

@@ -154,19 +154,18 @@ def run_method(
     if method == "overseg-geometric":
         params.pop("model", None)
         return _run_overseg(sc, target, None, tolerance, threads, max_iter, params)
-    if method in baselines.METHODS:
-        colors = sc.colors if method in ("vccs", "spg") else None
-        return baselines.run(
-            method,
-            sc.xyz,
-            target,
-            colors=colors,
-            tolerance=tolerance,
-            max_iter=max_iter,
-            threads=threads,
-            **params,
-        )
-    raise InputError(f"methods: expected names from {', '.join(METHODS)}, got {method!r}")
+    # the rest of METHODS are the baselines (check_method refused anything else)
+    colors = sc.colors if method in ("vccs", "spg") else None
+    return baselines.run(
+        method,
+        sc.xyz,
+        target,
+        colors=colors,
+        tolerance=tolerance,
+        max_iter=max_iter,
+        threads=threads,
+        **params,
+    )
 
 
 def check_method(method: Any, name: str = "methods") -> str:
